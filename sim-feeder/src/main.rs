@@ -1,0 +1,108 @@
+//! `sim-feeder`: generate simulated datasets and summarise them.
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use anyhow::Context;
+use clap::{Parser, Subcommand, ValueEnum};
+use indicatif::{ProgressBar, ProgressStyle};
+use sim_feeder::dataset::Dataset;
+use sim_feeder::generate::{Request, generate};
+use sim_feeder::preset::{Preset, Regime};
+use sim_feeder::stats;
+
+#[derive(Parser, Debug)]
+#[command(version, about = "conemap's simulator: datasets of the paper's observation model")]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// Generate a regime's dataset: DIR/{train,val,test}.npz and DIR/meta.json
+    /// (field: also DIR/events.log).
+    Generate {
+        /// Which regime.
+        #[arg(long, value_enum)]
+        regime: Regime,
+        /// Read the parameters from this TOML file instead of the built-in preset.
+        #[arg(long)]
+        preset: Option<PathBuf>,
+        /// Seed of every random draw: the same seed gives the same bytes.
+        #[arg(long, default_value_t = 7)]
+        seed: u64,
+        /// Output directory (created if missing).
+        #[arg(long)]
+        out: PathBuf,
+        /// Episodes to generate instead of the preset's (the paper's) count.
+        #[arg(long)]
+        episodes: Option<u64>,
+    },
+    /// Print calibration statistics of a dataset split.
+    Stats {
+        /// Dataset directory.
+        #[arg(long)]
+        data: PathBuf,
+        /// Which split.
+        #[arg(long, value_enum, default_value_t = SplitName::Test)]
+        split: SplitName,
+        /// Also write the figures as JSON here.
+        #[arg(long)]
+        json: Option<PathBuf>,
+    },
+}
+
+#[derive(Debug, Clone, Copy, ValueEnum)]
+enum SplitName {
+    Train,
+    Val,
+    Test,
+}
+
+impl SplitName {
+    fn file(self) -> &'static str {
+        match self {
+            SplitName::Train => "train.npz",
+            SplitName::Val => "val.npz",
+            SplitName::Test => "test.npz",
+        }
+    }
+}
+
+fn main() -> anyhow::Result<()> {
+    match Cli::parse().command {
+        Command::Generate { regime, preset, seed, out, episodes } => {
+            let (preset, source) = match &preset {
+                Some(path) => (Preset::from_file(path, regime)?, path.display().to_string()),
+                None => (Preset::builtin(regime)?, format!("built-in presets/{}.toml", regime.name())),
+            };
+            let bar = ProgressBar::new(0).with_style(
+                ProgressStyle::with_template("{msg:>9} [{bar:40}] {pos}/{len} {elapsed}")
+                    .context("progress bar template")?,
+            );
+            let started = Instant::now();
+            let request = Request { preset: &preset, preset_source: source, seed, episodes };
+            let generated = generate(&request, &out, &bar)?;
+            let [train, val, test] = generated.sizes;
+            println!(
+                "wrote {} ({} regime, seed {seed}): {train} train, {val} val, {test} test episodes in {:.2} s\n",
+                out.display(),
+                regime.name(),
+                started.elapsed().as_secs_f64()
+            );
+            print!("{}", stats::markdown(&format!("{} test split", regime.name()), &stats::compute(&generated.test)));
+        }
+        Command::Stats { data, split, json } => {
+            let path = data.join(split.file());
+            let dataset = Dataset::read_npz(&path)?;
+            let figures = stats::compute(&dataset);
+            print!("{}", stats::markdown(&path.display().to_string(), &figures));
+            if let Some(json) = json {
+                let text = serde_json::to_string_pretty(&figures)?;
+                std::fs::write(&json, text + "\n").with_context(|| format!("writing {}", json.display()))?;
+            }
+        }
+    }
+    Ok(())
+}
