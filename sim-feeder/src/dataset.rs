@@ -64,7 +64,7 @@ pub struct Dataset {
 #[non_exhaustive]
 pub enum DatasetError {
     /// Opening or creating the file failed.
-    #[error("{path}: {source}")]
+    #[error("cannot open {path}")]
     Io {
         /// The file.
         path: PathBuf,
@@ -72,7 +72,7 @@ pub enum DatasetError {
         source: std::io::Error,
     },
     /// Writing the npz archive failed.
-    #[error("{path}: writing array `{array}`: {source}")]
+    #[error("{path}: cannot write array `{array}`")]
     Write {
         /// The file.
         path: PathBuf,
@@ -82,7 +82,7 @@ pub enum DatasetError {
         source: WriteNpzError,
     },
     /// An array is missing, or not of the expected dtype or rank.
-    #[error("{path}: array `{array}`: {source}")]
+    #[error("{path}: cannot read array `{array}`")]
     Read {
         /// The file.
         path: PathBuf,
@@ -255,8 +255,11 @@ impl Dataset {
     /// Read a split and check it against the format.
     pub fn read_npz(path: &Path) -> Result<Self, DatasetError> {
         let file = File::open(path).map_err(|source| DatasetError::Io { path: path.into(), source })?;
-        let mut npz = NpzReader::new(file)
-            .map_err(|source| DatasetError::Read { path: path.into(), array: "(archive)", source })?;
+        let mut npz = NpzReader::new(file).map_err(|source| DatasetError::Read {
+            path: path.into(),
+            array: "(archive)",
+            source,
+        })?;
         macro_rules! read {
             ($name:literal) => {
                 npz.by_name($name).map_err(|source| DatasetError::Read { path: path.into(), array: $name, source })?
@@ -315,9 +318,15 @@ impl Dataset {
         if n > N_MAX_ANCHORS {
             return Err(DatasetError::TooManySlots { path: path.into(), slots: n });
         }
-        let bad = |array, index: Vec<usize>, problem: String| DatasetError::Value { path: path.into(), array, index, problem };
+        let bad = |array, index: Vec<usize>, problem: String| DatasetError::Value {
+            path: path.into(),
+            array,
+            index,
+            problem,
+        };
         first_where(&self.pose, |v| !v.is_finite()).map_or(Ok(()), |i| Err(bad("pose", i, "not finite".into())))?;
-        first_where(&self.anchors, |v| !v.is_finite()).map_or(Ok(()), |i| Err(bad("anchors", i, "not finite".into())))?;
+        first_where(&self.anchors, |v| !v.is_finite())
+            .map_or(Ok(()), |i| Err(bad("anchors", i, "not finite".into())))?;
         for (name, a) in [("mask", &self.mask), ("nlos", &self.nlos), ("burst", &self.burst)] {
             if let Some(i) = first_where(a, |v| *v > 1) {
                 return Err(bad(name, i.clone(), format!("flag {} is not 0 or 1", a[[i[0], i[1], i[2]]])));
@@ -330,28 +339,34 @@ impl Dataset {
             let valid: Vec<bool> = (0..n).map(|s| self.slot_valid[[ep, s]] == 1).collect();
             let count = valid.iter().filter(|v| **v).count();
             if usize::from(self.n_anchors[ep]) != count {
-                return Err(bad("n_anchors", vec![ep], format!("{} but slot_valid marks {count} slots", self.n_anchors[ep])));
+                return Err(bad(
+                    "n_anchors",
+                    vec![ep],
+                    format!("{} but slot_valid marks {count} slots", self.n_anchors[ep]),
+                ));
             }
-            for s in 0..n {
-                if !valid[s] && (self.anchors[[ep, s, 0]] != 0.0 || self.anchors[[ep, s, 1]] != 0.0) {
+            for (s, &is_valid) in valid.iter().enumerate() {
+                if !is_valid && (self.anchors[[ep, s, 0]] != 0.0 || self.anchors[[ep, s, 1]] != 0.0) {
                     return Err(bad("anchors", vec![ep, s], "padded slot with a non-zero position".into()));
                 }
             }
             for step in 0..t {
-                for s in 0..n {
-                    let idx = vec![ep, step, s];
-                    let (obs, gt, m) = (self.d_obs[[ep, step, s]], self.d_gt[[ep, step, s]], self.mask[[ep, step, s]]);
-                    if !obs.is_finite() || obs < 0.0 {
-                        return Err(bad("d_obs", idx, format!("{obs} is not a finite non-negative range")));
-                    }
-                    if !gt.is_finite() || gt < 0.0 {
-                        return Err(bad("d_gt", idx, format!("{gt} is not a finite non-negative range")));
-                    }
-                    if m == 0 && obs != 0.0 {
-                        return Err(bad("d_obs", idx, format!("{obs} where mask is 0 (must be 0)")));
-                    }
-                    if !valid[s] && (m != 0 || gt != 0.0) {
-                        return Err(bad("mask", idx, "padded slot (slot_valid 0) with a mask or true range".into()));
+                for (s, &is_valid) in valid.iter().enumerate() {
+                    let at = [ep, step, s];
+                    let (obs, gt, m) = (self.d_obs[at], self.d_gt[at], self.mask[at]);
+                    let problem = if !obs.is_finite() || obs < 0.0 {
+                        Some(("d_obs", format!("{obs} is not a finite non-negative range")))
+                    } else if !gt.is_finite() || gt < 0.0 {
+                        Some(("d_gt", format!("{gt} is not a finite non-negative range")))
+                    } else if m == 0 && obs != 0.0 {
+                        Some(("d_obs", format!("{obs} where mask is 0 (must be 0)")))
+                    } else if !is_valid && (m != 0 || gt != 0.0) {
+                        Some(("mask", "padded slot (slot_valid 0) with a mask or true range".into()))
+                    } else {
+                        None
+                    };
+                    if let Some((array, text)) = problem {
+                        return Err(bad(array, at.to_vec(), text));
                     }
                 }
             }
@@ -381,4 +396,101 @@ pub fn planar_range(pose: [f32; 2], anchor: [f32; 2]) -> f32 {
     let dx = f64::from(pose[0]) - f64::from(anchor[0]);
     let dy = f64::from(pose[1]) - f64::from(anchor[1]);
     dx.hypot(dy) as f32
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::preset::{Preset, Regime};
+
+    fn small() -> Dataset {
+        let Ok(Preset::Episodes(p)) = Preset::builtin(Regime::Challenging) else { panic!("preset") };
+        crate::regime::generate(&p, 21, 6, || {})
+    }
+
+    fn temp(name: &str) -> PathBuf {
+        std::env::temp_dir().join(format!("conemap-dataset-{}-{name}", std::process::id()))
+    }
+
+    #[test]
+    fn npz_round_trip() {
+        let data = small();
+        let path = temp("rt.npz");
+        data.write_npz(&path).expect("write");
+        let back = Dataset::read_npz(&path).expect("read");
+        assert_eq!(back, data);
+        std::fs::remove_file(path).expect("cleanup");
+    }
+
+    #[test]
+    fn permuted_slots_still_read_correctly() {
+        let data = small();
+        let perm: Vec<usize> = (0..12).rev().collect();
+        let permuted = data.permute_slots(&perm);
+        permuted.validate(Path::new("permuted")).expect("valid after permutation");
+        // Real anchors now sit in the last slots; slot_valid says so.
+        assert_eq!(permuted.slot_valid[[0, 11]], 1);
+        assert_eq!(permuted.d_obs[[0, 7, 11]], data.d_obs[[0, 7, 0]]);
+        let (a, b) = (crate::stats::compute(&permuted), crate::stats::compute(&data));
+        assert_eq!(
+            (a.nlos_share, a.coverage, a.overall.samples, a.overall.p99_m),
+            (b.nlos_share, b.coverage, b.overall.samples, b.overall.p99_m)
+        );
+        // Only the summation order differs.
+        assert!((a.overall.mse_m2 - b.overall.mse_m2).abs() < 1e-9 * b.overall.mse_m2);
+    }
+
+    #[test]
+    fn split_is_70_15_15_and_disjoint() {
+        let s = split_episodes(1440, 7);
+        assert_eq!((s.train.len(), s.val.len(), s.test.len()), (1008, 216, 216));
+        let mut all: Vec<usize> = s.train.iter().chain(&s.val).chain(&s.test).copied().collect();
+        all.sort_unstable();
+        assert_eq!(all, (0..1440).collect::<Vec<_>>());
+        assert_ne!(split_episodes(1440, 8), s, "the split depends on the seed");
+        let tiny = split_episodes(3, 1);
+        assert_eq!(tiny.train.len() + tiny.val.len() + tiny.test.len(), 3);
+    }
+
+    #[test]
+    fn broken_data_is_named() {
+        let data = small();
+        let p = Path::new("broken.npz");
+        let mut d = data.clone();
+        d.d_obs[[1, 2, 0]] = f32::NAN;
+        let err = d.validate(p).expect_err("NaN").to_string();
+        assert!(err.contains("broken.npz") && err.contains("d_obs") && err.contains("[1, 2, 0]"), "{err}");
+
+        let mut d = data.clone();
+        let (e, t, s) = (0, 3, 1);
+        d.mask[[e, t, s]] = 0;
+        d.d_obs[[e, t, s]] = 5.0;
+        let err = d.validate(p).expect_err("range without mask").to_string();
+        assert!(err.contains("where mask is 0"), "{err}");
+
+        let mut d = data.clone();
+        d.nlos = Array3::zeros((6, 10, 12));
+        let err = d.validate(p).expect_err("shape").to_string();
+        assert!(err.contains("`nlos`") && err.contains("[6, 10, 12]"), "{err}");
+
+        let mut d = data.clone();
+        d.n_anchors[2] += 1;
+        assert!(d.validate(p).expect_err("count").to_string().contains("n_anchors"));
+
+        let mut d = data;
+        d.mask[[0, 0, 11]] = 1;
+        assert!(d.validate(p).expect_err("padded").to_string().contains("padded slot"));
+    }
+
+    #[test]
+    fn a_missing_array_is_named() {
+        let path = temp("partial.npz");
+        let file = File::create(&path).expect("create");
+        let mut npz = NpzWriter::new(file);
+        npz.add_array("pose", &Array3::<f32>::zeros((1, 2, 2))).expect("add");
+        npz.finish().expect("finish");
+        let err = Dataset::read_npz(&path).expect_err("missing arrays").to_string();
+        assert!(err.contains("d_obs"), "{err}");
+        std::fs::remove_file(path).expect("cleanup");
+    }
 }

@@ -118,11 +118,15 @@ fn flag(parts: &[&str], i: usize, what: &str) -> Result<bool, String> {
 }
 
 fn parse_fields(parts: &[&str]) -> Result<Event, String> {
-    let arity = |n: usize| if parts.len() == n { Ok(()) } else { Err(format!("expected {n} fields, found {}", parts.len())) };
+    let arity =
+        |n: usize| if parts.len() == n { Ok(()) } else { Err(format!("expected {n} fields, found {}", parts.len())) };
     match parts[0] {
         "origin" => {
             arity(3)?;
-            Ok(Event::Origin { lat_deg: finite(field(parts, 1, "lat_deg")?, "lat")?, lon_deg: finite(field(parts, 2, "lon_deg")?, "lon")? })
+            Ok(Event::Origin {
+                lat_deg: finite(field(parts, 1, "lat_deg")?, "lat")?,
+                lon_deg: finite(field(parts, 2, "lon_deg")?, "lon")?,
+            })
         }
         "anchor" => {
             arity(4)?;
@@ -145,7 +149,8 @@ fn parse_fields(parts: &[&str]) -> Result<Event, String> {
             if parts.len() != 4 && parts.len() != 6 {
                 return Err(format!("expected 4 or 6 fields, found {}", parts.len()));
             }
-            let labels = if parts.len() == 6 { Some((flag(parts, 4, "nlos")?, flag(parts, 5, "burst")?)) } else { None };
+            let labels =
+                if parts.len() == 6 { Some((flag(parts, 4, "nlos")?, flag(parts, 5, "burst")?)) } else { None };
             // NaN or negative ranges parse: refusing them is the binner's job, where they are counted.
             Ok(Event::Range {
                 t_nanos: field(parts, 1, "t_nanos")?,
@@ -165,9 +170,7 @@ pub fn parse_line(line_no: usize, text: &str) -> Result<Option<Event>, ParseErro
         return Ok(None);
     }
     let parts: Vec<&str> = trimmed.split(',').collect();
-    parse_fields(&parts)
-        .map(Some)
-        .map_err(|problem| ParseError { line: line_no, text: text.to_string(), problem })
+    parse_fields(&parts).map(Some).map_err(|problem| ParseError { line: line_no, text: text.to_string(), problem })
 }
 
 /// Write events as a complete log text.
@@ -188,7 +191,11 @@ pub fn parse_text(text: &str) -> Result<Vec<Event>, ParseError> {
     match lines.next() {
         Some((_, first)) if first.trim() == HEADER => {}
         Some((_, first)) => {
-            return Err(ParseError { line: 1, text: first.to_string(), problem: format!("expected the header `{HEADER}`") });
+            return Err(ParseError {
+                line: 1,
+                text: first.to_string(),
+                problem: format!("expected the header `{HEADER}`"),
+            });
         }
         None => return Err(ParseError { line: 1, text: String::new(), problem: "empty log".into() }),
     }

@@ -125,7 +125,8 @@ pub fn simulate(preset: &FieldPreset, seed: u64, duration_s: f64) -> Vec<Event> 
             antenna[0] + p.position_sd_m * rng.sample::<f64, _>(StandardNormal),
             antenna[1] + p.position_sd_m * rng.sample::<f64, _>(StandardNormal),
         ];
-        let heading_deg = (heading.to_degrees() + p.heading_sd_deg * rng.sample::<f64, _>(StandardNormal)).rem_euclid(360.0);
+        let heading_deg =
+            (heading.to_degrees() + p.heading_sd_deg * rng.sample::<f64, _>(StandardNormal)).rem_euclid(360.0);
         let [lat_deg, lon_deg] = frame.to_geodetic(noisy);
         timed.push((t_nanos, 0, 0, Event::Pose { t_nanos, lat_deg, lon_deg, heading_deg }));
     }
@@ -235,7 +236,8 @@ pub fn bin_events(preset: &FieldPreset, events: &[Event]) -> Result<FieldBins, F
                 let f = frame.ok_or(FieldError::NoOrigin)?;
                 let [east_m, north_m] = f.to_local(lat_deg, lon_deg);
                 // Refusals are counted by the binner and reported in meta.json.
-                let _ = binner.push_pose(PoseSample { t_nanos, east_m, north_m, heading_rad: heading_deg.to_radians() });
+                let _ =
+                    binner.push_pose(PoseSample { t_nanos, east_m, north_m, heading_rad: heading_deg.to_radians() });
             }
             Event::Range { t_nanos, anchor_id, range_m, labels } => {
                 let (nlos, burst) = labels.unwrap_or((false, false));

@@ -27,7 +27,7 @@ pub enum GenerateError {
     #[error(transparent)]
     Dataset(#[from] DatasetError),
     /// `meta.json` or `events.log` could not be written.
-    #[error("writing {path}: {source}")]
+    #[error("cannot write {path}")]
     Write {
         /// The file.
         path: String,

@@ -11,6 +11,8 @@
 //! * [`dataset`]: the npz dataset, its split, writer and checked reader.
 //! * [`stats`]: calibration statistics of a dataset split.
 //! * [`output`]: all-or-nothing writing of a set of files.
+//! * [`generate`]: a regime's dataset written to a directory.
+//! * [`report`]: every regime generated, timed and summarised.
 
 pub mod dataset;
 pub mod eventlog;
@@ -20,6 +22,7 @@ pub mod noise;
 pub mod output;
 pub mod preset;
 pub mod regime;
+pub mod report;
 pub mod stats;
 
 /// The version written into every dataset's `meta.json`.

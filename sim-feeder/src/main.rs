@@ -39,6 +39,19 @@ enum Command {
         #[arg(long)]
         episodes: Option<u64>,
     },
+    /// Generate every regime at full size, time it, and write the calibration
+    /// report (OUT/calibration.md and OUT/calibration.json).
+    Report {
+        /// Seed of every random draw.
+        #[arg(long, default_value_t = 7)]
+        seed: u64,
+        /// Where the datasets go.
+        #[arg(long, default_value = "out/datasets")]
+        data: PathBuf,
+        /// Where the report goes.
+        #[arg(long, default_value = "docs/simulator")]
+        out: PathBuf,
+    },
     /// Print calibration statistics of a dataset split.
     Stats {
         /// Dataset directory.
@@ -70,6 +83,12 @@ impl SplitName {
     }
 }
 
+fn progress_bar() -> anyhow::Result<ProgressBar> {
+    let style = ProgressStyle::with_template("{prefix} {msg:>9} [{bar:40}] {pos}/{len} {elapsed}")
+        .context("progress bar template")?;
+    Ok(ProgressBar::new(0).with_style(style))
+}
+
 fn main() -> anyhow::Result<()> {
     match Cli::parse().command {
         Command::Generate { regime, preset, seed, out, episodes } => {
@@ -77,10 +96,7 @@ fn main() -> anyhow::Result<()> {
                 Some(path) => (Preset::from_file(path, regime)?, path.display().to_string()),
                 None => (Preset::builtin(regime)?, format!("built-in presets/{}.toml", regime.name())),
             };
-            let bar = ProgressBar::new(0).with_style(
-                ProgressStyle::with_template("{msg:>9} [{bar:40}] {pos}/{len} {elapsed}")
-                    .context("progress bar template")?,
-            );
+            let bar = progress_bar()?;
             let started = Instant::now();
             let request = Request { preset: &preset, preset_source: source, seed, episodes };
             let generated = generate(&request, &out, &bar)?;
@@ -92,6 +108,11 @@ fn main() -> anyhow::Result<()> {
                 started.elapsed().as_secs_f64()
             );
             print!("{}", stats::markdown(&format!("{} test split", regime.name()), &stats::compute(&generated.test)));
+        }
+        Command::Report { seed, data, out } => {
+            let report = sim_feeder::report::report(seed, &data, &out, &progress_bar()?)?;
+            print!("{}", sim_feeder::report::markdown(&report));
+            println!("wrote {}/calibration.md and calibration.json", out.display());
         }
         Command::Stats { data, split, json } => {
             let path = data.join(split.file());

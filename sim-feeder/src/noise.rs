@@ -78,7 +78,13 @@ impl AnchorNoise {
     /// with its burst chains drawn from their long-run distribution so that an
     /// episode does not start unusually clean.
     pub fn new(model: &NoiseModel, offset_m: f64, rng: &mut ChaCha8Rng) -> Self {
-        let mut s = Self { los_ar: normal(rng), bias_m: offset_m, nlos_level_m: None, nlos_ar: normal(rng), outage_error_m: None };
+        let mut s = Self {
+            los_ar: normal(rng),
+            bias_m: offset_m,
+            nlos_level_m: None,
+            nlos_ar: normal(rng),
+            outage_error_m: None,
+        };
         let nb = &model.nlos_burst;
         if nb.rate_hz > 0.0 && rng.random_bool(stationary_share(nb.rate_hz, nb.mean_dwell_s)) {
             s.nlos_level_m = Some(nb.bias_mean_m * exp1(rng));
@@ -105,9 +111,7 @@ impl AnchorNoise {
         self.nlos_level_m = match self.nlos_level_m {
             Some(level) if !rng.random_bool(hazard(1.0 / nb.mean_dwell_s, dt_s)) => Some(level),
             Some(_) => None,
-            None if nb.rate_hz > 0.0 && rng.random_bool(hazard(nb.rate_hz, dt_s)) => {
-                Some(nb.bias_mean_m * exp1(rng))
-            }
+            None if nb.rate_hz > 0.0 && rng.random_bool(hazard(nb.rate_hz, dt_s)) => Some(nb.bias_mean_m * exp1(rng)),
             None => None,
         };
         let rho_nlos = if model.los.corr_time_s > 0.0 { rho } else { 0.0 };
@@ -125,10 +129,12 @@ impl AnchorNoise {
         };
         let dropped_in_outage = self.outage_error_m.is_some() && rng.random_bool(ob.drop_prob);
         // 6. Field of view.
-        let fov_offset_m = if in_view { 0.0 } else { (model.fov.offset_m + model.fov.offset_sd_m * normal(rng)).max(0.0) };
+        let fov_offset_m =
+            if in_view { 0.0 } else { (model.fov.offset_m + model.fov.offset_sd_m * normal(rng)).max(0.0) };
         let lost = rng.random_bool(model.packet_loss_prob);
 
-        let value = d_gt_m + self.bias_m + nlos_bias_m + fov_offset_m + eps_m + impulse_m + self.outage_error_m.unwrap_or(0.0);
+        let value =
+            d_gt_m + self.bias_m + nlos_bias_m + fov_offset_m + eps_m + impulse_m + self.outage_error_m.unwrap_or(0.0);
         Draw {
             // A radio never reports a negative range.
             range_m: (!(lost || dropped_in_outage)).then_some(value.max(0.0)),
@@ -199,7 +205,8 @@ mod tests {
         let sd_at = |d: f64| {
             let mut rng = ChaCha8Rng::seed_from_u64(3);
             let mut noise = AnchorNoise::new(&m, 0.0, &mut rng);
-            let errs: Vec<f64> = (0..20_000).filter_map(|_| noise.step(&m, &mut rng, 0.02, d, true).range_m).map(|r| r - d).collect();
+            let errs: Vec<f64> =
+                (0..20_000).filter_map(|_| noise.step(&m, &mut rng, 0.02, d, true).range_m).map(|r| r - d).collect();
             (errs.iter().map(|e| e * e).sum::<f64>() / errs.len() as f64).sqrt()
         };
         let (near, far) = (sd_at(5.0), sd_at(50.0));

@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 
 /// The output directory could not be prepared or a file not placed.
 #[derive(Debug, thiserror::Error)]
-#[error("output {path}: {source}")]
+#[error("cannot write output {path}")]
 pub struct OutputError {
     /// The directory or file.
     pub path: PathBuf,

@@ -48,7 +48,7 @@ impl Regime {
 #[non_exhaustive]
 pub enum PresetError {
     /// The file could not be read.
-    #[error("cannot read preset {path}: {source}")]
+    #[error("cannot read preset {path}")]
     Read {
         /// The preset file.
         path: PathBuf,
@@ -56,7 +56,7 @@ pub enum PresetError {
         source: std::io::Error,
     },
     /// The file is not valid TOML for a preset (unknown, missing or mistyped key).
-    #[error("preset {path}: {source}")]
+    #[error("preset {path} is not a valid preset file")]
     Parse {
         /// The preset file.
         path: PathBuf,
@@ -503,7 +503,11 @@ impl Preset {
             .map_err(parse_err)
             .and_then(|table| Head::deserialize(table).map_err(parse_err))?;
         if head.regime != regime {
-            return Err(PresetError::WrongRegime { path: path.into(), wanted: regime.name(), found: head.regime.name() });
+            return Err(PresetError::WrongRegime {
+                path: path.into(),
+                wanted: regime.name(),
+                found: head.regime.name(),
+            });
         }
         let check = Check { path };
         let preset = match regime {
@@ -561,10 +565,14 @@ mod tests {
 
     #[test]
     fn missing_and_unknown_keys_are_named() {
-        let err = challenging_with("rate_hz = 50.0", "# rate_hz removed").expect_err("missing key");
-        assert!(err.to_string().contains("rate_hz"), "{err}");
-        let err = challenging_with("rate_hz = 50.0", "rate_hz = 50.0\nrate_khz = 1.0").expect_err("unknown key");
-        assert!(err.to_string().contains("rate_khz"), "{err}");
+        // The parser's message (with the key and line) is the error's source.
+        let chain = |e: PresetError| {
+            format!("{e}: {}", std::error::Error::source(&e).map(|s| s.to_string()).unwrap_or_default())
+        };
+        let err = chain(challenging_with("rate_hz = 50.0", "# rate_hz removed").expect_err("missing key"));
+        assert!(err.contains("edited.toml") && err.contains("missing field `rate_hz`"), "{err}");
+        let err = chain(challenging_with("rate_hz = 50.0", "rate_hz = 50.0\nrate_khz = 1.0").expect_err("unknown key"));
+        assert!(err.contains("rate_khz"), "{err}");
     }
 
     #[test]

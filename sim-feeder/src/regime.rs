@@ -40,15 +40,20 @@ pub fn layout(preset: &EpisodePreset, seed: u64, index: u64) -> Layout {
     let d = &preset.dataset;
     let n = rng.random_range(d.min_anchors..=d.max_anchors) as usize;
     let half = d.area_m / 2.0;
-    let anchors = (0..n)
-        .map(|_| [rng.random_range(-half..=half) as f32, rng.random_range(-half..=half) as f32])
-        .collect();
+    let anchors =
+        (0..n).map(|_| [rng.random_range(-half..=half) as f32, rng.random_range(-half..=half) as f32]).collect();
     let offsets_m = (0..n).map(|_| preset.noise.bias.offset_sd_m * rng.sample::<f64, _>(StandardNormal)).collect();
     Layout { anchors, offsets_m }
 }
 
 /// Tag positions and headings of one bounded random walk from (0,0).
-fn random_walk(walk: &RandomWalk, half_side_m: f64, steps: usize, dt_s: f64, rng: &mut ChaCha8Rng) -> Vec<([f64; 2], f64)> {
+fn random_walk(
+    walk: &RandomWalk,
+    half_side_m: f64,
+    steps: usize,
+    dt_s: f64,
+    rng: &mut ChaCha8Rng,
+) -> Vec<([f64; 2], f64)> {
     let mut p = [0.0f64, 0.0];
     let mut heading = rng.random_range(0.0..std::f64::consts::TAU);
     let mut speed = rng.random_range(walk.speed_min_mps..=walk.speed_max_mps);
@@ -68,8 +73,10 @@ fn random_walk(walk: &RandomWalk, half_side_m: f64, steps: usize, dt_s: f64, rng
         p = next;
         let z_speed: f64 = rng.sample(StandardNormal);
         let z_heading: f64 = rng.sample(StandardNormal);
-        speed = (speed + walk.speed_sd_mps_per_sqrt_s * dt_s.sqrt() * z_speed).clamp(walk.speed_min_mps, walk.speed_max_mps);
-        heading = (heading + walk.heading_sd_rad_per_sqrt_s * dt_s.sqrt() * z_heading).rem_euclid(std::f64::consts::TAU);
+        speed = (speed + walk.speed_sd_mps_per_sqrt_s * dt_s.sqrt() * z_speed)
+            .clamp(walk.speed_min_mps, walk.speed_max_mps);
+        heading =
+            (heading + walk.heading_sd_rad_per_sqrt_s * dt_s.sqrt() * z_heading).rem_euclid(std::f64::consts::TAU);
     }
     out
 }
@@ -111,7 +118,11 @@ pub fn generate(preset: &EpisodePreset, seed: u64, episodes: usize, mut progress
             data.pose[[e, t, 1]] = pose[1];
             for (s, (a, process)) in layout.anchors.iter().zip(noise.iter_mut()).enumerate() {
                 let d_gt = planar_range(pose, *a);
-                let view = in_view(*heading, bearing_rad(*p, [f64::from(a[0]), f64::from(a[1])]), preset.noise.fov.half_angle_deg);
+                let view = in_view(
+                    *heading,
+                    bearing_rad(*p, [f64::from(a[0]), f64::from(a[1])]),
+                    preset.noise.fov.half_angle_deg,
+                );
                 let draw = process.step(&preset.noise, &mut rng, dt_s, f64::from(d_gt), view);
                 data.d_gt[[e, t, s]] = d_gt;
                 data.nlos[[e, t, s]] = u8::from(draw.nlos);
@@ -173,7 +184,10 @@ mod tests {
         let dt = 1.0 / preset.dataset.rate_hz as f32;
         for e in 0..8 {
             for t in 1..data.shape().steps {
-                let step = planar_range([data.pose[[e, t, 0]], data.pose[[e, t, 1]]], [data.pose[[e, t - 1, 0]], data.pose[[e, t - 1, 1]]]);
+                let step = planar_range(
+                    [data.pose[[e, t, 0]], data.pose[[e, t, 1]]],
+                    [data.pose[[e, t - 1, 0]], data.pose[[e, t - 1, 1]]],
+                );
                 assert!(step <= preset.trajectory.speed_max_mps as f32 * dt * 1.001 + 1e-5, "step {step}");
             }
         }

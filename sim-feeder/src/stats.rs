@@ -87,7 +87,11 @@ pub fn compute(data: &Dataset) -> SplitStats {
         }
         let err = obs - data.d_gt[idx];
         all.push(err);
-        if data.nlos[idx] == 1 { nlos.push(err) } else { los.push(err) }
+        if data.nlos[idx] == 1 {
+            nlos.push(err)
+        } else {
+            los.push(err)
+        }
         bursts += u64::from(data.burst[idx]);
     }
     let shape = data.shape();

@@ -144,7 +144,9 @@ pub enum Rejected {
         range_m: f32,
     },
     /// The sample belongs to a bin that was already emitted.
-    #[error("range from anchor {anchor_id} at t={t_nanos} ns is older than the oldest open bin (starts at {open_from_nanos} ns)")]
+    #[error(
+        "range from anchor {anchor_id} at t={t_nanos} ns is older than the oldest open bin (starts at {open_from_nanos} ns)"
+    )]
     Late {
         /// Anchor id of the sample.
         anchor_id: u32,
@@ -453,11 +455,8 @@ pub fn bin_all(config: BinnerConfig, ranges: &[RangeSample], poses: &[PoseSample
             (Some(a), Some(b)) => b.t_nanos <= a.t_nanos,
         };
         // Refusals are counted by the binner; a batch caller reads the counters.
-        let _ = if take_pose {
-            p.next().map(|x| binner.push_pose(*x))
-        } else {
-            r.next().map(|x| binner.push_range(*x))
-        };
+        let _ =
+            if take_pose { p.next().map(|x| binner.push_pose(*x)) } else { r.next().map(|x| binner.push_range(*x)) };
         while let Some(bin) = binner.pop_ready() {
             bins.push(bin);
         }
@@ -555,7 +554,12 @@ mod tests {
         assert!(matches!(binner.push_pose(pose(120, f64::INFINITY, 0.0, 0.0)), Err(Rejected::InvalidPose { .. })));
         let c = binner.counters();
         assert_eq!(
-            (c.ranges_rejected_invalid, c.ranges_rejected_late, c.poses_rejected_out_of_order, c.poses_rejected_invalid),
+            (
+                c.ranges_rejected_invalid,
+                c.ranges_rejected_late,
+                c.poses_rejected_out_of_order,
+                c.poses_rejected_invalid
+            ),
             (2, 1, 1, 1)
         );
     }

@@ -36,12 +36,7 @@ impl LocalFrame {
         let w = 1.0 - e2 * lat.sin().powi(2);
         let meridional = WGS84_A_M * (1.0 - e2) / w.powf(1.5);
         let normal = WGS84_A_M / w.sqrt();
-        Self {
-            origin_lat_deg,
-            origin_lon_deg,
-            north_m_per_rad: meridional,
-            east_m_per_rad: normal * lat.cos(),
-        }
+        Self { origin_lat_deg, origin_lon_deg, north_m_per_rad: meridional, east_m_per_rad: normal * lat.cos() }
     }
 
     /// Origin latitude in degrees.
@@ -85,19 +80,13 @@ impl LeverArm {
     /// Tag position for an antenna at `antenna_m` with navigation heading `heading_rad`.
     pub fn tag_from_antenna(&self, antenna_m: [f64; 2], heading_rad: f64) -> [f64; 2] {
         let (s, c) = heading_rad.sin_cos();
-        [
-            antenna_m[0] + self.forward_m * s + self.right_m * c,
-            antenna_m[1] + self.forward_m * c - self.right_m * s,
-        ]
+        [antenna_m[0] + self.forward_m * s + self.right_m * c, antenna_m[1] + self.forward_m * c - self.right_m * s]
     }
 
     /// Antenna position for a tag at `tag_m`: the inverse of [`Self::tag_from_antenna`].
     pub fn antenna_from_tag(&self, tag_m: [f64; 2], heading_rad: f64) -> [f64; 2] {
         let (s, c) = heading_rad.sin_cos();
-        [
-            tag_m[0] - self.forward_m * s - self.right_m * c,
-            tag_m[1] - self.forward_m * c + self.right_m * s,
-        ]
+        [tag_m[0] - self.forward_m * s - self.right_m * c, tag_m[1] - self.forward_m * c + self.right_m * s]
     }
 }
 

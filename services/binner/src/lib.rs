@@ -13,6 +13,8 @@ pub mod binning;
 pub mod frame;
 pub mod slots;
 
-pub use binning::{Bin, BinPose, bin_all, Binner, BinnerConfig, BinnerCounters, Labels, PoseSample, RangeSample, Rejected, SlotReading};
+pub use binning::{
+    Bin, BinPose, Binner, BinnerConfig, BinnerCounters, Labels, PoseSample, RangeSample, Rejected, SlotReading, bin_all,
+};
 pub use frame::{LeverArm, LocalFrame};
 pub use slots::SlotTable;
