@@ -27,9 +27,7 @@ use std::path::{Path, PathBuf};
 use ipc_types::N_MAX_ANCHORS;
 use ndarray::{Array1, Array2, Array3, ArrayBase, Axis, Data, Dimension};
 use ndarray_npy::{NpzReader, NpzWriter, ReadNpzError, WriteNpzError};
-use rand::SeedableRng;
 use rand::seq::SliceRandom;
-use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 
 /// One split of a dataset, all arrays in memory.
@@ -152,9 +150,7 @@ pub struct Split {
 /// keeps episodes in increasing order.
 pub fn split_episodes(episodes: usize, seed: u64) -> Split {
     let mut order: Vec<usize> = (0..episodes).collect();
-    let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    rng.set_stream(SPLIT_STREAM);
-    order.shuffle(&mut rng);
+    order.shuffle(&mut crate::rng_for(seed, SPLIT_STREAM));
     let n_train = (episodes * 70).div_ceil(100);
     let n_val = (episodes * 15).div_ceil(100).min(episodes - n_train);
     let take = |range: std::ops::Range<usize>| {

@@ -16,7 +16,7 @@
 
 use binner::{Binner, BinnerConfig, BinnerCounters, Labels, LocalFrame, PoseSample, RangeSample};
 use ipc_types::N_MAX_ANCHORS;
-use rand::{RngExt, SeedableRng};
+use rand::RngExt;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
 use serde::Serialize;
@@ -25,16 +25,11 @@ use crate::dataset::{Dataset, planar_range};
 use crate::eventlog::Event;
 use crate::noise::{AnchorNoise, bearing_rad, in_view};
 use crate::preset::FieldPreset;
+use crate::rng_for;
 
 const NANOS_PER_S: f64 = 1e9;
 /// Step of the internal speed random walk, seconds.
 const TRACK_DT_S: f64 = 0.01;
-
-fn rng_for(seed: u64, stream: u64) -> ChaCha8Rng {
-    let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    rng.set_stream(stream);
-    rng
-}
 
 /// True anchor positions `(id, [east, north])` in the local frame.
 pub fn anchor_positions(preset: &FieldPreset) -> Vec<(u32, [f64; 2])> {

@@ -27,3 +27,11 @@ pub mod stats;
 
 /// The version written into every dataset's `meta.json`.
 pub const TOOL_VERSION: &str = concat!(env!("CARGO_PKG_NAME"), " ", env!("CARGO_PKG_VERSION"));
+
+/// The ChaCha8 generator of `stream` under `seed`: every random draw in the
+/// simulator comes from one of these, so any part can be regenerated alone.
+pub fn rng_for(seed: u64, stream: u64) -> rand_chacha::ChaCha8Rng {
+    let mut rng = <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(seed);
+    rng.set_stream(stream);
+    rng
+}

@@ -11,13 +11,14 @@
 //! `2 e + 1` for episode `e`, so any episode can be regenerated alone and the
 //! result does not depend on generation order.
 
-use rand::{RngExt, SeedableRng};
+use rand::RngExt;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
 
 use crate::dataset::{Dataset, planar_range};
 use crate::noise::{AnchorNoise, bearing_rad, in_view};
 use crate::preset::{EpisodePreset, RandomWalk};
+use crate::rng_for;
 
 /// One anchor layout.
 #[derive(Debug, Clone, PartialEq)]
@@ -26,12 +27,6 @@ pub struct Layout {
     pub anchors: Vec<[f32; 2]>,
     /// Per-anchor calibration offsets, metres.
     pub offsets_m: Vec<f64>,
-}
-
-fn rng_for(seed: u64, stream: u64) -> ChaCha8Rng {
-    let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    rng.set_stream(stream);
-    rng
 }
 
 /// Layout `index` of a preset and seed.
