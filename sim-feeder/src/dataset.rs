@@ -226,12 +226,7 @@ impl Dataset {
 
     /// Write the split as an uncompressed npz, byte-for-byte reproducible (no timestamps).
     pub fn write_npz(&self, path: &Path) -> Result<(), DatasetError> {
-        let file = File::create(path).map_err(|source| DatasetError::Io { path: path.into(), source })?;
-        let options = zip::write::SimpleFileOptions::default()
-            .compression_method(zip::CompressionMethod::Stored)
-            .last_modified_time(zip::DateTime::default())
-            .unix_permissions(0o644);
-        let mut npz = NpzWriter::new_with_options(BufWriter::new(file), options);
+        let mut npz = npz_writer(path)?;
         let err = |array| move |source| DatasetError::Write { path: path.into(), array, source };
         npz.add_array("pose", &self.pose).map_err(err("pose"))?;
         npz.add_array("d_obs", &self.d_obs).map_err(err("d_obs"))?;
@@ -384,6 +379,17 @@ where
         flat /= len;
     }
     Some(index)
+}
+
+/// An uncompressed npz writer whose bytes depend only on what is written
+/// (fixed timestamps and permissions), for every npz conemap writes.
+pub fn npz_writer(path: &Path) -> Result<NpzWriter<BufWriter<File>>, DatasetError> {
+    let file = File::create(path).map_err(|source| DatasetError::Io { path: path.into(), source })?;
+    let options = zip::write::SimpleFileOptions::default()
+        .compression_method(zip::CompressionMethod::Stored)
+        .last_modified_time(zip::DateTime::default())
+        .unix_permissions(0o644);
+    Ok(NpzWriter::new_with_options(BufWriter::new(file), options))
 }
 
 /// Planar distance computed the way `d_gt` is defined: in f64 from the

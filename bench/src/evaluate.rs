@@ -1,0 +1,203 @@
+//! One method through every range metric and stress test, on the test split.
+
+use denoise::Denoiser;
+use ndarray::{Array3, Axis};
+use serde::Serialize;
+use sim_feeder::dataset::Dataset;
+
+use mapper::EpisodeError;
+
+use crate::data::episode;
+use crate::downstream::{MapSummary, Mapped, map_split};
+use crate::range_metrics::{RangeMetrics, overall_mse, range_metrics, stack};
+use crate::statistics::{Interval, bootstrap_mean, spearman};
+use crate::stress;
+
+/// Dropout rates of the stress test.
+pub const DROPOUT_RATES: [f64; 3] = [0.1, 0.3, 0.5];
+/// Pose-noise levels of the stress test, metres.
+pub const POSE_NOISE_M: [f64; 4] = [0.0, 0.25, 0.5, 1.0];
+/// Episode-consistent permutations of the stress test.
+pub const PERMUTATIONS: u64 = 20;
+/// Bootstrap resamples.
+pub const RESAMPLES: usize = 1000;
+
+/// What the evaluation asks of a method.
+#[derive(Debug, Clone, Copy)]
+pub struct Settings {
+    /// Pass the oracle NLOS indicator to methods that use it (simulation).
+    pub oracle: bool,
+    /// Seed of every stress perturbation and of the bootstrap.
+    pub seed: u64,
+}
+
+/// Figures under one stress setting.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct StressPoint {
+    /// The dropout rate or pose-noise sd.
+    pub level: f64,
+    /// Overall MSE, m^2.
+    pub mse_m2: f64,
+    /// Downstream maps (dropout only).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub map: Option<MapSummary>,
+}
+
+/// Mean and standard deviation over permutations.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct MeanStd {
+    /// Mean.
+    pub mean: f64,
+    /// Population standard deviation.
+    pub std: f64,
+}
+
+impl MeanStd {
+    /// Of a set of values.
+    pub fn of(values: &[f64]) -> Self {
+        let n = values.len().max(1) as f64;
+        let mean = values.iter().sum::<f64>() / n;
+        let std = (values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / n).sqrt();
+        Self { mean, std }
+    }
+}
+
+/// Everything measured of one method.
+#[derive(Debug, Clone, Serialize)]
+pub struct Evaluation {
+    /// Range figures on the unperturbed test split.
+    pub range: RangeMetrics,
+    /// Episode-weighted MSE with its bootstrap 95 % interval.
+    pub episode_mse: Interval,
+    /// Downstream maps on the unperturbed test split.
+    pub map: MapSummary,
+    /// Spearman correlation of episode MSE with episode IoU (non-degenerate episodes).
+    pub spearman_mse_iou: Option<f64>,
+    /// Spearman correlation of episode MSE with episode Hausdorff distance.
+    pub spearman_mse_hausdorff: Option<f64>,
+    /// Range and map figures under anchor dropout.
+    pub dropout: Vec<StressPoint>,
+    /// Overall MSE over the permutations.
+    pub permutation_mse: MeanStd,
+    /// Polygon IoU over the permutations.
+    pub permutation_iou: MeanStd,
+    /// Overall MSE with noise on the pose input.
+    pub pose_noise: Vec<StressPoint>,
+}
+
+/// A method's output on every episode of `data`, [E,T,N].
+pub fn denoise_all(method: &dyn Denoiser, data: &Dataset, settings: &Settings) -> Array3<f32> {
+    let shape = data.shape();
+    let outputs = (0..shape.episodes).map(|e| method.denoise(&episode(data, e, settings.oracle))).collect();
+    stack(outputs, shape.steps, shape.slots)
+}
+
+/// Episode MSE paired with a per-episode map figure, where the figure exists.
+fn paired(mse: &[f64], figure: &[Option<f64>]) -> Option<f64> {
+    let (a, b): (Vec<f64>, Vec<f64>) = mse.iter().zip(figure).filter_map(|(m, f)| f.map(|f| (*m, f))).unzip();
+    spearman(&a, &b)
+}
+
+/// Every figure of one method, whose test output is `d_hat`; `progress` is
+/// called once per stage ([`STAGES`] in all). Also returns the test maps.
+pub fn evaluate(
+    method: &dyn Denoiser,
+    test: &Dataset,
+    d_hat: &Array3<f32>,
+    settings: &Settings,
+    mut progress: impl FnMut(),
+) -> Result<(Evaluation, Mapped), EpisodeError> {
+    let range = range_metrics(test, d_hat);
+    let episode_mse = bootstrap_mean(&range.episode_mse, RESAMPLES, settings.seed);
+    let mapped = map_split(test, d_hat, settings.oracle)?;
+    let spearman_mse_iou = paired(&range.episode_mse, &mapped.iou);
+    let spearman_mse_hausdorff = paired(&range.episode_mse, &mapped.hausdorff_m);
+    progress();
+    let mut dropout = Vec::new();
+    for &rate in &DROPOUT_RATES {
+        let dropped = stress::dropout(test, rate, settings.seed);
+        let out = denoise_all(method, &dropped, settings);
+        let map = map_split(&dropped, &out, settings.oracle)?.summary();
+        dropout.push(StressPoint { level: rate, mse_m2: overall_mse(&dropped, &out), map: Some(map) });
+        progress();
+    }
+    let slots = test.shape().slots;
+    let (mut perm_mse, mut perm_iou) = (Vec::new(), Vec::new());
+    for k in 0..PERMUTATIONS {
+        let permuted = test.permute_slots(&stress::permutation(slots, settings.seed, k));
+        let out = denoise_all(method, &permuted, settings);
+        perm_mse.push(overall_mse(&permuted, &out));
+        perm_iou.push(map_split(&permuted, &out, settings.oracle)?.summary().iou_mean);
+        progress();
+    }
+    let pose_noise = POSE_NOISE_M
+        .iter()
+        .map(|&sigma| {
+            let noisy = stress::pose_noise(test, sigma, settings.seed);
+            // Truth stays that of the clean test split.
+            let mse_m2 = overall_mse(test, &denoise_all(method, &noisy, settings));
+            progress();
+            StressPoint { level: sigma, mse_m2, map: None }
+        })
+        .collect();
+    let evaluation = Evaluation {
+        range,
+        episode_mse,
+        map: mapped.summary(),
+        spearman_mse_iou,
+        spearman_mse_hausdorff,
+        dropout,
+        permutation_mse: MeanStd::of(&perm_mse),
+        permutation_iou: MeanStd::of(&perm_iou),
+        pose_noise,
+    };
+    Ok((evaluation, mapped))
+}
+
+/// Stages [`evaluate`] reports progress for.
+pub const STAGES: u64 = 1 + DROPOUT_RATES.len() as u64 + PERMUTATIONS + POSE_NOISE_M.len() as u64;
+
+/// Undo a slot permutation on a method's output: slot `perm[s]` of the result is slot `s` of `d_hat`.
+pub fn unpermute(d_hat: &Array3<f32>, perm: &[usize]) -> Array3<f32> {
+    let mut inverse = vec![0; perm.len()];
+    for (s, &p) in perm.iter().enumerate() {
+        inverse[p] = s;
+    }
+    d_hat.select(Axis(2), &inverse)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use denoise::{Raw, kalman::Kalman};
+    use sim_feeder::preset::{Preset, Regime};
+
+    fn small() -> Dataset {
+        let Ok(Preset::Episodes(p)) = Preset::builtin(Regime::Challenging) else { panic!("preset") };
+        sim_feeder::regime::generate(&p, 8, 16, || {})
+    }
+
+    #[test]
+    fn per_anchor_filters_are_blind_to_permutation() {
+        let test = small();
+        let settings = Settings { oracle: true, seed: 1 };
+        let d_hat = denoise_all(&Kalman::default(), &test, &settings);
+        let (report, _) = evaluate(&Kalman::default(), &test, &d_hat, &settings, || {}).expect("evaluate");
+        assert!(report.permutation_mse.std < 1e-12, "{:?}", report.permutation_mse);
+        assert!((report.permutation_mse.mean - report.range.overall.mse_m2).abs() < 1e-9);
+        assert!((report.pose_noise[0].mse_m2 - report.range.overall.mse_m2).abs() < 1e-9);
+        assert!(report.permutation_iou.std < 1e-9, "maps do not depend on slot order");
+        assert!((report.permutation_iou.mean - report.map.iou_mean).abs() < 1e-9);
+    }
+
+    #[test]
+    fn raw_output_is_the_input_and_unpermute_inverts() {
+        let test = small();
+        let settings = Settings { oracle: false, seed: 1 };
+        let d_hat = denoise_all(&Raw, &test, &settings);
+        assert_eq!(d_hat, test.d_obs);
+        let perm = stress::permutation(12, 1, 0);
+        let permuted = test.permute_slots(&perm);
+        assert_eq!(unpermute(&denoise_all(&Raw, &permuted, &settings), &perm), d_hat);
+    }
+}

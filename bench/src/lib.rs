@@ -1,0 +1,15 @@
+//! The evaluation harness: one judge for every denoiser (paper sections
+//! 4.3-4.4). Every method sees the same test episodes, masks and stress
+//! perturbations, and its output goes through the same metrics and the same
+//! cone-localisation solver.
+
+pub mod data;
+pub mod downstream;
+pub mod evaluate;
+pub mod methods;
+pub mod paper;
+pub mod plots;
+pub mod range_metrics;
+pub mod report;
+pub mod statistics;
+pub mod stress;

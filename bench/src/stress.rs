@@ -1,0 +1,112 @@
+//! Stress perturbations of a test split (paper section 5.3), all seeded.
+//!
+//! * **Anchor dropout** at rate `r`: in each episode `round(r * N)` of its `N`
+//!   real anchors (chosen uniformly) are removed for the whole episode, as if
+//!   those cones had no radio: mask, range, truth and slot are cleared, so the
+//!   dataset stays valid and metrics cover the anchors that remain.
+//! * **Permutation**: one random re-indexing of all slots, applied to every
+//!   episode for its whole length (episode-consistent); truth moves with the
+//!   inputs, so the figures stay comparable.
+//! * **Pose noise** of standard deviation `sigma` metres per axis and step,
+//!   added to the pose the *denoiser* sees only; truth is untouched.
+
+use rand::RngExt;
+use rand::seq::SliceRandom;
+use rand_distr::StandardNormal;
+use sim_feeder::dataset::Dataset;
+use sim_feeder::rng_for;
+
+/// Streams of the stress RNGs, apart from the simulator's.
+const DROPOUT_STREAM: u64 = 3 << 60;
+const PERMUTATION_STREAM: u64 = 5 << 60;
+const POSE_NOISE_STREAM: u64 = 7 << 60;
+
+/// `data` with a share `rate` of each episode's anchors removed.
+pub fn dropout(data: &Dataset, rate: f64, seed: u64) -> Dataset {
+    let mut out = data.clone();
+    let (episodes, steps, slots) = data.d_obs.dim();
+    for e in 0..episodes {
+        let mut real: Vec<usize> = (0..slots).filter(|&s| data.slot_valid[[e, s]] == 1).collect();
+        let drop = (rate * real.len() as f64).round() as usize;
+        real.shuffle(&mut rng_for(seed, DROPOUT_STREAM + e as u64));
+        for &s in &real[..drop.min(real.len())] {
+            out.slot_valid[[e, s]] = 0;
+            out.anchors[[e, s, 0]] = 0.0;
+            out.anchors[[e, s, 1]] = 0.0;
+            for t in 0..steps {
+                for a in [&mut out.mask, &mut out.nlos, &mut out.burst] {
+                    a[[e, t, s]] = 0;
+                }
+                out.d_obs[[e, t, s]] = 0.0;
+                out.d_gt[[e, t, s]] = 0.0;
+            }
+        }
+        out.n_anchors[e] = (real.len() - drop.min(real.len())) as u8;
+    }
+    out
+}
+
+/// The `k`-th seeded re-indexing of `slots` slots: slot `s` of the result
+/// holds what slot `perm[s]` held.
+pub fn permutation(slots: usize, seed: u64, k: u64) -> Vec<usize> {
+    let mut perm: Vec<usize> = (0..slots).collect();
+    perm.shuffle(&mut rng_for(seed, PERMUTATION_STREAM + k));
+    perm
+}
+
+/// `data` with Gaussian noise of `sigma_m` per axis added to every pose.
+pub fn pose_noise(data: &Dataset, sigma_m: f64, seed: u64) -> Dataset {
+    let mut out = data.clone();
+    if sigma_m > 0.0 {
+        let mut rng = rng_for(seed, POSE_NOISE_STREAM);
+        for v in out.pose.iter_mut() {
+            *v += (sigma_m * rng.sample::<f64, _>(StandardNormal)) as f32;
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use sim_feeder::preset::{Preset, Regime};
+    use std::path::Path;
+
+    fn small() -> Dataset {
+        let Ok(Preset::Episodes(p)) = Preset::builtin(Regime::Challenging) else { panic!("preset") };
+        sim_feeder::regime::generate(&p, 2, 12, || {})
+    }
+
+    #[test]
+    fn dropout_removes_whole_anchors_and_stays_valid() {
+        let data = small();
+        let half = dropout(&data, 0.5, 1);
+        half.validate(Path::new("dropout")).expect("valid");
+        for e in 0..12 {
+            let n = usize::from(data.n_anchors[e]);
+            assert_eq!(usize::from(half.n_anchors[e]), n - (0.5 * n as f64).round() as usize);
+        }
+        assert_eq!(dropout(&data, 0.5, 1), half, "seeded");
+        assert_eq!(dropout(&data, 0.0, 1), data);
+    }
+
+    #[test]
+    fn permutations_are_seeded_and_differ() {
+        let a = permutation(12, 3, 0);
+        assert_eq!(a, permutation(12, 3, 0));
+        assert_ne!(a, permutation(12, 3, 1));
+        let mut sorted = a.clone();
+        sorted.sort_unstable();
+        assert_eq!(sorted, (0..12).collect::<Vec<_>>());
+    }
+
+    #[test]
+    fn pose_noise_touches_only_the_pose() {
+        let data = small();
+        let noisy = pose_noise(&data, 0.5, 4);
+        assert_eq!(noisy.d_gt, data.d_gt);
+        let diff: Vec<f32> = noisy.pose.iter().zip(data.pose.iter()).map(|(a, b)| a - b).collect();
+        let sd = (diff.iter().map(|d| f64::from(*d).powi(2)).sum::<f64>() / diff.len() as f64).sqrt();
+        assert!((sd - 0.5).abs() < 0.02, "sd {sd}");
+    }
+}

@@ -1,0 +1,200 @@
+//! Closed-form starting points for the Gauss-Newton refinement.
+//!
+//! The linearised initialiser squares each range equation,
+//! `|p_t - a|^2 = d_t^2`, into `2 p_t . a - s = |p_t|^2 - d_t^2` with
+//! `s = |a|^2` treated as a third unknown, and solves it by weighted least
+//! squares. Tag positions are first centred on their weighted mean and scaled
+//! by their RMS spread so that the three unknowns have comparable magnitude.
+//!
+//! On a straight tag path the 3x3 system is singular: the lateral offset only
+//! enters through `s`. Then the along-line initialiser solves for the
+//! along-line coordinate and `s`, recovers the offset as `sqrt(s - along^2)`,
+//! and puts the anchor on the left of the direction of travel. That choice is
+//! arbitrary (the mirror image fits equally well) but deterministic.
+
+use nalgebra::{Matrix2, Matrix3, Vector2, Vector3};
+
+use crate::solver::RangeObservation;
+
+/// What the initialisers found.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) enum Initial {
+    /// A starting point, metres.
+    Point(Vector2<f64>),
+    /// No starting point: the tag hardly moved. `reciprocal_condition` in [0, 1].
+    Degenerate { reciprocal_condition: f64 },
+}
+
+/// Weighted centre and RMS spread of the tag positions, from which the
+/// initialisers work in scaled coordinates `(p - centre) / spread`.
+struct Frame {
+    centre_m: Vector2<f64>,
+    spread_m: f64,
+}
+
+/// Starting point from the observations with positive weight (validated by the caller).
+pub(crate) fn initial_point(observations: &[RangeObservation], max_condition_number: f64) -> Initial {
+    let Some(frame) = frame(observations) else {
+        return Initial::Degenerate { reciprocal_condition: 0.0 };
+    };
+    let min_rcond = 1.0 / max_condition_number;
+    let mut normal = Matrix3::zeros();
+    let mut rhs = Vector3::zeros();
+    for (u, y, w) in scaled(observations, &frame) {
+        let x = Vector3::new(2.0 * u.x, 2.0 * u.y, -1.0);
+        normal += w * x * x.transpose();
+        rhs += w * y * x;
+    }
+    let rcond = reciprocal_condition3(&normal);
+    if rcond >= min_rcond
+        && let Some(solution) = normal.cholesky().map(|c| c.solve(&rhs))
+    {
+        let point = frame.centre_m + frame.spread_m * Vector2::new(solution.x, solution.y);
+        if point.iter().all(|v| v.is_finite()) {
+            return Initial::Point(point);
+        }
+    }
+    along_line_point(observations, &frame, min_rcond)
+}
+
+/// Starting point for a (nearly) straight tag path: see the module docs.
+fn along_line_point(observations: &[RangeObservation], frame: &Frame, min_rcond: f64) -> Initial {
+    let mut scatter = Matrix2::zeros();
+    for (u, _, w) in scaled(observations, frame) {
+        scatter += w * u * u.transpose();
+    }
+    let eigen = scatter.symmetric_eigen();
+    let major = if eigen.eigenvalues.x >= eigen.eigenvalues.y { 0 } else { 1 };
+    let mut along = eigen.eigenvectors.column(major).into_owned();
+    if along.dot(&travel_m(observations)) < 0.0 {
+        along = -along;
+    }
+    let left = Vector2::new(-along.y, along.x);
+
+    let mut normal = Matrix2::zeros();
+    let mut rhs = Vector2::zeros();
+    for (u, y, w) in scaled(observations, frame) {
+        let x = Vector2::new(2.0 * along.dot(&u), -1.0);
+        normal += w * x * x.transpose();
+        rhs += w * y * x;
+    }
+    let rcond = reciprocal_condition2(&normal);
+    let solution = if rcond >= min_rcond { normal.cholesky().map(|c| c.solve(&rhs)) } else { None };
+    let Some(solution) = solution else {
+        return Initial::Degenerate { reciprocal_condition: rcond };
+    };
+    let (along_coord, s) = (solution.x, solution.y);
+    let offset = (s - along_coord * along_coord).max(0.0).sqrt();
+    let point = frame.centre_m + frame.spread_m * (along_coord * along + offset * left);
+    if point.iter().all(|v| v.is_finite()) {
+        Initial::Point(point)
+    } else {
+        Initial::Degenerate { reciprocal_condition: 0.0 }
+    }
+}
+
+/// Weighted mean and RMS spread of the tag positions; `None` when they all coincide.
+fn frame(observations: &[RangeObservation]) -> Option<Frame> {
+    let mut total_w = 0.0;
+    let mut sum = Vector2::zeros();
+    for o in weighted(observations) {
+        total_w += o.weight;
+        sum += o.weight * Vector2::from(o.tag_m);
+    }
+    if total_w <= 0.0 {
+        return None;
+    }
+    let centre_m = sum / total_w;
+    let spread2: f64 =
+        weighted(observations).map(|o| o.weight * (Vector2::from(o.tag_m) - centre_m).norm_squared()).sum::<f64>()
+            / total_w;
+    let spread_m = spread2.sqrt();
+    // A spread at rounding level of the coordinates is no spread at all.
+    let floor = 1e-12 * (1.0 + centre_m.amax());
+    (spread_m.is_finite() && spread_m > floor).then_some(Frame { centre_m, spread_m })
+}
+
+/// Scaled tag position `u`, right-hand side `|u|^2 - (d/spread)^2` and weight,
+/// with the weights normalised by their sum so the matrices stay O(1).
+fn scaled<'a>(
+    observations: &'a [RangeObservation],
+    frame: &'a Frame,
+) -> impl Iterator<Item = (Vector2<f64>, f64, f64)> + 'a {
+    let total_w: f64 = weighted(observations).map(|o| o.weight).sum();
+    weighted(observations).map(move |o| {
+        let u = (Vector2::from(o.tag_m) - frame.centre_m) / frame.spread_m;
+        let d = o.range_m / frame.spread_m;
+        (u, u.norm_squared() - d * d, o.weight / total_w)
+    })
+}
+
+/// Net displacement from the first to the last weighted tag position, which
+/// orients the along-line axis with the direction of travel.
+fn travel_m(observations: &[RangeObservation]) -> Vector2<f64> {
+    let mut it = weighted(observations);
+    let first = it.next().map(|o| Vector2::from(o.tag_m)).unwrap_or_default();
+    let last = it.last().map(|o| Vector2::from(o.tag_m)).unwrap_or(first);
+    last - first
+}
+
+pub(crate) fn weighted(observations: &[RangeObservation]) -> impl Iterator<Item = &RangeObservation> {
+    observations.iter().filter(|o| o.weight > 0.0)
+}
+
+/// `lambda_min / lambda_max` of a symmetric positive semi-definite matrix, in [0, 1].
+fn reciprocal_condition3(m: &Matrix3<f64>) -> f64 {
+    let e = m.symmetric_eigen().eigenvalues;
+    ratio(e.min(), e.max())
+}
+
+/// `lambda_min / lambda_max` of a symmetric positive semi-definite 2x2 matrix, in [0, 1].
+pub(crate) fn reciprocal_condition2(m: &Matrix2<f64>) -> f64 {
+    let e = m.symmetric_eigen().eigenvalues;
+    ratio(e.min(), e.max())
+}
+
+fn ratio(min: f64, max: f64) -> f64 {
+    if max > 0.0 && min > 0.0 && (min / max).is_finite() { (min / max).min(1.0) } else { 0.0 }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn obs(tag_m: [f64; 2], anchor_m: [f64; 2]) -> RangeObservation {
+        let range_m = (tag_m[0] - anchor_m[0]).hypot(tag_m[1] - anchor_m[1]);
+        RangeObservation { tag_m, range_m, weight: 1.0 }
+    }
+
+    #[test]
+    fn exact_ranges_off_a_curved_path_give_the_anchor_in_closed_form() {
+        let anchor = [512_345.0, 5_401_234.0]; // UTM-sized coordinates, to exercise the centring
+        let o: Vec<_> = (0..20)
+            .map(|t| {
+                let t = f64::from(t);
+                obs([anchor[0] - 30.0 + 2.0 * t, anchor[1] + 10.0 + 0.05 * t * t], anchor)
+            })
+            .collect();
+        let Initial::Point(p) = initial_point(&o, 1e8) else { panic!("degenerate") };
+        assert!((p - Vector2::from(anchor)).norm() < 1e-6, "{p}");
+    }
+
+    #[test]
+    fn a_straight_path_puts_the_anchor_left_of_travel() {
+        // Driving east along y = 0; the anchor is 3 m to the south (right).
+        let anchor = [4.0, -3.0];
+        let east: Vec<_> = (0..30).map(|t| obs([f64::from(t), 0.0], anchor)).collect();
+        let Initial::Point(p) = initial_point(&east, 1e8) else { panic!("degenerate") };
+        assert!((p - Vector2::new(4.0, 3.0)).norm() < 1e-9, "mirror on the left: {p}");
+        // Driving west instead: now the true anchor is on the left.
+        let west: Vec<_> = east.iter().rev().copied().collect();
+        let Initial::Point(p) = initial_point(&west, 1e8) else { panic!("degenerate") };
+        assert!((p - Vector2::from(anchor)).norm() < 1e-9, "{p}");
+    }
+
+    #[test]
+    fn a_standing_tag_has_no_starting_point() {
+        let o = vec![obs([1.0, 2.0], [5.0, 5.0]); 10];
+        assert_eq!(initial_point(&o, 1e8), Initial::Degenerate { reciprocal_condition: 0.0 });
+    }
+}

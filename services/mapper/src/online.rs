@@ -1,0 +1,191 @@
+//! The solver as the live mapper runs it: observations arrive one bin at a
+//! time, and each update re-solves the same cost as the batch solve, warm
+//! started from the previous estimate.
+//!
+//! Storage is reserved up front and an update allocates nothing, so the
+//! real-time path stays allocation-free while the capacity suffices. An
+//! update costs a few passes over the stored observations: one for the
+//! linearised initialiser, two to compare it with the warm start, and at most
+//! [`WARM_START_MAX_ITERATIONS`] Gauss-Newton steps.
+
+use nalgebra::Vector2;
+
+use crate::init::{self, Initial};
+use crate::options::SolverOptions;
+use crate::solver::{self, AnchorOutcome, LocaliseError, RangeObservation};
+
+/// Gauss-Newton steps per update. From a warm start one new bin moves the
+/// minimum very little, and two or three steps reach it; the cap bounds the
+/// latency of an update when the estimate jumps (e.g. to the mirror side).
+/// An update that hits it reports [`crate::SolveStatus::MaxIterations`], and
+/// the next one carries on from there.
+pub const WARM_START_MAX_ITERATIONS: u32 = 5;
+
+/// One anchor's observations so far and its latest estimate.
+#[derive(Debug, Clone)]
+pub struct OnlineAnchor {
+    observations: Vec<RangeObservation>,
+    weighted_observations: usize,
+    /// Where the last update ended, usable or not: the next warm start.
+    warm_start_m: Option<Vector2<f64>>,
+    options: SolverOptions,
+}
+
+impl OnlineAnchor {
+    /// An empty anchor with room for `capacity` observations (e.g. the bins
+    /// of the longest expected pass).
+    pub fn with_capacity(capacity: usize, options: SolverOptions) -> Self {
+        Self { observations: Vec::with_capacity(capacity), weighted_observations: 0, warm_start_m: None, options }
+    }
+
+    /// Adds one observation. Zero-weight observations are accepted (and
+    /// ignored by the solve) so that indices stay aligned with bins. Past the
+    /// reserved capacity the storage grows, which allocates.
+    pub fn push(&mut self, observation: RangeObservation) -> Result<(), LocaliseError> {
+        solver::validate(self.observations.len(), &observation)?;
+        self.weighted_observations += usize::from(observation.weight > 0.0);
+        self.observations.push(observation);
+        Ok(())
+    }
+
+    /// Adds a bin's worth of observations; all or none (the first invalid one
+    /// rejects the batch).
+    pub fn extend(&mut self, observations: &[RangeObservation]) -> Result<(), LocaliseError> {
+        let base = self.observations.len();
+        for (i, o) in observations.iter().enumerate() {
+            solver::validate(base + i, o)?;
+        }
+        self.weighted_observations += observations.iter().filter(|o| o.weight > 0.0).count();
+        self.observations.extend_from_slice(observations);
+        Ok(())
+    }
+
+    /// Re-solves with everything pushed so far.
+    ///
+    /// Starts from whichever of the previous estimate and the linearised
+    /// initialiser has the lower cost (so the first update, or a previous
+    /// estimate on the wrong mirror side, falls back to the initialiser),
+    /// then takes at most [`WARM_START_MAX_ITERATIONS`] Gauss-Newton steps.
+    pub fn update(&mut self) -> AnchorOutcome {
+        let n = self.weighted_observations;
+        if n < 3 {
+            return AnchorOutcome::TooFewObservations { weighted_observations: n };
+        }
+        let obs = &self.observations;
+        let start_m = match (self.warm_start_m, init::initial_point(obs, self.options.max_condition_number())) {
+            (Some(warm), Initial::Point(fresh)) => {
+                if solver::cost(obs, warm) <= solver::cost(obs, fresh) {
+                    warm
+                } else {
+                    fresh
+                }
+            }
+            (Some(warm), Initial::Degenerate { .. }) => warm,
+            (None, Initial::Point(fresh)) => fresh,
+            (None, Initial::Degenerate { reciprocal_condition }) => {
+                return AnchorOutcome::IllConditioned { reciprocal_condition };
+            }
+        };
+        let max_iterations = WARM_START_MAX_ITERATIONS.min(self.options.max_iterations());
+        let refined = solver::refine(obs, start_m, n, &self.options, max_iterations, |_| {});
+        self.warm_start_m = Some(refined.last_m);
+        refined.outcome
+    }
+
+    /// Forgets all observations and the estimate (a new anchor took the
+    /// slot), keeping the storage.
+    pub fn reset(&mut self) {
+        self.observations.clear();
+        self.weighted_observations = 0;
+        self.warm_start_m = None;
+    }
+
+    /// The observations pushed so far.
+    pub fn observations(&self) -> &[RangeObservation] {
+        &self.observations
+    }
+
+    /// Observations that fit without reallocating.
+    pub fn capacity(&self) -> usize {
+        self.observations.capacity()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::{SolveStatus, localise_anchor};
+
+    /// A curving pass with deterministic, bounded pseudo-noise on the ranges.
+    fn pass(anchor_m: [f64; 2], n: usize) -> Vec<RangeObservation> {
+        (0..n)
+            .map(|t| {
+                let s = t as f64 / n as f64;
+                let tag_m = [-40.0 + 80.0 * s, 8.0 * (3.0 * s).sin()];
+                let wobble = 0.3 * (1.7 * t as f64).sin() * (0.31 * t as f64).cos();
+                let range_m = (tag_m[0] - anchor_m[0]).hypot(tag_m[1] - anchor_m[1]) + wobble;
+                // Every seventh bin is masked, as an outage would be.
+                let weight = if t % 7 == 3 { 0.0 } else { 1.0 };
+                RangeObservation { tag_m, range_m, weight }
+            })
+            .collect()
+    }
+
+    #[test]
+    fn incremental_updates_reach_the_batch_minimum() {
+        let opts = SolverOptions::default();
+        for anchor in [[5.0, 12.0], [-20.0, -6.0], [33.0, 3.0]] {
+            let obs = pass(anchor, 250);
+            let batch = localise_anchor(&obs, &opts).unwrap();
+            let mut online = OnlineAnchor::with_capacity(obs.len(), opts);
+            let mut last = online.update();
+            for o in &obs {
+                online.push(*o).unwrap();
+                last = online.update();
+            }
+            let (b, o) = (batch.fit().unwrap(), last.fit().unwrap());
+            assert_eq!(last.status(), SolveStatus::Converged);
+            let gap_m = (b.position_m[0] - o.position_m[0]).hypot(b.position_m[1] - o.position_m[1]);
+            assert!(gap_m < 1e-6, "anchor {anchor:?}: online {o:?} vs batch {b:?}");
+            assert!((b.cost - o.cost).abs() <= 1e-9 * b.cost);
+        }
+    }
+
+    #[test]
+    fn updates_do_not_reallocate_within_capacity() {
+        let obs = pass([5.0, 12.0], 100);
+        let mut online = OnlineAnchor::with_capacity(100, SolverOptions::default());
+        let before = online.observations.as_ptr();
+        for chunk in obs.chunks(10) {
+            online.extend(chunk).unwrap();
+            online.update();
+        }
+        assert_eq!(online.observations.as_ptr(), before);
+        assert_eq!(online.capacity(), 100);
+    }
+
+    #[test]
+    fn early_updates_report_too_few_and_reset_forgets() {
+        let obs = pass([5.0, 12.0], 20);
+        let mut online = OnlineAnchor::with_capacity(20, SolverOptions::default());
+        online.push(obs[0]).unwrap();
+        online.push(obs[1]).unwrap();
+        assert_eq!(online.update(), AnchorOutcome::TooFewObservations { weighted_observations: 2 });
+        online.extend(&obs[2..]).unwrap();
+        assert!(online.update().position_m().is_some());
+        online.reset();
+        assert!(online.observations().is_empty());
+        assert_eq!(online.update().status(), SolveStatus::TooFewObservations);
+    }
+
+    #[test]
+    fn a_bad_bin_is_rejected_whole_with_its_index() {
+        let mut obs = pass([5.0, 12.0], 10);
+        let mut online = OnlineAnchor::with_capacity(20, SolverOptions::default());
+        online.extend(&obs[..4]).unwrap();
+        obs[6].range_m = f64::NAN;
+        obs[6].weight = 1.0;
+        assert_eq!(online.extend(&obs[4..]), Err(LocaliseError::NonFiniteObservation { index: 6, weight: 1.0 }));
+        assert_eq!(online.observations().len(), 4);
+    }
+}

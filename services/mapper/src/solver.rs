@@ -1,0 +1,538 @@
+//! Weighted nonlinear least squares for one anchor (paper section 4.4):
+//! `a = argmin_a sum_t w_t (|p_t - a| - d_t)^2`, started by the linearised
+//! initialiser ([`crate::init`]) and refined by damped Gauss-Newton
+//! (Levenberg-Marquardt: a step is accepted only if it lowers the cost).
+//!
+//! Observations with zero weight are absent: they are skipped before any
+//! arithmetic, so their position and range may be anything (NaN padding of
+//! masked steps included). Observations with positive weight must be finite.
+
+use nalgebra::{Matrix2, Vector2};
+use serde::{Deserialize, Serialize};
+
+use crate::init::{self, Initial};
+use crate::options::SolverOptions;
+
+/// One range from the tag to the anchor being solved.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct RangeObservation {
+    /// Tag position [east, north], metres, in the same planar frame as the result.
+    pub tag_m: [f64; 2],
+    /// Denoised tag-anchor range, metres.
+    pub range_m: f64,
+    /// Weight, >= 0; 0 means "no observation" (see [`crate::map_weight`]).
+    pub weight: f64,
+}
+
+/// How a solve ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+pub enum SolveStatus {
+    /// A tolerance was met: the estimate is a local minimum.
+    Converged,
+    /// The iteration cap was hit first; the estimate is still the best found
+    /// and usable (every accepted step lowered the cost).
+    MaxIterations,
+    /// Fewer than three observations with positive weight: two unknowns and a
+    /// residual variance cannot be estimated.
+    TooFewObservations,
+    /// The geometry does not fix the anchor: the tag stood still, or the
+    /// final normal matrix exceeds [`SolverOptions::max_condition_number`].
+    IllConditioned,
+}
+
+/// A usable anchor estimate.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct AnchorFit {
+    /// Estimated anchor position [east, north], metres.
+    pub position_m: [f64; 2],
+    /// `sigma^2 (J^T W J)^-1` at the estimate, m^2, with the residual variance
+    /// `sigma^2 = cost / (n - 2)` over the `n` weighted observations. It is
+    /// the local (linearised) uncertainty: it says nothing about the mirror
+    /// solution of a nearly straight tag path.
+    pub covariance_m2: [[f64; 2]; 2],
+    /// Final cost `sum w (|p - a| - d)^2`, weight times m^2.
+    pub cost: f64,
+    /// Gauss-Newton iterations taken (accepted and rejected steps).
+    pub iterations: u32,
+    /// Observations with positive weight.
+    pub weighted_observations: usize,
+}
+
+/// The result of localising one anchor. Every number in it is finite.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub enum AnchorOutcome {
+    /// See [`SolveStatus::Converged`].
+    Converged(AnchorFit),
+    /// See [`SolveStatus::MaxIterations`].
+    MaxIterations(AnchorFit),
+    /// See [`SolveStatus::TooFewObservations`].
+    TooFewObservations {
+        /// Observations with positive weight.
+        weighted_observations: usize,
+    },
+    /// See [`SolveStatus::IllConditioned`].
+    IllConditioned {
+        /// `lambda_min / lambda_max` of the offending normal matrix, in [0, 1];
+        /// 0 when it is singular.
+        reciprocal_condition: f64,
+    },
+}
+
+impl AnchorOutcome {
+    /// How the solve ended.
+    pub fn status(&self) -> SolveStatus {
+        match self {
+            Self::Converged(_) => SolveStatus::Converged,
+            Self::MaxIterations(_) => SolveStatus::MaxIterations,
+            Self::TooFewObservations { .. } => SolveStatus::TooFewObservations,
+            Self::IllConditioned { .. } => SolveStatus::IllConditioned,
+        }
+    }
+
+    /// The estimate, when the status is `Converged` or `MaxIterations`.
+    pub fn fit(&self) -> Option<&AnchorFit> {
+        match self {
+            Self::Converged(fit) | Self::MaxIterations(fit) => Some(fit),
+            Self::TooFewObservations { .. } | Self::IllConditioned { .. } => None,
+        }
+    }
+
+    /// The estimated position, when usable; what the polygon metrics consume.
+    pub fn position_m(&self) -> Option<[f64; 2]> {
+        self.fit().map(|f| f.position_m)
+    }
+}
+
+/// An observation that cannot enter the solve.
+#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum LocaliseError {
+    /// The weight was NaN or infinite.
+    #[error("observation {index}: weight {weight} is not finite")]
+    NonFiniteWeight {
+        /// Index of the observation (the time step, in an episode).
+        index: usize,
+        /// The weight.
+        weight: f64,
+    },
+    /// The weight was negative: the cost would reward large residuals.
+    #[error("observation {index}: weight {weight} is negative")]
+    NegativeWeight {
+        /// Index of the observation (the time step, in an episode).
+        index: usize,
+        /// The weight.
+        weight: f64,
+    },
+    /// A weighted observation had a NaN or infinite tag position or range.
+    #[error("observation {index}: tag position or range is not finite but its weight is {weight}")]
+    NonFiniteObservation {
+        /// Index of the observation (the time step, in an episode).
+        index: usize,
+        /// Its (positive) weight.
+        weight: f64,
+    },
+}
+
+/// Checks one observation; `index` only labels the error.
+pub(crate) fn validate(index: usize, o: &RangeObservation) -> Result<(), LocaliseError> {
+    let weight = o.weight;
+    if !weight.is_finite() {
+        return Err(LocaliseError::NonFiniteWeight { index, weight });
+    }
+    if weight < 0.0 {
+        return Err(LocaliseError::NegativeWeight { index, weight });
+    }
+    let finite = o.tag_m.iter().all(|v| v.is_finite()) && o.range_m.is_finite();
+    if weight > 0.0 && !finite {
+        return Err(LocaliseError::NonFiniteObservation { index, weight });
+    }
+    Ok(())
+}
+
+/// Localises one anchor from a batch of observations.
+///
+/// Errors only on invalid input ([`LocaliseError`]); a well-formed but
+/// degenerate problem is an [`AnchorOutcome`] status. The result depends only
+/// on the observations and options (no randomness), so a nearly straight tag
+/// path always resolves its mirror ambiguity the same way.
+pub fn localise_anchor(
+    observations: &[RangeObservation],
+    options: &SolverOptions,
+) -> Result<AnchorOutcome, LocaliseError> {
+    let mut weighted_observations = 0;
+    for (index, o) in observations.iter().enumerate() {
+        validate(index, o)?;
+        weighted_observations += usize::from(o.weight > 0.0);
+    }
+    if weighted_observations < 3 {
+        return Ok(AnchorOutcome::TooFewObservations { weighted_observations });
+    }
+    let start = match init::initial_point(observations, options.max_condition_number()) {
+        Initial::Point(p) => p,
+        Initial::Degenerate { reciprocal_condition } => {
+            return Ok(AnchorOutcome::IllConditioned { reciprocal_condition });
+        }
+    };
+    let refined = refine(observations, start, weighted_observations, options, options.max_iterations(), |_| {});
+    Ok(refined.outcome)
+}
+
+/// Cost, gradient `J^T W r` and Gauss-Newton matrix `J^T W J` at one point.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct NormalEquations {
+    pub(crate) jtwj: Matrix2<f64>,
+    pub(crate) jtwr: Vector2<f64>,
+    pub(crate) cost: f64,
+}
+
+/// One pass over the weighted observations. Where the anchor coincides with
+/// a tag position the residual is not differentiable; its Jacobian row is
+/// taken as 0 (a subgradient) rather than NaN.
+pub(crate) fn normal_equations(observations: &[RangeObservation], anchor_m: Vector2<f64>) -> NormalEquations {
+    let (mut hxx, mut hxy, mut hyy, mut gx, mut gy, mut cost) = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
+    for o in init::weighted(observations) {
+        let dx = anchor_m.x - o.tag_m[0];
+        let dy = anchor_m.y - o.tag_m[1];
+        let dist = (dx * dx + dy * dy).sqrt();
+        let r = dist - o.range_m;
+        let (jx, jy) = if dist > 0.0 { (dx / dist, dy / dist) } else { (0.0, 0.0) };
+        let w = o.weight;
+        hxx += w * jx * jx;
+        hxy += w * jx * jy;
+        hyy += w * jy * jy;
+        gx += w * jx * r;
+        gy += w * jy * r;
+        cost += w * r * r;
+    }
+    NormalEquations { jtwj: Matrix2::new(hxx, hxy, hxy, hyy), jtwr: Vector2::new(gx, gy), cost }
+}
+
+/// Cost only, for comparing starting points.
+pub(crate) fn cost(observations: &[RangeObservation], anchor_m: Vector2<f64>) -> f64 {
+    init::weighted(observations)
+        .map(|o| {
+            let r = (anchor_m - Vector2::from(o.tag_m)).norm() - o.range_m;
+            o.weight * r * r
+        })
+        .sum()
+}
+
+/// Damping bounds: below the floor the step is plain Gauss-Newton to working
+/// precision; above the ceiling the step is far below any tolerance, so no
+/// descent is left to find.
+const MIN_DAMPING: f64 = 1e-12;
+const MAX_DAMPING: f64 = 1e12;
+
+/// What [`refine`] returns: the outcome, and the last point reached even when
+/// the outcome has none (the online solver warm-starts from it).
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Refined {
+    pub(crate) outcome: AnchorOutcome,
+    pub(crate) last_m: Vector2<f64>,
+}
+
+/// Levenberg-Marquardt refinement from `start_m`, at most `max_iterations`
+/// steps. `on_accept` sees the cost after every accepted step (the property
+/// tests check it never rises). The caller has validated the observations and
+/// counted `weighted_observations >= 3`.
+pub(crate) fn refine(
+    observations: &[RangeObservation],
+    start_m: Vector2<f64>,
+    weighted_observations: usize,
+    options: &SolverOptions,
+    max_iterations: u32,
+    mut on_accept: impl FnMut(f64),
+) -> Refined {
+    debug_assert!(weighted_observations >= 3);
+    let mut anchor_m = start_m;
+    let mut at = normal_equations(observations, anchor_m);
+    let mut damping = options.initial_damping();
+    let mut iterations = 0;
+    let mut converged = at.cost == 0.0;
+    while !converged && iterations < max_iterations {
+        iterations += 1;
+        let scale = 0.5 * at.jtwj.trace();
+        if scale <= 0.0 {
+            break; // no Jacobian at all: left to the conditioning check below
+        }
+        let damped = at.jtwj + Matrix2::identity() * (damping.max(MIN_DAMPING) * scale);
+        let Some(step) = damped.cholesky().map(|c| c.solve(&-at.jtwr)) else {
+            damping *= 10.0;
+            continue;
+        };
+        let step_m = step.norm();
+        if step_m <= options.step_tolerance_m() {
+            converged = true;
+            break;
+        }
+        let candidate_m = anchor_m + step;
+        let next = normal_equations(observations, candidate_m);
+        if next.cost < at.cost {
+            let relative_decrease = (at.cost - next.cost) / at.cost;
+            anchor_m = candidate_m;
+            at = next;
+            on_accept(at.cost);
+            damping = (damping * 0.1).max(MIN_DAMPING);
+            converged = relative_decrease <= options.cost_tolerance() || at.cost == 0.0;
+        } else {
+            damping = damping.max(MIN_DAMPING) * 10.0;
+            converged = damping > MAX_DAMPING;
+        }
+    }
+    Refined { outcome: finish(anchor_m, &at, weighted_observations, iterations, converged, options), last_m: anchor_m }
+}
+
+/// Conditioning check and covariance at the final point.
+fn finish(
+    anchor_m: Vector2<f64>,
+    at: &NormalEquations,
+    weighted_observations: usize,
+    iterations: u32,
+    converged: bool,
+    options: &SolverOptions,
+) -> AnchorOutcome {
+    let reciprocal_condition = init::reciprocal_condition2(&at.jtwj);
+    let inverse = at.jtwj.try_inverse();
+    let (Some(inverse), true) = (inverse, reciprocal_condition >= 1.0 / options.max_condition_number()) else {
+        return AnchorOutcome::IllConditioned { reciprocal_condition };
+    };
+    // weighted_observations >= 3, so the divisor is at least 1.
+    let sigma2 = at.cost / (weighted_observations - 2) as f64;
+    let covariance = inverse * sigma2;
+    let fit = AnchorFit {
+        position_m: [anchor_m.x, anchor_m.y],
+        covariance_m2: [[covariance[(0, 0)], covariance[(0, 1)]], [covariance[(1, 0)], covariance[(1, 1)]]],
+        cost: at.cost,
+        iterations,
+        weighted_observations,
+    };
+    let finite = fit.position_m.iter().chain(fit.covariance_m2.iter().flatten()).all(|v| v.is_finite());
+    if !(finite && fit.cost.is_finite()) {
+        // Only reachable by overflow (coordinates near f64::MAX): never a silent NaN.
+        return AnchorOutcome::IllConditioned { reciprocal_condition: 0.0 };
+    }
+    if converged { AnchorOutcome::Converged(fit) } else { AnchorOutcome::MaxIterations(fit) }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Tag on a circle of `radius_m` around `centre_m`, `n` samples.
+    fn circle(centre_m: [f64; 2], radius_m: f64, n: usize) -> Vec<[f64; 2]> {
+        (0..n)
+            .map(|i| {
+                let phi = std::f64::consts::TAU * i as f64 / n as f64;
+                [centre_m[0] + radius_m * phi.cos(), centre_m[1] + radius_m * phi.sin()]
+            })
+            .collect()
+    }
+
+    fn exact(tags_m: &[[f64; 2]], anchor_m: [f64; 2]) -> Vec<RangeObservation> {
+        tags_m
+            .iter()
+            .map(|&tag_m| RangeObservation {
+                tag_m,
+                range_m: (tag_m[0] - anchor_m[0]).hypot(tag_m[1] - anchor_m[1]),
+                weight: 1.0,
+            })
+            .collect()
+    }
+
+    /// Deterministic standard-normal-ish noise (sum of 12 uniforms) from a
+    /// small LCG, so the tests need no RNG crate and never change.
+    fn noise(seed: u64, n: usize) -> Vec<f64> {
+        let mut state = seed;
+        let mut uniform = move || {
+            state = state.wrapping_mul(6_364_136_223_846_793_005).wrapping_add(1_442_695_040_888_963_407);
+            (state >> 11) as f64 / (1u64 << 53) as f64
+        };
+        (0..n).map(|_| (0..12).map(|_| uniform()).sum::<f64>() - 6.0).collect()
+    }
+
+    fn solve(o: &[RangeObservation]) -> AnchorOutcome {
+        localise_anchor(o, &SolverOptions::default()).unwrap()
+    }
+
+    #[test]
+    fn exact_ranges_around_the_anchor_are_recovered_exactly() {
+        let anchor = [3.0, -2.0];
+        let out = solve(&exact(&circle(anchor, 10.0, 36), anchor));
+        assert_eq!(out.status(), SolveStatus::Converged);
+        let fit = out.fit().unwrap();
+        assert!((fit.position_m[0] - 3.0).abs() < 1e-9 && (fit.position_m[1] + 2.0).abs() < 1e-9);
+        assert!(fit.cost < 1e-18);
+        assert!(fit.covariance_m2.iter().flatten().all(|v| v.abs() < 1e-18), "{:?}", fit.covariance_m2);
+    }
+
+    #[test]
+    fn noisy_ranges_land_within_a_few_sigma_and_the_covariance_matches() {
+        let anchor = [20.0, 5.0];
+        let sigma_m = 0.3;
+        // Tag on an arc passing the anchor, as a vehicle would.
+        let tags: Vec<[f64; 2]> = (0..200)
+            .map(|t| {
+                let phi = -1.2 + 2.4 * f64::from(t) / 200.0;
+                [15.0 * phi.sin(), 25.0 - 15.0 * phi.cos()]
+            })
+            .collect();
+        let mut o = exact(&tags, anchor);
+        for (ob, e) in o.iter_mut().zip(noise(7, tags.len())) {
+            ob.range_m += sigma_m * e;
+        }
+        let fit = *solve(&o).fit().unwrap();
+        let c = fit.covariance_m2;
+        let (ex, ey) = (fit.position_m[0] - anchor[0], fit.position_m[1] - anchor[1]);
+        // Mahalanobis distance of the error under the reported covariance.
+        let det = c[0][0] * c[1][1] - c[0][1] * c[1][0];
+        let m2 = (c[1][1] * ex * ex - 2.0 * c[0][1] * ex * ey + c[0][0] * ey * ey) / det;
+        assert!(m2.sqrt() < 4.0, "error ({ex}, {ey}) is {} sigma", m2.sqrt());
+        // sigma^2 estimate ~ the true noise variance.
+        let sigma2 = fit.cost / (fit.weighted_observations - 2) as f64;
+        assert!((sigma2.sqrt() / sigma_m - 1.0).abs() < 0.2, "sigma {}", sigma2.sqrt());
+    }
+
+    #[test]
+    fn zero_weight_observations_are_ignored_even_when_nan() {
+        let anchor = [1.0, 1.0];
+        let clean = exact(&circle([0.0, 0.0], 5.0, 12), anchor);
+        let mut mixed = clean.clone();
+        mixed.push(RangeObservation { tag_m: [f64::NAN, 0.0], range_m: f64::NAN, weight: 0.0 });
+        mixed.insert(3, RangeObservation { tag_m: [2.0, 2.0], range_m: 1000.0, weight: 0.0 });
+        assert_eq!(solve(&clean), solve(&mixed).clone());
+    }
+
+    #[test]
+    fn weights_scale_out_of_the_estimate_and_covariance() {
+        let anchor = [2.0, 7.0];
+        let mut o = exact(&circle([0.0, 0.0], 12.0, 40), anchor);
+        for (ob, e) in o.iter_mut().zip(noise(3, 40)) {
+            ob.range_m += 0.2 * e;
+        }
+        let base = *solve(&o).fit().unwrap();
+        let scaled: Vec<_> = o.iter().map(|ob| RangeObservation { weight: 8.0, ..*ob }).collect();
+        let fit = *solve(&scaled).fit().unwrap();
+        for (a, b) in base.covariance_m2.iter().flatten().zip(fit.covariance_m2.iter().flatten()) {
+            assert!((a - b).abs() < 1e-9 * a.abs().max(1e-12));
+        }
+        assert!((base.position_m[0] - fit.position_m[0]).abs() < 1e-7);
+    }
+
+    #[test]
+    fn too_few_weighted_observations_is_a_status() {
+        let mut o = exact(&circle([0.0, 0.0], 5.0, 4), [1.0, 1.0]);
+        o[0].weight = 0.0;
+        o[1].weight = 0.0;
+        assert_eq!(solve(&o), AnchorOutcome::TooFewObservations { weighted_observations: 2 });
+        assert_eq!(solve(&[]), AnchorOutcome::TooFewObservations { weighted_observations: 0 });
+    }
+
+    #[test]
+    fn non_finite_or_negative_input_is_a_typed_error() {
+        let mut o = exact(&circle([0.0, 0.0], 5.0, 6), [1.0, 1.0]);
+        let opts = SolverOptions::default();
+        o[2].range_m = f64::NAN;
+        assert_eq!(localise_anchor(&o, &opts), Err(LocaliseError::NonFiniteObservation { index: 2, weight: 1.0 }));
+        o[2].range_m = 1.0;
+        o[4].tag_m[1] = f64::INFINITY;
+        assert_eq!(localise_anchor(&o, &opts), Err(LocaliseError::NonFiniteObservation { index: 4, weight: 1.0 }));
+        o[4].tag_m[1] = 0.0;
+        o[5].weight = -0.5;
+        assert_eq!(localise_anchor(&o, &opts), Err(LocaliseError::NegativeWeight { index: 5, weight: -0.5 }));
+        o[5].weight = f64::NAN;
+        assert!(matches!(localise_anchor(&o, &opts), Err(LocaliseError::NonFiniteWeight { index: 5, .. })));
+    }
+
+    #[test]
+    fn a_straight_path_resolves_the_mirror_deterministically() {
+        // Driving east along y = 0 past anchors 4 m either side.
+        let tags: Vec<[f64; 2]> = (0..50).map(|t| [f64::from(t), 0.0]).collect();
+        let left = solve(&exact(&tags, [25.0, 4.0]));
+        let right = solve(&exact(&tags, [25.0, -4.0]));
+        for out in [left, right] {
+            let p = out.position_m().unwrap();
+            assert!((p[0] - 25.0).abs() < 1e-6 && (p[1] - 4.0).abs() < 1e-6, "left of travel: {p:?}");
+        }
+        // Slightly noisy: still the same answer every time.
+        let mut o = exact(&tags, [25.0, -4.0]);
+        for (ob, e) in o.iter_mut().zip(noise(11, 50)) {
+            ob.range_m += 0.1 * e;
+        }
+        assert_eq!(solve(&o), solve(&o));
+    }
+
+    #[test]
+    fn degenerate_geometry_is_ill_conditioned_without_nan() {
+        // Tag standing still.
+        let o = exact(&[[1.0, 1.0]; 10], [5.0, 0.0]);
+        assert_eq!(solve(&o).status(), SolveStatus::IllConditioned);
+        // Anchor on the (straight) tag path: its lateral position is unobservable.
+        let tags: Vec<[f64; 2]> = (0..20).map(|t| [f64::from(t), 0.0]).collect();
+        let out = solve(&exact(&tags, [30.0, 0.0]));
+        let AnchorOutcome::IllConditioned { reciprocal_condition } = out else { panic!("{out:?}") };
+        assert!(reciprocal_condition.is_finite() && (0.0..=1.0).contains(&reciprocal_condition));
+    }
+
+    #[test]
+    fn an_iteration_cap_of_one_still_gives_a_usable_estimate() {
+        let anchor = [2.0, 3.0];
+        let mut o = exact(&circle([0.0, 0.0], 8.0, 30), anchor);
+        for (ob, e) in o.iter_mut().zip(noise(5, 30)) {
+            ob.range_m += 0.5 * e;
+        }
+        let opts = SolverOptions::default().with_max_iterations(1).unwrap();
+        let out = localise_anchor(&o, &opts).unwrap();
+        assert_eq!(out.status(), SolveStatus::MaxIterations);
+        assert!(out.position_m().is_some());
+    }
+
+    #[test]
+    fn anchor_on_a_tag_position_gets_a_subgradient_not_nan() {
+        let tags = circle([0.0, 0.0], 5.0, 12);
+        let o = exact(&tags, [0.0, 0.0]);
+        let at = normal_equations(&o, Vector2::from(tags[0]));
+        assert!(at.cost.is_finite() && at.jtwr.iter().chain(at.jtwj.iter()).all(|v| v.is_finite()));
+    }
+
+    mod properties {
+        use super::*;
+        use proptest::prelude::*;
+
+        proptest! {
+            #[test]
+            fn accepted_steps_never_raise_the_cost(
+                anchor in prop::array::uniform2(-30.0f64..30.0),
+                start in prop::array::uniform2(-60.0f64..60.0),
+                bend in -0.05f64..0.05,
+                seed in any::<u64>(),
+            ) {
+                let tags: Vec<[f64; 2]> =
+                    (0..40).map(|t| { let t = f64::from(t); [t - 20.0, bend * t * t] }).collect();
+                let mut o = exact(&tags, anchor);
+                for (ob, e) in o.iter_mut().zip(noise(seed, 40)) {
+                    ob.range_m += 0.5 * e;
+                }
+                let start = Vector2::from(start);
+                let mut costs = vec![cost(&o, start)];
+                let refined = refine(&o, start, o.len(), &SolverOptions::default(), 50, |c| costs.push(c));
+                prop_assert!(costs.windows(2).all(|w| w[1] <= w[0]), "{costs:?}");
+                if let Some(fit) = refined.outcome.fit() {
+                    prop_assert!(fit.cost <= costs[0]);
+                }
+            }
+
+            #[test]
+            fn exact_ranges_off_a_curved_path_are_recovered(
+                anchor in prop::array::uniform2(-30.0f64..30.0),
+                bend in prop_oneof![-0.05f64..-0.01, 0.01f64..0.05],
+            ) {
+                let tags: Vec<[f64; 2]> =
+                    (0..40).map(|t| { let t = f64::from(t); [t - 20.0, bend * t * t] }).collect();
+                let p = solve(&exact(&tags, anchor)).position_m();
+                prop_assert!(p.is_some());
+                let p = p.unwrap_or_default();
+                prop_assert!((p[0] - anchor[0]).hypot(p[1] - anchor[1]) < 1e-6, "{p:?} vs {anchor:?}");
+            }
+        }
+    }
+}
