@@ -1,0 +1,116 @@
+//! The evaluation run behind the `eval` and `results` commands.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::Context;
+use indicatif::{ProgressBar, ProgressStyle};
+use sim_feeder::dataset::{Dataset, npz_writer};
+
+use crate::downstream::Mapped;
+use crate::evaluate::{STAGES, Settings, denoise_all, evaluate};
+use crate::methods::{parse_list, prepare};
+use crate::plots::{self, Series};
+use crate::report::{MethodReport, Report, markdown};
+
+/// What to evaluate.
+#[derive(Debug, Clone)]
+pub struct EvalArgs {
+    /// Dataset directory (val.npz, test.npz, meta.json).
+    pub data: PathBuf,
+    /// Comma-separated methods.
+    pub methods: String,
+    /// Output directory.
+    pub out: PathBuf,
+    /// Seed of the stress tests and the bootstrap.
+    pub seed: u64,
+    /// Withhold the oracle NLOS labels.
+    pub no_oracle: bool,
+}
+
+/// Evaluate, write OUT/report.json, OUT/report.md, the plots,
+/// OUT/denoised/<method>.npz and OUT/mapped/<method>.npz; return the report.
+pub fn run_eval(args: &EvalArgs) -> anyhow::Result<Report> {
+    let methods = parse_list(&args.methods)?;
+    let meta_path = args.data.join("meta.json");
+    let meta: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(&meta_path).with_context(|| format!("reading {}", meta_path.display()))?,
+    )
+    .with_context(|| format!("parsing {}", meta_path.display()))?;
+    let regime = meta["regime"].as_str().unwrap_or("unknown").to_string();
+    let val = Dataset::read_npz(&args.data.join("val.npz"))?;
+    let test = Dataset::read_npz(&args.data.join("test.npz"))?;
+    for sub in ["denoised", "mapped"] {
+        let dir = args.out.join(sub);
+        std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+    }
+
+    let settings = Settings { oracle: !args.no_oracle, seed: args.seed };
+    let bar = ProgressBar::new(methods.len() as u64 * (STAGES + 2))
+        .with_style(ProgressStyle::with_template("{msg:>12} [{bar:40}] {pos}/{len} {elapsed}")?);
+    let mut reports = Vec::new();
+    let mut outputs = Vec::new();
+    for name in &methods {
+        let started = Instant::now();
+        bar.set_message(name.clone());
+        let prepared = prepare(name, &val, settings.oracle)?;
+        bar.inc(1);
+        let d_hat = denoise_all(prepared.denoiser.as_ref(), &test, &settings);
+        let path = args.out.join("denoised").join(format!("{name}.npz"));
+        let mut npz = npz_writer(&path)?;
+        npz.add_array("d_hat", &d_hat).with_context(|| format!("writing {}", path.display()))?;
+        npz.finish().with_context(|| format!("writing {}", path.display()))?;
+        bar.inc(1);
+        let (eval, mapped) = evaluate(prepared.denoiser.as_ref(), &test, &d_hat, &settings, || bar.inc(1))?;
+        write_mapped(&args.out.join("mapped"), name, &mapped)?;
+        reports.push(MethodReport {
+            name: name.clone(),
+            preparation: prepared.preparation,
+            eval,
+            seconds: started.elapsed().as_secs_f64(),
+        });
+        outputs.push(d_hat);
+    }
+    bar.finish_and_clear();
+
+    let series: Vec<Series> = reports.iter().zip(&outputs).map(|(r, d_hat)| Series { name: &r.name, d_hat }).collect();
+    plots::error_distribution(&test, &series, &args.out.join("error_cdf.png"))?;
+    let curves: Vec<(String, Vec<(f64, f64)>)> = reports
+        .iter()
+        .map(|r| {
+            let mut pts = vec![(0.0, r.eval.range.overall.mse_m2)];
+            pts.extend(r.eval.dropout.iter().map(|p| (p.level, p.mse_m2)));
+            (r.name.clone(), pts)
+        })
+        .collect();
+    plots::dropout_curves(&curves, &args.out.join("dropout.png"))?;
+    if let Some((e, s)) = plots::telling_stream(&test) {
+        plots::time_series(&test, e, s, &series, &args.out.join("timeseries.png"))?;
+    }
+    let report = Report {
+        tool: concat!("bench ", env!("CARGO_PKG_VERSION")).into(),
+        data: args.data.display().to_string(),
+        regime,
+        seed: args.seed,
+        oracle: settings.oracle,
+        test_episodes: test.shape().episodes,
+        methods: reports,
+    };
+    let json = args.out.join("report.json");
+    std::fs::write(&json, serde_json::to_string_pretty(&report)? + "\n")
+        .with_context(|| format!("writing {}", json.display()))?;
+    let md = markdown(&report);
+    let md_path = args.out.join("report.md");
+    std::fs::write(&md_path, &md).with_context(|| format!("writing {}", md_path.display()))?;
+    Ok(report)
+}
+
+/// `mapped/<method>.npz`: `anchors_hat` f32 [E,N,2] and `status` u8 [E,N].
+fn write_mapped(dir: &Path, name: &str, mapped: &Mapped) -> anyhow::Result<()> {
+    let path = dir.join(format!("{name}.npz"));
+    let mut npz = npz_writer(&path)?;
+    npz.add_array("anchors_hat", &mapped.anchors_hat).with_context(|| format!("writing {}", path.display()))?;
+    npz.add_array("status", &mapped.status).with_context(|| format!("writing {}", path.display()))?;
+    npz.finish().with_context(|| format!("writing {}", path.display()))?;
+    Ok(())
+}
