@@ -7,4 +7,5 @@ cd "$(dirname "$0")/.."
 scripts/setup.sh
 export CONEMAP_PYTHON="$PWD/.venv/bin/python"
 
-cargo test --workspace --all-targets "$@"
+# Release: the learned baselines train in the tests, and burn unoptimised is slow.
+cargo test --workspace --all-targets --release "$@"

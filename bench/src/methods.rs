@@ -1,15 +1,19 @@
 //! The methods the evaluation knows, by name, and how each is prepared
 //! (tuned or trained on the train and validation splits, never on test).
 
+use std::path::Path;
+
 use denoise::kalman::{self, Labelled};
 use denoise::{Denoiser, Raw, posekalman};
+use denoiser::{MlpConfig, MlpDenoiser, MlpError, train_mlp};
+use indicatif::ProgressBar;
 use serde_json::Value;
 use sim_feeder::dataset::Dataset;
 
 use crate::data::labelled;
 
 /// Every method name `--methods` accepts, in report order.
-pub const KNOWN: [&str; 3] = ["raw", "kalman", "posekalman"];
+pub const KNOWN: [&str; 5] = ["raw", "kalman", "posekalman", "mlp", "posemlp"];
 
 /// A method could not be prepared.
 #[derive(Debug, thiserror::Error)]
@@ -21,6 +25,27 @@ pub enum MethodError {
         /// The name given.
         name: String,
     },
+    /// A learned model could not be trained, saved or loaded.
+    #[error("method `{name}`")]
+    Learned {
+        /// The method.
+        name: String,
+        /// What went wrong.
+        source: Box<MlpError>,
+    },
+}
+
+/// Where the learned baselines come from and go to.
+#[derive(Debug, Clone, Copy)]
+pub struct Sources<'a> {
+    /// The train split (for methods that learn).
+    pub train: &'a Dataset,
+    /// The validation split (tuning and checkpoint selection).
+    pub val: &'a Dataset,
+    /// Give the oracle NLOS labels to methods that use them.
+    pub oracle: bool,
+    /// `DIR/<method>/` holds a trained model: loaded if there, trained and saved if not.
+    pub models: &'a Path,
 }
 
 /// Check a comma-separated method list before any work starts.
@@ -54,9 +79,25 @@ impl std::fmt::Debug for Prepared {
     }
 }
 
-/// Prepare `name`, tuning on `val` (with the oracle NLOS labels if `oracle`).
-pub fn prepare(name: &str, val: &Dataset, oracle: bool) -> Result<Prepared, MethodError> {
-    let val_episodes: Vec<Labelled> = labelled(val, oracle);
+/// A learned baseline: loaded from `models/<name>` or trained there.
+fn learned(name: &str, cfg: MlpConfig, src: &Sources, bar: &ProgressBar) -> Result<Prepared, MethodError> {
+    let err = |source| MethodError::Learned { name: name.into(), source: Box::new(source) };
+    let dir = src.models.join(name);
+    let (model, origin) = if dir.join("config.json").exists() {
+        (MlpDenoiser::load(&dir).map_err(err)?, format!("loaded from {}", dir.display()))
+    } else {
+        let (model, _) = train_mlp(src.train, src.val, &cfg, bar).map_err(err)?;
+        model.save(&dir).map_err(err)?;
+        (model, format!("trained on the train split, best validation epoch kept, saved to {}", dir.display()))
+    };
+    let preparation = serde_json::json!({ "origin": origin, "config": model.config(), "history": model.history() });
+    Ok(Prepared { denoiser: Box::new(model), preparation })
+}
+
+/// Prepare `name`: tune on the validation split, or train on the train split
+/// with the validation split choosing the checkpoint.
+pub fn prepare(name: &str, src: &Sources, bar: &ProgressBar) -> Result<Prepared, MethodError> {
+    let val_episodes: Vec<Labelled> = labelled(src.val, src.oracle);
     let prepared = match name {
         "raw" => Prepared { denoiser: Box::new(Raw), preparation: Value::Null },
         "kalman" => {
@@ -83,6 +124,8 @@ pub fn prepare(name: &str, val: &Dataset, oracle: bool) -> Result<Prepared, Meth
                 }),
             }
         }
+        "mlp" => learned(name, MlpConfig::default(), src, bar)?,
+        "posemlp" => learned(name, MlpConfig::pose(), src, bar)?,
         other => return Err(MethodError::Unknown { name: other.into() }),
     };
     Ok(prepared)

@@ -9,7 +9,7 @@ use sim_feeder::dataset::{Dataset, npz_writer};
 
 use crate::downstream::Mapped;
 use crate::evaluate::{STAGES, Settings, denoise_all, evaluate};
-use crate::methods::{parse_list, prepare};
+use crate::methods::{Sources, parse_list, prepare};
 use crate::plots::{self, Series};
 use crate::report::{MethodReport, Report, markdown};
 
@@ -26,6 +26,8 @@ pub struct EvalArgs {
     pub seed: u64,
     /// Withhold the oracle NLOS labels.
     pub no_oracle: bool,
+    /// Learned models: `DIR/<method>/`, loaded if present, else trained and saved there.
+    pub models: PathBuf,
 }
 
 /// Evaluate, write OUT/report.json, OUT/report.md, the plots,
@@ -39,6 +41,8 @@ pub fn run_eval(args: &EvalArgs) -> anyhow::Result<Report> {
     .with_context(|| format!("parsing {}", meta_path.display()))?;
     let regime = meta["regime"].as_str().unwrap_or("unknown").to_string();
     let val = Dataset::read_npz(&args.data.join("val.npz"))?;
+    let learns = methods.iter().any(|m| m.contains("mlp"));
+    let train = if learns { Dataset::read_npz(&args.data.join("train.npz"))? } else { Dataset::zeros(0, 0, 0) };
     let test = Dataset::read_npz(&args.data.join("test.npz"))?;
     for sub in ["denoised", "mapped"] {
         let dir = args.out.join(sub);
@@ -53,7 +57,8 @@ pub fn run_eval(args: &EvalArgs) -> anyhow::Result<Report> {
     for name in &methods {
         let started = Instant::now();
         bar.set_message(name.clone());
-        let prepared = prepare(name, &val, settings.oracle)?;
+        let sources = Sources { train: &train, val: &val, oracle: settings.oracle, models: &args.models };
+        let prepared = prepare(name, &sources, &ProgressBar::hidden())?;
         bar.inc(1);
         let d_hat = denoise_all(prepared.denoiser.as_ref(), &test, &settings);
         let path = args.out.join("denoised").join(format!("{name}.npz"));

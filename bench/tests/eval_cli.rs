@@ -32,7 +32,9 @@ fn evaluates_every_classical_method_and_writes_the_report() {
     let dir = scratch("ok");
     dataset(&dir.join("data"), 40);
     let out = dir.join("out");
-    let run = eval(&["--data", dir.join("data").to_str().unwrap(), "--out", out.to_str().unwrap()]);
+    let data = dir.join("data");
+    let run =
+        eval(&["--data", data.to_str().unwrap(), "--methods", "raw,kalman,posekalman", "--out", out.to_str().unwrap()]);
     assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
     for f in [
         "report.json",
@@ -71,9 +73,53 @@ fn a_broken_dataset_is_named() {
     let mut test = Dataset::read_npz(&dir.join("test.npz")).unwrap();
     test.d_gt[[0, 3, 0]] = f32::NAN;
     test.write_npz(&dir.join("test.npz")).unwrap();
-    let run = eval(&["--data", dir.to_str().unwrap(), "--out", dir.join("out").to_str().unwrap()]);
+    let out = dir.join("out");
+    let run = eval(&["--data", dir.to_str().unwrap(), "--methods", "raw,kalman", "--out", out.to_str().unwrap()]);
     assert!(!run.status.success());
     let err = String::from_utf8_lossy(&run.stderr);
     assert!(err.contains("test.npz") && err.contains("d_gt") && err.contains("[0, 3, 0]"), "{err}");
+    std::fs::remove_dir_all(dir).unwrap();
+}
+
+#[test]
+fn learned_baselines_are_trained_once_then_loaded() {
+    let dir = scratch("learned");
+    let data = dir.join("data");
+    dataset(&data, 30);
+    let models = dir.join("models");
+    let args = |out: &str| {
+        vec![
+            "--data".to_string(),
+            data.to_str().unwrap().to_string(),
+            "--methods".into(),
+            "mlp,posemlp".into(),
+            "--models".into(),
+            models.to_str().unwrap().to_string(),
+            "--out".into(),
+            dir.join(out).to_str().unwrap().to_string(),
+        ]
+    };
+    let run = |out: &str| {
+        let a = args(out);
+        eval(&a.iter().map(String::as_str).collect::<Vec<_>>())
+    };
+    let first = run("first");
+    assert!(first.status.success(), "{}", String::from_utf8_lossy(&first.stderr));
+    for m in ["mlp", "posemlp"] {
+        assert!(models.join(m).join("model.safetensors").exists(), "{m} saved");
+    }
+    let second = run("second");
+    assert!(second.status.success(), "{}", String::from_utf8_lossy(&second.stderr));
+    let report = |out: &str| -> serde_json::Value {
+        serde_json::from_str(&std::fs::read_to_string(dir.join(out).join("report.json")).unwrap()).unwrap()
+    };
+    let (a, b) = (report("first"), report("second"));
+    assert!(b["methods"][0]["preparation"]["origin"].as_str().unwrap().starts_with("loaded"));
+    assert_eq!(
+        a["methods"][0]["eval"]["range"], b["methods"][0]["eval"]["range"],
+        "the loaded model is the trained one"
+    );
+    // A fixed-order network is not permutation invariant.
+    assert!(a["methods"][0]["eval"]["permutation_mse"]["std"].as_f64().unwrap() > 0.0);
     std::fs::remove_dir_all(dir).unwrap();
 }

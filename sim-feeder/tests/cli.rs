@@ -155,7 +155,7 @@ fn an_unknown_regime_is_refused() {
 fn a_bad_preset_names_file_key_and_value_and_writes_nothing() {
     let dir = scratch("bad-preset");
     std::fs::create_dir_all(&dir).expect("dir");
-    let text = include_str!("../presets/clean.toml").replacen("sigma_base_m = 0.04", "sigma_base_m = -0.04", 1);
+    let text = include_str!("../presets/clean.toml").replacen("sigma_base_m = ", "sigma_base_m = -", 1);
     let preset = dir.join("negative.toml");
     std::fs::write(&preset, text).expect("preset");
     let out = dir.join("out");
@@ -168,7 +168,7 @@ fn a_bad_preset_names_file_key_and_value_and_writes_nothing() {
         "--out",
         out.to_str().expect("utf-8"),
     ]));
-    assert!(err.contains("negative.toml") && err.contains("noise.los.sigma_base_m") && err.contains("-0.04"), "{err}");
+    assert!(err.contains("negative.toml") && err.contains("noise.los.sigma_base_m") && err.contains("= -0."), "{err}");
     assert!(!out.exists(), "nothing written for a bad preset");
     std::fs::remove_dir_all(dir).expect("cleanup");
 }

@@ -15,7 +15,7 @@ struct Args {
     #[arg(long)]
     data: PathBuf,
     /// Comma-separated methods.
-    #[arg(long, default_value = "raw,kalman,posekalman")]
+    #[arg(long, default_value = "raw,kalman,mlp,posemlp,posekalman")]
     methods: String,
     /// Output directory.
     #[arg(long)]
@@ -26,11 +26,17 @@ struct Args {
     /// Withhold the oracle NLOS labels from the methods (as on field data).
     #[arg(long)]
     no_oracle: bool,
+    /// Learned models: DIR/<method>/ is loaded if present, else trained on the
+    /// train split and saved there (default: OUT/models).
+    #[arg(long)]
+    models: Option<PathBuf>,
 }
 
 fn main() -> anyhow::Result<()> {
     let a = Args::parse();
-    let report = run_eval(&EvalArgs { data: a.data, methods: a.methods, out: a.out, seed: a.seed, no_oracle: a.no_oracle })?;
+    let models = a.models.unwrap_or_else(|| a.out.join("models"));
+    let args = EvalArgs { data: a.data, methods: a.methods, out: a.out, seed: a.seed, no_oracle: a.no_oracle, models };
+    let report = run_eval(&args)?;
     print!("{}", markdown(&report));
     Ok(())
 }

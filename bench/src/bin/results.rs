@@ -20,9 +20,9 @@ struct Args {
     #[arg(long, default_value_t = 7)]
     seed: u64,
     /// Comma-separated methods.
-    #[arg(long, default_value = "raw,kalman,posekalman")]
+    #[arg(long, default_value = "raw,kalman,mlp,posemlp,posekalman")]
     methods: String,
-    /// Where the datasets are generated.
+    /// Where the datasets (and the learned models trained on them) go.
     #[arg(long, default_value = "out/datasets")]
     data: PathBuf,
     /// Documentation directory: writes RESULTS.md and eval/<regime>/.
@@ -52,6 +52,7 @@ fn main() -> anyhow::Result<()> {
             out: a.docs.join("eval").join(regime.name()),
             seed: a.seed,
             no_oracle: false,
+            models: a.data.join("models").join(regime.name()),
         };
         reports.push(run_eval(&args)?);
     }
@@ -71,7 +72,10 @@ fn main() -> anyhow::Result<()> {
         page.push_str(&format!("\n## Why ours differs where it does\n\n{}\n", notes.trim()));
     }
     for r in &reports {
-        page.push_str(&format!("\n---\n\n{}", markdown(r).replacen("# Evaluation", "## Evaluation", 1).replace("\n## ", "\n### ")));
+        page.push_str(&format!(
+            "\n---\n\n{}",
+            markdown(r).replacen("# Evaluation", "## Evaluation", 1).replace("\n## ", "\n### ")
+        ));
         page.push_str(&format!(
             "\n![error CDF](eval/{0}/error_cdf.png)\n![dropout](eval/{0}/dropout.png)\n![one anchor](eval/{0}/timeseries.png)\n",
             r.regime
