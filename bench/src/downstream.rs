@@ -125,12 +125,11 @@ pub fn map_split(data: &Dataset, d_hat: &Array3<f32>, oracle: bool) -> Result<Ma
 #[cfg(test)]
 mod tests {
     use super::*;
-    use sim_feeder::preset::{Preset, Regime};
+    use sim_feeder::preset::Regime;
 
     #[test]
     fn true_ranges_map_the_true_zone() {
-        let Ok(Preset::Episodes(p)) = Preset::builtin(Regime::Challenging) else { panic!("preset") };
-        let data = sim_feeder::regime::generate(&p, 4, 12, || {});
+        let data = sim_feeder::regime::builtin_sample(Regime::Challenging, 4, 12).expect("preset");
         // Perfect ranges wherever observed.
         let perfect = &data.d_gt * &data.mask.mapv(f32::from);
         let mapped = map_split(&data, &perfect, true).expect("map");

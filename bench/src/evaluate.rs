@@ -170,11 +170,10 @@ pub fn unpermute(d_hat: &Array3<f32>, perm: &[usize]) -> Array3<f32> {
 mod tests {
     use super::*;
     use denoise::{Raw, kalman::Kalman};
-    use sim_feeder::preset::{Preset, Regime};
+    use sim_feeder::preset::Regime;
 
     fn small() -> Dataset {
-        let Ok(Preset::Episodes(p)) = Preset::builtin(Regime::Challenging) else { panic!("preset") };
-        sim_feeder::regime::generate(&p, 8, 16, || {})
+        sim_feeder::regime::builtin_sample(Regime::Challenging, 8, 16).expect("preset")
     }
 
     #[test]

@@ -69,12 +69,11 @@ pub fn pose_noise(data: &Dataset, sigma_m: f64, seed: u64) -> Dataset {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use sim_feeder::preset::{Preset, Regime};
+    use sim_feeder::preset::Regime;
     use std::path::Path;
 
     fn small() -> Dataset {
-        let Ok(Preset::Episodes(p)) = Preset::builtin(Regime::Challenging) else { panic!("preset") };
-        sim_feeder::regime::generate(&p, 2, 12, || {})
+        sim_feeder::regime::builtin_sample(Regime::Challenging, 2, 12).expect("preset")
     }
 
     #[test]

@@ -403,11 +403,10 @@ pub fn planar_range(pose: [f32; 2], anchor: [f32; 2]) -> f32 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::preset::{Preset, Regime};
+    use crate::preset::Regime;
 
     fn small() -> Dataset {
-        let Ok(Preset::Episodes(p)) = Preset::builtin(Regime::Challenging) else { panic!("preset") };
-        crate::regime::generate(&p, 21, 6, || {})
+        crate::regime::builtin_sample(Regime::Challenging, 21, 6).expect("preset")
     }
 
     fn temp(name: &str) -> PathBuf {

@@ -287,14 +287,10 @@ pub fn bin_events(preset: &FieldPreset, events: &[Event]) -> Result<FieldBins, F
 mod tests {
     use super::*;
     use crate::eventlog::{parse_text, to_text};
-    use crate::preset::{Preset, Regime};
     use std::path::Path;
 
     fn field() -> FieldPreset {
-        match Preset::builtin(Regime::Field) {
-            Ok(Preset::Field(p)) => p,
-            other => panic!("{other:?}"),
-        }
+        FieldPreset::builtin().expect("preset")
     }
 
     #[test]

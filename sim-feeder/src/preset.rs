@@ -468,6 +468,34 @@ impl FieldPreset {
     }
 }
 
+impl EpisodePreset {
+    /// The compiled-in preset of `challenging` or `clean`.
+    pub fn builtin(regime: Regime) -> Result<Self, PresetError> {
+        match Preset::builtin(regime)? {
+            Preset::Episodes(p) => Ok(p),
+            Preset::Field(_) => Err(PresetError::WrongRegime {
+                path: Path::new(regime.builtin().0).into(),
+                wanted: "challenging or clean",
+                found: regime.name(),
+            }),
+        }
+    }
+}
+
+impl FieldPreset {
+    /// The compiled-in `field` preset.
+    pub fn builtin() -> Result<Self, PresetError> {
+        match Preset::builtin(Regime::Field)? {
+            Preset::Field(p) => Ok(p),
+            Preset::Episodes(p) => Err(PresetError::WrongRegime {
+                path: Path::new(Regime::Field.builtin().0).into(),
+                wanted: "field",
+                found: p.regime.name(),
+            }),
+        }
+    }
+}
+
 /// A loaded, checked preset of any regime.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 #[serde(untagged)]

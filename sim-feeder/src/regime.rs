@@ -133,17 +133,24 @@ pub fn generate(preset: &EpisodePreset, seed: u64, episodes: usize, mut progress
     data
 }
 
+/// `episodes` episodes of a built-in regime in one dataset: small data for
+/// tests and examples.
+pub fn builtin_sample(
+    regime: crate::preset::Regime,
+    seed: u64,
+    episodes: usize,
+) -> Result<Dataset, crate::preset::PresetError> {
+    Ok(generate(&EpisodePreset::builtin(regime)?, seed, episodes, || {}))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::preset::{Preset, Regime};
+    use crate::preset::Regime;
     use std::path::Path;
 
     fn challenging() -> EpisodePreset {
-        match Preset::builtin(Regime::Challenging) {
-            Ok(Preset::Episodes(p)) => p,
-            other => panic!("{other:?}"),
-        }
+        EpisodePreset::builtin(Regime::Challenging).expect("preset")
     }
 
     #[test]

@@ -13,7 +13,7 @@ use ndarray::{Array2, Axis};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use sim_feeder::dataset::{Dataset, split_episodes};
-use sim_feeder::preset::{Preset, Regime};
+use sim_feeder::preset::{EpisodePreset, Regime};
 
 /// Episodes with a constant +1.5 m bias and small noise on every range, some
 /// slots padded and some steps dropped: the raw MSE is about 2.3 m^2 and a
@@ -101,7 +101,7 @@ fn training_beats_the_raw_input_on_validation() {
 
 #[test]
 fn training_beats_the_raw_input_on_simulated_challenging_episodes() {
-    let Ok(Preset::Episodes(mut preset)) = Preset::builtin(Regime::Challenging) else { panic!("builtin preset") };
+    let mut preset = EpisodePreset::builtin(Regime::Challenging).expect("builtin preset");
     preset.dataset.steps = 100;
     let all = sim_feeder::regime::generate(&preset, 7, 160, || {});
     let split = split_episodes(160, 7);
