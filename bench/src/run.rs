@@ -4,7 +4,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::Context;
-use indicatif::{ProgressBar, ProgressStyle};
+use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
 use sim_feeder::dataset::{Dataset, npz_writer};
 
 use crate::downstream::Mapped;
@@ -50,15 +50,23 @@ pub fn run_eval(args: &EvalArgs) -> anyhow::Result<Report> {
     }
 
     let settings = Settings { oracle: !args.no_oracle, seed: args.seed };
-    let bar = ProgressBar::new(methods.len() as u64 * (STAGES + 2))
-        .with_style(ProgressStyle::with_template("{msg:>12} [{bar:40}] {pos}/{len} {elapsed}")?);
+    // One bar for the evaluation stages, one below it for training a learned method.
+    let bars = MultiProgress::new();
+    let bar = bars.add(
+        ProgressBar::new(methods.len() as u64 * (STAGES + 2))
+            .with_style(ProgressStyle::with_template("{msg:>12} [{bar:40}] {pos}/{len} {elapsed}")?),
+    );
+    let train_bar = bars.add(
+        ProgressBar::new(0).with_style(ProgressStyle::with_template("    training [{bar:40}] {pos}/{len} batches {eta}")?),
+    );
     let mut reports = Vec::new();
     let mut outputs = Vec::new();
     for name in &methods {
         let started = Instant::now();
         bar.set_message(name.clone());
         let sources = Sources { train: &train, val: &val, oracle: settings.oracle, models: &args.models };
-        let prepared = prepare(name, &sources, &ProgressBar::hidden())?;
+        let prepared = prepare(name, &sources, &train_bar)?;
+        train_bar.reset();
         bar.inc(1);
         let d_hat = denoise_all(prepared.denoiser.as_ref(), &test, &settings);
         let path = args.out.join("denoised").join(format!("{name}.npz"));
@@ -77,6 +85,7 @@ pub fn run_eval(args: &EvalArgs) -> anyhow::Result<Report> {
         outputs.push(d_hat);
     }
     bar.finish_and_clear();
+    train_bar.finish_and_clear();
 
     let series: Vec<Series> = reports.iter().zip(&outputs).map(|(r, d_hat)| Series { name: &r.name, d_hat }).collect();
     plots::error_distribution(&test, &series, &args.out.join("error_cdf.png"))?;
