@@ -57,7 +57,8 @@ pub fn run_eval(args: &EvalArgs) -> anyhow::Result<Report> {
             .with_style(ProgressStyle::with_template("{msg:>12} [{bar:40}] {pos}/{len} {elapsed}")?),
     );
     let train_bar = bars.add(
-        ProgressBar::new(0).with_style(ProgressStyle::with_template("    training [{bar:40}] {pos}/{len} batches {eta}")?),
+        ProgressBar::new(0)
+            .with_style(ProgressStyle::with_template("    training [{bar:40}] {pos}/{len} batches {eta}")?),
     );
     let mut reports = Vec::new();
     let mut outputs = Vec::new();
