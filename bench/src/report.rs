@@ -79,13 +79,26 @@ fn table(columns: &[Column], rows: &[Row]) -> String {
             let v = format!("{:.*}", c.decimals, ours[j]);
             let v = if rows.len() > 1 && ours[j] == best[j] { format!("**{v}**") } else { v };
             match paper.as_ref().map(|p| p[j]) {
-                Some(p) => out.push_str(&format!(" {v} ({:.*}) |", c.decimals, p)),
-                None => out.push_str(&format!(" {v} |")),
+                Some(p) if p.is_finite() => out.push_str(&format!(" {v} ({:.*}) |", c.decimals, p)),
+                _ => out.push_str(&format!(" {v} |")),
             }
         }
         out.push('\n');
     }
     out
+}
+
+/// A table with one row per method: `ours` gives our figures, `paper` the
+/// paper's (NaN where it has none).
+fn method_table(
+    r: &Report,
+    columns: &[Column],
+    ours: impl Fn(&MethodReport) -> Vec<f64>,
+    paper: impl Fn(&paper::PaperRow) -> Option<Vec<f64>>,
+) -> String {
+    let rows: Vec<Row> =
+        r.methods.iter().map(|m| (m.name.clone(), ours(m), paper(&paper::row(&r.regime, &m.name)))).collect();
+    table(columns, &rows)
 }
 
 /// The report as Markdown.
@@ -101,138 +114,89 @@ pub fn markdown(r: &Report) -> String {
         r.seed,
         if r.oracle { "given to the methods that use them" } else { "withheld" }
     );
-    let regime = r.regime.as_str();
-    let paper_of = |m: &MethodReport| paper::row(regime, &m.name);
-
+    let nan = f64::NAN;
     out.push_str("## Range MSE (table sim_mse)\n\n");
-    let rows: Vec<_> = r
-        .methods
-        .iter()
-        .map(|m| {
+    out.push_str(&method_table(
+        r,
+        &[col("MSE LOS", true, 4), col("MSE NLOS", true, 4), col("MSE overall", true, 4), col("MAE", true, 4)],
+        |m| {
             let g = &m.eval.range;
-            (
-                m.name.clone(),
-                vec![g.los.mse_m2, g.nlos.mse_m2, g.overall.mse_m2, g.overall.mae_m],
-                paper_of(m).mse.map(|p| vec![p[0], p[1], p[2], f64::NAN]),
-            )
-        })
-        .collect();
-    out.push_str(
-        &table(
-            &[col("MSE LOS", true, 4), col("MSE NLOS", true, 4), col("MSE overall", true, 4), col("MAE", true, 4)],
-            &rows,
-        )
-        .replace(" (NaN)", ""),
-    );
+            vec![g.los.mse_m2, g.nlos.mse_m2, g.overall.mse_m2, g.overall.mae_m]
+        },
+        |p| p.mse.map(|p| vec![p[0], p[1], p[2], nan]),
+    ));
 
     out.push_str("\n## Tail and burst segments (table tail_burst)\n\n");
-    let rows: Vec<_> = r
-        .methods
-        .iter()
-        .map(|m| {
+    out.push_str(&method_table(
+        r,
+        &[
+            col("p50", true, 3),
+            col("p90", true, 3),
+            col("p95", true, 3),
+            col("p99", true, 3),
+            col("burst max mean", true, 3),
+            col("burst max p95", true, 3),
+            col("recovery p95 (steps)", true, 0),
+        ],
+        |m| {
             let g = &m.eval.range;
-            (
-                m.name.clone(),
-                vec![
-                    g.overall.p50_m,
-                    g.overall.p90_m,
-                    g.overall.p95_m,
-                    g.overall.p99_m,
-                    g.burst.max_error_mean_m,
-                    g.burst.max_error_p95_m,
-                    g.burst.recovery_p95_steps,
-                ],
-                paper_of(m).tail_burst.map(|p| vec![f64::NAN, f64::NAN, p[0], p[1], p[2], p[3], p[4]]),
-            )
-        })
-        .collect();
-    out.push_str(
-        &table(
-            &[
-                col("p50", true, 3),
-                col("p90", true, 3),
-                col("p95", true, 3),
-                col("p99", true, 3),
-                col("burst max mean", true, 3),
-                col("burst max p95", true, 3),
-                col("recovery p95 (steps)", true, 0),
-            ],
-            &rows,
-        )
-        .replace(" (NaN)", ""),
-    );
+            let (o, b) = (&g.overall, &g.burst);
+            vec![o.p50_m, o.p90_m, o.p95_m, o.p99_m, b.max_error_mean_m, b.max_error_p95_m, b.recovery_p95_steps]
+        },
+        |p| p.tail_burst.map(|p| vec![nan, nan, p[0], p[1], p[2], p[3], p[4]]),
+    ));
 
     out.push_str("\n## Anchor stress (table stress): overall MSE under dropout, and over 20 permutations\n\n");
-    let rows: Vec<_> = r
-        .methods
-        .iter()
-        .map(|m| {
+    out.push_str(&method_table(
+        r,
+        &[
+            col("drop 0.0", true, 3),
+            col("drop 0.1", true, 3),
+            col("drop 0.3", true, 3),
+            col("drop 0.5", true, 3),
+            col("perm mean", true, 3),
+            col("perm std", true, 3),
+        ],
+        |m| {
             let s = &m.eval;
             let mut v = vec![s.range.overall.mse_m2];
             v.extend(s.dropout.iter().map(|p| p.mse_m2));
             v.extend([s.permutation_mse.mean, s.permutation_mse.std]);
-            (m.name.clone(), v, paper_of(m).stress.map(|p| vec![p[0], p[1], p[2], p[3], p[4], f64::NAN]))
-        })
-        .collect();
-    out.push_str(
-        &table(
-            &[
-                col("drop 0.0", true, 3),
-                col("drop 0.1", true, 3),
-                col("drop 0.3", true, 3),
-                col("drop 0.5", true, 3),
-                col("perm mean", true, 3),
-                col("perm std", true, 3),
-            ],
-            &rows,
-        )
-        .replace(" (NaN)", ""),
-    );
+            v
+        },
+        |p| p.stress.map(|p| vec![p[0], p[1], p[2], p[3], p[4], nan]),
+    ));
 
     out.push_str("\n## Episode bootstrap (table bootstrap_main): episode-weighted MSE [95 % CI]\n\n| method | ours | paper |\n|---|---|---|\n");
     for m in &r.methods {
         let i = &m.eval.episode_mse;
-        let paper = paper_of(m).bootstrap.map_or("-".into(), |p| format!("{:.4} [{:.4}, {:.4}]", p[0], p[1], p[2]));
+        let paper = paper::row(&r.regime, &m.name)
+            .bootstrap
+            .map_or("-".into(), |p| format!("{:.4} [{:.4}, {:.4}]", p[0], p[1], p[2]));
         out.push_str(&format!("| {} | {:.4} [{:.4}, {:.4}] | {paper} |\n", m.name, i.mean, i.lo, i.hi));
     }
 
     out.push_str("\n## Cone localisation and work-zone shape (tables downstream, dropout_downstream, polygon)\n\n");
-    let rows: Vec<_> = r
-        .methods
-        .iter()
-        .map(|m| {
+    out.push_str(&method_table(
+        r,
+        &[
+            col("Anchor Error_w (m)", true, 2),
+            col("IoU", false, 3),
+            col("Hausdorff (m)", true, 2),
+            col("IoU perm mean", false, 3),
+            col("IoU perm std", true, 3),
+            col("IoU@drop 0.3", false, 3),
+            col("IoU@drop 0.5", false, 3),
+        ],
+        |m| {
             let e = &m.eval;
             let iou_at = |k: usize| e.dropout.get(k).and_then(|p| p.map).map_or(f64::NAN, |s| s.iou_mean);
-            (
-                m.name.clone(),
-                vec![
-                    e.map.anchor_error_mean_m,
-                    e.map.iou_mean,
-                    e.map.hausdorff_mean_m,
-                    e.permutation_iou.mean,
-                    e.permutation_iou.std,
-                    iou_at(1),
-                    iou_at(2),
-                ],
-                paper_of(m).downstream.map(|p| vec![p[0], f64::NAN, f64::NAN, p[1], p[2], f64::NAN, f64::NAN]),
-            )
-        })
-        .collect();
-    out.push_str(
-        &table(
-            &[
-                col("Anchor Error_w (m)", true, 2),
-                col("IoU", false, 3),
-                col("Hausdorff (m)", true, 2),
-                col("IoU perm mean", false, 3),
-                col("IoU perm std", true, 3),
-                col("IoU@drop 0.3", false, 3),
-                col("IoU@drop 0.5", false, 3),
-            ],
-            &rows,
-        )
-        .replace(" (NaN)", ""),
-    );
+            let map = &e.map;
+            let perm = &e.permutation_iou;
+            vec![map.anchor_error_mean_m, map.iou_mean, map.hausdorff_mean_m, perm.mean, perm.std, iou_at(1), iou_at(2)]
+        },
+        |p| p.downstream.map(|p| vec![p[0], nan, nan, p[1], p[2], nan, nan]),
+    ));
     out.push_str("\n| method | non-degenerate episodes | degenerate | anchors mapped | Spearman(MSE, IoU) | Spearman(MSE, Hausdorff) |\n|---|---|---|---|---|---|\n");
     for m in &r.methods {
         let e = &m.eval;
@@ -249,14 +213,11 @@ pub fn markdown(r: &Report) -> String {
     }
 
     out.push_str("\n## Pose noise on the denoiser's input (table pose_noise): overall MSE\n\n");
-    let rows: Vec<_> = r
-        .methods
-        .iter()
-        .map(|m| (m.name.clone(), m.eval.pose_noise.iter().map(|p| p.mse_m2).collect(), None))
-        .collect();
-    out.push_str(&table(
+    out.push_str(&method_table(
+        r,
         &[col("0 m", true, 4), col("0.25 m", true, 4), col("0.5 m", true, 4), col("1.0 m", true, 4)],
-        &rows,
+        |m| m.eval.pose_noise.iter().map(|p| p.mse_m2).collect(),
+        |_| None,
     ));
     out
 }
@@ -269,7 +230,7 @@ mod tests {
     fn best_per_column_is_bold_and_paper_figures_ride_along() {
         let rows =
             vec![("a".to_string(), vec![1.0, 5.0], Some(vec![2.0, f64::NAN])), ("b".to_string(), vec![3.0, 4.0], None)];
-        let t = table(&[col("x", true, 1), col("y", false, 1)], &rows).replace(" (NaN)", "");
+        let t = table(&[col("x", true, 1), col("y", false, 1)], &rows);
         assert!(t.contains("| a | **1.0** (2.0) | **5.0** |"), "{t}");
         assert!(t.contains("| b | 3.0 | 4.0 |"), "{t}");
     }
