@@ -8,5 +8,6 @@
 //! streaming form.
 
 pub mod mlp;
+pub mod proposed;
 
 pub use mlp::{EpochStats, MlpConfig, MlpDenoiser, MlpError, ModelSpec, TrainHistory, masked_mse, train_mlp};

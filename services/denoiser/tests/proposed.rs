@@ -1,0 +1,136 @@
+//! Structural guarantees of the paper's model (SPEC section 3): permutation
+//! equivariance, mask gating, non-negative output, streaming equals batch.
+
+// A test helper that cannot go on should stop the test.
+#![allow(clippy::expect_used, clippy::unwrap_used)]
+
+use burn::tensor::{Device, Tensor, TensorData};
+use denoiser::proposed::{ProposedConfig, ProposedNet};
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+const T: usize = 30;
+const N: usize = 12;
+
+/// A random episode: pose [T,2], ranges and mask [T,N], slots 9.. padded.
+fn episode(seed: u64) -> (Vec<f32>, Vec<f32>, Vec<f32>) {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let pose: Vec<f32> = (0..T * 2).map(|k| (k / 2) as f32 * 0.1 + rng.random_range(-0.05..0.05)).collect();
+    let mut d = vec![0.0; T * N];
+    let mut m = vec![0.0; T * N];
+    for t in 0..T {
+        for s in 0..9 {
+            if rng.random_range(0.0..1.0) < 0.85 {
+                m[t * N + s] = 1.0;
+                d[t * N + s] = rng.random_range(2.0..60.0);
+            }
+        }
+    }
+    (pose, d, m)
+}
+
+fn net(config: ProposedConfig) -> (ProposedNet, Device) {
+    let device = Device::flex();
+    device.seed(3);
+    (ProposedNet::init(&config, &device), device)
+}
+
+fn small() -> ProposedConfig {
+    ProposedConfig { hidden: 16, decoder_hidden: 16, same_step_feature: true }
+}
+
+fn batch(net: &ProposedNet, device: &Device, (pose, d, m): &(Vec<f32>, Vec<f32>, Vec<f32>)) -> Vec<f32> {
+    let t3 = |v: &Vec<f32>, last: usize| Tensor::<3>::from_data(TensorData::new(v.clone(), [1, T, last]), device);
+    let out = net.forward(t3(pose, 2), t3(d, N), t3(m, N));
+    out.d_hat.into_data().try_to_vec::<f32>().unwrap()
+}
+
+/// Slot `s` of the result is slot `perm[s]` of the input, at every step.
+fn permute(v: &[f32], perm: &[usize]) -> Vec<f32> {
+    (0..T).flat_map(|t| perm.iter().map(move |&p| v[t * N + p])).collect()
+}
+
+#[test]
+fn output_is_equivariant_to_slot_permutations() {
+    for same_step_feature in [false, true] {
+        let (net, device) = net(ProposedConfig { same_step_feature, ..small() });
+        let ep = episode(1);
+        let base = batch(&net, &device, &ep);
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        for _ in 0..5 {
+            let mut perm: Vec<usize> = (0..N).collect();
+            rand::seq::SliceRandom::shuffle(perm.as_mut_slice(), &mut rng);
+            let permuted = (ep.0.clone(), permute(&ep.1, &perm), permute(&ep.2, &perm));
+            let out = batch(&net, &device, &permuted);
+            for (a, b) in out.iter().zip(permute(&base, &perm)) {
+                // Only the summation order of the masked mean differs.
+                assert!((a - b).abs() <= 1e-5 * b.abs().max(1.0), "{a} vs {b}");
+            }
+        }
+    }
+}
+
+#[test]
+fn masked_slots_output_zero_and_influence_nothing() {
+    let (net, device) = net(small());
+    let ep = episode(2);
+    let base = batch(&net, &device, &ep);
+    for (o, m) in base.iter().zip(&ep.2) {
+        if *m == 0.0 {
+            assert_eq!(o.to_bits(), 0f32.to_bits());
+        } else {
+            assert!(*o >= 0.0 && o.is_finite(), "{o}");
+        }
+    }
+    // Garbage where the mask is 0 changes nothing, bit for bit.
+    let mut noisy = ep.clone();
+    for (d, m) in noisy.1.iter_mut().zip(&ep.2) {
+        if *m == 0.0 {
+            *d = 1234.5;
+        }
+    }
+    let out = batch(&net, &device, &noisy);
+    assert!(out.iter().zip(&base).all(|(a, b)| a.to_bits() == b.to_bits()));
+}
+
+#[test]
+fn streaming_equals_the_batch_pass() {
+    for same_step_feature in [false, true] {
+        let (net, device) = net(ProposedConfig { same_step_feature, ..small() });
+        let ep = episode(3);
+        let base = batch(&net, &device, &ep);
+        let mut state = net.stream_state(N, &device);
+        for t in 0..T {
+            let t1 = |v: &[f32]| Tensor::<1>::from_data(TensorData::new(v.to_vec(), [v.len()]), &device);
+            let out = net.step(
+                &mut state,
+                t1(&ep.0[t * 2..t * 2 + 2]),
+                t1(&ep.1[t * N..(t + 1) * N]),
+                t1(&ep.2[t * N..(t + 1) * N]),
+            );
+            let out = out.into_data().try_to_vec::<f32>().unwrap();
+            for (s, o) in out.iter().enumerate() {
+                let b = base[t * N + s];
+                assert!((o - b).abs() <= 1e-5 * b.abs().max(1.0), "step {t} slot {s}: {o} vs {b}");
+            }
+        }
+    }
+}
+
+#[test]
+fn a_reset_slot_starts_from_a_fresh_state() {
+    let (net, device) = net(small());
+    let ep = episode(4);
+    let t1 = |v: &[f32]| Tensor::<1>::from_data(TensorData::new(v.to_vec(), [v.len()]), &device);
+    let mut state = net.stream_state(N, &device);
+    for t in 0..10 {
+        net.step(&mut state, t1(&ep.0[t * 2..t * 2 + 2]), t1(&ep.1[t * N..(t + 1) * N]), t1(&ep.2[t * N..(t + 1) * N]));
+    }
+    let before: Vec<Vec<f32>> = (0..N).map(|s| state.slot(s)).collect();
+    assert!(before[0].iter().any(|v| *v != 0.0), "ten steps leave a state");
+    net.reset_slot(&mut state, 0);
+    assert!(state.slot(0).iter().all(|v| *v == 0.0));
+    for (s, row) in before.iter().enumerate().skip(1) {
+        assert_eq!(&state.slot(s), row, "slot {s} keeps its state");
+    }
+}
