@@ -134,3 +134,40 @@ fn a_reset_slot_starts_from_a_fresh_state() {
         assert_eq!(&state.slot(s), row, "slot {s} keeps its state");
     }
 }
+
+#[test]
+fn two_stage_training_beats_the_raw_input() {
+    use denoiser::proposed::{TrainConfig, train_proposed, validation_mse};
+    use indicatif::ProgressBar;
+    use sim_feeder::preset::{EpisodePreset, Regime};
+    let mut preset = EpisodePreset::builtin(Regime::Challenging).unwrap();
+    preset.dataset.steps = 80;
+    let all = sim_feeder::regime::generate(&preset, 9, 64, || {});
+    let split = sim_feeder::dataset::split_episodes(64, 9);
+    let (train, val) = (all.select(&split.train), all.select(&split.val));
+    let cfg = TrainConfig {
+        model: ProposedConfig { hidden: 16, decoder_hidden: 16, same_step_feature: false },
+        stage1_epochs: 1,
+        stage2_epochs: 6,
+        batch_episodes: 8,
+        learning_rate: 3e-3,
+        ..TrainConfig::small()
+    };
+    let (model, history) = train_proposed(&train, &val, &cfg, &ProgressBar::hidden()).unwrap();
+    assert_eq!(history.len(), 7);
+    assert_eq!(history[0].stage, 1);
+    let raw = {
+        let (mut sum, mut n) = (0.0f64, 0.0f64);
+        for ((o, g), m) in val.d_obs.iter().zip(&val.d_gt).zip(&val.mask) {
+            if *m == 1 {
+                sum += f64::from(o - g).powi(2);
+                n += 1.0;
+            }
+        }
+        sum / n
+    };
+    let best = history.iter().filter(|e| e.stage == 2).map(|e| e.val_mse_m2).fold(f64::INFINITY, f64::min);
+    assert!(best < raw, "best validation MSE {best} against raw {raw}: {history:?}");
+    let kept = validation_mse(&model, &val, &Device::flex());
+    assert!((kept - best).abs() < 1e-6 * best.max(1.0), "the kept model is the best epoch: {kept} vs {best}");
+}

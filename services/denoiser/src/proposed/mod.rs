@@ -17,10 +17,12 @@
 //! both variants are built by the same code.
 
 mod net;
+mod train;
 
 use serde::{Deserialize, Serialize};
 
 pub use net::{Outputs, ProposedNet, StreamState};
+pub use train::{EpochRecord, TrainConfig, TrainError, train_proposed, validation_mse};
 
 /// Ranges and positions are divided by this before entering the network.
 pub const SCALE_M: f32 = crate::mlp::SCALE_M;
