@@ -5,6 +5,7 @@ use std::path::Path;
 
 use denoise::kalman::{self, Labelled};
 use denoise::{Denoiser, Raw, posekalman};
+use denoiser::proposed::{ModelError, ProposedDenoiser};
 use denoiser::{MlpConfig, MlpDenoiser, MlpError, train_mlp};
 use indicatif::ProgressBar;
 use serde_json::Value;
@@ -13,7 +14,7 @@ use sim_feeder::dataset::Dataset;
 use crate::data::labelled;
 
 /// Every method name `--methods` accepts, in report order.
-pub const KNOWN: [&str; 5] = ["raw", "kalman", "posekalman", "mlp", "posemlp"];
+pub const KNOWN: [&str; 6] = ["raw", "kalman", "posekalman", "mlp", "posemlp", "proposed"];
 
 /// A method could not be prepared.
 #[derive(Debug, thiserror::Error)]
@@ -33,6 +34,16 @@ pub enum MethodError {
         /// What went wrong.
         source: Box<MlpError>,
     },
+    /// The paper's model could not be loaded.
+    #[error(
+        "method `proposed`: no usable model in {dir} (train one with `cargo run --release -p denoiser --bin train -- --data DIR --out {dir}`)"
+    )]
+    Proposed {
+        /// The model directory.
+        dir: String,
+        /// What went wrong.
+        source: Box<ModelError>,
+    },
 }
 
 /// Where the learned baselines come from and go to.
@@ -46,6 +57,8 @@ pub struct Sources<'a> {
     pub oracle: bool,
     /// `DIR/<method>/` holds a trained model: loaded if there, trained and saved if not.
     pub models: &'a Path,
+    /// The paper's model directory (method `proposed`).
+    pub proposed: &'a Path,
 }
 
 /// Check a comma-separated method list before any work starts.
@@ -126,6 +139,13 @@ pub fn prepare(name: &str, src: &Sources, bar: &ProgressBar) -> Result<Prepared,
         }
         "mlp" => learned(name, MlpConfig::default(), src, bar)?,
         "posemlp" => learned(name, MlpConfig::pose(), src, bar)?,
+        "proposed" => {
+            let dir = src.proposed;
+            let model = ProposedDenoiser::load(dir)
+                .map_err(|e| MethodError::Proposed { dir: dir.display().to_string(), source: Box::new(e) })?;
+            let preparation = serde_json::json!({ "origin": format!("loaded from {}", dir.display()), "model": model.file(), "history": model.history() });
+            Prepared { denoiser: Box::new(model), preparation }
+        }
         other => return Err(MethodError::Unknown { name: other.into() }),
     };
     Ok(prepared)

@@ -28,6 +28,8 @@ pub struct EvalArgs {
     pub no_oracle: bool,
     /// Learned models: `DIR/<method>/`, loaded if present, else trained and saved there.
     pub models: PathBuf,
+    /// The paper's model directory (method `proposed`).
+    pub model: PathBuf,
 }
 
 /// Evaluate, write OUT/report.json, OUT/report.md, the plots,
@@ -65,7 +67,8 @@ pub fn run_eval(args: &EvalArgs) -> anyhow::Result<Report> {
     for name in &methods {
         let started = Instant::now();
         bar.set_message(name.clone());
-        let sources = Sources { train: &train, val: &val, oracle: settings.oracle, models: &args.models };
+        let sources =
+            Sources { train: &train, val: &val, oracle: settings.oracle, models: &args.models, proposed: &args.model };
         let prepared = prepare(name, &sources, &train_bar)?;
         train_bar.reset();
         bar.inc(1);

@@ -123,3 +123,23 @@ fn learned_baselines_are_trained_once_then_loaded() {
     assert!(a["methods"][0]["eval"]["permutation_mse"]["std"].as_f64().unwrap() > 0.0);
     std::fs::remove_dir_all(dir).unwrap();
 }
+
+#[test]
+fn a_missing_proposed_model_says_how_to_train_one() {
+    let dir = scratch("no-model");
+    dataset(&dir, 20);
+    let run = eval(&[
+        "--data",
+        dir.to_str().unwrap(),
+        "--methods",
+        "proposed",
+        "--model",
+        "/nonexistent/proposed",
+        "--out",
+        dir.join("out").to_str().unwrap(),
+    ]);
+    assert!(!run.status.success());
+    let err = String::from_utf8_lossy(&run.stderr);
+    assert!(err.contains("/nonexistent/proposed") && err.contains("--bin train"), "{err}");
+    std::fs::remove_dir_all(dir).unwrap();
+}

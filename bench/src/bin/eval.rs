@@ -30,12 +30,23 @@ struct Args {
     /// train split and saved there (default: OUT/models).
     #[arg(long)]
     models: Option<PathBuf>,
+    /// The paper's model directory, for method `proposed`.
+    #[arg(long, default_value = "models/proposed-h64")]
+    model: PathBuf,
 }
 
 fn main() -> anyhow::Result<()> {
     let a = Args::parse();
     let models = a.models.unwrap_or_else(|| a.out.join("models"));
-    let args = EvalArgs { data: a.data, methods: a.methods, out: a.out, seed: a.seed, no_oracle: a.no_oracle, models };
+    let args = EvalArgs {
+        data: a.data,
+        methods: a.methods,
+        out: a.out,
+        seed: a.seed,
+        no_oracle: a.no_oracle,
+        models,
+        model: a.model,
+    };
     let report = run_eval(&args)?;
     print!("{}", markdown(&report));
     Ok(())

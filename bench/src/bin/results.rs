@@ -28,6 +28,9 @@ struct Args {
     /// Documentation directory: writes RESULTS.md and eval/<regime>/.
     #[arg(long, default_value = "docs")]
     docs: PathBuf,
+    /// The paper's model directory, for method `proposed`.
+    #[arg(long, default_value = "models/proposed-h64")]
+    model: PathBuf,
     /// Episodes per regime instead of the paper's counts (quick runs).
     #[arg(long)]
     episodes: Option<u64>,
@@ -53,6 +56,7 @@ fn main() -> anyhow::Result<()> {
             seed: a.seed,
             no_oracle: false,
             models: a.data.join("models").join(regime.name()),
+            model: a.model.clone(),
         };
         reports.push(run_eval(&args)?);
     }

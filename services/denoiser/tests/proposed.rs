@@ -171,3 +171,44 @@ fn two_stage_training_beats_the_raw_input() {
     let kept = validation_mse(&model, &val, &Device::flex());
     assert!((kept - best).abs() < 1e-6 * best.max(1.0), "the kept model is the best epoch: {kept} vs {best}");
 }
+
+#[test]
+fn the_denoiser_saves_loads_and_streams_like_its_batch_form() {
+    use denoise::{Denoiser, EpisodeInput};
+    use denoiser::proposed::{ModelError, ProposedDenoiser};
+    use ndarray::Axis;
+    let config = small();
+    let (net, _) = net(config);
+    let model = ProposedDenoiser::new(net, config, None, Vec::new());
+    let data = sim_feeder::regime::builtin_sample(sim_feeder::preset::Regime::Challenging, 3, 2).unwrap();
+    let input = EpisodeInput {
+        pose: data.pose.index_axis(Axis(0), 1),
+        d_obs: data.d_obs.index_axis(Axis(0), 1),
+        mask: data.mask.index_axis(Axis(0), 1),
+        slot_valid: data.slot_valid.index_axis(Axis(0), 1),
+        nlos: None,
+    };
+    let batch = model.denoise(&input);
+    // The trait's streaming form, step by step.
+    let mut stream = model.streaming(12);
+    let mut row = [0.0f32; 12];
+    for t in 0..input.steps() {
+        stream.step(&input.step(t), &mut row);
+        for (s, v) in row.iter().enumerate() {
+            let b = batch[[t, s]];
+            assert!((v - b).abs() <= 1e-5 * b.abs().max(1.0), "step {t} slot {s}: {v} vs {b}");
+        }
+    }
+    let dir = std::env::temp_dir().join(format!("conemap-proposed-{}", std::process::id()));
+    model.save(&dir).unwrap();
+    let loaded = ProposedDenoiser::load(&dir).unwrap();
+    assert_eq!(loaded.denoise(&input), batch, "a loaded model gives the same bits");
+    // A config that disagrees with the weights is named.
+    let text = std::fs::read_to_string(dir.join("config.json")).unwrap().replace("\"hidden\": 16", "\"hidden\": 8");
+    std::fs::write(dir.join("config.json"), text).unwrap();
+    match ProposedDenoiser::load(&dir) {
+        Err(e @ ModelError::TensorShape { .. }) => assert!(e.to_string().contains("phi_in"), "{e}"),
+        other => panic!("expected a shape error, got {other:?}"),
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}

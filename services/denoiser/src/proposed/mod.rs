@@ -16,11 +16,13 @@
 //! same-step local feature `h` to the decoder too (the SPEC's open question);
 //! both variants are built by the same code.
 
+mod model;
 mod net;
 mod train;
 
 use serde::{Deserialize, Serialize};
 
+pub use model::{MethodTag, ModelError, ModelFile, ProposedDenoiser};
 pub use net::{Outputs, ProposedNet, StreamState};
 pub use train::{EpochRecord, TrainConfig, TrainError, train_proposed, validation_mse};
 

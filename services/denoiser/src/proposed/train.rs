@@ -99,7 +99,7 @@ pub enum TrainError {
 }
 
 /// One epoch's record.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct EpochRecord {
     /// 1 or 2.
     pub stage: u8,

@@ -1,0 +1,262 @@
+//! A trained network as a denoiser: batch and streaming forms behind the
+//! shared `denoise` interface, and its model directory (`config.json`,
+//! `model.safetensors`, `history.json`).
+
+use std::path::{Path, PathBuf};
+use std::sync::Mutex;
+
+use burn::store::{ApplyError, ModuleSnapshot, SafetensorsStore};
+use burn::tensor::{Device, Tensor, TensorData};
+use denoise::{Denoiser, EpisodeInput, StepInput, StreamingDenoiser};
+use ndarray::Array2;
+use serde::{Deserialize, Serialize};
+
+use super::{EpochRecord, ProposedConfig, ProposedNet, StreamState, TrainConfig};
+
+const CONFIG_FILE: &str = "config.json";
+const WEIGHTS_FILE: &str = "model.safetensors";
+const HISTORY_FILE: &str = "history.json";
+
+/// A model directory could not be written or read.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum ModelError {
+    /// A file is missing.
+    #[error("{path} is missing")]
+    MissingFile {
+        /// The file.
+        path: PathBuf,
+    },
+    /// The OS refused.
+    #[error("cannot access {path}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// What the OS said.
+        source: std::io::Error,
+    },
+    /// A JSON file does not parse (unknown or missing key, wrong type).
+    #[error("{path} is not a valid model file")]
+    Json {
+        /// The file.
+        path: PathBuf,
+        /// The parser's message.
+        source: serde_json::Error,
+    },
+    /// The weight file could not be read or written.
+    #[error("{path}: weight file")]
+    Safetensors {
+        /// The file.
+        path: PathBuf,
+        /// The store's error.
+        source: burn::store::SafetensorsStoreError,
+    },
+    /// A tensor's shape disagrees with `config.json`.
+    #[error("{path}: tensor `{tensor}` has shape {found:?}, config.json implies {expected:?}")]
+    TensorShape {
+        /// The file.
+        path: PathBuf,
+        /// The tensor.
+        tensor: String,
+        /// From the config.
+        expected: Vec<usize>,
+        /// In the file.
+        found: Vec<usize>,
+    },
+    /// A tensor the config needs is not in the file.
+    #[error("{path}: tensor `{tensor}` is missing")]
+    MissingTensor {
+        /// The file.
+        path: PathBuf,
+        /// The tensor.
+        tensor: String,
+    },
+    /// The file holds a tensor the config does not know.
+    #[error("{path}: unexpected tensor `{tensor}`")]
+    UnexpectedTensor {
+        /// The file.
+        path: PathBuf,
+        /// The tensor.
+        tensor: String,
+    },
+    /// Another load failure of one tensor.
+    #[error("{path}: tensor `{tensor}` did not load: {problem}")]
+    TensorLoad {
+        /// The file.
+        path: PathBuf,
+        /// The tensor.
+        tensor: String,
+        /// What the store said.
+        problem: String,
+    },
+}
+
+/// What `config.json` holds.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ModelFile {
+    /// Always `proposed`.
+    pub method: MethodTag,
+    /// The network's shapes.
+    pub model: ProposedConfig,
+    /// How it was trained, when known.
+    pub training: Option<TrainConfig>,
+}
+
+/// The method tag in `config.json`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum MethodTag {
+    /// The paper's model.
+    Proposed,
+}
+
+/// The paper's model as a denoiser.
+#[derive(Debug)]
+pub struct ProposedDenoiser {
+    net: Mutex<ProposedNet>,
+    file: ModelFile,
+    history: Vec<EpochRecord>,
+    device: Device,
+}
+
+impl ProposedDenoiser {
+    /// Wrap a trained network.
+    pub fn new(
+        net: ProposedNet,
+        model: ProposedConfig,
+        training: Option<TrainConfig>,
+        history: Vec<EpochRecord>,
+    ) -> Self {
+        Self {
+            net: Mutex::new(net),
+            file: ModelFile { method: MethodTag::Proposed, model, training },
+            history,
+            device: Device::flex(),
+        }
+    }
+
+    /// Shapes and training settings.
+    pub fn file(&self) -> &ModelFile {
+        &self.file
+    }
+
+    /// Per-epoch training record (empty when loaded without one).
+    pub fn history(&self) -> &[EpochRecord] {
+        &self.history
+    }
+
+    /// Write the model directory.
+    pub fn save(&self, dir: &Path) -> Result<(), ModelError> {
+        std::fs::create_dir_all(dir).map_err(|source| ModelError::Io { path: dir.into(), source })?;
+        write_json(&dir.join(CONFIG_FILE), &self.file)?;
+        write_json(&dir.join(HISTORY_FILE), &self.history)?;
+        let path = dir.join(WEIGHTS_FILE);
+        let mut store = SafetensorsStore::from_file(&path).overwrite(true).metadata("method", "proposed");
+        let net = self.net.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+        net.save_into(&mut store).map_err(|source| ModelError::Safetensors { path, source })
+    }
+
+    /// Read a model directory written by [`Self::save`]; every tensor must be
+    /// there with the shapes `config.json` implies, and no other.
+    pub fn load(dir: &Path) -> Result<Self, ModelError> {
+        let file: ModelFile = read_json(&dir.join(CONFIG_FILE))?;
+        let history_path = dir.join(HISTORY_FILE);
+        let history = if history_path.exists() { read_json(&history_path)? } else { Vec::new() };
+        let path = dir.join(WEIGHTS_FILE);
+        if !path.exists() {
+            return Err(ModelError::MissingFile { path });
+        }
+        let device = Device::flex();
+        let mut net = ProposedNet::init(&file.model, &device);
+        let mut store = SafetensorsStore::from_file(&path).allow_partial(true).validate(false);
+        let applied =
+            net.load_from(&mut store).map_err(|source| ModelError::Safetensors { path: path.clone(), source })?;
+        if let Some(error) = applied.errors.into_iter().next() {
+            return Err(match error {
+                ApplyError::ShapeMismatch { path: tensor, expected, found } => {
+                    ModelError::TensorShape { path, tensor, expected: expected.to_vec(), found: found.to_vec() }
+                }
+                other => ModelError::TensorLoad { path, tensor: format!("{other:?}"), problem: other.to_string() },
+            });
+        }
+        if let Some((tensor, _)) = applied.missing.into_iter().next() {
+            return Err(ModelError::MissingTensor { path, tensor });
+        }
+        if let Some(tensor) = applied.unused.into_iter().next() {
+            return Err(ModelError::UnexpectedTensor { path, tensor });
+        }
+        Ok(Self { net: Mutex::new(net), file, history, device })
+    }
+}
+
+fn write_json<T: Serialize>(path: &Path, value: &T) -> Result<(), ModelError> {
+    let text = serde_json::to_string_pretty(value).map_err(|source| ModelError::Json { path: path.into(), source })?;
+    std::fs::write(path, text + "\n").map_err(|source| ModelError::Io { path: path.into(), source })
+}
+
+fn read_json<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T, ModelError> {
+    let text = match std::fs::read_to_string(path) {
+        Ok(text) => text,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+            return Err(ModelError::MissingFile { path: path.into() });
+        }
+        Err(source) => return Err(ModelError::Io { path: path.into(), source }),
+    };
+    serde_json::from_str(&text).map_err(|source| ModelError::Json { path: path.into(), source })
+}
+
+fn tensor<const D: usize>(values: Vec<f32>, shape: [usize; D], device: &Device) -> Tensor<D> {
+    Tensor::from_data(TensorData::new(values, shape), device)
+}
+
+impl Denoiser for ProposedDenoiser {
+    fn name(&self) -> &str {
+        "proposed"
+    }
+
+    fn denoise(&self, input: &EpisodeInput) -> Array2<f32> {
+        let (t, n) = (input.steps(), input.slots());
+        let pose = tensor(input.pose.iter().copied().collect(), [1, t, 2], &self.device);
+        let d_obs = tensor(input.d_obs.iter().copied().collect(), [1, t, n], &self.device);
+        let mask = tensor(input.mask.iter().map(|&m| f32::from(m)).collect(), [1, t, n], &self.device);
+        let net = self.net.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+        let out = net.forward(pose, d_obs, mask).d_hat.into_data().try_to_vec::<f32>().unwrap_or_default();
+        Array2::from_shape_vec((t, n), out).unwrap_or_else(|_| Array2::zeros((t, n)))
+    }
+
+    fn streaming(&self, slots: usize) -> Box<dyn StreamingDenoiser + '_> {
+        let state = {
+            let net = self.net.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+            net.stream_state(slots, &self.device)
+        };
+        Box::new(ProposedStream { model: self, state })
+    }
+}
+
+/// Per-slot GRU state carried from bin to bin.
+#[derive(Debug)]
+struct ProposedStream<'a> {
+    model: &'a ProposedDenoiser,
+    state: StreamState,
+}
+
+impl StreamingDenoiser for ProposedStream<'_> {
+    fn reset_slot(&mut self, slot: usize) {
+        let net = self.model.net.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+        net.reset_slot(&mut self.state, slot);
+    }
+
+    fn step(&mut self, input: &StepInput, out: &mut [f32]) {
+        let n = out.len().min(input.slots);
+        let device = &self.model.device;
+        let pose = tensor(input.pose.to_vec(), [2], device);
+        let d_obs = tensor(input.d_obs[..n].to_vec(), [n], device);
+        let mask = tensor(input.mask[..n].iter().map(|&m| f32::from(m)).collect(), [n], device);
+        let net = self.model.net.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+        let values = net.step(&mut self.state, pose, d_obs, mask).into_data().try_to_vec::<f32>().unwrap_or_default();
+        for (o, v) in out.iter_mut().zip(values) {
+            *o = v;
+        }
+    }
+}
