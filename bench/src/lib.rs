@@ -4,7 +4,7 @@
 //! cone-localisation solver.
 
 pub mod data;
-pub mod downstream;
+pub use mapper::split as downstream;
 pub mod evaluate;
 pub mod methods;
 pub mod orderings;

@@ -40,9 +40,9 @@ fn small() -> ProposedConfig {
 }
 
 fn batch(net: &ProposedNet, device: &Device, (pose, d, m): &(Vec<f32>, Vec<f32>, Vec<f32>)) -> Vec<f32> {
-    let t3 = |v: &Vec<f32>, last: usize| Tensor::<3>::from_data(TensorData::new(v.clone(), [1, T, last]), device);
-    let out = net.forward(t3(pose, 2), t3(d, N), t3(m, N));
-    out.d_hat.into_data().try_to_vec::<f32>().unwrap()
+    let a3 = |v: &Vec<f32>, last: usize| ndarray::Array3::from_shape_vec((1, T, last), v.clone()).unwrap();
+    let out = net.denoise(a3(pose, 2).view(), a3(d, N).view(), a3(m, N).view(), device);
+    out.into_iter().collect()
 }
 
 /// Slot `s` of the result is slot `perm[s]` of the input, at every step.
@@ -211,4 +211,26 @@ fn the_denoiser_saves_loads_and_streams_like_its_batch_form() {
         other => panic!("expected a shape error, got {other:?}"),
     }
     std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn data_parallel_workers_take_the_same_step_as_one() {
+    use denoiser::proposed::{TrainConfig, Trainer, validation_mse};
+    use sim_feeder::preset::Regime;
+    let data = sim_feeder::regime::builtin_sample(Regime::Challenging, 8, 6).unwrap();
+    let chunk: Vec<usize> = (0..6).collect();
+    let after = |workers| {
+        let cfg = TrainConfig { workers, model: small(), ..TrainConfig::small() };
+        let mut trainer = Trainer::new(&cfg);
+        let loss = trainer.step(&data, &chunk, 2).unwrap();
+        (loss, validation_mse(&trainer.net().unwrap(), &data, &Device::flex()))
+    };
+    let (one, two, three) = (after(1), after(2), after(3));
+    let cfg = TrainConfig { model: small(), ..TrainConfig::small() };
+    let before = validation_mse(&Trainer::new(&cfg).net().unwrap(), &data, &Device::flex());
+    assert!((before - one.1).abs() > 1e-3 * before, "the step moved the model: {before} -> {}", one.1);
+    for (loss, mse) in [two, three] {
+        assert!((loss - one.0).abs() <= 1e-5 * one.0.abs(), "loss {loss} vs {}", one.0);
+        assert!((mse - one.1).abs() <= 1e-5 * one.1, "mse {mse} vs {}", one.1);
+    }
 }

@@ -24,6 +24,7 @@ mod online;
 mod options;
 mod polygon;
 mod solver;
+pub mod split;
 
 pub use episode::{EpisodeError, SIM_NLOS_WEIGHT, localise_episode, map_weight, map_weights};
 pub use hausdorff::{boundary_hausdorff_m, directed_boundary_hausdorff_m};

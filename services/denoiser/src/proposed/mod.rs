@@ -23,8 +23,8 @@ mod train;
 use serde::{Deserialize, Serialize};
 
 pub use model::{MethodTag, ModelError, ModelFile, ProposedDenoiser};
-pub use net::{Outputs, ProposedNet, StreamState};
-pub use train::{EpochRecord, TrainConfig, TrainError, train_proposed, validation_mse};
+pub use net::{Outputs, ProposedNet, StreamState, Streams};
+pub use train::{EpochRecord, TrainConfig, TrainError, Trainer, train_proposed, validation_mse};
 
 /// Ranges and positions are divided by this before entering the network.
 pub const SCALE_M: f32 = crate::mlp::SCALE_M;

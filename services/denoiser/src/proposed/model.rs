@@ -217,12 +217,12 @@ impl Denoiser for ProposedDenoiser {
 
     fn denoise(&self, input: &EpisodeInput) -> Array2<f32> {
         let (t, n) = (input.steps(), input.slots());
-        let pose = tensor(input.pose.iter().copied().collect(), [1, t, 2], &self.device);
-        let d_obs = tensor(input.d_obs.iter().copied().collect(), [1, t, n], &self.device);
-        let mask = tensor(input.mask.iter().map(|&m| f32::from(m)).collect(), [1, t, n], &self.device);
+        let pose = input.pose.insert_axis(ndarray::Axis(0));
+        let d_obs = input.d_obs.insert_axis(ndarray::Axis(0));
+        let mask = input.mask.mapv(f32::from).insert_axis(ndarray::Axis(0));
         let net = self.net.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
-        let out = net.forward(pose, d_obs, mask).d_hat.into_data().try_to_vec::<f32>().unwrap_or_default();
-        Array2::from_shape_vec((t, n), out).unwrap_or_else(|_| Array2::zeros((t, n)))
+        let out = net.denoise(pose, d_obs, mask.view(), &self.device).index_axis_move(ndarray::Axis(0), 0);
+        if out.dim() == (t, n) { out } else { Array2::zeros((t, n)) }
     }
 
     fn streaming(&self, slots: usize) -> Box<dyn StreamingDenoiser + '_> {

@@ -3,12 +3,115 @@
 use burn::module::Module;
 use burn::nn::{Linear, LinearConfig};
 use burn::tensor::activation::{relu, sigmoid, softplus, tanh};
-use burn::tensor::{Device, Tensor};
+use burn::tensor::{Device, Tensor, TensorData};
+use ndarray::{Array3, ArrayView3};
 
 use super::{CONTEXT_EPS, ProposedConfig, SCALE_M};
 
+/// A batch of episodes as anchor streams, time-major. Only the (episode,
+/// slot) pairs with at least one observed bin become rows: a never-observed
+/// slot outputs 0 and adds nothing to any context, so leaving it out changes
+/// no result and saves its GRU work (about a third of the slots).
+#[derive(Debug, Clone)]
+pub struct Streams {
+    /// Episodes in the batch (B).
+    pub episodes: usize,
+    /// Steps (T).
+    pub steps: usize,
+    /// Slots per episode (N).
+    pub slots: usize,
+    /// (episode, slot) of every row.
+    pub rows: Vec<(usize, usize)>,
+    /// Encoder inputs `[d m / S, m, p / S]`, [T,R,4].
+    features: Tensor<3>,
+    /// Observed ranges [T,R], metres.
+    d_obs: Tensor<2>,
+    /// Mask [T,R].
+    mask: Tensor<2>,
+    /// Pose / S [T,R,2].
+    pose: Tensor<3>,
+    /// `member[t, b, r] = 1` where row r belongs to episode b, [T,B,R].
+    member: Tensor<3>,
+    /// Its transpose [T,R,B].
+    spread: Tensor<3>,
+}
+
+impl Streams {
+    /// Rows of pose [B,T,2], ranges and mask [B,T,N].
+    pub fn new(pose: ArrayView3<f32>, d_obs: ArrayView3<f32>, mask: ArrayView3<f32>, device: &Device) -> Self {
+        let (b, t, n) = d_obs.dim();
+        let rows: Vec<(usize, usize)> = (0..b)
+            .flat_map(|e| (0..n).map(move |s| (e, s)))
+            .filter(|&(e, s)| (0..t).any(|k| mask[[e, k, s]] > 0.0))
+            .collect();
+        let r = rows.len();
+        let (mut features, mut d, mut m, mut p) =
+            (Vec::with_capacity(t * r * 4), Vec::with_capacity(t * r), Vec::with_capacity(t * r), Vec::new());
+        p.reserve(t * r * 2);
+        for k in 0..t {
+            for &(e, s) in &rows {
+                let (obs, valid) = (d_obs[[e, k, s]], mask[[e, k, s]]);
+                let (px, py) = (pose[[e, k, 0]] / SCALE_M, pose[[e, k, 1]] / SCALE_M);
+                features.extend([obs * valid / SCALE_M, valid, px, py]);
+                d.push(obs);
+                m.push(valid);
+                p.extend([px, py]);
+            }
+        }
+        let mut member = vec![0.0f32; t * b * r];
+        let mut spread = vec![0.0f32; t * r * b];
+        for k in 0..t {
+            for (i, &(e, _)) in rows.iter().enumerate() {
+                member[(k * b + e) * r + i] = 1.0;
+                spread[(k * r + i) * b + e] = 1.0;
+            }
+        }
+        Self {
+            episodes: b,
+            steps: t,
+            slots: n,
+            features: tensor(features, [t, r, 4], device),
+            d_obs: tensor(d, [t, r], device),
+            mask: tensor(m, [t, r], device),
+            pose: tensor(p, [t, r, 2], device),
+            member: tensor(member, [t, b, r], device),
+            spread: tensor(spread, [t, r, b], device),
+            rows,
+        }
+    }
+
+    /// Values [B,T,N] (targets, weights) as rows [T,R].
+    pub fn gather(&self, values: ArrayView3<f32>) -> Tensor<2> {
+        let (t, r) = (self.steps, self.rows.len());
+        let v: Vec<f32> = (0..t).flat_map(|k| self.rows.iter().map(move |&(e, s)| values[[e, k, s]])).collect();
+        tensor(v, [t, r], &self.d_obs.device())
+    }
+
+    /// Mask [T,R].
+    pub fn mask(&self) -> Tensor<2> {
+        self.mask.clone()
+    }
+
+    /// Row values [T*R] back to [B,T,N], 0 in the slots without a row.
+    pub fn scatter(&self, values: &[f32]) -> Array3<f32> {
+        let mut out = Array3::zeros((self.episodes, self.steps, self.slots));
+        let r = self.rows.len();
+        for k in 0..self.steps {
+            for (i, &(e, s)) in self.rows.iter().enumerate() {
+                out[[e, k, s]] = values.get(k * r + i).copied().unwrap_or(0.0);
+            }
+        }
+        out
+    }
+}
+
+fn tensor<const D: usize>(values: Vec<f32>, shape: [usize; D], device: &Device) -> Tensor<D> {
+    Tensor::from_data(TensorData::new(values, shape), device)
+}
+
 /// The network. Tensor names: `phi_in`, `phi_out` (encoder), `gru_input`,
-/// `gru_state` (the GRU's input and state projections, gates z|r|n),
+/// `gru_state` (the GRU's input and state projections, gates z|r|n; the
+/// state projection has no bias, the input one carries every gate's),
 /// `rho`, `dec_in`, `dec_out`.
 #[derive(Module, Debug)]
 pub struct ProposedNet {
@@ -26,12 +129,12 @@ pub struct ProposedNet {
 /// What the batch forward pass returns.
 #[derive(Debug, Clone)]
 pub struct Outputs {
-    /// Denoised ranges [B,T,N], metres, 0 where masked.
-    pub d_hat: Tensor<3>,
-    /// Predicted latents hh_t [B,T,N,H] (made from steps before t).
-    pub h_pred: Tensor<4>,
-    /// Local features h_t [B,T,N,H], the prediction targets.
-    pub h_local: Tensor<4>,
+    /// Denoised ranges [T,R], metres, 0 where masked.
+    pub d_hat: Tensor<2>,
+    /// Predicted latents hh_t [T,R,H] (made from steps before t).
+    pub h_pred: Tensor<3>,
+    /// Local features h_t [T,R,H], the prediction targets.
+    pub h_local: Tensor<3>,
 }
 
 /// Per-slot GRU state of the streaming form, [N,H].
@@ -57,7 +160,7 @@ impl ProposedNet {
             phi_in: lin(4, h),
             phi_out: lin(h, h),
             gru_input: lin(h, 3 * h),
-            gru_state: lin(h, 3 * h),
+            gru_state: LinearConfig::new(h, 3 * h).with_bias(false).init(device),
             rho: lin(h, h),
             dec_in: lin(config.decoder_inputs(), config.decoder_hidden),
             dec_out: lin(config.decoder_hidden, 1),
@@ -66,35 +169,48 @@ impl ProposedNet {
         }
     }
 
-    /// Local features h = phi([d m / S, m, p / S]) for any leading shape `[.., N]`.
-    fn encode<const D: usize, const D1: usize>(
-        &self,
-        d_obs: Tensor<D>,
-        mask: Tensor<D>,
-        pose: Tensor<D1>,
-    ) -> Tensor<D1> {
-        let d = (d_obs * mask.clone()).div_scalar(SCALE_M).unsqueeze_dim::<D1>(D);
-        let m = mask.unsqueeze_dim::<D1>(D);
-        let features = Tensor::cat(vec![d, m, pose], D);
+    /// Every parameter's id with its rank (weights 2, biases 1).
+    pub fn param_ids(&self) -> Vec<(burn::module::ParamId, usize)> {
+        [&self.phi_in, &self.phi_out, &self.gru_input, &self.gru_state, &self.rho, &self.dec_in, &self.dec_out]
+            .into_iter()
+            .flat_map(|l| std::iter::once((l.weight.id, 2)).chain(l.bias.as_ref().map(|b| (b.id, 1))))
+            .collect()
+    }
+
+    /// Local features h = phi([d m / S, m, p / S]) from prepared features [.., 4].
+    fn encode<const D: usize>(&self, features: Tensor<D>) -> Tensor<D> {
         self.phi_out.forward(relu(self.phi_in.forward(features)))
     }
 
-    /// One GRU step: new state from the input projection `gx` [.., 3H] and the state [.., H].
+    /// One GRU step: new state from the input projection `gx` [.., 3H]
+    /// (gates z|r|n, with every gate's bias) and the state [.., H]:
+    /// `z, r = sigmoid(gx + W h)`, `n = tanh(gx_n + r W_n h)`,
+    /// `h' = (1 - z) n + z h`, written as `n + z (h - n)` (fewer tensor ops).
     fn gru_step(&self, gx: Tensor<2>, state: Tensor<2>) -> Tensor<2> {
         let h = self.hidden;
         let gs = self.gru_state.forward(state.clone());
-        let z = sigmoid(gx.clone().narrow(1, 0, h) + gs.clone().narrow(1, 0, h));
-        let r = sigmoid(gx.clone().narrow(1, h, h) + gs.clone().narrow(1, h, h));
+        let zr = sigmoid(gx.clone().narrow(1, 0, 2 * h) + gs.clone().narrow(1, 0, 2 * h));
+        let (z, r) = (zr.clone().narrow(1, 0, h), zr.narrow(1, h, h));
         let n = tanh(gx.narrow(1, 2 * h, h) + r * gs.narrow(1, 2 * h, h));
-        (z.clone().neg().add_scalar(1.0)) * n + z * state
+        n.clone() + z * (state - n)
     }
 
-    /// Context [.., 1, H] from predicted latents [.., N, H] and the mask [.., N].
-    fn context<const D: usize, const D1: usize>(&self, h_pred: Tensor<D1>, mask: Tensor<D>) -> Tensor<D1> {
-        let m = mask.unsqueeze_dim::<D1>(D);
-        let sum = (h_pred * m.clone()).sum_dim(D - 1);
-        let count = m.sum_dim(D - 1).add_scalar(CONTEXT_EPS);
-        relu(self.rho.forward(sum / count))
+    /// Context [T,R,H] of every row from the predicted latents [T,R,H]: the
+    /// masked mean over the rows of the same episode, through rho.
+    fn context(&self, h_pred: Tensor<3>, s: &Streams) -> Tensor<3> {
+        let m = s.mask.clone().unsqueeze_dim::<3>(2);
+        let sum = s.member.clone().matmul(h_pred * m.clone());
+        let count = s.member.clone().matmul(m).add_scalar(CONTEXT_EPS);
+        s.spread.clone().matmul(relu(self.rho.forward(sum / count)))
+    }
+
+    /// Context [N,H] of one bin's slots from their predicted latents [N,H].
+    fn step_context(&self, h_pred: Tensor<2>, mask: Tensor<1>) -> Tensor<2> {
+        let [n] = mask.dims();
+        let m = mask.unsqueeze_dim::<2>(1);
+        let sum = (h_pred * m.clone()).sum_dim(0);
+        let count = m.sum_dim(0).add_scalar(CONTEXT_EPS);
+        relu(self.rho.forward(sum / count)).repeat_dim(0, n)
     }
 
     /// Gated ranges from the decoder inputs.
@@ -108,29 +224,48 @@ impl ProposedNet {
         softplus(d_obs + delta, 1.0) * mask
     }
 
-    /// The whole network over a batch: pose [B,T,2], ranges and mask [B,T,N].
-    pub fn forward(&self, pose: Tensor<3>, d_obs: Tensor<3>, mask: Tensor<3>) -> Outputs {
-        let [b, t, n] = d_obs.dims();
-        let h = self.hidden;
-        let pose_n = pose.div_scalar(SCALE_M).unsqueeze_dim::<4>(2).repeat_dim(2, n);
-        let h_local = self.encode::<3, 4>(d_obs.clone(), mask.clone(), pose_n.clone());
-        // All steps' input projections in one matmul; streams as rows [B*N, T, 3H].
-        let gx = self.gru_input.forward(h_local.clone()).permute([0, 2, 1, 3]).reshape([b * n, t, 3 * h]);
-        let mut state = Tensor::<2>::zeros([b * n, h], &gx.device());
+    /// The whole network over a batch of anchor streams (time-major rows, see
+    /// [`Streams`]). The encoder and the GRU input projection run step by step
+    /// on the untracked inputs: one matmul over all steps would then be sliced
+    /// per step, and each slice's backward allocates and zero-fills a tensor of
+    /// the full length (measured by `bench-train`: 5x slower at T = 250).
+    pub fn forward(&self, s: &Streams) -> Outputs {
+        let (t, r, h) = (s.steps, s.rows.len(), self.hidden);
+        let device = s.d_obs.device();
+        let mut state = Tensor::<2>::zeros([r, h], &device);
         let mut predicted = Vec::with_capacity(t);
+        let mut local = Vec::with_capacity(t);
         for step in 0..t {
+            let h_t = self.encode(s.features.clone().narrow(0, step, 1).reshape([r, 4]));
             predicted.push(state.clone());
-            let x = gx.clone().narrow(1, step, 1).reshape([b * n, 3 * h]);
-            state = self.gru_step(x, state);
+            state = self.gru_step(self.gru_input.forward(h_t.clone()), state);
+            local.push(h_t);
         }
-        let h_pred = Tensor::stack::<3>(predicted, 1).reshape([b, n, t, h]).permute([0, 2, 1, 3]);
-        let c = self.context::<3, 4>(h_pred.clone(), mask.clone()).repeat_dim(2, n);
-        let mut parts = vec![h_pred.clone(), c, pose_n];
+        let h_local = Tensor::stack::<3>(local, 0);
+        let h_pred = Tensor::stack::<3>(predicted, 0);
+        let c = self.context(h_pred.clone(), s);
+        let mut parts = vec![h_pred.clone(), c, s.pose.clone()];
         if self.same_step_feature {
             parts.push(h_local.clone());
         }
-        let d_hat = self.decode::<3, 4>(Tensor::cat(parts, 3), d_obs, mask);
+        let d_hat = self.decode::<2, 3>(Tensor::cat(parts, 2), s.d_obs.clone(), s.mask.clone());
         Outputs { d_hat, h_pred, h_local }
+    }
+
+    /// Denoised ranges [B,T,N] of a batch: pose [B,T,2], ranges and mask [B,T,N].
+    pub fn denoise(
+        &self,
+        pose: ArrayView3<f32>,
+        d_obs: ArrayView3<f32>,
+        mask: ArrayView3<f32>,
+        device: &Device,
+    ) -> Array3<f32> {
+        let streams = Streams::new(pose, d_obs, mask, device);
+        if streams.rows.is_empty() {
+            return Array3::zeros(d_obs.dim());
+        }
+        let values = self.forward(&streams).d_hat.into_data().try_to_vec::<f32>().unwrap_or_default();
+        streams.scatter(&values)
     }
 
     /// A fresh streaming state for `slots` slots.
@@ -153,9 +288,11 @@ impl ProposedNet {
     pub fn step(&self, state: &mut StreamState, pose: Tensor<1>, d_obs: Tensor<1>, mask: Tensor<1>) -> Tensor<1> {
         let [n] = d_obs.dims();
         let pose_n = pose.div_scalar(SCALE_M).unsqueeze_dim::<2>(0).repeat_dim(0, n);
-        let h_local = self.encode::<1, 2>(d_obs.clone(), mask.clone(), pose_n.clone());
+        let d = (d_obs.clone() * mask.clone()).div_scalar(SCALE_M).unsqueeze_dim::<2>(1);
+        let features = Tensor::cat(vec![d, mask.clone().unsqueeze_dim::<2>(1), pose_n.clone()], 1);
+        let h_local = self.encode(features);
         let h_pred = state.state.clone();
-        let c = self.context::<1, 2>(h_pred.clone(), mask.clone()).repeat_dim(0, n);
+        let c = self.step_context(h_pred.clone(), mask.clone());
         let mut parts = vec![h_pred, c, pose_n];
         if self.same_step_feature {
             parts.push(h_local.clone());

@@ -15,17 +15,17 @@
 use std::time::Instant;
 
 use burn::module::Module;
-use burn::optim::{AdamConfig, GradientsParams};
-use burn::tensor::{Device, Tensor, TensorData};
+use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
+use burn::tensor::{Device, Tensor};
 use indicatif::ProgressBar;
-use ndarray::ArrayView3;
+use ndarray::Axis;
 use rand::SeedableRng;
 use rand::seq::SliceRandom;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 use sim_feeder::dataset::Dataset;
 
-use super::{Outputs, ProposedConfig, ProposedNet};
+use super::{Outputs, ProposedConfig, ProposedNet, Streams};
 
 /// How to train.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -49,6 +49,8 @@ pub struct TrainConfig {
     pub alpha: f32,
     /// Huber transition, metres.
     pub huber_delta_m: f32,
+    /// Threads that share each batch (data parallel, gradients summed).
+    pub workers: usize,
     /// Seed of weights and batch order.
     pub seed: u64,
 }
@@ -66,6 +68,7 @@ impl TrainConfig {
             lambda_pred: 0.0,
             alpha: 0.3,
             huber_delta_m: 1.0,
+            workers: 2,
             seed: 0,
         }
     }
@@ -113,48 +116,88 @@ pub struct EpochRecord {
     pub train_secs: f64,
 }
 
-/// Inputs and targets of a set of episodes as tensors.
+/// Inputs and targets of a set of episodes, as anchor-stream rows.
 struct Batch {
-    pose: Tensor<3>,
-    d_obs: Tensor<3>,
-    mask: Tensor<3>,
-    d_gt: Tensor<3>,
-    sup_weight: Tensor<3>,
+    streams: Streams,
+    d_obs: Tensor<2>,
+    d_gt: Tensor<2>,
+    sup_weight: Tensor<2>,
+    /// Sums that normalise the losses: observed samples, supervision
+    /// weight, and observed samples after the first step.
+    sums: Sums,
 }
 
-fn tensor3(a: ArrayView3<f32>, device: &Device) -> Tensor<3> {
-    let shape = a.dim();
-    Tensor::from_data(TensorData::new(a.iter().copied().collect::<Vec<f32>>(), [shape.0, shape.1, shape.2]), device)
+/// Normalisers of the losses, summed over every part of a batch so that the
+/// parts' gradients add up to the whole batch's.
+#[derive(Debug, Clone, Copy, Default)]
+struct Sums {
+    observed: f64,
+    supervised: f64,
+    predicted: f64,
 }
 
-fn batch(data: &Dataset, episodes: &[usize], alpha: f32, device: &Device) -> Batch {
-    let mask = data.mask.select(ndarray::Axis(0), episodes).mapv(f32::from);
-    let nlos = data.nlos.select(ndarray::Axis(0), episodes).mapv(f32::from);
-    let sup = &mask * &nlos.mapv(|n| (1.0 - n) + alpha * n);
-    Batch {
-        pose: tensor3(data.pose.select(ndarray::Axis(0), episodes).view(), device),
-        d_obs: tensor3(data.d_obs.select(ndarray::Axis(0), episodes).view(), device),
-        mask: tensor3(mask.view(), device),
-        d_gt: tensor3(data.d_gt.select(ndarray::Axis(0), episodes).view(), device),
-        sup_weight: tensor3(sup.view(), device),
+impl std::ops::Add for Sums {
+    type Output = Self;
+    fn add(self, o: Self) -> Self {
+        Self {
+            observed: self.observed + o.observed,
+            supervised: self.supervised + o.supervised,
+            predicted: self.predicted + o.predicted,
+        }
     }
 }
 
-/// Weighted Huber loss, averaged over the weights.
-fn huber(pred: Tensor<3>, target: Tensor<3>, weight: Tensor<3>, delta: f32) -> Tensor<1> {
+fn batch(data: &Dataset, episodes: &[usize], alpha: f32, device: &Device) -> Batch {
+    let pick = |a: &ndarray::Array3<f32>| a.select(Axis(0), episodes);
+    let mask = data.mask.select(Axis(0), episodes).mapv(f32::from);
+    let nlos = data.nlos.select(Axis(0), episodes).mapv(f32::from);
+    let sup = &mask * &nlos.mapv(|n| (1.0 - n) + alpha * n);
+    let sums = Sums {
+        observed: mask.iter().map(|&m| f64::from(m)).sum(),
+        supervised: sup.iter().map(|&w| f64::from(w)).sum(),
+        predicted: mask.slice(ndarray::s![.., 1.., ..]).iter().map(|&m| f64::from(m)).sum(),
+    };
+    let d_obs = pick(&data.d_obs);
+    let streams = Streams::new(pick(&data.pose).view(), d_obs.view(), mask.view(), device);
+    Batch {
+        d_obs: streams.gather(d_obs.view()),
+        d_gt: streams.gather(pick(&data.d_gt).view()),
+        sup_weight: streams.gather(sup.view()),
+        streams,
+        sums,
+    }
+}
+
+/// Weighted Huber loss, summed and divided by `norm`.
+fn huber(pred: Tensor<2>, target: Tensor<2>, weight: Tensor<2>, delta: f32, norm: f64) -> Tensor<1> {
     let r = (pred - target).abs();
     let q = r.clone().clamp_max(delta);
     let per = q.clone().powf_scalar(2.0).mul_scalar(0.5) + (r - q).mul_scalar(delta);
-    (per * weight.clone()).sum() / weight.sum().add_scalar(1e-6)
+    (per * weight).sum().div_scalar(norm.max(1e-6) as f32)
 }
 
-/// Masked MSE of the predicted latents against the stop-gradient local features.
-fn prediction_loss(out: &Outputs, mask: Tensor<3>) -> Tensor<1> {
-    let [_, t, _, h] = out.h_pred.dims();
-    let predicted = out.h_pred.clone().narrow(1, 1, t - 1);
-    let target = out.h_local.clone().detach().narrow(1, 1, t - 1);
-    let m = mask.narrow(1, 1, t - 1).unsqueeze_dim::<4>(3);
-    ((predicted - target).powf_scalar(2.0) * m.clone()).sum() / m.sum().mul_scalar(h as f32).add_scalar(1e-6)
+/// Masked squared error of the predicted latents against the stop-gradient
+/// local features, summed and divided by `norm` samples times H.
+fn prediction_loss(out: &Outputs, mask: Tensor<2>, norm: f64) -> Tensor<1> {
+    let [t, _, h] = out.h_pred.dims();
+    let predicted = out.h_pred.clone().narrow(0, 1, t - 1);
+    let target = out.h_local.clone().detach().narrow(0, 1, t - 1);
+    let m = mask.narrow(0, 1, t - 1).unsqueeze_dim::<3>(2);
+    ((predicted - target).powf_scalar(2.0) * m).sum().div_scalar((norm * h as f64).max(1e-6) as f32)
+}
+
+/// The training loss of `stage` on one part of a batch, normalised by the
+/// whole batch's sums.
+fn part_loss(net: &ProposedNet, b: &Batch, stage: u8, cfg: &TrainConfig, sums: Sums) -> Tensor<1> {
+    let mask = b.streams.mask();
+    let out = net.forward(&b.streams);
+    let pred = prediction_loss(&out, mask.clone(), sums.predicted);
+    if stage == 1 {
+        pred + huber(out.d_hat, b.d_obs.clone(), mask, cfg.huber_delta_m, sums.observed).mul_scalar(cfg.lambda_obs)
+    } else {
+        huber(out.d_hat, b.d_gt.clone(), b.sup_weight.clone(), cfg.huber_delta_m, sums.supervised)
+            + pred.mul_scalar(cfg.lambda_pred)
+    }
 }
 
 /// Validation range MSE of `net` against `d_gt` over observed samples, m^2.
@@ -163,12 +206,166 @@ pub fn validation_mse(net: &ProposedNet, data: &Dataset, device: &Device) -> f64
     let episodes: Vec<usize> = (0..data.shape().episodes).collect();
     for chunk in episodes.chunks(16) {
         let b = batch(data, chunk, 1.0, device);
-        let out = net.forward(b.pose, b.d_obs, b.mask.clone());
-        let err = ((out.d_hat - b.d_gt).powf_scalar(2.0) * b.mask.clone()).sum().into_scalar::<f32>();
+        if b.streams.rows.is_empty() {
+            continue;
+        }
+        let mask = b.streams.mask();
+        let out = net.forward(&b.streams);
+        let err = ((out.d_hat - b.d_gt).powf_scalar(2.0) * mask.clone()).sum().into_scalar::<f32>();
         sum += f64::from(err);
-        count += f64::from(b.mask.sum().into_scalar::<f32>());
+        count += f64::from(mask.sum().into_scalar::<f32>());
     }
     sum / count.max(1.0)
+}
+
+/// The network, its optimiser and the settings: one Adam step at a time.
+pub struct Trainer {
+    net: Option<ProposedNet>,
+    pool: Pool,
+    optim: ModuleOptimizer,
+    cfg: TrainConfig,
+    device: Device,
+}
+
+impl std::fmt::Debug for Trainer {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Trainer").field("cfg", &self.cfg).finish_non_exhaustive()
+    }
+}
+
+impl Trainer {
+    /// A fresh network (weights from `cfg.seed`) and optimiser.
+    pub fn new(cfg: &TrainConfig) -> Self {
+        let device = Device::flex().autodiff();
+        device.seed(cfg.seed);
+        let net = ProposedNet::init(&cfg.model, &device);
+        Self { net: Some(net), pool: Pool::new(cfg.workers), optim: AdamConfig::new().init(), cfg: *cfg, device }
+    }
+
+    /// One Adam step of `stage` (1 or 2) on the episodes `chunk` of `data`;
+    /// returns the loss before the step, or the non-finite loss untouched
+    /// (the network is then left as it was). A chunk without any observed
+    /// sample changes nothing and returns 0.
+    ///
+    /// The chunk is cut into `cfg.workers` parts whose forward and backward
+    /// passes run on their own threads; each part's loss is normalised by
+    /// the whole chunk's sums, so the summed gradients are the chunk's.
+    pub fn step(&mut self, data: &Dataset, chunk: &[usize], stage: u8) -> Result<f32, f32> {
+        let cfg = self.cfg;
+        let parts: Vec<Batch> = chunk
+            .chunks(chunk.len().div_ceil(cfg.workers.max(1)).max(1))
+            .map(|part| batch(data, part, cfg.alpha, &self.device))
+            .filter(|b| !b.streams.rows.is_empty())
+            .collect();
+        let Some(net) = self.net.take() else { return Ok(0.0) };
+        if parts.is_empty() {
+            self.net = Some(net);
+            return Ok(0.0);
+        }
+        let sums = parts.iter().fold(Sums::default(), |acc, b| acc + b.sums);
+        // Each part gets its own leaves: parts that shared them would share
+        // one autodiff graph, whose lock serialises their backward passes.
+        let mut pending = Vec::with_capacity(parts.len());
+        for (k, part) in parts.into_iter().enumerate() {
+            let job = Job { net: net.clone().fork(&self.device), part, stage, cfg, sums };
+            pending.push(self.pool.submit(k, job));
+        }
+        let results: Vec<(f32, GradientsParams)> =
+            pending.into_iter().map(|rx| rx.recv().unwrap_or((f32::NAN, GradientsParams::new()))).collect();
+        let value: f32 = results.iter().map(|(v, _)| v).sum();
+        if !value.is_finite() {
+            self.net = Some(net);
+            return Err(value);
+        }
+        let mut all = results.into_iter().map(|(_, g)| g);
+        let mut grads = all.next().unwrap_or_default();
+        for mut other in all {
+            for (id, rank) in net.param_ids() {
+                if rank == 2 {
+                    merge::<2>(&mut grads, &mut other, id);
+                } else {
+                    merge::<1>(&mut grads, &mut other, id);
+                }
+            }
+        }
+        self.net = Some(self.optim.step(cfg.learning_rate, net, grads));
+        Ok(value)
+    }
+
+    /// The current network without autodiff, for evaluation.
+    pub fn net(&self) -> Option<ProposedNet> {
+        self.net.as_ref().map(Module::valid)
+    }
+}
+
+/// One part's forward and backward pass.
+struct Job {
+    net: ProposedNet,
+    part: Batch,
+    stage: u8,
+    cfg: TrainConfig,
+    sums: Sums,
+}
+
+impl Job {
+    fn run(self) -> (f32, GradientsParams) {
+        let loss = part_loss(&self.net, &self.part, self.stage, &self.cfg, self.sums);
+        let value = loss.clone().into_scalar::<f32>();
+        let grads = if value.is_finite() {
+            GradientsParams::from_grads(loss.backward(), &self.net)
+        } else {
+            GradientsParams::new()
+        };
+        (value, grads)
+    }
+}
+
+type Reply = std::sync::mpsc::Sender<(f32, GradientsParams)>;
+
+/// Long-lived worker threads (fresh threads every step would start from cold
+/// allocator heaps and page-fault their memory back in).
+struct Pool {
+    senders: Vec<std::sync::mpsc::Sender<(Job, Reply)>>,
+}
+
+impl Pool {
+    fn new(workers: usize) -> Self {
+        let senders = (0..workers.max(1))
+            .map(|_| {
+                let (tx, rx) = std::sync::mpsc::channel::<(Job, Reply)>();
+                std::thread::spawn(move || {
+                    for (job, reply) in rx {
+                        // The trainer may have gone; then nobody needs the answer.
+                        let _ = reply.send(job.run());
+                    }
+                });
+                tx
+            })
+            .collect();
+        Self { senders }
+    }
+
+    /// Run `job` on worker `k` (mod the pool size); the answer comes on the receiver.
+    fn submit(&self, k: usize, job: Job) -> std::sync::mpsc::Receiver<(f32, GradientsParams)> {
+        let (tx, rx) = std::sync::mpsc::channel();
+        let sent = self.senders.get(k % self.senders.len().max(1)).map(|s| s.send((job, tx)));
+        if let Some(Err(std::sync::mpsc::SendError((job, tx)))) = sent {
+            // A dead worker: run the part here.
+            let _ = tx.send(job.run());
+        }
+        rx
+    }
+}
+
+/// Add `other`'s gradient of `id` into `into`'s.
+fn merge<const D: usize>(into: &mut GradientsParams, other: &mut GradientsParams, id: burn::module::ParamId) {
+    if let Some(g) = other.remove::<D>(id) {
+        let sum = match into.remove::<D>(id) {
+            Some(mine) => mine + g,
+            None => g,
+        };
+        into.register(id, sum);
+    }
 }
 
 /// Train on `train`, keep the stage-2 epoch with the lowest validation MSE.
@@ -189,10 +386,7 @@ pub fn train_proposed(
         return Err(TrainError::EmptySplit { split: "val" });
     }
     let plain = Device::flex();
-    let device = plain.clone().autodiff();
-    device.seed(cfg.seed);
-    let mut net = ProposedNet::init(&cfg.model, &device);
-    let mut optim = AdamConfig::new().init();
+    let mut trainer = Trainer::new(cfg);
     let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
     let mut order: Vec<usize> = (0..episodes).collect();
     let batches = episodes.div_ceil(cfg.batch_episodes);
@@ -209,25 +403,17 @@ pub fn train_proposed(
         order.shuffle(&mut rng);
         let mut loss_sum = 0.0f64;
         for (index, chunk) in order.chunks(cfg.batch_episodes).enumerate() {
-            let b = batch(train, chunk, cfg.alpha, &device);
-            let out = net.forward(b.pose, b.d_obs.clone(), b.mask.clone());
-            let pred = prediction_loss(&out, b.mask.clone());
-            let loss = if stage == 1 {
-                pred + huber(out.d_hat, b.d_obs, b.mask, cfg.huber_delta_m).mul_scalar(cfg.lambda_obs)
-            } else {
-                huber(out.d_hat, b.d_gt, b.sup_weight, cfg.huber_delta_m) + pred.mul_scalar(cfg.lambda_pred)
-            };
-            let value = loss.clone().into_scalar::<f32>();
-            if !value.is_finite() {
-                return Err(TrainError::NonFiniteLoss { stage, epoch: epoch_in_stage, batch: index, loss: value });
-            }
+            let value = trainer.step(train, chunk, stage).map_err(|loss| TrainError::NonFiniteLoss {
+                stage,
+                epoch: epoch_in_stage,
+                batch: index,
+                loss,
+            })?;
             loss_sum += f64::from(value);
-            let grads = GradientsParams::from_grads(loss.backward(), &net);
-            net = optim.step(cfg.learning_rate, net, grads);
             progress.inc(1);
         }
         let train_secs = started.elapsed().as_secs_f64();
-        let frozen = net.valid();
+        let Some(frozen) = trainer.net() else { return Err(TrainError::NoStage2) };
         let val_mse_m2 = validation_mse(&frozen, val, &plain);
         history.push(EpochRecord {
             stage,

@@ -1,4 +1,4 @@
-//! Downstream: a method's ranges through the shared cone-localisation solver
+//! Downstream of a whole split: a method's ranges through the shared cone-localisation solver
 //! and polygon metrics (paper section 4.4), identical for every method.
 //!
 //! Weights are `w = m [(1 - n) + 0.2 n]` with the oracle `n` in simulation and
@@ -7,7 +7,7 @@
 //! mapped anchors, or a zero-area hull, are degenerate: they are excluded
 //! from the polygon averages and counted.
 
-use mapper::{SolveStatus, SolverOptions, evaluate_episode, localise_episode, map_weights};
+use crate::{SolveStatus, SolverOptions, evaluate_episode, localise_episode, map_weights};
 use ndarray::{Array2, Array3, Axis, s};
 use serde::Serialize;
 use sim_feeder::dataset::Dataset;
@@ -80,7 +80,7 @@ impl Mapped {
 }
 
 /// Localise every anchor of every episode from `d_hat` and score the maps.
-pub fn map_split(data: &Dataset, d_hat: &Array3<f32>, oracle: bool) -> Result<Mapped, mapper::EpisodeError> {
+pub fn map_split(data: &Dataset, d_hat: &Array3<f32>, oracle: bool) -> Result<Mapped, crate::EpisodeError> {
     let (episodes, _, slots) = d_hat.dim();
     let options = SolverOptions::default();
     let mut out = Mapped {
