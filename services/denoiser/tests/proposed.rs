@@ -4,8 +4,8 @@
 // A test helper that cannot go on should stop the test.
 #![allow(clippy::expect_used, clippy::unwrap_used)]
 
-use burn::tensor::{Device, Tensor, TensorData};
-use denoiser::proposed::{ProposedConfig, ProposedNet};
+use burn::tensor::Device;
+use denoiser::proposed::{ProposedConfig, ProposedNet, StreamNet};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -99,16 +99,12 @@ fn streaming_equals_the_batch_pass() {
         let (net, device) = net(ProposedConfig { same_step_feature, ..small() });
         let ep = episode(3);
         let base = batch(&net, &device, &ep);
-        let mut state = net.stream_state(N, &device);
+        let stream = StreamNet::from_net(&net);
+        let mut state = stream.state(N);
+        let mut out = [0.0f32; N];
         for t in 0..T {
-            let t1 = |v: &[f32]| Tensor::<1>::from_data(TensorData::new(v.to_vec(), [v.len()]), &device);
-            let out = net.step(
-                &mut state,
-                t1(&ep.0[t * 2..t * 2 + 2]),
-                t1(&ep.1[t * N..(t + 1) * N]),
-                t1(&ep.2[t * N..(t + 1) * N]),
-            );
-            let out = out.into_data().try_to_vec::<f32>().unwrap();
+            let pose = [ep.0[t * 2], ep.0[t * 2 + 1]];
+            stream.step(&mut state, pose, &ep.1[t * N..(t + 1) * N], &ep.2[t * N..(t + 1) * N], &mut out);
             for (s, o) in out.iter().enumerate() {
                 let b = base[t * N + s];
                 assert!((o - b).abs() <= 1e-5 * b.abs().max(1.0), "step {t} slot {s}: {o} vs {b}");
@@ -119,19 +115,27 @@ fn streaming_equals_the_batch_pass() {
 
 #[test]
 fn a_reset_slot_starts_from_a_fresh_state() {
-    let (net, device) = net(small());
+    let (net, _) = net(small());
+    let stream = StreamNet::from_net(&net);
     let ep = episode(4);
-    let t1 = |v: &[f32]| Tensor::<1>::from_data(TensorData::new(v.to_vec(), [v.len()]), &device);
-    let mut state = net.stream_state(N, &device);
+    let mut state = stream.state(N);
+    let mut out = [0.0f32; N];
     for t in 0..10 {
-        net.step(&mut state, t1(&ep.0[t * 2..t * 2 + 2]), t1(&ep.1[t * N..(t + 1) * N]), t1(&ep.2[t * N..(t + 1) * N]));
+        stream.step(
+            &mut state,
+            [ep.0[t * 2], ep.0[t * 2 + 1]],
+            &ep.1[t * N..(t + 1) * N],
+            &ep.2[t * N..(t + 1) * N],
+            &mut out,
+        );
     }
-    let before: Vec<Vec<f32>> = (0..N).map(|s| state.slot(s)).collect();
+    let h = stream.hidden();
+    let before: Vec<Vec<f32>> = (0..N).map(|s| state.slot(s, h).to_vec()).collect();
     assert!(before[0].iter().any(|v| *v != 0.0), "ten steps leave a state");
-    net.reset_slot(&mut state, 0);
-    assert!(state.slot(0).iter().all(|v| *v == 0.0));
+    stream.reset_slot(&mut state, 0);
+    assert!(state.slot(0, h).iter().all(|v| *v == 0.0));
     for (s, row) in before.iter().enumerate().skip(1) {
-        assert_eq!(&state.slot(s), row, "slot {s} keeps its state");
+        assert_eq!(state.slot(s, h), row.as_slice(), "slot {s} keeps its state");
     }
 }
 
@@ -153,8 +157,10 @@ fn two_stage_training_beats_the_raw_input() {
         learning_rate: 3e-3,
         ..TrainConfig::small()
     };
-    let (model, history) = train_proposed(&train, &val, &cfg, &ProgressBar::hidden()).unwrap();
+    let trained = train_proposed(&train, &val, &cfg, None, &ProgressBar::hidden()).unwrap();
+    let (model, history) = (trained.best_range, trained.history);
     assert_eq!(history.len(), 7);
+    assert!(history.iter().all(|e| e.val_iou.is_some_and(|v| (0.0..=1.0).contains(&v))), "{history:?}");
     assert_eq!(history[0].stage, 1);
     let raw = {
         let (mut sum, mut n) = (0.0f64, 0.0f64);
@@ -170,6 +176,49 @@ fn two_stage_training_beats_the_raw_input() {
     assert!(best < raw, "best validation MSE {best} against raw {raw}: {history:?}");
     let kept = validation_mse(&model, &val, &Device::flex());
     assert!((kept - best).abs() < 1e-6 * best.max(1.0), "the kept model is the best epoch: {kept} vs {best}");
+    let best_iou = history.iter().filter(|e| e.stage == 2).filter_map(|e| e.val_iou).fold(0.0, f64::max);
+    let (_, iou) = denoiser::proposed::validate(&trained.best_iou, &val, &Device::flex()).unwrap();
+    assert_eq!(iou, Some(best_iou), "the IoU checkpoint is the best-IoU epoch");
+}
+
+#[test]
+fn a_resumed_run_ends_with_the_weights_of_an_uninterrupted_one() {
+    use denoiser::proposed::{Checkpoints, TrainConfig, TrainError, denoise_split, train_proposed};
+    use indicatif::ProgressBar;
+    use sim_feeder::preset::{EpisodePreset, Regime};
+    let mut preset = EpisodePreset::builtin(Regime::Challenging).unwrap();
+    preset.dataset.steps = 40;
+    let all = sim_feeder::regime::generate(&preset, 10, 24, || {});
+    let split = sim_feeder::dataset::split_episodes(24, 10);
+    let (train, val) = (all.select(&split.train), all.select(&split.val));
+    let cfg =
+        TrainConfig { model: small(), stage1_epochs: 1, stage2_epochs: 2, batch_episodes: 6, ..TrainConfig::small() };
+    let bar = ProgressBar::hidden();
+    let whole = train_proposed(&train, &val, &cfg, None, &bar).unwrap();
+    let dir = std::env::temp_dir().join(format!("conemap-resume-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let paused = Checkpoints { dir: &dir, resume: false, stop_after_epochs: Some(2) };
+    match train_proposed(&train, &val, &cfg, Some(paused), &bar) {
+        Err(TrainError::Paused { epochs_done: 2 }) => {}
+        other => panic!("expected a pause after 2 epochs, got {other:?}"),
+    }
+    // Other settings are refused, naming the key.
+    let other = TrainConfig { learning_rate: 0.5, ..cfg };
+    let resume = Checkpoints { dir: &dir, resume: true, stop_after_epochs: None };
+    match train_proposed(&train, &val, &other, Some(resume), &bar) {
+        Err(e @ TrainError::ResumeMismatch { .. }) => assert!(e.to_string().contains("learning_rate"), "{e}"),
+        other => panic!("expected a mismatch, got {other:?}"),
+    }
+    let resumed = train_proposed(&train, &val, &cfg, Some(resume), &bar).unwrap();
+    assert_eq!(resumed.history.len(), 3);
+    for (a, b) in resumed.history.iter().zip(&whole.history) {
+        assert_eq!((a.stage, a.epoch, a.val_mse_m2, a.val_iou), (b.stage, b.epoch, b.val_mse_m2, b.val_iou));
+    }
+    let device = Device::flex();
+    for (a, b) in [(&resumed.best_range, &whole.best_range), (&resumed.best_iou, &whole.best_iou)] {
+        assert_eq!(denoise_split(a, &val, &device), denoise_split(b, &val, &device), "same bits");
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 #[test]

@@ -18,13 +18,20 @@
 
 mod model;
 mod net;
+mod plot;
+mod stream;
 mod train;
 
 use serde::{Deserialize, Serialize};
 
-pub use model::{MethodTag, ModelError, ModelFile, ProposedDenoiser};
-pub use net::{Outputs, ProposedNet, StreamState, Streams};
-pub use train::{EpochRecord, TrainConfig, TrainError, Trainer, train_proposed, validation_mse};
+pub use model::{Criterion, Kept, MethodTag, ModelError, ModelFile, ProposedDenoiser};
+pub use net::{Outputs, ProposedNet, Streams};
+pub use plot::{PlotError, plot_history};
+pub use stream::{StreamNet, StreamState};
+pub use train::{
+    Checkpoints, EpochRecord, TrainConfig, TrainError, Trained, Trainer, denoise_split, train_proposed, validate,
+    validation_mse,
+};
 
 /// Ranges and positions are divided by this before entering the network.
 pub const SCALE_M: f32 = crate::mlp::SCALE_M;

@@ -6,12 +6,13 @@ use std::path::{Path, PathBuf};
 use std::sync::Mutex;
 
 use burn::store::{ApplyError, ModuleSnapshot, SafetensorsStore};
-use burn::tensor::{Device, Tensor, TensorData};
+use burn::tensor::Device;
 use denoise::{Denoiser, EpisodeInput, StepInput, StreamingDenoiser};
+use ipc_types::N_MAX_ANCHORS;
 use ndarray::Array2;
 use serde::{Deserialize, Serialize};
 
-use super::{EpochRecord, ProposedConfig, ProposedNet, StreamState, TrainConfig};
+use super::{EpochRecord, ProposedConfig, ProposedNet, StreamNet, StreamState, TrainConfig};
 
 const CONFIG_FILE: &str = "config.json";
 const WEIGHTS_FILE: &str = "model.safetensors";
@@ -101,6 +102,33 @@ pub struct ModelFile {
     pub model: ProposedConfig,
     /// How it was trained, when known.
     pub training: Option<TrainConfig>,
+    /// Which epoch of training this is and why it was kept, when known.
+    #[serde(default)]
+    pub kept: Option<Kept>,
+}
+
+/// Which checkpoint a model directory holds.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Kept {
+    /// The selection rule.
+    pub criterion: Criterion,
+    /// Its stage-2 epoch (1-based).
+    pub epoch: usize,
+    /// Validation range MSE of that epoch, m^2.
+    pub val_mse_m2: f64,
+    /// Validation polygon IoU of that epoch.
+    pub val_iou: Option<f64>,
+}
+
+/// How the kept checkpoint was chosen among the stage-2 epochs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum Criterion {
+    /// Highest validation polygon IoU (the paper's choice).
+    Iou,
+    /// Lowest validation range MSE.
+    Range,
 }
 
 /// The method tag in `config.json`.
@@ -115,6 +143,7 @@ pub enum MethodTag {
 #[derive(Debug)]
 pub struct ProposedDenoiser {
     net: Mutex<ProposedNet>,
+    stream: StreamNet,
     file: ModelFile,
     history: Vec<EpochRecord>,
     device: Device,
@@ -129,11 +158,18 @@ impl ProposedDenoiser {
         history: Vec<EpochRecord>,
     ) -> Self {
         Self {
+            stream: StreamNet::from_net(&net),
             net: Mutex::new(net),
-            file: ModelFile { method: MethodTag::Proposed, model, training },
+            file: ModelFile { method: MethodTag::Proposed, model, training, kept: None },
             history,
             device: Device::flex(),
         }
+    }
+
+    /// Record which checkpoint this is.
+    pub fn with_kept(mut self, kept: Kept) -> Self {
+        self.file.kept = Some(kept);
+        self
     }
 
     /// Shapes and training settings.
@@ -186,7 +222,7 @@ impl ProposedDenoiser {
         if let Some(tensor) = applied.unused.into_iter().next() {
             return Err(ModelError::UnexpectedTensor { path, tensor });
         }
-        Ok(Self { net: Mutex::new(net), file, history, device })
+        Ok(Self { stream: StreamNet::from_net(&net), net: Mutex::new(net), file, history, device })
     }
 }
 
@@ -206,10 +242,6 @@ fn read_json<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T, ModelErro
     serde_json::from_str(&text).map_err(|source| ModelError::Json { path: path.into(), source })
 }
 
-fn tensor<const D: usize>(values: Vec<f32>, shape: [usize; D], device: &Device) -> Tensor<D> {
-    Tensor::from_data(TensorData::new(values, shape), device)
-}
-
 impl Denoiser for ProposedDenoiser {
     fn name(&self) -> &str {
         "proposed"
@@ -226,37 +258,35 @@ impl Denoiser for ProposedDenoiser {
     }
 
     fn streaming(&self, slots: usize) -> Box<dyn StreamingDenoiser + '_> {
-        let state = {
-            let net = self.net.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
-            net.stream_state(slots, &self.device)
-        };
-        Box::new(ProposedStream { model: self, state })
+        Box::new(ProposedStream { net: &self.stream, state: self.stream.state(slots), mask: [0.0; N_MAX_ANCHORS] })
+    }
+}
+
+impl ProposedDenoiser {
+    /// The plain-array streaming form (no allocation per step).
+    pub fn stream_net(&self) -> &StreamNet {
+        &self.stream
     }
 }
 
 /// Per-slot GRU state carried from bin to bin.
 #[derive(Debug)]
 struct ProposedStream<'a> {
-    model: &'a ProposedDenoiser,
+    net: &'a StreamNet,
     state: StreamState,
+    mask: [f32; N_MAX_ANCHORS],
 }
 
 impl StreamingDenoiser for ProposedStream<'_> {
     fn reset_slot(&mut self, slot: usize) {
-        let net = self.model.net.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
-        net.reset_slot(&mut self.state, slot);
+        self.net.reset_slot(&mut self.state, slot);
     }
 
     fn step(&mut self, input: &StepInput, out: &mut [f32]) {
-        let n = out.len().min(input.slots);
-        let device = &self.model.device;
-        let pose = tensor(input.pose.to_vec(), [2], device);
-        let d_obs = tensor(input.d_obs[..n].to_vec(), [n], device);
-        let mask = tensor(input.mask[..n].iter().map(|&m| f32::from(m)).collect(), [n], device);
-        let net = self.model.net.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
-        let values = net.step(&mut self.state, pose, d_obs, mask).into_data().try_to_vec::<f32>().unwrap_or_default();
-        for (o, v) in out.iter_mut().zip(values) {
-            *o = v;
+        let n = input.slots.min(N_MAX_ANCHORS);
+        for (m, &v) in self.mask.iter_mut().zip(&input.mask[..n]) {
+            *m = f32::from(v);
         }
+        self.net.step(&mut self.state, input.pose, &input.d_obs[..n], &self.mask[..n], out);
     }
 }

@@ -1,6 +1,6 @@
 //! The network as a burn module, with its batch and streaming forms.
 
-use burn::module::Module;
+use burn::module::{Module, Param};
 use burn::nn::{Linear, LinearConfig};
 use burn::tensor::activation::{relu, sigmoid, softplus, tanh};
 use burn::tensor::{Device, Tensor, TensorData};
@@ -137,20 +137,6 @@ pub struct Outputs {
     pub h_local: Tensor<3>,
 }
 
-/// Per-slot GRU state of the streaming form, [N,H].
-#[derive(Debug, Clone)]
-pub struct StreamState {
-    state: Tensor<2>,
-}
-
-impl StreamState {
-    /// Slot `slot`'s state vector (for inspection and tests).
-    pub fn slot(&self, slot: usize) -> Vec<f32> {
-        let [_, h] = self.state.dims();
-        self.state.clone().narrow(0, slot, 1).reshape([h]).into_data().try_to_vec::<f32>().unwrap_or_default()
-    }
-}
-
 impl ProposedNet {
     /// A freshly initialised network (burn's default initialisers; seed the device first).
     pub fn init(config: &ProposedConfig, device: &Device) -> Self {
@@ -167,6 +153,65 @@ impl ProposedNet {
             hidden: h,
             same_step_feature: config.same_step_feature,
         }
+    }
+
+    /// A network whose weights and biases are drawn from U(-1/sqrt(fan_in),
+    /// 1/sqrt(fan_in)) by ChaCha8 seeded with `seed`: the same bytes on every
+    /// run, whatever other threads do with the device's global generator.
+    pub fn seeded(config: &ProposedConfig, device: &Device, seed: u64) -> Self {
+        use rand::{RngExt, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        let mut draw = |l: Linear| -> Linear {
+            let [i, o] = l.weight.val().dims();
+            let bound = 1.0 / (i as f32).sqrt();
+            let mut uniform = |n: usize| -> Vec<f32> { (0..n).map(|_| rng.random_range(-bound..bound)).collect() };
+            let w = uniform(i * o);
+            let b = uniform(o);
+            Linear {
+                weight: Param::from_tensor(tensor(w, [i, o], device)),
+                bias: l.bias.map(|_| Param::from_tensor(tensor(b, [o], device))),
+            }
+        };
+        let net = Self::init(config, device);
+        Self {
+            phi_in: draw(net.phi_in),
+            phi_out: draw(net.phi_out),
+            gru_input: draw(net.gru_input),
+            gru_state: draw(net.gru_state),
+            rho: draw(net.rho),
+            dec_in: draw(net.dec_in),
+            dec_out: draw(net.dec_out),
+            ..net
+        }
+    }
+
+    /// The weights as plain arrays, layer by layer in the order of
+    /// [`super::stream::StreamNet`]: `(name, inputs, outputs, weight [in,out]
+    /// row-major, bias)`.
+    pub(crate) fn export(&self) -> Vec<(&'static str, usize, usize, Vec<f32>, Option<Vec<f32>>)> {
+        let layers = [
+            ("phi_in", &self.phi_in),
+            ("phi_out", &self.phi_out),
+            ("gru_input", &self.gru_input),
+            ("gru_state", &self.gru_state),
+            ("rho", &self.rho),
+            ("dec_in", &self.dec_in),
+            ("dec_out", &self.dec_out),
+        ];
+        layers
+            .into_iter()
+            .map(|(name, l)| {
+                let [i, o] = l.weight.val().dims();
+                let w = l.weight.val().into_data().try_to_vec::<f32>().unwrap_or_default();
+                let b = l.bias.as_ref().map(|b| b.val().into_data().try_to_vec::<f32>().unwrap_or_default());
+                (name, i, o, w, b)
+            })
+            .collect()
+    }
+
+    /// Whether the decoder sees the same-step local feature.
+    pub fn same_step_feature(&self) -> bool {
+        self.same_step_feature
     }
 
     /// Every parameter's id with its rank (weights 2, biases 1).
@@ -202,15 +247,6 @@ impl ProposedNet {
         let sum = s.member.clone().matmul(h_pred * m.clone());
         let count = s.member.clone().matmul(m).add_scalar(CONTEXT_EPS);
         s.spread.clone().matmul(relu(self.rho.forward(sum / count)))
-    }
-
-    /// Context [N,H] of one bin's slots from their predicted latents [N,H].
-    fn step_context(&self, h_pred: Tensor<2>, mask: Tensor<1>) -> Tensor<2> {
-        let [n] = mask.dims();
-        let m = mask.unsqueeze_dim::<2>(1);
-        let sum = (h_pred * m.clone()).sum_dim(0);
-        let count = m.sum_dim(0).add_scalar(CONTEXT_EPS);
-        relu(self.rho.forward(sum / count)).repeat_dim(0, n)
     }
 
     /// Gated ranges from the decoder inputs.
@@ -266,39 +302,5 @@ impl ProposedNet {
         }
         let values = self.forward(&streams).d_hat.into_data().try_to_vec::<f32>().unwrap_or_default();
         streams.scatter(&values)
-    }
-
-    /// A fresh streaming state for `slots` slots.
-    pub fn stream_state(&self, slots: usize, device: &Device) -> StreamState {
-        StreamState { state: Tensor::zeros([slots, self.hidden], device) }
-    }
-
-    /// Forget one slot's history (its anchor left or a new one took the slot).
-    pub fn reset_slot(&self, state: &mut StreamState, slot: usize) {
-        let device = state.state.device();
-        let [slots, h] = state.state.dims();
-        let keep: Vec<f32> =
-            (0..slots).flat_map(|s| std::iter::repeat_n(if s == slot { 0.0 } else { 1.0 }, h)).collect();
-        let keep = Tensor::<2>::from_data(burn::tensor::TensorData::new(keep, [slots, h]), &device);
-        state.state = state.state.clone() * keep;
-    }
-
-    /// One bin: pose [2], ranges and mask [N]; returns the denoised ranges [N]
-    /// and advances the state. Equals the batch pass step by step.
-    pub fn step(&self, state: &mut StreamState, pose: Tensor<1>, d_obs: Tensor<1>, mask: Tensor<1>) -> Tensor<1> {
-        let [n] = d_obs.dims();
-        let pose_n = pose.div_scalar(SCALE_M).unsqueeze_dim::<2>(0).repeat_dim(0, n);
-        let d = (d_obs.clone() * mask.clone()).div_scalar(SCALE_M).unsqueeze_dim::<2>(1);
-        let features = Tensor::cat(vec![d, mask.clone().unsqueeze_dim::<2>(1), pose_n.clone()], 1);
-        let h_local = self.encode(features);
-        let h_pred = state.state.clone();
-        let c = self.step_context(h_pred.clone(), mask.clone());
-        let mut parts = vec![h_pred, c, pose_n];
-        if self.same_step_feature {
-            parts.push(h_local.clone());
-        }
-        let out = self.decode::<1, 2>(Tensor::cat(parts, 1), d_obs, mask);
-        state.state = self.gru_step(self.gru_input.forward(h_local), state.state.clone());
-        out
     }
 }

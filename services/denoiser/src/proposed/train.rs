@@ -7,7 +7,7 @@
 //! * Stage 2, ground truth: the Huber loss of `d_hat` against `d_gt` weighted
 //!   by `w = m [(1 - n) + alpha n]`, plus `lambda_pred L_pred`.
 //!
-//! Adam, seeded (weights from the device seed, batch order from ChaCha8).
+//! Adam, seeded (weights and batch order from ChaCha8).
 //! After every epoch the validation range MSE is measured; the stage-2 epoch
 //! with the lowest one is kept. A non-finite loss stops training with the
 //! stage, epoch and batch named, and no model is returned.
@@ -99,6 +99,35 @@ pub enum TrainError {
         /// `train` or `val`.
         split: &'static str,
     },
+    /// The validation maps could not be made.
+    #[error("mapping the validation split")]
+    Mapping(#[from] mapper::EpisodeError),
+    /// A checkpoint could not be written or read.
+    #[error("checkpoint {path}: {problem}")]
+    Checkpoint {
+        /// The file.
+        path: std::path::PathBuf,
+        /// What went wrong.
+        problem: String,
+    },
+    /// Training stopped at `stop_after_epochs`; resume to go on.
+    #[error("paused after {epochs_done} epochs; resume to go on")]
+    Paused {
+        /// Epochs finished so far.
+        epochs_done: usize,
+    },
+    /// `--resume` found a checkpoint of other settings.
+    #[error("{path} was written with other training settings: {key} is {found} there, {requested} now")]
+    ResumeMismatch {
+        /// The progress file.
+        path: std::path::PathBuf,
+        /// The first differing setting.
+        key: String,
+        /// Its value in the checkpoint.
+        found: String,
+        /// Its value now.
+        requested: String,
+    },
 }
 
 /// One epoch's record.
@@ -112,6 +141,9 @@ pub struct EpochRecord {
     pub train_loss: f64,
     /// Validation range MSE against `d_gt`, m^2.
     pub val_mse_m2: f64,
+    /// Validation polygon IoU (mean over non-degenerate episodes; `None`
+    /// when every episode is degenerate).
+    pub val_iou: Option<f64>,
     /// Wall time of the epoch's training, seconds.
     pub train_secs: f64,
 }
@@ -200,22 +232,48 @@ fn part_loss(net: &ProposedNet, b: &Batch, stage: u8, cfg: &TrainConfig, sums: S
     }
 }
 
+/// Denoised ranges [E,T,N] of a whole split, 16 episodes at a time.
+pub fn denoise_split(net: &ProposedNet, data: &Dataset, device: &Device) -> ndarray::Array3<f32> {
+    let shape = data.shape();
+    let mut out = ndarray::Array3::zeros((shape.episodes, shape.steps, shape.slots));
+    let mask = data.mask.mapv(f32::from);
+    let episodes: Vec<usize> = (0..shape.episodes).collect();
+    for chunk in episodes.chunks(16) {
+        let range = chunk[0]..chunk[0] + chunk.len();
+        let part = net.denoise(
+            data.pose.slice(ndarray::s![range.clone(), .., ..]),
+            data.d_obs.slice(ndarray::s![range.clone(), .., ..]),
+            mask.slice(ndarray::s![range.clone(), .., ..]),
+            device,
+        );
+        out.slice_mut(ndarray::s![range, .., ..]).assign(&part);
+    }
+    out
+}
+
+/// Range MSE of `d_hat` against `d_gt` over observed samples, m^2.
+fn range_mse(data: &Dataset, d_hat: &ndarray::Array3<f32>) -> f64 {
+    let (sum, count) = d_hat
+        .iter()
+        .zip(&data.d_gt)
+        .zip(&data.mask)
+        .filter(|(_, m)| **m == 1)
+        .fold((0.0f64, 0usize), |(s, n), ((h, g), _)| (s + f64::from(h - g).powi(2), n + 1));
+    sum / count.max(1) as f64
+}
+
 /// Validation range MSE of `net` against `d_gt` over observed samples, m^2.
 pub fn validation_mse(net: &ProposedNet, data: &Dataset, device: &Device) -> f64 {
-    let (mut sum, mut count) = (0.0f64, 0.0f64);
-    let episodes: Vec<usize> = (0..data.shape().episodes).collect();
-    for chunk in episodes.chunks(16) {
-        let b = batch(data, chunk, 1.0, device);
-        if b.streams.rows.is_empty() {
-            continue;
-        }
-        let mask = b.streams.mask();
-        let out = net.forward(&b.streams);
-        let err = ((out.d_hat - b.d_gt).powf_scalar(2.0) * mask.clone()).sum().into_scalar::<f32>();
-        sum += f64::from(err);
-        count += f64::from(mask.sum().into_scalar::<f32>());
-    }
-    sum / count.max(1.0)
+    range_mse(data, &denoise_split(net, data, device))
+}
+
+/// Validation range MSE (m^2) and polygon IoU: the denoised ranges through
+/// the shared cone solver with the simulator's NLOS weights, as the
+/// evaluation maps them.
+pub fn validate(net: &ProposedNet, data: &Dataset, device: &Device) -> Result<(f64, Option<f64>), TrainError> {
+    let d_hat = denoise_split(net, data, device);
+    let iou = mapper::split::map_split(data, &d_hat, true)?.summary().iou_mean;
+    Ok((range_mse(data, &d_hat), iou.is_finite().then_some(iou)))
 }
 
 /// The network, its optimiser and the settings: one Adam step at a time.
@@ -237,8 +295,7 @@ impl Trainer {
     /// A fresh network (weights from `cfg.seed`) and optimiser.
     pub fn new(cfg: &TrainConfig) -> Self {
         let device = Device::flex().autodiff();
-        device.seed(cfg.seed);
-        let net = ProposedNet::init(&cfg.model, &device);
+        let net = ProposedNet::seeded(&cfg.model, &device, cfg.seed);
         Self { net: Some(net), pool: Pool::new(cfg.workers), optim: AdamConfig::new().init(), cfg: *cfg, device }
     }
 
@@ -368,13 +425,103 @@ fn merge<const D: usize>(into: &mut GradientsParams, other: &mut GradientsParams
     }
 }
 
-/// Train on `train`, keep the stage-2 epoch with the lowest validation MSE.
+/// What training returns: the two kept checkpoints and the record.
+#[derive(Debug)]
+pub struct Trained {
+    /// The stage-2 epoch with the lowest validation range MSE.
+    pub best_range: ProposedNet,
+    /// The stage-2 epoch with the highest validation polygon IoU (the
+    /// paper's choice); the best-range one when no epoch had a polygon.
+    pub best_iou: ProposedNet,
+    /// Every epoch, in order.
+    pub history: Vec<EpochRecord>,
+}
+
+/// Where training keeps its checkpoints: after every epoch the network,
+/// the optimiser state and `progress.json` are written under `dir`, so a
+/// run stopped at any point goes on with `resume` from the last finished
+/// epoch and ends with the same weights as an uninterrupted run.
+#[derive(Debug, Clone, Copy)]
+pub struct Checkpoints<'a> {
+    /// The directory (created).
+    pub dir: &'a std::path::Path,
+    /// Go on from the checkpoint in `dir` if there is one.
+    pub resume: bool,
+    /// Stop (with [`TrainError::Paused`]) once this many epochs are done in
+    /// all, to spread a long run over several sittings.
+    pub stop_after_epochs: Option<usize>,
+}
+
+const NET_FILE: &str = "net.bpk";
+const OPTIM_FILE: &str = "optimizer.bpk";
+const BEST_RANGE_FILE: &str = "best-range.bpk";
+const BEST_IOU_FILE: &str = "best-iou.bpk";
+const PROGRESS_FILE: &str = "progress.json";
+
+/// `progress.json`: how far training got.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct Progress {
+    config: TrainConfig,
+    history: Vec<EpochRecord>,
+    /// (index into history, val MSE) of the best-range epoch.
+    best_range: Option<(usize, f64)>,
+    /// (index into history, val IoU) of the best-IoU epoch.
+    best_iou: Option<(usize, f64)>,
+}
+
+fn checkpoint_error(path: &std::path::Path, problem: impl std::fmt::Display) -> TrainError {
+    TrainError::Checkpoint { path: path.into(), problem: problem.to_string() }
+}
+
+/// The first setting in which `a` and `b` differ, as (key, a, b).
+fn first_difference(a: &TrainConfig, b: &TrainConfig) -> Option<(String, String, String)> {
+    let (Ok(serde_json::Value::Object(a)), Ok(serde_json::Value::Object(b))) =
+        (serde_json::to_value(a), serde_json::to_value(b))
+    else {
+        return None;
+    };
+    a.iter()
+        .find(|(k, v)| b.get(*k) != Some(v))
+        .map(|(k, v)| (k.clone(), v.to_string(), b.get(k).map(ToString::to_string).unwrap_or_default()))
+}
+
+impl Trainer {
+    fn save(&self, dir: &std::path::Path) -> Result<(), TrainError> {
+        let path = dir.join(NET_FILE);
+        if let Some(net) = &self.net {
+            net.clone().save_file(&path).map_err(|e| checkpoint_error(&path, e))?;
+        }
+        let path = dir.join(OPTIM_FILE);
+        self.optim.save(&path).map_err(|e| checkpoint_error(&path, e))
+    }
+
+    fn load(&mut self, dir: &std::path::Path) -> Result<(), TrainError> {
+        let path = dir.join(NET_FILE);
+        let net = self.net.take().ok_or_else(|| checkpoint_error(&path, "no network"))?;
+        self.net = Some(net.try_load_file(&path).map_err(|e| checkpoint_error(&path, e))?);
+        let path = dir.join(OPTIM_FILE);
+        let optim = std::mem::replace(&mut self.optim, AdamConfig::new().init());
+        self.optim = optim.load(&path).map_err(|e| checkpoint_error(&path, e))?;
+        Ok(())
+    }
+}
+
+fn write_atomically(path: &std::path::Path, text: &str) -> Result<(), TrainError> {
+    let tmp = path.with_extension("json.tmp");
+    std::fs::write(&tmp, text).map_err(|e| checkpoint_error(&tmp, e))?;
+    std::fs::rename(&tmp, path).map_err(|e| checkpoint_error(path, e))
+}
+
+/// Train on `train`; validate on `val` after every epoch; keep the stage-2
+/// epochs with the lowest validation MSE and the highest validation IoU.
 pub fn train_proposed(
     train: &Dataset,
     val: &Dataset,
     cfg: &TrainConfig,
+    checkpoints: Option<Checkpoints>,
     progress: &ProgressBar,
-) -> Result<(ProposedNet, Vec<EpochRecord>), TrainError> {
+) -> Result<Trained, TrainError> {
     if cfg.stage2_epochs == 0 {
         return Err(TrainError::NoStage2);
     }
@@ -387,26 +534,55 @@ pub fn train_proposed(
     }
     let plain = Device::flex();
     let mut trainer = Trainer::new(cfg);
+    let fresh = trainer.net().ok_or(TrainError::NoStage2)?;
+    let mut state = Progress { config: *cfg, history: Vec::new(), best_range: None, best_iou: None };
+    let mut best_range_net: Option<ProposedNet> = None;
+    let mut best_iou_net: Option<ProposedNet> = None;
+    if let Some(c) = checkpoints {
+        std::fs::create_dir_all(c.dir).map_err(|e| checkpoint_error(c.dir, e))?;
+        let path = c.dir.join(PROGRESS_FILE);
+        if c.resume && path.exists() {
+            let text = std::fs::read_to_string(&path).map_err(|e| checkpoint_error(&path, e))?;
+            let saved: Progress = serde_json::from_str(&text).map_err(|e| checkpoint_error(&path, e))?;
+            if let Some((key, found, requested)) = first_difference(&saved.config, cfg) {
+                return Err(TrainError::ResumeMismatch { path, key, found, requested });
+            }
+            trainer.load(c.dir)?;
+            let load_best = |file: &str| -> Result<ProposedNet, TrainError> {
+                let p = c.dir.join(file);
+                fresh.clone().try_load_file(&p).map_err(|e| checkpoint_error(&p, e))
+            };
+            best_range_net = saved.best_range.map(|_| load_best(BEST_RANGE_FILE)).transpose()?;
+            best_iou_net = saved.best_iou.map(|_| load_best(BEST_IOU_FILE)).transpose()?;
+            state = saved;
+        }
+    }
     let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
     let mut order: Vec<usize> = (0..episodes).collect();
     let batches = episodes.div_ceil(cfg.batch_episodes);
-    progress.set_length(((cfg.stage1_epochs + cfg.stage2_epochs) * batches) as u64);
-    let mut history = Vec::new();
-    let mut best: Option<(f64, ProposedNet)> = None;
-    let stages = std::iter::repeat_n(1u8, cfg.stage1_epochs).chain(std::iter::repeat_n(2u8, cfg.stage2_epochs));
-    let mut epoch_in_stage = 0;
-    let mut last_stage = 0;
-    for stage in stages {
-        epoch_in_stage = if stage == last_stage { epoch_in_stage + 1 } else { 1 };
-        last_stage = stage;
-        let started = Instant::now();
+    let epochs = cfg.stage1_epochs + cfg.stage2_epochs;
+    progress.set_length((epochs * batches) as u64);
+    progress.set_position((state.history.len() * batches) as u64);
+    for index in 0..epochs {
+        let (stage, epoch) =
+            if index < cfg.stage1_epochs { (1u8, index + 1) } else { (2u8, index + 1 - cfg.stage1_epochs) };
+        // The same shuffles as an uninterrupted run, also after a resume.
         order.shuffle(&mut rng);
+        if index < state.history.len() {
+            continue;
+        }
+        if let Some(limit) = checkpoints.and_then(|c| c.stop_after_epochs)
+            && index >= limit
+        {
+            return Err(TrainError::Paused { epochs_done: index });
+        }
+        let started = Instant::now();
         let mut loss_sum = 0.0f64;
-        for (index, chunk) in order.chunks(cfg.batch_episodes).enumerate() {
+        for (batch, chunk) in order.chunks(cfg.batch_episodes).enumerate() {
             let value = trainer.step(train, chunk, stage).map_err(|loss| TrainError::NonFiniteLoss {
                 stage,
-                epoch: epoch_in_stage,
-                batch: index,
+                epoch,
+                batch,
                 loss,
             })?;
             loss_sum += f64::from(value);
@@ -414,19 +590,49 @@ pub fn train_proposed(
         }
         let train_secs = started.elapsed().as_secs_f64();
         let Some(frozen) = trainer.net() else { return Err(TrainError::NoStage2) };
-        let val_mse_m2 = validation_mse(&frozen, val, &plain);
-        history.push(EpochRecord {
+        let (val_mse_m2, val_iou) = validate(&frozen, val, &plain)?;
+        state.history.push(EpochRecord {
             stage,
-            epoch: epoch_in_stage,
+            epoch,
             train_loss: loss_sum / batches as f64,
             val_mse_m2,
+            val_iou,
             train_secs,
         });
-        progress.set_message(format!("stage {stage} epoch {epoch_in_stage}: val {val_mse_m2:.3} m^2"));
-        if stage == 2 && best.as_ref().is_none_or(|(b, _)| val_mse_m2 < *b) && val_mse_m2.is_finite() {
-            best = Some((val_mse_m2, frozen));
+        let at = state.history.len() - 1;
+        progress.set_message(format!(
+            "stage {stage} epoch {epoch}: val {val_mse_m2:.3} m^2, IoU {}",
+            val_iou.map_or("-".into(), |v| format!("{v:.3}"))
+        ));
+        let mut improved = (false, false);
+        if stage == 2 && val_mse_m2.is_finite() && state.best_range.is_none_or(|(_, b)| val_mse_m2 < b) {
+            state.best_range = Some((at, val_mse_m2));
+            best_range_net = Some(frozen.clone());
+            improved.0 = true;
+        }
+        if stage == 2
+            && let Some(iou) = val_iou
+            && state.best_iou.is_none_or(|(_, b)| iou > b)
+        {
+            state.best_iou = Some((at, iou));
+            best_iou_net = Some(frozen.clone());
+            improved.1 = true;
+        }
+        if let Some(c) = checkpoints {
+            trainer.save(c.dir)?;
+            for (better, net, file) in
+                [(improved.0, &best_range_net, BEST_RANGE_FILE), (improved.1, &best_iou_net, BEST_IOU_FILE)]
+            {
+                if let (true, Some(net)) = (better, net) {
+                    let p = c.dir.join(file);
+                    net.clone().save_file(&p).map_err(|e| checkpoint_error(&p, e))?;
+                }
+            }
+            let text = serde_json::to_string_pretty(&state).map_err(|e| checkpoint_error(c.dir, e))?;
+            write_atomically(&c.dir.join(PROGRESS_FILE), &(text + "\n"))?;
         }
     }
-    let Some((_, model)) = best else { return Err(TrainError::NoStage2) };
-    Ok((model, history))
+    let best_range = best_range_net.ok_or(TrainError::NoStage2)?;
+    let best_iou = best_iou_net.unwrap_or_else(|| best_range.clone());
+    Ok(Trained { best_range, best_iou, history: state.history })
 }
