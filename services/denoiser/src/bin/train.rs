@@ -7,13 +7,12 @@
 //! checkpoint is in MODEL_DIR/best-range/ or MODEL_DIR/best-iou/, and
 //! MODEL_DIR/checkpoint/ holds what `--resume` needs.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 use anyhow::Context;
 use clap::Parser;
 use denoiser::proposed::{
-    Checkpoints, Criterion, EpochRecord, Kept, ProposedConfig, ProposedDenoiser, ProposedNet, TrainConfig, TrainError,
-    plot_history, train_proposed,
+    Checkpoints, Criterion, ProposedConfig, ProposedDenoiser, TrainConfig, TrainError, train_proposed,
 };
 use indicatif::{ProgressBar, ProgressStyle};
 use sim_feeder::dataset::Dataset;
@@ -68,35 +67,6 @@ struct Args {
     out: PathBuf,
 }
 
-/// The kept record of `criterion` among the stage-2 epochs.
-fn kept(history: &[EpochRecord], criterion: Criterion) -> Option<Kept> {
-    let stage2 = history.iter().filter(|e| e.stage == 2);
-    let best = match criterion {
-        Criterion::Range => stage2.min_by(|a, b| a.val_mse_m2.total_cmp(&b.val_mse_m2)),
-        Criterion::Iou => stage2
-            .filter(|e| e.val_iou.is_some())
-            .max_by(|a, b| a.val_iou.unwrap_or(0.0).total_cmp(&b.val_iou.unwrap_or(0.0)))
-            .or_else(|| history.iter().filter(|e| e.stage == 2).min_by(|a, b| a.val_mse_m2.total_cmp(&b.val_mse_m2))),
-    }?;
-    Some(Kept { criterion, epoch: best.epoch, val_mse_m2: best.val_mse_m2, val_iou: best.val_iou })
-}
-
-fn save(
-    net: ProposedNet,
-    cfg: &TrainConfig,
-    history: &[EpochRecord],
-    criterion: Criterion,
-    dir: &Path,
-) -> anyhow::Result<()> {
-    let mut model = ProposedDenoiser::new(net, cfg.model, Some(*cfg), history.to_vec());
-    if let Some(k) = kept(history, criterion) {
-        model = model.with_kept(k);
-    }
-    model.save(dir).with_context(|| format!("saving {}", dir.display()))?;
-    plot_history(history, &dir.join("history.png"))?;
-    Ok(())
-}
-
 fn main() -> anyhow::Result<()> {
     let a = Args::parse();
     let train = Dataset::read_npz(&a.data.join("train.npz"))?;
@@ -137,13 +107,9 @@ fn main() -> anyhow::Result<()> {
             e.stage, e.epoch, e.train_loss, e.val_mse_m2, e.train_secs
         );
     }
-    let (keep, other, other_criterion, other_dir) = match a.keep {
-        Criterion::Iou => (trained.best_iou, trained.best_range, Criterion::Range, "best-range"),
-        Criterion::Range => (trained.best_range, trained.best_iou, Criterion::Iou, "best-iou"),
-    };
-    save(keep, &cfg, &trained.history, a.keep, &a.out)?;
-    save(other, &cfg, &trained.history, other_criterion, &a.out.join(other_dir))?;
-    if let Some(k) = kept(&trained.history, a.keep) {
+    let kept = ProposedDenoiser::save_trained(trained, &cfg, a.keep, &a.out)
+        .with_context(|| format!("saving {}", a.out.display()))?;
+    if let Some(k) = kept {
         println!(
             "kept stage-2 epoch {} ({:?}): val MSE {:.4} m^2, IoU {:?}",
             k.epoch, k.criterion, k.val_mse_m2, k.val_iou

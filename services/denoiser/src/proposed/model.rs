@@ -80,6 +80,14 @@ pub enum ModelError {
         /// The tensor.
         tensor: String,
     },
+    /// The training-history plot could not be drawn.
+    #[error("cannot draw {path}: {message}")]
+    Plot {
+        /// The PNG.
+        path: PathBuf,
+        /// The plotting library's message.
+        message: String,
+    },
     /// Another load failure of one tensor.
     #[error("{path}: tensor `{tensor}` did not load: {problem}")]
     TensorLoad {
@@ -119,6 +127,23 @@ pub struct Kept {
     pub val_mse_m2: f64,
     /// Validation polygon IoU of that epoch.
     pub val_iou: Option<f64>,
+}
+
+impl Kept {
+    /// The stage-2 epoch of `history` that `criterion` keeps (by IoU, falling
+    /// back to range MSE when no epoch had a polygon).
+    pub fn select(history: &[EpochRecord], criterion: Criterion) -> Option<Self> {
+        let by_mse = || history.iter().filter(|e| e.stage == 2).min_by(|a, b| a.val_mse_m2.total_cmp(&b.val_mse_m2));
+        let best = match criterion {
+            Criterion::Range => by_mse(),
+            Criterion::Iou => history
+                .iter()
+                .filter(|e| e.stage == 2 && e.val_iou.is_some())
+                .max_by(|a, b| a.val_iou.unwrap_or(0.0).total_cmp(&b.val_iou.unwrap_or(0.0)))
+                .or_else(by_mse),
+        }?;
+        Some(Self { criterion, epoch: best.epoch, val_mse_m2: best.val_mse_m2, val_iou: best.val_iou })
+    }
 }
 
 /// How the kept checkpoint was chosen among the stage-2 epochs.
@@ -170,6 +195,44 @@ impl ProposedDenoiser {
     pub fn with_kept(mut self, kept: Kept) -> Self {
         self.file.kept = Some(kept);
         self
+    }
+
+    /// A copy whose set context is switched off (rho's weights and bias
+    /// zeroed, so c = relu(0) = 0): the paper's "w/o context (runtime)".
+    pub fn without_context(&self) -> Self {
+        let net = self.net.lock().unwrap_or_else(std::sync::PoisonError::into_inner).clone().without_context();
+        Self {
+            stream: StreamNet::from_net(&net),
+            net: Mutex::new(net),
+            file: self.file,
+            history: self.history.clone(),
+            device: self.device.clone(),
+        }
+    }
+
+    /// Write a finished training to `dir`: the `keep` checkpoint as the model
+    /// directory itself, the other one under `dir/best-range/` or
+    /// `dir/best-iou/`, each with `history.png`. Returns the kept record.
+    pub fn save_trained(
+        trained: super::Trained,
+        cfg: &TrainConfig,
+        keep: Criterion,
+        dir: &Path,
+    ) -> Result<Option<Kept>, ModelError> {
+        let (first, second, other, sub) = match keep {
+            Criterion::Iou => (trained.best_iou, trained.best_range, Criterion::Range, "best-range"),
+            Criterion::Range => (trained.best_range, trained.best_iou, Criterion::Iou, "best-iou"),
+        };
+        for (net, criterion, path) in [(first, keep, dir.to_path_buf()), (second, other, dir.join(sub))] {
+            let mut model = Self::new(net, cfg.model, Some(*cfg), trained.history.clone());
+            if let Some(k) = Kept::select(&trained.history, criterion) {
+                model = model.with_kept(k);
+            }
+            model.save(&path)?;
+            super::plot_history(&trained.history, &path.join("history.png"))
+                .map_err(|e| ModelError::Plot { path: e.path, message: e.message })?;
+        }
+        Ok(Kept::select(&trained.history, keep))
     }
 
     /// Shapes and training settings.

@@ -109,6 +109,16 @@ fn tensor<const D: usize>(values: Vec<f32>, shape: [usize; D], device: &Device) 
     Tensor::from_data(TensorData::new(values, shape), device)
 }
 
+/// One layer's weights as plain arrays.
+#[derive(Debug, Clone)]
+pub(crate) struct Exported {
+    pub inputs: usize,
+    pub outputs: usize,
+    /// `[inputs, outputs]`, row-major.
+    pub weight: Vec<f32>,
+    pub bias: Option<Vec<f32>>,
+}
+
 /// The network. Tensor names: `phi_in`, `phi_out` (encoder), `gru_input`,
 /// `gru_state` (the GRU's input and state projections, gates z|r|n; the
 /// state projection has no bias, the input one carries every gate's),
@@ -186,27 +196,34 @@ impl ProposedNet {
     }
 
     /// The weights as plain arrays, layer by layer in the order of
-    /// [`super::stream::StreamNet`]: `(name, inputs, outputs, weight [in,out]
-    /// row-major, bias)`.
-    pub(crate) fn export(&self) -> Vec<(&'static str, usize, usize, Vec<f32>, Option<Vec<f32>>)> {
-        let layers = [
-            ("phi_in", &self.phi_in),
-            ("phi_out", &self.phi_out),
-            ("gru_input", &self.gru_input),
-            ("gru_state", &self.gru_state),
-            ("rho", &self.rho),
-            ("dec_in", &self.dec_in),
-            ("dec_out", &self.dec_out),
-        ];
+    /// [`super::stream::StreamNet`].
+    pub(crate) fn export(&self) -> Vec<Exported> {
+        let layers =
+            [&self.phi_in, &self.phi_out, &self.gru_input, &self.gru_state, &self.rho, &self.dec_in, &self.dec_out];
         layers
             .into_iter()
-            .map(|(name, l)| {
+            .map(|l| {
                 let [i, o] = l.weight.val().dims();
                 let w = l.weight.val().into_data().try_to_vec::<f32>().unwrap_or_default();
                 let b = l.bias.as_ref().map(|b| b.val().into_data().try_to_vec::<f32>().unwrap_or_default());
-                (name, i, o, w, b)
+                Exported { inputs: i, outputs: o, weight: w, bias: b }
             })
             .collect()
+    }
+
+    /// A copy with rho's weights and bias zeroed: the set context is then
+    /// exactly 0 at every step (the runtime "w/o context" ablation).
+    pub fn without_context(self) -> Self {
+        let zero = |l: Linear| Linear {
+            weight: l.weight.map(|w| w.zeros_like()),
+            bias: l.bias.map(|b| b.map(|b| b.zeros_like())),
+        };
+        Self { rho: zero(self.rho), ..self }
+    }
+
+    /// Every layer, input side first.
+    fn layers(&self) -> [&Linear; 7] {
+        [&self.phi_in, &self.phi_out, &self.gru_input, &self.gru_state, &self.rho, &self.dec_in, &self.dec_out]
     }
 
     /// Whether the decoder sees the same-step local feature.
@@ -216,7 +233,7 @@ impl ProposedNet {
 
     /// Every parameter's id with its rank (weights 2, biases 1).
     pub fn param_ids(&self) -> Vec<(burn::module::ParamId, usize)> {
-        [&self.phi_in, &self.phi_out, &self.gru_input, &self.gru_state, &self.rho, &self.dec_in, &self.dec_out]
+        self.layers()
             .into_iter()
             .flat_map(|l| std::iter::once((l.weight.id, 2)).chain(l.bias.as_ref().map(|b| (b.id, 1))))
             .collect()

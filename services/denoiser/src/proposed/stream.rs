@@ -4,11 +4,8 @@
 //! The same arithmetic as the batch pass ([`super::ProposedNet::forward`]),
 //! so a stream equals the batch pass to rounding (tested to 1e-5). The
 //! weights are copied out of burn once; the small matrix products of a step
-//! (12 slots by H by 3H) run through faer, which picks the machine's SIMD at
-//! run time and works in place.
-
-use faer::linalg::matmul::matmul;
-use faer::{Accum, MatMut, MatRef, Par};
+//! (12 slots by H by 3H) are plain loops that the compiler vectorises, built
+//! also for AVX2+FMA and chosen at run time (`multiversion`).
 
 use super::{CONTEXT_EPS, ProposedNet, SCALE_M};
 
@@ -25,21 +22,59 @@ impl Layer {
     /// `out[rows, outputs] = x[rows, inputs] W + b`.
     fn apply(&self, x: &[f32], rows: usize, out: &mut [f32]) {
         let out = &mut out[..rows * self.outputs];
-        let accum = match &self.bias {
-            Some(b) => {
-                out.chunks_exact_mut(self.outputs).for_each(|row| row.copy_from_slice(b));
-                Accum::Add
+        match &self.bias {
+            Some(b) => out.chunks_exact_mut(self.outputs).for_each(|row| row.copy_from_slice(b)),
+            None => out.fill(0.0),
+        }
+        accumulate(&x[..rows * self.inputs], &self.weight, self.inputs, self.outputs, out);
+    }
+}
+
+/// Output rows and columns of one register block of [`accumulate`].
+const BLOCK_ROWS: usize = 4;
+const BLOCK_COLS: usize = 16;
+
+/// `out[r, :] += sum_i x[r, i] W[i, :]`, in blocks of 4 rows by 16 columns
+/// whose sums stay in registers while the inputs stream past; the edges of
+/// other shapes take the plain loop.
+#[multiversion::multiversion(targets("x86_64+avx2+fma", "aarch64+neon"))]
+fn accumulate(x: &[f32], weight: &[f32], inputs: usize, outputs: usize, out: &mut [f32]) {
+    let rows = out.len() / outputs.max(1);
+    let full_rows = rows - rows % BLOCK_ROWS;
+    let full_cols = outputs - outputs % BLOCK_COLS;
+    for r0 in (0..full_rows).step_by(BLOCK_ROWS) {
+        for j0 in (0..full_cols).step_by(BLOCK_COLS) {
+            let mut acc = [[0.0f32; BLOCK_COLS]; BLOCK_ROWS];
+            for (i, row) in weight.chunks_exact(outputs).enumerate().take(inputs) {
+                let w = &row[j0..j0 + BLOCK_COLS];
+                for (r, a) in acc.iter_mut().enumerate() {
+                    let xi = x[(r0 + r) * inputs + i];
+                    for c in 0..BLOCK_COLS {
+                        a[c] = xi.mul_add(w[c], a[c]);
+                    }
+                }
             }
-            None => Accum::Replace,
-        };
-        matmul(
-            MatMut::from_row_major_slice_mut(out, rows, self.outputs),
-            accum,
-            MatRef::from_row_major_slice(&x[..rows * self.inputs], rows, self.inputs),
-            MatRef::from_row_major_slice(&self.weight, self.inputs, self.outputs),
-            1.0f32,
-            Par::Seq,
-        );
+            for (r, a) in acc.iter().enumerate() {
+                let o = &mut out[(r0 + r) * outputs + j0..(r0 + r) * outputs + j0 + BLOCK_COLS];
+                for c in 0..BLOCK_COLS {
+                    o[c] += a[c];
+                }
+            }
+        }
+    }
+    // Edges: the last rows (all columns), and the last columns of the blocked rows.
+    for r in 0..rows {
+        let first_col = if r < full_rows { full_cols } else { 0 };
+        if first_col == outputs {
+            continue;
+        }
+        let o = &mut out[r * outputs + first_col..(r + 1) * outputs];
+        for (i, row) in weight.chunks_exact(outputs).enumerate().take(inputs) {
+            let xi = x[r * inputs + i];
+            for (o, w) in o.iter_mut().zip(&row[first_col..]) {
+                *o = xi.mul_add(*w, *o);
+            }
+        }
     }
 }
 
@@ -99,8 +134,12 @@ fn softplus(x: f32) -> f32 {
 impl StreamNet {
     /// Copy a trained network's weights.
     pub fn from_net(net: &ProposedNet) -> Self {
-        let mut layers =
-            net.export().into_iter().map(|(_, inputs, outputs, weight, bias)| Layer { inputs, outputs, weight, bias });
+        let mut layers = net.export().into_iter().map(|l| Layer {
+            inputs: l.inputs,
+            outputs: l.outputs,
+            weight: l.weight,
+            bias: l.bias,
+        });
         let mut next = || layers.next().unwrap_or(Layer { inputs: 0, outputs: 0, weight: Vec::new(), bias: None });
         let phi_in = next();
         Self {
@@ -166,10 +205,9 @@ impl StreamNet {
         // c = relu(rho(masked mean of the predicted latents)), from the state before this step.
         st.pooled.fill(0.0);
         let mut count = 0.0f32;
-        for s in 0..n {
-            let m = mask[s];
+        for (&m, row) in mask[..n].iter().zip(st.state.chunks_exact(h)) {
             count += m;
-            for (p, v) in st.pooled.iter_mut().zip(&st.state[s * h..(s + 1) * h]) {
+            for (p, v) in st.pooled.iter_mut().zip(row) {
                 *p += v * m;
             }
         }

@@ -378,20 +378,22 @@ impl Job {
 }
 
 type Reply = std::sync::mpsc::Sender<(f32, GradientsParams)>;
+type Request = Box<(Job, Reply)>;
 
 /// Long-lived worker threads (fresh threads every step would start from cold
 /// allocator heaps and page-fault their memory back in).
 struct Pool {
-    senders: Vec<std::sync::mpsc::Sender<(Job, Reply)>>,
+    senders: Vec<std::sync::mpsc::Sender<Request>>,
 }
 
 impl Pool {
     fn new(workers: usize) -> Self {
         let senders = (0..workers.max(1))
             .map(|_| {
-                let (tx, rx) = std::sync::mpsc::channel::<(Job, Reply)>();
+                let (tx, rx) = std::sync::mpsc::channel::<Request>();
                 std::thread::spawn(move || {
-                    for (job, reply) in rx {
+                    for request in rx {
+                        let (job, reply) = *request;
                         // The trainer may have gone; then nobody needs the answer.
                         let _ = reply.send(job.run());
                     }
@@ -405,9 +407,10 @@ impl Pool {
     /// Run `job` on worker `k` (mod the pool size); the answer comes on the receiver.
     fn submit(&self, k: usize, job: Job) -> std::sync::mpsc::Receiver<(f32, GradientsParams)> {
         let (tx, rx) = std::sync::mpsc::channel();
-        let sent = self.senders.get(k % self.senders.len().max(1)).map(|s| s.send((job, tx)));
-        if let Some(Err(std::sync::mpsc::SendError((job, tx)))) = sent {
+        let sent = self.senders.get(k % self.senders.len().max(1)).map(|s| s.send(Box::new((job, tx))));
+        if let Some(Err(std::sync::mpsc::SendError(request))) = sent {
             // A dead worker: run the part here.
+            let (job, tx) = *request;
             let _ = tx.send(job.run());
         }
         rx

@@ -1,0 +1,266 @@
+//! `reproduce`: the paper's tables from scratch. Generates both simulated
+//! regimes, trains the paper's model (both decoder variants on the
+//! challenging regime, the better one on validation also on the clean regime
+//! and without pretraining), evaluates all six methods on each regime, runs
+//! the component ablation, and writes docs/RESULTS.md with each regime's
+//! full report and plots under docs/eval/<regime>/.
+//!
+//! `--quick` runs the same chain on small data and a small model (minutes,
+//! for CI); its figures say nothing about the method.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::Context;
+use bench::orderings;
+use bench::range_metrics::range_metrics;
+use bench::report::markdown;
+use bench::run::{EvalArgs, run_eval};
+use clap::Parser;
+use denoise::Denoiser;
+use denoiser::proposed::{Checkpoints, Criterion, Kept, ProposedConfig, ProposedDenoiser, TrainConfig, train_proposed};
+use indicatif::{ProgressBar, ProgressStyle};
+use serde::Serialize;
+use sim_feeder::dataset::Dataset;
+use sim_feeder::generate::{Request, generate};
+use sim_feeder::preset::{Preset, Regime};
+
+#[global_allocator]
+static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
+#[derive(Parser, Debug)]
+#[command(version, about = "Reproduce the paper's tables on both simulated regimes into docs/")]
+struct Args {
+    /// Small data, small model, few epochs: the whole chain in minutes.
+    #[arg(long)]
+    quick: bool,
+    /// Seed of the datasets, the training, the stress tests and the bootstrap.
+    #[arg(long, default_value_t = 7)]
+    seed: u64,
+    /// Hidden width of the paper's model (the paper: 256).
+    #[arg(long, default_value_t = 256)]
+    hidden: usize,
+    /// Stage-1 epochs.
+    #[arg(long, default_value_t = 2)]
+    stage1_epochs: usize,
+    /// Stage-2 epochs.
+    #[arg(long, default_value_t = 40)]
+    stage2_epochs: usize,
+    /// Which checkpoint of each training is evaluated.
+    #[arg(long, value_enum, default_value_t = Criterion::Range)]
+    keep: Criterion,
+    /// Go on with trainings left unfinished in WORK/models/.
+    #[arg(long)]
+    resume: bool,
+    /// Where datasets and trained models go.
+    #[arg(long, default_value = "out/reproduce")]
+    work: PathBuf,
+    /// Documentation directory: writes RESULTS.md and eval/<regime>/.
+    #[arg(long, default_value = "docs")]
+    docs: PathBuf,
+}
+
+/// One training's outcome, for the decoder table.
+#[derive(Debug, Clone, Serialize)]
+struct Variant {
+    name: String,
+    same_step_feature: bool,
+    kept: Option<Kept>,
+    dir: PathBuf,
+}
+
+/// One row of the component ablation.
+#[derive(Debug, Clone, Serialize)]
+struct AblationRow {
+    variant: &'static str,
+    mse_overall_m2: f64,
+    mse_nlos_m2: f64,
+    iou: f64,
+    paper: [f64; 3],
+}
+
+fn train(
+    a: &Args,
+    data: &Path,
+    model: ProposedConfig,
+    stage1_epochs: usize,
+    dir: &Path,
+    bar: &ProgressBar,
+) -> anyhow::Result<Option<Kept>> {
+    let train = Dataset::read_npz(&data.join("train.npz"))?;
+    let val = Dataset::read_npz(&data.join("val.npz"))?;
+    let cfg = TrainConfig {
+        model,
+        stage1_epochs,
+        stage2_epochs: if a.quick { 2 } else { a.stage2_epochs },
+        seed: a.seed,
+        ..TrainConfig::small()
+    };
+    bar.set_prefix(dir.display().to_string());
+    let checkpoint = dir.join("checkpoint");
+    let checkpoints = Checkpoints { dir: &checkpoint, resume: a.resume, stop_after_epochs: None };
+    let trained = train_proposed(&train, &val, &cfg, Some(checkpoints), bar)?;
+    Ok(ProposedDenoiser::save_trained(trained, &cfg, a.keep, dir)?)
+}
+
+/// The test split with the model's pose input zeroed (truth and mapping keep the real pose).
+fn without_pose(test: &Dataset) -> Dataset {
+    let mut d = test.clone();
+    d.pose.fill(0.0);
+    d
+}
+
+fn ablation(full: &Path, no_pretraining: &Path, test: &Dataset) -> anyhow::Result<Vec<AblationRow>> {
+    let model = ProposedDenoiser::load(full)?;
+    let settings = bench::evaluate::Settings { oracle: true, seed: 0 };
+    let score = |variant, d_hat: ndarray::Array3<f32>, paper| -> anyhow::Result<AblationRow> {
+        let r = range_metrics(test, &d_hat);
+        let iou = mapper::split::map_split(test, &d_hat, true)?.summary().iou_mean;
+        Ok(AblationRow { variant, mse_overall_m2: r.overall.mse_m2, mse_nlos_m2: r.nlos.mse_m2, iou, paper })
+    };
+    let run = |m: &dyn Denoiser, data: &Dataset| bench::evaluate::denoise_all(m, data, &settings);
+    Ok(vec![
+        score("Full model", run(&model, test), [0.669, 0.707, 0.315])?,
+        score("w/o pretraining", run(&ProposedDenoiser::load(no_pretraining)?, test), [0.937, 1.008, 0.286])?,
+        score("w/o context (runtime)", run(&model.without_context(), test), [1.079, 1.064, 0.244])?,
+        score("w/o pose (runtime)", run(&model, &without_pose(test)), [6.810, 7.741, 0.131])?,
+    ])
+}
+
+fn main() -> anyhow::Result<()> {
+    let a = Args::parse();
+    let started = std::time::Instant::now();
+    let episodes = a.quick.then_some(48u64);
+    let hidden = if a.quick { 16 } else { a.hidden };
+    let stage1 = if a.quick { 1 } else { a.stage1_epochs };
+    let bar = ProgressBar::new(0)
+        .with_style(ProgressStyle::with_template("{prefix} {msg} [{bar:30}] {pos}/{len} {elapsed} (eta {eta})")?);
+    let mut dirs = Vec::new();
+    for regime in [Regime::Challenging, Regime::Clean] {
+        let preset = Preset::builtin(regime)?;
+        let dir = a.work.join("datasets").join(regime.name());
+        let request = Request {
+            preset: &preset,
+            preset_source: format!("built-in presets/{}.toml", regime.name()),
+            seed: a.seed,
+            episodes,
+        };
+        generate(&request, &dir, &ProgressBar::hidden())?;
+        dirs.push(dir);
+    }
+    let models = a.work.join("models");
+    let config = |same_step_feature| ProposedConfig { hidden, decoder_hidden: hidden, same_step_feature };
+    // The decoder question: both variants on the challenging regime.
+    let mut variants = Vec::new();
+    for (name, same) in [("as written (hh, c, p)", false), ("with the same-step feature (hh, c, p, h)", true)] {
+        let dir = models.join(format!("challenging-{}", if same { "same-step" } else { "as-written" }));
+        let kept = train(&a, &dirs[0], config(same), stage1, &dir, &bar)?;
+        variants.push(Variant { name: name.into(), same_step_feature: same, kept, dir });
+    }
+    let better = variants
+        .iter()
+        .min_by(|x, y| {
+            let v = |k: &Option<Kept>| k.map_or(f64::INFINITY, |k| k.val_mse_m2);
+            v(&x.kept).total_cmp(&v(&y.kept))
+        })
+        .map(|v| v.same_step_feature)
+        .unwrap_or(false);
+    let chosen = config(better);
+    let full_dir = variants.iter().find(|v| v.same_step_feature == better).map(|v| v.dir.clone()).unwrap_or_default();
+    let no_pretraining = models.join("challenging-no-pretraining");
+    train(&a, &dirs[0], chosen, 0, &no_pretraining, &bar)?;
+    let clean_dir = models.join("clean");
+    train(&a, &dirs[1], chosen, stage1, &clean_dir, &bar)?;
+    bar.finish_and_clear();
+
+    let methods = "raw,kalman,mlp,posemlp,posekalman,proposed";
+    let mut reports = Vec::new();
+    for (regime, data, model) in [(Regime::Challenging, &dirs[0], &full_dir), (Regime::Clean, &dirs[1], &clean_dir)] {
+        let args = EvalArgs {
+            data: data.clone(),
+            methods: methods.into(),
+            out: a.docs.join("eval").join(regime.name()),
+            seed: a.seed,
+            no_oracle: false,
+            models: a.work.join("baselines").join(regime.name()),
+            model: model.clone(),
+        };
+        reports.push(run_eval(&args)?);
+    }
+    let test = Dataset::read_npz(&dirs[0].join("test.npz"))?;
+    let rows = ablation(&full_dir, &no_pretraining, &test)?;
+    let mut decoder_rows = Vec::new();
+    for v in &variants {
+        let m = ProposedDenoiser::load(&v.dir)?;
+        let test_mse = bench::range_metrics::overall_mse(
+            &test,
+            &bench::evaluate::denoise_all(&m, &test, &bench::evaluate::Settings { oracle: true, seed: 0 }),
+        );
+        let (val_mse, val_iou) = v.kept.map_or((f64::NAN, None), |k| (k.val_mse_m2, k.val_iou));
+        decoder_rows.push((v.clone(), val_mse, val_iou, test_mse));
+    }
+
+    let checks = orderings::checks(&reports[0], &reports[1]);
+    let notes = std::fs::read_to_string(a.docs.join("results-notes.md")).unwrap_or_default();
+    let command = if a.quick {
+        "cargo run --release -p bench --bin reproduce -- --quick".to_string()
+    } else {
+        format!(
+            "cargo run --release -p bench --bin reproduce -- --seed {} --hidden {} --stage1-epochs {} --stage2-epochs {} --keep {:?}",
+            a.seed, a.hidden, a.stage1_epochs, a.stage2_epochs, a.keep
+        )
+        .to_lowercase()
+    };
+    let mut page = format!(
+        "# Results\n\nWritten by `{command}` in {:.0} min from freshly generated datasets ({}), with the paper's \
+         model trained here at H = {hidden}. Each regime's full report, JSON and plots are under \
+         `docs/eval/<regime>/`; the paper's figures are in parentheses.\n\n## The paper's orderings on our data\n\n{}\n",
+        started.elapsed().as_secs_f64() / 60.0,
+        episodes.map_or("paper size".into(), |n| format!("{n} episodes per regime: a smoke run, not a result")),
+        orderings::markdown(&checks)
+    );
+    page.push_str("\n## The paper's model\n\n### The decoder question (SPEC section 3)\n\n");
+    page.push_str(
+        "Both variants trained with the same seed and epochs on the challenging regime; the better one on \
+         validation range MSE is the one evaluated below.\n\n| decoder inputs | val MSE (m^2) | val IoU | test MSE (m^2) | kept |\n|---|---|---|---|---|\n",
+    );
+    for (v, val_mse, val_iou, test_mse) in &decoder_rows {
+        page.push_str(&format!(
+            "| {} | {val_mse:.3} | {} | {test_mse:.3} | {} |\n",
+            v.name,
+            val_iou.map_or("-".into(), |x| format!("{x:.3}")),
+            if v.same_step_feature == better { "**yes**" } else { "no" }
+        ));
+    }
+    page.push_str("\n### Component ablation (challenging test split; paper in parentheses)\n\n| variant | MSE overall (m^2) | MSE NLOS (m^2) | IoU |\n|---|---|---|---|\n");
+    for r in &rows {
+        page.push_str(&format!(
+            "| {} | {:.3} ({}) | {:.3} ({}) | {:.3} ({}) |\n",
+            r.variant, r.mse_overall_m2, r.paper[0], r.mse_nlos_m2, r.paper[1], r.iou, r.paper[2]
+        ));
+    }
+    let history = a.docs.join("eval").join("challenging").join("proposed-history.png");
+    std::fs::copy(full_dir.join("history.png"), &history).with_context(|| format!("writing {}", history.display()))?;
+    page.push_str("\n![training history](eval/challenging/proposed-history.png)\n");
+    if !notes.trim().is_empty() {
+        page.push_str(&format!("\n## Why ours differs where it does\n\n{}\n", notes.trim()));
+    }
+    for r in &reports {
+        page.push_str(&format!(
+            "\n---\n\n{}",
+            markdown(r).replacen("# Evaluation", "## Evaluation", 1).replace("\n## ", "\n### ")
+        ));
+        page.push_str(&format!(
+            "\n![error CDF](eval/{0}/error_cdf.png)\n![dropout](eval/{0}/dropout.png)\n![one anchor](eval/{0}/timeseries.png)\n",
+            r.regime
+        ));
+    }
+    let json = serde_json::json!({ "decoder": decoder_rows.iter().map(|(v, m, i, t)| serde_json::json!({"variant": v, "val_mse_m2": m, "val_iou": i, "test_mse_m2": t})).collect::<Vec<_>>(), "ablation": rows });
+    let path = a.docs.join("eval").join("proposed.json");
+    std::fs::write(&path, serde_json::to_string_pretty(&json)? + "\n")
+        .with_context(|| format!("writing {}", path.display()))?;
+    let path = a.docs.join("RESULTS.md");
+    std::fs::write(&path, &page).with_context(|| format!("writing {}", path.display()))?;
+    print!("{}", orderings::markdown(&checks));
+    println!("wrote {} in {:.1} min", path.display(), started.elapsed().as_secs_f64() / 60.0);
+    Ok(())
+}

@@ -1,0 +1,51 @@
+//! `reproduce --quick`, the whole chain on small data, as CI runs it.
+
+// A test helper that cannot go on should stop the test.
+#![allow(clippy::expect_used, clippy::unwrap_used)]
+
+use std::process::Command;
+
+#[test]
+fn the_quick_reproduction_trains_evaluates_and_writes_every_table() {
+    let dir = std::env::temp_dir().join(format!("conemap-reproduce-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let (work, docs) = (dir.join("work"), dir.join("docs"));
+    let run = Command::new(env!("CARGO_BIN_EXE_reproduce"))
+        .args(["--quick", "--work", work.to_str().unwrap(), "--docs", docs.to_str().unwrap()])
+        .output()
+        .expect("run reproduce");
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    let page = std::fs::read_to_string(docs.join("RESULTS.md")).unwrap();
+    for needle in [
+        "--quick",
+        "The decoder question",
+        "as written (hh, c, p)",
+        "with the same-step feature (hh, c, p, h)",
+        "Component ablation",
+        "w/o pretraining",
+        "w/o context (runtime)",
+        "w/o pose (runtime)",
+        "| proposed |",
+        "## Evaluation: challenging",
+        "## Evaluation: clean",
+    ] {
+        assert!(page.contains(needle), "RESULTS.md lacks `{needle}`:\n{page}");
+    }
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(docs.join("eval/proposed.json")).unwrap()).unwrap();
+    let ablation = json["ablation"].as_array().unwrap();
+    assert_eq!(ablation.len(), 4);
+    assert!(ablation.iter().all(|r| r["mse_overall_m2"].as_f64().is_some_and(|v| v.is_finite() && v > 0.0)));
+    for regime in ["challenging", "clean"] {
+        for f in ["report.json", "report.md", "denoised/proposed.npz", "mapped/proposed.npz"] {
+            assert!(docs.join("eval").join(regime).join(f).is_file(), "{regime}/{f}");
+        }
+    }
+    // Each training kept both checkpoints and its resume state.
+    let model = work.join("models/challenging-as-written");
+    for f in ["config.json", "model.safetensors", "history.json", "history.png", "best-iou/model.safetensors"] {
+        assert!(model.join(f).is_file(), "{f}");
+    }
+    assert!(model.join("checkpoint/progress.json").is_file());
+    std::fs::remove_dir_all(&dir).unwrap();
+}
