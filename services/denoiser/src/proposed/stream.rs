@@ -37,13 +37,15 @@ const BLOCK_COLS: usize = 16;
 /// `out[r, :] += sum_i x[r, i] W[i, :]`, in blocks of 4 rows by 16 columns
 /// whose sums stay in registers while the inputs stream past; the edges of
 /// other shapes take the plain loop.
-#[multiversion::multiversion(targets("x86_64+avx2+fma", "aarch64+neon"))]
+#[multiversion::multiversion(targets("x86_64+avx512f+avx512vl+avx2+fma", "x86_64+avx2+fma", "aarch64+neon"))]
 fn accumulate(x: &[f32], weight: &[f32], inputs: usize, outputs: usize, out: &mut [f32]) {
     let rows = out.len() / outputs.max(1);
     let full_rows = rows - rows % BLOCK_ROWS;
     let full_cols = outputs - outputs % BLOCK_COLS;
-    for r0 in (0..full_rows).step_by(BLOCK_ROWS) {
-        for j0 in (0..full_cols).step_by(BLOCK_COLS) {
+    // Column strips outside, row blocks inside: a strip of W (inputs x 16)
+    // stays in cache for every row block, so W comes from memory once per step.
+    for j0 in (0..full_cols).step_by(BLOCK_COLS) {
+        for r0 in (0..full_rows).step_by(BLOCK_ROWS) {
             let mut acc = [[0.0f32; BLOCK_COLS]; BLOCK_ROWS];
             for (i, row) in weight.chunks_exact(outputs).enumerate().take(inputs) {
                 let w = &row[j0..j0 + BLOCK_COLS];
@@ -124,6 +126,12 @@ impl StreamState {
 
 fn sigmoid(x: f32) -> f32 {
     1.0 / (1.0 + (-x).exp())
+}
+
+/// `tanh x = 1 - 2 / (e^(2x) + 1)`: one exponential (cheaper than libm's
+/// tanhf), exact at both saturations.
+fn tanh(x: f32) -> f32 {
+    1.0 - 2.0 / ((2.0 * x).exp() + 1.0)
 }
 
 /// `ln(1 + e^x)` without overflow.
@@ -242,7 +250,7 @@ impl StreamNet {
             for j in 0..h {
                 let z = sigmoid(gx[j] + gs[j]);
                 let r = sigmoid(gx[h + j] + gs[h + j]);
-                let cand = (gx[2 * h + j] + r * gs[2 * h + j]).tanh();
+                let cand = tanh(gx[2 * h + j] + r * gs[2 * h + j]);
                 state[j] = cand + z * (state[j] - cand);
             }
         }
