@@ -202,6 +202,11 @@ fn a_resumed_run_ends_with_the_weights_of_an_uninterrupted_one() {
         Err(TrainError::Paused { epochs_done: 2 }) => {}
         other => panic!("expected a pause after 2 epochs, got {other:?}"),
     }
+    // Only the latest epoch's state and the two best networks are kept.
+    let mut files: Vec<String> =
+        std::fs::read_dir(&dir).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().into_owned()).collect();
+    files.sort();
+    assert_eq!(files, ["best-iou-1.bpk", "best-range-1.bpk", "net-2.bpk", "optimizer-2.bpk", "progress.json"]);
     // Other settings are refused, naming the key.
     let other = TrainConfig { learning_rate: 0.5, ..cfg };
     let resume = Checkpoints { dir: &dir, resume: true, stop_after_epochs: None };

@@ -455,10 +455,18 @@ pub struct Checkpoints<'a> {
     pub stop_after_epochs: Option<usize>,
 }
 
-const NET_FILE: &str = "net.bpk";
-const OPTIM_FILE: &str = "optimizer.bpk";
-const BEST_RANGE_FILE: &str = "best-range.bpk";
-const BEST_IOU_FILE: &str = "best-iou.bpk";
+const NET_FILE: &str = "net";
+const OPTIM_FILE: &str = "optimizer";
+const BEST_RANGE_FILE: &str = "best-range";
+const BEST_IOU_FILE: &str = "best-iou";
+
+/// A checkpoint file's name: its kind and the epoch (history length or
+/// index) it belongs to. `progress.json` is written after the files it names
+/// and older files are deleted after it, so a run killed at any point leaves
+/// a consistent checkpoint.
+fn checkpoint_file(kind: &str, epoch: usize) -> String {
+    format!("{kind}-{epoch}.bpk")
+}
 const PROGRESS_FILE: &str = "progress.json";
 
 /// `progress.json`: how far training got.
@@ -490,24 +498,45 @@ fn first_difference(a: &TrainConfig, b: &TrainConfig) -> Option<(String, String,
 }
 
 impl Trainer {
-    fn save(&self, dir: &std::path::Path) -> Result<(), TrainError> {
-        let path = dir.join(NET_FILE);
+    fn save(&self, dir: &std::path::Path, epochs: usize) -> Result<(), TrainError> {
         if let Some(net) = &self.net {
-            net.clone().save_file(&path).map_err(|e| checkpoint_error(&path, e))?;
+            save_net(net, &dir.join(checkpoint_file(NET_FILE, epochs)))?;
         }
-        let path = dir.join(OPTIM_FILE);
-        self.optim.save(&path).map_err(|e| checkpoint_error(&path, e))
+        let path = dir.join(checkpoint_file(OPTIM_FILE, epochs));
+        let tmp = path.with_extension("tmp");
+        self.optim.save(&tmp).map_err(|e| checkpoint_error(&tmp, e))?;
+        std::fs::rename(&tmp, &path).map_err(|e| checkpoint_error(&path, e))
     }
 
-    fn load(&mut self, dir: &std::path::Path) -> Result<(), TrainError> {
-        let path = dir.join(NET_FILE);
+    fn load(&mut self, dir: &std::path::Path, epochs: usize) -> Result<(), TrainError> {
+        let path = dir.join(checkpoint_file(NET_FILE, epochs));
         let net = self.net.take().ok_or_else(|| checkpoint_error(&path, "no network"))?;
         self.net = Some(net.try_load_file(&path).map_err(|e| checkpoint_error(&path, e))?);
-        let path = dir.join(OPTIM_FILE);
+        let path = dir.join(checkpoint_file(OPTIM_FILE, epochs));
         let optim = std::mem::replace(&mut self.optim, AdamConfig::new().init());
         self.optim = optim.load(&path).map_err(|e| checkpoint_error(&path, e))?;
         Ok(())
     }
+}
+
+/// Delete the `.bpk` files of `dir` that `keep` does not name (older epochs).
+/// Failing to delete one only costs disk space, so it is not an error.
+fn remove_stale(dir: &std::path::Path, keep: &[String]) {
+    let Ok(entries) = std::fs::read_dir(dir) else { return };
+    for entry in entries.flatten() {
+        let name = entry.file_name().to_string_lossy().into_owned();
+        if name.ends_with(".bpk") && !keep.contains(&name) {
+            let _ = std::fs::remove_file(entry.path());
+        }
+    }
+}
+
+/// Write a network to `path` through a temporary file, so that a run killed
+/// mid-write leaves the previous checkpoint whole.
+fn save_net(net: &ProposedNet, path: &std::path::Path) -> Result<(), TrainError> {
+    let tmp = path.with_extension("tmp");
+    net.clone().save_file(&tmp).map_err(|e| checkpoint_error(&tmp, e))?;
+    std::fs::rename(&tmp, path).map_err(|e| checkpoint_error(path, e))
 }
 
 fn write_atomically(path: &std::path::Path, text: &str) -> Result<(), TrainError> {
@@ -550,13 +579,13 @@ pub fn train_proposed(
             if let Some((key, found, requested)) = first_difference(&saved.config, cfg) {
                 return Err(TrainError::ResumeMismatch { path, key, found, requested });
             }
-            trainer.load(c.dir)?;
-            let load_best = |file: &str| -> Result<ProposedNet, TrainError> {
-                let p = c.dir.join(file);
+            trainer.load(c.dir, saved.history.len())?;
+            let load_best = |kind: &str, index: usize| -> Result<ProposedNet, TrainError> {
+                let p = c.dir.join(checkpoint_file(kind, index));
                 fresh.clone().try_load_file(&p).map_err(|e| checkpoint_error(&p, e))
             };
-            best_range_net = saved.best_range.map(|_| load_best(BEST_RANGE_FILE)).transpose()?;
-            best_iou_net = saved.best_iou.map(|_| load_best(BEST_IOU_FILE)).transpose()?;
+            best_range_net = saved.best_range.map(|(i, _)| load_best(BEST_RANGE_FILE, i)).transpose()?;
+            best_iou_net = saved.best_iou.map(|(i, _)| load_best(BEST_IOU_FILE, i)).transpose()?;
             state = saved;
         }
     }
@@ -622,17 +651,27 @@ pub fn train_proposed(
             improved.1 = true;
         }
         if let Some(c) = checkpoints {
-            trainer.save(c.dir)?;
-            for (better, net, file) in
+            let done = state.history.len();
+            trainer.save(c.dir, done)?;
+            for (better, net, kind) in
                 [(improved.0, &best_range_net, BEST_RANGE_FILE), (improved.1, &best_iou_net, BEST_IOU_FILE)]
             {
                 if let (true, Some(net)) = (better, net) {
-                    let p = c.dir.join(file);
-                    net.clone().save_file(&p).map_err(|e| checkpoint_error(&p, e))?;
+                    save_net(net, &c.dir.join(checkpoint_file(kind, at)))?;
                 }
             }
             let text = serde_json::to_string_pretty(&state).map_err(|e| checkpoint_error(c.dir, e))?;
             write_atomically(&c.dir.join(PROGRESS_FILE), &(text + "\n"))?;
+            let keep: Vec<String> = [Some((NET_FILE, done)), Some((OPTIM_FILE, done))]
+                .into_iter()
+                .chain([
+                    state.best_range.map(|(i, _)| (BEST_RANGE_FILE, i)),
+                    state.best_iou.map(|(i, _)| (BEST_IOU_FILE, i)),
+                ])
+                .flatten()
+                .map(|(kind, epoch)| checkpoint_file(kind, epoch))
+                .collect();
+            remove_stale(c.dir, &keep);
         }
     }
     let best_range = best_range_net.ok_or(TrainError::NoStage2)?;
