@@ -190,11 +190,14 @@ fn main() -> anyhow::Result<()> {
     let rows = ablation(&full_dir, &no_pretraining, &test)?;
     let mut decoder_rows = Vec::new();
     for v in &variants {
-        let m = ProposedDenoiser::load(&v.dir)?;
-        let test_mse = bench::range_metrics::overall_mse(
-            &test,
-            &bench::evaluate::denoise_all(&m, &test, &bench::evaluate::Settings { oracle: true, seed: 0 }),
-        );
+        // The evaluated variant's test MSE is the ablation's full-model row.
+        let test_mse = if v.same_step_feature == better {
+            rows[0].mse_overall_m2
+        } else {
+            let m = ProposedDenoiser::load(&v.dir)?;
+            let settings = bench::evaluate::Settings { oracle: true, seed: 0 };
+            bench::range_metrics::overall_mse(&test, &bench::evaluate::denoise_all(&m, &test, &settings))
+        };
         let (val_mse, val_iou) = v.kept.map_or((f64::NAN, None), |k| (k.val_mse_m2, k.val_iou));
         decoder_rows.push((v.clone(), val_mse, val_iou, test_mse));
     }

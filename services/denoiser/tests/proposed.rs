@@ -129,13 +129,12 @@ fn a_reset_slot_starts_from_a_fresh_state() {
             &mut out,
         );
     }
-    let h = stream.hidden();
-    let before: Vec<Vec<f32>> = (0..N).map(|s| state.slot(s, h).to_vec()).collect();
+    let before: Vec<Vec<f32>> = (0..N).map(|s| state.slot(s).to_vec()).collect();
     assert!(before[0].iter().any(|v| *v != 0.0), "ten steps leave a state");
     stream.reset_slot(&mut state, 0);
-    assert!(state.slot(0, h).iter().all(|v| *v == 0.0));
+    assert!(state.slot(0).iter().all(|v| *v == 0.0));
     for (s, row) in before.iter().enumerate().skip(1) {
-        assert_eq!(state.slot(s, h), row.as_slice(), "slot {s} keeps its state");
+        assert_eq!(state.slot(s), row.as_slice(), "slot {s} keeps its state");
     }
 }
 

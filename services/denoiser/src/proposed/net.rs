@@ -6,6 +6,7 @@ use burn::tensor::activation::{relu, sigmoid, softplus, tanh};
 use burn::tensor::{Device, Tensor, TensorData};
 use ndarray::{Array3, ArrayView3};
 
+use super::stream::Layer;
 use super::{CONTEXT_EPS, ProposedConfig, SCALE_M};
 
 /// A batch of episodes as anchor streams, time-major. Only the (episode,
@@ -109,16 +110,6 @@ fn tensor<const D: usize>(values: Vec<f32>, shape: [usize; D], device: &Device) 
     Tensor::from_data(TensorData::new(values, shape), device)
 }
 
-/// One layer's weights as plain arrays.
-#[derive(Debug, Clone)]
-pub(crate) struct Exported {
-    pub inputs: usize,
-    pub outputs: usize,
-    /// `[inputs, outputs]`, row-major.
-    pub weight: Vec<f32>,
-    pub bias: Option<Vec<f32>>,
-}
-
 /// The network. Tensor names: `phi_in`, `phi_out` (encoder), `gru_input`,
 /// `gru_state` (the GRU's input and state projections, gates z|r|n; the
 /// state projection has no bias, the input one carries every gate's),
@@ -197,16 +188,14 @@ impl ProposedNet {
 
     /// The weights as plain arrays, layer by layer in the order of
     /// [`super::stream::StreamNet`].
-    pub(crate) fn export(&self) -> Vec<Exported> {
-        let layers =
-            [&self.phi_in, &self.phi_out, &self.gru_input, &self.gru_state, &self.rho, &self.dec_in, &self.dec_out];
-        layers
+    pub(crate) fn export(&self) -> Vec<Layer> {
+        self.layers()
             .into_iter()
             .map(|l| {
                 let [i, o] = l.weight.val().dims();
                 let w = l.weight.val().into_data().try_to_vec::<f32>().unwrap_or_default();
                 let b = l.bias.as_ref().map(|b| b.val().into_data().try_to_vec::<f32>().unwrap_or_default());
-                Exported { inputs: i, outputs: o, weight: w, bias: b }
+                Layer { inputs: i, outputs: o, weight: w, bias: b }
             })
             .collect()
     }

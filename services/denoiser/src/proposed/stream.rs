@@ -11,11 +11,11 @@ use super::{CONTEXT_EPS, ProposedNet, SCALE_M};
 
 /// One linear layer, `out = x W + b`, W row-major `[inputs, outputs]`.
 #[derive(Debug, Clone, PartialEq)]
-struct Layer {
-    inputs: usize,
-    outputs: usize,
-    weight: Vec<f32>,
-    bias: Option<Vec<f32>>,
+pub(crate) struct Layer {
+    pub inputs: usize,
+    pub outputs: usize,
+    pub weight: Vec<f32>,
+    pub bias: Option<Vec<f32>>,
 }
 
 impl Layer {
@@ -114,7 +114,8 @@ pub struct StreamState {
 
 impl StreamState {
     /// Slot `slot`'s state vector (for inspection and tests).
-    pub fn slot(&self, slot: usize, hidden: usize) -> &[f32] {
+    pub fn slot(&self, slot: usize) -> &[f32] {
+        let hidden = self.state.len() / self.slots.max(1);
         self.state.get(slot * hidden..(slot + 1) * hidden).unwrap_or(&[])
     }
 
@@ -142,12 +143,7 @@ fn softplus(x: f32) -> f32 {
 impl StreamNet {
     /// Copy a trained network's weights.
     pub fn from_net(net: &ProposedNet) -> Self {
-        let mut layers = net.export().into_iter().map(|l| Layer {
-            inputs: l.inputs,
-            outputs: l.outputs,
-            weight: l.weight,
-            bias: l.bias,
-        });
+        let mut layers = net.export().into_iter();
         let mut next = || layers.next().unwrap_or(Layer { inputs: 0, outputs: 0, weight: Vec::new(), bias: None });
         let phi_in = next();
         Self {
