@@ -1,10 +1,12 @@
 //! The streaming step allocates nothing once its state exists (counted by
-//! a global allocator wrapper in this test binary).
+//! a global allocator wrapper in this test binary, on the test's own thread
+//! only: burn's background threads may allocate at any time).
 
 // A test helper that cannot go on should stop the test.
 #![allow(clippy::expect_used, clippy::unwrap_used)]
 
 use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
 use std::sync::atomic::{AtomicUsize, Ordering};
 
 use burn::tensor::Device;
@@ -14,11 +16,22 @@ struct Counting;
 
 static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
 
+thread_local! {
+    /// Whether this thread's allocations are counted.
+    static COUNTED: Cell<bool> = const { Cell::new(false) };
+}
+
+fn count() {
+    if COUNTED.with(Cell::get) {
+        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+    }
+}
+
 // SAFETY: forwards to the system allocator unchanged; only counts calls.
 #[allow(unsafe_code)]
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        count();
         // SAFETY: the caller's contract is passed on.
         unsafe { System.alloc(layout) }
     }
@@ -27,7 +40,7 @@ unsafe impl GlobalAlloc for Counting {
         unsafe { System.dealloc(ptr, layout) }
     }
     unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        count();
         // SAFETY: the caller's contract is passed on.
         unsafe { System.realloc(ptr, layout, new_size) }
     }
@@ -38,6 +51,7 @@ static GLOBAL: Counting = Counting;
 
 #[test]
 fn a_streaming_step_allocates_nothing_after_warm_up() {
+    COUNTED.with(|c| c.set(true));
     for (hidden, same_step_feature) in [(64, true), (256, false)] {
         let config = ProposedConfig { hidden, decoder_hidden: hidden, same_step_feature };
         let net = ProposedNet::seeded(&config, &Device::flex(), 2);

@@ -3,13 +3,17 @@
 //!
 //! The same arithmetic as the batch pass ([`super::ProposedNet::forward`]),
 //! so a stream equals the batch pass to rounding (tested to 1e-5). The
-//! weights are copied out of burn once; the small matrix products of a step
-//! (12 slots by H by 3H) are plain loops that the compiler vectorises, built
-//! also for AVX2+FMA and chosen at run time (`multiversion`).
+//! weights are copied out of burn once and packed into column panels; the
+//! small matrix products of a step (12 slots by H by 3H) are register-blocked
+//! plain loops that the compiler vectorises, built also for AVX-512 and
+//! AVX2+FMA and chosen at run time (`multiversion`). The decoder's first
+//! layer is split: its inputs every slot shares (context, pose) go through
+//! once per step, not once per slot.
 
 use super::{CONTEXT_EPS, ProposedNet, SCALE_M};
 
-/// One linear layer, `out = x W + b`, W row-major `[inputs, outputs]`.
+/// One linear layer, `out = x W + b`, W row-major `[inputs, outputs]`, as
+/// exported from burn.
 #[derive(Debug, Clone, PartialEq)]
 pub(crate) struct Layer {
     pub inputs: usize,
@@ -18,64 +22,119 @@ pub(crate) struct Layer {
     pub bias: Option<Vec<f32>>,
 }
 
-impl Layer {
-    /// `out[rows, outputs] = x[rows, inputs] W + b`.
-    fn apply(&self, x: &[f32], rows: usize, out: &mut [f32]) {
-        let out = &mut out[..rows * self.outputs];
-        match &self.bias {
-            Some(b) => out.chunks_exact_mut(self.outputs).for_each(|row| row.copy_from_slice(b)),
-            None => out.fill(0.0),
+/// Columns of one packed panel: two 16-lane (or four 8-lane) vectors.
+const PANEL: usize = 32;
+/// Rows of one register block: 6 rows by 32 columns of sums (12 AVX-512
+/// registers) hide the fused multiply-add latency.
+const BLOCK_ROWS: usize = 6;
+
+/// A linear layer packed for [`accumulate`]: W cut into panels of
+/// [`PANEL`] columns, each stored contiguously `[inputs, PANEL]` (the last
+/// panel padded with zeros), so a step streams every weight once, in order.
+#[derive(Debug, Clone, PartialEq)]
+struct Packed {
+    inputs: usize,
+    outputs: usize,
+    panels: Vec<f32>,
+    bias: Vec<f32>,
+}
+
+impl Packed {
+    /// Pack the input rows `rows` of `layer`, in the order given.
+    fn new(layer: &Layer, rows: impl IntoIterator<Item = usize> + Clone) -> Self {
+        let outputs = layer.outputs;
+        let inputs = rows.clone().into_iter().count();
+        let mut panels = Vec::with_capacity(outputs.div_ceil(PANEL) * inputs * PANEL);
+        for j0 in (0..outputs).step_by(PANEL) {
+            for i in rows.clone() {
+                let row = &layer.weight[i * outputs..(i + 1) * outputs];
+                let width = PANEL.min(outputs - j0);
+                panels.extend_from_slice(&row[j0..j0 + width]);
+                panels.extend(std::iter::repeat_n(0.0, PANEL - width));
+            }
         }
-        accumulate(&x[..rows * self.inputs], &self.weight, self.inputs, self.outputs, out);
+        let bias = layer.bias.clone().unwrap_or_else(|| vec![0.0; outputs]);
+        Self { inputs, outputs, panels, bias }
+    }
+
+    /// The whole layer.
+    fn all(layer: &Layer) -> Self {
+        Self::new(layer, 0..layer.inputs)
+    }
+
+    /// `out[rows, outputs] = x[rows, inputs] W + b`; `scratch` holds at
+    /// least `rows * inputs` values.
+    fn apply(&self, x: &[f32], rows: usize, scratch: &mut [f32], out: &mut [f32]) {
+        self.apply_from(&self.bias, x, rows, scratch, out);
+    }
+
+    /// `out[rows, outputs] = x[rows, inputs] W + base`, `base` one row added to every row.
+    fn apply_from(&self, base: &[f32], x: &[f32], rows: usize, scratch: &mut [f32], out: &mut [f32]) {
+        let out = &mut out[..rows * self.outputs];
+        out.chunks_exact_mut(self.outputs).for_each(|row| row.copy_from_slice(&base[..self.outputs]));
+        let x = &x[..rows * self.inputs];
+        let scratch = &mut scratch[..rows * self.inputs];
+        accumulate(x, &self.panels, self.inputs, self.outputs, scratch, out);
     }
 }
 
-/// Output rows and columns of one register block of [`accumulate`].
-const BLOCK_ROWS: usize = 4;
-const BLOCK_COLS: usize = 16;
-
-/// `out[r, :] += sum_i x[r, i] W[i, :]`, in blocks of 4 rows by 16 columns
-/// whose sums stay in registers while the inputs stream past; the edges of
-/// other shapes take the plain loop.
+/// `out[r, :] += sum_i x[r, i] W[i, :]` over packed panels. The rows are cut
+/// into blocks of up to [`BLOCK_ROWS`], each copied into `scratch` column by
+/// column (`[inputs, rows of the block]`); then for each panel, each block's
+/// sums stay in registers while the panel (in L1) streams past.
 #[multiversion::multiversion(targets("x86_64+avx512f+avx512vl+avx2+fma", "x86_64+avx2+fma", "aarch64+neon"))]
-fn accumulate(x: &[f32], weight: &[f32], inputs: usize, outputs: usize, out: &mut [f32]) {
+fn accumulate(x: &[f32], panels: &[f32], inputs: usize, outputs: usize, scratch: &mut [f32], out: &mut [f32]) {
     let rows = out.len() / outputs.max(1);
-    let full_rows = rows - rows % BLOCK_ROWS;
-    let full_cols = outputs - outputs % BLOCK_COLS;
-    // Column strips outside, row blocks inside: a strip of W (inputs x 16)
-    // stays in cache for every row block, so W comes from memory once per step.
-    for j0 in (0..full_cols).step_by(BLOCK_COLS) {
-        for r0 in (0..full_rows).step_by(BLOCK_ROWS) {
-            let mut acc = [[0.0f32; BLOCK_COLS]; BLOCK_ROWS];
-            for (i, row) in weight.chunks_exact(outputs).enumerate().take(inputs) {
-                let w = &row[j0..j0 + BLOCK_COLS];
-                for (r, a) in acc.iter_mut().enumerate() {
-                    let xi = x[(r0 + r) * inputs + i];
-                    for c in 0..BLOCK_COLS {
-                        a[c] = xi.mul_add(w[c], a[c]);
-                    }
-                }
-            }
-            for (r, a) in acc.iter().enumerate() {
-                let o = &mut out[(r0 + r) * outputs + j0..(r0 + r) * outputs + j0 + BLOCK_COLS];
-                for c in 0..BLOCK_COLS {
-                    o[c] += a[c];
-                }
+    if inputs == 0 {
+        return;
+    }
+    for r0 in (0..rows).step_by(BLOCK_ROWS) {
+        let r = BLOCK_ROWS.min(rows - r0);
+        let block = &mut scratch[r0 * inputs..(r0 + r) * inputs];
+        for (k, row) in x[r0 * inputs..(r0 + r) * inputs].chunks_exact(inputs).enumerate() {
+            for (i, v) in row.iter().enumerate() {
+                block[i * r + k] = *v;
             }
         }
     }
-    // Edges: the last rows (all columns), and the last columns of the blocked rows.
-    for r in 0..rows {
-        let first_col = if r < full_rows { full_cols } else { 0 };
-        if first_col == outputs {
-            continue;
-        }
-        let o = &mut out[r * outputs + first_col..(r + 1) * outputs];
-        for (i, row) in weight.chunks_exact(outputs).enumerate().take(inputs) {
-            let xi = x[r * inputs + i];
-            for (o, w) in o.iter_mut().zip(&row[first_col..]) {
-                *o = xi.mul_add(*w, *o);
+    for (p, panel) in panels.chunks_exact(inputs * PANEL).enumerate() {
+        let j0 = p * PANEL;
+        let width = PANEL.min(outputs - j0);
+        for r0 in (0..rows).step_by(BLOCK_ROWS) {
+            let r = BLOCK_ROWS.min(rows - r0);
+            let xt = &scratch[r0 * inputs..(r0 + r) * inputs];
+            let out = &mut out[r0 * outputs + j0..];
+            match r {
+                1 => block::<1>(xt, panel, outputs, width, out),
+                2 => block::<2>(xt, panel, outputs, width, out),
+                3 => block::<3>(xt, panel, outputs, width, out),
+                4 => block::<4>(xt, panel, outputs, width, out),
+                5 => block::<5>(xt, panel, outputs, width, out),
+                _ => block::<BLOCK_ROWS>(xt, panel, outputs, width, out),
             }
+        }
+    }
+}
+
+/// One register block of [`accumulate`]: `R` rows of x, stored column by
+/// column (`xt` is `[inputs, R]`), times one panel, added into the first
+/// `width` columns of `R` rows of `out` (stride `outputs`). Inlined into
+/// each of its target clones.
+#[inline(always)]
+fn block<const R: usize>(xt: &[f32], panel: &[f32], outputs: usize, width: usize, out: &mut [f32]) {
+    let mut acc = [[0.0f32; PANEL]; R];
+    let (xt, _) = xt.as_chunks::<R>();
+    let (panel, _) = panel.as_chunks::<PANEL>();
+    for (xc, w) in xt.iter().zip(panel) {
+        for r in 0..R {
+            for c in 0..PANEL {
+                acc[r][c] = xc[r].mul_add(w[c], acc[r][c]);
+            }
+        }
+    }
+    for (r, a) in acc.iter().enumerate() {
+        for (o, a) in out[r * outputs..r * outputs + width].iter_mut().zip(a) {
+            *o += a;
         }
     }
 }
@@ -85,13 +144,17 @@ fn accumulate(x: &[f32], weight: &[f32], inputs: usize, outputs: usize, out: &mu
 pub struct StreamNet {
     hidden: usize,
     same_step_feature: bool,
-    phi_in: Layer,
-    phi_out: Layer,
-    gru_input: Layer,
-    gru_state: Layer,
-    rho: Layer,
-    dec_in: Layer,
-    dec_out: Layer,
+    phi_in: Packed,
+    phi_out: Packed,
+    gru_input: Packed,
+    gru_state: Packed,
+    rho: Packed,
+    /// The decoder's first layer on what differs per slot: `[hh (, h)]`.
+    dec_slot: Packed,
+    /// The decoder's first layer on what every slot shares, `[c, p]`, with
+    /// its bias: computed once per step, the base of every slot's row.
+    dec_shared: Packed,
+    dec_out: Packed,
 }
 
 /// Per-slot GRU state and the preallocated work space of one stream.
@@ -106,10 +169,14 @@ pub struct StreamState {
     gx: Vec<f32>,
     gs: Vec<f32>,
     pooled: Vec<f32>,
-    context: Vec<f32>,
+    /// `[c, p]`, then the decoder's shared row.
+    shared_x: Vec<f32>,
+    dec_base: Vec<f32>,
     dec_x: Vec<f32>,
     dec_h: Vec<f32>,
     delta: Vec<f32>,
+    /// The input rows of one layer, column by column, for [`accumulate`].
+    scratch: Vec<f32>,
 }
 
 impl StreamState {
@@ -145,18 +212,44 @@ impl StreamNet {
     pub fn from_net(net: &ProposedNet) -> Self {
         let mut layers = net.export().into_iter();
         let mut next = || layers.next().unwrap_or(Layer { inputs: 0, outputs: 0, weight: Vec::new(), bias: None });
-        let phi_in = next();
+        let (phi_in, phi_out, gru_input, gru_state, rho, dec_in, dec_out) =
+            (next(), next(), next(), next(), next(), next(), next());
+        let h = phi_in.outputs;
+        // The decoder's inputs are [hh (H), c (H), p (2) (, h (H))].
+        let same_step_feature = net.same_step_feature();
+        let local_rows = if same_step_feature { 2 * h + 2..3 * h + 2 } else { 0..0 };
+        // Both halves carry the bias; only the shared row's is used.
+        let dec_shared = Packed::new(&dec_in, h..2 * h + 2);
         Self {
-            hidden: phi_in.outputs,
-            same_step_feature: net.same_step_feature(),
-            phi_in,
-            phi_out: next(),
-            gru_input: next(),
-            gru_state: next(),
-            rho: next(),
-            dec_in: next(),
-            dec_out: next(),
+            hidden: h,
+            same_step_feature,
+            phi_in: Packed::all(&phi_in),
+            phi_out: Packed::all(&phi_out),
+            gru_input: Packed::all(&gru_input),
+            gru_state: Packed::all(&gru_state),
+            rho: Packed::all(&rho),
+            dec_slot: Packed::new(&dec_in, (0..h).chain(local_rows)),
+            dec_shared,
+            dec_out: Packed::all(&dec_out),
         }
+    }
+
+    /// The most inputs of any layer.
+    fn widest_input(&self) -> usize {
+        [
+            &self.phi_in,
+            &self.phi_out,
+            &self.gru_input,
+            &self.gru_state,
+            &self.rho,
+            &self.dec_slot,
+            &self.dec_shared,
+            &self.dec_out,
+        ]
+        .iter()
+        .map(|l| l.inputs)
+        .max()
+        .unwrap_or(0)
     }
 
     /// Hidden width H.
@@ -166,7 +259,7 @@ impl StreamNet {
 
     /// A fresh stream of `slots` slots (all state zero).
     pub fn state(&self, slots: usize) -> StreamState {
-        let (h, d) = (self.hidden, self.dec_in.inputs);
+        let (h, d) = (self.hidden, self.dec_slot.inputs);
         StreamState {
             slots,
             state: vec![0.0; slots * h],
@@ -176,10 +269,12 @@ impl StreamNet {
             gx: vec![0.0; slots * 3 * h],
             gs: vec![0.0; slots * 3 * h],
             pooled: vec![0.0; h],
-            context: vec![0.0; h],
+            shared_x: vec![0.0; h + 2],
+            dec_base: vec![0.0; self.dec_shared.outputs],
             dec_x: vec![0.0; slots * d],
-            dec_h: vec![0.0; slots * self.dec_in.outputs],
+            dec_h: vec![0.0; slots * self.dec_slot.outputs],
             delta: vec![0.0; slots],
+            scratch: vec![0.0; slots.max(1) * self.widest_input()],
         }
     }
 
@@ -203,9 +298,9 @@ impl StreamNet {
             st.features[s * 4..s * 4 + 4].copy_from_slice(&[d_obs[s] * m / SCALE_M, m, px, py]);
         }
         // h = phi(features)
-        self.phi_in.apply(&st.features, n, &mut st.hidden_a);
+        self.phi_in.apply(&st.features, n, &mut st.scratch, &mut st.hidden_a);
         st.hidden_a[..n * h].iter_mut().for_each(|v| *v = v.max(0.0));
-        self.phi_out.apply(&st.hidden_a, n, &mut st.local);
+        self.phi_out.apply(&st.hidden_a, n, &mut st.scratch, &mut st.local);
         // c = relu(rho(masked mean of the predicted latents)), from the state before this step.
         st.pooled.fill(0.0);
         let mut count = 0.0f32;
@@ -217,29 +312,29 @@ impl StreamNet {
         }
         let denominator = count + CONTEXT_EPS;
         st.pooled.iter_mut().for_each(|p| *p /= denominator);
-        self.rho.apply(&st.pooled, 1, &mut st.context);
-        st.context.iter_mut().for_each(|v| *v = v.max(0.0));
-        // Decoder rows [hh, c, p (, h)].
-        let d = self.dec_in.inputs;
+        self.rho.apply(&st.pooled, 1, &mut st.scratch, &mut st.shared_x);
+        st.shared_x[..h].iter_mut().for_each(|v| *v = v.max(0.0));
+        st.shared_x[h] = px;
+        st.shared_x[h + 1] = py;
+        self.dec_shared.apply(&st.shared_x, 1, &mut st.scratch, &mut st.dec_base);
+        // Decoder rows [hh (, h)] on top of the shared row.
+        let d = self.dec_slot.inputs;
         for s in 0..n {
             let row = &mut st.dec_x[s * d..(s + 1) * d];
             row[..h].copy_from_slice(&st.state[s * h..(s + 1) * h]);
-            row[h..2 * h].copy_from_slice(&st.context);
-            row[2 * h] = px;
-            row[2 * h + 1] = py;
             if self.same_step_feature {
-                row[2 * h + 2..3 * h + 2].copy_from_slice(&st.local[s * h..(s + 1) * h]);
+                row[h..2 * h].copy_from_slice(&st.local[s * h..(s + 1) * h]);
             }
         }
-        self.dec_in.apply(&st.dec_x, n, &mut st.dec_h);
-        st.dec_h[..n * self.dec_in.outputs].iter_mut().for_each(|v| *v = v.max(0.0));
-        self.dec_out.apply(&st.dec_h, n, &mut st.delta);
+        self.dec_slot.apply_from(&st.dec_base, &st.dec_x, n, &mut st.scratch, &mut st.dec_h);
+        st.dec_h[..n * self.dec_slot.outputs].iter_mut().for_each(|v| *v = v.max(0.0));
+        self.dec_out.apply(&st.dec_h, n, &mut st.scratch, &mut st.delta);
         for s in 0..n {
             out[s] = if mask[s] > 0.0 { softplus(d_obs[s] + st.delta[s]) * mask[s] } else { 0.0 };
         }
         // The GRU consumes this step's local feature.
-        self.gru_input.apply(&st.local, n, &mut st.gx);
-        self.gru_state.apply(&st.state, n, &mut st.gs);
+        self.gru_input.apply(&st.local, n, &mut st.scratch, &mut st.gx);
+        self.gru_state.apply(&st.state, n, &mut st.scratch, &mut st.gs);
         for s in 0..n {
             let (gx, gs) = (&st.gx[s * 3 * h..(s + 1) * 3 * h], &st.gs[s * 3 * h..(s + 1) * 3 * h]);
             let state = &mut st.state[s * h..(s + 1) * h];
