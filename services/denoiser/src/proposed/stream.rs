@@ -347,3 +347,76 @@ impl StreamNet {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::{Layer, Packed};
+
+    /// `x W + b` by the definition, in f64.
+    fn reference(layer: &Layer, x: &[f32], rows: usize) -> Vec<f64> {
+        let (i_n, o_n) = (layer.inputs, layer.outputs);
+        let mut out = vec![0.0f64; rows * o_n];
+        for r in 0..rows {
+            for o in 0..o_n {
+                let b = layer.bias.as_ref().map_or(0.0, |b| f64::from(b[o]));
+                out[r * o_n + o] =
+                    b + (0..i_n).map(|i| f64::from(x[r * i_n + i]) * f64::from(layer.weight[i * o_n + o])).sum::<f64>();
+            }
+        }
+        out
+    }
+
+    fn layer(inputs: usize, outputs: usize, bias: bool) -> Layer {
+        let v = |k: usize| ((k * 2654435761) % 1000) as f32 / 500.0 - 1.0;
+        Layer {
+            inputs,
+            outputs,
+            weight: (0..inputs * outputs).map(v).collect(),
+            bias: bias.then(|| (0..outputs).map(|k| v(k + 7)).collect()),
+        }
+    }
+
+    #[test]
+    fn the_packed_product_is_x_w_plus_b_for_every_edge_shape() {
+        for (inputs, outputs) in [(1, 1), (4, 64), (5, 33), (17, 70), (64, 96), (256, 31)] {
+            for rows in [1, 2, 5, 6, 7, 12, 13] {
+                for bias in [false, true] {
+                    let l = layer(inputs, outputs, bias);
+                    let x: Vec<f32> = (0..rows * inputs).map(|k| (k % 13) as f32 / 6.0 - 1.0).collect();
+                    let packed = Packed::all(&l);
+                    let mut scratch = vec![0.0; rows * inputs];
+                    // Guard values past the rows: they must stay untouched.
+                    let mut out = vec![9.0f32; rows * outputs + 3];
+                    packed.apply(&x, rows, &mut scratch, &mut out);
+                    let want = reference(&l, &x, rows);
+                    for (k, (o, w)) in out.iter().zip(&want).enumerate() {
+                        let tol = 1e-5 * (inputs as f64).sqrt() * w.abs().max(1.0);
+                        assert!((f64::from(*o) - w).abs() <= tol, "{inputs}x{outputs}, {rows} rows, [{k}]: {o} vs {w}");
+                    }
+                    assert_eq!(
+                        &out[rows * outputs..],
+                        &[9.0; 3],
+                        "{inputs}x{outputs}, {rows} rows: wrote past the end"
+                    );
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn a_split_layer_adds_up_to_the_whole() {
+        // Rows 0..3 per slot, rows 3..5 shared: (x_a W_a) + (x_b W_b + b) = [x_a, x_b] W + b.
+        let l = layer(5, 40, true);
+        let (slot, shared) = (Packed::new(&l, 0..3), Packed::new(&l, 3..5));
+        let rows = 7;
+        let xa: Vec<f32> = (0..rows * 3).map(|k| k as f32 / 10.0).collect();
+        let xb = [0.3f32, -0.7];
+        let (mut scratch, mut base, mut out) = (vec![0.0; rows * 5], vec![0.0; 40], vec![0.0; rows * 40]);
+        shared.apply(&xb, 1, &mut scratch, &mut base);
+        slot.apply_from(&base, &xa, rows, &mut scratch, &mut out);
+        let whole: Vec<f32> = (0..rows).flat_map(|r| xa[r * 3..r * 3 + 3].iter().chain(&xb).copied()).collect();
+        for (o, w) in out.iter().zip(reference(&l, &whole, rows)) {
+            assert!((f64::from(*o) - w).abs() <= 1e-5 * w.abs().max(1.0), "{o} vs {w}");
+        }
+    }
+}
