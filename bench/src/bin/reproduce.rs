@@ -130,8 +130,7 @@ fn ablation(full: &Path, no_pretraining: &Path, test: &Dataset) -> anyhow::Resul
 
 fn main() -> anyhow::Result<()> {
     let a = Args::parse();
-    // Before any work: the allocator must keep the memory burn frees every step.
-    denoiser::allocator::keep_freed_memory().context("re-executing with MIMALLOC_PURGE_DELAY=-1")?;
+    denoiser::allocator::keep_freed_memory()?;
     let started = std::time::Instant::now();
     let episodes = a.quick.then_some(48u64);
     let hidden = if a.quick { 16 } else { a.hidden };

@@ -65,8 +65,7 @@ struct Row {
 
 fn main() -> anyhow::Result<()> {
     let a = Args::parse();
-    // Before any work: the allocator must keep the memory burn frees every step.
-    denoiser::allocator::keep_freed_memory().context("re-executing with MIMALLOC_PURGE_DELAY=-1")?;
+    denoiser::allocator::keep_freed_memory()?;
     let data = sim_feeder::regime::builtin_sample(Regime::Challenging, a.seed, a.batch)?;
     let chunk: Vec<usize> = (0..a.batch).collect();
     let valid = data.slot_valid.iter().filter(|&&v| v == 1).count() as f64 / data.slot_valid.len() as f64;

@@ -69,8 +69,7 @@ struct Args {
 
 fn main() -> anyhow::Result<()> {
     let a = Args::parse();
-    // Before any work: the allocator must keep the memory burn frees every step.
-    denoiser::allocator::keep_freed_memory().context("re-executing with MIMALLOC_PURGE_DELAY=-1")?;
+    denoiser::allocator::keep_freed_memory()?;
     let train = Dataset::read_npz(&a.data.join("train.npz"))?;
     let val = Dataset::read_npz(&a.data.join("val.npz"))?;
     let model = ProposedConfig {

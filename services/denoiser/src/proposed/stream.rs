@@ -46,9 +46,9 @@ impl Packed {
         let inputs = rows.clone().into_iter().count();
         let mut panels = Vec::with_capacity(outputs.div_ceil(PANEL) * inputs * PANEL);
         for j0 in (0..outputs).step_by(PANEL) {
+            let width = PANEL.min(outputs - j0);
             for i in rows.clone() {
                 let row = &layer.weight[i * outputs..(i + 1) * outputs];
-                let width = PANEL.min(outputs - j0);
                 panels.extend_from_slice(&row[j0..j0 + width]);
                 panels.extend(std::iter::repeat_n(0.0, PANEL - width));
             }
