@@ -59,6 +59,39 @@ struct Args {
     /// Documentation directory: writes RESULTS.md and eval/<regime>/.
     #[arg(long, default_value = "docs")]
     docs: PathBuf,
+    /// Rewrite only the prose section of DOCS/RESULTS.md from DOCS/results-notes.md,
+    /// leaving every table as the last run wrote it; trains and evaluates nothing.
+    #[arg(long)]
+    refresh_notes: bool,
+}
+
+const NOTES_HEADING: &str = "\n## Why ours differs where it does\n";
+/// Where the first regime's report begins: the notes section ends there.
+const REPORTS_START: &str = "\n---\n\n## Evaluation";
+
+/// The engineers' notes as RESULTS.md carries them (nothing when there are none).
+fn notes_section(notes: &str) -> String {
+    if notes.trim().is_empty() { String::new() } else { format!("{NOTES_HEADING}\n{}\n", notes.trim()) }
+}
+
+/// `page` with its notes section (present or not) replaced by `notes`.
+fn with_notes(page: &str, notes: &str) -> anyhow::Result<String> {
+    let end = page
+        .find(REPORTS_START)
+        .context("no report section (a line `---` then `## Evaluation`) to put the notes before")?;
+    let start = page[..end].find(NOTES_HEADING).unwrap_or(end);
+    Ok(format!("{}{}{}", &page[..start], notes_section(notes), &page[end..]))
+}
+
+fn refresh_notes(docs: &Path) -> anyhow::Result<()> {
+    let path = docs.join("RESULTS.md");
+    let page = std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
+    let notes_path = docs.join("results-notes.md");
+    let notes = std::fs::read_to_string(&notes_path).with_context(|| format!("reading {}", notes_path.display()))?;
+    let page = with_notes(&page, &notes).with_context(|| format!("in {}", path.display()))?;
+    std::fs::write(&path, page).with_context(|| format!("writing {}", path.display()))?;
+    println!("rewrote the notes in {} from {}", path.display(), notes_path.display());
+    Ok(())
 }
 
 /// One training's outcome, for the decoder table.
@@ -130,6 +163,9 @@ fn ablation(full: &Path, no_pretraining: &Path, test: &Dataset) -> anyhow::Resul
 
 fn main() -> anyhow::Result<()> {
     let a = Args::parse();
+    if a.refresh_notes {
+        return refresh_notes(&a.docs);
+    }
     denoiser::allocator::keep_freed_memory()?;
     let started = std::time::Instant::now();
     let episodes = a.quick.then_some(48u64);
@@ -248,9 +284,7 @@ fn main() -> anyhow::Result<()> {
     let history = a.docs.join("eval").join("challenging").join("proposed-history.png");
     std::fs::copy(full_dir.join("history.png"), &history).with_context(|| format!("writing {}", history.display()))?;
     page.push_str("\n![training history](eval/challenging/proposed-history.png)\n");
-    if !notes.trim().is_empty() {
-        page.push_str(&format!("\n## Why ours differs where it does\n\n{}\n", notes.trim()));
-    }
+    page.push_str(&notes_section(&notes));
     for r in &reports {
         page.push_str(&format!(
             "\n---\n\n{}",
@@ -270,4 +304,38 @@ fn main() -> anyhow::Result<()> {
     print!("{}", orderings::markdown(&checks));
     println!("wrote {} in {:.1} min", path.display(), started.elapsed().as_secs_f64() / 60.0);
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const PAGE: &str = "# Results\n\ntables\n\n![training history](h.png)\n\n## Why ours differs where it does\n\nold notes\n\n---\n\n## Evaluation: challenging\n\nreport\n\n---\n\n## Evaluation: clean\n";
+
+    #[test]
+    fn refreshed_notes_replace_only_the_notes() {
+        let page = with_notes(PAGE, "new notes\n").unwrap();
+        assert!(page.contains("\n\nnew notes\n\n---\n\n## Evaluation: challenging\n\nreport"), "{page}");
+        assert!(!page.contains("old notes"));
+        assert!(page.starts_with("# Results\n\ntables\n\n![training history](h.png)\n\n## Why ours differs"));
+        assert!(page.ends_with("## Evaluation: clean\n"));
+        // Idempotent, and empty notes drop the section.
+        assert_eq!(with_notes(&page, "new notes").unwrap(), page);
+        assert!(!with_notes(PAGE, "  \n").unwrap().contains("Why ours differs"));
+    }
+
+    #[test]
+    fn notes_go_in_where_there_were_none() {
+        let bare = with_notes(PAGE, "").unwrap();
+        let page = with_notes(&bare, "added").unwrap();
+        assert!(
+            page.contains("(h.png)\n\n## Why ours differs where it does\n\nadded\n\n---\n\n## Evaluation: challenging")
+        );
+    }
+
+    #[test]
+    fn a_page_without_reports_is_refused() {
+        let err = with_notes("# Results\n\ntables only\n", "notes").unwrap_err();
+        assert!(format!("{err:#}").contains("no report section"), "{err:#}");
+    }
 }

@@ -10,5 +10,6 @@
 pub mod allocator;
 pub mod mlp;
 pub mod proposed;
+mod weights_file;
 
 pub use mlp::{EpochStats, MlpConfig, MlpDenoiser, MlpError, ModelSpec, TrainHistory, masked_mse, train_mlp};

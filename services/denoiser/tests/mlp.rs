@@ -244,8 +244,12 @@ fn save_then_load_gives_identical_outputs() {
     let (h, g) = (model.history().unwrap(), loaded.history().unwrap());
     assert_eq!((h.best_epoch, h.epochs.len(), h.train_rows), (g.best_epoch, g.epochs.len(), g.train_rows));
     assert!((h.best_val_mse_m2 - g.best_val_mse_m2).abs() <= 1e-12 * h.best_val_mse_m2);
-    // Saving again over the same directory works.
-    loaded.save(&dir).unwrap();
+    // Saving again over the same directory works, and gives the same bytes.
+    let weights = std::fs::read(dir.join("model.safetensors")).unwrap();
+    for _ in 0..4 {
+        loaded.save(&dir).unwrap();
+        assert!(std::fs::read(dir.join("model.safetensors")).unwrap() == weights, "saving again gives the same bytes");
+    }
     std::fs::remove_dir_all(&dir).unwrap();
 }
 

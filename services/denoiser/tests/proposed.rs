@@ -254,8 +254,13 @@ fn the_denoiser_saves_loads_and_streams_like_its_batch_form() {
     }
     let dir = std::env::temp_dir().join(format!("conemap-proposed-{}", std::process::id()));
     model.save(&dir).unwrap();
+    let weights = std::fs::read(dir.join("model.safetensors")).unwrap();
     let loaded = ProposedDenoiser::load(&dir).unwrap();
     assert_eq!(loaded.denoise(&input), batch, "a loaded model gives the same bits");
+    for _ in 0..4 {
+        loaded.save(&dir).unwrap();
+        assert!(std::fs::read(dir.join("model.safetensors")).unwrap() == weights, "saving again gives the same bytes");
+    }
     // A config that disagrees with the weights is named.
     let text = std::fs::read_to_string(dir.join("config.json")).unwrap().replace("\"hidden\": 16", "\"hidden\": 8");
     std::fs::write(dir.join("config.json"), text).unwrap();

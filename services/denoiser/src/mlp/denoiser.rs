@@ -62,7 +62,7 @@ impl MlpDenoiser {
         }
         let path = dir.join(WEIGHTS_FILE);
         let net = MlpNet::from_weights(&self.weights, &Device::flex());
-        let mut store = SafetensorsStore::from_file(&path).overwrite(true).metadata("method", self.name());
+        let mut store = crate::weights_file::safetensors_writer(&path, self.name());
         net.save_into(&mut store).map_err(|source| MlpError::Safetensors { path, source })
     }
 

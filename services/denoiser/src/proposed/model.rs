@@ -251,7 +251,7 @@ impl ProposedDenoiser {
         write_json(&dir.join(CONFIG_FILE), &self.file)?;
         write_json(&dir.join(HISTORY_FILE), &self.history)?;
         let path = dir.join(WEIGHTS_FILE);
-        let mut store = SafetensorsStore::from_file(&path).overwrite(true).metadata("method", "proposed");
+        let mut store = crate::weights_file::safetensors_writer(&path, "proposed");
         let net = self.net.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
         net.save_into(&mut store).map_err(|source| ModelError::Safetensors { path, source })
     }
