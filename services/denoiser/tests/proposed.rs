@@ -181,6 +181,24 @@ fn two_stage_training_beats_the_raw_input() {
 }
 
 #[test]
+fn an_epoch_record_survives_json_bit_for_bit() {
+    // serde_json without `float_roundtrip` reads this value back one ulp off
+    // (a resumed run's history then differed from an uninterrupted one's).
+    let record = denoiser::proposed::EpochRecord {
+        stage: 2,
+        epoch: 6,
+        train_loss: 0.46193269699338885,
+        val_mse_m2: 2.0784197486066542,
+        val_iou: Some(0.6419205903658882),
+        train_secs: 92.607701687,
+    };
+    let back: denoiser::proposed::EpochRecord =
+        serde_json::from_str(&serde_json::to_string(&record).unwrap()).unwrap();
+    assert_eq!(back.train_loss.to_bits(), record.train_loss.to_bits());
+    assert_eq!(back, record);
+}
+
+#[test]
 fn a_resumed_run_ends_with_the_weights_of_an_uninterrupted_one() {
     use denoiser::proposed::{Checkpoints, TrainConfig, TrainError, denoise_split, train_proposed};
     use indicatif::ProgressBar;
@@ -216,7 +234,9 @@ fn a_resumed_run_ends_with_the_weights_of_an_uninterrupted_one() {
     let resumed = train_proposed(&train, &val, &cfg, Some(resume), &bar).unwrap();
     assert_eq!(resumed.history.len(), 3);
     for (a, b) in resumed.history.iter().zip(&whole.history) {
-        assert_eq!((a.stage, a.epoch, a.val_mse_m2, a.val_iou), (b.stage, b.epoch, b.val_mse_m2, b.val_iou));
+        // Exactly: the resumed run's earlier epochs come back from progress.json.
+        let key = |e: &denoiser::proposed::EpochRecord| (e.stage, e.epoch, e.train_loss, e.val_mse_m2, e.val_iou);
+        assert_eq!(key(a), key(b));
     }
     let device = Device::flex();
     for (a, b) in [(&resumed.best_range, &whole.best_range), (&resumed.best_iou, &whole.best_iou)] {
