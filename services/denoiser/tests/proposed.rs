@@ -192,8 +192,7 @@ fn an_epoch_record_survives_json_bit_for_bit() {
         val_iou: Some(0.6419205903658882),
         train_secs: 92.607701687,
     };
-    let back: denoiser::proposed::EpochRecord =
-        serde_json::from_str(&serde_json::to_string(&record).unwrap()).unwrap();
+    let back: denoiser::proposed::EpochRecord = serde_json::from_str(&serde_json::to_string(&record).unwrap()).unwrap();
     assert_eq!(back.train_loss.to_bits(), record.train_loss.to_bits());
     assert_eq!(back, record);
 }

@@ -1,5 +1,6 @@
-//! The shipped default model loads and denoises unseen episodes of the
-//! regime it was trained on far better than the raw ranges.
+//! The shipped models (the default H = 64 and the full-size H = 256) load and
+//! denoise unseen episodes of the regime they were trained on far better than
+//! the raw ranges.
 
 // A test helper that cannot go on should stop the test.
 #![allow(clippy::expect_used, clippy::unwrap_used)]
@@ -13,9 +14,18 @@ use sim_feeder::preset::Regime;
 
 #[test]
 fn the_shipped_model_halves_the_raw_error_on_unseen_challenging_episodes() {
-    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models/proposed-h64");
+    halves_the_raw_error("proposed-h64", 64);
+}
+
+#[test]
+fn the_full_size_model_halves_the_raw_error_on_unseen_challenging_episodes() {
+    halves_the_raw_error("proposed-h256", 256);
+}
+
+fn halves_the_raw_error(name: &str, hidden: usize) {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models").join(name);
     let model = ProposedDenoiser::load(&dir).unwrap();
-    assert_eq!(model.file().model.hidden, 64);
+    assert_eq!(model.file().model.hidden, hidden);
     // Seed 99: not the seed-7 dataset the model was trained on.
     let data = sim_feeder::regime::builtin_sample(Regime::Challenging, 99, 24).unwrap();
     let (mut raw, mut ours, mut n) = (0.0f64, 0.0f64, 0usize);
@@ -39,5 +49,5 @@ fn the_shipped_model_halves_the_raw_error_on_unseen_challenging_episodes() {
         }
     }
     let (raw, ours) = (raw / n as f64, ours / n as f64);
-    assert!(ours < 0.5 * raw, "shipped model MSE {ours:.3} against raw {raw:.3}");
+    assert!(ours < 0.5 * raw, "{name} MSE {ours:.3} against raw {raw:.3}");
 }
