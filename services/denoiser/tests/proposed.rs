@@ -181,6 +181,32 @@ fn two_stage_training_beats_the_raw_input() {
 }
 
 #[test]
+fn anchor_dropout_changes_training_reproducibly_and_is_checked() {
+    use denoiser::proposed::{TrainConfig, TrainError, Trainer};
+    let data = sim_feeder::regime::builtin_sample(sim_feeder::preset::Regime::Challenging, 5, 8).unwrap();
+    let chunk: Vec<usize> = (0..8).collect();
+    let loss = |anchor_dropout: f32, epoch: usize| {
+        let cfg = TrainConfig { model: small(), anchor_dropout, ..TrainConfig::small() };
+        let mut trainer = Trainer::new(&cfg);
+        trainer.start_epoch(epoch);
+        trainer.step(&data, &chunk, 2).unwrap()
+    };
+    // Same seed and epoch: the same anchors go, the same loss to the bit.
+    assert_eq!(loss(0.3, 4).to_bits(), loss(0.3, 4).to_bits());
+    // Other anchors go in another epoch, and dropping some changes the loss.
+    assert_ne!(loss(0.3, 4), loss(0.3, 5));
+    assert_ne!(loss(0.3, 4), loss(0.0, 4));
+    // Without dropout the epoch changes nothing.
+    assert_eq!(loss(0.0, 4).to_bits(), loss(0.0, 5).to_bits());
+    let cfg = TrainConfig { model: small(), anchor_dropout: 1.0, ..TrainConfig::small() };
+    let bar = indicatif::ProgressBar::hidden();
+    match denoiser::proposed::train_proposed(&data, &data, &cfg, None, &bar) {
+        Err(e @ TrainError::AnchorDropout(_)) => assert!(e.to_string().contains("anchor_dropout"), "{e}"),
+        other => panic!("expected the setting refused, got {:?}", other.map(|_| ())),
+    }
+}
+
+#[test]
 fn an_epoch_record_survives_json_bit_for_bit() {
     // serde_json without `float_roundtrip` reads this value back one ulp off
     // (a resumed run's history then differed from an uninterrupted one's).

@@ -53,6 +53,10 @@ struct Args {
     /// Seed of weights and batch order.
     #[arg(long, default_value_t = 0)]
     seed: u64,
+    /// Remove each anchor of a training episode with this probability, for
+    /// the whole episode, drawn afresh every epoch (not in the paper).
+    #[arg(long, default_value_t = 0.0)]
+    anchor_dropout: f32,
     /// Which checkpoint MODEL_DIR holds.
     #[arg(long, value_enum, default_value_t = Criterion::Iou)]
     keep: Criterion,
@@ -85,6 +89,7 @@ fn main() -> anyhow::Result<()> {
         learning_rate: a.learning_rate,
         workers: a.workers,
         seed: a.seed,
+        anchor_dropout: a.anchor_dropout,
         ..TrainConfig::small()
     };
     let bar = ProgressBar::new(0)

@@ -53,6 +53,11 @@ pub struct TrainConfig {
     pub workers: usize,
     /// Seed of weights and batch order.
     pub seed: u64,
+    /// Probability that each anchor of a training episode is removed for the
+    /// whole episode, drawn afresh every epoch from `seed` (0: none, as in
+    /// the paper). Teaches the set context to do with fewer anchors.
+    #[serde(default)]
+    pub anchor_dropout: f32,
 }
 
 impl TrainConfig {
@@ -70,6 +75,7 @@ impl TrainConfig {
             huber_delta_m: 1.0,
             workers: 2,
             seed: 0,
+            anchor_dropout: 0.0,
         }
     }
 }
@@ -93,6 +99,9 @@ pub enum TrainError {
     /// No stage-2 epoch ran, so there is no checkpoint.
     #[error("stage2_epochs must be at least 1")]
     NoStage2,
+    /// `anchor_dropout` is not a probability below 1.
+    #[error("anchor_dropout must be in [0, 1), got {0}")]
+    AnchorDropout(f32),
     /// A split has no episode.
     #[error("the {split} split is empty")]
     EmptySplit {
@@ -179,11 +188,31 @@ impl std::ops::Add for Sums {
     }
 }
 
-fn batch(data: &Dataset, episodes: &[usize], alpha: f32, device: &Device) -> Batch {
+/// Which slots of `episode` anchor dropout removes in the epoch `salt`.
+fn dropped_slots(cfg: &TrainConfig, salt: u64, episode: usize, slots: usize) -> Vec<bool> {
+    use rand::RngExt;
+    if cfg.anchor_dropout <= 0.0 {
+        return vec![false; slots];
+    }
+    let key =
+        cfg.seed ^ salt.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ (episode as u64).wrapping_mul(0xD1B5_4A32_D192_ED03);
+    let mut rng = ChaCha8Rng::seed_from_u64(key);
+    (0..slots).map(|_| rng.random::<f32>() < cfg.anchor_dropout).collect()
+}
+
+fn batch(data: &Dataset, episodes: &[usize], cfg: &TrainConfig, salt: u64, device: &Device) -> Batch {
     let pick = |a: &ndarray::Array3<f32>| a.select(Axis(0), episodes);
-    let mask = data.mask.select(Axis(0), episodes).mapv(f32::from);
+    let mut mask = data.mask.select(Axis(0), episodes).mapv(f32::from);
+    let slots = mask.shape()[2];
+    for (i, &e) in episodes.iter().enumerate() {
+        for (s, drop) in dropped_slots(cfg, salt, e, slots).into_iter().enumerate() {
+            if drop {
+                mask.slice_mut(ndarray::s![i, .., s]).fill(0.0);
+            }
+        }
+    }
     let nlos = data.nlos.select(Axis(0), episodes).mapv(f32::from);
-    let sup = &mask * &nlos.mapv(|n| (1.0 - n) + alpha * n);
+    let sup = &mask * &nlos.mapv(|n| (1.0 - n) + cfg.alpha * n);
     let sums = Sums {
         observed: mask.iter().map(|&m| f64::from(m)).sum(),
         supervised: sup.iter().map(|&w| f64::from(w)).sum(),
@@ -283,6 +312,8 @@ pub struct Trainer {
     optim: ModuleOptimizer,
     cfg: TrainConfig,
     device: Device,
+    /// Keys anchor dropout's draws: the epoch's index + 1, 0 before any.
+    epoch_salt: u64,
 }
 
 impl std::fmt::Debug for Trainer {
@@ -296,7 +327,20 @@ impl Trainer {
     pub fn new(cfg: &TrainConfig) -> Self {
         let device = Device::flex().autodiff();
         let net = ProposedNet::seeded(&cfg.model, &device, cfg.seed);
-        Self { net: Some(net), pool: Pool::new(cfg.workers), optim: AdamConfig::new().init(), cfg: *cfg, device }
+        Self {
+            net: Some(net),
+            pool: Pool::new(cfg.workers),
+            optim: AdamConfig::new().init(),
+            cfg: *cfg,
+            device,
+            epoch_salt: 0,
+        }
+    }
+
+    /// Steps from here on belong to epoch `index` (0-based over both
+    /// stages): anchor dropout draws anew for each epoch.
+    pub fn start_epoch(&mut self, index: usize) {
+        self.epoch_salt = index as u64 + 1;
     }
 
     /// One Adam step of `stage` (1 or 2) on the episodes `chunk` of `data`;
@@ -311,7 +355,7 @@ impl Trainer {
         let cfg = self.cfg;
         let parts: Vec<Batch> = chunk
             .chunks(chunk.len().div_ceil(cfg.workers.max(1)).max(1))
-            .map(|part| batch(data, part, cfg.alpha, &self.device))
+            .map(|part| batch(data, part, &cfg, self.epoch_salt, &self.device))
             .filter(|b| !b.streams.rows.is_empty())
             .collect();
         let Some(net) = self.net.take() else { return Ok(0.0) };
@@ -557,6 +601,9 @@ pub fn train_proposed(
     if cfg.stage2_epochs == 0 {
         return Err(TrainError::NoStage2);
     }
+    if !(0.0..1.0).contains(&cfg.anchor_dropout) {
+        return Err(TrainError::AnchorDropout(cfg.anchor_dropout));
+    }
     let episodes = train.shape().episodes;
     if episodes == 0 {
         return Err(TrainError::EmptySplit { split: "train" });
@@ -610,6 +657,7 @@ pub fn train_proposed(
         }
         let started = Instant::now();
         let mut loss_sum = 0.0f64;
+        trainer.start_epoch(index);
         for (batch, chunk) in order.chunks(cfg.batch_episodes).enumerate() {
             let value = trainer.step(train, chunk, stage).map_err(|loss| TrainError::NonFiniteLoss {
                 stage,
