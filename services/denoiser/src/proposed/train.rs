@@ -188,29 +188,28 @@ impl std::ops::Add for Sums {
     }
 }
 
-/// Which slots of `episode` anchor dropout removes in the epoch `salt`.
-fn dropped_slots(cfg: &TrainConfig, salt: u64, episode: usize, slots: usize) -> Vec<bool> {
+/// Anchor dropout: zero the whole mask column of each slot it removes from
+/// `mask`'s episodes (dataset indices `episodes`) in the epoch `salt`.
+fn drop_anchors(mask: &mut ndarray::Array3<f32>, episodes: &[usize], cfg: &TrainConfig, salt: u64) {
     use rand::RngExt;
     if cfg.anchor_dropout <= 0.0 {
-        return vec![false; slots];
+        return;
     }
-    let key =
-        cfg.seed ^ salt.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ (episode as u64).wrapping_mul(0xD1B5_4A32_D192_ED03);
-    let mut rng = ChaCha8Rng::seed_from_u64(key);
-    (0..slots).map(|_| rng.random::<f32>() < cfg.anchor_dropout).collect()
+    for (mut episode, &e) in mask.outer_iter_mut().zip(episodes) {
+        let key = cfg.seed ^ salt.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ (e as u64).wrapping_mul(0xD1B5_4A32_D192_ED03);
+        let mut rng = ChaCha8Rng::seed_from_u64(key);
+        for mut slot in episode.axis_iter_mut(Axis(1)) {
+            if rng.random::<f32>() < cfg.anchor_dropout {
+                slot.fill(0.0);
+            }
+        }
+    }
 }
 
 fn batch(data: &Dataset, episodes: &[usize], cfg: &TrainConfig, salt: u64, device: &Device) -> Batch {
     let pick = |a: &ndarray::Array3<f32>| a.select(Axis(0), episodes);
     let mut mask = data.mask.select(Axis(0), episodes).mapv(f32::from);
-    let slots = mask.shape()[2];
-    for (i, &e) in episodes.iter().enumerate() {
-        for (s, drop) in dropped_slots(cfg, salt, e, slots).into_iter().enumerate() {
-            if drop {
-                mask.slice_mut(ndarray::s![i, .., s]).fill(0.0);
-            }
-        }
-    }
+    drop_anchors(&mut mask, episodes, cfg, salt);
     let nlos = data.nlos.select(Axis(0), episodes).mapv(f32::from);
     let sup = &mask * &nlos.mapv(|n| (1.0 - n) + cfg.alpha * n);
     let sums = Sums {
