@@ -1,9 +1,9 @@
 //! One method through every range metric and stress test, on the test split.
 
-use denoise::Denoiser;
+use range_filters::Denoiser;
 use ndarray::{Array3, Axis};
 use serde::Serialize;
-use sim_feeder::dataset::Dataset;
+use formats::dataset::Dataset;
 
 use mapper::EpisodeError;
 
@@ -169,7 +169,7 @@ pub fn unpermute(d_hat: &Array3<f32>, perm: &[usize]) -> Array3<f32> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use denoise::{Raw, kalman::Kalman};
+    use range_filters::{Raw, kalman::Kalman};
     use sim_feeder::preset::Regime;
 
     fn small() -> Dataset {

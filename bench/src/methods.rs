@@ -3,29 +3,24 @@
 
 use std::path::Path;
 
-use denoise::kalman::{self, Labelled};
-use denoise::{Denoiser, Raw, posekalman};
-use denoiser::proposed::{ModelError, ProposedDenoiser};
-use denoiser::{MlpConfig, MlpDenoiser, MlpError, train_mlp};
+use range_filters::kalman::{self, Labelled};
+use range_filters::{Denoiser, Raw, posekalman};
+use denoisers::proposed::{ModelError, ProposedDenoiser};
+use denoisers::{MethodFile, MethodName, MlpConfig, MlpDenoiser, MlpError};
+use training::mlp::train_mlp;
 use indicatif::ProgressBar;
 use serde_json::Value;
-use sim_feeder::dataset::Dataset;
+use formats::dataset::Dataset;
 
 use crate::data::labelled;
-
-/// Every method name `--methods` accepts, in report order.
-pub const KNOWN: [&str; 6] = ["raw", "kalman", "posekalman", "mlp", "posemlp", "proposed"];
 
 /// A method could not be prepared.
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum MethodError {
-    /// The name is not one the evaluation knows.
-    #[error("unknown method `{name}`; known methods: {}", KNOWN.join(", "))]
-    Unknown {
-        /// The name given.
-        name: String,
-    },
+    /// The name is not a method, or a method file could not be written.
+    #[error(transparent)]
+    Registry(#[from] denoisers::MethodError),
     /// A learned model could not be trained, saved or loaded.
     #[error("method `{name}`")]
     Learned {
@@ -36,7 +31,7 @@ pub enum MethodError {
     },
     /// The paper's model could not be loaded.
     #[error(
-        "method `proposed`: no usable model in {dir} (train one with `cargo run --release -p denoiser --bin train -- --data DIR --out {dir}`)"
+        "method `proposed`: no usable model in {dir} (train one with `cargo run --release -p training --bin train -- --data DIR --out {dir}`)"
     )]
     Proposed {
         /// The model directory.
@@ -63,19 +58,7 @@ pub struct Sources<'a> {
 
 /// Check a comma-separated method list before any work starts.
 pub fn parse_list(list: &str) -> Result<Vec<String>, MethodError> {
-    list.split(',')
-        .map(str::trim)
-        .filter(|s| !s.is_empty())
-        .map(
-            |name| {
-                if KNOWN.contains(&name) {
-                    Ok(name.to_string())
-                } else {
-                    Err(MethodError::Unknown { name: name.into() })
-                }
-            },
-        )
-        .collect()
+    Ok(MethodName::parse_list(list)?.into_iter().map(|m| m.as_str().to_string()).collect())
 }
 
 /// A prepared method and a record of how it was prepared.
@@ -107,6 +90,15 @@ fn learned(name: &str, cfg: MlpConfig, src: &Sources, bar: &ProgressBar) -> Resu
     Ok(Prepared { denoiser: Box::new(model), preparation })
 }
 
+/// Save a tuned filter's parameters as `MODELS/<method>/method.json`, which
+/// the live service loads (`conemap run --method M --model MODELS/M`); the
+/// file's path, for the report.
+fn saved(file: MethodFile, src: &Sources) -> Result<String, MethodError> {
+    let dir = src.models.join(file.name().as_str());
+    file.save(&dir)?;
+    Ok(dir.join(denoisers::method::METHOD_FILE).display().to_string())
+}
+
 /// Prepare `name`: tune on the validation split, or train on the train split
 /// with the validation split choosing the checkpoint.
 pub fn prepare(name: &str, src: &Sources, bar: &ProgressBar) -> Result<Prepared, MethodError> {
@@ -115,9 +107,11 @@ pub fn prepare(name: &str, src: &Sources, bar: &ProgressBar) -> Result<Prepared,
         "raw" => Prepared { denoiser: Box::new(Raw), preparation: Value::Null },
         "kalman" => {
             let tuning = kalman::tune(&val_episodes);
+            let file = saved(MethodFile::Kalman { params: tuning.chosen }, src)?;
             Prepared {
                 denoiser: Box::new(tuning.chosen),
                 preparation: serde_json::json!({
+                    "method_file": file,
                     "search": "q = Q/R on a log grid 1e-6..1e2 (step 10^0.5), then 10^0.125 steps around the best; R = 1 m^2",
                     "chosen": tuning.chosen,
                     "val_mse_m2": tuning.val_mse_m2,
@@ -127,9 +121,11 @@ pub fn prepare(name: &str, src: &Sources, bar: &ProgressBar) -> Result<Prepared,
         }
         "posekalman" => {
             let tuning = posekalman::tune(&val_episodes);
+            let file = saved(MethodFile::PoseKalman { params: tuning.chosen }, src)?;
             Prepared {
                 denoiser: Box::new(tuning.chosen),
                 preparation: serde_json::json!({
+                    "method_file": file,
                     "search": "grid r x q_motion x q_base x nlos_inflation (oracle labels only in simulation)",
                     "chosen": tuning.chosen,
                     "val_mse_m2": tuning.val_mse_m2,
@@ -146,7 +142,7 @@ pub fn prepare(name: &str, src: &Sources, bar: &ProgressBar) -> Result<Prepared,
             let preparation = serde_json::json!({ "origin": format!("loaded from {}", dir.display()), "model": model.file(), "history": model.history() });
             Prepared { denoiser: Box::new(model), preparation }
         }
-        other => return Err(MethodError::Unknown { name: other.into() }),
+        other => return Err(denoisers::MethodError::Unknown { name: other.into() }.into()),
     };
     Ok(prepared)
 }

@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 
 use ndarray::Array3;
 use plotters::prelude::*;
-use sim_feeder::dataset::Dataset;
+use formats::dataset::Dataset;
 
 /// A plot could not be drawn or written.
 #[derive(Debug, thiserror::Error)]

@@ -14,7 +14,7 @@
 
 use ndarray::{Array3, Axis};
 use serde::Serialize;
-use sim_feeder::dataset::Dataset;
+use formats::dataset::Dataset;
 use sim_feeder::stats::ErrorStats;
 
 /// Error below which a stream counts as recovered after a burst, metres.

@@ -5,7 +5,7 @@ use std::time::Instant;
 
 use anyhow::Context;
 use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
-use sim_feeder::dataset::{Dataset, npz_writer};
+use formats::dataset::{Dataset, npz_writer};
 
 use crate::downstream::Mapped;
 use crate::evaluate::{STAGES, Settings, denoise_all, evaluate};

@@ -3,7 +3,7 @@
 
 use rand::RngExt;
 use serde::Serialize;
-use sim_feeder::rng_for;
+use formats::rng_for;
 
 use crate::range_metrics::percentile;
 

@@ -13,8 +13,8 @@
 use rand::RngExt;
 use rand::seq::SliceRandom;
 use rand_distr::StandardNormal;
-use sim_feeder::dataset::Dataset;
-use sim_feeder::rng_for;
+use formats::dataset::Dataset;
+use formats::rng_for;
 
 /// Streams of the stress RNGs, apart from the simulator's.
 const DROPOUT_STREAM: u64 = 3 << 60;

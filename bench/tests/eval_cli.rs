@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
 use indicatif::ProgressBar;
-use sim_feeder::dataset::Dataset;
+use formats::dataset::Dataset;
 use sim_feeder::generate::{Request, generate};
 use sim_feeder::preset::{Preset, Regime};
 
@@ -141,5 +141,59 @@ fn a_missing_proposed_model_says_how_to_train_one() {
     assert!(!run.status.success());
     let err = String::from_utf8_lossy(&run.stderr);
     assert!(err.contains("/nonexistent/proposed") && err.contains("--bin train"), "{err}");
+    std::fs::remove_dir_all(dir).unwrap();
+}
+
+/// The live denoiser service, given the method directory `eval` wrote, runs
+/// the filter `eval` measured: bin by bin through the service's own input
+/// path, it gives `eval`'s denoised test ranges, every value bit for bit.
+#[test]
+fn the_live_service_runs_the_kalman_filter_eval_tuned() {
+    use ipc_types::AlignedBin;
+    use ndarray::Array3;
+    use ndarray_npy::NpzReader;
+
+    let dir = scratch("live");
+    let data = dir.join("data");
+    dataset(&data, 40);
+    let out = dir.join("out");
+    let run = eval(&["--data", data.to_str().unwrap(), "--methods", "kalman", "--out", out.to_str().unwrap()]);
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    let file: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("models/kalman/method.json")).unwrap()).unwrap();
+    assert_eq!(file["method"], "kalman");
+
+    let config = denoiser_service::DenoiserServiceConfig {
+        method: "kalman".into(),
+        model: Some(out.join("models/kalman")),
+        ..Default::default()
+    };
+    let method = denoiser_service::load_method(&config).unwrap();
+    let mut npz = NpzReader::new(std::fs::File::open(out.join("denoised/kalman.npz")).unwrap()).unwrap();
+    let evaluated: Array3<f32> = npz.by_name("d_hat").unwrap();
+    let test = Dataset::read_npz(&data.join("test.npz")).unwrap();
+    let shape = test.shape();
+    let mut compared = 0;
+    for e in 0..shape.episodes {
+        let mut stream = method.streaming(ipc_types::N_MAX_ANCHORS);
+        let mut owners = denoiser_service::SlotOwners::default();
+        for t in 0..shape.steps {
+            let mut bin = AlignedBin { has_pose: 1, ..Default::default() };
+            bin.tag_m = [f64::from(test.pose[[e, t, 0]]), f64::from(test.pose[[e, t, 1]])];
+            for s in 0..shape.slots {
+                bin.owned[s] = test.slot_valid[[e, s]];
+                bin.anchor_id[s] = if test.slot_valid[[e, s]] == 1 { 100 + s as u32 } else { 0 };
+                bin.mask[s] = test.mask[[e, t, s]];
+                bin.range_m[s] = test.d_obs[[e, t, s]];
+            }
+            let mut live = [0.0f32; ipc_types::N_MAX_ANCHORS];
+            stream.step(&owners.step_input(&bin, stream.as_mut()), &mut live);
+            for s in 0..shape.slots {
+                assert_eq!(live[s].to_bits(), evaluated[[e, t, s]].to_bits(), "episode {e} step {t} slot {s}");
+                compared += usize::from(test.mask[[e, t, s]]);
+            }
+        }
+    }
+    assert!(compared > 1000, "{compared} observed values compared");
     std::fs::remove_dir_all(dir).unwrap();
 }

@@ -16,20 +16,7 @@ use iceoryx2::prelude::ZeroCopySend;
 
 pub mod topics;
 
-/// Anchor slots per bin, per episode and per model input (the paper's `N_max`).
-///
-/// Every fixed-size array that carries per-anchor data is this long; a
-/// dataset may use fewer slots, never more.
-pub const N_MAX_ANCHORS: usize = 12;
-
-/// Most distinct anchor ids one 0.1 s bin may hold before the binner refuses
-/// more (twice the slot count, so a burst of unknown ids cannot push out the
-/// ones that own slots before slot assignment decides).
-pub const MAX_ANCHORS_PER_BIN: usize = 2 * N_MAX_ANCHORS;
-
-/// Most vertices of a work-zone polygon: the convex hull of at most
-/// [`N_MAX_ANCHORS`] cones.
-pub const MAX_POLYGON_VERTICES: usize = N_MAX_ANCHORS;
+pub use formats::{MAX_ANCHORS_PER_BIN, MAX_POLYGON_VERTICES, N_MAX_ANCHORS};
 
 /// The pipeline's stages, in order: the index of each one's [`StageStamp`].
 #[repr(usize)]

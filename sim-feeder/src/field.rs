@@ -14,18 +14,20 @@
 //! the south, the far straight back west, and a turn north again. The GNSS
 //! antenna follows the centre line; the tag sits on the lever arm.
 
-use binner::{Binner, BinnerConfig, BinnerCounters, Labels, LocalFrame, PoseSample, RangeSample};
-use ipc_types::N_MAX_ANCHORS;
+use binner::{Binner, BinnerConfig, BinnerCounters, Labels, PoseSample, RangeSample};
+use formats::LocalFrame;
+use formats::N_MAX_ANCHORS;
 use rand::RngExt;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
 use serde::Serialize;
 
-use crate::dataset::{Dataset, planar_range};
-use crate::eventlog::Event;
+use formats::dataset::Dataset;
+use formats::range::{planar_m, planar_range, slant_m};
+use formats::eventlog::Event;
 use crate::noise::{AnchorNoise, bearing_rad, in_view};
 use crate::preset::FieldPreset;
-use crate::rng_for;
+use formats::rng_for;
 
 const NANOS_PER_S: f64 = 1e9;
 /// Step of the internal speed random walk, seconds.
@@ -144,13 +146,13 @@ pub fn simulate(preset: &FieldPreset, seed: u64, duration_s: f64) -> Vec<Event> 
             // Jitter never reorders one anchor's events or crosses the drive's ends.
             let t_s = (nominal_s + jitter_s).clamp(last_s.map_or(0.0, |l| l + 1e-6), duration_s - 1e-6);
             let (tag, heading) = tag_at(t_s);
-            let horizontal = planar_range_f64(tag, *anchor);
+            let horizontal = planar_m(tag, *anchor);
             if horizontal > radio.max_range_m {
                 continue;
             }
             let dt_s = last_s.map_or(period_s, |l| t_s - l);
             last_s = Some(t_s);
-            let slant = horizontal.hypot(dz);
+            let slant = slant_m(horizontal, dz);
             let view = in_view(heading, bearing_rad(tag, *anchor), preset.noise.fov.half_angle_deg);
             let draw = noise.step(&preset.noise, &mut rng, dt_s, slant, view);
             if let Some(range) = draw.range_m {
@@ -163,10 +165,6 @@ pub fn simulate(preset: &FieldPreset, seed: u64, duration_s: f64) -> Vec<Event> 
     timed.sort_by_key(|(t, kind, id, _)| (*t, *kind, *id));
     header.extend(timed.into_iter().map(|(.., e)| e));
     header
-}
-
-fn planar_range_f64(a: [f64; 2], b: [f64; 2]) -> f64 {
-    (a[0] - b[0]).hypot(a[1] - b[1])
 }
 
 /// The event log cannot be made into episodes.
@@ -286,7 +284,7 @@ pub fn bin_events(preset: &FieldPreset, events: &[Event]) -> Result<FieldBins, F
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::eventlog::{parse_text, to_text};
+    use formats::eventlog::{parse_text, to_text};
     use std::path::Path;
 
     fn field() -> FieldPreset {
@@ -300,11 +298,11 @@ mod tests {
         let mut prev = on_loop(&preset, 0.0);
         for k in 1..=20_000 {
             let here = on_loop(&preset, lap * k as f64 / 20_000.0);
-            let step = planar_range_f64(prev.0, here.0);
+            let step = planar_m(prev.0, here.0);
             assert!(step < lap / 20_000.0 * 1.01, "jump of {step} m at step {k}");
             // Heading points along the motion.
             let motion = bearing_rad(prev.0, here.0);
-            assert!(binner::frame::angle_diff_rad(motion, here.1).abs() < 0.01, "heading off at step {k}");
+            assert!(formats::frame::angle_diff_rad(motion, here.1).abs() < 0.01, "heading off at step {k}");
             prev = here;
         }
     }
@@ -312,7 +310,7 @@ mod tests {
     #[test]
     fn the_site_is_the_papers_trapezoid() {
         let a = anchor_positions(&field());
-        let side = |i: usize, j: usize| planar_range_f64(a[i].1, a[j].1);
+        let side = |i: usize, j: usize| planar_m(a[i].1, a[j].1);
         assert!((side(0, 1) - 8.07).abs() < 1e-9);
         assert!((side(2, 3) - 2.69).abs() < 1e-9);
         assert!((a[3].1[1] - a[0].1[1] - 5.13).abs() < 1e-9);

@@ -9,10 +9,10 @@ use std::path::Path;
 use indicatif::ProgressBar;
 use serde::Serialize;
 
-use crate::dataset::{Dataset, DatasetError, Shape, Split, split_episodes};
-use crate::eventlog::{self, ParseError};
+use formats::dataset::{Dataset, DatasetError, Shape, Split, split_episodes};
+use formats::eventlog::{self, ParseError};
 use crate::field::{self, FieldError, FieldSummary};
-use crate::output::{OutputError, Staged};
+use formats::staged::{OutputError, Staged};
 use crate::preset::{Preset, Regime};
 use crate::regime;
 

@@ -147,7 +147,7 @@ impl AnchorNoise {
 /// Whether an anchor at `bearing_rad` (navigation convention) is within
 /// `half_angle_deg` of `heading_rad`.
 pub fn in_view(heading_rad: f64, bearing_rad: f64, half_angle_deg: f64) -> bool {
-    binner::frame::angle_diff_rad(heading_rad, bearing_rad).abs() <= half_angle_deg.to_radians()
+    formats::frame::angle_diff_rad(heading_rad, bearing_rad).abs() <= half_angle_deg.to_radians()
 }
 
 /// Navigation bearing (clockwise from north) from `from` to `to`, both `[east, north]`.

@@ -7,8 +7,8 @@
 
 use std::path::{Path, PathBuf};
 
-use binner::LeverArm;
-use ipc_types::N_MAX_ANCHORS;
+use formats::LeverArm;
+use formats::N_MAX_ANCHORS;
 use serde::{Deserialize, Serialize};
 
 /// The three built-in regimes.

@@ -15,10 +15,11 @@ use rand::RngExt;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
 
-use crate::dataset::{Dataset, planar_range};
+use formats::dataset::Dataset;
+use formats::range::planar_range;
 use crate::noise::{AnchorNoise, bearing_rad, in_view};
 use crate::preset::{EpisodePreset, RandomWalk};
-use crate::rng_for;
+use formats::rng_for;
 
 /// One anchor layout.
 #[derive(Debug, Clone, PartialEq)]

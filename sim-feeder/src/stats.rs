@@ -6,7 +6,7 @@
 
 use serde::Serialize;
 
-use crate::dataset::Dataset;
+use formats::dataset::Dataset;
 
 /// Error figures over one subset of samples.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]

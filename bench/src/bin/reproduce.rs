@@ -16,11 +16,12 @@ use bench::range_metrics::range_metrics;
 use bench::report::markdown;
 use bench::run::{EvalArgs, run_eval};
 use clap::Parser;
-use denoise::Denoiser;
-use denoiser::proposed::{Checkpoints, Criterion, Kept, ProposedConfig, ProposedDenoiser, TrainConfig, train_proposed};
+use range_filters::Denoiser;
+use denoisers::proposed::{Criterion, Kept, ProposedConfig, ProposedDenoiser, TrainConfig};
+use training::proposed::{Checkpoints, train_proposed};
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::Serialize;
-use sim_feeder::dataset::Dataset;
+use formats::dataset::Dataset;
 use sim_feeder::generate::{Request, generate};
 use sim_feeder::preset::{Preset, Regime};
 
@@ -134,7 +135,7 @@ fn train(
     let checkpoint = dir.join("checkpoint");
     let checkpoints = Checkpoints { dir: &checkpoint, resume: a.resume, stop_after_epochs: None };
     let trained = train_proposed(&train, &val, &cfg, Some(checkpoints), bar)?;
-    Ok(ProposedDenoiser::save_trained(trained, &cfg, a.keep, dir)?)
+    Ok(training::proposed::save_trained(trained, &cfg, a.keep, dir)?)
 }
 
 /// The test split with the model's pose input zeroed (truth and mapping keep the real pose).
@@ -166,7 +167,7 @@ fn main() -> anyhow::Result<()> {
     if a.refresh_notes {
         return refresh_notes(&a.docs);
     }
-    denoiser::allocator::keep_freed_memory()?;
+    training::allocator::keep_freed_memory()?;
     let started = std::time::Instant::now();
     let episodes = a.quick.then_some(48u64);
     let hidden = if a.quick { 16 } else { a.hidden };

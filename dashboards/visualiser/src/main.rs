@@ -5,12 +5,14 @@
 use std::path::PathBuf;
 
 use clap::Parser;
-use visualiser::{DEFAULT_VIEWER_URL, VisualiserConfig};
+use serde::Serialize;
+use visualiser::DEFAULT_VIEWER_URL;
 
-#[derive(Debug, Parser)]
+#[derive(Debug, Parser, Serialize)]
 #[command(version, about)]
 struct Args {
     #[command(flatten)]
+    #[serde(flatten)]
     common: runtime::config::CommonArgs,
     /// Write the recording to this .rrd file.
     #[arg(long, value_name = "FILE.rrd")]
@@ -24,12 +26,14 @@ struct Args {
 }
 
 fn main() -> anyhow::Result<()> {
-    let args = Args::parse();
-    let mut config = args.common.load(|c: &mut VisualiserConfig| (&mut c.instance, &mut c.report))?;
-    config.out = args.out.or(config.out);
-    config.connect = args.connect.or(config.connect);
-    config.poll_ms = args.poll_ms.unwrap_or(config.poll_ms);
-    runtime::config::init_tracing("visualiser");
-    visualiser::run(&config)?;
-    Ok(())
+    runtime::config::run_service::<Args, _>("visualiser", visualiser::run)
+}
+
+#[cfg(test)]
+#[test]
+fn the_flags_set_the_sinks_and_the_poll() {
+    let flags = ["--out", "r.rrd", "--connect", "--poll-ms", "20", "--report", "v.json"];
+    let config: visualiser::VisualiserConfig = runtime::config::from_args::<Args, _>(flags).unwrap_or_default();
+    assert_eq!((config.out, config.connect), (Some("r.rrd".into()), Some(DEFAULT_VIEWER_URL.to_string())));
+    assert_eq!((config.poll_ms, config.report), (20, Some("v.json".into())));
 }

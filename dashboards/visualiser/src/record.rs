@@ -36,7 +36,7 @@ use std::collections::BTreeMap;
 use std::path::Path;
 use std::time::Duration;
 
-use binner::LocalFrame;
+use formats::LocalFrame;
 use ipc_types::{
     AlignedBin, AnchorTruth, DenoisedBin, FrameOrigin, MapState, N_MAX_ANCHORS, PoseEvent, RangeEvent, cone_status,
 };

@@ -16,10 +16,10 @@ use std::time::Duration;
 use anyhow::Context;
 use ipc_types::topics::{self, BINS, DENOISED, MAP, POSES, RANGES, TRUTH};
 use ipc_types::{AlignedBin, AnchorTruth, DenoisedBin, MapState, PoseEvent, RangeEvent, Stage};
-use runtime::{Exit, Flow, RssSampler, Runtime, ServiceReport, Subscriber, TopicInStats, resident_kib};
+use runtime::{Flow, InputPort, Metrics, Service, ServiceReport, Subscriber, Task, Wake};
 use serde::{Deserialize, Serialize};
 
-use crate::record::{RecordError, Recorder};
+use crate::record::{RecordError, Recorder, RecorderCounters};
 
 /// The visualiser's settings.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
@@ -55,38 +55,22 @@ struct Inputs {
 }
 
 impl Inputs {
-    fn subscribe(rt: &Runtime) -> anyhow::Result<Self> {
+    fn subscribe(service: &Service) -> anyhow::Result<Self> {
         Ok(Self {
-            ranges: rt.subscriber(RANGES)?,
-            poses: rt.subscriber(POSES)?,
-            truth: rt.subscriber(TRUTH)?,
-            bins: rt.subscriber(BINS)?,
-            denoised: rt.subscriber(DENOISED)?,
-            map: rt.subscriber(MAP)?,
+            ranges: service.subscriber(RANGES)?,
+            poses: service.subscriber(POSES)?,
+            truth: service.subscriber(TRUTH)?,
+            bins: service.subscriber(BINS)?,
+            denoised: service.subscriber(DENOISED)?,
+            map: service.subscriber(MAP)?,
         })
     }
+}
 
-    /// Drain every topic into `recorder`, the map first: whatever upstream
-    /// sent before the map's end of stream is then taken in the same pass.
-    fn drain(&self, recorder: &mut Recorder, failures: &mut LogFailures) {
-        self.map.drain(|m| failures.note(recorder.log_map(m)));
-        self.denoised.drain(|d| failures.note(recorder.log_denoised(d)));
-        self.bins.drain(|b| failures.note(recorder.log_bin(b)));
-        self.truth.drain(|t| failures.note(recorder.log_truth(t)));
-        self.poses.drain(|p| failures.note(recorder.log_pose(p)));
-        self.ranges.drain(|r| failures.note(recorder.log_range(r)));
-    }
-
+impl runtime::Inputs for Inputs {
     /// Upstream first.
-    fn stats(&self) -> Vec<TopicInStats> {
-        vec![
-            self.ranges.stats(),
-            self.poses.stats(),
-            self.truth.stats(),
-            self.bins.stats(),
-            self.denoised.stats(),
-            self.map.stats(),
-        ]
+    fn ports(&self) -> Vec<&dyn InputPort> {
+        vec![&self.ranges, &self.poses, &self.truth, &self.bins, &self.denoised, &self.map]
     }
 }
 
@@ -108,6 +92,54 @@ impl LogFailures {
     }
 }
 
+/// The visualiser's step: every topic drained into the recording.
+struct VisualiserTask {
+    /// Taken when the recording is closed.
+    recorder: Option<Recorder>,
+    poll: Duration,
+    failures: LogFailures,
+    /// What the recording took in, once it is closed.
+    logged: RecorderCounters,
+    /// Why the recording could not be closed, if it could not: returned
+    /// once the report is written.
+    closed: anyhow::Result<()>,
+}
+
+impl Task for VisualiserTask {
+    type Inputs = Inputs;
+    type Outputs = ();
+
+    fn wake(&self) -> Wake {
+        Wake::Every(self.poll)
+    }
+
+    /// Every topic into the recording, the map first: whatever upstream
+    /// sent before the map's end of stream is then taken in the same pass.
+    fn step(&mut self, inputs: &Inputs, _: &mut (), _: &mut Metrics) -> anyhow::Result<Flow> {
+        let Some(recorder) = self.recorder.as_mut() else { return Ok(Flow::Stop) };
+        let failures = &mut self.failures;
+        inputs.map.drain(|m| failures.note(recorder.log_map(m)));
+        inputs.denoised.drain(|d| failures.note(recorder.log_denoised(d)));
+        inputs.bins.drain(|b| failures.note(recorder.log_bin(b)));
+        inputs.truth.drain(|t| failures.note(recorder.log_truth(t)));
+        inputs.poses.drain(|p| failures.note(recorder.log_pose(p)));
+        inputs.ranges.drain(|r| failures.note(recorder.log_range(r)));
+        Ok(if inputs.map.ended() { Flow::Stop } else { Flow::Continue })
+    }
+
+    fn finish(&mut self, metrics: &mut Metrics) -> anyhow::Result<()> {
+        let Some(recorder) = self.recorder.take() else { return Ok(()) };
+        self.logged = recorder.counters();
+        self.closed = recorder.finish().map(drop).context("closing the recording");
+        for (name, value) in self.logged.entries() {
+            metrics.set(name, value);
+        }
+        metrics.set("log_failures", self.failures.count);
+        metrics.set("flush_failed", u64::from(self.closed.is_err()));
+        Ok(())
+    }
+}
+
 /// Run the visualiser until the map topic ends or a signal arrives, then
 /// close the recording and report (also to `config.report`, if set).
 pub fn run(config: &VisualiserConfig) -> anyhow::Result<ServiceReport> {
@@ -117,63 +149,33 @@ pub fn run(config: &VisualiserConfig) -> anyhow::Result<ServiceReport> {
         config.poll_ms
     );
     // The sink first: a bad path or URL fails before anything waits for this subscriber.
-    let mut recorder =
-        Recorder::open(config.out.as_deref(), config.connect.as_deref()).context("opening the recording")?;
+    let recorder = Recorder::open(config.out.as_deref(), config.connect.as_deref()).context("opening the recording")?;
     // Not a stage: the stage only says which receive stamps our own copies get.
-    let rt = Runtime::new_named(&config.instance, "visualiser", Stage::Mapper)?;
-    let inputs = Inputs::subscribe(&rt)?;
-    let mut rss = RssSampler::start();
+    let service = Service::new("visualiser", Stage::Mapper, &config.instance, config.report.as_deref())?;
+    let inputs = Inputs::subscribe(&service)?;
     tracing::info!(
         instance = config.instance,
         out = ?config.out,
         connect = ?config.connect,
         "visualiser subscribed to every topic"
     );
-
-    let mut failures = LogFailures::default();
-    let exit = rt.run(&[], Duration::from_millis(config.poll_ms), || {
-        rss.tick();
-        inputs.drain(&mut recorder, &mut failures);
-        if inputs.map.ended() { Flow::Stop } else { Flow::Continue }
-    })?;
-    let stats = inputs.stats();
-    for s in stats.iter().filter(|s| exit == Exit::Finished && !s.ended) {
-        tracing::warn!(topic = s.topic, "the map ended but this topic's end of stream never came");
-    }
-    // Leave the topics before the (possibly slow) flush: publishers linger until every subscriber has gone.
-    drop(inputs);
-    drop(rt);
-
-    let counters = recorder.counters();
-    let finished = recorder.finish();
-    let mut report = ServiceReport {
-        service: "visualiser".to_string(),
-        exit: match exit {
-            Exit::Finished => "finished",
-            Exit::Signal => "signal",
-        }
-        .to_string(),
-        inputs: stats,
-        rss_start_kib: rss.start_kib(),
-        rss_end_kib: resident_kib(),
-        rss_samples_kib: rss.samples(),
-        ..ServiceReport::default()
+    let mut task = VisualiserTask {
+        recorder: Some(recorder),
+        poll: Duration::from_millis(config.poll_ms),
+        failures: LogFailures::default(),
+        logged: RecorderCounters::default(),
+        closed: Ok(()),
     };
-    report.counters.extend(counters.entries().into_iter().map(|(name, value)| (name.to_string(), value)));
-    report.counters.insert("log_failures".to_string(), failures.count);
-    report.counters.insert("flush_failed".to_string(), u64::from(finished.is_err()));
+    let report = service.run(inputs, (), &mut task)?;
     tracing::info!(
         exit = report.exit,
-        bins = counters.bins,
-        maps = counters.maps,
-        ranges = counters.ranges,
-        log_failures = failures.count,
+        bins = task.logged.bins,
+        maps = task.logged.maps,
+        ranges = task.logged.ranges,
+        log_failures = task.failures.count,
         lost = report.lost_or_discarded(),
         "visualiser stopped"
     );
-    if let Some(path) = &config.report {
-        report.write(path).with_context(|| format!("writing the report {}", path.display()))?;
-    }
-    finished.context("closing the recording")?;
+    task.closed?;
     Ok(report)
 }

@@ -4,14 +4,11 @@
 
 pub mod merge;
 
-use std::collections::BTreeMap;
-use std::path::PathBuf;
-use std::time::Duration;
-
-use anyhow::Context;
-use binner::{Bin, Binner, BinnerConfig, LeverArm, LocalFrame, PoseSample, RangeSample};
+use binner::{Bin, Binner, BinnerConfig, PoseSample, RangeSample};
+use formats::{LeverArm, LocalFrame};
 use ipc_types::{AlignedBin, FrameOrigin, N_MAX_ANCHORS, PoseEvent, RangeEvent, Stage, labels, topics};
-use runtime::{Exit, Flow, LatencyHistogram, Publisher, RssSampler, Runtime, ServiceReport, resident_kib};
+use runtime::config::CommonConfig;
+use runtime::{Exit, Flow, Metrics, Publisher, ServiceReport, Subscriber, Task};
 use serde::{Deserialize, Serialize};
 
 use crate::merge::{Merge, Merged, Release, Stream};
@@ -20,8 +17,9 @@ use crate::merge::{Merge, Merged, Release, Stream};
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct BinnerServiceConfig {
-    /// Pipeline instance.
-    pub instance: String,
+    /// Instance, subscribers to wait for on the bin topic, report.
+    #[serde(flatten)]
+    pub common: CommonConfig,
     /// Bin width, seconds.
     pub bin_s: f64,
     /// GNSS antenna to UWB tag, vehicle frame.
@@ -35,16 +33,12 @@ pub struct BinnerServiceConfig {
     pub max_skew_s: f64,
     /// ...and it has sent nothing for this long, seconds of wall time.
     pub max_silence_s: f64,
-    /// Subscribers to wait for on the bin topic before the first bin.
-    pub wait_for_subscribers: usize,
-    /// Write the service report (JSON) here when stopping.
-    pub report: Option<PathBuf>,
 }
 
 impl Default for BinnerServiceConfig {
     fn default() -> Self {
         Self {
-            instance: topics::DEFAULT_INSTANCE.to_string(),
+            common: CommonConfig::default(),
             bin_s: 0.1,
             // The paper's field vehicle.
             lever_arm: LeverArm { forward_m: 1.50, right_m: 0.56 },
@@ -52,8 +46,6 @@ impl Default for BinnerServiceConfig {
             max_pose_gap_s: 0.5,
             max_skew_s: 1.0,
             max_silence_s: 0.5,
-            wait_for_subscribers: 0,
-            report: None,
         }
     }
 }
@@ -90,16 +82,45 @@ fn range_sample(e: &RangeEvent) -> RangeSample {
     }
 }
 
-struct State {
+/// The latency span the binner measures: a bin's close to its send.
+const CLOSE_TO_SEND: &str = "bin_close_to_send";
+
+/// The binner's step: both inputs merged into one sensor-time order, binned, sent.
+struct BinnerTask {
     binner: Binner,
     frame: Option<LocalFrame>,
     has_labels: bool,
-    rejected: BTreeMap<String, u64>,
-    close_to_send: LatencyHistogram,
+    release: Release,
+    merge: Merge<RangeEvent, PoseEvent>,
 }
 
-impl State {
-    fn feed(&mut self, merged: Merged<RangeEvent, PoseEvent>) {
+impl BinnerTask {
+    fn new(config: &BinnerServiceConfig) -> anyhow::Result<Self> {
+        let secs = |s: f64, what: &str| -> anyhow::Result<u64> {
+            anyhow::ensure!(s.is_finite() && s > 0.0, "{what} must be a positive number of seconds, got {s}");
+            Ok((s * 1e9).round() as u64)
+        };
+        let binner_config = BinnerConfig {
+            bin_width_nanos: secs(config.bin_s, "bin_s")?,
+            slots: N_MAX_ANCHORS,
+            lever_arm: config.lever_arm,
+            allowed_lateness_nanos: 0,
+            max_pose_gap_nanos: secs(config.max_pose_gap_s, "max_pose_gap_s")?,
+        };
+        let release = Release {
+            max_skew_nanos: secs(config.max_skew_s, "max_skew_s")?,
+            max_silence_nanos: secs(config.max_silence_s, "max_silence_s")?,
+        };
+        Ok(Self {
+            binner: Binner::new(binner_config),
+            frame: config.origin_lat_lon_deg.map(|[lat, lon]| LocalFrame::new(lat, lon)),
+            has_labels: false,
+            release,
+            merge: Merge::new(topics::RANGES.subscriber_buffer, release, runtime::clock::mono_nanos()),
+        })
+    }
+
+    fn feed(&mut self, merged: Merged<RangeEvent, PoseEvent>, metrics: &mut Metrics) {
         let result = match merged {
             Merged::Range(e) => {
                 self.has_labels |= e.labels & labels::KNOWN != 0;
@@ -113,11 +134,11 @@ impl State {
         };
         if let Err(rejected) = result {
             tracing::warn!(%rejected, "sample refused by the binner");
-            *self.rejected.entry(rejected_reason(&rejected).into()).or_default() += 1;
+            metrics.reject(rejected_reason(&rejected));
         }
     }
 
-    fn publish(&mut self, bin: &Bin, out: &mut Publisher<AlignedBin>) -> anyhow::Result<()> {
+    fn publish(&self, bin: &Bin, out: &mut Publisher<AlignedBin>, metrics: &mut Metrics) -> anyhow::Result<()> {
         // Bins before the first fix have no frame yet; they carry no pose either.
         let frame = self.frame.unwrap_or_else(|| LocalFrame::new(0.0, 0.0));
         let closed = runtime::clock::mono_nanos();
@@ -127,8 +148,66 @@ impl State {
             p.has_labels = u8::from(has_labels);
             p.header.stamp_mut(Stage::Binner).received_mono_nanos = closed;
         })?;
-        self.close_to_send.record_span(closed, runtime::clock::mono_nanos());
+        metrics.histogram(CLOSE_TO_SEND).record_span(closed, runtime::clock::mono_nanos());
         tracing::trace!(index = bin.index, "bin sent");
+        Ok(())
+    }
+}
+
+impl Task for BinnerTask {
+    type Inputs = (Subscriber<RangeEvent>, Subscriber<PoseEvent>);
+    type Outputs = Publisher<AlignedBin>;
+
+    fn latency(&self) -> &'static [&'static str] {
+        &[CLOSE_TO_SEND]
+    }
+
+    fn start(&mut self) {
+        // Silence is wall time since the first step, not since set-up.
+        self.merge = Merge::new(topics::RANGES.subscriber_buffer, self.release, runtime::clock::mono_nanos());
+    }
+
+    fn step(
+        &mut self,
+        (ranges, poses): &Self::Inputs,
+        out: &mut Self::Outputs,
+        metrics: &mut Metrics,
+    ) -> anyhow::Result<Flow> {
+        let now = runtime::clock::mono_nanos();
+        ranges.drain(|e| self.merge.push_range(e.t_nanos, *e, now));
+        poses.drain(|e| self.merge.push_pose(e.t_nanos, *e, now));
+        if ranges.ended() {
+            self.merge.end(Stream::Range);
+        }
+        if poses.ended() {
+            self.merge.end(Stream::Pose);
+        }
+        while let Some(m) = self.merge.pop(now) {
+            self.feed(m, metrics);
+            while let Some(bin) = self.binner.pop_ready() {
+                self.publish(&bin, out, metrics)?;
+            }
+        }
+        Ok(if self.merge.finished() { Flow::Stop } else { Flow::Continue })
+    }
+
+    fn flush(&mut self, exit: Exit, out: &mut Self::Outputs, metrics: &mut Metrics) -> anyhow::Result<u64> {
+        if exit == Exit::Finished {
+            while let Some(bin) = self.binner.pop_flush() {
+                self.publish(&bin, out, metrics)?;
+            }
+        }
+        Ok(0)
+    }
+
+    fn finish(&mut self, metrics: &mut Metrics) -> anyhow::Result<()> {
+        let counters = self.binner.counters();
+        metrics.reject_n("held_at_exit", self.merge.held() as u64);
+        metrics.set("ranges_binned", counters.ranges_binned);
+        metrics.set("poses_accepted", counters.poses_accepted);
+        metrics.set("bins_emitted", counters.bins_emitted);
+        metrics.set("bins_without_pose", counters.bins_without_pose);
+        metrics.set("released_on_silence", self.merge.released_silent());
         Ok(())
     }
 }
@@ -147,100 +226,9 @@ fn rejected_reason(r: &binner::Rejected) -> &'static str {
 
 /// Run the binner service until both inputs have ended or a signal arrives.
 pub fn run(config: &BinnerServiceConfig) -> anyhow::Result<ServiceReport> {
-    let secs = |s: f64, what: &str| -> anyhow::Result<u64> {
-        anyhow::ensure!(s.is_finite() && s > 0.0, "{what} must be a positive number of seconds, got {s}");
-        Ok((s * 1e9).round() as u64)
-    };
-    let binner_config = BinnerConfig {
-        bin_width_nanos: secs(config.bin_s, "bin_s")?,
-        slots: N_MAX_ANCHORS,
-        lever_arm: config.lever_arm,
-        allowed_lateness_nanos: 0,
-        max_pose_gap_nanos: secs(config.max_pose_gap_s, "max_pose_gap_s")?,
-    };
-    let rt = Runtime::new(&config.instance, Stage::Binner)?;
-    let ranges = rt.subscriber::<RangeEvent>(topics::RANGES)?;
-    let poses = rt.subscriber::<PoseEvent>(topics::POSES)?;
-    let mut out = rt.publisher::<AlignedBin>(topics::BINS)?;
-    if !out.wait_for_subscribers(config.wait_for_subscribers, Duration::from_secs(30)) {
-        anyhow::bail!("the bin topic's subscribers did not appear within 30 s");
-    }
-    let mut rss = RssSampler::start();
-    let mut state = State {
-        binner: Binner::new(binner_config),
-        frame: config.origin_lat_lon_deg.map(|[lat, lon]| LocalFrame::new(lat, lon)),
-        has_labels: false,
-        rejected: BTreeMap::new(),
-        close_to_send: LatencyHistogram::new(),
-    };
-    let release = Release {
-        max_skew_nanos: secs(config.max_skew_s, "max_skew_s")?,
-        max_silence_nanos: secs(config.max_silence_s, "max_silence_s")?,
-    };
-    let mut merge: Merge<RangeEvent, PoseEvent> =
-        Merge::new(topics::RANGES.subscriber_buffer, release, runtime::clock::mono_nanos());
-    let mut failure = None;
-    let exit = rt.run(&[ranges.listener(), poses.listener()], Duration::from_millis(100), || {
-        rss.tick();
-        let now = runtime::clock::mono_nanos();
-        ranges.drain(|e| merge.push_range(e.t_nanos, *e, now));
-        poses.drain(|e| merge.push_pose(e.t_nanos, *e, now));
-        if ranges.ended() {
-            merge.end(Stream::Range);
-        }
-        if poses.ended() {
-            merge.end(Stream::Pose);
-        }
-        while let Some(m) = merge.pop(now) {
-            state.feed(m);
-            while let Some(bin) = state.binner.pop_ready() {
-                if let Err(e) = state.publish(&bin, &mut out) {
-                    failure = Some(e);
-                    return Flow::Stop;
-                }
-            }
-        }
-        if merge.finished() { Flow::Stop } else { Flow::Continue }
-    })?;
-    if let Some(e) = failure {
-        return Err(e);
-    }
-    if exit == Exit::Finished {
-        while let Some(bin) = state.binner.pop_flush() {
-            state.publish(&bin, &mut out)?;
-        }
-    }
-    let counters = state.binner.counters();
-    out.send_end_of_stream(0)?;
-    let inputs = vec![ranges.stats(), poses.stats()];
-    // Leave once the downstream has read the end of stream.
-    drop(ranges);
-    drop(poses);
-    if !out.wait_for_drain(Duration::from_secs(60)) {
-        tracing::warn!("a bin subscriber did not leave after the end of stream");
-    }
-    let mut rejected = state.rejected;
-    rejected.insert("held_at_exit".into(), merge.held() as u64);
-    let report = ServiceReport {
-        service: "binner".into(),
-        exit: if exit == Exit::Finished { "finished".into() } else { "signal".into() },
-        inputs,
-        outputs: vec![out.stats()],
-        rejected,
-        counters: BTreeMap::from([
-            ("ranges_binned".into(), counters.ranges_binned),
-            ("poses_accepted".into(), counters.poses_accepted),
-            ("bins_emitted".into(), counters.bins_emitted),
-            ("bins_without_pose".into(), counters.bins_without_pose),
-            ("released_on_silence".into(), merge.released_silent()),
-        ]),
-        latency: BTreeMap::from([("bin_close_to_send".into(), state.close_to_send.summary())]),
-        rss_start_kib: rss.start_kib(),
-        rss_end_kib: resident_kib(),
-        rss_samples_kib: rss.samples(),
-    };
-    if let Some(path) = &config.report {
-        report.write(path).with_context(|| format!("writing {}", path.display()))?;
-    }
-    Ok(report)
+    let mut task = BinnerTask::new(config)?;
+    let service = config.common.service(Stage::Binner)?;
+    let inputs = (service.subscriber(topics::RANGES)?, service.subscriber(topics::POSES)?);
+    let out = service.publisher(topics::BINS, config.common.wait_for_subscribers)?;
+    service.run(inputs, out, &mut task)
 }

@@ -1,23 +1,26 @@
 //! `binner-service`: raw events to aligned bins (see the library).
 
 use clap::Parser;
+use serde::Serialize;
 
 /// Bin the pipeline's raw range and pose events into aligned 0.1 s bins.
-#[derive(Debug, Parser)]
+#[derive(Debug, Parser, Serialize)]
 struct Args {
     #[command(flatten)]
-    common: runtime::config::CommonArgs,
-    /// Subscribers to wait for before the first bin.
-    #[arg(long)]
-    wait_for_subscribers: Option<usize>,
+    #[serde(flatten)]
+    stage: runtime::config::StageArgs,
 }
 
 fn main() -> anyhow::Result<()> {
-    let args = Args::parse();
-    let mut config =
-        args.common.load(|c: &mut binner_service::BinnerServiceConfig| (&mut c.instance, &mut c.report))?;
-    config.wait_for_subscribers = args.wait_for_subscribers.unwrap_or(config.wait_for_subscribers);
-    runtime::config::init_tracing("binner");
-    binner_service::run(&config)?;
-    Ok(())
+    runtime::config::run_service::<Args, _>("binner", binner_service::run)
+}
+
+#[cfg(test)]
+#[test]
+fn the_flags_set_the_common_keys() {
+    let flags = ["--instance", "i", "--report", "r.json", "--wait-for-subscribers", "2"];
+    let config: binner_service::BinnerServiceConfig = runtime::config::from_args::<Args, _>(flags).unwrap_or_default();
+    let common =
+        runtime::config::CommonConfig { instance: "i".into(), wait_for_subscribers: 2, report: Some("r.json".into()) };
+    assert_eq!(config.common, common);
 }

@@ -21,10 +21,10 @@
 
 use std::collections::VecDeque;
 
-use ipc_types::{MAX_ANCHORS_PER_BIN, N_MAX_ANCHORS};
+use formats::{MAX_ANCHORS_PER_BIN, N_MAX_ANCHORS};
 use serde::Serialize;
 
-use crate::frame::{LeverArm, angle_diff_rad};
+use formats::frame::{LeverArm, angle_diff_rad};
 use crate::slots::SlotTable;
 
 /// Simulator-only truth labels that ride along with a range sample.

@@ -4,17 +4,13 @@
 //! simulator uses the same code to turn its raw event stream into datasets, so
 //! what the models train on is what the pipeline feeds them.
 //!
-//! * [`frame`]: latitude/longitude to a local planar frame and the
-//!   GNSS-antenna-to-tag lever arm.
 //! * [`slots`]: stable anchor-id-to-slot assignment for an episode.
 //! * [`binning`]: the binner itself.
 
 pub mod binning;
-pub mod frame;
 pub mod slots;
 
 pub use binning::{
     Bin, BinPose, Binner, BinnerConfig, BinnerCounters, Labels, PoseSample, RangeSample, Rejected, SlotReading, bin_all,
 };
-pub use frame::{LeverArm, LocalFrame};
 pub use slots::SlotTable;

@@ -5,7 +5,7 @@
 //! (paper section 2.2). Slots are handed out first come, first served and
 //! never move.
 
-use ipc_types::N_MAX_ANCHORS;
+use formats::N_MAX_ANCHORS;
 
 /// Which anchor owns which slot.
 #[derive(Debug, Clone, Default)]

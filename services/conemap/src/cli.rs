@@ -128,6 +128,8 @@ pub fn main(cli: Cli) -> anyhow::Result<()> {
         Command::Run(args) => {
             runtime::config::init_tracing("conemap");
             let plan = plan(&args)?;
+            let model = plan.pipeline.denoiser.model.as_ref().map_or("none".into(), |d| d.display().to_string());
+            println!("denoiser: {}, model {model}", plan.pipeline.denoiser.method);
             let outcome = launch::run(&plan)?;
             println!("{}", outcome.summary.render());
             if !outcome.all_ok() {
@@ -151,7 +153,7 @@ fn read_toml<T: serde::de::DeserializeOwned + Default>(path: &Path) -> anyhow::R
 fn run_service(name: ServiceName, config: &Path) -> anyhow::Result<()> {
     runtime::config::init_tracing(name.as_str());
     match name {
-        ServiceName::Ingest => ingest::service::run(&read_toml(config)?).map(drop),
+        ServiceName::Ingest => ingest_service::service::run(&read_toml(config)?).map(drop),
         ServiceName::Binner => binner_service::run(&read_toml(config)?).map(drop),
         ServiceName::Denoiser => denoiser_service::run(&read_toml(config)?).map(drop),
         ServiceName::Mapper => mapper_service::run(&read_toml(config)?).map(drop),
@@ -165,7 +167,7 @@ fn plan(args: &RunArgs) -> anyhow::Result<RunPlan> {
         Some(path) => read_toml(path).with_context(|| format!("pipeline config {}", path.display()))?,
         None => PipelineConfig::default(),
     };
-    use ingest::service::SourceConfig;
+    use ingest_service::service::SourceConfig;
     if let Some(path) = &args.replay {
         p.ingest.source = SourceConfig::Log { path: std::path::absolute(path)? };
     } else if args.sim.is_some() || args.config.is_none() {
@@ -177,8 +179,14 @@ fn plan(args: &RunArgs) -> anyhow::Result<RunPlan> {
     if let Some(method) = &args.method {
         p.denoiser.method = method.clone();
     }
+    // The model: --model, then the config's key, then $CONEMAP_MODEL, then
+    // the models installed beside the executable (see
+    // `denoiser_service::model_candidates`), resolved here once so that the
+    // service and the summary name the same directory.
     if let Some(model) = &args.model {
         p.denoiser.model = Some(std::path::absolute(model)?);
+    } else if p.denoiser.model.is_none() && p.denoiser.method == "proposed" {
+        p.denoiser.model = Some(denoiser_service::default_model_dir()?);
     }
     if let Some(url) = &args.connect {
         p.visualiser.connect = Some(url.clone());

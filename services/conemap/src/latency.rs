@@ -9,12 +9,12 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 use anyhow::Context;
-use binner::LocalFrame;
-use denoiser::proposed::{ProposedConfig, ProposedDenoiser, ProposedNet};
+use formats::LocalFrame;
+use denoisers::proposed::{ProposedConfig, ProposedDenoiser, ProposedNet};
 use ipc_types::N_MAX_ANCHORS;
 use rand::RngExt;
 use rand_distr::StandardNormal;
-use sim_feeder::eventlog::{self, Event};
+use formats::eventlog::{self, Event};
 
 use crate::launch::{self, RunPlan};
 use crate::pipeline::PipelineConfig;
@@ -51,7 +51,7 @@ pub fn twelve_cone_drive(duration_s: f64, seed: u64) -> Vec<Event> {
     let origin = [40.4237, -86.9212];
     let frame = LocalFrame::new(origin[0], origin[1]);
     let lever = binner_service::BinnerServiceConfig::default().lever_arm;
-    let mut rng = sim_feeder::rng_for(seed, 1);
+    let mut rng = formats::rng_for(seed, 1);
     let cones: Vec<(u32, [f64; 2])> = (0..N_MAX_ANCHORS)
         .map(|i| {
             let side = if i % 2 == 0 { 4.0 } else { 9.0 };
@@ -114,7 +114,7 @@ pub fn run(args: &LatencyArgs) -> anyhow::Result<String> {
         None => std::path::absolute(default_model(&args.out, args.seed)?)?,
     };
     let mut pipeline = PipelineConfig::default();
-    pipeline.ingest.source = ingest::service::SourceConfig::Log { path: log };
+    pipeline.ingest.source = ingest_service::service::SourceConfig::Log { path: log };
     pipeline.ingest.speed = 1.0;
     pipeline.denoiser.method = "proposed".into();
     pipeline.denoiser.model = Some(model.clone());
@@ -199,7 +199,7 @@ mod tests {
         let ranges = a.iter().filter(|e| matches!(e, Event::Range { .. })).count();
         assert_eq!(ranges, N_MAX_ANCHORS * 20);
         // Times never go backwards.
-        let times: Vec<u64> = a.iter().filter_map(ingest::source::event_time).collect();
+        let times: Vec<u64> = a.iter().filter_map(ingest_service::source::event_time).collect();
         assert!(times.windows(2).all(|w| w[0] <= w[1]));
     }
 }

@@ -7,7 +7,7 @@ use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 use anyhow::Context;
-use ingest::service::SourceConfig;
+use ingest_service::service::SourceConfig;
 use ipc_types::Stage;
 
 use crate::cli::ServiceName;
@@ -104,7 +104,7 @@ fn wire(plan: &RunPlan, files: &Files) -> anyhow::Result<PipelineConfig> {
     p.ingest.instance = plan.instance.clone();
     p.ingest.record = if plan.event_log { Some(abs(files.events())?) } else { p.ingest.record };
     p.ingest.report = Some(abs(files.report(ServiceName::Ingest))?);
-    p.ingest.wait_for = ingest::service::WaitFor { ranges: 1 + vis, poses: 1 + vis, truth: vis };
+    p.ingest.wait_for = ingest_service::service::WaitFor { ranges: 1 + vis, poses: 1 + vis, truth: vis };
     p.binner.instance = plan.instance.clone();
     p.binner.report = Some(abs(files.report(ServiceName::Binner))?);
     p.binner.wait_for_subscribers = 1 + vis;

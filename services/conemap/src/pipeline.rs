@@ -2,7 +2,7 @@
 //! writes them in one TOML file (`conemap run --config FILE`).
 
 use denoiser_service::DenoiserServiceConfig;
-use ingest::service::IngestConfig;
+use ingest_service::service::IngestConfig;
 use mapper_service::MapperServiceConfig;
 use serde::{Deserialize, Serialize};
 use visualiser::VisualiserConfig;

@@ -7,13 +7,13 @@ use std::fmt::Write;
 use std::path::Path;
 
 use anyhow::Context;
-use binner::LocalFrame;
-use ingest::service::SourceConfig;
+use formats::LocalFrame;
+use formats::eventlog::Event;
+use ingest_service::service::SourceConfig;
 use mapper::ConvexPolygon;
 use mapper_service::MapFile;
-use runtime::LatencySummary;
+use runtime::{LatencySummary, ServiceReport};
 use serde::{Deserialize, Serialize};
-use sim_feeder::eventlog::Event;
 
 use crate::cli::ServiceName;
 use crate::launch::Files;
@@ -78,34 +78,6 @@ pub struct Summary {
     pub cpu_latency_limit: String,
 }
 
-#[derive(Deserialize)]
-struct ReportIn {
-    service: String,
-    exit: String,
-    inputs: Vec<InStats>,
-    outputs: Vec<OutStats>,
-    rejected: BTreeMap<String, u64>,
-    counters: BTreeMap<String, u64>,
-    rss_start_kib: u64,
-    rss_end_kib: u64,
-    #[serde(default)]
-    rss_samples_kib: Vec<[f64; 2]>,
-}
-
-#[derive(Deserialize)]
-struct InStats {
-    received: u64,
-    lost: u64,
-    receive_errors: u64,
-}
-
-#[derive(Deserialize)]
-struct OutStats {
-    sent: u64,
-    send_errors: u64,
-    discarded: u64,
-}
-
 /// True anchors `(id, lat, lon)` the source knows.
 fn truth(p: &PipelineConfig) -> anyhow::Result<Vec<(u32, f64, f64)>> {
     let anchors = |events: &[Event]| {
@@ -128,7 +100,7 @@ fn truth(p: &PipelineConfig) -> anyhow::Result<Vec<(u32, f64, f64)>> {
             let events: Vec<Event> = text
                 .lines()
                 .filter(|l| l.starts_with("anchor,"))
-                .filter_map(|l| sim_feeder::eventlog::parse_line(0, l).ok().flatten())
+                .filter_map(|l| formats::eventlog::parse_line(0, l).ok().flatten())
                 .collect();
             anchors(&events)
         }
@@ -180,7 +152,7 @@ impl Summary {
             ServiceName::Visualiser,
         ] {
             let path = files.report(name);
-            let Some(r) = read_json::<ReportIn>(&path) else {
+            let Some(r) = read_json::<ServiceReport>(&path) else {
                 if path.parent().is_some_and(|d| d.exists()) && files.config(name).exists() {
                     missing_reports.push(name.as_str().to_string());
                 }

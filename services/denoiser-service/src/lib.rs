@@ -2,84 +2,103 @@
 //! method of the denoiser interface (default: the shipped model), with
 //! per-slot state carried from bin to bin.
 
-use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-use std::time::Duration;
 
-use anyhow::Context;
-use denoise::kalman::Kalman;
-use denoise::posekalman::PoseKalman;
-use denoise::{Denoiser, Raw, StepInput, StreamingDenoiser};
-use denoiser::MlpDenoiser;
-use denoiser::proposed::ProposedDenoiser;
+use denoisers::MethodName;
+use range_filters::{Denoiser, StepInput, StreamingDenoiser};
 use ipc_types::{AlignedBin, DenoisedBin, N_MAX_ANCHORS, Stage, topics};
-use runtime::{Exit, Flow, LatencyHistogram, RssSampler, Runtime, ServiceReport, resident_kib};
+use runtime::config::CommonConfig;
+use runtime::{Flow, ServiceReport};
 use serde::{Deserialize, Serialize};
 
-/// The model the live pipeline ships with: `models/proposed-field-h64`,
-/// trained on two hours of the simulated field drive (its README gives the
-/// commands). The challenging-regime model (`models/proposed-h64`) sees
-/// tag positions within 30 m of the origin only, and a road-speed drive's
-/// positions are far outside that: on the field drive it maps worse than
-/// raw ranges.
-pub fn shipped_model_dir() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models/proposed-field-h64")
+/// The model the live pipeline ships with, by directory name:
+/// `models/proposed-field-h64`, trained on two hours of the simulated field
+/// drive (its README gives the commands). The challenging-regime model
+/// (`models/proposed-h64`) sees tag positions within 30 m of the origin only,
+/// and a road-speed drive's positions are far outside that: on the field
+/// drive it maps worse than raw ranges.
+pub const SHIPPED_MODEL: &str = "proposed-field-h64";
+
+/// The environment variable naming a model directory.
+pub const MODEL_ENV: &str = "CONEMAP_MODEL";
+
+/// No model directory was named and none was found where one is installed.
+#[derive(Debug, thiserror::Error)]
+#[error(
+    "no model directory: pass --model DIR, set `model` in the [denoiser] config, set {MODEL_ENV}, or install the models beside the executable (looked in {})",
+    looked.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(", ")
+)]
+pub struct NoModel {
+    /// Every place looked in, in order.
+    pub looked: Vec<PathBuf>,
+}
+
+/// Where the shipped model is looked for when no model is named, in order:
+/// the directory in `$CONEMAP_MODEL`; `<exe dir>/models/<SHIPPED_MODEL>`
+/// and `<exe dir>/../share/conemap/models/<SHIPPED_MODEL>` (the install
+/// layouts: a copied folder, or a `bin/` + `share/` prefix); last, the
+/// `models/` folder of the checkout the binary was built from, so that
+/// `cargo run` works with any target directory.
+pub fn model_candidates() -> Vec<PathBuf> {
+    let mut dirs = Vec::new();
+    if let Some(dir) = std::env::var_os(MODEL_ENV).filter(|v| !v.is_empty()) {
+        dirs.push(PathBuf::from(dir));
+    }
+    if let Some(exe_dir) = std::env::current_exe().ok().and_then(|e| e.parent().map(Path::to_path_buf)) {
+        dirs.push(exe_dir.join("models").join(SHIPPED_MODEL));
+        dirs.push(exe_dir.join("../share/conemap/models").join(SHIPPED_MODEL));
+    }
+    dirs.push(Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models").join(SHIPPED_MODEL));
+    dirs
+}
+
+/// The model directory to use when none is configured: the first of
+/// [`model_candidates`] that holds a model (`config.json`). A directory
+/// named by `$CONEMAP_MODEL` is taken as it is, so that a wrong one fails
+/// loudly when loaded instead of being passed over.
+pub fn default_model_dir() -> Result<PathBuf, NoModel> {
+    let looked = model_candidates();
+    if std::env::var_os(MODEL_ENV).is_some_and(|v| !v.is_empty()) {
+        return Ok(looked[0].clone());
+    }
+    match looked.iter().find(|d| d.join("config.json").is_file()) {
+        Some(dir) => Ok(std::path::absolute(dir).unwrap_or_else(|_| dir.clone())),
+        None => Err(NoModel { looked }),
+    }
 }
 
 /// The denoiser service's settings.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct DenoiserServiceConfig {
-    /// Pipeline instance.
-    pub instance: String,
+    /// Instance, subscribers to wait for on the denoised topic, report.
+    #[serde(flatten)]
+    pub common: CommonConfig,
     /// Method: `proposed`, `raw`, `kalman`, `posekalman`, `mlp` or `posemlp`.
     pub method: String,
     /// Model directory of a learned method (default for `proposed`: the shipped model).
     pub model: Option<PathBuf>,
-    /// Subscribers to wait for on the denoised topic before the first bin.
-    pub wait_for_subscribers: usize,
-    /// Write the service report (JSON) here when stopping.
-    pub report: Option<PathBuf>,
 }
 
 impl Default for DenoiserServiceConfig {
     fn default() -> Self {
-        Self {
-            instance: topics::DEFAULT_INSTANCE.to_string(),
-            method: "proposed".into(),
-            model: None,
-            wait_for_subscribers: 0,
-            report: None,
-        }
+        Self { common: CommonConfig::default(), method: "proposed".into(), model: None }
     }
 }
 
-/// Methods the service runs.
-pub const METHODS: [&str; 6] = ["proposed", "raw", "kalman", "posekalman", "mlp", "posemlp"];
-
-/// The configured method, loaded.
+/// The configured method, loaded from its method directory through the
+/// registry the evaluation uses (`denoisers::method`): `kalman` and
+/// `posekalman` with the parameters `eval` tuned (`MODELS/<method>/method.json`),
+/// the learned methods with their weights; `proposed` without a directory
+/// takes the shipped model ([`default_model_dir`]).
 pub fn load_method(config: &DenoiserServiceConfig) -> anyhow::Result<Box<dyn Denoiser>> {
-    let model = |what: &str| -> anyhow::Result<PathBuf> {
-        match (&config.model, what) {
-            (Some(dir), _) => Ok(dir.clone()),
-            (None, "proposed") => Ok(shipped_model_dir()),
-            (None, _) => anyhow::bail!("method `{what}` needs --model DIR (a directory written by train-mlp)"),
-        }
+    let name: MethodName = config.method.parse()?;
+    let dir = match (&config.model, name) {
+        (Some(dir), _) => Some(dir.clone()),
+        (None, MethodName::Proposed) => Some(default_model_dir()?),
+        (None, _) => None,
     };
-    Ok(match config.method.as_str() {
-        "proposed" => {
-            let dir = model("proposed")?;
-            Box::new(ProposedDenoiser::load(&dir).with_context(|| format!("loading the model in {}", dir.display()))?)
-        }
-        "raw" => Box::new(Raw),
-        "kalman" => Box::new(Kalman::default()),
-        "posekalman" => Box::new(PoseKalman::default()),
-        name @ ("mlp" | "posemlp") => {
-            let dir = model(name)?;
-            Box::new(MlpDenoiser::load(&dir).with_context(|| format!("loading the model in {}", dir.display()))?)
-        }
-        other => anyhow::bail!("unknown method `{other}`; the service runs {}", METHODS.join(", ")),
-    })
+    Ok(denoisers::method::load(name, dir.as_deref())?)
 }
 
 /// Per-slot bookkeeping between the binner's slots and the denoiser's state.
@@ -118,65 +137,26 @@ impl SlotOwners {
 pub fn run(config: &DenoiserServiceConfig) -> anyhow::Result<ServiceReport> {
     let method = load_method(config)?;
     let mut stream = method.streaming(N_MAX_ANCHORS);
-    let rt = Runtime::new(&config.instance, Stage::Denoiser)?;
-    let bins = rt.subscriber::<AlignedBin>(topics::BINS)?;
-    let mut out = rt.publisher::<DenoisedBin>(topics::DENOISED)?;
-    if !out.wait_for_subscribers(config.wait_for_subscribers, Duration::from_secs(30)) {
-        anyhow::bail!("the denoised topic's subscribers did not appear within 30 s");
-    }
+    let service = config.common.service(Stage::Denoiser)?;
+    let bins = service.subscriber::<AlignedBin>(topics::BINS)?;
+    let out = service.publisher::<DenoisedBin>(topics::DENOISED, config.common.wait_for_subscribers)?;
     tracing::info!(method = method.name(), "denoising");
-    let mut rss = RssSampler::start();
     let mut owners = SlotOwners::default();
-    let mut compute = LatencyHistogram::new();
-    let mut hop = LatencyHistogram::new();
     let mut denoised = [0.0f32; N_MAX_ANCHORS];
-    let mut failure = None;
-    let exit = rt.run(&[bins.listener()], Duration::from_millis(100), || {
-        rss.tick();
-        bins.drain(|bin| {
-            if failure.is_some() {
-                return;
-            }
+    const HOP: &str = "ipc_hop_binner_to_denoiser";
+    const STEP: &str = "denoise_step";
+    service.run_step(bins, out, &[HOP, STEP], |bins, out, metrics| {
+        bins.try_drain(|bin| {
             let received = bin.header.stamp(Stage::Denoiser).received_mono_nanos;
-            hop.record_span(bin.header.stamp(Stage::Binner).sent_mono_nanos, received);
+            metrics.histogram(HOP).record_span(bin.header.stamp(Stage::Binner).sent_mono_nanos, received);
             let input = owners.step_input(bin, stream.as_mut());
             stream.step(&input, &mut denoised);
-            compute.record_span(received, runtime::clock::mono_nanos());
-            if let Err(e) = out.send_with(|p| {
+            metrics.histogram(STEP).record_span(received, runtime::clock::mono_nanos());
+            out.send_with(|p| {
                 p.bin = *bin;
                 p.denoised_m = denoised;
-            }) {
-                failure = Some(e);
-            }
-        });
-        if failure.is_some() || bins.ended() { Flow::Stop } else { Flow::Continue }
-    })?;
-    if let Some(e) = failure {
-        return Err(e.into());
-    }
-    out.send_end_of_stream(0)?;
-    let inputs = vec![bins.stats()];
-    drop(bins);
-    if !out.wait_for_drain(Duration::from_secs(60)) {
-        tracing::warn!("a denoised-bin subscriber did not leave after the end of stream");
-    }
-    let report = ServiceReport {
-        service: "denoiser".into(),
-        exit: if exit == Exit::Finished { "finished".into() } else { "signal".into() },
-        inputs,
-        outputs: vec![out.stats()],
-        rejected: BTreeMap::new(),
-        counters: BTreeMap::new(),
-        latency: BTreeMap::from([
-            ("ipc_hop_binner_to_denoiser".into(), hop.summary()),
-            ("denoise_step".into(), compute.summary()),
-        ]),
-        rss_start_kib: rss.start_kib(),
-        rss_end_kib: resident_kib(),
-        rss_samples_kib: rss.samples(),
-    };
-    if let Some(path) = &config.report {
-        report.write(path).with_context(|| format!("writing {}", path.display()))?;
-    }
-    Ok(report)
+            })
+        })?;
+        Ok(if bins.ended() { Flow::Stop } else { Flow::Continue })
+    })
 }

@@ -3,35 +3,36 @@
 use std::path::PathBuf;
 
 use clap::Parser;
+use serde::Serialize;
 
 // The model's load allocates; a step allocates nothing.
 #[global_allocator]
 static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
 /// Denoise the pipeline's aligned bins one at a time.
-#[derive(Debug, Parser)]
+#[derive(Debug, Parser, Serialize)]
 struct Args {
     #[command(flatten)]
-    common: runtime::config::CommonArgs,
+    #[serde(flatten)]
+    stage: runtime::config::StageArgs,
     /// Method (proposed, raw, kalman, posekalman, mlp, posemlp).
     #[arg(long)]
     method: Option<String>,
     /// Model directory of a learned method.
     #[arg(long)]
     model: Option<PathBuf>,
-    /// Subscribers to wait for before the first bin.
-    #[arg(long)]
-    wait_for_subscribers: Option<usize>,
 }
 
 fn main() -> anyhow::Result<()> {
-    let args = Args::parse();
-    let mut config =
-        args.common.load(|c: &mut denoiser_service::DenoiserServiceConfig| (&mut c.instance, &mut c.report))?;
-    config.method = args.method.unwrap_or(config.method);
-    config.model = args.model.or(config.model);
-    config.wait_for_subscribers = args.wait_for_subscribers.unwrap_or(config.wait_for_subscribers);
-    runtime::config::init_tracing("denoiser");
-    denoiser_service::run(&config)?;
-    Ok(())
+    runtime::config::run_service::<Args, _>("denoiser", denoiser_service::run)
+}
+
+#[cfg(test)]
+#[test]
+fn the_flags_set_the_method_and_its_model() {
+    let config: denoiser_service::DenoiserServiceConfig =
+        runtime::config::from_args::<Args, _>(["--method", "raw", "--model", "m", "--instance", "i"])
+            .unwrap_or_default();
+    assert_eq!((config.method.as_str(), config.model), ("raw", Some(PathBuf::from("m"))));
+    assert_eq!(config.common.instance, "i");
 }

@@ -5,15 +5,14 @@
 
 pub mod online;
 
-use std::collections::BTreeMap;
 use std::hash::{DefaultHasher, Hasher};
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Condvar, Mutex};
-use std::time::Duration;
 
 use anyhow::Context;
 use ipc_types::{DenoisedBin, MapState, Stage, cone_status, topics};
-use runtime::{Exit, Flow, LatencyHistogram, RssSampler, Runtime, ServiceReport, resident_kib};
+use runtime::config::CommonConfig;
+use runtime::{Flow, Metrics, Publisher, ServiceReport, Subscriber, Task};
 use serde::{Deserialize, Serialize};
 
 use crate::online::OnlineMap;
@@ -22,8 +21,9 @@ use crate::online::OnlineMap;
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct MapperServiceConfig {
-    /// Pipeline instance.
-    pub instance: String,
+    /// Instance, subscribers to wait for on the map topic, report.
+    #[serde(flatten)]
+    pub common: CommonConfig,
     /// Write the WZDx device feed here on every update (coalesced under load; the last map is always written).
     pub wzdx: Option<PathBuf>,
     /// Who publishes the feed.
@@ -32,16 +32,12 @@ pub struct MapperServiceConfig {
     pub map_out: Option<PathBuf>,
     /// Write the latency histogram summary (JSON) here when stopping.
     pub latency_out: Option<PathBuf>,
-    /// Subscribers to wait for on the map topic before the first map.
-    pub wait_for_subscribers: usize,
-    /// Write the service report (JSON) here when stopping.
-    pub report: Option<PathBuf>,
 }
 
 impl Default for MapperServiceConfig {
     fn default() -> Self {
         Self {
-            instance: topics::DEFAULT_INSTANCE.to_string(),
+            common: CommonConfig::default(),
             wzdx: None,
             feed: wzdx::FeedSettings {
                 publisher: "conemap".into(),
@@ -51,8 +47,6 @@ impl Default for MapperServiceConfig {
             },
             map_out: None,
             latency_out: None,
-            wait_for_subscribers: 0,
-            report: None,
         }
     }
 }
@@ -218,44 +212,31 @@ impl FeedWriter {
 }
 
 /// Latency spans measured from each bin's stamps, by name.
-struct Spans {
-    spans: Vec<(&'static str, LatencyHistogram)>,
-}
+const SPANS: [&str; 6] = [
+    "end_to_end_bin_close_to_map_sent",
+    "binner_close_to_send",
+    "ipc_hop_binner_to_denoiser",
+    "denoiser_step",
+    "ipc_hop_denoiser_to_mapper",
+    "mapper_update",
+];
 
-impl Spans {
-    const NAMES: [&'static str; 6] = [
-        "end_to_end_bin_close_to_map_sent",
-        "binner_close_to_send",
-        "ipc_hop_binner_to_denoiser",
-        "denoiser_step",
-        "ipc_hop_denoiser_to_mapper",
-        "mapper_update",
+/// Record the [`SPANS`] of `bin`, whose map went out at `map_sent_nanos`.
+fn record_spans(metrics: &mut Metrics, bin: &DenoisedBin, map_sent_nanos: u64) {
+    let h = &bin.bin.header;
+    let b = h.stamp(Stage::Binner);
+    let d = h.stamp(Stage::Denoiser);
+    let m = h.stamp(Stage::Mapper);
+    let pairs = [
+        (b.received_mono_nanos, map_sent_nanos),
+        (b.received_mono_nanos, b.sent_mono_nanos),
+        (b.sent_mono_nanos, d.received_mono_nanos),
+        (d.received_mono_nanos, d.sent_mono_nanos),
+        (d.sent_mono_nanos, m.received_mono_nanos),
+        (m.received_mono_nanos, map_sent_nanos),
     ];
-
-    fn new() -> Self {
-        Self { spans: Self::NAMES.iter().map(|n| (*n, LatencyHistogram::new())).collect() }
-    }
-
-    fn record(&mut self, bin: &DenoisedBin, map_sent_nanos: u64) {
-        let h = &bin.bin.header;
-        let b = h.stamp(Stage::Binner);
-        let d = h.stamp(Stage::Denoiser);
-        let m = h.stamp(Stage::Mapper);
-        let pairs = [
-            (b.received_mono_nanos, map_sent_nanos),
-            (b.received_mono_nanos, b.sent_mono_nanos),
-            (b.sent_mono_nanos, d.received_mono_nanos),
-            (d.received_mono_nanos, d.sent_mono_nanos),
-            (d.sent_mono_nanos, m.received_mono_nanos),
-            (m.received_mono_nanos, map_sent_nanos),
-        ];
-        for ((_, hist), (from, to)) in self.spans.iter_mut().zip(pairs) {
-            hist.record_span(from, to);
-        }
-    }
-
-    fn summary(&self) -> BTreeMap<String, runtime::LatencySummary> {
-        self.spans.iter().map(|(n, h)| (n.to_string(), h.summary())).collect()
+    for (name, (from, to)) in SPANS.into_iter().zip(pairs) {
+        metrics.histogram(name).record_span(from, to);
     }
 }
 
@@ -264,101 +245,103 @@ fn write_json<T: Serialize>(path: &Path, value: &T) -> anyhow::Result<()> {
     std::fs::write(path, bytes).with_context(|| format!("writing {}", path.display()))
 }
 
+/// The mapper's step: each bin into the online map, the map sent and offered to the feed writer.
+struct MapperTask<'a> {
+    config: &'a MapperServiceConfig,
+    writer: Option<FeedWriter>,
+    map: OnlineMap,
+    digest: DefaultHasher,
+    mapped: u64,
+    /// Bin indices are dense: a jump means bins that never reached the
+    /// mapper (an upstream stage died with them in its buffers).
+    last_index: Option<u64>,
+    bins_missing: u64,
+}
+
+impl MapperTask<'_> {
+    fn map_bin(
+        &mut self,
+        bin: &DenoisedBin,
+        out: &mut Publisher<MapState>,
+        metrics: &mut Metrics,
+    ) -> anyhow::Result<()> {
+        let received = bin.bin.header.stamp(Stage::Mapper).received_mono_nanos;
+        if let Some(last) = self.last_index.filter(|l| bin.bin.index > l + 1) {
+            let missing = bin.bin.index - last - 1;
+            self.bins_missing += missing;
+            tracing::error!(first = last + 1, last = bin.bin.index - 1, missing, "bins never arrived");
+        }
+        self.last_index = Some(bin.bin.index);
+        let state = self.map.update(bin);
+        hash_state(&mut self.digest, state);
+        self.mapped += 1;
+        let mut header = bin.bin.header;
+        header.stamp_mut(Stage::Mapper).received_mono_nanos = received;
+        out.send_with(|p| {
+            *p = *state;
+            p.header.stamps = header.stamps;
+        })?;
+        record_spans(metrics, bin, runtime::clock::mono_nanos());
+        if let Some(w) = &self.writer {
+            w.offer(state);
+        }
+        Ok(())
+    }
+}
+
+impl Task for MapperTask<'_> {
+    type Inputs = Subscriber<DenoisedBin>;
+    type Outputs = Publisher<MapState>;
+
+    fn latency(&self) -> &'static [&'static str] {
+        &SPANS
+    }
+
+    fn step(&mut self, bins: &Self::Inputs, out: &mut Self::Outputs, metrics: &mut Metrics) -> anyhow::Result<Flow> {
+        bins.try_drain(|bin| self.map_bin(bin, out, metrics))?;
+        Ok(if bins.ended() { Flow::Stop } else { Flow::Continue })
+    }
+
+    fn flush(&mut self, _: runtime::Exit, _: &mut Self::Outputs, _: &mut Metrics) -> anyhow::Result<u64> {
+        Ok(self.map.state().header.t_sensor_nanos)
+    }
+
+    fn finish(&mut self, metrics: &mut Metrics) -> anyhow::Result<()> {
+        let feeds_written = match self.writer.take() {
+            Some(w) => w.finish()?,
+            None => 0,
+        };
+        if let Some(path) = &self.config.map_out {
+            write_json(path, &map_file(self.map.state(), self.mapped, self.digest.finish()))?;
+        }
+        if let Some(path) = &self.config.latency_out {
+            write_json(path, &metrics.latency())?;
+        }
+        let c = self.map.counters();
+        metrics.reject_n("observation_refused", c.refused);
+        metrics.set("bins_mapped", self.mapped);
+        metrics.set("bins_missing", self.bins_missing);
+        metrics.set("observations", c.observations);
+        metrics.set("bins_without_pose", c.bins_without_pose);
+        metrics.set("failed_updates", c.failed_updates);
+        metrics.set("wzdx_feeds_written", feeds_written);
+        Ok(())
+    }
+}
+
 /// Run the mapper service until its input ends or a signal arrives.
 pub fn run(config: &MapperServiceConfig) -> anyhow::Result<ServiceReport> {
-    let rt = Runtime::new(&config.instance, Stage::Mapper)?;
-    let bins = rt.subscriber::<DenoisedBin>(topics::DENOISED)?;
-    let mut out = rt.publisher::<MapState>(topics::MAP)?;
-    if !out.wait_for_subscribers(config.wait_for_subscribers, Duration::from_secs(30)) {
-        anyhow::bail!("the map topic's subscribers did not appear within 30 s");
-    }
-    let writer = config.wzdx.clone().map(|p| FeedWriter::start(p, config.feed.clone()));
-    let mut rss = RssSampler::start();
-    let mut map = OnlineMap::new();
-    let mut spans = Spans::new();
-    let mut digest = DefaultHasher::new();
-    let mut mapped = 0u64;
-    // Bin indices are dense: a jump means bins that never reached the
-    // mapper (an upstream stage died with them in its buffers).
-    let mut last_index: Option<u64> = None;
-    let mut bins_missing = 0u64;
-    let mut failure = None;
-    let exit = rt.run(&[bins.listener()], Duration::from_millis(100), || {
-        rss.tick();
-        bins.drain(|bin| {
-            if failure.is_some() {
-                return;
-            }
-            let received = bin.bin.header.stamp(Stage::Mapper).received_mono_nanos;
-            if let Some(last) = last_index.filter(|l| bin.bin.index > l + 1) {
-                let missing = bin.bin.index - last - 1;
-                bins_missing += missing;
-                tracing::error!(first = last + 1, last = bin.bin.index - 1, missing, "bins never arrived");
-            }
-            last_index = Some(bin.bin.index);
-            let state = map.update(bin);
-            hash_state(&mut digest, state);
-            mapped += 1;
-            let mut header = bin.bin.header;
-            header.stamp_mut(Stage::Mapper).received_mono_nanos = received;
-            if let Err(e) = out.send_with(|p| {
-                *p = *state;
-                p.header.stamps = header.stamps;
-            }) {
-                failure = Some(e);
-                return;
-            }
-            let sent = runtime::clock::mono_nanos();
-            spans.record(bin, sent);
-            if let Some(w) = &writer {
-                w.offer(state);
-            }
-        });
-        if failure.is_some() || bins.ended() { Flow::Stop } else { Flow::Continue }
-    })?;
-    if let Some(e) = failure {
-        return Err(e.into());
-    }
-    out.send_end_of_stream(map.state().header.t_sensor_nanos)?;
-    let feeds_written = match writer {
-        Some(w) => w.finish()?,
-        None => 0,
+    let service = config.common.service(Stage::Mapper)?;
+    let bins = service.subscriber(topics::DENOISED)?;
+    let out = service.publisher(topics::MAP, config.common.wait_for_subscribers)?;
+    let mut task = MapperTask {
+        config,
+        writer: config.wzdx.clone().map(|p| FeedWriter::start(p, config.feed.clone())),
+        map: OnlineMap::new(),
+        digest: DefaultHasher::new(),
+        mapped: 0,
+        last_index: None,
+        bins_missing: 0,
     };
-    let file = map_file(map.state(), mapped, digest.finish());
-    if let Some(path) = &config.map_out {
-        write_json(path, &file)?;
-    }
-    let latency = spans.summary();
-    if let Some(path) = &config.latency_out {
-        write_json(path, &latency)?;
-    }
-    let inputs = vec![bins.stats()];
-    drop(bins);
-    if !out.wait_for_drain(Duration::from_secs(60)) {
-        tracing::warn!("a map subscriber did not leave after the end of stream");
-    }
-    let c = map.counters();
-    let report = ServiceReport {
-        service: "mapper".into(),
-        exit: if exit == Exit::Finished { "finished".into() } else { "signal".into() },
-        inputs,
-        outputs: vec![out.stats()],
-        rejected: BTreeMap::from([("observation_refused".into(), c.refused)]),
-        counters: BTreeMap::from([
-            ("bins_mapped".into(), mapped),
-            ("bins_missing".into(), bins_missing),
-            ("observations".into(), c.observations),
-            ("bins_without_pose".into(), c.bins_without_pose),
-            ("failed_updates".into(), c.failed_updates),
-            ("wzdx_feeds_written".into(), feeds_written),
-        ]),
-        latency,
-        rss_start_kib: rss.start_kib(),
-        rss_end_kib: resident_kib(),
-        rss_samples_kib: rss.samples(),
-    };
-    if let Some(path) = &config.report {
-        report.write(path).with_context(|| format!("writing {}", path.display()))?;
-    }
-    Ok(report)
+    service.run(bins, out, &mut task)
 }

@@ -3,12 +3,14 @@
 use std::path::PathBuf;
 
 use clap::Parser;
+use serde::Serialize;
 
 /// Localise the cones and publish the work zone.
-#[derive(Debug, Parser)]
+#[derive(Debug, Parser, Serialize)]
 struct Args {
     #[command(flatten)]
-    common: runtime::config::CommonArgs,
+    #[serde(flatten)]
+    stage: runtime::config::StageArgs,
     /// WZDx device feed file, rewritten on every update.
     #[arg(long)]
     wzdx: Option<PathBuf>,
@@ -18,20 +20,19 @@ struct Args {
     /// Latency summary (JSON).
     #[arg(long)]
     latency_out: Option<PathBuf>,
-    /// Subscribers to wait for before the first map.
-    #[arg(long)]
-    wait_for_subscribers: Option<usize>,
 }
 
 fn main() -> anyhow::Result<()> {
-    let args = Args::parse();
-    let mut config =
-        args.common.load(|c: &mut mapper_service::MapperServiceConfig| (&mut c.instance, &mut c.report))?;
-    config.wzdx = args.wzdx.or(config.wzdx);
-    config.map_out = args.map_out.or(config.map_out);
-    config.latency_out = args.latency_out.or(config.latency_out);
-    config.wait_for_subscribers = args.wait_for_subscribers.unwrap_or(config.wait_for_subscribers);
-    runtime::config::init_tracing("mapper");
-    mapper_service::run(&config)?;
-    Ok(())
+    runtime::config::run_service::<Args, _>("mapper", mapper_service::run)
+}
+
+#[cfg(test)]
+#[test]
+fn the_flags_set_the_output_paths() {
+    let flags =
+        ["--wzdx", "f.geojson", "--map-out", "m.json", "--latency-out", "l.json", "--wait-for-subscribers", "1"];
+    let config: mapper_service::MapperServiceConfig = runtime::config::from_args::<Args, _>(flags).unwrap_or_default();
+    let paths = [config.wzdx, config.map_out, config.latency_out].map(Option::unwrap_or_default);
+    assert_eq!(paths, ["f.geojson", "m.json", "l.json"].map(PathBuf::from));
+    assert_eq!(config.common.wait_for_subscribers, 1);
 }

@@ -1,7 +1,7 @@
 //! The online map: every cone's weighted Gauss-Newton estimate, updated as
 //! denoised bins arrive, and the convex-hull work zone. Pure: no IPC.
 
-use binner::LocalFrame;
+use formats::LocalFrame;
 use ipc_types::{ConeEstimate, DenoisedBin, FrameOrigin, MAX_POLYGON_VERTICES, MapState, N_MAX_ANCHORS, cone_status};
 use mapper::{AnchorOutcome, ConvexPolygon, OnlineAnchor, RangeObservation, SolverOptions};
 

@@ -10,7 +10,7 @@
 use crate::{SolveStatus, SolverOptions, evaluate_episode, localise_episode, map_weights};
 use ndarray::{Array2, Array3, Axis, s};
 use serde::Serialize;
-use sim_feeder::dataset::Dataset;
+use formats::dataset::Dataset;
 
 /// Per-slot status codes in `mapped/<method>.npz`.
 pub mod status {

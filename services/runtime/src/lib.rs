@@ -1,5 +1,9 @@
 //! What every conemap service shares, so that no service repeats it:
 //!
+//! * [`Service`] and [`Task`]: the service skeleton. It owns the lifecycle
+//!   every service runs (waiting for subscribers, memory sampling, the
+//!   event-driven loop, end of stream, drain, the report); a stage supplies
+//!   only its step. Each stage's config embeds [`config::CommonConfig`].
 //! * [`Runtime`]: the iceoryx2 node of a service, its topics' publishers and
 //!   subscribers, and the event-driven loop that sleeps in a WaitSet until
 //!   data arrives (never busy-polling: that collapses when the two cores are
@@ -9,25 +13,34 @@
 //!   back-pressure, and counters of everything sent, received, lost and
 //!   discarded.
 //! * [`SeqTracker`]: gap and restart detection from sequence numbers.
-//! * [`LatencyHistogram`] and [`ServiceReport`]: what a service measured,
-//!   written as JSON when it stops.
+//! * [`Metrics`], [`LatencyHistogram`] and [`ServiceReport`]: what a service
+//!   measured, written as JSON when it stops and read back by the launcher.
+//! * [`RuntimeError`]: what can fail, with iceoryx2's error as the source.
 //! * [`clock::mono_nanos`]: the host clock of the latency stamps.
 //! * [`CpuLatencyLimit`]: a PM QoS limit on the CPUs' idle wake-up latency,
 //!   held by the launcher while a pipeline runs.
-//! * [`config`]: TOML service configs and tracing set-up for the binaries.
+//! * [`config`]: TOML service configs, flags and tracing set-up for the binaries.
 
 pub mod clock;
 pub mod config;
 pub mod cpu_latency;
+mod error;
 mod latency;
+mod metrics;
 mod node;
 mod report;
 mod seq;
+mod service;
 mod topic;
 
 pub use cpu_latency::CpuLatencyLimit;
+pub use error::RuntimeError;
 pub use latency::{LatencyHistogram, LatencySummary};
-pub use node::{Exit, Flow, Runtime, RuntimeError};
+pub use metrics::Metrics;
+pub use node::{Exit, Flow, Runtime, sleep_unless_signalled};
 pub use report::{RssSampler, ServiceReport, TopicInStats, TopicOutStats, resident_kib};
 pub use seq::{SeqEvent, SeqTracker};
+pub use service::{
+    DRAIN_WAIT, INPUT_TICK, InputPort, Inputs, OutputPort, Outputs, SUBSCRIBER_WAIT, Service, Task, Wake,
+};
 pub use topic::{Publisher, Subscriber};

@@ -8,61 +8,8 @@ use iceoryx2::waitset::WaitSetRunResult;
 use ipc_types::topics::Topic;
 use ipc_types::{Payload, Stage};
 
+use crate::error::RuntimeError;
 use crate::topic::{Publisher, Subscriber, iceoryx2_signal_received};
-
-/// Failures of the runtime. iceoryx2's own errors are kept as text: their
-/// types are generic over the service and not `std::error::Error`.
-#[derive(Debug, thiserror::Error)]
-#[non_exhaustive]
-pub enum RuntimeError {
-    /// The node could not be created.
-    #[error("iceoryx2 node `{name}`: {reason}")]
-    Node {
-        /// Node name.
-        name: String,
-        /// iceoryx2's error.
-        reason: String,
-    },
-    /// A name is not a valid iceoryx2 service or node name.
-    #[error("`{name}` is not a valid iceoryx2 name")]
-    ServiceName {
-        /// The name.
-        name: String,
-    },
-    /// A service could not be opened or created (for instance, another
-    /// pipeline built with other payload types holds the name).
-    #[error("iceoryx2 service `{name}`: {reason}")]
-    Service {
-        /// Service name.
-        name: String,
-        /// iceoryx2's error.
-        reason: String,
-    },
-    /// A publisher, subscriber, notifier or listener could not be created.
-    #[error("port on topic `{topic}`: {reason}")]
-    Port {
-        /// Topic.
-        topic: &'static str,
-        /// iceoryx2's error.
-        reason: String,
-    },
-    /// A sample could not be loaned or sent.
-    #[error("sending sample {seq} on `{topic}`: {reason}")]
-    Send {
-        /// Topic.
-        topic: &'static str,
-        /// The sample's sequence number.
-        seq: u64,
-        /// iceoryx2's error.
-        reason: String,
-    },
-    /// The WaitSet failed.
-    #[error("waitset: {reason}")]
-    WaitSet {
-        /// iceoryx2's error.
-        reason: String,
-    },
-}
 
 /// What the loop's callback wants next.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -80,6 +27,30 @@ pub enum Exit {
     Finished,
     /// SIGINT or SIGTERM.
     Signal,
+}
+
+impl Exit {
+    /// As the report says it: `finished` or `signal`.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Exit::Finished => "finished",
+            Exit::Signal => "signal",
+        }
+    }
+}
+
+/// Sleep for `duration` unless SIGINT or SIGTERM arrives first (then
+/// [`Flow::Stop`]). The handlers are those of the process's [`Runtime`]:
+/// without one, a signal ends the process as usual.
+pub fn sleep_unless_signalled(duration: Duration) -> Flow {
+    if iceoryx2_signal_received() {
+        return Flow::Stop;
+    }
+    // Interrupted: only the handlers of SIGINT and SIGTERM are installed.
+    match iceoryx2_bb_posix::clock::nanosleep(duration) {
+        Ok(()) if !iceoryx2_signal_received() => Flow::Continue,
+        _ => Flow::Stop,
+    }
 }
 
 /// One service's place in a pipeline: its iceoryx2 node and the instance
@@ -173,7 +144,7 @@ impl Runtime {
     pub fn new_named(instance: &str, name: &str, stage: Stage) -> Result<Self, RuntimeError> {
         let name = format!("{instance}-{name}");
         let node_name: NodeName =
-            name.as_str().try_into().map_err(|_| RuntimeError::ServiceName { name: name.clone() })?;
+            name.as_str().try_into().map_err(|source| RuntimeError::NodeName { name: name.clone(), source })?;
         // A config in code: no config file to ship, and no warning about a missing one.
         let config = Config::default();
         let node = NodeBuilder::new()
@@ -181,7 +152,7 @@ impl Runtime {
             .config(&config)
             .signal_handling_mode(SignalHandlingMode::HandleTerminationRequests)
             .create::<ipc::Service>()
-            .map_err(|e| RuntimeError::Node { name: name.clone(), reason: format!("{e:?}") })?;
+            .map_err(|source| RuntimeError::Node { name: name.clone(), source })?;
         let cleaned = node.try_cleanup_dead_nodes();
         if cleaned.cleanups > 0 {
             tracing::info!(cleaned = cleaned.cleanups, "removed the resources of dead nodes");
@@ -211,10 +182,7 @@ impl Runtime {
 
     /// Sleep for `duration` unless a signal arrives first (then [`Flow::Stop`]).
     pub fn sleep(&self, duration: Duration) -> Flow {
-        match self.node.wait(duration) {
-            Ok(()) => Flow::Continue,
-            Err(_) => Flow::Stop,
-        }
+        sleep_unless_signalled(duration)
     }
 
     /// Sleep in a WaitSet until one of `listeners` is notified (or
@@ -230,18 +198,14 @@ impl Runtime {
         let waitset = WaitSetBuilder::new()
             .signal_handling_mode(SignalHandlingMode::HandleTerminationRequests)
             .create::<ipc::Service>()
-            .map_err(|e| RuntimeError::WaitSet { reason: format!("{e:?}") })?;
+            .map_err(|source| RuntimeError::WaitSetCreate { source })?;
         let mut guards = Vec::with_capacity(listeners.len());
         for listener in listeners {
-            guards.push(
-                waitset
-                    .attach_notification(*listener)
-                    .map_err(|e| RuntimeError::WaitSet { reason: format!("{e:?}") })?,
-            );
+            guards
+                .push(waitset.attach_notification(*listener).map_err(|source| RuntimeError::WaitSetAttach { source })?);
         }
-        let _tick = waitset
-            .attach_interval(tick.min(HOUSEKEEPING))
-            .map_err(|e| RuntimeError::WaitSet { reason: format!("{e:?}") })?;
+        let _tick =
+            waitset.attach_interval(tick.min(HOUSEKEEPING)).map_err(|source| RuntimeError::WaitSetAttach { source })?;
         // Anything sent before the WaitSet existed.
         if on_wake() == Flow::Stop {
             return Ok(Exit::Finished);
@@ -249,7 +213,7 @@ impl Runtime {
         loop {
             let result = waitset
                 .wait_and_process_once(|_| CallbackProgression::Continue)
-                .map_err(|e| RuntimeError::WaitSet { reason: format!("{e:?}") })?;
+                .map_err(|source| RuntimeError::WaitSet { source })?;
             match result {
                 WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt => return Ok(Exit::Signal),
                 WaitSetRunResult::StopRequest | WaitSetRunResult::AllEventsHandled => {}

@@ -4,12 +4,12 @@
 use std::collections::BTreeMap;
 use std::path::Path;
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use crate::latency::LatencySummary;
 
 /// One subscription's counters.
-#[derive(Debug, Clone, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 pub struct TopicInStats {
     /// Topic.
     pub topic: String,
@@ -30,7 +30,7 @@ pub struct TopicInStats {
 }
 
 /// One publisher's counters.
-#[derive(Debug, Clone, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 pub struct TopicOutStats {
     /// Topic.
     pub topic: String,
@@ -44,8 +44,9 @@ pub struct TopicOutStats {
     pub backpressure_waits: u64,
 }
 
-/// Everything one service reports when it stops.
-#[derive(Debug, Clone, Default, Serialize)]
+/// Everything one service reports when it stops: written by the service
+/// skeleton ([`crate::Service`]), read back by the launcher's summary.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct ServiceReport {
     /// The service (`ingest`, `binner`, ...).
     pub service: String,
@@ -67,6 +68,7 @@ pub struct ServiceReport {
     pub rss_end_kib: u64,
     /// Resident memory while running, `[seconds since set-up, KiB]` every
     /// [`RssSampler::EVERY`]: flat after warm-up, or it leaks.
+    #[serde(default)]
     pub rss_samples_kib: Vec<[f64; 2]>,
 }
 

@@ -15,7 +15,7 @@ use ipc_types::topics::Topic;
 use ipc_types::{Header, Payload, Stage};
 
 use crate::clock::mono_nanos;
-use crate::node::RuntimeError;
+use crate::error::RuntimeError;
 use crate::report::{TopicInStats, TopicOutStats};
 use crate::seq::{SeqEvent, SeqTracker};
 
@@ -29,7 +29,7 @@ pub(crate) fn open_service<T: Payload>(
 ) -> Result<Port<T>, RuntimeError> {
     let name = topic.service_name(instance);
     let service_name: ServiceName =
-        name.as_str().try_into().map_err(|_| RuntimeError::ServiceName { name: name.clone() })?;
+        name.as_str().try_into().map_err(|source| RuntimeError::ServiceName { name: name.clone(), source })?;
     node.service_builder(&service_name)
         .publish_subscribe::<T>()
         // Never overwrite silently: a full buffer makes the publisher wait (bounded, see below).
@@ -40,7 +40,7 @@ pub(crate) fn open_service<T: Payload>(
         .max_nodes(topic.max_subscribers + topic.max_publishers + 2)
         .history_size(0)
         .open_or_create()
-        .map_err(|e| RuntimeError::Service { name, reason: format!("{e:?}") })
+        .map_err(|source| RuntimeError::PubSubService { name, source })
 }
 
 pub(crate) fn open_event(
@@ -50,14 +50,14 @@ pub(crate) fn open_event(
 ) -> Result<iceoryx2::service::port_factory::event::PortFactory<ipc::Service>, RuntimeError> {
     let name = topic.service_name(instance);
     let service_name: ServiceName =
-        name.as_str().try_into().map_err(|_| RuntimeError::ServiceName { name: name.clone() })?;
+        name.as_str().try_into().map_err(|source| RuntimeError::ServiceName { name: name.clone(), source })?;
     node.service_builder(&service_name)
         .event()
         .max_listeners(topic.max_subscribers)
         .max_notifiers(topic.max_publishers)
         .max_nodes(topic.max_subscribers + topic.max_publishers + 2)
         .open_or_create()
-        .map_err(|e| RuntimeError::Service { name, reason: format!("{e:?}") })
+        .map_err(|source| RuntimeError::EventService { name, source })
 }
 
 /// How long a publisher gives new subscribers to open their connections:
@@ -113,6 +113,8 @@ pub struct Publisher<T: Payload> {
     stage: Stage,
     seq: u64,
     send_errors: u64,
+    /// Subscribers a service skeleton waits for before its first send.
+    awaited: usize,
 }
 
 impl<T: Payload> std::fmt::Debug for Publisher<T> {
@@ -137,12 +139,38 @@ impl<T: Payload> Publisher<T> {
             .max_loaned_samples(2)
             .set_backpressure_handler(move |info: &BackpressureInfo| handler_state.decide(info, limit))
             .create()
-            .map_err(|e| RuntimeError::Port { topic: topic.name, reason: format!("{e:?}") })?;
+            .map_err(|source| RuntimeError::Publisher { topic: topic.name, source })?;
         let notifier = open_event(node, instance, topic)?
             .notifier_builder()
             .create()
-            .map_err(|e| RuntimeError::Port { topic: topic.name, reason: format!("{e:?}") })?;
-        Ok(Self { topic, service, publisher, notifier, backpressure, stage, seq: 0, send_errors: 0 })
+            .map_err(|source| RuntimeError::Notifier { topic: topic.name, source })?;
+        Ok(Self { topic, service, publisher, notifier, backpressure, stage, seq: 0, send_errors: 0, awaited: 0 })
+    }
+
+    /// The topic.
+    pub fn topic(&self) -> &'static str {
+        self.topic.name
+    }
+
+    /// Wait for `n` subscribers in [`Self::await_subscribers`] (a service
+    /// skeleton's wait before its first send).
+    pub(crate) fn awaiting(mut self, n: usize) -> Self {
+        self.awaited = n;
+        self
+    }
+
+    /// [`Self::wait_for_subscribers`] for the number the skeleton was told,
+    /// as an error naming the topic when they do not come.
+    pub(crate) fn await_subscribers(&self, timeout: Duration) -> Result<(), RuntimeError> {
+        if self.wait_for_subscribers(self.awaited, timeout) {
+            return Ok(());
+        }
+        Err(RuntimeError::NoSubscribers {
+            topic: self.topic.name,
+            wanted: self.awaited,
+            found: self.subscribers(),
+            waited_s: timeout.as_secs(),
+        })
     }
 
     /// Subscribers connected to the topic now.
@@ -182,9 +210,9 @@ impl<T: Payload> Publisher<T> {
     pub fn send_with(&mut self, fill: impl FnOnce(&mut T)) -> Result<(), RuntimeError> {
         let mut sample = match self.publisher.loan() {
             Ok(s) => s,
-            Err(e) => {
+            Err(source) => {
                 self.send_errors += 1;
-                return Err(RuntimeError::Send { topic: self.topic.name, seq: self.seq, reason: format!("{e:?}") });
+                return Err(RuntimeError::Loan { topic: self.topic.name, seq: self.seq, source });
             }
         };
         let payload = sample.payload_mut();
@@ -194,9 +222,9 @@ impl<T: Payload> Publisher<T> {
         header.stamp_mut(self.stage).sent_mono_nanos = mono_nanos();
         let seq = self.seq;
         self.seq += 1;
-        if let Err(e) = sample.send() {
+        if let Err(source) = sample.send() {
             self.send_errors += 1;
-            return Err(RuntimeError::Send { topic: self.topic.name, seq, reason: format!("{e:?}") });
+            return Err(RuntimeError::Send { topic: self.topic.name, seq, source });
         }
         // A notification to a listener that is gone is not a lost sample.
         let _ = self.notifier.notify();
@@ -278,11 +306,11 @@ impl<T: Payload> Subscriber<T> {
             .subscriber_builder()
             .buffer_size(topic.subscriber_buffer)
             .create()
-            .map_err(|e| RuntimeError::Port { topic: topic.name, reason: format!("{e:?}") })?;
+            .map_err(|source| RuntimeError::Subscriber { topic: topic.name, source })?;
         let listener = open_event(node, instance, topic)?
             .listener_builder()
             .create()
-            .map_err(|e| RuntimeError::Port { topic: topic.name, reason: format!("{e:?}") })?;
+            .map_err(|source| RuntimeError::Listener { topic: topic.name, source })?;
         Ok(Self {
             topic,
             subscriber,
@@ -299,6 +327,11 @@ impl<T: Payload> Subscriber<T> {
         &self.listener
     }
 
+    /// The topic.
+    pub fn topic(&self) -> &'static str {
+        self.topic.name
+    }
+
     /// Whether the end-of-stream marker has arrived.
     pub fn ended(&self) -> bool {
         self.ended.get()
@@ -310,6 +343,16 @@ impl<T: Payload> Subscriber<T> {
     /// marker is not handed on; [`Self::ended`] turns true. Returns how many
     /// samples were handed on.
     pub fn drain(&self, mut on_sample: impl FnMut(&T)) -> usize {
+        let Ok(handed) = self.try_drain(|sample| {
+            on_sample(sample);
+            Ok::<(), std::convert::Infallible>(())
+        });
+        handed
+    }
+
+    /// As [`Self::drain`], stopping at the first sample that `on_sample`
+    /// fails on (what is still waiting stays for the next drain).
+    pub fn try_drain<E>(&self, mut on_sample: impl FnMut(&T) -> Result<(), E>) -> Result<usize, E> {
         // Consume the wake-ups first: a sample sent after this is still taken below or by the next wake.
         let _ = self.listener.try_wait(|_| {});
         let mut handed = 0;
@@ -351,10 +394,10 @@ impl<T: Payload> Subscriber<T> {
                 self.ended.set(true);
                 continue;
             }
-            on_sample(&value);
+            on_sample(&value)?;
             handed += 1;
         }
-        handed
+        Ok(handed)
     }
 
     /// What this subscriber received and missed.

@@ -4,7 +4,7 @@
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
-use binner::LocalFrame;
+use formats::LocalFrame;
 use ipc_types::{
     AlignedBin, AnchorTruth, ConeEstimate, DenoisedBin, FrameOrigin, Header, MapState, PoseEvent, RangeEvent,
     cone_status,

@@ -1,0 +1,426 @@
+//! The dataset: one `.npz` file per split, readable by `numpy.load` alone.
+//!
+//! Arrays (E episodes, T steps, N slots, N <= 12):
+//!
+//! | name | dtype | shape | meaning |
+//! |---|---|---|---|
+//! | `pose` | f32 | [E,T,2] | tag position (east, north) in metres |
+//! | `d_obs` | f32 | [E,T,N] | observed range, 0 where `mask` is 0 |
+//! | `mask` | u8 | [E,T,N] | 1 where a range was observed |
+//! | `d_gt` | f32 | [E,T,N] | true planar range `|pose - anchor|` on valid slots, 0 elsewhere |
+//! | `nlos` | u8 | [E,T,N] | 1 where the sample is NLOS-affected |
+//! | `burst` | u8 | [E,T,N] | 1 inside an NLOS or outage burst segment |
+//! | `anchors` | f32 | [E,N,2] | anchor positions, 0 on padded slots |
+//! | `slot_valid` | u8 | [E,N] | 1 where the slot holds a real anchor |
+//! | `n_anchors` | u8 | [E] | real anchors in the episode |
+//! | `layout` | u32 | [E] | anchor-layout id (layouts are shared by several episodes) |
+//! | `episode` | u32 | [E] | episode id within the whole generated set |
+//!
+//! Real anchors need not sit in the first slots: everything that reads a
+//! dataset goes by `slot_valid` and `mask`. [`Dataset::read_npz`] checks all of
+//! the above and names the array and index of the first violation.
+
+use std::fs::File;
+use std::io::BufWriter;
+use std::path::{Path, PathBuf};
+
+use crate::N_MAX_ANCHORS;
+use ndarray::{Array1, Array2, Array3, ArrayBase, Axis, Data, Dimension};
+use ndarray_npy::{NpzReader, NpzWriter, ReadNpzError, WriteNpzError};
+use rand::seq::SliceRandom;
+use serde::Serialize;
+
+/// One split of a dataset, all arrays in memory.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Dataset {
+    /// Tag position [E,T,2].
+    pub pose: Array3<f32>,
+    /// Observed ranges [E,T,N].
+    pub d_obs: Array3<f32>,
+    /// Observation mask [E,T,N].
+    pub mask: Array3<u8>,
+    /// True ranges [E,T,N].
+    pub d_gt: Array3<f32>,
+    /// NLOS indicator [E,T,N].
+    pub nlos: Array3<u8>,
+    /// Burst-segment indicator [E,T,N].
+    pub burst: Array3<u8>,
+    /// Anchor positions [E,N,2].
+    pub anchors: Array3<f32>,
+    /// Real-anchor slots [E,N].
+    pub slot_valid: Array2<u8>,
+    /// Real anchors per episode [E].
+    pub n_anchors: Array1<u8>,
+    /// Layout id [E].
+    pub layout: Array1<u32>,
+    /// Episode id [E].
+    pub episode: Array1<u32>,
+}
+
+/// A dataset file could not be written or read, or breaks the format.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum DatasetError {
+    /// Opening or creating the file failed.
+    #[error("cannot open {path}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// What the OS said.
+        source: std::io::Error,
+    },
+    /// Writing the npz archive failed.
+    #[error("{path}: cannot write array `{array}`")]
+    Write {
+        /// The file.
+        path: PathBuf,
+        /// The array being written.
+        array: &'static str,
+        /// The writer's error.
+        source: WriteNpzError,
+    },
+    /// An array is missing, or not of the expected dtype or rank.
+    #[error("{path}: cannot read array `{array}`")]
+    Read {
+        /// The file.
+        path: PathBuf,
+        /// The array.
+        array: &'static str,
+        /// The reader's error.
+        source: ReadNpzError,
+    },
+    /// An array's shape disagrees with the others.
+    #[error("{path}: array `{array}` has shape {found:?}, expected {expected}")]
+    Shape {
+        /// The file.
+        path: PathBuf,
+        /// The array.
+        array: &'static str,
+        /// Its shape.
+        found: Vec<usize>,
+        /// What the other arrays imply.
+        expected: String,
+    },
+    /// More slots than the pipeline's fixed capacity.
+    #[error("{path}: {slots} anchor slots, more than the {N_MAX_ANCHORS} conemap supports")]
+    TooManySlots {
+        /// The file.
+        path: PathBuf,
+        /// Slots in the file.
+        slots: usize,
+    },
+    /// A value breaks the format (NaN, negative range, a flag other than 0/1,
+    /// a range where the mask is 0, a mask on a padded slot...).
+    #[error("{path}: array `{array}` at {index:?}: {problem}")]
+    Value {
+        /// The file.
+        path: PathBuf,
+        /// The array.
+        array: &'static str,
+        /// Index of the first offending element.
+        index: Vec<usize>,
+        /// What is wrong with it.
+        problem: String,
+    },
+}
+
+/// Shape of one split, for `meta.json`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+pub struct Shape {
+    /// Episodes.
+    pub episodes: usize,
+    /// Steps per episode.
+    pub steps: usize,
+    /// Anchor slots.
+    pub slots: usize,
+}
+
+/// Episode indices of the 70/15/15 split.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize)]
+pub struct Split {
+    /// 70 %.
+    pub train: Vec<usize>,
+    /// 15 %.
+    pub val: Vec<usize>,
+    /// The rest (about 15 %).
+    pub test: Vec<usize>,
+}
+
+/// The seeded episode-level 70/15/15 split of `episodes` episodes; each part
+/// keeps episodes in increasing order.
+pub fn split_episodes(episodes: usize, seed: u64) -> Split {
+    let mut order: Vec<usize> = (0..episodes).collect();
+    order.shuffle(&mut crate::rng::rng_for(seed, SPLIT_STREAM));
+    let n_train = (episodes * 70).div_ceil(100);
+    let n_val = (episodes * 15).div_ceil(100).min(episodes - n_train);
+    let take = |range: std::ops::Range<usize>| {
+        let mut part = order[range].to_vec();
+        part.sort_unstable();
+        part
+    };
+    Split { train: take(0..n_train), val: take(n_train..n_train + n_val), test: take(n_train + n_val..episodes) }
+}
+
+/// ChaCha stream reserved for the split (layouts and episodes use small ids).
+const SPLIT_STREAM: u64 = 1 << 62;
+
+/// Every array name, in the order written.
+pub const ARRAY_NAMES: [&str; 11] =
+    ["pose", "d_obs", "mask", "d_gt", "nlos", "burst", "anchors", "slot_valid", "n_anchors", "layout", "episode"];
+
+impl Dataset {
+    /// All-zero arrays for `episodes` x `steps` x `slots`.
+    pub fn zeros(episodes: usize, steps: usize, slots: usize) -> Self {
+        Self {
+            pose: Array3::zeros((episodes, steps, 2)),
+            d_obs: Array3::zeros((episodes, steps, slots)),
+            mask: Array3::zeros((episodes, steps, slots)),
+            d_gt: Array3::zeros((episodes, steps, slots)),
+            nlos: Array3::zeros((episodes, steps, slots)),
+            burst: Array3::zeros((episodes, steps, slots)),
+            anchors: Array3::zeros((episodes, slots, 2)),
+            slot_valid: Array2::zeros((episodes, slots)),
+            n_anchors: Array1::zeros(episodes),
+            layout: Array1::zeros(episodes),
+            episode: Array1::zeros(episodes),
+        }
+    }
+
+    /// Episodes, steps and slots.
+    pub fn shape(&self) -> Shape {
+        let (episodes, steps, slots) = self.d_obs.dim();
+        Shape { episodes, steps, slots }
+    }
+
+    /// The episodes at `indices`, in that order.
+    pub fn select(&self, indices: &[usize]) -> Self {
+        Self {
+            pose: self.pose.select(Axis(0), indices),
+            d_obs: self.d_obs.select(Axis(0), indices),
+            mask: self.mask.select(Axis(0), indices),
+            d_gt: self.d_gt.select(Axis(0), indices),
+            nlos: self.nlos.select(Axis(0), indices),
+            burst: self.burst.select(Axis(0), indices),
+            anchors: self.anchors.select(Axis(0), indices),
+            slot_valid: self.slot_valid.select(Axis(0), indices),
+            n_anchors: self.n_anchors.select(Axis(0), indices),
+            layout: self.layout.select(Axis(0), indices),
+            episode: self.episode.select(Axis(0), indices),
+        }
+    }
+
+    /// The same episodes with slot `s` of the result taken from slot `perm[s]`
+    /// (an episode-consistent re-indexing of the anchors).
+    pub fn permute_slots(&self, perm: &[usize]) -> Self {
+        Self {
+            d_obs: self.d_obs.select(Axis(2), perm),
+            mask: self.mask.select(Axis(2), perm),
+            d_gt: self.d_gt.select(Axis(2), perm),
+            nlos: self.nlos.select(Axis(2), perm),
+            burst: self.burst.select(Axis(2), perm),
+            anchors: self.anchors.select(Axis(1), perm),
+            slot_valid: self.slot_valid.select(Axis(1), perm),
+            ..self.clone()
+        }
+    }
+
+    /// Write the split as an uncompressed npz, byte-for-byte reproducible (no timestamps).
+    pub fn write_npz(&self, path: &Path) -> Result<(), DatasetError> {
+        let mut npz = npz_writer(path)?;
+        let err = |array| move |source| DatasetError::Write { path: path.into(), array, source };
+        npz.add_array("pose", &self.pose).map_err(err("pose"))?;
+        npz.add_array("d_obs", &self.d_obs).map_err(err("d_obs"))?;
+        npz.add_array("mask", &self.mask).map_err(err("mask"))?;
+        npz.add_array("d_gt", &self.d_gt).map_err(err("d_gt"))?;
+        npz.add_array("nlos", &self.nlos).map_err(err("nlos"))?;
+        npz.add_array("burst", &self.burst).map_err(err("burst"))?;
+        npz.add_array("anchors", &self.anchors).map_err(err("anchors"))?;
+        npz.add_array("slot_valid", &self.slot_valid).map_err(err("slot_valid"))?;
+        npz.add_array("n_anchors", &self.n_anchors).map_err(err("n_anchors"))?;
+        npz.add_array("layout", &self.layout).map_err(err("layout"))?;
+        npz.add_array("episode", &self.episode).map_err(err("episode"))?;
+        npz.finish().map_err(err("(archive end)"))?;
+        Ok(())
+    }
+
+    /// Read a split and check it against the format.
+    pub fn read_npz(path: &Path) -> Result<Self, DatasetError> {
+        let file = File::open(path).map_err(|source| DatasetError::Io { path: path.into(), source })?;
+        let mut npz = NpzReader::new(file).map_err(|source| DatasetError::Read {
+            path: path.into(),
+            array: "(archive)",
+            source,
+        })?;
+        macro_rules! read {
+            ($name:literal) => {
+                npz.by_name($name).map_err(|source| DatasetError::Read { path: path.into(), array: $name, source })?
+            };
+        }
+        let dataset = Self {
+            pose: read!("pose"),
+            d_obs: read!("d_obs"),
+            mask: read!("mask"),
+            d_gt: read!("d_gt"),
+            nlos: read!("nlos"),
+            burst: read!("burst"),
+            anchors: read!("anchors"),
+            slot_valid: read!("slot_valid"),
+            n_anchors: read!("n_anchors"),
+            layout: read!("layout"),
+            episode: read!("episode"),
+        };
+        dataset.validate(path)?;
+        Ok(dataset)
+    }
+
+    /// Check shapes and values; `path` only names the data in errors.
+    pub fn validate(&self, path: &Path) -> Result<(), DatasetError> {
+        let Shape { episodes: e, steps: t, slots: n } = self.shape();
+        let shape_err = |array, found: &[usize], expected: String| DatasetError::Shape {
+            path: path.into(),
+            array,
+            found: found.to_vec(),
+            expected,
+        };
+        let etn = format!("[{e}, {t}, {n}] like d_obs");
+        for (name, shape) in [
+            ("mask", self.mask.shape()),
+            ("d_gt", self.d_gt.shape()),
+            ("nlos", self.nlos.shape()),
+            ("burst", self.burst.shape()),
+        ] {
+            if shape != [e, t, n] {
+                return Err(shape_err(name, shape, etn));
+            }
+        }
+        let expected: [(&'static str, &[usize], Vec<usize>); 6] = [
+            ("pose", self.pose.shape(), vec![e, t, 2]),
+            ("anchors", self.anchors.shape(), vec![e, n, 2]),
+            ("slot_valid", self.slot_valid.shape(), vec![e, n]),
+            ("n_anchors", self.n_anchors.shape(), vec![e]),
+            ("layout", self.layout.shape(), vec![e]),
+            ("episode", self.episode.shape(), vec![e]),
+        ];
+        for (name, found, want) in expected {
+            if found != want.as_slice() {
+                return Err(shape_err(name, found, format!("{want:?} from d_obs {:?}", [e, t, n])));
+            }
+        }
+        if n > N_MAX_ANCHORS {
+            return Err(DatasetError::TooManySlots { path: path.into(), slots: n });
+        }
+        let bad = |array, index: Vec<usize>, problem: String| DatasetError::Value {
+            path: path.into(),
+            array,
+            index,
+            problem,
+        };
+        first_where(&self.pose, |v| !v.is_finite()).map_or(Ok(()), |i| Err(bad("pose", i, "not finite".into())))?;
+        first_where(&self.anchors, |v| !v.is_finite())
+            .map_or(Ok(()), |i| Err(bad("anchors", i, "not finite".into())))?;
+        for (name, a) in [("mask", &self.mask), ("nlos", &self.nlos), ("burst", &self.burst)] {
+            if let Some(i) = first_where(a, |v| *v > 1) {
+                return Err(bad(name, i.clone(), format!("flag {} is not 0 or 1", a[[i[0], i[1], i[2]]])));
+            }
+        }
+        if let Some(i) = first_where(&self.slot_valid, |v| *v > 1) {
+            return Err(bad("slot_valid", i, "flag is not 0 or 1".into()));
+        }
+        for ep in 0..e {
+            let valid: Vec<bool> = (0..n).map(|s| self.slot_valid[[ep, s]] == 1).collect();
+            let count = valid.iter().filter(|v| **v).count();
+            if usize::from(self.n_anchors[ep]) != count {
+                return Err(bad(
+                    "n_anchors",
+                    vec![ep],
+                    format!("{} but slot_valid marks {count} slots", self.n_anchors[ep]),
+                ));
+            }
+            for (s, &is_valid) in valid.iter().enumerate() {
+                if !is_valid && (self.anchors[[ep, s, 0]] != 0.0 || self.anchors[[ep, s, 1]] != 0.0) {
+                    return Err(bad("anchors", vec![ep, s], "padded slot with a non-zero position".into()));
+                }
+            }
+            for step in 0..t {
+                for (s, &is_valid) in valid.iter().enumerate() {
+                    let at = [ep, step, s];
+                    let (obs, gt, m) = (self.d_obs[at], self.d_gt[at], self.mask[at]);
+                    let problem = if !obs.is_finite() || obs < 0.0 {
+                        Some(("d_obs", format!("{obs} is not a finite non-negative range")))
+                    } else if !gt.is_finite() || gt < 0.0 {
+                        Some(("d_gt", format!("{gt} is not a finite non-negative range")))
+                    } else if m == 0 && obs != 0.0 {
+                        Some(("d_obs", format!("{obs} where mask is 0 (must be 0)")))
+                    } else if !is_valid && (m != 0 || gt != 0.0) {
+                        Some(("mask", "padded slot (slot_valid 0) with a mask or true range".into()))
+                    } else {
+                        None
+                    };
+                    if let Some((array, text)) = problem {
+                        return Err(bad(array, at.to_vec(), text));
+                    }
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Index of the first element matching `pred`, in row-major order.
+fn first_where<S, D, A>(a: &ArrayBase<S, D>, pred: impl Fn(&A) -> bool) -> Option<Vec<usize>>
+where
+    S: Data<Elem = A>,
+    D: Dimension,
+{
+    let mut flat = a.iter().position(pred)?;
+    let mut index = vec![0; a.ndim()];
+    for (axis, len) in a.shape().iter().enumerate().rev() {
+        index[axis] = flat % len;
+        flat /= len;
+    }
+    Some(index)
+}
+
+/// An uncompressed npz writer whose bytes depend only on what is written
+/// (fixed timestamps and permissions), for every npz conemap writes.
+pub fn npz_writer(path: &Path) -> Result<NpzWriter<BufWriter<File>>, DatasetError> {
+    let file = File::create(path).map_err(|source| DatasetError::Io { path: path.into(), source })?;
+    let options = zip::write::SimpleFileOptions::default()
+        .compression_method(zip::CompressionMethod::Stored)
+        .last_modified_time(zip::DateTime::default())
+        .unix_permissions(0o644);
+    Ok(NpzWriter::new_with_options(BufWriter::new(file), options))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn temp(name: &str) -> PathBuf {
+        std::env::temp_dir().join(format!("conemap-dataset-{}-{name}", std::process::id()))
+    }
+
+    #[test]
+    fn split_is_70_15_15_and_disjoint() {
+        let s = split_episodes(1440, 7);
+        assert_eq!((s.train.len(), s.val.len(), s.test.len()), (1008, 216, 216));
+        let mut all: Vec<usize> = s.train.iter().chain(&s.val).chain(&s.test).copied().collect();
+        all.sort_unstable();
+        assert_eq!(all, (0..1440).collect::<Vec<_>>());
+        assert_ne!(split_episodes(1440, 8), s, "the split depends on the seed");
+        let tiny = split_episodes(3, 1);
+        assert_eq!(tiny.train.len() + tiny.val.len() + tiny.test.len(), 3);
+    }
+
+    #[test]
+    fn a_missing_array_is_named() {
+        let path = temp("partial.npz");
+        let file = File::create(&path).expect("create");
+        let mut npz = NpzWriter::new(file);
+        npz.add_array("pose", &Array3::<f32>::zeros((1, 2, 2))).expect("add");
+        npz.finish().expect("finish");
+        let err = Dataset::read_npz(&path).expect_err("missing arrays").to_string();
+        assert!(err.contains("d_obs"), "{err}");
+        std::fs::remove_file(path).expect("cleanup");
+    }
+}

@@ -1,0 +1,42 @@
+//! What more than one part of conemap reads or writes, and nothing else: the
+//! fixed capacities, the raw event log, the npz dataset, the local planar
+//! frame and lever arm, planar and slant ranges, the seeding scheme, the
+//! all-or-nothing file writer and the one masked MSE and percentile.
+//!
+//! It depends on nothing of conemap's and not on iceoryx2: the simulator
+//! writes through it; ingest, the binner, the mapper, the denoisers, training
+//! and the evaluation read through it.
+//!
+//! * [`eventlog`]: the line-based raw event log.
+//! * [`dataset`]: the npz dataset, its split, writer and checked reader.
+//! * [`frame`]: latitude/longitude to local east-north metres; the lever arm.
+//! * [`range`]: planar and slant ranges.
+//! * [`rng`]: the seeded ChaCha8 streams.
+//! * [`staged`]: files written under temporary names, renamed into place.
+//! * [`stats`]: masked MSE and nearest-rank percentiles.
+
+pub mod dataset;
+pub mod eventlog;
+pub mod frame;
+pub mod range;
+pub mod rng;
+pub mod staged;
+pub mod stats;
+
+pub use frame::{LeverArm, LocalFrame};
+pub use rng::rng_for;
+
+/// Anchor slots per bin, per episode and per model input (the paper's `N_max`).
+///
+/// Every fixed-size array that carries per-anchor data is this long; a
+/// dataset may use fewer slots, never more.
+pub const N_MAX_ANCHORS: usize = 12;
+
+/// Most distinct anchor ids one 0.1 s bin may hold before the binner refuses
+/// more (twice the slot count, so a burst of unknown ids cannot push out the
+/// ones that own slots before slot assignment decides).
+pub const MAX_ANCHORS_PER_BIN: usize = 2 * N_MAX_ANCHORS;
+
+/// Most vertices of a work-zone polygon: the convex hull of at most
+/// [`N_MAX_ANCHORS`] cones.
+pub const MAX_POLYGON_VERTICES: usize = N_MAX_ANCHORS;

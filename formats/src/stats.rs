@@ -1,0 +1,81 @@
+//! The one masked MSE and the one percentile of conemap.
+
+/// Sum and count of squared errors over the observed entries of an episode
+/// or a dataset; the mean is `None` for an empty set, and each caller says
+/// what an empty set means to it.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct SquaredError {
+    /// Sum of squared errors, m^2.
+    pub sum_m2: f64,
+    /// Entries summed.
+    pub count: u64,
+}
+
+impl SquaredError {
+    /// Add `(estimate - truth)^2` for every entry whose mask is 1.
+    pub fn add_masked<'a>(
+        &mut self,
+        estimate: impl IntoIterator<Item = &'a f32>,
+        truth: impl IntoIterator<Item = &'a f32>,
+        mask: impl IntoIterator<Item = &'a u8>,
+    ) {
+        for ((e, t), m) in estimate.into_iter().zip(truth).zip(mask) {
+            if *m == 1 {
+                self.sum_m2 += f64::from(e - t).powi(2);
+                self.count += 1;
+            }
+        }
+    }
+
+    /// Add another accumulator.
+    pub fn merge(&mut self, other: SquaredError) {
+        self.sum_m2 += other.sum_m2;
+        self.count += other.count;
+    }
+
+    /// Mean squared error, m^2; `None` when nothing was observed.
+    pub fn mean(&self) -> Option<f64> {
+        (self.count > 0).then(|| self.sum_m2 / self.count as f64)
+    }
+}
+
+/// Masked MSE of `estimate` against `truth`, m^2: the mean of the squared
+/// error over entries with `mask == 1`; `None` when there are none.
+pub fn masked_mse<'a>(
+    estimate: impl IntoIterator<Item = &'a f32>,
+    truth: impl IntoIterator<Item = &'a f32>,
+    mask: impl IntoIterator<Item = &'a u8>,
+) -> Option<f64> {
+    let mut acc = SquaredError::default();
+    acc.add_masked(estimate, truth, mask);
+    acc.mean()
+}
+
+/// Nearest-rank percentile (`p` in [0, 1]) of values sorted ascending;
+/// `None` for an empty slice.
+pub fn percentile_sorted<T: Copy>(sorted: &[T], p: f64) -> Option<T> {
+    let n = sorted.len();
+    (n > 0).then(|| sorted[((p * n as f64).ceil() as usize).clamp(1, n) - 1])
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn masked_entries_only() {
+        let (e, t, m) = ([1.0f32, 5.0, 3.0], [0.0f32, 0.0, 0.0], [1u8, 0, 1]);
+        assert_eq!(masked_mse(&e, &t, &m), Some(5.0));
+        assert_eq!(masked_mse(&e, &t, &[0u8, 0, 0]), None);
+    }
+
+    #[test]
+    fn percentile_by_nearest_rank() {
+        let v: Vec<f64> = (1..=100).map(f64::from).collect();
+        assert_eq!(percentile_sorted(&v, 0.5), Some(50.0));
+        assert_eq!(percentile_sorted(&v, 0.99), Some(99.0));
+        assert_eq!(percentile_sorted(&v, 0.0), Some(1.0));
+        assert_eq!(percentile_sorted(&v, 1.0), Some(100.0));
+        assert_eq!(percentile_sorted::<f64>(&[], 0.5), None);
+    }
+}

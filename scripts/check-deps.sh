@@ -1,0 +1,43 @@
+#!/usr/bin/env bash
+# The crate graph's rules (docs/architecture.md), checked with `cargo tree`
+# on the normal and build dependencies (what a binary links):
+# - formats depends on nothing of conemap's;
+# - the mapper, ingest and denoiser services' builds contain no simulator;
+# - the mapper (the pure solver) contains no iceoryx2;
+# - the denoiser service links no training, plotting or progress-bar code.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+ours=(formats ipc-types runtime binner binner-service ingest-service range-filters denoisers training
+      denoiser-service mapper mapper-service wzdx visualiser sim-feeder bench conemap)
+failed=0
+
+deps_of() {
+    cargo tree -p "$1" -e normal,build --prefix none --format '{p}' "${@:2}" | awk '{print $1}' | sort -u
+}
+
+forbid() { # package, forbidden dependency...
+    local pkg=$1; shift
+    local tree
+    tree=$(deps_of "$pkg")
+    for dep in "$@"; do
+        if grep -qx -- "$dep" <<<"$tree"; then
+            echo "crate graph: \`$pkg\` depends on \`$dep\`" >&2
+            cargo tree -p "$pkg" -e normal,build -i "$dep" >&2 || true
+            failed=1
+        fi
+    done
+}
+
+others=()
+for p in "${ours[@]}"; do [ "$p" != formats ] && others+=("$p"); done
+forbid formats "${others[@]}"
+forbid mapper sim-feeder iceoryx2 ipc-types runtime
+forbid ingest-service sim-feeder
+forbid denoiser-service sim-feeder training plotters indicatif mapper
+forbid binner iceoryx2 sim-feeder
+forbid range-filters iceoryx2 burn sim-feeder
+forbid denoisers iceoryx2 sim-feeder plotters indicatif mapper
+
+if [ "$failed" = 0 ]; then echo "crate graph: ok"; fi
+exit "$failed"

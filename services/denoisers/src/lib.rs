@@ -1,0 +1,22 @@
+//! Inference of conemap's learned range denoisers on burn, and the one
+//! method registry.
+//!
+//! * [`mlp`]: the paper's two learned baselines (section 4.3), MLP and
+//!   PoseMLP: fixed-order per-step networks on the padded multi-anchor
+//!   vector, run on plain `f32` weights, so a loaded model is `Send + Sync`,
+//!   allocates nothing per step and gives the same numbers in batch and in
+//!   streaming form.
+//! * [`proposed`]: the paper's network, its batch pass, its packed streaming
+//!   kernel and its model directory.
+//! * [`method`]: every method by name, loaded from its method directory.
+//!
+//! Training lives in the `training` crate; nothing here trains, plots or
+//! simulates, so the live denoiser service links none of it.
+
+pub mod method;
+pub mod mlp;
+pub mod proposed;
+mod weights_file;
+
+pub use method::{MethodError, MethodFile, MethodName};
+pub use mlp::{EpochStats, MlpConfig, MlpDenoiser, MlpError, ModelSpec, TrainHistory};

@@ -1,0 +1,64 @@
+//! The paper's pose-conditioned permutation-equivariant predictive denoiser
+//! (section 3): the network, its batch forward pass and its one-bin-at-a-time
+//! streaming form. Its two-stage training is in the `training` crate.
+//!
+//! ```text
+//! h_t,i    = phi([d_obs m / 50 m, m, p_t / 50 m])            shared MLP per anchor stream
+//! hh_t+1,i = GRU(h_1..t,i)                                    shared GRU, state per stream
+//! c_t+1    = rho(sum_i m hh_t+1,i / (sum_i m + eps))          masked mean over anchors
+//! d_t+1,i  = softplus(d_obs + g([hh, c, p (, h)])) m          residual decoder, gated
+//! ```
+//!
+//! Every per-anchor operator shares its weights across slots and the only
+//! cross-slot path is a masked mean, so re-indexing the slots re-indexes the
+//! output in the same way (eq. 7), and a slot whose mask is 0 outputs exactly
+//! 0 and adds exactly nothing to the context. `same_step_feature` feeds the
+//! same-step local feature `h` to the decoder too (the SPEC's open question);
+//! both variants are built by the same code.
+
+mod model;
+mod net;
+mod record;
+mod stream;
+
+use serde::{Deserialize, Serialize};
+
+pub use model::{Criterion, Kept, MethodTag, ModelError, ModelFile, ProposedDenoiser};
+pub use net::{Outputs, ProposedNet, Streams};
+pub use record::{EpochRecord, TrainConfig};
+pub use stream::{StreamNet, StreamState};
+
+/// Ranges and positions are divided by this before entering the network.
+pub const SCALE_M: f32 = crate::mlp::SCALE_M;
+
+/// Numerical-stability constant of the masked mean.
+pub const CONTEXT_EPS: f32 = 1e-6;
+
+/// Shapes of the network.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ProposedConfig {
+    /// Width of the local feature, the GRU state and the context (H).
+    pub hidden: usize,
+    /// Width of the decoder's hidden layer.
+    pub decoder_hidden: usize,
+    /// Whether the decoder also sees the same-step local feature `h_t`.
+    pub same_step_feature: bool,
+}
+
+impl ProposedConfig {
+    /// The paper's configuration: H = 256, decoder hidden 256.
+    pub fn paper() -> Self {
+        Self { hidden: 256, decoder_hidden: 256, same_step_feature: false }
+    }
+
+    /// The small default model: H = 64.
+    pub fn small() -> Self {
+        Self { hidden: 64, decoder_hidden: 64, same_step_feature: false }
+    }
+
+    /// Inputs of the decoder.
+    pub fn decoder_inputs(&self) -> usize {
+        2 * self.hidden + 2 + if self.same_step_feature { self.hidden } else { 0 }
+    }
+}

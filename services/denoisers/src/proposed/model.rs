@@ -1,0 +1,322 @@
+//! A trained network as a denoiser: batch and streaming forms behind the
+//! shared `denoise` interface, and its model directory (`config.json`,
+//! `model.safetensors`, `history.json`).
+
+use std::path::{Path, PathBuf};
+use std::sync::Mutex;
+
+use burn::store::{ApplyError, ModuleSnapshot, SafetensorsStore};
+use burn::tensor::Device;
+use range_filters::{Denoiser, EpisodeInput, StepInput, StreamingDenoiser};
+use formats::N_MAX_ANCHORS;
+use ndarray::Array2;
+use serde::{Deserialize, Serialize};
+
+use super::{EpochRecord, ProposedConfig, ProposedNet, StreamNet, StreamState, TrainConfig};
+
+const CONFIG_FILE: &str = "config.json";
+const WEIGHTS_FILE: &str = "model.safetensors";
+const HISTORY_FILE: &str = "history.json";
+
+/// A model directory could not be written or read.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum ModelError {
+    /// A file is missing.
+    #[error("{path} is missing")]
+    MissingFile {
+        /// The file.
+        path: PathBuf,
+    },
+    /// The OS refused.
+    #[error("cannot access {path}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// What the OS said.
+        source: std::io::Error,
+    },
+    /// A JSON file does not parse (unknown or missing key, wrong type).
+    #[error("{path} is not a valid model file")]
+    Json {
+        /// The file.
+        path: PathBuf,
+        /// The parser's message.
+        source: serde_json::Error,
+    },
+    /// The weight file could not be read or written.
+    #[error("{path}: weight file")]
+    Safetensors {
+        /// The file.
+        path: PathBuf,
+        /// The store's error.
+        source: burn::store::SafetensorsStoreError,
+    },
+    /// A tensor's shape disagrees with `config.json`.
+    #[error("{path}: tensor `{tensor}` has shape {found:?}, config.json implies {expected:?}")]
+    TensorShape {
+        /// The file.
+        path: PathBuf,
+        /// The tensor.
+        tensor: String,
+        /// From the config.
+        expected: Vec<usize>,
+        /// In the file.
+        found: Vec<usize>,
+    },
+    /// A tensor the config needs is not in the file.
+    #[error("{path}: tensor `{tensor}` is missing")]
+    MissingTensor {
+        /// The file.
+        path: PathBuf,
+        /// The tensor.
+        tensor: String,
+    },
+    /// The file holds a tensor the config does not know.
+    #[error("{path}: unexpected tensor `{tensor}`")]
+    UnexpectedTensor {
+        /// The file.
+        path: PathBuf,
+        /// The tensor.
+        tensor: String,
+    },
+    /// Another load failure of one tensor.
+    #[error("{path}: tensor `{tensor}` did not load: {problem}")]
+    TensorLoad {
+        /// The file.
+        path: PathBuf,
+        /// The tensor.
+        tensor: String,
+        /// What the store said.
+        problem: String,
+    },
+}
+
+/// What `config.json` holds.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ModelFile {
+    /// Always `proposed`.
+    pub method: MethodTag,
+    /// The network's shapes.
+    pub model: ProposedConfig,
+    /// How it was trained, when known.
+    pub training: Option<TrainConfig>,
+    /// Which epoch of training this is and why it was kept, when known.
+    #[serde(default)]
+    pub kept: Option<Kept>,
+}
+
+/// Which checkpoint a model directory holds.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Kept {
+    /// The selection rule.
+    pub criterion: Criterion,
+    /// Its stage-2 epoch (1-based).
+    pub epoch: usize,
+    /// Validation range MSE of that epoch, m^2.
+    pub val_mse_m2: f64,
+    /// Validation polygon IoU of that epoch.
+    pub val_iou: Option<f64>,
+}
+
+impl Kept {
+    /// The stage-2 epoch of `history` that `criterion` keeps (by IoU, falling
+    /// back to range MSE when no epoch had a polygon).
+    pub fn select(history: &[EpochRecord], criterion: Criterion) -> Option<Self> {
+        let by_mse = || history.iter().filter(|e| e.stage == 2).min_by(|a, b| a.val_mse_m2.total_cmp(&b.val_mse_m2));
+        let best = match criterion {
+            Criterion::Range => by_mse(),
+            Criterion::Iou => history
+                .iter()
+                .filter(|e| e.stage == 2 && e.val_iou.is_some())
+                .max_by(|a, b| a.val_iou.unwrap_or(0.0).total_cmp(&b.val_iou.unwrap_or(0.0)))
+                .or_else(by_mse),
+        }?;
+        Some(Self { criterion, epoch: best.epoch, val_mse_m2: best.val_mse_m2, val_iou: best.val_iou })
+    }
+}
+
+/// How the kept checkpoint was chosen among the stage-2 epochs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum Criterion {
+    /// Highest validation polygon IoU (the paper's choice).
+    Iou,
+    /// Lowest validation range MSE.
+    Range,
+}
+
+/// The method tag in `config.json`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum MethodTag {
+    /// The paper's model.
+    Proposed,
+}
+
+/// The paper's model as a denoiser.
+#[derive(Debug)]
+pub struct ProposedDenoiser {
+    net: Mutex<ProposedNet>,
+    stream: StreamNet,
+    file: ModelFile,
+    history: Vec<EpochRecord>,
+    device: Device,
+}
+
+impl ProposedDenoiser {
+    /// Wrap a trained network.
+    pub fn new(
+        net: ProposedNet,
+        model: ProposedConfig,
+        training: Option<TrainConfig>,
+        history: Vec<EpochRecord>,
+    ) -> Self {
+        Self {
+            stream: StreamNet::from_net(&net),
+            net: Mutex::new(net),
+            file: ModelFile { method: MethodTag::Proposed, model, training, kept: None },
+            history,
+            device: Device::flex(),
+        }
+    }
+
+    /// Record which checkpoint this is.
+    pub fn with_kept(mut self, kept: Kept) -> Self {
+        self.file.kept = Some(kept);
+        self
+    }
+
+    /// A copy whose set context is switched off (rho's weights and bias
+    /// zeroed, so c = relu(0) = 0): the paper's "w/o context (runtime)".
+    pub fn without_context(&self) -> Self {
+        let net = self.net.lock().unwrap_or_else(std::sync::PoisonError::into_inner).clone().without_context();
+        Self {
+            stream: StreamNet::from_net(&net),
+            net: Mutex::new(net),
+            file: self.file,
+            history: self.history.clone(),
+            device: self.device.clone(),
+        }
+    }
+
+    /// Shapes and training settings.
+    pub fn file(&self) -> &ModelFile {
+        &self.file
+    }
+
+    /// Per-epoch training record (empty when loaded without one).
+    pub fn history(&self) -> &[EpochRecord] {
+        &self.history
+    }
+
+    /// Write the model directory.
+    pub fn save(&self, dir: &Path) -> Result<(), ModelError> {
+        std::fs::create_dir_all(dir).map_err(|source| ModelError::Io { path: dir.into(), source })?;
+        write_json(&dir.join(CONFIG_FILE), &self.file)?;
+        write_json(&dir.join(HISTORY_FILE), &self.history)?;
+        let path = dir.join(WEIGHTS_FILE);
+        let mut store = crate::weights_file::safetensors_writer(&path, "proposed");
+        let net = self.net.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+        net.save_into(&mut store).map_err(|source| ModelError::Safetensors { path, source })
+    }
+
+    /// Read a model directory written by [`Self::save`]; every tensor must be
+    /// there with the shapes `config.json` implies, and no other.
+    pub fn load(dir: &Path) -> Result<Self, ModelError> {
+        let file: ModelFile = read_json(&dir.join(CONFIG_FILE))?;
+        let history_path = dir.join(HISTORY_FILE);
+        let history = if history_path.exists() { read_json(&history_path)? } else { Vec::new() };
+        let path = dir.join(WEIGHTS_FILE);
+        if !path.exists() {
+            return Err(ModelError::MissingFile { path });
+        }
+        let device = Device::flex();
+        let mut net = ProposedNet::init(&file.model, &device);
+        let mut store = SafetensorsStore::from_file(&path).allow_partial(true).validate(false);
+        let applied =
+            net.load_from(&mut store).map_err(|source| ModelError::Safetensors { path: path.clone(), source })?;
+        if let Some(error) = applied.errors.into_iter().next() {
+            return Err(match error {
+                ApplyError::ShapeMismatch { path: tensor, expected, found } => {
+                    ModelError::TensorShape { path, tensor, expected: expected.to_vec(), found: found.to_vec() }
+                }
+                other => ModelError::TensorLoad { path, tensor: format!("{other:?}"), problem: other.to_string() },
+            });
+        }
+        if let Some((tensor, _)) = applied.missing.into_iter().next() {
+            return Err(ModelError::MissingTensor { path, tensor });
+        }
+        if let Some(tensor) = applied.unused.into_iter().next() {
+            return Err(ModelError::UnexpectedTensor { path, tensor });
+        }
+        Ok(Self { stream: StreamNet::from_net(&net), net: Mutex::new(net), file, history, device })
+    }
+}
+
+fn write_json<T: Serialize>(path: &Path, value: &T) -> Result<(), ModelError> {
+    let text = serde_json::to_string_pretty(value).map_err(|source| ModelError::Json { path: path.into(), source })?;
+    std::fs::write(path, text + "\n").map_err(|source| ModelError::Io { path: path.into(), source })
+}
+
+fn read_json<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T, ModelError> {
+    let text = match std::fs::read_to_string(path) {
+        Ok(text) => text,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+            return Err(ModelError::MissingFile { path: path.into() });
+        }
+        Err(source) => return Err(ModelError::Io { path: path.into(), source }),
+    };
+    serde_json::from_str(&text).map_err(|source| ModelError::Json { path: path.into(), source })
+}
+
+impl Denoiser for ProposedDenoiser {
+    fn name(&self) -> &str {
+        "proposed"
+    }
+
+    fn denoise(&self, input: &EpisodeInput) -> Array2<f32> {
+        let (t, n) = (input.steps(), input.slots());
+        let pose = input.pose.insert_axis(ndarray::Axis(0));
+        let d_obs = input.d_obs.insert_axis(ndarray::Axis(0));
+        let mask = input.mask.mapv(f32::from).insert_axis(ndarray::Axis(0));
+        let net = self.net.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+        let out = net.denoise(pose, d_obs, mask.view(), &self.device).index_axis_move(ndarray::Axis(0), 0);
+        if out.dim() == (t, n) { out } else { Array2::zeros((t, n)) }
+    }
+
+    fn streaming(&self, slots: usize) -> Box<dyn StreamingDenoiser + '_> {
+        Box::new(ProposedStream { net: &self.stream, state: self.stream.state(slots), mask: [0.0; N_MAX_ANCHORS] })
+    }
+}
+
+impl ProposedDenoiser {
+    /// The plain-array streaming form (no allocation per step).
+    pub fn stream_net(&self) -> &StreamNet {
+        &self.stream
+    }
+}
+
+/// Per-slot GRU state carried from bin to bin.
+#[derive(Debug)]
+struct ProposedStream<'a> {
+    net: &'a StreamNet,
+    state: StreamState,
+    mask: [f32; N_MAX_ANCHORS],
+}
+
+impl StreamingDenoiser for ProposedStream<'_> {
+    fn reset_slot(&mut self, slot: usize) {
+        self.net.reset_slot(&mut self.state, slot);
+    }
+
+    fn step(&mut self, input: &StepInput, out: &mut [f32]) {
+        let n = input.slots.min(N_MAX_ANCHORS);
+        for (m, &v) in self.mask.iter_mut().zip(&input.mask[..n]) {
+            *m = f32::from(v);
+        }
+        self.net.step(&mut self.state, input.pose, &input.d_obs[..n], &self.mask[..n], out);
+    }
+}

@@ -1,0 +1,312 @@
+//! The network as a burn module, with its batch and streaming forms.
+
+use burn::module::{Module, Param};
+use burn::nn::{Linear, LinearConfig};
+use burn::tensor::activation::{relu, sigmoid, softplus, tanh};
+use burn::tensor::{Device, Tensor, TensorData};
+use ndarray::{Array3, ArrayView3};
+
+use super::stream::Layer;
+use super::{CONTEXT_EPS, ProposedConfig, SCALE_M};
+
+/// A batch of episodes as anchor streams, time-major. Only the (episode,
+/// slot) pairs with at least one observed bin become rows: a never-observed
+/// slot outputs 0 and adds nothing to any context, so leaving it out changes
+/// no result and saves its GRU work (about a third of the slots).
+#[derive(Debug, Clone)]
+pub struct Streams {
+    /// Episodes in the batch (B).
+    pub episodes: usize,
+    /// Steps (T).
+    pub steps: usize,
+    /// Slots per episode (N).
+    pub slots: usize,
+    /// (episode, slot) of every row.
+    pub rows: Vec<(usize, usize)>,
+    /// Encoder inputs `[d m / S, m, p / S]`, [T,R,4].
+    features: Tensor<3>,
+    /// Observed ranges [T,R], metres.
+    d_obs: Tensor<2>,
+    /// Mask [T,R].
+    mask: Tensor<2>,
+    /// Pose / S [T,R,2].
+    pose: Tensor<3>,
+    /// `member[t, b, r] = 1` where row r belongs to episode b, [T,B,R].
+    member: Tensor<3>,
+    /// Its transpose [T,R,B].
+    spread: Tensor<3>,
+}
+
+impl Streams {
+    /// Rows of pose [B,T,2], ranges and mask [B,T,N].
+    pub fn new(pose: ArrayView3<f32>, d_obs: ArrayView3<f32>, mask: ArrayView3<f32>, device: &Device) -> Self {
+        let (b, t, n) = d_obs.dim();
+        let rows: Vec<(usize, usize)> = (0..b)
+            .flat_map(|e| (0..n).map(move |s| (e, s)))
+            .filter(|&(e, s)| (0..t).any(|k| mask[[e, k, s]] > 0.0))
+            .collect();
+        let r = rows.len();
+        let (mut features, mut d, mut m, mut p) =
+            (Vec::with_capacity(t * r * 4), Vec::with_capacity(t * r), Vec::with_capacity(t * r), Vec::new());
+        p.reserve(t * r * 2);
+        for k in 0..t {
+            for &(e, s) in &rows {
+                let (obs, valid) = (d_obs[[e, k, s]], mask[[e, k, s]]);
+                let (px, py) = (pose[[e, k, 0]] / SCALE_M, pose[[e, k, 1]] / SCALE_M);
+                features.extend([obs * valid / SCALE_M, valid, px, py]);
+                d.push(obs);
+                m.push(valid);
+                p.extend([px, py]);
+            }
+        }
+        let mut member = vec![0.0f32; t * b * r];
+        let mut spread = vec![0.0f32; t * r * b];
+        for k in 0..t {
+            for (i, &(e, _)) in rows.iter().enumerate() {
+                member[(k * b + e) * r + i] = 1.0;
+                spread[(k * r + i) * b + e] = 1.0;
+            }
+        }
+        Self {
+            episodes: b,
+            steps: t,
+            slots: n,
+            features: tensor(features, [t, r, 4], device),
+            d_obs: tensor(d, [t, r], device),
+            mask: tensor(m, [t, r], device),
+            pose: tensor(p, [t, r, 2], device),
+            member: tensor(member, [t, b, r], device),
+            spread: tensor(spread, [t, r, b], device),
+            rows,
+        }
+    }
+
+    /// Values [B,T,N] (targets, weights) as rows [T,R].
+    pub fn gather(&self, values: ArrayView3<f32>) -> Tensor<2> {
+        let (t, r) = (self.steps, self.rows.len());
+        let v: Vec<f32> = (0..t).flat_map(|k| self.rows.iter().map(move |&(e, s)| values[[e, k, s]])).collect();
+        tensor(v, [t, r], &self.d_obs.device())
+    }
+
+    /// Mask [T,R].
+    pub fn mask(&self) -> Tensor<2> {
+        self.mask.clone()
+    }
+
+    /// Row values [T*R] back to [B,T,N], 0 in the slots without a row.
+    pub fn scatter(&self, values: &[f32]) -> Array3<f32> {
+        let mut out = Array3::zeros((self.episodes, self.steps, self.slots));
+        let r = self.rows.len();
+        for k in 0..self.steps {
+            for (i, &(e, s)) in self.rows.iter().enumerate() {
+                out[[e, k, s]] = values.get(k * r + i).copied().unwrap_or(0.0);
+            }
+        }
+        out
+    }
+}
+
+fn tensor<const D: usize>(values: Vec<f32>, shape: [usize; D], device: &Device) -> Tensor<D> {
+    Tensor::from_data(TensorData::new(values, shape), device)
+}
+
+/// The network. Tensor names: `phi_in`, `phi_out` (encoder), `gru_input`,
+/// `gru_state` (the GRU's input and state projections, gates z|r|n; the
+/// state projection has no bias, the input one carries every gate's),
+/// `rho`, `dec_in`, `dec_out`.
+#[derive(Module, Debug)]
+pub struct ProposedNet {
+    phi_in: Linear,
+    phi_out: Linear,
+    gru_input: Linear,
+    gru_state: Linear,
+    rho: Linear,
+    dec_in: Linear,
+    dec_out: Linear,
+    hidden: usize,
+    same_step_feature: bool,
+}
+
+/// What the batch forward pass returns.
+#[derive(Debug, Clone)]
+pub struct Outputs {
+    /// Denoised ranges [T,R], metres, 0 where masked.
+    pub d_hat: Tensor<2>,
+    /// Predicted latents hh_t [T,R,H] (made from steps before t).
+    pub h_pred: Tensor<3>,
+    /// Local features h_t [T,R,H], the prediction targets.
+    pub h_local: Tensor<3>,
+}
+
+impl ProposedNet {
+    /// A freshly initialised network (burn's default initialisers; seed the device first).
+    pub fn init(config: &ProposedConfig, device: &Device) -> Self {
+        let h = config.hidden;
+        let lin = |i, o| LinearConfig::new(i, o).init(device);
+        Self {
+            phi_in: lin(4, h),
+            phi_out: lin(h, h),
+            gru_input: lin(h, 3 * h),
+            gru_state: LinearConfig::new(h, 3 * h).with_bias(false).init(device),
+            rho: lin(h, h),
+            dec_in: lin(config.decoder_inputs(), config.decoder_hidden),
+            dec_out: lin(config.decoder_hidden, 1),
+            hidden: h,
+            same_step_feature: config.same_step_feature,
+        }
+    }
+
+    /// A network whose weights and biases are drawn from U(-1/sqrt(fan_in),
+    /// 1/sqrt(fan_in)) by ChaCha8 seeded with `seed`: the same bytes on every
+    /// run, whatever other threads do with the device's global generator.
+    pub fn seeded(config: &ProposedConfig, device: &Device, seed: u64) -> Self {
+        use rand::RngExt;
+        let mut rng = formats::rng_for(seed, 0);
+        let mut draw = |l: Linear| -> Linear {
+            let [i, o] = l.weight.val().dims();
+            let bound = 1.0 / (i as f32).sqrt();
+            let mut uniform = |n: usize| -> Vec<f32> { (0..n).map(|_| rng.random_range(-bound..bound)).collect() };
+            let w = uniform(i * o);
+            let b = uniform(o);
+            Linear {
+                weight: Param::from_tensor(tensor(w, [i, o], device)),
+                bias: l.bias.map(|_| Param::from_tensor(tensor(b, [o], device))),
+            }
+        };
+        let net = Self::init(config, device);
+        Self {
+            phi_in: draw(net.phi_in),
+            phi_out: draw(net.phi_out),
+            gru_input: draw(net.gru_input),
+            gru_state: draw(net.gru_state),
+            rho: draw(net.rho),
+            dec_in: draw(net.dec_in),
+            dec_out: draw(net.dec_out),
+            ..net
+        }
+    }
+
+    /// The weights as plain arrays, layer by layer in the order of
+    /// [`super::stream::StreamNet`].
+    pub(crate) fn export(&self) -> Vec<Layer> {
+        self.layers()
+            .into_iter()
+            .map(|l| {
+                let [i, o] = l.weight.val().dims();
+                let w = l.weight.val().into_data().try_to_vec::<f32>().unwrap_or_default();
+                let b = l.bias.as_ref().map(|b| b.val().into_data().try_to_vec::<f32>().unwrap_or_default());
+                Layer { inputs: i, outputs: o, weight: w, bias: b }
+            })
+            .collect()
+    }
+
+    /// A copy with rho's weights and bias zeroed: the set context is then
+    /// exactly 0 at every step (the runtime "w/o context" ablation).
+    pub fn without_context(self) -> Self {
+        let zero = |l: Linear| Linear {
+            weight: l.weight.map(|w| w.zeros_like()),
+            bias: l.bias.map(|b| b.map(|b| b.zeros_like())),
+        };
+        Self { rho: zero(self.rho), ..self }
+    }
+
+    /// Every layer, input side first.
+    fn layers(&self) -> [&Linear; 7] {
+        [&self.phi_in, &self.phi_out, &self.gru_input, &self.gru_state, &self.rho, &self.dec_in, &self.dec_out]
+    }
+
+    /// Whether the decoder sees the same-step local feature.
+    pub fn same_step_feature(&self) -> bool {
+        self.same_step_feature
+    }
+
+    /// Every parameter's id with its rank (weights 2, biases 1).
+    pub fn param_ids(&self) -> Vec<(burn::module::ParamId, usize)> {
+        self.layers()
+            .into_iter()
+            .flat_map(|l| std::iter::once((l.weight.id, 2)).chain(l.bias.as_ref().map(|b| (b.id, 1))))
+            .collect()
+    }
+
+    /// Local features h = phi([d m / S, m, p / S]) from prepared features [.., 4].
+    fn encode<const D: usize>(&self, features: Tensor<D>) -> Tensor<D> {
+        self.phi_out.forward(relu(self.phi_in.forward(features)))
+    }
+
+    /// One GRU step: new state from the input projection `gx` [.., 3H]
+    /// (gates z|r|n, with every gate's bias) and the state [.., H]:
+    /// `z, r = sigmoid(gx + W h)`, `n = tanh(gx_n + r W_n h)`,
+    /// `h' = (1 - z) n + z h`, written as `n + z (h - n)` (fewer tensor ops).
+    fn gru_step(&self, gx: Tensor<2>, state: Tensor<2>) -> Tensor<2> {
+        let h = self.hidden;
+        let gs = self.gru_state.forward(state.clone());
+        let zr = sigmoid(gx.clone().narrow(1, 0, 2 * h) + gs.clone().narrow(1, 0, 2 * h));
+        let (z, r) = (zr.clone().narrow(1, 0, h), zr.narrow(1, h, h));
+        let n = tanh(gx.narrow(1, 2 * h, h) + r * gs.narrow(1, 2 * h, h));
+        n.clone() + z * (state - n)
+    }
+
+    /// Context [T,R,H] of every row from the predicted latents [T,R,H]: the
+    /// masked mean over the rows of the same episode, through rho.
+    fn context(&self, h_pred: Tensor<3>, s: &Streams) -> Tensor<3> {
+        let m = s.mask.clone().unsqueeze_dim::<3>(2);
+        let sum = s.member.clone().matmul(h_pred * m.clone());
+        let count = s.member.clone().matmul(m).add_scalar(CONTEXT_EPS);
+        s.spread.clone().matmul(relu(self.rho.forward(sum / count)))
+    }
+
+    /// Gated ranges from the decoder inputs.
+    fn decode<const D: usize, const D1: usize>(
+        &self,
+        inputs: Tensor<D1>,
+        d_obs: Tensor<D>,
+        mask: Tensor<D>,
+    ) -> Tensor<D> {
+        let delta = self.dec_out.forward(relu(self.dec_in.forward(inputs))).squeeze_dim::<D>(D);
+        softplus(d_obs + delta, 1.0) * mask
+    }
+
+    /// The whole network over a batch of anchor streams (time-major rows, see
+    /// [`Streams`]). The encoder and the GRU input projection run step by step
+    /// on the untracked inputs: one matmul over all steps would then be sliced
+    /// per step, and each slice's backward allocates and zero-fills a tensor of
+    /// the full length (measured by `bench-train`: 5x slower at T = 250).
+    pub fn forward(&self, s: &Streams) -> Outputs {
+        let (t, r, h) = (s.steps, s.rows.len(), self.hidden);
+        let device = s.d_obs.device();
+        let mut state = Tensor::<2>::zeros([r, h], &device);
+        let mut predicted = Vec::with_capacity(t);
+        let mut local = Vec::with_capacity(t);
+        for step in 0..t {
+            let h_t = self.encode(s.features.clone().narrow(0, step, 1).reshape([r, 4]));
+            predicted.push(state.clone());
+            state = self.gru_step(self.gru_input.forward(h_t.clone()), state);
+            local.push(h_t);
+        }
+        let h_local = Tensor::stack::<3>(local, 0);
+        let h_pred = Tensor::stack::<3>(predicted, 0);
+        let c = self.context(h_pred.clone(), s);
+        let mut parts = vec![h_pred.clone(), c, s.pose.clone()];
+        if self.same_step_feature {
+            parts.push(h_local.clone());
+        }
+        let d_hat = self.decode::<2, 3>(Tensor::cat(parts, 2), s.d_obs.clone(), s.mask.clone());
+        Outputs { d_hat, h_pred, h_local }
+    }
+
+    /// Denoised ranges [B,T,N] of a batch: pose [B,T,2], ranges and mask [B,T,N].
+    pub fn denoise(
+        &self,
+        pose: ArrayView3<f32>,
+        d_obs: ArrayView3<f32>,
+        mask: ArrayView3<f32>,
+        device: &Device,
+    ) -> Array3<f32> {
+        let streams = Streams::new(pose, d_obs, mask, device);
+        if streams.rows.is_empty() {
+            return Array3::zeros(d_obs.dim());
+        }
+        let values = self.forward(&streams).d_hat.into_data().try_to_vec::<f32>().unwrap_or_default();
+        streams.scatter(&values)
+    }
+}

@@ -1,0 +1,202 @@
+//! Structural guarantees of the paper's model (SPEC section 3): permutation
+//! equivariance, mask gating, non-negative output, streaming equals batch.
+
+// A test helper that cannot go on should stop the test.
+#![allow(clippy::expect_used, clippy::unwrap_used)]
+
+use burn::tensor::Device;
+use denoisers::proposed::{ProposedConfig, ProposedNet, StreamNet};
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+const T: usize = 30;
+const N: usize = 12;
+
+/// A random episode: pose [T,2], ranges and mask [T,N], slots 9.. padded.
+fn episode(seed: u64) -> (Vec<f32>, Vec<f32>, Vec<f32>) {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let pose: Vec<f32> = (0..T * 2).map(|k| (k / 2) as f32 * 0.1 + rng.random_range(-0.05..0.05)).collect();
+    let mut d = vec![0.0; T * N];
+    let mut m = vec![0.0; T * N];
+    for t in 0..T {
+        for s in 0..9 {
+            if rng.random_range(0.0..1.0) < 0.85 {
+                m[t * N + s] = 1.0;
+                d[t * N + s] = rng.random_range(2.0..60.0);
+            }
+        }
+    }
+    (pose, d, m)
+}
+
+fn net(config: ProposedConfig) -> (ProposedNet, Device) {
+    let device = Device::flex();
+    device.seed(3);
+    (ProposedNet::init(&config, &device), device)
+}
+
+fn small() -> ProposedConfig {
+    ProposedConfig { hidden: 16, decoder_hidden: 16, same_step_feature: true }
+}
+
+fn batch(net: &ProposedNet, device: &Device, (pose, d, m): &(Vec<f32>, Vec<f32>, Vec<f32>)) -> Vec<f32> {
+    let a3 = |v: &Vec<f32>, last: usize| ndarray::Array3::from_shape_vec((1, T, last), v.clone()).unwrap();
+    let out = net.denoise(a3(pose, 2).view(), a3(d, N).view(), a3(m, N).view(), device);
+    out.into_iter().collect()
+}
+
+/// Slot `s` of the result is slot `perm[s]` of the input, at every step.
+fn permute(v: &[f32], perm: &[usize]) -> Vec<f32> {
+    (0..T).flat_map(|t| perm.iter().map(move |&p| v[t * N + p])).collect()
+}
+
+#[test]
+fn output_is_equivariant_to_slot_permutations() {
+    for same_step_feature in [false, true] {
+        let (net, device) = net(ProposedConfig { same_step_feature, ..small() });
+        let ep = episode(1);
+        let base = batch(&net, &device, &ep);
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        for _ in 0..5 {
+            let mut perm: Vec<usize> = (0..N).collect();
+            rand::seq::SliceRandom::shuffle(perm.as_mut_slice(), &mut rng);
+            let permuted = (ep.0.clone(), permute(&ep.1, &perm), permute(&ep.2, &perm));
+            let out = batch(&net, &device, &permuted);
+            for (a, b) in out.iter().zip(permute(&base, &perm)) {
+                // Only the summation order of the masked mean differs.
+                assert!((a - b).abs() <= 1e-5 * b.abs().max(1.0), "{a} vs {b}");
+            }
+        }
+    }
+}
+
+#[test]
+fn masked_slots_output_zero_and_influence_nothing() {
+    let (net, device) = net(small());
+    let ep = episode(2);
+    let base = batch(&net, &device, &ep);
+    for (o, m) in base.iter().zip(&ep.2) {
+        if *m == 0.0 {
+            assert_eq!(o.to_bits(), 0f32.to_bits());
+        } else {
+            assert!(*o >= 0.0 && o.is_finite(), "{o}");
+        }
+    }
+    // Garbage where the mask is 0 changes nothing, bit for bit.
+    let mut noisy = ep.clone();
+    for (d, m) in noisy.1.iter_mut().zip(&ep.2) {
+        if *m == 0.0 {
+            *d = 1234.5;
+        }
+    }
+    let out = batch(&net, &device, &noisy);
+    assert!(out.iter().zip(&base).all(|(a, b)| a.to_bits() == b.to_bits()));
+}
+
+#[test]
+fn streaming_equals_the_batch_pass() {
+    for same_step_feature in [false, true] {
+        let (net, device) = net(ProposedConfig { same_step_feature, ..small() });
+        let ep = episode(3);
+        let base = batch(&net, &device, &ep);
+        let stream = StreamNet::from_net(&net);
+        let mut state = stream.state(N);
+        let mut out = [0.0f32; N];
+        for t in 0..T {
+            let pose = [ep.0[t * 2], ep.0[t * 2 + 1]];
+            stream.step(&mut state, pose, &ep.1[t * N..(t + 1) * N], &ep.2[t * N..(t + 1) * N], &mut out);
+            for (s, o) in out.iter().enumerate() {
+                let b = base[t * N + s];
+                assert!((o - b).abs() <= 1e-5 * b.abs().max(1.0), "step {t} slot {s}: {o} vs {b}");
+            }
+        }
+    }
+}
+
+#[test]
+fn a_reset_slot_starts_from_a_fresh_state() {
+    let (net, _) = net(small());
+    let stream = StreamNet::from_net(&net);
+    let ep = episode(4);
+    let mut state = stream.state(N);
+    let mut out = [0.0f32; N];
+    for t in 0..10 {
+        stream.step(
+            &mut state,
+            [ep.0[t * 2], ep.0[t * 2 + 1]],
+            &ep.1[t * N..(t + 1) * N],
+            &ep.2[t * N..(t + 1) * N],
+            &mut out,
+        );
+    }
+    let before: Vec<Vec<f32>> = (0..N).map(|s| state.slot(s).to_vec()).collect();
+    assert!(before[0].iter().any(|v| *v != 0.0), "ten steps leave a state");
+    stream.reset_slot(&mut state, 0);
+    assert!(state.slot(0).iter().all(|v| *v == 0.0));
+    for (s, row) in before.iter().enumerate().skip(1) {
+        assert_eq!(state.slot(s), row.as_slice(), "slot {s} keeps its state");
+    }
+}
+
+#[test]
+fn an_epoch_record_survives_json_bit_for_bit() {
+    // serde_json without `float_roundtrip` reads this value back one ulp off
+    // (a resumed run's history then differed from an uninterrupted one's).
+    let record = denoisers::proposed::EpochRecord {
+        stage: 2,
+        epoch: 6,
+        train_loss: 0.46193269699338885,
+        val_mse_m2: 2.0784197486066542,
+        val_iou: Some(0.6419205903658882),
+        train_secs: 92.607701687,
+    };
+    let back: denoisers::proposed::EpochRecord = serde_json::from_str(&serde_json::to_string(&record).unwrap()).unwrap();
+    assert_eq!(back.train_loss.to_bits(), record.train_loss.to_bits());
+    assert_eq!(back, record);
+}
+
+#[test]
+fn the_denoiser_saves_loads_and_streams_like_its_batch_form() {
+    use range_filters::{Denoiser, EpisodeInput};
+    use denoisers::proposed::{ModelError, ProposedDenoiser};
+    use ndarray::Axis;
+    let config = small();
+    let (net, _) = net(config);
+    let model = ProposedDenoiser::new(net, config, None, Vec::new());
+    let data = sim_feeder::regime::builtin_sample(sim_feeder::preset::Regime::Challenging, 3, 2).unwrap();
+    let input = EpisodeInput {
+        pose: data.pose.index_axis(Axis(0), 1),
+        d_obs: data.d_obs.index_axis(Axis(0), 1),
+        mask: data.mask.index_axis(Axis(0), 1),
+        slot_valid: data.slot_valid.index_axis(Axis(0), 1),
+        nlos: None,
+    };
+    let batch = model.denoise(&input);
+    // The trait's streaming form, step by step.
+    let mut stream = model.streaming(12);
+    let mut row = [0.0f32; 12];
+    for t in 0..input.steps() {
+        stream.step(&input.step(t), &mut row);
+        for (s, v) in row.iter().enumerate() {
+            let b = batch[[t, s]];
+            assert!((v - b).abs() <= 1e-5 * b.abs().max(1.0), "step {t} slot {s}: {v} vs {b}");
+        }
+    }
+    let dir = std::env::temp_dir().join(format!("conemap-proposed-{}", std::process::id()));
+    model.save(&dir).unwrap();
+    let weights = std::fs::read(dir.join("model.safetensors")).unwrap();
+    let loaded = ProposedDenoiser::load(&dir).unwrap();
+    assert_eq!(loaded.denoise(&input), batch, "a loaded model gives the same bits");
+    for _ in 0..4 {
+        loaded.save(&dir).unwrap();
+        assert!(std::fs::read(dir.join("model.safetensors")).unwrap() == weights, "saving again gives the same bytes");
+    }
+    // A config that disagrees with the weights is named.
+    let text = std::fs::read_to_string(dir.join("config.json")).unwrap().replace("\"hidden\": 16", "\"hidden\": 8");
+    std::fs::write(dir.join("config.json"), text).unwrap();
+    match ProposedDenoiser::load(&dir) {
+        Err(e @ ModelError::TensorShape { .. }) => assert!(e.to_string().contains("phi_in"), "{e}"),
+        other => panic!("expected a shape error, got {other:?}"),
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}

@@ -1,0 +1,385 @@
+//! The ingest service: events from the configured source, checked,
+//! recorded and published on the raw topics.
+
+use std::io::Write;
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+use anyhow::Context;
+use formats::eventlog::{self, Event};
+use ipc_types::{AnchorTruth, PoseEvent, RangeEvent, Stage, labels, topics};
+use runtime::{Exit, Flow, Metrics, OutputPort, Publisher, Service, ServiceReport, Task, Wake};
+use serde::{Deserialize, Serialize};
+
+use crate::event::Gate;
+use crate::serial::{SerialConfig, SerialSource};
+use crate::source::{Replay, event_time};
+
+/// Where the events come from.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, rename_all = "snake_case", tag = "kind")]
+pub enum SourceConfig {
+    /// The built-in field drive.
+    Sim {
+        /// Simulator seed.
+        seed: u64,
+        /// Seconds of driving.
+        duration_s: f64,
+    },
+    /// A recorded raw event log.
+    Log {
+        /// The log file.
+        path: PathBuf,
+    },
+    /// Live devices on serial ports (or pseudo-terminals).
+    Serial(SerialConfig),
+}
+
+impl Default for SourceConfig {
+    fn default() -> Self {
+        SourceConfig::Sim { seed: 7, duration_s: 60.0 }
+    }
+}
+
+/// Subscribers to wait for, per topic, before the first event goes out.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct WaitFor {
+    /// On the range topic.
+    pub ranges: usize,
+    /// On the pose topic.
+    pub poses: usize,
+    /// On the truth topic.
+    pub truth: usize,
+}
+
+/// The ingest service's settings.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct IngestConfig {
+    /// Pipeline instance.
+    pub instance: String,
+    /// Event source.
+    pub source: SourceConfig,
+    /// Replay speed against sensor time (1: real time; 0: as fast as the
+    /// pipeline takes it). Live serial sources run at their own pace.
+    pub speed: f64,
+    /// Record every event read to this raw event log.
+    pub record: Option<PathBuf>,
+    /// Subscribers to wait for before publishing.
+    pub wait_for: WaitFor,
+    /// Write the service report (JSON) here when stopping.
+    pub report: Option<PathBuf>,
+}
+
+impl Default for IngestConfig {
+    fn default() -> Self {
+        Self {
+            instance: topics::DEFAULT_INSTANCE.to_string(),
+            source: SourceConfig::default(),
+            speed: 1.0,
+            record: None,
+            wait_for: WaitFor::default(),
+            report: None,
+        }
+    }
+}
+
+/// The raw topics.
+struct Outputs {
+    ranges: Publisher<RangeEvent>,
+    poses: Publisher<PoseEvent>,
+    truth: Publisher<AnchorTruth>,
+    last_t_nanos: u64,
+}
+
+impl runtime::Outputs for Outputs {
+    fn ports(&mut self) -> Vec<&mut dyn OutputPort> {
+        vec![&mut self.ranges, &mut self.poses, &mut self.truth]
+    }
+}
+
+impl Outputs {
+    fn publish(&mut self, event: &Event) -> Result<(), runtime::RuntimeError> {
+        let received = runtime::clock::mono_nanos();
+        match *event {
+            Event::Range { t_nanos, anchor_id, range_m, labels: l } => {
+                self.last_t_nanos = t_nanos;
+                self.ranges.send_with(|p| {
+                    p.header.t_sensor_nanos = t_nanos;
+                    p.header.stamp_mut(Stage::Ingest).received_mono_nanos = received;
+                    p.t_nanos = t_nanos;
+                    p.anchor_id = anchor_id;
+                    p.range_m = range_m;
+                    p.labels = match l {
+                        None => 0,
+                        Some((nlos, burst)) => {
+                            labels::KNOWN | if nlos { labels::NLOS } else { 0 } | if burst { labels::BURST } else { 0 }
+                        }
+                    };
+                })
+            }
+            Event::Pose { t_nanos, lat_deg, lon_deg, heading_deg } => {
+                self.last_t_nanos = t_nanos;
+                self.poses.send_with(|p| {
+                    p.header.t_sensor_nanos = t_nanos;
+                    p.header.stamp_mut(Stage::Ingest).received_mono_nanos = received;
+                    p.t_nanos = t_nanos;
+                    p.lat_deg = lat_deg;
+                    p.lon_deg = lon_deg;
+                    p.heading_rad = heading_deg.to_radians();
+                })
+            }
+            Event::Anchor { anchor_id, lat_deg, lon_deg } => self.truth.send_with(|p| {
+                p.header.stamp_mut(Stage::Ingest).received_mono_nanos = received;
+                p.anchor_id = anchor_id;
+                p.lat_deg = lat_deg;
+                p.lon_deg = lon_deg;
+            }),
+            // The binner takes its frame from its config or the first fix.
+            Event::Origin { .. } => Ok(()),
+        }
+    }
+}
+
+/// Where this run's events come from.
+enum Feed {
+    /// Read ahead, paced in sensor time from the first step.
+    Replay { events: Replay, speed: f64, start: Instant, t0_nanos: Option<u64> },
+    /// Live devices, at their own pace.
+    Serial(SerialSource),
+}
+
+/// What a feed has next.
+enum Next {
+    /// An event, due now.
+    Event(Event),
+    /// Nothing yet (a device is quiet).
+    Idle,
+    /// The source has ended, or a signal cut the wait for the next event short.
+    End,
+}
+
+impl Feed {
+    /// A replay at `speed`, and the lines of its log that did not parse.
+    fn replay(mut events: Replay, speed: f64) -> (Self, Vec<eventlog::ParseError>) {
+        let malformed = std::mem::take(&mut events.malformed);
+        (Feed::Replay { events, speed, start: Instant::now(), t0_nanos: None }, malformed)
+    }
+
+    /// The next event, once it is due.
+    fn next(&mut self) -> Next {
+        match self {
+            Feed::Replay { events, speed, start, t0_nanos } => {
+                let Some(event) = events.next() else { return Next::End };
+                if let (Some(t), true) = (event_time(&event), *speed > 0.0) {
+                    let t0 = *t0_nanos.get_or_insert(t);
+                    let due = Duration::from_secs_f64(t.saturating_sub(t0) as f64 / 1e9 / *speed);
+                    if let Some(ahead) = due.checked_sub(start.elapsed())
+                        && runtime::sleep_unless_signalled(ahead) == Flow::Stop
+                    {
+                        return Next::End;
+                    }
+                }
+                Next::Event(event)
+            }
+            Feed::Serial(source) => match source.next_timeout(Duration::from_millis(100)) {
+                Some(event) => Next::Event(event),
+                None if source.finished() => Next::End,
+                None => Next::Idle,
+            },
+        }
+    }
+}
+
+/// The ingest service's step: the next event read, recorded, checked and published.
+struct IngestTask {
+    feed: Feed,
+    record: Option<std::io::BufWriter<std::fs::File>>,
+    gate: Gate,
+    malformed_lines: u64,
+    read: u64,
+    published: u64,
+}
+
+impl IngestTask {
+    fn handle(&mut self, event: Event, out: &mut Outputs, metrics: &mut Metrics) -> anyhow::Result<()> {
+        self.read += 1;
+        let event = crate::event::canonical(event);
+        if let Some(w) = self.record.as_mut() {
+            writeln!(w, "{event}")?;
+        }
+        match self.gate.check(event) {
+            Ok(event) => {
+                out.publish(&event)?;
+                self.published += 1;
+            }
+            Err(refused) => {
+                tracing::warn!(%refused, "event refused");
+                metrics.reject(refused.reason());
+            }
+        }
+        Ok(())
+    }
+}
+
+impl Task for IngestTask {
+    type Inputs = ();
+    type Outputs = Outputs;
+
+    fn wake(&self) -> Wake {
+        Wake::Continuously
+    }
+
+    fn start(&mut self) {
+        if let Feed::Replay { start, .. } = &mut self.feed {
+            *start = Instant::now();
+        }
+    }
+
+    fn step(&mut self, _: &(), out: &mut Outputs, metrics: &mut Metrics) -> anyhow::Result<Flow> {
+        match self.feed.next() {
+            Next::Event(event) => self.handle(event, out, metrics)?,
+            Next::Idle => {}
+            Next::End => return Ok(Flow::Stop),
+        }
+        Ok(Flow::Continue)
+    }
+
+    fn flush(&mut self, _: Exit, out: &mut Outputs, _: &mut Metrics) -> anyhow::Result<u64> {
+        if let Some(mut w) = self.record.take() {
+            w.flush()?;
+        }
+        Ok(out.last_t_nanos)
+    }
+
+    fn finish(&mut self, metrics: &mut Metrics) -> anyhow::Result<()> {
+        if self.malformed_lines > 0 {
+            metrics.reject_n("malformed_log_line", self.malformed_lines);
+        }
+        if let Feed::Serial(source) = &self.feed {
+            for (reason, n) in source.rejected() {
+                metrics.reject_n(&reason, n);
+            }
+        }
+        metrics.set("events_read", self.read);
+        metrics.set("events_published", self.published);
+        Ok(())
+    }
+}
+
+/// Run the ingest service until its source ends or a signal arrives.
+pub fn run(config: &IngestConfig) -> anyhow::Result<ServiceReport> {
+    let service = Service::new(Stage::Ingest.name(), Stage::Ingest, &config.instance, config.report.as_deref())?;
+    let w = config.wait_for;
+    let out = Outputs {
+        ranges: service.publisher(topics::RANGES, w.ranges)?,
+        poses: service.publisher(topics::POSES, w.poses)?,
+        truth: service.publisher(topics::TRUTH, w.truth)?,
+        last_t_nanos: 0,
+    };
+    let record = match &config.record {
+        Some(path) => {
+            let file =
+                std::fs::File::create(path).with_context(|| format!("creating the record {}", path.display()))?;
+            let mut w = std::io::BufWriter::new(file);
+            writeln!(w, "{}", eventlog::HEADER)?;
+            Some(w)
+        }
+        None => None,
+    };
+    // The events are read ahead: that is set-up, not growth.
+    let (feed, malformed) = match &config.source {
+        SourceConfig::Sim { seed, duration_s } => Feed::replay(Replay::simulated(*seed, *duration_s)?, config.speed),
+        SourceConfig::Log { path } => Feed::replay(Replay::log(path)?, config.speed),
+        SourceConfig::Serial(serial) => (Feed::Serial(SerialSource::open(serial)?), Vec::new()),
+    };
+    for bad in &malformed {
+        tracing::warn!(%bad, "malformed log line");
+    }
+    let mut task = IngestTask {
+        feed,
+        record,
+        gate: Gate::default(),
+        malformed_lines: malformed.len() as u64,
+        read: 0,
+        published: 0,
+    };
+    service.run((), out, &mut task)
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used, clippy::expect_used)]
+
+    use std::sync::mpsc;
+
+    use runtime::Runtime;
+
+    use super::*;
+
+    /// Generous: the machine may be busy building; a hang fails instead of blocking the suite.
+    const WATCHDOG: Duration = Duration::from_secs(120);
+
+    #[test]
+    fn a_log_is_published_recorded_ended_and_reported() {
+        let instance = format!("ingest-test-{}", std::process::id());
+        let dir = std::env::temp_dir().join(&instance);
+        std::fs::create_dir_all(&dir).unwrap();
+        let mut events = vec![Event::Anchor { anchor_id: 7, lat_deg: 48.0, lon_deg: 11.0 }];
+        for k in 0..20u64 {
+            let t_nanos = 1_000_000_000 + k * 100_000_000;
+            events.push(Event::Pose { t_nanos, lat_deg: 48.0, lon_deg: 11.0, heading_deg: 90.0 });
+            events.push(Event::Range { t_nanos, anchor_id: 7, range_m: 5.0, labels: None });
+        }
+        // Refused by the gate: a range that goes back in time.
+        events.push(Event::Range { t_nanos: 5, anchor_id: 7, range_m: 5.0, labels: None });
+        let log = dir.join("events.log");
+        std::fs::write(&log, format!("{}not,a,line\n", eventlog::to_text(&events))).unwrap();
+        let config = IngestConfig {
+            instance: instance.clone(),
+            source: SourceConfig::Log { path: log },
+            speed: 0.0,
+            record: Some(dir.join("record.log")),
+            wait_for: WaitFor { ranges: 1, poses: 1, truth: 1 },
+            report: Some(dir.join("ingest.json")),
+        };
+
+        let rt = Runtime::new_named(&instance, "test", Stage::Binner).unwrap();
+        let ranges = rt.subscriber::<RangeEvent>(topics::RANGES).unwrap();
+        let poses = rt.subscriber::<PoseEvent>(topics::POSES).unwrap();
+        let truth = rt.subscriber::<AnchorTruth>(topics::TRUTH).unwrap();
+        let (done_tx, done_rx) = mpsc::channel();
+        let service_config = config.clone();
+        std::thread::spawn(move || {
+            let _ = done_tx.send(run(&service_config).map_err(|e| format!("{e:#}")));
+        });
+        let mut got = [0usize; 3];
+        let start = Instant::now();
+        while !(ranges.ended() && poses.ended() && truth.ended()) {
+            assert!(start.elapsed() < WATCHDOG, "no end of stream: {got:?}");
+            got[0] += ranges.drain(|_| {});
+            got[1] += poses.drain(|_| {});
+            got[2] += truth.drain(|_| {});
+            std::thread::sleep(Duration::from_millis(2));
+        }
+        drop((ranges, poses, truth));
+        let report = done_rx.recv_timeout(WATCHDOG).expect("ingest did not stop").unwrap();
+
+        assert_eq!(got, [20, 20, 1]);
+        assert_eq!((report.service.as_str(), report.exit.as_str()), ("ingest", "finished"));
+        let sent: Vec<(&str, u64)> = report.outputs.iter().map(|o| (o.topic.as_str(), o.sent)).collect();
+        let names = [topics::RANGES.name, topics::POSES.name, topics::TRUTH.name];
+        assert_eq!(sent, [(names[0], 21), (names[1], 21), (names[2], 2)], "each with its end of stream");
+        assert_eq!(report.counters.get("events_read"), Some(&42));
+        assert_eq!(report.counters.get("events_published"), Some(&41));
+        assert_eq!(report.rejected.get("malformed_log_line"), Some(&1));
+        assert_eq!(report.rejected.values().sum::<u64>(), 2, "{:?}", report.rejected);
+        assert!(report.inputs.is_empty() && report.latency.is_empty());
+        let written = std::fs::read_to_string(dir.join("ingest.json")).unwrap();
+        assert!(written.contains("\"events_published\": 41"), "{written}");
+        let recorded = std::fs::read_to_string(dir.join("record.log")).unwrap();
+        assert_eq!(recorded, eventlog::to_text(&events), "every event read, in order");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}

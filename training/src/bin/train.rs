@@ -1,0 +1,125 @@
+//! `train`: two-stage training of the paper's model on a dataset directory
+//! (DIR/train.npz, DIR/val.npz).
+//!
+//! Writes MODEL_DIR/{config.json, model.safetensors, history.json,
+//! history.png}: the kept checkpoint (`--keep`, by default the stage-2 epoch
+//! with the best validation polygon IoU, as the paper keeps). The other
+//! checkpoint is in MODEL_DIR/best-range/ or MODEL_DIR/best-iou/, and
+//! MODEL_DIR/checkpoint/ holds what `--resume` needs.
+
+use std::path::PathBuf;
+
+use anyhow::Context;
+use clap::Parser;
+use denoisers::proposed::{Criterion, ProposedConfig, TrainConfig};
+use training::proposed::{Checkpoints, TrainError, train_proposed};
+use indicatif::{ProgressBar, ProgressStyle};
+use formats::dataset::Dataset;
+
+#[global_allocator]
+static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
+#[derive(Parser, Debug)]
+#[command(version, about = "Train the paper's denoiser (two stages)")]
+struct Args {
+    /// Dataset directory (train.npz, val.npz).
+    #[arg(long)]
+    data: PathBuf,
+    /// Hidden width H (the paper: 256).
+    #[arg(long, default_value_t = 64)]
+    hidden: usize,
+    /// Decoder hidden width (default: H).
+    #[arg(long)]
+    decoder_hidden: Option<usize>,
+    /// Feed the same-step local feature to the decoder too.
+    #[arg(long)]
+    same_step_feature: bool,
+    /// Stage-1 epochs (0: no pretraining).
+    #[arg(long, default_value_t = TrainConfig::small().stage1_epochs)]
+    stage1_epochs: usize,
+    /// Stage-2 epochs.
+    #[arg(long, default_value_t = TrainConfig::small().stage2_epochs)]
+    stage2_epochs: usize,
+    /// Episodes per Adam step.
+    #[arg(long, default_value_t = TrainConfig::small().batch_episodes)]
+    batch: usize,
+    /// Adam learning rate.
+    #[arg(long, default_value_t = TrainConfig::small().learning_rate)]
+    learning_rate: f64,
+    /// Threads sharing each batch.
+    #[arg(long, default_value_t = TrainConfig::small().workers)]
+    workers: usize,
+    /// Seed of weights and batch order.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Remove each anchor of a training episode with this probability, for
+    /// the whole episode, drawn afresh every epoch (not in the paper).
+    #[arg(long, default_value_t = 0.0)]
+    anchor_dropout: f32,
+    /// Which checkpoint MODEL_DIR holds.
+    #[arg(long, value_enum, default_value_t = Criterion::Iou)]
+    keep: Criterion,
+    /// Go on from MODEL_DIR/checkpoint/.
+    #[arg(long)]
+    resume: bool,
+    /// Stop once this many epochs are done in all (resume later).
+    #[arg(long)]
+    stop_after_epochs: Option<usize>,
+    /// Model directory to write.
+    #[arg(long)]
+    out: PathBuf,
+}
+
+fn main() -> anyhow::Result<()> {
+    let a = Args::parse();
+    training::allocator::keep_freed_memory()?;
+    let train = Dataset::read_npz(&a.data.join("train.npz"))?;
+    let val = Dataset::read_npz(&a.data.join("val.npz"))?;
+    let model = ProposedConfig {
+        hidden: a.hidden,
+        decoder_hidden: a.decoder_hidden.unwrap_or(a.hidden),
+        same_step_feature: a.same_step_feature,
+    };
+    let cfg = TrainConfig {
+        model,
+        stage1_epochs: a.stage1_epochs,
+        stage2_epochs: a.stage2_epochs,
+        batch_episodes: a.batch,
+        learning_rate: a.learning_rate,
+        workers: a.workers,
+        seed: a.seed,
+        anchor_dropout: a.anchor_dropout,
+        ..TrainConfig::small()
+    };
+    let bar = ProgressBar::new(0)
+        .with_style(ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} batches {elapsed} (eta {eta})")?);
+    let checkpoint_dir = a.out.join("checkpoint");
+    let checkpoints = Checkpoints { dir: &checkpoint_dir, resume: a.resume, stop_after_epochs: a.stop_after_epochs };
+    let trained = match train_proposed(&train, &val, &cfg, Some(checkpoints), &bar) {
+        Err(TrainError::Paused { epochs_done }) => {
+            bar.finish_and_clear();
+            println!("paused after {epochs_done} epochs; go on with the same command and --resume");
+            return Ok(());
+        }
+        other => other?,
+    };
+    bar.finish_and_clear();
+    println!("| stage | epoch | train loss | val MSE (m^2) | val IoU | seconds |\n|---|---|---|---|---|---|");
+    for e in &trained.history {
+        let iou = e.val_iou.map_or("-".into(), |v| format!("{v:.4}"));
+        println!(
+            "| {} | {} | {:.4} | {:.4} | {iou} | {:.1} |",
+            e.stage, e.epoch, e.train_loss, e.val_mse_m2, e.train_secs
+        );
+    }
+    let kept = training::proposed::save_trained(trained, &cfg, a.keep, &a.out)
+        .with_context(|| format!("saving {}", a.out.display()))?;
+    if let Some(k) = kept {
+        println!(
+            "kept stage-2 epoch {} ({:?}): val MSE {:.4} m^2, IoU {:?}",
+            k.epoch, k.criterion, k.val_mse_m2, k.val_iou
+        );
+    }
+    println!("wrote {}", a.out.display());
+    Ok(())
+}

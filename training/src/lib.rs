@@ -1,0 +1,13 @@
+//! Training of conemap's learned denoisers (the models themselves, and their
+//! inference, are in the `denoisers` crate).
+//!
+//! * [`mlp`]: the MLP and PoseMLP baselines, trained on every episode step.
+//! * [`proposed`]: the paper's two-stage training, with data-parallel
+//!   workers, checkpoints and `--resume`.
+//! * [`plot`]: training-history plots.
+//! * [`allocator`]: the binaries' allocator settings.
+
+pub mod allocator;
+pub mod mlp;
+pub mod plot;
+pub mod proposed;

@@ -1,0 +1,153 @@
+//! Training the paper's network: it beats the raw input, is reproducible,
+//! resumes bit for bit, and data-parallel workers take the same step as one.
+
+// A test helper that cannot go on should stop the test.
+#![allow(clippy::expect_used, clippy::unwrap_used)]
+
+use burn::tensor::Device;
+use denoisers::proposed::ProposedConfig;
+
+fn small() -> ProposedConfig {
+    ProposedConfig { hidden: 16, decoder_hidden: 16, same_step_feature: true }
+}
+
+#[test]
+fn two_stage_training_beats_the_raw_input() {
+    use denoisers::proposed::TrainConfig;
+    use training::proposed::{train_proposed, validation_mse};
+    use indicatif::ProgressBar;
+    use sim_feeder::preset::{EpisodePreset, Regime};
+    let mut preset = EpisodePreset::builtin(Regime::Challenging).unwrap();
+    preset.dataset.steps = 80;
+    let all = sim_feeder::regime::generate(&preset, 9, 64, || {});
+    let split = formats::dataset::split_episodes(64, 9);
+    let (train, val) = (all.select(&split.train), all.select(&split.val));
+    let cfg = TrainConfig {
+        model: ProposedConfig { hidden: 16, decoder_hidden: 16, same_step_feature: false },
+        stage1_epochs: 1,
+        stage2_epochs: 6,
+        batch_episodes: 8,
+        learning_rate: 3e-3,
+        ..TrainConfig::small()
+    };
+    let trained = train_proposed(&train, &val, &cfg, None, &ProgressBar::hidden()).unwrap();
+    let (model, history) = (trained.best_range, trained.history);
+    assert_eq!(history.len(), 7);
+    assert!(history.iter().all(|e| e.val_iou.is_some_and(|v| (0.0..=1.0).contains(&v))), "{history:?}");
+    assert_eq!(history[0].stage, 1);
+    let raw = {
+        let (mut sum, mut n) = (0.0f64, 0.0f64);
+        for ((o, g), m) in val.d_obs.iter().zip(&val.d_gt).zip(&val.mask) {
+            if *m == 1 {
+                sum += f64::from(o - g).powi(2);
+                n += 1.0;
+            }
+        }
+        sum / n
+    };
+    let best = history.iter().filter(|e| e.stage == 2).map(|e| e.val_mse_m2).fold(f64::INFINITY, f64::min);
+    assert!(best < raw, "best validation MSE {best} against raw {raw}: {history:?}");
+    let kept = validation_mse(&model, &val, &Device::flex());
+    assert!((kept - best).abs() < 1e-6 * best.max(1.0), "the kept model is the best epoch: {kept} vs {best}");
+    let best_iou = history.iter().filter(|e| e.stage == 2).filter_map(|e| e.val_iou).fold(0.0, f64::max);
+    let (_, iou) = training::proposed::validate(&trained.best_iou, &val, &Device::flex()).unwrap();
+    assert_eq!(iou, Some(best_iou), "the IoU checkpoint is the best-IoU epoch");
+}
+
+#[test]
+fn anchor_dropout_changes_training_reproducibly_and_is_checked() {
+    use denoisers::proposed::TrainConfig;
+    use training::proposed::{TrainError, Trainer};
+    let data = sim_feeder::regime::builtin_sample(sim_feeder::preset::Regime::Challenging, 5, 8).unwrap();
+    let chunk: Vec<usize> = (0..8).collect();
+    let loss = |anchor_dropout: f32, epoch: usize| {
+        let cfg = TrainConfig { model: small(), anchor_dropout, ..TrainConfig::small() };
+        let mut trainer = Trainer::new(&cfg);
+        trainer.start_epoch(epoch);
+        trainer.step(&data, &chunk, 2).unwrap()
+    };
+    // Same seed and epoch: the same anchors go, the same loss to the bit.
+    assert_eq!(loss(0.3, 4).to_bits(), loss(0.3, 4).to_bits());
+    // Other anchors go in another epoch, and dropping some changes the loss.
+    assert_ne!(loss(0.3, 4), loss(0.3, 5));
+    assert_ne!(loss(0.3, 4), loss(0.0, 4));
+    // Without dropout the epoch changes nothing.
+    assert_eq!(loss(0.0, 4).to_bits(), loss(0.0, 5).to_bits());
+    let cfg = TrainConfig { model: small(), anchor_dropout: 1.0, ..TrainConfig::small() };
+    let bar = indicatif::ProgressBar::hidden();
+    match training::proposed::train_proposed(&data, &data, &cfg, None, &bar) {
+        Err(e @ TrainError::AnchorDropout(_)) => assert!(e.to_string().contains("anchor_dropout"), "{e}"),
+        other => panic!("expected the setting refused, got {:?}", other.map(|_| ())),
+    }
+}
+
+#[test]
+fn a_resumed_run_ends_with_the_weights_of_an_uninterrupted_one() {
+    use denoisers::proposed::TrainConfig;
+    use training::proposed::{Checkpoints, TrainError, denoise_split, train_proposed};
+    use indicatif::ProgressBar;
+    use sim_feeder::preset::{EpisodePreset, Regime};
+    let mut preset = EpisodePreset::builtin(Regime::Challenging).unwrap();
+    preset.dataset.steps = 40;
+    let all = sim_feeder::regime::generate(&preset, 10, 24, || {});
+    let split = formats::dataset::split_episodes(24, 10);
+    let (train, val) = (all.select(&split.train), all.select(&split.val));
+    let cfg =
+        TrainConfig { model: small(), stage1_epochs: 1, stage2_epochs: 2, batch_episodes: 6, ..TrainConfig::small() };
+    let bar = ProgressBar::hidden();
+    let whole = train_proposed(&train, &val, &cfg, None, &bar).unwrap();
+    let dir = std::env::temp_dir().join(format!("conemap-resume-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let paused = Checkpoints { dir: &dir, resume: false, stop_after_epochs: Some(2) };
+    match train_proposed(&train, &val, &cfg, Some(paused), &bar) {
+        Err(TrainError::Paused { epochs_done: 2 }) => {}
+        other => panic!("expected a pause after 2 epochs, got {other:?}"),
+    }
+    // Only the latest epoch's state and the two best networks are kept.
+    let mut files: Vec<String> =
+        std::fs::read_dir(&dir).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().into_owned()).collect();
+    files.sort();
+    assert_eq!(files, ["best-iou-1.bpk", "best-range-1.bpk", "net-2.bpk", "optimizer-2.bpk", "progress.json"]);
+    // Other settings are refused, naming the key.
+    let other = TrainConfig { learning_rate: 0.5, ..cfg };
+    let resume = Checkpoints { dir: &dir, resume: true, stop_after_epochs: None };
+    match train_proposed(&train, &val, &other, Some(resume), &bar) {
+        Err(e @ TrainError::ResumeMismatch { .. }) => assert!(e.to_string().contains("learning_rate"), "{e}"),
+        other => panic!("expected a mismatch, got {other:?}"),
+    }
+    let resumed = train_proposed(&train, &val, &cfg, Some(resume), &bar).unwrap();
+    assert_eq!(resumed.history.len(), 3);
+    for (a, b) in resumed.history.iter().zip(&whole.history) {
+        // Exactly: the resumed run's earlier epochs come back from progress.json.
+        let key = |e: &denoisers::proposed::EpochRecord| (e.stage, e.epoch, e.train_loss, e.val_mse_m2, e.val_iou);
+        assert_eq!(key(a), key(b));
+    }
+    let device = Device::flex();
+    for (a, b) in [(&resumed.best_range, &whole.best_range), (&resumed.best_iou, &whole.best_iou)] {
+        assert_eq!(denoise_split(a, &val, &device), denoise_split(b, &val, &device), "same bits");
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn data_parallel_workers_take_the_same_step_as_one() {
+    use denoisers::proposed::TrainConfig;
+    use training::proposed::{Trainer, validation_mse};
+    use sim_feeder::preset::Regime;
+    let data = sim_feeder::regime::builtin_sample(Regime::Challenging, 8, 6).unwrap();
+    let chunk: Vec<usize> = (0..6).collect();
+    let after = |workers| {
+        let cfg = TrainConfig { workers, model: small(), ..TrainConfig::small() };
+        let mut trainer = Trainer::new(&cfg);
+        let loss = trainer.step(&data, &chunk, 2).unwrap();
+        (loss, validation_mse(&trainer.net().unwrap(), &data, &Device::flex()))
+    };
+    let (one, two, three) = (after(1), after(2), after(3));
+    let cfg = TrainConfig { model: small(), ..TrainConfig::small() };
+    let before = validation_mse(&Trainer::new(&cfg).net().unwrap(), &data, &Device::flex());
+    assert!((before - one.1).abs() > 1e-3 * before, "the step moved the model: {before} -> {}", one.1);
+    for (loss, mse) in [two, three] {
+        assert!((loss - one.0).abs() <= 1e-5 * one.0.abs(), "loss {loss} vs {}", one.0);
+        assert!((mse - one.1).abs() <= 1e-5 * one.1, "mse {mse} vs {}", one.1);
+    }
+}
