@@ -1,9 +1,9 @@
 //! Datasets as denoisers see them.
 
+use formats::dataset::Dataset;
+use ndarray::{Axis, s};
 use range_filters::EpisodeInput;
 use range_filters::kalman::Labelled;
-use ndarray::{Axis, s};
-use formats::dataset::Dataset;
 
 /// Episode `e` of a dataset; `oracle` passes the NLOS indicator (simulation).
 pub fn episode(data: &Dataset, e: usize, oracle: bool) -> EpisodeInput<'_> {

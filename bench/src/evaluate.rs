@@ -1,9 +1,9 @@
 //! One method through every range metric and stress test, on the test split.
 
-use range_filters::Denoiser;
-use ndarray::{Array3, Axis};
-use serde::Serialize;
 use formats::dataset::Dataset;
+use ndarray::{Array3, Axis};
+use range_filters::Denoiser;
+use serde::Serialize;
 
 use mapper::EpisodeError;
 

@@ -3,14 +3,14 @@
 
 use std::path::Path;
 
-use range_filters::kalman::{self, Labelled};
-use range_filters::{Denoiser, Raw, posekalman};
 use denoisers::proposed::{ModelError, ProposedDenoiser};
 use denoisers::{MethodFile, MethodName, MlpConfig, MlpDenoiser, MlpError};
-use training::mlp::train_mlp;
-use indicatif::ProgressBar;
-use serde_json::Value;
 use formats::dataset::Dataset;
+use indicatif::ProgressBar;
+use range_filters::kalman::{self, Labelled};
+use range_filters::{Denoiser, Raw, posekalman};
+use serde_json::Value;
+use training::mlp::train_mlp;
 
 use crate::data::labelled;
 

@@ -3,9 +3,9 @@
 
 use std::path::{Path, PathBuf};
 
+use formats::dataset::Dataset;
 use ndarray::Array3;
 use plotters::prelude::*;
-use formats::dataset::Dataset;
 
 /// A plot could not be drawn or written.
 #[derive(Debug, thiserror::Error)]

@@ -12,9 +12,9 @@
 //! A segment that never recovers before the episode ends counts the steps
 //! left (and is counted as censored).
 
+use formats::dataset::Dataset;
 use ndarray::{Array3, Axis};
 use serde::Serialize;
-use formats::dataset::Dataset;
 use sim_feeder::stats::ErrorStats;
 
 /// Error below which a stream counts as recovered after a burst, metres.

@@ -4,8 +4,8 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::Context;
-use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
 use formats::dataset::{Dataset, npz_writer};
+use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
 
 use crate::downstream::Mapped;
 use crate::evaluate::{STAGES, Settings, denoise_all, evaluate};

@@ -1,9 +1,9 @@
 //! Episode-level statistics: bootstrap confidence intervals and Spearman
 //! rank correlation.
 
+use formats::rng_for;
 use rand::RngExt;
 use serde::Serialize;
-use formats::rng_for;
 
 use crate::range_metrics::percentile;
 

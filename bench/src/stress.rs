@@ -10,11 +10,11 @@
 //! * **Pose noise** of standard deviation `sigma` metres per axis and step,
 //!   added to the pose the *denoiser* sees only; truth is untouched.
 
+use formats::dataset::Dataset;
+use formats::rng_for;
 use rand::RngExt;
 use rand::seq::SliceRandom;
 use rand_distr::StandardNormal;
-use formats::dataset::Dataset;
-use formats::rng_for;
 
 /// Streams of the stress RNGs, apart from the simulator's.
 const DROPOUT_STREAM: u64 = 3 << 60;

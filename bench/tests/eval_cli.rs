@@ -6,8 +6,8 @@
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
-use indicatif::ProgressBar;
 use formats::dataset::Dataset;
+use indicatif::ProgressBar;
 use sim_feeder::generate::{Request, generate};
 use sim_feeder::preset::{Preset, Regime};
 
@@ -187,7 +187,8 @@ fn the_live_service_runs_the_kalman_filter_eval_tuned() {
                 bin.range_m[s] = test.d_obs[[e, t, s]];
             }
             let mut live = [0.0f32; ipc_types::N_MAX_ANCHORS];
-            stream.step(&owners.step_input(&bin, stream.as_mut()), &mut live);
+            let input = owners.step_input(&bin, stream.as_mut());
+            stream.step(&input, &mut live);
             for s in 0..shape.slots {
                 assert_eq!(live[s].to_bits(), evaluated[[e, t, s]].to_bits(), "episode {e} step {t} slot {s}");
                 compared += usize::from(test.mask[[e, t, s]]);

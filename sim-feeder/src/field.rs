@@ -22,11 +22,11 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
 use serde::Serialize;
 
-use formats::dataset::Dataset;
-use formats::range::{planar_m, planar_range, slant_m};
-use formats::eventlog::Event;
 use crate::noise::{AnchorNoise, bearing_rad, in_view};
 use crate::preset::FieldPreset;
+use formats::dataset::Dataset;
+use formats::eventlog::Event;
+use formats::range::{planar_m, planar_range, slant_m};
 use formats::rng_for;
 
 const NANOS_PER_S: f64 = 1e9;

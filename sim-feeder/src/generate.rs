@@ -9,12 +9,12 @@ use std::path::Path;
 use indicatif::ProgressBar;
 use serde::Serialize;
 
-use formats::dataset::{Dataset, DatasetError, Shape, Split, split_episodes};
-use formats::eventlog::{self, ParseError};
 use crate::field::{self, FieldError, FieldSummary};
-use formats::staged::{OutputError, Staged};
 use crate::preset::{Preset, Regime};
 use crate::regime;
+use formats::dataset::{Dataset, DatasetError, Shape, Split, split_episodes};
+use formats::eventlog::{self, ParseError};
+use formats::staged::{OutputError, Staged};
 
 /// Generation failed; nothing that looks complete was left behind.
 #[derive(Debug, thiserror::Error)]

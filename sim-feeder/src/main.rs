@@ -5,8 +5,8 @@ use std::time::Instant;
 
 use anyhow::Context;
 use clap::{Parser, Subcommand, ValueEnum};
-use indicatif::{ProgressBar, ProgressStyle};
 use formats::dataset::Dataset;
+use indicatif::{ProgressBar, ProgressStyle};
 use sim_feeder::generate::{Request, generate};
 use sim_feeder::preset::{Preset, Regime};
 use sim_feeder::stats;

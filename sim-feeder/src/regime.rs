@@ -15,10 +15,10 @@ use rand::RngExt;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
 
-use formats::dataset::Dataset;
-use formats::range::planar_range;
 use crate::noise::{AnchorNoise, bearing_rad, in_view};
 use crate::preset::{EpisodePreset, RandomWalk};
+use formats::dataset::Dataset;
+use formats::range::planar_range;
 use formats::rng_for;
 
 /// One anchor layout.

@@ -6,9 +6,9 @@ use std::time::Instant;
 use burn::module::Module;
 use burn::optim::{AdamConfig, GradientsParams};
 use burn::tensor::{Device, Tensor, TensorData};
+use formats::dataset::Dataset;
 use indicatif::ProgressBar;
 use rand::seq::SliceRandom;
-use formats::dataset::Dataset;
 
 use denoisers::mlp::net::MlpNet;
 use denoisers::mlp::{EpochStats, MlpConfig, MlpDenoiser, MlpError, ModelSpec, TrainHistory, encode_step};

@@ -6,15 +6,15 @@
 
 use std::path::PathBuf;
 
-use range_filters::{Denoiser, EpisodeInput, Raw};
 use denoisers::{MlpConfig, MlpDenoiser, MlpError};
-use training::mlp::train_mlp;
+use formats::dataset::{Dataset, split_episodes};
 use indicatif::ProgressBar;
 use ndarray::{Array2, Axis};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use formats::dataset::{Dataset, split_episodes};
+use range_filters::{Denoiser, EpisodeInput, Raw};
 use sim_feeder::preset::{EpisodePreset, Regime};
+use training::mlp::train_mlp;
 
 /// Episodes with a constant +1.5 m bias and small noise on every range, some
 /// slots padded and some steps dropped: the raw MSE is about 2.3 m^2 and a

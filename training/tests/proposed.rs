@@ -14,9 +14,9 @@ fn small() -> ProposedConfig {
 #[test]
 fn two_stage_training_beats_the_raw_input() {
     use denoisers::proposed::TrainConfig;
-    use training::proposed::{train_proposed, validation_mse};
     use indicatif::ProgressBar;
     use sim_feeder::preset::{EpisodePreset, Regime};
+    use training::proposed::{train_proposed, validation_mse};
     let mut preset = EpisodePreset::builtin(Regime::Challenging).unwrap();
     preset.dataset.steps = 80;
     let all = sim_feeder::regime::generate(&preset, 9, 64, || {});
@@ -84,9 +84,9 @@ fn anchor_dropout_changes_training_reproducibly_and_is_checked() {
 #[test]
 fn a_resumed_run_ends_with_the_weights_of_an_uninterrupted_one() {
     use denoisers::proposed::TrainConfig;
-    use training::proposed::{Checkpoints, TrainError, denoise_split, train_proposed};
     use indicatif::ProgressBar;
     use sim_feeder::preset::{EpisodePreset, Regime};
+    use training::proposed::{Checkpoints, TrainError, denoise_split, train_proposed};
     let mut preset = EpisodePreset::builtin(Regime::Challenging).unwrap();
     preset.dataset.steps = 40;
     let all = sim_feeder::regime::generate(&preset, 10, 24, || {});
@@ -132,8 +132,8 @@ fn a_resumed_run_ends_with_the_weights_of_an_uninterrupted_one() {
 #[test]
 fn data_parallel_workers_take_the_same_step_as_one() {
     use denoisers::proposed::TrainConfig;
-    use training::proposed::{Trainer, validation_mse};
     use sim_feeder::preset::Regime;
+    use training::proposed::{Trainer, validation_mse};
     let data = sim_feeder::regime::builtin_sample(Regime::Challenging, 8, 6).unwrap();
     let chunk: Vec<usize> = (0..6).collect();
     let after = |workers| {

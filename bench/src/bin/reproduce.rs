@@ -16,14 +16,14 @@ use bench::range_metrics::range_metrics;
 use bench::report::markdown;
 use bench::run::{EvalArgs, run_eval};
 use clap::Parser;
-use range_filters::Denoiser;
 use denoisers::proposed::{Criterion, Kept, ProposedConfig, ProposedDenoiser, TrainConfig};
-use training::proposed::{Checkpoints, train_proposed};
-use indicatif::{ProgressBar, ProgressStyle};
-use serde::Serialize;
 use formats::dataset::Dataset;
+use indicatif::{ProgressBar, ProgressStyle};
+use range_filters::Denoiser;
+use serde::Serialize;
 use sim_feeder::generate::{Request, generate};
 use sim_feeder::preset::{Preset, Regime};
+use training::proposed::{Checkpoints, train_proposed};
 
 #[global_allocator]
 static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;

@@ -24,8 +24,8 @@ use std::collections::VecDeque;
 use formats::{MAX_ANCHORS_PER_BIN, N_MAX_ANCHORS};
 use serde::Serialize;
 
-use formats::frame::{LeverArm, angle_diff_rad};
 use crate::slots::SlotTable;
+use formats::frame::{LeverArm, angle_diff_rad};
 
 /// Simulator-only truth labels that ride along with a range sample.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Default)]

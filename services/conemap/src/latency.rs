@@ -9,12 +9,12 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 use anyhow::Context;
-use formats::LocalFrame;
 use denoisers::proposed::{ProposedConfig, ProposedDenoiser, ProposedNet};
+use formats::LocalFrame;
+use formats::eventlog::{self, Event};
 use ipc_types::N_MAX_ANCHORS;
 use rand::RngExt;
 use rand_distr::StandardNormal;
-use formats::eventlog::{self, Event};
 
 use crate::launch::{self, RunPlan};
 use crate::pipeline::PipelineConfig;

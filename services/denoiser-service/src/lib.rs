@@ -5,8 +5,8 @@
 use std::path::{Path, PathBuf};
 
 use denoisers::MethodName;
-use range_filters::{Denoiser, StepInput, StreamingDenoiser};
 use ipc_types::{AlignedBin, DenoisedBin, N_MAX_ANCHORS, Stage, topics};
+use range_filters::{Denoiser, StepInput, StreamingDenoiser};
 use runtime::config::CommonConfig;
 use runtime::{Flow, ServiceReport};
 use serde::{Deserialize, Serialize};

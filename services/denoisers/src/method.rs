@@ -44,7 +44,8 @@ pub enum MethodName {
 
 impl MethodName {
     /// Every method, in report order.
-    pub const ALL: [MethodName; 6] = [Self::Raw, Self::Kalman, Self::PoseKalman, Self::Mlp, Self::PoseMlp, Self::Proposed];
+    pub const ALL: [MethodName; 6] =
+        [Self::Raw, Self::Kalman, Self::PoseKalman, Self::Mlp, Self::PoseMlp, Self::Proposed];
 
     /// The name on the command line, in configs and in reports.
     pub fn as_str(self) -> &'static str {
@@ -216,8 +217,11 @@ pub fn load(name: MethodName, dir: Option<&Path>) -> Result<Box<dyn Denoiser>, M
         }
         MethodName::Mlp | MethodName::PoseMlp => {
             let dir = need("a model directory written by train-mlp or eval")?;
-            let model = MlpDenoiser::load(dir)
-                .map_err(|e| MethodError::Mlp { method: name, dir: dir.into(), source: Box::new(e) })?;
+            let model = MlpDenoiser::load(dir).map_err(|e| MethodError::Mlp {
+                method: name,
+                dir: dir.into(),
+                source: Box::new(e),
+            })?;
             Box::new(model)
         }
         MethodName::Proposed => {

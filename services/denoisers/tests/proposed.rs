@@ -150,16 +150,17 @@ fn an_epoch_record_survives_json_bit_for_bit() {
         val_iou: Some(0.6419205903658882),
         train_secs: 92.607701687,
     };
-    let back: denoisers::proposed::EpochRecord = serde_json::from_str(&serde_json::to_string(&record).unwrap()).unwrap();
+    let back: denoisers::proposed::EpochRecord =
+        serde_json::from_str(&serde_json::to_string(&record).unwrap()).unwrap();
     assert_eq!(back.train_loss.to_bits(), record.train_loss.to_bits());
     assert_eq!(back, record);
 }
 
 #[test]
 fn the_denoiser_saves_loads_and_streams_like_its_batch_form() {
-    use range_filters::{Denoiser, EpisodeInput};
     use denoisers::proposed::{ModelError, ProposedDenoiser};
     use ndarray::Axis;
+    use range_filters::{Denoiser, EpisodeInput};
     let config = small();
     let (net, _) = net(config);
     let model = ProposedDenoiser::new(net, config, None, Vec::new());

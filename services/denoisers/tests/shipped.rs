@@ -7,9 +7,9 @@
 
 use std::path::Path;
 
-use range_filters::{Denoiser, EpisodeInput};
 use denoisers::proposed::ProposedDenoiser;
 use ndarray::Axis;
+use range_filters::{Denoiser, EpisodeInput};
 use sim_feeder::preset::Regime;
 
 #[test]

@@ -8,9 +8,9 @@
 //! from the polygon averages and counted.
 
 use crate::{SolveStatus, SolverOptions, evaluate_episode, localise_episode, map_weights};
+use formats::dataset::Dataset;
 use ndarray::{Array2, Array3, Axis, s};
 use serde::Serialize;
-use formats::dataset::Dataset;
 
 /// Per-slot status codes in `mapped/<method>.npz`.
 pub mod status {

@@ -9,9 +9,9 @@ use std::time::Instant;
 use anyhow::Context;
 use clap::Parser;
 use denoisers::proposed::{ProposedConfig, TrainConfig};
-use training::proposed::Trainer;
 use serde::Serialize;
 use sim_feeder::preset::Regime;
+use training::proposed::Trainer;
 
 /// PyTorch 2.15, 2 CPU threads, idle machine, B=16, T=250, 12 slots (the figures), s/step.
 fn pytorch_s_per_step(hidden: usize) -> Option<f64> {

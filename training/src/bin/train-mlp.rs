@@ -9,11 +9,11 @@ use std::path::PathBuf;
 
 use anyhow::Context;
 use clap::Parser;
-use range_filters::Raw;
 use denoisers::MlpConfig;
-use training::mlp::train_mlp;
-use indicatif::{ProgressBar, ProgressStyle};
 use formats::dataset::Dataset;
+use indicatif::{ProgressBar, ProgressStyle};
+use range_filters::Raw;
+use training::mlp::train_mlp;
 
 #[derive(Debug, Parser)]
 #[command(about = "Train the MLP (or, with --pose, PoseMLP) range denoiser")]

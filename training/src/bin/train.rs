@@ -12,9 +12,9 @@ use std::path::PathBuf;
 use anyhow::Context;
 use clap::Parser;
 use denoisers::proposed::{Criterion, ProposedConfig, TrainConfig};
-use training::proposed::{Checkpoints, TrainError, train_proposed};
-use indicatif::{ProgressBar, ProgressStyle};
 use formats::dataset::Dataset;
+use indicatif::{ProgressBar, ProgressStyle};
+use training::proposed::{Checkpoints, TrainError, train_proposed};
 
 #[global_allocator]
 static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;

@@ -70,7 +70,11 @@ impl Pool {
 }
 
 /// Add `other`'s gradient of `id` into `into`'s.
-pub(super) fn merge<const D: usize>(into: &mut GradientsParams, other: &mut GradientsParams, id: burn::module::ParamId) {
+pub(super) fn merge<const D: usize>(
+    into: &mut GradientsParams,
+    other: &mut GradientsParams,
+    id: burn::module::ParamId,
+) {
     if let Some(g) = other.remove::<D>(id) {
         let sum = match into.remove::<D>(id) {
             Some(mine) => mine + g,

@@ -24,7 +24,7 @@ pub enum SaveError {
 /// directory itself, the other one under `dir/best-range/` or
 /// `dir/best-iou/`, each with `history.png`. Returns the kept record.
 pub fn save_trained(
-trained: Trained,
+    trained: Trained,
     cfg: &TrainConfig,
     keep: Criterion,
     dir: &Path,

@@ -4,9 +4,9 @@ use std::path::{Path, PathBuf};
 
 use burn::store::{ApplyError, ModuleSnapshot, SafetensorsStore};
 use burn::tensor::Device;
-use range_filters::{Denoiser, EpisodeInput, StepInput, StreamingDenoiser};
 use formats::N_MAX_ANCHORS;
 use ndarray::Array2;
+use range_filters::{Denoiser, EpisodeInput, StepInput, StreamingDenoiser};
 
 use super::net::MlpNet;
 use super::weights::{Scratch, Weights};

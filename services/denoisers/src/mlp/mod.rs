@@ -32,8 +32,8 @@ use serde::{Deserialize, Serialize};
 
 pub use denoiser::MlpDenoiser;
 pub use error::MlpError;
-pub use weights::Weights;
 pub use history::{EpochStats, TrainHistory};
+pub use weights::Weights;
 
 /// Ranges and tag positions are divided by this before they enter the
 /// network, and the residual it predicts is in these units. 50 m is about

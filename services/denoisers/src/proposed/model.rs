@@ -7,9 +7,9 @@ use std::sync::Mutex;
 
 use burn::store::{ApplyError, ModuleSnapshot, SafetensorsStore};
 use burn::tensor::Device;
-use range_filters::{Denoiser, EpisodeInput, StepInput, StreamingDenoiser};
 use formats::N_MAX_ANCHORS;
 use ndarray::Array2;
+use range_filters::{Denoiser, EpisodeInput, StepInput, StreamingDenoiser};
 use serde::{Deserialize, Serialize};
 
 use super::{EpochRecord, ProposedConfig, ProposedNet, StreamNet, StreamState, TrainConfig};
