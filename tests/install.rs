@@ -46,7 +46,7 @@ fn an_installed_binary_finds_the_model_installed_beside_it() {
     let out = run_with_watchdog(cmd, Duration::from_secs(300));
     assert_ok(&out, &out_dir);
     let stdout = String::from_utf8_lossy(&out.stdout);
-    let expected = format!("denoiser: proposed, model {}", model.display());
+    let expected = format!("denoiser: proposed, model {}", std::fs::canonicalize(&model).unwrap().display());
     assert!(stdout.contains(&expected), "expected `{expected}` in:\n{stdout}");
     let summary = json(&out_dir.join("summary.json"));
     let bins = summary["bins"].as_u64().unwrap();

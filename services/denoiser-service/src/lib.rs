@@ -62,7 +62,7 @@ pub fn default_model_dir() -> Result<PathBuf, NoModel> {
         return Ok(looked[0].clone());
     }
     match looked.iter().find(|d| d.join("config.json").is_file()) {
-        Some(dir) => Ok(std::path::absolute(dir).unwrap_or_else(|_| dir.clone())),
+        Some(dir) => Ok(std::fs::canonicalize(dir).unwrap_or_else(|_| dir.clone())),
         None => Err(NoModel { looked }),
     }
 }
