@@ -1,6 +1,9 @@
 //! The dataset format on simulated episodes: written, read back and
 //! validated through `formats`, with the simulator as the source of data.
 
+// A test helper that cannot go on should stop the test.
+#![allow(clippy::expect_used, clippy::unwrap_used)]
+
 use std::path::{Path, PathBuf};
 
 use formats::dataset::Dataset;
