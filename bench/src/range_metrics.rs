@@ -51,25 +51,15 @@ pub struct RangeMetrics {
     pub episode_mse: Vec<f64>,
 }
 
-/// Nearest-rank percentile of unsorted values.
+/// Nearest-rank percentile of unsorted values (0 for none).
 pub fn percentile(values: &mut [f64], p: f64) -> f64 {
-    if values.is_empty() {
-        return 0.0;
-    }
     values.sort_unstable_by(f64::total_cmp);
-    values[((p * values.len() as f64).ceil() as usize).clamp(1, values.len()) - 1]
+    formats::stats::percentile_sorted(values, p).unwrap_or(0.0)
 }
 
-/// Overall MSE of `d_hat` over observed samples of `data`.
+/// Overall MSE of `d_hat` over observed samples of `data` (0 for none).
 pub fn overall_mse(data: &Dataset, d_hat: &Array3<f32>) -> f64 {
-    let (mut sum, mut n) = (0.0f64, 0u64);
-    for ((h, g), m) in d_hat.iter().zip(data.d_gt.iter()).zip(data.mask.iter()) {
-        if *m == 1 {
-            sum += f64::from(h - g).powi(2);
-            n += 1;
-        }
-    }
-    if n == 0 { 0.0 } else { sum / n as f64 }
+    formats::stats::masked_mse(d_hat, &data.d_gt, &data.mask).unwrap_or(0.0)
 }
 
 /// Every range figure of `d_hat` ([E,T,N], the method's output) on `data`.

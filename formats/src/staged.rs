@@ -3,7 +3,10 @@
 //! completion marker (`meta.json`) renamed last. A failed run leaves no file
 //! that looks finished.
 
+use std::fs::File;
+use std::io::Write;
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicU64, Ordering};
 
 /// The output directory could not be prepared or a file not placed.
 #[derive(Debug, thiserror::Error)]
@@ -69,14 +72,59 @@ impl Drop for Staged {
     }
 }
 
-/// Write one file all-or-nothing: `bytes` go to a temporary file beside
-/// `path`, which is then renamed over it, so a reader sees the old file or
-/// the new one, never a part.
-pub fn write_atomically(path: &Path, bytes: &[u8]) -> Result<(), OutputError> {
-    let name = path.file_name().map_or_else(|| "file".into(), |n| n.to_string_lossy().into_owned());
-    let tmp = path.with_file_name(format!(".{name}.partial"));
-    std::fs::write(&tmp, bytes).map_err(|source| OutputError { path: tmp.clone(), source })?;
-    std::fs::rename(&tmp, path).map_err(|source| OutputError { path: path.into(), source })
+/// One file could not be written all-or-nothing.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum AtomicWriteError {
+    /// The path names no file (it ends in `..` or is a root).
+    #[error("{path} names no file")]
+    NoFileName {
+        /// The path.
+        path: PathBuf,
+    },
+    /// A step of the write failed.
+    #[error("{operation} {path}")]
+    Io {
+        /// What was being done: creating, writing, syncing or renaming.
+        operation: &'static str,
+        /// The file.
+        path: PathBuf,
+        /// What the OS said.
+        source: std::io::Error,
+    },
+}
+
+/// Write one file all-or-nothing, the one way conemap does: `bytes` go to
+/// a hidden temporary file beside `path` (a rename is atomic only within
+/// one file system), unique per process and call so that concurrent
+/// writers never share one, are synced, and the file is renamed over
+/// `path`. A reader sees the old file or the new one whole; on failure the
+/// temporary file is removed and `path` is untouched.
+pub fn write_atomically(path: &Path, bytes: &[u8]) -> Result<(), AtomicWriteError> {
+    static SEQUENCE: AtomicU64 = AtomicU64::new(0);
+    let Some(file_name) = path.file_name() else {
+        return Err(AtomicWriteError::NoFileName { path: path.to_owned() });
+    };
+    let mut temp_name = std::ffi::OsString::from(".");
+    temp_name.push(file_name);
+    temp_name.push(format!(".{}.{}.tmp", std::process::id(), SEQUENCE.fetch_add(1, Ordering::Relaxed)));
+    let temp_path = path.with_file_name(temp_name);
+    let io = |operation: &'static str, at: &Path| {
+        let path = at.to_owned();
+        move |source| AtomicWriteError::Io { operation, path, source }
+    };
+    let result = (|| {
+        let mut file = File::create(&temp_path).map_err(io("creating", &temp_path))?;
+        file.write_all(bytes).map_err(io("writing", &temp_path))?;
+        // Without the sync a crash right after the rename can leave an empty file under the name.
+        file.sync_all().map_err(io("syncing", &temp_path))?;
+        std::fs::rename(&temp_path, path).map_err(io("renaming the new file over", path))
+    })();
+    if result.is_err() {
+        // Best effort: the temporary file may not exist, and the first error is the one to report.
+        let _ = std::fs::remove_file(&temp_path);
+    }
+    result
 }
 
 #[cfg(test)]

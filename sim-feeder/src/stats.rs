@@ -42,8 +42,7 @@ impl ErrorStats {
             *e = e.abs();
         }
         errors.sort_unstable_by(f32::total_cmp);
-        // Nearest-rank percentile.
-        let pct = |p: f64| f64::from(errors[((p * n as f64).ceil() as usize).clamp(1, n) - 1]);
+        let pct = |p: f64| formats::stats::percentile_sorted(errors, p).map_or(0.0, f64::from);
         Self {
             samples: n as u64,
             mse_m2: sq / n as f64,

@@ -144,14 +144,17 @@ pub enum MethodError {
         /// The method in the file.
         found: MethodName,
     },
-    /// `method.json` could not be written.
-    #[error("{path}: cannot write the method file")]
-    Write {
-        /// The file.
+    /// The method directory could not be made.
+    #[error("{path}: cannot create the method directory")]
+    CreateDir {
+        /// The directory.
         path: PathBuf,
         /// Why.
         source: std::io::Error,
     },
+    /// `method.json` could not be written.
+    #[error("cannot write the method file")]
+    Write(#[from] formats::staged::AtomicWriteError),
     /// An MLP model directory did not load.
     #[error("method `{method}`: loading {dir}")]
     Mlp {
@@ -183,12 +186,10 @@ impl MethodFile {
 
     /// Write `dir/method.json` (the directory is created).
     pub fn save(&self, dir: &Path) -> Result<(), MethodError> {
-        let path = dir.join(METHOD_FILE);
-        let write = |source| MethodError::Write { path: path.clone(), source };
-        std::fs::create_dir_all(dir).map_err(write)?;
+        std::fs::create_dir_all(dir).map_err(|source| MethodError::CreateDir { path: dir.into(), source })?;
         // Serialising plain numbers into a String cannot fail.
         let text = serde_json::to_string_pretty(self).unwrap_or_default();
-        formats::staged::write_atomically(&path, text.as_bytes()).map_err(|e| write(e.source))
+        Ok(formats::staged::write_atomically(&dir.join(METHOD_FILE), text.as_bytes())?)
     }
 
     /// Read `dir/method.json`.

@@ -79,13 +79,11 @@ impl ServiceReport {
             + self.outputs.iter().map(|o| o.discarded + o.send_errors).sum::<u64>()
     }
 
-    /// Write as pretty JSON to `path` (through a temporary file, so a reader
-    /// never sees half of it).
+    /// Write as pretty JSON to `path`, all-or-nothing
+    /// ([`formats::staged::write_atomically`]), so a reader never sees half of it.
     pub fn write(&self, path: &Path) -> std::io::Result<()> {
         let json = serde_json::to_vec_pretty(self).map_err(std::io::Error::other)?;
-        let tmp = path.with_extension("json.tmp");
-        std::fs::write(&tmp, json)?;
-        std::fs::rename(tmp, path)
+        formats::staged::write_atomically(path, &json).map_err(std::io::Error::other)
     }
 }
 

@@ -86,5 +86,5 @@ pub(super) fn save_net(net: &ProposedNet, path: &std::path::Path) -> Result<(), 
 }
 
 pub(super) fn write_atomically(path: &std::path::Path, text: &str) -> Result<(), TrainError> {
-    formats::staged::write_atomically(path, text.as_bytes()).map_err(|e| checkpoint_error(&e.path, e.source))
+    formats::staged::write_atomically(path, text.as_bytes()).map_err(|e| checkpoint_error(path, e))
 }
