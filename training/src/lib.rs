@@ -1,6 +1,7 @@
 //! Training of conemap's learned denoisers (the models themselves, and their
 //! inference, are in the `denoisers` crate).
 //!
+//! * [`fit`]: the one epoch loop both train with.
 //! * [`mlp`]: the MLP and PoseMLP baselines, trained on every episode step.
 //! * [`proposed`]: the paper's two-stage training, with data-parallel
 //!   workers, checkpoints and `--resume`.
@@ -8,6 +9,7 @@
 //! * [`allocator`]: the binaries' allocator settings.
 
 pub mod allocator;
+pub mod fit;
 pub mod mlp;
 pub mod plot;
 pub mod proposed;

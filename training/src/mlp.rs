@@ -1,15 +1,13 @@
 //! Training of the MLP and PoseMLP baselines: every (episode, step) row of
 //! the train split is a sample.
 
-use std::time::Instant;
-
 use burn::module::Module;
 use burn::optim::{AdamConfig, GradientsParams};
 use burn::tensor::{Device, Tensor, TensorData};
 use formats::dataset::Dataset;
 use indicatif::ProgressBar;
-use rand::seq::SliceRandom;
 
+use crate::fit::{Best, EpochAt, EpochEnd, Learner, Schedule, Scores, Start, fit};
 use denoisers::mlp::net::MlpNet;
 use denoisers::mlp::{EpochStats, MlpConfig, MlpDenoiser, MlpError, ModelSpec, TrainHistory, encode_step};
 
@@ -156,14 +154,78 @@ fn validate(net: &MlpNet, rows: &Rows, device: &Device) -> f64 {
     sum / count.max(1.0)
 }
 
+/// The MLP's side of the shared loop: one Adam step on a batch of rows.
+struct MlpLearner<'a> {
+    net: Option<MlpNet>,
+    optim: burn::optim::ModuleOptimizer,
+    learning_rate: f64,
+    train: &'a Rows,
+    val: &'a Rows,
+    buf: GatherBuf,
+    device: Device,
+    plain: Device,
+    epochs: Vec<EpochStats>,
+}
+
+impl Learner for MlpLearner<'_> {
+    type Model = MlpNet;
+    type Error = MlpError;
+
+    fn step(&mut self, _at: EpochAt, indices: &[usize]) -> Result<f32, MlpError> {
+        let Some(net) = self.net.take() else { return Ok(f32::NAN) };
+        let (batch, count) = self.train.gather(indices, &mut self.buf, &self.device);
+        let loss = squared_error_sum(&net, batch).div_scalar(count.max(1.0));
+        let value = loss.clone().into_scalar::<f32>();
+        self.net = Some(if value.is_finite() {
+            let grads = GradientsParams::from_grads(loss.backward(), &net);
+            self.optim.step(self.learning_rate, net, grads)
+        } else {
+            net
+        });
+        Ok(value)
+    }
+
+    fn validate(&mut self, at: EpochAt) -> Result<(MlpNet, Scores), MlpError> {
+        let Some(net) = &self.net else {
+            return Err(MlpError::Config { key: "epochs", problem: "must be at least 1" });
+        };
+        let frozen = net.valid();
+        let mse_m2 = validate(&frozen, self.val, &self.plain);
+        if !mse_m2.is_finite() {
+            return Err(MlpError::NonFiniteValidation { epoch: at.epoch, mse_m2 });
+        }
+        Ok((frozen, Scores { mse_m2, iou: None }))
+    }
+
+    fn epoch_end(&mut self, end: &EpochEnd, _best: &Best<MlpNet>) -> Result<(), MlpError> {
+        self.epochs.push(EpochStats {
+            epoch: end.at.epoch,
+            train_mse_m2: end.train_loss,
+            val_mse_m2: end.scores.mse_m2,
+            train_secs: end.train_secs,
+            val_secs: end.val_secs,
+        });
+        Ok(())
+    }
+
+    fn non_finite(&self, at: EpochAt, batch: usize, loss: f32) -> MlpError {
+        MlpError::NonFiniteLoss { epoch: at.epoch, batch, loss }
+    }
+
+    fn paused(&self, _epochs_done: usize) -> MlpError {
+        MlpError::Config { key: "epochs", problem: "stopped before the last epoch" }
+    }
+}
+
 /// Train an MLP (or PoseMLP, per `cfg.with_pose`) on `train`, keeping the
 /// epoch with the lowest masked MSE on `val`.
 ///
-/// Runs on burn's flex CPU backend with autodiff. Weight initialisation and
-/// the per-epoch row shuffle come from a ChaCha8 generator seeded with
-/// `cfg.seed`, so a seed gives the same model. `progress` advances once per
-/// batch (its length is set here). A NaN or infinite loss stops training
-/// with [`MlpError::NonFiniteLoss`] and returns no model.
+/// Runs on burn's flex CPU backend with autodiff, through the shared epoch
+/// loop ([`crate::fit`]). Weight initialisation and the per-epoch row
+/// shuffle come from a ChaCha8 generator seeded with `cfg.seed`, so a seed
+/// gives the same model. `progress` advances once per batch (its length is
+/// set here). A NaN or infinite loss stops training with
+/// [`MlpError::NonFiniteLoss`] and returns no model.
 pub fn train_mlp(
     train: &Dataset,
     val: &Dataset,
@@ -188,70 +250,32 @@ pub fn train_mlp(
     let plain = Device::flex();
     let device = plain.clone().autodiff();
     device.seed(cfg.seed);
+    // One generator: the weights first, then every epoch's shuffle.
     let mut rng = formats::rng_for(cfg.seed, 0);
-    let mut net = MlpNet::init(&spec, &mut rng, &device);
-    let mut optim = AdamConfig::new().init();
-
-    let mut history = TrainHistory {
-        raw_val_mse_m2: val_rows.raw_mse_m2(),
-        train_rows: train_rows.len,
+    let net = MlpNet::init(&spec, &mut rng, &device);
+    let mut learner = MlpLearner {
+        net: Some(net),
+        optim: AdamConfig::new().init(),
+        learning_rate: cfg.learning_rate,
+        train: &train_rows,
+        val: &val_rows,
+        buf: GatherBuf::default(),
+        device,
+        plain,
         epochs: Vec::with_capacity(cfg.epochs),
-        best_epoch: 0,
-        best_val_mse_m2: f64::INFINITY,
     };
-    let mut best = None;
-    let mut order: Vec<usize> = (0..train_rows.len).collect();
-    let batches = train_rows.len.div_ceil(cfg.batch_size);
-    progress.set_length((batches * cfg.epochs) as u64);
-    let mut buf = GatherBuf::default();
-
-    for epoch in 1..=cfg.epochs {
-        let started = Instant::now();
-        order.shuffle(&mut rng);
-        let mut loss_sum = 0.0f64;
-        for (batch_index, indices) in order.chunks(cfg.batch_size).enumerate() {
-            let (batch, count) = train_rows.gather(indices, &mut buf, &device);
-            let loss = squared_error_sum(&net, batch).div_scalar(count.max(1.0));
-            let loss_value = loss.clone().into_scalar::<f32>();
-            if !loss_value.is_finite() {
-                return Err(MlpError::NonFiniteLoss { epoch, batch: batch_index, loss: loss_value });
-            }
-            loss_sum += f64::from(loss_value);
-            let grads = GradientsParams::from_grads(loss.backward(), &net);
-            net = optim.step(cfg.learning_rate, net, grads);
-            progress.inc(1);
-            if batch_index % 64 == 0 {
-                progress.set_message(format!("epoch {epoch}/{} loss {loss_value:.3} m^2", cfg.epochs));
-            }
-        }
-        let train_secs = started.elapsed().as_secs_f64();
-
-        let started = Instant::now();
-        let frozen = net.valid();
-        let val_mse_m2 = validate(&frozen, &val_rows, &plain);
-        let val_secs = started.elapsed().as_secs_f64();
-        if !val_mse_m2.is_finite() {
-            return Err(MlpError::NonFiniteValidation { epoch, mse_m2: val_mse_m2 });
-        }
-        history.epochs.push(EpochStats {
-            epoch,
-            train_mse_m2: loss_sum / batches as f64,
-            val_mse_m2,
-            train_secs,
-            val_secs,
-        });
-        if val_mse_m2 < history.best_val_mse_m2 {
-            history.best_epoch = epoch;
-            history.best_val_mse_m2 = val_mse_m2;
-            best = Some(frozen.to_weights(&spec)?);
-        }
-        progress.set_message(format!(
-            "epoch {epoch}/{}: val {val_mse_m2:.3} m^2 (raw {:.3})",
-            cfg.epochs, history.raw_val_mse_m2
-        ));
-    }
-    let Some(weights) = best else {
+    let schedule = Schedule { stages: &[cfg.epochs], samples: train_rows.len, batch: cfg.batch_size };
+    let best = fit(&mut learner, schedule, &mut rng, Start::default(), progress)?;
+    let Some(kept) = best.mse else {
         return Err(MlpError::Config { key: "epochs", problem: "must be at least 1" });
     };
+    let history = TrainHistory {
+        raw_val_mse_m2: val_rows.raw_mse_m2(),
+        train_rows: train_rows.len,
+        epochs: learner.epochs,
+        best_epoch: kept.index + 1,
+        best_val_mse_m2: kept.score,
+    };
+    let weights = kept.model.to_weights(&spec)?;
     Ok((MlpDenoiser::from_weights(weights, history.clone()), history))
 }

@@ -12,20 +12,18 @@
 //! with the lowest one is kept. A non-finite loss stops training with the
 //! stage, epoch and batch named, and no model is returned.
 
-use std::time::Instant;
-
 use burn::module::Module;
 use burn::tensor::Device;
 use denoisers::proposed::{EpochRecord, ProposedNet, TrainConfig};
 use formats::dataset::Dataset;
 use indicatif::ProgressBar;
-use rand::seq::SliceRandom;
 
 use super::checkpoint::{
     BEST_IOU_FILE, BEST_RANGE_FILE, Checkpoints, NET_FILE, OPTIM_FILE, PROGRESS_FILE, Progress, checkpoint_error,
     checkpoint_file, first_difference, remove_stale, save_net, write_atomically,
 };
 use super::{TrainError, Trainer, validate};
+use crate::fit::{Best, EpochAt, EpochEnd, Kept, Learner, Schedule, Scores, Start, fit};
 
 /// What training returns: the two kept checkpoints and the record.
 #[derive(Debug)]
@@ -37,6 +35,81 @@ pub struct Trained {
     pub best_iou: ProposedNet,
     /// Every epoch, in order.
     pub history: Vec<EpochRecord>,
+}
+
+/// The paper's network's side of the shared loop ([`crate::fit`]): one Adam
+/// step over the worker pool, validation by range MSE and polygon IoU, the
+/// record and the checkpoints.
+struct ProposedLearner<'a> {
+    trainer: Trainer,
+    train: &'a Dataset,
+    val: &'a Dataset,
+    plain: Device,
+    checkpoints: Option<Checkpoints<'a>>,
+    state: Progress,
+}
+
+impl Learner for ProposedLearner<'_> {
+    type Model = ProposedNet;
+    type Error = TrainError;
+
+    fn start_epoch(&mut self, at: EpochAt) {
+        self.trainer.start_epoch(at.index);
+    }
+
+    fn step(&mut self, at: EpochAt, indices: &[usize]) -> Result<f32, TrainError> {
+        Ok(self.trainer.step(self.train, indices, at.stage).unwrap_or_else(|loss| loss))
+    }
+
+    fn validate(&mut self, _at: EpochAt) -> Result<(ProposedNet, Scores), TrainError> {
+        let frozen = self.trainer.net().ok_or(TrainError::NoStage2)?;
+        let (mse_m2, iou) = validate(&frozen, self.val, &self.plain)?;
+        Ok((frozen, Scores { mse_m2, iou }))
+    }
+
+    fn epoch_end(&mut self, end: &EpochEnd, best: &Best<ProposedNet>) -> Result<(), TrainError> {
+        self.state.history.push(EpochRecord {
+            stage: end.at.stage,
+            epoch: end.at.epoch,
+            train_loss: end.train_loss,
+            val_mse_m2: end.scores.mse_m2,
+            val_iou: end.scores.iou,
+            train_secs: end.train_secs,
+        });
+        self.state.best_range = best.mse.as_ref().map(|k| (k.index, k.score));
+        self.state.best_iou = best.iou.as_ref().map(|k| (k.index, k.score));
+        let Some(c) = self.checkpoints else { return Ok(()) };
+        let done = self.state.history.len();
+        self.trainer.save(c.dir, done)?;
+        for (better, kept, kind) in
+            [(end.best_mse, &best.mse, BEST_RANGE_FILE), (end.best_iou, &best.iou, BEST_IOU_FILE)]
+        {
+            if let (true, Some(kept)) = (better, kept) {
+                save_net(&kept.model, &c.dir.join(checkpoint_file(kind, kept.index)))?;
+            }
+        }
+        let text = serde_json::to_string_pretty(&self.state).map_err(|e| checkpoint_error(c.dir, e))?;
+        write_atomically(&c.dir.join(PROGRESS_FILE), &(text + "\n"))?;
+        let keep: Vec<String> = [Some((NET_FILE, done)), Some((OPTIM_FILE, done))]
+            .into_iter()
+            .chain([
+                self.state.best_range.map(|(i, _)| (BEST_RANGE_FILE, i)),
+                self.state.best_iou.map(|(i, _)| (BEST_IOU_FILE, i)),
+            ])
+            .flatten()
+            .map(|(kind, epoch)| checkpoint_file(kind, epoch))
+            .collect();
+        remove_stale(c.dir, &keep);
+        Ok(())
+    }
+
+    fn non_finite(&self, at: EpochAt, batch: usize, loss: f32) -> TrainError {
+        TrainError::NonFiniteLoss { stage: at.stage, epoch: at.epoch, batch, loss }
+    }
+
+    fn paused(&self, epochs_done: usize) -> TrainError {
+        TrainError::Paused { epochs_done }
+    }
 }
 
 /// Train on `train`; validate on `val` after every epoch; keep the stage-2
@@ -61,12 +134,10 @@ pub fn train_proposed(
     if val.shape().episodes == 0 {
         return Err(TrainError::EmptySplit { split: "val" });
     }
-    let plain = Device::flex();
     let mut trainer = Trainer::new(cfg);
     let fresh = trainer.net().ok_or(TrainError::NoStage2)?;
     let mut state = Progress { config: *cfg, history: Vec::new(), best_range: None, best_iou: None };
-    let mut best_range_net: Option<ProposedNet> = None;
-    let mut best_iou_net: Option<ProposedNet> = None;
+    let mut start = Start { stop_after: checkpoints.and_then(|c| c.stop_after_epochs), ..Start::default() };
     if let Some(c) = checkpoints {
         std::fs::create_dir_all(c.dir).map_err(|e| checkpoint_error(c.dir, e))?;
         let path = c.dir.join(PROGRESS_FILE);
@@ -77,102 +148,24 @@ pub fn train_proposed(
                 return Err(TrainError::ResumeMismatch { path, key, found, requested });
             }
             trainer.load(c.dir, saved.history.len())?;
-            let load_best = |kind: &str, index: usize| -> Result<ProposedNet, TrainError> {
+            let load_best = |kind: &str, (index, score): (usize, f64)| -> Result<Kept<ProposedNet>, TrainError> {
                 let p = c.dir.join(checkpoint_file(kind, index));
-                fresh.clone().try_load_file(&p).map_err(|e| checkpoint_error(&p, e))
+                let model = fresh.clone().try_load_file(&p).map_err(|e| checkpoint_error(&p, e))?;
+                Ok(Kept { index, score, model })
             };
-            best_range_net = saved.best_range.map(|(i, _)| load_best(BEST_RANGE_FILE, i)).transpose()?;
-            best_iou_net = saved.best_iou.map(|(i, _)| load_best(BEST_IOU_FILE, i)).transpose()?;
+            start.best = Best {
+                mse: saved.best_range.map(|k| load_best(BEST_RANGE_FILE, k)).transpose()?,
+                iou: saved.best_iou.map(|k| load_best(BEST_IOU_FILE, k)).transpose()?,
+            };
+            start.done = saved.history.len();
             state = saved;
         }
     }
-    let mut rng = formats::rng_for(cfg.seed, 0);
-    let mut order: Vec<usize> = (0..episodes).collect();
-    let batches = episodes.div_ceil(cfg.batch_episodes);
-    let epochs = cfg.stage1_epochs + cfg.stage2_epochs;
-    progress.set_length((epochs * batches) as u64);
-    progress.set_position((state.history.len() * batches) as u64);
-    for index in 0..epochs {
-        let (stage, epoch) =
-            if index < cfg.stage1_epochs { (1u8, index + 1) } else { (2u8, index + 1 - cfg.stage1_epochs) };
-        // The same shuffles as an uninterrupted run, also after a resume.
-        order.shuffle(&mut rng);
-        if index < state.history.len() {
-            continue;
-        }
-        if let Some(limit) = checkpoints.and_then(|c| c.stop_after_epochs)
-            && index >= limit
-        {
-            return Err(TrainError::Paused { epochs_done: index });
-        }
-        let started = Instant::now();
-        let mut loss_sum = 0.0f64;
-        trainer.start_epoch(index);
-        for (batch, chunk) in order.chunks(cfg.batch_episodes).enumerate() {
-            let value = trainer.step(train, chunk, stage).map_err(|loss| TrainError::NonFiniteLoss {
-                stage,
-                epoch,
-                batch,
-                loss,
-            })?;
-            loss_sum += f64::from(value);
-            progress.inc(1);
-        }
-        let train_secs = started.elapsed().as_secs_f64();
-        let Some(frozen) = trainer.net() else { return Err(TrainError::NoStage2) };
-        let (val_mse_m2, val_iou) = validate(&frozen, val, &plain)?;
-        state.history.push(EpochRecord {
-            stage,
-            epoch,
-            train_loss: loss_sum / batches as f64,
-            val_mse_m2,
-            val_iou,
-            train_secs,
-        });
-        let at = state.history.len() - 1;
-        progress.set_message(format!(
-            "stage {stage} epoch {epoch}: val {val_mse_m2:.3} m^2, IoU {}",
-            val_iou.map_or("-".into(), |v| format!("{v:.3}"))
-        ));
-        let mut improved = (false, false);
-        if stage == 2 && val_mse_m2.is_finite() && state.best_range.is_none_or(|(_, b)| val_mse_m2 < b) {
-            state.best_range = Some((at, val_mse_m2));
-            best_range_net = Some(frozen.clone());
-            improved.0 = true;
-        }
-        if stage == 2
-            && let Some(iou) = val_iou
-            && state.best_iou.is_none_or(|(_, b)| iou > b)
-        {
-            state.best_iou = Some((at, iou));
-            best_iou_net = Some(frozen.clone());
-            improved.1 = true;
-        }
-        if let Some(c) = checkpoints {
-            let done = state.history.len();
-            trainer.save(c.dir, done)?;
-            for (better, net, kind) in
-                [(improved.0, &best_range_net, BEST_RANGE_FILE), (improved.1, &best_iou_net, BEST_IOU_FILE)]
-            {
-                if let (true, Some(net)) = (better, net) {
-                    save_net(net, &c.dir.join(checkpoint_file(kind, at)))?;
-                }
-            }
-            let text = serde_json::to_string_pretty(&state).map_err(|e| checkpoint_error(c.dir, e))?;
-            write_atomically(&c.dir.join(PROGRESS_FILE), &(text + "\n"))?;
-            let keep: Vec<String> = [Some((NET_FILE, done)), Some((OPTIM_FILE, done))]
-                .into_iter()
-                .chain([
-                    state.best_range.map(|(i, _)| (BEST_RANGE_FILE, i)),
-                    state.best_iou.map(|(i, _)| (BEST_IOU_FILE, i)),
-                ])
-                .flatten()
-                .map(|(kind, epoch)| checkpoint_file(kind, epoch))
-                .collect();
-            remove_stale(c.dir, &keep);
-        }
-    }
-    let best_range = best_range_net.ok_or(TrainError::NoStage2)?;
-    let best_iou = best_iou_net.unwrap_or_else(|| best_range.clone());
-    Ok(Trained { best_range, best_iou, history: state.history })
+    let mut learner = ProposedLearner { trainer, train, val, plain: Device::flex(), checkpoints, state };
+    let stages = [cfg.stage1_epochs, cfg.stage2_epochs];
+    let schedule = Schedule { stages: &stages, samples: episodes, batch: cfg.batch_episodes };
+    let best = fit(&mut learner, schedule, &mut formats::rng_for(cfg.seed, 0), start, progress)?;
+    let best_range = best.mse.ok_or(TrainError::NoStage2)?.model;
+    let best_iou = best.iou.map_or_else(|| best_range.clone(), |k| k.model);
+    Ok(Trained { best_range, best_iou, history: learner.state.history })
 }
