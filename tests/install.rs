@@ -40,7 +40,18 @@ fn an_installed_binary_finds_the_model_installed_beside_it() {
     let mut cmd = Command::new(&exe);
     cmd.current_dir(&prefix)
         .env_remove("CONEMAP_MODEL")
-        .args(["run", "--sim", "field", "--duration-s", "10", "--speed", "0", "--no-visualiser"])
+        .args([
+            "run",
+            "--sim",
+            "field",
+            "--method",
+            "proposed",
+            "--duration-s",
+            "10",
+            "--speed",
+            "0",
+            "--no-visualiser",
+        ])
         .args(["--instance", &instance("install"), "--out"])
         .arg(&out_dir);
     let out = run_with_watchdog(cmd, Duration::from_secs(300));
@@ -57,7 +68,7 @@ fn an_installed_binary_finds_the_model_installed_beside_it() {
     let mut cmd = Command::new(&exe);
     cmd.current_dir(&prefix)
         .env("CONEMAP_MODEL", prefix.join("no-such-model"))
-        .args(["run", "--sim", "field", "--duration-s", "1", "--speed", "0", "--no-visualiser"])
+        .args(["run", "--sim", "field", "--method", "proposed", "--duration-s", "1", "--speed", "0", "--no-visualiser"])
         .args(["--instance", &instance("install-bad"), "--out"])
         .arg(prefix.join("out-bad"));
     let bad = run_with_watchdog(cmd, Duration::from_secs(120));

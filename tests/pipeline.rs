@@ -30,8 +30,9 @@ fn a_simulated_drive_maps_the_cones_and_loses_nothing() {
     let bins = summary["bins"].as_u64().unwrap();
     assert!((590..=601).contains(&bins), "{bins} bins");
 
-    // Every cone of the site found, each within 0.75 m of the truth, the work zone within IoU 0.8
-    // (the shipped field model on seed 7: errors 0.11-0.52 m, IoU 0.92; raw ranges give IoU 0.73).
+    // Every cone of the site found, each within 0.75 m of the truth, the work zone within IoU 0.7
+    // (the default, raw ranges through the Huber mapper, on seed 7: errors 0.39-0.63 m, IoU 0.79;
+    // least squares gives 0.46-0.79 m, IoU 0.73).
     assert_eq!(summary["true_cones"].as_u64(), Some(4));
     let cones = summary["cones"].as_array().unwrap();
     assert_eq!(cones.len(), 4, "{cones:?}");
@@ -40,7 +41,7 @@ fn a_simulated_drive_maps_the_cones_and_loses_nothing() {
         let err = c["error_m"].as_f64().unwrap();
         assert!(err < 0.75, "cone {} is {err:.2} m off", c["anchor_id"]);
     }
-    assert!(summary["polygon_iou"].as_f64().unwrap() > 0.8, "{summary}");
+    assert!(summary["polygon_iou"].as_f64().unwrap() > 0.7, "{summary}");
 
     // Nothing lost or discarded anywhere; every service stopped by itself.
     let stages = summary["stages"].as_array().unwrap();

@@ -8,10 +8,11 @@ use serde::Serialize;
 use mapper::EpisodeError;
 
 use crate::data::episode;
-use crate::downstream::{MapSummary, Mapped, map_split};
+use crate::downstream::{MapSummary, Mapped, map_split, map_split_with};
 use crate::range_metrics::{RangeMetrics, overall_mse, range_metrics, stack};
 use crate::statistics::{Interval, bootstrap_mean, spearman};
 use crate::stress;
+use mapper::{Loss, SolverOptions};
 
 /// Dropout rates of the stress test.
 pub const DROPOUT_RATES: [f64; 3] = [0.1, 0.3, 0.5];
@@ -71,6 +72,8 @@ pub struct Evaluation {
     pub episode_mse: Interval,
     /// Downstream maps on the unperturbed test split.
     pub map: MapSummary,
+    /// The same maps solved with the robust (Huber IRLS) loss.
+    pub map_robust: MapSummary,
     /// Spearman correlation of episode MSE with episode IoU (non-degenerate episodes).
     pub spearman_mse_iou: Option<f64>,
     /// Spearman correlation of episode MSE with episode Hausdorff distance.
@@ -110,6 +113,8 @@ pub fn evaluate(
     let range = range_metrics(test, d_hat);
     let episode_mse = bootstrap_mean(&range.episode_mse, RESAMPLES, settings.seed);
     let mapped = map_split(test, d_hat, settings.oracle)?;
+    let robust = SolverOptions::default().with_loss(Loss::Huber);
+    let map_robust = map_split_with(test, d_hat, settings.oracle, &robust)?.summary();
     let spearman_mse_iou = paired(&range.episode_mse, &mapped.iou);
     let spearman_mse_hausdorff = paired(&range.episode_mse, &mapped.hausdorff_m);
     progress();
@@ -144,6 +149,7 @@ pub fn evaluate(
         range,
         episode_mse,
         map: mapped.summary(),
+        map_robust,
         spearman_mse_iou,
         spearman_mse_hausdorff,
         dropout,

@@ -197,6 +197,17 @@ pub fn markdown(r: &Report) -> String {
         },
         |p| p.downstream.map(|p| vec![p[0], nan, nan, p[1], p[2], nan, nan]),
     ));
+    out.push_str(
+        "\n### With a robust mapper (Huber IRLS, scale from the residuals; no labels)\n\n\
+         | method | Anchor Error_w (m) | IoU | Hausdorff (m) | least squares: Anchor Error_w (m) | IoU |\n|---|---|---|---|---|---|\n",
+    );
+    for m in &r.methods {
+        let (a, b) = (&m.eval.map_robust, &m.eval.map);
+        out.push_str(&format!(
+            "| {} | {:.2} | {:.3} | {:.2} | {:.2} | {:.3} |\n",
+            m.name, a.anchor_error_mean_m, a.iou_mean, a.hausdorff_mean_m, b.anchor_error_mean_m, b.iou_mean
+        ));
+    }
     out.push_str("\n| method | non-degenerate episodes | degenerate | anchors mapped | Spearman(MSE, IoU) | Spearman(MSE, Hausdorff) |\n|---|---|---|---|---|---|\n");
     for m in &r.methods {
         let e = &m.eval;

@@ -98,9 +98,21 @@ pub struct RunArgs {
     /// Output directory.
     #[arg(long, default_value = "out/run")]
     out: PathBuf,
-    /// Denoising method (proposed, raw, kalman, posekalman, mlp, posemlp).
+    /// Denoising method (raw, proposed, kalman, posekalman, mlp, posemlp;
+    /// default raw: see docs/models.md for why).
     #[arg(long)]
     method: Option<String>,
+    /// The cone solver's loss: squared (least squares), huber or cauchy
+    /// (robust, scale estimated from the residuals).
+    #[arg(long)]
+    loss: Option<mapper::Loss>,
+    /// Height of the vehicle's UWB tag antenna above the ground, metres.
+    #[arg(long)]
+    tag_height_m: Option<f64>,
+    /// Height of the cones' UWB antennas above the ground, metres
+    /// (per-cone heights: `[mapper.heights.cones_m]` in the config).
+    #[arg(long)]
+    cone_height_m: Option<f64>,
     /// Model directory of a learned method (default: the shipped model).
     #[arg(long)]
     model: Option<PathBuf>,
@@ -130,6 +142,14 @@ pub fn main(cli: Cli) -> anyhow::Result<()> {
             let plan = plan(&args)?;
             let model = plan.pipeline.denoiser.model.as_ref().map_or("none".into(), |d| d.display().to_string());
             println!("denoiser: {}, model {model}", plan.pipeline.denoiser.method);
+            let m = &plan.pipeline.mapper;
+            println!(
+                "mapper: {} loss, tag antenna {} m, cone antennas {} m ({} set per cone)",
+                m.solver.loss(),
+                m.heights.tag_m,
+                m.heights.cone_m,
+                m.heights.cones_m.len()
+            );
             let outcome = launch::run(&plan)?;
             println!("{}", outcome.summary.render());
             if !outcome.all_ok() {
@@ -179,6 +199,16 @@ fn plan(args: &RunArgs) -> anyhow::Result<RunPlan> {
     if let Some(method) = &args.method {
         p.denoiser.method = method.clone();
     }
+    if let Some(loss) = args.loss {
+        p.mapper.solver = p.mapper.solver.with_loss(loss);
+    }
+    if let Some(h) = args.tag_height_m {
+        p.mapper.heights.tag_m = h;
+    }
+    if let Some(h) = args.cone_height_m {
+        p.mapper.heights.cone_m = h;
+    }
+    p.mapper.heights.check().map_err(anyhow::Error::msg)?;
     // The model: --model, then the config's key, then $CONEMAP_MODEL, then
     // the models installed beside the executable (see
     // `denoiser_service::model_candidates`), resolved here once so that the

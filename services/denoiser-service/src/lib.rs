@@ -67,6 +67,13 @@ pub fn default_model_dir() -> Result<PathBuf, NoModel> {
     }
 }
 
+/// The live pipeline's default method: raw ranges. On eight real recorded
+/// drives of a site none of our models had seen, raw ranges mapped the cones
+/// to 0.092 m and the shipped learned model to 0.631 m (issue 13); the
+/// default is whatever is best on unseen sites, so it is `raw` until a
+/// learned model beats it there. `proposed` stays one flag away.
+pub const DEFAULT_METHOD: &str = "raw";
+
 /// The denoiser service's settings.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -74,7 +81,7 @@ pub struct DenoiserServiceConfig {
     /// Instance, subscribers to wait for on the denoised topic, report.
     #[serde(flatten)]
     pub common: CommonConfig,
-    /// Method: `proposed`, `raw`, `kalman`, `posekalman`, `mlp` or `posemlp`.
+    /// Method: `raw` (the default, [`DEFAULT_METHOD`]), `proposed`, `kalman`, `posekalman`, `mlp` or `posemlp`.
     pub method: String,
     /// Model directory of a learned method (default for `proposed`: the shipped model).
     pub model: Option<PathBuf>,
@@ -82,7 +89,7 @@ pub struct DenoiserServiceConfig {
 
 impl Default for DenoiserServiceConfig {
     fn default() -> Self {
-        Self { common: CommonConfig::default(), method: "proposed".into(), model: None }
+        Self { common: CommonConfig::default(), method: DEFAULT_METHOD.into(), model: None }
     }
 }
 

@@ -32,6 +32,11 @@ pub struct MapperServiceConfig {
     pub map_out: Option<PathBuf>,
     /// Write the latency histogram summary (JSON) here when stopping.
     pub latency_out: Option<PathBuf>,
+    /// Antenna heights of the tag and the cones (the slant-range model).
+    pub heights: online::Heights,
+    /// The cone solver's settings, `loss` among them (default: Huber, see
+    /// [`default_solver`]).
+    pub solver: mapper::SolverOptions,
 }
 
 impl Default for MapperServiceConfig {
@@ -47,8 +52,20 @@ impl Default for MapperServiceConfig {
             },
             map_out: None,
             latency_out: None,
+            heights: online::Heights::default(),
+            solver: default_solver(),
         }
     }
+}
+
+/// The live mapper's solver: the paper's weighted Gauss-Newton under a Huber
+/// loss (scale from the residuals). Raw ranges carry NLOS bursts that a
+/// least-squares fit follows; on the simulated field drive (seeds 7 and 11,
+/// raw ranges) Huber lowered the mean cone error from 0.62/0.58 m to
+/// 0.50/0.51 m, and on clean ranges it agrees with least squares (tested in
+/// `mapper`). `loss = "squared"` gives the paper's solver.
+pub fn default_solver() -> mapper::SolverOptions {
+    mapper::SolverOptions::default().with_loss(mapper::Loss::Huber)
 }
 
 /// One cone of the final map file.
@@ -331,13 +348,14 @@ impl Task for MapperTask<'_> {
 
 /// Run the mapper service until its input ends or a signal arrives.
 pub fn run(config: &MapperServiceConfig) -> anyhow::Result<ServiceReport> {
+    config.heights.check().map_err(anyhow::Error::msg)?;
     let service = config.common.service(Stage::Mapper)?;
     let bins = service.subscriber(topics::DENOISED)?;
     let out = service.publisher(topics::MAP, config.common.wait_for_subscribers)?;
     let mut task = MapperTask {
         config,
         writer: config.wzdx.clone().map(|p| FeedWriter::start(p, config.feed.clone())),
-        map: OnlineMap::new(),
+        map: OnlineMap::new(config.solver, config.heights.clone()),
         digest: DefaultHasher::new(),
         mapped: 0,
         last_index: None,

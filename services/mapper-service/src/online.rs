@@ -4,6 +4,8 @@
 use formats::LocalFrame;
 use ipc_types::{ConeEstimate, DenoisedBin, FrameOrigin, MAX_POLYGON_VERTICES, MapState, N_MAX_ANCHORS, cone_status};
 use mapper::{AnchorOutcome, ConvexPolygon, OnlineAnchor, RangeObservation, SolverOptions};
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
 
 /// Observations one cone's estimate rests on at most: the newest ones (at
 /// 0.1 s bins, five minutes within range). Older ones are let go in one
@@ -31,9 +33,58 @@ pub struct MapCounters {
     pub failed_updates: u64,
 }
 
+/// Antenna heights above the ground, metres: the tag's (on the vehicle)
+/// and every cone's (a default, and per radio id where they differ). The
+/// mapper solves each cone's planar position from the 3D slant range over
+/// their difference. With the tag and the cones at one height the model is
+/// the paper's planar one.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Heights {
+    /// The UWB tag's antenna.
+    pub tag_m: f64,
+    /// A cone's antenna, unless `cones_m` names its radio id.
+    pub cone_m: f64,
+    /// Per radio id (a TOML table with string keys: `"17" = 0.4`).
+    pub cones_m: BTreeMap<u32, f64>,
+}
+
+impl Default for Heights {
+    fn default() -> Self {
+        Self { tag_m: DEFAULT_ANTENNA_HEIGHT_M, cone_m: DEFAULT_ANTENNA_HEIGHT_M, cones_m: BTreeMap::new() }
+    }
+}
+
+/// The default height of both antennas, metres: equal heights, so that an
+/// unconfigured pipeline solves the planar model.
+pub const DEFAULT_ANTENNA_HEIGHT_M: f64 = 1.0;
+
+impl Heights {
+    /// The tag's height above the cone `anchor_id`'s antenna.
+    pub fn difference_m(&self, anchor_id: u32) -> f64 {
+        self.tag_m - self.cones_m.get(&anchor_id).copied().unwrap_or(self.cone_m)
+    }
+
+    /// Every height finite and between -10 and 100 m, or the first that is not.
+    pub fn check(&self) -> Result<(), String> {
+        let ok = |v: f64| v.is_finite() && (-10.0..=100.0).contains(&v);
+        if !ok(self.tag_m) {
+            return Err(format!("heights.tag_m = {} must be a height in metres within -10..=100", self.tag_m));
+        }
+        if !ok(self.cone_m) {
+            return Err(format!("heights.cone_m = {} must be a height in metres within -10..=100", self.cone_m));
+        }
+        match self.cones_m.iter().find(|(_, v)| !ok(**v)) {
+            Some((id, v)) => Err(format!("heights.cones_m.{id} = {v} must be a height in metres within -10..=100")),
+            None => Ok(()),
+        }
+    }
+}
+
 /// The live map.
 #[derive(Debug)]
 pub struct OnlineMap {
+    heights: Heights,
     cones: Vec<Cone>,
     scratch: Vec<RangeObservation>,
     state: MapState,
@@ -42,14 +93,14 @@ pub struct OnlineMap {
 
 impl Default for OnlineMap {
     fn default() -> Self {
-        Self::new()
+        Self::new(SolverOptions::default(), Heights::default())
     }
 }
 
 impl OnlineMap {
-    /// An empty map with storage for every slot reserved.
-    pub fn new() -> Self {
-        let options = SolverOptions::default();
+    /// An empty map with storage for every slot reserved, solving with
+    /// `options` over the antenna `heights`.
+    pub fn new(options: SolverOptions, heights: Heights) -> Self {
         let cones = (0..N_MAX_ANCHORS)
             .map(|_| Cone {
                 anchor_id: None,
@@ -58,6 +109,7 @@ impl OnlineMap {
             })
             .collect();
         Self {
+            heights,
             cones,
             scratch: Vec::with_capacity(WINDOW),
             state: MapState::default(),
@@ -100,7 +152,12 @@ impl OnlineMap {
                 // Same capacity, valid observations: cannot fail.
                 let _ = cone.solver.extend(&self.scratch);
             }
-            let observation = RangeObservation { tag_m: b.tag_m, range_m: f64::from(bin.denoised_m[s]), weight: 1.0 };
+            let observation = RangeObservation {
+                tag_m: b.tag_m,
+                range_m: f64::from(bin.denoised_m[s]),
+                height_m: self.heights.difference_m(b.anchor_id[s]),
+                weight: 1.0,
+            };
             if cone.solver.push(observation).is_err() {
                 self.counters.refused += 1;
                 continue;
@@ -166,6 +223,11 @@ mod tests {
 
     /// A tag driving a straight line past four cones, with exact ranges.
     fn drive(map: &mut OnlineMap, cones: &[(u32, [f64; 2])], bins: u64) {
+        drive_slant(map, cones, bins, &Heights::default());
+    }
+
+    /// [`drive`] with the slant ranges of antennas at `heights`.
+    fn drive_slant(map: &mut OnlineMap, cones: &[(u32, [f64; 2])], bins: u64, heights: &Heights) {
         for k in 0..bins {
             let tag = [-30.0 + 0.6 * (k % 100) as f64, 2.0 * (k as f64 * 0.05).sin()];
             let mut bin = DenoisedBin::default();
@@ -176,16 +238,41 @@ mod tests {
                 bin.bin.owned[s] = 1;
                 bin.bin.anchor_id[s] = *id;
                 bin.bin.mask[s] = 1;
-                bin.denoised_m[s] = ((tag[0] - p[0]).powi(2) + (tag[1] - p[1]).powi(2)).sqrt() as f32;
+                let dz = heights.difference_m(*id);
+                bin.denoised_m[s] = ((tag[0] - p[0]).powi(2) + (tag[1] - p[1]).powi(2) + dz * dz).sqrt() as f32;
             }
             map.update(&bin);
         }
     }
 
     #[test]
+    fn slant_ranges_over_configured_heights_place_the_cones() {
+        let cones = [(11, [0.0, 6.0]), (12, [8.0, 6.0]), (13, [6.0, 11.0])];
+        let heights = Heights { tag_m: 2.0, cone_m: 0.5, cones_m: BTreeMap::from([(13, 1.2)]) };
+        assert_eq!(heights.difference_m(13), 0.8);
+        let error = |map_heights: Heights| {
+            let mut map = OnlineMap::new(SolverOptions::default(), map_heights);
+            drive_slant(&mut map, &cones, 100, &heights);
+            let st = map.state();
+            st.cones()
+                .iter()
+                .zip(&cones)
+                .map(|(c, (_, p))| (c.position_m[0] - p[0]).hypot(c.position_m[1] - p[1]))
+                .fold(0.0, f64::max)
+        };
+        assert!(error(heights.clone()) < 1e-3, "{}", error(heights.clone()));
+        assert!(error(Heights::default()) > 0.05, "planar model on slant ranges");
+        let parsed: Heights = toml::from_str("tag_m = 2.0\ncone_m = 0.5\n[cones_m]\n13 = 1.2\n").unwrap();
+        assert_eq!(parsed, heights);
+        assert!(Heights { tag_m: f64::NAN, ..Heights::default() }.check().unwrap_err().contains("tag_m"));
+        let bad = Heights { cones_m: BTreeMap::from([(7, 500.0)]), ..Heights::default() };
+        assert!(bad.check().unwrap_err().contains("cones_m.7"));
+    }
+
+    #[test]
     fn exact_ranges_place_every_cone_and_the_polygon() {
         let cones = [(11, [0.0, 6.0]), (12, [8.0, 6.0]), (13, [6.0, 11.0]), (14, [2.0, 11.0])];
-        let mut map = OnlineMap::new();
+        let mut map = OnlineMap::default();
         drive(&mut map, &cones, 100);
         let st = map.state();
         assert_eq!(st.n_cones, 4);
@@ -201,7 +288,7 @@ mod tests {
     #[test]
     fn the_window_bounds_storage_and_keeps_the_fix() {
         let cones = [(1, [0.0, 6.0]), (2, [8.0, 6.0]), (3, [6.0, 11.0])];
-        let mut map = OnlineMap::new();
+        let mut map = OnlineMap::default();
         drive(&mut map, &cones, (2 * WINDOW + 10) as u64);
         for cone in &map.cones[..3] {
             assert!(cone.solver.observations().len() <= 2 * WINDOW);

@@ -32,7 +32,12 @@ fn online_update(c: &mut Criterion) {
     for t in 0..steps {
         let tag = tag_m(t, steps);
         online
-            .push(RangeObservation { tag_m: tag, range_m: range_m(tag, anchor) + wobble_m(t, 0), weight: 1.0 })
+            .push(RangeObservation {
+                tag_m: tag,
+                range_m: range_m(tag, anchor) + wobble_m(t, 0),
+                height_m: 0.0,
+                weight: 1.0,
+            })
             .unwrap();
     }
     online.update();

@@ -70,6 +70,7 @@ where
         observations.extend((0..steps).map(|t| RangeObservation {
             tag_m: [pose_m[[t, 0]].into(), pose_m[[t, 1]].into()],
             range_m: range_m[[t, slot]].into(),
+            height_m: 0.0,
             weight: weight[[t, slot]].into(),
         }));
         let outcome =

@@ -114,7 +114,9 @@ fn frame(observations: &[RangeObservation]) -> Option<Frame> {
     (spread_m.is_finite() && spread_m > floor).then_some(Frame { centre_m, spread_m })
 }
 
-/// Scaled tag position `u`, right-hand side `|u|^2 - (d/spread)^2` and weight,
+/// Scaled tag position `u`, right-hand side `|u|^2 - (d_h/spread)^2` and
+/// weight, where `d_h^2 = d^2 - h^2` is the squared planar range of a slant
+/// range `d` over the height difference `h` (exact in the squared equation),
 /// with the weights normalised by their sum so the matrices stay O(1).
 fn scaled<'a>(
     observations: &'a [RangeObservation],
@@ -124,7 +126,8 @@ fn scaled<'a>(
     weighted(observations).map(move |o| {
         let u = (Vector2::from(o.tag_m) - frame.centre_m) / frame.spread_m;
         let d = o.range_m / frame.spread_m;
-        (u, u.norm_squared() - d * d, o.weight / total_w)
+        let h = o.height_m / frame.spread_m;
+        (u, u.norm_squared() - (d * d - h * h), o.weight / total_w)
     })
 }
 
@@ -163,7 +166,7 @@ mod tests {
 
     fn obs(tag_m: [f64; 2], anchor_m: [f64; 2]) -> RangeObservation {
         let range_m = (tag_m[0] - anchor_m[0]).hypot(tag_m[1] - anchor_m[1]);
-        RangeObservation { tag_m, range_m, weight: 1.0 }
+        RangeObservation { tag_m, range_m, height_m: 0.0, weight: 1.0 }
     }
 
     #[test]

@@ -31,8 +31,8 @@ pub use hausdorff::{boundary_hausdorff_m, directed_boundary_hausdorff_m};
 pub use metrics::{EpisodeMetrics, PolygonError, PolygonMetrics, anchor_error_m, evaluate_episode, polygon_metrics};
 pub use online::{OnlineAnchor, WARM_START_MAX_ITERATIONS};
 pub use options::{
-    DEFAULT_COST_TOLERANCE, DEFAULT_INITIAL_DAMPING, DEFAULT_MAX_CONDITION_NUMBER, DEFAULT_MAX_ITERATIONS,
-    DEFAULT_STEP_TOLERANCE_M, OptionsError, SolverOptions,
+    CAUCHY_C, DEFAULT_COST_TOLERANCE, DEFAULT_INITIAL_DAMPING, DEFAULT_MAX_CONDITION_NUMBER, DEFAULT_MAX_ITERATIONS,
+    DEFAULT_STEP_TOLERANCE_M, HUBER_K, Loss, OptionsError, SolverOptions,
 };
 pub use polygon::{ConvexPolygon, HullError, ZERO_AREA_RELATIVE};
 pub use solver::{AnchorFit, AnchorOutcome, LocaliseError, RangeObservation, SolveStatus, localise_anchor};

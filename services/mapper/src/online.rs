@@ -6,12 +6,13 @@
 //! real-time path stays allocation-free while the capacity suffices. An
 //! update costs a few passes over the stored observations: one for the
 //! linearised initialiser, two to compare it with the warm start, and at most
-//! [`WARM_START_MAX_ITERATIONS`] Gauss-Newton steps.
+//! [`WARM_START_MAX_ITERATIONS`] Gauss-Newton steps (per reweighting, with
+//! a robust [`Loss`]).
 
 use nalgebra::Vector2;
 
 use crate::init::{self, Initial};
-use crate::options::SolverOptions;
+use crate::options::{Loss, SolverOptions};
 use crate::solver::{self, AnchorOutcome, LocaliseError, RangeObservation};
 
 /// Gauss-Newton steps per update. From a warm start one new bin moves the
@@ -29,13 +30,25 @@ pub struct OnlineAnchor {
     /// Where the last update ended, usable or not: the next warm start.
     warm_start_m: Option<Vector2<f64>>,
     options: SolverOptions,
+    scratch: solver::Scratch,
 }
 
 impl OnlineAnchor {
     /// An empty anchor with room for `capacity` observations (e.g. the bins
     /// of the longest expected pass).
     pub fn with_capacity(capacity: usize, options: SolverOptions) -> Self {
-        Self { observations: Vec::with_capacity(capacity), weighted_observations: 0, warm_start_m: None, options }
+        let scratch = if options.loss() == Loss::Squared {
+            solver::Scratch::default()
+        } else {
+            solver::Scratch::with_capacity(capacity)
+        };
+        Self {
+            observations: Vec::with_capacity(capacity),
+            weighted_observations: 0,
+            warm_start_m: None,
+            options,
+            scratch,
+        }
     }
 
     /// Adds one observation. Zero-weight observations are accepted (and
@@ -87,7 +100,7 @@ impl OnlineAnchor {
             }
         };
         let max_iterations = WARM_START_MAX_ITERATIONS.min(self.options.max_iterations());
-        let refined = solver::refine(obs, start_m, n, &self.options, max_iterations, |_| {});
+        let refined = solver::refine_robust(obs, start_m, n, &self.options, max_iterations, &mut self.scratch);
         self.warm_start_m = Some(refined.last_m);
         refined.outcome
     }
@@ -126,7 +139,7 @@ mod tests {
                 let range_m = (tag_m[0] - anchor_m[0]).hypot(tag_m[1] - anchor_m[1]) + wobble;
                 // Every seventh bin is masked, as an outage would be.
                 let weight = if t % 7 == 3 { 0.0 } else { 1.0 };
-                RangeObservation { tag_m, range_m, weight }
+                RangeObservation { tag_m, range_m, height_m: 0.0, weight }
             })
             .collect()
     }

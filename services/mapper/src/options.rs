@@ -17,6 +17,64 @@ pub struct SolverOptions {
     cost_tolerance: f64,
     initial_damping: f64,
     max_condition_number: f64,
+    loss: Loss,
+}
+
+/// The loss on each observation's residual `r` (metres), over the robust
+/// scale `s` (see [`crate::solver`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Loss {
+    /// `r^2`: the paper's weighted least squares.
+    #[default]
+    Squared,
+    /// Huber with `k = 1.345 s` (95 % efficiency on Gaussian noise):
+    /// quadratic within `k`, linear beyond, so an outlier's pull is bounded.
+    Huber,
+    /// Cauchy with `c = 2.385 s`: an outlier's pull falls towards 0 as it
+    /// grows.
+    Cauchy,
+}
+
+/// Huber's tuning constant, in robust-scale units.
+pub const HUBER_K: f64 = 1.345;
+/// Cauchy's tuning constant, in robust-scale units.
+pub const CAUCHY_C: f64 = 2.385;
+
+impl Loss {
+    /// The IRLS weight of a residual `u` in robust-scale units, in (0, 1].
+    pub fn weight(self, u: f64) -> f64 {
+        match self {
+            Self::Squared => 1.0,
+            Self::Huber => {
+                let a = u.abs();
+                if a <= HUBER_K { 1.0 } else { HUBER_K / a }
+            }
+            Self::Cauchy => 1.0 / (1.0 + (u / CAUCHY_C).powi(2)),
+        }
+    }
+}
+
+impl std::str::FromStr for Loss {
+    type Err = OptionsError;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s {
+            "squared" => Ok(Self::Squared),
+            "huber" => Ok(Self::Huber),
+            "cauchy" => Ok(Self::Cauchy),
+            _ => Err(OptionsError::Loss { value: s.into() }),
+        }
+    }
+}
+
+impl std::fmt::Display for Loss {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Self::Squared => "squared",
+            Self::Huber => "huber",
+            Self::Cauchy => "cauchy",
+        })
+    }
 }
 
 /// Default cap on Gauss-Newton iterations of a batch solve. A well-posed
@@ -49,6 +107,7 @@ impl Default for SolverOptions {
             cost_tolerance: DEFAULT_COST_TOLERANCE,
             initial_damping: DEFAULT_INITIAL_DAMPING,
             max_condition_number: DEFAULT_MAX_CONDITION_NUMBER,
+            loss: Loss::Squared,
         }
     }
 }
@@ -81,6 +140,17 @@ impl SolverOptions {
     /// path), reported as [`crate::SolveStatus::IllConditioned`].
     pub fn max_condition_number(&self) -> f64 {
         self.max_condition_number
+    }
+
+    /// The loss on the residuals.
+    pub fn loss(&self) -> Loss {
+        self.loss
+    }
+
+    /// Sets [`Self::loss`].
+    pub fn with_loss(mut self, loss: Loss) -> Self {
+        self.loss = loss;
+        self
     }
 
     /// Sets [`Self::max_iterations`]; it must be at least 1.
@@ -130,9 +200,15 @@ impl SolverOptions {
 }
 
 /// A rejected solver setting.
-#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
 #[non_exhaustive]
 pub enum OptionsError {
+    /// `loss` named no known loss.
+    #[error("loss must be squared, huber or cauchy, got `{value}`")]
+    Loss {
+        /// The rejected value.
+        value: String,
+    },
     /// `max_iterations` was 0: the solver could not even refine its start.
     #[error("max_iterations must be at least 1")]
     ZeroMaxIterations,
@@ -171,6 +247,7 @@ struct SolverOptionsFile {
     cost_tolerance: f64,
     initial_damping: f64,
     max_condition_number: f64,
+    loss: Loss,
 }
 
 impl Default for SolverOptionsFile {
@@ -187,6 +264,7 @@ impl From<SolverOptions> for SolverOptionsFile {
             cost_tolerance: o.cost_tolerance,
             initial_damping: o.initial_damping,
             max_condition_number: o.max_condition_number,
+            loss: o.loss,
         }
     }
 }
@@ -201,6 +279,7 @@ impl TryFrom<SolverOptionsFile> for SolverOptions {
             .with_cost_tolerance(f.cost_tolerance)?
             .with_initial_damping(f.initial_damping)?
             .with_max_condition_number(f.max_condition_number)
+            .map(|o| o.with_loss(f.loss))
     }
 }
 
@@ -230,5 +309,19 @@ mod tests {
         assert_eq!(partial, SolverOptions::default().with_max_iterations(12).unwrap());
         assert!(toml::from_str::<SolverOptions>("max_iterations = 0").is_err());
         assert!(toml::from_str::<SolverOptions>("max_iteration = 3").is_err(), "unknown field");
+        let huber: SolverOptions = toml::from_str("loss = \"huber\"").unwrap();
+        assert_eq!(huber.loss(), Loss::Huber);
+        assert!(toml::from_str::<SolverOptions>("loss = \"l1\"").is_err());
+        assert_eq!("cauchy".parse::<Loss>(), Ok(Loss::Cauchy));
+        assert_eq!("l1".parse::<Loss>(), Err(OptionsError::Loss { value: "l1".into() }));
+    }
+
+    #[test]
+    fn robust_weights_are_one_inside_and_fall_outside() {
+        assert_eq!(Loss::Squared.weight(50.0), 1.0);
+        assert_eq!(Loss::Huber.weight(1.0), 1.0);
+        assert!((Loss::Huber.weight(-2.69) - 0.5).abs() < 1e-12);
+        assert!((Loss::Cauchy.weight(CAUCHY_C) - 0.5).abs() < 1e-12);
+        assert!(Loss::Cauchy.weight(100.0) < Loss::Huber.weight(100.0));
     }
 }

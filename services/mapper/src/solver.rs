@@ -1,7 +1,16 @@
 //! Weighted nonlinear least squares for one anchor (paper section 4.4):
-//! `a = argmin_a sum_t w_t (|p_t - a| - d_t)^2`, started by the linearised
-//! initialiser ([`crate::init`]) and refined by damped Gauss-Newton
-//! (Levenberg-Marquardt: a step is accepted only if it lowers the cost).
+//! `a = argmin_a sum_t w_t (sqrt(|p_t - a|^2 + h_t^2) - d_t)^2`, with `d_t`
+//! the measured (slant) range and `h_t` the height difference between the
+//! tag's and the anchor's antennas (0 gives the paper's planar model),
+//! started by the linearised initialiser ([`crate::init`]) and refined by
+//! damped Gauss-Newton (Levenberg-Marquardt: a step is accepted only if it
+//! lowers the cost).
+//!
+//! With a robust [`Loss`] the solve is iteratively reweighted least squares:
+//! after each least-squares solve, every observation's weight is scaled by
+//! the loss's weight function of its residual over a robust scale
+//! (1.4826 x the median absolute residual), and the solve is repeated from
+//! where it ended until the estimate stops moving.
 //!
 //! Observations with zero weight are absent: they are skipped before any
 //! arithmetic, so their position and range may be anything (NaN padding of
@@ -11,15 +20,20 @@ use nalgebra::{Matrix2, Vector2};
 use serde::{Deserialize, Serialize};
 
 use crate::init::{self, Initial};
-use crate::options::SolverOptions;
+use crate::options::{Loss, SolverOptions};
 
 /// One range from the tag to the anchor being solved.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct RangeObservation {
     /// Tag position [east, north], metres, in the same planar frame as the result.
     pub tag_m: [f64; 2],
-    /// Denoised tag-anchor range, metres.
+    /// Denoised tag-anchor range, metres: the 3D slant range between the
+    /// antennas.
     pub range_m: f64,
+    /// Height of the tag's antenna above the anchor's, metres (either sign;
+    /// 0 when both are at the same height or the ranges are planar).
+    #[serde(default)]
+    pub height_m: f64,
     /// Weight, >= 0; 0 means "no observation" (see [`crate::map_weight`]).
     pub weight: f64,
 }
@@ -142,7 +156,7 @@ pub(crate) fn validate(index: usize, o: &RangeObservation) -> Result<(), Localis
     if weight < 0.0 {
         return Err(LocaliseError::NegativeWeight { index, weight });
     }
-    let finite = o.tag_m.iter().all(|v| v.is_finite()) && o.range_m.is_finite();
+    let finite = o.tag_m.iter().all(|v| v.is_finite()) && o.range_m.is_finite() && o.height_m.is_finite();
     if weight > 0.0 && !finite {
         return Err(LocaliseError::NonFiniteObservation { index, weight });
     }
@@ -173,8 +187,88 @@ pub fn localise_anchor(
             return Ok(AnchorOutcome::IllConditioned { reciprocal_condition });
         }
     };
-    let refined = refine(observations, start, weighted_observations, options, options.max_iterations(), |_| {});
+    let mut scratch = Scratch::default();
+    let refined =
+        refine_robust(observations, start, weighted_observations, options, options.max_iterations(), &mut scratch);
     Ok(refined.outcome)
+}
+
+/// Buffers of the robust reweighting, kept by the caller so that an online
+/// update allocates nothing once they have grown to the observation count.
+#[derive(Debug, Clone, Default)]
+pub(crate) struct Scratch {
+    reweighted: Vec<RangeObservation>,
+    residuals: Vec<f64>,
+}
+
+impl Scratch {
+    pub(crate) fn with_capacity(capacity: usize) -> Self {
+        Self { reweighted: Vec::with_capacity(capacity), residuals: Vec::with_capacity(capacity) }
+    }
+}
+
+/// Reweightings at most of a robust solve; each is a full refinement.
+const MAX_REWEIGHTINGS: usize = 10;
+
+/// Scale floor of the robust weights, metres: good LOS ranges are a few
+/// centimetres apart from the truth, and a scale below that would turn
+/// ordinary noise into outliers.
+pub const MIN_ROBUST_SCALE_M: f64 = 0.02;
+
+/// [`refine`] under the options' [`Loss`]: a plain refinement for
+/// [`Loss::Squared`], else reweighted refinements (see the module docs).
+pub(crate) fn refine_robust(
+    observations: &[RangeObservation],
+    start_m: Vector2<f64>,
+    weighted_observations: usize,
+    options: &SolverOptions,
+    max_iterations: u32,
+    scratch: &mut Scratch,
+) -> Refined {
+    let loss = options.loss();
+    let mut refined = refine(observations, start_m, weighted_observations, options, max_iterations, |_| {});
+    if loss == Loss::Squared {
+        return refined;
+    }
+    for _ in 0..MAX_REWEIGHTINGS {
+        let from_m = refined.last_m;
+        let Some(scale_m) = robust_scale(observations, from_m, &mut scratch.residuals) else { break };
+        scratch.reweighted.clear();
+        scratch.reweighted.extend(observations.iter().map(|o| {
+            let r = residual(o, from_m).0;
+            RangeObservation { weight: o.weight * loss.weight(r / scale_m), ..*o }
+        }));
+        refined = refine(&scratch.reweighted, from_m, weighted_observations, options, max_iterations, |_| {});
+        if (refined.last_m - from_m).norm() <= options.step_tolerance_m().max(1e-6) {
+            break;
+        }
+    }
+    refined
+}
+
+/// 1.4826 x the median absolute residual of the weighted observations at
+/// `anchor_m`, at least [`MIN_ROBUST_SCALE_M`]; `None` without observations.
+fn robust_scale(observations: &[RangeObservation], anchor_m: Vector2<f64>, buf: &mut Vec<f64>) -> Option<f64> {
+    buf.clear();
+    buf.extend(init::weighted(observations).map(|o| residual(o, anchor_m).0.abs()));
+    if buf.is_empty() {
+        return None;
+    }
+    let mid = buf.len() / 2;
+    let (_, median, _) = buf.select_nth_unstable_by(mid, f64::total_cmp);
+    Some((1.4826 * *median).max(MIN_ROBUST_SCALE_M))
+}
+
+/// Residual `sqrt(|a - p|^2 + h^2) - d` of one observation and its gradient
+/// with respect to the anchor position. Where the slant distance is 0 (the
+/// anchor under the tag at equal height) the gradient is taken as 0 (a
+/// subgradient) rather than NaN.
+fn residual(o: &RangeObservation, anchor_m: Vector2<f64>) -> (f64, Vector2<f64>) {
+    let dx = anchor_m.x - o.tag_m[0];
+    let dy = anchor_m.y - o.tag_m[1];
+    let slant = (dx * dx + dy * dy + o.height_m * o.height_m).sqrt();
+    let gradient = if slant > 0.0 { Vector2::new(dx / slant, dy / slant) } else { Vector2::zeros() };
+    (slant - o.range_m, gradient)
 }
 
 /// Cost, gradient `J^T W r` and Gauss-Newton matrix `J^T W J` at one point.
@@ -185,17 +279,13 @@ pub(crate) struct NormalEquations {
     pub(crate) cost: f64,
 }
 
-/// One pass over the weighted observations. Where the anchor coincides with
-/// a tag position the residual is not differentiable; its Jacobian row is
-/// taken as 0 (a subgradient) rather than NaN.
+/// One pass over the weighted observations (see [`residual`] for the point
+/// where the residual is not differentiable).
 pub(crate) fn normal_equations(observations: &[RangeObservation], anchor_m: Vector2<f64>) -> NormalEquations {
     let (mut hxx, mut hxy, mut hyy, mut gx, mut gy, mut cost) = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
     for o in init::weighted(observations) {
-        let dx = anchor_m.x - o.tag_m[0];
-        let dy = anchor_m.y - o.tag_m[1];
-        let dist = (dx * dx + dy * dy).sqrt();
-        let r = dist - o.range_m;
-        let (jx, jy) = if dist > 0.0 { (dx / dist, dy / dist) } else { (0.0, 0.0) };
+        let (r, j) = residual(o, anchor_m);
+        let (jx, jy) = (j.x, j.y);
         let w = o.weight;
         hxx += w * jx * jx;
         hxy += w * jx * jy;
@@ -211,7 +301,7 @@ pub(crate) fn normal_equations(observations: &[RangeObservation], anchor_m: Vect
 pub(crate) fn cost(observations: &[RangeObservation], anchor_m: Vector2<f64>) -> f64 {
     init::weighted(observations)
         .map(|o| {
-            let r = (anchor_m - Vector2::from(o.tag_m)).norm() - o.range_m;
+            let r = residual(o, anchor_m).0;
             o.weight * r * r
         })
         .sum()
@@ -334,6 +424,7 @@ mod tests {
             .map(|&tag_m| RangeObservation {
                 tag_m,
                 range_m: (tag_m[0] - anchor_m[0]).hypot(tag_m[1] - anchor_m[1]),
+                height_m: 0.0,
                 weight: 1.0,
             })
             .collect()
@@ -397,8 +488,8 @@ mod tests {
         let anchor = [1.0, 1.0];
         let clean = exact(&circle([0.0, 0.0], 5.0, 12), anchor);
         let mut mixed = clean.clone();
-        mixed.push(RangeObservation { tag_m: [f64::NAN, 0.0], range_m: f64::NAN, weight: 0.0 });
-        mixed.insert(3, RangeObservation { tag_m: [2.0, 2.0], range_m: 1000.0, weight: 0.0 });
+        mixed.push(RangeObservation { tag_m: [f64::NAN, 0.0], range_m: f64::NAN, height_m: 0.0, weight: 0.0 });
+        mixed.insert(3, RangeObservation { tag_m: [2.0, 2.0], range_m: 1000.0, height_m: 0.0, weight: 0.0 });
         assert_eq!(solve(&clean), solve(&mixed).clone());
     }
 
@@ -416,6 +507,53 @@ mod tests {
             assert!((a - b).abs() < 1e-9 * a.abs().max(1e-12));
         }
         assert!((base.position_m[0] - fit.position_m[0]).abs() < 1e-7);
+    }
+
+    #[test]
+    fn slant_ranges_with_the_height_difference_are_recovered_exactly() {
+        let anchor = [4.0, 9.0];
+        let tags: Vec<[f64; 2]> =
+            (0..60).map(|t| [f64::from(t) - 30.0, 0.05 * f64::from(t - 30).powi(2) / 10.0]).collect();
+        let slant: Vec<RangeObservation> = exact(&tags, anchor)
+            .into_iter()
+            .map(|o| RangeObservation { range_m: o.range_m.hypot(1.5), height_m: 1.5, ..o })
+            .collect();
+        let p = solve(&slant).position_m().unwrap();
+        assert!((p[0] - anchor[0]).hypot(p[1] - anchor[1]) < 1e-6, "{p:?}");
+        // The same ranges read as planar put the anchor too far from the path.
+        let planar: Vec<RangeObservation> = slant.iter().map(|o| RangeObservation { height_m: 0.0, ..*o }).collect();
+        let q = solve(&planar).position_m().unwrap();
+        assert!((q[0] - anchor[0]).hypot(q[1] - anchor[1]) > 0.05, "{q:?}");
+    }
+
+    #[test]
+    fn a_robust_loss_resists_outliers_that_pull_least_squares_away() {
+        let anchor = [20.0, 5.0];
+        let tags: Vec<[f64; 2]> = (0..200)
+            .map(|t| {
+                let phi = -1.2 + 2.4 * f64::from(t) / 200.0;
+                [15.0 * phi.sin(), 25.0 - 15.0 * phi.cos()]
+            })
+            .collect();
+        let mut o = exact(&tags, anchor);
+        for (i, (ob, e)) in o.iter_mut().zip(noise(3, 200)).enumerate() {
+            // 3 cm noise; every fifth range 4 m long, as an NLOS burst reads.
+            ob.range_m += 0.03 * e + if i % 5 == 0 { 4.0 } else { 0.0 };
+        }
+        let error = |loss: Loss| {
+            let p = localise_anchor(&o, &SolverOptions::default().with_loss(loss)).unwrap().position_m().unwrap();
+            (p[0] - anchor[0]).hypot(p[1] - anchor[1])
+        };
+        let (squared, huber, cauchy) = (error(Loss::Squared), error(Loss::Huber), error(Loss::Cauchy));
+        assert!(squared > 0.5, "least squares is pulled: {squared}");
+        assert!(huber < 0.5 * squared, "huber {huber} vs squared {squared}");
+        assert!(cauchy < 0.05, "cauchy {cauchy}");
+        // Without outliers the robust solve agrees with least squares.
+        let clean = exact(&tags, anchor);
+        let a = localise_anchor(&clean, &SolverOptions::default()).unwrap().position_m().unwrap();
+        let b =
+            localise_anchor(&clean, &SolverOptions::default().with_loss(Loss::Huber)).unwrap().position_m().unwrap();
+        assert!((a[0] - b[0]).hypot(a[1] - b[1]) < 1e-6);
     }
 
     #[test]

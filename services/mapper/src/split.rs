@@ -79,10 +79,20 @@ impl Mapped {
     }
 }
 
-/// Localise every anchor of every episode from `d_hat` and score the maps.
+/// Localise every anchor of every episode from `d_hat` and score the maps,
+/// with the default (least-squares) solver.
 pub fn map_split(data: &Dataset, d_hat: &Array3<f32>, oracle: bool) -> Result<Mapped, crate::EpisodeError> {
+    map_split_with(data, d_hat, oracle, &SolverOptions::default())
+}
+
+/// [`map_split`] with the solver settings `options` (a robust loss, say).
+pub fn map_split_with(
+    data: &Dataset,
+    d_hat: &Array3<f32>,
+    oracle: bool,
+    options: &SolverOptions,
+) -> Result<Mapped, crate::EpisodeError> {
     let (episodes, _, slots) = d_hat.dim();
-    let options = SolverOptions::default();
     let mut out = Mapped {
         anchors_hat: Array3::zeros((episodes, slots, 2)),
         status: Array2::zeros((episodes, slots)),
@@ -98,7 +108,7 @@ pub fn map_split(data: &Dataset, d_hat: &Array3<f32>, oracle: bool) -> Result<Ma
             d_hat.index_axis(Axis(0), e),
             weights.view(),
             data.slot_valid.index_axis(Axis(0), e),
-            &options,
+            options,
         )?;
         for (slot, outcome) in outcomes.iter().enumerate() {
             let Some(outcome) = outcome else { continue };
