@@ -430,6 +430,16 @@ mod tests {
             .collect()
     }
 
+    /// The tag on an arc passing the anchor, as a vehicle would, 200 samples.
+    fn arc() -> Vec<[f64; 2]> {
+        (0..200)
+            .map(|t| {
+                let phi = -1.2 + 2.4 * f64::from(t) / 200.0;
+                [15.0 * phi.sin(), 25.0 - 15.0 * phi.cos()]
+            })
+            .collect()
+    }
+
     /// Deterministic standard-normal-ish noise (sum of 12 uniforms) from a
     /// small LCG, so the tests need no RNG crate and never change.
     fn noise(seed: u64, n: usize) -> Vec<f64> {
@@ -460,13 +470,7 @@ mod tests {
     fn noisy_ranges_land_within_a_few_sigma_and_the_covariance_matches() {
         let anchor = [20.0, 5.0];
         let sigma_m = 0.3;
-        // Tag on an arc passing the anchor, as a vehicle would.
-        let tags: Vec<[f64; 2]> = (0..200)
-            .map(|t| {
-                let phi = -1.2 + 2.4 * f64::from(t) / 200.0;
-                [15.0 * phi.sin(), 25.0 - 15.0 * phi.cos()]
-            })
-            .collect();
+        let tags = arc();
         let mut o = exact(&tags, anchor);
         for (ob, e) in o.iter_mut().zip(noise(7, tags.len())) {
             ob.range_m += sigma_m * e;
@@ -529,12 +533,7 @@ mod tests {
     #[test]
     fn a_robust_loss_resists_outliers_that_pull_least_squares_away() {
         let anchor = [20.0, 5.0];
-        let tags: Vec<[f64; 2]> = (0..200)
-            .map(|t| {
-                let phi = -1.2 + 2.4 * f64::from(t) / 200.0;
-                [15.0 * phi.sin(), 25.0 - 15.0 * phi.cos()]
-            })
-            .collect();
+        let tags = arc();
         let mut o = exact(&tags, anchor);
         for (i, (ob, e)) in o.iter_mut().zip(noise(3, 200)).enumerate() {
             // 3 cm noise; every fifth range 4 m long, as an NLOS burst reads.
