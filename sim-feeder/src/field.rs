@@ -96,24 +96,56 @@ impl Track {
 /// Simulate `duration_s` seconds of driving: the log's events, header records
 /// (origin, true anchors) first, then fixes and ranges in time order.
 pub fn simulate(preset: &FieldPreset, seed: u64, duration_s: f64) -> Vec<Event> {
-    let frame = LocalFrame::new(preset.site.origin_lat_deg, preset.site.origin_lon_deg);
     let mut rng = rng_for(seed, 0);
     let track = Track::drive(preset, duration_s, &mut rng);
-    let antenna_at = |t_s: f64| on_loop(preset, track.arc_at(t_s));
+    let dz = preset.site.tag_height_m - preset.site.anchor_height_m;
+    let scene = Scene {
+        frame: LocalFrame::new(preset.site.origin_lat_deg, preset.site.origin_lon_deg),
+        anchors: anchor_positions(preset).into_iter().map(|(id, p)| (id, p, dz)).collect(),
+        lever_arm: preset.lever_arm,
+        radio: preset.radio,
+        pose: preset.pose,
+        noise: preset.noise,
+    };
+    emit(&scene, &mut rng, seed, duration_s, |t_s| on_loop(preset, track.arc_at(t_s)))
+}
+
+/// What the radios and the pose unit see of a drive, apart from the path.
+#[derive(Debug, Clone)]
+pub(crate) struct Scene {
+    pub(crate) frame: LocalFrame,
+    /// `(radio id, [east, north], tag height above the anchor's antenna)`.
+    pub(crate) anchors: Vec<(u32, [f64; 2], f64)>,
+    pub(crate) lever_arm: formats::LeverArm,
+    pub(crate) radio: crate::preset::Radio,
+    pub(crate) pose: crate::preset::PoseOutput,
+    pub(crate) noise: crate::preset::NoiseModel,
+}
+
+/// The events of a drive whose GNSS antenna is at `antenna_at(t)` (position,
+/// navigation heading): pose fixes drawn from `rng` (after the path's own
+/// draws), each anchor's ranges from its own generator `rng_for(seed, 1 + i)`.
+pub(crate) fn emit(
+    scene: &Scene,
+    rng: &mut ChaCha8Rng,
+    seed: u64,
+    duration_s: f64,
+    antenna_at: impl Fn(f64) -> ([f64; 2], f64),
+) -> Vec<Event> {
+    let frame = scene.frame;
     let tag_at = |t_s: f64| {
         let (antenna, heading) = antenna_at(t_s);
-        (preset.lever_arm.tag_from_antenna(antenna, heading), heading)
+        (scene.lever_arm.tag_from_antenna(antenna, heading), heading)
     };
-    let anchors = anchor_positions(preset);
 
     let mut header = vec![Event::Origin { lat_deg: frame.origin_lat_deg(), lon_deg: frame.origin_lon_deg() }];
-    for (id, p) in &anchors {
+    for (id, p, _) in &scene.anchors {
         let [lat_deg, lon_deg] = frame.to_geodetic(*p);
         header.push(Event::Anchor { anchor_id: *id, lat_deg, lon_deg });
     }
 
     let mut timed: Vec<(u64, u8, u32, Event)> = Vec::new();
-    let p = &preset.pose;
+    let p = &scene.pose;
     let fixes = (duration_s * p.rate_hz).floor() as u64;
     for k in 0..fixes {
         let t_nanos = (k as f64 * NANOS_PER_S / p.rate_hz).round() as u64;
@@ -128,12 +160,12 @@ pub fn simulate(preset: &FieldPreset, seed: u64, duration_s: f64) -> Vec<Event> 
         timed.push((t_nanos, 0, 0, Event::Pose { t_nanos, lat_deg, lon_deg, heading_deg }));
     }
 
-    let radio = &preset.radio;
-    let dz = preset.site.tag_height_m - preset.site.anchor_height_m;
-    for (i, (id, anchor)) in anchors.iter().enumerate() {
+    let radio = &scene.radio;
+    let noise_model = &scene.noise;
+    for (i, (id, anchor, dz)) in scene.anchors.iter().enumerate() {
         let mut rng = rng_for(seed, 1 + i as u64);
-        let offset = preset.noise.bias.offset_sd_m * rng.sample::<f64, _>(StandardNormal);
-        let mut noise = AnchorNoise::new(&preset.noise, offset, &mut rng);
+        let offset = noise_model.bias.offset_sd_m * rng.sample::<f64, _>(StandardNormal);
+        let mut noise = AnchorNoise::new(noise_model, offset, &mut rng);
         let period_s = 1.0 / (radio.rate_hz * (1.0 + radio.rate_spread * rng.random_range(-1.0..=1.0)));
         let phase_s = rng.random_range(0.0..period_s);
         let mut last_s: Option<f64> = None;
@@ -152,9 +184,9 @@ pub fn simulate(preset: &FieldPreset, seed: u64, duration_s: f64) -> Vec<Event> 
             }
             let dt_s = last_s.map_or(period_s, |l| t_s - l);
             last_s = Some(t_s);
-            let slant = slant_m(horizontal, dz);
-            let view = in_view(heading, bearing_rad(tag, *anchor), preset.noise.fov.half_angle_deg);
-            let draw = noise.step(&preset.noise, &mut rng, dt_s, slant, view);
+            let slant = slant_m(horizontal, *dz);
+            let view = in_view(heading, bearing_rad(tag, *anchor), noise_model.fov.half_angle_deg);
+            let draw = noise.step(noise_model, &mut rng, dt_s, slant, view);
             if let Some(range) = draw.range_m {
                 let t_nanos = (t_s * NANOS_PER_S).round() as u64;
                 let labels = Some((draw.nlos, draw.burst));

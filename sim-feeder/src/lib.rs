@@ -7,6 +7,7 @@
 //! * [`noise`]: the six-term per-anchor error process.
 //! * [`regime`]: episodes of the `challenging` and `clean` regimes.
 //! * [`field`]: the field drive as raw asynchronous events, and its bins.
+//! * [`sites`]: randomised work zones, one drive per layout id, test layouts held out.
 //! * [`stats`]: calibration statistics of a dataset split.
 //! * [`generate`]: a regime's dataset written to a directory.
 //! * [`report`]: every regime generated, timed and summarised.
@@ -17,6 +18,7 @@ pub mod noise;
 pub mod preset;
 pub mod regime;
 pub mod report;
+pub mod sites;
 pub mod stats;
 
 /// The version written into every dataset's `meta.json`.

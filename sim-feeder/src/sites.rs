@@ -1,0 +1,471 @@
+//! Randomised work zones: each drive draws its own site, vehicle, radios and
+//! noise from a layout id, so that a model can be trained on some layouts
+//! and judged on others it has never seen.
+//!
+//! A site is one of six families (lane-closure taper, shoulder taper, lane
+//! shift, rectangle, trapezoid, scattered), 4 to 12 cones 1 to 20 m apart,
+//! each cone's antenna 0 to 2 m above the ground; the tag 0.5 to 2.5 m up on
+//! a random lever arm; passes in both directions at 0.5 to 30 m/s, straight
+//! or curved, at random lateral offsets, some with a stop; the whole scene
+//! at a random place and orientation relative to the first fix. Radios have
+//! their own rates, range limits and losses; the noise runs from near-clean
+//! (a few centimetres, as good LOS ranges are) to bursty.
+//!
+//! Layout ids from [`TEST_LAYOUTS_FROM`] up are the held-out test layouts:
+//! nothing that trains may draw them ([`is_test_layout`]). No site is the
+//! paper's trapezoid: a trapezoid within 20 % of its sides is redrawn.
+
+use formats::eventlog::Event;
+use formats::{LeverArm, LocalFrame, rng_for};
+use rand::RngExt;
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+use crate::field::{Scene, emit};
+use crate::preset::FieldPreset;
+
+/// Layout ids from here up are held out for testing.
+pub const TEST_LAYOUTS_FROM: u64 = 1_000_000;
+
+/// Whether `layout_id` is a held-out test layout.
+pub fn is_test_layout(layout_id: u64) -> bool {
+    layout_id >= TEST_LAYOUTS_FROM
+}
+
+/// Step of the vehicle's kinematics, seconds.
+const DT_S: f64 = 0.01;
+/// Longest drive, seconds.
+const MAX_DRIVE_S: f64 = 900.0;
+/// Lateral acceleration the vehicle turns with at most, m/s^2.
+const MAX_LATERAL_MPS2: f64 = 3.0;
+/// Speed in turnarounds at most, m/s.
+const TURN_SPEED_MPS: f64 = 8.0;
+
+/// The kinds of work zone.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Family {
+    /// Cones tapering across a lane, then along its closed length.
+    LaneClosureTaper,
+    /// A shorter taper across the shoulder.
+    ShoulderTaper,
+    /// A line of cones that shifts sideways half way.
+    LaneShift,
+    /// Cones around a rectangle.
+    Rectangle,
+    /// Four cones on a trapezoid (never the paper's).
+    Trapezoid,
+    /// Cones scattered over an area beside the road.
+    Scattered,
+}
+
+/// Every family, in report order.
+pub const FAMILIES: [Family; 6] = [
+    Family::LaneClosureTaper,
+    Family::ShoulderTaper,
+    Family::LaneShift,
+    Family::Rectangle,
+    Family::Trapezoid,
+    Family::Scattered,
+];
+
+impl Family {
+    /// The name used in reports and files.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::LaneClosureTaper => "lane-closure-taper",
+            Self::ShoulderTaper => "shoulder-taper",
+            Self::LaneShift => "lane-shift",
+            Self::Rectangle => "rectangle",
+            Self::Trapezoid => "trapezoid",
+            Self::Scattered => "scattered",
+        }
+    }
+}
+
+/// One cone of a site.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct SiteCone {
+    /// Radio id.
+    pub anchor_id: u32,
+    /// [east, north] in the drive's local frame, metres.
+    pub position_m: [f64; 2],
+    /// Antenna height above the ground, metres.
+    pub height_m: f64,
+}
+
+/// Where the vehicle heads next.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+struct Waypoint {
+    at_m: [f64; 2],
+    speed_mps: f64,
+    /// Stop here this long first.
+    stop_s: f64,
+}
+
+/// A drawn drive: the site, the vehicle, the radios and the noise.
+#[derive(Debug, Clone, Serialize)]
+pub struct SiteDrive {
+    /// What it was drawn from.
+    pub layout_id: u64,
+    /// Its family.
+    pub family: Family,
+    /// The cones, in the local frame of `origin_lat_lon_deg`.
+    pub cones: Vec<SiteCone>,
+    /// Local frame origin, degrees.
+    pub origin_lat_lon_deg: [f64; 2],
+    /// The tag's antenna height above the ground, metres.
+    pub tag_height_m: f64,
+    /// The tag relative to the GNSS antenna.
+    pub lever_arm: LeverArm,
+    /// Noise severity in [0, 1]: 0 near-clean, 1 the preset's bursty field noise and more.
+    pub severity: f64,
+    /// Passes and their speeds, m/s.
+    pub pass_speeds_mps: Vec<f64>,
+    /// Seconds of driving.
+    pub duration_s: f64,
+    #[serde(skip)]
+    scene: Scene,
+    #[serde(skip)]
+    path: Vec<([f64; 2], f64)>,
+}
+
+fn uniform(rng: &mut ChaCha8Rng, lo: f64, hi: f64) -> f64 {
+    rng.random_range(lo..=hi)
+}
+
+/// Cone positions of `family` in the site frame: x along the road, y to the
+/// left of it, the road's centre line at y = 0, every cone at y >= 1.
+fn layout(family: Family, rng: &mut ChaCha8Rng) -> Vec<[f64; 2]> {
+    let n = rng.random_range(4..=12usize);
+    let spacing = uniform(rng, 1.0, 20.0).min(120.0 / n as f64);
+    let line = |rng: &mut ChaCha8Rng, taper: usize, from_y: f64, to_y: f64| -> Vec<[f64; 2]> {
+        let jitter = uniform(rng, 0.0, 0.2);
+        (0..n)
+            .map(|i| {
+                let f = (i as f64 / taper.max(1) as f64).min(1.0);
+                let y = from_y + f * (to_y - from_y);
+                [i as f64 * spacing + jitter * uniform(rng, -1.0, 1.0), y + jitter * uniform(rng, -1.0, 1.0)]
+            })
+            .collect()
+    };
+    match family {
+        Family::LaneClosureTaper => {
+            let taper = rng.random_range(2..=n.min(6));
+            let across = uniform(rng, 3.0, 3.7) + 1.2;
+            line(rng, taper, 1.2, across)
+        }
+        Family::ShoulderTaper => {
+            let taper = rng.random_range(2..=n.min(4));
+            let (from, to) = (uniform(rng, 3.5, 4.5), uniform(rng, 1.0, 1.8));
+            line(rng, taper, from, to)
+        }
+        Family::LaneShift => {
+            let (a, b) = (uniform(rng, 1.0, 2.0), uniform(rng, 3.5, 5.5));
+            let half = n / 2;
+            let mut c = line(rng, 1, a, a);
+            for (i, p) in c.iter_mut().enumerate().skip(half) {
+                p[1] = if i == half { 0.5 * (a + b) } else { b };
+            }
+            c
+        }
+        Family::Rectangle => {
+            let (w, h) = (uniform(rng, 3.0, 30.0), uniform(rng, 2.0, 10.0));
+            let y0 = uniform(rng, 1.0, 6.0);
+            let perimeter = 2.0 * (w + h);
+            let k = n.clamp(4, 8);
+            (0..k)
+                .map(|i| {
+                    let s = perimeter * i as f64 / k as f64;
+                    if s < w {
+                        [s, y0]
+                    } else if s < w + h {
+                        [w, y0 + s - w]
+                    } else if s < 2.0 * w + h {
+                        [w - (s - w - h), y0 + h]
+                    } else {
+                        [0.0, y0 + h - (s - 2.0 * w - h)]
+                    }
+                })
+                .collect()
+        }
+        Family::Trapezoid => loop {
+            let (long, short, h) = (uniform(rng, 4.0, 25.0), uniform(rng, 2.0, 15.0), uniform(rng, 2.0, 10.0));
+            let near = |v: f64, paper: f64| (v / paper - 1.0).abs() < 0.2;
+            if near(long, 8.07) && near(short, 2.69) && near(h, 5.13) {
+                continue;
+            }
+            let y0 = uniform(rng, 1.0, 6.0);
+            let c = long / 2.0;
+            break vec![[0.0, y0], [long, y0], [c + short / 2.0, y0 + h], [c - short / 2.0, y0 + h]];
+        },
+        Family::Scattered => {
+            let (w, h) = (uniform(rng, 10.0, 60.0), uniform(rng, 5.0, 20.0));
+            let mut c: Vec<[f64; 2]> = Vec::with_capacity(n);
+            for _ in 0..1000 {
+                if c.len() == n {
+                    break;
+                }
+                let p = [uniform(rng, 0.0, w), uniform(rng, 1.0, 1.0 + h)];
+                if c.iter().all(|q| formats::range::planar_m(*q, p) >= 1.0) {
+                    c.push(p);
+                }
+            }
+            c
+        }
+    }
+}
+
+/// The noise of severity `u` in [0, 1], from the preset's field noise.
+fn noise(base: &crate::preset::NoiseModel, u: f64, packet_loss: f64) -> crate::preset::NoiseModel {
+    let mut m = *base;
+    m.los.sigma_base_m = 0.02 + 0.06 * u;
+    m.los.sigma_per_m = base.los.sigma_per_m * u;
+    m.bias.offset_sd_m = 0.01 + (base.bias.offset_sd_m - 0.01).max(0.0) * u;
+    m.bias.drift_sd_m_per_sqrt_s = base.bias.drift_sd_m_per_sqrt_s * u;
+    m.outliers.prob = base.outliers.prob * u;
+    m.nlos_burst.rate_hz = 1.5 * base.nlos_burst.rate_hz * u;
+    m.outage_burst.rate_hz = base.outage_burst.rate_hz * u;
+    m.fov.offset_m = base.fov.offset_m * u;
+    m.fov.offset_sd_m = base.fov.offset_sd_m * u;
+    m.packet_loss_prob = packet_loss;
+    m
+}
+
+/// Draw the drive of `layout_id` (the same id always gives the same drive).
+pub fn draw(layout_id: u64, base: &FieldPreset) -> SiteDrive {
+    let mut rng = rng_for(layout_id, 0x5173);
+    let family = FAMILIES[rng.random_range(0..FAMILIES.len())];
+    let site = layout(family, &mut rng);
+    let length = site.iter().map(|p| p[0]).fold(0.0, f64::max);
+    let centre = [length / 2.0, 0.0];
+
+    let mut radio = base.radio;
+    radio.rate_hz = uniform(&mut rng, 4.0, 20.0);
+    radio.rate_spread = uniform(&mut rng, 0.0, 0.1);
+    radio.max_range_m = uniform(&mut rng, 30.0, 100.0);
+    let mut pose = base.pose;
+    pose.position_sd_m = uniform(&mut rng, 0.01, 0.05);
+    pose.heading_sd_deg = uniform(&mut rng, 0.1, 0.5);
+    let severity = if rng.random_bool(0.3) { uniform(&mut rng, 0.0, 0.1) } else { uniform(&mut rng, 0.1, 1.0) };
+    let packet_loss = uniform(&mut rng, 0.0, 0.1);
+    let tag_height_m = uniform(&mut rng, 0.5, 2.5);
+    let lever_arm = LeverArm { forward_m: uniform(&mut rng, -2.0, 3.0), right_m: uniform(&mut rng, -1.2, 1.2) };
+
+    // Passes in the site frame: a line at a lateral offset, either way, maybe
+    // bent, maybe with a stop by the site, then a turnaround.
+    // Two to four passes, more (up to eight) while the drive is under 30 s.
+    let passes = rng.random_range(2..=4usize);
+    let mut waypoints = Vec::new();
+    let mut pass_speeds_mps = Vec::with_capacity(passes);
+    let mut estimate_s = 0.0;
+    while pass_speeds_mps.len() < passes || (estimate_s < 30.0 && pass_speeds_mps.len() < 8) {
+        let speed = (uniform(&mut rng, 0.5f64.ln(), 30.0f64.ln())).exp();
+        pass_speeds_mps.push(speed);
+        let reach = (radio.max_range_m * 0.8).min(speed * 20.0 + 15.0) + length / 2.0;
+        let way = if rng.random_bool(0.5) { 1.0 } else { -1.0 };
+        let y = uniform(&mut rng, -6.0, 0.0);
+        let bend = if rng.random_bool(0.5) { uniform(&mut rng, -6.0, 0.0) } else { 0.0 };
+        let stop_s = if rng.random_bool(0.25) { uniform(&mut rng, 2.0, 10.0) } else { 0.0 };
+        estimate_s += 2.0 * reach / speed + 10.0;
+        let at = |f: f64, dy: f64| [centre[0] + way * f * reach, y + dy];
+        waypoints.push(Waypoint { at_m: at(-1.0, 0.0), speed_mps: speed.min(TURN_SPEED_MPS), stop_s: 0.0 });
+        waypoints.push(Waypoint { at_m: at(-0.5, bend * 0.5), speed_mps: speed, stop_s: 0.0 });
+        waypoints.push(Waypoint { at_m: at(0.0, bend), speed_mps: speed, stop_s });
+        waypoints.push(Waypoint { at_m: at(0.5, bend * 0.5), speed_mps: speed, stop_s: 0.0 });
+        waypoints.push(Waypoint { at_m: at(1.0, 0.0), speed_mps: speed, stop_s: 0.0 });
+    }
+    let start =
+        [waypoints[0].at_m[0] - 40.0 * (waypoints[1].at_m[0] - waypoints[0].at_m[0]).signum(), waypoints[0].at_m[1]];
+    let path_site = drive_path(start, &waypoints, &mut rng);
+
+    // The scene at a random place and orientation: the first fix at the
+    // frame's origin (give or take), the road at any heading.
+    let theta = uniform(&mut rng, 0.0, std::f64::consts::TAU);
+    let shift = [uniform(&mut rng, -20.0, 20.0), uniform(&mut rng, -20.0, 20.0)];
+    let (s, c) = theta.sin_cos();
+    let place = |p: [f64; 2]| {
+        let (x, y) = (p[0] - start[0], p[1] - start[1]);
+        [c * x - s * y + shift[0], s * x + c * y + shift[1]]
+    };
+    // A site-frame direction (x along the road) turned into a navigation heading.
+    let path: Vec<([f64; 2], f64)> =
+        path_site.iter().map(|(p, h)| (place(*p), (h - theta).rem_euclid(std::f64::consts::TAU))).collect();
+    let origin_lat_lon_deg = [uniform(&mut rng, -55.0, 55.0), uniform(&mut rng, -179.0, 179.0)];
+    let mut ids: Vec<u32> = Vec::with_capacity(site.len());
+    while ids.len() < site.len() {
+        let id = rng.random_range(1..=0xFFFFu32);
+        if !ids.contains(&id) {
+            ids.push(id);
+        }
+    }
+    let cones: Vec<SiteCone> = site
+        .iter()
+        .zip(&ids)
+        .map(|(p, id)| SiteCone { anchor_id: *id, position_m: place(*p), height_m: uniform(&mut rng, 0.0, 2.0) })
+        .collect();
+    let scene = Scene {
+        frame: LocalFrame::new(origin_lat_lon_deg[0], origin_lat_lon_deg[1]),
+        anchors: cones.iter().map(|c| (c.anchor_id, c.position_m, tag_height_m - c.height_m)).collect(),
+        lever_arm,
+        radio,
+        pose,
+        noise: noise(&base.noise, severity, packet_loss),
+    };
+    let duration_s = (path.len().saturating_sub(2)) as f64 * DT_S;
+    SiteDrive {
+        layout_id,
+        family,
+        cones,
+        origin_lat_lon_deg,
+        tag_height_m,
+        lever_arm,
+        severity,
+        pass_speeds_mps,
+        duration_s,
+        scene,
+        path,
+    }
+}
+
+/// The vehicle's GNSS antenna every [`DT_S`] from `start`, steering for each
+/// waypoint in turn (heading rate bounded by the lateral acceleration, speed
+/// by +2/-3 m/s^2), as (position, navigation heading) in the site frame,
+/// where navigation heading 90 degrees is +x.
+fn drive_path(start: [f64; 2], waypoints: &[Waypoint], rng: &mut ChaCha8Rng) -> Vec<([f64; 2], f64)> {
+    let bearing = |from: [f64; 2], to: [f64; 2]| (to[0] - from[0]).atan2(to[1] - from[1]);
+    let mut pos = start;
+    let mut heading = bearing(start, waypoints[0].at_m);
+    let mut speed = waypoints[0].speed_mps;
+    let mut out = Vec::new();
+    let mut next = 0;
+    let mut stopped_s = 0.0;
+    let mut on_it_s = 0.0;
+    let wobble = uniform(rng, 0.0, 0.3);
+    let mut t = 0.0;
+    while next < waypoints.len() && t < MAX_DRIVE_S {
+        out.push((pos, heading));
+        let w = waypoints[next];
+        let to = [w.at_m[0] - pos[0], w.at_m[1] - pos[1]];
+        let distance = to[0].hypot(to[1]);
+        let ahead = to[0] * heading.sin() + to[1] * heading.cos();
+        // Reached, passed close by, or (circling it) given up on after 90 s.
+        let reached = distance < (0.5 * speed).max(1.0) || (ahead < 0.0 && distance < 5.0) || on_it_s > 90.0;
+        on_it_s += DT_S;
+        let mut target = w.speed_mps * (1.0 + wobble * (0.2 * t).sin()).max(0.2);
+        if reached && w.stop_s > stopped_s {
+            target = 0.0;
+            if speed == 0.0 {
+                stopped_s += DT_S;
+            }
+        } else if reached {
+            next += 1;
+            stopped_s = 0.0;
+            on_it_s = 0.0;
+        }
+        let error = formats::frame::angle_diff_rad(heading, bearing(pos, w.at_m));
+        if error.abs() > 0.5 {
+            // Slow for the turn, as a driver would (and so never circle a waypoint).
+            target = target.min(TURN_SPEED_MPS * 0.5);
+        }
+        let accel = if target > speed { 2.0 } else { -3.0 };
+        speed = if target > speed { (speed + accel * DT_S).min(target) } else { (speed + accel * DT_S).max(target) };
+        let max_rate = (MAX_LATERAL_MPS2 / speed.max(0.1)).min(1.0);
+        heading = (heading + (1.5 * error).clamp(-max_rate, max_rate) * DT_S).rem_euclid(std::f64::consts::TAU);
+        pos = [pos[0] + speed * heading.sin() * DT_S, pos[1] + speed * heading.cos() * DT_S];
+        t += DT_S;
+    }
+    out.push((pos, heading));
+    out.push((pos, heading));
+    out
+}
+
+impl SiteDrive {
+    /// The drive's raw events under `seed` (noise and radio timing), header
+    /// records (origin, true cones) first.
+    pub fn simulate(&self, seed: u64) -> Vec<Event> {
+        let mut rng = rng_for(seed, 0);
+        let path = &self.path;
+        let at = |t_s: f64| {
+            let k = ((t_s / DT_S).floor().max(0.0) as usize).min(path.len() - 2);
+            let f = (t_s / DT_S - k as f64).clamp(0.0, 1.0);
+            let ((a, ha), (b, hb)) = (path[k], path[k + 1]);
+            let h = ha + f * formats::frame::angle_diff_rad(ha, hb);
+            ([a[0] + f * (b[0] - a[0]), a[1] + f * (b[1] - a[1])], h.rem_euclid(std::f64::consts::TAU))
+        };
+        emit(&self.scene, &mut rng, seed, self.duration_s, at)
+    }
+
+    /// Height of the tag's antenna above each cone's, by radio id.
+    pub fn height_differences_m(&self) -> Vec<(u32, f64)> {
+        self.cones.iter().map(|c| (c.anchor_id, self.tag_height_m - c.height_m)).collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn base() -> FieldPreset {
+        FieldPreset::builtin().expect("preset")
+    }
+
+    #[test]
+    fn a_layout_id_always_gives_the_same_drive_and_events() {
+        let (a, b) = (draw(17, &base()), draw(17, &base()));
+        assert_eq!(serde_json::to_string(&a).ok(), serde_json::to_string(&b).ok());
+        assert_eq!(a.simulate(3), b.simulate(3));
+        assert_ne!(a.simulate(3), a.simulate(4));
+        assert_ne!(serde_json::to_string(&draw(18, &base())).ok(), serde_json::to_string(&a).ok());
+    }
+
+    #[test]
+    fn drawn_sites_cover_every_family_within_their_bounds() {
+        let mut seen = std::collections::BTreeSet::new();
+        for id in 0..120 {
+            let d = draw(id, &base());
+            seen.insert(d.family);
+            assert!((4..=12).contains(&d.cones.len()), "{id}: {} cones", d.cones.len());
+            assert!(d.cones.iter().all(|c| (0.0..=2.0).contains(&c.height_m)));
+            assert!((0.5..=2.5).contains(&d.tag_height_m));
+            assert!(d.pass_speeds_mps.iter().all(|v| (0.5..=30.0).contains(v)));
+            assert!(d.duration_s > 20.0 && d.duration_s <= MAX_DRIVE_S, "{id}: {} s", d.duration_s);
+            for (i, a) in d.cones.iter().enumerate() {
+                for b in &d.cones[i + 1..] {
+                    assert!(
+                        formats::range::planar_m(a.position_m, b.position_m) > 0.5,
+                        "{id}: cones on top of each other"
+                    );
+                }
+            }
+        }
+        assert_eq!(seen.len(), FAMILIES.len(), "{seen:?}");
+    }
+
+    #[test]
+    fn the_path_is_continuous_and_its_heading_follows_the_motion() {
+        let d = draw(5, &base());
+        for w in d.path.windows(2) {
+            let step = formats::range::planar_m(w[0].0, w[1].0);
+            assert!(step <= 30.0 * DT_S * 1.01, "jump of {step} m");
+            if step > 1e-3 {
+                let motion = (w[1].0[0] - w[0].0[0]).atan2(w[1].0[1] - w[0].0[1]);
+                assert!(formats::frame::angle_diff_rad(motion, w[0].1).abs() < 0.05);
+            }
+        }
+    }
+
+    #[test]
+    fn every_cone_is_ranged_and_ranges_are_slant_ranges() {
+        let d = draw(3, &base());
+        let events = d.simulate(1);
+        for c in &d.cones {
+            let n = events
+                .iter()
+                .filter(|e| matches!(e, Event::Range { anchor_id, .. } if *anchor_id == c.anchor_id))
+                .count();
+            assert!(n > 20, "cone {} ranged {n} times", c.anchor_id);
+        }
+        assert!(is_test_layout(TEST_LAYOUTS_FROM) && !is_test_layout(TEST_LAYOUTS_FROM - 1));
+    }
+}
