@@ -422,9 +422,11 @@ mod tests {
     #[test]
     fn drawn_sites_cover_every_family_within_their_bounds() {
         let mut seen = std::collections::BTreeSet::new();
+        let mut near_clean = 0;
         for id in 0..120 {
             let d = draw(id, &base());
             seen.insert(d.family);
+            near_clean += usize::from(d.severity < 0.1);
             assert!((4..=12).contains(&d.cones.len()), "{id}: {} cones", d.cones.len());
             assert!(d.cones.iter().all(|c| (0.0..=2.0).contains(&c.height_m)));
             assert!((0.5..=2.5).contains(&d.tag_height_m));
@@ -440,6 +442,8 @@ mod tests {
             }
         }
         assert_eq!(seen.len(), FAMILIES.len(), "{seen:?}");
+        // About 30 % near-clean drives, the rest up to bursty.
+        assert!((18..=54).contains(&near_clean), "{near_clean} of 120 near-clean");
     }
 
     #[test]

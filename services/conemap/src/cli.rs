@@ -26,6 +26,9 @@ enum Command {
     Latency(crate::latency::LatencyArgs),
     /// Measure the IPC hop alone: two processes, WaitSet wake-up.
     Hop(crate::hop::HopArgs),
+    /// Every method through the live pipeline on drives it never saw: held-out
+    /// simulated sites, or recorded logs with surveyed cones.
+    EvalDrives(crate::drives::EvalDrivesArgs),
     /// Run one service in this process (the launcher's way of starting them).
     Service {
         /// Which service.
@@ -162,6 +165,10 @@ pub fn main(cli: Cli) -> anyhow::Result<()> {
             crate::latency::run(&args).map(drop)
         }
         Command::Hop(args) => crate::hop::run(&args).map(drop),
+        Command::EvalDrives(args) => {
+            runtime::config::init_tracing("conemap");
+            crate::drives::run(&args).map(drop)
+        }
         Command::Service { name, config } => run_service(name, &config),
     }
 }

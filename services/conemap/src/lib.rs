@@ -10,6 +10,7 @@
 //! * [`summary`]: the summary screen and `summary.json`.
 
 pub mod cli;
+pub mod drives;
 pub mod hop;
 pub mod latency;
 pub mod launch;

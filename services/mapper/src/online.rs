@@ -6,8 +6,9 @@
 //! real-time path stays allocation-free while the capacity suffices. An
 //! update costs a few passes over the stored observations: one for the
 //! linearised initialiser, two to compare it with the warm start, and at most
-//! [`WARM_START_MAX_ITERATIONS`] Gauss-Newton steps (per reweighting, with
-//! a robust [`Loss`]).
+//! [`WARM_START_MAX_ITERATIONS`] Gauss-Newton steps. With a robust [`Loss`]
+//! an update reweights once, from the residuals at its start, and solves
+//! the reweighted problem: successive updates carry the reweighting on.
 
 use nalgebra::Vector2;
 
@@ -100,7 +101,15 @@ impl OnlineAnchor {
             }
         };
         let max_iterations = WARM_START_MAX_ITERATIONS.min(self.options.max_iterations());
-        let refined = solver::refine_robust(obs, start_m, n, &self.options, max_iterations, &mut self.scratch);
+        let refined = solver::refine_robust(
+            obs,
+            start_m,
+            n,
+            &self.options,
+            max_iterations,
+            &mut self.scratch,
+            solver::Reweighting::Once,
+        );
         self.warm_start_m = Some(refined.last_m);
         refined.outcome
     }
@@ -162,6 +171,33 @@ mod tests {
             assert!(gap_m < 1e-6, "anchor {anchor:?}: online {o:?} vs batch {b:?}");
             assert!((b.cost - o.cost).abs() <= 1e-9 * b.cost);
         }
+    }
+
+    #[test]
+    fn robust_updates_reach_the_robust_batch_minimum() {
+        let opts = SolverOptions::default().with_loss(Loss::Huber);
+        let mut obs = pass([5.0, 12.0], 400);
+        for o in obs.iter_mut().step_by(6) {
+            o.range_m += 3.0;
+        }
+        let batch = localise_anchor(&obs, &opts).unwrap();
+        let mut online = OnlineAnchor::with_capacity(obs.len(), opts);
+        let mut last = online.update();
+        for o in &obs {
+            online.push(*o).unwrap();
+            last = online.update();
+        }
+        // A few more updates without new data carry the reweighting on.
+        for _ in 0..20 {
+            last = online.update();
+        }
+        let (b, o) = (batch.fit().unwrap(), last.fit().unwrap());
+        let gap_m = (b.position_m[0] - o.position_m[0]).hypot(b.position_m[1] - o.position_m[1]);
+        assert!(gap_m < 1e-3, "online {o:?} vs batch {b:?}");
+        let squared = localise_anchor(&obs, &SolverOptions::default()).unwrap();
+        let ls = squared.position_m().unwrap();
+        let err = |p: [f64; 2]| (p[0] - 5.0).hypot(p[1] - 12.0);
+        assert!(err(o.position_m) < err(ls), "robust {:?} vs least squares {ls:?}", o.position_m);
     }
 
     #[test]

@@ -188,8 +188,15 @@ pub fn localise_anchor(
         }
     };
     let mut scratch = Scratch::default();
-    let refined =
-        refine_robust(observations, start, weighted_observations, options, options.max_iterations(), &mut scratch);
+    let refined = refine_robust(
+        observations,
+        start,
+        weighted_observations,
+        options,
+        options.max_iterations(),
+        &mut scratch,
+        Reweighting::ToConvergence,
+    );
     Ok(refined.outcome)
 }
 
@@ -215,6 +222,18 @@ const MAX_REWEIGHTINGS: usize = 10;
 /// ordinary noise into outliers.
 pub const MIN_ROBUST_SCALE_M: f64 = 0.02;
 
+/// How a robust solve reweights.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum Reweighting {
+    /// A least-squares solve first, then up to [`MAX_REWEIGHTINGS`]
+    /// reweighted ones until the estimate stops moving (a batch solve).
+    ToConvergence,
+    /// One reweighted solve, weights from the residuals at the start (an
+    /// online update, warm started: successive updates carry the iteration
+    /// on, so each costs about one least-squares update).
+    Once,
+}
+
 /// [`refine`] under the options' [`Loss`]: a plain refinement for
 /// [`Loss::Squared`], else reweighted refinements (see the module docs).
 pub(crate) fn refine_robust(
@@ -224,15 +243,28 @@ pub(crate) fn refine_robust(
     options: &SolverOptions,
     max_iterations: u32,
     scratch: &mut Scratch,
+    reweighting: Reweighting,
 ) -> Refined {
     let loss = options.loss();
-    let mut refined = refine(observations, start_m, weighted_observations, options, max_iterations, |_| {});
     if loss == Loss::Squared {
-        return refined;
+        return refine(observations, start_m, weighted_observations, options, max_iterations, |_| {});
     }
-    for _ in 0..MAX_REWEIGHTINGS {
+    let (mut refined, rounds) = match reweighting {
+        Reweighting::ToConvergence => {
+            (refine(observations, start_m, weighted_observations, options, max_iterations, |_| {}), MAX_REWEIGHTINGS)
+        }
+        Reweighting::Once => {
+            // Stands in until the one reweighted solve below replaces it.
+            let outcome = AnchorOutcome::TooFewObservations { weighted_observations };
+            (Refined { outcome, last_m: start_m }, 1)
+        }
+    };
+    for _ in 0..rounds {
         let from_m = refined.last_m;
-        let Some(scale_m) = robust_scale(observations, from_m, &mut scratch.residuals) else { break };
+        let Some(scale_m) = robust_scale(observations, from_m, &mut scratch.residuals) else {
+            // No weighted observation to scale by (the callers count three): least squares.
+            return refine(observations, from_m, weighted_observations, options, max_iterations, |_| {});
+        };
         scratch.reweighted.clear();
         scratch.reweighted.extend(observations.iter().map(|o| {
             let r = residual(o, from_m).0;

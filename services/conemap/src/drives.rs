@@ -1,0 +1,392 @@
+//! `conemap eval-drives`: every method, through the live pipeline, on drives
+//! it has never seen: randomised simulated sites (held-out layout ids) or
+//! recorded event logs with a file of surveyed cone positions.
+//!
+//! Each drive is replayed (`conemap run --replay LOG --speed S`) once per
+//! method and mapper loss: the figures are those of the real processes, the
+//! real binner, denoiser and mapper, not of an offline copy. The report
+//! gives each drive's cone errors and polygon IoU, and per site family the
+//! median and 90th-percentile cone error and the mean IoU.
+
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use anyhow::{Context, bail};
+use clap::Parser;
+use formats::eventlog::{Event, to_text};
+use serde::{Deserialize, Serialize};
+use sim_feeder::sites::{self, TEST_LAYOUTS_FROM};
+
+/// `conemap eval-drives`.
+#[derive(Debug, Parser)]
+pub struct EvalDrivesArgs {
+    /// Simulated held-out sites to drive (layout ids from --first-layout on).
+    #[arg(long, default_value_t = 0)]
+    sites: u64,
+    /// First layout id (held-out ids start at 1000000).
+    #[arg(long, default_value_t = TEST_LAYOUTS_FROM)]
+    first_layout: u64,
+    /// Seed of the drives' noise and radio timing.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// A recorded raw event log to evaluate (repeat for several; each needs a --truth).
+    #[arg(long)]
+    log: Vec<PathBuf>,
+    /// Surveyed cones of the --log of the same position: JSON
+    /// `[{"anchor_id": 17, "lat_deg": .., "lon_deg": .., "height_m": 0.5}, ..]`.
+    #[arg(long)]
+    truth: Vec<PathBuf>,
+    /// Tag antenna height of the recorded drives, metres (the simulated ones know theirs).
+    #[arg(long, default_value_t = 1.0)]
+    tag_height_m: f64,
+    /// The recorded drives' tag ahead of the GNSS antenna, metres.
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+    forward_m: f64,
+    /// The recorded drives' tag right of the GNSS antenna, metres.
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+    right_m: f64,
+    /// Methods (comma-separated).
+    #[arg(long, default_value = "raw,proposed", value_delimiter = ',')]
+    methods: Vec<String>,
+    /// Mapper losses (comma-separated).
+    #[arg(long, default_value = "squared,huber", value_delimiter = ',')]
+    losses: Vec<mapper::Loss>,
+    /// Model directory of the learned methods (default: the shipped model).
+    #[arg(long)]
+    model: Option<PathBuf>,
+    /// Also map every drive as if the heights were unknown (planar model),
+    /// and with the tag height off by this much (metres; repeat), to show
+    /// what a wrong height costs.
+    #[arg(long)]
+    height_error_m: Vec<f64>,
+    /// Replay speed against sensor time (the live mapper's cost grows with
+    /// a drive's length: too fast and its input buffer overflows, which
+    /// fails the run rather than score a map made of part of the data).
+    #[arg(long, default_value_t = 20.0)]
+    speed: f64,
+    /// Output directory.
+    #[arg(long, default_value = "out/eval-drives")]
+    out: PathBuf,
+}
+
+/// A surveyed cone.
+#[derive(Debug, Clone, Copy, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SurveyedCone {
+    /// Radio id.
+    pub anchor_id: u32,
+    /// WGS84 degrees.
+    pub lat_deg: f64,
+    /// WGS84 degrees.
+    pub lon_deg: f64,
+    /// Antenna height above the ground, metres.
+    #[serde(default = "default_height")]
+    pub height_m: f64,
+}
+
+fn default_height() -> f64 {
+    mapper_service::online::DEFAULT_ANTENNA_HEIGHT_M
+}
+
+/// One drive made ready: its log (truth in the header) and heights.
+struct Drive {
+    name: String,
+    family: String,
+    log: PathBuf,
+    lever_arm: formats::LeverArm,
+    tag_height_m: f64,
+    cone_heights_m: BTreeMap<u32, f64>,
+}
+
+/// One replay's figures.
+#[derive(Debug, Clone, Serialize)]
+pub struct Run {
+    /// The drive.
+    pub drive: String,
+    /// Its site family (`recorded` for logs).
+    pub family: String,
+    /// The denoiser.
+    pub method: String,
+    /// The mapper's loss.
+    pub loss: String,
+    /// Tag height error the mapper was given, metres (`None`: the true heights; NaN: planar).
+    pub height_error_m: Option<f64>,
+    /// Error of every true cone, metres (`None`: not localised).
+    pub cone_errors_m: Vec<Option<f64>>,
+    /// Polygon IoU against the true work zone.
+    pub iou: Option<f64>,
+}
+
+/// Per family and variant.
+#[derive(Debug, Clone, Serialize)]
+pub struct Row {
+    /// Site family, or `all`.
+    pub family: String,
+    /// `method / loss [/ height]`.
+    pub variant: String,
+    /// Drives.
+    pub drives: usize,
+    /// Cones scored (localised ones).
+    pub cones: usize,
+    /// Share of true cones localised.
+    pub localised_share: f64,
+    /// Median cone error, metres.
+    pub median_m: f64,
+    /// 90th percentile, metres.
+    pub p90_m: f64,
+    /// Mean IoU over drives with a polygon.
+    pub iou_mean: f64,
+}
+
+fn variant(r: &Run) -> String {
+    match r.height_error_m {
+        None => format!("{} / {}", r.method, r.loss),
+        Some(h) if h.is_nan() => format!("{} / {} / planar", r.method, r.loss),
+        Some(h) => format!("{} / {} / tag height {h:+} m", r.method, r.loss),
+    }
+}
+
+fn rows(runs: &[Run]) -> Vec<Row> {
+    let mut groups: BTreeMap<(String, String), Vec<&Run>> = BTreeMap::new();
+    for r in runs {
+        groups.entry(("all".into(), variant(r))).or_default().push(r);
+        groups.entry((r.family.clone(), variant(r))).or_default().push(r);
+    }
+    groups
+        .into_iter()
+        .map(|((family, variant), rs)| {
+            let all: Vec<Option<f64>> = rs.iter().flat_map(|r| r.cone_errors_m.iter().copied()).collect();
+            let mut errors: Vec<f64> = all.iter().flatten().copied().collect();
+            errors.sort_by(f64::total_cmp);
+            let ious: Vec<f64> = rs.iter().filter_map(|r| r.iou).collect();
+            Row {
+                family,
+                variant,
+                drives: rs.len(),
+                cones: errors.len(),
+                localised_share: errors.len() as f64 / all.len().max(1) as f64,
+                median_m: formats::stats::percentile_sorted(&errors, 0.5).unwrap_or(f64::NAN),
+                p90_m: formats::stats::percentile_sorted(&errors, 0.9).unwrap_or(f64::NAN),
+                iou_mean: if ious.is_empty() { f64::NAN } else { ious.iter().sum::<f64>() / ious.len() as f64 },
+            }
+        })
+        .collect()
+}
+
+/// The simulated held-out drives, written under `dir`.
+fn simulated(args: &EvalDrivesArgs, dir: &Path) -> anyhow::Result<Vec<Drive>> {
+    let base = sim_feeder::preset::FieldPreset::builtin()?;
+    let mut drives = Vec::new();
+    for layout_id in args.first_layout..args.first_layout + args.sites {
+        if !sites::is_test_layout(layout_id) {
+            bail!(
+                "layout {layout_id} is a training layout: eval-drives scores held-out layouts (from {TEST_LAYOUTS_FROM}) only"
+            );
+        }
+        let site = sites::draw(layout_id, &base);
+        let name = format!("site-{layout_id}");
+        let at = dir.join(&name);
+        std::fs::create_dir_all(&at)?;
+        let log = at.join("events.log");
+        formats::staged::write_atomically(&log, to_text(&site.simulate(args.seed)).as_bytes())?;
+        formats::staged::write_atomically(&at.join("site.json"), serde_json::to_string_pretty(&site)?.as_bytes())?;
+        drives.push(Drive {
+            name,
+            family: site.family.name().into(),
+            log,
+            lever_arm: site.lever_arm,
+            tag_height_m: site.tag_height_m,
+            cone_heights_m: site.cones.iter().map(|c| (c.anchor_id, c.height_m)).collect(),
+        });
+    }
+    Ok(drives)
+}
+
+/// The recorded drives: each log copied with its surveyed cones as header records.
+fn recorded(args: &EvalDrivesArgs, dir: &Path) -> anyhow::Result<Vec<Drive>> {
+    if args.log.len() != args.truth.len() {
+        bail!("{} --log but {} --truth: give one truth file per log", args.log.len(), args.truth.len());
+    }
+    let mut drives = Vec::new();
+    for (k, (log, truth)) in args.log.iter().zip(&args.truth).enumerate() {
+        let text = std::fs::read_to_string(truth).with_context(|| format!("reading {}", truth.display()))?;
+        let cones: Vec<SurveyedCone> = serde_json::from_str(&text)
+            .with_context(|| format!("{}: not a list of surveyed cones", truth.display()))?;
+        if let Some(c) = cones.iter().find(|c| !(c.lat_deg.is_finite() && c.lon_deg.is_finite())) {
+            bail!("{}: cone {} has a non-finite position", truth.display(), c.anchor_id);
+        }
+        let events: Vec<Event> = cones
+            .iter()
+            .map(|c| Event::Anchor { anchor_id: c.anchor_id, lat_deg: c.lat_deg, lon_deg: c.lon_deg })
+            .collect();
+        let body = std::fs::read_to_string(log).with_context(|| format!("reading {}", log.display()))?;
+        let name = format!("log-{k}");
+        let at = dir.join(&name);
+        std::fs::create_dir_all(&at)?;
+        let copy = at.join("events.log");
+        formats::staged::write_atomically(&copy, (to_text(&events) + &body).as_bytes())?;
+        drives.push(Drive {
+            name,
+            family: "recorded".into(),
+            log: copy,
+            lever_arm: formats::LeverArm { forward_m: args.forward_m, right_m: args.right_m },
+            tag_height_m: args.tag_height_m,
+            cone_heights_m: cones.iter().map(|c| (c.anchor_id, c.height_m)).collect(),
+        });
+    }
+    Ok(drives)
+}
+
+/// Replay `drive` once with `method`, `loss` and the tag height off by
+/// `height_error_m` (NaN: every height equal, the planar model).
+fn replay(
+    args: &EvalDrivesArgs,
+    drive: &Drive,
+    method: &str,
+    loss: mapper::Loss,
+    height_error_m: Option<f64>,
+    dir: &Path,
+) -> anyhow::Result<Run> {
+    let label = match height_error_m {
+        None => format!("{method}-{loss}"),
+        Some(h) if h.is_nan() => format!("{method}-{loss}-planar"),
+        Some(h) => format!("{method}-{loss}-height{h:+}"),
+    };
+    let out = dir.join(&drive.name).join(&label);
+    let mut heights = mapper_service::online::Heights {
+        tag_m: drive.tag_height_m + height_error_m.unwrap_or(0.0),
+        cone_m: mapper_service::online::DEFAULT_ANTENNA_HEIGHT_M,
+        cones_m: drive.cone_heights_m.clone(),
+    };
+    if height_error_m.is_some_and(f64::is_nan) {
+        heights = mapper_service::online::Heights::default();
+    }
+    std::fs::create_dir_all(&out)?;
+    let config = out.join("pipeline.toml");
+    let mut toml = format!(
+        "[binner.lever_arm]\nforward_m = {:?}\nright_m = {:?}\n\n[mapper.heights]\ntag_m = {:?}\ncone_m = {:?}\n\n[mapper.heights.cones_m]\n",
+        drive.lever_arm.forward_m, drive.lever_arm.right_m, heights.tag_m, heights.cone_m
+    );
+    for (id, h) in &heights.cones_m {
+        let _ = writeln!(toml, "{id} = {h:?}");
+    }
+    std::fs::write(&config, toml)?;
+    let exe = std::env::current_exe().context("locating the conemap executable")?;
+    let mut cmd = Command::new(exe);
+    cmd.arg("run").arg("--config").arg(&config).arg("--replay").arg(&drive.log);
+    cmd.args(["--speed", &args.speed.to_string(), "--no-visualiser", "--no-event-log", "--no-cpu-latency-limit"]);
+    cmd.args(["--method", method, "--loss", &loss.to_string()]);
+    let instance: String = format!("evd-{}-{}-{label}", std::process::id(), drive.name)
+        .chars()
+        .map(|c| if c.is_ascii_alphanumeric() { c } else { '-' })
+        .collect();
+    cmd.args(["--instance", &instance]);
+    if let Some(model) = &args.model {
+        cmd.arg("--model").arg(model);
+    }
+    cmd.arg("--out").arg(&out);
+    let done = cmd.output().context("starting conemap run")?;
+    std::fs::write(out.join("run.log"), [done.stdout.as_slice(), done.stderr.as_slice()].concat())?;
+    if !done.status.success() {
+        bail!("{} {label}: conemap run failed (see {})", drive.name, out.join("run.log").display());
+    }
+    let summary: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("summary.json"))?)?;
+    let found: BTreeMap<u64, f64> = summary["cones"]
+        .as_array()
+        .into_iter()
+        .flatten()
+        .filter_map(|c| Some((c["anchor_id"].as_u64()?, c["error_m"].as_f64()?)))
+        .collect();
+    let cone_errors_m = drive.cone_heights_m.keys().map(|id| found.get(&u64::from(*id)).copied()).collect();
+    Ok(Run {
+        drive: drive.name.clone(),
+        family: drive.family.clone(),
+        method: method.into(),
+        loss: loss.to_string(),
+        height_error_m,
+        cone_errors_m,
+        iou: summary["polygon_iou"].as_f64(),
+    })
+}
+
+fn render(args: &EvalDrivesArgs, rows: &[Row]) -> String {
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        "# Drives the models never saw\n\nWritten by `conemap eval-drives{}`: every method through the live \
+         pipeline (`conemap run --replay`), on {} held-out simulated sites (layout ids {}..{}, none seen in \
+         training: training draws ids below {TEST_LAYOUTS_FROM}) and {} recorded drives. Cone error: the \
+         distance of each localised cone from its true (or surveyed) place; IoU: the work-zone polygon's.\n",
+        if args.sites > 0 { format!(" --sites {} --seed {}", args.sites, args.seed) } else { String::new() },
+        args.sites,
+        args.first_layout,
+        args.first_layout + args.sites,
+        args.log.len()
+    );
+    let mut family = String::new();
+    for r in rows {
+        if r.family != family {
+            family.clone_from(&r.family);
+            let _ = writeln!(
+                s,
+                "\n## {family}\n\n| method / loss | drives | cones localised | median cone error (m) | p90 (m) | mean IoU |\n|---|---|---|---|---|---|"
+            );
+        }
+        let _ = writeln!(
+            s,
+            "| {} | {} | {:.0} % | {:.3} | {:.3} | {:.3} |",
+            r.variant,
+            r.drives,
+            100.0 * r.localised_share,
+            r.median_m,
+            r.p90_m,
+            r.iou_mean
+        );
+    }
+    s
+}
+
+/// Run the evaluation; writes `OUT/runs.json`, `OUT/report.json` and `OUT/report.md`.
+pub fn run(args: &EvalDrivesArgs) -> anyhow::Result<Vec<Row>> {
+    let dir = std::path::absolute(&args.out)?;
+    let drives_dir = dir.join("drives");
+    let mut drives = simulated(args, &drives_dir)?;
+    drives.extend(recorded(args, &drives_dir)?);
+    if drives.is_empty() {
+        bail!("nothing to evaluate: give --sites N or --log FILE --truth FILE");
+    }
+    let mut variants: Vec<(String, mapper::Loss, Option<f64>)> = Vec::new();
+    for m in &args.methods {
+        for l in &args.losses {
+            variants.push((m.clone(), *l, None));
+        }
+    }
+    if !args.height_error_m.is_empty() {
+        let (m, l) = (args.methods[0].clone(), args.losses[0]);
+        variants.push((m.clone(), l, Some(f64::NAN)));
+        variants.extend(args.height_error_m.iter().map(|h| (m.clone(), l, Some(*h))));
+    }
+    let bar = indicatif::ProgressBar::new((drives.len() * variants.len()) as u64);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {pos}/{len} {msg}")
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    let mut runs = Vec::new();
+    for drive in &drives {
+        for (method, loss, height) in &variants {
+            bar.set_message(format!("{} {method} {loss}", drive.name));
+            runs.push(replay(args, drive, method, *loss, *height, &drives_dir)?);
+            bar.inc(1);
+        }
+    }
+    bar.finish();
+    let rows = rows(&runs);
+    formats::staged::write_atomically(&dir.join("runs.json"), serde_json::to_string_pretty(&runs)?.as_bytes())?;
+    formats::staged::write_atomically(&dir.join("report.json"), serde_json::to_string_pretty(&rows)?.as_bytes())?;
+    let md = render(args, &rows);
+    formats::staged::write_atomically(&dir.join("report.md"), md.as_bytes())?;
+    println!("{md}");
+    Ok(rows)
+}
