@@ -31,6 +31,18 @@ fn the_quick_reproduction_trains_evaluates_and_writes_every_table() {
     ] {
         assert!(page.contains(needle), "RESULTS.md lacks `{needle}`:\n{page}");
     }
+    // Every method is also mapped with the robust (Huber) loss, beside least squares.
+    for regime in ["challenging", "clean"] {
+        let report = std::fs::read_to_string(docs.join("eval").join(regime).join("report.md")).unwrap();
+        assert!(report.contains("With a robust mapper (Huber IRLS"), "{regime}: no robust-mapper table");
+        let json: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(docs.join("eval").join(regime).join("report.json")).unwrap())
+                .unwrap();
+        for m in json["methods"].as_array().unwrap() {
+            let iou = m["eval"]["map_robust"]["iou_mean"].as_f64();
+            assert!(iou.is_some_and(|v| (0.0..=1.0).contains(&v)), "{regime} {}: robust IoU {iou:?}", m["name"]);
+        }
+    }
     let json: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(docs.join("eval/proposed.json")).unwrap()).unwrap();
     let ablation = json["ablation"].as_array().unwrap();
