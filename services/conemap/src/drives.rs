@@ -255,14 +255,15 @@ fn replay(
         Some(h) => format!("{method}-{loss}-height{h:+}"),
     };
     let out = dir.join(&drive.name).join(&label);
-    let mut heights = mapper_service::online::Heights {
-        tag_m: drive.tag_height_m + height_error_m.unwrap_or(0.0),
-        cone_m: mapper_service::online::DEFAULT_ANTENNA_HEIGHT_M,
-        cones_m: drive.cone_heights_m.clone(),
+    let heights = if height_error_m.is_some_and(f64::is_nan) {
+        mapper_service::online::Heights::default()
+    } else {
+        mapper_service::online::Heights {
+            tag_m: drive.tag_height_m + height_error_m.unwrap_or(0.0),
+            cone_m: mapper_service::online::DEFAULT_ANTENNA_HEIGHT_M,
+            cones_m: drive.cone_heights_m.clone(),
+        }
     };
-    if height_error_m.is_some_and(f64::is_nan) {
-        heights = mapper_service::online::Heights::default();
-    }
     std::fs::create_dir_all(&out)?;
     let config = out.join("pipeline.toml");
     let mut toml = format!(

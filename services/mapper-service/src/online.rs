@@ -67,17 +67,15 @@ impl Heights {
 
     /// Every height finite and between -10 and 100 m, or the first that is not.
     pub fn check(&self) -> Result<(), String> {
-        let ok = |v: f64| v.is_finite() && (-10.0..=100.0).contains(&v);
-        if !ok(self.tag_m) {
-            return Err(format!("heights.tag_m = {} must be a height in metres within -10..=100", self.tag_m));
+        let named = [("tag_m".to_string(), self.tag_m), ("cone_m".to_string(), self.cone_m)]
+            .into_iter()
+            .chain(self.cones_m.iter().map(|(id, v)| (format!("cones_m.{id}"), *v)));
+        for (key, v) in named {
+            if !(v.is_finite() && (-10.0..=100.0).contains(&v)) {
+                return Err(format!("heights.{key} = {v} must be a height in metres within -10..=100"));
+            }
         }
-        if !ok(self.cone_m) {
-            return Err(format!("heights.cone_m = {} must be a height in metres within -10..=100", self.cone_m));
-        }
-        match self.cones_m.iter().find(|(_, v)| !ok(**v)) {
-            Some((id, v)) => Err(format!("heights.cones_m.{id} = {v} must be a height in metres within -10..=100")),
-            None => Ok(()),
-        }
+        Ok(())
     }
 }
 

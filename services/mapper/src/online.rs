@@ -153,18 +153,24 @@ mod tests {
             .collect()
     }
 
+    /// Every observation pushed and solved in turn: the anchor and its last outcome.
+    fn one_bin_at_a_time(obs: &[RangeObservation], opts: SolverOptions) -> (OnlineAnchor, AnchorOutcome) {
+        let mut online = OnlineAnchor::with_capacity(obs.len(), opts);
+        let mut last = online.update();
+        for o in obs {
+            online.push(*o).unwrap();
+            last = online.update();
+        }
+        (online, last)
+    }
+
     #[test]
     fn incremental_updates_reach_the_batch_minimum() {
         let opts = SolverOptions::default();
         for anchor in [[5.0, 12.0], [-20.0, -6.0], [33.0, 3.0]] {
             let obs = pass(anchor, 250);
             let batch = localise_anchor(&obs, &opts).unwrap();
-            let mut online = OnlineAnchor::with_capacity(obs.len(), opts);
-            let mut last = online.update();
-            for o in &obs {
-                online.push(*o).unwrap();
-                last = online.update();
-            }
+            let (_, last) = one_bin_at_a_time(&obs, opts);
             let (b, o) = (batch.fit().unwrap(), last.fit().unwrap());
             assert_eq!(last.status(), SolveStatus::Converged);
             let gap_m = (b.position_m[0] - o.position_m[0]).hypot(b.position_m[1] - o.position_m[1]);
@@ -181,12 +187,7 @@ mod tests {
             o.range_m += 3.0;
         }
         let batch = localise_anchor(&obs, &opts).unwrap();
-        let mut online = OnlineAnchor::with_capacity(obs.len(), opts);
-        let mut last = online.update();
-        for o in &obs {
-            online.push(*o).unwrap();
-            last = online.update();
-        }
+        let (mut online, mut last) = one_bin_at_a_time(&obs, opts);
         // A few more updates without new data carry the reweighting on.
         for _ in 0..20 {
             last = online.update();

@@ -55,25 +55,24 @@ impl Loss {
     }
 }
 
+/// Every loss with its name (config files, flags, reports).
+const LOSS_NAMES: [(Loss, &str); 3] = [(Loss::Squared, "squared"), (Loss::Huber, "huber"), (Loss::Cauchy, "cauchy")];
+
 impl std::str::FromStr for Loss {
     type Err = OptionsError;
     fn from_str(s: &str) -> Result<Self, Self::Err> {
-        match s {
-            "squared" => Ok(Self::Squared),
-            "huber" => Ok(Self::Huber),
-            "cauchy" => Ok(Self::Cauchy),
-            _ => Err(OptionsError::Loss { value: s.into() }),
-        }
+        LOSS_NAMES
+            .iter()
+            .find(|(_, name)| *name == s)
+            .map(|(loss, _)| *loss)
+            .ok_or_else(|| OptionsError::Loss { value: s.into() })
     }
 }
 
 impl std::fmt::Display for Loss {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(match self {
-            Self::Squared => "squared",
-            Self::Huber => "huber",
-            Self::Cauchy => "cauchy",
-        })
+        let name = LOSS_NAMES.iter().find(|(loss, _)| loss == self).map_or("?", |(_, name)| name);
+        f.write_str(name)
     }
 }
 

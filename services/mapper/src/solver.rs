@@ -245,37 +245,49 @@ pub(crate) fn refine_robust(
     scratch: &mut Scratch,
     reweighting: Reweighting,
 ) -> Refined {
-    let loss = options.loss();
-    if loss == Loss::Squared {
+    if options.loss() == Loss::Squared {
         return refine(observations, start_m, weighted_observations, options, max_iterations, |_| {});
     }
-    let (mut refined, rounds) = match reweighting {
-        Reweighting::ToConvergence => {
-            (refine(observations, start_m, weighted_observations, options, max_iterations, |_| {}), MAX_REWEIGHTINGS)
-        }
-        Reweighting::Once => {
-            // Stands in until the one reweighted solve below replaces it.
-            let outcome = AnchorOutcome::TooFewObservations { weighted_observations };
-            (Refined { outcome, last_m: start_m }, 1)
-        }
+    let reweighted = |from_m: Vector2<f64>, scratch: &mut Scratch| {
+        reweighted_refine(observations, from_m, weighted_observations, options, max_iterations, scratch)
     };
-    for _ in 0..rounds {
-        let from_m = refined.last_m;
-        let Some(scale_m) = robust_scale(observations, from_m, &mut scratch.residuals) else {
-            // No weighted observation to scale by (the callers count three): least squares.
-            return refine(observations, from_m, weighted_observations, options, max_iterations, |_| {});
-        };
-        scratch.reweighted.clear();
-        scratch.reweighted.extend(observations.iter().map(|o| {
-            let r = residual(o, from_m).0;
-            RangeObservation { weight: o.weight * loss.weight(r / scale_m), ..*o }
-        }));
-        refined = refine(&scratch.reweighted, from_m, weighted_observations, options, max_iterations, |_| {});
-        if (refined.last_m - from_m).norm() <= options.step_tolerance_m().max(1e-6) {
-            break;
+    match reweighting {
+        Reweighting::Once => reweighted(start_m, scratch),
+        Reweighting::ToConvergence => {
+            let mut refined = refine(observations, start_m, weighted_observations, options, max_iterations, |_| {});
+            for _ in 0..MAX_REWEIGHTINGS {
+                let from_m = refined.last_m;
+                refined = reweighted(from_m, scratch);
+                if (refined.last_m - from_m).norm() <= options.step_tolerance_m().max(1e-6) {
+                    break;
+                }
+            }
+            refined
         }
     }
-    refined
+}
+
+/// One refinement from `from_m` with every weight scaled by the loss's
+/// weight of its residual at `from_m` over the robust scale there.
+fn reweighted_refine(
+    observations: &[RangeObservation],
+    from_m: Vector2<f64>,
+    weighted_observations: usize,
+    options: &SolverOptions,
+    max_iterations: u32,
+    scratch: &mut Scratch,
+) -> Refined {
+    let Some(scale_m) = robust_scale(observations, from_m, &mut scratch.residuals) else {
+        // No weighted observation to scale by (the callers count three): least squares.
+        return refine(observations, from_m, weighted_observations, options, max_iterations, |_| {});
+    };
+    let loss = options.loss();
+    scratch.reweighted.clear();
+    scratch.reweighted.extend(observations.iter().map(|o| {
+        let r = residual(o, from_m).0;
+        RangeObservation { weight: o.weight * loss.weight(r / scale_m), ..*o }
+    }));
+    refine(&scratch.reweighted, from_m, weighted_observations, options, max_iterations, |_| {})
 }
 
 /// 1.4826 x the median absolute residual of the weighted observations at
