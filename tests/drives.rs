@@ -13,9 +13,8 @@ use common::{conemap, json, out_dir, run_with_watchdog};
 /// A short held-out drive (lane shift, five cones, 143 s).
 const LAYOUT: &str = "1000004";
 
-#[test]
-fn a_held_out_site_and_the_same_drive_as_a_recorded_log_score_alike() {
-    let dir = out_dir("drives");
+/// `eval-drives` of the one held-out site, raw ranges by least squares, into `dir/sim`.
+fn held_out_drive(dir: &std::path::Path) -> std::path::PathBuf {
     let sim = dir.join("sim");
     let mut cmd = conemap();
     cmd.args(["eval-drives", "--sites", "1", "--first-layout", LAYOUT, "--methods", "raw", "--losses", "squared"])
@@ -23,6 +22,13 @@ fn a_held_out_site_and_the_same_drive_as_a_recorded_log_score_alike() {
         .arg(&sim);
     let out = run_with_watchdog(cmd, Duration::from_secs(300));
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    sim
+}
+
+#[test]
+fn a_held_out_site_and_the_same_drive_as_a_recorded_log_score_alike() {
+    let dir = out_dir("drives");
+    let sim = held_out_drive(&dir);
     let runs = json(&sim.join("runs.json"));
     let run = &runs[0];
     let errors: Vec<f64> = run["cone_errors_m"].as_array().unwrap().iter().map(|e| e.as_f64().unwrap()).collect();
@@ -87,5 +93,104 @@ fn a_held_out_site_and_the_same_drive_as_a_recorded_log_score_alike() {
     let bad = run_with_watchdog(cmd, Duration::from_secs(60));
     assert!(!bad.status.success());
     assert!(String::from_utf8_lossy(&bad.stderr).contains("truth.json"), "{}", String::from_utf8_lossy(&bad.stderr));
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// A drive's events with the whole scene (vehicle path, headings and cones)
+/// turned by `turn_deg` counter-clockwise about the first fix and then moved
+/// by `shift_m` (east, north): the same ranges, somewhere else.
+fn moved(events: &[formats::eventlog::Event], turn_deg: f64, shift_m: [f64; 2]) -> Vec<formats::eventlog::Event> {
+    use formats::eventlog::Event;
+    let frame = events
+        .iter()
+        .find_map(|e| match *e {
+            Event::Origin { lat_deg, lon_deg } => Some(formats::LocalFrame::new(lat_deg, lon_deg)),
+            _ => None,
+        })
+        .expect("origin record");
+    let first = events
+        .iter()
+        .find_map(|e| match *e {
+            Event::Pose { lat_deg, lon_deg, .. } => Some(frame.to_local(lat_deg, lon_deg)),
+            _ => None,
+        })
+        .expect("a fix");
+    let (s, c) = turn_deg.to_radians().sin_cos();
+    let place = |lat: f64, lon: f64| {
+        let p = frame.to_local(lat, lon);
+        let (x, y) = (p[0] - first[0], p[1] - first[1]);
+        frame.to_geodetic([c * x - s * y + first[0] + shift_m[0], s * x + c * y + first[1] + shift_m[1]])
+    };
+    events
+        .iter()
+        .map(|e| match *e {
+            Event::Anchor { anchor_id, lat_deg, lon_deg } => {
+                let [lat_deg, lon_deg] = place(lat_deg, lon_deg);
+                Event::Anchor { anchor_id, lat_deg, lon_deg }
+            }
+            Event::Pose { t_nanos, lat_deg, lon_deg, heading_deg } => {
+                let [lat_deg, lon_deg] = place(lat_deg, lon_deg);
+                // A navigation heading turns the other way (clockwise from north).
+                Event::Pose { t_nanos, lat_deg, lon_deg, heading_deg: (heading_deg - turn_deg).rem_euclid(360.0) }
+            }
+            other => other,
+        })
+        .collect()
+}
+
+#[test]
+fn the_default_maps_a_site_moved_500_m_and_turned_90_degrees_as_it_maps_it_in_place() {
+    use formats::eventlog::{Event, parse_text, to_text};
+    let dir = out_dir("drives-moved");
+    let sim = held_out_drive(&dir);
+    let drive = sim.join(format!("drives/site-{LAYOUT}"));
+    let site = json(&drive.join("site.json"));
+    let events = parse_text(&std::fs::read_to_string(drive.join("events.log")).unwrap()).unwrap();
+    let heights: std::collections::BTreeMap<u64, f64> = site["cones"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|c| (c["anchor_id"].as_u64().unwrap(), c["height_m"].as_f64().unwrap()))
+        .collect();
+    // Each drive as a user would bring it: the log, and its cones surveyed in a file.
+    let mut cmd = conemap();
+    cmd.args(["eval-drives", "--methods", denoiser_service::DEFAULT_METHOD]);
+    cmd.arg(format!("--losses={}", mapper_service::default_solver().loss()));
+    for (name, events) in [("in-place", events.clone()), ("moved", moved(&events, 90.0, [300.0, 400.0]))] {
+        let (log, truth) = (dir.join(format!("{name}.log")), dir.join(format!("{name}.json")));
+        let cones: Vec<serde_json::Value> = events
+            .iter()
+            .filter_map(|e| match *e {
+                Event::Anchor { anchor_id, lat_deg, lon_deg } => Some(serde_json::json!({
+                    "anchor_id": anchor_id, "lat_deg": lat_deg, "lon_deg": lon_deg,
+                    "height_m": heights[&u64::from(anchor_id)],
+                })),
+                _ => None,
+            })
+            .collect();
+        let body: Vec<Event> = events.into_iter().filter(|e| !matches!(e, Event::Anchor { .. })).collect();
+        std::fs::write(&log, to_text(&body)).unwrap();
+        std::fs::write(&truth, serde_json::to_string(&cones).unwrap()).unwrap();
+        cmd.arg("--log").arg(&log).arg("--truth").arg(&truth);
+    }
+    cmd.arg(format!("--tag-height-m={}", site["tag_height_m"]))
+        .arg(format!("--forward-m={}", site["lever_arm"]["forward_m"]))
+        .arg(format!("--right-m={}", site["lever_arm"]["right_m"]))
+        .arg("--out")
+        .arg(dir.join("both"));
+    let out = run_with_watchdog(cmd, Duration::from_secs(300));
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let runs = json(&dir.join("both/runs.json"));
+    let scores = |drive: &str| {
+        let run = runs.as_array().unwrap().iter().find(|r| r["drive"] == drive).expect(drive);
+        let mut errors: Vec<f64> =
+            run["cone_errors_m"].as_array().unwrap().iter().map(|e| e.as_f64().expect("every cone mapped")).collect();
+        errors.sort_by(f64::total_cmp);
+        (errors[errors.len() / 2], run["iou"].as_f64().unwrap())
+    };
+    let ((here, iou_here), (there, iou_there)) = (scores("log-0"), scores("log-1"));
+    assert!(here < 0.5, "the drive in place maps: median cone error {here} m");
+    assert!((there - here).abs() <= 0.1 * here, "median cone error {here} m in place, {there} m moved");
+    assert!((iou_there - iou_here).abs() <= 0.1 * iou_here, "IoU {iou_here} in place, {iou_there} moved");
     std::fs::remove_dir_all(&dir).unwrap();
 }

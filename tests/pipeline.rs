@@ -76,6 +76,40 @@ fn a_simulated_drive_maps_the_cones_and_loses_nothing() {
 }
 
 #[test]
+fn the_default_run_drives_a_held_out_site_and_says_which() {
+    let dir = out_dir("default-site");
+    let mut cmd = conemap();
+    cmd.args(["run", "--speed", "0", "--no-visualiser", "--instance", &instance("default-site"), "--out"]).arg(&dir);
+    let out = run_with_watchdog(cmd, Duration::from_secs(600));
+    assert_ok(&out, &dir);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(stdout.contains("held-out layout 1000054 (never trained on): lane-shift, 11 cones"), "{stdout}");
+    assert!(sim_feeder::sites::is_test_layout(conemap::cli::DEFAULT_LAYOUT));
+    let summary = json(&dir.join("summary.json"));
+    // Eleven cones, every one found within 0.5 m (raw ranges through the Huber mapper with the
+    // site's true heights and lever arm: 0.02-0.17 m, IoU 0.82).
+    assert_eq!(summary["true_cones"].as_u64(), Some(11));
+    let cones = summary["cones"].as_array().unwrap();
+    assert_eq!(cones.len(), 11, "{cones:?}");
+    for c in cones {
+        assert_eq!(c["status"], "localised", "{c}");
+        assert!(c["error_m"].as_f64().unwrap() < 0.5, "{c}");
+    }
+    assert!(summary["polygon_iou"].as_f64().unwrap() > 0.7, "{summary}");
+    // A training layout, or a duration for a drive that has its own, is refused by name.
+    for (args, says) in [
+        (&["--layout", "5"][..], "--layout 5 is a training layout"),
+        (&["--duration-s", "30"][..], "--duration-s is for --sim field"),
+    ] {
+        let out =
+            conemap().args(["run", "--no-visualiser", "--out"]).arg(dir.join("refused")).args(args).output().unwrap();
+        assert!(!out.status.success());
+        assert!(String::from_utf8_lossy(&out.stderr).contains(says), "{}", String::from_utf8_lossy(&out.stderr));
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
 fn replaying_a_recorded_run_gives_the_same_map_bytes() {
     let live = run_sim("record", &[]);
     let log = live.join("events.log");

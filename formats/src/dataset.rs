@@ -7,7 +7,7 @@
 //! | `pose` | f32 | [E,T,2] | tag position (east, north) in metres |
 //! | `d_obs` | f32 | [E,T,N] | observed range, 0 where `mask` is 0 |
 //! | `mask` | u8 | [E,T,N] | 1 where a range was observed |
-//! | `d_gt` | f32 | [E,T,N] | true planar range `|pose - anchor|` on valid slots, 0 elsewhere |
+//! | `d_gt` | f32 | [E,T,N] | true range on valid slots, 0 elsewhere: the slant range `sqrt(|pose - anchor|^2 + height^2)` |
 //! | `nlos` | u8 | [E,T,N] | 1 where the sample is NLOS-affected |
 //! | `burst` | u8 | [E,T,N] | 1 inside an NLOS or outage burst segment |
 //! | `anchors` | f32 | [E,N,2] | anchor positions, 0 on padded slots |
@@ -15,6 +15,7 @@
 //! | `n_anchors` | u8 | [E] | real anchors in the episode |
 //! | `layout` | u32 | [E] | anchor-layout id (layouts are shared by several episodes) |
 //! | `episode` | u32 | [E] | episode id within the whole generated set |
+//! | `height` | f32 | [E,N] | tag antenna height above the slot's anchor antenna, m; 0 where planar and on padded slots (absent in older files: all 0) |
 //!
 //! Real anchors need not sit in the first slots: everything that reads a
 //! dataset goes by `slot_valid` and `mask`. [`Dataset::read_npz`] checks all of
@@ -55,6 +56,11 @@ pub struct Dataset {
     pub layout: Array1<u32>,
     /// Episode id [E].
     pub episode: Array1<u32>,
+    /// Height of the tag's antenna above each slot's anchor antenna [E,N], m:
+    /// `d_gt` is the slant range `sqrt(planar^2 + height^2)`; 0 where the
+    /// geometry is planar (the episode regimes) and on padded slots. Files
+    /// written before it existed read as all zero.
+    pub height: Array2<f32>,
 }
 
 /// A dataset file could not be written or read, or breaks the format.
@@ -165,8 +171,20 @@ pub fn split_episodes(episodes: usize, seed: u64) -> Split {
 const SPLIT_STREAM: u64 = 1 << 62;
 
 /// Every array name, in the order written.
-pub const ARRAY_NAMES: [&str; 11] =
-    ["pose", "d_obs", "mask", "d_gt", "nlos", "burst", "anchors", "slot_valid", "n_anchors", "layout", "episode"];
+pub const ARRAY_NAMES: [&str; 12] = [
+    "pose",
+    "d_obs",
+    "mask",
+    "d_gt",
+    "nlos",
+    "burst",
+    "anchors",
+    "slot_valid",
+    "n_anchors",
+    "layout",
+    "episode",
+    "height",
+];
 
 impl Dataset {
     /// All-zero arrays for `episodes` x `steps` x `slots`.
@@ -183,6 +201,7 @@ impl Dataset {
             n_anchors: Array1::zeros(episodes),
             layout: Array1::zeros(episodes),
             episode: Array1::zeros(episodes),
+            height: Array2::zeros((episodes, slots)),
         }
     }
 
@@ -206,7 +225,38 @@ impl Dataset {
             n_anchors: self.n_anchors.select(Axis(0), indices),
             layout: self.layout.select(Axis(0), indices),
             episode: self.episode.select(Axis(0), indices),
+            height: self.height.select(Axis(0), indices),
         }
+    }
+
+    /// The episodes of `parts` one after another (all with the same steps and
+    /// slots; `None` if they differ). No parts gives no episodes.
+    pub fn concat(parts: &[Dataset]) -> Option<Self> {
+        let Some(first) = parts.first() else { return Some(Self::zeros(0, 0, 0)) };
+        let Shape { steps, slots, .. } = first.shape();
+        if parts.iter().any(|p| p.shape().steps != steps || p.shape().slots != slots) {
+            return None;
+        }
+        macro_rules! cat {
+            ($field:ident) => {{
+                let views: Vec<_> = parts.iter().map(|p| p.$field.view()).collect();
+                ndarray::concatenate(Axis(0), &views).ok()?
+            }};
+        }
+        Some(Self {
+            pose: cat!(pose),
+            d_obs: cat!(d_obs),
+            mask: cat!(mask),
+            d_gt: cat!(d_gt),
+            nlos: cat!(nlos),
+            burst: cat!(burst),
+            anchors: cat!(anchors),
+            slot_valid: cat!(slot_valid),
+            n_anchors: cat!(n_anchors),
+            layout: cat!(layout),
+            episode: cat!(episode),
+            height: cat!(height),
+        })
     }
 
     /// The same episodes with slot `s` of the result taken from slot `perm[s]`
@@ -220,6 +270,7 @@ impl Dataset {
             burst: self.burst.select(Axis(2), perm),
             anchors: self.anchors.select(Axis(1), perm),
             slot_valid: self.slot_valid.select(Axis(1), perm),
+            height: self.height.select(Axis(1), perm),
             ..self.clone()
         }
     }
@@ -239,6 +290,7 @@ impl Dataset {
         npz.add_array("n_anchors", &self.n_anchors).map_err(err("n_anchors"))?;
         npz.add_array("layout", &self.layout).map_err(err("layout"))?;
         npz.add_array("episode", &self.episode).map_err(err("episode"))?;
+        npz.add_array("height", &self.height).map_err(err("height"))?;
         npz.finish().map_err(err("(archive end)"))?;
         Ok(())
     }
@@ -256,9 +308,17 @@ impl Dataset {
                 npz.by_name($name).map_err(|source| DatasetError::Read { path: path.into(), array: $name, source })?
             };
         }
+        let has_height = npz
+            .names()
+            .map_err(|source| DatasetError::Read { path: path.into(), array: "(archive)", source })?
+            .iter()
+            .any(|n| n == "height");
+        let slots_of = |d: &Array3<f32>| (d.dim().0, d.dim().2);
+        let d_obs: Array3<f32> = read!("d_obs");
+        let height = if has_height { read!("height") } else { Array2::zeros(slots_of(&d_obs)) };
         let dataset = Self {
             pose: read!("pose"),
-            d_obs: read!("d_obs"),
+            d_obs,
             mask: read!("mask"),
             d_gt: read!("d_gt"),
             nlos: read!("nlos"),
@@ -268,6 +328,7 @@ impl Dataset {
             n_anchors: read!("n_anchors"),
             layout: read!("layout"),
             episode: read!("episode"),
+            height,
         };
         dataset.validate(path)?;
         Ok(dataset)
@@ -293,13 +354,14 @@ impl Dataset {
                 return Err(shape_err(name, shape, etn));
             }
         }
-        let expected: [(&'static str, &[usize], Vec<usize>); 6] = [
+        let expected: [(&'static str, &[usize], Vec<usize>); 7] = [
             ("pose", self.pose.shape(), vec![e, t, 2]),
             ("anchors", self.anchors.shape(), vec![e, n, 2]),
             ("slot_valid", self.slot_valid.shape(), vec![e, n]),
             ("n_anchors", self.n_anchors.shape(), vec![e]),
             ("layout", self.layout.shape(), vec![e]),
             ("episode", self.episode.shape(), vec![e]),
+            ("height", self.height.shape(), vec![e, n]),
         ];
         for (name, found, want) in expected {
             if found != want.as_slice() {
@@ -318,6 +380,7 @@ impl Dataset {
         first_where(&self.pose, |v| !v.is_finite()).map_or(Ok(()), |i| Err(bad("pose", i, "not finite".into())))?;
         first_where(&self.anchors, |v| !v.is_finite())
             .map_or(Ok(()), |i| Err(bad("anchors", i, "not finite".into())))?;
+        first_where(&self.height, |v| !v.is_finite()).map_or(Ok(()), |i| Err(bad("height", i, "not finite".into())))?;
         for (name, a) in [("mask", &self.mask), ("nlos", &self.nlos), ("burst", &self.burst)] {
             if let Some(i) = first_where(a, |v| *v > 1) {
                 return Err(bad(name, i.clone(), format!("flag {} is not 0 or 1", a[[i[0], i[1], i[2]]])));
@@ -339,6 +402,9 @@ impl Dataset {
             for (s, &is_valid) in valid.iter().enumerate() {
                 if !is_valid && (self.anchors[[ep, s, 0]] != 0.0 || self.anchors[[ep, s, 1]] != 0.0) {
                     return Err(bad("anchors", vec![ep, s], "padded slot with a non-zero position".into()));
+                }
+                if !is_valid && self.height[[ep, s]] != 0.0 {
+                    return Err(bad("height", vec![ep, s], "padded slot with a non-zero height".into()));
                 }
             }
             for step in 0..t {

@@ -237,14 +237,29 @@ pub struct FieldSummary {
 }
 
 /// Bin an event log with the binner library and cut it into episodes of
-/// `binning.episode_bins` bins.
+/// `binning.episode_bins` bins; every anchor's antenna is at the preset's
+/// height, so the true ranges are slant ranges over the same height.
 pub fn bin_events(preset: &FieldPreset, events: &[Event]) -> Result<FieldBins, FieldError> {
+    let dz = preset.site.tag_height_m - preset.site.anchor_height_m;
+    bin_drive(&preset.binning, preset.lever_arm, &|_| dz, events)
+}
+
+/// [`bin_events`] for any drive: `binning` and `lever_arm` as the vehicle
+/// had them, `height_m(anchor id)` the tag's antenna height above that
+/// anchor's (the true range `d_gt` is the slant range over it, and the
+/// dataset's `height` array holds it).
+pub fn bin_drive(
+    binning: &crate::preset::FieldBinning,
+    lever_arm: formats::LeverArm,
+    height_m: &dyn Fn(u32) -> f64,
+    events: &[Event],
+) -> Result<FieldBins, FieldError> {
     let config = BinnerConfig {
-        bin_width_nanos: (preset.binning.bin_s * NANOS_PER_S).round() as u64,
+        bin_width_nanos: (binning.bin_s * NANOS_PER_S).round() as u64,
         slots: N_MAX_ANCHORS,
-        lever_arm: preset.lever_arm,
+        lever_arm,
         allowed_lateness_nanos: 0,
-        max_pose_gap_nanos: (preset.binning.max_pose_gap_s * NANOS_PER_S).round() as u64,
+        max_pose_gap_nanos: (binning.max_pose_gap_s * NANOS_PER_S).round() as u64,
     };
     let mut binner = Binner::new(config);
     let mut frame = None;
@@ -273,7 +288,7 @@ pub fn bin_events(preset: &FieldPreset, events: &[Event]) -> Result<FieldBins, F
     }
     bins.extend(std::iter::from_fn(|| binner.pop_flush()));
 
-    let per = preset.binning.episode_bins as usize;
+    let per = binning.episode_bins as usize;
     let windows: Vec<&[binner::Bin]> = bins.chunks_exact(per).collect();
     let full: Vec<&[binner::Bin]> = windows.iter().copied().filter(|w| w.iter().all(|b| b.pose.is_some())).collect();
     let mut data = Dataset::zeros(full.len(), per, N_MAX_ANCHORS);
@@ -281,6 +296,7 @@ pub fn bin_events(preset: &FieldPreset, events: &[Event]) -> Result<FieldBins, F
         data.episode[e] = e as u32;
         let Some(last) = window.last() else { continue };
         let mut anchors = [None; N_MAX_ANCHORS];
+        let mut heights = [0.0f64; N_MAX_ANCHORS];
         for (slot, owner) in last.owners.iter().enumerate() {
             let Some(id) = owner else { continue };
             let Some((_, p)) = truth.iter().find(|(a, _)| a == id) else {
@@ -288,6 +304,8 @@ pub fn bin_events(preset: &FieldPreset, events: &[Event]) -> Result<FieldBins, F
             };
             let a = [p[0] as f32, p[1] as f32];
             anchors[slot] = Some(a);
+            heights[slot] = height_m(*id);
+            data.height[[e, slot]] = heights[slot] as f32;
             data.slot_valid[[e, slot]] = 1;
             data.anchors[[e, slot, 0]] = a[0];
             data.anchors[[e, slot, 1]] = a[1];
@@ -300,7 +318,7 @@ pub fn bin_events(preset: &FieldPreset, events: &[Event]) -> Result<FieldBins, F
             data.pose[[e, t, 1]] = p[1];
             for (slot, anchor) in anchors.iter().enumerate() {
                 let Some(a) = anchor else { continue };
-                data.d_gt[[e, t, slot]] = planar_range(p, *a);
+                data.d_gt[[e, t, slot]] = slant_m(f64::from(planar_range(p, *a)), heights[slot]) as f32;
                 if let Some(r) = bin.slots[slot] {
                     data.mask[[e, t, slot]] = 1;
                     data.d_obs[[e, t, slot]] = r.range_m;

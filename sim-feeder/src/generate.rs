@@ -40,9 +40,21 @@ pub enum GenerateError {
     /// The field log did not read back (a bug, reported rather than hidden).
     #[error(transparent)]
     Log(#[from] ParseError),
-    /// `--episodes 0`.
-    #[error("--episodes must be at least 1")]
+    /// `--episodes 0`, or a sites split of no layouts.
+    #[error("--episodes (or each split's layouts) must be at least 1")]
     NoEpisodes,
+    /// More train and validation layouts than there are ids below the test ones.
+    #[error(
+        "{asked} train + validation layouts reach into the held-out test ids (from {})",
+        crate::sites::TEST_LAYOUTS_FROM
+    )]
+    TooManyLayouts {
+        /// Train + validation layouts asked for.
+        asked: u64,
+    },
+    /// Drives binned into episodes of different shapes (a bug, reported rather than hidden).
+    #[error("the drives' episodes differ in steps or slots")]
+    Mismatched,
 }
 
 /// What a generation run asks for.
@@ -85,7 +97,7 @@ pub struct Meta<'a> {
     #[serde(skip_serializing_if = "Option::is_none")]
     pub field: Option<FieldSummary>,
     /// Array names, dtypes and axes.
-    pub arrays: [(&'static str, &'static str, &'static str); 11],
+    pub arrays: [(&'static str, &'static str, &'static str); 12],
 }
 
 /// Shapes of the three splits.
@@ -99,11 +111,11 @@ pub struct SplitShapes {
     pub test: Shape,
 }
 
-const ARRAYS: [(&str, &str, &str); 11] = [
+const ARRAYS: [(&str, &str, &str); 12] = [
     ("pose", "f32", "[E,T,2] tag east/north, m"),
     ("d_obs", "f32", "[E,T,N] observed range, m; 0 where mask is 0"),
     ("mask", "u8", "[E,T,N] 1 where observed"),
-    ("d_gt", "f32", "[E,T,N] |pose - anchor| on valid slots, m"),
+    ("d_gt", "f32", "[E,T,N] slant range sqrt(|pose - anchor|^2 + height^2) on valid slots, m"),
     ("nlos", "u8", "[E,T,N] NLOS indicator"),
     ("burst", "u8", "[E,T,N] burst-segment indicator"),
     ("anchors", "f32", "[E,N,2] anchor east/north, m"),
@@ -111,6 +123,7 @@ const ARRAYS: [(&str, &str, &str); 11] = [
     ("n_anchors", "u8", "[E] real anchors"),
     ("layout", "u32", "[E] anchor layout id"),
     ("episode", "u32", "[E] episode id"),
+    ("height", "f32", "[E,N] tag antenna above the slot's anchor antenna, m (0: planar)"),
 ];
 
 /// What was written.
@@ -120,6 +133,17 @@ pub struct Generated {
     pub test: Dataset,
     /// Episodes per split.
     pub sizes: [usize; 3],
+}
+
+/// Write `meta` as `meta.json` into the staged output.
+fn write_meta(staged: &mut Staged, meta: &impl Serialize) -> Result<(), GenerateError> {
+    let meta_path = staged.file("meta.json");
+    let json = serde_json::to_string_pretty(meta).map_err(|e| GenerateError::Write {
+        path: meta_path.display().to_string(),
+        source: std::io::Error::other(e),
+    })?;
+    std::fs::write(&meta_path, json + "\n")
+        .map_err(|source| GenerateError::Write { path: meta_path.display().to_string(), source })
 }
 
 /// Generate a dataset into `out`.
@@ -175,7 +199,7 @@ pub fn generate(request: &Request, out: &Path, bar: &ProgressBar) -> Result<Gene
     }
     let meta = Meta {
         format: "conemap-dataset",
-        format_version: 1,
+        format_version: 2,
         tool: crate::TOOL_VERSION,
         regime: regime.name(),
         seed: request.seed,
@@ -187,17 +211,137 @@ pub fn generate(request: &Request, out: &Path, bar: &ProgressBar) -> Result<Gene
         field: field_summary,
         arrays: ARRAYS,
     };
-    let meta_path = staged.file("meta.json");
-    let json = serde_json::to_string_pretty(&meta).map_err(|e| GenerateError::Write {
-        path: meta_path.display().to_string(),
-        source: std::io::Error::other(e),
-    })?;
-    std::fs::write(&meta_path, json + "\n")
-        .map_err(|source| GenerateError::Write { path: meta_path.display().to_string(), source })?;
+    write_meta(&mut staged, &meta)?;
     staged.commit()?;
     bar.finish_and_clear();
     Ok(Generated {
         test: test.unwrap_or_else(|| Dataset::zeros(0, 0, 0)),
         sizes: [split.train.len(), split.val.len(), split.test.len()],
     })
+}
+
+/// What a randomised-sites generation asks for: how many layouts go in each
+/// split. Train layouts are ids `0..train`, validation `train..train + val`
+/// (both below [`sites::TEST_LAYOUTS_FROM`]), test layouts
+/// `TEST_LAYOUTS_FROM..TEST_LAYOUTS_FROM + test`: no layout is in two splits,
+/// and none is the paper's trapezoid.
+#[derive(Debug, Clone, Copy)]
+pub struct SitesRequest {
+    /// Training layouts.
+    pub train: u64,
+    /// Validation layouts.
+    pub val: u64,
+    /// Held-out test layouts.
+    pub test: u64,
+    /// Seed of the drives' noise and radio timing (the layouts come from their ids).
+    pub seed: u64,
+}
+
+/// The seed one drive of a sites dataset is simulated with.
+pub fn site_seed(seed: u64, layout_id: u64) -> u64 {
+    seed.rotate_left(32) ^ layout_id
+}
+
+/// `meta.json` of a sites dataset.
+#[derive(Debug, Clone, Serialize)]
+struct SitesMeta<'a> {
+    format: &'static str,
+    format_version: u32,
+    tool: &'static str,
+    regime: &'static str,
+    seed: u64,
+    rate_hz: f64,
+    splits: SplitShapes,
+    /// Layout ids of each split, first and one past the last.
+    split_layouts: [[u64; 2]; 3],
+    /// Drives per family in each split.
+    families: [std::collections::BTreeMap<&'static str, usize>; 3],
+    /// Episodes left out because no anchor was ranged in them.
+    empty_episodes_dropped: usize,
+    preset_source: &'a str,
+    preset: &'a crate::preset::FieldPreset,
+    arrays: [(&'static str, &'static str, &'static str); 12],
+}
+
+/// Generate a randomised-sites dataset into `out`: `train.npz`, `val.npz`,
+/// `test.npz` (each episode's `layout` is its layout id) and `meta.json`.
+pub fn generate_sites(
+    base: &crate::preset::FieldPreset,
+    preset_source: &str,
+    request: SitesRequest,
+    out: &Path,
+    bar: &ProgressBar,
+) -> Result<Generated, GenerateError> {
+    use crate::sites::{self, TEST_LAYOUTS_FROM};
+    if request.train == 0 || request.val == 0 || request.test == 0 {
+        return Err(GenerateError::NoEpisodes);
+    }
+    if request.train + request.val > TEST_LAYOUTS_FROM {
+        return Err(GenerateError::TooManyLayouts { asked: request.train + request.val });
+    }
+    let mut staged = Staged::new(out, "meta.json")?;
+    let ranges = [
+        [0, request.train],
+        [request.train, request.train + request.val],
+        [TEST_LAYOUTS_FROM, TEST_LAYOUTS_FROM + request.test],
+    ];
+    bar.set_length(request.train + request.val + request.test);
+    bar.set_message("drives");
+    let mut families: [std::collections::BTreeMap<&'static str, usize>; 3] = Default::default();
+    let mut dropped = 0;
+    let mut splits = Vec::with_capacity(3);
+    let mut next_episode = 0u32;
+    for (k, [from, to]) in ranges.iter().copied().enumerate() {
+        let mut parts = Vec::new();
+        for layout_id in from..to {
+            let drive = sites::draw(layout_id, base);
+            *families[k].entry(drive.family.name()).or_default() += 1;
+            let heights: std::collections::BTreeMap<u32, f64> = drive.height_differences_m().into_iter().collect();
+            let events = drive.simulate(site_seed(request.seed, layout_id));
+            let bins = field::bin_drive(
+                &base.binning,
+                drive.lever_arm,
+                &|id| heights.get(&id).copied().unwrap_or(0.0),
+                &events,
+            )?;
+            let data = bins.dataset;
+            let kept: Vec<usize> = (0..data.shape().episodes)
+                .filter(|&e| data.mask.index_axis(ndarray::Axis(0), e).iter().any(|&m| m != 0))
+                .collect();
+            dropped += data.shape().episodes - kept.len();
+            let mut part = data.select(&kept);
+            part.layout.fill(u32::try_from(layout_id).unwrap_or(u32::MAX));
+            for id in part.episode.iter_mut() {
+                *id = next_episode;
+                next_episode += 1;
+            }
+            parts.push(part);
+            bar.inc(1);
+        }
+        splits.push(Dataset::concat(&parts).ok_or(GenerateError::Mismatched)?);
+    }
+    bar.set_message("writing");
+    for (name, part) in ["train.npz", "val.npz", "test.npz"].iter().zip(&splits) {
+        part.write_npz(&staged.file(name))?;
+    }
+    let meta = SitesMeta {
+        format: "conemap-dataset",
+        format_version: 2,
+        tool: crate::TOOL_VERSION,
+        regime: "sites",
+        seed: request.seed,
+        rate_hz: 1.0 / base.binning.bin_s,
+        splits: SplitShapes { train: splits[0].shape(), val: splits[1].shape(), test: splits[2].shape() },
+        split_layouts: ranges,
+        families,
+        empty_episodes_dropped: dropped,
+        preset_source,
+        preset: base,
+        arrays: ARRAYS,
+    };
+    write_meta(&mut staged, &meta)?;
+    staged.commit()?;
+    bar.finish_and_clear();
+    let sizes = [splits[0].shape().episodes, splits[1].shape().episodes, splits[2].shape().episodes];
+    Ok(Generated { test: splits.pop().unwrap_or_else(|| Dataset::zeros(0, 0, 0)), sizes })
 }

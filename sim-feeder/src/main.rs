@@ -7,7 +7,7 @@ use anyhow::Context;
 use clap::{Parser, Subcommand, ValueEnum};
 use formats::dataset::Dataset;
 use indicatif::{ProgressBar, ProgressStyle};
-use sim_feeder::generate::{Request, generate};
+use sim_feeder::generate::{Request, SitesRequest, generate, generate_sites};
 use sim_feeder::preset::{Preset, Regime};
 use sim_feeder::stats;
 
@@ -29,15 +29,30 @@ enum Command {
         /// Read the parameters from this TOML file instead of the built-in preset.
         #[arg(long)]
         preset: Option<PathBuf>,
-        /// Seed of every random draw: the same seed gives the same bytes.
-        #[arg(long, default_value_t = 7)]
-        seed: u64,
-        /// Output directory (created if missing).
-        #[arg(long)]
-        out: PathBuf,
+        #[command(flatten)]
+        target: Target,
         /// Episodes to generate instead of the preset's (the paper's) count.
         #[arg(long)]
         episodes: Option<u64>,
+    },
+    /// Generate a randomised-sites dataset (one field drive per layout id, each
+    /// its own work zone, vehicle, radios and noise): train layouts 0..TRAIN,
+    /// validation TRAIN..TRAIN+VAL, held-out test layouts from 1000000.
+    Sites {
+        /// Training layouts.
+        #[arg(long, default_value_t = 300)]
+        train_layouts: u64,
+        /// Validation layouts.
+        #[arg(long, default_value_t = 40)]
+        val_layouts: u64,
+        /// Held-out test layouts.
+        #[arg(long, default_value_t = 60)]
+        test_layouts: u64,
+        /// The field preset the drives vary (bin width, episode length, base noise).
+        #[arg(long)]
+        preset: Option<PathBuf>,
+        #[command(flatten)]
+        target: Target,
     },
     /// Generate every regime at full size, time it, and write the calibration
     /// report (OUT/calibration.md and OUT/calibration.json).
@@ -66,6 +81,18 @@ enum Command {
     },
 }
 
+/// Where a generated dataset goes and what it is drawn from.
+#[derive(clap::Args, Debug)]
+struct Target {
+    /// Seed of every random draw (sites: of the drives' noise and radio
+    /// timing; the layouts come from their ids): the same seed gives the same bytes.
+    #[arg(long, default_value_t = 7)]
+    seed: u64,
+    /// Output directory (created if missing).
+    #[arg(long)]
+    out: PathBuf,
+}
+
 #[derive(Debug, Clone, Copy, ValueEnum)]
 enum SplitName {
     Train,
@@ -91,7 +118,7 @@ fn progress_bar() -> anyhow::Result<ProgressBar> {
 
 fn main() -> anyhow::Result<()> {
     match Cli::parse().command {
-        Command::Generate { regime, preset, seed, out, episodes } => {
+        Command::Generate { regime, preset, target: Target { seed, out }, episodes } => {
             let (preset, source) = match &preset {
                 Some(path) => (Preset::from_file(path, regime)?, path.display().to_string()),
                 None => (Preset::builtin(regime)?, format!("built-in presets/{}.toml", regime.name())),
@@ -108,6 +135,23 @@ fn main() -> anyhow::Result<()> {
                 started.elapsed().as_secs_f64()
             );
             print!("{}", stats::markdown(&format!("{} test split", regime.name()), &stats::compute(&generated.test)));
+        }
+        Command::Sites { train_layouts, val_layouts, test_layouts, preset, target: Target { seed, out } } => {
+            let (base, source) = match &preset {
+                Some(path) => (sim_feeder::preset::FieldPreset::from_file(path)?, path.display().to_string()),
+                None => (sim_feeder::preset::FieldPreset::builtin()?, "built-in presets/field.toml".to_string()),
+            };
+            let bar = progress_bar()?;
+            let started = Instant::now();
+            let request = SitesRequest { train: train_layouts, val: val_layouts, test: test_layouts, seed };
+            let generated = generate_sites(&base, &source, request, &out, &bar)?;
+            let [train, val, test] = generated.sizes;
+            println!(
+                "wrote {} (sites, seed {seed}): {train} train, {val} val, {test} test episodes in {:.2} s\n",
+                out.display(),
+                started.elapsed().as_secs_f64()
+            );
+            print!("{}", stats::markdown("sites test split (held-out layouts)", &stats::compute(&generated.test)));
         }
         Command::Report { seed, data, out } => {
             let report = sim_feeder::report::report(seed, &data, &out, &progress_bar()?)?;

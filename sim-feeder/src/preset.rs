@@ -485,13 +485,20 @@ impl EpisodePreset {
 impl FieldPreset {
     /// The compiled-in `field` preset.
     pub fn builtin() -> Result<Self, PresetError> {
-        match Preset::builtin(Regime::Field)? {
+        Self::field_only(Preset::builtin(Regime::Field)?, Path::new(Regime::Field.builtin().0))
+    }
+
+    /// A `field` preset file.
+    pub fn from_file(path: &Path) -> Result<Self, PresetError> {
+        Self::field_only(Preset::from_file(path, Regime::Field)?, path)
+    }
+
+    fn field_only(preset: Preset, path: &Path) -> Result<Self, PresetError> {
+        match preset {
             Preset::Field(p) => Ok(p),
-            Preset::Episodes(p) => Err(PresetError::WrongRegime {
-                path: Path::new(Regime::Field.builtin().0).into(),
-                wanted: "field",
-                found: p.regime.name(),
-            }),
+            Preset::Episodes(p) => {
+                Err(PresetError::WrongRegime { path: path.into(), wanted: "field", found: p.regime.name() })
+            }
         }
     }
 }

@@ -98,17 +98,21 @@ for d in sys.argv[1:]:
         want = {"pose": (np.float32, (E, T, 2)), "d_obs": (np.float32, (E, T, N)), "mask": (np.uint8, (E, T, N)),
                 "d_gt": (np.float32, (E, T, N)), "nlos": (np.uint8, (E, T, N)), "burst": (np.uint8, (E, T, N)),
                 "anchors": (np.float32, (E, N, 2)), "slot_valid": (np.uint8, (E, N)), "n_anchors": (np.uint8, (E,)),
-                "layout": (np.uint32, (E,)), "episode": (np.uint32, (E,))}
+                "layout": (np.uint32, (E,)), "episode": (np.uint32, (E,)), "height": (np.float32, (E, N))}
         for name, (dtype, shape) in want.items():
             assert z[name].dtype == dtype and z[name].shape == shape, (name, z[name].dtype, z[name].shape)
         valid = z["slot_valid"].astype(bool)
-        gt = np.hypot(z["pose"][:, :, None, 0].astype(np.float64) - z["anchors"][:, None, :, 0],
-                      z["pose"][:, :, None, 1].astype(np.float64) - z["anchors"][:, None, :, 1])
+        gt = np.hypot(np.hypot(z["pose"][:, :, None, 0].astype(np.float64) - z["anchors"][:, None, :, 0],
+                               z["pose"][:, :, None, 1].astype(np.float64) - z["anchors"][:, None, :, 1]),
+                      z["height"][:, None, :])
         v3 = np.broadcast_to(valid[:, None, :], (E, T, N))
-        assert np.allclose(z["d_gt"][v3], gt[v3], rtol=1e-6, atol=1e-5), "d_gt is |pose - anchor|"
+        assert np.allclose(z["d_gt"][v3], gt[v3], rtol=1e-6, atol=1e-5), "d_gt is the slant range sqrt(|pose - anchor|^2 + height^2)"
         assert (z["d_gt"][~v3] == 0).all() and (z["mask"][~v3] == 0).all()
         assert (z["d_obs"][z["mask"] == 0] == 0).all(), "d_obs is 0 where mask is 0"
         assert (z["n_anchors"] == valid.sum(axis=1)).all()
+        assert (z["height"][~valid] == 0).all()
+        # The episode regimes are planar; the field site's tag is above its anchors.
+        assert (z["height"][valid] > 0).all() if meta["regime"] == "field" else (z["height"] == 0).all()
 print("numpy ok")
 "#;
     let out = Command::new(&python)

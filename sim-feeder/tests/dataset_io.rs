@@ -75,3 +75,87 @@ fn broken_data_is_named() {
     d.mask[[0, 0, 11]] = 1;
     assert!(d.validate(p).expect_err("padded").to_string().contains("padded slot"));
 }
+
+#[test]
+fn a_sites_dataset_splits_by_layout_id_and_its_truth_is_the_slant_range() {
+    use sim_feeder::generate::{SitesRequest, generate_sites};
+    use sim_feeder::sites::is_test_layout;
+    let base = sim_feeder::preset::FieldPreset::builtin().expect("preset");
+    let request = SitesRequest { train: 3, val: 1, test: 2, seed: 5 };
+    let (dir, again) = (temp("sites"), temp("sites-again"));
+    let bar = indicatif::ProgressBar::hidden();
+    let generated = generate_sites(&base, "built-in", request, &dir, &bar).expect("generate");
+    let read = |name: &str| Dataset::read_npz(&dir.join(name)).expect(name);
+    let (train, val, test) = (read("train.npz"), read("val.npz"), read("test.npz"));
+    assert_eq!(generated.test, test);
+    assert_eq!(generated.sizes, [train.shape().episodes, val.shape().episodes, test.shape().episodes]);
+    let layouts = |d: &Dataset| d.layout.iter().map(|&l| u64::from(l)).collect::<std::collections::BTreeSet<u64>>();
+    assert_eq!(layouts(&train), (0..3).collect(), "every train layout has episodes");
+    assert_eq!(layouts(&val), [3].into());
+    assert!(layouts(&test).iter().all(|&l| is_test_layout(l)) && layouts(&test).len() == 2, "{:?}", layouts(&test));
+    // Slant truth: d_gt^2 = |pose - anchor|^2 + height^2, and the heights are the drives'.
+    let mut heights = std::collections::BTreeSet::new();
+    for d in [&train, &val, &test] {
+        for ((e, t, s), &gt) in d.d_gt.indexed_iter() {
+            if d.slot_valid[[e, s]] == 0 {
+                continue;
+            }
+            let planar = f64::from(d.pose[[e, t, 0]] - d.anchors[[e, s, 0]])
+                .hypot(f64::from(d.pose[[e, t, 1]] - d.anchors[[e, s, 1]]));
+            let h = f64::from(d.height[[e, s]]);
+            assert!((f64::from(gt) - planar.hypot(h)).abs() < 1e-3, "episode {e} step {t} slot {s}");
+            heights.insert((h * 1000.0).round() as i64);
+        }
+    }
+    assert!(heights.len() > 5 && heights.iter().any(|&h| h.abs() > 300), "{heights:?}");
+    // Episodes where nothing was ranged are left out.
+    assert!(train.mask.outer_iter().all(|e| e.iter().any(|&m| m == 1)));
+    // The same seed gives the same bytes.
+    generate_sites(&base, "built-in", request, &again, &bar).expect("again");
+    for name in ["train.npz", "val.npz", "test.npz", "meta.json"] {
+        assert_eq!(std::fs::read(dir.join(name)).ok(), std::fs::read(again.join(name)).ok(), "{name}");
+    }
+    let err = generate_sites(&base, "b", SitesRequest { train: 999_999, val: 2, ..request }, &temp("x"), &bar)
+        .expect_err("into the test ids")
+        .to_string();
+    assert!(err.contains("held-out test ids"), "{err}");
+    for d in [dir, again] {
+        std::fs::remove_dir_all(d).expect("cleanup");
+    }
+}
+
+#[test]
+fn concatenated_splits_keep_every_array_and_old_files_read_as_planar() {
+    let a = small();
+    let mut b = small();
+    b.height.fill(0.0);
+    b.height[[0, 0]] = 1.25;
+    let both = Dataset::concat(&[a.clone(), b.clone()]).expect("same shapes");
+    assert_eq!(both.select(&(0..6).collect::<Vec<_>>()), a);
+    assert_eq!(both.select(&(6..12).collect::<Vec<_>>()), b);
+    assert!(Dataset::concat(&[a.clone(), Dataset::zeros(1, 3, 12)]).is_none(), "steps differ");
+    // A file written before `height` existed: every array but it.
+    let path = temp("old.npz");
+    let mut npz = formats::dataset::npz_writer(&path).expect("writer");
+    npz.add_array("pose", &a.pose).unwrap();
+    npz.add_array("d_obs", &a.d_obs).unwrap();
+    npz.add_array("mask", &a.mask).unwrap();
+    npz.add_array("d_gt", &a.d_gt).unwrap();
+    npz.add_array("nlos", &a.nlos).unwrap();
+    npz.add_array("burst", &a.burst).unwrap();
+    npz.add_array("anchors", &a.anchors).unwrap();
+    npz.add_array("slot_valid", &a.slot_valid).unwrap();
+    npz.add_array("n_anchors", &a.n_anchors).unwrap();
+    npz.add_array("layout", &a.layout).unwrap();
+    npz.add_array("episode", &a.episode).unwrap();
+    npz.finish().unwrap();
+    let old = Dataset::read_npz(&path).expect("old file");
+    assert_eq!(old, a);
+    assert!(old.height.iter().all(|&h| h == 0.0));
+    std::fs::remove_file(path).expect("cleanup");
+    // A padded slot with a height is named.
+    let mut bad = small();
+    let padded = (0..12).find(|&s| bad.slot_valid[[0, s]] == 0).expect("a padded slot");
+    bad.height[[0, padded]] = 0.5;
+    assert!(bad.validate(Path::new("h")).expect_err("padded").to_string().contains("height"));
+}

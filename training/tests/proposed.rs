@@ -5,10 +5,10 @@
 #![allow(clippy::expect_used, clippy::unwrap_used)]
 
 use burn::tensor::Device;
-use denoisers::proposed::ProposedConfig;
+use denoisers::proposed::{PoseEncoding, ProposedConfig};
 
 fn small() -> ProposedConfig {
-    ProposedConfig { hidden: 16, decoder_hidden: 16, same_step_feature: true }
+    ProposedConfig { hidden: 16, decoder_hidden: 16, same_step_feature: true, pose_encoding: PoseEncoding::Absolute }
 }
 
 #[test]
@@ -23,7 +23,12 @@ fn two_stage_training_beats_the_raw_input() {
     let split = formats::dataset::split_episodes(64, 9);
     let (train, val) = (all.select(&split.train), all.select(&split.val));
     let cfg = TrainConfig {
-        model: ProposedConfig { hidden: 16, decoder_hidden: 16, same_step_feature: false },
+        model: ProposedConfig {
+            hidden: 16,
+            decoder_hidden: 16,
+            same_step_feature: false,
+            pose_encoding: PoseEncoding::Absolute,
+        },
         stage1_epochs: 1,
         stage2_epochs: 6,
         batch_episodes: 8,
@@ -47,7 +52,7 @@ fn two_stage_training_beats_the_raw_input() {
     };
     let best = history.iter().filter(|e| e.stage == 2).map(|e| e.val_mse_m2).fold(f64::INFINITY, f64::min);
     assert!(best < raw, "best validation MSE {best} against raw {raw}: {history:?}");
-    let kept = validation_mse(&model, &val, &Device::flex());
+    let kept = validation_mse(&model, PoseEncoding::Absolute, &val, &Device::flex());
     assert!((kept - best).abs() < 1e-6 * best.max(1.0), "the kept model is the best epoch: {kept} vs {best}");
     let best_iou = history.iter().filter(|e| e.stage == 2).filter_map(|e| e.val_iou).fold(0.0, f64::max);
     let (_, iou) = training::proposed::validate(&trained.best_iou, &val, &Device::flex()).unwrap();
@@ -124,7 +129,11 @@ fn a_resumed_run_ends_with_the_weights_of_an_uninterrupted_one() {
     }
     let device = Device::flex();
     for (a, b) in [(&resumed.best_range, &whole.best_range), (&resumed.best_iou, &whole.best_iou)] {
-        assert_eq!(denoise_split(a, &val, &device), denoise_split(b, &val, &device), "same bits");
+        assert_eq!(
+            denoise_split(a, PoseEncoding::Absolute, &val, &device),
+            denoise_split(b, PoseEncoding::Absolute, &val, &device),
+            "same bits"
+        );
     }
     std::fs::remove_dir_all(&dir).unwrap();
 }
@@ -140,11 +149,11 @@ fn data_parallel_workers_take_the_same_step_as_one() {
         let cfg = TrainConfig { workers, model: small(), ..TrainConfig::small() };
         let mut trainer = Trainer::new(&cfg);
         let loss = trainer.step(&data, &chunk, 2).unwrap();
-        (loss, validation_mse(&trainer.net().unwrap(), &data, &Device::flex()))
+        (loss, validation_mse(&trainer.net().unwrap(), PoseEncoding::Absolute, &data, &Device::flex()))
     };
     let (one, two, three) = (after(1), after(2), after(3));
     let cfg = TrainConfig { model: small(), ..TrainConfig::small() };
-    let before = validation_mse(&Trainer::new(&cfg).net().unwrap(), &data, &Device::flex());
+    let before = validation_mse(&Trainer::new(&cfg).net().unwrap(), PoseEncoding::Absolute, &data, &Device::flex());
     assert!((before - one.1).abs() > 1e-3 * before, "the step moved the model: {before} -> {}", one.1);
     for (loss, mse) in [two, three] {
         assert!((loss - one.0).abs() <= 1e-5 * one.0.abs(), "loss {loss} vs {}", one.0);

@@ -71,9 +71,17 @@ impl ServiceName {
 /// A built-in simulation.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub enum Sim {
+    /// A randomised work zone that no shipped model was trained on (the
+    /// held-out layout `--layout`): what a new site gets. The default.
+    Site,
     /// The paper's four-cone field site, driven past at road speed.
     Field,
 }
+
+/// The held-out layout `run --sim site` drives unless `--layout` says
+/// otherwise: a lane shift of eleven cones, passed twice (8.8 and 3.8 m/s)
+/// in 112 s, with moderate noise.
+pub const DEFAULT_LAYOUT: u64 = sim_feeder::sites::TEST_LAYOUTS_FROM + 54;
 
 /// `conemap run`.
 #[derive(Debug, Parser)]
@@ -82,9 +90,12 @@ pub struct RunArgs {
     /// config with a serial source is given).
     #[arg(long, value_enum)]
     sim: Option<Sim>,
-    /// Seconds of simulated driving.
-    #[arg(long, default_value_t = 60.0)]
-    duration_s: f64,
+    /// `--sim site`: which held-out layout (from 1000000; training layouts are refused).
+    #[arg(long, default_value_t = DEFAULT_LAYOUT)]
+    layout: u64,
+    /// `--sim field`: seconds of driving (default 60; a site's drive is as long as its passes).
+    #[arg(long)]
+    duration_s: Option<f64>,
     /// Simulator seed.
     #[arg(long, default_value_t = 7)]
     seed: u64,
@@ -143,6 +154,15 @@ pub fn main(cli: Cli) -> anyhow::Result<()> {
         Command::Run(args) => {
             runtime::config::init_tracing("conemap");
             let plan = plan(&args)?;
+            if let ingest_service::service::SourceConfig::Site { layout, seed } = plan.pipeline.ingest.source {
+                let site = held_out_site(layout)?;
+                println!(
+                    "source: simulated site, held-out layout {layout} (never trained on): {}, {} cones, {:.0} s of driving, seed {seed}",
+                    site.family.name(),
+                    site.cones.len(),
+                    site.duration_s
+                );
+            }
             let model = plan.pipeline.denoiser.model.as_ref().map_or("none".into(), |d| d.display().to_string());
             println!("denoiser: {}, model {model}", plan.pipeline.denoiser.method);
             let m = &plan.pipeline.mapper;
@@ -188,6 +208,17 @@ fn run_service(name: ServiceName, config: &Path) -> anyhow::Result<()> {
     }
 }
 
+/// The drive of held-out layout `layout` (refused for a training layout).
+pub fn held_out_site(layout: u64) -> anyhow::Result<sim_feeder::sites::SiteDrive> {
+    use sim_feeder::sites::{TEST_LAYOUTS_FROM, draw, is_test_layout};
+    if !is_test_layout(layout) {
+        anyhow::bail!(
+            "--layout {layout} is a training layout: the demo drives held-out layouts (from {TEST_LAYOUTS_FROM})"
+        );
+    }
+    Ok(draw(layout, &sim_feeder::preset::FieldPreset::builtin()?))
+}
+
 /// The run's settings: the config file's (if any), then the flags.
 fn plan(args: &RunArgs) -> anyhow::Result<RunPlan> {
     let mut p: PipelineConfig = match &args.config {
@@ -198,7 +229,24 @@ fn plan(args: &RunArgs) -> anyhow::Result<RunPlan> {
     if let Some(path) = &args.replay {
         p.ingest.source = SourceConfig::Log { path: std::path::absolute(path)? };
     } else if args.sim.is_some() || args.config.is_none() {
-        p.ingest.source = SourceConfig::Sim { seed: args.seed, duration_s: args.duration_s };
+        match args.sim.unwrap_or(Sim::Site) {
+            Sim::Field => {
+                p.ingest.source = SourceConfig::Sim { seed: args.seed, duration_s: args.duration_s.unwrap_or(60.0) };
+            }
+            Sim::Site => {
+                if args.duration_s.is_some() {
+                    anyhow::bail!("--duration-s is for --sim field: a site's drive is as long as its passes");
+                }
+                let site = held_out_site(args.layout)?;
+                p.ingest.source = SourceConfig::Site { layout: args.layout, seed: args.seed };
+                // The simulated vehicle and cones, as a user would configure theirs.
+                p.binner.lever_arm = site.lever_arm;
+                p.mapper.heights.tag_m = site.tag_height_m;
+                p.mapper.heights.cones_m = site.cones.iter().map(|c| (c.anchor_id, c.height_m)).collect();
+            }
+        }
+    } else if args.duration_s.is_some() {
+        anyhow::bail!("--duration-s is for the built-in simulator (--sim field)");
     }
     if let Some(speed) = args.speed {
         p.ingest.speed = speed;

@@ -225,7 +225,13 @@ pub fn run(plan: &RunPlan) -> anyhow::Result<Outcome> {
         SourceConfig::Sim { duration_s, .. } if p.ingest.speed > 0.0 => {
             Some(Duration::from_secs_f64(duration_s / p.ingest.speed * 1.5 + 300.0))
         }
-        SourceConfig::Sim { .. } | SourceConfig::Log { .. } => Some(Duration::from_secs(3600)),
+        SourceConfig::Site { layout, .. } if p.ingest.speed > 0.0 => {
+            let drive_s = crate::cli::held_out_site(*layout)?.duration_s;
+            Some(Duration::from_secs_f64(drive_s / p.ingest.speed * 1.5 + 300.0))
+        }
+        SourceConfig::Sim { .. } | SourceConfig::Site { .. } | SourceConfig::Log { .. } => {
+            Some(Duration::from_secs(3600))
+        }
         SourceConfig::Serial(_) => None,
     };
     write_pids(&files, &running)?;

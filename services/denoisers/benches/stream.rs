@@ -14,7 +14,12 @@ const N: usize = 12;
 fn step(c: &mut Criterion) {
     let mut group = c.benchmark_group("proposed_stream_step_12_anchors");
     for hidden in [64usize, 256] {
-        let config = ProposedConfig { hidden, decoder_hidden: hidden, same_step_feature: true };
+        let config = ProposedConfig {
+            hidden,
+            decoder_hidden: hidden,
+            same_step_feature: true,
+            pose_encoding: Default::default(),
+        };
         let net = ProposedNet::seeded(&config, &Device::flex(), 1);
         let stream = StreamNet::from_net(&net);
         let mut state = stream.state(N);

@@ -26,6 +26,14 @@ pub enum SourceConfig {
         /// Seconds of driving.
         duration_s: f64,
     },
+    /// The whole drive past a randomised site of the simulator (one layout id,
+    /// its own cones, vehicle, radios and noise).
+    Site {
+        /// Layout id (held-out test layouts from 1000000).
+        layout: u64,
+        /// Simulator seed (noise and radio timing).
+        seed: u64,
+    },
     /// A recorded raw event log.
     Log {
         /// The log file.
@@ -291,6 +299,7 @@ pub fn run(config: &IngestConfig) -> anyhow::Result<ServiceReport> {
     // The events are read ahead: that is set-up, not growth.
     let (feed, malformed) = match &config.source {
         SourceConfig::Sim { seed, duration_s } => Feed::replay(Replay::simulated(*seed, *duration_s)?, config.speed),
+        SourceConfig::Site { layout, seed } => Feed::replay(Replay::site(*layout, *seed)?, config.speed),
         SourceConfig::Log { path } => Feed::replay(Replay::log(path)?, config.speed),
         SourceConfig::Serial(serial) => (Feed::Serial(SerialSource::open(serial)?), Vec::new()),
     };

@@ -59,6 +59,20 @@ impl Replay {
         Err(SourceError::NoSimulator)
     }
 
+    /// The whole drive of the randomised site `layout` under `seed` (see `sim_feeder::sites`).
+    #[cfg(feature = "sim")]
+    pub fn site(layout: u64, seed: u64) -> Result<Self, SourceError> {
+        let preset = sim_feeder::preset::FieldPreset::builtin()?;
+        let events = sim_feeder::sites::draw(layout, &preset).simulate(seed);
+        Ok(Self { events: events.into_iter(), malformed: Vec::new() })
+    }
+
+    /// The simulator is not in this build: always [`SourceError::NoSimulator`].
+    #[cfg(not(feature = "sim"))]
+    pub fn site(_layout: u64, _seed: u64) -> Result<Self, SourceError> {
+        Err(SourceError::NoSimulator)
+    }
+
     /// Every event of the log at `path`. Lines that do not parse are kept in
     /// [`Self::malformed`] (the rest of the log still plays).
     pub fn log(path: &Path) -> Result<Self, SourceError> {

@@ -57,10 +57,14 @@ fn episode_batch(c: &mut Criterion) {
         Array2::from_shape_fn((steps, slots), |(t, i)| (range_m(tag_m(t, steps), anchors[i]) + wobble_m(t, i)) as f32);
     let weight = Array2::from_shape_fn((steps, slots), |(t, i)| if (t + i) % 9 == 0 { 0.0f32 } else { 1.0 });
     let valid = Array1::from_elem(slots, 1u8);
+    let heights = Array1::zeros(slots);
     let options = SolverOptions::default();
     c.bench_function("episode_batch_T250_N8", |b| {
         b.iter(|| {
-            black_box(localise_episode(pose.view(), range.view(), weight.view(), valid.view(), &options).unwrap())
+            black_box(
+                localise_episode(pose.view(), range.view(), weight.view(), valid.view(), heights.view(), &options)
+                    .unwrap(),
+            )
         });
     });
 }

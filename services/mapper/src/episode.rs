@@ -35,7 +35,9 @@ pub fn map_weights(mask: ArrayView2<u8>, nlos: Option<ArrayView2<u8>>) -> Result
 ///
 /// `pose_m` is the tag position `[T,2]` (east, north), `range_m` the denoised
 /// ranges `[T,N]`, `weight` the map weights `[T,N]` (see [`map_weights`]) and
-/// `slot_valid` `[N]` marks real anchors (non-zero). Element types may be f32
+/// `slot_valid` `[N]` marks real anchors (non-zero), `height_m` `[N]` is the
+/// tag antenna's height above each slot's anchor antenna (0: planar ranges;
+/// the solve is of the slant range). Element types may be f32
 /// (the dataset's) or f64; the solve is in f64. Returns one entry per slot:
 /// `None` for invalid slots, else that slot's outcome.
 pub fn localise_episode<F>(
@@ -43,6 +45,7 @@ pub fn localise_episode<F>(
     range_m: ArrayView2<F>,
     weight: ArrayView2<F>,
     slot_valid: ArrayView1<u8>,
+    height_m: ArrayView1<F>,
     options: &SolverOptions,
 ) -> Result<Vec<Option<AnchorOutcome>>, EpisodeError>
 where
@@ -58,6 +61,9 @@ where
     if slot_valid.len() != slots {
         return Err(EpisodeError::Shape { array: "slot_valid", expected: [slots, 1], found: [slot_valid.len(), 1] });
     }
+    if height_m.len() != slots {
+        return Err(EpisodeError::Shape { array: "height_m", expected: [slots, 1], found: [height_m.len(), 1] });
+    }
     // One buffer reused across slots; index t of it is time step t.
     let mut observations = Vec::with_capacity(steps);
     let mut outcomes = Vec::with_capacity(slots);
@@ -67,10 +73,11 @@ where
             continue;
         }
         observations.clear();
+        let height: f64 = height_m[slot].into();
         observations.extend((0..steps).map(|t| RangeObservation {
             tag_m: [pose_m[[t, 0]].into(), pose_m[[t, 1]].into()],
             range_m: range_m[[t, slot]].into(),
-            height_m: 0.0,
+            height_m: height,
             weight: weight[[t, slot]].into(),
         }));
         let outcome =
@@ -141,7 +148,8 @@ mod tests {
         anchors: [[f64; 2]; 3],
     }
 
-    /// T = 60 steps on a curve, three slots of which the middle one is padding.
+    /// T = 60 steps on a curve, three slots of which the middle one is
+    /// padding; slot 2's antenna is 1.5 m below the tag's (slant ranges).
     fn episode() -> Episode {
         let anchors = [[10.0, 5.0], [0.0, 0.0], [-8.0, 14.0]];
         let steps = 60;
@@ -151,18 +159,28 @@ mod tests {
         });
         let range = Array2::from_shape_fn((steps, 3), |(t, i)| {
             let (dx, dy) = (f64::from(pose[[t, 0]]) - anchors[i][0], f64::from(pose[[t, 1]]) - anchors[i][1]);
-            if i == 1 { f32::NAN } else { dx.hypot(dy) as f32 }
+            if i == 1 { f32::NAN } else { dx.hypot(dy).hypot(HEIGHTS[i].into()) as f32 }
         });
         let mask = Array2::from_shape_fn((steps, 3), |(t, i)| u8::from(i != 1 && t % 5 != 0));
         let weight = map_weights(mask.view(), None).unwrap();
         Episode { pose, range, weight, valid: array![1, 0, 1], anchors }
     }
 
+    const HEIGHTS: [f32; 3] = [0.0, 0.0, 1.5];
+
     #[test]
     fn valid_slots_are_localised_and_padding_is_skipped() {
         let Episode { pose, range, weight, valid, anchors } = episode();
-        let out = localise_episode(pose.view(), range.view(), weight.view(), valid.view(), &SolverOptions::default())
-            .unwrap();
+        let heights = Array1::from(HEIGHTS.to_vec());
+        let out = localise_episode(
+            pose.view(),
+            range.view(),
+            weight.view(),
+            valid.view(),
+            heights.view(),
+            &SolverOptions::default(),
+        )
+        .unwrap();
         assert_eq!(out.len(), 3);
         assert!(out[1].is_none());
         for i in [0, 2] {
@@ -176,14 +194,15 @@ mod tests {
     fn shape_mismatch_and_bad_data_are_typed_errors() {
         let Episode { pose, mut range, weight, valid, .. } = episode();
         let opts = SolverOptions::default();
+        let heights = Array1::from(HEIGHTS.to_vec());
         let short = pose.slice(ndarray::s![..10, ..]);
         assert!(matches!(
-            localise_episode(short, range.view(), weight.view(), valid.view(), &opts),
+            localise_episode(short, range.view(), weight.view(), valid.view(), heights.view(), &opts),
             Err(EpisodeError::Shape { array: "pose_m", expected: [60, 2], found: [10, 2] })
         ));
         range[[7, 2]] = f32::NAN;
         assert!(matches!(
-            localise_episode(pose.view(), range.view(), weight.view(), valid.view(), &opts),
+            localise_episode(pose.view(), range.view(), weight.view(), valid.view(), heights.view(), &opts),
             Err(EpisodeError::Slot { slot: 2, source: LocaliseError::NonFiniteObservation { index: 7, .. } })
         ));
     }

@@ -108,6 +108,7 @@ pub fn map_split_with(
             d_hat.index_axis(Axis(0), e),
             weights.view(),
             data.slot_valid.index_axis(Axis(0), e),
+            data.height.index_axis(Axis(0), e),
             options,
         )?;
         for (slot, outcome) in outcomes.iter().enumerate() {

@@ -74,7 +74,12 @@ fn main() -> anyhow::Result<()> {
     let mut rows = Vec::new();
     for &hidden in &a.hidden {
         let cfg = TrainConfig {
-            model: ProposedConfig { hidden, decoder_hidden: hidden, same_step_feature: false },
+            model: ProposedConfig {
+                hidden,
+                decoder_hidden: hidden,
+                same_step_feature: false,
+                pose_encoding: Default::default(),
+            },
             seed: a.seed,
             ..TrainConfig::small()
         };

@@ -11,7 +11,7 @@ use std::path::PathBuf;
 
 use anyhow::Context;
 use clap::Parser;
-use denoisers::proposed::{Criterion, ProposedConfig, TrainConfig};
+use denoisers::proposed::{Criterion, PoseEncoding, ProposedConfig, TrainConfig};
 use formats::dataset::Dataset;
 use indicatif::{ProgressBar, ProgressStyle};
 use training::proposed::{Checkpoints, TrainError, train_proposed};
@@ -34,6 +34,10 @@ struct Args {
     /// Feed the same-step local feature to the decoder too.
     #[arg(long)]
     same_step_feature: bool,
+    /// How the pose enters the network: absolute (the paper's), start,
+    /// velocity or motion (speed and turn rate only; see docs/models.md).
+    #[arg(long, default_value_t = PoseEncoding::Absolute)]
+    pose_encoding: PoseEncoding,
     /// Stage-1 epochs (0: no pretraining).
     #[arg(long, default_value_t = TrainConfig::small().stage1_epochs)]
     stage1_epochs: usize,
@@ -79,6 +83,7 @@ fn main() -> anyhow::Result<()> {
         hidden: a.hidden,
         decoder_hidden: a.decoder_hidden.unwrap_or(a.hidden),
         same_step_feature: a.same_step_feature,
+        pose_encoding: a.pose_encoding,
     };
     let cfg = TrainConfig {
         model,

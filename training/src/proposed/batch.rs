@@ -67,7 +67,8 @@ pub(super) fn batch(data: &Dataset, episodes: &[usize], cfg: &TrainConfig, salt:
         predicted: mask.slice(ndarray::s![.., 1.., ..]).iter().map(|&m| f64::from(m)).sum(),
     };
     let d_obs = pick(&data.d_obs);
-    let streams = Streams::new(pick(&data.pose).view(), d_obs.view(), mask.view(), device);
+    let pose = cfg.model.pose_encoding.encode_episodes(pick(&data.pose).view());
+    let streams = Streams::new(pose.view(), d_obs.view(), mask.view(), device);
     Batch {
         d_obs: streams.gather(d_obs.view()),
         d_gt: streams.gather(pick(&data.d_gt).view()),

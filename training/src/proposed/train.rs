@@ -63,7 +63,7 @@ impl Learner for ProposedLearner<'_> {
 
     fn validate(&mut self, _at: EpochAt) -> Result<(ProposedNet, Scores), TrainError> {
         let frozen = self.trainer.net().ok_or(TrainError::NoStage2)?;
-        let (mse_m2, iou) = validate(&frozen, self.val, &self.plain)?;
+        let (mse_m2, iou) = validate(&frozen, self.trainer.config().model.pose_encoding, self.val, &self.plain)?;
         Ok((frozen, Scores { mse_m2, iou }))
     }
 

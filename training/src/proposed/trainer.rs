@@ -100,6 +100,11 @@ impl Trainer {
         Ok(value)
     }
 
+    /// What it trains.
+    pub fn config(&self) -> &TrainConfig {
+        &self.cfg
+    }
+
     /// The current network without autodiff, for evaluation.
     pub fn net(&self) -> Option<ProposedNet> {
         self.net.as_ref().map(Module::valid)

@@ -4,6 +4,7 @@
 //!
 //! ```text
 //! h_t,i    = phi([d_obs m / 50 m, m, p_t / 50 m])            shared MLP per anchor stream
+//!                                           (p_t: the pose, or its encoding: see `PoseEncoding`)
 //! hh_t+1,i = GRU(h_1..t,i)                                    shared GRU, state per stream
 //! c_t+1    = rho(sum_i m hh_t+1,i / (sum_i m + eps))          masked mean over anchors
 //! d_t+1,i  = softplus(d_obs + g([hh, c, p (, h)])) m          residual decoder, gated
@@ -18,6 +19,7 @@
 
 mod model;
 mod net;
+mod pose;
 mod record;
 mod stream;
 
@@ -25,6 +27,7 @@ use serde::{Deserialize, Serialize};
 
 pub use model::{Criterion, Kept, MethodTag, ModelError, ModelFile, ProposedDenoiser};
 pub use net::{Outputs, ProposedNet, Streams};
+pub use pose::{POSE_ENCODINGS, PoseEncoder, PoseEncoding};
 pub use record::{EpochRecord, TrainConfig};
 pub use stream::{StreamNet, StreamState};
 
@@ -44,17 +47,20 @@ pub struct ProposedConfig {
     pub decoder_hidden: usize,
     /// Whether the decoder also sees the same-step local feature `h_t`.
     pub same_step_feature: bool,
+    /// How the pose enters the network (absent in older files: the paper's absolute pose).
+    #[serde(default)]
+    pub pose_encoding: PoseEncoding,
 }
 
 impl ProposedConfig {
     /// The paper's configuration: H = 256, decoder hidden 256.
     pub fn paper() -> Self {
-        Self { hidden: 256, decoder_hidden: 256, same_step_feature: false }
+        Self { hidden: 256, decoder_hidden: 256, same_step_feature: false, pose_encoding: PoseEncoding::Absolute }
     }
 
     /// The small default model: H = 64.
     pub fn small() -> Self {
-        Self { hidden: 64, decoder_hidden: 64, same_step_feature: false }
+        Self { hidden: 64, decoder_hidden: 64, same_step_feature: false, pose_encoding: PoseEncoding::Absolute }
     }
 
     /// Inputs of the decoder.

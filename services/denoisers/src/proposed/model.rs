@@ -12,7 +12,7 @@ use ndarray::Array2;
 use range_filters::{Denoiser, EpisodeInput, StepInput, StreamingDenoiser};
 use serde::{Deserialize, Serialize};
 
-use super::{EpochRecord, ProposedConfig, ProposedNet, StreamNet, StreamState, TrainConfig};
+use super::{EpochRecord, PoseEncoder, ProposedConfig, ProposedNet, StreamNet, StreamState, TrainConfig};
 
 const CONFIG_FILE: &str = "config.json";
 const WEIGHTS_FILE: &str = "model.safetensors";
@@ -279,16 +279,21 @@ impl Denoiser for ProposedDenoiser {
 
     fn denoise(&self, input: &EpisodeInput) -> Array2<f32> {
         let (t, n) = (input.steps(), input.slots());
-        let pose = input.pose.insert_axis(ndarray::Axis(0));
+        let pose = self.file.model.pose_encoding.encode_episodes(input.pose.insert_axis(ndarray::Axis(0)));
         let d_obs = input.d_obs.insert_axis(ndarray::Axis(0));
         let mask = input.mask.mapv(f32::from).insert_axis(ndarray::Axis(0));
         let net = self.net.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
-        let out = net.denoise(pose, d_obs, mask.view(), &self.device).index_axis_move(ndarray::Axis(0), 0);
+        let out = net.denoise(pose.view(), d_obs, mask.view(), &self.device).index_axis_move(ndarray::Axis(0), 0);
         if out.dim() == (t, n) { out } else { Array2::zeros((t, n)) }
     }
 
     fn streaming(&self, slots: usize) -> Box<dyn StreamingDenoiser + '_> {
-        Box::new(ProposedStream { net: &self.stream, state: self.stream.state(slots), mask: [0.0; N_MAX_ANCHORS] })
+        Box::new(ProposedStream {
+            net: &self.stream,
+            state: self.stream.state(slots),
+            mask: [0.0; N_MAX_ANCHORS],
+            pose: PoseEncoder::new(self.file.model.pose_encoding),
+        })
     }
 }
 
@@ -305,6 +310,7 @@ struct ProposedStream<'a> {
     net: &'a StreamNet,
     state: StreamState,
     mask: [f32; N_MAX_ANCHORS],
+    pose: PoseEncoder,
 }
 
 impl StreamingDenoiser for ProposedStream<'_> {
@@ -317,6 +323,7 @@ impl StreamingDenoiser for ProposedStream<'_> {
         for (m, &v) in self.mask.iter_mut().zip(&input.mask[..n]) {
             *m = f32::from(v);
         }
-        self.net.step(&mut self.state, input.pose, &input.d_obs[..n], &self.mask[..n], out);
+        let pose = self.pose.next(input.pose);
+        self.net.step(&mut self.state, pose, &input.d_obs[..n], &self.mask[..n], out);
     }
 }
