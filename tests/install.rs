@@ -1,6 +1,6 @@
 //! An installed conemap finds its model at run time: the built binary and
 //! the shipped model copied to a prefix outside the checkout (`bin/conemap`,
-//! `share/conemap/models/proposed-field-h64`), run from there on a 10 s
+//! `share/conemap/models/<SHIPPED_MODEL>`), run from there on a 10 s
 //! simulated drive, uses the model under the prefix.
 
 #![allow(clippy::expect_used, clippy::unwrap_used)]
@@ -33,8 +33,9 @@ fn an_installed_binary_finds_the_model_installed_beside_it() {
     std::fs::create_dir_all(prefix.join("bin")).unwrap();
     let exe = prefix.join("bin/conemap");
     std::fs::copy(env!("CARGO_BIN_EXE_conemap"), &exe).unwrap();
-    let model = prefix.join("share/conemap/models/proposed-field-h64");
-    copy_dir(&Path::new(env!("CARGO_MANIFEST_DIR")).join("models/proposed-field-h64"), &model);
+    let shipped = denoiser_service::SHIPPED_MODEL;
+    let model = prefix.join("share/conemap/models").join(shipped);
+    copy_dir(&Path::new(env!("CARGO_MANIFEST_DIR")).join("models").join(shipped), &model);
 
     let out_dir = prefix.join("out");
     let mut cmd = Command::new(&exe);

@@ -66,6 +66,37 @@ pub fn pose_noise(data: &Dataset, sigma_m: f64, seed: u64) -> Dataset {
     out
 }
 
+/// `data` with each episode's scene (poses and anchors) turned by `turn_deg`
+/// counter-clockwise about its first pose and then moved by `shift_m`: a rigid
+/// motion, so every range (observed and true) is the same, only where the
+/// site is and which way it faces differ.
+pub fn moved(data: &Dataset, turn_deg: f64, shift_m: [f64; 2]) -> Dataset {
+    let mut out = data.clone();
+    let (s, c) = turn_deg.to_radians().sin_cos();
+    let (episodes, steps, slots) = data.d_obs.dim();
+    if steps == 0 {
+        return out;
+    }
+    for e in 0..episodes {
+        let first = [f64::from(data.pose[[e, 0, 0]]), f64::from(data.pose[[e, 0, 1]])];
+        let place = |x: f32, y: f32| {
+            let (x, y) = (f64::from(x) - first[0], f64::from(y) - first[1]);
+            [(c * x - s * y + first[0] + shift_m[0]) as f32, (s * x + c * y + first[1] + shift_m[1]) as f32]
+        };
+        for t in 0..steps {
+            let p = place(data.pose[[e, t, 0]], data.pose[[e, t, 1]]);
+            out.pose[[e, t, 0]] = p[0];
+            out.pose[[e, t, 1]] = p[1];
+        }
+        for k in (0..slots).filter(|&k| data.slot_valid[[e, k]] == 1) {
+            let a = place(data.anchors[[e, k, 0]], data.anchors[[e, k, 1]]);
+            out.anchors[[e, k, 0]] = a[0];
+            out.anchors[[e, k, 1]] = a[1];
+        }
+    }
+    out
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -74,6 +105,29 @@ mod tests {
 
     fn small() -> Dataset {
         sim_feeder::regime::builtin_sample(Regime::Challenging, 2, 12).expect("preset")
+    }
+
+    #[test]
+    fn a_moved_scene_keeps_every_range() {
+        let data = small();
+        let m = moved(&data, 90.0, [300.0, 400.0]);
+        m.validate(Path::new("moved")).expect("valid");
+        assert_eq!((&m.d_obs, &m.d_gt, &m.mask), (&data.d_obs, &data.d_gt, &data.mask));
+        for ((e, t, k), &v) in
+            data.slot_valid.indexed_iter().flat_map(|((e, k), v)| (0..5).map(move |t| ((e, t, k), v)))
+        {
+            if v == 0 {
+                continue;
+            }
+            let d = |d: &Dataset| {
+                f64::from(d.pose[[e, t, 0]] - d.anchors[[e, k, 0]])
+                    .hypot(f64::from(d.pose[[e, t, 1]] - d.anchors[[e, k, 1]]))
+            };
+            assert!((d(&m) - d(&data)).abs() < 1e-3, "episode {e} step {t} slot {k}");
+        }
+        // The first pose moved by the shift alone; the rest turned about it.
+        let first = [m.pose[[0, 0, 0]] - data.pose[[0, 0, 0]], m.pose[[0, 0, 1]] - data.pose[[0, 0, 1]]];
+        assert!((first[0] - 300.0).abs() < 1e-3 && (first[1] - 400.0).abs() < 1e-3, "{first:?}");
     }
 
     #[test]

@@ -55,7 +55,8 @@ fn two_stage_training_beats_the_raw_input() {
     let kept = validation_mse(&model, PoseEncoding::Absolute, &val, &Device::flex());
     assert!((kept - best).abs() < 1e-6 * best.max(1.0), "the kept model is the best epoch: {kept} vs {best}");
     let best_iou = history.iter().filter(|e| e.stage == 2).filter_map(|e| e.val_iou).fold(0.0, f64::max);
-    let (_, iou) = training::proposed::validate(&trained.best_iou, &val, &Device::flex()).unwrap();
+    let (_, iou) =
+        training::proposed::validate(&trained.best_iou, PoseEncoding::Absolute, &val, &Device::flex()).unwrap();
     assert_eq!(iou, Some(best_iou), "the IoU checkpoint is the best-IoU epoch");
 }
 

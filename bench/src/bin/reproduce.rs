@@ -188,7 +188,12 @@ fn main() -> anyhow::Result<()> {
         dirs.push(dir);
     }
     let models = a.work.join("models");
-    let config = |same_step_feature| ProposedConfig { hidden, decoder_hidden: hidden, same_step_feature };
+    let config = |same_step_feature| ProposedConfig {
+        hidden,
+        decoder_hidden: hidden,
+        same_step_feature,
+        pose_encoding: Default::default(),
+    };
     // The decoder question: both variants on the challenging regime.
     let mut variants = Vec::new();
     for (name, same) in [("as written (hh, c, p)", false), ("with the same-step feature (hh, c, p, h)", true)] {

@@ -66,6 +66,14 @@ pub struct EvalDrivesArgs {
     /// fails the run rather than score a map made of part of the data).
     #[arg(long, default_value_t = 20.0)]
     speed: f64,
+    /// Replays at once (each is its own pipeline of processes, paced in
+    /// sensor time, so a few share the cores well).
+    #[arg(long, default_value_t = 1)]
+    jobs: usize,
+    /// Keep the replays an earlier, interrupted evaluation into the same
+    /// --out finished (their summary.json), and run only the rest.
+    #[arg(long)]
+    resume: bool,
     /// Output directory.
     #[arg(long, default_value = "out/eval-drives")]
     out: PathBuf,
@@ -264,6 +272,9 @@ fn replay(
             cones_m: drive.cone_heights_m.clone(),
         }
     };
+    if args.resume && out.join("summary.json").is_file() {
+        return score(drive, method, loss, height_error_m, &out);
+    }
     std::fs::create_dir_all(&out)?;
     let config = out.join("pipeline.toml");
     let mut toml = format!(
@@ -293,6 +304,17 @@ fn replay(
     if !done.status.success() {
         bail!("{} {label}: conemap run failed (see {})", drive.name, out.join("run.log").display());
     }
+    score(drive, method, loss, height_error_m, &out)
+}
+
+/// The figures of a finished replay in `out`.
+fn score(
+    drive: &Drive,
+    method: &str,
+    loss: mapper::Loss,
+    height_error_m: Option<f64>,
+    out: &Path,
+) -> anyhow::Result<Run> {
     let summary: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("summary.json"))?)?;
     let found: BTreeMap<u64, f64> = summary["cones"]
         .as_array()
@@ -349,6 +371,9 @@ fn render(args: &EvalDrivesArgs, rows: &[Row]) -> String {
     s
 }
 
+/// Method, loss and tag height error of one replay.
+type Variant = (String, mapper::Loss, Option<f64>);
+
 /// Run the evaluation; writes `OUT/runs.json`, `OUT/report.json` and `OUT/report.md`.
 pub fn run(args: &EvalDrivesArgs) -> anyhow::Result<Vec<Row>> {
     let dir = std::path::absolute(&args.out)?;
@@ -358,7 +383,7 @@ pub fn run(args: &EvalDrivesArgs) -> anyhow::Result<Vec<Row>> {
     if drives.is_empty() {
         bail!("nothing to evaluate: give --sites N or --log FILE --truth FILE");
     }
-    let mut variants: Vec<(String, mapper::Loss, Option<f64>)> = Vec::new();
+    let mut variants: Vec<Variant> = Vec::new();
     for m in &args.methods {
         for l in &args.losses {
             variants.push((m.clone(), *l, None));
@@ -374,15 +399,39 @@ pub fn run(args: &EvalDrivesArgs) -> anyhow::Result<Vec<Row>> {
         indicatif::ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {pos}/{len} {msg}")
             .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
     );
-    let mut runs = Vec::new();
-    for drive in &drives {
-        for (method, loss, height) in &variants {
-            bar.set_message(format!("{} {method} {loss}", drive.name));
-            runs.push(replay(args, drive, method, *loss, *height, &drives_dir)?);
-            bar.inc(1);
+    let tasks: Vec<(&Drive, &Variant)> = drives.iter().flat_map(|d| variants.iter().map(move |v| (d, v))).collect();
+    let next = std::sync::atomic::AtomicUsize::new(0);
+    let results: Vec<std::sync::Mutex<Option<anyhow::Result<Run>>>> =
+        tasks.iter().map(|_| std::sync::Mutex::new(None)).collect();
+    std::thread::scope(|scope| {
+        for _ in 0..args.jobs.max(1) {
+            scope.spawn(|| {
+                loop {
+                    let k = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                    let Some((drive, (method, loss, height))) = tasks.get(k) else { break };
+                    bar.set_message(format!("{} {method} {loss}", drive.name));
+                    let run = replay(args, drive, method, *loss, *height, &drives_dir);
+                    let failed = run.is_err();
+                    if let Ok(mut slot) = results[k].lock() {
+                        *slot = Some(run);
+                    }
+                    bar.inc(1);
+                    if failed {
+                        // Stop handing out work; the first failure is reported below.
+                        next.store(tasks.len(), std::sync::atomic::Ordering::Relaxed);
+                    }
+                }
+            });
+        }
+    });
+    bar.finish();
+    let mut runs = Vec::with_capacity(tasks.len());
+    for slot in results {
+        match slot.into_inner().unwrap_or_else(std::sync::PoisonError::into_inner) {
+            Some(run) => runs.push(run?),
+            None => bail!("a replay was not run because an earlier one failed"),
         }
     }
-    bar.finish();
     let rows = rows(&runs);
     formats::staged::write_atomically(&dir.join("runs.json"), serde_json::to_string_pretty(&runs)?.as_bytes())?;
     formats::staged::write_atomically(&dir.join("report.json"), serde_json::to_string_pretty(&rows)?.as_bytes())?;

@@ -156,6 +156,27 @@ fn an_epoch_record_survives_json_bit_for_bit() {
     assert_eq!(back, record);
 }
 
+/// `model`'s batch output on `input`, checked against its streaming form
+/// (the trait's, step by step) to 1e-5.
+fn streams_like_batch(
+    model: &denoisers::proposed::ProposedDenoiser,
+    input: &range_filters::EpisodeInput,
+    name: &str,
+) -> ndarray::Array2<f32> {
+    use range_filters::Denoiser;
+    let batch = model.denoise(input);
+    let mut stream = model.streaming(12);
+    let mut row = [0.0f32; 12];
+    for t in 0..input.steps() {
+        stream.step(&input.step(t), &mut row);
+        for (s, v) in row.iter().enumerate() {
+            let b = batch[[t, s]];
+            assert!((v - b).abs() <= 1e-5 * b.abs().max(1.0), "{name} step {t} slot {s}: {v} vs {b}");
+        }
+    }
+    batch
+}
+
 #[test]
 fn the_denoiser_saves_loads_and_streams_like_its_batch_form() {
     use denoisers::proposed::{ModelError, ProposedDenoiser};
@@ -172,17 +193,7 @@ fn the_denoiser_saves_loads_and_streams_like_its_batch_form() {
         slot_valid: data.slot_valid.index_axis(Axis(0), 1),
         nlos: None,
     };
-    let batch = model.denoise(&input);
-    // The trait's streaming form, step by step.
-    let mut stream = model.streaming(12);
-    let mut row = [0.0f32; 12];
-    for t in 0..input.steps() {
-        stream.step(&input.step(t), &mut row);
-        for (s, v) in row.iter().enumerate() {
-            let b = batch[[t, s]];
-            assert!((v - b).abs() <= 1e-5 * b.abs().max(1.0), "step {t} slot {s}: {v} vs {b}");
-        }
-    }
+    let batch = streams_like_batch(&model, &input, "H = 16");
     let dir = std::env::temp_dir().join(format!("conemap-proposed-{}", std::process::id()));
     model.save(&dir).unwrap();
     let weights = std::fs::read(dir.join("model.safetensors")).unwrap();
@@ -200,4 +211,37 @@ fn the_denoiser_saves_loads_and_streams_like_its_batch_form() {
         other => panic!("expected a shape error, got {other:?}"),
     }
     std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn every_pose_encoding_streams_like_its_batch_form_and_is_saved_with_the_model() {
+    use denoisers::proposed::{POSE_ENCODINGS, ProposedDenoiser};
+    use ndarray::Axis;
+    use range_filters::{Denoiser, EpisodeInput};
+    let data = sim_feeder::regime::builtin_sample(sim_feeder::preset::Regime::Challenging, 4, 1).unwrap();
+    // Episodes start at the origin, where `start` and `absolute` agree: move it.
+    let pose = data.pose.index_axis(Axis(0), 0).mapv(|v| v + 7.0);
+    let input = EpisodeInput {
+        pose: pose.view(),
+        d_obs: data.d_obs.index_axis(Axis(0), 0),
+        mask: data.mask.index_axis(Axis(0), 0),
+        slot_valid: data.slot_valid.index_axis(Axis(0), 0),
+        nlos: None,
+    };
+    let mut outputs = Vec::new();
+    for (encoding, name) in POSE_ENCODINGS {
+        let config = ProposedConfig { pose_encoding: encoding, ..small() };
+        let (net, _) = net(config);
+        let model = ProposedDenoiser::new(net, config, None, Vec::new());
+        let batch = streams_like_batch(&model, &input, name);
+        let dir = std::env::temp_dir().join(format!("conemap-pose-{name}-{}", std::process::id()));
+        model.save(&dir).unwrap();
+        let loaded = ProposedDenoiser::load(&dir).unwrap();
+        assert_eq!(loaded.file().model.pose_encoding, encoding);
+        assert_eq!(loaded.denoise(&input), batch, "{name}: a loaded model gives the same bits");
+        std::fs::remove_dir_all(&dir).unwrap();
+        outputs.push(batch);
+    }
+    // The same weights with another encoding see another input.
+    assert!(outputs.windows(2).all(|w| w[0] != w[1]));
 }

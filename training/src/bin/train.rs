@@ -60,6 +60,13 @@ struct Args {
     /// the whole episode, drawn afresh every epoch (not in the paper).
     #[arg(long, default_value_t = 0.0)]
     anchor_dropout: f32,
+    /// Stage-2 weight of an NLOS-labelled sample (the paper: 0.3).
+    #[arg(long, default_value_t = TrainConfig::small().alpha)]
+    alpha: f32,
+    /// Stage-2 Huber threshold, metres (the paper: 1; small values make the
+    /// loss nearly L1, whose optimum leaves good ranges as they are).
+    #[arg(long, default_value_t = TrainConfig::small().huber_delta_m)]
+    huber_delta_m: f32,
     /// Which checkpoint MODEL_DIR holds.
     #[arg(long, value_enum, default_value_t = Criterion::Iou)]
     keep: Criterion,
@@ -76,6 +83,12 @@ struct Args {
 
 fn main() -> anyhow::Result<()> {
     let a = Args::parse();
+    anyhow::ensure!((0.0..=1.0).contains(&a.alpha), "--alpha {} is not a weight in [0, 1]", a.alpha);
+    anyhow::ensure!(
+        a.huber_delta_m > 0.0 && a.huber_delta_m.is_finite(),
+        "--huber-delta-m {} is not a positive length",
+        a.huber_delta_m
+    );
     training::allocator::keep_freed_memory()?;
     let train = Dataset::read_npz(&a.data.join("train.npz"))?;
     let val = Dataset::read_npz(&a.data.join("val.npz"))?;
@@ -94,6 +107,8 @@ fn main() -> anyhow::Result<()> {
         workers: a.workers,
         seed: a.seed,
         anchor_dropout: a.anchor_dropout,
+        alpha: a.alpha,
+        huber_delta_m: a.huber_delta_m,
         ..TrainConfig::small()
     };
     let bar = ProgressBar::new(0)
