@@ -26,4 +26,11 @@ done
 # The loss the shipped sites model uses: nearly L1, NLOS samples fully weighted.
 train motion-l1 motion --huber-delta-m 0.05 --alpha 1.0
 "$bin/pose-study" --data "$work/data" --out docs/pose-encoding \
-    --model "$work/absolute" --model "$work/start" --model "$work/velocity" --model "$work/motion" --model "$work/motion-l1"
+    --seen "the study models: layouts 0..100; proposed-sites-h64: layouts 0..300; no test layout (from 1000000) by any" \
+    --model "$work/absolute" --model "$work/start" --model "$work/velocity" --model "$work/motion" --model "$work/motion-l1" \
+    --model models/proposed-sites-h64
+# The paper's trapezoid, which the sites model never saw and the field model was trained on.
+"$bin/sim-feeder" generate --regime field --seed 7 --episodes 200 --out "$work/trapezoid"
+"$bin/pose-study" --data "$work/trapezoid" --out docs/pose-encoding/trapezoid \
+    --seen "proposed-field-h64: this site (the field drive, seed 11); proposed-sites-h64: never (layouts 0..300, no trapezoid within 20 % of the paper's)" \
+    --model models/proposed-sites-h64 --model models/proposed-field-h64

@@ -11,13 +11,15 @@ use runtime::config::CommonConfig;
 use runtime::{Flow, ServiceReport};
 use serde::{Deserialize, Serialize};
 
-/// The model the live pipeline ships with, by directory name:
-/// `models/proposed-field-h64`, trained on two hours of the simulated field
-/// drive (its README gives the commands). The challenging-regime model
-/// (`models/proposed-h64`) sees tag positions within 30 m of the origin only,
-/// and a road-speed drive's positions are far outside that: on the field
-/// drive it maps worse than raw ranges.
-pub const SHIPPED_MODEL: &str = "proposed-field-h64";
+/// The model `--method proposed` loads unless told otherwise, by directory
+/// name: `models/proposed-sites-h64`, trained on 300 randomised simulated
+/// work zones with a pose encoding that cannot tell one site from another
+/// (its README gives the commands and its figures on held-out sites). The
+/// field model (`models/proposed-field-h64`) learned the one site it was
+/// trained on and the challenging-regime model (`models/proposed-h64`) only
+/// knows tag positions within 30 m of its origin: both map a new site worse.
+/// The live default method is still `raw` ([`DEFAULT_METHOD`]).
+pub const SHIPPED_MODEL: &str = "proposed-sites-h64";
 
 /// The environment variable naming a model directory.
 pub const MODEL_ENV: &str = "CONEMAP_MODEL";
