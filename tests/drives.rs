@@ -37,6 +37,9 @@ fn a_held_out_site_and_the_same_drive_as_a_recorded_log_score_alike() {
     assert!(run["iou"].as_f64().unwrap() > 0.3, "{run}");
     let md = std::fs::read_to_string(sim.join("report.md")).unwrap();
     assert!(md.contains("## lane-shift") && md.contains("| raw / squared | 1 |"), "{md}");
+    // Layout 1000004's noise severity is 0.27: a noisy drive, grouped as one.
+    assert_eq!(run["noise"], "noisy", "{run}");
+    assert!(md.contains("## noise: noisy"), "{md}");
 
     // The same drive as a user would bring it: the log without its truth
     // records, the surveyed cones in a file, heights and lever arm as flags.
@@ -81,6 +84,7 @@ fn a_held_out_site_and_the_same_drive_as_a_recorded_log_score_alike() {
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let again = &json(&real.join("runs.json"))[0];
     assert_eq!(again["family"], "recorded");
+    assert_eq!(again["noise"], "recorded");
     let redone: Vec<f64> = again["cone_errors_m"].as_array().unwrap().iter().map(|e| e.as_f64().unwrap()).collect();
     for (a, b) in errors.iter().zip(&redone) {
         assert!((a - b).abs() < 1e-6, "simulated {errors:?} vs recorded {redone:?}");

@@ -32,6 +32,10 @@ pub fn is_test_layout(layout_id: u64) -> bool {
     layout_id >= TEST_LAYOUTS_FROM
 }
 
+/// Drives of noise severity below this are near-clean (30 % of them): ranges
+/// good to a few centimetres, as good real LOS ranges are.
+pub const NEAR_CLEAN_SEVERITY: f64 = 0.1;
+
 /// Step of the vehicle's kinematics, seconds.
 const DT_S: f64 = 0.01;
 /// Longest drive, seconds.
@@ -247,7 +251,11 @@ pub fn draw(layout_id: u64, base: &FieldPreset) -> SiteDrive {
     let mut pose = base.pose;
     pose.position_sd_m = uniform(&mut rng, 0.01, 0.05);
     pose.heading_sd_deg = uniform(&mut rng, 0.1, 0.5);
-    let severity = if rng.random_bool(0.3) { uniform(&mut rng, 0.0, 0.1) } else { uniform(&mut rng, 0.1, 1.0) };
+    let severity = if rng.random_bool(0.3) {
+        uniform(&mut rng, 0.0, NEAR_CLEAN_SEVERITY)
+    } else {
+        uniform(&mut rng, NEAR_CLEAN_SEVERITY, 1.0)
+    };
     let packet_loss = uniform(&mut rng, 0.0, 0.1);
     let tag_height_m = uniform(&mut rng, 0.5, 2.5);
     let lever_arm = LeverArm { forward_m: uniform(&mut rng, -2.0, 3.0), right_m: uniform(&mut rng, -1.2, 1.2) };
@@ -426,7 +434,7 @@ mod tests {
         for id in 0..120 {
             let d = draw(id, &base());
             seen.insert(d.family);
-            near_clean += usize::from(d.severity < 0.1);
+            near_clean += usize::from(d.severity < NEAR_CLEAN_SEVERITY);
             assert!((4..=12).contains(&d.cones.len()), "{id}: {} cones", d.cones.len());
             assert!(d.cones.iter().all(|c| (0.0..=2.0).contains(&c.height_m)));
             assert!((0.5..=2.5).contains(&d.tag_height_m));

@@ -17,7 +17,7 @@ use anyhow::{Context, bail};
 use clap::Parser;
 use formats::eventlog::{Event, to_text};
 use serde::{Deserialize, Serialize};
-use sim_feeder::sites::{self, TEST_LAYOUTS_FROM};
+use sim_feeder::sites::{self, NEAR_CLEAN_SEVERITY, TEST_LAYOUTS_FROM};
 
 /// `conemap eval-drives`.
 #[derive(Debug, Parser)]
@@ -102,6 +102,8 @@ fn default_height() -> f64 {
 struct Drive {
     name: String,
     family: String,
+    /// `near-clean` or `noisy` (simulated, by severity), `recorded`.
+    noise: &'static str,
     log: PathBuf,
     lever_arm: formats::LeverArm,
     tag_height_m: f64,
@@ -115,6 +117,10 @@ pub struct Run {
     pub drive: String,
     /// Its site family (`recorded` for logs).
     pub family: String,
+    /// How noisy its ranges are: `near-clean` (a simulated drive of severity
+    /// below 0.1: a few centimetres, as good LOS ranges are), `noisy`, or
+    /// `recorded` (unknown).
+    pub noise: String,
     /// The denoiser.
     pub method: String,
     /// The mapper's loss.
@@ -157,14 +163,16 @@ fn variant(r: &Run) -> String {
 }
 
 fn rows(runs: &[Run]) -> Vec<Row> {
-    let mut groups: BTreeMap<(String, String), Vec<&Run>> = BTreeMap::new();
+    // All drives first, then by noise, then by family.
+    let mut groups: BTreeMap<(u8, String, String), Vec<&Run>> = BTreeMap::new();
     for r in runs {
-        groups.entry(("all".into(), variant(r))).or_default().push(r);
-        groups.entry((r.family.clone(), variant(r))).or_default().push(r);
+        groups.entry((0, "all".into(), variant(r))).or_default().push(r);
+        groups.entry((1, format!("noise: {}", r.noise), variant(r))).or_default().push(r);
+        groups.entry((2, r.family.clone(), variant(r))).or_default().push(r);
     }
     groups
         .into_iter()
-        .map(|((family, variant), rs)| {
+        .map(|((_, family, variant), rs)| {
             let all: Vec<Option<f64>> = rs.iter().flat_map(|r| r.cone_errors_m.iter().copied()).collect();
             let mut errors: Vec<f64> = all.iter().flatten().copied().collect();
             errors.sort_by(f64::total_cmp);
@@ -203,6 +211,7 @@ fn simulated(args: &EvalDrivesArgs, dir: &Path) -> anyhow::Result<Vec<Drive>> {
         drives.push(Drive {
             name,
             family: site.family.name().into(),
+            noise: if site.severity < NEAR_CLEAN_SEVERITY { "near-clean" } else { "noisy" },
             log,
             lever_arm: site.lever_arm,
             tag_height_m: site.tag_height_m,
@@ -238,6 +247,7 @@ fn recorded(args: &EvalDrivesArgs, dir: &Path) -> anyhow::Result<Vec<Drive>> {
         drives.push(Drive {
             name,
             family: "recorded".into(),
+            noise: "recorded",
             log: copy,
             lever_arm: formats::LeverArm { forward_m: args.forward_m, right_m: args.right_m },
             tag_height_m: args.tag_height_m,
@@ -326,6 +336,7 @@ fn score(
     Ok(Run {
         drive: drive.name.clone(),
         family: drive.family.clone(),
+        noise: drive.noise.into(),
         method: method.into(),
         loss: loss.to_string(),
         height_error_m,
