@@ -404,6 +404,17 @@ impl SiteDrive {
         emit(&self.scene, &mut rng, seed, self.duration_s, at)
     }
 
+    /// The true cones `(radio id, lat, lon)`, as the drive's header records give them.
+    pub fn cones_geodetic(&self) -> Vec<(u32, f64, f64)> {
+        self.cones
+            .iter()
+            .map(|c| {
+                let [lat, lon] = self.scene.frame.to_geodetic(c.position_m);
+                (c.anchor_id, lat, lon)
+            })
+            .collect()
+    }
+
     /// Height of the tag's antenna above each cone's, by radio id.
     pub fn height_differences_m(&self) -> Vec<(u32, f64)> {
         self.cones.iter().map(|c| (c.anchor_id, self.tag_height_m - c.height_m)).collect()
@@ -471,6 +482,14 @@ mod tests {
     fn every_cone_is_ranged_and_ranges_are_slant_ranges() {
         let d = draw(3, &base());
         let events = d.simulate(1);
+        let header: Vec<(u32, f64, f64)> = events
+            .iter()
+            .filter_map(|e| match *e {
+                Event::Anchor { anchor_id, lat_deg, lon_deg } => Some((anchor_id, lat_deg, lon_deg)),
+                _ => None,
+            })
+            .collect();
+        assert_eq!(d.cones_geodetic(), header);
         for c in &d.cones {
             let n = events
                 .iter()

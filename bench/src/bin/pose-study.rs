@@ -195,11 +195,15 @@ fn main() -> anyhow::Result<()> {
         let gates: Vec<Option<f32>> =
             std::iter::once(None).chain(a.gate_m.iter().filter(|_| model.is_some()).map(|g| Some(*g))).collect();
         for gate in gates {
+            let kept;
             let (h, t) = match gate {
-                None => (here.clone(), there.clone()),
-                Some(g) => (gated(&here, &test, g), gated(&there, &elsewhere, g)),
+                None => (&here, &there),
+                Some(g) => {
+                    kept = (gated(&here, &test, g), gated(&there, &elsewhere, g));
+                    (&kept.0, &kept.1)
+                }
             };
-            let (in_place, moved_scores) = (scores(&test, &h)?, scores(&elsewhere, &t)?);
+            let (in_place, moved_scores) = (scores(&test, h)?, scores(&elsewhere, t)?);
             let mse_change = moved_scores.range_mse_m2 / in_place.range_mse_m2 - 1.0;
             rows.push(Row {
                 method: gate.map_or(method.clone(), |g| format!("{method} gated at {g} m")),

@@ -95,7 +95,7 @@ fn truth(p: &PipelineConfig) -> anyhow::Result<Vec<(u32, f64, f64)>> {
             // The header of a drive: origin and anchors only (a second of driving).
             anchors(&sim_feeder::field::simulate(&preset, *seed, 1.0))
         }
-        SourceConfig::Site { layout, seed } => anchors(&crate::cli::held_out_site(*layout)?.simulate(*seed)),
+        SourceConfig::Site { layout, .. } => crate::cli::held_out_site(*layout)?.cones_geodetic(),
         SourceConfig::Log { path } => {
             let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
             let events: Vec<Event> = text
