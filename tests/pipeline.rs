@@ -76,6 +76,36 @@ fn a_simulated_drive_maps_the_cones_and_loses_nothing() {
 }
 
 #[test]
+fn best_fit_solves_every_cone_from_both_ranges_and_says_which_it_kept() {
+    let dir = out_dir("best-fit");
+    let mut cmd = conemap();
+    cmd.args(["run", "--sim", "field", "--duration-s", "60", "--speed", "0", "--no-visualiser"])
+        .args(["--method", "proposed", "--ranges", "best-fit", "--instance", &instance("best-fit"), "--out"])
+        .arg(&dir);
+    let out = run_with_watchdog(cmd, Duration::from_secs(600));
+    assert_ok(&out, &dir);
+    assert!(String::from_utf8_lossy(&out.stdout).contains("huber loss, best-fit ranges"));
+    let map = json(&dir.join("map.json"));
+    let fits = map["fits"].as_array().unwrap();
+    assert_eq!(fits.len(), 4, "{fits:?}");
+    for (fit, cone) in fits.iter().zip(map["cones"].as_array().unwrap()) {
+        assert_eq!(fit["anchor_id"], cone["anchor_id"]);
+        let kept = if fit["raw_kept"].as_bool().unwrap() { "raw_position_m" } else { "denoised_position_m" };
+        assert_eq!(fit[kept], cone["position_m"], "the published cone is the kept fit");
+        assert!(fit["raw_scale_m"].as_f64().unwrap() > 0.0 && fit["denoised_scale_m"].as_f64().unwrap() > 0.0);
+    }
+    let mapper = json(&dir.join("reports/mapper.json"));
+    let c = &mapper["counters"];
+    let chosen = c["raw_fits_chosen"].as_u64().unwrap() + c["denoised_fits_chosen"].as_u64().unwrap();
+    assert!(chosen > 0 && chosen <= c["observations"].as_u64().unwrap(), "{c}");
+    // Each cone still within 0.75 m (the field preset's harsh noise).
+    for cone in json(&dir.join("summary.json"))["cones"].as_array().unwrap() {
+        assert!(cone["error_m"].as_f64().unwrap() < 0.75, "{cone}");
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
 fn the_default_run_drives_a_held_out_site_and_says_which() {
     let dir = out_dir("default-site");
     let mut cmd = conemap();

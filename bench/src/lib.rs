@@ -6,6 +6,8 @@
 pub mod data;
 pub use mapper::split as downstream;
 pub mod evaluate;
+pub mod field;
+pub mod field_table;
 pub mod methods;
 pub mod orderings;
 pub mod paper;

@@ -41,21 +41,21 @@ pub struct Report {
 }
 
 /// A column: header, whether lower is better, decimals.
-struct Column {
+pub(crate) struct Column {
     header: &'static str,
     lower_better: bool,
     decimals: usize,
 }
 
-fn col(header: &'static str, lower_better: bool, decimals: usize) -> Column {
+pub(crate) fn col(header: &'static str, lower_better: bool, decimals: usize) -> Column {
     Column { header, lower_better, decimals }
 }
 
 /// One table row: method, our figures, the paper's (NaN where it has none).
-type Row = (String, Vec<f64>, Option<Vec<f64>>);
+pub(crate) type Row = (String, Vec<f64>, Option<Vec<f64>>);
 
 /// A Markdown table of rows, the best of ours per column in bold.
-fn table(columns: &[Column], rows: &[Row]) -> String {
+pub(crate) fn table(columns: &[Column], rows: &[Row]) -> String {
     let mut out = String::from("| method |");
     for c in columns {
         out.push_str(&format!(" {} |", c.header));

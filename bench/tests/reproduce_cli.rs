@@ -10,11 +10,18 @@ fn the_quick_reproduction_trains_evaluates_and_writes_every_table() {
     let dir = std::env::temp_dir().join(format!("conemap-reproduce-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     let (work, docs) = (dir.join("work"), dir.join("docs"));
-    let run = Command::new(env!("CARGO_BIN_EXE_reproduce"))
-        .args(["--quick", "--work", work.to_str().unwrap(), "--docs", docs.to_str().unwrap()])
-        .output()
-        .expect("run reproduce");
-    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    // `reproduce --quick` with `extra` flags, into `work` and `docs`; it must succeed.
+    let reproduce = |extra: &[&str]| {
+        let run = Command::new(env!("CARGO_BIN_EXE_reproduce"))
+            .args(extra)
+            .args(["--quick", "--work", work.to_str().unwrap(), "--docs", docs.to_str().unwrap()])
+            .arg("--field-model")
+            .arg(concat!(env!("CARGO_MANIFEST_DIR"), "/../models/proposed-sites-h64"))
+            .output()
+            .expect("run reproduce");
+        assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    };
+    reproduce(&[]);
     let page = std::fs::read_to_string(docs.join("RESULTS.md")).unwrap();
     for needle in [
         "--quick",
@@ -28,6 +35,11 @@ fn the_quick_reproduction_trains_evaluates_and_writes_every_table() {
         "| proposed |",
         "## Evaluation: challenging",
         "## Evaluation: clean",
+        "## Field evaluation (paper section 5.1)",
+        "| Raw (calibrated input) |",
+        "| Proposed method (field-calibrated) |",
+        "The paper's trapezoid (never trained on)",
+        "lane-closure-taper",
     ] {
         assert!(page.contains(needle), "RESULTS.md lacks `{needle}`:\n{page}");
     }
@@ -43,6 +55,23 @@ fn the_quick_reproduction_trains_evaluates_and_writes_every_table() {
             assert!(iou.is_some_and(|v| (0.0..=1.0).contains(&v)), "{regime} {}: robust IoU {iou:?}", m["name"]);
         }
     }
+    // The field section comes before the notes and the per-regime reports, and its JSON has every method.
+    let field_at = page.find("## Field evaluation").unwrap();
+    assert!(field_at < page.find("## Evaluation: challenging").unwrap());
+    let field: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(docs.join("eval/field/report.json")).unwrap()).unwrap();
+    for m in ["raw", "kalman", "mlp", "posemlp", "posekalman", "proposed"] {
+        let mse = field["held_out"][0]["huber"][m]["mse_m2"].as_f64();
+        assert!(mse.is_some_and(|v| v.is_finite() && v > 0.0), "field {m}: {mse:?}");
+    }
+    assert!(field["trapezoid_calibrated"]["scored_episodes"].as_u64().unwrap() > 0);
+    // --field-only rewrites that section alone, in place.
+    let before = page.clone();
+    reproduce(&["--field-only"]);
+    let page = std::fs::read_to_string(docs.join("RESULTS.md")).unwrap();
+    assert!(page.contains("reproduce -- --field-only --seed 7 --quick"), "{page}");
+    assert_eq!(page[..field_at], before[..field_at], "the page before the field section is kept");
+    assert_eq!(page.matches("## Field evaluation").count(), 1);
     let json: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(docs.join("eval/proposed.json")).unwrap()).unwrap();
     let ablation = json["ablation"].as_array().unwrap();

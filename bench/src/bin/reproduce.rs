@@ -2,8 +2,11 @@
 //! regimes, trains the paper's model (both decoder variants on the
 //! challenging regime, the better one on validation also on the clean regime
 //! and without pretraining), evaluates all six methods on each regime, runs
-//! the component ablation, and writes docs/RESULTS.md with each regime's
-//! full report and plots under docs/eval/<regime>/.
+//! the component ablation, runs the paper's field evaluation (section 5.1)
+//! on held-out randomised sites and the paper's trapezoid (see
+//! `bench::field_table`; `--field-only` runs just that and rewrites its
+//! section), and writes docs/RESULTS.md with each regime's full report and
+//! plots under docs/eval/<regime>/.
 //!
 //! `--quick` runs the same chain on small data and a small model (minutes,
 //! for CI); its figures say nothing about the method.
@@ -11,6 +14,7 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::Context;
+use bench::field_table::{FieldRequest, field_evaluation};
 use bench::orderings;
 use bench::range_metrics::range_metrics;
 use bench::report::markdown;
@@ -64,9 +68,21 @@ struct Args {
     /// leaving every table as the last run wrote it; trains and evaluates nothing.
     #[arg(long)]
     refresh_notes: bool,
+    /// Run only the field evaluation (paper section 5.1) and rewrite its
+    /// section of DOCS/RESULTS.md, leaving the rest of the page as it is.
+    #[arg(long)]
+    field_only: bool,
+    /// The proposed model of the field evaluation (trained on randomised sites).
+    #[arg(long, default_value = "models/proposed-sites-h64")]
+    field_model: PathBuf,
+    /// Which layouts trained the field model, said in the report.
+    #[arg(long, default_value = "sites layouts 0..300 of seed 7, validation 300..340, by the command in its README")]
+    field_model_seen: String,
 }
 
 const NOTES_HEADING: &str = "\n## Why ours differs where it does\n";
+/// Where the field section begins: it ends at the notes or the reports.
+const FIELD_HEADING: &str = "\n## Field evaluation";
 /// Where the first regime's report begins: the notes section ends there.
 const REPORTS_START: &str = "\n---\n\n## Evaluation";
 
@@ -82,6 +98,59 @@ fn with_notes(page: &str, notes: &str) -> anyhow::Result<String> {
         .context("no report section (a line `---` then `## Evaluation`) to put the notes before")?;
     let start = page[..end].find(NOTES_HEADING).unwrap_or(end);
     Ok(format!("{}{}{}", &page[..start], notes_section(notes), &page[end..]))
+}
+
+/// `page` with its field section (present or not) replaced by `section`,
+/// which goes before the notes (or the reports) when there was none.
+fn with_field(page: &str, section: &str) -> anyhow::Result<String> {
+    let reports = page
+        .find(REPORTS_START)
+        .context("no report section (a line `---` then `## Evaluation`) to put the field section before")?;
+    let end = page[..reports].find(NOTES_HEADING).unwrap_or(reports);
+    let start = page[..end].find(FIELD_HEADING).unwrap_or(end);
+    let head = page[..start].trim_end_matches('\n');
+    Ok(format!("{head}\n\n{}\n{}", section.trim_end(), &page[end..]))
+}
+
+/// The field evaluation: writes DOCS/eval/field/report.{json,md}; returns its section.
+fn field_section(a: &Args, command: &str) -> anyhow::Result<String> {
+    let bar = ProgressBar::new_spinner().with_style(ProgressStyle::with_template("{spinner} {msg} {elapsed}")?);
+    bar.enable_steady_tick(std::time::Duration::from_millis(200));
+    let request = FieldRequest {
+        work: a.work.clone(),
+        model: a.field_model.clone(),
+        model_seen: a.field_model_seen.clone(),
+        seed: a.seed,
+        quick: a.quick,
+    };
+    let report = field_evaluation(&request, &bar)?;
+    bar.finish_and_clear();
+    let dir = a.docs.join("eval").join("field");
+    std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+    let json = dir.join("report.json");
+    std::fs::write(&json, serde_json::to_string_pretty(&report)? + "\n")
+        .with_context(|| format!("writing {}", json.display()))?;
+    let section = bench::field_table::markdown(&report, command);
+    let md = dir.join("report.md");
+    std::fs::write(&md, section.replacen("## ", "# ", 1).replace("\n### ", "\n## ").replace("\n#### ", "\n### "))
+        .with_context(|| format!("writing {}", md.display()))?;
+    Ok(section)
+}
+
+fn field_only(a: &Args) -> anyhow::Result<()> {
+    let started = std::time::Instant::now();
+    let command = format!(
+        "cargo run --release -p bench --bin reproduce -- --field-only --seed {}{}",
+        a.seed,
+        if a.quick { " --quick" } else { "" }
+    );
+    let section = field_section(a, &command)?;
+    let path = a.docs.join("RESULTS.md");
+    let page = std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
+    let page = with_field(&page, &section).with_context(|| format!("in {}", path.display()))?;
+    std::fs::write(&path, page).with_context(|| format!("writing {}", path.display()))?;
+    println!("rewrote the field section of {} in {:.1} min", path.display(), started.elapsed().as_secs_f64() / 60.0);
+    Ok(())
 }
 
 fn refresh_notes(docs: &Path) -> anyhow::Result<()> {
@@ -168,6 +237,9 @@ fn main() -> anyhow::Result<()> {
         return refresh_notes(&a.docs);
     }
     training::allocator::keep_freed_memory()?;
+    if a.field_only {
+        return field_only(&a);
+    }
     let started = std::time::Instant::now();
     let episodes = a.quick.then_some(48u64);
     let hidden = if a.quick { 16 } else { a.hidden };
@@ -290,6 +362,7 @@ fn main() -> anyhow::Result<()> {
     let history = a.docs.join("eval").join("challenging").join("proposed-history.png");
     std::fs::copy(full_dir.join("history.png"), &history).with_context(|| format!("writing {}", history.display()))?;
     page.push_str("\n![training history](eval/challenging/proposed-history.png)\n");
+    page.push_str(&format!("\n{}\n", field_section(&a, &command)?.trim_end()));
     page.push_str(&notes_section(&notes));
     for r in &reports {
         page.push_str(&format!(
@@ -336,6 +409,23 @@ mod tests {
         let page = with_notes(&bare, "added").unwrap();
         assert!(
             page.contains("(h.png)\n\n## Why ours differs where it does\n\nadded\n\n---\n\n## Evaluation: challenging")
+        );
+    }
+
+    #[test]
+    fn the_field_section_goes_before_the_notes_and_is_replaced_in_place() {
+        let page = with_field(PAGE, "## Field evaluation (x)\n\nfirst\n").unwrap();
+        assert!(page.contains("(h.png)\n\n## Field evaluation (x)\n\nfirst\n\n## Why ours differs"), "{page}");
+        let again = with_field(&page, "## Field evaluation (x)\n\nsecond\n").unwrap();
+        assert!(!again.contains("first") && again.contains("\n\nsecond\n\n## Why ours differs"), "{again}");
+        assert_eq!(with_field(&again, "## Field evaluation (x)\n\nsecond").unwrap(), again);
+        // Notes refreshed after keep the field section.
+        assert!(with_notes(&again, "new").unwrap().contains("second\n\n## Why ours differs where it does\n\nnew"));
+        let bare = with_notes(PAGE, "").unwrap();
+        assert!(
+            with_field(&bare, "## Field evaluation\n\nf")
+                .unwrap()
+                .contains("(h.png)\n\n## Field evaluation\n\nf\n\n---\n\n## Evaluation")
         );
     }
 

@@ -120,6 +120,15 @@ pub struct RunArgs {
     /// (robust, scale estimated from the residuals).
     #[arg(long)]
     loss: Option<mapper::Loss>,
+    /// Which ranges fix the cones: denoised (the default), or best-fit (each
+    /// cone solved from the denoised and from the raw ranges, the fit whose
+    /// ranges lie closer kept).
+    #[arg(long)]
+    ranges: Option<mapper_service::online::Ranges>,
+    /// best-fit: raw ranges whose robust residual scale is at most this are
+    /// kept whatever the denoised ones do, metres.
+    #[arg(long)]
+    good_range_scale_m: Option<f64>,
     /// Height of the vehicle's UWB tag antenna above the ground, metres.
     #[arg(long)]
     tag_height_m: Option<f64>,
@@ -167,8 +176,9 @@ pub fn main(cli: Cli) -> anyhow::Result<()> {
             println!("denoiser: {}, model {model}", plan.pipeline.denoiser.method);
             let m = &plan.pipeline.mapper;
             println!(
-                "mapper: {} loss, tag antenna {} m, cone antennas {} m ({} set per cone)",
+                "mapper: {} loss, {} ranges, tag antenna {} m, cone antennas {} m ({} set per cone)",
                 m.solver.loss(),
+                m.ranges,
                 m.heights.tag_m,
                 m.heights.cone_m,
                 m.heights.cones_m.len()
@@ -257,6 +267,13 @@ fn plan(args: &RunArgs) -> anyhow::Result<RunPlan> {
     if let Some(loss) = args.loss {
         p.mapper.solver = p.mapper.solver.with_loss(loss);
     }
+    if let Some(ranges) = args.ranges {
+        p.mapper.ranges = ranges;
+    }
+    if let Some(scale) = args.good_range_scale_m {
+        p.mapper.good_range_scale_m = scale;
+    }
+    mapper_service::check_good_range_scale(p.mapper.good_range_scale_m).map_err(anyhow::Error::msg)?;
     if let Some(h) = args.tag_height_m {
         p.mapper.heights.tag_m = h;
     }
@@ -270,8 +287,9 @@ fn plan(args: &RunArgs) -> anyhow::Result<RunPlan> {
     // service and the summary name the same directory.
     if let Some(model) = &args.model {
         p.denoiser.model = Some(std::path::absolute(model)?);
-    } else if p.denoiser.model.is_none() && p.denoiser.method == "proposed" {
-        p.denoiser.model = Some(denoiser_service::default_model_dir()?);
+    } else if p.denoiser.model.is_none() {
+        let method: denoisers::MethodName = p.denoiser.method.parse()?;
+        p.denoiser.model = denoiser_service::default_dir(method)?;
     }
     if let Some(url) = &args.connect {
         p.visualiser.connect = Some(url.clone());

@@ -16,6 +16,7 @@ use std::process::Command;
 use anyhow::{Context, bail};
 use clap::Parser;
 use formats::eventlog::{Event, to_text};
+use mapper_service::online::Ranges;
 use serde::{Deserialize, Serialize};
 use sim_feeder::sites::{self, NEAR_CLEAN_SEVERITY, TEST_LAYOUTS_FROM};
 
@@ -53,6 +54,13 @@ pub struct EvalDrivesArgs {
     /// Mapper losses (comma-separated).
     #[arg(long, default_value = "squared,huber", value_delimiter = ',')]
     losses: Vec<mapper::Loss>,
+    /// Which ranges fix the cones (comma-separated: denoised, best-fit;
+    /// best-fit is run for the methods other than raw).
+    #[arg(long, default_value = "denoised", value_delimiter = ',')]
+    ranges: Vec<Ranges>,
+    /// best-fit's good-range scale, metres (default: the mapper's).
+    #[arg(long)]
+    good_range_scale_m: Option<f64>,
     /// Model directory of the learned methods (default: the shipped model).
     #[arg(long)]
     model: Option<PathBuf>,
@@ -125,6 +133,8 @@ pub struct Run {
     pub method: String,
     /// The mapper's loss.
     pub loss: String,
+    /// Which ranges fixed the cones (`denoised` or `best-fit`).
+    pub ranges: String,
     /// Tag height error the mapper was given, metres (`None`: the true heights; NaN: planar).
     pub height_error_m: Option<f64>,
     /// Error of every true cone, metres (`None`: not localised).
@@ -155,10 +165,11 @@ pub struct Row {
 }
 
 fn variant(r: &Run) -> String {
+    let ranges = if r.ranges == Ranges::Denoised.to_string() { String::new() } else { format!(" / {}", r.ranges) };
     match r.height_error_m {
-        None => format!("{} / {}", r.method, r.loss),
-        Some(h) if h.is_nan() => format!("{} / {} / planar", r.method, r.loss),
-        Some(h) => format!("{} / {} / tag height {h:+} m", r.method, r.loss),
+        None => format!("{} / {}{ranges}", r.method, r.loss),
+        Some(h) if h.is_nan() => format!("{} / {}{ranges} / planar", r.method, r.loss),
+        Some(h) => format!("{} / {}{ranges} / tag height {h:+} m", r.method, r.loss),
     }
 }
 
@@ -259,18 +270,14 @@ fn recorded(args: &EvalDrivesArgs, dir: &Path) -> anyhow::Result<Vec<Drive>> {
 
 /// Replay `drive` once with `method`, `loss` and the tag height off by
 /// `height_error_m` (NaN: every height equal, the planar model).
-fn replay(
-    args: &EvalDrivesArgs,
-    drive: &Drive,
-    method: &str,
-    loss: mapper::Loss,
-    height_error_m: Option<f64>,
-    dir: &Path,
-) -> anyhow::Result<Run> {
+fn replay(args: &EvalDrivesArgs, drive: &Drive, v: &Variant, dir: &Path) -> anyhow::Result<Run> {
+    let Variant { method, loss, ranges, height_error_m } = v.clone();
+    let method = method.as_str();
+    let suffix = if ranges == Ranges::Denoised { String::new() } else { format!("-{ranges}") };
     let label = match height_error_m {
-        None => format!("{method}-{loss}"),
-        Some(h) if h.is_nan() => format!("{method}-{loss}-planar"),
-        Some(h) => format!("{method}-{loss}-height{h:+}"),
+        None => format!("{method}-{loss}{suffix}"),
+        Some(h) if h.is_nan() => format!("{method}-{loss}{suffix}-planar"),
+        Some(h) => format!("{method}-{loss}{suffix}-height{h:+}"),
     };
     let out = dir.join(&drive.name).join(&label);
     let heights = if height_error_m.is_some_and(f64::is_nan) {
@@ -282,10 +289,16 @@ fn replay(
             cones_m: drive.cone_heights_m.clone(),
         }
     };
-    if args.resume && out.join("summary.json").is_file() {
-        return score(drive, method, loss, height_error_m, &out);
+    // A failed replay leaves its summary behind (it says what went wrong)
+    // and a `failed` marker, so that --resume runs it again.
+    let failed = out.join("failed");
+    if args.resume && out.join("summary.json").is_file() && !failed.exists() {
+        return score(drive, v, &out);
     }
     std::fs::create_dir_all(&out)?;
+    if failed.exists() {
+        std::fs::remove_file(&failed)?;
+    }
     let config = out.join("pipeline.toml");
     let mut toml = format!(
         "[binner.lever_arm]\nforward_m = {:?}\nright_m = {:?}\n\n[mapper.heights]\ntag_m = {:?}\ncone_m = {:?}\n\n[mapper.heights.cones_m]\n",
@@ -299,7 +312,10 @@ fn replay(
     let mut cmd = Command::new(exe);
     cmd.arg("run").arg("--config").arg(&config).arg("--replay").arg(&drive.log);
     cmd.args(["--speed", &args.speed.to_string(), "--no-visualiser", "--no-event-log", "--no-cpu-latency-limit"]);
-    cmd.args(["--method", method, "--loss", &loss.to_string()]);
+    cmd.args(["--method", method, "--loss", &loss.to_string(), "--ranges", &ranges.to_string()]);
+    if let Some(scale) = args.good_range_scale_m {
+        cmd.args(["--good-range-scale-m", &scale.to_string()]);
+    }
     let instance: String = format!("evd-{}-{}-{label}", std::process::id(), drive.name)
         .chars()
         .map(|c| if c.is_ascii_alphanumeric() { c } else { '-' })
@@ -312,19 +328,14 @@ fn replay(
     let done = cmd.output().context("starting conemap run")?;
     std::fs::write(out.join("run.log"), [done.stdout.as_slice(), done.stderr.as_slice()].concat())?;
     if !done.status.success() {
+        std::fs::write(&failed, format!("conemap run exited with {}\n", done.status))?;
         bail!("{} {label}: conemap run failed (see {})", drive.name, out.join("run.log").display());
     }
-    score(drive, method, loss, height_error_m, &out)
+    score(drive, v, &out)
 }
 
 /// The figures of a finished replay in `out`.
-fn score(
-    drive: &Drive,
-    method: &str,
-    loss: mapper::Loss,
-    height_error_m: Option<f64>,
-    out: &Path,
-) -> anyhow::Result<Run> {
+fn score(drive: &Drive, v: &Variant, out: &Path) -> anyhow::Result<Run> {
     let summary: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("summary.json"))?)?;
     let found: BTreeMap<u64, f64> = summary["cones"]
         .as_array()
@@ -337,9 +348,10 @@ fn score(
         drive: drive.name.clone(),
         family: drive.family.clone(),
         noise: drive.noise.into(),
-        method: method.into(),
-        loss: loss.to_string(),
-        height_error_m,
+        method: v.method.clone(),
+        loss: v.loss.to_string(),
+        ranges: v.ranges.to_string(),
+        height_error_m: v.height_error_m,
         cone_errors_m,
         iou: summary["polygon_iou"].as_f64(),
     })
@@ -382,8 +394,15 @@ fn render(args: &EvalDrivesArgs, rows: &[Row]) -> String {
     s
 }
 
-/// Method, loss and tag height error of one replay.
-type Variant = (String, mapper::Loss, Option<f64>);
+/// What one replay of a drive runs.
+#[derive(Debug, Clone)]
+struct Variant {
+    method: String,
+    loss: mapper::Loss,
+    ranges: Ranges,
+    /// Tag height error the mapper is given (`None`: the true heights; NaN: planar).
+    height_error_m: Option<f64>,
+}
 
 /// Run the evaluation; writes `OUT/runs.json`, `OUT/report.json` and `OUT/report.md`.
 pub fn run(args: &EvalDrivesArgs) -> anyhow::Result<Vec<Row>> {
@@ -395,15 +414,25 @@ pub fn run(args: &EvalDrivesArgs) -> anyhow::Result<Vec<Row>> {
         bail!("nothing to evaluate: give --sites N or --log FILE --truth FILE");
     }
     let mut variants: Vec<Variant> = Vec::new();
-    for m in &args.methods {
-        for l in &args.losses {
-            variants.push((m.clone(), *l, None));
+    for method in &args.methods {
+        for &loss in &args.losses {
+            for &ranges in &args.ranges {
+                // Raw ranges are the denoised ones of `raw`: best-fit would repeat the run.
+                if ranges == Ranges::Denoised || method != "raw" {
+                    variants.push(Variant { method: method.clone(), loss, ranges, height_error_m: None });
+                }
+            }
         }
     }
     if !args.height_error_m.is_empty() {
-        let (m, l) = (args.methods[0].clone(), args.losses[0]);
-        variants.push((m.clone(), l, Some(f64::NAN)));
-        variants.extend(args.height_error_m.iter().map(|h| (m.clone(), l, Some(*h))));
+        let first = Variant {
+            method: args.methods[0].clone(),
+            loss: args.losses[0],
+            ranges: Ranges::Denoised,
+            height_error_m: Some(f64::NAN),
+        };
+        variants.extend(args.height_error_m.iter().map(|h| Variant { height_error_m: Some(*h), ..first.clone() }));
+        variants.push(first);
     }
     let bar = indicatif::ProgressBar::new((drives.len() * variants.len()) as u64);
     bar.set_style(
@@ -419,9 +448,9 @@ pub fn run(args: &EvalDrivesArgs) -> anyhow::Result<Vec<Row>> {
             scope.spawn(|| {
                 loop {
                     let k = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-                    let Some((drive, (method, loss, height))) = tasks.get(k) else { break };
-                    bar.set_message(format!("{} {method} {loss}", drive.name));
-                    let run = replay(args, drive, method, *loss, *height, &drives_dir);
+                    let Some((drive, v)) = tasks.get(k) else { break };
+                    bar.set_message(format!("{} {} {} {}", drive.name, v.method, v.loss, v.ranges));
+                    let run = replay(args, drive, v, &drives_dir);
                     let failed = run.is_err();
                     if let Ok(mut slot) = results[k].lock() {
                         *slot = Some(run);

@@ -35,6 +35,24 @@ pub struct NoModel {
     pub looked: Vec<PathBuf>,
 }
 
+/// The tuned filters the live `kalman` and `posekalman` load unless told
+/// otherwise: the parameters the field evaluation tuned on the validation
+/// layouts of the randomised sites, without NLOS labels
+/// (`reproduce --field-only`; `docs/RESULTS.md`, field section).
+pub const SHIPPED_KALMAN: &str = "kalman-field";
+/// See [`SHIPPED_KALMAN`].
+pub const SHIPPED_POSEKALMAN: &str = "posekalman-field";
+
+/// The shipped directory of `method` under `models/`, where it has one.
+pub fn shipped(method: MethodName) -> Option<&'static str> {
+    match method {
+        MethodName::Proposed => Some(SHIPPED_MODEL),
+        MethodName::Kalman => Some(SHIPPED_KALMAN),
+        MethodName::PoseKalman => Some(SHIPPED_POSEKALMAN),
+        MethodName::Raw | MethodName::Mlp | MethodName::PoseMlp => None,
+    }
+}
+
 /// Where the shipped model is looked for when no model is named, in order:
 /// the directory in `$CONEMAP_MODEL`; `<exe dir>/models/<SHIPPED_MODEL>`
 /// and `<exe dir>/../share/conemap/models/<SHIPPED_MODEL>` (the install
@@ -46,12 +64,27 @@ pub fn model_candidates() -> Vec<PathBuf> {
     if let Some(dir) = std::env::var_os(MODEL_ENV).filter(|v| !v.is_empty()) {
         dirs.push(PathBuf::from(dir));
     }
-    if let Some(exe_dir) = std::env::current_exe().ok().and_then(|e| e.parent().map(Path::to_path_buf)) {
-        dirs.push(exe_dir.join("models").join(SHIPPED_MODEL));
-        dirs.push(exe_dir.join("../share/conemap/models").join(SHIPPED_MODEL));
-    }
-    dirs.push(Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models").join(SHIPPED_MODEL));
+    dirs.extend(installed(SHIPPED_MODEL));
     dirs
+}
+
+/// `name` under the install layouts and the checkout's `models/`, in the order of [`model_candidates`].
+fn installed(name: &str) -> Vec<PathBuf> {
+    let mut dirs = Vec::new();
+    if let Some(exe_dir) = std::env::current_exe().ok().and_then(|e| e.parent().map(Path::to_path_buf)) {
+        dirs.push(exe_dir.join("models").join(name));
+        dirs.push(exe_dir.join("../share/conemap/models").join(name));
+    }
+    dirs.push(Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models").join(name));
+    dirs
+}
+
+/// The first of `looked` that holds `file`, canonical.
+fn first_with(looked: Vec<PathBuf>, file: &str) -> Result<PathBuf, NoModel> {
+    match looked.iter().find(|d| d.join(file).is_file()) {
+        Some(dir) => Ok(std::fs::canonicalize(dir).unwrap_or_else(|_| dir.clone())),
+        None => Err(NoModel { looked }),
+    }
 }
 
 /// The model directory to use when none is configured: the first of
@@ -63,9 +96,17 @@ pub fn default_model_dir() -> Result<PathBuf, NoModel> {
     if std::env::var_os(MODEL_ENV).is_some_and(|v| !v.is_empty()) {
         return Ok(looked[0].clone());
     }
-    match looked.iter().find(|d| d.join("config.json").is_file()) {
-        Some(dir) => Ok(std::fs::canonicalize(dir).unwrap_or_else(|_| dir.clone())),
-        None => Err(NoModel { looked }),
+    first_with(looked, "config.json")
+}
+
+/// The directory `method` loads when none is configured: the shipped model
+/// for `proposed` ([`default_model_dir`]), the shipped tuned parameters
+/// for `kalman` and `posekalman` ([`SHIPPED_KALMAN`]); `None` for methods
+/// without a shipped directory.
+pub fn default_dir(method: MethodName) -> Result<Option<PathBuf>, NoModel> {
+    match method {
+        MethodName::Proposed => default_model_dir().map(Some),
+        m => shipped(m).map(|name| first_with(installed(name), denoisers::method::METHOD_FILE)).transpose(),
     }
 }
 
@@ -98,14 +139,13 @@ impl Default for DenoiserServiceConfig {
 /// The configured method, loaded from its method directory through the
 /// registry the evaluation uses (`denoisers::method`): `kalman` and
 /// `posekalman` with the parameters `eval` tuned (`MODELS/<method>/method.json`),
-/// the learned methods with their weights; `proposed` without a directory
-/// takes the shipped model ([`default_model_dir`]).
+/// the learned methods with their weights; without a directory, each
+/// takes its shipped one ([`default_dir`]).
 pub fn load_method(config: &DenoiserServiceConfig) -> anyhow::Result<Box<dyn Denoiser>> {
     let name: MethodName = config.method.parse()?;
-    let dir = match (&config.model, name) {
-        (Some(dir), _) => Some(dir.clone()),
-        (None, MethodName::Proposed) => Some(default_model_dir()?),
-        (None, _) => None,
+    let dir = match &config.model {
+        Some(dir) => Some(dir.clone()),
+        None => default_dir(name)?,
     };
     Ok(denoisers::method::load(name, dir.as_deref())?)
 }
@@ -168,4 +208,25 @@ pub fn run(config: &DenoiserServiceConfig) -> anyhow::Result<ServiceReport> {
         })?;
         Ok(if bins.ended() { Flow::Stop } else { Flow::Continue })
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_tuned_filters_and_the_model_load_without_a_directory() {
+        for (method, dir) in [("kalman", SHIPPED_KALMAN), ("posekalman", SHIPPED_POSEKALMAN)] {
+            let name: MethodName = method.parse().expect("a method");
+            let found = default_dir(name).expect("shipped").expect("a directory");
+            assert!(found.ends_with(dir), "{}", found.display());
+            let config = DenoiserServiceConfig { method: method.into(), ..DenoiserServiceConfig::default() };
+            assert_eq!(load_method(&config).expect("loads").name(), method);
+        }
+        assert_eq!(default_dir(MethodName::Raw).expect("raw"), None);
+        assert_eq!(default_dir(MethodName::Mlp).expect("mlp"), None, "no shipped MLP");
+        // The tuned parameters are the field evaluation's, not the defaults.
+        let file = denoisers::MethodFile::load(&default_dir(MethodName::PoseKalman).unwrap().unwrap()).unwrap();
+        assert_ne!(file, denoisers::MethodFile::PoseKalman { params: Default::default() });
+    }
 }

@@ -37,6 +37,12 @@ pub struct MapperServiceConfig {
     /// The cone solver's settings, `loss` among them (default: Huber, see
     /// [`default_solver`]).
     pub solver: mapper::SolverOptions,
+    /// Which ranges fix a cone: `denoised` (the default) or `best-fit`
+    /// (both the denoised and the raw ranges, the better-fitting kept).
+    pub ranges: online::Ranges,
+    /// `best-fit`: raw ranges whose robust residual scale at their fit is at
+    /// most this are kept whatever the denoised ones do, metres.
+    pub good_range_scale_m: f64,
 }
 
 impl Default for MapperServiceConfig {
@@ -54,7 +60,22 @@ impl Default for MapperServiceConfig {
             latency_out: None,
             heights: online::Heights::default(),
             solver: default_solver(),
+            ranges: online::Ranges::default(),
+            good_range_scale_m: DEFAULT_GOOD_RANGE_SCALE_M,
         }
+    }
+}
+
+/// `best-fit`'s default good-range scale, metres (see
+/// [`MapperServiceConfig::good_range_scale_m`]).
+pub const DEFAULT_GOOD_RANGE_SCALE_M: f64 = 0.0;
+
+/// `good_range_scale_m` finite and within 0..=10 m, or why not.
+pub fn check_good_range_scale(v: f64) -> Result<(), String> {
+    if v.is_finite() && (0.0..=10.0).contains(&v) {
+        Ok(())
+    } else {
+        Err(format!("good_range_scale_m = {v} must be a scale in metres within 0..=10"))
     }
 }
 
@@ -99,6 +120,9 @@ pub struct MapFile {
     /// Hash of every map state published, in order (stamps and sequence
     /// numbers left out): equal digests mean equal map timelines.
     pub timeline_digest: String,
+    /// `best-fit` ranges: each cone's last choice between its raw and denoised fits.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub fits: Vec<online::FitChoice>,
 }
 
 fn status_name(s: u8) -> &'static str {
@@ -128,7 +152,7 @@ fn hash_state(h: &mut DefaultHasher, state: &MapState) {
 }
 
 /// The final map file of `state`.
-pub fn map_file(state: &MapState, bins: u64, digest: u64) -> MapFile {
+pub fn map_file(state: &MapState, bins: u64, digest: u64, fits: Vec<online::FitChoice>) -> MapFile {
     MapFile {
         bins,
         origin_lat_lon_deg: [state.origin.lat_deg, state.origin.lon_deg],
@@ -146,6 +170,7 @@ pub fn map_file(state: &MapState, bins: u64, digest: u64) -> MapFile {
             .collect(),
         polygon_m: state.polygon().to_vec(),
         timeline_digest: format!("{digest:016x}"),
+        fits,
     }
 }
 
@@ -329,7 +354,7 @@ impl Task for MapperTask<'_> {
             None => 0,
         };
         if let Some(path) = &self.config.map_out {
-            write_json(path, &map_file(self.map.state(), self.mapped, self.digest.finish()))?;
+            write_json(path, &map_file(self.map.state(), self.mapped, self.digest.finish(), self.map.fit_choices()))?;
         }
         if let Some(path) = &self.config.latency_out {
             write_json(path, &metrics.latency())?;
@@ -341,6 +366,10 @@ impl Task for MapperTask<'_> {
         metrics.set("observations", c.observations);
         metrics.set("bins_without_pose", c.bins_without_pose);
         metrics.set("failed_updates", c.failed_updates);
+        if self.config.ranges == online::Ranges::BestFit {
+            metrics.set("raw_fits_chosen", c.raw_fits_chosen);
+            metrics.set("denoised_fits_chosen", c.denoised_fits_chosen);
+        }
         metrics.set("wzdx_feeds_written", feeds_written);
         Ok(())
     }
@@ -349,13 +378,14 @@ impl Task for MapperTask<'_> {
 /// Run the mapper service until its input ends or a signal arrives.
 pub fn run(config: &MapperServiceConfig) -> anyhow::Result<ServiceReport> {
     config.heights.check().map_err(anyhow::Error::msg)?;
+    check_good_range_scale(config.good_range_scale_m).map_err(anyhow::Error::msg)?;
     let service = config.common.service(Stage::Mapper)?;
     let bins = service.subscriber(topics::DENOISED)?;
     let out = service.publisher(topics::MAP, config.common.wait_for_subscribers)?;
     let mut task = MapperTask {
         config,
         writer: config.wzdx.clone().map(|p| FeedWriter::start(p, config.feed.clone())),
-        map: OnlineMap::new(config.solver, config.heights.clone()),
+        map: OnlineMap::with_ranges(config.solver, config.heights.clone(), config.ranges, config.good_range_scale_m),
         digest: DefaultHasher::new(),
         mapped: 0,
         last_index: None,

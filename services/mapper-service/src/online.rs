@@ -17,7 +17,54 @@ pub const WINDOW: usize = 3000;
 struct Cone {
     anchor_id: Option<u32>,
     solver: OnlineAnchor,
+    /// The same cone from the raw ranges ([`Ranges::BestFit`] only).
+    raw: Option<OnlineAnchor>,
+    /// The last best-fit choice.
+    fit: Option<FitChoice>,
     estimate: ConeEstimate,
+}
+
+/// How [`Ranges::BestFit`] chose a cone's estimate at its last update.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct FitChoice {
+    /// The cone's radio id.
+    pub anchor_id: u32,
+    /// Robust residual scale of the raw ranges at their fit, metres (`None`: no fit).
+    pub raw_scale_m: Option<f64>,
+    /// The same of the denoised ranges at theirs.
+    pub denoised_scale_m: Option<f64>,
+    /// Whether the raw ranges' fit was kept.
+    pub raw_kept: bool,
+    /// The raw ranges' fit, east/north metres.
+    pub raw_position_m: Option<[f64; 2]>,
+    /// The denoised ranges' fit.
+    pub denoised_position_m: Option<[f64; 2]>,
+}
+
+/// Which ranges fix a cone.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum Ranges {
+    /// The denoiser's output (with `raw` as the method, the raw ranges).
+    #[default]
+    Denoised,
+    /// Each cone solved twice, from the denoised and from the raw ranges.
+    /// The raw ranges' fit is kept where they lie close to it: their robust
+    /// residual scale ([`OnlineAnchor::residual_scale_m`]) at most the
+    /// configured good-range scale, or at most the denoised ranges' own.
+    /// Good ranges fit their cone to a few centimetres and a denoiser can
+    /// only add error to them; ranges with NLOS bursts and outliers fit
+    /// worse than the denoiser's, where it removed them.
+    BestFit,
+}
+
+impl std::fmt::Display for Ranges {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Self::Denoised => "denoised",
+            Self::BestFit => "best-fit",
+        })
+    }
 }
 
 /// Counters of the online map.
@@ -31,6 +78,10 @@ pub struct MapCounters {
     pub bins_without_pose: u64,
     /// Solves that failed (ill-conditioned) after a first fix.
     pub failed_updates: u64,
+    /// [`Ranges::BestFit`]: updates whose estimate came from the raw ranges.
+    pub raw_fits_chosen: u64,
+    /// [`Ranges::BestFit`]: updates whose estimate came from the denoised ranges.
+    pub denoised_fits_chosen: u64,
 }
 
 /// Antenna heights above the ground, metres: the tag's (on the vehicle)
@@ -83,6 +134,7 @@ impl Heights {
 #[derive(Debug)]
 pub struct OnlineMap {
     heights: Heights,
+    good_scale_m: f64,
     cones: Vec<Cone>,
     scratch: Vec<RangeObservation>,
     state: MapState,
@@ -95,19 +147,54 @@ impl Default for OnlineMap {
     }
 }
 
+/// Push `observation` into `solver`, first letting go of the oldest
+/// [`WINDOW`] observations when twice as many have gathered.
+fn push_windowed(
+    solver: &mut OnlineAnchor,
+    scratch: &mut Vec<RangeObservation>,
+    observation: RangeObservation,
+) -> Result<(), mapper::LocaliseError> {
+    if solver.observations().len() >= 2 * WINDOW {
+        scratch.clear();
+        scratch.extend_from_slice(&solver.observations()[WINDOW..]);
+        solver.reset();
+        // Same capacity, valid observations: cannot fail.
+        let _ = solver.extend(scratch);
+    }
+    solver.push(observation)
+}
+
+/// The fit of an outcome, if it localised.
+fn fit_of(outcome: &AnchorOutcome) -> Option<mapper::AnchorFit> {
+    match outcome {
+        AnchorOutcome::Converged(fit) | AnchorOutcome::MaxIterations(fit) => Some(*fit),
+        AnchorOutcome::TooFewObservations { .. } | AnchorOutcome::IllConditioned { .. } => None,
+    }
+}
+
 impl OnlineMap {
     /// An empty map with storage for every slot reserved, solving with
-    /// `options` over the antenna `heights`.
+    /// `options` over the antenna `heights` from the denoised ranges.
     pub fn new(options: SolverOptions, heights: Heights) -> Self {
+        Self::with_ranges(options, heights, Ranges::Denoised, 0.0)
+    }
+
+    /// [`OnlineMap::new`], fixing the cones from `ranges`; under
+    /// [`Ranges::BestFit`] raw ranges whose residual scale is at most
+    /// `good_scale_m` are kept whatever the denoised ones do.
+    pub fn with_ranges(options: SolverOptions, heights: Heights, ranges: Ranges, good_scale_m: f64) -> Self {
         let cones = (0..N_MAX_ANCHORS)
             .map(|_| Cone {
                 anchor_id: None,
                 solver: OnlineAnchor::with_capacity(2 * WINDOW, options),
+                raw: (ranges == Ranges::BestFit).then(|| OnlineAnchor::with_capacity(2 * WINDOW, options)),
+                fit: None,
                 estimate: ConeEstimate::default(),
             })
             .collect();
         Self {
             heights,
+            good_scale_m,
             cones,
             scratch: Vec::with_capacity(WINDOW),
             state: MapState::default(),
@@ -125,6 +212,11 @@ impl OnlineMap {
         &self.state
     }
 
+    /// Under [`Ranges::BestFit`], each current cone's last choice.
+    pub fn fit_choices(&self) -> Vec<FitChoice> {
+        self.cones.iter().filter(|c| c.anchor_id.is_some()).filter_map(|c| c.fit).collect()
+    }
+
     /// Take one denoised bin (weights `w = m`: no labels on real data).
     pub fn update(&mut self, bin: &DenoisedBin) -> &MapState {
         let b = &bin.bin;
@@ -137,18 +229,15 @@ impl OnlineMap {
             let cone = &mut self.cones[s];
             if owner != cone.anchor_id {
                 cone.solver.reset();
+                if let Some(raw) = &mut cone.raw {
+                    raw.reset();
+                }
+                cone.fit = None;
                 cone.anchor_id = owner;
                 cone.estimate = ConeEstimate { anchor_id: owner.unwrap_or(0), ..ConeEstimate::default() };
             }
             if owner.is_none() || b.mask[s] == 0 || b.has_pose == 0 {
                 continue;
-            }
-            if cone.solver.observations().len() >= 2 * WINDOW {
-                self.scratch.clear();
-                self.scratch.extend_from_slice(&cone.solver.observations()[WINDOW..]);
-                cone.solver.reset();
-                // Same capacity, valid observations: cannot fail.
-                let _ = cone.solver.extend(&self.scratch);
             }
             let observation = RangeObservation {
                 tag_m: b.tag_m,
@@ -156,12 +245,40 @@ impl OnlineMap {
                 height_m: self.heights.difference_m(b.anchor_id[s]),
                 weight: 1.0,
             };
-            if cone.solver.push(observation).is_err() {
+            if push_windowed(&mut cone.solver, &mut self.scratch, observation).is_err() {
                 self.counters.refused += 1;
                 continue;
             }
             self.counters.observations += 1;
-            let outcome = cone.solver.update();
+            let mut outcome = cone.solver.update();
+            if let Some(raw) = &mut cone.raw {
+                let raw_observation = RangeObservation { range_m: f64::from(b.range_m[s]), ..observation };
+                if push_windowed(raw, &mut self.scratch, raw_observation).is_ok() {
+                    let raw_outcome = raw.update();
+                    let scale = |o: &AnchorOutcome, a: &mut OnlineAnchor| fit_of(o).and(a.residual_scale_m());
+                    let (raw_scale_m, denoised_scale_m) = (scale(&raw_outcome, raw), scale(&outcome, &mut cone.solver));
+                    let (raw_position_m, denoised_position_m) =
+                        (fit_of(&raw_outcome).map(|f| f.position_m), fit_of(&outcome).map(|f| f.position_m));
+                    let raw_kept =
+                        raw_scale_m.is_some_and(|r| r <= self.good_scale_m || denoised_scale_m.is_none_or(|d| r <= d));
+                    if raw_kept {
+                        outcome = raw_outcome;
+                        self.counters.raw_fits_chosen += 1;
+                    } else {
+                        self.counters.denoised_fits_chosen += 1;
+                    }
+                    cone.fit = Some(FitChoice {
+                        anchor_id: b.anchor_id[s],
+                        raw_scale_m,
+                        denoised_scale_m,
+                        raw_kept,
+                        raw_position_m,
+                        denoised_position_m,
+                    });
+                } else {
+                    self.counters.refused += 1;
+                }
+            }
             let e = &mut cone.estimate;
             e.observations = cone.solver.observations().len() as u32;
             match outcome {
@@ -224,22 +341,36 @@ mod tests {
         drive_slant(map, cones, bins, &Heights::default());
     }
 
+    /// Bin `k`, the tag at `tag`, every cone of `cones` observed: `ranges(id, p)`
+    /// gives its raw and denoised range.
+    fn bin_at(
+        k: u64,
+        tag: [f64; 2],
+        cones: &[(u32, [f64; 2])],
+        ranges: impl Fn(u32, [f64; 2]) -> (f32, f32),
+    ) -> DenoisedBin {
+        let mut bin = DenoisedBin::default();
+        bin.bin.index = k;
+        bin.bin.has_pose = 1;
+        bin.bin.tag_m = tag;
+        for (s, (id, p)) in cones.iter().enumerate() {
+            bin.bin.owned[s] = 1;
+            bin.bin.anchor_id[s] = *id;
+            bin.bin.mask[s] = 1;
+            (bin.bin.range_m[s], bin.denoised_m[s]) = ranges(*id, *p);
+        }
+        bin
+    }
+
     /// [`drive`] with the slant ranges of antennas at `heights`.
     fn drive_slant(map: &mut OnlineMap, cones: &[(u32, [f64; 2])], bins: u64, heights: &Heights) {
         for k in 0..bins {
             let tag = [-30.0 + 0.6 * (k % 100) as f64, 2.0 * (k as f64 * 0.05).sin()];
-            let mut bin = DenoisedBin::default();
-            bin.bin.index = k;
-            bin.bin.has_pose = 1;
-            bin.bin.tag_m = tag;
-            for (s, (id, p)) in cones.iter().enumerate() {
-                bin.bin.owned[s] = 1;
-                bin.bin.anchor_id[s] = *id;
-                bin.bin.mask[s] = 1;
-                let dz = heights.difference_m(*id);
-                bin.denoised_m[s] = ((tag[0] - p[0]).powi(2) + (tag[1] - p[1]).powi(2) + dz * dz).sqrt() as f32;
-            }
-            map.update(&bin);
+            map.update(&bin_at(k, tag, cones, |id, p| {
+                let dz = heights.difference_m(id);
+                let d = ((tag[0] - p[0]).powi(2) + (tag[1] - p[1]).powi(2) + dz * dz).sqrt() as f32;
+                (d, d)
+            }));
         }
     }
 
@@ -281,6 +412,52 @@ mod tests {
             assert!(err < 1e-3, "cone {id}: error {err} m");
         }
         assert_eq!(st.n_polygon_vertices, 4);
+    }
+
+    #[test]
+    fn best_fit_keeps_good_raw_ranges_and_takes_the_denoised_ones_over_bursts() {
+        let cones = [(11, [0.0, 6.0]), (12, [8.0, 6.0]), (13, [6.0, 11.0])];
+        // Exact raw ranges; the "denoised" ones off by a range-rate-like wobble:
+        // best-fit keeps the raw fit.
+        let run_with = |good: f64, raw_off: &dyn Fn(u64) -> f32, denoised_off: &dyn Fn(u64) -> f32| {
+            let mut map = OnlineMap::with_ranges(SolverOptions::default(), Heights::default(), Ranges::BestFit, good);
+            for k in 0..300u64 {
+                let tag = [-30.0 + 0.2 * k as f64, 2.0 * (k as f64 * 0.05).sin()];
+                map.update(&bin_at(k, tag, &cones, |_, p| {
+                    let d = (tag[0] - p[0]).hypot(tag[1] - p[1]) as f32;
+                    (d + raw_off(k), d + denoised_off(k))
+                }));
+            }
+            let worst = map
+                .state()
+                .cones()
+                .iter()
+                .zip(&cones)
+                .map(|(c, (_, p))| (c.position_m[0] - p[0]).hypot(c.position_m[1] - p[1]))
+                .fold(0.0, f64::max);
+            (worst, map.counters(), map.fit_choices())
+        };
+        let run = |raw_off: &dyn Fn(u64) -> f32, denoised_off: &dyn Fn(u64) -> f32| {
+            let (worst, counters, _) = run_with(0.0, raw_off, denoised_off);
+            (worst, counters)
+        };
+        let wobble = |k: u64| 0.1 * ((k as f32) * 0.7).sin();
+        let (worst, counters) = run(&|_| 0.0, &wobble);
+        assert!(worst < 1e-3, "the exact raw ranges' fit: {worst} m");
+        assert!(counters.raw_fits_chosen > counters.denoised_fits_chosen, "{counters:?}");
+        // Raw ranges with a 2 m burst on every third bin, denoised ones exact.
+        let (worst, counters) = run(&|k| if k % 3 == 0 { 2.0 } else { 0.0 }, &|_| 0.0);
+        assert!(worst < 1e-3, "the exact denoised ranges' fit: {worst} m");
+        assert!(counters.denoised_fits_chosen > counters.raw_fits_chosen, "{counters:?}");
+        // Raw ranges 3 cm off either way, denoised ones exact: the denoised fit
+        // lies closer, unless 5 cm counts as good enough.
+        let small = |k: u64| if k.is_multiple_of(2) { 0.03 } else { -0.03 };
+        let (_, _, choices) = run_with(0.0, &small, &|_| 0.0);
+        assert_eq!(choices.len(), 3);
+        assert!(choices.iter().all(|c| !c.raw_kept && c.raw_scale_m.unwrap() > 0.02), "{choices:?}");
+        let (_, _, choices) = run_with(0.05, &small, &|_| 0.0);
+        assert!(choices.iter().all(|c| c.raw_kept), "{choices:?}");
+        assert!(OnlineMap::default().cones[0].raw.is_none(), "denoised ranges: one solver per cone");
     }
 
     #[test]

@@ -39,7 +39,7 @@ impl OnlineAnchor {
     /// of the longest expected pass).
     pub fn with_capacity(capacity: usize, options: SolverOptions) -> Self {
         let scratch = if options.loss() == Loss::Squared {
-            solver::Scratch::default()
+            solver::Scratch::for_residuals(capacity)
         } else {
             solver::Scratch::with_capacity(capacity)
         };
@@ -112,6 +112,15 @@ impl OnlineAnchor {
         );
         self.warm_start_m = Some(refined.last_m);
         refined.outcome
+    }
+
+    /// How far the stored ranges are from the last estimate: 1.4826 x the
+    /// median absolute residual over the weighted observations (the noise sd
+    /// of Gaussian ranges, blind to a minority of outliers), metres. `None`
+    /// before a first update. Allocates nothing within the capacity.
+    pub fn residual_scale_m(&mut self) -> Option<f64> {
+        let at = self.warm_start_m?;
+        self.scratch.residual_scale(&self.observations, at)
     }
 
     /// Forgets all observations and the estimate (a new anchor took the
@@ -212,6 +221,32 @@ mod tests {
         }
         assert_eq!(online.observations.as_ptr(), before);
         assert_eq!(online.capacity(), 100);
+    }
+
+    #[test]
+    fn the_residual_scale_is_the_noise_of_the_ranges() {
+        let truth = [3.0, 4.0];
+        let mut exact = pass(truth, 200);
+        for o in &mut exact {
+            o.range_m = (o.tag_m[0] - truth[0]).hypot(o.tag_m[1] - truth[1]);
+        }
+        let (mut anchor, _) = one_bin_at_a_time(&exact, SolverOptions::default());
+        assert!(anchor.residual_scale_m().unwrap() < 1e-6);
+        // Alternating +-5 cm: a median absolute residual of about 5 cm, whatever 10 % of outliers do.
+        for (i, o) in exact.iter_mut().enumerate() {
+            o.range_m += if i % 10 == 0 {
+                3.0
+            } else if i % 2 == 0 {
+                0.05
+            } else {
+                -0.05
+            };
+        }
+        let (mut noisy, _) = one_bin_at_a_time(&exact, SolverOptions::default().with_loss(Loss::Huber));
+        let scale = noisy.residual_scale_m().unwrap();
+        assert!((0.05..0.1).contains(&scale), "{scale}");
+        let mut fresh = OnlineAnchor::with_capacity(8, SolverOptions::default());
+        assert_eq!(fresh.residual_scale_m(), None, "no estimate yet");
     }
 
     #[test]

@@ -212,6 +212,12 @@ impl Scratch {
     pub(crate) fn with_capacity(capacity: usize) -> Self {
         Self { reweighted: Vec::with_capacity(capacity), residuals: Vec::with_capacity(capacity) }
     }
+
+    /// Room for the residuals of `capacity` observations only (what a
+    /// least-squares solve that reports its residual scale needs).
+    pub(crate) fn for_residuals(capacity: usize) -> Self {
+        Self { reweighted: Vec::new(), residuals: Vec::with_capacity(capacity) }
+    }
 }
 
 /// Reweightings at most of a robust solve; each is a full refinement.
@@ -293,6 +299,17 @@ fn reweighted_refine(
 /// 1.4826 x the median absolute residual of the weighted observations at
 /// `anchor_m`, at least [`MIN_ROBUST_SCALE_M`]; `None` without observations.
 fn robust_scale(observations: &[RangeObservation], anchor_m: Vector2<f64>, buf: &mut Vec<f64>) -> Option<f64> {
+    residual_scale(observations, anchor_m, buf).map(|s| s.max(MIN_ROBUST_SCALE_M))
+}
+
+/// 1.4826 x the median absolute residual of the weighted observations at
+/// `anchor_m` (the standard deviation of Gaussian residuals, robust to
+/// outliers), metres; `None` without observations.
+pub(crate) fn residual_scale(
+    observations: &[RangeObservation],
+    anchor_m: Vector2<f64>,
+    buf: &mut Vec<f64>,
+) -> Option<f64> {
     buf.clear();
     buf.extend(init::weighted(observations).map(|o| residual(o, anchor_m).0.abs()));
     if buf.is_empty() {
@@ -300,7 +317,14 @@ fn robust_scale(observations: &[RangeObservation], anchor_m: Vector2<f64>, buf: 
     }
     let mid = buf.len() / 2;
     let (_, median, _) = buf.select_nth_unstable_by(mid, f64::total_cmp);
-    Some((1.4826 * *median).max(MIN_ROBUST_SCALE_M))
+    Some(1.4826 * *median)
+}
+
+impl Scratch {
+    /// [`residual_scale`] in this scratch's residual buffer.
+    pub(crate) fn residual_scale(&mut self, observations: &[RangeObservation], anchor_m: Vector2<f64>) -> Option<f64> {
+        residual_scale(observations, anchor_m, &mut self.residuals)
+    }
 }
 
 /// Residual `sqrt(|a - p|^2 + h^2) - d` of one observation and its gradient
