@@ -31,8 +31,8 @@ fn a_simulated_drive_maps_the_cones_and_loses_nothing() {
     assert!((590..=601).contains(&bins), "{bins} bins");
 
     // Every cone of the site found, each within 0.75 m of the truth, the work zone within IoU 0.7
-    // (the default, raw ranges through the Huber mapper, on seed 7: errors 0.39-0.63 m, IoU 0.79;
-    // least squares gives 0.46-0.79 m, IoU 0.73).
+    // (the default, the sites model with best-fit ranges through the Huber mapper, on seed 7:
+    // errors 0.18-0.46 m, IoU 0.87; raw ranges alone 0.18-0.61 m, IoU 0.80).
     assert_eq!(summary["true_cones"].as_u64(), Some(4));
     let cones = summary["cones"].as_array().unwrap();
     assert_eq!(cones.len(), 4, "{cones:?}");
@@ -116,8 +116,8 @@ fn the_default_run_drives_a_held_out_site_and_says_which() {
     assert!(stdout.contains("held-out layout 1000054 (never trained on): lane-shift, 11 cones"), "{stdout}");
     assert!(sim_feeder::sites::is_test_layout(conemap::cli::DEFAULT_LAYOUT));
     let summary = json(&dir.join("summary.json"));
-    // Eleven cones, every one found within 0.5 m (raw ranges through the Huber mapper with the
-    // site's true heights and lever arm: 0.02-0.17 m, IoU 0.82).
+    // Eleven cones, every one found within 0.5 m (the default with the site's true heights and
+    // lever arm keeps the raw fit of every cone here: 0.01-0.17 m, IoU 0.84).
     assert_eq!(summary["true_cones"].as_u64(), Some(11));
     let cones = summary["cones"].as_array().unwrap();
     assert_eq!(cones.len(), 11, "{cones:?}");

@@ -206,6 +206,10 @@ pub struct AlignedBin {
     pub anchor_id: [u32; N_MAX_ANCHORS],
     /// The slot's range in this bin, 0 where masked.
     pub range_m: [f32; N_MAX_ANCHORS],
+    /// The tag position, east/north metres, when the slot's range was
+    /// measured (up to a bin before the close that `tag_m` is at); `tag_m`
+    /// where that is not known, 0 where masked.
+    pub range_tag_m: [[f64; 2]; N_MAX_ANCHORS],
 }
 
 /// An aligned bin with its ranges denoised.
@@ -217,6 +221,12 @@ pub struct DenoisedBin {
     pub bin: AlignedBin,
     /// Denoised range per slot, 0 where masked.
     pub denoised_m: [f32; N_MAX_ANCHORS],
+    /// 1 where `denoised_m` are the raw ranges themselves (method `raw`),
+    /// each measured where `range_tag_m` says; 0 for a denoiser's output,
+    /// which is the range at the bin's close (its training target).
+    pub passthrough: u8,
+    /// Padding, always 0.
+    pub reserved: [u8; 7],
 }
 
 /// What the mapper knows of one cone.
@@ -359,9 +369,11 @@ mod tests {
         assert_eq!(offset_of!(AlignedBin, nlos), 162);
         assert_eq!(offset_of!(AlignedBin, anchor_id), 176);
         assert_eq!(offset_of!(AlignedBin, range_m), 224);
-        assert_eq!(size_of::<AlignedBin>(), 272);
-        assert_eq!(offset_of!(DenoisedBin, denoised_m), 272);
-        assert_eq!(size_of::<DenoisedBin>(), 320);
+        assert_eq!(offset_of!(AlignedBin, range_tag_m), 272);
+        assert_eq!(size_of::<AlignedBin>(), 464);
+        assert_eq!(offset_of!(DenoisedBin, denoised_m), 464);
+        assert_eq!(offset_of!(DenoisedBin, passthrough), 512);
+        assert_eq!(size_of::<DenoisedBin>(), 520);
     }
 
     #[test]

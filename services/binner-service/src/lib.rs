@@ -69,6 +69,7 @@ pub fn to_payload(bin: &Bin, frame: &LocalFrame, out: &mut AlignedBin) {
             out.mask[s] = 1;
             out.range_m[s] = reading.range_m;
             out.nlos[s] = u8::from(reading.labels.nlos);
+            out.range_tag_m[s] = bin.range_tag_m[s].unwrap_or(out.tag_m);
         }
     }
 }

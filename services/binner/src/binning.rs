@@ -99,6 +99,11 @@ pub struct Bin {
     pub slots: [Option<SlotReading>; N_MAX_ANCHORS],
     /// Per slot, the anchor that owns it (whether or not it ranged in this bin).
     pub owners: [Option<u32>; N_MAX_ANCHORS],
+    /// Per slot, the tag position when its range was measured (interpolated
+    /// between the poses around that instant, moved by the lever arm);
+    /// `None` where masked or no poses bracket it. At speed a range and the
+    /// bin's close are up to a bin apart: 1.5 m of driving at 15 m/s.
+    pub range_tag_m: [Option<[f64; 2]>; N_MAX_ANCHORS],
 }
 
 /// Settings of a [`Binner`].
@@ -393,6 +398,7 @@ impl Binner {
             pose: self.pose_at(close),
             slots: [None; N_MAX_ANCHORS],
             owners: [None; N_MAX_ANCHORS],
+            range_tag_m: [None; N_MAX_ANCHORS],
         };
         if self.open.front().is_some_and(|b| b.index == index)
             && let Some(open) = self.open.pop_front()
@@ -401,6 +407,7 @@ impl Binner {
                 match self.slots.get_or_assign(reading.anchor_id) {
                     Some(slot) => {
                         bin.slots[slot] = Some(*reading);
+                        bin.range_tag_m[slot] = self.pose_at(reading.t_nanos).map(|p| p.tag_m);
                         self.counters.ranges_binned += u64::from(reading.n_samples);
                     }
                     None => self.counters.ranges_rejected_slots_full += u64::from(reading.n_samples),
@@ -519,6 +526,23 @@ mod tests {
         let p = bins[0].pose.expect("bracketed pose");
         // Antenna at north 2 m heading north; the tag is 1.5 m ahead and 0.5 m right.
         assert!((p.tag_m[0] - 0.5).abs() < 1e-12 && (p.tag_m[1] - 3.5).abs() < 1e-12, "{p:?}");
+    }
+
+    #[test]
+    fn each_range_carries_the_tag_where_it_was_measured() {
+        let config = BinnerConfig { lever_arm: LeverArm { forward_m: 1.5, right_m: 0.0 }, ..BinnerConfig::default() };
+        // North at 10 m/s: antenna at 0 m at 0 ms, 2 m at 200 ms. A range at 130 ms
+        // in bin 1 (close 200 ms) was taken 0.7 m before the close's position.
+        let poses = [pose(0, 0.0, 0.0, 0.0), pose(200, 0.0, 2.0, 0.0), pose(300, 0.0, 3.0, 0.0)];
+        let (bins, _) = bin_all(config, &[range(130, 1, 5.0), range(150, 2, 6.0)], &poses);
+        let bin = &bins[0];
+        assert_eq!(bin.index, 1, "binning starts at the first range's bin");
+        let close = bin.pose.expect("pose").tag_m;
+        assert!((close[1] - 3.5).abs() < 1e-9, "{close:?}");
+        let at = |s: usize| bin.range_tag_m[s].expect("bracketed");
+        assert!((at(0)[1] - 2.8).abs() < 1e-9 && at(0)[0].abs() < 1e-9, "{:?}", at(0));
+        assert!((at(1)[1] - 3.0).abs() < 1e-9, "{:?}", at(1));
+        assert!(bin.range_tag_m[2..].iter().all(Option::is_none), "masked slots have none");
     }
 
     #[test]

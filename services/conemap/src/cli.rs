@@ -2,6 +2,7 @@
 //! NAME --config FILE` is how the launcher starts each service as its own
 //! process (and how a deployment can start one by hand).
 
+use denoisers::MethodName;
 use std::path::{Path, PathBuf};
 
 use anyhow::Context;
@@ -112,23 +113,23 @@ pub struct RunArgs {
     /// Output directory.
     #[arg(long, default_value = "out/run")]
     out: PathBuf,
-    /// Denoising method (raw, proposed, kalman, posekalman, mlp, posemlp;
-    /// default raw: see docs/models.md for why).
+    /// Denoising method (proposed, raw, kalman, posekalman, mlp, posemlp;
+    /// default proposed, the shipped sites model: see docs/models.md for why).
     #[arg(long)]
     method: Option<String>,
     /// The cone solver's loss: squared (least squares), huber or cauchy
     /// (robust, scale estimated from the residuals).
     #[arg(long)]
     loss: Option<mapper::Loss>,
-    /// Which ranges fix the cones: denoised (the default), or best-fit (each
-    /// cone solved from the denoised and from the raw ranges, the fit whose
-    /// ranges lie closer kept).
+    /// Which ranges fix the cones: best-fit (the default: each cone solved
+    /// from the denoised and from the raw ranges, the fit whose ranges lie
+    /// closer kept; with `--method raw` the two are one), or denoised.
     #[arg(long)]
     ranges: Option<mapper_service::online::Ranges>,
-    /// best-fit: raw ranges whose robust residual scale is at most this are
-    /// kept whatever the denoised ones do, metres.
+    /// best-fit: the raw ranges' fit is kept where their residual scale is at
+    /// most this times the denoised ranges' (default 0.9).
     #[arg(long)]
-    good_range_scale_m: Option<f64>,
+    best_fit_margin: Option<f64>,
     /// Height of the vehicle's UWB tag antenna above the ground, metres.
     #[arg(long)]
     tag_height_m: Option<f64>,
@@ -269,11 +270,14 @@ fn plan(args: &RunArgs) -> anyhow::Result<RunPlan> {
     }
     if let Some(ranges) = args.ranges {
         p.mapper.ranges = ranges;
+    } else if p.denoiser.method == MethodName::Raw.as_str() {
+        // Raw ranges are their own best fit: one solve per cone, not two alike.
+        p.mapper.ranges = mapper_service::online::Ranges::Denoised;
     }
-    if let Some(scale) = args.good_range_scale_m {
-        p.mapper.good_range_scale_m = scale;
+    if let Some(margin) = args.best_fit_margin {
+        p.mapper.best_fit_margin = margin;
     }
-    mapper_service::check_good_range_scale(p.mapper.good_range_scale_m).map_err(anyhow::Error::msg)?;
+    mapper_service::check_best_fit_margin(p.mapper.best_fit_margin).map_err(anyhow::Error::msg)?;
     if let Some(h) = args.tag_height_m {
         p.mapper.heights.tag_m = h;
     }

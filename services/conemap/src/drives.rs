@@ -56,11 +56,11 @@ pub struct EvalDrivesArgs {
     losses: Vec<mapper::Loss>,
     /// Which ranges fix the cones (comma-separated: denoised, best-fit;
     /// best-fit is run for the methods other than raw).
-    #[arg(long, default_value = "denoised", value_delimiter = ',')]
+    #[arg(long, default_value = "denoised,best-fit", value_delimiter = ',')]
     ranges: Vec<Ranges>,
-    /// best-fit's good-range scale, metres (default: the mapper's).
+    /// best-fit's margin (default: the mapper's, see `conemap run --best-fit-margin`).
     #[arg(long)]
-    good_range_scale_m: Option<f64>,
+    best_fit_margin: Option<f64>,
     /// Model directory of the learned methods (default: the shipped model).
     #[arg(long)]
     model: Option<PathBuf>,
@@ -313,8 +313,8 @@ fn replay(args: &EvalDrivesArgs, drive: &Drive, v: &Variant, dir: &Path) -> anyh
     cmd.arg("run").arg("--config").arg(&config).arg("--replay").arg(&drive.log);
     cmd.args(["--speed", &args.speed.to_string(), "--no-visualiser", "--no-event-log", "--no-cpu-latency-limit"]);
     cmd.args(["--method", method, "--loss", &loss.to_string(), "--ranges", &ranges.to_string()]);
-    if let Some(scale) = args.good_range_scale_m {
-        cmd.args(["--good-range-scale-m", &scale.to_string()]);
+    if let Some(margin) = args.best_fit_margin {
+        cmd.args(["--best-fit-margin", &margin.to_string()]);
     }
     let instance: String = format!("evd-{}-{}-{label}", std::process::id(), drive.name)
         .chars()

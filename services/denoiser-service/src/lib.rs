@@ -18,7 +18,7 @@ use serde::{Deserialize, Serialize};
 /// field model (`models/proposed-field-h64`) learned the one site it was
 /// trained on and the challenging-regime model (`models/proposed-h64`) only
 /// knows tag positions within 30 m of its origin: both map a new site worse.
-/// The live default method is still `raw` ([`DEFAULT_METHOD`]).
+/// It is the live default ([`DEFAULT_METHOD`]).
 pub const SHIPPED_MODEL: &str = "proposed-sites-h64";
 
 /// The environment variable naming a model directory.
@@ -110,12 +110,15 @@ pub fn default_dir(method: MethodName) -> Result<Option<PathBuf>, NoModel> {
     }
 }
 
-/// The live pipeline's default method: raw ranges. On eight real recorded
-/// drives of a site none of our models had seen, raw ranges mapped the cones
-/// to 0.092 m and the shipped learned model to 0.631 m (issue 13); the
-/// default is whatever is best on unseen sites, so it is `raw` until a
-/// learned model beats it there. `proposed` stays one flag away.
-pub const DEFAULT_METHOD: &str = "raw";
+/// The live pipeline's default method: the shipped sites model, whose
+/// output the mapper weighs against the raw ranges cone by cone (the
+/// mapper's default `best-fit` ranges). On eight real recorded drives of a
+/// site none of our models had seen, the first field model mapped the cones
+/// to 0.631 m against raw ranges' 0.092 m (issue 13): the default is
+/// whatever is best on unseen sites, measured by `conemap eval-drives` on
+/// held-out ones (`docs/eval-drives/report.md`). `--method raw` stays one
+/// flag away.
+pub const DEFAULT_METHOD: &str = "proposed";
 
 /// The denoiser service's settings.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -124,7 +127,7 @@ pub struct DenoiserServiceConfig {
     /// Instance, subscribers to wait for on the denoised topic, report.
     #[serde(flatten)]
     pub common: CommonConfig,
-    /// Method: `raw` (the default, [`DEFAULT_METHOD`]), `proposed`, `kalman`, `posekalman`, `mlp` or `posemlp`.
+    /// Method: `proposed` (the default, [`DEFAULT_METHOD`]), `raw`, `kalman`, `posekalman`, `mlp` or `posemlp`.
     pub method: String,
     /// Model directory of a learned method (default for `proposed`: the shipped model).
     pub model: Option<PathBuf>,
@@ -190,6 +193,9 @@ pub fn run(config: &DenoiserServiceConfig) -> anyhow::Result<ServiceReport> {
     let bins = service.subscriber::<AlignedBin>(topics::BINS)?;
     let out = service.publisher::<DenoisedBin>(topics::DENOISED, config.common.wait_for_subscribers)?;
     tracing::info!(method = method.name(), "denoising");
+    // Raw ranges pass through: each stays the range measured where the bin's
+    // `range_tag_m` says, and the mapper pairs it with that position.
+    let passthrough = u8::from(method.name() == MethodName::Raw.as_str());
     let mut owners = SlotOwners::default();
     let mut denoised = [0.0f32; N_MAX_ANCHORS];
     const HOP: &str = "ipc_hop_binner_to_denoiser";
@@ -204,6 +210,7 @@ pub fn run(config: &DenoiserServiceConfig) -> anyhow::Result<ServiceReport> {
             out.send_with(|p| {
                 p.bin = *bin;
                 p.denoised_m = denoised;
+                p.passthrough = passthrough;
             })
         })?;
         Ok(if bins.ended() { Flow::Stop } else { Flow::Continue })

@@ -37,12 +37,12 @@ pub struct MapperServiceConfig {
     /// The cone solver's settings, `loss` among them (default: Huber, see
     /// [`default_solver`]).
     pub solver: mapper::SolverOptions,
-    /// Which ranges fix a cone: `denoised` (the default) or `best-fit`
-    /// (both the denoised and the raw ranges, the better-fitting kept).
+    /// Which ranges fix a cone: `best-fit` (the default: both the denoised
+    /// and the raw ranges, the better-fitting kept) or `denoised`.
     pub ranges: online::Ranges,
-    /// `best-fit`: raw ranges whose robust residual scale at their fit is at
-    /// most this are kept whatever the denoised ones do, metres.
-    pub good_range_scale_m: f64,
+    /// `best-fit`: the raw ranges' fit is kept where their robust residual
+    /// scale is at most this times the denoised ranges' ([`DEFAULT_BEST_FIT_MARGIN`]).
+    pub best_fit_margin: f64,
 }
 
 impl Default for MapperServiceConfig {
@@ -60,22 +60,25 @@ impl Default for MapperServiceConfig {
             latency_out: None,
             heights: online::Heights::default(),
             solver: default_solver(),
-            ranges: online::Ranges::default(),
-            good_range_scale_m: DEFAULT_GOOD_RANGE_SCALE_M,
+            ranges: online::Ranges::BestFit,
+            best_fit_margin: DEFAULT_BEST_FIT_MARGIN,
         }
     }
 }
 
-/// `best-fit`'s default good-range scale, metres (see
-/// [`MapperServiceConfig::good_range_scale_m`]).
-pub const DEFAULT_GOOD_RANGE_SCALE_M: f64 = 0.0;
+/// `best-fit`'s default margin: the raw fit must lie at least 10 % closer to
+/// its ranges than the denoised fit to theirs to be kept. Chosen on 20
+/// held-out sites that the evaluation does not score (layouts 1000060 to
+/// 1000079): margins of 0.7-0.95 gave median cone errors of 0.070-0.077 m,
+/// 1.0 gave 0.083 m, raw ranges alone 0.169 m (docs/evaluation.md).
+pub const DEFAULT_BEST_FIT_MARGIN: f64 = 0.9;
 
-/// `good_range_scale_m` finite and within 0..=10 m, or why not.
-pub fn check_good_range_scale(v: f64) -> Result<(), String> {
+/// `best_fit_margin` finite and within 0..=10, or why not.
+pub fn check_best_fit_margin(v: f64) -> Result<(), String> {
     if v.is_finite() && (0.0..=10.0).contains(&v) {
         Ok(())
     } else {
-        Err(format!("good_range_scale_m = {v} must be a scale in metres within 0..=10"))
+        Err(format!("best_fit_margin = {v} must be a ratio within 0..=10"))
     }
 }
 
@@ -378,14 +381,14 @@ impl Task for MapperTask<'_> {
 /// Run the mapper service until its input ends or a signal arrives.
 pub fn run(config: &MapperServiceConfig) -> anyhow::Result<ServiceReport> {
     config.heights.check().map_err(anyhow::Error::msg)?;
-    check_good_range_scale(config.good_range_scale_m).map_err(anyhow::Error::msg)?;
+    check_best_fit_margin(config.best_fit_margin).map_err(anyhow::Error::msg)?;
     let service = config.common.service(Stage::Mapper)?;
     let bins = service.subscriber(topics::DENOISED)?;
     let out = service.publisher(topics::MAP, config.common.wait_for_subscribers)?;
     let mut task = MapperTask {
         config,
         writer: config.wzdx.clone().map(|p| FeedWriter::start(p, config.feed.clone())),
-        map: OnlineMap::with_ranges(config.solver, config.heights.clone(), config.ranges, config.good_range_scale_m),
+        map: OnlineMap::with_ranges(config.solver, config.heights.clone(), config.ranges, config.best_fit_margin),
         digest: DefaultHasher::new(),
         mapped: 0,
         last_index: None,

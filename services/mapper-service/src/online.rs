@@ -41,7 +41,8 @@ pub struct FitChoice {
     pub denoised_position_m: Option<[f64; 2]>,
 }
 
-/// Which ranges fix a cone.
+/// Which ranges fix a cone (the live mapper's default: [`Ranges::BestFit`],
+/// see `MapperServiceConfig`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "kebab-case")]
 pub enum Ranges {
@@ -49,9 +50,10 @@ pub enum Ranges {
     #[default]
     Denoised,
     /// Each cone solved twice, from the denoised and from the raw ranges.
-    /// The raw ranges' fit is kept where they lie close to it: their robust
-    /// residual scale ([`OnlineAnchor::residual_scale_m`]) at most the
-    /// configured good-range scale, or at most the denoised ranges' own.
+    /// The raw ranges' fit is kept where they lie closer to it than the
+    /// denoised ranges to theirs: their robust residual scale
+    /// ([`OnlineAnchor::residual_scale_m`]) at most a margin times the
+    /// denoised ranges' own.
     /// Good ranges fit their cone to a few centimetres and a denoiser can
     /// only add error to them; ranges with NLOS bursts and outliers fit
     /// worse than the denoiser's, where it removed them.
@@ -134,7 +136,7 @@ impl Heights {
 #[derive(Debug)]
 pub struct OnlineMap {
     heights: Heights,
-    good_scale_m: f64,
+    margin: f64,
     cones: Vec<Cone>,
     scratch: Vec<RangeObservation>,
     state: MapState,
@@ -176,13 +178,14 @@ impl OnlineMap {
     /// An empty map with storage for every slot reserved, solving with
     /// `options` over the antenna `heights` from the denoised ranges.
     pub fn new(options: SolverOptions, heights: Heights) -> Self {
-        Self::with_ranges(options, heights, Ranges::Denoised, 0.0)
+        Self::with_ranges(options, heights, Ranges::Denoised, 1.0)
     }
 
     /// [`OnlineMap::new`], fixing the cones from `ranges`; under
     /// [`Ranges::BestFit`] raw ranges whose residual scale is at most
-    /// `good_scale_m` are kept whatever the denoised ones do.
-    pub fn with_ranges(options: SolverOptions, heights: Heights, ranges: Ranges, good_scale_m: f64) -> Self {
+    /// [`Ranges::BestFit`] keeps the raw fit where its residual scale is at
+    /// most `margin` times the denoised fit's.
+    pub fn with_ranges(options: SolverOptions, heights: Heights, ranges: Ranges, margin: f64) -> Self {
         let cones = (0..N_MAX_ANCHORS)
             .map(|_| Cone {
                 anchor_id: None,
@@ -194,7 +197,7 @@ impl OnlineMap {
             .collect();
         Self {
             heights,
-            good_scale_m,
+            margin,
             cones,
             scratch: Vec::with_capacity(WINDOW),
             state: MapState::default(),
@@ -239,8 +242,11 @@ impl OnlineMap {
             if owner.is_none() || b.mask[s] == 0 || b.has_pose == 0 {
                 continue;
             }
+            // Raw ranges go with the tag where they were measured; a denoiser's
+            // output is the range at the bin's close.
+            let tag_m = if bin.passthrough == 1 { b.range_tag_m[s] } else { b.tag_m };
             let observation = RangeObservation {
-                tag_m: b.tag_m,
+                tag_m,
                 range_m: f64::from(bin.denoised_m[s]),
                 height_m: self.heights.difference_m(b.anchor_id[s]),
                 weight: 1.0,
@@ -252,15 +258,15 @@ impl OnlineMap {
             self.counters.observations += 1;
             let mut outcome = cone.solver.update();
             if let Some(raw) = &mut cone.raw {
-                let raw_observation = RangeObservation { range_m: f64::from(b.range_m[s]), ..observation };
+                let raw_observation =
+                    RangeObservation { tag_m: b.range_tag_m[s], range_m: f64::from(b.range_m[s]), ..observation };
                 if push_windowed(raw, &mut self.scratch, raw_observation).is_ok() {
                     let raw_outcome = raw.update();
                     let scale = |o: &AnchorOutcome, a: &mut OnlineAnchor| fit_of(o).and(a.residual_scale_m());
                     let (raw_scale_m, denoised_scale_m) = (scale(&raw_outcome, raw), scale(&outcome, &mut cone.solver));
                     let (raw_position_m, denoised_position_m) =
                         (fit_of(&raw_outcome).map(|f| f.position_m), fit_of(&outcome).map(|f| f.position_m));
-                    let raw_kept =
-                        raw_scale_m.is_some_and(|r| r <= self.good_scale_m || denoised_scale_m.is_none_or(|d| r <= d));
+                    let raw_kept = raw_scale_m.is_some_and(|r| denoised_scale_m.is_none_or(|d| r <= self.margin * d));
                     if raw_kept {
                         outcome = raw_outcome;
                         self.counters.raw_fits_chosen += 1;
@@ -357,6 +363,7 @@ mod tests {
             bin.bin.owned[s] = 1;
             bin.bin.anchor_id[s] = *id;
             bin.bin.mask[s] = 1;
+            bin.bin.range_tag_m[s] = tag;
             (bin.bin.range_m[s], bin.denoised_m[s]) = ranges(*id, *p);
         }
         bin
@@ -419,8 +426,8 @@ mod tests {
         let cones = [(11, [0.0, 6.0]), (12, [8.0, 6.0]), (13, [6.0, 11.0])];
         // Exact raw ranges; the "denoised" ones off by a range-rate-like wobble:
         // best-fit keeps the raw fit.
-        let run_with = |good: f64, raw_off: &dyn Fn(u64) -> f32, denoised_off: &dyn Fn(u64) -> f32| {
-            let mut map = OnlineMap::with_ranges(SolverOptions::default(), Heights::default(), Ranges::BestFit, good);
+        let run_with = |margin: f64, raw_off: &dyn Fn(u64) -> f32, denoised_off: &dyn Fn(u64) -> f32| {
+            let mut map = OnlineMap::with_ranges(SolverOptions::default(), Heights::default(), Ranges::BestFit, margin);
             for k in 0..300u64 {
                 let tag = [-30.0 + 0.2 * k as f64, 2.0 * (k as f64 * 0.05).sin()];
                 map.update(&bin_at(k, tag, &cones, |_, p| {
@@ -438,7 +445,7 @@ mod tests {
             (worst, map.counters(), map.fit_choices())
         };
         let run = |raw_off: &dyn Fn(u64) -> f32, denoised_off: &dyn Fn(u64) -> f32| {
-            let (worst, counters, _) = run_with(0.0, raw_off, denoised_off);
+            let (worst, counters, _) = run_with(0.9, raw_off, denoised_off);
             (worst, counters)
         };
         let wobble = |k: u64| 0.1 * ((k as f32) * 0.7).sin();
@@ -449,15 +456,43 @@ mod tests {
         let (worst, counters) = run(&|k| if k % 3 == 0 { 2.0 } else { 0.0 }, &|_| 0.0);
         assert!(worst < 1e-3, "the exact denoised ranges' fit: {worst} m");
         assert!(counters.denoised_fits_chosen > counters.raw_fits_chosen, "{counters:?}");
-        // Raw ranges 3 cm off either way, denoised ones exact: the denoised fit
-        // lies closer, unless 5 cm counts as good enough.
-        let small = |k: u64| if k.is_multiple_of(2) { 0.03 } else { -0.03 };
-        let (_, _, choices) = run_with(0.0, &small, &|_| 0.0);
+        // Raw ranges 3 cm off either way, denoised ones 2.9 cm: the denoised fit
+        // lies a little closer; kept under a margin of 0.9, not under 1.1.
+        let off = |cm: f32| move |k: u64| if k.is_multiple_of(2) { cm / 100.0 } else { -cm / 100.0 };
+        let (_, _, choices) = run_with(0.9, &off(3.0), &off(2.9));
         assert_eq!(choices.len(), 3);
         assert!(choices.iter().all(|c| !c.raw_kept && c.raw_scale_m.unwrap() > 0.02), "{choices:?}");
-        let (_, _, choices) = run_with(0.05, &small, &|_| 0.0);
+        let (_, _, choices) = run_with(1.1, &off(3.0), &off(2.9));
         assert!(choices.iter().all(|c| c.raw_kept), "{choices:?}");
         assert!(OnlineMap::default().cones[0].raw.is_none(), "denoised ranges: one solver per cone");
+    }
+
+    #[test]
+    fn raw_ranges_go_with_the_tag_where_they_were_measured() {
+        let cones = [(11, [0.0, 6.0]), (12, [8.0, 6.0]), (13, [6.0, 11.0])];
+        // Each range measured 0.6 m of driving before the bin's close.
+        let error = |passthrough: u8| {
+            let mut map = OnlineMap::default();
+            for k in 0..300u64 {
+                let close = [-30.0 + 0.2 * k as f64, 2.0 * (k as f64 * 0.05).sin()];
+                let measured = [close[0] - 0.6, close[1]];
+                let mut bin = bin_at(k, close, &cones, |_, p| {
+                    let d = (measured[0] - p[0]).hypot(measured[1] - p[1]) as f32;
+                    (d, d)
+                });
+                bin.bin.range_tag_m = [measured; N_MAX_ANCHORS];
+                bin.passthrough = passthrough;
+                map.update(&bin);
+            }
+            map.state()
+                .cones()
+                .iter()
+                .zip(&cones)
+                .map(|(c, (_, p))| (c.position_m[0] - p[0]).hypot(c.position_m[1] - p[1]))
+                .fold(0.0, f64::max)
+        };
+        assert!(error(1) < 1e-3, "passed-through ranges at their own tag: {} m", error(1));
+        assert!(error(0) > 0.3, "the same ranges taken as the close's: {} m", error(0));
     }
 
     #[test]
