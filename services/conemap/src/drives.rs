@@ -359,13 +359,20 @@ fn score(drive: &Drive, v: &Variant, out: &Path) -> anyhow::Result<Run> {
 
 fn render(args: &EvalDrivesArgs, rows: &[Row]) -> String {
     let mut s = String::new();
+    let joined = |v: Vec<String>| v.join(",");
+    let command = format!(
+        "{} --methods {} --losses {} --ranges {}",
+        if args.sites > 0 { format!(" --sites {} --seed {}", args.sites, args.seed) } else { String::new() },
+        args.methods.join(","),
+        joined(args.losses.iter().map(ToString::to_string).collect()),
+        joined(args.ranges.iter().map(ToString::to_string).collect()),
+    );
     let _ = writeln!(
         s,
-        "# Drives the models never saw\n\nWritten by `conemap eval-drives{}`: every method through the live \
+        "# Drives the models never saw\n\nWritten by `conemap eval-drives{command}`: every method through the live \
          pipeline (`conemap run --replay`), on {} held-out simulated sites (layout ids {}..{}, none seen in \
          training: training draws ids below {TEST_LAYOUTS_FROM}) and {} recorded drives. Cone error: the \
          distance of each localised cone from its true (or surveyed) place; IoU: the work-zone polygon's.\n",
-        if args.sites > 0 { format!(" --sites {} --seed {}", args.sites, args.seed) } else { String::new() },
         args.sites,
         args.first_layout,
         args.first_layout + args.sites,
