@@ -270,9 +270,6 @@ fn plan(args: &RunArgs) -> anyhow::Result<RunPlan> {
     }
     if let Some(ranges) = args.ranges {
         p.mapper.ranges = ranges;
-    } else if p.denoiser.method == MethodName::Raw.as_str() {
-        // Raw ranges are their own best fit: one solve per cone, not two alike.
-        p.mapper.ranges = mapper_service::online::Ranges::Denoised;
     }
     if let Some(margin) = args.best_fit_margin {
         p.mapper.best_fit_margin = margin;
@@ -292,7 +289,7 @@ fn plan(args: &RunArgs) -> anyhow::Result<RunPlan> {
     if let Some(model) = &args.model {
         p.denoiser.model = Some(std::path::absolute(model)?);
     } else if p.denoiser.model.is_none() {
-        let method: denoisers::MethodName = p.denoiser.method.parse()?;
+        let method: MethodName = p.denoiser.method.parse()?;
         p.denoiser.model = denoiser_service::default_dir(method)?;
     }
     if let Some(url) = &args.connect {

@@ -166,14 +166,6 @@ fn push_windowed(
     solver.push(observation)
 }
 
-/// The fit of an outcome, if it localised.
-fn fit_of(outcome: &AnchorOutcome) -> Option<mapper::AnchorFit> {
-    match outcome {
-        AnchorOutcome::Converged(fit) | AnchorOutcome::MaxIterations(fit) => Some(*fit),
-        AnchorOutcome::TooFewObservations { .. } | AnchorOutcome::IllConditioned { .. } => None,
-    }
-}
-
 impl OnlineMap {
     /// An empty map with storage for every slot reserved, solving with
     /// `options` over the antenna `heights` from the denoised ranges.
@@ -181,10 +173,10 @@ impl OnlineMap {
         Self::with_ranges(options, heights, Ranges::Denoised, 1.0)
     }
 
-    /// [`OnlineMap::new`], fixing the cones from `ranges`; under
-    /// [`Ranges::BestFit`] raw ranges whose residual scale is at most
-    /// [`Ranges::BestFit`] keeps the raw fit where its residual scale is at
-    /// most `margin` times the denoised fit's.
+    /// [`OnlineMap::new`], fixing the cones from `ranges`; [`Ranges::BestFit`]
+    /// keeps the raw fit where its residual scale is at most `margin` times
+    /// the denoised fit's. Bins whose denoised ranges are the raw ones
+    /// (`passthrough`) are solved once.
     pub fn with_ranges(options: SolverOptions, heights: Heights, ranges: Ranges, margin: f64) -> Self {
         let cones = (0..N_MAX_ANCHORS)
             .map(|_| Cone {
@@ -257,15 +249,14 @@ impl OnlineMap {
             }
             self.counters.observations += 1;
             let mut outcome = cone.solver.update();
-            if let Some(raw) = &mut cone.raw {
+            if let Some(raw) = cone.raw.as_mut().filter(|_| bin.passthrough == 0) {
                 let raw_observation =
                     RangeObservation { tag_m: b.range_tag_m[s], range_m: f64::from(b.range_m[s]), ..observation };
                 if push_windowed(raw, &mut self.scratch, raw_observation).is_ok() {
                     let raw_outcome = raw.update();
-                    let scale = |o: &AnchorOutcome, a: &mut OnlineAnchor| fit_of(o).and(a.residual_scale_m());
+                    let scale = |o: &AnchorOutcome, a: &mut OnlineAnchor| o.fit().and(a.residual_scale_m());
                     let (raw_scale_m, denoised_scale_m) = (scale(&raw_outcome, raw), scale(&outcome, &mut cone.solver));
-                    let (raw_position_m, denoised_position_m) =
-                        (fit_of(&raw_outcome).map(|f| f.position_m), fit_of(&outcome).map(|f| f.position_m));
+                    let (raw_position_m, denoised_position_m) = (raw_outcome.position_m(), outcome.position_m());
                     let raw_kept = raw_scale_m.is_some_and(|r| denoised_scale_m.is_none_or(|d| r <= self.margin * d));
                     if raw_kept {
                         outcome = raw_outcome;
@@ -465,6 +456,15 @@ mod tests {
         let (_, _, choices) = run_with(1.1, &off(3.0), &off(2.9));
         assert!(choices.iter().all(|c| c.raw_kept), "{choices:?}");
         assert!(OnlineMap::default().cones[0].raw.is_none(), "denoised ranges: one solver per cone");
+        // Passed-through raw ranges are their own best fit: solved once.
+        let mut map = OnlineMap::with_ranges(SolverOptions::default(), Heights::default(), Ranges::BestFit, 0.9);
+        for k in 0..50u64 {
+            let mut bin = bin_at(k, [k as f64, 1.0], &cones, |_, p| ((p[0] - k as f64).hypot(p[1] - 1.0) as f32, 0.0));
+            bin.denoised_m = bin.bin.range_m;
+            bin.passthrough = 1;
+            map.update(&bin);
+        }
+        assert!(map.fit_choices().is_empty() && map.counters().raw_fits_chosen == 0);
     }
 
     #[test]
