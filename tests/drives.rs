@@ -37,6 +37,14 @@ fn a_held_out_site_and_the_same_drive_as_a_recorded_log_score_alike() {
     assert!(run["iou"].as_f64().unwrap() > 0.3, "{run}");
     let md = std::fs::read_to_string(sim.join("report.md")).unwrap();
     assert!(md.contains("## lane-shift") && md.contains("| raw / squared | 1 |"), "{md}");
+    // The ranges the mapper was given, scored against the slant reference:
+    // with `raw` they are the raw ranges, at the tag where each was measured.
+    let ranges = &run["range_error"];
+    assert!(ranges["ranges"].as_u64().unwrap() > 1000 && ranges["unscored"] == 0, "{run}");
+    assert_eq!(ranges["sum_sq_m2"], ranges["raw_sum_sq_m2"], "{run}");
+    let mae = ranges["sum_abs_m"].as_f64().unwrap() / ranges["ranges"].as_f64().unwrap();
+    assert!(mae > 0.0 && mae < 0.5, "a noisy drive's ranges are off by centimetres to decimetres: {mae}");
+    assert!(md.contains("range MSE (m^2)"), "{md}");
     // Layout 1000004's noise severity is 0.27: a noisy drive, grouped as one.
     assert_eq!(run["noise"], "noisy", "{run}");
     assert!(md.contains("## noise: noisy"), "{md}");
@@ -88,6 +96,11 @@ fn a_held_out_site_and_the_same_drive_as_a_recorded_log_score_alike() {
     let redone: Vec<f64> = again["cone_errors_m"].as_array().unwrap().iter().map(|e| e.as_f64().unwrap()).collect();
     for (a, b) in errors.iter().zip(&redone) {
         assert!((a - b).abs() < 1e-6, "simulated {errors:?} vs recorded {redone:?}");
+    }
+    // The surveyed cones and the given heights make the same slant reference.
+    for key in ["ranges", "sum_sq_m2", "sum_abs_m"] {
+        let (a, b) = (ranges[key].as_f64().unwrap(), again["range_error"][key].as_f64().unwrap());
+        assert!((a - b).abs() <= 1e-6 * a, "{key}: simulated {a} vs recorded {b}");
     }
 
     // A truth file that is not one fails, naming it.

@@ -143,6 +143,11 @@ pub struct RunArgs {
     /// Do not record the raw events to OUT/events.log.
     #[arg(long)]
     no_event_log: bool,
+    /// Record every range the mapper is given, with the tag position it was
+    /// solved against, to OUT/ranges.csv; where the source knows the cones'
+    /// places, the summary scores them against the slant reference.
+    #[arg(long)]
+    record_ranges: bool,
     /// Do not start the visualiser (no OUT/run.rrd).
     #[arg(long)]
     no_visualiser: bool,
@@ -306,5 +311,6 @@ fn plan(args: &RunArgs) -> anyhow::Result<RunPlan> {
         visualiser,
         event_log: !args.no_event_log,
         limit_cpu_latency,
+        record_ranges: args.record_ranges,
     })
 }

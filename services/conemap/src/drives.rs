@@ -5,8 +5,10 @@
 //! Each drive is replayed (`conemap run --replay LOG --speed S`) once per
 //! method and mapper loss: the figures are those of the real processes, the
 //! real binner, denoiser and mapper, not of an offline copy. The report
-//! gives each drive's cone errors and polygon IoU, and per site family the
-//! median and 90th-percentile cone error and the mean IoU.
+//! gives each drive's cone errors, polygon IoU and the error of the ranges
+//! the mapper was given against the slant reference (the replay records
+//! them: `conemap run --record-ranges`), and per site family the median and
+//! 90th-percentile cone error, the mean IoU and the range MSE and MAE.
 
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
@@ -19,6 +21,8 @@ use formats::eventlog::{Event, to_text};
 use mapper_service::online::Ranges;
 use serde::{Deserialize, Serialize};
 use sim_feeder::sites::{self, NEAR_CLEAN_SEVERITY, TEST_LAYOUTS_FROM};
+
+use crate::range_error::RangeError;
 
 /// `conemap eval-drives`.
 #[derive(Debug, Parser)]
@@ -141,6 +145,9 @@ pub struct Run {
     pub cone_errors_m: Vec<Option<f64>>,
     /// Polygon IoU against the true work zone.
     pub iou: Option<f64>,
+    /// The ranges the mapper was given against the slant reference, at the
+    /// drive's true heights.
+    pub range_error: RangeError,
 }
 
 /// Per family and variant.
@@ -162,6 +169,12 @@ pub struct Row {
     pub p90_m: f64,
     /// Mean IoU over drives with a polygon.
     pub iou_mean: f64,
+    /// Ranges scored against the slant reference.
+    pub ranges: u64,
+    /// Their mean squared error, square metres.
+    pub range_mse_m2: f64,
+    /// Their mean absolute error, metres.
+    pub range_mae_m: f64,
 }
 
 fn variant(r: &Run) -> String {
@@ -188,6 +201,10 @@ fn rows(runs: &[Run]) -> Vec<Row> {
             let mut errors: Vec<f64> = all.iter().flatten().copied().collect();
             errors.sort_by(f64::total_cmp);
             let ious: Vec<f64> = rs.iter().filter_map(|r| r.iou).collect();
+            let mut range_error = RangeError::default();
+            for r in &rs {
+                range_error.merge(&r.range_error);
+            }
             Row {
                 family,
                 variant,
@@ -197,6 +214,9 @@ fn rows(runs: &[Run]) -> Vec<Row> {
                 median_m: formats::stats::percentile_sorted(&errors, 0.5).unwrap_or(f64::NAN),
                 p90_m: formats::stats::percentile_sorted(&errors, 0.9).unwrap_or(f64::NAN),
                 iou_mean: if ious.is_empty() { f64::NAN } else { ious.iter().sum::<f64>() / ious.len() as f64 },
+                ranges: range_error.ranges,
+                range_mse_m2: range_error.mse_m2(),
+                range_mae_m: range_error.mae_m(),
             }
         })
         .collect()
@@ -292,7 +312,7 @@ fn replay(args: &EvalDrivesArgs, drive: &Drive, v: &Variant, dir: &Path) -> anyh
     // A failed replay leaves its summary behind (it says what went wrong)
     // and a `failed` marker, so that --resume runs it again.
     let failed = out.join("failed");
-    if args.resume && out.join("summary.json").is_file() && !failed.exists() {
+    if args.resume && out.join("summary.json").is_file() && out.join("ranges.csv").is_file() && !failed.exists() {
         return score(drive, v, &out);
     }
     std::fs::create_dir_all(&out)?;
@@ -312,6 +332,7 @@ fn replay(args: &EvalDrivesArgs, drive: &Drive, v: &Variant, dir: &Path) -> anyh
     let mut cmd = Command::new(exe);
     cmd.arg("run").arg("--config").arg(&config).arg("--replay").arg(&drive.log);
     cmd.args(["--speed", &args.speed.to_string(), "--no-visualiser", "--no-event-log", "--no-cpu-latency-limit"]);
+    cmd.arg("--record-ranges");
     cmd.args(["--method", method, "--loss", &loss.to_string(), "--ranges", &ranges.to_string()]);
     if let Some(margin) = args.best_fit_margin {
         cmd.args(["--best-fit-margin", &margin.to_string()]);
@@ -344,6 +365,13 @@ fn score(drive: &Drive, v: &Variant, out: &Path) -> anyhow::Result<Run> {
         .filter_map(|c| Some((c["anchor_id"].as_u64()?, c["error_m"].as_f64()?)))
         .collect();
     let cone_errors_m = drive.cone_heights_m.keys().map(|id| found.get(&u64::from(*id)).copied()).collect();
+    let heights = mapper_service::online::Heights {
+        tag_m: drive.tag_height_m,
+        cone_m: mapper_service::online::DEFAULT_ANTENNA_HEIGHT_M,
+        cones_m: drive.cone_heights_m.clone(),
+    };
+    let records = mapper_service::range_log::read(&out.join("ranges.csv"))?;
+    let range_error = RangeError::score(&records, &crate::summary::anchors_in_log(&drive.log)?, &heights);
     Ok(Run {
         drive: drive.name.clone(),
         family: drive.family.clone(),
@@ -354,6 +382,7 @@ fn score(drive: &Drive, v: &Variant, out: &Path) -> anyhow::Result<Run> {
         height_error_m: v.height_error_m,
         cone_errors_m,
         iou: summary["polygon_iou"].as_f64(),
+        range_error,
     })
 }
 
@@ -372,7 +401,11 @@ fn render(args: &EvalDrivesArgs, rows: &[Row]) -> String {
         "# Drives the models never saw\n\nWritten by `conemap eval-drives{command}`: every method through the live \
          pipeline (`conemap run --replay`), on {} held-out simulated sites (layout ids {}..{}, none seen in \
          training: training draws ids below {TEST_LAYOUTS_FROM}) and {} recorded drives. Cone error: the \
-         distance of each localised cone from its true (or surveyed) place; IoU: the work-zone polygon's.\n",
+         distance of each localised cone from its true (or surveyed) place; IoU: the work-zone polygon's; \
+         range MSE/MAE: the ranges the mapper was given (the method's output; raw ranges for `raw`) against \
+         the slant reference, the 3D distance from the tag where each was solved to the true cone, at the \
+         drive's antenna heights (the best-fit rows' ranges are the same as the method's: best-fit chooses \
+         between fits, not ranges).\n",
         args.sites,
         args.first_layout,
         args.first_layout + args.sites,
@@ -384,18 +417,20 @@ fn render(args: &EvalDrivesArgs, rows: &[Row]) -> String {
             family.clone_from(&r.family);
             let _ = writeln!(
                 s,
-                "\n## {family}\n\n| method / loss | drives | cones localised | median cone error (m) | p90 (m) | mean IoU |\n|---|---|---|---|---|---|"
+                "\n## {family}\n\n| method / loss | drives | cones localised | median cone error (m) | p90 (m) | mean IoU | range MSE (m^2) | range MAE (m) |\n|---|---|---|---|---|---|---|---|"
             );
         }
         let _ = writeln!(
             s,
-            "| {} | {} | {:.0} % | {:.3} | {:.3} | {:.3} |",
+            "| {} | {} | {:.0} % | {:.3} | {:.3} | {:.3} | {:.4} | {:.4} |",
             r.variant,
             r.drives,
             100.0 * r.localised_share,
             r.median_m,
             r.p90_m,
-            r.iou_mean
+            r.iou_mean,
+            r.range_mse_m2,
+            r.range_mae_m
         );
     }
     s

@@ -125,6 +125,7 @@ pub fn run(args: &LatencyArgs) -> anyhow::Result<String> {
         visualiser: !args.no_visualiser,
         event_log: false,
         limit_cpu_latency: !args.no_cpu_latency_limit,
+        record_ranges: false,
     };
     let outcome = launch::run(&plan)?;
     if !outcome.all_ok() {

@@ -29,6 +29,8 @@ pub struct RunPlan {
     pub event_log: bool,
     /// Hold the 0 us CPU latency limit while the services run.
     pub limit_cpu_latency: bool,
+    /// Record every range the mapper is given to `out/ranges.csv`.
+    pub record_ranges: bool,
 }
 
 /// How a run ended.
@@ -70,6 +72,10 @@ impl Files {
     /// The final map.
     pub fn map(&self) -> PathBuf {
         self.out.join("map.json")
+    }
+    /// The ranges the mapper was given (`--record-ranges`).
+    pub fn ranges(&self) -> PathBuf {
+        self.out.join("ranges.csv")
     }
     /// The raw events read.
     pub fn events(&self) -> PathBuf {
@@ -116,6 +122,7 @@ fn wire(plan: &RunPlan, files: &Files) -> anyhow::Result<PipelineConfig> {
     p.mapper.wzdx = Some(abs(files.wzdx())?);
     p.mapper.map_out = Some(abs(files.map())?);
     p.mapper.latency_out = Some(abs(files.latency())?);
+    p.mapper.ranges_out = if plan.record_ranges { Some(abs(files.ranges())?) } else { p.mapper.ranges_out };
     p.mapper.common.wait_for_subscribers = vis;
     p.visualiser.instance = plan.instance.clone();
     p.visualiser.out = Some(abs(files.rrd())?);

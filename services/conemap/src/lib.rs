@@ -8,6 +8,8 @@
 //! * [`hop`]: the IPC hop alone, between two processes.
 //! * [`latency`]: the latency bench at twelve anchors and H = 256.
 //! * [`summary`]: the summary screen and `summary.json`.
+//! * [`range_error`]: a run's ranges against the slant reference.
+//! * [`drives`]: `conemap eval-drives`.
 
 pub mod cli;
 pub mod drives;
@@ -15,4 +17,5 @@ pub mod hop;
 pub mod latency;
 pub mod launch;
 pub mod pipeline;
+pub mod range_error;
 pub mod summary;

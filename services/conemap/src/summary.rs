@@ -18,6 +18,7 @@ use serde::{Deserialize, Serialize};
 use crate::cli::ServiceName;
 use crate::launch::Files;
 use crate::pipeline::PipelineConfig;
+use crate::range_error::RangeError;
 
 /// One cone of the summary.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -65,6 +66,10 @@ pub struct Summary {
     pub true_cones: usize,
     /// IoU of the mapped and the true work-zone polygons.
     pub polygon_iou: Option<f64>,
+    /// The ranges the mapper was given against the slant reference at the
+    /// configured heights (`--record-ranges`, where the source knows the cones).
+    #[serde(default)]
+    pub range_error: Option<RangeError>,
     /// Per service.
     pub stages: Vec<StageRow>,
     /// Latency spans, bin close to map published and per stage.
@@ -78,17 +83,19 @@ pub struct Summary {
     pub cpu_latency_limit: String,
 }
 
+/// The `(id, lat, lon)` of the anchor records among `events`.
+fn anchors(events: &[Event]) -> Vec<(u32, f64, f64)> {
+    events
+        .iter()
+        .filter_map(|e| match *e {
+            Event::Anchor { anchor_id, lat_deg, lon_deg } => Some((anchor_id, lat_deg, lon_deg)),
+            _ => None,
+        })
+        .collect()
+}
+
 /// True anchors `(id, lat, lon)` the source knows.
 fn truth(p: &PipelineConfig) -> anyhow::Result<Vec<(u32, f64, f64)>> {
-    let anchors = |events: &[Event]| {
-        events
-            .iter()
-            .filter_map(|e| match *e {
-                Event::Anchor { anchor_id, lat_deg, lon_deg } => Some((anchor_id, lat_deg, lon_deg)),
-                _ => None,
-            })
-            .collect()
-    };
     Ok(match &p.ingest.source {
         SourceConfig::Sim { seed, .. } => {
             let preset = sim_feeder::preset::FieldPreset::builtin()?;
@@ -96,17 +103,20 @@ fn truth(p: &PipelineConfig) -> anyhow::Result<Vec<(u32, f64, f64)>> {
             anchors(&sim_feeder::field::simulate(&preset, *seed, 1.0))
         }
         SourceConfig::Site { layout, .. } => crate::cli::held_out_site(*layout)?.cones_geodetic(),
-        SourceConfig::Log { path } => {
-            let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-            let events: Vec<Event> = text
-                .lines()
-                .filter(|l| l.starts_with("anchor,"))
-                .filter_map(|l| formats::eventlog::parse_line(0, l).ok().flatten())
-                .collect();
-            anchors(&events)
-        }
+        SourceConfig::Log { path } => anchors_in_log(path)?,
         SourceConfig::Serial(_) => Vec::new(),
     })
+}
+
+/// The true (or surveyed) anchors `(id, lat, lon)` in an event log's `anchor` records.
+pub fn anchors_in_log(path: &Path) -> anyhow::Result<Vec<(u32, f64, f64)>> {
+    let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    let events: Vec<Event> = text
+        .lines()
+        .filter(|l| l.starts_with("anchor,"))
+        .filter_map(|l| formats::eventlog::parse_line(0, l).ok().flatten())
+        .collect();
+    Ok(anchors(&events))
 }
 
 fn read_json<T: serde::de::DeserializeOwned>(path: &Path) -> Option<T> {
@@ -176,12 +186,19 @@ impl Summary {
             });
         }
         let latency = read_json(&files.latency()).unwrap_or_default();
+        let range_error = if files.ranges().is_file() && !truth.is_empty() {
+            let records = mapper_service::range_log::read(&files.ranges())?;
+            Some(RangeError::score(&records, &truth, &p.mapper.heights))
+        } else {
+            None
+        };
         Ok(Self {
             wall_s,
             bins: map.as_ref().map_or(0, |m| m.bins),
             cones,
             true_cones: truth.len(),
             polygon_iou,
+            range_error,
             stages,
             latency,
             missing_reports,
@@ -222,6 +239,18 @@ impl Summary {
         }
         if let Some(iou) = self.polygon_iou {
             let _ = writeln!(s, "polygon IoU vs truth: {iou:.3}");
+        }
+        if let Some(e) = &self.range_error {
+            let _ = writeln!(
+                s,
+                "ranges vs the slant reference: {} scored ({} not), MSE {:.4} m^2, MAE {:.4} m (raw: {:.4} m^2, {:.4} m)",
+                e.ranges,
+                e.unscored,
+                e.mse_m2(),
+                e.mae_m(),
+                e.raw_mse_m2(),
+                e.raw_mae_m()
+            );
         }
         let _ = writeln!(
             s,

@@ -4,6 +4,7 @@
 //! stamps every bin carries.
 
 pub mod online;
+pub mod range_log;
 
 use std::hash::{DefaultHasher, Hasher};
 use std::path::{Path, PathBuf};
@@ -32,6 +33,8 @@ pub struct MapperServiceConfig {
     pub map_out: Option<PathBuf>,
     /// Write the latency histogram summary (JSON) here when stopping.
     pub latency_out: Option<PathBuf>,
+    /// Record every range the mapper is given here (CSV, [`range_log`]).
+    pub ranges_out: Option<PathBuf>,
     /// Antenna heights of the tag and the cones (the slant-range model).
     pub heights: online::Heights,
     /// The cone solver's settings, `loss` among them (default: Huber, see
@@ -58,6 +61,7 @@ impl Default for MapperServiceConfig {
             },
             map_out: None,
             latency_out: None,
+            ranges_out: None,
             heights: online::Heights::default(),
             solver: default_solver(),
             ranges: online::Ranges::BestFit,
@@ -301,6 +305,7 @@ struct MapperTask<'a> {
     /// mapper (an upstream stage died with them in its buffers).
     last_index: Option<u64>,
     bins_missing: u64,
+    ranges: Option<range_log::RangeLog>,
 }
 
 impl MapperTask<'_> {
@@ -317,6 +322,9 @@ impl MapperTask<'_> {
             tracing::error!(first = last + 1, last = bin.bin.index - 1, missing, "bins never arrived");
         }
         self.last_index = Some(bin.bin.index);
+        if let Some(log) = &mut self.ranges {
+            log.record(bin);
+        }
         let state = self.map.update(bin);
         hash_state(&mut self.digest, state);
         self.mapped += 1;
@@ -356,6 +364,13 @@ impl Task for MapperTask<'_> {
             Some(w) => w.finish()?,
             None => 0,
         };
+        if let Some(log) = self.ranges.take() {
+            let (written, lost) = log.finish()?;
+            metrics.set("ranges_recorded", written);
+            if lost > 0 {
+                metrics.reject_n("range_record_lost", lost);
+            }
+        }
         if let Some(path) = &self.config.map_out {
             write_json(path, &map_file(self.map.state(), self.mapped, self.digest.finish(), self.map.fit_choices()))?;
         }
@@ -393,6 +408,7 @@ pub fn run(config: &MapperServiceConfig) -> anyhow::Result<ServiceReport> {
         mapped: 0,
         last_index: None,
         bins_missing: 0,
+        ranges: config.ranges_out.as_deref().map(range_log::RangeLog::create).transpose()?,
     };
     service.run(bins, out, &mut task)
 }
