@@ -273,11 +273,16 @@ impl Decoder for UwbDecoder {
     }
 }
 
-/// GGA/RMC positions joined with the latest HDT (or RMC course) heading.
+/// GGA/RMC positions joined with the latest HDT heading; until an HDT has
+/// been seen, with the latest RMC course over ground (an RMC-only receiver's
+/// heading follows the course as the vehicle turns; an RMC without a course,
+/// at rest, keeps the last one).
 #[derive(Default)]
 struct NmeaDecoder {
     lines: LineDecoder,
     heading_deg: Option<f64>,
+    /// An HDT has been seen: course over ground no longer sets the heading.
+    true_heading: bool,
 }
 
 impl Decoder for NmeaDecoder {
@@ -297,13 +302,13 @@ impl Decoder for NmeaDecoder {
             };
             if let (nmea::Sentence::Hdt(_), Some(h)) = (&sentence, sentence.heading_deg()) {
                 self.heading_deg = Some(h);
+                self.true_heading = true;
                 continue;
             }
-            if let nmea::Sentence::Rmc(_) = &sentence {
-                // Course over ground only when no true heading has been seen.
-                if self.heading_deg.is_none() {
-                    self.heading_deg = sentence.heading_deg();
-                }
+            if let (nmea::Sentence::Rmc(_), Some(course), false) =
+                (&sentence, sentence.heading_deg(), self.true_heading)
+            {
+                self.heading_deg = Some(course);
             }
             let Some((lat_deg, lon_deg)) = sentence.position_deg() else { continue };
             let Some(heading_deg) = self.heading_deg else {
@@ -312,5 +317,49 @@ impl Decoder for NmeaDecoder {
             };
             out.push(Event::Pose { t_nanos, lat_deg, lon_deg, heading_deg });
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// `body` as a sentence with its checksum.
+    fn sentence(body: &str) -> String {
+        let sum = body.bytes().fold(0u8, |a, b| a ^ b);
+        format!("${body}*{sum:02X}\r\n")
+    }
+
+    fn rmc(course: &str) -> String {
+        sentence(&format!("GNRMC,120000.00,A,4807.038,N,01131.000,E,10.0,{course},230394,,,A"))
+    }
+
+    fn headings(decoder: &mut NmeaDecoder, lines: &[String]) -> Vec<f64> {
+        let tally = Tally::default();
+        let mut out = Vec::new();
+        for l in lines {
+            decoder.feed(l.as_bytes(), 0, &mut out, &tally);
+        }
+        out.iter()
+            .filter_map(|e| match e {
+                Event::Pose { heading_deg, .. } => Some(*heading_deg),
+                _ => None,
+            })
+            .collect()
+    }
+
+    #[test]
+    fn an_rmc_only_receiver_s_heading_follows_its_course() {
+        let mut d = NmeaDecoder::default();
+        // A course at every fix, then one at rest (no course): the last is kept.
+        let got = headings(&mut d, &[rmc("0.0"), rmc("90.0"), rmc("350.0"), rmc("")]);
+        assert_eq!(got, [0.0, 90.0, 350.0, 350.0]);
+    }
+
+    #[test]
+    fn a_true_heading_outranks_the_course_over_ground() {
+        let mut d = NmeaDecoder::default();
+        let got = headings(&mut d, &[rmc("10.0"), sentence("GNHDT,123.4,T"), rmc("200.0")]);
+        assert_eq!(got, [10.0, 123.4], "after an HDT, RMC's course no longer sets the heading");
     }
 }
