@@ -7,40 +7,23 @@
 
 mod common;
 
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use common::*;
 
 #[test]
 fn a_killed_denoiser_is_restarted_and_the_run_completes() {
     let dir = out_dir("restart");
-    let mut cmd = conemap();
-    cmd.args(["run", "--sim", "field", "--duration-s", "40", "--speed", "4", "--no-visualiser"])
-        .args(["--instance", &instance("restart"), "--out"])
-        .arg(&dir)
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::piped());
-    let mut child = cmd.spawn().unwrap();
-    // Wait until the pipeline is up and bins flow (the mapper's feed exists), then kill the denoiser.
-    let start = Instant::now();
-    while !dir.join("wzdx.geojson").exists() {
-        assert!(start.elapsed() < Duration::from_secs(120), "watchdog: the pipeline never produced a map");
-        std::thread::sleep(Duration::from_millis(50));
-    }
+    // Wait until the pipeline is up and bins flow, then kill the denoiser.
+    let child =
+        start_run(&["--sim", "field", "--duration-s", "40", "--speed", "4", "--no-visualiser"], "restart", &dir);
     std::thread::sleep(Duration::from_secs(2));
     let pids = json(&dir.join("pids.json"));
     let denoiser = pids["denoiser"].as_u64().unwrap();
     assert!(std::process::Command::new("kill").args(["-KILL", &denoiser.to_string()]).status().unwrap().success());
 
-    let deadline = Instant::now() + Duration::from_secs(300);
-    let status = loop {
-        if let Some(s) = child.try_wait().unwrap() {
-            break s;
-        }
-        assert!(Instant::now() < deadline, "watchdog: the run did not finish");
-        std::thread::sleep(Duration::from_millis(100));
-    };
-    let out = child.wait_with_output().unwrap();
+    let out = wait_run(child, Duration::from_secs(300));
+    let status = out.status;
     let stdout = String::from_utf8_lossy(&out.stdout);
     let summary = json(&dir.join("summary.json"));
     assert_eq!(summary["restarts"]["denoiser"].as_u64(), Some(1), "{summary}");

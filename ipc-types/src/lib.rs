@@ -210,6 +210,10 @@ pub struct AlignedBin {
     /// measured (up to a bin before the close that `tag_m` is at); `tag_m`
     /// where that is not known, 0 where masked.
     pub range_tag_m: [[f64; 2]; N_MAX_ANCHORS],
+    /// Empty bins the binner skipped just before this one (the sensor clock
+    /// jumped ahead by more than its empty-run limit): the gap in `index`
+    /// they leave is not a loss.
+    pub skipped_before: u64,
 }
 
 /// An aligned bin with its ranges denoised.
@@ -370,10 +374,11 @@ mod tests {
         assert_eq!(offset_of!(AlignedBin, anchor_id), 176);
         assert_eq!(offset_of!(AlignedBin, range_m), 224);
         assert_eq!(offset_of!(AlignedBin, range_tag_m), 272);
-        assert_eq!(size_of::<AlignedBin>(), 464);
-        assert_eq!(offset_of!(DenoisedBin, denoised_m), 464);
-        assert_eq!(offset_of!(DenoisedBin, passthrough), 512);
-        assert_eq!(size_of::<DenoisedBin>(), 520);
+        assert_eq!(offset_of!(AlignedBin, skipped_before), 464);
+        assert_eq!(size_of::<AlignedBin>(), 472);
+        assert_eq!(offset_of!(DenoisedBin, denoised_m), 472);
+        assert_eq!(offset_of!(DenoisedBin, passthrough), 520);
+        assert_eq!(size_of::<DenoisedBin>(), 528);
     }
 
     #[test]

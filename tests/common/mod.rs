@@ -85,3 +85,35 @@ pub fn rerun_cli() -> PathBuf {
     assert!(p.exists(), "{} is missing: run scripts/setup.sh (it installs rerun-sdk into .venv)", p.display());
     p
 }
+
+/// Start `conemap run ARGS --instance NAME --out DIR` in the background and
+/// wait until bins flow (the mapper's feed exists).
+pub fn start_run(args: &[&str], name: &str, dir: &Path) -> std::process::Child {
+    let mut cmd = conemap();
+    cmd.arg("run")
+        .args(args)
+        .args(["--instance", &instance(name), "--out"])
+        .arg(dir)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped());
+    let child = cmd.spawn().unwrap();
+    let start = Instant::now();
+    while !dir.join("wzdx.geojson").exists() {
+        assert!(start.elapsed() < Duration::from_secs(120), "watchdog: the pipeline never produced a map");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    child
+}
+
+/// Wait for a run started by [`start_run`] to end (failing after `limit`).
+pub fn wait_run(mut child: std::process::Child, limit: Duration) -> Output {
+    let deadline = Instant::now() + limit;
+    while child.try_wait().unwrap().is_none() {
+        if Instant::now() > deadline {
+            let _ = child.kill();
+            panic!("watchdog: the run did not finish within {limit:?}");
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    child.wait_with_output().unwrap()
+}

@@ -54,6 +54,7 @@ impl Default for BinnerServiceConfig {
 pub fn to_payload(bin: &Bin, frame: &LocalFrame, out: &mut AlignedBin) {
     out.header.t_sensor_nanos = bin.t_close_nanos;
     out.index = bin.index;
+    out.skipped_before = bin.skipped_before;
     out.origin = FrameOrigin { lat_deg: frame.origin_lat_deg(), lon_deg: frame.origin_lon_deg() };
     if let Some(pose) = bin.pose {
         out.has_pose = 1;
@@ -98,7 +99,10 @@ struct BinnerTask {
 impl BinnerTask {
     fn new(config: &BinnerServiceConfig) -> anyhow::Result<Self> {
         let secs = |s: f64, what: &str| -> anyhow::Result<u64> {
-            anyhow::ensure!(s.is_finite() && s > 0.0, "{what} must be a positive number of seconds, got {s}");
+            anyhow::ensure!(
+                s.is_finite() && (0.001..=3600.0).contains(&s),
+                "binner {what} = {s} must be a number of seconds from 0.001 to 3600"
+            );
             Ok((s * 1e9).round() as u64)
         };
         let binner_config = BinnerConfig {
@@ -208,6 +212,7 @@ impl Task for BinnerTask {
         metrics.set("poses_accepted", counters.poses_accepted);
         metrics.set("bins_emitted", counters.bins_emitted);
         metrics.set("bins_without_pose", counters.bins_without_pose);
+        metrics.set("bins_skipped", counters.bins_skipped);
         metrics.set("released_on_silence", self.merge.released_silent());
         Ok(())
     }
@@ -223,6 +228,11 @@ fn rejected_reason(r: &binner::Rejected) -> &'static str {
         PoseOutOfOrder { .. } => "pose_out_of_order",
         _ => "other",
     }
+}
+
+/// The settings usable, or the first that is not (named).
+pub fn check(config: &BinnerServiceConfig) -> anyhow::Result<()> {
+    BinnerTask::new(config).map(drop)
 }
 
 /// Run the binner service until both inputs have ended or a signal arrives.

@@ -104,7 +104,18 @@ pub struct Bin {
     /// `None` where masked or no poses bracket it. At speed a range and the
     /// bin's close are up to a bin apart: 1.5 m of driving at 15 m/s.
     pub range_tag_m: [Option<[f64; 2]>; N_MAX_ANCHORS],
+    /// Empty bins skipped just before this one ([`MAX_EMPTY_RUN_NANOS`]).
+    pub skipped_before: u64,
 }
+
+/// The longest run of empty bins, in sensor time, that a jump of the
+/// watermark makes the binner emit: ten minutes. A live source's quiet
+/// spells close their bins one by one as the watermark moves and never
+/// reach it; a clock that jumps an hour (or 30 years: a corrupt stamp)
+/// would otherwise emit every bin in between at once. The bins beyond it
+/// are skipped, counted (`bins_skipped`), and the next bin says how many
+/// ([`Bin::skipped_before`]).
+pub const MAX_EMPTY_RUN_NANOS: u64 = 600_000_000_000;
 
 /// Settings of a [`Binner`].
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -209,6 +220,8 @@ pub struct BinnerCounters {
     pub bins_emitted: u64,
     /// Bins emitted without a pose.
     pub bins_without_pose: u64,
+    /// Empty bins skipped after a jump of the watermark ([`MAX_EMPTY_RUN_NANOS`]).
+    pub bins_skipped: u64,
 }
 
 /// Samples gathered for one bin that is still open.
@@ -268,6 +281,8 @@ pub struct Binner {
     /// Accepted poses, oldest first, pruned to what interpolation still needs.
     poses: VecDeque<PoseSample>,
     watermark_nanos: u64,
+    /// Bins skipped since the last emitted one.
+    skipped_before: u64,
     counters: BinnerCounters,
 }
 
@@ -282,6 +297,7 @@ impl Binner {
             open: VecDeque::with_capacity(64),
             poses: VecDeque::with_capacity(256),
             watermark_nanos: 0,
+            skipped_before: 0,
             counters: BinnerCounters::default(),
         }
     }
@@ -375,7 +391,16 @@ impl Binner {
 
     /// The next bin, if it is complete.
     pub fn pop_ready(&mut self) -> Option<Bin> {
-        let index = self.next_index?;
+        let mut index = self.next_index?;
+        // Every bin before the first open one (or the watermark's) is empty.
+        let watermark_bin = self.bin_of(self.watermark_nanos);
+        let run_end = self.open.front().map_or(watermark_bin, |b| b.index.min(watermark_bin));
+        if run_end.saturating_sub(index) > MAX_EMPTY_RUN_NANOS / self.config.bin_width_nanos {
+            self.skipped_before += run_end - index;
+            self.counters.bins_skipped += run_end - index;
+            index = run_end;
+            self.next_index = Some(index);
+        }
         let close = self.bin_close_nanos(index);
         let closed = self.watermark_nanos >= close.saturating_add(self.config.allowed_lateness_nanos);
         let pose_known = self.poses.back().is_some_and(|p| p.t_nanos >= close)
@@ -399,6 +424,7 @@ impl Binner {
             slots: [None; N_MAX_ANCHORS],
             owners: [None; N_MAX_ANCHORS],
             range_tag_m: [None; N_MAX_ANCHORS],
+            skipped_before: std::mem::take(&mut self.skipped_before),
         };
         if self.open.front().is_some_and(|b| b.index == index)
             && let Some(open) = self.open.pop_front()
@@ -612,6 +638,33 @@ mod tests {
         binner.push_range(range(131, 1, 1.0)).expect("bin 1");
         let bin = binner.pop_ready().expect("bin 0 closed");
         assert_eq!(bin.slots.iter().flatten().count(), 2);
+    }
+
+    #[test]
+    fn a_jump_of_the_clock_skips_the_empty_bins_and_says_how_many() {
+        let hour_ms = 3_600_000;
+        let ranges = [range(50, 1, 1.0), range(150, 1, 2.0), range(hour_ms + 50, 1, 3.0)];
+        let poses = [
+            pose(0, 0.0, 0.0, 0.0),
+            pose(200, 0.0, 0.0, 0.0),
+            pose(hour_ms, 0.0, 0.0, 0.0),
+            pose(hour_ms + 200, 0.0, 0.0, 0.0),
+        ];
+        let (bins, counters) = bin_all(BinnerConfig::default(), &ranges, &poses);
+        // Bins 0 and 1 hold ranges; then ten minutes of empty bins would be
+        // emitted at most, and the hour's are skipped to the next range's.
+        assert!(bins.len() < 10, "{} bins", bins.len());
+        let after =
+            bins.iter().find(|b| b.slots[0].is_some_and(|r| r.range_m == 3.0)).expect("the range after the jump");
+        assert_eq!(after.index, hour_ms / 100);
+        let skipped: u64 = bins.iter().map(|b| b.skipped_before).sum();
+        assert_eq!(skipped, counters.bins_skipped);
+        assert_eq!(
+            bins.len() as u64 + skipped,
+            after.index + 1 + (bins.last().unwrap().index - after.index),
+            "every index emitted or skipped"
+        );
+        assert_eq!(after.skipped_before, hour_ms / 100 - 2);
     }
 
     /// Range samples (time, anchor, value) over five seconds and more anchors

@@ -11,6 +11,7 @@ pub mod binning;
 pub mod slots;
 
 pub use binning::{
-    Bin, BinPose, Binner, BinnerConfig, BinnerCounters, Labels, PoseSample, RangeSample, Rejected, SlotReading, bin_all,
+    Bin, BinPose, Binner, BinnerConfig, BinnerCounters, Labels, MAX_EMPTY_RUN_NANOS, PoseSample, RangeSample, Rejected,
+    SlotReading, bin_all,
 };
 pub use slots::SlotTable;

@@ -215,6 +215,7 @@ fn read_toml<T: serde::de::DeserializeOwned + Default>(path: &Path) -> anyhow::R
 
 fn run_service(name: ServiceName, config: &Path) -> anyhow::Result<()> {
     runtime::config::init_tracing(name.as_str());
+    runtime::parent::stop_with_launcher()?;
     match name {
         ServiceName::Ingest => ingest_service::service::run(&read_toml(config)?).map(drop),
         ServiceName::Binner => binner_service::run(&read_toml(config)?).map(drop),
@@ -233,6 +234,23 @@ pub fn held_out_site(layout: u64) -> anyhow::Result<sim_feeder::sites::SiteDrive
         );
     }
     Ok(draw(layout, &sim_feeder::preset::FieldPreset::builtin()?))
+}
+
+/// The simulator's length and the replay speed usable, or what is wrong:
+/// checked before any service starts.
+fn check_source(p: &PipelineConfig) -> anyhow::Result<()> {
+    let speed = p.ingest.speed;
+    anyhow::ensure!(
+        speed == 0.0 || (speed.is_finite() && (0.001..=1e6).contains(&speed)),
+        "--speed {speed}: give 0 (as fast as the pipeline takes it) or a factor from 0.001 to 1e6"
+    );
+    if let ingest_service::service::SourceConfig::Sim { duration_s, .. } = p.ingest.source {
+        anyhow::ensure!(
+            duration_s.is_finite() && (0.1..=86_400.0).contains(&duration_s),
+            "--duration-s {duration_s}: give seconds of driving from 0.1 to 86400"
+        );
+    }
+    Ok(())
 }
 
 /// The run's settings: the config file's (if any), then the flags.
@@ -267,6 +285,8 @@ fn plan(args: &RunArgs) -> anyhow::Result<RunPlan> {
     if let Some(speed) = args.speed {
         p.ingest.speed = speed;
     }
+    check_source(&p)?;
+    binner_service::check(&p.binner).context("the [binner] settings")?;
     if let Some(method) = &args.method {
         p.denoiser.method = method.clone();
     }

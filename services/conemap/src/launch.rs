@@ -138,6 +138,10 @@ fn write_config<T: serde::Serialize>(path: &Path, value: &T) -> anyhow::Result<(
 /// Restarts of one service per run before the launcher gives up on it.
 const MAX_RESTARTS: u32 = 3;
 
+/// How long a service has between SIGTERM and SIGKILL: its end of stream,
+/// last map and report take well under a second.
+const STOP_GRACE: Duration = Duration::from_secs(10);
+
 struct Running {
     name: ServiceName,
     child: Child,
@@ -149,6 +153,7 @@ fn spawn(exe: &Path, name: ServiceName, files: &Files) -> anyhow::Result<Running
         std::fs::File::create(files.log(name)).with_context(|| format!("creating {}", files.log(name).display()))?;
     let child = Command::new(exe)
         .args(["service", name.as_str(), "--config"])
+        .env(runtime::parent::LAUNCHER_PID_ENV, std::process::id().to_string())
         .arg(files.config(name))
         .stdin(Stdio::null())
         .stdout(log.try_clone()?)
@@ -218,6 +223,23 @@ pub fn run(plan: &RunPlan) -> anyhow::Result<Outcome> {
     // The launcher's own node: it catches SIGINT/SIGTERM, which are passed on.
     let rt = runtime::Runtime::new_named(&plan.instance, "launcher", Stage::Ingest)?;
     let (_cpu_latency, cpu_latency_note) = hold_cpu_latency(plan.limit_cpu_latency);
+    // A finite source's time budget, before anything starts: a budget that
+    // is no duration (a speed of 1e-300) must not panic with services running.
+    let paced = |drive_s: f64| {
+        Duration::try_from_secs_f64(drive_s / p.ingest.speed * 1.5 + 300.0).map_err(|e| {
+            anyhow::anyhow!("a drive of {drive_s} s at --speed {} has no time budget: {e}", p.ingest.speed)
+        })
+    };
+    let budget = match &p.ingest.source {
+        SourceConfig::Sim { duration_s, .. } if p.ingest.speed > 0.0 => Some(paced(*duration_s)?),
+        SourceConfig::Site { layout, .. } if p.ingest.speed > 0.0 => {
+            Some(paced(crate::cli::held_out_site(*layout)?.duration_s)?)
+        }
+        SourceConfig::Sim { .. } | SourceConfig::Site { .. } | SourceConfig::Log { .. } => {
+            Some(Duration::from_secs(3600))
+        }
+        SourceConfig::Serial(_) => None,
+    };
     let exe = std::env::current_exe().context("locating the conemap executable")?;
     let start = Instant::now();
     let mut order = vec![ServiceName::Mapper, ServiceName::Denoiser, ServiceName::Binner, ServiceName::Ingest];
@@ -228,30 +250,17 @@ pub fn run(plan: &RunPlan) -> anyhow::Result<Outcome> {
     for name in order {
         running.push(spawn(&exe, name, &files)?);
     }
-    let budget = match &p.ingest.source {
-        SourceConfig::Sim { duration_s, .. } if p.ingest.speed > 0.0 => {
-            Some(Duration::from_secs_f64(duration_s / p.ingest.speed * 1.5 + 300.0))
-        }
-        SourceConfig::Site { layout, .. } if p.ingest.speed > 0.0 => {
-            let drive_s = crate::cli::held_out_site(*layout)?.duration_s;
-            Some(Duration::from_secs_f64(drive_s / p.ingest.speed * 1.5 + 300.0))
-        }
-        SourceConfig::Sim { .. } | SourceConfig::Site { .. } | SourceConfig::Log { .. } => {
-            Some(Duration::from_secs(3600))
-        }
-        SourceConfig::Serial(_) => None,
-    };
     write_pids(&files, &running)?;
     let mut problems = Vec::new();
     let mut restarts: BTreeMap<String, u32> = BTreeMap::new();
-    let mut stopping = false;
+    let mut stopping_since: Option<Instant> = None;
     while running.iter().any(|r| r.status.is_none()) {
         let mut respawned = false;
         for r in running.iter_mut().filter(|r| r.status.is_none()) {
             if let Ok(Some(status)) = r.child.try_wait() {
                 // Killed outright (SIGKILL, the OOM killer): start it again; it rejoins the running pipeline.
                 let n = restarts.entry(r.name.as_str().to_string()).or_default();
-                if !stopping && status.signal() == Some(9) && *n < MAX_RESTARTS {
+                if stopping_since.is_none() && status.signal() == Some(9) && *n < MAX_RESTARTS {
                     *n += 1;
                     tracing::warn!(service = r.name.as_str(), "killed: restarting it");
                     *r = spawn(&exe, r.name, &files)?;
@@ -273,12 +282,22 @@ pub fn run(plan: &RunPlan) -> anyhow::Result<Outcome> {
         }
         let failed = running.iter().any(|r| r.status.is_some_and(|s| !s.success()));
         let timed_out = budget.is_some_and(|b| start.elapsed() > b);
-        if !stopping && (failed || timed_out || rt.shutdown_requested()) {
+        if stopping_since.is_none() && (failed || timed_out || rt.shutdown_requested()) {
             if timed_out {
                 problems.push(format!("the run exceeded its time budget of {:?}", budget.unwrap_or_default()));
             }
-            stopping = true;
+            stopping_since = Some(Instant::now());
             terminate(&running);
+        }
+        // A service that does not stop on SIGTERM is killed: the launcher never waits forever.
+        if stopping_since.is_some_and(|t| t.elapsed() > STOP_GRACE) {
+            for r in running.iter_mut().filter(|r| r.status.is_none()) {
+                if r.child.try_wait().ok().flatten().is_none() {
+                    problems.push(format!("{} did not stop within {STOP_GRACE:?} of SIGTERM: killed", r.name.as_str()));
+                    let _ = r.child.kill();
+                }
+                r.status = r.child.wait().ok();
+            }
         }
         std::thread::sleep(Duration::from_millis(20));
     }

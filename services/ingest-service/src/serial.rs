@@ -83,7 +83,10 @@ impl SerialSource {
     /// retried every second (a device plugged in later still joins).
     pub fn open(config: &SerialConfig) -> anyhow::Result<Self> {
         if let Some(s) = config.idle_timeout_s {
-            anyhow::ensure!(s.is_finite() && s > 0.0, "serial idle_timeout_s must be positive, got {s}");
+            anyhow::ensure!(
+                s.is_finite() && (0.001..=86_400.0).contains(&s),
+                "serial idle_timeout_s = {s} must be a number of seconds from 0.001 to 86400"
+            );
         }
         let (tx, events) = sync_channel(4096);
         let rejected: Tally = Arc::default();

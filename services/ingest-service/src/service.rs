@@ -11,7 +11,7 @@ use ipc_types::{AnchorTruth, PoseEvent, RangeEvent, Stage, labels, topics};
 use runtime::{Exit, Flow, Metrics, OutputPort, Publisher, Service, ServiceReport, Task, Wake};
 use serde::{Deserialize, Serialize};
 
-use crate::event::Gate;
+use crate::event::{Gate, JUMP_CONFIRMATIONS, MAX_TIME_JUMP_NANOS};
 use crate::serial::{SerialConfig, SerialSource};
 use crate::source::{Replay, event_time};
 
@@ -153,9 +153,51 @@ impl Outputs {
 /// Where this run's events come from.
 enum Feed {
     /// Read ahead, paced in sensor time from the first step.
-    Replay { events: Replay, speed: f64, start: Instant, t0_nanos: Option<u64> },
+    Replay { events: Replay, pacer: Pacer },
     /// Live devices, at their own pace.
     Serial(SerialSource),
+}
+
+/// A replay's clock: each event due `speed` times faster than its stamp
+/// says, from the first. A stamp more than [`MAX_TIME_JUMP_NANOS`] ahead of
+/// the newest is not waited for (the gate refuses it: one glitch must not
+/// stall the replay for years); [`JUMP_CONFIRMATIONS`] of them in a row are
+/// a real gap in the recording, which is cut out of the pacing.
+#[derive(Debug)]
+struct Pacer {
+    speed: f64,
+    start: Instant,
+    t0_nanos: Option<u64>,
+    newest_nanos: u64,
+    /// Sensor time cut out of the pacing (confirmed gaps).
+    cut_nanos: u64,
+    jumped: u32,
+}
+
+impl Pacer {
+    fn new(speed: f64) -> Self {
+        Self { speed, start: Instant::now(), t0_nanos: None, newest_nanos: 0, cut_nanos: 0, jumped: 0 }
+    }
+
+    /// How long to wait before the event stamped `t` is due (`None`: now).
+    fn wait(&mut self, t: u64) -> Option<Duration> {
+        if self.speed <= 0.0 {
+            return None;
+        }
+        let t0 = *self.t0_nanos.get_or_insert(t);
+        self.newest_nanos = self.newest_nanos.max(t0);
+        if t > self.newest_nanos.saturating_add(MAX_TIME_JUMP_NANOS) {
+            self.jumped += 1;
+            if self.jumped < JUMP_CONFIRMATIONS {
+                return None;
+            }
+            self.cut_nanos += t - self.newest_nanos;
+        }
+        self.jumped = 0;
+        self.newest_nanos = self.newest_nanos.max(t);
+        let sensor_s = t.saturating_sub(t0).saturating_sub(self.cut_nanos) as f64 / 1e9;
+        Duration::try_from_secs_f64(sensor_s / self.speed).ok()?.checked_sub(self.start.elapsed())
+    }
 }
 
 /// What a feed has next.
@@ -172,22 +214,18 @@ impl Feed {
     /// A replay at `speed`, and the lines of its log that did not parse.
     fn replay(mut events: Replay, speed: f64) -> (Self, Vec<eventlog::ParseError>) {
         let malformed = std::mem::take(&mut events.malformed);
-        (Feed::Replay { events, speed, start: Instant::now(), t0_nanos: None }, malformed)
+        (Feed::Replay { events, pacer: Pacer::new(speed) }, malformed)
     }
 
     /// The next event, once it is due.
     fn next(&mut self) -> Next {
         match self {
-            Feed::Replay { events, speed, start, t0_nanos } => {
+            Feed::Replay { events, pacer } => {
                 let Some(event) = events.next() else { return Next::End };
-                if let (Some(t), true) = (event_time(&event), *speed > 0.0) {
-                    let t0 = *t0_nanos.get_or_insert(t);
-                    let due = Duration::from_secs_f64(t.saturating_sub(t0) as f64 / 1e9 / *speed);
-                    if let Some(ahead) = due.checked_sub(start.elapsed())
-                        && runtime::sleep_unless_signalled(ahead) == Flow::Stop
-                    {
-                        return Next::End;
-                    }
+                if let Some(ahead) = event_time(&event).and_then(|t| pacer.wait(t))
+                    && runtime::sleep_unless_signalled(ahead) == Flow::Stop
+                {
+                    return Next::End;
                 }
                 Next::Event(event)
             }
@@ -240,8 +278,8 @@ impl Task for IngestTask {
     }
 
     fn start(&mut self) {
-        if let Feed::Replay { start, .. } = &mut self.feed {
-            *start = Instant::now();
+        if let Feed::Replay { pacer, .. } = &mut self.feed {
+            pacer.start = Instant::now();
         }
     }
 
@@ -390,5 +428,23 @@ mod tests {
         let recorded = std::fs::read_to_string(dir.join("record.log")).unwrap();
         assert_eq!(recorded, eventlog::to_text(&events), "every event read, in order");
         let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn a_replay_does_not_wait_for_a_stamp_from_the_far_future() {
+        let s = 1_000_000_000;
+        let mut p = Pacer::new(1.0);
+        assert_eq!(p.wait(s), None, "the first event is due at once");
+        let near = |d: Option<Duration>, secs: f64| d.is_some_and(|d| (d.as_secs_f64() - secs).abs() < 1.0);
+        assert!(near(p.wait(11 * s), 10.0));
+        assert_eq!(p.wait(u64::MAX), None, "a glitch is not waited for");
+        assert!(near(p.wait(12 * s), 11.0), "nor does it move the clock");
+        // A gap of an hour in the recording, confirmed by the events after it, is cut out.
+        let later = 3600 * s;
+        for k in 0..u64::from(JUMP_CONFIRMATIONS) - 1 {
+            assert_eq!(p.wait(later + k), None);
+        }
+        assert!(near(p.wait(later + 2), 11.0), "paced as if the gap were not there");
+        assert!(near(p.wait(later + 5 * s), 16.0));
     }
 }

@@ -203,16 +203,25 @@ type FeedSlot = Arc<(Mutex<(Option<MapState>, bool)>, Condvar)>;
 
 struct FeedWriter {
     slot: FeedSlot,
-    thread: Option<std::thread::JoinHandle<anyhow::Result<u64>>>,
+    thread: Option<std::thread::JoinHandle<anyhow::Result<FeedsWritten>>>,
+}
+
+/// What the feed writer did.
+#[derive(Debug, Clone, Copy, Default)]
+struct FeedsWritten {
+    written: u64,
+    /// Writes that failed (a full disk, a directory gone): each is logged,
+    /// and the writer goes on with the next map.
+    failed: u64,
 }
 
 impl FeedWriter {
     fn start(path: PathBuf, settings: wzdx::FeedSettings) -> Self {
         let slot: FeedSlot = Arc::new((Mutex::new((None, false)), Condvar::new()));
         let shared = Arc::clone(&slot);
-        let thread = std::thread::spawn(move || -> anyhow::Result<u64> {
+        let thread = std::thread::spawn(move || -> anyhow::Result<FeedsWritten> {
             let (lock, ready) = &*shared;
-            let mut written = 0;
+            let mut counts = FeedsWritten::default();
             loop {
                 let (state, done) = {
                     let mut guard = lock.lock().map_err(|_| anyhow::anyhow!("feed writer lock poisoned"))?;
@@ -227,11 +236,19 @@ impl FeedWriter {
                         .map(|d| d.as_nanos() as u64)
                         .unwrap_or(0);
                     let feed = wzdx::device_feed(&settings, &feed_cones(&state), now);
-                    wzdx::write_atomic(&path, &feed).with_context(|| format!("writing {}", path.display()))?;
-                    written += 1;
+                    match wzdx::write_atomic(&path, &feed) {
+                        Ok(()) => counts.written += 1,
+                        Err(e) => {
+                            counts.failed += 1;
+                            // Every failure at first, then one in a hundred: a full disk must not flood the log.
+                            if counts.failed <= 10 || counts.failed.is_multiple_of(100) {
+                                tracing::error!(path = %path.display(), error = %e, failed = counts.failed, "WZDx feed not written; the next map will be tried");
+                            }
+                        }
+                    }
                 }
                 if done {
-                    return Ok(written);
+                    return Ok(counts);
                 }
             }
         });
@@ -246,7 +263,7 @@ impl FeedWriter {
         }
     }
 
-    fn finish(mut self) -> anyhow::Result<u64> {
+    fn finish(mut self) -> anyhow::Result<FeedsWritten> {
         let (lock, ready) = &*self.slot;
         if let Ok(mut guard) = lock.lock() {
             guard.1 = true;
@@ -255,7 +272,7 @@ impl FeedWriter {
         match self.thread.take().map(|t| t.join()) {
             Some(Ok(result)) => result,
             Some(Err(_)) => anyhow::bail!("the WZDx writer thread panicked"),
-            None => Ok(0),
+            None => Ok(FeedsWritten::default()),
         }
     }
 }
@@ -305,6 +322,8 @@ struct MapperTask<'a> {
     /// mapper (an upstream stage died with them in its buffers).
     last_index: Option<u64>,
     bins_missing: u64,
+    /// Bins the binner skipped and said so ([`ipc_types::AlignedBin::skipped_before`]).
+    bins_skipped: u64,
     ranges: Option<range_log::RangeLog>,
 }
 
@@ -316,12 +335,14 @@ impl MapperTask<'_> {
         metrics: &mut Metrics,
     ) -> anyhow::Result<()> {
         let received = bin.bin.header.stamp(Stage::Mapper).received_mono_nanos;
-        if let Some(last) = self.last_index.filter(|l| bin.bin.index > l + 1) {
-            let missing = bin.bin.index - last - 1;
+        // Bins the binner skipped (an empty run after a clock jump) are not missing.
+        if let Some(last) = self.last_index.filter(|l| bin.bin.index > l + 1 + bin.bin.skipped_before) {
+            let missing = bin.bin.index - last - 1 - bin.bin.skipped_before;
             self.bins_missing += missing;
             tracing::error!(first = last + 1, last = bin.bin.index - 1, missing, "bins never arrived");
         }
         self.last_index = Some(bin.bin.index);
+        self.bins_skipped += bin.bin.skipped_before;
         if let Some(log) = &mut self.ranges {
             log.record(bin);
         }
@@ -360,15 +381,24 @@ impl Task for MapperTask<'_> {
     }
 
     fn finish(&mut self, metrics: &mut Metrics) -> anyhow::Result<()> {
-        let feeds_written = match self.writer.take() {
-            Some(w) => w.finish()?,
-            None => 0,
+        // The map, latency and counters are written even if the feed writer failed.
+        let feeds = match self.writer.take() {
+            Some(w) => w.finish(),
+            None => Ok(FeedsWritten::default()),
         };
         if let Some(log) = self.ranges.take() {
-            let (written, lost) = log.finish()?;
-            metrics.set("ranges_recorded", written);
-            if lost > 0 {
-                metrics.reject_n("range_record_lost", lost);
+            match log.finish() {
+                Ok((written, lost)) => {
+                    metrics.set("ranges_recorded", written);
+                    if lost > 0 {
+                        metrics.reject_n("range_record_lost", lost);
+                    }
+                }
+                // The record is incomplete; the map is still written.
+                Err(e) => {
+                    tracing::error!(error = %format!("{e:#}"), "the range record is incomplete");
+                    metrics.set("range_record_flush_failed", 1);
+                }
             }
         }
         if let Some(path) = &self.config.map_out {
@@ -381,6 +411,7 @@ impl Task for MapperTask<'_> {
         metrics.reject_n("observation_refused", c.refused);
         metrics.set("bins_mapped", self.mapped);
         metrics.set("bins_missing", self.bins_missing);
+        metrics.set("bins_skipped", self.bins_skipped);
         metrics.set("observations", c.observations);
         metrics.set("bins_without_pose", c.bins_without_pose);
         metrics.set("failed_updates", c.failed_updates);
@@ -388,7 +419,9 @@ impl Task for MapperTask<'_> {
             metrics.set("raw_fits_chosen", c.raw_fits_chosen);
             metrics.set("denoised_fits_chosen", c.denoised_fits_chosen);
         }
-        metrics.set("wzdx_feeds_written", feeds_written);
+        let feeds = feeds?;
+        metrics.set("wzdx_feeds_written", feeds.written);
+        metrics.set("wzdx_feed_writes_failed", feeds.failed);
         Ok(())
     }
 }
@@ -408,7 +441,38 @@ pub fn run(config: &MapperServiceConfig) -> anyhow::Result<ServiceReport> {
         mapped: 0,
         last_index: None,
         bins_missing: 0,
+        bins_skipped: 0,
         ranges: config.ranges_out.as_deref().map(range_log::RangeLog::create).transpose()?,
     };
     service.run(bins, out, &mut task)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_failed_feed_write_is_counted_and_the_writer_goes_on() -> anyhow::Result<()> {
+        let dir = std::env::temp_dir().join(format!("conemap-feed-writer-{}", std::process::id()));
+        let feed = dir.join("wzdx.geojson");
+        // The feed's path is a directory with a file in it: no rename can replace it.
+        std::fs::create_dir_all(feed.join("in-the-way"))?;
+        let writer = FeedWriter::start(feed.clone(), MapperServiceConfig::default().feed);
+        for _ in 0..2 {
+            writer.offer(&MapState::default());
+            // Wait until the writer has taken the map (it takes the newest when free).
+            while writer.slot.0.lock().map(|g| g.0.is_some()).unwrap_or(false) {
+                std::thread::sleep(std::time::Duration::from_millis(5));
+            }
+        }
+        let counts = writer.finish()?;
+        assert_eq!((counts.failed, counts.written), (2, 0), "the first failure did not stop the writer: {counts:?}");
+        std::fs::remove_dir_all(&feed)?;
+        let writer = FeedWriter::start(feed.clone(), MapperServiceConfig::default().feed);
+        writer.offer(&MapState::default());
+        assert_eq!(writer.finish()?.written, 1);
+        assert!(feed.is_file());
+        std::fs::remove_dir_all(&dir)?;
+        Ok(())
+    }
 }

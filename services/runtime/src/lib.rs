@@ -20,6 +20,7 @@
 //! * [`CpuLatencyLimit`]: a PM QoS limit on the CPUs' idle wake-up latency,
 //!   held by the launcher while a pipeline runs.
 //! * [`config`]: TOML service configs, flags and tracing set-up for the binaries.
+//! * [`parent::stop_with_launcher`]: a launched service ends when its launcher does.
 
 pub mod clock;
 pub mod config;
@@ -28,6 +29,7 @@ mod error;
 mod latency;
 mod metrics;
 mod node;
+pub mod parent;
 mod report;
 mod seq;
 mod service;

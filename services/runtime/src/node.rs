@@ -43,13 +43,19 @@ impl Exit {
 /// [`Flow::Stop`]). The handlers are those of the process's [`Runtime`]:
 /// without one, a signal ends the process as usual.
 pub fn sleep_unless_signalled(duration: Duration) -> Flow {
-    if iceoryx2_signal_received() {
-        return Flow::Stop;
-    }
-    // Interrupted: only the handlers of SIGINT and SIGTERM are installed.
-    match iceoryx2_bb_posix::clock::nanosleep(duration) {
-        Ok(()) if !iceoryx2_signal_received() => Flow::Continue,
-        _ => Flow::Stop,
+    let deadline = std::time::Instant::now() + duration;
+    loop {
+        if iceoryx2_signal_received() {
+            return Flow::Stop;
+        }
+        let left = deadline.saturating_duration_since(std::time::Instant::now());
+        if left.is_zero() {
+            return Flow::Continue;
+        }
+        // An interrupted sleep is not a stop: SIGCONT after SIGSTOP (a
+        // debugger, a cgroup freeze, Ctrl-Z and fg) interrupts it without
+        // any handler. Only the termination flag ends the sleep early.
+        let _ = iceoryx2_bb_posix::clock::nanosleep(left);
     }
 }
 
@@ -215,8 +221,12 @@ impl Runtime {
                 .wait_and_process_once(|_| CallbackProgression::Continue)
                 .map_err(|source| RuntimeError::WaitSet { source })?;
             match result {
-                WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt => return Ok(Exit::Signal),
-                WaitSetRunResult::StopRequest | WaitSetRunResult::AllEventsHandled => {}
+                WaitSetRunResult::TerminationRequest => return Ok(Exit::Signal),
+                // Any other signal interrupts the wait too: SIGCONT after a
+                // SIGSTOP, SIGWINCH, a profiler's. Only SIGINT and SIGTERM
+                // (the flag their handlers set) end the loop.
+                WaitSetRunResult::Interrupt if iceoryx2_signal_received() => return Ok(Exit::Signal),
+                WaitSetRunResult::Interrupt | WaitSetRunResult::StopRequest | WaitSetRunResult::AllEventsHandled => {}
             }
             if on_wake() == Flow::Stop {
                 return Ok(Exit::Finished);

@@ -1,0 +1,88 @@
+//! Faults the pipeline must ride out without losing data or hanging: a
+//! stage stopped and continued (a debugger, `strace -p`, a cgroup freeze,
+//! Ctrl-Z and fg), and a recording with one stamp from the far future.
+
+#![allow(clippy::expect_used, clippy::unwrap_used)]
+
+mod common;
+
+use std::time::Duration;
+
+use common::*;
+
+fn signal(pid: u64, name: &str) {
+    assert!(
+        std::process::Command::new("kill").args([&format!("-{name}"), &pid.to_string()]).status().unwrap().success()
+    );
+}
+
+#[test]
+fn stages_stopped_and_continued_mid_run_lose_nothing() {
+    let dir = out_dir("stop-continue");
+    let run = ["--sim", "field", "--duration-s", "30", "--speed", "2", "--no-visualiser"];
+    let child = start_run(&run, "stop-continue", &dir);
+    let pids = json(&dir.join("pids.json"));
+    // Every stage, twice: SIGSTOP, a pause, SIGCONT (which interrupts the
+    // stage's wait or sleep without any handler).
+    for _ in 0..2 {
+        for stage in ["ingest", "binner", "denoiser", "mapper"] {
+            let pid = pids[stage].as_u64().unwrap();
+            signal(pid, "STOP");
+            std::thread::sleep(Duration::from_millis(200));
+            signal(pid, "CONT");
+            std::thread::sleep(Duration::from_millis(300));
+        }
+    }
+    let out = wait_run(child, Duration::from_secs(300));
+    let summary = json(&dir.join("summary.json"));
+    assert!(out.status.success(), "{}\n{summary}", String::from_utf8_lossy(&out.stderr));
+    for s in summary["stages"].as_array().unwrap() {
+        assert_eq!(s["exit"], "finished", "no stage took the continue for a stop: {s}");
+        assert_eq!(s["dropped"], 0, "{s}");
+    }
+    // 30 s of driving: 300 bins, the whole drive mapped.
+    assert!(summary["bins"].as_u64().unwrap() >= 299, "{summary}");
+    let localised = summary["cones"].as_array().unwrap().iter().filter(|c| c["status"] == "localised").count();
+    assert_eq!(localised, 4, "{summary}");
+}
+
+#[test]
+fn one_range_from_the_far_future_is_refused_and_the_replay_maps_as_without_it() {
+    let dir = out_dir("future-stamp");
+    // A recording: 20 s of the simulated drive, as fast as the pipeline takes it.
+    let mut cmd = conemap();
+    cmd.args(["run", "--sim", "field", "--duration-s", "20", "--speed", "0", "--no-visualiser"])
+        .args(["--instance", &instance("future-rec"), "--out"])
+        .arg(dir.join("rec"));
+    let out = run_with_watchdog(cmd, Duration::from_secs(120));
+    assert_ok(&out, &dir.join("rec"));
+    let log = std::fs::read_to_string(dir.join("rec/events.log")).unwrap();
+
+    // The same recording with one range stamped 1e18 ns (31 years) halfway through.
+    let lines: Vec<&str> = log.lines().collect();
+    let half = lines.len() / 2;
+    let anchor = lines[half..].iter().find(|l| l.starts_with("range,")).unwrap().split(',').nth(2).unwrap();
+    let mut glitched: Vec<String> = lines.iter().map(|l| (*l).to_string()).collect();
+    glitched.insert(half, format!("range,1000000000000000000,{anchor},12.5,0,0"));
+    let bad = dir.join("glitched.log");
+    std::fs::write(&bad, glitched.join("\n") + "\n").unwrap();
+
+    let replay = |log: &std::path::Path, name: &str| {
+        let mut cmd = conemap();
+        // Paced (speed 4): a replay that waited for the stamp would never end.
+        cmd.args(["run", "--speed", "4", "--no-visualiser", "--replay"])
+            .arg(log)
+            .args(["--instance", &instance(name), "--out"])
+            .arg(dir.join(name));
+        let out = run_with_watchdog(cmd, Duration::from_secs(120));
+        assert_ok(&out, &dir.join(name));
+        (json(&dir.join(name).join("summary.json")), json(&dir.join(name).join("map.json")))
+    };
+    let (clean, clean_map) = replay(&dir.join("rec/events.log"), "clean");
+    let (summary, map) = replay(&bad, "glitched");
+    let ingest = summary["stages"].as_array().unwrap().iter().find(|s| s["service"] == "ingest").unwrap().clone();
+    assert_eq!(ingest["rejected"]["range_time_jump"], 1, "the stamp is refused and counted: {ingest}");
+    assert!(ingest["rejected"].get("range_time_backwards").is_none(), "and the ranges after it are not: {ingest}");
+    assert_eq!(summary["bins"], clean["bins"], "no bin emitted for the future");
+    assert_eq!(map["timeline_digest"], clean_map["timeline_digest"], "the same map, update for update");
+}
