@@ -175,6 +175,8 @@ pub struct Row {
     pub range_mse_m2: f64,
     /// Their mean absolute error, metres.
     pub range_mae_m: f64,
+    /// Their mean signed error (positive: too long), metres.
+    pub range_bias_m: f64,
 }
 
 fn variant(r: &Run) -> String {
@@ -217,6 +219,7 @@ fn rows(runs: &[Run]) -> Vec<Row> {
                 ranges: range_error.ranges,
                 range_mse_m2: range_error.mse_m2(),
                 range_mae_m: range_error.mae_m(),
+                range_bias_m: range_error.bias_m(),
             }
         })
         .collect()
@@ -402,7 +405,7 @@ fn render(args: &EvalDrivesArgs, rows: &[Row]) -> String {
          pipeline (`conemap run --replay`), on {} held-out simulated sites (layout ids {}..{}, none seen in \
          training: training draws ids below {TEST_LAYOUTS_FROM}) and {} recorded drives. Cone error: the \
          distance of each localised cone from its true (or surveyed) place; IoU: the work-zone polygon's; \
-         range MSE/MAE: the ranges the mapper was given (the method's output; raw ranges for `raw`) against \
+         range MSE/MAE/bias (mean signed error, positive: too long): the ranges the mapper was given (the method's output; raw ranges for `raw`) against \
          the slant reference, the 3D distance from the tag where each was solved to the true cone, at the \
          drive's antenna heights (the best-fit rows' ranges are the same as the method's: best-fit chooses \
          between fits, not ranges).\n",
@@ -417,12 +420,12 @@ fn render(args: &EvalDrivesArgs, rows: &[Row]) -> String {
             family.clone_from(&r.family);
             let _ = writeln!(
                 s,
-                "\n## {family}\n\n| method / loss | drives | cones localised | median cone error (m) | p90 (m) | mean IoU | range MSE (m^2) | range MAE (m) |\n|---|---|---|---|---|---|---|---|"
+                "\n## {family}\n\n| method / loss | drives | cones localised | median cone error (m) | p90 (m) | mean IoU | range MSE (m^2) | range MAE (m) | range bias (m) |\n|---|---|---|---|---|---|---|---|---|"
             );
         }
         let _ = writeln!(
             s,
-            "| {} | {} | {:.0} % | {:.3} | {:.3} | {:.3} | {:.4} | {:.4} |",
+            "| {} | {} | {:.0} % | {:.3} | {:.3} | {:.3} | {:.4} | {:.4} | {:+.4} |",
             r.variant,
             r.drives,
             100.0 * r.localised_share,
@@ -430,7 +433,8 @@ fn render(args: &EvalDrivesArgs, rows: &[Row]) -> String {
             r.p90_m,
             r.iou_mean,
             r.range_mse_m2,
-            r.range_mae_m
+            r.range_mae_m,
+            r.range_bias_m
         );
     }
     s

@@ -21,6 +21,9 @@ pub struct RangeError {
     pub sum_sq_m2: f64,
     /// Sum of their absolute errors, metres.
     pub sum_abs_m: f64,
+    /// Sum of their signed errors (range minus reference), metres.
+    #[serde(default)]
+    pub sum_m: f64,
     /// The same sums for the raw ranges of the same bins (at the tag where each was measured).
     pub raw_sum_sq_m2: f64,
     /// See `raw_sum_sq_m2`.
@@ -54,6 +57,7 @@ impl RangeError {
             out.ranges += 1;
             out.sum_sq_m2 += e * e;
             out.sum_abs_m += e.abs();
+            out.sum_m += e;
             out.raw_sum_sq_m2 += raw * raw;
             out.raw_sum_abs_m += raw.abs();
         }
@@ -66,6 +70,7 @@ impl RangeError {
         self.unscored += other.unscored;
         self.sum_sq_m2 += other.sum_sq_m2;
         self.sum_abs_m += other.sum_abs_m;
+        self.sum_m += other.sum_m;
         self.raw_sum_sq_m2 += other.raw_sum_sq_m2;
         self.raw_sum_abs_m += other.raw_sum_abs_m;
     }
@@ -82,6 +87,11 @@ impl RangeError {
     /// Mean absolute error, metres.
     pub fn mae_m(&self) -> f64 {
         self.mean(self.sum_abs_m)
+    }
+
+    /// Mean signed error (range minus reference: positive, too long), metres.
+    pub fn bias_m(&self) -> f64 {
+        self.mean(self.sum_m)
     }
 
     /// The raw ranges' mean squared error, square metres.
@@ -128,6 +138,7 @@ mod tests {
         let e = RangeError::score(&records, &truth, &heights);
         assert_eq!((e.ranges, e.unscored), (1, 1), "anchor 8 has no true place");
         assert!((e.mse_m2() - 0.25).abs() < 1e-6 && (e.mae_m() - 0.5).abs() < 1e-6, "{e:?}");
+        assert!((e.bias_m() - 0.5).abs() < 1e-6, "{e:?}");
         assert!((e.raw_mse_m2() - 0.0625).abs() < 1e-6 && (e.raw_mae_m() - 0.25).abs() < 1e-6, "{e:?}");
         let mut twice = e;
         twice.merge(&e);
