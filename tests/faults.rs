@@ -78,7 +78,22 @@ fn one_range_from_the_far_future_is_refused_and_the_replay_maps_as_without_it() 
         assert_ok(&out, &dir.join(name));
         (json(&dir.join(name).join("summary.json")), json(&dir.join(name).join("map.json")))
     };
+    // A user's files in the output directory are theirs: a run removes only what it writes.
+    for sub in ["config", "reports", "logs"] {
+        std::fs::create_dir_all(dir.join("clean").join(sub)).unwrap();
+        std::fs::write(dir.join("clean").join(sub).join("notes.txt"), "mine").unwrap();
+    }
     let (clean, clean_map) = replay(&dir.join("rec/events.log"), "clean");
+    for sub in ["config", "reports", "logs"] {
+        assert!(dir.join("clean").join(sub).join("notes.txt").is_file(), "{sub}/notes.txt was removed");
+    }
+    // Replaying a run's own recording into the same directory is refused, and the recording kept.
+    let mut cmd = conemap();
+    cmd.args(["run", "--no-visualiser", "--replay"]).arg(dir.join("rec/events.log")).arg("--out").arg(dir.join("rec"));
+    let refused = run_with_watchdog(cmd, Duration::from_secs(60));
+    assert!(!refused.status.success());
+    assert!(String::from_utf8_lossy(&refused.stderr).contains("overwrite the recording"), "{refused:?}");
+    assert_eq!(std::fs::read_to_string(dir.join("rec/events.log")).unwrap(), log);
     let (summary, map) = replay(&bad, "glitched");
     let ingest = summary["stages"].as_array().unwrap().iter().find(|s| s["service"] == "ingest").unwrap().clone();
     assert_eq!(ingest["rejected"]["range_time_jump"], 1, "the stamp is refused and counted: {ingest}");

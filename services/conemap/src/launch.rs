@@ -7,6 +7,7 @@ use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 use anyhow::Context;
+use clap::ValueEnum;
 use ingest_service::service::SourceConfig;
 use ipc_types::Stage;
 
@@ -96,6 +97,14 @@ impl Files {
     /// A service's log.
     pub fn log(&self, service: ServiceName) -> PathBuf {
         self.out.join("logs").join(format!("{}.log", service.as_str()))
+    }
+}
+
+/// Whether `a` and `b` name one file (both exist and are the same inode, or the same absolute path).
+fn same_file(a: &Path, b: &Path) -> bool {
+    match (std::fs::canonicalize(a), std::fs::canonicalize(b)) {
+        (Ok(a), Ok(b)) => a == b,
+        _ => std::path::absolute(a).ok() == std::path::absolute(b).ok(),
     }
 }
 
@@ -202,14 +211,31 @@ pub(crate) fn hold_cpu_latency(wanted: bool) -> (Option<runtime::CpuLatencyLimit
 /// Start every service, wait for the pipeline to finish, summarise.
 pub fn run(plan: &RunPlan) -> anyhow::Result<Outcome> {
     let files = Files { out: plan.out.clone() };
+    if let SourceConfig::Log { path } = &plan.pipeline.ingest.source
+        && same_file(path, &files.events())
+    {
+        anyhow::bail!(
+            "--replay {} is this run's own event log: --out {} would overwrite the recording it replays; give another --out",
+            path.display(),
+            plan.out.display()
+        );
+    }
     for dir in ["config", "reports", "logs"] {
-        // What an earlier run left would be mistaken for this run's.
-        let _ = std::fs::remove_dir_all(plan.out.join(dir));
         std::fs::create_dir_all(plan.out.join(dir)).with_context(|| format!("creating {}", plan.out.display()))?;
     }
+    // What an earlier run left would be mistaken for this run's: the files a
+    // run writes are removed, nothing else in OUT.
     let pids = files.out.join("pids.json");
-    for stale in [files.rrd(), files.wzdx(), files.latency(), files.map(), files.summary(), files.events(), pids] {
-        let _ = std::fs::remove_file(stale);
+    let mut stale =
+        vec![files.rrd(), files.wzdx(), files.latency(), files.map(), files.summary(), pids, files.ranges()];
+    if plan.event_log {
+        stale.push(files.events());
+    }
+    for name in ServiceName::value_variants() {
+        stale.extend([files.config(*name), files.report(*name), files.log(*name)]);
+    }
+    for path in stale {
+        let _ = std::fs::remove_file(path);
     }
     let p = wire(plan, &files)?;
     write_config(&files.config(ServiceName::Ingest), &p.ingest)?;

@@ -4,6 +4,7 @@
 
 use std::path::{Path, PathBuf};
 
+use anyhow::Context;
 use denoisers::MethodName;
 use ipc_types::{AlignedBin, DenoisedBin, N_MAX_ANCHORS, Stage, topics};
 use range_filters::{Denoiser, StepInput, StreamingDenoiser};
@@ -153,6 +154,32 @@ pub fn load_method(config: &DenoiserServiceConfig) -> anyhow::Result<Box<dyn Den
     Ok(denoisers::method::load(name, dir.as_deref())?)
 }
 
+/// `method` gives finite ranges for a few plain bins (four anchors 10-25 m
+/// away, the tag moving), or an error: a model whose weights are not
+/// finite loads, and would otherwise turn every range into NaN, which the
+/// mapper refuses one by one while the run reports success.
+pub fn check_finite(method: &dyn Denoiser) -> anyhow::Result<()> {
+    let mut stream = method.streaming(N_MAX_ANCHORS);
+    let mut out = [0.0f32; N_MAX_ANCHORS];
+    for k in 0..10u8 {
+        let input = StepInput {
+            pose: [f32::from(k), 0.0],
+            slots: N_MAX_ANCHORS,
+            d_obs: std::array::from_fn(|s| if s < 4 { 10.0 + 5.0 * s as f32 } else { 0.0 }),
+            mask: std::array::from_fn(|s| u8::from(s < 4)),
+            nlos: None,
+        };
+        stream.step(&input, &mut out);
+        if let Some((slot, v)) = out[..4].iter().enumerate().find(|(_, v)| !v.is_finite()) {
+            anyhow::bail!(
+                "{} gives a non-finite range ({v}) for plain input (slot {slot}, step {k}): are its weights finite?",
+                method.name()
+            );
+        }
+    }
+    Ok(())
+}
+
 /// Per-slot bookkeeping between the binner's slots and the denoiser's state.
 #[derive(Debug, Clone, Default)]
 pub struct SlotOwners {
@@ -188,6 +215,10 @@ impl SlotOwners {
 /// Run the denoiser service until its input ends or a signal arrives.
 pub fn run(config: &DenoiserServiceConfig) -> anyhow::Result<ServiceReport> {
     let method = load_method(config)?;
+    check_finite(method.as_ref()).with_context(|| {
+        let dir = config.model.as_ref().map_or("its shipped directory".into(), |d| d.display().to_string());
+        format!("refusing method {} from {dir}", config.method)
+    })?;
     let mut stream = method.streaming(N_MAX_ANCHORS);
     let service = config.common.service(Stage::Denoiser)?;
     let bins = service.subscriber::<AlignedBin>(topics::BINS)?;
@@ -220,6 +251,30 @@ pub fn run(config: &DenoiserServiceConfig) -> anyhow::Result<ServiceReport> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_model_with_nan_weights_loads_but_is_refused() -> anyhow::Result<()> {
+        let shipped = default_dir(MethodName::Proposed)?.expect("the shipped model");
+        let config =
+            DenoiserServiceConfig { method: "proposed".into(), model: Some(shipped.clone()), ..Default::default() };
+        check_finite(load_method(&config)?.as_ref())?;
+        // The same model with every weight NaN: the tensors after the
+        // safetensors header filled with 0xFF bytes (a NaN in f32).
+        let dir = std::env::temp_dir().join(format!("conemap-nan-model-{}", std::process::id()));
+        std::fs::create_dir_all(&dir)?;
+        for f in ["config.json", "model.safetensors"] {
+            std::fs::copy(shipped.join(f), dir.join(f))?;
+        }
+        let mut bytes = std::fs::read(dir.join("model.safetensors"))?;
+        let header = 8 + u64::from_le_bytes(bytes[..8].try_into()?) as usize;
+        bytes[header..].fill(0xFF);
+        std::fs::write(dir.join("model.safetensors"), bytes)?;
+        let config = DenoiserServiceConfig { model: Some(dir.clone()), ..config };
+        let e = check_finite(load_method(&config)?.as_ref()).expect_err("NaN weights");
+        assert!(e.to_string().contains("non-finite"), "{e}");
+        std::fs::remove_dir_all(&dir)?;
+        Ok(())
+    }
 
     #[test]
     fn the_tuned_filters_and_the_model_load_without_a_directory() {

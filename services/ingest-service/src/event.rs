@@ -11,8 +11,8 @@ use formats::eventlog::{self, Event};
 /// Why an event was not published.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum Refused {
-    /// A range that is NaN, infinite or negative.
-    #[error("range {range_m} m from anchor {anchor_id} at t={t_nanos} ns is not a finite non-negative distance")]
+    /// A range that is NaN, infinite, negative or beyond [`MAX_RANGE_M`].
+    #[error("range {range_m} m from anchor {anchor_id} at t={t_nanos} ns is not a distance from 0 to {MAX_RANGE_M} m")]
     BadRange {
         /// Time.
         t_nanos: u64,
@@ -84,6 +84,12 @@ impl Refused {
         }
     }
 }
+
+/// The longest range taken, metres. UWB ranges reach a few hundred metres
+/// in the open; beyond a kilometre a value is a sentinel or a corrupt frame
+/// (the NodeFrame int24 maximum reads 8388.607 m), and one such range would
+/// drag its cone tens of metres.
+pub const MAX_RANGE_M: f32 = 1000.0;
 
 /// How far one event may be stamped ahead of its own stream's previous
 /// event and of the other stream's newest without confirmation: a minute.
@@ -166,7 +172,7 @@ impl Gate {
         let event = canonical(event);
         match event {
             Event::Range { t_nanos, anchor_id, range_m, .. } => {
-                if !range_m.is_finite() || range_m < 0.0 {
+                if !(range_m.is_finite() && (0.0..=MAX_RANGE_M).contains(&range_m)) {
                     return Err(Refused::BadRange { t_nanos, anchor_id, range_m });
                 }
                 match self.ranges.check(t_nanos, self.poses.last_nanos) {
@@ -217,6 +223,10 @@ mod tests {
         assert!(g.check(range(10, 3.0)).is_ok());
         assert_eq!(g.check(range(11, f32::NAN)).map_err(|e| e.reason()), Err("bad_range"));
         assert_eq!(g.check(range(11, -1.0)).map_err(|e| e.reason()), Err("bad_range"));
+        for absurd in [8388.607, 1e38, 3.4e38] {
+            assert_eq!(g.check(range(11, absurd)).map_err(|e| e.reason()), Err("bad_range"), "{absurd}");
+        }
+        assert!(g.check(range(10, MAX_RANGE_M)).is_ok());
         assert_eq!(g.check(range(9, 1.0)).map_err(|e| e.reason()), Err("range_time_backwards"));
         assert!(g.check(range(10, 1.0)).is_ok());
         let pose = |t_nanos, lat_deg| Event::Pose { t_nanos, lat_deg, lon_deg: 1.0, heading_deg: 0.0 };
