@@ -47,3 +47,25 @@ fn a_killed_denoiser_is_restarted_and_the_run_completes() {
     let cones = summary["cones"].as_array().unwrap();
     assert_eq!(cones.iter().filter(|c| c["status"] == "localised").count(), 4, "{summary}");
 }
+
+#[test]
+fn a_restarted_binner_s_new_frame_is_moved_into_the_map_s() {
+    let dir = out_dir("restart-binner");
+    let child =
+        start_run(&["--sim", "field", "--duration-s", "40", "--speed", "4", "--no-visualiser"], "restart-b", &dir);
+    std::thread::sleep(Duration::from_secs(2));
+    let binner = json(&dir.join("pids.json"))["binner"].as_u64().unwrap();
+    assert!(std::process::Command::new("kill").args(["-KILL", &binner.to_string()]).status().unwrap().success());
+    let out = wait_run(child, Duration::from_secs(300));
+    let summary = json(&dir.join("summary.json"));
+    assert_eq!(summary["restarts"]["binner"].as_u64(), Some(1), "{summary}");
+    // The new binner took its origin from the first fix it saw; the mapper
+    // moved its bins into the map's frame instead of mixing the two.
+    let mapper = json(&dir.join("reports/mapper.json"));
+    assert!(mapper["counters"]["bins_reframed"].as_u64().unwrap() > 100, "{mapper}");
+    let cones = summary["cones"].as_array().unwrap();
+    for c in cones {
+        assert!(c["error_m"].as_f64().is_some_and(|e| e < 1.0), "{c}\n{}", String::from_utf8_lossy(&out.stdout));
+    }
+    assert_eq!(cones.len(), 4, "{summary}");
+}

@@ -324,7 +324,34 @@ struct MapperTask<'a> {
     bins_missing: u64,
     /// Bins the binner skipped and said so ([`ipc_types::AlignedBin::skipped_before`]).
     bins_skipped: u64,
+    /// The map's frame: that of the first bin with a pose.
+    origin: Option<ipc_types::FrameOrigin>,
+    /// Bins that came in another frame (a restarted binner takes its
+    /// origin from the first fix it sees) and were re-expressed in the map's.
+    bins_reframed: u64,
     ranges: Option<range_log::RangeLog>,
+}
+
+/// `bin` with its positions moved from its own frame into `map`'s (through
+/// WGS84: both are local tangent frames).
+fn reframe(bin: &DenoisedBin, map: ipc_types::FrameOrigin) -> DenoisedBin {
+    let mut out = *bin;
+    let from = formats::LocalFrame::new(bin.bin.origin.lat_deg, bin.bin.origin.lon_deg);
+    let to = formats::LocalFrame::new(map.lat_deg, map.lon_deg);
+    let moved = |p: [f64; 2]| {
+        let [lat, lon] = from.to_geodetic(p);
+        to.to_local(lat, lon)
+    };
+    out.bin.origin = map;
+    if bin.bin.has_pose == 1 {
+        out.bin.tag_m = moved(bin.bin.tag_m);
+    }
+    for s in 0..ipc_types::N_MAX_ANCHORS {
+        if bin.bin.mask[s] == 1 {
+            out.bin.range_tag_m[s] = moved(bin.bin.range_tag_m[s]);
+        }
+    }
+    out
 }
 
 impl MapperTask<'_> {
@@ -343,6 +370,22 @@ impl MapperTask<'_> {
         }
         self.last_index = Some(bin.bin.index);
         self.bins_skipped += bin.bin.skipped_before;
+        let reframed;
+        let bin = match self.origin {
+            Some(map) if map != bin.bin.origin => {
+                if self.bins_reframed == 0 {
+                    tracing::warn!(?map, incoming = ?bin.bin.origin, "bins arrive in another frame (a restarted binner?): moved into the map's");
+                }
+                self.bins_reframed += 1;
+                reframed = reframe(bin, map);
+                &reframed
+            }
+            None if bin.bin.has_pose == 1 => {
+                self.origin = Some(bin.bin.origin);
+                bin
+            }
+            _ => bin,
+        };
         if let Some(log) = &mut self.ranges {
             log.record(bin);
         }
@@ -412,6 +455,7 @@ impl Task for MapperTask<'_> {
         metrics.set("bins_mapped", self.mapped);
         metrics.set("bins_missing", self.bins_missing);
         metrics.set("bins_skipped", self.bins_skipped);
+        metrics.set("bins_reframed", self.bins_reframed);
         metrics.set("observations", c.observations);
         metrics.set("bins_without_pose", c.bins_without_pose);
         metrics.set("failed_updates", c.failed_updates);
@@ -442,6 +486,8 @@ pub fn run(config: &MapperServiceConfig) -> anyhow::Result<ServiceReport> {
         last_index: None,
         bins_missing: 0,
         bins_skipped: 0,
+        origin: None,
+        bins_reframed: 0,
         ranges: config.ranges_out.as_deref().map(range_log::RangeLog::create).transpose()?,
     };
     service.run(bins, out, &mut task)
@@ -450,6 +496,26 @@ pub fn run(config: &MapperServiceConfig) -> anyhow::Result<ServiceReport> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_bin_in_another_frame_is_moved_into_the_map_s() {
+        let map = ipc_types::FrameOrigin { lat_deg: 48.0, lon_deg: 11.0 };
+        let frame = formats::LocalFrame::new(map.lat_deg, map.lon_deg);
+        // The restarted binner's origin: 35 m east and 10 m north of the map's.
+        let [lat, lon] = frame.to_geodetic([35.0, 10.0]);
+        let mut bin = DenoisedBin::default();
+        bin.bin.origin = ipc_types::FrameOrigin { lat_deg: lat, lon_deg: lon };
+        bin.bin.has_pose = 1;
+        bin.bin.tag_m = [1.0, 2.0];
+        bin.bin.mask[3] = 1;
+        bin.bin.range_tag_m[3] = [0.5, 2.0];
+        let moved = reframe(&bin, map);
+        assert_eq!(moved.bin.origin, map);
+        let near = |a: [f64; 2], b: [f64; 2]| (a[0] - b[0]).hypot(a[1] - b[1]) < 1e-4;
+        assert!(near(moved.bin.tag_m, [36.0, 12.0]), "{:?}", moved.bin.tag_m);
+        assert!(near(moved.bin.range_tag_m[3], [35.5, 12.0]), "{:?}", moved.bin.range_tag_m[3]);
+        assert_eq!(moved.bin.range_tag_m[0], [0.0, 0.0], "masked slots are left alone");
+    }
 
     #[test]
     fn a_failed_feed_write_is_counted_and_the_writer_goes_on() -> anyhow::Result<()> {
