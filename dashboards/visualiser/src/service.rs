@@ -140,6 +140,23 @@ impl Task for VisualiserTask {
     }
 }
 
+/// `path`, or where it holds a recording already (this run's, from before a
+/// restart: the launcher removes an earlier run's), the first free
+/// `STEM.restart-N.rrd` beside it, so that a restart never overwrites what
+/// was recorded. `rerun` opens both together.
+pub fn fresh_recording(path: &std::path::Path) -> std::path::PathBuf {
+    if std::fs::metadata(path).map(|m| m.len() == 0).unwrap_or(true) {
+        return path.to_path_buf();
+    }
+    let stem = path.file_stem().map_or("run".into(), |s| s.to_string_lossy().into_owned());
+    let next = (1u32..)
+        .map(|n| path.with_file_name(format!("{stem}.restart-{n}.rrd")))
+        .find(|p| !p.exists())
+        .unwrap_or_else(|| path.to_path_buf());
+    tracing::warn!(kept = %path.display(), now = %next.display(), "a recording exists already (a restart): recording to a new file");
+    next
+}
+
 /// Run the visualiser until the map topic ends or a signal arrives, then
 /// close the recording and report (also to `config.report`, if set).
 pub fn run(config: &VisualiserConfig) -> anyhow::Result<ServiceReport> {
@@ -149,7 +166,8 @@ pub fn run(config: &VisualiserConfig) -> anyhow::Result<ServiceReport> {
         config.poll_ms
     );
     // The sink first: a bad path or URL fails before anything waits for this subscriber.
-    let recorder = Recorder::open(config.out.as_deref(), config.connect.as_deref()).context("opening the recording")?;
+    let out = config.out.as_deref().map(fresh_recording);
+    let recorder = Recorder::open(out.as_deref(), config.connect.as_deref()).context("opening the recording")?;
     // Not a stage: the stage only says which receive stamps our own copies get.
     let service = Service::new("visualiser", Stage::Mapper, &config.instance, config.report.as_deref())?;
     let inputs = Inputs::subscribe(&service)?;
@@ -178,4 +196,23 @@ pub fn run(config: &VisualiserConfig) -> anyhow::Result<ServiceReport> {
     );
     task.closed?;
     Ok(report)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_restart_records_beside_what_was_recorded() -> anyhow::Result<()> {
+        let dir = std::env::temp_dir().join(format!("conemap-fresh-rrd-{}", std::process::id()));
+        std::fs::create_dir_all(&dir)?;
+        let run = dir.join("run.rrd");
+        assert_eq!(fresh_recording(&run), run, "nothing there yet");
+        std::fs::write(&run, b"recorded")?;
+        assert_eq!(fresh_recording(&run), dir.join("run.restart-1.rrd"));
+        std::fs::write(dir.join("run.restart-1.rrd"), b"recorded")?;
+        assert_eq!(fresh_recording(&run), dir.join("run.restart-2.rrd"));
+        std::fs::remove_dir_all(&dir)?;
+        Ok(())
+    }
 }

@@ -234,6 +234,13 @@ pub fn run(plan: &RunPlan) -> anyhow::Result<Outcome> {
     for name in ServiceName::value_variants() {
         stale.extend([files.config(*name), files.report(*name), files.log(*name)]);
     }
+    // And the recordings a restarted visualiser began (`run.restart-N.rrd`).
+    for entry in std::fs::read_dir(&plan.out).into_iter().flatten().flatten() {
+        let name = entry.file_name().to_string_lossy().into_owned();
+        if name.starts_with("run.restart-") && name.ends_with(".rrd") {
+            stale.push(entry.path());
+        }
+    }
     for path in stale {
         let _ = std::fs::remove_file(path);
     }

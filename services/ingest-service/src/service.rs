@@ -326,10 +326,21 @@ pub fn run(config: &IngestConfig) -> anyhow::Result<ServiceReport> {
     };
     let record = match &config.record {
         Some(path) => {
-            let file =
-                std::fs::File::create(path).with_context(|| format!("creating the record {}", path.display()))?;
+            // A record that already holds events is this run's, from before
+            // a restart (the launcher removes an earlier run's): appended to,
+            // never truncated.
+            let file = std::fs::OpenOptions::new()
+                .create(true)
+                .append(true)
+                .open(path)
+                .with_context(|| format!("opening the record {}", path.display()))?;
+            let restarted = file.metadata().map(|m| m.len() > 0).unwrap_or(false);
             let mut w = std::io::BufWriter::new(file);
-            writeln!(w, "{}", eventlog::HEADER)?;
+            if restarted {
+                tracing::warn!(path = %path.display(), "the record holds events already (a restart): appending");
+            } else {
+                writeln!(w, "{}", eventlog::HEADER)?;
+            }
             Some(w)
         }
         None => None,
