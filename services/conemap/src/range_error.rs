@@ -10,6 +10,9 @@ use mapper_service::online::Heights;
 use mapper_service::range_log::RangeRecord;
 use serde::{Deserialize, Serialize};
 
+/// The true cones `(id, east/north metres)` in one frame.
+type ConesInFrame = Vec<(u32, [f64; 2])>;
+
 /// Sums over the scored ranges of a run (or of several: [`Self::merge`]).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
 pub struct RangeError {
@@ -34,8 +37,8 @@ impl RangeError {
     /// Score `records` against the cones `truth` (`(id, lat, lon)`) at `heights`.
     pub fn score(records: &[RangeRecord], truth: &[(u32, f64, f64)], heights: &Heights) -> Self {
         let mut out = Self::default();
-        // Frames by origin (a run has one; the key is its bits).
-        let mut frames: BTreeMap<(u64, u64), Vec<(u32, [f64; 2])>> = BTreeMap::new();
+        // The true cones in each frame the records use, by the origin's bits (a run has one).
+        let mut frames: BTreeMap<(u64, u64), ConesInFrame> = BTreeMap::new();
         for r in records {
             let key = (r.origin_lat_deg.to_bits(), r.origin_lon_deg.to_bits());
             let cones = frames.entry(key).or_insert_with(|| {

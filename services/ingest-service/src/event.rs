@@ -115,7 +115,7 @@ struct StreamClock {
 
 /// What a stream's clock makes of a stamp.
 enum Order {
-    InOrder,
+    Taken,
     Backwards(u64),
     Jump(u64),
 }
@@ -129,7 +129,7 @@ impl StreamClock {
                 return self.jumped(t, other_nanos.unwrap_or(0));
             }
             self.last_nanos = Some(t);
-            return Order::InOrder;
+            return Order::Taken;
         };
         if t < last {
             return Order::Backwards(last);
@@ -138,7 +138,7 @@ impl StreamClock {
         if near(last) || other_nanos.is_some_and(near) {
             self.last_nanos = Some(t);
             self.jump = None;
-            return Order::InOrder;
+            return Order::Taken;
         }
         self.jumped(t, last)
     }
@@ -151,7 +151,7 @@ impl StreamClock {
         if n >= JUMP_CONFIRMATIONS {
             self.last_nanos = Some(t);
             self.jump = None;
-            Order::InOrder
+            Order::Taken
         } else {
             self.jump = Some((t, n));
             Order::Jump(previous)
@@ -176,7 +176,7 @@ impl Gate {
                     return Err(Refused::BadRange { t_nanos, anchor_id, range_m });
                 }
                 match self.ranges.check(t_nanos, self.poses.last_nanos) {
-                    Order::InOrder => {}
+                    Order::Taken => {}
                     Order::Backwards(previous_nanos) => {
                         return Err(Refused::RangeBackwards { t_nanos, previous_nanos });
                     }
@@ -188,7 +188,7 @@ impl Gate {
                     return Err(Refused::BadPose { t_nanos, lat_deg, lon_deg, heading_deg });
                 }
                 match self.poses.check(t_nanos, self.ranges.last_nanos) {
-                    Order::InOrder => {}
+                    Order::Taken => {}
                     Order::Backwards(previous_nanos) => return Err(Refused::PoseBackwards { t_nanos, previous_nanos }),
                     Order::Jump(previous_nanos) => return Err(Refused::PoseJump { t_nanos, previous_nanos }),
                 }
