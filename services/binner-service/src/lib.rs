@@ -138,8 +138,9 @@ impl BinnerTask {
             }
         };
         if let Err(rejected) = result {
-            tracing::warn!(%rejected, "sample refused by the binner");
-            metrics.reject(rejected_reason(&rejected));
+            if runtime::worth_logging(metrics.reject(rejected_reason(&rejected))) {
+                tracing::warn!(%rejected, "sample refused by the binner (logged: the first ten of a reason, then the 100th, 1000th, ...)");
+            }
         }
     }
 

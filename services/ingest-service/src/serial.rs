@@ -62,10 +62,12 @@ pub struct SerialConfig {
 
 type Tally = Arc<Mutex<BTreeMap<String, u64>>>;
 
-fn count(tally: &Tally, reason: &str) {
-    if let Ok(mut t) = tally.lock() {
-        *t.entry(reason.to_string()).or_default() += 1;
-    }
+/// Count one refusal for `reason`; whether to log it ([`runtime::worth_logging`]).
+fn count(tally: &Tally, reason: &str) -> bool {
+    let Ok(mut t) = tally.lock() else { return true };
+    let n = t.entry(reason.to_string()).or_default();
+    *n += 1;
+    runtime::worth_logging(*n)
 }
 
 /// The running readers.
@@ -235,8 +237,9 @@ impl Decoder for UwbDecoder {
                             push_readings(&self.readings, t_nanos, out);
                         }
                         Err(e) => {
-                            tracing::warn!(error = %e, "bad NodeFrame2 bytes");
-                            count(tally, "bad_uwb_frame");
+                            if count(tally, "bad_uwb_frame") {
+                                tracing::warn!(error = %e, "bad NodeFrame2 bytes");
+                            }
                         }
                     }
                 }
@@ -247,8 +250,9 @@ impl Decoder for UwbDecoder {
                     let line = match line {
                         Ok(l) => l,
                         Err(e) => {
-                            tracing::warn!(error = %e, "bad UWB line");
-                            count(tally, "bad_uwb_line");
+                            if count(tally, "bad_uwb_line") {
+                                tracing::warn!(error = %e, "bad UWB line");
+                            }
                             continue;
                         }
                     };
@@ -266,8 +270,9 @@ impl Decoder for UwbDecoder {
                     match parsed {
                         Ok(()) => push_readings(&self.readings, t_nanos, out),
                         Err(e) => {
-                            tracing::warn!(error = %e, "bad UWB line");
-                            count(tally, "bad_uwb_line");
+                            if count(tally, "bad_uwb_line") {
+                                tracing::warn!(error = %e, "bad UWB line");
+                            }
                         }
                     }
                 }
@@ -298,8 +303,9 @@ impl Decoder for NmeaDecoder {
             {
                 Ok(s) => s,
                 Err(e) => {
-                    tracing::warn!(error = %e, "NMEA sentence refused");
-                    count(tally, "bad_nmea_sentence");
+                    if count(tally, "bad_nmea_sentence") {
+                        tracing::warn!(error = %e, "NMEA sentence refused");
+                    }
                     continue;
                 }
             };
@@ -315,7 +321,7 @@ impl Decoder for NmeaDecoder {
             }
             let Some((lat_deg, lon_deg)) = sentence.position_deg() else { continue };
             let Some(heading_deg) = self.heading_deg else {
-                count(tally, "pose_without_heading");
+                let _ = count(tally, "pose_without_heading");
                 continue;
             };
             out.push(Event::Pose { t_nanos, lat_deg, lon_deg, heading_deg });

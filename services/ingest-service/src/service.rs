@@ -261,8 +261,9 @@ impl IngestTask {
                 self.published += 1;
             }
             Err(refused) => {
-                tracing::warn!(%refused, "event refused");
-                metrics.reject(refused.reason());
+                if runtime::worth_logging(metrics.reject(refused.reason())) {
+                    tracing::warn!(%refused, "event refused (logged: the first ten of a reason, then the 100th, 1000th, ...)");
+                }
             }
         }
         Ok(())
@@ -352,8 +353,10 @@ pub fn run(config: &IngestConfig) -> anyhow::Result<ServiceReport> {
         SourceConfig::Log { path } => Feed::replay(Replay::log(path)?, config.speed),
         SourceConfig::Serial(serial) => (Feed::Serial(SerialSource::open(serial)?), Vec::new()),
     };
-    for bad in &malformed {
-        tracing::warn!(%bad, "malformed log line");
+    for (k, bad) in malformed.iter().enumerate() {
+        if runtime::worth_logging(k as u64 + 1) {
+            tracing::warn!(%bad, malformed = k + 1, "malformed log line");
+        }
     }
     let mut task = IngestTask {
         feed,

@@ -38,7 +38,7 @@ mod topic;
 pub use cpu_latency::CpuLatencyLimit;
 pub use error::RuntimeError;
 pub use latency::{LatencyHistogram, LatencySummary};
-pub use metrics::Metrics;
+pub use metrics::{Metrics, worth_logging};
 pub use node::{Exit, Flow, Runtime, sleep_unless_signalled};
 pub use report::{RssSampler, ServiceReport, TopicInStats, TopicOutStats, resident_kib};
 pub use seq::{SeqEvent, SeqTracker};

@@ -14,6 +14,21 @@ pub struct Metrics {
     latency: Vec<(String, LatencyHistogram)>,
 }
 
+/// Whether the `n`-th input refused for one reason is worth a log line:
+/// the first ten, then the 100th, 1000th, 10000th... (each with the count so
+/// far), so that a stream of noise costs a handful of lines, not one per
+/// bad line; the counters in the report hold every one.
+pub fn worth_logging(n: u64) -> bool {
+    if n <= 10 {
+        return true;
+    }
+    let mut p: u64 = 100;
+    while p < n {
+        p = p.saturating_mul(10);
+    }
+    p == n
+}
+
 impl Metrics {
     /// Empty counters, and a histogram for each of `latency` (allocated
     /// now, so that recording into them later allocates nothing).
@@ -29,14 +44,16 @@ impl Metrics {
         *Self::entry(&mut self.counters, name) = value;
     }
 
-    /// Count one input refused for `reason`.
-    pub fn reject(&mut self, reason: &str) {
-        self.reject_n(reason, 1);
+    /// Count one input refused for `reason`; the count so far.
+    pub fn reject(&mut self, reason: &str) -> u64 {
+        self.reject_n(reason, 1)
     }
 
-    /// Count `n` inputs refused for `reason` (reported even when 0).
-    pub fn reject_n(&mut self, reason: &str, n: u64) {
-        *Self::entry(&mut self.rejected, reason) += n;
+    /// Count `n` inputs refused for `reason` (reported even when 0); the count so far.
+    pub fn reject_n(&mut self, reason: &str, n: u64) -> u64 {
+        let count = Self::entry(&mut self.rejected, reason);
+        *count += n;
+        *count
     }
 
     /// The histogram `name`: one of those made by [`Self::new`] (found
@@ -79,12 +96,19 @@ mod tests {
     use super::*;
 
     #[test]
+    fn a_stream_of_refusals_is_logged_a_handful_of_times() {
+        let logged: Vec<u64> = (1..=100_000).filter(|n| worth_logging(*n)).collect();
+        assert_eq!(logged, [1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 100, 1000, 10_000, 100_000]);
+        assert!(!worth_logging(u64::MAX - 1));
+    }
+
+    #[test]
     fn counters_refusals_and_histograms_are_kept_by_name() {
         let mut m = Metrics::new(&["step"]);
         m.set("bins", 3);
         m.set("missing", 0);
-        m.reject("late");
-        m.reject("late");
+        assert_eq!(m.reject("late"), 1);
+        assert_eq!(m.reject("late"), 2, "the count so far");
         m.reject_n("held_at_exit", 0);
         m.histogram("step").record_span(1_000, 3_000);
         m.histogram("undeclared").record_span(1_000, 2_000);
