@@ -101,3 +101,43 @@ fn one_range_from_the_far_future_is_refused_and_the_replay_maps_as_without_it() 
     assert_eq!(summary["bins"], clean["bins"], "no bin emitted for the future");
     assert_eq!(map["timeline_digest"], clean_map["timeline_digest"], "the same map, update for update");
 }
+
+#[test]
+fn twelve_stray_ids_do_not_keep_the_real_cones_out_of_the_map() {
+    let dir = out_dir("stray-ids");
+    let mut cmd = conemap();
+    cmd.args(["run", "--sim", "field", "--duration-s", "70", "--speed", "0", "--no-visualiser"])
+        .args(["--instance", &instance("stray-rec"), "--out"])
+        .arg(dir.join("rec"));
+    assert_ok(&run_with_watchdog(cmd, Duration::from_secs(180)), &dir.join("rec"));
+    let log = std::fs::read_to_string(dir.join("rec/events.log")).unwrap();
+    // Twelve ids heard once each, just before the first real range: they take every slot.
+    let first = log.lines().position(|l| l.starts_with("range,")).unwrap();
+    let t: u64 = log.lines().nth(first).unwrap().split(',').nth(1).unwrap().parse().unwrap();
+    let mut lines: Vec<String> = log.lines().map(str::to_string).collect();
+    let heard_once = (0..12u64).map(|k| format!("range,{},{},40.0,0,0", t - 12 + k, 900 + k));
+    lines.splice(first..first, heard_once);
+    let strays = dir.join("strays.log");
+    std::fs::write(&strays, lines.join("\n") + "\n").unwrap();
+    let mut cmd = conemap();
+    cmd.args(["run", "--speed", "0", "--no-visualiser", "--replay"])
+        .arg(&strays)
+        .args(["--instance", &instance("stray"), "--out"])
+        .arg(dir.join("replay"));
+    let out = run_with_watchdog(cmd, Duration::from_secs(180));
+    assert_ok(&out, &dir.join("replay"));
+    let summary = json(&dir.join("replay/summary.json"));
+    // After 30 s of silence the strays' slots go to the real cones, which are mapped.
+    let binner = json(&dir.join("replay/reports/binner.json"));
+    assert!(binner["counters"]["slots_reassigned"].as_u64().unwrap() >= 4, "{binner}");
+    let real: Vec<_> = summary["cones"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|c| !(900..912).contains(&c["anchor_id"].as_u64().unwrap()))
+        .collect();
+    assert_eq!(real.len(), 4, "{summary}");
+    for c in real {
+        assert!(c["error_m"].as_f64().is_some_and(|e| e < 1.5), "{c}");
+    }
+}

@@ -37,6 +37,12 @@ pub const N_MAX_ANCHORS: usize = 12;
 /// ones that own slots before slot assignment decides).
 pub const MAX_ANCHORS_PER_BIN: usize = 2 * N_MAX_ANCHORS;
 
+/// Most cones in a map: the [`N_MAX_ANCHORS`] that own a slot now and those
+/// that owned one earlier in the drive (a zone longer than twelve cones is
+/// passed slot by slot: a cone that has been silent for a while gives its
+/// slot to a new one and stays in the map).
+pub const MAX_MAP_CONES: usize = 64;
+
 /// Most vertices of a work-zone polygon: the convex hull of at most
-/// [`N_MAX_ANCHORS`] cones.
-pub const MAX_POLYGON_VERTICES: usize = N_MAX_ANCHORS;
+/// [`MAX_MAP_CONES`] cones.
+pub const MAX_POLYGON_VERTICES: usize = MAX_MAP_CONES;

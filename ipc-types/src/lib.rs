@@ -16,7 +16,7 @@ use iceoryx2::prelude::ZeroCopySend;
 
 pub mod topics;
 
-pub use formats::{MAX_ANCHORS_PER_BIN, MAX_POLYGON_VERTICES, N_MAX_ANCHORS};
+pub use formats::{MAX_ANCHORS_PER_BIN, MAX_MAP_CONES, MAX_POLYGON_VERTICES, N_MAX_ANCHORS};
 
 /// The pipeline's stages, in order: the index of each one's [`StageStamp`].
 #[repr(usize)]
@@ -268,7 +268,7 @@ pub mod cone_status {
 
 /// The map after a bin: every cone seen so far and the work-zone polygon.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[type_name("conemap::MapState")]
 pub struct MapState {
     /// Sequence, sensor time of the bin's close and stamps.
@@ -281,16 +281,32 @@ pub struct MapState {
     pub n_cones: u32,
     /// Vertices in use in `polygon_m`, counter-clockwise (0 below 3 localised cones).
     pub n_polygon_vertices: u32,
-    /// Cones in slot order.
-    pub cones: [ConeEstimate; N_MAX_ANCHORS],
+    /// Cones: those owning a slot in slot order, then those that gave
+    /// their slot up (silent for a while), oldest first.
+    pub cones: [ConeEstimate; MAX_MAP_CONES],
     /// Work-zone polygon, east/north metres.
     pub polygon_m: [[f64; 2]; MAX_POLYGON_VERTICES],
+}
+
+// By hand: arrays longer than 32 have no `Default`.
+impl Default for MapState {
+    fn default() -> Self {
+        Self {
+            header: Header::default(),
+            bin_index: 0,
+            origin: FrameOrigin::default(),
+            n_cones: 0,
+            n_polygon_vertices: 0,
+            cones: [ConeEstimate::default(); MAX_MAP_CONES],
+            polygon_m: [[0.0; 2]; MAX_POLYGON_VERTICES],
+        }
+    }
 }
 
 impl MapState {
     /// The cones in use.
     pub fn cones(&self) -> &[ConeEstimate] {
-        &self.cones[..(self.n_cones as usize).min(N_MAX_ANCHORS)]
+        &self.cones[..(self.n_cones as usize).min(MAX_MAP_CONES)]
     }
 
     /// The polygon's vertices in use.
@@ -390,8 +406,8 @@ mod tests {
         assert_eq!(offset_of!(MapState, origin), 96);
         assert_eq!(offset_of!(MapState, n_cones), 112);
         assert_eq!(offset_of!(MapState, cones), 120);
-        assert_eq!(offset_of!(MapState, polygon_m), 120 + 12 * 80);
-        assert_eq!(size_of::<MapState>(), 120 + 12 * 80 + 12 * 16);
+        assert_eq!(offset_of!(MapState, polygon_m), 120 + 64 * 80);
+        assert_eq!(size_of::<MapState>(), 120 + 64 * 80 + 64 * 16);
     }
 
     #[test]
@@ -422,8 +438,8 @@ mod tests {
         bin.header_mut().flags = Header::END_OF_STREAM;
         assert_eq!(bin.bin.header.stamps[2].received_mono_nanos, 5);
         assert!(bin.header().is_end_of_stream());
-        let mut map = MapState { n_cones: 40, ..MapState::default() };
-        assert_eq!(map.cones().len(), N_MAX_ANCHORS);
+        let mut map = MapState { n_cones: 400, ..MapState::default() };
+        assert_eq!(map.cones().len(), MAX_MAP_CONES, "a bad count cannot read past the array");
         map.n_cones = 3;
         assert_eq!(map.cones().len(), 3);
     }

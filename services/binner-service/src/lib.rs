@@ -214,6 +214,7 @@ impl Task for BinnerTask {
         metrics.set("bins_emitted", counters.bins_emitted);
         metrics.set("bins_without_pose", counters.bins_without_pose);
         metrics.set("bins_skipped", counters.bins_skipped);
+        metrics.set("slots_reassigned", self.binner.slot_table().reassigned());
         metrics.set("released_on_silence", self.merge.released_silent());
         Ok(())
     }

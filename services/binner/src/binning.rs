@@ -430,7 +430,10 @@ impl Binner {
             && let Some(open) = self.open.pop_front()
         {
             for reading in open.readings[..open.len].iter().flatten() {
-                match self.slots.get_or_assign(reading.anchor_id) {
+                self.slots.heard(reading.anchor_id, reading.t_nanos);
+            }
+            for reading in open.readings[..open.len].iter().flatten() {
+                match self.slots.get_or_assign(reading.anchor_id, reading.t_nanos) {
                     Some(slot) => {
                         bin.slots[slot] = Some(*reading);
                         bin.range_tag_m[slot] = self.pose_at(reading.t_nanos).map(|p| p.tag_m);

@@ -459,6 +459,8 @@ impl Task for MapperTask<'_> {
         metrics.set("observations", c.observations);
         metrics.set("bins_without_pose", c.bins_without_pose);
         metrics.set("failed_updates", c.failed_updates);
+        metrics.set("cones_retired", c.cones_retired);
+        metrics.set("cones_forgotten", c.cones_forgotten);
         if self.config.ranges == online::Ranges::BestFit {
             metrics.set("raw_fits_chosen", c.raw_fits_chosen);
             metrics.set("denoised_fits_chosen", c.denoised_fits_chosen);

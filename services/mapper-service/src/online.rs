@@ -2,7 +2,9 @@
 //! denoised bins arrive, and the convex-hull work zone. Pure: no IPC.
 
 use formats::LocalFrame;
-use ipc_types::{ConeEstimate, DenoisedBin, FrameOrigin, MAX_POLYGON_VERTICES, MapState, N_MAX_ANCHORS, cone_status};
+use ipc_types::{
+    ConeEstimate, DenoisedBin, FrameOrigin, MAX_MAP_CONES, MAX_POLYGON_VERTICES, MapState, N_MAX_ANCHORS, cone_status,
+};
 use mapper::{AnchorOutcome, ConvexPolygon, OnlineAnchor, RangeObservation, SolverOptions};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
@@ -84,6 +86,11 @@ pub struct MapCounters {
     pub raw_fits_chosen: u64,
     /// [`Ranges::BestFit`]: updates whose estimate came from the denoised ranges.
     pub denoised_fits_chosen: u64,
+    /// Cones with a fix whose slot went to another anchor: kept in the map.
+    pub cones_retired: u64,
+    /// Retired cones dropped from the map, oldest first, to stay within
+    /// [`ipc_types::MAX_MAP_CONES`].
+    pub cones_forgotten: u64,
 }
 
 /// Antenna heights above the ground, metres: the tag's (on the vehicle)
@@ -139,9 +146,14 @@ pub struct OnlineMap {
     margin: f64,
     cones: Vec<Cone>,
     scratch: Vec<RangeObservation>,
+    /// Cones that gave their slot up with a fix, oldest first.
+    retired: Vec<ConeEstimate>,
     state: MapState,
     counters: MapCounters,
 }
+
+/// Retired cones kept at most: the map's room beside the slots.
+const MAX_RETIRED: usize = MAX_MAP_CONES - N_MAX_ANCHORS;
 
 impl Default for OnlineMap {
     fn default() -> Self {
@@ -192,6 +204,7 @@ impl OnlineMap {
             margin,
             cones,
             scratch: Vec::with_capacity(WINDOW),
+            retired: Vec::with_capacity(MAX_RETIRED),
             state: MapState::default(),
             counters: MapCounters::default(),
         }
@@ -223,6 +236,17 @@ impl OnlineMap {
             let owner = (b.owned[s] == 1).then_some(b.anchor_id[s]);
             let cone = &mut self.cones[s];
             if owner != cone.anchor_id {
+                // A cone with a fix stays in the map when its slot goes to another anchor.
+                if cone.anchor_id.is_some() && cone.estimate.status != cone_status::PENDING {
+                    let old = cone.estimate;
+                    self.retired.retain(|r| r.anchor_id != old.anchor_id);
+                    if self.retired.len() >= MAX_RETIRED {
+                        self.retired.remove(0);
+                        self.counters.cones_forgotten += 1;
+                    }
+                    self.retired.push(old);
+                    self.counters.cones_retired += 1;
+                }
                 cone.solver.reset();
                 if let Some(raw) = &mut cone.raw {
                     raw.reset();
@@ -280,6 +304,11 @@ impl OnlineMap {
             e.observations = cone.solver.observations().len() as u32;
             match outcome {
                 AnchorOutcome::Converged(fit) | AnchorOutcome::MaxIterations(fit) => {
+                    if e.status == cone_status::PENDING {
+                        // Back in a slot and fixed again: the new fix replaces the retired one.
+                        let id = e.anchor_id;
+                        self.retired.retain(|r| r.anchor_id != id);
+                    }
                     e.status = cone_status::LOCALISED;
                     e.iterations = fit.iterations;
                     e.position_m = fit.position_m;
@@ -306,14 +335,24 @@ impl OnlineMap {
         st.header.t_sensor_nanos = t_sensor_nanos;
         st.origin = origin;
         st.n_cones = 0;
-        let mut points = [[0.0f64; 2]; N_MAX_ANCHORS];
+        let mut points = [[0.0f64; 2]; MAX_MAP_CONES];
         let mut n_points = 0;
-        for cone in self.cones.iter().filter(|c| c.anchor_id.is_some()) {
-            st.cones[st.n_cones as usize] = cone.estimate;
+        let active = self.cones.iter().filter(|c| c.anchor_id.is_some()).map(|c| {
+            // A cone back in a slot but not fixed again shows its retired fix.
+            let retired = self.retired.iter().find(|r| r.anchor_id == c.estimate.anchor_id);
+            match retired {
+                Some(r) if c.estimate.status == cone_status::PENDING => *r,
+                _ => c.estimate,
+            }
+        });
+        let in_slots = |id: u32| self.cones.iter().any(|c| c.anchor_id == Some(id));
+        let retired = self.retired.iter().filter(|r| !in_slots(r.anchor_id)).copied();
+        for estimate in active.chain(retired) {
+            st.cones[st.n_cones as usize] = estimate;
             st.n_cones += 1;
             // A failed update keeps its last fix.
-            if cone.estimate.status != cone_status::PENDING {
-                points[n_points] = cone.estimate.position_m;
+            if estimate.status != cone_status::PENDING {
+                points[n_points] = estimate.position_m;
                 n_points += 1;
             }
         }
@@ -394,6 +433,41 @@ mod tests {
         assert!(Heights { tag_m: f64::NAN, ..Heights::default() }.check().unwrap_err().contains("tag_m"));
         let bad = Heights { cones_m: BTreeMap::from([(7, 500.0)]), ..Heights::default() };
         assert!(bad.check().unwrap_err().contains("cones_m.7"));
+    }
+
+    #[test]
+    fn a_cone_whose_slot_goes_to_another_stays_in_the_map() {
+        // Twelve cones own the slots; then cone 1's slot goes to cone 99 (1 fell silent).
+        let first: Vec<(u32, [f64; 2])> = (0..12).map(|k| (k + 1, [5.0 * k as f64 - 25.0, 6.0])).collect();
+        let mut map = OnlineMap::default();
+        drive(&mut map, &first, 100);
+        let mut second = first.clone();
+        second[0] = (99, [0.0, 14.0]);
+        for k in 100..200 {
+            let tag = [-30.0 + 0.6 * (k % 100) as f64, 2.0 * (k as f64 * 0.05).sin()];
+            map.update(&bin_at(k, tag, &second, |_, p| {
+                let d = (tag[0] - p[0]).hypot(tag[1] - p[1]) as f32;
+                (d, d)
+            }));
+        }
+        let st = map.state();
+        assert_eq!(st.n_cones, 13, "twelve in slots and the retired one");
+        for (id, p) in first.iter().chain(&second[..1]) {
+            let c = st.cones().iter().find(|c| c.anchor_id == *id).expect("in the map");
+            assert_eq!(c.status, cone_status::LOCALISED, "cone {id}");
+            assert!((c.position_m[0] - p[0]).hypot(c.position_m[1] - p[1]) < 1e-3, "cone {id}: {:?}", c.position_m);
+        }
+        assert_eq!(map.counters().cones_retired, 1);
+        // Cone 1 back in a slot, not yet fixed again: it shows its retired fix, once.
+        second[0] = (1, first[0].1);
+        let mut bin = bin_at(200, [0.0, 0.0], &second, |_, _| (1.0, 1.0));
+        bin.bin.mask = [0; N_MAX_ANCHORS];
+        let st = map.update(&bin);
+        let ones: Vec<_> = st.cones().iter().filter(|c| c.anchor_id == 1).collect();
+        assert_eq!(ones.len(), 1);
+        assert_eq!(ones[0].status, cone_status::LOCALISED);
+        assert!(st.cones().iter().any(|c| c.anchor_id == 99), "99 retired in its turn");
+        assert!(st.n_polygon_vertices >= 3);
     }
 
     #[test]
