@@ -16,6 +16,17 @@ fn signal(pid: u64, name: &str) {
     );
 }
 
+/// A recording in `dir/rec`: `seconds` of the simulated field drive, as fast
+/// as the pipeline takes it; its `events.log`.
+fn record_field_drive(dir: &std::path::Path, seconds: &str, name: &str) -> String {
+    let mut cmd = conemap();
+    cmd.args(["run", "--sim", "field", "--duration-s", seconds, "--speed", "0", "--no-visualiser"])
+        .args(["--instance", &instance(name), "--out"])
+        .arg(dir.join("rec"));
+    assert_ok(&run_with_watchdog(cmd, Duration::from_secs(180)), &dir.join("rec"));
+    std::fs::read_to_string(dir.join("rec/events.log")).unwrap()
+}
+
 #[test]
 fn stages_stopped_and_continued_mid_run_lose_nothing() {
     let dir = out_dir("stop-continue");
@@ -49,14 +60,7 @@ fn stages_stopped_and_continued_mid_run_lose_nothing() {
 #[test]
 fn one_range_from_the_far_future_is_refused_and_the_replay_maps_as_without_it() {
     let dir = out_dir("future-stamp");
-    // A recording: 20 s of the simulated drive, as fast as the pipeline takes it.
-    let mut cmd = conemap();
-    cmd.args(["run", "--sim", "field", "--duration-s", "20", "--speed", "0", "--no-visualiser"])
-        .args(["--instance", &instance("future-rec"), "--out"])
-        .arg(dir.join("rec"));
-    let out = run_with_watchdog(cmd, Duration::from_secs(120));
-    assert_ok(&out, &dir.join("rec"));
-    let log = std::fs::read_to_string(dir.join("rec/events.log")).unwrap();
+    let log = record_field_drive(&dir, "20", "future-rec");
 
     // The same recording with one range stamped 1e18 ns (31 years) halfway through.
     let lines: Vec<&str> = log.lines().collect();
@@ -105,12 +109,7 @@ fn one_range_from_the_far_future_is_refused_and_the_replay_maps_as_without_it() 
 #[test]
 fn twelve_stray_ids_do_not_keep_the_real_cones_out_of_the_map() {
     let dir = out_dir("stray-ids");
-    let mut cmd = conemap();
-    cmd.args(["run", "--sim", "field", "--duration-s", "70", "--speed", "0", "--no-visualiser"])
-        .args(["--instance", &instance("stray-rec"), "--out"])
-        .arg(dir.join("rec"));
-    assert_ok(&run_with_watchdog(cmd, Duration::from_secs(180)), &dir.join("rec"));
-    let log = std::fs::read_to_string(dir.join("rec/events.log")).unwrap();
+    let log = record_field_drive(&dir, "70", "stray-rec");
     // Twelve ids heard once each, just before the first real range: they take every slot.
     let first = log.lines().position(|l| l.starts_with("range,")).unwrap();
     let t: u64 = log.lines().nth(first).unwrap().split(',').nth(1).unwrap().parse().unwrap();
