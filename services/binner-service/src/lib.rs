@@ -137,10 +137,10 @@ impl BinnerTask {
                 self.binner.push_pose(PoseSample { t_nanos: e.t_nanos, east_m, north_m, heading_rad: e.heading_rad })
             }
         };
-        if let Err(rejected) = result {
-            if runtime::worth_logging(metrics.reject(rejected_reason(&rejected))) {
-                tracing::warn!(%rejected, "sample refused by the binner (logged: the first ten of a reason, then the 100th, 1000th, ...)");
-            }
+        if let Err(rejected) = result
+            && runtime::worth_logging(metrics.reject(rejected_reason(&rejected)))
+        {
+            tracing::warn!(%rejected, "sample refused by the binner (logged: the first ten of a reason, then the 100th, 1000th, ...)");
         }
     }
 
