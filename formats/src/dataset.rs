@@ -107,6 +107,19 @@ pub enum DatasetError {
         /// What the other arrays imply.
         expected: String,
     },
+    /// An array's header declares more data than its archive entry holds
+    /// (a truncated or forged file): refused before anything is allocated.
+    #[error("{path}: array `{array}` declares {declared} bytes, its entry holds {present}")]
+    Declared {
+        /// The file.
+        path: PathBuf,
+        /// The entry.
+        array: String,
+        /// What its npy header (shape and dtype) says.
+        declared: u64,
+        /// What the archive holds for it.
+        present: u64,
+    },
     /// More slots than the pipeline's fixed capacity.
     #[error("{path}: {slots} anchor slots, more than the {N_MAX_ANCHORS} conemap supports")]
     TooManySlots {
@@ -297,6 +310,7 @@ impl Dataset {
 
     /// Read a split and check it against the format.
     pub fn read_npz(path: &Path) -> Result<Self, DatasetError> {
+        check_declared_sizes(path)?;
         let file = File::open(path).map_err(|source| DatasetError::Io { path: path.into(), source })?;
         let mut npz = NpzReader::new(file).map_err(|source| DatasetError::Read {
             path: path.into(),
@@ -458,6 +472,61 @@ pub fn npz_writer(path: &Path) -> Result<NpzWriter<BufWriter<File>>, DatasetErro
     Ok(NpzWriter::new_with_options(BufWriter::new(file), options))
 }
 
+/// Every array of the npz at `path` holds the bytes its npy header (shape
+/// and dtype) declares, and every entry's size fits in the file: a reader
+/// allocates what the header says before reading, and a 200-byte file that
+/// declares a 52 TB array must be an error, not an abort. (The archives are
+/// stored, not compressed: the workspace's zip has no deflate.)
+fn check_declared_sizes(path: &Path) -> Result<(), DatasetError> {
+    use std::io::Read;
+    let io = |source| DatasetError::Io { path: path.into(), source };
+    let file = File::open(path).map_err(io)?;
+    let file_len = file.metadata().map_err(io)?.len();
+    let mut archive = zip::ZipArchive::new(file).map_err(|e| io(std::io::Error::other(e)))?;
+    for k in 0..archive.len() {
+        let mut entry = archive.by_index(k).map_err(|e| io(std::io::Error::other(e)))?;
+        let name = entry.name().map_or_else(|_| format!("entry {k}"), |n| n.into_owned());
+        let present = entry.size();
+        let declared_err =
+            |declared| DatasetError::Declared { path: path.into(), array: name.clone(), declared, present };
+        if entry.compressed_size() > file_len || present > entry.compressed_size().saturating_mul(1100) + 4096 {
+            return Err(declared_err(present));
+        }
+        // The npy preamble: magic (6), version (2), header length (2 or 4).
+        let mut pre = [0u8; 12];
+        entry.read_exact(&mut pre[..10]).map_err(io)?;
+        let (header_len, offset) = if pre[6] == 1 {
+            (u64::from(u16::from_le_bytes([pre[8], pre[9]])), 10)
+        } else {
+            entry.read_exact(&mut pre[10..12]).map_err(io)?;
+            (u64::from(u32::from_le_bytes([pre[8], pre[9], pre[10], pre[11]])), 12)
+        };
+        if offset + header_len > present {
+            return Err(declared_err(offset + header_len));
+        }
+        let mut header = vec![0u8; header_len as usize];
+        entry.read_exact(&mut header).map_err(io)?;
+        let header = String::from_utf8_lossy(&header);
+        let field = |key: &str| header.split(key).nth(1).map(str::to_string);
+        // 'descr': '<f4' -> 4 bytes an item; 'shape': (a, b, c).
+        let item: u64 = field("'descr':")
+            .and_then(|d| d.split('\'').nth(1).map(|d| d.trim_start_matches(['<', '>', '|', '=']).to_string()))
+            .and_then(|d| d.get(1..).and_then(|n| n.parse().ok()))
+            .unwrap_or(1);
+        let shape = field("'shape':").and_then(|s| s.split(['(', ')']).nth(1).map(str::to_string)).unwrap_or_default();
+        let mut elements: u64 = 1;
+        for dim in shape.split(',').map(str::trim).filter(|d| !d.is_empty()) {
+            let dim: u64 = dim.parse().unwrap_or(u64::MAX);
+            elements = elements.saturating_mul(dim);
+        }
+        let declared = (offset + header_len).saturating_add(elements.saturating_mul(item));
+        if declared > present {
+            return Err(declared_err(declared));
+        }
+    }
+    Ok(())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -476,6 +545,28 @@ mod tests {
         assert_ne!(split_episodes(1440, 8), s, "the split depends on the seed");
         let tiny = split_episodes(3, 1);
         assert_eq!(tiny.train.len() + tiny.val.len() + tiny.test.len(), 3);
+    }
+
+    #[test]
+    fn an_array_declaring_more_than_the_file_holds_is_refused_before_allocating() {
+        let path = temp("forged.npz");
+        let mut npz = NpzWriter::new(File::create(&path).expect("create"));
+        npz.add_array("d_obs", &Array3::<f32>::zeros((1, 2, 2))).expect("add");
+        npz.finish().expect("finish");
+        // The header says 1e9 x 1e6 x 12 floats (48 PB); the entry holds 16 bytes.
+        let bytes = std::fs::read(&path).expect("read");
+        let key = b"'shape': ";
+        let at = bytes.windows(key.len()).position(|w| w == key).expect("the npy header") + key.len();
+        // The header's end (a newline); its padding leaves room for a longer shape.
+        let end = at + bytes[at..].iter().position(|b| *b == b'\n').expect("the header's end");
+        let to = b"(1000000000, 1000000, 12), }";
+        let mut forged = bytes.clone();
+        forged[at..at + to.len()].copy_from_slice(to);
+        forged[at + to.len()..end].fill(b' ');
+        std::fs::write(&path, forged).expect("write");
+        let err = Dataset::read_npz(&path).expect_err("forged").to_string();
+        assert!(err.contains("d_obs") && err.contains("declares"), "{err}");
+        std::fs::remove_file(path).expect("cleanup");
     }
 
     #[test]

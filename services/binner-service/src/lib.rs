@@ -209,6 +209,8 @@ impl Task for BinnerTask {
     fn finish(&mut self, metrics: &mut Metrics) -> anyhow::Result<()> {
         let counters = self.binner.counters();
         metrics.reject_n("held_at_exit", self.merge.held() as u64);
+        // Ranges taken into a bin but dropped when it was emitted: every slot had another owner.
+        metrics.reject_n("slots_full", counters.ranges_rejected_slots_full);
         metrics.set("ranges_binned", counters.ranges_binned);
         metrics.set("poses_accepted", counters.poses_accepted);
         metrics.set("bins_emitted", counters.bins_emitted);

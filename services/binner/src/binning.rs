@@ -245,8 +245,11 @@ impl OpenBin {
             && r.anchor_id == s.anchor_id
         {
             r.n_samples += 1;
-            // Newest wins; exact ties are broken by value so arrival order never matters.
-            if (s.t_nanos, s.range_m.to_bits(), s.labels) > (r.t_nanos, r.range_m.to_bits(), r.labels) {
+            // Newest wins. On a time tie the shorter range wins (NLOS only
+            // lengthens a range), so arrival order never matters and a tie
+            // never favours the longer, likelier reflected, value.
+            let key = |t: u64, m: f32, l: Labels| (t, std::cmp::Reverse(m.to_bits()), l);
+            if key(s.t_nanos, s.range_m, s.labels) > key(r.t_nanos, r.range_m, r.labels) {
                 r.t_nanos = s.t_nanos;
                 r.range_m = s.range_m;
                 r.labels = s.labels;
@@ -644,6 +647,14 @@ mod tests {
     }
 
     #[test]
+    fn a_time_tie_keeps_the_shorter_range_whatever_the_order() {
+        for ranges in [[range(50, 1, 7.0), range(50, 1, 5.0)], [range(50, 1, 5.0), range(50, 1, 7.0)]] {
+            let (bins, _) = bin_all(BinnerConfig::default(), &ranges, &east_track(200, 50));
+            assert_eq!(bins[0].slots[0].map(|r| (r.range_m, r.n_samples)), Some((5.0, 2)));
+        }
+    }
+
+    #[test]
     fn a_jump_of_the_clock_skips_the_empty_bins_and_says_how_many() {
         let hour_ms = 3_600_000;
         let ranges = [range(50, 1, 1.0), range(150, 1, 2.0), range(hour_ms + 50, 1, 3.0)];
@@ -696,14 +707,14 @@ mod tests {
             prop_assert_eq!(c.ranges_binned + c.ranges_rejected_slots_full, c.ranges_accepted);
             let in_bins: u64 = bins.iter().flat_map(|b| b.slots.iter().flatten()).map(|r| u64::from(r.n_samples)).sum();
             prop_assert_eq!(in_bins, c.ranges_binned);
-            // Each kept reading is the newest sample of its anchor in its bin.
+            // Each kept reading is the newest sample of its anchor in its bin (on a time tie, the shortest).
             for bin in &bins {
                 for r in bin.slots.iter().flatten() {
                     let newest = ranges.iter()
                         .filter(|s| s.anchor_id == r.anchor_id && s.t_nanos / 100_000_000 == bin.index)
-                        .map(|s| (s.t_nanos, s.range_m.to_bits()))
+                        .map(|s| (s.t_nanos, std::cmp::Reverse(s.range_m.to_bits())))
                         .max();
-                    prop_assert_eq!(newest, Some((r.t_nanos, r.range_m.to_bits())));
+                    prop_assert_eq!(newest, Some((r.t_nanos, std::cmp::Reverse(r.range_m.to_bits()))));
                 }
             }
         }

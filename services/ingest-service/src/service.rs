@@ -211,10 +211,9 @@ enum Next {
 }
 
 impl Feed {
-    /// A replay at `speed`, and the lines of its log that did not parse.
-    fn replay(mut events: Replay, speed: f64) -> (Self, Vec<eventlog::ParseError>) {
-        let malformed = std::mem::take(&mut events.malformed);
-        (Feed::Replay { events, pacer: Pacer::new(speed) }, malformed)
+    /// A replay at `speed`.
+    fn replay(events: Replay, speed: f64) -> Self {
+        Feed::Replay { events, pacer: Pacer::new(speed) }
     }
 
     /// The next event, once it is due.
@@ -285,7 +284,16 @@ impl Task for IngestTask {
     }
 
     fn step(&mut self, _: &(), out: &mut Outputs, metrics: &mut Metrics) -> anyhow::Result<Flow> {
-        match self.feed.next() {
+        let next = self.feed.next();
+        if let Feed::Replay { events, .. } = &mut self.feed {
+            for bad in events.take_malformed() {
+                self.malformed_lines += 1;
+                if runtime::worth_logging(self.malformed_lines) {
+                    tracing::warn!(%bad, malformed = self.malformed_lines, "malformed log line");
+                }
+            }
+        }
+        match next {
             Next::Event(event) => self.handle(event, out, metrics)?,
             Next::Idle => {}
             Next::End => return Ok(Flow::Stop),
@@ -346,26 +354,14 @@ pub fn run(config: &IngestConfig) -> anyhow::Result<ServiceReport> {
         }
         None => None,
     };
-    // The events are read ahead: that is set-up, not growth.
-    let (feed, malformed) = match &config.source {
+    // A simulated drive is made ahead (set-up, not growth); a log is read as it plays.
+    let feed = match &config.source {
         SourceConfig::Sim { seed, duration_s } => Feed::replay(Replay::simulated(*seed, *duration_s)?, config.speed),
         SourceConfig::Site { layout, seed } => Feed::replay(Replay::site(*layout, *seed)?, config.speed),
         SourceConfig::Log { path } => Feed::replay(Replay::log(path)?, config.speed),
-        SourceConfig::Serial(serial) => (Feed::Serial(SerialSource::open(serial)?), Vec::new()),
+        SourceConfig::Serial(serial) => Feed::Serial(SerialSource::open(serial)?),
     };
-    for (k, bad) in malformed.iter().enumerate() {
-        if runtime::worth_logging(k as u64 + 1) {
-            tracing::warn!(%bad, malformed = k + 1, "malformed log line");
-        }
-    }
-    let mut task = IngestTask {
-        feed,
-        record,
-        gate: Gate::default(),
-        malformed_lines: malformed.len() as u64,
-        read: 0,
-        published: 0,
-    };
+    let mut task = IngestTask { feed, record, gate: Gate::default(), malformed_lines: 0, read: 0, published: 0 };
     service.run((), out, &mut task)
 }
 

@@ -1,16 +1,77 @@
 //! Where events come from: the field simulator or a recorded log (paced
 //! in sensor time), or live serial devices (see [`crate::serial`]).
 
+use std::fs::File;
+use std::io::{BufRead, BufReader, Read};
 use std::path::{Path, PathBuf};
 
 use formats::eventlog::{self, Event};
 
-/// A source of timed events read ahead of time.
+/// A source of timed events: simulated ahead of time, or a recorded log
+/// read line by line (never the whole file in memory; a line is at most
+/// [`MAX_LINE_BYTES`]).
 #[derive(Debug)]
 pub struct Replay {
-    events: std::vec::IntoIter<Event>,
-    /// Lines that did not parse, with the line and what was wrong.
-    pub malformed: Vec<eventlog::ParseError>,
+    events: Events,
+    /// Lines that did not parse, with the line and what was wrong, since
+    /// [`Self::take_malformed`] last took them.
+    malformed: Vec<eventlog::ParseError>,
+}
+
+#[derive(Debug)]
+enum Events {
+    /// Made ahead by the simulator (absent from builds without it).
+    #[cfg_attr(not(feature = "sim"), allow(dead_code))]
+    Ready(std::vec::IntoIter<Event>),
+    Log {
+        reader: BufReader<File>,
+        line_no: usize,
+        buf: Vec<u8>,
+        path: PathBuf,
+    },
+}
+
+/// The longest line a log may hold: a recorded line is under 100 bytes; a
+/// longer one is refused (named by its number) and skipped to its end.
+pub const MAX_LINE_BYTES: usize = 4096;
+
+/// The next line of `reader` into `buf` (without its end), at most
+/// [`MAX_LINE_BYTES`]; `Ok(None)` at the end; `Ok(Some(false))` for a line
+/// that was longer (skipped to its end).
+fn next_line(reader: &mut BufReader<File>, buf: &mut Vec<u8>) -> std::io::Result<Option<bool>> {
+    buf.clear();
+    let n = reader.by_ref().take(MAX_LINE_BYTES as u64 + 1).read_until(b'\n', buf)?;
+    if n == 0 {
+        return Ok(None);
+    }
+    if buf.last() == Some(&b'\n') {
+        buf.pop();
+        if buf.last() == Some(&b'\r') {
+            buf.pop();
+        }
+        return Ok(Some(buf.len() <= MAX_LINE_BYTES));
+    }
+    if buf.len() <= MAX_LINE_BYTES {
+        // The last line, without an end.
+        return Ok(Some(true));
+    }
+    // Too long: skip to the end of the line a chunk at a time.
+    loop {
+        let chunk = reader.fill_buf()?;
+        if chunk.is_empty() {
+            return Ok(Some(false));
+        }
+        match chunk.iter().position(|b| *b == b'\n') {
+            Some(at) => {
+                reader.consume(at + 1);
+                return Ok(Some(false));
+            }
+            None => {
+                let len = chunk.len();
+                reader.consume(len);
+            }
+        }
+    }
 }
 
 /// A source that could not be opened.
@@ -50,7 +111,7 @@ impl Replay {
     pub fn simulated(seed: u64, duration_s: f64) -> Result<Self, SourceError> {
         let preset = sim_feeder::preset::FieldPreset::builtin()?;
         let events = sim_feeder::field::simulate(&preset, seed, duration_s);
-        Ok(Self { events: events.into_iter(), malformed: Vec::new() })
+        Ok(Self { events: Events::Ready(events.into_iter()), malformed: Vec::new() })
     }
 
     /// The simulator is not in this build: always [`SourceError::NoSimulator`].
@@ -64,7 +125,7 @@ impl Replay {
     pub fn site(layout: u64, seed: u64) -> Result<Self, SourceError> {
         let preset = sim_feeder::preset::FieldPreset::builtin()?;
         let events = sim_feeder::sites::draw(layout, &preset).simulate(seed);
-        Ok(Self { events: events.into_iter(), malformed: Vec::new() })
+        Ok(Self { events: Events::Ready(events.into_iter()), malformed: Vec::new() })
     }
 
     /// The simulator is not in this build: always [`SourceError::NoSimulator`].
@@ -73,31 +134,26 @@ impl Replay {
         Err(SourceError::NoSimulator)
     }
 
-    /// Every event of the log at `path`. Lines that do not parse are kept in
-    /// [`Self::malformed`] (the rest of the log still plays).
+    /// The log at `path`, read as it plays: its first line must be the
+    /// format's header. Lines that do not parse (a bad field, bytes that are
+    /// not UTF-8, a line over [`MAX_LINE_BYTES`]) are kept for
+    /// [`Self::take_malformed`] and skipped; the rest of the log still plays.
     pub fn log(path: &Path) -> Result<Self, SourceError> {
-        let text =
-            std::fs::read_to_string(path).map_err(|source| SourceError::Read { path: path.to_path_buf(), source })?;
-        let mut lines = text.lines().enumerate();
-        match lines.next() {
-            Some((_, first)) if first.trim() == eventlog::HEADER => {}
-            other => {
-                return Err(SourceError::NotALog {
-                    path: path.to_path_buf(),
-                    first: other.map(|(_, l)| l.chars().take(80).collect()).unwrap_or_default(),
-                });
-            }
+        let read_err = |source| SourceError::Read { path: path.to_path_buf(), source };
+        let mut reader = BufReader::new(File::open(path).map_err(read_err)?);
+        let mut buf = Vec::new();
+        let first = next_line(&mut reader, &mut buf).map_err(read_err)?;
+        let text = String::from_utf8_lossy(&buf);
+        if first != Some(true) || text.trim() != eventlog::HEADER {
+            return Err(SourceError::NotALog { path: path.to_path_buf(), first: text.chars().take(80).collect() });
         }
-        let mut events = Vec::new();
-        let mut malformed = Vec::new();
-        for (i, line) in lines {
-            match eventlog::parse_line(i + 1, line) {
-                Ok(Some(e)) => events.push(e),
-                Ok(None) => {}
-                Err(e) => malformed.push(e),
-            }
-        }
-        Ok(Self { events: events.into_iter(), malformed })
+        let events = Events::Log { reader, line_no: 1, buf, path: path.to_path_buf() };
+        Ok(Self { events, malformed: Vec::new() })
+    }
+
+    /// The malformed lines met since the last call.
+    pub fn take_malformed(&mut self) -> Vec<eventlog::ParseError> {
+        std::mem::take(&mut self.malformed)
     }
 }
 
@@ -105,7 +161,34 @@ impl Iterator for Replay {
     type Item = Event;
 
     fn next(&mut self) -> Option<Event> {
-        self.events.next()
+        match &mut self.events {
+            Events::Ready(events) => events.next(),
+            Events::Log { reader, line_no, buf, path } => loop {
+                *line_no += 1;
+                let bad = |problem: String, text: &[u8]| eventlog::ParseError {
+                    line: *line_no,
+                    text: String::from_utf8_lossy(&text[..text.len().min(80)]).into_owned(),
+                    problem,
+                };
+                match next_line(reader, buf) {
+                    Ok(None) => return None,
+                    Err(e) => {
+                        // A read error ends the log where it is, and says so.
+                        self.malformed.push(bad(format!("reading {}: {e}; the log ends here", path.display()), b""));
+                        return None;
+                    }
+                    Ok(Some(false)) => self.malformed.push(bad(format!("longer than {MAX_LINE_BYTES} bytes"), buf)),
+                    Ok(Some(true)) => match std::str::from_utf8(buf) {
+                        Err(e) => self.malformed.push(bad(format!("not UTF-8 ({e})"), buf)),
+                        Ok(text) => match eventlog::parse_line(*line_no, text) {
+                            Ok(Some(e)) => return Some(e),
+                            Ok(None) => {}
+                            Err(e) => self.malformed.push(e),
+                        },
+                    },
+                }
+            },
+        }
     }
 }
 
@@ -114,5 +197,30 @@ pub fn event_time(event: &Event) -> Option<u64> {
     match event {
         Event::Pose { t_nanos, .. } | Event::Range { t_nanos, .. } => Some(*t_nanos),
         Event::Origin { .. } | Event::Anchor { .. } => None,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_log_plays_past_bytes_that_are_not_utf8_and_an_endless_line() {
+        let path = std::env::temp_dir().join(format!("conemap-replay-{}.log", std::process::id()));
+        let mut bytes = format!("{}\nrange,1,7,3.5,0,0\n", eventlog::HEADER).into_bytes();
+        bytes.extend_from_slice(b"range,2,7,\xff\xfe,0,0\n");
+        bytes.extend(std::iter::repeat_n(b'x', 100 * MAX_LINE_BYTES));
+        bytes.extend_from_slice(b"\nrange,3,7,4.5,0,0");
+        std::fs::write(&path, bytes).unwrap();
+        let mut replay = Replay::log(&path).unwrap();
+        let events: Vec<Event> = replay.by_ref().collect();
+        assert_eq!(events.len(), 2, "the lines around the bad ones play: {events:?}");
+        let bad = replay.take_malformed();
+        assert_eq!(bad.iter().map(|b| b.line).collect::<Vec<_>>(), [3, 4]);
+        assert!(bad[0].problem.contains("UTF-8") && bad[1].problem.contains("longer than"), "{bad:?}");
+        assert!(bad[1].text.len() <= 80, "a bad line is quoted, not copied");
+        std::fs::write(&path, "not a log\n").unwrap();
+        assert!(matches!(Replay::log(&path), Err(SourceError::NotALog { .. })));
+        std::fs::remove_file(&path).unwrap();
     }
 }
