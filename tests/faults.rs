@@ -140,3 +140,21 @@ fn twelve_stray_ids_do_not_keep_the_real_cones_out_of_the_map() {
         assert!(c["error_m"].as_f64().is_some_and(|e| e < 1.5), "{c}");
     }
 }
+
+#[test]
+fn a_feed_that_cannot_be_written_fails_the_run_and_the_map_is_still_written() {
+    let dir = out_dir("feed-unwritable");
+    // Something in the feed's way that no rename can replace.
+    std::fs::create_dir_all(dir.join("wzdx.geojson/in-the-way")).unwrap();
+    let mut cmd = conemap();
+    cmd.args(["run", "--sim", "field", "--duration-s", "10", "--speed", "0", "--no-visualiser"])
+        .args(["--instance", &instance("feed-unwritable"), "--out"])
+        .arg(&dir);
+    let out = run_with_watchdog(cmd, Duration::from_secs(120));
+    assert!(!out.status.success(), "a run whose feed was never written is not a success");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains("output not written: mapper: wzdx_feed_writes_failed"), "{stderr}");
+    let summary = json(&dir.join("summary.json"));
+    assert_eq!(summary["cones"].as_array().unwrap().len(), 4, "the map went on: {summary}");
+    assert!(dir.join("map.json").is_file());
+}

@@ -76,12 +76,19 @@ pub struct Summary {
     pub latency: BTreeMap<String, LatencySummary>,
     /// Services whose report is missing.
     pub missing_reports: Vec<String>,
+    /// Outputs a service failed to write (`service: counter = n`): the WZDx
+    /// feed, the range record.
+    #[serde(default)]
+    pub write_failures: Vec<String>,
     /// Services the launcher restarted after they were killed.
     pub restarts: BTreeMap<String, u32>,
     /// The PM QoS CPU latency limit during the run: held, off, or why not held.
     #[serde(default)]
     pub cpu_latency_limit: String,
 }
+
+/// Service counters that say an output was not (fully) written.
+const WRITE_FAILURES: [&str; 2] = ["wzdx_feed_writes_failed", "range_record_flush_failed"];
 
 /// The `(id, lat, lon)` of the anchor records among `events`.
 fn anchors(events: &[Event]) -> Vec<(u32, f64, f64)> {
@@ -155,6 +162,7 @@ impl Summary {
         }
         let mut stages = Vec::new();
         let mut missing_reports = Vec::new();
+        let mut write_failures = Vec::new();
         for name in [
             ServiceName::Ingest,
             ServiceName::Binner,
@@ -169,6 +177,11 @@ impl Summary {
                 }
                 continue;
             };
+            for counter in WRITE_FAILURES {
+                if let Some(n) = r.counters.get(counter).filter(|n| **n > 0) {
+                    write_failures.push(format!("{}: {counter} = {n}", r.service));
+                }
+            }
             stages.push(StageRow {
                 service: r.service,
                 exit: r.exit,
@@ -202,6 +215,7 @@ impl Summary {
             stages,
             latency,
             missing_reports,
+            write_failures,
             restarts,
             cpu_latency_limit,
         })
@@ -211,6 +225,7 @@ impl Summary {
     pub fn problems(&self) -> Vec<String> {
         let mut out: Vec<String> =
             self.missing_reports.iter().map(|s| format!("{s} wrote no report (it did not stop cleanly)")).collect();
+        out.extend(self.write_failures.iter().map(|f| format!("output not written: {f}")));
         for s in &self.stages {
             if s.dropped > 0 {
                 out.push(format!("{}: {} messages dropped", s.service, s.dropped));
