@@ -10,12 +10,6 @@ use std::time::Duration;
 
 use common::*;
 
-fn signal(pid: u64, name: &str) {
-    assert!(
-        std::process::Command::new("kill").args([&format!("-{name}"), &pid.to_string()]).status().unwrap().success()
-    );
-}
-
 /// A recording in `dir/rec`: `seconds` of the simulated field drive, as fast
 /// as the pipeline takes it; its `events.log`.
 fn record_field_drive(dir: &std::path::Path, seconds: &str, name: &str) -> String {

@@ -11,18 +11,20 @@ use std::time::Duration;
 
 use common::*;
 
+/// A 40 s field drive at 4x into `dir` whose `stage` is killed (SIGKILL)
+/// once bins flow; the killed process id and the run's output.
+fn kill_mid_run(stage: &str, name: &str, dir: &std::path::Path) -> (u64, std::process::Output) {
+    let child = start_run(&["--sim", "field", "--duration-s", "40", "--speed", "4", "--no-visualiser"], name, dir);
+    std::thread::sleep(Duration::from_secs(2));
+    let pid = json(&dir.join("pids.json"))[stage].as_u64().unwrap();
+    signal(pid, "KILL");
+    (pid, wait_run(child, Duration::from_secs(300)))
+}
+
 #[test]
 fn a_killed_denoiser_is_restarted_and_the_run_completes() {
     let dir = out_dir("restart");
-    // Wait until the pipeline is up and bins flow, then kill the denoiser.
-    let child =
-        start_run(&["--sim", "field", "--duration-s", "40", "--speed", "4", "--no-visualiser"], "restart", &dir);
-    std::thread::sleep(Duration::from_secs(2));
-    let pids = json(&dir.join("pids.json"));
-    let denoiser = pids["denoiser"].as_u64().unwrap();
-    assert!(std::process::Command::new("kill").args(["-KILL", &denoiser.to_string()]).status().unwrap().success());
-
-    let out = wait_run(child, Duration::from_secs(300));
+    let (denoiser, out) = kill_mid_run("denoiser", "restart", &dir);
     let status = out.status;
     let stdout = String::from_utf8_lossy(&out.stdout);
     let summary = json(&dir.join("summary.json"));
@@ -51,12 +53,7 @@ fn a_killed_denoiser_is_restarted_and_the_run_completes() {
 #[test]
 fn a_restarted_binner_s_new_frame_is_moved_into_the_map_s() {
     let dir = out_dir("restart-binner");
-    let child =
-        start_run(&["--sim", "field", "--duration-s", "40", "--speed", "4", "--no-visualiser"], "restart-b", &dir);
-    std::thread::sleep(Duration::from_secs(2));
-    let binner = json(&dir.join("pids.json"))["binner"].as_u64().unwrap();
-    assert!(std::process::Command::new("kill").args(["-KILL", &binner.to_string()]).status().unwrap().success());
-    let out = wait_run(child, Duration::from_secs(300));
+    let (_, out) = kill_mid_run("binner", "restart-b", &dir);
     let summary = json(&dir.join("summary.json"));
     assert_eq!(summary["restarts"]["binner"].as_u64(), Some(1), "{summary}");
     // The new binner took its origin from the first fix it saw; the mapper

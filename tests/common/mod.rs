@@ -117,3 +117,8 @@ pub fn wait_run(mut child: std::process::Child, limit: Duration) -> Output {
     }
     child.wait_with_output().unwrap()
 }
+
+/// Send the signal `name` (`KILL`, `STOP`, ...) to `pid`.
+pub fn signal(pid: u64, name: &str) {
+    assert!(Command::new("kill").args([&format!("-{name}"), &pid.to_string()]).status().unwrap().success());
+}

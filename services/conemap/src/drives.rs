@@ -120,6 +120,8 @@ struct Drive {
     lever_arm: formats::LeverArm,
     tag_height_m: f64,
     cone_heights_m: BTreeMap<u32, f64>,
+    /// The true (or surveyed) cones `(id, lat, lon)`, read once.
+    truth: Vec<(u32, f64, f64)>,
 }
 
 /// One replay's figures.
@@ -242,6 +244,7 @@ fn simulated(args: &EvalDrivesArgs, dir: &Path) -> anyhow::Result<Vec<Drive>> {
         let log = at.join("events.log");
         formats::staged::write_atomically(&log, to_text(&site.simulate(args.seed)).as_bytes())?;
         formats::staged::write_atomically(&at.join("site.json"), serde_json::to_string_pretty(&site)?.as_bytes())?;
+        let truth = crate::summary::anchors_in_log(&log)?;
         drives.push(Drive {
             name,
             family: site.family.name().into(),
@@ -250,6 +253,7 @@ fn simulated(args: &EvalDrivesArgs, dir: &Path) -> anyhow::Result<Vec<Drive>> {
             lever_arm: site.lever_arm,
             tag_height_m: site.tag_height_m,
             cone_heights_m: site.cones.iter().map(|c| (c.anchor_id, c.height_m)).collect(),
+            truth,
         });
     }
     Ok(drives)
@@ -286,6 +290,7 @@ fn recorded(args: &EvalDrivesArgs, dir: &Path) -> anyhow::Result<Vec<Drive>> {
             lever_arm: formats::LeverArm { forward_m: args.forward_m, right_m: args.right_m },
             tag_height_m: args.tag_height_m,
             cone_heights_m: cones.iter().map(|c| (c.anchor_id, c.height_m)).collect(),
+            truth: cones.iter().map(|c| (c.anchor_id, c.lat_deg, c.lon_deg)).collect(),
         });
     }
     Ok(drives)
@@ -374,7 +379,7 @@ fn score(drive: &Drive, v: &Variant, out: &Path) -> anyhow::Result<Run> {
         cones_m: drive.cone_heights_m.clone(),
     };
     let records = mapper_service::range_log::read(&out.join("ranges.csv"))?;
-    let range_error = RangeError::score(&records, &crate::summary::anchors_in_log(&drive.log)?, &heights);
+    let range_error = RangeError::score(&records, &drive.truth, &heights);
     Ok(Run {
         drive: drive.name.clone(),
         family: drive.family.clone(),
