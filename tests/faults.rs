@@ -1,6 +1,7 @@
 //! Faults the pipeline must ride out without losing data or hanging: a
 //! stage stopped and continued (a debugger, `strace -p`, a cgroup freeze,
-//! Ctrl-Z and fg), and a recording with one stamp from the far future.
+//! Ctrl-Z and fg), a recording with one stamp from the far future, stray
+//! ids, an unwritable feed, and a stalled visualiser.
 
 #![allow(clippy::expect_used, clippy::unwrap_used)]
 
@@ -151,4 +152,56 @@ fn a_feed_that_cannot_be_written_fails_the_run_and_the_map_is_still_written() {
     let summary = json(&dir.join("summary.json"));
     assert_eq!(summary["cones"].as_array().unwrap().len(), 4, "the map went on: {summary}");
     assert!(dir.join("map.json").is_file());
+}
+
+#[test]
+fn a_stalled_visualiser_never_holds_the_pipeline_up_and_what_it_missed_is_named() {
+    let dir = out_dir("visualiser-stall");
+    // 120 s of driving at 10x: the visualiser's buffers (512 bins, 4096
+    // ranges) fill in about 5 s of its 7 s stop.
+    let run = ["--sim", "field", "--duration-s", "120", "--speed", "10"];
+    let child = start_run(&run, "visualiser-stall", &dir);
+    let pids = json(&dir.join("pids.json"));
+    let visualiser = pids["visualiser"].as_u64().unwrap();
+    std::thread::sleep(Duration::from_secs(1));
+    signal(visualiser, "STOP");
+    std::thread::sleep(Duration::from_secs(7));
+    signal(visualiser, "CONT");
+    let out = wait_run(child, Duration::from_secs(300));
+    let summary = json(&dir.join("summary.json"));
+    assert!(out.status.success(), "{}\n{summary}", String::from_utf8_lossy(&out.stderr));
+    assert!(summary["bins"].as_u64().unwrap() >= 1199, "the whole drive mapped: {summary}");
+    let localised = summary["cones"].as_array().unwrap().iter().filter(|c| c["status"] == "localised").count();
+    assert_eq!(localised, 4, "{summary}");
+
+    // No stage of the pipeline waited for the visualiser or discarded
+    // anything; what the visualiser missed was discarded for it alone.
+    let mut discarded_for_it = std::collections::BTreeMap::<String, u64>::new();
+    for stage in ["ingest", "binner", "denoiser", "mapper"] {
+        let report = json(&dir.join("reports").join(format!("{stage}.json")));
+        for o in report["outputs"].as_array().unwrap() {
+            assert_eq!(o["discarded"], 0, "{stage}: {o}");
+            *discarded_for_it.entry(o["topic"].as_str().unwrap().to_string()).or_default() +=
+                o["observer_discarded"].as_u64().unwrap();
+        }
+    }
+    let report = json(&dir.join("reports/visualiser.json"));
+    let mut lost_by_it = std::collections::BTreeMap::<String, u64>::new();
+    for i in report["inputs"].as_array().unwrap() {
+        assert_eq!(i["observer"], true, "{i}");
+        lost_by_it.insert(i["topic"].as_str().unwrap().to_string(), i["lost"].as_u64().unwrap());
+    }
+    lost_by_it.retain(|_, n| *n > 0);
+    discarded_for_it.retain(|_, n| *n > 0);
+    assert!(!lost_by_it.is_empty(), "a 7 s stop at 10x fills its buffers: {report}");
+    assert_eq!(lost_by_it, discarded_for_it, "both ends count the same samples");
+    let stages = summary["stages"].as_array().unwrap();
+    let row = stages.iter().find(|s| s["service"] == "visualiser").unwrap();
+    assert_eq!(row["dropped"], 0, "{row}");
+    assert_eq!(row["not_recorded"].as_u64().unwrap(), lost_by_it.values().sum::<u64>(), "{row}");
+    assert!(String::from_utf8_lossy(&out.stdout).contains("messages not recorded"));
+    // Held up a second at a time, the p99 was about 1 s; free of it, milliseconds.
+    let p99 = summary["latency"]["end_to_end_bin_close_to_map_sent"]["p99_us"].as_f64().unwrap();
+    assert!(p99 < 300_000.0, "bin close to map p99 {p99} us");
+    assert!(dir.join("run.rrd").is_file());
 }

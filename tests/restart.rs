@@ -66,3 +66,37 @@ fn a_restarted_binner_s_new_frame_is_moved_into_the_map_s() {
     }
     assert_eq!(cones.len(), 4, "{summary}");
 }
+
+#[test]
+fn a_killed_mapper_rebuilds_its_map_from_its_journal_and_misses_nothing() {
+    let dir = out_dir("restart-mapper");
+    let (mapper_pid, out) = kill_mid_run("mapper", "restart-m", &dir);
+    let summary = json(&dir.join("summary.json"));
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert_eq!(summary["restarts"]["mapper"].as_u64(), Some(1), "{summary}");
+    assert_ne!(json(&dir.join("pids.json"))["mapper"].as_u64(), Some(mapper_pid));
+    // The restarted mapper rebuilt the map it had and took the bins sent
+    // while it was down from the input's history: nothing lost, so success.
+    assert!(out.status.success(), "{stdout}\n{}", String::from_utf8_lossy(&out.stderr));
+    let report = json(&dir.join("reports/mapper.json"));
+    assert!(report["counters"]["bins_recovered"].as_u64().unwrap() > 10, "{report}");
+    assert_eq!(report["counters"]["bins_missing"], 0, "{report}");
+
+    // The same drive without the kill: the same map, update for update.
+    let mut cmd = conemap();
+    cmd.args(["run", "--sim", "field", "--duration-s", "40", "--speed", "4", "--no-visualiser"])
+        .args(["--instance", &instance("restart-m-ref"), "--out"])
+        .arg(dir.join("ref"));
+    assert_ok(&run_with_watchdog(cmd, Duration::from_secs(180)), &dir.join("ref"));
+    let reference = json(&dir.join("ref/map.json"));
+    assert_eq!(json(&dir.join("map.json")), reference, "the map of the killed run is the uninterrupted one's");
+
+    // A mapper started again after its input had ended (the journal holds
+    // the end): it rebuilds and writes the map, and stops at once.
+    std::fs::remove_file(dir.join("map.json")).unwrap();
+    let mut cmd = conemap();
+    cmd.args(["service", "mapper", "--config"]).arg(dir.join("config/mapper.toml"));
+    let out = run_with_watchdog(cmd, Duration::from_secs(60));
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert_eq!(json(&dir.join("map.json")), reference);
+}

@@ -51,7 +51,7 @@ impl Stage {
 /// of the host's monotonic clock (`CLOCK_MONOTONIC`, shared by all processes
 /// on one machine); 0 where the stage has not seen the payload.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend, serde::Serialize, serde::Deserialize)]
 #[type_name("conemap::StageStamp")]
 pub struct StageStamp {
     /// The input arrived (for the binner: the bin closed).
@@ -62,7 +62,7 @@ pub struct StageStamp {
 
 /// The header every payload carries.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend, serde::Serialize, serde::Deserialize)]
 #[type_name("conemap::Header")]
 pub struct Header {
     /// Per-publisher sequence number, 0 for its first sample and one more for
@@ -165,7 +165,7 @@ pub struct AnchorTruth {
 
 /// The local planar frame of a bin: east/north metres from an origin.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend, serde::Serialize, serde::Deserialize)]
 #[type_name("conemap::FrameOrigin")]
 pub struct FrameOrigin {
     /// Origin latitude, WGS84 degrees.
@@ -177,7 +177,7 @@ pub struct FrameOrigin {
 /// One 0.1 s bin: the newest range of each visible anchor in its slot and
 /// the tag pose interpolated to the bin's close.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend, serde::Serialize, serde::Deserialize)]
 #[type_name("conemap::AlignedBin")]
 pub struct AlignedBin {
     /// Sequence, sensor time of the bin's close and stamps.
@@ -218,7 +218,7 @@ pub struct AlignedBin {
 
 /// An aligned bin with its ranges denoised.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend, serde::Serialize, serde::Deserialize)]
 #[type_name("conemap::DenoisedBin")]
 pub struct DenoisedBin {
     /// The bin as the binner sent it (its header's stamps extended).

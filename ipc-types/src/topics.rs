@@ -31,10 +31,13 @@ pub struct Topic {
     /// How long a publisher waits for room in a full subscriber buffer before
     /// it discards the sample for that subscriber.
     pub max_block_ms: u64,
+    /// Samples the publisher keeps for a subscriber that asks for them when
+    /// it connects (a stage started again mid-run).
+    pub history: usize,
 }
 
 const fn topic(name: &'static str, subscriber_buffer: usize) -> Topic {
-    Topic { name, subscriber_buffer, max_subscribers: 8, max_publishers: 2, max_block_ms: 1000 }
+    Topic { name, subscriber_buffer, max_subscribers: 8, max_publishers: 2, max_block_ms: 1000, history: 0 }
 }
 
 /// Raw ranges from ingest ([`crate::RangeEvent`]).
@@ -46,7 +49,9 @@ pub const TRUTH: Topic = topic("ingest/truth", 64);
 /// Aligned bins from the binner ([`crate::AlignedBin`]).
 pub const BINS: Topic = topic("binner/bins", 512);
 /// Denoised bins from the denoiser ([`crate::DenoisedBin`]).
-pub const DENOISED: Topic = topic("denoiser/bins", 512);
+/// The last 256 are kept for a mapper started again (25 s of bins in real
+/// time, 6 s at 4x): it takes what was sent while it was down.
+pub const DENOISED: Topic = Topic { history: 256, ..topic("denoiser/bins", 512) };
 /// Map states from the mapper ([`crate::MapState`]).
 pub const MAP: Topic = topic("mapper/map", 512);
 
@@ -58,6 +63,7 @@ pub const ALL: [Topic; 6] = [RANGES, POSES, TRUTH, BINS, DENOISED, MAP];
 const _: () = assert!(4 * BINS.subscriber_buffer >= 500);
 const _: () = assert!(DENOISED.subscriber_buffer >= BINS.subscriber_buffer);
 const _: () = assert!(MAP.subscriber_buffer >= BINS.subscriber_buffer);
+const _: () = assert!(DENOISED.history <= DENOISED.subscriber_buffer);
 
 impl Topic {
     /// The iceoryx2 service name of this topic in `instance`.

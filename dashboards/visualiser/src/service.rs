@@ -7,8 +7,10 @@
 //! for it (the bin hop measured 44 us with it woken per message against 23 us
 //! without it). Draining every `poll_ms` batches its work between bins; the
 //! buffers (`ipc_types::topics`) hold over a quarter of a second of traffic
-//! at 50x speed, and a full one makes the publisher wait, so nothing is lost
-//! by it.
+//! at 50x speed. It subscribes as an observer: a full buffer of its own
+//! never makes a stage wait (a stalled visualiser once held the pipeline up
+//! a second at a time); the samples it missed are counted on both ends and
+//! named in the run's summary as not recorded.
 
 use std::path::PathBuf;
 use std::time::Duration;
@@ -57,12 +59,12 @@ struct Inputs {
 impl Inputs {
     fn subscribe(service: &Service) -> anyhow::Result<Self> {
         Ok(Self {
-            ranges: service.subscriber(RANGES)?,
-            poses: service.subscriber(POSES)?,
-            truth: service.subscriber(TRUTH)?,
-            bins: service.subscriber(BINS)?,
-            denoised: service.subscriber(DENOISED)?,
-            map: service.subscriber(MAP)?,
+            ranges: service.observer(RANGES)?,
+            poses: service.observer(POSES)?,
+            truth: service.observer(TRUTH)?,
+            bins: service.observer(BINS)?,
+            denoised: service.observer(DENOISED)?,
+            map: service.observer(MAP)?,
         })
     }
 }

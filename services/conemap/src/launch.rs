@@ -62,6 +62,12 @@ impl Files {
     pub fn rrd(&self) -> PathBuf {
         self.out.join("run.rrd")
     }
+
+    /// `OUT/state/mapper.journal`: the bins the mapper took in, for a mapper started again.
+    pub fn mapper_journal(&self) -> PathBuf {
+        self.out.join("state/mapper.journal")
+    }
+
     /// The WZDx device feed.
     pub fn wzdx(&self) -> PathBuf {
         self.out.join("wzdx.geojson")
@@ -130,6 +136,7 @@ fn wire(plan: &RunPlan, files: &Files) -> anyhow::Result<PipelineConfig> {
     p.mapper.common.report = Some(abs(files.report(ServiceName::Mapper))?);
     p.mapper.wzdx = Some(abs(files.wzdx())?);
     p.mapper.map_out = Some(abs(files.map())?);
+    p.mapper.journal = Some(abs(files.mapper_journal())?);
     p.mapper.latency_out = Some(abs(files.latency())?);
     p.mapper.ranges_out = if plan.record_ranges { Some(abs(files.ranges())?) } else { p.mapper.ranges_out };
     p.mapper.common.wait_for_subscribers = vis;
@@ -228,6 +235,7 @@ pub fn run(plan: &RunPlan) -> anyhow::Result<Outcome> {
     let pids = files.out.join("pids.json");
     let mut stale =
         vec![files.rrd(), files.wzdx(), files.latency(), files.map(), files.summary(), pids, files.ranges()];
+    stale.push(files.mapper_journal());
     if plan.event_log {
         stale.push(files.events());
     }

@@ -44,6 +44,10 @@ pub struct StageRow {
     pub sent: u64,
     /// Messages lost (sequence gaps) or discarded (back-pressure) or not sent.
     pub dropped: u64,
+    /// Messages an observer (the visualiser) missed, its buffer full: never
+    /// waited for and not lost to the map, but not in the recording.
+    #[serde(default)]
+    pub not_recorded: u64,
     /// Inputs refused (malformed, invalid), by reason.
     pub rejected: BTreeMap<String, u64>,
     /// Resident memory after set-up and at the end, KiB.
@@ -88,7 +92,7 @@ pub struct Summary {
 }
 
 /// Service counters that say an output was not (fully) written.
-const WRITE_FAILURES: [&str; 2] = ["wzdx_feed_writes_failed", "range_record_flush_failed"];
+const WRITE_FAILURES: [&str; 3] = ["wzdx_feed_writes_failed", "range_record_flush_failed", "journal_writes_failed"];
 
 /// The `(id, lat, lon)` of the anchor records among `events`.
 fn anchors(events: &[Event]) -> Vec<(u32, f64, f64)> {
@@ -187,9 +191,10 @@ impl Summary {
                 exit: r.exit,
                 received: r.inputs.iter().map(|i| i.received).sum(),
                 sent: r.outputs.iter().map(|o| o.sent).sum(),
-                dropped: r.inputs.iter().map(|i| i.lost + i.receive_errors).sum::<u64>()
+                dropped: r.inputs.iter().filter(|i| !i.observer).map(|i| i.lost + i.receive_errors).sum::<u64>()
                     + r.outputs.iter().map(|o| o.discarded + o.send_errors).sum::<u64>()
                     + r.counters.get("bins_missing").copied().unwrap_or(0),
+                not_recorded: r.inputs.iter().filter(|i| i.observer).map(|i| i.lost + i.receive_errors).sum(),
                 rejected: r.rejected.into_iter().filter(|(_, n)| *n > 0).collect(),
                 rss_kib: [r.rss_start_kib, r.rss_end_kib],
                 rss_half_kib: r
@@ -285,6 +290,13 @@ impl Summary {
                 st.rss_half_kib,
                 st.rss_kib[1],
                 rejected.join(" ")
+            );
+        }
+        for st in self.stages.iter().filter(|st| st.not_recorded > 0) {
+            let _ = writeln!(
+                s,
+                "{}: {} messages not recorded (it fell behind; the pipeline did not wait for it)",
+                st.service, st.not_recorded
             );
         }
         let _ = writeln!(s, "CPU latency limit: {}", self.cpu_latency_limit);

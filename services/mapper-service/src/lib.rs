@@ -3,6 +3,7 @@
 //! v4.2 device feed on disk, and the pipeline's latency measured from the
 //! stamps every bin carries.
 
+pub mod journal;
 pub mod online;
 pub mod range_log;
 
@@ -35,6 +36,10 @@ pub struct MapperServiceConfig {
     pub latency_out: Option<PathBuf>,
     /// Record every range the mapper is given here (CSV, [`range_log`]).
     pub ranges_out: Option<PathBuf>,
+    /// Journal every bin here ([`journal`]): a mapper started again with
+    /// the same journal rebuilds its map from it and goes on. The launcher
+    /// puts it in `OUT/state/` and removes it when a new run starts.
+    pub journal: Option<PathBuf>,
     /// Antenna heights of the tag and the cones (the slant-range model).
     pub heights: online::Heights,
     /// The cone solver's settings, `loss` among them (default: Huber, see
@@ -62,6 +67,7 @@ impl Default for MapperServiceConfig {
             map_out: None,
             latency_out: None,
             ranges_out: None,
+            journal: None,
             heights: online::Heights::default(),
             solver: default_solver(),
             ranges: online::Ranges::BestFit,
@@ -330,6 +336,16 @@ struct MapperTask<'a> {
     /// origin from the first fix it sees) and were re-expressed in the map's.
     bins_reframed: u64,
     ranges: Option<range_log::RangeLog>,
+    journal: Option<journal::Journal>,
+    /// The journal held the input's end: this mapper was started again after it.
+    journal_ended: bool,
+    /// After a restart: the close of the last bin the journal held. Bins the
+    /// input's history hands over again up to it are already in the map.
+    resumed_at_close: Option<u64>,
+    /// Bins handed over again after a restart, already in the map.
+    bins_resent: u64,
+    /// What the journal held when this mapper started.
+    recovered: journal::Recovered,
 }
 
 /// `bin` with its positions moved from its own frame into `map`'s (through
@@ -355,13 +371,20 @@ fn reframe(bin: &DenoisedBin, map: ipc_types::FrameOrigin) -> DenoisedBin {
 }
 
 impl MapperTask<'_> {
-    fn map_bin(
-        &mut self,
-        bin: &DenoisedBin,
-        out: &mut Publisher<MapState>,
-        metrics: &mut Metrics,
-    ) -> anyhow::Result<()> {
-        let received = bin.bin.header.stamp(Stage::Mapper).received_mono_nanos;
+    /// `bin` into the map (gaps counted, moved into the map's frame,
+    /// recorded, hashed): the map state it gives.
+    fn take_in(&mut self, bin: &DenoisedBin) -> (DenoisedBin, &MapState) {
+        // Bins sent before this mapper's first (it joined late, and no journal held them) never reached it.
+        if self.last_index.is_none() && bin.bin.index > bin.bin.skipped_before {
+            let missing = bin.bin.index - bin.bin.skipped_before;
+            self.bins_missing += missing;
+            tracing::error!(
+                first = 0,
+                last = bin.bin.index - 1,
+                missing,
+                "bins sent before this mapper joined never reached it"
+            );
+        }
         // Bins the binner skipped (an empty run after a clock jump) are not missing.
         if let Some(last) = self.last_index.filter(|l| bin.bin.index > l + 1 + bin.bin.skipped_before) {
             let missing = bin.bin.index - last - 1 - bin.bin.skipped_before;
@@ -386,21 +409,45 @@ impl MapperTask<'_> {
             }
             _ => bin,
         };
+        let bin = *bin;
         if let Some(log) = &mut self.ranges {
-            log.record(bin);
+            log.record(&bin);
         }
-        let state = self.map.update(bin);
+        let state = self.map.update(&bin);
         hash_state(&mut self.digest, state);
         self.mapped += 1;
+        (bin, state)
+    }
+
+    fn map_bin(
+        &mut self,
+        bin: &DenoisedBin,
+        out: &mut Publisher<MapState>,
+        metrics: &mut Metrics,
+    ) -> anyhow::Result<()> {
+        if let Some(close) = self.resumed_at_close {
+            if bin.bin.header.t_sensor_nanos <= close {
+                self.bins_resent += 1;
+                return Ok(());
+            }
+            self.resumed_at_close = None;
+        }
+        if let Some(j) = &mut self.journal {
+            j.append(&journal::Record::Bin(Box::new(*bin)));
+        }
+        let received = bin.bin.header.stamp(Stage::Mapper).received_mono_nanos;
+        let (bin, state) = self.take_in(bin);
+        let state = *state;
+        let bin = &bin;
         let mut header = bin.bin.header;
         header.stamp_mut(Stage::Mapper).received_mono_nanos = received;
         out.send_with(|p| {
-            *p = *state;
+            *p = state;
             p.header.stamps = header.stamps;
         })?;
         record_spans(metrics, bin, runtime::clock::mono_nanos());
         if let Some(w) = &self.writer {
-            w.offer(state);
+            w.offer(&state);
         }
         Ok(())
     }
@@ -415,8 +462,18 @@ impl Task for MapperTask<'_> {
     }
 
     fn step(&mut self, bins: &Self::Inputs, out: &mut Self::Outputs, metrics: &mut Metrics) -> anyhow::Result<Flow> {
+        if self.journal_ended {
+            // Started again after the input had ended: the journal held it all.
+            return Ok(Flow::Stop);
+        }
         bins.try_drain(|bin| self.map_bin(bin, out, metrics))?;
-        Ok(if bins.ended() { Flow::Stop } else { Flow::Continue })
+        if bins.ended() {
+            if let Some(j) = &mut self.journal {
+                j.append(&journal::Record::End);
+            }
+            return Ok(Flow::Stop);
+        }
+        Ok(Flow::Continue)
     }
 
     fn flush(&mut self, _: runtime::Exit, _: &mut Self::Outputs, _: &mut Metrics) -> anyhow::Result<u64> {
@@ -447,7 +504,8 @@ impl Task for MapperTask<'_> {
         if let Some(path) = &self.config.map_out {
             write_json(path, &map_file(self.map.state(), self.mapped, self.digest.finish(), self.map.fit_choices()))?;
         }
-        if let Some(path) = &self.config.latency_out {
+        // A mapper started again after the end measured nothing: the first one's latency stands.
+        if let Some(path) = self.config.latency_out.as_ref().filter(|p| !(self.journal_ended && p.exists())) {
             write_json(path, &metrics.latency())?;
         }
         let c = self.map.counters();
@@ -456,6 +514,14 @@ impl Task for MapperTask<'_> {
         metrics.set("bins_missing", self.bins_missing);
         metrics.set("bins_skipped", self.bins_skipped);
         metrics.set("bins_reframed", self.bins_reframed);
+        metrics.set("bins_resent", self.bins_resent);
+        metrics.set("bins_recovered", self.recovered.bins);
+        if self.recovered.torn_bytes > 0 {
+            metrics.reject_n("journal_torn_bytes", self.recovered.torn_bytes);
+        }
+        if let Some(j) = &self.journal {
+            metrics.set("journal_writes_failed", j.failed);
+        }
         metrics.set("observations", c.observations);
         metrics.set("bins_without_pose", c.bins_without_pose);
         metrics.set("failed_updates", c.failed_updates);
@@ -477,8 +543,13 @@ pub fn run(config: &MapperServiceConfig) -> anyhow::Result<ServiceReport> {
     config.heights.check().map_err(anyhow::Error::msg)?;
     check_best_fit_margin(config.best_fit_margin).map_err(anyhow::Error::msg)?;
     let service = config.common.service(Stage::Mapper)?;
-    let bins = service.subscriber(topics::DENOISED)?;
-    let out = service.publisher(topics::MAP, config.common.wait_for_subscribers)?;
+    // With a journal, the input's history too: bins sent while this mapper
+    // was down (killed, then started again) are handed over.
+    let bins = if config.journal.is_some() {
+        service.subscriber_with_history(topics::DENOISED)?
+    } else {
+        service.subscriber(topics::DENOISED)?
+    };
     let mut task = MapperTask {
         config,
         writer: config.wzdx.clone().map(|p| FeedWriter::start(p, config.feed.clone())),
@@ -491,7 +562,42 @@ pub fn run(config: &MapperServiceConfig) -> anyhow::Result<ServiceReport> {
         origin: None,
         bins_reframed: 0,
         ranges: config.ranges_out.as_deref().map(range_log::RangeLog::create).transpose()?,
+        journal: None,
+        journal_ended: false,
+        resumed_at_close: None,
+        bins_resent: 0,
+        recovered: journal::Recovered::default(),
     };
+    if let Some(path) = &config.journal {
+        let mut last_close = None;
+        let (journal, recovered) = journal::Journal::open(path, |bin| {
+            last_close = Some(bin.bin.header.t_sensor_nanos);
+            task.take_in(bin);
+        })?;
+        if recovered.bins > 0 || recovered.ended {
+            tracing::warn!(
+                bins = recovered.bins,
+                ended = recovered.ended,
+                torn_bytes = recovered.torn_bytes,
+                "started again: the map rebuilt from the journal"
+            );
+        }
+        task.journal = Some(journal);
+        task.journal_ended = recovered.ended;
+        task.resumed_at_close = last_close;
+        task.recovered = recovered;
+    }
+    // Started again after the end, nobody is left to wait for.
+    let wait = if task.journal_ended { 0 } else { config.common.wait_for_subscribers };
+    let mut out = service.publisher(topics::MAP, wait)?;
+    if task.recovered.bins > 0 && !task.journal_ended {
+        // The rebuilt map goes out at once (and to the feed).
+        let state = *task.map.state();
+        out.send(&state)?;
+        if let Some(w) = &task.writer {
+            w.offer(&state);
+        }
+    }
     service.run(bins, out, &mut task)
 }
 

@@ -35,6 +35,15 @@ pub enum RuntimeError {
         #[source]
         source: NodeCreationFailure,
     },
+    /// A port name is not a valid iceoryx2 port name.
+    #[error("`{name}` is not a valid iceoryx2 port name")]
+    PortName {
+        /// The name.
+        name: String,
+        /// Why iceoryx2 refused it.
+        #[source]
+        source: SemanticStringError,
+    },
     /// A topic's service name (`<instance>/<topic>`) is not a valid iceoryx2 service name.
     #[error("`{name}` is not a valid iceoryx2 service name")]
     ServiceName {

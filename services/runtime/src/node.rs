@@ -9,7 +9,7 @@ use ipc_types::topics::Topic;
 use ipc_types::{Payload, Stage};
 
 use crate::error::RuntimeError;
-use crate::topic::{Publisher, Subscriber, iceoryx2_signal_received};
+use crate::topic::{Publisher, Role, Subscriber, iceoryx2_signal_received};
 
 /// What the loop's callback wants next.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -178,7 +178,21 @@ impl Runtime {
 
     /// Subscribe to `topic`.
     pub fn subscriber<T: Payload>(&self, topic: Topic) -> Result<Subscriber<T>, RuntimeError> {
-        Subscriber::new(&self.node, &self.instance, topic, self.stage)
+        Subscriber::new(&self.node, &self.instance, topic, self.stage, Role::Stage)
+    }
+
+    /// Subscribe to `topic` as the next stage, handed the topic's history
+    /// ([`Topic::history`]) when it connects: a stage started again mid-run
+    /// takes what was sent while it was down (and must skip what it had).
+    pub fn subscriber_with_history<T: Payload>(&self, topic: Topic) -> Result<Subscriber<T>, RuntimeError> {
+        Subscriber::new(&self.node, &self.instance, topic, self.stage, Role::ResumingStage)
+    }
+
+    /// Subscribe to `topic` as an observer: off the real-time path, never
+    /// waited for. Where its buffer is full, the publisher discards the
+    /// sample for it at once (both ends count it).
+    pub fn observer<T: Payload>(&self, topic: Topic) -> Result<Subscriber<T>, RuntimeError> {
+        Subscriber::new(&self.node, &self.instance, topic, self.stage, Role::Observer)
     }
 
     /// Whether SIGINT or SIGTERM has arrived.

@@ -27,6 +27,10 @@ pub struct TopicInStats {
     pub receive_errors: u64,
     /// Whether the end of stream arrived.
     pub ended: bool,
+    /// An observer's subscriber (the visualiser): what it lost was never
+    /// waited for, and is not lost to the pipeline.
+    #[serde(default)]
+    pub observer: bool,
 }
 
 /// One publisher's counters.
@@ -40,6 +44,10 @@ pub struct TopicOutStats {
     pub send_errors: u64,
     /// Deliveries discarded after the back-pressure limit.
     pub discarded: u64,
+    /// Deliveries to observers discarded at once, their buffer full (the
+    /// observer counts them as lost).
+    #[serde(default)]
+    pub observer_discarded: u64,
     /// Sends that had to wait for a full subscriber buffer.
     pub backpressure_waits: u64,
 }

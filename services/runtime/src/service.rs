@@ -254,6 +254,16 @@ impl Service {
         self.rt.subscriber(topic)
     }
 
+    /// Subscribe to `topic` with its history (see [`Runtime::subscriber_with_history`]).
+    pub fn subscriber_with_history<T: Payload>(&self, topic: Topic) -> Result<Subscriber<T>, RuntimeError> {
+        self.rt.subscriber_with_history(topic)
+    }
+
+    /// Subscribe to `topic` as an observer (see [`Runtime::observer`]).
+    pub fn observer<T: Payload>(&self, topic: Topic) -> Result<Subscriber<T>, RuntimeError> {
+        self.rt.observer(topic)
+    }
+
     /// Publish on `topic`, once `wait_for_subscribers` have subscribed.
     pub fn publisher<T: Payload>(
         &self,

@@ -2,7 +2,7 @@
 //! subscriber that drains, checks sequence numbers and counts.
 
 use std::cell::Cell;
-use std::collections::HashMap;
+use std::collections::{HashMap, HashSet};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
@@ -38,7 +38,7 @@ pub(crate) fn open_service<T: Payload>(
         .max_subscribers(topic.max_subscribers)
         .max_publishers(topic.max_publishers)
         .max_nodes(topic.max_subscribers + topic.max_publishers + 2)
-        .history_size(0)
+        .history_size(topic.history)
         .open_or_create()
         .map_err(|source| RuntimeError::PubSubService { name, source })
 }
@@ -64,18 +64,46 @@ pub(crate) fn open_event(
 /// over two ticks of the runtime loop, which receives on every tick.
 pub const CONNECT_GRACE: Duration = Duration::from_millis(300);
 
+/// What a subscriber is to its topic.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum Role {
+    /// The next stage: on the real-time path, waited for.
+    Stage,
+    /// The next stage, handed the topic's history when it connects (a stage
+    /// started again mid-run takes what was sent while it was down).
+    ResumingStage,
+    /// An observer (see [`Subscriber::observer`]).
+    Observer,
+}
+
+/// The port name of an observer's subscriber (see [`Subscriber::observer`]).
+pub const OBSERVER_PORT: &str = "observer";
+
+/// How often a publisher re-reads which of its subscribers are observers,
+/// at most (and whenever their number changes).
+const OBSERVER_REFRESH: Duration = Duration::from_millis(250);
+
 /// Receivers that recently made this publisher wait its full limit: later
 /// samples for them are discarded at once, so one dead or hung subscriber
-/// slows the pipeline by one wait, not one wait per sample.
+/// slows the pipeline by one wait, not one wait per sample. Observers (the
+/// visualiser) are never waited for: a full observer buffer loses the
+/// sample for that observer at once, counted apart.
 #[derive(Debug, Default)]
 struct Backpressure {
     timed_out_at: Mutex<HashMap<u128, Instant>>,
+    /// Subscriber port ids of the observers, as last read.
+    observers: Mutex<HashSet<u128>>,
     discarded: AtomicU64,
+    observer_discarded: AtomicU64,
     waits: AtomicU64,
 }
 
 impl Backpressure {
     fn decide(&self, info: &BackpressureInfo, limit: Duration) -> BackpressureAction {
+        if self.observers.lock().is_ok_and(|o| o.contains(&info.receiver_port_id)) {
+            self.observer_discarded.fetch_add(1, Ordering::Relaxed);
+            return BackpressureAction::DiscardData;
+        }
         let now = Instant::now();
         let Ok(mut timed_out) = self.timed_out_at.lock() else {
             self.discarded.fetch_add(1, Ordering::Relaxed);
@@ -115,6 +143,8 @@ pub struct Publisher<T: Payload> {
     send_errors: u64,
     /// Subscribers a service skeleton waits for before its first send.
     awaited: usize,
+    /// The subscriber count and the time the observers were last read.
+    observers_read: Option<(usize, Instant)>,
 }
 
 impl<T: Payload> std::fmt::Debug for Publisher<T> {
@@ -144,7 +174,18 @@ impl<T: Payload> Publisher<T> {
             .notifier_builder()
             .create()
             .map_err(|source| RuntimeError::Notifier { topic: topic.name, source })?;
-        Ok(Self { topic, service, publisher, notifier, backpressure, stage, seq: 0, send_errors: 0, awaited: 0 })
+        Ok(Self {
+            topic,
+            service,
+            publisher,
+            notifier,
+            backpressure,
+            stage,
+            seq: 0,
+            send_errors: 0,
+            awaited: 0,
+            observers_read: None,
+        })
     }
 
     /// The topic.
@@ -208,6 +249,7 @@ impl<T: Payload> Publisher<T> {
     /// default), stamp its header (sequence number, this stage's send time)
     /// and send it; then wake the subscribers.
     pub fn send_with(&mut self, fill: impl FnOnce(&mut T)) -> Result<(), RuntimeError> {
+        self.read_observers();
         let mut sample = match self.publisher.loan() {
             Ok(s) => s,
             Err(source) => {
@@ -231,6 +273,28 @@ impl<T: Payload> Publisher<T> {
         Ok(())
     }
 
+    /// Re-read which subscribers are observers when their number changed or
+    /// [`OBSERVER_REFRESH`] has passed (a few microseconds: at most
+    /// `max_subscribers` entries in shared memory).
+    fn read_observers(&mut self) {
+        let n = self.subscribers();
+        let now = Instant::now();
+        if self.observers_read.is_some_and(|(seen, at)| seen == n && now.duration_since(at) < OBSERVER_REFRESH) {
+            return;
+        }
+        self.observers_read = Some((n, now));
+        let mut ids = HashSet::new();
+        self.service.dynamic_config().list_subscribers(|details| {
+            if details.subscriber_name.as_str() == OBSERVER_PORT {
+                ids.insert(details.subscriber_id.value());
+            }
+            CallbackProgression::Continue
+        });
+        if let Ok(mut observers) = self.backpressure.observers.lock() {
+            *observers = ids;
+        }
+    }
+
     /// Send a copy of `value` (header stamped as in [`Self::send_with`]).
     pub fn send(&mut self, value: &T) -> Result<(), RuntimeError> {
         self.send_with(|p| *p = *value)
@@ -251,6 +315,8 @@ impl<T: Payload> Publisher<T> {
     pub fn wait_for_drain(&self, timeout: Duration) -> bool {
         let start = Instant::now();
         while self.subscribers() > 0 {
+            // A subscriber started again meanwhile is handed the history (the end of stream in it).
+            let _ = self.publisher.update_connections();
             if start.elapsed() > timeout || iceoryx2_signal_received() {
                 return false;
             }
@@ -266,6 +332,7 @@ impl<T: Payload> Publisher<T> {
             sent: self.seq,
             send_errors: self.send_errors,
             discarded: self.backpressure.discarded.load(Ordering::Relaxed),
+            observer_discarded: self.backpressure.observer_discarded.load(Ordering::Relaxed),
             backpressure_waits: self.backpressure.waits.load(Ordering::Relaxed),
         }
     }
@@ -282,6 +349,8 @@ pub struct Subscriber<T: Payload> {
     subscriber: iceoryx2::port::subscriber::Subscriber<ipc::Service, T, ()>,
     listener: iceoryx2::port::listener::Listener<ipc::Service>,
     stage: Stage,
+    /// An observer's subscriber ([`Self::observer`]).
+    observer: bool,
     // Cells: `drain` takes `&self`, so a loop can hold the listener borrowed
     // for its WaitSet while its callback drains.
     seq: Cell<SeqTracker>,
@@ -301,12 +370,18 @@ impl<T: Payload> Subscriber<T> {
         instance: &str,
         topic: Topic,
         stage: Stage,
+        role: Role,
     ) -> Result<Self, RuntimeError> {
-        let subscriber = open_service::<T>(node, instance, topic)?
-            .subscriber_builder()
-            .buffer_size(topic.subscriber_buffer)
-            .create()
-            .map_err(|source| RuntimeError::Subscriber { topic: topic.name, source })?;
+        let history = if role == Role::ResumingStage { topic.history } else { 0 };
+        let service = open_service::<T>(node, instance, topic)?;
+        let mut builder = service.subscriber_builder().buffer_size(topic.subscriber_buffer).history_request(history);
+        let observer = role == Role::Observer;
+        if observer {
+            let name = PortName::new(OBSERVER_PORT)
+                .map_err(|source| RuntimeError::PortName { name: OBSERVER_PORT.to_string(), source })?;
+            builder = builder.name(&name);
+        }
+        let subscriber = builder.create().map_err(|source| RuntimeError::Subscriber { topic: topic.name, source })?;
         let listener = open_event(node, instance, topic)?
             .listener_builder()
             .create()
@@ -316,6 +391,7 @@ impl<T: Payload> Subscriber<T> {
             subscriber,
             listener,
             stage,
+            observer,
             seq: Cell::new(SeqTracker::default()),
             ended: Cell::new(false),
             receive_errors: Cell::new(0),
@@ -412,6 +488,7 @@ impl<T: Payload> Subscriber<T> {
             stale: seq.stale,
             receive_errors: self.receive_errors.get(),
             ended: self.ended.get(),
+            observer: self.observer,
         }
     }
 }

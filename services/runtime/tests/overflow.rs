@@ -97,3 +97,69 @@ fn end_of_stream_and_stamps_cross_the_topic() {
     let received = h.stamp(Stage::Binner).received_mono_nanos;
     assert!(sent > 0 && received >= sent, "{h:?}");
 }
+
+#[test]
+fn an_observer_that_stops_reading_is_never_waited_for_and_what_it_missed_is_counted() {
+    let instance = format!("rt-observer-{}", std::process::id());
+    let capacity = topics::RANGES.subscriber_buffer as u64;
+    let extra = 100;
+    let rt = Runtime::new_named(&instance, "all", Stage::Binner).unwrap();
+    let stage = rt.subscriber::<RangeEvent>(topics::RANGES).unwrap();
+    let observer = rt.observer::<RangeEvent>(topics::RANGES).unwrap();
+    let mut publisher = rt.publisher::<RangeEvent>(topics::RANGES).unwrap();
+    // One sample through, so that both subscribers have opened their connections.
+    publisher.send_with(|e| e.anchor_id = 0).unwrap();
+    assert_eq!(stage.drain(|_| {}), 1);
+    assert_eq!(observer.drain(|_| {}), 1);
+
+    let start = Instant::now();
+    let mut to_stage = 0;
+    for i in 1..=capacity + extra {
+        publisher.send_with(|e| e.anchor_id = i as u32).unwrap();
+        to_stage += stage.drain(|_| {});
+    }
+    let took = start.elapsed();
+    let stats = publisher.stats();
+    assert_eq!(to_stage as u64, capacity + extra, "the stage got every sample");
+    assert_eq!((stats.discarded, stats.backpressure_waits), (0, 0), "{stats:?}");
+    assert_eq!(stats.observer_discarded, extra, "{stats:?}");
+    assert!(took < Duration::from_millis(topics::RANGES.max_block_ms), "no wait for the observer: {took:?}");
+
+    // The observer reads again: the samples it had room for, then the gap.
+    let mut seen = Vec::new();
+    observer.drain(|e| seen.push(e.anchor_id));
+    assert_eq!(seen, (1..=capacity as u32).collect::<Vec<_>>());
+    publisher.send_with(|e| e.anchor_id = 7777).unwrap();
+    observer.drain(|e| seen.push(e.anchor_id));
+    assert_eq!(seen.last(), Some(&7777));
+    let s = observer.stats();
+    assert!(s.observer);
+    assert_eq!((s.lost, s.gaps), (extra, 1), "{s:?}");
+}
+
+#[test]
+fn a_stage_started_again_is_handed_the_history_it_missed() {
+    let instance = format!("rt-history-{}", std::process::id());
+    let history = topics::DENOISED.history as u64;
+    let rt = Runtime::new_named(&instance, "all", Stage::Mapper).unwrap();
+    let mut publisher = rt.publisher::<ipc_types::DenoisedBin>(topics::DENOISED).unwrap();
+    let first = rt.subscriber::<ipc_types::DenoisedBin>(topics::DENOISED).unwrap();
+    publisher.send_with(|b| b.bin.index = 0).unwrap();
+    assert_eq!(first.drain(|_| {}), 1);
+    for i in 1..history + 40 {
+        publisher.send_with(|b| b.bin.index = i).unwrap();
+    }
+    drop(first);
+    // A plain subscriber joins with nothing; one asking for history is handed the newest.
+    let plain = rt.subscriber::<ipc_types::DenoisedBin>(topics::DENOISED).unwrap();
+    let resumed = rt.subscriber_with_history::<ipc_types::DenoisedBin>(topics::DENOISED).unwrap();
+    publisher.send_with(|b| b.bin.index = history + 40).unwrap();
+    publisher.send_with(|b| b.bin.index = history + 41).unwrap();
+    let mut got = Vec::new();
+    resumed.drain(|b| got.push(b.bin.index));
+    // The `history` samples sent before it joined (40 ..= history + 39), then the new ones.
+    assert_eq!(got, (40..=history + 41).collect::<Vec<_>>());
+    let mut plain_got = Vec::new();
+    plain.drain(|b| plain_got.push(b.bin.index));
+    assert_eq!(plain_got, vec![history + 40, history + 41]);
+}
