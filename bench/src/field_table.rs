@@ -61,7 +61,7 @@ pub struct FieldRequest {
 impl FieldRequest {
     fn sizes(&self) -> (SitesRequest, u64) {
         let (train, val, test, trapezoid) = if self.quick { (4, 2, 4, 24) } else { (300, 40, 60, 200) };
-        (SitesRequest { train, val, test, seed: self.seed }, trapezoid)
+        (SitesRequest { train, val, test, seed: self.seed, target: formats::RangeTarget::Close }, trapezoid)
     }
 }
 

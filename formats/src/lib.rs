@@ -24,6 +24,7 @@ pub mod staged;
 pub mod stats;
 
 pub use frame::{LeverArm, LocalFrame};
+pub use range::RangeTarget;
 pub use rng::rng_for;
 
 /// Anchor slots per bin, per episode and per model input (the paper's `N_max`).

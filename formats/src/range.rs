@@ -21,6 +21,49 @@ pub fn planar_range(pose: [f32; 2], anchor: [f32; 2]) -> f32 {
     planar_m([f64::from(pose[0]), f64::from(pose[1])], [f64::from(anchor[0]), f64::from(anchor[1])]) as f32
 }
 
+/// The instant a range target, and so a denoiser's output, is the range at.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum RangeTarget {
+    /// The bin's close, where the bin's tag pose is: the paper's grid. A
+    /// model must then carry each range from when it was measured (up to a
+    /// bin earlier, at an instant it is not told) to the close.
+    #[default]
+    Close,
+    /// Where the bin's range was measured (the tag position the binner keeps
+    /// beside it): the model only corrects the measurement, and the mapper
+    /// solves its output against that position, as it does raw ranges.
+    Measured,
+}
+
+impl RangeTarget {
+    /// The name in files and on command lines.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::Close => "close",
+            Self::Measured => "measured",
+        }
+    }
+}
+
+impl std::fmt::Display for RangeTarget {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+impl std::str::FromStr for RangeTarget {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s {
+            "close" => Ok(Self::Close),
+            "measured" => Ok(Self::Measured),
+            other => Err(format!("unknown range target `{other}` (close, measured)")),
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -226,11 +226,23 @@ pub struct DenoisedBin {
     /// Denoised range per slot, 0 where masked.
     pub denoised_m: [f32; N_MAX_ANCHORS],
     /// 1 where `denoised_m` are the raw ranges themselves (method `raw`),
-    /// each measured where `range_tag_m` says; 0 for a denoiser's output,
-    /// which is the range at the bin's close (its training target).
+    /// each measured where `range_tag_m` says; 0 for a denoiser's output.
     pub passthrough: u8,
+    /// 1 where a denoiser's output is the range where `range_tag_m` says
+    /// (its training target was the range where it was measured); 0 where it
+    /// is the range at the bin's close, where `tag_m` is.
+    pub at_measurement: u8,
     /// Padding, always 0.
-    pub reserved: [u8; 7],
+    pub reserved: [u8; 6],
+}
+
+impl DenoisedBin {
+    /// Where the tag was for slot `slot`'s `denoised_m`: where its range
+    /// was measured for raw ranges and models trained on that instant, the
+    /// bin's close otherwise.
+    pub fn denoised_tag_m(&self, slot: usize) -> [f64; 2] {
+        if self.passthrough == 1 || self.at_measurement == 1 { self.bin.range_tag_m[slot] } else { self.bin.tag_m }
+    }
 }
 
 /// What the mapper knows of one cone.

@@ -241,17 +241,21 @@ pub struct FieldSummary {
 /// height, so the true ranges are slant ranges over the same height.
 pub fn bin_events(preset: &FieldPreset, events: &[Event]) -> Result<FieldBins, FieldError> {
     let dz = preset.site.tag_height_m - preset.site.anchor_height_m;
-    bin_drive(&preset.binning, preset.lever_arm, &|_| dz, events)
+    bin_drive(&preset.binning, preset.lever_arm, &|_| dz, formats::RangeTarget::Close, events)
 }
 
 /// [`bin_events`] for any drive: `binning` and `lever_arm` as the vehicle
 /// had them, `height_m(anchor id)` the tag's antenna height above that
 /// anchor's (the true range `d_gt` is the slant range over it, and the
-/// dataset's `height` array holds it).
+/// dataset's `height` array holds it). `target` says where `d_gt` is taken
+/// for a slot that holds a range: at the bin's close, or where the tag was
+/// when that range was measured ([`formats::RangeTarget`]); slots without
+/// one take it at the close.
 pub fn bin_drive(
     binning: &crate::preset::FieldBinning,
     lever_arm: formats::LeverArm,
     height_m: &dyn Fn(u32) -> f64,
+    target: formats::RangeTarget,
     events: &[Event],
 ) -> Result<FieldBins, FieldError> {
     let config = BinnerConfig {
@@ -318,7 +322,11 @@ pub fn bin_drive(
             data.pose[[e, t, 1]] = p[1];
             for (slot, anchor) in anchors.iter().enumerate() {
                 let Some(a) = anchor else { continue };
-                data.d_gt[[e, t, slot]] = slant_m(f64::from(planar_range(p, *a)), heights[slot]) as f32;
+                let at = match (target, bin.slots[slot], bin.range_tag_m[slot]) {
+                    (formats::RangeTarget::Measured, Some(_), Some(m)) => [m[0] as f32, m[1] as f32],
+                    _ => p,
+                };
+                data.d_gt[[e, t, slot]] = slant_m(f64::from(planar_range(at, *a)), heights[slot]) as f32;
                 if let Some(r) = bin.slots[slot] {
                     data.mask[[e, t, slot]] = 1;
                     data.d_obs[[e, t, slot]] = r.range_m;

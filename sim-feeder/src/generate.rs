@@ -115,7 +115,11 @@ const ARRAYS: [(&str, &str, &str); 12] = [
     ("pose", "f32", "[E,T,2] tag east/north, m"),
     ("d_obs", "f32", "[E,T,N] observed range, m; 0 where mask is 0"),
     ("mask", "u8", "[E,T,N] 1 where observed"),
-    ("d_gt", "f32", "[E,T,N] slant range sqrt(|pose - anchor|^2 + height^2) on valid slots, m"),
+    (
+        "d_gt",
+        "f32",
+        "[E,T,N] slant range sqrt(|pose - anchor|^2 + height^2) on valid slots (sites: at meta.json's range_target), m",
+    ),
     ("nlos", "u8", "[E,T,N] NLOS indicator"),
     ("burst", "u8", "[E,T,N] burst-segment indicator"),
     ("anchors", "f32", "[E,N,2] anchor east/north, m"),
@@ -235,6 +239,8 @@ pub struct SitesRequest {
     pub test: u64,
     /// Seed of the drives' noise and radio timing (the layouts come from their ids).
     pub seed: u64,
+    /// Where `d_gt` is taken ([`field::bin_drive`]).
+    pub target: formats::RangeTarget,
 }
 
 /// The seed one drive of a sites dataset is simulated with.
@@ -250,6 +256,8 @@ struct SitesMeta<'a> {
     tool: &'static str,
     regime: &'static str,
     seed: u64,
+    /// Where `d_gt` is taken for a slot with a range.
+    range_target: formats::RangeTarget,
     rate_hz: f64,
     splits: SplitShapes,
     /// Layout ids of each split, first and one past the last.
@@ -302,6 +310,7 @@ pub fn generate_sites(
                 &base.binning,
                 drive.lever_arm,
                 &|id| heights.get(&id).copied().unwrap_or(0.0),
+                request.target,
                 &events,
             )?;
             let data = bins.dataset;
@@ -330,6 +339,7 @@ pub fn generate_sites(
         tool: crate::TOOL_VERSION,
         regime: "sites",
         seed: request.seed,
+        range_target: request.target,
         rate_hz: 1.0 / base.binning.bin_s,
         splits: SplitShapes { train: splits[0].shape(), val: splits[1].shape(), test: splits[2].shape() },
         split_layouts: ranges,

@@ -51,6 +51,11 @@ enum Command {
         /// The field preset the drives vary (bin width, episode length, base noise).
         #[arg(long)]
         preset: Option<PathBuf>,
+        /// Where `d_gt` is taken for a slot with a range: at the bin's close
+        /// (`close`, the paper's grid) or where the tag was when the range was
+        /// measured (`measured`).
+        #[arg(long, default_value_t = formats::RangeTarget::Close)]
+        range_target: formats::RangeTarget,
         #[command(flatten)]
         target: Target,
     },
@@ -136,14 +141,22 @@ fn main() -> anyhow::Result<()> {
             );
             print!("{}", stats::markdown(&format!("{} test split", regime.name()), &stats::compute(&generated.test)));
         }
-        Command::Sites { train_layouts, val_layouts, test_layouts, preset, target: Target { seed, out } } => {
+        Command::Sites {
+            train_layouts,
+            val_layouts,
+            test_layouts,
+            preset,
+            range_target,
+            target: Target { seed, out },
+        } => {
             let (base, source) = match &preset {
                 Some(path) => (sim_feeder::preset::FieldPreset::from_file(path)?, path.display().to_string()),
                 None => (sim_feeder::preset::FieldPreset::builtin()?, "built-in presets/field.toml".to_string()),
             };
             let bar = progress_bar()?;
             let started = Instant::now();
-            let request = SitesRequest { train: train_layouts, val: val_layouts, test: test_layouts, seed };
+            let request =
+                SitesRequest { train: train_layouts, val: val_layouts, test: test_layouts, seed, target: range_target };
             let generated = generate_sites(&base, &source, request, &out, &bar)?;
             let [train, val, test] = generated.sizes;
             println!(

@@ -499,4 +499,35 @@ mod tests {
         }
         assert!(is_test_layout(TEST_LAYOUTS_FROM) && !is_test_layout(TEST_LAYOUTS_FROM - 1));
     }
+
+    #[test]
+    fn a_near_clean_drive_s_ranges_are_good_where_they_were_measured_not_at_the_close() {
+        let (layout, d) = (0..100).map(|id| (id, draw(id, &base()))).find(|(_, d)| d.severity < 0.05).unwrap();
+        let heights: std::collections::BTreeMap<u32, f64> = d.height_differences_m().into_iter().collect();
+        let events = d.simulate(1);
+        let mae = |target| {
+            let bins = crate::field::bin_drive(
+                &base().binning,
+                d.lever_arm,
+                &|id| heights.get(&id).copied().unwrap_or(0.0),
+                target,
+                &events,
+            )
+            .unwrap();
+            let data = bins.dataset;
+            let (mut sum, mut n) = (0.0f64, 0usize);
+            for ((m, o), g) in data.mask.iter().zip(&data.d_obs).zip(&data.d_gt) {
+                if *m == 1 {
+                    sum += f64::from((o - g).abs());
+                    n += 1;
+                }
+            }
+            sum / n as f64
+        };
+        let (close, measured) = (mae(formats::RangeTarget::Close), mae(formats::RangeTarget::Measured));
+        // Good ranges are good to a few centimetres where they were measured;
+        // at the close they are off by however far the tag moved since.
+        assert!(measured < 0.06, "layout {layout}: {measured} m at the measurement");
+        assert!(measured < close, "layout {layout}: {measured} m measured, {close} m at the close");
+    }
 }

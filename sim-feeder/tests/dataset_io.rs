@@ -81,7 +81,7 @@ fn a_sites_dataset_splits_by_layout_id_and_its_truth_is_the_slant_range() {
     use sim_feeder::generate::{SitesRequest, generate_sites};
     use sim_feeder::sites::is_test_layout;
     let base = sim_feeder::preset::FieldPreset::builtin().expect("preset");
-    let request = SitesRequest { train: 3, val: 1, test: 2, seed: 5 };
+    let request = SitesRequest { train: 3, val: 1, test: 2, seed: 5, target: formats::RangeTarget::Close };
     let (dir, again) = (temp("sites"), temp("sites-again"));
     let bar = indicatif::ProgressBar::hidden();
     let generated = generate_sites(&base, "built-in", request, &dir, &bar).expect("generate");

@@ -8,7 +8,8 @@ use burn::tensor::Device;
 use denoisers::proposed::{PoseEncoding, ProposedConfig};
 
 fn small() -> ProposedConfig {
-    ProposedConfig { hidden: 16, decoder_hidden: 16, same_step_feature: true, pose_encoding: PoseEncoding::Absolute }
+    // The paper's network (absolute pose, the close as target), tiny.
+    ProposedConfig { hidden: 16, decoder_hidden: 16, same_step_feature: true, ..ProposedConfig::paper() }
 }
 
 #[test]
@@ -28,6 +29,7 @@ fn two_stage_training_beats_the_raw_input() {
             decoder_hidden: 16,
             same_step_feature: false,
             pose_encoding: PoseEncoding::Absolute,
+            target: Default::default(),
         },
         stage1_epochs: 1,
         stage2_epochs: 6,

@@ -265,6 +265,7 @@ fn main() -> anyhow::Result<()> {
         decoder_hidden: hidden,
         same_step_feature,
         pose_encoding: Default::default(),
+        target: Default::default(),
     };
     // The decoder question: both variants on the challenging regime.
     let mut variants = Vec::new();

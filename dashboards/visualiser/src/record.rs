@@ -20,6 +20,7 @@
 //! | `ranges/events/<anchor_id>` | `Scalars` | [`RangeEvent::range_m`] |
 //! | `ranges/raw/<anchor_id>` | `Scalars` | [`AlignedBin::range_m`] where masked in |
 //! | `ranges/denoised/<anchor_id>` | `Scalars` | [`DenoisedBin::denoised_m`] where masked in |
+//! | `ranges/{events,raw,denoised}/untracked` | `Scalars` | the same, of anchors beyond [`MAX_TRACKED_ANCHORS`] |
 //! | `vehicle/heading_deg` | `Scalars` | [`PoseEvent::heading_rad`] |
 //! | `map/localised_cones` | `Scalars` | [`MapState::cones`] |
 //!
@@ -30,7 +31,10 @@
 //!
 //! The recorder's own memory is bounded: the tag path is decimated to at most
 //! [`MAX_PATH_POINTS`] points, and at most [`MAX_TRACKED_ANCHORS`] anchors get
-//! cached entity paths and truth.
+//! entities of their own and truth; the ranges of any anchor beyond share
+//! the `untracked` entities (counted), so that a stream of stray ids does
+//! not grow the recording's entity tree (or the viewer's memory) without
+//! bound.
 
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -130,11 +134,14 @@ pub struct RecorderCounters {
     pub maps: u64,
     /// Times the map's frame origin was set or changed.
     pub frame_changes: u64,
+    /// Ranges of anchors beyond [`MAX_TRACKED_ANCHORS`], logged to the
+    /// shared `untracked` entities.
+    pub ranges_untracked: u64,
 }
 
 impl RecorderCounters {
     /// Name and value of each counter, for a service report.
-    pub fn entries(&self) -> [(&'static str, u64); 9] {
+    pub fn entries(&self) -> [(&'static str, u64); 10] {
         [
             ("ranges_logged", self.ranges),
             ("poses_logged", self.poses),
@@ -145,6 +152,7 @@ impl RecorderCounters {
             ("denoised_logged", self.denoised),
             ("maps_logged", self.maps),
             ("frame_changes", self.frame_changes),
+            ("ranges_untracked", self.ranges_untracked),
         ]
     }
 }
@@ -254,11 +262,11 @@ struct AnchorEntities {
 }
 
 impl AnchorEntities {
-    fn new(anchor_id: u32) -> Self {
+    fn new(name: &str) -> Self {
         Self {
-            events: EntityPath::from(format!("ranges/events/{anchor_id}")),
-            raw: EntityPath::from(format!("ranges/raw/{anchor_id}")),
-            denoised: EntityPath::from(format!("ranges/denoised/{anchor_id}")),
+            events: EntityPath::from(format!("ranges/events/{name}")),
+            raw: EntityPath::from(format!("ranges/raw/{name}")),
+            denoised: EntityPath::from(format!("ranges/denoised/{name}")),
         }
     }
 }
@@ -270,6 +278,8 @@ pub struct Recorder {
     frame: Option<MapFrame>,
     truth_lat_lon_deg: BTreeMap<u32, [f64; 2]>,
     anchors: BTreeMap<u32, AnchorEntities>,
+    /// The shared entities of anchors beyond [`MAX_TRACKED_ANCHORS`], once named.
+    untracked: Option<AnchorEntities>,
     path: TagPath,
     path_bins: u64,
     /// Reused for every map: the cones shown and their ellipses.
@@ -303,6 +313,7 @@ impl Recorder {
             frame: None,
             truth_lat_lon_deg: BTreeMap::new(),
             anchors: BTreeMap::new(),
+            untracked: None,
             path: TagPath::new(MAX_PATH_POINTS),
             path_bins: 0,
             cone_points: Vec::with_capacity(ipc_types::MAX_MAP_CONES),
@@ -357,27 +368,38 @@ impl Recorder {
         self.stream.set_time(SENSOR_TIME, TimeCell::from_duration_nanos(nanos));
     }
 
-    /// The cached entity paths of `anchor_id`, with their series named on first sight.
+    /// The cached entity paths of `anchor_id`, with their series named on
+    /// first sight; the shared `untracked` ones once [`MAX_TRACKED_ANCHORS`]
+    /// anchors have their own.
     fn anchor(&mut self, anchor_id: u32) -> Result<AnchorEntities, RecordError> {
         if let Some(entities) = self.anchors.get(&anchor_id) {
             return Ok(entities.clone());
         }
-        let entities = AnchorEntities::new(anchor_id);
-        if self.anchors.len() < MAX_TRACKED_ANCHORS {
-            self.stream
-                .log_static(entities.events.clone(), &SeriesPoints::new().with_names([format!("event {anchor_id}")]))
-                .map_err(logged("ranges/events"))?;
-            self.stream
-                .log_static(entities.raw.clone(), &SeriesLines::new().with_names([format!("raw {anchor_id}")]))
-                .map_err(logged("ranges/raw"))?;
-            self.stream
-                .log_static(
-                    entities.denoised.clone(),
-                    &SeriesLines::new().with_names([format!("denoised {anchor_id}")]),
-                )
-                .map_err(logged("ranges/denoised"))?;
-            self.anchors.insert(anchor_id, entities.clone());
+        if self.anchors.len() >= MAX_TRACKED_ANCHORS {
+            self.counters.ranges_untracked += 1;
+            if let Some(entities) = &self.untracked {
+                return Ok(entities.clone());
+            }
+            let entities = self.name_series(AnchorEntities::new("untracked"), "untracked")?;
+            self.untracked = Some(entities.clone());
+            return Ok(entities);
         }
+        let entities = self.name_series(AnchorEntities::new(&anchor_id.to_string()), &anchor_id.to_string())?;
+        self.anchors.insert(anchor_id, entities.clone());
+        Ok(entities)
+    }
+
+    /// Name the series of `entities` after `name`.
+    fn name_series(&self, entities: AnchorEntities, name: &str) -> Result<AnchorEntities, RecordError> {
+        self.stream
+            .log_static(entities.events.clone(), &SeriesPoints::new().with_names([format!("event {name}")]))
+            .map_err(logged("ranges/events"))?;
+        self.stream
+            .log_static(entities.raw.clone(), &SeriesLines::new().with_names([format!("raw {name}")]))
+            .map_err(logged("ranges/raw"))?;
+        self.stream
+            .log_static(entities.denoised.clone(), &SeriesLines::new().with_names([format!("denoised {name}")]))
+            .map_err(logged("ranges/denoised"))?;
         Ok(entities)
     }
 
@@ -669,6 +691,33 @@ mod tests {
         // Rank one (a line): a flat ellipse.
         let e = Ellipse::from_covariance([1.0, 1.0, 1.0, 1.0], 1.0);
         assert!(e.is_some_and(|e| close(e.minor_m, 0.0) && close(e.major_m, 2f64.sqrt())), "{e:?}");
+    }
+
+    #[test]
+    fn anchors_beyond_the_tracked_ones_share_one_set_of_entities() -> anyhow::Result<()> {
+        let (stream, storage) = RecordingStreamBuilder::new(APPLICATION_ID).memory()?;
+        let mut recorder = Recorder::new(stream);
+        let extra = 1000;
+        for id in 0..(MAX_TRACKED_ANCHORS + extra) as u32 {
+            let range = RangeEvent { t_nanos: u64::from(id) * 1000, anchor_id: id, range_m: 5.0, ..Default::default() };
+            recorder.log_range(&range)?;
+        }
+        assert_eq!(recorder.anchors.len(), MAX_TRACKED_ANCHORS);
+        assert_eq!(recorder.counters().ranges_untracked, extra as u64);
+        assert_eq!(recorder.counters().ranges, (MAX_TRACKED_ANCHORS + extra) as u64);
+        recorder.stream.flush_blocking()?;
+        // The recording's entity paths: one per tracked anchor and the shared one, not one per id.
+        let mut paths = std::collections::BTreeSet::new();
+        for msg in storage.take() {
+            if let rerun::log::LogMsg::ArrowMsg(_, arrow) = msg {
+                let chunk = rerun::log::Chunk::from_arrow_msg(&arrow)?;
+                paths.insert(chunk.entity_path().to_string());
+            }
+        }
+        let events: Vec<&String> = paths.iter().filter(|p| p.starts_with("/ranges/events/")).collect();
+        assert_eq!(events.len(), MAX_TRACKED_ANCHORS + 1, "{:?}", &events[..3]);
+        assert!(paths.contains("/ranges/events/untracked"));
+        Ok(())
     }
 
     #[test]

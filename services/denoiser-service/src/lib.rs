@@ -227,6 +227,7 @@ pub fn run(config: &DenoiserServiceConfig) -> anyhow::Result<ServiceReport> {
     // Raw ranges pass through: each stays the range measured where the bin's
     // `range_tag_m` says, and the mapper pairs it with that position.
     let passthrough = u8::from(method.name() == MethodName::Raw.as_str());
+    let at_measurement = u8::from(method.target() == denoisers::proposed::RangeTarget::Measured);
     let mut owners = SlotOwners::default();
     let mut denoised = [0.0f32; N_MAX_ANCHORS];
     const HOP: &str = "ipc_hop_binner_to_denoiser";
@@ -242,6 +243,7 @@ pub fn run(config: &DenoiserServiceConfig) -> anyhow::Result<ServiceReport> {
                 p.bin = *bin;
                 p.denoised_m = denoised;
                 p.passthrough = passthrough;
+                p.at_measurement = at_measurement;
             })
         })?;
         Ok(if bins.ended() { Flow::Stop } else { Flow::Continue })

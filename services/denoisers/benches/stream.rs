@@ -19,6 +19,7 @@ fn step(c: &mut Criterion) {
             decoder_hidden: hidden,
             same_step_feature: true,
             pose_encoding: Default::default(),
+            target: Default::default(),
         };
         let net = ProposedNet::seeded(&config, &Device::flex(), 1);
         let stream = StreamNet::from_net(&net);

@@ -5,7 +5,7 @@
 #![allow(clippy::expect_used, clippy::unwrap_used)]
 
 use burn::tensor::Device;
-use denoisers::proposed::{PoseEncoding, ProposedConfig, ProposedNet, StreamNet};
+use denoisers::proposed::{ProposedConfig, ProposedNet, StreamNet};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -36,7 +36,8 @@ fn net(config: ProposedConfig) -> (ProposedNet, Device) {
 }
 
 fn small() -> ProposedConfig {
-    ProposedConfig { hidden: 16, decoder_hidden: 16, same_step_feature: true, pose_encoding: PoseEncoding::Absolute }
+    // The paper's network (absolute pose, the close as target), tiny.
+    ProposedConfig { hidden: 16, decoder_hidden: 16, same_step_feature: true, ..ProposedConfig::paper() }
 }
 
 fn batch(net: &ProposedNet, device: &Device, (pose, d, m): &(Vec<f32>, Vec<f32>, Vec<f32>)) -> Vec<f32> {

@@ -53,8 +53,13 @@ static GLOBAL: Counting = Counting;
 fn a_streaming_step_allocates_nothing_after_warm_up() {
     COUNTED.with(|c| c.set(true));
     for (hidden, same_step_feature) in [(64, true), (256, false)] {
-        let config =
-            ProposedConfig { hidden, decoder_hidden: hidden, same_step_feature, pose_encoding: Default::default() };
+        let config = ProposedConfig {
+            hidden,
+            decoder_hidden: hidden,
+            same_step_feature,
+            pose_encoding: Default::default(),
+            target: Default::default(),
+        };
         let net = ProposedNet::seeded(&config, &Device::flex(), 2);
         let stream = StreamNet::from_net(&net);
         let mut state = stream.state(12);

@@ -259,8 +259,8 @@ impl OnlineMap {
                 continue;
             }
             // Raw ranges go with the tag where they were measured; a denoiser's
-            // output is the range at the bin's close.
-            let tag_m = if bin.passthrough == 1 { b.range_tag_m[s] } else { b.tag_m };
+            // output with the instant it was trained on.
+            let tag_m = bin.denoised_tag_m(s);
             let observation = RangeObservation {
                 tag_m,
                 range_m: f64::from(bin.denoised_m[s]),

@@ -48,7 +48,7 @@ pub struct RangeRecord {
 pub fn records(bin: &DenoisedBin) -> impl Iterator<Item = RangeRecord> + '_ {
     let b = &bin.bin;
     (0..N_MAX_ANCHORS).filter(move |&s| b.has_pose == 1 && b.owned[s] == 1 && b.mask[s] == 1).map(move |s| {
-        let tag = if bin.passthrough == 1 { b.range_tag_m[s] } else { b.tag_m };
+        let tag = bin.denoised_tag_m(s);
         RangeRecord {
             bin: b.index,
             t_sensor_ns: b.header.t_sensor_nanos,

@@ -111,6 +111,11 @@ pub trait Denoiser: Send + Sync {
 
     /// A fresh streaming state for `slots` slots.
     fn streaming(&self, slots: usize) -> Box<dyn StreamingDenoiser + '_>;
+
+    /// The instant each output is the range at (the default: the bin's close).
+    fn target(&self) -> formats::RangeTarget {
+        formats::RangeTarget::Close
+    }
 }
 
 /// A denoiser run one bin at a time.

@@ -79,6 +79,7 @@ fn main() -> anyhow::Result<()> {
                 decoder_hidden: hidden,
                 same_step_feature: false,
                 pose_encoding: Default::default(),
+                target: Default::default(),
             },
             seed: a.seed,
             ..TrainConfig::small()

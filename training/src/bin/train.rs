@@ -81,6 +81,24 @@ struct Args {
     out: PathBuf,
 }
 
+/// The instant the dataset's `d_gt` is at (its `meta.json`'s
+/// `range_target`; absent: the bin's close), which the model's outputs are.
+fn range_target(data: &std::path::Path) -> anyhow::Result<denoisers::proposed::RangeTarget> {
+    let path = data.join("meta.json");
+    let text = match std::fs::read_to_string(&path) {
+        Ok(t) => t,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(Default::default()),
+        Err(e) => return Err(anyhow::Error::new(e).context(format!("reading {}", path.display()))),
+    };
+    let meta: serde_json::Value =
+        serde_json::from_str(&text).map_err(|e| anyhow::anyhow!("{} is not JSON: {e}", path.display()))?;
+    match meta.get("range_target") {
+        None => Ok(Default::default()),
+        Some(v) => serde_json::from_value(v.clone())
+            .map_err(|e| anyhow::anyhow!("{}: range_target {v} is not close or measured: {e}", path.display())),
+    }
+}
+
 fn main() -> anyhow::Result<()> {
     let a = Args::parse();
     anyhow::ensure!((0.0..=1.0).contains(&a.alpha), "--alpha {} is not a weight in [0, 1]", a.alpha);
@@ -97,6 +115,7 @@ fn main() -> anyhow::Result<()> {
         decoder_hidden: a.decoder_hidden.unwrap_or(a.hidden),
         same_step_feature: a.same_step_feature,
         pose_encoding: a.pose_encoding,
+        target: range_target(&a.data)?,
     };
     let cfg = TrainConfig {
         model,

@@ -25,6 +25,7 @@ mod stream;
 
 use serde::{Deserialize, Serialize};
 
+pub use formats::RangeTarget;
 pub use model::{Criterion, Kept, MethodTag, ModelError, ModelFile, ProposedDenoiser};
 pub use net::{Outputs, ProposedNet, Streams};
 pub use pose::{POSE_ENCODINGS, PoseEncoder, PoseEncoding};
@@ -50,17 +51,27 @@ pub struct ProposedConfig {
     /// How the pose enters the network (absent in older files: the paper's absolute pose).
     #[serde(default)]
     pub pose_encoding: PoseEncoding,
+    /// The instant its output is the range at: the bin's close (absent in
+    /// older files) or where each range was measured ([`RangeTarget`]).
+    #[serde(default)]
+    pub target: RangeTarget,
 }
 
 impl ProposedConfig {
     /// The paper's configuration: H = 256, decoder hidden 256.
     pub fn paper() -> Self {
-        Self { hidden: 256, decoder_hidden: 256, same_step_feature: false, pose_encoding: PoseEncoding::Absolute }
+        Self {
+            hidden: 256,
+            decoder_hidden: 256,
+            same_step_feature: false,
+            pose_encoding: PoseEncoding::Absolute,
+            target: RangeTarget::Close,
+        }
     }
 
     /// The small default model: H = 64.
     pub fn small() -> Self {
-        Self { hidden: 64, decoder_hidden: 64, same_step_feature: false, pose_encoding: PoseEncoding::Absolute }
+        Self { hidden: 64, decoder_hidden: 64, ..Self::paper() }
     }
 
     /// Inputs of the decoder.

@@ -277,6 +277,10 @@ impl Denoiser for ProposedDenoiser {
         "proposed"
     }
 
+    fn target(&self) -> formats::RangeTarget {
+        self.file.model.target
+    }
+
     fn denoise(&self, input: &EpisodeInput) -> Array2<f32> {
         let (t, n) = (input.steps(), input.slots());
         let pose = self.file.model.pose_encoding.encode_episodes(input.pose.insert_axis(ndarray::Axis(0)));
