@@ -13,14 +13,17 @@ use runtime::{Flow, ServiceReport};
 use serde::{Deserialize, Serialize};
 
 /// The model `--method proposed` loads unless told otherwise, by directory
-/// name: `models/proposed-sites-h64`, trained on 300 randomised simulated
-/// work zones with a pose encoding that cannot tell one site from another
-/// (its README gives the commands and its figures on held-out sites). The
-/// field model (`models/proposed-field-h64`) learned the one site it was
-/// trained on and the challenging-regime model (`models/proposed-h64`) only
-/// knows tag positions within 30 m of its origin: both map a new site worse.
-/// It is the live default ([`DEFAULT_METHOD`]).
-pub const SHIPPED_MODEL: &str = "proposed-sites-h64";
+/// name: `models/proposed-sites-measured-h64`, trained on 300 randomised
+/// simulated work zones with a pose encoding that cannot tell one site from
+/// another, on the range where each was measured (its README gives the
+/// commands; docs/eval-drives its figures on held-out sites). The sites model
+/// trained on the range at the bin's close (`models/proposed-sites-h64`)
+/// maps held-out sites a little worse; the field model
+/// (`models/proposed-field-h64`) learned the one site it was trained on and
+/// the challenging-regime model (`models/proposed-h64`) only knows tag
+/// positions within 30 m of its origin: both map a new site worse. It is the
+/// live default ([`DEFAULT_METHOD`]).
+pub const SHIPPED_MODEL: &str = "proposed-sites-measured-h64";
 
 /// The environment variable naming a model directory.
 pub const MODEL_ENV: &str = "CONEMAP_MODEL";

@@ -51,3 +51,16 @@ fn halves_the_raw_error(name: &str, hidden: usize) {
     let (raw, ours) = (raw / n as f64, ours / n as f64);
     assert!(ours < 0.5 * raw, "{name} MSE {ours:.3} against raw {raw:.3}");
 }
+
+#[test]
+fn each_sites_model_says_which_instant_its_outputs_are_the_range_at() {
+    let dir = |name: &str| Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models").join(name);
+    for (name, target) in [
+        ("proposed-sites-h64", denoisers::proposed::RangeTarget::Close),
+        ("proposed-sites-measured-h64", denoisers::proposed::RangeTarget::Measured),
+        ("proposed-h64", denoisers::proposed::RangeTarget::Close),
+    ] {
+        let model = ProposedDenoiser::load(&dir(name)).unwrap();
+        assert_eq!(model.target(), target, "{name}");
+    }
+}

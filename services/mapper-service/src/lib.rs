@@ -374,17 +374,6 @@ impl MapperTask<'_> {
     /// `bin` into the map (gaps counted, moved into the map's frame,
     /// recorded, hashed): the map state it gives.
     fn take_in(&mut self, bin: &DenoisedBin) -> (DenoisedBin, &MapState) {
-        // Bins sent before this mapper's first (it joined late, and no journal held them) never reached it.
-        if self.last_index.is_none() && bin.bin.index > bin.bin.skipped_before {
-            let missing = bin.bin.index - bin.bin.skipped_before;
-            self.bins_missing += missing;
-            tracing::error!(
-                first = 0,
-                last = bin.bin.index - 1,
-                missing,
-                "bins sent before this mapper joined never reached it"
-            );
-        }
         // Bins the binner skipped (an empty run after a clock jump) are not missing.
         if let Some(last) = self.last_index.filter(|l| bin.bin.index > l + 1 + bin.bin.skipped_before) {
             let missing = bin.bin.index - last - 1 - bin.bin.skipped_before;

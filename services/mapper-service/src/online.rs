@@ -542,10 +542,10 @@ mod tests {
     }
 
     #[test]
-    fn raw_ranges_go_with_the_tag_where_they_were_measured() {
+    fn raw_ranges_and_outputs_at_the_measurement_go_with_the_tag_where_they_were_measured() {
         let cones = [(11, [0.0, 6.0]), (12, [8.0, 6.0]), (13, [6.0, 11.0])];
         // Each range measured 0.6 m of driving before the bin's close.
-        let error = |passthrough: u8| {
+        let error = |passthrough: u8, at_measurement: u8| {
             let mut map = OnlineMap::default();
             for k in 0..300u64 {
                 let close = [-30.0 + 0.2 * k as f64, 2.0 * (k as f64 * 0.05).sin()];
@@ -556,6 +556,7 @@ mod tests {
                 });
                 bin.bin.range_tag_m = [measured; N_MAX_ANCHORS];
                 bin.passthrough = passthrough;
+                bin.at_measurement = at_measurement;
                 map.update(&bin);
             }
             map.state()
@@ -565,8 +566,9 @@ mod tests {
                 .map(|(c, (_, p))| (c.position_m[0] - p[0]).hypot(c.position_m[1] - p[1]))
                 .fold(0.0, f64::max)
         };
-        assert!(error(1) < 1e-3, "passed-through ranges at their own tag: {} m", error(1));
-        assert!(error(0) > 0.3, "the same ranges taken as the close's: {} m", error(0));
+        assert!(error(1, 0) < 1e-3, "passed-through ranges at their own tag: {} m", error(1, 0));
+        assert!(error(0, 1) < 1e-3, "a model trained on that instant, likewise: {} m", error(0, 1));
+        assert!(error(0, 0) > 0.3, "the same ranges taken as the close's: {} m", error(0, 0));
     }
 
     #[test]
