@@ -101,39 +101,72 @@ fn one_range_from_the_far_future_is_refused_and_the_replay_maps_as_without_it() 
     assert_eq!(map["timeline_digest"], clean_map["timeline_digest"], "the same map, update for update");
 }
 
-#[test]
-fn twelve_stray_ids_do_not_keep_the_real_cones_out_of_the_map() {
-    let dir = out_dir("stray-ids");
-    let log = record_field_drive(&dir, "70", "stray-rec");
-    // Twelve ids heard once each, just before the first real range: they take every slot.
-    let first = log.lines().position(|l| l.starts_with("range,")).unwrap();
-    let t: u64 = log.lines().nth(first).unwrap().split(',').nth(1).unwrap().parse().unwrap();
-    let mut lines: Vec<String> = log.lines().map(str::to_string).collect();
-    let heard_once = (0..12u64).map(|k| format!("range,{},{},40.0,0,0", t - 12 + k, 900 + k));
-    lines.splice(first..first, heard_once);
-    let strays = dir.join("strays.log");
-    std::fs::write(&strays, lines.join("\n") + "\n").unwrap();
+/// Replay `lines` from `dir/NAME.log` into `dir/NAME`; the binner's report
+/// and the mapped cones whose ids are not in `strays`.
+fn replay_real_cones(
+    dir: &std::path::Path,
+    lines: &[String],
+    name: &str,
+    strays: std::ops::Range<u64>,
+) -> (serde_json::Value, Vec<serde_json::Value>) {
+    let log = dir.join(format!("{name}.log"));
+    std::fs::write(&log, lines.join("\n") + "\n").unwrap();
     let mut cmd = conemap();
     cmd.args(["run", "--speed", "0", "--no-visualiser", "--replay"])
-        .arg(&strays)
-        .args(["--instance", &instance("stray"), "--out"])
-        .arg(dir.join("replay"));
+        .arg(&log)
+        .args(["--instance", &instance(name), "--out"])
+        .arg(dir.join(name));
     let out = run_with_watchdog(cmd, Duration::from_secs(180));
-    assert_ok(&out, &dir.join("replay"));
-    let summary = json(&dir.join("replay/summary.json"));
-    // After 30 s of silence the strays' slots go to the real cones, which are mapped.
-    let binner = json(&dir.join("replay/reports/binner.json"));
-    assert!(binner["counters"]["slots_reassigned"].as_u64().unwrap() >= 4, "{binner}");
-    let real: Vec<_> = summary["cones"]
+    assert_ok(&out, &dir.join(name));
+    let summary = json(&dir.join(name).join("summary.json"));
+    let binner = json(&dir.join(name).join("reports/binner.json"));
+    let real = summary["cones"]
         .as_array()
         .unwrap()
         .iter()
-        .filter(|c| !(900..912).contains(&c["anchor_id"].as_u64().unwrap()))
+        .filter(|c| !strays.contains(&c["anchor_id"].as_u64().unwrap()))
+        .cloned()
         .collect();
-    assert_eq!(real.len(), 4, "{summary}");
-    for c in real {
-        assert!(c["error_m"].as_f64().is_some_and(|e| e < 1.5), "{c}");
+    (binner, real)
+}
+
+#[test]
+fn stray_ids_do_not_keep_the_real_cones_out_of_the_map() {
+    let dir = out_dir("stray-ids");
+    let log = record_field_drive(&dir, "70", "stray-rec");
+    let lines: Vec<String> = log.lines().map(str::to_string).collect();
+    let well_mapped = |real: &[serde_json::Value]| {
+        assert_eq!(real.len(), 4, "{real:?}");
+        for c in real {
+            assert!(c["error_m"].as_f64().is_some_and(|e| e < 1.5), "{c}");
+        }
+    };
+
+    // Twelve ids heard once each, just before the first real range: they take every slot.
+    let first = lines.iter().position(|l| l.starts_with("range,")).unwrap();
+    let t: u64 = lines[first].split(',').nth(1).unwrap().parse().unwrap();
+    let mut twelve = lines.clone();
+    twelve.splice(first..first, (0..12u64).map(|k| format!("range,{},{},40.0,0,0", t - 12 + k, 900 + k)));
+    let (binner, real) = replay_real_cones(&dir, &twelve, "twelve", 900..912);
+    // Each heard once, their slots go to the real cones after 2 s of silence.
+    assert!(binner["counters"]["slots_reassigned"].as_u64().unwrap() >= 4, "{binner}");
+    well_mapped(&real);
+
+    // A flood: twenty new ids beside every real range, over 20 000 in all.
+    let mut next = 100_000u64;
+    let mut flood = Vec::new();
+    for l in &lines {
+        flood.push(l.clone());
+        if let Some(t) = l.strip_prefix("range,").and_then(|r| r.split(',').next()) {
+            for _ in 0..20 {
+                flood.push(format!("range,{t},{next},15.0,0,0"));
+                next += 1;
+            }
+        }
     }
+    let (binner, real) = replay_real_cones(&dir, &flood, "flood", 100_000..next);
+    assert!(binner["rejected"]["slots_full"].as_u64().unwrap() > 0, "{binner}");
+    well_mapped(&real);
 }
 
 #[test]

@@ -7,7 +7,10 @@
 //! silent for [`SLOT_IDLE_NANOS`] goes to a new anchor that finds every slot
 //! taken (a work zone longer than twelve cones, stray ids heard once): the
 //! old anchor's cone stays in the map, the denoiser and the mapper start the
-//! slot afresh.
+//! slot afresh. A slot whose anchor was heard in one bin only and has been
+//! silent for [`TRANSIENT_IDLE_NANOS`] goes sooner: a flood of stray ids,
+//! each heard once, takes the slots from one another, never for long from a
+//! real cone that is ranged bin after bin.
 
 use formats::N_MAX_ANCHORS;
 
@@ -17,6 +20,8 @@ pub struct SlotTable {
     owners: [Option<u32>; N_MAX_ANCHORS],
     /// Sensor time each slot's anchor was last heard.
     last_heard_nanos: [u64; N_MAX_ANCHORS],
+    /// Times each slot's anchor was heard at a new sensor time (saturating).
+    heard_times: [u32; N_MAX_ANCHORS],
     capacity: usize,
     reassigned: u64,
 }
@@ -25,12 +30,18 @@ pub struct SlotTable {
 /// a pass of a long zone at walking speed between two cones' ranges.
 pub const SLOT_IDLE_NANOS: u64 = 30_000_000_000;
 
+/// How long an anchor heard only once may hold a slot that a new anchor
+/// wants, once every slot is taken: 2 s (a real cone in range is ranged
+/// several times a second).
+pub const TRANSIENT_IDLE_NANOS: u64 = 2_000_000_000;
+
 impl SlotTable {
     /// A table with `capacity` usable slots (at most [`N_MAX_ANCHORS`]).
     pub fn new(capacity: usize) -> Self {
         Self {
             owners: [None; N_MAX_ANCHORS],
             last_heard_nanos: [0; N_MAX_ANCHORS],
+            heard_times: [0; N_MAX_ANCHORS],
             capacity: capacity.min(N_MAX_ANCHORS),
             reassigned: 0,
         }
@@ -52,19 +63,31 @@ impl SlotTable {
                 match taken.iter().position(Option::is_none) {
                     Some(free) => free,
                     None => {
+                        let idle = |s: usize, limit: u64| t_nanos >= self.last_heard_nanos[s].saturating_add(limit);
                         let quietest = (0..self.capacity).min_by_key(|s| self.last_heard_nanos[*s])?;
-                        if t_nanos < self.last_heard_nanos[quietest].saturating_add(SLOT_IDLE_NANOS) {
-                            return None;
-                        }
+                        let transient = (0..self.capacity)
+                            .filter(|s| self.heard_times[*s] <= 1 && idle(*s, TRANSIENT_IDLE_NANOS))
+                            .min_by_key(|s| self.last_heard_nanos[*s]);
+                        let slot = if idle(quietest, SLOT_IDLE_NANOS) { Some(quietest) } else { transient };
+                        let slot = slot?;
                         self.reassigned += 1;
-                        quietest
+                        self.last_heard_nanos[slot] = 0;
+                        self.heard_times[slot] = 0;
+                        slot
                     }
                 }
             }
         };
         self.owners[slot] = Some(anchor_id);
-        self.last_heard_nanos[slot] = self.last_heard_nanos[slot].max(t_nanos);
+        self.note_heard(slot, t_nanos);
         Some(slot)
+    }
+
+    fn note_heard(&mut self, slot: usize, t_nanos: u64) {
+        if self.heard_times[slot] == 0 || t_nanos > self.last_heard_nanos[slot] {
+            self.heard_times[slot] = self.heard_times[slot].saturating_add(1);
+        }
+        self.last_heard_nanos[slot] = self.last_heard_nanos[slot].max(t_nanos);
     }
 
     /// `anchor_id`, if it owns a slot, was heard at `t_nanos` (before a bin's
@@ -72,7 +95,7 @@ impl SlotTable {
     /// anchor heard in the same bin).
     pub fn heard(&mut self, anchor_id: u32, t_nanos: u64) {
         if let Some(slot) = self.slot_of(anchor_id) {
-            self.last_heard_nanos[slot] = self.last_heard_nanos[slot].max(t_nanos);
+            self.note_heard(slot, t_nanos);
         }
     }
 
@@ -107,11 +130,31 @@ mod tests {
         let mut table = SlotTable::new(2);
         table.get_or_assign(7, 0);
         table.get_or_assign(3, 0);
-        // 7 goes on ranging; 3 falls silent.
+        table.heard(3, 1);
+        // 7 goes on ranging; 3, heard twice, falls silent.
         table.get_or_assign(7, SLOT_IDLE_NANOS);
-        assert_eq!(table.get_or_assign(9, SLOT_IDLE_NANOS - 1), None, "3 has not been silent long enough");
-        assert_eq!(table.get_or_assign(9, SLOT_IDLE_NANOS), Some(1), "3's slot, the quietest");
+        assert_eq!(table.get_or_assign(9, SLOT_IDLE_NANOS), None, "3 has not been silent long enough");
+        assert_eq!(table.get_or_assign(9, SLOT_IDLE_NANOS + 1), Some(1), "3's slot, the quietest");
         assert_eq!((table.slot_of(3), table.reassigned()), (None, 1));
-        assert_eq!(table.get_or_assign(3, SLOT_IDLE_NANOS + 1), None, "both heard within the idle time");
+        assert_eq!(table.get_or_assign(3, SLOT_IDLE_NANOS + 2), None, "both heard within the idle time");
+    }
+
+    #[test]
+    fn an_anchor_heard_once_gives_its_slot_up_sooner_to_one_that_goes_on_ranging() {
+        let ms = 1_000_000;
+        let mut table = SlotTable::new(2);
+        // A stray id heard once takes the last free slot; a real cone ranges on in the other.
+        assert_eq!(table.get_or_assign(7, 0), Some(0));
+        assert_eq!(table.get_or_assign(100, 0), Some(1));
+        for k in 1..=40 {
+            table.heard(7, k * 100 * ms);
+        }
+        assert_eq!(table.get_or_assign(8, TRANSIENT_IDLE_NANOS - 1), None, "the stray is not silent long enough");
+        assert_eq!(table.get_or_assign(8, TRANSIENT_IDLE_NANOS), Some(1), "the stray's slot, not the real cone's");
+        assert_eq!(table.reassigned(), 1);
+        // Now 8 is heard on: another stray finds no slot to take for 30 s.
+        table.heard(8, TRANSIENT_IDLE_NANOS + 100 * ms);
+        assert_eq!(table.get_or_assign(101, 5 * TRANSIENT_IDLE_NANOS), None);
+        assert_eq!(table.slot_of(7), Some(0));
     }
 }
