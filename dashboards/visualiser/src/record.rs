@@ -384,7 +384,8 @@ impl Recorder {
             self.untracked = Some(entities.clone());
             return Ok(entities);
         }
-        let entities = self.name_series(AnchorEntities::new(&anchor_id.to_string()), &anchor_id.to_string())?;
+        let name = anchor_id.to_string();
+        let entities = self.name_series(AnchorEntities::new(&name), &name)?;
         self.anchors.insert(anchor_id, entities.clone());
         Ok(entities)
     }

@@ -20,11 +20,20 @@ use anyhow::Context;
 use ipc_types::DenoisedBin;
 use serde::{Deserialize, Serialize};
 
-/// One journal record.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub enum Record {
+/// One journal record, as read back.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+enum Record {
     /// A bin as it arrived (before it is moved into the map's frame).
     Bin(Box<DenoisedBin>),
+    /// The input's end of stream arrived: nothing follows.
+    End,
+}
+
+/// [`Record`] as written: the same encoding, borrowing the bin.
+#[derive(Debug, Serialize)]
+pub enum RecordRef<'a> {
+    /// A bin as it arrived (before it is moved into the map's frame).
+    Bin(&'a DenoisedBin),
     /// The input's end of stream arrived: nothing follows.
     End,
 }
@@ -48,6 +57,8 @@ pub struct Recovered {
 pub struct Journal {
     path: PathBuf,
     file: File,
+    /// The record being written, reused: nothing is allocated per bin.
+    buf: Vec<u8>,
     /// Appends that failed (the journal no longer holds every bin).
     pub failed: u64,
 }
@@ -97,17 +108,21 @@ impl Journal {
             tracing::warn!(path = %path.display(), bytes = recovered.torn_bytes, "the journal's torn tail was cut off");
             file.set_len(good_bytes).with_context(|| format!("cutting the torn tail of {}", path.display()))?;
         }
-        Ok((Self { path: path.to_path_buf(), file, failed: 0 }, recovered))
+        Ok((Self { path: path.to_path_buf(), file, buf: Vec::with_capacity(1024), failed: 0 }, recovered))
     }
 
     /// Append `record` (counted in `failed` and logged, not returned, when
     /// it cannot be: the map goes on without the journal).
-    pub fn append(&mut self, record: &Record) {
-        let result = postcard::to_allocvec(record).map_err(std::io::Error::other).and_then(|body| {
-            let mut bytes = Vec::with_capacity(4 + body.len());
-            bytes.extend_from_slice(&(body.len() as u32).to_le_bytes());
-            bytes.extend_from_slice(&body);
-            self.file.write_all(&bytes)
+    pub fn append(&mut self, record: &RecordRef<'_>) {
+        let mut buf = std::mem::take(&mut self.buf);
+        buf.clear();
+        buf.extend_from_slice(&[0; 4]);
+        let result = postcard::to_extend(record, buf).map_err(std::io::Error::other).and_then(|mut bytes| {
+            let len = (bytes.len() - 4) as u32;
+            bytes[..4].copy_from_slice(&len.to_le_bytes());
+            let written = self.file.write_all(&bytes);
+            self.buf = bytes;
+            written
         });
         if let Err(e) = result {
             self.failed += 1;
@@ -174,7 +189,7 @@ mod tests {
         assert!(bins.is_empty());
         assert_eq!(recovered, Recovered::default());
         for i in 0..3 {
-            journal.append(&Record::Bin(Box::new(bin(i))));
+            journal.append(&RecordRef::Bin(&bin(i)));
         }
         drop(journal);
         // A process killed in the middle of a write: half a record.
@@ -188,9 +203,9 @@ mod tests {
         assert_eq!(bins, vec![bin(0), bin(1), bin(2)]);
         assert_eq!(recovered, Recovered { bins: 3, ended: false, torn_bytes: 104 });
         assert_eq!(std::fs::metadata(&path).unwrap().len(), whole, "the torn tail was cut");
-        journal.append(&Record::Bin(Box::new(bin(3))));
-        journal.append(&Record::End);
-        journal.append(&Record::Bin(Box::new(bin(99))));
+        journal.append(&RecordRef::Bin(&bin(3)));
+        journal.append(&RecordRef::End);
+        journal.append(&RecordRef::Bin(&bin(99)));
         drop(journal);
 
         let (bins, recovered, _) = replayed(&path);

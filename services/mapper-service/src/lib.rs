@@ -337,14 +337,13 @@ struct MapperTask<'a> {
     bins_reframed: u64,
     ranges: Option<range_log::RangeLog>,
     journal: Option<journal::Journal>,
-    /// The journal held the input's end: this mapper was started again after it.
-    journal_ended: bool,
     /// After a restart: the close of the last bin the journal held. Bins the
     /// input's history hands over again up to it are already in the map.
     resumed_at_close: Option<u64>,
     /// Bins handed over again after a restart, already in the map.
     bins_resent: u64,
-    /// What the journal held when this mapper started.
+    /// What the journal held when this mapper started (`ended`: this mapper
+    /// was started again after its input had ended).
     recovered: journal::Recovered,
 }
 
@@ -372,8 +371,8 @@ fn reframe(bin: &DenoisedBin, map: ipc_types::FrameOrigin) -> DenoisedBin {
 
 impl MapperTask<'_> {
     /// `bin` into the map (gaps counted, moved into the map's frame,
-    /// recorded, hashed): the map state it gives.
-    fn take_in(&mut self, bin: &DenoisedBin) -> (DenoisedBin, &MapState) {
+    /// recorded, hashed): the bin as mapped, in the map's frame.
+    fn take_in(&mut self, bin: &DenoisedBin) -> DenoisedBin {
         // Bins the binner skipped (an empty run after a clock jump) are not missing.
         if let Some(last) = self.last_index.filter(|l| bin.bin.index > l + 1 + bin.bin.skipped_before) {
             let missing = bin.bin.index - last - 1 - bin.bin.skipped_before;
@@ -402,10 +401,9 @@ impl MapperTask<'_> {
         if let Some(log) = &mut self.ranges {
             log.record(&bin);
         }
-        let state = self.map.update(&bin);
-        hash_state(&mut self.digest, state);
+        hash_state(&mut self.digest, self.map.update(&bin));
         self.mapped += 1;
-        (bin, state)
+        bin
     }
 
     fn map_bin(
@@ -422,21 +420,20 @@ impl MapperTask<'_> {
             self.resumed_at_close = None;
         }
         if let Some(j) = &mut self.journal {
-            j.append(&journal::Record::Bin(Box::new(*bin)));
+            j.append(&journal::RecordRef::Bin(bin));
         }
         let received = bin.bin.header.stamp(Stage::Mapper).received_mono_nanos;
-        let (bin, state) = self.take_in(bin);
-        let state = *state;
-        let bin = &bin;
+        let bin = &self.take_in(bin);
+        let state = self.map.state();
         let mut header = bin.bin.header;
         header.stamp_mut(Stage::Mapper).received_mono_nanos = received;
         out.send_with(|p| {
-            *p = state;
+            *p = *state;
             p.header.stamps = header.stamps;
         })?;
         record_spans(metrics, bin, runtime::clock::mono_nanos());
         if let Some(w) = &self.writer {
-            w.offer(&state);
+            w.offer(state);
         }
         Ok(())
     }
@@ -451,14 +448,14 @@ impl Task for MapperTask<'_> {
     }
 
     fn step(&mut self, bins: &Self::Inputs, out: &mut Self::Outputs, metrics: &mut Metrics) -> anyhow::Result<Flow> {
-        if self.journal_ended {
+        if self.recovered.ended {
             // Started again after the input had ended: the journal held it all.
             return Ok(Flow::Stop);
         }
         bins.try_drain(|bin| self.map_bin(bin, out, metrics))?;
         if bins.ended() {
             if let Some(j) = &mut self.journal {
-                j.append(&journal::Record::End);
+                j.append(&journal::RecordRef::End);
             }
             return Ok(Flow::Stop);
         }
@@ -494,7 +491,7 @@ impl Task for MapperTask<'_> {
             write_json(path, &map_file(self.map.state(), self.mapped, self.digest.finish(), self.map.fit_choices()))?;
         }
         // A mapper started again after the end measured nothing: the first one's latency stands.
-        if let Some(path) = self.config.latency_out.as_ref().filter(|p| !(self.journal_ended && p.exists())) {
+        if let Some(path) = self.config.latency_out.as_ref().filter(|p| !(self.recovered.ended && p.exists())) {
             write_json(path, &metrics.latency())?;
         }
         let c = self.map.counters();
@@ -552,7 +549,6 @@ pub fn run(config: &MapperServiceConfig) -> anyhow::Result<ServiceReport> {
         bins_reframed: 0,
         ranges: config.ranges_out.as_deref().map(range_log::RangeLog::create).transpose()?,
         journal: None,
-        journal_ended: false,
         resumed_at_close: None,
         bins_resent: 0,
         recovered: journal::Recovered::default(),
@@ -572,14 +568,13 @@ pub fn run(config: &MapperServiceConfig) -> anyhow::Result<ServiceReport> {
             );
         }
         task.journal = Some(journal);
-        task.journal_ended = recovered.ended;
         task.resumed_at_close = last_close;
         task.recovered = recovered;
     }
     // Started again after the end, nobody is left to wait for.
-    let wait = if task.journal_ended { 0 } else { config.common.wait_for_subscribers };
+    let wait = if task.recovered.ended { 0 } else { config.common.wait_for_subscribers };
     let mut out = service.publisher(topics::MAP, wait)?;
-    if task.recovered.bins > 0 && !task.journal_ended {
+    if task.recovered.bins > 0 && !task.recovered.ended {
         // The rebuilt map goes out at once (and to the feed).
         let state = *task.map.state();
         out.send(&state)?;
