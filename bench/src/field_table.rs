@@ -59,9 +59,10 @@ pub struct FieldRequest {
 }
 
 impl FieldRequest {
-    fn sizes(&self) -> (SitesRequest, u64) {
+    /// The sites and the trapezoid's episodes, their ranges' reference taken at `target`.
+    fn sizes(&self, target: formats::RangeTarget) -> (SitesRequest, u64) {
         let (train, val, test, trapezoid) = if self.quick { (4, 2, 4, 24) } else { (300, 40, 60, 200) };
-        (SitesRequest { train, val, test, seed: self.seed, target: formats::RangeTarget::Close }, trapezoid)
+        (SitesRequest { train, val, test, seed: self.seed, target }, trapezoid)
     }
 }
 
@@ -105,6 +106,8 @@ pub struct FieldReport {
     pub sites_data: String,
     /// Trapezoid dataset.
     pub trapezoid_data: String,
+    /// Where the reference range is taken (the proposed model's target).
+    pub range_target: formats::RangeTarget,
     /// What each method saw in training.
     pub seen_in_training: String,
     /// How each method was tuned or trained.
@@ -172,7 +175,15 @@ fn calibrated(
 /// validation layouts, learned ones trained on their training layouts,
 /// the proposed model loaded), and score them.
 pub fn field_evaluation(req: &FieldRequest, bar: &ProgressBar) -> anyhow::Result<FieldReport> {
-    let (sites_request, trapezoid_episodes) = req.sizes();
+    // The datasets take the reference where the proposed model was trained
+    // to put its output (and every method is scored there, its maps solved
+    // against the tag where each range was measured where that is the target).
+    let target = denoisers::proposed::ProposedDenoiser::load(&req.model)
+        .with_context(|| format!("loading the proposed model {}", req.model.display()))?
+        .file()
+        .model
+        .target;
+    let (sites_request, trapezoid_episodes) = req.sizes(target);
     let base = FieldPreset::builtin()?;
     let source = "built-in presets/field.toml";
     let sites_dir = req.work.join("datasets").join("sites");
@@ -180,8 +191,13 @@ pub fn field_evaluation(req: &FieldRequest, bar: &ProgressBar) -> anyhow::Result
     generate_sites(&base, source, sites_request, &sites_dir, &ProgressBar::hidden())?;
     let trapezoid_dir = req.work.join("datasets").join("trapezoid");
     let preset = Preset::builtin(Regime::Field)?;
-    let request =
-        Request { preset: &preset, preset_source: source.into(), seed: req.seed, episodes: Some(trapezoid_episodes) };
+    let request = Request {
+        preset: &preset,
+        preset_source: source.into(),
+        seed: req.seed,
+        episodes: Some(trapezoid_episodes),
+        target,
+    };
     generate(&request, &trapezoid_dir, &ProgressBar::hidden())?;
     let read = |dir: &Path, split: &str| Dataset::read_npz(&dir.join(format!("{split}.npz")));
     let (train, val, test) = (read(&sites_dir, "train")?, read(&sites_dir, "val")?, read(&sites_dir, "test")?);
@@ -244,6 +260,7 @@ pub fn field_evaluation(req: &FieldRequest, bar: &ProgressBar) -> anyhow::Result
     Ok(FieldReport {
         sites_data: sites_dir.display().to_string(),
         trapezoid_data: trapezoid_dir.display().to_string(),
+        range_target: target,
         seen_in_training,
         preparation,
         held_out,
@@ -357,12 +374,21 @@ pub fn markdown(r: &FieldReport, command: &str) -> String {
     let mut out = format!(
         "## Field evaluation (paper section 5.1) on simulated field drives\n\n\
          Written by `{command}`. Every method without NLOS labels, as on field data; range error against the slant \
-         reference; each 10 s episode mapped on its own by the shared solvers (least squares, the paper's; Huber \
+         reference {}; each 10 s episode mapped on its own by the shared solvers (least squares, the paper's; Huber \
          IRLS, the product's). Data: `{}` (held-out layouts) and `{}` (the paper's trapezoid, all episodes). \
          **Seen in training:** {} Best of ours per column in bold. Full figures: `docs/eval/field/report.json`. \
          A 10 s episode sees a cone from a short stretch of road, so these per-episode maps are far worse than \
          the live pipeline's, which integrates the whole drive: for those, see `docs/eval-drives/report.md`.\n\n",
-        r.sites_data, r.trapezoid_data, r.seen_in_training
+        match r.range_target {
+            formats::RangeTarget::Close => "at the bin's close (every map solved against the tag at the close)",
+            formats::RangeTarget::Measured => {
+                "where each range was measured, the proposed model's target (every method's ranges solved \
+                 against the tag where each was measured, as the live mapper solves raw ranges)"
+            }
+        },
+        r.sites_data,
+        r.trapezoid_data,
+        r.seen_in_training
     );
     out.push_str("### Claims\n\n| claim | ours | figures |\n|---|---|---|\n");
     for (claim, holds, figures) in claims(r) {

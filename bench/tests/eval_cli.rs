@@ -19,7 +19,13 @@ fn scratch(name: &str) -> PathBuf {
 
 fn dataset(dir: &Path, episodes: u64) {
     let preset = Preset::builtin(Regime::Challenging).expect("preset");
-    let request = Request { preset: &preset, preset_source: "test".into(), seed: 5, episodes: Some(episodes) };
+    let request = Request {
+        preset: &preset,
+        preset_source: "test".into(),
+        seed: 5,
+        episodes: Some(episodes),
+        target: formats::RangeTarget::Close,
+    };
     generate(&request, dir, &ProgressBar::hidden()).expect("generate");
 }
 

@@ -16,6 +16,7 @@
 //! | `layout` | u32 | [E] | anchor-layout id (layouts are shared by several episodes) |
 //! | `episode` | u32 | [E] | episode id within the whole generated set |
 //! | `height` | f32 | [E,N] | tag antenna height above the slot's anchor antenna, m; 0 where planar and on padded slots (absent in older files: all 0) |
+//! | `range_pose` | f32 | [E,T,N,2] | optional: the tag position where each slot's range was measured (and `d_gt` taken), where that is not `pose` (sites datasets at the measured target); absent: every range at `pose` |
 //!
 //! Real anchors need not sit in the first slots: everything that reads a
 //! dataset goes by `slot_valid` and `mask`. [`Dataset::read_npz`] checks all of
@@ -26,7 +27,7 @@ use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 
 use crate::N_MAX_ANCHORS;
-use ndarray::{Array1, Array2, Array3, ArrayBase, Axis, Data, Dimension};
+use ndarray::{Array1, Array2, Array3, Array4, ArrayBase, Axis, Data, Dimension};
 use ndarray_npy::{NpzReader, NpzWriter, ReadNpzError, WriteNpzError};
 use rand::seq::SliceRandom;
 use serde::Serialize;
@@ -61,6 +62,11 @@ pub struct Dataset {
     /// geometry is planar (the episode regimes) and on padded slots. Files
     /// written before it existed read as all zero.
     pub height: Array2<f32>,
+    /// Where each slot's range was measured, the tag position [E,T,N,2],
+    /// where that is not `pose`: a dataset whose `d_gt` is the range at the
+    /// measurement ([`crate::RangeTarget::Measured`]) has it, so that a map
+    /// is solved where each range was taken. `None`: every range at `pose`.
+    pub range_pose: Option<Array4<f32>>,
 }
 
 /// A dataset file could not be written or read, or breaks the format.
@@ -215,7 +221,25 @@ impl Dataset {
             layout: Array1::zeros(episodes),
             episode: Array1::zeros(episodes),
             height: Array2::zeros((episodes, slots)),
+            range_pose: None,
         }
+    }
+
+    /// The tag position where the range of episode `e`, step `t`, slot `s`
+    /// was measured: `range_pose` where the dataset has it, else `pose`.
+    pub fn range_pose_at(&self, e: usize, t: usize, s: usize) -> [f32; 2] {
+        match &self.range_pose {
+            Some(p) => [p[[e, t, s, 0]], p[[e, t, s, 1]]],
+            None => [self.pose[[e, t, 0]], self.pose[[e, t, 1]]],
+        }
+    }
+
+    /// `range_pose`, or `pose` broadcast to every slot where it is absent.
+    fn range_pose_or_pose(&self) -> Array4<f32> {
+        self.range_pose.clone().unwrap_or_else(|| {
+            let Shape { episodes, steps, slots } = self.shape();
+            Array4::from_shape_fn((episodes, steps, slots, 2), |(e, t, _, k)| self.pose[[e, t, k]])
+        })
     }
 
     /// Episodes, steps and slots.
@@ -239,6 +263,7 @@ impl Dataset {
             layout: self.layout.select(Axis(0), indices),
             episode: self.episode.select(Axis(0), indices),
             height: self.height.select(Axis(0), indices),
+            range_pose: self.range_pose.as_ref().map(|p| p.select(Axis(0), indices)),
         }
     }
 
@@ -269,6 +294,13 @@ impl Dataset {
             layout: cat!(layout),
             episode: cat!(episode),
             height: cat!(height),
+            range_pose: if parts.iter().any(|p| p.range_pose.is_some()) {
+                let whole: Vec<Array4<f32>> = parts.iter().map(Self::range_pose_or_pose).collect();
+                let views: Vec<_> = whole.iter().map(|p| p.view()).collect();
+                Some(ndarray::concatenate(Axis(0), &views).ok()?)
+            } else {
+                None
+            },
         })
     }
 
@@ -284,6 +316,7 @@ impl Dataset {
             anchors: self.anchors.select(Axis(1), perm),
             slot_valid: self.slot_valid.select(Axis(1), perm),
             height: self.height.select(Axis(1), perm),
+            range_pose: self.range_pose.as_ref().map(|p| p.select(Axis(2), perm)),
             ..self.clone()
         }
     }
@@ -304,6 +337,9 @@ impl Dataset {
         npz.add_array("layout", &self.layout).map_err(err("layout"))?;
         npz.add_array("episode", &self.episode).map_err(err("episode"))?;
         npz.add_array("height", &self.height).map_err(err("height"))?;
+        if let Some(p) = &self.range_pose {
+            npz.add_array("range_pose", p).map_err(err("range_pose"))?;
+        }
         npz.finish().map_err(err("(archive end)"))?;
         Ok(())
     }
@@ -322,11 +358,10 @@ impl Dataset {
                 npz.by_name($name).map_err(|source| DatasetError::Read { path: path.into(), array: $name, source })?
             };
         }
-        let has_height = npz
-            .names()
-            .map_err(|source| DatasetError::Read { path: path.into(), array: "(archive)", source })?
-            .iter()
-            .any(|n| n == "height");
+        let names =
+            npz.names().map_err(|source| DatasetError::Read { path: path.into(), array: "(archive)", source })?;
+        let has = |name: &str| names.iter().any(|n| n == name || n.strip_suffix(".npy") == Some(name));
+        let (has_height, has_range_pose) = (has("height"), has("range_pose"));
         let slots_of = |d: &Array3<f32>| (d.dim().0, d.dim().2);
         let d_obs: Array3<f32> = read!("d_obs");
         let height = if has_height { read!("height") } else { Array2::zeros(slots_of(&d_obs)) };
@@ -343,6 +378,7 @@ impl Dataset {
             layout: read!("layout"),
             episode: read!("episode"),
             height,
+            range_pose: if has_range_pose { Some(read!("range_pose")) } else { None },
         };
         dataset.validate(path)?;
         Ok(dataset)
@@ -382,6 +418,11 @@ impl Dataset {
                 return Err(shape_err(name, found, format!("{want:?} from d_obs {:?}", [e, t, n])));
             }
         }
+        if let Some(p) = &self.range_pose
+            && p.shape() != [e, t, n, 2]
+        {
+            return Err(shape_err("range_pose", p.shape(), format!("[{e}, {t}, {n}, 2] from d_obs")));
+        }
         if n > N_MAX_ANCHORS {
             return Err(DatasetError::TooManySlots { path: path.into(), slots: n });
         }
@@ -395,6 +436,9 @@ impl Dataset {
         first_where(&self.anchors, |v| !v.is_finite())
             .map_or(Ok(()), |i| Err(bad("anchors", i, "not finite".into())))?;
         first_where(&self.height, |v| !v.is_finite()).map_or(Ok(()), |i| Err(bad("height", i, "not finite".into())))?;
+        if let Some(p) = &self.range_pose {
+            first_where(p, |v| !v.is_finite()).map_or(Ok(()), |i| Err(bad("range_pose", i, "not finite".into())))?;
+        }
         for (name, a) in [("mask", &self.mask), ("nlos", &self.nlos), ("burst", &self.burst)] {
             if let Some(i) = first_where(a, |v| *v > 1) {
                 return Err(bad(name, i.clone(), format!("flag {} is not 0 or 1", a[[i[0], i[1], i[2]]])));
@@ -578,6 +622,37 @@ mod tests {
         npz.finish().expect("finish");
         let err = Dataset::read_npz(&path).expect_err("missing arrays").to_string();
         assert!(err.contains("d_obs"), "{err}");
+        std::fs::remove_file(path).expect("cleanup");
+    }
+
+    #[test]
+    fn range_poses_round_trip_follow_selections_and_are_checked() {
+        let path = temp("range-pose.npz");
+        let mut d = Dataset::zeros(2, 3, 2);
+        d.pose.iter_mut().enumerate().for_each(|(k, v)| *v = k as f32);
+        let plain = d.clone();
+        assert_eq!(plain.range_pose_at(1, 2, 1), [10.0, 11.0], "without range_pose: the bin's pose");
+        let mut p = Array4::zeros((2, 3, 2, 2));
+        p.iter_mut().enumerate().for_each(|(k, v)| *v = 100.0 + k as f32);
+        d.range_pose = Some(p);
+        d.write_npz(&path).expect("write");
+        let back = Dataset::read_npz(&path).expect("read");
+        assert_eq!(back, d);
+        assert_eq!(back.range_pose_at(1, 2, 1), [122.0, 123.0]);
+        assert_eq!(back.select(&[1]).range_pose_at(0, 2, 1), [122.0, 123.0]);
+        assert_eq!(back.permute_slots(&[1, 0]).range_pose_at(1, 2, 0), [122.0, 123.0]);
+        // Joined with a dataset without range poses, that one's are its bin poses.
+        let both = Dataset::concat(&[plain.clone(), d.clone()]).expect("same shapes");
+        assert_eq!(both.range_pose_at(1, 2, 1), [10.0, 11.0]);
+        assert_eq!(both.range_pose_at(3, 2, 1), [122.0, 123.0]);
+        assert_eq!(Dataset::concat(&[plain.clone(), plain]).expect("same").range_pose, None);
+        let mut bad = d.clone();
+        bad.range_pose.as_mut().expect("some")[[1, 0, 1, 1]] = f32::NAN;
+        let err = bad.validate(&path).expect_err("NaN").to_string();
+        assert!(err.contains("range_pose") && err.contains("[1, 0, 1, 1]"), "{err}");
+        bad.range_pose = Some(Array4::zeros((2, 3, 1, 2)));
+        let err = bad.validate(&path).expect_err("shape").to_string();
+        assert!(err.contains("range_pose"), "{err}");
         std::fs::remove_file(path).expect("cleanup");
     }
 }

@@ -238,10 +238,15 @@ pub struct FieldSummary {
 
 /// Bin an event log with the binner library and cut it into episodes of
 /// `binning.episode_bins` bins; every anchor's antenna is at the preset's
-/// height, so the true ranges are slant ranges over the same height.
-pub fn bin_events(preset: &FieldPreset, events: &[Event]) -> Result<FieldBins, FieldError> {
+/// height, so the true ranges are slant ranges over the same height, taken
+/// at `target`.
+pub fn bin_events(
+    preset: &FieldPreset,
+    target: formats::RangeTarget,
+    events: &[Event],
+) -> Result<FieldBins, FieldError> {
     let dz = preset.site.tag_height_m - preset.site.anchor_height_m;
-    bin_drive(&preset.binning, preset.lever_arm, &|_| dz, formats::RangeTarget::Close, events)
+    bin_drive(&preset.binning, preset.lever_arm, &|_| dz, target, events)
 }
 
 /// [`bin_events`] for any drive: `binning` and `lever_arm` as the vehicle
@@ -296,6 +301,9 @@ pub fn bin_drive(
     let windows: Vec<&[binner::Bin]> = bins.chunks_exact(per).collect();
     let full: Vec<&[binner::Bin]> = windows.iter().copied().filter(|w| w.iter().all(|b| b.pose.is_some())).collect();
     let mut data = Dataset::zeros(full.len(), per, N_MAX_ANCHORS);
+    if target == formats::RangeTarget::Measured {
+        data.range_pose = Some(ndarray::Array4::zeros((full.len(), per, N_MAX_ANCHORS, 2)));
+    }
     for (e, window) in full.iter().enumerate() {
         data.episode[e] = e as u32;
         let Some(last) = window.last() else { continue };
@@ -320,6 +328,11 @@ pub fn bin_drive(
             let p = [pose.tag_m[0] as f32, pose.tag_m[1] as f32];
             data.pose[[e, t, 0]] = p[0];
             data.pose[[e, t, 1]] = p[1];
+            if let Some(range_pose) = data.range_pose.as_mut() {
+                // The bin's pose on the slots without a range (padded ones too).
+                range_pose.slice_mut(ndarray::s![e, t, .., 0]).fill(p[0]);
+                range_pose.slice_mut(ndarray::s![e, t, .., 1]).fill(p[1]);
+            }
             for (slot, anchor) in anchors.iter().enumerate() {
                 let Some(a) = anchor else { continue };
                 let at = match (target, bin.slots[slot], bin.range_tag_m[slot]) {
@@ -327,6 +340,10 @@ pub fn bin_drive(
                     _ => p,
                 };
                 data.d_gt[[e, t, slot]] = slant_m(f64::from(planar_range(at, *a)), heights[slot]) as f32;
+                if let Some(range_pose) = data.range_pose.as_mut() {
+                    range_pose[[e, t, slot, 0]] = at[0];
+                    range_pose[[e, t, slot, 1]] = at[1];
+                }
                 if let Some(r) = bin.slots[slot] {
                     data.mask[[e, t, slot]] = 1;
                     data.d_obs[[e, t, slot]] = r.range_m;
@@ -401,7 +418,7 @@ mod tests {
         let preset = field();
         let text = to_text(&simulate(&preset, 9, 120.0));
         let events = parse_text(&text).expect("own log parses");
-        let bins = bin_events(&preset, &events).expect("bins");
+        let bins = bin_events(&preset, formats::RangeTarget::Close, &events).expect("bins");
         let data = &bins.dataset;
         data.validate(Path::new("field")).expect("valid");
         assert!(data.shape().episodes >= 10, "{:?}", data.shape());

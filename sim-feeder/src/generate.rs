@@ -52,6 +52,15 @@ pub enum GenerateError {
         /// Train + validation layouts asked for.
         asked: u64,
     },
+    /// A range target other than the close for an episode regime, whose
+    /// ranges are drawn on the step grid.
+    #[error("--range-target {target} needs the field regime: the {regime} regime's ranges are taken at each step")]
+    TargetNeedsField {
+        /// The target asked for.
+        target: formats::RangeTarget,
+        /// The regime.
+        regime: &'static str,
+    },
     /// Drives binned into episodes of different shapes (a bug, reported rather than hidden).
     #[error("the drives' episodes differ in steps or slots")]
     Mismatched,
@@ -68,6 +77,8 @@ pub struct Request<'a> {
     pub seed: u64,
     /// Episodes instead of the preset's count (field: drive long enough for this many).
     pub episodes: Option<u64>,
+    /// Where `d_gt` is taken ([`field::bin_drive`]; field only).
+    pub target: formats::RangeTarget,
 }
 
 /// `meta.json`.
@@ -83,6 +94,8 @@ pub struct Meta<'a> {
     pub regime: &'static str,
     /// Seed.
     pub seed: u64,
+    /// Where `d_gt` is taken for a slot with a range.
+    pub range_target: formats::RangeTarget,
     /// Rate of the episode steps, hertz.
     pub rate_hz: f64,
     /// Shape of each split.
@@ -97,7 +110,7 @@ pub struct Meta<'a> {
     #[serde(skip_serializing_if = "Option::is_none")]
     pub field: Option<FieldSummary>,
     /// Array names, dtypes and axes.
-    pub arrays: [(&'static str, &'static str, &'static str); 12],
+    pub arrays: Vec<(&'static str, &'static str, &'static str)>,
 }
 
 /// Shapes of the three splits.
@@ -130,6 +143,15 @@ const ARRAYS: [(&str, &str, &str); 12] = [
     ("height", "f32", "[E,N] tag antenna above the slot's anchor antenna, m (0: planar)"),
 ];
 
+/// The array a sites dataset at the measured target adds.
+const RANGE_POSE: (&str, &str, &str) =
+    ("range_pose", "f32", "[E,T,N,2] tag east/north where each slot's range was measured (and d_gt taken), m");
+
+/// The arrays of a dataset at `target`, for `meta.json`.
+fn arrays(target: formats::RangeTarget) -> Vec<(&'static str, &'static str, &'static str)> {
+    ARRAYS.into_iter().chain((target == formats::RangeTarget::Measured).then_some(RANGE_POSE)).collect()
+}
+
 /// What was written.
 #[derive(Debug, Clone)]
 pub struct Generated {
@@ -157,6 +179,9 @@ pub fn generate(request: &Request, out: &Path, bar: &ProgressBar) -> Result<Gene
     }
     let mut staged = Staged::new(out, "meta.json")?;
     let (all, rate_hz, field_summary, regime) = match request.preset {
+        Preset::Episodes(p) if request.target != formats::RangeTarget::Close => {
+            return Err(GenerateError::TargetNeedsField { target: request.target, regime: p.regime.name() });
+        }
         Preset::Episodes(p) => {
             let episodes = request.episodes.unwrap_or(p.dataset.episodes) as usize;
             bar.set_length(episodes as u64);
@@ -178,7 +203,7 @@ pub fn generate(request: &Request, out: &Path, bar: &ProgressBar) -> Result<Gene
                 .map_err(|source| GenerateError::Write { path: log_path.display().to_string(), source })?;
             bar.set_message("binning");
             // Bin what was written, not what was meant to be.
-            let bins = field::bin_events(p, &eventlog::parse_text(&text)?)?;
+            let bins = field::bin_events(p, request.target, &eventlog::parse_text(&text)?)?;
             bar.inc(1);
             let summary = FieldSummary {
                 counters: bins.counters,
@@ -207,13 +232,14 @@ pub fn generate(request: &Request, out: &Path, bar: &ProgressBar) -> Result<Gene
         tool: crate::TOOL_VERSION,
         regime: regime.name(),
         seed: request.seed,
+        range_target: request.target,
         rate_hz,
         splits: SplitShapes { train: shapes[0], val: shapes[1], test: shapes[2] },
         split_episodes: &split,
         preset_source: &request.preset_source,
         preset: request.preset,
         field: field_summary,
-        arrays: ARRAYS,
+        arrays: arrays(request.target),
     };
     write_meta(&mut staged, &meta)?;
     staged.commit()?;
@@ -268,7 +294,7 @@ struct SitesMeta<'a> {
     empty_episodes_dropped: usize,
     preset_source: &'a str,
     preset: &'a crate::preset::FieldPreset,
-    arrays: [(&'static str, &'static str, &'static str); 12],
+    arrays: Vec<(&'static str, &'static str, &'static str)>,
 }
 
 /// Generate a randomised-sites dataset into `out`: `train.npz`, `val.npz`,
@@ -347,7 +373,7 @@ pub fn generate_sites(
         empty_episodes_dropped: dropped,
         preset_source,
         preset: base,
-        arrays: ARRAYS,
+        arrays: arrays(request.target),
     };
     write_meta(&mut staged, &meta)?;
     staged.commit()?;

@@ -34,6 +34,9 @@ enum Command {
         /// Episodes to generate instead of the preset's (the paper's) count.
         #[arg(long)]
         episodes: Option<u64>,
+        /// Field only: where `d_gt` is taken for a slot with a range (as `sites --range-target`).
+        #[arg(long, default_value_t = formats::RangeTarget::Close)]
+        range_target: formats::RangeTarget,
     },
     /// Generate a randomised-sites dataset (one field drive per layout id, each
     /// its own work zone, vehicle, radios and noise): train layouts 0..TRAIN,
@@ -123,14 +126,14 @@ fn progress_bar() -> anyhow::Result<ProgressBar> {
 
 fn main() -> anyhow::Result<()> {
     match Cli::parse().command {
-        Command::Generate { regime, preset, target: Target { seed, out }, episodes } => {
+        Command::Generate { regime, preset, target: Target { seed, out }, episodes, range_target } => {
             let (preset, source) = match &preset {
                 Some(path) => (Preset::from_file(path, regime)?, path.display().to_string()),
                 None => (Preset::builtin(regime)?, format!("built-in presets/{}.toml", regime.name())),
             };
             let bar = progress_bar()?;
             let started = Instant::now();
-            let request = Request { preset: &preset, preset_source: source, seed, episodes };
+            let request = Request { preset: &preset, preset_source: source, seed, episodes, target: range_target };
             let generated = generate(&request, &out, &bar)?;
             let [train, val, test] = generated.sizes;
             println!(

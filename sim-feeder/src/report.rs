@@ -81,6 +81,7 @@ pub fn report(seed: u64, data_dir: &Path, out_dir: &Path, bar: &ProgressBar) -> 
             preset_source: format!("built-in presets/{}.toml", regime.name()),
             seed,
             episodes: None,
+            target: formats::RangeTarget::Close,
         };
         bar.reset();
         bar.set_prefix(regime.name());

@@ -529,5 +529,29 @@ mod tests {
         // at the close they are off by however far the tag moved since.
         assert!(measured < 0.06, "layout {layout}: {measured} m at the measurement");
         assert!(measured < close, "layout {layout}: {measured} m measured, {close} m at the close");
+        // The measured dataset says where each range was measured: d_gt is the slant range from there.
+        let bins = |target| {
+            let h = |id: u32| heights.get(&id).copied().unwrap_or(0.0);
+            crate::field::bin_drive(&base().binning, d.lever_arm, &h, target, &events).unwrap().dataset
+        };
+        assert_eq!(bins(formats::RangeTarget::Close).range_pose, None);
+        let data = bins(formats::RangeTarget::Measured);
+        let (mut checked, mut moved) = (0, 0);
+        for ((e, t, s), m) in data.mask.indexed_iter() {
+            if *m == 0 {
+                continue;
+            }
+            let (at, pose) = (data.range_pose_at(e, t, s), [data.pose[[e, t, 0]], data.pose[[e, t, 1]]]);
+            let planar = (at[0] - data.anchors[[e, s, 0]]).hypot(at[1] - data.anchors[[e, s, 1]]);
+            let slant = planar.hypot(data.height[[e, s]]);
+            assert!(
+                (slant - data.d_gt[[e, t, s]]).abs() < 1e-3,
+                "[{e}, {t}, {s}]: {slant} vs {}",
+                data.d_gt[[e, t, s]]
+            );
+            checked += 1;
+            moved += usize::from(at != pose);
+        }
+        assert!(checked > 100 && moved * 2 > checked, "{moved} of {checked} ranges measured off the bin's pose");
     }
 }

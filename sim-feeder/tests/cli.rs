@@ -156,6 +156,49 @@ fn an_unknown_regime_is_refused() {
 }
 
 #[test]
+fn a_measured_range_target_outside_the_field_regime_is_refused() {
+    let dir = scratch("measured-challenging");
+    let out = sim_feeder(
+        &["generate", "--regime", "challenging", "--range-target", "measured", "--episodes", "4"]
+            .iter()
+            .copied()
+            .chain(["--out", dir.to_str().expect("utf-8")])
+            .collect::<Vec<_>>(),
+    );
+    let err = failed(&out);
+    assert!(err.contains("--range-target measured") && err.contains("challenging"), "{err}");
+    assert!(!dir.join("meta.json").exists(), "nothing written");
+}
+
+#[test]
+fn a_field_dataset_at_the_measured_target_says_where_each_range_was_measured() {
+    let dir = scratch("measured-field");
+    let out = sim_feeder(&[
+        "generate",
+        "--regime",
+        "field",
+        "--range-target",
+        "measured",
+        "--episodes",
+        "12",
+        "--out",
+        dir.to_str().expect("utf-8"),
+    ]);
+    ok(&out);
+    let meta: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("meta.json")).expect("meta")).expect("json");
+    assert_eq!(meta["range_target"], "measured");
+    let data = formats::dataset::Dataset::read_npz(&dir.join("train.npz")).expect("read");
+    let moved = data
+        .mask
+        .indexed_iter()
+        .filter(|(_, m)| **m == 1)
+        .filter(|((e, t, s), _)| data.range_pose_at(*e, *t, *s) != [data.pose[[*e, *t, 0]], data.pose[[*e, *t, 1]]])
+        .count();
+    assert!(moved > 0, "ranges measured before the bin's close are placed where the tag was then");
+}
+
+#[test]
 fn a_bad_preset_names_file_key_and_value_and_writes_nothing() {
     let dir = scratch("bad-preset");
     std::fs::create_dir_all(&dir).expect("dir");

@@ -30,6 +30,7 @@ fn two_stage_training_beats_the_raw_input() {
             same_step_feature: false,
             pose_encoding: PoseEncoding::Absolute,
             target: Default::default(),
+            range_step: false,
         },
         stage1_epochs: 1,
         stage2_epochs: 6,

@@ -255,6 +255,7 @@ fn main() -> anyhow::Result<()> {
             preset_source: format!("built-in presets/{}.toml", regime.name()),
             seed: a.seed,
             episodes,
+            target: formats::RangeTarget::Close,
         };
         generate(&request, &dir, &ProgressBar::hidden())?;
         dirs.push(dir);
@@ -266,6 +267,7 @@ fn main() -> anyhow::Result<()> {
         same_step_feature,
         pose_encoding: Default::default(),
         target: Default::default(),
+        range_step: false,
     };
     // The decoder question: both variants on the challenging regime.
     let mut variants = Vec::new();

@@ -20,6 +20,7 @@ fn step(c: &mut Criterion) {
             same_step_feature: true,
             pose_encoding: Default::default(),
             target: Default::default(),
+            range_step: false,
         };
         let net = ProposedNet::seeded(&config, &Device::flex(), 1);
         let stream = StreamNet::from_net(&net);

@@ -35,6 +35,9 @@ fn net(config: ProposedConfig) -> (ProposedNet, Device) {
     (ProposedNet::init(&config, &device), device)
 }
 
+/// (same-step feature, range step) variants of the network.
+const VARIANTS: [(bool, bool); 3] = [(false, false), (true, false), (true, true)];
+
 fn small() -> ProposedConfig {
     // The paper's network (absolute pose, the close as target), tiny.
     ProposedConfig { hidden: 16, decoder_hidden: 16, same_step_feature: true, ..ProposedConfig::paper() }
@@ -53,8 +56,8 @@ fn permute(v: &[f32], perm: &[usize]) -> Vec<f32> {
 
 #[test]
 fn output_is_equivariant_to_slot_permutations() {
-    for same_step_feature in [false, true] {
-        let (net, device) = net(ProposedConfig { same_step_feature, ..small() });
+    for (same_step_feature, range_step) in VARIANTS {
+        let (net, device) = net(ProposedConfig { same_step_feature, range_step, ..small() });
         let ep = episode(1);
         let base = batch(&net, &device, &ep);
         let mut rng = ChaCha8Rng::seed_from_u64(5);
@@ -73,31 +76,33 @@ fn output_is_equivariant_to_slot_permutations() {
 
 #[test]
 fn masked_slots_output_zero_and_influence_nothing() {
-    let (net, device) = net(small());
-    let ep = episode(2);
-    let base = batch(&net, &device, &ep);
-    for (o, m) in base.iter().zip(&ep.2) {
-        if *m == 0.0 {
-            assert_eq!(o.to_bits(), 0f32.to_bits());
-        } else {
-            assert!(*o >= 0.0 && o.is_finite(), "{o}");
+    for range_step in [false, true] {
+        let (net, device) = net(ProposedConfig { range_step, ..small() });
+        let ep = episode(2);
+        let base = batch(&net, &device, &ep);
+        for (o, m) in base.iter().zip(&ep.2) {
+            if *m == 0.0 {
+                assert_eq!(o.to_bits(), 0f32.to_bits());
+            } else {
+                assert!(*o >= 0.0 && o.is_finite(), "{o}");
+            }
         }
-    }
-    // Garbage where the mask is 0 changes nothing, bit for bit.
-    let mut noisy = ep.clone();
-    for (d, m) in noisy.1.iter_mut().zip(&ep.2) {
-        if *m == 0.0 {
-            *d = 1234.5;
+        // Garbage where the mask is 0 changes nothing, bit for bit.
+        let mut noisy = ep.clone();
+        for (d, m) in noisy.1.iter_mut().zip(&ep.2) {
+            if *m == 0.0 {
+                *d = 1234.5;
+            }
         }
+        let out = batch(&net, &device, &noisy);
+        assert!(out.iter().zip(&base).all(|(a, b)| a.to_bits() == b.to_bits()), "range step {range_step}");
     }
-    let out = batch(&net, &device, &noisy);
-    assert!(out.iter().zip(&base).all(|(a, b)| a.to_bits() == b.to_bits()));
 }
 
 #[test]
 fn streaming_equals_the_batch_pass() {
-    for same_step_feature in [false, true] {
-        let (net, device) = net(ProposedConfig { same_step_feature, ..small() });
+    for (same_step_feature, range_step) in VARIANTS {
+        let (net, device) = net(ProposedConfig { same_step_feature, range_step, ..small() });
         let ep = episode(3);
         let base = batch(&net, &device, &ep);
         let stream = StreamNet::from_net(&net);

@@ -59,6 +59,7 @@ fn a_streaming_step_allocates_nothing_after_warm_up() {
             same_step_feature,
             pose_encoding: Default::default(),
             target: Default::default(),
+            range_step: same_step_feature,
         };
         let net = ProposedNet::seeded(&config, &Device::flex(), 2);
         let stream = StreamNet::from_net(&net);

@@ -328,6 +328,8 @@ struct MapperTask<'a> {
     /// mapper (an upstream stage died with them in its buffers).
     last_index: Option<u64>,
     bins_missing: u64,
+    /// Of `bins_missing`: those sent before this mapper's first bin (a late join).
+    bins_before_join: u64,
     /// Bins the binner skipped and said so ([`ipc_types::AlignedBin::skipped_before`]).
     bins_skipped: u64,
     /// The map's frame: that of the first bin with a pose.
@@ -373,6 +375,17 @@ impl MapperTask<'_> {
     /// `bin` into the map (gaps counted, moved into the map's frame,
     /// recorded, hashed): the bin as mapped, in the map's frame.
     fn take_in(&mut self, bin: &DenoisedBin) -> DenoisedBin {
+        // The first bin this map takes in came after others: a mapper that
+        // joined its input late (started after the denoiser had sent, with no
+        // journal of what went before) never had them. The input's sequence
+        // number counts the denoiser's bins from 0; bin indices, from the
+        // sensor clock, do not.
+        if self.last_index.is_none() && bin.bin.header.seq > 0 {
+            let missing = bin.bin.header.seq;
+            self.bins_missing += missing;
+            self.bins_before_join = missing;
+            tracing::error!(missing, "joined late: the denoiser had sent bins before this mapper took any");
+        }
         // Bins the binner skipped (an empty run after a clock jump) are not missing.
         if let Some(last) = self.last_index.filter(|l| bin.bin.index > l + 1 + bin.bin.skipped_before) {
             let missing = bin.bin.index - last - 1 - bin.bin.skipped_before;
@@ -498,6 +511,7 @@ impl Task for MapperTask<'_> {
         metrics.reject_n("observation_refused", c.refused);
         metrics.set("bins_mapped", self.mapped);
         metrics.set("bins_missing", self.bins_missing);
+        metrics.set("bins_before_join", self.bins_before_join);
         metrics.set("bins_skipped", self.bins_skipped);
         metrics.set("bins_reframed", self.bins_reframed);
         metrics.set("bins_resent", self.bins_resent);
@@ -544,6 +558,7 @@ pub fn run(config: &MapperServiceConfig) -> anyhow::Result<ServiceReport> {
         mapped: 0,
         last_index: None,
         bins_missing: 0,
+        bins_before_join: 0,
         bins_skipped: 0,
         origin: None,
         bins_reframed: 0,

@@ -91,3 +91,44 @@ fn bins_are_mapped_ended_written_and_reported() {
     assert!(dir.join("wzdx.geojson").exists());
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn a_mapper_that_joins_late_counts_the_bins_it_never_had() {
+    const BEFORE: u64 = 12;
+    let instance = format!("mapper-late-{}", std::process::id());
+    let dir = std::env::temp_dir().join(&instance);
+    std::fs::create_dir_all(&dir).unwrap();
+    let config = MapperServiceConfig {
+        common: CommonConfig { instance: instance.clone(), wait_for_subscribers: 1, report: Some(dir.join("r.json")) },
+        ..MapperServiceConfig::default()
+    };
+    let rt = Runtime::new_named(&instance, "test", Stage::Denoiser).unwrap();
+    let maps = rt.subscriber::<MapState>(topics::MAP).unwrap();
+    let mut bins = rt.publisher::<DenoisedBin>(topics::DENOISED).unwrap();
+    // Sent before any mapper subscribed: no mapper ever has them.
+    for k in 0..BEFORE {
+        bins.send(&bin(k)).unwrap();
+    }
+    let (done_tx, done_rx) = mpsc::channel();
+    std::thread::spawn(move || {
+        let _ = done_tx.send(mapper_service::run(&config).map_err(|e| format!("{e:#}")));
+    });
+    let start = Instant::now();
+    assert!(bins.wait_for_subscribers(1, WATCHDOG), "the mapper did not subscribe");
+    for k in BEFORE..BINS {
+        bins.send(&bin(k)).unwrap();
+        maps.drain(|_| {});
+    }
+    bins.send_end_of_stream(BINS * 100_000_000).unwrap();
+    while !maps.ended() {
+        assert!(start.elapsed() < WATCHDOG, "no end of stream");
+        maps.drain(|_| {});
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    drop(maps);
+    let report = done_rx.recv_timeout(WATCHDOG).expect("the mapper did not stop").unwrap();
+    assert_eq!(report.counters.get("bins_mapped"), Some(&(BINS - BEFORE)));
+    assert_eq!(report.counters.get("bins_missing"), Some(&BEFORE), "{:?}", report.counters);
+    assert_eq!(report.counters.get("bins_before_join"), Some(&BEFORE));
+    let _ = std::fs::remove_dir_all(&dir);
+}

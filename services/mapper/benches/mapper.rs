@@ -62,8 +62,16 @@ fn episode_batch(c: &mut Criterion) {
     c.bench_function("episode_batch_T250_N8", |b| {
         b.iter(|| {
             black_box(
-                localise_episode(pose.view(), range.view(), weight.view(), valid.view(), heights.view(), &options)
-                    .unwrap(),
+                localise_episode(
+                    pose.view(),
+                    None,
+                    range.view(),
+                    weight.view(),
+                    valid.view(),
+                    heights.view(),
+                    &options,
+                )
+                .unwrap(),
             )
         });
     });

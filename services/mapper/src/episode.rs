@@ -1,7 +1,7 @@
 //! One episode at a time, in the dataset's array layout: localise every
 //! valid slot, and build the evaluation's map weights.
 
-use ndarray::{Array2, ArrayView1, ArrayView2, Zip};
+use ndarray::{Array2, ArrayView1, ArrayView2, ArrayView3, Zip};
 
 use crate::options::SolverOptions;
 use crate::solver::{self, AnchorOutcome, LocaliseError, RangeObservation};
@@ -39,9 +39,13 @@ pub fn map_weights(mask: ArrayView2<u8>, nlos: Option<ArrayView2<u8>>) -> Result
 /// tag antenna's height above each slot's anchor antenna (0: planar ranges;
 /// the solve is of the slant range). Element types may be f32
 /// (the dataset's) or f64; the solve is in f64. Returns one entry per slot:
-/// `None` for invalid slots, else that slot's outcome.
+/// `None` for invalid slots, else that slot's outcome. Each range is solved
+/// against the tag where it was measured: `range_pose_m` `[T,N,2]` where
+/// given (a dataset at the measured target, see
+/// `formats::dataset::Dataset::range_pose`), else `pose_m`.
 pub fn localise_episode<F>(
     pose_m: ArrayView2<F>,
+    range_pose_m: Option<ArrayView3<F>>,
     range_m: ArrayView2<F>,
     weight: ArrayView2<F>,
     slot_valid: ArrayView1<u8>,
@@ -54,6 +58,12 @@ where
     let (steps, slots) = range_m.dim();
     if pose_m.dim() != (steps, 2) {
         return Err(EpisodeError::Shape { array: "pose_m", expected: [steps, 2], found: pose_m.dim().into() });
+    }
+    if let Some(p) = range_pose_m
+        && p.dim() != (steps, slots, 2)
+    {
+        let (t, n, _) = p.dim();
+        return Err(EpisodeError::Shape { array: "range_pose_m", expected: [steps, slots], found: [t, n] });
     }
     if weight.dim() != (steps, slots) {
         return Err(EpisodeError::Shape { array: "weight", expected: [steps, slots], found: weight.dim().into() });
@@ -74,8 +84,12 @@ where
         }
         observations.clear();
         let height: f64 = height_m[slot].into();
+        let tag_m = |t: usize| match range_pose_m {
+            Some(p) => [p[[t, slot, 0]].into(), p[[t, slot, 1]].into()],
+            None => [pose_m[[t, 0]].into(), pose_m[[t, 1]].into()],
+        };
         observations.extend((0..steps).map(|t| RangeObservation {
-            tag_m: [pose_m[[t, 0]].into(), pose_m[[t, 1]].into()],
+            tag_m: tag_m(t),
             range_m: range_m[[t, slot]].into(),
             height_m: height,
             weight: weight[[t, slot]].into(),
@@ -172,15 +186,9 @@ mod tests {
     fn valid_slots_are_localised_and_padding_is_skipped() {
         let Episode { pose, range, weight, valid, anchors } = episode();
         let heights = Array1::from(HEIGHTS.to_vec());
-        let out = localise_episode(
-            pose.view(),
-            range.view(),
-            weight.view(),
-            valid.view(),
-            heights.view(),
-            &SolverOptions::default(),
-        )
-        .unwrap();
+        let opts = SolverOptions::default();
+        let out = localise_episode(pose.view(), None, range.view(), weight.view(), valid.view(), heights.view(), &opts);
+        let out = out.unwrap();
         assert_eq!(out.len(), 3);
         assert!(out[1].is_none());
         for i in [0, 2] {
@@ -197,12 +205,12 @@ mod tests {
         let heights = Array1::from(HEIGHTS.to_vec());
         let short = pose.slice(ndarray::s![..10, ..]);
         assert!(matches!(
-            localise_episode(short, range.view(), weight.view(), valid.view(), heights.view(), &opts),
+            localise_episode(short, None, range.view(), weight.view(), valid.view(), heights.view(), &opts),
             Err(EpisodeError::Shape { array: "pose_m", expected: [60, 2], found: [10, 2] })
         ));
         range[[7, 2]] = f32::NAN;
         assert!(matches!(
-            localise_episode(pose.view(), range.view(), weight.view(), valid.view(), heights.view(), &opts),
+            localise_episode(pose.view(), None, range.view(), weight.view(), valid.view(), heights.view(), &opts),
             Err(EpisodeError::Slot { slot: 2, source: LocaliseError::NonFiniteObservation { index: 7, .. } })
         ));
     }

@@ -93,6 +93,25 @@ fn along_line_point(observations: &[RangeObservation], frame: &Frame, min_rcond:
     }
 }
 
+/// `point` reflected across the tag path's principal line (through the
+/// weighted mean of the tag positions, along their major axis): the other
+/// side of a (nearly) straight pass, where a range-only fit may have settled
+/// in the mirror of the truth. `None` when the tag positions all coincide.
+pub(crate) fn mirror_across_path(observations: &[RangeObservation], point: Vector2<f64>) -> Option<Vector2<f64>> {
+    let frame = frame(observations)?;
+    let mut scatter = Matrix2::zeros();
+    for o in weighted(observations) {
+        let u = (Vector2::from(o.tag_m) - frame.centre_m) / frame.spread_m;
+        scatter += o.weight * u * u.transpose();
+    }
+    let eigen = scatter.symmetric_eigen();
+    let major = if eigen.eigenvalues.x >= eigen.eigenvalues.y { 0 } else { 1 };
+    let along = eigen.eigenvectors.column(major).into_owned();
+    let d = point - frame.centre_m;
+    let mirrored = frame.centre_m + 2.0 * d.dot(&along) * along - d;
+    mirrored.iter().all(|v| v.is_finite()).then_some(mirrored)
+}
+
 /// Weighted mean and RMS spread of the tag positions; `None` when they all coincide.
 fn frame(observations: &[RangeObservation]) -> Option<Frame> {
     let mut total_w = 0.0;
@@ -167,6 +186,18 @@ mod tests {
     fn obs(tag_m: [f64; 2], anchor_m: [f64; 2]) -> RangeObservation {
         let range_m = (tag_m[0] - anchor_m[0]).hypot(tag_m[1] - anchor_m[1]);
         RangeObservation { tag_m, range_m, height_m: 0.0, weight: 1.0 }
+    }
+
+    #[test]
+    fn a_point_is_mirrored_across_the_line_of_the_pass() {
+        // A pass along y = 2 from x = 0 to 20: (5, 7) mirrors to (5, -3).
+        let o: Vec<_> = (0..21).map(|k| obs([k as f64, 2.0], [5.0, 7.0])).collect();
+        let m = mirror_across_path(&o, Vector2::new(5.0, 7.0)).expect("a path");
+        assert!((m - Vector2::new(5.0, -3.0)).norm() < 1e-9, "{m}");
+        let back = mirror_across_path(&o, m).expect("a path");
+        assert!((back - Vector2::new(5.0, 7.0)).norm() < 1e-9, "{back}");
+        let still: Vec<_> = (0..5).map(|_| obs([1.0, 1.0], [5.0, 7.0])).collect();
+        assert_eq!(mirror_across_path(&still, Vector2::new(5.0, 7.0)), None, "a standing tag has no line");
     }
 
     #[test]

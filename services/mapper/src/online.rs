@@ -78,8 +78,10 @@ impl OnlineAnchor {
     ///
     /// Starts from whichever of the previous estimate and the linearised
     /// initialiser has the lower cost (so the first update, or a previous
-    /// estimate on the wrong mirror side, falls back to the initialiser),
-    /// then takes at most [`WARM_START_MAX_ITERATIONS`] Gauss-Newton steps.
+    /// estimate on the wrong mirror side, falls back to the initialiser), or
+    /// from that start's mirror image across the tag path where that costs
+    /// less still, then takes at most [`WARM_START_MAX_ITERATIONS`]
+    /// Gauss-Newton steps.
     pub fn update(&mut self) -> AnchorOutcome {
         let n = self.weighted_observations;
         if n < 3 {
@@ -99,6 +101,14 @@ impl OnlineAnchor {
             (None, Initial::Degenerate { reciprocal_condition }) => {
                 return AnchorOutcome::IllConditioned { reciprocal_condition };
             }
+        };
+        // A fit that settled on one side of a straight stretch of the pass
+        // stays there as the pass goes on, even once the path's bends or the
+        // slant geometry say the other side fits better: the mirror image
+        // across the pass is tried too, and the cheaper start kept.
+        let start_m = match init::mirror_across_path(obs, start_m) {
+            Some(mirror) if solver::cost(obs, mirror) < solver::cost(obs, start_m) => mirror,
+            _ => start_m,
         };
         let max_iterations = WARM_START_MAX_ITERATIONS.min(self.options.max_iterations());
         let refined = solver::refine_robust(

@@ -80,7 +80,8 @@ impl Mapped {
 }
 
 /// Localise every anchor of every episode from `d_hat` and score the maps,
-/// with the default (least-squares) solver.
+/// with the default (least-squares) solver; each range against the tag where
+/// it was measured where the dataset says (`range_pose`), else the bin's pose.
 pub fn map_split(data: &Dataset, d_hat: &Array3<f32>, oracle: bool) -> Result<Mapped, crate::EpisodeError> {
     map_split_with(data, d_hat, oracle, &SolverOptions::default())
 }
@@ -105,6 +106,7 @@ pub fn map_split_with(
         let weights = map_weights(mask, oracle.then(|| data.nlos.slice(s![e, .., ..])))?;
         let outcomes = localise_episode(
             data.pose.index_axis(Axis(0), e),
+            data.range_pose.as_ref().map(|p| p.index_axis(Axis(0), e)),
             d_hat.index_axis(Axis(0), e),
             weights.view(),
             data.slot_valid.index_axis(Axis(0), e),
@@ -152,5 +154,33 @@ mod tests {
         assert!(good >= 1, "{:?}", mapped.anchor_error_m);
         let raw = map_split(&data, &data.d_obs, true).expect("map").summary();
         assert!(summary.anchor_error_mean_m <= raw.anchor_error_mean_m, "{summary:?} vs raw {raw:?}");
+    }
+
+    #[test]
+    fn ranges_measured_off_the_bins_pose_are_solved_where_they_were_measured() {
+        use sim_feeder::sites;
+        let base = sim_feeder::preset::FieldPreset::builtin().expect("preset");
+        // A drive that passes its site at road speed: at 10 Hz the tag moves
+        // metres between a range and its bin's close.
+        let drive = (0..200)
+            .map(|id| sites::draw(id, &base))
+            .find(|d| d.pass_speeds_mps.iter().all(|v| *v > 8.0))
+            .expect("a fast drive");
+        let heights: std::collections::BTreeMap<u32, f64> = drive.height_differences_m().into_iter().collect();
+        let events = drive.simulate(3);
+        let h = |id: u32| heights.get(&id).copied().unwrap_or(0.0);
+        let data =
+            sim_feeder::field::bin_drive(&base.binning, drive.lever_arm, &h, formats::RangeTarget::Measured, &events)
+                .expect("bins")
+                .dataset;
+        let perfect = &data.d_gt * &data.mask.mapv(f32::from);
+        let error = |d: &Dataset| {
+            let errors: Vec<f64> =
+                map_split(d, &perfect, false).expect("map").anchor_error_m.into_iter().flatten().collect();
+            errors.iter().sum::<f64>() / errors.len() as f64
+        };
+        let at_measurement = error(&data);
+        let at_close = error(&Dataset { range_pose: None, ..data.clone() });
+        assert!(at_measurement < 0.5 * at_close, "{at_measurement} m solved where measured, {at_close} m at the close");
     }
 }

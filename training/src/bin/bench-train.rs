@@ -80,6 +80,7 @@ fn main() -> anyhow::Result<()> {
                 same_step_feature: false,
                 pose_encoding: Default::default(),
                 target: Default::default(),
+                range_step: false,
             },
             seed: a.seed,
             ..TrainConfig::small()

@@ -34,6 +34,10 @@ struct Args {
     /// Feed the same-step local feature to the decoder too.
     #[arg(long)]
     same_step_feature: bool,
+    /// Feed the encoder each range's step from its stream's previous range
+    /// too (a fifth input; see docs/models.md).
+    #[arg(long)]
+    range_step: bool,
     /// How the pose enters the network: absolute (the paper's), start,
     /// velocity or motion (speed and turn rate only; see docs/models.md).
     #[arg(long, default_value_t = PoseEncoding::Absolute)]
@@ -116,6 +120,7 @@ fn main() -> anyhow::Result<()> {
         same_step_feature: a.same_step_feature,
         pose_encoding: a.pose_encoding,
         target: range_target(&a.data)?,
+        range_step: a.range_step,
     };
     let cfg = TrainConfig {
         model,

@@ -68,7 +68,7 @@ pub(super) fn batch(data: &Dataset, episodes: &[usize], cfg: &TrainConfig, salt:
     };
     let d_obs = pick(&data.d_obs);
     let pose = cfg.model.pose_encoding.encode_episodes(pick(&data.pose).view());
-    let streams = Streams::new(pose.view(), d_obs.view(), mask.view(), device);
+    let streams = Streams::new(pose.view(), d_obs.view(), mask.view(), cfg.model.range_step, device);
     Batch {
         d_obs: streams.gather(d_obs.view()),
         d_gt: streams.gather(pick(&data.d_gt).view()),

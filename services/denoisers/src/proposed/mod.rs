@@ -3,8 +3,9 @@
 //! streaming form. Its two-stage training is in the `training` crate.
 //!
 //! ```text
-//! h_t,i    = phi([d_obs m / 50 m, m, p_t / 50 m])            shared MLP per anchor stream
-//!                                           (p_t: the pose, or its encoding: see `PoseEncoding`)
+//! h_t,i    = phi([d_obs m / 50 m, m, p_t / 50 m (, s_t,i)])  shared MLP per anchor stream
+//!                                           (p_t: the pose, or its encoding: see `PoseEncoding`;
+//!                                            s: the optional range step, see `range_step`)
 //! hh_t+1,i = GRU(h_1..t,i)                                    shared GRU, state per stream
 //! c_t+1    = rho(sum_i m hh_t+1,i / (sum_i m + eps))          masked mean over anchors
 //! d_t+1,i  = softplus(d_obs + g([hh, c, p (, h)])) m          residual decoder, gated
@@ -35,6 +36,23 @@ pub use stream::{StreamNet, StreamState};
 /// Ranges and positions are divided by this before entering the network.
 pub const SCALE_M: f32 = crate::mlp::SCALE_M;
 
+/// The range step feature is the step from the stream's previous range in
+/// units of this: a good range's few centimetres of jitter are then a
+/// tenth, where `d / S` shows them as a thousandth.
+pub const RANGE_STEP_M: f32 = 0.25;
+
+/// The range step feature is clipped to this many [`RANGE_STEP_M`] (4 m).
+pub const RANGE_STEP_CLIP: f32 = 16.0;
+
+/// The range step feature of a range `d` observed after `previous` (the
+/// stream's last observed range, `None` for its first): how far the range
+/// moved, in [`RANGE_STEP_M`], clipped; 0 for a stream's first range. How
+/// much a stream's ranges jitter beyond what the motion explains is what
+/// tells near-clean ranges from noisy ones, and `d / S` alone hides it.
+pub fn range_step(d: f32, previous: Option<f32>) -> f32 {
+    previous.map_or(0.0, |p| ((d - p) / RANGE_STEP_M).clamp(-RANGE_STEP_CLIP, RANGE_STEP_CLIP))
+}
+
 /// Numerical-stability constant of the masked mean.
 pub const CONTEXT_EPS: f32 = 1e-6;
 
@@ -55,6 +73,10 @@ pub struct ProposedConfig {
     /// older files) or where each range was measured ([`RangeTarget`]).
     #[serde(default)]
     pub target: RangeTarget,
+    /// Whether the encoder also sees each range's step from the stream's
+    /// previous range ([`range_step`]; absent in older files: no).
+    #[serde(default)]
+    pub range_step: bool,
 }
 
 impl ProposedConfig {
@@ -66,6 +88,7 @@ impl ProposedConfig {
             same_step_feature: false,
             pose_encoding: PoseEncoding::Absolute,
             target: RangeTarget::Close,
+            range_step: false,
         }
     }
 
@@ -74,8 +97,27 @@ impl ProposedConfig {
         Self { hidden: 64, decoder_hidden: 64, ..Self::paper() }
     }
 
+    /// Inputs of the encoder: `[d m / S, m, p / S]`, and the range step.
+    pub fn encoder_inputs(&self) -> usize {
+        4 + usize::from(self.range_step)
+    }
+
     /// Inputs of the decoder.
     pub fn decoder_inputs(&self) -> usize {
         2 * self.hidden + 2 + if self.same_step_feature { self.hidden } else { 0 }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::{RANGE_STEP_CLIP, RANGE_STEP_M, range_step};
+
+    #[test]
+    fn the_range_step_is_the_move_since_the_last_range_in_quarter_metres_clipped() {
+        assert_eq!(range_step(10.0, None), 0.0, "a stream's first range has no step");
+        assert!((range_step(10.05, Some(10.0)) - 0.05 / RANGE_STEP_M).abs() < 1e-4);
+        assert!((range_step(9.5, Some(10.0)) + 2.0).abs() < 1e-5);
+        assert_eq!(range_step(100.0, Some(10.0)), RANGE_STEP_CLIP);
+        assert_eq!(range_step(0.0, Some(50.0)), -RANGE_STEP_CLIP);
     }
 }

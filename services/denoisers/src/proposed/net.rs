@@ -7,7 +7,7 @@ use burn::tensor::{Device, Tensor, TensorData};
 use ndarray::{Array3, ArrayView3};
 
 use super::stream::Layer;
-use super::{CONTEXT_EPS, ProposedConfig, SCALE_M};
+use super::{CONTEXT_EPS, ProposedConfig, SCALE_M, range_step};
 
 /// A batch of episodes as anchor streams, time-major. Only the (episode,
 /// slot) pairs with at least one observed bin become rows: a never-observed
@@ -23,8 +23,10 @@ pub struct Streams {
     pub slots: usize,
     /// (episode, slot) of every row.
     pub rows: Vec<(usize, usize)>,
-    /// Encoder inputs `[d m / S, m, p / S]`, [T,R,4].
+    /// Encoder inputs `[d m / S, m, p / S (, range step)]`, [T,R,4 or 5].
     features: Tensor<3>,
+    /// Encoder inputs per row and step: 4, or 5 with the range step.
+    inputs: usize,
     /// Observed ranges [T,R], metres.
     d_obs: Tensor<2>,
     /// Mask [T,R].
@@ -38,22 +40,39 @@ pub struct Streams {
 }
 
 impl Streams {
-    /// Rows of pose [B,T,2], ranges and mask [B,T,N].
-    pub fn new(pose: ArrayView3<f32>, d_obs: ArrayView3<f32>, mask: ArrayView3<f32>, device: &Device) -> Self {
+    /// Rows of pose [B,T,2], ranges and mask [B,T,N], with the range step
+    /// feature where `with_range_step` (see [`super::range_step`]).
+    pub fn new(
+        pose: ArrayView3<f32>,
+        d_obs: ArrayView3<f32>,
+        mask: ArrayView3<f32>,
+        with_range_step: bool,
+        device: &Device,
+    ) -> Self {
         let (b, t, n) = d_obs.dim();
         let rows: Vec<(usize, usize)> = (0..b)
             .flat_map(|e| (0..n).map(move |s| (e, s)))
             .filter(|&(e, s)| (0..t).any(|k| mask[[e, k, s]] > 0.0))
             .collect();
         let r = rows.len();
+        let inputs = 4 + usize::from(with_range_step);
         let (mut features, mut d, mut m, mut p) =
-            (Vec::with_capacity(t * r * 4), Vec::with_capacity(t * r), Vec::with_capacity(t * r), Vec::new());
+            (Vec::with_capacity(t * r * inputs), Vec::with_capacity(t * r), Vec::with_capacity(t * r), Vec::new());
         p.reserve(t * r * 2);
+        // Each row's last observed range, for the range step.
+        let mut previous: Vec<Option<f32>> = vec![None; r];
         for k in 0..t {
-            for &(e, s) in &rows {
+            for (&(e, s), previous) in rows.iter().zip(&mut previous) {
                 let (obs, valid) = (d_obs[[e, k, s]], mask[[e, k, s]]);
                 let (px, py) = (pose[[e, k, 0]] / SCALE_M, pose[[e, k, 1]] / SCALE_M);
                 features.extend([obs * valid / SCALE_M, valid, px, py]);
+                if with_range_step {
+                    let observed = valid > 0.0;
+                    features.push(if observed { range_step(obs, *previous) } else { 0.0 });
+                    if observed {
+                        *previous = Some(obs);
+                    }
+                }
                 d.push(obs);
                 m.push(valid);
                 p.extend([px, py]);
@@ -71,7 +90,8 @@ impl Streams {
             episodes: b,
             steps: t,
             slots: n,
-            features: tensor(features, [t, r, 4], device),
+            features: tensor(features, [t, r, inputs], device),
+            inputs,
             d_obs: tensor(d, [t, r], device),
             mask: tensor(m, [t, r], device),
             pose: tensor(p, [t, r, 2], device),
@@ -125,6 +145,7 @@ pub struct ProposedNet {
     dec_out: Linear,
     hidden: usize,
     same_step_feature: bool,
+    range_step: bool,
 }
 
 /// What the batch forward pass returns.
@@ -144,7 +165,7 @@ impl ProposedNet {
         let h = config.hidden;
         let lin = |i, o| LinearConfig::new(i, o).init(device);
         Self {
-            phi_in: lin(4, h),
+            phi_in: lin(config.encoder_inputs(), h),
             phi_out: lin(h, h),
             gru_input: lin(h, 3 * h),
             gru_state: LinearConfig::new(h, 3 * h).with_bias(false).init(device),
@@ -153,6 +174,7 @@ impl ProposedNet {
             dec_out: lin(config.decoder_hidden, 1),
             hidden: h,
             same_step_feature: config.same_step_feature,
+            range_step: config.range_step,
         }
     }
 
@@ -228,7 +250,12 @@ impl ProposedNet {
             .collect()
     }
 
-    /// Local features h = phi([d m / S, m, p / S]) from prepared features [.., 4].
+    /// Whether the encoder sees the range step.
+    pub fn range_step(&self) -> bool {
+        self.range_step
+    }
+
+    /// Local features h = phi([d m / S, m, p / S (, step)]) from prepared features [.., 4 or 5].
     fn encode<const D: usize>(&self, features: Tensor<D>) -> Tensor<D> {
         self.phi_out.forward(relu(self.phi_in.forward(features)))
     }
@@ -278,7 +305,7 @@ impl ProposedNet {
         let mut predicted = Vec::with_capacity(t);
         let mut local = Vec::with_capacity(t);
         for step in 0..t {
-            let h_t = self.encode(s.features.clone().narrow(0, step, 1).reshape([r, 4]));
+            let h_t = self.encode(s.features.clone().narrow(0, step, 1).reshape([r, s.inputs]));
             predicted.push(state.clone());
             state = self.gru_step(self.gru_input.forward(h_t.clone()), state);
             local.push(h_t);
@@ -302,7 +329,7 @@ impl ProposedNet {
         mask: ArrayView3<f32>,
         device: &Device,
     ) -> Array3<f32> {
-        let streams = Streams::new(pose, d_obs, mask, device);
+        let streams = Streams::new(pose, d_obs, mask, self.range_step, device);
         if streams.rows.is_empty() {
             return Array3::zeros(d_obs.dim());
         }

@@ -10,7 +10,7 @@
 //! layer is split: its inputs every slot shares (context, pose) go through
 //! once per step, not once per slot.
 
-use super::{CONTEXT_EPS, ProposedNet, SCALE_M};
+use super::{CONTEXT_EPS, ProposedNet, SCALE_M, range_step};
 
 /// One linear layer, `out = x W + b`, W row-major `[inputs, outputs]`, as
 /// exported from burn.
@@ -144,6 +144,8 @@ fn block<const R: usize>(xt: &[f32], panel: &[f32], outputs: usize, width: usize
 pub struct StreamNet {
     hidden: usize,
     same_step_feature: bool,
+    /// Whether the encoder sees the range step (a fifth input).
+    range_step: bool,
     phi_in: Packed,
     phi_out: Packed,
     gru_input: Packed,
@@ -163,6 +165,8 @@ pub struct StreamState {
     slots: usize,
     /// [N,H]
     state: Vec<f32>,
+    /// Each slot's last observed range (for the range step), NaN before its first.
+    last_range: Vec<f32>,
     features: Vec<f32>,
     hidden_a: Vec<f32>,
     local: Vec<f32>,
@@ -223,6 +227,7 @@ impl StreamNet {
         Self {
             hidden: h,
             same_step_feature,
+            range_step: phi_in.inputs == 5,
             phi_in: Packed::all(&phi_in),
             phi_out: Packed::all(&phi_out),
             gru_input: Packed::all(&gru_input),
@@ -263,7 +268,8 @@ impl StreamNet {
         StreamState {
             slots,
             state: vec![0.0; slots * h],
-            features: vec![0.0; slots * 4],
+            last_range: vec![f32::NAN; slots],
+            features: vec![0.0; slots * self.phi_in.inputs],
             hidden_a: vec![0.0; slots * h],
             local: vec![0.0; slots * h],
             gx: vec![0.0; slots * 3 * h],
@@ -284,6 +290,9 @@ impl StreamNet {
         if let Some(s) = st.state.get_mut(slot * h..(slot + 1) * h) {
             s.fill(0.0);
         }
+        if let Some(last) = st.last_range.get_mut(slot) {
+            *last = f32::NAN;
+        }
     }
 
     /// One bin: `pose` in metres, `d_obs` and `mask` (0 or 1) per slot; writes
@@ -293,9 +302,18 @@ impl StreamNet {
         let n = st.slots.min(d_obs.len()).min(mask.len()).min(out.len());
         let h = self.hidden;
         let (px, py) = (pose[0] / SCALE_M, pose[1] / SCALE_M);
+        let inputs = self.phi_in.inputs;
         for s in 0..n {
             let m = mask[s];
-            st.features[s * 4..s * 4 + 4].copy_from_slice(&[d_obs[s] * m / SCALE_M, m, px, py]);
+            let row = &mut st.features[s * inputs..(s + 1) * inputs];
+            row[..4].copy_from_slice(&[d_obs[s] * m / SCALE_M, m, px, py]);
+            if self.range_step {
+                let last = st.last_range[s];
+                row[4] = if m > 0.0 { range_step(d_obs[s], (!last.is_nan()).then_some(last)) } else { 0.0 };
+                if m > 0.0 {
+                    st.last_range[s] = d_obs[s];
+                }
+            }
         }
         // h = phi(features)
         self.phi_in.apply(&st.features, n, &mut st.scratch, &mut st.hidden_a);
