@@ -73,10 +73,13 @@ struct Args {
     #[arg(long)]
     field_only: bool,
     /// The proposed model of the field evaluation (trained on randomised sites).
-    #[arg(long, default_value = "models/proposed-sites-h64")]
+    #[arg(long, default_value = "models/proposed-sites-step-h64")]
     field_model: PathBuf,
     /// Which layouts trained the field model, said in the report.
-    #[arg(long, default_value = "sites layouts 0..300 of seed 7, validation 300..340, by the command in its README")]
+    #[arg(
+        long,
+        default_value = "sites layouts 0..300 of seed 7 at the measured target, validation 300..340, by the command in its README"
+    )]
     field_model_seen: String,
 }
 

@@ -13,17 +13,19 @@ use runtime::{Flow, ServiceReport};
 use serde::{Deserialize, Serialize};
 
 /// The model `--method proposed` loads unless told otherwise, by directory
-/// name: `models/proposed-sites-measured-h64`, trained on 300 randomised
+/// name: `models/proposed-sites-step-h64`, trained on 300 randomised
 /// simulated work zones with a pose encoding that cannot tell one site from
-/// another, on the range where each was measured (its README gives the
-/// commands; docs/eval-drives its figures on held-out sites). The sites model
-/// trained on the range at the bin's close (`models/proposed-sites-h64`)
-/// maps held-out sites a little worse; the field model
+/// another, on the range where each was measured, seeing each range's step
+/// from its stream's last (its README gives the commands; docs/eval-drives
+/// its figures on held-out sites). The same model without the range step
+/// (`models/proposed-sites-measured-h64`) and the one trained on the range at
+/// the bin's close (`models/proposed-sites-h64`) map held-out sites worse
+/// (they shorten good ranges); the field model
 /// (`models/proposed-field-h64`) learned the one site it was trained on and
 /// the challenging-regime model (`models/proposed-h64`) only knows tag
 /// positions within 30 m of its origin: both map a new site worse. It is the
 /// live default ([`DEFAULT_METHOD`]).
-pub const SHIPPED_MODEL: &str = "proposed-sites-measured-h64";
+pub const SHIPPED_MODEL: &str = "proposed-sites-step-h64";
 
 /// The environment variable naming a model directory.
 pub const MODEL_ENV: &str = "CONEMAP_MODEL";

@@ -58,6 +58,7 @@ fn each_sites_model_says_which_instant_its_outputs_are_the_range_at() {
     for (name, target) in [
         ("proposed-sites-h64", denoisers::proposed::RangeTarget::Close),
         ("proposed-sites-measured-h64", denoisers::proposed::RangeTarget::Measured),
+        ("proposed-sites-step-h64", denoisers::proposed::RangeTarget::Measured),
         ("proposed-h64", denoisers::proposed::RangeTarget::Close),
     ] {
         let model = ProposedDenoiser::load(&dir(name)).unwrap();
