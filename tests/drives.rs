@@ -91,6 +91,10 @@ fn a_held_out_site_and_the_same_drive_as_a_recorded_log_score_alike() {
     let out = run_with_watchdog(cmd, Duration::from_secs(300));
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let again = &json(&real.join("runs.json"))[0];
+    // The report names what it scored, so that its line reruns it.
+    let md = std::fs::read_to_string(real.join("report.md")).unwrap();
+    let written = format!("--log {} --truth {} --tag-height-m", recorded.display(), truth_file.display());
+    assert!(md.contains(&written) && md.contains("--forward-m"), "{md}");
     assert_eq!(again["family"], "recorded");
     assert_eq!(again["noise"], "recorded");
     let redone: Vec<f64> = again["cone_errors_m"].as_array().unwrap().iter().map(|e| e.as_f64().unwrap()).collect();

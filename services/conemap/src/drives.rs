@@ -397,13 +397,37 @@ fn score(drive: &Drive, v: &Variant, out: &Path) -> anyhow::Result<Run> {
 fn render(args: &EvalDrivesArgs, rows: &[Row]) -> String {
     let mut s = String::new();
     let joined = |v: Vec<String>| v.join(",");
-    let command = format!(
-        "{} --methods {} --losses {} --ranges {}",
-        if args.sites > 0 { format!(" --sites {} --seed {}", args.sites, args.seed) } else { String::new() },
+    // Every argument that changes what is scored, so that the line reruns it.
+    let mut command = String::new();
+    if args.sites > 0 {
+        let _ = write!(command, " --sites {} --seed {}", args.sites, args.seed);
+        if args.first_layout != TEST_LAYOUTS_FROM {
+            let _ = write!(command, " --first-layout {}", args.first_layout);
+        }
+    }
+    for (log, truth) in args.log.iter().zip(&args.truth) {
+        let _ = write!(command, " --log {} --truth {}", log.display(), truth.display());
+    }
+    if !args.log.is_empty() {
+        let _ = write!(
+            command,
+            " --tag-height-m {} --forward-m {} --right-m {}",
+            args.tag_height_m, args.forward_m, args.right_m
+        );
+    }
+    let _ = write!(
+        command,
+        " --methods {} --losses {} --ranges {}",
         args.methods.join(","),
         joined(args.losses.iter().map(ToString::to_string).collect()),
         joined(args.ranges.iter().map(ToString::to_string).collect()),
     );
+    if let Some(model) = &args.model {
+        let _ = write!(command, " --model {}", model.display());
+    }
+    for h in &args.height_error_m {
+        let _ = write!(command, " --height-error-m {h}");
+    }
     let _ = writeln!(
         s,
         "# Drives the models never saw\n\nWritten by `conemap eval-drives{command}`: every method through the live \
