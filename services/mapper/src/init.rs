@@ -59,13 +59,7 @@ pub(crate) fn initial_point(observations: &[RangeObservation], max_condition_num
 
 /// Starting point for a (nearly) straight tag path: see the module docs.
 fn along_line_point(observations: &[RangeObservation], frame: &Frame, min_rcond: f64) -> Initial {
-    let mut scatter = Matrix2::zeros();
-    for (u, _, w) in scaled(observations, frame) {
-        scatter += w * u * u.transpose();
-    }
-    let eigen = scatter.symmetric_eigen();
-    let major = if eigen.eigenvalues.x >= eigen.eigenvalues.y { 0 } else { 1 };
-    let mut along = eigen.eigenvectors.column(major).into_owned();
+    let mut along = major_axis(observations, frame);
     if along.dot(&travel_m(observations)) < 0.0 {
         along = -along;
     }
@@ -99,17 +93,21 @@ fn along_line_point(observations: &[RangeObservation], frame: &Frame, min_rcond:
 /// in the mirror of the truth. `None` when the tag positions all coincide.
 pub(crate) fn mirror_across_path(observations: &[RangeObservation], point: Vector2<f64>) -> Option<Vector2<f64>> {
     let frame = frame(observations)?;
-    let mut scatter = Matrix2::zeros();
-    for o in weighted(observations) {
-        let u = (Vector2::from(o.tag_m) - frame.centre_m) / frame.spread_m;
-        scatter += o.weight * u * u.transpose();
-    }
-    let eigen = scatter.symmetric_eigen();
-    let major = if eigen.eigenvalues.x >= eigen.eigenvalues.y { 0 } else { 1 };
-    let along = eigen.eigenvectors.column(major).into_owned();
+    let along = major_axis(observations, &frame);
     let d = point - frame.centre_m;
     let mirrored = frame.centre_m + 2.0 * d.dot(&along) * along - d;
     mirrored.iter().all(|v| v.is_finite()).then_some(mirrored)
+}
+
+/// Unit direction of the tag positions' major axis (either sign).
+fn major_axis(observations: &[RangeObservation], frame: &Frame) -> Vector2<f64> {
+    let mut scatter = Matrix2::zeros();
+    for (u, _, w) in scaled(observations, frame) {
+        scatter += w * u * u.transpose();
+    }
+    let eigen = scatter.symmetric_eigen();
+    let major = if eigen.eigenvalues.x >= eigen.eigenvalues.y { 0 } else { 1 };
+    eigen.eigenvectors.column(major).into_owned()
 }
 
 /// Weighted mean and RMS spread of the tag positions; `None` when they all coincide.

@@ -88,26 +88,27 @@ impl OnlineAnchor {
             return AnchorOutcome::TooFewObservations { weighted_observations: n };
         }
         let obs = &self.observations;
-        let start_m = match (self.warm_start_m, init::initial_point(obs, self.options.max_condition_number())) {
-            (Some(warm), Initial::Point(fresh)) => {
-                if solver::cost(obs, warm) <= solver::cost(obs, fresh) {
-                    warm
-                } else {
-                    fresh
+        // The start, and its cost where the choice already computed it.
+        let (start_m, start_cost) =
+            match (self.warm_start_m, init::initial_point(obs, self.options.max_condition_number())) {
+                (Some(warm), Initial::Point(fresh)) => {
+                    let (warm_cost, fresh_cost) = (solver::cost(obs, warm), solver::cost(obs, fresh));
+                    if warm_cost <= fresh_cost { (warm, Some(warm_cost)) } else { (fresh, Some(fresh_cost)) }
                 }
-            }
-            (Some(warm), Initial::Degenerate { .. }) => warm,
-            (None, Initial::Point(fresh)) => fresh,
-            (None, Initial::Degenerate { reciprocal_condition }) => {
-                return AnchorOutcome::IllConditioned { reciprocal_condition };
-            }
-        };
+                (Some(warm), Initial::Degenerate { .. }) => (warm, None),
+                (None, Initial::Point(fresh)) => (fresh, None),
+                (None, Initial::Degenerate { reciprocal_condition }) => {
+                    return AnchorOutcome::IllConditioned { reciprocal_condition };
+                }
+            };
         // A fit that settled on one side of a straight stretch of the pass
         // stays there as the pass goes on, even once the path's bends or the
         // slant geometry say the other side fits better: the mirror image
         // across the pass is tried too, and the cheaper start kept.
         let start_m = match init::mirror_across_path(obs, start_m) {
-            Some(mirror) if solver::cost(obs, mirror) < solver::cost(obs, start_m) => mirror,
+            Some(mirror) if solver::cost(obs, mirror) < start_cost.unwrap_or_else(|| solver::cost(obs, start_m)) => {
+                mirror
+            }
             _ => start_m,
         };
         let max_iterations = WARM_START_MAX_ITERATIONS.min(self.options.max_iterations());

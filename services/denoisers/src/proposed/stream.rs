@@ -144,8 +144,6 @@ fn block<const R: usize>(xt: &[f32], panel: &[f32], outputs: usize, width: usize
 pub struct StreamNet {
     hidden: usize,
     same_step_feature: bool,
-    /// Whether the encoder sees the range step (a fifth input).
-    range_step: bool,
     phi_in: Packed,
     phi_out: Packed,
     gru_input: Packed,
@@ -227,7 +225,6 @@ impl StreamNet {
         Self {
             hidden: h,
             same_step_feature,
-            range_step: phi_in.inputs == 5,
             phi_in: Packed::all(&phi_in),
             phi_out: Packed::all(&phi_out),
             gru_input: Packed::all(&gru_input),
@@ -307,10 +304,12 @@ impl StreamNet {
             let m = mask[s];
             let row = &mut st.features[s * inputs..(s + 1) * inputs];
             row[..4].copy_from_slice(&[d_obs[s] * m / SCALE_M, m, px, py]);
-            if self.range_step {
-                let last = st.last_range[s];
-                row[4] = if m > 0.0 { range_step(d_obs[s], (!last.is_nan()).then_some(last)) } else { 0.0 };
+            // The encoder's fifth input, where it has one: the range step.
+            if let Some(step) = row.get_mut(4) {
+                *step = 0.0;
                 if m > 0.0 {
+                    let last = st.last_range[s];
+                    *step = range_step(d_obs[s], (!last.is_nan()).then_some(last));
                     st.last_range[s] = d_obs[s];
                 }
             }
