@@ -74,7 +74,12 @@ fn one_range_from_the_far_future_is_refused_and_the_replay_maps_as_without_it() 
             .args(["--instance", &instance(name), "--out"])
             .arg(dir.join(name));
         let out = run_with_watchdog(cmd, Duration::from_secs(120));
-        assert_ok(&out, &dir.join(name));
+        if name == "glitched" {
+            // The refused stamp makes the run incomplete, and it says which.
+            assert_incomplete(&out, &dir.join(name), "range_time_jump=1");
+        } else {
+            assert_ok(&out, &dir.join(name));
+        }
         (json(&dir.join(name).join("summary.json")), json(&dir.join(name).join("map.json")))
     };
     // A user's files in the output directory are theirs: a run removes only what it writes.
@@ -117,8 +122,8 @@ fn replay_real_cones(
         .args(["--instance", &instance(name), "--out"])
         .arg(dir.join(name));
     let out = run_with_watchdog(cmd, Duration::from_secs(180));
-    assert_ok(&out, &dir.join(name));
-    let summary = json(&dir.join(name).join("summary.json"));
+    // The strays' ranges that found no slot are refused: counted, and the run says so.
+    let summary = assert_incomplete(&out, &dir.join(name), "slots_full=");
     let binner = json(&dir.join(name).join("reports/binner.json"));
     let real = summary["cones"]
         .as_array()
@@ -201,8 +206,8 @@ fn a_stalled_visualiser_never_holds_the_pipeline_up_and_what_it_missed_is_named(
     std::thread::sleep(Duration::from_secs(7));
     signal(visualiser, "CONT");
     let out = wait_run(child, Duration::from_secs(300));
-    let summary = json(&dir.join("summary.json"));
-    assert!(out.status.success(), "{}\n{summary}", String::from_utf8_lossy(&out.stderr));
+    // The map is whole, the recording is not: incomplete, and it says what the visualiser missed.
+    let summary = assert_incomplete(&out, &dir, "visualiser: ");
     assert!(summary["bins"].as_u64().unwrap() >= 1199, "the whole drive mapped: {summary}");
     let localised = summary["cones"].as_array().unwrap().iter().filter(|c| c["status"] == "localised").count();
     assert_eq!(localised, 4, "{summary}");
@@ -237,4 +242,29 @@ fn a_stalled_visualiser_never_holds_the_pipeline_up_and_what_it_missed_is_named(
     let p99 = summary["latency"]["end_to_end_bin_close_to_map_sent"]["p99_us"].as_f64().unwrap();
     assert!(p99 < 300_000.0, "bin close to map p99 {p99} us");
     assert!(dir.join("run.rrd").is_file());
+}
+
+#[test]
+fn the_fault_table_is_written_from_real_runs() {
+    let dir = out_dir("fault-table");
+    let mut cmd = conemap();
+    cmd.args(["faults", "--kills", "1", "--stops", "1", "--only", "kill -9 mapper,stop/continue ingest,hostile log"])
+        .args(["--duration-s", "20", "--speed", "8", "--work"])
+        .arg(dir.join("work"))
+        .arg("--report")
+        .arg(dir.join("reliability.md"));
+    let out = run_with_watchdog(cmd, Duration::from_secs(600));
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let report = json(&dir.join("reliability.json"));
+    let trials = report["trials"].as_array().unwrap();
+    let verdict = |fault: &str| trials.iter().find(|t| t["fault"] == fault).map(|t| t["verdict"].clone());
+    assert_eq!(verdict("none (reference)"), Some("complete".into()), "{report}");
+    // A killed mapper rebuilds from its journal, a stopped ingest goes on: the same map.
+    assert_eq!(verdict("kill -9 mapper"), Some("complete".into()), "{report}");
+    assert_eq!(verdict("stop/continue ingest"), Some("complete".into()), "{report}");
+    // Hostile lines are refused and counted: incomplete, and it says so.
+    assert_eq!(verdict("hostile log"), Some("incomplete".into()), "{report}");
+    let table = std::fs::read_to_string(dir.join("reliability.md")).unwrap();
+    assert!(table.contains("| kill -9 mapper | 1 | 1 |"), "{table}");
+    assert!(table.contains("malformed_log_line"), "{table}");
 }

@@ -26,16 +26,26 @@ fn copy_dir(from: &Path, to: &Path) {
     }
 }
 
-#[test]
-fn an_installed_binary_finds_the_model_installed_beside_it() {
-    let prefix = std::env::temp_dir().join(format!("conemap-install-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&prefix);
+/// The built binary and the shipped model installed under a fresh `prefix`
+/// (`bin/conemap`, `share/conemap/models/<SHIPPED_MODEL>`); the binary.
+fn install(prefix: &Path) -> std::path::PathBuf {
+    let _ = std::fs::remove_dir_all(prefix);
     std::fs::create_dir_all(prefix.join("bin")).unwrap();
     let exe = prefix.join("bin/conemap");
     std::fs::copy(env!("CARGO_BIN_EXE_conemap"), &exe).unwrap();
     let shipped = denoiser_service::SHIPPED_MODEL;
-    let model = prefix.join("share/conemap/models").join(shipped);
-    copy_dir(&Path::new(env!("CARGO_MANIFEST_DIR")).join("models").join(shipped), &model);
+    copy_dir(
+        &Path::new(env!("CARGO_MANIFEST_DIR")).join("models").join(shipped),
+        &prefix.join("share/conemap/models").join(shipped),
+    );
+    exe
+}
+
+#[test]
+fn an_installed_binary_finds_the_model_installed_beside_it() {
+    let prefix = std::env::temp_dir().join(format!("conemap-install-{}", std::process::id()));
+    let exe = install(&prefix);
+    let model = prefix.join("share/conemap/models").join(denoiser_service::SHIPPED_MODEL);
 
     let out_dir = prefix.join("out");
     let mut cmd = Command::new(&exe);
@@ -74,5 +84,48 @@ fn an_installed_binary_finds_the_model_installed_beside_it() {
         .arg(prefix.join("out-bad"));
     let bad = run_with_watchdog(cmd, Duration::from_secs(120));
     assert!(!bad.status.success());
+    std::fs::remove_dir_all(&prefix).unwrap();
+}
+
+/// The installed binary run as a normal user (`nobody`, through
+/// `setpriv`), after root has run pipelines on this host (this suite, as
+/// root): it runs to a complete map, only the CPU latency limit not held.
+/// (iceoryx2's default root directory, made 0750 by whoever came first,
+/// once locked every other user out.) Needs root to switch users: skipped,
+/// and says so, otherwise.
+#[test]
+fn an_installed_binary_runs_as_a_normal_user() {
+    if !rustix::process::getuid().is_root() {
+        eprintln!("not root: cannot switch to a normal user; skipped");
+        return;
+    }
+    let prefix = std::env::temp_dir().join(format!("conemap-user-{}", std::process::id()));
+    let exe = install(&prefix);
+    assert!(Command::new("chmod").args(["-R", "a+rwX"]).arg(&prefix).status().unwrap().success());
+    // A root run first, so that root's iceoryx2 files exist.
+    let mut cmd = Command::new(&exe);
+    cmd.args(["run", "--sim", "field", "--duration-s", "2", "--speed", "0", "--no-visualiser"])
+        .args(["--instance", &instance("root-first"), "--out"])
+        .arg(prefix.join("out-root"));
+    assert_ok(&run_with_watchdog(cmd, Duration::from_secs(120)), &prefix.join("out-root"));
+
+    let out_dir = prefix.join("out");
+    let mut cmd = Command::new("setpriv");
+    cmd.args(["--reuid=65534", "--regid=65534", "--clear-groups"])
+        .arg(&exe)
+        .current_dir(&prefix)
+        .env("HOME", &prefix)
+        .env_remove("CONEMAP_MODEL")
+        .args(["run", "--sim", "field", "--duration-s", "10", "--speed", "10"])
+        .args(["--instance", &instance("user"), "--out"])
+        .arg(&out_dir);
+    let out = run_with_watchdog(cmd, Duration::from_secs(300));
+    assert_ok(&out, &out_dir);
+    let summary = json(&out_dir.join("summary.json"));
+    assert_eq!(summary["status"], "complete", "{summary}");
+    assert!(summary["cpu_latency_limit"].as_str().unwrap().contains("not held"), "{summary}");
+    // Everything it wrote is the user's.
+    use std::os::unix::fs::MetadataExt;
+    assert_eq!(std::fs::metadata(out_dir.join("map.json")).unwrap().uid(), 65534);
     std::fs::remove_dir_all(&prefix).unwrap();
 }

@@ -17,7 +17,7 @@ fn run_sim(name: &str, extra: &[&str]) -> std::path::PathBuf {
         .arg(&dir)
         .args(extra);
     let out = run_with_watchdog(cmd, Duration::from_secs(600));
-    assert_ok(&out, &dir);
+    assert_ok_but_for_the_recording(&out, &dir);
     dir
 }
 

@@ -51,20 +51,62 @@ fn a_killed_denoiser_is_restarted_and_the_run_completes() {
 }
 
 #[test]
-fn a_restarted_binner_s_new_frame_is_moved_into_the_map_s() {
+fn a_restarted_binner_bins_again_what_it_missed_and_the_map_is_the_uninterrupted_one() {
     let dir = out_dir("restart-binner");
     let (_, out) = kill_mid_run("binner", "restart-b", &dir);
     let summary = json(&dir.join("summary.json"));
     assert_eq!(summary["restarts"]["binner"].as_u64(), Some(1), "{summary}");
-    // The new binner took its origin from the first fix it saw; the mapper
-    // moved its bins into the map's frame instead of mixing the two.
+    // Ingest's history handed it what was sent while it was down: nothing
+    // missing; what the denoiser and the mapper had already was skipped.
     let mapper = json(&dir.join("reports/mapper.json"));
-    assert!(mapper["counters"]["bins_reframed"].as_u64().unwrap() > 100, "{mapper}");
-    let cones = summary["cones"].as_array().unwrap();
-    for c in cones {
-        assert!(c["error_m"].as_f64().is_some_and(|e| e < 1.0), "{c}\n{}", String::from_utf8_lossy(&out.stdout));
+    assert_eq!(mapper["counters"]["bins_missing"], 0, "{mapper}");
+    let denoiser = json(&dir.join("reports/denoiser.json"));
+    assert!(denoiser["counters"]["bins_resent"].as_u64().unwrap() > 0, "{denoiser}");
+    // Events of the history older than what it could still bin are refused, counted (exit 3), or none are.
+    let code = out.status.code();
+    assert!(code == Some(0) || code == Some(EXIT_INCOMPLETE), "{}", String::from_utf8_lossy(&out.stderr));
+    // Its frame is the map's, or moved into it (`bins_reframed`): every cone where the uninterrupted run put it.
+    let reference = uninterrupted(&dir, "restart-b-ref");
+    let frame = |m: &serde_json::Value| {
+        (m["origin_lat_lon_deg"][0].as_f64().unwrap(), m["origin_lat_lon_deg"][1].as_f64().unwrap())
+    };
+    let map = json(&dir.join("map.json"));
+    assert_eq!(frame(&map), frame(&reference));
+    for b in reference["cones"].as_array().unwrap() {
+        let a = map["cones"].as_array().unwrap().iter().find(|a| a["anchor_id"] == b["anchor_id"]).unwrap();
+        let at = |c: &serde_json::Value, k: usize| c["position_m"][k].as_f64().unwrap();
+        let d = (at(a, 0) - at(b, 0)).hypot(at(a, 1) - at(b, 1));
+        assert!(d < 0.05, "cone {} {d} m from the uninterrupted run's", a["anchor_id"]);
     }
-    assert_eq!(cones.len(), 4, "{summary}");
+}
+
+/// The same drive as [`kill_mid_run`]'s without a kill, into `dir/ref`: its map.
+fn uninterrupted(dir: &std::path::Path, name: &str) -> serde_json::Value {
+    let mut cmd = conemap();
+    cmd.args(["run", "--sim", "field", "--duration-s", "40", "--speed", "4", "--no-visualiser"])
+        .args(["--instance", &instance(name), "--out"])
+        .arg(dir.join("ref"));
+    assert_ok(&run_with_watchdog(cmd, Duration::from_secs(180)), &dir.join("ref"));
+    json(&dir.join("ref/map.json"))
+}
+
+#[test]
+fn a_killed_ingest_goes_on_after_what_it_recorded_and_nothing_is_lost_or_sent_twice() {
+    let dir = out_dir("restart-ingest");
+    let (pid, out) = kill_mid_run("ingest", "restart-i", &dir);
+    let summary = json(&dir.join("summary.json"));
+    assert_eq!(summary["restarts"]["ingest"].as_u64(), Some(1), "{summary}");
+    assert_ne!(json(&dir.join("pids.json"))["ingest"].as_u64(), Some(pid));
+    assert!(out.status.success(), "{}\n{summary}", String::from_utf8_lossy(&out.stderr));
+    let report = json(&dir.join("reports/ingest.json"));
+    assert!(report["counters"]["events_resumed_after"].as_u64().unwrap() > 100, "{report}");
+    let reference = uninterrupted(&dir, "restart-i-ref");
+    // Every event recorded once, in order: the log is the uninterrupted run's, byte for byte.
+    assert_eq!(
+        std::fs::read_to_string(dir.join("events.log")).unwrap(),
+        std::fs::read_to_string(dir.join("ref/events.log")).unwrap()
+    );
+    assert_eq!(json(&dir.join("map.json")), reference, "the map of the killed run is the uninterrupted one's");
 }
 
 #[test]
@@ -83,12 +125,7 @@ fn a_killed_mapper_rebuilds_its_map_from_its_journal_and_misses_nothing() {
     assert_eq!(report["counters"]["bins_missing"], 0, "{report}");
 
     // The same drive without the kill: the same map, update for update.
-    let mut cmd = conemap();
-    cmd.args(["run", "--sim", "field", "--duration-s", "40", "--speed", "4", "--no-visualiser"])
-        .args(["--instance", &instance("restart-m-ref"), "--out"])
-        .arg(dir.join("ref"));
-    assert_ok(&run_with_watchdog(cmd, Duration::from_secs(180)), &dir.join("ref"));
-    let reference = json(&dir.join("ref/map.json"));
+    let reference = uninterrupted(&dir, "restart-m-ref");
     assert_eq!(json(&dir.join("map.json")), reference, "the map of the killed run is the uninterrupted one's");
 
     // A mapper started again after its input had ended (the journal holds

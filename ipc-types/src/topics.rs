@@ -3,8 +3,11 @@
 //! A topic is an iceoryx2 publish/subscribe service with an event service of
 //! the same name beside it (the publisher notifies after each send, so
 //! subscribers sleep in a WaitSet instead of polling). Names are
-//! `<instance>/<topic>`: the instance (default [`DEFAULT_INSTANCE`]) lets
-//! several pipelines, or parallel tests, share one machine.
+//! `<instance>/<topic>`: the instance lets several pipelines, or parallel
+//! tests, share one machine. The launcher names one per run; a service
+//! started on its own takes `--instance` or `$CONEMAP_INSTANCE`
+//! ([`default_instance`]) and refuses to start without one, so that two
+//! pipelines on a host never cross by sharing a default.
 //!
 //! Buffers are sized for the worst burst at the fastest replay (`--speed 50`
 //! of a field drive: about 4,000 raw events and 500 bins a second), with room
@@ -13,8 +16,41 @@
 //! discards the sample for that subscriber, who sees the gap in the sequence
 //! numbers; both ends count and log it.
 
-/// The instance name of a pipeline started without one.
-pub const DEFAULT_INSTANCE: &str = "conemap";
+/// The environment variable that names the pipeline instance of a service
+/// started without `--instance`.
+pub const INSTANCE_ENV: &str = "CONEMAP_INSTANCE";
+
+/// The instance of a service whose config names none: `$CONEMAP_INSTANCE`,
+/// else empty (which the runtime refuses, naming both ways to give one).
+pub fn default_instance() -> String {
+    std::env::var(INSTANCE_ENV).unwrap_or_default()
+}
+
+/// The longest instance name (iceoryx2 names hold the instance and a topic
+/// or stage name).
+pub const MAX_INSTANCE_LEN: usize = 64;
+
+/// What is wrong with `name` as a pipeline instance: empty, longer than
+/// [`MAX_INSTANCE_LEN`], or holding anything but ASCII letters, digits,
+/// `_`, `-` and `.` (not first).
+pub fn check_instance(name: &str) -> Result<(), String> {
+    if name.is_empty() {
+        return Err(format!(
+            "no pipeline instance: give --instance NAME (or `instance` in the config, or ${INSTANCE_ENV}); every pipeline on a host needs its own"
+        ));
+    }
+    if name.len() > MAX_INSTANCE_LEN {
+        return Err(format!("pipeline instance `{name}` is longer than {MAX_INSTANCE_LEN} bytes"));
+    }
+    let ok = |c: char| c.is_ascii_alphanumeric() || matches!(c, '_' | '-' | '.');
+    if !name.chars().all(ok) || name.starts_with(['.', '-']) {
+        return Err(format!(
+            "pipeline instance `{}`: use ASCII letters, digits, `_`, `-` and `.` (not first)",
+            name.escape_debug()
+        ));
+    }
+    Ok(())
+}
 
 /// One topic's name and buffer settings.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -40,14 +76,17 @@ const fn topic(name: &'static str, subscriber_buffer: usize) -> Topic {
     Topic { name, subscriber_buffer, max_subscribers: 8, max_publishers: 2, max_block_ms: 1000, history: 0 }
 }
 
-/// Raw ranges from ingest ([`crate::RangeEvent`]).
-pub const RANGES: Topic = topic("ingest/ranges", 4096);
-/// Raw poses from ingest ([`crate::PoseEvent`]).
-pub const POSES: Topic = topic("ingest/poses", 1024);
+/// Raw ranges from ingest ([`crate::RangeEvent`]). The last 2048 are kept
+/// for a binner started again (17 s of twelve anchors at 10 Hz, 6 s of four
+/// at 8x): it bins what was sent while it was down.
+pub const RANGES: Topic = Topic { history: 2048, ..topic("ingest/ranges", 4096) };
+/// Raw poses from ingest ([`crate::PoseEvent`]), the last 512 kept likewise.
+pub const POSES: Topic = Topic { history: 512, ..topic("ingest/poses", 1024) };
 /// True anchor positions from a simulator or a survey ([`crate::AnchorTruth`]).
 pub const TRUTH: Topic = topic("ingest/truth", 64);
-/// Aligned bins from the binner ([`crate::AlignedBin`]).
-pub const BINS: Topic = topic("binner/bins", 512);
+/// Aligned bins from the binner ([`crate::AlignedBin`]), the last 256 kept
+/// for a denoiser started again.
+pub const BINS: Topic = Topic { history: 256, ..topic("binner/bins", 512) };
 /// Denoised bins from the denoiser ([`crate::DenoisedBin`]).
 /// The last 256 are kept for a mapper started again (25 s of bins in real
 /// time, 6 s at 4x): it takes what was sent while it was down.
@@ -64,6 +103,8 @@ const _: () = assert!(4 * BINS.subscriber_buffer >= 500);
 const _: () = assert!(DENOISED.subscriber_buffer >= BINS.subscriber_buffer);
 const _: () = assert!(MAP.subscriber_buffer >= BINS.subscriber_buffer);
 const _: () = assert!(DENOISED.history <= DENOISED.subscriber_buffer);
+const _: () = assert!(RANGES.history <= RANGES.subscriber_buffer && POSES.history <= POSES.subscriber_buffer);
+const _: () = assert!(BINS.history <= BINS.subscriber_buffer);
 
 impl Topic {
     /// The iceoryx2 service name of this topic in `instance`.
@@ -83,5 +124,17 @@ mod tests {
         names.sort();
         names.dedup();
         assert_eq!(names.len(), ALL.len());
+    }
+
+    #[test]
+    fn an_instance_must_be_named_and_plain() {
+        use super::check_instance;
+        assert!(check_instance("conemap-4711").is_ok());
+        assert!(check_instance("a.b_c").is_ok());
+        let err = check_instance("").err().unwrap_or_default();
+        assert!(err.contains("--instance") && err.contains("CONEMAP_INSTANCE"), "{err}");
+        for bad in ["a/b", "-a", ".a", "a b", "é", &"x".repeat(65)] {
+            assert!(check_instance(bad).is_err(), "{bad:?} accepted");
+        }
     }
 }

@@ -46,6 +46,41 @@ pub fn run_with_watchdog(mut cmd: Command, limit: Duration) -> Output {
     }
 }
 
+/// The exit code of a run that reached its end incomplete.
+pub const EXIT_INCOMPLETE: i32 = 3;
+
+/// Assert the run reached its end incomplete (exit 3) and that its
+/// summary names `what` among what it lost, refused or did not record.
+pub fn assert_incomplete(out: &Output, dir: &Path, what: &str) -> serde_json::Value {
+    let summary = json(&dir.join("summary.json"));
+    assert_eq!(
+        out.status.code(),
+        Some(EXIT_INCOMPLETE),
+        "expected an incomplete run naming `{what}`:\n{}\n{summary}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert_eq!(summary["status"], "incomplete", "{summary}");
+    let lines: Vec<&str> = summary["incomplete"].as_array().unwrap().iter().filter_map(|v| v.as_str()).collect();
+    assert!(lines.iter().any(|l| l.contains(what)), "`{what}` not in {lines:?}");
+    assert!(String::from_utf8_lossy(&out.stderr).contains("incomplete"), "the run says so");
+    summary
+}
+
+/// As [`assert_ok`], but a run at full speed (`--speed 0`) whose only
+/// shortfall is what the visualiser, an observer, could not keep up with
+/// (exit 3, every `incomplete` line the visualiser's `not recorded`) passes:
+/// the map is whole, and the summary said so.
+pub fn assert_ok_but_for_the_recording(out: &Output, dir: &Path) {
+    if out.status.code() == Some(EXIT_INCOMPLETE) {
+        let summary = json(&dir.join("summary.json"));
+        let lines: Vec<&str> = summary["incomplete"].as_array().unwrap().iter().filter_map(|v| v.as_str()).collect();
+        if !lines.is_empty() && lines.iter().all(|l| l.starts_with("visualiser: ") && l.ends_with("not recorded")) {
+            return;
+        }
+    }
+    assert_ok(out, dir);
+}
+
 /// Assert success, showing the output and the service logs otherwise.
 pub fn assert_ok(out: &Output, dir: &Path) {
     if !out.status.success() {

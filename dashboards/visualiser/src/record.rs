@@ -37,7 +37,7 @@
 //! bound.
 
 use std::collections::BTreeMap;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 use formats::LocalFrame;
@@ -48,6 +48,7 @@ use rerun::{
     Color, EntityPath, LineStrips3D, Points3D, Radius, RecordingStream, RecordingStreamBuilder, RecordingStreamError,
     Scalars, SeriesLines, SeriesPoints, TimeCell, ViewCoordinates,
 };
+use runtime::rotate::Rotation;
 
 /// The parent of every map entity, with the map's view coordinates.
 const WORLD: &str = "world";
@@ -111,6 +112,15 @@ pub enum RecordError {
     /// The recording could not be flushed to its sinks.
     #[error("flushing the recording: {0}")]
     Flush(#[source] rerun::sink::SinkFlushError),
+    /// The recording's file could not be closed as a segment, or its next
+    /// segment not opened.
+    #[error("rotating the recording {path}: {problem}")]
+    Rotate {
+        /// The file.
+        path: PathBuf,
+        /// What failed.
+        problem: String,
+    },
 }
 
 /// What a recorder has logged.
@@ -137,11 +147,15 @@ pub struct RecorderCounters {
     /// Ranges of anchors beyond [`MAX_TRACKED_ANCHORS`], logged to the
     /// shared `untracked` entities.
     pub ranges_untracked: u64,
+    /// Segments of the `.rrd` file closed (`run.1.rrd`, ...).
+    pub rrd_rotations: u64,
+    /// Closed segments deleted for the size cap.
+    pub rrd_segments_deleted: u64,
 }
 
 impl RecorderCounters {
     /// Name and value of each counter, for a service report.
-    pub fn entries(&self) -> [(&'static str, u64); 10] {
+    pub fn entries(&self) -> [(&'static str, u64); 12] {
         [
             ("ranges_logged", self.ranges),
             ("poses_logged", self.poses),
@@ -153,6 +167,8 @@ impl RecorderCounters {
             ("maps_logged", self.maps),
             ("frame_changes", self.frame_changes),
             ("ranges_untracked", self.ranges_untracked),
+            ("rrd_rotations", self.rrd_rotations),
+            ("rrd_segments_deleted", self.rrd_segments_deleted),
         ]
     }
 }
@@ -290,6 +306,19 @@ pub struct Recorder {
     ellipse_colors: Vec<Color>,
     polygon: Vec<[f32; 3]>,
     counters: RecorderCounters,
+    /// The `.rrd` file recorded to, if any, and how it rotates.
+    file: Option<FileOut>,
+}
+
+/// The recording's file and its rotation: past `segment_bytes` it is
+/// closed as `STEM.1.rrd` ([`runtime::rotate`]) and a new one begun, which
+/// repeats the static entities so that each segment opens on its own.
+#[derive(Debug)]
+struct FileOut {
+    path: PathBuf,
+    rotation: Rotation,
+    /// The viewer also recorded to, kept across a rotation.
+    viewer: Option<rerun::external::re_uri::ProxyUri>,
 }
 
 fn logged(entity: &'static str) -> impl FnOnce(RecordingStreamError) -> RecordError {
@@ -323,27 +352,84 @@ impl Recorder {
             ellipse_colors: Vec::with_capacity(ipc_types::MAX_MAP_CONES),
             polygon: Vec::with_capacity(ipc_types::MAX_POLYGON_VERTICES + 1),
             counters: RecorderCounters::default(),
+            file: None,
         }
     }
 
     /// Record to the `.rrd` file `out`, to the viewer at `connect` (a Rerun
     /// gRPC proxy URL such as [`DEFAULT_VIEWER_URL`]), or to both.
+    /// A file rotates at [`Rotation::LARGE`] ([`Self::set_rotation`]).
     pub fn open(out: Option<&Path>, connect: Option<&str>) -> Result<Self, RecordError> {
         let builder = RecordingStreamBuilder::new(APPLICATION_ID);
-        let stream = match (out, connect) {
+        let viewer = connect
+            .map(|url| url.parse::<rerun::external::re_uri::ProxyUri>())
+            .transpose()
+            .map_err(|e| RecordError::Open(RecordingStreamError::from(e)))?;
+        let stream = match (out, &viewer) {
             (None, None) => return Err(RecordError::NoSink),
             (Some(path), None) => builder.save(path),
-            (None, Some(url)) => builder.connect_grpc_opts(url),
-            (Some(path), Some(url)) => {
-                let uri: rerun::external::re_uri::ProxyUri =
-                    url.parse().map_err(|e| RecordError::Open(RecordingStreamError::from(e)))?;
+            (None, Some(_)) => builder.connect_grpc_opts(connect.unwrap_or_default()),
+            (Some(path), Some(uri)) => {
                 let file =
                     rerun::sink::FileSink::new(path).map_err(|e| RecordError::Open(RecordingStreamError::from(e)))?;
-                builder.set_sinks((file, rerun::sink::GrpcSink::new(uri)))
+                builder.set_sinks((file, rerun::sink::GrpcSink::new(uri.clone())))
             }
         }
         .map_err(RecordError::Open)?;
-        Ok(Self::new(stream))
+        let mut recorder = Self::new(stream);
+        recorder.file = out.map(|path| FileOut { path: path.to_path_buf(), rotation: Rotation::LARGE, viewer });
+        Ok(recorder)
+    }
+
+    /// How the recording's file rotates.
+    pub fn set_rotation(&mut self, rotation: Rotation) {
+        if let Some(file) = self.file.as_mut() {
+            file.rotation = rotation;
+        }
+    }
+
+    /// Close the file as a segment and begin the next one once it has
+    /// reached its segment size (checked on every call: cheap, one `stat`);
+    /// whether it rotated.
+    pub fn rotate_if_due(&mut self) -> Result<bool, RecordError> {
+        let Some(file) = &self.file else { return Ok(false) };
+        let len = std::fs::metadata(&file.path).map(|m| m.len()).unwrap_or(0);
+        if len < file.rotation.segment_bytes {
+            return Ok(false);
+        }
+        let failed = |problem: String| RecordError::Rotate { path: file.path.clone(), problem };
+        // The sink still writes to the renamed file; swapping it flushes
+        // what is pending there first, then opens the new segment.
+        let closed =
+            runtime::rotate::close_segment(&file.path, file.rotation.keep).map_err(|e| failed(e.to_string()))?;
+        let sink = rerun::sink::FileSink::new(&file.path).map_err(|e| failed(e.to_string()))?;
+        match &file.viewer {
+            None => self.stream.set_sink(Box::new(sink)),
+            Some(uri) => self.stream.set_sinks((sink, rerun::sink::GrpcSink::new(uri.clone()))),
+        }
+        self.counters.rrd_rotations += closed.rotations;
+        self.counters.rrd_segments_deleted += closed.segments_deleted;
+        self.relog_static()?;
+        Ok(true)
+    }
+
+    /// The static entities again, into a new segment: the view, the truth,
+    /// every series name.
+    fn relog_static(&mut self) -> Result<(), RecordError> {
+        if self.frame.is_some() {
+            self.stream.log_static(WORLD, &ViewCoordinates::RIGHT_HAND_Z_UP()).map_err(logged(WORLD))?;
+            self.log_truth_points()?;
+        }
+        let named: Vec<(AnchorEntities, String)> = self
+            .anchors
+            .iter()
+            .map(|(id, e)| (e.clone(), id.to_string()))
+            .chain(self.untracked.iter().map(|e| (e.clone(), "untracked".to_string())))
+            .collect();
+        for (entities, name) in named {
+            self.name_series(entities, &name)?;
+        }
+        Ok(())
     }
 
     /// What has been logged so far.

@@ -18,13 +18,14 @@ use std::time::Duration;
 use anyhow::Context;
 use ipc_types::topics::{self, BINS, DENOISED, MAP, POSES, RANGES, TRUTH};
 use ipc_types::{AlignedBin, AnchorTruth, DenoisedBin, MapState, PoseEvent, RangeEvent, Stage};
+use runtime::rotate::Rotation;
 use runtime::{Flow, InputPort, Metrics, Service, ServiceReport, Subscriber, Task, Wake};
 use serde::{Deserialize, Serialize};
 
 use crate::record::{RecordError, Recorder, RecorderCounters};
 
 /// The visualiser's settings.
-#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct VisualiserConfig {
     /// Pipeline instance.
@@ -38,11 +39,26 @@ pub struct VisualiserConfig {
     pub report: Option<PathBuf>,
     /// Drain every topic this often (milliseconds, 1 to 250).
     pub poll_ms: u64,
+    /// When the `.rrd` file rotates (`run.1.rrd`, ... beside it; each
+    /// segment opens on its own, `rerun run.*.rrd run.rrd` shows them all)
+    /// and how many closed segments are kept.
+    pub rotation: Rotation,
+    /// End once no topic has had a publisher for this many seconds; 0:
+    /// wait for ever.
+    pub upstream_timeout_s: f64,
 }
 
 impl Default for VisualiserConfig {
     fn default() -> Self {
-        Self { instance: topics::DEFAULT_INSTANCE.to_string(), out: None, connect: None, report: None, poll_ms: 50 }
+        Self {
+            instance: topics::default_instance(),
+            out: None,
+            connect: None,
+            report: None,
+            poll_ms: 50,
+            rotation: Rotation::LARGE,
+            upstream_timeout_s: runtime::DEFAULT_UPSTREAM_TIMEOUT.as_secs_f64(),
+        }
     }
 }
 
@@ -126,6 +142,7 @@ impl Task for VisualiserTask {
         inputs.truth.drain(|t| failures.note(recorder.log_truth(t)));
         inputs.poses.drain(|p| failures.note(recorder.log_pose(p)));
         inputs.ranges.drain(|r| failures.note(recorder.log_range(r)));
+        failures.note(recorder.rotate_if_due().map(drop));
         Ok(if inputs.map.ended() { Flow::Stop } else { Flow::Continue })
     }
 
@@ -142,21 +159,17 @@ impl Task for VisualiserTask {
     }
 }
 
-/// `path`, or where it holds a recording already (this run's, from before a
-/// restart: the launcher removes an earlier run's), the first free
-/// `STEM.restart-N.rrd` beside it, so that a restart never overwrites what
-/// was recorded. `rerun` opens both together.
-pub fn fresh_recording(path: &std::path::Path) -> std::path::PathBuf {
+/// Make room for a new recording at `path`: one already there (this
+/// run's, from before a restart: the launcher removes an earlier run's) is
+/// closed as a segment (`STEM.1.rrd`), never overwritten.
+pub fn close_earlier_recording(path: &std::path::Path, rotation: Rotation) -> anyhow::Result<()> {
     if std::fs::metadata(path).map(|m| m.len() == 0).unwrap_or(true) {
-        return path.to_path_buf();
+        return Ok(());
     }
-    let stem = path.file_stem().map_or("run".into(), |s| s.to_string_lossy().into_owned());
-    let next = (1u32..)
-        .map(|n| path.with_file_name(format!("{stem}.restart-{n}.rrd")))
-        .find(|p| !p.exists())
-        .unwrap_or_else(|| path.to_path_buf());
-    tracing::warn!(kept = %path.display(), now = %next.display(), "a recording exists already (a restart): recording to a new file");
-    next
+    runtime::rotate::close_segment(path, rotation.keep)
+        .with_context(|| format!("keeping the recording {} of a run restarted", path.display()))?;
+    tracing::warn!(kept = %runtime::rotate::segment_path(path, 1).display(), "a recording exists already (a restart): kept as a segment");
+    Ok(())
 }
 
 /// Run the visualiser until the map topic ends or a signal arrives, then
@@ -168,10 +181,16 @@ pub fn run(config: &VisualiserConfig) -> anyhow::Result<ServiceReport> {
         config.poll_ms
     );
     // The sink first: a bad path or URL fails before anything waits for this subscriber.
-    let out = config.out.as_deref().map(fresh_recording);
-    let recorder = Recorder::open(out.as_deref(), config.connect.as_deref()).context("opening the recording")?;
+    config.rotation.check().map_err(|e| anyhow::anyhow!("visualiser rotation: {e}"))?;
+    if let Some(out) = &config.out {
+        close_earlier_recording(out, config.rotation)?;
+    }
+    let mut recorder =
+        Recorder::open(config.out.as_deref(), config.connect.as_deref()).context("opening the recording")?;
+    recorder.set_rotation(config.rotation);
     // Not a stage: the stage only says which receive stamps our own copies get.
-    let service = Service::new("visualiser", Stage::Mapper, &config.instance, config.report.as_deref())?;
+    let mut service = Service::new("visualiser", Stage::Mapper, &config.instance, config.report.as_deref())?;
+    service.set_upstream_timeout(runtime::config::upstream_timeout(config.upstream_timeout_s)?);
     let inputs = Inputs::subscribe(&service)?;
     tracing::info!(
         instance = config.instance,
@@ -205,15 +224,20 @@ mod tests {
     use super::*;
 
     #[test]
-    fn a_restart_records_beside_what_was_recorded() -> anyhow::Result<()> {
+    fn a_restart_keeps_what_was_recorded_as_a_segment() -> anyhow::Result<()> {
         let dir = std::env::temp_dir().join(format!("conemap-fresh-rrd-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
         std::fs::create_dir_all(&dir)?;
         let run = dir.join("run.rrd");
-        assert_eq!(fresh_recording(&run), run, "nothing there yet");
-        std::fs::write(&run, b"recorded")?;
-        assert_eq!(fresh_recording(&run), dir.join("run.restart-1.rrd"));
-        std::fs::write(dir.join("run.restart-1.rrd"), b"recorded")?;
-        assert_eq!(fresh_recording(&run), dir.join("run.restart-2.rrd"));
+        close_earlier_recording(&run, Rotation::LARGE)?;
+        assert!(!run.exists(), "nothing there yet");
+        std::fs::write(&run, b"first")?;
+        close_earlier_recording(&run, Rotation::LARGE)?;
+        std::fs::write(&run, b"second")?;
+        close_earlier_recording(&run, Rotation::LARGE)?;
+        assert_eq!(std::fs::read(dir.join("run.2.rrd"))?, b"first");
+        assert_eq!(std::fs::read(dir.join("run.1.rrd"))?, b"second");
+        assert!(!run.exists());
         std::fs::remove_dir_all(&dir)?;
         Ok(())
     }

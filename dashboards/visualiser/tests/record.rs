@@ -6,6 +6,18 @@ mod common;
 use common::{ANCHORS, BINS, bin, denoised, events, map, rrd, scratch_dir, truths};
 use visualiser::{RecordError, Recorder};
 
+/// Bin `k` of the synthetic drive, everything in it, into `recorder`.
+fn log_bin(recorder: &mut Recorder, k: u64) {
+    let (pose, ranges) = events(k);
+    recorder.log_pose(&pose).unwrap();
+    for range in &ranges {
+        recorder.log_range(range).unwrap();
+    }
+    recorder.log_bin(&bin(k)).unwrap();
+    recorder.log_denoised(&denoised(k)).unwrap();
+    recorder.log_map(&map(k)).unwrap();
+}
+
 #[test]
 fn a_drive_is_recorded_as_a_valid_rrd_with_every_entity() {
     let dir = scratch_dir("drive");
@@ -16,14 +28,7 @@ fn a_drive_is_recorded_as_a_valid_rrd_with_every_entity() {
         recorder.log_truth(&truth).unwrap();
     }
     for k in 0..BINS {
-        let (pose, ranges) = events(k);
-        recorder.log_pose(&pose).unwrap();
-        for range in &ranges {
-            recorder.log_range(range).unwrap();
-        }
-        recorder.log_bin(&bin(k)).unwrap();
-        recorder.log_denoised(&denoised(k)).unwrap();
-        recorder.log_map(&map(k)).unwrap();
+        log_bin(&mut recorder, k);
     }
     let counters = recorder.finish().unwrap();
     assert_eq!((counters.bins, counters.denoised, counters.maps), (BINS, BINS, BINS));
@@ -77,4 +82,35 @@ fn a_recorder_needs_somewhere_to_record_to() {
     let dir = scratch_dir("bad-path");
     let err = Recorder::open(Some(&dir.join("missing/dir/x.rrd")), None).err();
     assert!(matches!(err, Some(RecordError::Open(_))), "{err:?}");
+}
+
+#[test]
+fn a_recording_rotates_into_segments_that_each_open_with_the_static_entities() {
+    let dir = scratch_dir("rotate");
+    let file = dir.join("run.rrd");
+    let mut recorder = Recorder::open(Some(&file), None).unwrap();
+    recorder.set_rotation(runtime::rotate::Rotation { segment_bytes: 16 << 10, keep: 50 });
+    for truth in truths() {
+        recorder.log_truth(&truth).unwrap();
+    }
+    let mut rotations = 0;
+    for k in 0..BINS {
+        log_bin(&mut recorder, k);
+        // The file's size shows what the sink has written.
+        recorder.stream().flush_blocking().unwrap();
+        rotations += u64::from(recorder.rotate_if_due().unwrap());
+    }
+    let counters = recorder.finish().unwrap();
+    assert!(rotations >= 2, "{rotations} rotations of a {BINS}-bin drive at 16 KiB a segment");
+    assert_eq!(counters.rrd_rotations, rotations);
+    let segments = runtime::rotate::segments_oldest_first(&file);
+    assert_eq!(segments.len() as u64, rotations + 1);
+    for segment in &segments {
+        rrd(&["verify"], segment);
+        let printed = rrd(&["print", "-vv"], segment);
+        for entity in ["world/truth", "ranges/raw/101"] {
+            assert!(printed.contains(entity), "{}: no `{entity}`", segment.display());
+        }
+    }
+    let _ = std::fs::remove_dir_all(&dir);
 }

@@ -243,7 +243,10 @@ pub fn check(config: &BinnerServiceConfig) -> anyhow::Result<()> {
 pub fn run(config: &BinnerServiceConfig) -> anyhow::Result<ServiceReport> {
     let mut task = BinnerTask::new(config)?;
     let service = config.common.service(Stage::Binner)?;
-    let inputs = (service.subscriber(topics::RANGES)?, service.subscriber(topics::POSES)?);
+    // With the inputs' history: a binner started again mid-run bins what
+    // ingest sent while it was down (the bins it had sent already, again:
+    // the stages after it skip those by their close).
+    let inputs = (service.subscriber_with_history(topics::RANGES)?, service.subscriber_with_history(topics::POSES)?);
     let out = service.publisher(topics::BINS, config.common.wait_for_subscribers)?;
     service.run(inputs, out, &mut task)
 }

@@ -20,7 +20,11 @@ fn main() -> anyhow::Result<()> {
 fn the_flags_set_the_common_keys() {
     let flags = ["--instance", "i", "--report", "r.json", "--wait-for-subscribers", "2"];
     let config: binner_service::BinnerServiceConfig = runtime::config::from_args::<Args, _>(flags).unwrap_or_default();
-    let common =
-        runtime::config::CommonConfig { instance: "i".into(), wait_for_subscribers: 2, report: Some("r.json".into()) };
+    let common = runtime::config::CommonConfig {
+        instance: "i".into(),
+        wait_for_subscribers: 2,
+        report: Some("r.json".into()),
+        ..runtime::config::CommonConfig::default()
+    };
     assert_eq!(config.common, common);
 }

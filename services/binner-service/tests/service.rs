@@ -23,7 +23,12 @@ fn events_are_binned_flushed_ended_and_reported() {
     let instance = format!("binner-test-{}", std::process::id());
     let report_path = std::env::temp_dir().join(format!("{instance}.json"));
     let config = BinnerServiceConfig {
-        common: CommonConfig { instance: instance.clone(), wait_for_subscribers: 1, report: Some(report_path.clone()) },
+        common: CommonConfig {
+            instance: instance.clone(),
+            wait_for_subscribers: 1,
+            report: Some(report_path.clone()),
+            ..CommonConfig::default()
+        },
         origin_lat_lon_deg: Some([48.0, 11.0]),
         ..BinnerServiceConfig::default()
     };
@@ -86,7 +91,12 @@ fn events_are_binned_flushed_ended_and_reported() {
 #[test]
 fn the_config_reads_back_as_written_and_refuses_unknown_keys() {
     let config = BinnerServiceConfig {
-        common: CommonConfig { instance: "i".into(), wait_for_subscribers: 2, report: Some("r.json".into()) },
+        common: CommonConfig {
+            instance: "i".into(),
+            wait_for_subscribers: 2,
+            report: Some("r.json".into()),
+            ..CommonConfig::default()
+        },
         origin_lat_lon_deg: Some([48.0, 11.0]),
         ..BinnerServiceConfig::default()
     };
@@ -97,4 +107,28 @@ fn the_config_reads_back_as_written_and_refuses_unknown_keys() {
     assert_eq!(toml::from_str::<BinnerServiceConfig>("").unwrap(), BinnerServiceConfig::default());
     let err = toml::from_str::<BinnerServiceConfig>("bin_width = 0.1\n").unwrap_err().to_string();
     assert!(err.contains("unknown field `bin_width`"), "{err}");
+}
+
+#[test]
+fn a_binner_whose_upstream_never_comes_ends_after_its_upstream_timeout() {
+    let instance = format!("binner-orphan-{}", std::process::id());
+    let config = BinnerServiceConfig {
+        common: CommonConfig { instance, upstream_timeout_s: 0.5, ..CommonConfig::default() },
+        ..BinnerServiceConfig::default()
+    };
+    let (done_tx, done_rx) = mpsc::channel();
+    let start = Instant::now();
+    std::thread::spawn(move || {
+        let _ = done_tx.send(binner_service::run(&config).map_err(|e| format!("{e:#}")));
+    });
+    let report = done_rx.recv_timeout(WATCHDOG).expect("the binner ended").unwrap();
+    assert_eq!(report.exit, "upstream_gone");
+    assert!(start.elapsed() >= Duration::from_millis(500), "{:?}", start.elapsed());
+    // A timeout that is no duration is refused by name.
+    let bad = BinnerServiceConfig {
+        common: CommonConfig { instance: "x".into(), upstream_timeout_s: -1.0, ..CommonConfig::default() },
+        ..BinnerServiceConfig::default()
+    };
+    let err = binner_service::run(&bad).err().map(|e| format!("{e:#}")).unwrap_or_default();
+    assert!(err.contains("upstream_timeout_s = -1"), "{err}");
 }

@@ -4,6 +4,7 @@
 
 use denoisers::MethodName;
 use std::path::{Path, PathBuf};
+use std::process::ExitCode;
 
 use anyhow::Context;
 use clap::{Parser, Subcommand, ValueEnum};
@@ -30,6 +31,10 @@ enum Command {
     /// Every method through the live pipeline on drives it never saw: held-out
     /// simulated sites, or recorded logs with surveyed cones.
     EvalDrives(crate::drives::EvalDrivesArgs),
+    /// Inject every fault into real runs (kill -9 and stop/continue of each
+    /// service, hostile and broken input, unwritable output) and write the
+    /// reliability table (docs/reliability.md).
+    Faults(crate::faults::FaultsArgs),
     /// Run one service in this process (the launcher's way of starting them).
     Service {
         /// Which service.
@@ -42,7 +47,7 @@ enum Command {
 }
 
 /// The services.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, ValueEnum)]
 pub enum ServiceName {
     /// Devices, logs or simulator in.
     Ingest,
@@ -164,7 +169,11 @@ pub struct RunArgs {
 }
 
 /// Run the command line.
-pub fn main(cli: Cli) -> anyhow::Result<()> {
+///
+/// The exit code: 0 for a complete run; [`EXIT_INCOMPLETE`] for one that
+/// ran to its end but lost, refused or left unrecorded some of its input
+/// (the summary says what, counted); 1 for a failure.
+pub fn main(cli: Cli) -> anyhow::Result<ExitCode> {
     match cli.command {
         Command::Run(args) => {
             runtime::config::init_tracing("conemap");
@@ -194,20 +203,41 @@ pub fn main(cli: Cli) -> anyhow::Result<()> {
             if !outcome.all_ok() {
                 anyhow::bail!("the pipeline did not end cleanly: {}", outcome.problems.join("; "));
             }
-            Ok(())
+            if !outcome.summary.incomplete.is_empty() {
+                eprintln!("conemap run: incomplete: {}", outcome.summary.incomplete.join("; "));
+                return Ok(ExitCode::from(EXIT_INCOMPLETE));
+            }
+            Ok(ExitCode::SUCCESS)
         }
         Command::Latency(args) => {
             runtime::config::init_tracing("conemap");
-            crate::latency::run(&args).map(drop)
+            crate::latency::run(&args).map(|_| ExitCode::SUCCESS)
         }
-        Command::Hop(args) => crate::hop::run(&args).map(drop),
+        Command::Hop(args) => crate::hop::run(&args).map(|_| ExitCode::SUCCESS),
         Command::EvalDrives(args) => {
             runtime::config::init_tracing("conemap");
-            crate::drives::run(&args).map(drop)
+            crate::drives::run(&args).map(|_| ExitCode::SUCCESS)
         }
-        Command::Service { name, config } => run_service(name, &config),
+        Command::Faults(args) => {
+            runtime::config::init_tracing("conemap");
+            let report = crate::faults::run(&args)?;
+            let bad = report.trials.iter().filter(|t| {
+                matches!(
+                    t.verdict,
+                    crate::faults::Verdict::Hung | crate::faults::Verdict::Lied | crate::faults::Verdict::Crashed
+                )
+            });
+            let bad = bad.count();
+            println!("{} runs; {bad} hung, lied or crashed; table in {}", report.trials.len(), args.report.display());
+            Ok(if bad == 0 { ExitCode::SUCCESS } else { ExitCode::FAILURE })
+        }
+        Command::Service { name, config } => run_service(name, &config).map(|()| ExitCode::SUCCESS),
     }
 }
+
+/// The exit code of a run that reached its end incomplete: something was
+/// lost, refused or not recorded (`summary.json`'s `incomplete`).
+pub const EXIT_INCOMPLETE: u8 = 3;
 
 fn read_toml<T: serde::de::DeserializeOwned + Default>(path: &Path) -> anyhow::Result<T> {
     runtime::config::load(Some(path)).map_err(anyhow::Error::from)
@@ -234,23 +264,6 @@ pub fn held_out_site(layout: u64) -> anyhow::Result<sim_feeder::sites::SiteDrive
         );
     }
     Ok(draw(layout, &sim_feeder::preset::FieldPreset::builtin()?))
-}
-
-/// The simulator's length and the replay speed usable, or what is wrong:
-/// checked before any service starts.
-fn check_source(p: &PipelineConfig) -> anyhow::Result<()> {
-    let speed = p.ingest.speed;
-    anyhow::ensure!(
-        speed == 0.0 || (speed.is_finite() && (0.001..=1e6).contains(&speed)),
-        "--speed {speed}: give 0 (as fast as the pipeline takes it) or a factor from 0.001 to 1e6"
-    );
-    if let ingest_service::service::SourceConfig::Sim { duration_s, .. } = p.ingest.source {
-        anyhow::ensure!(
-            duration_s.is_finite() && (0.1..=86_400.0).contains(&duration_s),
-            "--duration-s {duration_s}: give seconds of driving from 0.1 to 86400"
-        );
-    }
-    Ok(())
 }
 
 /// The run's settings: the config file's (if any), then the flags.
@@ -285,8 +298,6 @@ fn plan(args: &RunArgs) -> anyhow::Result<RunPlan> {
     if let Some(speed) = args.speed {
         p.ingest.speed = speed;
     }
-    check_source(&p)?;
-    binner_service::check(&p.binner).context("the [binner] settings")?;
     if let Some(method) = &args.method {
         p.denoiser.method = method.clone();
     }
@@ -299,14 +310,16 @@ fn plan(args: &RunArgs) -> anyhow::Result<RunPlan> {
     if let Some(margin) = args.best_fit_margin {
         p.mapper.best_fit_margin = margin;
     }
-    mapper_service::check_best_fit_margin(p.mapper.best_fit_margin).map_err(anyhow::Error::msg)?;
     if let Some(h) = args.tag_height_m {
         p.mapper.heights.tag_m = h;
     }
     if let Some(h) = args.cone_height_m {
         p.mapper.heights.cone_m = h;
     }
-    p.mapper.heights.check().map_err(anyhow::Error::msg)?;
+    if let Some(instance) = &args.instance {
+        p.instance = Some(instance.clone());
+    }
+    p.check()?;
     // The model: --model, then the config's key, then $CONEMAP_MODEL, then
     // the models installed beside the executable (see
     // `denoiser_service::model_candidates`), resolved here once so that the
@@ -320,8 +333,7 @@ fn plan(args: &RunArgs) -> anyhow::Result<RunPlan> {
     if let Some(url) = &args.connect {
         p.visualiser.connect = Some(url.clone());
     }
-    let instance =
-        args.instance.clone().or(p.instance.clone()).unwrap_or_else(|| format!("conemap-{}", std::process::id()));
+    let instance = p.instance.clone().unwrap_or_else(|| format!("conemap-{}", std::process::id()));
     let visualiser = !args.no_visualiser && p.record.unwrap_or(true);
     let limit_cpu_latency = !args.no_cpu_latency_limit && p.limit_cpu_latency.unwrap_or(true);
     Ok(RunPlan {

@@ -356,7 +356,8 @@ fn replay(args: &EvalDrivesArgs, drive: &Drive, v: &Variant, dir: &Path) -> anyh
     cmd.arg("--out").arg(&out);
     let done = cmd.output().context("starting conemap run")?;
     std::fs::write(out.join("run.log"), [done.stdout.as_slice(), done.stderr.as_slice()].concat())?;
-    if !done.status.success() {
+    // Incomplete (refused input, say) is scored: the summary counts it.
+    if !(done.status.success() || done.status.code() == Some(i32::from(crate::cli::EXIT_INCOMPLETE))) {
         std::fs::write(&failed, format!("conemap run exited with {}\n", done.status))?;
         bail!("{} {label}: conemap run failed (see {})", drive.name, out.join("run.log").display());
     }

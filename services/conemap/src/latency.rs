@@ -128,8 +128,10 @@ pub fn run(args: &LatencyArgs) -> anyhow::Result<String> {
         record_ranges: false,
     };
     let outcome = launch::run(&plan)?;
-    if !outcome.all_ok() {
-        anyhow::bail!("the pipeline did not end cleanly: {}", outcome.problems.join("; "));
+    if !outcome.all_ok() || !outcome.summary.incomplete.is_empty() {
+        let mut problems = outcome.problems.clone();
+        problems.extend(outcome.summary.incomplete.iter().cloned());
+        anyhow::bail!("the pipeline did not end cleanly: {}", problems.join("; "));
     }
     let s = &outcome.summary;
     let mut md = String::new();

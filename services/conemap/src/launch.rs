@@ -1,15 +1,19 @@
 //! Starting the services as processes, watching them, stopping them.
 
 use std::collections::BTreeMap;
+use std::io::{BufRead, BufReader, Read};
 use std::os::unix::process::ExitStatusExt;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use anyhow::Context;
 use clap::ValueEnum;
 use ingest_service::service::SourceConfig;
 use ipc_types::Stage;
+use runtime::rotate::{RotatingFile, Rotation};
 
 use crate::cli::ServiceName;
 use crate::pipeline::PipelineConfig;
@@ -164,18 +168,66 @@ struct Running {
     status: Option<std::process::ExitStatus>,
 }
 
-fn spawn(exe: &Path, name: ServiceName, files: &Files) -> anyhow::Result<Running> {
-    let log =
-        std::fs::File::create(files.log(name)).with_context(|| format!("creating {}", files.log(name).display()))?;
-    let child = Command::new(exe)
+/// A service's log (`OUT/logs/<service>.log`), one for the whole run: a
+/// restarted service appends to its predecessor's (whose last words say why
+/// it died), and it rotates at [`Rotation::SMALL`].
+#[derive(Clone)]
+struct ServiceLog {
+    file: Arc<Mutex<RotatingFile>>,
+    /// Lines that could not be written (a full disk).
+    failed: Arc<AtomicU64>,
+}
+
+impl ServiceLog {
+    fn open(path: &Path) -> anyhow::Result<Self> {
+        let file =
+            RotatingFile::open(path, Rotation::SMALL, b"").with_context(|| format!("opening {}", path.display()))?;
+        Ok(Self { file: Arc::new(Mutex::new(file)), failed: Arc::default() })
+    }
+
+    /// Copy `pipe` (a service's stdout or stderr) into the log a line at a
+    /// time (a line over 64 KiB is cut there) until the service closes it.
+    fn copy_from(&self, pipe: impl Read + Send + 'static) {
+        let log = self.clone();
+        std::thread::spawn(move || {
+            let mut reader = BufReader::new(pipe);
+            let mut line = Vec::new();
+            loop {
+                line.clear();
+                match (&mut reader).take(64 << 10).read_until(b'\n', &mut line) {
+                    Ok(0) | Err(_) => return,
+                    Ok(_) => {
+                        if line.last() != Some(&b'\n') {
+                            line.push(b'\n');
+                        }
+                        let written =
+                            log.file.lock().map_err(|_| ()).and_then(|mut f| f.write_record(&line).map_err(drop));
+                        if written.is_err() {
+                            log.failed.fetch_add(1, Ordering::Relaxed);
+                        }
+                    }
+                }
+            }
+        });
+    }
+}
+
+fn spawn(exe: &Path, name: ServiceName, files: &Files, log: &ServiceLog) -> anyhow::Result<Running> {
+    let mut child = Command::new(exe)
         .args(["service", name.as_str(), "--config"])
         .env(runtime::parent::LAUNCHER_PID_ENV, std::process::id().to_string())
         .arg(files.config(name))
         .stdin(Stdio::null())
-        .stdout(log.try_clone()?)
-        .stderr(log)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
         .spawn()
         .with_context(|| format!("starting the {} service", name.as_str()))?;
+    if let Some(out) = child.stdout.take() {
+        log.copy_from(out);
+    }
+    if let Some(err) = child.stderr.take() {
+        log.copy_from(err);
+    }
     tracing::info!(service = name.as_str(), pid = child.id(), "started");
     Ok(Running { name, child, status: None })
 }
@@ -190,7 +242,7 @@ fn write_pids(files: &Files, running: &[Running]) -> anyhow::Result<()> {
 fn terminate(running: &[Running]) {
     for r in running.iter().filter(|r| r.status.is_none()) {
         // SIGTERM: the service sends its end of stream and writes its report.
-        let _ = Command::new("kill").args(["-TERM", &r.child.id().to_string()]).status();
+        runtime::parent::send_terminate(r.child.id());
     }
 }
 
@@ -233,22 +285,17 @@ pub fn run(plan: &RunPlan) -> anyhow::Result<Outcome> {
     // What an earlier run left would be mistaken for this run's: the files a
     // run writes are removed, nothing else in OUT.
     let pids = files.out.join("pids.json");
-    let mut stale =
-        vec![files.rrd(), files.wzdx(), files.latency(), files.map(), files.summary(), pids, files.ranges()];
+    let mut stale = vec![files.wzdx(), files.latency(), files.map(), files.summary(), pids, files.ranges()];
     stale.push(files.mapper_journal());
     if plan.event_log {
-        stale.push(files.events());
+        runtime::rotate::remove_segments(&files.events());
     }
     for name in ServiceName::value_variants() {
-        stale.extend([files.config(*name), files.report(*name), files.log(*name)]);
+        stale.extend([files.config(*name), files.report(*name)]);
+        runtime::rotate::remove_segments(&files.log(*name));
     }
-    // And the recordings a restarted visualiser began (`run.restart-N.rrd`).
-    for entry in std::fs::read_dir(&plan.out).into_iter().flatten().flatten() {
-        let name = entry.file_name().to_string_lossy().into_owned();
-        if name.starts_with("run.restart-") && name.ends_with(".rrd") {
-            stale.push(entry.path());
-        }
-    }
+    // And the closed segments of the recording and the logs.
+    runtime::rotate::remove_segments(&files.rrd());
     for path in stale {
         let _ = std::fs::remove_file(path);
     }
@@ -287,9 +334,13 @@ pub fn run(plan: &RunPlan) -> anyhow::Result<Outcome> {
     if plan.visualiser {
         order.insert(0, ServiceName::Visualiser);
     }
+    let mut logs = BTreeMap::new();
+    for name in &order {
+        logs.insert(*name, ServiceLog::open(&files.log(*name))?);
+    }
     let mut running = Vec::new();
     for name in order {
-        running.push(spawn(&exe, name, &files)?);
+        running.push(spawn(&exe, name, &files, &logs[&name])?);
     }
     write_pids(&files, &running)?;
     let mut problems = Vec::new();
@@ -304,7 +355,7 @@ pub fn run(plan: &RunPlan) -> anyhow::Result<Outcome> {
                 if stopping_since.is_none() && status.signal() == Some(9) && *n < MAX_RESTARTS {
                     *n += 1;
                     tracing::warn!(service = r.name.as_str(), "killed: restarting it");
-                    *r = spawn(&exe, r.name, &files)?;
+                    *r = spawn(&exe, r.name, &files, &logs[&r.name])?;
                     respawned = true;
                     continue;
                 }
@@ -344,6 +395,16 @@ pub fn run(plan: &RunPlan) -> anyhow::Result<Outcome> {
     }
     let wall_s = start.elapsed().as_secs_f64();
     restarts.retain(|_, n| *n > 0);
+    for (name, log) in &logs {
+        let failed = log.failed.load(Ordering::Relaxed);
+        if failed > 0 {
+            problems.push(format!(
+                "{}: {failed} log lines not written to {}",
+                name.as_str(),
+                files.log(*name).display()
+            ));
+        }
+    }
     let summary = Summary::gather(&files, &p, wall_s, restarts, cpu_latency_note)?;
     problems.extend(summary.problems());
     summary.write(&files.summary())?;

@@ -13,6 +13,7 @@
 
 pub mod cli;
 pub mod drives;
+pub mod faults;
 pub mod hop;
 pub mod latency;
 pub mod launch;

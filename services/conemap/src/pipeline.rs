@@ -1,6 +1,7 @@
 //! The whole pipeline's settings: one section per service, as a deployment
 //! writes them in one TOML file (`conemap run --config FILE`).
 
+use anyhow::Context as _;
 use denoiser_service::DenoiserServiceConfig;
 use ingest_service::service::IngestConfig;
 use mapper_service::MapperServiceConfig;
@@ -29,4 +30,40 @@ pub struct PipelineConfig {
     /// (default true; see [`runtime::CpuLatencyLimit`]): idle CPUs poll
     /// instead of halting, so a stage woken by a bin starts at once.
     pub limit_cpu_latency: Option<bool>,
+}
+
+impl PipelineConfig {
+    /// Parse a pipeline TOML and check every setting that can be checked
+    /// before a service starts ([`Self::check`]).
+    pub fn from_toml(text: &str) -> anyhow::Result<Self> {
+        let p: Self = toml::from_str(text)?;
+        p.check()?;
+        Ok(p)
+    }
+
+    /// What is wrong with these settings, named: the instance name, the
+    /// replay speed, the simulator's length, the binner's times, the
+    /// best-fit margin and the heights.
+    pub fn check(&self) -> anyhow::Result<()> {
+        if let Some(instance) = &self.instance {
+            ipc_types::topics::check_instance(instance).map_err(anyhow::Error::msg)?;
+        }
+        let speed = self.ingest.speed;
+        anyhow::ensure!(
+            speed == 0.0 || (speed.is_finite() && (0.001..=1e6).contains(&speed)),
+            "--speed {speed}: give 0 (as fast as the pipeline takes it) or a factor from 0.001 to 1e6"
+        );
+        if let ingest_service::service::SourceConfig::Sim { duration_s, .. } = self.ingest.source {
+            anyhow::ensure!(
+                duration_s.is_finite() && (0.1..=86_400.0).contains(&duration_s),
+                "--duration-s {duration_s}: give seconds of driving from 0.1 to 86400"
+            );
+        }
+        ingest_service::service::check(&self.ingest)?;
+        self.visualiser.rotation.check().map_err(|e| anyhow::anyhow!("[visualiser] rotation: {e}"))?;
+        binner_service::check(&self.binner).context("the [binner] settings")?;
+        mapper_service::check_best_fit_margin(self.mapper.best_fit_margin).map_err(anyhow::Error::msg)?;
+        self.mapper.heights.check().map_err(anyhow::Error::msg)?;
+        Ok(())
+    }
 }

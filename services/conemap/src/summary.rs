@@ -89,6 +89,13 @@ pub struct Summary {
     /// The PM QoS CPU latency limit during the run: held, off, or why not held.
     #[serde(default)]
     pub cpu_latency_limit: String,
+    /// `complete`, or `incomplete` when anything was lost, refused or not
+    /// recorded ([`Self::incomplete`] says what, with counts).
+    #[serde(default)]
+    pub status: String,
+    /// What the run lost, refused or did not record, per service, counted.
+    #[serde(default)]
+    pub incomplete: Vec<String>,
 }
 
 /// Service counters that say an output was not (fully) written.
@@ -165,6 +172,7 @@ impl Summary {
             }
         }
         let mut stages = Vec::new();
+        let mut incomplete = Vec::new();
         let mut missing_reports = Vec::new();
         let mut write_failures = Vec::new();
         for name in [
@@ -181,6 +189,17 @@ impl Summary {
                 }
                 continue;
             };
+            if r.exit == "upstream_gone" {
+                incomplete
+                    .push(format!("{}: ended early, no publisher on its inputs for its upstream timeout", r.service));
+            }
+            if r.counters.get("live_restarts").is_some_and(|n| *n > 0) {
+                incomplete.push(format!(
+                    "{}: restarted on a live source; what the devices sent while it was down is lost ({} ms of sensor time between the last event recorded and the next read)",
+                    r.service,
+                    r.counters.get("live_gap_ms").copied().unwrap_or(0)
+                ));
+            }
             for counter in WRITE_FAILURES {
                 if let Some(n) = r.counters.get(counter).filter(|n| **n > 0) {
                     write_failures.push(format!("{}: {counter} = {n}", r.service));
@@ -203,6 +222,20 @@ impl Summary {
                     .map_or(r.rss_start_kib, |s| s[1] as u64),
             });
         }
+        for st in &stages {
+            if st.dropped > 0 {
+                incomplete.push(format!("{}: {} messages lost", st.service, st.dropped));
+            }
+            let refused: u64 = st.rejected.values().sum();
+            if refused > 0 {
+                let reasons: Vec<String> = st.rejected.iter().map(|(k, v)| format!("{k}={v}")).collect();
+                incomplete.push(format!("{}: {refused} inputs refused ({})", st.service, reasons.join(" ")));
+            }
+            if st.not_recorded > 0 {
+                incomplete.push(format!("{}: {} messages not recorded", st.service, st.not_recorded));
+            }
+        }
+        let status = if incomplete.is_empty() { "complete" } else { "incomplete" }.to_string();
         let latency = read_json(&files.latency()).unwrap_or_default();
         let range_error = if files.ranges().is_file() && !truth.is_empty() {
             let records = mapper_service::range_log::read(&files.ranges())?;
@@ -223,19 +256,18 @@ impl Summary {
             write_failures,
             restarts,
             cpu_latency_limit,
+            status,
+            incomplete,
         })
     }
 
-    /// What is wrong with the run, if anything.
+    /// What failed in the run, if anything: a service without its report,
+    /// an output not written. (What was lost, refused or not recorded makes
+    /// it [`Self::incomplete`] instead.)
     pub fn problems(&self) -> Vec<String> {
         let mut out: Vec<String> =
             self.missing_reports.iter().map(|s| format!("{s} wrote no report (it did not stop cleanly)")).collect();
         out.extend(self.write_failures.iter().map(|f| format!("output not written: {f}")));
-        for s in &self.stages {
-            if s.dropped > 0 {
-                out.push(format!("{}: {} messages dropped", s.service, s.dropped));
-            }
-        }
         out
     }
 
@@ -300,6 +332,14 @@ impl Summary {
             );
         }
         let _ = writeln!(s, "CPU latency limit: {}", self.cpu_latency_limit);
+        if self.incomplete.is_empty() {
+            let _ = writeln!(s, "status: complete (nothing lost, refused or left unrecorded)");
+        } else {
+            let _ = writeln!(s, "status: INCOMPLETE");
+            for line in &self.incomplete {
+                let _ = writeln!(s, "  {line}");
+            }
+        }
         for (name, l) in &self.latency {
             let _ = writeln!(
                 s,

@@ -226,7 +226,10 @@ pub fn run(config: &DenoiserServiceConfig) -> anyhow::Result<ServiceReport> {
     })?;
     let mut stream = method.streaming(N_MAX_ANCHORS);
     let service = config.common.service(Stage::Denoiser)?;
-    let bins = service.subscriber::<AlignedBin>(topics::BINS)?;
+    // With the input's history: a denoiser started again mid-run denoises
+    // what the binner sent while it was down (the mapper skips the bins it
+    // had by their close).
+    let bins = service.subscriber_with_history::<AlignedBin>(topics::BINS)?;
     let out = service.publisher::<DenoisedBin>(topics::DENOISED, config.common.wait_for_subscribers)?;
     tracing::info!(method = method.name(), "denoising");
     // Raw ranges pass through: each stays the range measured where the bin's
@@ -237,8 +240,18 @@ pub fn run(config: &DenoiserServiceConfig) -> anyhow::Result<ServiceReport> {
     let mut denoised = [0.0f32; N_MAX_ANCHORS];
     const HOP: &str = "ipc_hop_binner_to_denoiser";
     const STEP: &str = "denoise_step";
+    // The close of the last bin denoised: a bin that closes no later was
+    // denoised already (a restarted binner re-bins its input's history), and
+    // stepping the streams over it again would disturb them.
+    let mut last_close: Option<u64> = None;
+    let mut resent = 0u64;
     service.run_step(bins, out, &[HOP, STEP], |bins, out, metrics| {
         bins.try_drain(|bin| {
+            if last_close.is_some_and(|c| bin.header.t_sensor_nanos <= c) {
+                resent += 1;
+                return Ok(());
+            }
+            last_close = Some(bin.header.t_sensor_nanos);
             let received = bin.header.stamp(Stage::Denoiser).received_mono_nanos;
             metrics.histogram(HOP).record_span(bin.header.stamp(Stage::Binner).sent_mono_nanos, received);
             let input = owners.step_input(bin, stream.as_mut());
@@ -251,6 +264,7 @@ pub fn run(config: &DenoiserServiceConfig) -> anyhow::Result<ServiceReport> {
                 p.at_measurement = at_measurement;
             })
         })?;
+        metrics.set("bins_resent", resent);
         Ok(if bins.ended() { Flow::Stop } else { Flow::Continue })
     })
 }

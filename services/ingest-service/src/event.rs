@@ -11,8 +11,8 @@ use formats::eventlog::{self, Event};
 /// Why an event was not published.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum Refused {
-    /// A range that is NaN, infinite, negative or beyond [`MAX_RANGE_M`].
-    #[error("range {range_m} m from anchor {anchor_id} at t={t_nanos} ns is not a distance from 0 to {MAX_RANGE_M} m")]
+    /// A range that is NaN, infinite, negative or beyond the gate's maximum.
+    #[error("range {range_m} m from anchor {anchor_id} at t={t_nanos} ns is not a distance from 0 to {max_range_m} m")]
     BadRange {
         /// Time.
         t_nanos: u64,
@@ -20,6 +20,8 @@ pub enum Refused {
         anchor_id: u32,
         /// The value.
         range_m: f32,
+        /// The gate's maximum.
+        max_range_m: f32,
     },
     /// A range older than the previous range.
     #[error("range at t={t_nanos} ns is older than the previous one at t={previous_nanos} ns")]
@@ -85,11 +87,16 @@ impl Refused {
     }
 }
 
-/// The longest range taken, metres. UWB ranges reach a few hundred metres
-/// in the open; beyond a kilometre a value is a sentinel or a corrupt frame
-/// (the NodeFrame int24 maximum reads 8388.607 m), and one such range would
-/// drag its cone tens of metres.
+/// The longest range a configuration may allow, metres: beyond a
+/// kilometre a value is a sentinel or a corrupt frame (the NodeFrame int24
+/// maximum reads 8388.607 m), and one such range would drag its cone tens
+/// of metres.
 pub const MAX_RANGE_M: f32 = 1000.0;
+
+/// The longest range taken by default ([`crate::service::IngestConfig`]'s
+/// `max_range_m`), metres: UWB modules range up to about 200 m line of
+/// sight in the open; a longer value is a multipath artefact at best.
+pub const DEFAULT_MAX_RANGE_M: f32 = 200.0;
 
 /// How far one event may be stamped ahead of its own stream's previous
 /// event and of the other stream's newest without confirmation: a minute.
@@ -160,20 +167,36 @@ impl StreamClock {
 }
 
 /// Per-stream time order and value checks.
-#[derive(Debug, Clone, Default)]
+#[derive(Debug, Clone)]
 pub struct Gate {
     ranges: StreamClock,
     poses: StreamClock,
+    max_range_m: f32,
+}
+
+impl Default for Gate {
+    fn default() -> Self {
+        Self::new(DEFAULT_MAX_RANGE_M)
+    }
 }
 
 impl Gate {
+    /// A gate that takes ranges up to `max_range_m` (at most [`MAX_RANGE_M`]).
+    pub fn new(max_range_m: f32) -> Self {
+        Self {
+            ranges: StreamClock::default(),
+            poses: StreamClock::default(),
+            max_range_m: max_range_m.min(MAX_RANGE_M),
+        }
+    }
+
     /// Pass `event` (the log's canonical form of it) or say why not.
     pub fn check(&mut self, event: Event) -> Result<Event, Refused> {
         let event = canonical(event);
         match event {
             Event::Range { t_nanos, anchor_id, range_m, .. } => {
-                if !(range_m.is_finite() && (0.0..=MAX_RANGE_M).contains(&range_m)) {
-                    return Err(Refused::BadRange { t_nanos, anchor_id, range_m });
+                if !(range_m.is_finite() && (0.0..=self.max_range_m).contains(&range_m)) {
+                    return Err(Refused::BadRange { t_nanos, anchor_id, range_m, max_range_m: self.max_range_m });
                 }
                 match self.ranges.check(t_nanos, self.poses.last_nanos) {
                     Order::Taken => {}
@@ -226,7 +249,13 @@ mod tests {
         for absurd in [8388.607, 1e38, 3.4e38] {
             assert_eq!(g.check(range(11, absurd)).map_err(|e| e.reason()), Err("bad_range"), "{absurd}");
         }
-        assert!(g.check(range(10, MAX_RANGE_M)).is_ok());
+        assert!(g.check(range(10, DEFAULT_MAX_RANGE_M)).is_ok());
+        assert_eq!(g.check(range(10, DEFAULT_MAX_RANGE_M + 1.0)).map_err(|e| e.reason()), Err("bad_range"));
+        // A configured maximum, capped at the absolute one.
+        let mut far = Gate::new(500.0);
+        assert!(far.check(range(10, 450.0)).is_ok());
+        let mut capped = Gate::new(1e9);
+        assert_eq!(capped.check(range(10, 1001.0)).map_err(|e| e.reason()), Err("bad_range"));
         assert_eq!(g.check(range(9, 1.0)).map_err(|e| e.reason()), Err("range_time_backwards"));
         assert!(g.check(range(10, 1.0)).is_ok());
         let pose = |t_nanos, lat_deg| Event::Pose { t_nanos, lat_deg, lon_deg: 1.0, heading_deg: 0.0 };

@@ -142,6 +142,43 @@ trait Decoder: Send {
     fn feed(&mut self, bytes: &[u8], t_nanos: u64, out: &mut Vec<Event>, tally: &Tally);
 }
 
+/// One port's decoding from bytes to events, exactly as its reader thread
+/// runs it: for the fuzz targets (`fuzz/`) and tests that feed bytes
+/// without a port.
+pub struct PortDecoder {
+    decoder: Box<dyn Decoder>,
+    rejected: Tally,
+}
+
+impl std::fmt::Debug for PortDecoder {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("PortDecoder").field("rejected", &self.rejected()).finish_non_exhaustive()
+    }
+}
+
+impl PortDecoder {
+    /// A UWB module's port sending `format`.
+    pub fn uwb(format: UwbFormat) -> Self {
+        Self { decoder: Box::new(UwbDecoder::new(format)), rejected: Tally::default() }
+    }
+
+    /// An RTK/INS unit's NMEA port.
+    pub fn nmea() -> Self {
+        Self { decoder: Box::new(NmeaDecoder::default()), rejected: Tally::default() }
+    }
+
+    /// Decode a chunk of bytes that arrived at host time `t_nanos`, appending
+    /// the events it completes to `out`.
+    pub fn feed(&mut self, bytes: &[u8], t_nanos: u64, out: &mut Vec<Event>) {
+        self.decoder.feed(bytes, t_nanos, out, &self.rejected);
+    }
+
+    /// Input refused so far, by reason.
+    pub fn rejected(&self) -> BTreeMap<String, u64> {
+        self.rejected.lock().map(|t| t.clone()).unwrap_or_default()
+    }
+}
+
 fn spawn_reader(
     port: PortConfig,
     tx: SyncSender<Event>,
@@ -291,7 +328,15 @@ struct NmeaDecoder {
     heading_deg: Option<f64>,
     /// An HDT has been seen: course over ground no longer sets the heading.
     true_heading: bool,
+    /// Host time the heading was last set, ns.
+    heading_t_nanos: u64,
 }
+
+/// How old (host time) the heading joined to a fix may be: an RTK/INS unit
+/// sends HDT with every fix; one whose heading stopped a second ago while
+/// its fixes go on would give every pose a stale heading, and the lever
+/// arm would put the tag on the wrong side of the antenna.
+pub const MAX_HEADING_AGE_NANOS: u64 = 1_000_000_000;
 
 impl Decoder for NmeaDecoder {
     fn feed(&mut self, bytes: &[u8], t_nanos: u64, out: &mut Vec<Event>, tally: &Tally) {
@@ -311,6 +356,7 @@ impl Decoder for NmeaDecoder {
             };
             if let (nmea::Sentence::Hdt(_), Some(h)) = (&sentence, sentence.heading_deg()) {
                 self.heading_deg = Some(h);
+                self.heading_t_nanos = t_nanos;
                 self.true_heading = true;
                 continue;
             }
@@ -318,12 +364,23 @@ impl Decoder for NmeaDecoder {
                 (&sentence, sentence.heading_deg(), self.true_heading)
             {
                 self.heading_deg = Some(course);
+                self.heading_t_nanos = t_nanos;
             }
             let Some((lat_deg, lon_deg)) = sentence.position_deg() else { continue };
             let Some(heading_deg) = self.heading_deg else {
                 let _ = count(tally, "pose_without_heading");
                 continue;
             };
+            // An RMC-only receiver at rest keeps its last course: only a true heading ages.
+            if self.true_heading && t_nanos.saturating_sub(self.heading_t_nanos) > MAX_HEADING_AGE_NANOS {
+                if count(tally, "stale_heading") {
+                    tracing::warn!(
+                        age_ms = t_nanos.saturating_sub(self.heading_t_nanos) / 1_000_000,
+                        "fix refused: its heading (HDT) is older than a second"
+                    );
+                }
+                continue;
+            }
             out.push(Event::Pose { t_nanos, lat_deg, lon_deg, heading_deg });
         }
     }
@@ -355,6 +412,22 @@ mod tests {
                 _ => None,
             })
             .collect()
+    }
+
+    #[test]
+    fn a_fix_whose_true_heading_stopped_a_second_ago_is_refused() {
+        let mut d = NmeaDecoder::default();
+        let tally = Tally::default();
+        let mut out = Vec::new();
+        let gga = sentence("GNGGA,120000.00,4807.038,N,01131.000,E,4,12,0.8,500.0,M,46.9,M,,");
+        d.feed(sentence("GNHDT,90.0,T").as_bytes(), 0, &mut out, &tally);
+        d.feed(gga.as_bytes(), 500_000_000, &mut out, &tally);
+        d.feed(gga.as_bytes(), 1_500_000_000, &mut out, &tally);
+        assert_eq!(out.len(), 1, "the fix 1.5 s after the last heading is refused: {out:?}");
+        assert_eq!(tally.lock().map(|t| t.get("stale_heading").copied()).ok().flatten(), Some(1));
+        d.feed(sentence("GNHDT,91.0,T").as_bytes(), 1_600_000_000, &mut out, &tally);
+        d.feed(gga.as_bytes(), 1_700_000_000, &mut out, &tally);
+        assert_eq!(out.len(), 2, "a fresh heading takes fixes again");
     }
 
     #[test]

@@ -1,13 +1,14 @@
 //! The ingest service: events from the configured source, checked,
 //! recorded and published on the raw topics.
 
-use std::io::Write;
+use std::fmt::Write as _;
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 use anyhow::Context;
 use formats::eventlog::{self, Event};
 use ipc_types::{AnchorTruth, PoseEvent, RangeEvent, Stage, labels, topics};
+use runtime::rotate::RotatingFile;
 use runtime::{Exit, Flow, Metrics, OutputPort, Publisher, Service, ServiceReport, Task, Wake};
 use serde::{Deserialize, Serialize};
 
@@ -74,6 +75,12 @@ pub struct IngestConfig {
     pub speed: f64,
     /// Record every event read to this raw event log.
     pub record: Option<PathBuf>,
+    /// The longest range taken, metres (default 200, at most 1000); a
+    /// longer one is refused and counted (`bad_range`).
+    pub max_range_m: f32,
+    /// When the record rotates (`events.1.log`, ... beside it) and how many
+    /// closed segments it keeps; a replay of the record reads them all.
+    pub record_rotation: runtime::rotate::Rotation,
     /// Subscribers to wait for before publishing.
     pub wait_for: WaitFor,
     /// Write the service report (JSON) here when stopping.
@@ -83,10 +90,12 @@ pub struct IngestConfig {
 impl Default for IngestConfig {
     fn default() -> Self {
         Self {
-            instance: topics::DEFAULT_INSTANCE.to_string(),
+            instance: topics::default_instance(),
             source: SourceConfig::default(),
             speed: 1.0,
             record: None,
+            record_rotation: runtime::rotate::Rotation::default(),
+            max_range_m: crate::event::DEFAULT_MAX_RANGE_M,
             wait_for: WaitFor::default(),
             report: None,
         }
@@ -240,19 +249,56 @@ impl Feed {
 /// The ingest service's step: the next event read, recorded, checked and published.
 struct IngestTask {
     feed: Feed,
-    record: Option<std::io::BufWriter<std::fs::File>>,
+    record: Option<RotatingFile>,
+    /// The line being recorded (reused).
+    line: String,
     gate: Gate,
     malformed_lines: u64,
     read: u64,
     published: u64,
+    /// Events of a replayed source skipped at a restart (recorded before it).
+    resumed: u64,
+    /// What the gate refused among them, by reason.
+    resume_refused: std::collections::BTreeMap<&'static str, u64>,
+    /// Live sources: a restart, and the sensor time of the last event the
+    /// record held then (what the devices sent while it was down is lost).
+    live_restart: Option<Option<u64>>,
+    /// Sensor time the live stream was not read at a restart, ns.
+    live_gap_nanos: Option<u64>,
 }
 
 impl IngestTask {
+    /// A restarted ingest whose record already holds `recorded` events of
+    /// a replayed source (a log, the simulator: the same events again) goes
+    /// on after them: they are read again through the gate, so its state
+    /// and its refusals are as before the restart, but neither recorded nor
+    /// published again.
+    fn resume_after(&mut self, recorded: u64) {
+        let Feed::Replay { events, .. } = &mut self.feed else { return };
+        let mut skipped = 0;
+        while skipped < recorded {
+            let Some(event) = events.next() else { break };
+            skipped += 1;
+            if let Err(refused) = self.gate.check(crate::event::canonical(event)) {
+                *self.resume_refused.entry(refused.reason()).or_default() += 1;
+            }
+        }
+        self.read += skipped;
+        self.resumed = skipped;
+        tracing::warn!(skipped, "a restart: going on after the events the record holds");
+    }
+
     fn handle(&mut self, event: Event, out: &mut Outputs, metrics: &mut Metrics) -> anyhow::Result<()> {
         self.read += 1;
         let event = crate::event::canonical(event);
+        if let (Some(last), None, Some(t)) = (self.live_restart, self.live_gap_nanos, event_time(&event)) {
+            self.live_gap_nanos = Some(last.map_or(0, |last| t.saturating_sub(last)));
+        }
         if let Some(w) = self.record.as_mut() {
-            writeln!(w, "{event}")?;
+            // One write per event: a kill leaves every event read before it in the record.
+            self.line.clear();
+            writeln!(self.line, "{event}")?;
+            w.write_record(self.line.as_bytes())?;
         }
         match self.gate.check(event) {
             Ok(event) => {
@@ -302,9 +348,6 @@ impl Task for IngestTask {
     }
 
     fn flush(&mut self, _: Exit, out: &mut Outputs, _: &mut Metrics) -> anyhow::Result<u64> {
-        if let Some(mut w) = self.record.take() {
-            w.flush()?;
-        }
         Ok(out.last_t_nanos)
     }
 
@@ -317,10 +360,57 @@ impl Task for IngestTask {
                 metrics.reject_n(&reason, n);
             }
         }
+        if let Some(record) = &self.record {
+            let counts = record.counts();
+            metrics.set("record_rotations", counts.rotations);
+            metrics.set("record_segments_deleted", counts.segments_deleted);
+            metrics.set("record_bytes_deleted", counts.bytes_deleted);
+        }
+        for (reason, n) in &self.resume_refused {
+            metrics.reject_n(reason, *n);
+        }
         metrics.set("events_read", self.read);
+        metrics.set("events_resumed_after", self.resumed);
+        if self.live_restart.is_some() {
+            // Counted as lost: the run cannot say what it missed, only that it did.
+            metrics.set("live_restarts", 1);
+            metrics.set("live_gap_ms", self.live_gap_nanos.unwrap_or(0) / 1_000_000);
+        }
         metrics.set("events_published", self.published);
         Ok(())
     }
+}
+
+/// How many events a record holds, across its segments, and the sensor
+/// time of its last timed one.
+fn recorded_events(path: &std::path::Path) -> anyhow::Result<(u64, Option<u64>)> {
+    use std::io::BufRead;
+    let mut count = 0;
+    let mut last_t = None;
+    for segment in runtime::rotate::segments_oldest_first(path) {
+        let file =
+            std::fs::File::open(&segment).with_context(|| format!("reading the record {}", segment.display()))?;
+        for line in std::io::BufReader::new(file).split(b'\n') {
+            let line = line.with_context(|| format!("reading the record {}", segment.display()))?;
+            let text = String::from_utf8_lossy(&line);
+            if let Ok(Some(event)) = eventlog::parse_line(0, &text) {
+                count += 1;
+                last_t = event_time(&event).or(last_t);
+            }
+        }
+    }
+    Ok((count, last_t))
+}
+
+/// What is wrong with `config`'s own values, named (before anything opens).
+pub fn check(config: &IngestConfig) -> anyhow::Result<()> {
+    anyhow::ensure!(
+        config.max_range_m.is_finite() && (1.0..=crate::event::MAX_RANGE_M).contains(&config.max_range_m),
+        "[ingest] max_range_m = {}: give metres from 1 to {}",
+        config.max_range_m,
+        crate::event::MAX_RANGE_M
+    );
+    config.record_rotation.check().map_err(|e| anyhow::anyhow!("[ingest] record_rotation: {e}"))
 }
 
 /// Run the ingest service until its source ends or a signal arrives.
@@ -333,22 +423,17 @@ pub fn run(config: &IngestConfig) -> anyhow::Result<ServiceReport> {
         truth: service.publisher(topics::TRUTH, w.truth)?,
         last_t_nanos: 0,
     };
+    check(config)?;
     let record = match &config.record {
         Some(path) => {
             // A record that already holds events is this run's, from before
             // a restart (the launcher removes an earlier run's): appended to,
             // never truncated.
-            let file = std::fs::OpenOptions::new()
-                .create(true)
-                .append(true)
-                .open(path)
+            let header = format!("{}\n", eventlog::HEADER);
+            let w = RotatingFile::open(path, config.record_rotation, header.as_bytes())
                 .with_context(|| format!("opening the record {}", path.display()))?;
-            let restarted = file.metadata().map(|m| m.len() > 0).unwrap_or(false);
-            let mut w = std::io::BufWriter::new(file);
-            if restarted {
+            if w.held_records() {
                 tracing::warn!(path = %path.display(), "the record holds events already (a restart): appending");
-            } else {
-                writeln!(w, "{}", eventlog::HEADER)?;
             }
             Some(w)
         }
@@ -361,7 +446,30 @@ pub fn run(config: &IngestConfig) -> anyhow::Result<ServiceReport> {
         SourceConfig::Log { path } => Feed::replay(Replay::log(path)?, config.speed),
         SourceConfig::Serial(serial) => Feed::Serial(SerialSource::open(serial)?),
     };
-    let mut task = IngestTask { feed, record, gate: Gate::default(), malformed_lines: 0, read: 0, published: 0 };
+    let restarted = record.as_ref().is_some_and(RotatingFile::held_records);
+    let recorded = match (&config.record, restarted) {
+        (Some(path), true) => Some(recorded_events(path)?),
+        _ => None,
+    };
+    let mut task = IngestTask {
+        feed,
+        record,
+        line: String::new(),
+        gate: Gate::new(config.max_range_m),
+        malformed_lines: 0,
+        read: 0,
+        published: 0,
+        resumed: 0,
+        resume_refused: Default::default(),
+        live_restart: None,
+        live_gap_nanos: None,
+    };
+    if let Some((count, last_t)) = recorded {
+        match &task.feed {
+            Feed::Replay { .. } => task.resume_after(count),
+            Feed::Serial(_) => task.live_restart = Some(last_t),
+        }
+    }
     service.run((), out, &mut task)
 }
 
@@ -400,6 +508,7 @@ mod tests {
             record: Some(dir.join("record.log")),
             wait_for: WaitFor { ranges: 1, poses: 1, truth: 1 },
             report: Some(dir.join("ingest.json")),
+            ..IngestConfig::default()
         };
 
         let rt = Runtime::new_named(&instance, "test", Stage::Binner).unwrap();

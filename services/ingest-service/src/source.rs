@@ -24,11 +24,20 @@ enum Events {
     #[cfg_attr(not(feature = "sim"), allow(dead_code))]
     Ready(std::vec::IntoIter<Event>),
     Log {
-        reader: BufReader<File>,
+        reader: LogReader,
         line_no: usize,
         buf: Vec<u8>,
         path: PathBuf,
     },
+}
+
+/// A log's bytes, from a file or any other reader.
+struct LogReader(Box<dyn BufRead + Send>);
+
+impl std::fmt::Debug for LogReader {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("LogReader")
+    }
 }
 
 /// The longest line a log may hold: a recorded line is under 100 bytes; a
@@ -38,9 +47,9 @@ pub const MAX_LINE_BYTES: usize = 4096;
 /// The next line of `reader` into `buf` (without its end), at most
 /// [`MAX_LINE_BYTES`]; `Ok(None)` at the end; `Ok(Some(false))` for a line
 /// that was longer (skipped to its end).
-fn next_line(reader: &mut BufReader<File>, buf: &mut Vec<u8>) -> std::io::Result<Option<bool>> {
+fn next_line(reader: &mut dyn BufRead, buf: &mut Vec<u8>) -> std::io::Result<Option<bool>> {
     buf.clear();
-    let n = reader.by_ref().take(MAX_LINE_BYTES as u64 + 1).read_until(b'\n', buf)?;
+    let n = (&mut *reader).take(MAX_LINE_BYTES as u64 + 1).read_until(b'\n', buf)?;
     if n == 0 {
         return Ok(None);
     }
@@ -138,11 +147,30 @@ impl Replay {
     /// format's header. Lines that do not parse (a bad field, bytes that are
     /// not UTF-8, a line over [`MAX_LINE_BYTES`]) are kept for
     /// [`Self::take_malformed`] and skipped; the rest of the log still plays.
+    ///
+    /// A log that rotated (`events.2.log`, `events.1.log` beside
+    /// `events.log`) is read whole, its oldest segment first; each
+    /// segment's header is a comment to the segments before it.
     pub fn log(path: &Path) -> Result<Self, SourceError> {
+        let open = |p: &Path| File::open(p).map_err(|source| SourceError::Read { path: p.to_path_buf(), source });
+        let mut segments = runtime::rotate::segments_oldest_first(path);
+        if segments.is_empty() {
+            segments.push(path.to_path_buf());
+        }
+        let mut reader: Box<dyn Read + Send> = Box::new(std::io::empty());
+        for segment in &segments {
+            reader = Box::new(reader.chain(open(segment)?));
+        }
+        Self::from_reader(BufReader::new(reader), path)
+    }
+
+    /// As [`Self::log`], from any reader (`name` labels it in errors).
+    pub fn from_reader(reader: impl BufRead + Send + 'static, name: &Path) -> Result<Self, SourceError> {
+        let path = name;
         let read_err = |source| SourceError::Read { path: path.to_path_buf(), source };
-        let mut reader = BufReader::new(File::open(path).map_err(read_err)?);
+        let mut reader = LogReader(Box::new(reader));
         let mut buf = Vec::new();
-        let first = next_line(&mut reader, &mut buf).map_err(read_err)?;
+        let first = next_line(&mut reader.0, &mut buf).map_err(read_err)?;
         let text = String::from_utf8_lossy(&buf);
         if first != Some(true) || text.trim() != eventlog::HEADER {
             return Err(SourceError::NotALog { path: path.to_path_buf(), first: text.chars().take(80).collect() });
@@ -170,7 +198,7 @@ impl Iterator for Replay {
                     text: String::from_utf8_lossy(&text[..text.len().min(80)]).into_owned(),
                     problem,
                 };
-                match next_line(reader, buf) {
+                match next_line(&mut reader.0, buf) {
                     Ok(None) => return None,
                     Err(e) => {
                         // A read error ends the log where it is, and says so.
@@ -222,5 +250,28 @@ mod tests {
         std::fs::write(&path, "not a log\n").unwrap();
         assert!(matches!(Replay::log(&path), Err(SourceError::NotALog { .. })));
         std::fs::remove_file(&path).unwrap();
+    }
+
+    #[test]
+    fn a_rotated_log_plays_whole_oldest_segment_first() {
+        use runtime::rotate::{RotatingFile, Rotation};
+        let dir = std::env::temp_dir().join(format!("conemap-replay-rotated-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("events.log");
+        let header = format!("{}\n", eventlog::HEADER);
+        let rotation = Rotation { segment_bytes: 4096, keep: 100 };
+        let mut log = RotatingFile::open(&path, rotation, header.as_bytes()).unwrap();
+        let events: Vec<Event> =
+            (0..1000).map(|i| Event::Range { t_nanos: i * 1000, anchor_id: 7, range_m: 3.25, labels: None }).collect();
+        for e in &events {
+            log.write_record(format!("{e}\n").as_bytes()).unwrap();
+        }
+        assert!(log.counts().rotations >= 5, "{:?}", log.counts());
+        let mut replay = Replay::log(&path).unwrap();
+        let played: Vec<Event> = replay.by_ref().collect();
+        assert_eq!(played, events, "every event, in order, across the segments");
+        assert!(replay.take_malformed().is_empty(), "later segments' headers are comments");
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 }

@@ -339,10 +339,10 @@ struct MapperTask<'a> {
     bins_reframed: u64,
     ranges: Option<range_log::RangeLog>,
     journal: Option<journal::Journal>,
-    /// After a restart: the close of the last bin the journal held. Bins the
-    /// input's history hands over again up to it are already in the map.
+    /// The close of the last bin taken in (after a restart, the last the
+    /// journal held): a bin handed over again up to it is already in the map.
     resumed_at_close: Option<u64>,
-    /// Bins handed over again after a restart, already in the map.
+    /// Bins handed over again (a restart's history), already in the map.
     bins_resent: u64,
     /// What the journal held when this mapper started (`ended`: this mapper
     /// was started again after its input had ended).
@@ -425,13 +425,14 @@ impl MapperTask<'_> {
         out: &mut Publisher<MapState>,
         metrics: &mut Metrics,
     ) -> anyhow::Result<()> {
-        if let Some(close) = self.resumed_at_close {
-            if bin.bin.header.t_sensor_nanos <= close {
-                self.bins_resent += 1;
-                return Ok(());
-            }
-            self.resumed_at_close = None;
+        // Bins close in sensor-time order: one that closes no later than the
+        // last taken in was taken in already (sent again from a history: a
+        // restarted mapper's, a restarted binner's re-binning).
+        if self.resumed_at_close.is_some_and(|close| bin.bin.header.t_sensor_nanos <= close) {
+            self.bins_resent += 1;
+            return Ok(());
         }
+        self.resumed_at_close = Some(bin.bin.header.t_sensor_nanos);
         if let Some(j) = &mut self.journal {
             j.append(&journal::RecordRef::Bin(bin));
         }
@@ -526,6 +527,7 @@ impl Task for MapperTask<'_> {
         metrics.set("bins_without_pose", c.bins_without_pose);
         metrics.set("failed_updates", c.failed_updates);
         metrics.set("cones_retired", c.cones_retired);
+        metrics.set("cones_resumed", c.cones_resumed);
         metrics.set("cones_forgotten", c.cones_forgotten);
         if self.config.ranges == online::Ranges::BestFit {
             metrics.set("raw_fits_chosen", c.raw_fits_chosen);

@@ -91,6 +91,9 @@ pub struct MapCounters {
     /// Retired cones dropped from the map, oldest first, to stay within
     /// [`ipc_types::MAX_MAP_CONES`].
     pub cones_forgotten: u64,
+    /// Anchors back in a slot that went on from their own cone (its
+    /// observations kept) instead of starting over.
+    pub cones_resumed: u64,
 }
 
 /// Antenna heights above the ground, metres: the tag's (on the vehicle)
@@ -146,8 +149,14 @@ pub struct OnlineMap {
     margin: f64,
     cones: Vec<Cone>,
     scratch: Vec<RangeObservation>,
-    /// Cones that gave their slot up with a fix, oldest first.
-    retired: Vec<ConeEstimate>,
+    /// Cones that gave their slot up, oldest first, with their observations:
+    /// those with a fix stay in the map, and an anchor that gets a slot
+    /// again (a binner restarted with its slots dealt anew, a cone silent
+    /// for a while) goes on from them instead of from nothing.
+    retired: Vec<Cone>,
+    /// How a new cone solves.
+    options: SolverOptions,
+    best_fit: bool,
     state: MapState,
     counters: MapCounters,
 }
@@ -158,6 +167,17 @@ const MAX_RETIRED: usize = MAX_MAP_CONES - N_MAX_ANCHORS;
 impl Default for OnlineMap {
     fn default() -> Self {
         Self::new(SolverOptions::default(), Heights::default())
+    }
+}
+
+/// An empty cone for `anchor_id`.
+fn fresh_cone(options: SolverOptions, best_fit: bool, anchor_id: Option<u32>) -> Cone {
+    Cone {
+        anchor_id,
+        solver: OnlineAnchor::with_capacity(2 * WINDOW, options),
+        raw: best_fit.then(|| OnlineAnchor::with_capacity(2 * WINDOW, options)),
+        fit: None,
+        estimate: ConeEstimate { anchor_id: anchor_id.unwrap_or(0), ..ConeEstimate::default() },
     }
 }
 
@@ -190,21 +210,16 @@ impl OnlineMap {
     /// the denoised fit's. Bins whose denoised ranges are the raw ones
     /// (`passthrough`) are solved once.
     pub fn with_ranges(options: SolverOptions, heights: Heights, ranges: Ranges, margin: f64) -> Self {
-        let cones = (0..N_MAX_ANCHORS)
-            .map(|_| Cone {
-                anchor_id: None,
-                solver: OnlineAnchor::with_capacity(2 * WINDOW, options),
-                raw: (ranges == Ranges::BestFit).then(|| OnlineAnchor::with_capacity(2 * WINDOW, options)),
-                fit: None,
-                estimate: ConeEstimate::default(),
-            })
-            .collect();
+        let best_fit = ranges == Ranges::BestFit;
+        let cones = (0..N_MAX_ANCHORS).map(|_| fresh_cone(options, best_fit, None)).collect();
         Self {
             heights,
             margin,
             cones,
             scratch: Vec::with_capacity(WINDOW),
             retired: Vec::with_capacity(MAX_RETIRED),
+            options,
+            best_fit,
             state: MapState::default(),
             counters: MapCounters::default(),
         }
@@ -232,29 +247,41 @@ impl OnlineMap {
             self.counters.bins_without_pose += 1;
         }
         let frame = LocalFrame::new(b.origin.lat_deg, b.origin.lon_deg);
+        // Slots whose anchor changed give their cone up first (all of them,
+        // so that an anchor moved to another slot finds its own cone).
         for s in 0..N_MAX_ANCHORS {
             let owner = (b.owned[s] == 1).then_some(b.anchor_id[s]);
-            let cone = &mut self.cones[s];
-            if owner != cone.anchor_id {
-                // A cone with a fix stays in the map when its slot goes to another anchor.
-                if cone.anchor_id.is_some() && cone.estimate.status != cone_status::PENDING {
-                    let old = cone.estimate;
-                    self.retired.retain(|r| r.anchor_id != old.anchor_id);
+            if owner != self.cones[s].anchor_id {
+                let old = std::mem::replace(&mut self.cones[s], fresh_cone(self.options, self.best_fit, None));
+                if let Some(id) = old.anchor_id {
+                    self.retired.retain(|r| r.anchor_id != Some(id));
                     if self.retired.len() >= MAX_RETIRED {
                         self.retired.remove(0);
                         self.counters.cones_forgotten += 1;
                     }
+                    if old.estimate.status != cone_status::PENDING {
+                        self.counters.cones_retired += 1;
+                    }
                     self.retired.push(old);
-                    self.counters.cones_retired += 1;
                 }
-                cone.solver.reset();
-                if let Some(raw) = &mut cone.raw {
-                    raw.reset();
-                }
-                cone.fit = None;
-                cone.anchor_id = owner;
-                cone.estimate = ConeEstimate { anchor_id: owner.unwrap_or(0), ..ConeEstimate::default() };
             }
+        }
+        for s in 0..N_MAX_ANCHORS {
+            let owner = (b.owned[s] == 1).then_some(b.anchor_id[s]);
+            if owner.is_some() && self.cones[s].anchor_id.is_none() {
+                // Its own cone if it had one: its observations go on.
+                self.cones[s] = match self.retired.iter().position(|r| r.anchor_id == owner) {
+                    Some(at) => {
+                        self.counters.cones_resumed += 1;
+                        self.retired.remove(at)
+                    }
+                    None => fresh_cone(self.options, self.best_fit, owner),
+                };
+            }
+        }
+        for s in 0..N_MAX_ANCHORS {
+            let owner = (b.owned[s] == 1).then_some(b.anchor_id[s]);
+            let cone = &mut self.cones[s];
             if owner.is_none() || b.mask[s] == 0 || b.has_pose == 0 {
                 continue;
             }
@@ -304,11 +331,6 @@ impl OnlineMap {
             e.observations = cone.solver.observations().len() as u32;
             match outcome {
                 AnchorOutcome::Converged(fit) | AnchorOutcome::MaxIterations(fit) => {
-                    if e.status == cone_status::PENDING {
-                        // Back in a slot and fixed again: the new fix replaces the retired one.
-                        let id = e.anchor_id;
-                        self.retired.retain(|r| r.anchor_id != id);
-                    }
                     e.status = cone_status::LOCALISED;
                     e.iterations = fit.iterations;
                     e.position_m = fit.position_m;
@@ -337,16 +359,9 @@ impl OnlineMap {
         st.n_cones = 0;
         let mut points = [[0.0f64; 2]; MAX_MAP_CONES];
         let mut n_points = 0;
-        let active = self.cones.iter().filter(|c| c.anchor_id.is_some()).map(|c| {
-            // A cone back in a slot but not fixed again shows its retired fix.
-            let retired = self.retired.iter().find(|r| r.anchor_id == c.estimate.anchor_id);
-            match retired {
-                Some(r) if c.estimate.status == cone_status::PENDING => *r,
-                _ => c.estimate,
-            }
-        });
-        let in_slots = |id: u32| self.cones.iter().any(|c| c.anchor_id == Some(id));
-        let retired = self.retired.iter().filter(|r| !in_slots(r.anchor_id)).copied();
+        let active = self.cones.iter().filter(|c| c.anchor_id.is_some()).map(|c| c.estimate);
+        // Cones out of their slot show their last fix.
+        let retired = self.retired.iter().filter(|r| r.estimate.status != cone_status::PENDING).map(|r| r.estimate);
         for estimate in active.chain(retired) {
             st.cones[st.n_cones as usize] = estimate;
             st.n_cones += 1;
@@ -433,6 +448,30 @@ mod tests {
         assert!(Heights { tag_m: f64::NAN, ..Heights::default() }.check().unwrap_err().contains("tag_m"));
         let bad = Heights { cones_m: BTreeMap::from([(7, 500.0)]), ..Heights::default() };
         assert!(bad.check().unwrap_err().contains("cones_m.7"));
+    }
+
+    #[test]
+    fn anchors_dealt_new_slots_go_on_from_their_own_cones() {
+        // A binner restarted mid-drive deals the slots anew: the same cones, in reverse order.
+        let cones: Vec<(u32, [f64; 2])> = (0..4).map(|k| (k + 1, [8.0 * k as f64 - 12.0, 6.0])).collect();
+        let mut map = OnlineMap::default();
+        drive(&mut map, &cones, 60);
+        let before: Vec<u32> = map.state().cones().iter().map(|c| c.observations).collect();
+        let reversed: Vec<(u32, [f64; 2])> = cones.iter().rev().copied().collect();
+        let tag = [0.0, 0.0];
+        map.update(&bin_at(60, tag, &reversed, |_, p| {
+            let d = (tag[0] - p[0]).hypot(tag[1] - p[1]) as f32;
+            (d, d)
+        }));
+        assert_eq!(map.counters().cones_resumed, 4, "{:?}", map.counters());
+        let st = map.state();
+        assert_eq!(st.n_cones, 4, "each cone once");
+        for c in st.cones() {
+            let (_, p) = cones.iter().find(|(id, _)| *id == c.anchor_id).unwrap();
+            let had = before[(c.anchor_id - 1) as usize];
+            assert_eq!(c.observations, had + 1, "cone {}: its observations went on", c.anchor_id);
+            assert!((c.position_m[0] - p[0]).hypot(c.position_m[1] - p[1]) < 1e-3, "{c:?}");
+        }
     }
 
     #[test]

@@ -38,7 +38,12 @@ fn bins_are_mapped_ended_written_and_reported() {
     let dir = std::env::temp_dir().join(&instance);
     std::fs::create_dir_all(&dir).unwrap();
     let config = MapperServiceConfig {
-        common: CommonConfig { instance: instance.clone(), wait_for_subscribers: 1, report: Some(dir.join("r.json")) },
+        common: CommonConfig {
+            instance: instance.clone(),
+            wait_for_subscribers: 1,
+            report: Some(dir.join("r.json")),
+            ..CommonConfig::default()
+        },
         wzdx: Some(dir.join("wzdx.geojson")),
         map_out: Some(dir.join("map.json")),
         latency_out: Some(dir.join("latency.json")),
@@ -99,7 +104,12 @@ fn a_mapper_that_joins_late_counts_the_bins_it_never_had() {
     let dir = std::env::temp_dir().join(&instance);
     std::fs::create_dir_all(&dir).unwrap();
     let config = MapperServiceConfig {
-        common: CommonConfig { instance: instance.clone(), wait_for_subscribers: 1, report: Some(dir.join("r.json")) },
+        common: CommonConfig {
+            instance: instance.clone(),
+            wait_for_subscribers: 1,
+            report: Some(dir.join("r.json")),
+            ..CommonConfig::default()
+        },
         ..MapperServiceConfig::default()
     };
     let rt = Runtime::new_named(&instance, "test", Stage::Denoiser).unwrap();

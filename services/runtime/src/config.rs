@@ -61,7 +61,7 @@ pub fn load<T: DeserializeOwned + Default>(path: Option<&Path>) -> Result<T, Con
 /// unknown key is still an error that names it (tested below). What serde
 /// cannot do is refuse unknown keys inside a flattened struct, which is why
 /// this one does not ask to.
-#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default)]
 pub struct CommonConfig {
     /// Pipeline instance (iceoryx2 service names are `<instance>/<topic>`).
@@ -71,19 +71,42 @@ pub struct CommonConfig {
     /// Write the service report (JSON) here when stopping.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub report: Option<PathBuf>,
+    /// End (exit `upstream_gone`, end of stream sent on) once no input has
+    /// had a publisher for this many seconds; 0: wait for ever.
+    pub upstream_timeout_s: f64,
 }
 
 impl Default for CommonConfig {
     fn default() -> Self {
-        Self { instance: ipc_types::topics::DEFAULT_INSTANCE.to_string(), wait_for_subscribers: 0, report: None }
+        Self {
+            instance: ipc_types::topics::default_instance(),
+            wait_for_subscribers: 0,
+            report: None,
+            upstream_timeout_s: crate::service::DEFAULT_UPSTREAM_TIMEOUT.as_secs_f64(),
+        }
     }
 }
 
 impl CommonConfig {
     /// The skeleton of `stage` in this instance, reporting where configured.
     pub fn service(&self, stage: Stage) -> Result<Service, RuntimeError> {
-        Service::new(stage.name(), stage, &self.instance, self.report.as_deref())
+        let mut service = Service::new(stage.name(), stage, &self.instance, self.report.as_deref())?;
+        service.set_upstream_timeout(upstream_timeout(self.upstream_timeout_s)?);
+        Ok(service)
     }
+}
+
+/// `upstream_timeout_s` as a timeout (0: none), or what is wrong with it.
+pub fn upstream_timeout(seconds: f64) -> Result<Option<std::time::Duration>, RuntimeError> {
+    if seconds == 0.0 {
+        return Ok(None);
+    }
+    if !(seconds.is_finite() && (0.1..=86_400.0).contains(&seconds)) {
+        return Err(RuntimeError::Config(format!(
+            "upstream_timeout_s = {seconds}: give seconds from 0.1 to 86400, or 0 to wait for ever"
+        )));
+    }
+    Ok(Some(std::time::Duration::from_secs_f64(seconds)))
 }
 
 /// The flags every service binary takes: its config file, and the two
@@ -218,7 +241,7 @@ mod tests {
         }
         // The defaults of every key, and what the launcher writes reads back the same.
         assert_eq!(toml::from_str::<Stage>("").ok(), Some(Stage::default()));
-        assert_eq!(Stage::default().common.instance, ipc_types::topics::DEFAULT_INSTANCE);
+        assert_eq!(Stage::default().common.instance, ipc_types::topics::default_instance());
         let written = toml::to_string_pretty(&stage).unwrap_or_default();
         assert_eq!(toml::from_str::<Stage>(&written).ok(), Some(stage), "{written}");
     }

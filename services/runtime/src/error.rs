@@ -17,6 +17,12 @@ use iceoryx2::waitset::{WaitSetAttachmentError, WaitSetCreateError, WaitSetRunEr
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum RuntimeError {
+    /// The pipeline instance name is missing or unusable.
+    #[error("{0}")]
+    Instance(String),
+    /// A setting is out of its range.
+    #[error("{0}")]
+    Config(String),
     /// A node name (`<instance>-<service>`) is not a valid iceoryx2 node name.
     #[error("`{name}` is not a valid iceoryx2 node name")]
     NodeName {

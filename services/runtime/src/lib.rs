@@ -31,6 +31,7 @@ mod metrics;
 mod node;
 pub mod parent;
 mod report;
+pub mod rotate;
 mod seq;
 mod service;
 mod topic;
@@ -43,6 +44,7 @@ pub use node::{Exit, Flow, Runtime, sleep_unless_signalled};
 pub use report::{RssSampler, ServiceReport, TopicInStats, TopicOutStats, resident_kib};
 pub use seq::{SeqEvent, SeqTracker};
 pub use service::{
-    DRAIN_WAIT, INPUT_TICK, InputPort, Inputs, OutputPort, Outputs, SUBSCRIBER_WAIT, Service, Task, Wake,
+    DEFAULT_UPSTREAM_TIMEOUT, DRAIN_WAIT, INPUT_TICK, InputPort, Inputs, OutputPort, Outputs, SUBSCRIBER_WAIT, Service,
+    Task, Wake,
 };
 pub use topic::{Publisher, Subscriber};

@@ -27,6 +27,8 @@ pub enum Exit {
     Finished,
     /// SIGINT or SIGTERM.
     Signal,
+    /// No publisher on any input for the upstream timeout.
+    UpstreamGone,
 }
 
 impl Exit {
@@ -35,6 +37,7 @@ impl Exit {
         match self {
             Exit::Finished => "finished",
             Exit::Signal => "signal",
+            Exit::UpstreamGone => "upstream_gone",
         }
     }
 }
@@ -78,6 +81,22 @@ struct Housekeeping {
     thread: Option<std::thread::JoinHandle<()>>,
 }
 
+/// The iceoryx2 config of every node: its files under a directory of this
+/// user's own (`/tmp/iceoryx2-<uid>/`), so that pipelines of different
+/// users never share one (iceoryx2's default, `/tmp/iceoryx2/`, is made
+/// mode 0750 by whoever comes first: after a root run, no normal user's
+/// node could start). A config in code: no file to ship, no warning about
+/// a missing one.
+pub fn ipc_config() -> Config {
+    let mut config = Config::default();
+    let uid = rustix::process::getuid().as_raw();
+    match iceoryx2::prelude::Path::new(format!("/tmp/iceoryx2-{uid}/").as_bytes()) {
+        Ok(root) => config.global.set_root_path(&root),
+        Err(e) => tracing::warn!(error = ?e, "iceoryx2 keeps its default root directory"),
+    }
+    config
+}
+
 impl Housekeeping {
     /// How often dead nodes are looked for.
     const EVERY: Duration = Duration::from_millis(500);
@@ -90,7 +109,7 @@ impl Housekeeping {
             let Ok(node_name) = NodeName::new(&format!("{name}-housekeeping")) else { return };
             let node = match NodeBuilder::new()
                 .name(&node_name)
-                .config(&Config::default())
+                .config(&ipc_config())
                 .signal_handling_mode(SignalHandlingMode::Disabled)
                 .create::<ipc::Service>()
             {
@@ -148,11 +167,11 @@ impl Runtime {
     /// (the visualiser, a bench): `name` labels the node, `stage` says
     /// which stamps its subscribers fill in their copies.
     pub fn new_named(instance: &str, name: &str, stage: Stage) -> Result<Self, RuntimeError> {
+        ipc_types::topics::check_instance(instance).map_err(RuntimeError::Instance)?;
         let name = format!("{instance}-{name}");
         let node_name: NodeName =
             name.as_str().try_into().map_err(|source| RuntimeError::NodeName { name: name.clone(), source })?;
-        // A config in code: no config file to ship, and no warning about a missing one.
-        let config = Config::default();
+        let config = ipc_config();
         let node = NodeBuilder::new()
             .name(&node_name)
             .config(&config)

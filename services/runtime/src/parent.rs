@@ -25,3 +25,12 @@ pub fn stop_with_launcher() -> anyhow::Result<()> {
     );
     Ok(())
 }
+
+/// Send SIGTERM to the process `pid` (a service the launcher started): by
+/// the system call, never a `kill` program found through `PATH`. An
+/// unusable pid, or a process already gone, is not an error here (the
+/// caller reaps it).
+pub fn send_terminate(pid: u32) {
+    let Some(pid) = i32::try_from(pid).ok().and_then(rustix::process::Pid::from_raw) else { return };
+    let _ = rustix::process::kill_process(pid, rustix::process::Signal::TERM);
+}

@@ -22,7 +22,7 @@
 
 use std::marker::PhantomData;
 use std::path::{Path, PathBuf};
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use anyhow::Context;
 use iceoryx2::port::listener::Listener;
@@ -112,6 +112,8 @@ pub trait InputPort {
     fn listener(&self) -> &Listener<ipc::Service>;
     /// What it received and missed.
     fn stats(&self) -> TopicInStats;
+    /// Whether a publisher is there, or the topic has ended (nothing more to wait for).
+    fn upstream_present(&self) -> bool;
 }
 
 /// One topic written, as the skeleton sees it.
@@ -134,6 +136,9 @@ impl<T: Payload> InputPort for Subscriber<T> {
     }
     fn stats(&self) -> TopicInStats {
         Subscriber::stats(self)
+    }
+    fn upstream_present(&self) -> bool {
+        self.ended() || self.has_publisher()
     }
 }
 
@@ -236,7 +241,13 @@ pub struct Service {
     rt: Runtime,
     name: String,
     report: Option<PathBuf>,
+    upstream_timeout: Option<Duration>,
 }
+
+/// How long a stage waits with no publisher on any of its inputs before it
+/// ends (a launcher that stopped restarting its upstream, an operator who
+/// stopped it): [`Service::set_upstream_timeout`].
+pub const DEFAULT_UPSTREAM_TIMEOUT: Duration = Duration::from_secs(60);
 
 impl Service {
     /// The node `<instance>-<name>` (see [`Runtime::new_named`]); the
@@ -246,7 +257,15 @@ impl Service {
             rt: Runtime::new_named(instance, name, stage)?,
             name: name.to_string(),
             report: report.map(Path::to_path_buf),
+            upstream_timeout: Some(DEFAULT_UPSTREAM_TIMEOUT),
         })
+    }
+
+    /// End the stage (exit `upstream_gone`, end of stream sent downstream)
+    /// once none of its inputs has had a publisher for `timeout`
+    /// (`None`: wait for ever).
+    pub fn set_upstream_timeout(&mut self, timeout: Option<Duration>) {
+        self.upstream_timeout = timeout;
     }
 
     /// Subscribe to `topic`.
@@ -348,8 +367,25 @@ impl Service {
         rss: &mut RssSampler,
     ) -> anyhow::Result<Exit> {
         let wake = task.wake();
+        let ports = inputs.ports();
+        let timeout = self.upstream_timeout.filter(|_| !ports.is_empty());
+        let mut orphaned_since: Option<Instant> = None;
+        let mut last_check = Instant::now();
+        let upstream_gone = std::cell::Cell::new(false);
         let mut step = || {
             rss.tick();
+            if let Some(timeout) = timeout
+                && last_check.elapsed() >= Duration::from_millis(100)
+            {
+                last_check = Instant::now();
+                if ports.iter().any(|p| p.upstream_present()) {
+                    orphaned_since = None;
+                } else if orphaned_since.get_or_insert_with(Instant::now).elapsed() >= timeout {
+                    tracing::warn!(?timeout, "no publisher on any input for the upstream timeout: ending");
+                    upstream_gone.set(true);
+                    return Ok(Flow::Stop);
+                }
+            }
             task.step(inputs, outputs, metrics)
         };
         let (listeners, tick): (Vec<&Listener<ipc::Service>>, Duration) = match wake {
@@ -372,6 +408,7 @@ impl Service {
                 Flow::Stop
             }
         })?;
+        let exit = if upstream_gone.get() && exit == Exit::Finished { Exit::UpstreamGone } else { exit };
         failure.map_or(Ok(exit), Err)
     }
 }

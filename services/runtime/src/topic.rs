@@ -346,6 +346,8 @@ pub(crate) fn iceoryx2_signal_received() -> bool {
 /// The subscribing end of a topic.
 pub struct Subscriber<T: Payload> {
     topic: Topic,
+    /// The topic's service, to ask how many publishers it has.
+    service: iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, T, ()>,
     subscriber: iceoryx2::port::subscriber::Subscriber<ipc::Service, T, ()>,
     listener: iceoryx2::port::listener::Listener<ipc::Service>,
     stage: Stage,
@@ -388,6 +390,7 @@ impl<T: Payload> Subscriber<T> {
             .map_err(|source| RuntimeError::Listener { topic: topic.name, source })?;
         Ok(Self {
             topic,
+            service,
             subscriber,
             listener,
             stage,
@@ -411,6 +414,13 @@ impl<T: Payload> Subscriber<T> {
     /// Whether the end-of-stream marker has arrived.
     pub fn ended(&self) -> bool {
         self.ended.get()
+    }
+
+    /// Whether any publisher is connected to the topic (a dead one counts
+    /// until iceoryx2 cleans it up, which every node's housekeeping does
+    /// within a second).
+    pub fn has_publisher(&self) -> bool {
+        self.service.dynamic_config().number_of_publishers() > 0
     }
 
     /// Take every sample waiting, in order: check its sequence number (a

@@ -44,6 +44,14 @@ pub enum ModelError {
         /// The parser's message.
         source: serde_json::Error,
     },
+    /// `config.json` parses but describes no network this build makes.
+    #[error("{path}: {problem}")]
+    Config {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong.
+        problem: String,
+    },
     /// The weight file could not be read or written.
     #[error("{path}: weight file")]
     Safetensors {
@@ -105,6 +113,38 @@ pub struct ModelFile {
     /// Which epoch of training this is and why it was kept, when known.
     #[serde(default)]
     pub kept: Option<Kept>,
+}
+
+/// The widest layer a model file may ask for: the paper's H is 256; a
+/// wider one would be a typo or a hostile file (a width of 10^12 would ask
+/// for terabytes before any weight is read).
+pub const MAX_WIDTH: usize = 4096;
+
+impl ModelFile {
+    /// Parse `config.json`'s text and check that it describes a network
+    /// this build can make: widths from 1 to [`MAX_WIDTH`]. `path` names
+    /// the file in errors.
+    pub fn parse(text: &str, path: &Path) -> Result<Self, ModelError> {
+        let file: Self = serde_json::from_str(text).map_err(|source| ModelError::Json { path: path.into(), source })?;
+        let widths = [("hidden", file.model.hidden), ("decoder_hidden", file.model.decoder_hidden)];
+        for (key, width) in widths {
+            if !(1..=MAX_WIDTH).contains(&width) {
+                return Err(ModelError::Config {
+                    path: path.into(),
+                    problem: format!("model.{key} = {width}: give a width from 1 to {MAX_WIDTH}"),
+                });
+            }
+        }
+        if let Some(t) = &file.training
+            && t.model != file.model
+        {
+            return Err(ModelError::Config {
+                path: path.into(),
+                problem: "training.model disagrees with model: the file was edited by hand or is corrupt".into(),
+            });
+        }
+        Ok(file)
+    }
 }
 
 /// Which checkpoint a model directory holds.
@@ -226,7 +266,8 @@ impl ProposedDenoiser {
     /// Read a model directory written by [`Self::save`]; every tensor must be
     /// there with the shapes `config.json` implies, and no other.
     pub fn load(dir: &Path) -> Result<Self, ModelError> {
-        let file: ModelFile = read_json(&dir.join(CONFIG_FILE))?;
+        let config_path = dir.join(CONFIG_FILE);
+        let file = ModelFile::parse(&read_text(&config_path)?, &config_path)?;
         let history_path = dir.join(HISTORY_FILE);
         let history = if history_path.exists() { read_json(&history_path)? } else { Vec::new() };
         let path = dir.join(WEIGHTS_FILE);
@@ -261,15 +302,16 @@ fn write_json<T: Serialize>(path: &Path, value: &T) -> Result<(), ModelError> {
     std::fs::write(path, text + "\n").map_err(|source| ModelError::Io { path: path.into(), source })
 }
 
+fn read_text(path: &Path) -> Result<String, ModelError> {
+    match std::fs::read_to_string(path) {
+        Ok(text) => Ok(text),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Err(ModelError::MissingFile { path: path.into() }),
+        Err(source) => Err(ModelError::Io { path: path.into(), source }),
+    }
+}
+
 fn read_json<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T, ModelError> {
-    let text = match std::fs::read_to_string(path) {
-        Ok(text) => text,
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
-            return Err(ModelError::MissingFile { path: path.into() });
-        }
-        Err(source) => return Err(ModelError::Io { path: path.into(), source }),
-    };
-    serde_json::from_str(&text).map_err(|source| ModelError::Json { path: path.into(), source })
+    serde_json::from_str(&read_text(path)?).map_err(|source| ModelError::Json { path: path.into(), source })
 }
 
 impl Denoiser for ProposedDenoiser {

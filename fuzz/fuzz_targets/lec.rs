@@ -1,0 +1,10 @@
+//! A UWB module's `lec` output, byte stream to events.
+
+#![no_main]
+
+mod common;
+
+use ingest_service::serial::{PortDecoder, UwbFormat};
+use libfuzzer_sys::fuzz_target;
+
+fuzz_target!(|data: &[u8]| common::feed_in_chunks(PortDecoder::uwb(UwbFormat::Lec), data));
