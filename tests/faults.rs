@@ -244,18 +244,21 @@ fn a_stalled_visualiser_never_holds_the_pipeline_up_and_what_it_missed_is_named(
     assert!(dir.join("run.rrd").is_file());
 }
 
+/// `conemap faults` with `args` on a 20 s drive at 8x into `dir`: its JSON report.
+fn fault_table(dir: &std::path::Path, args: &[&str]) -> serde_json::Value {
+    let mut cmd = conemap();
+    cmd.arg("faults").args(args).args(["--duration-s", "20", "--speed", "8", "--work"]);
+    cmd.arg(dir.join("work")).arg("--report").arg(dir.join("reliability.md"));
+    let out = run_with_watchdog(cmd, Duration::from_secs(600));
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    json(&dir.join("reliability.json"))
+}
+
 #[test]
 fn the_fault_table_is_written_from_real_runs() {
     let dir = out_dir("fault-table");
-    let mut cmd = conemap();
-    cmd.args(["faults", "--kills", "1", "--stops", "1", "--only", "kill -9 mapper,stop/continue ingest,hostile log"])
-        .args(["--duration-s", "20", "--speed", "8", "--work"])
-        .arg(dir.join("work"))
-        .arg("--report")
-        .arg(dir.join("reliability.md"));
-    let out = run_with_watchdog(cmd, Duration::from_secs(600));
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    let report = json(&dir.join("reliability.json"));
+    let only = "kill -9 mapper,stop/continue ingest,hostile log";
+    let report = fault_table(&dir, &["--kills", "1", "--stops", "1", "--only", only]);
     let trials = report["trials"].as_array().unwrap();
     let verdict = |fault: &str| trials.iter().find(|t| t["fault"] == fault).map(|t| t["verdict"].clone());
     assert_eq!(verdict("none (reference)"), Some("complete".into()), "{report}");
@@ -267,4 +270,22 @@ fn the_fault_table_is_written_from_real_runs() {
     let table = std::fs::read_to_string(dir.join("reliability.md")).unwrap();
     assert!(table.contains("| kill -9 mapper | 1 | 1 |"), "{table}");
     assert!(table.contains("malformed_log_line"), "{table}");
+}
+
+#[test]
+fn an_unplugged_device_is_counted_and_the_run_goes_on_when_it_is_back() {
+    let dir = out_dir("fault-unplug");
+    let report = fault_table(&dir, &["--unplugs", "1", "--only", "unplug"]);
+    let trials = report["trials"].as_array().unwrap();
+    let trial = |fault: &str| trials.iter().find(|t| t["fault"] == fault).cloned().unwrap_or_default();
+    // The drive from the devices over ptys, nothing unplugged: complete.
+    assert_eq!(trial("live devices (reference)")["verdict"], "complete", "{report}");
+    for fault in ["unplug UWB", "unplug GNSS"] {
+        let t = trial(fault);
+        // What the device sent while unplugged is gone: the run says so, and maps on.
+        assert_eq!(t["verdict"], "incomplete", "{fault}: {t}");
+        let said = t["incomplete"].to_string();
+        assert!(said.contains("port_failed") || said.contains("port_open_failed"), "{fault}: {said}");
+        assert!(t["bins"].as_u64().unwrap() > 150, "{fault}: {t}");
+    }
 }

@@ -14,7 +14,14 @@ use common::*;
 /// A 40 s field drive at 4x into `dir` whose `stage` is killed (SIGKILL)
 /// once bins flow; the killed process id and the run's output.
 fn kill_mid_run(stage: &str, name: &str, dir: &std::path::Path) -> (u64, std::process::Output) {
-    let child = start_run(&["--sim", "field", "--duration-s", "40", "--speed", "4", "--no-visualiser"], name, dir);
+    kill_mid_run_with(stage, name, dir, &[])
+}
+
+/// [`kill_mid_run`] with `extra` flags.
+fn kill_mid_run_with(stage: &str, name: &str, dir: &std::path::Path, extra: &[&str]) -> (u64, std::process::Output) {
+    let mut args = vec!["--sim", "field", "--duration-s", "40", "--speed", "4", "--no-visualiser"];
+    args.extend_from_slice(extra);
+    let child = start_run(&args, name, dir);
     std::thread::sleep(Duration::from_secs(2));
     let pid = json(&dir.join("pids.json"))[stage].as_u64().unwrap();
     signal(pid, "KILL");
@@ -62,9 +69,11 @@ fn a_restarted_binner_bins_again_what_it_missed_and_the_map_is_the_uninterrupted
     assert_eq!(mapper["counters"]["bins_missing"], 0, "{mapper}");
     let denoiser = json(&dir.join("reports/denoiser.json"));
     assert!(denoiser["counters"]["bins_resent"].as_u64().unwrap() > 0, "{denoiser}");
-    // Events of the history older than what it could still bin are refused, counted (exit 3), or none are.
-    let code = out.status.code();
-    assert!(code == Some(0) || code == Some(EXIT_INCOMPLETE), "{}", String::from_utf8_lossy(&out.stderr));
+    // Ingest hands a new subscriber its history within a tick, quiet topic
+    // or not: the restarted binner refuses nothing as late, and the run is complete.
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let binner = json(&dir.join("reports/binner.json"));
+    assert_eq!(binner["rejected"]["late"].as_u64().unwrap_or(0), 0, "{binner}");
     // Its frame is the map's, or moved into it (`bins_reframed`): every cone where the uninterrupted run put it.
     let reference = uninterrupted(&dir, "restart-b-ref");
     let frame = |m: &serde_json::Value| {
@@ -136,4 +145,26 @@ fn a_killed_mapper_rebuilds_its_map_from_its_journal_and_misses_nothing() {
     let out = run_with_watchdog(cmd, Duration::from_secs(60));
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     assert_eq!(json(&dir.join("map.json")), reference);
+}
+
+#[test]
+fn a_mapper_whose_journal_was_compacted_into_snapshots_rebuilds_the_same_map() {
+    let dir = out_dir("restart-snapshot");
+    // A journal cap of about 40 bins: a snapshot every few seconds of the drive.
+    let config = dir.with_extension("toml");
+    std::fs::write(&config, "[mapper]\njournal_compact_bytes = 20000\n").unwrap();
+    let (_, out) = kill_mid_run_with("mapper", "restart-s", &dir, &["--config", config.to_str().unwrap()]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let report = json(&dir.join("reports/mapper.json"));
+    let counters = &report["counters"];
+    // The restarted mapper started from a snapshot and the journal's tail, and went on compacting.
+    assert!(counters["bins_from_snapshot"].as_u64().unwrap() > 10, "{report}");
+    assert!(counters["snapshots_written"].as_u64().unwrap() > 1, "{report}");
+    assert_eq!(counters["bins_missing"], 0, "{report}");
+    let journal = std::fs::metadata(dir.join("state/mapper.journal")).unwrap().len();
+    assert!(journal < 22_000, "the journal stays under its cap: {journal} bytes");
+    assert!(dir.join("state/mapper.snapshot").is_file());
+    // The map is the uninterrupted run's, update for update (timeline digest included).
+    let reference = uninterrupted(&dir, "restart-s-ref");
+    assert_eq!(json(&dir.join("map.json")), reference, "the map of the killed run is the uninterrupted one's");
 }

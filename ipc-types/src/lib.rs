@@ -247,7 +247,7 @@ impl DenoisedBin {
 
 /// What the mapper knows of one cone.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend, serde::Serialize, serde::Deserialize)]
 #[type_name("conemap::ConeEstimate")]
 pub struct ConeEstimate {
     /// The anchor's radio id.

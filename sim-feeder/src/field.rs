@@ -29,6 +29,9 @@ use formats::eventlog::Event;
 use formats::range::{planar_m, planar_range, slant_m};
 use formats::rng_for;
 
+mod stream;
+pub use stream::{FieldStream, stream};
+
 const NANOS_PER_S: f64 = 1e9;
 /// Step of the internal speed random walk, seconds.
 const TRACK_DT_S: f64 = 0.01;
@@ -65,6 +68,36 @@ fn on_loop(preset: &FieldPreset, s_m: f64) -> ([f64; 2], f64) {
     }
 }
 
+/// The speed random walk behind a drive: arc length at each
+/// [`TRACK_DT_S`] step, drawn from the drive's generator.
+struct TrackWalk {
+    speed: f64,
+    s: f64,
+}
+
+impl TrackWalk {
+    fn start(preset: &FieldPreset, rng: &mut ChaCha8Rng) -> Self {
+        let d = &preset.drive;
+        Self { speed: rng.random_range(d.speed_min_mps..=d.speed_max_mps), s: 0.0 }
+    }
+
+    /// The arc length at this step; then one step on.
+    fn step(&mut self, preset: &FieldPreset, rng: &mut ChaCha8Rng) -> f64 {
+        let d = &preset.drive;
+        let here = self.s;
+        self.s += self.speed * TRACK_DT_S;
+        let z: f64 = rng.sample(StandardNormal);
+        self.speed =
+            (self.speed + d.speed_sd_mps_per_sqrt_s * TRACK_DT_S.sqrt() * z).clamp(d.speed_min_mps, d.speed_max_mps);
+        here
+    }
+}
+
+/// Steps of the arc-length table for a drive of `duration_s`.
+fn track_steps(duration_s: f64) -> usize {
+    (duration_s / TRACK_DT_S).ceil() as usize + 2
+}
+
 /// Arc length against time: a bounded random walk in speed.
 struct Track {
     arc_m: Vec<f64>,
@@ -72,18 +105,9 @@ struct Track {
 
 impl Track {
     fn drive(preset: &FieldPreset, duration_s: f64, rng: &mut ChaCha8Rng) -> Self {
-        let d = &preset.drive;
-        let steps = (duration_s / TRACK_DT_S).ceil() as usize + 2;
-        let mut speed = rng.random_range(d.speed_min_mps..=d.speed_max_mps);
-        let mut arc_m = Vec::with_capacity(steps);
-        let mut s = 0.0;
-        for _ in 0..steps {
-            arc_m.push(s);
-            s += speed * TRACK_DT_S;
-            let z: f64 = rng.sample(StandardNormal);
-            speed = (speed + d.speed_sd_mps_per_sqrt_s * TRACK_DT_S.sqrt() * z).clamp(d.speed_min_mps, d.speed_max_mps);
-        }
-        Self { arc_m }
+        let steps = track_steps(duration_s);
+        let mut walk = TrackWalk::start(preset, rng);
+        Self { arc_m: (0..steps).map(|_| walk.step(preset, rng)).collect() }
     }
 
     fn arc_at(&self, t_s: f64) -> f64 {
@@ -98,16 +122,31 @@ impl Track {
 pub fn simulate(preset: &FieldPreset, seed: u64, duration_s: f64) -> Vec<Event> {
     let mut rng = rng_for(seed, 0);
     let track = Track::drive(preset, duration_s, &mut rng);
+    emit(&field_scene(preset), &mut rng, seed, duration_s, |t_s| on_loop(preset, track.arc_at(t_s)))
+}
+
+/// The built-in site as the radios and the pose unit see it.
+fn field_scene(preset: &FieldPreset) -> Scene {
     let dz = preset.site.tag_height_m - preset.site.anchor_height_m;
-    let scene = Scene {
+    Scene {
         frame: LocalFrame::new(preset.site.origin_lat_deg, preset.site.origin_lon_deg),
         anchors: anchor_positions(preset).into_iter().map(|(id, p)| (id, p, dz)).collect(),
         lever_arm: preset.lever_arm,
         radio: preset.radio,
         pose: preset.pose,
         noise: preset.noise,
-    };
-    emit(&scene, &mut rng, seed, duration_s, |t_s| on_loop(preset, track.arc_at(t_s)))
+    }
+}
+
+/// A drive's header records: the frame's origin, then each true anchor.
+fn header(scene: &Scene) -> Vec<Event> {
+    let frame = scene.frame;
+    let mut header = vec![Event::Origin { lat_deg: frame.origin_lat_deg(), lon_deg: frame.origin_lon_deg() }];
+    for (id, p, _) in &scene.anchors {
+        let [lat_deg, lon_deg] = frame.to_geodetic(*p);
+        header.push(Event::Anchor { anchor_id: *id, lat_deg, lon_deg });
+    }
+    header
 }
 
 /// What the radios and the pose unit see of a drive, apart from the path.
@@ -138,11 +177,7 @@ pub(crate) fn emit(
         (scene.lever_arm.tag_from_antenna(antenna, heading), heading)
     };
 
-    let mut header = vec![Event::Origin { lat_deg: frame.origin_lat_deg(), lon_deg: frame.origin_lon_deg() }];
-    for (id, p, _) in &scene.anchors {
-        let [lat_deg, lon_deg] = frame.to_geodetic(*p);
-        header.push(Event::Anchor { anchor_id: *id, lat_deg, lon_deg });
-    }
+    let mut header = header(scene);
 
     let mut timed: Vec<(u64, u8, u32, Event)> = Vec::new();
     let p = &scene.pose;

@@ -35,6 +35,10 @@ enum Command {
     /// service, hostile and broken input, unwritable output) and write the
     /// reliability table (docs/reliability.md).
     Faults(crate::faults::FaultsArgs),
+    /// Run the pipeline for hours on the built-in drive, sampling every
+    /// process's memory, open files and CPU and every output's size, and
+    /// write the soak report (docs/soak.md).
+    Soak(crate::soak::SoakArgs),
     /// Run one service in this process (the launcher's way of starting them).
     Service {
         /// Which service.
@@ -230,6 +234,18 @@ pub fn main(cli: Cli) -> anyhow::Result<ExitCode> {
             let bad = bad.count();
             println!("{} runs; {bad} hung, lied or crashed; table in {}", report.trials.len(), args.report.display());
             Ok(if bad == 0 { ExitCode::SUCCESS } else { ExitCode::FAILURE })
+        }
+        Command::Soak(args) => {
+            runtime::config::init_tracing("conemap");
+            let report = crate::soak::run(&args)?;
+            println!(
+                "the soak held: {} samples over {:.2} h, run complete, no process grew {} % or more; report in {}",
+                report.samples,
+                report.sampled_s / 3600.0,
+                args.max_growth_pct,
+                args.report.display()
+            );
+            Ok(ExitCode::SUCCESS)
         }
         Command::Service { name, config } => run_service(name, &config).map(|()| ExitCode::SUCCESS),
     }

@@ -27,6 +27,8 @@ use serde::{Deserialize, Serialize};
 
 use crate::cli::EXIT_INCOMPLETE;
 
+mod devices;
+
 /// The arguments of `conemap faults`.
 #[derive(Debug, Clone, clap::Args)]
 pub struct FaultsArgs {
@@ -36,6 +38,10 @@ pub struct FaultsArgs {
     /// Stops of each service (SIGSTOP, then SIGCONT 0.2 to 2 s later).
     #[arg(long, default_value_t = 5)]
     pub stops: usize,
+    /// Unplugs of each device (the drive sent over ptys in real time, one
+    /// unplugged 1 to 3 s, then plugged back in).
+    #[arg(long, default_value_t = 3)]
+    pub unplugs: usize,
     /// Seed of the drive and of every random moment.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
@@ -328,6 +334,59 @@ fn signal_trial(
     finish(args, run, Some(reference), &fault, index, action)
 }
 
+/// The drive sent by live devices over ptys in real time, `unplug` done on
+/// the way; compared with `reference` (the same, nothing unplugged).
+fn device_trial(
+    args: &FaultsArgs,
+    reference: Option<&MapFile>,
+    events: &[Event],
+    unplug: Option<devices::Unplug>,
+    fault: &str,
+    index: usize,
+) -> anyhow::Result<Trial> {
+    let out = device_dir(args, fault, index);
+    let dev = out.with_extension("dev");
+    let _ = std::fs::remove_dir_all(&dev);
+    std::fs::create_dir_all(&dev)?;
+    let config = dev.join("pipeline.toml");
+    std::fs::write(&config, devices::pipeline_toml(&dev))?;
+    let source = vec!["--config".to_string(), config.display().to_string()];
+    let run = args.start(&format!("d{}{index}", fault.len()), &source, &out)?;
+    let lines = devices::device_lines(events);
+    // The devices stay plugged in until the run has ended (on its idle timeout).
+    let _plugged = devices::play(&dev, &lines, unplug, || pid_of(&out, "ingest", Duration::from_millis(1)).is_some())?;
+    let action = match unplug {
+        Some(u) => format!("{} unplugged {:.2} s into the drive, back {:.2} s later", u.port.name(), u.at_s, u.for_s),
+        None => "the drive from the devices, in real time".to_string(),
+    };
+    finish(args, run, reference, fault, index, action)
+}
+
+fn device_dir(args: &FaultsArgs, fault: &str, index: usize) -> PathBuf {
+    args.work.join(fault.replace([' ', '/', '(', ')'], "-")).join(index.to_string())
+}
+
+/// The device faults: the drive from live devices as it is (their
+/// reference), then each device unplugged `args.unplugs` times.
+fn device_trials(args: &FaultsArgs, events: &[Event], rng: &mut ChaCha8Rng) -> anyhow::Result<Vec<Trial>> {
+    let reference = device_trial(args, None, events, None, "live devices (reference)", 0)?;
+    let Some(reference_map) = read_map(&device_dir(args, "live devices (reference)", 0)) else {
+        return Ok(vec![reference]);
+    };
+    let mut trials = vec![reference];
+    let drive_s = args.duration_s;
+    for port in [devices::Port::Uwb, devices::Port::Gnss] {
+        for index in 0..args.unplugs {
+            let at_s = 2.0 + rng.random::<f64>() * (drive_s - 8.0).max(1.0);
+            let for_s = 1.0 + rng.random::<f64>() * 2.0;
+            let fault = format!("unplug {}", port.name());
+            let unplug = devices::Unplug { port, at_s, for_s };
+            trials.push(device_trial(args, Some(&reference_map), events, Some(unplug), &fault, index)?);
+        }
+    }
+    Ok(trials)
+}
+
 /// The uninterrupted run's event log, changed by `edit`, replayed.
 fn input_trial(
     args: &FaultsArgs,
@@ -477,7 +536,7 @@ fn first_anchor(events: &[Event]) -> u32 {
 
 /// An output that cannot be written: `--out` below a regular file; and a
 /// full disk, where a small tmpfs can be mounted.
-fn output_trials(args: &FaultsArgs, reference: &MapFile) -> anyhow::Result<Vec<Trial>> {
+fn output_trials(args: &FaultsArgs, reference: &MapFile, rng: &mut ChaCha8Rng) -> anyhow::Result<Vec<Trial>> {
     let mut trials = Vec::new();
     let dir = args.work.join("unwritable-output");
     let _ = std::fs::remove_dir_all(&dir);
@@ -500,15 +559,7 @@ fn output_trials(args: &FaultsArgs, reference: &MapFile) -> anyhow::Result<Vec<T
     trials.push(trial);
 
     let disk = args.work.join("full-disk");
-    let _ = std::fs::remove_dir_all(&disk);
-    std::fs::create_dir_all(&disk)?;
-    let mounted = Command::new("mount")
-        .args(["-t", "tmpfs", "-o", "size=256k", "tmpfs"])
-        .arg(&disk)
-        .stderr(Stdio::null())
-        .status()
-        .is_ok_and(|s| s.success());
-    if mounted {
+    if mount_tmpfs(&disk, "256k")? {
         let run = args.start("full", &args.drive_args(), &disk.join("0"))?;
         let trial = finish(args, run, Some(reference), "full disk", 0, "--out on a 256 KiB tmpfs".into());
         // What the run left, kept past the unmount.
@@ -517,10 +568,68 @@ fn output_trials(args: &FaultsArgs, reference: &MapFile) -> anyhow::Result<Vec<T
         let _ = Command::new("cp").arg("-a").arg(disk.join("0")).arg(&kept).status();
         let _ = Command::new("umount").arg(&disk).status();
         trials.push(trial?);
+        trials.push(disk_fills_mid_run(args, reference, rng)?);
     } else {
-        tracing::warn!("could not mount a tmpfs (not root?): the full-disk fault is not run");
+        tracing::warn!("could not mount a tmpfs (not root?): the full-disk faults are not run");
     }
     Ok(trials)
+}
+
+/// A fresh directory at `dir` with a tmpfs of `size` mounted on it; false
+/// where none can be mounted (not root).
+fn mount_tmpfs(dir: &Path, size: &str) -> anyhow::Result<bool> {
+    let _ = std::fs::remove_dir_all(dir);
+    std::fs::create_dir_all(dir)?;
+    Ok(Command::new("mount")
+        .args(["-t", "tmpfs", "-o", &format!("size={size}"), "tmpfs"])
+        .arg(dir)
+        .stderr(Stdio::null())
+        .status()
+        .is_ok_and(|s| s.success()))
+}
+
+/// `--out` on a 64 MiB tmpfs that fills up at a random moment of the first
+/// half of the drive (a filler file written until the disk is full; the
+/// drive at most 2x, so that there is a second half) and is freed 2 s later.
+fn disk_fills_mid_run(args: &FaultsArgs, reference: &MapFile, rng: &mut ChaCha8Rng) -> anyhow::Result<Trial> {
+    let disk = args.work.join("disk-fills");
+    anyhow::ensure!(mount_tmpfs(&disk, "64m")?, "could not mount a tmpfs at {}", disk.display());
+    let out = disk.join("0");
+    // Slower, so the disk is full and freed again well inside the drive.
+    let slow = FaultsArgs { speed: args.speed.min(2.0), ..args.clone() };
+    let run = slow.start("fill", &slow.drive_args(), &out)?;
+    let _ = pid_of(&out, "mapper", Duration::from_secs(30));
+    let at_s = 2.0 + rng.random::<f64>() * (slow.drive_wall_s() * 0.5 - 2.0).max(0.1);
+    std::thread::sleep(Duration::from_secs_f64(at_s));
+    let filler = disk.join("filler");
+    let written = fill(&filler);
+    std::thread::sleep(Duration::from_secs(2));
+    let _ = std::fs::remove_file(&filler);
+    let action = format!("the disk filled {at_s:.2} s into the drive ({} MiB written), freed 2 s later", written >> 20);
+    let trial = finish(&slow, run, Some(reference), "disk fills mid-run", 0, action);
+    let kept = args.work.join("disk-fills-kept");
+    let _ = std::fs::remove_dir_all(&kept);
+    let _ = Command::new("cp").arg("-a").arg(&out).arg(&kept).status();
+    let _ = Command::new("umount").arg(&disk).status();
+    trial
+}
+
+/// Write zeros to `path` until the disk is full; the bytes written.
+fn fill(path: &Path) -> u64 {
+    use std::io::Write as _;
+    let Ok(mut f) = std::fs::File::create(path) else { return 0 };
+    let chunk = vec![0u8; 1 << 16];
+    let mut written = 0u64;
+    while f.write_all(&chunk).is_ok() {
+        written += chunk.len() as u64;
+    }
+    // What fits of a last chunk, to the last block.
+    let mut small = vec![0u8; 4096];
+    while f.write_all(&small).is_ok() {
+        written += small.len() as u64;
+    }
+    small.clear();
+    written
 }
 
 fn trial_path(args: &FaultsArgs, fault: &str, index: usize) -> PathBuf {
@@ -560,7 +669,12 @@ pub fn run(args: &FaultsArgs) -> anyhow::Result<Report> {
         plan.push((name.to_string(), 0));
     }
     plan.push(("output".to_string(), 0));
-    plan.retain(|(f, _)| wanted(f) || (f == "output" && (wanted("unwritable output") || wanted("full disk"))));
+    plan.push(("devices".to_string(), 0));
+    plan.retain(|(f, _)| {
+        wanted(f)
+            || (f == "output" && (wanted("unwritable output") || wanted("full disk") || wanted("disk fills")))
+            || (f == "devices" && (wanted("unplug") || wanted("live devices")))
+    });
 
     let bar = indicatif::ProgressBar::new(plan.len() as u64);
     bar.set_style(
@@ -587,7 +701,9 @@ pub fn run(args: &FaultsArgs) -> anyhow::Result<Report> {
         } else if let Some(service) = fault.strip_prefix("stop/continue ") {
             vec![signal_trial(args, &reference, service, true, *index, &mut trial_rng)?]
         } else if fault == "output" {
-            output_trials(args, &reference)?
+            output_trials(args, &reference, &mut trial_rng)?
+        } else if fault == "devices" {
+            device_trials(args, &events, &mut trial_rng)?
         } else {
             let (name, action, edit) =
                 edits.iter().find(|(n, _, _)| n == fault).context("an input fault without its edit")?;
@@ -605,9 +721,10 @@ pub fn run(args: &FaultsArgs) -> anyhow::Result<Report> {
 
 fn command_line(args: &FaultsArgs) -> String {
     let mut s = format!(
-        "conemap faults --kills {} --stops {} --seed {} --duration-s {} --speed {} --tolerance-m {} --work {} --report {}",
+        "conemap faults --kills {} --stops {} --unplugs {} --seed {} --duration-s {} --speed {} --tolerance-m {} --work {} --report {}",
         args.kills,
         args.stops,
+        args.unplugs,
         args.seed,
         args.duration_s,
         args.speed,
@@ -640,7 +757,10 @@ pub fn render(args: &FaultsArgs, report: &Report) -> String {
          Each is compared with the same drive run without it ({} bins): **complete** is exit 0 with every cone within {} m of the uninterrupted run's; \
          **incomplete** is exit 3 with what was lost, refused or not recorded counted in the summary; **failed** is exit 1 with a named error; \
          **hung** is a run not over {:.0} s after it began (killed here); **lied** is exit 0 with a cone off or bins missing; **crashed** is a panic or a death by signal. \
-         Input faults change the drive, so their map is not expected to match: the shift is shown, not judged.\n",
+         Input faults change the drive, so their map is not expected to match: the shift is shown, not judged. \
+         The device faults send the same drive as a DWM1001 (`lec`) and an RTK/INS unit (NMEA) would, in real time, over real \
+         pseudo-terminals behind stable links (as `/dev/serial/by-id/...`); they are compared with that drive from the devices \
+         without the fault (its own reference: the host stamps live data as it arrives).\n",
         args.seed,
         args.duration_s,
         args.speed,

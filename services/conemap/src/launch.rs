@@ -287,6 +287,7 @@ pub fn run(plan: &RunPlan) -> anyhow::Result<Outcome> {
     let pids = files.out.join("pids.json");
     let mut stale = vec![files.wzdx(), files.latency(), files.map(), files.summary(), pids, files.ranges()];
     stale.push(files.mapper_journal());
+    stale.push(mapper_service::snapshot::path_for(&files.mapper_journal()));
     if plan.event_log {
         runtime::rotate::remove_segments(&files.events());
     }

@@ -10,6 +10,8 @@
 //! * [`summary`]: the summary screen and `summary.json`.
 //! * [`range_error`]: a run's ranges against the slant reference.
 //! * [`drives`]: `conemap eval-drives`.
+//! * [`faults`]: `conemap faults`, the reliability table.
+//! * [`soak`]: `conemap soak`, hours of running with memory, files and outputs sampled.
 
 pub mod cli;
 pub mod drives;
@@ -19,4 +21,5 @@ pub mod latency;
 pub mod launch;
 pub mod pipeline;
 pub mod range_error;
+pub mod soak;
 pub mod summary;

@@ -53,12 +53,6 @@ impl PipelineConfig {
             speed == 0.0 || (speed.is_finite() && (0.001..=1e6).contains(&speed)),
             "--speed {speed}: give 0 (as fast as the pipeline takes it) or a factor from 0.001 to 1e6"
         );
-        if let ingest_service::service::SourceConfig::Sim { duration_s, .. } = self.ingest.source {
-            anyhow::ensure!(
-                duration_s.is_finite() && (0.1..=86_400.0).contains(&duration_s),
-                "--duration-s {duration_s}: give seconds of driving from 0.1 to 86400"
-            );
-        }
         ingest_service::service::check(&self.ingest)?;
         self.visualiser.rotation.check().map_err(|e| anyhow::anyhow!("[visualiser] rotation: {e}"))?;
         binner_service::check(&self.binner).context("the [binner] settings")?;

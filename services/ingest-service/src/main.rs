@@ -69,6 +69,7 @@ impl SourceArgs {
             uwb_format: self.uwb_format,
             nmea: self.nmea_port.clone().map(|path| PortConfig { path, baud: self.baud }),
             idle_timeout_s: self.idle_timeout_s,
+            gnss: ingest_service::serial::GnssGates::default(),
         }))
     }
 

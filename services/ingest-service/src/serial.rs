@@ -58,6 +58,57 @@ pub struct SerialConfig {
     /// (a finished capture); default: run until a signal.
     #[serde(default)]
     pub idle_timeout_s: Option<f64>,
+    /// Which GNSS fixes are taken.
+    #[serde(default)]
+    pub gnss: GnssGates,
+}
+
+/// The plausibility gates on GNSS fixes, as a driver has them. Each
+/// refusal is counted by its reason.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct GnssGates {
+    /// The GGA fix qualities taken (`fix_quality`); by default every fix
+    /// but a position typed in by hand (`manual`) or made up by the unit
+    /// (`simulation`).
+    #[serde(default = "default_fix_qualities")]
+    pub fix_qualities: Vec<nmea::FixQuality>,
+    /// The oldest RTK corrections a GGA fix may have used, seconds
+    /// (`stale_corrections`): past it an RTK solution drifts while it still
+    /// says RTK. A fix without the field passes.
+    #[serde(default = "default_max_correction_age_s")]
+    pub max_correction_age_s: f64,
+}
+
+fn default_fix_qualities() -> Vec<nmea::FixQuality> {
+    use nmea::FixQuality as Q;
+    vec![Q::Gps, Q::Dgps, Q::Pps, Q::RtkFixed, Q::RtkFloat, Q::DeadReckoning]
+}
+
+fn default_max_correction_age_s() -> f64 {
+    10.0
+}
+
+impl Default for GnssGates {
+    fn default() -> Self {
+        Self { fix_qualities: default_fix_qualities(), max_correction_age_s: default_max_correction_age_s() }
+    }
+}
+
+impl GnssGates {
+    /// A gate that cannot work, named.
+    pub fn check(&self) -> anyhow::Result<()> {
+        anyhow::ensure!(
+            !self.fix_qualities.is_empty(),
+            "[ingest.source.gnss] fix_qualities is empty: no fix would be taken"
+        );
+        anyhow::ensure!(
+            self.max_correction_age_s.is_finite() && self.max_correction_age_s > 0.0,
+            "[ingest.source.gnss] max_correction_age_s = {}: give seconds above 0",
+            self.max_correction_age_s
+        );
+        Ok(())
+    }
 }
 
 type Tally = Arc<Mutex<BTreeMap<String, u64>>>;
@@ -84,6 +135,7 @@ impl SerialSource {
     /// Start a reader thread per port. A port that cannot be opened yet is
     /// retried every second (a device plugged in later still joins).
     pub fn open(config: &SerialConfig) -> anyhow::Result<Self> {
+        config.gnss.check()?;
         if let Some(s) = config.idle_timeout_s {
             anyhow::ensure!(
                 s.is_finite() && (0.001..=86_400.0).contains(&s),
@@ -98,7 +150,10 @@ impl SerialSource {
             Box::new(UwbDecoder::new(uwb_format))
         });
         if let Some(port) = &config.nmea {
-            spawn_reader(port.clone(), tx, rejected.clone(), last_byte.clone(), || Box::new(NmeaDecoder::default()));
+            let gates = config.gnss.clone();
+            spawn_reader(port.clone(), tx, rejected.clone(), last_byte.clone(), move || {
+                Box::new(NmeaDecoder::new(gates.clone()))
+            });
         }
         Ok(Self {
             events,
@@ -162,9 +217,9 @@ impl PortDecoder {
         Self { decoder: Box::new(UwbDecoder::new(format)), rejected: Tally::default() }
     }
 
-    /// An RTK/INS unit's NMEA port.
+    /// An RTK/INS unit's NMEA port, with the default gates.
     pub fn nmea() -> Self {
-        Self { decoder: Box::new(NmeaDecoder::default()), rejected: Tally::default() }
+        Self { decoder: Box::new(NmeaDecoder::new(GnssGates::default())), rejected: Tally::default() }
     }
 
     /// Decode a chunk of bytes that arrived at host time `t_nanos`, appending
@@ -202,6 +257,12 @@ fn spawn_reader(
                     continue;
                 }
             };
+            // Bytes the kernel held before the port was open are of unknown
+            // age: stamped now they would be placed wrong. Only what arrives
+            // from here on is read.
+            if let Err(e) = device.clear(serialport::ClearBuffer::Input) {
+                tracing::warn!(port = %port.path.display(), error = %e, "could not discard the bytes buffered before opening");
+            }
             tracing::info!(port = %port.path.display(), "port open");
             let mut decoder = make();
             loop {
@@ -321,15 +382,66 @@ impl Decoder for UwbDecoder {
 /// GGA/RMC positions joined with the latest HDT heading; until an HDT has
 /// been seen, with the latest RMC course over ground (an RMC-only receiver's
 /// heading follows the course as the vehicle turns; an RMC without a course,
-/// at rest, keeps the last one).
-#[derive(Default)]
+/// at rest, keeps the last one). Fixes pass the [`GnssGates`] first, and
+/// a fix whose UTC time is not after the last fix of its kind (a unit
+/// repeating its last solution after it lost it) is refused as
+/// `stale_fix`.
 struct NmeaDecoder {
     lines: LineDecoder,
+    gates: GnssGates,
     heading_deg: Option<f64>,
     /// An HDT has been seen: course over ground no longer sets the heading.
     true_heading: bool,
     /// Host time the heading was last set, ns.
     heading_t_nanos: u64,
+    /// UTC time of day of the last GGA and the last RMC fix taken.
+    last_fix_time_s: [Option<f64>; 2],
+}
+
+/// Whether UTC time of day `now_s` is after `last_s`: later the same day,
+/// or early next day after a late one (midnight passed).
+fn after_in_day(now_s: f64, last_s: f64) -> bool {
+    let d = now_s - last_s;
+    !(-43_200.0..=0.0).contains(&d)
+}
+
+impl NmeaDecoder {
+    fn new(gates: GnssGates) -> Self {
+        Self {
+            lines: LineDecoder::default(),
+            gates,
+            heading_deg: None,
+            true_heading: false,
+            heading_t_nanos: 0,
+            last_fix_time_s: [None; 2],
+        }
+    }
+
+    /// The reason a fix is refused, if it is.
+    fn refusal(&mut self, sentence: &nmea::Sentence) -> Option<&'static str> {
+        let (kind, time) = match sentence {
+            nmea::Sentence::Gga(gga) => {
+                if !self.gates.fix_qualities.contains(&gga.quality) {
+                    return Some("fix_quality");
+                }
+                if gga.correction_age_s.is_some_and(|a| a > self.gates.max_correction_age_s) {
+                    return Some("stale_corrections");
+                }
+                (0, gga.utc_time_of_day_secs)
+            }
+            nmea::Sentence::Rmc(rmc) => (1, rmc.utc_time_of_day_secs),
+            nmea::Sentence::Hdt(_) => return None,
+        };
+        if let (Some(now), Some(last)) = (time, self.last_fix_time_s[kind])
+            && !after_in_day(now, last)
+        {
+            return Some("stale_fix");
+        }
+        if time.is_some() {
+            self.last_fix_time_s[kind] = time;
+        }
+        None
+    }
 }
 
 /// How old (host time) the heading joined to a fix may be: an RTK/INS unit
@@ -381,6 +493,12 @@ impl Decoder for NmeaDecoder {
                 }
                 continue;
             }
+            if let Some(reason) = self.refusal(&sentence) {
+                if count(tally, reason) {
+                    tracing::warn!(reason, "GNSS fix refused");
+                }
+                continue;
+            }
             out.push(Event::Pose { t_nanos, lat_deg, lon_deg, heading_deg });
         }
     }
@@ -396,8 +514,28 @@ mod tests {
         format!("${body}*{sum:02X}\r\n")
     }
 
-    fn rmc(course: &str) -> String {
-        sentence(&format!("GNRMC,120000.00,A,4807.038,N,01131.000,E,10.0,{course},230394,,,A"))
+    /// An RMC fix `k` seconds after noon.
+    fn rmc_at(k: u32, course: &str) -> String {
+        sentence(&format!("GNRMC,1200{k:02}.00,A,4807.038,N,01131.000,E,10.0,{course},230394,,,A"))
+    }
+
+    /// A GGA fix at `time` (hhmmss.ss) with `quality` and corrections `age` seconds old.
+    fn gga(time: &str, quality: u8, age: &str) -> String {
+        sentence(&format!("GNGGA,{time},4807.038,N,01131.000,E,{quality},12,0.8,500.0,M,46.9,M,{age},0001"))
+    }
+
+    /// The poses and refusals of `lines`, each a second after the last (an HDT first).
+    fn decode(gates: GnssGates, lines: &[String]) -> (usize, BTreeMap<String, u64>) {
+        let mut d = NmeaDecoder::new(gates);
+        let tally = Tally::default();
+        let mut out = Vec::new();
+        for (k, l) in lines.iter().enumerate() {
+            let t = k as u64 * 1_000_000_000;
+            d.feed(sentence("GNHDT,90.0,T").as_bytes(), t, &mut out, &tally);
+            d.feed(l.as_bytes(), t, &mut out, &tally);
+        }
+        let tally = tally.lock().map(|t| t.clone()).unwrap_or_default();
+        (out.len(), tally)
     }
 
     fn headings(decoder: &mut NmeaDecoder, lines: &[String]) -> Vec<f64> {
@@ -416,32 +554,75 @@ mod tests {
 
     #[test]
     fn a_fix_whose_true_heading_stopped_a_second_ago_is_refused() {
-        let mut d = NmeaDecoder::default();
+        let mut d = NmeaDecoder::new(GnssGates::default());
         let tally = Tally::default();
         let mut out = Vec::new();
-        let gga = sentence("GNGGA,120000.00,4807.038,N,01131.000,E,4,12,0.8,500.0,M,46.9,M,,");
         d.feed(sentence("GNHDT,90.0,T").as_bytes(), 0, &mut out, &tally);
-        d.feed(gga.as_bytes(), 500_000_000, &mut out, &tally);
-        d.feed(gga.as_bytes(), 1_500_000_000, &mut out, &tally);
+        d.feed(gga("120000.50", 4, "").as_bytes(), 500_000_000, &mut out, &tally);
+        d.feed(gga("120001.50", 4, "").as_bytes(), 1_500_000_000, &mut out, &tally);
         assert_eq!(out.len(), 1, "the fix 1.5 s after the last heading is refused: {out:?}");
         assert_eq!(tally.lock().map(|t| t.get("stale_heading").copied()).ok().flatten(), Some(1));
         d.feed(sentence("GNHDT,91.0,T").as_bytes(), 1_600_000_000, &mut out, &tally);
-        d.feed(gga.as_bytes(), 1_700_000_000, &mut out, &tally);
+        d.feed(gga("120001.70", 4, "").as_bytes(), 1_700_000_000, &mut out, &tally);
         assert_eq!(out.len(), 2, "a fresh heading takes fixes again");
     }
 
     #[test]
     fn an_rmc_only_receiver_s_heading_follows_its_course() {
-        let mut d = NmeaDecoder::default();
+        let mut d = NmeaDecoder::new(GnssGates::default());
         // A course at every fix, then one at rest (no course): the last is kept.
-        let got = headings(&mut d, &[rmc("0.0"), rmc("90.0"), rmc("350.0"), rmc("")]);
+        let got = headings(&mut d, &[rmc_at(0, "0.0"), rmc_at(1, "90.0"), rmc_at(2, "350.0"), rmc_at(3, "")]);
         assert_eq!(got, [0.0, 90.0, 350.0, 350.0]);
     }
 
     #[test]
     fn a_true_heading_outranks_the_course_over_ground() {
-        let mut d = NmeaDecoder::default();
-        let got = headings(&mut d, &[rmc("10.0"), sentence("GNHDT,123.4,T"), rmc("200.0")]);
+        let mut d = NmeaDecoder::new(GnssGates::default());
+        let got = headings(&mut d, &[rmc_at(0, "10.0"), sentence("GNHDT,123.4,T"), rmc_at(1, "200.0")]);
         assert_eq!(got, [10.0, 123.4], "after an HDT, RMC's course no longer sets the heading");
+    }
+
+    #[test]
+    fn fixes_of_a_quality_not_listed_are_refused() {
+        let lines =
+            [gga("120000.00", 4, "1.0"), gga("120001.00", 7, ""), gga("120002.00", 8, ""), gga("120003.00", 5, "")];
+        let (poses, tally) = decode(GnssGates::default(), &lines);
+        assert_eq!(
+            (poses, tally.get("fix_quality").copied()),
+            (2, Some(2)),
+            "manual and simulation refused: {tally:?}"
+        );
+        let rtk_only = GnssGates { fix_qualities: vec![nmea::FixQuality::RtkFixed], ..GnssGates::default() };
+        let (poses, tally) = decode(rtk_only, &lines);
+        assert_eq!((poses, tally.get("fix_quality").copied()), (1, Some(3)), "{tally:?}");
+    }
+
+    #[test]
+    fn a_fix_from_old_corrections_is_refused() {
+        let lines = [gga("120000.00", 4, "2.0"), gga("120001.00", 5, "10.5"), gga("120002.00", 1, "")];
+        let (poses, tally) = decode(GnssGates::default(), &lines);
+        assert_eq!((poses, tally.get("stale_corrections").copied()), (2, Some(1)), "{tally:?}");
+    }
+
+    #[test]
+    fn a_repeated_or_earlier_fix_is_refused_and_midnight_is_not() {
+        let lines = [
+            gga("120000.00", 4, ""),
+            gga("120000.00", 4, ""),
+            gga("115959.00", 4, ""),
+            gga("120001.00", 4, ""),
+            gga("235959.50", 4, ""),
+            gga("000000.50", 4, ""),
+        ];
+        let (poses, tally) = decode(GnssGates::default(), &lines);
+        assert_eq!((poses, tally.get("stale_fix").copied()), (4, Some(2)), "{tally:?}");
+    }
+
+    #[test]
+    fn gates_that_take_nothing_are_refused_by_name() {
+        let none = GnssGates { fix_qualities: vec![], ..GnssGates::default() };
+        assert!(none.check().unwrap_err().to_string().contains("fix_qualities"));
+        let age = GnssGates { max_correction_age_s: f64::NAN, ..GnssGates::default() };
+        assert!(age.check().unwrap_err().to_string().contains("max_correction_age_s"));
     }
 }

@@ -404,6 +404,15 @@ fn recorded_events(path: &std::path::Path) -> anyhow::Result<(u64, Option<u64>)>
 
 /// What is wrong with `config`'s own values, named (before anything opens).
 pub fn check(config: &IngestConfig) -> anyhow::Result<()> {
+    if let SourceConfig::Sim { duration_s, .. } = config.source {
+        anyhow::ensure!(
+            duration_s.is_finite() && (0.1..=MAX_SIM_DURATION_S).contains(&duration_s),
+            "--duration-s {duration_s}: give seconds of driving from 0.1 to {MAX_SIM_DURATION_S} (a week)"
+        );
+    }
+    if let SourceConfig::Serial(serial) = &config.source {
+        serial.gnss.check()?;
+    }
     anyhow::ensure!(
         config.max_range_m.is_finite() && (1.0..=crate::event::MAX_RANGE_M).contains(&config.max_range_m),
         "[ingest] max_range_m = {}: give metres from 1 to {}",
@@ -412,6 +421,11 @@ pub fn check(config: &IngestConfig) -> anyhow::Result<()> {
     );
     config.record_rotation.check().map_err(|e| anyhow::anyhow!("[ingest] record_rotation: {e}"))
 }
+
+/// The longest simulated drive, seconds: a week. The drive is made as it
+/// plays, so its length costs no memory; the bound keeps times far inside
+/// the clock's range.
+pub const MAX_SIM_DURATION_S: f64 = 7.0 * 86_400.0;
 
 /// Run the ingest service until its source ends or a signal arrives.
 pub fn run(config: &IngestConfig) -> anyhow::Result<ServiceReport> {

@@ -20,15 +20,24 @@ pub struct Replay {
 
 #[derive(Debug)]
 enum Events {
-    /// Made ahead by the simulator (absent from builds without it).
+    /// Made by the simulator (absent from builds without it).
     #[cfg_attr(not(feature = "sim"), allow(dead_code))]
-    Ready(std::vec::IntoIter<Event>),
+    Made(Made),
     Log {
         reader: LogReader,
         line_no: usize,
         buf: Vec<u8>,
         path: PathBuf,
     },
+}
+
+/// The simulator's events as it makes them.
+struct Made(Box<dyn Iterator<Item = Event> + Send>);
+
+impl std::fmt::Debug for Made {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("Made")
+    }
 }
 
 /// A log's bytes, from a file or any other reader.
@@ -115,12 +124,14 @@ pub enum SourceError {
 }
 
 impl Replay {
-    /// `duration_s` seconds of the built-in field drive under `seed`.
+    /// `duration_s` seconds of the built-in field drive under `seed`, made
+    /// as it plays (`sim_feeder::field::stream`: a drive of days holds no
+    /// more memory than a minute's).
     #[cfg(feature = "sim")]
     pub fn simulated(seed: u64, duration_s: f64) -> Result<Self, SourceError> {
         let preset = sim_feeder::preset::FieldPreset::builtin()?;
-        let events = sim_feeder::field::simulate(&preset, seed, duration_s);
-        Ok(Self { events: Events::Ready(events.into_iter()), malformed: Vec::new() })
+        let events = sim_feeder::field::stream(&preset, seed, duration_s);
+        Ok(Self { events: Events::Made(Made(Box::new(events))), malformed: Vec::new() })
     }
 
     /// The simulator is not in this build: always [`SourceError::NoSimulator`].
@@ -134,7 +145,7 @@ impl Replay {
     pub fn site(layout: u64, seed: u64) -> Result<Self, SourceError> {
         let preset = sim_feeder::preset::FieldPreset::builtin()?;
         let events = sim_feeder::sites::draw(layout, &preset).simulate(seed);
-        Ok(Self { events: Events::Ready(events.into_iter()), malformed: Vec::new() })
+        Ok(Self { events: Events::Made(Made(Box::new(events.into_iter()))), malformed: Vec::new() })
     }
 
     /// The simulator is not in this build: always [`SourceError::NoSimulator`].
@@ -190,7 +201,7 @@ impl Iterator for Replay {
 
     fn next(&mut self) -> Option<Event> {
         match &mut self.events {
-            Events::Ready(events) => events.next(),
+            Events::Made(events) => events.0.next(),
             Events::Log { reader, line_no, buf, path } => loop {
                 *line_no += 1;
                 let bad = |problem: String, text: &[u8]| eventlog::ParseError {

@@ -61,6 +61,8 @@ pub struct Journal {
     buf: Vec<u8>,
     /// Appends that failed (the journal no longer holds every bin).
     pub failed: u64,
+    /// Bytes in the file.
+    bytes: u64,
 }
 
 impl Journal {
@@ -108,7 +110,10 @@ impl Journal {
             tracing::warn!(path = %path.display(), bytes = recovered.torn_bytes, "the journal's torn tail was cut off");
             file.set_len(good_bytes).with_context(|| format!("cutting the torn tail of {}", path.display()))?;
         }
-        Ok((Self { path: path.to_path_buf(), file, buf: Vec::with_capacity(1024), failed: 0 }, recovered))
+        Ok((
+            Self { path: path.to_path_buf(), file, buf: Vec::with_capacity(1024), failed: 0, bytes: good_bytes },
+            recovered,
+        ))
     }
 
     /// Append `record` (counted in `failed` and logged, not returned, when
@@ -121,6 +126,9 @@ impl Journal {
             let len = (bytes.len() - 4) as u32;
             bytes[..4].copy_from_slice(&len.to_le_bytes());
             let written = self.file.write_all(&bytes);
+            if written.is_ok() {
+                self.bytes += bytes.len() as u64;
+            }
             self.buf = bytes;
             written
         });
@@ -130,6 +138,20 @@ impl Journal {
                 tracing::error!(path = %self.path.display(), error = %e, failed = self.failed, "journal not written: a restart would not recover this map");
             }
         }
+    }
+}
+
+impl Journal {
+    /// Bytes the journal holds.
+    pub fn bytes(&self) -> u64 {
+        self.bytes
+    }
+
+    /// Empty the journal (what it held is in a snapshot now); appends go on from its start.
+    pub fn clear(&mut self) -> std::io::Result<()> {
+        self.file.set_len(0)?;
+        self.bytes = 0;
+        Ok(())
     }
 }
 

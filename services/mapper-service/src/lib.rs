@@ -6,8 +6,17 @@
 pub mod journal;
 pub mod online;
 pub mod range_log;
+pub mod snapshot;
 
 use std::hash::{DefaultHasher, Hasher};
+
+/// The timeline digest after `state`, from the digest before it.
+fn chain_digest(before: u64, state: &MapState) -> u64 {
+    let mut h = DefaultHasher::new();
+    h.write_u64(before);
+    hash_state(&mut h, state);
+    h.finish()
+}
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Condvar, Mutex};
 
@@ -40,6 +49,13 @@ pub struct MapperServiceConfig {
     /// the same journal rebuilds its map from it and goes on. The launcher
     /// puts it in `OUT/state/` and removes it when a new run starts.
     pub journal: Option<PathBuf>,
+    /// Once the journal holds this many bytes, the mapper's state is saved
+    /// as a snapshot beside it ([`snapshot`]) and the journal starts over:
+    /// the journal stays under about this size and a restart replays at most
+    /// this much (0: never; about 16 MB is an hour of driving). Not while
+    /// the ranges are recorded (`ranges_out`: the record is rebuilt from
+    /// the whole journal).
+    pub journal_compact_bytes: u64,
     /// Antenna heights of the tag and the cones (the slant-range model).
     pub heights: online::Heights,
     /// The cone solver's settings, `loss` among them (default: Huber, see
@@ -68,6 +84,7 @@ impl Default for MapperServiceConfig {
             latency_out: None,
             ranges_out: None,
             journal: None,
+            journal_compact_bytes: DEFAULT_JOURNAL_COMPACT_BYTES,
             heights: online::Heights::default(),
             solver: default_solver(),
             ranges: online::Ranges::BestFit,
@@ -75,6 +92,10 @@ impl Default for MapperServiceConfig {
         }
     }
 }
+
+/// The journal's default cap before a snapshot: 16 MiB, about an hour of
+/// driving at 0.1 s bins, replayed in seconds.
+pub const DEFAULT_JOURNAL_COMPACT_BYTES: u64 = 16 << 20;
 
 /// `best-fit`'s default margin: the raw fit must lie at least 10 % closer to
 /// its ranges than the denoised fit to theirs to be kept. Chosen on 20
@@ -322,7 +343,8 @@ struct MapperTask<'a> {
     config: &'a MapperServiceConfig,
     writer: Option<FeedWriter>,
     map: OnlineMap,
-    digest: DefaultHasher,
+    /// The timeline digest so far ([`chain_digest`]).
+    digest: u64,
     mapped: u64,
     /// Bin indices are dense: a jump means bins that never reached the
     /// mapper (an upstream stage died with them in its buffers).
@@ -347,6 +369,11 @@ struct MapperTask<'a> {
     /// What the journal held when this mapper started (`ended`: this mapper
     /// was started again after its input had ended).
     recovered: journal::Recovered,
+    /// Bins the snapshot held when this mapper started.
+    bins_from_snapshot: u64,
+    /// Snapshots written, and those that could not be.
+    snapshots_written: u64,
+    snapshot_writes_failed: u64,
 }
 
 /// `bin` with its positions moved from its own frame into `map`'s (through
@@ -414,7 +441,7 @@ impl MapperTask<'_> {
         if let Some(log) = &mut self.ranges {
             log.record(&bin);
         }
-        hash_state(&mut self.digest, self.map.update(&bin));
+        self.digest = chain_digest(self.digest, self.map.update(&bin));
         self.mapped += 1;
         bin
     }
@@ -438,6 +465,7 @@ impl MapperTask<'_> {
         }
         let received = bin.bin.header.stamp(Stage::Mapper).received_mono_nanos;
         let bin = &self.take_in(bin);
+        self.compact_if_due();
         let state = self.map.state();
         let mut header = bin.bin.header;
         header.stamp_mut(Stage::Mapper).received_mono_nanos = received;
@@ -450,6 +478,68 @@ impl MapperTask<'_> {
             w.offer(state);
         }
         Ok(())
+    }
+}
+
+impl MapperTask<'_> {
+    /// What a restart would rebuild, saved.
+    fn snapshot(&self) -> snapshot::TaskSnapshot {
+        snapshot::TaskSnapshot {
+            map: self.map.snapshot(),
+            digest: self.digest,
+            mapped: self.mapped,
+            last_index: self.last_index,
+            bins_missing: self.bins_missing,
+            bins_before_join: self.bins_before_join,
+            bins_skipped: self.bins_skipped,
+            origin: self.origin,
+            bins_reframed: self.bins_reframed,
+            last_close: self.resumed_at_close.unwrap_or(0),
+        }
+    }
+
+    /// Set to `saved` (an empty task, before anything is taken in).
+    fn restore(&mut self, saved: &snapshot::TaskSnapshot) -> anyhow::Result<()> {
+        self.map
+            .restore(&saved.map)
+            .map_err(|e| anyhow::anyhow!("the mapper snapshot does not fit this mapper: {e}"))?;
+        self.digest = saved.digest;
+        self.mapped = saved.mapped;
+        self.last_index = saved.last_index;
+        self.bins_missing = saved.bins_missing;
+        self.bins_before_join = saved.bins_before_join;
+        self.bins_skipped = saved.bins_skipped;
+        self.origin = saved.origin;
+        self.bins_reframed = saved.bins_reframed;
+        self.resumed_at_close = Some(saved.last_close);
+        self.bins_from_snapshot = saved.mapped;
+        Ok(())
+    }
+
+    /// Past the journal's cap: save a snapshot, then empty the journal (kept
+    /// whole where the snapshot cannot be written).
+    fn compact_if_due(&mut self) {
+        let limit = self.config.journal_compact_bytes;
+        let Some(path) = self.config.journal.as_deref() else { return };
+        if limit == 0 || self.ranges.is_some() || self.journal.as_ref().is_none_or(|j| j.bytes() < limit) {
+            return;
+        }
+        let result = snapshot::save(&snapshot::path_for(path), &self.snapshot()).and_then(|bytes| {
+            self.journal.as_mut().map_or(Ok(()), journal::Journal::clear).context("emptying the journal")?;
+            Ok(bytes)
+        });
+        match result {
+            Ok(bytes) => {
+                self.snapshots_written += 1;
+                tracing::info!(bytes, bins = self.mapped, "mapper snapshot written, journal emptied");
+            }
+            Err(e) => {
+                self.snapshot_writes_failed += 1;
+                if runtime::worth_logging(self.snapshot_writes_failed) {
+                    tracing::error!(error = %format!("{e:#}"), "mapper snapshot not written: the journal grows on");
+                }
+            }
+        }
     }
 }
 
@@ -502,7 +592,7 @@ impl Task for MapperTask<'_> {
             }
         }
         if let Some(path) = &self.config.map_out {
-            write_json(path, &map_file(self.map.state(), self.mapped, self.digest.finish(), self.map.fit_choices()))?;
+            write_json(path, &map_file(self.map.state(), self.mapped, self.digest, self.map.fit_choices()))?;
         }
         // A mapper started again after the end measured nothing: the first one's latency stands.
         if let Some(path) = self.config.latency_out.as_ref().filter(|p| !(self.recovered.ended && p.exists())) {
@@ -516,7 +606,12 @@ impl Task for MapperTask<'_> {
         metrics.set("bins_skipped", self.bins_skipped);
         metrics.set("bins_reframed", self.bins_reframed);
         metrics.set("bins_resent", self.bins_resent);
-        metrics.set("bins_recovered", self.recovered.bins);
+        metrics.set("bins_recovered", self.recovered.bins + self.bins_from_snapshot);
+        metrics.set("bins_from_snapshot", self.bins_from_snapshot);
+        metrics.set("snapshots_written", self.snapshots_written);
+        if self.snapshot_writes_failed > 0 {
+            metrics.set("snapshot_writes_failed", self.snapshot_writes_failed);
+        }
         if self.recovered.torn_bytes > 0 {
             metrics.reject_n("journal_torn_bytes", self.recovered.torn_bytes);
         }
@@ -556,7 +651,7 @@ pub fn run(config: &MapperServiceConfig) -> anyhow::Result<ServiceReport> {
         config,
         writer: config.wzdx.clone().map(|p| FeedWriter::start(p, config.feed.clone())),
         map: OnlineMap::with_ranges(config.solver, config.heights.clone(), config.ranges, config.best_fit_margin),
-        digest: DefaultHasher::new(),
+        digest: 0,
         mapped: 0,
         last_index: None,
         bins_missing: 0,
@@ -569,15 +664,29 @@ pub fn run(config: &MapperServiceConfig) -> anyhow::Result<ServiceReport> {
         resumed_at_close: None,
         bins_resent: 0,
         recovered: journal::Recovered::default(),
+        bins_from_snapshot: 0,
+        snapshots_written: 0,
+        snapshot_writes_failed: 0,
     };
     if let Some(path) = &config.journal {
-        let mut last_close = None;
+        let snapshot_path = snapshot::path_for(path);
+        let saved = snapshot::load(&snapshot_path)?;
+        if let Some(saved) = &saved {
+            task.restore(saved).with_context(|| format!("restoring {}", snapshot_path.display()))?;
+        }
+        let mut last_close = task.resumed_at_close;
+        let in_snapshot = task.resumed_at_close;
         let (journal, recovered) = journal::Journal::open(path, |bin| {
+            // Held by the snapshot already (a kill between its write and the journal's emptying).
+            if in_snapshot.is_some_and(|c| bin.bin.header.t_sensor_nanos <= c) {
+                return;
+            }
             last_close = Some(bin.bin.header.t_sensor_nanos);
             task.take_in(bin);
         })?;
-        if recovered.bins > 0 || recovered.ended {
+        if recovered.bins > 0 || recovered.ended || saved.is_some() {
             tracing::warn!(
+                from_snapshot = task.bins_from_snapshot,
                 bins = recovered.bins,
                 ended = recovered.ended,
                 torn_bytes = recovered.torn_bytes,
@@ -591,7 +700,7 @@ pub fn run(config: &MapperServiceConfig) -> anyhow::Result<ServiceReport> {
     // Started again after the end, nobody is left to wait for.
     let wait = if task.recovered.ended { 0 } else { config.common.wait_for_subscribers };
     let mut out = service.publisher(topics::MAP, wait)?;
-    if task.recovered.bins > 0 && !task.recovered.ended {
+    if (task.recovered.bins > 0 || task.bins_from_snapshot > 0) && !task.recovered.ended {
         // The rebuilt map goes out at once (and to the feed).
         let state = *task.map.state();
         out.send(&state)?;

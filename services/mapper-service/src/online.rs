@@ -72,7 +72,7 @@ impl std::fmt::Display for Ranges {
 }
 
 /// Counters of the online map.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
 pub struct MapCounters {
     /// Observations taken.
     pub observations: u64,
@@ -140,6 +140,48 @@ impl Heights {
         }
         Ok(())
     }
+}
+
+/// One solver's saved state: its observations and warm start.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+struct AnchorSnapshot {
+    observations: Vec<RangeObservation>,
+    warm_start_m: Option<[f64; 2]>,
+}
+
+impl AnchorSnapshot {
+    fn of(a: &OnlineAnchor) -> Self {
+        Self { observations: a.observations().to_vec(), warm_start_m: a.warm_start_m() }
+    }
+
+    fn restore(&self, options: SolverOptions) -> Result<OnlineAnchor, String> {
+        if self.observations.len() > 2 * WINDOW {
+            return Err(format!("{} observations, more than the window's {}", self.observations.len(), 2 * WINDOW));
+        }
+        OnlineAnchor::restore(2 * WINDOW, options, &self.observations, self.warm_start_m).map_err(|e| e.to_string())
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+struct ConeSnapshot {
+    anchor_id: Option<u32>,
+    solver: AnchorSnapshot,
+    raw: Option<AnchorSnapshot>,
+    fit: Option<FitChoice>,
+    estimate: ConeEstimate,
+}
+
+/// The whole map, saved ([`OnlineMap::snapshot`]): restored
+/// ([`OnlineMap::restore`]) it maps every later bin as the saved map would
+/// have, to the bit.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct MapSnapshot {
+    cones: Vec<ConeSnapshot>,
+    retired: Vec<ConeSnapshot>,
+    counters: MapCounters,
+    bin_index: u64,
+    t_sensor_nanos: u64,
+    origin: FrameOrigin,
 }
 
 /// The live map.
@@ -228,6 +270,55 @@ impl OnlineMap {
     /// Counters so far.
     pub fn counters(&self) -> MapCounters {
         self.counters
+    }
+
+    /// The map as it stands, to save.
+    pub fn snapshot(&self) -> MapSnapshot {
+        let cone = |c: &Cone| ConeSnapshot {
+            anchor_id: c.anchor_id,
+            solver: AnchorSnapshot::of(&c.solver),
+            raw: c.raw.as_ref().map(AnchorSnapshot::of),
+            fit: c.fit,
+            estimate: c.estimate,
+        };
+        MapSnapshot {
+            cones: self.cones.iter().map(cone).collect(),
+            retired: self.retired.iter().map(cone).collect(),
+            counters: self.counters,
+            bin_index: self.state.bin_index,
+            t_sensor_nanos: self.state.header.t_sensor_nanos,
+            origin: self.state.origin,
+        }
+    }
+
+    /// This map (empty, as [`Self::with_ranges`] made it) set to `saved`;
+    /// what in it cannot be this map's is named.
+    pub fn restore(&mut self, saved: &MapSnapshot) -> Result<(), String> {
+        if saved.cones.len() != N_MAX_ANCHORS || saved.retired.len() > MAX_RETIRED {
+            return Err(format!(
+                "{} cones and {} retired ones: a map holds {N_MAX_ANCHORS} and at most {MAX_RETIRED}",
+                saved.cones.len(),
+                saved.retired.len()
+            ));
+        }
+        let (options, best_fit) = (self.options, self.best_fit);
+        let cone = |c: &ConeSnapshot| -> Result<Cone, String> {
+            if c.raw.is_some() != best_fit {
+                return Err("saved with another choice of ranges (best-fit or denoised)".to_string());
+            }
+            Ok(Cone {
+                anchor_id: c.anchor_id,
+                solver: c.solver.restore(options)?,
+                raw: c.raw.as_ref().map(|r| r.restore(options)).transpose()?,
+                fit: c.fit,
+                estimate: c.estimate,
+            })
+        };
+        self.cones = saved.cones.iter().map(cone).collect::<Result<_, _>>()?;
+        self.retired = saved.retired.iter().map(cone).collect::<Result<_, _>>()?;
+        self.counters = saved.counters;
+        self.rebuild(saved.bin_index, saved.t_sensor_nanos, saved.origin);
+        Ok(())
     }
 
     /// The map after the last bin.
@@ -620,5 +711,39 @@ mod tests {
             assert_eq!(cone.solver.capacity(), 2 * WINDOW, "storage never grew");
         }
         assert!(map.state().cones().iter().all(|c| c.status == cone_status::LOCALISED));
+    }
+
+    #[test]
+    fn a_restored_snapshot_maps_on_as_the_map_it_was_taken_of() {
+        let cones: Vec<(u32, [f64; 2])> = (0..5).map(|k| (k + 1, [6.0 * k as f64 - 12.0, 7.0])).collect();
+        let bin = |k: u64| {
+            let tag = [-30.0 + 0.6 * (k % 100) as f64, 2.0 * (k as f64 * 0.05).sin()];
+            // Noisy ranges, the raw ones noisier, so both fits and the choice between them matter.
+            bin_at(k, tag, &cones, |id, p| {
+                let d = ((tag[0] - p[0]).powi(2) + (tag[1] - p[1]).powi(2)).sqrt();
+                let wobble = ((k * 7 + u64::from(id) * 13) % 11) as f64 / 11.0 - 0.5;
+                ((d + 0.2 * wobble) as f32, (d + 0.05 * wobble) as f32)
+            })
+        };
+        let new = || OnlineMap::with_ranges(SolverOptions::default(), Heights::default(), Ranges::BestFit, 0.9);
+        let mut whole = new();
+        let mut first = new();
+        for k in 0..300 {
+            whole.update(&bin(k));
+            first.update(&bin(k));
+        }
+        let saved = first.snapshot();
+        let bytes = postcard::to_allocvec(&saved).unwrap();
+        let mut resumed = new();
+        resumed.restore(&postcard::from_bytes(&bytes).unwrap()).unwrap();
+        assert_eq!(resumed.state(), first.state(), "the restored map is the saved one");
+        for k in 300..500 {
+            assert_eq!(resumed.update(&bin(k)), whole.update(&bin(k)), "bin {k}");
+        }
+        assert_eq!(resumed.counters(), whole.counters());
+        assert_eq!(resumed.fit_choices(), whole.fit_choices());
+        // A snapshot of another kind of map is refused, named.
+        let mut denoised = OnlineMap::new(SolverOptions::default(), Heights::default());
+        assert!(denoised.restore(&saved).unwrap_err().contains("best-fit"));
     }
 }

@@ -147,6 +147,26 @@ impl OnlineAnchor {
         &self.observations
     }
 
+    /// Where the last update ended: the next update's warm start.
+    pub fn warm_start_m(&self) -> Option<[f64; 2]> {
+        self.warm_start_m.map(|p| [p.x, p.y])
+    }
+
+    /// An anchor as [`Self::observations`] and [`Self::warm_start_m`] give
+    /// it (a saved state): its next update is the one the saved anchor
+    /// would have made. Refuses an observation the solver would have.
+    pub fn restore(
+        capacity: usize,
+        options: SolverOptions,
+        observations: &[RangeObservation],
+        warm_start_m: Option<[f64; 2]>,
+    ) -> Result<Self, LocaliseError> {
+        let mut anchor = Self::with_capacity(capacity.max(observations.len()), options);
+        anchor.extend(observations)?;
+        anchor.warm_start_m = warm_start_m.map(|[x, y]| Vector2::new(x, y));
+        Ok(anchor)
+    }
+
     /// Observations that fit without reallocating.
     pub fn capacity(&self) -> usize {
         self.observations.capacity()

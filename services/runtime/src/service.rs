@@ -42,6 +42,11 @@ pub const SUBSCRIBER_WAIT: Duration = Duration::from_secs(30);
 /// How long a service lingers after its end of stream for its subscribers to leave.
 pub const DRAIN_WAIT: Duration = Duration::from_secs(60);
 
+/// How often a service connects subscribers that joined since (and hands
+/// them its topics' history): a stage restarted mid-run gets what it missed
+/// within this, even from a topic that is quiet.
+pub const CONNECT_EVERY: Duration = Duration::from_millis(100);
+
 /// How often a task woken by its inputs is woken anyway, for its timeouts.
 pub const INPUT_TICK: Duration = Duration::from_millis(100);
 
@@ -128,6 +133,10 @@ pub trait OutputPort {
     fn wait_for_drain(&self, timeout: Duration) -> bool;
     /// What it sent and discarded.
     fn stats(&self) -> TopicOutStats;
+    /// Connect subscribers that joined since the last send, delivering the
+    /// topic's history to them now rather than at the next send (a topic
+    /// can be quiet for a while: no ranges while the site is out of reach).
+    fn connect_new_subscribers(&mut self);
 }
 
 impl<T: Payload> InputPort for Subscriber<T> {
@@ -157,6 +166,9 @@ impl<T: Payload> OutputPort for Publisher<T> {
     }
     fn stats(&self) -> TopicOutStats {
         Publisher::stats(self)
+    }
+    fn connect_new_subscribers(&mut self) {
+        Publisher::connect_new_subscribers(self);
     }
 }
 
@@ -371,9 +383,16 @@ impl Service {
         let timeout = self.upstream_timeout.filter(|_| !ports.is_empty());
         let mut orphaned_since: Option<Instant> = None;
         let mut last_check = Instant::now();
+        let mut last_connect = Instant::now();
         let upstream_gone = std::cell::Cell::new(false);
         let mut step = || {
             rss.tick();
+            if last_connect.elapsed() >= CONNECT_EVERY {
+                last_connect = Instant::now();
+                for port in outputs.ports() {
+                    port.connect_new_subscribers();
+                }
+            }
             if let Some(timeout) = timeout
                 && last_check.elapsed() >= Duration::from_millis(100)
             {

@@ -141,6 +141,8 @@ pub struct Publisher<T: Payload> {
     stage: Stage,
     seq: u64,
     send_errors: u64,
+    /// Failed attempts to connect new subscribers between sends.
+    connect_failures: u64,
     /// Subscribers a service skeleton waits for before its first send.
     awaited: usize,
     /// The subscriber count and the time the observers were last read.
@@ -183,6 +185,7 @@ impl<T: Payload> Publisher<T> {
             stage,
             seq: 0,
             send_errors: 0,
+            connect_failures: 0,
             awaited: 0,
             observers_read: None,
         })
@@ -212,6 +215,19 @@ impl<T: Payload> Publisher<T> {
             found: self.subscribers(),
             waited_s: timeout.as_secs(),
         })
+    }
+
+    /// Connect subscribers that joined since the last send (see
+    /// [`crate::OutputPort::connect_new_subscribers`]); a failure is logged
+    /// (the next send tries again).
+    pub fn connect_new_subscribers(&mut self) {
+        if let Err(e) = self.publisher.update_connections() {
+            self.connect_failures += 1;
+            if !crate::worth_logging(self.connect_failures) {
+                return;
+            }
+            tracing::warn!(topic = self.topic.name, error = ?e, "a new subscriber could not be connected");
+        }
     }
 
     /// Subscribers connected to the topic now.

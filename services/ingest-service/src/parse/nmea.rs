@@ -39,7 +39,9 @@ impl fmt::Display for Talker {
 }
 
 /// GGA fix quality (field 6), without 0 (no fix), which is rejected.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+/// Named in configs in snake case (`rtk_fixed`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
 pub enum FixQuality {
     /// 1: autonomous GNSS.
     Gps,
@@ -78,6 +80,9 @@ pub struct Gga {
     pub hdop: Option<f32>,
     /// Antenna altitude above mean sea level, metres.
     pub altitude_msl_m: Option<f64>,
+    /// Age of the differential (RTK) corrections the fix used, seconds
+    /// (field 13; `None` when empty, as for a fix without corrections).
+    pub correction_age_s: Option<f64>,
 }
 
 /// An HDT true heading.
@@ -375,9 +380,28 @@ fn parse_gga<'a>(talker: Talker, c: &mut Cursor<'a, impl Iterator<Item = Field<'
         if unit.text != "M" {
             return Err((loc(&unit), NmeaErrorKind::Malformed { what: "altitude unit", text: unit.text.to_owned() }));
         }
+    } else {
+        // Without an altitude its unit field, if any, is empty or `M`; not checked.
+        let _ = c.optional();
     }
-    // Geoid separation, DGPS age and station are not used; their syntax is not checked.
-    Ok(Gga { talker, utc_time_of_day_secs, lat_deg, lon_deg, quality, satellites_used, hdop, altitude_msl_m })
+    // Geoid separation and its unit are not used; their syntax is not checked.
+    let _ = (c.optional(), c.optional());
+    let correction_age_s = match c.optional() {
+        Some(field) => parse_optional_number(&field, "age of differential corrections", 0.0..=f64::MAX)?,
+        None => None,
+    };
+    // The reference station's id is not used.
+    Ok(Gga {
+        talker,
+        utc_time_of_day_secs,
+        lat_deg,
+        lon_deg,
+        quality,
+        satellites_used,
+        hdop,
+        altitude_msl_m,
+        correction_age_s,
+    })
 }
 
 fn parse_hdt<'a>(talker: Talker, c: &mut Cursor<'a, impl Iterator<Item = Field<'a>>>) -> Result<Hdt, Failure> {
@@ -611,6 +635,16 @@ mod tests {
         assert_eq!(gga.lon_deg, -(151.0 + 12.4391 / 60.0));
         assert_eq!(gga.quality, FixQuality::RtkFixed);
         assert_eq!(gga.utc_time_of_day_secs, Some(9.0 * 3600.0 + 27.0 * 60.0 + 51.5));
+        assert_eq!(gga.correction_age_s, Some(1.0));
+    }
+
+    #[test]
+    fn the_age_of_corrections_is_read_where_the_altitude_is_missing_too() {
+        let line = with_checksum("$GNGGA,092751.50,3351.3282,S,15112.4391,W,5,14,0.6,,,,,12.5,0001");
+        let Sentence::Gga(gga) = parse_sentence(&line).unwrap() else { panic!() };
+        assert_eq!((gga.altitude_msl_m, gga.correction_age_s), (None, Some(12.5)));
+        let bad = with_checksum("$GNGGA,092751.50,3351.3282,S,15112.4391,W,5,14,0.6,12.3,M,22.1,M,-1,0001");
+        assert!(parse_sentence(&bad).is_err(), "a negative age is refused");
     }
 
     #[test]

@@ -1,0 +1,114 @@
+//! The mapper's snapshot: its whole state after the last bin its journal
+//! held, written when the journal reaches its cap, so that the journal can
+//! start over empty. A mapper started again loads the snapshot, then
+//! replays the journal's bins that close after it: the map it had, to the
+//! bit, however long the drive, from a journal of bounded size and a
+//! replay of bounded time.
+//!
+//! The file is `MAGIC` then postcard, written to a temporary file and
+//! renamed over the last one, so a kill at any moment leaves the old
+//! snapshot or the new one whole. A crash between the rename and the
+//! journal's truncation leaves bins in the journal that the snapshot
+//! already holds: they close no later than the snapshot's `last_close`
+//! and are skipped.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::Context;
+use ipc_types::FrameOrigin;
+use serde::{Deserialize, Serialize};
+
+use crate::online::MapSnapshot;
+
+/// The first bytes of a snapshot file (format version 1).
+pub const MAGIC: &[u8; 8] = b"CMSNAP1\n";
+
+/// Everything the mapper rebuilds from its journal, saved.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TaskSnapshot {
+    /// The map.
+    pub map: MapSnapshot,
+    /// The timeline digest so far.
+    pub digest: u64,
+    /// Bins mapped.
+    pub mapped: u64,
+    /// The last bin index taken in.
+    pub last_index: Option<u64>,
+    /// Bins that never arrived.
+    pub bins_missing: u64,
+    /// Of those, sent before this map's first bin.
+    pub bins_before_join: u64,
+    /// Bins the binner skipped and said so.
+    pub bins_skipped: u64,
+    /// The map's frame.
+    pub origin: Option<FrameOrigin>,
+    /// Bins moved into the map's frame.
+    pub bins_reframed: u64,
+    /// The close of the last bin in the snapshot, sensor ns.
+    pub last_close: u64,
+}
+
+/// Where the snapshot of the journal at `journal` lives: beside it.
+pub fn path_for(journal: &Path) -> PathBuf {
+    journal.with_extension("snapshot")
+}
+
+/// Write `snapshot` to `path` (whole or not at all); its size in bytes.
+pub fn save(path: &Path, snapshot: &TaskSnapshot) -> anyhow::Result<u64> {
+    let mut bytes = MAGIC.to_vec();
+    bytes = postcard::to_extend(snapshot, bytes).context("encoding the mapper snapshot")?;
+    let tmp = path.with_extension("snapshot.tmp");
+    std::fs::write(&tmp, &bytes).with_context(|| format!("writing {}", tmp.display()))?;
+    std::fs::rename(&tmp, path).with_context(|| format!("renaming {} to {}", tmp.display(), path.display()))?;
+    Ok(bytes.len() as u64)
+}
+
+/// The snapshot at `path`, `None` if there is none; one that cannot be read
+/// is an error naming the file (the journal alone no longer holds the map).
+pub fn load(path: &Path) -> anyhow::Result<Option<TaskSnapshot>> {
+    let bytes = match std::fs::read(path) {
+        Ok(b) => b,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
+        Err(e) => return Err(e).with_context(|| format!("reading the mapper snapshot {}", path.display())),
+    };
+    let body = bytes.strip_prefix(MAGIC.as_slice()).with_context(|| {
+        format!("{} is not a mapper snapshot (its first bytes are not {:?})", path.display(), MAGIC)
+    })?;
+    postcard::from_bytes(body)
+        .map(Some)
+        .with_context(|| format!("{} does not decode as a mapper snapshot", path.display()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::online::{Heights, OnlineMap};
+
+    #[test]
+    fn a_snapshot_reads_back_and_a_damaged_one_is_named() {
+        let dir = std::env::temp_dir().join(format!("conemap-snapshot-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = path_for(&dir.join("mapper.journal"));
+        assert!(load(&path).unwrap().is_none());
+        let s = TaskSnapshot {
+            map: OnlineMap::new(mapper::SolverOptions::default(), Heights::default()).snapshot(),
+            digest: 7,
+            mapped: 3,
+            last_index: Some(2),
+            bins_missing: 0,
+            bins_before_join: 0,
+            bins_skipped: 1,
+            origin: Some(FrameOrigin { lat_deg: 48.0, lon_deg: 11.0 }),
+            bins_reframed: 0,
+            last_close: 300_000_000,
+        };
+        assert!(save(&path, &s).unwrap() > MAGIC.len() as u64);
+        assert_eq!(load(&path).unwrap(), Some(s));
+        std::fs::write(&path, b"CMSNAP1\n\xff\xff").unwrap();
+        let e = format!("{:#}", load(&path).unwrap_err());
+        assert!(e.contains("does not decode") && e.contains("mapper.snapshot"), "{e}");
+        std::fs::write(&path, b"hello").unwrap();
+        assert!(format!("{:#}", load(&path).unwrap_err()).contains("not a mapper snapshot"));
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+}
