@@ -396,6 +396,22 @@ struct NmeaDecoder {
     heading_t_nanos: u64,
     /// UTC time of day of the last GGA and the last RMC fix taken.
     last_fix_time_s: [Option<f64>; 2],
+    /// The fixes of the chunk being decoded: where in `out`, their UTC time.
+    batch: Vec<(usize, Option<f64>)>,
+    /// Host time given to the last fix, ns.
+    last_fix_t_nanos: Option<u64>,
+}
+
+/// The most a fix that came in a chunk with later ones is dated back.
+const MAX_BACKDATE_NANOS: u64 = 2_000_000_000;
+
+/// The UTC time of a fix sentence.
+fn fix_time_s(sentence: &nmea::Sentence) -> Option<f64> {
+    match sentence {
+        nmea::Sentence::Gga(g) => g.utc_time_of_day_secs,
+        nmea::Sentence::Rmc(r) => r.utc_time_of_day_secs,
+        nmea::Sentence::Hdt(_) => None,
+    }
 }
 
 /// Whether UTC time of day `now_s` is after `last_s`: later the same day,
@@ -414,7 +430,36 @@ impl NmeaDecoder {
             true_heading: false,
             heading_t_nanos: 0,
             last_fix_time_s: [None; 2],
+            batch: Vec::new(),
+            last_fix_t_nanos: None,
         }
+    }
+
+    /// Fixes that arrived in one chunk (a port read late, a USB adapter's
+    /// latency timer) would all carry the chunk's host time: each but the
+    /// last is dated back by its UTC time's distance from the last one's
+    /// (at most [`MAX_BACKDATE_NANOS`], never to or before the fix before),
+    /// so that the poses keep their spacing.
+    fn date_batch(&mut self, t_nanos: u64, out: &mut [Event]) {
+        let Some(&(_, Some(last_utc))) = self.batch.last() else {
+            self.batch.clear();
+            return;
+        };
+        let mut floor = self.last_fix_t_nanos;
+        for &(at, utc) in &self.batch {
+            let back = utc.map_or(0, |u| {
+                let d = (last_utc - u).rem_euclid(86_400.0);
+                ((d * 1e9).round() as u64).min(MAX_BACKDATE_NANOS)
+            });
+            let t =
+                floor.map_or(t_nanos - back.min(t_nanos), |f| (t_nanos - back.min(t_nanos)).max(f + 1)).min(t_nanos);
+            if let Some(Event::Pose { t_nanos: pose_t, .. }) = out.get_mut(at) {
+                *pose_t = t;
+            }
+            floor = Some(t);
+        }
+        self.last_fix_t_nanos = floor;
+        self.batch.clear();
     }
 
     /// The reason a fix is refused, if it is.
@@ -452,6 +497,13 @@ pub const MAX_HEADING_AGE_NANOS: u64 = 1_000_000_000;
 
 impl Decoder for NmeaDecoder {
     fn feed(&mut self, bytes: &[u8], t_nanos: u64, out: &mut Vec<Event>, tally: &Tally) {
+        self.decode(bytes, t_nanos, out, tally);
+        self.date_batch(t_nanos, out);
+    }
+}
+
+impl NmeaDecoder {
+    fn decode(&mut self, bytes: &[u8], t_nanos: u64, out: &mut Vec<Event>, tally: &Tally) {
         self.lines.push(bytes);
         while let Some(line) = self.lines.next_line() {
             let sentence = match line
@@ -499,6 +551,7 @@ impl Decoder for NmeaDecoder {
                 }
                 continue;
             }
+            self.batch.push((out.len(), fix_time_s(&sentence)));
             out.push(Event::Pose { t_nanos, lat_deg, lon_deg, heading_deg });
         }
     }
@@ -624,5 +677,37 @@ mod tests {
         assert!(none.check().unwrap_err().to_string().contains("fix_qualities"));
         let age = GnssGates { max_correction_age_s: f64::NAN, ..GnssGates::default() };
         assert!(age.check().unwrap_err().to_string().contains("max_correction_age_s"));
+    }
+
+    #[test]
+    fn fixes_read_in_one_chunk_keep_their_spacing() {
+        let mut d = NmeaDecoder::new(GnssGates::default());
+        let tally = Tally::default();
+        let mut out = Vec::new();
+        let fix = |t: &str| format!("{}{}", sentence("GNHDT,90.0,T"), gga(t, 4, ""));
+        d.feed(fix("120000.00").as_bytes(), 10_000_000_000, &mut out, &tally);
+        // Three fixes 0.1 s apart, read together half a second later.
+        let chunk = [fix("120000.10"), fix("120000.20"), fix("120000.30")].concat();
+        d.feed(chunk.as_bytes(), 10_500_000_000, &mut out, &tally);
+        let times: Vec<u64> = out
+            .iter()
+            .filter_map(|e| match e {
+                Event::Pose { t_nanos, .. } => Some(*t_nanos),
+                _ => None,
+            })
+            .collect();
+        assert_eq!(times, [10_000_000_000, 10_300_000_000, 10_400_000_000, 10_500_000_000]);
+        // Dated back never to or before the fix before.
+        d.feed([fix("120005.00"), fix("120005.10")].concat().as_bytes(), 10_500_000_100, &mut out, &tally);
+        let last: Vec<u64> = out
+            .iter()
+            .rev()
+            .take(2)
+            .filter_map(|e| match e {
+                Event::Pose { t_nanos, .. } => Some(*t_nanos),
+                _ => None,
+            })
+            .collect();
+        assert_eq!(last, [10_500_000_100, 10_500_000_001]);
     }
 }

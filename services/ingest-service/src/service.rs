@@ -265,6 +265,9 @@ struct IngestTask {
     live_restart: Option<Option<u64>>,
     /// Sensor time the live stream was not read at a restart, ns.
     live_gap_nanos: Option<u64>,
+    /// Events that could not be written to the record (a full disk): the
+    /// stream goes on without them in the record, counted.
+    record_writes_failed: u64,
 }
 
 impl IngestTask {
@@ -298,7 +301,12 @@ impl IngestTask {
             // One write per event: a kill leaves every event read before it in the record.
             self.line.clear();
             writeln!(self.line, "{event}")?;
-            w.write_record(self.line.as_bytes())?;
+            if let Err(e) = w.write_record(self.line.as_bytes()) {
+                self.record_writes_failed += 1;
+                if runtime::worth_logging(self.record_writes_failed) {
+                    tracing::error!(error = %e, failed = self.record_writes_failed, "event not recorded; the stream goes on");
+                }
+            }
         }
         match self.gate.check(event) {
             Ok(event) => {
@@ -365,6 +373,7 @@ impl Task for IngestTask {
             metrics.set("record_rotations", counts.rotations);
             metrics.set("record_segments_deleted", counts.segments_deleted);
             metrics.set("record_bytes_deleted", counts.bytes_deleted);
+            metrics.set("record_writes_failed", self.record_writes_failed);
         }
         for (reason, n) in &self.resume_refused {
             metrics.reject_n(reason, *n);
@@ -477,6 +486,7 @@ pub fn run(config: &IngestConfig) -> anyhow::Result<ServiceReport> {
         resume_refused: Default::default(),
         live_restart: None,
         live_gap_nanos: None,
+        record_writes_failed: 0,
     };
     if let Some((count, last_t)) = recorded {
         match &task.feed {

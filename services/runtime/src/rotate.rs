@@ -139,7 +139,11 @@ impl RotatingFile {
         if held && self.len + record.len() as u64 > self.rotation.segment_bytes {
             self.rotate()?;
         }
-        self.file.write_all(record)?;
+        if let Err(e) = self.file.write_all(record) {
+            // Whole records only: what part of this one reached the file is cut off again.
+            let _ = self.file.set_len(self.len);
+            return Err(e);
+        }
         self.len += record.len() as u64;
         Ok(())
     }
