@@ -624,11 +624,10 @@ fn fill(path: &Path) -> u64 {
         written += chunk.len() as u64;
     }
     // What fits of a last chunk, to the last block.
-    let mut small = vec![0u8; 4096];
+    let small = [0u8; 4096];
     while f.write_all(&small).is_ok() {
         written += small.len() as u64;
     }
-    small.clear();
     written
 }
 

@@ -342,7 +342,9 @@ fn soak(args: &SoakArgs) -> anyhow::Result<Option<i32>> {
             break None;
         }
         if Instant::now() >= next {
-            next += every;
+            // A sample late (a busy machine) moves the next one on, no burst to catch up.
+            let now = Instant::now();
+            next = if next + every < now { now + every } else { next + every };
             let mut processes = BTreeMap::new();
             if let Some(p) = sample_process(launcher) {
                 processes.insert("launcher".to_string(), p);
