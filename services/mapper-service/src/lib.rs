@@ -10,13 +10,6 @@ pub mod snapshot;
 
 use std::hash::{DefaultHasher, Hasher};
 
-/// The timeline digest after `state`, from the digest before it.
-fn chain_digest(before: u64, state: &MapState) -> u64 {
-    let mut h = DefaultHasher::new();
-    h.write_u64(before);
-    hash_state(&mut h, state);
-    h.finish()
-}
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Condvar, Mutex};
 
@@ -165,6 +158,14 @@ fn status_name(s: u8) -> &'static str {
         cone_status::FAILED => "failed",
         _ => "pending",
     }
+}
+
+/// The timeline digest after `state`, from the digest before it.
+fn chain_digest(before: u64, state: &MapState) -> u64 {
+    let mut h = DefaultHasher::new();
+    h.write_u64(before);
+    hash_state(&mut h, state);
+    h.finish()
 }
 
 /// The map content of `state`, hashed (header left out).
@@ -374,6 +375,9 @@ struct MapperTask<'a> {
     /// Snapshots written, and those that could not be.
     snapshots_written: u64,
     snapshot_writes_failed: u64,
+    /// After a snapshot that could not be written, the journal size at
+    /// which the next is tried (not again at every bin).
+    retry_compact_at: u64,
 }
 
 /// `bin` with its positions moved from its own frame into `map`'s (through
@@ -521,7 +525,8 @@ impl MapperTask<'_> {
     fn compact_if_due(&mut self) {
         let limit = self.config.journal_compact_bytes;
         let Some(path) = self.config.journal.as_deref() else { return };
-        if limit == 0 || self.ranges.is_some() || self.journal.as_ref().is_none_or(|j| j.bytes() < limit) {
+        let due = limit.max(self.retry_compact_at);
+        if limit == 0 || self.ranges.is_some() || self.journal.as_ref().is_none_or(|j| j.bytes() < due) {
             return;
         }
         let result = snapshot::save(&snapshot::path_for(path), &self.snapshot()).and_then(|bytes| {
@@ -531,10 +536,13 @@ impl MapperTask<'_> {
         match result {
             Ok(bytes) => {
                 self.snapshots_written += 1;
+                self.retry_compact_at = 0;
                 tracing::info!(bytes, bins = self.mapped, "mapper snapshot written, journal emptied");
             }
             Err(e) => {
                 self.snapshot_writes_failed += 1;
+                let bytes = self.journal.as_ref().map_or(0, journal::Journal::bytes);
+                self.retry_compact_at = bytes + (limit / 8).max(1);
                 if runtime::worth_logging(self.snapshot_writes_failed) {
                     tracing::error!(error = %format!("{e:#}"), "mapper snapshot not written: the journal grows on");
                 }
@@ -667,6 +675,7 @@ pub fn run(config: &MapperServiceConfig) -> anyhow::Result<ServiceReport> {
         bins_from_snapshot: 0,
         snapshots_written: 0,
         snapshot_writes_failed: 0,
+        retry_compact_at: 0,
     };
     if let Some(path) = &config.journal {
         let snapshot_path = snapshot::path_for(path);
