@@ -202,11 +202,7 @@ fn output_sizes(dir: &Path) -> BTreeMap<String, u64> {
 fn sample_process(pid: i32) -> Option<ProcessSample> {
     let proc_dir = PathBuf::from(format!("/proc/{pid}"));
     let status = std::fs::read_to_string(proc_dir.join("status")).ok()?;
-    let rss_kib = status
-        .lines()
-        .find_map(|l| l.strip_prefix("VmRSS:"))
-        .and_then(|v| v.trim().trim_end_matches("kB").trim().parse().ok())
-        .unwrap_or(0);
+    let rss_kib = runtime::vm_rss_kib(&status);
     let fds = std::fs::read_dir(proc_dir.join("fd")).map(|d| d.count() as u64).unwrap_or(0);
     let stat = std::fs::read_to_string(proc_dir.join("stat")).ok()?;
     // Fields after the command's closing parenthesis: utime and stime are the 12th and 13th.

@@ -153,7 +153,11 @@ impl RssSampler {
 
 /// This process's resident memory, KiB (0 where `/proc` is unavailable).
 pub fn resident_kib() -> u64 {
-    let Ok(status) = std::fs::read_to_string("/proc/self/status") else { return 0 };
+    std::fs::read_to_string("/proc/self/status").map_or(0, |status| vm_rss_kib(&status))
+}
+
+/// The resident memory a `/proc/PID/status` text gives, KiB (0 without a `VmRSS` line).
+pub fn vm_rss_kib(status: &str) -> u64 {
     status
         .lines()
         .find_map(|l| l.strip_prefix("VmRSS:"))
