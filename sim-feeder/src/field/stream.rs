@@ -25,7 +25,6 @@ use crate::preset::FieldPreset;
 
 /// The arc-length table drawn as far as it is read.
 struct LazyTrack {
-    preset: FieldPreset,
     rng: ChaCha8Rng,
     walk: TrackWalk,
     /// Steps in the whole drive's table (the eager table's length).
@@ -36,19 +35,19 @@ struct LazyTrack {
 }
 
 impl LazyTrack {
-    fn value(&mut self, k: usize) -> f64 {
+    fn value(&mut self, preset: &FieldPreset, k: usize) -> f64 {
         while self.base + self.arc_m.len() <= k {
-            let s = self.walk.step(&self.preset, &mut self.rng);
+            let s = self.walk.step(preset, &mut self.rng);
             self.arc_m.push_back(s);
         }
         self.arc_m[k - self.base]
     }
 
     /// As `Track::arc_at`.
-    fn arc_at(&mut self, t_s: f64) -> f64 {
+    fn arc_at(&mut self, preset: &FieldPreset, t_s: f64) -> f64 {
         let k = ((t_s / TRACK_DT_S).floor() as usize).min(self.steps - 2);
         let f = t_s / TRACK_DT_S - k as f64;
-        let (a, b) = (self.value(k), self.value(k + 1));
+        let (a, b) = (self.value(preset, k), self.value(preset, k + 1));
         a + f * (b - a)
     }
 
@@ -118,14 +117,7 @@ impl FieldStream {
         }
         let mut track_rng_after_start = track_rng;
         let walk = TrackWalk::start(preset, &mut track_rng_after_start);
-        let track = LazyTrack {
-            preset: preset.clone(),
-            rng: track_rng_after_start,
-            walk,
-            steps,
-            base: 0,
-            arc_m: VecDeque::new(),
-        };
+        let track = LazyTrack { rng: track_rng_after_start, walk, steps, base: 0, arc_m: VecDeque::new() };
         let scene = super::field_scene(preset);
         let header = super::header(&scene).into_iter();
         let radio = &scene.radio;
@@ -164,7 +156,7 @@ impl FieldStream {
 
     /// Where the tag is at `t_s`, and the heading.
     fn tag_at(&mut self, t_s: f64) -> ([f64; 2], f64) {
-        let (antenna, heading) = on_loop(&self.preset, self.track.arc_at(t_s));
+        let (antenna, heading) = on_loop(&self.preset, self.track.arc_at(&self.preset, t_s));
         (self.scene.lever_arm.tag_from_antenna(antenna, heading), heading)
     }
 
@@ -177,7 +169,7 @@ impl FieldStream {
         let k = self.next_fix;
         self.next_fix += 1;
         let t_nanos = (k as f64 * NANOS_PER_S / p.rate_hz).round() as u64;
-        let (antenna, heading) = on_loop(&self.preset, self.track.arc_at(t_nanos as f64 / NANOS_PER_S));
+        let (antenna, heading) = on_loop(&self.preset, self.track.arc_at(&self.preset, t_nanos as f64 / NANOS_PER_S));
         let rng = &mut self.pose_rng;
         let noisy = [
             antenna[0] + p.position_sd_m * rng.sample::<f64, _>(StandardNormal),
