@@ -26,6 +26,17 @@ pub struct EpochAt {
     pub epoch: usize,
 }
 
+/// Where the loop is within a stage, at one optimiser step.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct StepAt {
+    /// The epoch.
+    pub epoch: EpochAt,
+    /// 0-based step within the stage (over all its epochs).
+    pub step: usize,
+    /// Steps in the whole stage.
+    pub steps: usize,
+}
+
 /// What validation measured after an epoch.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Scores {
@@ -91,6 +102,9 @@ pub struct Schedule<'a> {
     pub samples: usize,
     /// Samples per optimiser step.
     pub batch: usize,
+    /// End the last stage once this many epochs in a row have improved
+    /// neither its best MSE nor its best IoU (`None`: every epoch runs).
+    pub patience: Option<usize>,
 }
 
 impl Schedule<'_> {
@@ -107,6 +121,21 @@ impl Schedule<'_> {
             first += n;
         }
         EpochAt { index, stage: self.stages.len() as u8, epoch: index + 1 - first }
+    }
+
+    /// Where step `batch` of epoch `at` is within its stage of `batches`-step epochs.
+    fn step_at(&self, at: EpochAt, batch: usize, batches: usize) -> StepAt {
+        let of = self.stages.get(usize::from(at.stage) - 1).copied().unwrap_or(0);
+        StepAt { epoch: at, step: (at.epoch - 1) * batches + batch, steps: of * batches }
+    }
+
+    /// Whether epoch `index` of the last stage starts after `patience`
+    /// epochs without a new best: the same answer on a resume, since it
+    /// depends on the kept epochs only.
+    fn stopped_early<M>(&self, at: EpochAt, best: &Best<M>) -> bool {
+        let (Some(patience), true) = (self.patience, at.stage == self.stages.len() as u8) else { return false };
+        let last = [best.mse.as_ref().map(|k| k.index), best.iou.as_ref().map(|k| k.index)].into_iter().flatten().max();
+        last.is_some_and(|last| at.index > last + patience)
     }
 
     fn label(&self, at: EpochAt) -> String {
@@ -150,7 +179,7 @@ pub trait Learner {
     /// One optimiser step on the samples `indices`: the loss before the
     /// step. A non-finite loss must leave the model as it was; the loop then
     /// stops with [`Learner::non_finite`].
-    fn step(&mut self, at: EpochAt, indices: &[usize]) -> Result<f32, Self::Error>;
+    fn step(&mut self, at: StepAt, indices: &[usize]) -> Result<f32, Self::Error>;
 
     /// The current model without autodiff, and its validation scores.
     fn validate(&mut self, at: EpochAt) -> Result<(Self::Model, Scores), Self::Error>;
@@ -170,7 +199,8 @@ pub trait Learner {
 
 /// Run `schedule` on `learner` from `start`, shuffling with `rng`; returns
 /// the best epochs of the last stage. `progress` advances once per batch
-/// (its length is set here).
+/// (its length is set here). With a patience, the last stage ends early
+/// (a resume of a run that ended so runs nothing more).
 pub fn fit<L: Learner>(
     learner: &mut L,
     schedule: Schedule<'_>,
@@ -192,6 +222,10 @@ pub fn fit<L: Learner>(
         if index < start.done {
             continue;
         }
+        if schedule.stopped_early(at, &best) {
+            progress.set_message(format!("{}: stopped early", schedule.label(at)));
+            break;
+        }
         if start.stop_after.is_some_and(|limit| index >= limit) {
             return Err(learner.paused(index));
         }
@@ -200,7 +234,7 @@ pub fn fit<L: Learner>(
         learner.start_epoch(at);
         let mut loss_sum = 0.0f64;
         for (batch, indices) in order.chunks(schedule.batch.max(1)).enumerate() {
-            let loss = learner.step(at, indices)?;
+            let loss = learner.step(schedule.step_at(at, batch, batches), indices)?;
             if !loss.is_finite() {
                 return Err(learner.non_finite(at, batch, loss));
             }
@@ -249,6 +283,9 @@ mod tests {
         ends: Vec<EpochEnd>,
         nan_at: Option<(usize, usize)>,
         steps_in_epoch: usize,
+        steps: Vec<StepAt>,
+        /// IoU the same every epoch (only the first is a best).
+        iou_flat: bool,
     }
 
     impl Learner for Counting {
@@ -258,17 +295,19 @@ mod tests {
             self.steps_in_epoch = 0;
             self.seen.push(Vec::new());
         }
-        fn step(&mut self, at: EpochAt, indices: &[usize]) -> Result<f32, String> {
+        fn step(&mut self, at: StepAt, indices: &[usize]) -> Result<f32, String> {
             let batch = self.steps_in_epoch;
             self.steps_in_epoch += 1;
-            if self.nan_at == Some((at.index, batch)) {
+            self.steps.push(at);
+            if self.nan_at == Some((at.epoch.index, batch)) {
                 return Ok(f32::NAN);
             }
             self.seen.last_mut().ok_or("no epoch")?.extend_from_slice(indices);
             Ok(indices.len() as f32)
         }
         fn validate(&mut self, at: EpochAt) -> Result<(usize, Scores), String> {
-            Ok((at.index, Scores { mse_m2: self.mse[at.index], iou: Some(at.index as f64) }))
+            let iou = if self.iou_flat { 0.5 } else { at.index as f64 };
+            Ok((at.index, Scores { mse_m2: self.mse[at.index], iou: Some(iou) }))
         }
         fn epoch_end(&mut self, end: &EpochEnd, _best: &Best<usize>) -> Result<(), String> {
             self.ends.push(*end);
@@ -283,10 +322,18 @@ mod tests {
     }
 
     fn counting(mse: &[f64]) -> Counting {
-        Counting { seen: Vec::new(), mse: mse.to_vec(), ends: Vec::new(), nan_at: None, steps_in_epoch: 0 }
+        Counting {
+            seen: Vec::new(),
+            mse: mse.to_vec(),
+            ends: Vec::new(),
+            nan_at: None,
+            steps_in_epoch: 0,
+            steps: Vec::new(),
+            iou_flat: false,
+        }
     }
 
-    const SCHEDULE: Schedule<'static> = Schedule { stages: &[2, 3], samples: 7, batch: 3 };
+    const SCHEDULE: Schedule<'static> = Schedule { stages: &[2, 3], samples: 7, batch: 3, patience: None };
 
     #[test]
     fn keeps_the_best_epochs_of_the_last_stage_only() {
@@ -339,5 +386,39 @@ mod tests {
             .expect_err("NaN");
         assert_eq!(err, "stage 2 epoch 2 batch 2: NaN");
         assert_eq!(l.ends.len(), 3, "no epoch ends after the NaN");
+    }
+
+    #[test]
+    fn steps_count_through_each_stage() {
+        let mut l = counting(&[0.5; 5]);
+        fit(&mut l, SCHEDULE, &mut formats::rng_for(1, 0), Start::default(), &ProgressBar::hidden()).expect("fit");
+        let within: Vec<(u8, usize, usize)> = l.steps.iter().map(|s| (s.epoch.stage, s.step, s.steps)).collect();
+        let stage1 = (0..6).map(|k| (1, k, 6));
+        let stage2 = (0..9).map(|k| (2, k, 9));
+        assert_eq!(within, stage1.chain(stage2).collect::<Vec<_>>());
+    }
+
+    #[test]
+    fn patience_ends_the_last_stage_after_epochs_without_a_new_best() {
+        // Stage 2 is epochs 2..8; its MSE is best at 3; IoU (the epoch index) improves every epoch.
+        let schedule = Schedule { stages: &[2, 6], samples: 7, batch: 3, patience: Some(2) };
+        let mse = [0.1, 0.1, 0.5, 0.2, 0.3, 0.4, 0.5, 0.6];
+        let mut l = counting(&mse);
+        fit(&mut l, schedule, &mut formats::rng_for(1, 0), Start::default(), &ProgressBar::hidden()).expect("fit");
+        assert_eq!(l.ends.len(), 8, "IoU keeps improving: every epoch runs");
+
+        let mut l = counting(&mse);
+        l.iou_flat = true;
+        let best =
+            fit(&mut l, schedule, &mut formats::rng_for(1, 0), Start::default(), &ProgressBar::hidden()).expect("fit");
+        // Best at 3 (MSE) and 2 (IoU): epochs 4 and 5 have no new best, 6 does not start.
+        assert_eq!(l.ends.len(), 6);
+        assert_eq!(best.mse.as_ref().map(|k| k.index), Some(3));
+        // A resume of the stopped run runs nothing more.
+        let mut again = counting(&mse);
+        again.iou_flat = true;
+        let start = Start { done: 6, best, stop_after: None };
+        fit(&mut again, schedule, &mut formats::rng_for(1, 0), start, &ProgressBar::hidden()).expect("resume");
+        assert!(again.ends.is_empty());
     }
 }

@@ -7,7 +7,7 @@ use burn::tensor::{Device, Tensor, TensorData};
 use formats::dataset::Dataset;
 use indicatif::ProgressBar;
 
-use crate::fit::{Best, EpochAt, EpochEnd, Learner, Schedule, Scores, Start, fit};
+use crate::fit::{Best, EpochAt, EpochEnd, Learner, Schedule, Scores, Start, StepAt, fit};
 use denoisers::mlp::net::MlpNet;
 use denoisers::mlp::{EpochStats, MlpConfig, MlpDenoiser, MlpError, ModelSpec, TrainHistory, encode_step};
 
@@ -171,7 +171,7 @@ impl Learner for MlpLearner<'_> {
     type Model = MlpNet;
     type Error = MlpError;
 
-    fn step(&mut self, _at: EpochAt, indices: &[usize]) -> Result<f32, MlpError> {
+    fn step(&mut self, _at: StepAt, indices: &[usize]) -> Result<f32, MlpError> {
         let Some(net) = self.net.take() else { return Ok(f32::NAN) };
         let (batch, count) = self.train.gather(indices, &mut self.buf, &self.device);
         let loss = squared_error_sum(&net, batch).div_scalar(count.max(1.0));
@@ -264,7 +264,7 @@ pub fn train_mlp(
         plain,
         epochs: Vec::with_capacity(cfg.epochs),
     };
-    let schedule = Schedule { stages: &[cfg.epochs], samples: train_rows.len, batch: cfg.batch_size };
+    let schedule = Schedule { stages: &[cfg.epochs], samples: train_rows.len, batch: cfg.batch_size, patience: None };
     let best = fit(&mut learner, schedule, &mut rng, Start::default(), progress)?;
     let Some(kept) = best.mse else {
         return Err(MlpError::Config { key: "epochs", problem: "must be at least 1" });

@@ -7,6 +7,16 @@
 use burn::tensor::Device;
 use denoisers::proposed::{PoseEncoding, ProposedConfig};
 
+/// Train and validation splits of `episodes` challenging episodes of `steps` steps.
+fn challenging(steps: u64, seed: u64, episodes: usize) -> (formats::dataset::Dataset, formats::dataset::Dataset) {
+    use sim_feeder::preset::{EpisodePreset, Regime};
+    let mut preset = EpisodePreset::builtin(Regime::Challenging).unwrap();
+    preset.dataset.steps = steps;
+    let all = sim_feeder::regime::generate(&preset, seed, episodes, || {});
+    let split = formats::dataset::split_episodes(episodes, seed);
+    (all.select(&split.train), all.select(&split.val))
+}
+
 fn small() -> ProposedConfig {
     // The paper's network (absolute pose, the close as target), tiny.
     ProposedConfig { hidden: 16, decoder_hidden: 16, same_step_feature: true, ..ProposedConfig::paper() }
@@ -16,13 +26,8 @@ fn small() -> ProposedConfig {
 fn two_stage_training_beats_the_raw_input() {
     use denoisers::proposed::TrainConfig;
     use indicatif::ProgressBar;
-    use sim_feeder::preset::{EpisodePreset, Regime};
     use training::proposed::{train_proposed, validation_mse};
-    let mut preset = EpisodePreset::builtin(Regime::Challenging).unwrap();
-    preset.dataset.steps = 80;
-    let all = sim_feeder::regime::generate(&preset, 9, 64, || {});
-    let split = formats::dataset::split_episodes(64, 9);
-    let (train, val) = (all.select(&split.train), all.select(&split.val));
+    let (train, val) = challenging(80, 9, 64);
     let cfg = TrainConfig {
         model: ProposedConfig {
             hidden: 16,
@@ -73,7 +78,7 @@ fn anchor_dropout_changes_training_reproducibly_and_is_checked() {
         let cfg = TrainConfig { model: small(), anchor_dropout, ..TrainConfig::small() };
         let mut trainer = Trainer::new(&cfg);
         trainer.start_epoch(epoch);
-        trainer.step(&data, &chunk, 2).unwrap()
+        trainer.step(&data, &chunk, 2, cfg.learning_rate).unwrap()
     };
     // Same seed and epoch: the same anchors go, the same loss to the bit.
     assert_eq!(loss(0.3, 4).to_bits(), loss(0.3, 4).to_bits());
@@ -94,13 +99,8 @@ fn anchor_dropout_changes_training_reproducibly_and_is_checked() {
 fn a_resumed_run_ends_with_the_weights_of_an_uninterrupted_one() {
     use denoisers::proposed::TrainConfig;
     use indicatif::ProgressBar;
-    use sim_feeder::preset::{EpisodePreset, Regime};
     use training::proposed::{Checkpoints, TrainError, denoise_split, train_proposed};
-    let mut preset = EpisodePreset::builtin(Regime::Challenging).unwrap();
-    preset.dataset.steps = 40;
-    let all = sim_feeder::regime::generate(&preset, 10, 24, || {});
-    let split = formats::dataset::split_episodes(24, 10);
-    let (train, val) = (all.select(&split.train), all.select(&split.val));
+    let (train, val) = challenging(40, 10, 24);
     let cfg =
         TrainConfig { model: small(), stage1_epochs: 1, stage2_epochs: 2, batch_episodes: 6, ..TrainConfig::small() };
     let bar = ProgressBar::hidden();
@@ -152,7 +152,7 @@ fn data_parallel_workers_take_the_same_step_as_one() {
     let after = |workers| {
         let cfg = TrainConfig { workers, model: small(), ..TrainConfig::small() };
         let mut trainer = Trainer::new(&cfg);
-        let loss = trainer.step(&data, &chunk, 2).unwrap();
+        let loss = trainer.step(&data, &chunk, 2, cfg.learning_rate).unwrap();
         (loss, validation_mse(&trainer.net().unwrap(), PoseEncoding::Absolute, &data, &Device::flex()))
     };
     let (one, two, three) = (after(1), after(2), after(3));
@@ -162,5 +162,39 @@ fn data_parallel_workers_take_the_same_step_as_one() {
     for (loss, mse) in [two, three] {
         assert!((loss - one.0).abs() <= 1e-5 * one.0.abs(), "loss {loss} vs {}", one.0);
         assert!((mse - one.1).abs() <= 1e-5 * one.1, "mse {mse} vs {}", one.1);
+    }
+}
+
+#[test]
+fn the_forecast_pretext_learns_in_stage_1_and_every_epoch_records_its_terms() {
+    use denoisers::proposed::{Pretext, TrainConfig};
+    use indicatif::ProgressBar;
+    use training::proposed::{TrainError, train_proposed};
+    let (train, val) = challenging(80, 12, 48);
+    let cfg = TrainConfig {
+        model: small(),
+        stage1_epochs: 4,
+        stage2_epochs: 1,
+        batch_episodes: 4,
+        learning_rate: 3e-3,
+        pretext: Pretext::Forecast { steps: 10 },
+        lambda_var: 1.0,
+        ..TrainConfig::small()
+    };
+    let history = train_proposed(&train, &val, &cfg, None, &ProgressBar::hidden()).unwrap().history;
+    let terms: Vec<_> = history.iter().map(|e| e.diagnostics.expect("every epoch measures stage 1's terms")).collect();
+    for d in &terms {
+        let values = [d.l_pred, d.l_reconstruct, d.l_forecast, d.feature_std, d.live_dims];
+        assert!(values.iter().all(|v| v.is_finite() && *v >= 0.0), "{d:?}");
+    }
+    // Stage 1 learns its objective, and the variance term spreads the features.
+    assert!(terms[3].l_forecast < terms[0].l_forecast, "forecast loss over stage 1: {terms:?}");
+    assert!(terms[3].feature_std > terms[0].feature_std, "feature spread over stage 1: {terms:?}");
+
+    // A horizon the episodes cannot hold is refused by name.
+    let long = TrainConfig { pretext: Pretext::Forecast { steps: 80 }, ..cfg };
+    match train_proposed(&train, &val, &long, None, &ProgressBar::hidden()) {
+        Err(e @ TrainError::Setting(_)) => assert!(e.to_string().contains("forecast steps = 80"), "{e}"),
+        other => panic!("expected a refused horizon, got {other:?}"),
     }
 }

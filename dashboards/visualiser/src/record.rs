@@ -77,8 +77,11 @@ pub const PATH_LOG_EVERY_BINS: u64 = 10;
 /// Most distinct anchors with cached entity paths and kept truth.
 pub const MAX_TRACKED_ANCHORS: usize = 256;
 
-/// How long [`Recorder::finish`] waits for the sinks (a viewer may be slow or gone).
-pub const FLUSH_TIMEOUT: Duration = Duration::from_secs(30);
+/// How long [`Recorder::finish`] waits for the sinks (a viewer may be slow
+/// or gone, a disk full): well inside the launcher's grace between SIGTERM
+/// and SIGKILL, so that a flush that cannot finish is reported by the
+/// visualiser itself (`flush_failed`) rather than cut short by a kill.
+pub const FLUSH_TIMEOUT: Duration = Duration::from_secs(5);
 
 const TAG_RGB: [u8; 3] = [30, 120, 230];
 const ANTENNA_RGB: [u8; 3] = [140, 140, 140];

@@ -162,6 +162,9 @@ const MAX_RESTARTS: u32 = 3;
 /// last map and report take well under a second.
 const STOP_GRACE: Duration = Duration::from_secs(10);
 
+// The visualiser's last flush ends (or fails, counted) before its grace does.
+const _: () = assert!(visualiser::record::FLUSH_TIMEOUT.as_millis() < STOP_GRACE.as_millis());
+
 struct Running {
     name: ServiceName,
     child: Child,

@@ -155,6 +155,13 @@ fn an_epoch_record_survives_json_bit_for_bit() {
         val_mse_m2: 2.0784197486066542,
         val_iou: Some(0.6419205903658882),
         train_secs: 92.607701687,
+        diagnostics: Some(denoisers::proposed::Diagnostics {
+            l_pred: 0.0008741209324,
+            l_reconstruct: 0.01238888,
+            l_forecast: 0.3721,
+            feature_std: 0.2571,
+            live_dims: 0.984375,
+        }),
     };
     let back: denoisers::proposed::EpochRecord =
         serde_json::from_str(&serde_json::to_string(&record).unwrap()).unwrap();

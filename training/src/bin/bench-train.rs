@@ -86,10 +86,12 @@ fn main() -> anyhow::Result<()> {
             ..TrainConfig::small()
         };
         let mut trainer = Trainer::new(&cfg);
-        trainer.step(&data, &chunk, a.stage).map_err(|l| anyhow::anyhow!("warm-up loss {l}"))?;
+        trainer.step(&data, &chunk, a.stage, cfg.learning_rate).map_err(|l| anyhow::anyhow!("warm-up loss {l}"))?;
         let started = Instant::now();
         for k in 0..a.steps {
-            trainer.step(&data, &chunk, a.stage).map_err(|l| anyhow::anyhow!("step {k}: loss {l}"))?;
+            trainer
+                .step(&data, &chunk, a.stage, cfg.learning_rate)
+                .map_err(|l| anyhow::anyhow!("step {k}: loss {l}"))?;
         }
         let s_per_step = started.elapsed().as_secs_f64() / a.steps.max(1) as f64;
         let torch = pytorch_s_per_step(hidden).filter(|_| a.batch == 16);

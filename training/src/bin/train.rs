@@ -11,7 +11,7 @@ use std::path::PathBuf;
 
 use anyhow::Context;
 use clap::Parser;
-use denoisers::proposed::{Criterion, PoseEncoding, ProposedConfig, TrainConfig};
+use denoisers::proposed::{Criterion, LrSchedule, PoseEncoding, Pretext, ProposedConfig, TrainConfig};
 use formats::dataset::Dataset;
 use indicatif::{ProgressBar, ProgressStyle};
 use training::proposed::{Checkpoints, TrainError, train_proposed};
@@ -54,6 +54,30 @@ struct Args {
     /// Adam learning rate.
     #[arg(long, default_value_t = TrainConfig::small().learning_rate)]
     learning_rate: f64,
+    /// Stage 1's objective beside L_pred: `forecast` (each range from the
+    /// stream's previous one, the history and the pose) or `reconstruct`
+    /// (the paper's, which a zero correction already minimises).
+    #[arg(long, value_enum, default_value_t = PretextArg::Reconstruct)]
+    pretext: PretextArg,
+    /// With `--pretext forecast`: the horizon, in steps.
+    #[arg(long, default_value_t = 25)]
+    forecast_steps: usize,
+    /// Weight of the anti-collapse variance term in stage 1 (0: none).
+    #[arg(long, default_value_t = TrainConfig::small().lambda_var)]
+    lambda_var: f32,
+    /// How the learning rate moves within each stage.
+    #[arg(long, value_enum, default_value_t = RateSchedule::WarmupCosine)]
+    lr_schedule: RateSchedule,
+    /// With `warmup-cosine`: the share of each stage's steps spent warming up.
+    #[arg(long, default_value_t = 0.05)]
+    warmup_share: f64,
+    /// With `warmup-cosine`: the rate at each stage's end, as a share of `--learning-rate`.
+    #[arg(long, default_value_t = 0.05)]
+    final_lr_share: f64,
+    /// End stage 2 once this many epochs in a row improved neither the
+    /// validation MSE nor the IoU (default: run every epoch).
+    #[arg(long)]
+    patience: Option<usize>,
     /// Threads sharing each batch.
     #[arg(long, default_value_t = TrainConfig::small().workers)]
     workers: usize,
@@ -85,6 +109,24 @@ struct Args {
     out: PathBuf,
 }
 
+/// The learning-rate schedules the command offers ([`LrSchedule`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum RateSchedule {
+    /// The same rate throughout.
+    Constant,
+    /// Linear warm-up, then a half cosine down.
+    WarmupCosine,
+}
+
+/// Stage 1's objectives ([`Pretext`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum PretextArg {
+    /// Forecast each range from the previous one, the history and the pose.
+    Forecast,
+    /// The paper's: reconstruct the observed range.
+    Reconstruct,
+}
+
 /// The instant the dataset's `d_gt` is at (its `meta.json`'s
 /// `range_target`; absent: the bin's close), which the model's outputs are.
 fn range_target(data: &std::path::Path) -> anyhow::Result<denoisers::proposed::RangeTarget> {
@@ -106,6 +148,12 @@ fn range_target(data: &std::path::Path) -> anyhow::Result<denoisers::proposed::R
 fn main() -> anyhow::Result<()> {
     let a = Args::parse();
     anyhow::ensure!((0.0..=1.0).contains(&a.alpha), "--alpha {} is not a weight in [0, 1]", a.alpha);
+    anyhow::ensure!(a.forecast_steps >= 1, "--forecast-steps {}: must be at least 1", a.forecast_steps);
+    anyhow::ensure!(
+        a.lambda_var >= 0.0 && a.lambda_var.is_finite(),
+        "--lambda-var {} is not a weight >= 0",
+        a.lambda_var
+    );
     anyhow::ensure!(
         a.huber_delta_m > 0.0 && a.huber_delta_m.is_finite(),
         "--huber-delta-m {} is not a positive length",
@@ -133,8 +181,21 @@ fn main() -> anyhow::Result<()> {
         anchor_dropout: a.anchor_dropout,
         alpha: a.alpha,
         huber_delta_m: a.huber_delta_m,
+        lr_schedule: match a.lr_schedule {
+            RateSchedule::Constant => LrSchedule::Constant,
+            RateSchedule::WarmupCosine => {
+                LrSchedule::WarmupCosine { warmup_share: a.warmup_share, final_share: a.final_lr_share }
+            }
+        },
+        patience: a.patience,
+        pretext: match a.pretext {
+            PretextArg::Forecast => Pretext::Forecast { steps: a.forecast_steps },
+            PretextArg::Reconstruct => Pretext::Reconstruct,
+        },
+        lambda_var: a.lambda_var,
         ..TrainConfig::small()
     };
+    cfg.lr_schedule.check().map_err(|e| anyhow::anyhow!("--warmup-share/--final-lr-share: {e}"))?;
     let bar = ProgressBar::new(0)
         .with_style(ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} batches {elapsed} (eta {eta})")?);
     let checkpoint_dir = a.out.join("checkpoint");

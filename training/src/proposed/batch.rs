@@ -1,7 +1,7 @@
 //! A batch of training episodes as anchor-stream rows, with anchor dropout.
 
 use burn::tensor::{Device, Tensor};
-use denoisers::proposed::{Streams, TrainConfig};
+use denoisers::proposed::{Pretext, Streams, TrainConfig};
 use formats::dataset::Dataset;
 use ndarray::Axis;
 
@@ -11,6 +11,12 @@ pub(super) struct Batch {
     pub(super) d_obs: Tensor<2>,
     pub(super) d_gt: Tensor<2>,
     pub(super) sup_weight: Tensor<2>,
+    /// Each row's last range observed at least the forecast horizon before
+    /// (0 where none).
+    pub(super) d_base: Tensor<2>,
+    /// 1 where a sample is observed and has such a range: what the forecast
+    /// pretext predicts.
+    pub(super) forecast_mask: Tensor<2>,
     /// Sums that normalise the losses: observed samples, supervision
     /// weight, and observed samples after the first step.
     pub(super) sums: Sums,
@@ -23,6 +29,7 @@ pub(super) struct Sums {
     pub(super) observed: f64,
     pub(super) supervised: f64,
     pub(super) predicted: f64,
+    pub(super) forecast: f64,
 }
 
 impl std::ops::Add for Sums {
@@ -32,6 +39,7 @@ impl std::ops::Add for Sums {
             observed: self.observed + o.observed,
             supervised: self.supervised + o.supervised,
             predicted: self.predicted + o.predicted,
+            forecast: self.forecast + o.forecast,
         }
     }
 }
@@ -55,25 +63,89 @@ pub(super) fn drop_anchors(mask: &mut ndarray::Array3<f32>, episodes: &[usize], 
     }
 }
 
+/// For each sample, its stream's last range observed at least `horizon`
+/// steps before [B,T,N] (0 where none), and the mask of the observed samples
+/// that have one.
+fn earlier_ranges(
+    d_obs: &ndarray::Array3<f32>,
+    mask: &ndarray::Array3<f32>,
+    horizon: usize,
+) -> (ndarray::Array3<f32>, ndarray::Array3<f32>) {
+    let (mut base, mut has) = (ndarray::Array3::zeros(d_obs.raw_dim()), ndarray::Array3::zeros(d_obs.raw_dim()));
+    let (b, t, n) = d_obs.dim();
+    let horizon = horizon.max(1);
+    for e in 0..b {
+        for s in 0..n {
+            let mut last: Option<f32> = None;
+            for k in horizon..t {
+                let source = k - horizon;
+                if mask[[e, source, s]] > 0.0 {
+                    last = Some(d_obs[[e, source, s]]);
+                }
+                if let Some(value) = last {
+                    base[[e, k, s]] = value;
+                    has[[e, k, s]] = mask[[e, k, s]];
+                }
+            }
+        }
+    }
+    (base, has)
+}
+
 pub(super) fn batch(data: &Dataset, episodes: &[usize], cfg: &TrainConfig, salt: u64, device: &Device) -> Batch {
     let pick = |a: &ndarray::Array3<f32>| a.select(Axis(0), episodes);
     let mut mask = data.mask.select(Axis(0), episodes).mapv(f32::from);
     drop_anchors(&mut mask, episodes, cfg, salt);
     let nlos = data.nlos.select(Axis(0), episodes).mapv(f32::from);
     let sup = &mask * &nlos.mapv(|n| (1.0 - n) + cfg.alpha * n);
-    let sums = Sums {
+    let mut sums = Sums {
         observed: mask.iter().map(|&m| f64::from(m)).sum(),
         supervised: sup.iter().map(|&w| f64::from(w)).sum(),
         predicted: mask.slice(ndarray::s![.., 1.., ..]).iter().map(|&m| f64::from(m)).sum(),
+        forecast: 0.0,
     };
     let d_obs = pick(&data.d_obs);
+    let horizon = match cfg.pretext {
+        Pretext::Forecast { steps } => steps,
+        Pretext::Reconstruct => 1,
+    };
+    let (d_base, forecast) = earlier_ranges(&d_obs, &mask, horizon);
+    sums.forecast = forecast.iter().map(|&m| f64::from(m)).sum();
     let pose = cfg.model.pose_encoding.encode_episodes(pick(&data.pose).view());
     let streams = Streams::new(pose.view(), d_obs.view(), mask.view(), cfg.model.range_step, device);
     Batch {
         d_obs: streams.gather(d_obs.view()),
         d_gt: streams.gather(pick(&data.d_gt).view()),
         sup_weight: streams.gather(sup.view()),
+        d_base: streams.gather(d_base.view()),
+        forecast_mask: streams.gather(forecast.view()),
         streams,
         sums,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_base_is_the_last_range_observed_a_horizon_before() {
+        // One episode, six steps, two slots; slot 1 observed at steps 1 and 3 only.
+        let d = ndarray::Array3::from_shape_fn((1, 6, 2), |(_, k, s)| (10 * s + k) as f32);
+        let mut mask = ndarray::Array3::ones((1, 6, 2));
+        for k in [0, 2, 4, 5] {
+            mask[[0, k, 1]] = 0.0;
+        }
+        let (base, has) = earlier_ranges(&d, &mask, 1);
+        assert_eq!(base.slice(ndarray::s![0, .., 0]).to_vec(), [0.0, 0.0, 1.0, 2.0, 3.0, 4.0]);
+        assert_eq!(has.slice(ndarray::s![0, .., 0]).to_vec(), [0.0, 1.0, 1.0, 1.0, 1.0, 1.0]);
+        assert_eq!(base.slice(ndarray::s![0, .., 1]).to_vec(), [0.0, 0.0, 11.0, 11.0, 13.0, 13.0]);
+        assert_eq!(has.slice(ndarray::s![0, .., 1]).to_vec(), [0.0, 0.0, 0.0, 1.0, 0.0, 0.0]);
+        let (base, has) = earlier_ranges(&d, &mask, 2);
+        assert_eq!(base.slice(ndarray::s![0, .., 0]).to_vec(), [0.0, 0.0, 0.0, 1.0, 2.0, 3.0]);
+        assert_eq!(has.slice(ndarray::s![0, .., 0]).to_vec(), [0.0, 0.0, 1.0, 1.0, 1.0, 1.0]);
+        // Slot 1 at step 3: its last range two or more steps before is step 1's.
+        assert_eq!(base.slice(ndarray::s![0, .., 1]).to_vec(), [0.0, 0.0, 0.0, 11.0, 11.0, 13.0]);
+        assert_eq!(has.slice(ndarray::s![0, .., 1]).to_vec(), [0.0, 0.0, 0.0, 1.0, 0.0, 0.0]);
     }
 }

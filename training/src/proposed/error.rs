@@ -22,6 +22,9 @@ pub enum TrainError {
     /// `anchor_dropout` is not a probability below 1.
     #[error("anchor_dropout must be in [0, 1), got {0}")]
     AnchorDropout(f32),
+    /// A setting out of its range (the learning-rate schedule, the forecast horizon), named.
+    #[error("{0}")]
+    Setting(String),
     /// A split has no episode.
     #[error("the {split} split is empty")]
     EmptySplit {

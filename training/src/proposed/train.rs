@@ -7,14 +7,17 @@
 //! * Stage 2, ground truth: the Huber loss of `d_hat` against `d_gt` weighted
 //!   by `w = m [(1 - n) + alpha n]`, plus `lambda_pred L_pred`.
 //!
-//! Adam, seeded (weights and batch order from ChaCha8).
-//! After every epoch the validation range MSE is measured; the stage-2 epoch
-//! with the lowest one is kept. A non-finite loss stops training with the
+//! Adam, seeded (weights and batch order from ChaCha8), its rate moved
+//! within each stage by [`TrainConfig::lr_schedule`] (warm-up and cosine
+//! decay by default). After every epoch the validation range MSE and IoU
+//! are measured; the stage-2 epochs with the best of each are kept, and with
+//! a [`TrainConfig::patience`] stage 2 ends once neither has improved for
+//! that many epochs. A non-finite loss stops training with the
 //! stage, epoch and batch named, and no model is returned.
 
 use burn::module::Module;
 use burn::tensor::Device;
-use denoisers::proposed::{EpochRecord, ProposedNet, TrainConfig};
+use denoisers::proposed::{Diagnostics, EpochRecord, Pretext, ProposedNet, TrainConfig};
 use formats::dataset::Dataset;
 use indicatif::ProgressBar;
 
@@ -23,7 +26,7 @@ use super::checkpoint::{
     checkpoint_file, first_difference, remove_stale, save_net, write_atomically,
 };
 use super::{TrainError, Trainer, validate};
-use crate::fit::{Best, EpochAt, EpochEnd, Kept, Learner, Schedule, Scores, Start, fit};
+use crate::fit::{Best, EpochAt, EpochEnd, Kept, Learner, Schedule, Scores, Start, StepAt, fit};
 
 /// What training returns: the two kept checkpoints and the record.
 #[derive(Debug)]
@@ -47,6 +50,8 @@ struct ProposedLearner<'a> {
     plain: Device,
     checkpoints: Option<Checkpoints<'a>>,
     state: Progress,
+    /// The last validation's stage-1 terms, for the epoch's record.
+    diagnostics: Option<Diagnostics>,
 }
 
 impl Learner for ProposedLearner<'_> {
@@ -57,13 +62,15 @@ impl Learner for ProposedLearner<'_> {
         self.trainer.start_epoch(at.index);
     }
 
-    fn step(&mut self, at: EpochAt, indices: &[usize]) -> Result<f32, TrainError> {
-        Ok(self.trainer.step(self.train, indices, at.stage).unwrap_or_else(|loss| loss))
+    fn step(&mut self, at: StepAt, indices: &[usize]) -> Result<f32, TrainError> {
+        let rate = self.trainer.config().learning_rate * self.trainer.config().lr_schedule.factor(at.step, at.steps);
+        Ok(self.trainer.step(self.train, indices, at.epoch.stage, rate).unwrap_or_else(|loss| loss))
     }
 
     fn validate(&mut self, _at: EpochAt) -> Result<(ProposedNet, Scores), TrainError> {
         let frozen = self.trainer.net().ok_or(TrainError::NoStage2)?;
         let (mse_m2, iou) = validate(&frozen, self.trainer.config().model.pose_encoding, self.val, &self.plain)?;
+        self.diagnostics = Some(super::validate::diagnose(&frozen, self.trainer.config(), self.val, &self.plain));
         Ok((frozen, Scores { mse_m2, iou }))
     }
 
@@ -75,6 +82,7 @@ impl Learner for ProposedLearner<'_> {
             val_mse_m2: end.scores.mse_m2,
             val_iou: end.scores.iou,
             train_secs: end.train_secs,
+            diagnostics: self.diagnostics.take(),
         });
         self.state.best_range = best.mse.as_ref().map(|k| (k.index, k.score));
         self.state.best_iou = best.iou.as_ref().map(|k| (k.index, k.score));
@@ -127,12 +135,21 @@ pub fn train_proposed(
     if !(0.0..1.0).contains(&cfg.anchor_dropout) {
         return Err(TrainError::AnchorDropout(cfg.anchor_dropout));
     }
+    cfg.lr_schedule.check().map_err(TrainError::Setting)?;
     let episodes = train.shape().episodes;
     if episodes == 0 {
         return Err(TrainError::EmptySplit { split: "train" });
     }
     if val.shape().episodes == 0 {
         return Err(TrainError::EmptySplit { split: "val" });
+    }
+    if let Pretext::Forecast { steps } = cfg.pretext
+        && (steps == 0 || steps >= train.shape().steps)
+    {
+        return Err(TrainError::Setting(format!(
+            "pretext forecast steps = {steps}: must be from 1 to the episodes' {} steps less one",
+            train.shape().steps
+        )));
     }
     let mut trainer = Trainer::new(cfg);
     let fresh = trainer.net().ok_or(TrainError::NoStage2)?;
@@ -161,9 +178,10 @@ pub fn train_proposed(
             state = saved;
         }
     }
-    let mut learner = ProposedLearner { trainer, train, val, plain: Device::flex(), checkpoints, state };
+    let mut learner =
+        ProposedLearner { trainer, train, val, plain: Device::flex(), checkpoints, state, diagnostics: None };
     let stages = [cfg.stage1_epochs, cfg.stage2_epochs];
-    let schedule = Schedule { stages: &stages, samples: episodes, batch: cfg.batch_episodes };
+    let schedule = Schedule { stages: &stages, samples: episodes, batch: cfg.batch_episodes, patience: cfg.patience };
     let best = fit(&mut learner, schedule, &mut formats::rng_for(cfg.seed, 0), start, progress)?;
     let best_range = best.mse.ok_or(TrainError::NoStage2)?.model;
     let best_iou = best.iou.map_or_else(|| best_range.clone(), |k| k.model);

@@ -50,7 +50,7 @@ impl Trainer {
         self.epoch_salt = index as u64 + 1;
     }
 
-    /// One Adam step of `stage` (1 or 2) on the episodes `chunk` of `data`;
+    /// One Adam step of `stage` (1 or 2) at `learning_rate` on the episodes `chunk` of `data`;
     /// returns the loss before the step, or the non-finite loss untouched
     /// (the network is then left as it was). A chunk without any observed
     /// sample changes nothing and returns 0.
@@ -58,7 +58,7 @@ impl Trainer {
     /// The chunk is cut into `cfg.workers` parts whose forward and backward
     /// passes run on their own threads; each part's loss is normalised by
     /// the whole chunk's sums, so the summed gradients are the chunk's.
-    pub fn step(&mut self, data: &Dataset, chunk: &[usize], stage: u8) -> Result<f32, f32> {
+    pub fn step(&mut self, data: &Dataset, chunk: &[usize], stage: u8, learning_rate: f64) -> Result<f32, f32> {
         let cfg = self.cfg;
         let parts: Vec<Batch> = chunk
             .chunks(chunk.len().div_ceil(cfg.workers.max(1)).max(1))
@@ -96,7 +96,7 @@ impl Trainer {
                 }
             }
         }
-        self.net = Some(self.optim.step(cfg.learning_rate, net, grads));
+        self.net = Some(self.optim.step(learning_rate, net, grads));
         Ok(value)
     }
 

@@ -30,7 +30,7 @@ pub use formats::RangeTarget;
 pub use model::{Criterion, Kept, MAX_WIDTH, MethodTag, ModelError, ModelFile, ProposedDenoiser};
 pub use net::{Outputs, ProposedNet, Streams};
 pub use pose::{POSE_ENCODINGS, PoseEncoder, PoseEncoding};
-pub use record::{EpochRecord, TrainConfig};
+pub use record::{Diagnostics, EpochRecord, LrSchedule, Pretext, TrainConfig};
 pub use stream::{StreamNet, StreamState};
 
 /// Ranges and positions are divided by this before entering the network.

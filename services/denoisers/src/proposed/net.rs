@@ -321,6 +321,33 @@ impl ProposedNet {
         Outputs { d_hat, h_pred, h_local }
     }
 
+    /// The forecast pretext's ranges [T-k,R] for steps k.. (see
+    /// [`super::record::Pretext::Forecast`], `k = horizon`, at least 1):
+    /// at step t the decoder sees the latent that has consumed the steps up
+    /// to t-k, its set context, and the pose at t, and is residual on
+    /// `d_base[t]` (the row's last range observed at or before t-k); the
+    /// same-step feature, if any, is zeroed. 0 where `mask` [T,R] is.
+    pub fn forecast(
+        &self,
+        out: &Outputs,
+        s: &Streams,
+        d_base: Tensor<2>,
+        mask: Tensor<2>,
+        horizon: usize,
+    ) -> Tensor<2> {
+        let [t, _, _] = out.h_pred.dims();
+        let k = horizon.clamp(1, t.saturating_sub(1).max(1));
+        let n = t - k;
+        // h_pred[j] has consumed the steps before j: j = t-k+1 has consumed t-k.
+        let latent = out.h_pred.clone().narrow(0, 1, n);
+        let c = self.context(out.h_pred.clone(), s).narrow(0, 1, n);
+        let mut parts = vec![latent.clone(), c, s.pose.clone().narrow(0, k, n)];
+        if self.same_step_feature {
+            parts.push(latent.zeros_like());
+        }
+        self.decode::<2, 3>(Tensor::cat(parts, 2), d_base.narrow(0, k, n), mask.narrow(0, k, n))
+    }
+
     /// Denoised ranges [B,T,N] of a batch: pose [B,T,2], ranges and mask [B,T,N].
     pub fn denoise(
         &self,
