@@ -1,5 +1,7 @@
-//! The orderings the paper reports among the baselines (section 5), checked
-//! on our reports: where ours differs, the results page says so.
+//! The orderings the paper reports among the baselines (section 5) and its
+//! claims about its own model (section 6: best range MSE and IoU, flat
+//! under permutation and dropout, the pose-noise order, the ablation order),
+//! checked on our reports: where ours differs, the results page says so.
 
 use serde::Serialize;
 
@@ -110,4 +112,220 @@ pub fn markdown(checks: &[Check]) -> String {
         out.push_str(&format!("| {} | **{}** | {} |\n", c.claim, c.verdict, c.evidence));
     }
     out
+}
+
+/// What the checks on the proposed model read of one method's evaluation.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Figures {
+    /// Method name.
+    pub name: String,
+    /// Overall and NLOS MSE, m^2.
+    pub overall_m2: f64,
+    /// NLOS MSE, m^2.
+    pub nlos_m2: f64,
+    /// Polygon IoU, mean over the permutations.
+    pub permutation_iou: f64,
+    /// Standard deviation of the overall MSE over the permutations, m^2.
+    pub permutation_std_m2: f64,
+    /// (dropout rate, overall MSE).
+    pub dropout: Vec<(f64, f64)>,
+    /// (pose-noise sd, overall MSE).
+    pub pose_noise: Vec<(f64, f64)>,
+}
+
+impl Figures {
+    /// Of a method's report entry.
+    pub fn of(m: &MethodReport) -> Self {
+        Self {
+            name: m.name.clone(),
+            overall_m2: m.eval.range.overall.mse_m2,
+            nlos_m2: m.eval.range.nlos.mse_m2,
+            permutation_iou: m.eval.permutation_iou.mean,
+            permutation_std_m2: m.eval.permutation_mse.std,
+            dropout: m.eval.dropout.iter().map(|p| (p.level, p.mse_m2)).collect(),
+            pose_noise: m.eval.pose_noise.iter().map(|p| (p.level, p.mse_m2)).collect(),
+        }
+    }
+}
+
+/// The proposed model's name in reports.
+pub const PROPOSED: &str = "proposed";
+
+/// The pose-conditioned baselines the pose-noise claim compares against.
+const POSE_CONDITIONED: [&str; 2] = ["posemlp", "posekalman"];
+
+fn best_by(methods: &[Figures], key: impl Fn(&Figures) -> f64, lowest: bool) -> Option<&Figures> {
+    methods.iter().filter(|m| key(m).is_finite()).min_by(|a, b| {
+        let (a, b) = (key(a), key(b));
+        if lowest { a.total_cmp(&b) } else { b.total_cmp(&a) }
+    })
+}
+
+fn ranking(methods: &[Figures], key: impl Fn(&Figures) -> f64, decimals: usize) -> String {
+    methods.iter().map(|m| format!("{} {:.*}", m.name, decimals, key(m))).collect::<Vec<_>>().join(", ")
+}
+
+/// The paper's claims about its own model (sections 6.2-6.4), on the
+/// challenging regime's methods and the component ablation (variant name
+/// and test overall MSE: the full model, then without pretraining, without
+/// context, without pose, in that order).
+pub fn proposed_checks(methods: &[Figures], ablation: &[(&str, f64)]) -> Vec<Check> {
+    let mut out = Vec::new();
+    let proposed = methods.iter().find(|m| m.name == PROPOSED);
+    let missing = |claim| Check { claim, verdict: "not evaluated", evidence: "the proposed model is missing".into() };
+    let mut best_claim = |claim, key: fn(&Figures) -> f64, lowest: bool, decimals: usize| {
+        out.push(match (proposed, best_by(methods, key, lowest)) {
+            (Some(_), Some(best)) => {
+                Check { claim, verdict: verdict(best.name == PROPOSED), evidence: ranking(methods, key, decimals) }
+            }
+            _ => missing(claim),
+        });
+    };
+    best_claim("challenging: the proposed model has the lowest overall MSE of all methods", |m| m.overall_m2, true, 4);
+    best_claim("challenging: the proposed model has the lowest NLOS MSE of all methods", |m| m.nlos_m2, true, 4);
+    best_claim(
+        "challenging: the proposed model has the highest polygon IoU of all methods (mean over permutations; IoU, not MSE)",
+        |m| m.permutation_iou,
+        false,
+        3,
+    );
+    let claim =
+        "challenging: the proposed model is flat under permutation and below every baseline at every dropout rate";
+    out.push(match proposed {
+        Some(p) => {
+            let flat = p.permutation_std_m2 <= 1e-4 * p.overall_m2.max(1e-9);
+            let above: Vec<String> = p
+                .dropout
+                .iter()
+                .flat_map(|&(level, mse)| {
+                    BASELINES.iter().filter_map(move |&b| {
+                        let other = methods.iter().find(|m| m.name == b)?;
+                        let theirs = other.dropout.iter().find(|(l, _)| (l - level).abs() < 1e-9)?.1;
+                        (theirs <= mse).then(|| format!("{b} {theirs:.4} at {level}"))
+                    })
+                })
+                .collect();
+            Check {
+                claim,
+                verdict: verdict(flat && above.is_empty() && !p.dropout.is_empty()),
+                evidence: format!(
+                    "permutation std {:.2e}; dropout {}; at or below it: {}",
+                    p.permutation_std_m2,
+                    p.dropout.iter().map(|(l, v)| format!("{l} {v:.4}")).collect::<Vec<_>>().join(", "),
+                    if above.is_empty() { "none".to_string() } else { above.join(", ") }
+                ),
+            }
+        }
+        None => missing(claim),
+    });
+    let claim =
+        "challenging: the proposed model stays the most accurate pose-conditioned method at every pose-noise level";
+    out.push(match proposed {
+        Some(p) if !p.pose_noise.is_empty() => {
+            let beaten: Vec<String> = p
+                .pose_noise
+                .iter()
+                .flat_map(|&(level, mse)| {
+                    POSE_CONDITIONED.iter().filter_map(move |&b| {
+                        let other = methods.iter().find(|m| m.name == b)?;
+                        let theirs = other.pose_noise.iter().find(|(l, _)| (l - level).abs() < 1e-9)?.1;
+                        (theirs <= mse).then(|| format!("{b} {theirs:.4} at {level} m"))
+                    })
+                })
+                .collect();
+            Check {
+                claim,
+                verdict: verdict(beaten.is_empty()),
+                evidence: format!(
+                    "proposed {}; at or below it: {}",
+                    p.pose_noise.iter().map(|(l, v)| format!("{l} m {v:.4}")).collect::<Vec<_>>().join(", "),
+                    if beaten.is_empty() { "none".to_string() } else { beaten.join(", ") }
+                ),
+            }
+        }
+        _ => missing(claim),
+    });
+    let claim = "challenging ablation: removing pose hurts most, then context, then pretraining (overall MSE)";
+    out.push(if ablation.len() == 4 {
+        let rising = ablation.windows(2).all(|w| w[0].1 < w[1].1);
+        Check {
+            claim,
+            verdict: verdict(rising),
+            evidence: ablation.iter().map(|(v, m)| format!("{v} {m:.4}")).collect::<Vec<_>>().join(" < "),
+        }
+    } else {
+        Check { claim, verdict: "not evaluated", evidence: "the ablation needs four variants".into() }
+    });
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn figures(name: &str, overall: f64, nlos: f64, iou: f64, scale: f64) -> Figures {
+        Figures {
+            name: name.into(),
+            overall_m2: overall,
+            nlos_m2: nlos,
+            permutation_iou: iou,
+            permutation_std_m2: if name == PROPOSED || name.contains("kalman") { 0.0 } else { overall },
+            dropout: [0.1, 0.5].iter().map(|&l| (l, overall * (1.0 + scale * l))).collect(),
+            pose_noise: [0.25, 0.5].iter().map(|&l| (l, overall * (1.0 + scale * l))).collect(),
+        }
+    }
+
+    fn paper_like() -> Vec<Figures> {
+        vec![
+            figures("raw", 6.6, 8.1, 0.20, 0.0),
+            figures("kalman", 4.1, 4.8, 0.26, 0.0),
+            figures("mlp", 3.0, 3.5, 0.25, 60.0),
+            figures("posemlp", 2.0, 2.4, 0.22, 90.0),
+            figures("posekalman", 1.8, 2.1, 0.29, 0.5),
+            figures(PROPOSED, 0.669, 0.707, 0.313, 0.6),
+        ]
+    }
+
+    const PAPER_ABLATION: [(&str, f64); 4] =
+        [("Full model", 0.669), ("w/o pretraining", 0.937), ("w/o context", 1.079), ("w/o pose", 6.810)];
+
+    #[test]
+    fn the_papers_own_figures_pass_every_claim() {
+        let checks = proposed_checks(&paper_like(), &PAPER_ABLATION);
+        assert_eq!(checks.len(), 6);
+        for c in &checks {
+            assert_eq!(c.verdict, "holds", "{}: {}", c.claim, c.evidence);
+        }
+    }
+
+    #[test]
+    fn each_claim_differs_when_its_figure_says_so() {
+        let verdicts = |methods: &[Figures], ablation: &[(&str, f64)]| -> Vec<&'static str> {
+            proposed_checks(methods, ablation).iter().map(|c| c.verdict).collect()
+        };
+        // PoseKalman better on NLOS only.
+        let mut m = paper_like();
+        m[4].nlos_m2 = 0.5;
+        assert_eq!(verdicts(&m, &PAPER_ABLATION), ["holds", "differs", "holds", "holds", "holds", "holds"]);
+        // Raw maps better: the IoU claim fails.
+        let mut m = paper_like();
+        m[0].permutation_iou = 0.4;
+        assert_eq!(verdicts(&m, &PAPER_ABLATION)[2], "differs");
+        // Not flat under permutation.
+        let mut m = paper_like();
+        m[5].permutation_std_m2 = 0.01;
+        assert_eq!(verdicts(&m, &PAPER_ABLATION)[3], "differs");
+        // PoseKalman more accurate at 0.5 m pose noise.
+        let mut m = paper_like();
+        m[5].pose_noise[1].1 = 2.5;
+        let checks = proposed_checks(&m, &PAPER_ABLATION);
+        assert_eq!(checks[4].verdict, "differs");
+        assert!(checks[4].evidence.contains("posekalman"), "{}", checks[4].evidence);
+        // Pretraining that does not help.
+        let ablation = [("Full model", 1.291), ("w/o pretraining", 1.276), ("w/o context", 1.320), ("w/o pose", 7.8)];
+        assert_eq!(verdicts(&paper_like(), &ablation)[5], "differs");
+        // Without the proposed model nothing is evaluated.
+        let m: Vec<Figures> = paper_like().into_iter().filter(|f| f.name != PROPOSED).collect();
+        assert!(verdicts(&m, &[])[..5].iter().all(|v| *v == "not evaluated"));
+    }
 }

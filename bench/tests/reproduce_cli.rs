@@ -29,6 +29,8 @@ fn the_quick_reproduction_trains_evaluates_and_writes_every_table() {
         "as written (hh, c, p)",
         "with the same-step feature (hh, c, p, h)",
         "Component ablation",
+        "the proposed model has the lowest overall MSE of all methods",
+        "removing pose hurts most, then context, then pretraining",
         "w/o pretraining",
         "w/o context (runtime)",
         "w/o pose (runtime)",

@@ -325,7 +325,10 @@ fn main() -> anyhow::Result<()> {
         decoder_rows.push((v.clone(), val_mse, val_iou, test_mse));
     }
 
-    let checks = orderings::checks(&reports[0], &reports[1]);
+    let mut checks = orderings::checks(&reports[0], &reports[1]);
+    let figures: Vec<orderings::Figures> = reports[0].methods.iter().map(orderings::Figures::of).collect();
+    let ablated: Vec<(&str, f64)> = rows.iter().map(|r| (r.variant, r.mse_overall_m2)).collect();
+    checks.extend(orderings::proposed_checks(&figures, &ablated));
     let notes = std::fs::read_to_string(a.docs.join("results-notes.md")).unwrap_or_default();
     let command = if a.quick {
         "cargo run --release -p bench --bin reproduce -- --quick".to_string()
