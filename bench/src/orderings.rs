@@ -165,6 +165,29 @@ fn ranking(methods: &[Figures], key: impl Fn(&Figures) -> f64, decimals: usize) 
     methods.iter().map(|m| format!("{} {:.*}", m.name, decimals, key(m))).collect::<Vec<_>>().join(", ")
 }
 
+/// `p`'s stress series as text, and the `rivals` at or below it at one of
+/// its levels (`none` when no rival is).
+fn stressed(
+    p: &Figures,
+    methods: &[Figures],
+    rivals: &[&str],
+    series: fn(&Figures) -> &[(f64, f64)],
+    unit: &str,
+) -> (String, String) {
+    let text = series(p).iter().map(|(l, v)| format!("{l}{unit} {v:.4}")).collect::<Vec<_>>().join(", ");
+    let beaten: Vec<String> = series(p)
+        .iter()
+        .flat_map(|&(level, mse)| {
+            rivals.iter().filter_map(move |&b| {
+                let other = methods.iter().find(|m| m.name == b)?;
+                let theirs = series(other).iter().find(|(l, _)| (l - level).abs() < 1e-9)?.1;
+                (theirs <= mse).then(|| format!("{b} {theirs:.4} at {level}{unit}"))
+            })
+        })
+        .collect();
+    (text, if beaten.is_empty() { "none".to_string() } else { beaten.join(", ") })
+}
+
 /// The paper's claims about its own model (sections 6.2-6.4), on the
 /// challenging regime's methods and the component ablation (variant name
 /// and test overall MSE: the full model, then without pretraining, without
@@ -194,25 +217,13 @@ pub fn proposed_checks(methods: &[Figures], ablation: &[(&str, f64)]) -> Vec<Che
     out.push(match proposed {
         Some(p) => {
             let flat = p.permutation_std_m2 <= 1e-4 * p.overall_m2.max(1e-9);
-            let above: Vec<String> = p
-                .dropout
-                .iter()
-                .flat_map(|&(level, mse)| {
-                    BASELINES.iter().filter_map(move |&b| {
-                        let other = methods.iter().find(|m| m.name == b)?;
-                        let theirs = other.dropout.iter().find(|(l, _)| (l - level).abs() < 1e-9)?.1;
-                        (theirs <= mse).then(|| format!("{b} {theirs:.4} at {level}"))
-                    })
-                })
-                .collect();
+            let (series, rivals) = stressed(p, methods, &BASELINES, |m| &m.dropout, "");
             Check {
                 claim,
-                verdict: verdict(flat && above.is_empty() && !p.dropout.is_empty()),
+                verdict: verdict(flat && rivals == "none" && !p.dropout.is_empty()),
                 evidence: format!(
-                    "permutation std {:.2e}; dropout {}; at or below it: {}",
-                    p.permutation_std_m2,
-                    p.dropout.iter().map(|(l, v)| format!("{l} {v:.4}")).collect::<Vec<_>>().join(", "),
-                    if above.is_empty() { "none".to_string() } else { above.join(", ") }
+                    "permutation std {:.2e}; dropout {series}; at or below it: {rivals}",
+                    p.permutation_std_m2
                 ),
             }
         }
@@ -222,25 +233,11 @@ pub fn proposed_checks(methods: &[Figures], ablation: &[(&str, f64)]) -> Vec<Che
         "challenging: the proposed model stays the most accurate pose-conditioned method at every pose-noise level";
     out.push(match proposed {
         Some(p) if !p.pose_noise.is_empty() => {
-            let beaten: Vec<String> = p
-                .pose_noise
-                .iter()
-                .flat_map(|&(level, mse)| {
-                    POSE_CONDITIONED.iter().filter_map(move |&b| {
-                        let other = methods.iter().find(|m| m.name == b)?;
-                        let theirs = other.pose_noise.iter().find(|(l, _)| (l - level).abs() < 1e-9)?.1;
-                        (theirs <= mse).then(|| format!("{b} {theirs:.4} at {level} m"))
-                    })
-                })
-                .collect();
+            let (series, rivals) = stressed(p, methods, &POSE_CONDITIONED, |m| &m.pose_noise, " m");
             Check {
                 claim,
-                verdict: verdict(beaten.is_empty()),
-                evidence: format!(
-                    "proposed {}; at or below it: {}",
-                    p.pose_noise.iter().map(|(l, v)| format!("{l} m {v:.4}")).collect::<Vec<_>>().join(", "),
-                    if beaten.is_empty() { "none".to_string() } else { beaten.join(", ") }
-                ),
+                verdict: verdict(rivals == "none"),
+                evidence: format!("proposed {series}; at or below it: {rivals}"),
             }
         }
         _ => missing(claim),
