@@ -67,9 +67,13 @@ fn a_simulated_drive_maps_the_cones_and_loses_nothing() {
     validator.validate(&feed).unwrap_or_else(|e| panic!("WZDx feed invalid: {e:#?}"));
     assert_eq!(feed["features"].as_array().unwrap().len(), 4);
 
-    // The recording is a valid .rrd holding the map entities.
+    // The recording is a valid .rrd holding the map entities (written without Rerun's chunk manifest, by default).
     let rrd = dir.join("run.rrd");
-    let verify = std::process::Command::new(rerun_cli()).args(["rrd", "verify"]).arg(&rrd).output().unwrap();
+    let verify = std::process::Command::new(rerun_cli())
+        .args(["rrd", "verify", "--check-footers", "false"])
+        .arg(&rrd)
+        .output()
+        .unwrap();
     assert!(verify.status.success(), "rerun rrd verify: {}", String::from_utf8_lossy(&verify.stderr));
     let stats = std::process::Command::new(rerun_cli()).args(["rrd", "stats"]).arg(&rrd).output().unwrap();
     assert!(stats.status.success());

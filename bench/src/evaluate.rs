@@ -70,6 +70,9 @@ pub struct Evaluation {
     pub range: RangeMetrics,
     /// Episode-weighted MSE with its bootstrap 95 % interval.
     pub episode_mse: Interval,
+    /// Polygon IoU over the non-degenerate test episodes with its
+    /// bootstrap 95 % interval (the same resampling as `episode_mse`).
+    pub episode_iou: Interval,
     /// Downstream maps on the unperturbed test split.
     pub map: MapSummary,
     /// The same maps solved with the robust (Huber IRLS) loss.
@@ -113,6 +116,8 @@ pub fn evaluate(
     let range = range_metrics(test, d_hat);
     let episode_mse = bootstrap_mean(&range.episode_mse, RESAMPLES, settings.seed);
     let mapped = map_split(test, d_hat, settings.oracle)?;
+    let ious: Vec<f64> = mapped.iou.iter().flatten().copied().collect();
+    let episode_iou = bootstrap_mean(&ious, RESAMPLES, settings.seed);
     let robust = SolverOptions::default().with_loss(Loss::Huber);
     let map_robust = map_split_with(test, d_hat, settings.oracle, &robust)?.summary();
     let spearman_mse_iou = paired(&range.episode_mse, &mapped.iou);
@@ -148,6 +153,7 @@ pub fn evaluate(
     let evaluation = Evaluation {
         range,
         episode_mse,
+        episode_iou,
         map: mapped.summary(),
         map_robust,
         spearman_mse_iou,

@@ -167,13 +167,19 @@ pub fn markdown(r: &Report) -> String {
         |p| p.stress.map(|p| vec![p[0], p[1], p[2], p[3], p[4], nan]),
     ));
 
-    out.push_str("\n## Episode bootstrap (table bootstrap_main): episode-weighted MSE [95 % CI]\n\n| method | ours | paper |\n|---|---|---|\n");
+    out.push_str(
+        "\n## Episode bootstrap (table bootstrap_main): episode-weighted MSE and polygon IoU [95 % CI]\n\n\
+         | method | MSE, ours | MSE, paper | IoU, ours (non-degenerate episodes) |\n|---|---|---|---|\n",
+    );
     for m in &r.methods {
-        let i = &m.eval.episode_mse;
+        let (i, u) = (&m.eval.episode_mse, &m.eval.episode_iou);
         let paper = paper::row(&r.regime, &m.name)
             .bootstrap
             .map_or("-".into(), |p| format!("{:.4} [{:.4}, {:.4}]", p[0], p[1], p[2]));
-        out.push_str(&format!("| {} | {:.4} [{:.4}, {:.4}] | {paper} |\n", m.name, i.mean, i.lo, i.hi));
+        out.push_str(&format!(
+            "| {} | {:.4} [{:.4}, {:.4}] | {paper} | {:.3} [{:.3}, {:.3}] |\n",
+            m.name, i.mean, i.lo, i.hi, u.mean, u.lo, u.hi
+        ));
     }
 
     out.push_str("\n## Cone localisation and work-zone shape (tables downstream, dropout_downstream, polygon)\n\n");

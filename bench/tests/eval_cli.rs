@@ -59,8 +59,17 @@ fn evaluates_every_classical_method_and_writes_the_report() {
     assert_eq!(methods.len(), 3);
     let mse = |i: usize| methods[i]["eval"]["range"]["overall"]["mse_m2"].as_f64().expect("mse");
     assert!(mse(1) < mse(0), "the tuned Kalman filter beats the raw input");
+    for m in methods {
+        // IoU has a bootstrap interval like MSE, around the canonical mean.
+        let ci = &m["eval"]["episode_iou"];
+        let (lo, mean, hi) = (ci["lo"].as_f64().unwrap(), ci["mean"].as_f64().unwrap(), ci["hi"].as_f64().unwrap());
+        assert!(0.0 <= lo && lo < mean && mean < hi && hi <= 1.0, "{}: IoU CI {ci}", m["name"]);
+        let canonical = m["eval"]["map"]["iou_mean"].as_f64().unwrap();
+        assert!((mean - canonical).abs() < 1e-12, "{}: {mean} against {canonical}", m["name"]);
+    }
     let md = std::fs::read_to_string(out.join("report.md")).unwrap();
     assert!(md.contains("| kalman |") && md.contains("(4.1165)"), "paper figure beside ours");
+    assert!(md.contains("IoU, ours (non-degenerate episodes)"), "the IoU interval is in the report");
     std::fs::remove_dir_all(dir).unwrap();
 }
 

@@ -322,6 +322,8 @@ struct FileOut {
     rotation: Rotation,
     /// The viewer also recorded to, kept across a rotation.
     viewer: Option<rerun::external::re_uri::ProxyUri>,
+    /// Whether each segment ends with Rerun's chunk manifest.
+    footer: bool,
 }
 
 fn logged(entity: &'static str) -> impl FnOnce(RecordingStreamError) -> RecordError {
@@ -362,25 +364,32 @@ impl Recorder {
     /// Record to the `.rrd` file `out`, to the viewer at `connect` (a Rerun
     /// gRPC proxy URL such as [`DEFAULT_VIEWER_URL`]), or to both.
     /// A file rotates at [`Rotation::LARGE`] ([`Self::set_rotation`]).
-    pub fn open(out: Option<&Path>, connect: Option<&str>) -> Result<Self, RecordError> {
+    ///
+    /// With `footer`, each file segment ends with Rerun's chunk manifest
+    /// (faster random access in the viewer); Rerun builds it in memory from
+    /// every chunk the segment holds, so the recorder's memory then grows
+    /// with the segment (about 25 MiB over a 64 MiB segment of a field
+    /// drive) and falls back only when it rotates. Without it memory stays
+    /// flat; `rerun rrd optimize` adds the manifest to a file afterwards.
+    pub fn open(out: Option<&Path>, connect: Option<&str>, footer: bool) -> Result<Self, RecordError> {
         let builder = RecordingStreamBuilder::new(APPLICATION_ID);
         let viewer = connect
             .map(|url| url.parse::<rerun::external::re_uri::ProxyUri>())
             .transpose()
             .map_err(|e| RecordError::Open(RecordingStreamError::from(e)))?;
+        let file_sink = |path: &Path| {
+            rerun::sink::FileSink::with_options(path, rerun::sink::FileSinkOptions { write_footer: footer })
+                .map_err(|e| RecordError::Open(RecordingStreamError::from(e)))
+        };
         let stream = match (out, &viewer) {
             (None, None) => return Err(RecordError::NoSink),
-            (Some(path), None) => builder.save(path),
+            (Some(path), None) => builder.set_sinks((file_sink(path)?,)),
             (None, Some(_)) => builder.connect_grpc_opts(connect.unwrap_or_default()),
-            (Some(path), Some(uri)) => {
-                let file =
-                    rerun::sink::FileSink::new(path).map_err(|e| RecordError::Open(RecordingStreamError::from(e)))?;
-                builder.set_sinks((file, rerun::sink::GrpcSink::new(uri.clone())))
-            }
+            (Some(path), Some(uri)) => builder.set_sinks((file_sink(path)?, rerun::sink::GrpcSink::new(uri.clone()))),
         }
         .map_err(RecordError::Open)?;
         let mut recorder = Self::new(stream);
-        recorder.file = out.map(|path| FileOut { path: path.to_path_buf(), rotation: Rotation::LARGE, viewer });
+        recorder.file = out.map(|path| FileOut { path: path.to_path_buf(), rotation: Rotation::LARGE, viewer, footer });
         Ok(recorder)
     }
 
@@ -405,7 +414,8 @@ impl Recorder {
         // what is pending there first, then opens the new segment.
         let closed =
             runtime::rotate::close_segment(&file.path, file.rotation.keep).map_err(|e| failed(e.to_string()))?;
-        let sink = rerun::sink::FileSink::new(&file.path).map_err(|e| failed(e.to_string()))?;
+        let options = rerun::sink::FileSinkOptions { write_footer: file.footer };
+        let sink = rerun::sink::FileSink::with_options(&file.path, options).map_err(|e| failed(e.to_string()))?;
         match &file.viewer {
             None => self.stream.set_sink(Box::new(sink)),
             Some(uri) => self.stream.set_sinks((sink, rerun::sink::GrpcSink::new(uri.clone()))),

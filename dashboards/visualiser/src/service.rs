@@ -46,6 +46,13 @@ pub struct VisualiserConfig {
     /// End once no topic has had a publisher for this many seconds; 0:
     /// wait for ever.
     pub upstream_timeout_s: f64,
+    /// End each `.rrd` segment with Rerun's chunk manifest (faster random
+    /// access in the viewer). Rerun builds it in memory from every chunk of
+    /// the segment, so the visualiser's memory then grows with each segment
+    /// (about 25 MiB over a 64 MiB one) and falls back at rotation; off,
+    /// memory stays flat, and `rerun rrd optimize` adds the manifest to a
+    /// finished file.
+    pub rrd_footer: bool,
 }
 
 impl Default for VisualiserConfig {
@@ -58,6 +65,7 @@ impl Default for VisualiserConfig {
             poll_ms: 50,
             rotation: Rotation::LARGE,
             upstream_timeout_s: runtime::DEFAULT_UPSTREAM_TIMEOUT.as_secs_f64(),
+            rrd_footer: false,
         }
     }
 }
@@ -185,9 +193,15 @@ pub fn run(config: &VisualiserConfig) -> anyhow::Result<ServiceReport> {
     if let Some(out) = &config.out {
         close_earlier_recording(out, config.rotation)?;
     }
-    let mut recorder =
-        Recorder::open(config.out.as_deref(), config.connect.as_deref()).context("opening the recording")?;
+    let mut recorder = Recorder::open(config.out.as_deref(), config.connect.as_deref(), config.rrd_footer)
+        .context("opening the recording")?;
     recorder.set_rotation(config.rotation);
+    if config.out.is_some() && !config.rrd_footer {
+        tracing::info!(
+            "recording without Rerun's chunk manifest, so that memory stays flat (rrd_footer = false); \
+             `rerun rrd optimize` adds it to a finished file"
+        );
+    }
     // Not a stage: the stage only says which receive stamps our own copies get.
     let mut service = Service::new("visualiser", Stage::Mapper, &config.instance, config.report.as_deref())?;
     service.set_upstream_timeout(runtime::config::upstream_timeout(config.upstream_timeout_s)?);

@@ -22,7 +22,7 @@ fn log_bin(recorder: &mut Recorder, k: u64) {
 fn a_drive_is_recorded_as_a_valid_rrd_with_every_entity() {
     let dir = scratch_dir("drive");
     let file = dir.join("drive.rrd");
-    let mut recorder = Recorder::open(Some(&file), None).unwrap();
+    let mut recorder = Recorder::open(Some(&file), None, true).unwrap();
     // Truth first, before any frame is known: it must still show up.
     for truth in truths() {
         recorder.log_truth(&truth).unwrap();
@@ -76,11 +76,11 @@ fn a_drive_is_recorded_as_a_valid_rrd_with_every_entity() {
 
 #[test]
 fn a_recorder_needs_somewhere_to_record_to() {
-    assert!(matches!(Recorder::open(None, None), Err(RecordError::NoSink)));
-    let err = Recorder::open(None, Some("not a url")).err();
+    assert!(matches!(Recorder::open(None, None, false), Err(RecordError::NoSink)));
+    let err = Recorder::open(None, Some("not a url"), false).err();
     assert!(matches!(err, Some(RecordError::Open(_))), "{err:?}");
     let dir = scratch_dir("bad-path");
-    let err = Recorder::open(Some(&dir.join("missing/dir/x.rrd")), None).err();
+    let err = Recorder::open(Some(&dir.join("missing/dir/x.rrd")), None, false).err();
     assert!(matches!(err, Some(RecordError::Open(_))), "{err:?}");
 }
 
@@ -88,7 +88,8 @@ fn a_recorder_needs_somewhere_to_record_to() {
 fn a_recording_rotates_into_segments_that_each_open_with_the_static_entities() {
     let dir = scratch_dir("rotate");
     let file = dir.join("run.rrd");
-    let mut recorder = Recorder::open(Some(&file), None).unwrap();
+    let mut recorder = Recorder::open(Some(&file), None, false).unwrap();
+    // As the service records by default: no chunk manifest, so memory stays flat.
     recorder.set_rotation(runtime::rotate::Rotation { segment_bytes: 16 << 10, keep: 50 });
     for truth in truths() {
         recorder.log_truth(&truth).unwrap();
@@ -106,7 +107,7 @@ fn a_recording_rotates_into_segments_that_each_open_with_the_static_entities() {
     let segments = runtime::rotate::segments_oldest_first(&file);
     assert_eq!(segments.len() as u64, rotations + 1);
     for segment in &segments {
-        rrd(&["verify"], segment);
+        rrd(&["verify", "--check-footers", "false"], segment);
         let printed = rrd(&["print", "-vv"], segment);
         for entity in ["world/truth", "ranges/raw/101"] {
             assert!(printed.contains(entity), "{}: no `{entity}`", segment.display());

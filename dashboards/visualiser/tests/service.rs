@@ -76,7 +76,8 @@ fn the_service_records_every_topic_and_stops_when_the_map_ends() {
     assert!(maps.wait_for_drain(Duration::from_secs(10)), "the visualiser still holds the map topic");
 
     let file = config.out.as_deref().unwrap();
-    rrd(&["verify"], file);
+    // The service writes no chunk manifest by default (flat memory): the file must load all the same.
+    rrd(&["verify", "--check-footers", "false"], file);
     let printed = rrd(&["print", "-vv"], file);
     for entity in ["world/cones", "world/truth", "world/polygon", "ranges/denoised/101"] {
         assert!(printed.contains(entity), "`{entity}` is not in the recording");

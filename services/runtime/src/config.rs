@@ -183,10 +183,15 @@ pub fn run_service<A: clap::Parser + Serialize, C: Serialize + DeserializeOwned 
     Ok(())
 }
 
-/// Log to stderr, filtered by `RUST_LOG` (default `info`), each line tagged with the service.
+/// The filter without `RUST_LOG`: `info`, less Rerun's warning at every
+/// `.rrd` segment that it has no chunk manifest (the visualiser writes none
+/// on purpose, and says so once).
+pub const DEFAULT_LOG_FILTER: &str = "info,re_log_encoding::rrd::file_sink=error";
+
+/// Log to stderr, filtered by `RUST_LOG` (default [`DEFAULT_LOG_FILTER`]), each line tagged with the service.
 pub fn init_tracing(service: &str) {
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()
-        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(DEFAULT_LOG_FILTER));
     let _ =
         tracing_subscriber::fmt().with_env_filter(filter).with_writer(std::io::stderr).with_target(false).try_init();
     tracing::debug!(service, "tracing started");
