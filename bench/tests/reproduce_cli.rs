@@ -28,6 +28,8 @@ fn the_quick_reproduction_trains_evaluates_and_writes_every_table() {
         "The decoder question",
         "as written (hh, c, p)",
         "with the same-step feature (hh, c, p, h)",
+        "The paper's protocol beside ours",
+        "| validation IoU (the paper's) |",
         "Component ablation",
         "the proposed model has the lowest overall MSE of all methods",
         "removing pose hurts most, then context, then pretraining",
@@ -76,6 +78,9 @@ fn the_quick_reproduction_trains_evaluates_and_writes_every_table() {
     assert_eq!(page.matches("## Field evaluation").count(), 1);
     let json: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(docs.join("eval/proposed.json")).unwrap()).unwrap();
+    let protocol = json["protocol"].as_array().unwrap();
+    assert_eq!(protocol.len(), 4, "two decoders, two checkpoints each");
+    assert!(protocol.iter().all(|r| r["iou"].as_f64().is_some_and(|v| (0.0..=1.0).contains(&v))), "{protocol:?}");
     let ablation = json["ablation"].as_array().unwrap();
     assert_eq!(ablation.len(), 4);
     assert!(ablation.iter().all(|r| r["mse_overall_m2"].as_f64().is_some_and(|v| v.is_finite() && v > 0.0)));

@@ -186,6 +186,51 @@ struct AblationRow {
     paper: [f64; 3],
 }
 
+/// One row of the protocol table: a decoder variant's checkpoint, kept by
+/// one validation criterion, scored on the test split.
+#[derive(Debug, Clone, Serialize)]
+struct ProtocolRow {
+    decoder: String,
+    kept_by: &'static str,
+    epoch: Option<usize>,
+    mse_overall_m2: f64,
+    mse_nlos_m2: f64,
+    iou: f64,
+    anchor_error_m: f64,
+}
+
+/// Both decoder variants, each checkpoint (by validation MSE and by
+/// validation IoU, the paper's), scored on `test` with the oracle weights.
+fn protocol(variants: &[Variant], keep: Criterion, test: &Dataset) -> anyhow::Result<Vec<ProtocolRow>> {
+    let settings = bench::evaluate::Settings { oracle: true, seed: 0 };
+    let mut rows = Vec::new();
+    for v in variants {
+        let (other, sub) = match keep {
+            Criterion::Range => (Criterion::Iou, "best-iou"),
+            Criterion::Iou => (Criterion::Range, "best-range"),
+        };
+        for (criterion, dir) in [(keep, v.dir.clone()), (other, v.dir.join(sub))] {
+            let model = ProposedDenoiser::load(&dir)?;
+            let d_hat = bench::evaluate::denoise_all(&model, test, &settings);
+            let r = range_metrics(test, &d_hat);
+            let map = mapper::split::map_split(test, &d_hat, true)?.summary();
+            rows.push(ProtocolRow {
+                decoder: v.name.clone(),
+                kept_by: match criterion {
+                    Criterion::Range => "validation MSE",
+                    Criterion::Iou => "validation IoU (the paper's)",
+                },
+                epoch: model.file().kept.map(|k| k.epoch),
+                mse_overall_m2: r.overall.mse_m2,
+                mse_nlos_m2: r.nlos.mse_m2,
+                iou: map.iou_mean,
+                anchor_error_m: map.anchor_error_mean_m,
+            });
+        }
+    }
+    Ok(rows)
+}
+
 fn train(
     a: &Args,
     data: &Path,
@@ -325,6 +370,7 @@ fn main() -> anyhow::Result<()> {
         decoder_rows.push((v.clone(), val_mse, val_iou, test_mse));
     }
 
+    let protocol_rows = protocol(&variants, a.keep, &test)?;
     let mut checks = orderings::checks(&reports[0], &reports[1]);
     let figures: Vec<orderings::Figures> = reports[0].methods.iter().map(orderings::Figures::of).collect();
     let ablated: Vec<(&str, f64)> = rows.iter().map(|r| (r.variant, r.mse_overall_m2)).collect();
@@ -361,6 +407,25 @@ fn main() -> anyhow::Result<()> {
             if v.same_step_feature == better { "**yes**" } else { "no" }
         ));
     }
+    page.push_str(
+        "\n### The paper's protocol beside ours (challenging test split)\n\nEach decoder variant's two \
+         checkpoints: the stage-2 epoch with the lowest validation MSE and the one with the highest validation \
+         IoU (the paper keeps the latter); the tables below evaluate the variant and checkpoint named above.\n\n\
+         | decoder | kept by | stage-2 epoch | MSE overall (m^2) | MSE NLOS (m^2) | IoU | Anchor Error (m) |\n\
+         |---|---|---|---|---|---|---|\n",
+    );
+    for r in &protocol_rows {
+        page.push_str(&format!(
+            "| {} | {} | {} | {:.3} | {:.3} | {:.3} | {:.2} |\n",
+            r.decoder,
+            r.kept_by,
+            r.epoch.map_or("-".into(), |e| e.to_string()),
+            r.mse_overall_m2,
+            r.mse_nlos_m2,
+            r.iou,
+            r.anchor_error_m
+        ));
+    }
     page.push_str("\n### Component ablation (challenging test split; paper in parentheses)\n\n| variant | MSE overall (m^2) | MSE NLOS (m^2) | IoU |\n|---|---|---|---|\n");
     for r in &rows {
         page.push_str(&format!(
@@ -383,7 +448,7 @@ fn main() -> anyhow::Result<()> {
             r.regime
         ));
     }
-    let json = serde_json::json!({ "decoder": decoder_rows.iter().map(|(v, m, i, t)| serde_json::json!({"variant": v, "val_mse_m2": m, "val_iou": i, "test_mse_m2": t})).collect::<Vec<_>>(), "ablation": rows });
+    let json = serde_json::json!({ "decoder": decoder_rows.iter().map(|(v, m, i, t)| serde_json::json!({"variant": v, "val_mse_m2": m, "val_iou": i, "test_mse_m2": t})).collect::<Vec<_>>(), "protocol": protocol_rows, "ablation": rows });
     let path = a.docs.join("eval").join("proposed.json");
     std::fs::write(&path, serde_json::to_string_pretty(&json)? + "\n")
         .with_context(|| format!("writing {}", path.display()))?;
