@@ -256,9 +256,42 @@ pub fn proposed_checks(methods: &[Figures], ablation: &[(&str, f64)]) -> Vec<Che
     out
 }
 
+/// The paper's pretraining claim against the training noise: the full
+/// model's test MSE over seeds beats the w/o-pretraining one's by more than
+/// the two spreads (sample standard deviations) together.
+pub fn seeds_check(full: &[f64], without: &[f64]) -> Check {
+    let claim = "challenging: pretraining lowers the overall MSE by more than the spread over training seeds";
+    if full.len() < 2 || without.len() < 2 {
+        return Check { claim, verdict: "not evaluated", evidence: "fewer than two seeds of each".into() };
+    }
+    let stats = |v: &[f64]| {
+        let n = v.len() as f64;
+        let mean = v.iter().sum::<f64>() / n;
+        (mean, (v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt())
+    };
+    let ((f, fs), (w, ws)) = (stats(full), stats(without));
+    Check {
+        claim,
+        verdict: verdict(w - f > fs + ws),
+        evidence: format!(
+            "full {f:.4} ± {fs:.4}, w/o pretraining {w:.4} ± {ws:.4} over {} and {} seeds",
+            full.len(),
+            without.len()
+        ),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn pretraining_must_beat_the_seed_spread() {
+        assert_eq!(seeds_check(&[0.66, 0.67, 0.68], &[0.93, 0.94, 0.95]).verdict, "holds");
+        // Better on average, but inside the noise.
+        assert_eq!(seeds_check(&[1.29, 1.10, 1.45], &[1.28, 1.35, 1.40]).verdict, "differs");
+        assert_eq!(seeds_check(&[0.66], &[0.93]).verdict, "not evaluated");
+    }
 
     fn figures(name: &str, overall: f64, nlos: f64, iou: f64, scale: f64) -> Figures {
         Figures {

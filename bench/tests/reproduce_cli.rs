@@ -29,6 +29,8 @@ fn the_quick_reproduction_trains_evaluates_and_writes_every_table() {
         "as written (hh, c, p)",
         "with the same-step feature (hh, c, p, h)",
         "The paper's protocol beside ours",
+        "### Training seeds",
+        "pretraining lowers the overall MSE by more than the spread over training seeds",
         "| validation IoU (the paper's) |",
         "Component ablation",
         "the proposed model has the lowest overall MSE of all methods",
@@ -81,6 +83,11 @@ fn the_quick_reproduction_trains_evaluates_and_writes_every_table() {
     let protocol = json["protocol"].as_array().unwrap();
     assert_eq!(protocol.len(), 4, "two decoders, two checkpoints each");
     assert!(protocol.iter().all(|r| r["iou"].as_f64().is_some_and(|v| (0.0..=1.0).contains(&v))), "{protocol:?}");
+    let seeds = json["seeds"].as_array().unwrap();
+    assert_eq!(seeds.len(), 6, "three seeds of the full model and of w/o pretraining");
+    let mut seen: Vec<u64> = seeds.iter().map(|r| r["seed"].as_u64().unwrap()).collect();
+    seen.sort_unstable();
+    assert_eq!(seen, [7, 7, 8, 8, 9, 9]);
     let ablation = json["ablation"].as_array().unwrap();
     assert_eq!(ablation.len(), 4);
     assert!(ablation.iter().all(|r| r["mse_overall_m2"].as_f64().is_some_and(|v| v.is_finite() && v > 0.0)));

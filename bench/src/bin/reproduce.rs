@@ -50,6 +50,11 @@ struct Args {
     /// Stage-2 epochs.
     #[arg(long, default_value_t = 40)]
     stage2_epochs: usize,
+    /// Trainings of the full model and of the w/o-pretraining ablation, with
+    /// seeds `--seed`, `--seed + 1`, ...: their spread is the noise the
+    /// ablation's difference must beat.
+    #[arg(long, default_value_t = 3)]
+    seeds: u64,
     /// Which checkpoint of each training is evaluated.
     #[arg(long, value_enum, default_value_t = Criterion::Range)]
     keep: Criterion,
@@ -176,6 +181,11 @@ struct Variant {
     dir: PathBuf,
 }
 
+/// The full model's name in the ablation and seed tables.
+const FULL: &str = "Full model";
+/// The pretraining ablation's.
+const NO_PRETRAINING: &str = "w/o pretraining";
+
 /// One row of the component ablation.
 #[derive(Debug, Clone, Serialize)]
 struct AblationRow {
@@ -231,11 +241,44 @@ fn protocol(variants: &[Variant], keep: Criterion, test: &Dataset) -> anyhow::Re
     Ok(rows)
 }
 
+/// One seed's training of a variant, scored on the test split.
+#[derive(Debug, Clone, Serialize)]
+struct SeedRow {
+    variant: &'static str,
+    seed: u64,
+    mse_overall_m2: f64,
+    mse_nlos_m2: f64,
+    iou: f64,
+}
+
+/// The model in `dir` scored on `test` (oracle weights): overall MSE, NLOS MSE, IoU.
+fn score(dir: &Path, test: &Dataset) -> anyhow::Result<(f64, f64, f64)> {
+    let model = ProposedDenoiser::load(dir)?;
+    let settings = bench::evaluate::Settings { oracle: true, seed: 0 };
+    let d_hat = bench::evaluate::denoise_all(&model, test, &settings);
+    let r = range_metrics(test, &d_hat);
+    let iou = mapper::split::map_split(test, &d_hat, true)?.summary().iou_mean;
+    Ok((r.overall.mse_m2, r.nlos.mse_m2, iou))
+}
+
+/// Mean and sample standard deviation (0 for fewer than two values).
+fn mean_sd(values: &[f64]) -> (f64, f64) {
+    let n = values.len() as f64;
+    let mean = values.iter().sum::<f64>() / n.max(1.0);
+    let sd = if values.len() < 2 {
+        0.0
+    } else {
+        (values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt()
+    };
+    (mean, sd)
+}
+
 fn train(
     a: &Args,
     data: &Path,
     model: ProposedConfig,
     stage1_epochs: usize,
+    seed: u64,
     dir: &Path,
     bar: &ProgressBar,
 ) -> anyhow::Result<Option<Kept>> {
@@ -245,7 +288,7 @@ fn train(
         model,
         stage1_epochs,
         stage2_epochs: if a.quick { 2 } else { a.stage2_epochs },
-        seed: a.seed,
+        seed,
         ..TrainConfig::small()
     };
     bar.set_prefix(dir.display().to_string());
@@ -272,8 +315,8 @@ fn ablation(full: &Path, no_pretraining: &Path, test: &Dataset) -> anyhow::Resul
     };
     let run = |m: &dyn Denoiser, data: &Dataset| bench::evaluate::denoise_all(m, data, &settings);
     Ok(vec![
-        score("Full model", run(&model, test), [0.669, 0.707, 0.315])?,
-        score("w/o pretraining", run(&ProposedDenoiser::load(no_pretraining)?, test), [0.937, 1.008, 0.286])?,
+        score(FULL, run(&model, test), [0.669, 0.707, 0.315])?,
+        score(NO_PRETRAINING, run(&ProposedDenoiser::load(no_pretraining)?, test), [0.937, 1.008, 0.286])?,
         score("w/o context (runtime)", run(&model.without_context(), test), [1.079, 1.064, 0.244])?,
         score("w/o pose (runtime)", run(&model, &without_pose(test)), [6.810, 7.741, 0.131])?,
     ])
@@ -321,7 +364,7 @@ fn main() -> anyhow::Result<()> {
     let mut variants = Vec::new();
     for (name, same) in [("as written (hh, c, p)", false), ("with the same-step feature (hh, c, p, h)", true)] {
         let dir = models.join(format!("challenging-{}", if same { "same-step" } else { "as-written" }));
-        let kept = train(&a, &dirs[0], config(same), stage1, &dir, &bar)?;
+        let kept = train(&a, &dirs[0], config(same), stage1, a.seed, &dir, &bar)?;
         variants.push(Variant { name: name.into(), same_step_feature: same, kept, dir });
     }
     let better = variants
@@ -335,9 +378,19 @@ fn main() -> anyhow::Result<()> {
     let chosen = config(better);
     let full_dir = variants.iter().find(|v| v.same_step_feature == better).map(|v| v.dir.clone()).unwrap_or_default();
     let no_pretraining = models.join("challenging-no-pretraining");
-    train(&a, &dirs[0], chosen, 0, &no_pretraining, &bar)?;
+    train(&a, &dirs[0], chosen, 0, a.seed, &no_pretraining, &bar)?;
+    // More seeds of the full model and of w/o pretraining (the first is the one trained above).
+    let mut seeded = vec![(FULL, a.seed, full_dir.clone()), (NO_PRETRAINING, a.seed, no_pretraining.clone())];
+    for k in 1..a.seeds.max(1) {
+        let seed = a.seed + k;
+        let full = models.join(format!("challenging-chosen-seed-{seed}"));
+        train(&a, &dirs[0], chosen, stage1, seed, &full, &bar)?;
+        let without = models.join(format!("challenging-no-pretraining-seed-{seed}"));
+        train(&a, &dirs[0], chosen, 0, seed, &without, &bar)?;
+        seeded.extend([(FULL, seed, full), (NO_PRETRAINING, seed, without)]);
+    }
     let clean_dir = models.join("clean");
-    train(&a, &dirs[1], chosen, stage1, &clean_dir, &bar)?;
+    train(&a, &dirs[1], chosen, stage1, a.seed, &clean_dir, &bar)?;
     bar.finish_and_clear();
 
     let methods = "raw,kalman,mlp,posemlp,posekalman,proposed";
@@ -371,10 +424,19 @@ fn main() -> anyhow::Result<()> {
     }
 
     let protocol_rows = protocol(&variants, a.keep, &test)?;
+    let mut seed_rows = Vec::new();
+    for (variant, seed, dir) in &seeded {
+        let (mse_overall_m2, mse_nlos_m2, iou) = score(dir, &test)?;
+        seed_rows.push(SeedRow { variant, seed: *seed, mse_overall_m2, mse_nlos_m2, iou });
+    }
+    let of = |variant: &str, f: fn(&SeedRow) -> f64| -> Vec<f64> {
+        seed_rows.iter().filter(|r| r.variant == variant).map(f).collect()
+    };
     let mut checks = orderings::checks(&reports[0], &reports[1]);
     let figures: Vec<orderings::Figures> = reports[0].methods.iter().map(orderings::Figures::of).collect();
     let ablated: Vec<(&str, f64)> = rows.iter().map(|r| (r.variant, r.mse_overall_m2)).collect();
     checks.extend(orderings::proposed_checks(&figures, &ablated));
+    checks.push(orderings::seeds_check(&of(FULL, |r| r.mse_overall_m2), &of(NO_PRETRAINING, |r| r.mse_overall_m2)));
     let notes = std::fs::read_to_string(a.docs.join("results-notes.md")).unwrap_or_default();
     let command = if a.quick {
         "cargo run --release -p bench --bin reproduce -- --quick".to_string()
@@ -426,6 +488,25 @@ fn main() -> anyhow::Result<()> {
             r.anchor_error_m
         ));
     }
+    page.push_str(&format!(
+        "\n### Training seeds (challenging test split)\n\n{} seeds ({}) of the full model and of the \
+         w/o-pretraining ablation: mean ± sample standard deviation.\n\n\
+         | variant | MSE overall (m^2) | MSE NLOS (m^2) | IoU |\n|---|---|---|---|\n",
+        a.seeds.max(1),
+        (0..a.seeds.max(1)).map(|k| (a.seed + k).to_string()).collect::<Vec<_>>().join(", ")
+    ));
+    for variant in [FULL, NO_PRETRAINING] {
+        let cell = |values: Vec<f64>, decimals: usize| {
+            let (m, sd) = mean_sd(&values);
+            format!("{m:.decimals$} ± {sd:.decimals$}")
+        };
+        page.push_str(&format!(
+            "| {variant} | {} | {} | {} |\n",
+            cell(of(variant, |r| r.mse_overall_m2), 3),
+            cell(of(variant, |r| r.mse_nlos_m2), 3),
+            cell(of(variant, |r| r.iou), 3)
+        ));
+    }
     page.push_str("\n### Component ablation (challenging test split; paper in parentheses)\n\n| variant | MSE overall (m^2) | MSE NLOS (m^2) | IoU |\n|---|---|---|---|\n");
     for r in &rows {
         page.push_str(&format!(
@@ -448,7 +529,7 @@ fn main() -> anyhow::Result<()> {
             r.regime
         ));
     }
-    let json = serde_json::json!({ "decoder": decoder_rows.iter().map(|(v, m, i, t)| serde_json::json!({"variant": v, "val_mse_m2": m, "val_iou": i, "test_mse_m2": t})).collect::<Vec<_>>(), "protocol": protocol_rows, "ablation": rows });
+    let json = serde_json::json!({ "decoder": decoder_rows.iter().map(|(v, m, i, t)| serde_json::json!({"variant": v, "val_mse_m2": m, "val_iou": i, "test_mse_m2": t})).collect::<Vec<_>>(), "protocol": protocol_rows, "seeds": seed_rows, "ablation": rows });
     let path = a.docs.join("eval").join("proposed.json");
     std::fs::write(&path, serde_json::to_string_pretty(&json)? + "\n")
         .with_context(|| format!("writing {}", path.display()))?;
