@@ -8,7 +8,7 @@ use serde::Serialize;
 use mapper::EpisodeError;
 
 use crate::data::episode;
-use crate::downstream::{MapSummary, Mapped, map_split, map_split_with};
+use crate::downstream::{MapSummary, Mapped, map_split, map_split_weighted, map_split_with};
 use crate::range_metrics::{RangeMetrics, overall_mse, range_metrics, stack};
 use crate::statistics::{Interval, bootstrap_mean, spearman};
 use crate::stress;
@@ -63,6 +63,41 @@ impl MeanStd {
     }
 }
 
+/// How often the truth lies within one and two predicted standard
+/// deviations of a denoised range, over the observed test samples (a
+/// calibrated Gaussian: 0.683 and 0.954).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Coverage {
+    /// Share with `|d_hat - d_gt| <= sigma`.
+    pub within_1sd: f64,
+    /// Share with `|d_hat - d_gt| <= 2 sigma`.
+    pub within_2sd: f64,
+}
+
+/// The coverage of the intervals `d_hat ± k exp(log_var / 2)` of `data`.
+pub fn coverage(data: &Dataset, d_hat: &Array3<f32>, log_var: &Array3<f32>) -> Coverage {
+    let (mut one, mut two, mut n) = (0u64, 0u64, 0u64);
+    for (((&m, &d), &g), &s) in data.mask.iter().zip(d_hat).zip(&data.d_gt).zip(log_var) {
+        if m == 0 {
+            continue;
+        }
+        let (error, sigma) = ((d - g).abs(), (0.5 * s).exp());
+        one += u64::from(error <= sigma);
+        two += u64::from(error <= 2.0 * sigma);
+        n += 1;
+    }
+    let share = |k: u64| if n == 0 { f64::NAN } else { k as f64 / n as f64 };
+    Coverage { within_1sd: share(one), within_2sd: share(two) }
+}
+
+/// A method's log-variances on every episode of `data` [E,T,N], where it estimates them.
+pub fn log_variance_all(method: &dyn Denoiser, data: &Dataset, settings: &Settings) -> Option<Array3<f32>> {
+    let shape = data.shape();
+    let outputs: Option<Vec<_>> =
+        (0..shape.episodes).map(|e| method.log_variance(&episode(data, e, settings.oracle))).collect();
+    outputs.map(|o| stack(o, shape.steps, shape.slots))
+}
+
 /// Everything measured of one method.
 #[derive(Debug, Clone, Serialize)]
 pub struct Evaluation {
@@ -77,6 +112,16 @@ pub struct Evaluation {
     pub map: MapSummary,
     /// The same maps solved with the robust (Huber IRLS) loss.
     pub map_robust: MapSummary,
+    /// The maps with every range weighted alike (what field data without
+    /// labels gets), whatever `map` was weighted by.
+    pub map_uniform: MapSummary,
+    /// The maps with each range weighted by the inverse of the variance the
+    /// method predicts for it, where it predicts one.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub map_learned: Option<MapSummary>,
+    /// How well those variances cover the errors.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub coverage: Option<Coverage>,
     /// Spearman correlation of episode MSE with episode IoU (non-degenerate episodes).
     pub spearman_mse_iou: Option<f64>,
     /// Spearman correlation of episode MSE with episode Hausdorff distance.
@@ -120,6 +165,13 @@ pub fn evaluate(
     let episode_iou = bootstrap_mean(&ious, RESAMPLES, settings.seed);
     let robust = SolverOptions::default().with_loss(Loss::Huber);
     let map_robust = map_split_with(test, d_hat, settings.oracle, &robust)?.summary();
+    let map_uniform = map_split(test, d_hat, false)?.summary();
+    let log_var = log_variance_all(method, test, settings);
+    let map_learned = match &log_var {
+        Some(s) => Some(map_split_weighted(test, d_hat, &s.mapv(|v| (-v).exp()), &SolverOptions::default())?.summary()),
+        None => None,
+    };
+    let coverage = log_var.as_ref().map(|s| coverage(test, d_hat, s));
     let spearman_mse_iou = paired(&range.episode_mse, &mapped.iou);
     let spearman_mse_hausdorff = paired(&range.episode_mse, &mapped.hausdorff_m);
     progress();
@@ -156,6 +208,9 @@ pub fn evaluate(
         episode_iou,
         map: mapped.summary(),
         map_robust,
+        map_uniform,
+        map_learned,
+        coverage,
         spearman_mse_iou,
         spearman_mse_hausdorff,
         dropout,
@@ -186,6 +241,27 @@ mod tests {
 
     fn small() -> Dataset {
         sim_feeder::regime::builtin_sample(Regime::Challenging, 8, 16).expect("preset")
+    }
+
+    #[test]
+    fn a_model_with_variances_is_also_mapped_by_them_and_its_coverage_measured() {
+        use denoisers::proposed::{ProposedConfig, ProposedDenoiser};
+        let test = small();
+        let settings = Settings { oracle: true, seed: 1 };
+        let config = ProposedConfig { hidden: 8, decoder_hidden: 8, uncertainty: true, ..ProposedConfig::paper() };
+        let model = ProposedDenoiser::seeded(config, 3);
+        let d_hat = denoise_all(&model, &test, &settings);
+        let (report, _) = evaluate(&model, &test, &d_hat, &settings, || {}).expect("evaluate");
+        let learned = report.map_learned.expect("maps weighted by the model's variances");
+        assert!((0.0..=1.0).contains(&learned.iou_mean), "{learned:?}");
+        let c = report.coverage.expect("a coverage");
+        assert!(0.0 < c.within_1sd && c.within_1sd <= c.within_2sd && c.within_2sd <= 1.0, "{c:?}");
+        // Weighted alike, the maps do not depend on the labels.
+        assert_ne!(report.map_uniform, report.map, "oracle weights change the maps");
+        let (kalman, _) =
+            evaluate(&Kalman::default(), &test, &denoise_all(&Kalman::default(), &test, &settings), &settings, || {})
+                .expect("evaluate");
+        assert!(kalman.map_learned.is_none() && kalman.coverage.is_none());
     }
 
     #[test]

@@ -5,6 +5,7 @@
 use serde::Serialize;
 use serde_json::Value;
 
+use crate::downstream::MapSummary;
 use crate::evaluate::Evaluation;
 use crate::paper;
 
@@ -212,6 +213,26 @@ pub fn markdown(r: &Report) -> String {
         out.push_str(&format!(
             "| {} | {:.2} | {:.3} | {:.2} | {:.2} | {:.3} |\n",
             m.name, a.anchor_error_mean_m, a.iou_mean, a.hausdorff_mean_m, b.anchor_error_mean_m, b.iou_mean
+        ));
+    }
+    out.push_str(&format!(
+        "\n### Map weights: uniform, the simulator's oracle NLOS labels{}, and each method's own variances\n\n\
+         Least squares; IoU / Anchor Error_w (m) / Hausdorff (m). Learned: each range weighted by the inverse \
+         of the variance the method predicts for it (only models with the uncertainty output); coverage: the \
+         share of test ranges within one and two predicted standard deviations of the truth (calibrated: 0.683, 0.954).\n\n\
+         | method | uniform | oracle | learned | coverage 1 sd / 2 sd |\n|---|---|---|---|---|\n",
+        if r.oracle { "" } else { " (not given in this run)" }
+    ));
+    let cell = |m: &MapSummary| format!("{:.3} / {:.2} / {:.2}", m.iou_mean, m.anchor_error_mean_m, m.hausdorff_mean_m);
+    for m in &r.methods {
+        let e = &m.eval;
+        out.push_str(&format!(
+            "| {} | {} | {} | {} | {} |\n",
+            m.name,
+            cell(&e.map_uniform),
+            if r.oracle { cell(&e.map) } else { "-".into() },
+            e.map_learned.as_ref().map_or("-".into(), cell),
+            e.coverage.map_or("-".into(), |c| format!("{:.3} / {:.3}", c.within_1sd, c.within_2sd))
         ));
     }
     out.push_str("\n| method | non-degenerate episodes | degenerate | anchors mapped | Spearman(MSE, IoU) | Spearman(MSE, Hausdorff) |\n|---|---|---|---|---|---|\n");

@@ -36,6 +36,7 @@ fn two_stage_training_beats_the_raw_input() {
             pose_encoding: PoseEncoding::Absolute,
             target: Default::default(),
             range_step: false,
+            uncertainty: false,
         },
         stage1_epochs: 1,
         stage2_epochs: 6,
@@ -197,4 +198,46 @@ fn the_forecast_pretext_learns_in_stage_1_and_every_epoch_records_its_terms() {
         Err(e @ TrainError::Setting(_)) => assert!(e.to_string().contains("forecast steps = 80"), "{e}"),
         other => panic!("expected a refused horizon, got {other:?}"),
     }
+}
+
+#[test]
+fn the_uncertainty_output_learns_the_scale_of_the_errors() {
+    use denoisers::proposed::{ProposedNet, TrainConfig};
+    use indicatif::ProgressBar;
+    use training::proposed::train_proposed;
+    let (train, val) = challenging(80, 9, 64);
+    let cfg = TrainConfig {
+        model: ProposedConfig { uncertainty: true, ..small() },
+        stage1_epochs: 1,
+        stage2_epochs: 6,
+        batch_episodes: 8,
+        learning_rate: 3e-3,
+        ..TrainConfig::small()
+    };
+    // The shares of validation errors within one and two predicted sd.
+    let coverage = |net: &ProposedNet| -> (f64, f64) {
+        let pose = PoseEncoding::Absolute.encode_episodes(val.pose.view());
+        let mask = val.mask.mapv(f32::from);
+        let (d_hat, log_var) = net.denoise_with_log_var(pose.view(), val.d_obs.view(), mask.view(), &Device::flex());
+        let log_var = log_var.expect("the network has the output");
+        let (mut n, mut one, mut two) = (0.0f64, 0.0f64, 0.0f64);
+        for (((&m, &s), &d), &g) in val.mask.iter().zip(&log_var).zip(&d_hat).zip(&val.d_gt) {
+            if m != 0 {
+                let (error, sigma) = ((d - g).abs(), (0.5 * s).exp());
+                n += 1.0;
+                one += f64::from(u8::from(error <= sigma));
+                two += f64::from(u8::from(error <= 2.0 * sigma));
+            }
+        }
+        (one / n, two / n)
+    };
+    let untrained = coverage(&ProposedNet::seeded(&cfg.model, &Device::flex(), cfg.seed));
+    let net = train_proposed(&train, &val, &cfg, None, &ProgressBar::hidden()).unwrap().best_range;
+    let (one, two) = coverage(&net);
+    eprintln!("within 1 sd / 2 sd: untrained {untrained:.3?}, trained {one:.3} / {two:.3}");
+    // The likelihood teaches the output the errors' scale: one sd covers about
+    // the Gaussian's 68 %, two sd most (the errors are heavy-tailed).
+    assert!((0.55..=0.8).contains(&one), "one predicted sd covers {one}");
+    assert!((0.8..=1.0).contains(&two), "two predicted sd cover {two}");
+    assert!((one - 0.683).abs() < (untrained.0 - 0.683).abs(), "trained {one} against untrained {untrained:?}");
 }

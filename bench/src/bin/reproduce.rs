@@ -359,6 +359,7 @@ fn main() -> anyhow::Result<()> {
         pose_encoding: Default::default(),
         target: Default::default(),
         range_step: false,
+        uncertainty: false,
     };
     // The decoder question: both variants on the challenging regime.
     let mut variants = Vec::new();

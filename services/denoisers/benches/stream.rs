@@ -21,6 +21,7 @@ fn step(c: &mut Criterion) {
             pose_encoding: Default::default(),
             target: Default::default(),
             range_step: false,
+            uncertainty: false,
         };
         let net = ProposedNet::seeded(&config, &Device::flex(), 1);
         let stream = StreamNet::from_net(&net);

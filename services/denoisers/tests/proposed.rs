@@ -169,6 +169,18 @@ fn an_epoch_record_survives_json_bit_for_bit() {
     assert_eq!(back, record);
 }
 
+/// Episode `e` of `data` as a denoiser's input, without labels.
+fn episode_input(data: &formats::dataset::Dataset, e: usize) -> range_filters::EpisodeInput<'_> {
+    use ndarray::Axis;
+    range_filters::EpisodeInput {
+        pose: data.pose.index_axis(Axis(0), e),
+        d_obs: data.d_obs.index_axis(Axis(0), e),
+        mask: data.mask.index_axis(Axis(0), e),
+        slot_valid: data.slot_valid.index_axis(Axis(0), e),
+        nlos: None,
+    }
+}
+
 /// `model`'s batch output on `input`, checked against its streaming form
 /// (the trait's, step by step) to 1e-5.
 fn streams_like_batch(
@@ -193,19 +205,12 @@ fn streams_like_batch(
 #[test]
 fn the_denoiser_saves_loads_and_streams_like_its_batch_form() {
     use denoisers::proposed::{ModelError, ProposedDenoiser};
-    use ndarray::Axis;
-    use range_filters::{Denoiser, EpisodeInput};
+    use range_filters::Denoiser;
     let config = small();
     let (net, _) = net(config);
     let model = ProposedDenoiser::new(net, config, None, Vec::new());
     let data = sim_feeder::regime::builtin_sample(sim_feeder::preset::Regime::Challenging, 3, 2).unwrap();
-    let input = EpisodeInput {
-        pose: data.pose.index_axis(Axis(0), 1),
-        d_obs: data.d_obs.index_axis(Axis(0), 1),
-        mask: data.mask.index_axis(Axis(0), 1),
-        slot_valid: data.slot_valid.index_axis(Axis(0), 1),
-        nlos: None,
-    };
+    let input = episode_input(&data, 1);
     let batch = streams_like_batch(&model, &input, "H = 16");
     let dir = std::env::temp_dir().join(format!("conemap-proposed-{}", std::process::id()));
     model.save(&dir).unwrap();
@@ -257,4 +262,39 @@ fn every_pose_encoding_streams_like_its_batch_form_and_is_saved_with_the_model()
     }
     // The same weights with another encoding see another input.
     assert!(outputs.windows(2).all(|w| w[0] != w[1]));
+}
+
+#[test]
+fn the_uncertainty_output_streams_like_its_batch_form_and_is_saved_with_the_model() {
+    use denoisers::proposed::ProposedDenoiser;
+    use range_filters::Denoiser;
+    let config = ProposedConfig { uncertainty: true, ..small() };
+    let (with_head, _) = net(config);
+    let model = ProposedDenoiser::new(with_head, config, None, Vec::new());
+    let data = sim_feeder::regime::builtin_sample(sim_feeder::preset::Regime::Challenging, 3, 2).unwrap();
+    let input = episode_input(&data, 1);
+    streams_like_batch(&model, &input, "with the uncertainty output");
+    let batch = model.log_variance(&input).expect("a log-variance per range");
+    let mut stream = model.streaming(12);
+    let mut row = [0.0f32; 12];
+    for t in 0..input.steps() {
+        stream.step(&input.step(t), &mut row);
+        let streamed = stream.log_variance().expect("the stream's log-variance");
+        for s in 0..input.slots() {
+            let b = batch[[t, s]];
+            assert!((streamed[s] - b).abs() <= 1e-5 * b.abs().max(1.0), "step {t} slot {s}: {} vs {b}", streamed[s]);
+            if input.mask[[t, s]] == 0 {
+                assert_eq!(b, 0.0, "masked samples carry no variance");
+            }
+        }
+    }
+    assert!(batch.iter().any(|&v| v != 0.0));
+    let dir = std::env::temp_dir().join(format!("conemap-uncertainty-{}", std::process::id()));
+    model.save(&dir).unwrap();
+    let loaded = ProposedDenoiser::load(&dir).unwrap();
+    assert_eq!(loaded.log_variance(&input), Some(batch));
+    // A model without the output has none.
+    let (plain, _) = net(small());
+    assert!(ProposedDenoiser::new(plain, small(), None, Vec::new()).log_variance(&input).is_none());
+    std::fs::remove_dir_all(&dir).unwrap();
 }

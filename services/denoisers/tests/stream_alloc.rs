@@ -60,6 +60,7 @@ fn a_streaming_step_allocates_nothing_after_warm_up() {
             pose_encoding: Default::default(),
             target: Default::default(),
             range_step: same_step_feature,
+            uncertainty: false,
         };
         let net = ProposedNet::seeded(&config, &Device::flex(), 2);
         let stream = StreamNet::from_net(&net);

@@ -9,7 +9,7 @@
 
 use crate::{SolveStatus, SolverOptions, evaluate_episode, localise_episode, map_weights};
 use formats::dataset::Dataset;
-use ndarray::{Array2, Array3, Axis, s};
+use ndarray::{Array2, Array3, Axis, Zip, s};
 use serde::Serialize;
 
 /// Per-slot status codes in `mapped/<method>.npz`.
@@ -93,6 +93,37 @@ pub fn map_split_with(
     oracle: bool,
     options: &SolverOptions,
 ) -> Result<Mapped, crate::EpisodeError> {
+    let weights =
+        |e: usize| map_weights(data.mask.index_axis(Axis(0), e), oracle.then(|| data.nlos.slice(s![e, .., ..])));
+    map_split_by(data, d_hat, weights, options)
+}
+
+/// [`map_split`] with the map weights `weights` [E,T,N] (each range's
+/// inverse variance, say; only ratios within an anchor's solve matter, and
+/// the weight is 0 wherever the mask is).
+pub fn map_split_weighted(
+    data: &Dataset,
+    d_hat: &Array3<f32>,
+    weights: &Array3<f32>,
+    options: &SolverOptions,
+) -> Result<Mapped, crate::EpisodeError> {
+    if weights.dim() != d_hat.dim() {
+        let ((_, t, n), (_, wt, wn)) = (d_hat.dim(), weights.dim());
+        return Err(crate::EpisodeError::Shape { array: "weights", expected: [t, n], found: [wt, wn] });
+    }
+    let per_episode = |e: usize| {
+        let mask = data.mask.index_axis(Axis(0), e);
+        Ok(Zip::from(&mask).and(&weights.index_axis(Axis(0), e)).map_collect(|&m, &w| if m == 0 { 0.0 } else { w }))
+    };
+    map_split_by(data, d_hat, per_episode, options)
+}
+
+fn map_split_by(
+    data: &Dataset,
+    d_hat: &Array3<f32>,
+    weights_of: impl Fn(usize) -> Result<Array2<f32>, crate::EpisodeError>,
+    options: &SolverOptions,
+) -> Result<Mapped, crate::EpisodeError> {
     let (episodes, _, slots) = d_hat.dim();
     let mut out = Mapped {
         anchors_hat: Array3::zeros((episodes, slots, 2)),
@@ -102,8 +133,7 @@ pub fn map_split_with(
         anchor_error_m: Vec::with_capacity(episodes),
     };
     for e in 0..episodes {
-        let mask = data.mask.index_axis(Axis(0), e);
-        let weights = map_weights(mask, oracle.then(|| data.nlos.slice(s![e, .., ..])))?;
+        let weights = weights_of(e)?;
         let outcomes = localise_episode(
             data.pose.index_axis(Axis(0), e),
             data.range_pose.as_ref().map(|p| p.index_axis(Axis(0), e)),

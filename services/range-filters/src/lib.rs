@@ -112,6 +112,13 @@ pub trait Denoiser: Send + Sync {
     /// A fresh streaming state for `slots` slots.
     fn streaming(&self, slots: usize) -> Box<dyn StreamingDenoiser + '_>;
 
+    /// The log-variance [T,N] (log m^2) of each range [`Self::denoise`]
+    /// returns, where the method estimates one (the default: none); the
+    /// mapper can weight each range by its inverse.
+    fn log_variance(&self, _input: &EpisodeInput) -> Option<Array2<f32>> {
+        None
+    }
+
     /// The instant each output is the range at (the default: the bin's close).
     fn target(&self) -> formats::RangeTarget {
         formats::RangeTarget::Close
@@ -125,6 +132,12 @@ pub trait StreamingDenoiser: Send {
 
     /// Denoise one bin into `out` (one value per slot, 0 where masked).
     fn step(&mut self, input: &StepInput, out: &mut [f32]);
+
+    /// The last step's log-variance per slot (log m^2, 0 where masked),
+    /// where the method estimates one (the default: none).
+    fn log_variance(&self) -> Option<&[f32]> {
+        None
+    }
 }
 
 /// The identity: observed ranges as they are.

@@ -81,6 +81,7 @@ fn main() -> anyhow::Result<()> {
                 pose_encoding: Default::default(),
                 target: Default::default(),
                 range_step: false,
+                uncertainty: false,
             },
             seed: a.seed,
             ..TrainConfig::small()

@@ -38,6 +38,10 @@ struct Args {
     /// too (a fifth input; see docs/models.md).
     #[arg(long)]
     range_step: bool,
+    /// Also output each range's log-variance, trained in stage 2 by the
+    /// Gaussian likelihood of its error: the weight the mapper can give it.
+    #[arg(long)]
+    uncertainty: bool,
     /// How the pose enters the network: absolute (the paper's), start,
     /// velocity or motion (speed and turn rate only; see docs/models.md).
     #[arg(long, default_value_t = PoseEncoding::Absolute)]
@@ -169,6 +173,7 @@ fn main() -> anyhow::Result<()> {
         pose_encoding: a.pose_encoding,
         target: range_target(&a.data)?,
         range_step: a.range_step,
+        uncertainty: a.uncertainty,
     };
     let cfg = TrainConfig {
         model,

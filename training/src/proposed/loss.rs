@@ -36,6 +36,16 @@ pub(super) fn feature_std(h_local: Tensor<3>, mask: Tensor<2>) -> Tensor<1> {
     var.add_scalar(1e-4).sqrt().reshape([h])
 }
 
+/// The Gaussian negative log-likelihood of the ranges' errors under their
+/// predicted log-variances `s` [T,R]: `0.5 (e^-s r^2 + s)` over the observed
+/// samples, divided by `norm`. The error `r = d_hat - d_gt` is held fixed, so
+/// this term teaches the variance output and leaves the ranges to the Huber loss.
+pub(super) fn variance_nll(d_hat: Tensor<2>, s: Tensor<2>, d_gt: Tensor<2>, mask: Tensor<2>, norm: f64) -> Tensor<1> {
+    let r2 = (d_hat.detach() - d_gt).powf_scalar(2.0);
+    let per = (s.clone().neg().exp() * r2 + s).mul_scalar(0.5);
+    (per * mask).sum().div_scalar(norm.max(1e-6) as f32)
+}
+
 /// VICReg's variance term: the mean over dimensions of `max(0, 1 - std)`.
 pub(super) fn variance_loss(out: &Outputs, mask: Tensor<2>) -> Tensor<1> {
     (feature_std(out.h_local.clone(), mask).neg().add_scalar(1.0)).clamp_min(0.0).mean()
@@ -75,7 +85,12 @@ pub(super) fn part_loss(net: &ProposedNet, b: &Batch, stage: u8, cfg: &TrainConf
         }
         loss
     } else {
-        huber(out.d_hat, b.d_gt.clone(), b.sup_weight.clone(), cfg.huber_delta_m, sums.supervised)
-            + pred.mul_scalar(cfg.lambda_pred)
+        let nll = out.log_var.clone().map(|s| variance_nll(out.d_hat.clone(), s, b.d_gt.clone(), mask, sums.observed));
+        let loss = huber(out.d_hat, b.d_gt.clone(), b.sup_weight.clone(), cfg.huber_delta_m, sums.supervised)
+            + pred.mul_scalar(cfg.lambda_pred);
+        match nll {
+            Some(nll) => loss + nll,
+            None => loss,
+        }
     }
 }

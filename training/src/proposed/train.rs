@@ -5,7 +5,9 @@
 //!   steps before `t`) against the stop-gradient local features `h_t`, and
 //!   `L_obs` the masked Huber loss of `d_hat` against `d_obs`.
 //! * Stage 2, ground truth: the Huber loss of `d_hat` against `d_gt` weighted
-//!   by `w = m [(1 - n) + alpha n]`, plus `lambda_pred L_pred`.
+//!   by `w = m [(1 - n) + alpha n]`, plus `lambda_pred L_pred`; a network
+//!   with the uncertainty output adds the Gaussian negative log-likelihood of
+//!   its (fixed) errors under its log-variances.
 //!
 //! Adam, seeded (weights and batch order from ChaCha8), its rate moved
 //! within each stage by [`TrainConfig::lr_schedule`] (warm-up and cosine

@@ -77,6 +77,11 @@ pub struct ProposedConfig {
     /// previous range ([`range_step`]; absent in older files: no).
     #[serde(default)]
     pub range_step: bool,
+    /// Whether the decoder also outputs each range's log-variance (a second
+    /// output of its last layer, mask-gated like the range): the weight the
+    /// mapper gives that range (absent in older files: no).
+    #[serde(default)]
+    pub uncertainty: bool,
 }
 
 impl ProposedConfig {
@@ -89,6 +94,7 @@ impl ProposedConfig {
             pose_encoding: PoseEncoding::Absolute,
             target: RangeTarget::Close,
             range_step: false,
+            uncertainty: false,
         }
     }
 
@@ -100,6 +106,11 @@ impl ProposedConfig {
     /// Inputs of the encoder: `[d m / S, m, p / S]`, and the range step.
     pub fn encoder_inputs(&self) -> usize {
         4 + usize::from(self.range_step)
+    }
+
+    /// Outputs of the decoder's last layer: the range correction, and the log-variance.
+    pub fn decoder_outputs(&self) -> usize {
+        1 + usize::from(self.uncertainty)
     }
 
     /// Inputs of the decoder.

@@ -223,6 +223,12 @@ impl ProposedDenoiser {
         }
     }
 
+    /// An untrained network of `model` with weights drawn from `seed`
+    /// ([`ProposedNet::seeded`]): for tests and benchmarks.
+    pub fn seeded(model: ProposedConfig, seed: u64) -> Self {
+        Self::new(ProposedNet::seeded(&model, &Device::flex(), seed), model, None, Vec::new())
+    }
+
     /// Record which checkpoint this is.
     pub fn with_kept(mut self, kept: Kept) -> Self {
         self.file.kept = Some(kept);
@@ -333,6 +339,20 @@ impl Denoiser for ProposedDenoiser {
         if out.dim() == (t, n) { out } else { Array2::zeros((t, n)) }
     }
 
+    fn log_variance(&self, input: &EpisodeInput) -> Option<Array2<f32>> {
+        if !self.file.model.uncertainty {
+            return None;
+        }
+        let (t, n) = (input.steps(), input.slots());
+        let pose = self.file.model.pose_encoding.encode_episodes(input.pose.insert_axis(ndarray::Axis(0)));
+        let d_obs = input.d_obs.insert_axis(ndarray::Axis(0));
+        let mask = input.mask.mapv(f32::from).insert_axis(ndarray::Axis(0));
+        let net = self.net.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+        let (_, log_var) = net.denoise_with_log_var(pose.view(), d_obs, mask.view(), &self.device);
+        let out = log_var?.index_axis_move(ndarray::Axis(0), 0);
+        (out.dim() == (t, n)).then_some(out)
+    }
+
     fn streaming(&self, slots: usize) -> Box<dyn StreamingDenoiser + '_> {
         Box::new(ProposedStream {
             net: &self.stream,
@@ -371,5 +391,9 @@ impl StreamingDenoiser for ProposedStream<'_> {
         }
         let pose = self.pose.next(input.pose);
         self.net.step(&mut self.state, pose, &input.d_obs[..n], &self.mask[..n], out);
+    }
+
+    fn log_variance(&self) -> Option<&[f32]> {
+        self.state.log_var()
     }
 }

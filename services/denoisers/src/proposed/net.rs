@@ -146,6 +146,7 @@ pub struct ProposedNet {
     hidden: usize,
     same_step_feature: bool,
     range_step: bool,
+    uncertainty: bool,
 }
 
 /// What the batch forward pass returns.
@@ -157,6 +158,9 @@ pub struct Outputs {
     pub h_pred: Tensor<3>,
     /// Local features h_t [T,R,H], the prediction targets.
     pub h_local: Tensor<3>,
+    /// Log-variance of each denoised range [T,R] (log m^2, 0 where masked),
+    /// where the network has the uncertainty output.
+    pub log_var: Option<Tensor<2>>,
 }
 
 impl ProposedNet {
@@ -171,10 +175,11 @@ impl ProposedNet {
             gru_state: LinearConfig::new(h, 3 * h).with_bias(false).init(device),
             rho: lin(h, h),
             dec_in: lin(config.decoder_inputs(), config.decoder_hidden),
-            dec_out: lin(config.decoder_hidden, 1),
+            dec_out: lin(config.decoder_hidden, config.decoder_outputs()),
             hidden: h,
             same_step_feature: config.same_step_feature,
             range_step: config.range_step,
+            uncertainty: config.uncertainty,
         }
     }
 
@@ -250,6 +255,11 @@ impl ProposedNet {
             .collect()
     }
 
+    /// Whether the decoder also outputs each range's log-variance.
+    pub fn uncertainty(&self) -> bool {
+        self.uncertainty
+    }
+
     /// Whether the encoder sees the range step.
     pub fn range_step(&self) -> bool {
         self.range_step
@@ -282,15 +292,18 @@ impl ProposedNet {
         s.spread.clone().matmul(relu(self.rho.forward(sum / count)))
     }
 
-    /// Gated ranges from the decoder inputs.
+    /// Gated ranges from the decoder inputs, and their gated log-variances
+    /// where the network has that output.
     fn decode<const D: usize, const D1: usize>(
         &self,
         inputs: Tensor<D1>,
         d_obs: Tensor<D>,
         mask: Tensor<D>,
-    ) -> Tensor<D> {
-        let delta = self.dec_out.forward(relu(self.dec_in.forward(inputs))).squeeze_dim::<D>(D);
-        softplus(d_obs + delta, 1.0) * mask
+    ) -> (Tensor<D>, Option<Tensor<D>>) {
+        let out = self.dec_out.forward(relu(self.dec_in.forward(inputs)));
+        let delta = out.clone().narrow(D, 0, 1).squeeze_dim::<D>(D);
+        let log_var = self.uncertainty.then(|| out.narrow(D, 1, 1).squeeze_dim::<D>(D) * mask.clone());
+        (softplus(d_obs + delta, 1.0) * mask, log_var)
     }
 
     /// The whole network over a batch of anchor streams (time-major rows, see
@@ -317,8 +330,8 @@ impl ProposedNet {
         if self.same_step_feature {
             parts.push(h_local.clone());
         }
-        let d_hat = self.decode::<2, 3>(Tensor::cat(parts, 2), s.d_obs.clone(), s.mask.clone());
-        Outputs { d_hat, h_pred, h_local }
+        let (d_hat, log_var) = self.decode::<2, 3>(Tensor::cat(parts, 2), s.d_obs.clone(), s.mask.clone());
+        Outputs { d_hat, h_pred, h_local, log_var }
     }
 
     /// The forecast pretext's ranges [T-k,R] for steps k.. (see
@@ -345,7 +358,7 @@ impl ProposedNet {
         if self.same_step_feature {
             parts.push(latent.zeros_like());
         }
-        self.decode::<2, 3>(Tensor::cat(parts, 2), d_base.narrow(0, k, n), mask.narrow(0, k, n))
+        self.decode::<2, 3>(Tensor::cat(parts, 2), d_base.narrow(0, k, n), mask.narrow(0, k, n)).0
     }
 
     /// Denoised ranges [B,T,N] of a batch: pose [B,T,2], ranges and mask [B,T,N].
@@ -362,5 +375,23 @@ impl ProposedNet {
         }
         let values = self.forward(&streams).d_hat.into_data().try_to_vec::<f32>().unwrap_or_default();
         streams.scatter(&values)
+    }
+
+    /// As [`Self::denoise`], with each range's log-variance [B,T,N] (log
+    /// m^2, 0 where masked) where the network has the uncertainty output.
+    pub fn denoise_with_log_var(
+        &self,
+        pose: ArrayView3<f32>,
+        d_obs: ArrayView3<f32>,
+        mask: ArrayView3<f32>,
+        device: &Device,
+    ) -> (Array3<f32>, Option<Array3<f32>>) {
+        let streams = Streams::new(pose, d_obs, mask, self.range_step, device);
+        if streams.rows.is_empty() {
+            return (Array3::zeros(d_obs.dim()), self.uncertainty.then(|| Array3::zeros(d_obs.dim())));
+        }
+        let out = self.forward(&streams);
+        let scatter = |t: Tensor<2>| streams.scatter(&t.into_data().try_to_vec::<f32>().unwrap_or_default());
+        (scatter(out.d_hat), out.log_var.map(scatter))
     }
 }

@@ -176,7 +176,11 @@ pub struct StreamState {
     dec_base: Vec<f32>,
     dec_x: Vec<f32>,
     dec_h: Vec<f32>,
+    /// The decoder's last layer per slot: the range correction (and the log-variance).
     delta: Vec<f32>,
+    /// The last step's log-variance per slot (log m^2, 0 where masked);
+    /// empty without the uncertainty output.
+    log_var: Vec<f32>,
     /// The input rows of one layer, column by column, for [`accumulate`].
     scratch: Vec<f32>,
 }
@@ -191,6 +195,12 @@ impl StreamState {
     /// Slots of this stream.
     pub fn slots(&self) -> usize {
         self.slots
+    }
+
+    /// The last step's log-variance of each slot's range (log m^2, 0 where
+    /// masked), where the network has the uncertainty output.
+    pub fn log_var(&self) -> Option<&[f32]> {
+        (!self.log_var.is_empty()).then_some(&self.log_var[..])
     }
 }
 
@@ -276,7 +286,8 @@ impl StreamNet {
             dec_base: vec![0.0; self.dec_shared.outputs],
             dec_x: vec![0.0; slots * d],
             dec_h: vec![0.0; slots * self.dec_slot.outputs],
-            delta: vec![0.0; slots],
+            delta: vec![0.0; slots * self.dec_out.outputs],
+            log_var: vec![0.0; if self.dec_out.outputs > 1 { slots } else { 0 }],
             scratch: vec![0.0; slots.max(1) * self.widest_input()],
         }
     }
@@ -346,8 +357,12 @@ impl StreamNet {
         self.dec_slot.apply_from(&st.dec_base, &st.dec_x, n, &mut st.scratch, &mut st.dec_h);
         st.dec_h[..n * self.dec_slot.outputs].iter_mut().for_each(|v| *v = v.max(0.0));
         self.dec_out.apply(&st.dec_h, n, &mut st.scratch, &mut st.delta);
+        let o = self.dec_out.outputs;
         for s in 0..n {
-            out[s] = if mask[s] > 0.0 { softplus(d_obs[s] + st.delta[s]) * mask[s] } else { 0.0 };
+            out[s] = if mask[s] > 0.0 { softplus(d_obs[s] + st.delta[s * o]) * mask[s] } else { 0.0 };
+            if let Some(v) = st.log_var.get_mut(s) {
+                *v = st.delta[s * o + 1] * mask[s];
+            }
         }
         // The GRU consumes this step's local feature.
         self.gru_input.apply(&st.local, n, &mut st.scratch, &mut st.gx);
