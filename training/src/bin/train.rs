@@ -64,7 +64,7 @@ struct Args {
     #[arg(long, value_enum, default_value_t = PretextArg::Reconstruct)]
     pretext: PretextArg,
     /// With `--pretext forecast`: the horizon, in steps.
-    #[arg(long, default_value_t = 25)]
+    #[arg(long, default_value_t = default_forecast_steps())]
     forecast_steps: usize,
     /// Weight of the anti-collapse variance term in stage 1 (0: none).
     #[arg(long, default_value_t = TrainConfig::small().lambda_var)]
@@ -120,6 +120,14 @@ enum RateSchedule {
     Constant,
     /// Linear warm-up, then a half cosine down.
     WarmupCosine,
+}
+
+/// The horizon of [`Pretext::FORECAST`].
+fn default_forecast_steps() -> usize {
+    match Pretext::FORECAST {
+        Pretext::Forecast { steps } => steps,
+        Pretext::Reconstruct => 1,
+    }
 }
 
 /// Stage 1's objectives ([`Pretext`]).

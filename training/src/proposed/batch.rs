@@ -11,15 +11,21 @@ pub(super) struct Batch {
     pub(super) d_obs: Tensor<2>,
     pub(super) d_gt: Tensor<2>,
     pub(super) sup_weight: Tensor<2>,
-    /// Each row's last range observed at least the forecast horizon before
-    /// (0 where none).
-    pub(super) d_base: Tensor<2>,
-    /// 1 where a sample is observed and has such a range: what the forecast
-    /// pretext predicts.
-    pub(super) forecast_mask: Tensor<2>,
+    /// The forecast pretext's inputs, with that pretext only.
+    pub(super) forecast: Option<Forecast>,
     /// Sums that normalise the losses: observed samples, supervision
     /// weight, and observed samples after the first step.
     pub(super) sums: Sums,
+}
+
+/// What the forecast pretext needs of a batch.
+pub(super) struct Forecast {
+    /// The pretext's horizon, in steps.
+    pub(super) steps: usize,
+    /// Each row's last range observed at least the horizon before (0 where none).
+    pub(super) base: Tensor<2>,
+    /// 1 where a sample is observed and has such a range: what the pretext predicts.
+    pub(super) mask: Tensor<2>,
 }
 
 /// Normalisers of the losses, summed over every part of a batch so that the
@@ -105,20 +111,25 @@ pub(super) fn batch(data: &Dataset, episodes: &[usize], cfg: &TrainConfig, salt:
         forecast: 0.0,
     };
     let d_obs = pick(&data.d_obs);
-    let horizon = match cfg.pretext {
-        Pretext::Forecast { steps } => steps,
-        Pretext::Reconstruct => 1,
+    let earlier = match cfg.pretext {
+        Pretext::Forecast { steps } => {
+            let (base, has) = earlier_ranges(&d_obs, &mask, steps);
+            sums.forecast = has.iter().map(|&m| f64::from(m)).sum();
+            Some((steps, base, has))
+        }
+        Pretext::Reconstruct => None,
     };
-    let (d_base, forecast) = earlier_ranges(&d_obs, &mask, horizon);
-    sums.forecast = forecast.iter().map(|&m| f64::from(m)).sum();
     let pose = cfg.model.pose_encoding.encode_episodes(pick(&data.pose).view());
     let streams = Streams::new(pose.view(), d_obs.view(), mask.view(), cfg.model.range_step, device);
     Batch {
         d_obs: streams.gather(d_obs.view()),
         d_gt: streams.gather(pick(&data.d_gt).view()),
         sup_weight: streams.gather(sup.view()),
-        d_base: streams.gather(d_base.view()),
-        forecast_mask: streams.gather(forecast.view()),
+        forecast: earlier.map(|(steps, base, has)| Forecast {
+            steps,
+            base: streams.gather(base.view()),
+            mask: streams.gather(has.view()),
+        }),
         streams,
         sums,
     }

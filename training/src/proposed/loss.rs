@@ -53,14 +53,15 @@ pub(super) fn variance_loss(out: &Outputs, mask: Tensor<2>) -> Tensor<1> {
 
 /// Stage 1's pretext loss (Huber, summed; see [`Pretext`]) and the sum that normalises it.
 pub(super) fn pretext_loss(net: &ProposedNet, out: &Outputs, b: &Batch, cfg: &TrainConfig) -> Tensor<1> {
-    match cfg.pretext {
-        Pretext::Reconstruct => huber(out.d_hat.clone(), b.d_obs.clone(), b.streams.mask(), cfg.huber_delta_m, 1.0),
-        Pretext::Forecast { steps } => {
-            let forecast = net.forecast(out, &b.streams, b.d_base.clone(), b.forecast_mask.clone(), steps);
+    // The batch carries the forecast's inputs exactly when `cfg` asks for that pretext.
+    match &b.forecast {
+        None => huber(out.d_hat.clone(), b.d_obs.clone(), b.streams.mask(), cfg.huber_delta_m, 1.0),
+        Some(f) => {
+            let forecast = net.forecast(out, &b.streams, f.base.clone(), f.mask.clone(), f.steps);
             let n = forecast.dims()[0];
             let from = b.d_obs.dims()[0] - n;
             let target = b.d_obs.clone().narrow(0, from, n);
-            huber(forecast, target, b.forecast_mask.clone().narrow(0, from, n), cfg.huber_delta_m, 1.0)
+            huber(forecast, target, f.mask.clone().narrow(0, from, n), cfg.huber_delta_m, 1.0)
         }
     }
 }

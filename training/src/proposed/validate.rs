@@ -75,7 +75,8 @@ pub fn diagnose(net: &ProposedNet, cfg: &TrainConfig, data: &Dataset, device: &D
     let scalar = |x: burn::tensor::Tensor<1>| f64::from(x.into_scalar::<f32>());
     let episodes: Vec<usize> = (0..data.shape().episodes).collect();
     for chunk in episodes.chunks(16) {
-        let b = batch(data, chunk, &cfg, 0, device);
+        // The forecast's base at the horizon it is measured at; every other input is the same.
+        let b = batch(data, chunk, &forecast_cfg, 0, device);
         if b.streams.rows.is_empty() {
             continue;
         }

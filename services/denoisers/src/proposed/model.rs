@@ -330,27 +330,14 @@ impl Denoiser for ProposedDenoiser {
     }
 
     fn denoise(&self, input: &EpisodeInput) -> Array2<f32> {
-        let (t, n) = (input.steps(), input.slots());
-        let pose = self.file.model.pose_encoding.encode_episodes(input.pose.insert_axis(ndarray::Axis(0)));
-        let d_obs = input.d_obs.insert_axis(ndarray::Axis(0));
-        let mask = input.mask.mapv(f32::from).insert_axis(ndarray::Axis(0));
-        let net = self.net.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
-        let out = net.denoise(pose.view(), d_obs, mask.view(), &self.device).index_axis_move(ndarray::Axis(0), 0);
-        if out.dim() == (t, n) { out } else { Array2::zeros((t, n)) }
+        self.batch_pass(input).0.unwrap_or_else(|| Array2::zeros((input.steps(), input.slots())))
     }
 
     fn log_variance(&self, input: &EpisodeInput) -> Option<Array2<f32>> {
         if !self.file.model.uncertainty {
             return None;
         }
-        let (t, n) = (input.steps(), input.slots());
-        let pose = self.file.model.pose_encoding.encode_episodes(input.pose.insert_axis(ndarray::Axis(0)));
-        let d_obs = input.d_obs.insert_axis(ndarray::Axis(0));
-        let mask = input.mask.mapv(f32::from).insert_axis(ndarray::Axis(0));
-        let net = self.net.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
-        let (_, log_var) = net.denoise_with_log_var(pose.view(), d_obs, mask.view(), &self.device);
-        let out = log_var?.index_axis_move(ndarray::Axis(0), 0);
-        (out.dim() == (t, n)).then_some(out)
+        self.batch_pass(input).1
     }
 
     fn streaming(&self, slots: usize) -> Box<dyn StreamingDenoiser + '_> {
@@ -364,6 +351,21 @@ impl Denoiser for ProposedDenoiser {
 }
 
 impl ProposedDenoiser {
+    /// One episode through the batch network: its ranges and, with the
+    /// uncertainty output, their log-variances, each [T,N] (`None` when the
+    /// network's output does not have the episode's shape).
+    fn batch_pass(&self, input: &EpisodeInput) -> (Option<Array2<f32>>, Option<Array2<f32>>) {
+        let (t, n) = (input.steps(), input.slots());
+        let pose = self.file.model.pose_encoding.encode_episodes(input.pose.insert_axis(ndarray::Axis(0)));
+        let d_obs = input.d_obs.insert_axis(ndarray::Axis(0));
+        let mask = input.mask.mapv(f32::from).insert_axis(ndarray::Axis(0));
+        let net = self.net.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+        let (d_hat, log_var) = net.denoise_with_log_var(pose.view(), d_obs, mask.view(), &self.device);
+        let episode =
+            |a: ndarray::Array3<f32>| Some(a.index_axis_move(ndarray::Axis(0), 0)).filter(|a| a.dim() == (t, n));
+        (episode(d_hat), log_var.and_then(episode))
+    }
+
     /// The plain-array streaming form (no allocation per step).
     pub fn stream_net(&self) -> &StreamNet {
         &self.stream

@@ -369,12 +369,7 @@ impl ProposedNet {
         mask: ArrayView3<f32>,
         device: &Device,
     ) -> Array3<f32> {
-        let streams = Streams::new(pose, d_obs, mask, self.range_step, device);
-        if streams.rows.is_empty() {
-            return Array3::zeros(d_obs.dim());
-        }
-        let values = self.forward(&streams).d_hat.into_data().try_to_vec::<f32>().unwrap_or_default();
-        streams.scatter(&values)
+        self.denoise_with_log_var(pose, d_obs, mask, device).0
     }
 
     /// As [`Self::denoise`], with each range's log-variance [B,T,N] (log
