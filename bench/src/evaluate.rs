@@ -7,12 +7,12 @@ use serde::Serialize;
 
 use mapper::EpisodeError;
 
-use crate::data::episode;
 use crate::downstream::{MapSummary, Mapped, map_split, map_split_weighted, map_split_with};
-use crate::range_metrics::{RangeMetrics, overall_mse, range_metrics, stack};
+use crate::range_metrics::{RangeMetrics, overall_mse, range_metrics};
 use crate::statistics::{Interval, bootstrap_mean, spearman};
 use crate::stress;
 use mapper::{Loss, SolverOptions};
+use range_filters::split::{denoise_split, episode, stack};
 
 /// Dropout rates of the stress test.
 pub const DROPOUT_RATES: [f64; 3] = [0.1, 0.3, 0.5];
@@ -138,9 +138,7 @@ pub struct Evaluation {
 
 /// A method's output on every episode of `data`, [E,T,N].
 pub fn denoise_all(method: &dyn Denoiser, data: &Dataset, settings: &Settings) -> Array3<f32> {
-    let shape = data.shape();
-    let outputs = (0..shape.episodes).map(|e| method.denoise(&episode(data, e, settings.oracle))).collect();
-    stack(outputs, shape.steps, shape.slots)
+    denoise_split(method, data, settings.oracle)
 }
 
 /// Episode MSE paired with a per-episode map figure, where the figure exists.

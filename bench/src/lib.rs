@@ -3,7 +3,6 @@
 //! perturbations, and its output goes through the same metrics and the same
 //! cone-localisation solver.
 
-pub mod data;
 pub use mapper::split as downstream;
 pub mod evaluate;
 pub mod field;

@@ -12,7 +12,7 @@ use range_filters::{Denoiser, Raw, posekalman};
 use serde_json::Value;
 use training::mlp::train_mlp;
 
-use crate::data::labelled;
+use range_filters::split::labelled;
 
 /// A method could not be prepared.
 #[derive(Debug, thiserror::Error)]

@@ -13,7 +13,7 @@
 //! left (and is counted as censored).
 
 use formats::dataset::Dataset;
-use ndarray::{Array3, Axis};
+use ndarray::Array3;
 use serde::Serialize;
 use sim_feeder::stats::ErrorStats;
 
@@ -128,15 +128,6 @@ fn burst_metrics(data: &Dataset, d_hat: &Array3<f32>) -> BurstMetrics {
         recovery_p95_steps: percentile(&mut recoveries, 0.95),
         recovery_censored: censored,
     }
-}
-
-/// A method's output laid out like the dataset: [E,T,N].
-pub fn stack(outputs: Vec<ndarray::Array2<f32>>, steps: usize, slots: usize) -> Array3<f32> {
-    let mut out = Array3::zeros((outputs.len(), steps, slots));
-    for (mut dst, src) in out.axis_iter_mut(Axis(0)).zip(outputs) {
-        dst.assign(&src);
-    }
-    out
 }
 
 #[cfg(test)]

@@ -232,8 +232,15 @@ pub struct DenoisedBin {
     /// (its training target was the range where it was measured); 0 where it
     /// is the range at the bin's close, where `tag_m` is.
     pub at_measurement: u8,
+    /// 1 where `log_variance` holds the denoiser's own estimate of each
+    /// range's error variance (a model with an uncertainty output); 0 where
+    /// it estimates none and every range weighs alike.
+    pub has_variance: u8,
     /// Padding, always 0.
-    pub reserved: [u8; 6],
+    pub reserved: [u8; 5],
+    /// Log of each denoised range's error variance (log m^2) where
+    /// `has_variance` is 1, 0 where masked or none is estimated.
+    pub log_variance: [f32; N_MAX_ANCHORS],
 }
 
 impl DenoisedBin {
@@ -242,6 +249,19 @@ impl DenoisedBin {
     /// bin's close otherwise.
     pub fn denoised_tag_m(&self, slot: usize) -> [f64; 2] {
         if self.passthrough == 1 || self.at_measurement == 1 { self.bin.range_tag_m[slot] } else { self.bin.tag_m }
+    }
+
+    /// The map weight of slot `slot`'s range: the inverse of its estimated
+    /// variance where the denoiser estimates one, else 1. `None` for a
+    /// variance that gives no finite positive weight (a NaN, or a log so
+    /// large or small that its inverse is 0 or infinite), which the mapper
+    /// refuses and counts.
+    pub fn map_weight(&self, slot: usize) -> Option<f64> {
+        if self.has_variance == 0 {
+            return Some(1.0);
+        }
+        let w = (-f64::from(self.log_variance[slot])).exp();
+        (w.is_finite() && w > 0.0).then_some(w)
     }
 }
 
@@ -406,7 +426,9 @@ mod tests {
         assert_eq!(size_of::<AlignedBin>(), 472);
         assert_eq!(offset_of!(DenoisedBin, denoised_m), 472);
         assert_eq!(offset_of!(DenoisedBin, passthrough), 520);
-        assert_eq!(size_of::<DenoisedBin>(), 528);
+        assert_eq!(offset_of!(DenoisedBin, has_variance), 522);
+        assert_eq!(offset_of!(DenoisedBin, log_variance), 528);
+        assert_eq!(size_of::<DenoisedBin>(), 576);
     }
 
     #[test]
@@ -441,6 +463,19 @@ mod tests {
         sorted.sort_unstable();
         sorted.dedup();
         assert_eq!(sorted.len(), names.len());
+    }
+
+    #[test]
+    fn a_range_weighs_by_its_inverse_variance_where_one_is_estimated() {
+        let mut bin = DenoisedBin::default();
+        bin.log_variance[0] = 2.0;
+        assert_eq!(bin.map_weight(0), Some(1.0), "no estimate: every range alike");
+        bin.has_variance = 1;
+        assert!((bin.map_weight(0).expect("weight") - (-2.0f64).exp()).abs() < 1e-15);
+        for bad in [f32::NAN, f32::INFINITY, -f32::INFINITY, 1e4, -1e4] {
+            bin.log_variance[1] = bad;
+            assert_eq!(bin.map_weight(1), None, "log-variance {bad}");
+        }
     }
 
     #[test]

@@ -155,6 +155,8 @@ fn arrays(target: formats::RangeTarget) -> Vec<(&'static str, &'static str, &'st
 /// What was written.
 #[derive(Debug, Clone)]
 pub struct Generated {
+    /// The validation split, for calibration.
+    pub val: Dataset,
     /// The test split, for a summary.
     pub test: Dataset,
     /// Episodes per split.
@@ -217,13 +219,15 @@ pub fn generate(request: &Request, out: &Path, bar: &ProgressBar) -> Result<Gene
     let split = split_episodes(all.shape().episodes, request.seed);
     let parts = [("train.npz", &split.train), ("val.npz", &split.val), ("test.npz", &split.test)];
     let mut shapes = Vec::new();
-    let mut test = None;
+    let (mut val, mut test) = (None, None);
     for (name, indices) in parts {
         let part = all.select(indices);
         part.write_npz(&staged.file(name))?;
         shapes.push(part.shape());
-        if name == "test.npz" {
-            test = Some(part);
+        match name {
+            "val.npz" => val = Some(part),
+            "test.npz" => test = Some(part),
+            _ => {}
         }
     }
     let meta = Meta {
@@ -245,6 +249,7 @@ pub fn generate(request: &Request, out: &Path, bar: &ProgressBar) -> Result<Gene
     staged.commit()?;
     bar.finish_and_clear();
     Ok(Generated {
+        val: val.unwrap_or_else(|| Dataset::zeros(0, 0, 0)),
         test: test.unwrap_or_else(|| Dataset::zeros(0, 0, 0)),
         sizes: [split.train.len(), split.val.len(), split.test.len()],
     })
@@ -379,5 +384,7 @@ pub fn generate_sites(
     staged.commit()?;
     bar.finish_and_clear();
     let sizes = [splits[0].shape().episodes, splits[1].shape().episodes, splits[2].shape().episodes];
-    Ok(Generated { test: splits.pop().unwrap_or_else(|| Dataset::zeros(0, 0, 0)), sizes })
+    let test = splits.pop().unwrap_or_else(|| Dataset::zeros(0, 0, 0));
+    let val = splits.pop().unwrap_or_else(|| Dataset::zeros(0, 0, 0));
+    Ok(Generated { val, test, sizes })
 }

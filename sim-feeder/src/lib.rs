@@ -9,9 +9,11 @@
 //! * [`field`]: the field drive as raw asynchronous events, and its bins.
 //! * [`sites`]: randomised work zones, one drive per layout id, test layouts held out.
 //! * [`stats`]: calibration statistics of a dataset split.
+//! * [`calibration`]: the baselines' figures on a regime against the paper's, with their bands.
 //! * [`generate`]: a regime's dataset written to a directory.
 //! * [`report`]: every regime generated, timed and summarised.
 
+pub mod calibration;
 pub mod field;
 pub mod generate;
 pub mod noise;

@@ -75,6 +75,26 @@ enum Command {
         #[arg(long, default_value = "docs/simulator")]
         out: PathBuf,
     },
+    /// Generate a regime in memory and measure its calibration targets: the
+    /// baselines tuned on validation and scored on test, against the paper's
+    /// figures and their bands (for tuning a preset).
+    Calibrate {
+        /// Which regime (challenging or clean).
+        #[arg(long, value_enum)]
+        regime: Regime,
+        /// Read the parameters from this TOML file instead of the built-in preset.
+        #[arg(long)]
+        preset: Option<PathBuf>,
+        /// Seed of every random draw.
+        #[arg(long, default_value_t = 7)]
+        seed: u64,
+        /// Episodes to generate instead of the preset's (the paper's) count.
+        #[arg(long)]
+        episodes: Option<usize>,
+        /// Also write the figures as JSON here.
+        #[arg(long)]
+        json: Option<PathBuf>,
+    },
     /// Print calibration statistics of a dataset split.
     Stats {
         /// Dataset directory.
@@ -173,6 +193,27 @@ fn main() -> anyhow::Result<()> {
             let report = sim_feeder::report::report(seed, &data, &out, &progress_bar()?)?;
             print!("{}", sim_feeder::report::markdown(&report));
             println!("wrote {}/calibration.md and calibration.json", out.display());
+        }
+        Command::Calibrate { regime, preset, seed, episodes, json } => {
+            let preset = match &preset {
+                Some(path) => Preset::from_file(path, regime)?,
+                None => Preset::builtin(regime)?,
+            };
+            let Preset::Episodes(preset) = preset else {
+                anyhow::bail!("calibrate: the field regime has no calibration targets (use `stats` on its dataset)");
+            };
+            let bar = progress_bar()?;
+            bar.set_prefix(regime.name());
+            bar.set_length(episodes.unwrap_or(preset.dataset.episodes as usize) as u64);
+            let baselines = sim_feeder::calibration::measure_preset(&preset, seed, episodes, || bar.inc(1))?;
+            bar.finish_and_clear();
+            let targets = sim_feeder::calibration::targets(regime, &baselines);
+            print!("{}", sim_feeder::calibration::markdown(&targets));
+            if let Some(json) = json {
+                let text =
+                    serde_json::to_string_pretty(&serde_json::json!({"baselines": baselines, "targets": targets}))?;
+                std::fs::write(&json, text + "\n").with_context(|| format!("writing {}", json.display()))?;
+            }
         }
         Command::Stats { data, split, json } => {
             let path = data.join(split.file());

@@ -36,6 +36,8 @@ pub struct Draw {
 /// Error state of one anchor as seen from one tag.
 #[derive(Debug, Clone)]
 pub struct AnchorNoise {
+    /// This anchor's NLOS burst rate, Hz.
+    burst_rate_hz: f64,
     /// Unit-variance AR(1) state of the LOS noise.
     los_ar: f64,
     /// Current offset, metres.
@@ -79,6 +81,7 @@ impl AnchorNoise {
     /// episode does not start unusually clean.
     pub fn new(model: &NoiseModel, offset_m: f64, rng: &mut ChaCha8Rng) -> Self {
         let mut s = Self {
+            burst_rate_hz: model.nlos_burst.rate_hz,
             los_ar: normal(rng),
             bias_m: offset_m,
             nlos_level_m: None,
@@ -86,7 +89,11 @@ impl AnchorNoise {
             outage_error_m: None,
         };
         let nb = &model.nlos_burst;
-        if nb.rate_hz > 0.0 && rng.random_bool(stationary_share(nb.rate_hz, nb.mean_dwell_s)) {
+        // Drawn only when it spreads, so that presets without it keep their streams.
+        if nb.rate_log_sd > 0.0 {
+            s.burst_rate_hz = nb.rate_hz * (nb.rate_log_sd * normal(rng)).exp();
+        }
+        if s.burst_rate_hz > 0.0 && rng.random_bool(stationary_share(s.burst_rate_hz, nb.mean_dwell_s)) {
             s.nlos_level_m = Some(nb.bias_mean_m * exp1(rng));
         }
         let ob = &model.outage_burst;
@@ -111,7 +118,9 @@ impl AnchorNoise {
         self.nlos_level_m = match self.nlos_level_m {
             Some(level) if !rng.random_bool(hazard(1.0 / nb.mean_dwell_s, dt_s)) => Some(level),
             Some(_) => None,
-            None if nb.rate_hz > 0.0 && rng.random_bool(hazard(nb.rate_hz, dt_s)) => Some(nb.bias_mean_m * exp1(rng)),
+            None if self.burst_rate_hz > 0.0 && rng.random_bool(hazard(self.burst_rate_hz, dt_s)) => {
+                Some(nb.bias_mean_m * exp1(rng))
+            }
             None => None,
         };
         let rho_nlos = if model.los.corr_time_s > 0.0 { rho } else { 0.0 };
@@ -172,7 +181,8 @@ mod tests {
     /// Share of steps in the NLOS-burst state over a long run, against the chain's long-run share.
     #[test]
     fn burst_share_matches_the_markov_chain() {
-        let m = model(Regime::Challenging);
+        let mut m = model(Regime::Challenging);
+        m.nlos_burst.rate_log_sd = 0.0;
         let mut rng = ChaCha8Rng::seed_from_u64(1);
         let mut noise = AnchorNoise::new(&m, 0.0, &mut rng);
         let n = 400_000;
@@ -181,6 +191,25 @@ mod tests {
         let got = bursts as f64 / n as f64;
         // The chain runs in 0.02 s steps, slightly off the continuous-time share.
         assert!((got - expected).abs() < 0.02, "burst share {got}, expected {expected}");
+    }
+
+    /// With the rate spread, anchors differ: some mostly blocked, some mostly clear.
+    #[test]
+    fn the_rate_spread_makes_some_anchors_mostly_blocked_and_others_mostly_clear() {
+        let m = model(Regime::Challenging);
+        assert!(m.nlos_burst.rate_log_sd > 0.0);
+        let mut rng = ChaCha8Rng::seed_from_u64(4);
+        let mut shares: Vec<f64> = (0..200)
+            .map(|_| {
+                let mut noise = AnchorNoise::new(&m, 0.0, &mut rng);
+                (0..2000).filter(|_| noise.step(&m, &mut rng, 0.02, 10.0, true).nlos).count() as f64 / 2000.0
+            })
+            .collect();
+        shares.sort_by(f64::total_cmp);
+        let (low, median, high) = (shares[20], shares[100], shares[180]);
+        let expected = stationary_share(m.nlos_burst.rate_hz, m.nlos_burst.mean_dwell_s);
+        assert!((median - expected).abs() < 0.08, "median anchor's share {median}, its chain's {expected}");
+        assert!(low < 0.5 && high > 0.95, "10th percentile {low}, 90th {high}");
     }
 
     #[test]

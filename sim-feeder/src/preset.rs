@@ -164,7 +164,8 @@ pub struct Outliers {
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct NlosBurst {
-    /// Bursts started per second of line-of-sight time (0 disables the term).
+    /// Bursts started per second of line-of-sight time, of the median anchor
+    /// when `rate_log_sd` spreads it (0 disables the term).
     pub rate_hz: f64,
     /// Mean burst length, seconds.
     pub mean_dwell_s: f64,
@@ -172,6 +173,13 @@ pub struct NlosBurst {
     pub bias_mean_m: f64,
     /// Standard deviation of the AR(1) variation around the level, metres.
     pub bias_sd_m: f64,
+    /// Spread of the burst rate between anchors: each anchor's rate is
+    /// `rate_hz exp(s z)` with `z` standard normal (so `rate_hz` is the
+    /// median anchor's), drawn once per anchor and episode, so that some
+    /// cones are mostly blocked and others mostly clear. Optional; 0 (every
+    /// anchor alike) when absent.
+    #[serde(default)]
+    pub rate_log_sd: f64,
 }
 
 /// Outage bursts: segments in which the radio loses lock; samples go missing
@@ -235,6 +243,7 @@ impl NoiseModel {
         c.positive("noise.nlos_burst.mean_dwell_s", self.nlos_burst.mean_dwell_s)?;
         c.non_negative("noise.nlos_burst.bias_mean_m", self.nlos_burst.bias_mean_m)?;
         c.non_negative("noise.nlos_burst.bias_sd_m", self.nlos_burst.bias_sd_m)?;
+        c.non_negative("noise.nlos_burst.rate_log_sd", self.nlos_burst.rate_log_sd)?;
         c.non_negative("noise.outage_burst.rate_hz", self.outage_burst.rate_hz)?;
         c.positive("noise.outage_burst.mean_dwell_s", self.outage_burst.mean_dwell_s)?;
         c.probability("noise.outage_burst.drop_prob", self.outage_burst.drop_prob)?;
@@ -280,6 +289,11 @@ pub struct RandomWalk {
     pub speed_sd_mps_per_sqrt_s: f64,
     /// Heading random-walk intensity, radians per square-root second.
     pub heading_sd_rad_per_sqrt_s: f64,
+    /// Share of episodes driven at one constant heading (a straight road):
+    /// from a straight pass the anchors on either side of it give the same
+    /// ranges, the mirror ambiguity of range-only mapping. Optional; 0 when absent.
+    #[serde(default)]
+    pub straight_share: f64,
 }
 
 /// A `challenging` or `clean` regime.
@@ -313,6 +327,7 @@ impl EpisodePreset {
         c.ordered("trajectory.speed_min_mps", t.speed_min_mps, "trajectory.speed_max_mps", t.speed_max_mps)?;
         c.non_negative("trajectory.speed_sd_mps_per_sqrt_s", t.speed_sd_mps_per_sqrt_s)?;
         c.non_negative("trajectory.heading_sd_rad_per_sqrt_s", t.heading_sd_rad_per_sqrt_s)?;
+        c.probability("trajectory.straight_share", t.straight_share)?;
         self.noise.check(c)
     }
 }

@@ -53,6 +53,9 @@ fn random_walk(
     let mut p = [0.0f64, 0.0];
     let mut heading = rng.random_range(0.0..std::f64::consts::TAU);
     let mut speed = rng.random_range(walk.speed_min_mps..=walk.speed_max_mps);
+    // Drawn only when some episodes are straight, so that presets without it keep their streams.
+    let straight = walk.straight_share > 0.0 && rng.random_bool(walk.straight_share);
+    let heading_sd = if straight { 0.0 } else { walk.heading_sd_rad_per_sqrt_s };
     let mut out = Vec::with_capacity(steps);
     for _ in 0..steps {
         out.push((p, heading));
@@ -71,8 +74,7 @@ fn random_walk(
         let z_heading: f64 = rng.sample(StandardNormal);
         speed = (speed + walk.speed_sd_mps_per_sqrt_s * dt_s.sqrt() * z_speed)
             .clamp(walk.speed_min_mps, walk.speed_max_mps);
-        heading =
-            (heading + walk.heading_sd_rad_per_sqrt_s * dt_s.sqrt() * z_heading).rem_euclid(std::f64::consts::TAU);
+        heading = (heading + heading_sd * dt_s.sqrt() * z_heading).rem_euclid(std::f64::consts::TAU);
     }
     out
 }

@@ -1,6 +1,7 @@
 //! `report`: generate every regime at its preset (paper) size, time it, and
-//! write the calibration figures of each test split against the SPEC's target
-//! bands, as `calibration.md` and `calibration.json`.
+//! write the calibration figures of each test split (the raw input's, and
+//! the baselines' against the paper's with their bands, see
+//! [`crate::calibration`]), as `calibration.md` and `calibration.json`.
 
 use std::path::Path;
 use std::time::Instant;
@@ -8,6 +9,7 @@ use std::time::Instant;
 use indicatif::ProgressBar;
 use serde::Serialize;
 
+use crate::calibration::{self, Baselines, CalibrationError, Target};
 use crate::generate::{GenerateError, Request, generate};
 use crate::preset::{Preset, PresetError, Regime};
 use crate::stats::{self, SplitStats};
@@ -22,6 +24,14 @@ pub enum ReportError {
     /// A dataset could not be generated.
     #[error(transparent)]
     Generate(#[from] GenerateError),
+    /// A regime's baselines could not be measured.
+    #[error("{regime}: {source}")]
+    Calibration {
+        /// The regime.
+        regime: &'static str,
+        /// What went wrong.
+        source: CalibrationError,
+    },
     /// A report file could not be written.
     #[error("cannot write {path}")]
     Write {
@@ -30,15 +40,6 @@ pub enum ReportError {
         /// What the OS said.
         source: std::io::Error,
     },
-}
-
-/// Target band for a regime's NLOS share of observed samples (SPEC section 2).
-fn nlos_target(regime: Regime) -> Option<(f64, f64)> {
-    match regime {
-        Regime::Challenging => Some((0.78, 0.05)),
-        Regime::Clean => Some((0.37, 0.05)),
-        Regime::Field => None,
-    }
 }
 
 /// One regime's entry.
@@ -50,12 +51,12 @@ pub struct RegimeReport {
     pub episodes: [usize; 3],
     /// Wall time of `generate` (simulate, split, write), seconds.
     pub generate_secs: f64,
-    /// NLOS-share target `(centre, half-width)`, if the SPEC sets one.
-    pub nlos_target: Option<(f64, f64)>,
-    /// Whether the NLOS share is inside the target band.
-    pub nlos_in_band: Option<bool>,
-    /// Test-split statistics.
+    /// Test-split statistics of the raw input.
     pub test: SplitStats,
+    /// The baselines on the test split (tuned on validation); none for the field regime.
+    pub baselines: Option<Baselines>,
+    /// The calibration targets against the paper's figures.
+    pub targets: Vec<Target>,
 }
 
 /// The whole report.
@@ -89,14 +90,24 @@ pub fn report(seed: u64, data_dir: &Path, out_dir: &Path, bar: &ProgressBar) -> 
         let generated = generate(&request, &data_dir.join(regime.name()), bar)?;
         let generate_secs = started.elapsed().as_secs_f64();
         let test = stats::compute(&generated.test);
-        let target = nlos_target(regime);
+        let baselines = match regime {
+            Regime::Field => None,
+            _ => {
+                bar.set_message("baselines");
+                Some(
+                    calibration::measure(&generated.val, &generated.test)
+                        .map_err(|source| ReportError::Calibration { regime: regime.name(), source })?,
+                )
+            }
+        };
+        let targets = baselines.as_ref().map(|b| calibration::targets(regime, b)).unwrap_or_default();
         regimes.push(RegimeReport {
             regime: regime.name(),
             episodes: generated.sizes,
             generate_secs,
-            nlos_target: target,
-            nlos_in_band: target.map(|(c, w)| (test.nlos_share - c).abs() <= w),
             test,
+            baselines,
+            targets,
         });
     }
     let report = Report {
@@ -125,22 +136,51 @@ pub fn markdown(r: &Report) -> String {
     let mut out = format!(
         "# Simulator calibration\n\nWritten by `cargo run --release -p sim-feeder -- report --seed {} --out docs/simulator` \
          ({}, {} build). Figures are over the observed samples of each regime's test split, raw input \
-         (`d_obs - d_gt`), at the presets' full (paper) size.\n\n\
-         | regime | episodes (train/val/test) | generate (s) | NLOS share | target | in band |\n|---|---|---|---|---|---|\n",
+         (`d_obs - d_gt`), at the presets' full (paper) size, and the baselines' (tuned on the \
+         validation split as `eval` tunes them) against the paper's figures for the same baseline: \
+         the presets are calibrated on these, never on the proposed model's.\n\n\
+         | regime | episodes (train/val/test) | generate (s) | NLOS share | targets in band |\n|---|---|---|---|---|\n",
         r.seed, r.tool, r.build
     );
     for g in &r.regimes {
-        let target = g.nlos_target.map_or("-".to_string(), |(c, w)| format!("{c:.2} +- {w:.2}"));
-        let band = g.nlos_in_band.map_or("-", |ok| if ok { "yes" } else { "**no**" });
+        let held = g.targets.iter().filter(|t| t.in_band).count();
+        let band = if g.targets.is_empty() { "-".to_string() } else { format!("{held} of {}", g.targets.len()) };
         out.push_str(&format!(
-            "| {} | {}/{}/{} | {:.2} | {:.3} | {target} | {band} |\n",
+            "| {} | {}/{}/{} | {:.2} | {:.3} | {band} |\n",
             g.regime, g.episodes[0], g.episodes[1], g.episodes[2], g.generate_secs, g.test.nlos_share
         ));
     }
     out.push('\n');
     for g in &r.regimes {
         out.push_str(&stats::markdown(&format!("{} (test split)", g.regime), &g.test));
+        if let Some(b) = &g.baselines {
+            out.push_str(&format!(
+                "\nBaselines (test split; Kalman's Q/R = {:.2e}):\n\n{}\n",
+                b.kalman_q_over_r,
+                baselines_table(b)
+            ));
+            out.push_str(&format!("Calibration targets:\n\n{}", calibration::markdown(&g.targets)));
+        }
         out.push('\n');
+    }
+    out
+}
+
+/// The baselines' range and map figures as a Markdown table.
+fn baselines_table(b: &Baselines) -> String {
+    let mut out = String::from(
+        "| method | MSE LOS (m^2) | MSE NLOS (m^2) | MSE overall (m^2) | IoU | Anchor Error_w (m) |\n|---|---|---|---|---|---|\n",
+    );
+    let rows = [
+        ("raw", &b.raw, Some(&b.raw_map)),
+        ("kalman", &b.kalman, Some(&b.kalman_map)),
+        ("posekalman", &b.posekalman, None),
+    ];
+    for (name, mse, map) in rows {
+        let (iou, ae) = map.map_or(("-".into(), "-".into()), |m| {
+            (format!("{:.3}", m.iou_mean), format!("{:.2}", m.anchor_error_mean_m))
+        });
+        out.push_str(&format!("| {name} | {:.4} | {:.4} | {:.4} | {iou} | {ae} |\n", mse.los, mse.nlos, mse.overall));
     }
     out
 }

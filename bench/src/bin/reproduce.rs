@@ -58,6 +58,10 @@ struct Args {
     /// Which checkpoint of each training is evaluated.
     #[arg(long, value_enum, default_value_t = Criterion::Range)]
     keep: Criterion,
+    /// Give the paper's model the per-range log-variance output (beyond the
+    /// paper), so that `eval` also maps its ranges weighted by it.
+    #[arg(long)]
+    uncertainty: bool,
     /// Go on with trainings left unfinished in WORK/models/.
     #[arg(long)]
     resume: bool,
@@ -359,7 +363,7 @@ fn main() -> anyhow::Result<()> {
         pose_encoding: Default::default(),
         target: Default::default(),
         range_step: false,
-        uncertainty: false,
+        uncertainty: a.uncertainty,
     };
     // The decoder question: both variants on the challenging regime.
     let mut variants = Vec::new();
@@ -443,8 +447,13 @@ fn main() -> anyhow::Result<()> {
         "cargo run --release -p bench --bin reproduce -- --quick".to_string()
     } else {
         format!(
-            "cargo run --release -p bench --bin reproduce -- --seed {} --hidden {} --stage1-epochs {} --stage2-epochs {} --keep {:?}",
-            a.seed, a.hidden, a.stage1_epochs, a.stage2_epochs, a.keep
+            "cargo run --release -p bench --bin reproduce -- --seed {} --hidden {} --stage1-epochs {} --stage2-epochs {} --keep {:?}{}",
+            a.seed,
+            a.hidden,
+            a.stage1_epochs,
+            a.stage2_epochs,
+            a.keep,
+            if a.uncertainty { " --uncertainty" } else { "" }
         )
         .to_lowercase()
     };

@@ -256,12 +256,18 @@ pub fn run(config: &DenoiserServiceConfig) -> anyhow::Result<ServiceReport> {
             metrics.histogram(HOP).record_span(bin.header.stamp(Stage::Binner).sent_mono_nanos, received);
             let input = owners.step_input(bin, stream.as_mut());
             stream.step(&input, &mut denoised);
+            let log_variance = stream.log_variance();
             metrics.histogram(STEP).record_span(received, runtime::clock::mono_nanos());
             out.send_with(|p| {
                 p.bin = *bin;
                 p.denoised_m = denoised;
                 p.passthrough = passthrough;
                 p.at_measurement = at_measurement;
+                p.has_variance = u8::from(log_variance.is_some());
+                p.log_variance = [0.0; N_MAX_ANCHORS];
+                if let Some(lv) = log_variance {
+                    p.log_variance.iter_mut().zip(lv).for_each(|(o, v)| *o = *v);
+                }
             })
         })?;
         metrics.set("bins_resent", resent);

@@ -76,7 +76,8 @@ impl std::fmt::Display for Ranges {
 pub struct MapCounters {
     /// Observations taken.
     pub observations: u64,
-    /// Observations refused by the solver (non-finite values).
+    /// Observations refused: non-finite values, or a denoiser's variance
+    /// that gives no finite positive weight.
     pub refused: u64,
     /// Bins without a pose (their ranges cannot be placed).
     pub bins_without_pose: u64,
@@ -331,7 +332,9 @@ impl OnlineMap {
         self.cones.iter().filter(|c| c.anchor_id.is_some()).filter_map(|c| c.fit).collect()
     }
 
-    /// Take one denoised bin (weights `w = m`: no labels on real data).
+    /// Take one denoised bin. Each range weighs by the inverse of the
+    /// variance the denoiser estimates for it where it estimates one, else 1
+    /// (`w = m`: no labels on real data).
     pub fn update(&mut self, bin: &DenoisedBin) -> &MapState {
         let b = &bin.bin;
         if b.has_pose == 0 {
@@ -379,11 +382,15 @@ impl OnlineMap {
             // Raw ranges go with the tag where they were measured; a denoiser's
             // output with the instant it was trained on.
             let tag_m = bin.denoised_tag_m(s);
+            let Some(weight) = bin.map_weight(s) else {
+                self.counters.refused += 1;
+                continue;
+            };
             let observation = RangeObservation {
                 tag_m,
                 range_m: f64::from(bin.denoised_m[s]),
                 height_m: self.heights.difference_m(b.anchor_id[s]),
-                weight: 1.0,
+                weight,
             };
             if push_windowed(&mut cone.solver, &mut self.scratch, observation).is_err() {
                 self.counters.refused += 1;
@@ -392,8 +399,13 @@ impl OnlineMap {
             self.counters.observations += 1;
             let mut outcome = cone.solver.update();
             if let Some(raw) = cone.raw.as_mut().filter(|_| bin.passthrough == 0) {
-                let raw_observation =
-                    RangeObservation { tag_m: b.range_tag_m[s], range_m: f64::from(b.range_m[s]), ..observation };
+                // The raw range weighs 1: the variance is the denoised range's.
+                let raw_observation = RangeObservation {
+                    tag_m: b.range_tag_m[s],
+                    range_m: f64::from(b.range_m[s]),
+                    weight: 1.0,
+                    ..observation
+                };
                 if push_windowed(raw, &mut self.scratch, raw_observation).is_ok() {
                     let raw_outcome = raw.update();
                     let scale = |o: &AnchorOutcome, a: &mut OnlineAnchor| o.fit().and(a.residual_scale_m());
@@ -517,6 +529,15 @@ mod tests {
         }
     }
 
+    /// The largest distance of a mapped cone from its true place, metres.
+    fn worst_error_m(st: &MapState, cones: &[(u32, [f64; 2])]) -> f64 {
+        st.cones()
+            .iter()
+            .zip(cones)
+            .map(|(c, (_, p))| (c.position_m[0] - p[0]).hypot(c.position_m[1] - p[1]))
+            .fold(0.0, f64::max)
+    }
+
     #[test]
     fn slant_ranges_over_configured_heights_place_the_cones() {
         let cones = [(11, [0.0, 6.0]), (12, [8.0, 6.0]), (13, [6.0, 11.0])];
@@ -525,12 +546,7 @@ mod tests {
         let error = |map_heights: Heights| {
             let mut map = OnlineMap::new(SolverOptions::default(), map_heights);
             drive_slant(&mut map, &cones, 100, &heights);
-            let st = map.state();
-            st.cones()
-                .iter()
-                .zip(&cones)
-                .map(|(c, (_, p))| (c.position_m[0] - p[0]).hypot(c.position_m[1] - p[1]))
-                .fold(0.0, f64::max)
+            worst_error_m(map.state(), &cones)
         };
         assert!(error(heights.clone()) < 1e-3, "{}", error(heights.clone()));
         assert!(error(Heights::default()) > 0.05, "planar model on slant ranges");
@@ -539,6 +555,39 @@ mod tests {
         assert!(Heights { tag_m: f64::NAN, ..Heights::default() }.check().unwrap_err().contains("tag_m"));
         let bad = Heights { cones_m: BTreeMap::from([(7, 500.0)]), ..Heights::default() };
         assert!(bad.check().unwrap_err().contains("cones_m.7"));
+    }
+
+    /// Every third bin a burst adds 3 m to every range; the denoiser says so
+    /// by a large variance. Weighted by it the map keeps near the cones; every
+    /// range alike, it is pulled off. A NaN variance is refused and counted.
+    #[test]
+    fn ranges_weigh_by_the_variance_the_denoiser_estimates() {
+        let cones = [(21, [0.0, 6.0]), (22, [8.0, 7.0]), (23, [5.0, 12.0])];
+        let worst = |with_variance: bool| {
+            let mut map = OnlineMap::default();
+            for k in 0..300u64 {
+                let tag = [-30.0 + 0.6 * (k % 100) as f64, 2.0 * (k as f64 * 0.05).sin()];
+                let burst = k % 3 == 0;
+                let mut bin = bin_at(k, tag, &cones, |_, p| {
+                    let d = (tag[0] - p[0]).hypot(tag[1] - p[1]) as f32 + if burst { 3.0 } else { 0.0 };
+                    (d, d)
+                });
+                bin.has_variance = u8::from(with_variance);
+                bin.log_variance = [if burst { 9f32.ln() } else { 0.01f32.ln() }; N_MAX_ANCHORS];
+                map.update(&bin);
+            }
+            worst_error_m(map.state(), &cones)
+        };
+        let (weighted, alike) = (worst(true), worst(false));
+        assert!(weighted < 0.5 * alike, "weighted {weighted} m, alike {alike} m");
+
+        let mut map = OnlineMap::default();
+        let mut bin = bin_at(0, [0.0, 0.0], &cones, |_, p| (p[0].hypot(p[1]) as f32, p[0].hypot(p[1]) as f32));
+        bin.has_variance = 1;
+        bin.log_variance[1] = f32::NAN;
+        map.update(&bin);
+        let counters = map.counters();
+        assert_eq!((counters.refused, counters.observations), (1, 2), "{counters:?}");
     }
 
     #[test]

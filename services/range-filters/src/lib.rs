@@ -19,6 +19,7 @@ use ndarray::{Array2, ArrayView1, ArrayView2, Axis};
 
 pub mod kalman;
 pub mod posekalman;
+pub mod split;
 
 /// One episode as a denoiser sees it. Slots follow the dataset: real anchors
 /// are where `slot_valid` says, not necessarily first.
@@ -172,13 +173,7 @@ impl StreamingDenoiser for RawStream {
 pub fn dataset_mse(denoiser: &dyn Denoiser, data: &Dataset) -> Option<f64> {
     let mut acc = SquaredError::default();
     for e in 0..data.shape().episodes {
-        let input = EpisodeInput {
-            pose: data.pose.index_axis(Axis(0), e),
-            d_obs: data.d_obs.index_axis(Axis(0), e),
-            mask: data.mask.index_axis(Axis(0), e),
-            slot_valid: data.slot_valid.index_axis(Axis(0), e),
-            nlos: Some(data.nlos.index_axis(Axis(0), e)),
-        };
+        let input = split::episode(data, e, true);
         acc.add_masked(&denoiser.denoise(&input), data.d_gt.index_axis(Axis(0), e), input.mask);
     }
     acc.mean()
