@@ -217,6 +217,15 @@ impl SlotOwners {
     }
 }
 
+/// Put the last step's log-variances (where the method estimates them) into `out`.
+fn set_variance(out: &mut DenoisedBin, log_variance: Option<&[f32]>) {
+    out.has_variance = u8::from(log_variance.is_some());
+    out.log_variance = [0.0; N_MAX_ANCHORS];
+    if let Some(lv) = log_variance {
+        out.log_variance.iter_mut().zip(lv).for_each(|(o, v)| *o = *v);
+    }
+}
+
 /// Run the denoiser service until its input ends or a signal arrives.
 pub fn run(config: &DenoiserServiceConfig) -> anyhow::Result<ServiceReport> {
     let method = load_method(config)?;
@@ -256,18 +265,13 @@ pub fn run(config: &DenoiserServiceConfig) -> anyhow::Result<ServiceReport> {
             metrics.histogram(HOP).record_span(bin.header.stamp(Stage::Binner).sent_mono_nanos, received);
             let input = owners.step_input(bin, stream.as_mut());
             stream.step(&input, &mut denoised);
-            let log_variance = stream.log_variance();
             metrics.histogram(STEP).record_span(received, runtime::clock::mono_nanos());
             out.send_with(|p| {
                 p.bin = *bin;
                 p.denoised_m = denoised;
                 p.passthrough = passthrough;
                 p.at_measurement = at_measurement;
-                p.has_variance = u8::from(log_variance.is_some());
-                p.log_variance = [0.0; N_MAX_ANCHORS];
-                if let Some(lv) = log_variance {
-                    p.log_variance.iter_mut().zip(lv).for_each(|(o, v)| *o = *v);
-                }
+                set_variance(p, stream.log_variance());
             })
         })?;
         metrics.set("bins_resent", resent);
@@ -301,6 +305,36 @@ mod tests {
         assert!(e.to_string().contains("non-finite"), "{e}");
         std::fs::remove_dir_all(&dir)?;
         Ok(())
+    }
+
+    /// A model with the uncertainty output sends each range's log-variance
+    /// with it (the mapper weights by it); one without sends none.
+    #[test]
+    fn a_model_with_an_uncertainty_output_sends_its_variances() {
+        use denoisers::proposed::{ProposedConfig, ProposedDenoiser};
+        let plain = ProposedConfig { hidden: 8, decoder_hidden: 8, ..ProposedConfig::small() };
+        let config = ProposedConfig { uncertainty: true, ..plain };
+        for (model, expected) in [(ProposedDenoiser::seeded(config, 3), 1), (ProposedDenoiser::seeded(plain, 3), 0)] {
+            let mut stream = model.streaming(N_MAX_ANCHORS);
+            let mut bin = AlignedBin { has_pose: 1, tag_m: [1.0, 2.0], ..AlignedBin::default() };
+            bin.owned[..3].fill(1);
+            bin.mask[..3].fill(1);
+            bin.range_m[..3].copy_from_slice(&[4.0, 7.5, 12.0]);
+            let input = SlotOwners::default().step_input(&bin, stream.as_mut());
+            let mut denoised = [0.0f32; N_MAX_ANCHORS];
+            stream.step(&input, &mut denoised);
+            let mut out = DenoisedBin { log_variance: [9.0; N_MAX_ANCHORS], ..DenoisedBin::default() };
+            set_variance(&mut out, stream.log_variance());
+            assert_eq!(out.has_variance, expected);
+            if expected == 1 {
+                assert!(out.log_variance[..3].iter().all(|v| v.is_finite() && *v != 0.0), "{:?}", out.log_variance);
+                assert!(out.log_variance[3..].iter().all(|v| *v == 0.0), "masked slots: {:?}", out.log_variance);
+                assert!(out.map_weight(0).is_some_and(|w| w != 1.0));
+            } else {
+                assert_eq!(out.log_variance, [0.0; N_MAX_ANCHORS]);
+                assert_eq!(out.map_weight(0), Some(1.0));
+            }
+        }
     }
 
     #[test]
