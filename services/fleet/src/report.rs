@@ -1,0 +1,167 @@
+//! What a vehicle sends the fleet: its map of one pass past a work zone.
+//!
+//! A vehicle's mapper keeps one map per pass; the vehicle sends the whole
+//! map of the pass it is on, again and again as it grows (each send
+//! supersedes the last of that pass), and once more, `closed`, when the pass
+//! is over. A send lost to a network outage is therefore never missed: the
+//! next one carries everything the lost one did.
+
+use serde::{Deserialize, Serialize};
+
+/// One cone as one pass mapped it.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ConeReport {
+    /// The radio id of the cone's anchor, where the radios report one.
+    pub anchor_id: Option<u32>,
+    /// WGS84 latitude, degrees.
+    pub lat_deg: f64,
+    /// WGS84 longitude, degrees.
+    pub lon_deg: f64,
+    /// Position covariance in the local east/north plane, `[ee, en, nn]`, m^2.
+    pub cov_m2: [f64; 3],
+    /// Ranges the estimate rests on.
+    pub observations: u32,
+}
+
+/// One vehicle's map of one pass.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PassReport {
+    /// The vehicle's id (no `/`, `*`, `$`, `#` or `?`: it is a key-expression chunk).
+    pub vehicle: String,
+    /// The pass, counted per vehicle from 0.
+    pub pass: u64,
+    /// Whether the pass is over (its last send).
+    pub closed: bool,
+    /// When the pass began, Unix nanoseconds.
+    pub start_unix_nanos: u64,
+    /// The latest data the map holds, Unix nanoseconds.
+    pub end_unix_nanos: u64,
+    /// Where the tag drove during the pass, WGS84 `[lat, lon]` degrees,
+    /// thinned: the fleet uses it to tell which cones the pass should have seen.
+    pub path: Vec<[f64; 2]>,
+    /// Beyond this distance from the path a cone is not expected to be heard, m.
+    pub range_limit_m: f64,
+    /// The cones of the pass.
+    pub cones: Vec<ConeReport>,
+}
+
+/// Why a report was refused.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum ReportError {
+    /// The vehicle id cannot be a key-expression chunk.
+    #[error("vehicle id {0:?} is empty or holds one of / * $ # ?")]
+    VehicleId(String),
+    /// A number is not finite or out of its range.
+    #[error("{field} of cone {index} is {value} ({why})")]
+    Cone {
+        /// Which cone of the report.
+        index: usize,
+        /// Which field.
+        field: &'static str,
+        /// Its value.
+        value: f64,
+        /// What is wrong with it.
+        why: &'static str,
+    },
+    /// The path or the range limit is unusable.
+    #[error("{0}")]
+    Pass(String),
+    /// Two cones of the report carry one anchor id.
+    #[error("anchor id {0} appears twice in the report")]
+    DuplicateAnchor(u32),
+}
+
+/// The most cones one pass may report (a work zone, not a city).
+pub const MAX_CONES_PER_REPORT: usize = 256;
+
+impl PassReport {
+    /// Check everything the fleet relies on; the first problem found, named.
+    pub fn check(&self) -> Result<(), ReportError> {
+        if self.vehicle.is_empty() || self.vehicle.contains(['/', '*', '$', '#', '?']) {
+            return Err(ReportError::VehicleId(self.vehicle.clone()));
+        }
+        if !(self.range_limit_m.is_finite() && self.range_limit_m > 0.0) {
+            return Err(ReportError::Pass(format!("range_limit_m is {}", self.range_limit_m)));
+        }
+        if self.end_unix_nanos < self.start_unix_nanos {
+            return Err(ReportError::Pass("the pass ends before it starts".into()));
+        }
+        if self.cones.len() > MAX_CONES_PER_REPORT {
+            return Err(ReportError::Pass(format!("{} cones, at most {MAX_CONES_PER_REPORT}", self.cones.len())));
+        }
+        if let Some(p) = self.path.iter().find(|p| !valid_lat_lon(p[0], p[1])) {
+            return Err(ReportError::Pass(format!("path point {p:?} is not a WGS84 position")));
+        }
+        let mut ids = std::collections::BTreeSet::new();
+        for (index, c) in self.cones.iter().enumerate() {
+            let bad = |field, value, why| Err(ReportError::Cone { index, field, value, why });
+            if !valid_lat_lon(c.lat_deg, c.lon_deg) {
+                return bad("lat_deg/lon_deg", c.lat_deg, "not a WGS84 position");
+            }
+            let [ee, en, nn] = c.cov_m2;
+            if !(ee.is_finite() && en.is_finite() && nn.is_finite()) {
+                return bad("cov_m2", ee + en + nn, "not finite");
+            }
+            if ee <= 0.0 || nn <= 0.0 || ee * nn - en * en <= 0.0 {
+                return bad("cov_m2", ee * nn - en * en, "not positive definite");
+            }
+            if let Some(id) = c.anchor_id
+                && !ids.insert(id)
+            {
+                return Err(ReportError::DuplicateAnchor(id));
+            }
+        }
+        Ok(())
+    }
+}
+
+fn valid_lat_lon(lat: f64, lon: f64) -> bool {
+    lat.is_finite() && lon.is_finite() && lat.abs() <= 90.0 && lon.abs() <= 180.0
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    pub(crate) fn report() -> PassReport {
+        PassReport {
+            vehicle: "van-1".into(),
+            pass: 0,
+            closed: true,
+            start_unix_nanos: 1,
+            end_unix_nanos: 2,
+            path: vec![[40.0, -3.0], [40.0001, -3.0]],
+            range_limit_m: 60.0,
+            cones: vec![ConeReport {
+                anchor_id: Some(7),
+                lat_deg: 40.00005,
+                lon_deg: -3.00002,
+                cov_m2: [0.04, 0.0, 0.04],
+                observations: 30,
+            }],
+        }
+    }
+
+    #[test]
+    fn a_good_report_passes_and_each_bad_field_is_named() {
+        assert_eq!(report().check(), Ok(()));
+        let mut r = report();
+        r.vehicle = "a/b".into();
+        assert!(matches!(r.check(), Err(ReportError::VehicleId(_))));
+        let mut r = report();
+        r.cones[0].cov_m2 = [0.04, 0.05, 0.04];
+        assert!(r.check().unwrap_err().to_string().contains("positive definite"));
+        let mut r = report();
+        r.cones[0].lat_deg = f64::NAN;
+        assert!(r.check().unwrap_err().to_string().contains("cone 0"));
+        let mut r = report();
+        r.cones.push(r.cones[0]);
+        assert_eq!(r.check(), Err(ReportError::DuplicateAnchor(7)));
+        let mut r = report();
+        r.range_limit_m = 0.0;
+        assert!(r.check().unwrap_err().to_string().contains("range_limit_m"));
+    }
+}

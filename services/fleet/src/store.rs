@@ -1,0 +1,245 @@
+//! The fleet map on disk: a snapshot and a journal, so that a fleet
+//! service killed at any moment and started again has the map it had.
+//!
+//! * `journal`: every report taken, before it is applied, as a
+//!   little-endian `u32` length and that many bytes of postcard of
+//!   `(sequence, report)`, written with one `write` call. A torn last record
+//!   (a kill mid-write) is cut off on opening, and counted.
+//! * `snapshot`: `MAGIC` then postcard of the map and the sequence number
+//!   of the last report it holds, written to a temporary file and renamed
+//!   over the last one. Written every [`Store::compact_every`] reports; the
+//!   journal then starts over. A kill between the rename and the journal's
+//!   truncation leaves records the snapshot already holds: their sequence
+//!   numbers say so, and they are skipped.
+
+use std::fs::{File, OpenOptions};
+use std::io::{ErrorKind, Read, Write};
+use std::path::{Path, PathBuf};
+
+use anyhow::Context;
+use serde::{Deserialize, Serialize};
+
+use crate::fusion::{FleetMap, FleetOptions};
+use crate::report::PassReport;
+
+/// The first bytes of a snapshot file (format version 1).
+pub const MAGIC: &[u8; 8] = b"CMFLEET1";
+
+/// Longest journal record accepted, bytes.
+const MAX_RECORD_BYTES: u32 = 4 << 20;
+
+#[derive(Debug, Serialize, Deserialize)]
+struct Snapshot {
+    map: FleetMap,
+    last_sequence: u64,
+}
+
+/// What opening the store found.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize)]
+pub struct Recovered {
+    /// Whether a snapshot was loaded.
+    pub from_snapshot: bool,
+    /// Journal records replayed.
+    pub replayed: u64,
+    /// Journal records skipped, already in the snapshot.
+    pub skipped: u64,
+    /// Bytes of a torn last record, cut off.
+    pub torn_bytes: u64,
+}
+
+/// The snapshot and journal of one fleet map.
+#[derive(Debug)]
+pub struct Store {
+    dir: PathBuf,
+    journal: File,
+    sequence: u64,
+    since_snapshot: u64,
+    /// Reports between snapshots.
+    pub compact_every: u64,
+    buffer: Vec<u8>,
+}
+
+impl Store {
+    /// Open (or create) the store in `dir` and rebuild the map it holds; a
+    /// new store starts an empty map with `options`.
+    pub fn open(dir: &Path, options: FleetOptions) -> anyhow::Result<(Self, FleetMap, Recovered)> {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating the fleet store {}", dir.display()))?;
+        let mut recovered = Recovered::default();
+        let snapshot_path = dir.join("snapshot");
+        let (mut map, mut sequence) = match std::fs::read(&snapshot_path) {
+            Ok(bytes) => {
+                let body = bytes.strip_prefix(MAGIC.as_slice()).with_context(|| {
+                    format!("{} is not a fleet snapshot (its first bytes are not {MAGIC:?})", snapshot_path.display())
+                })?;
+                let s: Snapshot = postcard::from_bytes(body)
+                    .with_context(|| format!("{} is damaged: cannot decode it", snapshot_path.display()))?;
+                recovered.from_snapshot = true;
+                (s.map, s.last_sequence)
+            }
+            Err(e) if e.kind() == ErrorKind::NotFound => (FleetMap::new(options), 0),
+            Err(e) => return Err(e).with_context(|| format!("reading {}", snapshot_path.display())),
+        };
+        let journal_path = dir.join("journal");
+        let mut bytes = Vec::new();
+        match File::open(&journal_path) {
+            Ok(mut f) => {
+                f.read_to_end(&mut bytes).with_context(|| format!("reading {}", journal_path.display()))?;
+            }
+            Err(e) if e.kind() == ErrorKind::NotFound => {}
+            Err(e) => return Err(e).with_context(|| format!("opening {}", journal_path.display())),
+        }
+        let mut at = 0usize;
+        let mut records = 0u64;
+        while let Some(len) = bytes.get(at..at + 4).map(|b| u32::from_le_bytes([b[0], b[1], b[2], b[3]])) {
+            let end = at + 4 + len as usize;
+            let record = (len <= MAX_RECORD_BYTES).then(|| bytes.get(at + 4..end)).flatten();
+            let Some(Ok((seq, report))) = record.map(postcard::from_bytes::<(u64, PassReport)>) else { break };
+            if seq <= sequence {
+                recovered.skipped += 1;
+            } else {
+                // A report the running service refused is refused again, alike.
+                let _ = map.apply(&report);
+                sequence = seq;
+                recovered.replayed += 1;
+            }
+            records += 1;
+            at = end;
+        }
+        recovered.torn_bytes = (bytes.len() - at) as u64;
+        let journal = OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(&journal_path)
+            .with_context(|| format!("opening {}", journal_path.display()))?;
+        if recovered.torn_bytes > 0 {
+            journal
+                .set_len(at as u64)
+                .with_context(|| format!("cutting the torn tail of {}", journal_path.display()))?;
+        }
+        let store = Self {
+            dir: dir.to_path_buf(),
+            journal,
+            sequence,
+            since_snapshot: records,
+            compact_every: 10_000,
+            buffer: Vec::new(),
+        };
+        Ok((store, map, recovered))
+    }
+
+    /// Journal `report` (before the map takes it).
+    pub fn record(&mut self, report: &PassReport) -> anyhow::Result<()> {
+        self.sequence += 1;
+        self.buffer.clear();
+        self.buffer.extend_from_slice(&[0; 4]);
+        let body = postcard::to_extend(&(self.sequence, report), std::mem::take(&mut self.buffer))
+            .context("encoding a journal record")?;
+        self.buffer = body;
+        let len = (self.buffer.len() - 4) as u32;
+        self.buffer[..4].copy_from_slice(&len.to_le_bytes());
+        self.journal
+            .write_all(&self.buffer)
+            .with_context(|| format!("writing {}", self.dir.join("journal").display()))?;
+        self.since_snapshot += 1;
+        Ok(())
+    }
+
+    /// Whether the journal has grown enough to fold into a snapshot.
+    pub fn wants_snapshot(&self) -> bool {
+        self.since_snapshot >= self.compact_every
+    }
+
+    /// Write `map` (which holds every report recorded so far) as the
+    /// snapshot, then start the journal over.
+    pub fn snapshot(&mut self, map: &FleetMap) -> anyhow::Result<()> {
+        let path = self.dir.join("snapshot");
+        let tmp = self.dir.join("snapshot.partial");
+        let mut bytes = MAGIC.to_vec();
+        let snapshot = Snapshot { map: map.clone(), last_sequence: self.sequence };
+        bytes = postcard::to_extend(&snapshot, bytes).context("encoding the fleet snapshot")?;
+        std::fs::write(&tmp, &bytes).with_context(|| format!("writing {}", tmp.display()))?;
+        std::fs::rename(&tmp, &path).with_context(|| format!("renaming {} to {}", tmp.display(), path.display()))?;
+        self.journal.set_len(0).with_context(|| format!("emptying {}", self.dir.join("journal").display()))?;
+        self.since_snapshot = 0;
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::report::ConeReport;
+
+    fn report(vehicle: &str, pass: u64, east: f64) -> PassReport {
+        PassReport {
+            vehicle: vehicle.into(),
+            pass,
+            closed: pass % 2 == 1,
+            start_unix_nanos: pass,
+            end_unix_nanos: pass + 1,
+            path: vec![[40.0, -3.0], [40.0, -2.9999]],
+            range_limit_m: 50.0,
+            cones: vec![ConeReport {
+                anchor_id: Some(3),
+                lat_deg: 40.00001,
+                lon_deg: -3.0 + east * 1e-7,
+                cov_m2: [0.01, 0.0, 0.01],
+                observations: 9,
+            }],
+        }
+    }
+
+    fn temp(name: &str) -> PathBuf {
+        let dir = std::env::temp_dir().join(format!("conemap-fleet-{name}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        dir
+    }
+
+    #[test]
+    fn a_store_opened_again_rebuilds_the_map_from_snapshot_and_journal() -> anyhow::Result<()> {
+        let dir = temp("reopen");
+        let (mut store, mut map, recovered) = Store::open(&dir, FleetOptions::default())?;
+        assert_eq!(recovered, Recovered::default());
+        store.compact_every = 5;
+        for k in 0..12 {
+            let r = report(&format!("v{}", k % 2), k / 2, k as f64);
+            store.record(&r)?;
+            map.apply(&r)?;
+            if store.wants_snapshot() {
+                store.snapshot(&map)?;
+            }
+        }
+        drop(store);
+        let (_, again, recovered) = Store::open(&dir, FleetOptions::default())?;
+        assert!(recovered.from_snapshot);
+        assert_eq!(recovered.replayed, 2);
+        assert_eq!(again, map);
+
+        // A kill mid-write: a torn record is cut off, and the map is the one before it.
+        let mut bytes = std::fs::read(dir.join("journal"))?;
+        let whole = bytes.len();
+        bytes.extend_from_slice(&[40, 0, 0, 0, 1, 2, 3]);
+        std::fs::write(dir.join("journal"), &bytes)?;
+        let (_, torn, recovered) = Store::open(&dir, FleetOptions::default())?;
+        assert_eq!((recovered.torn_bytes, torn == map), (7, true));
+        assert_eq!(std::fs::metadata(dir.join("journal"))?.len() as usize, whole);
+
+        // A kill between the snapshot's rename and the journal's truncation.
+        let (mut store, map, _) = Store::open(&dir, FleetOptions::default())?;
+        let journal = std::fs::read(dir.join("journal"))?;
+        store.snapshot(&map)?;
+        std::fs::write(dir.join("journal"), journal)?;
+        let (_, again, recovered) = Store::open(&dir, FleetOptions::default())?;
+        assert_eq!((recovered.skipped, recovered.replayed), (2, 0));
+        assert_eq!(again, map);
+
+        std::fs::write(dir.join("snapshot"), b"CMFLEET1garbage")?;
+        let e = Store::open(&dir, FleetOptions::default()).expect_err("damaged");
+        assert!(format!("{e:#}").contains("damaged"), "{e:#}");
+        std::fs::write(dir.join("snapshot"), b"PK\x03\x04")?;
+        let e = Store::open(&dir, FleetOptions::default()).expect_err("not a snapshot");
+        assert!(format!("{e:#}").contains("not a fleet snapshot"), "{e:#}");
+        std::fs::remove_dir_all(&dir)?;
+        Ok(())
+    }
+}
