@@ -2,7 +2,8 @@
 # What a fresh machine lacks for building and testing conemap:
 # fontconfig and a font (the evaluation's PNG plots), and a local Python
 # venv with numpy (the dataset-format test) and the rerun CLI (the
-# visualiser's recording checks). Safe to run again.
+# visualiser's recording checks), and Chromium (the fleet page's test in a
+# real headless browser). Safe to run again.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -22,4 +23,10 @@ fi
 if [ ! -x .venv/bin/rerun ]; then
     echo "installing rerun-sdk into .venv for the visualiser tests"
     .venv/bin/pip install --quiet --disable-pip-version-check 'rerun-sdk==0.36.3'
+fi
+
+# A real headless browser for the fleet page's test (services/fleet/tests).
+if ! command -v chromium >/dev/null && ! command -v chromium-browser >/dev/null && [ -z "${CONEMAP_CHROMIUM:-}" ]; then
+    echo "installing chromium for the fleet page's browser test"
+    apt-get update -qq && apt-get install -y -qq --no-install-recommends chromium >/dev/null
 fi

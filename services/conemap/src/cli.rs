@@ -39,6 +39,9 @@ enum Command {
     /// process's memory, open files and CPU and every output's size, and
     /// write the soak report (docs/soak.md).
     Soak(crate::soak::SoakArgs),
+    /// Run the fleet service: every vehicle's pass reports from Zenoh fused
+    /// into one map, served as a WZDx feed and a page over HTTP.
+    Fleet(crate::fleet::FleetArgs),
     /// Run one service in this process (the launcher's way of starting them).
     Service {
         /// Which service.
@@ -246,6 +249,10 @@ pub fn main(cli: Cli) -> anyhow::Result<ExitCode> {
                 args.report.display()
             );
             Ok(ExitCode::SUCCESS)
+        }
+        Command::Fleet(args) => {
+            runtime::config::init_tracing("conemap");
+            crate::fleet::run(&args).map(|()| ExitCode::SUCCESS)
         }
         Command::Service { name, config } => run_service(name, &config).map(|()| ExitCode::SUCCESS),
     }

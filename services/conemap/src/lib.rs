@@ -12,10 +12,12 @@
 //! * [`drives`]: `conemap eval-drives`.
 //! * [`faults`]: `conemap faults`, the reliability table.
 //! * [`soak`]: `conemap soak`, hours of running with memory, files and outputs sampled.
+//! * [`fleet`]: `conemap fleet`, the fleet service (the `fleet` crate) in this process.
 
 pub mod cli;
 pub mod drives;
 pub mod faults;
+pub mod fleet;
 pub mod hop;
 pub mod latency;
 pub mod launch;

@@ -1,0 +1,236 @@
+//! The fleet service for real: reports published on Zenoh over TCP by a
+//! separate session, the map served over HTTP, the feed validated against
+//! the WZDx schemas, conditional requests answered 304, a bad message
+//! counted, and a restart from the store giving back the same map.
+
+// A test that cannot go on should stop.
+#![allow(clippy::expect_used, clippy::unwrap_used)]
+
+use std::time::{Duration, Instant};
+
+use fleet::report::{ConeReport, PassReport};
+use fleet::service::{FleetConfig, ZenohSettings, start, vehicle_key};
+use formats::frame::LocalFrame;
+
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
+}
+
+fn config(store: &std::path::Path, zenoh_port: u16) -> FleetConfig {
+    FleetConfig {
+        store: store.to_path_buf(),
+        http: "127.0.0.1:0".parse().unwrap(),
+        zenoh: ZenohSettings { listen: vec![format!("tcp/127.0.0.1:{zenoh_port}")], ..ZenohSettings::default() },
+        feed: wzdx::FeedSettings {
+            publisher: "conemap tests".into(),
+            data_source_id: "0f5b8f3e-8a0d-4a34-9d0c-2d8f5e0b7a11".into(),
+            organization_name: "conemap".into(),
+            road_names: vec!["test road".into()],
+        },
+        options: Default::default(),
+        snapshot_every: 3,
+        validate_feed: true,
+    }
+}
+
+fn report(vehicle: &str, pass: u64, cones: &[(u32, [f64; 2])]) -> PassReport {
+    let frame = LocalFrame::new(47.0, 8.0);
+    PassReport {
+        vehicle: vehicle.into(),
+        pass,
+        closed: true,
+        start_unix_nanos: pass * 10,
+        end_unix_nanos: pass * 10 + 5,
+        path: vec![frame.to_geodetic([-40.0, 0.0]), frame.to_geodetic([40.0, 0.0])],
+        range_limit_m: 50.0,
+        cones: cones
+            .iter()
+            .map(|(id, p)| {
+                let [lat, lon] = frame.to_geodetic(*p);
+                ConeReport {
+                    anchor_id: Some(*id),
+                    lat_deg: lat,
+                    lon_deg: lon,
+                    cov_m2: [0.01, 0.0, 0.02],
+                    observations: 20,
+                }
+            })
+            .collect(),
+    }
+}
+
+fn get(url: &str, etag: Option<&str>) -> (u16, Option<String>, String) {
+    let mut request = ureq::get(url);
+    if let Some(tag) = etag {
+        request = request.header("If-None-Match", tag);
+    }
+    let mut response = request.call().expect(url);
+    let tag = response.headers().get("etag").and_then(|v| v.to_str().ok()).map(str::to_owned);
+    let status = response.status().as_u16();
+    (status, tag, response.body_mut().read_to_string().unwrap_or_default())
+}
+
+fn health(base: &str) -> serde_json::Value {
+    serde_json::from_str(&get(&format!("{base}/health"), None).2).unwrap()
+}
+
+fn wait_for(what: &str, mut done: impl FnMut() -> bool) {
+    let deadline = Instant::now() + Duration::from_secs(20);
+    while !done() {
+        assert!(Instant::now() < deadline, "timed out waiting for {what}");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
+/// A fleet service on `store` (a fresh directory named `name` unless it is
+/// reopened), and a vehicle's Zenoh session connected to it.
+struct Served {
+    running: fleet::service::Running,
+    stop: tokio::sync::oneshot::Sender<()>,
+    base: String,
+    session: zenoh::Session,
+}
+
+async fn serve(store: &std::path::Path) -> Served {
+    let port = free_port();
+    let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
+    let running = start(config(store, port), async move {
+        let _ = stopped.await;
+    })
+    .await
+    .expect("fleet service");
+    let base = format!("http://{}", running.http);
+    let vehicle = ZenohSettings { connect: vec![format!("tcp/127.0.0.1:{port}")], ..ZenohSettings::default() };
+    let session = zenoh::open(vehicle.config().unwrap()).await.unwrap();
+    Served { running, stop, base, session }
+}
+
+impl Served {
+    /// Send `report` until the fleet shows `cones` cones: the vehicle's
+    /// session may take a moment to join.
+    async fn send_until(&self, report: &PassReport, cones: u64) {
+        for _ in 0..200 {
+            self.session.put(vehicle_key(&report.vehicle), serde_json::to_vec(report).unwrap()).await.unwrap();
+            let b = self.base.clone();
+            if tokio::task::spawn_blocking(move || health(&b)["cones"].as_u64()).await.unwrap() == Some(cones) {
+                return;
+            }
+            tokio::time::sleep(Duration::from_millis(100)).await;
+        }
+        panic!("the fleet never took the report");
+    }
+
+    async fn stop(self) {
+        self.session.close().await.unwrap();
+        self.stop.send(()).unwrap();
+        self.running.task.await.unwrap().expect("a clean stop");
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn reports_over_zenoh_become_a_valid_feed_that_survives_a_restart() {
+    let store = std::env::temp_dir().join(format!("conemap-fleet-service-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&store);
+    let fleet = serve(&store).await;
+    let (base, session) = (fleet.base.clone(), &fleet.session);
+    let cones = [(11, [0.0, 5.0]), (12, [10.0, 6.0]), (13, [5.0, 12.0])];
+    fleet.send_until(&report("van-7", 0, &cones), 3).await;
+    for pass in 1..5 {
+        session.put(vehicle_key("van-7"), serde_json::to_vec(&report("van-7", pass, &cones)).unwrap()).await.unwrap();
+    }
+    session.put(vehicle_key("van-7"), b"not json".to_vec()).await.unwrap();
+    session.put(vehicle_key("bus-1"), serde_json::to_vec(&report("van-7", 9, &cones)).unwrap()).await.unwrap();
+
+    let b = base.clone();
+    let (before, feed) = tokio::task::spawn_blocking(move || {
+        wait_for("five passes and two bad messages", || {
+            let h = health(&b);
+            h["counters"]["passes_closed"].as_u64() == Some(5) && h["undecodable"].as_u64() == Some(2)
+        });
+        let (status, tag, body) = get(&format!("{b}/wzdx"), None);
+        assert_eq!(status, 200);
+        let feed: serde_json::Value = serde_json::from_str(&body).unwrap();
+        wzdx::Validator::new().unwrap().validate(&feed).expect("a valid WZDx v4.2 device feed");
+        assert_eq!(feed["features"].as_array().map(Vec::len), Some(3));
+        let tag = tag.expect("an ETag");
+        assert_eq!(get(&format!("{b}/wzdx"), Some(&tag)).0, 304, "the client's copy is current");
+        assert_eq!(get(&format!("{b}/wzdx"), Some("\"stale\"")).0, 200);
+        let page = get(&format!("{b}/"), None).2;
+        assert!(page.contains("<svg") && page.contains("\"track_id\""), "the page carries its data");
+        (get(&format!("{b}/cones.json"), None).2, body)
+    })
+    .await
+    .unwrap();
+
+    fleet.stop().await;
+
+    // Started again on the same store: the same map, nothing lost.
+    let again = serve(&store).await;
+    let b = again.base.clone();
+    let (after, feed_after) = tokio::task::spawn_blocking(move || {
+        (get(&format!("{b}/cones.json"), None).2, get(&format!("{b}/wzdx"), None).2)
+    })
+    .await
+    .unwrap();
+    let strip = |s: &str| {
+        let mut v: serde_json::Value = serde_json::from_str(s).unwrap();
+        v["version"] = serde_json::Value::Null;
+        v
+    };
+    assert_eq!(strip(&after), strip(&before), "the map after a restart");
+    let features = |s: &str| serde_json::from_str::<serde_json::Value>(s).unwrap()["features"].clone();
+    assert_eq!(features(&feed_after), features(&feed));
+    again.stop().await;
+    std::fs::remove_dir_all(&store).unwrap();
+}
+
+/// A browser on the machine: `CONEMAP_CHROMIUM`, else the first of the usual names on `PATH`.
+fn chromium() -> std::path::PathBuf {
+    if let Some(p) = std::env::var_os("CONEMAP_CHROMIUM") {
+        return p.into();
+    }
+    let path = std::env::var_os("PATH").unwrap_or_default();
+    for name in ["chromium", "chromium-browser", "google-chrome", "google-chrome-stable"] {
+        if let Some(found) = std::env::split_paths(&path).map(|d| d.join(name)).find(|p| p.is_file()) {
+            return found;
+        }
+    }
+    panic!("no Chromium on PATH (scripts/setup.sh installs the system package; or set CONEMAP_CHROMIUM)");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_page_draws_every_cone_in_a_real_headless_browser() {
+    let store = std::env::temp_dir().join(format!("conemap-fleet-page-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&store);
+    let fleet = serve(&store).await;
+    let base = fleet.base.clone();
+    let cones = [(21, [0.0, 5.0]), (22, [12.0, 4.0]), (23, [14.0, 10.0]), (24, [2.0, 11.0])];
+    fleet.send_until(&report("van-2", 0, &cones), 4).await;
+    let browser = chromium();
+    let profile = store.join("browser-profile");
+    let url = format!("{base}/");
+    let run = browser.clone();
+    let out = tokio::task::spawn_blocking(move || {
+        std::process::Command::new(&run)
+            .args(["--headless", "--no-sandbox", "--disable-gpu", "--no-first-run", "--disable-dev-shm-usage"])
+            .arg(format!("--user-data-dir={}", profile.display()))
+            .args(["--virtual-time-budget=3000", "--dump-dom"])
+            .arg(url)
+            .output()
+    })
+    .await
+    .unwrap()
+    .unwrap_or_else(|e| panic!("running {}: {e}", browser.display()));
+    let dom = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{} failed: {}", browser.display(), String::from_utf8_lossy(&out.stderr));
+    // What the page's script drew (the page as served has no cone element at all).
+    assert_eq!(dom.matches("class=\"cone\"").count(), 4, "{dom}");
+    assert_eq!(dom.matches("class=\"ellipse\"").count(), 4, "{dom}");
+    assert_eq!(dom.matches("class=\"zone\"").count(), 1, "{dom}");
+    for id in [21, 22, 23, 24] {
+        assert!(dom.contains(&format!("data-anchor=\"{id}\"")), "cone {id} drawn");
+    }
+    assert!(dom.contains("data-cones=\"4\""));
+    fleet.stop().await;
+    std::fs::remove_dir_all(&store).unwrap();
+}
