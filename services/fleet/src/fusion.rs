@@ -30,7 +30,9 @@
 //! * **Removed cones.** A closed pass whose path came within its range limit
 //!   of a track and did not report it counts a miss; after
 //!   [`FleetOptions::remove_after_passes`] misses in a row the track is
-//!   retired (`Unseen`). A pass that reports it clears the misses.
+//!   retired (`Unseen`). A pass that reports it clears the misses. Retired
+//!   tracks leave the map (the counters keep them), so that it stays the
+//!   size of the zones it maps however long it runs.
 
 use std::collections::BTreeMap;
 
@@ -218,7 +220,7 @@ impl FleetMap {
         self.counters
     }
 
-    /// Every track, retired ones included.
+    /// Every current track (a retired one is dropped once counted).
     pub fn tracks(&self) -> &[Track] {
         &self.tracks
     }
@@ -301,8 +303,8 @@ impl FleetMap {
         } else {
             state.open = Some(report.pass);
         }
-        // Tentative tracks no open pass gives anything any more.
-        self.tracks.retain(|t| t.closed.passes > 0 || !t.open.is_empty() || t.retired.is_some());
+        // Retired tracks (counted) and tentative ones no open pass gives anything any more.
+        self.tracks.retain(|t| t.retired.is_none() && (t.closed.passes > 0 || !t.open.is_empty()));
         self.version += 1;
         Ok(())
     }
@@ -545,6 +547,7 @@ mod tests {
         n += 1;
         assert!(error_m(&map, after, Some(2)) < 0.2, "two do: {}", error_m(&map, after, Some(2)));
         assert_eq!(map.counters().moved, 1);
+        assert_eq!(map.tracks().len(), 2, "the retired track left the map");
         for _ in 0..100 {
             map.apply(&pass("a", n, &[(Some(1), still), (Some(2), after)], 0.1, &mut rng)).unwrap();
             n += 1;

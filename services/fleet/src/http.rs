@@ -33,7 +33,7 @@ pub struct Health {
     pub journal_failures: u64,
     /// What the restart found on disk.
     pub recovered: Recovered,
-    /// The latest report's arrival to its feed being served, the last one, microseconds.
+    /// The last batch's first report's arrival to the feed being rebuilt with it, microseconds.
     pub last_update_to_feed_us: Option<u64>,
 }
 

@@ -156,19 +156,19 @@ impl Fleet {
         Ok(())
     }
 
-    /// Take one message from `key`.
-    fn take(&mut self, key: &str, payload: &[u8], arrived: Instant) -> anyhow::Result<()> {
+    /// Take one message from `key` into the map (the feed is published per batch).
+    fn take(&mut self, key: &str, payload: &[u8]) -> anyhow::Result<()> {
         let report = match serde_json::from_slice::<PassReport>(payload) {
             Ok(r) if key == vehicle_key(&r.vehicle) => r,
             Ok(r) => {
                 self.health.undecodable += 1;
                 tracing::warn!(key, vehicle = r.vehicle, "a report under another vehicle's key: dropped");
-                return self.publish();
+                return Ok(());
             }
             Err(e) => {
                 self.health.undecodable += 1;
                 tracing::warn!(key, error = %e, "not a pass report: dropped");
-                return self.publish();
+                return Ok(());
             }
         };
         if report.check().is_ok()
@@ -183,11 +183,12 @@ impl Fleet {
         if self.store.wants_snapshot() {
             self.store.snapshot(&self.map).context("writing the fleet snapshot")?;
         }
-        self.publish()?;
-        self.health.last_update_to_feed_us = Some(arrived.elapsed().as_micros() as u64);
         Ok(())
     }
 }
+
+/// The most messages taken into the map before its feed is published again.
+const MAX_BATCH: usize = 256;
 
 /// A running fleet service.
 #[derive(Debug)]
@@ -247,7 +248,15 @@ pub async fn start(
                     sample = subscriber.recv_async() => {
                         let Ok(sample) = sample else { return Ok(()) };
                         let arrived = Instant::now();
-                        fleet.take(sample.key_expr().as_str(), &sample.payload().to_bytes(), arrived)?;
+                        fleet.take(sample.key_expr().as_str(), &sample.payload().to_bytes())?;
+                        // What arrived meanwhile goes into the same feed: under load the
+                        // feed is rebuilt once per batch, not once per message.
+                        for _ in 1..MAX_BATCH {
+                            let Ok(Some(sample)) = subscriber.try_recv() else { break };
+                            fleet.take(sample.key_expr().as_str(), &sample.payload().to_bytes())?;
+                        }
+                        fleet.health.last_update_to_feed_us = Some(arrived.elapsed().as_micros() as u64);
+                        fleet.publish()?;
                     }
                 }
             }
