@@ -6,6 +6,8 @@
 //! between changes: a consumer polling with `If-None-Match` gets `304 Not
 //! Modified` until there is something new.
 
+use std::sync::Arc;
+
 use serde::Serialize;
 
 use crate::fusion::{FleetMap, FusedCone};
@@ -64,7 +66,7 @@ pub struct Feed {
 #[derive(Debug)]
 pub struct FeedBuilder {
     settings: wzdx::FeedSettings,
-    last: Option<(Vec<FusedCone>, Feed)>,
+    last: Option<(Vec<FusedCone>, Arc<Feed>)>,
     validator: Option<wzdx::Validator>,
 }
 
@@ -78,14 +80,15 @@ impl FeedBuilder {
 
     /// The feed of `map` as of `now_unix_nanos`: the last one if the cones
     /// did not change.
-    pub fn build(&mut self, map: &FleetMap, now_unix_nanos: u64) -> anyhow::Result<&Feed> {
+    pub fn build(&mut self, map: &FleetMap, now_unix_nanos: u64) -> anyhow::Result<Arc<Feed>> {
         let cones = map.cones();
-        let unchanged = self.last.as_ref().is_some_and(|(c, _)| *c == cones);
-        if !unchanged {
-            let feed = self.make(&cones, map.version(), now_unix_nanos)?;
-            self.last = Some((cones, feed));
+        if let Some((last, feed)) = &self.last
+            && *last == cones
+        {
+            return Ok(Arc::clone(feed));
         }
-        let (_, feed) = self.last.as_ref().ok_or_else(|| anyhow::anyhow!("no feed built"))?;
+        let feed = Arc::new(self.make(&cones, map.version(), now_unix_nanos)?);
+        self.last = Some((cones, Arc::clone(&feed)));
         Ok(feed)
     }
 
@@ -190,13 +193,13 @@ mod tests {
         let mut map = FleetMap::new(FleetOptions::default());
         map.apply(&report(0, &[Some(4), Some(9), None]))?;
         let mut builder = FeedBuilder::new(settings(), true)?;
-        let first = builder.build(&map, 1_000_000_000)?.clone();
+        let first = builder.build(&map, 1_000_000_000)?;
         let value: serde_json::Value = serde_json::from_slice(&first.wzdx)?;
         assert_eq!(value["features"].as_array().map(Vec::len), Some(3));
         assert_eq!(first.page.cones.len(), 3);
         assert_eq!(first.page.polygon_m.len(), 3);
         // Nothing new: the same bytes, tag and time.
-        assert_eq!(builder.build(&map, 9_000_000_000)?, &first);
+        assert_eq!(builder.build(&map, 9_000_000_000)?, first);
         // A new pass moves the fused estimates: a new tag and time.
         map.apply(&report(1, &[Some(4), Some(9), None]))?;
         let second = builder.build(&map, 9_000_000_000)?;

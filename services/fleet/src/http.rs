@@ -40,8 +40,8 @@ pub struct Health {
 /// What the HTTP side serves, replaced whole on every change.
 #[derive(Debug, Clone)]
 pub struct Served {
-    /// The feed.
-    pub feed: Feed,
+    /// The feed (shared with the builder until it changes).
+    pub feed: Arc<Feed>,
     /// The health figures.
     pub health: Health,
 }

@@ -139,17 +139,21 @@ struct Fleet {
     store: Store,
     builder: FeedBuilder,
     health: Health,
-    shared: Shared,
 }
 
 impl Fleet {
-    fn publish(&mut self) -> anyhow::Result<()> {
-        let feed = self.builder.build(&self.map, now_unix_nanos())?.clone();
+    /// What the HTTP side serves now.
+    fn served(&mut self) -> anyhow::Result<Arc<Served>> {
+        let feed = self.builder.build(&self.map, now_unix_nanos())?;
         self.health.cones = feed.page.cones.len();
         self.health.version = self.map.version();
         self.health.counters = self.map.counters();
-        let served = Arc::new(Served { feed, health: self.health.clone() });
-        match self.shared.write() {
+        Ok(Arc::new(Served { feed, health: self.health.clone() }))
+    }
+
+    fn publish(&mut self, shared: &Shared) -> anyhow::Result<()> {
+        let served = self.served()?;
+        match shared.write() {
             Ok(mut s) => *s = served,
             Err(poisoned) => *poisoned.into_inner() = served,
         }
@@ -217,19 +221,8 @@ pub async fn start(
         .await
         .with_context(|| format!("binding the HTTP address {}", config.http))?;
     let http = listener.local_addr()?;
-    let placeholder = Arc::new(Served {
-        feed: crate::feed::Feed {
-            wzdx: Vec::new(),
-            etag: String::new(),
-            modified_unix_nanos: 0,
-            page: crate::feed::PageData { cones: Vec::new(), polygon_m: Vec::new(), version: 0 },
-        },
-        health: Health::default(),
-    });
-    let shared: Shared = Arc::new(RwLock::new(placeholder));
-    let mut fleet =
-        Fleet { map, store, builder, health: Health { recovered, ..Health::default() }, shared: shared.clone() };
-    fleet.publish()?;
+    let mut fleet = Fleet { map, store, builder, health: Health { recovered, ..Health::default() } };
+    let shared: Shared = Arc::new(RwLock::new(fleet.served()?));
     let (stop_tx, mut stop_rx) = tokio::sync::watch::channel(false);
     let app = router(shared.clone());
     let http_task = tokio::spawn(async move {
@@ -239,6 +232,7 @@ pub async fn start(
             })
             .await
     });
+    let published = shared.clone();
     let task = tokio::spawn(async move {
         let taken: anyhow::Result<()> = async {
             tokio::pin!(shutdown);
@@ -256,7 +250,7 @@ pub async fn start(
                             fleet.take(sample.key_expr().as_str(), &sample.payload().to_bytes())?;
                         }
                         fleet.health.last_update_to_feed_us = Some(arrived.elapsed().as_micros() as u64);
-                        fleet.publish()?;
+                        fleet.publish(&published)?;
                     }
                 }
             }
