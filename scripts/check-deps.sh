@@ -5,12 +5,13 @@
 # - the mapper, ingest and denoiser services' builds contain no simulator;
 # - the mapper (the pure solver) contains no iceoryx2;
 # - the denoiser service links no training, plotting or progress-bar code.
-# - the fleet service (many vehicles over the network) links no iceoryx2, model or simulator.
+# - the fleet service (many vehicles over the network) links no iceoryx2, model or simulator;
+# - the vehicle's fleet bridge links no model, recording or simulator.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
 ours=(formats ipc-types runtime binner binner-service ingest-service range-filters denoisers training
-      denoiser-service mapper mapper-service wzdx fleet visualiser sim-feeder bench conemap)
+      denoiser-service mapper mapper-service wzdx fleet fleet-bridge visualiser sim-feeder bench conemap)
 failed=0
 
 deps_of() {
@@ -40,6 +41,7 @@ forbid binner iceoryx2 sim-feeder
 forbid range-filters iceoryx2 burn sim-feeder
 forbid denoisers iceoryx2 sim-feeder plotters indicatif mapper
 forbid fleet iceoryx2 burn rerun sim-feeder
+forbid fleet-bridge burn rerun sim-feeder training
 
 if [ "$failed" = 0 ]; then echo "crate graph: ok"; fi
 exit "$failed"

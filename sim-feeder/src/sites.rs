@@ -404,6 +404,24 @@ impl SiteDrive {
         emit(&self.scene, &mut rng, seed, self.duration_s, at)
     }
 
+    /// The same drive with cones moved, as a crew moves them between
+    /// passes: each `(radio id, [east, north] metres)` shifts that cone in
+    /// the drive's frame. An id the site lacks is an error naming it.
+    pub fn with_moved(mut self, moves: &[(u32, [f64; 2])]) -> Result<Self, String> {
+        for (id, by) in moves {
+            if !by.iter().all(|v| v.is_finite()) {
+                return Err(format!("cone {id} moved by {by:?}: not a distance"));
+            }
+            let Some(i) = self.cones.iter().position(|c| c.anchor_id == *id) else {
+                return Err(format!("layout {} has no cone with radio id {id}", self.layout_id));
+            };
+            let p = &mut self.cones[i].position_m;
+            *p = [p[0] + by[0], p[1] + by[1]];
+            self.scene.anchors[i].1 = *p;
+        }
+        Ok(self)
+    }
+
     /// The true cones `(radio id, lat, lon)`, as the drive's header records give them.
     pub fn cones_geodetic(&self) -> Vec<(u32, f64, f64)> {
         self.cones
@@ -424,6 +442,17 @@ impl SiteDrive {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_moved_cone_is_where_the_drive_says_and_ranges_follow_it() {
+        let drive = draw(TEST_LAYOUTS_FROM + 54, &base());
+        let id = drive.cones[0].anchor_id;
+        let before = drive.cones[0].position_m;
+        let moved = drive.clone().with_moved(&[(id, [2.0, 0.0])]).expect("a cone of the site");
+        assert_eq!(moved.cones[0].position_m, [before[0] + 2.0, before[1]]);
+        assert_ne!(moved.simulate(3), drive.simulate(3), "its ranges change");
+        assert!(drive.clone().with_moved(&[(0x1_0000, [1.0, 0.0])]).unwrap_err().contains("no cone"));
+    }
 
     fn base() -> FieldPreset {
         FieldPreset::builtin().expect("preset")

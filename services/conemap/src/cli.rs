@@ -42,6 +42,11 @@ enum Command {
     /// Run the fleet service: every vehicle's pass reports from Zenoh fused
     /// into one map, served as a WZDx feed and a page over HTTP.
     Fleet(crate::fleet::FleetArgs),
+    /// Drive simulated vehicles (each a whole pipeline with its fleet
+    /// bridge) past one held-out site pass after pass, cones moved between
+    /// passes, into one fleet service; score the fused map after each pass
+    /// (OUT/fleet-sim.md).
+    FleetSim(crate::fleet_sim::FleetSimArgs),
     /// Run one service in this process (the launcher's way of starting them).
     Service {
         /// Which service.
@@ -66,6 +71,8 @@ pub enum ServiceName {
     Mapper,
     /// `.rrd` recording.
     Visualiser,
+    /// The map to the fleet over Zenoh.
+    FleetBridge,
 }
 
 impl ServiceName {
@@ -77,6 +84,7 @@ impl ServiceName {
             ServiceName::Denoiser => "denoiser",
             ServiceName::Mapper => "mapper",
             ServiceName::Visualiser => "visualiser",
+            ServiceName::FleetBridge => "fleet-bridge",
         }
     }
 }
@@ -173,6 +181,18 @@ pub struct RunArgs {
     /// iceoryx2 instance name (default: unique to this run).
     #[arg(long)]
     instance: Option<String>,
+    /// Send this run's map to a fleet service over Zenoh, connecting to
+    /// this endpoint (`tcp/127.0.0.1:7447` for `conemap fleet` on this
+    /// machine, or a Zenoh router's); starts the fleet bridge.
+    #[arg(long)]
+    fleet: Option<String>,
+    /// This vehicle's id in the fleet (default: `[fleet_bridge] vehicle`, else the host name).
+    #[arg(long)]
+    vehicle: Option<String>,
+    /// The fleet bridge's outbox (pass counter, passes not yet
+    /// acknowledged), kept between runs (default `[fleet_bridge] state`).
+    #[arg(long)]
+    fleet_state: Option<PathBuf>,
 }
 
 /// Run the command line.
@@ -185,7 +205,7 @@ pub fn main(cli: Cli) -> anyhow::Result<ExitCode> {
         Command::Run(args) => {
             runtime::config::init_tracing("conemap");
             let plan = plan(&args)?;
-            if let ingest_service::service::SourceConfig::Site { layout, seed } = plan.pipeline.ingest.source {
+            if let ingest_service::service::SourceConfig::Site { layout, seed, .. } = plan.pipeline.ingest.source {
                 let site = held_out_site(layout)?;
                 println!(
                     "source: simulated site, held-out layout {layout} (never trained on): {}, {} cones, {:.0} s of driving, seed {seed}",
@@ -254,6 +274,18 @@ pub fn main(cli: Cli) -> anyhow::Result<ExitCode> {
             runtime::config::init_tracing("conemap");
             crate::fleet::run(&args).map(|()| ExitCode::SUCCESS)
         }
+        Command::FleetSim(args) => {
+            runtime::config::init_tracing("conemap");
+            let r = crate::fleet_sim::run(&args)?;
+            println!(
+                "{} passes; fused/single after 10: {}; stationary cones moved: {}; report in {}",
+                r.passes.len(),
+                r.fused_over_single_at_10.map_or("-".into(), |v| format!("{v:.3}")),
+                r.stationary_moved,
+                args.out.join("fleet-sim.md").display()
+            );
+            Ok(ExitCode::SUCCESS)
+        }
         Command::Service { name, config } => run_service(name, &config).map(|()| ExitCode::SUCCESS),
     }
 }
@@ -275,6 +307,7 @@ fn run_service(name: ServiceName, config: &Path) -> anyhow::Result<()> {
         ServiceName::Denoiser => denoiser_service::run(&read_toml(config)?).map(drop),
         ServiceName::Mapper => mapper_service::run(&read_toml(config)?).map(drop),
         ServiceName::Visualiser => visualiser::run(&read_toml(config)?).map(drop),
+        ServiceName::FleetBridge => fleet_bridge::service::run(&read_toml(config)?).map(drop),
     }
 }
 
@@ -287,6 +320,36 @@ pub fn held_out_site(layout: u64) -> anyhow::Result<sim_feeder::sites::SiteDrive
         );
     }
     Ok(draw(layout, &sim_feeder::preset::FieldPreset::builtin()?))
+}
+
+/// Drive held-out layout `layout` under `seed` with cones `moved`: the
+/// source, and the simulated vehicle and cones as a user would configure theirs.
+pub(crate) fn drive_site(
+    p: &mut PipelineConfig,
+    layout: u64,
+    seed: u64,
+    moved: Vec<(u32, [f64; 2])>,
+) -> anyhow::Result<()> {
+    let site = held_out_site(layout)?;
+    p.binner.lever_arm = site.lever_arm;
+    p.mapper.heights.tag_m = site.tag_height_m;
+    p.mapper.heights.cones_m = site.cones.iter().map(|c| (c.anchor_id, c.height_m)).collect();
+    p.ingest.source = ingest_service::service::SourceConfig::Site { layout, seed, moved };
+    Ok(())
+}
+
+/// The model: `model`, then the config's key, then `$CONEMAP_MODEL`, then
+/// the models installed beside the executable (see
+/// `denoiser_service::model_candidates`), resolved once so that the service
+/// and the summary name the same directory.
+pub(crate) fn resolve_model(p: &mut PipelineConfig, model: Option<&Path>) -> anyhow::Result<()> {
+    if let Some(model) = model {
+        p.denoiser.model = Some(std::path::absolute(model)?);
+    } else if p.denoiser.model.is_none() {
+        let method: MethodName = p.denoiser.method.parse()?;
+        p.denoiser.model = denoiser_service::default_dir(method)?;
+    }
+    Ok(())
 }
 
 /// The run's settings: the config file's (if any), then the flags.
@@ -307,12 +370,7 @@ fn plan(args: &RunArgs) -> anyhow::Result<RunPlan> {
                 if args.duration_s.is_some() {
                     anyhow::bail!("--duration-s is for --sim field: a site's drive is as long as its passes");
                 }
-                let site = held_out_site(args.layout)?;
-                p.ingest.source = SourceConfig::Site { layout: args.layout, seed: args.seed };
-                // The simulated vehicle and cones, as a user would configure theirs.
-                p.binner.lever_arm = site.lever_arm;
-                p.mapper.heights.tag_m = site.tag_height_m;
-                p.mapper.heights.cones_m = site.cones.iter().map(|c| (c.anchor_id, c.height_m)).collect();
+                drive_site(&mut p, args.layout, args.seed, Vec::new())?;
             }
         }
     } else if args.duration_s.is_some() {
@@ -342,22 +400,24 @@ fn plan(args: &RunArgs) -> anyhow::Result<RunPlan> {
     if let Some(instance) = &args.instance {
         p.instance = Some(instance.clone());
     }
-    p.check()?;
-    // The model: --model, then the config's key, then $CONEMAP_MODEL, then
-    // the models installed beside the executable (see
-    // `denoiser_service::model_candidates`), resolved here once so that the
-    // service and the summary name the same directory.
-    if let Some(model) = &args.model {
-        p.denoiser.model = Some(std::path::absolute(model)?);
-    } else if p.denoiser.model.is_none() {
-        let method: MethodName = p.denoiser.method.parse()?;
-        p.denoiser.model = denoiser_service::default_dir(method)?;
+    if let Some(endpoint) = &args.fleet {
+        p.fleet = Some(true);
+        p.fleet_bridge.zenoh.connect = vec![endpoint.clone()];
     }
+    if let Some(vehicle) = &args.vehicle {
+        p.fleet_bridge.vehicle = vehicle.clone();
+    }
+    if let Some(state) = &args.fleet_state {
+        p.fleet_bridge.state = state.clone();
+    }
+    p.check()?;
+    resolve_model(&mut p, args.model.as_deref())?;
     if let Some(url) = &args.connect {
         p.visualiser.connect = Some(url.clone());
     }
     let instance = p.instance.clone().unwrap_or_else(|| format!("conemap-{}", std::process::id()));
     let visualiser = !args.no_visualiser && p.record.unwrap_or(true);
+    let p_fleet = p.fleet.unwrap_or(false);
     let limit_cpu_latency = !args.no_cpu_latency_limit && p.limit_cpu_latency.unwrap_or(true);
     Ok(RunPlan {
         out: args.out.clone(),
@@ -367,5 +427,6 @@ fn plan(args: &RunArgs) -> anyhow::Result<RunPlan> {
         event_log: !args.no_event_log,
         limit_cpu_latency,
         record_ranges: args.record_ranges,
+        fleet_bridge: p_fleet,
     })
 }

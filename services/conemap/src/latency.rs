@@ -126,6 +126,7 @@ pub fn run(args: &LatencyArgs) -> anyhow::Result<String> {
         event_log: false,
         limit_cpu_latency: !args.no_cpu_latency_limit,
         record_ranges: false,
+        fleet_bridge: false,
     };
     let outcome = launch::run(&plan)?;
     if !outcome.all_ok() || !outcome.summary.incomplete.is_empty() {

@@ -36,6 +36,8 @@ pub struct RunPlan {
     pub limit_cpu_latency: bool,
     /// Record every range the mapper is given to `out/ranges.csv`.
     pub record_ranges: bool,
+    /// Start the fleet bridge (the map to the fleet over Zenoh).
+    pub fleet_bridge: bool,
 }
 
 /// How a run ended.
@@ -147,6 +149,9 @@ fn wire(plan: &RunPlan, files: &Files) -> anyhow::Result<PipelineConfig> {
     p.visualiser.instance = plan.instance.clone();
     p.visualiser.out = Some(abs(files.rrd())?);
     p.visualiser.report = Some(abs(files.report(ServiceName::Visualiser))?);
+    p.fleet_bridge.instance = plan.instance.clone();
+    p.fleet_bridge.report = Some(abs(files.report(ServiceName::FleetBridge))?);
+    p.fleet_bridge.state = abs(p.fleet_bridge.state)?;
     Ok(p)
 }
 
@@ -311,6 +316,9 @@ pub fn run(plan: &RunPlan) -> anyhow::Result<Outcome> {
     if plan.visualiser {
         write_config(&files.config(ServiceName::Visualiser), &p.visualiser)?;
     }
+    if plan.fleet_bridge {
+        write_config(&files.config(ServiceName::FleetBridge), &p.fleet_bridge)?;
+    }
 
     // The launcher's own node: it catches SIGINT/SIGTERM, which are passed on.
     let rt = runtime::Runtime::new_named(&plan.instance, "launcher", Stage::Ingest)?;
@@ -337,6 +345,9 @@ pub fn run(plan: &RunPlan) -> anyhow::Result<Outcome> {
     let mut order = vec![ServiceName::Mapper, ServiceName::Denoiser, ServiceName::Binner, ServiceName::Ingest];
     if plan.visualiser {
         order.insert(0, ServiceName::Visualiser);
+    }
+    if plan.fleet_bridge {
+        order.insert(0, ServiceName::FleetBridge);
     }
     let mut logs = BTreeMap::new();
     for name in &order {

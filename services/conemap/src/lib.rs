@@ -13,11 +13,13 @@
 //! * [`faults`]: `conemap faults`, the reliability table.
 //! * [`soak`]: `conemap soak`, hours of running with memory, files and outputs sampled.
 //! * [`fleet`]: `conemap fleet`, the fleet service (the `fleet` crate) in this process.
+//! * [`fleet_sim`]: `conemap fleet-sim`, simulated vehicles into one fleet, scored.
 
 pub mod cli;
 pub mod drives;
 pub mod faults;
 pub mod fleet;
+pub mod fleet_sim;
 pub mod hop;
 pub mod latency;
 pub mod launch;

@@ -26,6 +26,10 @@ pub struct PipelineConfig {
     pub visualiser: VisualiserConfig,
     /// Run the visualiser (default true).
     pub record: Option<bool>,
+    /// The map to the fleet.
+    pub fleet_bridge: fleet_bridge::service::BridgeConfig,
+    /// Run the fleet bridge (default false; `conemap run --fleet` sets it).
+    pub fleet: Option<bool>,
     /// Hold a 0 us PM QoS CPU latency limit while the pipeline runs
     /// (default true; see [`runtime::CpuLatencyLimit`]): idle CPUs poll
     /// instead of halting, so a stage woken by a bin starts at once.
@@ -58,6 +62,9 @@ impl PipelineConfig {
         binner_service::check(&self.binner).context("the [binner] settings")?;
         mapper_service::check_best_fit_margin(self.mapper.best_fit_margin).map_err(anyhow::Error::msg)?;
         self.mapper.heights.check().map_err(anyhow::Error::msg)?;
+        if self.fleet == Some(true) {
+            self.fleet_bridge.check()?;
+        }
         Ok(())
     }
 }

@@ -121,7 +121,9 @@ fn truth(p: &PipelineConfig) -> anyhow::Result<Vec<(u32, f64, f64)>> {
             // The header of a drive: origin and anchors only (a second of driving).
             anchors(&sim_feeder::field::simulate(&preset, *seed, 1.0))
         }
-        SourceConfig::Site { layout, .. } => crate::cli::held_out_site(*layout)?.cones_geodetic(),
+        SourceConfig::Site { layout, moved, .. } => {
+            crate::cli::held_out_site(*layout)?.with_moved(moved).map_err(anyhow::Error::msg)?.cones_geodetic()
+        }
         SourceConfig::Log { path } => anchors_in_log(path)?,
         SourceConfig::Serial(_) => Vec::new(),
     })
@@ -182,6 +184,7 @@ impl Summary {
             ServiceName::Denoiser,
             ServiceName::Mapper,
             ServiceName::Visualiser,
+            ServiceName::FleetBridge,
         ] {
             let path = files.report(name);
             let Some(r) = read_json::<ServiceReport>(&path) else {

@@ -31,10 +31,38 @@ pub struct Health {
     pub undecodable: u64,
     /// Reports the journal could not take (the service then stops taking reports).
     pub journal_failures: u64,
+    /// Acknowledgements that could not be sent (the vehicle sends again).
+    pub ack_failures: u64,
     /// What the restart found on disk.
     pub recovered: Recovered,
     /// The last batch's first report's arrival to the feed being rebuilt with it, microseconds.
     pub last_update_to_feed_us: Option<u64>,
+    /// Each report's arrival to the feed served with it, since the start.
+    pub arrival_to_feed_us: LatencySummary,
+    /// Each report's age when the feed served with it went up: the time
+    /// then less the report's `end_unix_nanos` (the vehicle's newest data;
+    /// a simulated publisher's send time), since the start.
+    pub age_at_feed_us: LatencySummary,
+}
+
+/// A latency distribution in brief, microseconds.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+pub struct LatencySummary {
+    /// Samples.
+    pub n: u64,
+    /// Median.
+    pub p50_us: u64,
+    /// 99th percentile.
+    pub p99_us: u64,
+    /// Largest.
+    pub max_us: u64,
+}
+
+impl LatencySummary {
+    /// The summary of `h`.
+    pub fn of(h: &hdrhistogram::Histogram<u64>) -> Self {
+        Self { n: h.len(), p50_us: h.value_at_quantile(0.5), p99_us: h.value_at_quantile(0.99), max_us: h.max() }
+    }
 }
 
 /// What the HTTP side serves, replaced whole on every change.

@@ -6,8 +6,10 @@
 //! * [`store`]: the map's snapshot and journal: a restart loses nothing.
 //! * [`feed`]: the fused map as a WZDx device feed and as the page's data.
 //! * [`http`]: `/wzdx`, `/health`, `/cones.json` and the page (axum).
+//! * [`browser`]: a real headless Chromium, for checking the page.
 //! * [`service`]: reports from Zenoh into the map, the map served over HTTP.
 
+pub mod browser;
 pub mod feed;
 pub mod fusion;
 pub mod http;

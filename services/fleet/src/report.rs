@@ -24,6 +24,25 @@ pub struct ConeReport {
     pub observations: u32,
 }
 
+impl ConeReport {
+    /// What makes this cone unusable, if anything: the field, its value
+    /// and why (a position that is not WGS84, a covariance that is not
+    /// finite and positive definite).
+    pub fn problem(&self) -> Option<(&'static str, f64, &'static str)> {
+        if !valid_lat_lon(self.lat_deg, self.lon_deg) {
+            return Some(("lat_deg/lon_deg", self.lat_deg, "not a WGS84 position"));
+        }
+        let [ee, en, nn] = self.cov_m2;
+        if !(ee.is_finite() && en.is_finite() && nn.is_finite()) {
+            return Some(("cov_m2", ee + en + nn, "not finite"));
+        }
+        if ee <= 0.0 || nn <= 0.0 || ee * nn - en * en <= 0.0 {
+            return Some(("cov_m2", ee * nn - en * en, "not positive definite"));
+        }
+        None
+    }
+}
+
 /// One vehicle's map of one pass.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -97,16 +116,8 @@ impl PassReport {
         }
         let mut ids = std::collections::BTreeSet::new();
         for (index, c) in self.cones.iter().enumerate() {
-            let bad = |field, value, why| Err(ReportError::Cone { index, field, value, why });
-            if !valid_lat_lon(c.lat_deg, c.lon_deg) {
-                return bad("lat_deg/lon_deg", c.lat_deg, "not a WGS84 position");
-            }
-            let [ee, en, nn] = c.cov_m2;
-            if !(ee.is_finite() && en.is_finite() && nn.is_finite()) {
-                return bad("cov_m2", ee + en + nn, "not finite");
-            }
-            if ee <= 0.0 || nn <= 0.0 || ee * nn - en * en <= 0.0 {
-                return bad("cov_m2", ee * nn - en * en, "not positive definite");
+            if let Some((field, value, why)) = c.problem() {
+                return Err(ReportError::Cone { index, field, value, why });
             }
             if let Some(id) = c.anchor_id
                 && !ids.insert(id)

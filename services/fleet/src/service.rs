@@ -7,6 +7,11 @@
 //! all of them). A message that is not a report, or whose key names another
 //! vehicle than the report does, is counted (`undecodable`) and dropped; a
 //! report that fails its checks is counted by the map (`refused`).
+//!
+//! Once a closed report is journaled and synced to disk, the service says so
+//! on `conemap/fleet/vehicle/<vehicle id>/ack` ([`ack_key`]) with an [`Ack`]:
+//! a vehicle keeps resending a closed pass until then, so a pass closed
+//! while the link was down, or lost on the way, still arrives.
 
 use std::net::SocketAddr;
 use std::path::PathBuf;
@@ -18,7 +23,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::feed::FeedBuilder;
 use crate::fusion::{FleetMap, FleetOptions};
-use crate::http::{Health, Served, Shared, router};
+use crate::http::{Health, LatencySummary, Served, Shared, router};
 use crate::report::PassReport;
 use crate::store::{Recovered, Store};
 
@@ -28,6 +33,20 @@ pub const KEY_EXPR: &str = "conemap/fleet/vehicle/*/pass";
 /// The key one vehicle publishes its reports under.
 pub fn vehicle_key(vehicle: &str) -> String {
     format!("conemap/fleet/vehicle/{vehicle}/pass")
+}
+
+/// The key the fleet acknowledges one vehicle's closed passes under.
+pub fn ack_key(vehicle: &str) -> String {
+    format!("conemap/fleet/vehicle/{vehicle}/ack")
+}
+
+/// The fleet has kept (journaled and synced) every closed pass of the
+/// vehicle up to `pass`: JSON under [`ack_key`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Ack {
+    /// The newest closed pass kept.
+    pub pass: u64,
 }
 
 /// Zenoh endpoints and scouting, for the fleet and for the vehicles.
@@ -139,6 +158,12 @@ struct Fleet {
     store: Store,
     builder: FeedBuilder,
     health: Health,
+    /// Closed passes journaled since the last batch, to acknowledge once synced.
+    acks: Vec<(String, u64)>,
+    /// This batch's reports: when each arrived and its `end_unix_nanos`.
+    batch: Vec<(Instant, u64)>,
+    arrival_to_feed: hdrhistogram::Histogram<u64>,
+    age_at_feed: hdrhistogram::Histogram<u64>,
 }
 
 impl Fleet {
@@ -152,6 +177,13 @@ impl Fleet {
     }
 
     fn publish(&mut self, shared: &Shared) -> anyhow::Result<()> {
+        let now = now_unix_nanos();
+        for (arrived, end) in self.batch.drain(..) {
+            self.arrival_to_feed.saturating_record(arrived.elapsed().as_micros() as u64);
+            self.age_at_feed.saturating_record(now.saturating_sub(end) / 1000);
+        }
+        self.health.arrival_to_feed_us = LatencySummary::of(&self.arrival_to_feed);
+        self.health.age_at_feed_us = LatencySummary::of(&self.age_at_feed);
         let served = self.served()?;
         match shared.write() {
             Ok(mut s) => *s = served,
@@ -161,7 +193,7 @@ impl Fleet {
     }
 
     /// Take one message from `key` into the map (the feed is published per batch).
-    fn take(&mut self, key: &str, payload: &[u8]) -> anyhow::Result<()> {
+    fn take(&mut self, key: &str, payload: &[u8], arrived: Instant) -> anyhow::Result<()> {
         let report = match serde_json::from_slice::<PassReport>(payload) {
             Ok(r) if key == vehicle_key(&r.vehicle) => r,
             Ok(r) => {
@@ -175,11 +207,16 @@ impl Fleet {
                 return Ok(());
             }
         };
-        if report.check().is_ok()
-            && let Err(e) = self.store.record(&report)
-        {
-            self.health.journal_failures += 1;
-            tracing::error!(error = %format!("{e:#}"), "cannot journal a report: it is mapped but a restart would lose it");
+        self.batch.push((arrived, report.end_unix_nanos));
+        if report.check().is_ok() {
+            match self.store.record(&report) {
+                Ok(()) if report.closed => self.acks.push((report.vehicle.clone(), report.pass)),
+                Ok(()) => {}
+                Err(e) => {
+                    self.health.journal_failures += 1;
+                    tracing::error!(error = %format!("{e:#}"), "cannot journal a report: it is mapped but a restart would lose it");
+                }
+            }
         }
         if let Err(e) = self.map.apply(&report) {
             tracing::warn!(vehicle = report.vehicle, pass = report.pass, error = %e, "report refused");
@@ -188,6 +225,34 @@ impl Fleet {
             self.store.snapshot(&self.map).context("writing the fleet snapshot")?;
         }
         Ok(())
+    }
+}
+
+/// Tell each vehicle whose closed pass was journaled in this batch that it
+/// is kept, once the journal is on disk. A failed sync or send acknowledges
+/// nothing: the vehicle sends the pass again, which the map ignores as stale
+/// and the journal keeps again.
+async fn acknowledge(session: &zenoh::Session, fleet: &mut Fleet) {
+    if fleet.acks.is_empty() {
+        return;
+    }
+    if let Err(e) = fleet.store.sync() {
+        fleet.health.journal_failures += 1;
+        tracing::error!(error = %format!("{e:#}"), "cannot sync the journal: no pass acknowledged");
+        fleet.acks.clear();
+        return;
+    }
+    let mut newest: std::collections::BTreeMap<String, u64> = std::collections::BTreeMap::new();
+    for (vehicle, pass) in fleet.acks.drain(..) {
+        let n = newest.entry(vehicle).or_insert(pass);
+        *n = (*n).max(pass);
+    }
+    for (vehicle, pass) in newest {
+        let body = serde_json::to_vec(&Ack { pass }).unwrap_or_default();
+        if let Err(e) = session.put(ack_key(&vehicle), body).await {
+            fleet.health.ack_failures += 1;
+            tracing::warn!(vehicle, pass, error = %e, "cannot acknowledge a pass: the vehicle will send it again");
+        }
     }
 }
 
@@ -221,7 +286,18 @@ pub async fn start(
         .await
         .with_context(|| format!("binding the HTTP address {}", config.http))?;
     let http = listener.local_addr()?;
-    let mut fleet = Fleet { map, store, builder, health: Health { recovered, ..Health::default() } };
+    // 1 us to an hour, 3 significant figures: a few tens of kilobytes, allocated once.
+    let histogram = || hdrhistogram::Histogram::new_with_bounds(1, 3_600_000_000, 3);
+    let mut fleet = Fleet {
+        map,
+        store,
+        builder,
+        health: Health { recovered, ..Health::default() },
+        acks: Vec::new(),
+        batch: Vec::with_capacity(MAX_BATCH),
+        arrival_to_feed: histogram().context("a latency histogram")?,
+        age_at_feed: histogram().context("a latency histogram")?,
+    };
     let shared: Shared = Arc::new(RwLock::new(fleet.served()?));
     let (stop_tx, mut stop_rx) = tokio::sync::watch::channel(false);
     let app = router(shared.clone());
@@ -242,15 +318,16 @@ pub async fn start(
                     sample = subscriber.recv_async() => {
                         let Ok(sample) = sample else { return Ok(()) };
                         let arrived = Instant::now();
-                        fleet.take(sample.key_expr().as_str(), &sample.payload().to_bytes())?;
+                        fleet.take(sample.key_expr().as_str(), &sample.payload().to_bytes(), arrived)?;
                         // What arrived meanwhile goes into the same feed: under load the
                         // feed is rebuilt once per batch, not once per message.
                         for _ in 1..MAX_BATCH {
                             let Ok(Some(sample)) = subscriber.try_recv() else { break };
-                            fleet.take(sample.key_expr().as_str(), &sample.payload().to_bytes())?;
+                            fleet.take(sample.key_expr().as_str(), &sample.payload().to_bytes(), Instant::now())?;
                         }
                         fleet.health.last_update_to_feed_us = Some(arrived.elapsed().as_micros() as u64);
                         fleet.publish(&published)?;
+                        acknowledge(&session, &mut fleet).await;
                     }
                 }
             }

@@ -144,6 +144,12 @@ impl Store {
         Ok(())
     }
 
+    /// Make what the journal took durable (on disk, not only in the page
+    /// cache): before a vehicle is told its pass is kept.
+    pub fn sync(&mut self) -> anyhow::Result<()> {
+        self.journal.sync_data().with_context(|| format!("syncing {}", self.dir.join("journal").display()))
+    }
+
     /// Whether the journal has grown enough to fold into a snapshot.
     pub fn wants_snapshot(&self) -> bool {
         self.since_snapshot >= self.compact_every

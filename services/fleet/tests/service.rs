@@ -184,20 +184,6 @@ async fn reports_over_zenoh_become_a_valid_feed_that_survives_a_restart() {
     std::fs::remove_dir_all(&store).unwrap();
 }
 
-/// A browser on the machine: `CONEMAP_CHROMIUM`, else the first of the usual names on `PATH`.
-fn chromium() -> std::path::PathBuf {
-    if let Some(p) = std::env::var_os("CONEMAP_CHROMIUM") {
-        return p.into();
-    }
-    let path = std::env::var_os("PATH").unwrap_or_default();
-    for name in ["chromium", "chromium-browser", "google-chrome", "google-chrome-stable"] {
-        if let Some(found) = std::env::split_paths(&path).map(|d| d.join(name)).find(|p| p.is_file()) {
-            return found;
-        }
-    }
-    panic!("no Chromium on PATH (scripts/setup.sh installs the system package; or set CONEMAP_CHROMIUM)");
-}
-
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_page_draws_every_cone_in_a_real_headless_browser() {
     let store = std::env::temp_dir().join(format!("conemap-fleet-page-{}", std::process::id()));
@@ -206,23 +192,11 @@ async fn the_page_draws_every_cone_in_a_real_headless_browser() {
     let base = fleet.base.clone();
     let cones = [(21, [0.0, 5.0]), (22, [12.0, 4.0]), (23, [14.0, 10.0]), (24, [2.0, 11.0])];
     fleet.send_until(&report("van-2", 0, &cones), 4).await;
-    let browser = chromium();
+    let browser = fleet::browser::chromium().unwrap();
     let profile = store.join("browser-profile");
     let url = format!("{base}/");
-    let run = browser.clone();
-    let out = tokio::task::spawn_blocking(move || {
-        std::process::Command::new(&run)
-            .args(["--headless", "--no-sandbox", "--disable-gpu", "--no-first-run", "--disable-dev-shm-usage"])
-            .arg(format!("--user-data-dir={}", profile.display()))
-            .args(["--virtual-time-budget=3000", "--dump-dom"])
-            .arg(url)
-            .output()
-    })
-    .await
-    .unwrap()
-    .unwrap_or_else(|e| panic!("running {}: {e}", browser.display()));
-    let dom = String::from_utf8_lossy(&out.stdout);
-    assert!(out.status.success(), "{} failed: {}", browser.display(), String::from_utf8_lossy(&out.stderr));
+    let dom =
+        tokio::task::spawn_blocking(move || fleet::browser::dump_dom(&browser, &url, &profile)).await.unwrap().unwrap();
     // What the page's script drew (the page as served has no cone element at all).
     assert_eq!(dom.matches("class=\"cone\"").count(), 4, "{dom}");
     assert_eq!(dom.matches("class=\"ellipse\"").count(), 4, "{dom}");

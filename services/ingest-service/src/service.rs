@@ -34,6 +34,10 @@ pub enum SourceConfig {
         layout: u64,
         /// Simulator seed (noise and radio timing).
         seed: u64,
+        /// Cones a crew moved before this drive: `[radio id, east m, north m]`
+        /// shifts in the drive's frame (`conemap fleet-sim` moves them).
+        #[serde(default, skip_serializing_if = "Vec::is_empty")]
+        moved: Vec<(u32, [f64; 2])>,
     },
     /// A recorded raw event log.
     Log {
@@ -465,7 +469,7 @@ pub fn run(config: &IngestConfig) -> anyhow::Result<ServiceReport> {
     // A simulated drive is made ahead (set-up, not growth); a log is read as it plays.
     let feed = match &config.source {
         SourceConfig::Sim { seed, duration_s } => Feed::replay(Replay::simulated(*seed, *duration_s)?, config.speed),
-        SourceConfig::Site { layout, seed } => Feed::replay(Replay::site(*layout, *seed)?, config.speed),
+        SourceConfig::Site { layout, seed, moved } => Feed::replay(Replay::site(*layout, *seed, moved)?, config.speed),
         SourceConfig::Log { path } => Feed::replay(Replay::log(path)?, config.speed),
         SourceConfig::Serial(serial) => Feed::Serial(SerialSource::open(serial)?),
     };

@@ -115,6 +115,10 @@ pub enum SourceError {
     #[cfg(feature = "sim")]
     #[error("field simulator: {0}")]
     Preset(#[from] sim_feeder::preset::PresetError),
+    /// A cone to move that the site lacks.
+    #[cfg(feature = "sim")]
+    #[error("simulated site: {0}")]
+    Site(String),
     /// The source is the simulator, and this build has none.
     #[cfg(not(feature = "sim"))]
     #[error(
@@ -142,15 +146,16 @@ impl Replay {
 
     /// The whole drive of the randomised site `layout` under `seed` (see `sim_feeder::sites`).
     #[cfg(feature = "sim")]
-    pub fn site(layout: u64, seed: u64) -> Result<Self, SourceError> {
+    pub fn site(layout: u64, seed: u64, moved: &[(u32, [f64; 2])]) -> Result<Self, SourceError> {
         let preset = sim_feeder::preset::FieldPreset::builtin()?;
-        let events = sim_feeder::sites::draw(layout, &preset).simulate(seed);
+        let drive = sim_feeder::sites::draw(layout, &preset).with_moved(moved).map_err(SourceError::Site)?;
+        let events = drive.simulate(seed);
         Ok(Self { events: Events::Made(Made(Box::new(events.into_iter()))), malformed: Vec::new() })
     }
 
     /// The simulator is not in this build: always [`SourceError::NoSimulator`].
     #[cfg(not(feature = "sim"))]
-    pub fn site(_layout: u64, _seed: u64) -> Result<Self, SourceError> {
+    pub fn site(_layout: u64, _seed: u64, _moved: &[(u32, [f64; 2])]) -> Result<Self, SourceError> {
         Err(SourceError::NoSimulator)
     }
 
