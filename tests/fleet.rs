@@ -135,3 +135,37 @@ fn a_simulated_fleet_fuses_follows_moved_cones_and_moves_no_other() {
     assert_eq!(r["fleet"]["counters"]["refused"], 0);
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn a_single_run_serves_its_own_feed_until_ctrl_c() {
+    let dir = out_dir("serve");
+    let port = free_port();
+    let mut run = conemap()
+        .args(["run", "--speed", "0", "--no-visualiser", "--no-event-log", "--serve", &format!("127.0.0.1:{port}")])
+        .args(["--instance", &instance("serve"), "--out"])
+        .arg(&dir)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut lines = std::io::BufReader::new(run.stdout.take().unwrap()).lines();
+    let started = Instant::now();
+    loop {
+        let line = lines.next().expect("the run ended before serving its map after it").unwrap();
+        if line.contains("until Ctrl-C") {
+            break;
+        }
+        assert!(started.elapsed() < Duration::from_secs(600), "watchdog: the run never finished");
+    }
+    let base = format!("http://127.0.0.1:{port}");
+    let feed: serde_json::Value = serde_json::from_str(&get(&format!("{base}/wzdx"))).unwrap();
+    wzdx::Validator::new().unwrap().validate(&feed).expect("a valid WZDx v4.2 device feed");
+    let cones: serde_json::Value = serde_json::from_str(&get(&format!("{base}/cones.json"))).unwrap();
+    let cones = cones["cones"].as_array().unwrap().clone();
+    assert_eq!(cones.len(), 11, "{cones:?}");
+    assert!(cones.iter().all(|c| c["passes"] == 1), "the run's one closed pass: {cones:?}");
+    common::signal(u64::from(run.id()), "INT");
+    let out = wait_run(run, Duration::from_secs(30));
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    std::fs::remove_dir_all(&dir).unwrap();
+}

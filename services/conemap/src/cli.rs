@@ -193,6 +193,11 @@ pub struct RunArgs {
     /// acknowledged), kept between runs (default `[fleet_bridge] state`).
     #[arg(long)]
     fleet_state: Option<PathBuf>,
+    /// Serve this run's map as the fleet does (`/wzdx`, `/health`,
+    /// `/cones.json`, the page) at this address, from a fleet service in
+    /// this process fed by the run's own bridge; after the run, until Ctrl-C.
+    #[arg(long, conflicts_with = "fleet")]
+    serve: Option<std::net::SocketAddr>,
 }
 
 /// Run the command line.
@@ -225,8 +230,31 @@ pub fn main(cli: Cli) -> anyhow::Result<ExitCode> {
                 m.heights.cone_m,
                 m.heights.cones_m.len()
             );
+            let mut plan = plan;
+            let local = match args.serve {
+                Some(addr) => {
+                    let local = crate::fleet::LocalFleet::start(plan.out.join("fleet-store"), addr)?;
+                    plan.fleet_bridge = true;
+                    plan.pipeline.fleet = Some(true);
+                    plan.pipeline.fleet_bridge.zenoh.connect = vec![local.endpoint.clone()];
+                    if args.fleet_state.is_none() {
+                        // This run's map alone: a fresh pass counter beside a fresh store.
+                        let outbox = plan.out.join("fleet-outbox.json");
+                        let _ = std::fs::remove_file(&outbox);
+                        plan.pipeline.fleet_bridge.state = outbox;
+                    }
+                    println!("serving: the feed at http://{0}/wzdx, the page at http://{0}/", local.http());
+                    Some(local)
+                }
+                None => None,
+            };
             let outcome = launch::run(&plan)?;
             println!("{}", outcome.summary.render());
+            if let Some(local) = local {
+                println!("serving the run's map at http://{}/ until Ctrl-C", local.http());
+                local.serve_until_signalled();
+                local.stop()?;
+            }
             if !outcome.all_ok() {
                 anyhow::bail!("the pipeline did not end cleanly: {}", outcome.problems.join("; "));
             }

@@ -5,7 +5,7 @@
 use std::net::SocketAddr;
 use std::path::PathBuf;
 
-use ::fleet::service::{FleetConfig, start};
+use ::fleet::service::{FleetConfig, Running, ZenohSettings, start};
 use anyhow::Context;
 
 /// `conemap fleet` arguments.
@@ -73,4 +73,70 @@ pub fn run(args: &FleetArgs) -> anyhow::Result<()> {
         );
         running.task.await.context("the fleet service's task")?
     })
+}
+
+/// A fleet service in this process, on its own tokio runtime, taking
+/// reports from Zenoh on a free localhost port: what `conemap run --serve`
+/// and `conemap fleet-sim` feed their vehicles' bridges into.
+#[derive(Debug)]
+pub struct LocalFleet {
+    runtime: tokio::runtime::Runtime,
+    stop: tokio::sync::oneshot::Sender<()>,
+    running: Running,
+    /// The Zenoh endpoint the bridges connect to.
+    pub endpoint: String,
+}
+
+impl LocalFleet {
+    /// Start one with its store in `store` (made afresh) serving HTTP on `http`.
+    pub fn start(store: PathBuf, http: SocketAddr) -> anyhow::Result<Self> {
+        let _ = std::fs::remove_dir_all(&store);
+        let port = std::net::TcpListener::bind("127.0.0.1:0")?.local_addr()?.port();
+        let endpoint = format!("tcp/127.0.0.1:{port}");
+        let config = FleetConfig {
+            store,
+            http,
+            zenoh: ZenohSettings { listen: vec![endpoint.clone()], ..ZenohSettings::default() },
+            ..FleetConfig::default()
+        };
+        let runtime = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build()?;
+        let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
+        let running = runtime.block_on(start(config, async {
+            let _ = stopped.await;
+        }))?;
+        Ok(Self { runtime, stop, running, endpoint })
+    }
+
+    /// Where it serves HTTP.
+    pub fn http(&self) -> SocketAddr {
+        self.running.http
+    }
+
+    /// What it serves now.
+    pub fn served(&self) -> anyhow::Result<std::sync::Arc<::fleet::http::Served>> {
+        Ok(self.running.shared.read().map_err(|_| anyhow::anyhow!("the fleet's state is poisoned"))?.clone())
+    }
+
+    /// Serve until SIGINT or SIGTERM arrives.
+    pub fn serve_until_signalled(&self) {
+        self.runtime.block_on(async {
+            match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
+                Ok(mut term) => {
+                    tokio::select! {
+                        _ = tokio::signal::ctrl_c() => {}
+                        _ = term.recv() => {}
+                    }
+                }
+                Err(_) => {
+                    let _ = tokio::signal::ctrl_c().await;
+                }
+            }
+        });
+    }
+
+    /// Stop it (its snapshot written).
+    pub fn stop(self) -> anyhow::Result<()> {
+        let _ = self.stop.send(());
+        self.runtime.block_on(self.running.task).context("the fleet service's task")?
+    }
 }

@@ -13,7 +13,6 @@ use std::collections::BTreeMap;
 use std::path::PathBuf;
 use std::time::Instant;
 
-use ::fleet::service::{FleetConfig, ZenohSettings, start};
 use anyhow::Context;
 use formats::LocalFrame;
 use indicatif::{ProgressBar, ProgressStyle};
@@ -140,23 +139,11 @@ pub fn run(args: &FleetSimArgs) -> anyhow::Result<FleetSimReport> {
     let site = held_out_site(args.layout)?;
     let frame = LocalFrame::new(site.origin_lat_lon_deg[0], site.origin_lat_lon_deg[1]);
     let out = std::path::absolute(&args.out)?;
-    let _ = std::fs::remove_dir_all(out.join("fleet"));
     let _ = std::fs::remove_dir_all(out.join("vehicles"));
     std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
-    let zenoh_port = std::net::TcpListener::bind("127.0.0.1:0")?.local_addr()?.port();
-    let endpoint = format!("tcp/127.0.0.1:{zenoh_port}");
-    let config = FleetConfig {
-        store: out.join("fleet"),
-        http: args.http,
-        zenoh: ZenohSettings { listen: vec![endpoint.clone()], ..ZenohSettings::default() },
-        ..FleetConfig::default()
-    };
-    let tokio = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build()?;
-    let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
-    let running = tokio.block_on(start(config, async {
-        let _ = stop_rx.await;
-    }))?;
-    println!("fleet: feed http://{}/wzdx, page http://{}/ (zenoh {endpoint})", running.http, running.http);
+    let local = crate::fleet::LocalFleet::start(out.join("fleet"), args.http)?;
+    let endpoint = local.endpoint.clone();
+    println!("fleet: feed http://{0}/wzdx, page http://{0}/ (zenoh {endpoint})", local.http());
 
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(args.seed ^ 0xF1EE7);
     let mut moved: BTreeMap<u32, [f64; 2]> = BTreeMap::new();
@@ -227,7 +214,7 @@ pub fn run(args: &FleetSimArgs) -> anyhow::Result<FleetSimReport> {
             .collect();
         let single: Vec<f64> = outcome.summary.cones.iter().filter_map(|c| c.error_m).collect();
         single_errors.extend(outcome.summary.cones.iter().filter_map(|c| Some((p, c.anchor_id, c.error_m?))));
-        let served = running.shared.read().map_err(|_| anyhow::anyhow!("the fleet's state is poisoned"))?.clone();
+        let served = local.served()?;
         let mut fused = Vec::new();
         let mut fused_unmoved = Vec::new();
         for c in &served.feed.page.cones {
@@ -279,9 +266,8 @@ pub fn run(args: &FleetSimArgs) -> anyhow::Result<FleetSimReport> {
         rows.push(row);
     }
     bar.finish();
-    let fleet = serde_json::to_value(&running.shared.read().map_err(|_| anyhow::anyhow!("poisoned"))?.health)?;
-    let _ = stop_tx.send(());
-    tokio.block_on(running.task).context("the fleet service's task")??;
+    let fleet = serde_json::to_value(&local.served()?.health)?;
+    local.stop()?;
     let report = FleetSimReport {
         layout: args.layout,
         vehicles: args.vehicles,

@@ -59,7 +59,8 @@ struct Args {
     /// Kill and restart the service after this share of the run.
     #[arg(long, default_value_t = 0.5)]
     kill_at: f64,
-    /// Where scale.json and scale.md go.
+    /// Where scale.json and scale.md go (relative: to the workspace root,
+    /// not the package directory `cargo bench` runs in).
     #[arg(long, default_value = "target/fleet-scale")]
     out: PathBuf,
     /// Seed of the sites and the noise.
@@ -276,6 +277,11 @@ fn main() -> anyhow::Result<()> {
             bench: false,
         };
     }
+    let out = if args.out.is_relative() {
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../..").join(&args.out)
+    } else {
+        args.out.clone()
+    };
     let free = || std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
     let (http_port, zenoh_port) = (free(), free());
     let store = std::env::temp_dir().join(format!("conemap-fleet-scale-{}", std::process::id()));
@@ -404,17 +410,17 @@ fn main() -> anyhow::Result<()> {
             "samples": rss,
         },
     });
-    std::fs::create_dir_all(&args.out)?;
-    std::fs::write(args.out.join("scale.json"), serde_json::to_vec_pretty(&result)?)?;
+    std::fs::create_dir_all(&out)?;
+    std::fs::write(out.join("scale.json"), serde_json::to_vec_pretty(&result)?)?;
     let md = markdown(&result, &args);
-    std::fs::write(args.out.join("scale.md"), &md)?;
+    std::fs::write(out.join("scale.md"), &md)?;
     println!("{md}");
     let _ = std::fs::remove_dir_all(&store);
     if smoke {
         anyhow::ensure!(result["kill_restart"]["cones_equal"] == true, "the map did not come back whole: {result}");
         anyhow::ensure!(result["lost_before_kill"] == 0, "reports lost before the kill: {result}");
         anyhow::ensure!(result["final_health"]["cones"] == 20, "two sites of ten cones: {result}");
-        std::fs::remove_dir_all(&args.out)?;
+        std::fs::remove_dir_all(&out)?;
     }
     Ok(())
 }
