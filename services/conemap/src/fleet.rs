@@ -29,6 +29,21 @@ pub struct FleetArgs {
     pub connect: Vec<String>,
 }
 
+/// Resolves when SIGINT or SIGTERM arrives.
+async fn signalled() {
+    match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
+        Ok(mut term) => {
+            tokio::select! {
+                _ = tokio::signal::ctrl_c() => {}
+                _ = term.recv() => {}
+            }
+        }
+        Err(_) => {
+            let _ = tokio::signal::ctrl_c().await;
+        }
+    }
+}
+
 /// Run the fleet service until SIGINT or SIGTERM.
 pub fn run(args: &FleetArgs) -> anyhow::Result<()> {
     let mut config = match &args.config {
@@ -51,20 +66,7 @@ pub fn run(args: &FleetArgs) -> anyhow::Result<()> {
     runtime.block_on(async {
         let listen = config.zenoh.listen.join(", ");
         let store = config.store.display().to_string();
-        let running = start(config, async {
-            match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
-                Ok(mut term) => {
-                    tokio::select! {
-                        _ = tokio::signal::ctrl_c() => {}
-                        _ = term.recv() => {}
-                    }
-                }
-                Err(_) => {
-                    let _ = tokio::signal::ctrl_c().await;
-                }
-            }
-        })
-        .await?;
+        let running = start(config, signalled()).await?;
         println!(
             "fleet: reports on zenoh {} (listening on {listen}); store {store}; feed http://{}/wzdx, page http://{}/",
             ::fleet::service::KEY_EXPR,
@@ -119,19 +121,7 @@ impl LocalFleet {
 
     /// Serve until SIGINT or SIGTERM arrives.
     pub fn serve_until_signalled(&self) {
-        self.runtime.block_on(async {
-            match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
-                Ok(mut term) => {
-                    tokio::select! {
-                        _ = tokio::signal::ctrl_c() => {}
-                        _ = term.recv() => {}
-                    }
-                }
-                Err(_) => {
-                    let _ = tokio::signal::ctrl_c().await;
-                }
-            }
-        });
+        self.runtime.block_on(signalled());
     }
 
     /// Stop it (its snapshot written).
