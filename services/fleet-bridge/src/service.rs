@@ -10,11 +10,11 @@
 //! stream the bridge lingers up to `linger_s` for that acknowledgement.
 
 use std::path::PathBuf;
-use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+use std::time::{Duration, Instant};
 
 use anyhow::Context;
-use fleet::report::PassReport;
-use fleet::service::{Ack, ZenohSettings, ack_key, vehicle_key};
+use fleet::report::{PassReport, valid_vehicle_id};
+use fleet::service::{Ack, ZenohSettings, ack_key, now_unix_nanos, vehicle_key};
 use ipc_types::topics::{self, MAP, POSES};
 use ipc_types::{MapState, PoseEvent, Stage};
 use runtime::{Exit, Flow, Metrics, Service, ServiceReport, Subscriber, Task, Wake};
@@ -60,11 +60,7 @@ pub struct BridgeConfig {
 fn host_name() -> Option<String> {
     let name = std::fs::read_to_string("/proc/sys/kernel/hostname").ok()?;
     let name = name.trim();
-    valid_vehicle(name).then(|| name.to_string())
-}
-
-fn valid_vehicle(id: &str) -> bool {
-    !id.is_empty() && !id.contains(['/', '*', '$', '#', '?'])
+    valid_vehicle_id(name).then(|| name.to_string())
 }
 
 impl Default for BridgeConfig {
@@ -90,7 +86,7 @@ impl BridgeConfig {
     /// What is wrong with these settings, named.
     pub fn check(&self) -> anyhow::Result<()> {
         anyhow::ensure!(
-            valid_vehicle(&self.vehicle),
+            valid_vehicle_id(&self.vehicle),
             "[fleet_bridge] vehicle = {:?}: give a non-empty id without / * $ # or ?",
             self.vehicle
         );
@@ -109,10 +105,6 @@ impl BridgeConfig {
         );
         Ok(())
     }
-}
-
-fn now_unix_nanos() -> u64 {
-    SystemTime::now().duration_since(UNIX_EPOCH).map_or(0, |d| d.as_nanos() as u64)
 }
 
 /// What the bridge sent and heard, for its report.

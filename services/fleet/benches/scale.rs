@@ -26,11 +26,11 @@ use std::path::PathBuf;
 use std::process::{Child, Command};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
-use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+use std::time::{Duration, Instant};
 
 use clap::Parser;
 use fleet::report::{ConeReport, PassReport};
-use fleet::service::{FleetConfig, ZenohSettings, start, vehicle_key};
+use fleet::service::{FleetConfig, ZenohSettings, now_unix_nanos, start, vehicle_key};
 use formats::LocalFrame;
 use rand::SeedableRng;
 use rand_distr::{Distribution, Normal};
@@ -69,10 +69,6 @@ struct Args {
     /// Passed by `cargo bench`.
     #[arg(long, hide = true)]
     bench: bool,
-}
-
-fn now_unix_nanos() -> u64 {
-    SystemTime::now().duration_since(UNIX_EPOCH).map_or(0, |d| d.as_nanos() as u64)
 }
 
 fn serve(spec: &str) -> anyhow::Result<()> {

@@ -99,7 +99,7 @@ pub const MAX_CONES_PER_REPORT: usize = 256;
 impl PassReport {
     /// Check everything the fleet relies on; the first problem found, named.
     pub fn check(&self) -> Result<(), ReportError> {
-        if self.vehicle.is_empty() || self.vehicle.contains(['/', '*', '$', '#', '?']) {
+        if !valid_vehicle_id(&self.vehicle) {
             return Err(ReportError::VehicleId(self.vehicle.clone()));
         }
         if !(self.range_limit_m.is_finite() && self.range_limit_m > 0.0) {
@@ -127,6 +127,11 @@ impl PassReport {
         }
         Ok(())
     }
+}
+
+/// Whether `id` can be a vehicle id: a non-empty key-expression chunk (no `/ * $ # ?`).
+pub fn valid_vehicle_id(id: &str) -> bool {
+    !id.is_empty() && !id.contains(['/', '*', '$', '#', '?'])
 }
 
 fn valid_lat_lon(lat: f64, lon: f64) -> bool {

@@ -148,7 +148,8 @@ fn default_true() -> bool {
     true
 }
 
-fn now_unix_nanos() -> u64 {
+/// The wall clock, Unix nanoseconds (0 before 1970).
+pub fn now_unix_nanos() -> u64 {
     SystemTime::now().duration_since(UNIX_EPOCH).map_or(0, |d| d.as_nanos() as u64)
 }
 
