@@ -260,25 +260,153 @@ pub fn proposed_checks(methods: &[Figures], ablation: &[(&str, f64)]) -> Vec<Che
 /// model's test MSE over seeds beats the w/o-pretraining one's by more than
 /// the two spreads (sample standard deviations) together.
 pub fn seeds_check(full: &[f64], without: &[f64]) -> Check {
-    let claim = "challenging: pretraining lowers the overall MSE by more than the spread over training seeds";
+    spread_check(
+        "challenging: pretraining lowers the overall MSE by more than the spread over training seeds",
+        ("full", full),
+        ("w/o pretraining", without),
+    )
+}
+
+/// Beyond the paper: the forecast pretext's full model (`forecast`, test
+/// MSE per seed) beats the paper's stage 1 (`paper`) by more than the two
+/// spreads together.
+pub fn forecast_check(paper: &[f64], forecast: &[f64]) -> Check {
+    spread_check(
+        "challenging, beyond the paper: a stage 1 that forecasts lowers the overall MSE below the paper's stage 1 by more than the spread over training seeds",
+        ("forecast pretext", forecast),
+        ("paper's stage 1", paper),
+    )
+}
+
+/// `better`'s mean beats `worse`'s by more than the two sample standard
+/// deviations together (each a label and per-seed values).
+fn spread_check(claim: &'static str, better: (&str, &[f64]), worse: (&str, &[f64])) -> Check {
+    let ((better_label, full), (worse_label, without)) = (better, worse);
     if full.len() < 2 || without.len() < 2 {
         return Check { claim, verdict: "not evaluated", evidence: "fewer than two seeds of each".into() };
     }
-    let stats = |v: &[f64]| {
-        let n = v.len() as f64;
-        let mean = v.iter().sum::<f64>() / n;
-        (mean, (v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt())
-    };
-    let ((f, fs), (w, ws)) = (stats(full), stats(without));
+    let ((f, fs), (w, ws)) = (mean_sd(full), mean_sd(without));
     Check {
         claim,
         verdict: verdict(w - f > fs + ws),
         evidence: format!(
-            "full {f:.4} ± {fs:.4}, w/o pretraining {w:.4} ± {ws:.4} over {} and {} seeds",
+            "{better_label} {f:.4} ± {fs:.4}, {worse_label} {w:.4} ± {ws:.4} over {} and {} seeds",
             full.len(),
             without.len()
         ),
     }
+}
+
+/// The margins the paper's model keeps over the filters and the raw ranges
+/// (its section 6: overall MSE 0.38x PoseKalman's and 0.16x Kalman's, IoU
+/// 1.17x PoseKalman's), checked with the proposed model's figures averaged
+/// over its training seeds (`seeds_mse`, `seeds_iou`: one per seed, test
+/// split): overall MSE at most 0.35x PoseKalman's and 0.16x Kalman's, IoU at
+/// least 1.17x PoseKalman's and above the raw ranges' by more than the
+/// seeds' spread (sample standard deviation).
+pub fn margin_checks(methods: &[Figures], seeds_mse: &[f64], seeds_iou: &[f64]) -> Vec<Check> {
+    let of = |name: &str| methods.iter().find(|m| m.name == name);
+    let (mse, mse_sd) = mean_sd(seeds_mse);
+    let (iou, iou_sd) = mean_sd(seeds_iou);
+    let n = seeds_mse.len().min(seeds_iou.len());
+    let mut out = Vec::new();
+    let mut ratio = |claim: &'static str, rival: &str, bound: f64, key: fn(&Figures) -> f64, ours: f64, below: bool| {
+        out.push(match of(rival) {
+            Some(r) if n > 0 && key(r) > 0.0 => {
+                let x = ours / key(r);
+                Check {
+                    claim,
+                    verdict: verdict(if below { x <= bound } else { x >= bound }),
+                    evidence: format!("proposed {ours:.4} (mean of {n} seeds), {rival} {:.4}: {x:.3}x", key(r)),
+                }
+            }
+            _ => Check {
+                claim,
+                verdict: "not evaluated",
+                evidence: format!("needs {rival} and a seed of the proposed model"),
+            },
+        });
+    };
+    ratio(
+        "challenging: the proposed model's overall MSE is at most 0.35x PoseKalman's (the paper: 0.38x)",
+        "posekalman",
+        0.35,
+        |m| m.overall_m2,
+        mse,
+        true,
+    );
+    ratio(
+        "challenging: the proposed model's overall MSE is at most 0.16x Kalman's (the paper: 0.16x)",
+        "kalman",
+        0.16,
+        |m| m.overall_m2,
+        mse,
+        true,
+    );
+    ratio(
+        "challenging: the proposed model's IoU is at least 1.17x PoseKalman's (the paper: 1.17x)",
+        "posekalman",
+        1.17,
+        |m| m.permutation_iou,
+        iou,
+        false,
+    );
+    let claim =
+        "challenging: the proposed model's IoU is above the raw ranges' by more than the spread over training seeds";
+    out.push(match of("raw") {
+        Some(raw) if n >= 2 => Check {
+            claim,
+            verdict: verdict(iou - raw.permutation_iou > iou_sd),
+            evidence: format!(
+                "proposed {iou:.3} ± {iou_sd:.3} over {n} seeds (MSE {mse:.4} ± {mse_sd:.4}), raw {:.3}",
+                raw.permutation_iou
+            ),
+        },
+        _ => {
+            Check { claim, verdict: "not evaluated", evidence: "needs raw and two seeds of the proposed model".into() }
+        }
+    });
+    out
+}
+
+/// Beyond the paper: mapping with the proposed model's own variances
+/// (learned weights) gives an IoU at least as high as the simulator's oracle
+/// NLOS labels, and higher than uniform weights.
+pub fn weights_check(challenging: &Report) -> Check {
+    let ious = method(challenging, "proposed").filter(|_| challenging.oracle).and_then(|m| {
+        let learned = m.eval.map_learned.as_ref()?;
+        Some((m.eval.map_uniform.iou_mean, m.eval.map.iou_mean, learned.iou_mean))
+    });
+    weights_verdict(ious)
+}
+
+/// [`weights_check`] on the (uniform, oracle, learned) IoUs.
+fn weights_verdict(ious: Option<(f64, f64, f64)>) -> Check {
+    let claim = "challenging, beyond the paper: the proposed model's learned weights map at least as well as oracle weights and better than uniform (IoU)";
+    match ious {
+        Some((u, o, l)) => Check {
+            claim,
+            verdict: verdict(l >= o && l > u),
+            evidence: format!("IoU uniform {u:.3}, oracle {o:.3}, learned {l:.3}"),
+        },
+        None => Check {
+            claim,
+            verdict: "not evaluated",
+            evidence: "needs the proposed model with the uncertainty output, and oracle labels".into(),
+        },
+    }
+}
+
+/// Mean and sample standard deviation (0 for fewer than two values).
+pub fn mean_sd(values: &[f64]) -> (f64, f64) {
+    let n = values.len() as f64;
+    let mean = values.iter().sum::<f64>() / n.max(1.0);
+    let sd = if values.len() < 2 {
+        0.0
+    } else {
+        (values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt()
+    };
+    (mean, sd)
 }
 
 #[cfg(test)]
@@ -326,6 +454,29 @@ mod tests {
         for c in &checks {
             assert_eq!(c.verdict, "holds", "{}: {}", c.claim, c.evidence);
         }
+    }
+
+    #[test]
+    fn the_margins_hold_at_the_papers_ratios_and_fail_past_them() {
+        let verdicts = |mse: &[f64], iou: &[f64]| -> Vec<&'static str> {
+            margin_checks(&paper_like(), mse, iou).iter().map(|c| c.verdict).collect()
+        };
+        // The paper's own figures: 0.669 / 1.8 = 0.37x PoseKalman is past 0.35x.
+        assert_eq!(verdicts(&[0.60, 0.61, 0.62], &[0.34, 0.345, 0.35]), ["holds", "holds", "holds", "holds"]);
+        assert_eq!(verdicts(&[0.669], &[0.313])[..3], ["differs", "differs", "differs"]);
+        // One seed has no spread: the raw-IoU claim is not evaluated.
+        assert_eq!(verdicts(&[0.5], &[0.4])[3], "not evaluated");
+        // Above raw on average, but inside the seeds' spread.
+        assert_eq!(verdicts(&[0.5, 0.5, 0.5], &[0.15, 0.35, 0.25])[3], "differs");
+        assert!(verdicts(&[], &[]).iter().all(|v| *v == "not evaluated"));
+    }
+
+    #[test]
+    fn learned_weights_must_reach_the_oracle_and_pass_uniform() {
+        assert_eq!(weights_verdict(Some((0.271, 0.274, 0.281))).verdict, "holds");
+        assert_eq!(weights_verdict(Some((0.260, 0.270, 0.245))).verdict, "differs");
+        assert_eq!(weights_verdict(Some((0.280, 0.270, 0.275))).verdict, "differs");
+        assert_eq!(weights_verdict(None).verdict, "not evaluated");
     }
 
     #[test]

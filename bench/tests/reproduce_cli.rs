@@ -21,7 +21,7 @@ fn the_quick_reproduction_trains_evaluates_and_writes_every_table() {
             .expect("run reproduce");
         assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
     };
-    reproduce(&[]);
+    reproduce(&["--forecast-seeds", "2"]);
     let page = std::fs::read_to_string(docs.join("RESULTS.md")).unwrap();
     for needle in [
         "--quick",
@@ -32,6 +32,11 @@ fn the_quick_reproduction_trains_evaluates_and_writes_every_table() {
         "### Training seeds",
         "pretraining lowers the overall MSE by more than the spread over training seeds",
         "| validation IoU (the paper's) |",
+        "overall MSE is at most 0.35x PoseKalman's",
+        "IoU is above the raw ranges' by more than the spread over training seeds",
+        "learned weights map at least as well as oracle weights",
+        "| Full model, forecast pretext (beyond the paper) | 7, 8 |",
+        "a stage 1 that forecasts lowers the overall MSE below the paper's stage 1",
         "Component ablation",
         "the proposed model has the lowest overall MSE of all methods",
         "removing pose hurts most, then context, then pretraining",
@@ -84,10 +89,10 @@ fn the_quick_reproduction_trains_evaluates_and_writes_every_table() {
     assert_eq!(protocol.len(), 4, "two decoders, two checkpoints each");
     assert!(protocol.iter().all(|r| r["iou"].as_f64().is_some_and(|v| (0.0..=1.0).contains(&v))), "{protocol:?}");
     let seeds = json["seeds"].as_array().unwrap();
-    assert_eq!(seeds.len(), 6, "three seeds of the full model and of w/o pretraining");
+    assert_eq!(seeds.len(), 8, "three seeds of the full model and of w/o pretraining, two of the forecast pretext");
     let mut seen: Vec<u64> = seeds.iter().map(|r| r["seed"].as_u64().unwrap()).collect();
     seen.sort_unstable();
-    assert_eq!(seen, [7, 7, 8, 8, 9, 9]);
+    assert_eq!(seen, [7, 7, 7, 8, 8, 8, 9, 9]);
     let ablation = json["ablation"].as_array().unwrap();
     assert_eq!(ablation.len(), 4);
     assert!(ablation.iter().all(|r| r["mse_overall_m2"].as_f64().is_some_and(|v| v.is_finite() && v > 0.0)));

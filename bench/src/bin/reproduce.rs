@@ -20,7 +20,7 @@ use bench::range_metrics::range_metrics;
 use bench::report::markdown;
 use bench::run::{EvalArgs, run_eval};
 use clap::Parser;
-use denoisers::proposed::{Criterion, Kept, ProposedConfig, ProposedDenoiser, TrainConfig};
+use denoisers::proposed::{Criterion, Kept, Pretext, ProposedConfig, ProposedDenoiser, TrainConfig};
 use formats::dataset::Dataset;
 use indicatif::{ProgressBar, ProgressStyle};
 use range_filters::Denoiser;
@@ -55,6 +55,17 @@ struct Args {
     /// ablation's difference must beat.
     #[arg(long, default_value_t = 3)]
     seeds: u64,
+    /// Trainings of the w/o-pretraining ablation (default: `--seeds`): at
+    /// full size one, beside a smaller width's seeds, saves hours while the
+    /// full model keeps all of its seeds.
+    #[arg(long)]
+    ablation_seeds: Option<u64>,
+    /// Also train this many seeds of the evaluated variant with a stage 1
+    /// that learns (beyond the paper): forecast each range 25 steps ahead,
+    /// with VICReg's variance term (`train --pretext forecast --lambda-var
+    /// 1`), set beside the paper's stage 1 in the seeds table.
+    #[arg(long, default_value_t = 0)]
+    forecast_seeds: u64,
     /// Which checkpoint of each training is evaluated.
     #[arg(long, value_enum, default_value_t = Criterion::Range)]
     keep: Criterion,
@@ -189,6 +200,10 @@ struct Variant {
 const FULL: &str = "Full model";
 /// The pretraining ablation's.
 const NO_PRETRAINING: &str = "w/o pretraining";
+/// The full model pretrained with the forecast pretext.
+const FORECAST: &str = "Full model, forecast pretext (beyond the paper)";
+/// The forecast pretext's weight of VICReg's variance term.
+const FORECAST_LAMBDA_VAR: f32 = 1.0;
 
 /// One row of the component ablation.
 #[derive(Debug, Clone, Serialize)]
@@ -265,23 +280,32 @@ fn score(dir: &Path, test: &Dataset) -> anyhow::Result<(f64, f64, f64)> {
     Ok((r.overall.mse_m2, r.nlos.mse_m2, iou))
 }
 
-/// Mean and sample standard deviation (0 for fewer than two values).
-fn mean_sd(values: &[f64]) -> (f64, f64) {
-    let n = values.len() as f64;
-    let mean = values.iter().sum::<f64>() / n.max(1.0);
-    let sd = if values.len() < 2 {
-        0.0
-    } else {
-        (values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt()
-    };
-    (mean, sd)
+/// Stage 1 of a training: its epochs (0: none), pretext and weight of
+/// VICReg's variance term.
+#[derive(Debug, Clone, Copy)]
+struct Stage1 {
+    epochs: usize,
+    pretext: Pretext,
+    lambda_var: f32,
+}
+
+impl Stage1 {
+    /// The paper's stage 1 for `epochs` epochs.
+    fn paper(epochs: usize) -> Self {
+        Self { epochs, pretext: Pretext::Reconstruct, lambda_var: TrainConfig::small().lambda_var }
+    }
+
+    /// The forecast pretext (beyond the paper) for `epochs` epochs.
+    fn forecast(epochs: usize) -> Self {
+        Self { epochs, pretext: Pretext::FORECAST, lambda_var: FORECAST_LAMBDA_VAR }
+    }
 }
 
 fn train(
     a: &Args,
     data: &Path,
     model: ProposedConfig,
-    stage1_epochs: usize,
+    stage1: Stage1,
     seed: u64,
     dir: &Path,
     bar: &ProgressBar,
@@ -290,9 +314,11 @@ fn train(
     let val = Dataset::read_npz(&data.join("val.npz"))?;
     let cfg = TrainConfig {
         model,
-        stage1_epochs,
+        stage1_epochs: stage1.epochs,
         stage2_epochs: if a.quick { 2 } else { a.stage2_epochs },
         seed,
+        pretext: stage1.pretext,
+        lambda_var: stage1.lambda_var,
         ..TrainConfig::small()
     };
     bar.set_prefix(dir.display().to_string());
@@ -369,7 +395,7 @@ fn main() -> anyhow::Result<()> {
     let mut variants = Vec::new();
     for (name, same) in [("as written (hh, c, p)", false), ("with the same-step feature (hh, c, p, h)", true)] {
         let dir = models.join(format!("challenging-{}", if same { "same-step" } else { "as-written" }));
-        let kept = train(&a, &dirs[0], config(same), stage1, a.seed, &dir, &bar)?;
+        let kept = train(&a, &dirs[0], config(same), Stage1::paper(stage1), a.seed, &dir, &bar)?;
         variants.push(Variant { name: name.into(), same_step_feature: same, kept, dir });
     }
     let better = variants
@@ -383,19 +409,28 @@ fn main() -> anyhow::Result<()> {
     let chosen = config(better);
     let full_dir = variants.iter().find(|v| v.same_step_feature == better).map(|v| v.dir.clone()).unwrap_or_default();
     let no_pretraining = models.join("challenging-no-pretraining");
-    train(&a, &dirs[0], chosen, 0, a.seed, &no_pretraining, &bar)?;
+    train(&a, &dirs[0], chosen, Stage1::paper(0), a.seed, &no_pretraining, &bar)?;
     // More seeds of the full model and of w/o pretraining (the first is the one trained above).
     let mut seeded = vec![(FULL, a.seed, full_dir.clone()), (NO_PRETRAINING, a.seed, no_pretraining.clone())];
     for k in 1..a.seeds.max(1) {
         let seed = a.seed + k;
         let full = models.join(format!("challenging-chosen-seed-{seed}"));
-        train(&a, &dirs[0], chosen, stage1, seed, &full, &bar)?;
-        let without = models.join(format!("challenging-no-pretraining-seed-{seed}"));
-        train(&a, &dirs[0], chosen, 0, seed, &without, &bar)?;
-        seeded.extend([(FULL, seed, full), (NO_PRETRAINING, seed, without)]);
+        train(&a, &dirs[0], chosen, Stage1::paper(stage1), seed, &full, &bar)?;
+        seeded.push((FULL, seed, full));
+        if k < a.ablation_seeds.unwrap_or(a.seeds).max(1) {
+            let without = models.join(format!("challenging-no-pretraining-seed-{seed}"));
+            train(&a, &dirs[0], chosen, Stage1::paper(0), seed, &without, &bar)?;
+            seeded.push((NO_PRETRAINING, seed, without));
+        }
+    }
+    for k in 0..a.forecast_seeds {
+        let seed = a.seed + k;
+        let dir = models.join(format!("challenging-forecast-seed-{seed}"));
+        train(&a, &dirs[0], chosen, Stage1::forecast(stage1), seed, &dir, &bar)?;
+        seeded.push((FORECAST, seed, dir));
     }
     let clean_dir = models.join("clean");
-    train(&a, &dirs[1], chosen, stage1, a.seed, &clean_dir, &bar)?;
+    train(&a, &dirs[1], chosen, Stage1::paper(stage1), a.seed, &clean_dir, &bar)?;
     bar.finish_and_clear();
 
     let methods = "raw,kalman,mlp,posemlp,posekalman,proposed";
@@ -442,6 +477,11 @@ fn main() -> anyhow::Result<()> {
     let ablated: Vec<(&str, f64)> = rows.iter().map(|r| (r.variant, r.mse_overall_m2)).collect();
     checks.extend(orderings::proposed_checks(&figures, &ablated));
     checks.push(orderings::seeds_check(&of(FULL, |r| r.mse_overall_m2), &of(NO_PRETRAINING, |r| r.mse_overall_m2)));
+    checks.extend(orderings::margin_checks(&figures, &of(FULL, |r| r.mse_overall_m2), &of(FULL, |r| r.iou)));
+    checks.push(orderings::weights_check(&reports[0]));
+    if a.forecast_seeds > 0 {
+        checks.push(orderings::forecast_check(&of(FULL, |r| r.mse_overall_m2), &of(FORECAST, |r| r.mse_overall_m2)));
+    }
     let notes = std::fs::read_to_string(a.docs.join("results-notes.md")).unwrap_or_default();
     let command = if a.quick {
         "cargo run --release -p bench --bin reproduce -- --quick".to_string()
@@ -456,6 +496,9 @@ fn main() -> anyhow::Result<()> {
             if a.uncertainty { " --uncertainty" } else { "" }
         )
         .to_lowercase()
+            + &if a.seeds == 3 { String::new() } else { format!(" --seeds {}", a.seeds) }
+            + &a.ablation_seeds.map_or(String::new(), |k| format!(" --ablation-seeds {k}"))
+            + &if a.forecast_seeds == 0 { String::new() } else { format!(" --forecast-seeds {}", a.forecast_seeds) }
     };
     let mut page = format!(
         "# Results\n\nWritten by `{command}`{} in {:.0} min from freshly generated datasets ({}), with the paper's \
@@ -498,20 +541,24 @@ fn main() -> anyhow::Result<()> {
             r.anchor_error_m
         ));
     }
-    page.push_str(&format!(
-        "\n### Training seeds (challenging test split)\n\n{} seeds ({}) of the full model and of the \
-         w/o-pretraining ablation: mean ± sample standard deviation.\n\n\
-         | variant | MSE overall (m^2) | MSE NLOS (m^2) | IoU |\n|---|---|---|---|\n",
-        a.seeds.max(1),
-        (0..a.seeds.max(1)).map(|k| (a.seed + k).to_string()).collect::<Vec<_>>().join(", ")
-    ));
-    for variant in [FULL, NO_PRETRAINING] {
+    page.push_str(
+        "\n### Training seeds (challenging test split)\n\nThe full model and the w/o-pretraining ablation over \
+         their training seeds: mean ± sample standard deviation (0 for one seed).\n\n\
+         | variant | seeds | MSE overall (m^2) | MSE NLOS (m^2) | IoU |\n|---|---|---|---|---|\n",
+    );
+    for variant in [FULL, NO_PRETRAINING, FORECAST] {
+        let seeds: Vec<String> =
+            seed_rows.iter().filter(|r| r.variant == variant).map(|r| r.seed.to_string()).collect();
+        if seeds.is_empty() {
+            continue;
+        }
         let cell = |values: Vec<f64>, decimals: usize| {
-            let (m, sd) = mean_sd(&values);
+            let (m, sd) = orderings::mean_sd(&values);
             format!("{m:.decimals$} ± {sd:.decimals$}")
         };
         page.push_str(&format!(
-            "| {variant} | {} | {} | {} |\n",
+            "| {variant} | {} | {} | {} | {} |\n",
+            seeds.join(", "),
             cell(of(variant, |r| r.mse_overall_m2), 3),
             cell(of(variant, |r| r.mse_nlos_m2), 3),
             cell(of(variant, |r| r.iou), 3)
