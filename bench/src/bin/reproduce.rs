@@ -542,8 +542,9 @@ fn main() -> anyhow::Result<()> {
         ));
     }
     page.push_str(
-        "\n### Training seeds (challenging test split)\n\nThe full model and the w/o-pretraining ablation over \
-         their training seeds: mean ± sample standard deviation (0 for one seed).\n\n\
+        "\n### Training seeds (challenging test split)\n\nThe full model, the w/o-pretraining ablation and \
+         (where trained) the forecast pretext over their training seeds: mean ± sample standard deviation (0 for \
+         one seed).\n\n\
          | variant | seeds | MSE overall (m^2) | MSE NLOS (m^2) | IoU |\n|---|---|---|---|---|\n",
     );
     for variant in [FULL, NO_PRETRAINING, FORECAST] {
