@@ -6,6 +6,7 @@
 use serde::Serialize;
 
 use crate::report::{MethodReport, Report};
+use crate::statistics::mean_sd;
 
 /// One check.
 #[derive(Debug, Clone, Serialize)]
@@ -281,18 +282,18 @@ pub fn forecast_check(paper: &[f64], forecast: &[f64]) -> Check {
 /// `better`'s mean beats `worse`'s by more than the two sample standard
 /// deviations together (each a label and per-seed values).
 fn spread_check(claim: &'static str, better: (&str, &[f64]), worse: (&str, &[f64])) -> Check {
-    let ((better_label, full), (worse_label, without)) = (better, worse);
-    if full.len() < 2 || without.len() < 2 {
+    let ((better_label, better), (worse_label, worse)) = (better, worse);
+    if better.len() < 2 || worse.len() < 2 {
         return Check { claim, verdict: "not evaluated", evidence: "fewer than two seeds of each".into() };
     }
-    let ((f, fs), (w, ws)) = (mean_sd(full), mean_sd(without));
+    let ((f, fs), (w, ws)) = (mean_sd(better), mean_sd(worse));
     Check {
         claim,
         verdict: verdict(w - f > fs + ws),
         evidence: format!(
             "{better_label} {f:.4} ± {fs:.4}, {worse_label} {w:.4} ± {ws:.4} over {} and {} seeds",
-            full.len(),
-            without.len()
+            better.len(),
+            worse.len()
         ),
     }
 }
@@ -397,18 +398,6 @@ fn weights_verdict(ious: Option<(f64, f64, f64)>) -> Check {
     }
 }
 
-/// Mean and sample standard deviation (0 for fewer than two values).
-pub fn mean_sd(values: &[f64]) -> (f64, f64) {
-    let n = values.len() as f64;
-    let mean = values.iter().sum::<f64>() / n.max(1.0);
-    let sd = if values.len() < 2 {
-        0.0
-    } else {
-        (values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt()
-    };
-    (mean, sd)
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -461,8 +450,8 @@ mod tests {
         let verdicts = |mse: &[f64], iou: &[f64]| -> Vec<&'static str> {
             margin_checks(&paper_like(), mse, iou).iter().map(|c| c.verdict).collect()
         };
-        // The paper's own figures: 0.669 / 1.8 = 0.37x PoseKalman is past 0.35x.
         assert_eq!(verdicts(&[0.60, 0.61, 0.62], &[0.34, 0.345, 0.35]), ["holds", "holds", "holds", "holds"]);
+        // The paper's own figures: 0.669 / 1.8 = 0.37x PoseKalman is past 0.35x.
         assert_eq!(verdicts(&[0.669], &[0.313])[..3], ["differs", "differs", "differs"]);
         // One seed has no spread: the raw-IoU claim is not evaluated.
         assert_eq!(verdicts(&[0.5], &[0.4])[3], "not evaluated");

@@ -1,5 +1,5 @@
-//! Episode-level statistics: bootstrap confidence intervals and Spearman
-//! rank correlation.
+//! Episode-level statistics: bootstrap confidence intervals, Spearman
+//! rank correlation, and the mean and spread over training seeds.
 
 use formats::rng_for;
 use rand::RngExt;
@@ -20,6 +20,18 @@ pub struct Interval {
     pub hi: f64,
     /// Resamples drawn.
     pub resamples: usize,
+}
+
+/// Mean and sample standard deviation (0 for fewer than two values).
+pub fn mean_sd(values: &[f64]) -> (f64, f64) {
+    let n = values.len() as f64;
+    let mean = values.iter().sum::<f64>() / n.max(1.0);
+    let sd = if values.len() < 2 {
+        0.0
+    } else {
+        (values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt()
+    };
+    (mean, sd)
 }
 
 /// Episode bootstrap of the mean of `values` (`resamples` resamples with replacement, seeded).

@@ -554,7 +554,7 @@ fn main() -> anyhow::Result<()> {
             continue;
         }
         let cell = |values: Vec<f64>, decimals: usize| {
-            let (m, sd) = orderings::mean_sd(&values);
+            let (m, sd) = bench::statistics::mean_sd(&values);
             format!("{m:.decimals$} ± {sd:.decimals$}")
         };
         page.push_str(&format!(
