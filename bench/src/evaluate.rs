@@ -9,7 +9,7 @@ use mapper::EpisodeError;
 
 use crate::downstream::{MapSummary, Mapped, map_split, map_split_weighted, map_split_with};
 use crate::range_metrics::{RangeMetrics, overall_mse, range_metrics};
-use crate::statistics::{Interval, bootstrap_mean, spearman};
+use crate::statistics::{Interval, bootstrap_mean, paired_difference, spearman};
 use crate::stress;
 use mapper::{Loss, SolverOptions};
 use range_filters::split::{denoise_split, episode, stack};
@@ -90,6 +90,23 @@ pub fn coverage(data: &Dataset, d_hat: &Array3<f32>, log_var: &Array3<f32>) -> C
     Coverage { within_1sd: share(one), within_2sd: share(two) }
 }
 
+/// The mean per-episode IoU gain of the learned weights over the other two,
+/// with paired bootstrap 95 % intervals (episodes where both maps have a
+/// polygon): whether learned weights beat oracle or uniform beyond what the
+/// episodes' sampling explains.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct WeightGain {
+    /// Learned minus the evaluation's own weights (the oracle labels in
+    /// simulation, uniform without them).
+    pub over_map: Interval,
+    /// Episodes paired for `over_map`.
+    pub over_map_pairs: usize,
+    /// Learned minus uniform weights.
+    pub over_uniform: Interval,
+    /// Episodes paired for `over_uniform`.
+    pub over_uniform_pairs: usize,
+}
+
 /// A method's log-variances on every episode of `data` [E,T,N], where it estimates them.
 pub fn log_variance_all(method: &dyn Denoiser, data: &Dataset, settings: &Settings) -> Option<Array3<f32>> {
     let shape = data.shape();
@@ -119,6 +136,9 @@ pub struct Evaluation {
     /// method predicts for it, where it predicts one.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub map_learned: Option<MapSummary>,
+    /// The learned weights' IoU gain per episode, paired.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub learned_iou_gain: Option<WeightGain>,
     /// How well those variances cover the errors.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub coverage: Option<Coverage>,
@@ -163,12 +183,17 @@ pub fn evaluate(
     let episode_iou = bootstrap_mean(&ious, RESAMPLES, settings.seed);
     let robust = SolverOptions::default().with_loss(Loss::Huber);
     let map_robust = map_split_with(test, d_hat, settings.oracle, &robust)?.summary();
-    let map_uniform = map_split(test, d_hat, false)?.summary();
+    let uniform = map_split(test, d_hat, false)?;
     let log_var = log_variance_all(method, test, settings);
-    let map_learned = match &log_var {
-        Some(s) => Some(map_split_weighted(test, d_hat, &s.mapv(|v| (-v).exp()), &SolverOptions::default())?.summary()),
+    let learned = match &log_var {
+        Some(s) => Some(map_split_weighted(test, d_hat, &s.mapv(|v| (-v).exp()), &SolverOptions::default())?),
         None => None,
     };
+    let learned_iou_gain = learned.as_ref().map(|l| {
+        let (over_map, over_map_pairs) = paired_difference(&l.iou, &mapped.iou, RESAMPLES, settings.seed);
+        let (over_uniform, over_uniform_pairs) = paired_difference(&l.iou, &uniform.iou, RESAMPLES, settings.seed);
+        WeightGain { over_map, over_map_pairs, over_uniform, over_uniform_pairs }
+    });
     let coverage = log_var.as_ref().map(|s| coverage(test, d_hat, s));
     let spearman_mse_iou = paired(&range.episode_mse, &mapped.iou);
     let spearman_mse_hausdorff = paired(&range.episode_mse, &mapped.hausdorff_m);
@@ -206,8 +231,9 @@ pub fn evaluate(
         episode_iou,
         map: mapped.summary(),
         map_robust,
-        map_uniform,
-        map_learned,
+        map_uniform: uniform.summary(),
+        map_learned: learned.as_ref().map(Mapped::summary),
+        learned_iou_gain,
         coverage,
         spearman_mse_iou,
         spearman_mse_hausdorff,
@@ -252,6 +278,14 @@ mod tests {
         let (report, _) = evaluate(&model, &test, &d_hat, &settings, || {}).expect("evaluate");
         let learned = report.map_learned.expect("maps weighted by the model's variances");
         assert!((0.0..=1.0).contains(&learned.iou_mean), "{learned:?}");
+        let gain = report.learned_iou_gain.expect("a paired gain");
+        assert!(gain.over_map_pairs <= learned.non_degenerate.min(report.map.non_degenerate), "{gain:?}");
+        assert!(gain.over_map.lo <= gain.over_map.mean && gain.over_map.mean <= gain.over_map.hi, "{gain:?}");
+        let side = (learned.iou_mean - report.map_uniform.iou_mean).abs();
+        if gain.over_uniform_pairs == learned.non_degenerate {
+            // Over the same episodes, the paired mean is the means' difference.
+            assert!((gain.over_uniform.mean.abs() - side).abs() < 1e-9, "{gain:?}");
+        }
         let c = report.coverage.expect("a coverage");
         assert!(0.0 < c.within_1sd && c.within_1sd <= c.within_2sd && c.within_2sd <= 1.0, "{c:?}");
         // Weighted alike, the maps do not depend on the labels.

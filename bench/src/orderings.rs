@@ -5,8 +5,9 @@
 
 use serde::Serialize;
 
+use crate::evaluate::WeightGain;
 use crate::report::{MethodReport, Report};
-use crate::statistics::mean_sd;
+use crate::statistics::{Interval, mean_sd};
 
 /// One check.
 #[derive(Debug, Clone, Serialize)]
@@ -378,17 +379,28 @@ pub fn weights_check(challenging: &Report) -> Check {
         let learned = m.eval.map_learned.as_ref()?;
         Some((m.eval.map_uniform.iou_mean, m.eval.map.iou_mean, learned.iou_mean))
     });
-    weights_verdict(ious)
+    let gain = method(challenging, "proposed").and_then(|m| m.eval.learned_iou_gain);
+    weights_verdict(ious, gain.as_ref())
 }
 
-/// [`weights_check`] on the (uniform, oracle, learned) IoUs.
-fn weights_verdict(ious: Option<(f64, f64, f64)>) -> Check {
+/// [`weights_check`] on the (uniform, oracle, learned) IoUs; the verdict is
+/// on the means, as the issue states it, and the evidence gives the paired
+/// intervals of the gains where they were measured.
+fn weights_verdict(ious: Option<(f64, f64, f64)>, gain: Option<&WeightGain>) -> Check {
     let claim = "challenging, beyond the paper: the proposed model's learned weights map at least as well as oracle weights and better than uniform (IoU)";
+    let interval = |i: &Interval, n: usize| format!("{:+.4} [{:+.4}, {:+.4}] over {n} episodes", i.mean, i.lo, i.hi);
     match ious {
         Some((u, o, l)) => Check {
             claim,
             verdict: verdict(l >= o && l > u),
-            evidence: format!("IoU uniform {u:.3}, oracle {o:.3}, learned {l:.3}"),
+            evidence: format!(
+                "IoU uniform {u:.3}, oracle {o:.3}, learned {l:.3}{}",
+                gain.map_or(String::new(), |g| format!(
+                    "; paired gain (95 % bootstrap) over oracle {}, over uniform {}",
+                    interval(&g.over_map, g.over_map_pairs),
+                    interval(&g.over_uniform, g.over_uniform_pairs)
+                ))
+            ),
         },
         None => Check {
             claim,
@@ -462,10 +474,19 @@ mod tests {
 
     #[test]
     fn learned_weights_must_reach_the_oracle_and_pass_uniform() {
-        assert_eq!(weights_verdict(Some((0.271, 0.274, 0.281))).verdict, "holds");
-        assert_eq!(weights_verdict(Some((0.260, 0.270, 0.245))).verdict, "differs");
-        assert_eq!(weights_verdict(Some((0.280, 0.270, 0.275))).verdict, "differs");
-        assert_eq!(weights_verdict(None).verdict, "not evaluated");
+        assert_eq!(weights_verdict(Some((0.271, 0.274, 0.281)), None).verdict, "holds");
+        assert_eq!(weights_verdict(Some((0.260, 0.270, 0.245)), None).verdict, "differs");
+        assert_eq!(weights_verdict(Some((0.280, 0.270, 0.275)), None).verdict, "differs");
+        assert_eq!(weights_verdict(None, None).verdict, "not evaluated");
+        let i = |mean: f64| Interval { mean, lo: mean - 0.002, hi: mean + 0.003, resamples: 1000 };
+        let gain =
+            WeightGain { over_map: i(0.007), over_map_pairs: 210, over_uniform: i(0.010), over_uniform_pairs: 212 };
+        let check = weights_verdict(Some((0.271, 0.274, 0.281)), Some(&gain));
+        assert!(
+            check.evidence.contains("over oracle +0.0070 [+0.0050, +0.0100] over 210 episodes"),
+            "{}",
+            check.evidence
+        );
     }
 
     #[test]

@@ -49,6 +49,16 @@ pub fn bootstrap_mean(values: &[f64], resamples: usize, seed: u64) -> Interval {
     Interval { mean, lo, hi, resamples }
 }
 
+/// Paired episode bootstrap of the mean of `a - b` over the episodes where
+/// both figures exist (`None`: a degenerate map, say), with the pair count.
+/// Resampling the episodes' differences, not each side on its own, removes
+/// what the episodes share (how hard each layout is): the interval is that
+/// of the gain, far narrower than either side's.
+pub fn paired_difference(a: &[Option<f64>], b: &[Option<f64>], resamples: usize, seed: u64) -> (Interval, usize) {
+    let diffs: Vec<f64> = a.iter().zip(b).filter_map(|(x, y)| Some((*x)? - (*y)?)).collect();
+    (bootstrap_mean(&diffs, resamples, seed), diffs.len())
+}
+
 /// Average ranks (ties share their mean rank), 1-based.
 fn ranks(values: &[f64]) -> Vec<f64> {
     let mut order: Vec<usize> = (0..values.len()).collect();
@@ -107,5 +117,23 @@ mod tests {
         assert_eq!(ci, bootstrap_mean(&v, 1000, 3));
         // Standard error of the mean is about sd / sqrt(n) = 4.9 / 14.1 = 0.35; the 95 % half-width about 0.68.
         assert!((ci.hi - ci.lo) > 1.0 && (ci.hi - ci.lo) < 1.8, "{ci:?}");
+    }
+
+    #[test]
+    fn paired_difference_removes_the_shared_part() {
+        // Each episode's two figures share a large per-episode term and
+        // differ by 0.01 +- 0.005: unpaired, the sides' intervals overlap
+        // widely; paired, the gain's interval excludes zero.
+        let base: Vec<f64> = (0..100).map(|k| f64::from(k % 10) / 10.0).collect();
+        let a: Vec<Option<f64>> =
+            base.iter().enumerate().map(|(k, v)| Some(v + 0.01 + 0.005 * f64::from(k as u8 % 3) - 0.005)).collect();
+        let mut b: Vec<Option<f64>> = base.iter().map(|v| Some(*v)).collect();
+        b[5] = None;
+        let (gain, pairs) = paired_difference(&a, &b, 1000, 4);
+        assert_eq!(pairs, 99, "the episode without a figure is left out");
+        assert!(gain.lo > 0.0 && (gain.mean - 0.01).abs() < 1e-3, "{gain:?}");
+        let side = bootstrap_mean(&base, 1000, 4);
+        assert!(side.hi - side.lo > 10.0 * (gain.hi - gain.lo), "{side:?} against {gain:?}");
+        assert_eq!(paired_difference(&a, &b, 1000, 4), (gain, pairs));
     }
 }
