@@ -4,6 +4,7 @@
 //! cone-localisation solver.
 
 pub use mapper::split as downstream;
+pub mod bounds;
 pub mod evaluate;
 pub mod field;
 pub mod field_table;

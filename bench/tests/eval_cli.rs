@@ -213,3 +213,58 @@ fn the_live_service_runs_the_kalman_filter_eval_tuned() {
     assert!(compared > 1000, "{compared} observed values compared");
     std::fs::remove_dir_all(dir).unwrap();
 }
+
+/// `bounds` beside an `eval` report: the geometric yardsticks, the report's
+/// methods by their own figures, and each on the yardsticks' samples; a
+/// report of other data is refused by name.
+#[test]
+fn bounds_sets_the_geometric_yardsticks_beside_an_eval_report() {
+    let dir = scratch("bounds");
+    let data = dir.join("data");
+    dataset(&data, 40);
+    let out = dir.join("out");
+    let run = eval(&["--data", data.to_str().unwrap(), "--methods", "raw,posekalman", "--out", out.to_str().unwrap()]);
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    let bounds = |args: &[&str]| Command::new(env!("CARGO_BIN_EXE_bounds")).args(args).output().expect("run bounds");
+    let report_path = out.join("report.json");
+    let yard = dir.join("bounds");
+    let run = bounds(&[
+        "--data",
+        data.to_str().unwrap(),
+        "--eval",
+        report_path.to_str().unwrap(),
+        "--out",
+        yard.to_str().unwrap(),
+    ]);
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    assert!(yard.join("report.md").exists());
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(yard.join("report.json")).unwrap()).unwrap();
+    let rows = report["rows"].as_array().expect("rows");
+    assert_eq!(rows.len(), 5, "raw and four yardsticks");
+    let eval_report: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&report_path).unwrap()).unwrap();
+    // The raw row is computed here, the compared one read from eval: the same figure.
+    let raw_here = rows[0]["mse_overall_m2"].as_f64().unwrap();
+    let raw_eval = eval_report["methods"][0]["eval"]["range"]["overall"]["mse_m2"].as_f64().unwrap();
+    assert!((raw_here - raw_eval).abs() < 1e-9, "{raw_here} against {raw_eval}");
+    // The oracle over the whole episode beats raw on NLOS.
+    assert!(rows[1]["mse_nlos_m2"].as_f64().unwrap() < rows[0]["mse_nlos_m2"].as_f64().unwrap(), "{rows:?}");
+    let on = report["on_estimates"].as_array().expect("on_estimates");
+    let names: Vec<&str> = on.iter().map(|r| r["name"].as_str().unwrap()).collect();
+    assert_eq!(names[1..], ["raw", "posekalman"], "every method whose denoised ranges eval wrote");
+
+    let other = dir.join("other");
+    dataset(&other, 20);
+    let run = bounds(&[
+        "--data",
+        other.to_str().unwrap(),
+        "--eval",
+        report_path.to_str().unwrap(),
+        "--out",
+        yard.to_str().unwrap(),
+    ]);
+    assert!(!run.status.success());
+    let err = String::from_utf8_lossy(&run.stderr);
+    assert!(err.contains("report.json") && err.contains("is not"), "{err}");
+    std::fs::remove_dir_all(dir).unwrap();
+}

@@ -38,6 +38,9 @@ fn the_quick_reproduction_trains_evaluates_and_writes_every_table() {
         "| Full model, forecast pretext (beyond the paper) | 7, 8 |",
         "a stage 1 that forecasts lowers the overall MSE below the paper's stage 1",
         "Component ablation",
+        "### Geometric yardsticks (challenging test split, beyond the paper)",
+        "| geometric | causal | oracle |",
+        "| proposed |",
         "the proposed model has the lowest overall MSE of all methods",
         "removing pose hurts most, then context, then pretraining",
         "w/o pretraining",
@@ -66,6 +69,12 @@ fn the_quick_reproduction_trains_evaluates_and_writes_every_table() {
             assert!(iou.is_some_and(|v| (0.0..=1.0).contains(&v)), "{regime} {}: robust IoU {iou:?}", m["name"]);
         }
     }
+    let bounds: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(docs.join("eval/challenging/bounds/report.json")).unwrap())
+            .unwrap();
+    let on: Vec<&str> =
+        bounds["on_estimates"].as_array().unwrap().iter().map(|r| r["name"].as_str().unwrap()).collect();
+    assert!(on.contains(&"proposed") && on.contains(&"posekalman"), "{on:?}");
     // The field section comes before the notes and the per-regime reports, and its JSON has every method.
     let field_at = page.find("## Field evaluation").unwrap();
     assert!(field_at < page.find("## Evaluation: challenging").unwrap());

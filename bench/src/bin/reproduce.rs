@@ -572,6 +572,20 @@ fn main() -> anyhow::Result<()> {
             r.variant, r.mse_overall_m2, r.paper[0], r.mse_nlos_m2, r.paper[1], r.iou, r.paper[2]
         ));
     }
+    let challenging_eval = a.docs.join("eval").join("challenging");
+    let geometry_bar = ProgressBar::new(0)
+        .with_style(ProgressStyle::with_template("geometric yardsticks [{bar:40}] {pos}/{len} {eta}")?);
+    let yardsticks = bench::bounds::report(&dirs[0], Some(&challenging_eval.join("report.json")), &geometry_bar)?;
+    geometry_bar.finish_and_clear();
+    bench::bounds::write(&yardsticks, &challenging_eval.join("bounds"))?;
+    page.push_str(&format!(
+        "\n{}\nFull figures: `docs/eval/challenging/bounds/report.json`.\n",
+        bench::bounds::markdown(&yardsticks).replacen(
+            "# Geometric yardsticks: challenging regime",
+            "### Geometric yardsticks (challenging test split, beyond the paper)",
+            1
+        )
+    ));
     let history = a.docs.join("eval").join("challenging").join("proposed-history.png");
     std::fs::copy(full_dir.join("history.png"), &history).with_context(|| format!("writing {}", history.display()))?;
     page.push_str("\n![training history](eval/challenging/proposed-history.png)\n");
