@@ -171,44 +171,109 @@ pub fn geometric_ranges(
     Ok(Geometric { d_hat, estimated_share, estimated: has })
 }
 
-/// The yardsticks' report.
+/// One row of the yardsticks' table: a yardstick, or a method of the `eval` report.
 #[derive(Debug, Serialize)]
 pub struct Row {
+    /// `raw`, `geometric` or the method's name.
     pub name: String,
+    /// A yardstick's window.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub window: Option<Window>,
+    /// A yardstick's labels.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub labels: Option<Labels>,
     /// Share of observed samples with a geometric estimate (the raw range elsewhere).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub estimated_share: Option<f64>,
+    /// MSE over the LOS samples, m^2.
     pub mse_los_m2: f64,
+    /// MSE over the NLOS samples, m^2.
     pub mse_nlos_m2: f64,
+    /// MSE over every observed sample, m^2.
     pub mse_overall_m2: f64,
 }
 
 /// MSE over the samples where a yardstick had an estimate: (LOS, NLOS, all), m^2.
 #[derive(Debug, Serialize)]
 pub struct OnEstimates {
+    /// The yardstick or method.
     pub name: String,
+    /// On the whole-episode oracle's estimates.
     pub whole_episode: [f64; 3],
+    /// On the causal oracle's estimates.
     pub causal: [f64; 3],
 }
 
+/// Lower ends of the buckets of [`los_seen`]: how many LOS ranges a stream
+/// had up to and including a sample.
+pub const LOS_SEEN_BUCKETS: [u32; 5] = [0, 1, 3, 10, 30];
+
+/// The observed LOS samples of each stream up to and including each step [E,T,N].
+pub fn los_seen(data: &Dataset) -> Array3<u32> {
+    let mut out = Array3::zeros(data.mask.dim());
+    let (episodes, steps, slots) = data.mask.dim();
+    for e in 0..episodes {
+        for n in 0..slots {
+            let mut seen = 0;
+            for t in 0..steps {
+                seen += u32::from(data.mask[[e, t, n]] != 0 && data.nlos[[e, t, n]] == 0);
+                out[[e, t, n]] = seen;
+            }
+        }
+    }
+    out
+}
+
+/// Overall MSE per bucket of LOS ranges seen.
+#[derive(Debug, Serialize)]
+pub struct BySeen {
+    /// The bucket's lower ends, [`LOS_SEEN_BUCKETS`].
+    pub buckets: Vec<u32>,
+    /// Share of the observed samples in each bucket.
+    pub share: Vec<f64>,
+    /// Each yardstick or method and its MSE per bucket, m^2.
+    pub mse_m2: Vec<(String, Vec<f64>)>,
+}
+
+fn by_seen(data: &Dataset, seen: &Array3<u32>, ranges: &[(String, &Array3<f32>)]) -> BySeen {
+    let bucket = |k: u32| LOS_SEEN_BUCKETS.iter().rposition(|&lo| k >= lo).unwrap_or(0);
+    let subsets: Vec<Array3<bool>> = (0..LOS_SEEN_BUCKETS.len()).map(|b| seen.mapv(|k| bucket(k) == b)).collect();
+    let observed = data.mask.iter().filter(|&&m| m != 0).count().max(1) as f64;
+    let share = subsets
+        .iter()
+        .map(|s| data.mask.iter().zip(s).filter(|(m, s)| **m != 0 && **s).count() as f64 / observed)
+        .collect();
+    let mse_m2 = ranges
+        .iter()
+        .map(|(name, d_hat)| (name.clone(), subsets.iter().map(|s| mse_where(data, d_hat, s).2).collect()))
+        .collect();
+    BySeen { buckets: LOS_SEEN_BUCKETS.to_vec(), share, mse_m2 }
+}
+
+/// The yardsticks' report.
 #[derive(Debug, Serialize)]
 pub struct Report {
+    /// The tool and its version.
     pub tool: String,
+    /// The dataset directory.
     pub data: String,
+    /// Its regime.
     pub regime: String,
+    /// Test episodes scored.
     pub test_episodes: usize,
+    /// Raw and the four yardsticks.
     pub rows: Vec<Row>,
+    /// The `eval` report beside, if any.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub eval_report: Option<String>,
+    /// Its methods, by its own figures.
     pub compared: Vec<Row>,
     /// Where the oracle yardsticks had an estimate, they and each method with its denoised ranges.
     pub on_estimates: Vec<OnEstimates>,
     /// Share of observed samples in each of those subsets (whole episode, causal).
     pub on_estimates_share: [f64; 2],
+    /// Overall MSE by how many LOS ranges the stream had had.
+    pub by_los_seen: BySeen,
 }
 
 /// Each method of an `eval` report whose denoised test ranges lie beside it
@@ -303,6 +368,26 @@ pub fn markdown(r: &Report) -> String {
             out.push_str(&format!("| {} | {a:.4} | {b:.4} | {c:.4} | {d:.4} | {e:.4} | {f:.4} |\n", row.name));
         }
     }
+    let b = &r.by_los_seen;
+    let label = |i: usize| match b.buckets.get(i + 1) {
+        Some(next) if *next == b.buckets[i] + 1 => b.buckets[i].to_string(),
+        Some(next) => format!("{}-{}", b.buckets[i], next - 1),
+        None => format!("{}+", b.buckets[i]),
+    };
+    out.push_str(&format!(
+        "\nOverall MSE (m^2) by how many LOS ranges the sample's stream had had up to and including it (the \
+         oracle's count; where a causal solve can first see the anchor is at 3):\n\n| ranges | {} |\n|---|{}\n\
+         | share of the samples | {} |\n",
+        (0..b.buckets.len()).map(label).collect::<Vec<_>>().join(" | "),
+        "---|".repeat(b.buckets.len()),
+        b.share.iter().map(|s| format!("{:.1} %", 100.0 * s)).collect::<Vec<_>>().join(" | ")
+    ));
+    for (name, mse) in &b.mse_m2 {
+        out.push_str(&format!(
+            "| {name} | {} |\n",
+            mse.iter().map(|v| format!("{v:.4}")).collect::<Vec<_>>().join(" | ")
+        ));
+    }
     if let Some(path) = &r.eval_report {
         out.push_str(&format!(
             "\nBeside them, the methods of `{path}` (same test split; their training and labels as that report \
@@ -375,18 +460,27 @@ pub fn report(data: &Path, eval: Option<&Path>, bar: &ProgressBar) -> anyhow::Re
         causal: triple(mse_where(&test, &causal.d_hat, &causal.estimated)),
     }];
     let names: Vec<String> = compared.iter().map(|r| r.name.clone()).collect();
-    if let Some(path) = &eval {
-        for (name, d_hat) in denoised(path, &names)? {
-            if d_hat.dim() != test.d_obs.dim() {
-                bail!("{name}: denoised ranges of shape {:?}, the test split is {:?}", d_hat.dim(), test.d_obs.dim());
-            }
-            on_estimates.push(OnEstimates {
-                name,
-                whole_episode: triple(mse_where(&test, &d_hat, &episode.estimated)),
-                causal: triple(mse_where(&test, &d_hat, &causal.estimated)),
-            });
+    let methods = match &eval {
+        Some(path) => denoised(path, &names)?,
+        None => Vec::new(),
+    };
+    for (name, d_hat) in &methods {
+        if d_hat.dim() != test.d_obs.dim() {
+            bail!("{name}: denoised ranges of shape {:?}, the test split is {:?}", d_hat.dim(), test.d_obs.dim());
         }
+        on_estimates.push(OnEstimates {
+            name: name.clone(),
+            whole_episode: triple(mse_where(&test, d_hat, &episode.estimated)),
+            causal: triple(mse_where(&test, d_hat, &causal.estimated)),
+        });
     }
+    let mut ranges: Vec<(String, &Array3<f32>)> = vec![
+        ("raw".into(), &test.d_obs),
+        ("geometric, oracle, whole episode".into(), &episode.d_hat),
+        ("geometric, oracle, causal".into(), &causal.d_hat),
+    ];
+    ranges.extend(methods.iter().filter(|(name, _)| name != "raw").map(|(name, d)| (name.clone(), d)));
+    let by_los_seen = by_seen(&test, &los_seen(&test), &ranges);
     Ok(Report {
         tool: format!("bench {}", env!("CARGO_PKG_VERSION")),
         data: data.display().to_string(),
@@ -397,6 +491,7 @@ pub fn report(data: &Path, eval: Option<&Path>, bar: &ProgressBar) -> anyhow::Re
         compared,
         on_estimates,
         on_estimates_share: [episode.estimated_share, causal.estimated_share],
+        by_los_seen,
     })
 }
 
@@ -418,6 +513,18 @@ mod tests {
 
     fn sample() -> Dataset {
         sim_feeder::regime::builtin_sample(Regime::Challenging, 5, 6).expect("preset")
+    }
+
+    #[test]
+    fn los_seen_counts_each_streams_observed_los_ranges_so_far() {
+        let data = sample();
+        let seen = los_seen(&data);
+        let (_, steps, slots) = data.mask.dim();
+        for n in 0..slots {
+            let by_hand = (0..steps).filter(|&t| data.mask[[0, t, n]] != 0 && data.nlos[[0, t, n]] == 0).count();
+            assert_eq!(seen[[0, steps - 1, n]] as usize, by_hand, "slot {n}");
+            assert!((1..steps).all(|t| seen[[0, t, n]] >= seen[[0, t - 1, n]]));
+        }
     }
 
     #[test]

@@ -40,6 +40,7 @@ fn the_quick_reproduction_trains_evaluates_and_writes_every_table() {
         "Component ablation",
         "### Geometric yardsticks (challenging test split, beyond the paper)",
         "| geometric | causal | oracle |",
+        "by how many LOS ranges the sample's stream had had",
         "| proposed |",
         "the proposed model has the lowest overall MSE of all methods",
         "removing pose hurts most, then context, then pretraining",
