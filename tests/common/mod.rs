@@ -25,9 +25,29 @@ pub fn instance(name: &str) -> String {
     format!("e2e-{name}-{}", std::process::id())
 }
 
+/// Spawn `cmd`, waiting out a freshly copied executable that is still busy.
+///
+/// On Linux a binary just written by this process (the install tests copy
+/// one) can fail to exec with ETXTBSY while another test thread's fork still
+/// holds the copy's write descriptor until that child's own exec
+/// (rust-lang/rust#114554). The window is transient, so the spawn is retried
+/// for up to a second; any other error, or a binary busy for longer, fails.
+fn spawn(cmd: &mut Command) -> std::process::Child {
+    let mut tries = 0;
+    loop {
+        match cmd.spawn() {
+            Err(e) if e.kind() == std::io::ErrorKind::ExecutableFileBusy && tries < 50 => {
+                tries += 1;
+                std::thread::sleep(Duration::from_millis(20));
+            }
+            other => return other.unwrap(),
+        }
+    }
+}
+
 /// Run to completion, killing it after `limit` (a hung pipeline fails the test, it does not hang CI).
 pub fn run_with_watchdog(mut cmd: Command, limit: Duration) -> Output {
-    let mut child = cmd.stdout(std::process::Stdio::piped()).stderr(std::process::Stdio::piped()).spawn().unwrap();
+    let mut child = spawn(cmd.stdout(std::process::Stdio::piped()).stderr(std::process::Stdio::piped()));
     let start = Instant::now();
     loop {
         if let Some(_status) = child.try_wait().unwrap() {
