@@ -221,12 +221,10 @@ pub fn markdown(r: &Report) -> String {
          Least squares; IoU / Anchor Error_w (m) / Hausdorff (m). Learned: each range weighted by the inverse \
          of the variance the method predicts for it (only models with the uncertainty output); coverage: the \
          share of test ranges within one and two predicted standard deviations of the truth (calibrated: 0.683, 0.954); \
-         gain: learned weights' IoU minus the {}'s and minus uniform's, mean over the episodes both map, with a paired \
+         gain: learned weights' IoU minus the oracle's and minus uniform's, mean over the episodes both map, with a paired \
          bootstrap 95 % interval.\n\n\
-         | method | uniform | oracle | learned | IoU gain over {} | IoU gain over uniform | coverage 1 sd / 2 sd |\n|---|---|---|---|---|---|---|\n",
+         | method | uniform | oracle | learned | IoU gain over oracle | IoU gain over uniform | coverage 1 sd / 2 sd |\n|---|---|---|---|---|---|---|\n",
         if r.oracle { "" } else { " (not given in this run)" },
-        if r.oracle { "oracle" } else { "uniform" },
-        if r.oracle { "oracle" } else { "uniform" },
     ));
     let cell = |m: &MapSummary| format!("{:.3} / {:.2} / {:.2}", m.iou_mean, m.anchor_error_mean_m, m.hausdorff_mean_m);
     for m in &r.methods {
@@ -238,7 +236,7 @@ pub fn markdown(r: &Report) -> String {
             cell(&e.map_uniform),
             if r.oracle { cell(&e.map) } else { "-".into() },
             e.map_learned.as_ref().map_or("-".into(), cell),
-            e.learned_iou_gain.map_or("-".into(), |g| gain(&g.over_map)),
+            e.learned_iou_gain.filter(|_| r.oracle).map_or("-".into(), |g| gain(&g.over_map)),
             e.learned_iou_gain.map_or("-".into(), |g| gain(&g.over_uniform)),
             e.coverage.map_or("-".into(), |c| format!("{:.3} / {:.3}", c.within_1sd, c.within_2sd))
         ));
