@@ -25,6 +25,7 @@ use ndarray::{Array2, Array3, Axis};
 use serde::Serialize;
 
 use crate::range_metrics::range_metrics;
+use crate::run::{DENOISED_ARRAY, dataset_regime, denoised_path};
 
 /// Which ranges the solve sees at each step.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
@@ -51,10 +52,22 @@ pub enum Labels {
 pub struct Geometric {
     /// Ranges [E,T,N]: the distance to the estimate, or the raw range where there was none.
     pub d_hat: Array3<f32>,
-    /// Share of observed samples that had an estimate.
-    pub estimated_share: f64,
-    /// Which samples had one [E,T,N].
+    /// Which observed samples had an estimate [E,T,N].
     pub estimated: Array3<bool>,
+}
+
+impl Geometric {
+    /// Share of the observed samples of `data` that had an estimate.
+    pub fn estimated_share(&self, data: &Dataset) -> f64 {
+        share_where(data, &self.estimated)
+    }
+}
+
+/// Share of the observed samples of `data` where `subset` is set (0 with none observed).
+pub fn share_where(data: &Dataset, subset: &Array3<bool>) -> f64 {
+    let observed = data.mask.iter().filter(|&&m| m != 0).count();
+    let within = data.mask.iter().zip(subset).filter(|(m, s)| **m != 0 && **s).count();
+    if observed == 0 { 0.0 } else { within as f64 / observed as f64 }
 }
 
 /// MSE of `d_hat` over the observed samples of `data` where `subset` is set:
@@ -114,18 +127,12 @@ pub fn geometric_ranges(
 ) -> Result<Geometric, EpisodeError> {
     let (episodes, steps, slots) = data.d_obs.dim();
     let mut d_hat = data.d_obs.clone();
-    let mut has = Array3::from_elem(data.d_obs.dim(), false);
-    let (mut estimated, mut observed) = (0u64, 0u64);
+    let mut estimated = Array3::from_elem(data.d_obs.dim(), false);
     let options = options(labels);
     for e in 0..episodes {
-        let mut record = |t: usize, n: usize, position: Option<[f64; 2]>, d_hat: &mut Array3<f32>| {
-            if data.mask[[e, t, n]] == 0 {
-                return;
-            }
-            observed += 1;
-            if let Some(a) = position {
-                estimated += 1;
-                has[[e, t, n]] = true;
+        let mut record = |t: usize, n: usize, position: Option<[f64; 2]>| {
+            if let Some(a) = position.filter(|_| data.mask[[e, t, n]] != 0) {
+                estimated[[e, t, n]] = true;
                 d_hat[[e, t, n]] = predicted(data, e, t, n, a);
             }
         };
@@ -144,7 +151,7 @@ pub fn geometric_ranges(
                 for (n, outcome) in outcomes.iter().enumerate() {
                     let position = outcome.as_ref().and_then(AnchorOutcome::position_m);
                     for t in 0..steps {
-                        record(t, n, position, &mut d_hat);
+                        record(t, n, position);
                     }
                 }
             }
@@ -160,15 +167,14 @@ pub fn geometric_ranges(
                         };
                         anchor.push(observation).map_err(|source| EpisodeError::Slot { slot: n, source })?;
                         let position = if data.mask[[e, t, n]] == 0 { None } else { anchor.update().position_m() };
-                        record(t, n, position, &mut d_hat);
+                        record(t, n, position);
                     }
                 }
             }
         }
         progress();
     }
-    let estimated_share = if observed == 0 { 0.0 } else { estimated as f64 / observed as f64 };
-    Ok(Geometric { d_hat, estimated_share, estimated: has })
+    Ok(Geometric { d_hat, estimated })
 }
 
 /// One row of the yardsticks' table: a yardstick, or a method of the `eval` report.
@@ -238,11 +244,7 @@ pub struct BySeen {
 fn by_seen(data: &Dataset, seen: &Array3<u32>, ranges: &[(String, &Array3<f32>)]) -> BySeen {
     let bucket = |k: u32| LOS_SEEN_BUCKETS.iter().rposition(|&lo| k >= lo).unwrap_or(0);
     let subsets: Vec<Array3<bool>> = (0..LOS_SEEN_BUCKETS.len()).map(|b| seen.mapv(|k| bucket(k) == b)).collect();
-    let observed = data.mask.iter().filter(|&&m| m != 0).count().max(1) as f64;
-    let share = subsets
-        .iter()
-        .map(|s| data.mask.iter().zip(s).filter(|(m, s)| **m != 0 && **s).count() as f64 / observed)
-        .collect();
+    let share = subsets.iter().map(|s| share_where(data, s)).collect();
     let mse_m2 = ranges
         .iter()
         .map(|(name, d_hat)| (name.clone(), subsets.iter().map(|s| mse_where(data, d_hat, s).2).collect()))
@@ -279,10 +281,10 @@ pub struct Report {
 /// Each method of an `eval` report whose denoised test ranges lie beside it
 /// (`denoised/<method>.npz`, as `eval` writes them).
 fn denoised(path: &Path, names: &[String]) -> anyhow::Result<Vec<(String, Array3<f32>)>> {
-    let dir = path.parent().unwrap_or(Path::new(".")).join("denoised");
+    let dir = path.parent().unwrap_or(Path::new("."));
     let mut out = Vec::new();
     for name in names {
-        let file = dir.join(format!("{name}.npz"));
+        let file = denoised_path(dir, name);
         if !file.exists() {
             continue;
         }
@@ -290,7 +292,8 @@ fn denoised(path: &Path, names: &[String]) -> anyhow::Result<Vec<(String, Array3
             std::fs::File::open(&file).with_context(|| format!("opening {}", file.display()))?,
         )
         .with_context(|| format!("reading {}", file.display()))?;
-        let d_hat = npz.by_name("d_hat").with_context(|| format!("{}: no array `d_hat`", file.display()))?;
+        let d_hat =
+            npz.by_name(DENOISED_ARRAY).with_context(|| format!("{}: no array `{DENOISED_ARRAY}`", file.display()))?;
         out.push((name.clone(), d_hat));
     }
     Ok(out)
@@ -407,11 +410,7 @@ pub fn markdown(r: &Report) -> String {
 /// methods of the `eval` report at `eval` (and, where `eval` wrote them
 /// beside it, their denoised ranges), with a progress bar per episode.
 pub fn report(data: &Path, eval: Option<&Path>, bar: &ProgressBar) -> anyhow::Result<Report> {
-    let meta_path = data.join("meta.json");
-    let meta: serde_json::Value = serde_json::from_str(
-        &std::fs::read_to_string(&meta_path).with_context(|| format!("reading {}", meta_path.display()))?,
-    )
-    .with_context(|| format!("parsing {}", meta_path.display()))?;
+    let regime = dataset_regime(data)?;
     let test = Dataset::read_npz(&data.join("test.npz"))?;
     let compared = match &eval {
         Some(p) => compared(p, data)?,
@@ -443,7 +442,7 @@ pub fn report(data: &Path, eval: Option<&Path>, bar: &ProgressBar) -> anyhow::Re
             name: "geometric".into(),
             window: Some(window),
             labels: Some(labels),
-            estimated_share: Some(g.estimated_share),
+            estimated_share: Some(g.estimated_share(&test)),
             mse_los_m2: m.los.mse_m2,
             mse_nlos_m2: m.nlos.mse_m2,
             mse_overall_m2: m.overall.mse_m2,
@@ -484,13 +483,13 @@ pub fn report(data: &Path, eval: Option<&Path>, bar: &ProgressBar) -> anyhow::Re
     Ok(Report {
         tool: format!("bench {}", env!("CARGO_PKG_VERSION")),
         data: data.display().to_string(),
-        regime: meta["regime"].as_str().unwrap_or("unknown").into(),
+        regime,
         test_episodes: episodes,
         rows,
         eval_report: eval.map(|p| p.display().to_string()),
         compared,
         on_estimates,
-        on_estimates_share: [episode.estimated_share, causal.estimated_share],
+        on_estimates_share: [episode.estimated_share(&test), causal.estimated_share(&test)],
         by_los_seen,
     })
 }
@@ -536,7 +535,7 @@ mod tests {
             let m = range_metrics(&data, &g.d_hat);
             // A mirror image across a straight path predicts the same ranges along it.
             assert!(m.overall.mse_m2 < 1e-4, "{window:?}: {:?}", m.overall);
-            assert!(g.estimated_share > 0.5, "{window:?}: {}", g.estimated_share);
+            assert!(g.estimated_share(&data) > 0.5, "{window:?}: {}", g.estimated_share(&data));
         }
     }
 

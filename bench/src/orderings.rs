@@ -388,7 +388,7 @@ pub fn weights_check(challenging: &Report) -> Check {
 /// intervals of the gains where they were measured.
 fn weights_verdict(ious: Option<(f64, f64, f64)>, gain: Option<&WeightGain>) -> Check {
     let claim = "challenging, beyond the paper: the proposed model's learned weights map at least as well as oracle weights and better than uniform (IoU)";
-    let interval = |i: &Interval, n: usize| format!("{:+.4} [{:+.4}, {:+.4}] over {n} episodes", i.mean, i.lo, i.hi);
+    let interval = |i: &Interval, n: usize| format!("{} over {n} episodes", i.signed());
     match ious {
         Some((u, o, l)) => Check {
             claim,

@@ -8,7 +8,6 @@ use serde_json::Value;
 use crate::downstream::MapSummary;
 use crate::evaluate::Evaluation;
 use crate::paper;
-use crate::statistics::Interval;
 
 /// One method's entry.
 #[derive(Debug, Clone, Serialize)]
@@ -229,15 +228,14 @@ pub fn markdown(r: &Report) -> String {
     let cell = |m: &MapSummary| format!("{:.3} / {:.2} / {:.2}", m.iou_mean, m.anchor_error_mean_m, m.hausdorff_mean_m);
     for m in &r.methods {
         let e = &m.eval;
-        let gain = |i: &Interval| format!("{:+.4} [{:+.4}, {:+.4}]", i.mean, i.lo, i.hi);
         out.push_str(&format!(
             "| {} | {} | {} | {} | {} | {} | {} |\n",
             m.name,
             cell(&e.map_uniform),
             if r.oracle { cell(&e.map) } else { "-".into() },
             e.map_learned.as_ref().map_or("-".into(), cell),
-            e.learned_iou_gain.filter(|_| r.oracle).map_or("-".into(), |g| gain(&g.over_map)),
-            e.learned_iou_gain.map_or("-".into(), |g| gain(&g.over_uniform)),
+            e.learned_iou_gain.filter(|_| r.oracle).map_or("-".into(), |g| g.over_map.signed()),
+            e.learned_iou_gain.map_or("-".into(), |g| g.over_uniform.signed()),
             e.coverage.map_or("-".into(), |c| format!("{:.3} / {:.3}", c.within_1sd, c.within_2sd))
         ));
     }

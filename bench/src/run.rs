@@ -32,16 +32,29 @@ pub struct EvalArgs {
     pub model: PathBuf,
 }
 
-/// Evaluate, write OUT/report.json, OUT/report.md, the plots,
-/// OUT/denoised/<method>.npz and OUT/mapped/<method>.npz; return the report.
-pub fn run_eval(args: &EvalArgs) -> anyhow::Result<Report> {
-    let methods = parse_list(&args.methods)?;
-    let meta_path = args.data.join("meta.json");
+/// The array of a method's test output in its `denoised/<method>.npz`.
+pub const DENOISED_ARRAY: &str = "d_hat";
+
+/// Where `eval` writes a method's test output [E,T,N] under its output directory `out`.
+pub fn denoised_path(out: &Path, method: &str) -> PathBuf {
+    out.join("denoised").join(format!("{method}.npz"))
+}
+
+/// The regime a dataset directory's `meta.json` names (`unknown` where it names none).
+pub fn dataset_regime(data: &Path) -> anyhow::Result<String> {
+    let meta_path = data.join("meta.json");
     let meta: serde_json::Value = serde_json::from_str(
         &std::fs::read_to_string(&meta_path).with_context(|| format!("reading {}", meta_path.display()))?,
     )
     .with_context(|| format!("parsing {}", meta_path.display()))?;
-    let regime = meta["regime"].as_str().unwrap_or("unknown").to_string();
+    Ok(meta["regime"].as_str().unwrap_or("unknown").to_string())
+}
+
+/// Evaluate, write OUT/report.json, OUT/report.md, the plots,
+/// OUT/denoised/<method>.npz and OUT/mapped/<method>.npz; return the report.
+pub fn run_eval(args: &EvalArgs) -> anyhow::Result<Report> {
+    let methods = parse_list(&args.methods)?;
+    let regime = dataset_regime(&args.data)?;
     let val = Dataset::read_npz(&args.data.join("val.npz"))?;
     let learns = methods.iter().any(|m| m.contains("mlp"));
     let train = if learns { Dataset::read_npz(&args.data.join("train.npz"))? } else { Dataset::zeros(0, 0, 0) };
@@ -73,9 +86,9 @@ pub fn run_eval(args: &EvalArgs) -> anyhow::Result<Report> {
         train_bar.reset();
         bar.inc(1);
         let d_hat = denoise_all(prepared.denoiser.as_ref(), &test, &settings);
-        let path = args.out.join("denoised").join(format!("{name}.npz"));
+        let path = denoised_path(&args.out, name);
         let mut npz = npz_writer(&path)?;
-        npz.add_array("d_hat", &d_hat).with_context(|| format!("writing {}", path.display()))?;
+        npz.add_array(DENOISED_ARRAY, &d_hat).with_context(|| format!("writing {}", path.display()))?;
         npz.finish().with_context(|| format!("writing {}", path.display()))?;
         bar.inc(1);
         let (eval, mapped) = evaluate(prepared.denoiser.as_ref(), &test, &d_hat, &settings, || bar.inc(1))?;

@@ -22,6 +22,13 @@ pub struct Interval {
     pub resamples: usize,
 }
 
+impl Interval {
+    /// `+m [+lo, +hi]` with four decimals: a gain or a difference.
+    pub fn signed(&self) -> String {
+        format!("{:+.4} [{:+.4}, {:+.4}]", self.mean, self.lo, self.hi)
+    }
+}
+
 /// Mean and sample standard deviation (0 for fewer than two values).
 pub fn mean_sd(values: &[f64]) -> (f64, f64) {
     let n = values.len() as f64;
