@@ -1,0 +1,48 @@
+//! A model's range MSE on each split of a dataset, beside the raw ranges'.
+//!
+//! Shows how far a model's fit on the split it was trained on is from its
+//! score on the held-out ones (`runs/experiments/README.md`):
+//!
+//! ```text
+//! cargo run --release -p bench --example split_mse -- \
+//!   --model MODEL_DIR --data DATA_DIR --splits train,val
+//! ```
+use anyhow::Context;
+use bench::evaluate::{Settings, denoise_all};
+use bench::range_metrics::range_metrics;
+use clap::Parser;
+use denoisers::proposed::ProposedDenoiser;
+use formats::dataset::Dataset;
+use std::path::PathBuf;
+
+#[derive(Parser)]
+struct Args {
+    /// The paper's model directory.
+    #[arg(long)]
+    model: PathBuf,
+    /// Dataset directory (SPLIT.npz).
+    #[arg(long)]
+    data: PathBuf,
+    /// Comma-separated splits.
+    #[arg(long, value_delimiter = ',', default_value = "train,val")]
+    splits: Vec<String>,
+}
+
+fn main() -> anyhow::Result<()> {
+    let a = Args::parse();
+    let model = ProposedDenoiser::load(&a.model).with_context(|| format!("loading {}", a.model.display()))?;
+    let settings = Settings { oracle: true, seed: 7 };
+    println!("| split | model overall | model LOS | model NLOS | raw overall |");
+    println!("|---|---|---|---|---|");
+    for split in &a.splits {
+        let path = a.data.join(format!("{split}.npz"));
+        let data = Dataset::read_npz(&path).with_context(|| format!("reading {}", path.display()))?;
+        let m = range_metrics(&data, &denoise_all(&model, &data, &settings));
+        let raw = range_metrics(&data, &data.d_obs);
+        println!(
+            "| {split} | {:.4} | {:.4} | {:.4} | {:.4} |",
+            m.overall.mse_m2, m.los.mse_m2, m.nlos.mse_m2, raw.overall.mse_m2
+        );
+    }
+    Ok(())
+}
