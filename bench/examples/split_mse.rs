@@ -7,6 +7,9 @@
 //! cargo run --release -p bench --example split_mse -- \
 //!   --model MODEL_DIR --data DATA_DIR --splits train,val
 //! ```
+//!
+//! With `--iou` it also maps each split with oracle weights, as `reproduce`
+//! scores a training seed, and prints the mean polygon IoU.
 use anyhow::Context;
 use bench::evaluate::{Settings, denoise_all};
 use bench::range_metrics::range_metrics;
@@ -26,21 +29,36 @@ struct Args {
     /// Comma-separated splits.
     #[arg(long, value_delimiter = ',', default_value = "train,val")]
     splits: Vec<String>,
+    /// Also map each split (least squares, oracle weights) and print its mean polygon IoU.
+    #[arg(long)]
+    iou: bool,
 }
 
 fn main() -> anyhow::Result<()> {
     let a = Args::parse();
     let model = ProposedDenoiser::load(&a.model).with_context(|| format!("loading {}", a.model.display()))?;
     let settings = Settings { oracle: true, seed: 7 };
-    println!("| split | model overall | model LOS | model NLOS | raw overall |");
-    println!("|---|---|---|---|---|");
+    println!(
+        "| split | model overall | model LOS | model NLOS | raw overall |{}",
+        if a.iou { " model IoU |" } else { "" }
+    );
+    println!("|---|---|---|---|---|{}", if a.iou { "---|" } else { "" });
     for split in &a.splits {
         let path = a.data.join(format!("{split}.npz"));
         let data = Dataset::read_npz(&path).with_context(|| format!("reading {}", path.display()))?;
-        let m = range_metrics(&data, &denoise_all(&model, &data, &settings));
+        let d_hat = denoise_all(&model, &data, &settings);
+        let m = range_metrics(&data, &d_hat);
         let raw = range_metrics(&data, &data.d_obs);
+        let iou = if a.iou {
+            let summary = mapper::split::map_split(&data, &d_hat, true)
+                .with_context(|| format!("mapping {}", path.display()))?
+                .summary();
+            format!(" {:.4} |", summary.iou_mean)
+        } else {
+            String::new()
+        };
         println!(
-            "| {split} | {:.4} | {:.4} | {:.4} | {:.4} |",
+            "| {split} | {:.4} | {:.4} | {:.4} | {:.4} |{iou}",
             m.overall.mse_m2, m.los.mse_m2, m.nlos.mse_m2, raw.overall.mse_m2
         );
     }
