@@ -1,6 +1,6 @@
 //! What more than one part of conemap reads or writes, and nothing else: the
 //! fixed capacities, the raw event log, the npz dataset, the local planar
-//! frame and lever arm, planar and slant ranges, the seeding scheme, the
+//! frame and lever arm, planar and slant ranges, the surveyed cones, the seeding scheme, the
 //! all-or-nothing file writer and the one masked MSE and percentile.
 //!
 //! It depends on nothing of conemap's and not on iceoryx2: the simulator
@@ -14,6 +14,7 @@
 //! * [`rng`]: the seeded ChaCha8 streams.
 //! * [`staged`]: files written under temporary names, renamed into place.
 //! * [`stats`]: masked MSE and nearest-rank percentiles.
+//! * [`survey`]: the surveyed cones of a recorded drive.
 
 pub mod dataset;
 pub mod eventlog;
@@ -22,6 +23,7 @@ pub mod range;
 pub mod rng;
 pub mod staged;
 pub mod stats;
+pub mod survey;
 
 pub use frame::{LeverArm, LocalFrame};
 pub use range::RangeTarget;

@@ -24,6 +24,13 @@ pub struct Cli {
 enum Command {
     /// Start every service as its own process and run the pipeline to its end.
     Run(RunArgs),
+    /// Fit each radio's range bias and scale from drives past surveyed
+    /// cones, and a prior for radios without a fit; writes a calibration TOML
+    /// for `run --calibration`.
+    Calibrate(crate::calibrate::CalibrateArgs),
+    /// Real recordings into event logs and surveys: the LIAS-CUHKSZ dataset,
+    /// or CSV files of ranges and poses.
+    Import(crate::calibrate::ImportArgs),
     /// Measure the pipeline's latency at twelve anchors and H = 256.
     Latency(crate::latency::LatencyArgs),
     /// Measure the IPC hop alone: two processes, WaitSet wake-up.
@@ -160,6 +167,10 @@ pub struct RunArgs {
     /// Model directory of a learned method (default: the shipped model).
     #[arg(long)]
     model: Option<PathBuf>,
+    /// Range calibration to apply to every range (`conemap calibrate`'s
+    /// TOML; overrides the config's `[calibration] file`).
+    #[arg(long)]
+    calibration: Option<PathBuf>,
     /// Do not record the raw events to OUT/events.log.
     #[arg(long)]
     no_event_log: bool,
@@ -269,6 +280,8 @@ pub fn main(cli: Cli) -> anyhow::Result<ExitCode> {
             crate::latency::run(&args).map(|_| ExitCode::SUCCESS)
         }
         Command::Hop(args) => crate::hop::run(&args).map(|_| ExitCode::SUCCESS),
+        Command::Calibrate(args) => crate::calibrate::calibrate(&args).map(|_| ExitCode::SUCCESS),
+        Command::Import(args) => crate::calibrate::import(&args).map(|()| ExitCode::SUCCESS),
         Command::EvalDrives(args) => {
             runtime::config::init_tracing("conemap");
             crate::drives::run(&args).map(|_| ExitCode::SUCCESS)
@@ -427,6 +440,13 @@ fn plan(args: &RunArgs) -> anyhow::Result<RunPlan> {
     }
     if let Some(instance) = &args.instance {
         p.instance = Some(instance.clone());
+    }
+    if let Some(file) = &args.calibration {
+        p.calibration = Some(crate::pipeline::CalibrationSection { file: file.clone() });
+    }
+    if let Some(c) = &mut p.calibration {
+        c.file = std::path::absolute(&c.file)?;
+        p.ingest.calibration = Some(c.file.clone());
     }
     if let Some(endpoint) = &args.fleet {
         p.fleet = Some(true);

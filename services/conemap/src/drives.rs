@@ -19,7 +19,7 @@ use anyhow::{Context, bail};
 use clap::Parser;
 use formats::eventlog::{Event, to_text};
 use mapper_service::online::Ranges;
-use serde::{Deserialize, Serialize};
+use serde::Serialize;
 use sim_feeder::sites::{self, NEAR_CLEAN_SEVERITY, TEST_LAYOUTS_FROM};
 
 use crate::range_error::RangeError;
@@ -68,6 +68,12 @@ pub struct EvalDrivesArgs {
     /// Model directory of the learned methods (default: the shipped model).
     #[arg(long)]
     model: Option<PathBuf>,
+    /// Also replay every drive with this range calibration (`conemap
+    /// calibrate`'s TOML): once for all drives, or once per --log in order
+    /// (then the simulated sites, if any, get none). The report gives both
+    /// rows, uncalibrated and calibrated.
+    #[arg(long)]
+    calibration: Vec<PathBuf>,
     /// Also map every drive as if the heights were unknown (planar model),
     /// and with the tag height off by this much (metres; repeat), to show
     /// what a wrong height costs.
@@ -91,25 +97,6 @@ pub struct EvalDrivesArgs {
     out: PathBuf,
 }
 
-/// A surveyed cone.
-#[derive(Debug, Clone, Copy, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct SurveyedCone {
-    /// Radio id.
-    pub anchor_id: u32,
-    /// WGS84 degrees.
-    pub lat_deg: f64,
-    /// WGS84 degrees.
-    pub lon_deg: f64,
-    /// Antenna height above the ground, metres.
-    #[serde(default = "default_height")]
-    pub height_m: f64,
-}
-
-fn default_height() -> f64 {
-    mapper_service::online::DEFAULT_ANTENNA_HEIGHT_M
-}
-
 /// One drive made ready: its log (truth in the header) and heights.
 struct Drive {
     name: String,
@@ -122,6 +109,8 @@ struct Drive {
     cone_heights_m: BTreeMap<u32, f64>,
     /// The true (or surveyed) cones `(id, lat, lon)`, read once.
     truth: Vec<(u32, f64, f64)>,
+    /// The calibration its calibrated replays apply.
+    calibration: Option<PathBuf>,
 }
 
 /// One replay's figures.
@@ -143,6 +132,9 @@ pub struct Run {
     pub ranges: String,
     /// Tag height error the mapper was given, metres (`None`: the true heights; NaN: planar).
     pub height_error_m: Option<f64>,
+    /// Whether the replay applied the drive's range calibration.
+    #[serde(default)]
+    pub calibrated: bool,
     /// Error of every true cone, metres (`None`: not localised).
     pub cone_errors_m: Vec<Option<f64>>,
     /// Polygon IoU against the true work zone.
@@ -183,6 +175,7 @@ pub struct Row {
 
 fn variant(r: &Run) -> String {
     let ranges = if r.ranges == Ranges::Denoised.to_string() { String::new() } else { format!(" / {}", r.ranges) };
+    let ranges = if r.calibrated { format!("{ranges} / calibrated") } else { ranges };
     match r.height_error_m {
         None => format!("{} / {}{ranges}", r.method, r.loss),
         Some(h) if h.is_nan() => format!("{} / {}{ranges} / planar", r.method, r.loss),
@@ -254,6 +247,7 @@ fn simulated(args: &EvalDrivesArgs, dir: &Path) -> anyhow::Result<Vec<Drive>> {
             tag_height_m: site.tag_height_m,
             cone_heights_m: site.cones.iter().map(|c| (c.anchor_id, c.height_m)).collect(),
             truth,
+            calibration: (args.calibration.len() == 1).then(|| args.calibration[0].clone()),
         });
     }
     Ok(drives)
@@ -264,19 +258,31 @@ fn recorded(args: &EvalDrivesArgs, dir: &Path) -> anyhow::Result<Vec<Drive>> {
     if args.log.len() != args.truth.len() {
         bail!("{} --log but {} --truth: give one truth file per log", args.log.len(), args.truth.len());
     }
+    if args.calibration.len() > 1 && args.calibration.len() != args.log.len() {
+        bail!(
+            "{} --calibration for {} --log: give one calibration for every drive, or one per log",
+            args.calibration.len(),
+            args.log.len()
+        );
+    }
     let mut drives = Vec::new();
     for (k, (log, truth)) in args.log.iter().zip(&args.truth).enumerate() {
-        let text = std::fs::read_to_string(truth).with_context(|| format!("reading {}", truth.display()))?;
-        let cones: Vec<SurveyedCone> = serde_json::from_str(&text)
-            .with_context(|| format!("{}: not a list of surveyed cones", truth.display()))?;
-        if let Some(c) = cones.iter().find(|c| !(c.lat_deg.is_finite() && c.lon_deg.is_finite())) {
-            bail!("{}: cone {} has a non-finite position", truth.display(), c.anchor_id);
+        let cones = formats::survey::load(truth)?;
+        let calibration = match args.calibration.len() {
+            0 => None,
+            1 => Some(args.calibration[0].clone()),
+            _ => Some(args.calibration[k].clone()),
+        };
+        if let Some(c) = &calibration {
+            calibration::Calibration::load(c)?;
         }
         let events: Vec<Event> = cones
             .iter()
             .map(|c| Event::Anchor { anchor_id: c.anchor_id, lat_deg: c.lat_deg, lon_deg: c.lon_deg })
             .collect();
         let body = std::fs::read_to_string(log).with_context(|| format!("reading {}", log.display()))?;
+        // A recorded drive is its own family: its rows say which drive they are.
+        let stem = log.file_stem().map_or_else(|| format!("log-{k}"), |s| s.to_string_lossy().into_owned());
         let name = format!("log-{k}");
         let at = dir.join(&name);
         std::fs::create_dir_all(&at)?;
@@ -284,13 +290,14 @@ fn recorded(args: &EvalDrivesArgs, dir: &Path) -> anyhow::Result<Vec<Drive>> {
         formats::staged::write_atomically(&copy, (to_text(&events) + &body).as_bytes())?;
         drives.push(Drive {
             name,
-            family: "recorded".into(),
+            family: stem,
             noise: "recorded",
             log: copy,
             lever_arm: formats::LeverArm { forward_m: args.forward_m, right_m: args.right_m },
             tag_height_m: args.tag_height_m,
             cone_heights_m: cones.iter().map(|c| (c.anchor_id, c.height_m)).collect(),
             truth: cones.iter().map(|c| (c.anchor_id, c.lat_deg, c.lon_deg)).collect(),
+            calibration,
         });
     }
     Ok(drives)
@@ -299,9 +306,10 @@ fn recorded(args: &EvalDrivesArgs, dir: &Path) -> anyhow::Result<Vec<Drive>> {
 /// Replay `drive` once with `method`, `loss` and the tag height off by
 /// `height_error_m` (NaN: every height equal, the planar model).
 fn replay(args: &EvalDrivesArgs, drive: &Drive, v: &Variant, dir: &Path) -> anyhow::Result<Run> {
-    let Variant { method, loss, ranges, height_error_m } = v.clone();
+    let Variant { method, loss, ranges, height_error_m, calibrated } = v.clone();
     let method = method.as_str();
     let suffix = if ranges == Ranges::Denoised { String::new() } else { format!("-{ranges}") };
+    let suffix = if calibrated { format!("{suffix}-calibrated") } else { suffix };
     let label = match height_error_m {
         None => format!("{method}-{loss}{suffix}"),
         Some(h) if h.is_nan() => format!("{method}-{loss}{suffix}-planar"),
@@ -353,6 +361,10 @@ fn replay(args: &EvalDrivesArgs, drive: &Drive, v: &Variant, dir: &Path) -> anyh
     if let Some(model) = &args.model {
         cmd.arg("--model").arg(model);
     }
+    if calibrated {
+        let Some(file) = &drive.calibration else { bail!("{}: a calibrated replay without a calibration", drive.name) };
+        cmd.arg("--calibration").arg(file);
+    }
     cmd.arg("--out").arg(&out);
     let done = cmd.output().context("starting conemap run")?;
     std::fs::write(out.join("run.log"), [done.stdout.as_slice(), done.stderr.as_slice()].concat())?;
@@ -389,6 +401,7 @@ fn score(drive: &Drive, v: &Variant, out: &Path) -> anyhow::Result<Run> {
         loss: v.loss.to_string(),
         ranges: v.ranges.to_string(),
         height_error_m: v.height_error_m,
+        calibrated: v.calibrated,
         cone_errors_m,
         iou: summary["polygon_iou"].as_f64(),
         range_error,
@@ -428,6 +441,9 @@ fn render(args: &EvalDrivesArgs, rows: &[Row]) -> String {
     }
     for h in &args.height_error_m {
         let _ = write!(command, " --height-error-m {h}");
+    }
+    for c in &args.calibration {
+        let _ = write!(command, " --calibration {}", c.display());
     }
     let _ = writeln!(
         s,
@@ -478,6 +494,8 @@ struct Variant {
     ranges: Ranges,
     /// Tag height error the mapper is given (`None`: the true heights; NaN: planar).
     height_error_m: Option<f64>,
+    /// Apply the drive's calibration.
+    calibrated: bool,
 }
 
 /// Run the evaluation; writes `OUT/runs.json`, `OUT/report.json` and `OUT/report.md`.
@@ -495,7 +513,13 @@ pub fn run(args: &EvalDrivesArgs) -> anyhow::Result<Vec<Row>> {
             for &ranges in &args.ranges {
                 // Raw ranges are the denoised ones of `raw`: best-fit would repeat the run.
                 if ranges == Ranges::Denoised || method != "raw" {
-                    variants.push(Variant { method: method.clone(), loss, ranges, height_error_m: None });
+                    variants.push(Variant {
+                        method: method.clone(),
+                        loss,
+                        ranges,
+                        height_error_m: None,
+                        calibrated: false,
+                    });
                 }
             }
         }
@@ -506,16 +530,28 @@ pub fn run(args: &EvalDrivesArgs) -> anyhow::Result<Vec<Row>> {
             loss: args.losses[0],
             ranges: Ranges::Denoised,
             height_error_m: Some(f64::NAN),
+            calibrated: false,
         };
         variants.extend(args.height_error_m.iter().map(|h| Variant { height_error_m: Some(*h), ..first.clone() }));
         variants.push(first);
+    }
+    if !args.calibration.is_empty() {
+        let calibrated: Vec<Variant> = variants
+            .iter()
+            .filter(|v| v.height_error_m.is_none())
+            .map(|v| Variant { calibrated: true, ..v.clone() })
+            .collect();
+        variants.extend(calibrated);
     }
     let bar = indicatif::ProgressBar::new((drives.len() * variants.len()) as u64);
     bar.set_style(
         indicatif::ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {pos}/{len} {msg}")
             .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
     );
-    let tasks: Vec<(&Drive, &Variant)> = drives.iter().flat_map(|d| variants.iter().map(move |v| (d, v))).collect();
+    let tasks: Vec<(&Drive, &Variant)> = drives
+        .iter()
+        .flat_map(|d| variants.iter().filter(move |v| !v.calibrated || d.calibration.is_some()).map(move |v| (d, v)))
+        .collect();
     let next = std::sync::atomic::AtomicUsize::new(0);
     let results: Vec<std::sync::Mutex<Option<anyhow::Result<Run>>>> =
         tasks.iter().map(|_| std::sync::Mutex::new(None)).collect();

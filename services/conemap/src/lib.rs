@@ -9,12 +9,14 @@
 //! * [`latency`]: the latency bench at twelve anchors and H = 256.
 //! * [`summary`]: the summary screen and `summary.json`.
 //! * [`range_error`]: a run's ranges against the slant reference.
+//! * [`calibrate`]: `conemap calibrate` and `conemap import` (real recordings).
 //! * [`drives`]: `conemap eval-drives`.
 //! * [`faults`]: `conemap faults`, the reliability table.
 //! * [`soak`]: `conemap soak`, hours of running with memory, files and outputs sampled.
 //! * [`fleet`]: `conemap fleet`, the fleet service (the `fleet` crate) in this process.
 //! * [`fleet_sim`]: `conemap fleet-sim`, simulated vehicles into one fleet, scored.
 
+pub mod calibrate;
 pub mod cli;
 pub mod drives;
 pub mod faults;

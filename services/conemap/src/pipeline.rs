@@ -30,10 +30,20 @@ pub struct PipelineConfig {
     pub fleet_bridge: fleet_bridge::service::BridgeConfig,
     /// Run the fleet bridge (default false; `conemap run --fleet` sets it).
     pub fleet: Option<bool>,
+    /// The range calibration applied to every range (`conemap calibrate`'s file).
+    pub calibration: Option<CalibrationSection>,
     /// Hold a 0 us PM QoS CPU latency limit while the pipeline runs
     /// (default true; see [`runtime::CpuLatencyLimit`]): idle CPUs poll
     /// instead of halting, so a stage woken by a bin starts at once.
     pub limit_cpu_latency: Option<bool>,
+}
+
+/// `[calibration]`: which calibration file the run applies.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CalibrationSection {
+    /// The calibration TOML (`conemap calibrate --out FILE`).
+    pub file: std::path::PathBuf,
 }
 
 impl PipelineConfig {
@@ -57,6 +67,9 @@ impl PipelineConfig {
             speed == 0.0 || (speed.is_finite() && (0.001..=1e6).contains(&speed)),
             "--speed {speed}: give 0 (as fast as the pipeline takes it) or a factor from 0.001 to 1e6"
         );
+        if let Some(c) = &self.calibration {
+            calibration::Calibration::load(&c.file)?;
+        }
         ingest_service::service::check(&self.ingest)?;
         self.visualiser.rotation.check().map_err(|e| anyhow::anyhow!("[visualiser] rotation: {e}"))?;
         binner_service::check(&self.binner).context("the [binner] settings")?;

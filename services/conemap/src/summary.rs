@@ -57,6 +57,20 @@ pub struct StageRow {
     pub rss_half_kib: u64,
 }
 
+/// How the run's ranges were calibrated: the file, and the anchors heard,
+/// by how their ranges were corrected.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CalibrationRow {
+    /// The calibration file applied (`None`: ranges as measured).
+    pub file: Option<String>,
+    /// Anchors corrected by a fit of their own.
+    pub calibrated: u64,
+    /// Anchors corrected by the file's prior.
+    pub on_prior: u64,
+    /// Anchors left as measured.
+    pub uncalibrated: u64,
+}
+
 /// The summary of a run.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Summary {
@@ -74,6 +88,9 @@ pub struct Summary {
     /// configured heights (`--record-ranges`, where the source knows the cones).
     #[serde(default)]
     pub range_error: Option<RangeError>,
+    /// The range calibration and the anchors it corrected (from ingest's report).
+    #[serde(default)]
+    pub calibration: Option<CalibrationRow>,
     /// Per service.
     pub stages: Vec<StageRow>,
     /// Latency spans, bin close to map published and per stage.
@@ -178,6 +195,7 @@ impl Summary {
         let mut incomplete = Vec::new();
         let mut missing_reports = Vec::new();
         let mut write_failures = Vec::new();
+        let mut calibration = None;
         for name in [
             ServiceName::Ingest,
             ServiceName::Binner,
@@ -203,6 +221,15 @@ impl Summary {
                     r.service,
                     r.counters.get("live_gap_ms").copied().unwrap_or(0)
                 ));
+            }
+            if name == ServiceName::Ingest {
+                let count = |k: &str| r.counters.get(k).copied().unwrap_or(0);
+                calibration = Some(CalibrationRow {
+                    file: p.ingest.calibration.as_ref().map(|f| f.display().to_string()),
+                    calibrated: count("anchors_calibrated"),
+                    on_prior: count("anchors_on_prior"),
+                    uncalibrated: count("anchors_uncalibrated"),
+                });
             }
             for counter in WRITE_FAILURES {
                 if let Some(n) = r.counters.get(counter).filter(|n| **n > 0) {
@@ -254,6 +281,7 @@ impl Summary {
             true_cones: truth.len(),
             polygon_iou,
             range_error,
+            calibration,
             stages,
             latency,
             missing_reports,
@@ -306,6 +334,16 @@ impl Summary {
                 e.mae_m(),
                 e.raw_mse_m2(),
                 e.raw_mae_m()
+            );
+        }
+        if let Some(c) = &self.calibration {
+            let _ = writeln!(
+                s,
+                "range calibration: {}: {} anchors calibrated, {} on its prior, {} uncalibrated",
+                c.file.as_deref().unwrap_or("none"),
+                c.calibrated,
+                c.on_prior,
+                c.uncalibrated
             );
         }
         let _ = writeln!(

@@ -87,6 +87,11 @@ pub struct IngestConfig {
     pub record_rotation: runtime::rotate::Rotation,
     /// Subscribers to wait for before publishing.
     pub wait_for: WaitFor,
+    /// A range calibration (`conemap calibrate`'s TOML) applied to every
+    /// range after it is recorded and checked, before it is published: the
+    /// record keeps what the radios said, every stage after ingest sees
+    /// calibrated ranges.
+    pub calibration: Option<PathBuf>,
     /// Write the service report (JSON) here when stopping.
     pub report: Option<PathBuf>,
 }
@@ -101,6 +106,7 @@ impl Default for IngestConfig {
             record_rotation: runtime::rotate::Rotation::default(),
             max_range_m: crate::event::DEFAULT_MAX_RANGE_M,
             wait_for: WaitFor::default(),
+            calibration: None,
             report: None,
         }
     }
@@ -272,6 +278,8 @@ struct IngestTask {
     /// Events that could not be written to the record (a full disk): the
     /// stream goes on without them in the record, counted.
     record_writes_failed: u64,
+    /// The range calibration (none: every range as measured, counted).
+    corrector: calibration::Corrector,
 }
 
 impl IngestTask {
@@ -313,7 +321,10 @@ impl IngestTask {
             }
         }
         match self.gate.check(event) {
-            Ok(event) => {
+            Ok(mut event) => {
+                if let Event::Range { anchor_id, range_m, .. } = &mut event {
+                    *range_m = self.corrector.correct(*anchor_id, *range_m).0;
+                }
                 out.publish(&event)?;
                 self.published += 1;
             }
@@ -390,6 +401,10 @@ impl Task for IngestTask {
             metrics.set("live_gap_ms", self.live_gap_nanos.unwrap_or(0) / 1_000_000);
         }
         metrics.set("events_published", self.published);
+        let anchors = self.corrector.counts();
+        metrics.set("anchors_calibrated", anchors.calibrated);
+        metrics.set("anchors_on_prior", anchors.on_prior);
+        metrics.set("anchors_uncalibrated", anchors.uncalibrated);
         Ok(())
     }
 }
@@ -432,7 +447,11 @@ pub fn check(config: &IngestConfig) -> anyhow::Result<()> {
         config.max_range_m,
         crate::event::MAX_RANGE_M
     );
-    config.record_rotation.check().map_err(|e| anyhow::anyhow!("[ingest] record_rotation: {e}"))
+    config.record_rotation.check().map_err(|e| anyhow::anyhow!("[ingest] record_rotation: {e}"))?;
+    if let Some(path) = &config.calibration {
+        calibration::Calibration::load(path)?;
+    }
+    Ok(())
 }
 
 /// The longest simulated drive, seconds: a week. The drive is made as it
@@ -491,6 +510,9 @@ pub fn run(config: &IngestConfig) -> anyhow::Result<ServiceReport> {
         live_restart: None,
         live_gap_nanos: None,
         record_writes_failed: 0,
+        corrector: calibration::Corrector::new(
+            config.calibration.as_deref().map(calibration::Calibration::load).transpose()?.as_ref(),
+        ),
     };
     if let Some((count, last_t)) = recorded {
         match &task.feed {

@@ -1,0 +1,31 @@
+#!/usr/bin/env bash
+# The real-radio evaluation on the LIAS-CUHKSZ recordings (data/lias):
+# import the six drives (2 runs x 3 tags) and check the import against the
+# authors' calibration (OUT/import-check.md), calibrate each tag on one run,
+# then replay every drive through the live pipeline uncalibrated and with the
+# OTHER run's calibration of its tag (docs/eval-drives-lias/report.md).
+# Usage: scripts/lias-eval.sh [OUT]   (default docs/eval-drives-lias)
+set -euo pipefail
+cd "$(dirname "$0")/.."
+out=${1:-docs/eval-drives-lias}
+cargo build --release --locked -p conemap
+conemap() { "${CARGO_TARGET_DIR:-target}/release/conemap" "$@"; }
+
+mkdir -p "$out/calibrations"
+conemap import lias --dir data/lias --out "$out/import"
+# The tags ride 0.96-0.97 m above the floor (motion capture); the anchors' heights are in the surveys.
+tag_height_m=0.966
+args=()
+for tag in 0 1 2; do
+    for run in fast mid; do
+        conemap calibrate --log "$out/import/lias-$run-tag$tag.log" --truth "$out/import/lias-$run-tag$tag.survey.json" \
+            --tag-height-m "$tag_height_m" --out "$out/calibrations/$run-tag$tag.toml"
+    done
+    # Each drive scored with the other run's calibration of its tag.
+    args+=(--log "$out/import/lias-mid-tag$tag.log" --truth "$out/import/lias-mid-tag$tag.survey.json"
+           --calibration "$out/calibrations/fast-tag$tag.toml")
+    args+=(--log "$out/import/lias-fast-tag$tag.log" --truth "$out/import/lias-fast-tag$tag.survey.json"
+           --calibration "$out/calibrations/mid-tag$tag.toml")
+done
+conemap eval-drives "${args[@]}" --tag-height-m "$tag_height_m" --methods raw,proposed --losses huber \
+    --ranges denoised,best-fit --out "$out"
