@@ -27,18 +27,33 @@ pub struct CalibrateArgs {
     /// The surveyed cones of the --log in the same position (JSON, see `docs/real-data.md`).
     #[arg(long, required = true)]
     truth: Vec<PathBuf>,
-    /// Tag antenna height of the drives, metres.
-    #[arg(long, default_value_t = 1.0)]
-    tag_height_m: f64,
-    /// The tag ahead of the GNSS antenna, metres.
-    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
-    forward_m: f64,
-    /// The tag right of the GNSS antenna, metres.
-    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
-    right_m: f64,
+    /// Where the tag sat on the vehicle.
+    #[command(flatten)]
+    geometry: GeometryArgs,
     /// Where to write the calibration TOML.
     #[arg(long, default_value = "calibration.toml")]
     out: PathBuf,
+}
+
+/// Where a recorded drive's tag sat: `--tag-height-m`, `--forward-m`, `--right-m`.
+#[derive(Debug, Clone, Copy, clap::Args)]
+pub struct GeometryArgs {
+    /// Tag antenna height of the recorded drives, metres.
+    #[arg(long, default_value_t = 1.0)]
+    pub tag_height_m: f64,
+    /// The recorded drives' tag ahead of the GNSS antenna, metres.
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+    pub forward_m: f64,
+    /// The recorded drives' tag right of the GNSS antenna, metres.
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+    pub right_m: f64,
+}
+
+impl GeometryArgs {
+    /// The lever arm these flags give.
+    pub fn lever_arm(&self) -> formats::LeverArm {
+        formats::LeverArm { forward_m: self.forward_m, right_m: self.right_m }
+    }
 }
 
 /// Every range of the drives `logs` (with their `truths`) beside its slant reference.
@@ -119,10 +134,7 @@ fn table(pairs: &[Pair], c: &Calibration) -> String {
 
 /// Fit and write the calibration.
 pub fn calibrate(args: &CalibrateArgs) -> anyhow::Result<Calibration> {
-    let geometry = TagGeometry {
-        lever_arm: formats::LeverArm { forward_m: args.forward_m, right_m: args.right_m },
-        tag_height_m: args.tag_height_m,
-    };
+    let geometry = TagGeometry { lever_arm: args.geometry.lever_arm(), tag_height_m: args.geometry.tag_height_m };
     let pairs = drive_pairs(&args.log, &args.truth, geometry)?;
     let from = args.log.iter().map(|l| l.display().to_string()).collect();
     let c = calibration::fit::fit(&pairs, from, FitSettings::default());

@@ -43,15 +43,9 @@ pub struct EvalDrivesArgs {
     /// `[{"anchor_id": 17, "lat_deg": .., "lon_deg": .., "height_m": 0.5}, ..]`.
     #[arg(long)]
     truth: Vec<PathBuf>,
-    /// Tag antenna height of the recorded drives, metres (the simulated ones know theirs).
-    #[arg(long, default_value_t = 1.0)]
-    tag_height_m: f64,
-    /// The recorded drives' tag ahead of the GNSS antenna, metres.
-    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
-    forward_m: f64,
-    /// The recorded drives' tag right of the GNSS antenna, metres.
-    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
-    right_m: f64,
+    /// Where the recorded drives' tag sat (the simulated ones know theirs).
+    #[command(flatten)]
+    geometry: crate::calibrate::GeometryArgs,
     /// Methods (comma-separated).
     #[arg(long, default_value = "raw,proposed", value_delimiter = ',')]
     methods: Vec<String>,
@@ -293,8 +287,8 @@ fn recorded(args: &EvalDrivesArgs, dir: &Path) -> anyhow::Result<Vec<Drive>> {
             family: stem,
             noise: "recorded",
             log: copy,
-            lever_arm: formats::LeverArm { forward_m: args.forward_m, right_m: args.right_m },
-            tag_height_m: args.tag_height_m,
+            lever_arm: args.geometry.lever_arm(),
+            tag_height_m: args.geometry.tag_height_m,
             cone_heights_m: cones.iter().map(|c| (c.anchor_id, c.height_m)).collect(),
             truth: cones.iter().map(|c| (c.anchor_id, c.lat_deg, c.lon_deg)).collect(),
             calibration,
@@ -426,7 +420,7 @@ fn render(args: &EvalDrivesArgs, rows: &[Row]) -> String {
         let _ = write!(
             command,
             " --tag-height-m {} --forward-m {} --right-m {}",
-            args.tag_height_m, args.forward_m, args.right_m
+            args.geometry.tag_height_m, args.geometry.forward_m, args.geometry.right_m
         );
     }
     let _ = write!(
