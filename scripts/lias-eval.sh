@@ -8,13 +8,31 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 out=${1:-docs/eval-drives-lias}
-cargo build --release --locked -p conemap
+cargo build --release --locked -p conemap -p sim-feeder
 conemap() { "${CARGO_TARGET_DIR:-target}/release/conemap" "$@"; }
+sim_feeder() { "${CARGO_TARGET_DIR:-target}/release/sim-feeder" "$@"; }
 
 mkdir -p "$out/calibrations"
 conemap import lias --dir data/lias --out "$out/import"
-# The tags ride 0.96-0.97 m above the floor (motion capture); the anchors' heights are in the surveys.
-tag_height_m=0.966
+# The tags ride 0.970-0.973 m above the floor (motion capture); the anchors' heights are in the surveys.
+tag_height_m=0.972
+# The simulator's radio model fitted to all six drives, then each drive against it.
+fit=(); for d in "$out"/import/lias-*.log; do fit+=(--log "$d" --truth "${d%.log}.survey.json"); done
+sim_feeder fit-radio "${fit[@]}" --tag-height-m "$tag_height_m" --out sim-feeder/presets/radio-lias.toml
+{
+    echo "# Real against simulated radios on the LIAS drives"
+    echo
+    echo "Written by \`scripts/lias-eval.sh\`: each run's range errors against the slant reference (its three tags pooled,"
+    echo "each tag-anchor pair a radio of its own), and the same drives with their ranges drawn from the fitted radio model"
+    echo "(\`sim-feeder report --compare LOG TRUTH ...\`, seed 7; drive k simulated under seed 7 + k)."
+    echo
+    for run in fast mid; do
+        drives=(); for tag in 0 1 2; do d="$out/import/lias-$run-tag$tag"; drives+=(--compare "$d.log" "$d.survey.json"); done
+        sim_feeder report "${drives[@]}" --radio sim-feeder/presets/radio-lias.toml --tag-height-m "$tag_height_m" \
+            || echo "(a statistic is outside its band)"
+        echo
+    done
+} > "$out/radio-compare.md"
 args=()
 for tag in 0 1 2; do
     for run in fast mid; do

@@ -5,6 +5,7 @@
 //!
 //! * [`preset`]: the regime parameters, one commented TOML file per regime.
 //! * [`noise`]: the six-term per-anchor error process.
+//! * [`radio`]: the range-error model fitted to real radios, and real against simulated error statistics.
 //! * [`regime`]: episodes of the `challenging` and `clean` regimes.
 //! * [`field`]: the field drive as raw asynchronous events, and its bins.
 //! * [`sites`]: randomised work zones, one drive per layout id, test layouts held out.
@@ -18,6 +19,7 @@ pub mod field;
 pub mod generate;
 pub mod noise;
 pub mod preset;
+pub mod radio;
 pub mod regime;
 pub mod report;
 pub mod sites;

@@ -63,7 +63,9 @@ enum Command {
         target: Target,
     },
     /// Generate every regime at full size, time it, and write the calibration
-    /// report (OUT/calibration.md and OUT/calibration.json).
+    /// report (OUT/calibration.md and OUT/calibration.json). With --compare:
+    /// a recording's range errors against the same drive with simulated
+    /// radios (the --radio fit), each statistic with its band.
     Report {
         /// Seed of every random draw.
         #[arg(long, default_value_t = 7)]
@@ -73,6 +75,34 @@ enum Command {
         data: PathBuf,
         /// Where the report goes.
         #[arg(long, default_value = "docs/simulator")]
+        out: PathBuf,
+        /// A recorded drive's event log and its survey (JSON) to compare
+        /// (repeat for several drives: their ranges are pooled, as one
+        /// recording's run of several tags).
+        #[arg(long, num_args = 2, value_names = ["LOG", "TRUTH"])]
+        compare: Vec<PathBuf>,
+        /// The radio fit the simulated radios come from.
+        #[arg(long, default_value = "sim-feeder/presets/radio-lias.toml")]
+        radio: PathBuf,
+        /// The recorded drive's tag antenna height, metres.
+        #[arg(long, default_value_t = 1.0)]
+        tag_height_m: f64,
+    },
+    /// Fit the range-error model of real radios to recorded drives past
+    /// surveyed anchors (the lever arm 0: the log's poses are the tag's);
+    /// writes the fit as TOML (`sim-feeder/presets/radio-lias.toml`).
+    FitRadio {
+        /// A recorded drive's event log (repeat; each with a --truth).
+        #[arg(long, required = true)]
+        log: Vec<PathBuf>,
+        /// Its survey (JSON).
+        #[arg(long, required = true)]
+        truth: Vec<PathBuf>,
+        /// The drives' tag antenna height, metres.
+        #[arg(long, default_value_t = 1.0)]
+        tag_height_m: f64,
+        /// Where the fit goes.
+        #[arg(long)]
         out: PathBuf,
     },
     /// Generate a regime in memory and measure its calibration targets: the
@@ -144,6 +174,23 @@ fn progress_bar() -> anyhow::Result<ProgressBar> {
     Ok(ProgressBar::new(0).with_style(style))
 }
 
+/// A recorded drive's ranges beside their slant references (lever arm 0).
+fn recorded_pairs(
+    log: &std::path::Path,
+    truth: &std::path::Path,
+    tag_height_m: f64,
+) -> anyhow::Result<Vec<calibration::reference::Pair>> {
+    let text = std::fs::read_to_string(log).with_context(|| format!("reading {}", log.display()))?;
+    let events = formats::eventlog::parse_text(&text).with_context(|| format!("event log {}", log.display()))?;
+    let survey = formats::survey::load(truth)?;
+    let geometry = calibration::reference::TagGeometry { lever_arm: formats::LeverArm::default(), tag_height_m };
+    let (pairs, _) = calibration::reference::pairs(&events, &survey, geometry);
+    if pairs.is_empty() {
+        anyhow::bail!("{}: no range has a reference in {}", log.display(), truth.display());
+    }
+    Ok(pairs)
+}
+
 fn main() -> anyhow::Result<()> {
     match Cli::parse().command {
         Command::Generate { regime, preset, target: Target { seed, out }, episodes, range_target } => {
@@ -189,7 +236,39 @@ fn main() -> anyhow::Result<()> {
             );
             print!("{}", stats::markdown("sites test split (held-out layouts)", &stats::compute(&generated.test)));
         }
-        Command::Report { seed, data, out } => {
+        Command::Report { compare: files, radio, tag_height_m, seed, .. } if !files.is_empty() => {
+            let fit = sim_feeder::radio::RadioFit::load(&radio)?;
+            let mut drives = Vec::new();
+            let mut names = Vec::new();
+            for pair in files.chunks(2) {
+                drives.push(recorded_pairs(&pair[0], &pair[1], tag_height_m)?);
+                names.push(pair[0].display().to_string());
+            }
+            let c = sim_feeder::radio::compare(&drives, &fit, seed);
+            print!("{}", c.markdown(&format!("{} against {} (seed {seed})", names.join(", "), radio.display())));
+            if !c.holds() {
+                anyhow::bail!("a statistic of the simulated radios is outside its band");
+            }
+        }
+        Command::FitRadio { log, truth, tag_height_m, out } => {
+            if log.len() != truth.len() {
+                anyhow::bail!("{} --log but {} --truth: give one survey per log", log.len(), truth.len());
+            }
+            let drives = log
+                .iter()
+                .zip(&truth)
+                .map(|(l, t)| recorded_pairs(l, t, tag_height_m))
+                .collect::<anyhow::Result<Vec<_>>>()?;
+            let fit = sim_feeder::radio::fit_radio(&drives);
+            let mut command = String::from("sim-feeder fit-radio");
+            for (l, t) in log.iter().zip(&truth) {
+                command.push_str(&format!(" --log {} --truth {}", l.display(), t.display()));
+            }
+            command.push_str(&format!(" --tag-height-m {tag_height_m} --out {}", out.display()));
+            formats::staged::write_atomically(&out, fit.to_toml(&command).as_bytes())?;
+            println!("{fit:#?}\nwritten to {}", out.display());
+        }
+        Command::Report { seed, data, out, .. } => {
             let report = sim_feeder::report::report(seed, &data, &out, &progress_bar()?)?;
             print!("{}", sim_feeder::report::markdown(&report));
             println!("wrote {}/calibration.md and calibration.json", out.display());

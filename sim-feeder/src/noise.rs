@@ -48,6 +48,8 @@ pub struct AnchorNoise {
     nlos_ar: f64,
     /// Signed error of the outage in progress.
     outage_error_m: Option<f64>,
+    /// This radio's scale (1 + its scale error).
+    scale: f64,
 }
 
 fn normal(rng: &mut ChaCha8Rng) -> f64 {
@@ -87,7 +89,17 @@ impl AnchorNoise {
             nlos_level_m: None,
             nlos_ar: normal(rng),
             outage_error_m: None,
+            scale: 1.0,
         };
+        // Drawn only when set, so that presets without it keep their streams.
+        let radio = &model.radio;
+        if radio.is_set() {
+            let bias_m = radio.bias_mean_m + radio.bias_sd_m * normal(rng);
+            let scale_error = radio.scale_mean + radio.scale_sd * normal(rng);
+            // d + b + k (d - d0) = (1 + k) d + (b - k d0).
+            s.bias_m += bias_m - scale_error * radio.scale_about_m;
+            s.scale = 1.0 + scale_error;
+        }
         let nb = &model.nlos_burst;
         // Drawn only when it spreads, so that presets without it keep their streams.
         if nb.rate_log_sd > 0.0 {
@@ -142,8 +154,13 @@ impl AnchorNoise {
             if in_view { 0.0 } else { (model.fov.offset_m + model.fov.offset_sd_m * normal(rng)).max(0.0) };
         let lost = rng.random_bool(model.packet_loss_prob);
 
-        let value =
-            d_gt_m + self.bias_m + nlos_bias_m + fov_offset_m + eps_m + impulse_m + self.outage_error_m.unwrap_or(0.0);
+        let value = self.scale * d_gt_m
+            + self.bias_m
+            + nlos_bias_m
+            + fov_offset_m
+            + eps_m
+            + impulse_m
+            + self.outage_error_m.unwrap_or(0.0);
         Draw {
             // A radio never reports a negative range.
             range_m: (!(lost || dropped_in_outage)).then_some(value.max(0.0)),

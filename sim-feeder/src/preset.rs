@@ -210,6 +210,37 @@ pub struct FieldOfView {
     pub offset_sd_m: f64,
 }
 
+/// A real radio's own systematic error (antenna delay, clock): each anchor
+/// draws a bias `b ~ N(bias_mean_m, bias_sd_m)` and a scale error
+/// `k ~ N(scale_mean, scale_sd)` once, and measures
+/// `d + b + k (d - scale_about_m) + ...`: the bias is the error at
+/// `scale_about_m`, where a fit's bias and scale are least correlated.
+/// Fitted to real recordings (`sim-feeder fit-radio`); absent (zero) in the
+/// paper's regimes.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RadioError {
+    /// Mean of the anchors' biases, metres.
+    pub bias_mean_m: f64,
+    /// Standard deviation of the anchors' biases, metres.
+    pub bias_sd_m: f64,
+    /// Mean of the anchors' scale errors (scale - 1).
+    pub scale_mean: f64,
+    /// Standard deviation of the anchors' scale errors.
+    pub scale_sd: f64,
+    /// The distance the bias is given at, metres (0: the error at zero range).
+    #[serde(default)]
+    pub scale_about_m: f64,
+}
+
+impl RadioError {
+    /// Whether any term is set (when none is, no draw is made and a
+    /// preset's random streams are those it had before the term existed).
+    pub fn is_set(&self) -> bool {
+        self.bias_mean_m != 0.0 || self.bias_sd_m != 0.0 || self.scale_mean != 0.0 || self.scale_sd != 0.0
+    }
+}
+
 /// The six-term observation model, plus i.i.d. packet loss.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -228,6 +259,13 @@ pub struct NoiseModel {
     pub fov: FieldOfView,
     /// Probability that any one sample is lost in transit.
     pub packet_loss_prob: f64,
+    /// Each radio's own bias and scale (optional; none when absent).
+    #[serde(default, skip_serializing_if = "is_unset")]
+    pub radio: RadioError,
+}
+
+fn is_unset(r: &RadioError) -> bool {
+    !r.is_set()
 }
 
 impl NoiseModel {
@@ -251,6 +289,9 @@ impl NoiseModel {
         c.within("noise.fov.half_angle_deg", self.fov.half_angle_deg, 0.0, 180.0)?;
         c.non_negative("noise.fov.offset_m", self.fov.offset_m)?;
         c.non_negative("noise.fov.offset_sd_m", self.fov.offset_sd_m)?;
+        c.non_negative("noise.radio.bias_sd_m", self.radio.bias_sd_m)?;
+        c.non_negative("noise.radio.scale_sd", self.radio.scale_sd)?;
+        c.within("noise.radio.scale_mean", self.radio.scale_mean, -0.2, 0.2)?;
         c.probability("noise.packet_loss_prob", self.packet_loss_prob)
     }
 }
