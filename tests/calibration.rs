@@ -18,9 +18,10 @@ use rand::RngExt;
 const CONES: [(u32, f64, f64); 4] = [(11, -6.0, 4.0), (12, 0.0, 7.0), (13, 6.0, 4.5), (14, 12.0, 6.0)];
 const ERRORS: [(f64, f64); 4] = [(0.12, 1.02), (0.25, 1.0), (0.18, 1.03), (0.08, 1.01)];
 
-/// A 40 s drive east along y = 0 from x = -30 m at 1.5 m/s, fixes and
-/// ranges at 10 Hz, every radio off by its own bias and scale, 3 cm noise.
-/// Tag and cones at 1 m (the planar model), lever arm 0.
+/// A 40 s drive east from x = -30 m at 1.5 m/s, bending 3 m to the south
+/// half way (so no cone has a mirror image), fixes and ranges at 10 Hz,
+/// every radio off by its own bias and scale, 3 cm noise. Tag and cones at
+/// 1 m (the planar model), lever arm 0.
 fn write_drive(dir: &Path) -> (std::path::PathBuf, std::path::PathBuf) {
     let (lat0, lon0) = (40.4237, -86.9212);
     let frame = formats::LocalFrame::new(lat0, lon0);
@@ -32,13 +33,22 @@ fn write_drive(dir: &Path) -> (std::path::PathBuf, std::path::PathBuf) {
         events.push(Event::Anchor { anchor_id: id, lat_deg, lon_deg });
         survey.push(SurveyedCone { anchor_id: id, lat_deg, lon_deg, height_m: 1.0 });
     }
+    // Where the tag is `s` seconds into the drive, and its heading (clockwise from north).
+    let at = |s: f64| {
+        let phase = std::f64::consts::PI * s / 40.0;
+        let (x, y) = (-30.0 + 1.5 * s, -3.0 * phase.sin());
+        let heading_deg = 1.5f64.atan2(-3.0 * std::f64::consts::PI / 40.0 * phase.cos()).to_degrees();
+        (x, y, heading_deg)
+    };
     for k in 0..400u64 {
         let t_nanos = 1_000_000_000 + k * 100_000_000;
-        let x = -30.0 + 0.15 * k as f64;
-        let [lat_deg, lon_deg] = frame.to_geodetic([x, 0.0]);
-        events.push(Event::Pose { t_nanos, lat_deg, lon_deg, heading_deg: 90.0 });
+        let (x, y, heading_deg) = at(k as f64 * 0.1);
+        let [lat_deg, lon_deg] = frame.to_geodetic([x, y]);
+        events.push(Event::Pose { t_nanos, lat_deg, lon_deg, heading_deg });
         for (j, (&(id, cx, cy), &(bias, scale))) in CONES.iter().zip(&ERRORS).enumerate() {
-            let d = ((x - cx).powi(2) + cy * cy).sqrt();
+            // Each radio ranges 10 ms after the last, from where the tag is then.
+            let (x, y, _) = at(k as f64 * 0.1 + 0.01 * (j as f64 + 1.0));
+            let d = ((x - cx).powi(2) + (y - cy).powi(2)).sqrt();
             let noise: f64 = (0..3).map(|_| rng.random::<f64>() - 0.5).sum::<f64>() * 0.06;
             let range_m = (scale * d + bias + noise) as f32;
             events.push(Event::Range {
@@ -58,8 +68,12 @@ fn write_drive(dir: &Path) -> (std::path::PathBuf, std::path::PathBuf) {
 
 fn replay(dir: &Path, name: &str, log: &Path, extra: &[&str]) -> serde_json::Value {
     let out_dir = dir.join(name);
+    // The tag is where the fixes are, as `calibrate` was told (its flags' defaults).
+    let config = dir.join("pipeline.toml");
+    std::fs::write(&config, "[binner.lever_arm]\nforward_m = 0.0\nright_m = 0.0\n").unwrap();
     let mut cmd = conemap();
-    cmd.args(["run", "--speed", "0", "--no-visualiser", "--record-ranges", "--method", "raw"])
+    cmd.args(["run", "--speed", "0", "--no-visualiser", "--record-ranges", "--method", "raw", "--config"])
+        .arg(&config)
         .args(["--instance", &instance(&format!("cal-{name}")), "--replay"])
         .arg(log)
         .arg("--out")
@@ -94,8 +108,12 @@ fn a_calibration_fitted_on_a_drive_removes_its_radios_bias() {
     let c = calibration::Calibration::load(&cal).unwrap();
     for (&(id, ..), &(bias, scale)) in CONES.iter().zip(&ERRORS) {
         let a = c.anchor(id).unwrap_or_else(|| panic!("anchor {id} fitted: {c:?}"));
-        assert!((a.bias_m - bias).abs() < 0.02 && (a.scale - scale).abs() < 0.003, "anchor {id}: {a:?}");
-        assert_eq!(a.ranges, 400);
+        // Within four of its own standard errors (a far cone's bias and scale trade off: its errors are larger).
+        assert!(a.bias_se_m < 0.02 && a.scale_se < 0.002, "anchor {id}: {a:?}");
+        assert!((a.bias_m - bias).abs() < 4.0 * a.bias_se_m + 0.005, "anchor {id}: {a:?}");
+        assert!((a.scale - scale).abs() < 4.0 * a.scale_se + 0.001, "anchor {id}: {a:?}");
+        // Each radio's last range comes after the last fix: no tag place, no reference.
+        assert_eq!(a.ranges, 399);
     }
     assert_eq!(c.prior.map(|p| p.anchors), Some(4), "four fitted anchors pool into a prior");
 
