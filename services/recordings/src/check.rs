@@ -59,8 +59,11 @@ pub struct LiasCheck {
     pub pairs_within_twice_sigma: f64,
 }
 
-/// The authors' `(bias, slope, sigma)` by `(tag, anchor)` from `tag,anchor,bias_m,slope,sigma_m` rows.
-fn authors(text: &str, name: &str) -> Result<BTreeMap<(usize, u32), (f64, f64, f64)>, ImportError> {
+/// The authors' `(bias, slope, sigma)` of each `(tag, anchor)` pair.
+type AuthorsCalibration = BTreeMap<(usize, u32), (f64, f64, f64)>;
+
+/// The authors' calibration from `tag,anchor,bias_m,slope,sigma_m` rows.
+fn authors(text: &str, name: &str) -> Result<AuthorsCalibration, ImportError> {
     let mut out = BTreeMap::new();
     for (i, line) in text.lines().enumerate().skip(1) {
         let row = || ImportError::Row {
