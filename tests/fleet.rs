@@ -162,7 +162,7 @@ fn a_single_run_serves_its_own_feed_until_ctrl_c() {
     wzdx::Validator::new().unwrap().validate(&feed).expect("a valid WZDx v4.2 device feed");
     let cones: serde_json::Value = serde_json::from_str(&get(&format!("{base}/cones.json"))).unwrap();
     let cones = cones["cones"].as_array().unwrap().clone();
-    assert_eq!(cones.len(), 11, "{cones:?}");
+    assert_eq!(cones.len(), 8, "the default drive's eight cones: {cones:?}");
     assert!(cones.iter().all(|c| c["passes"] == 1), "the run's one closed pass: {cones:?}");
     common::signal(u64::from(run.id()), "INT");
     let out = wait_run(run, Duration::from_secs(30));

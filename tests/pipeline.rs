@@ -117,19 +117,19 @@ fn the_default_run_drives_a_held_out_site_and_says_which() {
     let out = run_with_watchdog(cmd, Duration::from_secs(600));
     assert_ok(&out, &dir);
     let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(stdout.contains("held-out layout 1000054 (never trained on): lane-shift, 11 cones"), "{stdout}");
-    assert!(sim_feeder::sites::is_test_layout(conemap::cli::DEFAULT_LAYOUT));
+    assert!(stdout.contains("held-out layout 2000009 (never trained on): shoulder-taper, 8 cones"), "{stdout}");
+    assert!(conemap::cli::DEFAULT_LAYOUT >= sim_feeder::sites::FINAL_TEST_LAYOUTS_FROM, "a final-test layout");
     let summary = json(&dir.join("summary.json"));
-    // Eleven cones, every one found within 0.5 m (the default with the site's true heights and
-    // lever arm keeps the raw fit of every cone here: 0.01-0.17 m, IoU 0.84).
-    assert_eq!(summary["true_cones"].as_u64(), Some(11));
+    // Eight cones, every one found within 0.5 m, a polygon that overlaps the truth's
+    // (docs/demo/summary.json: 0.05-0.42 m, IoU 0.67 on this site no choice was made on).
+    assert_eq!(summary["true_cones"].as_u64(), Some(8));
     let cones = summary["cones"].as_array().unwrap();
-    assert_eq!(cones.len(), 11, "{cones:?}");
+    assert_eq!(cones.len(), 8, "{cones:?}");
     for c in cones {
         assert_eq!(c["status"], "localised", "{c}");
         assert!(c["error_m"].as_f64().unwrap() < 0.5, "{c}");
     }
-    assert!(summary["polygon_iou"].as_f64().unwrap() > 0.7, "{summary}");
+    assert!(summary["polygon_iou"].as_f64().unwrap() > 0.5, "{summary}");
     // A training layout, or a duration for a drive that has its own, is refused by name.
     for (args, says) in [
         (&["--layout", "5"][..], "--layout 5 is a training layout"),

@@ -24,8 +24,16 @@ use serde::{Deserialize, Serialize};
 use crate::field::{Scene, emit};
 use crate::preset::FieldPreset;
 
-/// Layout ids from here up are held out for testing.
+/// Layout ids from here up are held out from training. Two ranges:
+/// validation, `TEST_LAYOUTS_FROM..FINAL_TEST_LAYOUTS_FROM`, where every
+/// choice of model, threshold or loss is made, and the final test range
+/// from [`FINAL_TEST_LAYOUTS_FROM`], scored for reports and never used to
+/// choose.
 pub const TEST_LAYOUTS_FROM: u64 = 1_000_000;
+
+/// Layout ids from here up are the final test range: scored for reports,
+/// never used for a choice.
+pub const FINAL_TEST_LAYOUTS_FROM: u64 = 2_000_000;
 
 /// Whether `layout_id` is a held-out test layout.
 pub fn is_test_layout(layout_id: u64) -> bool {

@@ -107,9 +107,11 @@ pub enum Sim {
 }
 
 /// The held-out layout `run --sim site` drives unless `--layout` says
-/// otherwise: a lane shift of eleven cones, passed twice (8.8 and 3.8 m/s)
-/// in 112 s, with moderate noise.
-pub const DEFAULT_LAYOUT: u64 = sim_feeder::sites::TEST_LAYOUTS_FROM + 54;
+/// otherwise: from the final test range (no choice was made on it), the
+/// first that is a road work zone (a taper or a lane shift) driven in at
+/// most two minutes, picked by its drawn geometry before it was ever run:
+/// a shoulder taper of eight cones, 112 s of driving.
+pub const DEFAULT_LAYOUT: u64 = sim_feeder::sites::FINAL_TEST_LAYOUTS_FROM + 9;
 
 /// `conemap run`.
 #[derive(Debug, Parser)]

@@ -19,7 +19,12 @@ use indicatif::{ProgressBar, ProgressStyle};
 use rand::{RngExt as _, SeedableRng as _};
 use serde::Serialize;
 
-use crate::cli::{DEFAULT_LAYOUT, drive_site, held_out_site, resolve_model};
+use crate::cli::{drive_site, held_out_site, resolve_model};
+
+/// The layout the fleet is simulated past unless `--layout` says otherwise:
+/// a validation layout (a lane shift of eleven cones, passed twice in 112 s),
+/// the one `docs/fleet/fleet-sim.md` reports.
+pub const FLEET_SIM_LAYOUT: u64 = sim_feeder::sites::TEST_LAYOUTS_FROM + 54;
 use crate::launch::{self, RunPlan};
 use crate::pipeline::PipelineConfig;
 
@@ -33,7 +38,7 @@ pub struct FleetSimArgs {
     #[arg(long, default_value_t = 10)]
     pub passes: u32,
     /// The held-out layout driven past (from 1000000).
-    #[arg(long, default_value_t = DEFAULT_LAYOUT)]
+    #[arg(long, default_value_t = FLEET_SIM_LAYOUT)]
     pub layout: u64,
     /// Seed: pass `p` drives with simulator seed `seed + p`; the crew's moves are drawn from it.
     #[arg(long, default_value_t = 7)]
