@@ -118,7 +118,7 @@ fn the_default_run_drives_a_held_out_site_and_says_which() {
     assert_ok(&out, &dir);
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(stdout.contains("held-out layout 2000009 (never trained on): shoulder-taper, 8 cones"), "{stdout}");
-    assert!(conemap::cli::DEFAULT_LAYOUT >= sim_feeder::sites::FINAL_TEST_LAYOUTS_FROM, "a final-test layout");
+    const { assert!(conemap::cli::DEFAULT_LAYOUT >= sim_feeder::sites::FINAL_TEST_LAYOUTS_FROM, "a final-test layout") };
     let summary = json(&dir.join("summary.json"));
     // Eight cones, every one found within 0.5 m, a polygon that overlaps the truth's
     // (docs/demo/summary.json: 0.05-0.42 m, IoU 0.67 on this site no choice was made on).

@@ -153,10 +153,16 @@ pub struct Row {
     pub localised_share: f64,
     /// Median cone error, metres.
     pub median_m: f64,
+    /// Its 95 % interval, resampling drives (1000 resamples, seeded).
+    #[serde(default)]
+    pub median_ci_m: [f64; 2],
     /// 90th percentile, metres.
     pub p90_m: f64,
     /// Mean IoU over drives with a polygon.
     pub iou_mean: f64,
+    /// Its 95 % interval, resampling drives.
+    #[serde(default)]
+    pub iou_ci: [f64; 2],
     /// Ranges scored against the slant reference.
     pub ranges: u64,
     /// Their mean squared error, square metres.
@@ -177,6 +183,121 @@ fn variant(r: &Run) -> String {
     }
 }
 
+/// Bootstrap resamples of the drive-level intervals.
+const RESAMPLES: usize = 1000;
+
+/// The median of every localised cone's error of `runs`, and their mean IoU.
+fn median_and_iou(runs: &[&Run]) -> (f64, f64) {
+    let mut errors: Vec<f64> = runs.iter().flat_map(|r| r.cone_errors_m.iter().flatten().copied()).collect();
+    errors.sort_by(f64::total_cmp);
+    let ious: Vec<f64> = runs.iter().filter_map(|r| r.iou).collect();
+    (
+        formats::stats::percentile_sorted(&errors, 0.5).unwrap_or(f64::NAN),
+        if ious.is_empty() { f64::NAN } else { ious.iter().sum::<f64>() / ious.len() as f64 },
+    )
+}
+
+/// 95 % intervals of `figure` over drives resampled with replacement
+/// (the same resamples, seeded by the group's name, for every figure).
+fn drive_intervals<const N: usize>(runs: &[&Run], figure: impl Fn(&[&Run]) -> [f64; N]) -> [[f64; 2]; N] {
+    use rand::RngExt;
+    if runs.len() < 2 {
+        return [[f64::NAN; 2]; N];
+    }
+    let seed = runs.iter().map(|r| r.drive.bytes().map(u64::from).sum::<u64>()).sum::<u64>();
+    let mut rng = formats::rng_for(seed, 0xB007);
+    let mut draws: Vec<[f64; N]> = (0..RESAMPLES)
+        .map(|_| {
+            let pick: Vec<&Run> = (0..runs.len()).map(|_| runs[rng.random_range(0..runs.len())]).collect();
+            figure(&pick)
+        })
+        .collect();
+    let mut out = [[f64::NAN; 2]; N];
+    for (k, slot) in out.iter_mut().enumerate() {
+        let mut v: Vec<f64> = draws.iter_mut().map(|d| d[k]).filter(|x| x.is_finite()).collect();
+        v.sort_by(f64::total_cmp);
+        *slot = [
+            formats::stats::percentile_sorted(&v, 0.025).unwrap_or(f64::NAN),
+            formats::stats::percentile_sorted(&v, 0.975).unwrap_or(f64::NAN),
+        ];
+    }
+    out
+}
+
+/// A variant's median cone error over raw ranges' on the same drives, with
+/// its 95 % interval from resampling drives (paired: each resample takes
+/// both methods' replays of the drives it draws).
+#[derive(Debug, Clone, Serialize)]
+pub struct VersusRaw {
+    /// Site family, or `all`.
+    pub family: String,
+    /// The variant.
+    pub variant: String,
+    /// The raw variant it is divided by.
+    pub raw: String,
+    /// Drives.
+    pub drives: usize,
+    /// Median cone error over raw's.
+    pub ratio: f64,
+    /// Its 95 % interval.
+    pub ratio_ci: [f64; 2],
+}
+
+/// Every variant against raw ranges of the same loss and calibration, per family.
+fn versus_raw(runs: &[Run]) -> Vec<VersusRaw> {
+    let mut out = Vec::new();
+    let mut families: Vec<String> = vec!["all".into()];
+    for r in runs {
+        if !families.contains(&r.family) {
+            families.push(r.family.clone());
+        }
+    }
+    for family in &families {
+        let of = |r: &&Run| family == "all" || &r.family == family;
+        let mut variants: Vec<String> = runs.iter().filter(of).map(variant).collect();
+        variants.sort();
+        variants.dedup();
+        for v in variants.iter().filter(|v| !v.starts_with("raw ")) {
+            let Some(sample) = runs.iter().filter(of).find(|r| &variant(r) == v) else { continue };
+            if sample.height_error_m.is_some() {
+                continue;
+            }
+            let raw_name =
+                variant(&Run { method: "raw".into(), ranges: Ranges::Denoised.to_string(), ..sample.clone() });
+            // Drives that have both replays, paired by drive.
+            let pairs: Vec<(&Run, &Run)> = runs
+                .iter()
+                .filter(of)
+                .filter(|r| &variant(r) == v)
+                .filter_map(|r| runs.iter().find(|q| q.drive == r.drive && variant(q) == raw_name).map(|q| (r, q)))
+                .collect();
+            if pairs.is_empty() {
+                continue;
+            }
+            let ratio = |ps: &[(&Run, &Run)]| {
+                let (a, b): (Vec<&Run>, Vec<&Run>) = ps.iter().copied().unzip();
+                median_and_iou(&a).0 / median_and_iou(&b).0
+            };
+            // Resample the pairs through the drive-interval helper (its runs are the variant's).
+            let index: BTreeMap<&str, &Run> = pairs.iter().map(|(a, b)| (a.drive.as_str(), *b)).collect();
+            let own: Vec<&Run> = pairs.iter().map(|(a, _)| *a).collect();
+            let [ci] = drive_intervals(&own, |pick| {
+                let ps: Vec<(&Run, &Run)> = pick.iter().map(|a| (*a, index[a.drive.as_str()])).collect();
+                [ratio(&ps)]
+            });
+            out.push(VersusRaw {
+                family: family.clone(),
+                variant: v.clone(),
+                raw: raw_name,
+                drives: pairs.len(),
+                ratio: ratio(&pairs),
+                ratio_ci: ci,
+            });
+        }
+    }
+    out
+}
+
 fn rows(runs: &[Run]) -> Vec<Row> {
     // All drives first, then by noise, then by family.
     let mut groups: BTreeMap<(u8, String, String), Vec<&Run>> = BTreeMap::new();
@@ -188,6 +309,10 @@ fn rows(runs: &[Run]) -> Vec<Row> {
     groups
         .into_iter()
         .map(|((_, family, variant), rs)| {
+            let cis = drive_intervals(&rs, |pick| {
+                let (m, iou) = median_and_iou(pick);
+                [m, iou]
+            });
             let all: Vec<Option<f64>> = rs.iter().flat_map(|r| r.cone_errors_m.iter().copied()).collect();
             let mut errors: Vec<f64> = all.iter().flatten().copied().collect();
             errors.sort_by(f64::total_cmp);
@@ -203,6 +328,8 @@ fn rows(runs: &[Run]) -> Vec<Row> {
                 cones: errors.len(),
                 localised_share: errors.len() as f64 / all.len().max(1) as f64,
                 median_m: formats::stats::percentile_sorted(&errors, 0.5).unwrap_or(f64::NAN),
+                median_ci_m: cis[0],
+                iou_ci: cis[1],
                 p90_m: formats::stats::percentile_sorted(&errors, 0.9).unwrap_or(f64::NAN),
                 iou_mean: if ious.is_empty() { f64::NAN } else { ious.iter().sum::<f64>() / ious.len() as f64 },
                 ranges: range_error.ranges,
@@ -402,7 +529,7 @@ fn score(drive: &Drive, v: &Variant, out: &Path) -> anyhow::Result<Run> {
     })
 }
 
-fn render(args: &EvalDrivesArgs, rows: &[Row]) -> String {
+fn render(args: &EvalDrivesArgs, rows: &[Row], versus: &[VersusRaw]) -> String {
     let mut s = String::new();
     let joined = |v: Vec<String>| v.join(",");
     // Every argument that changes what is scored, so that the line reruns it.
@@ -460,21 +587,35 @@ fn render(args: &EvalDrivesArgs, rows: &[Row]) -> String {
             family.clone_from(&r.family);
             let _ = writeln!(
                 s,
-                "\n## {family}\n\n| method / loss | drives | cones localised | median cone error (m) | p90 (m) | mean IoU | range MSE (m^2) | range MAE (m) | range bias (m) |\n|---|---|---|---|---|---|---|---|---|"
+                "\n## {family}\n\n| method / loss | drives | cones localised | median cone error (m) (95 % CI) | p90 (m) | mean IoU (95 % CI) | range MSE (m^2) | range MAE (m) | range bias (m) |\n|---|---|---|---|---|---|---|---|---|"
             );
         }
+        let ci = |c: [f64; 2]| if c[0].is_finite() { format!(" ({:.3}-{:.3})", c[0], c[1]) } else { String::new() };
         let _ = writeln!(
             s,
-            "| {} | {} | {:.0} % | {:.3} | {:.3} | {:.3} | {:.4} | {:.4} | {:+.4} |",
+            "| {} | {} | {:.0} % | {:.3}{} | {:.3} | {:.3}{} | {:.4} | {:.4} | {:+.4} |",
             r.variant,
             r.drives,
             100.0 * r.localised_share,
             r.median_m,
+            ci(r.median_ci_m),
             r.p90_m,
             r.iou_mean,
+            ci(r.iou_ci),
             r.range_mse_m2,
             r.range_mae_m,
             r.range_bias_m
+        );
+    }
+    let _ = writeln!(
+        s,
+        "\n## Against raw ranges\n\nEach variant's median cone error over raw ranges' (same loss and calibration) on the same drives; the interval resamples drives, both methods' replays of each drawn drive together (1000 resamples).\n\n| family | variant | over | drives | ratio (95 % CI) |\n|---|---|---|---|---|"
+    );
+    for v in versus {
+        let _ = writeln!(
+            s,
+            "| {} | {} | {} | {} | {:.2} ({:.2}-{:.2}) |",
+            v.family, v.variant, v.raw, v.drives, v.ratio, v.ratio_ci[0], v.ratio_ci[1]
         );
     }
     s
@@ -581,7 +722,9 @@ pub fn run(args: &EvalDrivesArgs) -> anyhow::Result<Vec<Row>> {
     let rows = rows(&runs);
     formats::staged::write_atomically(&dir.join("runs.json"), serde_json::to_string_pretty(&runs)?.as_bytes())?;
     formats::staged::write_atomically(&dir.join("report.json"), serde_json::to_string_pretty(&rows)?.as_bytes())?;
-    let md = render(args, &rows);
+    let versus = versus_raw(&runs);
+    formats::staged::write_atomically(&dir.join("versus-raw.json"), serde_json::to_string_pretty(&versus)?.as_bytes())?;
+    let md = render(args, &rows, &versus);
     formats::staged::write_atomically(&dir.join("report.md"), md.as_bytes())?;
     println!("{md}");
     Ok(rows)
