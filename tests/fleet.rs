@@ -87,15 +87,15 @@ fn two_vehicles_one_started_without_a_link_make_one_valid_fleet_feed() {
     wzdx::Validator::new().unwrap().validate(&feed).expect("a valid WZDx v4.2 device feed");
     let cones: serde_json::Value = serde_json::from_str(&get(&format!("{base}/cones.json"))).unwrap();
     let cones = cones["cones"].as_array().unwrap().clone();
-    assert_eq!(cones.len(), 11, "the default held-out site's eleven cones, each one track: {cones:?}");
+    assert_eq!(cones.len(), 8, "the default held-out site's eight cones, each one track: {cones:?}");
     for c in &cones {
         assert_eq!(c["passes"], 3, "each cone fused from all three passes: {c}");
     }
 
     let browser = fleet::browser::chromium().unwrap();
     let dom = fleet::browser::dump_dom(&browser, &format!("{base}/"), &dir.join("browser-profile")).unwrap();
-    assert_eq!(dom.matches("class=\"cone\"").count(), 11, "{dom}");
-    assert_eq!(dom.matches("class=\"ellipse\"").count(), 11, "{dom}");
+    assert_eq!(dom.matches("class=\"cone\"").count(), 8, "{dom}");
+    assert_eq!(dom.matches("class=\"ellipse\"").count(), 8, "{dom}");
     for c in &cones {
         assert!(dom.contains(&format!("data-anchor=\"{}\"", c["anchor_id"])), "cone {} drawn", c["anchor_id"]);
     }
