@@ -1,4 +1,5 @@
-//! The one masked MSE and the one percentile of conemap.
+//! The one masked MSE and the one percentile of conemap, and the median,
+//! median absolute deviation and standard deviation built on them.
 
 /// Sum and count of squared errors over the observed entries of an episode
 /// or a dataset; the mean is `None` for an empty set, and each caller says
@@ -58,6 +59,28 @@ pub fn percentile_sorted<T: Copy>(sorted: &[T], p: f64) -> Option<T> {
     (n > 0).then(|| sorted[((p * n as f64).ceil() as usize).clamp(1, n) - 1])
 }
 
+/// Nearest-rank median of `values` (any order); NaN for none.
+pub fn median(values: &[f64]) -> f64 {
+    let mut v = values.to_vec();
+    v.sort_by(f64::total_cmp);
+    percentile_sorted(&v, 0.5).unwrap_or(f64::NAN)
+}
+
+/// Median absolute deviation from the [`median`] (unscaled); NaN for none.
+pub fn mad(values: &[f64]) -> f64 {
+    let m = median(values);
+    median(&values.iter().map(|x| (x - m).abs()).collect::<Vec<_>>())
+}
+
+/// Sample standard deviation (`n - 1`); 0 for fewer than two values.
+pub fn sample_sd(values: &[f64]) -> f64 {
+    if values.len() < 2 {
+        return 0.0;
+    }
+    let mean = values.iter().sum::<f64>() / values.len() as f64;
+    (values.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (values.len() - 1) as f64).sqrt()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -67,6 +90,15 @@ mod tests {
         let (e, t, m) = ([1.0f32, 5.0, 3.0], [0.0f32, 0.0, 0.0], [1u8, 0, 1]);
         assert_eq!(masked_mse(&e, &t, &m), Some(5.0));
         assert_eq!(masked_mse(&e, &t, &[0u8, 0, 0]), None);
+    }
+
+    #[test]
+    fn median_mad_and_sd() {
+        assert_eq!(median(&[3.0, 1.0, 2.0]), 2.0);
+        assert_eq!(mad(&[1.0, 2.0, 3.0, 4.0, 100.0]), 1.0);
+        assert!(median(&[]).is_nan());
+        assert!((sample_sd(&[1.0, 3.0]) - 2f64.sqrt()).abs() < 1e-12);
+        assert_eq!(sample_sd(&[5.0]), 0.0);
     }
 
     #[test]

@@ -10,7 +10,8 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
-/// The antenna height a cone gets when its survey gives none, metres.
+/// The antenna height a cone gets when its survey gives none, metres (the
+/// mapper's default for both antennas: equal heights, the planar model).
 pub const DEFAULT_HEIGHT_M: f64 = 1.0;
 
 /// A surveyed cone.

@@ -180,15 +180,8 @@ fn recorded_pairs(
     truth: &std::path::Path,
     tag_height_m: f64,
 ) -> anyhow::Result<Vec<calibration::reference::Pair>> {
-    let text = std::fs::read_to_string(log).with_context(|| format!("reading {}", log.display()))?;
-    let events = formats::eventlog::parse_text(&text).with_context(|| format!("event log {}", log.display()))?;
-    let survey = formats::survey::load(truth)?;
     let geometry = calibration::reference::TagGeometry { lever_arm: formats::LeverArm::default(), tag_height_m };
-    let (pairs, _) = calibration::reference::pairs(&events, &survey, geometry);
-    if pairs.is_empty() {
-        anyhow::bail!("{}: no range has a reference in {}", log.display(), truth.display());
-    }
-    Ok(pairs)
+    Ok(calibration::reference::load(log, truth, geometry)?)
 }
 
 fn main() -> anyhow::Result<()> {

@@ -23,9 +23,10 @@
 
 use std::collections::BTreeMap;
 
-use ::calibration::fit::{FitSettings, fit, mad};
+use ::calibration::fit::{FitSettings, fit};
 use ::calibration::reference::Pair;
 use formats::rng_for;
+use formats::stats::{mad, sample_sd as sd};
 use serde::{Deserialize, Serialize};
 
 use crate::noise::AnchorNoise;
@@ -63,14 +64,6 @@ fn sorted(mut v: Vec<f64>) -> Vec<f64> {
 
 fn quantile(sorted: &[f64], p: f64) -> f64 {
     formats::stats::percentile_sorted(sorted, p).unwrap_or(f64::NAN)
-}
-
-fn sd(v: &[f64]) -> f64 {
-    if v.len() < 2 {
-        return 0.0;
-    }
-    let mean = v.iter().sum::<f64>() / v.len() as f64;
-    (v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (v.len() - 1) as f64).sqrt()
 }
 
 fn by_anchor(pairs: &[Pair]) -> BTreeMap<u32, Vec<&Pair>> {

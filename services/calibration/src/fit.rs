@@ -16,7 +16,7 @@
 
 use std::collections::BTreeMap;
 
-use formats::stats::percentile_sorted;
+use formats::stats::{mad, median, sample_sd as sd};
 
 use crate::file::{AnchorFit, Calibration, Prior};
 use crate::reference::Pair;
@@ -56,17 +56,6 @@ pub struct LineFit {
     pub residual_mad_m: f64,
 }
 
-fn median(mut v: Vec<f64>) -> f64 {
-    v.sort_by(f64::total_cmp);
-    percentile_sorted(&v, 0.5).unwrap_or(f64::NAN)
-}
-
-/// Median absolute deviation from the median (unscaled).
-pub fn mad(v: &[f64]) -> f64 {
-    let m = median(v.to_vec());
-    median(v.iter().map(|x| (x - m).abs()).collect())
-}
-
 /// Lag-1 autocorrelation of `r` in its order, clamped to `[0, 0.99]`.
 fn lag1_autocorrelation(r: &[f64]) -> f64 {
     if r.len() < 3 {
@@ -86,7 +75,7 @@ pub fn huber_line(x: &[f64], y: &[f64], fixed_scale: Option<f64>) -> LineFit {
     let n = x.len().min(y.len());
     let (x, y) = (&x[..n], &y[..n]);
     let mut scale = fixed_scale.unwrap_or(1.0);
-    let mut bias = median(x.iter().zip(y).map(|(x, y)| y - scale * x).collect());
+    let mut bias = median(&x.iter().zip(y).map(|(x, y)| y - scale * x).collect::<Vec<_>>());
     let mut w = vec![1.0; n];
     let mut r = vec![0.0; n];
     let mut cov = [[0.0; 2]; 2];
@@ -147,14 +136,6 @@ pub fn huber_line(x: &[f64], y: &[f64], fixed_scale: Option<f64>) -> LineFit {
     }
 }
 
-fn sd(v: &[f64]) -> f64 {
-    if v.len() < 2 {
-        return 0.0;
-    }
-    let mean = v.iter().sum::<f64>() / v.len() as f64;
-    (v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (v.len() - 1) as f64).sqrt()
-}
-
 /// Fit every anchor of `pairs` that has enough ranges, and the prior.
 pub fn fit(pairs: &[Pair], fitted_from: Vec<String>, settings: FitSettings) -> Calibration {
     let mut by_anchor: BTreeMap<u32, (Vec<f64>, Vec<f64>)> = BTreeMap::new();
@@ -188,8 +169,8 @@ pub fn fit(pairs: &[Pair], fitted_from: Vec<String>, settings: FitSettings) -> C
         let biases: Vec<f64> = full.iter().map(|a| a.bias_m).collect();
         let scales: Vec<f64> = full.iter().map(|a| a.scale).collect();
         Prior {
-            bias_m: median(biases.clone()),
-            scale: median(scales.clone()),
+            bias_m: median(&biases),
+            scale: median(&scales),
             bias_sd_m: sd(&biases),
             scale_sd: sd(&scales),
             anchors: full.len() as u64,

@@ -7,6 +7,7 @@
 //! arc), moved by the lever arm, at the tag's antenna height.
 
 use std::collections::BTreeMap;
+use std::path::Path;
 
 use formats::eventlog::Event;
 use formats::frame::angle_diff_rad;
@@ -132,6 +133,61 @@ pub fn pairs(events: &[Event], survey: &[SurveyedCone], geometry: TagGeometry) -
         out.push(Pair { t_nanos, anchor_id, measured_m, reference_m });
     }
     (out, skipped)
+}
+
+/// A recorded drive that gives no references, and why.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum LoadError {
+    /// The log could not be read.
+    #[error("reading {path}: {source}")]
+    Read {
+        /// The log.
+        path: String,
+        /// Why.
+        #[source]
+        source: std::io::Error,
+    },
+    /// The log does not parse.
+    #[error("event log {path}: {source}")]
+    Log {
+        /// The log.
+        path: String,
+        /// The line and what is wrong with it.
+        #[source]
+        source: formats::eventlog::ParseError,
+    },
+    /// The survey cannot be used.
+    #[error(transparent)]
+    Survey(#[from] formats::survey::SurveyError),
+    /// Not one range of the log has a reference.
+    #[error(
+        "{log}: no range has a reference ({} outside the fixes, {} of anchors {survey} does not hold, {} bad)",
+        .skipped.no_pose, .skipped.not_surveyed, .skipped.bad_range
+    )]
+    NoReference {
+        /// The log.
+        log: String,
+        /// The survey.
+        survey: String,
+        /// Why each range had none.
+        skipped: Unreferenced,
+    },
+}
+
+/// Every range of the recorded drive `log` beside its slant reference to
+/// the cones of the survey file `survey`.
+pub fn load(log: &Path, survey: &Path, geometry: TagGeometry) -> Result<Vec<Pair>, LoadError> {
+    let path = log.display().to_string();
+    let text = std::fs::read_to_string(log).map_err(|source| LoadError::Read { path: path.clone(), source })?;
+    let events =
+        formats::eventlog::parse_text(&text).map_err(|source| LoadError::Log { path: path.clone(), source })?;
+    let cones = formats::survey::load(survey)?;
+    let (found, skipped) = pairs(&events, &cones, geometry);
+    if found.is_empty() {
+        return Err(LoadError::NoReference { log: path, survey: survey.display().to_string(), skipped });
+    }
+    Ok(found)
 }
 
 #[cfg(test)]

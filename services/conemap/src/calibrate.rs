@@ -10,11 +10,12 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, bail};
-use calibration::fit::{FitSettings, mad};
-use calibration::reference::{Pair, TagGeometry, pairs};
+use calibration::fit::FitSettings;
+use calibration::reference::{Pair, TagGeometry};
 use calibration::{Calibration, Corrector};
 use clap::{Parser, Subcommand};
 use formats::eventlog::{self, Event};
+use formats::stats::{mad, median};
 use formats::survey;
 use serde::Serialize;
 
@@ -63,20 +64,7 @@ pub fn drive_pairs(logs: &[PathBuf], truths: &[PathBuf], geometry: TagGeometry) 
     }
     let mut all = Vec::new();
     for (log, truth) in logs.iter().zip(truths) {
-        let text = std::fs::read_to_string(log).with_context(|| format!("reading {}", log.display()))?;
-        let events = eventlog::parse_text(&text).with_context(|| format!("event log {}", log.display()))?;
-        let cones = survey::load(truth)?;
-        let (p, skipped) = pairs(&events, &cones, geometry);
-        if p.is_empty() {
-            bail!(
-                "{}: no range has a reference ({} outside the fixes, {} of anchors {} does not hold, {} bad)",
-                log.display(),
-                skipped.no_pose,
-                skipped.not_surveyed,
-                truth.display(),
-                skipped.bad_range
-            );
-        }
+        let p = calibration::reference::load(log, truth, geometry)?;
         all.extend(p);
     }
     Ok(all)
@@ -91,11 +79,6 @@ fn table(pairs: &[Pair], c: &Calibration) -> String {
         e.0.push(p.measured_m - p.reference_m);
         e.1.push(f64::from(corrector.correct(p.anchor_id, p.measured_m as f32).0) - p.reference_m);
     }
-    let median = |v: &[f64]| {
-        let mut v = v.to_vec();
-        v.sort_by(f64::total_cmp);
-        formats::stats::percentile_sorted(&v, 0.5).unwrap_or(f64::NAN)
-    };
     let mut s = String::new();
     let _ = writeln!(
         s,

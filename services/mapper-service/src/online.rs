@@ -121,7 +121,7 @@ impl Default for Heights {
 
 /// The default height of both antennas, metres: equal heights, so that an
 /// unconfigured pipeline solves the planar model.
-pub const DEFAULT_ANTENNA_HEIGHT_M: f64 = 1.0;
+pub const DEFAULT_ANTENNA_HEIGHT_M: f64 = formats::survey::DEFAULT_HEIGHT_M;
 
 impl Heights {
     /// The tag's height above the cone `anchor_id`'s antenna.

@@ -5,8 +5,9 @@
 
 use std::collections::BTreeMap;
 
-use calibration::fit::{FitSettings, fit, mad};
+use calibration::fit::{FitSettings, fit};
 use calibration::reference::{Pair, TagGeometry, pairs};
+use formats::stats::{mad, median};
 use serde::Serialize;
 
 use crate::{Drive, ImportError};
@@ -78,11 +79,6 @@ fn authors(text: &str, name: &str) -> Result<AuthorsCalibration, ImportError> {
     Ok(out)
 }
 
-fn median(mut v: Vec<f64>) -> f64 {
-    v.sort_by(f64::total_cmp);
-    formats::stats::percentile_sorted(&v, 0.5).unwrap_or(f64::NAN)
-}
-
 /// Check `drives` (each `(run, drive)`, named `lias-{run}-tag{k}`) against
 /// the authors' calibration: fit each pair on one run, compare the fit with
 /// theirs, and score both calibrations on the other run.
@@ -134,9 +130,9 @@ pub fn check(drives: &[(&str, Drive)], authors_csv: &str, authors_name: &str) ->
         bias_diff_mean_abs_m: mean(&|p| (p.bias_m - p.authors_bias_m).abs()),
         slope_diff_mean: mean(&|p| p.slope - p.authors_slope),
         slope_diff_mean_abs: mean(&|p| (p.slope - p.authors_slope).abs()),
-        residual_mad_median_m: median(out.iter().map(|p| p.other_run_residual_mad_m).collect()),
-        authors_residual_mad_median_m: median(out.iter().map(|p| p.other_run_authors_mad_m).collect()),
-        authors_sigma_median_m: median(out.iter().map(|p| p.authors_sigma_m).collect()),
+        residual_mad_median_m: median(&out.iter().map(|p| p.other_run_residual_mad_m).collect::<Vec<_>>()),
+        authors_residual_mad_median_m: median(&out.iter().map(|p| p.other_run_authors_mad_m).collect::<Vec<_>>()),
+        authors_sigma_median_m: median(&out.iter().map(|p| p.authors_sigma_m).collect::<Vec<_>>()),
         pairs_within_twice_sigma: mean(&|p| f64::from(u8::from(p.other_run_residual_mad_m <= 2.0 * p.authors_sigma_m))),
         pairs: out,
     })
