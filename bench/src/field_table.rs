@@ -246,16 +246,17 @@ pub fn field_evaluation(req: &FieldRequest, bar: &ProgressBar) -> anyhow::Result
     bar.set_message("field: calibrated rows");
     let held_out_calibrated = calibrated(&test, &methods, &settings)?;
     let trapezoid_calibrated = calibrated(&trapezoid, &methods, &settings)?;
-    let [train_layouts, val_layouts] = [sites_request.train, sites_request.train + sites_request.val];
+    let train_layouts = sites_request.train;
+    let (val_from, val_to) = (sites::TEST_LAYOUTS_FROM, sites::TEST_LAYOUTS_FROM + sites_request.val);
     let seen_in_training = format!(
-        "MLP and PoseMLP: sites layouts 0..{train_layouts} (seed {seed}), checkpoint by layouts {train_layouts}..{val_layouts}; \
-         Kalman and PoseKalman: tuned on layouts {train_layouts}..{val_layouts} without NLOS labels; proposed ({model}): {}. \
+        "MLP and PoseMLP: sites layouts 0..{train_layouts} (seed {seed}), checkpoint by validation layouts {val_from}..{val_to}; \
+         Kalman and PoseKalman: tuned on layouts {val_from}..{val_to} without NLOS labels; proposed ({model}): {}. \
          Scored: held-out layouts {from}..{to} and the paper's trapezoid, never seen by any.",
         req.model_seen,
         model = req.model.display(),
         seed = req.seed,
-        from = sites::TEST_LAYOUTS_FROM,
-        to = sites::TEST_LAYOUTS_FROM + sites_request.test,
+        from = sites::FINAL_TEST_LAYOUTS_FROM,
+        to = sites::FINAL_TEST_LAYOUTS_FROM + sites_request.test,
     );
     Ok(FieldReport {
         sites_data: sites_dir.display().to_string(),

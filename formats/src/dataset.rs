@@ -16,6 +16,7 @@
 //! | `layout` | u32 | [E] | anchor-layout id (layouts are shared by several episodes) |
 //! | `episode` | u32 | [E] | episode id within the whole generated set |
 //! | `height` | f32 | [E,N] | tag antenna height above the slot's anchor antenna, m; 0 where planar and on padded slots (absent in older files: all 0) |
+//! | `calibrated` | u8 | [E,N] | 1 where the slot's ranges were corrected by a range calibration (its radio's own fit or the calibration's prior) before the denoiser saw them (absent in older files: all 0) |
 //! | `range_pose` | f32 | [E,T,N,2] | optional: the tag position where each slot's range was measured (and `d_gt` taken), where that is not `pose` (sites datasets at the measured target); absent: every range at `pose` |
 //!
 //! Real anchors need not sit in the first slots: everything that reads a
@@ -62,6 +63,10 @@ pub struct Dataset {
     /// geometry is planar (the episode regimes) and on padded slots. Files
     /// written before it existed read as all zero.
     pub height: Array2<f32>,
+    /// 1 where the slot's ranges were corrected by a range calibration
+    /// before the denoiser saw them [E,N] (files written before it existed
+    /// read as all 0: as measured).
+    pub calibrated: Array2<u8>,
     /// Where each slot's range was measured, the tag position [E,T,N,2],
     /// where that is not `pose`: a dataset whose `d_gt` is the range at the
     /// measurement ([`crate::RangeTarget::Measured`]) has it, so that a map
@@ -190,7 +195,7 @@ pub fn split_episodes(episodes: usize, seed: u64) -> Split {
 const SPLIT_STREAM: u64 = 1 << 62;
 
 /// Every array name, in the order written.
-pub const ARRAY_NAMES: [&str; 12] = [
+pub const ARRAY_NAMES: [&str; 13] = [
     "pose",
     "d_obs",
     "mask",
@@ -203,6 +208,7 @@ pub const ARRAY_NAMES: [&str; 12] = [
     "layout",
     "episode",
     "height",
+    "calibrated",
 ];
 
 impl Dataset {
@@ -221,6 +227,7 @@ impl Dataset {
             layout: Array1::zeros(episodes),
             episode: Array1::zeros(episodes),
             height: Array2::zeros((episodes, slots)),
+            calibrated: Array2::zeros((episodes, slots)),
             range_pose: None,
         }
     }
@@ -263,6 +270,7 @@ impl Dataset {
             layout: self.layout.select(Axis(0), indices),
             episode: self.episode.select(Axis(0), indices),
             height: self.height.select(Axis(0), indices),
+            calibrated: self.calibrated.select(Axis(0), indices),
             range_pose: self.range_pose.as_ref().map(|p| p.select(Axis(0), indices)),
         }
     }
@@ -294,6 +302,7 @@ impl Dataset {
             layout: cat!(layout),
             episode: cat!(episode),
             height: cat!(height),
+            calibrated: cat!(calibrated),
             range_pose: if parts.iter().any(|p| p.range_pose.is_some()) {
                 let whole: Vec<Array4<f32>> = parts.iter().map(Self::range_pose_or_pose).collect();
                 let views: Vec<_> = whole.iter().map(|p| p.view()).collect();
@@ -316,6 +325,7 @@ impl Dataset {
             anchors: self.anchors.select(Axis(1), perm),
             slot_valid: self.slot_valid.select(Axis(1), perm),
             height: self.height.select(Axis(1), perm),
+            calibrated: self.calibrated.select(Axis(1), perm),
             range_pose: self.range_pose.as_ref().map(|p| p.select(Axis(2), perm)),
             ..self.clone()
         }
@@ -337,6 +347,7 @@ impl Dataset {
         npz.add_array("layout", &self.layout).map_err(err("layout"))?;
         npz.add_array("episode", &self.episode).map_err(err("episode"))?;
         npz.add_array("height", &self.height).map_err(err("height"))?;
+        npz.add_array("calibrated", &self.calibrated).map_err(err("calibrated"))?;
         if let Some(p) = &self.range_pose {
             npz.add_array("range_pose", p).map_err(err("range_pose"))?;
         }
@@ -361,10 +372,11 @@ impl Dataset {
         let names =
             npz.names().map_err(|source| DatasetError::Read { path: path.into(), array: "(archive)", source })?;
         let has = |name: &str| names.iter().any(|n| n == name || n.strip_suffix(".npy") == Some(name));
-        let (has_height, has_range_pose) = (has("height"), has("range_pose"));
+        let (has_height, has_calibrated, has_range_pose) = (has("height"), has("calibrated"), has("range_pose"));
         let slots_of = |d: &Array3<f32>| (d.dim().0, d.dim().2);
         let d_obs: Array3<f32> = read!("d_obs");
         let height = if has_height { read!("height") } else { Array2::zeros(slots_of(&d_obs)) };
+        let calibrated = if has_calibrated { read!("calibrated") } else { Array2::zeros(slots_of(&d_obs)) };
         let dataset = Self {
             pose: read!("pose"),
             d_obs,
@@ -378,6 +390,7 @@ impl Dataset {
             layout: read!("layout"),
             episode: read!("episode"),
             height,
+            calibrated,
             range_pose: if has_range_pose { Some(read!("range_pose")) } else { None },
         };
         dataset.validate(path)?;
@@ -404,7 +417,7 @@ impl Dataset {
                 return Err(shape_err(name, shape, etn));
             }
         }
-        let expected: [(&'static str, &[usize], Vec<usize>); 7] = [
+        let expected: [(&'static str, &[usize], Vec<usize>); 8] = [
             ("pose", self.pose.shape(), vec![e, t, 2]),
             ("anchors", self.anchors.shape(), vec![e, n, 2]),
             ("slot_valid", self.slot_valid.shape(), vec![e, n]),
@@ -412,6 +425,7 @@ impl Dataset {
             ("layout", self.layout.shape(), vec![e]),
             ("episode", self.episode.shape(), vec![e]),
             ("height", self.height.shape(), vec![e, n]),
+            ("calibrated", self.calibrated.shape(), vec![e, n]),
         ];
         for (name, found, want) in expected {
             if found != want.as_slice() {
@@ -444,8 +458,10 @@ impl Dataset {
                 return Err(bad(name, i.clone(), format!("flag {} is not 0 or 1", a[[i[0], i[1], i[2]]])));
             }
         }
-        if let Some(i) = first_where(&self.slot_valid, |v| *v > 1) {
-            return Err(bad("slot_valid", i, "flag is not 0 or 1".into()));
+        for (name, a) in [("slot_valid", &self.slot_valid), ("calibrated", &self.calibrated)] {
+            if let Some(i) = first_where(a, |v| *v > 1) {
+                return Err(bad(name, i, "flag is not 0 or 1".into()));
+            }
         }
         for ep in 0..e {
             let valid: Vec<bool> = (0..n).map(|s| self.slot_valid[[ep, s]] == 1).collect();
@@ -463,6 +479,9 @@ impl Dataset {
                 }
                 if !is_valid && self.height[[ep, s]] != 0.0 {
                     return Err(bad("height", vec![ep, s], "padded slot with a non-zero height".into()));
+                }
+                if !is_valid && self.calibrated[[ep, s]] != 0 {
+                    return Err(bad("calibrated", vec![ep, s], "padded slot marked calibrated".into()));
                 }
             }
             for step in 0..t {
@@ -653,6 +672,52 @@ mod tests {
         bad.range_pose = Some(Array4::zeros((2, 3, 1, 2)));
         let err = bad.validate(&path).expect_err("shape").to_string();
         assert!(err.contains("range_pose"), "{err}");
+        std::fs::remove_file(path).expect("cleanup");
+    }
+
+    #[test]
+    fn calibrated_flags_round_trip_are_checked_and_read_as_zero_from_older_files() {
+        let path = temp("calibrated.npz");
+        let mut d = Dataset::zeros(2, 3, 2);
+        d.slot_valid.fill(1);
+        d.n_anchors.fill(2);
+        d.calibrated[[1, 0]] = 1;
+        d.write_npz(&path).expect("write");
+        let back = Dataset::read_npz(&path).expect("read");
+        assert_eq!(back.calibrated, d.calibrated);
+        assert_eq!(back.permute_slots(&[1, 0]).calibrated[[1, 1]], 1);
+        let mut bad = d.clone();
+        bad.calibrated[[0, 1]] = 2;
+        let err = bad.validate(&path).expect_err("a flag of 2").to_string();
+        assert!(err.contains("calibrated") && err.contains("[0, 1]"), "{err}");
+        let mut padded = d.clone();
+        padded.slot_valid[[1, 0]] = 0;
+        padded.n_anchors[1] = 1;
+        let err = padded.validate(&path).expect_err("a padded calibrated slot").to_string();
+        assert!(err.contains("calibrated") && err.contains("padded"), "{err}");
+        // A file written before the array existed: every slot as measured.
+        let file = File::create(&path).expect("create");
+        let mut npz = NpzWriter::new(file);
+        for name in ARRAY_NAMES.iter().filter(|n| **n != "calibrated") {
+            match *name {
+                "pose" => npz.add_array(*name, &d.pose),
+                "d_obs" => npz.add_array(*name, &d.d_obs),
+                "d_gt" => npz.add_array(*name, &d.d_gt),
+                "mask" => npz.add_array(*name, &d.mask),
+                "nlos" => npz.add_array(*name, &d.nlos),
+                "burst" => npz.add_array(*name, &d.burst),
+                "anchors" => npz.add_array(*name, &d.anchors),
+                "slot_valid" => npz.add_array(*name, &d.slot_valid),
+                "n_anchors" => npz.add_array(*name, &d.n_anchors),
+                "layout" => npz.add_array(*name, &d.layout),
+                "episode" => npz.add_array(*name, &d.episode),
+                _ => npz.add_array(*name, &d.height),
+            }
+            .expect("add");
+        }
+        npz.finish().expect("finish");
+        let old = Dataset::read_npz(&path).expect("an older file");
+        assert!(old.calibrated.iter().all(|v| *v == 0));
         std::fs::remove_file(path).expect("cleanup");
     }
 }

@@ -131,6 +131,7 @@ fn field_scene(preset: &FieldPreset) -> Scene {
     Scene {
         frame: LocalFrame::new(preset.site.origin_lat_deg, preset.site.origin_lon_deg),
         anchors: anchor_positions(preset).into_iter().map(|(id, p)| (id, p, dz)).collect(),
+        radios: Vec::new(),
         lever_arm: preset.lever_arm,
         radio: preset.radio,
         pose: preset.pose,
@@ -155,6 +156,9 @@ pub(crate) struct Scene {
     pub(crate) frame: LocalFrame,
     /// `(radio id, [east, north], tag height above the anchor's antenna)`.
     pub(crate) anchors: Vec<(u32, [f64; 2], f64)>,
+    /// Each anchor's radio error `(bias at zero range m, scale)`, in the
+    /// order of `anchors` (empty: the noise model's, if any).
+    pub(crate) radios: Vec<(f64, f64)>,
     pub(crate) lever_arm: formats::LeverArm,
     pub(crate) radio: crate::preset::Radio,
     pub(crate) pose: crate::preset::PoseOutput,
@@ -201,6 +205,9 @@ pub(crate) fn emit(
         let mut rng = rng_for(seed, 1 + i as u64);
         let offset = noise_model.bias.offset_sd_m * rng.sample::<f64, _>(StandardNormal);
         let mut noise = AnchorNoise::new(noise_model, offset, &mut rng);
+        if let Some(&(bias_m, scale)) = scene.radios.get(i) {
+            noise.add_radio_error(bias_m, scale);
+        }
         let period_s = 1.0 / (radio.rate_hz * (1.0 + radio.rate_spread * rng.random_range(-1.0..=1.0)));
         let phase_s = rng.random_range(0.0..period_s);
         let mut last_s: Option<f64> = None;

@@ -43,13 +43,14 @@ pub enum GenerateError {
     /// `--episodes 0`, or a sites split of no layouts.
     #[error("--episodes (or each split's layouts) must be at least 1")]
     NoEpisodes,
-    /// More train and validation layouts than there are ids below the test ones.
+    /// More layouts in a split than its id range holds.
     #[error(
-        "{asked} train + validation layouts reach into the held-out test ids (from {})",
-        crate::sites::TEST_LAYOUTS_FROM
+        "{asked} train or validation layouts reach past their id range (training below {}, validation below {})",
+        crate::sites::TEST_LAYOUTS_FROM,
+        crate::sites::FINAL_TEST_LAYOUTS_FROM
     )]
     TooManyLayouts {
-        /// Train + validation layouts asked for.
+        /// Layouts asked for.
         asked: u64,
     },
     /// A range target other than the close for an episode regime, whose
@@ -124,7 +125,7 @@ pub struct SplitShapes {
     pub test: Shape,
 }
 
-const ARRAYS: [(&str, &str, &str); 12] = [
+const ARRAYS: [(&str, &str, &str); 13] = [
     ("pose", "f32", "[E,T,2] tag east/north, m"),
     ("d_obs", "f32", "[E,T,N] observed range, m; 0 where mask is 0"),
     ("mask", "u8", "[E,T,N] 1 where observed"),
@@ -141,6 +142,7 @@ const ARRAYS: [(&str, &str, &str); 12] = [
     ("layout", "u32", "[E] anchor layout id"),
     ("episode", "u32", "[E] episode id"),
     ("height", "f32", "[E,N] tag antenna above the slot's anchor antenna, m (0: planar)"),
+    ("calibrated", "u8", "[E,N] 1 where the slot's ranges were corrected by a range calibration"),
 ];
 
 /// The array a sites dataset at the measured target adds.
@@ -256,10 +258,12 @@ pub fn generate(request: &Request, out: &Path, bar: &ProgressBar) -> Result<Gene
 }
 
 /// What a randomised-sites generation asks for: how many layouts go in each
-/// split. Train layouts are ids `0..train`, validation `train..train + val`
-/// (both below [`sites::TEST_LAYOUTS_FROM`]), test layouts
-/// `TEST_LAYOUTS_FROM..TEST_LAYOUTS_FROM + test`: no layout is in two splits,
-/// and none is the paper's trapezoid.
+/// split, each from its own id range: train layouts are ids `0..train` (the
+/// training range, below [`sites::TEST_LAYOUTS_FROM`]), validation ones
+/// `TEST_LAYOUTS_FROM..TEST_LAYOUTS_FROM + val` (the validation range, where
+/// checkpoints are chosen), test ones from
+/// [`sites::FINAL_TEST_LAYOUTS_FROM`] (the test range): no layout is in two
+/// splits, and none is the paper's trapezoid.
 #[derive(Debug, Clone, Copy)]
 pub struct SitesRequest {
     /// Training layouts.
@@ -272,11 +276,6 @@ pub struct SitesRequest {
     pub seed: u64,
     /// Where `d_gt` is taken ([`field::bin_drive`]).
     pub target: formats::RangeTarget,
-}
-
-/// The seed one drive of a sites dataset is simulated with.
-pub fn site_seed(seed: u64, layout_id: u64) -> u64 {
-    seed.rotate_left(32) ^ layout_id
 }
 
 /// `meta.json` of a sites dataset.
@@ -295,11 +294,46 @@ struct SitesMeta<'a> {
     split_layouts: [[u64; 2]; 3],
     /// Drives per family in each split.
     families: [std::collections::BTreeMap<&'static str, usize>; 3],
+    /// Drives in each split whose ranges were calibrated before binning
+    /// (the rest as measured, each radio with its systematic error).
+    calibrated_drives: [usize; 3],
     /// Episodes left out because no anchor was ranged in them.
     empty_episodes_dropped: usize,
     preset_source: &'a str,
     preset: &'a crate::preset::FieldPreset,
     arrays: Vec<(&'static str, &'static str, &'static str)>,
+}
+
+/// One site drive's episodes as a dataset sees them under `seed`: its
+/// ranges as the denoiser gets them ([`crate::sites::SiteDrive::simulate_as_seen`]),
+/// binned with its own lever arm and heights, every slot of a calibrated
+/// drive marked `calibrated` (by its radio's own fit or the calibration's
+/// prior), and the episodes in which nothing was ranged left out (how many
+/// is the second value).
+pub fn site_episodes(
+    drive: &crate::sites::SiteDrive,
+    base: &crate::preset::FieldPreset,
+    seed: u64,
+    target: formats::RangeTarget,
+) -> Result<(Dataset, usize), GenerateError> {
+    let heights: std::collections::BTreeMap<u32, f64> = drive.height_differences_m().into_iter().collect();
+    let events = drive.simulate_as_seen(seed);
+    let data = field::bin_drive(
+        &base.binning,
+        drive.lever_arm,
+        &|id| heights.get(&id).copied().unwrap_or(0.0),
+        target,
+        &events,
+    )?
+    .dataset;
+    let kept: Vec<usize> = (0..data.shape().episodes)
+        .filter(|&e| data.mask.index_axis(ndarray::Axis(0), e).iter().any(|&m| m != 0))
+        .collect();
+    let mut part = data.select(&kept);
+    if drive.calibrated {
+        part.calibrated.assign(&part.slot_valid);
+    }
+    Ok((part, data.shape().episodes - kept.len()))
 }
 
 /// Generate a randomised-sites dataset into `out`: `train.npz`, `val.npz`,
@@ -311,22 +345,23 @@ pub fn generate_sites(
     out: &Path,
     bar: &ProgressBar,
 ) -> Result<Generated, GenerateError> {
-    use crate::sites::{self, TEST_LAYOUTS_FROM};
+    use crate::sites::{self, FINAL_TEST_LAYOUTS_FROM, TEST_LAYOUTS_FROM};
     if request.train == 0 || request.val == 0 || request.test == 0 {
         return Err(GenerateError::NoEpisodes);
     }
-    if request.train + request.val > TEST_LAYOUTS_FROM {
-        return Err(GenerateError::TooManyLayouts { asked: request.train + request.val });
+    if request.train > TEST_LAYOUTS_FROM || request.val > FINAL_TEST_LAYOUTS_FROM - TEST_LAYOUTS_FROM {
+        return Err(GenerateError::TooManyLayouts { asked: request.train.max(request.val) });
     }
     let mut staged = Staged::new(out, "meta.json")?;
     let ranges = [
         [0, request.train],
-        [request.train, request.train + request.val],
-        [TEST_LAYOUTS_FROM, TEST_LAYOUTS_FROM + request.test],
+        [TEST_LAYOUTS_FROM, TEST_LAYOUTS_FROM + request.val],
+        [FINAL_TEST_LAYOUTS_FROM, FINAL_TEST_LAYOUTS_FROM + request.test],
     ];
     bar.set_length(request.train + request.val + request.test);
     bar.set_message("drives");
     let mut families: [std::collections::BTreeMap<&'static str, usize>; 3] = Default::default();
+    let mut calibrated_drives = [0usize; 3];
     let mut dropped = 0;
     let mut splits = Vec::with_capacity(3);
     let mut next_episode = 0u32;
@@ -335,22 +370,10 @@ pub fn generate_sites(
         for layout_id in from..to {
             let drive = sites::draw(layout_id, base);
             *families[k].entry(drive.family.name()).or_default() += 1;
-            let heights: std::collections::BTreeMap<u32, f64> = drive.height_differences_m().into_iter().collect();
-            let events = drive.simulate(site_seed(request.seed, layout_id));
-            let bins = field::bin_drive(
-                &base.binning,
-                drive.lever_arm,
-                &|id| heights.get(&id).copied().unwrap_or(0.0),
-                request.target,
-                &events,
-            )?;
-            let data = bins.dataset;
-            let kept: Vec<usize> = (0..data.shape().episodes)
-                .filter(|&e| data.mask.index_axis(ndarray::Axis(0), e).iter().any(|&m| m != 0))
-                .collect();
-            dropped += data.shape().episodes - kept.len();
-            let mut part = data.select(&kept);
+            let (mut part, empty) = site_episodes(&drive, base, request.seed, request.target)?;
+            dropped += empty;
             part.layout.fill(u32::try_from(layout_id).unwrap_or(u32::MAX));
+            calibrated_drives[k] += usize::from(drive.calibrated);
             for id in part.episode.iter_mut() {
                 *id = next_episode;
                 next_episode += 1;
@@ -375,6 +398,7 @@ pub fn generate_sites(
         splits: SplitShapes { train: splits[0].shape(), val: splits[1].shape(), test: splits[2].shape() },
         split_layouts: ranges,
         families,
+        calibrated_drives,
         empty_episodes_dropped: dropped,
         preset_source,
         preset: base,

@@ -115,6 +115,13 @@ impl AnchorNoise {
         s
     }
 
+    /// Give this anchor a radio's own error: `scale * d + bias_m` (on top of
+    /// its calibration offset; replaces the noise model's radio draw).
+    pub fn add_radio_error(&mut self, bias_m: f64, scale: f64) {
+        self.bias_m += bias_m;
+        self.scale = scale;
+    }
+
     /// Advance by `dt_s` and observe an anchor at true range `d_gt_m`.
     pub fn step(&mut self, model: &NoiseModel, rng: &mut ChaCha8Rng, dt_s: f64, d_gt_m: f64, in_view: bool) -> Draw {
         // 1. LOS noise, AR(1) with correlation time corr_time_s.

@@ -11,6 +11,15 @@
 //! their own rates, range limits and losses; the noise runs from near-clean
 //! (a few centimetres, as good LOS ranges are) to bursty.
 //!
+//! Every radio also has a systematic error of its own, as real ones do
+//! ([`SiteRadio`]): a bias and a scale error drawn from a distribution
+//! ([`RadioDraw`]) that covers what `sim-feeder fit-radio` found in the LIAS
+//! recordings, and a calibration's estimate of them, off by what a
+//! calibration drive leaves. Half the drives are calibrated
+//! ([`SiteDrive::calibrated`]): their ranges reach the denoiser corrected by
+//! that estimate. The radios come from their own stream of the layout id, so
+//! that a site's geometry is what it was before radios had errors.
+//!
 //! Layout ids from [`TEST_LAYOUTS_FROM`] up are the held-out test layouts:
 //! nothing that trains may draw them ([`is_test_layout`]). No site is the
 //! paper's trapezoid: a trapezoid within 20 % of its sides is redrawn.
@@ -34,6 +43,17 @@ pub const TEST_LAYOUTS_FROM: u64 = 1_000_000;
 /// Layout ids from here up are the final test range: scored for reports,
 /// never used for a choice.
 pub const FINAL_TEST_LAYOUTS_FROM: u64 = 2_000_000;
+
+/// The seed one drive is simulated with under the run's `seed`: every
+/// site gets noise streams of its own.
+pub fn site_seed(seed: u64, layout_id: u64) -> u64 {
+    seed.rotate_left(32) ^ layout_id
+}
+
+/// The distance a radio's bias is drawn at, metres: the LIAS fit's
+/// (`presets/radio-lias.toml`, `scale_about_m`), where bias and scale are
+/// least correlated.
+pub const RADIO_BIAS_ABOUT_M: f64 = 4.22;
 
 /// Whether `layout_id` is a held-out test layout.
 pub fn is_test_layout(layout_id: u64) -> bool {
@@ -104,6 +124,76 @@ pub struct SiteCone {
     pub position_m: [f64; 2],
     /// Antenna height above the ground, metres.
     pub height_m: f64,
+    /// Its radio's systematic error.
+    pub radio: SiteRadio,
+}
+
+/// One radio's systematic error: it measures `scale * d + bias_m` (then
+/// noise), and a calibration drive estimated `calibrated_scale` and
+/// `calibrated_bias_m` (`conemap calibrate`'s convention, `d = (r - b) / s`).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct SiteRadio {
+    /// Range scale (1 + the scale error).
+    pub scale: f64,
+    /// Error at zero range, metres.
+    pub bias_m: f64,
+    /// A calibration's estimate of `scale`.
+    pub calibrated_scale: f64,
+    /// A calibration's estimate of `bias_m`.
+    pub calibrated_bias_m: f64,
+    /// Whether a calibration drive fitted this radio (one in eight was not:
+    /// a cone new to the fleet, corrected by the calibration's prior).
+    pub fitted: bool,
+}
+
+/// The distribution a site's radios were drawn from: biases
+/// `N(bias_mean_m, bias_sd_m)` at [`RADIO_BIAS_ABOUT_M`], scale errors
+/// `N(scale_mean, scale_sd)`, and a calibration's errors `N(0,
+/// residual_bias_sd_m)`, `N(0, residual_scale_sd)`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct RadioDraw {
+    /// Mean bias, metres (0 to 0.35; LIAS: +0.18).
+    pub bias_mean_m: f64,
+    /// Spread of the biases, metres (0.02 to 0.12; LIAS: 0.063).
+    pub bias_sd_m: f64,
+    /// Mean scale error (-0.5 to +3 %; LIAS: +1.5 %).
+    pub scale_mean: f64,
+    /// Spread of the scale errors (0 to 2 %; LIAS: 1.2 %).
+    pub scale_sd: f64,
+    /// A calibration's bias error, metres (0.005 to 0.04: the LIAS fits of
+    /// the two runs differ from the authors' by 0.032 m on average).
+    pub residual_bias_sd_m: f64,
+    /// A calibration's scale error (0.05 to 0.8 %: LIAS 0.83 % against the authors').
+    pub residual_scale_sd: f64,
+}
+
+impl RadioDraw {
+    fn draw(rng: &mut ChaCha8Rng) -> Self {
+        Self {
+            bias_mean_m: uniform(rng, 0.0, 0.35),
+            bias_sd_m: uniform(rng, 0.02, 0.12),
+            scale_mean: uniform(rng, -0.005, 0.03),
+            scale_sd: uniform(rng, 0.0, 0.02),
+            residual_bias_sd_m: uniform(rng, 0.005, 0.04),
+            residual_scale_sd: uniform(rng, 0.0005, 0.008),
+        }
+    }
+
+    /// One radio of this kind.
+    fn radio(&self, rng: &mut ChaCha8Rng) -> SiteRadio {
+        let normal = |rng: &mut ChaCha8Rng| -> f64 { rng.sample(rand_distr::StandardNormal) };
+        let k = self.scale_mean + self.scale_sd * normal(rng);
+        let at_about = self.bias_mean_m + self.bias_sd_m * normal(rng);
+        // d + b + k (d - d0) = (1 + k) d + (b - k d0).
+        let (scale, bias_m) = (1.0 + k, at_about - k * RADIO_BIAS_ABOUT_M);
+        SiteRadio {
+            scale,
+            bias_m,
+            calibrated_scale: scale + self.residual_scale_sd * normal(rng),
+            calibrated_bias_m: bias_m + self.residual_bias_sd_m * normal(rng),
+            fitted: rng.random_bool(7.0 / 8.0),
+        }
+    }
 }
 
 /// Where the vehicle heads next.
@@ -132,6 +222,11 @@ pub struct SiteDrive {
     pub lever_arm: LeverArm,
     /// Noise severity in [0, 1]: 0 near-clean, 1 the preset's bursty field noise and more.
     pub severity: f64,
+    /// What the radios' systematic errors were drawn from.
+    pub radios: RadioDraw,
+    /// Whether the drive's ranges are calibrated ([`Self::calibration`])
+    /// before the denoiser in a dataset (half the drives).
+    pub calibrated: bool,
     /// Passes and their speeds, m/s.
     pub pass_speeds_mps: Vec<f64>,
     /// Seconds of driving.
@@ -315,14 +410,25 @@ pub fn draw(layout_id: u64, base: &FieldPreset) -> SiteDrive {
             ids.push(id);
         }
     }
-    let cones: Vec<SiteCone> = site
+    let placed: Vec<([f64; 2], f64)> = site.iter().map(|p| (place(*p), uniform(&mut rng, 0.0, 2.0))).collect();
+    // The radios from a stream of their own: the geometry above keeps its draws.
+    let mut radio_rng = rng_for(layout_id, 0x5174);
+    let radios = RadioDraw::draw(&mut radio_rng);
+    let calibrated = radio_rng.random_bool(0.5);
+    let cones: Vec<SiteCone> = placed
         .iter()
         .zip(&ids)
-        .map(|(p, id)| SiteCone { anchor_id: *id, position_m: place(*p), height_m: uniform(&mut rng, 0.0, 2.0) })
+        .map(|(&(position_m, height_m), id)| SiteCone {
+            anchor_id: *id,
+            position_m,
+            height_m,
+            radio: radios.radio(&mut radio_rng),
+        })
         .collect();
     let scene = Scene {
         frame: LocalFrame::new(origin_lat_lon_deg[0], origin_lat_lon_deg[1]),
         anchors: cones.iter().map(|c| (c.anchor_id, c.position_m, tag_height_m - c.height_m)).collect(),
+        radios: cones.iter().map(|c| (c.radio.bias_m, c.radio.scale)).collect(),
         lever_arm,
         radio,
         pose,
@@ -337,6 +443,8 @@ pub fn draw(layout_id: u64, base: &FieldPreset) -> SiteDrive {
         tag_height_m,
         lever_arm,
         severity,
+        radios,
+        calibrated,
         pass_speeds_mps,
         duration_s,
         scene,
@@ -397,19 +505,23 @@ fn drive_path(start: [f64; 2], waypoints: &[Waypoint], rng: &mut ChaCha8Rng) -> 
 }
 
 impl SiteDrive {
-    /// The drive's raw events under `seed` (noise and radio timing), header
+    /// The drive's raw events under the run's `seed` (noise and radio
+    /// timing, from [`site_seed`]: no two sites share a stream), header
     /// records (origin, true cones) first.
     pub fn simulate(&self, seed: u64) -> Vec<Event> {
+        let seed = site_seed(seed, self.layout_id);
         let mut rng = rng_for(seed, 0);
+        emit(&self.scene, &mut rng, seed, self.duration_s, |t_s| self.antenna_at(t_s))
+    }
+
+    /// The GNSS antenna's position and navigation heading `t_s` seconds in.
+    fn antenna_at(&self, t_s: f64) -> ([f64; 2], f64) {
         let path = &self.path;
-        let at = |t_s: f64| {
-            let k = ((t_s / DT_S).floor().max(0.0) as usize).min(path.len() - 2);
-            let f = (t_s / DT_S - k as f64).clamp(0.0, 1.0);
-            let ((a, ha), (b, hb)) = (path[k], path[k + 1]);
-            let h = ha + f * formats::frame::angle_diff_rad(ha, hb);
-            ([a[0] + f * (b[0] - a[0]), a[1] + f * (b[1] - a[1])], h.rem_euclid(std::f64::consts::TAU))
-        };
-        emit(&self.scene, &mut rng, seed, self.duration_s, at)
+        let k = ((t_s / DT_S).floor().max(0.0) as usize).min(path.len() - 2);
+        let f = (t_s / DT_S - k as f64).clamp(0.0, 1.0);
+        let ((a, ha), (b, hb)) = (path[k], path[k + 1]);
+        let h = ha + f * formats::frame::angle_diff_rad(ha, hb);
+        ([a[0] + f * (b[0] - a[0]), a[1] + f * (b[1] - a[1])], h.rem_euclid(std::f64::consts::TAU))
     }
 
     /// The same drive with cones moved, as a crew moves them between
@@ -439,6 +551,63 @@ impl SiteDrive {
                 (c.anchor_id, lat, lon)
             })
             .collect()
+    }
+
+    /// What a calibration drive past these cones would have written
+    /// (`conemap calibrate`): each radio's estimate, and a prior of the
+    /// radio kind's typical error for radios without one.
+    pub fn calibration(&self) -> calibration::Calibration {
+        let r = &self.radios;
+        let prior = calibration::file::Prior {
+            bias_m: r.bias_mean_m - r.scale_mean * RADIO_BIAS_ABOUT_M,
+            scale: 1.0 + r.scale_mean,
+            bias_sd_m: r.bias_sd_m,
+            scale_sd: r.scale_sd,
+            anchors: self.cones.len() as u64,
+        };
+        let anchors = self
+            .cones
+            .iter()
+            .filter(|c| c.radio.fitted)
+            .map(|c| calibration::file::AnchorFit {
+                id: c.anchor_id,
+                bias_m: c.radio.calibrated_bias_m,
+                scale: c.radio.calibrated_scale,
+                bias_se_m: r.residual_bias_sd_m,
+                scale_se: r.residual_scale_sd,
+                ranges: 1000,
+                residual_mad_m: 0.0,
+            })
+            .collect();
+        calibration::Calibration::new(vec![format!("simulated site {}", self.layout_id)], Some(prior), anchors)
+    }
+
+    /// The drive's events as the denoiser sees them under `seed`: a
+    /// calibrated drive's ranges corrected by [`Self::calibration`] (as
+    /// `conemap run --calibration` corrects them), an uncalibrated one's as
+    /// measured.
+    pub fn simulate_as_seen(&self, seed: u64) -> Vec<Event> {
+        let mut events = self.simulate(seed);
+        if self.calibrated {
+            let calibration = self.calibration();
+            let mut corrector = calibration::Corrector::new(Some(&calibration));
+            for e in &mut events {
+                if let Event::Range { anchor_id, range_m, .. } = e {
+                    *range_m = corrector.correct(*anchor_id, *range_m).0;
+                }
+            }
+        }
+        events
+    }
+
+    /// The same drive with radios that have no systematic error.
+    pub fn without_radio_error(mut self) -> Self {
+        for c in &mut self.cones {
+            c.radio =
+                SiteRadio { scale: 1.0, bias_m: 0.0, calibrated_scale: 1.0, calibrated_bias_m: 0.0, fitted: true };
+        }
+        self.scene.radios.clear();
+        self
     }
 
     /// Height of the tag's antenna above each cone's, by radio id.
@@ -540,6 +709,8 @@ mod tests {
     #[test]
     fn a_near_clean_drive_s_ranges_are_good_where_they_were_measured_not_at_the_close() {
         let (layout, d) = (0..100).map(|id| (id, draw(id, &base()))).find(|(_, d)| d.severity < 0.05).unwrap();
+        // Without its radios' own errors (tested below): the noise alone.
+        let d = d.without_radio_error();
         let heights: std::collections::BTreeMap<u32, f64> = d.height_differences_m().into_iter().collect();
         let events = d.simulate(1);
         let mae = |target| {
@@ -590,5 +761,89 @@ mod tests {
             moved += usize::from(at != pose);
         }
         assert!(checked > 100 && moved * 2 > checked, "{moved} of {checked} ranges measured off the bin's pose");
+    }
+
+    /// Each radio's `(true slant range, measured range)` pairs in `events`.
+    fn ranges_against_truth(d: &SiteDrive, events: &[Event]) -> std::collections::BTreeMap<u32, (Vec<f64>, Vec<f64>)> {
+        let dz: std::collections::BTreeMap<u32, f64> = d.height_differences_m().into_iter().collect();
+        let mut pairs: std::collections::BTreeMap<u32, (Vec<f64>, Vec<f64>)> = Default::default();
+        for e in events {
+            let Event::Range { t_nanos, anchor_id, range_m, .. } = *e else { continue };
+            let (antenna, heading) = d.antenna_at(t_nanos as f64 / 1e9);
+            let tag = d.lever_arm.tag_from_antenna(antenna, heading);
+            let cone = d.cones.iter().find(|c| c.anchor_id == anchor_id).expect("a cone of the site");
+            let truth = formats::range::planar_m(tag, cone.position_m).hypot(dz[&anchor_id]);
+            let p = pairs.entry(anchor_id).or_default();
+            p.0.push(truth);
+            p.1.push(f64::from(range_m));
+        }
+        pairs
+    }
+
+    #[test]
+    fn radios_carry_the_error_they_were_drawn_with_and_the_draws_cover_the_lias_fit() {
+        let draws: Vec<SiteDrive> = (0..200).map(|id| draw(id, &base())).collect();
+        let span = |f: fn(&RadioDraw) -> f64| {
+            draws
+                .iter()
+                .map(|d| f(&d.radios))
+                .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| (lo.min(v), hi.max(v)))
+        };
+        // presets/radio-lias.toml: bias +0.182 m (sd 0.063), scale +1.47 % (sd 1.18 %).
+        for (name, (lo, hi), fitted) in [
+            ("bias mean", span(|r| r.bias_mean_m), 0.182),
+            ("bias sd", span(|r| r.bias_sd_m), 0.063),
+            ("scale mean", span(|r| r.scale_mean), 0.0147),
+            ("scale sd", span(|r| r.scale_sd), 0.0118),
+        ] {
+            assert!(lo < 0.7 * fitted && hi > 1.3 * fitted, "{name}: drawn {lo}..{hi}, LIAS {fitted}");
+        }
+        let calibrated = draws.iter().filter(|d| d.calibrated).count();
+        assert!((70..=130).contains(&calibrated), "{calibrated} of 200 calibrated");
+        // The geometry is the layout's whatever its radios: the same as a
+        // drive without them, and the radios' own stream gives the errors.
+        assert_eq!(draws[3].cones[0].position_m, draw(3, &base()).without_radio_error().cones[0].position_m);
+
+        // A near-clean drive's ranges against the truth: each radio's line is the one it was drawn with.
+        let d = draws.iter().find(|d| d.severity < 0.05 && d.radios.scale_sd > 0.005).expect("a near-clean drive");
+        let pairs = ranges_against_truth(d, &d.simulate(1));
+        for c in &d.cones {
+            let (x, y) = &pairs[&c.anchor_id];
+            let fit = calibration::fit::huber_line(x, y, None);
+            let (bias, scale) = (c.radio.bias_m, c.radio.scale);
+            assert!(
+                (fit.bias_m - bias).abs() < 0.04 && (fit.scale - scale).abs() < 0.004,
+                "cone {}: fitted bias {} scale {}, drawn {bias} {scale}",
+                c.anchor_id,
+                fit.bias_m,
+                fit.scale
+            );
+        }
+    }
+
+    #[test]
+    fn a_calibrated_drive_is_seen_with_what_its_calibration_leaves() {
+        let d = (0..200)
+            .map(|id| draw(id, &base()))
+            .find(|d| d.calibrated && d.severity < 0.05 && d.radios.bias_mean_m > 0.15)
+            .expect("one");
+        let calibration = d.calibration();
+        calibration.check("simulated").expect("a valid calibration");
+        let fitted = d.cones.iter().filter(|c| c.radio.fitted).count();
+        assert_eq!(calibration.anchors.len(), fitted);
+        let median_error = |events: &[Event]| {
+            let pairs = ranges_against_truth(&d, events);
+            let errors: Vec<f64> = pairs.values().flat_map(|(x, y)| x.iter().zip(y).map(|(t, r)| r - t)).collect();
+            formats::stats::median(&errors)
+        };
+        let (measured, seen) = (median_error(&d.simulate(1)), median_error(&d.simulate_as_seen(1)));
+        assert!(measured > 0.1, "measured ranges carry the radios' bias: {measured}");
+        assert!(seen.abs() < 0.5 * measured, "the calibrated ranges: {seen} against {measured} as measured");
+        // An uncalibrated drive is seen as measured.
+        let u = (0..200).map(|id| draw(id, &base())).find(|d| !d.calibrated).expect("one");
+        assert_eq!(u.simulate_as_seen(2), u.simulate(2));
+        // Every site its own noise: the same run seed, different streams.
+        assert_ne!(site_seed(1, 5), site_seed(1, 6));
+        assert_ne!(site_seed(1, 5), site_seed(2, 5));
     }
 }

@@ -98,7 +98,8 @@ for d in sys.argv[1:]:
         want = {"pose": (np.float32, (E, T, 2)), "d_obs": (np.float32, (E, T, N)), "mask": (np.uint8, (E, T, N)),
                 "d_gt": (np.float32, (E, T, N)), "nlos": (np.uint8, (E, T, N)), "burst": (np.uint8, (E, T, N)),
                 "anchors": (np.float32, (E, N, 2)), "slot_valid": (np.uint8, (E, N)), "n_anchors": (np.uint8, (E,)),
-                "layout": (np.uint32, (E,)), "episode": (np.uint32, (E,)), "height": (np.float32, (E, N))}
+                "layout": (np.uint32, (E,)), "episode": (np.uint32, (E,)), "height": (np.float32, (E, N)),
+                "calibrated": (np.uint8, (E, N))}
         for name, (dtype, shape) in want.items():
             assert z[name].dtype == dtype and z[name].shape == shape, (name, z[name].dtype, z[name].shape)
         valid = z["slot_valid"].astype(bool)

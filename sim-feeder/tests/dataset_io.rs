@@ -79,7 +79,7 @@ fn broken_data_is_named() {
 #[test]
 fn a_sites_dataset_splits_by_layout_id_and_its_truth_is_the_slant_range() {
     use sim_feeder::generate::{SitesRequest, generate_sites};
-    use sim_feeder::sites::is_test_layout;
+    use sim_feeder::sites::{FINAL_TEST_LAYOUTS_FROM, TEST_LAYOUTS_FROM};
     let base = sim_feeder::preset::FieldPreset::builtin().expect("preset");
     let request = SitesRequest { train: 3, val: 1, test: 2, seed: 5, target: formats::RangeTarget::Close };
     let (dir, again) = (temp("sites"), temp("sites-again"));
@@ -91,8 +91,34 @@ fn a_sites_dataset_splits_by_layout_id_and_its_truth_is_the_slant_range() {
     assert_eq!(generated.sizes, [train.shape().episodes, val.shape().episodes, test.shape().episodes]);
     let layouts = |d: &Dataset| d.layout.iter().map(|&l| u64::from(l)).collect::<std::collections::BTreeSet<u64>>();
     assert_eq!(layouts(&train), (0..3).collect(), "every train layout has episodes");
-    assert_eq!(layouts(&val), [3].into());
-    assert!(layouts(&test).iter().all(|&l| is_test_layout(l)) && layouts(&test).len() == 2, "{:?}", layouts(&test));
+    assert_eq!(layouts(&val), [TEST_LAYOUTS_FROM].into(), "validation from the validation range");
+    assert_eq!(
+        layouts(&test),
+        (FINAL_TEST_LAYOUTS_FROM..FINAL_TEST_LAYOUTS_FROM + 2).collect(),
+        "test from the test range"
+    );
+    // Half the drives are calibrated: their slots say so, the others' do not.
+    let meta: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.join("meta.json")).expect("meta")).expect("json");
+    let calibrated_drives: u64 =
+        meta["calibrated_drives"].as_array().expect("counts").iter().filter_map(|v| v.as_u64()).sum();
+    let calibrated_layouts: std::collections::BTreeSet<u64> = [&train, &val, &test]
+        .iter()
+        .flat_map(|d| {
+            (0..d.shape().episodes)
+                .filter(|&e| d.calibrated.row(e).iter().any(|&c| c == 1))
+                .map(|e| u64::from(d.layout[e]))
+        })
+        .collect();
+    assert_eq!(calibrated_layouts.len() as u64, calibrated_drives);
+    for d in [&train, &val, &test] {
+        for e in 0..d.shape().episodes {
+            let drive = sim_feeder::sites::draw(u64::from(d.layout[e]), &base);
+            let want =
+                if drive.calibrated { d.slot_valid.row(e).to_owned() } else { ndarray::Array1::zeros(d.shape().slots) };
+            assert_eq!(d.calibrated.row(e), want, "episode {e} of layout {}", d.layout[e]);
+        }
+    }
     // Slant truth: d_gt^2 = |pose - anchor|^2 + height^2, and the heights are the drives'.
     let mut heights = std::collections::BTreeSet::new();
     for d in [&train, &val, &test] {
@@ -115,10 +141,10 @@ fn a_sites_dataset_splits_by_layout_id_and_its_truth_is_the_slant_range() {
     for name in ["train.npz", "val.npz", "test.npz", "meta.json"] {
         assert_eq!(std::fs::read(dir.join(name)).ok(), std::fs::read(again.join(name)).ok(), "{name}");
     }
-    let err = generate_sites(&base, "b", SitesRequest { train: 999_999, val: 2, ..request }, &temp("x"), &bar)
-        .expect_err("into the test ids")
+    let err = generate_sites(&base, "b", SitesRequest { train: 1_000_001, val: 2, ..request }, &temp("x"), &bar)
+        .expect_err("into the validation ids")
         .to_string();
-    assert!(err.contains("held-out test ids"), "{err}");
+    assert!(err.contains("past their id range"), "{err}");
     for d in [dir, again] {
         std::fs::remove_dir_all(d).expect("cleanup");
     }

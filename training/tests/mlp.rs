@@ -56,6 +56,7 @@ fn small(with_pose: bool) -> MlpConfig {
 
 fn episode(data: &Dataset, e: usize) -> EpisodeInput<'_> {
     EpisodeInput {
+        calibrated: None,
         pose: data.pose.index_axis(Axis(0), e),
         d_obs: data.d_obs.index_axis(Axis(0), e),
         mask: data.mask.index_axis(Axis(0), e),
@@ -201,6 +202,7 @@ fn fewer_slots_read_as_unobserved_and_extra_slots_are_zero() {
     let narrow_mask = data.mask.index_axis(Axis(0), 0).slice_move(ndarray::s![.., ..5]).to_owned();
     let valid = data.slot_valid.index_axis(Axis(0), 0).slice_move(ndarray::s![..5]).to_owned();
     let input = EpisodeInput {
+        calibrated: None,
         pose: data.pose.index_axis(Axis(0), 0),
         d_obs: narrow.view(),
         mask: narrow_mask.view(),
@@ -218,6 +220,7 @@ fn fewer_slots_read_as_unobserved_and_extra_slots_are_zero() {
     wide_mask.column_mut(6).fill(1);
     let valid = ndarray::Array1::<u8>::ones(7);
     let input = EpisodeInput {
+        calibrated: None,
         pose: data.pose.index_axis(Axis(0), 0),
         d_obs: wide_obs.view(),
         mask: wide_mask.view(),

@@ -37,6 +37,7 @@ fn two_stage_training_beats_the_raw_input() {
             target: Default::default(),
             range_step: false,
             uncertainty: false,
+            calibration_input: false,
         },
         stage1_epochs: 1,
         stage2_epochs: 6,
@@ -218,7 +219,8 @@ fn the_uncertainty_output_learns_the_scale_of_the_errors() {
     let coverage = |net: &ProposedNet| -> (f64, f64) {
         let pose = PoseEncoding::Absolute.encode_episodes(val.pose.view());
         let mask = val.mask.mapv(f32::from);
-        let (d_hat, log_var) = net.denoise_with_log_var(pose.view(), val.d_obs.view(), mask.view(), &Device::flex());
+        let (d_hat, log_var) =
+            net.denoise_with_log_var(pose.view(), val.d_obs.view(), mask.view(), None, &Device::flex());
         let log_var = log_var.expect("the network has the output");
         let (mut n, mut one, mut two) = (0.0f64, 0.0f64, 0.0f64);
         for (((&m, &s), &d), &g) in val.mask.iter().zip(&log_var).zip(&d_hat).zip(&val.d_gt) {

@@ -390,6 +390,7 @@ fn main() -> anyhow::Result<()> {
         target: Default::default(),
         range_step: false,
         uncertainty: a.uncertainty,
+        calibration_input: false,
     };
     // The decoder question: both variants on the challenging regime.
     let mut variants = Vec::new();

@@ -235,6 +235,12 @@ impl Calibration {
     pub fn anchor(&self, id: u32) -> Option<&AnchorFit> {
         self.anchors.iter().find(|a| a.id == id)
     }
+
+    /// Whether anchor `id`'s ranges are corrected: by its own fit, or by
+    /// the prior where it has none ([`crate::Corrector`]).
+    pub fn corrects(&self, id: u32) -> bool {
+        self.prior.is_some() || self.anchor(id).is_some()
+    }
 }
 
 #[cfg(test)]

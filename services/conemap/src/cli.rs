@@ -449,6 +449,7 @@ fn plan(args: &RunArgs) -> anyhow::Result<RunPlan> {
     if let Some(c) = &mut p.calibration {
         c.file = std::path::absolute(&c.file)?;
         p.ingest.calibration = Some(c.file.clone());
+        p.denoiser.calibration = Some(c.file.clone());
     }
     if let Some(endpoint) = &args.fleet {
         p.fleet = Some(true);

@@ -20,7 +20,7 @@ use clap::Parser;
 use formats::eventlog::{Event, to_text};
 use mapper_service::online::Ranges;
 use serde::Serialize;
-use sim_feeder::sites::{self, NEAR_CLEAN_SEVERITY, TEST_LAYOUTS_FROM};
+use sim_feeder::sites::{self, FINAL_TEST_LAYOUTS_FROM, NEAR_CLEAN_SEVERITY, TEST_LAYOUTS_FROM};
 
 use crate::range_error::RangeError;
 
@@ -30,10 +30,12 @@ pub struct EvalDrivesArgs {
     /// Simulated held-out sites to drive (layout ids from --first-layout on).
     #[arg(long, default_value_t = 0)]
     sites: u64,
-    /// First layout id (held-out ids start at 1000000).
-    #[arg(long, default_value_t = TEST_LAYOUTS_FROM)]
+    /// First layout id: the test range (from 2000000, scored for reports)
+    /// by default; the validation range (1000000..2000000) is where
+    /// choices are made.
+    #[arg(long, default_value_t = FINAL_TEST_LAYOUTS_FROM)]
     first_layout: u64,
-    /// Seed of the drives' noise and radio timing.
+    /// Seed of the drives' noise and radio timing (each site's own from it and its layout id).
     #[arg(long, default_value_t = 1)]
     seed: u64,
     /// A recorded raw event log to evaluate (repeat for several; each needs a --truth).
@@ -46,9 +48,14 @@ pub struct EvalDrivesArgs {
     /// Where the recorded drives' tag sat (the simulated ones know theirs).
     #[command(flatten)]
     geometry: crate::calibrate::GeometryArgs,
-    /// Methods (comma-separated).
+    /// Methods (comma-separated); `NAME@DIR` runs NAME with the model in
+    /// DIR (`proposed@models/proposed-sites-step-h64`: an earlier model
+    /// beside the shipped one), shown as NAME@ and DIR's last component.
     #[arg(long, default_value = "raw,proposed", value_delimiter = ',')]
     methods: Vec<String>,
+    /// Also map every drive with all heights taken as equal (the planar model).
+    #[arg(long)]
+    planar: bool,
     /// Mapper losses (comma-separated).
     #[arg(long, default_value = "squared,huber", value_delimiter = ',')]
     losses: Vec<mapper::Loss>,
@@ -68,9 +75,17 @@ pub struct EvalDrivesArgs {
     /// rows, uncalibrated and calibrated.
     #[arg(long)]
     calibration: Vec<PathBuf>,
-    /// Also map every drive as if the heights were unknown (planar model),
-    /// and with the tag height off by this much (metres; repeat), to show
-    /// what a wrong height costs.
+    /// Also replay every simulated site calibrated: with the calibration a
+    /// drive past its cones would have given (each radio's fit, off by the
+    /// site's drawn calibration error, and its radio kind's prior).
+    #[arg(long)]
+    calibrated_sites: bool,
+    /// Also map every drive with the lever arm's forward offset off by this
+    /// much (metres; repeat), to show what a wrong lever arm costs.
+    #[arg(long)]
+    lever_arm_error_m: Vec<f64>,
+    /// Also map every drive with the tag height off by this much (metres;
+    /// repeat), to show what a wrong height costs.
     #[arg(long)]
     height_error_m: Vec<f64>,
     /// Replay speed against sensor time (the live mapper's cost grows with
@@ -89,6 +104,23 @@ pub struct EvalDrivesArgs {
     /// Output directory.
     #[arg(long, default_value = "out/eval-drives")]
     out: PathBuf,
+}
+
+/// The iceoryx2 instance of one replay: unique per evaluation process,
+/// drive and variant, and at most 64 bytes (iceoryx2's limit), with the
+/// variant's label shortened to a hash of it where the whole would be longer.
+fn instance_name(pid: u32, drive: &str, label: &str) -> String {
+    const MAX: usize = 64;
+    let clean = |s: &str| -> String { s.chars().map(|c| if c.is_ascii_alphanumeric() { c } else { '-' }).collect() };
+    let full = clean(&format!("evd-{pid}-{drive}-{label}"));
+    if full.len() <= MAX {
+        return full;
+    }
+    // FNV-1a: stable, and enough to tell one run's variants apart.
+    let hash = label.bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3));
+    let mut short = clean(&format!("evd-{pid}-{drive}"));
+    short.truncate(MAX - 17);
+    format!("{short}-{hash:016x}")
 }
 
 /// One drive made ready: its log (truth in the header) and heights.
@@ -129,6 +161,9 @@ pub struct Run {
     /// Whether the replay applied the drive's range calibration.
     #[serde(default)]
     pub calibrated: bool,
+    /// Lever arm error (forward) the mapper was given, metres (`None`: the true one).
+    #[serde(default)]
+    pub lever_arm_error_m: Option<f64>,
     /// Error of every true cone, metres (`None`: not localised).
     pub cone_errors_m: Vec<Option<f64>>,
     /// Polygon IoU against the true work zone.
@@ -176,6 +211,10 @@ pub struct Row {
 fn variant(r: &Run) -> String {
     let ranges = if r.ranges == Ranges::Denoised.to_string() { String::new() } else { format!(" / {}", r.ranges) };
     let ranges = if r.calibrated { format!("{ranges} / calibrated") } else { ranges };
+    let ranges = match r.lever_arm_error_m {
+        Some(e) => format!("{ranges} / lever arm {e:+} m"),
+        None => ranges,
+    };
     match r.height_error_m {
         None => format!("{} / {}{ranges}", r.method, r.loss),
         Some(h) if h.is_nan() => format!("{} / {}{ranges} / planar", r.method, r.loss),
@@ -259,9 +298,7 @@ fn versus_raw(runs: &[Run]) -> Vec<VersusRaw> {
         variants.dedup();
         for v in variants.iter().filter(|v| !v.starts_with("raw ")) {
             let Some(sample) = runs.iter().filter(of).find(|r| &variant(r) == v) else { continue };
-            if sample.height_error_m.is_some() {
-                continue;
-            }
+            // Against raw ranges with the same geometry error and calibration.
             let raw_name =
                 variant(&Run { method: "raw".into(), ranges: Ranges::Denoised.to_string(), ..sample.clone() });
             // Drives that have both replays, paired by drive.
@@ -359,6 +396,13 @@ fn simulated(args: &EvalDrivesArgs, dir: &Path) -> anyhow::Result<Vec<Drive>> {
         formats::staged::write_atomically(&log, to_text(&site.simulate(args.seed)).as_bytes())?;
         formats::staged::write_atomically(&at.join("site.json"), serde_json::to_string_pretty(&site)?.as_bytes())?;
         let truth = crate::summary::anchors_in_log(&log)?;
+        let calibration = if args.calibrated_sites {
+            let file = at.join("calibration.toml");
+            formats::staged::write_atomically(&file, site.calibration().to_toml().as_bytes())?;
+            Some(file)
+        } else {
+            (args.calibration.len() == 1).then(|| args.calibration[0].clone())
+        };
         drives.push(Drive {
             name,
             family: site.family.name().into(),
@@ -368,7 +412,7 @@ fn simulated(args: &EvalDrivesArgs, dir: &Path) -> anyhow::Result<Vec<Drive>> {
             tag_height_m: site.tag_height_m,
             cone_heights_m: site.cones.iter().map(|c| (c.anchor_id, c.height_m)).collect(),
             truth,
-            calibration: (args.calibration.len() == 1).then(|| args.calibration[0].clone()),
+            calibration,
         });
     }
     Ok(drives)
@@ -427,15 +471,22 @@ fn recorded(args: &EvalDrivesArgs, dir: &Path) -> anyhow::Result<Vec<Drive>> {
 /// Replay `drive` once with `method`, `loss` and the tag height off by
 /// `height_error_m` (NaN: every height equal, the planar model).
 fn replay(args: &EvalDrivesArgs, drive: &Drive, v: &Variant, dir: &Path) -> anyhow::Result<Run> {
-    let Variant { method, loss, ranges, height_error_m, calibrated } = v.clone();
-    let method = method.as_str();
+    let Variant { method, loss, ranges, height_error_m, calibrated, lever_arm_error_m } = v.clone();
+    let (method, model) = method_and_model(&method);
+    let shown = shown_method(&v.method);
+    let shown = shown.as_str();
     let suffix = if ranges == Ranges::Denoised { String::new() } else { format!("-{ranges}") };
     let suffix = if calibrated { format!("{suffix}-calibrated") } else { suffix };
-    let label = match height_error_m {
-        None => format!("{method}-{loss}{suffix}"),
-        Some(h) if h.is_nan() => format!("{method}-{loss}{suffix}-planar"),
-        Some(h) => format!("{method}-{loss}{suffix}-height{h:+}"),
+    let suffix = match lever_arm_error_m {
+        Some(e) => format!("{suffix}-lever{e:+}"),
+        None => suffix,
     };
+    let label = match height_error_m {
+        None => format!("{shown}-{loss}{suffix}"),
+        Some(h) if h.is_nan() => format!("{shown}-{loss}{suffix}-planar"),
+        Some(h) => format!("{shown}-{loss}{suffix}-height{h:+}"),
+    };
+    let label: String = label.chars().map(|c| if c == '@' { '_' } else { c }).collect();
     let out = dir.join(&drive.name).join(&label);
     let heights = if height_error_m.is_some_and(f64::is_nan) {
         mapper_service::online::Heights::default()
@@ -459,7 +510,10 @@ fn replay(args: &EvalDrivesArgs, drive: &Drive, v: &Variant, dir: &Path) -> anyh
     let config = out.join("pipeline.toml");
     let mut toml = format!(
         "[binner.lever_arm]\nforward_m = {:?}\nright_m = {:?}\n\n[mapper.heights]\ntag_m = {:?}\ncone_m = {:?}\n\n[mapper.heights.cones_m]\n",
-        drive.lever_arm.forward_m, drive.lever_arm.right_m, heights.tag_m, heights.cone_m
+        drive.lever_arm.forward_m + lever_arm_error_m.unwrap_or(0.0),
+        drive.lever_arm.right_m,
+        heights.tag_m,
+        heights.cone_m
     );
     for (id, h) in &heights.cones_m {
         let _ = writeln!(toml, "{id} = {h:?}");
@@ -474,12 +528,9 @@ fn replay(args: &EvalDrivesArgs, drive: &Drive, v: &Variant, dir: &Path) -> anyh
     if let Some(margin) = args.best_fit_margin {
         cmd.args(["--best-fit-margin", &margin.to_string()]);
     }
-    let instance: String = format!("evd-{}-{}-{label}", std::process::id(), drive.name)
-        .chars()
-        .map(|c| if c.is_ascii_alphanumeric() { c } else { '-' })
-        .collect();
+    let instance = instance_name(std::process::id(), &drive.name, &label);
     cmd.args(["--instance", &instance]);
-    if let Some(model) = &args.model {
+    if let Some(model) = model.map(Path::new).or(args.model.as_deref()) {
         cmd.arg("--model").arg(model);
     }
     if calibrated {
@@ -495,6 +546,25 @@ fn replay(args: &EvalDrivesArgs, drive: &Drive, v: &Variant, dir: &Path) -> anyh
         bail!("{} {label}: conemap run failed (see {})", drive.name, out.join("run.log").display());
     }
     score(drive, v, &out)
+}
+
+/// A `--methods` entry's method and model directory (`NAME@DIR`).
+fn method_and_model(spec: &str) -> (&str, Option<&str>) {
+    match spec.split_once('@') {
+        Some((name, dir)) => (name, Some(dir)),
+        None => (spec, None),
+    }
+}
+
+/// How a `--methods` entry is shown: `NAME`, or `NAME@` and its model directory's last component.
+fn shown_method(spec: &str) -> String {
+    match method_and_model(spec) {
+        (name, Some(dir)) => {
+            let last = Path::new(dir).file_name().map_or_else(|| dir.to_string(), |f| f.to_string_lossy().into_owned());
+            format!("{name}@{last}")
+        }
+        (name, None) => name.to_string(),
+    }
 }
 
 /// The figures of a finished replay in `out`.
@@ -518,11 +588,12 @@ fn score(drive: &Drive, v: &Variant, out: &Path) -> anyhow::Result<Run> {
         drive: drive.name.clone(),
         family: drive.family.clone(),
         noise: drive.noise.into(),
-        method: v.method.clone(),
+        method: shown_method(&v.method),
         loss: v.loss.to_string(),
         ranges: v.ranges.to_string(),
         height_error_m: v.height_error_m,
         calibrated: v.calibrated,
+        lever_arm_error_m: v.lever_arm_error_m,
         cone_errors_m,
         iou: summary["polygon_iou"].as_f64(),
         range_error,
@@ -536,7 +607,7 @@ fn render(args: &EvalDrivesArgs, rows: &[Row], versus: &[VersusRaw]) -> String {
     let mut command = String::new();
     if args.sites > 0 {
         let _ = write!(command, " --sites {} --seed {}", args.sites, args.seed);
-        if args.first_layout != TEST_LAYOUTS_FROM {
+        if args.first_layout != FINAL_TEST_LAYOUTS_FROM {
             let _ = write!(command, " --first-layout {}", args.first_layout);
         }
     }
@@ -563,14 +634,24 @@ fn render(args: &EvalDrivesArgs, rows: &[Row], versus: &[VersusRaw]) -> String {
     for h in &args.height_error_m {
         let _ = write!(command, " --height-error-m {h}");
     }
+    if args.planar {
+        command.push_str(" --planar");
+    }
+    for e in &args.lever_arm_error_m {
+        let _ = write!(command, " --lever-arm-error-m {e}");
+    }
+    if args.calibrated_sites {
+        command.push_str(" --calibrated-sites");
+    }
     for c in &args.calibration {
         let _ = write!(command, " --calibration {}", c.display());
     }
     let _ = writeln!(
         s,
         "# Drives the models never saw\n\nWritten by `conemap eval-drives{command}`: every method through the live \
-         pipeline (`conemap run --replay`), on {} held-out simulated sites (layout ids {}..{}, none seen in \
-         training: training draws ids below {TEST_LAYOUTS_FROM}) and {} recorded drives. Cone error: the \
+         pipeline (`conemap run --replay`), on {} held-out simulated sites (layout ids {}..{}, the {} range; none seen in \
+         training: training draws ids below {TEST_LAYOUTS_FROM}; every radio with a systematic error of its own, \
+         uncalibrated unless a row says calibrated) and {} recorded drives. Cone error: the \
          distance of each localised cone from its true (or surveyed) place; IoU: the work-zone polygon's; \
          range MSE/MAE/bias (mean signed error, positive: too long): the ranges the mapper was given (the method's output; raw ranges for `raw`) against \
          the slant reference, the 3D distance from the tag where each was solved to the true cone, at the \
@@ -579,6 +660,11 @@ fn render(args: &EvalDrivesArgs, rows: &[Row], versus: &[VersusRaw]) -> String {
         args.sites,
         args.first_layout,
         args.first_layout + args.sites,
+        if args.first_layout >= FINAL_TEST_LAYOUTS_FROM {
+            "test (scored for reports, never used for a choice)"
+        } else {
+            "validation (where choices are made)"
+        },
         args.log.len()
     );
     let mut family = String::new();
@@ -612,11 +698,13 @@ fn render(args: &EvalDrivesArgs, rows: &[Row], versus: &[VersusRaw]) -> String {
         "\n## Against raw ranges\n\nEach variant's median cone error over raw ranges' (same loss and calibration) on the same drives; the interval resamples drives, both methods' replays of each drawn drive together (1000 resamples).\n\n| family | variant | over | drives | ratio (95 % CI) |\n|---|---|---|---|---|"
     );
     for v in versus {
-        let _ = writeln!(
-            s,
-            "| {} | {} | {} | {} | {:.2} ({:.2}-{:.2}) |",
-            v.family, v.variant, v.raw, v.drives, v.ratio, v.ratio_ci[0], v.ratio_ci[1]
-        );
+        // One drive has no interval to resample.
+        let ci = if v.ratio_ci.iter().all(|c| c.is_finite()) {
+            format!(" ({:.2}-{:.2})", v.ratio_ci[0], v.ratio_ci[1])
+        } else {
+            String::new()
+        };
+        let _ = writeln!(s, "| {} | {} | {} | {} | {:.2}{ci} |", v.family, v.variant, v.raw, v.drives, v.ratio);
     }
     s
 }
@@ -631,6 +719,8 @@ struct Variant {
     height_error_m: Option<f64>,
     /// Apply the drive's calibration.
     calibrated: bool,
+    /// Lever arm error (forward) the mapper is given, metres.
+    lever_arm_error_m: Option<f64>,
 }
 
 /// Run the evaluation; writes `OUT/runs.json`, `OUT/report.json` and `OUT/report.md`.
@@ -645,35 +735,51 @@ pub fn run(args: &EvalDrivesArgs) -> anyhow::Result<Vec<Row>> {
     let mut variants: Vec<Variant> = Vec::new();
     for method in &args.methods {
         for &loss in &args.losses {
-            for &ranges in &args.ranges {
-                // Raw ranges are the denoised ones of `raw`: best-fit would repeat the run.
-                if ranges == Ranges::Denoised || method != "raw" {
-                    variants.push(Variant {
-                        method: method.clone(),
-                        loss,
-                        ranges,
-                        height_error_m: None,
-                        calibrated: false,
-                    });
-                }
+            // Raw ranges are the denoised ones of `raw` (best-fit would
+            // repeat the run): raw gets that one row whatever --ranges says.
+            let ranges: &[Ranges] = if method == "raw" { &[Ranges::Denoised] } else { &args.ranges };
+            for &ranges in ranges {
+                variants.push(Variant {
+                    method: method.clone(),
+                    loss,
+                    ranges,
+                    height_error_m: None,
+                    calibrated: false,
+                    lever_arm_error_m: None,
+                });
             }
         }
     }
-    if !args.height_error_m.is_empty() {
-        let first = Variant {
-            method: args.methods[0].clone(),
+    // The geometry a user really has, for each method's headline variant
+    // (its first loss, best-fit ranges for a learned method).
+    let headline: Vec<Variant> = args
+        .methods
+        .iter()
+        .map(|m| Variant {
+            method: m.clone(),
             loss: args.losses[0],
-            ranges: Ranges::Denoised,
-            height_error_m: Some(f64::NAN),
+            ranges: if m == "raw" || !args.ranges.contains(&Ranges::BestFit) {
+                Ranges::Denoised
+            } else {
+                Ranges::BestFit
+            },
+            height_error_m: None,
             calibrated: false,
-        };
+            lever_arm_error_m: None,
+        })
+        .collect();
+    for first in &headline {
         variants.extend(args.height_error_m.iter().map(|h| Variant { height_error_m: Some(*h), ..first.clone() }));
-        variants.push(first);
+        if args.planar {
+            variants.push(Variant { height_error_m: Some(f64::NAN), ..first.clone() });
+        }
+        variants
+            .extend(args.lever_arm_error_m.iter().map(|e| Variant { lever_arm_error_m: Some(*e), ..first.clone() }));
     }
-    if !args.calibration.is_empty() {
+    if !args.calibration.is_empty() || args.calibrated_sites {
         let calibrated: Vec<Variant> = variants
             .iter()
-            .filter(|v| v.height_error_m.is_none())
+            .filter(|v| v.height_error_m.is_none() && v.lever_arm_error_m.is_none())
             .map(|v| Variant { calibrated: true, ..v.clone() })
             .collect();
         variants.extend(calibrated);
@@ -728,4 +834,20 @@ pub fn run(args: &EvalDrivesArgs) -> anyhow::Result<Vec<Row>> {
     formats::staged::write_atomically(&dir.join("report.md"), md.as_bytes())?;
     println!("{md}");
     Ok(rows)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::instance_name;
+
+    #[test]
+    fn instance_names_fit_iceoryx2_and_tell_variants_apart() {
+        assert_eq!(instance_name(7, "site-2000001", "raw-huber"), "evd-7-site-2000001-raw-huber");
+        let label = |m: &str| format!("proposed_{m}-huber-best-fit-calibrated-lever+0.1");
+        let a = instance_name(4_194_304, "site-1000000", &label("proposed-sites-step-h64"));
+        let b = instance_name(4_194_304, "site-1000000", &label("proposed-sites-measured-h64"));
+        assert!(a.len() <= 64 && b.len() <= 64, "{a} {b}");
+        assert!(a.starts_with("evd-4194304-site-1000000-"), "{a}");
+        assert_ne!(a, b);
+    }
 }

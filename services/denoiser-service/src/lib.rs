@@ -13,19 +13,21 @@ use runtime::{Flow, ServiceReport};
 use serde::{Deserialize, Serialize};
 
 /// The model `--method proposed` loads unless told otherwise, by directory
-/// name: `models/proposed-sites-step-h64`, trained on 300 randomised
-/// simulated work zones with a pose encoding that cannot tell one site from
-/// another, on the range where each was measured, seeing each range's step
-/// from its stream's last (its README gives the commands; docs/eval-drives
-/// its figures on held-out sites). The same model without the range step
-/// (`models/proposed-sites-measured-h64`) and the one trained on the range at
-/// the bin's close (`models/proposed-sites-h64`) map held-out sites worse
-/// (they shorten good ranges); the field model
+/// name: `models/proposed-radio-h64`, trained on 300 randomised simulated
+/// work zones whose radios have a bias and scale error of their own (half
+/// of the drives calibrated, and the model told which), with a pose
+/// encoding that cannot tell one site from another, on the range where each
+/// was measured, seeing each range's step from its stream's last, and
+/// giving each range's variance for the mapper's weights (its README gives
+/// the commands; docs/eval-radio its figures on validation sites, test
+/// sites and real recordings). The previous default,
+/// `models/proposed-sites-step-h64`, was trained on radios without such
+/// errors and passes a radio's bias on; the field model
 /// (`models/proposed-field-h64`) learned the one site it was trained on and
 /// the challenging-regime model (`models/proposed-h64`) only knows tag
-/// positions within 30 m of its origin: both map a new site worse. It is the
-/// live default ([`DEFAULT_METHOD`]).
-pub const SHIPPED_MODEL: &str = "proposed-sites-step-h64";
+/// positions within 30 m of its origin: each maps a new site worse. It is
+/// the live default ([`DEFAULT_METHOD`]).
+pub const SHIPPED_MODEL: &str = "proposed-radio-h64";
 
 /// The environment variable naming a model directory.
 pub const MODEL_ENV: &str = "CONEMAP_MODEL";
@@ -137,11 +139,15 @@ pub struct DenoiserServiceConfig {
     pub method: String,
     /// Model directory of a learned method (default for `proposed`: the shipped model).
     pub model: Option<PathBuf>,
+    /// The range calibration the ingest service applies (`conemap
+    /// calibrate`'s TOML): a model with the calibrated input is told which
+    /// slots' ranges it corrected.
+    pub calibration: Option<PathBuf>,
 }
 
 impl Default for DenoiserServiceConfig {
     fn default() -> Self {
-        Self { common: CommonConfig::default(), method: DEFAULT_METHOD.into(), model: None }
+        Self { common: CommonConfig::default(), method: DEFAULT_METHOD.into(), model: None, calibration: None }
     }
 }
 
@@ -173,6 +179,7 @@ pub fn check_finite(method: &dyn Denoiser) -> anyhow::Result<()> {
             d_obs: std::array::from_fn(|s| if s < 4 { 10.0 + 5.0 * s as f32 } else { 0.0 }),
             mask: std::array::from_fn(|s| u8::from(s < 4)),
             nlos: None,
+            calibrated: [0; N_MAX_ANCHORS],
         };
         stream.step(&input, &mut out);
         if let Some((slot, v)) = out[..4].iter().enumerate().find(|(_, v)| !v.is_finite()) {
@@ -190,9 +197,15 @@ pub fn check_finite(method: &dyn Denoiser) -> anyhow::Result<()> {
 pub struct SlotOwners {
     owner: [Option<u32>; N_MAX_ANCHORS],
     last_tag_m: [f32; 2],
+    calibration: Option<calibration::Calibration>,
 }
 
 impl SlotOwners {
+    /// Owners whose slots are marked calibrated where `calibration` corrects their anchor.
+    pub fn with_calibration(calibration: Option<calibration::Calibration>) -> Self {
+        Self { calibration, ..Self::default() }
+    }
+
     /// The denoiser's input for `bin`; slots whose owner changed are reset
     /// first (a new anchor gets fresh state). A bin without a pose reuses
     /// the last known one.
@@ -213,6 +226,10 @@ impl SlotOwners {
             d_obs: std::array::from_fn(|s| if bin.mask[s] == 1 { bin.range_m[s] } else { 0.0 }),
             mask: bin.mask,
             nlos: (bin.has_labels == 1).then_some(bin.nlos),
+            calibrated: std::array::from_fn(|s| {
+                let corrects = |id: &u32| self.calibration.as_ref().is_some_and(|c| c.corrects(*id));
+                u8::from(self.owner[s].as_ref().is_some_and(corrects))
+            }),
         }
     }
 }
@@ -245,7 +262,8 @@ pub fn run(config: &DenoiserServiceConfig) -> anyhow::Result<ServiceReport> {
     // `range_tag_m` says, and the mapper pairs it with that position.
     let passthrough = u8::from(method.name() == MethodName::Raw.as_str());
     let at_measurement = u8::from(method.target() == denoisers::proposed::RangeTarget::Measured);
-    let mut owners = SlotOwners::default();
+    let calibration = config.calibration.as_deref().map(calibration::Calibration::load).transpose()?;
+    let mut owners = SlotOwners::with_calibration(calibration);
     let mut denoised = [0.0f32; N_MAX_ANCHORS];
     const HOP: &str = "ipc_hop_binner_to_denoiser";
     const STEP: &str = "denoise_step";
@@ -335,6 +353,49 @@ mod tests {
                 assert_eq!(out.map_weight(0), Some(1.0));
             }
         }
+    }
+
+    /// Slots whose anchor the calibration corrects are marked calibrated,
+    /// and a model with the calibrated input denoises them differently.
+    #[test]
+    fn slots_the_calibration_corrects_are_marked_and_change_a_calibration_aware_model() {
+        use calibration::{AnchorFit, Calibration};
+        use denoisers::proposed::{ProposedConfig, ProposedDenoiser};
+        let fit = |id| AnchorFit {
+            id,
+            bias_m: 0.1,
+            scale: 1.01,
+            bias_se_m: 0.01,
+            scale_se: 0.001,
+            ranges: 500,
+            residual_mad_m: 0.02,
+        };
+        let calibration = Calibration::new(vec!["test".into()], None, vec![fit(11), fit(13)]);
+        let mut bin = AlignedBin { has_pose: 1, tag_m: [1.0, 2.0], ..AlignedBin::default() };
+        bin.owned[..3].fill(1);
+        bin.mask[..3].fill(1);
+        bin.anchor_id[..3].copy_from_slice(&[11, 12, 13]);
+        bin.range_m[..3].copy_from_slice(&[4.0, 7.5, 12.0]);
+        let config =
+            ProposedConfig { hidden: 8, decoder_hidden: 8, calibration_input: true, ..ProposedConfig::small() };
+        let model = ProposedDenoiser::seeded(config, 3);
+        let mut outputs = Vec::new();
+        for owners in [SlotOwners::default(), SlotOwners::with_calibration(Some(calibration))] {
+            let mut owners = owners;
+            let mut stream = model.streaming(N_MAX_ANCHORS);
+            let mut denoised = [0.0f32; N_MAX_ANCHORS];
+            // Two bins: a step's output comes from the state the earlier ones left.
+            let mut input = owners.step_input(&bin, stream.as_mut());
+            for _ in 0..2 {
+                input = owners.step_input(&bin, stream.as_mut());
+                stream.step(&input, &mut denoised);
+            }
+            outputs.push((input.calibrated, denoised));
+        }
+        assert_eq!(outputs[0].0, [0; N_MAX_ANCHORS], "no calibration: every slot as measured");
+        assert_eq!(outputs[1].0[..4], [1, 0, 1, 0], "anchors 11 and 13 have fits, 12 none");
+        assert_ne!(outputs[0].1[0], outputs[1].1[0], "the flag reaches the network");
+        assert_eq!(outputs[0].1[3..], outputs[1].1[3..], "masked slots stay 0");
     }
 
     #[test]

@@ -22,6 +22,7 @@ fn step(c: &mut Criterion) {
             target: Default::default(),
             range_step: false,
             uncertainty: false,
+            calibration_input: false,
         };
         let net = ProposedNet::seeded(&config, &Device::flex(), 1);
         let stream = StreamNet::from_net(&net);

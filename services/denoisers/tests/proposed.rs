@@ -5,7 +5,7 @@
 #![allow(clippy::expect_used, clippy::unwrap_used)]
 
 use burn::tensor::Device;
-use denoisers::proposed::{ProposedConfig, ProposedNet, StreamNet};
+use denoisers::proposed::{ProposedConfig, ProposedNet, StreamNet, StreamState};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -13,7 +13,10 @@ const T: usize = 30;
 const N: usize = 12;
 
 /// A random episode: pose [T,2], ranges and mask [T,N], slots 9.. padded.
-fn episode(seed: u64) -> (Vec<f32>, Vec<f32>, Vec<f32>) {
+/// Poses [T,2], ranges [T,N] and mask [T,N], flattened.
+type Episode = (Vec<f32>, Vec<f32>, Vec<f32>);
+
+fn episode(seed: u64) -> Episode {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let pose: Vec<f32> = (0..T * 2).map(|k| (k / 2) as f32 * 0.1 + rng.random_range(-0.05..0.05)).collect();
     let mut d = vec![0.0; T * N];
@@ -43,9 +46,9 @@ fn small() -> ProposedConfig {
     ProposedConfig { hidden: 16, decoder_hidden: 16, same_step_feature: true, ..ProposedConfig::paper() }
 }
 
-fn batch(net: &ProposedNet, device: &Device, (pose, d, m): &(Vec<f32>, Vec<f32>, Vec<f32>)) -> Vec<f32> {
+fn batch(net: &ProposedNet, device: &Device, (pose, d, m): &Episode) -> Vec<f32> {
     let a3 = |v: &Vec<f32>, last: usize| ndarray::Array3::from_shape_vec((1, T, last), v.clone()).unwrap();
-    let out = net.denoise(a3(pose, 2).view(), a3(d, N).view(), a3(m, N).view(), device);
+    let out = net.denoise(a3(pose, 2).view(), a3(d, N).view(), a3(m, N).view(), None, device);
     out.into_iter().collect()
 }
 
@@ -99,6 +102,19 @@ fn masked_slots_output_zero_and_influence_nothing() {
     }
 }
 
+/// Steps `stream` through the episode and checks every output against the batch pass's.
+fn assert_stream_matches(stream: &StreamNet, state: &mut StreamState, ep: &Episode, base: &[f32]) {
+    let mut out = [0.0f32; N];
+    for t in 0..T {
+        let pose = [ep.0[t * 2], ep.0[t * 2 + 1]];
+        stream.step(state, pose, &ep.1[t * N..(t + 1) * N], &ep.2[t * N..(t + 1) * N], &mut out);
+        for (s, o) in out.iter().enumerate() {
+            let b = base[t * N + s];
+            assert!((o - b).abs() <= 1e-5 * b.abs().max(1.0), "step {t} slot {s}: {o} vs {b}");
+        }
+    }
+}
+
 #[test]
 fn streaming_equals_the_batch_pass() {
     for (same_step_feature, range_step) in VARIANTS {
@@ -107,16 +123,30 @@ fn streaming_equals_the_batch_pass() {
         let base = batch(&net, &device, &ep);
         let stream = StreamNet::from_net(&net);
         let mut state = stream.state(N);
-        let mut out = [0.0f32; N];
-        for t in 0..T {
-            let pose = [ep.0[t * 2], ep.0[t * 2 + 1]];
-            stream.step(&mut state, pose, &ep.1[t * N..(t + 1) * N], &ep.2[t * N..(t + 1) * N], &mut out);
-            for (s, o) in out.iter().enumerate() {
-                let b = base[t * N + s];
-                assert!((o - b).abs() <= 1e-5 * b.abs().max(1.0), "step {t} slot {s}: {o} vs {b}");
-            }
-        }
+        assert_stream_matches(&stream, &mut state, &ep, &base);
     }
+}
+
+#[test]
+fn streaming_equals_the_batch_pass_with_the_calibrated_input_and_the_flag_matters() {
+    let (net, device) = net(ProposedConfig { range_step: true, calibration_input: true, ..small() });
+    let ep = episode(3);
+    let a3 = |v: &Vec<f32>, last: usize| ndarray::Array3::from_shape_vec((1, T, last), v.clone()).unwrap();
+    let flags: Vec<f32> = (0..N).map(|s| (s % 2) as f32).collect();
+    let calibrated = ndarray::Array2::from_shape_vec((1, N), flags.clone()).unwrap();
+    let base: Vec<f32> = net
+        .denoise(a3(&ep.0, 2).view(), a3(&ep.1, N).view(), a3(&ep.2, N).view(), Some(calibrated.view()), &device)
+        .into_iter()
+        .collect();
+    let stream = StreamNet::from_net(&net);
+    let mut state = stream.state(N);
+    for (s, f) in flags.iter().enumerate() {
+        stream.set_calibrated(&mut state, s, *f == 1.0);
+    }
+    assert_stream_matches(&stream, &mut state, &ep, &base);
+    // No flags given: every slot as measured, which is not what the flags said.
+    let plain = batch(&net, &device, &ep);
+    assert!(plain.iter().zip(&base).zip(&ep.2).any(|((a, b), m)| *m == 1.0 && a != b));
 }
 
 #[test]
@@ -173,6 +203,7 @@ fn an_epoch_record_survives_json_bit_for_bit() {
 fn episode_input(data: &formats::dataset::Dataset, e: usize) -> range_filters::EpisodeInput<'_> {
     use ndarray::Axis;
     range_filters::EpisodeInput {
+        calibrated: None,
         pose: data.pose.index_axis(Axis(0), e),
         d_obs: data.d_obs.index_axis(Axis(0), e),
         mask: data.mask.index_axis(Axis(0), e),
@@ -240,6 +271,7 @@ fn every_pose_encoding_streams_like_its_batch_form_and_is_saved_with_the_model()
     // Episodes start at the origin, where `start` and `absolute` agree: move it.
     let pose = data.pose.index_axis(Axis(0), 0).mapv(|v| v + 7.0);
     let input = EpisodeInput {
+        calibrated: None,
         pose: pose.view(),
         d_obs: data.d_obs.index_axis(Axis(0), 0),
         mask: data.mask.index_axis(Axis(0), 0),

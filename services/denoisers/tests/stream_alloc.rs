@@ -61,6 +61,7 @@ fn a_streaming_step_allocates_nothing_after_warm_up() {
             target: Default::default(),
             range_step: same_step_feature,
             uncertainty: false,
+            calibration_input: false,
         };
         let net = ProposedNet::seeded(&config, &Device::flex(), 2);
         let stream = StreamNet::from_net(&net);

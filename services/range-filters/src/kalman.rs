@@ -161,7 +161,14 @@ mod tests {
         let m: &'static Array2<u8> = Box::leak(Box::new(mask.clone()));
         let p: &'static Array2<f32> = Box::leak(Box::new(pose.clone()));
         let v: &'static Array1<u8> = Box::leak(Box::new(valid.clone()));
-        EpisodeInput { pose: p.view(), d_obs: d.view(), mask: m.view(), slot_valid: v.view(), nlos: None }
+        EpisodeInput {
+            calibrated: None,
+            pose: p.view(),
+            d_obs: d.view(),
+            mask: m.view(),
+            slot_valid: v.view(),
+            nlos: None,
+        }
     }
 
     #[test]

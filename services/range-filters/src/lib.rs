@@ -36,6 +36,9 @@ pub struct EpisodeInput<'a> {
     /// Oracle NLOS indicator [T,N], in simulation only; methods that use it
     /// say so and fall back to their label-free form when it is `None`.
     pub nlos: Option<ArrayView2<'a, u8>>,
+    /// 1 where the slot's ranges were corrected by a range calibration [N]
+    /// (`None`: every slot as measured).
+    pub calibrated: Option<ArrayView1<'a, u8>>,
 }
 
 impl EpisodeInput<'_> {
@@ -57,10 +60,12 @@ impl EpisodeInput<'_> {
             d_obs: [0.0; N_MAX_ANCHORS],
             mask: [0; N_MAX_ANCHORS],
             nlos: None,
+            calibrated: [0; N_MAX_ANCHORS],
         };
         for s in 0..step.slots {
             step.d_obs[s] = self.d_obs[[t, s]];
             step.mask[s] = self.mask[[t, s]];
+            step.calibrated[s] = self.calibrated.map_or(0, |c| c[s]);
         }
         if let Some(n) = &self.nlos {
             let mut labels = [0; N_MAX_ANCHORS];
@@ -87,6 +92,8 @@ pub struct StepInput {
     pub mask: [u8; N_MAX_ANCHORS],
     /// Oracle NLOS indicator per slot, simulation only.
     pub nlos: Option<[u8; N_MAX_ANCHORS]>,
+    /// 1 where the slot's ranges were corrected by a range calibration.
+    pub calibrated: [u8; N_MAX_ANCHORS],
 }
 
 /// A range denoiser.

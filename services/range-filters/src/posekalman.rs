@@ -227,6 +227,7 @@ mod tests {
     impl Owned {
         fn input(&self, oracle: bool) -> EpisodeInput<'_> {
             EpisodeInput {
+                calibrated: None,
                 pose: self.pose.view(),
                 d_obs: self.d.view(),
                 mask: self.m.view(),

@@ -16,6 +16,7 @@ pub fn episode(data: &Dataset, e: usize, oracle: bool) -> EpisodeInput<'_> {
         mask: data.mask.index_axis(Axis(0), e),
         slot_valid: data.slot_valid.index_axis(Axis(0), e),
         nlos: oracle.then(|| data.nlos.slice(s![e, .., ..])),
+        calibrated: Some(data.calibrated.index_axis(Axis(0), e)),
     }
 }
 

@@ -82,6 +82,7 @@ fn main() -> anyhow::Result<()> {
                 target: Default::default(),
                 range_step: false,
                 uncertainty: false,
+                calibration_input: false,
             },
             seed: a.seed,
             ..TrainConfig::small()

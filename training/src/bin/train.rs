@@ -42,6 +42,12 @@ struct Args {
     /// Gaussian likelihood of its error: the weight the mapper can give it.
     #[arg(long)]
     uncertainty: bool,
+    /// Feed the encoder each slot's calibrated flag (the dataset's
+    /// `calibrated`: 1 where a range calibration corrected its ranges), so
+    /// that a model trained on radios with systematic errors removes a
+    /// typical radio's error only where no calibration did.
+    #[arg(long)]
+    calibration_input: bool,
     /// How the pose enters the network: absolute (the paper's), start,
     /// velocity or motion (speed and turn rate only; see docs/models.md).
     #[arg(long, default_value_t = PoseEncoding::Absolute)]
@@ -182,6 +188,7 @@ fn main() -> anyhow::Result<()> {
         target: range_target(&a.data)?,
         range_step: a.range_step,
         uncertainty: a.uncertainty,
+        calibration_input: a.calibration_input,
     };
     let cfg = TrainConfig {
         model,

@@ -120,7 +120,15 @@ pub(super) fn batch(data: &Dataset, episodes: &[usize], cfg: &TrainConfig, salt:
         Pretext::Reconstruct => None,
     };
     let pose = cfg.model.pose_encoding.encode_episodes(pick(&data.pose).view());
-    let streams = Streams::new(pose.view(), d_obs.view(), mask.view(), cfg.model.range_step, device);
+    let calibrated = cfg.model.calibration_input.then(|| data.calibrated.select(Axis(0), episodes).mapv(f32::from));
+    let streams = Streams::new(
+        pose.view(),
+        d_obs.view(),
+        mask.view(),
+        cfg.model.range_step,
+        calibrated.as_ref().map(|c| c.view()),
+        device,
+    );
     Batch {
         d_obs: streams.gather(d_obs.view()),
         d_gt: streams.gather(pick(&data.d_gt).view()),

@@ -17,6 +17,7 @@ pub fn denoise_split(
     let shape = data.shape();
     let mut out = ndarray::Array3::zeros((shape.episodes, shape.steps, shape.slots));
     let mask = data.mask.mapv(f32::from);
+    let calibrated = data.calibrated.mapv(f32::from);
     let episodes: Vec<usize> = (0..shape.episodes).collect();
     for chunk in episodes.chunks(16) {
         let range = chunk[0]..chunk[0] + chunk.len();
@@ -25,6 +26,7 @@ pub fn denoise_split(
             pose.view(),
             data.d_obs.slice(ndarray::s![range.clone(), .., ..]),
             mask.slice(ndarray::s![range.clone(), .., ..]),
+            Some(calibrated.slice(ndarray::s![range.clone(), ..])),
             device,
         );
         out.slice_mut(ndarray::s![range, .., ..]).assign(&part);

@@ -3,9 +3,11 @@
 //! streaming form. Its two-stage training is in the `training` crate.
 //!
 //! ```text
-//! h_t,i    = phi([d_obs m / 50 m, m, p_t / 50 m (, s_t,i)])  shared MLP per anchor stream
+//! h_t,i    = phi([d_obs m / 50 m, m, p_t / 50 m (, s_t,i) (, k_i)])  shared MLP per anchor stream
 //!                                           (p_t: the pose, or its encoding: see `PoseEncoding`;
-//!                                            s: the optional range step, see `range_step`)
+//!                                            s: the optional range step, see `range_step`;
+//!                                            k: the optional calibrated flag, see
+//!                                            `ProposedConfig::calibration_input`)
 //! hh_t+1,i = GRU(h_1..t,i)                                    shared GRU, state per stream
 //! c_t+1    = rho(sum_i m hh_t+1,i / (sum_i m + eps))          masked mean over anchors
 //! d_t+1,i  = softplus(d_obs + g([hh, c, p (, h)])) m          residual decoder, gated
@@ -82,6 +84,13 @@ pub struct ProposedConfig {
     /// mapper gives that range (absent in older files: no).
     #[serde(default)]
     pub uncertainty: bool,
+    /// Whether the encoder also sees, per slot, whether its ranges were
+    /// corrected by a range calibration (1) or are as measured (0): a model
+    /// trained on radios with systematic errors removes what it learned of
+    /// a typical radio's error only where no calibration did (absent in
+    /// older files: no).
+    #[serde(default)]
+    pub calibration_input: bool,
 }
 
 impl ProposedConfig {
@@ -95,6 +104,7 @@ impl ProposedConfig {
             target: RangeTarget::Close,
             range_step: false,
             uncertainty: false,
+            calibration_input: false,
         }
     }
 
@@ -103,9 +113,9 @@ impl ProposedConfig {
         Self { hidden: 64, decoder_hidden: 64, ..Self::paper() }
     }
 
-    /// Inputs of the encoder: `[d m / S, m, p / S]`, and the range step.
+    /// Inputs of the encoder: `[d m / S, m, p / S]`, the range step, and the calibrated flag.
     pub fn encoder_inputs(&self) -> usize {
-        4 + usize::from(self.range_step)
+        4 + usize::from(self.range_step) + usize::from(self.calibration_input)
     }
 
     /// Outputs of the decoder's last layer: the range correction, and the log-variance.

@@ -359,8 +359,15 @@ impl ProposedDenoiser {
         let pose = self.file.model.pose_encoding.encode_episodes(input.pose.insert_axis(ndarray::Axis(0)));
         let d_obs = input.d_obs.insert_axis(ndarray::Axis(0));
         let mask = input.mask.mapv(f32::from).insert_axis(ndarray::Axis(0));
+        let calibrated = input.calibrated.map(|c| c.mapv(f32::from).insert_axis(ndarray::Axis(0)));
         let net = self.net.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
-        let (d_hat, log_var) = net.denoise_with_log_var(pose.view(), d_obs, mask.view(), &self.device);
+        let (d_hat, log_var) = net.denoise_with_log_var(
+            pose.view(),
+            d_obs,
+            mask.view(),
+            calibrated.as_ref().map(|c| c.view()),
+            &self.device,
+        );
         let episode =
             |a: ndarray::Array3<f32>| Some(a.index_axis_move(ndarray::Axis(0), 0)).filter(|a| a.dim() == (t, n));
         (episode(d_hat), log_var.and_then(episode))
@@ -392,6 +399,9 @@ impl StreamingDenoiser for ProposedStream<'_> {
             *m = f32::from(v);
         }
         let pose = self.pose.next(input.pose);
+        for (s, &c) in input.calibrated[..n].iter().enumerate() {
+            self.net.set_calibrated(&mut self.state, s, c == 1);
+        }
         self.net.step(&mut self.state, pose, &input.d_obs[..n], &self.mask[..n], out);
     }
 

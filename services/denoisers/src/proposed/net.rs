@@ -4,7 +4,7 @@ use burn::module::{Module, Param};
 use burn::nn::{Linear, LinearConfig};
 use burn::tensor::activation::{relu, sigmoid, softplus, tanh};
 use burn::tensor::{Device, Tensor, TensorData};
-use ndarray::{Array3, ArrayView3};
+use ndarray::{Array2, Array3, ArrayView2, ArrayView3};
 
 use super::stream::Layer;
 use super::{CONTEXT_EPS, ProposedConfig, SCALE_M, range_step};
@@ -23,9 +23,9 @@ pub struct Streams {
     pub slots: usize,
     /// (episode, slot) of every row.
     pub rows: Vec<(usize, usize)>,
-    /// Encoder inputs `[d m / S, m, p / S (, range step)]`, [T,R,4 or 5].
+    /// Encoder inputs `[d m / S, m, p / S (, range step) (, calibrated)]`, [T,R,4 to 6].
     features: Tensor<3>,
-    /// Encoder inputs per row and step: 4, or 5 with the range step.
+    /// Encoder inputs per row and step: 4, and one each for the range step and the calibrated flag.
     inputs: usize,
     /// Observed ranges [T,R], metres.
     d_obs: Tensor<2>,
@@ -41,12 +41,14 @@ pub struct Streams {
 
 impl Streams {
     /// Rows of pose [B,T,2], ranges and mask [B,T,N], with the range step
-    /// feature where `with_range_step` (see [`super::range_step`]).
+    /// feature where `with_range_step` (see [`super::range_step`]) and the
+    /// calibrated flag [B,N] where `calibrated` is given.
     pub fn new(
         pose: ArrayView3<f32>,
         d_obs: ArrayView3<f32>,
         mask: ArrayView3<f32>,
         with_range_step: bool,
+        calibrated: Option<ArrayView2<f32>>,
         device: &Device,
     ) -> Self {
         let (b, t, n) = d_obs.dim();
@@ -55,7 +57,7 @@ impl Streams {
             .filter(|&(e, s)| (0..t).any(|k| mask[[e, k, s]] > 0.0))
             .collect();
         let r = rows.len();
-        let inputs = 4 + usize::from(with_range_step);
+        let inputs = 4 + usize::from(with_range_step) + usize::from(calibrated.is_some());
         let (mut features, mut d, mut m, mut p) =
             (Vec::with_capacity(t * r * inputs), Vec::with_capacity(t * r), Vec::with_capacity(t * r), Vec::new());
         p.reserve(t * r * 2);
@@ -72,6 +74,9 @@ impl Streams {
                     if observed {
                         *previous = Some(obs);
                     }
+                }
+                if let Some(c) = &calibrated {
+                    features.push(c[[e, s]]);
                 }
                 d.push(obs);
                 m.push(valid);
@@ -147,6 +152,7 @@ pub struct ProposedNet {
     same_step_feature: bool,
     range_step: bool,
     uncertainty: bool,
+    calibration_input: bool,
 }
 
 /// What the batch forward pass returns.
@@ -180,6 +186,7 @@ impl ProposedNet {
             same_step_feature: config.same_step_feature,
             range_step: config.range_step,
             uncertainty: config.uncertainty,
+            calibration_input: config.calibration_input,
         }
     }
 
@@ -263,6 +270,22 @@ impl ProposedNet {
     /// Whether the encoder sees the range step.
     pub fn range_step(&self) -> bool {
         self.range_step
+    }
+
+    /// Whether the encoder sees each slot's calibrated flag.
+    pub fn calibration_input(&self) -> bool {
+        self.calibration_input
+    }
+
+    /// The calibrated flags [B,N] the encoder sees: `calibrated` (all 0,
+    /// as measured, where not given) if it has the input, else none.
+    pub fn calibrated_input(
+        &self,
+        calibrated: Option<ArrayView2<f32>>,
+        episodes: usize,
+        slots: usize,
+    ) -> Option<Array2<f32>> {
+        self.calibration_input.then(|| calibrated.map_or_else(|| Array2::zeros((episodes, slots)), |c| c.to_owned()))
     }
 
     /// Local features h = phi([d m / S, m, p / S (, step)]) from prepared features [.., 4 or 5].
@@ -361,15 +384,17 @@ impl ProposedNet {
         self.decode::<2, 3>(Tensor::cat(parts, 2), d_base.narrow(0, k, n), mask.narrow(0, k, n)).0
     }
 
-    /// Denoised ranges [B,T,N] of a batch: pose [B,T,2], ranges and mask [B,T,N].
+    /// Denoised ranges [B,T,N] of a batch: pose [B,T,2], ranges and mask
+    /// [B,T,N], and each slot's calibrated flag [B,N] (`None`: as measured).
     pub fn denoise(
         &self,
         pose: ArrayView3<f32>,
         d_obs: ArrayView3<f32>,
         mask: ArrayView3<f32>,
+        calibrated: Option<ArrayView2<f32>>,
         device: &Device,
     ) -> Array3<f32> {
-        self.denoise_with_log_var(pose, d_obs, mask, device).0
+        self.denoise_with_log_var(pose, d_obs, mask, calibrated, device).0
     }
 
     /// As [`Self::denoise`], with each range's log-variance [B,T,N] (log
@@ -379,9 +404,12 @@ impl ProposedNet {
         pose: ArrayView3<f32>,
         d_obs: ArrayView3<f32>,
         mask: ArrayView3<f32>,
+        calibrated: Option<ArrayView2<f32>>,
         device: &Device,
     ) -> (Array3<f32>, Option<Array3<f32>>) {
-        let streams = Streams::new(pose, d_obs, mask, self.range_step, device);
+        let (b, _, n) = d_obs.dim();
+        let calibrated = self.calibrated_input(calibrated, b, n);
+        let streams = Streams::new(pose, d_obs, mask, self.range_step, calibrated.as_ref().map(|c| c.view()), device);
         if streams.rows.is_empty() {
             return (Array3::zeros(d_obs.dim()), self.uncertainty.then(|| Array3::zeros(d_obs.dim())));
         }

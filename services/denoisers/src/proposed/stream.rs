@@ -144,6 +144,10 @@ fn block<const R: usize>(xt: &[f32], panel: &[f32], outputs: usize, width: usize
 pub struct StreamNet {
     hidden: usize,
     same_step_feature: bool,
+    /// The encoder's fifth input is the range step.
+    range_step: bool,
+    /// The encoder's last input is the slot's calibrated flag.
+    calibration_input: bool,
     phi_in: Packed,
     phi_out: Packed,
     gru_input: Packed,
@@ -165,6 +169,8 @@ pub struct StreamState {
     state: Vec<f32>,
     /// Each slot's last observed range (for the range step), NaN before its first.
     last_range: Vec<f32>,
+    /// Each slot's calibrated flag (1: its ranges were corrected by a range calibration).
+    calibrated: Vec<f32>,
     features: Vec<f32>,
     hidden_a: Vec<f32>,
     local: Vec<f32>,
@@ -235,6 +241,8 @@ impl StreamNet {
         Self {
             hidden: h,
             same_step_feature,
+            range_step: net.range_step(),
+            calibration_input: net.calibration_input(),
             phi_in: Packed::all(&phi_in),
             phi_out: Packed::all(&phi_out),
             gru_input: Packed::all(&gru_input),
@@ -276,6 +284,7 @@ impl StreamNet {
             slots,
             state: vec![0.0; slots * h],
             last_range: vec![f32::NAN; slots],
+            calibrated: vec![0.0; slots],
             features: vec![0.0; slots * self.phi_in.inputs],
             hidden_a: vec![0.0; slots * h],
             local: vec![0.0; slots * h],
@@ -303,6 +312,14 @@ impl StreamNet {
         }
     }
 
+    /// Say whether slot `slot`'s ranges were corrected by a range
+    /// calibration (kept until changed; a network without the input ignores it).
+    pub fn set_calibrated(&self, st: &mut StreamState, slot: usize, calibrated: bool) {
+        if let Some(c) = st.calibrated.get_mut(slot) {
+            *c = f32::from(u8::from(calibrated));
+        }
+    }
+
     /// One bin: `pose` in metres, `d_obs` and `mask` (0 or 1) per slot; writes
     /// the denoised range per slot into `out` (0 where masked) and advances
     /// the state. Slices longer than the stream's slots are cut to it.
@@ -316,13 +333,17 @@ impl StreamNet {
             let row = &mut st.features[s * inputs..(s + 1) * inputs];
             row[..4].copy_from_slice(&[d_obs[s] * m / SCALE_M, m, px, py]);
             // The encoder's fifth input, where it has one: the range step.
-            if let Some(step) = row.get_mut(4) {
-                *step = 0.0;
+            if self.range_step {
+                row[4] = 0.0;
                 if m > 0.0 {
                     let last = st.last_range[s];
-                    *step = range_step(d_obs[s], (!last.is_nan()).then_some(last));
+                    row[4] = range_step(d_obs[s], (!last.is_nan()).then_some(last));
                     st.last_range[s] = d_obs[s];
                 }
+            }
+            // Then the calibrated flag, where it has one.
+            if self.calibration_input {
+                row[inputs - 1] = st.calibrated[s];
             }
         }
         // h = phi(features)
