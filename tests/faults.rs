@@ -285,7 +285,7 @@ fn an_unplugged_device_is_counted_and_the_run_goes_on_when_it_is_back() {
         // What the device sent while unplugged is gone: the run says so, and maps on.
         assert_eq!(t["verdict"], "incomplete", "{fault}: {t}");
         let said = t["incomplete"].to_string();
-        assert!(said.contains("port_failed") || said.contains("port_open_failed"), "{fault}: {said}");
+        assert!(said.contains("port_outage=1"), "{fault}: {said}");
         assert!(t["bins"].as_u64().unwrap() > 150, "{fault}: {t}");
     }
 }

@@ -163,8 +163,51 @@ fn replaying_a_recorded_run_gives_the_same_map_bytes() {
     let a = std::fs::read(live.join("map.json")).unwrap();
     let b = std::fs::read(replay_dir.join("map.json")).unwrap();
     assert!(a == b, "maps differ:\n{}\n---\n{}", String::from_utf8_lossy(&a), String::from_utf8_lossy(&b));
-    // The replay recorded the same events again.
-    assert_eq!(std::fs::read(&log).unwrap(), std::fs::read(replay_dir.join("events.log")).unwrap());
+    // The replay recorded the same events again, under a description that says it is a replay.
+    let events = |path: &std::path::Path| {
+        let text = std::fs::read_to_string(path).unwrap();
+        let description = text.lines().nth(1).unwrap().to_string();
+        let rest: Vec<String> = text.lines().filter(|l| !l.starts_with("# conemap-run ")).map(str::to_string).collect();
+        (description, rest)
+    };
+    let (original, recorded) = events(&log);
+    let (replayed, again) = events(&replay_dir.join("events.log"));
+    assert!(recorded == again, "the replay's record differs from the run's");
+    assert!(original.starts_with("# conemap-run {\"source\":\"field simulator seed"), "{original}");
+    assert!(replayed.contains("\"source\":\"replay of ") && replayed.contains("(field simulator seed"), "{replayed}");
+}
+
+#[test]
+fn a_replay_of_the_default_drive_maps_it_byte_for_byte_from_its_own_description() {
+    // The default drive's lever arm and per-cone heights are the simulated site's, not
+    // the defaults: only the recording's own description can make its replay map the same.
+    let live = out_dir("default-record");
+    let mut cmd = conemap();
+    cmd.args(["run", "--speed", "0", "--no-visualiser", "--instance", &instance("default-record"), "--out"]).arg(&live);
+    assert_ok(&run_with_watchdog(cmd, Duration::from_secs(600)), &live);
+    let log = live.join("events.log");
+    let head = std::fs::read_to_string(&log).unwrap();
+    let description = head.lines().nth(1).unwrap();
+    for key in ["\"lever_arm\":{\"forward_m\":", "\"cone_heights_m\":{\"", "\"method\":", "\"model\":"] {
+        assert!(description.contains(key), "{key} missing from {description}");
+    }
+    let replay_dir = out_dir("default-replay");
+    let mut cmd = conemap();
+    cmd.args(["run", "--speed", "0", "--no-visualiser", "--instance", &instance("default-replay"), "--replay"])
+        .arg(&log)
+        .arg("--out")
+        .arg(&replay_dir);
+    let out = run_with_watchdog(cmd, Duration::from_secs(600));
+    assert_ok(&out, &replay_dir);
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("as recorded in"),
+        "the replay says where its settings came from"
+    );
+    let a = std::fs::read(live.join("map.json")).unwrap();
+    let b = std::fs::read(replay_dir.join("map.json")).unwrap();
+    assert!(a == b, "maps differ:\n{}\n---\n{}", String::from_utf8_lossy(&a), String::from_utf8_lossy(&b));
+    std::fs::remove_dir_all(&live).unwrap();
+    std::fs::remove_dir_all(&replay_dir).unwrap();
 }
 
 #[test]

@@ -68,7 +68,8 @@ fn device_bytes_on_a_pty_reach_the_pipeline_and_bad_input_is_counted() {
     let gga_body = "GPGGA,123519.00,4025.4220,N,08655.2720,W,4,12,0.9,180.0,M,-33.0,M,1.0,0000";
     let gga = nmea(gga_body);
     let gga_bad_sum = nmea_with_wrong_checksum(gga_body);
-    gnss_master.write_all(format!("{gga}{hdt}{gga}{gga_bad_sum}").as_bytes()).unwrap();
+    let gsv = nmea("GPGSV,3,1,11,03,03,111,00");
+    gnss_master.write_all(format!("{gga}{gsv}{hdt}{gga}{gga_bad_sum}").as_bytes()).unwrap();
     gnss_master.flush().unwrap();
 
     let mut got_ranges = Vec::new();
@@ -91,7 +92,8 @@ fn device_bytes_on_a_pty_reach_the_pipeline_and_bad_input_is_counted() {
     let ids: Vec<(u32, f32)> = got_ranges.iter().map(|r| (r.anchor_id, r.range_m)).collect();
     assert_eq!(ids, vec![(0x0C2A, 5.23), (0x1B57, 7.5), (0x3E09, 12.25)]);
     assert!(got_ranges.windows(2).all(|w| w[0].t_nanos <= w[1].t_nanos));
-    // The first GGA has no heading yet; the second carries HDT's; the corrupted one is refused.
+    // The first GGA has no heading yet (counted, not refused); the second carries HDT's;
+    // the corrupted one is refused; the satellites in view are understood and not used.
     assert_eq!(got_poses.len(), 1, "{got_poses:?}");
     let p = got_poses[0];
     assert!((p.lat_deg - (40.0 + 25.422 / 60.0)).abs() < 1e-9, "{p:?}");
@@ -101,8 +103,11 @@ fn device_bytes_on_a_pty_reach_the_pipeline_and_bad_input_is_counted() {
     let report = json(&report);
     let rejected = &report["rejected"];
     assert_eq!(rejected["bad_uwb_line"].as_u64(), Some(3), "{report}");
-    assert_eq!(rejected["bad_nmea_sentence"].as_u64(), Some(1), "{report}");
-    assert_eq!(rejected["pose_without_heading"].as_u64(), Some(1), "{report}");
+    assert_eq!(rejected["nmea_checksum"].as_u64(), Some(1), "{report}");
+    assert_eq!(rejected.as_object().map(|r| r.values().filter(|n| n.as_u64() > Some(0)).count()), Some(2), "{report}");
+    let ignored = &report["ignored"];
+    assert_eq!(ignored["fix_before_heading"].as_u64(), Some(1), "{report}");
+    assert_eq!(ignored["GSV"].as_u64(), Some(1), "{report}");
     drop(uwb_slave);
     drop(gnss_slave);
 }

@@ -12,6 +12,10 @@
 //!
 //! * The first line is the format header; other lines starting with `#` and
 //!   blank lines are ignored.
+//! * A recording conemap makes has a second line, `# conemap-run {json}`
+//!   ([`RunDescription`]): what made the run (source, lever arm, antenna
+//!   heights, calibration, method and model), so that a replay of it can
+//!   map as the run did.
 //! * `origin` (optional) is the local planar frame's origin.
 //! * `anchor` (optional, simulator only) is an anchor's true position.
 //! * `pose` is a GNSS-antenna fix; the heading is degrees clockwise from north.
@@ -24,6 +28,54 @@ use std::str::FromStr;
 
 /// The header every log starts with.
 pub const HEADER: &str = "# conemap-events v1";
+
+/// What starts the line after [`HEADER`] in a recording: a [`RunDescription`] in JSON.
+pub const RUN_PREFIX: &str = "# conemap-run ";
+
+/// What made a recorded run: written after the header of every segment of
+/// its `events.log`, read back by a replay of it.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RunDescription {
+    /// Where the events came from, in words (`site layout 2000009 seed 1`,
+    /// `serial /dev/ttyACM0 + /dev/ttyUSB0`, `replay of ...`).
+    pub source: String,
+    /// The tag's offset from the GNSS antenna.
+    pub lever_arm: crate::frame::LeverArm,
+    /// The tag's antenna height, metres.
+    pub tag_height_m: f64,
+    /// A cone's antenna height, unless `cone_heights_m` names its radio, metres.
+    pub cone_height_m: f64,
+    /// Antenna heights by radio id, metres.
+    #[serde(default)]
+    pub cone_heights_m: std::collections::BTreeMap<u32, f64>,
+    /// The range calibration file applied, if any.
+    pub calibration: Option<std::path::PathBuf>,
+    /// The denoising method.
+    pub method: String,
+    /// The model directory, for a learned method.
+    pub model: Option<std::path::PathBuf>,
+}
+
+impl RunDescription {
+    /// The line that carries it (without a line ending).
+    pub fn to_line(&self) -> String {
+        // A struct of strings, numbers and maps with integer keys always serialises.
+        format!("{RUN_PREFIX}{}", serde_json::to_string(self).unwrap_or_default())
+    }
+
+    /// The description in a log's text, if its header is followed by one.
+    pub fn from_text(text: &str) -> Result<Option<Self>, String> {
+        let mut lines = text.lines();
+        if lines.next().map(str::trim) != Some(HEADER) {
+            return Err(format!("the first line is not `{HEADER}`"));
+        }
+        match lines.next().and_then(|l| l.strip_prefix(RUN_PREFIX)) {
+            None => Ok(None),
+            Some(json) => serde_json::from_str(json).map(Some).map_err(|e| format!("line 2 ({RUN_PREFIX}...): {e}")),
+        }
+    }
+}
 
 /// One line of the log.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -76,7 +76,23 @@ pub struct LeverArm {
     pub right_m: f64,
 }
 
+/// The largest lever arm component taken, metres: the tag sits on the
+/// vehicle, and no road vehicle is longer than this.
+pub const MAX_LEVER_ARM_M: f64 = 30.0;
+
 impl LeverArm {
+    /// Both components finite and within [`MAX_LEVER_ARM_M`], or which is not.
+    pub fn check(&self) -> Result<(), String> {
+        for (key, v) in [("forward_m", self.forward_m), ("right_m", self.right_m)] {
+            if !(v.is_finite() && v.abs() <= MAX_LEVER_ARM_M) {
+                return Err(format!(
+                    "lever_arm.{key} = {v} must be metres within -{MAX_LEVER_ARM_M}..={MAX_LEVER_ARM_M} (the tag is on the vehicle)"
+                ));
+            }
+        }
+        Ok(())
+    }
+
     /// Tag position for an antenna at `antenna_m` with navigation heading `heading_rad`.
     pub fn tag_from_antenna(&self, antenna_m: [f64; 2], heading_rad: f64) -> [f64; 2] {
         let (s, c) = heading_rad.sin_cos();

@@ -29,22 +29,30 @@ pub use frame::{LeverArm, LocalFrame};
 pub use range::RangeTarget;
 pub use rng::rng_for;
 
-/// Anchor slots per bin, per episode and per model input (the paper's `N_max`).
-///
-/// Every fixed-size array that carries per-anchor data is this long; a
-/// dataset may use fewer slots, never more.
+/// Anchor slots per episode of a dataset and per training batch (the
+/// paper's `N_max`): a dataset may use fewer slots, never more. The model is
+/// permutation-equivariant over slots, so the live pipeline runs it on
+/// [`MAX_SLOTS`].
 pub const N_MAX_ANCHORS: usize = 12;
+
+/// Anchor slots of the live pipeline: the cones in range at once that the
+/// binner, the denoiser and the mapper carry (a lane-closure taper has tens
+/// within a UWB radio's reach). Chosen by cost: the denoiser steps only the
+/// slots up to the highest owned one, so a site of eight cones costs what it
+/// did at twelve slots (`services/denoisers/benches/stream.rs` measures 12,
+/// 32 and 64 anchors, `docs/performance.md`).
+pub const MAX_SLOTS: usize = 64;
 
 /// Most distinct anchor ids one 0.1 s bin may hold before the binner refuses
 /// more (twice the slot count, so a burst of unknown ids cannot push out the
 /// ones that own slots before slot assignment decides).
-pub const MAX_ANCHORS_PER_BIN: usize = 2 * N_MAX_ANCHORS;
+pub const MAX_ANCHORS_PER_BIN: usize = 2 * MAX_SLOTS;
 
-/// Most cones in a map: the [`N_MAX_ANCHORS`] that own a slot now and those
-/// that owned one earlier in the drive (a zone longer than twelve cones is
+/// Most cones in a map: the [`MAX_SLOTS`] that own a slot now and those
+/// that owned one earlier in the drive (a zone longer than the slots is
 /// passed slot by slot: a cone that has been silent for a while gives its
 /// slot to a new one and stays in the map).
-pub const MAX_MAP_CONES: usize = 64;
+pub const MAX_MAP_CONES: usize = 256;
 
 /// Most vertices of a work-zone polygon: the convex hull of at most
 /// [`MAX_MAP_CONES`] cones.

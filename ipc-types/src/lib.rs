@@ -16,7 +16,7 @@ use iceoryx2::prelude::ZeroCopySend;
 
 pub mod topics;
 
-pub use formats::{MAX_ANCHORS_PER_BIN, MAX_MAP_CONES, MAX_POLYGON_VERTICES, N_MAX_ANCHORS};
+pub use formats::{MAX_ANCHORS_PER_BIN, MAX_MAP_CONES, MAX_POLYGON_VERTICES, MAX_SLOTS, N_MAX_ANCHORS};
 
 /// The pipeline's stages, in order: the index of each one's [`StageStamp`].
 #[repr(usize)]
@@ -177,7 +177,8 @@ pub struct FrameOrigin {
 /// One 0.1 s bin: the newest range of each visible anchor in its slot and
 /// the tag pose interpolated to the bin's close.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend, serde::Serialize, serde::Deserialize)]
+#[serde_with::serde_as]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, serde::Serialize, serde::Deserialize)]
 #[type_name("conemap::AlignedBin")]
 pub struct AlignedBin {
     /// Sequence, sensor time of the bin's close and stamps.
@@ -195,21 +196,29 @@ pub struct AlignedBin {
     /// 1 if `nlos` holds simulator labels.
     pub has_labels: u8,
     /// 1 where the slot holds a range in this bin.
-    pub mask: [u8; N_MAX_ANCHORS],
+    #[serde_as(as = "[_; MAX_SLOTS]")]
+    pub mask: [u8; MAX_SLOTS],
     /// 1 where the slot belongs to an anchor (it may still be masked).
-    pub owned: [u8; N_MAX_ANCHORS],
+    #[serde_as(as = "[_; MAX_SLOTS]")]
+    pub owned: [u8; MAX_SLOTS],
     /// Simulator NLOS label per slot, 0 elsewhere.
-    pub nlos: [u8; N_MAX_ANCHORS],
+    #[serde_as(as = "[_; MAX_SLOTS]")]
+    pub nlos: [u8; MAX_SLOTS],
     /// Padding, always 0.
     pub reserved: [u8; 2],
     /// The anchor id owning each slot, 0 where `owned` is 0.
-    pub anchor_id: [u32; N_MAX_ANCHORS],
+    #[serde_as(as = "[_; MAX_SLOTS]")]
+    pub anchor_id: [u32; MAX_SLOTS],
     /// The slot's range in this bin, 0 where masked.
-    pub range_m: [f32; N_MAX_ANCHORS],
+    #[serde_as(as = "[_; MAX_SLOTS]")]
+    pub range_m: [f32; MAX_SLOTS],
+    /// Padding, always 0.
+    pub reserved_2: u32,
     /// The tag position, east/north metres, when the slot's range was
     /// measured (up to a bin before the close that `tag_m` is at); `tag_m`
     /// where that is not known, 0 where masked.
-    pub range_tag_m: [[f64; 2]; N_MAX_ANCHORS],
+    #[serde_as(as = "[_; MAX_SLOTS]")]
+    pub range_tag_m: [[f64; 2]; MAX_SLOTS],
     /// Empty bins the binner skipped just before this one (the sensor clock
     /// jumped ahead by more than its empty-run limit): the gap in `index`
     /// they leave is not a loss.
@@ -218,13 +227,15 @@ pub struct AlignedBin {
 
 /// An aligned bin with its ranges denoised.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend, serde::Serialize, serde::Deserialize)]
+#[serde_with::serde_as]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, serde::Serialize, serde::Deserialize)]
 #[type_name("conemap::DenoisedBin")]
 pub struct DenoisedBin {
     /// The bin as the binner sent it (its header's stamps extended).
     pub bin: AlignedBin,
     /// Denoised range per slot, 0 where masked.
-    pub denoised_m: [f32; N_MAX_ANCHORS],
+    #[serde_as(as = "[_; MAX_SLOTS]")]
+    pub denoised_m: [f32; MAX_SLOTS],
     /// 1 where `denoised_m` are the raw ranges themselves (method `raw`),
     /// each measured where `range_tag_m` says; 0 for a denoiser's output.
     pub passthrough: u8,
@@ -240,7 +251,47 @@ pub struct DenoisedBin {
     pub reserved: [u8; 5],
     /// Log of each denoised range's error variance (log m^2) where
     /// `has_variance` is 1, 0 where masked or none is estimated.
-    pub log_variance: [f32; N_MAX_ANCHORS],
+    #[serde_as(as = "[_; MAX_SLOTS]")]
+    pub log_variance: [f32; MAX_SLOTS],
+}
+
+impl Default for AlignedBin {
+    /// Every field 0: no pose, no slot owned.
+    fn default() -> Self {
+        Self {
+            header: Header::default(),
+            index: 0,
+            origin: FrameOrigin::default(),
+            tag_m: [0.0; 2],
+            heading_rad: 0.0,
+            has_pose: 0,
+            has_labels: 0,
+            mask: [0; MAX_SLOTS],
+            owned: [0; MAX_SLOTS],
+            nlos: [0; MAX_SLOTS],
+            reserved: [0; 2],
+            anchor_id: [0; MAX_SLOTS],
+            range_m: [0.0; MAX_SLOTS],
+            reserved_2: 0,
+            range_tag_m: [[0.0; 2]; MAX_SLOTS],
+            skipped_before: 0,
+        }
+    }
+}
+
+impl Default for DenoisedBin {
+    /// Every field 0.
+    fn default() -> Self {
+        Self {
+            bin: AlignedBin::default(),
+            denoised_m: [0.0; MAX_SLOTS],
+            passthrough: 0,
+            at_measurement: 0,
+            has_variance: 0,
+            reserved: [0; 5],
+            log_variance: [0.0; MAX_SLOTS],
+        }
+    }
 }
 
 impl DenoisedBin {
@@ -416,19 +467,22 @@ mod tests {
         assert_eq!(offset_of!(AlignedBin, tag_m), 112);
         assert_eq!(offset_of!(AlignedBin, heading_rad), 128);
         assert_eq!(offset_of!(AlignedBin, has_pose), 136);
+        // Explicit padding only: every byte of a sample is a field.
         assert_eq!(offset_of!(AlignedBin, mask), 138);
-        assert_eq!(offset_of!(AlignedBin, owned), 150);
-        assert_eq!(offset_of!(AlignedBin, nlos), 162);
-        assert_eq!(offset_of!(AlignedBin, anchor_id), 176);
-        assert_eq!(offset_of!(AlignedBin, range_m), 224);
-        assert_eq!(offset_of!(AlignedBin, range_tag_m), 272);
-        assert_eq!(offset_of!(AlignedBin, skipped_before), 464);
-        assert_eq!(size_of::<AlignedBin>(), 472);
-        assert_eq!(offset_of!(DenoisedBin, denoised_m), 472);
-        assert_eq!(offset_of!(DenoisedBin, passthrough), 520);
-        assert_eq!(offset_of!(DenoisedBin, has_variance), 522);
-        assert_eq!(offset_of!(DenoisedBin, log_variance), 528);
-        assert_eq!(size_of::<DenoisedBin>(), 576);
+        assert_eq!(offset_of!(AlignedBin, owned), 138 + 64);
+        assert_eq!(offset_of!(AlignedBin, nlos), 138 + 128);
+        assert_eq!(offset_of!(AlignedBin, reserved), 138 + 192);
+        assert_eq!(offset_of!(AlignedBin, anchor_id), 332);
+        assert_eq!(offset_of!(AlignedBin, range_m), 332 + 256);
+        assert_eq!(offset_of!(AlignedBin, reserved_2), 332 + 512);
+        assert_eq!(offset_of!(AlignedBin, range_tag_m), 848);
+        assert_eq!(offset_of!(AlignedBin, skipped_before), 848 + 1024);
+        assert_eq!(size_of::<AlignedBin>(), 1880);
+        assert_eq!(offset_of!(DenoisedBin, denoised_m), 1880);
+        assert_eq!(offset_of!(DenoisedBin, passthrough), 1880 + 256);
+        assert_eq!(offset_of!(DenoisedBin, has_variance), 2138);
+        assert_eq!(offset_of!(DenoisedBin, log_variance), 2144);
+        assert_eq!(size_of::<DenoisedBin>(), 2400);
     }
 
     #[test]
@@ -440,8 +494,8 @@ mod tests {
         assert_eq!(offset_of!(MapState, origin), 96);
         assert_eq!(offset_of!(MapState, n_cones), 112);
         assert_eq!(offset_of!(MapState, cones), 120);
-        assert_eq!(offset_of!(MapState, polygon_m), 120 + 64 * 80);
-        assert_eq!(size_of::<MapState>(), 120 + 64 * 80 + 64 * 16);
+        assert_eq!(offset_of!(MapState, polygon_m), 120 + 256 * 80);
+        assert_eq!(size_of::<MapState>(), 120 + 256 * 80 + 256 * 16);
     }
 
     #[test]

@@ -341,9 +341,36 @@ fn noise(base: &crate::preset::NoiseModel, u: f64, packet_loss: f64) -> crate::p
 
 /// Draw the drive of `layout_id` (the same id always gives the same drive).
 pub fn draw(layout_id: u64, base: &FieldPreset) -> SiteDrive {
+    draw_with(layout_id, base, None)
+}
+
+/// A long lane closure: what [`draw`] gives for `layout_id` (its radios,
+/// vehicle, noise and passes), but with `n_cones` cones `spacing_m` apart
+/// (an eight-cone taper into the lane, then the closed length) and every
+/// pass at `speed_mps`: more cones in range at once than a drawn site has.
+pub fn draw_long_taper(layout_id: u64, n_cones: usize, spacing_m: f64, speed_mps: f64, base: &FieldPreset) -> SiteDrive {
+    draw_with(layout_id, base, Some(LongTaper { n_cones, spacing_m, speed_mps }))
+}
+
+/// [`draw_long_taper`]'s overrides.
+#[derive(Debug, Clone, Copy)]
+struct LongTaper {
+    n_cones: usize,
+    spacing_m: f64,
+    speed_mps: f64,
+}
+
+fn draw_with(layout_id: u64, base: &FieldPreset, long: Option<LongTaper>) -> SiteDrive {
     let mut rng = rng_for(layout_id, 0x5173);
-    let family = FAMILIES[rng.random_range(0..FAMILIES.len())];
-    let site = layout(family, &mut rng);
+    let drawn_family = FAMILIES[rng.random_range(0..FAMILIES.len())];
+    let drawn_site = layout(drawn_family, &mut rng);
+    let (family, site) = match long {
+        None => (drawn_family, drawn_site),
+        Some(l) => (
+            Family::LaneClosureTaper,
+            (0..l.n_cones).map(|i| [i as f64 * l.spacing_m, 1.0 + (i as f64 / 8.0).min(1.0) * 2.5]).collect(),
+        ),
+    };
     let length = site.iter().map(|p| p[0]).fold(0.0, f64::max);
     let centre = [length / 2.0, 0.0];
 
@@ -371,7 +398,8 @@ pub fn draw(layout_id: u64, base: &FieldPreset) -> SiteDrive {
     let mut pass_speeds_mps = Vec::with_capacity(passes);
     let mut estimate_s = 0.0;
     while pass_speeds_mps.len() < passes || (estimate_s < 30.0 && pass_speeds_mps.len() < 8) {
-        let speed = (uniform(&mut rng, 0.5f64.ln(), 30.0f64.ln())).exp();
+        let drawn_speed = (uniform(&mut rng, 0.5f64.ln(), 30.0f64.ln())).exp();
+        let speed = long.map_or(drawn_speed, |l| l.speed_mps);
         pass_speeds_mps.push(speed);
         let reach = (radio.max_range_m * 0.8).min(speed * 20.0 + 15.0) + length / 2.0;
         let way = if rng.random_bool(0.5) { 1.0 } else { -1.0 };
@@ -522,6 +550,19 @@ impl SiteDrive {
         let ((a, ha), (b, hb)) = (path[k], path[k + 1]);
         let h = ha + f * formats::frame::angle_diff_rad(ha, hb);
         ([a[0] + f * (b[0] - a[0]), a[1] + f * (b[1] - a[1])], h.rem_euclid(std::f64::consts::TAU))
+    }
+
+    /// The same drive with only the cones `ids` (the radios of the others
+    /// off): the same vehicle, path and noise settings.
+    pub fn only(mut self, ids: &[u32]) -> Self {
+        let keep: Vec<bool> = self.cones.iter().map(|c| ids.contains(&c.anchor_id)).collect();
+        let mut k = keep.iter();
+        self.cones.retain(|_| *k.next().unwrap_or(&false));
+        let mut k = keep.iter();
+        self.scene.anchors.retain(|_| *k.next().unwrap_or(&false));
+        let mut k = keep.iter();
+        self.scene.radios.retain(|_| *k.next().unwrap_or(&false));
+        self
     }
 
     /// The same drive with cones moved, as a crew moves them between

@@ -42,7 +42,7 @@ use std::time::Duration;
 
 use formats::LocalFrame;
 use ipc_types::{
-    AlignedBin, AnchorTruth, DenoisedBin, FrameOrigin, MapState, N_MAX_ANCHORS, PoseEvent, RangeEvent, cone_status,
+    AlignedBin, AnchorTruth, DenoisedBin, FrameOrigin, MAX_SLOTS, MapState, PoseEvent, RangeEvent, cone_status,
 };
 use rerun::{
     Color, EntityPath, LineStrips3D, Points3D, Radius, RecordingStream, RecordingStreamBuilder, RecordingStreamError,
@@ -629,7 +629,7 @@ impl Recorder {
                     .map_err(logged("world/tag_path"))?;
             }
         }
-        for slot in 0..N_MAX_ANCHORS {
+        for slot in 0..MAX_SLOTS {
             if bin.mask[slot] == 0 || bin.owned[slot] == 0 {
                 continue;
             }
@@ -646,7 +646,7 @@ impl Recorder {
         self.counters.denoised += 1;
         let bin = &denoised.bin;
         self.set_sensor_time(bin.header.t_sensor_nanos);
-        for slot in 0..N_MAX_ANCHORS {
+        for slot in 0..MAX_SLOTS {
             if bin.mask[slot] == 0 || bin.owned[slot] == 0 {
                 continue;
             }

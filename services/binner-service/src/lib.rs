@@ -6,7 +6,7 @@ pub mod merge;
 
 use binner::{Bin, Binner, BinnerConfig, PoseSample, RangeSample};
 use formats::{LeverArm, LocalFrame};
-use ipc_types::{AlignedBin, FrameOrigin, N_MAX_ANCHORS, PoseEvent, RangeEvent, Stage, labels, topics};
+use ipc_types::{AlignedBin, FrameOrigin, MAX_SLOTS, PoseEvent, RangeEvent, Stage, labels, topics};
 use runtime::config::CommonConfig;
 use runtime::{Exit, Flow, Metrics, Publisher, ServiceReport, Subscriber, Task};
 use serde::{Deserialize, Serialize};
@@ -61,7 +61,7 @@ pub fn to_payload(bin: &Bin, frame: &LocalFrame, out: &mut AlignedBin) {
         out.tag_m = pose.tag_m;
         out.heading_rad = pose.heading_rad;
     }
-    for s in 0..N_MAX_ANCHORS {
+    for s in 0..MAX_SLOTS {
         if let Some(id) = bin.owners[s] {
             out.owned[s] = 1;
             out.anchor_id[s] = id;
@@ -105,9 +105,10 @@ impl BinnerTask {
             );
             Ok((s * 1e9).round() as u64)
         };
+        config.lever_arm.check().map_err(|e| anyhow::anyhow!("[binner] {e}"))?;
         let binner_config = BinnerConfig {
             bin_width_nanos: secs(config.bin_s, "bin_s")?,
-            slots: N_MAX_ANCHORS,
+            slots: MAX_SLOTS,
             lever_arm: config.lever_arm,
             allowed_lateness_nanos: 0,
             max_pose_gap_nanos: secs(config.max_pose_gap_s, "max_pose_gap_s")?,
@@ -211,6 +212,10 @@ impl Task for BinnerTask {
         metrics.reject_n("held_at_exit", self.merge.held() as u64);
         // Ranges taken into a bin but dropped when it was emitted: every slot had another owner.
         metrics.reject_n("slots_full", counters.ranges_rejected_slots_full);
+        // Named: which cones lost ranges for want of a slot.
+        for (id, n) in self.binner.refused_anchors() {
+            metrics.set(&format!("slots_full_anchor_{id}"), *n);
+        }
         metrics.set("ranges_binned", counters.ranges_binned);
         metrics.set("poses_accepted", counters.poses_accepted);
         metrics.set("bins_emitted", counters.bins_emitted);

@@ -21,7 +21,7 @@
 
 use std::collections::VecDeque;
 
-use formats::{MAX_ANCHORS_PER_BIN, N_MAX_ANCHORS};
+use formats::{MAX_ANCHORS_PER_BIN, MAX_SLOTS};
 use serde::Serialize;
 
 use crate::slots::SlotTable;
@@ -96,14 +96,14 @@ pub struct Bin {
     /// Tag pose at the close; `None` when no poses bracket it within the allowed gap.
     pub pose: Option<BinPose>,
     /// Per slot, the anchor's range in this bin; `None` is masked.
-    pub slots: [Option<SlotReading>; N_MAX_ANCHORS],
+    pub slots: [Option<SlotReading>; MAX_SLOTS],
     /// Per slot, the anchor that owns it (whether or not it ranged in this bin).
-    pub owners: [Option<u32>; N_MAX_ANCHORS],
+    pub owners: [Option<u32>; MAX_SLOTS],
     /// Per slot, the tag position when its range was measured (interpolated
     /// between the poses around that instant, moved by the lever arm);
     /// `None` where masked or no poses bracket it. At speed a range and the
     /// bin's close are up to a bin apart: 1.5 m of driving at 15 m/s.
-    pub range_tag_m: [Option<[f64; 2]>; N_MAX_ANCHORS],
+    pub range_tag_m: [Option<[f64; 2]>; MAX_SLOTS],
     /// Empty bins skipped just before this one ([`MAX_EMPTY_RUN_NANOS`]).
     pub skipped_before: u64,
 }
@@ -122,7 +122,7 @@ pub const MAX_EMPTY_RUN_NANOS: u64 = 600_000_000_000;
 pub struct BinnerConfig {
     /// Bin width.
     pub bin_width_nanos: u64,
-    /// Usable anchor slots, at most [`N_MAX_ANCHORS`].
+    /// Usable anchor slots, at most [`MAX_SLOTS`].
     pub slots: usize,
     /// GNSS antenna to UWB tag offset.
     pub lever_arm: LeverArm,
@@ -137,7 +137,7 @@ impl Default for BinnerConfig {
     fn default() -> Self {
         Self {
             bin_width_nanos: 100_000_000,
-            slots: N_MAX_ANCHORS,
+            slots: MAX_SLOTS,
             lever_arm: LeverArm::default(),
             allowed_lateness_nanos: 0,
             max_pose_gap_nanos: 500_000_000,
@@ -287,10 +287,17 @@ pub struct Binner {
     /// Bins skipped since the last emitted one.
     skipped_before: u64,
     counters: BinnerCounters,
+    /// Anchors whose ranges were dropped for want of a slot, with how many
+    /// (the first [`MAX_NAMED_REFUSED`] named).
+    refused_anchors: std::collections::BTreeMap<u32, u64>,
 }
 
+/// How many anchors refused for want of a slot are named (each with its
+/// count); every refused range is counted whatever its anchor.
+pub const MAX_NAMED_REFUSED: usize = 32;
+
 impl Binner {
-    /// A binner with the given settings; `config.slots` is capped at [`N_MAX_ANCHORS`].
+    /// A binner with the given settings; `config.slots` is capped at [`MAX_SLOTS`].
     pub fn new(config: BinnerConfig) -> Self {
         debug_assert!(config.bin_width_nanos > 0, "bin width must be positive");
         Self {
@@ -302,6 +309,7 @@ impl Binner {
             watermark_nanos: 0,
             skipped_before: 0,
             counters: BinnerCounters::default(),
+            refused_anchors: std::collections::BTreeMap::new(),
         }
     }
 
@@ -313,6 +321,12 @@ impl Binner {
     /// What was taken, refused and emitted so far.
     pub fn counters(&self) -> &BinnerCounters {
         &self.counters
+    }
+
+    /// The anchors whose ranges were dropped because every slot had another
+    /// owner, with how many ranges each lost.
+    pub fn refused_anchors(&self) -> &std::collections::BTreeMap<u32, u64> {
+        &self.refused_anchors
     }
 
     /// The slot owners so far.
@@ -424,9 +438,9 @@ impl Binner {
             index,
             t_close_nanos: close,
             pose: self.pose_at(close),
-            slots: [None; N_MAX_ANCHORS],
-            owners: [None; N_MAX_ANCHORS],
-            range_tag_m: [None; N_MAX_ANCHORS],
+            slots: [None; MAX_SLOTS],
+            owners: [None; MAX_SLOTS],
+            range_tag_m: [None; MAX_SLOTS],
             skipped_before: std::mem::take(&mut self.skipped_before),
         };
         if self.open.front().is_some_and(|b| b.index == index)
@@ -442,7 +456,14 @@ impl Binner {
                         bin.range_tag_m[slot] = self.pose_at(reading.t_nanos).map(|p| p.tag_m);
                         self.counters.ranges_binned += u64::from(reading.n_samples);
                     }
-                    None => self.counters.ranges_rejected_slots_full += u64::from(reading.n_samples),
+                    None => {
+                        self.counters.ranges_rejected_slots_full += u64::from(reading.n_samples);
+                        if self.refused_anchors.len() < MAX_NAMED_REFUSED
+                            || self.refused_anchors.contains_key(&reading.anchor_id)
+                        {
+                            *self.refused_anchors.entry(reading.anchor_id).or_default() += u64::from(reading.n_samples);
+                        }
+                    }
                 }
             }
         }
@@ -621,14 +642,25 @@ mod tests {
     }
 
     #[test]
-    fn a_thirteenth_anchor_finds_no_slot_and_is_counted() {
-        let ranges: Vec<_> = (0..13).map(|id| range(10, 100 + id, 1.0)).collect();
+    fn an_anchor_past_the_slots_finds_none_and_is_counted_and_named() {
+        let n = MAX_SLOTS as u32;
+        let ranges: Vec<_> = (0..=n).map(|id| range(10, 100 + id, 1.0)).collect();
         let (bins, counters) = bin_all(BinnerConfig::default(), &ranges, &east_track(200, 50));
-        assert_eq!(bins[0].slots.iter().flatten().count(), N_MAX_ANCHORS);
+        assert_eq!(bins[0].slots.iter().flatten().count(), MAX_SLOTS);
         // New anchors take slots in id order, so the highest id is the one refused.
-        assert!(bins[0].slots.iter().flatten().all(|r| r.anchor_id != 112));
+        assert!(bins[0].slots.iter().flatten().all(|r| r.anchor_id != 100 + n));
         assert_eq!(counters.ranges_rejected_slots_full, 1);
-        assert_eq!(counters.ranges_binned, 12);
+        assert_eq!(counters.ranges_binned, u64::from(n));
+        // Named: fed by hand, the binner says which anchor lost its range.
+        let mut binner = Binner::new(BinnerConfig { slots: 12, ..BinnerConfig::default() });
+        binner.push_pose(pose(0, 0.0, 0.0, 0.0)).expect("pose");
+        for id in 0..13 {
+            binner.push_range(range(10, 100 + id, 1.0)).expect("range");
+        }
+        binner.push_pose(pose(200, 1.0, 0.0, 0.0)).expect("pose");
+        while binner.pop_ready().is_some() {}
+        while binner.pop_flush().is_some() {}
+        assert_eq!(binner.refused_anchors().iter().collect::<Vec<_>>(), [(&112, &1)]);
     }
 
     #[test]

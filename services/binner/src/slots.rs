@@ -12,18 +12,25 @@
 //! each heard once, takes the slots from one another, never for long from a
 //! real cone that is ranged bin after bin.
 
-use formats::N_MAX_ANCHORS;
+use formats::MAX_SLOTS;
 
 /// Which anchor owns which slot.
-#[derive(Debug, Clone, Default)]
+#[derive(Debug, Clone)]
 pub struct SlotTable {
-    owners: [Option<u32>; N_MAX_ANCHORS],
+    owners: [Option<u32>; MAX_SLOTS],
     /// Sensor time each slot's anchor was last heard.
-    last_heard_nanos: [u64; N_MAX_ANCHORS],
+    last_heard_nanos: [u64; MAX_SLOTS],
     /// Times each slot's anchor was heard at a new sensor time (saturating).
-    heard_times: [u32; N_MAX_ANCHORS],
+    heard_times: [u32; MAX_SLOTS],
     capacity: usize,
     reassigned: u64,
+}
+
+impl Default for SlotTable {
+    /// A table of every slot.
+    fn default() -> Self {
+        Self::new(MAX_SLOTS)
+    }
 }
 
 /// How long an anchor may be silent before its slot can go to another: 30 s,
@@ -36,13 +43,13 @@ pub const SLOT_IDLE_NANOS: u64 = 30_000_000_000;
 pub const TRANSIENT_IDLE_NANOS: u64 = 2_000_000_000;
 
 impl SlotTable {
-    /// A table with `capacity` usable slots (at most [`N_MAX_ANCHORS`]).
+    /// A table with `capacity` usable slots (at most [`MAX_SLOTS`]).
     pub fn new(capacity: usize) -> Self {
         Self {
-            owners: [None; N_MAX_ANCHORS],
-            last_heard_nanos: [0; N_MAX_ANCHORS],
-            heard_times: [0; N_MAX_ANCHORS],
-            capacity: capacity.min(N_MAX_ANCHORS),
+            owners: [None; MAX_SLOTS],
+            last_heard_nanos: [0; MAX_SLOTS],
+            heard_times: [0; MAX_SLOTS],
+            capacity: capacity.min(MAX_SLOTS),
             reassigned: 0,
         }
     }
@@ -105,7 +112,7 @@ impl SlotTable {
     }
 
     /// Slot owners, `None` for a free slot.
-    pub fn owners(&self) -> &[Option<u32>; N_MAX_ANCHORS] {
+    pub fn owners(&self) -> &[Option<u32>; MAX_SLOTS] {
         &self.owners
     }
 }

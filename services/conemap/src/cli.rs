@@ -395,6 +395,82 @@ pub(crate) fn resolve_model(p: &mut PipelineConfig, model: Option<&Path>) -> any
     Ok(())
 }
 
+/// What made this run, for the head of its recording.
+fn describe_run(p: &PipelineConfig, replay: Option<&Path>) -> formats::eventlog::RunDescription {
+    use ingest_service::service::SourceConfig;
+    let source = match &p.ingest.source {
+        SourceConfig::Sim { seed, duration_s } => format!("field simulator seed {seed}, {duration_s} s"),
+        SourceConfig::Site { layout, seed, moved } => {
+            format!("site layout {layout} seed {seed}{}", if moved.is_empty() { "" } else { ", cones moved" })
+        }
+        SourceConfig::Log { path } => {
+            let original = replay
+                .and_then(|r| std::fs::read_to_string(r).ok())
+                .and_then(|t| formats::eventlog::RunDescription::from_text(&t).ok().flatten())
+                .map(|d| format!(" ({})", d.source))
+                .unwrap_or_default();
+            format!("replay of {}{original}", path.display())
+        }
+        SourceConfig::Serial(serial) => format!(
+            "serial UWB {}{}",
+            serial.uwb.path.display(),
+            serial.nmea.as_ref().map(|n| format!(" + NMEA {}", n.path.display())).unwrap_or_default()
+        ),
+    };
+    formats::eventlog::RunDescription {
+        source,
+        lever_arm: p.binner.lever_arm,
+        tag_height_m: p.mapper.heights.tag_m,
+        cone_height_m: p.mapper.heights.cone_m,
+        cone_heights_m: p.mapper.heights.cones_m.clone(),
+        calibration: p.calibration.as_ref().map(|c| c.file.clone()),
+        method: p.denoiser.method.clone(),
+        model: p.denoiser.model.clone(),
+    }
+}
+
+/// A replay without `--config` maps as the recorded run did: its lever arm,
+/// heights, calibration, method and model from the log's description (flags
+/// still override them). Said on stderr.
+fn apply_run_description(p: &mut PipelineConfig, log: &Path) -> anyhow::Result<()> {
+    // Only the head is needed; a log that cannot be read is reported by ingest, named.
+    let head: String = match std::fs::File::open(log) {
+        Ok(f) => {
+            use std::io::BufRead;
+            std::io::BufReader::new(f).lines().take(2).map_while(Result::ok).map(|l| l + "\n").collect()
+        }
+        Err(_) => return Ok(()),
+    };
+    let Some(d) = formats::eventlog::RunDescription::from_text(&head)
+        .map_err(|e| anyhow::anyhow!("event log {}: {e}", log.display()))?
+    else {
+        return Ok(());
+    };
+    p.binner.lever_arm = d.lever_arm;
+    p.mapper.heights.tag_m = d.tag_height_m;
+    p.mapper.heights.cone_m = d.cone_height_m;
+    p.mapper.heights.cones_m = d.cone_heights_m.clone();
+    if let Some(file) = &d.calibration {
+        anyhow::ensure!(
+            file.is_file(),
+            "event log {}: its run was calibrated with {}, which is not there; give --config to replay without it",
+            log.display(),
+            file.display()
+        );
+        p.calibration = Some(crate::pipeline::CalibrationSection { file: file.clone() });
+    }
+    p.denoiser.method = d.method.clone();
+    if let Some(model) = d.model.as_ref().filter(|m| m.is_dir()) {
+        p.denoiser.model = Some(model.clone());
+    }
+    eprintln!(
+        "replay: lever arm, antenna heights, calibration, method and model as recorded in {} ({}); --config overrides them",
+        log.display(),
+        d.source
+    );
+    Ok(())
+}
+
 /// The run's settings: the config file's (if any), then the flags.
 fn plan(args: &RunArgs) -> anyhow::Result<RunPlan> {
     let mut p: PipelineConfig = match &args.config {
@@ -404,6 +480,9 @@ fn plan(args: &RunArgs) -> anyhow::Result<RunPlan> {
     use ingest_service::service::SourceConfig;
     if let Some(path) = &args.replay {
         p.ingest.source = SourceConfig::Log { path: std::path::absolute(path)? };
+        if args.config.is_none() {
+            apply_run_description(&mut p, path)?;
+        }
     } else if args.sim.is_some() || args.config.is_none() {
         match args.sim.unwrap_or(Sim::Site) {
             Sim::Field => {
@@ -463,6 +542,7 @@ fn plan(args: &RunArgs) -> anyhow::Result<RunPlan> {
     }
     p.check()?;
     resolve_model(&mut p, args.model.as_deref())?;
+    p.ingest.describe = Some(describe_run(&p, args.replay.as_deref()));
     if let Some(url) = &args.connect {
         p.visualiser.connect = Some(url.clone());
     }

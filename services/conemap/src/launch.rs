@@ -420,8 +420,17 @@ pub fn run(plan: &RunPlan) -> anyhow::Result<Outcome> {
             ));
         }
     }
-    let summary = Summary::gather(&files, &p, wall_s, restarts, cpu_latency_note)?;
+    if rt.shutdown_requested() && !matches!(p.ingest.source, SourceConfig::Serial(_)) {
+        problems.push("stopped by a signal before its source ended".to_string());
+    }
+    let mut summary = Summary::gather(&files, &p, wall_s, restarts, cpu_latency_note)?;
     problems.extend(summary.problems());
+    // A run that failed, ran past its budget or was cut short is not complete,
+    // whatever its services counted.
+    if !problems.is_empty() {
+        summary.status = "incomplete".to_string();
+        summary.incomplete.extend(problems.iter().cloned());
+    }
     summary.write(&files.summary())?;
     Ok(Outcome { summary, problems })
 }

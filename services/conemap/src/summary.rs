@@ -50,6 +50,10 @@ pub struct StageRow {
     pub not_recorded: u64,
     /// Inputs refused (malformed, invalid), by reason.
     pub rejected: BTreeMap<String, u64>,
+    /// Inputs understood and not used, by kind (NMEA sentence types the pose
+    /// does not need, a receiver's "no fix"): nothing lost.
+    #[serde(default)]
+    pub ignored: BTreeMap<String, u64>,
     /// Resident memory after set-up and at the end, KiB.
     pub rss_kib: [u64; 2],
     /// Resident memory halfway through the run (the sample nearest), KiB:
@@ -196,6 +200,9 @@ impl Summary {
         let mut missing_reports = Vec::new();
         let mut write_failures = Vec::new();
         let mut calibration = None;
+        // What the publishers dropped for the observer, by their own count: an
+        // observer that was stopped or killed cannot count what it never saw.
+        let mut observer_discarded = 0u64;
         for name in [
             ServiceName::Ingest,
             ServiceName::Binner,
@@ -231,11 +238,20 @@ impl Summary {
                     uncalibrated: count("anchors_uncalibrated"),
                 });
             }
+            let no_slot: Vec<String> = r
+                .counters
+                .iter()
+                .filter_map(|(k, n)| k.strip_prefix("slots_full_anchor_").map(|id| format!("{id} ({n} ranges)")))
+                .collect();
+            if !no_slot.is_empty() {
+                incomplete.push(format!("{}: no slot for anchors {}", r.service, no_slot.join(", ")));
+            }
             for counter in WRITE_FAILURES {
                 if let Some(n) = r.counters.get(counter).filter(|n| **n > 0) {
                     write_failures.push(format!("{}: {counter} = {n}", r.service));
                 }
             }
+            observer_discarded += r.outputs.iter().map(|o| o.observer_discarded).sum::<u64>();
             stages.push(StageRow {
                 service: r.service,
                 exit: r.exit,
@@ -246,6 +262,7 @@ impl Summary {
                     + r.counters.get("bins_missing").copied().unwrap_or(0),
                 not_recorded: r.inputs.iter().filter(|i| i.observer).map(|i| i.lost + i.receive_errors).sum(),
                 rejected: r.rejected.into_iter().filter(|(_, n)| *n > 0).collect(),
+                ignored: r.ignored.into_iter().filter(|(_, n)| *n > 0).collect(),
                 rss_kib: [r.rss_start_kib, r.rss_end_kib],
                 rss_half_kib: r
                     .rss_samples_kib
@@ -265,6 +282,17 @@ impl Summary {
             if st.not_recorded > 0 {
                 incomplete.push(format!("{}: {} messages not recorded", st.service, st.not_recorded));
             }
+        }
+        if let Some(n) = restarts.get(ServiceName::Visualiser.as_str()) {
+            incomplete.push(format!(
+                "visualiser: restarted {n} time(s) after it was killed; what was published while it was down is not in the recording"
+            ));
+        }
+        let recorded_lost: u64 = stages.iter().map(|st| st.not_recorded).sum();
+        if observer_discarded > recorded_lost {
+            incomplete.push(format!(
+                "visualiser: {observer_discarded} messages by the publishers' count (it counted {recorded_lost}) not recorded"
+            ));
         }
         let status = if incomplete.is_empty() { "complete" } else { "incomplete" }.to_string();
         let latency = read_json(&files.latency()).unwrap_or_default();
@@ -365,6 +393,10 @@ impl Summary {
                 st.rss_kib[1],
                 rejected.join(" ")
             );
+        }
+        for st in self.stages.iter().filter(|st| !st.ignored.is_empty()) {
+            let ignored: Vec<String> = st.ignored.iter().map(|(k, v)| format!("{k}={v}")).collect();
+            let _ = writeln!(s, "{}: understood and not used (not lost): {}", st.service, ignored.join(" "));
         }
         for st in self.stages.iter().filter(|st| st.not_recorded > 0) {
             let _ = writeln!(

@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::Context;
 use denoisers::MethodName;
-use ipc_types::{AlignedBin, DenoisedBin, N_MAX_ANCHORS, Stage, topics};
+use ipc_types::{AlignedBin, DenoisedBin, MAX_SLOTS, Stage, topics};
 use range_filters::{Denoiser, StepInput, StreamingDenoiser};
 use runtime::config::CommonConfig;
 use runtime::{Flow, ServiceReport};
@@ -170,16 +170,16 @@ pub fn load_method(config: &DenoiserServiceConfig) -> anyhow::Result<Box<dyn Den
 /// finite loads, and would otherwise turn every range into NaN, which the
 /// mapper refuses one by one while the run reports success.
 pub fn check_finite(method: &dyn Denoiser) -> anyhow::Result<()> {
-    let mut stream = method.streaming(N_MAX_ANCHORS);
-    let mut out = [0.0f32; N_MAX_ANCHORS];
+    let mut stream = method.streaming(MAX_SLOTS);
+    let mut out = [0.0f32; MAX_SLOTS];
     for k in 0..10u8 {
         let input = StepInput {
             pose: [f32::from(k), 0.0],
-            slots: N_MAX_ANCHORS,
+            slots: MAX_SLOTS,
             d_obs: std::array::from_fn(|s| if s < 4 { 10.0 + 5.0 * s as f32 } else { 0.0 }),
             mask: std::array::from_fn(|s| u8::from(s < 4)),
             nlos: None,
-            calibrated: [0; N_MAX_ANCHORS],
+            calibrated: [0; MAX_SLOTS],
         };
         stream.step(&input, &mut out);
         if let Some((slot, v)) = out[..4].iter().enumerate().find(|(_, v)| !v.is_finite()) {
@@ -193,11 +193,17 @@ pub fn check_finite(method: &dyn Denoiser) -> anyhow::Result<()> {
 }
 
 /// Per-slot bookkeeping between the binner's slots and the denoiser's state.
-#[derive(Debug, Clone, Default)]
+#[derive(Debug, Clone)]
 pub struct SlotOwners {
-    owner: [Option<u32>; N_MAX_ANCHORS],
+    owner: [Option<u32>; MAX_SLOTS],
     last_tag_m: [f32; 2],
     calibration: Option<calibration::Calibration>,
+}
+
+impl Default for SlotOwners {
+    fn default() -> Self {
+        Self { owner: [None; MAX_SLOTS], last_tag_m: [0.0; 2], calibration: None }
+    }
 }
 
 impl SlotOwners {
@@ -210,7 +216,7 @@ impl SlotOwners {
     /// first (a new anchor gets fresh state). A bin without a pose reuses
     /// the last known one.
     pub fn step_input(&mut self, bin: &AlignedBin, stream: &mut dyn StreamingDenoiser) -> StepInput {
-        for s in 0..N_MAX_ANCHORS {
+        for s in 0..MAX_SLOTS {
             let owner = (bin.owned[s] == 1).then_some(bin.anchor_id[s]);
             if owner != self.owner[s] {
                 stream.reset_slot(s);
@@ -222,7 +228,10 @@ impl SlotOwners {
         }
         StepInput {
             pose: self.last_tag_m,
-            slots: N_MAX_ANCHORS,
+            // Only the slots up to the highest owned one are stepped: the
+            // others hold no anchor (a new owner is reset before its first
+            // step), so a site of eight cones costs what eight slots cost.
+            slots: self.owner.iter().rposition(Option::is_some).map_or(0, |s| s + 1),
             d_obs: std::array::from_fn(|s| if bin.mask[s] == 1 { bin.range_m[s] } else { 0.0 }),
             mask: bin.mask,
             nlos: (bin.has_labels == 1).then_some(bin.nlos),
@@ -237,7 +246,7 @@ impl SlotOwners {
 /// Put the last step's log-variances (where the method estimates them) into `out`.
 fn set_variance(out: &mut DenoisedBin, log_variance: Option<&[f32]>) {
     out.has_variance = u8::from(log_variance.is_some());
-    out.log_variance = [0.0; N_MAX_ANCHORS];
+    out.log_variance = [0.0; MAX_SLOTS];
     if let Some(lv) = log_variance {
         out.log_variance.iter_mut().zip(lv).for_each(|(o, v)| *o = *v);
     }
@@ -250,7 +259,7 @@ pub fn run(config: &DenoiserServiceConfig) -> anyhow::Result<ServiceReport> {
         let dir = config.model.as_ref().map_or("its shipped directory".into(), |d| d.display().to_string());
         format!("refusing method {} from {dir}", config.method)
     })?;
-    let mut stream = method.streaming(N_MAX_ANCHORS);
+    let mut stream = method.streaming(MAX_SLOTS);
     let service = config.common.service(Stage::Denoiser)?;
     // With the input's history: a denoiser started again mid-run denoises
     // what the binner sent while it was down (the mapper skips the bins it
@@ -264,7 +273,7 @@ pub fn run(config: &DenoiserServiceConfig) -> anyhow::Result<ServiceReport> {
     let at_measurement = u8::from(method.target() == denoisers::proposed::RangeTarget::Measured);
     let calibration = config.calibration.as_deref().map(calibration::Calibration::load).transpose()?;
     let mut owners = SlotOwners::with_calibration(calibration);
-    let mut denoised = [0.0f32; N_MAX_ANCHORS];
+    let mut denoised = [0.0f32; MAX_SLOTS];
     const HOP: &str = "ipc_hop_binner_to_denoiser";
     const STEP: &str = "denoise_step";
     // The close of the last bin denoised: a bin that closes no later was
@@ -333,15 +342,15 @@ mod tests {
         let plain = ProposedConfig { hidden: 8, decoder_hidden: 8, ..ProposedConfig::small() };
         let config = ProposedConfig { uncertainty: true, ..plain };
         for (model, expected) in [(ProposedDenoiser::seeded(config, 3), 1), (ProposedDenoiser::seeded(plain, 3), 0)] {
-            let mut stream = model.streaming(N_MAX_ANCHORS);
+            let mut stream = model.streaming(MAX_SLOTS);
             let mut bin = AlignedBin { has_pose: 1, tag_m: [1.0, 2.0], ..AlignedBin::default() };
             bin.owned[..3].fill(1);
             bin.mask[..3].fill(1);
             bin.range_m[..3].copy_from_slice(&[4.0, 7.5, 12.0]);
             let input = SlotOwners::default().step_input(&bin, stream.as_mut());
-            let mut denoised = [0.0f32; N_MAX_ANCHORS];
+            let mut denoised = [0.0f32; MAX_SLOTS];
             stream.step(&input, &mut denoised);
-            let mut out = DenoisedBin { log_variance: [9.0; N_MAX_ANCHORS], ..DenoisedBin::default() };
+            let mut out = DenoisedBin { log_variance: [9.0; MAX_SLOTS], ..DenoisedBin::default() };
             set_variance(&mut out, stream.log_variance());
             assert_eq!(out.has_variance, expected);
             if expected == 1 {
@@ -349,7 +358,7 @@ mod tests {
                 assert!(out.log_variance[3..].iter().all(|v| *v == 0.0), "masked slots: {:?}", out.log_variance);
                 assert!(out.map_weight(0).is_some_and(|w| w != 1.0));
             } else {
-                assert_eq!(out.log_variance, [0.0; N_MAX_ANCHORS]);
+                assert_eq!(out.log_variance, [0.0; MAX_SLOTS]);
                 assert_eq!(out.map_weight(0), Some(1.0));
             }
         }
@@ -382,8 +391,8 @@ mod tests {
         let mut outputs = Vec::new();
         for owners in [SlotOwners::default(), SlotOwners::with_calibration(Some(calibration))] {
             let mut owners = owners;
-            let mut stream = model.streaming(N_MAX_ANCHORS);
-            let mut denoised = [0.0f32; N_MAX_ANCHORS];
+            let mut stream = model.streaming(MAX_SLOTS);
+            let mut denoised = [0.0f32; MAX_SLOTS];
             // Two bins: a step's output comes from the state the earlier ones left.
             let mut input = owners.step_input(&bin, stream.as_mut());
             for _ in 0..2 {
@@ -392,7 +401,7 @@ mod tests {
             }
             outputs.push((input.calibrated, denoised));
         }
-        assert_eq!(outputs[0].0, [0; N_MAX_ANCHORS], "no calibration: every slot as measured");
+        assert_eq!(outputs[0].0, [0; MAX_SLOTS], "no calibration: every slot as measured");
         assert_eq!(outputs[1].0[..4], [1, 0, 1, 0], "anchors 11 and 13 have fits, 12 none");
         assert_ne!(outputs[0].1[0], outputs[1].1[0], "the flag reaches the network");
         assert_eq!(outputs[0].1[3..], outputs[1].1[3..], "masked slots stay 0");

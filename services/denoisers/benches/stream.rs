@@ -1,6 +1,8 @@
 //! One streaming step of the paper's model at 12 anchors, H = 64 and 256
 //! (the targets: under 40 us and 300 us; PyTorch eager ~135 us and
-//! ~500 us on this machine). `cargo bench -p denoisers --bench stream`.
+//! ~500 us on this machine), and of the shipped size (H = 64) at 12, 32 and
+//! 64 anchors in range (the live pipeline's slot limit, `formats::MAX_SLOTS`).
+//! `cargo bench -p denoisers --bench stream`.
 
 // A benchmark that cannot set up should stop.
 #![allow(clippy::expect_used, clippy::unwrap_used)]
@@ -43,5 +45,39 @@ fn step(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, step);
+/// The shipped model's size at `n` anchors in range: what a bin costs as a
+/// long closure comes into reach.
+fn step_by_anchors(c: &mut Criterion) {
+    let mut group = c.benchmark_group("proposed_stream_step_H64");
+    let config = ProposedConfig {
+        hidden: 64,
+        decoder_hidden: 64,
+        same_step_feature: true,
+        pose_encoding: Default::default(),
+        target: Default::default(),
+        range_step: false,
+        uncertainty: false,
+        calibration_input: false,
+    };
+    let net = ProposedNet::seeded(&config, &Device::flex(), 1);
+    let stream = StreamNet::from_net(&net);
+    for n in [12usize, 32, 64] {
+        let mut state = stream.state(n);
+        let d: Vec<f32> = (0..n).map(|s| 5.0 + 1.5 * s as f32).collect();
+        let mask = vec![1.0f32; n];
+        let mut out = vec![0.0f32; n];
+        let mut t = 0u32;
+        group.bench_function(BenchmarkId::from_parameter(format!("{n}_anchors")), |b| {
+            b.iter(|| {
+                t = t.wrapping_add(1);
+                let pose = [0.1 * (t % 500) as f32, 2.0];
+                stream.step(&mut state, pose, &d, &mask, &mut out);
+                std::hint::black_box(&out);
+            });
+        });
+    }
+    group.finish();
+}
+
+criterion_group!(benches, step, step_by_anchors);
 criterion_main!(benches);

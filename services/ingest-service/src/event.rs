@@ -12,7 +12,9 @@ use formats::eventlog::{self, Event};
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum Refused {
     /// A range that is NaN, infinite, negative or beyond the gate's maximum.
-    #[error("range {range_m} m from anchor {anchor_id} at t={t_nanos} ns is not a distance from 0 to {max_range_m} m")]
+    #[error(
+        "range {range_m} m from anchor {anchor_id} at t={t_nanos} ns is not a distance from {min_range_m} to {max_range_m} m"
+    )]
     BadRange {
         /// Time.
         t_nanos: u64,
@@ -22,6 +24,8 @@ pub enum Refused {
         range_m: f32,
         /// The gate's maximum.
         max_range_m: f32,
+        /// The gate's minimum.
+        min_range_m: f32,
     },
     /// A range older than the previous range.
     #[error("range at t={t_nanos} ns is older than the previous one at t={previous_nanos} ns")]
@@ -93,6 +97,13 @@ impl Refused {
 /// of metres.
 pub const MAX_RANGE_M: f32 = 1000.0;
 
+/// The shortest range taken from a live device, metres: a tag and a cone's
+/// radio, each in its housing, are never closer; a module that reports 0
+/// (or 1e-45, or -0) has no range for that anchor, and the gate refuses it
+/// (`bad_range`). A log or the simulator is taken as recorded (from 0 up):
+/// a simulated tag may pass a cone's antenna closer than a real one.
+pub const MIN_RANGE_M: f32 = 0.05;
+
 /// The longest range taken by default ([`crate::service::IngestConfig`]'s
 /// `max_range_m`), metres: UWB modules range up to about 200 m line of
 /// sight in the open; a longer value is a multipath artefact at best.
@@ -112,12 +123,33 @@ pub const MAX_TIME_JUMP_NANOS: u64 = 60_000_000_000;
 /// refused and counted.
 pub const JUMP_CONFIRMATIONS: u32 = 3;
 
+/// How much of the new clock a one-stream jump must span, while the other
+/// stream says nothing at its old time, before it is taken: a burst of
+/// future stamps within one bin is a glitch, whatever its length.
+pub const JUMP_SPAN_NANOS: u64 = 1_000_000_000;
+
+/// A jump waiting for confirmation.
+#[derive(Debug, Clone, Copy)]
+struct Pending {
+    /// The first and the newest stamp of the run that agrees.
+    first_nanos: u64,
+    last_nanos: u64,
+    /// Events in the run.
+    n: u32,
+    /// The other stream went on at the old time meanwhile: the run is an
+    /// outlier burst, never a jump.
+    contradicted: bool,
+}
+
 /// One stream's clock: its newest event and a jump waiting for confirmation.
+/// A jump is judged against both clocks: it is taken at once when the other
+/// stream jumped to the same time (a recording resumed), after
+/// [`JUMP_CONFIRMATIONS`] events over [`JUMP_SPAN_NANOS`] when the other
+/// stream is silent, and never while the other stream goes on at the old time.
 #[derive(Debug, Clone, Copy, Default)]
 struct StreamClock {
     last_nanos: Option<u64>,
-    /// The newest unconfirmed jumped stamp and how many in a row agreed.
-    jump: Option<(u64, u32)>,
+    jump: Option<Pending>,
 }
 
 /// What a stream's clock makes of a stamp.
@@ -128,39 +160,63 @@ enum Order {
 }
 
 impl StreamClock {
-    /// Check `t` against this stream and the other stream's newest stamp.
-    fn check(&mut self, t: u64, other_nanos: Option<u64>) -> Order {
+    /// Check `t` against this stream and the other stream's clock.
+    fn check(&mut self, t: u64, other: &mut StreamClock) -> Order {
+        let near = |clock: u64| t <= clock.saturating_add(MAX_TIME_JUMP_NANOS);
         let Some(last) = self.last_nanos else {
             // The first event of a stream: it must not jump ahead of the other stream.
-            if other_nanos.is_some_and(|o| t > o.saturating_add(MAX_TIME_JUMP_NANOS)) {
-                return self.jumped(t, other_nanos.unwrap_or(0));
+            if let Some(o) = other.last_nanos.filter(|o| !near(*o)) {
+                return self.jumped(t, o, other);
             }
             self.last_nanos = Some(t);
+            other.contradict();
             return Order::Taken;
         };
         if t < last {
             return Order::Backwards(last);
         }
-        let near = |clock: u64| t <= clock.saturating_add(MAX_TIME_JUMP_NANOS);
-        if near(last) || other_nanos.is_some_and(near) {
+        if near(last) || other.last_nanos.is_some_and(near) {
             self.last_nanos = Some(t);
             self.jump = None;
+            other.contradict();
             return Order::Taken;
         }
-        self.jumped(t, last)
+        self.jumped(t, last, other)
     }
 
-    fn jumped(&mut self, t: u64, previous: u64) -> Order {
-        let n = match self.jump {
-            Some((p, n)) if t >= p && t - p <= MAX_TIME_JUMP_NANOS => n + 1,
-            _ => 1,
+    /// This stream went on at its time: a jump the other is waiting on is an outlier burst.
+    fn contradict(&mut self) {
+        if let Some(p) = &mut self.jump {
+            p.contradicted = true;
+        }
+    }
+
+    fn jumped(&mut self, t: u64, previous: u64, other: &mut StreamClock) -> Order {
+        // Both streams jumped to the same time: the jump is real.
+        if let Some(p) = other.jump
+            && !p.contradicted
+            && t.abs_diff(p.last_nanos) <= MAX_TIME_JUMP_NANOS
+        {
+            self.last_nanos = Some(t);
+            self.jump = None;
+            other.last_nanos = Some(p.last_nanos);
+            other.jump = None;
+            return Order::Taken;
+        }
+        let pending = match self.jump {
+            Some(p) if t >= p.last_nanos && t - p.last_nanos <= MAX_TIME_JUMP_NANOS => {
+                Pending { last_nanos: t, n: p.n + 1, ..p }
+            }
+            _ => Pending { first_nanos: t, last_nanos: t, n: 1, contradicted: false },
         };
-        if n >= JUMP_CONFIRMATIONS {
+        // With the other stream never heard there is nothing to judge against but the count.
+        let spanned = other.last_nanos.is_none() || pending.last_nanos - pending.first_nanos >= JUMP_SPAN_NANOS;
+        if pending.n >= JUMP_CONFIRMATIONS && spanned && !pending.contradicted {
             self.last_nanos = Some(t);
             self.jump = None;
             Order::Taken
         } else {
-            self.jump = Some((t, n));
+            self.jump = Some(pending);
             Order::Jump(previous)
         }
     }
@@ -172,6 +228,7 @@ pub struct Gate {
     ranges: StreamClock,
     poses: StreamClock,
     max_range_m: f32,
+    min_range_m: f32,
 }
 
 impl Default for Gate {
@@ -181,13 +238,19 @@ impl Default for Gate {
 }
 
 impl Gate {
-    /// A gate that takes ranges up to `max_range_m` (at most [`MAX_RANGE_M`]).
+    /// A gate that takes ranges from 0 up to `max_range_m` (at most [`MAX_RANGE_M`]).
     pub fn new(max_range_m: f32) -> Self {
         Self {
             ranges: StreamClock::default(),
             poses: StreamClock::default(),
             max_range_m: max_range_m.min(MAX_RANGE_M),
+            min_range_m: 0.0,
         }
+    }
+
+    /// The gate for a live device: ranges below [`MIN_RANGE_M`] are refused too.
+    pub fn for_devices(max_range_m: f32) -> Self {
+        Self { min_range_m: MIN_RANGE_M, ..Self::new(max_range_m) }
     }
 
     /// Pass `event` (the log's canonical form of it) or say why not.
@@ -195,10 +258,16 @@ impl Gate {
         let event = canonical(event);
         match event {
             Event::Range { t_nanos, anchor_id, range_m, .. } => {
-                if !(range_m.is_finite() && (0.0..=self.max_range_m).contains(&range_m)) {
-                    return Err(Refused::BadRange { t_nanos, anchor_id, range_m, max_range_m: self.max_range_m });
+                if !(range_m.is_finite() && (self.min_range_m..=self.max_range_m).contains(&range_m)) {
+                    return Err(Refused::BadRange {
+                        t_nanos,
+                        anchor_id,
+                        range_m,
+                        max_range_m: self.max_range_m,
+                        min_range_m: self.min_range_m,
+                    });
                 }
-                match self.ranges.check(t_nanos, self.poses.last_nanos) {
+                match self.ranges.check(t_nanos, &mut self.poses) {
                     Order::Taken => {}
                     Order::Backwards(previous_nanos) => {
                         return Err(Refused::RangeBackwards { t_nanos, previous_nanos });
@@ -210,7 +279,7 @@ impl Gate {
                 if !(lat_deg.abs() <= 90.0 && lon_deg.abs() <= 180.0 && heading_deg.is_finite()) {
                     return Err(Refused::BadPose { t_nanos, lat_deg, lon_deg, heading_deg });
                 }
-                match self.poses.check(t_nanos, self.ranges.last_nanos) {
+                match self.poses.check(t_nanos, &mut self.ranges) {
                     Order::Taken => {}
                     Order::Backwards(previous_nanos) => return Err(Refused::PoseBackwards { t_nanos, previous_nanos }),
                     Order::Jump(previous_nanos) => return Err(Refused::PoseJump { t_nanos, previous_nanos }),
@@ -246,6 +315,13 @@ mod tests {
         assert!(g.check(range(10, 3.0)).is_ok());
         assert_eq!(g.check(range(11, f32::NAN)).map_err(|e| e.reason()), Err("bad_range"));
         assert_eq!(g.check(range(11, -1.0)).map_err(|e| e.reason()), Err("bad_range"));
+        assert!(g.check(range(10, 0.0)).is_ok(), "a log or the simulator: from 0");
+        let mut live = Gate::for_devices(DEFAULT_MAX_RANGE_M);
+        for (k, below_floor) in [0.0, -0.0, 1e-45, 0.0499].into_iter().enumerate() {
+            let refused = live.check(range(20 + k as u64, below_floor)).map_err(|e| e.reason());
+            assert_eq!(refused, Err("bad_range"), "{below_floor}");
+        }
+        assert!(live.check(range(30, 0.05)).is_ok());
         for absurd in [8388.607, 1e38, 3.4e38] {
             assert_eq!(g.check(range(11, absurd)).map_err(|e| e.reason()), Err("bad_range"), "{absurd}");
         }
@@ -296,6 +372,51 @@ mod tests {
         assert!(g.check(range(later + 20, 3.0)).is_ok());
         // Poses that jump to the same hour are near the ranges' clock: in order at once.
         assert!(g.check(Event::Pose { t_nanos: later + 30, lat_deg: 1.0, lon_deg: 1.0, heading_deg: 0.0 }).is_ok());
+    }
+
+    #[test]
+    fn future_ranges_while_the_poses_go_on_are_outliers_not_a_jump() {
+        // The audit's repro: three ranges in a row stamped far ahead, the poses on time.
+        let mut g = Gate::default();
+        let ms = 1_000_000;
+        let pose = |t_nanos| Event::Pose { t_nanos, lat_deg: 40.0, lon_deg: 1.0, heading_deg: 0.0 };
+        let mut refused = 0;
+        for k in 0..200u64 {
+            let t = 1000 * ms + k * 100 * ms;
+            assert!(g.check(pose(t)).is_ok(), "poses stay continuous at {k}");
+            for a in 0..8u64 {
+                let future = (50..53).contains(&k) && a < 3;
+                let stamp = if future { t + 3_600_000 * ms + a * ms } else { t + a * ms };
+                match g.check(range(stamp, 3.0)) {
+                    Ok(_) => assert!(!future, "a future range at {k} was taken"),
+                    Err(e) => {
+                        assert!(future, "range {k}/{a} refused: {}", e.reason());
+                        assert_eq!(e.reason(), "range_time_jump");
+                        refused += 1;
+                    }
+                }
+            }
+        }
+        assert_eq!(refused, 9, "every future range dropped, nothing else");
+        // A burst within one bin is an outlier even with no pose in between.
+        let mut g = Gate::default();
+        assert!(g.check(pose(1000 * ms)).is_ok() && g.check(range(1000 * ms, 3.0)).is_ok());
+        for a in 0..5 {
+            assert!(g.check(range(3_600_000 * ms + a, 3.0)).is_err());
+        }
+        assert!(g.check(range(1001 * ms, 3.0)).is_ok());
+    }
+
+    #[test]
+    fn a_jump_of_both_streams_is_taken_at_once() {
+        let mut g = Gate::default();
+        let s = 1_000_000_000;
+        let pose = |t_nanos| Event::Pose { t_nanos, lat_deg: 40.0, lon_deg: 1.0, heading_deg: 0.0 };
+        assert!(g.check(pose(s)).is_ok() && g.check(range(s, 3.0)).is_ok());
+        let later = 3600 * s;
+        assert!(g.check(range(later, 3.0)).is_err(), "alone, a jump waits");
+        assert!(g.check(pose(later + 1)).is_ok(), "the poses jumped too: both taken");
+        assert!(g.check(range(later + 2, 3.0)).is_ok());
     }
 
     #[test]

@@ -14,6 +14,7 @@ use std::time::{Duration, Instant};
 use formats::eventlog::Event;
 use serde::{Deserialize, Serialize};
 
+use crate::parse::nmea::{Framed, NmeaFramer};
 use crate::parse::nodeframe::NodeFrameDecoder;
 use crate::parse::{LineDecoder, Reading, csv, lec, nmea};
 
@@ -111,14 +112,52 @@ impl GnssGates {
     }
 }
 
-type Tally = Arc<Mutex<BTreeMap<String, u64>>>;
+/// What the readers counted.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct PortCounts {
+    /// Input refused (lost to the map), by reason.
+    pub refused: BTreeMap<String, u64>,
+    /// Input understood and not used, by kind (`GSV`, `GGA_no_fix`, ...).
+    pub ignored: BTreeMap<String, u64>,
+    /// The ports' own counters: `port_wait_ms` (a device not there yet at
+    /// start, waited for), `port_outage_ms` (a port that failed mid-run, until it
+    /// came back or the others stopped).
+    pub counters: BTreeMap<String, u64>,
+}
+
+#[derive(Debug, Default)]
+struct Shared {
+    counts: PortCounts,
+    /// Ports down since a failure, by path: an outage still open.
+    down_since: BTreeMap<PathBuf, Instant>,
+    /// Ports never opened yet.
+    never_opened: BTreeMap<PathBuf, Instant>,
+}
+
+type Tally = Arc<Mutex<Shared>>;
 
 /// Count one refusal for `reason`; whether to log it ([`runtime::worth_logging`]).
 fn count(tally: &Tally, reason: &str) -> bool {
     let Ok(mut t) = tally.lock() else { return true };
-    let n = t.entry(reason.to_string()).or_default();
+    let n = t.counts.refused.entry(reason.to_string()).or_default();
     *n += 1;
     runtime::worth_logging(*n)
+}
+
+/// Count one input ignored as `kind`; whether it is the first of its kind (to log).
+fn ignore(tally: &Tally, kind: &str) -> bool {
+    let Ok(mut t) = tally.lock() else { return false };
+    let n = t.counts.ignored.entry(kind.to_string()).or_default();
+    *n += 1;
+    *n == 1
+}
+
+/// How long another port must have gone on after one failed for the failure
+/// to be an outage rather than the end of the capture (every port stops together).
+const OUTAGE_MIN: Duration = Duration::from_secs(1);
+
+fn millis(d: Duration) -> u64 {
+    u64::try_from(d.as_millis()).unwrap_or(u64::MAX)
 }
 
 /// The running readers.
@@ -186,9 +225,24 @@ impl SerialSource {
         self.finished
     }
 
-    /// Input refused so far, by reason.
-    pub fn rejected(&self) -> BTreeMap<String, u64> {
-        self.rejected.lock().map(|t| t.clone()).unwrap_or_default()
+    /// Everything counted so far. An outage still open counts up to the
+    /// last byte any port gave, if that came [`OUTAGE_MIN`] after it began;
+    /// a port never opened is refused as `port_never_opened`.
+    pub fn counts(&self) -> PortCounts {
+        let Ok(t) = self.rejected.lock() else { return PortCounts::default() };
+        let mut counts = t.counts.clone();
+        let last = self.last_byte.lock().map(|l| *l).ok();
+        for since in t.down_since.values() {
+            if let Some(gone_on) = last.and_then(|l| l.checked_duration_since(*since)).filter(|d| *d >= OUTAGE_MIN) {
+                *counts.refused.entry("port_outage".into()).or_default() += 1;
+                *counts.counters.entry("port_outage_ms".into()).or_default() += millis(gone_on);
+            }
+        }
+        for since in t.never_opened.values() {
+            *counts.refused.entry("port_never_opened".into()).or_default() += 1;
+            *counts.counters.entry("port_wait_ms".into()).or_default() += millis(since.elapsed());
+        }
+        counts
     }
 }
 
@@ -230,7 +284,12 @@ impl PortDecoder {
 
     /// Input refused so far, by reason.
     pub fn rejected(&self) -> BTreeMap<String, u64> {
-        self.rejected.lock().map(|t| t.clone()).unwrap_or_default()
+        self.rejected.lock().map(|t| t.counts.refused.clone()).unwrap_or_default()
+    }
+
+    /// Input understood and not used so far, by kind.
+    pub fn ignored(&self) -> BTreeMap<String, u64> {
+        self.rejected.lock().map(|t| t.counts.ignored.clone()).unwrap_or_default()
     }
 }
 
@@ -241,9 +300,15 @@ fn spawn_reader(
     last_byte: Arc<Mutex<Instant>>,
     make: impl Fn() -> Box<dyn Decoder> + Send + 'static,
 ) {
+    let started = Instant::now();
+    if let Ok(mut t) = tally.lock() {
+        t.never_opened.insert(port.path.clone(), started);
+    }
     std::thread::spawn(move || {
         let mut buf = [0u8; 4096];
         let mut events = Vec::with_capacity(64);
+        let mut ever_open = false;
+        let mut waits = 0u64;
         loop {
             let mut device = match serialport::new(port.path.to_string_lossy(), port.baud)
                 .timeout(Duration::from_millis(100))
@@ -251,8 +316,12 @@ fn spawn_reader(
             {
                 Ok(d) => d,
                 Err(e) => {
-                    tracing::warn!(port = %port.path.display(), error = %e, "cannot open the port; retrying in 1 s");
-                    count(&tally, "port_open_failed");
+                    // Not there yet (plugged in later, a pty made after the start), or
+                    // gone after a failure: waited for, and counted as time, not as input.
+                    waits += 1;
+                    if runtime::worth_logging(waits) {
+                        tracing::warn!(port = %port.path.display(), error = %e, tries = waits, "cannot open the port; retrying every second");
+                    }
                     std::thread::sleep(Duration::from_secs(1));
                     continue;
                 }
@@ -263,6 +332,18 @@ fn spawn_reader(
             if let Err(e) = device.clear(serialport::ClearBuffer::Input) {
                 tracing::warn!(port = %port.path.display(), error = %e, "could not discard the bytes buffered before opening");
             }
+            if let Ok(mut t) = tally.lock() {
+                if !ever_open {
+                    t.never_opened.remove(&port.path);
+                    let waited = millis(started.elapsed());
+                    *t.counts.counters.entry("port_wait_ms".into()).or_default() += waited;
+                } else if let Some(since) = t.down_since.remove(&port.path) {
+                    *t.counts.refused.entry("port_outage".into()).or_default() += 1;
+                    *t.counts.counters.entry("port_outage_ms".into()).or_default() += millis(since.elapsed());
+                }
+            }
+            ever_open = true;
+            waits = 0;
             tracing::info!(port = %port.path.display(), "port open");
             let mut decoder = make();
             loop {
@@ -283,7 +364,9 @@ fn spawn_reader(
                     Err(e) if e.kind() == std::io::ErrorKind::TimedOut => {}
                     Err(e) => {
                         tracing::error!(port = %port.path.display(), error = %e, "port failed; reopening");
-                        count(&tally, "port_failed");
+                        if let Ok(mut t) = tally.lock() {
+                            t.down_since.insert(port.path.clone(), Instant::now());
+                        }
                         std::thread::sleep(Duration::from_secs(1));
                         break;
                     }
@@ -379,23 +462,31 @@ impl Decoder for UwbDecoder {
     }
 }
 
-/// GGA/RMC positions joined with the latest HDT heading; until an HDT has
-/// been seen, with the latest RMC course over ground (an RMC-only receiver's
-/// heading follows the course as the vehicle turns; an RMC without a course,
-/// at rest, keeps the last one). Fixes pass the [`GnssGates`] first, and
-/// a fix whose UTC time is not after the last fix of its kind (a unit
-/// repeating its last solution after it lost it) is refused as
-/// `stale_fix`.
+/// GGA, GNS, RMC and GLL positions joined with the latest true heading (HDT or
+/// THS, from a dual-antenna unit or an INS: preferred whenever present);
+/// until one has been seen, with the latest course over ground (RMC or
+/// VTG) taken while moving (at rest a course is noise; the last one is
+/// kept). One pose per fix epoch: a receiver sending GGA and RMC of the same
+/// second gives one pose, the second fix counted as `fix_same_epoch`. Fixes
+/// pass the [`GnssGates`] first, and a fix dated up to [`STALE_WINDOW_S`]
+/// before the last of its type and talker is refused as `stale_fix`.
+///
+/// Counted apart from refusals (nothing lost): sentence types the pose does
+/// not use, by type; the receiver's own "no fix" and "void"
+/// (`GGA_no_fix`, `RMC_void`, ...); fixes before any heading
+/// (`fix_before_heading`); VTG once a true heading is there (`VTG`).
 struct NmeaDecoder {
-    lines: LineDecoder,
+    framer: NmeaFramer,
     gates: GnssGates,
     heading_deg: Option<f64>,
-    /// An HDT has been seen: course over ground no longer sets the heading.
+    /// A true heading has been seen: course over ground no longer sets the heading.
     true_heading: bool,
     /// Host time the heading was last set, ns.
     heading_t_nanos: u64,
-    /// UTC time of day of the last GGA and the last RMC fix taken.
-    last_fix_time_s: [Option<f64>; 2],
+    /// UTC time of day of the last fix seen, by sentence type and talker.
+    last_fix_time_s: BTreeMap<(usize, nmea::Talker), f64>,
+    /// UTC time of day of the last fix that made a pose, and its type and talker.
+    last_pose: Option<(f64, (usize, nmea::Talker))>,
     /// The fixes of the chunk being decoded: where in `out`, their UTC time.
     batch: Vec<(usize, Option<f64>)>,
     /// Host time given to the last fix, ns.
@@ -405,31 +496,75 @@ struct NmeaDecoder {
 /// The most a fix that came in a chunk with later ones is dated back.
 const MAX_BACKDATE_NANOS: u64 = 2_000_000_000;
 
-/// The UTC time of a fix sentence.
-fn fix_time_s(sentence: &nmea::Sentence) -> Option<f64> {
+/// The slowest speed over ground, knots, at which a course sets the heading
+/// (about 0.5 m/s: below it a receiver's course is noise). A course without
+/// a speed is taken.
+pub const MIN_COURSE_SPEED_KNOTS: f64 = 1.0;
+
+/// A position sentence's slot in `last_fix_time_s`, UTC time, and gate inputs.
+fn fix_of(sentence: &nmea::Sentence) -> Option<(usize, Option<f64>, Option<nmea::FixQuality>, Option<f64>)> {
     match sentence {
-        nmea::Sentence::Gga(g) => g.utc_time_of_day_secs,
-        nmea::Sentence::Rmc(r) => r.utc_time_of_day_secs,
-        nmea::Sentence::Hdt(_) => None,
+        nmea::Sentence::Gga(g) => Some((0, g.utc_time_of_day_secs, Some(g.quality), g.correction_age_s)),
+        nmea::Sentence::Gns(g) => Some((1, g.utc_time_of_day_secs, Some(g.quality), g.correction_age_s)),
+        nmea::Sentence::Rmc(r) => Some((2, r.utc_time_of_day_secs, None, None)),
+        nmea::Sentence::Gll(g) => Some((3, g.utc_time_of_day_secs, None, None)),
+        _ => None,
     }
 }
 
-/// Whether UTC time of day `now_s` is after `last_s`: later the same day,
-/// or early next day after a late one (midnight passed).
-fn after_in_day(now_s: f64, last_s: f64) -> bool {
-    let d = now_s - last_s;
-    !(-43_200.0..=0.0).contains(&d)
+/// How far UTC time of day `now_s` is at or before `last_s`, seconds
+/// (`None`: after it, later the same day or early next day after a late
+/// one, midnight passed).
+fn back_s(now_s: f64, last_s: f64) -> Option<f64> {
+    let d = last_s - now_s;
+    (0.0..43_200.0).contains(&d).then_some(d)
+}
+
+/// How far back a fix may be dated from the last of its type and talker and
+/// still be refused as `stale_fix` (an old solution sent again, out of
+/// order); further back is a new session, taken. The fix that made the last
+/// pose, sent again, is a repeat, counted as `fix_repeated`: nothing new,
+/// nothing lost.
+pub const STALE_WINDOW_S: f64 = 10.0;
+
+/// What a fix that passed its gates makes.
+enum Fate {
+    /// A pose.
+    Pose,
+    /// Nothing: its epoch already has its pose.
+    SameEpoch,
+    /// Nothing: the same fix again.
+    Repeated,
+}
+
+fn talker_of(sentence: &nmea::Sentence) -> nmea::Talker {
+    match sentence {
+        nmea::Sentence::Gga(g) => g.talker,
+        nmea::Sentence::Gns(g) => g.talker,
+        nmea::Sentence::Gll(g) => g.talker,
+        nmea::Sentence::Rmc(r) => r.talker,
+        nmea::Sentence::Hdt(h) => h.talker,
+        nmea::Sentence::Ths(h) => h.talker,
+        nmea::Sentence::Vtg(v) => v.talker,
+        nmea::Sentence::Ignored(_) => nmea::Talker(*b"--"),
+    }
+}
+
+/// The sentence type of a refused sentence's text (`GGA` of `$GPGGA,...`).
+fn type_of(line: &str) -> &str {
+    line.get(3..6).filter(|t| t.bytes().all(|b| b.is_ascii_uppercase())).unwrap_or("NMEA")
 }
 
 impl NmeaDecoder {
     fn new(gates: GnssGates) -> Self {
         Self {
-            lines: LineDecoder::default(),
+            framer: NmeaFramer::new(),
             gates,
             heading_deg: None,
             true_heading: false,
             heading_t_nanos: 0,
-            last_fix_time_s: [None; 2],
+            last_fix_time_s: BTreeMap::new(),
+            last_pose: None,
             batch: Vec::new(),
             last_fix_t_nanos: None,
         }
@@ -462,98 +597,158 @@ impl NmeaDecoder {
         self.batch.clear();
     }
 
-    /// The reason a fix is refused, if it is.
-    fn refusal(&mut self, sentence: &nmea::Sentence) -> Option<&'static str> {
-        let (kind, time) = match sentence {
-            nmea::Sentence::Gga(gga) => {
-                if !self.gates.fix_qualities.contains(&gga.quality) {
-                    return Some("fix_quality");
+    /// A fix's fate by its gates and its time: `Err(refusal)`, or what to do with it.
+    fn judge_fix(&mut self, sentence: &nmea::Sentence) -> Result<Fate, &'static str> {
+        let Some((kind, time, quality, age)) = fix_of(sentence) else { return Ok(Fate::SameEpoch) };
+        if quality.is_some_and(|q| !self.gates.fix_qualities.contains(&q)) {
+            return Err("fix_quality");
+        }
+        // Only an RTK solution drifts on old corrections while it still says RTK;
+        // a code-differential one (SBAS, DGPS) degrades gently, and lives on ages of 10-60 s.
+        let rtk = matches!(quality, Some(nmea::FixQuality::RtkFixed | nmea::FixQuality::RtkFloat));
+        if rtk && age.is_some_and(|a| a > self.gates.max_correction_age_s) {
+            return Err("stale_corrections");
+        }
+        let Some(now) = time else { return Ok(Fate::Pose) };
+        let key = (kind, talker_of(sentence));
+        if let Some(&last) = self.last_fix_time_s.get(&key) {
+            match back_s(now, last) {
+                Some(d) if d > 0.0 && d < STALE_WINDOW_S => return Err("stale_fix"),
+                Some(d) if d >= STALE_WINDOW_S => {
+                    // Far back: a new session (a receiver restarted, a capture resumed).
+                    tracing::info!(now_s = now, last_s = last, "GNSS fix time went back: a new session");
+                    self.last_fix_time_s.clear();
+                    self.last_pose = None;
                 }
-                if gga.correction_age_s.is_some_and(|a| a > self.gates.max_correction_age_s) {
-                    return Some("stale_corrections");
-                }
-                (0, gga.utc_time_of_day_secs)
+                _ => {}
             }
-            nmea::Sentence::Rmc(rmc) => (1, rmc.utc_time_of_day_secs),
-            nmea::Sentence::Hdt(_) => return None,
+        }
+        self.last_fix_time_s.insert(key, now);
+        match self.last_pose.and_then(|(last, by)| back_s(now, last).map(|d| (d, by))) {
+            Some((d, by)) if d == 0.0 && by == key => Ok(Fate::Repeated),
+            Some((d, _)) if d < STALE_WINDOW_S => Ok(Fate::SameEpoch),
+            _ => Ok(Fate::Pose),
+        }
+    }
+
+    fn sentence(&mut self, text: &str, t_nanos: u64, out: &mut Vec<Event>, tally: &Tally) {
+        let sentence = match nmea::parse_sentence(text) {
+            Ok(s) => s,
+            Err(e) if e.kind.is_receiver_status() => {
+                let kind = format!("{}_{}", type_of(&e.line), e.kind.reason());
+                if ignore(tally, &kind) {
+                    tracing::info!(%kind, sentence = %e.line, "the receiver reports no valid fix (counted, not refused)");
+                }
+                return;
+            }
+            Err(e) => {
+                if count(tally, e.kind.reason()) {
+                    tracing::warn!(reason = e.kind.reason(), error = %e, "NMEA sentence refused (logged: the first ten of a reason, then the 100th, 1000th, ...)");
+                }
+                return;
+            }
         };
-        if let (Some(now), Some(last)) = (time, self.last_fix_time_s[kind])
-            && !after_in_day(now, last)
+        match sentence {
+            nmea::Sentence::Ignored(kind) => {
+                let _ = ignore(tally, kind);
+                return;
+            }
+            nmea::Sentence::Ths(ths)
+                if matches!(ths.mode, nmea::HeadingMode::Manual | nmea::HeadingMode::Simulator) =>
+            {
+                if count(tally, "heading_mode") {
+                    tracing::warn!(sentence = text, "THS heading refused: typed in by hand or simulated");
+                }
+                return;
+            }
+            nmea::Sentence::Hdt(_) | nmea::Sentence::Ths(_) => {
+                self.heading_deg = sentence.heading_deg();
+                self.heading_t_nanos = t_nanos;
+                self.true_heading = true;
+                return;
+            }
+            nmea::Sentence::Vtg(_) if self.true_heading => {
+                let _ = ignore(tally, "VTG");
+                return;
+            }
+            _ => {}
+        }
+        let speed = match sentence {
+            nmea::Sentence::Rmc(r) => r.speed_knots,
+            nmea::Sentence::Vtg(v) => v.speed_knots,
+            _ => None,
+        };
+        if let (Some(course), false) = (sentence.heading_deg(), self.true_heading)
+            && speed.is_none_or(|v| v >= MIN_COURSE_SPEED_KNOTS)
         {
-            return Some("stale_fix");
+            self.heading_deg = Some(course);
+            self.heading_t_nanos = t_nanos;
         }
-        if time.is_some() {
-            self.last_fix_time_s[kind] = time;
+        let Some((lat_deg, lon_deg)) = sentence.position_deg() else { return };
+        match self.judge_fix(&sentence) {
+            Err(reason) => {
+                if count(tally, reason) {
+                    tracing::warn!(reason, sentence = text, "GNSS fix refused");
+                }
+                return;
+            }
+            Ok(Fate::SameEpoch) => {
+                let _ = ignore(tally, "fix_same_epoch");
+                return;
+            }
+            Ok(Fate::Repeated) => {
+                let _ = ignore(tally, "fix_repeated");
+                return;
+            }
+            Ok(Fate::Pose) => {}
         }
-        None
+        let Some(heading_deg) = self.heading_deg else {
+            let _ = ignore(tally, "fix_before_heading");
+            return;
+        };
+        // A course is kept at rest: only a true heading ages.
+        if self.true_heading && t_nanos.saturating_sub(self.heading_t_nanos) > MAX_HEADING_AGE_NANOS {
+            if count(tally, "stale_heading") {
+                tracing::warn!(
+                    age_ms = t_nanos.saturating_sub(self.heading_t_nanos) / 1_000_000,
+                    sentence = text,
+                    "fix refused: its true heading is older than a second"
+                );
+            }
+            return;
+        }
+        if let Some((kind, Some(t), _, _)) = fix_of(&sentence) {
+            self.last_pose = Some((t, (kind, talker_of(&sentence))));
+        }
+        self.batch.push((out.len(), fix_of(&sentence).and_then(|(_, t, _, _)| t)));
+        out.push(Event::Pose { t_nanos, lat_deg, lon_deg, heading_deg });
     }
 }
 
-/// How old (host time) the heading joined to a fix may be: an RTK/INS unit
-/// sends HDT with every fix; one whose heading stopped a second ago while
-/// its fixes go on would give every pose a stale heading, and the lever
-/// arm would put the tag on the wrong side of the antenna.
+/// How old (host time) the true heading joined to a fix may be: an RTK/INS
+/// unit sends HDT or THS with every fix; one whose heading stopped a second
+/// ago while its fixes go on would give every pose a stale heading, and the
+/// lever arm would put the tag on the wrong side of the antenna.
 pub const MAX_HEADING_AGE_NANOS: u64 = 1_000_000_000;
 
 impl Decoder for NmeaDecoder {
     fn feed(&mut self, bytes: &[u8], t_nanos: u64, out: &mut Vec<Event>, tally: &Tally) {
-        self.decode(bytes, t_nanos, out, tally);
+        let mut framer = std::mem::take(&mut self.framer);
+        framer.push(bytes, |framed| match framed {
+            Framed::Sentence(text) => self.sentence(text, t_nanos, out, tally),
+            Framed::Junk(bytes) => {
+                if count(tally, "nmea_junk") {
+                    tracing::warn!(%bytes, "bytes between NMEA sentences refused");
+                }
+            }
+            Framed::Truncated(bytes) | Framed::TooLong(bytes) => {
+                if count(tally, "nmea_malformed") {
+                    tracing::warn!(%bytes, "NMEA sentence cut off or too long, refused");
+                }
+            }
+        });
+        self.framer = framer;
         self.date_batch(t_nanos, out);
-    }
-}
-
-impl NmeaDecoder {
-    fn decode(&mut self, bytes: &[u8], t_nanos: u64, out: &mut Vec<Event>, tally: &Tally) {
-        self.lines.push(bytes);
-        while let Some(line) = self.lines.next_line() {
-            let sentence = match line
-                .map_err(|e| e.to_string())
-                .and_then(|l| nmea::parse_sentence(l).map_err(|e| e.to_string()))
-            {
-                Ok(s) => s,
-                Err(e) => {
-                    if count(tally, "bad_nmea_sentence") {
-                        tracing::warn!(error = %e, "NMEA sentence refused");
-                    }
-                    continue;
-                }
-            };
-            if let (nmea::Sentence::Hdt(_), Some(h)) = (&sentence, sentence.heading_deg()) {
-                self.heading_deg = Some(h);
-                self.heading_t_nanos = t_nanos;
-                self.true_heading = true;
-                continue;
-            }
-            if let (nmea::Sentence::Rmc(_), Some(course), false) =
-                (&sentence, sentence.heading_deg(), self.true_heading)
-            {
-                self.heading_deg = Some(course);
-                self.heading_t_nanos = t_nanos;
-            }
-            let Some((lat_deg, lon_deg)) = sentence.position_deg() else { continue };
-            let Some(heading_deg) = self.heading_deg else {
-                let _ = count(tally, "pose_without_heading");
-                continue;
-            };
-            // An RMC-only receiver at rest keeps its last course: only a true heading ages.
-            if self.true_heading && t_nanos.saturating_sub(self.heading_t_nanos) > MAX_HEADING_AGE_NANOS {
-                if count(tally, "stale_heading") {
-                    tracing::warn!(
-                        age_ms = t_nanos.saturating_sub(self.heading_t_nanos) / 1_000_000,
-                        "fix refused: its heading (HDT) is older than a second"
-                    );
-                }
-                continue;
-            }
-            if let Some(reason) = self.refusal(&sentence) {
-                if count(tally, reason) {
-                    tracing::warn!(reason, "GNSS fix refused");
-                }
-                continue;
-            }
-            self.batch.push((out.len(), fix_time_s(&sentence)));
-            out.push(Event::Pose { t_nanos, lat_deg, lon_deg, heading_deg });
-        }
     }
 }
 
@@ -587,7 +782,7 @@ mod tests {
             d.feed(sentence("GNHDT,90.0,T").as_bytes(), t, &mut out, &tally);
             d.feed(l.as_bytes(), t, &mut out, &tally);
         }
-        let tally = tally.lock().map(|t| t.clone()).unwrap_or_default();
+        let tally = tally.lock().map(|t| t.counts.refused.clone()).unwrap_or_default();
         (out.len(), tally)
     }
 
@@ -614,7 +809,7 @@ mod tests {
         d.feed(gga("120000.50", 4, "").as_bytes(), 500_000_000, &mut out, &tally);
         d.feed(gga("120001.50", 4, "").as_bytes(), 1_500_000_000, &mut out, &tally);
         assert_eq!(out.len(), 1, "the fix 1.5 s after the last heading is refused: {out:?}");
-        assert_eq!(tally.lock().map(|t| t.get("stale_heading").copied()).ok().flatten(), Some(1));
+        assert_eq!(tally.lock().map(|t| t.counts.refused.get("stale_heading").copied()).ok().flatten(), Some(1));
         d.feed(sentence("GNHDT,91.0,T").as_bytes(), 1_600_000_000, &mut out, &tally);
         d.feed(gga("120001.70", 4, "").as_bytes(), 1_700_000_000, &mut out, &tally);
         assert_eq!(out.len(), 2, "a fresh heading takes fixes again");
@@ -658,7 +853,7 @@ mod tests {
     }
 
     #[test]
-    fn a_repeated_or_earlier_fix_is_refused_and_midnight_is_not() {
+    fn a_slightly_earlier_fix_is_refused_and_a_repeat_or_midnight_is_not() {
         let lines = [
             gga("120000.00", 4, ""),
             gga("120000.00", 4, ""),
@@ -668,7 +863,123 @@ mod tests {
             gga("000000.50", 4, ""),
         ];
         let (poses, tally) = decode(GnssGates::default(), &lines);
-        assert_eq!((poses, tally.get("stale_fix").copied()), (4, Some(2)), "{tally:?}");
+        assert_eq!((poses, tally.get("stale_fix").copied()), (4, Some(1)), "the repeat is not refused: {tally:?}");
+        // A time an hour back is a new session (a receiver restarted): taken.
+        let (poses, tally) = decode(GnssGates::default(), &[gga("120000.00", 4, ""), gga("110000.00", 4, "")]);
+        assert_eq!((poses, tally.get("stale_fix")), (2, None));
+    }
+
+    /// The poses of `stream` fed in one go, and what was refused and ignored.
+    fn run(stream: &str) -> (Vec<(f64, f64)>, BTreeMap<String, u64>, BTreeMap<String, u64>) {
+        let mut d = NmeaDecoder::new(GnssGates::default());
+        let tally = Tally::default();
+        let mut out = Vec::new();
+        for (k, line) in stream.lines().enumerate() {
+            d.feed(format!("{line}\r\n").as_bytes(), k as u64 * 100_000_000, &mut out, &tally);
+        }
+        let poses = out
+            .iter()
+            .filter_map(|e| match e {
+                Event::Pose { lat_deg, heading_deg, .. } => Some((*lat_deg, *heading_deg)),
+                _ => None,
+            })
+            .collect();
+        let t = tally.lock().map(|t| t.counts.clone()).unwrap_or_default();
+        (poses, t.refused, t.ignored)
+    }
+
+    #[test]
+    fn one_pose_per_epoch_and_what_is_not_used_is_ignored_not_refused() {
+        let stream = [
+            sentence("GPGGA,120000.00,,,,,0,00,99.9,,,,,,"),
+            sentence("GPRMC,120000.00,V,,,,,,,230394,,,N"),
+            sentence("GPGSV,3,1,11,03,03,111,00"),
+            sentence("GPGSA,A,3,,,,,,,,,,,,,2.4,,"),
+            sentence("GPGGA,120001.00,4807.038,N,01131.000,E,1,08,0.9,545.4,M,46.9,M,,"),
+            rmc_at(1, "45.0"),
+            sentence("GPTXT,01,01,02,ANTSTATUS=OK"),
+            sentence("GPGGA,120002.00,4807.038,N,01131.000,E,1,08,0.9,545.4,M,46.9,M,,"),
+            rmc_at(2, "46.0"),
+        ]
+        .concat();
+        let (poses, refused, ignored) = run(&stream);
+        // 12:00:01's GGA came before any heading; its RMC made the pose; 12:00:02's GGA
+        // made its pose with 12:00:01's course and the RMC of the same second merged.
+        assert_eq!(poses.iter().map(|p| p.1).collect::<Vec<_>>(), [45.0, 45.0], "{poses:?}");
+        assert!(refused.is_empty(), "{refused:?}");
+        let want: BTreeMap<String, u64> = [
+            ("GGA_no_fix", 1),
+            ("RMC_void", 1),
+            ("GSV", 1),
+            ("GSA", 1),
+            ("TXT", 1),
+            ("fix_before_heading", 1),
+            ("fix_same_epoch", 1),
+        ]
+        .into_iter()
+        .map(|(k, v)| (k.to_string(), v))
+        .collect();
+        assert_eq!(ignored, want);
+    }
+
+    #[test]
+    fn a_gns_and_vtg_receiver_gives_poses_while_moving() {
+        // ericsson-gru04's shape: GNS fixes, VTG courses (the first at rest: no course).
+        let vtg = |course: &str, knots: &str| sentence(&format!("GPVTG,{course},T,,M,{knots},N,,K,A"));
+        let gns = |t: &str| sentence(&format!("GNGNS,{t},4807.038,N,01131.000,E,AAN,10,0.9,545.4,46.9,,"));
+        let stream = [
+            vtg("10.0", "0.2"),
+            gns("120000.00"),
+            vtg("30.0", "12.0"),
+            gns("120001.00"),
+            vtg("31.0", "12.0"),
+            gns("120002.00"),
+        ]
+        .concat();
+        let (poses, refused, ignored) = run(&stream);
+        assert_eq!(poses.iter().map(|p| p.1).collect::<Vec<_>>(), [30.0, 31.0], "the course at rest is not taken");
+        assert!(refused.is_empty(), "{refused:?}");
+        assert_eq!(ignored.get("fix_before_heading"), Some(&1));
+    }
+
+    #[test]
+    fn an_ins_heading_is_preferred_over_the_course() {
+        let stream = [
+            rmc_at(0, "10.0"),
+            sentence("INTHS,123.5,A"),
+            rmc_at(1, "200.0"),
+            sentence("GPVTG,201.0,T,,M,12.0,N,,K,A"),
+            sentence("INTHS,124.0,E"),
+            rmc_at(2, "202.0"),
+            sentence("INTHS,125.0,V"),
+            sentence("INTHS,126.0,S"),
+        ]
+        .concat();
+        let (poses, refused, ignored) = run(&stream);
+        assert_eq!(poses.iter().map(|p| p.1).collect::<Vec<_>>(), [10.0, 123.5, 124.0]);
+        assert_eq!(ignored.get("VTG"), Some(&1), "VTG is not needed once a true heading is there");
+        assert_eq!(ignored.get("THS_void"), Some(&1));
+        assert_eq!(refused.get("heading_mode"), Some(&1), "a simulated heading is refused: {refused:?}");
+    }
+
+    #[test]
+    fn refusals_are_counted_by_reason() {
+        let good = gga("120000.00", 1, "");
+        let stream = [
+            good.replace('*', ",*"),
+            good.replace("4807", "4808"),
+            sentence("GPGGA,120000.00,4807.038,N"),
+            sentence("ZZGGA,120000.00,4807.038,N"),
+            "\u{1}\u{2}junk".to_string() + &sentence("GNHDT,90.0,T"),
+        ]
+        .concat();
+        let (_, refused, _) = run(&stream);
+        let want: BTreeMap<String, u64> =
+            [("nmea_checksum", 2), ("nmea_malformed", 1), ("nmea_unsupported", 1), ("nmea_junk", 1)]
+                .into_iter()
+                .map(|(k, v)| (k.to_string(), v))
+                .collect();
+        assert_eq!(refused, want);
     }
 
     #[test]

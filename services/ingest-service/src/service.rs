@@ -92,6 +92,9 @@ pub struct IngestConfig {
     /// record keeps what the radios said, every stage after ingest sees
     /// calibrated ranges.
     pub calibration: Option<PathBuf>,
+    /// What made the run, written after the record's header
+    /// ([`formats::eventlog::RunDescription`]).
+    pub describe: Option<formats::eventlog::RunDescription>,
     /// Write the service report (JSON) here when stopping.
     pub report: Option<PathBuf>,
 }
@@ -107,6 +110,7 @@ impl Default for IngestConfig {
             max_range_m: crate::event::DEFAULT_MAX_RANGE_M,
             wait_for: WaitFor::default(),
             calibration: None,
+            describe: None,
             report: None,
         }
     }
@@ -379,8 +383,15 @@ impl Task for IngestTask {
             metrics.reject_n("malformed_log_line", self.malformed_lines);
         }
         if let Feed::Serial(source) = &self.feed {
-            for (reason, n) in source.rejected() {
+            let counts = source.counts();
+            for (reason, n) in counts.refused {
                 metrics.reject_n(&reason, n);
+            }
+            for (kind, n) in counts.ignored {
+                metrics.ignore_n(&kind, n);
+            }
+            for (name, n) in counts.counters {
+                metrics.set(&name, n);
             }
         }
         if let Some(record) = &self.record {
@@ -475,7 +486,11 @@ pub fn run(config: &IngestConfig) -> anyhow::Result<ServiceReport> {
             // A record that already holds events is this run's, from before
             // a restart (the launcher removes an earlier run's): appended to,
             // never truncated.
-            let header = format!("{}\n", eventlog::HEADER);
+            let mut header = format!("{}\n", eventlog::HEADER);
+            if let Some(d) = &config.describe {
+                header.push_str(&d.to_line());
+                header.push('\n');
+            }
             let w = RotatingFile::open(path, config.record_rotation, header.as_bytes())
                 .with_context(|| format!("opening the record {}", path.display()))?;
             if w.held_records() {
@@ -501,7 +516,11 @@ pub fn run(config: &IngestConfig) -> anyhow::Result<ServiceReport> {
         feed,
         record,
         line: String::new(),
-        gate: Gate::new(config.max_range_m),
+        gate: if matches!(config.source, SourceConfig::Serial(_)) {
+            Gate::for_devices(config.max_range_m)
+        } else {
+            Gate::new(config.max_range_m)
+        },
         malformed_lines: 0,
         read: 0,
         published: 0,

@@ -138,7 +138,26 @@ fn describe_sentence(sentence: &Sentence) -> String {
             g.hdop,
             g.altitude_msl_m
         ),
+        Sentence::Gns(g) => format!(
+            "GNS {} t={:?} lat={:?} lon={:?} quality={:?} sats={:?} hdop={:?} age_s={:?}",
+            g.talker,
+            g.utc_time_of_day_secs,
+            g.lat_deg,
+            g.lon_deg,
+            g.quality,
+            g.satellites_used,
+            g.hdop,
+            g.correction_age_s
+        ),
+        Sentence::Gll(g) => {
+            format!("GLL {} t={:?} lat={:?} lon={:?}", g.talker, g.utc_time_of_day_secs, g.lat_deg, g.lon_deg)
+        }
         Sentence::Hdt(h) => format!("HDT {} heading={:?}", h.talker, h.heading_deg),
+        Sentence::Ths(h) => format!("THS {} heading={:?} mode={:?}", h.talker, h.heading_deg, h.mode),
+        Sentence::Vtg(v) => {
+            format!("VTG {} course={:?} speed_kn={:?}", v.talker, v.course_over_ground_deg, v.speed_knots)
+        }
+        Sentence::Ignored(kind) => format!("ignored {kind}"),
         Sentence::Rmc(r) => format!(
             "RMC {} t={:?} lat={:?} lon={:?} speed_kn={:?} course={:?} date={:?}",
             r.talker, r.utc_time_of_day_secs, r.lat_deg, r.lon_deg, r.speed_knots, r.course_over_ground_deg, r.date

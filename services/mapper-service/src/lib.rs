@@ -394,7 +394,7 @@ fn reframe(bin: &DenoisedBin, map: ipc_types::FrameOrigin) -> DenoisedBin {
     if bin.bin.has_pose == 1 {
         out.bin.tag_m = moved(bin.bin.tag_m);
     }
-    for s in 0..ipc_types::N_MAX_ANCHORS {
+    for s in 0..ipc_types::MAX_SLOTS {
         if bin.bin.mask[s] == 1 {
             out.bin.range_tag_m[s] = moved(bin.bin.range_tag_m[s]);
         }

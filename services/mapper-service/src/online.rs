@@ -3,7 +3,7 @@
 
 use formats::LocalFrame;
 use ipc_types::{
-    ConeEstimate, DenoisedBin, FrameOrigin, MAX_MAP_CONES, MAX_POLYGON_VERTICES, MapState, N_MAX_ANCHORS, cone_status,
+    ConeEstimate, DenoisedBin, FrameOrigin, MAX_MAP_CONES, MAX_POLYGON_VERTICES, MAX_SLOTS, MapState, cone_status,
 };
 use mapper::{AnchorOutcome, ConvexPolygon, OnlineAnchor, RangeObservation, SolverOptions};
 use serde::{Deserialize, Serialize};
@@ -119,6 +119,10 @@ impl Default for Heights {
     }
 }
 
+/// The highest antenna taken, metres above the road: a tag on a truck's
+/// roof or a radio on a sign gantry is below it.
+pub const MAX_ANTENNA_HEIGHT_M: f64 = 10.0;
+
 /// The default height of both antennas, metres: equal heights, so that an
 /// unconfigured pipeline solves the planar model.
 pub const DEFAULT_ANTENNA_HEIGHT_M: f64 = formats::survey::DEFAULT_HEIGHT_M;
@@ -129,14 +133,17 @@ impl Heights {
         self.tag_m - self.cones_m.get(&anchor_id).copied().unwrap_or(self.cone_m)
     }
 
-    /// Every height finite and between -10 and 100 m, or the first that is not.
+    /// Every height finite and within [`MAX_ANTENNA_HEIGHT_M`] above the
+    /// road (an antenna is not under it), or the first that is not.
     pub fn check(&self) -> Result<(), String> {
         let named = [("tag_m".to_string(), self.tag_m), ("cone_m".to_string(), self.cone_m)]
             .into_iter()
             .chain(self.cones_m.iter().map(|(id, v)| (format!("cones_m.{id}"), *v)));
         for (key, v) in named {
-            if !(v.is_finite() && (-10.0..=100.0).contains(&v)) {
-                return Err(format!("heights.{key} = {v} must be a height in metres within -10..=100"));
+            if !(v.is_finite() && (0.0..=MAX_ANTENNA_HEIGHT_M).contains(&v)) {
+                return Err(format!(
+                    "heights.{key} = {v} must be a height above the road in metres within 0..={MAX_ANTENNA_HEIGHT_M}"
+                ));
             }
         }
         Ok(())
@@ -205,7 +212,7 @@ pub struct OnlineMap {
 }
 
 /// Retired cones kept at most: the map's room beside the slots.
-const MAX_RETIRED: usize = MAX_MAP_CONES - N_MAX_ANCHORS;
+const MAX_RETIRED: usize = MAX_MAP_CONES - MAX_SLOTS;
 
 impl Default for OnlineMap {
     fn default() -> Self {
@@ -254,7 +261,7 @@ impl OnlineMap {
     /// (`passthrough`) are solved once.
     pub fn with_ranges(options: SolverOptions, heights: Heights, ranges: Ranges, margin: f64) -> Self {
         let best_fit = ranges == Ranges::BestFit;
-        let cones = (0..N_MAX_ANCHORS).map(|_| fresh_cone(options, best_fit, None)).collect();
+        let cones = (0..MAX_SLOTS).map(|_| fresh_cone(options, best_fit, None)).collect();
         Self {
             heights,
             margin,
@@ -295,9 +302,9 @@ impl OnlineMap {
     /// This map (empty, as [`Self::with_ranges`] made it) set to `saved`;
     /// what in it cannot be this map's is named.
     pub fn restore(&mut self, saved: &MapSnapshot) -> Result<(), String> {
-        if saved.cones.len() != N_MAX_ANCHORS || saved.retired.len() > MAX_RETIRED {
+        if saved.cones.len() != MAX_SLOTS || saved.retired.len() > MAX_RETIRED {
             return Err(format!(
-                "{} cones and {} retired ones: a map holds {N_MAX_ANCHORS} and at most {MAX_RETIRED}",
+                "{} cones and {} retired ones: a map holds {MAX_SLOTS} and at most {MAX_RETIRED}",
                 saved.cones.len(),
                 saved.retired.len()
             ));
@@ -343,7 +350,7 @@ impl OnlineMap {
         let frame = LocalFrame::new(b.origin.lat_deg, b.origin.lon_deg);
         // Slots whose anchor changed give their cone up first (all of them,
         // so that an anchor moved to another slot finds its own cone).
-        for s in 0..N_MAX_ANCHORS {
+        for s in 0..MAX_SLOTS {
             let owner = (b.owned[s] == 1).then_some(b.anchor_id[s]);
             if owner != self.cones[s].anchor_id {
                 let old = std::mem::replace(&mut self.cones[s], fresh_cone(self.options, self.best_fit, None));
@@ -360,7 +367,7 @@ impl OnlineMap {
                 }
             }
         }
-        for s in 0..N_MAX_ANCHORS {
+        for s in 0..MAX_SLOTS {
             let owner = (b.owned[s] == 1).then_some(b.anchor_id[s]);
             if owner.is_some() && self.cones[s].anchor_id.is_none() {
                 // Its own cone if it had one: its observations go on.
@@ -373,7 +380,7 @@ impl OnlineMap {
                 };
             }
         }
-        for s in 0..N_MAX_ANCHORS {
+        for s in 0..MAX_SLOTS {
             let owner = (b.owned[s] == 1).then_some(b.anchor_id[s]);
             let cone = &mut self.cones[s];
             if owner.is_none() || b.mask[s] == 0 || b.has_pose == 0 {
@@ -573,7 +580,7 @@ mod tests {
                     (d, d)
                 });
                 bin.has_variance = u8::from(with_variance);
-                bin.log_variance = [if burst { 9f32.ln() } else { 0.01f32.ln() }; N_MAX_ANCHORS];
+                bin.log_variance = [if burst { 9f32.ln() } else { 0.01f32.ln() }; MAX_SLOTS];
                 map.update(&bin);
             }
             worst_error_m(map.state(), &cones)
@@ -640,7 +647,7 @@ mod tests {
         // Cone 1 back in a slot, not yet fixed again: it shows its retired fix, once.
         second[0] = (1, first[0].1);
         let mut bin = bin_at(200, [0.0, 0.0], &second, |_, _| (1.0, 1.0));
-        bin.bin.mask = [0; N_MAX_ANCHORS];
+        bin.bin.mask = [0; MAX_SLOTS];
         let st = map.update(&bin);
         let ones: Vec<_> = st.cones().iter().filter(|c| c.anchor_id == 1).collect();
         assert_eq!(ones.len(), 1);
@@ -733,7 +740,7 @@ mod tests {
                     let d = (measured[0] - p[0]).hypot(measured[1] - p[1]) as f32;
                     (d, d)
                 });
-                bin.bin.range_tag_m = [measured; N_MAX_ANCHORS];
+                bin.bin.range_tag_m = [measured; MAX_SLOTS];
                 bin.passthrough = passthrough;
                 bin.at_measurement = at_measurement;
                 map.update(&bin);

@@ -13,7 +13,7 @@ use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 
 use anyhow::Context;
-use ipc_types::{DenoisedBin, N_MAX_ANCHORS};
+use ipc_types::{DenoisedBin, MAX_SLOTS};
 use serde::{Deserialize, Serialize};
 
 /// One range of one bin.
@@ -47,7 +47,7 @@ pub struct RangeRecord {
 /// The records of one bin: every owned slot holding a range, where the bin has a pose.
 pub fn records(bin: &DenoisedBin) -> impl Iterator<Item = RangeRecord> + '_ {
     let b = &bin.bin;
-    (0..N_MAX_ANCHORS).filter(move |&s| b.has_pose == 1 && b.owned[s] == 1 && b.mask[s] == 1).map(move |s| {
+    (0..MAX_SLOTS).filter(move |&s| b.has_pose == 1 && b.owned[s] == 1 && b.mask[s] == 1).map(move |s| {
         let tag = bin.denoised_tag_m(s);
         RangeRecord {
             bin: b.index,

@@ -12,7 +12,7 @@
 //! learned ones (MLP, PoseMLP and the paper's model) live in the `denoisers`
 //! crate, which alone of the inference crates depends on burn.
 
-use formats::N_MAX_ANCHORS;
+use formats::MAX_SLOTS;
 use formats::dataset::Dataset;
 use formats::stats::SquaredError;
 use ndarray::{Array2, ArrayView1, ArrayView2, Axis};
@@ -56,11 +56,11 @@ impl EpisodeInput<'_> {
     pub fn step(&self, t: usize) -> StepInput {
         let mut step = StepInput {
             pose: [self.pose[[t, 0]], self.pose[[t, 1]]],
-            slots: self.slots().min(N_MAX_ANCHORS),
-            d_obs: [0.0; N_MAX_ANCHORS],
-            mask: [0; N_MAX_ANCHORS],
+            slots: self.slots().min(MAX_SLOTS),
+            d_obs: [0.0; MAX_SLOTS],
+            mask: [0; MAX_SLOTS],
             nlos: None,
-            calibrated: [0; N_MAX_ANCHORS],
+            calibrated: [0; MAX_SLOTS],
         };
         for s in 0..step.slots {
             step.d_obs[s] = self.d_obs[[t, s]];
@@ -68,7 +68,7 @@ impl EpisodeInput<'_> {
             step.calibrated[s] = self.calibrated.map_or(0, |c| c[s]);
         }
         if let Some(n) = &self.nlos {
-            let mut labels = [0; N_MAX_ANCHORS];
+            let mut labels = [0; MAX_SLOTS];
             for (s, l) in labels.iter_mut().enumerate().take(step.slots) {
                 *l = n[[t, s]];
             }
@@ -87,13 +87,13 @@ pub struct StepInput {
     /// Slots in use.
     pub slots: usize,
     /// Observed range per slot, 0 where masked.
-    pub d_obs: [f32; N_MAX_ANCHORS],
+    pub d_obs: [f32; MAX_SLOTS],
     /// Observation mask per slot.
-    pub mask: [u8; N_MAX_ANCHORS],
+    pub mask: [u8; MAX_SLOTS],
     /// Oracle NLOS indicator per slot, simulation only.
-    pub nlos: Option<[u8; N_MAX_ANCHORS]>,
+    pub nlos: Option<[u8; MAX_SLOTS]>,
     /// 1 where the slot's ranges were corrected by a range calibration.
-    pub calibrated: [u8; N_MAX_ANCHORS],
+    pub calibrated: [u8; MAX_SLOTS],
 }
 
 /// A range denoiser.
@@ -108,7 +108,7 @@ pub trait Denoiser: Send + Sync {
     fn denoise(&self, input: &EpisodeInput) -> Array2<f32> {
         let mut stream = self.streaming(input.slots());
         let mut out = Array2::zeros((input.steps(), input.slots()));
-        let mut row = [0.0f32; N_MAX_ANCHORS];
+        let mut row = [0.0f32; MAX_SLOTS];
         for t in 0..input.steps() {
             let n = input.slots();
             stream.step(&input.step(t), &mut row[..n]);

@@ -11,7 +11,16 @@ use crate::latency::{LatencyHistogram, LatencySummary};
 pub struct Metrics {
     counters: BTreeMap<String, u64>,
     rejected: BTreeMap<String, u64>,
+    ignored: BTreeMap<String, u64>,
     latency: Vec<(String, LatencyHistogram)>,
+}
+
+/// What [`Metrics`] hands to the report.
+pub(crate) struct Counted {
+    pub(crate) counters: BTreeMap<String, u64>,
+    pub(crate) rejected: BTreeMap<String, u64>,
+    pub(crate) ignored: BTreeMap<String, u64>,
+    pub(crate) latency: BTreeMap<String, LatencySummary>,
 }
 
 /// Whether the `n`-th input refused for one reason is worth a log line:
@@ -56,6 +65,15 @@ impl Metrics {
         *count
     }
 
+    /// Count `n` inputs understood and deliberately not used, by `kind` (an
+    /// NMEA sentence type the pose does not need, a receiver's "no fix"):
+    /// nothing was lost, so they never make a run incomplete.
+    pub fn ignore_n(&mut self, kind: &str, n: u64) -> u64 {
+        let count = Self::entry(&mut self.ignored, kind);
+        *count += n;
+        *count
+    }
+
     /// The histogram `name`: one of those made by [`Self::new`] (found
     /// without allocating), else a new one.
     pub fn histogram(&mut self, name: &str) -> &mut LatencyHistogram {
@@ -74,12 +92,10 @@ impl Metrics {
         self.latency.iter().map(|(name, h)| (name.clone(), h.summary())).collect()
     }
 
-    /// The counters, the refusals and the latency summaries, for the report.
-    pub(crate) fn into_report(
-        self,
-    ) -> (BTreeMap<String, u64>, BTreeMap<String, u64>, BTreeMap<String, LatencySummary>) {
+    /// The counters, the refusals, what was ignored and the latency summaries, for the report.
+    pub(crate) fn into_report(self) -> Counted {
         let latency = self.latency();
-        (self.counters, self.rejected, latency)
+        Counted { counters: self.counters, rejected: self.rejected, ignored: self.ignored, latency }
     }
 
     /// `map[key]`, allocating the key only the first time it is seen.
@@ -112,7 +128,9 @@ mod tests {
         m.reject_n("held_at_exit", 0);
         m.histogram("step").record_span(1_000, 3_000);
         m.histogram("undeclared").record_span(1_000, 2_000);
-        let (counters, rejected, latency) = m.into_report();
+        assert_eq!(m.ignore_n("GSV", 2), 2);
+        let Counted { counters, rejected, ignored, latency } = m.into_report();
+        assert_eq!(ignored, BTreeMap::from([("GSV".into(), 2)]), "ignored is kept apart from refused");
         assert_eq!(counters, BTreeMap::from([("bins".into(), 3), ("missing".into(), 0)]));
         assert_eq!(rejected, BTreeMap::from([("held_at_exit".into(), 0), ("late".into(), 2)]));
         assert_eq!(latency.keys().collect::<Vec<_>>(), ["step", "undeclared"]);

@@ -66,6 +66,10 @@ pub struct ServiceReport {
     pub outputs: Vec<TopicOutStats>,
     /// Inputs refused, by reason.
     pub rejected: BTreeMap<String, u64>,
+    /// Inputs understood and not used, by kind: not lost, never a reason
+    /// for an incomplete run.
+    #[serde(default)]
+    pub ignored: BTreeMap<String, u64>,
     /// Other counters of the service.
     pub counters: BTreeMap<String, u64>,
     /// Latency spans measured by this service, by name.

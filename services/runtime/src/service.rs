@@ -130,7 +130,7 @@ pub trait OutputPort {
     /// Send the end-of-stream marker.
     fn send_end_of_stream(&mut self, t_sensor_nanos: u64) -> Result<(), RuntimeError>;
     /// Linger until every subscriber has gone; false on timeout or signal.
-    fn wait_for_drain(&self, timeout: Duration) -> bool;
+    fn wait_for_drain(&mut self, timeout: Duration) -> bool;
     /// What it sent and discarded.
     fn stats(&self) -> TopicOutStats;
     /// Connect subscribers that joined since the last send, delivering the
@@ -161,7 +161,7 @@ impl<T: Payload> OutputPort for Publisher<T> {
     fn send_end_of_stream(&mut self, t_sensor_nanos: u64) -> Result<(), RuntimeError> {
         Publisher::send_end_of_stream(self, t_sensor_nanos)
     }
-    fn wait_for_drain(&self, timeout: Duration) -> bool {
+    fn wait_for_drain(&mut self, timeout: Duration) -> bool {
         Publisher::wait_for_drain(self, timeout)
     }
     fn stats(&self) -> TopicOutStats {
@@ -337,13 +337,14 @@ impl Service {
             }
         }
 
-        let (counters, rejected, latency) = metrics.into_report();
+        let crate::metrics::Counted { counters, rejected, ignored, latency } = metrics.into_report();
         let report = ServiceReport {
             service: self.name.clone(),
             exit: exit.as_str().to_string(),
             inputs: input_stats,
             outputs: outputs.ports().iter().map(|o| o.stats()).collect(),
             rejected,
+            ignored,
             counters,
             latency,
             rss_start_kib: rss.start_kib(),

@@ -147,7 +147,17 @@ pub struct Publisher<T: Payload> {
     awaited: usize,
     /// The subscriber count and the time the observers were last read.
     observers_read: Option<(usize, Instant)>,
+    /// The end of stream sent: its sensor time, and the observer discards
+    /// counted when it (or its last repeat) went out.
+    end_sent: Option<(u64, u64)>,
+    /// Observer discards of repeated end-of-stream markers (not data: left
+    /// out of the count reported).
+    marker_discards: u64,
 }
+
+/// How often an end of stream discarded for an observer is sent again
+/// while the publisher waits for its subscribers to leave.
+const END_REPEAT: Duration = Duration::from_millis(100);
 
 impl<T: Payload> std::fmt::Debug for Publisher<T> {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
@@ -188,6 +198,8 @@ impl<T: Payload> Publisher<T> {
             connect_failures: 0,
             awaited: 0,
             observers_read: None,
+            end_sent: None,
+            marker_discards: 0,
         })
     }
 
@@ -318,23 +330,40 @@ impl<T: Payload> Publisher<T> {
 
     /// Send the end-of-stream marker.
     pub fn send_end_of_stream(&mut self, t_sensor_nanos: u64) -> Result<(), RuntimeError> {
-        self.send_with(|p| {
+        // Counted before it goes: a marker discarded for an observer shows as one more.
+        let before = self.backpressure.observer_discarded.load(Ordering::Relaxed);
+        let sent = self.send_with(|p| {
             let h = p.header_mut();
             h.flags = Header::END_OF_STREAM;
             h.t_sensor_nanos = t_sensor_nanos;
-        })
+        });
+        self.end_sent = Some((t_sensor_nanos, before));
+        sent
     }
 
     /// Linger until every subscriber has gone (each leaves after it has read
     /// the end of stream), so that no sample dies with this publisher; false
-    /// on timeout or signal.
-    pub fn wait_for_drain(&self, timeout: Duration) -> bool {
+    /// on timeout or signal. An observer whose full buffer lost the end of
+    /// stream (stopped, or far behind, as it went out) is sent it again every
+    /// [`END_REPEAT`] until it has room: it ends, and says what it missed,
+    /// instead of waiting forever.
+    pub fn wait_for_drain(&mut self, timeout: Duration) -> bool {
         let start = Instant::now();
+        let mut repeated_at = Instant::now();
         while self.subscribers() > 0 {
             // A subscriber started again meanwhile is handed the history (the end of stream in it).
             let _ = self.publisher.update_connections();
             if start.elapsed() > timeout || iceoryx2_signal_received() {
                 return false;
+            }
+            if let Some((t, seen)) = self.end_sent
+                && self.backpressure.observer_discarded.load(Ordering::Relaxed) > seen
+                && repeated_at.elapsed() >= END_REPEAT
+            {
+                // The marker that was discarded was not data: out of the count.
+                self.marker_discards += 1;
+                let _ = self.send_end_of_stream(t);
+                repeated_at = Instant::now();
             }
             std::thread::sleep(Duration::from_millis(5));
         }
@@ -348,7 +377,11 @@ impl<T: Payload> Publisher<T> {
             sent: self.seq,
             send_errors: self.send_errors,
             discarded: self.backpressure.discarded.load(Ordering::Relaxed),
-            observer_discarded: self.backpressure.observer_discarded.load(Ordering::Relaxed),
+            observer_discarded: self
+                .backpressure
+                .observer_discarded
+                .load(Ordering::Relaxed)
+                .saturating_sub(self.marker_discards),
             backpressure_waits: self.backpressure.waits.load(Ordering::Relaxed),
         }
     }

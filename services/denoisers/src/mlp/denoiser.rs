@@ -180,5 +180,11 @@ impl StreamingDenoiser for MlpStream<'_> {
     fn step(&mut self, input: &StepInput, out: &mut [f32]) {
         let n = input.slots.min(input.d_obs.len());
         run_step(self.weights, &mut self.scratch, input.pose, &input.d_obs[..n], &input.mask[..n], out);
+        // A fixed-width model has no output past its slots: a live pipeline's
+        // further anchors keep their ranges as measured.
+        let width = self.weights.spec.slots;
+        for s in width..n.min(out.len()) {
+            out[s] = if input.mask[s] == 1 { input.d_obs[s] } else { 0.0 };
+        }
     }
 }

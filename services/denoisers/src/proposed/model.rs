@@ -7,7 +7,7 @@ use std::sync::Mutex;
 
 use burn::store::{ApplyError, ModuleSnapshot, SafetensorsStore};
 use burn::tensor::Device;
-use formats::N_MAX_ANCHORS;
+use formats::MAX_SLOTS;
 use ndarray::Array2;
 use range_filters::{Denoiser, EpisodeInput, StepInput, StreamingDenoiser};
 use serde::{Deserialize, Serialize};
@@ -344,7 +344,7 @@ impl Denoiser for ProposedDenoiser {
         Box::new(ProposedStream {
             net: &self.stream,
             state: self.stream.state(slots),
-            mask: [0.0; N_MAX_ANCHORS],
+            mask: [0.0; MAX_SLOTS],
             pose: PoseEncoder::new(self.file.model.pose_encoding),
         })
     }
@@ -384,7 +384,7 @@ impl ProposedDenoiser {
 struct ProposedStream<'a> {
     net: &'a StreamNet,
     state: StreamState,
-    mask: [f32; N_MAX_ANCHORS],
+    mask: [f32; MAX_SLOTS],
     pose: PoseEncoder,
 }
 
@@ -394,7 +394,7 @@ impl StreamingDenoiser for ProposedStream<'_> {
     }
 
     fn step(&mut self, input: &StepInput, out: &mut [f32]) {
-        let n = input.slots.min(N_MAX_ANCHORS);
+        let n = input.slots.min(MAX_SLOTS);
         for (m, &v) in self.mask.iter_mut().zip(&input.mask[..n]) {
             *m = f32::from(v);
         }

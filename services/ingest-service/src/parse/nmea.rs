@@ -1,35 +1,48 @@
-//! NMEA 0183 sentences for the vehicle pose: GGA (position fix), HDT (true heading) and RMC
-//! (position and course over ground, the heading fallback).
+//! NMEA 0183 sentences for the vehicle pose, as receivers really send them:
+//! GGA and GNS (position fix), RMC (position and course over ground), VTG
+//! (course over ground), HDT and THS (true heading, from a dual-antenna unit
+//! or an INS). Every other well-formed sentence of a known talker (GSV, GSA,
+//! TXT, ZDA, GST, ..., and proprietary `$P...` ones) is [`Sentence::Ignored`]
+//! by type: understood, not used, never a refusal.
 //!
 //! ```text
 //! $<talker><type>,<field 1>,<field 2>,...*<hh>\r\n
 //! $GNGGA,092751.000,5321.6802,N,00630.3371,W,4,12,0.7,58.2,M,55.0,M,1.0,0000*43
 //! ```
 //!
-//! - `$`, then the address field: a two-letter talker (`GP` GPS, `GN` multi-GNSS, `GL`,
-//!   `GA`, `GB`/`BD`, `GQ`, `GI`, `IN` integrated navigation, `HE` gyro, ... any two
-//!   uppercase letters or digits are accepted) and the three-letter sentence type;
+//! - `$`, then the address field: a two-letter talker ([`TALKERS`]: `GP` GPS, `GN`
+//!   multi-GNSS, `GL`, `GA`, `GB`/`BD`, `GQ`, `GI`, `IN` integrated navigation, `HE`
+//!   gyro, ...) and the three-letter sentence type;
 //! - comma-separated fields; `*hh`: the XOR of every byte between `$` and `*`, in hex.
 //!   The checksum is required and checked before anything else.
 //! - Latitude `ddmm.mmmm` and longitude `dddmm.mmmm` with `N`/`S`, `E`/`W` hemispheres are
 //!   returned as signed decimal degrees (north and east positive).
 //!
 //! GGA: `time, lat, N/S, lon, E/W, quality, satellites, HDOP, altitude, M, geoid separation,
-//! M, DGPS age, DGPS station`; quality 0 (no fix) is rejected. HDT: `heading, T`. RMC:
-//! `time, status, lat, N/S, lon, E/W, speed (knots), course (deg true), date ddmmyy,
-//! magnetic variation, E/W[, mode[, navigation status]]`; status `V` (void) and mode `N`
-//! (not valid) are rejected. Field lists as in NMEA 0183 v2.3-v4.1 and the usual public
-//! references (gpsd's `driver_nmea0183.c` notes, the `nmea` crate's docs, ESRI's NMEA notes).
-//! Any other sentence is [`NmeaErrorKind::Unsupported`], so the caller can count and skip it.
+//! M, DGPS age, DGPS station`; quality 0 (or empty) is [`NmeaErrorKind::NoFix`]. GLL: `lat,
+//! N/S, lon, E/W, time, status[, mode]`. GNS: `time, lat, N/S,
+//! lon, E/W, mode (one letter per constellation), satellites, HDOP, altitude, geoid
+//! separation, DGPS age, DGPS station[, navigation status]`; every mode `N` is no fix. HDT:
+//! `heading, T`. THS: `heading, mode` (`A` autonomous, `E` estimated, `M` manual, `S`
+//! simulator; `V` not valid). RMC: `time, status, lat, N/S, lon, E/W, speed (knots), course
+//! (deg true), date ddmmyy, magnetic variation, E/W[, mode[, navigation status]]`; status `V`
+//! and mode `N` are [`NmeaErrorKind::InvalidFix`]. VTG: `course true, T, course magnetic, M,
+//! speed knots, N, speed km/h, K[, mode]`, or the pre-2.3 form without the unit letters.
+//! Field lists as in NMEA 0183 v2.3-v4.1 and the usual public references (gpsd's
+//! `driver_nmea0183.c` notes, the `nmea` crate's docs, ESRI's NMEA notes).
+//!
+//! [`NmeaFramer`] cuts sentences out of a byte stream as gpsd does: a sentence starts at
+//! any `$` (or `!`), binary bytes or a doubled `$` before it included, and ends at the line
+//! ending; what lies between sentences is junk, handed back with its bytes.
 
 use std::fmt;
 
 use thiserror::Error;
 
-use super::{Field, Location, fields, trim_line_ending};
+use super::{ByteExcerpt, Field, Location, fields, trim_line_ending};
 
 /// A talker id: two ASCII uppercase letters or digits (`GP`, `GN`, ...).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash)]
 pub struct Talker(pub [u8; 2]);
 
 impl fmt::Display for Talker {
@@ -124,15 +137,96 @@ pub struct Rmc {
     pub date: Option<NmeaDate>,
 }
 
+/// A GNS fix (the multi-constellation GGA).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Gns {
+    /// Who sent it.
+    pub talker: Talker,
+    /// UTC time of the fix, seconds since midnight.
+    pub utc_time_of_day_secs: Option<f64>,
+    /// Latitude, decimal degrees, north positive.
+    pub lat_deg: f64,
+    /// Longitude, decimal degrees, east positive.
+    pub lon_deg: f64,
+    /// The best of the per-constellation modes, as a GGA quality.
+    pub quality: FixQuality,
+    /// Satellites used.
+    pub satellites_used: Option<u8>,
+    /// Horizontal dilution of precision.
+    pub hdop: Option<f32>,
+    /// Age of the differential corrections, seconds.
+    pub correction_age_s: Option<f64>,
+}
+
+/// A GLL position with status `A` (valid).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Gll {
+    /// Who sent it.
+    pub talker: Talker,
+    /// UTC time of the fix, seconds since midnight.
+    pub utc_time_of_day_secs: Option<f64>,
+    /// Latitude, decimal degrees, north positive.
+    pub lat_deg: f64,
+    /// Longitude, decimal degrees, east positive.
+    pub lon_deg: f64,
+}
+
+/// A VTG course and speed over ground.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Vtg {
+    /// Who sent it.
+    pub talker: Talker,
+    /// Course over ground, degrees true in `[0, 360)`; empty at rest.
+    pub course_over_ground_deg: Option<f64>,
+    /// Speed over ground, knots.
+    pub speed_knots: Option<f64>,
+}
+
+/// How a THS heading was found (its mode field; `V`, not valid, is refused).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum HeadingMode {
+    /// `A`: measured.
+    Autonomous,
+    /// `E`: estimated (dead reckoning through an outage).
+    Estimated,
+    /// `M`: typed in by hand.
+    Manual,
+    /// `S`: a simulator's.
+    Simulator,
+}
+
+/// A THS true heading with its mode.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Ths {
+    /// Who sent it.
+    pub talker: Talker,
+    /// Heading, degrees clockwise from true north, in `[0, 360)`.
+    pub heading_deg: f64,
+    /// How it was found.
+    pub mode: HeadingMode,
+}
+
 /// A parsed sentence.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Sentence {
     /// Position fix.
     Gga(Gga),
+    /// Position fix, multi-constellation.
+    Gns(Gns),
+    /// Position and time.
+    Gll(Gll),
     /// True heading.
     Hdt(Hdt),
+    /// True heading with its mode.
+    Ths(Ths),
     /// Position, speed and course over ground.
     Rmc(Rmc),
+    /// Course and speed over ground.
+    Vtg(Vtg),
+    /// A well-formed, checksummed sentence of a known talker that the pose
+    /// does not use: its type (`GSV`, `GST`, ...; `proprietary` for `$P...`,
+    /// `encapsulated` for `!...`).
+    Ignored(&'static str),
 }
 
 impl Sentence {
@@ -140,20 +234,58 @@ impl Sentence {
     pub fn position_deg(&self) -> Option<(f64, f64)> {
         match self {
             Self::Gga(gga) => Some((gga.lat_deg, gga.lon_deg)),
+            Self::Gns(gns) => Some((gns.lat_deg, gns.lon_deg)),
+            Self::Gll(gll) => Some((gll.lat_deg, gll.lon_deg)),
             Self::Rmc(rmc) => Some((rmc.lat_deg, rmc.lon_deg)),
-            Self::Hdt(_) => None,
+            Self::Hdt(_) | Self::Ths(_) | Self::Vtg(_) | Self::Ignored(_) => None,
         }
     }
 
-    /// Heading in degrees: HDT's true heading, else RMC's course over ground (the fallback).
+    /// Heading in degrees: HDT's or THS's true heading, else RMC's or VTG's
+    /// course over ground (the fallback).
     pub fn heading_deg(&self) -> Option<f64> {
         match self {
             Self::Hdt(hdt) => Some(hdt.heading_deg),
+            Self::Ths(ths) => Some(ths.heading_deg),
             Self::Rmc(rmc) => rmc.course_over_ground_deg,
-            Self::Gga(_) => None,
+            Self::Vtg(vtg) => vtg.course_over_ground_deg,
+            Self::Gga(_) | Self::Gns(_) | Self::Gll(_) | Self::Ignored(_) => None,
+        }
+    }
+
+    /// The sentence type, as counted (`GGA`, `THS`, or the ignored type).
+    pub fn kind(&self) -> &'static str {
+        match self {
+            Self::Gga(_) => "GGA",
+            Self::Gns(_) => "GNS",
+            Self::Gll(_) => "GLL",
+            Self::Hdt(_) => "HDT",
+            Self::Ths(_) => "THS",
+            Self::Rmc(_) => "RMC",
+            Self::Vtg(_) => "VTG",
+            Self::Ignored(kind) => kind,
         }
     }
 }
+
+/// The talker ids accepted (NMEA 0183 v4.11's list and the GNSS ones
+/// receivers use: `QZ` and `IM` for QZSS and NavIC on Quectel units); any
+/// other is [`NmeaErrorKind::UnsupportedTalker`].
+pub const TALKERS: [&str; 51] = [
+    "AB", "AD", "AG", "AI", "AN", "AP", "AR", "AS", "AT", "AU", "AX", "BD", "BI", "BN", "CA", "CD", "CR", "CS", "CT",
+    "CV", "CX", "DE", "DF", "DU", "EC", "EI", "EP", "ER", "GA", "GB", "GI", "GL", "GN", "GP", "GQ", "HC", "HE", "HN",
+    "II", "IM", "IN", "LC", "QZ", "RA", "SD", "SN", "SS", "TI", "VD", "WI", "YX",
+];
+
+/// Standard sentence types a receiver sends that the pose does not use:
+/// [`Sentence::Ignored`]. A type in neither this list nor the parsed ones is
+/// [`NmeaErrorKind::Unsupported`].
+pub const IGNORED_TYPES: [&str; 55] = [
+    "AAM", "ALM", "APA", "APB", "BOD", "BWC", "BWR", "BWW", "DBK", "DBS", "DBT", "DPT", "DTM", "FSI", "GBQ", "GBS",
+    "GLC", "GLQ", "GNQ", "GPQ", "GRS", "GSA", "GST", "GSV", "HDG", "HDM", "MSK", "MSS", "MTW", "MWD", "MWV", "OSD",
+    "RMA", "RMB", "RMM", "ROT", "RPM", "RSA", "RSD", "RTE", "STN", "TTM", "TXT", "VBW", "VHW", "VLW", "VPW", "WCV",
+    "WPL", "XDR", "XTE", "ZDA", "ZDL", "ZFO", "ZTG",
+];
 
 /// A rejected sentence: what was wrong ([`NmeaErrorKind`]), where, and the line itself.
 #[derive(Debug, Clone, PartialEq, Eq, Error)]
@@ -197,9 +329,17 @@ pub enum NmeaErrorKind {
         /// The address field.
         text: String,
     },
-    /// A well-formed sentence of a type this parser does not handle (GSV, VTG, proprietary `$P...`).
+    /// A sentence type that is neither parsed nor a known one to ignore.
     #[error("unsupported sentence type {address:?}")]
     Unsupported {
+        /// The address field.
+        address: String,
+    },
+    /// A talker id not in [`TALKERS`].
+    #[error("unsupported talker {talker:?} in {address:?}")]
+    UnsupportedTalker {
+        /// The talker id.
+        talker: String,
         /// The address field.
         address: String,
     },
@@ -231,17 +371,43 @@ pub enum NmeaErrorKind {
         /// The field.
         text: String,
     },
-    /// GGA with fix quality 0.
-    #[error("GGA reports no fix (quality 0)")]
+    /// GGA with fix quality 0, GNS with every mode `N`.
+    #[error("the receiver reports no fix")]
     NoFix,
-    /// RMC with status `V` or mode `N`.
-    #[error("RMC reports an invalid fix ({field_name} {text:?})")]
+    /// RMC with status `V` or mode `N`, VTG with mode `N`, THS with mode `V`.
+    #[error("the receiver reports an invalid fix ({field_name} {text:?})")]
     InvalidFix {
         /// `status` or `mode`.
         field_name: &'static str,
         /// The field.
         text: String,
     },
+}
+
+impl NmeaErrorKind {
+    /// The counter this kind is counted under: `nmea_checksum`,
+    /// `nmea_malformed`, `nmea_unsupported`, or the receiver's own word that
+    /// it has nothing (`no_fix`, `void`), which is not a refusal: nothing
+    /// was lost.
+    pub fn reason(&self) -> &'static str {
+        match self {
+            Self::MissingChecksum | Self::BadChecksumField { .. } | Self::ChecksumMismatch { .. } => "nmea_checksum",
+            Self::Unsupported { .. } | Self::UnsupportedTalker { .. } => "nmea_unsupported",
+            Self::NoFix => "no_fix",
+            Self::InvalidFix { .. } => "void",
+            Self::MissingDollar
+            | Self::BadAddress { .. }
+            | Self::MissingField { .. }
+            | Self::EmptyField { .. }
+            | Self::Malformed { .. }
+            | Self::OutOfRange { .. } => "nmea_malformed",
+        }
+    }
+
+    /// The receiver said it has no fix or an invalid one: nothing was lost.
+    pub fn is_receiver_status(&self) -> bool {
+        matches!(self, Self::NoFix | Self::InvalidFix { .. })
+    }
 }
 
 type Failure = (Location, NmeaErrorKind);
@@ -254,7 +420,8 @@ pub fn parse_sentence(line: &str) -> Result<Sentence, NmeaError> {
 
 fn parse(line: &str) -> Result<Sentence, Failure> {
     let at = |byte_offset| Location { byte_offset, field: None };
-    let Some(body_and_checksum) = line.strip_prefix('$') else {
+    let encapsulated = line.starts_with('!');
+    let Some(body_and_checksum) = line.strip_prefix('$').or_else(|| line.strip_prefix('!')) else {
         return Err((at(0), NmeaErrorKind::MissingDollar));
     };
     let Some(star) = body_and_checksum.find('*') else {
@@ -274,19 +441,42 @@ fn parse(line: &str) -> Result<Sentence, Failure> {
     let mut cursor = Cursor { fields: fields(body, ','), end: body.len() + 1, taken: 0 };
     let address = cursor.expect("address field")?;
     let bytes = address.text.as_bytes();
-    let valid_address = bytes.len() == 5 && bytes.iter().all(|b| b.is_ascii_uppercase() || b.is_ascii_digit());
-    if address.text.starts_with('P') && bytes.len() >= 4 {
-        return Err((loc(&address), NmeaErrorKind::Unsupported { address: address.text.to_owned() }));
+    if encapsulated {
+        return Ok(Sentence::Ignored("encapsulated"));
     }
+    let upper = |b: &u8| b.is_ascii_uppercase() || b.is_ascii_digit();
+    // `$P` and a maker's code (SiRF's `$PSRFTXT` runs its text into the address),
+    // or a maker's own address of another length (Unicore's `$SNRSTAT`): a
+    // checksummed sentence of the receiver's own, understood as that.
+    if (bytes.first() == Some(&b'P') && bytes.len() >= 4 && bytes[..4].iter().all(upper))
+        || (bytes.len() != 5 && (3..=10).contains(&bytes.len()) && bytes.iter().all(upper))
+    {
+        return Ok(Sentence::Ignored("proprietary"));
+    }
+    let valid_address = bytes.len() == 5 && bytes.iter().all(upper);
     if !valid_address {
         return Err((loc(&address), NmeaErrorKind::BadAddress { text: address.text.to_owned() }));
     }
+    let (talker_text, kind) = address.text.split_at(2);
+    if !TALKERS.contains(&talker_text) {
+        return Err((
+            loc(&address),
+            NmeaErrorKind::UnsupportedTalker { talker: talker_text.to_owned(), address: address.text.to_owned() },
+        ));
+    }
     let talker = Talker([bytes[0], bytes[1]]);
-    match &address.text[2..] {
+    match kind {
         "GGA" => parse_gga(talker, &mut cursor).map(Sentence::Gga),
+        "GNS" => parse_gns(talker, &mut cursor).map(Sentence::Gns),
+        "GLL" => parse_gll(talker, &mut cursor).map(Sentence::Gll),
         "HDT" => parse_hdt(talker, &mut cursor).map(Sentence::Hdt),
+        "THS" => parse_ths(talker, &mut cursor).map(Sentence::Ths),
         "RMC" => parse_rmc(talker, &mut cursor).map(Sentence::Rmc),
-        _ => Err((loc(&address), NmeaErrorKind::Unsupported { address: address.text.to_owned() })),
+        "VTG" => parse_vtg(talker, &mut cursor).map(Sentence::Vtg),
+        other => match IGNORED_TYPES.iter().find(|t| **t == other) {
+            Some(t) => Ok(Sentence::Ignored(t)),
+            None => Err((loc(&address), NmeaErrorKind::Unsupported { address: address.text.to_owned() })),
+        },
     }
 }
 
@@ -350,7 +540,8 @@ fn parse_gga<'a>(talker: Talker, c: &mut Cursor<'a, impl Iterator<Item = Field<'
         "6" => FixQuality::DeadReckoning,
         "7" => FixQuality::Manual,
         "8" => FixQuality::Simulation,
-        "" => return Err((loc(&quality_field), NmeaErrorKind::EmptyField { what: "fix quality" })),
+        // Some receivers leave the quality empty while they have no fix (a MyGuide 3100).
+        "" => return Err((loc(&quality_field), NmeaErrorKind::NoFix)),
         other => {
             let kind = if other.bytes().all(|b| b.is_ascii_digit()) {
                 NmeaErrorKind::OutOfRange { what: "fix quality", text: other.to_owned() }
@@ -404,6 +595,138 @@ fn parse_gga<'a>(talker: Talker, c: &mut Cursor<'a, impl Iterator<Item = Field<'
     })
 }
 
+/// GNS's mode letters, one per constellation, to the best of them as a GGA quality.
+fn gns_quality(field: &Field<'_>) -> Result<FixQuality, Failure> {
+    let text = field.text;
+    if text.is_empty() {
+        return Err((loc(field), NmeaErrorKind::EmptyField { what: "mode" }));
+    }
+    // Best first: a fix is as good as its best constellation's.
+    const RANK: [(u8, FixQuality); 8] = [
+        (b'R', FixQuality::RtkFixed),
+        (b'F', FixQuality::RtkFloat),
+        (b'D', FixQuality::Dgps),
+        (b'P', FixQuality::Pps),
+        (b'A', FixQuality::Gps),
+        (b'E', FixQuality::DeadReckoning),
+        (b'M', FixQuality::Manual),
+        (b'S', FixQuality::Simulation),
+    ];
+    if text.bytes().any(|b| b != b'N' && !RANK.iter().any(|(c, _)| *c == b)) {
+        return Err((loc(field), NmeaErrorKind::Malformed { what: "mode", text: text.to_owned() }));
+    }
+    RANK.iter().find(|(c, _)| text.as_bytes().contains(c)).map(|(_, q)| *q).ok_or((loc(field), NmeaErrorKind::NoFix))
+}
+
+fn parse_gns<'a>(talker: Talker, c: &mut Cursor<'a, impl Iterator<Item = Field<'a>>>) -> Result<Gns, Failure> {
+    let time = c.expect("UTC time")?;
+    let lat = c.expect("latitude")?;
+    let lat_hemisphere = c.expect("latitude hemisphere")?;
+    let lon = c.expect("longitude")?;
+    let lon_hemisphere = c.expect("longitude hemisphere")?;
+    // The mode comes first: a no-fix GNS has empty position fields.
+    let quality = gns_quality(&c.expect("mode")?)?;
+    let utc_time_of_day_secs = parse_time(&time)?;
+    let lat_deg = parse_angle(&lat, &lat_hemisphere, Axis::Latitude)?;
+    let lon_deg = parse_angle(&lon, &lon_hemisphere, Axis::Longitude)?;
+    let satellites_used = match c.optional() {
+        Some(field) => parse_optional_int(&field, "satellites used")?,
+        None => None,
+    };
+    let hdop = match c.optional() {
+        Some(field) => parse_optional_number(&field, "HDOP", 0.0..=f64::MAX)?.map(|v| v as f32),
+        None => None,
+    };
+    // Altitude and geoid separation are not used.
+    let _ = (c.optional(), c.optional());
+    let correction_age_s = match c.optional() {
+        Some(field) => parse_optional_number(&field, "age of differential corrections", 0.0..=f64::MAX)?,
+        None => None,
+    };
+    Ok(Gns { talker, utc_time_of_day_secs, lat_deg, lon_deg, quality, satellites_used, hdop, correction_age_s })
+}
+
+fn parse_gll<'a>(talker: Talker, c: &mut Cursor<'a, impl Iterator<Item = Field<'a>>>) -> Result<Gll, Failure> {
+    let lat = c.expect("latitude")?;
+    let lat_hemisphere = c.expect("latitude hemisphere")?;
+    let lon = c.expect("longitude")?;
+    let lon_hemisphere = c.expect("longitude hemisphere")?;
+    let time = c.expect("UTC time")?;
+    let status = c.expect("status")?;
+    match status.text {
+        "A" => {}
+        // SiRF units write `N` for not valid here.
+        "V" | "N" => {
+            let text = status.text.to_owned();
+            return Err((loc(&status), NmeaErrorKind::InvalidFix { field_name: "status", text }));
+        }
+        "" => return Err((loc(&status), NmeaErrorKind::EmptyField { what: "status" })),
+        other => return Err((loc(&status), NmeaErrorKind::Malformed { what: "status", text: other.to_owned() })),
+    }
+    if let Some(mode) = c.optional() {
+        match mode.text {
+            "N" => return Err((loc(&mode), NmeaErrorKind::InvalidFix { field_name: "mode", text: "N".to_owned() })),
+            "A" | "D" | "E" | "F" | "M" | "P" | "R" | "S" | "" => {}
+            other => return Err((loc(&mode), NmeaErrorKind::Malformed { what: "mode", text: other.to_owned() })),
+        }
+    }
+    let utc_time_of_day_secs = parse_time(&time)?;
+    let lat_deg = parse_angle(&lat, &lat_hemisphere, Axis::Latitude)?;
+    let lon_deg = parse_angle(&lon, &lon_hemisphere, Axis::Longitude)?;
+    Ok(Gll { talker, utc_time_of_day_secs, lat_deg, lon_deg })
+}
+
+fn parse_ths<'a>(talker: Talker, c: &mut Cursor<'a, impl Iterator<Item = Field<'a>>>) -> Result<Ths, Failure> {
+    let heading = c.expect("heading")?;
+    let mode_field = c.expect("heading mode")?;
+    let mode = match mode_field.text {
+        "A" => HeadingMode::Autonomous,
+        "E" => HeadingMode::Estimated,
+        "M" => HeadingMode::Manual,
+        "S" => HeadingMode::Simulator,
+        "V" => {
+            return Err((loc(&mode_field), NmeaErrorKind::InvalidFix { field_name: "mode", text: "V".to_owned() }));
+        }
+        "" => return Err((loc(&mode_field), NmeaErrorKind::EmptyField { what: "heading mode" })),
+        other => {
+            return Err((loc(&mode_field), NmeaErrorKind::Malformed { what: "heading mode", text: other.to_owned() }));
+        }
+    };
+    let heading_deg = parse_optional_number(&heading, "heading", 0.0..=360.0)?
+        .ok_or((loc(&heading), NmeaErrorKind::EmptyField { what: "heading" }))?;
+    Ok(Ths { talker, heading_deg: wrap_360(heading_deg), mode })
+}
+
+fn parse_vtg<'a>(talker: Talker, c: &mut Cursor<'a, impl Iterator<Item = Field<'a>>>) -> Result<Vtg, Failure> {
+    let course = c.expect("course over ground")?;
+    let second = c.expect("course reference")?;
+    // NMEA 2.3 and later: `course, T, course magnetic, M, knots, N, km/h, K[, mode]`;
+    // before: `course, course magnetic, knots, km/h`.
+    let speed = if second.text == "T" {
+        let _magnetic = c.expect("magnetic course")?;
+        let _m = c.expect("magnetic course reference")?;
+        let knots = c.expect("speed over ground")?;
+        let _n = c.expect("speed unit")?;
+        let _kmh = c.optional();
+        let _k = c.optional();
+        if let Some(mode) = c.optional() {
+            match mode.text {
+                "N" => {
+                    return Err((loc(&mode), NmeaErrorKind::InvalidFix { field_name: "mode", text: "N".to_owned() }));
+                }
+                "A" | "D" | "E" | "F" | "M" | "P" | "R" | "S" | "" => {}
+                other => return Err((loc(&mode), NmeaErrorKind::Malformed { what: "mode", text: other.to_owned() })),
+            }
+        }
+        knots
+    } else {
+        c.expect("speed over ground")?
+    };
+    let course_over_ground_deg = parse_optional_number(&course, "course over ground", 0.0..=360.0)?.map(wrap_360);
+    let speed_knots = parse_optional_number(&speed, "speed over ground", 0.0..=f64::MAX)?;
+    Ok(Vtg { talker, course_over_ground_deg, speed_knots })
+}
+
 fn parse_hdt<'a>(talker: Talker, c: &mut Cursor<'a, impl Iterator<Item = Field<'a>>>) -> Result<Hdt, Failure> {
     let heading = c.expect("heading")?;
     let reference = c.expect("heading reference")?;
@@ -413,8 +736,10 @@ fn parse_hdt<'a>(talker: Talker, c: &mut Cursor<'a, impl Iterator<Item = Field<'
             NmeaErrorKind::Malformed { what: "heading reference", text: reference.text.to_owned() },
         ));
     }
+    // An empty heading is the unit's word that it has none (a dual-antenna
+    // receiver before its baseline is solved).
     let heading_deg = parse_optional_number(&heading, "heading", 0.0..=360.0)?
-        .ok_or((loc(&heading), NmeaErrorKind::EmptyField { what: "heading" }))?;
+        .ok_or((loc(&heading), NmeaErrorKind::InvalidFix { field_name: "heading", text: String::new() }))?;
     if let Some(extra) = c.optional() {
         return Err((
             loc(&extra),
@@ -584,6 +909,118 @@ fn parse_optional_int(field: &Field<'_>, what: &'static str) -> Result<Option<u8
     text.parse().map(Some).map_err(|_| (loc(field), NmeaErrorKind::OutOfRange { what, text: text.to_owned() }))
 }
 
+/// The longest sentence [`NmeaFramer`] takes, in bytes from `$` to the
+/// checksum: NMEA 0183 allows 82 with the line ending; receivers' high-precision
+/// and proprietary sentences run longer.
+pub const MAX_SENTENCE_BYTES: usize = 160;
+
+/// What [`NmeaFramer`] cuts out of the stream.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Framed<'a> {
+    /// A sentence from its `$` (or `!`) to its line ending, without it.
+    Sentence(&'a str),
+    /// Bytes between sentences that are not a line ending or blank: binary
+    /// output of another protocol, noise, or a sentence cut off by a byte
+    /// that no sentence holds.
+    Junk(ByteExcerpt),
+    /// A sentence cut off by the next `$` before its line ending.
+    Truncated(ByteExcerpt),
+    /// A sentence longer than [`MAX_SENTENCE_BYTES`]; the rest of its line is dropped.
+    TooLong(ByteExcerpt),
+}
+
+/// Cuts NMEA sentences out of a byte stream pushed in chunks of any size.
+/// A sentence starts at any `$` or `!` (what came before it on the line is
+/// junk, except a doubled `$`, which is not counted), holds printable ASCII
+/// only, and ends at `\r` or `\n`.
+#[derive(Debug, Clone, Default)]
+pub struct NmeaFramer {
+    sentence: Vec<u8>,
+    in_sentence: bool,
+    /// Dropping the rest of an over-long sentence's line.
+    skipping: bool,
+    junk: ByteExcerpt,
+}
+
+impl NmeaFramer {
+    /// A framer at the start of a stream.
+    pub fn new() -> Self {
+        Self { sentence: Vec::with_capacity(MAX_SENTENCE_BYTES), ..Self::default() }
+    }
+
+    /// Cut what `bytes` completes, handing each piece to `emit` in stream order.
+    pub fn push(&mut self, bytes: &[u8], mut emit: impl FnMut(Framed<'_>)) {
+        for &b in bytes {
+            self.byte(b, &mut emit);
+        }
+    }
+
+    /// The end of the stream: junk and a sentence without its line ending are handed out.
+    pub fn finish(&mut self, mut emit: impl FnMut(Framed<'_>)) {
+        if self.in_sentence && self.sentence.len() > 1 {
+            emit(Framed::Truncated(ByteExcerpt::new(&self.sentence)));
+        }
+        self.in_sentence = false;
+        self.skipping = false;
+        self.sentence.clear();
+        self.flush_junk(&mut emit);
+    }
+
+    fn flush_junk(&mut self, emit: &mut impl FnMut(Framed<'_>)) {
+        if !self.junk.is_empty() {
+            emit(Framed::Junk(std::mem::take(&mut self.junk)));
+        }
+    }
+
+    fn byte(&mut self, b: u8, emit: &mut impl FnMut(Framed<'_>)) {
+        let line_end = b == b'\r' || b == b'\n';
+        if self.skipping {
+            self.skipping = !line_end;
+            return;
+        }
+        if b == b'$' || b == b'!' {
+            if self.in_sentence && self.sentence.len() > 1 {
+                emit(Framed::Truncated(ByteExcerpt::new(&self.sentence)));
+            }
+            self.flush_junk(emit);
+            self.sentence.clear();
+            self.sentence.push(b);
+            self.in_sentence = true;
+            return;
+        }
+        if !self.in_sentence {
+            if !(line_end || b == b' ' || b == b'\t') {
+                self.junk.extend(&[b]);
+            }
+            return;
+        }
+        if line_end {
+            self.in_sentence = false;
+            if self.sentence.len() > 1 {
+                // Printable ASCII only was taken: always UTF-8.
+                if let Ok(text) = std::str::from_utf8(&self.sentence) {
+                    emit(Framed::Sentence(text));
+                }
+            }
+            self.sentence.clear();
+        } else if (0x20..=0x7e).contains(&b) {
+            self.sentence.push(b);
+            if self.sentence.len() > MAX_SENTENCE_BYTES {
+                emit(Framed::TooLong(ByteExcerpt::new(&self.sentence)));
+                self.sentence.clear();
+                self.in_sentence = false;
+                self.skipping = true;
+            }
+        } else {
+            // A byte no sentence holds: what was taken is junk with it.
+            self.junk.extend(&self.sentence);
+            self.junk.extend(&[b]);
+            self.sentence.clear();
+            self.in_sentence = false;
+        }
+    }
+}
+
 /// Appends `*hh` to a sentence body (`$...` without checksum); for tests and simulators.
 pub fn with_checksum(sentence_without_checksum: &str) -> String {
     let body = sentence_without_checksum.strip_prefix('$').unwrap_or(sentence_without_checksum);
@@ -702,12 +1139,16 @@ mod tests {
             NmeaErrorKind::InvalidFix { field_name: "mode", text: "N".into() }
         );
         assert_eq!(
-            kind(&with_checksum("$GPGSV,3,1,11,03,03,111,00")),
-            NmeaErrorKind::Unsupported { address: "GPGSV".into() }
+            kind(&with_checksum("$GPXYZ,3,1,11,03,03,111,00")),
+            NmeaErrorKind::Unsupported { address: "GPXYZ".into() }
         );
-        assert_eq!(kind(&with_checksum("$PUBX,00,081350.00")), NmeaErrorKind::Unsupported { address: "PUBX".into() });
+        assert_eq!(
+            kind(&with_checksum("$ZZGGA,123519,4807.038,N,01131.000,E,1")),
+            NmeaErrorKind::UnsupportedTalker { talker: "ZZ".into(), address: "ZZGGA".into() }
+        );
         assert_eq!(kind(&with_checksum("$GPgga,1")), NmeaErrorKind::BadAddress { text: "GPgga".into() });
         assert_eq!(kind(&with_checksum("$GP,1")), NmeaErrorKind::BadAddress { text: "GP".into() });
+        assert_eq!(kind(&with_checksum("$GP GGA,1")), NmeaErrorKind::BadAddress { text: "GP GGA".into() });
         let err = parse_sentence(&with_checksum("$GPGGA,123519,9107.038,N,01131.000,E,1")).unwrap_err();
         assert_eq!(err.kind, NmeaErrorKind::OutOfRange { what: "latitude", text: "9107.038".into() });
         assert_eq!(err.location, Location { byte_offset: 14, field: Some(2) });
@@ -747,7 +1188,10 @@ mod tests {
             kind(&with_checksum("$GPGGA,123519,4807.038,N,01131.000,E,1,08,0.9,545.4,F")),
             NmeaErrorKind::Malformed { what: "altitude unit", text: "F".into() }
         );
-        assert_eq!(kind(&with_checksum("$GNHDT,,T")), NmeaErrorKind::EmptyField { what: "heading" });
+        assert_eq!(
+            kind(&with_checksum("$GNHDT,,T")),
+            NmeaErrorKind::InvalidFix { field_name: "heading", text: String::new() }
+        );
         assert_eq!(
             kind(&with_checksum("$GNHDT,361.0,T")),
             NmeaErrorKind::OutOfRange { what: "heading", text: "361.0".into() }
@@ -772,7 +1216,145 @@ mod tests {
         assert!(message.contains("heading \"-1.0\" is out of range (field 1 at byte 7)"), "{message}");
     }
 
+    #[test]
+    fn sentences_a_receiver_sends_but_the_pose_does_not_use_are_ignored_by_type() {
+        for (line, ignored) in [
+            ("$GPGSV,3,1,11,03,03,111,00", "GSV"),
+            ("$GNGSA,A,3,80,71,73,79,69,,,,,,,,1.83,1.09,1.47", "GSA"),
+            ("$GPTXT,01,01,02,ANTSTATUS=OK", "TXT"),
+            ("$GPZDA,143444.28,09,06,2005,00,00", "ZDA"),
+            ("$GPGBS,172814.0,0.023,0.020,0.031,,,,", "GBS"),
+            ("$GPGST,172814.0,0.006,0.023,0.020,273.6,0.023,0.020,0.031", "GST"),
+            ("$PUBX,00,081350.00", "proprietary"),
+            ("$PGRME,15.0,M,45.0,M,25.0,M", "proprietary"),
+            ("$PSRFTXTVersion GSW3.2.2_3.1.00.12-SDK003P1.01a ", "proprietary"),
+            ("$SNRSTAT,1,1,0,0", "proprietary"),
+        ] {
+            assert_eq!(parse_sentence(&with_checksum(line)), Ok(Sentence::Ignored(ignored)), "{line}");
+        }
+        let ais = with_checksum("$AIVDM,1,1,,A,13u?etPv2;0n:dDPwUM1U1Cb069D,0").replacen('$', "!", 1);
+        assert_eq!(parse_sentence(&ais), Ok(Sentence::Ignored("encapsulated")));
+        // Ignored only when well-formed: a bad checksum is still refused.
+        assert_eq!(kind("$GPGSV,3,1,11*00").reason(), "nmea_checksum");
+    }
+
+    #[test]
+    fn refusals_are_named_by_reason() {
+        assert_eq!(kind(&with_checksum("$GPGGA,123519,,,,,0,00,99.9,,,,,,")).reason(), "no_fix");
+        assert_eq!(kind(&with_checksum("$GPRMC,225446,V,,,,,,,191194,,")).reason(), "void");
+        assert_eq!(kind("$GPGGA,123519*00").reason(), "nmea_checksum");
+        assert_eq!(kind("$GPGGA,123519").reason(), "nmea_checksum");
+        assert_eq!(kind(&with_checksum("$GPGGA,123519,4807.038,N")).reason(), "nmea_malformed");
+        assert_eq!(kind(&with_checksum("$GPXYZ,1")).reason(), "nmea_unsupported");
+        assert_eq!(kind(&with_checksum("$QQGGA,1")).reason(), "nmea_unsupported");
+        assert!(NmeaErrorKind::NoFix.is_receiver_status());
+    }
+
+    #[test]
+    fn parses_gns_vtg_and_ths() {
+        let line = with_checksum("$GNGNS,014035.00,4332.69262,S,17235.48549,E,RR,13,0.9,25.63,11.24,,");
+        let Sentence::Gns(g) = parse_sentence(&line).unwrap() else { panic!() };
+        assert_eq!((g.lat_deg, g.lon_deg), (-(43.0 + 32.69262 / 60.0), 172.0 + 35.48549 / 60.0));
+        assert_eq!(
+            (g.quality, g.satellites_used, g.utc_time_of_day_secs),
+            (FixQuality::RtkFixed, Some(13), Some(6035.0))
+        );
+        let line =
+            with_checksum("$GPGNS,224749.00,3333.4268304,N,11153.3538273,W,DN,19,0.6,406.110,-26.294,6.0,0138,S");
+        let Sentence::Gns(g) = parse_sentence(&line).unwrap() else { panic!() };
+        assert_eq!((g.quality, g.correction_age_s), (FixQuality::Dgps, Some(6.0)));
+        assert_eq!(kind(&with_checksum("$GNGNS,014035.00,,,,,NNN,00,,,,,")), NmeaErrorKind::NoFix);
+        assert_eq!(kind(&with_checksum("$GNGNS,014035.00,,,,,XN,00,,,,,")).reason(), "nmea_malformed");
+
+        let vtg = parse_sentence(&with_checksum("$GPVTG,054.7,T,034.4,M,005.5,N,010.2,K,A")).unwrap();
+        assert_eq!(vtg.heading_deg(), Some(54.7));
+        let Sentence::Vtg(v) = vtg else { panic!() };
+        assert_eq!(v.speed_knots, Some(5.5));
+        let old = parse_sentence(&with_checksum("$GPVTG,054.7,034.4,005.5,010.2")).unwrap();
+        assert_eq!(
+            old,
+            Sentence::Vtg(Vtg { talker: Talker(*b"GP"), course_over_ground_deg: Some(54.7), speed_knots: Some(5.5) })
+        );
+        let at_rest = parse_sentence(&with_checksum("$GNVTG,,T,,M,0.012,N,0.022,K,A")).unwrap();
+        assert_eq!(at_rest.heading_deg(), None);
+        assert_eq!(kind(&with_checksum("$GPVTG,,T,,M,,N,,K,N")).reason(), "void");
+
+        let ths = parse_sentence(&with_checksum("$GPTHS,77.52,E")).unwrap();
+        assert_eq!(
+            ths,
+            Sentence::Ths(Ths { talker: Talker(*b"GP"), heading_deg: 77.52, mode: HeadingMode::Estimated })
+        );
+        assert_eq!(kind(&with_checksum("$INTHS,77.52,V")).reason(), "void");
+        assert_eq!(kind(&with_checksum("$INTHS,77.52,Q")).reason(), "nmea_malformed");
+    }
+
+    /// Everything a framer cuts from `chunks`, as text.
+    fn framed(chunks: &[&[u8]]) -> Vec<String> {
+        let mut framer = NmeaFramer::new();
+        let mut out = Vec::new();
+        let mut take = |f: Framed<'_>| {
+            out.push(match f {
+                Framed::Sentence(s) => s.to_owned(),
+                Framed::Junk(e) => format!("junk {e}"),
+                Framed::Truncated(e) => format!("truncated {e}"),
+                Framed::TooLong(e) => format!("too long ({} bytes)", e.total_len()),
+            })
+        };
+        for chunk in chunks {
+            framer.push(chunk, &mut take);
+        }
+        framer.finish(&mut take);
+        out
+    }
+
+    #[test]
+    fn the_framer_resyncs_on_dollar_as_gpsd_does() {
+        // A doubled `$` (st-teseo-liv4f), binary bytes before `$` (quectel-l76k-dual), a
+        // sentence split across reads, and a sentence cut off by the next.
+        let got = framed(&[
+            b"$$GPGGA,1*00\r\n",
+            b"\xb5\x62\x01\x07$GPRMC,2*00\r\n",
+            b"$GPH",
+            b"DT,3*00\r\n$GPGG$GPVTG,4*00\n",
+            b"\r\n  \r\n$GPZDA",
+        ]);
+        assert_eq!(
+            got,
+            [
+                "$GPGGA,1*00",
+                "junk b5 62 01 07 (4 bytes)",
+                "$GPRMC,2*00",
+                "$GPHDT,3*00",
+                "truncated 24 47 50 47 47 (5 bytes)",
+                "$GPVTG,4*00",
+                "truncated 24 47 50 5a 44 41 (6 bytes)",
+            ]
+        );
+        // A binary byte inside a sentence makes it junk; the next `$` starts afresh.
+        assert_eq!(
+            framed(&[b"$GPGGA,1\x00\x01x$GPGGA,2*00\n"]),
+            ["junk 24 47 50 47 47 41 2c 31 00 01 78 (11 bytes)", "$GPGGA,2*00"]
+        );
+        let long = [b"$GP".as_slice(), &[b'A'; 200], b"*00\n$GPGGA,5*00\n"].concat();
+        assert_eq!(framed(&[&long]), ["too long (161 bytes)", "$GPGGA,5*00"]);
+    }
+
     proptest! {
+        #[test]
+        fn the_framer_never_panics_and_keeps_every_sentence_of_a_clean_stream(
+            junk in proptest::collection::vec(any::<u8>(), 0..40), split in 0usize..200,
+        ) {
+            let mut framer = NmeaFramer::new();
+            let clean = "$GPGGA,1*00\r\n$GPHDT,2*00\r\n";
+            let stream = [junk.as_slice(), b"\n", clean.as_bytes()].concat();
+            let (a, b) = stream.split_at(split.min(stream.len()));
+            let mut sentences = Vec::new();
+            for chunk in [a, b] {
+                framer.push(chunk, |f| if let Framed::Sentence(s) = f { sentences.push(s.to_owned()) });
+            }
+            prop_assert_eq!(&sentences[sentences.len().saturating_sub(2)..], ["$GPGGA,1*00", "$GPHDT,2*00"]);
+        }
+
         #[test]
         fn never_panics_on_any_string(line in "\\PC{0,120}") {
             let _ = parse_sentence(&line);
@@ -780,7 +1362,7 @@ mod tests {
 
         #[test]
         fn never_panics_on_checksummed_sentence_like_strings(
-            address in prop_oneof![Just("GPGGA"), Just("GNRMC"), Just("HEHDT"), Just("GPVTG"), Just("PUBX")],
+            address in prop_oneof![Just("GPGGA"), Just("GNRMC"), Just("HEHDT"), Just("GPVTG"), Just("PUBX"), Just("GNGNS"), Just("INTHS")],
             tokens in proptest::collection::vec(
                 prop_oneof!["[0-9]{0,6}(\\.[0-9]{0,5})?", Just("N".to_owned()), Just("W".to_owned()),
                             Just("A".to_owned()), Just("T".to_owned()), Just("M".to_owned()), "\\PC{0,4}"],
