@@ -147,12 +147,13 @@ fn stray_ids_do_not_keep_the_real_cones_out_of_the_map() {
         }
     };
 
-    // Twelve ids heard once each, just before the first real range: they take every slot.
+    // As many ids as there are slots, each heard once just before the first real range: they take every slot.
     let first = lines.iter().position(|l| l.starts_with("range,")).unwrap();
     let t: u64 = lines[first].split(',').nth(1).unwrap().parse().unwrap();
-    let mut twelve = lines.clone();
-    twelve.splice(first..first, (0..12u64).map(|k| format!("range,{},{},40.0,0,0", t - 12 + k, 900 + k)));
-    let (binner, real) = replay_real_cones(&dir, &twelve, "twelve", 900..912);
+    let n = ipc_types::MAX_SLOTS as u64;
+    let mut every_slot = lines.clone();
+    every_slot.splice(first..first, (0..n).map(|k| format!("range,{},{},40.0,0,0", t - n + k, 900 + k)));
+    let (binner, real) = replay_real_cones(&dir, &every_slot, "every-slot", 900..900 + n);
     // Each heard once, their slots go to the real cones after 2 s of silence.
     assert!(binner["counters"]["slots_reassigned"].as_u64().unwrap() >= 4, "{binner}");
     well_mapped(&real);
@@ -288,4 +289,41 @@ fn an_unplugged_device_is_counted_and_the_run_goes_on_when_it_is_back() {
         assert!(said.contains("port_outage=1"), "{fault}: {said}");
         assert!(t["bins"].as_u64().unwrap() > 150, "{fault}: {t}");
     }
+}
+
+#[test]
+fn a_visualiser_stopped_across_the_end_of_the_drive_neither_hangs_the_run_nor_lets_it_say_complete() {
+    // The audit's repro, long enough to fill the visualiser's buffers: 120 s of
+    // driving at 10x (12 s), the visualiser stopped from 1.5 s to 14 s. Its ends
+    // of stream were discarded for it; before, the run hung for minutes and
+    // then said "complete".
+    let dir = out_dir("visualiser-stop-end");
+    let run = ["--sim", "field", "--duration-s", "120", "--speed", "10"];
+    let started = std::time::Instant::now();
+    let child = start_run(&run, "visualiser-stop-end", &dir);
+    let visualiser = json(&dir.join("pids.json"))["visualiser"].as_u64().unwrap();
+    std::thread::sleep(Duration::from_millis(1500));
+    signal(visualiser, "STOP");
+    std::thread::sleep(Duration::from_millis(12_500));
+    signal(visualiser, "CONT");
+    let out = wait_run(child, Duration::from_secs(120));
+    assert!(started.elapsed() < Duration::from_secs(45), "the run ended {:?} after it began", started.elapsed());
+    let summary = assert_incomplete(&out, &dir, "visualiser: ");
+    assert_eq!(summary["status"], "incomplete", "{summary}");
+    // The visualiser got its end of stream late, and counted what it missed.
+    let report = json(&dir.join("reports/visualiser.json"));
+    assert!(report["inputs"].as_array().unwrap().iter().all(|i| i["ended"] == true), "{report}");
+}
+
+#[test]
+fn a_killed_visualiser_is_restarted_and_the_gap_in_the_recording_is_said() {
+    let dir = out_dir("visualiser-kill");
+    let run = ["--sim", "field", "--duration-s", "60", "--speed", "10"];
+    let child = start_run(&run, "visualiser-kill", &dir);
+    let visualiser = json(&dir.join("pids.json"))["visualiser"].as_u64().unwrap();
+    std::thread::sleep(Duration::from_secs(2));
+    signal(visualiser, "KILL");
+    let out = wait_run(child, Duration::from_secs(120));
+    let summary = assert_incomplete(&out, &dir, "visualiser: restarted");
+    assert_eq!(summary["restarts"]["visualiser"].as_u64(), Some(1), "{summary}");
 }

@@ -2,6 +2,8 @@
 //! 40-cone taper passed at road speed through the real pipeline maps every
 //! cone, as well as the same cones taken twelve at a time.
 
+#![allow(clippy::expect_used, clippy::unwrap_used)]
+
 mod common;
 
 use std::path::Path;

@@ -348,7 +348,13 @@ pub fn draw(layout_id: u64, base: &FieldPreset) -> SiteDrive {
 /// vehicle, noise and passes), but with `n_cones` cones `spacing_m` apart
 /// (an eight-cone taper into the lane, then the closed length) and every
 /// pass at `speed_mps`: more cones in range at once than a drawn site has.
-pub fn draw_long_taper(layout_id: u64, n_cones: usize, spacing_m: f64, speed_mps: f64, base: &FieldPreset) -> SiteDrive {
+pub fn draw_long_taper(
+    layout_id: u64,
+    n_cones: usize,
+    spacing_m: f64,
+    speed_mps: f64,
+    base: &FieldPreset,
+) -> SiteDrive {
     draw_with(layout_id, base, Some(LongTaper { n_cones, spacing_m, speed_mps }))
 }
 

@@ -501,15 +501,28 @@ const MAX_BACKDATE_NANOS: u64 = 2_000_000_000;
 /// a speed is taken.
 pub const MIN_COURSE_SPEED_KNOTS: f64 = 1.0;
 
-/// A position sentence's slot in `last_fix_time_s`, UTC time, and gate inputs.
-fn fix_of(sentence: &nmea::Sentence) -> Option<(usize, Option<f64>, Option<nmea::FixQuality>, Option<f64>)> {
-    match sentence {
-        nmea::Sentence::Gga(g) => Some((0, g.utc_time_of_day_secs, Some(g.quality), g.correction_age_s)),
-        nmea::Sentence::Gns(g) => Some((1, g.utc_time_of_day_secs, Some(g.quality), g.correction_age_s)),
-        nmea::Sentence::Rmc(r) => Some((2, r.utc_time_of_day_secs, None, None)),
-        nmea::Sentence::Gll(g) => Some((3, g.utc_time_of_day_secs, None, None)),
-        _ => None,
-    }
+/// What the gates and the epoch logic read of a position sentence.
+#[derive(Debug, Clone, Copy)]
+struct FixOf {
+    /// Its type, as an index.
+    kind: usize,
+    /// UTC time of day, seconds.
+    time: Option<f64>,
+    /// Its quality, where the sentence says one.
+    quality: Option<nmea::FixQuality>,
+    /// The age of its differential corrections, seconds.
+    age: Option<f64>,
+}
+
+fn fix_of(sentence: &nmea::Sentence) -> Option<FixOf> {
+    let (kind, time, quality, age) = match sentence {
+        nmea::Sentence::Gga(g) => (0, g.utc_time_of_day_secs, Some(g.quality), g.correction_age_s),
+        nmea::Sentence::Gns(g) => (1, g.utc_time_of_day_secs, Some(g.quality), g.correction_age_s),
+        nmea::Sentence::Rmc(r) => (2, r.utc_time_of_day_secs, None, None),
+        nmea::Sentence::Gll(g) => (3, g.utc_time_of_day_secs, None, None),
+        _ => return None,
+    };
+    Some(FixOf { kind, time, quality, age })
 }
 
 /// How far UTC time of day `now_s` is at or before `last_s`, seconds
@@ -599,7 +612,7 @@ impl NmeaDecoder {
 
     /// A fix's fate by its gates and its time: `Err(refusal)`, or what to do with it.
     fn judge_fix(&mut self, sentence: &nmea::Sentence) -> Result<Fate, &'static str> {
-        let Some((kind, time, quality, age)) = fix_of(sentence) else { return Ok(Fate::SameEpoch) };
+        let Some(FixOf { kind, time, quality, age }) = fix_of(sentence) else { return Ok(Fate::SameEpoch) };
         if quality.is_some_and(|q| !self.gates.fix_qualities.contains(&q)) {
             return Err("fix_quality");
         }
@@ -717,10 +730,11 @@ impl NmeaDecoder {
             }
             return;
         }
-        if let Some((kind, Some(t), _, _)) = fix_of(&sentence) {
+        let fix = fix_of(&sentence);
+        if let Some(FixOf { kind, time: Some(t), .. }) = fix {
             self.last_pose = Some((t, (kind, talker_of(&sentence))));
         }
-        self.batch.push((out.len(), fix_of(&sentence).and_then(|(_, t, _, _)| t)));
+        self.batch.push((out.len(), fix.and_then(|f| f.time)));
         out.push(Event::Pose { t_nanos, lat_deg, lon_deg, heading_deg });
     }
 }
@@ -869,8 +883,11 @@ mod tests {
         assert_eq!((poses, tally.get("stale_fix")), (2, None));
     }
 
+    /// What a decoder made of a stream: its poses (latitude, heading), refusals and what it ignored.
+    type Decoded = (Vec<(f64, f64)>, BTreeMap<String, u64>, BTreeMap<String, u64>);
+
     /// The poses of `stream` fed in one go, and what was refused and ignored.
-    fn run(stream: &str) -> (Vec<(f64, f64)>, BTreeMap<String, u64>, BTreeMap<String, u64>) {
+    fn run(stream: &str) -> Decoded {
         let mut d = NmeaDecoder::new(GnssGates::default());
         let tally = Tally::default();
         let mut out = Vec::new();

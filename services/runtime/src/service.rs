@@ -131,6 +131,8 @@ pub trait OutputPort {
     fn send_end_of_stream(&mut self, t_sensor_nanos: u64) -> Result<(), RuntimeError>;
     /// Linger until every subscriber has gone; false on timeout or signal.
     fn wait_for_drain(&mut self, timeout: Duration) -> bool;
+    /// One look while lingering: whether every subscriber has gone.
+    fn drain_step(&mut self) -> bool;
     /// What it sent and discarded.
     fn stats(&self) -> TopicOutStats;
     /// Connect subscribers that joined since the last send, delivering the
@@ -163,6 +165,9 @@ impl<T: Payload> OutputPort for Publisher<T> {
     }
     fn wait_for_drain(&mut self, timeout: Duration) -> bool {
         Publisher::wait_for_drain(self, timeout)
+    }
+    fn drain_step(&mut self) -> bool {
+        Publisher::drain_step(self)
     }
     fn stats(&self) -> TopicOutStats {
         Publisher::stats(self)
@@ -331,10 +336,27 @@ impl Service {
         // Before finishing, which may be slow (files, a recording's flush).
         drop(inputs);
         task.finish(&mut metrics)?;
-        for out in outputs.ports() {
-            if !out.wait_for_drain(DRAIN_WAIT) {
-                tracing::warn!(topic = out.topic(), "a subscriber did not leave after the end of stream");
+        // Every topic at once: an observer leaves them together, once each has ended.
+        let lingering = std::time::Instant::now();
+        loop {
+            let mut ports = outputs.ports();
+            let mut left = true;
+            for out in ports.iter_mut() {
+                left &= out.drain_step();
             }
+            if left {
+                break;
+            }
+            if lingering.elapsed() > DRAIN_WAIT || crate::topic::iceoryx2_signal_received() {
+                for out in ports.iter_mut() {
+                    if !out.drain_step() {
+                        tracing::warn!(topic = out.topic(), "a subscriber did not leave after the end of stream");
+                    }
+                }
+                break;
+            }
+            drop(ports);
+            std::thread::sleep(Duration::from_millis(5));
         }
 
         let crate::metrics::Counted { counters, rejected, ignored, latency } = metrics.into_report();

@@ -153,6 +153,9 @@ pub struct Publisher<T: Payload> {
     /// Observer discards of repeated end-of-stream markers (not data: left
     /// out of the count reported).
     marker_discards: u64,
+    /// End-of-stream markers sent again (left out of `sent`), the last when.
+    end_repeats: u64,
+    end_repeated_at: Option<Instant>,
 }
 
 /// How often an end of stream discarded for an observer is sent again
@@ -200,6 +203,8 @@ impl<T: Payload> Publisher<T> {
             observers_read: None,
             end_sent: None,
             marker_discards: 0,
+            end_repeats: 0,
+            end_repeated_at: None,
         })
     }
 
@@ -343,38 +348,49 @@ impl<T: Payload> Publisher<T> {
 
     /// Linger until every subscriber has gone (each leaves after it has read
     /// the end of stream), so that no sample dies with this publisher; false
-    /// on timeout or signal. An observer whose full buffer lost the end of
-    /// stream (stopped, or far behind, as it went out) is sent it again every
-    /// [`END_REPEAT`] until it has room: it ends, and says what it missed,
-    /// instead of waiting forever.
+    /// on timeout or signal. See [`Self::drain_step`].
     pub fn wait_for_drain(&mut self, timeout: Duration) -> bool {
         let start = Instant::now();
-        let mut repeated_at = Instant::now();
-        while self.subscribers() > 0 {
-            // A subscriber started again meanwhile is handed the history (the end of stream in it).
-            let _ = self.publisher.update_connections();
+        while !self.drain_step() {
             if start.elapsed() > timeout || iceoryx2_signal_received() {
                 return false;
-            }
-            if let Some((t, seen)) = self.end_sent
-                && self.backpressure.observer_discarded.load(Ordering::Relaxed) > seen
-                && repeated_at.elapsed() >= END_REPEAT
-            {
-                // The marker that was discarded was not data: out of the count.
-                self.marker_discards += 1;
-                let _ = self.send_end_of_stream(t);
-                repeated_at = Instant::now();
             }
             std::thread::sleep(Duration::from_millis(5));
         }
         true
     }
 
+    /// One look while lingering after the end of stream: whether every
+    /// subscriber has gone. A subscriber started again meanwhile is handed
+    /// the history (the end of stream in it). An observer whose full buffer
+    /// lost the end of stream (stopped, or far behind, as it went out) is
+    /// sent it again every [`END_REPEAT`] until it has room: it ends, and
+    /// says what it missed, instead of waiting forever. A service lingering
+    /// on several topics steps them all in turn (an observer leaves them
+    /// together, once each has ended).
+    pub fn drain_step(&mut self) -> bool {
+        if self.subscribers() == 0 {
+            return true;
+        }
+        let _ = self.publisher.update_connections();
+        if let Some((t, seen)) = self.end_sent
+            && self.backpressure.observer_discarded.load(Ordering::Relaxed) > seen
+            && self.end_repeated_at.is_none_or(|at| at.elapsed() >= END_REPEAT)
+        {
+            // The marker that was discarded was not data, nor is its repeat: out of the counts.
+            self.marker_discards += 1;
+            self.end_repeats += 1;
+            let _ = self.send_end_of_stream(t);
+            self.end_repeated_at = Some(Instant::now());
+        }
+        false
+    }
+
     /// What this publisher sent and discarded.
     pub fn stats(&self) -> TopicOutStats {
         TopicOutStats {
             topic: self.topic.name.to_string(),
-            sent: self.seq,
+            sent: self.seq - self.end_repeats,
             send_errors: self.send_errors,
             discarded: self.backpressure.discarded.load(Ordering::Relaxed),
             observer_discarded: self
@@ -504,6 +520,11 @@ impl<T: Payload> Subscriber<T> {
             let mut value = *sample.payload();
             drop(sample);
             let header = value.header_mut();
+            // An end of stream sent again for an observer that lost the first
+            // (the publisher repeats it to every subscriber still there): once is enough.
+            if header.is_end_of_stream() && self.ended.get() {
+                continue;
+            }
             header.stamp_mut(self.stage).received_mono_nanos = mono_nanos();
             let mut seq = self.seq.get();
             let event = seq.observe(header.seq);
