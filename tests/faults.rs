@@ -308,9 +308,22 @@ fn a_visualiser_stopped_across_the_end_of_the_drive_neither_hangs_the_run_nor_le
     signal(visualiser, "CONT");
     let out = wait_run(child, Duration::from_secs(120));
     assert!(started.elapsed() < Duration::from_secs(45), "the run ended {:?} after it began", started.elapsed());
-    let summary = assert_incomplete(&out, &dir, "visualiser: ");
-    assert_eq!(summary["status"], "incomplete", "{summary}");
-    // The visualiser got its end of stream late, and counted what it missed.
+    // What the publishers discarded for it (its buffers fill in about 5 s of
+    // the stop: on a loaded machine the drive may outlast the stop).
+    let discarded: u64 = ["ingest", "binner", "denoiser", "mapper"]
+        .iter()
+        .flat_map(|stage| {
+            json(&dir.join("reports").join(format!("{stage}.json")))["outputs"].as_array().unwrap().clone()
+        })
+        .map(|o| o["observer_discarded"].as_u64().unwrap())
+        .sum();
+    if discarded > 0 {
+        let summary = assert_incomplete(&out, &dir, "visualiser: ");
+        assert_eq!(summary["status"], "incomplete", "{summary}");
+    } else {
+        assert_ok(&out, &dir);
+    }
+    // The visualiser got its ends of stream (late, where they were discarded for it).
     let report = json(&dir.join("reports/visualiser.json"));
     assert!(report["inputs"].as_array().unwrap().iter().all(|i| i["ended"] == true), "{report}");
 }
