@@ -143,26 +143,37 @@ fn the_default_run_drives_a_held_out_site_and_says_which() {
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
+/// Replay `log` as fast as the pipeline takes it, without a recording, into `out_dir(name)`.
+fn replay(log: &std::path::Path, name: &str) -> (std::path::PathBuf, std::process::Output) {
+    let dir = out_dir(name);
+    let mut cmd = conemap();
+    cmd.args(["run", "--speed", "0", "--no-visualiser", "--instance", &instance(name), "--replay"])
+        .arg(log)
+        .arg("--out")
+        .arg(&dir);
+    let out = run_with_watchdog(cmd, Duration::from_secs(600));
+    assert_ok(&out, &dir);
+    (dir, out)
+}
+
+/// The two runs' `map.json` are the same bytes.
+fn assert_same_map(a: &std::path::Path, b: &std::path::Path) {
+    let a = std::fs::read(a.join("map.json")).unwrap();
+    let b = std::fs::read(b.join("map.json")).unwrap();
+    assert!(a == b, "maps differ:\n{}\n---\n{}", String::from_utf8_lossy(&a), String::from_utf8_lossy(&b));
+}
+
 #[test]
 fn replaying_a_recorded_run_gives_the_same_map_bytes() {
     let live = run_sim("record", &[]);
     let log = live.join("events.log");
-    let replay_dir = out_dir("replay");
-    let mut cmd = conemap();
-    cmd.args(["run", "--speed", "0", "--no-visualiser", "--instance", &instance("replay"), "--replay"])
-        .arg(&log)
-        .arg("--out")
-        .arg(&replay_dir);
-    let out = run_with_watchdog(cmd, Duration::from_secs(600));
-    assert_ok(&out, &replay_dir);
+    let (replay_dir, _) = replay(&log, "replay");
     // Both ran as fast as the pipeline takes it: the merge never let an event go on timing alone.
     for dir in [&live, &replay_dir] {
         let binner = json(&dir.join("reports/binner.json"));
         assert_eq!(binner["counters"]["released_on_silence"].as_u64(), Some(0), "{binner}");
     }
-    let a = std::fs::read(live.join("map.json")).unwrap();
-    let b = std::fs::read(replay_dir.join("map.json")).unwrap();
-    assert!(a == b, "maps differ:\n{}\n---\n{}", String::from_utf8_lossy(&a), String::from_utf8_lossy(&b));
+    assert_same_map(&live, &replay_dir);
     // The replay recorded the same events again, under a description that says it is a replay.
     let events = |path: &std::path::Path| {
         let text = std::fs::read_to_string(path).unwrap();
@@ -191,21 +202,12 @@ fn a_replay_of_the_default_drive_maps_it_byte_for_byte_from_its_own_description(
     for key in ["\"lever_arm\":{\"forward_m\":", "\"cone_heights_m\":{\"", "\"method\":", "\"model\":"] {
         assert!(description.contains(key), "{key} missing from {description}");
     }
-    let replay_dir = out_dir("default-replay");
-    let mut cmd = conemap();
-    cmd.args(["run", "--speed", "0", "--no-visualiser", "--instance", &instance("default-replay"), "--replay"])
-        .arg(&log)
-        .arg("--out")
-        .arg(&replay_dir);
-    let out = run_with_watchdog(cmd, Duration::from_secs(600));
-    assert_ok(&out, &replay_dir);
+    let (replay_dir, out) = replay(&log, "default-replay");
     assert!(
         String::from_utf8_lossy(&out.stderr).contains("as recorded in"),
         "the replay says where its settings came from"
     );
-    let a = std::fs::read(live.join("map.json")).unwrap();
-    let b = std::fs::read(replay_dir.join("map.json")).unwrap();
-    assert!(a == b, "maps differ:\n{}\n---\n{}", String::from_utf8_lossy(&a), String::from_utf8_lossy(&b));
+    assert_same_map(&live, &replay_dir);
     std::fs::remove_dir_all(&live).unwrap();
     std::fs::remove_dir_all(&replay_dir).unwrap();
 }

@@ -64,6 +64,19 @@ impl RunDescription {
         format!("{RUN_PREFIX}{}", serde_json::to_string(self).unwrap_or_default())
     }
 
+    /// The description at the head of the log file `path` (only its first
+    /// two lines are read), if it has one.
+    pub fn from_log(path: &std::path::Path) -> Result<Option<Self>, String> {
+        use std::io::BufRead;
+        let file = std::fs::File::open(path).map_err(|e| e.to_string())?;
+        let mut head = String::new();
+        for line in std::io::BufReader::new(file).lines().take(2) {
+            head.push_str(&line.map_err(|e| e.to_string())?);
+            head.push('\n');
+        }
+        Self::from_text(&head)
+    }
+
     /// The description in a log's text, if its header is followed by one.
     pub fn from_text(text: &str) -> Result<Option<Self>, String> {
         let mut lines = text.lines();

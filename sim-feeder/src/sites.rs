@@ -561,13 +561,12 @@ impl SiteDrive {
     /// The same drive with only the cones `ids` (the radios of the others
     /// off): the same vehicle, path and noise settings.
     pub fn only(mut self, ids: &[u32]) -> Self {
-        let keep: Vec<bool> = self.cones.iter().map(|c| ids.contains(&c.anchor_id)).collect();
-        let mut k = keep.iter();
-        self.cones.retain(|_| *k.next().unwrap_or(&false));
-        let mut k = keep.iter();
-        self.scene.anchors.retain(|_| *k.next().unwrap_or(&false));
-        let mut k = keep.iter();
-        self.scene.radios.retain(|_| *k.next().unwrap_or(&false));
+        // The radios go with the scene's anchors, in their order.
+        let keep: Vec<bool> = self.scene.anchors.iter().map(|a| ids.contains(&a.0)).collect();
+        let mut kept = keep.iter();
+        self.scene.radios.retain(|_| kept.next().copied().unwrap_or(false));
+        self.scene.anchors.retain(|a| ids.contains(&a.0));
+        self.cones.retain(|c| ids.contains(&c.anchor_id));
         self
     }
 

@@ -3,6 +3,7 @@
 //! process (and how a deployment can start one by hand).
 
 use denoisers::MethodName;
+use formats::eventlog::RunDescription;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
@@ -396,7 +397,7 @@ pub(crate) fn resolve_model(p: &mut PipelineConfig, model: Option<&Path>) -> any
 }
 
 /// What made this run, for the head of its recording.
-fn describe_run(p: &PipelineConfig, replay: Option<&Path>) -> formats::eventlog::RunDescription {
+fn describe_run(p: &PipelineConfig, recorded: Option<&RunDescription>) -> RunDescription {
     use ingest_service::service::SourceConfig;
     let source = match &p.ingest.source {
         SourceConfig::Sim { seed, duration_s } => format!("field simulator seed {seed}, {duration_s} s"),
@@ -404,11 +405,7 @@ fn describe_run(p: &PipelineConfig, replay: Option<&Path>) -> formats::eventlog:
             format!("site layout {layout} seed {seed}{}", if moved.is_empty() { "" } else { ", cones moved" })
         }
         SourceConfig::Log { path } => {
-            let original = replay
-                .and_then(|r| std::fs::read_to_string(r).ok())
-                .and_then(|t| formats::eventlog::RunDescription::from_text(&t).ok().flatten())
-                .map(|d| format!(" ({})", d.source))
-                .unwrap_or_default();
+            let original = recorded.map(|d| format!(" ({})", d.source)).unwrap_or_default();
             format!("replay of {}{original}", path.display())
         }
         SourceConfig::Serial(serial) => format!(
@@ -417,7 +414,7 @@ fn describe_run(p: &PipelineConfig, replay: Option<&Path>) -> formats::eventlog:
             serial.nmea.as_ref().map(|n| format!(" + NMEA {}", n.path.display())).unwrap_or_default()
         ),
     };
-    formats::eventlog::RunDescription {
+    RunDescription {
         source,
         lever_arm: p.binner.lever_arm,
         tag_height_m: p.mapper.heights.tag_m,
@@ -432,20 +429,7 @@ fn describe_run(p: &PipelineConfig, replay: Option<&Path>) -> formats::eventlog:
 /// A replay without `--config` maps as the recorded run did: its lever arm,
 /// heights, calibration, method and model from the log's description (flags
 /// still override them). Said on stderr.
-fn apply_run_description(p: &mut PipelineConfig, log: &Path) -> anyhow::Result<()> {
-    // Only the head is needed; a log that cannot be read is reported by ingest, named.
-    let head: String = match std::fs::File::open(log) {
-        Ok(f) => {
-            use std::io::BufRead;
-            std::io::BufReader::new(f).lines().take(2).map_while(Result::ok).map(|l| l + "\n").collect()
-        }
-        Err(_) => return Ok(()),
-    };
-    let Some(d) = formats::eventlog::RunDescription::from_text(&head)
-        .map_err(|e| anyhow::anyhow!("event log {}: {e}", log.display()))?
-    else {
-        return Ok(());
-    };
+fn apply_run_description(p: &mut PipelineConfig, log: &Path, d: &RunDescription) -> anyhow::Result<()> {
     p.binner.lever_arm = d.lever_arm;
     p.mapper.heights.tag_m = d.tag_height_m;
     p.mapper.heights.cone_m = d.cone_height_m;
@@ -478,10 +462,18 @@ fn plan(args: &RunArgs) -> anyhow::Result<RunPlan> {
         None => PipelineConfig::default(),
     };
     use ingest_service::service::SourceConfig;
+    // What made the recording replayed: read once, from its head. A log that
+    // cannot be read is reported by ingest, named.
+    let recorded = match &args.replay {
+        Some(path) if path.is_file() => {
+            RunDescription::from_log(path).map_err(|e| anyhow::anyhow!("event log {}: {e}", path.display()))?
+        }
+        _ => None,
+    };
     if let Some(path) = &args.replay {
         p.ingest.source = SourceConfig::Log { path: std::path::absolute(path)? };
-        if args.config.is_none() {
-            apply_run_description(&mut p, path)?;
+        if let (None, Some(d)) = (&args.config, &recorded) {
+            apply_run_description(&mut p, path, d)?;
         }
     } else if args.sim.is_some() || args.config.is_none() {
         match args.sim.unwrap_or(Sim::Site) {
@@ -542,7 +534,7 @@ fn plan(args: &RunArgs) -> anyhow::Result<RunPlan> {
     }
     p.check()?;
     resolve_model(&mut p, args.model.as_deref())?;
-    p.ingest.describe = Some(describe_run(&p, args.replay.as_deref()));
+    p.ingest.describe = Some(describe_run(&p, recorded.as_ref()));
     if let Some(url) = &args.connect {
         p.visualiser.connect = Some(url.clone());
     }

@@ -13,20 +13,24 @@ use denoisers::proposed::{ProposedConfig, ProposedNet, StreamNet};
 
 const N: usize = 12;
 
+/// The paper's model at hidden size `hidden`, seeded weights.
+fn config(hidden: usize) -> ProposedConfig {
+    ProposedConfig {
+        hidden,
+        decoder_hidden: hidden,
+        same_step_feature: true,
+        pose_encoding: Default::default(),
+        target: Default::default(),
+        range_step: false,
+        uncertainty: false,
+        calibration_input: false,
+    }
+}
+
 fn step(c: &mut Criterion) {
     let mut group = c.benchmark_group("proposed_stream_step_12_anchors");
     for hidden in [64usize, 256] {
-        let config = ProposedConfig {
-            hidden,
-            decoder_hidden: hidden,
-            same_step_feature: true,
-            pose_encoding: Default::default(),
-            target: Default::default(),
-            range_step: false,
-            uncertainty: false,
-            calibration_input: false,
-        };
-        let net = ProposedNet::seeded(&config, &Device::flex(), 1);
+        let net = ProposedNet::seeded(&config(hidden), &Device::flex(), 1);
         let stream = StreamNet::from_net(&net);
         let mut state = stream.state(N);
         let d: Vec<f32> = (0..N).map(|s| 5.0 + 3.0 * s as f32).collect();
@@ -49,17 +53,7 @@ fn step(c: &mut Criterion) {
 /// long closure comes into reach.
 fn step_by_anchors(c: &mut Criterion) {
     let mut group = c.benchmark_group("proposed_stream_step_H64");
-    let config = ProposedConfig {
-        hidden: 64,
-        decoder_hidden: 64,
-        same_step_feature: true,
-        pose_encoding: Default::default(),
-        target: Default::default(),
-        range_step: false,
-        uncertainty: false,
-        calibration_input: false,
-    };
-    let net = ProposedNet::seeded(&config, &Device::flex(), 1);
+    let net = ProposedNet::seeded(&config(64), &Device::flex(), 1);
     let stream = StreamNet::from_net(&net);
     for n in [12usize, 32, 64] {
         let mut state = stream.state(n);

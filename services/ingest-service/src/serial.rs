@@ -136,20 +136,26 @@ struct Shared {
 
 type Tally = Arc<Mutex<Shared>>;
 
+/// Add one to `map[key]` (the key allocated only the first time); the count.
+fn bump(map: &mut BTreeMap<String, u64>, key: &str) -> u64 {
+    let n = match map.get_mut(key) {
+        Some(n) => n,
+        None => map.entry(key.to_string()).or_default(),
+    };
+    *n += 1;
+    *n
+}
+
 /// Count one refusal for `reason`; whether to log it ([`runtime::worth_logging`]).
 fn count(tally: &Tally, reason: &str) -> bool {
     let Ok(mut t) = tally.lock() else { return true };
-    let n = t.counts.refused.entry(reason.to_string()).or_default();
-    *n += 1;
-    runtime::worth_logging(*n)
+    runtime::worth_logging(bump(&mut t.counts.refused, reason))
 }
 
 /// Count one input ignored as `kind`; whether it is the first of its kind (to log).
 fn ignore(tally: &Tally, kind: &str) -> bool {
     let Ok(mut t) = tally.lock() else { return false };
-    let n = t.counts.ignored.entry(kind.to_string()).or_default();
-    *n += 1;
-    *n == 1
+    bump(&mut t.counts.ignored, kind) == 1
 }
 
 /// How long another port must have gone on after one failed for the failure
@@ -484,9 +490,9 @@ struct NmeaDecoder {
     /// Host time the heading was last set, ns.
     heading_t_nanos: u64,
     /// UTC time of day of the last fix seen, by sentence type and talker.
-    last_fix_time_s: BTreeMap<(usize, nmea::Talker), f64>,
+    last_fix_time_s: BTreeMap<(usize, Option<nmea::Talker>), f64>,
     /// UTC time of day of the last fix that made a pose, and its type and talker.
-    last_pose: Option<(f64, (usize, nmea::Talker))>,
+    last_pose: Option<(f64, (usize, Option<nmea::Talker>))>,
     /// The fixes of the chunk being decoded: where in `out`, their UTC time.
     batch: Vec<(usize, Option<f64>)>,
     /// Host time given to the last fix, ns.
@@ -550,19 +556,6 @@ enum Fate {
     Repeated,
 }
 
-fn talker_of(sentence: &nmea::Sentence) -> nmea::Talker {
-    match sentence {
-        nmea::Sentence::Gga(g) => g.talker,
-        nmea::Sentence::Gns(g) => g.talker,
-        nmea::Sentence::Gll(g) => g.talker,
-        nmea::Sentence::Rmc(r) => r.talker,
-        nmea::Sentence::Hdt(h) => h.talker,
-        nmea::Sentence::Ths(h) => h.talker,
-        nmea::Sentence::Vtg(v) => v.talker,
-        nmea::Sentence::Ignored(_) => nmea::Talker(*b"--"),
-    }
-}
-
 /// The sentence type of a refused sentence's text (`GGA` of `$GPGGA,...`).
 fn type_of(line: &str) -> &str {
     line.get(3..6).filter(|t| t.bytes().all(|b| b.is_ascii_uppercase())).unwrap_or("NMEA")
@@ -623,7 +616,7 @@ impl NmeaDecoder {
             return Err("stale_corrections");
         }
         let Some(now) = time else { return Ok(Fate::Pose) };
-        let key = (kind, talker_of(sentence));
+        let key = (kind, sentence.talker());
         if let Some(&last) = self.last_fix_time_s.get(&key) {
             match back_s(now, last) {
                 Some(d) if d > 0.0 && d < STALE_WINDOW_S => return Err("stale_fix"),
@@ -732,7 +725,7 @@ impl NmeaDecoder {
         }
         let fix = fix_of(&sentence);
         if let Some(FixOf { kind, time: Some(t), .. }) = fix {
-            self.last_pose = Some((t, (kind, talker_of(&sentence))));
+            self.last_pose = Some((t, (kind, sentence.talker())));
         }
         self.batch.push((out.len(), fix.and_then(|f| f.time)));
         out.push(Event::Pose { t_nanos, lat_deg, lon_deg, heading_deg });

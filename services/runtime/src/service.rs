@@ -129,9 +129,7 @@ pub trait OutputPort {
     fn await_subscribers(&self, timeout: Duration) -> Result<(), RuntimeError>;
     /// Send the end-of-stream marker.
     fn send_end_of_stream(&mut self, t_sensor_nanos: u64) -> Result<(), RuntimeError>;
-    /// Linger until every subscriber has gone; false on timeout or signal.
-    fn wait_for_drain(&mut self, timeout: Duration) -> bool;
-    /// One look while lingering: whether every subscriber has gone.
+    /// One look while lingering after the end of stream: whether every subscriber has gone.
     fn drain_step(&mut self) -> bool;
     /// What it sent and discarded.
     fn stats(&self) -> TopicOutStats;
@@ -162,9 +160,6 @@ impl<T: Payload> OutputPort for Publisher<T> {
     }
     fn send_end_of_stream(&mut self, t_sensor_nanos: u64) -> Result<(), RuntimeError> {
         Publisher::send_end_of_stream(self, t_sensor_nanos)
-    }
-    fn wait_for_drain(&mut self, timeout: Duration) -> bool {
-        Publisher::wait_for_drain(self, timeout)
     }
     fn drain_step(&mut self) -> bool {
         Publisher::drain_step(self)

@@ -150,10 +150,9 @@ pub struct Publisher<T: Payload> {
     /// The end of stream sent: its sensor time, and the observer discards
     /// counted when it (or its last repeat) went out.
     end_sent: Option<(u64, u64)>,
-    /// Observer discards of repeated end-of-stream markers (not data: left
-    /// out of the count reported).
-    marker_discards: u64,
-    /// End-of-stream markers sent again (left out of `sent`), the last when.
+    /// End-of-stream markers sent again, each after one was discarded for
+    /// an observer (markers, not data: left out of `sent` and of the
+    /// observer discards reported), and the last when.
     end_repeats: u64,
     end_repeated_at: Option<Instant>,
 }
@@ -202,7 +201,6 @@ impl<T: Payload> Publisher<T> {
             awaited: 0,
             observers_read: None,
             end_sent: None,
-            marker_discards: 0,
             end_repeats: 0,
             end_repeated_at: None,
         })
@@ -346,9 +344,8 @@ impl<T: Payload> Publisher<T> {
         sent
     }
 
-    /// Linger until every subscriber has gone (each leaves after it has read
-    /// the end of stream), so that no sample dies with this publisher; false
-    /// on timeout or signal. See [`Self::drain_step`].
+    /// Linger until every subscriber has gone ([`Self::drain_step`] until it
+    /// says so); false on timeout or signal.
     pub fn wait_for_drain(&mut self, timeout: Duration) -> bool {
         let start = Instant::now();
         while !self.drain_step() {
@@ -360,8 +357,9 @@ impl<T: Payload> Publisher<T> {
         true
     }
 
-    /// One look while lingering after the end of stream: whether every
-    /// subscriber has gone. A subscriber started again meanwhile is handed
+    /// One look while lingering after the end of stream, so that no sample
+    /// dies with this publisher: whether every subscriber has gone (each
+    /// leaves after it has read the end of stream). A subscriber started again meanwhile is handed
     /// the history (the end of stream in it). An observer whose full buffer
     /// lost the end of stream (stopped, or far behind, as it went out) is
     /// sent it again every [`END_REPEAT`] until it has room: it ends, and
@@ -377,8 +375,6 @@ impl<T: Payload> Publisher<T> {
             && self.backpressure.observer_discarded.load(Ordering::Relaxed) > seen
             && self.end_repeated_at.is_none_or(|at| at.elapsed() >= END_REPEAT)
         {
-            // The marker that was discarded was not data, nor is its repeat: out of the counts.
-            self.marker_discards += 1;
             self.end_repeats += 1;
             let _ = self.send_end_of_stream(t);
             self.end_repeated_at = Some(Instant::now());
@@ -397,7 +393,7 @@ impl<T: Payload> Publisher<T> {
                 .backpressure
                 .observer_discarded
                 .load(Ordering::Relaxed)
-                .saturating_sub(self.marker_discards),
+                .saturating_sub(self.end_repeats),
             backpressure_waits: self.backpressure.waits.load(Ordering::Relaxed),
         }
     }

@@ -253,17 +253,17 @@ impl Sentence {
         }
     }
 
-    /// The sentence type, as counted (`GGA`, `THS`, or the ignored type).
-    pub fn kind(&self) -> &'static str {
+    /// Who sent it (`None` for an ignored sentence, which is not read further).
+    pub fn talker(&self) -> Option<Talker> {
         match self {
-            Self::Gga(_) => "GGA",
-            Self::Gns(_) => "GNS",
-            Self::Gll(_) => "GLL",
-            Self::Hdt(_) => "HDT",
-            Self::Ths(_) => "THS",
-            Self::Rmc(_) => "RMC",
-            Self::Vtg(_) => "VTG",
-            Self::Ignored(kind) => kind,
+            Self::Gga(g) => Some(g.talker),
+            Self::Gns(g) => Some(g.talker),
+            Self::Gll(g) => Some(g.talker),
+            Self::Hdt(h) => Some(h.talker),
+            Self::Ths(h) => Some(h.talker),
+            Self::Rmc(r) => Some(r.talker),
+            Self::Vtg(v) => Some(v.talker),
+            Self::Ignored(_) => None,
         }
     }
 }
@@ -664,11 +664,7 @@ fn parse_gll<'a>(talker: Talker, c: &mut Cursor<'a, impl Iterator<Item = Field<'
         other => return Err((loc(&status), NmeaErrorKind::Malformed { what: "status", text: other.to_owned() })),
     }
     if let Some(mode) = c.optional() {
-        match mode.text {
-            "N" => return Err((loc(&mode), NmeaErrorKind::InvalidFix { field_name: "mode", text: "N".to_owned() })),
-            "A" | "D" | "E" | "F" | "M" | "P" | "R" | "S" | "" => {}
-            other => return Err((loc(&mode), NmeaErrorKind::Malformed { what: "mode", text: other.to_owned() })),
-        }
+        check_mode(&mode)?;
     }
     let utc_time_of_day_secs = parse_time(&time)?;
     let lat_deg = parse_angle(&lat, &lat_hemisphere, Axis::Latitude)?;
@@ -710,13 +706,7 @@ fn parse_vtg<'a>(talker: Talker, c: &mut Cursor<'a, impl Iterator<Item = Field<'
         let _kmh = c.optional();
         let _k = c.optional();
         if let Some(mode) = c.optional() {
-            match mode.text {
-                "N" => {
-                    return Err((loc(&mode), NmeaErrorKind::InvalidFix { field_name: "mode", text: "N".to_owned() }));
-                }
-                "A" | "D" | "E" | "F" | "M" | "P" | "R" | "S" | "" => {}
-                other => return Err((loc(&mode), NmeaErrorKind::Malformed { what: "mode", text: other.to_owned() })),
-            }
+            check_mode(&mode)?;
         }
         knots
     } else {
@@ -775,13 +765,19 @@ fn parse_rmc<'a>(talker: Talker, c: &mut Cursor<'a, impl Iterator<Item = Field<'
     let _variation = c.optional();
     let _variation_direction = c.optional();
     if let Some(mode) = c.optional() {
-        match mode.text {
-            "N" => return Err((loc(&mode), NmeaErrorKind::InvalidFix { field_name: "mode", text: "N".to_owned() })),
-            "A" | "D" | "E" | "F" | "M" | "P" | "R" | "S" | "" => {}
-            other => return Err((loc(&mode), NmeaErrorKind::Malformed { what: "mode", text: other.to_owned() })),
-        }
+        check_mode(&mode)?;
     }
     Ok(Rmc { talker, utc_time_of_day_secs, lat_deg, lon_deg, speed_knots, course_over_ground_deg, date })
+}
+
+/// The NMEA 2.3 mode indicator of RMC, GLL and VTG: `N` (not valid) is
+/// [`NmeaErrorKind::InvalidFix`], the other letters (or none) pass.
+fn check_mode(mode: &Field<'_>) -> Result<(), Failure> {
+    match mode.text {
+        "N" => Err((loc(mode), NmeaErrorKind::InvalidFix { field_name: "mode", text: "N".to_owned() })),
+        "A" | "D" | "E" | "F" | "M" | "P" | "R" | "S" | "" => Ok(()),
+        other => Err((loc(mode), NmeaErrorKind::Malformed { what: "mode", text: other.to_owned() })),
+    }
 }
 
 /// `360.0` is the same direction as `0.0`; one value for it keeps outputs comparable.
