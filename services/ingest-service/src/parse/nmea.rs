@@ -277,6 +277,9 @@ pub const TALKERS: [&str; 51] = [
     "II", "IM", "IN", "LC", "QZ", "RA", "SD", "SN", "SS", "TI", "VD", "WI", "YX",
 ];
 
+/// The sentence types parsed for the pose.
+pub const PARSED_TYPES: [&str; 7] = ["GGA", "GNS", "GLL", "HDT", "THS", "RMC", "VTG"];
+
 /// Standard sentence types a receiver sends that the pose does not use:
 /// [`Sentence::Ignored`]. A type in neither this list nor the parsed ones is
 /// [`NmeaErrorKind::Unsupported`].
@@ -441,8 +444,16 @@ fn parse(line: &str) -> Result<Sentence, Failure> {
     let mut cursor = Cursor { fields: fields(body, ','), end: body.len() + 1, taken: 0 };
     let address = cursor.expect("address field")?;
     let bytes = address.text.as_bytes();
+    // `!` starts an encapsulated sentence (AIS `!AIVDM`), never a type parsed
+    // here: a `!GNGGA` is a `$GNGGA` whose first byte was hit, and its checksum
+    // (which leaves the start out) cannot tell.
     if encapsulated {
-        return Ok(Sentence::Ignored("encapsulated"));
+        return match address.text.get(2..) {
+            Some(t) if PARSED_TYPES.contains(&t) => {
+                Err((loc(&address), NmeaErrorKind::BadAddress { text: format!("!{}", address.text) }))
+            }
+            _ => Ok(Sentence::Ignored("encapsulated")),
+        };
     }
     let upper = |b: &u8| b.is_ascii_uppercase() || b.is_ascii_digit();
     // `$P` and a maker's code (SiRF's `$PSRFTXT` runs its text into the address),
@@ -1230,6 +1241,10 @@ mod tests {
         }
         let ais = with_checksum("$AIVDM,1,1,,A,13u?etPv2;0n:dDPwUM1U1Cb069D,0").replacen('$', "!", 1);
         assert_eq!(parse_sentence(&ais), Ok(Sentence::Ignored("encapsulated")));
+        // A fix whose `$` was hit is not taken for an encapsulated sentence.
+        let hit =
+            with_checksum("$GNGGA,120000.00,0000.0000,N,09000.0000,E,4,12,0.7,58.2,M,55.0,M,,").replacen('$', "!", 1);
+        assert_eq!(kind(&hit).reason(), "nmea_malformed");
         // Ignored only when well-formed: a bad checksum is still refused.
         assert_eq!(kind("$GPGSV,3,1,11*00").reason(), "nmea_checksum");
     }
