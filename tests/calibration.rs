@@ -44,7 +44,7 @@ fn write_drive(dir: &Path) -> (std::path::PathBuf, std::path::PathBuf) {
         let t_nanos = 1_000_000_000 + k * 100_000_000;
         let (x, y, heading_deg) = at(k as f64 * 0.1);
         let [lat_deg, lon_deg] = frame.to_geodetic([x, y]);
-        events.push(Event::Pose { t_nanos, lat_deg, lon_deg, heading_deg });
+        events.push(Event::Pose { t_nanos, lat_deg, lon_deg, heading_deg, sigma_m: None });
         for (j, (&(id, cx, cy), &(bias, scale))) in CONES.iter().zip(&ERRORS).enumerate() {
             // Each radio ranges 10 ms after the last, from where the tag is then.
             let (x, y, _) = at(k as f64 * 0.1 + 0.01 * (j as f64 + 1.0));

@@ -159,10 +159,16 @@ fn moved(events: &[formats::eventlog::Event], turn_deg: f64, shift_m: [f64; 2]) 
                 let [lat_deg, lon_deg] = place(lat_deg, lon_deg);
                 Event::Anchor { anchor_id, lat_deg, lon_deg }
             }
-            Event::Pose { t_nanos, lat_deg, lon_deg, heading_deg } => {
+            Event::Pose { t_nanos, lat_deg, lon_deg, heading_deg, sigma_m } => {
                 let [lat_deg, lon_deg] = place(lat_deg, lon_deg);
                 // A navigation heading turns the other way (clockwise from north).
-                Event::Pose { t_nanos, lat_deg, lon_deg, heading_deg: (heading_deg - turn_deg).rem_euclid(360.0) }
+                Event::Pose {
+                    t_nanos,
+                    lat_deg,
+                    lon_deg,
+                    heading_deg: (heading_deg - turn_deg).rem_euclid(360.0),
+                    sigma_m,
+                }
             }
             other => other,
         })

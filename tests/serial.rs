@@ -69,7 +69,8 @@ fn device_bytes_on_a_pty_reach_the_pipeline_and_bad_input_is_counted() {
     let gga = nmea(gga_body);
     let gga_bad_sum = nmea_with_wrong_checksum(gga_body);
     let gsv = nmea("GPGSV,3,1,11,03,03,111,00");
-    gnss_master.write_all(format!("{gga}{gsv}{hdt}{gga}{gga_bad_sum}").as_bytes()).unwrap();
+    let gst = nmea("GPGST,123519.00,0.8,0.05,0.03,12.0,0.030,0.040,0.06");
+    gnss_master.write_all(format!("{gga}{gsv}{hdt}{gst}{gga}{gga_bad_sum}").as_bytes()).unwrap();
     gnss_master.flush().unwrap();
 
     let mut got_ranges = Vec::new();
@@ -92,13 +93,16 @@ fn device_bytes_on_a_pty_reach_the_pipeline_and_bad_input_is_counted() {
     let ids: Vec<(u32, f32)> = got_ranges.iter().map(|r| (r.anchor_id, r.range_m)).collect();
     assert_eq!(ids, vec![(0x0C2A, 5.23), (0x1B57, 7.5), (0x3E09, 12.25)]);
     assert!(got_ranges.windows(2).all(|w| w[0].t_nanos <= w[1].t_nanos));
-    // The first GGA has no heading yet (counted, not refused); the second carries HDT's;
+    // The first GGA has no heading yet (counted, not refused); the second carries HDT's (and GST's error);
     // the corrupted one is refused; the satellites in view are understood and not used.
     assert_eq!(got_poses.len(), 1, "{got_poses:?}");
     let p = got_poses[0];
     assert!((p.lat_deg - (40.0 + 25.422 / 60.0)).abs() < 1e-9, "{p:?}");
     assert!((p.lon_deg + (86.0 + 55.272 / 60.0)).abs() < 1e-9, "{p:?}");
     assert!((p.heading_rad - 87.5f64.to_radians()).abs() < 1e-9);
+    // GST's latitude and longitude errors travel on the pose, as their root mean
+    // square (to the event log's 0.1 mm).
+    assert!((p.sigma_m - (0.0025f64 / 2.0).sqrt()).abs() < 1e-4, "{p:?}");
 
     let report = json(&report);
     let rejected = &report["rejected"];

@@ -6,7 +6,7 @@
 //! # conemap-events v1
 //! origin,<lat_deg>,<lon_deg>
 //! anchor,<anchor_id>,<lat_deg>,<lon_deg>
-//! pose,<t_nanos>,<lat_deg>,<lon_deg>,<heading_deg>
+//! pose,<t_nanos>,<lat_deg>,<lon_deg>,<heading_deg>[,<sigma_m>]
 //! range,<t_nanos>,<anchor_id>,<range_m>[,<nlos>,<burst>]
 //! ```
 //!
@@ -18,7 +18,9 @@
 //!   map as the run did.
 //! * `origin` (optional) is the local planar frame's origin.
 //! * `anchor` (optional, simulator only) is an anchor's true position.
-//! * `pose` is a GNSS-antenna fix; the heading is degrees clockwise from north.
+//! * `pose` is a GNSS-antenna fix; the heading is degrees clockwise from north;
+//!   `sigma_m` (optional) is the receiver's own 1-sigma error of the position
+//!   per horizontal axis (from NMEA GST), metres.
 //! * `range` is one two-way-ranging result; `nlos` and `burst` (0 or 1) are
 //!   simulator truth labels and are absent in recordings of real devices.
 //! * Times are nanoseconds on the sensor clock; ids are decimal u32.
@@ -119,6 +121,10 @@ pub enum Event {
         lon_deg: f64,
         /// Heading clockwise from north, degrees.
         heading_deg: f64,
+        /// The fix's 1-sigma position error per horizontal axis, metres, where
+        /// the receiver says it (NMEA GST): the root mean square of its
+        /// latitude and longitude errors. Finite and positive.
+        sigma_m: Option<f64>,
     },
     /// Ranging result.
     Range {
@@ -139,8 +145,12 @@ impl fmt::Display for Event {
         match *self {
             Event::Origin { lat_deg, lon_deg } => write!(f, "origin,{lat_deg:.9},{lon_deg:.9}"),
             Event::Anchor { anchor_id, lat_deg, lon_deg } => write!(f, "anchor,{anchor_id},{lat_deg:.9},{lon_deg:.9}"),
-            Event::Pose { t_nanos, lat_deg, lon_deg, heading_deg } => {
-                write!(f, "pose,{t_nanos},{lat_deg:.9},{lon_deg:.9},{heading_deg:.4}")
+            Event::Pose { t_nanos, lat_deg, lon_deg, heading_deg, sigma_m } => {
+                write!(f, "pose,{t_nanos},{lat_deg:.9},{lon_deg:.9},{heading_deg:.4}")?;
+                match sigma_m {
+                    Some(s) => write!(f, ",{s:.4}"),
+                    None => Ok(()),
+                }
             }
             Event::Range { t_nanos, anchor_id, range_m, labels } => {
                 write!(f, "range,{t_nanos},{anchor_id},{range_m:.4}")?;
@@ -202,12 +212,22 @@ fn parse_fields(parts: &[&str]) -> Result<Event, String> {
             })
         }
         "pose" => {
-            arity(5)?;
+            if parts.len() != 5 && parts.len() != 6 {
+                return Err(format!("expected 5 or 6 fields, found {}", parts.len()));
+            }
+            let sigma_m = match parts.len() {
+                6 => Some(field::<f64>(parts, 5, "sigma_m")?)
+                    .filter(|s| s.is_finite() && *s > 0.0)
+                    .map(Some)
+                    .ok_or_else(|| "field 5 (sigma_m) must be a finite positive number of metres".to_string())?,
+                _ => None,
+            };
             Ok(Event::Pose {
                 t_nanos: field(parts, 1, "t_nanos")?,
                 lat_deg: finite(field(parts, 2, "lat_deg")?, "lat")?,
                 lon_deg: finite(field(parts, 3, "lon_deg")?, "lon")?,
                 heading_deg: finite(field(parts, 4, "heading_deg")?, "heading")?,
+                sigma_m,
             })
         }
         "range" => {
@@ -277,12 +297,20 @@ mod tests {
         let events = vec![
             Event::Origin { lat_deg: 40.4237, lon_deg: -86.9212 },
             Event::Anchor { anchor_id: 3114, lat_deg: 40.42375, lon_deg: -86.92115 },
-            Event::Pose { t_nanos: 50_000_000, lat_deg: 40.423_712_345, lon_deg: -86.921_187_654, heading_deg: 90.125 },
+            Event::Pose {
+                t_nanos: 50_000_000,
+                lat_deg: 40.423_712_345,
+                lon_deg: -86.921_187_654,
+                heading_deg: 90.125,
+                sigma_m: None,
+            },
+            Event::Pose { t_nanos: 60_000_000, lat_deg: 40.4, lon_deg: -86.9, heading_deg: 0.5, sigma_m: Some(0.0125) },
             Event::Range { t_nanos: 51_234_567, anchor_id: 3114, range_m: 12.3457, labels: Some((true, false)) },
             Event::Range { t_nanos: 52_000_000, anchor_id: 7, range_m: 0.5, labels: None },
         ];
         let text = to_text(&events);
         assert!(text.contains("range,51234567,3114,12.3457,1,0\n"), "{text}");
+        assert!(text.contains("pose,60000000,40.400000000,-86.900000000,0.5000,0.0125\n"), "{text}");
         assert_eq!(parse_text(&text), Ok(events));
     }
 
@@ -295,6 +323,10 @@ mod tests {
         let err = parse_text("# conemap-events v1\n\n# note\nwarp,1\n").expect_err("unknown record");
         assert_eq!(err.line, 4);
         assert!(parse_line(1, "pose,1,NaN,0,0").is_err());
+        for sigma in ["0", "-0.1", "NaN", "inf", "x"] {
+            let err = parse_line(1, &format!("pose,1,40,1,0,{sigma}")).expect_err(sigma);
+            assert!(err.problem.contains("sigma_m"), "{err}");
+        }
         assert!(parse_line(1, "range,1,2,3.0,2,0").is_err(), "labels are 0 or 1");
     }
 

@@ -143,6 +143,9 @@ pub struct PoseEvent {
     pub lon_deg: f64,
     /// Heading clockwise from north.
     pub heading_rad: f64,
+    /// The fix's 1-sigma position error per horizontal axis, metres, where
+    /// the receiver says it (NMEA GST); 0 where it does not.
+    pub sigma_m: f64,
 }
 
 /// Where an anchor truly is (simulator only); the visualiser and the run
@@ -212,8 +215,10 @@ pub struct AlignedBin {
     /// The slot's range in this bin, 0 where masked.
     #[serde_as(as = "[_; MAX_SLOTS]")]
     pub range_m: [f32; MAX_SLOTS],
-    /// Padding, always 0.
-    pub reserved_2: u32,
+    /// The 1-sigma position error per horizontal axis of the fixes that
+    /// place this bin's ranges, metres: the larger of the two around the
+    /// close; 0 where the receiver gives none.
+    pub pose_sigma_m: f32,
     /// The tag position, east/north metres, when the slot's range was
     /// measured (up to a bin before the close that `tag_m` is at); `tag_m`
     /// where that is not known, 0 where masked.
@@ -272,7 +277,7 @@ impl Default for AlignedBin {
             reserved: [0; 2],
             anchor_id: [0; MAX_SLOTS],
             range_m: [0.0; MAX_SLOTS],
-            reserved_2: 0,
+            pose_sigma_m: 0.0,
             range_tag_m: [[0.0; 2]; MAX_SLOTS],
             skipped_before: 0,
         }
@@ -303,16 +308,42 @@ impl DenoisedBin {
     }
 
     /// The map weight of slot `slot`'s range: the inverse of its estimated
-    /// variance where the denoiser estimates one, else 1. `None` for a
-    /// variance that gives no finite positive weight (a NaN, or a log so
-    /// large or small that its inverse is 0 or infinite), which the mapper
-    /// refuses and counts.
+    /// variance where the denoiser estimates one, else 1; with the fix's own
+    /// error ([`AlignedBin::pose_sigma_m`]) added to that variance where
+    /// the receiver gives one (a weight of 1 standing for
+    /// [`NOMINAL_RANGE_SIGMA_M`]). `None` for a variance that gives no
+    /// finite positive weight (a NaN, or a log so large or small that its
+    /// inverse is 0 or infinite), which the mapper refuses and counts.
     pub fn map_weight(&self, slot: usize) -> Option<f64> {
         if self.has_variance == 0 {
-            return Some(1.0);
+            return Some(self.bin.raw_weight());
         }
         let w = (-f64::from(self.log_variance[slot])).exp();
+        let pose = self.bin.pose_variance_m2();
+        let w = if pose > 0.0 && w.is_finite() && w > 0.0 { 1.0 / (1.0 / w + pose) } else { w };
         (w.is_finite() && w > 0.0).then_some(w)
+    }
+}
+
+/// The range error that a raw range's weight of 1 stands for, metres: a
+/// UWB two-way range's 1-sigma in line of sight. Only the ratio to a fix's
+/// own error matters (a constant weight moves no estimate).
+pub const NOMINAL_RANGE_SIGMA_M: f64 = 0.1;
+
+impl AlignedBin {
+    /// The variance the fixes placing this bin add to each of its ranges,
+    /// m^2: [`AlignedBin::pose_sigma_m`] squared (a position error per axis
+    /// projects onto any line of sight whole), 0 where the receiver gives
+    /// none or a value that is not a finite positive length.
+    pub fn pose_variance_m2(&self) -> f64 {
+        let s = f64::from(self.pose_sigma_m);
+        if s.is_finite() && s > 0.0 { s * s } else { 0.0 }
+    }
+
+    /// The weight of a raw range in this bin: 1 where the fixes carry no
+    /// error of their own, less as it grows against [`NOMINAL_RANGE_SIGMA_M`].
+    pub fn raw_weight(&self) -> f64 {
+        1.0 / (1.0 + self.pose_variance_m2() / (NOMINAL_RANGE_SIGMA_M * NOMINAL_RANGE_SIGMA_M))
     }
 }
 
@@ -454,8 +485,9 @@ mod tests {
         assert_eq!(offset_of!(RangeEvent, anchor_id), 96);
         assert_eq!(offset_of!(RangeEvent, range_m), 100);
         assert_eq!(offset_of!(RangeEvent, labels), 104);
-        assert_eq!(size_of::<PoseEvent>(), 88 + 32);
+        assert_eq!(size_of::<PoseEvent>(), 88 + 40);
         assert_eq!(offset_of!(PoseEvent, heading_rad), 112);
+        assert_eq!(offset_of!(PoseEvent, sigma_m), 120);
         assert_eq!(size_of::<AnchorTruth>(), 88 + 24);
         assert_eq!(offset_of!(AnchorTruth, lat_deg), 96);
     }
@@ -474,7 +506,7 @@ mod tests {
         assert_eq!(offset_of!(AlignedBin, reserved), 138 + 192);
         assert_eq!(offset_of!(AlignedBin, anchor_id), 332);
         assert_eq!(offset_of!(AlignedBin, range_m), 332 + 256);
-        assert_eq!(offset_of!(AlignedBin, reserved_2), 332 + 512);
+        assert_eq!(offset_of!(AlignedBin, pose_sigma_m), 332 + 512);
         assert_eq!(offset_of!(AlignedBin, range_tag_m), 848);
         assert_eq!(offset_of!(AlignedBin, skipped_before), 848 + 1024);
         assert_eq!(size_of::<AlignedBin>(), 1880);
@@ -529,6 +561,21 @@ mod tests {
         for bad in [f32::NAN, f32::INFINITY, -f32::INFINITY, 1e4, -1e4] {
             bin.log_variance[1] = bad;
             assert_eq!(bin.map_weight(1), None, "log-variance {bad}");
+        }
+    }
+
+    #[test]
+    fn a_fix_s_own_error_adds_to_every_range_s_variance() {
+        let mut bin = DenoisedBin::default();
+        bin.bin.pose_sigma_m = 0.1;
+        assert!((bin.map_weight(0).expect("weight") - 0.5).abs() < 1e-7, "raw: 0.1 m of pose error halves it");
+        bin.has_variance = 1;
+        bin.log_variance[0] = (0.04f32).ln();
+        let w = bin.map_weight(0).expect("weight");
+        assert!((w - 1.0 / (0.04 + 0.01)).abs() < 1e-4, "{w}");
+        for bad in [0.0, -1.0, f32::NAN, f32::INFINITY] {
+            bin.bin.pose_sigma_m = bad;
+            assert!((bin.map_weight(0).expect("weight") - 25.0).abs() < 1e-4, "sigma {bad} is no sigma");
         }
     }
 

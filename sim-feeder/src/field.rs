@@ -196,7 +196,7 @@ pub(crate) fn emit(
         let heading_deg =
             (heading.to_degrees() + p.heading_sd_deg * rng.sample::<f64, _>(StandardNormal)).rem_euclid(360.0);
         let [lat_deg, lon_deg] = frame.to_geodetic(noisy);
-        timed.push((t_nanos, 0, 0, Event::Pose { t_nanos, lat_deg, lon_deg, heading_deg }));
+        timed.push((t_nanos, 0, 0, Event::Pose { t_nanos, lat_deg, lon_deg, heading_deg, sigma_m: None }));
     }
 
     let radio = &scene.radio;
@@ -323,12 +323,17 @@ pub fn bin_drive(
                 let f = frame.ok_or(FieldError::NoOrigin)?;
                 truth.push((anchor_id, f.to_local(lat_deg, lon_deg)));
             }
-            Event::Pose { t_nanos, lat_deg, lon_deg, heading_deg } => {
+            Event::Pose { t_nanos, lat_deg, lon_deg, heading_deg, sigma_m } => {
                 let f = frame.ok_or(FieldError::NoOrigin)?;
                 let [east_m, north_m] = f.to_local(lat_deg, lon_deg);
                 // Refusals are counted by the binner and reported in meta.json.
-                let _ =
-                    binner.push_pose(PoseSample { t_nanos, east_m, north_m, heading_rad: heading_deg.to_radians() });
+                let _ = binner.push_pose(PoseSample {
+                    t_nanos,
+                    east_m,
+                    north_m,
+                    heading_rad: heading_deg.to_radians(),
+                    sigma_m: sigma_m.unwrap_or(0.0),
+                });
             }
             Event::Range { t_nanos, anchor_id, range_m, labels } => {
                 let (nlos, burst) = labels.unwrap_or((false, false));

@@ -60,6 +60,7 @@ pub fn to_payload(bin: &Bin, frame: &LocalFrame, out: &mut AlignedBin) {
         out.has_pose = 1;
         out.tag_m = pose.tag_m;
         out.heading_rad = pose.heading_rad;
+        out.pose_sigma_m = pose.sigma_m as f32;
     }
     for s in 0..MAX_SLOTS {
         if let Some(id) = bin.owners[s] {
@@ -135,7 +136,13 @@ impl BinnerTask {
             Merged::Pose(e) => {
                 let frame = *self.frame.get_or_insert_with(|| LocalFrame::new(e.lat_deg, e.lon_deg));
                 let [east_m, north_m] = frame.to_local(e.lat_deg, e.lon_deg);
-                self.binner.push_pose(PoseSample { t_nanos: e.t_nanos, east_m, north_m, heading_rad: e.heading_rad })
+                self.binner.push_pose(PoseSample {
+                    t_nanos: e.t_nanos,
+                    east_m,
+                    north_m,
+                    heading_rad: e.heading_rad,
+                    sigma_m: e.sigma_m,
+                })
             }
         };
         if let Err(rejected) = result

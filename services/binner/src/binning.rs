@@ -60,6 +60,8 @@ pub struct PoseSample {
     pub north_m: f64,
     /// Navigation heading, clockwise from north.
     pub heading_rad: f64,
+    /// The fix's 1-sigma position error per axis, metres; 0 where unknown.
+    pub sigma_m: f64,
 }
 
 /// The range an anchor contributed to a bin.
@@ -84,6 +86,8 @@ pub struct BinPose {
     pub tag_m: [f64; 2],
     /// Interpolated navigation heading.
     pub heading_rad: f64,
+    /// The larger position error of the two fixes around it, metres; 0 where unknown.
+    pub sigma_m: f64,
 }
 
 /// One aligned bin.
@@ -384,7 +388,12 @@ impl Binner {
 
     /// Offer a GNSS-antenna pose; poses must come in strictly increasing time.
     pub fn push_pose(&mut self, p: PoseSample) -> Result<(), Rejected> {
-        if !(p.east_m.is_finite() && p.north_m.is_finite() && p.heading_rad.is_finite()) {
+        if !(p.east_m.is_finite()
+            && p.north_m.is_finite()
+            && p.heading_rad.is_finite()
+            && p.sigma_m.is_finite()
+            && p.sigma_m >= 0.0)
+        {
             self.counters.poses_rejected_invalid += 1;
             return Err(Rejected::InvalidPose { t_nanos: p.t_nanos });
         }
@@ -488,7 +497,11 @@ impl Binner {
         let f = if b.t_nanos == a.t_nanos { 0.0 } else { (t - a.t_nanos) as f64 / (b.t_nanos - a.t_nanos) as f64 };
         let antenna = [a.east_m + f * (b.east_m - a.east_m), a.north_m + f * (b.north_m - a.north_m)];
         let heading_rad = a.heading_rad + f * angle_diff_rad(a.heading_rad, b.heading_rad);
-        Some(BinPose { tag_m: self.config.lever_arm.tag_from_antenna(antenna, heading_rad), heading_rad })
+        Some(BinPose {
+            tag_m: self.config.lever_arm.tag_from_antenna(antenna, heading_rad),
+            heading_rad,
+            sigma_m: a.sigma_m.max(b.sigma_m),
+        })
     }
 
     /// Drop poses that no later bin (closing after `t`) can need.
@@ -539,7 +552,7 @@ mod tests {
     }
 
     fn pose(t_ms: u64, east_m: f64, north_m: f64, heading_rad: f64) -> PoseSample {
-        PoseSample { t_nanos: t_ms * MS, east_m, north_m, heading_rad }
+        PoseSample { t_nanos: t_ms * MS, east_m, north_m, heading_rad, sigma_m: 0.0 }
     }
 
     /// Poses every `step_ms` moving east at 1 m/s, heading east.

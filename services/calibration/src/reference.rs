@@ -62,7 +62,7 @@ impl Track {
     fn new(events: &[Event], frame: &LocalFrame) -> Self {
         let mut track = Track { t_nanos: Vec::new(), east_north_m: Vec::new(), heading_rad: Vec::new() };
         for e in events {
-            if let Event::Pose { t_nanos, lat_deg, lon_deg, heading_deg } = *e {
+            if let Event::Pose { t_nanos, lat_deg, lon_deg, heading_deg, .. } = *e {
                 // A fix not after the last is not a new one (the ingest gate refuses it too).
                 if track.t_nanos.last().is_some_and(|&last| t_nanos <= last) {
                     continue;
@@ -204,11 +204,11 @@ mod tests {
         let events = vec![
             Event::Origin { lat_deg: 22.6, lon_deg: 114.2 },
             // Heading east (90 deg), from x = 0 to x = 10 in 1 s.
-            Event::Pose { t_nanos: 1_000_000_000, lat_deg: lat0, lon_deg: lon0, heading_deg: 90.0 },
+            Event::Pose { t_nanos: 1_000_000_000, lat_deg: lat0, lon_deg: lon0, heading_deg: 90.0, sigma_m: None },
             Event::Range { t_nanos: 1_500_000_000, anchor_id: 7, range_m: 4.2, labels: None },
             Event::Range { t_nanos: 1_500_000_000, anchor_id: 8, range_m: 4.2, labels: None },
             Event::Range { t_nanos: 9_000_000_000, anchor_id: 7, range_m: 4.2, labels: None },
-            Event::Pose { t_nanos: 2_000_000_000, lat_deg: lat1, lon_deg: lon1, heading_deg: 90.0 },
+            Event::Pose { t_nanos: 2_000_000_000, lat_deg: lat1, lon_deg: lon1, heading_deg: 90.0, sigma_m: None },
         ];
         let survey = [SurveyedCone { anchor_id: 7, lat_deg: clat, lon_deg: clon, height_m: 2.0 }];
         // The tag 1 m left of the antenna: heading east, left is north.

@@ -72,7 +72,10 @@ pub fn twelve_cone_drive(duration_s: f64, seed: u64) -> Vec<Event> {
         let t_s = k as f64 / pose_hz;
         let [lat_deg, lon_deg] = frame.to_geodetic(antenna_at(t_s));
         let t_nanos = (t_s * 1e9).round() as u64;
-        timed.push((t_nanos, Event::Pose { t_nanos, lat_deg, lon_deg, heading_deg: heading_rad.to_degrees() }));
+        timed.push((
+            t_nanos,
+            Event::Pose { t_nanos, lat_deg, lon_deg, heading_deg: heading_rad.to_degrees(), sigma_m: None },
+        ));
     }
     let range_hz = 10.0;
     for (i, (id, p)) in cones.iter().enumerate() {

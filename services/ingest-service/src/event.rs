@@ -63,8 +63,11 @@ pub enum Refused {
         /// The previous fix's time.
         previous_nanos: u64,
     },
-    /// A fix outside [-90, 90] x [-180, 180] degrees or with a non-finite heading.
-    #[error("pose at t={t_nanos} ns has latitude {lat_deg}, longitude {lon_deg}, heading {heading_deg}")]
+    /// A fix outside [-90, 90] x [-180, 180] degrees, with a non-finite
+    /// heading, or with a position error that is not a finite positive length.
+    #[error(
+        "pose at t={t_nanos} ns has latitude {lat_deg}, longitude {lon_deg}, heading {heading_deg}, sigma {sigma_m:?} m"
+    )]
     BadPose {
         /// Time.
         t_nanos: u64,
@@ -74,6 +77,8 @@ pub enum Refused {
         lon_deg: f64,
         /// Heading.
         heading_deg: f64,
+        /// Position error.
+        sigma_m: Option<f64>,
     },
 }
 
@@ -275,9 +280,13 @@ impl Gate {
                     Order::Jump(previous_nanos) => return Err(Refused::RangeJump { t_nanos, previous_nanos }),
                 }
             }
-            Event::Pose { t_nanos, lat_deg, lon_deg, heading_deg } => {
-                if !(lat_deg.abs() <= 90.0 && lon_deg.abs() <= 180.0 && heading_deg.is_finite()) {
-                    return Err(Refused::BadPose { t_nanos, lat_deg, lon_deg, heading_deg });
+            Event::Pose { t_nanos, lat_deg, lon_deg, heading_deg, sigma_m } => {
+                if !(lat_deg.abs() <= 90.0
+                    && lon_deg.abs() <= 180.0
+                    && heading_deg.is_finite()
+                    && sigma_m.is_none_or(|s| s.is_finite() && s > 0.0))
+                {
+                    return Err(Refused::BadPose { t_nanos, lat_deg, lon_deg, heading_deg, sigma_m });
                 }
                 match self.poses.check(t_nanos, &mut self.ranges) {
                     Order::Taken => {}
@@ -334,7 +343,7 @@ mod tests {
         assert_eq!(capped.check(range(10, 1001.0)).map_err(|e| e.reason()), Err("bad_range"));
         assert_eq!(g.check(range(9, 1.0)).map_err(|e| e.reason()), Err("range_time_backwards"));
         assert!(g.check(range(10, 1.0)).is_ok());
-        let pose = |t_nanos, lat_deg| Event::Pose { t_nanos, lat_deg, lon_deg: 1.0, heading_deg: 0.0 };
+        let pose = |t_nanos, lat_deg| Event::Pose { t_nanos, lat_deg, lon_deg: 1.0, heading_deg: 0.0, sigma_m: None };
         assert!(g.check(pose(5, 40.0)).is_ok());
         assert_eq!(g.check(pose(6, 91.0)).map_err(|e| e.reason()), Err("bad_pose"));
         assert_eq!(g.check(pose(4, 40.0)).map_err(|e| e.reason()), Err("pose_time_backwards"));
@@ -344,7 +353,7 @@ mod tests {
     fn one_stamp_from_the_future_is_refused_and_the_stream_goes_on() {
         let mut g = Gate::default();
         let s = 1_000_000_000;
-        let pose = |t_nanos| Event::Pose { t_nanos, lat_deg: 40.0, lon_deg: 1.0, heading_deg: 0.0 };
+        let pose = |t_nanos| Event::Pose { t_nanos, lat_deg: 40.0, lon_deg: 1.0, heading_deg: 0.0, sigma_m: None };
         assert!(g.check(pose(s)).is_ok() && g.check(range(s, 3.0)).is_ok());
         assert_eq!(g.check(range(1_000_000_000 * s, 3.0)).map_err(|e| e.reason()), Err("range_time_jump"));
         // The ranges after it are in order: the glitch did not move the clock.
@@ -371,7 +380,10 @@ mod tests {
         assert!(g.check(range(later + 10, 3.0)).is_ok());
         assert!(g.check(range(later + 20, 3.0)).is_ok());
         // Poses that jump to the same hour are near the ranges' clock: in order at once.
-        assert!(g.check(Event::Pose { t_nanos: later + 30, lat_deg: 1.0, lon_deg: 1.0, heading_deg: 0.0 }).is_ok());
+        assert!(
+            g.check(Event::Pose { t_nanos: later + 30, lat_deg: 1.0, lon_deg: 1.0, heading_deg: 0.0, sigma_m: None })
+                .is_ok()
+        );
     }
 
     #[test]
@@ -379,7 +391,7 @@ mod tests {
         // The audit's repro: three ranges in a row stamped far ahead, the poses on time.
         let mut g = Gate::default();
         let ms = 1_000_000;
-        let pose = |t_nanos| Event::Pose { t_nanos, lat_deg: 40.0, lon_deg: 1.0, heading_deg: 0.0 };
+        let pose = |t_nanos| Event::Pose { t_nanos, lat_deg: 40.0, lon_deg: 1.0, heading_deg: 0.0, sigma_m: None };
         let mut refused = 0;
         for k in 0..200u64 {
             let t = 1000 * ms + k * 100 * ms;
@@ -411,7 +423,7 @@ mod tests {
     fn a_jump_of_both_streams_is_taken_at_once() {
         let mut g = Gate::default();
         let s = 1_000_000_000;
-        let pose = |t_nanos| Event::Pose { t_nanos, lat_deg: 40.0, lon_deg: 1.0, heading_deg: 0.0 };
+        let pose = |t_nanos| Event::Pose { t_nanos, lat_deg: 40.0, lon_deg: 1.0, heading_deg: 0.0, sigma_m: None };
         assert!(g.check(pose(s)).is_ok() && g.check(range(s, 3.0)).is_ok());
         let later = 3600 * s;
         assert!(g.check(range(later, 3.0)).is_err(), "alone, a jump waits");

@@ -497,7 +497,16 @@ struct NmeaDecoder {
     batch: Vec<(usize, Option<f64>)>,
     /// Host time given to the last fix, ns.
     last_fix_t_nanos: Option<u64>,
+    /// The newest GST error estimate: its UTC time, the host time it came,
+    /// and its per-axis sigma, metres.
+    gst: Option<(Option<f64>, u64, f64)>,
 }
+
+/// How far (UTC, or host time where a sentence has no UTC time) a GST error
+/// estimate may be from a fix and still be carried on its pose: a receiver
+/// sends its GST just before or after the fix of its epoch, and its error
+/// changes slowly from one epoch to the next.
+pub const MAX_GST_SPAN_S: f64 = 1.5;
 
 /// The most a fix that came in a chunk with later ones is dated back.
 const MAX_BACKDATE_NANOS: u64 = 2_000_000_000;
@@ -573,6 +582,7 @@ impl NmeaDecoder {
             last_pose: None,
             batch: Vec::new(),
             last_fix_t_nanos: None,
+            gst: None,
         }
     }
 
@@ -677,6 +687,10 @@ impl NmeaDecoder {
                 let _ = ignore(tally, "VTG");
                 return;
             }
+            nmea::Sentence::Gst(gst) => {
+                self.gst = Some((gst.utc_time_of_day_secs, t_nanos, gst.horizontal_sigma_m()));
+                return;
+            }
             _ => {}
         }
         let speed = match sentence {
@@ -727,8 +741,19 @@ impl NmeaDecoder {
         if let Some(FixOf { kind, time: Some(t), .. }) = fix {
             self.last_pose = Some((t, (kind, sentence.talker())));
         }
-        self.batch.push((out.len(), fix.and_then(|f| f.time)));
-        out.push(Event::Pose { t_nanos, lat_deg, lon_deg, heading_deg });
+        let fix_time = fix.and_then(|f| f.time);
+        let sigma_m = self.gst.and_then(|(gst_time, gst_t_nanos, sigma)| {
+            let span_s = match (fix_time, gst_time) {
+                (Some(a), Some(b)) => {
+                    let d = (a - b).rem_euclid(86_400.0);
+                    d.min(86_400.0 - d)
+                }
+                _ => t_nanos.abs_diff(gst_t_nanos) as f64 / 1e9,
+            };
+            (span_s <= MAX_GST_SPAN_S).then_some(sigma)
+        });
+        self.batch.push((out.len(), fix_time));
+        out.push(Event::Pose { t_nanos, lat_deg, lon_deg, heading_deg, sigma_m });
     }
 }
 
@@ -896,6 +921,42 @@ mod tests {
             .collect();
         let t = tally.lock().map(|t| t.counts.clone()).unwrap_or_default();
         (poses, t.refused, t.ignored)
+    }
+
+    /// The sigma each pose of `stream` carries.
+    fn sigmas(stream: &str) -> Vec<Option<f64>> {
+        let mut d = NmeaDecoder::new(GnssGates::default());
+        let (tally, mut out) = (Tally::default(), Vec::new());
+        for (k, line) in stream.lines().enumerate() {
+            d.feed(format!("{line}\r\n").as_bytes(), k as u64 * 100_000_000, &mut out, &tally);
+        }
+        out.iter().filter_map(|e| if let Event::Pose { sigma_m, .. } = e { Some(*sigma_m) } else { None }).collect()
+    }
+
+    #[test]
+    fn a_fix_carries_the_error_its_receiver_gives_in_gst() {
+        let gst =
+            |time: &str, lat: &str, lon: &str| sentence(&format!("GPGST,{time},1.2,0.05,0.03,10.0,{lat},{lon},0.1"));
+        let stream = [
+            sentence("GPHDT,90.0,T"),
+            // Before its fix, in the same epoch: carried.
+            gst("120000.00", "0.030", "0.040"),
+            gga("120000.00", 4, ""),
+            // A second later, the last one still stands in.
+            gga("120001.00", 4, ""),
+            // No error estimate for three seconds: none carried.
+            gga("120004.00", 4, ""),
+            // A receiver without a fix sends its GST empty: ignored, and the old one is not taken.
+            gst("120005.00", "", ""),
+            gga("120005.50", 4, ""),
+        ]
+        .concat();
+        let got = sigmas(&stream);
+        let rms = ((0.03f64 * 0.03 + 0.04 * 0.04) / 2.0).sqrt();
+        assert_eq!(got, [Some(rms), Some(rms), None, None], "{got:?}");
+        let (_, refused, ignored) = run(&stream);
+        assert!(refused.is_empty(), "{refused:?}");
+        assert_eq!(ignored.get("GST_void"), Some(&1), "{ignored:?}");
     }
 
     #[test]

@@ -150,7 +150,7 @@ impl Outputs {
                     };
                 })
             }
-            Event::Pose { t_nanos, lat_deg, lon_deg, heading_deg } => {
+            Event::Pose { t_nanos, lat_deg, lon_deg, heading_deg, sigma_m } => {
                 self.last_t_nanos = t_nanos;
                 self.poses.send_with(|p| {
                     p.header.t_sensor_nanos = t_nanos;
@@ -159,6 +159,7 @@ impl Outputs {
                     p.lat_deg = lat_deg;
                     p.lon_deg = lon_deg;
                     p.heading_rad = heading_deg.to_radians();
+                    p.sigma_m = sigma_m.unwrap_or(0.0);
                 })
             }
             Event::Anchor { anchor_id, lat_deg, lon_deg } => self.truth.send_with(|p| {
@@ -563,7 +564,7 @@ mod tests {
         let mut events = vec![Event::Anchor { anchor_id: 7, lat_deg: 48.0, lon_deg: 11.0 }];
         for k in 0..20u64 {
             let t_nanos = 1_000_000_000 + k * 100_000_000;
-            events.push(Event::Pose { t_nanos, lat_deg: 48.0, lon_deg: 11.0, heading_deg: 90.0 });
+            events.push(Event::Pose { t_nanos, lat_deg: 48.0, lon_deg: 11.0, heading_deg: 90.0, sigma_m: None });
             events.push(Event::Range { t_nanos, anchor_id: 7, range_m: 5.0, labels: None });
         }
         // Refused by the gate: a range that goes back in time.

@@ -157,6 +157,10 @@ fn describe_sentence(sentence: &Sentence) -> String {
         Sentence::Vtg(v) => {
             format!("VTG {} course={:?} speed_kn={:?}", v.talker, v.course_over_ground_deg, v.speed_knots)
         }
+        Sentence::Gst(g) => format!(
+            "GST {} t={:?} lat_sigma_m={:?} lon_sigma_m={:?}",
+            g.talker, g.utc_time_of_day_secs, g.lat_sigma_m, g.lon_sigma_m
+        ),
         Sentence::Ignored(kind) => format!("ignored {kind}"),
         Sentence::Rmc(r) => format!(
             "RMC {} t={:?} lat={:?} lon={:?} speed_kn={:?} course={:?} date={:?}",

@@ -341,7 +341,9 @@ impl OnlineMap {
 
     /// Take one denoised bin. Each range weighs by the inverse of the
     /// variance the denoiser estimates for it where it estimates one, else 1
-    /// (`w = m`: no labels on real data).
+    /// (`w = m`: no labels on real data), with the fix's own error added to
+    /// that variance where the receiver gives one
+    /// ([`DenoisedBin::map_weight`]).
     pub fn update(&mut self, bin: &DenoisedBin) -> &MapState {
         let b = &bin.bin;
         if b.has_pose == 0 {
@@ -406,11 +408,12 @@ impl OnlineMap {
             self.counters.observations += 1;
             let mut outcome = cone.solver.update();
             if let Some(raw) = cone.raw.as_mut().filter(|_| bin.passthrough == 0) {
-                // The raw range weighs 1: the variance is the denoised range's.
+                // The raw range weighs 1 (less by the fix's own error): the
+                // variance is the denoised range's.
                 let raw_observation = RangeObservation {
                     tag_m: b.range_tag_m[s],
                     range_m: f64::from(b.range_m[s]),
-                    weight: 1.0,
+                    weight: b.raw_weight(),
                     ..observation
                 };
                 if push_windowed(raw, &mut self.scratch, raw_observation).is_ok() {
@@ -595,6 +598,37 @@ mod tests {
         map.update(&bin);
         let counters = map.counters();
         assert_eq!((counters.refused, counters.observations), (1, 2), "{counters:?}");
+    }
+
+    /// Every third bin the fix is off by 1.5 m (a float solution) and its
+    /// receiver says so in GST: weighed by the fix's own error the map keeps
+    /// near the cones, raw and denoised; ignoring it, it is pulled off.
+    #[test]
+    fn ranges_placed_by_a_poor_fix_weigh_less_by_its_own_error() {
+        let cones = [(31, [0.0, 6.0]), (32, [8.0, 7.0]), (33, [5.0, 12.0])];
+        let worst = |with_sigma: bool, variance: bool| {
+            let mut map = OnlineMap::default();
+            for k in 0..300u64 {
+                let tag = [-30.0 + 0.6 * (k % 100) as f64, 2.0 * (k as f64 * 0.05).sin()];
+                let poor = k % 3 == 0;
+                let fix = if poor { [tag[0] + 1.5, tag[1] - 1.0] } else { tag };
+                let mut bin = bin_at(k, fix, &cones, |_, p| {
+                    let d = (tag[0] - p[0]).hypot(tag[1] - p[1]) as f32;
+                    (d, d)
+                });
+                bin.has_variance = u8::from(variance);
+                bin.log_variance = [0.01f32.ln(); MAX_SLOTS];
+                if with_sigma {
+                    bin.bin.pose_sigma_m = if poor { 1.5 } else { 0.02 };
+                }
+                map.update(&bin);
+            }
+            worst_error_m(map.state(), &cones)
+        };
+        for variance in [false, true] {
+            let (weighted, alike) = (worst(true, variance), worst(false, variance));
+            assert!(weighted < 0.3 * alike, "variance {variance}: weighted {weighted} m, alike {alike} m");
+        }
     }
 
     #[test]

@@ -144,7 +144,13 @@ pub fn import(
                 problem: format!("position ({}, {}) or heading {} is not a place on the globe", v[1], v[2], v[3]),
             });
         }
-        events.push(Event::Pose { t_nanos: nanos(v[0], poses_name, line)?, lat_deg, lon_deg, heading_deg: v[3] });
+        events.push(Event::Pose {
+            t_nanos: nanos(v[0], poses_name, line)?,
+            lat_deg,
+            lon_deg,
+            heading_deg: v[3],
+            sigma_m: None,
+        });
     }
     sort_events(&mut events);
     Ok(events)

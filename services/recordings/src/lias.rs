@@ -200,7 +200,7 @@ pub fn import(
             };
             let [lat_deg, lon_deg] = frame.to_geodetic(xy);
             let heading_deg = heading_rad.to_degrees().rem_euclid(360.0);
-            drive.events.push(Event::Pose { t_nanos: t, lat_deg, lon_deg, heading_deg });
+            drive.events.push(Event::Pose { t_nanos: t, lat_deg, lon_deg, heading_deg, sigma_m: None });
             heights[tag].0 += z;
             heights[tag].1 += 1;
             for anchor in 0..ANCHORS_M.len() {

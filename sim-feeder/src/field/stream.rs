@@ -178,7 +178,7 @@ impl FieldStream {
         let heading_deg =
             (heading.to_degrees() + p.heading_sd_deg * rng.sample::<f64, _>(StandardNormal)).rem_euclid(360.0);
         let [lat_deg, lon_deg] = self.scene.frame.to_geodetic(noisy);
-        Some(((t_nanos, 0, 0), Event::Pose { t_nanos, lat_deg, lon_deg, heading_deg }))
+        Some(((t_nanos, 0, 0), Event::Pose { t_nanos, lat_deg, lon_deg, heading_deg, sigma_m: None }))
     }
 
     /// Anchor `i`'s next range (as the eager loop draws it).

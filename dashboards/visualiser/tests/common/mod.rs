@@ -89,7 +89,7 @@ pub fn events(k: u64) -> (PoseEvent, Vec<RangeEvent>) {
     let frame = LocalFrame::new(ORIGIN.lat_deg, ORIGIN.lon_deg);
     let t = k * BIN_NANOS + BIN_NANOS / 2;
     let [lat_deg, lon_deg] = frame.to_geodetic(tag_at(k));
-    let pose = PoseEvent { header: header(k, t), t_nanos: t, lat_deg, lon_deg, heading_rad: 1.5 };
+    let pose = PoseEvent { header: header(k, t), t_nanos: t, lat_deg, lon_deg, heading_rad: 1.5, sigma_m: 0.0 };
     let ranges = ANCHORS
         .iter()
         .zip(CONES_M)

@@ -64,7 +64,7 @@ pub fn device_lines(events: &[Event]) -> Vec<(u64, Port, String)> {
                 let line = format!("DIST,1,AN0,{anchor_id:04X},0.00,0.00,0.00,{range_m:.2}\r\n");
                 out.push((t_nanos, Port::Uwb, line));
             }
-            Event::Pose { t_nanos, lat_deg, lon_deg, heading_deg } => {
+            Event::Pose { t_nanos, lat_deg, lon_deg, heading_deg, sigma_m } => {
                 let day_s = 43_200.0 + t_nanos as f64 / 1e9;
                 let (h, m, s) = ((day_s / 3600.0).floor(), ((day_s % 3600.0) / 60.0).floor(), day_s % 60.0);
                 let (lat, ns) = angle(lat_deg, 2, 'N', 'S');
@@ -75,7 +75,15 @@ pub fn device_lines(events: &[Event]) -> Vec<(u64, Port, String)> {
                     m = m as u32
                 ));
                 let hdt = nmea(&format!("GNHDT,{heading_deg:.3},T"));
-                out.push((t_nanos, Port::Gnss, format!("{hdt}{gga}")));
+                // The fix's error, where the drive has one, as GST before its GGA.
+                let gst = sigma_m.map_or(String::new(), |e| {
+                    nmea(&format!(
+                        "GNGST,{h:02}{m:02}{s:05.2},1.0,{e:.4},{e:.4},0.0,{e:.4},{e:.4},{e:.4}",
+                        h = h as u32,
+                        m = m as u32
+                    ))
+                });
+                out.push((t_nanos, Port::Gnss, format!("{hdt}{gst}{gga}")));
             }
             _ => {}
         }
@@ -201,9 +209,21 @@ mod tests {
     #[test]
     fn the_device_lines_decode_back_to_the_events() {
         let events = vec![
-            Event::Pose { t_nanos: 100_000_000, lat_deg: 48.1173, lon_deg: -11.5167, heading_deg: 87.25 },
+            Event::Pose {
+                t_nanos: 100_000_000,
+                lat_deg: 48.1173,
+                lon_deg: -11.5167,
+                heading_deg: 87.25,
+                sigma_m: None,
+            },
             Event::Range { t_nanos: 150_000_000, anchor_id: 0x0C2A, range_m: 12.34, labels: None },
-            Event::Pose { t_nanos: 200_000_000, lat_deg: -33.5, lon_deg: 151.2, heading_deg: 359.5 },
+            Event::Pose {
+                t_nanos: 200_000_000,
+                lat_deg: -33.5,
+                lon_deg: 151.2,
+                heading_deg: 359.5,
+                sigma_m: Some(0.02),
+            },
         ];
         let lines = device_lines(&events);
         let (mut uwb, mut gnss) = (PortDecoder::uwb(UwbFormat::Lec), PortDecoder::nmea());
@@ -217,10 +237,14 @@ mod tests {
         assert_eq!(out.len(), 3, "{out:?} {:?} {:?}", uwb.rejected(), gnss.rejected());
         match (out[0], out[1], out[2]) {
             (
-                Event::Pose { lat_deg, lon_deg, heading_deg, .. },
+                Event::Pose { lat_deg, lon_deg, heading_deg, sigma_m: None, .. },
                 Event::Range { anchor_id, range_m, .. },
-                Event::Pose { lat_deg: lat2, lon_deg: lon2, .. },
+                Event::Pose { lat_deg: lat2, lon_deg: lon2, sigma_m, .. },
             ) => {
+                assert!(
+                    sigma_m.is_some_and(|s| (s - 0.02).abs() < 1e-12),
+                    "the fix's error travels as GST: {sigma_m:?}"
+                );
                 assert!((lat_deg - 48.1173).abs() < 1e-8 && (lon_deg + 11.5167).abs() < 1e-8, "{lat_deg} {lon_deg}");
                 assert!((heading_deg - 87.25).abs() < 1e-9);
                 assert_eq!((anchor_id, range_m), (0x0C2A, 12.34));

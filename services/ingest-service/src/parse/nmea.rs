@@ -1,9 +1,10 @@
 //! NMEA 0183 sentences for the vehicle pose, as receivers really send them:
 //! GGA and GNS (position fix), RMC (position and course over ground), VTG
 //! (course over ground), HDT and THS (true heading, from a dual-antenna unit
-//! or an INS). Every other well-formed sentence of a known talker (GSV, GSA,
-//! TXT, ZDA, GST, ..., and proprietary `$P...` ones) is [`Sentence::Ignored`]
-//! by type: understood, not used, never a refusal.
+//! or an INS), GST (the fix's error estimate). Every other well-formed
+//! sentence of a known talker (GSV, GSA, TXT, ZDA, ..., and proprietary
+//! `$P...` ones) is [`Sentence::Ignored`] by type: understood, not used,
+//! never a refusal.
 //!
 //! ```text
 //! $<talker><type>,<field 1>,<field 2>,...*<hh>\r\n
@@ -28,6 +29,9 @@
 //! (deg true), date ddmmyy, magnetic variation, E/W[, mode[, navigation status]]`; status `V`
 //! and mode `N` are [`NmeaErrorKind::InvalidFix`]. VTG: `course true, T, course magnetic, M,
 //! speed knots, N, speed km/h, K[, mode]`, or the pre-2.3 form without the unit letters.
+//! GST: `time, RMS of the ranges, error ellipse semi-major, semi-minor (m), its orientation
+//! (deg), latitude error, longitude error, altitude error (1-sigma, m)`; empty latitude
+//! and longitude errors (a receiver without a fix) are [`NmeaErrorKind::InvalidFix`].
 //! Field lists as in NMEA 0183 v2.3-v4.1 and the usual public references (gpsd's
 //! `driver_nmea0183.c` notes, the `nmea` crate's docs, ESRI's NMEA notes).
 //!
@@ -206,6 +210,29 @@ pub struct Ths {
     pub mode: HeadingMode,
 }
 
+/// A GST error estimate of the fix at its time.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Gst {
+    /// Who sent it.
+    pub talker: Talker,
+    /// UTC time of the fix it describes, seconds since midnight.
+    pub utc_time_of_day_secs: Option<f64>,
+    /// 1-sigma latitude error, metres.
+    pub lat_sigma_m: f64,
+    /// 1-sigma longitude error, metres.
+    pub lon_sigma_m: f64,
+}
+
+impl Gst {
+    /// The 1-sigma position error per horizontal axis, metres: the root
+    /// mean square of the latitude and longitude errors (the error an
+    /// average line of sight sees), at least 0.1 mm (the event log's
+    /// precision, so that a recorded sigma is never 0).
+    pub fn horizontal_sigma_m(&self) -> f64 {
+        ((self.lat_sigma_m * self.lat_sigma_m + self.lon_sigma_m * self.lon_sigma_m) / 2.0).sqrt().max(1e-4)
+    }
+}
+
 /// A parsed sentence.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Sentence {
@@ -223,6 +250,8 @@ pub enum Sentence {
     Rmc(Rmc),
     /// Course and speed over ground.
     Vtg(Vtg),
+    /// The fix's error estimate.
+    Gst(Gst),
     /// A well-formed, checksummed sentence of a known talker that the pose
     /// does not use: its type (`GSV`, `GST`, ...; `proprietary` for `$P...`,
     /// `encapsulated` for `!...`).
@@ -237,7 +266,7 @@ impl Sentence {
             Self::Gns(gns) => Some((gns.lat_deg, gns.lon_deg)),
             Self::Gll(gll) => Some((gll.lat_deg, gll.lon_deg)),
             Self::Rmc(rmc) => Some((rmc.lat_deg, rmc.lon_deg)),
-            Self::Hdt(_) | Self::Ths(_) | Self::Vtg(_) | Self::Ignored(_) => None,
+            Self::Hdt(_) | Self::Ths(_) | Self::Vtg(_) | Self::Gst(_) | Self::Ignored(_) => None,
         }
     }
 
@@ -249,7 +278,7 @@ impl Sentence {
             Self::Ths(ths) => Some(ths.heading_deg),
             Self::Rmc(rmc) => rmc.course_over_ground_deg,
             Self::Vtg(vtg) => vtg.course_over_ground_deg,
-            Self::Gga(_) | Self::Gns(_) | Self::Gll(_) | Self::Ignored(_) => None,
+            Self::Gga(_) | Self::Gns(_) | Self::Gll(_) | Self::Gst(_) | Self::Ignored(_) => None,
         }
     }
 
@@ -263,6 +292,7 @@ impl Sentence {
             Self::Ths(h) => Some(h.talker),
             Self::Rmc(r) => Some(r.talker),
             Self::Vtg(v) => Some(v.talker),
+            Self::Gst(g) => Some(g.talker),
             Self::Ignored(_) => None,
         }
     }
@@ -278,16 +308,16 @@ pub const TALKERS: [&str; 51] = [
 ];
 
 /// The sentence types parsed for the pose.
-pub const PARSED_TYPES: [&str; 7] = ["GGA", "GNS", "GLL", "HDT", "THS", "RMC", "VTG"];
+pub const PARSED_TYPES: [&str; 8] = ["GGA", "GNS", "GLL", "HDT", "THS", "RMC", "VTG", "GST"];
 
 /// Standard sentence types a receiver sends that the pose does not use:
 /// [`Sentence::Ignored`]. A type in neither this list nor the parsed ones is
 /// [`NmeaErrorKind::Unsupported`].
-pub const IGNORED_TYPES: [&str; 55] = [
+pub const IGNORED_TYPES: [&str; 54] = [
     "AAM", "ALM", "APA", "APB", "BOD", "BWC", "BWR", "BWW", "DBK", "DBS", "DBT", "DPT", "DTM", "FSI", "GBQ", "GBS",
-    "GLC", "GLQ", "GNQ", "GPQ", "GRS", "GSA", "GST", "GSV", "HDG", "HDM", "MSK", "MSS", "MTW", "MWD", "MWV", "OSD",
-    "RMA", "RMB", "RMM", "ROT", "RPM", "RSA", "RSD", "RTE", "STN", "TTM", "TXT", "VBW", "VHW", "VLW", "VPW", "WCV",
-    "WPL", "XDR", "XTE", "ZDA", "ZDL", "ZFO", "ZTG",
+    "GLC", "GLQ", "GNQ", "GPQ", "GRS", "GSA", "GSV", "HDG", "HDM", "MSK", "MSS", "MTW", "MWD", "MWV", "OSD", "RMA",
+    "RMB", "RMM", "ROT", "RPM", "RSA", "RSD", "RTE", "STN", "TTM", "TXT", "VBW", "VHW", "VLW", "VPW", "WCV", "WPL",
+    "XDR", "XTE", "ZDA", "ZDL", "ZFO", "ZTG",
 ];
 
 /// A rejected sentence: what was wrong ([`NmeaErrorKind`]), where, and the line itself.
@@ -484,6 +514,7 @@ fn parse(line: &str) -> Result<Sentence, Failure> {
         "THS" => parse_ths(talker, &mut cursor).map(Sentence::Ths),
         "RMC" => parse_rmc(talker, &mut cursor).map(Sentence::Rmc),
         "VTG" => parse_vtg(talker, &mut cursor).map(Sentence::Vtg),
+        "GST" => parse_gst(talker, &mut cursor).map(Sentence::Gst),
         other => match IGNORED_TYPES.iter().find(|t| **t == other) {
             Some(t) => Ok(Sentence::Ignored(t)),
             None => Err((loc(&address), NmeaErrorKind::Unsupported { address: address.text.to_owned() })),
@@ -726,6 +757,27 @@ fn parse_vtg<'a>(talker: Talker, c: &mut Cursor<'a, impl Iterator<Item = Field<'
     let course_over_ground_deg = parse_optional_number(&course, "course over ground", 0.0..=360.0)?.map(wrap_360);
     let speed_knots = parse_optional_number(&speed, "speed over ground", 0.0..=f64::MAX)?;
     Ok(Vtg { talker, course_over_ground_deg, speed_knots })
+}
+
+fn parse_gst<'a>(talker: Talker, c: &mut Cursor<'a, impl Iterator<Item = Field<'a>>>) -> Result<Gst, Failure> {
+    let time = c.expect("UTC time")?;
+    // The range RMS and the error ellipse are not used; their syntax is not checked.
+    for what in ["range RMS", "semi-major error", "semi-minor error", "error orientation"] {
+        let _ = c.expect(what)?;
+    }
+    let lat = c.expect("latitude error")?;
+    let lon = c.expect("longitude error")?;
+    let utc_time_of_day_secs = parse_time(&time)?;
+    let sigma = |field: &Field<'a>, what: &'static str| -> Result<f64, Failure> {
+        match parse_optional_number(field, what, 0.0..=f64::MAX)? {
+            Some(v) if v > 0.0 => Ok(v),
+            // No estimate (or none that is a length): the receiver has no fix to describe.
+            _ => Err((loc(field), NmeaErrorKind::InvalidFix { field_name: what, text: field.text.to_owned() })),
+        }
+    };
+    let (lat_sigma_m, lon_sigma_m) = (sigma(&lat, "latitude error")?, sigma(&lon, "longitude error")?);
+    // The altitude error is not used.
+    Ok(Gst { talker, utc_time_of_day_secs, lat_sigma_m, lon_sigma_m })
 }
 
 fn parse_hdt<'a>(talker: Talker, c: &mut Cursor<'a, impl Iterator<Item = Field<'a>>>) -> Result<Hdt, Failure> {
@@ -1224,6 +1276,25 @@ mod tests {
     }
 
     #[test]
+    fn gst_gives_the_fix_s_error() {
+        let line = with_checksum("$GPGST,172814.0,0.006,0.023,0.020,273.6,0.030,0.040,0.031");
+        let Ok(Sentence::Gst(gst)) = parse_sentence(&line) else { panic!("{line}") };
+        assert_eq!(gst.utc_time_of_day_secs, Some(62_894.0));
+        assert_eq!((gst.lat_sigma_m, gst.lon_sigma_m), (0.030, 0.040));
+        assert!((gst.horizontal_sigma_m() - 0.0353553).abs() < 1e-6);
+        // No estimate: the receiver's own "no fix", not a refusal.
+        for void in ["$GPGST,172814.0,,,,,,,", "$GPGST,172814.0,0.006,0.023,0.020,273.6,0.0,0.0,0.031"] {
+            let k = kind(&with_checksum(void));
+            assert!(k.is_receiver_status() && k.reason() == "void", "{void}: {k:?}");
+        }
+        assert_eq!(
+            kind(&with_checksum("$GPGST,172814.0,0.006,0.023,0.020,273.6,x,0.040,0.031")).reason(),
+            "nmea_malformed"
+        );
+        assert_eq!(kind(&with_checksum("$GPGST,172814.0,0.006")).reason(), "nmea_malformed");
+    }
+
+    #[test]
     fn sentences_a_receiver_sends_but_the_pose_does_not_use_are_ignored_by_type() {
         for (line, ignored) in [
             ("$GPGSV,3,1,11,03,03,111,00", "GSV"),
@@ -1231,7 +1302,6 @@ mod tests {
             ("$GPTXT,01,01,02,ANTSTATUS=OK", "TXT"),
             ("$GPZDA,143444.28,09,06,2005,00,00", "ZDA"),
             ("$GPGBS,172814.0,0.023,0.020,0.031,,,,", "GBS"),
-            ("$GPGST,172814.0,0.006,0.023,0.020,273.6,0.023,0.020,0.031", "GST"),
             ("$PUBX,00,081350.00", "proprietary"),
             ("$PGRME,15.0,M,45.0,M,25.0,M", "proprietary"),
             ("$PSRFTXTVersion GSW3.2.2_3.1.00.12-SDK003P1.01a ", "proprietary"),
