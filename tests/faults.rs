@@ -339,4 +339,14 @@ fn a_killed_visualiser_is_restarted_and_the_gap_in_the_recording_is_said() {
     let out = wait_run(child, Duration::from_secs(120));
     let summary = assert_incomplete(&out, &dir, "visualiser: restarted");
     assert_eq!(summary["restarts"]["visualiser"].as_u64(), Some(1), "{summary}");
+    // The restarted visualiser names its gap from what the killed one had flushed.
+    let counters = &json(&dir.join("reports/visualiser.json"))["counters"];
+    let count = |k: &str| counters[k].as_u64().unwrap_or(0);
+    assert_eq!(count("restarted"), 1, "{counters}");
+    assert!(count("restart_missed") > 0 && count("restart_missed_mapper_map") > 0, "{counters}");
+    let (from, to) = (count("restart_gap_from_ms"), count("restart_gap_to_ms"));
+    assert!(from < to && to - from < 20_000, "a gap of sensor time {from}..{to} ms in a 60 s drive: {counters}");
+    let said =
+        summary["incomplete"].as_array().unwrap().iter().filter_map(|v| v.as_str()).collect::<Vec<_>>().join("\n");
+    assert!(said.contains("are not in the recording") && said.contains("sensor time"), "{said}");
 }

@@ -6,10 +6,13 @@
 //! * [`record`]: payloads to Rerun entities (pure: no iceoryx2), the
 //!   covariance ellipse included.
 //! * [`service`]: the service loop over the topics.
+//! * [`progress`]: what the recording holds, kept beside it, so that a
+//!   visualiser restarted after a kill names what its recording misses.
 //!
 //! It is the only crate that depends on `rerun`, so the rest of the
 //! workspace builds without it.
 
+pub mod progress;
 pub mod record;
 pub mod service;
 

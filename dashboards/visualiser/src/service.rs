@@ -22,6 +22,7 @@ use runtime::rotate::Rotation;
 use runtime::{Flow, InputPort, Metrics, Service, ServiceReport, Subscriber, Task, Wake};
 use serde::{Deserialize, Serialize};
 
+use crate::progress::{self, Progress, Tracker};
 use crate::record::{RecordError, Recorder, RecorderCounters};
 
 /// The visualiser's settings.
@@ -129,6 +130,35 @@ struct VisualiserTask {
     /// Why the recording could not be closed, if it could not: returned
     /// once the report is written.
     closed: anyhow::Result<()>,
+    /// What was taken, against what a killed visualiser had flushed.
+    tracker: Tracker,
+    /// Where the progress goes (beside the `.rrd` file), and when it last did.
+    progress: Option<(PathBuf, std::time::Instant)>,
+}
+
+/// How often the progress file is written (after a flush of the recording).
+const PROGRESS_EVERY: Duration = Duration::from_secs(1);
+
+/// How long a flush before a progress write may take; one that takes
+/// longer leaves the progress where it was.
+const PROGRESS_FLUSH_TIMEOUT: Duration = Duration::from_millis(500);
+
+impl VisualiserTask {
+    /// Flush the recording and write what it holds, at most every
+    /// [`PROGRESS_EVERY`] unless `now`.
+    fn write_progress(&mut self, now: bool) {
+        let (Some((path, last)), Some(recorder)) = (self.progress.as_mut(), self.recorder.as_ref()) else { return };
+        if !now && last.elapsed() < PROGRESS_EVERY {
+            return;
+        }
+        *last = std::time::Instant::now();
+        if recorder.stream().flush_with_timeout(PROGRESS_FLUSH_TIMEOUT).is_err() {
+            return;
+        }
+        if let Err(error) = self.tracker.progress().write(path) {
+            tracing::debug!(%error, path = %path.display(), "the recording's progress could not be written");
+        }
+    }
 }
 
 impl Task for VisualiserTask {
@@ -143,14 +173,19 @@ impl Task for VisualiserTask {
     /// sent before the map's end of stream is then taken in the same pass.
     fn step(&mut self, inputs: &Inputs, _: &mut (), _: &mut Metrics) -> anyhow::Result<Flow> {
         let Some(recorder) = self.recorder.as_mut() else { return Ok(Flow::Stop) };
-        let failures = &mut self.failures;
-        inputs.map.drain(|m| failures.note(recorder.log_map(m)));
-        inputs.denoised.drain(|d| failures.note(recorder.log_denoised(d)));
-        inputs.bins.drain(|b| failures.note(recorder.log_bin(b)));
-        inputs.truth.drain(|t| failures.note(recorder.log_truth(t)));
-        inputs.poses.drain(|p| failures.note(recorder.log_pose(p)));
-        inputs.ranges.drain(|r| failures.note(recorder.log_range(r)));
+        let (failures, tracker) = (&mut self.failures, &mut self.tracker);
+        let mut note = |topic: &'static str, h: &ipc_types::Header, logged: Result<(), RecordError>| {
+            tracker.took(topic, h.seq, h.t_sensor_nanos);
+            failures.note(logged);
+        };
+        inputs.map.drain(|m| note(MAP.name, &m.header, recorder.log_map(m)));
+        inputs.denoised.drain(|d| note(DENOISED.name, &d.bin.header, recorder.log_denoised(d)));
+        inputs.bins.drain(|b| note(BINS.name, &b.header, recorder.log_bin(b)));
+        inputs.truth.drain(|t| note(TRUTH.name, &t.header, recorder.log_truth(t)));
+        inputs.poses.drain(|p| note(POSES.name, &p.header, recorder.log_pose(p)));
+        inputs.ranges.drain(|r| note(RANGES.name, &r.header, recorder.log_range(r)));
         failures.note(recorder.rotate_if_due().map(drop));
+        self.write_progress(false);
         Ok(if inputs.map.ended() { Flow::Stop } else { Flow::Continue })
     }
 
@@ -158,6 +193,22 @@ impl Task for VisualiserTask {
         let Some(recorder) = self.recorder.take() else { return Ok(()) };
         self.logged = recorder.counters();
         self.closed = recorder.finish().map(drop).context("closing the recording");
+        let progress = self.tracker.progress();
+        if let (Ok(()), Some((path, _))) = (&self.closed, &self.progress)
+            && let Err(error) = progress.write(path)
+        {
+            tracing::warn!(%error, path = %path.display(), "the recording's progress could not be written");
+        }
+        // What restarts left out of the recording, for the run's summary.
+        metrics.set("restarted", u64::from(self.tracker.restarted()));
+        metrics.set("restart_missed", progress.missed_total());
+        for (topic, n) in &progress.missed {
+            metrics.set(&format!("restart_missed_{}", topic.replace('/', "_")), *n);
+        }
+        if let Some((from, to)) = progress.gaps.last() {
+            metrics.set("restart_gap_from_ms", from.map_or(0, |t| t / 1_000_000));
+            metrics.set("restart_gap_to_ms", to / 1_000_000);
+        }
         for (name, value) in self.logged.entries() {
             metrics.set(name, value);
         }
@@ -190,8 +241,21 @@ pub fn run(config: &VisualiserConfig) -> anyhow::Result<ServiceReport> {
     );
     // The sink first: a bad path or URL fails before anything waits for this subscriber.
     config.rotation.check().map_err(|e| anyhow::anyhow!("visualiser rotation: {e}"))?;
+    // A recording already there is this run's, from before a restart (the
+    // launcher removes an earlier run's): what it holds, its progress says.
+    let mut progress_file = None;
+    let mut earlier = None;
     if let Some(out) = &config.out {
+        let path = progress::path_for(out);
+        let restarted = std::fs::metadata(out).is_ok_and(|m| m.len() > 0);
+        if restarted {
+            // None written yet (killed within its first second): everything before this one's first counts.
+            earlier = Some(Progress::read(&path).unwrap_or_default());
+        } else {
+            let _ = std::fs::remove_file(&path);
+        }
         close_earlier_recording(out, config.rotation)?;
+        progress_file = Some((path, std::time::Instant::now()));
     }
     let mut recorder = Recorder::open(config.out.as_deref(), config.connect.as_deref(), config.rrd_footer)
         .context("opening the recording")?;
@@ -218,6 +282,8 @@ pub fn run(config: &VisualiserConfig) -> anyhow::Result<ServiceReport> {
         failures: LogFailures::default(),
         logged: RecorderCounters::default(),
         closed: Ok(()),
+        tracker: Tracker::new(earlier),
+        progress: progress_file,
     };
     let report = service.run(inputs, (), &mut task)?;
     tracing::info!(

@@ -334,13 +334,46 @@ fn signal_trial(
     finish(args, run, Some(reference), &fault, index, action)
 }
 
+/// The visualiser stopped before the drive ends and continued after it.
+const ACROSS_THE_END: &str = "stop visualiser across the end";
+
+/// The reference run's own recording replayed: the same map, to the bit.
+const REPLAY: &str = "replay of its recording";
+
+/// [`ACROSS_THE_END`]: SIGSTOP at most a second before the drive's end,
+/// SIGCONT 2-4 s later, when every other service has finished.
+fn across_the_end_trial(
+    args: &FaultsArgs,
+    reference: &MapFile,
+    index: usize,
+    rng: &mut ChaCha8Rng,
+) -> anyhow::Result<Trial> {
+    let out = args.work.join(ACROSS_THE_END.replace(' ', "-")).join(index.to_string());
+    let run = args.start(&format!("end{index}"), &args.drive_args(), &out)?;
+    let pid = pid_of(&out, "visualiser", Duration::from_secs(30));
+    let at_s = (args.drive_wall_s() - rng.random::<f64>()).max(0.2);
+    std::thread::sleep(Duration::from_secs_f64(at_s));
+    let pid = pid_of(&out, "visualiser", Duration::from_secs(1)).or(pid);
+    let action = match pid {
+        None => "no visualiser pid found".to_string(),
+        Some(pid) => {
+            let pause_s = 2.0 + rng.random::<f64>() * 2.0;
+            send(pid, rustix::process::Signal::STOP);
+            std::thread::sleep(Duration::from_secs_f64(pause_s));
+            send(pid, rustix::process::Signal::CONT);
+            format!("SIGSTOP at {at_s:.2} s of a {:.2} s drive, SIGCONT {pause_s:.2} s later", args.drive_wall_s())
+        }
+    };
+    finish(args, run, Some(reference), ACROSS_THE_END, index, action)
+}
+
 /// The drive sent by live devices over ptys in real time, `unplug` done on
 /// the way; compared with `reference` (the same, nothing unplugged).
 fn device_trial(
     args: &FaultsArgs,
     reference: Option<&MapFile>,
     events: &[Event],
-    unplug: Option<devices::Unplug>,
+    done: Option<devices::DeviceFault>,
     fault: &str,
     index: usize,
 ) -> anyhow::Result<Trial> {
@@ -354,11 +387,8 @@ fn device_trial(
     let run = args.start(&format!("d{}{index}", fault.len()), &source, &out)?;
     let lines = devices::device_lines(events);
     // The devices stay plugged in until the run has ended (on its idle timeout).
-    let _plugged = devices::play(&dev, &lines, unplug, || pid_of(&out, "ingest", Duration::from_millis(1)).is_some())?;
-    let action = match unplug {
-        Some(u) => format!("{} unplugged {:.2} s into the drive, back {:.2} s later", u.port.name(), u.at_s, u.for_s),
-        None => "the drive from the devices, in real time".to_string(),
-    };
+    let _plugged = devices::play(&dev, &lines, done, || pid_of(&out, "ingest", Duration::from_millis(1)).is_some())?;
+    let action = done.map_or_else(|| "the drive from the devices, in real time".to_string(), |d| d.describe());
     finish(args, run, reference, fault, index, action)
 }
 
@@ -380,9 +410,17 @@ fn device_trials(args: &FaultsArgs, events: &[Event], rng: &mut ChaCha8Rng) -> a
             let at_s = 2.0 + rng.random::<f64>() * (drive_s - 8.0).max(1.0);
             let for_s = 1.0 + rng.random::<f64>() * 2.0;
             let fault = format!("unplug {}", port.name());
-            let unplug = devices::Unplug { port, at_s, for_s };
+            let unplug = devices::DeviceFault::Unplug(devices::Unplug { port, at_s, for_s });
             trials.push(device_trial(args, Some(&reference_map), events, Some(unplug), &fault, index)?);
         }
+    }
+    let after_s = 1.0 + rng.random::<f64>() * 2.0;
+    for (fault, done) in [
+        ("receiver chatter", devices::DeviceFault::Chatter),
+        ("binary junk between sentences", devices::DeviceFault::BinaryJunk),
+        ("GNSS plugged in late", devices::DeviceFault::LatePlug { after_s }),
+    ] {
+        trials.push(device_trial(args, Some(&reference_map), events, Some(done), fault, 0)?);
     }
     Ok(trials)
 }
@@ -449,6 +487,22 @@ fn input_faults() -> Vec<Edit> {
                     }
                 }
                 text(out)
+            }),
+        ),
+        (
+            "future-stamped ranges",
+            "three ranges in a row stamped an hour ahead, mid-drive, the poses on time",
+            Box::new(|events, t0| {
+                let mid = t0 + 20_000_000_000;
+                let mut left = 3;
+                let out = events.iter().map(|e| match *e {
+                    Event::Range { t_nanos, anchor_id, range_m, labels } if left > 0 && t_nanos > mid => {
+                        left -= 1;
+                        Event::Range { t_nanos: t_nanos + 3_600_000_000_000, anchor_id, range_m, labels }.to_string()
+                    }
+                    _ => e.to_string(),
+                });
+                text(out.collect::<Vec<_>>())
             }),
         ),
         (
@@ -664,15 +718,17 @@ pub fn run(args: &FaultsArgs) -> anyhow::Result<Report> {
         plan.extend((0..args.kills).map(|i| (format!("kill -9 {service}"), i)));
         plan.extend((0..args.stops).map(|i| (format!("stop/continue {service}"), i)));
     }
+    plan.extend((0..args.stops.min(3)).map(|i| (ACROSS_THE_END.to_string(), i)));
     for (name, _, _) in input_faults() {
         plan.push((name.to_string(), 0));
     }
+    plan.push((REPLAY.to_string(), 0));
     plan.push(("output".to_string(), 0));
     plan.push(("devices".to_string(), 0));
     plan.retain(|(f, _)| {
         wanted(f)
             || (f == "output" && (wanted("unwritable output") || wanted("full disk") || wanted("disk fills")))
-            || (f == "devices" && (wanted("unplug") || wanted("live devices")))
+            || (f == "devices" && ["unplug", "live devices", "chatter", "junk", "late"].into_iter().any(|d| wanted(d)))
     });
 
     let bar = indicatif::ProgressBar::new(plan.len() as u64);
@@ -699,6 +755,19 @@ pub fn run(args: &FaultsArgs) -> anyhow::Result<Report> {
             vec![signal_trial(args, &reference, service, false, *index, &mut trial_rng)?]
         } else if let Some(service) = fault.strip_prefix("stop/continue ") {
             vec![signal_trial(args, &reference, service, true, *index, &mut trial_rng)?]
+        } else if fault == ACROSS_THE_END {
+            vec![across_the_end_trial(args, &reference, *index, &mut trial_rng)?]
+        } else if fault == REPLAY {
+            let source = vec!["--replay".to_string(), reference_dir.join("events.log").display().to_string()];
+            let run = args.start("replay", &source, &args.work.join("replay").join("0"))?;
+            vec![finish(
+                args,
+                run,
+                Some(&reference),
+                REPLAY,
+                0,
+                "run --replay of the reference run's events.log".into(),
+            )?]
         } else if fault == "output" {
             output_trials(args, &reference, &mut trial_rng)?
         } else if fault == "devices" {

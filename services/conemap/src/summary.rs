@@ -203,6 +203,8 @@ impl Summary {
         // What the publishers dropped for the observer, by their own count: an
         // observer that was stopped or killed cannot count what it never saw.
         let mut observer_discarded = 0u64;
+        // What a restarted visualiser says its recording misses.
+        let (mut visualiser_gap, mut visualiser_knows_gaps) = (None, false);
         for name in [
             ServiceName::Ingest,
             ServiceName::Binner,
@@ -228,6 +230,25 @@ impl Summary {
                     r.service,
                     r.counters.get("live_gap_ms").copied().unwrap_or(0)
                 ));
+            }
+            if name == ServiceName::Visualiser && r.counters.get("restart_missed").is_some_and(|n| *n > 0) {
+                let count = |k: &str| r.counters.get(k).copied().unwrap_or(0);
+                let by_topic: Vec<String> = r
+                    .counters
+                    .iter()
+                    .filter_map(|(k, v)| k.strip_prefix("restart_missed_").map(|t| format!("{t}={v}")))
+                    .collect();
+                let s = |ms: u64| ms as f64 / 1000.0;
+                visualiser_gap = Some(format!(
+                    "visualiser: restarted after it was killed; {} messages published while it was down are not in the recording ({}), the last gap from sensor time {:.3} s to {:.3} s",
+                    count("restart_missed"),
+                    by_topic.join(" "),
+                    s(count("restart_gap_from_ms")),
+                    s(count("restart_gap_to_ms")),
+                ));
+            }
+            if name == ServiceName::Visualiser && r.counters.contains_key("restarted") {
+                visualiser_knows_gaps = true;
             }
             if name == ServiceName::Ingest {
                 let count = |k: &str| r.counters.get(k).copied().unwrap_or(0);
@@ -283,10 +304,17 @@ impl Summary {
                 incomplete.push(format!("{}: {} messages not recorded", st.service, st.not_recorded));
             }
         }
+        // A restarted visualiser that finished names its own gap, from what
+        // its killed predecessor had flushed; one that did not, or says
+        // nothing of it, cannot vouch for its recording.
         if let Some(n) = restarts.get(ServiceName::Visualiser.as_str()) {
-            incomplete.push(format!(
-                "visualiser: restarted {n} time(s) after it was killed; what was published while it was down is not in the recording"
-            ));
+            match visualiser_gap {
+                Some(gap) => incomplete.push(gap),
+                None if visualiser_knows_gaps => {}
+                None => incomplete.push(format!(
+                    "visualiser: restarted {n} time(s) after it was killed; what was published while it was down is not in the recording"
+                )),
+            }
         }
         let recorded_lost: u64 = stages.iter().map(|st| st.not_recorded).sum();
         if observer_discarded > recorded_lost {

@@ -154,33 +154,127 @@ pub struct Unplug {
     pub for_s: f64,
 }
 
+/// What is done to the devices on the way.
+#[derive(Debug, Clone, Copy)]
+pub enum DeviceFault {
+    /// One port unplugged for a while.
+    Unplug(Unplug),
+    /// The GNSS unit sends what real receivers send beside the pose:
+    /// satellites in view, DOP, text and time sentences, a proprietary one,
+    /// and every fifth sentence with its `$` doubled (as an ST Teseo does).
+    Chatter,
+    /// Binary frames of another protocol (u-blox UBX) before every tenth sentence.
+    BinaryJunk,
+    /// The GNSS unit plugged in `after_s` after the pipeline started, before the drive.
+    LatePlug {
+        /// Seconds after the pipeline started.
+        after_s: f64,
+    },
+}
+
+impl DeviceFault {
+    /// What was done, in words.
+    pub fn describe(&self) -> String {
+        match self {
+            Self::Unplug(u) => {
+                format!("{} unplugged {:.2} s into the drive, back {:.2} s later", u.port.name(), u.at_s, u.for_s)
+            }
+            Self::Chatter => "GSV, GSA, TXT, ZDA and proprietary sentences and doubled `$` from the GNSS unit".into(),
+            Self::BinaryJunk => "UBX binary frames before every tenth NMEA sentence".into(),
+            Self::LatePlug { after_s } => {
+                format!("GNSS unit plugged in {after_s:.1} s after the pipeline started, before the drive")
+            }
+        }
+    }
+
+    /// `lines` as the devices send them under this fault.
+    pub fn lines(&self, lines: &[(u64, Port, String)]) -> Vec<(u64, Port, String)> {
+        let chatter = [
+            nmea("GPGSV,3,1,11,03,03,111,00,04,15,270,00,06,01,010,00,13,06,292,00"),
+            nmea("GNGSA,A,3,80,71,73,79,69,,,,,,,,1.83,1.09,1.47"),
+            nmea("GPTXT,01,01,02,ANTSTATUS=OK"),
+            nmea("GPZDA,120000.00,24,12,2026,00,00"),
+            nmea("PUBX,00,081350.00,4717.113210,N,00833.915187,E"),
+        ];
+        let mut sentence = 0usize;
+        lines
+            .iter()
+            .map(|(t, port, text)| {
+                if *port != Port::Gnss {
+                    return (*t, *port, text.clone());
+                }
+                let mut out = String::new();
+                for line in text.split_inclusive("\r\n") {
+                    sentence += 1;
+                    match self {
+                        Self::Chatter => {
+                            if sentence % 5 == 0 {
+                                out.push('$');
+                            }
+                            out.push_str(line);
+                            if sentence % 4 == 0 {
+                                out.push_str(&chatter[(sentence / 4) % chatter.len()]);
+                            }
+                        }
+                        Self::BinaryJunk => {
+                            if sentence % 10 == 0 {
+                                out.push_str("\u{b5}b\u{1}\u{7}\u{1c}\0\u{f0}\u{ff}\u{3}\u{9a}");
+                            }
+                            out.push_str(line);
+                        }
+                        Self::Unplug(_) | Self::LatePlug { .. } => out.push_str(line),
+                    }
+                }
+                (*t, *port, out)
+            })
+            .collect()
+    }
+}
+
 /// Both devices, plugged in: unplugged when dropped.
 pub struct Plugged {
     _devices: [Device; 2],
 }
 
 /// Plug both devices in under `dir`, wait until `ready()` (the pipeline has
-/// started), then send `lines` in real time, with `unplug` done on the way;
+/// started), then send `lines` in real time, with `fault` done on the way;
 /// the devices stay plugged in, silent, until the result is dropped.
 pub fn play(
     dir: &Path,
     lines: &[(u64, Port, String)],
-    unplug: Option<Unplug>,
+    fault: Option<DeviceFault>,
     ready: impl Fn() -> bool,
 ) -> anyhow::Result<Plugged> {
     std::fs::create_dir_all(dir)?;
-    let mut devices = [Device::plug(&dir.join("uwb"))?, Device::plug(&dir.join("gnss"))?];
+    let late = match fault {
+        Some(DeviceFault::LatePlug { after_s }) => Some(after_s),
+        _ => None,
+    };
+    let gnss = dir.join("gnss");
+    let mut devices = [Device::plug(&dir.join("uwb"))?, Device::plug(&gnss)?];
+    if late.is_some() {
+        devices[Port::Gnss.index()].unplug();
+    }
     let wait = Instant::now();
     while !ready() {
         anyhow::ensure!(wait.elapsed() < Duration::from_secs(60), "the pipeline did not start within 60 s");
         std::thread::sleep(Duration::from_millis(50));
     }
-    // The reader threads open their ports within a second of starting.
+    if let Some(after_s) = late {
+        std::thread::sleep(Duration::from_secs_f64(after_s));
+        devices[Port::Gnss.index()].replug()?;
+    }
+    let lines = fault.map_or_else(|| lines.to_vec(), |f| f.lines(lines));
+    let unplug = match fault {
+        Some(DeviceFault::Unplug(u)) => Some(u),
+        _ => None,
+    };
+    // The reader threads open their ports within a second of starting (or of the port's arrival).
     std::thread::sleep(Duration::from_millis(1500));
     let t0 = lines.first().map_or(0, |l| l.0);
     let start = Instant::now();
     let mut state = unplug.map(|u| (u, false, false));
-    for (t, port, bytes) in lines {
+    for (t, port, bytes) in &lines {
         let at = Duration::from_nanos(t.saturating_sub(t0));
         if let Some(wait) = at.checked_sub(start.elapsed()) {
             std::thread::sleep(wait);
@@ -205,6 +299,7 @@ pub fn play(
 mod tests {
     use super::*;
     use ingest_service::serial::{PortDecoder, UwbFormat};
+    use std::collections::BTreeMap;
 
     #[test]
     fn the_device_lines_decode_back_to_the_events() {
@@ -252,5 +347,40 @@ mod tests {
             }
             other => panic!("{other:?}"),
         }
+    }
+
+    /// The poses the GNSS lines of `lines` decode to, and what was refused and ignored.
+    fn gnss_decoded(lines: &[(u64, Port, String)]) -> (Vec<Event>, BTreeMap<String, u64>, BTreeMap<String, u64>) {
+        let mut gnss = PortDecoder::nmea();
+        let mut out = Vec::new();
+        for (t, _, bytes) in lines.iter().filter(|l| l.1 == Port::Gnss) {
+            gnss.feed(bytes.as_bytes(), *t, &mut out);
+        }
+        (out, gnss.rejected(), gnss.ignored())
+    }
+
+    #[test]
+    fn chatter_is_ignored_and_junk_refused_with_every_pose_kept() {
+        let events: Vec<Event> = (0..40u64)
+            .map(|k| Event::Pose {
+                t_nanos: (k + 1) * 100_000_000,
+                lat_deg: 48.0 + k as f64 * 1e-6,
+                lon_deg: 11.0,
+                heading_deg: 90.0,
+                sigma_m: None,
+            })
+            .collect();
+        let lines = device_lines(&events);
+        let (clean, refused, _) = gnss_decoded(&lines);
+        assert_eq!((clean.len(), refused.len()), (40, 0), "{refused:?}");
+        let (chatty, refused, ignored) = gnss_decoded(&DeviceFault::Chatter.lines(&lines));
+        assert_eq!(chatty, clean, "the same poses");
+        assert!(refused.is_empty(), "{refused:?}");
+        for kind in ["GSV", "GSA", "TXT", "ZDA", "proprietary"] {
+            assert!(ignored.get(kind).is_some_and(|n| *n > 0), "{kind}: {ignored:?}");
+        }
+        let (junky, refused, _) = gnss_decoded(&DeviceFault::BinaryJunk.lines(&lines));
+        assert_eq!(junky, clean, "the same poses");
+        assert_eq!(refused.get("nmea_junk"), Some(&8), "{refused:?}");
     }
 }
