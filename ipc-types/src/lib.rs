@@ -228,6 +228,11 @@ pub struct AlignedBin {
     /// jumped ahead by more than its empty-run limit): the gap in `index`
     /// they leave is not a loss.
     pub skipped_before: u64,
+    /// The first anchor whose ranges in this bin found no slot free (every
+    /// one held by another), 0 where none did.
+    pub refused_anchor_id: u32,
+    /// Ranges of this bin refused for want of a slot, every anchor's.
+    pub refused_ranges: u32,
 }
 
 /// An aligned bin with its ranges denoised.
@@ -280,6 +285,8 @@ impl Default for AlignedBin {
             pose_sigma_m: 0.0,
             range_tag_m: [[0.0; 2]; MAX_SLOTS],
             skipped_before: 0,
+            refused_anchor_id: 0,
+            refused_ranges: 0,
         }
     }
 }
@@ -509,12 +516,13 @@ mod tests {
         assert_eq!(offset_of!(AlignedBin, pose_sigma_m), 332 + 512);
         assert_eq!(offset_of!(AlignedBin, range_tag_m), 848);
         assert_eq!(offset_of!(AlignedBin, skipped_before), 848 + 1024);
-        assert_eq!(size_of::<AlignedBin>(), 1880);
-        assert_eq!(offset_of!(DenoisedBin, denoised_m), 1880);
-        assert_eq!(offset_of!(DenoisedBin, passthrough), 1880 + 256);
-        assert_eq!(offset_of!(DenoisedBin, has_variance), 2138);
-        assert_eq!(offset_of!(DenoisedBin, log_variance), 2144);
-        assert_eq!(size_of::<DenoisedBin>(), 2400);
+        assert_eq!(offset_of!(AlignedBin, refused_anchor_id), 1880);
+        assert_eq!(size_of::<AlignedBin>(), 1888);
+        assert_eq!(offset_of!(DenoisedBin, denoised_m), 1888);
+        assert_eq!(offset_of!(DenoisedBin, passthrough), 1888 + 256);
+        assert_eq!(offset_of!(DenoisedBin, has_variance), 2146);
+        assert_eq!(offset_of!(DenoisedBin, log_variance), 2152);
+        assert_eq!(size_of::<DenoisedBin>(), 2408);
     }
 
     #[test]

@@ -46,9 +46,12 @@ use ipc_types::{
 };
 use rerun::{
     Color, EntityPath, LineStrips3D, Points3D, Radius, RecordingStream, RecordingStreamBuilder, RecordingStreamError,
-    Scalars, SeriesLines, SeriesPoints, TimeCell, ViewCoordinates,
+    Scalars, SeriesLines, SeriesPoints, TextLog, TimeCell, ViewCoordinates,
 };
 use runtime::rotate::Rotation;
+
+/// Where anchors refused a slot are named (a text log, one line per anchor).
+pub const REFUSED_ANCHORS: &str = "diagnostics/refused_anchors";
 
 /// The parent of every map entity, with the map's view coordinates.
 const WORLD: &str = "world";
@@ -154,12 +157,15 @@ pub struct RecorderCounters {
     pub rrd_rotations: u64,
     /// Closed segments deleted for the size cap.
     pub rrd_segments_deleted: u64,
+    /// Anchors named in the recording as refused a slot (each once).
+    pub refused_anchors: u64,
 }
 
 impl RecorderCounters {
     /// Name and value of each counter, for a service report.
-    pub fn entries(&self) -> [(&'static str, u64); 12] {
+    pub fn entries(&self) -> [(&'static str, u64); 13] {
         [
+            ("refused_anchors_logged", self.refused_anchors),
             ("ranges_logged", self.ranges),
             ("poses_logged", self.poses),
             ("poses_without_frame", self.poses_without_frame),
@@ -308,6 +314,8 @@ pub struct Recorder {
     ellipses: Vec<[[f32; 3]; ELLIPSE_POINTS]>,
     ellipse_colors: Vec<Color>,
     polygon: Vec<[f32; 3]>,
+    /// Anchors already named as refused a slot ([`REFUSED_ANCHORS`]).
+    refused: std::collections::BTreeSet<u32>,
     counters: RecorderCounters,
     /// The `.rrd` file recorded to, if any, and how it rotates.
     file: Option<FileOut>,
@@ -356,6 +364,7 @@ impl Recorder {
             ellipses: Vec::with_capacity(ipc_types::MAX_MAP_CONES),
             ellipse_colors: Vec::with_capacity(ipc_types::MAX_MAP_CONES),
             polygon: Vec::with_capacity(ipc_types::MAX_POLYGON_VERTICES + 1),
+            refused: std::collections::BTreeSet::new(),
             counters: RecorderCounters::default(),
             file: None,
         }
@@ -637,6 +646,17 @@ impl Recorder {
             self.stream
                 .log(entities.raw, &Scalars::single(f64::from(bin.range_m[slot])))
                 .map_err(logged("ranges/raw"))?;
+        }
+        // An anchor that found no slot, named once (at most as many as are tracked).
+        let id = bin.refused_anchor_id;
+        if bin.refused_ranges > 0 && self.refused.len() < MAX_TRACKED_ANCHORS && self.refused.insert(id) {
+            self.counters.refused_anchors += 1;
+            let text = format!(
+                "anchor {id}: no slot free (all {MAX_SLOTS} held by anchors in range); its ranges are refused, not mapped"
+            );
+            self.stream
+                .log(REFUSED_ANCHORS, &TextLog::new(text).with_level(rerun::TextLogLevel::WARN))
+                .map_err(logged(REFUSED_ANCHORS))?;
         }
         Ok(())
     }

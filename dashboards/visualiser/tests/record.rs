@@ -30,8 +30,15 @@ fn a_drive_is_recorded_as_a_valid_rrd_with_every_entity() {
     for k in 0..BINS {
         log_bin(&mut recorder, k);
     }
+    // An anchor that found no slot free is named, once.
+    for k in [BINS, BINS + 1] {
+        let mut full = bin(k);
+        (full.refused_anchor_id, full.refused_ranges) = (4242, 2);
+        recorder.log_bin(&full).unwrap();
+    }
     let counters = recorder.finish().unwrap();
-    assert_eq!((counters.bins, counters.denoised, counters.maps), (BINS, BINS, BINS));
+    assert_eq!(counters.refused_anchors, 1);
+    assert_eq!((counters.bins, counters.denoised, counters.maps), (BINS + 2, BINS, BINS));
     assert_eq!(counters.truths, ANCHORS.len() as u64);
     assert_eq!(counters.poses, BINS);
     // The first pose comes before the first bin, which brings the frame.
@@ -54,6 +61,7 @@ fn a_drive_is_recorded_as_a_valid_rrd_with_every_entity() {
         "ranges/denoised/104",
         "vehicle/heading_deg",
         "map/localised_cones",
+        visualiser::record::REFUSED_ANCHORS,
     ] {
         assert!(printed.contains(entity), "`{entity}` is not in the recording:\n{printed}");
     }
@@ -69,6 +77,7 @@ fn a_drive_is_recorded_as_a_valid_rrd_with_every_entity() {
     let data = rrd(&["print", "-vvv"], &file);
     let world = data.split("Chunk(").find(|chunk| chunk.contains(" - /world - ")).unwrap_or_default();
     assert!(world.contains("ViewCoordinates:xyz") && world.contains("[[3, 5, 1]]"), "`world`:\n{world}");
+    assert!(data.contains("anchor 4242: no slot free"), "the refused anchor is not named");
     let stats = rrd(&["stats"], &file);
     assert!(stats.contains("/world/cones/ellipses") && stats.contains("/world/truth"), "{stats}");
     let _ = std::fs::remove_dir_all(&dir);

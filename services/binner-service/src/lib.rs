@@ -55,6 +55,10 @@ pub fn to_payload(bin: &Bin, frame: &LocalFrame, out: &mut AlignedBin) {
     out.header.t_sensor_nanos = bin.t_close_nanos;
     out.index = bin.index;
     out.skipped_before = bin.skipped_before;
+    if let Some((id, n)) = bin.refused {
+        out.refused_anchor_id = id;
+        out.refused_ranges = u32::try_from(n).unwrap_or(u32::MAX);
+    }
     out.origin = FrameOrigin { lat_deg: frame.origin_lat_deg(), lon_deg: frame.origin_lon_deg() };
     if let Some(pose) = bin.pose {
         out.has_pose = 1;

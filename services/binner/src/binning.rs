@@ -110,6 +110,9 @@ pub struct Bin {
     pub range_tag_m: [Option<[f64; 2]>; MAX_SLOTS],
     /// Empty bins skipped just before this one ([`MAX_EMPTY_RUN_NANOS`]).
     pub skipped_before: u64,
+    /// The anchors whose ranges in this bin found no slot free, first
+    /// first, and how many of the bin's ranges that refused.
+    pub refused: Option<(u32, u64)>,
 }
 
 /// The longest run of empty bins, in sensor time, that a jump of the
@@ -451,6 +454,7 @@ impl Binner {
             owners: [None; MAX_SLOTS],
             range_tag_m: [None; MAX_SLOTS],
             skipped_before: std::mem::take(&mut self.skipped_before),
+            refused: None,
         };
         if self.open.front().is_some_and(|b| b.index == index)
             && let Some(open) = self.open.pop_front()
@@ -467,6 +471,7 @@ impl Binner {
                     }
                     None => {
                         self.counters.ranges_rejected_slots_full += u64::from(reading.n_samples);
+                        bin.refused.get_or_insert((reading.anchor_id, 0)).1 += u64::from(reading.n_samples);
                         if self.refused_anchors.len() < MAX_NAMED_REFUSED
                             || self.refused_anchors.contains_key(&reading.anchor_id)
                         {
@@ -664,6 +669,9 @@ mod tests {
         assert!(bins[0].slots.iter().flatten().all(|r| r.anchor_id != 100 + n));
         assert_eq!(counters.ranges_rejected_slots_full, 1);
         assert_eq!(counters.ranges_binned, u64::from(n));
+        // And in the bin, for the recording.
+        assert_eq!(bins[0].refused, Some((100 + n, 1)));
+        assert!(bins[1..].iter().all(|b| b.refused.is_none()));
         // Named: fed by hand, the binner says which anchor lost its range.
         let mut binner = Binner::new(BinnerConfig { slots: 12, ..BinnerConfig::default() });
         binner.push_pose(pose(0, 0.0, 0.0, 0.0)).expect("pose");
