@@ -728,7 +728,7 @@ pub fn run(args: &FaultsArgs) -> anyhow::Result<Report> {
     plan.retain(|(f, _)| {
         wanted(f)
             || (f == "output" && (wanted("unwritable output") || wanted("full disk") || wanted("disk fills")))
-            || (f == "devices" && ["unplug", "live devices", "chatter", "junk", "late"].into_iter().any(|d| wanted(d)))
+            || (f == "devices" && ["unplug", "live devices", "chatter", "junk", "late"].into_iter().any(&wanted))
     });
 
     let bar = indicatif::ProgressBar::new(plan.len() as u64);

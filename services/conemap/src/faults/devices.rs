@@ -208,16 +208,16 @@ impl DeviceFault {
                     sentence += 1;
                     match self {
                         Self::Chatter => {
-                            if sentence % 5 == 0 {
+                            if sentence.is_multiple_of(5) {
                                 out.push('$');
                             }
                             out.push_str(line);
-                            if sentence % 4 == 0 {
+                            if sentence.is_multiple_of(4) {
                                 out.push_str(&chatter[(sentence / 4) % chatter.len()]);
                             }
                         }
                         Self::BinaryJunk => {
-                            if sentence % 10 == 0 {
+                            if sentence.is_multiple_of(10) {
                                 out.push_str("\u{b5}b\u{1}\u{7}\u{1c}\0\u{f0}\u{ff}\u{3}\u{9a}");
                             }
                             out.push_str(line);
