@@ -151,9 +151,11 @@ pub struct RunArgs {
     /// (robust, scale estimated from the residuals).
     #[arg(long)]
     loss: Option<mapper::Loss>,
-    /// Which ranges fix the cones: best-fit (the default: each cone solved
-    /// from the denoised and from the raw ranges, the fit whose ranges lie
-    /// closer kept; with `--method raw` the two are one), or denoised.
+    /// Which ranges fix the cones: best-fit (each cone solved from the
+    /// denoised and from the raw ranges, the fit whose ranges lie closer
+    /// kept; with `--method raw` the two are one), best-fit-held (best-fit
+    /// that holds a kept raw fit until the denoised one is better by the
+    /// margin), or denoised. Default: the mapper's.
     #[arg(long)]
     ranges: Option<mapper_service::online::Ranges>,
     /// best-fit: the raw ranges' fit is kept where their residual scale is at

@@ -59,8 +59,9 @@ pub struct EvalDrivesArgs {
     /// Mapper losses (comma-separated).
     #[arg(long, default_value = "squared,huber", value_delimiter = ',')]
     losses: Vec<mapper::Loss>,
-    /// Which ranges fix the cones (comma-separated: denoised, best-fit;
-    /// best-fit is run for the methods other than raw).
+    /// Which ranges fix the cones (comma-separated: denoised, best-fit,
+    /// best-fit-held; the best-fit ones are run for the methods other than
+    /// raw, the first of them for the geometry variants).
     #[arg(long, default_value = "denoised,best-fit", value_delimiter = ',')]
     ranges: Vec<Ranges>,
     /// best-fit's margin (default: the mapper's, see `conemap run --best-fit-margin`).
@@ -758,10 +759,9 @@ pub fn run(args: &EvalDrivesArgs) -> anyhow::Result<Vec<Row>> {
         .map(|m| Variant {
             method: m.clone(),
             loss: args.losses[0],
-            ranges: if m == "raw" || !args.ranges.contains(&Ranges::BestFit) {
-                Ranges::Denoised
-            } else {
-                Ranges::BestFit
+            ranges: match args.ranges.iter().find(|r| r.best_fit()) {
+                Some(r) if m != "raw" => *r,
+                _ => Ranges::Denoised,
             },
             height_error_m: None,
             calibrated: false,

@@ -632,7 +632,7 @@ impl Task for MapperTask<'_> {
         metrics.set("cones_retired", c.cones_retired);
         metrics.set("cones_resumed", c.cones_resumed);
         metrics.set("cones_forgotten", c.cones_forgotten);
-        if self.config.ranges == online::Ranges::BestFit {
+        if self.config.ranges.best_fit() {
             metrics.set("raw_fits_chosen", c.raw_fits_chosen);
             metrics.set("denoised_fits_chosen", c.denoised_fits_chosen);
         }

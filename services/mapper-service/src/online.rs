@@ -60,6 +60,20 @@ pub enum Ranges {
     /// only add error to them; ranges with NLOS bursts and outliers fit
     /// worse than the denoiser's, where it removed them.
     BestFit,
+    /// [`Ranges::BestFit`] that holds a cone's last choice: once its raw
+    /// fit is kept, the denoised fit takes over only where the denoised
+    /// ranges lie closer to theirs by the same margin (the raw scale above
+    /// `1 / margin` times the denoised one), so that a ratio wavering near
+    /// the margin (a pass cut short, a few bins more or less) does not
+    /// swap the cone between two fits a metre apart.
+    BestFitHeld,
+}
+
+impl Ranges {
+    /// Whether each cone is solved from the raw ranges too.
+    pub fn best_fit(self) -> bool {
+        matches!(self, Self::BestFit | Self::BestFitHeld)
+    }
 }
 
 impl std::fmt::Display for Ranges {
@@ -67,6 +81,7 @@ impl std::fmt::Display for Ranges {
         f.write_str(match self {
             Self::Denoised => "denoised",
             Self::BestFit => "best-fit",
+            Self::BestFitHeld => "best-fit-held",
         })
     }
 }
@@ -207,6 +222,8 @@ pub struct OnlineMap {
     /// How a new cone solves.
     options: SolverOptions,
     best_fit: bool,
+    /// [`Ranges::BestFitHeld`].
+    hold: bool,
     state: MapState,
     counters: MapCounters,
 }
@@ -229,6 +246,16 @@ fn fresh_cone(options: SolverOptions, best_fit: bool, anchor_id: Option<u32>) ->
         fit: None,
         estimate: ConeEstimate { anchor_id: anchor_id.unwrap_or(0), ..ConeEstimate::default() },
     }
+}
+
+/// Whether best-fit keeps the raw fit, from the robust residual scales of
+/// the raw and the denoised fits (`None`: no fit): the raw one must be at
+/// most `margin` times the denoised one; `held` (a raw fit kept last time,
+/// under [`Ranges::BestFitHeld`]), at most `1 / margin` times, so that only
+/// a denoised fit better by the margin takes over.
+fn keep_raw(raw_scale_m: Option<f64>, denoised_scale_m: Option<f64>, margin: f64, held: bool) -> bool {
+    let limit = if held { margin.max(1.0 / margin) } else { margin };
+    raw_scale_m.is_some_and(|r| denoised_scale_m.is_none_or(|d| r <= limit * d))
 }
 
 /// Push `observation` into `solver`, first letting go of the oldest
@@ -260,7 +287,7 @@ impl OnlineMap {
     /// the denoised fit's. Bins whose denoised ranges are the raw ones
     /// (`passthrough`) are solved once.
     pub fn with_ranges(options: SolverOptions, heights: Heights, ranges: Ranges, margin: f64) -> Self {
-        let best_fit = ranges == Ranges::BestFit;
+        let best_fit = ranges.best_fit();
         let cones = (0..MAX_SLOTS).map(|_| fresh_cone(options, best_fit, None)).collect();
         Self {
             heights,
@@ -270,6 +297,7 @@ impl OnlineMap {
             retired: Vec::with_capacity(MAX_RETIRED),
             options,
             best_fit,
+            hold: ranges == Ranges::BestFitHeld,
             state: MapState::default(),
             counters: MapCounters::default(),
         }
@@ -421,7 +449,8 @@ impl OnlineMap {
                     let scale = |o: &AnchorOutcome, a: &mut OnlineAnchor| o.fit().and(a.residual_scale_m());
                     let (raw_scale_m, denoised_scale_m) = (scale(&raw_outcome, raw), scale(&outcome, &mut cone.solver));
                     let (raw_position_m, denoised_position_m) = (raw_outcome.position_m(), outcome.position_m());
-                    let raw_kept = raw_scale_m.is_some_and(|r| denoised_scale_m.is_none_or(|d| r <= self.margin * d));
+                    let held = self.hold && cone.fit.is_some_and(|f| f.raw_kept);
+                    let raw_kept = keep_raw(raw_scale_m, denoised_scale_m, self.margin, held);
                     if raw_kept {
                         outcome = raw_outcome;
                         self.counters.raw_fits_chosen += 1;
@@ -629,6 +658,19 @@ mod tests {
             let (weighted, alike) = (worst(true, variance), worst(false, variance));
             assert!(weighted < 0.3 * alike, "variance {variance}: weighted {weighted} m, alike {alike} m");
         }
+    }
+
+    #[test]
+    fn a_held_raw_fit_gives_way_only_to_a_denoised_fit_better_by_the_margin() {
+        let keep = |r: f64, d: f64, held| keep_raw(Some(r), Some(d), 0.9, held);
+        // Taken when 10 % closer to its ranges, as best-fit does.
+        assert!(keep(0.35, 0.40, false) && !keep(0.38, 0.40, false));
+        // Held: kept while the denoised fit is not 10 % better (the GNSS-unplug drive's
+        // last bins: 0.367 against 0.378 m), given up when it is.
+        assert!(keep(0.367, 0.378, true) && keep(0.44, 0.40, true) && !keep(0.45, 0.40, true));
+        assert!(!keep_raw(None, Some(0.4), 0.9, true) && keep_raw(Some(0.4), None, 0.9, false));
+        // A margin above 1 (a raw fit kept though somewhat worse) holds as it is.
+        assert!(keep_raw(Some(1.05), Some(1.0), 1.1, true) && !keep_raw(Some(1.15), Some(1.0), 1.1, true));
     }
 
     #[test]
