@@ -350,3 +350,40 @@ fn a_killed_visualiser_is_restarted_and_the_gap_in_the_recording_is_said() {
         summary["incomplete"].as_array().unwrap().iter().filter_map(|v| v.as_str()).collect::<Vec<_>>().join("\n");
     assert!(said.contains("are not in the recording") && said.contains("sensor time"), "{said}");
 }
+
+/// A drive whose GNSS unit was unplugged for 2.94 s (data/drives/README.md):
+/// cone 8913 lost its close pass, and its raw and denoised fits lie a metre
+/// apart. Best-fit kept the raw fit for 70 bins, then, its residual scale a
+/// hair less than 10 % better in the last 18 bins, swapped to the denoised
+/// one; best-fit-held keeps the fit it had until the other is better by the
+/// margin.
+#[test]
+fn a_held_best_fit_keeps_a_cone_on_its_fit_after_a_gnss_outage() {
+    let log = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("data/drives/gnss-unplug.events.log");
+    let cone = |ranges: &str| {
+        let dir = out_dir(&format!("unplug-{ranges}"));
+        let mut cmd = conemap();
+        cmd.arg("run")
+            .arg("--replay")
+            .arg(&log)
+            .args(["--speed", "20", "--no-visualiser", "--ranges", ranges])
+            .args(["--instance", &instance(&format!("unplug-{ranges}")), "--out"])
+            .arg(&dir);
+        assert_ok(&run_with_watchdog(cmd, Duration::from_secs(180)), &dir);
+        let map = json(&dir.join("map.json"));
+        let fit = map["fits"].as_array().unwrap().iter().find(|f| f["anchor_id"] == 8913).unwrap().clone();
+        let at =
+            map["cones"].as_array().unwrap().iter().find(|c| c["anchor_id"] == 8913).unwrap()["position_m"].clone();
+        let xy = |v: &serde_json::Value| [v[0].as_f64().unwrap(), v[1].as_f64().unwrap()];
+        (fit["raw_kept"].as_bool().unwrap(), xy(&at), xy(&fit["raw_position_m"]), xy(&fit["denoised_position_m"]))
+    };
+    let dist = |a: [f64; 2], b: [f64; 2]| (a[0] - b[0]).hypot(a[1] - b[1]);
+    let (raw_kept, at, raw, denoised) = cone("best-fit");
+    assert!(
+        !raw_kept && at == denoised && dist(raw, denoised) > 0.8,
+        "best-fit: {at:?}, raw {raw:?}, denoised {denoised:?}"
+    );
+    let (held_raw_kept, held_at, held_raw, _) = cone("best-fit-held");
+    assert!(held_raw_kept && held_at == held_raw, "best-fit-held: {held_at:?}");
+    assert!(dist(held_at, raw) < 0.05, "held on the raw fit: {held_at:?} against {raw:?}");
+}

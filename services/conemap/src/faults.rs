@@ -884,12 +884,16 @@ pub fn render(args: &FaultsArgs, report: &Report) -> String {
         let mut counted: BTreeMap<String, usize> = BTreeMap::new();
         for t in ts.iter() {
             for line in &t.incomplete {
-                // "service: N what" -> "service: what" tallied over the runs.
-                let key = line.split_once(": ").map_or(line.clone(), |(svc, rest)| {
-                    let what = rest.split_once(' ').map_or(rest, |(_, w)| w);
-                    let what = what.split(" (").next().unwrap_or(what);
-                    format!("{svc}: {what}")
-                });
+                // "service: 12 what (details)" -> "service: N what", tallied over the runs.
+                let head = line.split(" (").next().unwrap_or(line);
+                let mut key = String::with_capacity(head.len());
+                for c in head.chars() {
+                    if !c.is_ascii_digit() {
+                        key.push(c);
+                    } else if !key.ends_with('N') {
+                        key.push('N');
+                    }
+                }
                 *counted.entry(key).or_default() += 1;
             }
         }
