@@ -803,6 +803,9 @@ fn command_line(args: &FaultsArgs) -> String {
     if let Some(only) = &args.only {
         let _ = write!(s, " --only '{only}'");
     }
+    if args.resume {
+        s.push_str(" --resume");
+    }
     s
 }
 
