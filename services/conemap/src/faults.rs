@@ -389,7 +389,14 @@ fn device_trial(
     // The devices stay plugged in until the run has ended (on its idle timeout).
     let _plugged = devices::play(&dev, &lines, done, || pid_of(&out, "ingest", Duration::from_millis(1)).is_some())?;
     let action = done.map_or_else(|| "the drive from the devices, in real time".to_string(), |d| d.describe());
-    finish(args, run, reference, fault, index, action)
+    // Only an unplug is judged against the reference's map; what loses
+    // nothing is judged by its exit and counts, its shift shown.
+    let judged = reference.filter(|_| matches!(done, Some(devices::DeviceFault::Unplug(_))));
+    let mut trial = finish(args, run, judged, fault, index, action)?;
+    if judged.is_none() {
+        trial.max_cone_shift_m = reference.zip(read_map(&out)).and_then(|(r, m)| max_shift(r, &m));
+    }
+    Ok(trial)
 }
 
 fn device_dir(args: &FaultsArgs, fault: &str, index: usize) -> PathBuf {
@@ -831,7 +838,9 @@ pub fn render(args: &FaultsArgs, report: &Report) -> String {
          Input faults change the drive, so their map is not expected to match: the shift is shown, not judged. \
          The device faults send the same drive as a DWM1001 (`lec`) and an RTK/INS unit (NMEA) would, in real time, over real \
          pseudo-terminals behind stable links (as `/dev/serial/by-id/...`); they are compared with that drive from the devices \
-         without the fault (its own reference: the host stamps live data as it arrives).\n",
+         without the fault (its own reference: the host stamps live data as it arrives, so no two such runs are the same to the bit, \
+         and a cone a drive barely fixes can move decimetres between them). The device faults that lose nothing (chatter, a late plug) \
+         are judged by their exit and counts like the input faults: their shift is shown, not judged.\n",
         args.seed,
         args.duration_s,
         args.speed,
