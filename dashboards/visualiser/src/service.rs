@@ -139,9 +139,10 @@ struct VisualiserTask {
 /// How often the progress file is written (after a flush of the recording).
 const PROGRESS_EVERY: Duration = Duration::from_secs(1);
 
-/// How long a flush before a progress write may take; one that takes
-/// longer leaves the progress where it was.
-const PROGRESS_FLUSH_TIMEOUT: Duration = Duration::from_millis(500);
+/// How long a flush before a progress write may take (a slow viewer
+/// among the sinks must not hold the drain up); one that takes longer
+/// leaves the progress where it was, which only overstates a gap.
+const PROGRESS_FLUSH_TIMEOUT: Duration = Duration::from_millis(200);
 
 impl VisualiserTask {
     /// Flush the recording and write what it holds, at most every
