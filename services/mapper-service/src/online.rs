@@ -41,6 +41,11 @@ pub struct FitChoice {
     pub raw_position_m: Option<[f64; 2]>,
     /// The denoised ranges' fit.
     pub denoised_position_m: Option<[f64; 2]>,
+    /// How much worse the kept fit's mirror image across the tag path fits
+    /// its ranges, in units of their noise ([`OnlineAnchor::mirror_delta_chi2`]):
+    /// near 0, a single straight pass that cannot tell the two sides apart.
+    #[serde(default)]
+    pub mirror_delta_chi2: Option<f64>,
 }
 
 /// Which ranges fix a cone (the live mapper's default: [`Ranges::BestFit`],
@@ -364,7 +369,17 @@ impl OnlineMap {
 
     /// Under [`Ranges::BestFit`], each current cone's last choice.
     pub fn fit_choices(&self) -> Vec<FitChoice> {
-        self.cones.iter().filter(|c| c.anchor_id.is_some()).filter_map(|c| c.fit).collect()
+        // The mirror test of the kept fit, worked out only here (two passes
+        // over a cone's observations): for the map file, not every bin.
+        let kept_mirror = |c: &Cone, f: &FitChoice| match (&c.raw, f.raw_kept) {
+            (Some(raw), true) => raw.mirror_delta_chi2(),
+            _ => c.solver.mirror_delta_chi2(),
+        };
+        self.cones
+            .iter()
+            .filter(|c| c.anchor_id.is_some())
+            .filter_map(|c| c.fit.map(|f| FitChoice { mirror_delta_chi2: kept_mirror(c, &f), ..f }))
+            .collect()
     }
 
     /// Take one denoised bin. Each range weighs by the inverse of the
@@ -464,6 +479,7 @@ impl OnlineMap {
                         raw_kept,
                         raw_position_m,
                         denoised_position_m,
+                        mirror_delta_chi2: None,
                     });
                 } else {
                     self.counters.refused += 1;

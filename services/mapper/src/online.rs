@@ -134,6 +134,27 @@ impl OnlineAnchor {
         self.scratch.residual_scale(&self.observations, at)
     }
 
+    /// How much worse the last estimate's mirror image across the tag path
+    /// fits the stored ranges, in units of their own noise: the rise in
+    /// weighted squared cost from the estimate to its mirror, over the
+    /// estimate's cost per degree of freedom (a chi-square difference).
+    /// Near 0 the ranges cannot tell the two sides of a straight pass
+    /// apart; a bend in the path or a second pass makes it large. `None`
+    /// before a first update or with too few observations; infinite for
+    /// ranges the estimate fits exactly.
+    pub fn mirror_delta_chi2(&self) -> Option<f64> {
+        let at = self.warm_start_m?;
+        let n = self.weighted_observations;
+        if n < 3 {
+            return None;
+        }
+        let mirror = init::mirror_across_path(&self.observations, at)?;
+        let fit = solver::cost(&self.observations, at);
+        let rise = solver::cost(&self.observations, mirror) - fit;
+        let per_dof = fit / (n - 2) as f64;
+        Some(if per_dof > 0.0 { rise / per_dof } else { f64::INFINITY })
+    }
+
     /// Forgets all observations and the estimate (a new anchor took the
     /// slot), keeping the storage.
     pub fn reset(&mut self) {
@@ -252,6 +273,32 @@ mod tests {
         }
         assert_eq!(online.observations.as_ptr(), before);
         assert_eq!(online.capacity(), 100);
+    }
+
+    #[test]
+    fn a_straight_pass_cannot_tell_a_cone_from_its_mirror_and_a_bend_can() {
+        let noisy = |obs: &mut Vec<RangeObservation>| {
+            for (t, o) in obs.iter_mut().enumerate() {
+                o.range_m += 0.05 * (1.7 * t as f64).sin();
+            }
+        };
+        let truth = [5.0, 12.0];
+        let mut curved = pass(truth, 250);
+        noisy(&mut curved);
+        let (bent, _) = one_bin_at_a_time(&curved, SolverOptions::default());
+        let bent = bent.mirror_delta_chi2().unwrap();
+        let mut straight: Vec<RangeObservation> = (0..250)
+            .map(|t| {
+                let tag_m = [-40.0 + 0.32 * t as f64, 0.0];
+                let range_m = (tag_m[0] - truth[0]).hypot(tag_m[1] - truth[1]);
+                RangeObservation { tag_m, range_m, height_m: 0.0, weight: 1.0 }
+            })
+            .collect();
+        noisy(&mut straight);
+        let (line, _) = one_bin_at_a_time(&straight, SolverOptions::default());
+        let line = line.mirror_delta_chi2().unwrap();
+        assert!(bent > 1000.0 && line.abs() < 1.0, "bent {bent}, straight {line}");
+        assert_eq!(OnlineAnchor::with_capacity(4, SolverOptions::default()).mirror_delta_chi2(), None);
     }
 
     #[test]
