@@ -216,10 +216,10 @@ fn parse_fields(parts: &[&str]) -> Result<Event, String> {
                 return Err(format!("expected 5 or 6 fields, found {}", parts.len()));
             }
             let sigma_m = match parts.len() {
-                6 => Some(field::<f64>(parts, 5, "sigma_m")?)
-                    .filter(|s| s.is_finite() && *s > 0.0)
-                    .map(Some)
-                    .ok_or_else(|| "field 5 (sigma_m) must be a finite positive number of metres".to_string())?,
+                6 => match field::<f64>(parts, 5, "sigma_m")? {
+                    s if s.is_finite() && s > 0.0 => Some(s),
+                    _ => return Err("field 5 (sigma_m) must be a finite positive number of metres".to_string()),
+                },
                 _ => None,
             };
             Ok(Event::Pose {

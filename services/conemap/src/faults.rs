@@ -198,6 +198,22 @@ fn pid_of(out: &Path, service: &str, within: Duration) -> Option<i32> {
     None
 }
 
+/// The process id of `service` `at_s` into a trial's drive: looked up once
+/// the launcher has written it (the services start after, the drive from
+/// then), waited out, and looked up again (a restart may have changed it).
+fn pid_at(out: &Path, service: &str, at_s: f64) -> Option<i32> {
+    let pid = pid_of(out, service, Duration::from_secs(30));
+    std::thread::sleep(Duration::from_secs_f64(at_s));
+    pid_of(out, service, Duration::from_secs(1)).or(pid)
+}
+
+/// SIGSTOP `pid`, and SIGCONT it `pause_s` later.
+fn pause(pid: i32, pause_s: f64) {
+    send(pid, rustix::process::Signal::STOP);
+    std::thread::sleep(Duration::from_secs_f64(pause_s));
+    send(pid, rustix::process::Signal::CONT);
+}
+
 fn send(pid: i32, signal: rustix::process::Signal) {
     if let Some(pid) = rustix::process::Pid::from_raw(pid) {
         let _ = rustix::process::kill_process(pid, signal);
@@ -313,17 +329,12 @@ fn signal_trial(
     let run = args.start(&format!("{}{service}{index}", if stop { "s" } else { "k" }), &args.drive_args(), &out)?;
     // Any moment of the drive, from just after start-up to just before its end.
     let at_s = 0.2 + rng.random::<f64>() * (args.drive_wall_s() - 0.4).max(0.1);
-    let pid = pid_of(&out, service, Duration::from_secs(30));
-    // The services start after pids.json is first written; the drive from then.
-    std::thread::sleep(Duration::from_secs_f64(at_s));
-    let pid = pid_of(&out, service, Duration::from_secs(1)).or(pid);
+    let pid = pid_at(&out, service, at_s);
     let action = match pid {
         None => format!("no {service} pid found"),
         Some(pid) if stop => {
             let pause_s = 0.2 + rng.random::<f64>() * 1.8;
-            send(pid, rustix::process::Signal::STOP);
-            std::thread::sleep(Duration::from_secs_f64(pause_s));
-            send(pid, rustix::process::Signal::CONT);
+            pause(pid, pause_s);
             format!("SIGSTOP at {at_s:.2} s, SIGCONT {pause_s:.2} s later")
         }
         Some(pid) => {
@@ -350,17 +361,12 @@ fn across_the_end_trial(
 ) -> anyhow::Result<Trial> {
     let out = args.work.join(ACROSS_THE_END.replace(' ', "-")).join(index.to_string());
     let run = args.start(&format!("end{index}"), &args.drive_args(), &out)?;
-    let pid = pid_of(&out, "visualiser", Duration::from_secs(30));
     let at_s = (args.drive_wall_s() - rng.random::<f64>()).max(0.2);
-    std::thread::sleep(Duration::from_secs_f64(at_s));
-    let pid = pid_of(&out, "visualiser", Duration::from_secs(1)).or(pid);
-    let action = match pid {
+    let action = match pid_at(&out, "visualiser", at_s) {
         None => "no visualiser pid found".to_string(),
         Some(pid) => {
             let pause_s = 2.0 + rng.random::<f64>() * 2.0;
-            send(pid, rustix::process::Signal::STOP);
-            std::thread::sleep(Duration::from_secs_f64(pause_s));
-            send(pid, rustix::process::Signal::CONT);
+            pause(pid, pause_s);
             format!("SIGSTOP at {at_s:.2} s of a {:.2} s drive, SIGCONT {pause_s:.2} s later", args.drive_wall_s())
         }
     };
@@ -899,12 +905,15 @@ pub fn render(args: &FaultsArgs, report: &Report) -> String {
                 // "service: 12 what (details)" -> "service: N what", tallied over the runs.
                 let head = line.split(" (").next().unwrap_or(line);
                 let mut key = String::with_capacity(head.len());
+                let mut in_number = false;
                 for c in head.chars() {
-                    if !c.is_ascii_digit() {
+                    let digit = c.is_ascii_digit();
+                    if !digit {
                         key.push(c);
-                    } else if !key.ends_with('N') {
+                    } else if !in_number {
                         key.push('N');
                     }
+                    in_number = digit;
                 }
                 *counted.entry(key).or_default() += 1;
             }
