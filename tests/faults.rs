@@ -25,7 +25,8 @@ fn record_field_drive(dir: &std::path::Path, seconds: &str, name: &str) -> Strin
 #[test]
 fn stages_stopped_and_continued_mid_run_lose_nothing() {
     let dir = out_dir("stop-continue");
-    let run = ["--sim", "field", "--duration-s", "30", "--speed", "2", "--no-visualiser"];
+    // Past the cones and back (a single straight pass holds its cones back).
+    let run = ["--sim", "field", "--duration-s", "40", "--speed", "2", "--no-visualiser"];
     let child = start_run(&run, "stop-continue", &dir);
     let pids = json(&dir.join("pids.json"));
     // Every stage, twice: SIGSTOP, a pause, SIGCONT (which interrupts the
@@ -46,8 +47,8 @@ fn stages_stopped_and_continued_mid_run_lose_nothing() {
         assert_eq!(s["exit"], "finished", "no stage took the continue for a stop: {s}");
         assert_eq!(s["dropped"], 0, "{s}");
     }
-    // 30 s of driving: 300 bins, the whole drive mapped.
-    assert!(summary["bins"].as_u64().unwrap() >= 299, "{summary}");
+    // 40 s of driving: 400 bins, the whole drive mapped.
+    assert!(summary["bins"].as_u64().unwrap() >= 399, "{summary}");
     let localised = summary["cones"].as_array().unwrap().iter().filter(|c| c["status"] == "localised").count();
     assert_eq!(localised, 4, "{summary}");
 }
@@ -198,7 +199,7 @@ fn a_stalled_visualiser_never_holds_the_pipeline_up_and_what_it_missed_is_named(
     let dir = out_dir("visualiser-stall");
     // 120 s of driving at 10x: the visualiser's buffers (512 bins, 4096
     // ranges) fill in about 5 s of its 7 s stop.
-    let run = ["--sim", "field", "--duration-s", "120", "--speed", "10"];
+    let run = ["--sim", "field", "--duration-s", "120", "--speed", "10", "--recording", "observer"];
     let child = start_run(&run, "visualiser-stall", &dir);
     let pids = json(&dir.join("pids.json"));
     let visualiser = pids["visualiser"].as_u64().unwrap();
@@ -245,10 +246,11 @@ fn a_stalled_visualiser_never_holds_the_pipeline_up_and_what_it_missed_is_named(
     assert!(dir.join("run.rrd").is_file());
 }
 
-/// `conemap faults` with `args` on a 20 s drive at 8x into `dir`: its JSON report.
+/// `conemap faults` with `args` on a 40 s drive at 8x (past the cones and back: a single
+/// straight pass holds its cones back) into `dir`: its JSON report.
 fn fault_table(dir: &std::path::Path, args: &[&str]) -> serde_json::Value {
     let mut cmd = conemap();
-    cmd.arg("faults").args(args).args(["--duration-s", "20", "--speed", "8", "--work"]);
+    cmd.arg("faults").args(args).args(["--duration-s", "40", "--speed", "8", "--work"]);
     cmd.arg(dir.join("work")).arg("--report").arg(dir.join("reliability.md"));
     let out = run_with_watchdog(cmd, Duration::from_secs(600));
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
@@ -298,7 +300,7 @@ fn a_visualiser_stopped_across_the_end_of_the_drive_neither_hangs_the_run_nor_le
     // of stream were discarded for it; before, the run hung for minutes and
     // then said "complete".
     let dir = out_dir("visualiser-stop-end");
-    let run = ["--sim", "field", "--duration-s", "120", "--speed", "10"];
+    let run = ["--sim", "field", "--duration-s", "120", "--speed", "10", "--recording", "observer"];
     let started = std::time::Instant::now();
     let child = start_run(&run, "visualiser-stop-end", &dir);
     let visualiser = json(&dir.join("pids.json"))["visualiser"].as_u64().unwrap();
@@ -331,7 +333,7 @@ fn a_visualiser_stopped_across_the_end_of_the_drive_neither_hangs_the_run_nor_le
 #[test]
 fn a_killed_visualiser_is_restarted_and_the_gap_in_the_recording_is_said() {
     let dir = out_dir("visualiser-kill");
-    let run = ["--sim", "field", "--duration-s", "60", "--speed", "10"];
+    let run = ["--sim", "field", "--duration-s", "60", "--speed", "10", "--recording", "observer"];
     let child = start_run(&run, "visualiser-kill", &dir);
     let visualiser = json(&dir.join("pids.json"))["visualiser"].as_u64().unwrap();
     std::thread::sleep(Duration::from_secs(2));
@@ -386,4 +388,47 @@ fn a_held_best_fit_keeps_a_cone_on_its_fit_after_a_gnss_outage() {
     let (held_raw_kept, held_at, held_raw, _) = cone("best-fit-held");
     assert!(held_raw_kept && held_at == held_raw, "best-fit-held: {held_at:?}");
     assert!(dist(held_at, raw) < 0.05, "held on the raw fit: {held_at:?} against {raw:?}");
+}
+
+/// The audit's mirror flip: a single straight pass (20 s of the field drive)
+/// cannot tell which side of the road a cone is on, and ungated the mapper
+/// published two of its four cones 9-19 m off, in the mirror image of the
+/// truth across the path (a GNSS outage then moved one to the other side).
+/// Gated, every such fit is held back (`side_unknown`), out of the feed and
+/// the polygon; once the drive turns back past the cones (40 s) every cone
+/// is published, on its own side.
+#[test]
+fn a_single_straight_pass_holds_its_cones_back_instead_of_guessing_a_side() {
+    let dir = out_dir("side-gate");
+    let drive = |name: &str, seconds: &str, gate: &[&str]| {
+        let out = dir.join(name);
+        let mut cmd = conemap();
+        cmd.args(["run", "--sim", "field", "--duration-s", seconds, "--speed", "0", "--no-visualiser"])
+            .args(gate)
+            .args(["--instance", &instance(&format!("side-{name}")), "--out"])
+            .arg(&out);
+        assert_ok(&run_with_watchdog(cmd, Duration::from_secs(180)), &out);
+        let summary = json(&out.join("summary.json"));
+        let feed = json(&out.join("wzdx.geojson"));
+        let map = json(&out.join("map.json"));
+        let cones: Vec<(String, f64)> = summary["cones"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|c| (c["status"].as_str().unwrap().to_string(), c["error_m"].as_f64().unwrap()))
+            .collect();
+        (cones, feed["features"].as_array().unwrap().len(), map["polygon_m"].as_array().unwrap().len())
+    };
+    let (ungated, ungated_feed, _) = drive("ungated", "20", &["--side-min-chi2", "0"]);
+    assert!(ungated.iter().all(|(s, _)| s == "localised"), "{ungated:?}");
+    assert!(ungated.iter().any(|(_, e)| *e > 5.0), "the single pass put no cone on the wrong side: {ungated:?}");
+    assert_eq!(ungated_feed, 4);
+    let (gated, feed, polygon) = drive("gated", "20", &[]);
+    assert_eq!(gated.len(), 4, "{gated:?}");
+    assert!(gated.iter().all(|(s, _)| s == "side_unknown"), "{gated:?}");
+    assert_eq!((feed, polygon), (0, 0), "held-back cones are published nowhere");
+    let (both_ways, feed, polygon) = drive("both-ways", "40", &[]);
+    assert!(both_ways.iter().all(|(s, e)| s == "localised" && *e < 1.0), "{both_ways:?}");
+    assert_eq!((feed, polygon), (4, 4));
+    std::fs::remove_dir_all(&dir).unwrap();
 }

@@ -17,8 +17,56 @@ fn run_sim(name: &str, extra: &[&str]) -> std::path::PathBuf {
         .arg(&dir)
         .args(extra);
     let out = run_with_watchdog(cmd, Duration::from_secs(600));
-    assert_ok_but_for_the_recording(&out, &dir);
+    assert_ok(&out, &dir);
     dir
+}
+
+/// Faster than real time the recording is a stage the pipeline waits for:
+/// ten minutes of driving as fast as the pipeline goes, every message
+/// recorded (status complete, a `.rrd` the rerun CLI accepts), and a replay
+/// of the drive's own log, as fast, gives the same map bytes.
+#[test]
+fn a_drive_mapped_as_fast_as_it_goes_is_recorded_whole() {
+    let dir = out_dir("lossless");
+    let run = |name: &str, source: &[&str]| {
+        let out = dir.join(name);
+        let mut cmd = conemap();
+        cmd.arg("run").args(source).args([
+            "--speed",
+            "0",
+            "--instance",
+            &instance(&format!("lossless-{name}")),
+            "--out",
+        ]);
+        cmd.arg(&out);
+        let done = run_with_watchdog(cmd, Duration::from_secs(600));
+        assert_ok(&done, &out);
+        let summary = json(&out.join("summary.json"));
+        assert_eq!((summary["status"].as_str(), summary["recording"].as_str()), (Some("complete"), Some("lossless")));
+        let stdout = String::from_utf8_lossy(&done.stdout);
+        assert!(stdout.contains("recording: lossless"), "{stdout}");
+        let verify = std::process::Command::new(rerun_cli())
+            .args(["rrd", "verify", "--check-footers", "false"])
+            .arg(out.join("run.rrd"))
+            .output()
+            .unwrap();
+        assert!(verify.status.success(), "rerun rrd verify: {}", String::from_utf8_lossy(&verify.stderr));
+        out
+    };
+    let first = run("sim", &["--sim", "field", "--duration-s", "600"]);
+    let log = first.join("events.log").to_string_lossy().into_owned();
+    let again = run("replay", &["--replay", &log]);
+    let map = |d: &std::path::Path| std::fs::read(d.join("map.json")).unwrap();
+    assert!(map(&first) == map(&again), "the replay's map differs");
+    // At real time the recording never holds the pipeline up: an observer.
+    let mut cmd = conemap();
+    let out = dir.join("real-time");
+    cmd.args(["run", "--sim", "field", "--duration-s", "2", "--speed", "1", "--instance", &instance("lossless-rt")])
+        .arg("--out")
+        .arg(&out);
+    assert_ok(&run_with_watchdog(cmd, Duration::from_secs(120)), &out);
+    assert_eq!(json(&out.join("summary.json"))["recording"], "observer");
+    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 #[test]

@@ -385,6 +385,19 @@ pub mod cone_status {
     pub const LOCALISED: u8 = 1;
     /// The last solve failed; the previous fix, if any, is kept.
     pub const FAILED: u8 = 2;
+    /// A fit, held back: its mirror image across the tag path fits the
+    /// ranges about as well (a single straight pass cannot tell the two
+    /// sides of the road apart), so which side the cone is on is not known
+    /// yet. Its position is the fit the mapper would publish; feeds, the
+    /// work-zone polygon and the fleet leave it out until a bend in the
+    /// path or another pass settles the side.
+    pub const SIDE_UNKNOWN: u8 = 3;
+
+    /// Whether a cone in this state is published where it is (a fix, or a
+    /// failed update's last fix).
+    pub const fn published(status: u8) -> bool {
+        matches!(status, LOCALISED | FAILED)
+    }
 }
 
 /// The map after a bin: every cone seen so far and the work-zone polygon.

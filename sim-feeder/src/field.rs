@@ -29,7 +29,7 @@ use formats::eventlog::Event;
 use formats::range::{planar_m, planar_range, slant_m};
 use formats::rng_for;
 
-mod stream;
+pub(crate) mod stream;
 pub use stream::{FieldStream, stream};
 
 const NANOS_PER_S: f64 = 1e9;
@@ -140,6 +140,18 @@ fn field_scene(preset: &FieldPreset) -> Scene {
 }
 
 /// A drive's header records: the frame's origin, then each true anchor.
+/// The times of the timed events (poses, ranges) of `events`, in order.
+#[cfg(test)]
+pub(crate) fn event_times(events: &[Event]) -> Vec<u64> {
+    events
+        .iter()
+        .filter_map(|e| match e {
+            Event::Pose { t_nanos, .. } | Event::Range { t_nanos, .. } => Some(*t_nanos),
+            _ => None,
+        })
+        .collect()
+}
+
 fn header(scene: &Scene) -> Vec<Event> {
     let frame = scene.frame;
     let mut header = vec![Event::Origin { lat_deg: frame.origin_lat_deg(), lon_deg: frame.origin_lon_deg() }];
@@ -188,15 +200,8 @@ pub(crate) fn emit(
     let fixes = (duration_s * p.rate_hz).floor() as u64;
     for k in 0..fixes {
         let t_nanos = (k as f64 * NANOS_PER_S / p.rate_hz).round() as u64;
-        let (antenna, heading) = antenna_at(t_nanos as f64 / NANOS_PER_S);
-        let noisy = [
-            antenna[0] + p.position_sd_m * rng.sample::<f64, _>(StandardNormal),
-            antenna[1] + p.position_sd_m * rng.sample::<f64, _>(StandardNormal),
-        ];
-        let heading_deg =
-            (heading.to_degrees() + p.heading_sd_deg * rng.sample::<f64, _>(StandardNormal)).rem_euclid(360.0);
-        let [lat_deg, lon_deg] = frame.to_geodetic(noisy);
-        timed.push((t_nanos, 0, 0, Event::Pose { t_nanos, lat_deg, lon_deg, heading_deg, sigma_m: None }));
+        let ((..), pose) = stream::noisy_fix(p, &frame, t_nanos, antenna_at(t_nanos as f64 / NANOS_PER_S), rng);
+        timed.push((t_nanos, 0, 0, pose));
     }
 
     let radio = &scene.radio;
@@ -208,24 +213,15 @@ pub(crate) fn emit(
         if let Some(&(bias_m, scale)) = scene.radios.get(i) {
             noise.add_radio_error(bias_m, scale);
         }
-        let period_s = 1.0 / (radio.rate_hz * (1.0 + radio.rate_spread * rng.random_range(-1.0..=1.0)));
-        let phase_s = rng.random_range(0.0..period_s);
-        let mut last_s: Option<f64> = None;
-        for j in 0.. {
-            let nominal_s = phase_s + j as f64 * period_s;
-            if nominal_s >= duration_s {
-                break;
-            }
-            let jitter_s = radio.jitter_sd_s * rng.sample::<f64, _>(StandardNormal);
-            // Jitter never reorders one anchor's events or crosses the drive's ends.
-            let t_s = (nominal_s + jitter_s).clamp(last_s.map_or(0.0, |l| l + 1e-6), duration_s - 1e-6);
+        let mut clock = stream::RangeClock::draw(radio, &mut rng);
+        // Jitter never reorders one anchor's events or crosses the drive's ends.
+        while let Some(t_s) = clock.tick(radio.jitter_sd_s, duration_s, &mut rng) {
             let (tag, heading) = tag_at(t_s);
             let horizontal = planar_m(tag, *anchor);
             if horizontal > radio.max_range_m {
                 continue;
             }
-            let dt_s = last_s.map_or(period_s, |l| t_s - l);
-            last_s = Some(t_s);
+            let dt_s = clock.ranged(t_s);
             let slant = slant_m(horizontal, *dz);
             let view = in_view(heading, bearing_rad(tag, *anchor), noise_model.fov.half_angle_deg);
             let draw = noise.step(noise_model, &mut rng, dt_s, slant, view);
@@ -442,13 +438,7 @@ mod tests {
     fn events_are_time_ordered_and_ranges_are_slant_ranges() {
         let preset = field();
         let events = simulate(&preset, 4, 30.0);
-        let times: Vec<u64> = events
-            .iter()
-            .filter_map(|e| match e {
-                Event::Pose { t_nanos, .. } | Event::Range { t_nanos, .. } => Some(*t_nanos),
-                _ => None,
-            })
-            .collect();
+        let times = event_times(&events);
         assert!(times.windows(2).all(|w| w[0] <= w[1]));
         let ranges = events.iter().filter(|e| matches!(e, Event::Range { .. })).count();
         // The site is within radio range for roughly a third of each lap.

@@ -22,6 +22,7 @@ pub mod preset;
 pub mod radio;
 pub mod regime;
 pub mod report;
+pub mod route;
 pub mod sites;
 pub mod stats;
 

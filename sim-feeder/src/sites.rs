@@ -235,6 +235,10 @@ pub struct SiteDrive {
     scene: Scene,
     #[serde(skip)]
     path: Vec<([f64; 2], f64)>,
+    /// The cones in the site's own frame (x along its road, y away from
+    /// the vehicle's passes), in the order of `cones`.
+    #[serde(skip)]
+    layout_m: Vec<[f64; 2]>,
 }
 
 fn uniform(rng: &mut ChaCha8Rng, lo: f64, hi: f64) -> f64 {
@@ -483,6 +487,7 @@ fn draw_with(layout_id: u64, base: &FieldPreset, long: Option<LongTaper>) -> Sit
         duration_s,
         scene,
         path,
+        layout_m: site,
     }
 }
 
@@ -539,6 +544,17 @@ fn drive_path(start: [f64; 2], waypoints: &[Waypoint], rng: &mut ChaCha8Rng) -> 
 }
 
 impl SiteDrive {
+    /// The cones in the site's own frame: x along its road, y away from the
+    /// vehicle's passes (which run at y from -6 to 0), in the order of `cones`.
+    pub fn layout_m(&self) -> &[[f64; 2]] {
+        &self.layout_m
+    }
+
+    /// How the drive's radios range and how noisy they are.
+    pub(crate) fn scene(&self) -> &Scene {
+        &self.scene
+    }
+
     /// The drive's raw events under the run's `seed` (noise and radio
     /// timing, from [`site_seed`]: no two sites share a stream), header
     /// records (origin, true cones) first.
@@ -566,6 +582,8 @@ impl SiteDrive {
         let mut kept = keep.iter();
         self.scene.radios.retain(|_| kept.next().copied().unwrap_or(false));
         self.scene.anchors.retain(|a| ids.contains(&a.0));
+        let mut kept = self.cones.iter().map(|c| ids.contains(&c.anchor_id)).collect::<Vec<_>>().into_iter();
+        self.layout_m.retain(|_| kept.next().unwrap_or(false));
         self.cones.retain(|c| ids.contains(&c.anchor_id));
         self
     }

@@ -86,21 +86,6 @@ pub fn assert_incomplete(out: &Output, dir: &Path, what: &str) -> serde_json::Va
     summary
 }
 
-/// As [`assert_ok`], but a run at full speed (`--speed 0`) whose only
-/// shortfall is what the visualiser, an observer, could not keep up with
-/// (exit 3, every `incomplete` line the visualiser's `not recorded`) passes:
-/// the map is whole, and the summary said so.
-pub fn assert_ok_but_for_the_recording(out: &Output, dir: &Path) {
-    if out.status.code() == Some(EXIT_INCOMPLETE) {
-        let summary = json(&dir.join("summary.json"));
-        let lines: Vec<&str> = summary["incomplete"].as_array().unwrap().iter().filter_map(|v| v.as_str()).collect();
-        if !lines.is_empty() && lines.iter().all(|l| l.starts_with("visualiser: ") && l.ends_with("not recorded")) {
-            return;
-        }
-    }
-    assert_ok(out, dir);
-}
-
 /// Assert success, showing the output and the service logs otherwise.
 pub fn assert_ok(out: &Output, dir: &Path) {
     if !out.status.success() {

@@ -56,6 +56,41 @@ pub const REFUSED_ANCHORS: &str = "diagnostics/refused_anchors";
 /// The parent of every map entity, with the map's view coordinates.
 const WORLD: &str = "world";
 
+/// The parent of every anchor's range series (raw, denoised, events).
+pub const RANGES: &str = "ranges";
+
+/// The parent of every anchor's model uncertainty series.
+pub const UNCERTAINTY: &str = "uncertainty";
+
+/// The layout the viewer opens a recording with (sent with it, again in
+/// every segment): the map (cones coloured by status with their
+/// covariance ellipses, the tag and its path, the work-zone polygon) beside
+/// every anchor's ranges, the model's uncertainty, the cones localised and
+/// the diagnostics.
+pub fn blueprint() -> rerun::blueprint::Blueprint {
+    use rerun::blueprint::{Blueprint, Horizontal, Spatial3DView, TextLogView, TimeSeriesView, Vertical};
+    Blueprint::new(
+        Horizontal::new([
+            Spatial3DView::new("Map").with_origin(WORLD).into(),
+            Vertical::new([
+                TimeSeriesView::new("Ranges per anchor (m)").with_origin(RANGES).into(),
+                TimeSeriesView::new("Model uncertainty per anchor (1-sigma, m)").with_origin(UNCERTAINTY).into(),
+                TimeSeriesView::new("Cones localised").with_origin("map").into(),
+                TextLogView::new("Diagnostics").with_origin("diagnostics").into(),
+            ])
+            .into(),
+        ])
+        .with_column_shares([3.0, 2.0]),
+    )
+    .with_auto_views(false)
+}
+
+/// Send [`blueprint`] into `stream`, the layout to open with and to go back to.
+fn send_blueprint(stream: &RecordingStream) -> Result<(), RecordError> {
+    let activation = rerun::blueprint::BlueprintActivation { make_active: true, make_default: true };
+    blueprint().send(stream, activation).map_err(logged("blueprint"))
+}
+
 /// The timeline of every temporal entity: sensor time, as a duration.
 pub const SENSOR_TIME: &str = "sensor_time";
 
@@ -92,6 +127,8 @@ const TRUTH_RGB: [u8; 3] = [240, 160, 0];
 const POLYGON_RGB: [u8; 3] = [230, 60, 200];
 const LOCALISED_RGB: [u8; 3] = [40, 180, 60];
 const FAILED_RGB: [u8; 3] = [220, 40, 40];
+/// A fit held back until the path tells its side of the road (grey: not published).
+const SIDE_UNKNOWN_RGB: [u8; 3] = [170, 170, 170];
 
 fn color([r, g, b]: [u8; 3]) -> Color {
     Color::from_rgb(r, g, b)
@@ -284,14 +321,16 @@ struct AnchorEntities {
     events: EntityPath,
     raw: EntityPath,
     denoised: EntityPath,
+    sigma: EntityPath,
 }
 
 impl AnchorEntities {
     fn new(name: &str) -> Self {
         Self {
-            events: EntityPath::from(format!("ranges/events/{name}")),
-            raw: EntityPath::from(format!("ranges/raw/{name}")),
-            denoised: EntityPath::from(format!("ranges/denoised/{name}")),
+            events: EntityPath::from(format!("{RANGES}/events/{name}")),
+            raw: EntityPath::from(format!("{RANGES}/raw/{name}")),
+            denoised: EntityPath::from(format!("{RANGES}/denoised/{name}")),
+            sigma: EntityPath::from(format!("{UNCERTAINTY}/{name}")),
         }
     }
 }
@@ -397,6 +436,7 @@ impl Recorder {
             (Some(path), Some(uri)) => builder.set_sinks((file_sink(path)?, rerun::sink::GrpcSink::new(uri.clone()))),
         }
         .map_err(RecordError::Open)?;
+        send_blueprint(&stream)?;
         let mut recorder = Self::new(stream);
         recorder.file = out.map(|path| FileOut { path: path.to_path_buf(), rotation: Rotation::LARGE, viewer, footer });
         Ok(recorder)
@@ -438,6 +478,7 @@ impl Recorder {
     /// The static entities again, into a new segment: the view, the truth,
     /// every series name.
     fn relog_static(&mut self) -> Result<(), RecordError> {
+        send_blueprint(&self.stream)?;
         if self.frame.is_some() {
             self.stream.log_static(WORLD, &ViewCoordinates::RIGHT_HAND_Z_UP()).map_err(logged(WORLD))?;
             self.log_truth_points()?;
@@ -509,6 +550,9 @@ impl Recorder {
         self.stream
             .log_static(entities.denoised.clone(), &SeriesLines::new().with_names([format!("denoised {name}")]))
             .map_err(logged("ranges/denoised"))?;
+        self.stream
+            .log_static(entities.sigma.clone(), &SeriesLines::new().with_names([format!("sigma {name}")]))
+            .map_err(logged("uncertainty"))?;
         Ok(entities)
     }
 
@@ -672,8 +716,13 @@ impl Recorder {
             }
             let entities = self.anchor(bin.anchor_id[slot])?;
             self.stream
-                .log(entities.denoised, &Scalars::single(f64::from(denoised.denoised_m[slot])))
+                .log(entities.denoised.clone(), &Scalars::single(f64::from(denoised.denoised_m[slot])))
                 .map_err(logged("ranges/denoised"))?;
+            // The model's own 1-sigma, where it estimates one.
+            let sigma_m = (0.5 * f64::from(denoised.log_variance[slot])).exp();
+            if denoised.has_variance == 1 && sigma_m.is_finite() {
+                self.stream.log(entities.sigma, &Scalars::single(sigma_m)).map_err(logged("uncertainty"))?;
+            }
         }
         Ok(())
     }
@@ -695,6 +744,7 @@ impl Recorder {
             let color = match cone.status {
                 cone_status::LOCALISED => color(LOCALISED_RGB),
                 cone_status::FAILED => color(FAILED_RGB),
+                cone_status::SIDE_UNKNOWN => color(SIDE_UNKNOWN_RGB),
                 // No fix yet: nothing to draw.
                 _ => continue,
             };
@@ -704,7 +754,11 @@ impl Recorder {
             localised += u32::from(cone.status == cone_status::LOCALISED);
             self.cone_points.push(point(cone.position_m));
             self.cone_colors.push(color);
-            self.cone_labels.push(cone.anchor_id.to_string());
+            self.cone_labels.push(if cone.status == cone_status::SIDE_UNKNOWN {
+                format!("{} (side unknown)", cone.anchor_id)
+            } else {
+                cone.anchor_id.to_string()
+            });
             if let Some(ellipse) = Ellipse::from_covariance(cone.covariance_m2, ELLIPSE_SIGMAS) {
                 self.ellipses.push(ellipse.outline(cone.position_m).map(|[x, y]| [x, y, 0.0]));
                 self.ellipse_colors.push(color);

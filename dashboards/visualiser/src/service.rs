@@ -54,6 +54,13 @@ pub struct VisualiserConfig {
     /// memory stays flat, and `rerun rrd optimize` adds the manifest to a
     /// finished file.
     pub rrd_footer: bool,
+    /// Subscribe as a stage of the pipeline, not as an observer: every
+    /// publisher waits for the recording as for its next stage, so nothing
+    /// is discarded for it and the pipeline goes at the recording's pace.
+    /// For a source that is not real time (a simulation or replay faster or
+    /// slower than it was driven); in real time the recording must never
+    /// hold the pipeline up, and is an observer (false, the default).
+    pub lossless: bool,
 }
 
 impl Default for VisualiserConfig {
@@ -67,6 +74,7 @@ impl Default for VisualiserConfig {
             rotation: Rotation::LARGE,
             upstream_timeout_s: runtime::DEFAULT_UPSTREAM_TIMEOUT.as_secs_f64(),
             rrd_footer: false,
+            lossless: false,
         }
     }
 }
@@ -82,14 +90,22 @@ struct Inputs {
 }
 
 impl Inputs {
-    fn subscribe(service: &Service) -> anyhow::Result<Self> {
+    /// Every topic, as an observer or (`lossless`) as a stage.
+    fn subscribe(service: &Service, lossless: bool) -> anyhow::Result<Self> {
+        fn port<T: ipc_types::Payload>(
+            service: &Service,
+            topic: ipc_types::topics::Topic,
+            lossless: bool,
+        ) -> Result<Subscriber<T>, runtime::RuntimeError> {
+            if lossless { service.subscriber(topic) } else { service.observer(topic) }
+        }
         Ok(Self {
-            ranges: service.observer(RANGES)?,
-            poses: service.observer(POSES)?,
-            truth: service.observer(TRUTH)?,
-            bins: service.observer(BINS)?,
-            denoised: service.observer(DENOISED)?,
-            map: service.observer(MAP)?,
+            ranges: port(service, RANGES, lossless)?,
+            poses: port(service, POSES, lossless)?,
+            truth: port(service, TRUTH, lossless)?,
+            bins: port(service, BINS, lossless)?,
+            denoised: port(service, DENOISED, lossless)?,
+            map: port(service, MAP, lossless)?,
         })
     }
 }
@@ -124,6 +140,8 @@ struct VisualiserTask {
     /// Taken when the recording is closed.
     recorder: Option<Recorder>,
     poll: Duration,
+    /// [`VisualiserConfig::lossless`].
+    lossless: bool,
     failures: LogFailures,
     /// What the recording took in, once it is closed.
     logged: RecorderCounters,
@@ -166,8 +184,10 @@ impl Task for VisualiserTask {
     type Inputs = Inputs;
     type Outputs = ();
 
+    /// Observing, every `poll_ms` (a batch between the stages' hops);
+    /// lossless, as soon as a sample arrives (the pipeline waits on it).
     fn wake(&self) -> Wake {
-        Wake::Every(self.poll)
+        if self.lossless { Wake::OnInput } else { Wake::Every(self.poll) }
     }
 
     /// Every topic into the recording, the map first: whatever upstream
@@ -187,7 +207,16 @@ impl Task for VisualiserTask {
         inputs.ranges.drain(|r| note(RANGES.name, &r.header, recorder.log_range(r)));
         failures.note(recorder.rotate_if_due().map(drop));
         self.write_progress(false);
-        Ok(if inputs.map.ended() { Flow::Stop } else { Flow::Continue })
+        // Done at the map's end once every other topic has ended too, or lost
+        // its publisher: an end of stream discarded for this observer while
+        // it was stopped is sent again every 100 ms, and may come after the map's.
+        let done = |ended: bool, has_publisher: bool| ended || !has_publisher;
+        let rest = done(inputs.denoised.ended(), inputs.denoised.has_publisher())
+            && done(inputs.bins.ended(), inputs.bins.has_publisher())
+            && done(inputs.truth.ended(), inputs.truth.has_publisher())
+            && done(inputs.poses.ended(), inputs.poses.has_publisher())
+            && done(inputs.ranges.ended(), inputs.ranges.has_publisher());
+        Ok(if inputs.map.ended() && rest { Flow::Stop } else { Flow::Continue })
     }
 
     fn finish(&mut self, metrics: &mut Metrics) -> anyhow::Result<()> {
@@ -270,9 +299,10 @@ pub fn run(config: &VisualiserConfig) -> anyhow::Result<ServiceReport> {
     // Not a stage: the stage only says which receive stamps our own copies get.
     let mut service = Service::new("visualiser", Stage::Mapper, &config.instance, config.report.as_deref())?;
     service.set_upstream_timeout(runtime::config::upstream_timeout(config.upstream_timeout_s)?);
-    let inputs = Inputs::subscribe(&service)?;
+    let inputs = Inputs::subscribe(&service, config.lossless)?;
     tracing::info!(
         instance = config.instance,
+        lossless = config.lossless,
         out = ?config.out,
         connect = ?config.connect,
         "visualiser subscribed to every topic"
@@ -280,6 +310,7 @@ pub fn run(config: &VisualiserConfig) -> anyhow::Result<ServiceReport> {
     let mut task = VisualiserTask {
         recorder: Some(recorder),
         poll: Duration::from_millis(config.poll_ms),
+        lossless: config.lossless,
         failures: LogFailures::default(),
         logged: RecorderCounters::default(),
         closed: Ok(()),

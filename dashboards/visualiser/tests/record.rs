@@ -14,7 +14,11 @@ fn log_bin(recorder: &mut Recorder, k: u64) {
         recorder.log_range(range).unwrap();
     }
     recorder.log_bin(&bin(k)).unwrap();
-    recorder.log_denoised(&denoised(k)).unwrap();
+    // A model that says its own uncertainty: 5 cm.
+    let mut d = denoised(k);
+    d.has_variance = 1;
+    d.log_variance.fill((0.05f32 * 0.05).ln());
+    recorder.log_denoised(&d).unwrap();
     recorder.log_map(&map(k)).unwrap();
 }
 
@@ -59,6 +63,7 @@ fn a_drive_is_recorded_as_a_valid_rrd_with_every_entity() {
         "ranges/events/101",
         "ranges/raw/101",
         "ranges/denoised/104",
+        "uncertainty/101",
         "vehicle/heading_deg",
         "map/localised_cones",
         visualiser::record::REFUSED_ANCHORS,
@@ -78,6 +83,12 @@ fn a_drive_is_recorded_as_a_valid_rrd_with_every_entity() {
     let world = data.split("Chunk(").find(|chunk| chunk.contains(" - /world - ")).unwrap_or_default();
     assert!(world.contains("ViewCoordinates:xyz") && world.contains("[[3, 5, 1]]"), "`world`:\n{world}");
     assert!(data.contains("anchor 4242: no slot free"), "the refused anchor is not named");
+    // The layout it opens with: a blueprint store of the same application, made active.
+    assert!(data.contains("BlueprintActivationCommand(StoreId(Blueprint, \"conemap\""), "no blueprint:\n{data}");
+    assert!(data.contains(" - /viewport - "), "the blueprint has no viewport");
+    for view in ["Map", "Ranges per anchor (m)", "Model uncertainty per anchor (1-sigma, m)", "Diagnostics"] {
+        assert!(data.contains(view), "the blueprint has no `{view}` view");
+    }
     let stats = rrd(&["stats"], &file);
     assert!(stats.contains("/world/cones/ellipses") && stats.contains("/world/truth"), "{stats}");
     let _ = std::fs::remove_dir_all(&dir);
@@ -118,8 +129,12 @@ fn a_recording_rotates_into_segments_that_each_open_with_the_static_entities() {
     for segment in &segments {
         rrd(&["verify", "--check-footers", "false"], segment);
         let printed = rrd(&["print", "-vv"], segment);
-        for entity in ["world/truth", "ranges/raw/101"] {
-            assert!(printed.contains(entity), "{}: no `{entity}`", segment.display());
+        for entity in ["world/truth", "ranges/raw/101", " - /viewport - "] {
+            assert!(
+                printed.contains(entity),
+                "{}: no `{entity}` (every segment opens with the layout)",
+                segment.display()
+            );
         }
     }
     let _ = std::fs::remove_dir_all(&dir);

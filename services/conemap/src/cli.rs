@@ -4,6 +4,7 @@
 
 use denoisers::MethodName;
 use formats::eventlog::RunDescription;
+use ingest_service::source::RouteSpec;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
@@ -105,7 +106,25 @@ pub enum Sim {
     Site,
     /// The paper's four-cone field site, driven past at road speed.
     Field,
+    /// A day on the road: one drive of hours down a road past many held-out
+    /// work zones kilometres apart, out and back (`--zones`, `--duration-s`,
+    /// the first zone's layout `--layout`).
+    Route,
 }
+
+/// How the visualiser takes the topics (`conemap run --recording`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum Recording {
+    /// Lossless unless the source is real time (live devices, or a feed at speed 1).
+    Auto,
+    /// A stage the pipeline waits for.
+    Lossless,
+    /// Never waited for.
+    Observer,
+}
+
+/// `run --sim route`'s drive unless `--duration-s` says otherwise: four hours.
+pub const DEFAULT_ROUTE_S: f64 = 4.0 * 3600.0;
 
 /// The held-out layout `run --sim site` drives unless `--layout` says
 /// otherwise: from the final test range (no choice was made on it), the
@@ -121,12 +140,20 @@ pub struct RunArgs {
     /// config with a serial source is given).
     #[arg(long, value_enum)]
     sim: Option<Sim>,
-    /// `--sim site`: which held-out layout (from 1000000; training layouts are refused).
+    /// `--sim site`: which held-out layout (from 1000000; training layouts
+    /// are refused); `--sim route`: the first zone's (zone k is layout + k).
     #[arg(long, default_value_t = DEFAULT_LAYOUT)]
     layout: u64,
-    /// `--sim field`: seconds of driving (default 60; a site's drive is as long as its passes).
+    /// `--sim field`: seconds of driving (default 60); `--sim route`: out
+    /// and back (default 4 h). A site's drive is as long as its passes.
     #[arg(long)]
     duration_s: Option<f64>,
+    /// `--sim route`: work zones along the road.
+    #[arg(long, default_value_t = 24)]
+    zones: usize,
+    /// `--sim route`: share of the zones where the crew moves a cone while the vehicle turns.
+    #[arg(long, default_value_t = 0.25)]
+    moved_share: f64,
     /// Simulator seed.
     #[arg(long, default_value_t = 7)]
     seed: u64,
@@ -162,6 +189,13 @@ pub struct RunArgs {
     /// most this times the denoised ranges' (default 0.9).
     #[arg(long)]
     best_fit_margin: Option<f64>,
+    /// A cone is published once its mirror image across the tag path fits
+    /// the ranges worse by at least this (a chi-square difference in units
+    /// of their noise); until then it is held back as `side_unknown` (a
+    /// single straight pass cannot tell the two sides of the road apart).
+    /// 0: publish every fit. Default: the mapper's (25).
+    #[arg(long)]
+    side_min_chi2: Option<f64>,
     /// Height of the vehicle's UWB tag antenna above the ground, metres.
     #[arg(long)]
     tag_height_m: Option<f64>,
@@ -187,6 +221,14 @@ pub struct RunArgs {
     /// Do not start the visualiser (no OUT/run.rrd).
     #[arg(long)]
     no_visualiser: bool,
+    /// How the visualiser takes the topics: `auto` (lossless where the
+    /// source is not real time: a simulation or replay at any speed but 1;
+    /// an observer on live devices and at real time), `lossless` (a stage
+    /// the pipeline waits for: nothing is left unrecorded, the pipeline goes
+    /// at the recording's pace) or `observer` (never waited for: what it
+    /// cannot keep up with is counted, not recorded).
+    #[arg(long, value_enum, default_value_t = Recording::Auto)]
+    recording: Recording,
     /// Do not hold the 0 us PM QoS CPU latency limit (idle CPUs may halt:
     /// less power, slower wake-ups).
     #[arg(long)]
@@ -226,6 +268,18 @@ pub fn main(cli: Cli) -> anyhow::Result<ExitCode> {
         Command::Run(args) => {
             runtime::config::init_tracing("conemap");
             let plan = plan(&args)?;
+            if let ingest_service::service::SourceConfig::Route { first_layout, zones, seed, duration_s, moved_share } =
+                plan.pipeline.ingest.source
+            {
+                let r = route(&RouteSpec { first_layout, zones, duration_s, moved_share })?;
+                println!(
+                    "source: simulated route, {zones} held-out zones (layouts {first_layout}..{}), {} cones, {:.0} km out and back in {:.1} h, seed {seed}",
+                    first_layout + zones as u64 - 1,
+                    r.cones().count(),
+                    r.length_m / 1000.0,
+                    duration_s / 3600.0
+                );
+            }
             if let ingest_service::service::SourceConfig::Site { layout, seed, .. } = plan.pipeline.ingest.source {
                 let site = held_out_site(layout)?;
                 println!(
@@ -384,6 +438,34 @@ pub(crate) fn drive_site(
     Ok(())
 }
 
+/// The route of `spec`, refused by name where it cannot be drawn.
+pub fn route(spec: &RouteSpec) -> anyhow::Result<sim_feeder::route::Route> {
+    let config = sim_feeder::route::RouteConfig {
+        zones: spec.zones,
+        first_layout: spec.first_layout,
+        duration_s: spec.duration_s,
+        moved_share: spec.moved_share,
+    };
+    Ok(sim_feeder::route::Route::draw(&config, &sim_feeder::preset::FieldPreset::builtin()?)?)
+}
+
+/// Drive the route of `spec` under `seed`: the source, and the simulated
+/// vehicle and every zone's cones as a user would configure theirs.
+pub(crate) fn drive_route(p: &mut PipelineConfig, spec: RouteSpec, seed: u64) -> anyhow::Result<()> {
+    let r = route(&spec)?;
+    p.binner.lever_arm = r.lever_arm;
+    p.mapper.heights.tag_m = r.tag_height_m;
+    p.mapper.heights.cones_m = r.cones().map(|c| (c.anchor_id, c.height_m)).collect();
+    p.ingest.source = ingest_service::service::SourceConfig::Route {
+        first_layout: spec.first_layout,
+        zones: spec.zones,
+        seed,
+        duration_s: spec.duration_s,
+        moved_share: spec.moved_share,
+    };
+    Ok(())
+}
+
 /// The model: `model`, then the config's key, then `$CONEMAP_MODEL`, then
 /// the models installed beside the executable (see
 /// `denoiser_service::model_candidates`), resolved once so that the service
@@ -403,6 +485,9 @@ fn describe_run(p: &PipelineConfig, recorded: Option<&RunDescription>) -> RunDes
     use ingest_service::service::SourceConfig;
     let source = match &p.ingest.source {
         SourceConfig::Sim { seed, duration_s } => format!("field simulator seed {seed}, {duration_s} s"),
+        SourceConfig::Route { first_layout, zones, seed, duration_s, moved_share } => format!(
+            "route of {zones} zones from layout {first_layout}, seed {seed}, {duration_s} s, moved share {moved_share}"
+        ),
         SourceConfig::Site { layout, seed, moved } => {
             format!("site layout {layout} seed {seed}{}", if moved.is_empty() { "" } else { ", cones moved" })
         }
@@ -484,9 +569,18 @@ fn plan(args: &RunArgs) -> anyhow::Result<RunPlan> {
             }
             Sim::Site => {
                 if args.duration_s.is_some() {
-                    anyhow::bail!("--duration-s is for --sim field: a site's drive is as long as its passes");
+                    anyhow::bail!("--duration-s is for --sim field and route: a site's drive is as long as its passes");
                 }
                 drive_site(&mut p, args.layout, args.seed, Vec::new())?;
+            }
+            Sim::Route => {
+                let spec = RouteSpec {
+                    first_layout: args.layout,
+                    zones: args.zones,
+                    duration_s: args.duration_s.unwrap_or(DEFAULT_ROUTE_S),
+                    moved_share: args.moved_share,
+                };
+                drive_route(&mut p, spec, args.seed)?;
             }
         }
     } else if args.duration_s.is_some() {
@@ -506,6 +600,9 @@ fn plan(args: &RunArgs) -> anyhow::Result<RunPlan> {
     }
     if let Some(margin) = args.best_fit_margin {
         p.mapper.best_fit_margin = margin;
+    }
+    if let Some(v) = args.side_min_chi2 {
+        p.mapper.side_min_chi2 = v;
     }
     if let Some(h) = args.tag_height_m {
         p.mapper.heights.tag_m = h;
@@ -542,6 +639,11 @@ fn plan(args: &RunArgs) -> anyhow::Result<RunPlan> {
     }
     let instance = p.instance.clone().unwrap_or_else(|| format!("conemap-{}", std::process::id()));
     let visualiser = !args.no_visualiser && p.record.unwrap_or(true);
+    p.visualiser.lossless = match args.recording {
+        Recording::Lossless => true,
+        Recording::Observer => false,
+        Recording::Auto => !p.ingest.real_time(),
+    };
     let p_fleet = p.fleet.unwrap_or(false);
     let limit_cpu_latency = !args.no_cpu_latency_limit && p.limit_cpu_latency.unwrap_or(true);
     Ok(RunPlan {

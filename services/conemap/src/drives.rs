@@ -67,6 +67,16 @@ pub struct EvalDrivesArgs {
     /// best-fit's margin (default: the mapper's, see `conemap run --best-fit-margin`).
     #[arg(long)]
     best_fit_margin: Option<f64>,
+    /// The mapper's side gate (default: the mapper's, see `conemap run
+    /// --side-min-chi2`; 0 publishes every fit, so that the report's
+    /// side-gate table can weigh any threshold).
+    #[arg(long)]
+    side_min_chi2: Option<f64>,
+    /// Also drive every simulated site cut to its first this many seconds
+    /// (repeat for several): a drive that ends on its first, straight pass,
+    /// where the sides of the road may not be told apart yet.
+    #[arg(long)]
+    cut_s: Vec<f64>,
     /// Model directory of the learned methods (default: the shipped model).
     #[arg(long)]
     model: Option<PathBuf>,
@@ -138,6 +148,8 @@ struct Drive {
     truth: Vec<(u32, f64, f64)>,
     /// The calibration its calibrated replays apply.
     calibration: Option<PathBuf>,
+    /// Cut to its first this many seconds (`--cut-s`).
+    cut_s: Option<f64>,
 }
 
 /// One replay's figures.
@@ -162,16 +174,67 @@ pub struct Run {
     /// Whether the replay applied the drive's range calibration.
     #[serde(default)]
     pub calibrated: bool,
+    /// The drive was cut to its first this many seconds (`--cut-s`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cut_s: Option<f64>,
     /// Lever arm error (forward) the mapper was given, metres (`None`: the true one).
     #[serde(default)]
     pub lever_arm_error_m: Option<f64>,
-    /// Error of every true cone, metres (`None`: not localised).
+    /// Error of every true cone, metres (`None`: not published: pending,
+    /// or held back as `side_unknown`).
     pub cone_errors_m: Vec<Option<f64>>,
+    /// The same cones' fits, held back or not, with their mirror tests.
+    #[serde(default)]
+    pub cone_fits: Vec<Option<ConeFit>>,
     /// Polygon IoU against the true work zone.
     pub iou: Option<f64>,
     /// The ranges the mapper was given against the slant reference, at the
     /// drive's true heights.
     pub range_error: RangeError,
+}
+
+/// One cone's fit at the end of a replay, published or held back.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, serde::Deserialize)]
+pub struct ConeFit {
+    /// Distance from the true place, metres.
+    pub error_m: f64,
+    /// The map file's mirror test (`None`: not worked out).
+    pub mirror_delta_chi2: Option<f64>,
+    /// Whether the fit lies on the other side of the tag path's principal
+    /// line from the truth (`None`: the truth within [`SIDE_MARGIN_M`] of
+    /// the line, or no ranges to draw it from).
+    pub wrong_side: Option<bool>,
+    /// Whether the replay published it (`localised` or `failed`), or held
+    /// it back (`side_unknown`).
+    #[serde(default)]
+    pub published: bool,
+}
+
+/// A true cone nearer the tag path's line than this has no side, metres.
+const SIDE_MARGIN_M: f64 = 1.5;
+
+/// The signed offset of `point` from the principal line of `tags` (through
+/// their mean, along their major axis; positive to one side), metres.
+/// `None` for fewer than two distinct tag positions.
+fn side_offset_m(tags: &[[f64; 2]], point: [f64; 2]) -> Option<f64> {
+    if tags.len() < 2 {
+        return None;
+    }
+    let n = tags.len() as f64;
+    let centre = [tags.iter().map(|t| t[0]).sum::<f64>() / n, tags.iter().map(|t| t[1]).sum::<f64>() / n];
+    let (mut sxx, mut sxy, mut syy) = (0.0, 0.0, 0.0);
+    for t in tags {
+        let (dx, dy) = (t[0] - centre[0], t[1] - centre[1]);
+        (sxx, sxy, syy) = (sxx + dx * dx, sxy + dx * dy, syy + dy * dy);
+    }
+    if sxx + syy <= 0.0 {
+        return None;
+    }
+    // The major axis of the 2x2 scatter, in closed form.
+    let angle = 0.5 * (2.0 * sxy).atan2(sxx - syy);
+    let (ux, uy) = (angle.cos(), angle.sin());
+    let (dx, dy) = (point[0] - centre[0], point[1] - centre[1]);
+    Some(ux * dy - uy * dx)
 }
 
 /// Per family and variant.
@@ -340,9 +403,11 @@ fn rows(runs: &[Run]) -> Vec<Row> {
     // All drives first, then by noise, then by family.
     let mut groups: BTreeMap<(u8, String, String), Vec<&Run>> = BTreeMap::new();
     for r in runs {
-        groups.entry((0, "all".into(), variant(r))).or_default().push(r);
-        groups.entry((1, format!("noise: {}", r.noise), variant(r))).or_default().push(r);
-        groups.entry((2, r.family.clone(), variant(r))).or_default().push(r);
+        // A drive cut short is a drive of its own kind: its rows say so.
+        let cut = r.cut_s.map_or_else(String::new, |c| format!(" (first {c} s)"));
+        groups.entry((0, format!("all{cut}"), variant(r))).or_default().push(r);
+        groups.entry((1, format!("noise: {}{cut}", r.noise), variant(r))).or_default().push(r);
+        groups.entry((2, format!("{}{cut}", r.family), variant(r))).or_default().push(r);
     }
     groups
         .into_iter()
@@ -390,33 +455,60 @@ fn simulated(args: &EvalDrivesArgs, dir: &Path) -> anyhow::Result<Vec<Drive>> {
             );
         }
         let site = sites::draw(layout_id, &base);
-        let name = format!("site-{layout_id}");
-        let at = dir.join(&name);
-        std::fs::create_dir_all(&at)?;
-        let log = at.join("events.log");
-        formats::staged::write_atomically(&log, to_text(&site.simulate(args.seed)).as_bytes())?;
-        formats::staged::write_atomically(&at.join("site.json"), serde_json::to_string_pretty(&site)?.as_bytes())?;
-        let truth = crate::summary::anchors_in_log(&log)?;
-        let calibration = if args.calibrated_sites {
-            let file = at.join("calibration.toml");
-            formats::staged::write_atomically(&file, site.calibration().to_toml().as_bytes())?;
-            Some(file)
-        } else {
-            (args.calibration.len() == 1).then(|| args.calibration[0].clone())
-        };
-        drives.push(Drive {
-            name,
-            family: site.family.name().into(),
-            noise: if site.severity < NEAR_CLEAN_SEVERITY { "near-clean" } else { "noisy" },
-            log,
-            lever_arm: site.lever_arm,
-            tag_height_m: site.tag_height_m,
-            cone_heights_m: site.cones.iter().map(|c| (c.anchor_id, c.height_m)).collect(),
-            truth,
-            calibration,
-        });
+        let events = site.simulate(args.seed);
+        let cuts = std::iter::once(None).chain(args.cut_s.iter().map(|&c| Some(c)));
+        for cut_s in cuts {
+            let name = match cut_s {
+                None => format!("site-{layout_id}"),
+                Some(c) => format!("site-{layout_id}-first-{c}s"),
+            };
+            let at = dir.join(&name);
+            std::fs::create_dir_all(&at)?;
+            let log = at.join("events.log");
+            let events = match cut_s {
+                None => events.clone(),
+                Some(c) => cut(&events, c)?,
+            };
+            formats::staged::write_atomically(&log, to_text(&events).as_bytes())?;
+            formats::staged::write_atomically(&at.join("site.json"), serde_json::to_string_pretty(&site)?.as_bytes())?;
+            let truth = crate::summary::anchors_in_log(&log)?;
+            let calibration = if args.calibrated_sites {
+                let file = at.join("calibration.toml");
+                formats::staged::write_atomically(&file, site.calibration().to_toml().as_bytes())?;
+                Some(file)
+            } else {
+                (args.calibration.len() == 1).then(|| args.calibration[0].clone())
+            };
+            drives.push(Drive {
+                name,
+                family: site.family.name().into(),
+                noise: if site.severity < NEAR_CLEAN_SEVERITY { "near-clean" } else { "noisy" },
+                log,
+                lever_arm: site.lever_arm,
+                tag_height_m: site.tag_height_m,
+                cone_heights_m: site.cones.iter().map(|c| (c.anchor_id, c.height_m)).collect(),
+                truth,
+                calibration,
+                cut_s,
+            });
+        }
     }
     Ok(drives)
+}
+
+/// `events` up to `seconds` after their first timed event (the header
+/// records, origin and true cones, all kept).
+fn cut(events: &[Event], seconds: f64) -> anyhow::Result<Vec<Event>> {
+    if !(seconds.is_finite() && seconds > 0.0) {
+        bail!("--cut-s {seconds}: a drive is cut to a positive number of seconds");
+    }
+    let time = |e: &Event| match e {
+        Event::Pose { t_nanos, .. } | Event::Range { t_nanos, .. } => Some(*t_nanos),
+        Event::Origin { .. } | Event::Anchor { .. } => None,
+    };
+    let Some(start) = events.iter().filter_map(time).min() else { return Ok(events.to_vec()) };
+    let end = start.saturating_add((seconds * 1e9) as u64);
+    Ok(events.iter().filter(|e| time(e).is_none_or(|t| t <= end)).cloned().collect())
 }
 
 /// The recorded drives: each log copied with its surveyed cones as header records.
@@ -464,6 +556,7 @@ fn recorded(args: &EvalDrivesArgs, dir: &Path) -> anyhow::Result<Vec<Drive>> {
             cone_heights_m: cones.iter().map(|c| (c.anchor_id, c.height_m)).collect(),
             truth: cones.iter().map(|c| (c.anchor_id, c.lat_deg, c.lon_deg)).collect(),
             calibration,
+            cut_s: None,
         });
     }
     Ok(drives)
@@ -529,6 +622,9 @@ fn replay(args: &EvalDrivesArgs, drive: &Drive, v: &Variant, dir: &Path) -> anyh
     if let Some(margin) = args.best_fit_margin {
         cmd.args(["--best-fit-margin", &margin.to_string()]);
     }
+    if let Some(v) = args.side_min_chi2 {
+        cmd.args(["--side-min-chi2", &v.to_string()]);
+    }
     let instance = instance_name(std::process::id(), &drive.name, &label);
     cmd.args(["--instance", &instance]);
     if let Some(model) = model.map(Path::new).or(args.model.as_deref()) {
@@ -571,19 +667,41 @@ fn shown_method(spec: &str) -> String {
 /// The figures of a finished replay in `out`.
 fn score(drive: &Drive, v: &Variant, out: &Path) -> anyhow::Result<Run> {
     let summary: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("summary.json"))?)?;
-    let found: BTreeMap<u64, f64> = summary["cones"]
-        .as_array()
-        .into_iter()
-        .flatten()
-        .filter_map(|c| Some((c["anchor_id"].as_u64()?, c["error_m"].as_f64()?)))
-        .collect();
-    let cone_errors_m = drive.cone_heights_m.keys().map(|id| found.get(&u64::from(*id)).copied()).collect();
+    let summary: crate::summary::Summary = serde_json::from_value(summary)?;
+    let found: BTreeMap<u32, &crate::summary::ConeRow> = summary.cones.iter().map(|c| (c.anchor_id, c)).collect();
+    let published = |c: &crate::summary::ConeRow| crate::summary::PUBLISHED_STATUSES.contains(&c.status.as_str());
+    let cone_errors_m =
+        drive.cone_heights_m.keys().map(|id| found.get(id).filter(|c| published(c)).and_then(|c| c.error_m)).collect();
     let heights = mapper_service::online::Heights {
         tag_m: drive.tag_height_m,
         cone_m: mapper_service::online::DEFAULT_ANTENNA_HEIGHT_M,
         cones_m: drive.cone_heights_m.clone(),
     };
     let records = mapper_service::range_log::read(&out.join("ranges.csv"))?;
+    // Which side of the path each fit and its cone are on, in the map's frame.
+    let map: mapper_service::MapFile = serde_json::from_slice(&std::fs::read(out.join("map.json"))?)?;
+    let [lat0, lon0] = map.origin_lat_lon_deg;
+    let frame = formats::LocalFrame::new(lat0, lon0);
+    let mut tags: BTreeMap<u32, Vec<[f64; 2]>> = BTreeMap::new();
+    for r in records.iter().filter(|r| r.origin_lat_deg == lat0 && r.origin_lon_deg == lon0) {
+        tags.entry(r.anchor_id).or_default().push([r.tag_east_m, r.tag_north_m]);
+    }
+    let cone_fits = drive
+        .cone_heights_m
+        .keys()
+        .map(|id| {
+            let c = found.get(id)?;
+            let error_m = c.error_m?;
+            let fit = map.cones.iter().find(|m| m.anchor_id == *id)?;
+            let wrong_side = drive.truth.iter().find(|t| t.0 == *id).and_then(|&(_, lat, lon)| {
+                let path = tags.get(id)?;
+                let truth = side_offset_m(path, frame.to_local(lat, lon))?;
+                let at = side_offset_m(path, fit.position_m)?;
+                (truth.abs() > SIDE_MARGIN_M).then_some(truth * at < 0.0)
+            });
+            Some(ConeFit { error_m, mirror_delta_chi2: c.mirror_delta_chi2, wrong_side, published: published(c) })
+        })
+        .collect();
     let range_error = RangeError::score(&records, &drive.truth, &heights);
     Ok(Run {
         drive: drive.name.clone(),
@@ -594,14 +712,84 @@ fn score(drive: &Drive, v: &Variant, out: &Path) -> anyhow::Result<Run> {
         ranges: v.ranges.to_string(),
         height_error_m: v.height_error_m,
         calibrated: v.calibrated,
+        cut_s: drive.cut_s,
         lever_arm_error_m: v.lever_arm_error_m,
         cone_errors_m,
-        iou: summary["polygon_iou"].as_f64(),
+        cone_fits,
+        iou: summary.polygon_iou,
         range_error,
     })
 }
 
-fn render(args: &EvalDrivesArgs, rows: &[Row], versus: &[VersusRaw]) -> String {
+/// Thresholds the side-gate table weighs.
+const SIDE_GATE_THRESHOLDS: [f64; 9] = [0.0, 1.0, 4.0, 9.0, 16.0, 25.0, 100.0, 1000.0, 10000.0];
+
+/// A fit this far from its cone is grossly off (a mirror flip moves a cone
+/// metres; a good fit is within centimetres to decimetres).
+const WRONG_SIDE_M: f64 = 1.0;
+
+/// The side-gate table: for each variant and kind of drive (whole, or cut
+/// short) and each threshold, the fits it would hold back and the fits it
+/// would publish that are metres off. Weighs a threshold only where the
+/// replays published every fit (`--side-min-chi2 0`), else says what the
+/// mapper's own gate did.
+fn side_gate(runs: &[Run]) -> String {
+    let mut s = String::new();
+    let mut groups: BTreeMap<(String, String), Vec<ConeFit>> = BTreeMap::new();
+    for r in runs {
+        let kind = r.cut_s.map_or_else(|| "whole".to_string(), |c| format!("first {c} s"));
+        groups.entry((variant(r), kind)).or_default().extend(r.cone_fits.iter().flatten().copied());
+    }
+    if groups.values().all(Vec::is_empty) {
+        return s;
+    }
+    let _ = writeln!(
+        s,
+        "\n## Which side of the path\n\nEvery fit with its mirror test (`mirror_delta_chi2`: how much worse its mirror \
+         image across the tag path fits the ranges, in units of their noise). At each threshold, the fits a gate there \
+         holds back (`side_unknown`) and the fits it publishes on the wrong side of the path (the other side of the \
+         tag positions' principal line from the true cone; cones within {SIDE_MARGIN_M} m of the line have no side). \
+         A test that could not be worked out counts as 0. Off > {WRONG_SIDE_M} m: fits that far from their cone, \
+         on either side (a fit from part of a pass can be off along the path too).\n\n\
+         As run: what the replays' own gate held back and published on the wrong side (`--side-min-chi2` at each \
+         update; it also publishes a fit within a metre of its mirror on a path that is no line, a loop).\n\n\
+         | variant | drives | fits | off > {WRONG_SIDE_M} m | wrong side | as run: held / wrong side published | {} |\n|---|---|---|---|---|---|{}",
+        SIDE_GATE_THRESHOLDS
+            .iter()
+            .map(|t| format!("< {t}: held / wrong side published"))
+            .collect::<Vec<_>>()
+            .join(" | "),
+        "---|".repeat(SIDE_GATE_THRESHOLDS.len())
+    );
+    for ((variant, kind), fits) in &groups {
+        let off = fits.iter().filter(|f| f.error_m > WRONG_SIDE_M).count();
+        let wrong = |f: &&ConeFit| f.wrong_side == Some(true);
+        let n_wrong = fits.iter().filter(wrong).count();
+        let cells: Vec<String> = SIDE_GATE_THRESHOLDS
+            .iter()
+            .map(|&t| {
+                let held = |f: &&ConeFit| f.mirror_delta_chi2.unwrap_or(0.0) < t;
+                let n_held = fits.iter().filter(held).count();
+                let wrong_published = fits.iter().filter(|f| !held(f) && wrong(f)).count();
+                format!("{n_held} / {wrong_published}")
+            })
+            .collect();
+        let as_run = format!(
+            "{} / {}",
+            fits.iter().filter(|f| !f.published).count(),
+            fits.iter().filter(|f| f.published && wrong(f)).count()
+        );
+        let _ = writeln!(
+            s,
+            "| {variant} | {kind} | {} | {off} | {n_wrong} | {as_run} | {} |",
+            fits.len(),
+            cells.join(" | ")
+        );
+    }
+    s
+}
+
+fn render(args: &EvalDrivesArgs, rows: &[Row], versus: &[VersusRaw], runs: &[Run]) -> String {
     let mut s = String::new();
     let joined = |v: Vec<String>| v.join(",");
     // Every argument that changes what is scored, so that the line reruns it.
@@ -643,6 +831,15 @@ fn render(args: &EvalDrivesArgs, rows: &[Row], versus: &[VersusRaw]) -> String {
     }
     if args.calibrated_sites {
         command.push_str(" --calibrated-sites");
+    }
+    for c in &args.cut_s {
+        let _ = write!(command, " --cut-s {c}");
+    }
+    if let Some(v) = args.side_min_chi2 {
+        let _ = write!(command, " --side-min-chi2 {v}");
+    }
+    if let Some(m) = args.best_fit_margin {
+        let _ = write!(command, " --best-fit-margin {m}");
     }
     for c in &args.calibration {
         let _ = write!(command, " --calibration {}", c.display());
@@ -707,6 +904,7 @@ fn render(args: &EvalDrivesArgs, rows: &[Row], versus: &[VersusRaw]) -> String {
         };
         let _ = writeln!(s, "| {} | {} | {} | {} | {:.2}{ci} |", v.family, v.variant, v.raw, v.drives, v.ratio);
     }
+    s.push_str(&side_gate(runs));
     s
 }
 
@@ -830,7 +1028,7 @@ pub fn run(args: &EvalDrivesArgs) -> anyhow::Result<Vec<Row>> {
     formats::staged::write_atomically(&dir.join("report.json"), serde_json::to_string_pretty(&rows)?.as_bytes())?;
     let versus = versus_raw(&runs);
     formats::staged::write_atomically(&dir.join("versus-raw.json"), serde_json::to_string_pretty(&versus)?.as_bytes())?;
-    let md = render(args, &rows, &versus);
+    let md = render(args, &rows, &versus, &runs);
     formats::staged::write_atomically(&dir.join("report.md"), md.as_bytes())?;
     println!("{md}");
     Ok(rows)
@@ -838,7 +1036,35 @@ pub fn run(args: &EvalDrivesArgs) -> anyhow::Result<Vec<Row>> {
 
 #[cfg(test)]
 mod tests {
-    use super::instance_name;
+    use super::{Event, cut, instance_name, side_offset_m};
+
+    #[test]
+    fn a_cut_drive_keeps_its_header_and_what_came_in_its_first_seconds() {
+        let events = vec![
+            Event::Origin { lat_deg: 1.0, lon_deg: 2.0 },
+            Event::Anchor { anchor_id: 3, lat_deg: 1.0, lon_deg: 2.0 },
+            Event::Range { t_nanos: 5_000_000_000, anchor_id: 3, range_m: 4.0, labels: None },
+            Event::Range { t_nanos: 6_500_000_000, anchor_id: 3, range_m: 4.0, labels: None },
+            Event::Range { t_nanos: 6_000_000_001, anchor_id: 3, range_m: 4.0, labels: None },
+        ];
+        let kept = cut(&events, 1.0).unwrap();
+        assert_eq!(kept, events[..3].to_vec());
+        assert_eq!(cut(&events, 10.0).unwrap(), events);
+        assert!(cut(&events, 0.0).unwrap_err().to_string().contains("--cut-s 0"));
+    }
+
+    #[test]
+    fn a_side_is_the_sign_of_the_offset_from_the_path_s_line() {
+        let path: Vec<[f64; 2]> = (0..20).map(|k| [k as f64, 0.5 * k as f64]).collect();
+        let left = side_offset_m(&path, [0.0, 5.0]).unwrap();
+        let right = side_offset_m(&path, [5.0, 0.0]).unwrap();
+        assert!(left * right < 0.0, "{left} {right}");
+        // Its mirror across the line y = x / 2 through the path.
+        let [x, y] = [0.0, 5.0];
+        let mirror = [0.6 * x + 0.8 * y, 0.8 * x - 0.6 * y];
+        assert!((side_offset_m(&path, mirror).unwrap() + left).abs() < 1e-9);
+        assert_eq!(side_offset_m(&[[1.0, 1.0]; 3], [0.0, 0.0]), None);
+    }
 
     #[test]
     fn instance_names_fit_iceoryx2_and_tell_variants_apart() {

@@ -171,6 +171,8 @@ impl FaultsArgs {
         let child = Command::new(exe()?)
             .arg("run")
             .args(source)
+            // The vehicle's pipeline sped up: its recording an observer, as in real time.
+            .args(["--recording", "observer"])
             .args(["--speed", &self.speed.to_string(), "--no-cpu-latency-limit", "--instance", &instance, "--out"])
             .arg(out)
             .env("RUST_BACKTRACE", "0")
@@ -614,6 +616,7 @@ fn output_trials(args: &FaultsArgs, reference: &MapFile, rng: &mut ChaCha8Rng) -
     let child = Command::new(exe()?)
         .arg("run")
         .args(args.drive_args())
+        .args(["--recording", "observer"])
         .args(["--speed", &args.speed.to_string(), "--no-cpu-latency-limit", "--instance", "flt-unwritable", "--out"])
         .arg(&blocked)
         .env("RUST_BACKTRACE", "0")

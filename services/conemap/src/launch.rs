@@ -335,9 +335,11 @@ pub fn run(plan: &RunPlan) -> anyhow::Result<Outcome> {
         SourceConfig::Site { layout, .. } if p.ingest.speed > 0.0 => {
             Some(paced(crate::cli::held_out_site(*layout)?.duration_s)?)
         }
-        SourceConfig::Sim { .. } | SourceConfig::Site { .. } | SourceConfig::Log { .. } => {
-            Some(Duration::from_secs(3600))
-        }
+        SourceConfig::Route { duration_s, .. } if p.ingest.speed > 0.0 => Some(paced(*duration_s)?),
+        SourceConfig::Sim { .. }
+        | SourceConfig::Site { .. }
+        | SourceConfig::Route { .. }
+        | SourceConfig::Log { .. } => Some(Duration::from_secs(3600)),
         SourceConfig::Serial(_) => None,
     };
     let exe = std::env::current_exe().context("locating the conemap executable")?;

@@ -304,6 +304,8 @@ fn soak(args: &SoakArgs) -> anyhow::Result<Option<i32>> {
     let mut child = Command::new(exe)
         .args(["run", "--sim", "field", "--seed", &args.seed.to_string()])
         .args(["--duration-s", &duration_s.to_string(), "--speed", &args.speed.to_string()])
+        // A vehicle's day sped up: its recording an observer, as in real time.
+        .args(["--recording", "observer"])
         .args(["--no-cpu-latency-limit", "--instance", &instance, "--out"])
         .arg(&run_dir)
         .stdin(Stdio::null())

@@ -27,9 +27,17 @@ pub struct ConeRow {
     pub anchor_id: u32,
     /// Map status.
     pub status: String,
-    /// Distance from the true position, metres.
+    /// Distance from the true position, metres (of a `side_unknown` cone:
+    /// of the fit held back).
     pub error_m: Option<f64>,
+    /// The map file's mirror test of the cone's fit (`side_unknown` below
+    /// the mapper's `side_min_chi2`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub mirror_delta_chi2: Option<f64>,
 }
+
+/// Map statuses a cone is published with (in the feeds and the polygon).
+pub const PUBLISHED_STATUSES: [&str; 2] = ["localised", "failed"];
 
 /// One service's traffic.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -117,6 +125,11 @@ pub struct Summary {
     /// What the run lost, refused or did not record, per service, counted.
     #[serde(default)]
     pub incomplete: Vec<String>,
+    /// How the recording took the topics: `lossless` (a stage the pipeline
+    /// waited for: a source that is not real time), `observer` (real time:
+    /// never waited for), or none (no visualiser).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub recording: Option<String>,
 }
 
 /// Service counters that say an output was not (fully) written.
@@ -144,6 +157,22 @@ fn truth(p: &PipelineConfig) -> anyhow::Result<Vec<(u32, f64, f64)>> {
         }
         SourceConfig::Site { layout, moved, .. } => {
             crate::cli::held_out_site(*layout)?.with_moved(moved).map_err(anyhow::Error::msg)?.cones_geodetic()
+        }
+        SourceConfig::Route { first_layout, zones, duration_s, moved_share, .. } => {
+            let spec = ingest_service::source::RouteSpec {
+                first_layout: *first_layout,
+                zones: *zones,
+                duration_s: *duration_s,
+                moved_share: *moved_share,
+            };
+            let r = crate::cli::route(&spec)?;
+            let frame = r.frame();
+            r.cones()
+                .map(|c| {
+                    let [lat, lon] = frame.to_geodetic(c.position_m);
+                    (c.anchor_id, lat, lon)
+                })
+                .collect()
         }
         SourceConfig::Log { path } => anchors_in_log(path)?,
         SourceConfig::Serial(_) => Vec::new(),
@@ -188,7 +217,12 @@ impl Summary {
                     .find(|(id, _)| *id == c.anchor_id)
                     .filter(|_| c.status != "pending")
                     .map(|(_, t)| ((c.position_m[0] - t[0]).powi(2) + (c.position_m[1] - t[1]).powi(2)).sqrt());
-                cones.push(ConeRow { anchor_id: c.anchor_id, status: c.status.clone(), error_m });
+                cones.push(ConeRow {
+                    anchor_id: c.anchor_id,
+                    status: c.status.clone(),
+                    error_m,
+                    mirror_delta_chi2: c.mirror_delta_chi2,
+                });
             }
             let points: Vec<[f64; 2]> = true_m.iter().map(|(_, t)| *t).collect();
             if let (Ok(mapped), Ok(truth)) = (ConvexPolygon::hull(&map.polygon_m), ConvexPolygon::hull(&points)) {
@@ -323,6 +357,10 @@ impl Summary {
             ));
         }
         let status = if incomplete.is_empty() { "complete" } else { "incomplete" }.to_string();
+        let recording = stages
+            .iter()
+            .any(|st| st.service == ServiceName::Visualiser.as_str())
+            .then(|| if p.visualiser.lossless { "lossless" } else { "observer" }.to_string());
         let latency = read_json(&files.latency()).unwrap_or_default();
         let range_error = if files.ranges().is_file() && !truth.is_empty() {
             let records = mapper_service::range_log::read(&files.ranges())?;
@@ -346,6 +384,7 @@ impl Summary {
             cpu_latency_limit,
             status,
             incomplete,
+            recording,
         })
     }
 
@@ -367,12 +406,20 @@ impl Summary {
     /// The one-screen text.
     pub fn render(&self) -> String {
         let mut s = String::new();
-        let found = self.cones.iter().filter(|c| c.status != "pending").count();
+        let found = self.cones.iter().filter(|c| PUBLISHED_STATUSES.contains(&c.status.as_str())).count();
+        let held = self.cones.iter().filter(|c| c.status == "side_unknown").count();
         let _ = writeln!(s, "conemap run: {} bins in {:.1} s wall", self.bins, self.wall_s);
         let _ = writeln!(s, "cones localised: {found} of {} seen ({} true)", self.cones.len(), self.true_cones);
+        if held > 0 {
+            let _ = writeln!(
+                s,
+                "cones held back: {held} (side_unknown: the path has not told them from their mirror image across it; \
+                 not in the feeds or the polygon)"
+            );
+        }
         for c in &self.cones {
             let err = c.error_m.map_or("-".to_string(), |e| format!("{e:.3} m"));
-            let _ = writeln!(s, "  anchor {:>6}  {:<9}  error {err}", c.anchor_id, c.status);
+            let _ = writeln!(s, "  anchor {:>6}  {:<12}  error {err}", c.anchor_id, c.status);
         }
         for (service, n) in &self.restarts {
             let _ = writeln!(s, "{service} was killed and restarted {n} time(s)");
@@ -432,6 +479,15 @@ impl Summary {
                 "{}: {} messages not recorded (it fell behind; the pipeline did not wait for it)",
                 st.service, st.not_recorded
             );
+        }
+        match self.recording.as_deref() {
+            Some("lossless") => {
+                let _ = writeln!(s, "recording: lossless (not real time: the pipeline went at the recording's pace)");
+            }
+            Some(mode) => {
+                let _ = writeln!(s, "recording: {mode} (real time: the recording never holds the pipeline up)");
+            }
+            None => {}
         }
         let _ = writeln!(s, "CPU latency limit: {}", self.cpu_latency_limit);
         if self.incomplete.is_empty() {

@@ -39,6 +39,20 @@ pub enum SourceConfig {
         #[serde(default, skip_serializing_if = "Vec::is_empty")]
         moved: Vec<(u32, [f64; 2])>,
     },
+    /// One drive of hours down a road past many randomised held-out sites,
+    /// out and back (`sim_feeder::route`): work zones kilometres apart.
+    Route {
+        /// The first zone's layout id (zone k is layout `first_layout + k`).
+        first_layout: u64,
+        /// Work zones along the road.
+        zones: usize,
+        /// Simulator seed (noise and radio timing).
+        seed: u64,
+        /// Seconds of driving, out and back.
+        duration_s: f64,
+        /// Share of the zones where the crew moves a cone while the vehicle turns.
+        moved_share: f64,
+    },
     /// A recorded raw event log.
     Log {
         /// The log file.
@@ -442,6 +456,19 @@ fn recorded_events(path: &std::path::Path) -> anyhow::Result<(u64, Option<u64>)>
     Ok((count, last_t))
 }
 
+impl IngestConfig {
+    /// Whether events arrive in real time: from live devices, or fed at
+    /// speed 1 against their sensor time.
+    pub fn real_time(&self) -> bool {
+        matches!(self.source, SourceConfig::Serial(_)) || self.speed == 1.0
+    }
+}
+
+/// The route config of a [`SourceConfig::Route`].
+fn sim_route(first_layout: u64, zones: usize, duration_s: f64, moved_share: f64) -> crate::source::RouteSpec {
+    crate::source::RouteSpec { first_layout, zones, duration_s, moved_share }
+}
+
 /// What is wrong with `config`'s own values, named (before anything opens).
 pub fn check(config: &IngestConfig) -> anyhow::Result<()> {
     if let SourceConfig::Sim { duration_s, .. } = config.source {
@@ -505,6 +532,10 @@ pub fn run(config: &IngestConfig) -> anyhow::Result<ServiceReport> {
     let feed = match &config.source {
         SourceConfig::Sim { seed, duration_s } => Feed::replay(Replay::simulated(*seed, *duration_s)?, config.speed),
         SourceConfig::Site { layout, seed, moved } => Feed::replay(Replay::site(*layout, *seed, moved)?, config.speed),
+        SourceConfig::Route { first_layout, zones, seed, duration_s, moved_share } => {
+            let route = sim_route(*first_layout, *zones, *duration_s, *moved_share);
+            Feed::replay(Replay::route(route, *seed)?, config.speed)
+        }
         SourceConfig::Log { path } => Feed::replay(Replay::log(path)?, config.speed),
         SourceConfig::Serial(serial) => Feed::Serial(SerialSource::open(serial)?),
     };

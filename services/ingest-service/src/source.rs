@@ -92,6 +92,19 @@ fn next_line(reader: &mut dyn BufRead, buf: &mut Vec<u8>) -> std::io::Result<Opt
     }
 }
 
+/// What route to drive ([`Replay::route`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RouteSpec {
+    /// The first zone's layout id.
+    pub first_layout: u64,
+    /// Work zones.
+    pub zones: usize,
+    /// Seconds of driving.
+    pub duration_s: f64,
+    /// Share of the zones with a cone moved between passes.
+    pub moved_share: f64,
+}
+
 /// A source that could not be opened.
 #[derive(Debug, thiserror::Error)]
 pub enum SourceError {
@@ -119,6 +132,10 @@ pub enum SourceError {
     #[cfg(feature = "sim")]
     #[error("simulated site: {0}")]
     Site(String),
+    /// A route the simulator cannot draw.
+    #[cfg(feature = "sim")]
+    #[error("simulated route: {0}")]
+    Route(#[from] sim_feeder::route::RouteError),
     /// The source is the simulator, and this build has none.
     #[cfg(not(feature = "sim"))]
     #[error(
@@ -151,6 +168,26 @@ impl Replay {
         let drive = sim_feeder::sites::draw(layout, &preset).with_moved(moved).map_err(SourceError::Site)?;
         let events = drive.simulate(seed);
         Ok(Self { events: Events::Made(Made(Box::new(events.into_iter()))), malformed: Vec::new() })
+    }
+
+    /// The route of `spec` under `seed`, made as it plays (see `sim_feeder::route`).
+    #[cfg(feature = "sim")]
+    pub fn route(spec: RouteSpec, seed: u64) -> Result<Self, SourceError> {
+        let preset = sim_feeder::preset::FieldPreset::builtin()?;
+        let config = sim_feeder::route::RouteConfig {
+            zones: spec.zones,
+            first_layout: spec.first_layout,
+            duration_s: spec.duration_s,
+            moved_share: spec.moved_share,
+        };
+        let route = sim_feeder::route::Route::draw(&config, &preset)?;
+        Ok(Self { events: Events::Made(Made(Box::new(route.stream(seed)))), malformed: Vec::new() })
+    }
+
+    /// The simulator is not in this build: always [`SourceError::NoSimulator`].
+    #[cfg(not(feature = "sim"))]
+    pub fn route(_spec: RouteSpec, _seed: u64) -> Result<Self, SourceError> {
+        Err(SourceError::NoSimulator)
     }
 
     /// The simulator is not in this build: always [`SourceError::NoSimulator`].

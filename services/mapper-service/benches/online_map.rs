@@ -1,7 +1,8 @@
 //! One bin through the online map (every cone in range updated, the
 //! polygon remade) at 12, 32 and 64 anchors in range, after 300 bins of a
 //! pass (each cone holding 300 observations): the mapper's real-time cost as
-//! a long closure comes into reach. `cargo bench -p mapper-service --bench online_map`.
+//! a long closure comes into reach, with and without the side gate.
+//! `cargo bench -p mapper-service --bench online_map`.
 
 #![allow(clippy::expect_used, clippy::unwrap_used)]
 
@@ -36,28 +37,39 @@ fn bin(k: u64, n: usize) -> DenoisedBin {
 
 fn update_by_anchors(c: &mut Criterion) {
     let mut group = c.benchmark_group("online_map_bin");
-    for n in [12usize, 32, 64] {
-        let mut map = OnlineMap::new(SolverOptions::default(), Heights::default());
-        for k in 0..300 {
-            map.update(&bin(k, n));
+    // The default map, and the same without the side gate (its cost: a
+    // mirror test of every cone at every update).
+    for (gate, label) in [(None, ""), (Some(0.0), "_ungated")] {
+        for n in [12usize, 32, 64] {
+            let fresh = || {
+                let m = OnlineMap::new(SolverOptions::default(), Heights::default());
+                match gate {
+                    Some(g) => m.with_side_gate(g),
+                    None => m,
+                }
+            };
+            let mut map = fresh();
+            for k in 0..300 {
+                map.update(&bin(k, n));
+            }
+            // Every measured update starts from the same 300 bins (restored, untimed).
+            let saved = map.snapshot();
+            let next = bin(300, n);
+            group.bench_function(BenchmarkId::from_parameter(format!("{n}_anchors{label}")), |b| {
+                b.iter_batched(
+                    || {
+                        let mut m = fresh();
+                        m.restore(&saved).unwrap();
+                        m
+                    },
+                    |mut m| {
+                        black_box(m.update(&next));
+                        m
+                    },
+                    BatchSize::SmallInput,
+                );
+            });
         }
-        // Every measured update starts from the same 300 bins (restored, untimed).
-        let saved = map.snapshot();
-        let next = bin(300, n);
-        group.bench_function(BenchmarkId::from_parameter(format!("{n}_anchors")), |b| {
-            b.iter_batched(
-                || {
-                    let mut m = OnlineMap::new(SolverOptions::default(), Heights::default());
-                    m.restore(&saved).unwrap();
-                    m
-                },
-                |mut m| {
-                    black_box(m.update(&next));
-                    m
-                },
-                BatchSize::SmallInput,
-            );
-        });
     }
     group.finish();
 }

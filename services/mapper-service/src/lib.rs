@@ -60,6 +60,11 @@ pub struct MapperServiceConfig {
     /// `best-fit`: the raw ranges' fit is kept where their robust residual
     /// scale is at most this times the denoised ranges' ([`DEFAULT_BEST_FIT_MARGIN`]).
     pub best_fit_margin: f64,
+    /// A fit is published once its mirror image across the tag path fits
+    /// the ranges worse by at least this, in units of their noise (a
+    /// chi-square difference); below it the cone is held back as
+    /// `side_unknown` ([`online::DEFAULT_SIDE_MIN_CHI2`]; 0: no gate).
+    pub side_min_chi2: f64,
 }
 
 impl Default for MapperServiceConfig {
@@ -82,6 +87,7 @@ impl Default for MapperServiceConfig {
             solver: default_solver(),
             ranges: online::Ranges::BestFit,
             best_fit_margin: DEFAULT_BEST_FIT_MARGIN,
+            side_min_chi2: online::DEFAULT_SIDE_MIN_CHI2,
         }
     }
 }
@@ -106,6 +112,15 @@ pub fn check_best_fit_margin(v: f64) -> Result<(), String> {
     }
 }
 
+/// `side_min_chi2` finite and at least 0, or why not.
+pub fn check_side_min_chi2(v: f64) -> Result<(), String> {
+    if v.is_finite() && v >= 0.0 {
+        Ok(())
+    } else {
+        Err(format!("side_min_chi2 = {v} must be a finite chi-square difference, at least 0"))
+    }
+}
+
 /// The live mapper's solver: the paper's weighted Gauss-Newton under a Huber
 /// loss (scale from the residuals). Raw ranges carry NLOS bursts that a
 /// least-squares fit follows; on the simulated field drive (seeds 7 and 11,
@@ -121,7 +136,8 @@ pub fn default_solver() -> mapper::SolverOptions {
 pub struct MappedCone {
     /// Radio id.
     pub anchor_id: u32,
-    /// `pending`, `localised` or `failed`.
+    /// `pending`, `localised`, `failed` or `side_unknown` (a fit held back:
+    /// its mirror image across the tag path fits about as well).
     pub status: String,
     /// East/north metres in the map frame.
     pub position_m: [f64; 2],
@@ -131,6 +147,12 @@ pub struct MappedCone {
     pub covariance_m2: [f64; 4],
     /// Observations the estimate rests on.
     pub observations: u32,
+    /// How much worse the fit's mirror image across the tag path fits its
+    /// ranges, in units of their noise ([`online::OnlineMap::mirror_tests`]):
+    /// near 0, a single straight pass that cannot tell the two sides apart.
+    /// `None` before a fit.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub mirror_delta_chi2: Option<f64>,
 }
 
 /// The final map file: what a replay must reproduce bit for bit.
@@ -156,6 +178,7 @@ fn status_name(s: u8) -> &'static str {
     match s {
         cone_status::LOCALISED => "localised",
         cone_status::FAILED => "failed",
+        cone_status::SIDE_UNKNOWN => "side_unknown",
         _ => "pending",
     }
 }
@@ -187,7 +210,8 @@ fn hash_state(h: &mut DefaultHasher, state: &MapState) {
 }
 
 /// The final map file of `state`.
-pub fn map_file(state: &MapState, bins: u64, digest: u64, fits: Vec<online::FitChoice>) -> MapFile {
+pub fn map_file(map: &OnlineMap, bins: u64, digest: u64) -> MapFile {
+    let (state, mirror) = (map.state(), map.mirror_tests());
     MapFile {
         bins,
         origin_lat_lon_deg: [state.origin.lat_deg, state.origin.lon_deg],
@@ -201,20 +225,22 @@ pub fn map_file(state: &MapState, bins: u64, digest: u64, fits: Vec<online::FitC
                 lat_lon_deg: c.lat_lon_deg,
                 covariance_m2: c.covariance_m2,
                 observations: c.observations,
+                mirror_delta_chi2: mirror.get(&c.anchor_id).copied(),
             })
             .collect(),
         polygon_m: state.polygon().to_vec(),
         timeline_digest: format!("{digest:016x}"),
-        fits,
+        fits: map.fit_choices(),
     }
 }
 
-/// The WZDx cones of a map: localised (or last-fixed) cones only.
+/// The WZDx cones of a map: localised (or last-fixed) cones only, not those
+/// whose side of the path is not known yet.
 pub fn feed_cones(state: &MapState) -> Vec<wzdx::Cone> {
     state
         .cones()
         .iter()
-        .filter(|c| c.status != cone_status::PENDING)
+        .filter(|c| cone_status::published(c.status))
         .map(|c| wzdx::Cone {
             anchor_id: c.anchor_id,
             lat_deg: c.lat_lon_deg[0],
@@ -600,7 +626,7 @@ impl Task for MapperTask<'_> {
             }
         }
         if let Some(path) = &self.config.map_out {
-            write_json(path, &map_file(self.map.state(), self.mapped, self.digest, self.map.fit_choices()))?;
+            write_json(path, &map_file(&self.map, self.mapped, self.digest))?;
         }
         // A mapper started again after the end measured nothing: the first one's latency stands.
         if let Some(path) = self.config.latency_out.as_ref().filter(|p| !(self.recovered.ended && p.exists())) {
@@ -647,6 +673,7 @@ impl Task for MapperTask<'_> {
 pub fn run(config: &MapperServiceConfig) -> anyhow::Result<ServiceReport> {
     config.heights.check().map_err(anyhow::Error::msg)?;
     check_best_fit_margin(config.best_fit_margin).map_err(anyhow::Error::msg)?;
+    check_side_min_chi2(config.side_min_chi2).map_err(anyhow::Error::msg)?;
     let service = config.common.service(Stage::Mapper)?;
     // With a journal, the input's history too: bins sent while this mapper
     // was down (killed, then started again) are handed over.
@@ -658,7 +685,8 @@ pub fn run(config: &MapperServiceConfig) -> anyhow::Result<ServiceReport> {
     let mut task = MapperTask {
         config,
         writer: config.wzdx.clone().map(|p| FeedWriter::start(p, config.feed.clone())),
-        map: OnlineMap::with_ranges(config.solver, config.heights.clone(), config.ranges, config.best_fit_margin),
+        map: OnlineMap::with_ranges(config.solver, config.heights.clone(), config.ranges, config.best_fit_margin)
+            .with_side_gate(config.side_min_chi2),
         digest: 0,
         mapped: 0,
         last_index: None,

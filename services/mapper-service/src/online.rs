@@ -23,8 +23,34 @@ struct Cone {
     raw: Option<OnlineAnchor>,
     /// The last best-fit choice.
     fit: Option<FitChoice>,
+    /// Whether, at its last fit, the ranges told the cone from its mirror
+    /// image across the tag path ([`OnlineMap::with_side_gate`]).
+    side_settled: bool,
     estimate: ConeEstimate,
 }
+
+/// The least [`OnlineAnchor::mirror_delta_chi2`] at which a fit is
+/// published: below it the mirror image across the tag path fits nearly as
+/// well, and the cone is held back as [`cone_status::SIDE_UNKNOWN`].
+/// Chosen on validation layouts 1000000-1000019 cut to their first 15, 30
+/// and 45 s (`conemap eval-drives --cut-s`, docs/eval-drives/side-gate):
+/// at 25 the gate published no fewer good fits (within 0.5 m) than at 9-16
+/// and fewer than half the fits on the wrong side of the path; no whole
+/// drive's fit is held back below 1000 (docs/evaluation.md).
+pub const DEFAULT_SIDE_MIN_CHI2: f64 = 25.0;
+
+/// A fit whose mirror image across the tag path lies nearer than this,
+/// metres, on a path that is no line (spread across its line at least
+/// [`SIDE_LOOP_ACROSS_SHARE`] of its spread along it: a loop, an area), is
+/// not held back whatever its mirror test: the two sides are one place (a
+/// cone inside the loop, on its line). On a straight pass a fit on the
+/// path's line is no such place but a fit the ranges have not placed
+/// across the path yet: it is held back.
+pub const SIDE_MIN_FLIP_M: f64 = 1.0;
+
+/// See [`SIDE_MIN_FLIP_M`]: across-path over along-path spread (RMS). A
+/// road pass with a lane change is under 0.1; the LIAS robot's loops are 0.8.
+pub const SIDE_LOOP_ACROSS_SHARE: f64 = 0.25;
 
 /// How [`Ranges::BestFit`] chose a cone's estimate at its last update.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -41,11 +67,6 @@ pub struct FitChoice {
     pub raw_position_m: Option<[f64; 2]>,
     /// The denoised ranges' fit.
     pub denoised_position_m: Option<[f64; 2]>,
-    /// How much worse the kept fit's mirror image across the tag path fits
-    /// its ranges, in units of their noise ([`OnlineAnchor::mirror_delta_chi2`]):
-    /// near 0, a single straight pass that cannot tell the two sides apart.
-    #[serde(default)]
-    pub mirror_delta_chi2: Option<f64>,
 }
 
 /// Which ranges fix a cone (the live mapper's default: [`Ranges::BestFit`],
@@ -196,6 +217,8 @@ struct ConeSnapshot {
     solver: AnchorSnapshot,
     raw: Option<AnchorSnapshot>,
     fit: Option<FitChoice>,
+    #[serde(default)]
+    side_settled: bool,
     estimate: ConeEstimate,
 }
 
@@ -229,6 +252,8 @@ pub struct OnlineMap {
     best_fit: bool,
     /// [`Ranges::BestFitHeld`].
     hold: bool,
+    /// [`OnlineMap::with_side_gate`].
+    side_min_chi2: f64,
     state: MapState,
     counters: MapCounters,
 }
@@ -249,6 +274,7 @@ fn fresh_cone(options: SolverOptions, best_fit: bool, anchor_id: Option<u32>) ->
         solver: OnlineAnchor::with_capacity(2 * WINDOW, options),
         raw: best_fit.then(|| OnlineAnchor::with_capacity(2 * WINDOW, options)),
         fit: None,
+        side_settled: false,
         estimate: ConeEstimate { anchor_id: anchor_id.unwrap_or(0), ..ConeEstimate::default() },
     }
 }
@@ -303,9 +329,20 @@ impl OnlineMap {
             options,
             best_fit,
             hold: ranges == Ranges::BestFitHeld,
+            side_min_chi2: DEFAULT_SIDE_MIN_CHI2,
             state: MapState::default(),
             counters: MapCounters::default(),
         }
+    }
+
+    /// This map, publishing a fit only once its mirror image across the
+    /// tag path fits the ranges worse by `min_chi2` in units of their noise
+    /// ([`OnlineAnchor::mirror_delta_chi2`]); until then the cone is
+    /// [`cone_status::SIDE_UNKNOWN`]. 0: every fit published (no gate).
+    /// The default is [`DEFAULT_SIDE_MIN_CHI2`].
+    pub fn with_side_gate(mut self, min_chi2: f64) -> Self {
+        self.side_min_chi2 = min_chi2;
+        self
     }
 
     /// Counters so far.
@@ -320,6 +357,7 @@ impl OnlineMap {
             solver: AnchorSnapshot::of(&c.solver),
             raw: c.raw.as_ref().map(AnchorSnapshot::of),
             fit: c.fit,
+            side_settled: c.side_settled,
             estimate: c.estimate,
         };
         MapSnapshot {
@@ -352,6 +390,7 @@ impl OnlineMap {
                 solver: c.solver.restore(options)?,
                 raw: c.raw.as_ref().map(|r| r.restore(options)).transpose()?,
                 fit: c.fit,
+                side_settled: c.side_settled,
                 estimate: c.estimate,
             })
         };
@@ -369,17 +408,20 @@ impl OnlineMap {
 
     /// Under [`Ranges::BestFit`], each current cone's last choice.
     pub fn fit_choices(&self) -> Vec<FitChoice> {
-        // The mirror test of the kept fit, worked out only here (two passes
-        // over a cone's observations): for the map file, not every bin.
-        let kept_mirror = |c: &Cone, f: &FitChoice| match (&c.raw, f.raw_kept) {
+        self.cones.iter().filter(|c| c.anchor_id.is_some()).filter_map(|c| c.fit).collect()
+    }
+
+    /// Every cone's mirror test now, by radio id: how much worse the kept
+    /// fit's mirror image across the tag path fits its ranges, in units of
+    /// their noise ([`OnlineAnchor::mirror_delta_chi2`]; near 0, a single
+    /// straight pass that cannot tell the two sides apart). Worked out here
+    /// (a few passes over each cone's observations), for the map file.
+    pub fn mirror_tests(&self) -> BTreeMap<u32, f64> {
+        let kept = |c: &Cone| match (&c.raw, c.fit.is_some_and(|f| f.raw_kept)) {
             (Some(raw), true) => raw.mirror_delta_chi2(),
             _ => c.solver.mirror_delta_chi2(),
         };
-        self.cones
-            .iter()
-            .filter(|c| c.anchor_id.is_some())
-            .filter_map(|c| c.fit.map(|f| FitChoice { mirror_delta_chi2: kept_mirror(c, &f), ..f }))
-            .collect()
+        self.cones.iter().chain(&self.retired).filter_map(|c| Some((c.anchor_id?, kept(c)?))).collect()
     }
 
     /// Take one denoised bin. Each range weighs by the inverse of the
@@ -450,6 +492,7 @@ impl OnlineMap {
             }
             self.counters.observations += 1;
             let mut outcome = cone.solver.update();
+            let mut raw_chosen = false;
             if let Some(raw) = cone.raw.as_mut().filter(|_| bin.passthrough == 0) {
                 // The raw range weighs 1 (less by the fix's own error): the
                 // variance is the denoised range's.
@@ -468,6 +511,7 @@ impl OnlineMap {
                     let raw_kept = keep_raw(raw_scale_m, denoised_scale_m, self.margin, held);
                     if raw_kept {
                         outcome = raw_outcome;
+                        raw_chosen = true;
                         self.counters.raw_fits_chosen += 1;
                     } else {
                         self.counters.denoised_fits_chosen += 1;
@@ -479,17 +523,26 @@ impl OnlineMap {
                         raw_kept,
                         raw_position_m,
                         denoised_position_m,
-                        mirror_delta_chi2: None,
                     });
                 } else {
                     self.counters.refused += 1;
                 }
             }
+            // Tested at every update, not once: a pass's first bins can
+            // pass a test that the rest of the pass undoes.
+            if outcome.fit().is_some() {
+                let kept = if raw_chosen { cone.raw.as_ref() } else { Some(&cone.solver) };
+                cone.side_settled = self.side_min_chi2 <= 0.0
+                    || kept.and_then(OnlineAnchor::mirror_test).is_some_and(|t| {
+                        t.delta_chi2 >= self.side_min_chi2
+                            || (t.flip_m < SIDE_MIN_FLIP_M && t.across_m >= SIDE_LOOP_ACROSS_SHARE * t.along_m)
+                    });
+            }
             let e = &mut cone.estimate;
             e.observations = cone.solver.observations().len() as u32;
             match outcome {
                 AnchorOutcome::Converged(fit) | AnchorOutcome::MaxIterations(fit) => {
-                    e.status = cone_status::LOCALISED;
+                    e.status = if cone.side_settled { cone_status::LOCALISED } else { cone_status::SIDE_UNKNOWN };
                     e.iterations = fit.iterations;
                     e.position_m = fit.position_m;
                     e.lat_lon_deg = frame.to_geodetic(fit.position_m);
@@ -523,8 +576,9 @@ impl OnlineMap {
         for estimate in active.chain(retired) {
             st.cones[st.n_cones as usize] = estimate;
             st.n_cones += 1;
-            // A failed update keeps its last fix.
-            if estimate.status != cone_status::PENDING {
+            // A failed update keeps its last fix; a fit whose side is not
+            // known yet is no corner of the work zone.
+            if cone_status::published(estimate.status) {
                 points[n_points] = estimate.position_m;
                 n_points += 1;
             }
@@ -610,6 +664,47 @@ mod tests {
         assert!(Heights { tag_m: f64::NAN, ..Heights::default() }.check().unwrap_err().contains("tag_m"));
         let bad = Heights { cones_m: BTreeMap::from([(7, 500.0)]), ..Heights::default() };
         assert!(bad.check().unwrap_err().contains("cones_m.7"));
+    }
+
+    /// A straight pass cannot tell the side of the road a cone is on: its
+    /// fit is held back (`side_unknown`: no corner of the polygon, not in
+    /// the feed) until a lane change bends the path, and is then published
+    /// on the right side. Without the gate the straight pass's fit is
+    /// published at once.
+    #[test]
+    fn a_fit_whose_mirror_fits_as_well_is_held_back_until_the_path_bends() {
+        let cones = [(41, [0.0, 6.0]), (42, [8.0, 7.0]), (43, [5.0, 12.0])];
+        let noisy = |k: u64, tag: [f64; 2], p: [f64; 2]| {
+            ((tag[0] - p[0]).hypot(tag[1] - p[1]) + 0.03 * (1.7 * k as f64).sin()) as f32
+        };
+        let straight = |k: u64| [-40.0 + 0.4 * k as f64, 0.0];
+        let drive = |map: &mut OnlineMap, ks: std::ops::Range<u64>, path: &dyn Fn(u64) -> [f64; 2]| {
+            for k in ks {
+                let tag = path(k);
+                map.update(&bin_at(k, tag, &cones, |_, p| (noisy(k, tag, p), noisy(k, tag, p))));
+            }
+        };
+        let mut gated = OnlineMap::with_ranges(SolverOptions::default(), Heights::default(), Ranges::BestFit, 0.9);
+        let mut ungated = OnlineMap::with_ranges(SolverOptions::default(), Heights::default(), Ranges::BestFit, 0.9)
+            .with_side_gate(0.0);
+        drive(&mut gated, 0..150, &straight);
+        drive(&mut ungated, 0..150, &straight);
+        let st = gated.state();
+        assert!(st.cones().iter().all(|c| c.status == cone_status::SIDE_UNKNOWN), "{:?}", st.cones());
+        assert!(st.polygon().is_empty() && crate::feed_cones(st).is_empty());
+        assert!(gated.mirror_tests().values().all(|d| *d < DEFAULT_SIDE_MIN_CHI2), "{:?}", gated.mirror_tests());
+        assert!(ungated.state().cones().iter().all(|c| c.status == cone_status::LOCALISED));
+        assert_eq!(crate::feed_cones(ungated.state()).len(), 3);
+        // A lane change: 3.5 m to the left over 20 m, then on.
+        let bend = |k: u64| {
+            let x = -40.0 + 0.4 * k as f64;
+            [x, 3.5 * ((x - 20.0) / 20.0).clamp(0.0, 1.0)]
+        };
+        drive(&mut gated, 150..250, &bend);
+        let st = gated.state();
+        assert!(st.cones().iter().all(|c| c.status == cone_status::LOCALISED), "{:?}", st.cones());
+        assert!(worst_error_m(st, &cones) < 0.1, "{}", worst_error_m(st, &cones));
+        assert_eq!((st.polygon().len(), crate::feed_cones(st).len()), (3, 3));
     }
 
     /// Every third bin a burst adds 3 m to every range; the denoiser says so

@@ -99,6 +99,24 @@ pub(crate) fn mirror_across_path(observations: &[RangeObservation], point: Vecto
     mirrored.iter().all(|v| v.is_finite()).then_some(mirrored)
 }
 
+/// How far the tag positions spread along and across their principal
+/// line: the weighted RMS of their distance from the centre along it, and
+/// from it, metres (across near 0 for a straight pass, near along for a
+/// loop). `None` when they all coincide.
+pub(crate) fn spread_about_path_m(observations: &[RangeObservation]) -> Option<(f64, f64)> {
+    let frame = frame(observations)?;
+    let along = major_axis(observations, &frame);
+    let normal = Vector2::new(-along.y, along.x);
+    let (mut total_w, mut sum_along, mut sum_across) = (0.0, 0.0, 0.0);
+    for o in weighted(observations) {
+        let d = Vector2::from(o.tag_m) - frame.centre_m;
+        total_w += o.weight;
+        sum_along += o.weight * along.dot(&d).powi(2);
+        sum_across += o.weight * normal.dot(&d).powi(2);
+    }
+    Some(((sum_along / total_w).sqrt(), (sum_across / total_w).sqrt()))
+}
+
 /// Unit direction of the tag positions' major axis (either sign).
 fn major_axis(observations: &[RangeObservation], frame: &Frame) -> Vector2<f64> {
     let mut scatter = Matrix2::zeros();

@@ -29,7 +29,7 @@ pub mod split;
 pub use episode::{EpisodeError, SIM_NLOS_WEIGHT, localise_episode, map_weight, map_weights};
 pub use hausdorff::{boundary_hausdorff_m, directed_boundary_hausdorff_m};
 pub use metrics::{EpisodeMetrics, PolygonError, PolygonMetrics, anchor_error_m, evaluate_episode, polygon_metrics};
-pub use online::{OnlineAnchor, WARM_START_MAX_ITERATIONS};
+pub use online::{MIRROR_NOISE_FLOOR_M, MirrorTest, OnlineAnchor, WARM_START_MAX_ITERATIONS};
 pub use options::{
     CAUCHY_C, DEFAULT_COST_TOLERANCE, DEFAULT_INITIAL_DAMPING, DEFAULT_MAX_CONDITION_NUMBER, DEFAULT_MAX_ITERATIONS,
     DEFAULT_STEP_TOLERANCE_M, HUBER_K, Loss, OptionsError, SolverOptions,

@@ -23,6 +23,27 @@ use crate::solver::{self, AnchorOutcome, LocaliseError, RangeObservation};
 /// the next one carries on from there.
 pub const WARM_START_MAX_ITERATIONS: u32 = 5;
 
+/// The least range noise [`OnlineAnchor::mirror_delta_chi2`] measures a
+/// cost rise against, metres: no UWB range is better than a centimetre.
+pub const MIRROR_NOISE_FLOOR_M: f64 = 0.01;
+
+/// [`OnlineAnchor::mirror_test`]: the estimate against its mirror image
+/// across the tag path.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MirrorTest {
+    /// The rise in cost from the estimate to its mirror, in units of the
+    /// ranges' noise (a chi-square difference).
+    pub delta_chi2: f64,
+    /// How far the mirror image is from the estimate, metres.
+    pub flip_m: f64,
+    /// How far the tag positions spread along the line mirrored about
+    /// (RMS from their centre, metres).
+    pub along_m: f64,
+    /// How far they spread across it (RMS, metres): near 0 on a straight
+    /// pass, near `along_m` on a loop.
+    pub across_m: f64,
+}
+
 /// One anchor's observations so far and its latest estimate.
 #[derive(Debug, Clone)]
 pub struct OnlineAnchor {
@@ -139,10 +160,18 @@ impl OnlineAnchor {
     /// weighted squared cost from the estimate to its mirror, over the
     /// estimate's cost per degree of freedom (a chi-square difference).
     /// Near 0 the ranges cannot tell the two sides of a straight pass
-    /// apart; a bend in the path or a second pass makes it large. `None`
-    /// before a first update or with too few observations; infinite for
-    /// ranges the estimate fits exactly.
+    /// apart; a bend in the path or a second pass makes it large. The noise
+    /// is taken as at least [`MIRROR_NOISE_FLOOR_M`], so that ranges the
+    /// estimate fits to rounding error do not make a rounding-sized rise
+    /// look decisive. `None` before a first update or with too few
+    /// observations.
     pub fn mirror_delta_chi2(&self) -> Option<f64> {
+        self.mirror_test().map(|t| t.delta_chi2)
+    }
+
+    /// [`Self::mirror_delta_chi2`] with how far the mirror image lies from
+    /// the estimate (twice the estimate's distance from the path's line).
+    pub fn mirror_test(&self) -> Option<MirrorTest> {
         let at = self.warm_start_m?;
         let n = self.weighted_observations;
         if n < 3 {
@@ -151,8 +180,15 @@ impl OnlineAnchor {
         let mirror = init::mirror_across_path(&self.observations, at)?;
         let fit = solver::cost(&self.observations, at);
         let rise = solver::cost(&self.observations, mirror) - fit;
-        let per_dof = fit / (n - 2) as f64;
-        Some(if per_dof > 0.0 { rise / per_dof } else { f64::INFINITY })
+        let mean_weight = init::weighted(&self.observations).map(|o| o.weight).sum::<f64>() / n as f64;
+        let per_dof = (fit / (n - 2) as f64).max(MIRROR_NOISE_FLOOR_M * MIRROR_NOISE_FLOOR_M * mean_weight);
+        let (along_m, across_m) = init::spread_about_path_m(&self.observations)?;
+        (per_dof > 0.0).then(|| MirrorTest {
+            delta_chi2: rise / per_dof,
+            flip_m: (mirror - at).norm(),
+            along_m,
+            across_m,
+        })
     }
 
     /// Forgets all observations and the estimate (a new anchor took the
@@ -299,6 +335,13 @@ mod tests {
         let line = line.mirror_delta_chi2().unwrap();
         assert!(bent > 1000.0 && line.abs() < 1.0, "bent {bent}, straight {line}");
         assert_eq!(OnlineAnchor::with_capacity(4, SolverOptions::default()).mirror_delta_chi2(), None);
+        // Exact ranges on the line: a rounding-sized rise over a rounding-sized fit is no evidence.
+        for o in &mut straight {
+            o.range_m = (o.tag_m[0] - truth[0]).hypot(o.tag_m[1] - truth[1]);
+        }
+        let (exact, _) = one_bin_at_a_time(&straight, SolverOptions::default());
+        let exact = exact.mirror_delta_chi2().unwrap();
+        assert!(exact.abs() < 1e-6, "exact straight {exact}");
     }
 
     #[test]

@@ -64,7 +64,137 @@ impl LazyTrack {
 
 /// An event and its place in the merged order: time, poses (0) before
 /// ranges (1), radio id.
-type Keyed = ((u64, u8, u32), Event);
+pub(crate) type Keyed = ((u64, u8, u32), Event);
+
+/// The index of the source whose next event comes first (the first on a
+/// tie, as the eager stable sort), `None` when every source is done.
+pub(crate) fn earliest(pending: &[Option<Keyed>]) -> Option<usize> {
+    let mut first: Option<(usize, (u64, u8, u32))> = None;
+    for (i, p) in pending.iter().enumerate() {
+        if let Some((key, _)) = p
+            && first.is_none_or(|(_, k)| *key < k)
+        {
+            first = Some((i, *key));
+        }
+    }
+    first.map(|(i, _)| i)
+}
+
+/// When one radio ranges: every `period_s` from `phase_s`, each tick
+/// jittered, never before its last range nor past the drive's end.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct RangeClock {
+    period_s: f64,
+    phase_s: f64,
+    j: u64,
+    last_s: Option<f64>,
+}
+
+impl RangeClock {
+    /// A radio of `radio`'s rate, its own spread of it and phase drawn from `rng`.
+    pub(crate) fn draw(radio: &crate::preset::Radio, rng: &mut ChaCha8Rng) -> Self {
+        let period_s = 1.0 / (radio.rate_hz * (1.0 + radio.rate_spread * rng.random_range(-1.0..=1.0)));
+        let phase_s = rng.random_range(0.0..period_s);
+        Self { period_s, phase_s, j: 0, last_s: None }
+    }
+
+    /// The next tick's time, seconds (its jitter drawn from `rng`); `None`
+    /// past `duration_s`.
+    pub(crate) fn tick(&mut self, jitter_sd_s: f64, duration_s: f64, rng: &mut ChaCha8Rng) -> Option<f64> {
+        let nominal_s = self.phase_s + self.j as f64 * self.period_s;
+        if nominal_s >= duration_s {
+            return None;
+        }
+        self.j += 1;
+        let jitter_s = jitter_sd_s * rng.sample::<f64, _>(StandardNormal);
+        Some((nominal_s + jitter_s).clamp(self.last_s.map_or(0.0, |l| l + 1e-6), duration_s - 1e-6))
+    }
+
+    /// A range taken at `t_s`: the time since the last one (a period for the first).
+    pub(crate) fn ranged(&mut self, t_s: f64) -> f64 {
+        let dt_s = self.last_s.map_or(self.period_s, |l| t_s - l);
+        self.last_s = Some(t_s);
+        dt_s
+    }
+
+    /// Skip the ticks of the next `seconds`.
+    pub(crate) fn skip(&mut self, seconds: f64) {
+        self.j += (seconds / self.period_s).floor() as u64;
+    }
+}
+
+/// When the pose unit's fixes come: `fixes` of them at `rate_hz` from 0.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct FixClock {
+    rate_hz: f64,
+    fixes: u64,
+    next: u64,
+}
+
+impl FixClock {
+    /// The fixes of `duration_s` seconds at `rate_hz`.
+    pub(crate) fn new(rate_hz: f64, duration_s: f64) -> Self {
+        Self { rate_hz, fixes: (duration_s * rate_hz).floor() as u64, next: 0 }
+    }
+
+    /// The next fix's time, nanoseconds; `None` after the last.
+    pub(crate) fn tick(&mut self) -> Option<u64> {
+        (self.next < self.fixes).then(|| {
+            self.next += 1;
+            ((self.next - 1) as f64 * NANOS_PER_S / self.rate_hz).round() as u64
+        })
+    }
+}
+
+/// A set of event sources merged in time: the pose unit (source 0) and
+/// radios (source `1 + i`), each with its next event pending.
+pub(crate) trait Sources {
+    /// The pose unit's next fix.
+    fn fix(&mut self) -> Option<Keyed>;
+    /// Radio `i`'s next range.
+    fn range(&mut self, i: usize) -> Option<Keyed>;
+    /// Each source's next event.
+    fn pending(&mut self) -> &mut Vec<Option<Keyed>>;
+
+    /// Every source's first event.
+    fn prime(&mut self) {
+        let n = self.pending().len();
+        let first = self.fix();
+        self.pending()[0] = first;
+        for i in 1..n {
+            let next = self.range(i - 1);
+            self.pending()[i] = next;
+        }
+    }
+
+    /// The earliest pending event, its source's next put in its place.
+    fn next_merged(&mut self) -> Option<Keyed> {
+        let i = earliest(self.pending())?;
+        let taken = self.pending()[i].take()?;
+        let next = if i == 0 { self.fix() } else { self.range(i - 1) };
+        self.pending()[i] = next;
+        Some(taken)
+    }
+}
+
+/// The pose unit's fix at `t_nanos` of an antenna at `antenna` heading
+/// `heading` (navigation radians), with the unit's noise drawn from `rng`.
+pub(crate) fn noisy_fix(
+    p: &crate::preset::PoseOutput,
+    frame: &formats::LocalFrame,
+    t_nanos: u64,
+    (antenna, heading): ([f64; 2], f64),
+    rng: &mut ChaCha8Rng,
+) -> Keyed {
+    let noisy = [
+        antenna[0] + p.position_sd_m * rng.sample::<f64, _>(StandardNormal),
+        antenna[1] + p.position_sd_m * rng.sample::<f64, _>(StandardNormal),
+    ];
+    let heading_deg =
+        (heading.to_degrees() + p.heading_sd_deg * rng.sample::<f64, _>(StandardNormal)).rem_euclid(360.0);
+    let [lat_deg, lon_deg] = frame.to_geodetic(noisy);
+    ((t_nanos, 0, 0), Event::Pose { t_nanos, lat_deg, lon_deg, heading_deg, sigma_m: None })
+}
 
 /// One anchor's radio, one range after another.
 struct Radio {
@@ -73,10 +203,7 @@ struct Radio {
     dz: f64,
     rng: ChaCha8Rng,
     noise: AnchorNoise,
-    period_s: f64,
-    phase_s: f64,
-    j: u64,
-    last_s: Option<f64>,
+    clock: RangeClock,
 }
 
 /// The field drive as an iterator of events; see the module's words.
@@ -88,8 +215,7 @@ pub struct FieldStream {
     track: LazyTrack,
     /// The pose unit's generator (after the path's draws) and next fix.
     pose_rng: ChaCha8Rng,
-    fixes: u64,
-    next_fix: u64,
+    clock: FixClock,
     radios: Vec<Radio>,
     /// Each source's next event with its sort key: `[0]` the pose unit,
     /// `[1 + i]` anchor `i`.
@@ -129,28 +255,22 @@ impl FieldStream {
                 let mut rng = rng_for(seed, 1 + i as u64);
                 let offset = scene.noise.bias.offset_sd_m * rng.sample::<f64, _>(StandardNormal);
                 let noise = AnchorNoise::new(&scene.noise, offset, &mut rng);
-                let period_s = 1.0 / (radio.rate_hz * (1.0 + radio.rate_spread * rng.random_range(-1.0..=1.0)));
-                let phase_s = rng.random_range(0.0..period_s);
-                Radio { id: *id, anchor: *anchor, dz: *dz, rng, noise, period_s, phase_s, j: 0, last_s: None }
+                let clock = RangeClock::draw(radio, &mut rng);
+                Radio { id: *id, anchor: *anchor, dz: *dz, rng, noise, clock }
             })
             .collect::<Vec<_>>();
-        let fixes = (duration_s * scene.pose.rate_hz).floor() as u64;
         let mut stream = Self {
             preset: preset.clone(),
             duration_s,
             header,
             track,
             pose_rng: rng,
-            fixes,
-            next_fix: 0,
+            clock: FixClock::new(scene.pose.rate_hz, duration_s),
             pending: vec![None; 1 + radios.len()],
             radios,
             scene,
         };
-        stream.pending[0] = stream.fix();
-        for i in 0..stream.radios.len() {
-            stream.pending[1 + i] = stream.range(i);
-        }
+        stream.prime();
         stream
     }
 
@@ -159,26 +279,17 @@ impl FieldStream {
         let (antenna, heading) = on_loop(&self.preset, self.track.arc_at(&self.preset, t_s));
         (self.scene.lever_arm.tag_from_antenna(antenna, heading), heading)
     }
+}
 
-    /// The pose unit's next fix.
+impl Sources for FieldStream {
     fn fix(&mut self) -> Option<Keyed> {
-        if self.next_fix >= self.fixes {
-            return None;
-        }
-        let p = self.scene.pose;
-        let k = self.next_fix;
-        self.next_fix += 1;
-        let t_nanos = (k as f64 * NANOS_PER_S / p.rate_hz).round() as u64;
-        let (antenna, heading) = on_loop(&self.preset, self.track.arc_at(&self.preset, t_nanos as f64 / NANOS_PER_S));
-        let rng = &mut self.pose_rng;
-        let noisy = [
-            antenna[0] + p.position_sd_m * rng.sample::<f64, _>(StandardNormal),
-            antenna[1] + p.position_sd_m * rng.sample::<f64, _>(StandardNormal),
-        ];
-        let heading_deg =
-            (heading.to_degrees() + p.heading_sd_deg * rng.sample::<f64, _>(StandardNormal)).rem_euclid(360.0);
-        let [lat_deg, lon_deg] = self.scene.frame.to_geodetic(noisy);
-        Some(((t_nanos, 0, 0), Event::Pose { t_nanos, lat_deg, lon_deg, heading_deg, sigma_m: None }))
+        let t_nanos = self.clock.tick()?;
+        let at = on_loop(&self.preset, self.track.arc_at(&self.preset, t_nanos as f64 / NANOS_PER_S));
+        Some(noisy_fix(&self.scene.pose, &self.scene.frame, t_nanos, at, &mut self.pose_rng))
+    }
+
+    fn pending(&mut self) -> &mut Vec<Option<Keyed>> {
+        &mut self.pending
     }
 
     /// Anchor `i`'s next range (as the eager loop draws it).
@@ -187,21 +298,14 @@ impl FieldStream {
             (self.duration_s, self.scene.radio.max_range_m, self.scene.radio.jitter_sd_s);
         loop {
             let r = &mut self.radios[i];
-            let nominal_s = r.phase_s + r.j as f64 * r.period_s;
-            if nominal_s >= duration_s {
-                return None;
-            }
-            r.j += 1;
-            let jitter_s = jitter_sd_s * r.rng.sample::<f64, _>(StandardNormal);
-            let t_s = (nominal_s + jitter_s).clamp(r.last_s.map_or(0.0, |l| l + 1e-6), duration_s - 1e-6);
+            let t_s = r.clock.tick(jitter_sd_s, duration_s, &mut r.rng)?;
             let (tag, heading) = self.tag_at(t_s);
             let r = &mut self.radios[i];
             let horizontal = planar_m(tag, r.anchor);
             if horizontal > max_range_m {
                 continue;
             }
-            let dt_s = r.last_s.map_or(r.period_s, |l| t_s - l);
-            r.last_s = Some(t_s);
+            let dt_s = r.clock.ranged(t_s);
             let slant = slant_m(horizontal, r.dz);
             let noise_model = &self.scene.noise;
             let view = in_view(heading, bearing_rad(tag, r.anchor), noise_model.fov.half_angle_deg);
@@ -226,20 +330,13 @@ impl Iterator for FieldStream {
         if let Some(e) = self.header.next() {
             return Some(e);
         }
-        // The earliest source; the first on a tie, as the eager stable sort.
-        let mut first: Option<(usize, (u64, u8, u32))> = None;
-        for (i, p) in self.pending.iter().enumerate() {
-            if let Some((key, _)) = p
-                && first.is_none_or(|(_, k)| *key < k)
-            {
-                first = Some((i, *key));
-            }
+        // The next event's source draws its own next, from the path as far
+        // as that event's time at the earliest: nothing before it is read again.
+        let i = earliest(&self.pending)?;
+        if let Some(((t_nanos, ..), _)) = &self.pending[i] {
+            self.track.forget_before(*t_nanos as f64 / NANOS_PER_S);
         }
-        let (i, (t_nanos, ..)) = first?;
-        let (_, event) = self.pending[i].take()?;
-        self.track.forget_before(t_nanos as f64 / NANOS_PER_S);
-        self.pending[i] = if i == 0 { self.fix() } else { self.range(i - 1) };
-        Some(event)
+        self.next_merged().map(|(_, e)| e)
     }
 }
 

@@ -1,0 +1,38 @@
+//! A day on the road, shortened: one `conemap run --sim route` past six
+//! held-out work zones kilometres apart, out and back, through every
+//! service: every zone's cones are seen and mapped, nothing is lost.
+
+#![allow(clippy::expect_used, clippy::unwrap_used)]
+
+mod common;
+
+use std::time::Duration;
+
+use common::*;
+
+#[test]
+fn one_run_maps_every_zone_of_a_route() {
+    let dir = out_dir("route");
+    let out = dir.join("run");
+    let mut cmd = conemap();
+    cmd.args(["run", "--sim", "route", "--zones", "6", "--duration-s", "900", "--layout", "1000300"])
+        .args(["--speed", "0", "--no-visualiser", "--instance", &instance("route"), "--out"])
+        .arg(&out);
+    let done = run_with_watchdog(cmd, Duration::from_secs(300));
+    assert_ok(&done, &out);
+    let stdout = String::from_utf8_lossy(&done.stdout);
+    assert!(stdout.contains("simulated route, 6 held-out zones (layouts 1000300..1000305)"), "{stdout}");
+    let summary = json(&out.join("summary.json"));
+    assert_eq!(summary["status"], "complete", "{summary}");
+    let cones = summary["cones"].as_array().unwrap();
+    let true_cones = summary["true_cones"].as_u64().unwrap();
+    assert!(true_cones >= 24, "six zones of four cones or more: {summary}");
+    assert_eq!(cones.len() as u64, true_cones, "every cone of every zone in the map: {summary}");
+    let mut errors: Vec<f64> =
+        cones.iter().filter(|c| c["status"] == "localised").map(|c| c["error_m"].as_f64().unwrap()).collect();
+    errors.sort_by(f64::total_cmp);
+    assert!(errors.len() * 2 > cones.len(), "most cones published: {summary}");
+    let median = errors[errors.len() / 2];
+    assert!(median < 0.5, "median error {median} m: {summary}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
