@@ -1,6 +1,7 @@
 //! A day on the road, shortened: one `conemap run --sim route` past six
 //! held-out work zones kilometres apart, out and back, through every
-//! service: every zone's cones are seen and mapped, nothing is lost.
+//! service: every zone's cones are seen and mapped, nothing is lost, and
+//! each zone is one road event of the WZDx work zone feed.
 
 #![allow(clippy::expect_used, clippy::unwrap_used)]
 
@@ -34,5 +35,28 @@ fn one_run_maps_every_zone_of_a_route() {
     assert!(errors.len() * 2 > cones.len(), "most cones published: {summary}");
     let median = errors[errors.len() / 2];
     assert!(median < 0.5, "median error {median} m: {summary}");
+    // One work zone, one road event, per zone of the route, none split or merged.
+    let map = json(&out.join("map.json"));
+    assert_eq!(map["zones"].as_array().unwrap().len(), 6, "{}", map["zones"]);
+    let zones = json(&out.join("wzdx-workzones.geojson"));
+    wzdx::Validator::work_zone_feed()
+        .unwrap()
+        .validate(&zones)
+        .unwrap_or_else(|e| panic!("work zone feed invalid: {e:#?}"));
+    let events: Vec<&str> = zones["features"].as_array().unwrap().iter().map(|f| f["id"].as_str().unwrap()).collect();
+    assert_eq!(events.len(), 6);
+    // Every cone of the device feed names its zone's road event.
+    let devices = json(&out.join("wzdx.geojson"));
+    wzdx::Validator::new().unwrap().validate(&devices).unwrap_or_else(|e| panic!("device feed invalid: {e:#?}"));
+    let cones = devices["features"].as_array().unwrap();
+    assert_eq!(cones.len(), errors.len(), "the published cones");
+    for c in cones {
+        let event = c["properties"]["marked_locations"][0]["road_event_id"].as_str().unwrap_or_default();
+        assert!(
+            events.contains(&event),
+            "cone {} names no road event of the feed",
+            c["properties"]["core_details"]["name"]
+        );
+    }
     std::fs::remove_dir_all(&dir).unwrap();
 }

@@ -81,6 +81,27 @@ pub fn sample_sd(values: &[f64]) -> f64 {
     (values.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (values.len() - 1) as f64).sqrt()
 }
 
+/// The mean of `points` and the unit direction of their major axis
+/// (either sign), in closed form for a 2x2 scatter; `None` for no points
+/// or points that all coincide.
+pub fn principal_axis(points: &[[f64; 2]]) -> Option<([f64; 2], [f64; 2])> {
+    if points.is_empty() {
+        return None;
+    }
+    let n = points.len() as f64;
+    let centre = [points.iter().map(|t| t[0]).sum::<f64>() / n, points.iter().map(|t| t[1]).sum::<f64>() / n];
+    let (mut sxx, mut sxy, mut syy) = (0.0, 0.0, 0.0);
+    for t in points {
+        let (dx, dy) = (t[0] - centre[0], t[1] - centre[1]);
+        (sxx, sxy, syy) = (sxx + dx * dx, sxy + dx * dy, syy + dy * dy);
+    }
+    if sxx + syy <= 0.0 {
+        return None;
+    }
+    let angle = 0.5 * (2.0 * sxy).atan2(sxx - syy);
+    Some((centre, [angle.cos(), angle.sin()]))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -109,5 +130,16 @@ mod tests {
         assert_eq!(percentile_sorted(&v, 0.0), Some(1.0));
         assert_eq!(percentile_sorted(&v, 1.0), Some(100.0));
         assert_eq!(percentile_sorted::<f64>(&[], 0.5), None);
+    }
+
+    #[test]
+    fn the_principal_axis_runs_along_the_points() {
+        let line: Vec<[f64; 2]> = (0..10).map(|k| [1.0 + 2.0 * k as f64, 3.0 + k as f64]).collect();
+        let (centre, axis) = super::principal_axis(&line).unwrap();
+        assert!((centre[0] - 10.0).abs() < 1e-12 && (centre[1] - 7.5).abs() < 1e-12);
+        let cross = axis[0] * 1.0 - axis[1] * 2.0;
+        assert!(cross.abs() < 1e-12 && (axis[0].hypot(axis[1]) - 1.0).abs() < 1e-12, "{axis:?}");
+        assert_eq!(super::principal_axis(&[[1.0, 1.0]; 3]), None);
+        assert_eq!(super::principal_axis(&[]), None);
     }
 }

@@ -191,6 +191,10 @@ pub struct Run {
     /// The ranges the mapper was given against the slant reference, at the
     /// drive's true heights.
     pub range_error: RangeError,
+    /// The vehicle impact of every work zone the map made of the drive's
+    /// cones (a site is one zone: more is a zone split).
+    #[serde(default)]
+    pub zone_impacts: Vec<String>,
 }
 
 /// One cone's fit at the end of a replay, published or held back.
@@ -220,19 +224,7 @@ fn side_offset_m(tags: &[[f64; 2]], point: [f64; 2]) -> Option<f64> {
     if tags.len() < 2 {
         return None;
     }
-    let n = tags.len() as f64;
-    let centre = [tags.iter().map(|t| t[0]).sum::<f64>() / n, tags.iter().map(|t| t[1]).sum::<f64>() / n];
-    let (mut sxx, mut sxy, mut syy) = (0.0, 0.0, 0.0);
-    for t in tags {
-        let (dx, dy) = (t[0] - centre[0], t[1] - centre[1]);
-        (sxx, sxy, syy) = (sxx + dx * dx, sxy + dx * dy, syy + dy * dy);
-    }
-    if sxx + syy <= 0.0 {
-        return None;
-    }
-    // The major axis of the 2x2 scatter, in closed form.
-    let angle = 0.5 * (2.0 * sxy).atan2(sxx - syy);
-    let (ux, uy) = (angle.cos(), angle.sin());
+    let (centre, [ux, uy]) = formats::stats::principal_axis(tags)?;
     let (dx, dy) = (point[0] - centre[0], point[1] - centre[1]);
     Some(ux * dy - uy * dx)
 }
@@ -718,7 +710,46 @@ fn score(drive: &Drive, v: &Variant, out: &Path) -> anyhow::Result<Run> {
         cone_fits,
         iou: summary.polygon_iou,
         range_error,
+        zone_impacts: map.zones.iter().map(|z| impact_name(z.impact)).collect(),
     })
+}
+
+/// A zone's vehicle impact as WZDx writes it.
+fn impact_name(impact: mapper_service::zones::Impact) -> String {
+    serde_json::to_value(impact).ok().and_then(|v| v.as_str().map(str::to_owned)).unwrap_or_default()
+}
+
+/// The work-zone table: per family of whole drives, how many were mapped as
+/// one zone (a site is one) and the vehicle impact judged of each.
+fn zone_table(runs: &[Run]) -> String {
+    let mut s = String::new();
+    let mut families: BTreeMap<(String, String), Vec<&Run>> = BTreeMap::new();
+    for r in runs.iter().filter(|r| r.cut_s.is_none()) {
+        families.entry((variant(r), r.family.clone())).or_default().push(r);
+    }
+    if families.is_empty() {
+        return s;
+    }
+    let _ = writeln!(
+        s,
+        "\n## Work zones\n\nEach whole drive's map made into work zones (`map.json` `zones`: published cones less than \
+         {} m apart): a site is one zone, so more is a zone split and none a site with no cone published; and the \
+         vehicle impact judged of each zone from its cones against the vehicle's path (`mapper_service::zones`).\n\n\
+         | variant | family | drives | one zone | split | none | vehicle impacts |\n|---|---|---|---|---|---|---|",
+        mapper_service::zones::ZONE_GAP_M
+    );
+    for ((variant, family), rs) in &families {
+        let one = rs.iter().filter(|r| r.zone_impacts.len() == 1).count();
+        let split = rs.iter().filter(|r| r.zone_impacts.len() > 1).count();
+        let none = rs.iter().filter(|r| r.zone_impacts.is_empty()).count();
+        let mut impacts: BTreeMap<&str, usize> = BTreeMap::new();
+        for i in rs.iter().flat_map(|r| &r.zone_impacts) {
+            *impacts.entry(i.as_str()).or_default() += 1;
+        }
+        let impacts: Vec<String> = impacts.iter().map(|(k, n)| format!("{k} {n}")).collect();
+        let _ = writeln!(s, "| {variant} | {family} | {} | {one} | {split} | {none} | {} |", rs.len(), impacts.join(", "));
+    }
+    s
 }
 
 /// Thresholds the side-gate table weighs.
@@ -905,6 +936,7 @@ fn render(args: &EvalDrivesArgs, rows: &[Row], versus: &[VersusRaw], runs: &[Run
         let _ = writeln!(s, "| {} | {} | {} | {} | {:.2}{ci} |", v.family, v.variant, v.raw, v.drives, v.ratio);
     }
     s.push_str(&side_gate(runs));
+    s.push_str(&zone_table(runs));
     s
 }
 

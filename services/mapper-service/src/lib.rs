@@ -7,6 +7,7 @@ pub mod journal;
 pub mod online;
 pub mod range_log;
 pub mod snapshot;
+pub mod zones;
 
 use std::hash::{DefaultHasher, Hasher};
 
@@ -172,6 +173,9 @@ pub struct MapFile {
     /// `best-fit` ranges: each cone's last choice between its raw and denoised fits.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub fits: Vec<online::FitChoice>,
+    /// The work zones of the published cones ([`zones::zones`]).
+    #[serde(default)]
+    pub zones: Vec<zones::MappedZone>,
 }
 
 fn status_name(s: u8) -> &'static str {
@@ -231,6 +235,7 @@ pub fn map_file(map: &OnlineMap, bins: u64, digest: u64) -> MapFile {
         polygon_m: state.polygon().to_vec(),
         timeline_digest: format!("{digest:016x}"),
         fits: map.fit_choices(),
+        zones: zones::zones(&map.zone_cones()),
     }
 }
 
@@ -253,7 +258,60 @@ pub fn feed_cones(state: &MapState) -> Vec<wzdx::Cone> {
 /// Writes the feed off the real-time path: the loop hands over the newest
 /// map and goes on; the writer takes whatever is newest when it is free.
 /// The newest map not yet written, and whether the writer should stop.
-type FeedSlot = Arc<(Mutex<(Option<MapState>, bool)>, Condvar)>;
+type FeedSlot = Arc<(Mutex<(Option<(MapState, Arc<Vec<zones::MappedZone>>)>, bool)>, Condvar)>;
+
+/// The work zone feed's file: `wzdx-workzones.geojson` beside the device feed at `device`.
+pub fn work_zone_feed_path(device: &std::path::Path) -> PathBuf {
+    device.with_file_name("wzdx-workzones.geojson")
+}
+
+/// Zones are made again every this many bins (a second), not every bin:
+/// they change as cones are published, not with every range.
+pub const ZONES_EVERY_BINS: u64 = 10;
+
+/// When the feed writer first and last saw each zone's cones ranged.
+#[derive(Debug, Default)]
+struct ZoneClock {
+    /// Per radio id: observations at the last write.
+    observations: std::collections::BTreeMap<u32, u32>,
+    /// Per radio id: when its observations last grew, Unix nanoseconds.
+    ranged_at: std::collections::BTreeMap<u32, u64>,
+    /// Per zone key: when it was first written.
+    first_seen: std::collections::BTreeMap<u32, u64>,
+}
+
+impl ZoneClock {
+    /// The WZDx zones of `zones` over `state` at `now`.
+    fn zones(&mut self, state: &MapState, zones: &[zones::MappedZone], now: u64) -> Vec<wzdx::Zone> {
+        for c in state.cones() {
+            if self.observations.insert(c.anchor_id, c.observations) != Some(c.observations) {
+                self.ranged_at.insert(c.anchor_id, now);
+            }
+        }
+        let at: std::collections::BTreeMap<u32, [f64; 2]> = state
+            .cones()
+            .iter()
+            .filter(|c| cone_status::published(c.status))
+            .map(|c| (c.anchor_id, c.lat_lon_deg))
+            .collect();
+        zones
+            .iter()
+            .map(|z| {
+                let first = *self.first_seen.entry(z.key_anchor_id).or_insert(now);
+                let last = z.anchor_ids.iter().filter_map(|id| self.ranged_at.get(id)).copied().max().unwrap_or(now);
+                wzdx::Zone {
+                    key_anchor_id: z.key_anchor_id,
+                    cones: z.anchor_ids.iter().filter_map(|id| at.get(id).map(|p| (*id, p[0], p[1]))).collect(),
+                    direction: z.heading_deg.map_or(wzdx::Direction::Unknown, wzdx::Direction::from_heading_deg),
+                    vehicle_impact: z.impact.wzdx(),
+                    first_seen_unix_nanos: first,
+                    last_seen_unix_nanos: last.max(first),
+                }
+            })
+            .filter(|z| !z.cones.is_empty())
+            .collect()
+    }
+}
 
 struct FeedWriter {
     slot: FeedSlot,
@@ -276,6 +334,8 @@ impl FeedWriter {
         let thread = std::thread::spawn(move || -> anyhow::Result<FeedsWritten> {
             let (lock, ready) = &*shared;
             let mut counts = FeedsWritten::default();
+            let zones_path = work_zone_feed_path(&path);
+            let mut clock = ZoneClock::default();
             loop {
                 let (state, done) = {
                     let mut guard = lock.lock().map_err(|_| anyhow::anyhow!("feed writer lock poisoned"))?;
@@ -284,13 +344,25 @@ impl FeedWriter {
                     }
                     (guard.0.take(), guard.1)
                 };
-                if let Some(state) = state {
+                if let Some((state, zones)) = state {
                     let now = std::time::SystemTime::now()
                         .duration_since(std::time::UNIX_EPOCH)
                         .map(|d| d.as_nanos() as u64)
                         .unwrap_or(0);
-                    let feed = wzdx::device_feed(&settings, &feed_cones(&state), now);
-                    match wzdx::write_atomic(&path, &feed) {
+                    // Each cone names its zone's road event; the zones are their own feed.
+                    let zones = clock.zones(&state, &zones, now);
+                    let road_events: std::collections::BTreeMap<u32, String> = zones
+                        .iter()
+                        .flat_map(|z| {
+                            let id = wzdx::road_event_id(&settings.data_source_id, z.key_anchor_id);
+                            z.cones.iter().map(move |c| (c.0, id.clone()))
+                        })
+                        .collect();
+                    let feed = wzdx::device_feed_in_zones(&settings, &feed_cones(&state), &road_events, now);
+                    let zone_feed = wzdx::work_zone_feed(&settings, &zones, now);
+                    let written =
+                        wzdx::write_atomic(&path, &feed).and_then(|()| wzdx::write_atomic(&zones_path, &zone_feed));
+                    match written {
                         Ok(()) => counts.written += 1,
                         Err(e) => {
                             counts.failed += 1;
@@ -309,10 +381,10 @@ impl FeedWriter {
         Self { slot, thread: Some(thread) }
     }
 
-    fn offer(&self, state: &MapState) {
+    fn offer(&self, state: &MapState, zones: &Arc<Vec<zones::MappedZone>>) {
         let (lock, ready) = &*self.slot;
         if let Ok(mut guard) = lock.lock() {
-            guard.0 = Some(*state);
+            guard.0 = Some((*state, Arc::clone(zones)));
             ready.notify_one();
         }
     }
@@ -370,6 +442,8 @@ struct MapperTask<'a> {
     config: &'a MapperServiceConfig,
     writer: Option<FeedWriter>,
     map: OnlineMap,
+    /// The map's zones, made again every [`ZONES_EVERY_BINS`] bins.
+    zones: Arc<Vec<zones::MappedZone>>,
     /// The timeline digest so far ([`chain_digest`]).
     digest: u64,
     mapped: u64,
@@ -505,7 +579,11 @@ impl MapperTask<'_> {
         })?;
         record_spans(metrics, bin, runtime::clock::mono_nanos());
         if let Some(w) = &self.writer {
-            w.offer(state);
+            // Off the latency span: the zones are for the feeds, made once a second.
+            if self.mapped.is_multiple_of(ZONES_EVERY_BINS) || self.zones.is_empty() {
+                self.zones = Arc::new(zones::zones(&self.map.zone_cones()));
+            }
+            w.offer(self.map.state(), &self.zones);
         }
         Ok(())
     }
@@ -607,7 +685,12 @@ impl Task for MapperTask<'_> {
     fn finish(&mut self, metrics: &mut Metrics) -> anyhow::Result<()> {
         // The map, latency and counters are written even if the feed writer failed.
         let feeds = match self.writer.take() {
-            Some(w) => w.finish(),
+            Some(w) => {
+                // The last feeds with the zones as the map ends.
+                self.zones = Arc::new(zones::zones(&self.map.zone_cones()));
+                w.offer(self.map.state(), &self.zones);
+                w.finish()
+            }
             None => Ok(FeedsWritten::default()),
         };
         if let Some(log) = self.ranges.take() {
@@ -687,6 +770,7 @@ pub fn run(config: &MapperServiceConfig) -> anyhow::Result<ServiceReport> {
         writer: config.wzdx.clone().map(|p| FeedWriter::start(p, config.feed.clone())),
         map: OnlineMap::with_ranges(config.solver, config.heights.clone(), config.ranges, config.best_fit_margin)
             .with_side_gate(config.side_min_chi2),
+        zones: Arc::new(Vec::new()),
         digest: 0,
         mapped: 0,
         last_index: None,
@@ -742,7 +826,8 @@ pub fn run(config: &MapperServiceConfig) -> anyhow::Result<ServiceReport> {
         let state = *task.map.state();
         out.send(&state)?;
         if let Some(w) = &task.writer {
-            w.offer(&state);
+            task.zones = Arc::new(zones::zones(&task.map.zone_cones()));
+            w.offer(&state, &task.zones);
         }
     }
     service.run(bins, out, &mut task)
@@ -780,7 +865,7 @@ mod tests {
         std::fs::create_dir_all(feed.join("in-the-way"))?;
         let writer = FeedWriter::start(feed.clone(), MapperServiceConfig::default().feed);
         for _ in 0..2 {
-            writer.offer(&MapState::default());
+            writer.offer(&MapState::default(), &Arc::new(Vec::new()));
             // Wait until the writer has taken the map (it takes the newest when free).
             while writer.slot.0.lock().map(|g| g.0.is_some()).unwrap_or(false) {
                 std::thread::sleep(std::time::Duration::from_millis(5));
@@ -790,7 +875,7 @@ mod tests {
         assert_eq!((counts.failed, counts.written), (2, 0), "the first failure did not stop the writer: {counts:?}");
         std::fs::remove_dir_all(&feed)?;
         let writer = FeedWriter::start(feed.clone(), MapperServiceConfig::default().feed);
-        writer.offer(&MapState::default());
+        writer.offer(&MapState::default(), &Arc::new(Vec::new()));
         assert_eq!(writer.finish()?.written, 1);
         assert!(feed.is_file());
         std::fs::remove_dir_all(&dir)?;

@@ -411,6 +411,32 @@ impl OnlineMap {
         self.cones.iter().filter(|c| c.anchor_id.is_some()).filter_map(|c| c.fit).collect()
     }
 
+    /// Every published cone (a fix, not held back) with a sample of the tag
+    /// positions its kept fit was ranged from, in order: what
+    /// [`crate::zones::zones`] makes work zones of.
+    pub fn zone_cones(&self) -> Vec<crate::zones::ZoneCone> {
+        const MAX_TAGS: usize = 200;
+        self.cones
+            .iter()
+            .chain(&self.retired)
+            .filter(|c| c.anchor_id.is_some() && cone_status::published(c.estimate.status))
+            .map(|c| {
+                let solver = match (&c.raw, c.fit.is_some_and(|f| f.raw_kept)) {
+                    (Some(raw), true) => raw,
+                    _ => &c.solver,
+                };
+                let obs = solver.observations();
+                let step = obs.len().div_ceil(MAX_TAGS).max(1);
+                crate::zones::ZoneCone {
+                    anchor_id: c.estimate.anchor_id,
+                    position_m: c.estimate.position_m,
+                    lat_lon_deg: c.estimate.lat_lon_deg,
+                    tags_m: obs.iter().step_by(step).filter(|o| o.weight > 0.0).map(|o| o.tag_m).collect(),
+                }
+            })
+            .collect()
+    }
+
     /// Every cone's mirror test now, by radio id: how much worse the kept
     /// fit's mirror image across the tag path fits its ranges, in units of
     /// their noise ([`OnlineAnchor::mirror_delta_chi2`]; near 0, a single

@@ -192,26 +192,50 @@ pub enum PointType {
 /// repeated anchor id: [`to_json_bytes`](crate::to_json_bytes) refuses to publish such a feed,
 /// so the problem is reported once, where the feed would leave the process.
 pub fn device_feed(settings: &FeedSettings, cones: &[Cone], update_time_unix_nanos: u64) -> DeviceFeed {
+    device_feed_in_zones(settings, cones, &std::collections::BTreeMap::new(), update_time_unix_nanos)
+}
+
+/// [`device_feed`] with each cone's `road_event_id`: the road event of its
+/// work zone in `road_events` (by anchor id), where it has one.
+pub fn device_feed_in_zones(
+    settings: &FeedSettings,
+    cones: &[Cone],
+    road_events: &std::collections::BTreeMap<u32, String>,
+    update_time_unix_nanos: u64,
+) -> DeviceFeed {
     let update_date = rfc3339_utc(update_time_unix_nanos);
     let mut sorted = cones.to_vec();
     sorted.sort_by_key(|cone| cone.anchor_id);
     DeviceFeed {
         geojson_type: FeatureCollectionType::FeatureCollection,
-        feed_info: FeedInfo {
-            publisher: settings.publisher.clone(),
-            version: WZDX_VERSION.to_owned(),
-            update_date: update_date.clone(),
-            data_sources: vec![FeedDataSource {
-                data_source_id: settings.data_source_id.clone(),
-                organization_name: settings.organization_name.clone(),
-                update_date: Some(update_date.clone()),
-            }],
-        },
-        features: sorted.iter().map(|cone| cone_feature(settings, cone, &update_date)).collect(),
+        feed_info: feed_info(settings, &update_date),
+        features: sorted
+            .iter()
+            .map(|cone| cone_feature(settings, cone, road_events.get(&cone.anchor_id).cloned(), &update_date))
+            .collect(),
     }
 }
 
-fn cone_feature(settings: &FeedSettings, cone: &Cone, update_date: &str) -> FieldDeviceFeature {
+/// A feed's `feed_info`: `settings`' publisher and data source, updated at `update_date`.
+pub(crate) fn feed_info(settings: &FeedSettings, update_date: &str) -> FeedInfo {
+    FeedInfo {
+        publisher: settings.publisher.clone(),
+        version: WZDX_VERSION.to_owned(),
+        update_date: update_date.to_owned(),
+        data_sources: vec![FeedDataSource {
+            data_source_id: settings.data_source_id.clone(),
+            organization_name: settings.organization_name.clone(),
+            update_date: Some(update_date.to_owned()),
+        }],
+    }
+}
+
+fn cone_feature(
+    settings: &FeedSettings,
+    cone: &Cone,
+    road_event_id: Option<String>,
+    update_date: &str,
+) -> FieldDeviceFeature {
     let (device_status, status_messages) = match cone.std_m {
         // NaN counts as too uncertain.
         Some(std_m) if std_m.is_nan() || std_m > WARNING_STD_M => {
@@ -238,10 +262,7 @@ fn cone_feature(settings: &FeedSettings, cone: &Cone, update_date: &str) -> Fiel
                 description: Some(description),
                 status_messages,
             },
-            marked_locations: vec![MarkedLocation {
-                location_type: MarkedLocationType::Delineator,
-                road_event_id: None,
-            }],
+            marked_locations: vec![MarkedLocation { location_type: MarkedLocationType::Delineator, road_event_id }],
         },
         geometry: Point {
             geojson_type: PointType::Point,
@@ -250,7 +271,7 @@ fn cone_feature(settings: &FeedSettings, cone: &Cone, update_date: &str) -> Fiel
     }
 }
 
-fn round_coordinate(deg: f64) -> f64 {
+pub(crate) fn round_coordinate(deg: f64) -> f64 {
     (deg * COORDINATE_SCALE).round() / COORDINATE_SCALE
 }
 

@@ -19,14 +19,19 @@ mod output;
 mod schemas;
 mod time;
 mod validate;
+mod work_zones;
 
 pub use error::{SchemaError, WzdxError};
 pub use feature_id::feature_id;
 pub use feed::{
     Cone, DeviceFeed, FeatureCollectionType, FeatureType, FeedDataSource, FeedInfo, FeedSettings,
     FieldDeviceCoreDetails, FieldDeviceFeature, FieldDeviceStatus, FieldDeviceType, LocationMarker, MarkedLocation,
-    MarkedLocationType, Point, PointType, WARNING_STD_M, WZDX_VERSION, device_feed,
+    MarkedLocationType, Point, PointType, WARNING_STD_M, WZDX_VERSION, device_feed, device_feed_in_zones,
 };
-pub use output::{to_json_bytes, write_atomic};
+pub use output::{Feed, to_json_bytes, write_atomic};
 pub use time::rfc3339_utc;
 pub use validate::Validator;
+pub use work_zones::{
+    Direction, EventType, Geometry, LocationMethod, RoadEventCoreDetails, RoadEventFeature, UNKNOWN_ROAD,
+    VehicleImpact, WorkZoneFeed, WorkZoneRoadEvent, ZONE_EXPIRY_NANOS, Zone, road_event_id, work_zone_feed,
+};

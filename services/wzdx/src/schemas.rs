@@ -9,6 +9,9 @@ const GEOJSON_BASE: &str = "https://geojson.org/schema/";
 /// The URL (the schema's `$id`) of the root schema of a device feed.
 pub(crate) const DEVICE_FEED_URL: &str =
     "https://raw.githubusercontent.com/usdot-jpo-ode/wzdx/main/schemas/4.2/DeviceFeed.json";
+/// The URL (the schema's `$id`) of the root schema of a work zone feed.
+pub(crate) const WORK_ZONE_FEED_URL: &str =
+    "https://raw.githubusercontent.com/usdot-jpo-ode/wzdx/main/schemas/4.2/WorkZoneFeed.json";
 
 macro_rules! bundled {
     ($($base:ident $dir:literal $name:literal),* $(,)?) => {

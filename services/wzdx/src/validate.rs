@@ -8,7 +8,7 @@ use serde_json::Value;
 
 use crate::error::SchemaError;
 use crate::feed::is_wgs84;
-use crate::schemas::{self, DEVICE_FEED_URL};
+use crate::schemas::{self, DEVICE_FEED_URL, WORK_ZONE_FEED_URL};
 
 /// Checks a JSON document against WZDx v4.2 `DeviceFeed.json`, offline.
 ///
@@ -18,11 +18,12 @@ use crate::schemas::{self, DEVICE_FEED_URL};
 /// [-90, 90], as GeoJSON requires) and feature ids are unique.
 pub struct Validator {
     schema: jsonschema::Validator,
+    root: &'static str,
 }
 
 impl std::fmt::Debug for Validator {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("Validator").field("schema", &DEVICE_FEED_URL).finish_non_exhaustive()
+        f.debug_struct("Validator").field("schema", &self.root).finish_non_exhaustive()
     }
 }
 
@@ -42,15 +43,23 @@ impl Retrieve for BundledSchemas {
 impl Validator {
     /// Compiles the bundled `DeviceFeed.json` and everything it references.
     pub fn new() -> Result<Self, SchemaError> {
-        let text = schemas::schema_text(DEVICE_FEED_URL).unwrap_or_default();
-        let root: Value =
-            serde_json::from_str(text).map_err(|source| SchemaError::Json { url: DEVICE_FEED_URL, source })?;
+        Self::for_root(DEVICE_FEED_URL)
+    }
+
+    /// The same for a work zone feed: `WorkZoneFeed.json`, road events.
+    pub fn work_zone_feed() -> Result<Self, SchemaError> {
+        Self::for_root(WORK_ZONE_FEED_URL)
+    }
+
+    fn for_root(url: &'static str) -> Result<Self, SchemaError> {
+        let text = schemas::schema_text(url).unwrap_or_default();
+        let root: Value = serde_json::from_str(text).map_err(|source| SchemaError::Json { url, source })?;
         let schema = jsonschema::draft7::options()
             .should_validate_formats(true)
             .with_retriever(BundledSchemas)
             .build(&root)
             .map_err(|error| SchemaError::Compile(Box::new(error)))?;
-        Ok(Self { schema })
+        Ok(Self { schema, root: url })
     }
 
     /// `Ok` if `feed` is a valid device feed, else every problem found, each as
@@ -105,20 +114,31 @@ fn push_feature_errors(feed: &Value, messages: &mut Vec<String>) {
     };
     let mut first_index_of_id: HashMap<&str, usize> = HashMap::new();
     for (index, feature) in features.iter().enumerate() {
-        if let Some(coordinates) = feature.pointer("/geometry/coordinates").and_then(Value::as_array)
-            && let [Some(lon_deg), Some(lat_deg)] =
-                [coordinates.first(), coordinates.get(1)].map(|c| c.and_then(Value::as_f64))
-            && !is_wgs84(lon_deg, lat_deg)
-        {
+        // A point's `[lon, lat]`, or a line's or a multipoint's list of them.
+        let coordinates = feature.pointer("/geometry/coordinates").and_then(Value::as_array);
+        let positions: Vec<(String, &Vec<Value>)> = match coordinates {
+            Some(c) if c.first().is_some_and(Value::is_array) => c
+                .iter()
+                .enumerate()
+                .filter_map(|(k, p)| Some((format!("/features/{index}/geometry/coordinates/{k}"), p.as_array()?)))
+                .collect(),
+            Some(c) => vec![(format!("/features/{index}/geometry/coordinates"), c)],
+            None => Vec::new(),
+        };
+        for (at, position) in positions {
+            let [Some(lon_deg), Some(lat_deg)] = [position.first(), position.get(1)].map(|c| c.and_then(Value::as_f64))
+            else {
+                continue;
+            };
+            if is_wgs84(lon_deg, lat_deg) {
+                continue;
+            }
             if !(-180.0..=180.0).contains(&lon_deg) {
-                messages.push(format!(
-                    "/features/{index}/geometry/coordinates/0: longitude {lon_deg} is outside [-180, 180] (GeoJSON is WGS84 [lon, lat])"
-                ));
+                messages
+                    .push(format!("{at}/0: longitude {lon_deg} is outside [-180, 180] (GeoJSON is WGS84 [lon, lat])"));
             }
             if !(-90.0..=90.0).contains(&lat_deg) {
-                messages.push(format!(
-                    "/features/{index}/geometry/coordinates/1: latitude {lat_deg} is outside [-90, 90] (GeoJSON is WGS84 [lon, lat])"
-                ));
+                messages.push(format!("{at}/1: latitude {lat_deg} is outside [-90, 90] (GeoJSON is WGS84 [lon, lat])"));
             }
         }
         if let Some(id) = feature.get("id").and_then(Value::as_str) {

@@ -1,0 +1,221 @@
+//! Work zones from the map. Pure: no IPC.
+//!
+//! Published cones less than [`ZONE_GAP_M`] apart (through each other) are
+//! one zone. Its road direction is the principal axis of the tag positions
+//! that ranged its cones (the vehicle's path by the zone), pointed the way
+//! the vehicle first drove past; its cones are ordered along it. Its
+//! vehicle impact is judged from the cones against that path: a line of
+//! cones whose distance from the path changes by [`TAPER_M`] or more from
+//! its first third to its last is a taper, closing a lane (merge away from
+//! the cones' side); a line at a steady distance leaves every lane open.
+//! Fewer than three cones say nothing: `unknown`.
+
+use serde::{Deserialize, Serialize};
+
+/// Cones closer than this (to some cone of the zone) are one zone, metres:
+/// wider than any gap within a zone (tapers space cones up to 20 m, work
+/// areas spread tens of metres), far below the kilometres between zones.
+pub const ZONE_GAP_M: f64 = 60.0;
+
+/// A change this large in the cones' distance from the path along the zone
+/// makes it a taper, metres (half a lane).
+pub const TAPER_M: f64 = 1.5;
+
+/// One published cone, with where the tag was when it was ranged.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ZoneCone {
+    /// Radio id.
+    pub anchor_id: u32,
+    /// East/north metres in the map's frame.
+    pub position_m: [f64; 2],
+    /// WGS84 degrees.
+    pub lat_lon_deg: [f64; 2],
+    /// Tag positions it was ranged from, in the order they came (a sample).
+    pub tags_m: Vec<[f64; 2]>,
+}
+
+/// What the cones do to the lanes ([`wzdx::VehicleImpact`]'s values).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Impact {
+    /// A steady line beside the path.
+    AllLanesOpen,
+    /// A taper on the right of the path: traffic merges left.
+    SomeLanesClosedMergeLeft,
+    /// A taper on the left: traffic merges right.
+    SomeLanesClosedMergeRight,
+    /// Too few cones or no path to judge by.
+    Unknown,
+}
+
+impl Impact {
+    /// The WZDx value.
+    pub fn wzdx(self) -> wzdx::VehicleImpact {
+        match self {
+            Self::AllLanesOpen => wzdx::VehicleImpact::AllLanesOpen,
+            Self::SomeLanesClosedMergeLeft => wzdx::VehicleImpact::SomeLanesClosedMergeLeft,
+            Self::SomeLanesClosedMergeRight => wzdx::VehicleImpact::SomeLanesClosedMergeRight,
+            Self::Unknown => wzdx::VehicleImpact::Unknown,
+        }
+    }
+}
+
+/// One work zone of the map.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct MappedZone {
+    /// Its lowest radio id: names the zone (and its road event).
+    pub key_anchor_id: u32,
+    /// Its cones' radio ids in the direction of travel.
+    pub anchor_ids: Vec<u32>,
+    /// The direction of travel, degrees clockwise from north (`None`: no path).
+    pub heading_deg: Option<f64>,
+    /// What its cones do to the lanes.
+    pub impact: Impact,
+}
+
+/// The zones of `cones`, by their lowest radio id.
+pub fn zones(cones: &[ZoneCone]) -> Vec<MappedZone> {
+    // Single linkage: union-find over every pair closer than the gap.
+    let n = cones.len();
+    let mut parent: Vec<usize> = (0..n).collect();
+    fn root(parent: &mut [usize], mut i: usize) -> usize {
+        while parent[i] != i {
+            parent[i] = parent[parent[i]];
+            i = parent[i];
+        }
+        i
+    }
+    for i in 0..n {
+        for j in i + 1..n {
+            if distance(cones[i].position_m, cones[j].position_m) < ZONE_GAP_M {
+                let (a, b) = (root(&mut parent, i), root(&mut parent, j));
+                parent[a.max(b)] = a.min(b);
+            }
+        }
+    }
+    let mut groups: std::collections::BTreeMap<usize, Vec<&ZoneCone>> = std::collections::BTreeMap::new();
+    for (i, cone) in cones.iter().enumerate() {
+        let r = root(&mut parent, i);
+        groups.entry(r).or_default().push(cone);
+    }
+    let mut out: Vec<MappedZone> = groups.into_values().map(|members| zone(&members)).collect();
+    out.sort_by_key(|z| z.key_anchor_id);
+    out
+}
+
+fn distance(a: [f64; 2], b: [f64; 2]) -> f64 {
+    (a[0] - b[0]).hypot(a[1] - b[1])
+}
+
+/// One zone from its cones.
+fn zone(members: &[&ZoneCone]) -> MappedZone {
+    let key_anchor_id = members.iter().map(|c| c.anchor_id).min().unwrap_or(0);
+    let tags: Vec<[f64; 2]> = members.iter().flat_map(|c| c.tags_m.iter().copied()).collect();
+    let Some((centre, along)) = path_axis(&tags, members) else {
+        let mut anchor_ids: Vec<u32> = members.iter().map(|c| c.anchor_id).collect();
+        anchor_ids.sort_unstable();
+        return MappedZone { key_anchor_id, anchor_ids, heading_deg: None, impact: Impact::Unknown };
+    };
+    let left = [-along[1], along[0]];
+    let project = |p: [f64; 2], axis: [f64; 2]| (p[0] - centre[0]) * axis[0] + (p[1] - centre[1]) * axis[1];
+    let mut placed: Vec<(f64, f64, u32)> =
+        members.iter().map(|c| (project(c.position_m, along), project(c.position_m, left), c.anchor_id)).collect();
+    placed.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.2.cmp(&b.2)));
+    let impact = if placed.len() < 3 {
+        Impact::Unknown
+    } else {
+        let third = placed.len().div_ceil(3);
+        let median = |v: &[(f64, f64, u32)]| {
+            let d: Vec<f64> = v.iter().map(|p| p.1.abs()).collect();
+            formats::stats::median(&d)
+        };
+        let change = median(&placed[placed.len() - third..]) - median(&placed[..third]);
+        let sides: Vec<f64> = placed.iter().map(|p| p.1).collect();
+        let right = formats::stats::median(&sides) < 0.0;
+        match (change.abs() >= TAPER_M, right) {
+            (false, _) => Impact::AllLanesOpen,
+            (true, true) => Impact::SomeLanesClosedMergeLeft,
+            (true, false) => Impact::SomeLanesClosedMergeRight,
+        }
+    };
+    MappedZone {
+        key_anchor_id,
+        anchor_ids: placed.iter().map(|p| p.2).collect(),
+        heading_deg: Some(along[0].atan2(along[1]).to_degrees().rem_euclid(360.0)),
+        impact,
+    }
+}
+
+/// The tag positions' centre and unit major axis, pointed the way the
+/// vehicle first drove (the cone ranged longest: its first quarter of
+/// ranges); `None` for fewer than two distinct positions.
+fn path_axis(tags: &[[f64; 2]], members: &[&ZoneCone]) -> Option<([f64; 2], [f64; 2])> {
+    if tags.len() < 2 {
+        return None;
+    }
+    let (centre, mut along) = formats::stats::principal_axis(tags)?;
+    let longest = members.iter().max_by_key(|c| c.tags_m.len())?;
+    let first = longest.tags_m.first()?;
+    let later = longest.tags_m.get(longest.tags_m.len() / 4)?;
+    if (later[0] - first[0]) * along[0] + (later[1] - first[1]) * along[1] < 0.0 {
+        along = [-along[0], -along[1]];
+    }
+    Some((centre, along))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Cones at `(along, left)` of a road heading east past the origin, driven eastward.
+    fn site(first_id: u32, at: [f64; 2], cones: &[[f64; 2]]) -> Vec<ZoneCone> {
+        let tags: Vec<[f64; 2]> = (0..200).map(|k| [at[0] - 100.0 + k as f64, at[1]]).collect();
+        cones
+            .iter()
+            .enumerate()
+            .map(|(i, c)| ZoneCone {
+                anchor_id: first_id + i as u32,
+                position_m: [at[0] + c[0], at[1] + c[1]],
+                lat_lon_deg: [0.0, 0.0],
+                tags_m: tags.clone(),
+            })
+            .collect()
+    }
+
+    #[test]
+    fn cones_kilometres_apart_are_zones_of_their_own_each_judged_by_its_shape() {
+        // A taper on the right closing in (merge left), a steady line on the left, a lone cone.
+        let taper = site(30, [0.0, 0.0], &[[0.0, -5.0], [10.0, -4.0], [20.0, -3.0], [30.0, -2.0], [40.0, -2.0]]);
+        let shoulder = site(10, [2000.0, 0.0], &[[0.0, 4.0], [15.0, 4.2], [30.0, 3.9], [45.0, 4.1]]);
+        let lone = site(5, [5000.0, 0.0], &[[0.0, 3.0]]);
+        let mut all: Vec<ZoneCone> = [taper, shoulder, lone].concat();
+        all.reverse();
+        let zones = zones(&all);
+        assert_eq!(zones.iter().map(|z| z.key_anchor_id).collect::<Vec<_>>(), [5, 10, 30]);
+        let [lone, shoulder, taper] = [&zones[0], &zones[1], &zones[2]];
+        assert_eq!(taper.anchor_ids, [30, 31, 32, 33, 34], "in the direction of travel");
+        assert_eq!(taper.impact, Impact::SomeLanesClosedMergeLeft);
+        assert_eq!(shoulder.impact, Impact::AllLanesOpen);
+        assert_eq!(lone.impact, Impact::Unknown);
+        let heading = taper.heading_deg.unwrap();
+        assert!((heading - 90.0).abs() < 1e-6, "eastward: {heading}");
+    }
+
+    #[test]
+    fn the_direction_is_the_way_the_vehicle_first_drove() {
+        let mut westward = site(1, [0.0, 0.0], &[[0.0, 3.0], [10.0, 4.0], [20.0, 5.0]]);
+        for c in &mut westward {
+            c.tags_m.reverse();
+        }
+        let z = &zones(&westward)[0];
+        assert!((z.heading_deg.unwrap() - 270.0).abs() < 1e-6, "{z:?}");
+        assert_eq!(z.anchor_ids, [3, 2, 1]);
+        // Driving west, the cones are on the right, closing in on the path: merge left.
+        assert_eq!(z.impact, Impact::SomeLanesClosedMergeLeft);
+        // No path: no direction, no judgement.
+        let mut blind = site(1, [0.0, 0.0], &[[0.0, 3.0], [10.0, 4.0], [20.0, 5.0]]);
+        blind.iter_mut().for_each(|c| c.tags_m.clear());
+        let z = &zones(&blind)[0];
+        assert_eq!((z.heading_deg, z.impact), (None, Impact::Unknown));
+    }
+}
