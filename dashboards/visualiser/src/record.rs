@@ -185,6 +185,10 @@ pub struct RecorderCounters {
     pub denoised: u64,
     /// Map states.
     pub maps: u64,
+    /// Of `maps`: those the same as the one logged before them (no cone
+    /// moved or changed status, the polygon the same: most bins of a long
+    /// drive, far from any cone), not logged again.
+    pub maps_unchanged: u64,
     /// Times the map's frame origin was set or changed.
     pub frame_changes: u64,
     /// Ranges of anchors beyond [`MAX_TRACKED_ANCHORS`], logged to the
@@ -200,7 +204,7 @@ pub struct RecorderCounters {
 
 impl RecorderCounters {
     /// Name and value of each counter, for a service report.
-    pub fn entries(&self) -> [(&'static str, u64); 13] {
+    pub fn entries(&self) -> [(&'static str, u64); 14] {
         [
             ("refused_anchors_logged", self.refused_anchors),
             ("ranges_logged", self.ranges),
@@ -211,6 +215,7 @@ impl RecorderCounters {
             ("bins_logged", self.bins),
             ("denoised_logged", self.denoised),
             ("maps_logged", self.maps),
+            ("maps_unchanged", self.maps_unchanged),
             ("frame_changes", self.frame_changes),
             ("ranges_untracked", self.ranges_untracked),
             ("rrd_rotations", self.rrd_rotations),
@@ -358,6 +363,8 @@ pub struct Recorder {
     counters: RecorderCounters,
     /// The `.rrd` file recorded to, if any, and how it rotates.
     file: Option<FileOut>,
+    /// [`map_digest`] of the last map logged (`None`: log the next).
+    last_map: Option<u64>,
 }
 
 /// The recording's file and its rotation: past `segment_bytes` it is
@@ -371,6 +378,30 @@ struct FileOut {
     viewer: Option<rerun::external::re_uri::ProxyUri>,
     /// Whether each segment ends with Rerun's chunk manifest.
     footer: bool,
+}
+
+/// What a map shows (its frame, every cone's id, status, position and
+/// covariance, the polygon), hashed: equal digests draw the same.
+fn map_digest(map: &MapState) -> u64 {
+    let mut h = 0xcbf2_9ce4_8422_2325u64;
+    let mut eat = |v: u64| {
+        for b in v.to_le_bytes() {
+            h = (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3);
+        }
+    };
+    eat(map.origin.lat_deg.to_bits());
+    eat(map.origin.lon_deg.to_bits());
+    for c in map.cones() {
+        eat(u64::from(c.anchor_id) << 8 | u64::from(c.status));
+        for v in c.position_m.iter().chain(&c.covariance_m2) {
+            eat(v.to_bits());
+        }
+    }
+    for v in map.polygon() {
+        eat(v[0].to_bits());
+        eat(v[1].to_bits());
+    }
+    h
 }
 
 fn logged(entity: &'static str) -> impl FnOnce(RecordingStreamError) -> RecordError {
@@ -404,6 +435,7 @@ impl Recorder {
             ellipse_colors: Vec::with_capacity(ipc_types::MAX_MAP_CONES),
             polygon: Vec::with_capacity(ipc_types::MAX_POLYGON_VERTICES + 1),
             refused: std::collections::BTreeSet::new(),
+            last_map: None,
             counters: RecorderCounters::default(),
             file: None,
         }
@@ -479,6 +511,8 @@ impl Recorder {
     /// every series name.
     fn relog_static(&mut self) -> Result<(), RecordError> {
         send_blueprint(&self.stream)?;
+        // The next map opens the new segment, changed or not.
+        self.last_map = None;
         if self.frame.is_some() {
             self.stream.log_static(WORLD, &ViewCoordinates::RIGHT_HAND_Z_UP()).map_err(logged(WORLD))?;
             self.log_truth_points()?;
@@ -731,6 +765,14 @@ impl Recorder {
     /// covariance ellipses, and the work-zone polygon (cleared below 3 vertices).
     pub fn log_map(&mut self, map: &MapState) -> Result<(), RecordError> {
         self.counters.maps += 1;
+        // A map that says what the last one said is not logged again: the
+        // viewer shows the last value until the next.
+        let digest = map_digest(map);
+        if self.last_map == Some(digest) {
+            self.counters.maps_unchanged += 1;
+            return Ok(());
+        }
+        self.last_map = Some(digest);
         self.adopt_frame(map.origin, true)?;
         self.set_sensor_time(map.header.t_sensor_nanos);
 

@@ -40,9 +40,12 @@ fn a_drive_is_recorded_as_a_valid_rrd_with_every_entity() {
         (full.refused_anchor_id, full.refused_ranges) = (4242, 2);
         recorder.log_bin(&full).unwrap();
     }
+    // The last map again: the same map, not logged twice.
+    recorder.log_map(&map(BINS - 1)).unwrap();
     let counters = recorder.finish().unwrap();
     assert_eq!(counters.refused_anchors, 1);
-    assert_eq!((counters.bins, counters.denoised, counters.maps), (BINS + 2, BINS, BINS));
+    assert_eq!((counters.bins, counters.denoised, counters.maps), (BINS + 2, BINS, BINS + 1));
+    assert_eq!(counters.maps_unchanged, 1, "every synthetic map differs from the one before but the repeat");
     assert_eq!(counters.truths, ANCHORS.len() as u64);
     assert_eq!(counters.poses, BINS);
     // The first pose comes before the first bin, which brings the frame.

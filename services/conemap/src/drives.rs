@@ -747,7 +747,8 @@ fn zone_table(runs: &[Run]) -> String {
             *impacts.entry(i.as_str()).or_default() += 1;
         }
         let impacts: Vec<String> = impacts.iter().map(|(k, n)| format!("{k} {n}")).collect();
-        let _ = writeln!(s, "| {variant} | {family} | {} | {one} | {split} | {none} | {} |", rs.len(), impacts.join(", "));
+        let _ =
+            writeln!(s, "| {variant} | {family} | {} | {one} | {split} | {none} | {} |", rs.len(), impacts.join(", "));
     }
     s
 }
