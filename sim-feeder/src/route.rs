@@ -44,6 +44,8 @@ pub const LANE_M: f64 = 3.6;
 pub const SPEED_MPS: (f64, f64) = (15.0, 30.0);
 /// Speed through the turn at the far end, m/s.
 const TURN_SPEED_MPS: f64 = 3.0;
+/// The turn's duration: a half circle from one lane's centre to the other's.
+const TURN_S: f64 = std::f64::consts::PI * LANE_M / 2.0 / TURN_SPEED_MPS;
 /// No vehicle moves faster than this, m/s: how far a radio out of reach may skip.
 const SKIP_SPEED_MPS: f64 = 45.0;
 /// Nearest a zone sits to either end of the road, metres.
@@ -91,6 +93,8 @@ pub struct RouteCone {
     pub first_position_m: [f64; 2],
     /// Antenna height above the road, metres.
     pub height_m: f64,
+    /// Its radio's systematic error (the site's draw).
+    pub radio: sites::SiteRadio,
 }
 
 /// One work zone of the route.
@@ -108,6 +112,9 @@ pub struct RouteZone {
     pub side: &'static str,
     /// Its cones.
     pub cones: Vec<RouteCone>,
+    /// How its radios range and how noisy they are.
+    #[serde(skip)]
+    radios: ZoneRadios,
     /// The radio id of the cone the crew moved while the vehicle turned.
     pub moved: Option<u32>,
 }
@@ -196,11 +203,6 @@ pub struct Route {
     driven_m: Vec<f64>,
     #[serde(skip)]
     pose: PoseOutput,
-    #[serde(skip)]
-    radios: Vec<ZoneRadios>,
-    /// Per zone, per cone: its radio's systematic error (bias m, scale).
-    #[serde(skip)]
-    radio_errors: Vec<Vec<(f64, f64)>>,
 }
 
 /// A route that cannot be drawn.
@@ -244,8 +246,7 @@ impl Route {
             return Err(RouteError::TrainingLayout(id));
         }
         let mut rng = rng_for(config.first_layout, 0x2007E);
-        let turn_s = std::f64::consts::PI * LANE_M / 2.0 / TURN_SPEED_MPS;
-        let turn_at_s = (config.duration_s - turn_s).max(0.0) / 2.0;
+        let turn_at_s = (config.duration_s - TURN_S).max(0.0) / 2.0;
         // The distance driven, a second at a time.
         let seconds = config.duration_s.ceil() as usize + 1;
         let mut driven_m = Vec::with_capacity(seconds + 1);
@@ -269,7 +270,7 @@ impl Route {
 
         let usable = length_m - 2.0 * END_MARGIN_M;
         let mut used_ids = std::collections::BTreeSet::new();
-        let (mut zones, mut radios, mut radio_errors) = (Vec::new(), Vec::new(), Vec::new());
+        let mut zones = Vec::new();
         for index in 0..config.zones {
             let layout_id = config.first_layout + index as u64;
             let site = sites::draw(layout_id, base);
@@ -297,7 +298,13 @@ impl Route {
                 }
                 used_ids.insert(id);
                 let at = place(*p);
-                cones.push(RouteCone { anchor_id: id, position_m: at, first_position_m: at, height_m: c.height_m });
+                cones.push(RouteCone {
+                    anchor_id: id,
+                    position_m: at,
+                    first_position_m: at,
+                    height_m: c.height_m,
+                    radio: c.radio,
+                });
             }
             let moved = rng.random_bool(config.moved_share).then(|| {
                 let k = rng.random_range(0..cones.len());
@@ -307,8 +314,6 @@ impl Route {
                 c.anchor_id
             });
             let scene = site.scene();
-            radios.push(ZoneRadios { radio: scene.radio, noise: scene.noise });
-            radio_errors.push(site.cones.iter().map(|c| (c.radio.bias_m, c.radio.scale)).collect());
             zones.push(RouteZone {
                 index,
                 layout_id,
@@ -317,6 +322,7 @@ impl Route {
                 side: if right { "right" } else { "left" },
                 cones,
                 moved,
+                radios: ZoneRadios { radio: scene.radio, noise: scene.noise },
             });
         }
         Ok(Self {
@@ -330,8 +336,6 @@ impl Route {
             road,
             driven_m,
             pose,
-            radios,
-            radio_errors,
         })
     }
 
@@ -348,19 +352,18 @@ impl Route {
     /// The GNSS antenna's position and navigation heading (radians clockwise
     /// from north) `t_s` seconds in.
     pub fn antenna_at(&self, t_s: f64) -> ([f64; 2], f64) {
-        let turn_s = std::f64::consts::PI * LANE_M / 2.0 / TURN_SPEED_MPS;
         let (at, direction) = if t_s < self.turn_at_s {
             self.road.at(interpolate(&self.driven_m, t_s))
-        } else if t_s < self.turn_at_s + turn_s {
+        } else if t_s < self.turn_at_s + TURN_S {
             // A half circle to the left, from one lane's centre to the other's.
             let (end, direction) = self.road.at(self.length_m);
-            let theta = std::f64::consts::PI * (t_s - self.turn_at_s) / turn_s;
+            let theta = std::f64::consts::PI * (t_s - self.turn_at_s) / TURN_S;
             let r = LANE_M / 2.0;
             let (forward, left) = ([direction.cos(), direction.sin()], [-direction.sin(), direction.cos()]);
             let (f, l) = (r * theta.sin(), r * (1.0 - theta.cos()));
             ([end[0] + f * forward[0] + l * left[0], end[1] + f * forward[1] + l * left[1]], direction + theta)
         } else {
-            let back = interpolate(&self.driven_m, t_s) - interpolate(&self.driven_m, self.turn_at_s + turn_s);
+            let back = interpolate(&self.driven_m, t_s) - interpolate(&self.driven_m, self.turn_at_s + TURN_S);
             let (at, direction) = self.road.at((self.length_m - back).max(0.0));
             let left = [-direction.sin(), direction.cos()];
             ([at[0] + LANE_M * left[0], at[1] + LANE_M * left[1]], direction + std::f64::consts::PI)
@@ -422,13 +425,12 @@ impl RouteStream {
         }
         let mut radios = Vec::new();
         for (z, zone) in route.zones.iter().enumerate() {
-            let ZoneRadios { radio, noise } = &route.radios[z];
-            for (i, c) in zone.cones.iter().enumerate() {
+            let ZoneRadios { radio, noise } = &zone.radios;
+            for c in &zone.cones {
                 let mut rng = rng_for(seed, 0x0002_007E_0000 + radios.len() as u64);
                 let offset = noise.bias.offset_sd_m * rng.sample::<f64, _>(StandardNormal);
                 let mut anchor_noise = AnchorNoise::new(noise, offset, &mut rng);
-                let (bias_m, scale) = route.radio_errors[z][i];
-                anchor_noise.add_radio_error(bias_m, scale);
+                anchor_noise.add_radio_error(c.radio.bias_m, c.radio.scale);
                 let clock = RangeClock::draw(radio, &mut rng);
                 radios.push(ConeRadio {
                     zone: z,
@@ -471,7 +473,7 @@ impl Sources for RouteStream {
         let duration_s = self.route.config.duration_s;
         let route = &self.route;
         let r = &mut self.radios[i];
-        let ZoneRadios { radio, noise } = &route.radios[r.zone];
+        let ZoneRadios { radio, noise } = &route.zones[r.zone].radios;
         loop {
             let t_s = r.clock.tick(radio.jitter_sd_s, duration_s, &mut r.rng)?;
             let (antenna, heading) = route.antenna_at(t_s);
@@ -588,12 +590,6 @@ mod tests {
         let cones: std::collections::BTreeMap<u32, RouteCone> = route.cones().map(|c| (c.anchor_id, *c)).collect();
         // Each range against the slant distance from where the tag was to where the cone was then.
         let mut clean_errors = Vec::new();
-        let errors: std::collections::BTreeMap<u32, (f64, f64)> = route
-            .zones
-            .iter()
-            .zip(&route.radio_errors)
-            .flat_map(|(z, e)| z.cones.iter().map(|c| c.anchor_id).zip(e.iter().copied()))
-            .collect();
         let mut stream = route.stream(1);
         let mut pose_t = 0.0;
         for e in stream.by_ref() {
@@ -609,8 +605,8 @@ mod tests {
                     let tag = route.lever_arm.tag_from_antenna(antenna, heading);
                     let truth = slant_m(planar_m(tag, at), route.tag_height_m - c.height_m);
                     if labels == Some((false, false)) {
-                        let (bias_m, scale) = errors[&anchor_id];
-                        clean_errors.push((f64::from(range_m) - (scale * truth + bias_m)).abs());
+                        let radio = c.radio;
+                        clean_errors.push((f64::from(range_m) - (radio.scale * truth + radio.bias_m)).abs());
                     }
                     assert!(t_s - pose_t < 1.0);
                 }

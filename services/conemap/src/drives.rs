@@ -221,9 +221,6 @@ const SIDE_MARGIN_M: f64 = 1.5;
 /// their mean, along their major axis; positive to one side), metres.
 /// `None` for fewer than two distinct tag positions.
 fn side_offset_m(tags: &[[f64; 2]], point: [f64; 2]) -> Option<f64> {
-    if tags.len() < 2 {
-        return None;
-    }
     let (centre, [ux, uy]) = formats::stats::principal_axis(tags)?;
     let (dx, dy) = (point[0] - centre[0], point[1] - centre[1]);
     Some(ux * dy - uy * dx)
@@ -658,8 +655,7 @@ fn shown_method(spec: &str) -> String {
 
 /// The figures of a finished replay in `out`.
 fn score(drive: &Drive, v: &Variant, out: &Path) -> anyhow::Result<Run> {
-    let summary: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("summary.json"))?)?;
-    let summary: crate::summary::Summary = serde_json::from_value(summary)?;
+    let summary: crate::summary::Summary = serde_json::from_slice(&std::fs::read(out.join("summary.json"))?)?;
     let found: BTreeMap<u32, &crate::summary::ConeRow> = summary.cones.iter().map(|c| (c.anchor_id, c)).collect();
     let published = |c: &crate::summary::ConeRow| crate::summary::PUBLISHED_STATUSES.contains(&c.status.as_str());
     let cone_errors_m =

@@ -464,11 +464,6 @@ impl IngestConfig {
     }
 }
 
-/// The route config of a [`SourceConfig::Route`].
-fn sim_route(first_layout: u64, zones: usize, duration_s: f64, moved_share: f64) -> crate::source::RouteSpec {
-    crate::source::RouteSpec { first_layout, zones, duration_s, moved_share }
-}
-
 /// What is wrong with `config`'s own values, named (before anything opens).
 pub fn check(config: &IngestConfig) -> anyhow::Result<()> {
     if let SourceConfig::Sim { duration_s, .. } = config.source {
@@ -533,7 +528,12 @@ pub fn run(config: &IngestConfig) -> anyhow::Result<ServiceReport> {
         SourceConfig::Sim { seed, duration_s } => Feed::replay(Replay::simulated(*seed, *duration_s)?, config.speed),
         SourceConfig::Site { layout, seed, moved } => Feed::replay(Replay::site(*layout, *seed, moved)?, config.speed),
         SourceConfig::Route { first_layout, zones, seed, duration_s, moved_share } => {
-            let route = sim_route(*first_layout, *zones, *duration_s, *moved_share);
+            let route = crate::source::RouteSpec {
+                first_layout: *first_layout,
+                zones: *zones,
+                duration_s: *duration_s,
+                moved_share: *moved_share,
+            };
             Feed::replay(Replay::route(route, *seed)?, config.speed)
         }
         SourceConfig::Log { path } => Feed::replay(Replay::log(path)?, config.speed),

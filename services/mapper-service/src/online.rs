@@ -23,10 +23,28 @@ struct Cone {
     raw: Option<OnlineAnchor>,
     /// The last best-fit choice.
     fit: Option<FitChoice>,
-    /// Whether, at its last fit, the ranges told the cone from its mirror
-    /// image across the tag path ([`OnlineMap::with_side_gate`]).
-    side_settled: bool,
     estimate: ConeEstimate,
+}
+
+impl Cone {
+    /// The solver whose fit the cone's last best-fit choice kept.
+    fn kept(&self) -> &OnlineAnchor {
+        match (&self.raw, self.fit.is_some_and(|f| f.raw_kept)) {
+            (Some(raw), true) => raw,
+            _ => &self.solver,
+        }
+    }
+}
+
+/// Whether the fit of `kept` is published under a side gate of `min_chi2`
+/// ([`OnlineMap::with_side_gate`]): its mirror image across the tag path
+/// fits the ranges worse by at least that, or it is one place with its
+/// mirror on a path that is no line ([`SIDE_MIN_FLIP_M`]).
+fn side_known(min_chi2: f64, kept: Option<&OnlineAnchor>) -> bool {
+    min_chi2 <= 0.0
+        || kept.and_then(OnlineAnchor::mirror_test).is_some_and(|t| {
+            t.delta_chi2 >= min_chi2 || (t.flip_m < SIDE_MIN_FLIP_M && t.across_m >= SIDE_LOOP_ACROSS_SHARE * t.along_m)
+        })
 }
 
 /// The least [`OnlineAnchor::mirror_delta_chi2`] at which a fit is
@@ -217,8 +235,6 @@ struct ConeSnapshot {
     solver: AnchorSnapshot,
     raw: Option<AnchorSnapshot>,
     fit: Option<FitChoice>,
-    #[serde(default)]
-    side_settled: bool,
     estimate: ConeEstimate,
 }
 
@@ -274,7 +290,6 @@ fn fresh_cone(options: SolverOptions, best_fit: bool, anchor_id: Option<u32>) ->
         solver: OnlineAnchor::with_capacity(2 * WINDOW, options),
         raw: best_fit.then(|| OnlineAnchor::with_capacity(2 * WINDOW, options)),
         fit: None,
-        side_settled: false,
         estimate: ConeEstimate { anchor_id: anchor_id.unwrap_or(0), ..ConeEstimate::default() },
     }
 }
@@ -357,7 +372,6 @@ impl OnlineMap {
             solver: AnchorSnapshot::of(&c.solver),
             raw: c.raw.as_ref().map(AnchorSnapshot::of),
             fit: c.fit,
-            side_settled: c.side_settled,
             estimate: c.estimate,
         };
         MapSnapshot {
@@ -390,7 +404,6 @@ impl OnlineMap {
                 solver: c.solver.restore(options)?,
                 raw: c.raw.as_ref().map(|r| r.restore(options)).transpose()?,
                 fit: c.fit,
-                side_settled: c.side_settled,
                 estimate: c.estimate,
             })
         };
@@ -421,11 +434,7 @@ impl OnlineMap {
             .chain(&self.retired)
             .filter(|c| c.anchor_id.is_some() && cone_status::published(c.estimate.status))
             .map(|c| {
-                let solver = match (&c.raw, c.fit.is_some_and(|f| f.raw_kept)) {
-                    (Some(raw), true) => raw,
-                    _ => &c.solver,
-                };
-                let obs = solver.observations();
+                let obs = c.kept().observations();
                 let step = obs.len().div_ceil(MAX_TAGS).max(1);
                 crate::zones::ZoneCone {
                     anchor_id: c.estimate.anchor_id,
@@ -443,11 +452,11 @@ impl OnlineMap {
     /// straight pass that cannot tell the two sides apart). Worked out here
     /// (a few passes over each cone's observations), for the map file.
     pub fn mirror_tests(&self) -> BTreeMap<u32, f64> {
-        let kept = |c: &Cone| match (&c.raw, c.fit.is_some_and(|f| f.raw_kept)) {
-            (Some(raw), true) => raw.mirror_delta_chi2(),
-            _ => c.solver.mirror_delta_chi2(),
-        };
-        self.cones.iter().chain(&self.retired).filter_map(|c| Some((c.anchor_id?, kept(c)?))).collect()
+        self.cones
+            .iter()
+            .chain(&self.retired)
+            .filter_map(|c| Some((c.anchor_id?, c.kept().mirror_delta_chi2()?)))
+            .collect()
     }
 
     /// Take one denoised bin. Each range weighs by the inverse of the
@@ -556,19 +565,13 @@ impl OnlineMap {
             }
             // Tested at every update, not once: a pass's first bins can
             // pass a test that the rest of the pass undoes.
-            if outcome.fit().is_some() {
-                let kept = if raw_chosen { cone.raw.as_ref() } else { Some(&cone.solver) };
-                cone.side_settled = self.side_min_chi2 <= 0.0
-                    || kept.and_then(OnlineAnchor::mirror_test).is_some_and(|t| {
-                        t.delta_chi2 >= self.side_min_chi2
-                            || (t.flip_m < SIDE_MIN_FLIP_M && t.across_m >= SIDE_LOOP_ACROSS_SHARE * t.along_m)
-                    });
-            }
+            let kept = if raw_chosen { cone.raw.as_ref() } else { Some(&cone.solver) };
+            let side_known = outcome.fit().is_some() && side_known(self.side_min_chi2, kept);
             let e = &mut cone.estimate;
             e.observations = cone.solver.observations().len() as u32;
             match outcome {
                 AnchorOutcome::Converged(fit) | AnchorOutcome::MaxIterations(fit) => {
-                    e.status = if cone.side_settled { cone_status::LOCALISED } else { cone_status::SIDE_UNKNOWN };
+                    e.status = if side_known { cone_status::LOCALISED } else { cone_status::SIDE_UNKNOWN };
                     e.iterations = fit.iterations;
                     e.position_m = fit.position_m;
                     e.lat_lon_deg = frame.to_geodetic(fit.position_m);

@@ -150,9 +150,6 @@ fn zone(members: &[&ZoneCone]) -> MappedZone {
 /// vehicle first drove (the cone ranged longest: its first quarter of
 /// ranges); `None` for fewer than two distinct positions.
 fn path_axis(tags: &[[f64; 2]], members: &[&ZoneCone]) -> Option<([f64; 2], [f64; 2])> {
-    if tags.len() < 2 {
-        return None;
-    }
     let (centre, mut along) = formats::stats::principal_axis(tags)?;
     let longest = members.iter().max_by_key(|c| c.tags_m.len())?;
     let first = longest.tags_m.first()?;

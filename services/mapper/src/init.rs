@@ -87,45 +87,61 @@ fn along_line_point(observations: &[RangeObservation], frame: &Frame, min_rcond:
     }
 }
 
-/// `point` reflected across the tag path's principal line (through the
-/// weighted mean of the tag positions, along their major axis): the other
-/// side of a (nearly) straight pass, where a range-only fit may have settled
-/// in the mirror of the truth. `None` when the tag positions all coincide.
-pub(crate) fn mirror_across_path(observations: &[RangeObservation], point: Vector2<f64>) -> Option<Vector2<f64>> {
-    let frame = frame(observations)?;
-    let along = major_axis(observations, &frame);
-    let d = point - frame.centre_m;
-    let mirrored = frame.centre_m + 2.0 * d.dot(&along) * along - d;
-    mirrored.iter().all(|v| v.is_finite()).then_some(mirrored)
+/// The tag path's principal line (through the weighted mean of the tag
+/// positions, along their major axis) and how far they spread along it and
+/// across it.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct PathLine {
+    centre_m: Vector2<f64>,
+    along: Vector2<f64>,
+    /// Weighted RMS distance of the tag positions from the centre along the
+    /// line, and from the line, metres (across near 0 for a straight pass,
+    /// near along for a loop).
+    pub(crate) along_rms_m: f64,
+    pub(crate) across_rms_m: f64,
 }
 
-/// How far the tag positions spread along and across their principal
-/// line: the weighted RMS of their distance from the centre along it, and
-/// from it, metres (across near 0 for a straight pass, near along for a
-/// loop). `None` when they all coincide.
-pub(crate) fn spread_about_path_m(observations: &[RangeObservation]) -> Option<(f64, f64)> {
-    let frame = frame(observations)?;
-    let along = major_axis(observations, &frame);
-    let normal = Vector2::new(-along.y, along.x);
-    let (mut total_w, mut sum_along, mut sum_across) = (0.0, 0.0, 0.0);
-    for o in weighted(observations) {
-        let d = Vector2::from(o.tag_m) - frame.centre_m;
-        total_w += o.weight;
-        sum_along += o.weight * along.dot(&d).powi(2);
-        sum_across += o.weight * normal.dot(&d).powi(2);
+impl PathLine {
+    /// `point` reflected across the line: the other side of a (nearly)
+    /// straight pass, where a range-only fit may have settled in the mirror
+    /// of the truth.
+    pub(crate) fn mirror(&self, point: Vector2<f64>) -> Option<Vector2<f64>> {
+        let d = point - self.centre_m;
+        let mirrored = self.centre_m + 2.0 * d.dot(&self.along) * self.along - d;
+        mirrored.iter().all(|v| v.is_finite()).then_some(mirrored)
     }
-    Some(((sum_along / total_w).sqrt(), (sum_across / total_w).sqrt()))
+}
+
+/// The tag path's principal line; `None` when the tag positions all coincide.
+pub(crate) fn path_line(observations: &[RangeObservation]) -> Option<PathLine> {
+    let frame = frame(observations)?;
+    let (along, [major, minor]) = principal_axes(observations, &frame);
+    // The scatter is of positions scaled by the spread, weights summing to 1.
+    let rms = |eigenvalue: f64| frame.spread_m * eigenvalue.max(0.0).sqrt();
+    Some(PathLine { centre_m: frame.centre_m, along, along_rms_m: rms(major), across_rms_m: rms(minor) })
+}
+
+/// `point` reflected across the tag path's principal line ([`PathLine::mirror`]).
+/// `None` when the tag positions all coincide.
+pub(crate) fn mirror_across_path(observations: &[RangeObservation], point: Vector2<f64>) -> Option<Vector2<f64>> {
+    path_line(observations)?.mirror(point)
 }
 
 /// Unit direction of the tag positions' major axis (either sign).
 fn major_axis(observations: &[RangeObservation], frame: &Frame) -> Vector2<f64> {
+    principal_axes(observations, frame).0
+}
+
+/// The major axis of the scaled tag positions' scatter and its eigenvalues
+/// `[major, minor]`.
+fn principal_axes(observations: &[RangeObservation], frame: &Frame) -> (Vector2<f64>, [f64; 2]) {
     let mut scatter = Matrix2::zeros();
     for (u, _, w) in scaled(observations, frame) {
         scatter += w * u * u.transpose();
     }
     let eigen = scatter.symmetric_eigen();
-    let major = if eigen.eigenvalues.x >= eigen.eigenvalues.y { 0 } else { 1 };
-    eigen.eigenvectors.column(major).into_owned()
+    let (major, minor) = if eigen.eigenvalues.x >= eigen.eigenvalues.y { (0, 1) } else { (1, 0) };
+    (eigen.eigenvectors.column(major).into_owned(), [eigen.eigenvalues[major], eigen.eigenvalues[minor]])
 }
 
 /// Weighted mean and RMS spread of the tag positions; `None` when they all coincide.

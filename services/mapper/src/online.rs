@@ -177,17 +177,17 @@ impl OnlineAnchor {
         if n < 3 {
             return None;
         }
-        let mirror = init::mirror_across_path(&self.observations, at)?;
+        let line = init::path_line(&self.observations)?;
+        let mirror = line.mirror(at)?;
         let fit = solver::cost(&self.observations, at);
         let rise = solver::cost(&self.observations, mirror) - fit;
         let mean_weight = init::weighted(&self.observations).map(|o| o.weight).sum::<f64>() / n as f64;
         let per_dof = (fit / (n - 2) as f64).max(MIRROR_NOISE_FLOOR_M * MIRROR_NOISE_FLOOR_M * mean_weight);
-        let (along_m, across_m) = init::spread_about_path_m(&self.observations)?;
         (per_dof > 0.0).then(|| MirrorTest {
             delta_chi2: rise / per_dof,
             flip_m: (mirror - at).norm(),
-            along_m,
-            across_m,
+            along_m: line.along_rms_m,
+            across_m: line.across_rms_m,
         })
     }
 
