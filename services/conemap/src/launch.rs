@@ -220,8 +220,34 @@ impl ServiceLog {
     }
 }
 
-fn spawn(exe: &Path, name: ServiceName, files: &Files, log: &ServiceLog) -> anyhow::Result<Running> {
-    let mut child = Command::new(exe)
+/// glibc malloc's tuning for a service, unless the environment sets its
+/// own: a fixed threshold above which allocations are mapped on their own
+/// (and handed back when freed) and a trim threshold. By default glibc
+/// raises the mapping threshold each time a large block is freed, so that
+/// the Rerun recorder's chunk buffers came from the heap and left it
+/// fragmented: the visualiser grew from 80 to 107 MiB over a four-hour
+/// route at a live heap of 34 MiB; with these, 64 to 67 MiB.
+pub const MALLOC_TUNING: [(&str, &str); 2] =
+    [("MALLOC_MMAP_THRESHOLD_", "65536"), ("MALLOC_TRIM_THRESHOLD_", "131072")];
+
+/// How long a stage waits for a full subscriber in a run that is not real
+/// time ([`runtime::MAX_BLOCK_ENV`]), ms.
+pub const OFFLINE_MAX_BLOCK_MS: u64 = 30_000;
+
+fn spawn(
+    exe: &Path,
+    name: ServiceName,
+    files: &Files,
+    log: &ServiceLog,
+    env: &[(&str, String)],
+) -> anyhow::Result<Running> {
+    let mut command = Command::new(exe);
+    for (var, value) in env {
+        if std::env::var_os(var).is_none() {
+            command.env(var, value);
+        }
+    }
+    let mut child = command
         .args(["service", name.as_str(), "--config"])
         .env(runtime::parent::LAUNCHER_PID_ENV, std::process::id().to_string())
         .arg(files.config(name))
@@ -355,9 +381,13 @@ pub fn run(plan: &RunPlan) -> anyhow::Result<Outcome> {
     for name in &order {
         logs.insert(*name, ServiceLog::open(&files.log(*name))?);
     }
+    let mut env: Vec<(&str, String)> = MALLOC_TUNING.iter().map(|(var, value)| (*var, value.to_string())).collect();
+    if plan.visualiser && p.visualiser.lossless {
+        env.push((runtime::MAX_BLOCK_ENV, OFFLINE_MAX_BLOCK_MS.to_string()));
+    }
     let mut running = Vec::new();
     for name in order {
-        running.push(spawn(&exe, name, &files, &logs[&name])?);
+        running.push(spawn(&exe, name, &files, &logs[&name], &env)?);
     }
     write_pids(&files, &running)?;
     let mut problems = Vec::new();
@@ -372,7 +402,7 @@ pub fn run(plan: &RunPlan) -> anyhow::Result<Outcome> {
                 if stopping_since.is_none() && status.signal() == Some(9) && *n < MAX_RESTARTS {
                     *n += 1;
                     tracing::warn!(service = r.name.as_str(), "killed: restarting it");
-                    *r = spawn(&exe, r.name, &files, &logs[&r.name])?;
+                    *r = spawn(&exe, r.name, &files, &logs[&r.name], &env)?;
                     respawned = true;
                     continue;
                 }

@@ -67,6 +67,11 @@ pub struct StageRow {
     /// Resident memory halfway through the run (the sample nearest), KiB:
     /// growth from there to the end is what a leak would show.
     pub rss_half_kib: u64,
+    /// The largest resident memory sampled in the drive's first hour and in
+    /// its last, by sensor time, KiB (a drive of two hours or more only):
+    /// equal, give or take, for a service whose memory is bounded.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rss_first_last_hour_kib: Option<[u64; 2]>,
 }
 
 /// How the run's ranges were calibrated: the file, and the anchors heard,
@@ -94,8 +99,13 @@ pub struct Summary {
     pub cones: Vec<ConeRow>,
     /// Cones the source says exist (0 where it cannot know).
     pub true_cones: usize,
-    /// IoU of the mapped and the true work-zone polygons.
+    /// IoU of the mapped and the true work-zone polygons; on a route of
+    /// several zones, the median of [`Self::zone_polygon_iou`].
     pub polygon_iou: Option<f64>,
+    /// On a route of several zones, each zone's IoU (by its key radio id):
+    /// the hull of its mapped cones against the hull of their true places.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub zone_polygon_iou: Vec<(u32, f64)>,
     /// The ranges the mapper was given against the slant reference at the
     /// configured heights (`--record-ranges`, where the source knows the cones).
     #[serde(default)]
@@ -207,6 +217,7 @@ impl Summary {
         let truth = truth(p)?;
         let mut cones = Vec::new();
         let mut polygon_iou = None;
+        let mut zone_polygon_iou = Vec::new();
         if let Some(map) = &map {
             let frame = LocalFrame::new(map.origin_lat_lon_deg[0], map.origin_lat_lon_deg[1]);
             let true_m: Vec<(u32, [f64; 2])> =
@@ -224,9 +235,29 @@ impl Summary {
                     mirror_delta_chi2: c.mirror_delta_chi2,
                 });
             }
-            let points: Vec<[f64; 2]> = true_m.iter().map(|(_, t)| *t).collect();
-            if let (Ok(mapped), Ok(truth)) = (ConvexPolygon::hull(&map.polygon_m), ConvexPolygon::hull(&points)) {
-                polygon_iou = Some(mapped.iou(&truth));
+            if map.zones.len() > 1 {
+                // A route: each zone's polygon against its own cones' true places.
+                for zone in &map.zones {
+                    let mapped: Vec<[f64; 2]> = map
+                        .cones
+                        .iter()
+                        .filter(|c| zone.anchor_ids.contains(&c.anchor_id))
+                        .map(|c| c.position_m)
+                        .collect();
+                    let true_of: Vec<[f64; 2]> =
+                        true_m.iter().filter(|(id, _)| zone.anchor_ids.contains(id)).map(|(_, t)| *t).collect();
+                    if let (Ok(m), Ok(t)) = (ConvexPolygon::hull(&mapped), ConvexPolygon::hull(&true_of)) {
+                        zone_polygon_iou.push((zone.key_anchor_id, m.iou(&t)));
+                    }
+                }
+                let mut ious: Vec<f64> = zone_polygon_iou.iter().map(|(_, iou)| *iou).collect();
+                ious.sort_by(f64::total_cmp);
+                polygon_iou = ious.get(ious.len() / 2).copied();
+            } else {
+                let points: Vec<[f64; 2]> = true_m.iter().map(|(_, t)| *t).collect();
+                if let (Ok(mapped), Ok(truth)) = (ConvexPolygon::hull(&map.polygon_m), ConvexPolygon::hull(&points)) {
+                    polygon_iou = Some(mapped.iou(&truth));
+                }
             }
         }
         let mut stages = Vec::new();
@@ -319,10 +350,8 @@ impl Summary {
                 rejected: r.rejected.into_iter().filter(|(_, n)| *n > 0).collect(),
                 ignored: r.ignored.into_iter().filter(|(_, n)| *n > 0).collect(),
                 rss_kib: [r.rss_start_kib, r.rss_end_kib],
-                rss_half_kib: r
-                    .rss_samples_kib
-                    .get(r.rss_samples_kib.len() / 2)
-                    .map_or(r.rss_start_kib, |s| s[1] as u64),
+                rss_half_kib: r.rss_samples.get(r.rss_samples.len() / 2).map_or(r.rss_start_kib, |s| s.kib),
+                rss_first_last_hour_kib: runtime::rss_first_and_last_hour_kib(&r.rss_samples),
             });
         }
         for st in &stages {
@@ -374,6 +403,7 @@ impl Summary {
             cones,
             true_cones: truth.len(),
             polygon_iou,
+            zone_polygon_iou,
             range_error,
             calibration,
             stages,
@@ -425,7 +455,14 @@ impl Summary {
             let _ = writeln!(s, "{service} was killed and restarted {n} time(s)");
         }
         if let Some(iou) = self.polygon_iou {
-            let _ = writeln!(s, "polygon IoU vs truth: {iou:.3}");
+            if self.zone_polygon_iou.is_empty() {
+                let _ = writeln!(s, "polygon IoU vs truth: {iou:.3}");
+            } else {
+                let worst = self.zone_polygon_iou.iter().map(|(_, iou)| *iou).fold(f64::INFINITY, f64::min);
+                let n = self.zone_polygon_iou.len();
+                let _ =
+                    writeln!(s, "polygon IoU vs truth, zone by zone: median {iou:.3}, worst {worst:.3} ({n} zones)");
+            }
         }
         if let Some(e) = &self.range_error {
             let _ = writeln!(
@@ -468,6 +505,16 @@ impl Summary {
                 st.rss_kib[1],
                 rejected.join(" ")
             );
+        }
+        for st in &self.stages {
+            if let Some([first, last]) = st.rss_first_last_hour_kib {
+                let growth = 100.0 * (last as f64 / first.max(1) as f64 - 1.0);
+                let _ = writeln!(
+                    s,
+                    "{}: RSS peak {first} KiB in the drive's first hour, {last} KiB in its last ({growth:+.1} %)",
+                    st.service
+                );
+            }
         }
         for st in self.stages.iter().filter(|st| !st.ignored.is_empty()) {
             let ignored: Vec<String> = st.ignored.iter().map(|(k, v)| format!("{k}={v}")).collect();

@@ -432,6 +432,47 @@ fn record_spans(metrics: &mut Metrics, bin: &DenoisedBin, map_sent_nanos: u64) {
     }
 }
 
+/// The mapper's update time in the drive's first hour and in its latest,
+/// by sensor time: a cost per bin that grows with hours driven shows as a
+/// last hour slower than the first.
+#[derive(Debug, Default)]
+struct DriveHours {
+    /// Sensor time of the first bin, ns.
+    start_nanos: Option<u64>,
+    /// The hour (from the first bin) of the latest bin.
+    hour: u64,
+    first: runtime::LatencyHistogram,
+    last: runtime::LatencyHistogram,
+}
+
+impl DriveHours {
+    const HOUR_NANOS: u64 = 3_600_000_000_000;
+
+    /// Record an update from `from_nanos` to `to_nanos` of the bin closed at `t_sensor_nanos`.
+    fn record(&mut self, t_sensor_nanos: u64, from_nanos: u64, to_nanos: u64) {
+        let start = *self.start_nanos.get_or_insert(t_sensor_nanos);
+        let hour = t_sensor_nanos.saturating_sub(start) / Self::HOUR_NANOS;
+        if hour > self.hour {
+            // Once an hour: the only allocation here.
+            self.hour = hour;
+            self.last = runtime::LatencyHistogram::new();
+        }
+        if hour == 0 {
+            self.first.record_span(from_nanos, to_nanos);
+        }
+        self.last.record_span(from_nanos, to_nanos);
+    }
+
+    /// Into `metrics` as `mapper_update_first_hour` and `mapper_update_last_hour`,
+    /// where the drive reached a second hour.
+    fn report(&self, metrics: &mut Metrics) {
+        if self.hour >= 1 {
+            *metrics.histogram("mapper_update_first_hour") = self.first.clone();
+            *metrics.histogram("mapper_update_last_hour") = self.last.clone();
+        }
+    }
+}
+
 fn write_json<T: Serialize>(path: &Path, value: &T) -> anyhow::Result<()> {
     let bytes = serde_json::to_vec_pretty(value)?;
     std::fs::write(path, bytes).with_context(|| format!("writing {}", path.display()))
@@ -444,6 +485,10 @@ struct MapperTask<'a> {
     map: OnlineMap,
     /// The map's zones, made again every [`ZONES_EVERY_BINS`] bins.
     zones: Arc<Vec<zones::MappedZone>>,
+    /// The map's [`OnlineMap::revision`] the zones were made from.
+    zones_revision: u64,
+    /// The update's time in the first and the latest hour of the drive.
+    hours: DriveHours,
     /// The timeline digest so far ([`chain_digest`]).
     digest: u64,
     mapped: u64,
@@ -577,11 +622,18 @@ impl MapperTask<'_> {
             *p = *state;
             p.header.stamps = header.stamps;
         })?;
-        record_spans(metrics, bin, runtime::clock::mono_nanos());
+        let sent = runtime::clock::mono_nanos();
+        record_spans(metrics, bin, sent);
+        self.hours.record(bin.bin.header.t_sensor_nanos, received, sent);
         if let Some(w) = &self.writer {
             // Off the latency span: the zones are for the feeds, made once a second.
-            if self.mapped.is_multiple_of(ZONES_EVERY_BINS) || self.zones.is_empty() {
+            // Only when the cones changed since: between zones, never.
+            let revision = self.map.revision();
+            if (self.mapped.is_multiple_of(ZONES_EVERY_BINS) || self.zones.is_empty())
+                && revision != self.zones_revision
+            {
                 self.zones = Arc::new(zones::zones(&self.map.zone_cones()));
+                self.zones_revision = revision;
             }
             w.offer(self.map.state(), &self.zones);
         }
@@ -683,6 +735,7 @@ impl Task for MapperTask<'_> {
     }
 
     fn finish(&mut self, metrics: &mut Metrics) -> anyhow::Result<()> {
+        self.hours.report(metrics);
         // The map, latency and counters are written even if the feed writer failed.
         let feeds = match self.writer.take() {
             Some(w) => {
@@ -771,6 +824,8 @@ pub fn run(config: &MapperServiceConfig) -> anyhow::Result<ServiceReport> {
         map: OnlineMap::with_ranges(config.solver, config.heights.clone(), config.ranges, config.best_fit_margin)
             .with_side_gate(config.side_min_chi2),
         zones: Arc::new(Vec::new()),
+        zones_revision: u64::MAX,
+        hours: DriveHours::default(),
         digest: 0,
         mapped: 0,
         last_index: None,

@@ -27,6 +27,53 @@ struct Cone {
 }
 
 impl Cone {
+    /// This cone as the retired store keeps it, in storage from `spare`
+    /// ([`RETIRED_OBSERVATIONS`] a fit at most): what the store holds stays
+    /// within the memory it was given at start, however many cones pass
+    /// through it.
+    fn kept_in(&self, spare: &mut Vec<OnlineAnchor>) -> Self {
+        let mut keep = |a: &OnlineAnchor| {
+            let mut stored = spare.pop().unwrap_or_else(|| OnlineAnchor::store(RETIRED_OBSERVATIONS, a.options()));
+            stored.assign_thinned(a, RETIRED_OBSERVATIONS);
+            stored
+        };
+        Self {
+            anchor_id: self.anchor_id,
+            solver: keep(&self.solver),
+            raw: self.raw.as_ref().map(&mut keep),
+            fit: self.fit,
+            estimate: self.estimate,
+        }
+    }
+
+    /// Hand a retired cone's storage back to `spare`.
+    fn release(self, spare: &mut Vec<OnlineAnchor>) {
+        spare.push(self.solver);
+        spare.extend(self.raw);
+    }
+
+    /// Empty for `anchor_id`, keeping the storage.
+    fn clear(&mut self, anchor_id: Option<u32>) {
+        self.anchor_id = anchor_id;
+        self.solver.reset();
+        if let Some(raw) = &mut self.raw {
+            raw.reset();
+        }
+        self.fit = None;
+        self.estimate = ConeEstimate { anchor_id: anchor_id.unwrap_or(0), ..ConeEstimate::default() };
+    }
+
+    /// Become `kept` (a retired cone resumed), in this slot's storage.
+    fn resume(&mut self, kept: &Self) {
+        self.anchor_id = kept.anchor_id;
+        self.solver.assign(&kept.solver);
+        if let (Some(raw), Some(kept_raw)) = (&mut self.raw, &kept.raw) {
+            raw.assign(kept_raw);
+        }
+        self.fit = kept.fit;
+        self.estimate = kept.estimate;
+    }
+
     /// The solver whose fit the cone's last best-fit choice kept.
     fn kept(&self) -> &OnlineAnchor {
         match (&self.raw, self.fit.is_some_and(|f| f.raw_kept)) {
@@ -263,6 +310,10 @@ pub struct OnlineMap {
     /// again (a binner restarted with its slots dealt anew, a cone silent
     /// for a while) goes on from them instead of from nothing.
     retired: Vec<Cone>,
+    /// The retired store's storage not in use: allocated whole when the
+    /// map is made ([`MAX_RETIRED`] cones of [`RETIRED_OBSERVATIONS`] a
+    /// fit), so that the map's memory does not grow with the cones mapped.
+    spare: Vec<OnlineAnchor>,
     /// How a new cone solves.
     options: SolverOptions,
     best_fit: bool,
@@ -272,10 +323,18 @@ pub struct OnlineMap {
     side_min_chi2: f64,
     state: MapState,
     counters: MapCounters,
+    /// Counts the bins that changed the map's cones (see [`Self::revision`]).
+    revision: u64,
 }
 
 /// Retired cones kept at most: the map's room beside the slots.
 const MAX_RETIRED: usize = MAX_MAP_CONES - MAX_SLOTS;
+
+/// Observations a retired cone keeps of each fit at most, thinned evenly
+/// where it had more: about 50 s of ranging at 10 Hz, more than a pass at
+/// road speed takes (a cone passed at 15 m/s is in reach for under 30 s).
+/// A cone heard again goes on from them.
+pub const RETIRED_OBSERVATIONS: usize = 512;
 
 impl Default for OnlineMap {
     fn default() -> Self {
@@ -341,12 +400,16 @@ impl OnlineMap {
             cones,
             scratch: Vec::with_capacity(WINDOW),
             retired: Vec::with_capacity(MAX_RETIRED),
+            spare: (0..MAX_RETIRED * (1 + usize::from(best_fit)))
+                .map(|_| OnlineAnchor::store(RETIRED_OBSERVATIONS, options))
+                .collect(),
             options,
             best_fit,
             hold: ranges == Ranges::BestFitHeld,
             side_min_chi2: DEFAULT_SIDE_MIN_CHI2,
             state: MapState::default(),
             counters: MapCounters::default(),
+            revision: 0,
         }
     }
 
@@ -408,7 +471,11 @@ impl OnlineMap {
             })
         };
         self.cones = saved.cones.iter().map(cone).collect::<Result<_, _>>()?;
-        self.retired = saved.retired.iter().map(cone).collect::<Result<_, _>>()?;
+        let retired: Vec<Cone> = saved.retired.iter().map(cone).collect::<Result<_, _>>()?;
+        for r in std::mem::take(&mut self.retired) {
+            r.release(&mut self.spare);
+        }
+        self.retired = retired.iter().map(|r| r.kept_in(&mut self.spare)).collect();
         self.counters = saved.counters;
         self.rebuild(saved.bin_index, saved.t_sensor_nanos, saved.origin);
         Ok(())
@@ -470,36 +537,45 @@ impl OnlineMap {
             self.counters.bins_without_pose += 1;
         }
         let frame = LocalFrame::new(b.origin.lat_deg, b.origin.lon_deg);
+        // Whether this bin changes the cones: most bins far from any cone
+        // change nothing, and cost nothing however many cones were mapped.
+        let mut changed = b.origin != self.state.origin;
         // Slots whose anchor changed give their cone up first (all of them,
         // so that an anchor moved to another slot finds its own cone).
         for s in 0..MAX_SLOTS {
             let owner = (b.owned[s] == 1).then_some(b.anchor_id[s]);
-            if owner != self.cones[s].anchor_id {
-                let old = std::mem::replace(&mut self.cones[s], fresh_cone(self.options, self.best_fit, None));
+            let old = &mut self.cones[s];
+            if owner != old.anchor_id {
+                changed = true;
                 if let Some(id) = old.anchor_id {
-                    self.retired.retain(|r| r.anchor_id != Some(id));
+                    if let Some(at) = self.retired.iter().position(|r| r.anchor_id == Some(id)) {
+                        self.retired.remove(at).release(&mut self.spare);
+                    }
                     if self.retired.len() >= MAX_RETIRED {
-                        self.retired.remove(0);
+                        self.retired.remove(0).release(&mut self.spare);
                         self.counters.cones_forgotten += 1;
                     }
                     if old.estimate.status != cone_status::PENDING {
                         self.counters.cones_retired += 1;
                     }
-                    self.retired.push(old);
+                    self.retired.push(old.kept_in(&mut self.spare));
                 }
+                old.clear(None);
             }
         }
         for s in 0..MAX_SLOTS {
             let owner = (b.owned[s] == 1).then_some(b.anchor_id[s]);
             if owner.is_some() && self.cones[s].anchor_id.is_none() {
                 // Its own cone if it had one: its observations go on.
-                self.cones[s] = match self.retired.iter().position(|r| r.anchor_id == owner) {
+                match self.retired.iter().position(|r| r.anchor_id == owner) {
                     Some(at) => {
                         self.counters.cones_resumed += 1;
-                        self.retired.remove(at)
+                        let kept = self.retired.remove(at);
+                        self.cones[s].resume(&kept);
+                        kept.release(&mut self.spare);
                     }
-                    None => fresh_cone(self.options, self.best_fit, owner),
-                };
+                    None => self.cones[s].clear(owner),
+                }
             }
         }
         for s in 0..MAX_SLOTS {
@@ -526,6 +602,7 @@ impl OnlineMap {
                 continue;
             }
             self.counters.observations += 1;
+            changed = true;
             let mut outcome = cone.solver.update();
             let mut raw_chosen = false;
             if let Some(raw) = cone.raw.as_mut().filter(|_| bin.passthrough == 0) {
@@ -587,22 +664,45 @@ impl OnlineMap {
                 }
             }
         }
-        self.rebuild(b.index, b.header.t_sensor_nanos, b.origin);
+        if changed {
+            self.rebuild(b.index, b.header.t_sensor_nanos, b.origin);
+        } else {
+            self.state.bin_index = b.index;
+            self.state.header.t_sensor_nanos = b.header.t_sensor_nanos;
+        }
         &self.state
     }
 
+    /// How many bins so far changed the map's cones (their slots, fits or
+    /// statuses): equal revisions, the same cones. What is made from the
+    /// cones (the zones) need not be made again while it stands.
+    pub fn revision(&self) -> u64 {
+        self.revision
+    }
+
+    /// The map's cones and polygon from the cones as they stand. The
+    /// polygon is the work zone's in hand: the hull of the published cones
+    /// that a chain of gaps under [`crate::zones::ZONE_GAP_M`] links to a
+    /// published cone in a slot (what [`crate::zones::zones`] would make one
+    /// zone). With no such cone (the vehicle between zones) the last zone's
+    /// polygon stays; zones far behind are never in it, so that its cost is
+    /// the zone's, not the drive's.
     fn rebuild(&mut self, bin_index: u64, t_sensor_nanos: u64, origin: FrameOrigin) {
+        self.revision += 1;
         let st = &mut self.state;
         st.bin_index = bin_index;
         st.header.t_sensor_nanos = t_sensor_nanos;
         st.origin = origin;
         st.n_cones = 0;
+        // Published positions, those in a slot first: the zone's seeds.
         let mut points = [[0.0f64; 2]; MAX_MAP_CONES];
         let mut n_points = 0;
+        let mut n_seeds = 0;
         let active = self.cones.iter().filter(|c| c.anchor_id.is_some()).map(|c| c.estimate);
         // Cones out of their slot show their last fix.
         let retired = self.retired.iter().filter(|r| r.estimate.status != cone_status::PENDING).map(|r| r.estimate);
-        for estimate in active.chain(retired) {
+        let n_active = self.cones.iter().filter(|c| c.anchor_id.is_some()).count();
+        for (k, estimate) in active.chain(retired).enumerate() {
             st.cones[st.n_cones as usize] = estimate;
             st.n_cones += 1;
             // A failed update keeps its last fix; a fit whose side is not
@@ -610,11 +710,34 @@ impl OnlineMap {
             if cone_status::published(estimate.status) {
                 points[n_points] = estimate.position_m;
                 n_points += 1;
+                n_seeds += usize::from(k < n_active);
             }
         }
+        if n_seeds == 0 {
+            return;
+        }
+        // Grow the zone from its seeds: points[..members] are in it.
+        let mut members = n_seeds;
+        let mut next = 0;
+        let gap2 = crate::zones::ZONE_GAP_M * crate::zones::ZONE_GAP_M;
+        while next < members {
+            let p = points[next];
+            next += 1;
+            // Those not yet in it are points[members..]: a near one swaps in.
+            let unvisited = members;
+            let mut joined = 0;
+            for k in unvisited..n_points {
+                let q = points[k];
+                if (p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) < gap2 {
+                    points.swap(unvisited + joined, k);
+                    joined += 1;
+                }
+            }
+            members += joined;
+        }
         st.n_polygon_vertices = 0;
-        if n_points >= 3
-            && let Ok(hull) = ConvexPolygon::hull(&points[..n_points])
+        if members >= 3
+            && let Ok(hull) = ConvexPolygon::hull(&points[..members])
         {
             for (i, v) in hull.vertices_m().into_iter().take(MAX_POLYGON_VERTICES).enumerate() {
                 st.polygon_m[i] = v;
@@ -1017,5 +1140,89 @@ mod tests {
         // A snapshot of another kind of map is refused, named.
         let mut denoised = OnlineMap::new(SolverOptions::default(), Heights::default());
         assert!(denoised.restore(&saved).unwrap_err().contains("best-fit"));
+    }
+
+    /// Drive past `cones` with the tag's path moved `east_m` east, bins
+    /// numbered from `first`.
+    fn drive_from(map: &mut OnlineMap, cones: &[(u32, [f64; 2])], first: u64, bins: u64, east_m: f64) {
+        for k in first..first + bins {
+            let tag = [east_m - 30.0 + 0.6 * (k % 100) as f64, 2.0 * (k as f64 * 0.05).sin()];
+            map.update(&bin_at(k, tag, cones, |_, p| {
+                let d = (tag[0] - p[0]).hypot(tag[1] - p[1]) as f32;
+                (d, d)
+            }));
+        }
+    }
+
+    #[test]
+    fn the_polygon_is_the_zone_in_hand_and_a_bin_far_from_cones_changes_nothing() {
+        let zone = |first_id: u32, east_m: f64| -> Vec<(u32, [f64; 2])> {
+            (0..4).map(|k| (first_id + k, [east_m + 6.0 * f64::from(k) - 9.0, 6.0])).collect()
+        };
+        let (a, b) = (zone(1, 0.0), zone(11, 1000.0));
+        let mut map = OnlineMap::with_ranges(SolverOptions::default(), Heights::default(), Ranges::BestFit, 0.9)
+            .with_side_gate(0.0);
+        drive_from(&mut map, &a, 0, 200, 0.0);
+        let xs = |st: &MapState| st.polygon().iter().map(|v| v[0]).collect::<Vec<f64>>();
+        let first = xs(map.state());
+        assert!(first.len() >= 3 && first.iter().all(|x| x.abs() < 20.0), "zone A's polygon: {first:?}");
+        // Zone B a kilometre on: A's cones give their slots up and stay in
+        // the map, B's polygon is B's alone.
+        drive_from(&mut map, &b, 200, 200, 1000.0);
+        let st = map.state();
+        assert_eq!(st.n_cones, 8, "both zones' cones are in the map");
+        let second = xs(st);
+        assert!(second.len() >= 3 && second.iter().all(|x| (x - 1000.0).abs() < 20.0), "zone B's polygon: {second:?}");
+        // Between zones: the cones leave their slots (a change), then
+        // nothing changes, and B's polygon stays.
+        let mut idle = DenoisedBin::default();
+        idle.bin.has_pose = 1;
+        idle.bin.index = 400;
+        map.update(&idle);
+        let revision = map.revision();
+        for k in 401..500 {
+            idle.bin.index = k;
+            idle.bin.header.t_sensor_nanos = k * 100_000_000;
+            let st = map.update(&idle);
+            assert_eq!((st.bin_index, st.header.t_sensor_nanos), (k, k * 100_000_000));
+        }
+        assert_eq!(map.revision(), revision, "no cone changed");
+        assert_eq!(xs(map.state()), second);
+        assert_eq!(map.state().n_cones, 8);
+        // The retired store's storage all accounted for: two fits a cone.
+        assert_eq!(map.spare.len() + 2 * map.retired.len(), 2 * MAX_RETIRED);
+    }
+
+    #[test]
+    fn the_retired_store_keeps_a_bounded_share_of_each_fit_and_gives_it_back() {
+        let cones: Vec<(u32, [f64; 2])> = (0..3).map(|k| (k + 1, [8.0 * f64::from(k) - 8.0, 6.0])).collect();
+        let mut map = OnlineMap::with_ranges(SolverOptions::default(), Heights::default(), Ranges::BestFit, 0.9)
+            .with_side_gate(0.0);
+        // Longer in reach than the store keeps: thinned when retired.
+        let bins = 2 * RETIRED_OBSERVATIONS as u64;
+        drive_from(&mut map, &cones, 0, bins, 0.0);
+        let before: Vec<ConeEstimate> = map.state().cones().to_vec();
+        let mut idle = DenoisedBin::default();
+        idle.bin.has_pose = 1;
+        idle.bin.index = bins;
+        map.update(&idle);
+        assert_eq!(map.retired.len(), 3);
+        for r in &map.retired {
+            assert_eq!(r.solver.observations().len(), RETIRED_OBSERVATIONS);
+            assert_eq!(r.raw.as_ref().map(|a| a.observations().len()), Some(RETIRED_OBSERVATIONS));
+            assert!(r.solver.capacity() <= 2 * RETIRED_OBSERVATIONS, "store storage, not a slot's");
+        }
+        // Retired, each cone shows the fix it had.
+        let after: Vec<ConeEstimate> = map.state().cones().to_vec();
+        assert_eq!(after, before);
+        // Heard again, each goes on from what the store kept, in its slot's storage.
+        drive_from(&mut map, &cones, bins + 1, 50, 0.0);
+        assert!(map.retired.is_empty());
+        assert_eq!(map.spare.len(), 2 * MAX_RETIRED);
+        assert_eq!(map.counters().cones_resumed, 3);
+        for c in map.state().cones() {
+            assert_eq!(c.observations as usize, RETIRED_OBSERVATIONS + 50, "{c:?}");
+        }
+        assert!(worst_error_m(map.state(), &cones) < 1e-3);
     }
 }

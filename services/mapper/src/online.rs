@@ -224,9 +224,58 @@ impl OnlineAnchor {
         Ok(anchor)
     }
 
+    /// How it solves.
+    pub fn options(&self) -> SolverOptions {
+        self.options
+    }
+
     /// Observations that fit without reallocating.
     pub fn capacity(&self) -> usize {
         self.observations.capacity()
+    }
+
+    /// An empty anchor to keep observations in, not to solve with: room
+    /// for `capacity` of them, its memory written now so that filling it
+    /// later takes no new pages (a store allocated whole at start), and no
+    /// solver scratch (an update on it allocates what it lacks).
+    pub fn store(capacity: usize, options: SolverOptions) -> Self {
+        let empty = RangeObservation { tag_m: [0.0; 2], range_m: 0.0, height_m: 0.0, weight: 0.0 };
+        let mut observations = vec![empty; capacity];
+        std::hint::black_box(&mut observations);
+        observations.clear();
+        Self {
+            observations,
+            weighted_observations: 0,
+            warm_start_m: None,
+            options,
+            scratch: solver::Scratch::with_capacity(0),
+        }
+    }
+
+    /// Become `other` with at most `at_most` of its observations, taken
+    /// evenly over them where it has more (first and last kept, weights as
+    /// they were), and its warm start.
+    pub fn assign_thinned(&mut self, other: &Self, at_most: usize) {
+        let n = other.observations.len();
+        self.observations.clear();
+        if n <= at_most || at_most < 2 {
+            self.observations.extend(other.observations.iter().take(at_most));
+        } else {
+            self.observations.extend((0..at_most).map(|k| other.observations[k * (n - 1) / (at_most - 1)]));
+        }
+        self.weighted_observations = self.observations.iter().filter(|o| o.weight > 0.0).count();
+        self.warm_start_m = other.warm_start_m;
+        self.options = other.options;
+    }
+
+    /// Become `other` (its observations and warm start), in this anchor's
+    /// storage: what an anchor kept [`Self::compacted`] resumes into.
+    pub fn assign(&mut self, other: &Self) {
+        self.observations.clear();
+        self.observations.extend_from_slice(&other.observations);
+        self.weighted_observations = other.weighted_observations;
+        self.warm_start_m = other.warm_start_m;
+        self.options = other.options;
     }
 }
 
@@ -393,5 +442,24 @@ mod tests {
         obs[6].weight = 1.0;
         assert_eq!(online.extend(&obs[4..]), Err(LocaliseError::NonFiniteObservation { index: 6, weight: 1.0 }));
         assert_eq!(online.observations().len(), 4);
+    }
+
+    #[test]
+    fn a_thinned_copy_keeps_the_ends_and_an_even_share_between() {
+        let obs: Vec<RangeObservation> = (0..1000)
+            .map(|k| RangeObservation { tag_m: [k as f64, 0.0], range_m: 1.0, height_m: 0.0, weight: f64::from(k % 2) })
+            .collect();
+        let mut full = OnlineAnchor::with_capacity(1000, SolverOptions::default());
+        full.extend(&obs).unwrap();
+        let mut kept = OnlineAnchor::store(10, SolverOptions::default());
+        assert_eq!((kept.capacity(), kept.observations().len()), (10, 0));
+        kept.assign_thinned(&full, 10);
+        let xs: Vec<f64> = kept.observations().iter().map(|o| o.tag_m[0]).collect();
+        assert_eq!(xs, [0.0, 111.0, 222.0, 333.0, 444.0, 555.0, 666.0, 777.0, 888.0, 999.0]);
+        assert_eq!(kept.capacity(), 10, "filled in its own storage");
+        // Fewer than the limit: copied whole, weights as they were.
+        kept.assign_thinned(&full, 2000);
+        assert_eq!(kept.observations(), full.observations());
+        assert_eq!(kept.update(), full.update());
     }
 }

@@ -41,10 +41,13 @@ pub use error::RuntimeError;
 pub use latency::{LatencyHistogram, LatencySummary};
 pub use metrics::{Metrics, worth_logging};
 pub use node::{Exit, Flow, Runtime, sleep_unless_signalled};
-pub use report::{RssSampler, ServiceReport, TopicInStats, TopicOutStats, resident_kib, vm_rss_kib};
+pub use report::{
+    RssSample, RssSampler, ServiceReport, TopicInStats, TopicOutStats, resident_kib, rss_first_and_last_hour_kib,
+    vm_rss_kib,
+};
 pub use seq::{SeqEvent, SeqTracker};
 pub use service::{
     DEFAULT_UPSTREAM_TIMEOUT, DRAIN_WAIT, INPUT_TICK, InputPort, Inputs, OutputPort, Outputs, SUBSCRIBER_WAIT, Service,
     Task, Wake,
 };
-pub use topic::{Publisher, Subscriber};
+pub use topic::{MAX_BLOCK_ENV, Publisher, Subscriber};

@@ -78,10 +78,10 @@ pub struct ServiceReport {
     pub rss_start_kib: u64,
     /// Resident memory at the end, KiB.
     pub rss_end_kib: u64,
-    /// Resident memory while running, `[seconds since set-up, KiB]` every
-    /// [`RssSampler::EVERY`]: flat after warm-up, or it leaks.
+    /// Resident memory while running, every [`RssSampler::EVERY`]: flat
+    /// after warm-up, or it leaks.
     #[serde(default)]
-    pub rss_samples_kib: Vec<[f64; 2]>,
+    pub rss_samples: Vec<RssSample>,
 }
 
 impl ServiceReport {
@@ -99,14 +99,28 @@ impl ServiceReport {
     }
 }
 
-/// Samples resident memory every [`Self::EVERY`] when ticked (from a
-/// service's loop: one clock read per tick, a `/proc` read per sample).
+/// Samples resident memory every [`Self::EVERY`] when asked (from a
+/// service's loop: one clock read per step, a `/proc` read per sample),
+/// each with the sensor time the service had reached: memory over the
+/// drive, not only over the wall clock (a drive replayed at 700x covers an
+/// hour in 5 s).
 #[derive(Debug, Clone)]
 pub struct RssSampler {
     start: std::time::Instant,
     next_s: f64,
     start_kib: u64,
-    samples: Vec<[f64; 2]>,
+    samples: Vec<RssSample>,
+}
+
+/// One sample of resident memory.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct RssSample {
+    /// Seconds since set-up.
+    pub wall_s: f64,
+    /// Sensor time the service had reached, ns (0: no data yet).
+    pub t_sensor_nanos: u64,
+    /// Resident memory, KiB.
+    pub kib: u64,
 }
 
 impl Default for RssSampler {
@@ -116,8 +130,11 @@ impl Default for RssSampler {
 }
 
 impl RssSampler {
-    /// Time between samples.
-    pub const EVERY: std::time::Duration = std::time::Duration::from_secs(5);
+    /// Time between samples: a few per hour of drive even at 700x.
+    pub const EVERY: std::time::Duration = std::time::Duration::from_millis(250);
+
+    /// Samples kept: past them, every other one goes.
+    const KEPT: usize = 4096;
 
     /// Start now: set-up is done, this is the baseline.
     pub fn start() -> Self {
@@ -125,23 +142,29 @@ impl RssSampler {
             start: std::time::Instant::now(),
             next_s: 0.0,
             start_kib: resident_kib(),
-            samples: Vec::with_capacity(1024),
+            samples: Vec::with_capacity(Self::KEPT),
         }
     }
 
-    /// Take a sample if one is due.
-    pub fn tick(&mut self) {
-        let t = self.start.elapsed().as_secs_f64();
-        if t >= self.next_s {
-            self.next_s = t + Self::EVERY.as_secs_f64();
-            // Bounded: past the reserve, keep every other sample.
-            if self.samples.len() == self.samples.capacity() {
-                let kept: Vec<[f64; 2]> = self.samples.iter().step_by(2).copied().collect();
-                self.samples.clear();
-                self.samples.extend(kept);
+    /// Whether a sample is due.
+    pub fn due(&self) -> bool {
+        self.start.elapsed().as_secs_f64() >= self.next_s
+    }
+
+    /// Take a sample now, the service's data having reached `t_sensor_nanos`.
+    pub fn sample(&mut self, t_sensor_nanos: u64) {
+        let wall_s = self.start.elapsed().as_secs_f64();
+        self.next_s = wall_s + Self::EVERY.as_secs_f64();
+        // Bounded: past the reserve, keep every other sample.
+        if self.samples.len() == Self::KEPT {
+            let mut kept = 0;
+            for i in (0..Self::KEPT).step_by(2) {
+                self.samples[kept] = self.samples[i];
+                kept += 1;
             }
-            self.samples.push([t, resident_kib() as f64]);
+            self.samples.truncate(kept);
         }
+        self.samples.push(RssSample { wall_s, t_sensor_nanos, kib: resident_kib() });
     }
 
     /// The baseline, KiB.
@@ -150,9 +173,23 @@ impl RssSampler {
     }
 
     /// The samples so far.
-    pub fn samples(&self) -> Vec<[f64; 2]> {
+    pub fn samples(&self) -> Vec<RssSample> {
         self.samples.clone()
     }
+}
+
+/// The largest resident memory sampled in the first and in the last hour
+/// of sensor time that `samples` span (from the first sample with data),
+/// KiB: `None` unless they span at least two hours.
+pub fn rss_first_and_last_hour_kib(samples: &[RssSample]) -> Option<[u64; 2]> {
+    const HOUR_NANOS: u64 = 3_600_000_000_000;
+    let with_data: Vec<&RssSample> = samples.iter().filter(|s| s.t_sensor_nanos > 0).collect();
+    let (first, last) = (with_data.first()?.t_sensor_nanos, with_data.last()?.t_sensor_nanos);
+    if last < first + 2 * HOUR_NANOS {
+        return None;
+    }
+    let peak = |keep: &dyn Fn(u64) -> bool| with_data.iter().filter(|s| keep(s.t_sensor_nanos)).map(|s| s.kib).max();
+    Some([peak(&|t| t < first + HOUR_NANOS)?, peak(&|t| t + HOUR_NANOS > last)?])
 }
 
 /// This process's resident memory, KiB (0 where `/proc` is unavailable).
@@ -172,6 +209,34 @@ pub fn vm_rss_kib(status: &str) -> u64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn memory_by_hour_of_the_drive_is_the_peak_of_its_first_and_last_hours() {
+        let hour = 3_600_000_000_000u64;
+        let at = |t_sensor_nanos: u64, kib: u64| RssSample { wall_s: 0.0, t_sensor_nanos, kib };
+        // Before any data (0), and set-up's peak, are not the drive's.
+        let mut samples = vec![at(0, 90_000), at(hour / 2, 100), at(hour / 2 + 1, 120), at(hour + hour / 2 + 1, 500)];
+        assert_eq!(rss_first_and_last_hour_kib(&samples), None, "under two hours of drive");
+        samples.extend([at(2 * hour, 130), at(3 * hour, 140), at(3 * hour + hour / 2, 125)]);
+        assert_eq!(rss_first_and_last_hour_kib(&samples), Some([120, 140]));
+    }
+
+    #[test]
+    fn the_sampler_is_due_at_once_then_every_period_and_keeps_a_bounded_record() {
+        let mut rss = RssSampler::start();
+        assert!(rss.due());
+        rss.sample(7);
+        assert!(!rss.due(), "the next one is a period away");
+        let s = rss.samples();
+        assert_eq!((s.len(), s[0].t_sensor_nanos), (1, 7));
+        assert!(s[0].kib > 100);
+        for t in 0..2 * RssSampler::KEPT as u64 {
+            rss.sample(t);
+        }
+        assert!(rss.samples().len() <= RssSampler::KEPT);
+        let times: Vec<u64> = rss.samples().iter().map(|s| s.t_sensor_nanos).collect();
+        assert!(times.windows(2).all(|w| w[0] <= w[1]), "in order");
+    }
 
     #[test]
     fn resident_memory_is_read() {

@@ -119,6 +119,8 @@ pub trait InputPort {
     fn stats(&self) -> TopicInStats;
     /// Whether a publisher is there, or the topic has ended (nothing more to wait for).
     fn upstream_present(&self) -> bool;
+    /// Sensor time of the latest sample received, ns (0: none yet).
+    fn last_t_sensor_nanos(&self) -> u64;
 }
 
 /// One topic written, as the skeleton sees it.
@@ -137,6 +139,8 @@ pub trait OutputPort {
     /// topic's history to them now rather than at the next send (a topic
     /// can be quiet for a while: no ranges while the site is out of reach).
     fn connect_new_subscribers(&mut self);
+    /// Sensor time of the latest sample sent, ns (0: none yet).
+    fn last_t_sensor_nanos(&self) -> u64;
 }
 
 impl<T: Payload> InputPort for Subscriber<T> {
@@ -148,6 +152,9 @@ impl<T: Payload> InputPort for Subscriber<T> {
     }
     fn upstream_present(&self) -> bool {
         self.ended() || self.has_publisher()
+    }
+    fn last_t_sensor_nanos(&self) -> u64 {
+        Subscriber::last_t_sensor_nanos(self)
     }
 }
 
@@ -169,6 +176,9 @@ impl<T: Payload> OutputPort for Publisher<T> {
     }
     fn connect_new_subscribers(&mut self) {
         Publisher::connect_new_subscribers(self);
+    }
+    fn last_t_sensor_nanos(&self) -> u64 {
+        Publisher::last_t_sensor_nanos(self)
     }
 }
 
@@ -366,7 +376,7 @@ impl Service {
             latency,
             rss_start_kib: rss.start_kib(),
             rss_end_kib: resident_kib(),
-            rss_samples_kib: rss.samples(),
+            rss_samples: rss.samples(),
         };
         if let Some(path) = &self.report {
             report.write(path).with_context(|| format!("writing the report {}", path.display()))?;
@@ -404,7 +414,12 @@ impl Service {
         let mut last_connect = Instant::now();
         let upstream_gone = std::cell::Cell::new(false);
         let mut step = || {
-            rss.tick();
+            if rss.due() {
+                // The data's own clock: how far into the drive this sample is.
+                let from_inputs = ports.iter().map(|p| p.last_t_sensor_nanos()).max();
+                let from_outputs = outputs.ports().iter().map(|p| p.last_t_sensor_nanos()).max();
+                rss.sample(from_inputs.into_iter().chain(from_outputs).max().unwrap_or(0));
+            }
             if last_connect.elapsed() >= CONNECT_EVERY {
                 last_connect = Instant::now();
                 for port in outputs.ports() {

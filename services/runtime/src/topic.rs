@@ -155,6 +155,33 @@ pub struct Publisher<T: Payload> {
     /// observer discards reported), and the last when.
     end_repeats: u64,
     end_repeated_at: Option<Instant>,
+    /// Sensor time of the last sample sent, ns (0: none yet).
+    last_t_sensor_nanos: u64,
+}
+
+/// The environment variable that sets how long a publisher of this
+/// process waits for a full subscriber before it discards, ms, over every
+/// topic's own [`Topic::max_block_ms`]. The launcher sets it for a run that
+/// is not real time (`--speed 0`, a fast replay): nothing there is late,
+/// so a stage waits out a slow one (the recording's file rotating, which
+/// held the visualiser for over a second and made the ingest discard poses
+/// one four-hour route in three) instead of dropping what it holds up.
+pub const MAX_BLOCK_ENV: &str = "CONEMAP_MAX_BLOCK_MS";
+
+/// [`Topic::max_block_ms`], or what [`MAX_BLOCK_ENV`] says.
+fn max_block_ms(topic: Topic) -> u64 {
+    static FROM_ENV: std::sync::OnceLock<Option<u64>> = std::sync::OnceLock::new();
+    let from_env = FROM_ENV.get_or_init(|| {
+        let value = std::env::var(MAX_BLOCK_ENV).ok()?;
+        match value.trim().parse::<u64>() {
+            Ok(ms) => Some(ms),
+            Err(error) => {
+                tracing::warn!(%value, %error, "{MAX_BLOCK_ENV} is no whole number of milliseconds: each topic's own limit holds");
+                None
+            }
+        }
+    });
+    from_env.unwrap_or(topic.max_block_ms)
 }
 
 /// How often an end of stream discarded for an observer is sent again
@@ -177,7 +204,7 @@ impl<T: Payload> Publisher<T> {
         let service = open_service::<T>(node, instance, topic)?;
         let backpressure = Arc::new(Backpressure::default());
         let handler_state = Arc::clone(&backpressure);
-        let limit = Duration::from_millis(topic.max_block_ms);
+        let limit = Duration::from_millis(max_block_ms(topic));
         let publisher = service
             .publisher_builder()
             .max_loaned_samples(2)
@@ -203,7 +230,13 @@ impl<T: Payload> Publisher<T> {
             end_sent: None,
             end_repeats: 0,
             end_repeated_at: None,
+            last_t_sensor_nanos: 0,
         })
+    }
+
+    /// Sensor time of the latest sample sent, ns (0: none yet).
+    pub fn last_t_sensor_nanos(&self) -> u64 {
+        self.last_t_sensor_nanos
     }
 
     /// The topic.
@@ -293,6 +326,7 @@ impl<T: Payload> Publisher<T> {
         let header: &mut Header = payload.header_mut();
         header.seq = self.seq;
         header.stamp_mut(self.stage).sent_mono_nanos = mono_nanos();
+        self.last_t_sensor_nanos = self.last_t_sensor_nanos.max(header.t_sensor_nanos);
         let seq = self.seq;
         self.seq += 1;
         if let Err(source) = sample.send() {
@@ -419,6 +453,8 @@ pub struct Subscriber<T: Payload> {
     seq: Cell<SeqTracker>,
     ended: Cell<bool>,
     receive_errors: Cell<u64>,
+    /// Sensor time of the latest sample received, ns (0: none yet).
+    last_t_sensor_nanos: Cell<u64>,
 }
 
 impl<T: Payload> std::fmt::Debug for Subscriber<T> {
@@ -459,7 +495,13 @@ impl<T: Payload> Subscriber<T> {
             seq: Cell::new(SeqTracker::default()),
             ended: Cell::new(false),
             receive_errors: Cell::new(0),
+            last_t_sensor_nanos: Cell::new(0),
         })
+    }
+
+    /// Sensor time of the latest sample received, ns (0: none yet).
+    pub fn last_t_sensor_nanos(&self) -> u64 {
+        self.last_t_sensor_nanos.get()
     }
 
     /// The event port the WaitSet sleeps on.
@@ -546,6 +588,7 @@ impl<T: Payload> Subscriber<T> {
                 self.ended.set(true);
                 continue;
             }
+            self.last_t_sensor_nanos.set(self.last_t_sensor_nanos.get().max(header.t_sensor_nanos));
             on_sample(&value)?;
             handed += 1;
         }
