@@ -58,5 +58,13 @@ fn one_run_maps_every_zone_of_a_route() {
             c["properties"]["core_details"]["name"]
         );
     }
+    // Both feeds were checked against the schemas at every write of the
+    // run, not only the last (the mapper validates before it writes).
+    let mapper = json(&out.join("reports/mapper.json"));
+    let counters = &mapper["counters"];
+    let written = counters["wzdx_feeds_written"].as_u64().unwrap();
+    assert!(written >= 5, "the feeds are written as the run goes: {counters}");
+    assert_eq!(counters["wzdx_feeds_validated"].as_u64(), Some(written), "{counters}");
+    assert_eq!(counters["wzdx_feeds_invalid"].as_u64(), Some(0), "{counters}");
     std::fs::remove_dir_all(&dir).unwrap();
 }

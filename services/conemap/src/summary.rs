@@ -143,8 +143,13 @@ pub struct Summary {
 }
 
 /// Service counters that say an output was not (fully) written.
-const WRITE_FAILURES: [&str; 4] =
-    ["wzdx_feed_writes_failed", "range_record_flush_failed", "journal_writes_failed", "record_writes_failed"];
+const WRITE_FAILURES: [&str; 5] = [
+    "wzdx_feed_writes_failed",
+    "wzdx_feeds_invalid",
+    "range_record_flush_failed",
+    "journal_writes_failed",
+    "record_writes_failed",
+];
 
 /// The `(id, lat, lon)` of the anchor records among `events`.
 fn anchors(events: &[Event]) -> Vec<(u32, f64, f64)> {

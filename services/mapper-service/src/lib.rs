@@ -66,6 +66,10 @@ pub struct MapperServiceConfig {
     /// chi-square difference); below it the cone is held back as
     /// `side_unknown` ([`online::DEFAULT_SIDE_MIN_CHI2`]; 0: no gate).
     pub side_min_chi2: f64,
+    /// Check both feeds against the bundled official WZDx v4.2 schemas
+    /// before every write (the default); a feed that fails is not written
+    /// (the last good one stays) and is counted (`wzdx_feeds_invalid`).
+    pub validate_feeds: bool,
 }
 
 impl Default for MapperServiceConfig {
@@ -89,6 +93,7 @@ impl Default for MapperServiceConfig {
             ranges: online::Ranges::BestFit,
             best_fit_margin: DEFAULT_BEST_FIT_MARGIN,
             side_min_chi2: online::DEFAULT_SIDE_MIN_CHI2,
+            validate_feeds: true,
         }
     }
 }
@@ -313,6 +318,21 @@ impl ZoneClock {
     }
 }
 
+/// The feeds are written at most this often (the newest map each time,
+/// and the last one at the end): a feed that consumers poll every few
+/// seconds gains nothing from more, and a drive replayed as fast as it
+/// goes wrote, and checked against the schemas, 260 a second on a core the
+/// pipeline needs.
+const FEED_WRITE_EVERY: std::time::Duration = std::time::Duration::from_millis(100);
+
+/// Wait out what is left of [`FEED_WRITE_EVERY`] since `last`, then mark now.
+fn pace(last: &mut std::time::Instant) {
+    if let Some(left) = FEED_WRITE_EVERY.checked_sub(last.elapsed()) {
+        std::thread::sleep(left);
+    }
+    *last = std::time::Instant::now();
+}
+
 struct FeedWriter {
     slot: FeedSlot,
     thread: Option<std::thread::JoinHandle<anyhow::Result<FeedsWritten>>>,
@@ -325,15 +345,58 @@ struct FeedsWritten {
     /// Writes that failed (a full disk, a directory gone): each is logged,
     /// and the writer goes on with the next map.
     failed: u64,
+    /// Feeds checked against the schemas before their write.
+    validated: u64,
+    /// Feeds that failed the schemas: not written, logged.
+    invalid: u64,
+}
+
+/// The bundled official schemas of the device feed and of the work zone feed.
+struct FeedSchemas {
+    device: wzdx::Validator,
+    work_zones: wzdx::Validator,
+}
+
+impl FeedSchemas {
+    fn load() -> anyhow::Result<Self> {
+        Ok(Self { device: wzdx::Validator::new()?, work_zones: wzdx::Validator::work_zone_feed()? })
+    }
+
+    /// Both feeds against their schemas: what fails, named.
+    fn check(&self, device: &impl Serialize, work_zones: &impl Serialize) -> Result<(), String> {
+        let one = |validator: &wzdx::Validator, feed: &dyn erased::Json, what: &str| -> Result<(), String> {
+            let value = feed.to_value().map_err(|e| format!("the {what} does not serialise: {e}"))?;
+            validator.validate(&value).map_err(|errors| format!("the {what} fails its schema: {}", errors.join("; ")))
+        };
+        one(&self.device, device, "device feed")?;
+        one(&self.work_zones, work_zones, "work zone feed")
+    }
+}
+
+/// A feed to check, whatever its type.
+mod erased {
+    pub(crate) trait Json {
+        fn to_value(&self) -> serde_json::Result<serde_json::Value>;
+    }
+
+    impl<T: serde::Serialize> Json for T {
+        fn to_value(&self) -> serde_json::Result<serde_json::Value> {
+            serde_json::to_value(self)
+        }
+    }
 }
 
 impl FeedWriter {
-    fn start(path: PathBuf, settings: wzdx::FeedSettings) -> Self {
+    /// With `validate`, each feed is checked against the bundled schemas
+    /// before it is written ([`MapperServiceConfig::validate_feeds`]).
+    fn start(path: PathBuf, settings: wzdx::FeedSettings, validate: bool) -> Self {
         let slot: FeedSlot = Arc::new((Mutex::new((None, false)), Condvar::new()));
         let shared = Arc::clone(&slot);
         let thread = std::thread::spawn(move || -> anyhow::Result<FeedsWritten> {
             let (lock, ready) = &*shared;
             let mut counts = FeedsWritten::default();
+            let schemas = validate.then(FeedSchemas::load).transpose()?;
+            let mut last_write = std::time::Instant::now();
             let zones_path = work_zone_feed_path(&path);
             let mut clock = ZoneClock::default();
             loop {
@@ -360,6 +423,20 @@ impl FeedWriter {
                         .collect();
                     let feed = wzdx::device_feed_in_zones(&settings, &feed_cones(&state), &road_events, now);
                     let zone_feed = wzdx::work_zone_feed(&settings, &zones, now);
+                    if let Some(schemas) = &schemas {
+                        if let Err(problem) = schemas.check(&feed, &zone_feed) {
+                            counts.invalid += 1;
+                            if runtime::worth_logging(counts.invalid) {
+                                tracing::error!(%problem, invalid = counts.invalid, "WZDx feeds not written: the last valid ones stay");
+                            }
+                            if done {
+                                return Ok(counts);
+                            }
+                            pace(&mut last_write);
+                            continue;
+                        }
+                        counts.validated += 1;
+                    }
                     let written =
                         wzdx::write_atomic(&path, &feed).and_then(|()| wzdx::write_atomic(&zones_path, &zone_feed));
                     match written {
@@ -371,6 +448,9 @@ impl FeedWriter {
                                 tracing::error!(path = %path.display(), error = %e, failed = counts.failed, "WZDx feed not written; the next map will be tried");
                             }
                         }
+                    }
+                    if !done {
+                        pace(&mut last_write);
                     }
                 }
                 if done {
@@ -801,6 +881,8 @@ impl Task for MapperTask<'_> {
         let feeds = feeds?;
         metrics.set("wzdx_feeds_written", feeds.written);
         metrics.set("wzdx_feed_writes_failed", feeds.failed);
+        metrics.set("wzdx_feeds_validated", feeds.validated);
+        metrics.set("wzdx_feeds_invalid", feeds.invalid);
         Ok(())
     }
 }
@@ -820,7 +902,7 @@ pub fn run(config: &MapperServiceConfig) -> anyhow::Result<ServiceReport> {
     };
     let mut task = MapperTask {
         config,
-        writer: config.wzdx.clone().map(|p| FeedWriter::start(p, config.feed.clone())),
+        writer: config.wzdx.clone().map(|p| FeedWriter::start(p, config.feed.clone(), config.validate_feeds)),
         map: OnlineMap::with_ranges(config.solver, config.heights.clone(), config.ranges, config.best_fit_margin)
             .with_side_gate(config.side_min_chi2),
         zones: Arc::new(Vec::new()),
@@ -913,12 +995,48 @@ mod tests {
     }
 
     #[test]
+    fn every_feed_is_checked_against_the_schemas_and_one_that_fails_is_not_written() -> anyhow::Result<()> {
+        let dir = std::env::temp_dir().join(format!("conemap-feed-schemas-{}", std::process::id()));
+        std::fs::create_dir_all(&dir)?;
+        let feed = dir.join("wzdx.geojson");
+        let mut state = MapState::default();
+        state.cones[0] = ipc_types::ConeEstimate {
+            anchor_id: 7,
+            status: cone_status::LOCALISED,
+            lat_lon_deg: [52.1, 4.3],
+            covariance_m2: [0.01, 0.0, 0.0, 0.01],
+            ..ipc_types::ConeEstimate::default()
+        };
+        state.n_cones = 1;
+        let offer_and_wait = |writer: &FeedWriter, state: &MapState| {
+            writer.offer(state, &Arc::new(Vec::new()));
+            while writer.slot.0.lock().map(|g| g.0.is_some()).unwrap_or(false) {
+                std::thread::sleep(std::time::Duration::from_millis(5));
+            }
+        };
+        let writer = FeedWriter::start(feed.clone(), MapperServiceConfig::default().feed, true);
+        offer_and_wait(&writer, &state);
+        // No latitude (a fix gone wrong upstream): the schema refuses the
+        // feed (JSON has no NaN: null), and the file keeps the last good one.
+        let mut bad = state;
+        bad.cones[0].lat_lon_deg = [f64::NAN, 4.3];
+        offer_and_wait(&writer, &bad);
+        let good = std::fs::read(&feed)?;
+        let counts = writer.finish()?;
+        assert_eq!((counts.validated, counts.invalid, counts.written), (1, 1, 1), "{counts:?}");
+        let written: serde_json::Value = serde_json::from_slice(&good)?;
+        assert!(written.to_string().contains("52.1"), "the valid feed stays");
+        std::fs::remove_dir_all(&dir)?;
+        Ok(())
+    }
+
+    #[test]
     fn a_failed_feed_write_is_counted_and_the_writer_goes_on() -> anyhow::Result<()> {
         let dir = std::env::temp_dir().join(format!("conemap-feed-writer-{}", std::process::id()));
         let feed = dir.join("wzdx.geojson");
         // The feed's path is a directory with a file in it: no rename can replace it.
         std::fs::create_dir_all(feed.join("in-the-way"))?;
-        let writer = FeedWriter::start(feed.clone(), MapperServiceConfig::default().feed);
+        let writer = FeedWriter::start(feed.clone(), MapperServiceConfig::default().feed, true);
         for _ in 0..2 {
             writer.offer(&MapState::default(), &Arc::new(Vec::new()));
             // Wait until the writer has taken the map (it takes the newest when free).
@@ -929,7 +1047,7 @@ mod tests {
         let counts = writer.finish()?;
         assert_eq!((counts.failed, counts.written), (2, 0), "the first failure did not stop the writer: {counts:?}");
         std::fs::remove_dir_all(&feed)?;
-        let writer = FeedWriter::start(feed.clone(), MapperServiceConfig::default().feed);
+        let writer = FeedWriter::start(feed.clone(), MapperServiceConfig::default().feed, true);
         writer.offer(&MapState::default(), &Arc::new(Vec::new()));
         assert_eq!(writer.finish()?.written, 1);
         assert!(feed.is_file());
