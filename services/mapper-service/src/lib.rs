@@ -364,26 +364,15 @@ impl FeedSchemas {
 
     /// Both feeds against their schemas: what fails, named.
     fn check(&self, device: &impl Serialize, work_zones: &impl Serialize) -> Result<(), String> {
-        let one = |validator: &wzdx::Validator, feed: &dyn erased::Json, what: &str| -> Result<(), String> {
-            let value = feed.to_value().map_err(|e| format!("the {what} does not serialise: {e}"))?;
-            validator.validate(&value).map_err(|errors| format!("the {what} fails its schema: {}", errors.join("; ")))
-        };
-        one(&self.device, device, "device feed")?;
-        one(&self.work_zones, work_zones, "work zone feed")
+        check_feed(&self.device, device, "device feed")?;
+        check_feed(&self.work_zones, work_zones, "work zone feed")
     }
 }
 
-/// A feed to check, whatever its type.
-mod erased {
-    pub(crate) trait Json {
-        fn to_value(&self) -> serde_json::Result<serde_json::Value>;
-    }
-
-    impl<T: serde::Serialize> Json for T {
-        fn to_value(&self) -> serde_json::Result<serde_json::Value> {
-            serde_json::to_value(self)
-        }
-    }
+/// `feed` (the `what`) against `validator`'s schema.
+fn check_feed(validator: &wzdx::Validator, feed: &impl Serialize, what: &str) -> Result<(), String> {
+    let value = serde_json::to_value(feed).map_err(|e| format!("the {what} does not serialise: {e}"))?;
+    validator.validate(&value).map_err(|errors| format!("the {what} fails its schema: {}", errors.join("; ")))
 }
 
 impl FeedWriter {

@@ -698,11 +698,10 @@ impl OnlineMap {
         let mut points = [[0.0f64; 2]; MAX_MAP_CONES];
         let mut n_points = 0;
         let mut n_seeds = 0;
-        let active = self.cones.iter().filter(|c| c.anchor_id.is_some()).map(|c| c.estimate);
+        let in_slots = self.cones.iter().filter(|c| c.anchor_id.is_some()).map(|c| (c.estimate, true));
         // Cones out of their slot show their last fix.
-        let retired = self.retired.iter().filter(|r| r.estimate.status != cone_status::PENDING).map(|r| r.estimate);
-        let n_active = self.cones.iter().filter(|c| c.anchor_id.is_some()).count();
-        for (k, estimate) in active.chain(retired).enumerate() {
+        let retired = self.retired.iter().filter(|r| r.estimate.status != cone_status::PENDING);
+        for (estimate, in_slot) in in_slots.chain(retired.map(|r| (r.estimate, false))) {
             st.cones[st.n_cones as usize] = estimate;
             st.n_cones += 1;
             // A failed update keeps its last fix; a fit whose side is not
@@ -710,7 +709,7 @@ impl OnlineMap {
             if cone_status::published(estimate.status) {
                 points[n_points] = estimate.position_m;
                 n_points += 1;
-                n_seeds += usize::from(k < n_active);
+                n_seeds += usize::from(in_slot);
             }
         }
         if n_seeds == 0 {
@@ -719,7 +718,6 @@ impl OnlineMap {
         // Grow the zone from its seeds: points[..members] are in it.
         let mut members = n_seeds;
         let mut next = 0;
-        let gap2 = crate::zones::ZONE_GAP_M * crate::zones::ZONE_GAP_M;
         while next < members {
             let p = points[next];
             next += 1;
@@ -727,8 +725,7 @@ impl OnlineMap {
             let unvisited = members;
             let mut joined = 0;
             for k in unvisited..n_points {
-                let q = points[k];
-                if (p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) < gap2 {
+                if crate::zones::linked(p, points[k]) {
                     points.swap(unvisited + joined, k);
                     joined += 1;
                 }

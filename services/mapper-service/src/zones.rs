@@ -87,7 +87,7 @@ pub fn zones(cones: &[ZoneCone]) -> Vec<MappedZone> {
     }
     for i in 0..n {
         for j in i + 1..n {
-            if distance(cones[i].position_m, cones[j].position_m) < ZONE_GAP_M {
+            if linked(cones[i].position_m, cones[j].position_m) {
                 let (a, b) = (root(&mut parent, i), root(&mut parent, j));
                 parent[a.max(b)] = a.min(b);
             }
@@ -101,6 +101,11 @@ pub fn zones(cones: &[ZoneCone]) -> Vec<MappedZone> {
     let mut out: Vec<MappedZone> = groups.into_values().map(|members| zone(&members)).collect();
     out.sort_by_key(|z| z.key_anchor_id);
     out
+}
+
+/// Whether cones at `a` and `b` are one zone's: closer than [`ZONE_GAP_M`].
+pub(crate) fn linked(a: [f64; 2], b: [f64; 2]) -> bool {
+    distance(a, b) < ZONE_GAP_M
 }
 
 fn distance(a: [f64; 2], b: [f64; 2]) -> f64 {

@@ -268,14 +268,10 @@ impl OnlineAnchor {
         self.options = other.options;
     }
 
-    /// Become `other` (its observations and warm start), in this anchor's
-    /// storage: what an anchor kept [`Self::compacted`] resumes into.
+    /// Become `other` (all its observations and its warm start), in this
+    /// anchor's storage: what an anchor kept in a [`Self::store`] resumes into.
     pub fn assign(&mut self, other: &Self) {
-        self.observations.clear();
-        self.observations.extend_from_slice(&other.observations);
-        self.weighted_observations = other.weighted_observations;
-        self.warm_start_m = other.warm_start_m;
-        self.options = other.options;
+        self.assign_thinned(other, usize::MAX);
     }
 }
 
