@@ -14,15 +14,7 @@ use std::io::BufRead;
 use std::process::{Child, Stdio};
 use std::time::{Duration, Instant};
 
-use common::{assert_ok, conemap, instance, out_dir, wait_run};
-
-fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
-}
-
-fn get(url: &str) -> String {
-    ureq::get(url).call().unwrap_or_else(|e| panic!("GET {url}: {e}")).into_body().read_to_string().unwrap()
-}
+use common::{assert_ok, conemap, free_port, http_get as get, instance, out_dir, start_serving, wait_run};
 
 /// `conemap fleet` on `zenoh`, and the base URL it prints.
 fn start_fleet(dir: &std::path::Path, zenoh: &str) -> (Child, String) {
@@ -36,7 +28,7 @@ fn start_fleet(dir: &std::path::Path, zenoh: &str) -> (Child, String) {
     let stdout = child.stdout.take().unwrap();
     let mut line = String::new();
     std::io::BufReader::new(stdout).read_line(&mut line).unwrap();
-    let url = line.split("feed ").nth(1).and_then(|s| s.split("/wzdx").next()).unwrap_or_else(|| {
+    let url = line.split("feeds ").nth(1).and_then(|s| s.split("/wzdx").next()).unwrap_or_else(|| {
         panic!("the fleet did not say where it serves: {line:?}");
     });
     (child, url.to_string())
@@ -144,23 +136,11 @@ fn a_simulated_fleet_fuses_follows_moved_cones_and_moves_no_other() {
 fn a_single_run_serves_its_own_feed_until_ctrl_c() {
     let dir = out_dir("serve");
     let port = free_port();
-    let mut run = conemap()
-        .args(["run", "--speed", "0", "--no-visualiser", "--no-event-log", "--serve", &format!("127.0.0.1:{port}")])
+    let mut cmd = conemap();
+    cmd.args(["run", "--speed", "0", "--no-visualiser", "--no-event-log", "--serve", &format!("127.0.0.1:{port}")])
         .args(["--instance", &instance("serve"), "--out"])
-        .arg(&dir)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let mut lines = std::io::BufReader::new(run.stdout.take().unwrap()).lines();
-    let started = Instant::now();
-    loop {
-        let line = lines.next().expect("the run ended before serving its map after it").unwrap();
-        if line.contains("until Ctrl-C") {
-            break;
-        }
-        assert!(started.elapsed() < Duration::from_secs(600), "watchdog: the run never finished");
-    }
+        .arg(&dir);
+    let (run, _) = start_serving(cmd, Duration::from_secs(600));
     let base = format!("http://127.0.0.1:{port}");
     let feed: serde_json::Value = serde_json::from_str(&get(&format!("{base}/wzdx"))).unwrap();
     wzdx::Validator::new().unwrap().validate(&feed).expect("a valid WZDx v4.2 device feed");
@@ -168,6 +148,9 @@ fn a_single_run_serves_its_own_feed_until_ctrl_c() {
     let cones = cones["cones"].as_array().unwrap().clone();
     assert_eq!(cones.len(), 8, "the default drive's eight cones: {cones:?}");
     assert!(cones.iter().all(|c| c["passes"] == 1), "the run's one closed pass: {cones:?}");
+    let zones: serde_json::Value = serde_json::from_str(&get(&format!("{base}/wzdx/workzones"))).unwrap();
+    wzdx::Validator::work_zone_feed().unwrap().validate(&zones).expect("a valid WZDx v4.2 work zone feed");
+    assert_eq!(zones["features"].as_array().map(Vec::len), Some(1), "the default drive's one zone: {zones}");
     common::signal(u64::from(run.id()), "INT");
     let out = wait_run(run, Duration::from_secs(30));
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));

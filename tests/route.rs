@@ -1,7 +1,8 @@
 //! A day on the road, shortened: one `conemap run --sim route` past six
 //! held-out work zones kilometres apart, out and back, through every
-//! service: every zone's cones are seen and mapped, nothing is lost, and
-//! each zone is one road event of the WZDx work zone feed.
+//! service and the fleet (`--serve`): every zone's cones are seen and
+//! mapped, nothing is lost, each zone is one road event of the WZDx work
+//! zone feed, and each pass the fleet fuses is one zone's.
 
 #![allow(clippy::expect_used, clippy::unwrap_used)]
 
@@ -15,14 +16,22 @@ use common::*;
 fn one_run_maps_every_zone_of_a_route() {
     let dir = out_dir("route");
     let out = dir.join("run");
+    let port = free_port();
     let mut cmd = conemap();
     cmd.args(["run", "--sim", "route", "--zones", "6", "--duration-s", "900", "--layout", "1000300"])
-        .args(["--speed", "0", "--no-visualiser", "--instance", &instance("route"), "--out"])
+        .args(["--speed", "0", "--no-visualiser", "--serve", &format!("127.0.0.1:{port}")])
+        .args(["--instance", &instance("route"), "--out"])
         .arg(&out);
-    let done = run_with_watchdog(cmd, Duration::from_secs(300));
-    assert_ok(&done, &out);
-    let stdout = String::from_utf8_lossy(&done.stdout);
+    let (run, stdout) = start_serving(cmd, Duration::from_secs(300));
     assert!(stdout.contains("simulated route, 6 held-out zones (layouts 1000300..1000305)"), "{stdout}");
+    assert!(stdout.contains("status: complete"), "{stdout}");
+    let base = format!("http://127.0.0.1:{port}");
+    let fleet_zones: serde_json::Value = serde_json::from_str(&http_get(&format!("{base}/wzdx/workzones"))).unwrap();
+    let fleet_devices: serde_json::Value = serde_json::from_str(&http_get(&format!("{base}/wzdx"))).unwrap();
+    let page: serde_json::Value = serde_json::from_str(&http_get(&format!("{base}/cones.json"))).unwrap();
+    common::signal(u64::from(run.id()), "INT");
+    let done = wait_run(run, Duration::from_secs(30));
+    assert!(done.status.success(), "{}", String::from_utf8_lossy(&done.stderr));
     let summary = json(&out.join("summary.json"));
     assert_eq!(summary["status"], "complete", "{summary}");
     let cones = summary["cones"].as_array().unwrap();
@@ -66,5 +75,25 @@ fn one_run_maps_every_zone_of_a_route() {
     assert!(written >= 5, "the feeds are written as the run goes: {counters}");
     assert_eq!(counters["wzdx_feeds_validated"].as_u64(), Some(written), "{counters}");
     assert_eq!(counters["wzdx_feeds_invalid"].as_u64(), Some(0), "{counters}");
+
+    // The fleet: a pass per zone passed, split where the vehicle left each
+    // zone, not one pass of the whole run; its feeds valid, a road event a zone.
+    let bridge = json(&out.join("reports/fleet-bridge.json"));
+    let left = bridge["counters"]["zones_left"].as_u64().unwrap();
+    assert!((6..=12).contains(&left), "six zones, most passed twice: left {left} times: {bridge}");
+    assert_eq!(bridge["counters"]["passes_closed"].as_u64(), Some(left + 1), "and the rest of the drive: {bridge}");
+    wzdx::Validator::work_zone_feed()
+        .unwrap()
+        .validate(&fleet_zones)
+        .unwrap_or_else(|e| panic!("the fleet's work zone feed is invalid: {e:#?}"));
+    wzdx::Validator::new()
+        .unwrap()
+        .validate(&fleet_devices)
+        .unwrap_or_else(|e| panic!("the fleet's device feed is invalid: {e:#?}"));
+    assert_eq!(fleet_zones["features"].as_array().map(Vec::len), Some(6), "{fleet_zones}");
+    for zone in page["zones"].as_array().unwrap() {
+        let passes = zone["passes"].as_u64().unwrap();
+        assert!((1..=2).contains(&passes), "a zone passed once or twice is fused from as many passes: {zone}");
+    }
     std::fs::remove_dir_all(&dir).unwrap();
 }

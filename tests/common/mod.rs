@@ -162,3 +162,33 @@ pub fn wait_run(mut child: std::process::Child, limit: Duration) -> Output {
 pub fn signal(pid: u64, name: &str) {
     assert!(Command::new("kill").args([&format!("-{name}"), &pid.to_string()]).status().unwrap().success());
 }
+
+/// A TCP port free on this machine now.
+pub fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
+}
+
+/// The body of `GET url`; any failure fails the test.
+pub fn http_get(url: &str) -> String {
+    ureq::get(url).call().unwrap_or_else(|e| panic!("GET {url}: {e}")).into_body().read_to_string().unwrap()
+}
+
+/// Start `cmd` (a `conemap run ... --serve ADDR`) and wait until its map is
+/// served: it prints that it serves until Ctrl-C, after the summary. Gives
+/// the process and what it printed until then.
+pub fn start_serving(mut cmd: Command, limit: Duration) -> (std::process::Child, String) {
+    use std::io::BufRead;
+    let mut run = cmd.stdout(std::process::Stdio::piped()).stderr(std::process::Stdio::piped()).spawn().unwrap();
+    let mut lines = std::io::BufReader::new(run.stdout.take().unwrap()).lines();
+    let started = Instant::now();
+    let mut printed = String::new();
+    loop {
+        let line = lines.next().expect("the run ended before serving its map after it").unwrap();
+        printed.push_str(&line);
+        printed.push('\n');
+        if line.contains("until Ctrl-C") {
+            return (run, printed);
+        }
+        assert!(started.elapsed() < limit, "watchdog: the run never finished");
+    }
+}

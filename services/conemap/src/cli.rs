@@ -313,7 +313,10 @@ pub fn main(cli: Cli) -> anyhow::Result<ExitCode> {
                         let _ = std::fs::remove_file(&outbox);
                         plan.pipeline.fleet_bridge.state = outbox;
                     }
-                    println!("serving: the feed at http://{0}/wzdx, the page at http://{0}/", local.http());
+                    println!(
+                        "serving: the feeds at http://{0}/wzdx and http://{0}/wzdx/workzones, the page at http://{0}/",
+                        local.http()
+                    );
                     Some(local)
                 }
                 None => None,

@@ -711,7 +711,7 @@ fn score(drive: &Drive, v: &Variant, out: &Path) -> anyhow::Result<Run> {
 }
 
 /// A zone's vehicle impact as WZDx writes it.
-fn impact_name(impact: mapper_service::zones::Impact) -> String {
+fn impact_name(impact: wzdx::VehicleImpact) -> String {
     serde_json::to_value(impact).ok().and_then(|v| v.as_str().map(str::to_owned)).unwrap_or_default()
 }
 
@@ -730,9 +730,9 @@ fn zone_table(runs: &[Run]) -> String {
         s,
         "\n## Work zones\n\nEach whole drive's map made into work zones (`map.json` `zones`: published cones less than \
          {} m apart): a site is one zone, so more is a zone split and none a site with no cone published; and the \
-         vehicle impact judged of each zone from its cones against the vehicle's path (`mapper_service::zones`).\n\n\
+         vehicle impact judged of each zone from its cones against the vehicle's path (`wzdx::zones`).\n\n\
          | variant | family | drives | one zone | split | none | vehicle impacts |\n|---|---|---|---|---|---|---|",
-        mapper_service::zones::ZONE_GAP_M
+        wzdx::zones::ZONE_GAP_M
     );
     for ((variant, family), rs) in &families {
         let one = rs.iter().filter(|r| r.zone_impacts.len() == 1).count();

@@ -68,10 +68,11 @@ pub fn run(args: &FleetArgs) -> anyhow::Result<()> {
         let store = config.store.display().to_string();
         let running = start(config, signalled()).await?;
         println!(
-            "fleet: reports on zenoh {} (listening on {listen}); store {store}; feed http://{}/wzdx, page http://{}/",
+            "fleet: reports on zenoh {} (listening on {1}); store {store}; feeds http://{2}/wzdx and \
+             http://{2}/wzdx/workzones, page http://{2}/",
             ::fleet::service::KEY_EXPR,
+            listen,
             running.http,
-            running.http
         );
         running.task.await.context("the fleet service's task")?
     })

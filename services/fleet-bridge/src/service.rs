@@ -50,6 +50,11 @@ pub struct BridgeConfig {
     pub path_spacing_m: f64,
     /// Send each cone's anchor id.
     pub anchor_ids: bool,
+    /// Farther than this from every cone the pass heard, the vehicle has
+    /// left the zone: its pass closes and the next begins, m. Wider than a
+    /// radio's reach (a cone heard again after its zone's pass closed would
+    /// count in the next), far below the kilometres between zones.
+    pub zone_exit_m: f64,
     /// Write the service report (JSON) here when stopping.
     pub report: Option<PathBuf>,
     /// End once no input has had a publisher for this many seconds; 0: wait for ever.
@@ -76,6 +81,7 @@ impl Default for BridgeConfig {
             range_limit_m: 40.0,
             path_spacing_m: 5.0,
             anchor_ids: true,
+            zone_exit_m: 150.0,
             report: None,
             upstream_timeout_s: runtime::DEFAULT_UPSTREAM_TIMEOUT.as_secs_f64(),
         }
@@ -95,6 +101,7 @@ impl BridgeConfig {
             ("resend_every_s", self.resend_every_s),
             ("range_limit_m", self.range_limit_m),
             ("path_spacing_m", self.path_spacing_m),
+            ("zone_exit_m", self.zone_exit_m),
         ] {
             anyhow::ensure!(value.is_finite() && value > 0.0, "[fleet_bridge] {name} = {value}: must be above 0");
         }
@@ -116,6 +123,8 @@ struct Counters {
     acks: u64,
     bad_acks: u64,
     passes_closed: u64,
+    /// Passes closed because the vehicle left their zone (the rest: the map ended).
+    zones_left: u64,
 }
 
 type AckSubscriber = zenoh::pubsub::Subscriber<zenoh::handlers::FifoChannelHandler<zenoh::sample::Sample>>;
@@ -169,9 +178,15 @@ impl BridgeTask {
         Ok(())
     }
 
-    /// Close the pass under way (unless it holds nothing) and send it.
+    /// The map ended: close the pass under way and linger for its acknowledgement.
     fn close(&mut self) -> anyhow::Result<()> {
         self.closed_at = Some(Instant::now());
+        self.builder.catch_up(u64::MAX);
+        self.close_pass()
+    }
+
+    /// Close the pass under way (unless it holds nothing) and send it.
+    fn close_pass(&mut self) -> anyhow::Result<()> {
         if self.builder.is_empty() {
             tracing::info!("the pass mapped nothing and drove nowhere: not sent");
             return Ok(());
@@ -209,12 +224,16 @@ impl Task for BridgeTask {
     fn step(&mut self, inputs: &Self::Inputs, _: &mut (), _: &mut Metrics) -> anyhow::Result<Flow> {
         let now = now_unix_nanos();
         let builder = &mut self.builder;
-        inputs.0.drain(|p| builder.take_pose(p.lat_deg, p.lon_deg, now));
+        inputs.0.drain(|p| builder.take_pose(p.lat_deg, p.lon_deg, p.t_nanos, now));
         inputs.1.drain(|m| builder.take_map(m, now));
         self.take_acks()?;
         if self.closed_at.is_none() {
             if inputs.1.ended() {
                 self.close()?;
+            } else if self.builder.left_zone() {
+                self.close_pass()?;
+                self.builder.start_next();
+                self.counters.zones_left += 1;
             } else if self.builder.changed() && self.last_send.is_none_or(|t| t.elapsed() >= self.send_every) {
                 self.last_send = Some(Instant::now());
                 let report = self.builder.report(self.outbox.next_pass(), false);
@@ -246,6 +265,7 @@ impl Task for BridgeTask {
             ("acks", c.acks),
             ("bad_acks", c.bad_acks),
             ("passes_closed", c.passes_closed),
+            ("zones_left", c.zones_left),
             ("unacked", self.outbox.unacked().len() as u64),
             ("outbox_dropped", self.outbox.dropped()),
             ("bad_poses", self.builder.bad_poses),
@@ -290,6 +310,7 @@ pub fn run(config: &BridgeConfig) -> anyhow::Result<ServiceReport> {
         path_spacing_m: config.path_spacing_m,
         max_path_points: 2000,
         anchor_ids: config.anchor_ids,
+        zone_exit_m: config.zone_exit_m,
     };
     let mut task = BridgeTask {
         key: vehicle_key(&config.vehicle),

@@ -1,20 +1,21 @@
-//! What the fleet serves: the fused map as a WZDx v4.2 device feed, and
-//! the same cones with their uncertainty for the page.
+//! What the fleet serves: the fused map as the two WZDx v4.2 feeds, the
+//! device feed (a cone a feature, naming its zone's road event) and the
+//! work zone feed (a zone a road event), and the same cones and zones with
+//! their uncertainty for the page.
 //!
-//! A feed is rebuilt only when the cones change, so that its bytes, its
-//! `ETag` (a hash of the bytes) and its `Last-Modified` time stay the same
-//! between changes: a consumer polling with `If-None-Match` gets `304 Not
-//! Modified` until there is something new.
+//! The feeds are rebuilt only when the cones or zones change, so that their
+//! bytes, their `ETag`s (a hash of the bytes) and their `Last-Modified`
+//! time stay the same between changes: a consumer polling with
+//! `If-None-Match` gets `304 Not Modified` until there is something new.
 
+use std::collections::BTreeMap;
 use std::sync::Arc;
 
 use serde::Serialize;
 
-use crate::fusion::{FleetMap, FusedCone};
+use crate::fusion::{FleetMap, FleetZone, FusedCone};
 
-/// A cone without a radio id is published under its fleet track id with
-/// this bit set, so that it cannot take a radio's id.
-pub const TRACK_ID_BIT: u32 = 1 << 31;
+pub use crate::fusion::TRACK_ID_BIT;
 
 /// One cone as the page draws it.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
@@ -37,84 +38,179 @@ pub struct PageCone {
     pub passes: u32,
 }
 
+/// One work zone as the page lists it.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct PageZone {
+    /// Its road event's id in the work zone feed.
+    pub road_event_id: String,
+    /// The radio id that names it.
+    pub key_anchor_id: u32,
+    /// Its cones' track ids, in the direction of travel.
+    pub track_ids: Vec<u64>,
+    /// The most closed passes any of its cones has fused.
+    pub passes: u32,
+    /// When a pass last reported one of its cones, Unix nanoseconds.
+    pub last_seen_unix_nanos: u64,
+    /// WZDx `vehicle_impact`.
+    pub vehicle_impact: wzdx::VehicleImpact,
+    /// WZDx `direction`.
+    pub direction: wzdx::Direction,
+    /// The convex hull of its cones, local `[east, north]` m (empty with
+    /// fewer than three cones or a degenerate hull).
+    pub polygon_m: Vec<[f64; 2]>,
+}
+
 /// Everything the page shows.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct PageData {
     /// The current cones.
     pub cones: Vec<PageCone>,
-    /// The work zone: the convex hull of the cones, local `[east, north]` m
-    /// (empty with fewer than three cones or a degenerate hull).
-    pub polygon_m: Vec<[f64; 2]>,
+    /// The work zones, by key.
+    pub zones: Vec<PageZone>,
     /// The map's version.
     pub version: u64,
+}
+
+/// One served JSON document and its entity tag.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Document {
+    /// The JSON.
+    pub bytes: Vec<u8>,
+    /// Its entity tag, quoted.
+    pub etag: String,
+}
+
+impl Document {
+    fn of(bytes: Vec<u8>) -> Self {
+        Self { etag: format!("\"{:016x}\"", hash(&bytes)), bytes }
+    }
 }
 
 /// One built feed.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Feed {
-    /// The WZDx device feed, JSON.
-    pub wzdx: Vec<u8>,
-    /// Its entity tag, quoted.
-    pub etag: String,
-    /// When its content last changed, Unix nanoseconds.
+    /// The WZDx device feed.
+    pub devices: Document,
+    /// The WZDx work zone feed.
+    pub work_zones: Document,
+    /// When their content last changed, Unix nanoseconds.
     pub modified_unix_nanos: u64,
     /// The page's data.
     pub page: PageData,
+}
+
+/// The bundled schemas of both feeds.
+#[derive(Debug)]
+struct Schemas {
+    devices: wzdx::Validator,
+    work_zones: wzdx::Validator,
 }
 
 /// Builds feeds from the map, keeping the last one while nothing changes.
 #[derive(Debug)]
 pub struct FeedBuilder {
     settings: wzdx::FeedSettings,
-    last: Option<(Vec<FusedCone>, Arc<Feed>)>,
-    validator: Option<wzdx::Validator>,
+    last: Option<(Vec<FusedCone>, Vec<FleetZone>, Arc<Feed>)>,
+    schemas: Option<Schemas>,
 }
 
 impl FeedBuilder {
     /// A builder publishing as `settings`; with `validate`, every feed is
     /// checked against the bundled WZDx schemas before it is served.
     pub fn new(settings: wzdx::FeedSettings, validate: bool) -> anyhow::Result<Self> {
-        let validator = if validate { Some(wzdx::Validator::new()?) } else { None };
-        Ok(Self { settings, last: None, validator })
+        let schemas = if validate {
+            Some(Schemas { devices: wzdx::Validator::new()?, work_zones: wzdx::Validator::work_zone_feed()? })
+        } else {
+            None
+        };
+        Ok(Self { settings, last: None, schemas })
     }
 
-    /// The feed of `map` as of `now_unix_nanos`: the last one if the cones
-    /// did not change.
+    /// The feeds of `map` as of `now_unix_nanos`: the last ones if the
+    /// cones and their zones did not change.
     pub fn build(&mut self, map: &FleetMap, now_unix_nanos: u64) -> anyhow::Result<Arc<Feed>> {
         let cones = map.cones();
-        if let Some((last, feed)) = &self.last
-            && *last == cones
+        let zones = map.zones(&cones);
+        if let Some((last_cones, last_zones, feed)) = &self.last
+            && *last_cones == cones
+            && *last_zones == zones
         {
             return Ok(Arc::clone(feed));
         }
-        let feed = Arc::new(self.make(&cones, map.version(), now_unix_nanos)?);
-        self.last = Some((cones, Arc::clone(&feed)));
+        let feed = Arc::new(self.make(&cones, &zones, map.version(), now_unix_nanos)?);
+        self.last = Some((cones, zones, Arc::clone(&feed)));
         Ok(feed)
     }
 
-    fn make(&self, cones: &[FusedCone], version: u64, now_unix_nanos: u64) -> anyhow::Result<Feed> {
+    fn make(&self, cones: &[FusedCone], zones: &[FleetZone], version: u64, now: u64) -> anyhow::Result<Feed> {
+        let source = &self.settings.data_source_id;
+        let by_feed_id: BTreeMap<u32, &FusedCone> = cones.iter().map(|c| (c.feed_id(), c)).collect();
+        let wzdx_zones: Vec<wzdx::Zone> = zones
+            .iter()
+            .map(|z| wzdx::Zone {
+                key_anchor_id: z.zone.key_anchor_id,
+                cones: z
+                    .zone
+                    .anchor_ids
+                    .iter()
+                    .filter_map(|id| by_feed_id.get(id).map(|c| (*id, c.lat_lon_deg[0], c.lat_lon_deg[1])))
+                    .collect(),
+                direction: z.zone.heading_deg.map_or(wzdx::Direction::Unknown, wzdx::Direction::from_heading_deg),
+                vehicle_impact: z.zone.impact,
+                first_seen_unix_nanos: z.first_seen_unix_nanos,
+                last_seen_unix_nanos: z.last_seen_unix_nanos.max(z.first_seen_unix_nanos),
+            })
+            .collect();
+        let road_events: BTreeMap<u32, String> = zones
+            .iter()
+            .flat_map(|z| {
+                let id = wzdx::road_event_id(source, z.zone.key_anchor_id);
+                z.zone.anchor_ids.iter().map(move |c| (*c, id.clone()))
+            })
+            .collect();
         let wzdx_cones: Vec<wzdx::Cone> = cones
             .iter()
             .map(|c| wzdx::Cone {
-                anchor_id: c.anchor_id.unwrap_or(TRACK_ID_BIT | (c.track_id as u32 & !TRACK_ID_BIT)),
+                anchor_id: c.feed_id(),
                 lat_deg: c.lat_lon_deg[0],
                 lon_deg: c.lat_lon_deg[1],
                 std_m: Some(largest_sd_m(c.cov_m2)),
             })
             .collect();
-        let feed = wzdx::device_feed(&self.settings, &wzdx_cones, now_unix_nanos);
-        let bytes = wzdx::to_json_bytes(&feed)?;
-        if let Some(v) = &self.validator {
-            let value: serde_json::Value = serde_json::from_slice(&bytes)?;
-            v.validate(&value)
-                .map_err(|errors| anyhow::anyhow!("the fleet's feed fails the WZDx schema: {errors:?}"))?;
+        let devices = wzdx::to_json_bytes(&wzdx::device_feed_in_zones(&self.settings, &wzdx_cones, &road_events, now))?;
+        let work_zones = wzdx::to_json_bytes(&wzdx::work_zone_feed(&self.settings, &wzdx_zones, now))?;
+        if let Some(schemas) = &self.schemas {
+            for (what, validator, bytes) in
+                [("device feed", &schemas.devices, &devices), ("work zone feed", &schemas.work_zones, &work_zones)]
+            {
+                let value: serde_json::Value = serde_json::from_slice(bytes)?;
+                validator
+                    .validate(&value)
+                    .map_err(|errors| anyhow::anyhow!("the fleet's {what} fails its WZDx schema: {errors:?}"))?;
+            }
         }
-        let points: Vec<[f64; 2]> = cones.iter().map(|c| c.position_m).collect();
-        let polygon_m = mapper::ConvexPolygon::hull(&points).map(|p| p.vertices_m()).unwrap_or_default();
+        let page_zones = zones
+            .iter()
+            .zip(&wzdx_zones)
+            .map(|(z, w)| {
+                let points: Vec<[f64; 2]> =
+                    z.zone.anchor_ids.iter().filter_map(|id| by_feed_id.get(id).map(|c| c.position_m)).collect();
+                PageZone {
+                    road_event_id: wzdx::road_event_id(source, z.zone.key_anchor_id),
+                    key_anchor_id: z.zone.key_anchor_id,
+                    track_ids: z.track_ids.clone(),
+                    passes: z.passes,
+                    last_seen_unix_nanos: z.last_seen_unix_nanos,
+                    vehicle_impact: z.zone.impact,
+                    direction: w.direction,
+                    polygon_m: mapper::ConvexPolygon::hull(&points).map(|p| p.vertices_m()).unwrap_or_default(),
+                }
+            })
+            .collect();
         Ok(Feed {
-            etag: format!("\"{:016x}\"", hash(&bytes)),
-            wzdx: bytes,
-            modified_unix_nanos: now_unix_nanos,
+            devices: Document::of(devices),
+            work_zones: Document::of(work_zones),
+            modified_unix_nanos: now,
             page: PageData {
                 cones: cones
                     .iter()
@@ -129,7 +225,7 @@ impl FeedBuilder {
                         passes: c.passes,
                     })
                     .collect(),
-                polygon_m,
+                zones: page_zones,
                 version,
             },
         })
@@ -194,16 +290,17 @@ mod tests {
         map.apply(&report(0, &[Some(4), Some(9), None]))?;
         let mut builder = FeedBuilder::new(settings(), true)?;
         let first = builder.build(&map, 1_000_000_000)?;
-        let value: serde_json::Value = serde_json::from_slice(&first.wzdx)?;
+        let value: serde_json::Value = serde_json::from_slice(&first.devices.bytes)?;
         assert_eq!(value["features"].as_array().map(Vec::len), Some(3));
         assert_eq!(first.page.cones.len(), 3);
-        assert_eq!(first.page.polygon_m.len(), 3);
+        assert_eq!(first.page.zones.len(), 1);
+        assert_eq!(first.page.zones[0].polygon_m.len(), 3);
         // Nothing new: the same bytes, tag and time.
         assert_eq!(builder.build(&map, 9_000_000_000)?, first);
         // A new pass moves the fused estimates: a new tag and time.
         map.apply(&report(1, &[Some(4), Some(9), None]))?;
         let second = builder.build(&map, 9_000_000_000)?;
-        assert_ne!(second.etag, first.etag);
+        assert_ne!(second.devices.etag, first.devices.etag);
         assert_eq!(second.modified_unix_nanos, 9_000_000_000);
         Ok(())
     }
@@ -213,5 +310,60 @@ mod tests {
         assert!((largest_sd_m([4.0, 0.0, 1.0]) - 2.0).abs() < 1e-12);
         assert!((largest_sd_m([1.0, 0.0, 9.0]) - 3.0).abs() < 1e-12);
         assert!((largest_sd_m([2.0, 1.0, 2.0]) - 3f64.sqrt()).abs() < 1e-12);
+    }
+
+    /// Pass `pass` of van `v` down a road east from the frame's origin past
+    /// the cones at local `(east, north)` m, with radio ids from `first_id`.
+    fn zone_pass(pass: u64, first_id: u32, cones: &[[f64; 2]], end: u64) -> PassReport {
+        let frame = formats::LocalFrame::new(40.0, -3.0);
+        let from = cones.iter().map(|c| c[0]).fold(f64::INFINITY, f64::min) - 100.0;
+        PassReport {
+            vehicle: "v".into(),
+            pass,
+            closed: true,
+            start_unix_nanos: end - 50,
+            end_unix_nanos: end,
+            path: (0..60).map(|k| frame.to_geodetic([from + 5.0 * f64::from(k), 0.0])).collect(),
+            range_limit_m: 40.0,
+            cones: cones
+                .iter()
+                .zip(first_id..)
+                .map(|(c, id)| {
+                    let [lat_deg, lon_deg] = frame.to_geodetic(*c);
+                    ConeReport { anchor_id: Some(id), lat_deg, lon_deg, cov_m2: [0.02, 0.0, 0.02], observations: 10 }
+                })
+                .collect(),
+        }
+    }
+
+    #[test]
+    fn each_zone_is_a_road_event_and_each_cone_names_its_zone() -> anyhow::Result<()> {
+        let mut map = FleetMap::new(FleetOptions::default());
+        // A taper on the right closing the lane, then 2 km on a steady line on the left.
+        let taper = [[0.0, -6.0], [15.0, -4.5], [30.0, -3.0], [45.0, -2.0]];
+        let line: Vec<[f64; 2]> = (0..4).map(|k| [2000.0 + 15.0 * f64::from(k), 5.0]).collect();
+        map.apply(&zone_pass(0, 10, &taper, 1_000))?;
+        map.apply(&zone_pass(1, 20, &line, 2_000))?;
+        map.apply(&zone_pass(2, 10, &taper, 3_000))?;
+        let feed = FeedBuilder::new(settings(), true)?.build(&map, 5_000)?;
+        let zones: serde_json::Value = serde_json::from_slice(&feed.work_zones.bytes)?;
+        let events = zones["features"].as_array().expect("features");
+        assert_eq!(events.len(), 2, "{zones}");
+        let impact = |k: usize| events[k]["properties"]["vehicle_impact"].as_str().unwrap_or_default().to_owned();
+        assert_eq!((impact(0), impact(1)), ("some-lanes-closed-merge-left".into(), "all-lanes-open".into()));
+        assert_eq!(events[0]["properties"]["core_details"]["direction"], "eastbound");
+        assert_eq!(events[0]["geometry"]["coordinates"].as_array().map(Vec::len), Some(4));
+        let devices: serde_json::Value = serde_json::from_slice(&feed.devices.bytes)?;
+        for cone in devices["features"].as_array().expect("features") {
+            let name = cone["properties"]["core_details"]["name"].as_str().unwrap_or_default();
+            let event = &cone["properties"]["marked_locations"][0]["road_event_id"];
+            let zone = if name.starts_with('1') { &events[0] } else { &events[1] };
+            assert_eq!(*event, zone["id"], "{name}");
+        }
+        let [first, second] = [&feed.page.zones[0], &feed.page.zones[1]];
+        assert_eq!((first.key_anchor_id, first.passes, first.last_seen_unix_nanos), (10, 2, 3_000));
+        assert_eq!((second.key_anchor_id, second.passes, second.last_seen_unix_nanos), (20, 1, 2_000));
+        assert_eq!(first.polygon_m.len(), 3, "(15, -4.5) lies on the hull's edge");
+        Ok(())
     }
 }

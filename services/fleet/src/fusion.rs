@@ -103,6 +103,20 @@ impl Info {
     }
 }
 
+/// Path points a track keeps of the pass that last reported it.
+pub const TRACK_PATH_POINTS: usize = 16;
+
+/// The points of `path` within `limit_m` of `at`, at most
+/// [`TRACK_PATH_POINTS`] of them spread evenly, in the order driven.
+fn path_by(path: &[[f64; 2]], at: [f64; 2], limit_m: f64) -> Vec<[f64; 2]> {
+    let near: Vec<[f64; 2]> = path.iter().copied().filter(|p| (p[0] - at[0]).hypot(p[1] - at[1]) <= limit_m).collect();
+    if near.len() <= TRACK_PATH_POINTS {
+        return near;
+    }
+    let last = near.len() - 1;
+    (0..TRACK_PATH_POINTS).map(|k| near[k * last / (TRACK_PATH_POINTS - 1)]).collect()
+}
+
 /// Why a track stopped being current.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 pub enum Retired {
@@ -131,6 +145,17 @@ pub struct Track {
     pub last_seen_unix_nanos: u64,
     /// Why it is no longer current, if it is not.
     pub retired: Option<Retired>,
+    /// When it was first reported, Unix nanoseconds.
+    pub first_seen_unix_nanos: u64,
+    /// Where the first pass that reported it drove by it: its path within
+    /// the pass's range limit, local m, in the order driven, at most
+    /// [`TRACK_PATH_POINTS`]. Its zone's direction of travel and what the
+    /// zone does to the lanes are judged against it (as the vehicle's
+    /// mapper judges them: the way the vehicle first drove past), so that
+    /// a zone passed both ways keeps its road event's direction.
+    pub path_m: Vec<[f64; 2]>,
+    /// The vehicle and pass [`Self::path_m`] is of.
+    pub path_of: Option<(String, u64)>,
 }
 
 impl Track {
@@ -179,7 +204,7 @@ pub struct FleetMap {
 }
 
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
-struct VehicleState {
+pub(crate) struct VehicleState {
     open: Option<u64>,
     last_closed: Option<u64>,
 }
@@ -199,6 +224,36 @@ pub struct FusedCone {
     pub cov_m2: [f64; 3],
     /// Closed passes fused.
     pub passes: u32,
+}
+
+/// A cone without a radio id is published under its fleet track id with
+/// this bit set, so that it cannot take a radio's id.
+pub const TRACK_ID_BIT: u32 = 1 << 31;
+
+impl FusedCone {
+    /// The id the feeds publish it under: its radio's, else its track's
+    /// with [`TRACK_ID_BIT`] set.
+    pub fn feed_id(&self) -> u32 {
+        self.anchor_id.unwrap_or(TRACK_ID_BIT | (self.track_id as u32 & !TRACK_ID_BIT))
+    }
+}
+
+/// One work zone of the fleet's map: current cones less than
+/// [`wzdx::zones::ZONE_GAP_M`] apart, judged against the paths of the
+/// passes that last reported them.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FleetZone {
+    /// Its key, cones (by [`FusedCone::feed_id`], in the direction of
+    /// travel), direction and vehicle impact.
+    pub zone: wzdx::zones::MappedZone,
+    /// Its cones' track ids, in the same order.
+    pub track_ids: Vec<u64>,
+    /// The most closed passes any of its cones has fused.
+    pub passes: u32,
+    /// When a pass first reported one of its cones, Unix nanoseconds.
+    pub first_seen_unix_nanos: u64,
+    /// When a pass last reported one of its cones, Unix nanoseconds.
+    pub last_seen_unix_nanos: u64,
 }
 
 impl FleetMap {
@@ -255,6 +310,36 @@ impl FleetMap {
             .collect()
     }
 
+    /// The work zones of the current cones ([`Self::cones`]), by key.
+    pub fn zones(&self, cones: &[FusedCone]) -> Vec<FleetZone> {
+        let track = |id: u64| self.tracks.iter().find(|t| t.id == id);
+        let zone_cones: Vec<wzdx::zones::ZoneCone> = cones
+            .iter()
+            .map(|c| wzdx::zones::ZoneCone {
+                anchor_id: c.feed_id(),
+                position_m: c.position_m,
+                lat_lon_deg: c.lat_lon_deg,
+                tags_m: track(c.track_id).map(|t| t.path_m.clone()).unwrap_or_default(),
+            })
+            .collect();
+        let by_feed_id: BTreeMap<u32, &FusedCone> = cones.iter().map(|c| (c.feed_id(), c)).collect();
+        wzdx::zones::zones(&zone_cones)
+            .into_iter()
+            .map(|zone| {
+                let members: Vec<&FusedCone> =
+                    zone.anchor_ids.iter().filter_map(|id| by_feed_id.get(id).copied()).collect();
+                let tracks: Vec<&Track> = members.iter().filter_map(|c| track(c.track_id)).collect();
+                FleetZone {
+                    track_ids: members.iter().map(|c| c.track_id).collect(),
+                    passes: members.iter().map(|c| c.passes).max().unwrap_or(0),
+                    first_seen_unix_nanos: tracks.iter().map(|t| t.first_seen_unix_nanos).min().unwrap_or(0),
+                    last_seen_unix_nanos: tracks.iter().map(|t| t.last_seen_unix_nanos).max().unwrap_or(0),
+                    zone,
+                }
+            })
+            .collect()
+    }
+
     /// Take one report. A refused report changes nothing and is counted.
     pub fn apply(&mut self, report: &PassReport) -> Result<(), ReportError> {
         if let Err(e) = report.check() {
@@ -285,6 +370,7 @@ impl FleetMap {
             t.open.remove(&report.vehicle);
         }
         let assigned = self.associate(&cones);
+        let path: Vec<[f64; 2]> = report.path.iter().map(|p| frame.to_local(p[0], p[1])).collect();
         for ((x, cov, c), track) in cones.iter().zip(assigned) {
             let index = match track {
                 Some(i) => i,
@@ -292,13 +378,21 @@ impl FleetMap {
             };
             let t = &mut self.tracks[index];
             t.open.insert(report.vehicle.clone(), Info::of(*x, *cov));
+            if t.first_seen_unix_nanos == 0 {
+                t.first_seen_unix_nanos = report.end_unix_nanos.max(1);
+            }
             t.last_seen_unix_nanos = t.last_seen_unix_nanos.max(report.end_unix_nanos);
+            let first = t.path_of.as_ref().is_none_or(|(v, p)| *v == report.vehicle && *p == report.pass);
+            let by = path_by(&path, [x[0], x[1]], report.range_limit_m);
+            if first && !by.is_empty() {
+                t.path_m = by;
+                t.path_of = Some((report.vehicle.clone(), report.pass));
+            }
         }
         let state = self.vehicles.entry(report.vehicle.clone()).or_default();
         if report.closed {
             state.open = None;
             state.last_closed = Some(report.pass);
-            let path: Vec<[f64; 2]> = report.path.iter().map(|p| frame.to_local(p[0], p[1])).collect();
             self.close_open(&report.vehicle, Some((&path, report.range_limit_m)));
         } else {
             state.open = Some(report.pass);
@@ -368,6 +462,9 @@ impl FleetMap {
             misses: 0,
             last_seen_unix_nanos: 0,
             retired: None,
+            first_seen_unix_nanos: 0,
+            path_m: Vec::new(),
+            path_of: None,
         });
         self.next_id += 1;
         self.counters.tracks_started += 1;
@@ -422,13 +519,92 @@ impl FleetMap {
         for (index, info) in moved {
             let anchor_id = self.tracks[index].anchor_id;
             let last_seen = self.tracks[index].last_seen_unix_nanos;
+            let path_m = std::mem::take(&mut self.tracks[index].path_m);
+            let path_of = self.tracks[index].path_of.take();
             self.tracks[index].retired = Some(Retired::Moved);
             self.tracks[index].open.clear();
             self.counters.moved += 1;
             let new = self.start_track(anchor_id);
-            self.tracks[new].closed = info;
-            self.tracks[new].last_seen_unix_nanos = last_seen;
+            let t = &mut self.tracks[new];
+            t.closed = info;
+            t.first_seen_unix_nanos = last_seen;
+            t.last_seen_unix_nanos = last_seen;
+            t.path_m = path_m;
+            t.path_of = path_of;
         }
+    }
+}
+
+/// The map as format version 1 of the store kept it: its tracks kept no
+/// first sighting and no path. Read once, when a store of that version is
+/// opened; a track's first sighting becomes its last, its path empty
+/// until a pass reports it again.
+pub(crate) mod v1 {
+    use std::collections::BTreeMap;
+
+    use serde::{Deserialize, Serialize};
+
+    use super::{FleetCounters, FleetOptions, Info, Retired, VehicleState};
+
+    #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+    pub(crate) struct Track {
+        id: u64,
+        anchor_id: Option<u32>,
+        closed: Info,
+        open: BTreeMap<String, Info>,
+        candidate: Option<Info>,
+        misses: u32,
+        last_seen_unix_nanos: u64,
+        retired: Option<Retired>,
+    }
+
+    /// The map's fields in their order (postcard writes a struct as the
+    /// tuple of its fields): options, origin, tracks, next id, vehicles,
+    /// counters, version.
+    pub(crate) type FleetMap =
+        (FleetOptions, Option<[f64; 2]>, Vec<Track>, u64, BTreeMap<String, VehicleState>, FleetCounters, u64);
+
+    /// The current map of a version-1 one.
+    pub(crate) fn upgrade(
+        (options, origin, tracks, next_id, vehicles, counters, version): FleetMap,
+    ) -> super::FleetMap {
+        let tracks = tracks
+            .into_iter()
+            .map(|t| super::Track {
+                id: t.id,
+                anchor_id: t.anchor_id,
+                closed: t.closed,
+                open: t.open,
+                candidate: t.candidate,
+                misses: t.misses,
+                last_seen_unix_nanos: t.last_seen_unix_nanos,
+                retired: t.retired,
+                first_seen_unix_nanos: t.last_seen_unix_nanos,
+                path_m: Vec::new(),
+                path_of: None,
+            })
+            .collect();
+        super::FleetMap { options, origin, tracks, next_id, vehicles, counters, version }
+    }
+
+    /// A version-1 copy of `m`, as an older conemap wrote it.
+    #[cfg(test)]
+    pub(crate) fn of(m: &super::FleetMap) -> FleetMap {
+        let tracks = m
+            .tracks
+            .iter()
+            .map(|t| Track {
+                id: t.id,
+                anchor_id: t.anchor_id,
+                closed: t.closed,
+                open: t.open.clone(),
+                candidate: t.candidate,
+                misses: t.misses,
+                last_seen_unix_nanos: t.last_seen_unix_nanos,
+                retired: t.retired,
+            })
+            .collect();
+        (m.options, m.origin, tracks, m.next_id, m.vehicles.clone(), m.counters, m.version)
     }
 }
 

@@ -1,8 +1,9 @@
-//! The fleet's HTTP face (axum): `GET /wzdx`, the WZDx v4.2 device feed
-//! with `ETag`/`If-None-Match` and `Last-Modified`/`If-Modified-Since`;
+//! The fleet's HTTP face (axum): `GET /wzdx`, the WZDx v4.2 device feed,
+//! and `GET /wzdx/workzones`, the work zone feed, each with
+//! `ETag`/`If-None-Match` and `Last-Modified`/`If-Modified-Since`;
 //! `GET /health`; `GET /cones.json`, the cones with their covariances and
-//! the work-zone polygon; and `GET /`, a page that draws them (inline SVG
-//! and script, nothing fetched from elsewhere: it works offline).
+//! the work zones; and `GET /`, a page that draws them (inline SVG and
+//! script, nothing fetched from elsewhere: it works offline).
 
 use std::sync::{Arc, RwLock};
 use std::time::{Duration, SystemTime, UNIX_EPOCH};
@@ -14,7 +15,7 @@ use axum::response::{IntoResponse, Response};
 use axum::routing::get;
 use serde::Serialize;
 
-use crate::feed::{Feed, PageData};
+use crate::feed::{Document, Feed, PageData};
 use crate::fusion::FleetCounters;
 use crate::store::Recovered;
 
@@ -81,7 +82,8 @@ pub type Shared = Arc<RwLock<Arc<Served>>>;
 pub fn router(shared: Shared) -> Router {
     Router::new()
         .route("/", get(page))
-        .route("/wzdx", get(wzdx))
+        .route("/wzdx", get(devices))
+        .route("/wzdx/workzones", get(work_zones))
         .route("/health", get(health))
         .route("/cones.json", get(cones))
         .with_state(shared)
@@ -99,36 +101,45 @@ fn system_time(unix_nanos: u64) -> SystemTime {
     UNIX_EPOCH + Duration::from_nanos(unix_nanos)
 }
 
-/// Whether the client's copy (by its `If-None-Match` or, without one, its
-/// `If-Modified-Since`) is the current feed.
-fn not_modified(headers: &HeaderMap, feed: &Feed) -> bool {
+/// Whether the client's copy of `document` (by its `If-None-Match` or,
+/// without one, its `If-Modified-Since`) is the current one.
+fn not_modified(headers: &HeaderMap, document: &Document, modified_unix_nanos: u64) -> bool {
     if let Some(tags) = headers.get(header::IF_NONE_MATCH).and_then(|v| v.to_str().ok()) {
-        return tags.split(',').map(str::trim).any(|t| t == "*" || t.trim_start_matches("W/") == feed.etag);
+        return tags.split(',').map(str::trim).any(|t| t == "*" || t.trim_start_matches("W/") == document.etag);
     }
     let since = headers.get(header::IF_MODIFIED_SINCE).and_then(|v| v.to_str().ok());
     since.and_then(|s| httpdate::parse_http_date(s).ok()).is_some_and(|since| {
         // HTTP dates have whole seconds.
-        let modified = system_time(feed.modified_unix_nanos / 1_000_000_000 * 1_000_000_000);
+        let modified = system_time(modified_unix_nanos / 1_000_000_000 * 1_000_000_000);
         modified <= since
     })
 }
 
-async fn wzdx(State(shared): State<Shared>, headers: HeaderMap) -> Response {
-    let served = current(&shared);
-    let feed = &served.feed;
+/// One of the feeds, or `304 Not Modified`.
+fn serve(headers: &HeaderMap, feed: &Feed, document: &Document) -> Response {
     let mut out = HeaderMap::new();
-    if let Ok(v) = HeaderValue::from_str(&feed.etag) {
+    if let Ok(v) = HeaderValue::from_str(&document.etag) {
         out.insert(header::ETAG, v);
     }
     if let Ok(v) = HeaderValue::from_str(&httpdate::fmt_http_date(system_time(feed.modified_unix_nanos))) {
         out.insert(header::LAST_MODIFIED, v);
     }
     out.insert(header::CACHE_CONTROL, HeaderValue::from_static("no-cache"));
-    if not_modified(&headers, feed) {
+    if not_modified(headers, document, feed.modified_unix_nanos) {
         return (StatusCode::NOT_MODIFIED, out).into_response();
     }
     out.insert(header::CONTENT_TYPE, HeaderValue::from_static("application/json"));
-    (StatusCode::OK, out, feed.wzdx.clone()).into_response()
+    (StatusCode::OK, out, document.bytes.clone()).into_response()
+}
+
+async fn devices(State(shared): State<Shared>, headers: HeaderMap) -> Response {
+    let served = current(&shared);
+    serve(&headers, &served.feed, &served.feed.devices)
+}
+
+async fn work_zones(State(shared): State<Shared>, headers: HeaderMap) -> Response {
+    let served = current(&shared);
+    serve(&headers, &served.feed, &served.feed.work_zones)
 }
 
 fn json(value: &impl Serialize) -> Response {
@@ -149,7 +160,7 @@ async fn cones(State(shared): State<Shared>) -> Response {
 /// The page, with the current data inlined (so it draws on load, before any
 /// request of its own), refreshing itself from `/cones.json`.
 pub fn page_html(data: &PageData) -> String {
-    let inline = serde_json::to_string(data).unwrap_or_else(|_| "{\"cones\":[],\"polygon_m\":[],\"version\":0}".into());
+    let inline = serde_json::to_string(data).unwrap_or_else(|_| "{\"cones\":[],\"zones\":[],\"version\":0}".into());
     // Inside a <script> element, "</" would end it.
     include_str!("page.html").replace("__DATA__", &inline.replace("</", "<\\/"))
 }

@@ -22,16 +22,35 @@ use serde::{Deserialize, Serialize};
 use crate::fusion::{FleetMap, FleetOptions};
 use crate::report::PassReport;
 
-/// The first bytes of a snapshot file (format version 1).
-pub const MAGIC: &[u8; 8] = b"CMFLEET1";
+/// The first bytes of a snapshot file (format version 2: tracks keep
+/// their first sighting and the path by them).
+pub const MAGIC: &[u8; 8] = b"CMFLEET2";
+
+/// The first bytes of a format version 1 snapshot, still read.
+const MAGIC_V1: &[u8; 8] = b"CMFLEET1";
 
 /// Longest journal record accepted, bytes.
 const MAX_RECORD_BYTES: u32 = 4 << 20;
 
 #[derive(Debug, Serialize, Deserialize)]
-struct Snapshot {
-    map: FleetMap,
+struct Snapshot<M = FleetMap> {
+    map: M,
     last_sequence: u64,
+}
+
+/// The map and last sequence number of the snapshot `bytes` (from `path`), either version.
+fn decode(bytes: &[u8], path: &Path) -> anyhow::Result<(FleetMap, u64)> {
+    let damaged = || format!("{} is damaged: cannot decode it", path.display());
+    if let Some(body) = bytes.strip_prefix(MAGIC.as_slice()) {
+        let s: Snapshot = postcard::from_bytes(body).with_context(damaged)?;
+        return Ok((s.map, s.last_sequence));
+    }
+    if let Some(body) = bytes.strip_prefix(MAGIC_V1.as_slice()) {
+        let s: Snapshot<crate::fusion::v1::FleetMap> = postcard::from_bytes(body).with_context(damaged)?;
+        tracing::info!(path = %path.display(), "a version 1 fleet snapshot: read, and written as version 2 at the next snapshot");
+        return Ok((crate::fusion::v1::upgrade(s.map), s.last_sequence));
+    }
+    anyhow::bail!("{} is not a fleet snapshot (its first bytes are not {MAGIC:?} or {MAGIC_V1:?})", path.display())
 }
 
 /// What opening the store found.
@@ -68,13 +87,9 @@ impl Store {
         let snapshot_path = dir.join("snapshot");
         let (mut map, mut sequence) = match std::fs::read(&snapshot_path) {
             Ok(bytes) => {
-                let body = bytes.strip_prefix(MAGIC.as_slice()).with_context(|| {
-                    format!("{} is not a fleet snapshot (its first bytes are not {MAGIC:?})", snapshot_path.display())
-                })?;
-                let s: Snapshot = postcard::from_bytes(body)
-                    .with_context(|| format!("{} is damaged: cannot decode it", snapshot_path.display()))?;
+                let decoded = decode(&bytes, &snapshot_path)?;
                 recovered.from_snapshot = true;
-                (s.map, s.last_sequence)
+                decoded
             }
             Err(e) if e.kind() == ErrorKind::NotFound => (FleetMap::new(options), 0),
             Err(e) => return Err(e).with_context(|| format!("reading {}", snapshot_path.display())),
@@ -239,7 +254,21 @@ mod tests {
         assert_eq!((recovered.skipped, recovered.replayed), (2, 0));
         assert_eq!(again, map);
 
-        std::fs::write(dir.join("snapshot"), b"CMFLEET1garbage")?;
+        // A snapshot an older conemap wrote (version 1) is read: the same
+        // map, its tracks without a path until a pass reports them again.
+        let mut old = MAGIC_V1.to_vec();
+        old = postcard::to_extend(&Snapshot { map: crate::fusion::v1::of(&map), last_sequence: 99 }, old)?;
+        std::fs::write(dir.join("snapshot"), old)?;
+        std::fs::write(dir.join("journal"), b"")?;
+        let (_, migrated, recovered) = Store::open(&dir, FleetOptions::default())?;
+        assert!(recovered.from_snapshot);
+        assert_eq!(migrated.cones(), map.cones());
+        assert!(
+            migrated.tracks().iter().all(|t| t.path_m.is_empty() && t.first_seen_unix_nanos == t.last_seen_unix_nanos)
+        );
+        assert!(map.tracks().iter().all(|t| !t.path_m.is_empty()), "version 2 keeps the paths");
+
+        std::fs::write(dir.join("snapshot"), b"CMFLEET2garbage")?;
         let e = Store::open(&dir, FleetOptions::default()).expect_err("damaged");
         assert!(format!("{e:#}").contains("damaged"), "{e:#}");
         std::fs::write(dir.join("snapshot"), b"PK\x03\x04")?;

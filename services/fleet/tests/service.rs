@@ -155,6 +155,20 @@ async fn reports_over_zenoh_become_a_valid_feed_that_survives_a_restart() {
         let tag = tag.expect("an ETag");
         assert_eq!(get(&format!("{b}/wzdx"), Some(&tag)).0, 304, "the client's copy is current");
         assert_eq!(get(&format!("{b}/wzdx"), Some("\"stale\"")).0, 200);
+        // The work zone feed: the three cones are one zone, one road event
+        // that every cone of the device feed names.
+        let (status, zone_tag, zone_body) = get(&format!("{b}/wzdx/workzones"), None);
+        assert_eq!(status, 200);
+        let zones: serde_json::Value = serde_json::from_str(&zone_body).unwrap();
+        wzdx::Validator::work_zone_feed().unwrap().validate(&zones).expect("a valid WZDx v4.2 work zone feed");
+        let events = zones["features"].as_array().unwrap();
+        assert_eq!(events.len(), 1, "{zones}");
+        for cone in feed["features"].as_array().unwrap() {
+            assert_eq!(cone["properties"]["marked_locations"][0]["road_event_id"], events[0]["id"], "{cone}");
+        }
+        let zone_tag = zone_tag.expect("an ETag");
+        assert_ne!(zone_tag, tag, "each feed has its own tag");
+        assert_eq!(get(&format!("{b}/wzdx/workzones"), Some(&zone_tag)).0, 304);
         let page = get(&format!("{b}/"), None).2;
         assert!(page.contains("<svg") && page.contains("\"track_id\""), "the page carries its data");
         (get(&format!("{b}/cones.json"), None).2, body)

@@ -7,7 +7,6 @@ pub mod journal;
 pub mod online;
 pub mod range_log;
 pub mod snapshot;
-pub mod zones;
 
 use std::hash::{DefaultHasher, Hasher};
 
@@ -178,9 +177,9 @@ pub struct MapFile {
     /// `best-fit` ranges: each cone's last choice between its raw and denoised fits.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub fits: Vec<online::FitChoice>,
-    /// The work zones of the published cones ([`zones::zones`]).
+    /// The work zones of the published cones ([`wzdx::zones::zones`]).
     #[serde(default)]
-    pub zones: Vec<zones::MappedZone>,
+    pub zones: Vec<wzdx::zones::MappedZone>,
 }
 
 fn status_name(s: u8) -> &'static str {
@@ -240,7 +239,7 @@ pub fn map_file(map: &OnlineMap, bins: u64, digest: u64) -> MapFile {
         polygon_m: state.polygon().to_vec(),
         timeline_digest: format!("{digest:016x}"),
         fits: map.fit_choices(),
-        zones: zones::zones(&map.zone_cones()),
+        zones: wzdx::zones::zones(&map.zone_cones()),
     }
 }
 
@@ -263,7 +262,7 @@ pub fn feed_cones(state: &MapState) -> Vec<wzdx::Cone> {
 /// Writes the feed off the real-time path: the loop hands over the newest
 /// map and goes on; the writer takes whatever is newest when it is free.
 /// The newest map not yet written, and whether the writer should stop.
-type FeedSlot = Arc<(Mutex<(Option<(MapState, Arc<Vec<zones::MappedZone>>)>, bool)>, Condvar)>;
+type FeedSlot = Arc<(Mutex<(Option<(MapState, Arc<Vec<wzdx::zones::MappedZone>>)>, bool)>, Condvar)>;
 
 /// The work zone feed's file: `wzdx-workzones.geojson` beside the device feed at `device`.
 pub fn work_zone_feed_path(device: &std::path::Path) -> PathBuf {
@@ -287,7 +286,7 @@ struct ZoneClock {
 
 impl ZoneClock {
     /// The WZDx zones of `zones` over `state` at `now`.
-    fn zones(&mut self, state: &MapState, zones: &[zones::MappedZone], now: u64) -> Vec<wzdx::Zone> {
+    fn zones(&mut self, state: &MapState, zones: &[wzdx::zones::MappedZone], now: u64) -> Vec<wzdx::Zone> {
         for c in state.cones() {
             if self.observations.insert(c.anchor_id, c.observations) != Some(c.observations) {
                 self.ranged_at.insert(c.anchor_id, now);
@@ -308,7 +307,7 @@ impl ZoneClock {
                     key_anchor_id: z.key_anchor_id,
                     cones: z.anchor_ids.iter().filter_map(|id| at.get(id).map(|p| (*id, p[0], p[1]))).collect(),
                     direction: z.heading_deg.map_or(wzdx::Direction::Unknown, wzdx::Direction::from_heading_deg),
-                    vehicle_impact: z.impact.wzdx(),
+                    vehicle_impact: z.impact,
                     first_seen_unix_nanos: first,
                     last_seen_unix_nanos: last.max(first),
                 }
@@ -450,7 +449,7 @@ impl FeedWriter {
         Self { slot, thread: Some(thread) }
     }
 
-    fn offer(&self, state: &MapState, zones: &Arc<Vec<zones::MappedZone>>) {
+    fn offer(&self, state: &MapState, zones: &Arc<Vec<wzdx::zones::MappedZone>>) {
         let (lock, ready) = &*self.slot;
         if let Ok(mut guard) = lock.lock() {
             guard.0 = Some((*state, Arc::clone(zones)));
@@ -553,7 +552,7 @@ struct MapperTask<'a> {
     writer: Option<FeedWriter>,
     map: OnlineMap,
     /// The map's zones, made again every [`ZONES_EVERY_BINS`] bins.
-    zones: Arc<Vec<zones::MappedZone>>,
+    zones: Arc<Vec<wzdx::zones::MappedZone>>,
     /// The map's [`OnlineMap::revision`] the zones were made from.
     zones_revision: u64,
     /// The update's time in the first and the latest hour of the drive.
@@ -701,7 +700,7 @@ impl MapperTask<'_> {
             if (self.mapped.is_multiple_of(ZONES_EVERY_BINS) || self.zones.is_empty())
                 && revision != self.zones_revision
             {
-                self.zones = Arc::new(zones::zones(&self.map.zone_cones()));
+                self.zones = Arc::new(wzdx::zones::zones(&self.map.zone_cones()));
                 self.zones_revision = revision;
             }
             w.offer(self.map.state(), &self.zones);
@@ -809,7 +808,7 @@ impl Task for MapperTask<'_> {
         let feeds = match self.writer.take() {
             Some(w) => {
                 // The last feeds with the zones as the map ends.
-                self.zones = Arc::new(zones::zones(&self.map.zone_cones()));
+                self.zones = Arc::new(wzdx::zones::zones(&self.map.zone_cones()));
                 w.offer(self.map.state(), &self.zones);
                 w.finish()
             }
@@ -952,7 +951,7 @@ pub fn run(config: &MapperServiceConfig) -> anyhow::Result<ServiceReport> {
         let state = *task.map.state();
         out.send(&state)?;
         if let Some(w) = &task.writer {
-            task.zones = Arc::new(zones::zones(&task.map.zone_cones()));
+            task.zones = Arc::new(wzdx::zones::zones(&task.map.zone_cones()));
             w.offer(&state, &task.zones);
         }
     }

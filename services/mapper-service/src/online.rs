@@ -493,8 +493,8 @@ impl OnlineMap {
 
     /// Every published cone (a fix, not held back) with a sample of the tag
     /// positions its kept fit was ranged from, in order: what
-    /// [`crate::zones::zones`] makes work zones of.
-    pub fn zone_cones(&self) -> Vec<crate::zones::ZoneCone> {
+    /// [`wzdx::zones::zones`] makes work zones of.
+    pub fn zone_cones(&self) -> Vec<wzdx::zones::ZoneCone> {
         const MAX_TAGS: usize = 200;
         self.cones
             .iter()
@@ -503,7 +503,7 @@ impl OnlineMap {
             .map(|c| {
                 let obs = c.kept().observations();
                 let step = obs.len().div_ceil(MAX_TAGS).max(1);
-                crate::zones::ZoneCone {
+                wzdx::zones::ZoneCone {
                     anchor_id: c.estimate.anchor_id,
                     position_m: c.estimate.position_m,
                     lat_lon_deg: c.estimate.lat_lon_deg,
@@ -682,8 +682,8 @@ impl OnlineMap {
 
     /// The map's cones and polygon from the cones as they stand. The
     /// polygon is the work zone's in hand: the hull of the published cones
-    /// that a chain of gaps under [`crate::zones::ZONE_GAP_M`] links to a
-    /// published cone in a slot (what [`crate::zones::zones`] would make one
+    /// that a chain of gaps under [`wzdx::zones::ZONE_GAP_M`] links to a
+    /// published cone in a slot (what [`wzdx::zones::zones`] would make one
     /// zone). With no such cone (the vehicle between zones) the last zone's
     /// polygon stays; zones far behind are never in it, so that its cost is
     /// the zone's, not the drive's.
@@ -725,7 +725,7 @@ impl OnlineMap {
             let unvisited = members;
             let mut joined = 0;
             for k in unvisited..n_points {
-                if crate::zones::linked(p, points[k]) {
+                if wzdx::zones::linked(p, points[k]) {
                     points.swap(unvisited + joined, k);
                     joined += 1;
                 }

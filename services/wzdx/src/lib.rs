@@ -20,6 +20,7 @@ mod schemas;
 mod time;
 mod validate;
 mod work_zones;
+pub mod zones;
 
 pub use error::{SchemaError, WzdxError};
 pub use feature_id::feature_id;

@@ -1,4 +1,6 @@
-//! Work zones from the map. Pure: no IPC.
+//! Work zones from mapped cones: which cones are one zone, its direction
+//! of travel and what it does to the lanes. Pure: no IPC. The vehicle's
+//! mapper makes its zones with it, and the fleet its fused ones.
 //!
 //! Published cones less than [`ZONE_GAP_M`] apart (through each other) are
 //! one zone. Its road direction is the principal axis of the tag positions
@@ -11,6 +13,8 @@
 //! Fewer than three cones say nothing: `unknown`.
 
 use serde::{Deserialize, Serialize};
+
+use crate::work_zones::VehicleImpact;
 
 /// Cones closer than this (to some cone of the zone) are one zone, metres:
 /// wider than any gap within a zone (tapers space cones up to 20 m, work
@@ -34,32 +38,6 @@ pub struct ZoneCone {
     pub tags_m: Vec<[f64; 2]>,
 }
 
-/// What the cones do to the lanes ([`wzdx::VehicleImpact`]'s values).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum Impact {
-    /// A steady line beside the path.
-    AllLanesOpen,
-    /// A taper on the right of the path: traffic merges left.
-    SomeLanesClosedMergeLeft,
-    /// A taper on the left: traffic merges right.
-    SomeLanesClosedMergeRight,
-    /// Too few cones or no path to judge by.
-    Unknown,
-}
-
-impl Impact {
-    /// The WZDx value.
-    pub fn wzdx(self) -> wzdx::VehicleImpact {
-        match self {
-            Self::AllLanesOpen => wzdx::VehicleImpact::AllLanesOpen,
-            Self::SomeLanesClosedMergeLeft => wzdx::VehicleImpact::SomeLanesClosedMergeLeft,
-            Self::SomeLanesClosedMergeRight => wzdx::VehicleImpact::SomeLanesClosedMergeRight,
-            Self::Unknown => wzdx::VehicleImpact::Unknown,
-        }
-    }
-}
-
 /// One work zone of the map.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct MappedZone {
@@ -70,7 +48,7 @@ pub struct MappedZone {
     /// The direction of travel, degrees clockwise from north (`None`: no path).
     pub heading_deg: Option<f64>,
     /// What its cones do to the lanes.
-    pub impact: Impact,
+    pub impact: VehicleImpact,
 }
 
 /// The zones of `cones`, by their lowest radio id.
@@ -104,7 +82,7 @@ pub fn zones(cones: &[ZoneCone]) -> Vec<MappedZone> {
 }
 
 /// Whether cones at `a` and `b` are one zone's: closer than [`ZONE_GAP_M`].
-pub(crate) fn linked(a: [f64; 2], b: [f64; 2]) -> bool {
+pub fn linked(a: [f64; 2], b: [f64; 2]) -> bool {
     distance(a, b) < ZONE_GAP_M
 }
 
@@ -119,7 +97,7 @@ fn zone(members: &[&ZoneCone]) -> MappedZone {
     let Some((centre, along)) = path_axis(&tags, members) else {
         let mut anchor_ids: Vec<u32> = members.iter().map(|c| c.anchor_id).collect();
         anchor_ids.sort_unstable();
-        return MappedZone { key_anchor_id, anchor_ids, heading_deg: None, impact: Impact::Unknown };
+        return MappedZone { key_anchor_id, anchor_ids, heading_deg: None, impact: VehicleImpact::Unknown };
     };
     let left = [-along[1], along[0]];
     let project = |p: [f64; 2], axis: [f64; 2]| (p[0] - centre[0]) * axis[0] + (p[1] - centre[1]) * axis[1];
@@ -127,7 +105,7 @@ fn zone(members: &[&ZoneCone]) -> MappedZone {
         members.iter().map(|c| (project(c.position_m, along), project(c.position_m, left), c.anchor_id)).collect();
     placed.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.2.cmp(&b.2)));
     let impact = if placed.len() < 3 {
-        Impact::Unknown
+        VehicleImpact::Unknown
     } else {
         let third = placed.len().div_ceil(3);
         let median = |v: &[(f64, f64, u32)]| {
@@ -138,9 +116,9 @@ fn zone(members: &[&ZoneCone]) -> MappedZone {
         let sides: Vec<f64> = placed.iter().map(|p| p.1).collect();
         let right = formats::stats::median(&sides) < 0.0;
         match (change.abs() >= TAPER_M, right) {
-            (false, _) => Impact::AllLanesOpen,
-            (true, true) => Impact::SomeLanesClosedMergeLeft,
-            (true, false) => Impact::SomeLanesClosedMergeRight,
+            (false, _) => VehicleImpact::AllLanesOpen,
+            (true, true) => VehicleImpact::SomeLanesClosedMergeLeft,
+            (true, false) => VehicleImpact::SomeLanesClosedMergeRight,
         }
     };
     MappedZone {
@@ -196,9 +174,9 @@ mod tests {
         assert_eq!(zones.iter().map(|z| z.key_anchor_id).collect::<Vec<_>>(), [5, 10, 30]);
         let [lone, shoulder, taper] = [&zones[0], &zones[1], &zones[2]];
         assert_eq!(taper.anchor_ids, [30, 31, 32, 33, 34], "in the direction of travel");
-        assert_eq!(taper.impact, Impact::SomeLanesClosedMergeLeft);
-        assert_eq!(shoulder.impact, Impact::AllLanesOpen);
-        assert_eq!(lone.impact, Impact::Unknown);
+        assert_eq!(taper.impact, VehicleImpact::SomeLanesClosedMergeLeft);
+        assert_eq!(shoulder.impact, VehicleImpact::AllLanesOpen);
+        assert_eq!(lone.impact, VehicleImpact::Unknown);
         let heading = taper.heading_deg.unwrap();
         assert!((heading - 90.0).abs() < 1e-6, "eastward: {heading}");
     }
@@ -213,11 +191,11 @@ mod tests {
         assert!((z.heading_deg.unwrap() - 270.0).abs() < 1e-6, "{z:?}");
         assert_eq!(z.anchor_ids, [3, 2, 1]);
         // Driving west, the cones are on the right, closing in on the path: merge left.
-        assert_eq!(z.impact, Impact::SomeLanesClosedMergeLeft);
+        assert_eq!(z.impact, VehicleImpact::SomeLanesClosedMergeLeft);
         // No path: no direction, no judgement.
         let mut blind = site(1, [0.0, 0.0], &[[0.0, 3.0], [10.0, 4.0], [20.0, 5.0]]);
         blind.iter_mut().for_each(|c| c.tags_m.clear());
         let z = &zones(&blind)[0];
-        assert_eq!((z.heading_deg, z.impact), (None, Impact::Unknown));
+        assert_eq!((z.heading_deg, z.impact), (None, VehicleImpact::Unknown));
     }
 }
