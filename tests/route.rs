@@ -95,5 +95,18 @@ fn one_run_maps_every_zone_of_a_route() {
         let passes = zone["passes"].as_u64().unwrap();
         assert!((1..=2).contains(&passes), "a zone passed once or twice is fused from as many passes: {zone}");
     }
+
+    // The route's recording replayed as fast as it goes: complete (its
+    // header line, a height per cone, is read whole) and the same map.
+    let again = dir.join("replay");
+    let mut cmd = conemap();
+    cmd.args(["run", "--speed", "0", "--no-visualiser", "--instance", &instance("route-replay"), "--replay"])
+        .arg(out.join("events.log"))
+        .arg("--out")
+        .arg(&again);
+    assert_ok(&run_with_watchdog(cmd, Duration::from_secs(300)), &again);
+    assert_eq!(json(&again.join("summary.json"))["status"], "complete");
+    let map = |d: &std::path::Path| std::fs::read(d.join("map.json")).unwrap();
+    assert!(map(&out) == map(&again), "the replay's map differs from the run's");
     std::fs::remove_dir_all(&dir).unwrap();
 }

@@ -42,6 +42,8 @@ pub struct AnchorNoise {
     los_ar: f64,
     /// Current offset, metres.
     bias_m: f64,
+    /// The drift's share of it, metres (kept for its reversion).
+    drift_m: f64,
     /// Bias level of the NLOS burst in progress.
     nlos_level_m: Option<f64>,
     /// Unit-variance AR(1) state of the NLOS variation.
@@ -86,6 +88,7 @@ impl AnchorNoise {
             burst_rate_hz: model.nlos_burst.rate_hz,
             los_ar: normal(rng),
             bias_m: offset_m,
+            drift_m: 0.0,
             nlos_level_m: None,
             nlos_ar: normal(rng),
             outage_error_m: None,
@@ -128,8 +131,17 @@ impl AnchorNoise {
         let rho = if model.los.corr_time_s > 0.0 { (-dt_s / model.los.corr_time_s).exp() } else { 0.0 };
         self.los_ar = rho * self.los_ar + (1.0 - rho * rho).sqrt() * normal(rng);
         let eps_m = self.los_ar * (model.los.sigma_base_m + model.los.sigma_per_m * d_gt_m);
-        // 2. Offset drift.
-        self.bias_m += model.bias.drift_sd_m_per_sqrt_s * dt_s.sqrt() * normal(rng);
+        // 2. Offset drift: a random walk, or one reverting to the offset (one draw either way).
+        let sd = model.bias.drift_sd_m_per_sqrt_s;
+        match model.bias.drift_reversion_s {
+            Some(tau) if tau > 0.0 => {
+                let a = (-dt_s / tau).exp();
+                let next = a * self.drift_m + sd * (0.5 * tau * (1.0 - a * a)).sqrt() * normal(rng);
+                self.bias_m += next - self.drift_m;
+                self.drift_m = next;
+            }
+            _ => self.bias_m += sd * dt_s.sqrt() * normal(rng),
+        }
         // 3. Impulses.
         let impulse_m = if rng.random_bool(model.outliers.prob) { laplace(rng, model.outliers.scale_m) } else { 0.0 };
         // 4. NLOS burst chain.
@@ -191,7 +203,7 @@ pub fn bearing_rad(from: [f64; 2], to: [f64; 2]) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::preset::{Preset, Regime};
+    use crate::preset::{Bias, Preset, Regime};
     use rand::SeedableRng;
 
     fn model(regime: Regime) -> NoiseModel {
@@ -200,6 +212,47 @@ mod tests {
             Ok(Preset::Field(p)) => p.noise,
             Err(e) => panic!("{e}"),
         }
+    }
+
+    #[test]
+    fn a_reverting_drift_walks_as_the_random_walk_at_first_and_stays_bounded_after() {
+        // Only the drift: every other term off, ranges of 10 m.
+        let fit = crate::radio::RadioFit {
+            pairs: 1,
+            ranges: 1,
+            rate_hz: 1.0,
+            radio: Default::default(),
+            los_sigma_m: 0.0,
+            corr_time_s: 0.0,
+            outlier_prob: 0.0,
+            outlier_scale_m: 0.0,
+            dropout_share: 0.0,
+        };
+        let mut walk = fit.noise_model();
+        walk.bias.drift_sd_m_per_sqrt_s = 0.01;
+        let reverting =
+            NoiseModel { bias: Bias { drift_reversion_s: Some(600.0), ..walk.bias }, ..walk };
+        // Spread of the bias across 400 anchors after `t` seconds in 1 s steps.
+        let spread_at = |m: &NoiseModel, t: usize| {
+            let mut rng = ChaCha8Rng::seed_from_u64(5);
+            let ends: Vec<f64> = (0..400)
+                .map(|_| {
+                    let mut a = AnchorNoise::new(m, 0.0, &mut rng);
+                    let mut last = 0.0;
+                    for _ in 0..t {
+                        last = a.step(m, &mut rng, 1.0, 10.0, true).range_m.unwrap_or(f64::NAN) - 10.0;
+                    }
+                    last
+                })
+                .collect();
+            (ends.iter().map(|e| e * e).sum::<f64>() / ends.len() as f64).sqrt()
+        };
+        // A minute: within a few per cent of the walk's 0.01 * sqrt(60) = 0.077 m.
+        let (w, r) = (spread_at(&walk, 60), spread_at(&reverting, 60));
+        assert!((r / w - 1.0).abs() < 0.06, "walk {w}, reverting {r}");
+        // Two hours: the walk has gone 0.85 m; the reverting one stays near 0.01 * sqrt(300) = 0.17 m.
+        let (w, r) = (spread_at(&walk, 7200), spread_at(&reverting, 7200));
+        assert!(w > 0.7 && (0.14..0.21).contains(&r), "walk {w}, reverting {r}");
     }
 
     /// Share of steps in the NLOS-burst state over a long run, against the chain's long-run share.

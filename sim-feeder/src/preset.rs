@@ -147,6 +147,14 @@ pub struct Bias {
     pub offset_sd_m: f64,
     /// Random-walk drift, metres per square-root second.
     pub drift_sd_m_per_sqrt_s: f64,
+    /// Where set, the drift reverts to the offset with this time constant,
+    /// seconds (Ornstein-Uhlenbeck): the same random walk over much less
+    /// than it, a bounded wander (standard deviation
+    /// `drift_sd_m_per_sqrt_s * sqrt(tau / 2)`) over much more. Unset: the
+    /// paper's random walk, which over hours leaves a radio's bias farther
+    /// from its own than real radios' whole bias.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub drift_reversion_s: Option<f64>,
 }
 
 /// Isolated signed heavy-tailed impulses.
@@ -275,6 +283,9 @@ impl NoiseModel {
         c.non_negative("noise.los.corr_time_s", self.los.corr_time_s)?;
         c.non_negative("noise.bias.offset_sd_m", self.bias.offset_sd_m)?;
         c.non_negative("noise.bias.drift_sd_m_per_sqrt_s", self.bias.drift_sd_m_per_sqrt_s)?;
+        if let Some(tau) = self.bias.drift_reversion_s {
+            c.positive("noise.bias.drift_reversion_s", tau)?;
+        }
         c.probability("noise.outliers.prob", self.outliers.prob)?;
         c.non_negative("noise.outliers.scale_m", self.outliers.scale_m)?;
         c.non_negative("noise.nlos_burst.rate_hz", self.nlos_burst.rate_hz)?;

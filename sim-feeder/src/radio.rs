@@ -127,7 +127,7 @@ impl RadioFit {
         use crate::preset::{Bias, FieldOfView, LosNoise, NlosBurst, OutageBurst, Outliers};
         NoiseModel {
             los: LosNoise { sigma_base_m: self.los_sigma_m, sigma_per_m: 0.0, corr_time_s: self.corr_time_s },
-            bias: Bias { offset_sd_m: 0.0, drift_sd_m_per_sqrt_s: 0.0 },
+            bias: Bias { offset_sd_m: 0.0, drift_sd_m_per_sqrt_s: 0.0, drift_reversion_s: None },
             outliers: Outliers { prob: self.outlier_prob, scale_m: self.outlier_scale_m },
             nlos_burst: NlosBurst {
                 rate_hz: 0.0,

@@ -11,7 +11,12 @@
 //! consecutive layout ids): its cones (the site's x along the road, its y
 //! away from it) beside the road at a station of their own, right of the
 //! outbound lane or left of the return lane, with the site's own radios
-//! (rate, reach, systematic errors) and noise. In a share of the zones the
+//! (rate, reach, systematic errors) and noise, but for one thing: a
+//! radio's bias drift reverts to its offset over [`DRIFT_REVERSION_S`]
+//! (the site's random walk over the minutes of a site drive, bounded over
+//! the hours between a zone's two passes; a random walk would have moved
+//! it by `0.42 * severity` m in two hours, farther than real radios' whole
+//! bias). In a share of the zones the
 //! crew moves one cone while the vehicle turns: the header records where
 //! every cone is at the end of the drive, and [`Route::zones`] says which
 //! cone moved and from where.
@@ -50,6 +55,10 @@ const TURN_S: f64 = std::f64::consts::PI * LANE_M / 2.0 / TURN_SPEED_MPS;
 const SKIP_SPEED_MPS: f64 = 45.0;
 /// Nearest a zone sits to either end of the road, metres.
 const END_MARGIN_M: f64 = 400.0;
+/// A radio's bias drift reverts to its offset with this time constant on a
+/// route, seconds ([`crate::preset::Bias::drift_reversion_s`]).
+pub const DRIFT_REVERSION_S: f64 = 600.0;
+
 /// How far a moved cone moves, metres.
 pub const MOVE_M: f64 = 2.0;
 
@@ -246,6 +255,8 @@ impl Route {
             return Err(RouteError::TrainingLayout(id));
         }
         let mut rng = rng_for(config.first_layout, 0x2007E);
+        // The crew's moves from a stream of their own: the share moved changes no zone's place.
+        let mut move_rng = rng_for(config.first_layout, 0x2007E_30E);
         let turn_at_s = (config.duration_s - TURN_S).max(0.0) / 2.0;
         // The distance driven, a second at a time.
         let seconds = config.duration_s.ceil() as usize + 1;
@@ -306,14 +317,16 @@ impl Route {
                     radio: c.radio,
                 });
             }
-            let moved = rng.random_bool(config.moved_share).then(|| {
-                let k = rng.random_range(0..cones.len());
-                let angle = rng.random_range(0.0..std::f64::consts::TAU);
+            let moved = move_rng.random_bool(config.moved_share).then(|| {
+                let k = move_rng.random_range(0..cones.len());
+                let angle = move_rng.random_range(0.0..std::f64::consts::TAU);
                 let c = &mut cones[k];
                 c.position_m = [c.position_m[0] + MOVE_M * angle.cos(), c.position_m[1] + MOVE_M * angle.sin()];
                 c.anchor_id
             });
             let scene = site.scene();
+            let mut noise = scene.noise;
+            noise.bias.drift_reversion_s = Some(DRIFT_REVERSION_S);
             zones.push(RouteZone {
                 index,
                 layout_id,
@@ -322,7 +335,7 @@ impl Route {
                 side: if right { "right" } else { "left" },
                 cones,
                 moved,
-                radios: ZoneRadios { radio: scene.radio, noise: scene.noise },
+                radios: ZoneRadios { radio: scene.radio, noise },
             });
         }
         Ok(Self {
@@ -640,6 +653,19 @@ mod tests {
         let ids: std::collections::BTreeSet<u32> = route.cones().map(|c| c.anchor_id).collect();
         assert_eq!(ids.len(), route.cones().count(), "radio ids are unique over the route");
         assert!(route.zones.iter().any(|z| z.side == "left") && route.zones.iter().any(|z| z.side == "right"));
+    }
+
+    #[test]
+    fn the_share_of_moved_cones_changes_nothing_else() {
+        let still = Route::draw(&RouteConfig { moved_share: 0.0, ..short() }, &base()).unwrap();
+        let moving = Route::draw(&short(), &base()).unwrap();
+        for (a, b) in still.zones.iter().zip(&moving.zones) {
+            assert_eq!(a.moved, None);
+            assert!(b.moved.is_some());
+            let first = |z: &RouteZone| z.cones.iter().map(|c| c.first_position_m).collect::<Vec<_>>();
+            assert_eq!(first(a), first(b), "zone {}: the same places before the move", a.index);
+        }
+        assert!(moving.zones.iter().all(|z| z.radios.noise.bias.drift_reversion_s == Some(DRIFT_REVERSION_S)));
     }
 
     #[test]

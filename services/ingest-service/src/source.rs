@@ -49,9 +49,11 @@ impl std::fmt::Debug for LogReader {
     }
 }
 
-/// The longest line a log may hold: a recorded line is under 100 bytes; a
-/// longer one is refused (named by its number) and skipped to its end.
-pub const MAX_LINE_BYTES: usize = 4096;
+/// The longest line a log may hold: a recorded line is under 100 bytes, its
+/// `# conemap-run` line a few kB (an antenna height per cone: a route's 180
+/// cones take 5 kB, the mapper's most, 256, 7 kB); a longer one is refused
+/// (named by its number) and skipped to its end.
+pub const MAX_LINE_BYTES: usize = 64 * 1024;
 
 /// The next line of `reader` into `buf` (without its end), at most
 /// [`MAX_LINE_BYTES`]; `Ok(None)` at the end; `Ok(Some(false))` for a line
