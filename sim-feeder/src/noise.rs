@@ -230,8 +230,7 @@ mod tests {
         };
         let mut walk = fit.noise_model();
         walk.bias.drift_sd_m_per_sqrt_s = 0.01;
-        let reverting =
-            NoiseModel { bias: Bias { drift_reversion_s: Some(600.0), ..walk.bias }, ..walk };
+        let reverting = NoiseModel { bias: Bias { drift_reversion_s: Some(600.0), ..walk.bias }, ..walk };
         // Spread of the bias across 400 anchors after `t` seconds in 1 s steps.
         let spread_at = |m: &NoiseModel, t: usize| {
             let mut rng = ChaCha8Rng::seed_from_u64(5);

@@ -256,7 +256,7 @@ impl Route {
         }
         let mut rng = rng_for(config.first_layout, 0x2007E);
         // The crew's moves from a stream of their own: the share moved changes no zone's place.
-        let mut move_rng = rng_for(config.first_layout, 0x2007E_30E);
+        let mut move_rng = rng_for(config.first_layout, 0x0200_7E30);
         let turn_at_s = (config.duration_s - TURN_S).max(0.0) / 2.0;
         // The distance driven, a second at a time.
         let seconds = config.duration_s.ceil() as usize + 1;

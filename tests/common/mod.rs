@@ -182,13 +182,18 @@ pub fn start_serving(mut cmd: Command, limit: Duration) -> (std::process::Child,
     let mut lines = std::io::BufReader::new(run.stdout.take().unwrap()).lines();
     let started = Instant::now();
     let mut printed = String::new();
-    loop {
-        let line = lines.next().expect("the run ended before serving its map after it").unwrap();
+    let problem = loop {
+        let Some(Ok(line)) = lines.next() else { break "the run ended before serving its map after it" };
         printed.push_str(&line);
         printed.push('\n');
         if line.contains("until Ctrl-C") {
             return (run, printed);
         }
-        assert!(started.elapsed() < limit, "watchdog: the run never finished");
-    }
+        if started.elapsed() > limit {
+            break "watchdog: the run never finished";
+        }
+    };
+    let _ = run.kill();
+    let _ = run.wait();
+    panic!("{problem}: {printed}");
 }
