@@ -384,6 +384,20 @@ impl Route {
         (at, (std::f64::consts::FRAC_PI_2 - direction).rem_euclid(std::f64::consts::TAU))
     }
 
+    /// The vehicle's speed on each pass that reaches `station_m` (metres
+    /// along the road): out, then back if the way back gets there, m/s.
+    pub fn pass_speeds_mps(&self, station_m: f64) -> Vec<f64> {
+        let speed_at = |distance_m: f64| {
+            let k = self.driven_m.partition_point(|&d| d <= distance_m);
+            (1..self.driven_m.len()).contains(&k).then(|| self.driven_m[k] - self.driven_m[k - 1])
+        };
+        if !(0.0..=self.length_m).contains(&station_m) {
+            return Vec::new();
+        }
+        let back_from = interpolate(&self.driven_m, self.turn_at_s + TURN_S);
+        [speed_at(station_m), speed_at(back_from + self.length_m - station_m)].into_iter().flatten().collect()
+    }
+
     /// The drive's events under `seed`, made as they are read.
     pub fn stream(&self, seed: u64) -> RouteStream {
         RouteStream::new(self.clone(), seed)
@@ -653,6 +667,17 @@ mod tests {
         let ids: std::collections::BTreeSet<u32> = route.cones().map(|c| c.anchor_id).collect();
         assert_eq!(ids.len(), route.cones().count(), "radio ids are unique over the route");
         assert!(route.zones.iter().any(|z| z.side == "left") && route.zones.iter().any(|z| z.side == "right"));
+    }
+
+    #[test]
+    fn each_zone_is_passed_out_and_back_within_the_speed_bounds() {
+        let route = Route::draw(&short(), &base()).unwrap();
+        for z in &route.zones {
+            let speeds = route.pass_speeds_mps(z.station_m);
+            assert_eq!(speeds.len(), 2, "zone {}: {speeds:?}", z.index);
+            assert!(speeds.iter().all(|v| (SPEED_MPS.0..=SPEED_MPS.1).contains(v)), "{speeds:?}");
+        }
+        assert!(route.pass_speeds_mps(route.length_m + 1.0).is_empty(), "beyond the turn: no pass");
     }
 
     #[test]

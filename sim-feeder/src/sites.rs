@@ -345,7 +345,16 @@ fn noise(base: &crate::preset::NoiseModel, u: f64, packet_loss: f64) -> crate::p
 
 /// Draw the drive of `layout_id` (the same id always gives the same drive).
 pub fn draw(layout_id: u64, base: &FieldPreset) -> SiteDrive {
-    draw_with(layout_id, base, None)
+    draw_with(layout_id, base, None, None)
+}
+
+/// What [`draw`] gives for `layout_id`, every pass driven at
+/// `pass_speed_mps` instead of its drawn speed: the same site, radios,
+/// vehicle and noise, and the passes laid out as for the drawn speeds
+/// (the turns between them widen at speed), so that the same zone can be
+/// mapped as a vehicle at road speed passes it.
+pub fn draw_at_speed(layout_id: u64, pass_speed_mps: f64, base: &FieldPreset) -> SiteDrive {
+    draw_with(layout_id, base, None, Some(pass_speed_mps))
 }
 
 /// A long lane closure: what [`draw`] gives for `layout_id` (its radios,
@@ -359,7 +368,7 @@ pub fn draw_long_taper(
     speed_mps: f64,
     base: &FieldPreset,
 ) -> SiteDrive {
-    draw_with(layout_id, base, Some(LongTaper { n_cones, spacing_m, speed_mps }))
+    draw_with(layout_id, base, Some(LongTaper { n_cones, spacing_m, speed_mps }), None)
 }
 
 /// [`draw_long_taper`]'s overrides.
@@ -370,7 +379,7 @@ struct LongTaper {
     speed_mps: f64,
 }
 
-fn draw_with(layout_id: u64, base: &FieldPreset, long: Option<LongTaper>) -> SiteDrive {
+fn draw_with(layout_id: u64, base: &FieldPreset, long: Option<LongTaper>, pass_speed_mps: Option<f64>) -> SiteDrive {
     let mut rng = rng_for(layout_id, 0x5173);
     let drawn_family = FAMILIES[rng.random_range(0..FAMILIES.len())];
     let drawn_site = layout(drawn_family, &mut rng);
@@ -410,7 +419,9 @@ fn draw_with(layout_id: u64, base: &FieldPreset, long: Option<LongTaper>) -> Sit
     while pass_speeds_mps.len() < passes || (estimate_s < 30.0 && pass_speeds_mps.len() < 8) {
         let drawn_speed = (uniform(&mut rng, 0.5f64.ln(), 30.0f64.ln())).exp();
         let speed = long.map_or(drawn_speed, |l| l.speed_mps);
-        pass_speeds_mps.push(speed);
+        // The path is laid out for the drawn speed; it is driven at the override.
+        let driven = pass_speed_mps.unwrap_or(speed);
+        pass_speeds_mps.push(driven);
         let reach = (radio.max_range_m * 0.8).min(speed * 20.0 + 15.0) + length / 2.0;
         let way = if rng.random_bool(0.5) { 1.0 } else { -1.0 };
         let y = uniform(&mut rng, -6.0, 0.0);
@@ -418,11 +429,11 @@ fn draw_with(layout_id: u64, base: &FieldPreset, long: Option<LongTaper>) -> Sit
         let stop_s = if rng.random_bool(0.25) { uniform(&mut rng, 2.0, 10.0) } else { 0.0 };
         estimate_s += 2.0 * reach / speed + 10.0;
         let at = |f: f64, dy: f64| [centre[0] + way * f * reach, y + dy];
-        waypoints.push(Waypoint { at_m: at(-1.0, 0.0), speed_mps: speed.min(TURN_SPEED_MPS), stop_s: 0.0 });
-        waypoints.push(Waypoint { at_m: at(-0.5, bend * 0.5), speed_mps: speed, stop_s: 0.0 });
-        waypoints.push(Waypoint { at_m: at(0.0, bend), speed_mps: speed, stop_s });
-        waypoints.push(Waypoint { at_m: at(0.5, bend * 0.5), speed_mps: speed, stop_s: 0.0 });
-        waypoints.push(Waypoint { at_m: at(1.0, 0.0), speed_mps: speed, stop_s: 0.0 });
+        waypoints.push(Waypoint { at_m: at(-1.0, 0.0), speed_mps: driven.min(TURN_SPEED_MPS), stop_s: 0.0 });
+        waypoints.push(Waypoint { at_m: at(-0.5, bend * 0.5), speed_mps: driven, stop_s: 0.0 });
+        waypoints.push(Waypoint { at_m: at(0.0, bend), speed_mps: driven, stop_s });
+        waypoints.push(Waypoint { at_m: at(0.5, bend * 0.5), speed_mps: driven, stop_s: 0.0 });
+        waypoints.push(Waypoint { at_m: at(1.0, 0.0), speed_mps: driven, stop_s: 0.0 });
     }
     let start =
         [waypoints[0].at_m[0] - 40.0 * (waypoints[1].at_m[0] - waypoints[0].at_m[0]).signum(), waypoints[0].at_m[1]];
@@ -733,6 +744,22 @@ mod tests {
         assert_eq!(seen.len(), FAMILIES.len(), "{seen:?}");
         // About 30 % near-clean drives, the rest up to bursty.
         assert!((18..=54).contains(&near_clean), "{near_clean} of 120 near-clean");
+    }
+
+    #[test]
+    fn a_site_at_another_speed_is_the_same_site_driven_faster() {
+        for id in [3, 17, 40] {
+            let (drawn, fast) = (draw(id, &base()), draw_at_speed(id, 25.0, &base()));
+            assert_eq!(fast.cones, drawn.cones, "{id}: the same cones and radios");
+            assert_eq!(
+                (fast.lever_arm, fast.tag_height_m, fast.severity),
+                (drawn.lever_arm, drawn.tag_height_m, drawn.severity)
+            );
+            assert_eq!(fast.pass_speeds_mps.len(), drawn.pass_speeds_mps.len(), "{id}: the same passes");
+            assert!(fast.pass_speeds_mps.iter().all(|v| *v == 25.0));
+            let top = fast.path.windows(2).map(|w| formats::range::planar_m(w[0].0, w[1].0) / DT_S).fold(0.0, f64::max);
+            assert!(top > 20.0 && top <= 25.0 * 1.3 * 1.01, "{id}: top speed {top}");
+        }
     }
 
     #[test]

@@ -40,6 +40,9 @@ enum Command {
     /// Every method through the live pipeline on drives it never saw: held-out
     /// simulated sites, or recorded logs with surveyed cones.
     EvalDrives(crate::drives::EvalDrivesArgs),
+    /// Each zone of a simulated route against the same zone alone, at its
+    /// own speeds and at the route's: the per-zone table (report.md).
+    EvalRoute(crate::route_zones::EvalRouteArgs),
     /// Inject every fault into real runs (kill -9 and stop/continue of each
     /// service, hostile and broken input, unwritable output) and write the
     /// reliability table (docs/reliability.md).
@@ -154,6 +157,11 @@ pub struct RunArgs {
     /// `--sim route`: share of the zones where the crew moves a cone while the vehicle turns.
     #[arg(long, default_value_t = 0.25)]
     moved_share: f64,
+    /// `--sim site`: drive every pass at this speed, m/s, instead of the
+    /// site's own (its passes laid out as before): the same zone as a
+    /// vehicle at road speed passes it.
+    #[arg(long)]
+    pass_speed: Option<f64>,
     /// Simulator seed.
     #[arg(long, default_value_t = 7)]
     seed: u64,
@@ -348,6 +356,10 @@ pub fn main(cli: Cli) -> anyhow::Result<ExitCode> {
             runtime::config::init_tracing("conemap");
             crate::drives::run(&args).map(|_| ExitCode::SUCCESS)
         }
+        Command::EvalRoute(args) => {
+            runtime::config::init_tracing("conemap");
+            crate::route_zones::run_eval(&args).map(|_| ExitCode::SUCCESS)
+        }
         Command::Faults(args) => {
             runtime::config::init_tracing("conemap");
             let report = crate::faults::run(&args)?;
@@ -432,12 +444,16 @@ pub(crate) fn drive_site(
     layout: u64,
     seed: u64,
     moved: Vec<(u32, [f64; 2])>,
+    pass_speed_mps: Option<f64>,
 ) -> anyhow::Result<()> {
+    if let Some(v) = pass_speed_mps {
+        anyhow::ensure!(v.is_finite() && (0.5..=45.0).contains(&v), "--pass-speed {v}: give 0.5 to 45 m/s");
+    }
     let site = held_out_site(layout)?;
     p.binner.lever_arm = site.lever_arm;
     p.mapper.heights.tag_m = site.tag_height_m;
     p.mapper.heights.cones_m = site.cones.iter().map(|c| (c.anchor_id, c.height_m)).collect();
-    p.ingest.source = ingest_service::service::SourceConfig::Site { layout, seed, moved };
+    p.ingest.source = ingest_service::service::SourceConfig::Site { layout, seed, moved, pass_speed_mps };
     Ok(())
 }
 
@@ -491,9 +507,11 @@ fn describe_run(p: &PipelineConfig, recorded: Option<&RunDescription>) -> RunDes
         SourceConfig::Route { first_layout, zones, seed, duration_s, moved_share } => format!(
             "route of {zones} zones from layout {first_layout}, seed {seed}, {duration_s} s, moved share {moved_share}"
         ),
-        SourceConfig::Site { layout, seed, moved } => {
-            format!("site layout {layout} seed {seed}{}", if moved.is_empty() { "" } else { ", cones moved" })
-        }
+        SourceConfig::Site { layout, seed, moved, pass_speed_mps } => format!(
+            "site layout {layout} seed {seed}{}{}",
+            if moved.is_empty() { "" } else { ", cones moved" },
+            pass_speed_mps.map(|v| format!(", passes at {v} m/s")).unwrap_or_default()
+        ),
         SourceConfig::Log { path } => {
             let original = recorded.map(|d| format!(" ({})", d.source)).unwrap_or_default();
             format!("replay of {}{original}", path.display())
@@ -560,6 +578,9 @@ fn plan(args: &RunArgs) -> anyhow::Result<RunPlan> {
         }
         _ => None,
     };
+    if args.pass_speed.is_some() && (args.replay.is_some() || args.sim.is_some_and(|s| s != Sim::Site)) {
+        anyhow::bail!("--pass-speed is for --sim site: a replay, a route and the field drive have speeds of their own");
+    }
     if let Some(path) = &args.replay {
         p.ingest.source = SourceConfig::Log { path: std::path::absolute(path)? };
         if let (None, Some(d)) = (&args.config, &recorded) {
@@ -574,7 +595,7 @@ fn plan(args: &RunArgs) -> anyhow::Result<RunPlan> {
                 if args.duration_s.is_some() {
                     anyhow::bail!("--duration-s is for --sim field and route: a site's drive is as long as its passes");
                 }
-                drive_site(&mut p, args.layout, args.seed, Vec::new())?;
+                drive_site(&mut p, args.layout, args.seed, Vec::new(), args.pass_speed)?;
             }
             Sim::Route => {
                 let spec = RouteSpec {

@@ -184,6 +184,7 @@ pub fn run(args: &FleetSimArgs) -> anyhow::Result<FleetSimReport> {
             args.layout,
             args.seed + u64::from(p),
             moved.iter().map(|(k, v)| (*k, *v)).collect(),
+            None,
         )?;
         pipeline.ingest.speed = args.speed;
         if let Some(m) = &args.method {

@@ -382,7 +382,9 @@ pub fn run(plan: &RunPlan) -> anyhow::Result<Outcome> {
         logs.insert(*name, ServiceLog::open(&files.log(*name))?);
     }
     let mut env: Vec<(&str, String)> = MALLOC_TUNING.iter().map(|(var, value)| (*var, value.to_string())).collect();
-    if plan.visualiser && p.visualiser.lossless {
+    // Not real time: nothing is lost to a stage that is slow for a while
+    // (a model loading, a file rotating), with or without the recording.
+    if !p.ingest.real_time() {
         env.push((runtime::MAX_BLOCK_ENV, OFFLINE_MAX_BLOCK_MS.to_string()));
     }
     let mut running = Vec::new();

@@ -27,5 +27,6 @@ pub mod latency;
 pub mod launch;
 pub mod pipeline;
 pub mod range_error;
+pub mod route_zones;
 pub mod soak;
 pub mod summary;

@@ -38,6 +38,10 @@ pub enum SourceConfig {
         /// shifts in the drive's frame (`conemap fleet-sim` moves them).
         #[serde(default, skip_serializing_if = "Vec::is_empty")]
         moved: Vec<(u32, [f64; 2])>,
+        /// Every pass driven at this speed, m/s, instead of its drawn one
+        /// (`sim_feeder::sites::draw_at_speed`).
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        pass_speed_mps: Option<f64>,
     },
     /// One drive of hours down a road past many randomised held-out sites,
     /// out and back (`sim_feeder::route`): work zones kilometres apart.
@@ -526,7 +530,9 @@ pub fn run(config: &IngestConfig) -> anyhow::Result<ServiceReport> {
     // A simulated drive is made ahead (set-up, not growth); a log is read as it plays.
     let feed = match &config.source {
         SourceConfig::Sim { seed, duration_s } => Feed::replay(Replay::simulated(*seed, *duration_s)?, config.speed),
-        SourceConfig::Site { layout, seed, moved } => Feed::replay(Replay::site(*layout, *seed, moved)?, config.speed),
+        SourceConfig::Site { layout, seed, moved, pass_speed_mps } => {
+            Feed::replay(Replay::site(*layout, *seed, moved, *pass_speed_mps)?, config.speed)
+        }
         SourceConfig::Route { first_layout, zones, seed, duration_s, moved_share } => {
             let route = crate::source::RouteSpec {
                 first_layout: *first_layout,

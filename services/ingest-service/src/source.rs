@@ -165,9 +165,18 @@ impl Replay {
 
     /// The whole drive of the randomised site `layout` under `seed` (see `sim_feeder::sites`).
     #[cfg(feature = "sim")]
-    pub fn site(layout: u64, seed: u64, moved: &[(u32, [f64; 2])]) -> Result<Self, SourceError> {
+    pub fn site(
+        layout: u64,
+        seed: u64,
+        moved: &[(u32, [f64; 2])],
+        pass_speed_mps: Option<f64>,
+    ) -> Result<Self, SourceError> {
         let preset = sim_feeder::preset::FieldPreset::builtin()?;
-        let drive = sim_feeder::sites::draw(layout, &preset).with_moved(moved).map_err(SourceError::Site)?;
+        let drawn = match pass_speed_mps {
+            Some(v) => sim_feeder::sites::draw_at_speed(layout, v, &preset),
+            None => sim_feeder::sites::draw(layout, &preset),
+        };
+        let drive = drawn.with_moved(moved).map_err(SourceError::Site)?;
         let events = drive.simulate(seed);
         Ok(Self { events: Events::Made(Made(Box::new(events.into_iter()))), malformed: Vec::new() })
     }
@@ -194,7 +203,12 @@ impl Replay {
 
     /// The simulator is not in this build: always [`SourceError::NoSimulator`].
     #[cfg(not(feature = "sim"))]
-    pub fn site(_layout: u64, _seed: u64, _moved: &[(u32, [f64; 2])]) -> Result<Self, SourceError> {
+    pub fn site(
+        _layout: u64,
+        _seed: u64,
+        _moved: &[(u32, [f64; 2])],
+        _pass_speed_mps: Option<f64>,
+    ) -> Result<Self, SourceError> {
         Err(SourceError::NoSimulator)
     }
 

@@ -147,13 +147,16 @@ pub struct Publisher<T: Payload> {
     awaited: usize,
     /// The subscriber count and the time the observers were last read.
     observers_read: Option<(usize, Instant)>,
-    /// The end of stream sent: its sensor time, and the observer discards
-    /// counted when it (or its last repeat) went out.
+    /// The end of stream sent: its sensor time, and the discards counted
+    /// when it (or its last repeat) went out.
     end_sent: Option<(u64, u64)>,
     /// End-of-stream markers sent again, each after one was discarded for
-    /// an observer (markers, not data: left out of `sent` and of the
-    /// observer discards reported), and the last when.
+    /// an observer or a subscriber (markers, not data: left out of `sent`),
+    /// and the last when.
     end_repeats: u64,
+    /// End-of-stream markers discarded, for observers and for subscribers
+    /// (left out of the discards reported: they are no data).
+    end_discards: (u64, u64),
     end_repeated_at: Option<Instant>,
     /// Sensor time of the last sample sent, ns (0: none yet).
     last_t_sensor_nanos: u64,
@@ -184,7 +187,8 @@ fn max_block_ms(topic: Topic) -> u64 {
     from_env.unwrap_or(topic.max_block_ms)
 }
 
-/// How often an end of stream discarded for an observer is sent again
+/// How often an end of stream discarded (for an observer, or a subscriber
+/// that had timed out) is sent again
 /// while the publisher waits for its subscribers to leave.
 const END_REPEAT: Duration = Duration::from_millis(100);
 
@@ -229,6 +233,7 @@ impl<T: Payload> Publisher<T> {
             observers_read: None,
             end_sent: None,
             end_repeats: 0,
+            end_discards: (0, 0),
             end_repeated_at: None,
             last_t_sensor_nanos: 0,
         })
@@ -367,14 +372,18 @@ impl<T: Payload> Publisher<T> {
 
     /// Send the end-of-stream marker.
     pub fn send_end_of_stream(&mut self, t_sensor_nanos: u64) -> Result<(), RuntimeError> {
-        // Counted before it goes: a marker discarded for an observer shows as one more.
-        let before = self.backpressure.observer_discarded.load(Ordering::Relaxed);
+        // Counted before it goes: a marker discarded for anyone (an observer
+        // behind, a subscriber that timed out) shows as one more.
+        let (observers, subscribers) = self.discard_counts();
         let sent = self.send_with(|p| {
             let h = p.header_mut();
             h.flags = Header::END_OF_STREAM;
             h.t_sensor_nanos = t_sensor_nanos;
         });
-        self.end_sent = Some((t_sensor_nanos, before));
+        let (observers_after, subscribers_after) = self.discard_counts();
+        self.end_discards.0 += observers_after - observers;
+        self.end_discards.1 += subscribers_after - subscribers;
+        self.end_sent = Some((t_sensor_nanos, observers + subscribers));
         sent
     }
 
@@ -395,7 +404,8 @@ impl<T: Payload> Publisher<T> {
     /// dies with this publisher: whether every subscriber has gone (each
     /// leaves after it has read the end of stream). A subscriber started again meanwhile is handed
     /// the history (the end of stream in it). An observer whose full buffer
-    /// lost the end of stream (stopped, or far behind, as it went out) is
+    /// lost the end of stream (stopped, or far behind, as it went out), or
+    /// a subscriber it was discarded for (it had timed out just before), is
     /// sent it again every [`END_REPEAT`] until it has room: it ends, and
     /// says what it missed, instead of waiting forever. A service lingering
     /// on several topics steps them all in turn (an observer leaves them
@@ -406,7 +416,7 @@ impl<T: Payload> Publisher<T> {
         }
         let _ = self.publisher.update_connections();
         if let Some((t, seen)) = self.end_sent
-            && self.backpressure.observer_discarded.load(Ordering::Relaxed) > seen
+            && self.discards() > seen
             && self.end_repeated_at.is_none_or(|at| at.elapsed() >= END_REPEAT)
         {
             self.end_repeats += 1;
@@ -416,18 +426,32 @@ impl<T: Payload> Publisher<T> {
         false
     }
 
+    /// Samples discarded so far, for observers and for subscribers.
+    fn discard_counts(&self) -> (u64, u64) {
+        (
+            self.backpressure.observer_discarded.load(Ordering::Relaxed),
+            self.backpressure.discarded.load(Ordering::Relaxed),
+        )
+    }
+
+    /// Samples discarded so far, for observers and subscribers together.
+    fn discards(&self) -> u64 {
+        let (observers, subscribers) = self.discard_counts();
+        observers + subscribers
+    }
+
     /// What this publisher sent and discarded.
     pub fn stats(&self) -> TopicOutStats {
         TopicOutStats {
             topic: self.topic.name.to_string(),
             sent: self.seq - self.end_repeats,
             send_errors: self.send_errors,
-            discarded: self.backpressure.discarded.load(Ordering::Relaxed),
+            discarded: self.backpressure.discarded.load(Ordering::Relaxed).saturating_sub(self.end_discards.1),
             observer_discarded: self
                 .backpressure
                 .observer_discarded
                 .load(Ordering::Relaxed)
-                .saturating_sub(self.end_repeats),
+                .saturating_sub(self.end_discards.0),
             backpressure_waits: self.backpressure.waits.load(Ordering::Relaxed),
         }
     }

@@ -16,48 +16,80 @@ const TICK: u8 = 0;
 const PAUSE: u8 = 1;
 const COLLECT: u8 = 2;
 
+/// A subscribing service on `instance`: its loop receives every tick while
+/// `phase` is TICK, nothing while PAUSE, and collects the anchor ids while
+/// COLLECT, until `done` says so (or 30 s); what it collected and its stats.
+fn subscribe(
+    instance: &str,
+    phase: &AtomicU8,
+    ready: mpsc::Sender<()>,
+    done: impl Fn(&[u32], &runtime::Subscriber<RangeEvent>) -> bool,
+) -> (Vec<u32>, TopicInStats) {
+    let rt = Runtime::new_named(instance, "sub", Stage::Binner).unwrap();
+    let sub = rt.subscriber::<RangeEvent>(topics::RANGES).unwrap();
+    ready.send(()).unwrap();
+    let mut got = Vec::new();
+    let start = Instant::now();
+    while !done(&got, &sub) && start.elapsed() < Duration::from_secs(30) {
+        match phase.load(Ordering::SeqCst) {
+            TICK => {
+                sub.drain(|_| {});
+            }
+            COLLECT => {
+                sub.drain(|e| got.push(e.anchor_id));
+            }
+            _ => {}
+        }
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    (got, sub.stats())
+}
+
+type Collected = (Vec<u32>, TopicInStats);
+
+/// A test's instance, the subscriber's buffer, the phase (TICK) and the
+/// channels the subscribing thread says it is ready and done on.
+#[allow(clippy::type_complexity)]
+fn setup(
+    name: &str,
+) -> (String, u64, AtomicU8, (mpsc::Sender<()>, mpsc::Receiver<()>), (mpsc::Sender<Collected>, mpsc::Receiver<Collected>))
+{
+    let instance = format!("{name}-{}", std::process::id());
+    (instance, topics::RANGES.subscriber_buffer as u64, AtomicU8::new(TICK), mpsc::channel(), mpsc::channel())
+}
+
+/// Once the subscriber is `ready`: `rt`'s publisher, the subscriber paused,
+/// and `n` samples sent (anchor ids 0 to n - 1); how long the sending took.
+fn pause_and_send(
+    rt: &Runtime,
+    ready: &mpsc::Receiver<()>,
+    phase: &AtomicU8,
+    n: u64,
+) -> (runtime::Publisher<RangeEvent>, Duration) {
+    ready.recv().unwrap();
+    let mut publisher = rt.publisher::<RangeEvent>(topics::RANGES).unwrap();
+    assert!(publisher.wait_for_subscribers(1, Duration::from_secs(5)));
+    phase.store(PAUSE, Ordering::SeqCst);
+    std::thread::sleep(Duration::from_millis(20));
+    let start = Instant::now();
+    for i in 0..n {
+        publisher.send_with(|e| e.anchor_id = i as u32).unwrap();
+    }
+    (publisher, start.elapsed())
+}
+
 #[test]
 fn a_full_buffer_is_waited_on_then_counted_as_a_gap() {
-    let instance = format!("rt-overflow-{}", std::process::id());
-    let capacity = topics::RANGES.subscriber_buffer as u64;
+    let (instance, capacity, phase, (ready_tx, ready_rx), (done_tx, done_rx)) = setup("rt-overflow");
     let extra = 100;
-    let phase = AtomicU8::new(TICK);
-    let (ready_tx, ready_rx) = mpsc::channel::<()>();
-    let (done_tx, done_rx) = mpsc::channel::<(Vec<u32>, TopicInStats)>();
     std::thread::scope(|scope| {
         // The subscribing service: its loop receives every tick, except while paused.
         scope.spawn(|| {
-            let rt = Runtime::new_named(&instance, "sub", Stage::Binner).unwrap();
-            let sub = rt.subscriber::<RangeEvent>(topics::RANGES).unwrap();
-            ready_tx.send(()).unwrap();
-            let mut got = Vec::new();
-            let start = Instant::now();
-            while got.len() as u64 <= capacity && start.elapsed() < Duration::from_secs(30) {
-                match phase.load(Ordering::SeqCst) {
-                    TICK => {
-                        sub.drain(|_| {});
-                    }
-                    COLLECT => {
-                        sub.drain(|e| got.push(e.anchor_id));
-                    }
-                    _ => {}
-                }
-                std::thread::sleep(Duration::from_millis(2));
-            }
-            done_tx.send((got, sub.stats())).unwrap();
+            let done = |got: &[u32], _: &runtime::Subscriber<RangeEvent>| got.len() as u64 > capacity;
+            done_tx.send(subscribe(&instance, &phase, ready_tx, done)).unwrap();
         });
-        ready_rx.recv().unwrap();
         let rt = Runtime::new_named(&instance, "pub", Stage::Ingest).unwrap();
-        let mut publisher = rt.publisher::<RangeEvent>(topics::RANGES).unwrap();
-        assert!(publisher.wait_for_subscribers(1, Duration::from_secs(5)));
-        phase.store(PAUSE, Ordering::SeqCst);
-        std::thread::sleep(Duration::from_millis(20));
-
-        let start = Instant::now();
-        for i in 0..capacity + extra {
-            publisher.send_with(|e| e.anchor_id = i as u32).unwrap();
-        }
-        let waited = start.elapsed();
+        let (mut publisher, waited) = pause_and_send(&rt, &ready_rx, &phase, capacity + extra);
         // It waited for room once (the full limit), then discarded without waiting again.
         let limit = Duration::from_millis(topics::RANGES.max_block_ms);
         assert!(waited >= limit && waited < 3 * limit, "{waited:?}");
@@ -76,6 +108,31 @@ fn a_full_buffer_is_waited_on_then_counted_as_a_gap() {
         assert_eq!(got.last(), Some(&999_999));
         assert_eq!(s.lost, extra, "{s:?}");
         assert_eq!(s.gaps, 1);
+    });
+}
+
+#[test]
+fn an_end_of_stream_discarded_for_a_subscriber_that_timed_out_is_sent_again() {
+    let (instance, capacity, phase, (ready_tx, ready_rx), (done_tx, done_rx)) = setup("rt-eos-again");
+    let extra = 20;
+    std::thread::scope(|scope| {
+        scope.spawn(|| {
+            // Leaves (drops its port) once it has read the end.
+            let ended = |_: &[u32], sub: &runtime::Subscriber<RangeEvent>| sub.ended();
+            done_tx.send(subscribe(&instance, &phase, ready_tx, ended)).unwrap();
+        });
+        // A full buffer, more that time out, then the end: discarded too.
+        let rt = Runtime::new_named(&instance, "pub", Stage::Ingest).unwrap();
+        let (mut publisher, _) = pause_and_send(&rt, &ready_rx, &phase, capacity + extra);
+        publisher.send_end_of_stream(5).unwrap();
+        phase.store(COLLECT, Ordering::SeqCst);
+        let drained = publisher.wait_for_drain(Duration::from_secs(20));
+        assert!(drained, "the subscriber never got the end of stream: {:?}", publisher.stats());
+        let (got, s) = done_rx.recv_timeout(Duration::from_secs(30)).unwrap();
+        assert!(s.ended, "{s:?}");
+        assert_eq!(got.len() as u64, capacity, "what it had room for: {s:?}");
+        let stats = publisher.stats();
+        assert_eq!((stats.sent, stats.discarded), (capacity + extra + 1, extra), "markers are no data: {stats:?}");
     });
 }
 
