@@ -47,6 +47,22 @@ fn one_run_maps_every_zone_of_a_route() {
     // One work zone, one road event, per zone of the route, none split or merged.
     let map = json(&out.join("map.json"));
     assert_eq!(map["zones"].as_array().unwrap().len(), 6, "{}", map["zones"]);
+    // Each zone's direction is the lane its cones are beside: the outbound
+    // lane's for a zone right of it, the return lane's for one left of that.
+    let preset = sim_feeder::preset::FieldPreset::builtin().unwrap();
+    let config =
+        sim_feeder::route::RouteConfig { zones: 6, first_layout: 1000300, duration_s: 900.0, moved_share: 0.25 };
+    let route = sim_feeder::route::Route::draw(&config, &preset).unwrap();
+    assert!(route.zones.iter().any(|z| z.side == "left"), "a zone beside each lane");
+    for zone in map["zones"].as_array().unwrap() {
+        let key = zone["key_anchor_id"].as_u64().unwrap() as u32;
+        let truth = route.zones.iter().find(|z| z.cones.iter().any(|c| c.anchor_id == key)).unwrap();
+        let outbound = route.heading_at_deg(truth.station_m);
+        let lane = if truth.side == "right" { outbound } else { (outbound + 180.0) % 360.0 };
+        let heading = zone["heading_deg"].as_f64().unwrap();
+        let off = (heading - lane + 540.0) % 360.0 - 180.0;
+        assert!(off.abs() < 20.0, "zone {key} ({}): heading {heading}, its lane {lane}", truth.side);
+    }
     let zones = json(&out.join("wzdx-workzones.geojson"));
     wzdx::Validator::work_zone_feed()
         .unwrap()

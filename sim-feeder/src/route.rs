@@ -384,6 +384,13 @@ impl Route {
         (at, (std::f64::consts::FRAC_PI_2 - direction).rem_euclid(std::f64::consts::TAU))
     }
 
+    /// The heading of the outbound lane at `station_m` (metres along the
+    /// road), degrees clockwise from north; the return lane's is opposite.
+    pub fn heading_at_deg(&self, station_m: f64) -> f64 {
+        let (_, direction) = self.road.at(station_m);
+        (90.0 - direction.to_degrees()).rem_euclid(360.0)
+    }
+
     /// The vehicle's speed on each pass that reaches `station_m` (metres
     /// along the road): out, then back if the way back gets there, m/s.
     pub fn pass_speeds_mps(&self, station_m: f64) -> Vec<f64> {

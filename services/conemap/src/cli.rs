@@ -229,7 +229,7 @@ pub struct RunArgs {
     /// Do not start the visualiser (no OUT/run.rrd).
     #[arg(long)]
     no_visualiser: bool,
-    /// How the visualiser takes the topics: `auto` (lossless where the
+    /// How the visualiser (and the fleet bridge) take the topics: `auto` (lossless where the
     /// source is not real time: a simulation or replay at any speed but 1;
     /// an observer on live devices and at real time), `lossless` (a stage
     /// the pipeline waits for: nothing is left unrecorded, the pipeline goes
@@ -668,6 +668,8 @@ fn plan(args: &RunArgs) -> anyhow::Result<RunPlan> {
         Recording::Observer => false,
         Recording::Auto => !p.ingest.real_time(),
     };
+    // The fleet bridge observes the same way: every map of a replay, the same passes.
+    p.fleet_bridge.lossless = p.visualiser.lossless;
     let p_fleet = p.fleet.unwrap_or(false);
     let limit_cpu_latency = !args.no_cpu_latency_limit && p.limit_cpu_latency.unwrap_or(true);
     Ok(RunPlan {

@@ -128,10 +128,11 @@ fn abs(p: PathBuf) -> anyhow::Result<PathBuf> {
 fn wire(plan: &RunPlan, files: &Files) -> anyhow::Result<PipelineConfig> {
     let mut p = plan.pipeline.clone();
     let vis = usize::from(plan.visualiser);
+    let bridge = usize::from(plan.fleet_bridge);
     p.ingest.instance = plan.instance.clone();
     p.ingest.record = if plan.event_log { Some(abs(files.events())?) } else { p.ingest.record };
     p.ingest.report = Some(abs(files.report(ServiceName::Ingest))?);
-    p.ingest.wait_for = ingest_service::service::WaitFor { ranges: 1 + vis, poses: 1 + vis, truth: vis };
+    p.ingest.wait_for = ingest_service::service::WaitFor { ranges: 1 + vis, poses: 1 + vis + bridge, truth: vis };
     p.binner.common.instance = plan.instance.clone();
     p.binner.common.report = Some(abs(files.report(ServiceName::Binner))?);
     p.binner.common.wait_for_subscribers = 1 + vis;
@@ -145,7 +146,7 @@ fn wire(plan: &RunPlan, files: &Files) -> anyhow::Result<PipelineConfig> {
     p.mapper.journal = Some(abs(files.mapper_journal())?);
     p.mapper.latency_out = Some(abs(files.latency())?);
     p.mapper.ranges_out = if plan.record_ranges { Some(abs(files.ranges())?) } else { p.mapper.ranges_out };
-    p.mapper.common.wait_for_subscribers = vis;
+    p.mapper.common.wait_for_subscribers = vis + bridge;
     p.visualiser.instance = plan.instance.clone();
     p.visualiser.out = Some(abs(files.rrd())?);
     p.visualiser.report = Some(abs(files.report(ServiceName::Visualiser))?);

@@ -55,6 +55,10 @@ pub struct BridgeConfig {
     /// radio's reach (a cone heard again after its zone's pass closed would
     /// count in the next), far below the kilometres between zones.
     pub zone_exit_m: f64,
+    /// Take the poses and the map as a stage that the pipeline waits on
+    /// (a run that is not real time: every map and pose, the same passes
+    /// every replay), not as an observer it never waits for (real time).
+    pub lossless: bool,
     /// Write the service report (JSON) here when stopping.
     pub report: Option<PathBuf>,
     /// End once no input has had a publisher for this many seconds; 0: wait for ever.
@@ -82,6 +86,7 @@ impl Default for BridgeConfig {
             path_spacing_m: 5.0,
             anchor_ids: true,
             zone_exit_m: 150.0,
+            lossless: false,
             report: None,
             upstream_timeout_s: runtime::DEFAULT_UPSTREAM_TIMEOUT.as_secs_f64(),
         }
@@ -295,7 +300,11 @@ pub fn run(config: &BridgeConfig) -> anyhow::Result<ServiceReport> {
         .map_err(|e| anyhow::anyhow!("subscribing to {}: {e}", ack_key(&config.vehicle)))?;
     let mut service = Service::new("fleet-bridge", Stage::Mapper, &config.instance, config.report.as_deref())?;
     service.set_upstream_timeout(runtime::config::upstream_timeout(config.upstream_timeout_s)?);
-    let inputs = (service.observer(POSES)?, service.observer(MAP)?);
+    let inputs = if config.lossless {
+        (service.subscriber(POSES)?, service.subscriber(MAP)?)
+    } else {
+        (service.observer(POSES)?, service.observer(MAP)?)
+    };
     tracing::info!(
         vehicle = config.vehicle,
         key = vehicle_key(&config.vehicle),

@@ -366,4 +366,27 @@ mod tests {
         assert_eq!(first.polygon_m.len(), 3, "(15, -4.5) lies on the hull's edge");
         Ok(())
     }
+
+    #[test]
+    fn a_zone_passed_both_ways_takes_the_way_of_the_lane_beside_it() -> anyhow::Result<()> {
+        // North of the road, beside the westbound lane (north 3.6 m): first
+        // passed eastbound (north 0), then westbound, then eastbound again.
+        let cones = [[0.0, 6.0], [15.0, 6.1], [30.0, 5.9]];
+        let frame = formats::LocalFrame::new(40.0, -3.0);
+        let mut back = zone_pass(1, 30, &cones, 2_000);
+        back.path = (0..60).map(|k| frame.to_geodetic([195.0 - 5.0 * f64::from(k), 3.6])).collect();
+        let direction = |map: &FleetMap| -> anyhow::Result<serde_json::Value> {
+            let feed = FeedBuilder::new(settings(), true)?.build(map, 5_000)?;
+            let zones: serde_json::Value = serde_json::from_slice(&feed.work_zones.bytes)?;
+            Ok(zones["features"][0]["properties"]["core_details"]["direction"].clone())
+        };
+        let mut map = FleetMap::new(FleetOptions::default());
+        map.apply(&zone_pass(0, 30, &cones, 1_000))?;
+        assert_eq!(direction(&map)?, "eastbound", "one way only: that way");
+        map.apply(&back)?;
+        assert_eq!(direction(&map)?, "westbound", "the lane beside the cones");
+        map.apply(&zone_pass(2, 30, &cones, 3_000))?;
+        assert_eq!(direction(&map)?, "westbound", "kept however the next pass drives");
+        Ok(())
+    }
 }

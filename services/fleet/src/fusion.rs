@@ -103,8 +103,13 @@ impl Info {
     }
 }
 
-/// Path points a track keeps of the pass that last reported it.
+/// Path points a track keeps of the pass that drove nearest it.
 pub const TRACK_PATH_POINTS: usize = 16;
+
+/// A pass's path replaces a track's when it comes this much nearer the
+/// cone, m: the lane beside it against the other (3.6 m), not two drives
+/// down the same lane.
+pub const NEARER_PATH_M: f64 = 1.0;
 
 /// The points of `path` within `limit_m` of `at`, at most
 /// [`TRACK_PATH_POINTS`] of them spread evenly, in the order driven.
@@ -147,12 +152,13 @@ pub struct Track {
     pub retired: Option<Retired>,
     /// When it was first reported, Unix nanoseconds.
     pub first_seen_unix_nanos: u64,
-    /// Where the first pass that reported it drove by it: its path within
-    /// the pass's range limit, local m, in the order driven, at most
+    /// Where the pass that drove nearest it drove by it (the first of
+    /// those within [`NEARER_PATH_M`] of each other): its path within the
+    /// pass's range limit, local m, in the order driven, at most
     /// [`TRACK_PATH_POINTS`]. Its zone's direction of travel and what the
-    /// zone does to the lanes are judged against it (as the vehicle's
-    /// mapper judges them: the way the vehicle first drove past), so that
-    /// a zone passed both ways keeps its road event's direction.
+    /// zone does to the lanes are judged against it: the lane beside the
+    /// cones, as the vehicle's mapper judges them, and the same whichever
+    /// way a later pass drives by.
     pub path_m: Vec<[f64; 2]>,
     /// The vehicle and pass [`Self::path_m`] is of.
     pub path_of: Option<(String, u64)>,
@@ -382,9 +388,11 @@ impl FleetMap {
                 t.first_seen_unix_nanos = report.end_unix_nanos.max(1);
             }
             t.last_seen_unix_nanos = t.last_seen_unix_nanos.max(report.end_unix_nanos);
-            let first = t.path_of.as_ref().is_none_or(|(v, p)| *v == report.vehicle && *p == report.pass);
+            let same = t.path_of.as_ref().is_none_or(|(v, p)| *v == report.vehicle && *p == report.pass);
             let by = path_by(&path, [x[0], x[1]], report.range_limit_m);
-            if first && !by.is_empty() {
+            let nearer =
+                distance_to_path_m([x[0], x[1]], &by) + NEARER_PATH_M < distance_to_path_m([x[0], x[1]], &t.path_m);
+            if (same || nearer) && !by.is_empty() {
                 t.path_m = by;
                 t.path_of = Some((report.vehicle.clone(), report.pass));
             }

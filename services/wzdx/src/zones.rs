@@ -5,8 +5,10 @@
 //! Published cones less than [`ZONE_GAP_M`] apart (through each other) are
 //! one zone. Its road direction is the principal axis of the tag positions
 //! that ranged its cones (the vehicle's path by the zone), pointed the way
-//! the vehicle first drove past; its cones are ordered along it. Its
-//! vehicle impact is judged from the cones against that path: a line of
+//! of the lane beside the cones: where the tag went both ways (out on one
+//! lane, back on the other), the way whose positions lie nearer the cones;
+//! where it went one way only, that way. Its cones are ordered along it.
+//! Its vehicle impact is judged from the cones against that lane: a line of
 //! cones whose distance from the path changes by [`TAPER_M`] or more from
 //! its first third to its last is a taper, closing a lane (merge away from
 //! the cones' side); a line at a steady distance leaves every lane open.
@@ -129,11 +131,47 @@ fn zone(members: &[&ZoneCone]) -> MappedZone {
     }
 }
 
-/// The tag positions' centre and unit major axis, pointed the way the
-/// vehicle first drove (the cone ranged longest: its first quarter of
-/// ranges); `None` for fewer than two distinct positions.
+/// Tag positions a way must hold to be a lane of its own.
+const MIN_WAY_TAGS: usize = 3;
+
+/// A point on the lane beside the cones and the unit axis along it, pointed
+/// the way that lane is driven; `None` for fewer than two distinct positions.
 fn path_axis(tags: &[[f64; 2]], members: &[&ZoneCone]) -> Option<([f64; 2], [f64; 2])> {
-    let (centre, mut along) = formats::stats::principal_axis(tags)?;
+    let (centre, along) = formats::stats::principal_axis(tags)?;
+    let left = [-along[1], along[0]];
+    let lateral = |p: [f64; 2]| (p[0] - centre[0]) * left[0] + (p[1] - centre[1]) * left[1];
+    // Each cone's tags in the order ranged: which way the tag was going at each.
+    let mut ways: [Vec<[f64; 2]>; 2] = [Vec::new(), Vec::new()];
+    for c in members {
+        for w in c.tags_m.windows(2) {
+            let step = (w[1][0] - w[0][0]) * along[0] + (w[1][1] - w[0][1]) * along[1];
+            if step != 0.0 {
+                ways[usize::from(step < 0.0)].push(w[1]);
+            }
+        }
+    }
+    let cones = members.iter().map(|c| lateral(c.position_m)).sum::<f64>() / members.len() as f64;
+    let nearest = ways
+        .iter()
+        .enumerate()
+        .filter(|(_, w)| w.len() >= MIN_WAY_TAGS)
+        .map(|(k, w)| {
+            let n = w.len() as f64;
+            let mean = [w.iter().map(|p| p[0]).sum::<f64>() / n, w.iter().map(|p| p[1]).sum::<f64>() / n];
+            (k, (lateral(mean) - cones).abs(), mean)
+        })
+        .min_by(|a, b| a.1.total_cmp(&b.1));
+    match nearest {
+        Some((0, _, lane)) => Some((lane, along)),
+        Some((_, _, lane)) => Some((lane, [-along[0], -along[1]])),
+        None => first_way(centre, along, members),
+    }
+}
+
+/// `centre` and `along` pointed the way the vehicle first drove (the cone
+/// ranged longest: its first quarter of ranges), for tags too few to tell
+/// their ways apart.
+fn first_way(centre: [f64; 2], mut along: [f64; 2], members: &[&ZoneCone]) -> Option<([f64; 2], [f64; 2])> {
     let longest = members.iter().max_by_key(|c| c.tags_m.len())?;
     let first = longest.tags_m.first()?;
     let later = longest.tags_m.get(longest.tags_m.len() / 4)?;
@@ -197,5 +235,33 @@ mod tests {
         blind.iter_mut().for_each(|c| c.tags_m.clear());
         let z = &zones(&blind)[0];
         assert_eq!((z.heading_deg, z.impact), (None, VehicleImpact::Unknown));
+    }
+
+    #[test]
+    fn a_zone_passed_both_ways_is_the_way_of_the_lane_beside_it() {
+        // Out east on the lane at north 0, back west on the lane at north 3.6.
+        let both_ways: Vec<[f64; 2]> =
+            (0..100).map(|k| [k as f64 - 50.0, 0.0]).chain((0..100).map(|k| [50.0 - k as f64, 3.6])).collect();
+        let zone_at = |north: [f64; 3]| -> Vec<ZoneCone> {
+            north
+                .iter()
+                .enumerate()
+                .map(|(i, n)| ZoneCone {
+                    anchor_id: 1 + i as u32,
+                    position_m: [-20.0 + 20.0 * i as f64, *n],
+                    lat_lon_deg: [0.0, 0.0],
+                    tags_m: both_ways.clone(),
+                })
+                .collect()
+        };
+        // North of the westbound lane, closing in on it: the westbound lanes' zone, a taper on their right.
+        let north = &zones(&zone_at([5.0, 6.5, 7.6]))[0];
+        assert!((north.heading_deg.unwrap() - 270.0).abs() < 0.5, "{north:?}");
+        assert_eq!(north.anchor_ids, [3, 2, 1], "westward: {north:?}");
+        assert_eq!(north.impact, VehicleImpact::SomeLanesClosedMergeLeft);
+        // South of the eastbound lane, a steady line: the eastbound lanes', all open.
+        let south = &zones(&zone_at([-3.0, -3.1, -2.9]))[0];
+        assert!((south.heading_deg.unwrap() - 90.0).abs() < 0.5, "{south:?}");
+        assert_eq!(south.impact, VehicleImpact::AllLanesOpen);
     }
 }
