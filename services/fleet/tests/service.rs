@@ -199,13 +199,16 @@ async fn reports_over_zenoh_become_a_valid_feed_that_survives_a_restart() {
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn the_page_draws_every_cone_in_a_real_headless_browser() {
+async fn the_page_lists_the_zones_and_draws_the_latest_fitted_in_a_real_headless_browser() {
     let store = std::env::temp_dir().join(format!("conemap-fleet-page-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&store);
     let fleet = serve(&store).await;
     let base = fleet.base.clone();
     let cones = [(21, [0.0, 5.0]), (22, [12.0, 4.0]), (23, [14.0, 10.0]), (24, [2.0, 11.0])];
     fleet.send_until(&report("van-2", 0, &cones), 4).await;
+    // A second zone a kilometre east, seen later: the page draws it, fitted.
+    let far: Vec<(u32, [f64; 2])> = cones.iter().map(|(id, [e, n])| (id + 10, [e + 1000.0, *n])).collect();
+    fleet.send_until(&report("van-2", 1, &far), 8).await;
     let browser = fleet::browser::chromium().unwrap();
     let profile = store.join("browser-profile");
     let url = format!("{base}/");
@@ -215,10 +218,34 @@ async fn the_page_draws_every_cone_in_a_real_headless_browser() {
     assert_eq!(dom.matches("class=\"cone\"").count(), 4, "{dom}");
     assert_eq!(dom.matches("class=\"ellipse\"").count(), 4, "{dom}");
     assert_eq!(dom.matches("class=\"zone\"").count(), 1, "{dom}");
-    for id in [21, 22, 23, 24] {
+    for id in [31, 32, 33, 34] {
         assert!(dom.contains(&format!("data-anchor=\"{id}\"")), "cone {id} drawn");
     }
+    assert!(!dom.contains("data-anchor=\"21\""), "the other zone is in the list, not drawn");
+    assert_eq!(dom.matches("<tr").count(), 1 + 2 + 1 + 4, "the zone list's two rows and the cone table's four: {dom}");
     assert!(dom.contains("data-cones=\"4\""));
+    // The view fits the cones: all inside the drawing's margins, spread over
+    // most of it (not in a corner about the frame's origin), with a scale
+    // bar of a round length and a north arrow.
+    let attr = |tag: &str, name: &str| -> f64 {
+        let at = tag.find(&format!(" {name}=\"")).unwrap_or_else(|| panic!("{name} in {tag}")) + name.len() + 3;
+        tag[at..].split('"').next().unwrap().parse().unwrap()
+    };
+    let circles: Vec<&str> = dom.split("<circle").skip(1).filter(|t| t.contains("class=\"cone\"")).collect();
+    let xs: Vec<f64> = circles.iter().map(|t| attr(t, "cx")).collect();
+    let ys: Vec<f64> = circles.iter().map(|t| attr(t, "cy")).collect();
+    assert!(
+        xs.iter().chain(&ys).all(|v| (40.0..=860.0).contains(v)) && ys.iter().all(|y| *y <= 560.0),
+        "{xs:?} {ys:?}"
+    );
+    let spread = |v: &[f64]| {
+        v.iter().copied().fold(f64::NEG_INFINITY, f64::max) - v.iter().copied().fold(f64::INFINITY, f64::min)
+    };
+    assert!(spread(&xs) > 400.0 || spread(&ys) > 400.0, "the cones fill the view: {xs:?} {ys:?}");
+    let scale = dom.split("data-scale-m=\"").nth(1).and_then(|t| t.split('"').next()).unwrap().parse::<f64>().unwrap();
+    let mantissa = scale / 10f64.powf(scale.log10().floor());
+    assert!([1.0, 2.0, 5.0].iter().any(|m| (mantissa - m).abs() < 1e-9), "a round scale: {scale} m");
+    assert!(dom.contains("class=\"north\""));
     fleet.stop().await;
     std::fs::remove_dir_all(&store).unwrap();
 }
