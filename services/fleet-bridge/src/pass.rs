@@ -14,7 +14,7 @@
 //! whole (no cone heard) is still a place the next pass drove by, and the
 //! fleet counts its cones missed.
 
-use std::collections::{BTreeMap, BTreeSet, VecDeque};
+use std::collections::{BTreeSet, HashMap, VecDeque};
 
 use fleet::report::{ConeReport, PassReport};
 use formats::LocalFrame;
@@ -61,7 +61,9 @@ pub struct PassBuilder {
     here_m: Option<[f64; 2]>,
     cones: Vec<ConeReport>,
     /// Each cone's estimate in the last map taken, by radio id.
-    last_estimates: BTreeMap<u32, ConeEstimate>,
+    last_estimates: HashMap<u32, ConeEstimate>,
+    /// The map being taken, by radio id (kept to reuse its storage).
+    estimates: HashMap<u32, ConeEstimate>,
     /// Whether a map was taken: the first one is what was there before, not what was heard.
     took_map: bool,
     /// Radio ids of the cones this pass heard.
@@ -90,7 +92,8 @@ impl PassBuilder {
             pending: VecDeque::new(),
             here_m: None,
             cones: Vec::new(),
-            last_estimates: BTreeMap::new(),
+            last_estimates: HashMap::new(),
+            estimates: HashMap::new(),
             took_map: false,
             heard: BTreeSet::new(),
             heard_at_m: Vec::new(),
@@ -206,14 +209,14 @@ impl PassBuilder {
     pub fn take_map(&mut self, map: &MapState, now_unix_nanos: u64) {
         self.catch_up(map.header.t_sensor_nanos);
         self.stamp(now_unix_nanos);
-        let mut estimates = BTreeMap::new();
+        self.estimates.clear();
         for c in map.cones() {
             if self.took_map && self.last_estimates.get(&c.anchor_id) != Some(c) {
                 self.heard.insert(c.anchor_id);
             }
-            estimates.insert(c.anchor_id, *c);
+            self.estimates.insert(c.anchor_id, *c);
         }
-        self.last_estimates = estimates;
+        std::mem::swap(&mut self.last_estimates, &mut self.estimates);
         self.took_map = true;
         let heard: Vec<&ConeEstimate> = map.cones().iter().filter(|c| self.heard.contains(&c.anchor_id)).collect();
         if let Some(frame) = self.frame {

@@ -318,7 +318,8 @@ impl FleetMap {
 
     /// The work zones of the current cones ([`Self::cones`]), by key.
     pub fn zones(&self, cones: &[FusedCone]) -> Vec<FleetZone> {
-        let track = |id: u64| self.tracks.iter().find(|t| t.id == id);
+        let by_id: BTreeMap<u64, &Track> = self.tracks.iter().map(|t| (t.id, t)).collect();
+        let track = |id: u64| by_id.get(&id).copied();
         let zone_cones: Vec<wzdx::zones::ZoneCone> = cones
             .iter()
             .map(|c| wzdx::zones::ZoneCone {
