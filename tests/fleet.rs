@@ -86,7 +86,8 @@ fn two_vehicles_one_started_without_a_link_make_one_valid_fleet_feed() {
 
     let browser = fleet::browser::chromium().unwrap();
     let dom = fleet::browser::dump_dom(&browser, &format!("{base}/"), &dir.join("browser-profile")).unwrap();
-    assert_eq!(dom.matches("class=\"cone\"").count(), 8, "{dom}");
+    // Each fused from three closed passes: drawn as confirmed.
+    assert_eq!(dom.matches("class=\"cone confirmed\"").count(), 8, "{dom}");
     assert_eq!(dom.matches("class=\"ellipse\"").count(), 8, "{dom}");
     for c in &cones {
         assert!(dom.contains(&format!("data-anchor=\"{}\"", c["anchor_id"])), "cone {} drawn", c["anchor_id"]);

@@ -45,12 +45,7 @@ fn a_drive_mapped_as_fast_as_it_goes_is_recorded_whole() {
         assert_eq!((summary["status"].as_str(), summary["recording"].as_str()), (Some("complete"), Some("lossless")));
         let stdout = String::from_utf8_lossy(&done.stdout);
         assert!(stdout.contains("recording: lossless"), "{stdout}");
-        let verify = std::process::Command::new(rerun_cli())
-            .args(["rrd", "verify", "--check-footers", "false"])
-            .arg(out.join("run.rrd"))
-            .output()
-            .unwrap();
-        assert!(verify.status.success(), "rerun rrd verify: {}", String::from_utf8_lossy(&verify.stderr));
+        assert_rrd_valid(&out.join("run.rrd"));
         out
     };
     let first = run("sim", &["--sim", "field", "--duration-s", "600"]);
@@ -117,12 +112,7 @@ fn a_simulated_drive_maps_the_cones_and_loses_nothing() {
 
     // The recording is a valid .rrd holding the map entities (written without Rerun's chunk manifest, by default).
     let rrd = dir.join("run.rrd");
-    let verify = std::process::Command::new(rerun_cli())
-        .args(["rrd", "verify", "--check-footers", "false"])
-        .arg(&rrd)
-        .output()
-        .unwrap();
-    assert!(verify.status.success(), "rerun rrd verify: {}", String::from_utf8_lossy(&verify.stderr));
+    assert_rrd_valid(&rrd);
     let stats = std::process::Command::new(rerun_cli()).args(["rrd", "stats"]).arg(&rrd).output().unwrap();
     assert!(stats.status.success());
 }
@@ -269,4 +259,79 @@ fn a_bad_config_is_refused_with_its_key_named() {
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("bin_width") && err.contains("pipeline.toml"), "{err}");
+}
+
+/// `--serve-web` starts Rerun's web viewer (the project's rerun CLI) and
+/// streams the recording to it while `--save` puts the file where it is
+/// told: the page is served, the run complete, the file valid, and the
+/// viewer's process, detached, is still up after the run (stopped here).
+#[test]
+fn a_run_streams_to_the_web_viewer_it_serves_and_saves_its_recording_where_told() {
+    let dir = out_dir("serve-web");
+    let saved = dir.join("elsewhere").join("drive.rrd");
+    std::fs::create_dir_all(saved.parent().unwrap()).unwrap();
+    let web = free_port();
+    let mut cmd = conemap();
+    cmd.env("CONEMAP_RERUN", rerun_binary())
+        .args(["run", "--sim", "field", "--duration-s", "20", "--speed", "0", "--instance", &instance("serve-web")])
+        .args(["--serve-web", &web.to_string(), "--save"])
+        .arg(&saved)
+        .arg("--out")
+        .arg(&dir);
+    let out = run_with_watchdog(cmd, Duration::from_secs(300));
+    let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
+    let pid: Option<u64> =
+        stdout.split("(pid ").nth(1).and_then(|t| t.split([')', ',']).next()).and_then(|p| p.parse().ok());
+    let page = std::panic::catch_unwind(|| http_get(&format!("http://127.0.0.1:{web}/")));
+    if let Some(pid) = pid {
+        signal(pid, "TERM");
+    }
+    assert_ok(&out, &dir);
+    assert!(pid.is_some(), "the viewer's process is named: {stdout}");
+    assert!(stdout.contains(&format!("viewer: open http://127.0.0.1:{web}/?url=rerun%2Bhttp")), "{stdout}");
+    assert!(page.unwrap().contains("Rerun"), "the web viewer's page is served");
+    assert!(!dir.join("run.rrd").exists(), "the recording went where --save said");
+    assert_rrd_valid(&saved);
+    let report = json(&dir.join("reports").join("visualiser.json"));
+    assert_eq!(report["counters"]["flush_failed"].as_u64().unwrap_or(0), 0, "the viewer took the stream: {report}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// Thirty minutes driven in real time, then replayed from its own event log
+/// as fast as the pipeline goes: the replay's recording is complete and
+/// valid, and its map is the real-time run's, byte for byte. Half an hour
+/// of wall time: `cargo test --release --test pipeline -- --ignored
+/// thirty_minutes` (docs/performance.md has its last result).
+#[test]
+#[ignore = "half an hour of real time"]
+fn thirty_minutes_in_real_time_replayed_as_fast_as_it_goes_give_the_same_map() {
+    let dir = out_dir("thirty-minutes");
+    let live = dir.join("real-time");
+    let mut cmd = conemap();
+    cmd.args(["run", "--sim", "field", "--duration-s", "1800", "--speed", "1", "--instance", &instance("thirty-rt")])
+        .arg("--out")
+        .arg(&live);
+    assert_ok(&run_with_watchdog(cmd, Duration::from_secs(2400)), &live);
+    assert_eq!(json(&live.join("summary.json"))["recording"], "observer");
+    let replayed = dir.join("replay");
+    let log = live.join("events.log");
+    let mut cmd = conemap();
+    cmd.args(["run", "--speed", "0", "--instance", &instance("thirty-replay"), "--replay"])
+        .arg(&log)
+        .arg("--out")
+        .arg(&replayed);
+    assert_ok(&run_with_watchdog(cmd, Duration::from_secs(900)), &replayed);
+    let summary = json(&replayed.join("summary.json"));
+    assert_eq!((summary["status"].as_str(), summary["recording"].as_str()), (Some("complete"), Some("lossless")));
+    assert_rrd_valid(&replayed.join("run.rrd"));
+    let map = |d: &std::path::Path| std::fs::read(d.join("map.json")).unwrap();
+    assert!(map(&live) == map(&replayed), "the replay's map differs from the real-time run's");
+    println!(
+        "real time {:.0} s, replay {:.1} s, {} bins, map.json {} bytes, identical",
+        json(&live.join("summary.json"))["wall_s"].as_f64().unwrap_or(0.0),
+        summary["wall_s"].as_f64().unwrap_or(0.0),
+        summary["bins"],
+        map(&live).len()
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
 }

@@ -55,7 +55,7 @@ fn walk(value: &Value, path: &[String]) -> Result<Vec<Value>, String> {
                     let (key, want) = step.split_once('=').unwrap_or_default();
                     let array = v.as_array().ok_or(format!("`{step}` on a non-array"))?;
                     let kept: Vec<Value> =
-                        array.iter().filter(|e| e.get(key).and_then(Value::as_str) == Some(want)).cloned().collect();
+                        array.iter().filter(|e| e.get(key).is_some_and(|v| matches(v, want))).cloned().collect();
                     if kept.is_empty() {
                         return Err(format!("no element with {key} = `{want}`"));
                     }
@@ -84,6 +84,11 @@ fn walk(value: &Value, path: &[String]) -> Result<Vec<Value>, String> {
         };
     }
     Ok(current)
+}
+
+/// Whether `v` is `want`: the same string, or the same number (`10` is `10.0`).
+fn matches(v: &Value, want: &str) -> bool {
+    v.as_str() == Some(want) || v.as_f64().is_some_and(|n| want.parse::<f64>().is_ok_and(|w| w == n))
 }
 
 fn short(v: &Value) -> String {
@@ -134,7 +139,17 @@ fn last_number(text: &str) -> Option<(f64, usize)> {
 
 #[test]
 fn every_readme_figure_with_a_marker_is_the_reports() {
-    let readme = std::fs::read_to_string(root().join("README.md")).expect("README.md");
+    check_figures("README.md", 10);
+}
+
+#[test]
+fn every_performance_figure_with_a_marker_is_the_reports() {
+    check_figures("docs/performance.md", 5);
+}
+
+/// Every marked figure of `doc` against its report; at least `least` of them.
+fn check_figures(doc: &str, least: usize) {
+    let readme = std::fs::read_to_string(root().join(doc)).unwrap_or_else(|e| panic!("{doc}: {e}"));
     let mut checked = 0;
     let mut wrong = Vec::new();
     let mut rest = readme.as_str();
@@ -159,10 +174,10 @@ fn every_readme_figure_with_a_marker_is_the_reports() {
         checked += 1;
         rest = &after[close + 3..];
     }
-    assert!(checked >= 10, "only {checked} README figures carry a marker");
+    assert!(checked >= least, "only {checked} figures of {doc} carry a marker");
     assert!(
         wrong.is_empty(),
-        "{} of {checked} README figures disagree with their reports:\n{}",
+        "{} of {checked} figures of {doc} disagree with their reports:\n{}",
         wrong.len(),
         wrong.join("\n")
     );

@@ -6,6 +6,7 @@
 //! [{"anchor_id": 17, "lat_deg": 22.68, "lon_deg": 114.21, "height_m": 1.04}, ...]
 //! ```
 
+use std::collections::BTreeMap;
 use std::path::Path;
 
 use serde::{Deserialize, Serialize};
@@ -31,6 +32,66 @@ pub struct SurveyedCone {
 
 fn default_height() -> f64 {
     DEFAULT_HEIGHT_M
+}
+
+/// Antenna heights above the ground, metres: the tag's (on the vehicle)
+/// and every cone's (a default, and per radio id where they differ). The
+/// mapper (`[mapper] heights`) solves each cone's planar position from the 3D slant range over
+/// their difference. With the tag and the cones at one height the model is
+/// the paper's planar one.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Heights {
+    /// The UWB tag's antenna.
+    pub tag_m: f64,
+    /// A cone's antenna, unless `cones_m` names its radio id.
+    pub cone_m: f64,
+    /// Per radio id (a TOML table with string keys: `"17" = 0.4`).
+    pub cones_m: BTreeMap<u32, f64>,
+}
+
+impl Default for Heights {
+    fn default() -> Self {
+        Self { tag_m: DEFAULT_ANTENNA_HEIGHT_M, cone_m: DEFAULT_ANTENNA_HEIGHT_M, cones_m: BTreeMap::new() }
+    }
+}
+
+/// The highest antenna taken, metres above the road: a tag on a truck's
+/// roof or a radio on a sign gantry is below it.
+pub const MAX_ANTENNA_HEIGHT_M: f64 = 10.0;
+
+/// The default height of both antennas, metres: equal heights, so that an
+/// unconfigured pipeline solves the planar model.
+pub const DEFAULT_ANTENNA_HEIGHT_M: f64 = DEFAULT_HEIGHT_M;
+
+impl Heights {
+    /// The slant range from the tag at `tag_m` to the cone `anchor_id` at
+    /// `cone_m` (planar positions, metres): what a radio measures.
+    pub fn slant_m(&self, anchor_id: u32, tag_m: [f64; 2], cone_m: [f64; 2]) -> f64 {
+        let dz = self.difference_m(anchor_id);
+        ((tag_m[0] - cone_m[0]).powi(2) + (tag_m[1] - cone_m[1]).powi(2) + dz * dz).sqrt()
+    }
+
+    /// The tag's height above the cone `anchor_id`'s antenna.
+    pub fn difference_m(&self, anchor_id: u32) -> f64 {
+        self.tag_m - self.cones_m.get(&anchor_id).copied().unwrap_or(self.cone_m)
+    }
+
+    /// Every height finite and within [`MAX_ANTENNA_HEIGHT_M`] above the
+    /// road (an antenna is not under it), or the first that is not.
+    pub fn check(&self) -> Result<(), String> {
+        let named = [("tag_m".to_string(), self.tag_m), ("cone_m".to_string(), self.cone_m)]
+            .into_iter()
+            .chain(self.cones_m.iter().map(|(id, v)| (format!("cones_m.{id}"), *v)));
+        for (key, v) in named {
+            if !(v.is_finite() && (0.0..=MAX_ANTENNA_HEIGHT_M).contains(&v)) {
+                return Err(format!(
+                    "heights.{key} = {v} must be a height above the road in metres within 0..={MAX_ANTENNA_HEIGHT_M}"
+                ));
+            }
+        }
+        Ok(())
+    }
 }
 
 /// A survey file that cannot be used, and why.
@@ -105,6 +166,17 @@ pub fn to_json(cones: &[SurveyedCone]) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_slant_range_spans_the_antennas_height_difference() {
+        let heights = Heights { tag_m: 2.0, cone_m: 0.5, cones_m: BTreeMap::from([(7, 2.0)]) };
+        // 3-4-5 in the plane, 1.5 m of height: sqrt(25 + 2.25).
+        assert!((heights.slant_m(1, [0.0, 0.0], [3.0, 4.0]) - 27.25f64.sqrt()).abs() < 1e-12);
+        // A cone at the tag's height: the planar distance.
+        assert!((heights.slant_m(7, [1.0, 1.0], [4.0, 5.0]) - 5.0).abs() < 1e-12);
+        assert!(heights.check().is_ok());
+        assert!(Heights { tag_m: -1.0, ..heights }.check().unwrap_err().contains("heights.tag_m"));
+    }
 
     #[test]
     fn round_trip_and_named_errors() {

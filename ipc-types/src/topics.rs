@@ -83,7 +83,11 @@ pub const RANGES: Topic = Topic { history: 2048, ..topic("ingest/ranges", 4096) 
 /// Raw poses from ingest ([`crate::PoseEvent`]), the last 512 kept likewise.
 pub const POSES: Topic = Topic { history: 512, ..topic("ingest/poses", 1024) };
 /// True anchor positions from a simulator or a survey ([`crate::AnchorTruth`]).
-pub const TRUTH: Topic = topic("ingest/truth", 64);
+/// A source announces them all at once at its start (a four-hour route's
+/// 180 cones): the buffer holds 256, as many as the visualiser keeps truth
+/// for, so that an observer (a recording in real time) that has not read
+/// yet misses none of them.
+pub const TRUTH: Topic = topic("ingest/truth", 256);
 /// Aligned bins from the binner ([`crate::AlignedBin`]), the last 256 kept
 /// for a denoiser started again.
 pub const BINS: Topic = Topic { history: 256, ..topic("binner/bins", 512) };

@@ -126,6 +126,21 @@ pub fn rerun_cli() -> PathBuf {
     p
 }
 
+/// `rerun rrd verify` accepts the recording `rrd` (written without Rerun's
+/// chunk manifest, as the visualiser does by default).
+pub fn assert_rrd_valid(rrd: &Path) {
+    let verify =
+        Command::new(rerun_cli()).args(["rrd", "verify", "--check-footers", "false"]).arg(rrd).output().unwrap();
+    assert!(verify.status.success(), "rerun rrd verify {}: {}", rrd.display(), String::from_utf8_lossy(&verify.stderr));
+}
+
+/// The viewer binary itself (not `.venv/bin/rerun`, a Python wrapper that
+/// runs it as a child): what a test that starts a viewer must stop.
+pub fn rerun_binary() -> PathBuf {
+    visualiser::viewer::venv_binary(Path::new(env!("CARGO_MANIFEST_DIR")))
+        .unwrap_or_else(|| panic!("no rerun binary in .venv: run scripts/setup.sh"))
+}
+
 /// Start `conemap run ARGS --instance NAME --out DIR` in the background and
 /// wait until bins flow (the mapper's feed exists).
 pub fn start_run(args: &[&str], name: &str, dir: &Path) -> std::process::Child {

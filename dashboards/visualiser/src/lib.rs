@@ -8,6 +8,8 @@
 //! * [`service`]: the service loop over the topics.
 //! * [`progress`]: what the recording holds, kept beside it, so that a
 //!   visualiser restarted after a kill names what its recording misses.
+//! * [`viewer`]: a Rerun viewer started for a run to stream to (native, or
+//!   the web viewer served over HTTP).
 //!
 //! It is the only crate that depends on `rerun`, so the rest of the
 //! workspace builds without it.
@@ -15,6 +17,7 @@
 pub mod progress;
 pub mod record;
 pub mod service;
+pub mod viewer;
 
 pub use record::{APPLICATION_ID, DEFAULT_VIEWER_URL, Ellipse, RecordError, Recorder, RecorderCounters, SENSOR_TIME};
 pub use service::{VisualiserConfig, run};

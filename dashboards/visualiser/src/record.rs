@@ -21,6 +21,8 @@
 //! | `ranges/raw/<anchor_id>` | `Scalars` | [`AlignedBin::range_m`] where masked in |
 //! | `ranges/denoised/<anchor_id>` | `Scalars` | [`DenoisedBin::denoised_m`] where masked in |
 //! | `ranges/{events,raw,denoised}/untracked` | `Scalars` | the same, of anchors beyond [`MAX_TRACKED_ANCHORS`] |
+//! | `uncertainty/<anchor_id>` | `Scalars` | the model's 1-sigma, [`DenoisedBin::log_variance`] |
+//! | `residuals/<anchor_id>` | `Scalars` | denoised range minus the slant range from the tag to the cone's current fix (the antennas' [`Heights`]) |
 //! | `vehicle/heading_deg` | `Scalars` | [`PoseEvent::heading_rad`] |
 //! | `map/localised_cones` | `Scalars` | [`MapState::cones`] |
 //!
@@ -41,6 +43,7 @@ use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 use formats::LocalFrame;
+use formats::survey::Heights;
 use ipc_types::{
     AlignedBin, AnchorTruth, DenoisedBin, FrameOrigin, MAX_SLOTS, MapState, PoseEvent, RangeEvent, cone_status,
 };
@@ -62,6 +65,10 @@ pub const RANGES: &str = "ranges";
 /// The parent of every anchor's model uncertainty series.
 pub const UNCERTAINTY: &str = "uncertainty";
 
+/// The parent of every anchor's residual series: what the solver is left
+/// with (the denoised range minus the range to the cone's estimate).
+pub const RESIDUALS: &str = "residuals";
+
 /// The layout the viewer opens a recording with (sent with it, again in
 /// every segment): the map (cones coloured by status with their
 /// covariance ellipses, the tag and its path, the work-zone polygon) beside
@@ -75,6 +82,9 @@ pub fn blueprint() -> rerun::blueprint::Blueprint {
             Vertical::new([
                 TimeSeriesView::new("Ranges per anchor (m)").with_origin(RANGES).into(),
                 TimeSeriesView::new("Model uncertainty per anchor (1-sigma, m)").with_origin(UNCERTAINTY).into(),
+                TimeSeriesView::new("Residual per anchor (denoised minus range to the estimate, m)")
+                    .with_origin(RESIDUALS)
+                    .into(),
                 TimeSeriesView::new("Cones localised").with_origin("map").into(),
                 TextLogView::new("Diagnostics").with_origin("diagnostics").into(),
             ])
@@ -200,11 +210,13 @@ pub struct RecorderCounters {
     pub rrd_segments_deleted: u64,
     /// Anchors named in the recording as refused a slot (each once).
     pub refused_anchors: u64,
+    /// Residuals logged (a denoised range of a cone with a fix).
+    pub residuals: u64,
 }
 
 impl RecorderCounters {
     /// Name and value of each counter, for a service report.
-    pub fn entries(&self) -> [(&'static str, u64); 14] {
+    pub fn entries(&self) -> [(&'static str, u64); 15] {
         [
             ("refused_anchors_logged", self.refused_anchors),
             ("ranges_logged", self.ranges),
@@ -220,6 +232,7 @@ impl RecorderCounters {
             ("ranges_untracked", self.ranges_untracked),
             ("rrd_rotations", self.rrd_rotations),
             ("rrd_segments_deleted", self.rrd_segments_deleted),
+            ("residuals_logged", self.residuals),
         ]
     }
 }
@@ -327,6 +340,7 @@ struct AnchorEntities {
     raw: EntityPath,
     denoised: EntityPath,
     sigma: EntityPath,
+    residual: EntityPath,
 }
 
 impl AnchorEntities {
@@ -336,6 +350,7 @@ impl AnchorEntities {
             raw: EntityPath::from(format!("{RANGES}/raw/{name}")),
             denoised: EntityPath::from(format!("{RANGES}/denoised/{name}")),
             sigma: EntityPath::from(format!("{UNCERTAINTY}/{name}")),
+            residual: EntityPath::from(format!("{RESIDUALS}/{name}")),
         }
     }
 }
@@ -365,6 +380,12 @@ pub struct Recorder {
     file: Option<FileOut>,
     /// [`map_digest`] of the last map logged (`None`: log the next).
     last_map: Option<u64>,
+    /// The antennas' heights, for the residuals' slant ranges.
+    heights: Heights,
+    /// Every cone of the last map with a fix (published or held back until
+    /// its side of the road is known), by anchor (at most
+    /// [`ipc_types::MAX_MAP_CONES`]): what the residuals are taken against.
+    estimates_m: BTreeMap<u32, [f64; 2]>,
 }
 
 /// The recording's file and its rotation: past `segment_bytes` it is
@@ -436,6 +457,8 @@ impl Recorder {
             polygon: Vec::with_capacity(ipc_types::MAX_POLYGON_VERTICES + 1),
             refused: std::collections::BTreeSet::new(),
             last_map: None,
+            heights: Heights::default(),
+            estimates_m: BTreeMap::new(),
             counters: RecorderCounters::default(),
             file: None,
         }
@@ -472,6 +495,12 @@ impl Recorder {
         let mut recorder = Self::new(stream);
         recorder.file = out.map(|path| FileOut { path: path.to_path_buf(), rotation: Rotation::LARGE, viewer, footer });
         Ok(recorder)
+    }
+
+    /// The antennas' heights the mapper solves with (`[mapper] heights`),
+    /// for the residuals; the default: tag and cones at one height.
+    pub fn set_heights(&mut self, heights: Heights) {
+        self.heights = heights;
     }
 
     /// How the recording's file rotates.
@@ -587,6 +616,9 @@ impl Recorder {
         self.stream
             .log_static(entities.sigma.clone(), &SeriesLines::new().with_names([format!("sigma {name}")]))
             .map_err(logged("uncertainty"))?;
+        self.stream
+            .log_static(entities.residual.clone(), &SeriesLines::new().with_names([format!("residual {name}")]))
+            .map_err(logged(RESIDUALS))?;
         Ok(entities)
     }
 
@@ -757,6 +789,18 @@ impl Recorder {
             if denoised.has_variance == 1 && sigma_m.is_finite() {
                 self.stream.log(entities.sigma, &Scalars::single(sigma_m)).map_err(logged("uncertainty"))?;
             }
+            // Against the cone's current fix, once there is one.
+            let id = bin.anchor_id[slot];
+            if let Some(&cone_m) = self.estimates_m.get(&id)
+                && bin.has_pose != 0
+                && finite(bin.tag_m)
+            {
+                let residual_m = f64::from(denoised.denoised_m[slot]) - self.heights.slant_m(id, bin.tag_m, cone_m);
+                if residual_m.is_finite() {
+                    self.counters.residuals += 1;
+                    self.stream.log(entities.residual, &Scalars::single(residual_m)).map_err(logged(RESIDUALS))?;
+                }
+            }
         }
         Ok(())
     }
@@ -782,6 +826,13 @@ impl Recorder {
         self.ellipses.clear();
         self.ellipse_colors.clear();
         let mut localised = 0u32;
+        self.estimates_m.clear();
+        self.estimates_m.extend(
+            map.cones()
+                .iter()
+                .filter(|c| c.status != cone_status::PENDING && finite(c.position_m))
+                .map(|c| (c.anchor_id, c.position_m)),
+        );
         for cone in map.cones() {
             let color = match cone.status {
                 cone_status::LOCALISED => color(LOCALISED_RGB),

@@ -61,6 +61,9 @@ pub struct VisualiserConfig {
     /// slower than it was driven); in real time the recording must never
     /// hold the pipeline up, and is an observer (false, the default).
     pub lossless: bool,
+    /// The antennas' heights the mapper solves with (the launcher copies
+    /// `[mapper] heights`), for the residual series.
+    pub heights: formats::survey::Heights,
 }
 
 impl Default for VisualiserConfig {
@@ -75,6 +78,7 @@ impl Default for VisualiserConfig {
             upstream_timeout_s: runtime::DEFAULT_UPSTREAM_TIMEOUT.as_secs_f64(),
             rrd_footer: false,
             lossless: false,
+            heights: formats::survey::Heights::default(),
         }
     }
 }
@@ -290,6 +294,8 @@ pub fn run(config: &VisualiserConfig) -> anyhow::Result<ServiceReport> {
     let mut recorder = Recorder::open(config.out.as_deref(), config.connect.as_deref(), config.rrd_footer)
         .context("opening the recording")?;
     recorder.set_rotation(config.rotation);
+    config.heights.check().map_err(|e| anyhow::anyhow!("[visualiser] {e}"))?;
+    recorder.set_heights(config.heights.clone());
     if config.out.is_some() && !config.rrd_footer {
         tracing::info!(
             "recording without Rerun's chunk manifest, so that memory stays flat (rrd_footer = false); \

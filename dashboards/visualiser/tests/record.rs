@@ -51,6 +51,8 @@ fn a_drive_is_recorded_as_a_valid_rrd_with_every_entity() {
     // The first pose comes before the first bin, which brings the frame.
     assert_eq!(counters.poses_without_frame, 1);
     assert_eq!(counters.frame_changes, 1);
+    // Residuals from the second bin on: the first map comes after the first denoised bin.
+    assert!(counters.residuals > 0 && counters.residuals < counters.denoised * ANCHORS.len() as u64, "{counters:?}");
 
     rrd(&["verify"], &file);
     // `-vv`: every chunk's metadata (entity, timelines, components), not the data.
@@ -67,6 +69,7 @@ fn a_drive_is_recorded_as_a_valid_rrd_with_every_entity() {
         "ranges/raw/101",
         "ranges/denoised/104",
         "uncertainty/101",
+        "residuals/101",
         "vehicle/heading_deg",
         "map/localised_cones",
         visualiser::record::REFUSED_ANCHORS,
@@ -89,7 +92,13 @@ fn a_drive_is_recorded_as_a_valid_rrd_with_every_entity() {
     // The layout it opens with: a blueprint store of the same application, made active.
     assert!(data.contains("BlueprintActivationCommand(StoreId(Blueprint, \"conemap\""), "no blueprint:\n{data}");
     assert!(data.contains(" - /viewport - "), "the blueprint has no viewport");
-    for view in ["Map", "Ranges per anchor (m)", "Model uncertainty per anchor (1-sigma, m)", "Diagnostics"] {
+    for view in [
+        "Map",
+        "Ranges per anchor (m)",
+        "Model uncertainty per anchor (1-sigma, m)",
+        "Residual per anchor (denoised minus range to the estimate, m)",
+        "Diagnostics",
+    ] {
         assert!(data.contains(view), "the blueprint has no `{view}` view");
     }
     let stats = rrd(&["stats"], &file);

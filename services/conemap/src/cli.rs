@@ -241,9 +241,24 @@ pub struct RunArgs {
     /// less power, slower wake-ups).
     #[arg(long)]
     no_cpu_latency_limit: bool,
-    /// Also stream the recording to a running Rerun viewer at this URL.
-    #[arg(long)]
+    /// Also stream the recording to a running Rerun viewer at this URL
+    /// (without one: a viewer started on this machine with `rerun`).
+    #[arg(long, value_name = "URL", num_args = 0..=1, default_missing_value = visualiser::DEFAULT_VIEWER_URL)]
     connect: Option<String>,
+    /// Start the Rerun viewer (`$CONEMAP_RERUN`, else `rerun` on PATH, else
+    /// .venv/bin/rerun) and stream the recording to it as the run goes; it
+    /// stays open after the run.
+    #[arg(long, conflicts_with_all = ["connect", "serve_web", "no_visualiser"])]
+    spawn: bool,
+    /// Serve Rerun's web viewer at this port (default 9090) and stream the
+    /// recording to it: open the page printed in a browser. Its process
+    /// stays up after the run, serving what was recorded, until stopped.
+    #[arg(long, value_name = "PORT", num_args = 0..=1, default_missing_value = "9090",
+          conflicts_with_all = ["connect", "no_visualiser"])]
+    serve_web: Option<u16>,
+    /// Write the recording to this file instead of OUT/run.rrd.
+    #[arg(long, value_name = "FILE.rrd", conflicts_with = "no_visualiser")]
+    save: Option<PathBuf>,
     /// iceoryx2 instance name (default: unique to this run).
     #[arg(long)]
     instance: Option<String>,
@@ -309,6 +324,28 @@ pub fn main(cli: Cli) -> anyhow::Result<ExitCode> {
                 m.heights.cones_m.len()
             );
             let mut plan = plan;
+            let viewer = if args.spawn {
+                Some(visualiser::viewer::ViewerKind::Native)
+            } else {
+                args.serve_web.map(|port| visualiser::viewer::ViewerKind::Web { port })
+            };
+            if let Some(kind) = viewer {
+                let exe = visualiser::viewer::executable(&std::env::current_dir()?);
+                std::fs::create_dir_all(&plan.out)?;
+                let log = plan.out.join("viewer.log");
+                let started = visualiser::viewer::start(kind, exe.as_deref(), &log)?;
+                println!(
+                    "viewer: {} (pid {}, its output in {}), streaming to {}",
+                    started.executable,
+                    started.pid.map_or("not started here".into(), |p| p.to_string()),
+                    log.display(),
+                    started.grpc_url
+                );
+                if let Some(url) = &started.web_url {
+                    println!("viewer: open {url}");
+                }
+                plan.pipeline.visualiser.connect = Some(started.grpc_url);
+            }
             let local = match args.serve {
                 Some(addr) => {
                     let local = crate::fleet::LocalFleet::start(plan.out.join("fleet-store"), addr)?;
@@ -661,6 +698,11 @@ fn plan(args: &RunArgs) -> anyhow::Result<RunPlan> {
     if let Some(url) = &args.connect {
         p.visualiser.connect = Some(url.clone());
     }
+    if let Some(save) = &args.save {
+        p.visualiser.out = Some(std::path::absolute(save)?);
+    }
+    // The residuals are taken over the mapper's own antenna heights.
+    p.visualiser.heights = p.mapper.heights.clone();
     let instance = p.instance.clone().unwrap_or_else(|| format!("conemap-{}", std::process::id()));
     let visualiser = !args.no_visualiser && p.record.unwrap_or(true);
     p.visualiser.lossless = match args.recording {

@@ -1,9 +1,10 @@
 //! `conemap hop`: the IPC hop alone, between two processes. One process
-//! publishes aligned bins at a fixed rate, the other sleeps in a WaitSet
-//! and stamps each on arrival; the histogram of arrival minus send is the
-//! one-way hop, WaitSet wake-up included, without a pipeline's compute
-//! around it. The sender's own send call is timed too: at a low rate it is
-//! where a cold cache shows first.
+//! publishes aligned bins at a fixed rate, the other waits as every stage
+//! does (`Runtime::run_paced`: asleep in a WaitSet, awake and polling when
+//! the next bin is due, see `runtime::pace`) and stamps each on arrival;
+//! the histogram of arrival minus send is the one-way hop, without a
+//! pipeline's compute around it. The sender's own send call is timed too:
+//! at a low rate it is where a cold cache shows first.
 
 use std::path::PathBuf;
 use std::process::Command;
@@ -11,7 +12,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::Context;
 use ipc_types::{AlignedBin, Stage, topics};
-use runtime::{Flow, LatencyHistogram, LatencySummary, Runtime};
+use runtime::{Flow, LatencyHistogram, LatencySummary, PaceStats, Paced, Pacer, Runtime};
 
 /// The hop bench's settings.
 #[derive(Debug, Clone, clap::Parser)]
@@ -25,6 +26,10 @@ pub struct HopArgs {
     /// Do not hold the 0 us CPU latency limit (as `conemap run` does by default).
     #[arg(long)]
     pub no_cpu_latency_limit: bool,
+    /// The share of each period the receiver may poll for the next message
+    /// (0: always asleep in the WaitSet until notified).
+    #[arg(long, default_value_t = runtime::pace::DEFAULT_SPIN_SHARE)]
+    pub spin_share: f64,
     /// Internal: run as the receiving process, writing the summary here.
     #[arg(long, hide = true)]
     pub receive_into: Option<PathBuf>,
@@ -33,11 +38,21 @@ pub struct HopArgs {
     pub instance: Option<String>,
 }
 
-fn receive(instance: &str, out: &std::path::Path) -> anyhow::Result<()> {
+/// What the receiving process writes.
+#[derive(serde::Serialize, serde::Deserialize)]
+struct Received {
+    hop: LatencySummary,
+    pace: PaceStats,
+}
+
+fn receive(instance: &str, out: &std::path::Path, spin_share: f64) -> anyhow::Result<()> {
     let rt = Runtime::new_named(instance, "hop-receiver", Stage::Denoiser)?;
     let sub = rt.subscriber::<AlignedBin>(topics::BINS)?;
     let mut hop = LatencyHistogram::new();
-    rt.run(&[sub.listener()], Duration::from_millis(100), || {
+    let mut pacer = Pacer::new(spin_share);
+    let ready = || sub.has_samples();
+    let pace = pacer.enabled().then_some(Paced { pacer: &mut pacer, ready: &ready });
+    rt.run_paced(&[sub.listener()], Duration::from_millis(100), pace, || {
         sub.drain(|b| {
             hop.record_span(
                 b.header.stamp(Stage::Binner).sent_mono_nanos,
@@ -46,7 +61,8 @@ fn receive(instance: &str, out: &std::path::Path) -> anyhow::Result<()> {
         });
         if sub.ended() { Flow::Stop } else { Flow::Continue }
     })?;
-    std::fs::write(out, serde_json::to_vec(&hop.summary())?).with_context(|| format!("writing {}", out.display()))
+    let received = Received { hop: hop.summary(), pace: pacer.stats() };
+    std::fs::write(out, serde_json::to_vec(&received)?).with_context(|| format!("writing {}", out.display()))
 }
 
 /// What one hop measurement gives.
@@ -60,16 +76,28 @@ pub struct HopResult {
     pub hop: LatencySummary,
     /// The sender's send call alone (loan, stamp, send, notify).
     pub send_call: LatencySummary,
+    /// The share of each period the receiver could poll.
+    pub spin_share: f64,
+    /// What the receiver's anticipation did.
+    pub pace: PaceStats,
+}
+
+impl HopResult {
+    /// The receiver's polling as a share of the time measured.
+    pub fn polled_share(&self) -> f64 {
+        self.pace.polled_nanos as f64 * 1e-9 * self.rate_hz / self.hop.count.max(1) as f64
+    }
 }
 
 /// Measure the hop: `messages` aligned bins at `rate_hz` to a receiving process.
-pub fn measure(rate_hz: f64, messages: u64, limit_cpu_latency: bool) -> anyhow::Result<HopResult> {
+pub fn measure(rate_hz: f64, messages: u64, limit_cpu_latency: bool, spin_share: f64) -> anyhow::Result<HopResult> {
     anyhow::ensure!(rate_hz > 0.0 && rate_hz.is_finite(), "--rate-hz must be positive");
+    anyhow::ensure!((0.0..=0.5).contains(&spin_share), "--spin-share must be from 0 to 0.5");
     let (_limit, cpu_latency_limit) = crate::launch::hold_cpu_latency(limit_cpu_latency);
     let instance = format!("conemap-hop-{}", std::process::id());
     let out = std::env::temp_dir().join(format!("{instance}.json"));
     let mut child = Command::new(std::env::current_exe()?)
-        .args(["hop", "--instance", &instance, "--receive-into"])
+        .args(["hop", "--instance", &instance, "--spin-share", &spin_share.to_string(), "--receive-into"])
         .arg(&out)
         .spawn()
         .context("starting the receiving process")?;
@@ -90,26 +118,32 @@ pub fn measure(rate_hz: f64, messages: u64, limit_cpu_latency: bool) -> anyhow::
     publisher.send_end_of_stream(0)?;
     let status = child.wait()?;
     anyhow::ensure!(status.success(), "the receiving process failed: {status}");
-    let hop: LatencySummary = serde_json::from_slice(&std::fs::read(&out)?)?;
+    let Received { hop, pace } = serde_json::from_slice(&std::fs::read(&out)?)?;
     let _ = std::fs::remove_file(&out);
-    Ok(HopResult { rate_hz, cpu_latency_limit, hop, send_call: send_call.summary() })
+    Ok(HopResult { rate_hz, cpu_latency_limit, hop, send_call: send_call.summary(), spin_share, pace })
 }
 
 /// Run the bench and print it (or, with `--receive-into`, be its receiving side: `None`).
 pub fn run(args: &HopArgs) -> anyhow::Result<Option<HopResult>> {
     if let (Some(out), Some(instance)) = (&args.receive_into, &args.instance) {
-        receive(instance, out)?;
+        receive(instance, out, args.spin_share)?;
         return Ok(None);
     }
-    let r = measure(args.rate_hz, args.messages, !args.no_cpu_latency_limit)?;
+    let r = measure(args.rate_hz, args.messages, !args.no_cpu_latency_limit, args.spin_share)?;
     println!(
-        "IPC hop, WaitSet wake-up, {} messages at {} Hz (CPU latency limit {}): p50 {:.1} us, p99 {:.1} us, \
-         max {:.1} us",
+        "IPC hop, {} messages at {} Hz (CPU latency limit {}): p50 {:.1} us, p99 {:.1} us, max {:.1} us",
         r.hop.count, r.rate_hz, r.cpu_latency_limit, r.hop.p50_us, r.hop.p99_us, r.hop.max_us
     );
     println!(
         "  of which the sender's send call (loan, stamp, send, notify): p50 {:.1} us, p99 {:.1} us",
         r.send_call.p50_us, r.send_call.p99_us
+    );
+    println!(
+        "  the receiver polled {} windows (spin share {}), caught {} there, for {:.2} % of the time",
+        r.pace.windows,
+        r.spin_share,
+        r.pace.caught,
+        100.0 * r.polled_share()
     );
     Ok(Some(r))
 }

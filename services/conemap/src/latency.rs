@@ -1,9 +1,13 @@
-//! `conemap latency`: the pipeline's latency at full load, measured by the
-//! pipeline itself. A drive past twelve cones (every anchor slot in use,
-//! all in range the whole time) is written as a raw event log and replayed
-//! in real time through every service, with the paper's H = 256 model;
-//! the mapper's histogram of each bin's stamps gives the end-to-end latency
-//! (bin close to map published) and each stage's share.
+//! `conemap latency`: the pipeline's latency, measured by the pipeline
+//! itself, then the IPC hop alone (`conemap hop`), in one go.
+//!
+//! The drive is either full load, a drive past twelve cones (every anchor
+//! slot in use, all in range the whole time) written as a raw event log and
+//! replayed in real time through every service with the paper's H = 256
+//! model, or (`--route-s`) a stretch of the simulated route driven in real
+//! time with the product's default model. The mapper's histogram of each
+//! bin's stamps gives the end-to-end latency (bin close to map published)
+//! and each stage's share.
 
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -16,6 +20,8 @@ use ipc_types::N_MAX_ANCHORS;
 use rand::RngExt;
 use rand_distr::StandardNormal;
 
+use ingest_service::source::RouteSpec;
+
 use crate::launch::{self, RunPlan};
 use crate::pipeline::PipelineConfig;
 
@@ -25,6 +31,12 @@ pub struct LatencyArgs {
     /// Seconds of driving (replayed in real time).
     #[arg(long, default_value_t = 30.0)]
     pub duration_s: f64,
+    /// Drive this many seconds of the simulated route (24 zones from the
+    /// first validation layout, `run --sim route`) in real time instead of
+    /// the twelve-cone drive, with the default model (`--model` still picks
+    /// one); `--duration-s` is then unused.
+    #[arg(long, value_name = "S")]
+    pub route_s: Option<f64>,
     /// Model directory; default: an H = 256 model with seeded, untrained
     /// weights (latency does not depend on the weights' values).
     #[arg(long)]
@@ -41,7 +53,8 @@ pub struct LatencyArgs {
     /// Output directory.
     #[arg(long, default_value = "out/latency")]
     pub out: PathBuf,
-    /// Also write the table as Markdown here (e.g. docs/latency.md).
+    /// Also write the table as Markdown here (e.g. docs/latency.md), and
+    /// its figures as JSON beside it (docs/latency.json).
     #[arg(long)]
     pub markdown: Option<PathBuf>,
 }
@@ -109,18 +122,33 @@ fn default_model(dir: &Path, seed: u64) -> anyhow::Result<PathBuf> {
 /// Run the bench; prints and returns the Markdown table.
 pub fn run(args: &LatencyArgs) -> anyhow::Result<String> {
     std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
-    let log = std::path::absolute(args.out.join("twelve-cones.log"))?;
-    std::fs::write(&log, eventlog::to_text(&twelve_cone_drive(args.duration_s, args.seed)))
-        .with_context(|| format!("writing {}", log.display()))?;
-    let model = match &args.model {
-        Some(m) => std::path::absolute(m)?,
-        None => std::path::absolute(default_model(&args.out, args.seed)?)?,
-    };
     let mut pipeline = PipelineConfig::default();
-    pipeline.ingest.source = ingest_service::service::SourceConfig::Log { path: log };
+    let drive = if let Some(route_s) = args.route_s {
+        let spec = RouteSpec { first_layout: 1_000_000, zones: 24, duration_s: route_s, moved_share: 0.25 };
+        crate::cli::drive_route(&mut pipeline, spec, args.seed)?;
+        crate::cli::resolve_model(&mut pipeline, args.model.as_deref())?;
+        format!(
+            "{route_s} s of the simulated route (24 zones from layout 1000000, seed {}) driven in real time through \
+             every service as its own process",
+            args.seed
+        )
+    } else {
+        let log = std::path::absolute(args.out.join("twelve-cones.log"))?;
+        std::fs::write(&log, eventlog::to_text(&twelve_cone_drive(args.duration_s, args.seed)))
+            .with_context(|| format!("writing {}", log.display()))?;
+        pipeline.ingest.source = ingest_service::service::SourceConfig::Log { path: log };
+        pipeline.denoiser.method = "proposed".into();
+        pipeline.denoiser.model = Some(match &args.model {
+            Some(m) => std::path::absolute(m)?,
+            None => std::path::absolute(default_model(&args.out, args.seed)?)?,
+        });
+        format!(
+            "{} s of driving past {} cones replayed in real time through every service as its own process",
+            args.duration_s, N_MAX_ANCHORS
+        )
+    };
     pipeline.ingest.speed = 1.0;
-    pipeline.denoiser.method = "proposed".into();
-    pipeline.denoiser.model = Some(model.clone());
+    let model = pipeline.denoiser.model.clone().unwrap_or_default();
     let plan = RunPlan {
         out: args.out.join("run"),
         instance: format!("conemap-latency-{}", std::process::id()),
@@ -142,14 +170,13 @@ pub fn run(args: &LatencyArgs) -> anyhow::Result<String> {
     let _ = writeln!(md, "# Pipeline latency\n");
     let _ = writeln!(
         md,
-        "Written by `cargo run --release -p conemap -- latency{}{}`: {} s of driving past {} cones replayed in real \
-         time through every service as its own process ({} bins), denoiser `proposed` from `{}`{}; CPU latency limit: \
-         {}. Host monotonic clock stamps carried by every bin; microseconds.\n",
+        "Written by `cargo run --release -p conemap -- latency{}{}{}`: {drive} ({} bins), denoiser `{}` from `{}`{}; \
+         CPU latency limit: {}. Host monotonic clock stamps carried by every bin; microseconds.\n",
+        args.route_s.map(|r| format!(" --route-s {r}")).unwrap_or_default(),
         if args.no_visualiser { " --no-visualiser" } else { "" },
         if args.no_cpu_latency_limit { " --no-cpu-latency-limit" } else { "" },
-        args.duration_s,
-        N_MAX_ANCHORS,
         s.bins,
+        plan.pipeline.denoiser.method,
         model.file_name().map(|f| f.to_string_lossy().to_string()).unwrap_or_default(),
         if args.no_visualiser { "" } else { ", visualiser recording" },
         s.cpu_latency_limit,
@@ -165,31 +192,109 @@ pub fn run(args: &LatencyArgs) -> anyhow::Result<String> {
     }
     let dropped: u64 = s.stages.iter().map(|st| st.dropped).sum();
     let _ = writeln!(md, "\nMessages dropped in all stages: {dropped}.");
+    let _ = writeln!(
+        md,
+        "\nAnticipated wake-up (`runtime::pace`: a stage polls for its main input around the predicted arrival, at \
+         most {} of each period):\n\n| stage | windows | caught | polled, share of the run |\n|---|---|---|---|",
+        runtime::pace::DEFAULT_SPIN_SHARE
+    );
+    for st in &s.stages {
+        if let Some(pace) = st.pace {
+            let _ = writeln!(
+                md,
+                "| {} | {} | {} | {:.2} % |",
+                st.service,
+                pace.windows,
+                pace.caught,
+                100.0 * pace.polled_nanos as f64 * 1e-9 / s.wall_s.max(1e-9)
+            );
+        }
+    }
 
     // The hop alone, without a pipeline around it, at the bin rate and faster.
     let _ = writeln!(
         md,
-        "\n## The IPC hop alone\n\n`conemap hop`: aligned bins from one process to another sleeping in a WaitSet, at a \
-         fixed rate; hop is send stamp to receive stamp, send call is the sender's loan, stamp, send and notify. \
-         Microseconds.\n\n| rate Hz | CPU latency limit | messages | hop p50 | hop p99 | send call p50 | send call p99 |\n\
-         |---|---|---|---|---|---|---|"
+        "\n## The IPC hop alone\n\n`conemap hop`: aligned bins from one process to another, at a fixed rate. The \
+         receiver waits as every stage does: asleep in a WaitSet, and with a spin share above 0 awake and polling \
+         around the predicted arrival. Hop is send stamp to receive stamp; send call is the sender's loan, stamp, \
+         send and notify; polled is the receiver's polling as a share of the time. Microseconds.\n\n\
+         | rate Hz | CPU latency limit | spin share | messages | hop p50 | hop p99 | send call p50 | send call p99 | \
+         caught / windows | polled |\n|---|---|---|---|---|---|---|---|---|---|"
     );
     let limits: &[bool] = if args.no_cpu_latency_limit { &[false] } else { &[true, false] };
-    for (rate_hz, messages) in [(10.0, 200), (100.0, 1000), (1000.0, 2000)] {
+    let mut hops = Vec::new();
+    for (rate_hz, messages) in [(10.0, 300), (100.0, 1000), (1000.0, 2000)] {
         for &limit in limits {
-            let r = crate::hop::measure(rate_hz, messages, limit)?;
-            let _ = writeln!(
-                md,
-                "| {rate_hz} | {} | {} | {:.1} | {:.1} | {:.1} | {:.1} |",
-                r.cpu_latency_limit, r.hop.count, r.hop.p50_us, r.hop.p99_us, r.send_call.p50_us, r.send_call.p99_us
-            );
+            for spin_share in [runtime::pace::DEFAULT_SPIN_SHARE, 0.0] {
+                let r = crate::hop::measure(rate_hz, messages, limit, spin_share)?;
+                hops.push(HopRow {
+                    rate_hz,
+                    cpu_latency_limit: if limit { "held" } else { "off" },
+                    spin_share,
+                    hop: r.hop,
+                    send_call: r.send_call,
+                    pace: r.pace,
+                    polled_share: r.polled_share(),
+                });
+                let _ = writeln!(
+                    md,
+                    "| {rate_hz} | {} | {spin_share} | {} | {:.1} | {:.1} | {:.1} | {:.1} | {} / {} | {:.2} % |",
+                    r.cpu_latency_limit,
+                    r.hop.count,
+                    r.hop.p50_us,
+                    r.hop.p99_us,
+                    r.send_call.p50_us,
+                    r.send_call.p99_us,
+                    r.pace.caught,
+                    r.pace.windows,
+                    100.0 * r.polled_share()
+                );
+            }
         }
     }
     println!("{md}");
     if let Some(path) = &args.markdown {
         std::fs::write(path, &md).with_context(|| format!("writing {}", path.display()))?;
+        let report = LatencyReport {
+            route_s: args.route_s,
+            bins: s.bins,
+            latency: s.latency.clone(),
+            pace: s.stages.iter().filter_map(|st| st.pace.map(|p| (st.service.clone(), p))).collect(),
+            hop: hops,
+        };
+        let json = path.with_extension("json");
+        std::fs::write(&json, serde_json::to_vec_pretty(&report)?)
+            .with_context(|| format!("writing {}", json.display()))?;
     }
     Ok(md)
+}
+
+/// One row of the hop table.
+#[derive(Debug, serde::Serialize)]
+struct HopRow {
+    rate_hz: f64,
+    /// `held` or `off`.
+    cpu_latency_limit: &'static str,
+    spin_share: f64,
+    hop: runtime::LatencySummary,
+    send_call: runtime::LatencySummary,
+    pace: runtime::PaceStats,
+    polled_share: f64,
+}
+
+/// What `--markdown X.md` also writes, as X.json: the figures the
+/// README quotes.
+#[derive(Debug, serde::Serialize)]
+struct LatencyReport {
+    /// The route's seconds, if the drive was the route.
+    route_s: Option<f64>,
+    bins: u64,
+    /// Every span the pipeline measured.
+    latency: std::collections::BTreeMap<String, runtime::LatencySummary>,
+    /// Each stage's anticipated wake-up.
+    pace: std::collections::BTreeMap<String, runtime::PaceStats>,
+    /// The hop alone.
+    hop: Vec<HopRow>,
 }
 
 #[cfg(test)]

@@ -148,7 +148,8 @@ fn wire(plan: &RunPlan, files: &Files) -> anyhow::Result<PipelineConfig> {
     p.mapper.ranges_out = if plan.record_ranges { Some(abs(files.ranges())?) } else { p.mapper.ranges_out };
     p.mapper.common.wait_for_subscribers = vis + bridge;
     p.visualiser.instance = plan.instance.clone();
-    p.visualiser.out = Some(abs(files.rrd())?);
+    // Where `run --save` put it, else OUT/run.rrd.
+    p.visualiser.out = Some(abs(p.visualiser.out.clone().unwrap_or_else(|| files.rrd()))?);
     p.visualiser.report = Some(abs(files.report(ServiceName::Visualiser))?);
     p.fleet_bridge.instance = plan.instance.clone();
     p.fleet_bridge.report = Some(abs(files.report(ServiceName::FleetBridge))?);
@@ -387,6 +388,8 @@ pub fn run(plan: &RunPlan) -> anyhow::Result<Outcome> {
     // (a model loading, a file rotating), with or without the recording.
     if !p.ingest.real_time() {
         env.push((runtime::MAX_BLOCK_ENV, OFFLINE_MAX_BLOCK_MS.to_string()));
+        // Nothing is late either: no polling for the next sample, the CPU goes to the backlog.
+        env.push((runtime::pace::SPIN_SHARE_ENV, "0".to_string()));
     }
     let mut running = Vec::new();
     for name in order {

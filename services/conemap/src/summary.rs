@@ -72,6 +72,11 @@ pub struct StageRow {
     /// equal, give or take, for a service whose memory is bounded.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub rss_first_last_hour_kib: Option<[u64; 2]>,
+    /// What the stage's anticipated wake-up did (`runtime::pace`): the
+    /// windows it polled for its main input, those the sample came in, and
+    /// the time polled. None where it was off (a run that is not real time).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub pace: Option<runtime::PaceStats>,
 }
 
 /// How the run's ranges were calibrated: the file, and the anchors heard,
@@ -357,6 +362,11 @@ impl Summary {
                 rss_kib: [r.rss_start_kib, r.rss_end_kib],
                 rss_half_kib: r.rss_samples.get(r.rss_samples.len() / 2).map_or(r.rss_start_kib, |s| s.kib),
                 rss_first_last_hour_kib: runtime::rss_first_and_last_hour_kib(&r.rss_samples),
+                pace: r.counters.get("pace_windows").map(|&windows| runtime::PaceStats {
+                    windows,
+                    caught: r.counters.get("pace_caught").copied().unwrap_or(0),
+                    polled_nanos: r.counters.get("pace_polled_us").copied().unwrap_or(0) * 1_000,
+                }),
             });
         }
         for st in &stages {

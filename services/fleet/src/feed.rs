@@ -36,6 +36,34 @@ pub struct PageCone {
     pub cov_m2: [f64; 3],
     /// Closed passes fused.
     pub passes: u32,
+    /// What the page colours it by: [`ConeStatus`].
+    pub status: ConeStatus,
+}
+
+/// How sure the fleet is of a cone, as the page colours it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ConeStatus {
+    /// Fused from two closed passes or more, within the feed's warning 1-sigma.
+    Confirmed,
+    /// One closed pass (or only an open one) so far.
+    OnePass,
+    /// Its 1-sigma is over [`wzdx::WARNING_STD_M`]: the device feed warns of it.
+    Uncertain,
+}
+
+impl ConeStatus {
+    /// The status of a cone of `passes` closed passes and covariance `cov_m2`.
+    pub fn of(passes: u32, cov_m2: [f64; 3]) -> Self {
+        let sd = largest_sd_m(cov_m2);
+        if cov_m2.iter().any(|v| !v.is_finite()) || sd > wzdx::WARNING_STD_M {
+            Self::Uncertain
+        } else if passes >= 2 {
+            Self::Confirmed
+        } else {
+            Self::OnePass
+        }
+    }
 }
 
 /// One work zone as the page lists it.
@@ -58,6 +86,8 @@ pub struct PageZone {
     /// The convex hull of its cones, local `[east, north]` m (empty with
     /// fewer than three cones or a degenerate hull).
     pub polygon_m: Vec<[f64; 2]>,
+    /// Where vehicles drove by it, local m ([`crate::fusion::FleetZone::paths_m`]).
+    pub paths_m: Vec<Vec<[f64; 2]>>,
 }
 
 /// Everything the page shows.
@@ -204,6 +234,7 @@ impl FeedBuilder {
                     vehicle_impact: z.zone.impact,
                     direction: w.direction,
                     polygon_m: mapper::ConvexPolygon::hull(&points).map(|p| p.vertices_m()).unwrap_or_default(),
+                    paths_m: z.paths_m.clone(),
                 }
             })
             .collect();
@@ -223,6 +254,7 @@ impl FeedBuilder {
                         lon_deg: c.lat_lon_deg[1],
                         cov_m2: c.cov_m2,
                         passes: c.passes,
+                        status: ConeStatus::of(c.passes, c.cov_m2),
                     })
                     .collect(),
                 zones: page_zones,
@@ -249,6 +281,16 @@ fn hash(bytes: &[u8]) -> u64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_cone_is_confirmed_by_two_passes_and_uncertain_past_the_feeds_warning() {
+        let tight = [0.01, 0.0, 0.01];
+        assert_eq!(ConeStatus::of(1, tight), ConeStatus::OnePass);
+        assert_eq!(ConeStatus::of(2, tight), ConeStatus::Confirmed);
+        let loose = [1.2 * 1.2 * wzdx::WARNING_STD_M.powi(2), 0.0, 0.01];
+        assert_eq!(ConeStatus::of(5, loose), ConeStatus::Uncertain);
+        assert_eq!(ConeStatus::of(5, [f64::NAN, 0.0, 0.0]), ConeStatus::Uncertain);
+    }
     use crate::fusion::FleetOptions;
     use crate::report::{ConeReport, PassReport};
 

@@ -260,6 +260,9 @@ pub struct FleetZone {
     pub first_seen_unix_nanos: u64,
     /// When a pass last reported one of its cones, Unix nanoseconds.
     pub last_seen_unix_nanos: u64,
+    /// Where vehicles drove by it: each distinct pass path its cones keep
+    /// ([`Track::path_m`]), local m, in the order driven.
+    pub paths_m: Vec<Vec<[f64; 2]>>,
 }
 
 impl FleetMap {
@@ -336,7 +339,19 @@ impl FleetMap {
                 let members: Vec<&FusedCone> =
                     zone.anchor_ids.iter().filter_map(|id| by_feed_id.get(id).copied()).collect();
                 let tracks: Vec<&Track> = members.iter().filter_map(|c| track(c.track_id)).collect();
+                let mut passes_by: Vec<&(String, u64)> = Vec::new();
+                let mut paths_m = Vec::new();
+                for t in &tracks {
+                    if let Some(of) = &t.path_of
+                        && t.path_m.len() >= 2
+                        && !passes_by.contains(&of)
+                    {
+                        passes_by.push(of);
+                        paths_m.push(t.path_m.clone());
+                    }
+                }
                 FleetZone {
+                    paths_m,
                     track_ids: members.iter().map(|c| c.track_id).collect(),
                     passes: members.iter().map(|c| c.passes).max().unwrap_or(0),
                     first_seen_unix_nanos: tracks.iter().map(|t| t.first_seen_unix_nanos).min().unwrap_or(0),

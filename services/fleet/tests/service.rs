@@ -208,14 +208,21 @@ async fn the_page_lists_the_zones_and_draws_the_latest_fitted_in_a_real_headless
     fleet.send_until(&report("van-2", 0, &cones), 4).await;
     // A second zone a kilometre east, seen later: the page draws it, fitted.
     let far: Vec<(u32, [f64; 2])> = cones.iter().map(|(id, [e, n])| (id + 10, [e + 1000.0, *n])).collect();
-    fleet.send_until(&report("van-2", 1, &far), 8).await;
+    let mut far_report = report("van-2", 1, &far);
+    let frame = LocalFrame::new(47.0, 8.0);
+    far_report.path = vec![frame.to_geodetic([960.0, 0.0]), frame.to_geodetic([1040.0, 0.0])];
+    fleet.send_until(&far_report, 8).await;
     let browser = fleet::browser::chromium().unwrap();
     let profile = store.join("browser-profile");
     let url = format!("{base}/");
     let dom =
         tokio::task::spawn_blocking(move || fleet::browser::dump_dom(&browser, &url, &profile)).await.unwrap().unwrap();
     // What the page's script drew (the page as served has no cone element at all).
-    assert_eq!(dom.matches("class=\"cone\"").count(), 4, "{dom}");
+    assert_eq!(dom.matches("class=\"cone ").count(), 4, "{dom}");
+    // Coloured by status: each of one closed pass so far.
+    assert_eq!(dom.matches("data-status=\"one_pass\"").count(), 4, "{dom}");
+    // The pass that drove by the zone drawn, as a line across the view.
+    assert_eq!(dom.matches("class=\"path\"").count(), 1, "{dom}");
     assert_eq!(dom.matches("class=\"ellipse\"").count(), 4, "{dom}");
     assert_eq!(dom.matches("class=\"zone\"").count(), 1, "{dom}");
     for id in [31, 32, 33, 34] {
@@ -231,7 +238,7 @@ async fn the_page_lists_the_zones_and_draws_the_latest_fitted_in_a_real_headless
         let at = tag.find(&format!(" {name}=\"")).unwrap_or_else(|| panic!("{name} in {tag}")) + name.len() + 3;
         tag[at..].split('"').next().unwrap().parse().unwrap()
     };
-    let circles: Vec<&str> = dom.split("<circle").skip(1).filter(|t| t.contains("class=\"cone\"")).collect();
+    let circles: Vec<&str> = dom.split("<circle").skip(1).filter(|t| t.contains("class=\"cone ")).collect();
     let xs: Vec<f64> = circles.iter().map(|t| attr(t, "cx")).collect();
     let ys: Vec<f64> = circles.iter().map(|t| attr(t, "cy")).collect();
     assert!(

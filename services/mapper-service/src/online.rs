@@ -203,58 +203,7 @@ pub struct MapCounters {
     pub cones_resumed: u64,
 }
 
-/// Antenna heights above the ground, metres: the tag's (on the vehicle)
-/// and every cone's (a default, and per radio id where they differ). The
-/// mapper solves each cone's planar position from the 3D slant range over
-/// their difference. With the tag and the cones at one height the model is
-/// the paper's planar one.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct Heights {
-    /// The UWB tag's antenna.
-    pub tag_m: f64,
-    /// A cone's antenna, unless `cones_m` names its radio id.
-    pub cone_m: f64,
-    /// Per radio id (a TOML table with string keys: `"17" = 0.4`).
-    pub cones_m: BTreeMap<u32, f64>,
-}
-
-impl Default for Heights {
-    fn default() -> Self {
-        Self { tag_m: DEFAULT_ANTENNA_HEIGHT_M, cone_m: DEFAULT_ANTENNA_HEIGHT_M, cones_m: BTreeMap::new() }
-    }
-}
-
-/// The highest antenna taken, metres above the road: a tag on a truck's
-/// roof or a radio on a sign gantry is below it.
-pub const MAX_ANTENNA_HEIGHT_M: f64 = 10.0;
-
-/// The default height of both antennas, metres: equal heights, so that an
-/// unconfigured pipeline solves the planar model.
-pub const DEFAULT_ANTENNA_HEIGHT_M: f64 = formats::survey::DEFAULT_HEIGHT_M;
-
-impl Heights {
-    /// The tag's height above the cone `anchor_id`'s antenna.
-    pub fn difference_m(&self, anchor_id: u32) -> f64 {
-        self.tag_m - self.cones_m.get(&anchor_id).copied().unwrap_or(self.cone_m)
-    }
-
-    /// Every height finite and within [`MAX_ANTENNA_HEIGHT_M`] above the
-    /// road (an antenna is not under it), or the first that is not.
-    pub fn check(&self) -> Result<(), String> {
-        let named = [("tag_m".to_string(), self.tag_m), ("cone_m".to_string(), self.cone_m)]
-            .into_iter()
-            .chain(self.cones_m.iter().map(|(id, v)| (format!("cones_m.{id}"), *v)));
-        for (key, v) in named {
-            if !(v.is_finite() && (0.0..=MAX_ANTENNA_HEIGHT_M).contains(&v)) {
-                return Err(format!(
-                    "heights.{key} = {v} must be a height above the road in metres within 0..={MAX_ANTENNA_HEIGHT_M}"
-                ));
-            }
-        }
-        Ok(())
-    }
-}
+pub use formats::survey::{DEFAULT_ANTENNA_HEIGHT_M, Heights, MAX_ANTENNA_HEIGHT_M};
 
 /// One solver's saved state: its observations and warm start.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

@@ -29,6 +29,7 @@ mod error;
 mod latency;
 mod metrics;
 mod node;
+pub mod pace;
 pub mod parent;
 mod report;
 pub mod rotate;
@@ -40,7 +41,8 @@ pub use cpu_latency::CpuLatencyLimit;
 pub use error::RuntimeError;
 pub use latency::{LatencyHistogram, LatencySummary};
 pub use metrics::{Metrics, worth_logging};
-pub use node::{Exit, Flow, Runtime, sleep_unless_signalled};
+pub use node::{Exit, Flow, Paced, Runtime, sleep_unless_signalled};
+pub use pace::{PaceStats, Pacer};
 pub use report::{
     RssSample, RssSampler, ServiceReport, TopicInStats, TopicOutStats, resident_kib, rss_first_and_last_hour_kib,
     vm_rss_kib,

@@ -8,7 +8,9 @@ use iceoryx2::waitset::WaitSetRunResult;
 use ipc_types::topics::Topic;
 use ipc_types::{Payload, Stage};
 
+use crate::clock::mono_nanos;
 use crate::error::RuntimeError;
+use crate::pace::{Pacer, Window};
 use crate::topic::{Publisher, Role, Subscriber, iceoryx2_signal_received};
 
 /// What the loop's callback wants next.
@@ -18,6 +20,55 @@ pub enum Flow {
     Continue,
     /// Leave the loop.
     Stop,
+}
+
+/// The grain of a WaitSet's timeout (epoll's milliseconds).
+const TIMEOUT_GRAIN_NANOS: u64 = 1_000_000;
+
+/// What [`Runtime::run_paced`] anticipates: the pacer that predicts the
+/// main input's arrivals and the check that a sample of it is waiting
+/// (cheap: a look at shared memory, no system call).
+pub struct Paced<'a> {
+    /// Predicts the next arrival and counts the polling.
+    pub pacer: &'a mut Pacer,
+    /// Whether the main input has a sample waiting.
+    pub ready: &'a dyn Fn() -> bool,
+}
+
+impl std::fmt::Debug for Paced<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Paced").field("pacer", &self.pacer).finish_non_exhaustive()
+    }
+}
+
+impl Paced<'_> {
+    /// Inside `window` and nothing there yet: poll until the sample comes
+    /// or the window closes. `timed_out`: the wait ended on its timeout, at
+    /// most [`TIMEOUT_GRAIN_NANOS`] early, and sleeps until the window opens.
+    fn poll(&mut self, window: Window, timed_out: bool) {
+        let mut start = mono_nanos();
+        if timed_out
+            && start < window.from_nanos
+            && window.from_nanos - start <= 2 * TIMEOUT_GRAIN_NANOS
+            && !(self.ready)()
+        {
+            std::thread::sleep(Duration::from_nanos(window.from_nanos - start));
+            start = mono_nanos();
+        }
+        if !(window.from_nanos..window.until_nanos).contains(&start) || (self.ready)() {
+            return;
+        }
+        let caught = loop {
+            if (self.ready)() {
+                break true;
+            }
+            if mono_nanos() >= window.until_nanos {
+                break false;
+            }
+            std::hint::spin_loop();
+        };
+        self.pacer.polled(caught, mono_nanos() - start);
+    }
 }
 
 /// Why a loop ended.
@@ -232,6 +283,21 @@ impl Runtime {
         &self,
         listeners: &[&Listener<ipc::Service>],
         tick: Duration,
+        on_wake: impl FnMut() -> Flow,
+    ) -> Result<Exit, RuntimeError> {
+        self.run_paced(listeners, tick, None, on_wake)
+    }
+
+    /// As [`Self::run`], awake and polling `pace.ready` in the windows its
+    /// pacer predicts for the main input's next sample (see [`crate::pace`]),
+    /// so that a sample due then is taken microseconds after it is sent
+    /// rather than after a wake-up through the kernel. A window that passes
+    /// without the sample leaves the wait to the WaitSet, as in [`Self::run`].
+    pub fn run_paced(
+        &self,
+        listeners: &[&Listener<ipc::Service>],
+        tick: Duration,
+        mut pace: Option<Paced<'_>>,
         mut on_wake: impl FnMut() -> Flow,
     ) -> Result<Exit, RuntimeError> {
         let waitset = WaitSetBuilder::new()
@@ -250,9 +316,23 @@ impl Runtime {
             return Ok(Exit::Finished);
         }
         loop {
-            let result = waitset
-                .wait_and_process_once(|_| CallbackProgression::Continue)
-                .map_err(|source| RuntimeError::WaitSet { source })?;
+            let window = pace.as_ref().and_then(|p| p.pacer.window());
+            let now = mono_nanos();
+            let mut woken = false;
+            let on_event = |_| {
+                woken = true;
+                CallbackProgression::Continue
+            };
+            let result = match window {
+                // The WaitSet's timeout is whole milliseconds, rounded up:
+                // ask for one less, and sleep the rest in `poll`.
+                Some(w) if w.until_nanos > now => waitset.wait_and_process_once_with_timeout(
+                    on_event,
+                    Duration::from_nanos(w.from_nanos.saturating_sub(now).saturating_sub(TIMEOUT_GRAIN_NANOS)),
+                ),
+                _ => waitset.wait_and_process_once(on_event),
+            }
+            .map_err(|source| RuntimeError::WaitSet { source })?;
             match result {
                 WaitSetRunResult::TerminationRequest => return Ok(Exit::Signal),
                 // Any other signal interrupts the wait too: SIGCONT after a
@@ -260,6 +340,14 @@ impl Runtime {
                 // (the flag their handlers set) end the loop.
                 WaitSetRunResult::Interrupt if iceoryx2_signal_received() => return Ok(Exit::Signal),
                 WaitSetRunResult::Interrupt | WaitSetRunResult::StopRequest | WaitSetRunResult::AllEventsHandled => {}
+            }
+            if let Some(p) = pace.as_mut() {
+                if let Some(w) = window {
+                    p.poll(w, !woken);
+                }
+                if (p.ready)() {
+                    p.pacer.arrived(mono_nanos());
+                }
             }
             if on_wake() == Flow::Stop {
                 return Ok(Exit::Finished);

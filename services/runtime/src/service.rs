@@ -32,7 +32,7 @@ use ipc_types::{Payload, Stage};
 
 use crate::error::RuntimeError;
 use crate::metrics::Metrics;
-use crate::node::{Exit, Flow, Runtime};
+use crate::node::{Exit, Flow, Paced, Runtime};
 use crate::report::{RssSampler, ServiceReport, TopicInStats, TopicOutStats, resident_kib};
 use crate::topic::{Publisher, Subscriber};
 
@@ -121,6 +121,8 @@ pub trait InputPort {
     fn upstream_present(&self) -> bool;
     /// Sensor time of the latest sample received, ns (0: none yet).
     fn last_t_sensor_nanos(&self) -> u64;
+    /// Whether a sample is waiting.
+    fn has_samples(&self) -> bool;
 }
 
 /// One topic written, as the skeleton sees it.
@@ -155,6 +157,9 @@ impl<T: Payload> InputPort for Subscriber<T> {
     }
     fn last_t_sensor_nanos(&self) -> u64 {
         Subscriber::last_t_sensor_nanos(self)
+    }
+    fn has_samples(&self) -> bool {
+        Subscriber::has_samples(self)
     }
 }
 
@@ -452,14 +457,24 @@ impl Service {
                 }
             },
         };
+        // The main input (the first) is anticipated when it comes at a steady rate.
+        let mut pacer = crate::Pacer::new(if wake == Wake::OnInput { crate::pace::spin_share_from_env() } else { 0.0 });
+        let main_ready = || ports.first().is_some_and(|p| p.has_samples());
+        let pace = (pacer.enabled() && !ports.is_empty()).then_some(Paced { pacer: &mut pacer, ready: &main_ready });
         let mut failure = None;
-        let exit = self.rt.run(&listeners, tick, || match step() {
+        let exit = self.rt.run_paced(&listeners, tick, pace, || match step() {
             Ok(flow) => flow,
             Err(e) => {
                 failure = Some(e);
                 Flow::Stop
             }
         })?;
+        if pacer.enabled() && !ports.is_empty() {
+            let stats = pacer.stats();
+            metrics.set("pace_windows", stats.windows);
+            metrics.set("pace_caught", stats.caught);
+            metrics.set("pace_polled_us", stats.polled_nanos / 1_000);
+        }
         let exit = if upstream_gone.get() && exit == Exit::Finished { Exit::UpstreamGone } else { exit };
         failure.map_or(Ok(exit), Err)
     }

@@ -533,6 +533,12 @@ impl<T: Payload> Subscriber<T> {
         &self.listener
     }
 
+    /// Whether a sample is waiting (a look at shared memory, no system
+    /// call: what [`crate::Runtime::run_paced`] polls).
+    pub fn has_samples(&self) -> bool {
+        self.subscriber.has_samples().unwrap_or(false)
+    }
+
     /// The topic.
     pub fn topic(&self) -> &'static str {
         self.topic.name
