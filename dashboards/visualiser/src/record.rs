@@ -383,9 +383,10 @@ pub struct Recorder {
     /// The antennas' heights, for the residuals' slant ranges.
     heights: Heights,
     /// Every cone of the last map with a fix (published or held back until
-    /// its side of the road is known), by anchor (at most
-    /// [`ipc_types::MAX_MAP_CONES`]): what the residuals are taken against.
-    estimates_m: BTreeMap<u32, [f64; 2]>,
+    /// its side of the road is known), sorted by anchor (at most
+    /// [`ipc_types::MAX_MAP_CONES`], reused for every map): what the
+    /// residuals are taken against.
+    estimates_m: Vec<(u32, [f64; 2])>,
 }
 
 /// The recording's file and its rotation: past `segment_bytes` it is
@@ -458,7 +459,7 @@ impl Recorder {
             refused: std::collections::BTreeSet::new(),
             last_map: None,
             heights: Heights::default(),
-            estimates_m: BTreeMap::new(),
+            estimates_m: Vec::with_capacity(ipc_types::MAX_MAP_CONES),
             counters: RecorderCounters::default(),
             file: None,
         }
@@ -791,7 +792,8 @@ impl Recorder {
             }
             // Against the cone's current fix, once there is one.
             let id = bin.anchor_id[slot];
-            if let Some(&cone_m) = self.estimates_m.get(&id)
+            if let Ok(at) = self.estimates_m.binary_search_by_key(&id, |&(a, _)| a)
+                && let cone_m = self.estimates_m[at].1
                 && bin.has_pose != 0
                 && finite(bin.tag_m)
             {
@@ -833,6 +835,7 @@ impl Recorder {
                 .filter(|c| c.status != cone_status::PENDING && finite(c.position_m))
                 .map(|c| (c.anchor_id, c.position_m)),
         );
+        self.estimates_m.sort_unstable_by_key(|&(id, _)| id);
         for cone in map.cones() {
             let color = match cone.status {
                 cone_status::LOCALISED => color(LOCALISED_RGB),

@@ -39,8 +39,8 @@ pub struct StartedViewer {
     pub grpc_url: String,
     /// The page to open, for the web viewer (it connects to `grpc_url` itself).
     pub web_url: Option<String>,
-    /// Its process, where the SDK started one.
-    pub pid: Option<u32>,
+    /// Its process.
+    pub pid: u32,
     /// The executable started.
     pub executable: String,
 }
@@ -84,8 +84,8 @@ pub enum ViewerError {
 /// How long a viewer has to start listening.
 pub const LISTEN_WAIT: std::time::Duration = std::time::Duration::from_secs(20);
 
-/// The `rerun` executable to start (see the module docs); `None`: the
-/// SDK's search of `PATH`.
+/// The `rerun` executable to start (see the module docs); `None`: `rerun`,
+/// found on `PATH`.
 pub fn executable(venv_root: &Path) -> Option<PathBuf> {
     if let Some(path) = std::env::var_os(RERUN_ENV) {
         return Some(PathBuf::from(path));
@@ -155,7 +155,7 @@ pub fn start(kind: ViewerKind, executable: Option<&Path>, log: &Path) -> Result<
             grpc_url.replace(':', "%3A").replace('/', "%2F").replace('+', "%2B")
         )),
     };
-    Ok(StartedViewer { grpc_url, web_url, pid: Some(child.id()), executable: name })
+    Ok(StartedViewer { grpc_url, web_url, pid: child.id(), executable: name })
 }
 
 #[cfg(test)]

@@ -337,7 +337,7 @@ pub fn main(cli: Cli) -> anyhow::Result<ExitCode> {
                 println!(
                     "viewer: {} (pid {}, its output in {}), streaming to {}",
                     started.executable,
-                    started.pid.map_or("not started here".into(), |p| p.to_string()),
+                    started.pid,
                     log.display(),
                     started.grpc_url
                 );

@@ -124,13 +124,20 @@ pub fn run(args: &LatencyArgs) -> anyhow::Result<String> {
     std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
     let mut pipeline = PipelineConfig::default();
     let drive = if let Some(route_s) = args.route_s {
-        let spec = RouteSpec { first_layout: 1_000_000, zones: 24, duration_s: route_s, moved_share: 0.25 };
+        // The default route's zones, from the first validation layout.
+        let route = sim_feeder::route::RouteConfig::default();
+        let spec = RouteSpec {
+            first_layout: sim_feeder::sites::TEST_LAYOUTS_FROM,
+            zones: route.zones,
+            duration_s: route_s,
+            moved_share: route.moved_share,
+        };
         crate::cli::drive_route(&mut pipeline, spec, args.seed)?;
         crate::cli::resolve_model(&mut pipeline, args.model.as_deref())?;
         format!(
-            "{route_s} s of the simulated route (24 zones from layout 1000000, seed {}) driven in real time through \
-             every service as its own process",
-            args.seed
+            "{route_s} s of the simulated route ({} zones from layout {}, seed {}) driven in real time through every \
+             service as its own process",
+            spec.zones, spec.first_layout, args.seed
         )
     } else {
         let log = std::path::absolute(args.out.join("twelve-cones.log"))?;

@@ -90,13 +90,20 @@ pub struct PaceStats {
 pub struct Pacer {
     share: f64,
     arrivals: VecDeque<u64>,
+    /// The window for the next arrival, set at each arrival.
+    next: Option<Window>,
     stats: PaceStats,
 }
 
 impl Pacer {
     /// A pacer that may poll `share` of each period (0: never).
     pub fn new(share: f64) -> Self {
-        Self { share: share.clamp(0.0, 0.5), arrivals: VecDeque::with_capacity(HISTORY), stats: PaceStats::default() }
+        Self {
+            share: share.clamp(0.0, 0.5),
+            arrivals: VecDeque::with_capacity(HISTORY),
+            next: None,
+            stats: PaceStats::default(),
+        }
     }
 
     /// Whether it can ever open a window.
@@ -113,23 +120,37 @@ impl Pacer {
             self.arrivals.pop_front();
         }
         self.arrivals.push_back(t_nanos);
+        self.next = self.predict();
     }
 
     /// The window for the next arrival, if it is predictable within the share.
     pub fn window(&self) -> Option<Window> {
+        self.next
+    }
+
+    /// [`Self::window`] from the arrivals kept (on the stack: it runs once per sample).
+    fn predict(&self) -> Option<Window> {
         if !self.enabled() || self.arrivals.len() < MIN_INTERVALS + 1 {
             return None;
         }
-        let mut intervals: Vec<u64> =
-            self.arrivals.iter().zip(self.arrivals.iter().skip(1)).map(|(a, b)| b - a).collect();
+        let mut intervals = [0u64; HISTORY - 1];
+        let n = self.arrivals.len() - 1;
+        for (slot, (a, b)) in intervals.iter_mut().zip(self.arrivals.iter().zip(self.arrivals.iter().skip(1))) {
+            *slot = b - a;
+        }
+        let intervals = &mut intervals[..n];
         intervals.sort_unstable();
-        let period = intervals[intervals.len() / 2];
+        let period = intervals[n / 2];
         if !(MIN_PERIOD_NANOS..=MAX_PERIOD_NANOS).contains(&period) {
             return None;
         }
-        let mut deviations: Vec<u64> = intervals.iter().map(|&i| i.abs_diff(period)).collect();
+        let mut deviations = [0u64; HISTORY - 1];
+        for (d, &i) in deviations.iter_mut().zip(intervals.iter()) {
+            *d = i.abs_diff(period);
+        }
+        let deviations = &mut deviations[..n];
         deviations.sort_unstable();
-        let jitter = deviations[deviations.len() - 3];
+        let jitter = deviations[n - 3];
         let half = jitter + MARGIN_NANOS;
         if (2 * half) as f64 > self.share * period as f64 {
             return None;

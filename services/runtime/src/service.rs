@@ -458,9 +458,10 @@ impl Service {
             },
         };
         // The main input (the first) is anticipated when it comes at a steady rate.
-        let mut pacer = crate::Pacer::new(if wake == Wake::OnInput { crate::pace::spin_share_from_env() } else { 0.0 });
+        let paced = wake == Wake::OnInput && !ports.is_empty();
+        let mut pacer = crate::Pacer::new(if paced { crate::pace::spin_share_from_env() } else { 0.0 });
         let main_ready = || ports.first().is_some_and(|p| p.has_samples());
-        let pace = (pacer.enabled() && !ports.is_empty()).then_some(Paced { pacer: &mut pacer, ready: &main_ready });
+        let pace = pacer.enabled().then_some(Paced { pacer: &mut pacer, ready: &main_ready });
         let mut failure = None;
         let exit = self.rt.run_paced(&listeners, tick, pace, || match step() {
             Ok(flow) => flow,
@@ -469,7 +470,7 @@ impl Service {
                 Flow::Stop
             }
         })?;
-        if pacer.enabled() && !ports.is_empty() {
+        if pacer.enabled() {
             let stats = pacer.stats();
             metrics.set("pace_windows", stats.windows);
             metrics.set("pace_caught", stats.caught);
