@@ -8,7 +8,8 @@
 //!
 //! The marker's words walk the JSON: a key of an object (or of the one
 //! element left of an array); `key=value` keeps the elements of an array
-//! whose `key` is `value`; `[]` maps over an array; `min`, `max` or `len`
+//! whose `key` is `value`; `#N` takes an array's element N (from 0);
+//! `[]` maps over an array; `min`, `max` or `len`
 //! close a mapped list; a bare `/` divides the figures of the two paths
 //! either side of it (`FILE PATH / FILE PATH`). The figure is the
 //! last number written before the marker (since the one before it); the
@@ -50,6 +51,12 @@ fn walk(value: &Value, path: &[String]) -> Result<Vec<Value>, String> {
             match step.as_str() {
                 "[]" => next.extend(v.as_array().ok_or(format!("`[]` on a non-array: {v}"))?.iter().cloned()),
                 "min" | "max" | "len" => {}
+                _ if step.starts_with('#') => {
+                    // An array's element by its index: `#0` the first.
+                    let index: usize = step[1..].parse().map_err(|_| format!("`{step}`: not an index"))?;
+                    let array = v.as_array().ok_or(format!("`{step}` on a non-array: {}", short(v)))?;
+                    next.push(array.get(index).ok_or(format!("`{step}` beyond {} elements", array.len()))?.clone());
+                }
                 _ if step.contains('=') => {
                     // Filters the array (several in a row narrow it down).
                     let (key, want) = step.split_once('=').unwrap_or_default();

@@ -415,6 +415,11 @@ pub struct MapState {
     pub n_cones: u32,
     /// Vertices in use in `polygon_m`, counter-clockwise (0 below 3 localised cones).
     pub n_polygon_vertices: u32,
+    /// Of the cones in use, the first this many own a slot; the rest gave it up.
+    pub n_in_slots: u32,
+    /// A digest of the cones that gave their slot up: it changes when they
+    /// do (one retires, one is heard again), and only then; 0 with none.
+    pub retired_digest: u64,
     /// Cones: those owning a slot in slot order, then those that gave
     /// their slot up (silent for a while), oldest first.
     pub cones: [ConeEstimate; MAX_MAP_CONES],
@@ -431,6 +436,8 @@ impl Default for MapState {
             origin: FrameOrigin::default(),
             n_cones: 0,
             n_polygon_vertices: 0,
+            n_in_slots: 0,
+            retired_digest: 0,
             cones: [ConeEstimate::default(); MAX_MAP_CONES],
             polygon_m: [[0.0; 2]; MAX_POLYGON_VERTICES],
         }
@@ -441,6 +448,18 @@ impl MapState {
     /// The cones in use.
     pub fn cones(&self) -> &[ConeEstimate] {
         &self.cones[..(self.n_cones as usize).min(MAX_MAP_CONES)]
+    }
+
+    /// The cones in use that own a slot: the zone in hand.
+    pub fn cones_in_slots(&self) -> &[ConeEstimate] {
+        let cones = self.cones();
+        &cones[..(self.n_in_slots as usize).min(cones.len())]
+    }
+
+    /// The cones in use that gave their slot up: mapped before.
+    pub fn cones_retired(&self) -> &[ConeEstimate] {
+        let cones = self.cones();
+        &cones[(self.n_in_slots as usize).min(cones.len())..]
     }
 
     /// The polygon's vertices in use.
@@ -546,9 +565,11 @@ mod tests {
         assert_eq!(offset_of!(MapState, bin_index), 88);
         assert_eq!(offset_of!(MapState, origin), 96);
         assert_eq!(offset_of!(MapState, n_cones), 112);
-        assert_eq!(offset_of!(MapState, cones), 120);
-        assert_eq!(offset_of!(MapState, polygon_m), 120 + 256 * 80);
-        assert_eq!(size_of::<MapState>(), 120 + 256 * 80 + 256 * 16);
+        assert_eq!(offset_of!(MapState, n_in_slots), 120);
+        assert_eq!(offset_of!(MapState, retired_digest), 128);
+        assert_eq!(offset_of!(MapState, cones), 136);
+        assert_eq!(offset_of!(MapState, polygon_m), 136 + 256 * 80);
+        assert_eq!(size_of::<MapState>(), 136 + 256 * 80 + 256 * 16);
     }
 
     #[test]

@@ -235,6 +235,16 @@ pub enum RouteError {
     /// A setting outside its range.
     #[error("{0}")]
     Setting(String),
+    /// A zone asked for by layout that the route does not pass.
+    #[error("the route passes layouts {first}..{} only, not {layout_id}", first + *zones as u64 - 1)]
+    NoSuchZone {
+        /// The layout asked for.
+        layout_id: u64,
+        /// The route's first layout.
+        first: u64,
+        /// Its zones.
+        zones: usize,
+    },
 }
 
 impl Route {
@@ -407,7 +417,19 @@ impl Route {
 
     /// The drive's events under `seed`, made as they are read.
     pub fn stream(&self, seed: u64) -> RouteStream {
-        RouteStream::new(self.clone(), seed)
+        RouteStream::new(self.clone(), seed, None)
+    }
+
+    /// The same drive with the radios of one zone only, the zone drawn from
+    /// `layout_id` (every other radio off): the zone alone, passed as the
+    /// route passes it. Its poses and its radios' ranges are the bytes
+    /// [`Self::stream`] gives under the same `seed`. A layout the route
+    /// lacks is an error naming it.
+    pub fn stream_alone(&self, seed: u64, layout_id: u64) -> Result<RouteStream, RouteError> {
+        if !self.zones.iter().any(|z| z.layout_id == layout_id) {
+            return Err(RouteError::NoSuchZone { layout_id, first: self.config.first_layout, zones: self.zones.len() });
+        }
+        Ok(RouteStream::new(self.clone(), seed, Some(layout_id)))
     }
 }
 
@@ -449,19 +471,27 @@ impl std::fmt::Debug for RouteStream {
 }
 
 impl RouteStream {
-    fn new(route: Route, seed: u64) -> Self {
+    /// The route's stream; with `only`, that layout's zone's radios alone.
+    fn new(route: Route, seed: u64, only: Option<u64>) -> Self {
         let frame = route.frame();
+        let kept = |zone: &RouteZone| only.is_none_or(|id| id == zone.layout_id);
         let mut header =
             vec![Event::Origin { lat_deg: route.origin_lat_lon_deg[0], lon_deg: route.origin_lat_lon_deg[1] }];
-        for c in route.cones() {
+        for c in route.zones.iter().filter(|z| kept(z)).flat_map(|z| &z.cones) {
             let [lat_deg, lon_deg] = frame.to_geodetic(c.position_m);
             header.push(Event::Anchor { anchor_id: c.anchor_id, lat_deg, lon_deg });
         }
         let mut radios = Vec::new();
+        // Each radio's stream by its place in the whole route, kept or not.
+        let mut index = 0u64;
         for (z, zone) in route.zones.iter().enumerate() {
             let ZoneRadios { radio, noise } = &zone.radios;
             for c in &zone.cones {
-                let mut rng = rng_for(seed, 0x0002_007E_0000 + radios.len() as u64);
+                index += 1;
+                if !kept(zone) {
+                    continue;
+                }
+                let mut rng = rng_for(seed, 0x0002_007E_0000 + index - 1);
                 let offset = noise.bias.offset_sd_m * rng.sample::<f64, _>(StandardNormal);
                 let mut anchor_noise = AnchorNoise::new(noise, offset, &mut rng);
                 anchor_noise.add_radio_error(c.radio.bias_m, c.radio.scale);
@@ -662,6 +692,24 @@ mod tests {
             let c = cones[&id];
             assert!((planar_m(c.first_position_m, c.position_m) - MOVE_M).abs() < 1e-9);
         }
+    }
+
+    #[test]
+    fn a_zone_alone_is_the_route_with_the_other_zones_radios_off() {
+        let route = Route::draw(&short(), &base()).unwrap();
+        let zone = &route.zones[1];
+        let ids: Vec<u32> = zone.cones.iter().map(|c| c.anchor_id).collect();
+        let ours = |e: &Event| match e {
+            Event::Range { anchor_id, .. } | Event::Anchor { anchor_id, .. } => ids.contains(anchor_id),
+            _ => true,
+        };
+        let whole: Vec<Event> = route.stream(5).filter(ours).collect();
+        let alone: Vec<Event> = route.stream_alone(5, zone.layout_id).unwrap().collect();
+        assert!(alone.iter().any(|e| matches!(e, Event::Range { .. })), "the zone's radios range");
+        assert_eq!(alone, whole, "the same poses and the same ranges, byte for byte");
+        let missing = route.config.first_layout + route.zones.len() as u64;
+        let err = route.stream_alone(5, missing).unwrap_err().to_string();
+        assert!(err.contains(&missing.to_string()), "{err}");
     }
 
     #[test]

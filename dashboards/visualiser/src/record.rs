@@ -13,8 +13,10 @@
 //! | `world/tag` | `Points3D` | [`AlignedBin::tag_m`] |
 //! | `world/tag_path` | `LineStrips3D` (bounded, re-logged every [`PATH_LOG_EVERY_BINS`] bins) | the same |
 //! | `world/antenna` | `Points3D` | [`PoseEvent`] lat/lon |
-//! | `world/cones` | `Points3D`, labelled with the anchor id, coloured by status | [`MapState::cones`] |
+//! | `world/cones` | `Points3D`, labelled with the anchor id, coloured by status | [`MapState::cones_in_slots`]: the zone in hand |
 //! | `world/cones/ellipses` | `LineStrips3D`, [`ELLIPSE_SIGMAS`]-sigma | [`ConeEstimate::covariance_m2`] |
+//! | `world/cones_mapped` | the same, logged only when they change ([`MapState::retired_digest`]) | [`MapState::cones_retired`]: the cones mapped before |
+//! | `world/cones_mapped/ellipses` | the same | the same |
 //! | `world/polygon` | `LineStrips3D`, closed | [`MapState::polygon`] |
 //! | `world/truth` | `Points3D`, static | [`AnchorTruth`] lat/lon |
 //! | `ranges/events/<anchor_id>` | `Scalars` | [`RangeEvent::range_m`] |
@@ -45,7 +47,8 @@ use std::time::Duration;
 use formats::LocalFrame;
 use formats::survey::Heights;
 use ipc_types::{
-    AlignedBin, AnchorTruth, DenoisedBin, FrameOrigin, MAX_SLOTS, MapState, PoseEvent, RangeEvent, cone_status,
+    AlignedBin, AnchorTruth, ConeEstimate, DenoisedBin, FrameOrigin, MAX_SLOTS, MapState, PoseEvent, RangeEvent,
+    cone_status,
 };
 use rerun::{
     Color, EntityPath, LineStrips3D, Points3D, Radius, RecordingStream, RecordingStreamBuilder, RecordingStreamError,
@@ -100,6 +103,17 @@ fn send_blueprint(stream: &RecordingStream) -> Result<(), RecordError> {
     let activation = rerun::blueprint::BlueprintActivation { make_active: true, make_default: true };
     blueprint().send(stream, activation).map_err(logged("blueprint"))
 }
+
+/// Bytes the recorder holds in flight between its threads at most, before
+/// logging waits (Rerun's default: 100 MiB). A drive replayed at 700x
+/// logs faster than the file is written; with the default, what waited to
+/// be written rose and fell by 10 to 20 MiB from one hour of a route to
+/// the next.
+pub const RECORDER_BYTES_IN_FLIGHT: u64 = 8 << 20;
+
+/// The recorder hands its batches on at least once per this many bins
+/// (10 s of drive), besides its own tick (every 200 ms of wall time).
+pub const FLUSH_EVERY_BINS: u64 = 100;
 
 /// The timeline of every temporal entity: sensor time, as a duration.
 pub const SENSOR_TIME: &str = "sensor_time";
@@ -380,12 +394,17 @@ pub struct Recorder {
     file: Option<FileOut>,
     /// [`map_digest`] of the last map logged (`None`: log the next).
     last_map: Option<u64>,
+    /// [`MapState::retired_digest`] of the cones mapped before as last
+    /// logged (`None`: log them with the next map).
+    last_retired: Option<u64>,
+    /// Of the cones mapped before as last logged, those localised.
+    mapped_localised: u32,
     /// The antennas' heights, for the residuals' slant ranges.
     heights: Heights,
-    /// Every cone of the last map with a fix (published or held back until
-    /// its side of the road is known), sorted by anchor (at most
-    /// [`ipc_types::MAX_MAP_CONES`], reused for every map): what the
-    /// residuals are taken against.
+    /// Every cone in a slot of the last map with a fix (published or held
+    /// back until its side of the road is known), sorted by anchor (at most
+    /// [`MAX_SLOTS`], reused for every map): what the residuals of
+    /// the anchors in range are taken against.
     estimates_m: Vec<(u32, [f64; 2])>,
 }
 
@@ -413,7 +432,10 @@ fn map_digest(map: &MapState) -> u64 {
     };
     eat(map.origin.lat_deg.to_bits());
     eat(map.origin.lon_deg.to_bits());
-    for c in map.cones() {
+    // The cones mapped before through their digest: a map costs the zone in hand.
+    eat(map.retired_digest);
+    eat(u64::from(map.n_cones));
+    for c in map.cones_in_slots() {
         eat(u64::from(c.anchor_id) << 8 | u64::from(c.status));
         for v in c.position_m.iter().chain(&c.covariance_m2) {
             eat(v.to_bits());
@@ -458,8 +480,10 @@ impl Recorder {
             polygon: Vec::with_capacity(ipc_types::MAX_POLYGON_VERTICES + 1),
             refused: std::collections::BTreeSet::new(),
             last_map: None,
+            last_retired: None,
+            mapped_localised: 0,
             heights: Heights::default(),
-            estimates_m: Vec::with_capacity(ipc_types::MAX_MAP_CONES),
+            estimates_m: Vec::with_capacity(MAX_SLOTS),
             counters: RecorderCounters::default(),
             file: None,
         }
@@ -476,7 +500,19 @@ impl Recorder {
     /// drive) and falls back only when it rotates. Without it memory stays
     /// flat; `rerun rrd optimize` adds the manifest to a file afterwards.
     pub fn open(out: Option<&Path>, connect: Option<&str>, footer: bool) -> Result<Self, RecordError> {
-        let builder = RecordingStreamBuilder::new(APPLICATION_ID);
+        // Rerun's own choice of batching for the sinks (a viewer alone: its
+        // low-latency ticks; RERUN_FLUSH_* from the environment), with less
+        // in flight between the recorder's threads.
+        let base = if out.is_none() {
+            rerun::log::ChunkBatcherConfig::LOW_LATENCY
+        } else {
+            rerun::log::ChunkBatcherConfig::DEFAULT
+        };
+        let batching = rerun::log::ChunkBatcherConfig {
+            max_bytes_in_flight: RECORDER_BYTES_IN_FLIGHT,
+            ..base.apply_env().map_err(|e| RecordError::Open(RecordingStreamError::from(e)))?
+        };
+        let builder = RecordingStreamBuilder::new(APPLICATION_ID).batcher_config(batching);
         let viewer = connect
             .map(|url| url.parse::<rerun::external::re_uri::ProxyUri>())
             .transpose()
@@ -543,6 +579,7 @@ impl Recorder {
         send_blueprint(&self.stream)?;
         // The next map opens the new segment, changed or not.
         self.last_map = None;
+        self.last_retired = None;
         if self.frame.is_some() {
             self.stream.log_static(WORLD, &ViewCoordinates::RIGHT_HAND_Z_UP()).map_err(logged(WORLD))?;
             self.log_truth_points()?;
@@ -645,6 +682,8 @@ impl Recorder {
         }
         self.frame = Some(MapFrame { origin, local: LocalFrame::new(origin.lat_deg, origin.lon_deg), from_map });
         self.counters.frame_changes += 1;
+        // Everything placed in the old frame is placed again.
+        self.last_retired = None;
         tracing::debug!(lat_deg = origin.lat_deg, lon_deg = origin.lon_deg, from_map, "map frame set");
         self.log_truth_points()
     }
@@ -728,6 +767,12 @@ impl Recorder {
     /// range of every masked-in slot, at the bin's close.
     pub fn log_bin(&mut self, bin: &AlignedBin) -> Result<(), RecordError> {
         self.counters.bins += 1;
+        if self.counters.bins.is_multiple_of(FLUSH_EVERY_BINS) {
+            // By the data's clock as well as Rerun's wall-clock tick: what
+            // waits in the recorder is a few seconds of drive however fast
+            // the drive is replayed.
+            self.stream.flush_async().map_err(RecordError::Flush)?;
+        }
         self.adopt_frame(bin.origin, false)?;
         self.set_sensor_time(bin.header.t_sensor_nanos);
         if bin.has_pose != 0 && finite(bin.tag_m) {
@@ -822,21 +867,55 @@ impl Recorder {
         self.adopt_frame(map.origin, true)?;
         self.set_sensor_time(map.header.t_sensor_nanos);
 
+        self.estimates_m.clear();
+        self.estimates_m.extend(
+            map.cones_in_slots()
+                .iter()
+                .filter(|c| c.status != cone_status::PENDING && finite(c.position_m))
+                .map(|c| (c.anchor_id, c.position_m)),
+        );
+        self.estimates_m.sort_unstable_by_key(|&(id, _)| id);
+        // The zone in hand at every map; the cones mapped before only
+        // when they change (one retires, one is heard again), so that a
+        // map's cost does not grow with the cones mapped.
+        let localised = self.log_cones(map.cones_in_slots(), "world/cones", "world/cones/ellipses")?;
+        let mapped_before = map.cones_retired();
+        if self.last_retired != Some(map.retired_digest) {
+            self.last_retired = Some(map.retired_digest);
+            self.mapped_localised =
+                self.log_cones(mapped_before, "world/cones_mapped", "world/cones_mapped/ellipses")?;
+        }
+
+        self.polygon.clear();
+        let vertices = map.polygon();
+        if vertices.len() >= 3 && vertices.iter().all(|v| finite(*v)) {
+            self.polygon.extend(vertices.iter().map(|v| point(*v)));
+            self.polygon.push(point(vertices[0]));
+        }
+        let strips = (!self.polygon.is_empty()).then_some(self.polygon.iter().copied());
+        self.stream
+            .log("world/polygon", &LineStrips3D::new(strips).with_colors([color(POLYGON_RGB)]))
+            .map_err(logged("world/polygon"))?;
+        self.stream
+            .log("map/localised_cones", &Scalars::single(f64::from(localised + self.mapped_localised)))
+            .map_err(logged("map/localised_cones"))
+    }
+
+    /// `cones` with a fix as points at `points` and their ellipses at
+    /// `ellipses`; how many of them are localised.
+    fn log_cones(
+        &mut self,
+        cones: &[ConeEstimate],
+        points: &'static str,
+        ellipses: &'static str,
+    ) -> Result<u32, RecordError> {
         self.cone_points.clear();
         self.cone_colors.clear();
         self.cone_labels.clear();
         self.ellipses.clear();
         self.ellipse_colors.clear();
         let mut localised = 0u32;
-        self.estimates_m.clear();
-        self.estimates_m.extend(
-            map.cones()
-                .iter()
-                .filter(|c| c.status != cone_status::PENDING && finite(c.position_m))
-                .map(|c| (c.anchor_id, c.position_m)),
-        );
-        self.estimates_m.sort_unstable_by_key(|&(id, _)| id);
-        for cone in map.cones() {
+        for cone in cones {
             let color = match cone.status {
                 cone_status::LOCALISED => color(LOCALISED_RGB),
                 cone_status::FAILED => color(FAILED_RGB),
@@ -862,33 +941,20 @@ impl Recorder {
         }
         self.stream
             .log(
-                "world/cones",
+                points,
                 &Points3D::new(self.cone_points.iter().copied())
                     .with_colors(self.cone_colors.iter().copied())
                     .with_labels(self.cone_labels.iter().map(String::as_str))
                     .with_radii([Radius::new_ui_points(5.0)]),
             )
-            .map_err(logged("world/cones"))?;
+            .map_err(logged(points))?;
         self.stream
             .log(
-                "world/cones/ellipses",
+                ellipses,
                 &LineStrips3D::new(self.ellipses.iter().copied()).with_colors(self.ellipse_colors.iter().copied()),
             )
-            .map_err(logged("world/cones/ellipses"))?;
-
-        self.polygon.clear();
-        let vertices = map.polygon();
-        if vertices.len() >= 3 && vertices.iter().all(|v| finite(*v)) {
-            self.polygon.extend(vertices.iter().map(|v| point(*v)));
-            self.polygon.push(point(vertices[0]));
-        }
-        let strips = (!self.polygon.is_empty()).then_some(self.polygon.iter().copied());
-        self.stream
-            .log("world/polygon", &LineStrips3D::new(strips).with_colors([color(POLYGON_RGB)]))
-            .map_err(logged("world/polygon"))?;
-        self.stream
-            .log("map/localised_cones", &Scalars::single(f64::from(localised)))
-            .map_err(logged("map/localised_cones"))
+            .map_err(logged(ellipses))?;
+        Ok(localised)
     }
 }
 
@@ -987,6 +1053,55 @@ mod tests {
         let events: Vec<&String> = paths.iter().filter(|p| p.starts_with("/ranges/events/")).collect();
         assert_eq!(events.len(), MAX_TRACKED_ANCHORS + 1, "{:?}", &events[..3]);
         assert!(paths.contains("/ranges/events/untracked"));
+        Ok(())
+    }
+
+    #[test]
+    fn the_cones_mapped_before_are_logged_when_they_change_and_the_zone_in_hand_at_every_map() -> anyhow::Result<()> {
+        let (stream, storage) = RecordingStreamBuilder::new(APPLICATION_ID).memory()?;
+        let mut recorder = Recorder::new(stream);
+        let cone = |anchor_id: u32, east_m: f64| ConeEstimate {
+            anchor_id,
+            status: cone_status::LOCALISED,
+            position_m: [east_m, 4.0],
+            covariance_m2: [0.01, 0.0, 0.0, 0.02],
+            ..ConeEstimate::default()
+        };
+        // 100 cones mapped before, two in hand that move a little at every map.
+        let mut map = MapState {
+            origin: FrameOrigin { lat_deg: 48.0, lon_deg: 11.0 },
+            n_cones: 102,
+            n_in_slots: 2,
+            retired_digest: 7,
+            ..MapState::default()
+        };
+        for k in 0..100u32 {
+            map.cones[2 + k as usize] = cone(100 + k, -1000.0 - f64::from(k));
+        }
+        for k in 0..20u64 {
+            map.header.t_sensor_nanos = (k + 1) * 100_000_000;
+            map.cones[0] = cone(1, 0.01 * k as f64);
+            map.cones[1] = cone(2, 5.0 + 0.01 * k as f64);
+            if k == 10 {
+                // One more retires: the store changed.
+                map.n_cones = 103;
+                map.cones[102] = cone(300, -2000.0);
+                map.retired_digest = 8;
+            }
+            recorder.log_map(&map)?;
+        }
+        recorder.stream.flush_blocking()?;
+        let mut rows: BTreeMap<String, usize> = BTreeMap::new();
+        for msg in storage.take() {
+            if let rerun::log::LogMsg::ArrowMsg(_, arrow) = msg {
+                let chunk = rerun::log::Chunk::from_arrow_msg(&arrow)?;
+                *rows.entry(chunk.entity_path().to_string()).or_default() += chunk.num_rows();
+            }
+        }
+        assert_eq!(rows.get("/world/cones"), Some(&20), "{rows:?}");
+        assert_eq!(rows.get("/world/cones_mapped"), Some(&2), "once, then once more when one retired: {rows:?}");
+        assert_eq!(rows.get("/world/cones_mapped/ellipses"), Some(&2), "{rows:?}");
+        assert_eq!(recorder.mapped_localised, 101);
         Ok(())
     }
 

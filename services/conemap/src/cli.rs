@@ -157,6 +157,10 @@ pub struct RunArgs {
     /// `--sim route`: share of the zones where the crew moves a cone while the vehicle turns.
     #[arg(long, default_value_t = 0.25)]
     moved_share: f64,
+    /// `--sim route`: the radios of this layout's zone only, every other
+    /// radio off: the zone alone, passed exactly as the route passes it.
+    #[arg(long, value_name = "LAYOUT")]
+    alone: Option<u64>,
     /// `--sim site`: drive every pass at this speed, m/s, instead of the
     /// site's own (its passes laid out as before): the same zone as a
     /// vehicle at road speed passes it.
@@ -291,12 +295,12 @@ pub fn main(cli: Cli) -> anyhow::Result<ExitCode> {
         Command::Run(args) => {
             runtime::config::init_tracing("conemap");
             let plan = plan(&args)?;
-            if let ingest_service::service::SourceConfig::Route { first_layout, zones, seed, duration_s, moved_share } =
-                plan.pipeline.ingest.source
-            {
-                let r = route(&RouteSpec { first_layout, zones, duration_s, moved_share })?;
+            if let Some((spec, seed)) = plan.pipeline.ingest.source.route_spec() {
+                let r = route(&spec)?;
+                let RouteSpec { first_layout, zones, duration_s, .. } = spec;
+                let alone = spec.alone.map(|l| format!(", the radios of layout {l}'s zone alone")).unwrap_or_default();
                 println!(
-                    "source: simulated route, {zones} held-out zones (layouts {first_layout}..{}), {} cones, {:.0} km out and back in {:.1} h, seed {seed}",
+                    "source: simulated route, {zones} held-out zones (layouts {first_layout}..{}), {} cones, {:.0} km out and back in {:.1} h, seed {seed}{alone}",
                     first_layout + zones as u64 - 1,
                     r.cones().count(),
                     r.length_m / 1000.0,
@@ -518,6 +522,7 @@ pub(crate) fn drive_route(p: &mut PipelineConfig, spec: RouteSpec, seed: u64) ->
         seed,
         duration_s: spec.duration_s,
         moved_share: spec.moved_share,
+        alone: spec.alone,
     };
     Ok(())
 }
@@ -541,8 +546,9 @@ fn describe_run(p: &PipelineConfig, recorded: Option<&RunDescription>) -> RunDes
     use ingest_service::service::SourceConfig;
     let source = match &p.ingest.source {
         SourceConfig::Sim { seed, duration_s } => format!("field simulator seed {seed}, {duration_s} s"),
-        SourceConfig::Route { first_layout, zones, seed, duration_s, moved_share } => format!(
-            "route of {zones} zones from layout {first_layout}, seed {seed}, {duration_s} s, moved share {moved_share}"
+        SourceConfig::Route { first_layout, zones, seed, duration_s, moved_share, alone } => format!(
+            "route of {zones} zones from layout {first_layout}, seed {seed}, {duration_s} s, moved share {moved_share}{}",
+            alone.map(|l| format!(", layout {l}'s radios alone")).unwrap_or_default()
         ),
         SourceConfig::Site { layout, seed, moved, pass_speed_mps } => format!(
             "site layout {layout} seed {seed}{}{}",
@@ -618,6 +624,9 @@ fn plan(args: &RunArgs) -> anyhow::Result<RunPlan> {
     if args.pass_speed.is_some() && (args.replay.is_some() || args.sim.is_some_and(|s| s != Sim::Site)) {
         anyhow::bail!("--pass-speed is for --sim site: a replay, a route and the field drive have speeds of their own");
     }
+    if args.alone.is_some() && args.sim != Some(Sim::Route) {
+        anyhow::bail!("--alone is for --sim route: it keeps one zone's radios of the route");
+    }
     if let Some(path) = &args.replay {
         p.ingest.source = SourceConfig::Log { path: std::path::absolute(path)? };
         if let (None, Some(d)) = (&args.config, &recorded) {
@@ -640,6 +649,7 @@ fn plan(args: &RunArgs) -> anyhow::Result<RunPlan> {
                     zones: args.zones,
                     duration_s: args.duration_s.unwrap_or(DEFAULT_ROUTE_S),
                     moved_share: args.moved_share,
+                    alone: args.alone,
                 };
                 drive_route(&mut p, spec, args.seed)?;
             }

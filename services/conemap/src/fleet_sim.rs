@@ -128,13 +128,9 @@ pub struct FleetSimReport {
     pub fleet: serde_json::Value,
 }
 
-fn median(mut v: Vec<f64>) -> Option<f64> {
-    if v.is_empty() {
-        return None;
-    }
-    v.sort_by(f64::total_cmp);
-    let n = v.len();
-    Some(if n % 2 == 1 { v[n / 2] } else { 0.5 * (v[n / 2 - 1] + v[n / 2]) })
+/// The nearest-rank median ([`formats::stats::median`]), none for none.
+fn median(v: Vec<f64>) -> Option<f64> {
+    (!v.is_empty()).then(|| formats::stats::median(&v))
 }
 
 /// Run the simulated fleet; the report is also written to `OUT`.

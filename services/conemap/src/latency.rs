@@ -131,6 +131,7 @@ pub fn run(args: &LatencyArgs) -> anyhow::Result<String> {
             zones: route.zones,
             duration_s: route_s,
             moved_share: route.moved_share,
+            alone: None,
         };
         crate::cli::drive_route(&mut pipeline, spec, args.seed)?;
         crate::cli::resolve_model(&mut pipeline, args.model.as_deref())?;

@@ -1,14 +1,23 @@
 //! `conemap eval-route`: each zone of a route against the same zone alone.
 //!
 //! One `conemap run --sim route` maps every zone of the route; then each
-//! zone's layout runs as a site of its own (`--sim site --layout L`) twice:
-//! at the site's own pass speeds, and with every pass at the speed the
-//! route passes that zone (`--pass-speed`, the mean of its passes'). Every
-//! run is at `--speed 0` without the visualiser. Each zone's score is the
-//! median error of its published cones, the cone the crew moved between
-//! the route's passes left out of all three. The report
-//! (`report.json`, `report.md`) has the zones side by side, and the median
-//! of the zones' medians of each.
+//! zone runs alone three ways:
+//! - passed as the route passes it: the same route with that zone's radios
+//!   only (`--sim route --alone L`), so the same poses and the same ranges,
+//!   without the hours and the other zones. This is the control of what a
+//!   long run past many zones costs a zone;
+//! - as a site of its own (`--sim site --layout L`), at the site's own pass
+//!   speeds: two to eight passes at lateral offsets and bends of its own;
+//! - the same site with every pass at the speed the route passes that zone
+//!   (`--pass-speed`, the median of its passes').
+//!
+//! Every run is at `--speed 0` without the visualiser. Each zone's score is
+//! the median error of its published cones, the cone the crew moved between
+//! the route's passes left out of all four. The route's map is also checked
+//! zone by zone: each true zone's published cones should make one mapped
+//! zone of their own (none split, none merged). The report (`report.json`,
+//! `report.md`) has the zones side by side, and the median of the zones'
+//! medians of each.
 
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -57,6 +66,8 @@ pub struct ZoneRow {
     pub cones: usize,
     /// The route's speed on each pass by it, m/s.
     pub route_speeds_mps: Vec<f64>,
+    /// Median error of its published cones alone, passed as the route passes it, m.
+    pub alone_on_route_m: Option<f64>,
     /// Median error of its published cones alone, at the site's own speeds, m.
     pub alone_m: Option<f64>,
     /// The same, every pass at the route's speed by the zone, m.
@@ -76,18 +87,73 @@ pub struct RouteZonesReport {
     pub seed: u64,
     /// Zone by zone.
     pub rows: Vec<ZoneRow>,
-    /// Medians over the zones scored in all three of their medians, m.
+    /// Medians over the zones scored in all four of their medians, m.
+    pub median_alone_on_route_m: f64,
     pub median_alone_m: f64,
     pub median_alone_at_route_speed_m: f64,
     pub median_route_m: f64,
-    /// Zones scored in all three.
+    /// Zones scored in all four.
     pub zones_scored: usize,
-    /// Of those, zones whose route median is at most 1.1x its median alone,
-    /// and at most 1.1x alone at the route's speed.
+    /// Of those, zones whose route median is at most 1.1x its median alone
+    /// passed as on the route, alone, and alone at the route's speed.
+    pub within_1_1_of_alone_on_route: usize,
     pub within_1_1_of_alone: usize,
     pub within_1_1_of_alone_at_route_speed: usize,
     /// Runs whose summary was not complete (lost or refused something), by directory.
     pub incomplete_runs: Vec<String>,
+    /// The route's map against its true zones.
+    pub zoning: Zoning,
+}
+
+/// The route's mapped zones against its true ones.
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct Zoning {
+    /// True zones with a published cone.
+    pub true_zones: usize,
+    /// Zones in the route's map.
+    pub mapped_zones: usize,
+    /// True zones whose published cones make exactly one mapped zone that
+    /// holds no other zone's cone.
+    pub one_to_one: usize,
+    /// True zones whose cones fall in two or more mapped zones.
+    pub split: Vec<u64>,
+    /// Mapped zones (by key radio id) holding cones of two or more true zones.
+    pub merged: Vec<u32>,
+}
+
+/// How the zones of `map` cover `truth` (each true zone's layout and its
+/// cones' radio ids).
+pub fn zoning(map: &[wzdx::zones::MappedZone], truth: &[(u64, Vec<u32>)]) -> Zoning {
+    let zone_of = |id: u32| truth.iter().find(|(_, ids)| ids.contains(&id)).map(|(layout, _)| *layout);
+    let merged: Vec<u32> = map
+        .iter()
+        .filter(|z| {
+            let mut layouts: Vec<Option<u64>> = z.anchor_ids.iter().map(|&id| zone_of(id)).collect();
+            layouts.sort_unstable();
+            layouts.dedup();
+            layouts.len() > 1
+        })
+        .map(|z| z.key_anchor_id)
+        .collect();
+    let mut out = Zoning { mapped_zones: map.len(), merged, ..Zoning::default() };
+    for (layout, ids) in truth {
+        let holding: Vec<&wzdx::zones::MappedZone> =
+            map.iter().filter(|z| z.anchor_ids.iter().any(|id| ids.contains(id))).collect();
+        match holding.as_slice() {
+            [] => continue,
+            [one] => {
+                out.true_zones += 1;
+                if !out.merged.contains(&one.key_anchor_id) {
+                    out.one_to_one += 1;
+                }
+            }
+            _ => {
+                out.true_zones += 1;
+                out.split.push(*layout);
+            }
+        }
+    }
+    out
 }
 
 /// The median of `v` (none when empty).
@@ -137,11 +203,12 @@ pub fn run_eval(args: &EvalRouteArgs) -> anyhow::Result<RouteZonesReport> {
         zones: args.zones,
         duration_s: args.duration_s,
         moved_share: args.moved_share,
+        alone: None,
     };
     let route = crate::cli::route(&spec)?;
     let pid = std::process::id();
     let seed = args.seed.to_string();
-    let bar = indicatif::ProgressBar::new(1 + 2 * route.zones.len() as u64);
+    let bar = indicatif::ProgressBar::new(1 + 3 * route.zones.len() as u64);
     bar.set_style(
         indicatif::ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {pos}/{len} {msg}")
             .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
@@ -185,6 +252,12 @@ pub fn run_eval(args: &EvalRouteArgs) -> anyhow::Result<RouteZonesReport> {
             zone.cones.iter().enumerate().filter(|(k, _)| keep(*k)).map(|(_, c)| c.anchor_id).collect();
         let site_ids: Vec<u32> =
             site.cones.iter().enumerate().filter(|(k, _)| keep(*k)).map(|(_, c)| c.anchor_id).collect();
+        let mut on_route_args = route_args.clone();
+        on_route_args.extend(["--alone".to_string(), layout.to_string()]);
+        let on_route_out = args.out.join(format!("alone-on-route/{layout}"));
+        let alone_on_route = run(&on_route_args, &on_route_out, &format!("evr-{pid}-{layout}-r"), args.resume)?;
+        note(&alone_on_route, &on_route_out);
+        bar.inc(1);
         let site_args = ["--sim", "site", "--layout", &layout.to_string(), "--seed", &seed].map(String::from).to_vec();
         let alone_out = args.out.join(format!("alone/{layout}"));
         let alone = run(&site_args, &alone_out, &format!("evr-{pid}-{layout}"), args.resume)?;
@@ -207,35 +280,59 @@ pub fn run_eval(args: &EvalRouteArgs) -> anyhow::Result<RouteZonesReport> {
             family: zone.family.clone(),
             cones: route_ids.len(),
             route_speeds_mps: speeds.iter().map(|v| (v * 100.0).round() / 100.0).collect(),
+            alone_on_route_m: zone_median(&alone_on_route, &route_ids),
             alone_m: zone_median(&alone, &site_ids),
             alone_at_route_speed_m: at_speed.as_ref().and_then(|s| zone_median(s, &site_ids)),
             route_m: zone_median(&on_route, &route_ids),
         });
     }
     bar.finish_and_clear();
-    let scored: Vec<(f64, f64, f64)> =
-        rows.iter().filter_map(|r| Some((r.alone_m?, r.alone_at_route_speed_m?, r.route_m?))).collect();
-    let of = |f: fn(&(f64, f64, f64)) -> f64| median(&scored.iter().map(f).collect::<Vec<_>>()).unwrap_or(f64::NAN);
+    let map_file = args.out.join("route/map.json");
+    let map: mapper_service::MapFile =
+        serde_json::from_slice(&std::fs::read(&map_file).with_context(|| format!("reading {}", map_file.display()))?)
+            .with_context(|| format!("{} is not a map file", map_file.display()))?;
+    let published: Vec<u32> = on_route
+        .cones
+        .iter()
+        .filter(|c| PUBLISHED_STATUSES.contains(&c.status.as_str()))
+        .map(|c| c.anchor_id)
+        .collect();
+    let truth: Vec<(u64, Vec<u32>)> = route
+        .zones
+        .iter()
+        .map(|z| (z.layout_id, z.cones.iter().map(|c| c.anchor_id).filter(|id| published.contains(id)).collect()))
+        .collect();
+    let scored: Vec<[f64; 4]> = rows
+        .iter()
+        .filter_map(|r| Some([r.alone_on_route_m?, r.alone_m?, r.alone_at_route_speed_m?, r.route_m?]))
+        .collect();
+    let of = |k: usize| median(&scored.iter().map(|s| s[k]).collect::<Vec<_>>()).unwrap_or(f64::NAN);
+    let within = |k: usize| scored.iter().filter(|s| s[3] <= 1.1 * s[k]).count();
     let report = RouteZonesReport {
         layout: args.layout,
         zones: args.zones,
         duration_s: args.duration_s,
         moved_share: args.moved_share,
         seed: args.seed,
-        median_alone_m: of(|s| s.0),
-        median_alone_at_route_speed_m: of(|s| s.1),
-        median_route_m: of(|s| s.2),
+        median_alone_on_route_m: of(0),
+        median_alone_m: of(1),
+        median_alone_at_route_speed_m: of(2),
+        median_route_m: of(3),
         zones_scored: scored.len(),
-        within_1_1_of_alone: scored.iter().filter(|s| s.2 <= 1.1 * s.0).count(),
-        within_1_1_of_alone_at_route_speed: scored.iter().filter(|s| s.2 <= 1.1 * s.1).count(),
+        within_1_1_of_alone_on_route: within(0),
+        within_1_1_of_alone: within(1),
+        within_1_1_of_alone_at_route_speed: within(2),
         incomplete_runs: incomplete,
+        zoning: zoning(&map.zones, &truth),
         rows,
     };
     std::fs::write(args.out.join("report.json"), serde_json::to_vec_pretty(&report)?)?;
     std::fs::write(args.out.join("report.md"), markdown(&report))?;
     println!(
-        "eval-route: median of zone medians {:.3} m on the route, {:.3} m alone ({:.2}x), {:.3} m alone at the route's speed ({:.2}x); {}",
+        "eval-route: median of zone medians {:.3} m on the route, {:.3} m alone passed as on the route ({:.2}x), {:.3} m alone ({:.2}x), {:.3} m alone at the route's speed ({:.2}x); {}",
         report.median_route_m,
+        report.median_alone_on_route_m,
+        report.median_route_m / report.median_alone_on_route_m,
         report.median_alone_m,
         report.median_route_m / report.median_alone_m,
         report.median_alone_at_route_speed_m,
@@ -253,46 +350,93 @@ fn markdown(r: &RouteZonesReport) -> String {
         s,
         "# Each zone of a route against the same zone alone\n\nWritten by `conemap eval-route --zones {} --layout {} \
          --duration-s {} --moved-share {} --seed {}`. The route: `conemap run --sim route` past held-out layouts \
-         {}..{last}, out and back. Alone: each layout as a site of its own (`--sim site --layout L`), at its own pass \
-         speeds and with every pass at the route's speed by it (`--pass-speed`, the median of its passes'). Every run \
-         at `--speed 0`. A zone's figure is the median error of its published cones, the cone the crew moved between \
-         the route's passes left out; nothing was chosen on these layouts.\n",
+         {}..{last}, out and back. Each zone alone three ways: passed as the route passes it (the same route with \
+         that zone's radios only, `--sim route --alone L`: the same poses and ranges, without the hours and the \
+         other zones); as a site of its own (`--sim site --layout L`), at its own pass speeds; and that site with \
+         every pass at the route's speed by it (`--pass-speed`, the median of its passes'). Every run at `--speed \
+         0`. A zone's figure is the median error of its published cones, the cone the crew moved between the \
+         route's passes left out; nothing was chosen on these layouts.\n",
         r.zones, r.layout, r.duration_s, r.moved_share, r.seed, r.layout
     );
+    let x = |v: f64| r.median_route_m / v;
     let _ = writeln!(
         s,
-        "Median of the {} zones' medians: **{:.3} m on the route**, {:.3} m alone ({:.2}x), {:.3} m alone at the \
-         route's speed ({:.2}x). Zones within 1.1x of alone: {}; of alone at the route's speed: {}.\n",
+        "Median of the {} zones' medians: **{:.3} m on the route**; alone passed as on the route {:.3} m ({:.2}x), \
+         alone {:.3} m ({:.2}x), alone at the route's speed {:.3} m ({:.2}x). Zones within 1.1x: {} of alone passed \
+         as on the route, {} of alone, {} of alone at the route's speed.\n",
         r.zones_scored,
         r.median_route_m,
+        r.median_alone_on_route_m,
+        x(r.median_alone_on_route_m),
         r.median_alone_m,
-        r.median_route_m / r.median_alone_m,
+        x(r.median_alone_m),
         r.median_alone_at_route_speed_m,
-        r.median_route_m / r.median_alone_at_route_speed_m,
+        x(r.median_alone_at_route_speed_m),
+        r.within_1_1_of_alone_on_route,
         r.within_1_1_of_alone,
         r.within_1_1_of_alone_at_route_speed
+    );
+    let z = &r.zoning;
+    let list = |v: Vec<String>| if v.is_empty() { "none".to_string() } else { v.join(", ") };
+    let _ = writeln!(
+        s,
+        "Zones in the route's map: {} for {} true zones with a published cone; {} one to one; split: {}; merged: {}.\n",
+        z.mapped_zones,
+        z.true_zones,
+        z.one_to_one,
+        list(z.split.iter().map(u64::to_string).collect()),
+        list(z.merged.iter().map(|k| format!("zone of radio {k}")).collect())
     );
     if !r.incomplete_runs.is_empty() {
         let _ = writeln!(s, "Runs not complete (scored all the same): {}.\n", r.incomplete_runs.join(", "));
     }
     let _ = writeln!(
         s,
-        "| layout | family | cones | route speeds (m/s) | alone (m) | alone at route speed (m) | route (m) |\n|---|---|---|---|---|---|---|"
+        "| layout | family | cones | route speeds (m/s) | alone, passed as on the route (m) | alone (m) | alone at \
+         route speed (m) | route (m) |\n|---|---|---|---|---|---|---|---|"
     );
     let m = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.3}"));
     for row in &r.rows {
         let speeds: Vec<String> = row.route_speeds_mps.iter().map(|v| format!("{v:.1}")).collect();
         let _ = writeln!(
             s,
-            "| {} | {} | {} | {} | {} | {} | {} |",
+            "| {} | {} | {} | {} | {} | {} | {} | {} |",
             row.layout,
             row.family,
             row.cones,
             speeds.join(", "),
+            m(row.alone_on_route_m),
             m(row.alone_m),
             m(row.alone_at_route_speed_m),
             m(row.route_m)
         );
     }
     s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use wzdx::zones::MappedZone;
+
+    fn zone(key: u32, ids: &[u32]) -> MappedZone {
+        MappedZone {
+            key_anchor_id: key,
+            anchor_ids: ids.to_vec(),
+            heading_deg: None,
+            impact: wzdx::VehicleImpact::Unknown,
+        }
+    }
+
+    #[test]
+    fn a_zone_split_or_two_merged_are_named_and_the_rest_count_one_to_one() {
+        let truth = vec![(1, vec![1, 2, 3]), (2, vec![10, 11]), (3, vec![20, 21]), (4, vec![30]), (5, vec![])];
+        let map = [zone(1, &[1, 2, 3]), zone(10, &[10]), zone(11, &[11]), zone(20, &[20, 21, 30])];
+        let z = zoning(&map, &truth);
+        assert_eq!(z.mapped_zones, 4);
+        assert_eq!(z.true_zones, 4, "a zone with no published cone is not counted");
+        assert_eq!(z.one_to_one, 1, "{z:?}");
+        assert_eq!(z.split, vec![2]);
+        assert_eq!(z.merged, vec![20]);
+    }
 }

@@ -389,12 +389,10 @@ fn read_samples(path: &Path) -> anyhow::Result<Vec<Sample>> {
     Ok(samples)
 }
 
+/// The nearest-rank median ([`formats::stats::percentile_sorted`]), 0 for none.
 fn median(values: &mut [u64]) -> u64 {
-    if values.is_empty() {
-        return 0;
-    }
     values.sort_unstable();
-    values[values.len() / 2]
+    formats::stats::percentile_sorted(values, 0.5).unwrap_or(0)
 }
 
 /// The report from the samples: the flat window is the run's closing

@@ -178,16 +178,21 @@ fn truth(p: &PipelineConfig) -> anyhow::Result<Vec<(u32, f64, f64)>> {
         SourceConfig::Site { layout, moved, .. } => {
             crate::cli::held_out_site(*layout)?.with_moved(moved).map_err(anyhow::Error::msg)?.cones_geodetic()
         }
-        SourceConfig::Route { first_layout, zones, duration_s, moved_share, .. } => {
+        SourceConfig::Route { first_layout, zones, duration_s, moved_share, alone, .. } => {
             let spec = ingest_service::source::RouteSpec {
                 first_layout: *first_layout,
                 zones: *zones,
                 duration_s: *duration_s,
                 moved_share: *moved_share,
+                alone: *alone,
             };
             let r = crate::cli::route(&spec)?;
             let frame = r.frame();
-            r.cones()
+            // A zone alone: its cones only are in the drive.
+            r.zones
+                .iter()
+                .filter(|z| alone.is_none_or(|l| l == z.layout_id))
+                .flat_map(|z| &z.cones)
                 .map(|c| {
                     let [lat, lon] = frame.to_geodetic(c.position_m);
                     (c.anchor_id, lat, lon)

@@ -55,8 +55,8 @@ pub enum ConeStatus {
 impl ConeStatus {
     /// The status of a cone of `passes` closed passes and covariance `cov_m2`.
     pub fn of(passes: u32, cov_m2: [f64; 3]) -> Self {
-        let sd = largest_sd_m(cov_m2);
-        if cov_m2.iter().any(|v| !v.is_finite()) || sd > wzdx::WARNING_STD_M {
+        let sd = wzdx::horizontal_sd_m(cov_m2);
+        if sd.is_nan() || sd > wzdx::WARNING_STD_M {
             Self::Uncertain
         } else if passes >= 2 {
             Self::Confirmed
@@ -204,7 +204,7 @@ impl FeedBuilder {
                 anchor_id: c.feed_id(),
                 lat_deg: c.lat_lon_deg[0],
                 lon_deg: c.lat_lon_deg[1],
-                std_m: Some(largest_sd_m(c.cov_m2)),
+                std_m: Some(wzdx::horizontal_sd_m(c.cov_m2)),
             })
             .collect();
         let devices = wzdx::to_json_bytes(&wzdx::device_feed_in_zones(&self.settings, &wzdx_cones, &road_events, now))?;
@@ -262,13 +262,6 @@ impl FeedBuilder {
             },
         })
     }
-}
-
-/// The square root of a covariance's largest eigenvalue, m.
-pub fn largest_sd_m([ee, en, nn]: [f64; 3]) -> f64 {
-    let mean = 0.5 * (ee + nn);
-    let spread = (0.25 * (ee - nn).powi(2) + en * en).sqrt();
-    (mean + spread).max(0.0).sqrt()
 }
 
 /// A hash of the feed's bytes for its entity tag (the standard library's,
@@ -345,13 +338,6 @@ mod tests {
         assert_ne!(second.devices.etag, first.devices.etag);
         assert_eq!(second.modified_unix_nanos, 9_000_000_000);
         Ok(())
-    }
-
-    #[test]
-    fn the_largest_sd_is_the_major_axis() {
-        assert!((largest_sd_m([4.0, 0.0, 1.0]) - 2.0).abs() < 1e-12);
-        assert!((largest_sd_m([1.0, 0.0, 9.0]) - 3.0).abs() < 1e-12);
-        assert!((largest_sd_m([2.0, 1.0, 2.0]) - 3f64.sqrt()).abs() < 1e-12);
     }
 
     /// Pass `pass` of van `v` down a road east from the frame's origin past

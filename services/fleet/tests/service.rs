@@ -192,7 +192,15 @@ async fn reports_over_zenoh_become_a_valid_feed_that_survives_a_restart() {
         v
     };
     assert_eq!(strip(&after), strip(&before), "the map after a restart");
-    let features = |s: &str| serde_json::from_str::<serde_json::Value>(s).unwrap()["features"].clone();
+    // The same devices; the feed made again says when it was made (a
+    // restart that crosses a second boundary dates it a second later).
+    let features = |s: &str| {
+        let mut f = serde_json::from_str::<serde_json::Value>(s).unwrap()["features"].clone();
+        for d in f.as_array_mut().into_iter().flatten() {
+            d["properties"]["core_details"]["update_date"] = serde_json::Value::Null;
+        }
+        f
+    };
     assert_eq!(features(&feed_after), features(&feed));
     again.stop().await;
     std::fs::remove_dir_all(&store).unwrap();

@@ -56,6 +56,10 @@ pub enum SourceConfig {
         duration_s: f64,
         /// Share of the zones where the crew moves a cone while the vehicle turns.
         moved_share: f64,
+        /// The radios of this layout's zone only: the zone alone, passed as
+        /// the route passes it.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        alone: Option<u64>,
     },
     /// A recorded raw event log.
     Log {
@@ -64,6 +68,18 @@ pub enum SourceConfig {
     },
     /// Live devices on serial ports (or pseudo-terminals).
     Serial(SerialConfig),
+}
+
+impl SourceConfig {
+    /// The route a [`SourceConfig::Route`] drives, and its seed.
+    pub fn route_spec(&self) -> Option<(crate::source::RouteSpec, u64)> {
+        match *self {
+            Self::Route { first_layout, zones, seed, duration_s, moved_share, alone } => {
+                Some((crate::source::RouteSpec { first_layout, zones, duration_s, moved_share, alone }, seed))
+            }
+            _ => None,
+        }
+    }
 }
 
 impl Default for SourceConfig {
@@ -533,12 +549,13 @@ pub fn run(config: &IngestConfig) -> anyhow::Result<ServiceReport> {
         SourceConfig::Site { layout, seed, moved, pass_speed_mps } => {
             Feed::replay(Replay::site(*layout, *seed, moved, *pass_speed_mps)?, config.speed)
         }
-        SourceConfig::Route { first_layout, zones, seed, duration_s, moved_share } => {
+        SourceConfig::Route { first_layout, zones, seed, duration_s, moved_share, alone } => {
             let route = crate::source::RouteSpec {
                 first_layout: *first_layout,
                 zones: *zones,
                 duration_s: *duration_s,
                 moved_share: *moved_share,
+                alone: *alone,
             };
             Feed::replay(Replay::route(route, *seed)?, config.speed)
         }

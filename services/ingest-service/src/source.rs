@@ -105,6 +105,10 @@ pub struct RouteSpec {
     pub duration_s: f64,
     /// Share of the zones with a cone moved between passes.
     pub moved_share: f64,
+    /// The radios of this layout's zone only (the others off): the zone
+    /// alone, passed as the route passes it
+    /// (`sim_feeder::route::Route::stream_alone`).
+    pub alone: Option<u64>,
 }
 
 /// A source that could not be opened.
@@ -192,7 +196,11 @@ impl Replay {
             moved_share: spec.moved_share,
         };
         let route = sim_feeder::route::Route::draw(&config, &preset)?;
-        Ok(Self { events: Events::Made(Made(Box::new(route.stream(seed)))), malformed: Vec::new() })
+        let stream = match spec.alone {
+            Some(layout) => route.stream_alone(seed, layout)?,
+            None => route.stream(seed),
+        };
+        Ok(Self { events: Events::Made(Made(Box::new(stream))), malformed: Vec::new() })
     }
 
     /// The simulator is not in this build: always [`SourceError::NoSimulator`].

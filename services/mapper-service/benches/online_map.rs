@@ -1,7 +1,11 @@
 //! One bin through the online map (every cone in range updated, the
 //! polygon remade) at 12, 32 and 64 anchors in range, after 300 bins of a
 //! pass (each cone holding 300 observations): the mapper's real-time cost as
-//! a long closure comes into reach, with and without the side gate.
+//! a long closure comes into reach, with and without the side gate. And 12
+//! anchors in range after a day's drive past 15 zones of 12 cones each, all
+//! retired into the store: what the cones mapped before cost a bin in range;
+//! and the first of those zones passed again on the way back, its cones
+//! resumed with their first pass's observations: what a second pass costs.
 //! `cargo bench -p mapper-service --bench online_map`.
 
 #![allow(clippy::expect_used, clippy::unwrap_used)]
@@ -15,18 +19,25 @@ use mapper_service::online::{Heights, OnlineMap};
 
 /// Bin `k` of a drive past `n` cones 3 m apart along a line 4 m to the side.
 fn bin(k: u64, n: usize) -> DenoisedBin {
+    zone_bin(k, n, 0)
+}
+
+/// Bin `k` of a drive past zone `z`: `n` cones (radio ids of their own) 3 m
+/// apart along a line 4 m to the side, 2 km along the road from zone `z - 1`.
+fn zone_bin(k: u64, n: usize, z: u32) -> DenoisedBin {
     let mut b = DenoisedBin::default();
-    let tag = [-30.0 + 0.5 * k as f64, 0.0];
+    let along = 2000.0 * f64::from(z);
+    let tag = [along - 30.0 + 0.5 * k as f64, 0.0];
     b.bin.index = k;
     b.bin.header.t_sensor_nanos = (k + 1) * 100_000_000;
     b.bin.has_pose = 1;
     b.bin.tag_m = tag;
     for s in 0..n {
-        let cone = [3.0 * s as f64 - 60.0, 4.0];
+        let cone = [along + 3.0 * s as f64 - 60.0, 4.0];
         let d = (tag[0] - cone[0]).hypot(tag[1] - cone[1]) + 0.05 * ((k as f64) * 1.3 + s as f64).sin();
         b.bin.owned[s] = 1;
         b.bin.mask[s] = 1;
-        b.bin.anchor_id[s] = 100 + s as u32;
+        b.bin.anchor_id[s] = 100 + 1000 * z + s as u32;
         b.bin.range_m[s] = d as f32;
         b.bin.range_tag_m[s] = tag;
         b.denoised_m[s] = d as f32;
@@ -74,5 +85,47 @@ fn update_by_anchors(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, update_by_anchors);
+fn update_after_a_day(c: &mut Criterion) {
+    let mut group = c.benchmark_group("online_map_bin");
+    // The measured zone comes after `behind` zones, each passed in 300 bins;
+    // `again`: the first zone, passed a second time after them.
+    for (behind, again) in [(0u32, false), (15, false), (15, true)] {
+        let mut map = OnlineMap::new(SolverOptions::default(), Heights::default());
+        let mut k = 0;
+        let zones: Vec<u32> = (0..=behind).chain(again.then_some(0)).collect();
+        for &z in &zones {
+            for _ in 0..300 {
+                map.update(&zone_bin(k % 300, 12, z));
+                k += 1;
+            }
+        }
+        let retired = map.state().cones_retired().len();
+        assert_eq!(retired, 12 * behind as usize, "every zone behind is in the store");
+        let last = *zones.last().unwrap();
+        let saved = map.snapshot();
+        let next = zone_bin(300, 12, last);
+        let label = if again {
+            format!("12_anchors_second_pass_{retired}_retired")
+        } else {
+            format!("12_anchors_{retired}_retired")
+        };
+        group.bench_function(BenchmarkId::from_parameter(label), |b| {
+            b.iter_batched(
+                || {
+                    let mut m = OnlineMap::new(SolverOptions::default(), Heights::default());
+                    m.restore(&saved).unwrap();
+                    m
+                },
+                |mut m| {
+                    black_box(m.update(&next));
+                    m
+                },
+                BatchSize::SmallInput,
+            );
+        });
+    }
+    group.finish();
+}
+
+criterion_group!(benches, update_by_anchors, update_after_a_day);
 criterion_main!(benches);

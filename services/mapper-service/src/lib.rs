@@ -8,8 +8,6 @@ pub mod online;
 pub mod range_log;
 pub mod snapshot;
 
-use std::hash::{DefaultHasher, Hasher};
-
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Condvar, Mutex};
 
@@ -191,30 +189,16 @@ fn status_name(s: u8) -> &'static str {
     }
 }
 
-/// The timeline digest after `state`, from the digest before it.
-fn chain_digest(before: u64, state: &MapState) -> u64 {
-    let mut h = DefaultHasher::new();
-    h.write_u64(before);
-    hash_state(&mut h, state);
-    h.finish()
-}
-
-/// The map content of `state`, hashed (header left out).
-fn hash_state(h: &mut DefaultHasher, state: &MapState) {
-    h.write_u64(state.bin_index);
-    h.write_u64(state.header.t_sensor_nanos);
-    for c in state.cones() {
-        h.write_u32(c.anchor_id);
-        h.write_u8(c.status);
-        h.write_u32(c.observations);
-        for v in c.position_m.iter().chain(&c.covariance_m2) {
-            h.write_u64(v.to_bits());
-        }
+/// The timeline digest after a map whose state is `state` and whose
+/// content digest is `content` ([`OnlineMap::content_digest`]), from the
+/// digest before it: XXH3-64 of the digest before, the bin index, the
+/// bin's sensor time and the content digest, each a little-endian u64.
+fn chain_digest(before: u64, state: &MapState, content: u64) -> u64 {
+    let mut b = [0u8; 32];
+    for (k, v) in [before, state.bin_index, state.header.t_sensor_nanos, content].into_iter().enumerate() {
+        b[8 * k..8 * k + 8].copy_from_slice(&v.to_le_bytes());
     }
-    for v in state.polygon() {
-        h.write_u64(v[0].to_bits());
-        h.write_u64(v[1].to_bits());
-    }
+    xxhash_rust::xxh3::xxh3_64(&b)
 }
 
 /// The final map file of `state`.
@@ -254,7 +238,7 @@ pub fn feed_cones(state: &MapState) -> Vec<wzdx::Cone> {
             anchor_id: c.anchor_id,
             lat_deg: c.lat_lon_deg[0],
             lon_deg: c.lat_lon_deg[1],
-            std_m: Some((0.5 * (c.covariance_m2[0] + c.covariance_m2[3])).max(0.0).sqrt()),
+            std_m: Some(wzdx::horizontal_sd_m([c.covariance_m2[0], c.covariance_m2[1], c.covariance_m2[3]])),
         })
         .collect()
 }
@@ -658,7 +642,8 @@ impl MapperTask<'_> {
         if let Some(log) = &mut self.ranges {
             log.record(&bin);
         }
-        self.digest = chain_digest(self.digest, self.map.update(&bin));
+        self.map.update(&bin);
+        self.digest = chain_digest(self.digest, self.map.state(), self.map.content_digest());
         self.mapped += 1;
         bin
     }

@@ -274,6 +274,36 @@ pub struct OnlineMap {
     counters: MapCounters,
     /// Counts the bins that changed the map's cones (see [`Self::revision`]).
     revision: u64,
+    /// [`Self::content_digest`] of the state as last rebuilt.
+    content_digest: u64,
+    /// The wrapping sum of [`cone_digest`] over the published cones of the
+    /// retired store, kept as cones come and go: the store's part of the
+    /// content digest without a pass over it.
+    retired_sum: u64,
+    /// How many cones that sum holds.
+    retired_published: u64,
+}
+
+/// Bytes of one cone in [`cone_digest`]'s layout.
+const CONE_DIGEST_BYTES: usize = 4 + 1 + 4 + 6 * 8;
+
+/// XXH3-64 of what a cone shows, over a defined layout: its radio id (u32),
+/// status (u8) and observations (u32), then east, north and the four
+/// covariance terms (the f64 bits), every number little-endian. Stable
+/// across releases and machines, so that digests can be compared anywhere.
+pub fn cone_digest(c: &ConeEstimate) -> u64 {
+    xxhash_rust::xxh3::xxh3_64(&cone_bytes(c))
+}
+
+fn cone_bytes(c: &ConeEstimate) -> [u8; CONE_DIGEST_BYTES] {
+    let mut b = [0u8; CONE_DIGEST_BYTES];
+    b[..4].copy_from_slice(&c.anchor_id.to_le_bytes());
+    b[4] = c.status;
+    b[5..9].copy_from_slice(&c.observations.to_le_bytes());
+    for (k, v) in c.position_m.iter().chain(&c.covariance_m2).enumerate() {
+        b[9 + 8 * k..17 + 8 * k].copy_from_slice(&v.to_bits().to_le_bytes());
+    }
+    b
 }
 
 /// Retired cones kept at most: the map's room beside the slots.
@@ -359,6 +389,9 @@ impl OnlineMap {
             state: MapState::default(),
             counters: MapCounters::default(),
             revision: 0,
+            content_digest: 0,
+            retired_sum: 0,
+            retired_published: 0,
         }
     }
 
@@ -425,6 +458,9 @@ impl OnlineMap {
             r.release(&mut self.spare);
         }
         self.retired = retired.iter().map(|r| r.kept_in(&mut self.spare)).collect();
+        let published = self.retired.iter().map(|r| r.estimate).filter(|e| e.status != cone_status::PENDING);
+        (self.retired_sum, self.retired_published) =
+            published.fold((0u64, 0u64), |(sum, n), e| (sum.wrapping_add(cone_digest(&e)), n + 1));
         self.counters = saved.counters;
         self.rebuild(saved.bin_index, saved.t_sensor_nanos, saved.origin);
         Ok(())
@@ -493,23 +529,25 @@ impl OnlineMap {
         // so that an anchor moved to another slot finds its own cone).
         for s in 0..MAX_SLOTS {
             let owner = (b.owned[s] == 1).then_some(b.anchor_id[s]);
-            let old = &mut self.cones[s];
-            if owner != old.anchor_id {
+            if owner != self.cones[s].anchor_id {
                 changed = true;
-                if let Some(id) = old.anchor_id {
+                if let Some(id) = self.cones[s].anchor_id {
                     if let Some(at) = self.retired.iter().position(|r| r.anchor_id == Some(id)) {
-                        self.retired.remove(at).release(&mut self.spare);
+                        self.take_retired(at).release(&mut self.spare);
                     }
                     if self.retired.len() >= MAX_RETIRED {
-                        self.retired.remove(0).release(&mut self.spare);
+                        self.take_retired(0).release(&mut self.spare);
                         self.counters.cones_forgotten += 1;
                     }
+                    let old = &self.cones[s];
                     if old.estimate.status != cone_status::PENDING {
                         self.counters.cones_retired += 1;
+                        self.retired_sum = self.retired_sum.wrapping_add(cone_digest(&old.estimate));
+                        self.retired_published += 1;
                     }
                     self.retired.push(old.kept_in(&mut self.spare));
                 }
-                old.clear(None);
+                self.cones[s].clear(None);
             }
         }
         for s in 0..MAX_SLOTS {
@@ -519,7 +557,7 @@ impl OnlineMap {
                 match self.retired.iter().position(|r| r.anchor_id == owner) {
                     Some(at) => {
                         self.counters.cones_resumed += 1;
-                        let kept = self.retired.remove(at);
+                        let kept = self.take_retired(at);
                         self.cones[s].resume(&kept);
                         kept.release(&mut self.spare);
                     }
@@ -622,6 +660,26 @@ impl OnlineMap {
         &self.state
     }
 
+    /// Retired cone `at` out of the store, and out of its digest.
+    fn take_retired(&mut self, at: usize) -> Cone {
+        let cone = self.retired.remove(at);
+        if cone.estimate.status != cone_status::PENDING {
+            self.retired_sum = self.retired_sum.wrapping_sub(cone_digest(&cone.estimate));
+            self.retired_published -= 1;
+        }
+        cone
+    }
+
+    /// XXH3-64 of the map's content as it stands (bin index and time left
+    /// out): the cones in slots in slot order ([`cone_digest`]'s layout),
+    /// then the retired store's published cones as the wrapping sum of
+    /// their digests and their count, then the polygon's vertices (east,
+    /// north f64 bits), all little-endian. Made when the cones change, so
+    /// that it costs a bin the cones in slots, not every cone mapped.
+    pub fn content_digest(&self) -> u64 {
+        self.content_digest
+    }
+
     /// How many bins so far changed the map's cones (their slots, fits or
     /// statuses): equal revisions, the same cones. What is made from the
     /// cones (the zones) need not be made again while it stands.
@@ -637,6 +695,12 @@ impl OnlineMap {
     /// polygon stays; zones far behind are never in it, so that its cost is
     /// the zone's, not the drive's.
     fn rebuild(&mut self, bin_index: u64, t_sensor_nanos: u64, origin: FrameOrigin) {
+        self.rebuild_state(bin_index, t_sensor_nanos, origin);
+        self.content_digest = self.digest_content();
+    }
+
+    /// The state of [`Self::rebuild`].
+    fn rebuild_state(&mut self, bin_index: u64, t_sensor_nanos: u64, origin: FrameOrigin) {
         self.revision += 1;
         let st = &mut self.state;
         st.bin_index = bin_index;
@@ -650,9 +714,19 @@ impl OnlineMap {
         let in_slots = self.cones.iter().filter(|c| c.anchor_id.is_some()).map(|c| (c.estimate, true));
         // Cones out of their slot show their last fix.
         let retired = self.retired.iter().filter(|r| r.estimate.status != cone_status::PENDING);
+        st.n_in_slots = 0;
+        st.retired_digest = if self.retired_published == 0 {
+            0
+        } else {
+            let mut b = [0u8; 16];
+            b[..8].copy_from_slice(&self.retired_sum.to_le_bytes());
+            b[8..].copy_from_slice(&self.retired_published.to_le_bytes());
+            xxhash_rust::xxh3::xxh3_64(&b)
+        };
         for (estimate, in_slot) in in_slots.chain(retired.map(|r| (r.estimate, false))) {
             st.cones[st.n_cones as usize] = estimate;
             st.n_cones += 1;
+            st.n_in_slots += u32::from(in_slot);
             // A failed update keeps its last fix; a fit whose side is not
             // known yet is no corner of the work zone.
             if cone_status::published(estimate.status) {
@@ -690,6 +764,21 @@ impl OnlineMap {
                 st.n_polygon_vertices = i as u32 + 1;
             }
         }
+    }
+
+    /// See [`Self::content_digest`].
+    fn digest_content(&self) -> u64 {
+        let mut h = xxhash_rust::xxh3::Xxh3::new();
+        for c in self.cones.iter().filter(|c| c.anchor_id.is_some()) {
+            h.update(&cone_bytes(&c.estimate));
+        }
+        h.update(&self.retired_sum.to_le_bytes());
+        h.update(&self.retired_published.to_le_bytes());
+        for v in self.state.polygon() {
+            h.update(&v[0].to_bits().to_le_bytes());
+            h.update(&v[1].to_bits().to_le_bytes());
+        }
+        h.digest()
     }
 }
 
@@ -939,6 +1028,68 @@ mod tests {
         assert_eq!(ones[0].status, cone_status::LOCALISED);
         assert!(st.cones().iter().any(|c| c.anchor_id == 99), "99 retired in its turn");
         assert!(st.n_polygon_vertices >= 3);
+    }
+
+    /// The content digest from nothing: what the kept sums must equal.
+    fn digest_from_scratch(map: &OnlineMap) -> u64 {
+        let published = map.retired.iter().map(|r| r.estimate).filter(|e| e.status != cone_status::PENDING);
+        let (sum, n) = published.fold((0u64, 0u64), |(s, n), e| (s.wrapping_add(cone_digest(&e)), n + 1));
+        let mut h = xxhash_rust::xxh3::Xxh3::new();
+        for c in map.cones.iter().filter(|c| c.anchor_id.is_some()) {
+            h.update(&cone_bytes(&c.estimate));
+        }
+        h.update(&sum.to_le_bytes());
+        h.update(&n.to_le_bytes());
+        for v in map.state.polygon() {
+            h.update(&v[0].to_bits().to_le_bytes());
+            h.update(&v[1].to_bits().to_le_bytes());
+        }
+        h.digest()
+    }
+
+    #[test]
+    fn the_content_digest_follows_cones_retired_resumed_and_restored() {
+        // A fixed cone's digest is a property of the layout: it must never
+        // change. The value is Python's xxhash.xxh3_64 of the same 57 bytes.
+        let cone = ConeEstimate {
+            anchor_id: 7,
+            status: cone_status::LOCALISED,
+            observations: 42,
+            position_m: [1.5, -2.25],
+            covariance_m2: [0.01, 0.002, 0.002, 0.03],
+            ..ConeEstimate::default()
+        };
+        assert_eq!(cone_digest(&cone), 0x5b83_1868_af89_f3b0, "{:#x}", cone_digest(&cone));
+        let zone = |first_id: u32, east_m: f64| -> Vec<(u32, [f64; 2])> {
+            (0..12).map(|k| (first_id + k, [east_m + 5.0 * k as f64 - 25.0, 6.0])).collect()
+        };
+        let mut map = OnlineMap::default();
+        let mut seen = std::collections::BTreeSet::new();
+        let mut retired_digests = std::collections::BTreeSet::new();
+        // Three zones, then the first again (its cones resume).
+        for (z, (first_id, east_m)) in [(1, 0.0), (101, 3000.0), (201, 6000.0), (1, 0.0)].into_iter().enumerate() {
+            for k in 0..100u64 {
+                let before = map.revision();
+                drive_from(&mut map, &zone(first_id, east_m), 100 * z as u64 + k, 1, east_m);
+                assert_eq!(map.content_digest(), digest_from_scratch(&map), "zone {z}, bin {k}");
+                if map.revision() != before {
+                    seen.insert(map.content_digest());
+                }
+                let st = map.state();
+                assert_eq!(st.cones_in_slots().len(), 12, "the zone in hand owns the slots");
+                assert!(st.cones_retired().iter().all(|c| c.status != cone_status::PENDING));
+                assert_eq!(st.retired_digest == 0, st.cones_retired().is_empty());
+                retired_digests.insert(st.retired_digest);
+            }
+        }
+        // One per state of the store: empty, the first zone, the first two,
+        // then the second and third (the first resumed as the third retired).
+        assert_eq!(retired_digests.len(), 4, "{retired_digests:?} {:?}", map.counters());
+        assert!(map.counters().cones_retired >= 24 && map.counters().cones_resumed >= 12, "{:?}", map.counters());
+        assert!(seen.len() > 300, "every change of the cones changes the digest: {} of 400", seen.len());
+        let mut restored = OnlineMap::default();
+        restored.restore(&map.snapshot()).unwrap();
+        assert_eq!(restored.content_digest(), map.content_digest(), "a restored map digests as the map it was");
     }
 
     #[test]

@@ -99,15 +99,18 @@ impl ServiceReport {
     }
 }
 
-/// Samples resident memory every [`Self::EVERY`] when asked (from a
-/// service's loop: one clock read per step, a `/proc` read per sample),
-/// each with the sensor time the service had reached: memory over the
-/// drive, not only over the wall clock (a drive replayed at 700x covers an
-/// hour in 5 s).
+/// Samples resident memory every [`Self::EVERY`] of wall time or
+/// [`Self::EVERY_SENSOR_NANOS`] of the drive's sensor time, whichever comes
+/// first, when asked (from a service's loop: one clock read per step, a
+/// `/proc` read per sample), each with the sensor time the service had
+/// reached: memory over the drive, not only over the wall clock (a drive
+/// replayed at 700x covers an hour in 5 s, which the wall clock alone
+/// sampled 20 times).
 #[derive(Debug, Clone)]
 pub struct RssSampler {
     start: std::time::Instant,
     next_s: f64,
+    next_t_sensor_nanos: u64,
     start_kib: u64,
     samples: Vec<RssSample>,
 }
@@ -130,8 +133,12 @@ impl Default for RssSampler {
 }
 
 impl RssSampler {
-    /// Time between samples: a few per hour of drive even at 700x.
+    /// Wall time between samples at most.
     pub const EVERY: std::time::Duration = std::time::Duration::from_millis(250);
+
+    /// Sensor time between samples at most: 720 an hour of drive however
+    /// fast it is replayed.
+    pub const EVERY_SENSOR_NANOS: u64 = 5_000_000_000;
 
     /// Samples kept: past them, every other one goes.
     const KEPT: usize = 4096;
@@ -141,20 +148,22 @@ impl RssSampler {
         Self {
             start: std::time::Instant::now(),
             next_s: 0.0,
+            next_t_sensor_nanos: 0,
             start_kib: resident_kib(),
             samples: Vec::with_capacity(Self::KEPT),
         }
     }
 
-    /// Whether a sample is due.
-    pub fn due(&self) -> bool {
-        self.start.elapsed().as_secs_f64() >= self.next_s
+    /// Whether a sample is due, the service's data having reached `t_sensor_nanos`.
+    pub fn due(&self, t_sensor_nanos: u64) -> bool {
+        t_sensor_nanos >= self.next_t_sensor_nanos || self.start.elapsed().as_secs_f64() >= self.next_s
     }
 
     /// Take a sample now, the service's data having reached `t_sensor_nanos`.
     pub fn sample(&mut self, t_sensor_nanos: u64) {
         let wall_s = self.start.elapsed().as_secs_f64();
         self.next_s = wall_s + Self::EVERY.as_secs_f64();
+        self.next_t_sensor_nanos = t_sensor_nanos.saturating_add(Self::EVERY_SENSOR_NANOS);
         // Bounded: past the reserve, keep every other sample.
         if self.samples.len() == Self::KEPT {
             let mut kept = 0;
@@ -224,9 +233,11 @@ mod tests {
     #[test]
     fn the_sampler_is_due_at_once_then_every_period_and_keeps_a_bounded_record() {
         let mut rss = RssSampler::start();
-        assert!(rss.due());
+        assert!(rss.due(0));
         rss.sample(7);
-        assert!(!rss.due(), "the next one is a period away");
+        assert!(!rss.due(7), "the next one is a period away");
+        assert!(!rss.due(7 + RssSampler::EVERY_SENSOR_NANOS - 1));
+        assert!(rss.due(7 + RssSampler::EVERY_SENSOR_NANOS), "or that much further into the drive");
         let s = rss.samples();
         assert_eq!((s.len(), s[0].t_sensor_nanos), (1, 7));
         assert!(s[0].kib > 100);

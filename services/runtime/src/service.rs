@@ -419,11 +419,12 @@ impl Service {
         let mut last_connect = Instant::now();
         let upstream_gone = std::cell::Cell::new(false);
         let mut step = || {
-            if rss.due() {
-                // The data's own clock: how far into the drive this sample is.
-                let from_inputs = ports.iter().map(|p| p.last_t_sensor_nanos()).max();
-                let from_outputs = outputs.ports().iter().map(|p| p.last_t_sensor_nanos()).max();
-                rss.sample(from_inputs.into_iter().chain(from_outputs).max().unwrap_or(0));
+            // The data's own clock: how far into the drive this sample is.
+            let from_inputs = ports.iter().map(|p| p.last_t_sensor_nanos()).max();
+            let from_outputs = outputs.ports().iter().map(|p| p.last_t_sensor_nanos()).max();
+            let t_sensor_nanos = from_inputs.into_iter().chain(from_outputs).max().unwrap_or(0);
+            if rss.due(t_sensor_nanos) {
+                rss.sample(t_sensor_nanos);
             }
             if last_connect.elapsed() >= CONNECT_EVERY {
                 last_connect = Instant::now();

@@ -18,6 +18,21 @@ pub const WZDX_VERSION: &str = "4.2";
 /// can no longer tell which lane the cone closes.
 pub const WARNING_STD_M: f64 = 1.0;
 
+/// A cone's horizontal 1-sigma as every feed gives it, m: the square root
+/// of the largest eigenvalue of its position covariance `[east-east,
+/// east-north, north-north]` (m^2), the spread along the direction the map
+/// is least sure of. The mapper's device feed and the fleet's use this one
+/// definition, so that a cone warns ([`WARNING_STD_M`]) in every feed or in
+/// none. NaN where a term is not finite (a feed warns of it).
+pub fn horizontal_sd_m([ee, en, nn]: [f64; 3]) -> f64 {
+    if !(ee.is_finite() && en.is_finite() && nn.is_finite()) {
+        return f64::NAN;
+    }
+    let mean = 0.5 * (ee + nn);
+    let spread = (0.25 * (ee - nn).powi(2) + en * en).sqrt();
+    (mean + spread).max(0.0).sqrt()
+}
+
 /// Coordinates are rounded to 1e-7 degree (about 1 cm): finer digits are noise for a UWB-mapped
 /// cone, and shortest-representation floats would otherwise print 15 digits.
 const COORDINATE_SCALE: f64 = 1e7;
@@ -284,6 +299,17 @@ pub(crate) fn is_wgs84(lon_deg: f64, lat_deg: f64) -> bool {
 mod tests {
     #![allow(clippy::unwrap_used, clippy::expect_used)]
     use super::*;
+
+    #[test]
+    fn the_horizontal_sd_is_the_major_axis_and_a_broken_covariance_is_nan() {
+        assert!((horizontal_sd_m([4.0, 0.0, 1.0]) - 2.0).abs() < 1e-12);
+        assert!((horizontal_sd_m([1.0, 0.0, 9.0]) - 3.0).abs() < 1e-12);
+        assert!((horizontal_sd_m([2.0, 1.0, 2.0]) - 3f64.sqrt()).abs() < 1e-12);
+        // A long thin ellipse: the mean of the diagonal would say 0.72 m and no warning.
+        assert!(horizontal_sd_m([1.02, 0.0, 0.02]) > WARNING_STD_M);
+        assert!(horizontal_sd_m([f64::NAN, 0.0, 1.0]).is_nan());
+        assert!(horizontal_sd_m([1.0, f64::INFINITY, 1.0]).is_nan());
+    }
 
     fn settings() -> FeedSettings {
         FeedSettings {

@@ -28,6 +28,7 @@ pub use feed::{
     Cone, DeviceFeed, FeatureCollectionType, FeatureType, FeedDataSource, FeedInfo, FeedSettings,
     FieldDeviceCoreDetails, FieldDeviceFeature, FieldDeviceStatus, FieldDeviceType, LocationMarker, MarkedLocation,
     MarkedLocationType, Point, PointType, WARNING_STD_M, WZDX_VERSION, device_feed, device_feed_in_zones,
+    horizontal_sd_m,
 };
 pub use output::{Feed, to_json_bytes, write_atomic};
 pub use time::rfc3339_utc;

@@ -146,6 +146,7 @@ pub fn map(k: u64) -> MapState {
         bin_index: k,
         origin: ORIGIN,
         n_cones: ANCHORS.len() as u32,
+        n_in_slots: ANCHORS.len() as u32,
         ..MapState::default()
     };
     let localised = ((k / 5) as usize).min(ANCHORS.len());
