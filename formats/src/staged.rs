@@ -95,12 +95,43 @@ pub enum AtomicWriteError {
 }
 
 /// Write one file all-or-nothing, the one way conemap does: `bytes` go to
-/// a hidden temporary file beside `path` (a rename is atomic only within
-/// one file system), unique per process and call so that concurrent
-/// writers never share one, are synced, and the file is renamed over
-/// `path`. A reader sees the old file or the new one whole; on failure the
-/// temporary file is removed and `path` is untouched.
+/// a hidden temporary file beside `path` ([`temporary_beside`]) and are
+/// placed over it by [`place_durably`]. A reader sees the old file or the
+/// new one whole, and after a crash of the process or the machine the name
+/// holds one of them whole; on failure the temporary file is removed and
+/// `path` is untouched.
 pub fn write_atomically(path: &Path, bytes: &[u8]) -> Result<(), AtomicWriteError> {
+    write_atomically_with(path, |temp| {
+        let mut file = File::create(temp)?;
+        file.write_all(bytes)
+    })
+}
+
+/// [`write_atomically`] for a writer that makes the file itself (a library
+/// that saves to a path): `write` is given the temporary path to create.
+pub fn write_atomically_with<E: Into<Box<dyn std::error::Error + Send + Sync>>>(
+    path: &Path,
+    write: impl FnOnce(&Path) -> Result<(), E>,
+) -> Result<(), AtomicWriteError> {
+    let temp_path = temporary_beside(path)?;
+    let result = write(&temp_path)
+        .map_err(|e| AtomicWriteError::Io {
+            operation: "writing",
+            path: temp_path.clone(),
+            source: std::io::Error::other(e),
+        })
+        .and_then(|()| place_durably(&temp_path, path));
+    if result.is_err() {
+        // Best effort: the temporary file may not exist, and the first error is the one to report.
+        let _ = std::fs::remove_file(&temp_path);
+    }
+    result
+}
+
+/// A hidden temporary name beside `path` (a rename is atomic only within
+/// one file system), unique per process and call so that concurrent
+/// writers never share one.
+pub fn temporary_beside(path: &Path) -> Result<PathBuf, AtomicWriteError> {
     static SEQUENCE: AtomicU64 = AtomicU64::new(0);
     let Some(file_name) = path.file_name() else {
         return Err(AtomicWriteError::NoFileName { path: path.to_owned() });
@@ -108,23 +139,26 @@ pub fn write_atomically(path: &Path, bytes: &[u8]) -> Result<(), AtomicWriteErro
     let mut temp_name = std::ffi::OsString::from(".");
     temp_name.push(file_name);
     temp_name.push(format!(".{}.{}.tmp", std::process::id(), SEQUENCE.fetch_add(1, Ordering::Relaxed)));
-    let temp_path = path.with_file_name(temp_name);
+    Ok(path.with_file_name(temp_name))
+}
+
+/// Place the complete file `temp` (beside `path`) over `path` durably: the
+/// file's data synced, renamed over `path`, then the directory synced so
+/// that the rename itself survives a crash. Without the first sync a crash
+/// just after the rename can leave an empty file under the name; without
+/// the second, the old file.
+pub fn place_durably(temp: &Path, path: &Path) -> Result<(), AtomicWriteError> {
     let io = |operation: &'static str, at: &Path| {
         let path = at.to_owned();
         move |source| AtomicWriteError::Io { operation, path, source }
     };
-    let result = (|| {
-        let mut file = File::create(&temp_path).map_err(io("creating", &temp_path))?;
-        file.write_all(bytes).map_err(io("writing", &temp_path))?;
-        // Without the sync a crash right after the rename can leave an empty file under the name.
-        file.sync_all().map_err(io("syncing", &temp_path))?;
-        std::fs::rename(&temp_path, path).map_err(io("renaming the new file over", path))
-    })();
-    if result.is_err() {
-        // Best effort: the temporary file may not exist, and the first error is the one to report.
-        let _ = std::fs::remove_file(&temp_path);
-    }
-    result
+    File::open(temp).and_then(|f| f.sync_all()).map_err(io("syncing", temp))?;
+    std::fs::rename(temp, path).map_err(io("renaming the new file over", path))?;
+    let dir = match path.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d,
+        _ => Path::new("."),
+    };
+    File::open(dir).and_then(|d| d.sync_all()).map_err(io("syncing the directory", dir))
 }
 
 #[cfg(test)]

@@ -50,11 +50,10 @@ impl Progress {
         }
     }
 
-    /// Write it to `path` (a temporary file renamed over it).
+    /// Write it to `path`, whole or not at all ([`formats::staged::write_atomically`]).
     pub fn write(&self, path: &Path) -> std::io::Result<()> {
-        let tmp = path.with_extension("progress.tmp");
-        std::fs::write(&tmp, serde_json::to_vec(self).map_err(std::io::Error::other)?)?;
-        std::fs::rename(&tmp, path)
+        let bytes = serde_json::to_vec(self).map_err(std::io::Error::other)?;
+        formats::staged::write_atomically(path, &bytes).map_err(std::io::Error::other)
     }
 
     /// Messages missed on every topic, together.

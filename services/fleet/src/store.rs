@@ -174,12 +174,10 @@ impl Store {
     /// snapshot, then start the journal over.
     pub fn snapshot(&mut self, map: &FleetMap) -> anyhow::Result<()> {
         let path = self.dir.join("snapshot");
-        let tmp = self.dir.join("snapshot.partial");
         let mut bytes = MAGIC.to_vec();
         let snapshot = Snapshot { map: map.clone(), last_sequence: self.sequence };
         bytes = postcard::to_extend(&snapshot, bytes).context("encoding the fleet snapshot")?;
-        std::fs::write(&tmp, &bytes).with_context(|| format!("writing {}", tmp.display()))?;
-        std::fs::rename(&tmp, &path).with_context(|| format!("renaming {} to {}", tmp.display(), path.display()))?;
+        formats::staged::write_atomically(&path, &bytes).context("writing the fleet snapshot")?;
         self.journal.set_len(0).with_context(|| format!("emptying {}", self.dir.join("journal").display()))?;
         self.since_snapshot = 0;
         Ok(())

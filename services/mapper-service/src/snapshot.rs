@@ -57,9 +57,7 @@ pub fn path_for(journal: &Path) -> PathBuf {
 pub fn save(path: &Path, snapshot: &TaskSnapshot) -> anyhow::Result<u64> {
     let mut bytes = MAGIC.to_vec();
     bytes = postcard::to_extend(snapshot, bytes).context("encoding the mapper snapshot")?;
-    let tmp = path.with_extension("snapshot.tmp");
-    std::fs::write(&tmp, &bytes).with_context(|| format!("writing {}", tmp.display()))?;
-    std::fs::rename(&tmp, path).with_context(|| format!("renaming {} to {}", tmp.display(), path.display()))?;
+    formats::staged::write_atomically(path, &bytes).context("writing the mapper snapshot")?;
     Ok(bytes.len() as u64)
 }
 

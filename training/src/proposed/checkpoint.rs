@@ -80,9 +80,8 @@ pub(super) fn remove_stale(dir: &std::path::Path, keep: &[String]) {
 /// Write a network to `path` through a temporary file, so that a run killed
 /// mid-write leaves the previous checkpoint whole.
 pub(super) fn save_net(net: &ProposedNet, path: &std::path::Path) -> Result<(), TrainError> {
-    let tmp = path.with_extension("tmp");
-    net.clone().save_file(&tmp).map_err(|e| checkpoint_error(&tmp, e))?;
-    std::fs::rename(&tmp, path).map_err(|e| checkpoint_error(path, e))
+    formats::staged::write_atomically_with(path, |tmp| net.clone().save_file(tmp).map_err(|e| e.to_string()))
+        .map_err(|e| checkpoint_error(path, e))
 }
 
 pub(super) fn write_atomically(path: &std::path::Path, text: &str) -> Result<(), TrainError> {

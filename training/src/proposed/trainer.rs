@@ -117,9 +117,8 @@ impl Trainer {
             save_net(net, &dir.join(checkpoint_file(NET_FILE, epochs)))?;
         }
         let path = dir.join(checkpoint_file(OPTIM_FILE, epochs));
-        let tmp = path.with_extension("tmp");
-        self.optim.save(&tmp).map_err(|e| checkpoint_error(&tmp, e))?;
-        std::fs::rename(&tmp, &path).map_err(|e| checkpoint_error(&path, e))
+        formats::staged::write_atomically_with(&path, |tmp| self.optim.save(tmp).map_err(|e| e.to_string()))
+            .map_err(|e| checkpoint_error(&path, e))
     }
 
     pub(super) fn load(&mut self, dir: &std::path::Path, epochs: usize) -> Result<(), TrainError> {
