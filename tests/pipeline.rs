@@ -259,6 +259,11 @@ fn a_bad_config_is_refused_with_its_key_named() {
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("bin_width") && err.contains("pipeline.toml"), "{err}");
+    // A method is a name of the registry, checked as the flag is read.
+    let out = conemap().args(["run", "--method", "kalmann", "--out"]).arg(&dir).output().unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("kalmann") && err.contains("posekalman"), "{err}");
 }
 
 /// `--serve-web` starts Rerun's web viewer (the project's rerun CLI) and

@@ -185,7 +185,7 @@ pub struct RunArgs {
     /// Denoising method (proposed, raw, kalman, posekalman, mlp, posemlp;
     /// default proposed, the shipped sites model: see docs/models.md for why).
     #[arg(long)]
-    method: Option<String>,
+    method: Option<MethodName>,
     /// The cone solver's loss: squared (least squares), huber or cauchy
     /// (robust, scale estimated from the residuals).
     #[arg(long)]
@@ -660,8 +660,8 @@ fn plan(args: &RunArgs) -> anyhow::Result<RunPlan> {
     if let Some(speed) = args.speed {
         p.ingest.speed = speed;
     }
-    if let Some(method) = &args.method {
-        p.denoiser.method = method.clone();
+    if let Some(method) = args.method {
+        p.denoiser.method = method.as_str().to_string();
     }
     if let Some(loss) = args.loss {
         p.mapper.solver = p.mapper.solver.with_loss(loss);

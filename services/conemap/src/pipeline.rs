@@ -73,8 +73,8 @@ impl PipelineConfig {
         ingest_service::service::check(&self.ingest)?;
         self.visualiser.rotation.check().map_err(|e| anyhow::anyhow!("[visualiser] rotation: {e}"))?;
         binner_service::check(&self.binner).context("the [binner] settings")?;
-        mapper_service::check_best_fit_margin(self.mapper.best_fit_margin).map_err(anyhow::Error::msg)?;
-        mapper_service::check_side_min_chi2(self.mapper.side_min_chi2).map_err(anyhow::Error::msg)?;
+        mapper_service::check_best_fit_margin(self.mapper.best_fit_margin)?;
+        mapper_service::check_side_min_chi2(self.mapper.side_min_chi2)?;
         self.mapper.heights.check().map_err(anyhow::Error::msg)?;
         if self.fleet == Some(true) {
             self.fleet_bridge.check()?;

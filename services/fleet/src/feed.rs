@@ -264,11 +264,10 @@ impl FeedBuilder {
     }
 }
 
-/// A hash of the feed's bytes for its entity tag (the standard library's,
-/// with fixed keys: the same bytes give the same tag in every process).
+/// A hash of the feed's bytes for its entity tag: XXH3-64, specified and
+/// stable, so the same bytes give the same tag in every process and release.
 fn hash(bytes: &[u8]) -> u64 {
-    use std::hash::{BuildHasher, BuildHasherDefault, DefaultHasher};
-    BuildHasherDefault::<DefaultHasher>::default().hash_one(bytes)
+    xxhash_rust::xxh3::xxh3_64(bytes)
 }
 
 #[cfg(test)]

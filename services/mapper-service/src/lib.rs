@@ -106,22 +106,55 @@ pub const DEFAULT_JOURNAL_COMPACT_BYTES: u64 = 16 << 20;
 /// 1.0 gave 0.083 m, raw ranges alone 0.169 m (docs/evaluation.md).
 pub const DEFAULT_BEST_FIT_MARGIN: f64 = 0.9;
 
+/// A mapper setting outside its range, named with its value and what it must be.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{key} = {value} must be {must}")]
+pub struct SettingError {
+    /// The setting's key.
+    pub key: &'static str,
+    /// What it was given.
+    pub value: f64,
+    /// What it must be.
+    pub must: &'static str,
+}
+
 /// `best_fit_margin` finite and within 0..=10, or why not.
-pub fn check_best_fit_margin(v: f64) -> Result<(), String> {
+pub fn check_best_fit_margin(v: f64) -> Result<(), SettingError> {
     if v.is_finite() && (0.0..=10.0).contains(&v) {
         Ok(())
     } else {
-        Err(format!("best_fit_margin = {v} must be a ratio within 0..=10"))
+        Err(SettingError { key: "best_fit_margin", value: v, must: "a ratio within 0..=10" })
     }
 }
 
 /// `side_min_chi2` finite and at least 0, or why not.
-pub fn check_side_min_chi2(v: f64) -> Result<(), String> {
+pub fn check_side_min_chi2(v: f64) -> Result<(), SettingError> {
     if v.is_finite() && v >= 0.0 {
         Ok(())
     } else {
-        Err(format!("side_min_chi2 = {v} must be a finite chi-square difference, at least 0"))
+        Err(SettingError { key: "side_min_chi2", value: v, must: "a finite chi-square difference, at least 0" })
     }
+}
+
+/// A feed that cannot be published as it is.
+#[derive(Debug, thiserror::Error)]
+pub enum FeedError {
+    /// It does not serialise to JSON.
+    #[error("the {what} does not serialise: {source}")]
+    Encode {
+        /// Which feed.
+        what: &'static str,
+        /// Why.
+        source: serde_json::Error,
+    },
+    /// It fails its official schema.
+    #[error("the {what} fails its schema: {}", .errors.join("; "))]
+    Schema {
+        /// Which feed.
+        what: &'static str,
+        /// The schema's complaints.
+        errors: Vec<String>,
+    },
 }
 
 /// The live mapper's solver: the paper's weighted Gauss-Newton under a Huber
@@ -346,16 +379,16 @@ impl FeedSchemas {
     }
 
     /// Both feeds against their schemas: what fails, named.
-    fn check(&self, device: &impl Serialize, work_zones: &impl Serialize) -> Result<(), String> {
+    fn check(&self, device: &impl Serialize, work_zones: &impl Serialize) -> Result<(), FeedError> {
         check_feed(&self.device, device, "device feed")?;
         check_feed(&self.work_zones, work_zones, "work zone feed")
     }
 }
 
 /// `feed` (the `what`) against `validator`'s schema.
-fn check_feed(validator: &wzdx::Validator, feed: &impl Serialize, what: &str) -> Result<(), String> {
-    let value = serde_json::to_value(feed).map_err(|e| format!("the {what} does not serialise: {e}"))?;
-    validator.validate(&value).map_err(|errors| format!("the {what} fails its schema: {}", errors.join("; ")))
+fn check_feed(validator: &wzdx::Validator, feed: &impl Serialize, what: &'static str) -> Result<(), FeedError> {
+    let value = serde_json::to_value(feed).map_err(|source| FeedError::Encode { what, source })?;
+    validator.validate(&value).map_err(|errors| FeedError::Schema { what, errors })
 }
 
 impl FeedWriter {
@@ -713,9 +746,7 @@ impl MapperTask<'_> {
 
     /// Set to `saved` (an empty task, before anything is taken in).
     fn restore(&mut self, saved: &snapshot::TaskSnapshot) -> anyhow::Result<()> {
-        self.map
-            .restore(&saved.map)
-            .map_err(|e| anyhow::anyhow!("the mapper snapshot does not fit this mapper: {e}"))?;
+        self.map.restore(&saved.map).context("the mapper snapshot does not fit this mapper")?;
         self.digest = saved.digest;
         self.mapped = saved.mapped;
         self.last_index = saved.last_index;
@@ -863,8 +894,8 @@ impl Task for MapperTask<'_> {
 /// Run the mapper service until its input ends or a signal arrives.
 pub fn run(config: &MapperServiceConfig) -> anyhow::Result<ServiceReport> {
     config.heights.check().map_err(anyhow::Error::msg)?;
-    check_best_fit_margin(config.best_fit_margin).map_err(anyhow::Error::msg)?;
-    check_side_min_chi2(config.side_min_chi2).map_err(anyhow::Error::msg)?;
+    check_best_fit_margin(config.best_fit_margin)?;
+    check_side_min_chi2(config.side_min_chi2)?;
     let service = config.common.service(Stage::Mapper)?;
     // With a journal, the input's history too: bins sent while this mapper
     // was down (killed, then started again) are handed over.

@@ -217,12 +217,39 @@ impl AnchorSnapshot {
         Self { observations: a.observations().to_vec(), warm_start_m: a.warm_start_m() }
     }
 
-    fn restore(&self, options: SolverOptions) -> Result<OnlineAnchor, String> {
+    fn restore(&self, options: SolverOptions) -> Result<OnlineAnchor, RestoreError> {
         if self.observations.len() > 2 * WINDOW {
-            return Err(format!("{} observations, more than the window's {}", self.observations.len(), 2 * WINDOW));
+            return Err(RestoreError::Observations { saved: self.observations.len(), window: 2 * WINDOW });
         }
-        OnlineAnchor::restore(2 * WINDOW, options, &self.observations, self.warm_start_m).map_err(|e| e.to_string())
+        Ok(OnlineAnchor::restore(2 * WINDOW, options, &self.observations, self.warm_start_m)?)
     }
+}
+
+/// Why a snapshot cannot be this map's ([`OnlineMap::restore`]).
+#[derive(Debug, thiserror::Error)]
+pub enum RestoreError {
+    /// More cones than a map holds.
+    #[error("{cones} cones and {retired} retired ones: a map holds {MAX_SLOTS} and at most {MAX_RETIRED}")]
+    Size {
+        /// Cones in slots saved.
+        cones: usize,
+        /// Retired cones saved.
+        retired: usize,
+    },
+    /// Saved by a map that fixes its cones from other ranges.
+    #[error("saved with another choice of ranges (best-fit or denoised)")]
+    Ranges,
+    /// A fit with more observations than a slot holds.
+    #[error("{saved} observations, more than the window's {window}")]
+    Observations {
+        /// Observations saved.
+        saved: usize,
+        /// What a slot holds.
+        window: usize,
+    },
+    /// A saved observation the solver refuses.
+    #[error(transparent)]
+    Observation(#[from] mapper::LocaliseError),
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -431,18 +458,14 @@ impl OnlineMap {
 
     /// This map (empty, as [`Self::with_ranges`] made it) set to `saved`;
     /// what in it cannot be this map's is named.
-    pub fn restore(&mut self, saved: &MapSnapshot) -> Result<(), String> {
+    pub fn restore(&mut self, saved: &MapSnapshot) -> Result<(), RestoreError> {
         if saved.cones.len() != MAX_SLOTS || saved.retired.len() > MAX_RETIRED {
-            return Err(format!(
-                "{} cones and {} retired ones: a map holds {MAX_SLOTS} and at most {MAX_RETIRED}",
-                saved.cones.len(),
-                saved.retired.len()
-            ));
+            return Err(RestoreError::Size { cones: saved.cones.len(), retired: saved.retired.len() });
         }
         let (options, best_fit) = (self.options, self.best_fit);
-        let cone = |c: &ConeSnapshot| -> Result<Cone, String> {
+        let cone = |c: &ConeSnapshot| -> Result<Cone, RestoreError> {
             if c.raw.is_some() != best_fit {
-                return Err("saved with another choice of ranges (best-fit or denoised)".to_string());
+                return Err(RestoreError::Ranges);
             }
             Ok(Cone {
                 anchor_id: c.anchor_id,
@@ -1236,7 +1259,8 @@ mod tests {
         assert_eq!(resumed.fit_choices(), whole.fit_choices());
         // A snapshot of another kind of map is refused, named.
         let mut denoised = OnlineMap::new(SolverOptions::default(), Heights::default());
-        assert!(denoised.restore(&saved).unwrap_err().contains("best-fit"));
+        let err = denoised.restore(&saved).unwrap_err();
+        assert!(matches!(err, RestoreError::Ranges) && err.to_string().contains("best-fit"), "{err}");
     }
 
     /// Drive past `cones` with the tag's path moved `east_m` east, bins
