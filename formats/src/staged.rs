@@ -95,8 +95,8 @@ pub enum AtomicWriteError {
 }
 
 /// Write one file all-or-nothing, the one way conemap does: `bytes` go to
-/// a hidden temporary file beside `path` ([`temporary_beside`]) and are
-/// placed over it by [`place_durably`]. A reader sees the old file or the
+/// a hidden temporary file beside `path` (`temporary_beside`) and are
+/// placed over it by `place_durably`. A reader sees the old file or the
 /// new one whole, and after a crash of the process or the machine the name
 /// holds one of them whole; on failure the temporary file is removed and
 /// `path` is untouched.
@@ -131,7 +131,7 @@ pub fn write_atomically_with<E: Into<Box<dyn std::error::Error + Send + Sync>>>(
 /// A hidden temporary name beside `path` (a rename is atomic only within
 /// one file system), unique per process and call so that concurrent
 /// writers never share one.
-pub fn temporary_beside(path: &Path) -> Result<PathBuf, AtomicWriteError> {
+fn temporary_beside(path: &Path) -> Result<PathBuf, AtomicWriteError> {
     static SEQUENCE: AtomicU64 = AtomicU64::new(0);
     let Some(file_name) = path.file_name() else {
         return Err(AtomicWriteError::NoFileName { path: path.to_owned() });
@@ -147,7 +147,7 @@ pub fn temporary_beside(path: &Path) -> Result<PathBuf, AtomicWriteError> {
 /// that the rename itself survives a crash. Without the first sync a crash
 /// just after the rename can leave an empty file under the name; without
 /// the second, the old file.
-pub fn place_durably(temp: &Path, path: &Path) -> Result<(), AtomicWriteError> {
+fn place_durably(temp: &Path, path: &Path) -> Result<(), AtomicWriteError> {
     let io = |operation: &'static str, at: &Path| {
         let path = at.to_owned();
         move |source| AtomicWriteError::Io { operation, path, source }

@@ -372,6 +372,12 @@ impl Route {
         self.zones.iter().flat_map(|z| &z.cones)
     }
 
+    /// The cones whose radios range in the drive: every cone, or with
+    /// `alone` that layout's zone's only ([`Self::stream_alone`]).
+    pub fn cones_ranging(&self, alone: Option<u64>) -> impl Iterator<Item = &RouteCone> {
+        self.zones.iter().filter(move |z| alone.is_none_or(|id| id == z.layout_id)).flat_map(|z| &z.cones)
+    }
+
     /// The GNSS antenna's position and navigation heading (radians clockwise
     /// from north) `t_s` seconds in.
     pub fn antenna_at(&self, t_s: f64) -> ([f64; 2], f64) {
@@ -474,10 +480,9 @@ impl RouteStream {
     /// The route's stream; with `only`, that layout's zone's radios alone.
     fn new(route: Route, seed: u64, only: Option<u64>) -> Self {
         let frame = route.frame();
-        let kept = |zone: &RouteZone| only.is_none_or(|id| id == zone.layout_id);
         let mut header =
             vec![Event::Origin { lat_deg: route.origin_lat_lon_deg[0], lon_deg: route.origin_lat_lon_deg[1] }];
-        for c in route.zones.iter().filter(|z| kept(z)).flat_map(|z| &z.cones) {
+        for c in route.cones_ranging(only) {
             let [lat_deg, lon_deg] = frame.to_geodetic(c.position_m);
             header.push(Event::Anchor { anchor_id: c.anchor_id, lat_deg, lon_deg });
         }
@@ -488,7 +493,7 @@ impl RouteStream {
             let ZoneRadios { radio, noise } = &zone.radios;
             for c in &zone.cones {
                 index += 1;
-                if !kept(zone) {
+                if only.is_some_and(|id| id != zone.layout_id) {
                     continue;
                 }
                 let mut rng = rng_for(seed, 0x0002_007E_0000 + index - 1);

@@ -879,11 +879,10 @@ impl Recorder {
         // when they change (one retires, one is heard again), so that a
         // map's cost does not grow with the cones mapped.
         let localised = self.log_cones(map.cones_in_slots(), "world/cones", "world/cones/ellipses")?;
-        let mapped_before = map.cones_retired();
         if self.last_retired != Some(map.retired_digest) {
             self.last_retired = Some(map.retired_digest);
             self.mapped_localised =
-                self.log_cones(mapped_before, "world/cones_mapped", "world/cones_mapped/ellipses")?;
+                self.log_cones(map.cones_retired(), "world/cones_mapped", "world/cones_mapped/ellipses")?;
         }
 
         self.polygon.clear();

@@ -188,11 +188,7 @@ fn truth(p: &PipelineConfig) -> anyhow::Result<Vec<(u32, f64, f64)>> {
             };
             let r = crate::cli::route(&spec)?;
             let frame = r.frame();
-            // A zone alone: its cones only are in the drive.
-            r.zones
-                .iter()
-                .filter(|z| alone.is_none_or(|l| l == z.layout_id))
-                .flat_map(|z| &z.cones)
+            r.cones_ranging(*alone)
                 .map(|c| {
                     let [lat, lon] = frame.to_geodetic(c.position_m);
                     (c.anchor_id, lat, lon)

@@ -322,6 +322,19 @@ pub fn cone_digest(c: &ConeEstimate) -> u64 {
     xxhash_rust::xxh3::xxh3_64(&cone_bytes(c))
 }
 
+/// [`MapState::retired_digest`] of a retired store whose published cones'
+/// [`cone_digest`]s sum (wrapping) to `sum`, `count` of them: XXH3-64 of
+/// the two as little-endian u64s, 0 for an empty store.
+fn retired_digest(sum: u64, count: u64) -> u64 {
+    if count == 0 {
+        return 0;
+    }
+    let mut b = [0u8; 16];
+    b[..8].copy_from_slice(&sum.to_le_bytes());
+    b[8..].copy_from_slice(&count.to_le_bytes());
+    xxhash_rust::xxh3::xxh3_64(&b)
+}
+
 fn cone_bytes(c: &ConeEstimate) -> [u8; CONE_DIGEST_BYTES] {
     let mut b = [0u8; CONE_DIGEST_BYTES];
     b[..4].copy_from_slice(&c.anchor_id.to_le_bytes());
@@ -695,8 +708,8 @@ impl OnlineMap {
 
     /// XXH3-64 of the map's content as it stands (bin index and time left
     /// out): the cones in slots in slot order ([`cone_digest`]'s layout),
-    /// then the retired store's published cones as the wrapping sum of
-    /// their digests and their count, then the polygon's vertices (east,
+    /// then the retired store's published cones through
+    /// [`MapState::retired_digest`], then the polygon's vertices (east,
     /// north f64 bits), all little-endian. Made when the cones change, so
     /// that it costs a bin the cones in slots, not every cone mapped.
     pub fn content_digest(&self) -> u64 {
@@ -738,14 +751,7 @@ impl OnlineMap {
         // Cones out of their slot show their last fix.
         let retired = self.retired.iter().filter(|r| r.estimate.status != cone_status::PENDING);
         st.n_in_slots = 0;
-        st.retired_digest = if self.retired_published == 0 {
-            0
-        } else {
-            let mut b = [0u8; 16];
-            b[..8].copy_from_slice(&self.retired_sum.to_le_bytes());
-            b[8..].copy_from_slice(&self.retired_published.to_le_bytes());
-            xxhash_rust::xxh3::xxh3_64(&b)
-        };
+        st.retired_digest = retired_digest(self.retired_sum, self.retired_published);
         for (estimate, in_slot) in in_slots.chain(retired.map(|r| (r.estimate, false))) {
             st.cones[st.n_cones as usize] = estimate;
             st.n_cones += 1;
@@ -795,8 +801,7 @@ impl OnlineMap {
         for c in self.cones.iter().filter(|c| c.anchor_id.is_some()) {
             h.update(&cone_bytes(&c.estimate));
         }
-        h.update(&self.retired_sum.to_le_bytes());
-        h.update(&self.retired_published.to_le_bytes());
+        h.update(&self.state.retired_digest.to_le_bytes());
         for v in self.state.polygon() {
             h.update(&v[0].to_bits().to_le_bytes());
             h.update(&v[1].to_bits().to_le_bytes());
@@ -1061,8 +1066,7 @@ mod tests {
         for c in map.cones.iter().filter(|c| c.anchor_id.is_some()) {
             h.update(&cone_bytes(&c.estimate));
         }
-        h.update(&sum.to_le_bytes());
-        h.update(&n.to_le_bytes());
+        h.update(&retired_digest(sum, n).to_le_bytes());
         for v in map.state.polygon() {
             h.update(&v[0].to_bits().to_le_bytes());
             h.update(&v[1].to_bits().to_le_bytes());
