@@ -75,6 +75,7 @@ impl PipelineConfig {
         binner_service::check(&self.binner).context("the [binner] settings")?;
         mapper_service::check_best_fit_margin(self.mapper.best_fit_margin)?;
         mapper_service::check_side_min_chi2(self.mapper.side_min_chi2)?;
+        mapper_service::check_prior_trust_m(self.mapper.prior_trust_m)?;
         self.mapper.heights.check().map_err(anyhow::Error::msg)?;
         if self.fleet == Some(true) {
             self.fleet_bridge.check()?;

@@ -53,6 +53,10 @@ pub struct EvalRouteArgs {
     /// Keep runs already finished in `--out` (their summary.json).
     #[arg(long)]
     pub resume: bool,
+    /// The pipeline's settings for every run (`conemap run --config`), e.g.
+    /// a mapper setting tried on validation layouts.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
 }
 
 /// One zone of the report.
@@ -85,6 +89,8 @@ pub struct RouteZonesReport {
     pub duration_s: f64,
     pub moved_share: f64,
     pub seed: u64,
+    /// The settings file every run took, if any.
+    pub config: Option<String>,
     /// Zone by zone.
     pub rows: Vec<ZoneRow>,
     /// Medians over the zones scored in all four of their medians, m.
@@ -230,6 +236,13 @@ pub fn run_eval(args: &EvalRouteArgs) -> anyhow::Result<RouteZonesReport> {
     ]
     .map(String::from)
     .to_vec();
+    let with_config = |mut run_args: Vec<String>| {
+        if let Some(c) = &args.config {
+            run_args.extend(["--config".to_string(), c.display().to_string()]);
+        }
+        run_args
+    };
+    let route_args = with_config(route_args);
     let mut incomplete = Vec::new();
     let mut note = |summary: &Summary, out: &Path| {
         if summary.status != "complete" {
@@ -258,7 +271,8 @@ pub fn run_eval(args: &EvalRouteArgs) -> anyhow::Result<RouteZonesReport> {
         let alone_on_route = run(&on_route_args, &on_route_out, &format!("evr-{pid}-{layout}-r"), args.resume)?;
         note(&alone_on_route, &on_route_out);
         bar.inc(1);
-        let site_args = ["--sim", "site", "--layout", &layout.to_string(), "--seed", &seed].map(String::from).to_vec();
+        let site_args =
+            with_config(["--sim", "site", "--layout", &layout.to_string(), "--seed", &seed].map(String::from).to_vec());
         let alone_out = args.out.join(format!("alone/{layout}"));
         let alone = run(&site_args, &alone_out, &format!("evr-{pid}-{layout}"), args.resume)?;
         note(&alone, &alone_out);
@@ -314,6 +328,7 @@ pub fn run_eval(args: &EvalRouteArgs) -> anyhow::Result<RouteZonesReport> {
         duration_s: args.duration_s,
         moved_share: args.moved_share,
         seed: args.seed,
+        config: args.config.as_ref().map(|p| p.display().to_string()),
         median_alone_on_route_m: of(0),
         median_alone_m: of(1),
         median_alone_at_route_speed_m: of(2),
@@ -346,16 +361,22 @@ pub fn run_eval(args: &EvalRouteArgs) -> anyhow::Result<RouteZonesReport> {
 fn markdown(r: &RouteZonesReport) -> String {
     let mut s = String::new();
     let last = r.layout + r.zones as u64 - 1;
+    let config = r.config.as_ref().map(|c| format!(" --config {c}")).unwrap_or_default();
+    let chosen = if r.layout >= sim_feeder::sites::FINAL_TEST_LAYOUTS_FROM {
+        "nothing was chosen on these layouts"
+    } else {
+        "these are validation layouts, where settings are chosen"
+    };
     let _ = writeln!(
         s,
         "# Each zone of a route against the same zone alone\n\nWritten by `conemap eval-route --zones {} --layout {} \
-         --duration-s {} --moved-share {} --seed {}`. The route: `conemap run --sim route` past held-out layouts \
+         --duration-s {} --moved-share {} --seed {}{config}`. The route: `conemap run --sim route` past held-out layouts \
          {}..{last}, out and back. Each zone alone three ways: passed as the route passes it (the same route with \
          that zone's radios only, `--sim route --alone L`: the same poses and ranges, without the hours and the \
          other zones); as a site of its own (`--sim site --layout L`), at its own pass speeds; and that site with \
          every pass at the route's speed by it (`--pass-speed`, the median of its passes'). Every run at `--speed \
          0`. A zone's figure is the median error of its published cones, the cone the crew moved between the \
-         route's passes left out; nothing was chosen on these layouts.\n",
+         route's passes left out; {chosen}.\n",
         r.zones, r.layout, r.duration_s, r.moved_share, r.seed, r.layout
     );
     let x = |v: f64| r.median_route_m / v;

@@ -15,7 +15,7 @@ use std::hint::black_box;
 use criterion::{BatchSize, BenchmarkId, Criterion, criterion_group, criterion_main};
 use ipc_types::DenoisedBin;
 use mapper::SolverOptions;
-use mapper_service::online::{Heights, OnlineMap};
+use mapper_service::online::{Heights, MapSnapshot, OnlineMap};
 
 /// Bin `k` of a drive past `n` cones 3 m apart along a line 4 m to the side.
 fn bin(k: u64, n: usize) -> DenoisedBin {
@@ -85,6 +85,30 @@ fn update_by_anchors(c: &mut Criterion) {
     group.finish();
 }
 
+/// Bench `label`: the default map restored from `saved` (untimed), then
+/// its update by `next`.
+fn bench_next(
+    group: &mut criterion::BenchmarkGroup<'_, criterion::measurement::WallTime>,
+    label: String,
+    saved: &MapSnapshot,
+    next: &DenoisedBin,
+) {
+    group.bench_function(BenchmarkId::from_parameter(label), |b| {
+        b.iter_batched(
+            || {
+                let mut m = OnlineMap::new(SolverOptions::default(), Heights::default());
+                m.restore(saved).unwrap();
+                m
+            },
+            |mut m| {
+                black_box(m.update(next));
+                m
+            },
+            BatchSize::SmallInput,
+        );
+    });
+}
+
 fn update_after_a_day(c: &mut Criterion) {
     let mut group = c.benchmark_group("online_map_bin");
     // The measured zone comes after `behind` zones, each passed in 300 bins;
@@ -109,23 +133,33 @@ fn update_after_a_day(c: &mut Criterion) {
         } else {
             format!("12_anchors_{retired}_retired")
         };
-        group.bench_function(BenchmarkId::from_parameter(label), |b| {
-            b.iter_batched(
-                || {
-                    let mut m = OnlineMap::new(SolverOptions::default(), Heights::default());
-                    m.restore(&saved).unwrap();
-                    m
-                },
-                |mut m| {
-                    black_box(m.update(&next));
-                    m
-                },
-                BatchSize::SmallInput,
-            );
-        });
+        bench_next(&mut group, label, &saved, &next);
     }
     group.finish();
 }
 
-criterion_group!(benches, update_by_anchors, update_after_a_day);
+/// A bin's cost beside its solve: one cone 20 bins into its pass (a solve of
+/// a few microseconds), with nothing or 180 cones in the retired store.
+fn overhead_after_a_day(c: &mut Criterion) {
+    let mut group = c.benchmark_group("online_map_bin");
+    for behind in [0u32, 15] {
+        let mut map = OnlineMap::new(SolverOptions::default(), Heights::default());
+        for z in 0..behind {
+            for k in 0..300 {
+                map.update(&zone_bin(k, 12, z));
+            }
+        }
+        for k in 0..20 {
+            map.update(&zone_bin(k, 1, behind));
+        }
+        let retired = map.state().cones_retired().len();
+        assert_eq!(retired, 12 * behind as usize, "every zone behind is in the store");
+        let saved = map.snapshot();
+        let next = zone_bin(20, 1, behind);
+        bench_next(&mut group, format!("1_anchor_{retired}_retired"), &saved, &next);
+    }
+    group.finish();
+}
+
+criterion_group!(benches, update_by_anchors, update_after_a_day, overhead_after_a_day);
 criterion_main!(benches);

@@ -63,6 +63,12 @@ pub struct MapperServiceConfig {
     /// chi-square difference); below it the cone is held back as
     /// `side_unknown` ([`online::DEFAULT_SIDE_MIN_CHI2`]; 0: no gate).
     pub side_min_chi2: f64,
+    /// A retired cone's ranges are let go into a prior, which a second
+    /// pass solves its own ranges with. How far from where a prior was
+    /// expanded its quadratic is trusted, metres; an update that ends
+    /// further solves every pass's kept ranges together
+    /// ([`online::DEFAULT_PRIOR_TRUST_M`]).
+    pub prior_trust_m: f64,
     /// Check both feeds against the bundled official WZDx v4.2 schemas
     /// before every write (the default); a feed that fails is not written
     /// (the last good one stays) and is counted (`wzdx_feeds_invalid`).
@@ -90,6 +96,7 @@ impl Default for MapperServiceConfig {
             ranges: online::Ranges::BestFit,
             best_fit_margin: DEFAULT_BEST_FIT_MARGIN,
             side_min_chi2: online::DEFAULT_SIDE_MIN_CHI2,
+            prior_trust_m: online::DEFAULT_PRIOR_TRUST_M,
             validate_feeds: true,
         }
     }
@@ -133,6 +140,15 @@ pub fn check_side_min_chi2(v: f64) -> Result<(), SettingError> {
         Ok(())
     } else {
         Err(SettingError { key: "side_min_chi2", value: v, must: "a finite chi-square difference, at least 0" })
+    }
+}
+
+/// `prior_trust_m` finite and at least 0, or why not.
+pub fn check_prior_trust_m(v: f64) -> Result<(), SettingError> {
+    if v.is_finite() && v >= 0.0 {
+        Ok(())
+    } else {
+        Err(SettingError { key: "prior_trust_m", value: v, must: "a finite distance in metres, at least 0" })
     }
 }
 
@@ -878,6 +894,9 @@ impl Task for MapperTask<'_> {
         metrics.set("cones_retired", c.cones_retired);
         metrics.set("cones_resumed", c.cones_resumed);
         metrics.set("cones_forgotten", c.cones_forgotten);
+        metrics.set("fits_let_go", c.fits_let_go);
+        metrics.set("fits_kept_whole", c.fits_kept_whole);
+        metrics.set("prior_reexpansions", c.prior_reexpansions);
         if self.config.ranges.best_fit() {
             metrics.set("raw_fits_chosen", c.raw_fits_chosen);
             metrics.set("denoised_fits_chosen", c.denoised_fits_chosen);
@@ -896,6 +915,7 @@ pub fn run(config: &MapperServiceConfig) -> anyhow::Result<ServiceReport> {
     config.heights.check().map_err(anyhow::Error::msg)?;
     check_best_fit_margin(config.best_fit_margin)?;
     check_side_min_chi2(config.side_min_chi2)?;
+    check_prior_trust_m(config.prior_trust_m)?;
     let service = config.common.service(Stage::Mapper)?;
     // With a journal, the input's history too: bins sent while this mapper
     // was down (killed, then started again) are handed over.
@@ -908,7 +928,8 @@ pub fn run(config: &MapperServiceConfig) -> anyhow::Result<ServiceReport> {
         config,
         writer: config.wzdx.clone().map(|p| FeedWriter::start(p, config.feed.clone(), config.validate_feeds)),
         map: OnlineMap::with_ranges(config.solver, config.heights.clone(), config.ranges, config.best_fit_margin)
-            .with_side_gate(config.side_min_chi2),
+            .with_side_gate(config.side_min_chi2)
+            .with_prior_trust(config.prior_trust_m),
         zones: Arc::new(Vec::new()),
         zones_revision: u64::MAX,
         hours: DriveHours::default(),
@@ -977,6 +998,20 @@ pub fn run(config: &MapperServiceConfig) -> anyhow::Result<ServiceReport> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_prior_trust_radius_that_is_no_distance_is_refused_by_name() {
+        assert_eq!(check_prior_trust_m(online::DEFAULT_PRIOR_TRUST_M), Ok(()));
+        assert_eq!(check_prior_trust_m(0.0), Ok(()));
+        for bad in [-0.1, f64::NAN, f64::INFINITY] {
+            let e = check_prior_trust_m(bad).unwrap_err();
+            assert_eq!(e.key, "prior_trust_m");
+            assert!(e.to_string().starts_with("prior_trust_m = "), "{e}");
+        }
+        // Read from a config file by that key.
+        let config: MapperServiceConfig = toml::from_str("prior_trust_m = 0.25").unwrap();
+        assert_eq!(config.prior_trust_m, 0.25);
+    }
 
     #[test]
     fn a_bin_in_another_frame_is_moved_into_the_map_s() {

@@ -5,7 +5,7 @@ use formats::LocalFrame;
 use ipc_types::{
     ConeEstimate, DenoisedBin, FrameOrigin, MAX_MAP_CONES, MAX_POLYGON_VERTICES, MAX_SLOTS, MapState, cone_status,
 };
-use mapper::{AnchorOutcome, ConvexPolygon, OnlineAnchor, RangeObservation, SolverOptions};
+use mapper::{AnchorOutcome, ConvexPolygon, OnlineAnchor, PassPrior, RangeObservation, SolverOptions};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 
@@ -27,20 +27,45 @@ struct Cone {
 }
 
 impl Cone {
-    /// This cone as the retired store keeps it, in storage from `spare`
-    /// ([`RETIRED_OBSERVATIONS`] a fit at most): what the store holds stays
-    /// within the memory it was given at start, however many cones pass
-    /// through it.
-    fn kept_in(&self, spare: &mut Vec<OnlineAnchor>) -> Self {
-        let mut keep = |a: &OnlineAnchor| {
-            let mut stored = spare.pop().unwrap_or_else(|| OnlineAnchor::store(RETIRED_OBSERVATIONS, a.options()));
-            stored.assign_thinned(a, RETIRED_OBSERVATIONS);
+    /// This cone as the retired store keeps it, in storage from `spare`:
+    /// each fit's observations let go into a prior
+    /// ([`OnlineAnchor::assign_marginalised`]), so that a cone heard again
+    /// solves its new ranges only, with at most [`RETIRED_OBSERVATIONS`] of
+    /// them kept as the record of where it was ranged from (the zones' tag
+    /// paths). What the store holds stays within the memory it was given
+    /// at start, however many cones pass through it.
+    fn kept_in(&mut self, spare: &mut Vec<OnlineAnchor>, trust_m: f64, counters: &mut MapCounters) -> Self {
+        let mut keep = |a: &mut OnlineAnchor| {
+            let mut stored = spare_store(spare, a.options());
+            stored.assign_marginalised(a, RETIRED_OBSERVATIONS, trust_m);
+            if stored.prior().is_some() {
+                counters.fits_let_go += 1;
+            } else {
+                counters.fits_kept_whole += 1;
+            }
             stored
         };
         Self {
             anchor_id: self.anchor_id,
-            solver: keep(&self.solver),
-            raw: self.raw.as_ref().map(&mut keep),
+            solver: keep(&mut self.solver),
+            raw: self.raw.as_mut().map(&mut keep),
+            fit: self.fit,
+            estimate: self.estimate,
+        }
+    }
+
+    /// This retired cone, as it is, in storage from `spare` (a restored
+    /// store: the cone was let go when it was saved).
+    fn copied_in(&self, spare: &mut Vec<OnlineAnchor>) -> Self {
+        let mut copy = |a: &OnlineAnchor| {
+            let mut stored = spare_store(spare, a.options());
+            stored.assign(a);
+            stored
+        };
+        Self {
+            anchor_id: self.anchor_id,
+            solver: copy(&self.solver),
+            raw: self.raw.as_ref().map(&mut copy),
             fit: self.fit,
             estimate: self.estimate,
         }
@@ -83,6 +108,11 @@ impl Cone {
     }
 }
 
+/// A retired fit's storage from `spare`, or new storage where it is spent.
+fn spare_store(spare: &mut Vec<OnlineAnchor>, options: SolverOptions) -> OnlineAnchor {
+    spare.pop().unwrap_or_else(|| OnlineAnchor::store(RETIRED_OBSERVATIONS, options))
+}
+
 /// Whether the fit of `kept` is published under a side gate of `min_chi2`
 /// ([`OnlineMap::with_side_gate`]): its mirror image across the tag path
 /// fits the ranges worse by at least that, or it is one place with its
@@ -112,6 +142,21 @@ pub const DEFAULT_SIDE_MIN_CHI2: f64 = 25.0;
 /// path's line is no such place but a fit the ranges have not placed
 /// across the path yet: it is held back.
 pub const SIDE_MIN_FLIP_M: f64 = 1.0;
+
+/// How far from where it was expanded a prior is trusted, metres
+/// ([`mapper::PassPrior::trust_m`]). Chosen on the validation route
+/// (`conemap run --sim route --layout 1000000 --speed 0 --no-visualiser`,
+/// 24 zones, 151 cones scored, `[mapper] prior_trust_m` through
+/// `--config`, 1e9 for "everywhere"): every pass's ranges solved together
+/// (as before the priors) gave a median cone error of 0.322 m, a mean of
+/// 0.689 m and 15 cones over 1 m; a prior trusted everywhere 0.328, 0.735
+/// and 21 (a second pass's first ranges drew cones along a straight first
+/// pass's weak direction and across to the mirror side); within 1, 0.5
+/// and 0.25 m: 0.328, 0.316 and 0.301 m, means 0.700, 0.689 and 0.687 m,
+/// 16, 15 and 15 over 1 m, with 114, 295 and 629 updates solving every
+/// range again. 0.5 m is the widest radius with the big errors of every
+/// range solved. Nothing was chosen on the test layouts.
+pub const DEFAULT_PRIOR_TRUST_M: f64 = 0.5;
 
 /// See [`SIDE_MIN_FLIP_M`]: across-path over along-path spread (RMS). A
 /// road pass with a lane change is under 0.1; the LIAS robot's loops are 0.8.
@@ -201,27 +246,44 @@ pub struct MapCounters {
     /// Anchors back in a slot that went on from their own cone (its
     /// observations kept) instead of starting over.
     pub cones_resumed: u64,
+    /// Fits retired into a prior in place of their ranges.
+    pub fits_let_go: u64,
+    /// Fits retired with their ranges (too few, or no fix to expand about).
+    pub fits_kept_whole: u64,
+    /// Updates of a resumed cone that left the prior's trust radius and
+    /// solved every pass's ranges together ([`mapper::PassPrior::trust_m`]).
+    pub prior_reexpansions: u64,
 }
 
 pub use formats::survey::{DEFAULT_ANTENNA_HEIGHT_M, Heights, MAX_ANTENNA_HEIGHT_M};
 
-/// One solver's saved state: its observations and warm start.
+/// One solver's saved state: its observations, warm start, and the passes
+/// let go with the record they stand for.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 struct AnchorSnapshot {
     observations: Vec<RangeObservation>,
     warm_start_m: Option<[f64; 2]>,
+    prior: Option<(PassPrior, usize)>,
 }
 
 impl AnchorSnapshot {
     fn of(a: &OnlineAnchor) -> Self {
-        Self { observations: a.observations().to_vec(), warm_start_m: a.warm_start_m() }
+        Self {
+            observations: a.observations().to_vec(),
+            warm_start_m: a.warm_start_m(),
+            prior: a.prior().map(|p| (*p, a.record())),
+        }
     }
 
     fn restore(&self, options: SolverOptions) -> Result<OnlineAnchor, RestoreError> {
         if self.observations.len() > 2 * WINDOW {
             return Err(RestoreError::Observations { saved: self.observations.len(), window: 2 * WINDOW });
         }
-        Ok(OnlineAnchor::restore(2 * WINDOW, options, &self.observations, self.warm_start_m)?)
+        let anchor = OnlineAnchor::restore(2 * WINDOW, options, &self.observations, self.warm_start_m)?;
+        Ok(match self.prior {
+            Some((prior, record)) => anchor.with_prior(prior, record)?,
+            None => anchor,
+        })
     }
 }
 
@@ -250,6 +312,9 @@ pub enum RestoreError {
     /// A saved observation the solver refuses.
     #[error(transparent)]
     Observation(#[from] mapper::LocaliseError),
+    /// A saved prior no pass leaves.
+    #[error(transparent)]
+    Prior(#[from] mapper::PriorError),
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -297,6 +362,8 @@ pub struct OnlineMap {
     hold: bool,
     /// [`OnlineMap::with_side_gate`].
     side_min_chi2: f64,
+    /// [`OnlineMap::with_prior_trust`].
+    prior_trust_m: f64,
     state: MapState,
     counters: MapCounters,
     /// Counts the bins that changed the map's cones (see [`Self::revision`]).
@@ -309,6 +376,134 @@ pub struct OnlineMap {
     retired_sum: u64,
     /// How many cones that sum holds.
     retired_published: u64,
+    /// The retired store as the state shows it, made again when the store
+    /// changes ([`Self::retired_changed`]).
+    retired_view: RetiredView,
+    /// Whether the store changed since the view was made.
+    retired_changed: bool,
+}
+
+/// The retired store as the map's state shows it, made when the store
+/// changes (a cone retires, resumes or is forgotten: a few hundred times
+/// over a day) instead of at every bin that changes the cones, so that a
+/// bin costs the zone in hand and not the cones mapped before. Its storage
+/// is reserved when the map is made.
+#[derive(Debug)]
+struct RetiredView {
+    /// The estimates the state shows (every one but those still pending),
+    /// in the store's order.
+    estimates: Vec<ConeEstimate>,
+    /// The published positions, group by group.
+    points: Vec<[f64; 2]>,
+    /// The published cones in groups that chains of gaps under
+    /// [`wzdx::zones::ZONE_GAP_M`] link (their zones, as far as the store
+    /// goes): a zone in hand takes in a group whole or not at all.
+    groups: Vec<RetiredGroup>,
+    /// Scratch of the grouping: positions, and each one's group root.
+    sorted: Vec<[f64; 2]>,
+    root: Vec<usize>,
+    order: Vec<usize>,
+}
+
+/// One group of [`RetiredView::groups`].
+#[derive(Debug, Clone)]
+struct RetiredGroup {
+    /// Its positions in [`RetiredView::points`].
+    points: std::ops::Range<usize>,
+    /// Its bounding box, [east, north] least and greatest, metres.
+    min_m: [f64; 2],
+    max_m: [f64; 2],
+}
+
+impl RetiredView {
+    fn with_capacity(n: usize) -> Self {
+        Self {
+            estimates: Vec::with_capacity(n),
+            points: Vec::with_capacity(n),
+            groups: Vec::with_capacity(n),
+            sorted: Vec::with_capacity(n),
+            root: Vec::with_capacity(n),
+            order: Vec::with_capacity(n),
+        }
+    }
+
+    /// Made again from `retired`: the points sorted along the axis they
+    /// spread most on, each linked to the later ones within the gap along
+    /// it (union-find), then laid out group by group.
+    fn rebuild(&mut self, retired: &[Cone]) {
+        self.estimates.clear();
+        self.estimates.extend(retired.iter().map(|r| r.estimate).filter(|e| e.status != cone_status::PENDING));
+        self.sorted.clear();
+        self.sorted.extend(self.estimates.iter().filter(|e| cone_status::published(e.status)).map(|e| e.position_m));
+        let spread = |axis: usize| {
+            let values = self.sorted.iter().map(|p| p[axis]);
+            values.clone().fold(f64::NEG_INFINITY, f64::max) - values.fold(f64::INFINITY, f64::min)
+        };
+        let axis = usize::from(spread(1) > spread(0));
+        self.sorted.sort_unstable_by(|a, b| a[axis].total_cmp(&b[axis]).then(a[1 - axis].total_cmp(&b[1 - axis])));
+        let n = self.sorted.len();
+        self.root.clear();
+        self.root.extend(0..n);
+        fn find(root: &mut [usize], mut i: usize) -> usize {
+            while root[i] != i {
+                root[i] = root[root[i]];
+                i = root[i];
+            }
+            i
+        }
+        for i in 0..n {
+            for j in i + 1..n {
+                if self.sorted[j][axis] - self.sorted[i][axis] >= wzdx::zones::ZONE_GAP_M {
+                    break;
+                }
+                if wzdx::zones::linked(self.sorted[i], self.sorted[j]) {
+                    let (a, b) = (find(&mut self.root, i), find(&mut self.root, j));
+                    self.root[a.max(b)] = a.min(b);
+                }
+            }
+        }
+        for i in 0..n {
+            self.root[i] = find(&mut self.root, i);
+        }
+        self.order.clear();
+        self.order.extend(0..n);
+        let root = &self.root;
+        self.order.sort_unstable_by_key(|&i| (root[i], i));
+        self.points.clear();
+        self.groups.clear();
+        for (k, &i) in self.order.iter().enumerate() {
+            let p = self.sorted[i];
+            let at = self.points.len();
+            self.points.push(p);
+            match self.groups.last_mut() {
+                Some(g) if k > 0 && self.root[self.order[k - 1]] == self.root[i] => {
+                    g.points.end = at + 1;
+                    g.min_m = [g.min_m[0].min(p[0]), g.min_m[1].min(p[1])];
+                    g.max_m = [g.max_m[0].max(p[0]), g.max_m[1].max(p[1])];
+                }
+                _ => self.groups.push(RetiredGroup { points: at..at + 1, min_m: p, max_m: p }),
+            }
+        }
+    }
+
+    /// The groups a chain of gaps links to one of `seeds`: those with a
+    /// point linked to a seed (a group is closed under the links among
+    /// retired cones).
+    fn linked_to<'a>(&'a self, seeds: &'a [[f64; 2]]) -> impl Iterator<Item = &'a [[f64; 2]]> + 'a {
+        let gap = wzdx::zones::ZONE_GAP_M;
+        self.groups
+            .iter()
+            .filter(move |g| {
+                seeds.iter().any(|s| {
+                    s[0] > g.min_m[0] - gap
+                        && s[0] < g.max_m[0] + gap
+                        && s[1] > g.min_m[1] - gap
+                        && s[1] < g.max_m[1] + gap
+                })
+            })
+            .map(|g| &self.points[g.points.clone()])
+            .filter(move |points| points.iter().any(|p| seeds.iter().any(|s| wzdx::zones::linked(*s, *p))))
+    }
 }
 
 /// Bytes of one cone in [`cone_digest`]'s layout.
@@ -426,12 +621,15 @@ impl OnlineMap {
             best_fit,
             hold: ranges == Ranges::BestFitHeld,
             side_min_chi2: DEFAULT_SIDE_MIN_CHI2,
+            prior_trust_m: DEFAULT_PRIOR_TRUST_M,
             state: MapState::default(),
             counters: MapCounters::default(),
             revision: 0,
             content_digest: 0,
             retired_sum: 0,
             retired_published: 0,
+            retired_view: RetiredView::with_capacity(MAX_RETIRED),
+            retired_changed: true,
         }
     }
 
@@ -442,6 +640,15 @@ impl OnlineMap {
     /// The default is [`DEFAULT_SIDE_MIN_CHI2`].
     pub fn with_side_gate(mut self, min_chi2: f64) -> Self {
         self.side_min_chi2 = min_chi2;
+        self
+    }
+
+    /// This map, trusting a retired cone's prior within `trust_m` of where
+    /// it was expanded ([`mapper::PassPrior::trust_m`]): a resumed cone's
+    /// update that ends further solves every pass's kept ranges together.
+    /// The default is [`DEFAULT_PRIOR_TRUST_M`].
+    pub fn with_prior_trust(mut self, trust_m: f64) -> Self {
+        self.prior_trust_m = trust_m;
         self
     }
 
@@ -493,7 +700,8 @@ impl OnlineMap {
         for r in std::mem::take(&mut self.retired) {
             r.release(&mut self.spare);
         }
-        self.retired = retired.iter().map(|r| r.kept_in(&mut self.spare)).collect();
+        self.retired = retired.iter().map(|r| r.copied_in(&mut self.spare)).collect();
+        self.retired_changed = true;
         let published = self.retired.iter().map(|r| r.estimate).filter(|e| e.status != cone_status::PENDING);
         (self.retired_sum, self.retired_published) =
             published.fold((0u64, 0u64), |(sum, n), e| (sum.wrapping_add(cone_digest(&e)), n + 1));
@@ -575,13 +783,14 @@ impl OnlineMap {
                         self.take_retired(0).release(&mut self.spare);
                         self.counters.cones_forgotten += 1;
                     }
-                    let old = &self.cones[s];
+                    let old = &mut self.cones[s];
                     if old.estimate.status != cone_status::PENDING {
                         self.counters.cones_retired += 1;
                         self.retired_sum = self.retired_sum.wrapping_add(cone_digest(&old.estimate));
                         self.retired_published += 1;
                     }
-                    self.retired.push(old.kept_in(&mut self.spare));
+                    self.retired.push(old.kept_in(&mut self.spare, self.prior_trust_m, &mut self.counters));
+                    self.retired_changed = true;
                 }
                 self.cones[s].clear(None);
             }
@@ -626,6 +835,7 @@ impl OnlineMap {
             }
             self.counters.observations += 1;
             changed = true;
+            let before = cone.solver.reexpanded() + cone.raw.as_ref().map_or(0, OnlineAnchor::reexpanded);
             let mut outcome = cone.solver.update();
             let mut raw_chosen = false;
             if let Some(raw) = cone.raw.as_mut().filter(|_| bin.passthrough == 0) {
@@ -663,12 +873,14 @@ impl OnlineMap {
                     self.counters.refused += 1;
                 }
             }
+            let after = cone.solver.reexpanded() + cone.raw.as_ref().map_or(0, OnlineAnchor::reexpanded);
+            self.counters.prior_reexpansions += after - before;
             // Tested at every update, not once: a pass's first bins can
             // pass a test that the rest of the pass undoes.
             let kept = if raw_chosen { cone.raw.as_ref() } else { Some(&cone.solver) };
             let side_known = outcome.fit().is_some() && side_known(self.side_min_chi2, kept);
             let e = &mut cone.estimate;
-            e.observations = cone.solver.observations().len() as u32;
+            e.observations = cone.solver.observation_count() as u32;
             match outcome {
                 AnchorOutcome::Converged(fit) | AnchorOutcome::MaxIterations(fit) => {
                     e.status = if side_known { cone_status::LOCALISED } else { cone_status::SIDE_UNKNOWN };
@@ -699,6 +911,7 @@ impl OnlineMap {
     /// Retired cone `at` out of the store, and out of its digest.
     fn take_retired(&mut self, at: usize) -> Cone {
         let cone = self.retired.remove(at);
+        self.retired_changed = true;
         if cone.estimate.status != cone_status::PENDING {
             self.retired_sum = self.retired_sum.wrapping_sub(cone_digest(&cone.estimate));
             self.retired_published -= 1;
@@ -735,54 +948,50 @@ impl OnlineMap {
         self.content_digest = self.digest_content();
     }
 
-    /// The state of [`Self::rebuild`].
+    /// The state of [`Self::rebuild`]: the cones in slots, then the
+    /// retired store's (copied from its view, and only when it or the
+    /// count of cones in slots changed), and the zone in hand's polygon.
     fn rebuild_state(&mut self, bin_index: u64, t_sensor_nanos: u64, origin: FrameOrigin) {
         self.revision += 1;
+        let store_changed = std::mem::take(&mut self.retired_changed);
+        if store_changed {
+            self.retired_view.rebuild(&self.retired);
+        }
         let st = &mut self.state;
         st.bin_index = bin_index;
         st.header.t_sensor_nanos = t_sensor_nanos;
         st.origin = origin;
-        st.n_cones = 0;
-        // Published positions, those in a slot first: the zone's seeds.
+        // Published positions of the cones in slots: the zone's seeds.
         let mut points = [[0.0f64; 2]; MAX_MAP_CONES];
-        let mut n_points = 0;
         let mut n_seeds = 0;
-        let in_slots = self.cones.iter().filter(|c| c.anchor_id.is_some()).map(|c| (c.estimate, true));
-        // Cones out of their slot show their last fix.
-        let retired = self.retired.iter().filter(|r| r.estimate.status != cone_status::PENDING);
-        st.n_in_slots = 0;
-        st.retired_digest = retired_digest(self.retired_sum, self.retired_published);
-        for (estimate, in_slot) in in_slots.chain(retired.map(|r| (r.estimate, false))) {
-            st.cones[st.n_cones as usize] = estimate;
-            st.n_cones += 1;
-            st.n_in_slots += u32::from(in_slot);
+        let mut n_in_slots = 0;
+        for c in self.cones.iter().filter(|c| c.anchor_id.is_some()) {
+            st.cones[n_in_slots] = c.estimate;
+            n_in_slots += 1;
             // A failed update keeps its last fix; a fit whose side is not
             // known yet is no corner of the work zone.
-            if cone_status::published(estimate.status) {
-                points[n_points] = estimate.position_m;
-                n_points += 1;
-                n_seeds += usize::from(in_slot);
+            if cone_status::published(c.estimate.status) {
+                points[n_seeds] = c.estimate.position_m;
+                n_seeds += 1;
             }
         }
+        // Cones out of their slot show their last fix.
+        let view = &self.retired_view;
+        if store_changed || n_in_slots != st.n_in_slots as usize {
+            st.cones[n_in_slots..n_in_slots + view.estimates.len()].copy_from_slice(&view.estimates);
+        }
+        st.n_in_slots = n_in_slots as u32;
+        st.n_cones = (n_in_slots + view.estimates.len()) as u32;
+        st.retired_digest = retired_digest(self.retired_sum, self.retired_published);
         if n_seeds == 0 {
             return;
         }
-        // Grow the zone from its seeds: points[..members] are in it.
+        // The zone: its seeds and the retired groups linked to one of them.
         let mut members = n_seeds;
-        let mut next = 0;
-        while next < members {
-            let p = points[next];
-            next += 1;
-            // Those not yet in it are points[members..]: a near one swaps in.
-            let unvisited = members;
-            let mut joined = 0;
-            for k in unvisited..n_points {
-                if wzdx::zones::linked(p, points[k]) {
-                    points.swap(unvisited + joined, k);
-                    joined += 1;
-                }
-            }
-            members += joined;
+        let (seeds, rest) = points.split_at_mut(n_seeds);
+        for group in view.linked_to(seeds) {
+            rest[members - n_seeds..members - n_seeds + group.len()].copy_from_slice(group);
+            members += group.len();
         }
         st.n_polygon_vertices = 0;
         if members >= 3
@@ -1279,6 +1488,91 @@ mod tests {
         }
     }
 
+    /// The zone a chain of gaps links to `seeds`, the plain way: a search
+    /// from the seeds over every point.
+    fn chained(seeds: &[[f64; 2]], points: &[[f64; 2]]) -> Vec<[f64; 2]> {
+        let mut zone: Vec<[f64; 2]> = seeds.to_vec();
+        let mut left: Vec<[f64; 2]> = points.to_vec();
+        let mut next = 0;
+        while next < zone.len() {
+            let p = zone[next];
+            next += 1;
+            let (near, far): (Vec<_>, Vec<_>) = left.into_iter().partition(|q| wzdx::zones::linked(p, *q));
+            zone.extend(near);
+            left = far;
+        }
+        zone.drain(..seeds.len());
+        zone.sort_by(|a, b| a[0].total_cmp(&b[0]).then(a[1].total_cmp(&b[1])));
+        zone
+    }
+
+    #[test]
+    fn the_retired_groups_give_the_zone_a_search_over_every_cone_gives() {
+        let retired_at = |points: &[[f64; 2]]| -> Vec<Cone> {
+            points
+                .iter()
+                .enumerate()
+                .map(|(k, p)| {
+                    let mut c = fresh_cone(SolverOptions::default(), false, Some(k as u32));
+                    c.estimate.position_m = *p;
+                    // Every fifth pending (not shown), every seventh held back (shown, no corner).
+                    c.estimate.status = match k % 35 {
+                        0 => cone_status::PENDING,
+                        7 | 14 | 21 | 28 => cone_status::SIDE_UNKNOWN,
+                        _ => cone_status::LOCALISED,
+                    };
+                    c
+                })
+                .collect()
+        };
+        let mut state = 0x2545_f491_4f6c_dd1du64;
+        let mut uniform = move || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            (state >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let mut view = RetiredView::with_capacity(MAX_RETIRED);
+        for trial in 0..200 {
+            // Chains of cones wandering off in one direction or another, some crossing.
+            let n = 1 + (uniform() * 150.0) as usize;
+            let mut points = Vec::with_capacity(n);
+            let mut at = [0.0, 0.0];
+            for _ in 0..n {
+                if uniform() < 0.1 {
+                    at = [uniform() * 2000.0 - 1000.0, uniform() * 2000.0 - 1000.0];
+                }
+                let step = if trial % 2 == 0 {
+                    [uniform() * 70.0, uniform() * 10.0]
+                } else {
+                    [uniform() * 10.0, uniform() * 70.0]
+                };
+                at = [at[0] + step[0] - 5.0, at[1] + step[1] - 5.0];
+                points.push(at);
+            }
+            let retired = retired_at(&points);
+            view.rebuild(&retired);
+            let shown: Vec<ConeEstimate> =
+                retired.iter().map(|r| r.estimate).filter(|e| e.status != cone_status::PENDING).collect();
+            assert_eq!(view.estimates, shown);
+            let published: Vec<[f64; 2]> =
+                shown.iter().filter(|e| cone_status::published(e.status)).map(|e| e.position_m).collect();
+            assert_eq!(view.points.len(), published.len());
+            for _ in 0..5 {
+                let seeds: Vec<[f64; 2]> = (0..1 + (uniform() * 4.0) as usize)
+                    .map(|_| {
+                        let p =
+                            published.get((uniform() * published.len() as f64) as usize).copied().unwrap_or_default();
+                        [p[0] + uniform() * 120.0 - 60.0, p[1] + uniform() * 120.0 - 60.0]
+                    })
+                    .collect();
+                let mut grouped: Vec<[f64; 2]> = view.linked_to(&seeds).flatten().copied().collect();
+                grouped.sort_by(|a, b| a[0].total_cmp(&b[0]).then(a[1].total_cmp(&b[1])));
+                assert_eq!(grouped, chained(&seeds, &published), "trial {trial}, seeds {seeds:?}");
+            }
+        }
+    }
+
     #[test]
     fn the_polygon_is_the_zone_in_hand_and_a_bin_far_from_cones_changes_nothing() {
         let zone = |first_id: u32, east_m: f64| -> Vec<(u32, [f64; 2])> {
@@ -1333,9 +1627,14 @@ mod tests {
         map.update(&idle);
         assert_eq!(map.retired.len(), 3);
         for r in &map.retired {
-            assert_eq!(r.solver.observations().len(), RETIRED_OBSERVATIONS);
-            assert_eq!(r.raw.as_ref().map(|a| a.observations().len()), Some(RETIRED_OBSERVATIONS));
-            assert!(r.solver.capacity() <= 2 * RETIRED_OBSERVATIONS, "store storage, not a slot's");
+            for a in [Some(&r.solver), r.raw.as_ref()] {
+                let a = a.expect("both fits kept");
+                // Let go into a prior, a thinned record kept of where it was ranged from.
+                assert_eq!((a.observations().len(), a.record()), (RETIRED_OBSERVATIONS, RETIRED_OBSERVATIONS));
+                assert_eq!(a.observation_count(), bins as usize);
+                assert!(a.prior().is_some());
+                assert!(a.capacity() <= 2 * RETIRED_OBSERVATIONS, "store storage, not a slot's");
+            }
         }
         // Retired, each cone shows the fix it had.
         let after: Vec<ConeEstimate> = map.state().cones().to_vec();
@@ -1346,7 +1645,11 @@ mod tests {
         assert_eq!(map.spare.len(), 2 * MAX_RETIRED);
         assert_eq!(map.counters().cones_resumed, 3);
         for c in map.state().cones() {
-            assert_eq!(c.observations as usize, RETIRED_OBSERVATIONS + 50, "{c:?}");
+            assert_eq!(c.observations as usize, bins as usize + 50, "{c:?}");
+        }
+        for c in &map.cones[..3] {
+            // The second pass solved alone with the first's prior.
+            assert_eq!(c.solver.observations().len() - c.solver.record(), 50);
         }
         assert!(worst_error_m(map.state(), &cones) < 1e-3);
     }

@@ -20,8 +20,8 @@ use serde::{Deserialize, Serialize};
 
 use crate::online::MapSnapshot;
 
-/// The first bytes of a snapshot file (format version 1).
-pub const MAGIC: &[u8; 8] = b"CMSNAP1\n";
+/// The first bytes of a snapshot file (format version 2: the passes let go kept as priors).
+pub const MAGIC: &[u8; 8] = b"CMSNAP2\n";
 
 /// Everything the mapper rebuilds from its journal, saved.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -102,10 +102,13 @@ mod tests {
         };
         assert!(save(&path, &s).unwrap() > MAGIC.len() as u64);
         assert_eq!(load(&path).unwrap(), Some(s));
-        std::fs::write(&path, b"CMSNAP1\n\xff\xff").unwrap();
+        std::fs::write(&path, [MAGIC.as_slice(), b"\xff\xff"].concat()).unwrap();
         let e = format!("{:#}", load(&path).unwrap_err());
         assert!(e.contains("does not decode") && e.contains("mapper.snapshot"), "{e}");
         std::fs::write(&path, b"hello").unwrap();
+        assert!(format!("{:#}", load(&path).unwrap_err()).contains("not a mapper snapshot"));
+        // An older format's snapshot is refused by its first bytes, not misread.
+        std::fs::write(&path, b"CMSNAP1\n\x00\x00").unwrap();
         assert!(format!("{:#}", load(&path).unwrap_err()).contains("not a mapper snapshot"));
         std::fs::remove_dir_all(&dir).unwrap();
     }

@@ -13,6 +13,7 @@
 //! arbitrary (the mirror image fits equally well) but deterministic.
 
 use nalgebra::{Matrix2, Matrix3, Vector2, Vector3};
+use serde::{Deserialize, Serialize};
 
 use crate::solver::RangeObservation;
 
@@ -121,10 +122,80 @@ pub(crate) fn path_line(observations: &[RangeObservation]) -> Option<PathLine> {
     Some(PathLine { centre_m: frame.centre_m, along, along_rms_m: rms(major), across_rms_m: rms(minor) })
 }
 
-/// `point` reflected across the tag path's principal line ([`PathLine::mirror`]).
-/// `None` when the tag positions all coincide.
-pub(crate) fn mirror_across_path(observations: &[RangeObservation], point: Vector2<f64>) -> Option<Vector2<f64>> {
-    path_line(observations)?.mirror(point)
+/// The weighted moments of tag positions (what [`path_line`] is made of),
+/// kept in place of the positions themselves: moments of two sets of
+/// observations add up to the moments of both, so a pass let go
+/// ([`crate::PassPrior`]) still takes its part in the path's line.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct PathMoments {
+    /// Sum of the weights.
+    pub weight: f64,
+    /// Weighted sum of the tag positions [east, north], weight x m.
+    pub sum_m: [f64; 2],
+    /// Weighted sums of east^2, east x north and north^2, weight x m^2.
+    pub sum_sq_m2: [f64; 3],
+}
+
+impl PathMoments {
+    /// The moments of the weighted observations.
+    pub(crate) fn of(observations: &[RangeObservation]) -> Self {
+        let mut m = Self::default();
+        for o in weighted(observations) {
+            let [x, y] = o.tag_m;
+            let w = o.weight;
+            m.weight += w;
+            m.sum_m[0] += w * x;
+            m.sum_m[1] += w * y;
+            m.sum_sq_m2[0] += w * x * x;
+            m.sum_sq_m2[1] += w * x * y;
+            m.sum_sq_m2[2] += w * y * y;
+        }
+        m
+    }
+
+    /// The moments of both sets.
+    pub(crate) fn plus(&self, other: &Self) -> Self {
+        let add = |a: &[f64], b: &[f64], k: usize| a[k] + b[k];
+        Self {
+            weight: self.weight + other.weight,
+            sum_m: [add(&self.sum_m, &other.sum_m, 0), add(&self.sum_m, &other.sum_m, 1)],
+            sum_sq_m2: [0, 1, 2].map(|k| add(&self.sum_sq_m2, &other.sum_sq_m2, k)),
+        }
+    }
+
+    /// Whether every moment is a finite number and the weight not negative.
+    pub(crate) fn is_valid(&self) -> bool {
+        self.weight >= 0.0 && self.sum_m.iter().chain(&self.sum_sq_m2).chain([&self.weight]).all(|v| v.is_finite())
+    }
+
+    /// The principal line of the positions these are the moments of: the
+    /// [`path_line`] of them. `None` when they all coincide.
+    pub(crate) fn line(&self) -> Option<PathLine> {
+        if self.weight <= 0.0 {
+            return None;
+        }
+        let centre_m = Vector2::from(self.sum_m) / self.weight;
+        let [xx, xy, yy] = self.sum_sq_m2.map(|s| s / self.weight);
+        let scatter = Matrix2::new(
+            xx - centre_m.x * centre_m.x,
+            xy - centre_m.x * centre_m.y,
+            xy - centre_m.x * centre_m.y,
+            yy - centre_m.y * centre_m.y,
+        );
+        let floor = 1e-12 * (1.0 + centre_m.amax());
+        if !(scatter.trace().is_finite() && scatter.trace().max(0.0).sqrt() > floor) {
+            return None;
+        }
+        let eigen = scatter.symmetric_eigen();
+        let (major, minor) = if eigen.eigenvalues.x >= eigen.eigenvalues.y { (0, 1) } else { (1, 0) };
+        let rms = |eigenvalue: f64| eigenvalue.max(0.0).sqrt();
+        Some(PathLine {
+            centre_m,
+            along: eigen.eigenvectors.column(major).into_owned(),
+            along_rms_m: rms(eigen.eigenvalues[major]),
+            across_rms_m: rms(eigen.eigenvalues[minor]),
+        })
+    }
 }
 
 /// Unit direction of the tag positions' major axis (either sign).
@@ -221,15 +292,42 @@ mod tests {
     }
 
     #[test]
+    fn the_moments_of_two_parts_give_the_line_of_the_whole() {
+        // A bending pass far from the frame's origin (a route's kilometres), weights of every kind.
+        let o: Vec<_> = (0..60)
+            .map(|k| {
+                let t = f64::from(k);
+                let mut o = obs([120_000.0 + 0.8 * t, -40_000.0 + 0.02 * t * t], [120_010.0, -39_990.0]);
+                o.weight = if k % 5 == 0 { 0.0 } else { 1.0 + 0.1 * f64::from(k % 3) };
+                o
+            })
+            .collect();
+        let whole = path_line(&o).expect("a path");
+        let parts = PathMoments::of(&o[..25]).plus(&PathMoments::of(&o[25..])).line().expect("a path");
+        assert!((whole.centre_m - parts.centre_m).norm() < 1e-6, "{} vs {}", whole.centre_m, parts.centre_m);
+        assert!(whole.along.dot(&parts.along).abs() > 1.0 - 1e-9);
+        assert!((whole.along_rms_m - parts.along_rms_m).abs() < 1e-6);
+        assert!((whole.across_rms_m - parts.across_rms_m).abs() < 1e-5, "{whole:?} vs {parts:?}");
+        assert!(whole.across_rms_m > 1.0, "the pass bends: {whole:?}");
+        let still: Vec<_> = (0..5).map(|_| obs([1.0e5, 1.0], [5.0, 7.0])).collect();
+        assert!(PathMoments::of(&still).line().is_none(), "a standing tag has no line");
+        assert!(PathMoments::default().line().is_none(), "nor has no tag");
+    }
+
+    #[test]
     fn a_point_is_mirrored_across_the_line_of_the_pass() {
         // A pass along y = 2 from x = 0 to 20: (5, 7) mirrors to (5, -3).
         let o: Vec<_> = (0..21).map(|k| obs([k as f64, 2.0], [5.0, 7.0])).collect();
-        let m = mirror_across_path(&o, Vector2::new(5.0, 7.0)).expect("a path");
+        let m = path_line(&o).and_then(|l| l.mirror(Vector2::new(5.0, 7.0))).expect("a path");
         assert!((m - Vector2::new(5.0, -3.0)).norm() < 1e-9, "{m}");
-        let back = mirror_across_path(&o, m).expect("a path");
+        let back = path_line(&o).and_then(|l| l.mirror(m)).expect("a path");
         assert!((back - Vector2::new(5.0, 7.0)).norm() < 1e-9, "{back}");
         let still: Vec<_> = (0..5).map(|_| obs([1.0, 1.0], [5.0, 7.0])).collect();
-        assert_eq!(mirror_across_path(&still, Vector2::new(5.0, 7.0)), None, "a standing tag has no line");
+        assert_eq!(
+            path_line(&still).and_then(|l| l.mirror(Vector2::new(5.0, 7.0))),
+            None,
+            "a standing tag has no line"
+        );
     }
 
     #[test]

@@ -23,16 +23,19 @@ mod metrics;
 mod online;
 mod options;
 mod polygon;
+mod prior;
 mod solver;
 pub mod split;
 
 pub use episode::{EpisodeError, SIM_NLOS_WEIGHT, localise_episode, map_weight, map_weights};
 pub use hausdorff::{boundary_hausdorff_m, directed_boundary_hausdorff_m};
+pub use init::PathMoments;
 pub use metrics::{EpisodeMetrics, PolygonError, PolygonMetrics, anchor_error_m, evaluate_episode, polygon_metrics};
-pub use online::{MIRROR_NOISE_FLOOR_M, MirrorTest, OnlineAnchor, WARM_START_MAX_ITERATIONS};
+pub use online::{MIRROR_NOISE_FLOOR_M, MirrorTest, OnlineAnchor, PriorError, WARM_START_MAX_ITERATIONS};
 pub use options::{
     CAUCHY_C, DEFAULT_COST_TOLERANCE, DEFAULT_INITIAL_DAMPING, DEFAULT_MAX_CONDITION_NUMBER, DEFAULT_MAX_ITERATIONS,
     DEFAULT_STEP_TOLERANCE_M, HUBER_K, Loss, OptionsError, SolverOptions,
 };
 pub use polygon::{ConvexPolygon, HullError, ZERO_AREA_RELATIVE};
+pub use prior::{PassPrior, PriorMode};
 pub use solver::{AnchorFit, AnchorOutcome, LocaliseError, RangeObservation, SolveStatus, localise_anchor};

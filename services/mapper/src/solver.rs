@@ -21,6 +21,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::init::{self, Initial};
 use crate::options::{Loss, SolverOptions};
+use crate::prior::PassPrior;
 
 /// One range from the tag to the anchor being solved.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -190,6 +191,7 @@ pub fn localise_anchor(
     let mut scratch = Scratch::default();
     let refined = refine_robust(
         observations,
+        None,
         start,
         weighted_observations,
         options,
@@ -242,8 +244,14 @@ pub(crate) enum Reweighting {
 
 /// [`refine`] under the options' [`Loss`]: a plain refinement for
 /// [`Loss::Squared`], else reweighted refinements (see the module docs).
+/// With a `prior` and the length of its record, `(prior, record)`, the
+/// observations after the record are solved with the prior, and the
+/// robust scale is every observation's, the record's among them (a
+/// prior's pass keeps the weights its own solve gave it).
+#[allow(clippy::too_many_arguments)]
 pub(crate) fn refine_robust(
     observations: &[RangeObservation],
+    prior: Option<(&PassPrior, usize)>,
     start_m: Vector2<f64>,
     weighted_observations: usize,
     options: &SolverOptions,
@@ -251,16 +259,21 @@ pub(crate) fn refine_robust(
     scratch: &mut Scratch,
     reweighting: Reweighting,
 ) -> Refined {
+    let (solved, record_prior) = match prior {
+        Some((p, record)) => (&observations[record.min(observations.len())..], Some(p)),
+        None => (observations, None),
+    };
     if options.loss() == Loss::Squared {
-        return refine(observations, start_m, weighted_observations, options, max_iterations, |_| {});
+        return refine(solved, record_prior, start_m, weighted_observations, options, max_iterations, |_| {});
     }
     let reweighted = |from_m: Vector2<f64>, scratch: &mut Scratch| {
-        reweighted_refine(observations, from_m, weighted_observations, options, max_iterations, scratch)
+        reweighted_refine(observations, prior, from_m, weighted_observations, options, max_iterations, scratch)
     };
     match reweighting {
         Reweighting::Once => reweighted(start_m, scratch),
         Reweighting::ToConvergence => {
-            let mut refined = refine(observations, start_m, weighted_observations, options, max_iterations, |_| {});
+            let mut refined =
+                refine(solved, record_prior, start_m, weighted_observations, options, max_iterations, |_| {});
             for _ in 0..MAX_REWEIGHTINGS {
                 let from_m = refined.last_m;
                 refined = reweighted(from_m, scratch);
@@ -277,15 +290,21 @@ pub(crate) fn refine_robust(
 /// weight of its residual at `from_m` over the robust scale there.
 fn reweighted_refine(
     observations: &[RangeObservation],
+    prior: Option<(&PassPrior, usize)>,
     from_m: Vector2<f64>,
     weighted_observations: usize,
     options: &SolverOptions,
     max_iterations: u32,
     scratch: &mut Scratch,
 ) -> Refined {
-    let Some(scale_m) = robust_scale(observations, from_m, &mut scratch.residuals) else {
+    let scale_m = robust_scale(observations, from_m, &mut scratch.residuals);
+    let (observations, prior) = match prior {
+        Some((p, record)) => (&observations[record.min(observations.len())..], Some(p)),
+        None => (observations, None),
+    };
+    let Some(scale_m) = scale_m else {
         // No weighted observation to scale by (the callers count three): least squares.
-        return refine(observations, from_m, weighted_observations, options, max_iterations, |_| {});
+        return refine(observations, prior, from_m, weighted_observations, options, max_iterations, |_| {});
     };
     let loss = options.loss();
     scratch.reweighted.clear();
@@ -293,7 +312,7 @@ fn reweighted_refine(
         let r = residual(o, from_m).0;
         RangeObservation { weight: o.weight * loss.weight(r / scale_m), ..*o }
     }));
-    refine(&scratch.reweighted, from_m, weighted_observations, options, max_iterations, |_| {})
+    refine(&scratch.reweighted, prior, from_m, weighted_observations, options, max_iterations, |_| {})
 }
 
 /// 1.4826 x the median absolute residual of the weighted observations at
@@ -331,7 +350,7 @@ impl Scratch {
 /// with respect to the anchor position. Where the slant distance is 0 (the
 /// anchor under the tag at equal height) the gradient is taken as 0 (a
 /// subgradient) rather than NaN.
-fn residual(o: &RangeObservation, anchor_m: Vector2<f64>) -> (f64, Vector2<f64>) {
+pub(crate) fn residual(o: &RangeObservation, anchor_m: Vector2<f64>) -> (f64, Vector2<f64>) {
     let dx = anchor_m.x - o.tag_m[0];
     let dy = anchor_m.y - o.tag_m[1];
     let slant = (dx * dx + dy * dy + o.height_m * o.height_m).sqrt();
@@ -389,12 +408,35 @@ pub(crate) struct Refined {
     pub(crate) last_m: Vector2<f64>,
 }
 
+/// [`normal_equations`] with a `prior`'s part added.
+pub(crate) fn normal_equations_with(
+    observations: &[RangeObservation],
+    prior: Option<&PassPrior>,
+    anchor_m: Vector2<f64>,
+) -> NormalEquations {
+    let mut at = normal_equations(observations, anchor_m);
+    if let Some(prior) = prior {
+        prior.add_to(anchor_m, &mut at);
+    }
+    at
+}
+
+/// [`cost`] with a `prior`'s part added.
+pub(crate) fn cost_with(observations: &[RangeObservation], prior: Option<&PassPrior>, anchor_m: Vector2<f64>) -> f64 {
+    match prior {
+        None => cost(observations, anchor_m),
+        Some(prior) => cost(observations, anchor_m) + prior.cost_at(anchor_m),
+    }
+}
+
 /// Levenberg-Marquardt refinement from `start_m`, at most `max_iterations`
-/// steps. `on_accept` sees the cost after every accepted step (the property
-/// tests check it never rises). The caller has validated the observations and
-/// counted `weighted_observations >= 3`.
+/// steps, of the observations' cost and a `prior`'s. `on_accept` sees the
+/// cost after every accepted step (the property tests check it never
+/// rises). The caller has validated the observations and counted
+/// `weighted_observations >= 3`, the prior's among them.
 pub(crate) fn refine(
     observations: &[RangeObservation],
+    prior: Option<&PassPrior>,
     start_m: Vector2<f64>,
     weighted_observations: usize,
     options: &SolverOptions,
@@ -403,7 +445,7 @@ pub(crate) fn refine(
 ) -> Refined {
     debug_assert!(weighted_observations >= 3);
     let mut anchor_m = start_m;
-    let mut at = normal_equations(observations, anchor_m);
+    let mut at = normal_equations_with(observations, prior, anchor_m);
     let mut damping = options.initial_damping();
     let mut iterations = 0;
     let mut converged = at.cost == 0.0;
@@ -424,7 +466,7 @@ pub(crate) fn refine(
             break;
         }
         let candidate_m = anchor_m + step;
-        let next = normal_equations(observations, candidate_m);
+        let next = normal_equations_with(observations, prior, candidate_m);
         if next.cost < at.cost {
             let relative_decrease = (at.cost - next.cost) / at.cost;
             anchor_m = candidate_m;
@@ -719,7 +761,7 @@ mod tests {
                 }
                 let start = Vector2::from(start);
                 let mut costs = vec![cost(&o, start)];
-                let refined = refine(&o, start, o.len(), &SolverOptions::default(), 50, |c| costs.push(c));
+                let refined = refine(&o, None, start, o.len(), &SolverOptions::default(), 50, |c| costs.push(c));
                 prop_assert!(costs.windows(2).all(|w| w[1] <= w[0]), "{costs:?}");
                 if let Some(fit) = refined.outcome.fit() {
                     prop_assert!(fit.cost <= costs[0]);
