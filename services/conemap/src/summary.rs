@@ -72,6 +72,11 @@ pub struct StageRow {
     /// equal, give or take, for a service whose memory is bounded.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub rss_first_last_hour_kib: Option<[u64; 2]>,
+    /// The median (nearest rank) of the resident memory sampled in the
+    /// drive's first hour and in its last, KiB: what the service holds
+    /// through each hour, blind to one sample caught at a buffer's fullest.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rss_median_first_last_hour_kib: Option<[u64; 2]>,
     /// What the stage's anticipated wake-up did (`runtime::pace`): the
     /// windows it polled for its main input, those the sample came in, and
     /// the time polled. None where it was off (a run that is not real time).
@@ -363,6 +368,7 @@ impl Summary {
                 rss_kib: [r.rss_start_kib, r.rss_end_kib],
                 rss_half_kib: r.rss_samples.get(r.rss_samples.len() / 2).map_or(r.rss_start_kib, |s| s.kib),
                 rss_first_last_hour_kib: runtime::rss_first_and_last_hour_kib(&r.rss_samples),
+                rss_median_first_last_hour_kib: runtime::rss_median_first_and_last_hour_kib(&r.rss_samples),
                 pace: r.counters.get("pace_windows").map(|&windows| runtime::PaceStats {
                     windows,
                     caught: r.counters.get("pace_caught").copied().unwrap_or(0),
@@ -524,11 +530,15 @@ impl Summary {
         }
         for st in &self.stages {
             if let Some([first, last]) = st.rss_first_last_hour_kib {
-                let growth = 100.0 * (last as f64 / first.max(1) as f64 - 1.0);
+                let growth = |first: u64, last: u64| 100.0 * (last as f64 / first.max(1) as f64 - 1.0);
+                let median = st
+                    .rss_median_first_last_hour_kib
+                    .map_or(String::new(), |[f, l]| format!("; median {f} KiB and {l} KiB ({:+.1} %)", growth(f, l)));
                 let _ = writeln!(
                     s,
-                    "{}: RSS peak {first} KiB in the drive's first hour, {last} KiB in its last ({growth:+.1} %)",
-                    st.service
+                    "{}: RSS peak {first} KiB in the drive's first hour, {last} KiB in its last ({:+.1} %){median}",
+                    st.service,
+                    growth(first, last)
                 );
             }
         }

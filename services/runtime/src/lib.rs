@@ -45,7 +45,7 @@ pub use node::{Exit, Flow, Paced, Runtime, sleep_unless_signalled};
 pub use pace::{PaceStats, Pacer};
 pub use report::{
     RssSample, RssSampler, ServiceReport, TopicInStats, TopicOutStats, resident_kib, rss_first_and_last_hour_kib,
-    vm_rss_kib,
+    rss_median_first_and_last_hour_kib, vm_rss_kib,
 };
 pub use seq::{SeqEvent, SeqTracker};
 pub use service::{

@@ -191,14 +191,33 @@ impl RssSampler {
 /// of sensor time that `samples` span (from the first sample with data),
 /// KiB: `None` unless they span at least two hours.
 pub fn rss_first_and_last_hour_kib(samples: &[RssSample]) -> Option<[u64; 2]> {
+    first_and_last_hour(samples, |kib| kib.iter().copied().max())
+}
+
+/// [`rss_first_and_last_hour_kib`] with the median (nearest rank) of each
+/// hour's samples instead of its peak: what the service holds through the
+/// hour, blind to one sample caught at a buffer's fullest.
+pub fn rss_median_first_and_last_hour_kib(samples: &[RssSample]) -> Option<[u64; 2]> {
+    first_and_last_hour(samples, |kib| {
+        let mut sorted = kib.to_vec();
+        sorted.sort_unstable();
+        formats::stats::percentile_sorted(&sorted, 0.5)
+    })
+}
+
+/// `of` the first and the last hour's samples (KiB), by sensor time from
+/// the first sample with data; `None` unless they span two hours.
+fn first_and_last_hour(samples: &[RssSample], of: impl Fn(&[u64]) -> Option<u64>) -> Option<[u64; 2]> {
     const HOUR_NANOS: u64 = 3_600_000_000_000;
     let with_data: Vec<&RssSample> = samples.iter().filter(|s| s.t_sensor_nanos > 0).collect();
     let (first, last) = (with_data.first()?.t_sensor_nanos, with_data.last()?.t_sensor_nanos);
     if last < first + 2 * HOUR_NANOS {
         return None;
     }
-    let peak = |keep: &dyn Fn(u64) -> bool| with_data.iter().filter(|s| keep(s.t_sensor_nanos)).map(|s| s.kib).max();
-    Some([peak(&|t| t < first + HOUR_NANOS)?, peak(&|t| t + HOUR_NANOS > last)?])
+    let hour = |keep: &dyn Fn(u64) -> bool| {
+        of(&with_data.iter().filter(|s| keep(s.t_sensor_nanos)).map(|s| s.kib).collect::<Vec<_>>())
+    };
+    Some([hour(&|t| t < first + HOUR_NANOS)?, hour(&|t| t + HOUR_NANOS > last)?])
 }
 
 /// This process's resident memory, KiB (0 where `/proc` is unavailable).
@@ -228,6 +247,11 @@ mod tests {
         assert_eq!(rss_first_and_last_hour_kib(&samples), None, "under two hours of drive");
         samples.extend([at(2 * hour, 130), at(3 * hour, 140), at(3 * hour + hour / 2, 125)]);
         assert_eq!(rss_first_and_last_hour_kib(&samples), Some([120, 140]));
+        // The median of each hour: one sample at a buffer's fullest does not move it.
+        assert_eq!(rss_median_first_and_last_hour_kib(&samples), Some([100, 125]));
+        samples.push(at(3 * hour + hour / 2 + 1, 900));
+        assert_eq!(rss_first_and_last_hour_kib(&samples), Some([120, 900]));
+        assert_eq!(rss_median_first_and_last_hour_kib(&samples), Some([100, 140]));
     }
 
     #[test]
