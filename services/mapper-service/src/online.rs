@@ -399,8 +399,9 @@ struct RetiredView {
     /// [`wzdx::zones::ZONE_GAP_M`] link (their zones, as far as the store
     /// goes): a zone in hand takes in a group whole or not at all.
     groups: Vec<RetiredGroup>,
-    /// Scratch of the grouping: positions, and each one's group root.
-    sorted: Vec<[f64; 2]>,
+    /// Scratch of the grouping: the published positions in the store's
+    /// order, each one's group root, and an order of them.
+    published: Vec<[f64; 2]>,
     root: Vec<usize>,
     order: Vec<usize>,
 }
@@ -421,58 +422,26 @@ impl RetiredView {
             estimates: Vec::with_capacity(n),
             points: Vec::with_capacity(n),
             groups: Vec::with_capacity(n),
-            sorted: Vec::with_capacity(n),
+            published: Vec::with_capacity(n),
             root: Vec::with_capacity(n),
             order: Vec::with_capacity(n),
         }
     }
 
-    /// Made again from `retired`: the points sorted along the axis they
-    /// spread most on, each linked to the later ones within the gap along
-    /// it (union-find), then laid out group by group.
+    /// Made again from `retired`: the published cones grouped by
+    /// [`wzdx::zones::link_roots`], then laid out group by group.
     fn rebuild(&mut self, retired: &[Cone]) {
         self.estimates.clear();
         self.estimates.extend(retired.iter().map(|r| r.estimate).filter(|e| e.status != cone_status::PENDING));
-        self.sorted.clear();
-        self.sorted.extend(self.estimates.iter().filter(|e| cone_status::published(e.status)).map(|e| e.position_m));
-        let spread = |axis: usize| {
-            let values = self.sorted.iter().map(|p| p[axis]);
-            values.clone().fold(f64::NEG_INFINITY, f64::max) - values.fold(f64::INFINITY, f64::min)
-        };
-        let axis = usize::from(spread(1) > spread(0));
-        self.sorted.sort_unstable_by(|a, b| a[axis].total_cmp(&b[axis]).then(a[1 - axis].total_cmp(&b[1 - axis])));
-        let n = self.sorted.len();
-        self.root.clear();
-        self.root.extend(0..n);
-        fn find(root: &mut [usize], mut i: usize) -> usize {
-            while root[i] != i {
-                root[i] = root[root[i]];
-                i = root[i];
-            }
-            i
-        }
-        for i in 0..n {
-            for j in i + 1..n {
-                if self.sorted[j][axis] - self.sorted[i][axis] >= wzdx::zones::ZONE_GAP_M {
-                    break;
-                }
-                if wzdx::zones::linked(self.sorted[i], self.sorted[j]) {
-                    let (a, b) = (find(&mut self.root, i), find(&mut self.root, j));
-                    self.root[a.max(b)] = a.min(b);
-                }
-            }
-        }
-        for i in 0..n {
-            self.root[i] = find(&mut self.root, i);
-        }
-        self.order.clear();
-        self.order.extend(0..n);
+        self.published.clear();
+        self.published.extend(self.estimates.iter().filter(|e| cone_status::published(e.status)).map(|e| e.position_m));
+        wzdx::zones::link_roots(&self.published, &mut self.order, &mut self.root);
         let root = &self.root;
         self.order.sort_unstable_by_key(|&i| (root[i], i));
         self.points.clear();
         self.groups.clear();
         for (k, &i) in self.order.iter().enumerate() {
-            let p = self.sorted[i];
+            let p = self.published[i];
             let at = self.points.len();
             self.points.push(p);
             match self.groups.last_mut() {

@@ -155,11 +155,10 @@ impl PathMoments {
 
     /// The moments of both sets.
     pub(crate) fn plus(&self, other: &Self) -> Self {
-        let add = |a: &[f64], b: &[f64], k: usize| a[k] + b[k];
         Self {
             weight: self.weight + other.weight,
-            sum_m: [add(&self.sum_m, &other.sum_m, 0), add(&self.sum_m, &other.sum_m, 1)],
-            sum_sq_m2: [0, 1, 2].map(|k| add(&self.sum_sq_m2, &other.sum_sq_m2, k)),
+            sum_m: [0, 1].map(|k| self.sum_m[k] + other.sum_m[k]),
+            sum_sq_m2: [0, 1, 2].map(|k| self.sum_sq_m2[k] + other.sum_sq_m2[k]),
         }
     }
 

@@ -170,9 +170,9 @@ impl OnlineAnchor {
             &mut self.scratch,
             solver::Reweighting::Once,
         );
-        let all_weighted = self.weighted_observations + init::weighted(&self.observations[..self.record]).count();
         if let Some(prior) = self.prior
             && !prior.trusts(refined.last_m)
+            && let all_weighted = self.weighted_observations + init::weighted(&self.observations[..self.record]).count()
             && all_weighted >= 3
         {
             // Further from where the prior was expanded than its quadratic
@@ -224,14 +224,18 @@ impl OnlineAnchor {
             return None;
         }
         let scale = prior.weight_sum / kept;
-        let robust = (self.options.loss() != Loss::Squared)
-            .then(|| scale_m.map(|s| s.max(solver::MIN_ROBUST_SCALE_M)))
-            .flatten();
+        let robust = self.robust_scale_m(scale_m);
         let min_rcond = 1.0 / self.options.max_condition_number();
         let mode = |point| expand(record, None, point, robust, self.options.loss(), scale, min_rcond, true);
         let least = mode(at)?;
         let mirror = init::path_line(record).and_then(|l| l.mirror(at)).and_then(mode);
         Some((least, mirror))
+    }
+
+    /// The scale robust weights take from a residual scale `scale_m`, at
+    /// least [`solver::MIN_ROBUST_SCALE_M`]; `None` under a squared loss.
+    fn robust_scale_m(&self, scale_m: Option<f64>) -> Option<f64> {
+        (self.options.loss() != Loss::Squared).then_some(scale_m?.max(solver::MIN_ROBUST_SCALE_M))
     }
 
     /// How far the stored ranges are from the last estimate: 1.4826 x the
@@ -359,10 +363,8 @@ impl OnlineAnchor {
         if n < 3 {
             return None;
         }
-        let residual_scale_m = self.residual_scale_m();
-        let robust = (self.options.loss() != Loss::Squared)
-            .then(|| residual_scale_m.map(|s| s.max(solver::MIN_ROBUST_SCALE_M)))
-            .flatten();
+        let scale_m = self.residual_scale_m();
+        let robust = self.robust_scale_m(scale_m);
         let (obs, prior, loss) = (self.live(), self.prior.as_ref(), self.options.loss());
         let min_rcond = 1.0 / self.options.max_condition_number();
         let mode = |point| expand(obs, prior, point, robust, loss, 1.0, min_rcond, false);

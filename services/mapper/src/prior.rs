@@ -63,15 +63,10 @@ impl PriorMode {
     }
 
     fn is_valid(&self) -> bool {
-        let finite =
+        let mut finite =
             self.position_m.iter().chain(&self.gradient).chain(self.information.iter().flatten()).chain([&self.cost]);
         let [[a, b], [c, d]] = self.information;
-        finite.into_iter().all(|v| v.is_finite())
-            && self.cost >= 0.0
-            && a >= 0.0
-            && d >= 0.0
-            && b == c
-            && a * d >= b * c
+        finite.all(|v| v.is_finite()) && self.cost >= 0.0 && a >= 0.0 && d >= 0.0 && b == c && a * d >= b * c
     }
 }
 
@@ -145,6 +140,5 @@ impl PassPrior {
             && self.path.is_valid()
             && self.weighted_observations <= self.observations
             && self.trust_m >= 0.0
-            && !self.trust_m.is_nan()
     }
 }

@@ -259,10 +259,7 @@ pub(crate) fn refine_robust(
     scratch: &mut Scratch,
     reweighting: Reweighting,
 ) -> Refined {
-    let (solved, record_prior) = match prior {
-        Some((p, record)) => (&observations[record.min(observations.len())..], Some(p)),
-        None => (observations, None),
-    };
+    let (solved, record_prior) = solved_with(observations, prior);
     if options.loss() == Loss::Squared {
         return refine(solved, record_prior, start_m, weighted_observations, options, max_iterations, |_| {});
     }
@@ -286,6 +283,18 @@ pub(crate) fn refine_robust(
     }
 }
 
+/// The observations a solve with `prior` (and the length of its record)
+/// solves, those after the record, and the prior.
+fn solved_with<'a>(
+    observations: &'a [RangeObservation],
+    prior: Option<(&'a PassPrior, usize)>,
+) -> (&'a [RangeObservation], Option<&'a PassPrior>) {
+    match prior {
+        Some((p, record)) => (&observations[record.min(observations.len())..], Some(p)),
+        None => (observations, None),
+    }
+}
+
 /// One refinement from `from_m` with every weight scaled by the loss's
 /// weight of its residual at `from_m` over the robust scale there.
 fn reweighted_refine(
@@ -298,10 +307,7 @@ fn reweighted_refine(
     scratch: &mut Scratch,
 ) -> Refined {
     let scale_m = robust_scale(observations, from_m, &mut scratch.residuals);
-    let (observations, prior) = match prior {
-        Some((p, record)) => (&observations[record.min(observations.len())..], Some(p)),
-        None => (observations, None),
-    };
+    let (observations, prior) = solved_with(observations, prior);
     let Some(scale_m) = scale_m else {
         // No weighted observation to scale by (the callers count three): least squares.
         return refine(observations, prior, from_m, weighted_observations, options, max_iterations, |_| {});

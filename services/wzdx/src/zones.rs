@@ -55,32 +55,59 @@ pub struct MappedZone {
 
 /// The zones of `cones`, by their lowest radio id.
 pub fn zones(cones: &[ZoneCone]) -> Vec<MappedZone> {
-    // Single linkage: union-find over every pair closer than the gap.
-    let n = cones.len();
-    let mut parent: Vec<usize> = (0..n).collect();
-    fn root(parent: &mut [usize], mut i: usize) -> usize {
-        while parent[i] != i {
-            parent[i] = parent[parent[i]];
-            i = parent[i];
-        }
-        i
-    }
-    for i in 0..n {
-        for j in i + 1..n {
-            if linked(cones[i].position_m, cones[j].position_m) {
-                let (a, b) = (root(&mut parent, i), root(&mut parent, j));
-                parent[a.max(b)] = a.min(b);
-            }
-        }
-    }
+    let points: Vec<[f64; 2]> = cones.iter().map(|c| c.position_m).collect();
+    let (mut order, mut roots) = (Vec::new(), Vec::new());
+    link_roots(&points, &mut order, &mut roots);
     let mut groups: std::collections::BTreeMap<usize, Vec<&ZoneCone>> = std::collections::BTreeMap::new();
-    for (i, cone) in cones.iter().enumerate() {
-        let r = root(&mut parent, i);
-        groups.entry(r).or_default().push(cone);
+    for (cone, r) in cones.iter().zip(&roots) {
+        groups.entry(*r).or_default().push(cone);
     }
     let mut out: Vec<MappedZone> = groups.into_values().map(|members| zone(&members)).collect();
     out.sort_by_key(|z| z.key_anchor_id);
     out
+}
+
+/// Single linkage of `points` under [`ZONE_GAP_M`]: `roots[i]` is the
+/// least index of the points a chain of [`linked`] gaps joins to
+/// `points[i]` (one zone's). The points are swept in `order`, sorted along
+/// the axis they spread most on, so that each is compared only with those
+/// within the gap along it. `order` and `roots` are the caller's storage:
+/// within their capacity nothing is allocated.
+pub fn link_roots(points: &[[f64; 2]], order: &mut Vec<usize>, roots: &mut Vec<usize>) {
+    let spread = |axis: usize| {
+        let values = points.iter().map(|p| p[axis]);
+        values.clone().fold(f64::NEG_INFINITY, f64::max) - values.fold(f64::INFINITY, f64::min)
+    };
+    let axis = usize::from(spread(1) > spread(0));
+    order.clear();
+    order.extend(0..points.len());
+    order.sort_unstable_by(|&a, &b| {
+        let (a, b) = (points[a], points[b]);
+        a[axis].total_cmp(&b[axis]).then(a[1 - axis].total_cmp(&b[1 - axis]))
+    });
+    roots.clear();
+    roots.extend(0..points.len());
+    fn root(roots: &mut [usize], mut i: usize) -> usize {
+        while roots[i] != i {
+            roots[i] = roots[roots[i]];
+            i = roots[i];
+        }
+        i
+    }
+    for (k, &i) in order.iter().enumerate() {
+        for &j in &order[k + 1..] {
+            if points[j][axis] - points[i][axis] >= ZONE_GAP_M {
+                break;
+            }
+            if linked(points[i], points[j]) {
+                let (a, b) = (root(roots, i), root(roots, j));
+                roots[a.max(b)] = a.min(b);
+            }
+        }
+    }
+    for i in 0..points.len() {
+        roots[i] = root(roots, i);
+    }
 }
 
 /// Whether cones at `a` and `b` are one zone's: closer than [`ZONE_GAP_M`].
