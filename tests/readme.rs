@@ -154,6 +154,23 @@ fn every_performance_figure_with_a_marker_is_the_reports() {
     check_figures("docs/performance.md", 5);
 }
 
+#[test]
+fn the_readme_is_a_front_door_with_the_two_commands() {
+    let readme = std::fs::read_to_string(root().join("README.md")).unwrap();
+    let lines = readme.lines().count();
+    assert!(lines <= 150, "README.md has {lines} lines; the manual goes in docs/guide.md");
+    for command in ["cargo run --release -p conemap -- run", "scripts/test.sh"] {
+        assert!(readme.contains(&format!("```sh\n{command}")), "README.md gives no `{command}` block");
+    }
+    let ci = std::fs::read_to_string(root().join(".ci/run")).unwrap();
+    assert!(ci.lines().any(|l| l.trim_start().starts_with("scripts/test.sh")), ".ci/run does not run scripts/test.sh");
+}
+
+#[test]
+fn every_guide_figure_with_a_marker_is_the_reports() {
+    check_figures("docs/guide.md", 10);
+}
+
 /// Every marked figure of `doc` against its report; at least `least` of them.
 fn check_figures(doc: &str, least: usize) {
     let readme = std::fs::read_to_string(root().join(doc)).unwrap_or_else(|e| panic!("{doc}: {e}"));

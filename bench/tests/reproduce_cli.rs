@@ -111,11 +111,11 @@ fn the_quick_reproduction_trains_evaluates_and_writes_every_table() {
             assert!(docs.join("eval").join(regime).join(f).is_file(), "{regime}/{f}");
         }
     }
-    // Each training kept both checkpoints and its resume state.
+    // Each training kept both checkpoints, and, finished, not its resume state.
     let model = work.join("models/challenging-as-written");
     for f in ["config.json", "model.safetensors", "history.json", "history.png", "best-iou/model.safetensors"] {
         assert!(model.join(f).is_file(), "{f}");
     }
-    assert!(model.join("checkpoint/progress.json").is_file());
+    assert!(!model.join("checkpoint").exists(), "a finished training keeps no checkpoint");
     std::fs::remove_dir_all(&dir).unwrap();
 }

@@ -142,6 +142,25 @@ fn a_resumed_run_ends_with_the_weights_of_an_uninterrupted_one() {
         );
     }
     std::fs::remove_dir_all(&dir).unwrap();
+
+    // Saved, a finished training keeps its model and loses its checkpoint;
+    // it is then found finished under its own settings only.
+    let model_dir = std::env::temp_dir().join(format!("conemap-finished-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&model_dir);
+    let checkpoint = model_dir.join(training::proposed::CHECKPOINT_DIR);
+    assert!(training::proposed::finished(&model_dir, &cfg).unwrap().is_none(), "nothing saved yet");
+    let in_checkpoint = Checkpoints { dir: &checkpoint, resume: false, stop_after_epochs: None };
+    let trained = train_proposed(&train, &val, &cfg, Some(in_checkpoint), &bar).unwrap();
+    assert!(checkpoint.join("progress.json").exists());
+    let history = trained.history.clone();
+    training::proposed::save_trained(trained, &cfg, denoisers::proposed::Criterion::Iou, &model_dir).unwrap();
+    assert!(!checkpoint.exists(), "a finished training's checkpoint is removed");
+    assert!(model_dir.join("model.safetensors").exists());
+    let found = training::proposed::finished(&model_dir, &cfg).unwrap().expect("finished");
+    let key = |e: &denoisers::proposed::EpochRecord| (e.stage, e.epoch, e.train_loss, e.val_mse_m2, e.val_iou);
+    assert_eq!(found.iter().map(key).collect::<Vec<_>>(), history.iter().map(key).collect::<Vec<_>>());
+    assert!(training::proposed::finished(&model_dir, &other).unwrap().is_none(), "other settings: not this training");
+    std::fs::remove_dir_all(&model_dir).unwrap();
 }
 
 #[test]

@@ -73,7 +73,8 @@ struct Args {
     /// paper), so that `eval` also maps its ranges weighted by it.
     #[arg(long)]
     uncertainty: bool,
-    /// Go on with trainings left unfinished in WORK/models/.
+    /// Go on with trainings left unfinished in WORK/models/; a training
+    /// already finished there with the same settings is kept as it is.
     #[arg(long)]
     resume: bool,
     /// Where datasets and trained models go. The default's `models/` is kept
@@ -322,7 +323,13 @@ fn train(
         ..TrainConfig::small()
     };
     bar.set_prefix(dir.display().to_string());
-    let checkpoint = dir.join("checkpoint");
+    if a.resume
+        && let Some(history) = training::proposed::finished(dir, &cfg)?
+    {
+        bar.println(format!("{}: finished in an earlier sitting, kept as it is", dir.display()));
+        return Ok(Kept::select(&history, a.keep));
+    }
+    let checkpoint = dir.join(training::proposed::CHECKPOINT_DIR);
     let checkpoints = Checkpoints { dir: &checkpoint, resume: a.resume, stop_after_epochs: None };
     let trained = train_proposed(&train, &val, &cfg, Some(checkpoints), bar)?;
     Ok(training::proposed::save_trained(trained, &cfg, a.keep, dir)?)

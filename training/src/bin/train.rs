@@ -5,7 +5,8 @@
 //! history.png}: the kept checkpoint (`--keep`, by default the stage-2 epoch
 //! with the best validation polygon IoU, as the paper keeps). The other
 //! checkpoint is in MODEL_DIR/best-range/ or MODEL_DIR/best-iou/, and
-//! MODEL_DIR/checkpoint/ holds what `--resume` needs.
+//! MODEL_DIR/checkpoint/ holds what `--resume` needs until the training
+//! finishes, when it is removed.
 
 use std::path::PathBuf;
 
@@ -108,7 +109,8 @@ struct Args {
     /// Which checkpoint MODEL_DIR holds.
     #[arg(long, value_enum, default_value_t = Criterion::Iou)]
     keep: Criterion,
-    /// Go on from MODEL_DIR/checkpoint/.
+    /// Go on from MODEL_DIR/checkpoint/ (a training already finished in
+    /// MODEL_DIR with the same settings is left as it is).
     #[arg(long)]
     resume: bool,
     /// Stop once this many epochs are done in all (resume later).
@@ -218,7 +220,13 @@ fn main() -> anyhow::Result<()> {
     cfg.lr_schedule.check().map_err(|e| anyhow::anyhow!("--warmup-share/--final-lr-share: {e}"))?;
     let bar = ProgressBar::new(0)
         .with_style(ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} batches {elapsed} (eta {eta})")?);
-    let checkpoint_dir = a.out.join("checkpoint");
+    if a.resume
+        && let Some(history) = training::proposed::finished(&a.out, &cfg)?
+    {
+        println!("{} already holds this training, finished ({} epochs); nothing to do", a.out.display(), history.len());
+        return Ok(());
+    }
+    let checkpoint_dir = a.out.join(training::proposed::CHECKPOINT_DIR);
     let checkpoints = Checkpoints { dir: &checkpoint_dir, resume: a.resume, stop_after_epochs: a.stop_after_epochs };
     let trained = match train_proposed(&train, &val, &cfg, Some(checkpoints), &bar) {
         Err(TrainError::Paused { epochs_done }) => {

@@ -20,7 +20,7 @@ mod validate;
 
 pub use checkpoint::Checkpoints;
 pub use error::TrainError;
-pub use save::{SaveError, save_trained};
+pub use save::{CHECKPOINT_DIR, SaveError, finished, save_trained};
 pub use train::{Trained, train_proposed};
 pub use trainer::Trainer;
 pub use validate::{denoise_split, validate, validation_mse};

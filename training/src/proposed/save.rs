@@ -1,9 +1,11 @@
 //! A finished training written out: the kept checkpoint as the model
-//! directory, the other one beside it, each with its history plot.
+//! directory, the other one beside it, each with its history plot; its
+//! resumable checkpoint is then removed (a finished run keeps its model and
+//! reports, not the state it would need to go on).
 
 use std::path::Path;
 
-use denoisers::proposed::{Criterion, Kept, ModelError, ProposedDenoiser, TrainConfig};
+use denoisers::proposed::{Criterion, EpochRecord, Kept, ModelError, ProposedDenoiser, TrainConfig};
 
 use super::Trained;
 use crate::plot::PlotError;
@@ -18,11 +20,25 @@ pub enum SaveError {
     /// The history plot.
     #[error(transparent)]
     Plot(#[from] PlotError),
+    /// The finished training's checkpoint could not be removed.
+    #[error("removing the finished training's checkpoint {path}")]
+    Checkpoint {
+        /// The checkpoint directory.
+        path: std::path::PathBuf,
+        /// What the OS said.
+        source: std::io::Error,
+    },
 }
+
+/// The folder of a model directory that holds its training's resumable
+/// checkpoint ([`crate::proposed::Checkpoints`]) while it is unfinished.
+pub const CHECKPOINT_DIR: &str = "checkpoint";
 
 /// Write a finished training to `dir`: the `keep` checkpoint as the model
 /// directory itself, the other one under `dir/best-range/` or
-/// `dir/best-iou/`, each with `history.png`. Returns the kept record.
+/// `dir/best-iou/`, each with `history.png`; then `dir/checkpoint/` (where
+/// the training kept what it needed to go on) is removed. Returns the kept
+/// record.
 pub fn save_trained(
     trained: Trained,
     cfg: &TrainConfig,
@@ -41,5 +57,26 @@ pub fn save_trained(
         model.save(&path)?;
         crate::plot::plot_history(&trained.history, &path.join("history.png"))?;
     }
+    let checkpoint = dir.join(CHECKPOINT_DIR);
+    match std::fs::remove_dir_all(&checkpoint) {
+        Err(e) if e.kind() != std::io::ErrorKind::NotFound => {
+            return Err(SaveError::Checkpoint { path: checkpoint, source: e });
+        }
+        _ => {}
+    }
     Ok(Kept::select(&trained.history, keep))
+}
+
+/// The history of the training that [`save_trained`] wrote to `dir` with
+/// the settings `cfg`, or `None` where `dir` holds no finished model, or
+/// one trained otherwise (its settings are compared key by key, as a resumed
+/// checkpoint's are). A run that goes on (`--resume`) takes such a training
+/// as done instead of training it again, with no checkpoint needed.
+pub fn finished(dir: &Path, cfg: &TrainConfig) -> Result<Option<Vec<EpochRecord>>, ModelError> {
+    if !dir.join(denoisers::proposed::CONFIG_FILE).exists() {
+        return Ok(None);
+    }
+    let model = ProposedDenoiser::load(dir)?;
+    let same = model.file().training.is_some_and(|saved| super::checkpoint::first_difference(&saved, cfg).is_none());
+    Ok(same.then(|| model.history().to_vec()))
 }

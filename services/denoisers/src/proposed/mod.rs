@@ -29,7 +29,7 @@ mod stream;
 use serde::{Deserialize, Serialize};
 
 pub use formats::RangeTarget;
-pub use model::{Criterion, Kept, MAX_WIDTH, MethodTag, ModelError, ModelFile, ProposedDenoiser};
+pub use model::{CONFIG_FILE, Criterion, Kept, MAX_WIDTH, MethodTag, ModelError, ModelFile, ProposedDenoiser};
 pub use net::{Outputs, ProposedNet, Streams};
 pub use pose::{POSE_ENCODINGS, PoseEncoder, PoseEncoding};
 pub use record::{Diagnostics, EpochRecord, LrSchedule, Pretext, TrainConfig};

@@ -14,7 +14,9 @@ use serde::{Deserialize, Serialize};
 
 use super::{EpochRecord, PoseEncoder, ProposedConfig, ProposedNet, StreamNet, StreamState, TrainConfig};
 
-const CONFIG_FILE: &str = "config.json";
+/// A model directory's settings file ([`ModelFile`]): a directory holds a
+/// model when it holds this.
+pub const CONFIG_FILE: &str = "config.json";
 const WEIGHTS_FILE: &str = "model.safetensors";
 const HISTORY_FILE: &str = "history.json";
 
