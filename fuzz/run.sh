@@ -7,10 +7,15 @@
 set -euo pipefail
 cd "$(dirname "$0")"
 seconds=$1; shift
-heavy=""
+features=()
 for t in "$@"; do
-  case $t in pipeline_toml|model_config) heavy="--features heavy";; esac
+  case $t in
+    pipeline_toml|model_config) features+=(heavy);;
+    event_log) features+=(replay);;
+  esac
 done
+heavy=""
+[ ${#features[@]} -gt 0 ] && heavy="--features $(IFS=,; echo "${features[*]}")"
 export RUSTC_BOOTSTRAP=1   # cargo fuzz asks for nightly flags; the machine has one stable toolchain
 # Its own target directory: the fuzz build never shares (or locks) the project's.
 export CARGO_TARGET_DIR=${CONEMAP_FUZZ_TARGET_DIR:-$HOME/.cache/conemap-fuzz/target}

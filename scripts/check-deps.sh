@@ -5,13 +5,14 @@
 # - the mapper, ingest and denoiser services' builds contain no simulator;
 # - the mapper (the pure solver) contains no iceoryx2;
 # - the range calibration and the recording importers are pure (no iceoryx2);
+# - the device parsers are pure: no IPC, no runtime, no simulator (the fuzz targets link them alone);
 # - the denoiser service links no training, plotting or progress-bar code.
 # - the fleet service (many vehicles over the network) links no iceoryx2, model or simulator;
 # - the vehicle's fleet bridge links no model, recording or simulator.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
-ours=(formats ipc-types runtime binner binner-service calibration recordings ingest-service range-filters denoisers training
+ours=(formats ipc-types runtime binner binner-service calibration recordings device-parsers ingest-service range-filters denoisers training
       denoiser-service mapper mapper-service wzdx fleet fleet-bridge visualiser sim-feeder bench conemap)
 failed=0
 
@@ -41,6 +42,7 @@ forbid denoiser-service sim-feeder training plotters indicatif mapper
 forbid binner iceoryx2 sim-feeder
 forbid calibration iceoryx2 ipc-types runtime sim-feeder
 forbid recordings iceoryx2 ipc-types runtime sim-feeder
+forbid device-parsers iceoryx2 ipc-types runtime sim-feeder serialport
 forbid range-filters iceoryx2 burn sim-feeder
 forbid denoisers iceoryx2 sim-feeder plotters indicatif mapper
 forbid fleet iceoryx2 burn rerun sim-feeder

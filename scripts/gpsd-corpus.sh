@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Play every NMEA capture of gpsd's regression corpus through conemap's NMEA
 # ingest and set it against gpsd's own answers (the test
-# services/ingest-service/tests/gpsd_corpus.rs on the whole corpus instead of
+# services/device-parsers/tests/gpsd_corpus.rs on the whole corpus instead of
 # the excerpt in data/gpsd/).
 #
 #   scripts/gpsd-corpus.sh [DIR]    (default DIR: target/gpsd-corpus)
@@ -17,4 +17,4 @@ if [ ! -d "$dir/.git" ]; then
 fi
 python3 data/gpsd/derive.py "$dir/test/daemon" "$dir/test/daemon/answers.json"
 CONEMAP_GPSD_CORPUS="$(cd "$dir/test/daemon" && pwd)" \
-    cargo test --release --locked -p ingest-service --test gpsd_corpus -- --nocapture
+    cargo test --release --locked -p device-parsers --test gpsd_corpus -- --nocapture

@@ -24,10 +24,12 @@ pub mod rng;
 pub mod staged;
 pub mod stats;
 pub mod survey;
+pub mod throttle;
 
 pub use frame::{LeverArm, LocalFrame};
 pub use range::RangeTarget;
 pub use rng::rng_for;
+pub use throttle::worth_logging;
 
 /// Anchor slots per episode of a dataset and per training batch (the
 /// paper's `N_max`): a dataset may use fewer slots, never more. The model is

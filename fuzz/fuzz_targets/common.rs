@@ -4,7 +4,7 @@
 //! out must be one the pipeline can take.
 
 use formats::eventlog::Event;
-use ingest_service::serial::PortDecoder;
+use device_parsers::decode::PortDecoder;
 
 /// Feed `data` (after its first byte) to `decoder` in chunks; check what
 /// comes out.

@@ -4,7 +4,7 @@
 
 mod common;
 
-use ingest_service::serial::{PortDecoder, UwbFormat};
+use device_parsers::decode::{PortDecoder, UwbFormat};
 use libfuzzer_sys::fuzz_target;
 
 fuzz_target!(|data: &[u8]| common::feed_in_chunks(PortDecoder::uwb(UwbFormat::Lec), data));

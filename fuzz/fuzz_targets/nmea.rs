@@ -5,8 +5,8 @@
 
 mod common;
 
-use ingest_service::parse::nmea;
-use ingest_service::serial::PortDecoder;
+use device_parsers::nmea;
+use device_parsers::decode::PortDecoder;
 use libfuzzer_sys::fuzz_target;
 
 fuzz_target!(|data: &[u8]| {

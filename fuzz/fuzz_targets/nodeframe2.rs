@@ -7,8 +7,8 @@
 
 mod common;
 
-use ingest_service::parse::nodeframe::{self, NodeFrameDecoder};
-use ingest_service::serial::{PortDecoder, UwbFormat};
+use device_parsers::nodeframe::{self, NodeFrameDecoder};
+use device_parsers::decode::{PortDecoder, UwbFormat};
 use libfuzzer_sys::fuzz_target;
 
 fuzz_target!(|data: &[u8]| {

@@ -6,6 +6,9 @@
 //! - [`nodeframe`]: Nooploop LinkTrack NodeFrame2 binary frames, with a streaming framer.
 //! - [`nmea`]: NMEA 0183 GGA / HDT / RMC sentences (pose from the RTK/INS receiver).
 //! - [`csv`]: plain `anchor_id,range_m` lines (logs, hand-made test inputs).
+//! - [`decode`]: a port's byte stream to events ([`decode::PortDecoder`]), as the ingest
+//!   service's reader threads run it: framing, parsing, the GNSS gates, counts of what
+//!   was refused or ignored.
 //!
 //! The text formats arrive through [`LineDecoder`], which turns chunks of any size into
 //! lines. Every parser rejects bad input with an error that carries the offending line or
@@ -13,6 +16,7 @@
 //! No input makes any of them panic (property-tested on arbitrary bytes and strings).
 
 pub mod csv;
+pub mod decode;
 pub mod lec;
 pub mod nmea;
 pub mod nodeframe;

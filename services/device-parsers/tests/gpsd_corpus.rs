@@ -24,8 +24,8 @@
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::PathBuf;
 
+use device_parsers::decode::PortDecoder;
 use formats::eventlog::Event;
-use ingest_service::serial::PortDecoder;
 use serde::Deserialize;
 
 #[derive(Debug, Deserialize)]

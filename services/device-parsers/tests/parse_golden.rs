@@ -7,7 +7,7 @@
 //! give the same transcript, as a serial port may split the bytes anywhere.
 //!
 //! After a deliberate change of output, regenerate the expected files with
-//! `UPDATE_GOLDEN=1 cargo test -p ingest-service --test parse_golden` and review the diff.
+//! `UPDATE_GOLDEN=1 cargo test -p device-parsers --test parse_golden` and review the diff.
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
@@ -15,11 +15,11 @@ use std::fmt::Write as _;
 use std::fs;
 use std::path::PathBuf;
 
-use ingest_service::parse::csv::parse_csv_line;
-use ingest_service::parse::lec::parse_lec_line;
-use ingest_service::parse::nmea::{Sentence, parse_sentence};
-use ingest_service::parse::nodeframe::{NodeFrame2, NodeFrameDecoder};
-use ingest_service::parse::{LineDecoder, Reading};
+use device_parsers::csv::parse_csv_line;
+use device_parsers::lec::parse_lec_line;
+use device_parsers::nmea::{Sentence, parse_sentence};
+use device_parsers::nodeframe::{NodeFrame2, NodeFrameDecoder};
+use device_parsers::{LineDecoder, Reading};
 
 const CHUNK_SIZES: [usize; 5] = [1, 3, 7, 64, usize::MAX];
 
