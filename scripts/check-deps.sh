@@ -9,11 +9,13 @@
 # - the denoiser service links no training, plotting or progress-bar code.
 # - the fleet service (many vehicles over the network) links no iceoryx2, model or simulator;
 # - the vehicle's fleet bridge links no model, recording or simulator.
+# - the product (`conemap`) links no lab: no plotting, training, bench or `conemap-lab`
+#   (rand_distr and rand_chacha come in through burn, the denoiser's engine).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
 ours=(formats ipc-types runtime binner binner-service calibration recordings device-parsers ingest-service range-filters denoisers training
-      denoiser-service mapper mapper-service wzdx fleet fleet-bridge visualiser sim-feeder bench conemap)
+      denoiser-service mapper mapper-service wzdx fleet fleet-bridge visualiser sim-feeder bench conemap conemap-lab)
 failed=0
 
 deps_of() {
@@ -47,6 +49,7 @@ forbid range-filters iceoryx2 burn sim-feeder
 forbid denoisers iceoryx2 sim-feeder plotters indicatif mapper
 forbid fleet iceoryx2 burn rerun sim-feeder
 forbid fleet-bridge burn rerun sim-feeder training
+forbid conemap plotters training bench conemap-lab
 
 if [ "$failed" = 0 ]; then echo "crate graph: ok"; fi
 exit "$failed"

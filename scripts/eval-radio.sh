@@ -19,8 +19,8 @@ out=${1:-docs/eval-radio}
 candidate=${2:-models/proposed-radio-h64}
 previous=models/proposed-sites-step-h64
 lias=docs/eval-drives-lias
-cargo build --release --locked -p conemap
-conemap() { "${CARGO_TARGET_DIR:-target}/release/conemap" "$@"; }
+cargo build --release --locked -p conemap-lab
+conemap() { "${CARGO_TARGET_DIR:-target}/release/conemap-lab" "$@"; }  # the lab runs the product's commands too
 [ -f "$lias/import/lias-fast-tag0.log" ] || scripts/lias-eval.sh "$lias"
 
 common=(--losses huber --ranges best-fit --jobs 2 --resume)

@@ -8,8 +8,8 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 out=${1:-docs/eval-drives-lias}
-cargo build --release --locked -p conemap -p sim-feeder
-conemap() { "${CARGO_TARGET_DIR:-target}/release/conemap" "$@"; }
+cargo build --release --locked -p conemap-lab -p sim-feeder
+conemap() { "${CARGO_TARGET_DIR:-target}/release/conemap-lab" "$@"; }  # the lab runs the product's commands too
 sim_feeder() { "${CARGO_TARGET_DIR:-target}/release/sim-feeder" "$@"; }
 
 mkdir -p "$out/calibrations"

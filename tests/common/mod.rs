@@ -1,5 +1,8 @@
 //! What the end-to-end tests share: running `conemap`, reading its files,
-//! the rerun CLI, a watchdog.
+//! the rerun CLI, a watchdog. The product's tests (`tests/`) and the lab's
+//! (`lab/tests/`, which include this file) share it: the binary under test
+//! is `conemap` for the first and `conemap-lab`, which runs every product
+//! command too, for the second.
 
 #![allow(dead_code, clippy::expect_used, clippy::unwrap_used)]
 
@@ -7,9 +10,22 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 use std::time::{Duration, Instant};
 
+/// The binary under test: the product's, or the lab's in the lab's tests.
+const BIN: &str = match (option_env!("CARGO_BIN_EXE_conemap"), option_env!("CARGO_BIN_EXE_conemap-lab")) {
+    (Some(product), _) => product,
+    (None, Some(lab)) => lab,
+    (None, None) => panic!("common/mod.rs is for the tests of the conemap and conemap-lab packages"),
+};
+
+/// The repository's root: the product's package, or the lab's parent.
+pub fn root() -> &'static Path {
+    let manifest = Path::new(env!("CARGO_MANIFEST_DIR"));
+    if option_env!("CARGO_BIN_EXE_conemap").is_some() { manifest } else { manifest.parent().unwrap_or(manifest) }
+}
+
 /// The conemap binary under test.
 pub fn conemap() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_conemap"))
+    Command::new(BIN)
 }
 
 /// A fresh output directory under the target directory.
@@ -121,7 +137,7 @@ pub fn rerun_cli() -> PathBuf {
     if let Ok(p) = std::env::var("CONEMAP_RERUN") {
         return PathBuf::from(p);
     }
-    let p = Path::new(env!("CARGO_MANIFEST_DIR")).join(".venv/bin/rerun");
+    let p = root().join(".venv/bin/rerun");
     assert!(p.exists(), "{} is missing: run scripts/setup.sh (it installs rerun-sdk into .venv)", p.display());
     p
 }
@@ -137,8 +153,7 @@ pub fn assert_rrd_valid(rrd: &Path) {
 /// The viewer binary itself (not `.venv/bin/rerun`, a Python wrapper that
 /// runs it as a child): what a test that starts a viewer must stop.
 pub fn rerun_binary() -> PathBuf {
-    visualiser::viewer::venv_binary(Path::new(env!("CARGO_MANIFEST_DIR")))
-        .unwrap_or_else(|| panic!("no rerun binary in .venv: run scripts/setup.sh"))
+    visualiser::viewer::venv_binary(root()).unwrap_or_else(|| panic!("no rerun binary in .venv: run scripts/setup.sh"))
 }
 
 /// Start `conemap run ARGS --instance NAME --out DIR` in the background and

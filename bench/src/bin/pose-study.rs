@@ -126,7 +126,7 @@ fn markdown(r: &Report) -> String {
          \"Moved\": every episode's scene turned {} degrees about its first pose and moved {:.0} m \
          (a rigid motion: every range is the same). Maps: the Huber cone solver without NLOS labels, \
          on each 10 s episode alone (one short stretch of a pass: poorly conditioned, so the map figures \
-         are low for every method; whole drives through the live pipeline are `conemap eval-drives`'s).\n\n\
+         are low for every method; whole drives through the live pipeline are `conemap-lab eval-drives`'s).\n\n\
          | method | pose encoding | training loss | range MSE (m^2) | MAE (m) | LOS bias (m) | IoU | Anchor Error (m) | moved: MSE | moved: IoU | moved: Anchor Error (m) | MSE change when moved |\n\
          |---|---|---|---|---|---|---|---|---|---|---|---|\n",
         r.data,

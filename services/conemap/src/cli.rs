@@ -11,8 +11,13 @@ use std::process::ExitCode;
 use anyhow::Context;
 use clap::{Parser, Subcommand, ValueEnum};
 
+pub use crate::launch::ServiceName;
 use crate::launch::{self, RunPlan};
 use crate::pipeline::PipelineConfig;
+pub use crate::sources::{
+    DEFAULT_LAYOUT, DEFAULT_ROUTE_S, drive_route, drive_site, held_out_site, resolve_model, route,
+};
+pub use crate::summary::EXIT_INCOMPLETE;
 
 /// conemap: map road work zones from UWB-equipped cones, live.
 #[derive(Debug, Parser)]
@@ -22,10 +27,11 @@ pub struct Cli {
     command: Command,
 }
 
+/// The product's commands (the lab, `conemap-lab`, runs each of them too).
 #[derive(Debug, Subcommand)]
-enum Command {
+pub enum Command {
     /// Start every service as its own process and run the pipeline to its end.
-    Run(RunArgs),
+    Run(Box<RunArgs>),
     /// Fit each radio's range bias and scale from drives past surveyed
     /// cones, and a prior for radios without a fit; writes a calibration TOML
     /// for `run --calibration`.
@@ -33,32 +39,9 @@ enum Command {
     /// Real recordings into event logs and surveys: the LIAS-CUHKSZ dataset,
     /// or CSV files of ranges and poses.
     Import(crate::calibrate::ImportArgs),
-    /// Measure the pipeline's latency at twelve anchors and H = 256.
-    Latency(crate::latency::LatencyArgs),
-    /// Measure the IPC hop alone: two processes, WaitSet wake-up.
-    Hop(crate::hop::HopArgs),
-    /// Every method through the live pipeline on drives it never saw: held-out
-    /// simulated sites, or recorded logs with surveyed cones.
-    EvalDrives(crate::drives::EvalDrivesArgs),
-    /// Each zone of a simulated route against the same zone alone, at its
-    /// own speeds and at the route's: the per-zone table (report.md).
-    EvalRoute(crate::route_zones::EvalRouteArgs),
-    /// Inject every fault into real runs (kill -9 and stop/continue of each
-    /// service, hostile and broken input, unwritable output) and write the
-    /// reliability table (docs/reliability.md).
-    Faults(crate::faults::FaultsArgs),
-    /// Run the pipeline for hours on the built-in drive, sampling every
-    /// process's memory, open files and CPU and every output's size, and
-    /// write the soak report (docs/soak.md).
-    Soak(crate::soak::SoakArgs),
     /// Run the fleet service: every vehicle's pass reports from Zenoh fused
     /// into one map, served as a WZDx feed and a page over HTTP.
     Fleet(crate::fleet::FleetArgs),
-    /// Drive simulated vehicles (each a whole pipeline with its fleet
-    /// bridge) past one held-out site pass after pass, cones moved between
-    /// passes, into one fleet service; score the fused map after each pass
-    /// (OUT/fleet-sim.md).
-    FleetSim(crate::fleet_sim::FleetSimArgs),
     /// Run one service in this process (the launcher's way of starting them).
     Service {
         /// Which service.
@@ -68,37 +51,6 @@ enum Command {
         #[arg(long)]
         config: PathBuf,
     },
-}
-
-/// The services.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, ValueEnum)]
-pub enum ServiceName {
-    /// Devices, logs or simulator in.
-    Ingest,
-    /// Events to bins.
-    Binner,
-    /// Bins denoised.
-    Denoiser,
-    /// Cones and polygon.
-    Mapper,
-    /// `.rrd` recording.
-    Visualiser,
-    /// The map to the fleet over Zenoh.
-    FleetBridge,
-}
-
-impl ServiceName {
-    /// Lower-case name.
-    pub fn as_str(self) -> &'static str {
-        match self {
-            ServiceName::Ingest => "ingest",
-            ServiceName::Binner => "binner",
-            ServiceName::Denoiser => "denoiser",
-            ServiceName::Mapper => "mapper",
-            ServiceName::Visualiser => "visualiser",
-            ServiceName::FleetBridge => "fleet-bridge",
-        }
-    }
 }
 
 /// A built-in simulation.
@@ -125,16 +77,6 @@ pub enum Recording {
     /// Never waited for.
     Observer,
 }
-
-/// `run --sim route`'s drive unless `--duration-s` says otherwise: four hours.
-pub const DEFAULT_ROUTE_S: f64 = 4.0 * 3600.0;
-
-/// The held-out layout `run --sim site` drives unless `--layout` says
-/// otherwise: from the final test range (no choice was made on it), the
-/// first that is a road work zone (a taper or a lane shift) driven in at
-/// most two minutes, picked by its drawn geometry before it was ever run:
-/// a shoulder taper of eight cones, 112 s of driving.
-pub const DEFAULT_LAYOUT: u64 = sim_feeder::sites::FINAL_TEST_LAYOUTS_FROM + 9;
 
 /// `conemap run`.
 #[derive(Debug, Parser)]
@@ -291,7 +233,12 @@ pub struct RunArgs {
 /// ran to its end but lost, refused or left unrecorded some of its input
 /// (the summary says what, counted); 1 for a failure.
 pub fn main(cli: Cli) -> anyhow::Result<ExitCode> {
-    match cli.command {
+    run_command(cli.command)
+}
+
+/// Run one of the product's commands.
+pub fn run_command(command: Command) -> anyhow::Result<ExitCode> {
+    match command {
         Command::Run(args) => {
             runtime::config::init_tracing("conemap");
             let plan = plan(&args)?;
@@ -386,69 +333,15 @@ pub fn main(cli: Cli) -> anyhow::Result<ExitCode> {
             }
             Ok(ExitCode::SUCCESS)
         }
-        Command::Latency(args) => {
-            runtime::config::init_tracing("conemap");
-            crate::latency::run(&args).map(|_| ExitCode::SUCCESS)
-        }
-        Command::Hop(args) => crate::hop::run(&args).map(|_| ExitCode::SUCCESS),
         Command::Calibrate(args) => crate::calibrate::calibrate(&args).map(|_| ExitCode::SUCCESS),
         Command::Import(args) => crate::calibrate::import(&args).map(|()| ExitCode::SUCCESS),
-        Command::EvalDrives(args) => {
-            runtime::config::init_tracing("conemap");
-            crate::drives::run(&args).map(|_| ExitCode::SUCCESS)
-        }
-        Command::EvalRoute(args) => {
-            runtime::config::init_tracing("conemap");
-            crate::route_zones::run_eval(&args).map(|_| ExitCode::SUCCESS)
-        }
-        Command::Faults(args) => {
-            runtime::config::init_tracing("conemap");
-            let report = crate::faults::run(&args)?;
-            let bad = report.trials.iter().filter(|t| {
-                matches!(
-                    t.verdict,
-                    crate::faults::Verdict::Hung | crate::faults::Verdict::Lied | crate::faults::Verdict::Crashed
-                )
-            });
-            let bad = bad.count();
-            println!("{} runs; {bad} hung, lied or crashed; table in {}", report.trials.len(), args.report.display());
-            Ok(if bad == 0 { ExitCode::SUCCESS } else { ExitCode::FAILURE })
-        }
-        Command::Soak(args) => {
-            runtime::config::init_tracing("conemap");
-            let report = crate::soak::run(&args)?;
-            println!(
-                "the soak held: {} samples over {:.2} h, run complete, no process grew {} % or more; report in {}",
-                report.samples,
-                report.sampled_s / 3600.0,
-                args.max_growth_pct,
-                args.report.display()
-            );
-            Ok(ExitCode::SUCCESS)
-        }
         Command::Fleet(args) => {
             runtime::config::init_tracing("conemap");
             crate::fleet::run(&args).map(|()| ExitCode::SUCCESS)
         }
-        Command::FleetSim(args) => {
-            runtime::config::init_tracing("conemap");
-            let r = crate::fleet_sim::run(&args)?;
-            println!(
-                "{} passes; fused/single after 10: {}; stationary cones moved: {}; report in {}",
-                r.passes.len(),
-                r.fused_over_single_at_10.map_or("-".into(), |v| format!("{v:.3}")),
-                r.stationary_moved,
-                args.out.join("fleet-sim.md").display()
-            );
-            Ok(ExitCode::SUCCESS)
-        }
         Command::Service { name, config } => run_service(name, &config).map(|()| ExitCode::SUCCESS),
     }
 }
-
-/// The exit code of a run that reached its end incomplete: something was
-/// lost, refused or not recorded (`summary.json`'s `incomplete`).
-pub const EXIT_INCOMPLETE: u8 = 3;
 
 fn read_toml<T: serde::de::DeserializeOwned + Default>(path: &Path) -> anyhow::Result<T> {
     runtime::config::load(Some(path)).map_err(anyhow::Error::from)
@@ -465,80 +358,6 @@ fn run_service(name: ServiceName, config: &Path) -> anyhow::Result<()> {
         ServiceName::Visualiser => visualiser::run(&read_toml(config)?).map(drop),
         ServiceName::FleetBridge => fleet_bridge::service::run(&read_toml(config)?).map(drop),
     }
-}
-
-/// The drive of held-out layout `layout` (refused for a training layout).
-pub fn held_out_site(layout: u64) -> anyhow::Result<sim_feeder::sites::SiteDrive> {
-    use sim_feeder::sites::{TEST_LAYOUTS_FROM, draw, is_test_layout};
-    if !is_test_layout(layout) {
-        anyhow::bail!(
-            "--layout {layout} is a training layout: the demo drives held-out layouts (from {TEST_LAYOUTS_FROM})"
-        );
-    }
-    Ok(draw(layout, &sim_feeder::preset::FieldPreset::builtin()?))
-}
-
-/// Drive held-out layout `layout` under `seed` with cones `moved`: the
-/// source, and the simulated vehicle and cones as a user would configure theirs.
-pub(crate) fn drive_site(
-    p: &mut PipelineConfig,
-    layout: u64,
-    seed: u64,
-    moved: Vec<(u32, [f64; 2])>,
-    pass_speed_mps: Option<f64>,
-) -> anyhow::Result<()> {
-    if let Some(v) = pass_speed_mps {
-        anyhow::ensure!(v.is_finite() && (0.5..=45.0).contains(&v), "--pass-speed {v}: give 0.5 to 45 m/s");
-    }
-    let site = held_out_site(layout)?;
-    p.binner.lever_arm = site.lever_arm;
-    p.mapper.heights.tag_m = site.tag_height_m;
-    p.mapper.heights.cones_m = site.cones.iter().map(|c| (c.anchor_id, c.height_m)).collect();
-    p.ingest.source = ingest_service::service::SourceConfig::Site { layout, seed, moved, pass_speed_mps };
-    Ok(())
-}
-
-/// The route of `spec`, refused by name where it cannot be drawn.
-pub fn route(spec: &RouteSpec) -> anyhow::Result<sim_feeder::route::Route> {
-    let config = sim_feeder::route::RouteConfig {
-        zones: spec.zones,
-        first_layout: spec.first_layout,
-        duration_s: spec.duration_s,
-        moved_share: spec.moved_share,
-    };
-    Ok(sim_feeder::route::Route::draw(&config, &sim_feeder::preset::FieldPreset::builtin()?)?)
-}
-
-/// Drive the route of `spec` under `seed`: the source, and the simulated
-/// vehicle and every zone's cones as a user would configure theirs.
-pub(crate) fn drive_route(p: &mut PipelineConfig, spec: RouteSpec, seed: u64) -> anyhow::Result<()> {
-    let r = route(&spec)?;
-    p.binner.lever_arm = r.lever_arm;
-    p.mapper.heights.tag_m = r.tag_height_m;
-    p.mapper.heights.cones_m = r.cones().map(|c| (c.anchor_id, c.height_m)).collect();
-    p.ingest.source = ingest_service::service::SourceConfig::Route {
-        first_layout: spec.first_layout,
-        zones: spec.zones,
-        seed,
-        duration_s: spec.duration_s,
-        moved_share: spec.moved_share,
-        alone: spec.alone,
-    };
-    Ok(())
-}
-
-/// The model: `model`, then the config's key, then `$CONEMAP_MODEL`, then
-/// the models installed beside the executable (see
-/// `denoiser_service::model_candidates`), resolved once so that the service
-/// and the summary name the same directory.
-pub(crate) fn resolve_model(p: &mut PipelineConfig, model: Option<&Path>) -> anyhow::Result<()> {
-    if let Some(model) = model {
-        p.denoiser.model = Some(std::path::absolute(model)?);
-    } else if p.denoiser.model.is_none() {
-        let method: MethodName = p.denoiser.method.parse()?;
-        p.denoiser.model = denoiser_service::default_dir(method)?;
-    }
-    Ok(())
 }
 
 /// What made this run, for the head of its recording.

@@ -80,7 +80,7 @@ pub fn run(args: &FleetArgs) -> anyhow::Result<()> {
 
 /// A fleet service in this process, on its own tokio runtime, taking
 /// reports from Zenoh on a free localhost port: what `conemap run --serve`
-/// and `conemap fleet-sim` feed their vehicles' bridges into.
+/// and `conemap-lab fleet-sim` feed their vehicles' bridges into.
 #[derive(Debug)]
 pub struct LocalFleet {
     runtime: tokio::runtime::Runtime,

@@ -15,9 +15,39 @@ use ingest_service::service::SourceConfig;
 use ipc_types::Stage;
 use runtime::rotate::{RotatingFile, Rotation};
 
-use crate::cli::ServiceName;
 use crate::pipeline::PipelineConfig;
 use crate::summary::Summary;
+
+/// The services.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, ValueEnum)]
+pub enum ServiceName {
+    /// Devices, logs or simulator in.
+    Ingest,
+    /// Events to bins.
+    Binner,
+    /// Bins denoised.
+    Denoiser,
+    /// Cones and polygon.
+    Mapper,
+    /// `.rrd` recording.
+    Visualiser,
+    /// The map to the fleet over Zenoh.
+    FleetBridge,
+}
+
+impl ServiceName {
+    /// Lower-case name.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            ServiceName::Ingest => "ingest",
+            ServiceName::Binner => "binner",
+            ServiceName::Denoiser => "denoiser",
+            ServiceName::Mapper => "mapper",
+            ServiceName::Visualiser => "visualiser",
+            ServiceName::FleetBridge => "fleet-bridge",
+        }
+    }
+}
 
 /// What one run does.
 #[derive(Debug, Clone)]
@@ -283,7 +313,7 @@ fn terminate(running: &[Running]) {
 }
 
 /// The CPU latency limit, if asked for and granted, and what the summary says of it.
-pub(crate) fn hold_cpu_latency(wanted: bool) -> (Option<runtime::CpuLatencyLimit>, String) {
+pub fn hold_cpu_latency(wanted: bool) -> (Option<runtime::CpuLatencyLimit>, String) {
     if !wanted {
         return (None, "off".into());
     }
@@ -361,7 +391,7 @@ pub fn run(plan: &RunPlan) -> anyhow::Result<Outcome> {
     let budget = match &p.ingest.source {
         SourceConfig::Sim { duration_s, .. } if p.ingest.speed > 0.0 => Some(paced(*duration_s)?),
         SourceConfig::Site { layout, .. } if p.ingest.speed > 0.0 => {
-            Some(paced(crate::cli::held_out_site(*layout)?.duration_s)?)
+            Some(paced(crate::sources::held_out_site(*layout)?.duration_s)?)
         }
         SourceConfig::Route { duration_s, .. } if p.ingest.speed > 0.0 => Some(paced(*duration_s)?),
         SourceConfig::Sim { .. }

@@ -15,10 +15,14 @@ use mapper_service::MapFile;
 use runtime::{LatencySummary, ServiceReport};
 use serde::{Deserialize, Serialize};
 
-use crate::cli::ServiceName;
 use crate::launch::Files;
+use crate::launch::ServiceName;
 use crate::pipeline::PipelineConfig;
 use crate::range_error::RangeError;
+
+/// The exit code of a run that reached its end incomplete: something was
+/// lost, refused or not recorded (`summary.json`'s `incomplete`).
+pub const EXIT_INCOMPLETE: u8 = 3;
 
 /// One cone of the summary.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -181,7 +185,7 @@ fn truth(p: &PipelineConfig) -> anyhow::Result<Vec<(u32, f64, f64)>> {
             anchors(&sim_feeder::field::simulate(&preset, *seed, 1.0))
         }
         SourceConfig::Site { layout, moved, .. } => {
-            crate::cli::held_out_site(*layout)?.with_moved(moved).map_err(anyhow::Error::msg)?.cones_geodetic()
+            crate::sources::held_out_site(*layout)?.with_moved(moved).map_err(anyhow::Error::msg)?.cones_geodetic()
         }
         SourceConfig::Route { first_layout, zones, duration_s, moved_share, alone, .. } => {
             let spec = ingest_service::source::RouteSpec {
@@ -191,7 +195,7 @@ fn truth(p: &PipelineConfig) -> anyhow::Result<Vec<(u32, f64, f64)>> {
                 moved_share: *moved_share,
                 alone: *alone,
             };
-            let r = crate::cli::route(&spec)?;
+            let r = crate::sources::route(&spec)?;
             let frame = r.frame();
             r.cones_ranging(*alone)
                 .map(|c| {
@@ -220,7 +224,35 @@ fn read_json<T: serde::de::DeserializeOwned>(path: &Path) -> Option<T> {
     std::fs::read(path).ok().and_then(|b| serde_json::from_slice(&b).ok())
 }
 
+/// A run's `summary.json` that could not be read.
+#[derive(Debug, thiserror::Error)]
+pub enum SummaryReadError {
+    /// The file could not be read.
+    #[error("reading {path}")]
+    Io {
+        /// The file.
+        path: std::path::PathBuf,
+        /// What the OS said.
+        source: std::io::Error,
+    },
+    /// The file is not a run summary of this version.
+    #[error("{path} is not a run summary")]
+    Format {
+        /// The file.
+        path: std::path::PathBuf,
+        /// What was wrong.
+        source: serde_json::Error,
+    },
+}
+
 impl Summary {
+    /// A run's `summary.json`, as a launcher of this version wrote it: what
+    /// the lab's tools read of the runs they start.
+    pub fn read(path: &Path) -> Result<Self, SummaryReadError> {
+        let bytes = std::fs::read(path).map_err(|source| SummaryReadError::Io { path: path.to_owned(), source })?;
+        serde_json::from_slice(&bytes).map_err(|source| SummaryReadError::Format { path: path.to_owned(), source })
+    }
+
     /// Read what the services left in `files`.
     pub fn gather(
         files: &Files,

@@ -123,7 +123,7 @@ pub fn default_dir(method: MethodName) -> Result<Option<PathBuf>, NoModel> {
 /// mapper's default `best-fit` ranges). On eight real recorded drives of a
 /// site none of our models had seen, the first field model mapped the cones
 /// to 0.631 m against raw ranges' 0.092 m (issue 13): the default is
-/// whatever is best on unseen sites, measured by `conemap eval-drives` on
+/// whatever is best on unseen sites, measured by `conemap-lab eval-drives` on
 /// held-out ones (`docs/eval-drives/report.md`). `--method raw` stays one
 /// flag away.
 pub const DEFAULT_METHOD: &str = "proposed";

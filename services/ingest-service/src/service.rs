@@ -35,7 +35,7 @@ pub enum SourceConfig {
         /// Simulator seed (noise and radio timing).
         seed: u64,
         /// Cones a crew moved before this drive: `[radio id, east m, north m]`
-        /// shifts in the drive's frame (`conemap fleet-sim` moves them).
+        /// shifts in the drive's frame (`conemap-lab fleet-sim` moves them).
         #[serde(default, skip_serializing_if = "Vec::is_empty")]
         moved: Vec<(u32, [f64; 2])>,
         /// Every pass driven at this speed, m/s, instead of its drawn one

@@ -1,6 +1,6 @@
 //! A cone that the online mapper once put on the mirror side of the pass,
 //! 13 m from the truth, although the truth fitted its ranges far better:
-//! cone 60302 of held-out site 1000015 (`conemap eval-drives`, seed 1), the
+//! cone 60302 of held-out site 1000015 (`conemap-lab eval-drives`, seed 1), the
 //! default model's ranges exactly as the live mapper took them, one per bin.
 
 #![allow(clippy::expect_used, clippy::unwrap_used)]

@@ -1,4 +1,4 @@
-//! `conemap soak`: the pipeline run for hours of wall time on the built-in
+//! `conemap-lab soak`: the pipeline run for hours of wall time on the built-in
 //! simulator (made as it plays, so a drive of days costs no memory), with
 //! every service's resident memory, open files and CPU time, and the size
 //! of every output, sampled from outside the processes as it goes.
@@ -22,7 +22,7 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, bail};
 use serde::{Deserialize, Serialize};
 
-/// The arguments of `conemap soak`.
+/// The arguments of `conemap-lab soak`.
 #[derive(Debug, Clone, clap::Args)]
 pub struct SoakArgs {
     /// Hours of wall time.
@@ -453,13 +453,8 @@ pub fn analyse(args: &SoakArgs, samples: &[Sample], exit_code: Option<i32>) -> S
             }
         })
         .collect();
-    let summary: Option<serde_json::Value> =
-        std::fs::read(run_dir(args).join("summary.json")).ok().and_then(|b| serde_json::from_slice(&b).ok());
-    let incomplete = summary
-        .as_ref()
-        .and_then(|s| s["incomplete"].as_array())
-        .map(|a| a.iter().filter_map(|v| v.as_str().map(String::from)).collect())
-        .unwrap_or_default();
+    let summary = conemap::summary::Summary::read(&run_dir(args).join("summary.json")).ok();
+    let incomplete = summary.as_ref().map(|s| s.incomplete.clone()).unwrap_or_default();
     SoakReport {
         command: command_line(args),
         hours: args.hours,
@@ -469,8 +464,8 @@ pub fn analyse(args: &SoakArgs, samples: &[Sample], exit_code: Option<i32>) -> S
         window_start_s,
         max_growth_pct: args.max_growth_pct,
         exit_code,
-        status: summary.as_ref().and_then(|s| s["status"].as_str().map(String::from)),
-        bins: summary.as_ref().and_then(|s| s["bins"].as_u64()),
+        status: summary.as_ref().map(|s| s.status.clone()),
+        bins: summary.as_ref().map(|s| s.bins),
         incomplete,
         processes,
         outputs,
@@ -479,7 +474,7 @@ pub fn analyse(args: &SoakArgs, samples: &[Sample], exit_code: Option<i32>) -> S
 
 fn command_line(args: &SoakArgs) -> String {
     let mut c = format!(
-        "conemap soak --hours {} --speed {} --seed {} --every-s {} --flat-share {} --max-growth-pct {} --work {} --report {}",
+        "conemap-lab soak --hours {} --speed {} --seed {} --every-s {} --flat-share {} --max-growth-pct {} --work {} --report {}",
         args.hours,
         args.speed,
         args.seed,

@@ -1,4 +1,4 @@
-//! `conemap hop`: the IPC hop alone, between two processes. One process
+//! `conemap-lab hop`: the IPC hop alone, between two processes. One process
 //! publishes aligned bins at a fixed rate, the other waits as every stage
 //! does (`Runtime::run_paced`: asleep in a WaitSet, awake and polling when
 //! the next bin is due, see `runtime::pace`) and stamps each on arrival;
@@ -93,7 +93,7 @@ impl HopResult {
 pub fn measure(rate_hz: f64, messages: u64, limit_cpu_latency: bool, spin_share: f64) -> anyhow::Result<HopResult> {
     anyhow::ensure!(rate_hz > 0.0 && rate_hz.is_finite(), "--rate-hz must be positive");
     anyhow::ensure!((0.0..=0.5).contains(&spin_share), "--spin-share must be from 0 to 0.5");
-    let (_limit, cpu_latency_limit) = crate::launch::hold_cpu_latency(limit_cpu_latency);
+    let (_limit, cpu_latency_limit) = conemap::launch::hold_cpu_latency(limit_cpu_latency);
     let instance = format!("conemap-hop-{}", std::process::id());
     let out = std::env::temp_dir().join(format!("{instance}.json"));
     let mut child = Command::new(std::env::current_exe()?)

@@ -1,10 +1,11 @@
 //! The soak: an hour of driving at 50x real time (about 72 s), every
 //! service its own process. Ignored by default (minutes of both cores);
-//! run it with `cargo test --release --test soak -- --ignored`. And
-//! `conemap soak`, the hours-long soak's command, run for half a minute.
+//! run it with `cargo test --release -p conemap-lab --test soak -- --ignored`. And
+//! `conemap-lab soak`, the hours-long soak's command, run for half a minute.
 
 #![allow(clippy::expect_used, clippy::unwrap_used)]
 
+#[path = "../../tests/common/mod.rs"]
 mod common;
 
 use std::time::Duration;

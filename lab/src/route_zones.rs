@@ -1,4 +1,4 @@
-//! `conemap eval-route`: each zone of a route against the same zone alone.
+//! `conemap-lab eval-route`: each zone of a route against the same zone alone.
 //!
 //! One `conemap run --sim route` maps every zone of the route; then each
 //! zone runs alone three ways:
@@ -26,8 +26,8 @@ use std::process::Command;
 use anyhow::{Context, bail};
 use serde::Serialize;
 
-use crate::cli::{DEFAULT_LAYOUT, DEFAULT_ROUTE_S, EXIT_INCOMPLETE};
-use crate::summary::{PUBLISHED_STATUSES, Summary};
+use conemap::cli::{DEFAULT_LAYOUT, DEFAULT_ROUTE_S, EXIT_INCOMPLETE};
+use conemap::summary::{PUBLISHED_STATUSES, Summary};
 
 /// The zone-by-zone comparison of a route.
 #[derive(Debug, Clone, clap::Args)]
@@ -187,8 +187,7 @@ fn run(args: &[String], out: &Path, instance: &str, resume: bool) -> anyhow::Res
             bail!("conemap run {} failed with {} (see {})", args.join(" "), done.status, out.join("run.log").display());
         }
     }
-    serde_json::from_slice(&std::fs::read(&summary).with_context(|| format!("reading {}", summary.display()))?)
-        .with_context(|| format!("{} is not a run summary", summary.display()))
+    Ok(Summary::read(&summary)?)
 }
 
 /// The median error of the published cones of `summary` among `ids`.
@@ -211,7 +210,7 @@ pub fn run_eval(args: &EvalRouteArgs) -> anyhow::Result<RouteZonesReport> {
         moved_share: args.moved_share,
         alone: None,
     };
-    let route = crate::cli::route(&spec)?;
+    let route = conemap::cli::route(&spec)?;
     let pid = std::process::id();
     let seed = args.seed.to_string();
     let bar = indicatif::ProgressBar::new(1 + 3 * route.zones.len() as u64);
@@ -257,7 +256,7 @@ pub fn run_eval(args: &EvalRouteArgs) -> anyhow::Result<RouteZonesReport> {
         let layout = zone.layout_id;
         bar.set_message(format!("layout {layout}"));
         let speeds = route.pass_speeds_mps(zone.station_m);
-        let site = crate::cli::held_out_site(layout)?;
+        let site = conemap::cli::held_out_site(layout)?;
         // The moved cone is the route's (by its id there); the site's cones in the same order.
         let moved = zone.cones.iter().position(|c| Some(c.anchor_id) == zone.moved);
         let keep = |k: usize| Some(k) != moved;
@@ -369,7 +368,7 @@ fn markdown(r: &RouteZonesReport) -> String {
     };
     let _ = writeln!(
         s,
-        "# Each zone of a route against the same zone alone\n\nWritten by `conemap eval-route --zones {} --layout {} \
+        "# Each zone of a route against the same zone alone\n\nWritten by `conemap-lab eval-route --zones {} --layout {} \
          --duration-s {} --moved-share {} --seed {}{config}`. The route: `conemap run --sim route` past held-out layouts \
          {}..{last}, out and back. Each zone alone three ways: passed as the route passes it (the same route with \
          that zone's radios only, `--sim route --alone L`: the same poses and ranges, without the hours and the \

@@ -1,9 +1,10 @@
-//! `conemap eval-drives`: a held-out simulated site through the live
+//! `conemap-lab eval-drives`: a held-out simulated site through the live
 //! pipeline, and the same drive handed in as a recorded log with a file of
 //! surveyed cones, which must score the same.
 
 #![allow(clippy::expect_used, clippy::unwrap_used)]
 
+#[path = "../../tests/common/mod.rs"]
 mod common;
 
 use std::time::Duration;

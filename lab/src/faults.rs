@@ -1,4 +1,4 @@
-//! `conemap faults`: the reliability table a user reads before trusting the
+//! `conemap-lab faults`: the reliability table a user reads before trusting the
 //! pipeline. Every fault is injected into real runs (real processes, real
 //! signals, real files), each run is compared with the same drive run
 //! without the fault, and the table says, per fault, how often the run
@@ -25,11 +25,11 @@ use rand::{Rng as _, RngExt as _};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-use crate::cli::EXIT_INCOMPLETE;
+use conemap::cli::EXIT_INCOMPLETE;
 
 mod devices;
 
-/// The arguments of `conemap faults`.
+/// The arguments of `conemap-lab faults`.
 #[derive(Debug, Clone, clap::Args)]
 pub struct FaultsArgs {
     /// Kills of each service (SIGKILL at a random moment).
@@ -263,15 +263,8 @@ fn finish(
     };
     let wall_s = run.started.elapsed().as_secs_f64();
     let launcher_log = std::fs::read_to_string(run.out.join("launcher.log")).unwrap_or_default();
-    let summary: Option<serde_json::Value> =
-        std::fs::read(run.out.join("summary.json")).ok().and_then(|b| serde_json::from_slice(&b).ok());
-    let incomplete: Vec<String> = summary
-        .as_ref()
-        .and_then(|s| s["incomplete"].as_array().cloned())
-        .unwrap_or_default()
-        .iter()
-        .filter_map(|v| v.as_str().map(str::to_string))
-        .collect();
+    let incomplete =
+        conemap::summary::Summary::read(&run.out.join("summary.json")).map(|s| s.incomplete).unwrap_or_default();
     let map = read_map(&run.out);
     let bins = map.as_ref().map_or(0, |m| m.bins);
     let max_cone_shift_m = match (reference, &map) {
@@ -805,7 +798,7 @@ pub fn run(args: &FaultsArgs) -> anyhow::Result<Report> {
 
 fn command_line(args: &FaultsArgs) -> String {
     let mut s = format!(
-        "conemap faults --kills {} --stops {} --unplugs {} --seed {} --duration-s {} --speed {} --tolerance-m {} --work {} --report {}",
+        "conemap-lab faults --kills {} --stops {} --unplugs {} --seed {} --duration-s {} --speed {} --tolerance-m {} --work {} --report {}",
         args.kills,
         args.stops,
         args.unplugs,

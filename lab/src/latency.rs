@@ -1,5 +1,5 @@
-//! `conemap latency`: the pipeline's latency, measured by the pipeline
-//! itself, then the IPC hop alone (`conemap hop`), in one go.
+//! `conemap-lab latency`: the pipeline's latency, measured by the pipeline
+//! itself, then the IPC hop alone (`conemap-lab hop`), in one go.
 //!
 //! The drive is either full load, a drive past twelve cones (every anchor
 //! slot in use, all in range the whole time) written as a raw event log and
@@ -22,8 +22,8 @@ use rand_distr::StandardNormal;
 
 use ingest_service::source::RouteSpec;
 
-use crate::launch::{self, RunPlan};
-use crate::pipeline::PipelineConfig;
+use conemap::launch::{self, RunPlan};
+use conemap::pipeline::PipelineConfig;
 
 /// The latency bench's settings.
 #[derive(Debug, Clone, clap::Parser)]
@@ -133,8 +133,8 @@ pub fn run(args: &LatencyArgs) -> anyhow::Result<String> {
             moved_share: route.moved_share,
             alone: None,
         };
-        crate::cli::drive_route(&mut pipeline, spec, args.seed)?;
-        crate::cli::resolve_model(&mut pipeline, args.model.as_deref())?;
+        conemap::cli::drive_route(&mut pipeline, spec, args.seed)?;
+        conemap::cli::resolve_model(&mut pipeline, args.model.as_deref())?;
         format!(
             "{route_s} s of the simulated route ({} zones from layout {}, seed {}) driven in real time through every \
              service as its own process",
@@ -178,7 +178,7 @@ pub fn run(args: &LatencyArgs) -> anyhow::Result<String> {
     let _ = writeln!(md, "# Pipeline latency\n");
     let _ = writeln!(
         md,
-        "Written by `cargo run --release -p conemap -- latency{}{}{}`: {drive} ({} bins), denoiser `{}` from `{}`{}; \
+        "Written by `cargo run --release -p conemap-lab -- latency{}{}{}`: {drive} ({} bins), denoiser `{}` from `{}`{}; \
          CPU latency limit: {}. Host monotonic clock stamps carried by every bin; microseconds.\n",
         args.route_s.map(|r| format!(" --route-s {r}")).unwrap_or_default(),
         if args.no_visualiser { " --no-visualiser" } else { "" },
@@ -222,7 +222,7 @@ pub fn run(args: &LatencyArgs) -> anyhow::Result<String> {
     // The hop alone, without a pipeline around it, at the bin rate and faster.
     let _ = writeln!(
         md,
-        "\n## The IPC hop alone\n\n`conemap hop`: aligned bins from one process to another, at a fixed rate. The \
+        "\n## The IPC hop alone\n\n`conemap-lab hop`: aligned bins from one process to another, at a fixed rate. The \
          receiver waits as every stage does: asleep in a WaitSet, and with a spin share above 0 awake and polling \
          around the predicted arrival. Hop is send stamp to receive stamp; send call is the sender's loan, stamp, \
          send and notify; polled is the receiver's polling as a share of the time. Microseconds.\n\n\

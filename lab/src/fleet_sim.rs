@@ -1,4 +1,4 @@
-//! `conemap fleet-sim`: simulated vehicles, each a whole pipeline of its
+//! `conemap-lab fleet-sim`: simulated vehicles, each a whole pipeline of its
 //! own (separate processes, separate iceoryx2 instances) with its fleet
 //! bridge, drive past one randomised held-out site one pass after another,
 //! into one fleet service (in this process, over Zenoh on localhost). Between
@@ -19,16 +19,16 @@ use indicatif::{ProgressBar, ProgressStyle};
 use rand::{RngExt as _, SeedableRng as _};
 use serde::Serialize;
 
-use crate::cli::{drive_site, held_out_site, resolve_model};
+use conemap::cli::{drive_site, held_out_site, resolve_model};
 
 /// The layout the fleet is simulated past unless `--layout` says otherwise:
 /// a validation layout (a lane shift of eleven cones, passed twice in 112 s),
 /// the one `docs/fleet/fleet-sim.md` reports.
 pub const FLEET_SIM_LAYOUT: u64 = sim_feeder::sites::TEST_LAYOUTS_FROM + 54;
-use crate::launch::{self, RunPlan};
-use crate::pipeline::PipelineConfig;
+use conemap::launch::{self, RunPlan};
+use conemap::pipeline::PipelineConfig;
 
-/// `conemap fleet-sim` arguments.
+/// `conemap-lab fleet-sim` arguments.
 #[derive(Debug, clap::Args)]
 pub struct FleetSimArgs {
     /// Simulated vehicles (each pass is driven by the next, in turn).
@@ -142,7 +142,7 @@ pub fn run(args: &FleetSimArgs) -> anyhow::Result<FleetSimReport> {
     let out = std::path::absolute(&args.out)?;
     let _ = std::fs::remove_dir_all(out.join("vehicles"));
     std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
-    let local = crate::fleet::LocalFleet::start(out.join("fleet"), args.http)?;
+    let local = conemap::fleet::LocalFleet::start(out.join("fleet"), args.http)?;
     let endpoint = local.endpoint.clone();
     println!("fleet: feed http://{0}/wzdx, page http://{0}/ (zenoh {endpoint})", local.http());
 
@@ -293,7 +293,7 @@ fn markdown(r: &FleetSimReport, args: &FleetSimArgs) -> String {
     let f = |v: Option<f64>| v.map_or("-".into(), |v| format!("{v:.3}"));
     let mut s = format!(
         "# Simulated fleet: {} vehicles, {} passes past held-out layout {}\n\n\
-         Written by `conemap fleet-sim --vehicles {} --passes {} --layout {} --seed {} --move-every {} --move-m {}`. \
+         Written by `conemap-lab fleet-sim --vehicles {} --passes {} --layout {} --seed {} --move-every {} --move-m {}`. \
          Every pass is a whole pipeline (method `{}`) with its fleet bridge, into one fleet service over Zenoh on \
          localhost. Layout {} is held out: no shipped model was trained on it.\n\n",
         r.vehicles,

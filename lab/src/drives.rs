@@ -1,4 +1,4 @@
-//! `conemap eval-drives`: every method, through the live pipeline, on drives
+//! `conemap-lab eval-drives`: every method, through the live pipeline, on drives
 //! it has never seen: randomised simulated sites (held-out layout ids) or
 //! recorded event logs with a file of surveyed cone positions.
 //!
@@ -22,9 +22,9 @@ use mapper_service::online::Ranges;
 use serde::Serialize;
 use sim_feeder::sites::{self, FINAL_TEST_LAYOUTS_FROM, NEAR_CLEAN_SEVERITY, TEST_LAYOUTS_FROM};
 
-use crate::range_error::RangeError;
+use conemap::range_error::RangeError;
 
-/// `conemap eval-drives`.
+/// `conemap-lab eval-drives`.
 #[derive(Debug, Parser)]
 pub struct EvalDrivesArgs {
     /// Simulated held-out sites to drive (layout ids from --first-layout on).
@@ -47,7 +47,7 @@ pub struct EvalDrivesArgs {
     truth: Vec<PathBuf>,
     /// Where the recorded drives' tag sat (the simulated ones know theirs).
     #[command(flatten)]
-    geometry: crate::calibrate::GeometryArgs,
+    geometry: conemap::calibrate::GeometryArgs,
     /// Methods (comma-separated); `NAME@DIR` runs NAME with the model in
     /// DIR (`proposed@models/proposed-sites-step-h64`: an earlier model
     /// beside the shipped one), shown as NAME@ and DIR's last component.
@@ -460,7 +460,7 @@ fn simulated(args: &EvalDrivesArgs, dir: &Path) -> anyhow::Result<Vec<Drive>> {
             };
             formats::staged::write_atomically(&log, to_text(&events).as_bytes())?;
             formats::staged::write_atomically(&at.join("site.json"), serde_json::to_string_pretty(&site)?.as_bytes())?;
-            let truth = crate::summary::anchors_in_log(&log)?;
+            let truth = conemap::summary::anchors_in_log(&log)?;
             let calibration = if args.calibrated_sites {
                 let file = at.join("calibration.toml");
                 formats::staged::write_atomically(&file, site.calibration().to_toml().as_bytes())?;
@@ -627,7 +627,7 @@ fn replay(args: &EvalDrivesArgs, drive: &Drive, v: &Variant, dir: &Path) -> anyh
     let done = cmd.output().context("starting conemap run")?;
     std::fs::write(out.join("run.log"), [done.stdout.as_slice(), done.stderr.as_slice()].concat())?;
     // Incomplete (refused input, say) is scored: the summary counts it.
-    if !(done.status.success() || done.status.code() == Some(i32::from(crate::cli::EXIT_INCOMPLETE))) {
+    if !(done.status.success() || done.status.code() == Some(i32::from(conemap::cli::EXIT_INCOMPLETE))) {
         std::fs::write(&failed, format!("conemap run exited with {}\n", done.status))?;
         bail!("{} {label}: conemap run failed (see {})", drive.name, out.join("run.log").display());
     }
@@ -655,9 +655,9 @@ fn shown_method(spec: &str) -> String {
 
 /// The figures of a finished replay in `out`.
 fn score(drive: &Drive, v: &Variant, out: &Path) -> anyhow::Result<Run> {
-    let summary: crate::summary::Summary = serde_json::from_slice(&std::fs::read(out.join("summary.json"))?)?;
-    let found: BTreeMap<u32, &crate::summary::ConeRow> = summary.cones.iter().map(|c| (c.anchor_id, c)).collect();
-    let published = |c: &crate::summary::ConeRow| crate::summary::PUBLISHED_STATUSES.contains(&c.status.as_str());
+    let summary = conemap::summary::Summary::read(&out.join("summary.json"))?;
+    let found: BTreeMap<u32, &conemap::summary::ConeRow> = summary.cones.iter().map(|c| (c.anchor_id, c)).collect();
+    let published = |c: &conemap::summary::ConeRow| conemap::summary::PUBLISHED_STATUSES.contains(&c.status.as_str());
     let cone_errors_m =
         drive.cone_heights_m.keys().map(|id| found.get(id).filter(|c| published(c)).and_then(|c| c.error_m)).collect();
     let heights = mapper_service::online::Heights {
@@ -874,7 +874,7 @@ fn render(args: &EvalDrivesArgs, rows: &[Row], versus: &[VersusRaw], runs: &[Run
     }
     let _ = writeln!(
         s,
-        "# Drives the models never saw\n\nWritten by `conemap eval-drives{command}`: every method through the live \
+        "# Drives the models never saw\n\nWritten by `conemap-lab eval-drives{command}`: every method through the live \
          pipeline (`conemap run --replay`), on {} held-out simulated sites (layout ids {}..{}, the {} range; none seen in \
          training: training draws ids below {TEST_LAYOUTS_FROM}; every radio with a systematic error of its own, \
          uncalibrated unless a row says calibrated) and {} recorded drives. Cone error: the \

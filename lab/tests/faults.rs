@@ -5,6 +5,7 @@
 
 #![allow(clippy::expect_used, clippy::unwrap_used)]
 
+#[path = "../../tests/common/mod.rs"]
 mod common;
 
 use std::time::Duration;
@@ -246,7 +247,7 @@ fn a_stalled_visualiser_never_holds_the_pipeline_up_and_what_it_missed_is_named(
     assert!(dir.join("run.rrd").is_file());
 }
 
-/// `conemap faults` with `args` on a 40 s drive at 8x (past the cones and back: a single
+/// `conemap-lab faults` with `args` on a 40 s drive at 8x (past the cones and back: a single
 /// straight pass holds its cones back) into `dir`: its JSON report.
 fn fault_table(dir: &std::path::Path, args: &[&str]) -> serde_json::Value {
     let mut cmd = conemap();
@@ -361,7 +362,7 @@ fn a_killed_visualiser_is_restarted_and_the_gap_in_the_recording_is_said() {
 /// margin.
 #[test]
 fn a_held_best_fit_keeps_a_cone_on_its_fit_after_a_gnss_outage() {
-    let log = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("data/drives/gnss-unplug.events.log");
+    let log = common::root().join("data/drives/gnss-unplug.events.log");
     let cone = |ranges: &str| {
         let dir = out_dir(&format!("unplug-{ranges}"));
         let mut cmd = conemap();
