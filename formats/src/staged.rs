@@ -142,6 +142,40 @@ fn temporary_beside(path: &Path) -> Result<PathBuf, AtomicWriteError> {
     Ok(path.with_file_name(temp_name))
 }
 
+/// The crash tests' fault: with this variable naming a file (its name, as
+/// `journal.snapshot`), a process about to place a file of that name over
+/// the old one aborts instead, after the new bytes are written and synced
+/// beside it. That is where a power cut or a kill leaves a store between its
+/// write and its rename; each store's crash test sets it in a child process
+/// and checks what a restart then finds. Read at every durable write (a few
+/// per minute at most), so a test may set it for one process only.
+pub const CRASH_BEFORE_RENAME_ENV: &str = "CONEMAP_CRASH_BEFORE_RENAME";
+
+/// Abort here if [`CRASH_BEFORE_RENAME_ENV`] names `path`'s file.
+fn crash_if_asked(path: &Path) {
+    if let Some(name) = std::env::var_os(CRASH_BEFORE_RENAME_ENV)
+        && path.file_name() == Some(name.as_os_str())
+    {
+        std::process::abort();
+    }
+}
+
+/// For a store's crash test: run this test executable's own test `test`
+/// (an ignored one that writes to the store) as a child process, with
+/// `vars` set and [`CRASH_BEFORE_RENAME_ENV`] naming `file`. `Ok(true)`
+/// when the child aborted there (killed by SIGABRT), `Ok(false)` when it
+/// ended otherwise: the write it was to crash in never came.
+pub fn crash_child(test: &str, file: &str, vars: &[(&str, &std::ffi::OsStr)]) -> std::io::Result<bool> {
+    use std::os::unix::process::ExitStatusExt;
+    let mut child = std::process::Command::new(std::env::current_exe()?);
+    child.args(["--ignored", "--exact", test, "--nocapture", "--test-threads", "1"]);
+    child.env(CRASH_BEFORE_RENAME_ENV, file).stdout(std::process::Stdio::null()).stderr(std::process::Stdio::null());
+    for (key, value) in vars {
+        child.env(key, value);
+    }
+    Ok(child.status()?.signal() == Some(6))
+}
+
 /// Place the complete file `temp` (beside `path`) over `path` durably: the
 /// file's data synced, renamed over `path`, then the directory synced so
 /// that the rename itself survives a crash. Without the first sync a crash
@@ -153,6 +187,7 @@ fn place_durably(temp: &Path, path: &Path) -> Result<(), AtomicWriteError> {
         move |source| AtomicWriteError::Io { operation, path, source }
     };
     File::open(temp).and_then(|f| f.sync_all()).map_err(io("syncing", temp))?;
+    crash_if_asked(path);
     std::fs::rename(temp, path).map_err(io("renaming the new file over", path))?;
     let dir = match path.parent() {
         Some(d) if !d.as_os_str().is_empty() => d,

@@ -26,6 +26,7 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use conemap::cli::EXIT_INCOMPLETE;
+use conemap::failure::{Failure, PANIC_EXIT_CODE};
 
 mod devices;
 
@@ -86,6 +87,27 @@ pub enum Verdict {
     Lied,
     /// Died of a signal, or a panic in its output.
     Crashed,
+}
+
+/// A trial's verdict from what the run says of itself, by kind: `exit` is
+/// the launcher's exit code (`None`: still running at the deadline, killed
+/// by this harness; `Some(None)`: a signal ended it), `failures` its
+/// summary's, `incomplete` whether the summary counts anything lost, and
+/// `same_map` whether the map is within tolerance of the uninterrupted
+/// run's. A panic anywhere (the launcher's own exit code, or a service's
+/// failure of kind `panicked`) is a crash whatever else the run did.
+fn judge(exit: Option<Option<i32>>, failures: &[Failure], incomplete: bool, same_map: bool) -> Verdict {
+    let Some(code) = exit else { return Verdict::Hung };
+    if code == Some(PANIC_EXIT_CODE) || failures.iter().any(Failure::is_panic) {
+        return Verdict::Crashed;
+    }
+    match code {
+        Some(0) if same_map => Verdict::Complete,
+        Some(0) => Verdict::Lied,
+        Some(c) if c == i32::from(EXIT_INCOMPLETE) && incomplete => Verdict::Incomplete,
+        Some(1) => Verdict::Failed,
+        _ => Verdict::Crashed,
+    }
 }
 
 /// One trial's record (`trial.json`).
@@ -263,8 +285,7 @@ fn finish(
     };
     let wall_s = run.started.elapsed().as_secs_f64();
     let launcher_log = std::fs::read_to_string(run.out.join("launcher.log")).unwrap_or_default();
-    let incomplete =
-        conemap::summary::Summary::read(&run.out.join("summary.json")).map(|s| s.incomplete).unwrap_or_default();
+    let summary = conemap::summary::Summary::read(&run.out.join("summary.json")).ok();
     let map = read_map(&run.out);
     let bins = map.as_ref().map_or(0, |m| m.bins);
     let max_cone_shift_m = match (reference, &map) {
@@ -272,24 +293,11 @@ fn finish(
         _ => None,
     };
     let exit_code = status.and_then(|s| s.code());
-    let panicked = launcher_log.contains("panicked")
-        || std::fs::read_dir(run.out.join("logs"))
-            .into_iter()
-            .flatten()
-            .flatten()
-            .any(|e| std::fs::read_to_string(e.path()).is_ok_and(|t| t.contains("panicked at")));
     let same_map = reference.is_none_or(|r| {
         max_cone_shift_m.is_some_and(|d| d <= args.tolerance_m) && map.as_ref().is_some_and(|m| m.bins >= r.bins)
     });
-    let verdict = match (status, exit_code) {
-        (None, _) => Verdict::Hung,
-        _ if panicked => Verdict::Crashed,
-        (_, Some(0)) if same_map => Verdict::Complete,
-        (_, Some(0)) => Verdict::Lied,
-        (_, Some(c)) if c == i32::from(EXIT_INCOMPLETE) && !incomplete.is_empty() => Verdict::Incomplete,
-        (_, Some(1)) => Verdict::Failed,
-        _ => Verdict::Crashed,
-    };
+    let (failures, incomplete) = summary.map(|s| (s.failures, s.incomplete)).unwrap_or_default();
+    let verdict = judge(status.map(|s| s.code()), &failures, !incomplete.is_empty(), same_map);
     // The launcher's `Error: ...` and its causes.
     let error = (verdict == Verdict::Failed || verdict == Verdict::Crashed).then(|| {
         let from = launcher_log.find("Error: ").map_or(launcher_log.len(), |i| i);
@@ -944,4 +952,29 @@ pub fn render(args: &FaultsArgs, report: &Report) -> String {
         );
     }
     s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_trial_is_judged_by_the_kinds_of_its_failures_not_by_its_logs() {
+        let log = PathBuf::from("logs/mapper.log");
+        let panicked = [Failure::Panicked { service: "mapper".into(), log: log.clone() }];
+        let failed = [Failure::Failed { service: "mapper".into(), code: 1, log }];
+        let incomplete = i32::from(EXIT_INCOMPLETE);
+        assert_eq!(judge(None, &[], false, true), Verdict::Hung);
+        assert_eq!(judge(Some(Some(0)), &[], false, true), Verdict::Complete);
+        assert_eq!(judge(Some(Some(0)), &[], false, false), Verdict::Lied);
+        assert_eq!(judge(Some(Some(incomplete)), &[], true, true), Verdict::Incomplete);
+        assert_eq!(judge(Some(Some(incomplete)), &[], false, true), Verdict::Crashed, "exit 3 with nothing counted");
+        assert_eq!(judge(Some(Some(1)), &failed, true, false), Verdict::Failed);
+        // A service's panic is a crash, even where the launcher itself ended as it should for a failure.
+        assert_eq!(judge(Some(Some(1)), &panicked, true, false), Verdict::Crashed);
+        assert_eq!(judge(Some(Some(incomplete)), &panicked, true, true), Verdict::Crashed);
+        // The launcher's own panic, and a signal that ended it.
+        assert_eq!(judge(Some(Some(PANIC_EXIT_CODE)), &[], false, true), Verdict::Crashed);
+        assert_eq!(judge(Some(None), &[], false, true), Verdict::Crashed);
+    }
 }

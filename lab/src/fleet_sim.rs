@@ -205,7 +205,7 @@ pub fn run(args: &FleetSimArgs) -> anyhow::Result<FleetSimReport> {
         };
         let started = Instant::now();
         let outcome = launch::run(&plan)?;
-        anyhow::ensure!(outcome.all_ok(), "pass {p} ({vehicle}) did not end cleanly: {}", outcome.problems.join("; "));
+        anyhow::ensure!(outcome.all_ok(), "pass {p} ({vehicle}) did not end cleanly: {}", outcome.problems_text());
         let truth: BTreeMap<u32, [f64; 2]> = site
             .clone()
             .with_moved(&moved.iter().map(|(k, v)| (*k, *v)).collect::<Vec<_>>())

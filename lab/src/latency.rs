@@ -169,7 +169,7 @@ pub fn run(args: &LatencyArgs) -> anyhow::Result<String> {
     };
     let outcome = launch::run(&plan)?;
     if !outcome.all_ok() || !outcome.summary.incomplete.is_empty() {
-        let mut problems = outcome.problems.clone();
+        let mut problems: Vec<String> = outcome.problems.iter().map(ToString::to_string).collect();
         problems.extend(outcome.summary.incomplete.iter().cloned());
         anyhow::bail!("the pipeline did not end cleanly: {}", problems.join("; "));
     }

@@ -193,6 +193,14 @@ fn a_feed_that_cannot_be_written_fails_the_run_and_the_map_is_still_written() {
     let summary = json(&dir.join("summary.json"));
     assert_eq!(summary["cones"].as_array().unwrap().len(), 4, "the map went on: {summary}");
     assert!(dir.join("map.json").is_file());
+    // The summary says what failed by kind, as the lab's fault table reads it.
+    let failures = summary["failures"].as_array().unwrap();
+    assert!(
+        failures.iter().any(|f| f["kind"] == "output_not_written"
+            && f["what"].as_str().is_some_and(|w| w.starts_with("mapper: wzdx_feed_writes_failed"))),
+        "{failures:?}"
+    );
+    assert!(failures.iter().all(|f| f["kind"] != "panicked"), "{failures:?}");
 }
 
 #[test]

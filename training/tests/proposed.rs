@@ -262,3 +262,60 @@ fn the_uncertainty_output_learns_the_scale_of_the_errors() {
     assert!((0.8..=1.0).contains(&two), "two predicted sd cover {two}");
     assert!((one - 0.683).abs() < (untrained.0 - 0.683).abs(), "trained {one} against untrained {untrained:?}");
 }
+
+/// The checkpoint directory the crash test's child trains in.
+const CRASH_DIR_ENV: &str = "CONEMAP_TRAIN_CRASH_DIR";
+
+/// The crash test's training: three epochs on a small split.
+fn crash_training() -> (formats::dataset::Dataset, formats::dataset::Dataset, denoisers::proposed::TrainConfig) {
+    let (train, val) = challenging(40, 11, 24);
+    let cfg = denoisers::proposed::TrainConfig {
+        model: small(),
+        stage1_epochs: 1,
+        stage2_epochs: 2,
+        batch_episodes: 6,
+        ..denoisers::proposed::TrainConfig::small()
+    };
+    (train, val, cfg)
+}
+
+#[test]
+#[ignore = "the child the crash test starts: it goes on from epoch 1 and dies in the rename of epoch 2's progress"]
+fn crashing_trainer() {
+    use training::proposed::{Checkpoints, train_proposed};
+    let Some(dir) = std::env::var_os(CRASH_DIR_ENV) else { return };
+    let (train, val, cfg) = crash_training();
+    let resume = Checkpoints { dir: std::path::Path::new(&dir), resume: true, stop_after_epochs: None };
+    let _ = train_proposed(&train, &val, &cfg, Some(resume), &indicatif::ProgressBar::hidden());
+    panic!("the checkpoint did not crash");
+}
+
+#[test]
+fn a_training_crashed_between_a_checkpoint_write_and_rename_resumes_to_the_same_bits() {
+    use training::proposed::{Checkpoints, TrainError, denoise_split, train_proposed};
+    let (train, val, cfg) = crash_training();
+    let bar = indicatif::ProgressBar::hidden();
+    let whole = train_proposed(&train, &val, &cfg, None, &bar).unwrap();
+    let dir = std::env::temp_dir().join(format!("conemap-train-crash-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let first = Checkpoints { dir: &dir, resume: false, stop_after_epochs: Some(1) };
+    assert!(matches!(
+        train_proposed(&train, &val, &cfg, Some(first), &bar),
+        Err(TrainError::Paused { epochs_done: 1 })
+    ));
+    let crashed =
+        formats::staged::crash_child("crashing_trainer", "progress.json", &[(CRASH_DIR_ENV, dir.as_os_str())]).unwrap();
+    assert!(crashed, "the child did not die at the rename of progress.json");
+    // Epoch 2's network and optimiser were written beside a progress.json that still says
+    // one epoch: going on repeats epoch 2 and ends with the uninterrupted run's weights.
+    let resume = Checkpoints { dir: &dir, resume: true, stop_after_epochs: None };
+    let resumed = train_proposed(&train, &val, &cfg, Some(resume), &bar).unwrap();
+    assert_eq!(resumed.history.len(), whole.history.len());
+    let device = Device::flex();
+    assert_eq!(
+        denoise_split(&resumed.best_range, PoseEncoding::Absolute, &val, &device),
+        denoise_split(&whole.best_range, PoseEncoding::Absolute, &val, &device),
+        "same bits"
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}

@@ -325,7 +325,7 @@ pub fn run_command(command: Command) -> anyhow::Result<ExitCode> {
                 local.stop()?;
             }
             if !outcome.all_ok() {
-                anyhow::bail!("the pipeline did not end cleanly: {}", outcome.problems.join("; "));
+                anyhow::bail!("the pipeline did not end cleanly: {}", outcome.problems_text());
             }
             if !outcome.summary.incomplete.is_empty() {
                 eprintln!("conemap run: incomplete: {}", outcome.summary.incomplete.join("; "));

@@ -15,6 +15,7 @@ use ingest_service::service::SourceConfig;
 use ipc_types::Stage;
 use runtime::rotate::{RotatingFile, Rotation};
 
+use crate::failure::Failure;
 use crate::pipeline::PipelineConfig;
 use crate::summary::Summary;
 
@@ -75,14 +76,19 @@ pub struct RunPlan {
 pub struct Outcome {
     /// What it produced.
     pub summary: Summary,
-    /// Services that failed, timed out or lost messages.
-    pub problems: Vec<String>,
+    /// What went wrong, by kind (also the summary's `failures`).
+    pub problems: Vec<Failure>,
 }
 
 impl Outcome {
     /// No problem at all.
     pub fn all_ok(&self) -> bool {
         self.problems.is_empty()
+    }
+
+    /// The problems, said in one line.
+    pub fn problems_text(&self) -> String {
+        self.problems.iter().map(ToString::to_string).collect::<Vec<_>>().join("; ")
     }
 }
 
@@ -443,13 +449,7 @@ pub fn run(plan: &RunPlan) -> anyhow::Result<Outcome> {
                     continue;
                 }
                 r.status = Some(status);
-                if !status.success() {
-                    problems.push(format!(
-                        "{} exited with {status} (see {})",
-                        r.name.as_str(),
-                        files.log(r.name).display()
-                    ));
-                }
+                problems.extend(Failure::of_exit(r.name.as_str(), status, files.log(r.name)));
             }
         }
         if respawned {
@@ -459,7 +459,7 @@ pub fn run(plan: &RunPlan) -> anyhow::Result<Outcome> {
         let timed_out = budget.is_some_and(|b| start.elapsed() > b);
         if stopping_since.is_none() && (failed || timed_out || rt.shutdown_requested()) {
             if timed_out {
-                problems.push(format!("the run exceeded its time budget of {:?}", budget.unwrap_or_default()));
+                problems.push(Failure::OverBudget { budget_s: budget.unwrap_or_default().as_secs_f64() });
             }
             stopping_since = Some(Instant::now());
             terminate(&running);
@@ -468,7 +468,10 @@ pub fn run(plan: &RunPlan) -> anyhow::Result<Outcome> {
         if stopping_since.is_some_and(|t| t.elapsed() > STOP_GRACE) {
             for r in running.iter_mut().filter(|r| r.status.is_none()) {
                 if r.child.try_wait().ok().flatten().is_none() {
-                    problems.push(format!("{} did not stop within {STOP_GRACE:?} of SIGTERM: killed", r.name.as_str()));
+                    problems.push(Failure::Unresponsive {
+                        service: r.name.as_str().to_string(),
+                        grace_s: STOP_GRACE.as_secs_f64(),
+                    });
                     let _ = r.child.kill();
                 }
                 r.status = r.child.wait().ok();
@@ -481,15 +484,15 @@ pub fn run(plan: &RunPlan) -> anyhow::Result<Outcome> {
     for (name, log) in &logs {
         let failed = log.failed.load(Ordering::Relaxed);
         if failed > 0 {
-            problems.push(format!(
-                "{}: {failed} log lines not written to {}",
-                name.as_str(),
-                files.log(*name).display()
-            ));
+            problems.push(Failure::LogLost {
+                service: name.as_str().to_string(),
+                lines: failed,
+                log: files.log(*name),
+            });
         }
     }
     if rt.shutdown_requested() && !matches!(p.ingest.source, SourceConfig::Serial(_)) {
-        problems.push("stopped by a signal before its source ended".to_string());
+        problems.push(Failure::Interrupted);
     }
     let mut summary = Summary::gather(&files, &p, wall_s, restarts, cpu_latency_note)?;
     problems.extend(summary.problems());
@@ -497,7 +500,8 @@ pub fn run(plan: &RunPlan) -> anyhow::Result<Outcome> {
     // whatever its services counted.
     if !problems.is_empty() {
         summary.status = "incomplete".to_string();
-        summary.incomplete.extend(problems.iter().cloned());
+        summary.incomplete.extend(problems.iter().map(ToString::to_string));
+        summary.failures.clone_from(&problems);
     }
     summary.write(&files.summary())?;
     Ok(Outcome { summary, problems })

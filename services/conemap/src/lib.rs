@@ -9,12 +9,14 @@
 //! * [`sources`]: the built-in simulated drives, and the model a run resolves.
 //! * [`launch`]: processes started, watched and stopped.
 //! * [`summary`]: the summary screen and `summary.json`.
+//! * [`failure`]: how a run failed, by kind (`summary.json`'s `failures`).
 //! * [`range_error`]: a run's ranges against the slant reference.
 //! * [`calibrate`]: `conemap calibrate` and `conemap import` (real recordings).
 //! * [`fleet`]: `conemap fleet`, the fleet service (the `fleet` crate) in this process.
 
 pub mod calibrate;
 pub mod cli;
+pub mod failure;
 pub mod fleet;
 pub mod launch;
 pub mod pipeline;

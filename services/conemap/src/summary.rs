@@ -15,6 +15,7 @@ use mapper_service::MapFile;
 use runtime::{LatencySummary, ServiceReport};
 use serde::{Deserialize, Serialize};
 
+use crate::failure::Failure;
 use crate::launch::Files;
 use crate::launch::ServiceName;
 use crate::pipeline::PipelineConfig;
@@ -149,6 +150,10 @@ pub struct Summary {
     /// What the run lost, refused or did not record, per service, counted.
     #[serde(default)]
     pub incomplete: Vec<String>,
+    /// What went wrong, by kind: a service that panicked, failed, was killed
+    /// or did not stop, a report or output missing, the budget passed.
+    #[serde(default)]
+    pub failures: Vec<Failure>,
     /// How the recording took the topics: `lossless` (a stage the pipeline
     /// waited for: a source that is not real time), `observer` (real time:
     /// never waited for), or none (no visualiser).
@@ -468,6 +473,7 @@ impl Summary {
             cpu_latency_limit,
             status,
             incomplete,
+            failures: Vec::new(),
             recording,
         })
     }
@@ -475,10 +481,10 @@ impl Summary {
     /// What failed in the run, if anything: a service without its report,
     /// an output not written. (What was lost, refused or not recorded makes
     /// it [`Self::incomplete`] instead.)
-    pub fn problems(&self) -> Vec<String> {
-        let mut out: Vec<String> =
-            self.missing_reports.iter().map(|s| format!("{s} wrote no report (it did not stop cleanly)")).collect();
-        out.extend(self.write_failures.iter().map(|f| format!("output not written: {f}")));
+    pub fn problems(&self) -> Vec<Failure> {
+        let mut out: Vec<Failure> =
+            self.missing_reports.iter().map(|s| Failure::NoReport { service: s.clone() }).collect();
+        out.extend(self.write_failures.iter().map(|f| Failure::OutputNotWritten { what: f.clone() }));
         out
     }
 

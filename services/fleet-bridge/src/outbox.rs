@@ -158,4 +158,38 @@ mod tests {
         std::fs::remove_dir_all(&dir)?;
         Ok(())
     }
+
+    /// The outbox the crash test's child writes to.
+    const CRASH_DIR_ENV: &str = "CONEMAP_OUTBOX_CRASH_DIR";
+
+    #[test]
+    #[ignore = "the child the crash test starts: it closes pass 1 and dies before the outbox's rename"]
+    fn crashing_writer() -> anyhow::Result<()> {
+        let Some(dir) = std::env::var_os(CRASH_DIR_ENV) else { return Ok(()) };
+        let mut o = Outbox::open(&PathBuf::from(dir).join("van-1.json"), "van-1")?;
+        o.close_pass(closed(1))?;
+        anyhow::bail!("the write of pass 1 did not crash")
+    }
+
+    #[test]
+    fn an_outbox_crashed_between_write_and_rename_reopens_as_it_was() -> anyhow::Result<()> {
+        let dir = std::env::temp_dir().join(format!("conemap-outbox-crash-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let path = dir.join("van-1.json");
+        Outbox::open(&path, "van-1")?.close_pass(closed(0))?;
+        let crashed = formats::staged::crash_child(
+            "outbox::tests::crashing_writer",
+            "van-1.json",
+            &[(CRASH_DIR_ENV, dir.as_os_str())],
+        )?;
+        assert!(crashed, "the child did not die at the outbox's rename");
+        // The pass closed before the crash is still owed, the one being written is not, and the counter goes on.
+        let mut o = Outbox::open(&path, "van-1")?;
+        assert_eq!(o.unacked().iter().map(|r| r.pass).collect::<Vec<_>>(), [0]);
+        assert_eq!(o.next_pass(), 1);
+        o.close_pass(closed(1))?;
+        assert_eq!(Outbox::open(&path, "van-1")?.unacked().len(), 2);
+        std::fs::remove_dir_all(&dir)?;
+        Ok(())
+    }
 }

@@ -275,4 +275,58 @@ mod tests {
         std::fs::remove_dir_all(&dir)?;
         Ok(())
     }
+
+    /// The store the crash test's child writes to.
+    const CRASH_DIR_ENV: &str = "CONEMAP_FLEET_STORE_CRASH_DIR";
+
+    /// The reports the crash test records: six of two vehicles.
+    fn reports() -> Vec<PassReport> {
+        (0..6).map(|k| report(&format!("v{}", k % 2), k / 2, k as f64)).collect()
+    }
+
+    #[test]
+    #[ignore = "the child the crash test starts: it records two more reports and dies in the snapshot's rename"]
+    fn crashing_snapshot() -> anyhow::Result<()> {
+        let Some(dir) = std::env::var_os(CRASH_DIR_ENV) else { return Ok(()) };
+        let (mut store, mut map, _) = Store::open(Path::new(&dir), FleetOptions::default())?;
+        for r in &reports()[4..] {
+            store.record(r)?;
+            map.apply(r)?;
+        }
+        store.sync()?;
+        store.snapshot(&map)?;
+        anyhow::bail!("the snapshot did not crash")
+    }
+
+    #[test]
+    fn a_store_crashed_between_its_snapshot_write_and_rename_rebuilds_every_report() -> anyhow::Result<()> {
+        let dir = temp("crash");
+        let mut whole = FleetMap::new(FleetOptions::default());
+        let (mut store, mut map, _) = Store::open(&dir, FleetOptions::default())?;
+        for (k, r) in reports().iter().enumerate() {
+            whole.apply(r)?;
+            if k < 4 {
+                store.record(r)?;
+                map.apply(r)?;
+                if k == 1 {
+                    store.snapshot(&map)?;
+                }
+            }
+        }
+        store.sync()?;
+        drop(store);
+        let crashed = formats::staged::crash_child(
+            "store::tests::crashing_snapshot",
+            "snapshot",
+            &[(CRASH_DIR_ENV, dir.as_os_str())],
+        )?;
+        assert!(crashed, "the child did not die at the snapshot's rename");
+        // The old snapshot (two reports) and the whole journal (four more) hold all six.
+        let (_, again, recovered) = Store::open(&dir, FleetOptions::default())?;
+        assert!(recovered.from_snapshot);
+        assert_eq!((recovered.replayed, recovered.skipped, recovered.torn_bytes), (4, 0, 0));
+        assert_eq!(again, whole);
+        std::fs::remove_dir_all(&dir)?;
+        Ok(())
+    }
 }

@@ -112,4 +112,51 @@ mod tests {
         assert!(format!("{:#}", load(&path).unwrap_err()).contains("not a mapper snapshot"));
         std::fs::remove_dir_all(&dir).unwrap();
     }
+
+    /// The snapshot the crash test's child writes over.
+    const CRASH_PATH_ENV: &str = "CONEMAP_MAPPER_SNAPSHOT_CRASH_PATH";
+
+    fn snapshot(mapped: u64) -> TaskSnapshot {
+        TaskSnapshot {
+            map: OnlineMap::new(mapper::SolverOptions::default(), Heights::default()).snapshot(),
+            digest: mapped * 31,
+            mapped,
+            last_index: Some(mapped),
+            bins_missing: 0,
+            bins_before_join: 0,
+            bins_skipped: 0,
+            origin: Some(FrameOrigin { lat_deg: 48.0, lon_deg: 11.0 }),
+            bins_reframed: 0,
+            last_close: mapped * 100_000_000,
+        }
+    }
+
+    #[test]
+    #[ignore = "the child the crash test starts: it dies in the rename of a newer snapshot"]
+    fn crashing_save() {
+        let Some(path) = std::env::var_os(CRASH_PATH_ENV) else { return };
+        let _ = save(std::path::Path::new(&path), &snapshot(20));
+        panic!("the save did not crash");
+    }
+
+    #[test]
+    fn a_snapshot_crashed_between_write_and_rename_leaves_the_one_before_whole() {
+        // The compaction writes the snapshot, then empties the journal: a crash in the
+        // write leaves the old snapshot and the whole journal, which rebuild the map.
+        let dir = std::env::temp_dir().join(format!("conemap-snapshot-crash-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = path_for(&dir.join("mapper.journal"));
+        save(&path, &snapshot(10)).unwrap();
+        let crashed = formats::staged::crash_child(
+            "snapshot::tests::crashing_save",
+            "mapper.snapshot",
+            &[(CRASH_PATH_ENV, path.as_os_str())],
+        )
+        .unwrap();
+        assert!(crashed, "the child did not die at the snapshot's rename");
+        assert_eq!(load(&path).unwrap(), Some(snapshot(10)));
+        save(&path, &snapshot(30)).unwrap();
+        assert_eq!(load(&path).unwrap(), Some(snapshot(30)));
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 }
