@@ -1,13 +1,13 @@
 //! Golden-file tests of the device parsers: recorded-style device output under
 //! `tests/golden/` (written by `tests/golden/make_samples.py`, independently of this crate)
 //! is decoded exactly as the service decodes it, and the transcript of every reading and
-//! every rejection is compared with `<input>.expected`.
+//! every rejection is compared with its golden file, `<input>.snap` (insta).
 //!
 //! Each input is decoded in chunks of several sizes (1 byte, odd sizes, all at once); all must
 //! give the same transcript, as a serial port may split the bytes anywhere.
 //!
-//! After a deliberate change of output, regenerate the expected files with
-//! `UPDATE_GOLDEN=1 cargo test -p device-parsers --test parse_golden` and review the diff.
+//! After a deliberate change of output, `cargo insta review` (or
+//! `INSTA_UPDATE=always cargo test -p device-parsers --test parse_golden`) takes it; review the diff.
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
@@ -32,22 +32,12 @@ fn read_input(name: &str) -> Vec<u8> {
     fs::read(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
 }
 
-/// Compares `actual` with `<name>.expected`, or writes it when `UPDATE_GOLDEN` is set.
+/// Compares `actual` with its golden file, `tests/golden/<name>.snap`
+/// (`cargo insta review`, or INSTA_UPDATE=always, takes an intended change).
 fn check_golden(name: &str, actual: &str) {
-    let path = golden_dir().join(format!("{name}.expected"));
-    if std::env::var_os("UPDATE_GOLDEN").is_some() {
-        fs::write(&path, actual).unwrap();
-        return;
-    }
-    let expected = fs::read_to_string(&path)
-        .unwrap_or_else(|e| panic!("{}: {e} (run with UPDATE_GOLDEN=1 to create it)", path.display()));
-    if expected != actual {
-        let first_diff = expected.lines().zip(actual.lines()).enumerate().find(|(_, (e, a))| e != a).map_or_else(
-            || format!("lengths differ: {} vs {} lines", expected.lines().count(), actual.lines().count()),
-            |(i, (e, a))| format!("line {}:\n  expected: {e}\n  actual:   {a}", i + 1),
-        );
-        panic!("{} differs from the parser output; {first_diff}", path.display());
-    }
+    insta::with_settings!({ snapshot_path => golden_dir(), prepend_module_to_snapshot => false }, {
+        insta::assert_snapshot!(name, actual);
+    });
 }
 
 /// Decodes `bytes` as text lines in chunks of `chunk` bytes and describes each line with `describe`.

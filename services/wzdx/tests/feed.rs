@@ -119,18 +119,10 @@ fn same_input_gives_the_same_bytes_whatever_the_cone_order() {
 
 #[test]
 fn output_matches_the_golden_file() {
-    let golden_path = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/golden/four_cones.json");
+    // The golden file is `tests/snapshots/feed__four_cones.snap`; `cargo insta review`
+    // (or INSTA_UPDATE=always) takes an intended change.
     let bytes = to_json_bytes(&device_feed(&settings(), &cones(4), UPDATE_NANOS)).unwrap();
-    if std::env::var_os("WZDX_BLESS").is_some() {
-        std::fs::write(&golden_path, &bytes).unwrap();
-    }
-    let golden = std::fs::read(&golden_path).unwrap();
-    assert!(
-        bytes == golden,
-        "output differs from {}; if the change is intended, rerun with WZDX_BLESS=1:\n{}",
-        golden_path.display(),
-        String::from_utf8_lossy(&bytes)
-    );
+    insta::assert_snapshot!("four_cones", String::from_utf8(bytes).unwrap());
 }
 
 #[test]

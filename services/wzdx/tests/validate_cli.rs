@@ -1,7 +1,6 @@
 //! The `wzdx-validate` binary: exit codes and messages.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
-use std::path::PathBuf;
 use std::process::Command;
 
 fn run(args: &[&std::ffi::OsStr]) -> (i32, String) {
@@ -13,7 +12,17 @@ fn run(args: &[&std::ffi::OsStr]) -> (i32, String) {
 fn exit_status_says_whether_every_file_is_valid() {
     let dir = std::env::temp_dir().join(format!("wzdx-cli-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
-    let golden = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/golden/four_cones.json");
+    // A feed as the mapper writes it: one cone.
+    let golden = dir.join("four_cones.json");
+    let settings = wzdx::FeedSettings {
+        publisher: "conemap test".into(),
+        data_source_id: "0d4f9a52-6c1e-4e7b-9a55-3f0c2b8d7e61".into(),
+        organization_name: "conemap".into(),
+        road_names: vec!["I-5".into()],
+    };
+    let cone = wzdx::Cone { anchor_id: 100, lat_deg: 47.6062, lon_deg: -122.3321, std_m: Some(0.05) };
+    let feed = wzdx::device_feed(&settings, &[cone], 1_709_210_096_789_000_000);
+    std::fs::write(&golden, wzdx::to_json_bytes(&feed).unwrap()).unwrap();
     let broken = dir.join("broken.json");
     std::fs::write(&broken, r#"{"type": "FeatureCollection", "features": []}"#).unwrap();
     let missing = dir.join("missing.json");

@@ -5,8 +5,8 @@ from the protocol table, not by `nodeframe::encode`), so the golden test checks 
 against a second reading of each format.
 
 Run from this folder: python3 make_samples.py (it is deterministic: fixed seed).
-The expected outputs (*.expected) are written by the Rust test with UPDATE_GOLDEN=1 and
-reviewed by hand.
+The expected transcripts (*.snap, insta snapshots) are written by the Rust test
+(`cargo insta review`, or INSTA_UPDATE=always) and reviewed by hand.
 """
 
 import math
