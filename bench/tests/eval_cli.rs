@@ -179,7 +179,7 @@ fn the_live_service_runs_the_kalman_filter_eval_tuned() {
     assert_eq!(file["method"], "kalman");
 
     let config = denoiser_service::DenoiserServiceConfig {
-        method: "kalman".into(),
+        method: denoisers::MethodName::Kalman,
         model: Some(out.join("models/kalman")),
         ..Default::default()
     };

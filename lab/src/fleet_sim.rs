@@ -58,7 +58,7 @@ pub struct FleetSimArgs {
     pub speed: f64,
     /// Denoising method of every vehicle (default: the `conemap run` default).
     #[arg(long)]
-    pub method: Option<String>,
+    pub method: Option<denoisers::MethodName>,
     /// Output directory (each pass's run under `OUT/passes/`, the fleet's store under `OUT/fleet`).
     #[arg(long, default_value = "out/fleet-sim")]
     pub out: PathBuf,
@@ -184,7 +184,7 @@ pub fn run(args: &FleetSimArgs) -> anyhow::Result<FleetSimReport> {
         )?;
         pipeline.ingest.speed = args.speed;
         if let Some(m) = &args.method {
-            pipeline.denoiser.method = m.clone();
+            pipeline.denoiser.method = *m;
         }
         pipeline.fleet = Some(true);
         pipeline.fleet_bridge.vehicle = vehicle.clone();
@@ -192,7 +192,7 @@ pub fn run(args: &FleetSimArgs) -> anyhow::Result<FleetSimReport> {
         pipeline.fleet_bridge.state = out.join("vehicles").join(format!("{vehicle}.json"));
         pipeline.check()?;
         resolve_model(&mut pipeline, None)?;
-        method.clone_from(&pipeline.denoiser.method);
+        pipeline.denoiser.method.as_str().clone_into(&mut method);
         let plan = RunPlan {
             out: out.join("passes").join(format!("{p:03}")),
             instance: format!("fleetsim-{}-{p}", std::process::id()),

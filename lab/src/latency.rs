@@ -145,7 +145,7 @@ pub fn run(args: &LatencyArgs) -> anyhow::Result<String> {
         std::fs::write(&log, eventlog::to_text(&twelve_cone_drive(args.duration_s, args.seed)))
             .with_context(|| format!("writing {}", log.display()))?;
         pipeline.ingest.source = ingest_service::service::SourceConfig::Log { path: log };
-        pipeline.denoiser.method = "proposed".into();
+        pipeline.denoiser.method = denoisers::MethodName::Proposed;
         pipeline.denoiser.model = Some(match &args.model {
             Some(m) => std::path::absolute(m)?,
             None => std::path::absolute(default_model(&args.out, args.seed)?)?,
@@ -184,7 +184,7 @@ pub fn run(args: &LatencyArgs) -> anyhow::Result<String> {
         if args.no_visualiser { " --no-visualiser" } else { "" },
         if args.no_cpu_latency_limit { " --no-cpu-latency-limit" } else { "" },
         s.bins,
-        plan.pipeline.denoiser.method,
+        plan.pipeline.denoiser.method.as_str(),
         model.file_name().map(|f| f.to_string_lossy().to_string()).unwrap_or_default(),
         if args.no_visualiser { "" } else { ", visualiser recording" },
         s.cpu_latency_limit,

@@ -192,7 +192,7 @@ fn the_default_maps_a_site_moved_500_m_and_turned_90_degrees_as_it_maps_it_in_pl
         .collect();
     // Each drive as a user would bring it: the log, and its cones surveyed in a file.
     let mut cmd = conemap();
-    cmd.args(["eval-drives", "--methods", denoiser_service::DEFAULT_METHOD]);
+    cmd.args(["eval-drives", "--methods", denoiser_service::DEFAULT_METHOD.as_str()]);
     cmd.arg(format!("--losses={}", mapper_service::default_solver().loss()));
     cmd.arg(format!("--ranges={}", mapper_service::MapperServiceConfig::default().ranges));
     for (name, events) in [("in-place", events.clone()), ("moved", moved(&events, 90.0, [300.0, 400.0]))] {

@@ -264,7 +264,7 @@ pub fn run_command(command: Command) -> anyhow::Result<ExitCode> {
                 );
             }
             let model = plan.pipeline.denoiser.model.as_ref().map_or("none".into(), |d| d.display().to_string());
-            println!("denoiser: {}, model {model}", plan.pipeline.denoiser.method);
+            println!("denoiser: {}, model {model}", plan.pipeline.denoiser.method.as_str());
             let m = &plan.pipeline.mapper;
             println!(
                 "mapper: {} loss, {} ranges, tag antenna {} m, cone antennas {} m ({} set per cone)",
@@ -391,7 +391,7 @@ fn describe_run(p: &PipelineConfig, recorded: Option<&RunDescription>) -> RunDes
         cone_height_m: p.mapper.heights.cone_m,
         cone_heights_m: p.mapper.heights.cones_m.clone(),
         calibration: p.calibration.as_ref().map(|c| c.file.clone()),
-        method: p.denoiser.method.clone(),
+        method: p.denoiser.method.as_str().to_string(),
         model: p.denoiser.model.clone(),
     }
 }
@@ -413,7 +413,8 @@ fn apply_run_description(p: &mut PipelineConfig, log: &Path, d: &RunDescription)
         );
         p.calibration = Some(crate::pipeline::CalibrationSection { file: file.clone() });
     }
-    p.denoiser.method = d.method.clone();
+    p.denoiser.method =
+        d.method.parse().with_context(|| format!("event log {}: its run's method `{}`", log.display(), d.method))?;
     if let Some(model) = d.model.as_ref().filter(|m| m.is_dir()) {
         p.denoiser.model = Some(model.clone());
     }
@@ -480,7 +481,7 @@ fn plan(args: &RunArgs) -> anyhow::Result<RunPlan> {
         p.ingest.speed = speed;
     }
     if let Some(method) = args.method {
-        p.denoiser.method = method.as_str().to_string();
+        p.denoiser.method = method;
     }
     if let Some(loss) = args.loss {
         p.mapper.solver = p.mapper.solver.with_loss(loss);

@@ -4,7 +4,6 @@
 
 use std::path::Path;
 
-use denoisers::MethodName;
 use ingest_service::source::RouteSpec;
 
 use crate::pipeline::PipelineConfig;
@@ -87,8 +86,7 @@ pub fn resolve_model(p: &mut PipelineConfig, model: Option<&Path>) -> anyhow::Re
     if let Some(model) = model {
         p.denoiser.model = Some(std::path::absolute(model)?);
     } else if p.denoiser.model.is_none() {
-        let method: MethodName = p.denoiser.method.parse()?;
-        p.denoiser.model = denoiser_service::default_dir(method)?;
+        p.denoiser.model = denoiser_service::default_dir(p.denoiser.method)?;
     }
     Ok(())
 }

@@ -126,7 +126,7 @@ pub fn default_dir(method: MethodName) -> Result<Option<PathBuf>, NoModel> {
 /// whatever is best on unseen sites, measured by `conemap-lab eval-drives` on
 /// held-out ones (`docs/eval-drives/report.md`). `--method raw` stays one
 /// flag away.
-pub const DEFAULT_METHOD: &str = "proposed";
+pub const DEFAULT_METHOD: MethodName = MethodName::Proposed;
 
 /// The denoiser service's settings.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -136,7 +136,7 @@ pub struct DenoiserServiceConfig {
     #[serde(flatten)]
     pub common: CommonConfig,
     /// Method: `proposed` (the default, [`DEFAULT_METHOD`]), `raw`, `kalman`, `posekalman`, `mlp` or `posemlp`.
-    pub method: String,
+    pub method: MethodName,
     /// Model directory of a learned method (default for `proposed`: the shipped model).
     pub model: Option<PathBuf>,
     /// The range calibration the ingest service applies (`conemap
@@ -147,7 +147,7 @@ pub struct DenoiserServiceConfig {
 
 impl Default for DenoiserServiceConfig {
     fn default() -> Self {
-        Self { common: CommonConfig::default(), method: DEFAULT_METHOD.into(), model: None, calibration: None }
+        Self { common: CommonConfig::default(), method: DEFAULT_METHOD, model: None, calibration: None }
     }
 }
 
@@ -157,7 +157,7 @@ impl Default for DenoiserServiceConfig {
 /// the learned methods with their weights; without a directory, each
 /// takes its shipped one ([`default_dir`]).
 pub fn load_method(config: &DenoiserServiceConfig) -> anyhow::Result<Box<dyn Denoiser>> {
-    let name: MethodName = config.method.parse()?;
+    let name = config.method;
     let dir = match &config.model {
         Some(dir) => Some(dir.clone()),
         None => default_dir(name)?,
@@ -257,7 +257,7 @@ pub fn run(config: &DenoiserServiceConfig) -> anyhow::Result<ServiceReport> {
     let method = load_method(config)?;
     check_finite(method.as_ref()).with_context(|| {
         let dir = config.model.as_ref().map_or("its shipped directory".into(), |d| d.display().to_string());
-        format!("refusing method {} from {dir}", config.method)
+        format!("refusing method {} from {dir}", config.method.as_str())
     })?;
     let mut stream = method.streaming(MAX_SLOTS);
     let service = config.common.service(Stage::Denoiser)?;
@@ -314,7 +314,7 @@ mod tests {
     fn a_model_with_nan_weights_loads_but_is_refused() -> anyhow::Result<()> {
         let shipped = default_dir(MethodName::Proposed)?.expect("the shipped model");
         let config =
-            DenoiserServiceConfig { method: "proposed".into(), model: Some(shipped.clone()), ..Default::default() };
+            DenoiserServiceConfig { method: MethodName::Proposed, model: Some(shipped.clone()), ..Default::default() };
         check_finite(load_method(&config)?.as_ref())?;
         // The same model with every weight NaN: the tensors after the
         // safetensors header filled with 0xFF bytes (a NaN in f32).
@@ -408,12 +408,26 @@ mod tests {
     }
 
     #[test]
+    fn the_method_is_read_typed_and_an_unknown_one_is_refused_by_name() {
+        let dir = std::env::temp_dir().join(format!("conemap-denoiser-config-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).expect("a temp dir");
+        let path = dir.join("denoiser.toml");
+        std::fs::write(&path, "method = \"posekalman\"\n").expect("written");
+        let config: DenoiserServiceConfig = runtime::config::load(Some(&path)).expect("a config");
+        assert_eq!(config.method, MethodName::PoseKalman);
+        std::fs::write(&path, "method = \"kalmann\"\n").expect("written");
+        let e = runtime::config::load::<DenoiserServiceConfig>(Some(&path)).expect_err("refused").to_string();
+        assert!(e.contains("kalmann") && e.contains("posekalman") && e.contains("denoiser.toml"), "{e}");
+        std::fs::remove_dir_all(&dir).expect("removed");
+    }
+
+    #[test]
     fn the_tuned_filters_and_the_model_load_without_a_directory() {
         for (method, dir) in [("kalman", SHIPPED_KALMAN), ("posekalman", SHIPPED_POSEKALMAN)] {
             let name: MethodName = method.parse().expect("a method");
             let found = default_dir(name).expect("shipped").expect("a directory");
             assert!(found.ends_with(dir), "{}", found.display());
-            let config = DenoiserServiceConfig { method: method.into(), ..DenoiserServiceConfig::default() };
+            let config = DenoiserServiceConfig { method: name, ..DenoiserServiceConfig::default() };
             assert_eq!(load_method(&config).expect("loads").name(), method);
         }
         assert_eq!(default_dir(MethodName::Raw).expect("raw"), None);

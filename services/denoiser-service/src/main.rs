@@ -17,7 +17,7 @@ struct Args {
     stage: runtime::config::StageArgs,
     /// Method (proposed, raw, kalman, posekalman, mlp, posemlp).
     #[arg(long)]
-    method: Option<String>,
+    method: Option<denoisers::MethodName>,
     /// Model directory of a learned method.
     #[arg(long)]
     model: Option<PathBuf>,
@@ -33,6 +33,6 @@ fn the_flags_set_the_method_and_its_model() {
     let config: denoiser_service::DenoiserServiceConfig =
         runtime::config::from_args::<Args, _>(["--method", "raw", "--model", "m", "--instance", "i"])
             .unwrap_or_default();
-    assert_eq!((config.method.as_str(), config.model), ("raw", Some(PathBuf::from("m"))));
+    assert_eq!((config.method, config.model), (denoisers::MethodName::Raw, Some(PathBuf::from("m"))));
     assert_eq!(config.common.instance, "i");
 }
