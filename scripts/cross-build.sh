@@ -35,5 +35,6 @@ cargo build --release --locked --target "$target" -p conemap --bin conemap
 took=$(( $(date +%s) - start ))
 
 bin="${CARGO_TARGET_DIR:-target}/$target/release/conemap"
-echo "== built $bin in ${took} s: $(stat -c %s "$bin") bytes"
+aarch64-linux-gnu-strip -o "$bin.stripped" "$bin"
+echo "== built $bin in ${took} s: $(stat -c %s "$bin") bytes ($(stat -c %s "$bin.stripped") stripped, $bin.stripped)"
 file "$bin" 2>/dev/null || true
