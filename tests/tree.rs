@@ -1,7 +1,9 @@
 //! `scripts/check-tree.sh`, the repository's weight rules that CI runs:
 //! it passes on this tree, and refuses a tracked file over 5 MB outside
 //! `models/`, a checkpoint of more than one epoch, and the checkpoint of a
-//! finished training, each in a git tree made for the purpose.
+//! finished training, each in a git tree made for the purpose. And
+//! `docs/crate-graph.md` is the graph `scripts/crate-graph.py` draws of the
+//! workspace as it is.
 
 #![allow(clippy::expect_used, clippy::unwrap_used)]
 
@@ -40,6 +42,13 @@ fn tree_with(tree: &Path, files: Files) {
 #[test]
 fn this_tree_keeps_the_weight_rules() {
     let run = check(Path::new(env!("CARGO_MANIFEST_DIR")));
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+}
+
+#[test]
+fn the_drawn_crate_graph_is_the_workspace_s() {
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("scripts/crate-graph.py");
+    let run = Command::new("python3").arg(script).arg("--check").output().expect("run scripts/crate-graph.py");
     assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
 }
 
