@@ -53,6 +53,38 @@ fn the_drawn_crate_graph_is_the_workspace_s() {
 }
 
 #[test]
+fn no_library_names_anyhow_in_more_public_signatures_than_allowed() {
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("scripts/check-anyhow.py");
+    let run = Command::new("python3").arg(&script).output().expect("run scripts/check-anyhow.py");
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    // A tree whose `formats` gains one: refused, naming the function; a trait's method and
+    // a public field count too, comments and test modules do not.
+    let root = std::env::temp_dir().join(format!("conemap-anyhow-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&root);
+    std::fs::create_dir_all(root.join("formats/src")).unwrap();
+    std::fs::create_dir_all(root.join("scripts")).unwrap();
+    let lib = "// pub fn in_a_comment() -> anyhow::Result<()>\n\
+               pub fn typed() -> Result<(), std::io::Error> { Ok(()) }\n\
+               pub fn untyped(\n    x: u8,\n) -> anyhow::Result<u8> { Ok(x) }\n\
+               pub trait Step { fn step(&mut self) -> anyhow::Result<()>; }\n\
+               pub struct Held { pub why: anyhow::Error }\n\
+               #[cfg(test)]\nmod tests { pub fn helper() -> anyhow::Result<()> { Ok(()) } }\n";
+    std::fs::write(root.join("formats/src/lib.rs"), lib).unwrap();
+    let check =
+        |extra: &[&str]| Command::new("python3").arg(&script).args(["--root"]).arg(&root).args(extra).output().unwrap();
+    let listed = String::from_utf8_lossy(&check(&["--list"]).stdout).into_owned();
+    assert_eq!(listed.lines().count(), 3, "{listed}");
+    assert!(listed.contains("fn untyped") && listed.contains("fn step") && listed.contains("pub why"), "{listed}");
+    let refused = check(&[]);
+    let stderr = String::from_utf8_lossy(&refused.stderr);
+    assert_eq!(refused.status.code(), Some(1), "{stderr}");
+    assert!(stderr.contains("formats has 3 public signatures naming anyhow, 0 allowed"), "{stderr}");
+    std::fs::write(root.join("scripts/anyhow-allowed.txt"), "formats 3\n").unwrap();
+    assert!(check(&[]).status.success(), "at its allowed count");
+    std::fs::remove_dir_all(&root).unwrap();
+}
+
+#[test]
 fn a_heavy_file_or_a_checkpoint_left_behind_is_refused() {
     let root = std::env::temp_dir().join(format!("conemap-tree-{}", std::process::id()));
     let ok: Files = &[

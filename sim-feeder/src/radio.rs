@@ -257,6 +257,22 @@ pub struct RadioFitError {
     pub source: Box<toml::de::Error>,
 }
 
+/// A radio fit file that cannot be read or parsed.
+#[derive(Debug, thiserror::Error)]
+pub enum RadioFitFileError {
+    /// The file could not be read.
+    #[error("reading {path}")]
+    Read {
+        /// The file.
+        path: std::path::PathBuf,
+        /// What the OS said.
+        source: std::io::Error,
+    },
+    /// Its TOML is not a radio fit.
+    #[error(transparent)]
+    Parse(#[from] RadioFitError),
+}
+
 impl RadioFit {
     /// Parse a radio fit's TOML.
     pub fn from_toml(text: &str, name: &str) -> Result<Self, RadioFitError> {
@@ -265,8 +281,9 @@ impl RadioFit {
 
     /// Read a radio fit file (`sim-feeder fit-radio --out`; the LIAS one is
     /// `sim-feeder/presets/radio-lias.toml`).
-    pub fn load(path: &std::path::Path) -> anyhow::Result<Self> {
-        let text = std::fs::read_to_string(path).map_err(|e| anyhow::anyhow!("reading {}: {e}", path.display()))?;
+    pub fn load(path: &std::path::Path) -> Result<Self, RadioFitFileError> {
+        let text = std::fs::read_to_string(path)
+            .map_err(|source| RadioFitFileError::Read { path: path.to_owned(), source })?;
         Ok(Self::from_toml(&text, &path.display().to_string())?)
     }
 

@@ -21,11 +21,15 @@ pub const PURGE_DELAY_VAR: &str = "MIMALLOC_PURGE_DELAY";
 /// Re-execute this binary with `MIMALLOC_PURGE_DELAY=-1`, unless the variable
 /// is already set (then it returns `Ok` at once). It returns only if it
 /// cannot re-execute, with the reason. Call it first thing in `main`.
-pub fn keep_freed_memory() -> anyhow::Result<()> {
+pub fn keep_freed_memory() -> Result<(), ReexecError> {
     if std::env::var_os(PURGE_DELAY_VAR).is_some() {
         return Ok(());
     }
-    let exe = std::env::current_exe()?;
-    let err = Command::new(exe).args(std::env::args_os().skip(1)).env(PURGE_DELAY_VAR, "-1").exec();
-    Err(anyhow::Error::new(err).context(format!("re-executing with {PURGE_DELAY_VAR}=-1")))
+    let exe = std::env::current_exe().map_err(ReexecError)?;
+    Err(ReexecError(Command::new(exe).args(std::env::args_os().skip(1)).env(PURGE_DELAY_VAR, "-1").exec()))
 }
+
+/// The binary could not re-execute itself with [`PURGE_DELAY_VAR`] set.
+#[derive(Debug, thiserror::Error)]
+#[error("re-executing with {PURGE_DELAY_VAR}=-1")]
+pub struct ReexecError(#[source] pub std::io::Error);
