@@ -41,6 +41,9 @@ pub enum ConfigError {
         /// What.
         source: toml::de::Error,
     },
+    /// The command line does not parse.
+    #[error(transparent)]
+    CommandLine(#[from] clap::Error),
 }
 
 /// Read `path` as TOML into `T`, or `T::default()` when no path is given.
@@ -166,9 +169,9 @@ pub fn from_flags<T: Serialize + DeserializeOwned + Default>(flags: &impl Serial
 /// program's name): what a binary's test of its flags calls.
 pub fn from_args<'a, A: clap::Parser + Serialize, T: Serialize + DeserializeOwned + Default>(
     args: impl IntoIterator<Item = &'a str>,
-) -> anyhow::Result<T> {
+) -> Result<T, ConfigError> {
     let flags = A::try_parse_from(std::iter::once("service").chain(args))?;
-    Ok(from_flags(&flags)?)
+    from_flags(&flags)
 }
 
 /// A service binary's `main`: parse the flags `A`, load the config
