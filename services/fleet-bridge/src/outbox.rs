@@ -5,7 +5,6 @@
 
 use std::path::{Path, PathBuf};
 
-use anyhow::Context;
 use fleet::report::PassReport;
 use serde::{Deserialize, Serialize};
 
@@ -24,6 +23,46 @@ struct State {
     unacked: Vec<PassReport>,
 }
 
+/// An outbox that cannot be read or written.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum OutboxError {
+    /// The file, or its folder, could not be read, made or written.
+    #[error("{what} {path}")]
+    Io {
+        /// What was being done.
+        what: &'static str,
+        /// The file or folder.
+        path: PathBuf,
+        /// What the OS said.
+        source: std::io::Error,
+    },
+    /// The file is not an outbox.
+    #[error("{path} is not a fleet-bridge outbox")]
+    NotAnOutbox {
+        /// The file.
+        path: PathBuf,
+        /// What did not parse.
+        source: serde_json::Error,
+    },
+    /// The file is another vehicle's outbox.
+    #[error("{path} is vehicle {found:?}'s outbox, not {vehicle:?}'s: give each vehicle its own state file")]
+    OtherVehicle {
+        /// The file.
+        path: PathBuf,
+        /// The vehicle it belongs to.
+        found: String,
+        /// The vehicle that opened it.
+        vehicle: String,
+    },
+    /// The state could not be encoded.
+    #[error("encoding the outbox")]
+    Encode(#[source] serde_json::Error),
+    /// The state could not be placed over the file.
+    #[error("writing the outbox")]
+    Write(#[from] formats::staged::AtomicWriteError),
+}
+
 /// The outbox.
 #[derive(Debug)]
 pub struct Outbox {
@@ -35,23 +74,24 @@ impl Outbox {
     /// Open `path` for `vehicle`, or start one there if it does not exist.
     /// A file that is not an outbox, or is another vehicle's, is an error
     /// naming it (never overwritten: it may hold passes owed to the fleet).
-    pub fn open(path: &Path, vehicle: &str) -> anyhow::Result<Self> {
+    pub fn open(path: &Path, vehicle: &str) -> Result<Self, OutboxError> {
         let state = match std::fs::read(path) {
             Ok(bytes) => {
                 let state: State = serde_json::from_slice(&bytes)
-                    .with_context(|| format!("{} is not a fleet-bridge outbox", path.display()))?;
-                anyhow::ensure!(
-                    state.vehicle == vehicle,
-                    "{} is vehicle {:?}'s outbox, not {vehicle:?}'s: give each vehicle its own state file",
-                    path.display(),
-                    state.vehicle
-                );
+                    .map_err(|source| OutboxError::NotAnOutbox { path: path.to_owned(), source })?;
+                if state.vehicle != vehicle {
+                    return Err(OutboxError::OtherVehicle {
+                        path: path.to_owned(),
+                        found: state.vehicle,
+                        vehicle: vehicle.to_string(),
+                    });
+                }
                 state
             }
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
                 State { vehicle: vehicle.to_string(), next_pass: 0, dropped: 0, unacked: Vec::new() }
             }
-            Err(e) => return Err(e).with_context(|| format!("reading {}", path.display())),
+            Err(source) => return Err(OutboxError::Io { what: "reading", path: path.to_owned(), source }),
         };
         Ok(Self { path: path.to_path_buf(), state })
     }
@@ -72,7 +112,7 @@ impl Outbox {
     }
 
     /// Keep a closed pass until it is acknowledged; the next pass counts on from it.
-    pub fn close_pass(&mut self, report: PassReport) -> anyhow::Result<()> {
+    pub fn close_pass(&mut self, report: PassReport) -> Result<(), OutboxError> {
         self.state.next_pass = self.state.next_pass.max(report.pass + 1);
         self.state.unacked.push(report);
         if self.state.unacked.len() > MAX_UNACKED {
@@ -85,7 +125,7 @@ impl Outbox {
     }
 
     /// The fleet kept every closed pass up to `pass`: forget them. Returns how many.
-    pub fn acknowledge(&mut self, pass: u64) -> anyhow::Result<usize> {
+    pub fn acknowledge(&mut self, pass: u64) -> Result<usize, OutboxError> {
         let before = self.state.unacked.len();
         self.state.unacked.retain(|r| r.pass > pass);
         let gone = before - self.state.unacked.len();
@@ -97,12 +137,16 @@ impl Outbox {
 
     /// Write the state beside its file, then rename it over: a crash leaves
     /// the old state or the new, never half of one.
-    fn save(&self) -> anyhow::Result<()> {
+    fn save(&self) -> Result<(), OutboxError> {
         if let Some(dir) = self.path.parent().filter(|d| !d.as_os_str().is_empty()) {
-            std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+            std::fs::create_dir_all(dir).map_err(|source| OutboxError::Io {
+                what: "creating",
+                path: dir.to_owned(),
+                source,
+            })?;
         }
-        let bytes = serde_json::to_vec(&self.state).context("encoding the outbox")?;
-        formats::staged::write_atomically(&self.path, &bytes).context("writing the outbox")
+        let bytes = serde_json::to_vec(&self.state).map_err(OutboxError::Encode)?;
+        Ok(formats::staged::write_atomically(&self.path, &bytes)?)
     }
 }
 
