@@ -336,7 +336,7 @@ pub async fn start(
         .await;
         let _ = stop_tx.send(true);
         // Everything is journaled; a snapshot now makes the next start quick.
-        let saved = fleet.store.snapshot(&fleet.map);
+        let saved = fleet.store.snapshot(&fleet.map).map_err(anyhow::Error::from);
         let served = http_task.await.context("the HTTP server's task")?.context("serving HTTP");
         let closed = session.close().await.map_err(|e| anyhow::anyhow!("closing zenoh: {e}"));
         taken.and(saved).and(served).and(closed)

@@ -16,7 +16,6 @@ use std::fs::{File, OpenOptions};
 use std::io::{ErrorKind, Read, Write};
 use std::path::{Path, PathBuf};
 
-use anyhow::Context;
 use serde::{Deserialize, Serialize};
 
 use crate::fusion::{FleetMap, FleetOptions};
@@ -39,18 +38,65 @@ struct Snapshot<M = FleetMap> {
 }
 
 /// The map and last sequence number of the snapshot `bytes` (from `path`), either version.
-fn decode(bytes: &[u8], path: &Path) -> anyhow::Result<(FleetMap, u64)> {
-    let damaged = || format!("{} is damaged: cannot decode it", path.display());
+/// A fleet store that cannot be opened or written.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum StoreError {
+    /// A file or folder of the store could not be read, made or written.
+    #[error("{what} {path}")]
+    Io {
+        /// What was being done.
+        what: &'static str,
+        /// The file or folder.
+        path: PathBuf,
+        /// What the OS said.
+        source: std::io::Error,
+    },
+    /// The snapshot begins as one and does not decode.
+    #[error("{path} is damaged: cannot decode it")]
+    Damaged {
+        /// The snapshot.
+        path: PathBuf,
+        /// What did not decode.
+        source: postcard::Error,
+    },
+    /// The file is no fleet snapshot.
+    #[error("{path} is not a fleet snapshot (its first bytes are not {MAGIC:?} or {MAGIC_V1:?})")]
+    NotASnapshot {
+        /// The file.
+        path: PathBuf,
+    },
+    /// A journal record or the snapshot could not be encoded.
+    #[error("encoding {what}")]
+    Encode {
+        /// A journal record, or the snapshot.
+        what: &'static str,
+        /// Why.
+        source: postcard::Error,
+    },
+    /// The snapshot could not be placed over the old one.
+    #[error("writing the fleet snapshot")]
+    Write(#[from] formats::staged::AtomicWriteError),
+}
+
+/// `what` of `path` failed with the OS's `source`.
+fn io(what: &'static str, path: &Path) -> impl FnOnce(std::io::Error) -> StoreError {
+    let path = path.to_owned();
+    move |source| StoreError::Io { what, path, source }
+}
+
+fn decode(bytes: &[u8], path: &Path) -> Result<(FleetMap, u64), StoreError> {
+    let damaged = |source| StoreError::Damaged { path: path.to_owned(), source };
     if let Some(body) = bytes.strip_prefix(MAGIC.as_slice()) {
-        let s: Snapshot = postcard::from_bytes(body).with_context(damaged)?;
+        let s: Snapshot = postcard::from_bytes(body).map_err(damaged)?;
         return Ok((s.map, s.last_sequence));
     }
     if let Some(body) = bytes.strip_prefix(MAGIC_V1.as_slice()) {
-        let s: Snapshot<crate::fusion::v1::FleetMap> = postcard::from_bytes(body).with_context(damaged)?;
+        let s: Snapshot<crate::fusion::v1::FleetMap> = postcard::from_bytes(body).map_err(damaged)?;
         tracing::info!(path = %path.display(), "a version 1 fleet snapshot: read, and written as version 2 at the next snapshot");
         return Ok((crate::fusion::v1::upgrade(s.map), s.last_sequence));
     }
-    anyhow::bail!("{} is not a fleet snapshot (its first bytes are not {MAGIC:?} or {MAGIC_V1:?})", path.display())
+    Err(StoreError::NotASnapshot { path: path.to_owned() })
 }
 
 /// What opening the store found.
@@ -81,8 +127,8 @@ pub struct Store {
 impl Store {
     /// Open (or create) the store in `dir` and rebuild the map it holds; a
     /// new store starts an empty map with `options`.
-    pub fn open(dir: &Path, options: FleetOptions) -> anyhow::Result<(Self, FleetMap, Recovered)> {
-        std::fs::create_dir_all(dir).with_context(|| format!("creating the fleet store {}", dir.display()))?;
+    pub fn open(dir: &Path, options: FleetOptions) -> Result<(Self, FleetMap, Recovered), StoreError> {
+        std::fs::create_dir_all(dir).map_err(io("creating the fleet store", dir))?;
         let mut recovered = Recovered::default();
         let snapshot_path = dir.join("snapshot");
         let (mut map, mut sequence) = match std::fs::read(&snapshot_path) {
@@ -92,16 +138,16 @@ impl Store {
                 decoded
             }
             Err(e) if e.kind() == ErrorKind::NotFound => (FleetMap::new(options), 0),
-            Err(e) => return Err(e).with_context(|| format!("reading {}", snapshot_path.display())),
+            Err(e) => return Err(io("reading", &snapshot_path)(e)),
         };
         let journal_path = dir.join("journal");
         let mut bytes = Vec::new();
         match File::open(&journal_path) {
             Ok(mut f) => {
-                f.read_to_end(&mut bytes).with_context(|| format!("reading {}", journal_path.display()))?;
+                f.read_to_end(&mut bytes).map_err(io("reading", &journal_path))?;
             }
             Err(e) if e.kind() == ErrorKind::NotFound => {}
-            Err(e) => return Err(e).with_context(|| format!("opening {}", journal_path.display())),
+            Err(e) => return Err(io("opening", &journal_path)(e)),
         }
         let mut at = 0usize;
         let mut records = 0u64;
@@ -121,15 +167,10 @@ impl Store {
             at = end;
         }
         recovered.torn_bytes = (bytes.len() - at) as u64;
-        let journal = OpenOptions::new()
-            .create(true)
-            .append(true)
-            .open(&journal_path)
-            .with_context(|| format!("opening {}", journal_path.display()))?;
+        let journal =
+            OpenOptions::new().create(true).append(true).open(&journal_path).map_err(io("opening", &journal_path))?;
         if recovered.torn_bytes > 0 {
-            journal
-                .set_len(at as u64)
-                .with_context(|| format!("cutting the torn tail of {}", journal_path.display()))?;
+            journal.set_len(at as u64).map_err(io("cutting the torn tail of", &journal_path))?;
         }
         let store = Self {
             dir: dir.to_path_buf(),
@@ -143,26 +184,24 @@ impl Store {
     }
 
     /// Journal `report` (before the map takes it).
-    pub fn record(&mut self, report: &PassReport) -> anyhow::Result<()> {
+    pub fn record(&mut self, report: &PassReport) -> Result<(), StoreError> {
         self.sequence += 1;
         self.buffer.clear();
         self.buffer.extend_from_slice(&[0; 4]);
         let body = postcard::to_extend(&(self.sequence, report), std::mem::take(&mut self.buffer))
-            .context("encoding a journal record")?;
+            .map_err(|source| StoreError::Encode { what: "a journal record", source })?;
         self.buffer = body;
         let len = (self.buffer.len() - 4) as u32;
         self.buffer[..4].copy_from_slice(&len.to_le_bytes());
-        self.journal
-            .write_all(&self.buffer)
-            .with_context(|| format!("writing {}", self.dir.join("journal").display()))?;
+        self.journal.write_all(&self.buffer).map_err(io("writing", &self.dir.join("journal")))?;
         self.since_snapshot += 1;
         Ok(())
     }
 
     /// Make what the journal took durable (on disk, not only in the page
     /// cache): before a vehicle is told its pass is kept.
-    pub fn sync(&mut self) -> anyhow::Result<()> {
-        self.journal.sync_data().with_context(|| format!("syncing {}", self.dir.join("journal").display()))
+    pub fn sync(&mut self) -> Result<(), StoreError> {
+        self.journal.sync_data().map_err(io("syncing", &self.dir.join("journal")))
     }
 
     /// Whether the journal has grown enough to fold into a snapshot.
@@ -172,13 +211,14 @@ impl Store {
 
     /// Write `map` (which holds every report recorded so far) as the
     /// snapshot, then start the journal over.
-    pub fn snapshot(&mut self, map: &FleetMap) -> anyhow::Result<()> {
+    pub fn snapshot(&mut self, map: &FleetMap) -> Result<(), StoreError> {
         let path = self.dir.join("snapshot");
         let mut bytes = MAGIC.to_vec();
         let snapshot = Snapshot { map: map.clone(), last_sequence: self.sequence };
-        bytes = postcard::to_extend(&snapshot, bytes).context("encoding the fleet snapshot")?;
-        formats::staged::write_atomically(&path, &bytes).context("writing the fleet snapshot")?;
-        self.journal.set_len(0).with_context(|| format!("emptying {}", self.dir.join("journal").display()))?;
+        bytes = postcard::to_extend(&snapshot, bytes)
+            .map_err(|source| StoreError::Encode { what: "the fleet snapshot", source })?;
+        formats::staged::write_atomically(&path, &bytes)?;
+        self.journal.set_len(0).map_err(io("emptying", &self.dir.join("journal")))?;
         self.since_snapshot = 0;
         Ok(())
     }
