@@ -252,15 +252,25 @@ impl Task for VisualiserTask {
     }
 }
 
+/// The recording of a run restarted could not be kept as a segment.
+#[derive(Debug, thiserror::Error)]
+#[error("keeping the recording {path} of a run restarted")]
+pub struct KeepRecordingError {
+    /// The recording.
+    pub path: std::path::PathBuf,
+    /// What the OS said.
+    pub source: std::io::Error,
+}
+
 /// Make room for a new recording at `path`: one already there (this
 /// run's, from before a restart: the launcher removes an earlier run's) is
 /// closed as a segment (`STEM.1.rrd`), never overwritten.
-pub fn close_earlier_recording(path: &std::path::Path, rotation: Rotation) -> anyhow::Result<()> {
+pub fn close_earlier_recording(path: &std::path::Path, rotation: Rotation) -> Result<(), KeepRecordingError> {
     if std::fs::metadata(path).map(|m| m.len() == 0).unwrap_or(true) {
         return Ok(());
     }
     runtime::rotate::close_segment(path, rotation.keep)
-        .with_context(|| format!("keeping the recording {} of a run restarted", path.display()))?;
+        .map_err(|source| KeepRecordingError { path: path.to_owned(), source })?;
     tracing::warn!(kept = %runtime::rotate::segment_path(path, 1).display(), "a recording exists already (a restart): kept as a segment");
     Ok(())
 }
