@@ -169,9 +169,8 @@ pub fn run(args: &LatencyArgs) -> anyhow::Result<String> {
     };
     let outcome = launch::run(&plan)?;
     if !outcome.all_ok() || !outcome.summary.incomplete.is_empty() {
-        let mut problems: Vec<String> = outcome.problems.iter().map(ToString::to_string).collect();
-        problems.extend(outcome.summary.incomplete.iter().cloned());
-        anyhow::bail!("the pipeline did not end cleanly: {}", problems.join("; "));
+        // A failure is also among what the summary counts incomplete.
+        anyhow::bail!("the pipeline did not end cleanly: {}", outcome.summary.incomplete.join("; "));
     }
     let s = &outcome.summary;
     let mut md = String::new();

@@ -311,8 +311,6 @@ fn train(
     dir: &Path,
     bar: &ProgressBar,
 ) -> anyhow::Result<Option<Kept>> {
-    let train = Dataset::read_npz(&data.join("train.npz"))?;
-    let val = Dataset::read_npz(&data.join("val.npz"))?;
     let cfg = TrainConfig {
         model,
         stage1_epochs: stage1.epochs,
@@ -329,6 +327,8 @@ fn train(
         bar.println(format!("{}: finished in an earlier sitting, kept as it is", dir.display()));
         return Ok(Kept::select(&history, a.keep));
     }
+    let train = Dataset::read_npz(&data.join("train.npz"))?;
+    let val = Dataset::read_npz(&data.join("val.npz"))?;
     let checkpoint = dir.join(training::proposed::CHECKPOINT_DIR);
     let checkpoints = Checkpoints { dir: &checkpoint, resume: a.resume, stop_after_epochs: None };
     let trained = train_proposed(&train, &val, &cfg, Some(checkpoints), bar)?;

@@ -74,21 +74,24 @@ pub struct RunPlan {
 /// How a run ended.
 #[derive(Debug)]
 pub struct Outcome {
-    /// What it produced.
+    /// What it produced; what went wrong is its `failures`.
     pub summary: Summary,
-    /// What went wrong, by kind (also the summary's `failures`).
-    pub problems: Vec<Failure>,
 }
 
 impl Outcome {
     /// No problem at all.
     pub fn all_ok(&self) -> bool {
-        self.problems.is_empty()
+        self.summary.failures.is_empty()
+    }
+
+    /// What went wrong, by kind.
+    pub fn problems(&self) -> &[Failure] {
+        &self.summary.failures
     }
 
     /// The problems, said in one line.
     pub fn problems_text(&self) -> String {
-        self.problems.iter().map(ToString::to_string).collect::<Vec<_>>().join("; ")
+        self.problems().iter().map(ToString::to_string).collect::<Vec<_>>().join("; ")
     }
 }
 
@@ -501,8 +504,8 @@ pub fn run(plan: &RunPlan) -> anyhow::Result<Outcome> {
     if !problems.is_empty() {
         summary.status = "incomplete".to_string();
         summary.incomplete.extend(problems.iter().map(ToString::to_string));
-        summary.failures.clone_from(&problems);
+        summary.failures = problems;
     }
     summary.write(&files.summary())?;
-    Ok(Outcome { summary, problems })
+    Ok(Outcome { summary })
 }

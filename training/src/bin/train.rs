@@ -180,8 +180,6 @@ fn main() -> anyhow::Result<()> {
         a.huber_delta_m
     );
     training::allocator::keep_freed_memory()?;
-    let train = Dataset::read_npz(&a.data.join("train.npz"))?;
-    let val = Dataset::read_npz(&a.data.join("val.npz"))?;
     let model = ProposedConfig {
         hidden: a.hidden,
         decoder_hidden: a.decoder_hidden.unwrap_or(a.hidden),
@@ -226,6 +224,8 @@ fn main() -> anyhow::Result<()> {
         println!("{} already holds this training, finished ({} epochs); nothing to do", a.out.display(), history.len());
         return Ok(());
     }
+    let train = Dataset::read_npz(&a.data.join("train.npz"))?;
+    let val = Dataset::read_npz(&a.data.join("val.npz"))?;
     let checkpoint_dir = a.out.join(training::proposed::CHECKPOINT_DIR);
     let checkpoints = Checkpoints { dir: &checkpoint_dir, resume: a.resume, stop_after_epochs: a.stop_after_epochs };
     let trained = match train_proposed(&train, &val, &cfg, Some(checkpoints), &bar) {
