@@ -220,3 +220,60 @@ fn the_marker_reader_finds_what_it_is_pointed_at() {
     assert_eq!(walk(&json, &path), Ok(vec![Value::from(1.0)]));
     assert_eq!(words(r#"a.json "family=all" median_m"#), vec!["a.json", "family=all", "median_m"]);
 }
+
+/// The relative link targets of markdown `text` (`[words](target)`),
+/// outside fenced code blocks, without their `#anchor`; web links and
+/// anchors of the page itself left out.
+fn relative_links(text: &str) -> Vec<String> {
+    let mut out = Vec::new();
+    let mut fenced = false;
+    for line in text.lines() {
+        if line.trim_start().starts_with("```") {
+            fenced = !fenced;
+            continue;
+        }
+        let mut rest = line;
+        while !fenced && let Some(at) = rest.find("](") {
+            let after = &rest[at + 2..];
+            let end = after.find([')', ' ']).unwrap_or(after.len());
+            let target = after[..end].split('#').next().unwrap_or("");
+            if !target.is_empty() && !target.contains(':') {
+                out.push(target.to_string());
+            }
+            rest = &after[end..];
+        }
+    }
+    out
+}
+
+#[test]
+fn every_relative_link_in_the_tracked_markdown_finds_its_file() {
+    let listed = std::process::Command::new("git")
+        .args(["ls-files", "-z", "--", "*.md"])
+        .current_dir(root())
+        .output()
+        .expect("git ls-files");
+    let files: Vec<String> =
+        String::from_utf8_lossy(&listed.stdout).split('\0').filter(|f| !f.is_empty()).map(String::from).collect();
+    assert!(files.len() > 20, "only {} markdown files tracked", files.len());
+    let mut broken = Vec::new();
+    let mut links = 0;
+    for file in &files {
+        let Ok(text) = std::fs::read_to_string(root().join(file)) else { continue };
+        let dir = root().join(file).parent().map(Path::to_path_buf).unwrap_or_default();
+        for target in relative_links(&text) {
+            links += 1;
+            if !dir.join(&target).exists() {
+                broken.push(format!("{file}: {target}"));
+            }
+        }
+    }
+    assert!(links > 100, "only {links} relative links found");
+    assert!(broken.is_empty(), "{} of {links} links lead nowhere:\n{}", broken.len(), broken.join("\n"));
+}
+
+#[test]
+fn the_link_reader_takes_relative_targets_only() {
+    let text = "see [a](docs/a.md#x) and [b](https://x.org) [c](#top)\n```\n[d](nowhere.md)\n```\n[e](../e.png \"t\")";
+    assert_eq!(relative_links(text), ["docs/a.md", "../e.png"]);
+}

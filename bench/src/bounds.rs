@@ -17,7 +17,7 @@
 
 use std::path::{Path, PathBuf};
 
-use anyhow::{Context, bail};
+use crate::error::BenchError;
 use formats::dataset::Dataset;
 use indicatif::ProgressBar;
 use mapper::{AnchorOutcome, EpisodeError, Loss, OnlineAnchor, RangeObservation, SolverOptions, localise_episode};
@@ -280,7 +280,7 @@ pub struct Report {
 
 /// Each method of an `eval` report whose denoised test ranges lie beside it
 /// (`denoised/<method>.npz`, as `eval` writes them).
-fn denoised(path: &Path, names: &[String]) -> anyhow::Result<Vec<(String, Array3<f32>)>> {
+fn denoised(path: &Path, names: &[String]) -> Result<Vec<(String, Array3<f32>)>, BenchError> {
     let dir = path.parent().unwrap_or(Path::new("."));
     let mut out = Vec::new();
     for name in names {
@@ -288,38 +288,37 @@ fn denoised(path: &Path, names: &[String]) -> anyhow::Result<Vec<(String, Array3
         if !file.exists() {
             continue;
         }
-        let mut npz = ndarray_npy::NpzReader::new(
-            std::fs::File::open(&file).with_context(|| format!("opening {}", file.display()))?,
-        )
-        .with_context(|| format!("reading {}", file.display()))?;
-        let d_hat =
-            npz.by_name(DENOISED_ARRAY).with_context(|| format!("{}: no array `{DENOISED_ARRAY}`", file.display()))?;
+        let unreadable = |source| BenchError::NpzRead { path: file.clone(), source };
+        let mut npz =
+            ndarray_npy::NpzReader::new(std::fs::File::open(&file).map_err(formats::IoError::at("opening", &file))?)
+                .map_err(unreadable)?;
+        let d_hat = npz.by_name(DENOISED_ARRAY).map_err(unreadable)?;
         out.push((name.clone(), d_hat));
     }
     Ok(out)
 }
 
 /// The methods of an `eval` report, by their range figures.
-fn compared(path: &Path, data: &Path) -> anyhow::Result<Vec<Row>> {
-    let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-    let report: serde_json::Value =
-        serde_json::from_str(&text).with_context(|| format!("parsing {}", path.display()))?;
+fn compared(path: &Path, data: &Path) -> Result<Vec<Row>, BenchError> {
+    let text = std::fs::read_to_string(path).map_err(formats::IoError::at("reading", path))?;
+    let report: serde_json::Value = serde_json::from_str(&text).map_err(BenchError::json("parsing", path))?;
+    let wrong = |problem: String| BenchError::Report { path: path.into(), problem };
     let same = report["data"].as_str().map(PathBuf::from);
     if same.as_ref().map(|d| d.canonicalize().ok()) != Some(data.canonicalize().ok()) {
-        bail!("{}: its data ({:?}) is not {}", path.display(), report["data"], data.display());
+        return Err(wrong(format!("its data ({:?}) is not {}", report["data"], data.display())));
     }
-    let methods = report["methods"].as_array().with_context(|| format!("{}: no `methods` array", path.display()))?;
+    let methods = report["methods"].as_array().ok_or_else(|| wrong("no `methods` array".into()))?;
     methods
         .iter()
         .enumerate()
         .map(|(k, m)| {
-            let mse = |subset: &str| -> anyhow::Result<f64> {
-                m["eval"]["range"][subset]["mse_m2"].as_f64().with_context(|| {
-                    format!("{}: no number at methods[{k}].eval.range.{subset}.mse_m2", path.display())
-                })
+            let mse = |subset: &str| -> Result<f64, BenchError> {
+                m["eval"]["range"][subset]["mse_m2"]
+                    .as_f64()
+                    .ok_or_else(|| wrong(format!("no number at methods[{k}].eval.range.{subset}.mse_m2")))
             };
             Ok(Row {
-                name: m["name"].as_str().with_context(|| format!("{}: methods[{k}].name", path.display()))?.into(),
+                name: m["name"].as_str().ok_or_else(|| wrong(format!("no methods[{k}].name")))?.into(),
                 window: None,
                 labels: None,
                 estimated_share: None,
@@ -409,7 +408,7 @@ pub fn markdown(r: &Report) -> String {
 /// Every yardstick on the test split of the dataset in `data`, beside the
 /// methods of the `eval` report at `eval` (and, where `eval` wrote them
 /// beside it, their denoised ranges), with a progress bar per episode.
-pub fn report(data: &Path, eval: Option<&Path>, bar: &ProgressBar) -> anyhow::Result<Report> {
+pub fn report(data: &Path, eval: Option<&Path>, bar: &ProgressBar) -> Result<Report, BenchError> {
     let regime = dataset_regime(data)?;
     let test = Dataset::read_npz(&data.join("test.npz"))?;
     let compared = match &eval {
@@ -465,7 +464,11 @@ pub fn report(data: &Path, eval: Option<&Path>, bar: &ProgressBar) -> anyhow::Re
     };
     for (name, d_hat) in &methods {
         if d_hat.dim() != test.d_obs.dim() {
-            bail!("{name}: denoised ranges of shape {:?}, the test split is {:?}", d_hat.dim(), test.d_obs.dim());
+            return Err(BenchError::Shape(format!(
+                "{name}: denoised ranges of shape {:?}, the test split is {:?}",
+                d_hat.dim(),
+                test.d_obs.dim()
+            )));
         }
         on_estimates.push(OnEstimates {
             name: name.clone(),
@@ -495,13 +498,13 @@ pub fn report(data: &Path, eval: Option<&Path>, bar: &ProgressBar) -> anyhow::Re
 }
 
 /// Write `r` as OUT/report.json and OUT/report.md.
-pub fn write(r: &Report, out: &Path) -> anyhow::Result<()> {
-    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+pub fn write(r: &Report, out: &Path) -> Result<(), BenchError> {
+    std::fs::create_dir_all(out).map_err(formats::IoError::at("creating", out))?;
     let json = out.join("report.json");
-    std::fs::write(&json, serde_json::to_string_pretty(r)? + "\n")
-        .with_context(|| format!("writing {}", json.display()))?;
+    let text = serde_json::to_string_pretty(r).map_err(BenchError::json("encoding", &json))?;
+    std::fs::write(&json, text + "\n").map_err(formats::IoError::at("writing", &json))?;
     let md = out.join("report.md");
-    std::fs::write(&md, markdown(r)).with_context(|| format!("writing {}", md.display()))?;
+    std::fs::write(&md, markdown(r)).map_err(formats::IoError::at("writing", &md))?;
     Ok(())
 }
 

@@ -7,7 +7,7 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use anyhow::Context;
+use crate::error::BenchError;
 use formats::dataset::Dataset;
 use indicatif::ProgressBar;
 use mapper::{Loss, SolverOptions};
@@ -131,7 +131,7 @@ fn group(
     data: &Dataset,
     outputs: &[(String, ndarray::Array3<f32>)],
     episodes: &[usize],
-) -> anyhow::Result<Group> {
+) -> Result<Group, BenchError> {
     let (mut squared, mut huber) = (PerMethod::new(), PerMethod::new());
     for (method, d_hat) in outputs {
         squared.insert(method.clone(), score(data, d_hat, episodes, &solver(Loss::Squared))?);
@@ -144,7 +144,7 @@ fn calibrated(
     data: &Dataset,
     methods: &[(String, Box<dyn Denoiser>)],
     settings: &Settings,
-) -> anyhow::Result<Calibrated> {
+) -> Result<Calibrated, BenchError> {
     let seg = segments(data);
     let (input, input_fits) = calibrate_input(data, &seg);
     let squared = solver(Loss::Squared);
@@ -174,12 +174,12 @@ fn calibrated(
 /// Generate the datasets, prepare every method (tuned on the sites'
 /// validation layouts, learned ones trained on their training layouts,
 /// the proposed model loaded), and score them.
-pub fn field_evaluation(req: &FieldRequest, bar: &ProgressBar) -> anyhow::Result<FieldReport> {
+pub fn field_evaluation(req: &FieldRequest, bar: &ProgressBar) -> Result<FieldReport, BenchError> {
     // The datasets take the reference where the proposed model was trained
     // to put its output (and every method is scored there, its maps solved
     // against the tag where each range was measured where that is the target).
     let target = denoisers::proposed::ProposedDenoiser::load(&req.model)
-        .with_context(|| format!("loading the proposed model {}", req.model.display()))?
+        .map_err(|source| BenchError::Model { path: req.model.clone(), source })?
         .file()
         .model
         .target;
@@ -203,7 +203,7 @@ pub fn field_evaluation(req: &FieldRequest, bar: &ProgressBar) -> anyhow::Result
     let (train, val, test) = (read(&sites_dir, "train")?, read(&sites_dir, "val")?, read(&sites_dir, "test")?);
     let trapezoid =
         Dataset::concat(&[read(&trapezoid_dir, "train")?, read(&trapezoid_dir, "val")?, read(&trapezoid_dir, "test")?])
-            .context("the trapezoid's splits differ in shape")?;
+            .ok_or_else(|| BenchError::Shape("the trapezoid's splits differ in shape".into()))?;
 
     let models = req.work.join("baselines").join("field");
     let sources = Sources { train: &train, val: &val, oracle: false, models: &models, proposed: &req.model };

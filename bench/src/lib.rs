@@ -3,12 +3,15 @@
 //! perturbations, and its output goes through the same metrics and the same
 //! cone-localisation solver.
 
+pub use error::BenchError;
 pub use mapper::split as downstream;
 pub mod bounds;
+pub mod error;
 pub mod evaluate;
 pub mod field;
 pub mod field_table;
 pub mod methods;
+pub mod model_score;
 pub mod orderings;
 pub mod paper;
 pub mod plots;

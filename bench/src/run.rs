@@ -3,7 +3,7 @@
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use anyhow::Context;
+use crate::error::BenchError;
 use formats::dataset::{Dataset, npz_writer};
 use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
 
@@ -41,18 +41,16 @@ pub fn denoised_path(out: &Path, method: &str) -> PathBuf {
 }
 
 /// The regime a dataset directory's `meta.json` names (`unknown` where it names none).
-pub fn dataset_regime(data: &Path) -> anyhow::Result<String> {
+pub fn dataset_regime(data: &Path) -> Result<String, BenchError> {
     let meta_path = data.join("meta.json");
-    let meta: serde_json::Value = serde_json::from_str(
-        &std::fs::read_to_string(&meta_path).with_context(|| format!("reading {}", meta_path.display()))?,
-    )
-    .with_context(|| format!("parsing {}", meta_path.display()))?;
+    let text = std::fs::read_to_string(&meta_path).map_err(formats::IoError::at("reading", &meta_path))?;
+    let meta: serde_json::Value = serde_json::from_str(&text).map_err(BenchError::json("parsing", &meta_path))?;
     Ok(meta["regime"].as_str().unwrap_or("unknown").to_string())
 }
 
 /// Evaluate, write OUT/report.json, OUT/report.md, the plots,
 /// OUT/denoised/<method>.npz and OUT/mapped/<method>.npz; return the report.
-pub fn run_eval(args: &EvalArgs) -> anyhow::Result<Report> {
+pub fn run_eval(args: &EvalArgs) -> Result<Report, BenchError> {
     let methods = parse_list(&args.methods)?;
     let regime = dataset_regime(&args.data)?;
     let val = Dataset::read_npz(&args.data.join("val.npz"))?;
@@ -61,7 +59,7 @@ pub fn run_eval(args: &EvalArgs) -> anyhow::Result<Report> {
     let test = Dataset::read_npz(&args.data.join("test.npz"))?;
     for sub in ["denoised", "mapped"] {
         let dir = args.out.join(sub);
-        std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+        std::fs::create_dir_all(&dir).map_err(formats::IoError::at("creating", &dir))?;
     }
 
     let settings = Settings { oracle: !args.no_oracle, seed: args.seed };
@@ -88,8 +86,9 @@ pub fn run_eval(args: &EvalArgs) -> anyhow::Result<Report> {
         let d_hat = denoise_all(prepared.denoiser.as_ref(), &test, &settings);
         let path = denoised_path(&args.out, name);
         let mut npz = npz_writer(&path)?;
-        npz.add_array(DENOISED_ARRAY, &d_hat).with_context(|| format!("writing {}", path.display()))?;
-        npz.finish().with_context(|| format!("writing {}", path.display()))?;
+        let unwritable = |source| BenchError::NpzWrite { path: path.clone(), source };
+        npz.add_array(DENOISED_ARRAY, &d_hat).map_err(unwritable)?;
+        npz.finish().map_err(unwritable)?;
         bar.inc(1);
         let (eval, mapped) = evaluate(prepared.denoiser.as_ref(), &test, &d_hat, &settings, || bar.inc(1))?;
         write_mapped(&args.out.join("mapped"), name, &mapped)?;
@@ -128,20 +127,21 @@ pub fn run_eval(args: &EvalArgs) -> anyhow::Result<Report> {
         methods: reports,
     };
     let json = args.out.join("report.json");
-    std::fs::write(&json, serde_json::to_string_pretty(&report)? + "\n")
-        .with_context(|| format!("writing {}", json.display()))?;
+    let text = serde_json::to_string_pretty(&report).map_err(BenchError::json("encoding", &json))?;
+    std::fs::write(&json, text + "\n").map_err(formats::IoError::at("writing", &json))?;
     let md = markdown(&report);
     let md_path = args.out.join("report.md");
-    std::fs::write(&md_path, &md).with_context(|| format!("writing {}", md_path.display()))?;
+    std::fs::write(&md_path, &md).map_err(formats::IoError::at("writing", &md_path))?;
     Ok(report)
 }
 
 /// `mapped/<method>.npz`: `anchors_hat` f32 [E,N,2] and `status` u8 [E,N].
-fn write_mapped(dir: &Path, name: &str, mapped: &Mapped) -> anyhow::Result<()> {
+fn write_mapped(dir: &Path, name: &str, mapped: &Mapped) -> Result<(), BenchError> {
     let path = dir.join(format!("{name}.npz"));
     let mut npz = npz_writer(&path)?;
-    npz.add_array("anchors_hat", &mapped.anchors_hat).with_context(|| format!("writing {}", path.display()))?;
-    npz.add_array("status", &mapped.status).with_context(|| format!("writing {}", path.display()))?;
-    npz.finish().with_context(|| format!("writing {}", path.display()))?;
+    let unwritable = |source| BenchError::NpzWrite { path: path.clone(), source };
+    npz.add_array("anchors_hat", &mapped.anchors_hat).map_err(unwritable)?;
+    npz.add_array("status", &mapped.status).map_err(unwritable)?;
+    npz.finish().map_err(unwritable)?;
     Ok(())
 }

@@ -7,6 +7,7 @@
 //! writes through it; ingest, the binner, the mapper, the denoisers, training
 //! and the evaluation read through it.
 //!
+//! * [`error`]: a failed file operation, and an error with its causes on one line.
 //! * [`eventlog`]: the line-based raw event log.
 //! * [`dataset`]: the npz dataset, its split, writer and checked reader.
 //! * [`frame`]: latitude/longitude to local east-north metres; the lever arm.
@@ -17,6 +18,7 @@
 //! * [`survey`]: the surveyed cones of a recorded drive.
 
 pub mod dataset;
+pub mod error;
 pub mod eventlog;
 pub mod frame;
 pub mod range;
@@ -26,6 +28,7 @@ pub mod stats;
 pub mod survey;
 pub mod throttle;
 
+pub use error::{Chain, IoError};
 pub use frame::{LeverArm, LocalFrame};
 pub use range::RangeTarget;
 pub use rng::rng_for;

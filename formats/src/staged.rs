@@ -82,16 +82,9 @@ pub enum AtomicWriteError {
         /// The path.
         path: PathBuf,
     },
-    /// A step of the write failed.
-    #[error("{operation} {path}")]
-    Io {
-        /// What was being done: creating, writing, syncing or renaming.
-        operation: &'static str,
-        /// The file.
-        path: PathBuf,
-        /// What the OS said.
-        source: std::io::Error,
-    },
+    /// A step of the write failed: creating, writing, syncing or renaming.
+    #[error(transparent)]
+    Io(#[from] crate::IoError),
 }
 
 /// Write one file all-or-nothing, the one way conemap does: `bytes` go to
@@ -115,11 +108,7 @@ pub fn write_atomically_with<E: Into<Box<dyn std::error::Error + Send + Sync>>>(
 ) -> Result<(), AtomicWriteError> {
     let temp_path = temporary_beside(path)?;
     let result = write(&temp_path)
-        .map_err(|e| AtomicWriteError::Io {
-            operation: "writing",
-            path: temp_path.clone(),
-            source: std::io::Error::other(e),
-        })
+        .map_err(|e| AtomicWriteError::from(crate::IoError::at("writing", &temp_path)(std::io::Error::other(e))))
         .and_then(|()| place_durably(&temp_path, path));
     if result.is_err() {
         // Best effort: the temporary file may not exist, and the first error is the one to report.
@@ -182,18 +171,15 @@ pub fn crash_child(test: &str, file: &str, vars: &[(&str, &std::ffi::OsStr)]) ->
 /// just after the rename can leave an empty file under the name; without
 /// the second, the old file.
 fn place_durably(temp: &Path, path: &Path) -> Result<(), AtomicWriteError> {
-    let io = |operation: &'static str, at: &Path| {
-        let path = at.to_owned();
-        move |source| AtomicWriteError::Io { operation, path, source }
-    };
-    File::open(temp).and_then(|f| f.sync_all()).map_err(io("syncing", temp))?;
+    use crate::IoError;
+    File::open(temp).and_then(|f| f.sync_all()).map_err(IoError::at("syncing", temp))?;
     crash_if_asked(path);
-    std::fs::rename(temp, path).map_err(io("renaming the new file over", path))?;
+    std::fs::rename(temp, path).map_err(IoError::at("renaming the new file over", path))?;
     let dir = match path.parent() {
         Some(d) if !d.as_os_str().is_empty() => d,
         _ => Path::new("."),
     };
-    File::open(dir).and_then(|d| d.sync_all()).map_err(io("syncing the directory", dir))
+    Ok(File::open(dir).and_then(|d| d.sync_all()).map_err(IoError::at("syncing the directory", dir))?)
 }
 
 #[cfg(test)]

@@ -1100,7 +1100,7 @@ mod tests {
         assert_eq!(instance_name(7, "site-2000001", "raw-huber"), "evd-7-site-2000001-raw-huber");
         let label = |m: &str| format!("proposed_{m}-huber-best-fit-calibrated-lever+0.1");
         let a = instance_name(4_194_304, "site-1000000", &label("proposed-sites-step-h64"));
-        let b = instance_name(4_194_304, "site-1000000", &label("proposed-sites-measured-h64"));
+        let b = instance_name(4_194_304, "site-1000000", &label("proposed-sites-h64"));
         assert!(a.len() <= 64 && b.len() <= 64, "{a} {b}");
         assert!(a.starts_with("evd-4194304-site-1000000-"), "{a}");
         assert_ne!(a, b);

@@ -216,7 +216,7 @@ pub fn run(args: &FleetSimArgs) -> anyhow::Result<FleetSimReport> {
             .collect();
         let single: Vec<f64> = outcome.summary.cones.iter().filter_map(|c| c.error_m).collect();
         single_errors.extend(outcome.summary.cones.iter().filter_map(|c| Some((p, c.anchor_id, c.error_m?))));
-        let served = local.served()?;
+        let served = local.served();
         let mut fused = Vec::new();
         let mut fused_unmoved = Vec::new();
         for c in &served.feed.page.cones {
@@ -268,7 +268,7 @@ pub fn run(args: &FleetSimArgs) -> anyhow::Result<FleetSimReport> {
         rows.push(row);
     }
     bar.finish();
-    let fleet = serde_json::to_value(&local.served()?.health)?;
+    let fleet = serde_json::to_value(&local.served().health)?;
     local.stop()?;
     let report = FleetSimReport {
         layout: args.layout,

@@ -105,6 +105,6 @@ fn main() -> anyhow::Result<ExitCode> {
             );
             Ok(ExitCode::SUCCESS)
         }
-        Lab::Product(command) => conemap::cli::run_command(command),
+        Lab::Product(command) => Ok(conemap::cli::run_command(command)?),
     }
 }

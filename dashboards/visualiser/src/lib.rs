@@ -20,4 +20,4 @@ pub mod service;
 pub mod viewer;
 
 pub use record::{APPLICATION_ID, DEFAULT_VIEWER_URL, Ellipse, RecordError, Recorder, RecorderCounters, SENSOR_TIME};
-pub use service::{VisualiserConfig, run};
+pub use service::{VisualiserConfig, VisualiserError, run};

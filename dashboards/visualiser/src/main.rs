@@ -26,7 +26,7 @@ struct Args {
 }
 
 fn main() -> anyhow::Result<()> {
-    runtime::config::run_service::<Args, _>("visualiser", visualiser::run)
+    Ok(runtime::config::run_service::<Args, _, _>("visualiser", visualiser::run)?)
 }
 
 #[cfg(test)]

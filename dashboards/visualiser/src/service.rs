@@ -15,7 +15,6 @@
 use std::path::PathBuf;
 use std::time::Duration;
 
-use anyhow::Context;
 use ipc_types::topics::{self, BINS, DENOISED, MAP, POSES, RANGES, TRUTH};
 use ipc_types::{AlignedBin, AnchorTruth, DenoisedBin, MapState, PoseEvent, RangeEvent, Stage};
 use runtime::rotate::Rotation;
@@ -95,7 +94,7 @@ struct Inputs {
 
 impl Inputs {
     /// Every topic, as an observer or (`lossless`) as a stage.
-    fn subscribe(service: &Service, lossless: bool) -> anyhow::Result<Self> {
+    fn subscribe(service: &Service, lossless: bool) -> Result<Self, runtime::RuntimeError> {
         fn port<T: ipc_types::Payload>(
             service: &Service,
             topic: ipc_types::topics::Topic,
@@ -151,7 +150,7 @@ struct VisualiserTask {
     logged: RecorderCounters,
     /// Why the recording could not be closed, if it could not: returned
     /// once the report is written.
-    closed: anyhow::Result<()>,
+    closed: Result<(), RecordError>,
     /// What was taken, against what a killed visualiser had flushed.
     tracker: Tracker,
     /// Where the progress goes (beside the `.rrd` file), and when it last did.
@@ -187,6 +186,7 @@ impl VisualiserTask {
 impl Task for VisualiserTask {
     type Inputs = Inputs;
     type Outputs = ();
+    type Error = VisualiserError;
 
     /// Observing, every `poll_ms` (a batch between the stages' hops);
     /// lossless, as soon as a sample arrives (the pipeline waits on it).
@@ -196,7 +196,7 @@ impl Task for VisualiserTask {
 
     /// Every topic into the recording, the map first: whatever upstream
     /// sent before the map's end of stream is then taken in the same pass.
-    fn step(&mut self, inputs: &Inputs, _: &mut (), _: &mut Metrics) -> anyhow::Result<Flow> {
+    fn step(&mut self, inputs: &Inputs, _: &mut (), _: &mut Metrics) -> Result<Flow, VisualiserError> {
         let Some(recorder) = self.recorder.as_mut() else { return Ok(Flow::Stop) };
         let (failures, tracker) = (&mut self.failures, &mut self.tracker);
         let mut note = |topic: &'static str, h: &ipc_types::Header, logged: Result<(), RecordError>| {
@@ -223,10 +223,10 @@ impl Task for VisualiserTask {
         Ok(if inputs.map.ended() && rest { Flow::Stop } else { Flow::Continue })
     }
 
-    fn finish(&mut self, metrics: &mut Metrics) -> anyhow::Result<()> {
+    fn finish(&mut self, metrics: &mut Metrics) -> Result<(), VisualiserError> {
         let Some(recorder) = self.recorder.take() else { return Ok(()) };
         self.logged = recorder.counters();
-        self.closed = recorder.finish().map(drop).context("closing the recording");
+        self.closed = recorder.finish().map(drop);
         let progress = self.tracker.progress();
         if let (Ok(()), Some((path, _))) = (&self.closed, &self.progress)
             && let Err(error) = progress.write(path)
@@ -250,6 +250,27 @@ impl Task for VisualiserTask {
         metrics.set("flush_failed", u64::from(self.closed.is_err()));
         Ok(())
     }
+}
+
+/// What stops the visualiser.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum VisualiserError {
+    /// A setting is out of its range (named, with what it may be).
+    #[error("{0}")]
+    Setting(String),
+    /// The recording of a restarted run could not be kept.
+    #[error(transparent)]
+    KeepRecording(#[from] KeepRecordingError),
+    /// The recording could not be opened.
+    #[error("opening the recording")]
+    Open(#[source] RecordError),
+    /// The recording could not be closed (flushed) whole.
+    #[error("closing the recording")]
+    Close(#[source] RecordError),
+    /// The runtime failed (a topic, a node, the report).
+    #[error(transparent)]
+    Runtime(#[from] runtime::RuntimeError),
 }
 
 /// The recording of a run restarted could not be kept as a segment.
@@ -277,14 +298,15 @@ pub fn close_earlier_recording(path: &std::path::Path, rotation: Rotation) -> Re
 
 /// Run the visualiser until the map topic ends or a signal arrives, then
 /// close the recording and report (also to `config.report`, if set).
-pub fn run(config: &VisualiserConfig) -> anyhow::Result<ServiceReport> {
-    anyhow::ensure!(
-        (1..=250).contains(&config.poll_ms),
-        "visualiser poll_ms = {}: must be 1 to 250 (the buffers hold a quarter of a second at the fastest feed)",
-        config.poll_ms
-    );
+pub fn run(config: &VisualiserConfig) -> Result<ServiceReport, VisualiserError> {
+    if !(1..=250).contains(&config.poll_ms) {
+        return Err(VisualiserError::Setting(format!(
+            "visualiser poll_ms = {}: must be 1 to 250 (the buffers hold a quarter of a second at the fastest feed)",
+            config.poll_ms
+        )));
+    }
     // The sink first: a bad path or URL fails before anything waits for this subscriber.
-    config.rotation.check().map_err(|e| anyhow::anyhow!("visualiser rotation: {e}"))?;
+    config.rotation.check().map_err(|e| VisualiserError::Setting(format!("visualiser rotation: {e}")))?;
     // A recording already there is this run's, from before a restart (the
     // launcher removes an earlier run's): what it holds, its progress says.
     let mut progress_file = None;
@@ -302,9 +324,9 @@ pub fn run(config: &VisualiserConfig) -> anyhow::Result<ServiceReport> {
         progress_file = Some((path, std::time::Instant::now()));
     }
     let mut recorder = Recorder::open(config.out.as_deref(), config.connect.as_deref(), config.rrd_footer)
-        .context("opening the recording")?;
+        .map_err(VisualiserError::Open)?;
     recorder.set_rotation(config.rotation);
-    config.heights.check().map_err(|e| anyhow::anyhow!("[visualiser] {e}"))?;
+    config.heights.check().map_err(|e| VisualiserError::Setting(format!("[visualiser] {e}")))?;
     recorder.set_heights(config.heights.clone());
     if config.out.is_some() && !config.rrd_footer {
         tracing::info!(
@@ -343,7 +365,7 @@ pub fn run(config: &VisualiserConfig) -> anyhow::Result<ServiceReport> {
         lost = report.lost_or_discarded(),
         "visualiser stopped"
     );
-    task.closed?;
+    task.closed.map_err(VisualiserError::Close)?;
     Ok(report)
 }
 

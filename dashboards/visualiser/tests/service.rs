@@ -29,7 +29,7 @@ fn the_service_records_every_topic_and_stops_when_the_map_ends() {
     let (done_tx, done_rx) = mpsc::channel();
     let service_config = config.clone();
     std::thread::spawn(move || {
-        let _ = done_tx.send(visualiser::run(&service_config).map_err(|e| format!("{e:#}")));
+        let _ = done_tx.send(visualiser::run(&service_config).map_err(|e| formats::Chain(&e).to_string()));
     });
 
     let rt = Runtime::new(&config.instance, Stage::Ingest).unwrap();
@@ -95,7 +95,7 @@ fn a_poll_interval_out_of_range_is_refused_with_its_key_named() {
             poll_ms,
             ..VisualiserConfig::default()
         };
-        let e = format!("{:#}", visualiser::run(&config).unwrap_err());
+        let e = formats::Chain(&visualiser::run(&config).unwrap_err()).to_string();
         assert!(e.contains("poll_ms") && e.contains(&poll_ms.to_string()), "{e}");
     }
 }

@@ -8,7 +8,7 @@ use binner::{Bin, Binner, BinnerConfig, PoseSample, RangeSample};
 use formats::{LeverArm, LocalFrame};
 use ipc_types::{AlignedBin, FrameOrigin, MAX_SLOTS, PoseEvent, RangeEvent, Stage, labels, topics};
 use runtime::config::CommonConfig;
-use runtime::{Exit, Flow, Metrics, Publisher, ServiceReport, Subscriber, Task};
+use runtime::{Exit, Flow, Metrics, Publisher, RuntimeError, ServiceReport, Subscriber, Task};
 use serde::{Deserialize, Serialize};
 
 use crate::merge::{Merge, Merged, Release, Stream};
@@ -92,6 +92,26 @@ fn range_sample(e: &RangeEvent) -> RangeSample {
 /// The latency span the binner measures: a bin's close to its send.
 const CLOSE_TO_SEND: &str = "bin_close_to_send";
 
+/// What stops the binner service.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum BinnerServiceError {
+    /// A duration setting is out of its range.
+    #[error("binner {key} = {value} must be a number of seconds from 0.001 to 3600")]
+    Seconds {
+        /// The setting.
+        key: &'static str,
+        /// Its value.
+        value: f64,
+    },
+    /// The lever arm is unusable.
+    #[error("[binner] {0}")]
+    LeverArm(String),
+    /// The runtime failed (a topic, a node, a setting of every stage, the report).
+    #[error(transparent)]
+    Runtime(#[from] RuntimeError),
+}
+
 /// The binner's step: both inputs merged into one sensor-time order, binned, sent.
 struct BinnerTask {
     binner: Binner,
@@ -102,15 +122,15 @@ struct BinnerTask {
 }
 
 impl BinnerTask {
-    fn new(config: &BinnerServiceConfig) -> anyhow::Result<Self> {
-        let secs = |s: f64, what: &str| -> anyhow::Result<u64> {
-            anyhow::ensure!(
-                s.is_finite() && (0.001..=3600.0).contains(&s),
-                "binner {what} = {s} must be a number of seconds from 0.001 to 3600"
-            );
-            Ok((s * 1e9).round() as u64)
+    fn new(config: &BinnerServiceConfig) -> Result<Self, BinnerServiceError> {
+        let secs = |value: f64, key: &'static str| {
+            if value.is_finite() && (0.001..=3600.0).contains(&value) {
+                Ok((value * 1e9).round() as u64)
+            } else {
+                Err(BinnerServiceError::Seconds { key, value })
+            }
         };
-        config.lever_arm.check().map_err(|e| anyhow::anyhow!("[binner] {e}"))?;
+        config.lever_arm.check().map_err(BinnerServiceError::LeverArm)?;
         let binner_config = BinnerConfig {
             bin_width_nanos: secs(config.bin_s, "bin_s")?,
             slots: MAX_SLOTS,
@@ -156,7 +176,7 @@ impl BinnerTask {
         }
     }
 
-    fn publish(&self, bin: &Bin, out: &mut Publisher<AlignedBin>, metrics: &mut Metrics) -> anyhow::Result<()> {
+    fn publish(&self, bin: &Bin, out: &mut Publisher<AlignedBin>, metrics: &mut Metrics) -> Result<(), RuntimeError> {
         // Bins before the first fix have no frame yet; they carry no pose either.
         let frame = self.frame.unwrap_or_else(|| LocalFrame::new(0.0, 0.0));
         let closed = runtime::clock::mono_nanos();
@@ -175,6 +195,7 @@ impl BinnerTask {
 impl Task for BinnerTask {
     type Inputs = (Subscriber<RangeEvent>, Subscriber<PoseEvent>);
     type Outputs = Publisher<AlignedBin>;
+    type Error = BinnerServiceError;
 
     fn latency(&self) -> &'static [&'static str] {
         &[CLOSE_TO_SEND]
@@ -190,7 +211,7 @@ impl Task for BinnerTask {
         (ranges, poses): &Self::Inputs,
         out: &mut Self::Outputs,
         metrics: &mut Metrics,
-    ) -> anyhow::Result<Flow> {
+    ) -> Result<Flow, BinnerServiceError> {
         let now = runtime::clock::mono_nanos();
         ranges.drain(|e| self.merge.push_range(e.t_nanos, *e, now));
         poses.drain(|e| self.merge.push_pose(e.t_nanos, *e, now));
@@ -209,7 +230,7 @@ impl Task for BinnerTask {
         Ok(if self.merge.finished() { Flow::Stop } else { Flow::Continue })
     }
 
-    fn flush(&mut self, exit: Exit, out: &mut Self::Outputs, metrics: &mut Metrics) -> anyhow::Result<u64> {
+    fn flush(&mut self, exit: Exit, out: &mut Self::Outputs, metrics: &mut Metrics) -> Result<u64, BinnerServiceError> {
         if exit == Exit::Finished {
             while let Some(bin) = self.binner.pop_flush() {
                 self.publish(&bin, out, metrics)?;
@@ -218,7 +239,7 @@ impl Task for BinnerTask {
         Ok(0)
     }
 
-    fn finish(&mut self, metrics: &mut Metrics) -> anyhow::Result<()> {
+    fn finish(&mut self, metrics: &mut Metrics) -> Result<(), BinnerServiceError> {
         let counters = self.binner.counters();
         metrics.reject_n("held_at_exit", self.merge.held() as u64);
         // Ranges taken into a bin but dropped when it was emitted: every slot had another owner.
@@ -251,12 +272,12 @@ fn rejected_reason(r: &binner::Rejected) -> &'static str {
 }
 
 /// The settings usable, or the first that is not (named).
-pub fn check(config: &BinnerServiceConfig) -> anyhow::Result<()> {
+pub fn check(config: &BinnerServiceConfig) -> Result<(), BinnerServiceError> {
     BinnerTask::new(config).map(drop)
 }
 
 /// Run the binner service until both inputs have ended or a signal arrives.
-pub fn run(config: &BinnerServiceConfig) -> anyhow::Result<ServiceReport> {
+pub fn run(config: &BinnerServiceConfig) -> Result<ServiceReport, BinnerServiceError> {
     let mut task = BinnerTask::new(config)?;
     let service = config.common.service(Stage::Binner)?;
     // With the inputs' history: a binner started again mid-run bins what

@@ -12,7 +12,7 @@ struct Args {
 }
 
 fn main() -> anyhow::Result<()> {
-    runtime::config::run_service::<Args, _>("binner", binner_service::run)
+    Ok(runtime::config::run_service::<Args, _, _>("binner", binner_service::run)?)
 }
 
 #[cfg(test)]

@@ -39,7 +39,7 @@ fn events_are_binned_flushed_ended_and_reported() {
     let (done_tx, done_rx) = mpsc::channel();
     let service_config = config.clone();
     std::thread::spawn(move || {
-        let _ = done_tx.send(binner_service::run(&service_config).map_err(|e| format!("{e:#}")));
+        let _ = done_tx.send(binner_service::run(&service_config).map_err(|e| formats::Chain(&e).to_string()));
     });
     let start = Instant::now();
     assert!(ranges.wait_for_subscribers(1, WATCHDOG) && poses.wait_for_subscribers(1, WATCHDOG));
@@ -119,7 +119,7 @@ fn a_binner_whose_upstream_never_comes_ends_after_its_upstream_timeout() {
     let (done_tx, done_rx) = mpsc::channel();
     let start = Instant::now();
     std::thread::spawn(move || {
-        let _ = done_tx.send(binner_service::run(&config).map_err(|e| format!("{e:#}")));
+        let _ = done_tx.send(binner_service::run(&config).map_err(|e| formats::Chain(&e).to_string()));
     });
     let report = done_rx.recv_timeout(WATCHDOG).expect("the binner ended").unwrap();
     assert_eq!(report.exit, "upstream_gone");
@@ -129,6 +129,6 @@ fn a_binner_whose_upstream_never_comes_ends_after_its_upstream_timeout() {
         common: CommonConfig { instance: "x".into(), upstream_timeout_s: -1.0, ..CommonConfig::default() },
         ..BinnerServiceConfig::default()
     };
-    let err = binner_service::run(&bad).err().map(|e| format!("{e:#}")).unwrap_or_default();
+    let err = binner_service::run(&bad).err().map(|e| formats::Chain(&e).to_string()).unwrap_or_default();
     assert!(err.contains("upstream_timeout_s = -1"), "{err}");
 }

@@ -9,7 +9,6 @@
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
-use anyhow::{Context, bail};
 use calibration::fit::FitSettings;
 use calibration::reference::{Pair, TagGeometry};
 use calibration::{Calibration, Corrector};
@@ -18,6 +17,8 @@ use formats::eventlog::{self, Event};
 use formats::stats::{mad, median};
 use formats::survey;
 use serde::Serialize;
+
+use crate::Error;
 
 /// `conemap calibrate`.
 #[derive(Debug, Parser)]
@@ -58,9 +59,13 @@ impl GeometryArgs {
 }
 
 /// Every range of the drives `logs` (with their `truths`) beside its slant reference.
-pub fn drive_pairs(logs: &[PathBuf], truths: &[PathBuf], geometry: TagGeometry) -> anyhow::Result<Vec<Pair>> {
+pub fn drive_pairs(logs: &[PathBuf], truths: &[PathBuf], geometry: TagGeometry) -> crate::Result<Vec<Pair>> {
     if logs.len() != truths.len() {
-        bail!("{} --log but {} --truth: give one truth file per log", logs.len(), truths.len());
+        return Err(Error::Usage(format!(
+            "{} --log but {} --truth: give one truth file per log",
+            logs.len(),
+            truths.len()
+        )));
     }
     let mut all = Vec::new();
     for (log, truth) in logs.iter().zip(truths) {
@@ -116,18 +121,20 @@ fn table(pairs: &[Pair], c: &Calibration) -> String {
 }
 
 /// Fit and write the calibration.
-pub fn calibrate(args: &CalibrateArgs) -> anyhow::Result<Calibration> {
+pub fn calibrate(args: &CalibrateArgs) -> crate::Result<Calibration> {
     let geometry = TagGeometry { lever_arm: args.geometry.lever_arm(), tag_height_m: args.geometry.tag_height_m };
     let pairs = drive_pairs(&args.log, &args.truth, geometry)?;
     let from = args.log.iter().map(|l| l.display().to_string()).collect();
     let c = calibration::fit::fit(&pairs, from, FitSettings::default());
     if c.anchors.is_empty() {
-        bail!("no anchor has the {} ranges a fit needs", FitSettings::default().min_ranges);
+        return Err(Error::Usage(format!(
+            "no anchor has the {} ranges a fit needs",
+            FitSettings::default().min_ranges
+        )));
     }
     let header = "# conemap range calibration: d_true = (d_measured - bias_m) / scale, per anchor id.\n\
                   # Written by `conemap calibrate`; apply with `conemap run --calibration FILE`.\n";
-    formats::staged::write_atomically(&args.out, format!("{header}{}", c.to_toml()).as_bytes())
-        .with_context(|| format!("writing {}", args.out.display()))?;
+    formats::staged::write_atomically(&args.out, format!("{header}{}", c.to_toml()).as_bytes())?;
     print!("{}", table(&pairs, &c));
     println!("calibration of {} anchors written to {}", c.anchors.len(), args.out.display());
     Ok(c)
@@ -188,13 +195,13 @@ pub struct ImportedDrive {
     pub left_out: std::collections::BTreeMap<&'static str, u64>,
 }
 
-fn read(path: &Path) -> anyhow::Result<String> {
-    std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))
+fn read(path: &Path) -> crate::Result<String> {
+    Ok(std::fs::read_to_string(path).map_err(formats::IoError::at("reading", path))?)
 }
 
 /// Import the LIAS runs in `dir` into `out`.
-pub fn import_lias(dir: &Path, out: &Path) -> anyhow::Result<Vec<ImportedDrive>> {
-    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+pub fn import_lias(dir: &Path, out: &Path) -> crate::Result<Vec<ImportedDrive>> {
+    std::fs::create_dir_all(out).map_err(formats::IoError::at("creating", out))?;
     let mut listed = Vec::new();
     let mut imported = Vec::new();
     for run in ["fast", "mid"] {
@@ -224,13 +231,15 @@ pub fn import_lias(dir: &Path, out: &Path) -> anyhow::Result<Vec<ImportedDrive>>
             imported.push((run, d));
         }
     }
-    formats::staged::write_atomically(&out.join("drives.json"), serde_json::to_string_pretty(&listed)?.as_bytes())?;
+    let json = |what: &str, source| Error::Json { what: what.into(), source };
+    let listed_json = serde_json::to_string_pretty(&listed).map_err(|e| json("drives.json", e))?;
+    formats::staged::write_atomically(&out.join("drives.json"), listed_json.as_bytes())?;
     let authors = dir.join("authors-calibration").join("calibration.csv");
     if authors.is_file() {
         let check = recordings::check::check(&imported, &read(&authors)?, &authors.display().to_string())?;
         formats::staged::write_atomically(
             &out.join("import-check.json"),
-            serde_json::to_string_pretty(&check)?.as_bytes(),
+            serde_json::to_string_pretty(&check).map_err(|e| json("import-check.json", e))?.as_bytes(),
         )?;
         formats::staged::write_atomically(&out.join("import-check.md"), render_check(&check, dir, out).as_bytes())?;
     }
@@ -297,7 +306,7 @@ fn render_check(c: &recordings::check::LiasCheck, dir: &Path, out: &Path) -> Str
 }
 
 /// Run `conemap import`.
-pub fn import(args: &ImportArgs) -> anyhow::Result<()> {
+pub fn import(args: &ImportArgs) -> crate::Result<()> {
     match &args.what {
         ImportWhat::Lias { dir, out } => {
             for d in import_lias(dir, out)? {
@@ -315,7 +324,7 @@ pub fn import(args: &ImportArgs) -> anyhow::Result<()> {
         ImportWhat::Csv { ranges, poses, origin, out } => {
             let positions = match origin.as_deref() {
                 Some([lat, lon]) => recordings::csv::Positions::Local { origin_lat_deg: *lat, origin_lon_deg: *lon },
-                Some(other) => bail!("--origin takes LAT,LON, got {other:?}"),
+                Some(other) => return Err(Error::Usage(format!("--origin takes LAT,LON, got {other:?}"))),
                 None => recordings::csv::Positions::Geodetic,
             };
             let events = recordings::csv::import(

@@ -8,9 +8,9 @@ use ingest_service::source::RouteSpec;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
-use anyhow::Context;
 use clap::{Parser, Subcommand, ValueEnum};
 
+use crate::Error;
 pub use crate::launch::ServiceName;
 use crate::launch::{self, RunPlan};
 use crate::pipeline::PipelineConfig;
@@ -232,12 +232,12 @@ pub struct RunArgs {
 /// The exit code: 0 for a complete run; [`EXIT_INCOMPLETE`] for one that
 /// ran to its end but lost, refused or left unrecorded some of its input
 /// (the summary says what, counted); 1 for a failure.
-pub fn main(cli: Cli) -> anyhow::Result<ExitCode> {
+pub fn main(cli: Cli) -> crate::Result<ExitCode> {
     run_command(cli.command)
 }
 
 /// Run one of the product's commands.
-pub fn run_command(command: Command) -> anyhow::Result<ExitCode> {
+pub fn run_command(command: Command) -> crate::Result<ExitCode> {
     match command {
         Command::Run(args) => {
             runtime::config::init_tracing("conemap");
@@ -281,8 +281,10 @@ pub fn run_command(command: Command) -> anyhow::Result<ExitCode> {
                 args.serve_web.map(|port| visualiser::viewer::ViewerKind::Web { port })
             };
             if let Some(kind) = viewer {
-                let exe = visualiser::viewer::executable(&std::env::current_dir()?);
-                std::fs::create_dir_all(&plan.out)?;
+                let here = std::env::current_dir()
+                    .map_err(|source| Error::Os { what: "reading the working directory", source })?;
+                let exe = visualiser::viewer::executable(&here);
+                std::fs::create_dir_all(&plan.out).map_err(formats::IoError::at("creating", &plan.out))?;
                 let log = plan.out.join("viewer.log");
                 let started = visualiser::viewer::start(kind, exe.as_deref(), &log)?;
                 println!(
@@ -325,7 +327,7 @@ pub fn run_command(command: Command) -> anyhow::Result<ExitCode> {
                 local.stop()?;
             }
             if !outcome.all_ok() {
-                anyhow::bail!("the pipeline did not end cleanly: {}", outcome.problems_text());
+                return Err(Error::NotClean(outcome.problems_text()));
             }
             if !outcome.summary.incomplete.is_empty() {
                 eprintln!("conemap run: incomplete: {}", outcome.summary.incomplete.join("; "));
@@ -343,21 +345,22 @@ pub fn run_command(command: Command) -> anyhow::Result<ExitCode> {
     }
 }
 
-fn read_toml<T: serde::de::DeserializeOwned + Default>(path: &Path) -> anyhow::Result<T> {
-    runtime::config::load(Some(path)).map_err(anyhow::Error::from)
+fn read_toml<T: serde::de::DeserializeOwned + Default>(path: &Path) -> crate::Result<T> {
+    Ok(runtime::config::load(Some(path))?)
 }
 
-fn run_service(name: ServiceName, config: &Path) -> anyhow::Result<()> {
+fn run_service(name: ServiceName, config: &Path) -> crate::Result<()> {
     runtime::config::init_tracing(name.as_str());
     runtime::parent::stop_with_launcher()?;
     match name {
-        ServiceName::Ingest => ingest_service::service::run(&read_toml(config)?).map(drop),
-        ServiceName::Binner => binner_service::run(&read_toml(config)?).map(drop),
-        ServiceName::Denoiser => denoiser_service::run(&read_toml(config)?).map(drop),
-        ServiceName::Mapper => mapper_service::run(&read_toml(config)?).map(drop),
-        ServiceName::Visualiser => visualiser::run(&read_toml(config)?).map(drop),
-        ServiceName::FleetBridge => fleet_bridge::service::run(&read_toml(config)?).map(drop),
+        ServiceName::Ingest => ingest_service::service::run(&read_toml(config)?).map(drop)?,
+        ServiceName::Binner => binner_service::run(&read_toml(config)?).map(drop)?,
+        ServiceName::Denoiser => denoiser_service::run(&read_toml(config)?).map(drop)?,
+        ServiceName::Mapper => mapper_service::run(&read_toml(config)?).map(drop)?,
+        ServiceName::Visualiser => visualiser::run(&read_toml(config)?).map(drop)?,
+        ServiceName::FleetBridge => fleet_bridge::service::run(&read_toml(config)?).map(drop)?,
     }
+    Ok(())
 }
 
 /// What made this run, for the head of its recording.
@@ -399,22 +402,27 @@ fn describe_run(p: &PipelineConfig, recorded: Option<&RunDescription>) -> RunDes
 /// A replay without `--config` maps as the recorded run did: its lever arm,
 /// heights, calibration, method and model from the log's description (flags
 /// still override them). Said on stderr.
-fn apply_run_description(p: &mut PipelineConfig, log: &Path, d: &RunDescription) -> anyhow::Result<()> {
+fn apply_run_description(p: &mut PipelineConfig, log: &Path, d: &RunDescription) -> crate::Result<()> {
     p.binner.lever_arm = d.lever_arm;
     p.mapper.heights.tag_m = d.tag_height_m;
     p.mapper.heights.cone_m = d.cone_height_m;
     p.mapper.heights.cones_m = d.cone_heights_m.clone();
     if let Some(file) = &d.calibration {
-        anyhow::ensure!(
-            file.is_file(),
-            "event log {}: its run was calibrated with {}, which is not there; give --config to replay without it",
-            log.display(),
-            file.display()
-        );
+        if !file.is_file() {
+            return Err(Error::EventLog {
+                path: log.into(),
+                problem: format!(
+                    "its run was calibrated with {}, which is not there; give --config to replay without it",
+                    file.display()
+                ),
+            });
+        }
         p.calibration = Some(crate::pipeline::CalibrationSection { file: file.clone() });
     }
-    p.denoiser.method =
-        d.method.parse().with_context(|| format!("event log {}: its run's method `{}`", log.display(), d.method))?;
+    p.denoiser.method = d
+        .method
+        .parse()
+        .map_err(|e| Error::EventLog { path: log.into(), problem: format!("its run's method `{}`: {e}", d.method) })?;
     if let Some(model) = d.model.as_ref().filter(|m| m.is_dir()) {
         p.denoiser.model = Some(model.clone());
     }
@@ -427,9 +435,9 @@ fn apply_run_description(p: &mut PipelineConfig, log: &Path, d: &RunDescription)
 }
 
 /// The run's settings: the config file's (if any), then the flags.
-fn plan(args: &RunArgs) -> anyhow::Result<RunPlan> {
+fn plan(args: &RunArgs) -> crate::Result<RunPlan> {
     let mut p: PipelineConfig = match &args.config {
-        Some(path) => read_toml(path).with_context(|| format!("pipeline config {}", path.display()))?,
+        Some(path) => read_toml(path)?,
         None => PipelineConfig::default(),
     };
     use ingest_service::service::SourceConfig;
@@ -437,18 +445,21 @@ fn plan(args: &RunArgs) -> anyhow::Result<RunPlan> {
     // cannot be read is reported by ingest, named.
     let recorded = match &args.replay {
         Some(path) if path.is_file() => {
-            RunDescription::from_log(path).map_err(|e| anyhow::anyhow!("event log {}: {e}", path.display()))?
+            RunDescription::from_log(path).map_err(|problem| Error::EventLog { path: path.clone(), problem })?
         }
         _ => None,
     };
     if args.pass_speed.is_some() && (args.replay.is_some() || args.sim.is_some_and(|s| s != Sim::Site)) {
-        anyhow::bail!("--pass-speed is for --sim site: a replay, a route and the field drive have speeds of their own");
+        return Err(Error::Usage(
+            "--pass-speed is for --sim site: a replay, a route and the field drive have speeds of their own".into(),
+        ));
     }
     if args.alone.is_some() && args.sim != Some(Sim::Route) {
-        anyhow::bail!("--alone is for --sim route: it keeps one zone's radios of the route");
+        return Err(Error::Usage("--alone is for --sim route: it keeps one zone's radios of the route".into()));
     }
     if let Some(path) = &args.replay {
-        p.ingest.source = SourceConfig::Log { path: std::path::absolute(path)? };
+        p.ingest.source =
+            SourceConfig::Log { path: std::path::absolute(path).map_err(formats::IoError::at("resolving", path))? };
         if let (None, Some(d)) = (&args.config, &recorded) {
             apply_run_description(&mut p, path, d)?;
         }
@@ -459,7 +470,9 @@ fn plan(args: &RunArgs) -> anyhow::Result<RunPlan> {
             }
             Sim::Site => {
                 if args.duration_s.is_some() {
-                    anyhow::bail!("--duration-s is for --sim field and route: a site's drive is as long as its passes");
+                    return Err(Error::Usage(
+                        "--duration-s is for --sim field and route: a site's drive is as long as its passes".into(),
+                    ));
                 }
                 drive_site(&mut p, args.layout, args.seed, Vec::new(), args.pass_speed)?;
             }
@@ -475,7 +488,7 @@ fn plan(args: &RunArgs) -> anyhow::Result<RunPlan> {
             }
         }
     } else if args.duration_s.is_some() {
-        anyhow::bail!("--duration-s is for the built-in simulator (--sim field)");
+        return Err(Error::Usage("--duration-s is for the built-in simulator (--sim field)".into()));
     }
     if let Some(speed) = args.speed {
         p.ingest.speed = speed;
@@ -508,7 +521,7 @@ fn plan(args: &RunArgs) -> anyhow::Result<RunPlan> {
         p.calibration = Some(crate::pipeline::CalibrationSection { file: file.clone() });
     }
     if let Some(c) = &mut p.calibration {
-        c.file = std::path::absolute(&c.file)?;
+        c.file = std::path::absolute(&c.file).map_err(formats::IoError::at("resolving", &c.file))?;
         p.ingest.calibration = Some(c.file.clone());
         p.denoiser.calibration = Some(c.file.clone());
     }
@@ -529,7 +542,7 @@ fn plan(args: &RunArgs) -> anyhow::Result<RunPlan> {
         p.visualiser.connect = Some(url.clone());
     }
     if let Some(save) = &args.save {
-        p.visualiser.out = Some(std::path::absolute(save)?);
+        p.visualiser.out = Some(std::path::absolute(save).map_err(formats::IoError::at("resolving", save))?);
     }
     // The residuals are taken over the mapper's own antenna heights.
     p.visualiser.heights = p.mapper.heights.clone();

@@ -5,8 +5,8 @@
 use std::net::SocketAddr;
 use std::path::PathBuf;
 
+use crate::Error;
 use ::fleet::service::{FleetConfig, Running, ZenohSettings, start};
-use anyhow::Context;
 
 /// `conemap fleet` arguments.
 #[derive(Debug, clap::Args)]
@@ -45,7 +45,7 @@ async fn signalled() {
 }
 
 /// Run the fleet service until SIGINT or SIGTERM.
-pub fn run(args: &FleetArgs) -> anyhow::Result<()> {
+pub fn run(args: &FleetArgs) -> crate::Result<()> {
     let mut config = match &args.config {
         Some(path) => FleetConfig::from_file(path)?,
         None => FleetConfig::default(),
@@ -62,7 +62,10 @@ pub fn run(args: &FleetArgs) -> anyhow::Result<()> {
     if !args.connect.is_empty() {
         config.zenoh.connect = args.connect.clone();
     }
-    let runtime = tokio::runtime::Builder::new_multi_thread().enable_all().build().context("starting tokio")?;
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()
+        .map_err(|source| Error::Os { what: "starting tokio", source })?;
     runtime.block_on(async {
         let listen = config.zenoh.listen.join(", ");
         let store = config.store.display().to_string();
@@ -74,7 +77,7 @@ pub fn run(args: &FleetArgs) -> anyhow::Result<()> {
             listen,
             running.http,
         );
-        running.task.await.context("the fleet service's task")?
+        Ok(running.task.await.map_err(Error::FleetTask)??)
     })
 }
 
@@ -92,9 +95,10 @@ pub struct LocalFleet {
 
 impl LocalFleet {
     /// Start one with its store in `store` (made afresh) serving HTTP on `http`.
-    pub fn start(store: PathBuf, http: SocketAddr) -> anyhow::Result<Self> {
+    pub fn start(store: PathBuf, http: SocketAddr) -> crate::Result<Self> {
         let _ = std::fs::remove_dir_all(&store);
-        let port = std::net::TcpListener::bind("127.0.0.1:0")?.local_addr()?.port();
+        let free_port = |source| Error::Os { what: "finding a free localhost port", source };
+        let port = std::net::TcpListener::bind("127.0.0.1:0").and_then(|l| l.local_addr()).map_err(free_port)?.port();
         let endpoint = format!("tcp/127.0.0.1:{port}");
         let config = FleetConfig {
             store,
@@ -102,7 +106,11 @@ impl LocalFleet {
             zenoh: ZenohSettings { listen: vec![endpoint.clone()], ..ZenohSettings::default() },
             ..FleetConfig::default()
         };
-        let runtime = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build()?;
+        let runtime = tokio::runtime::Builder::new_multi_thread()
+            .worker_threads(2)
+            .enable_all()
+            .build()
+            .map_err(|source| Error::Os { what: "starting tokio", source })?;
         let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
         let running = runtime.block_on(start(config, async {
             let _ = stopped.await;
@@ -116,8 +124,12 @@ impl LocalFleet {
     }
 
     /// What it serves now.
-    pub fn served(&self) -> anyhow::Result<std::sync::Arc<::fleet::http::Served>> {
-        Ok(self.running.shared.read().map_err(|_| anyhow::anyhow!("the fleet's state is poisoned"))?.clone())
+    pub fn served(&self) -> std::sync::Arc<::fleet::http::Served> {
+        // A writer that panicked left the last state whole: it is replaced in one assignment.
+        match self.running.shared.read() {
+            Ok(s) => s.clone(),
+            Err(poisoned) => poisoned.into_inner().clone(),
+        }
     }
 
     /// Serve until SIGINT or SIGTERM arrives.
@@ -126,8 +138,8 @@ impl LocalFleet {
     }
 
     /// Stop it (its snapshot written).
-    pub fn stop(self) -> anyhow::Result<()> {
+    pub fn stop(self) -> crate::Result<()> {
         let _ = self.stop.send(());
-        self.runtime.block_on(self.running.task).context("the fleet service's task")?
+        Ok(self.runtime.block_on(self.running.task).map_err(Error::FleetTask)??)
     }
 }

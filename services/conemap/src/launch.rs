@@ -9,12 +9,12 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-use anyhow::Context;
 use clap::ValueEnum;
 use ingest_service::service::SourceConfig;
 use ipc_types::Stage;
 use runtime::rotate::{RotatingFile, Rotation};
 
+use crate::Error;
 use crate::failure::Failure;
 use crate::pipeline::PipelineConfig;
 use crate::summary::Summary;
@@ -159,12 +159,12 @@ fn same_file(a: &Path, b: &Path) -> bool {
     }
 }
 
-fn abs(p: PathBuf) -> anyhow::Result<PathBuf> {
-    Ok(std::path::absolute(p)?)
+fn abs(p: PathBuf) -> crate::Result<PathBuf> {
+    Ok(std::path::absolute(&p).map_err(formats::IoError::at("resolving", &p))?)
 }
 
 /// Fill in instance, output paths and subscriber counts.
-fn wire(plan: &RunPlan, files: &Files) -> anyhow::Result<PipelineConfig> {
+fn wire(plan: &RunPlan, files: &Files) -> crate::Result<PipelineConfig> {
     let mut p = plan.pipeline.clone();
     let vis = usize::from(plan.visualiser);
     let bridge = usize::from(plan.fleet_bridge);
@@ -196,9 +196,9 @@ fn wire(plan: &RunPlan, files: &Files) -> anyhow::Result<PipelineConfig> {
     Ok(p)
 }
 
-fn write_config<T: serde::Serialize>(path: &Path, value: &T) -> anyhow::Result<()> {
-    let text = toml::to_string_pretty(value).with_context(|| format!("serialising {}", path.display()))?;
-    std::fs::write(path, text).with_context(|| format!("writing {}", path.display()))
+fn write_config<T: serde::Serialize>(path: &Path, value: &T) -> crate::Result<()> {
+    let text = toml::to_string_pretty(value).map_err(|source| Error::TomlWrite { path: path.into(), source })?;
+    Ok(std::fs::write(path, text).map_err(formats::IoError::at("writing", path))?)
 }
 
 /// Restarts of one service per run before the launcher gives up on it.
@@ -228,9 +228,8 @@ struct ServiceLog {
 }
 
 impl ServiceLog {
-    fn open(path: &Path) -> anyhow::Result<Self> {
-        let file =
-            RotatingFile::open(path, Rotation::SMALL, b"").with_context(|| format!("opening {}", path.display()))?;
+    fn open(path: &Path) -> crate::Result<Self> {
+        let file = RotatingFile::open(path, Rotation::SMALL, b"").map_err(formats::IoError::at("opening", path))?;
         Ok(Self { file: Arc::new(Mutex::new(file)), failed: Arc::default() })
     }
 
@@ -281,7 +280,7 @@ fn spawn(
     files: &Files,
     log: &ServiceLog,
     env: &[(&str, String)],
-) -> anyhow::Result<Running> {
+) -> crate::Result<Running> {
     let mut command = Command::new(exe);
     for (var, value) in env {
         if std::env::var_os(var).is_none() {
@@ -296,7 +295,7 @@ fn spawn(
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
-        .with_context(|| format!("starting the {} service", name.as_str()))?;
+        .map_err(|source| Error::Spawn { service: name.as_str(), source })?;
     if let Some(out) = child.stdout.take() {
         log.copy_from(out);
     }
@@ -308,10 +307,11 @@ fn spawn(
 }
 
 /// `OUT/pids.json`: each running service's process id (for operators and tests).
-fn write_pids(files: &Files, running: &[Running]) -> anyhow::Result<()> {
+fn write_pids(files: &Files, running: &[Running]) -> crate::Result<()> {
     let pids: BTreeMap<&str, u32> = running.iter().map(|r| (r.name.as_str(), r.child.id())).collect();
     let path = files.out.join("pids.json");
-    std::fs::write(&path, serde_json::to_vec_pretty(&pids)?).with_context(|| format!("writing {}", path.display()))
+    let bytes = serde_json::to_vec_pretty(&pids).map_err(|source| Error::Json { what: "the pids".into(), source })?;
+    Ok(std::fs::write(&path, bytes).map_err(formats::IoError::at("writing", &path))?)
 }
 
 fn terminate(running: &[Running]) {
@@ -343,19 +343,19 @@ pub fn hold_cpu_latency(wanted: bool) -> (Option<runtime::CpuLatencyLimit>, Stri
 }
 
 /// Start every service, wait for the pipeline to finish, summarise.
-pub fn run(plan: &RunPlan) -> anyhow::Result<Outcome> {
+pub fn run(plan: &RunPlan) -> crate::Result<Outcome> {
     let files = Files { out: plan.out.clone() };
     if let SourceConfig::Log { path } = &plan.pipeline.ingest.source
         && same_file(path, &files.events())
     {
-        anyhow::bail!(
+        return Err(Error::Usage(format!(
             "--replay {} is this run's own event log: --out {} would overwrite the recording it replays; give another --out",
             path.display(),
             plan.out.display()
-        );
+        )));
     }
     for dir in ["config", "reports", "logs"] {
-        std::fs::create_dir_all(plan.out.join(dir)).with_context(|| format!("creating {}", plan.out.display()))?;
+        std::fs::create_dir_all(plan.out.join(dir)).map_err(formats::IoError::at("creating", &plan.out))?;
     }
     // What an earlier run left would be mistaken for this run's: the files a
     // run writes are removed, nothing else in OUT.
@@ -394,7 +394,7 @@ pub fn run(plan: &RunPlan) -> anyhow::Result<Outcome> {
     // is no duration (a speed of 1e-300) must not panic with services running.
     let paced = |drive_s: f64| {
         Duration::try_from_secs_f64(drive_s / p.ingest.speed * 1.5 + 300.0).map_err(|e| {
-            anyhow::anyhow!("a drive of {drive_s} s at --speed {} has no time budget: {e}", p.ingest.speed)
+            Error::Usage(format!("a drive of {drive_s} s at --speed {} has no time budget: {e}", p.ingest.speed))
         })
     };
     let budget = match &p.ingest.source {
@@ -409,7 +409,8 @@ pub fn run(plan: &RunPlan) -> anyhow::Result<Outcome> {
         | SourceConfig::Log { .. } => Some(Duration::from_secs(3600)),
         SourceConfig::Serial(_) => None,
     };
-    let exe = std::env::current_exe().context("locating the conemap executable")?;
+    let exe =
+        std::env::current_exe().map_err(|source| Error::Os { what: "locating the conemap executable", source })?;
     let start = Instant::now();
     let mut order = vec![ServiceName::Mapper, ServiceName::Denoiser, ServiceName::Binner, ServiceName::Ingest];
     if plan.visualiser {

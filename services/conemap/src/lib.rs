@@ -10,12 +10,14 @@
 //! * [`launch`]: processes started, watched and stopped.
 //! * [`summary`]: the summary screen and `summary.json`.
 //! * [`failure`]: how a run failed, by kind (`summary.json`'s `failures`).
+//! * [`error`]: what stops a product command, typed.
 //! * [`range_error`]: a run's ranges against the slant reference.
 //! * [`calibrate`]: `conemap calibrate` and `conemap import` (real recordings).
 //! * [`fleet`]: `conemap fleet`, the fleet service (the `fleet` crate) in this process.
 
 pub mod calibrate;
 pub mod cli;
+pub mod error;
 pub mod failure;
 pub mod fleet;
 pub mod launch;
@@ -23,3 +25,5 @@ pub mod pipeline;
 pub mod range_error;
 pub mod sources;
 pub mod summary;
+
+pub use error::{Error, Result};

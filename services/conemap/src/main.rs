@@ -3,5 +3,5 @@
 use clap::Parser;
 
 fn main() -> anyhow::Result<std::process::ExitCode> {
-    conemap::cli::main(conemap::cli::Cli::parse())
+    Ok(conemap::cli::main(conemap::cli::Cli::parse())?)
 }

@@ -1,12 +1,13 @@
 //! The whole pipeline's settings: one section per service, as a deployment
 //! writes them in one TOML file (`conemap run --config FILE`).
 
-use anyhow::Context as _;
 use denoiser_service::DenoiserServiceConfig;
 use ingest_service::service::IngestConfig;
 use mapper_service::MapperServiceConfig;
 use serde::{Deserialize, Serialize};
 use visualiser::VisualiserConfig;
+
+use crate::Error;
 
 /// Every service's settings.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
@@ -49,7 +50,7 @@ pub struct CalibrationSection {
 impl PipelineConfig {
     /// Parse a pipeline TOML and check every setting that can be checked
     /// before a service starts ([`Self::check`]).
-    pub fn from_toml(text: &str) -> anyhow::Result<Self> {
+    pub fn from_toml(text: &str) -> crate::Result<Self> {
         let p: Self = toml::from_str(text)?;
         p.check()?;
         Ok(p)
@@ -58,25 +59,26 @@ impl PipelineConfig {
     /// What is wrong with these settings, named: the instance name, the
     /// replay speed, the simulator's length, the binner's times, the
     /// best-fit margin and the heights.
-    pub fn check(&self) -> anyhow::Result<()> {
+    pub fn check(&self) -> crate::Result<()> {
         if let Some(instance) = &self.instance {
-            ipc_types::topics::check_instance(instance).map_err(anyhow::Error::msg)?;
+            ipc_types::topics::check_instance(instance).map_err(Error::Usage)?;
         }
         let speed = self.ingest.speed;
-        anyhow::ensure!(
-            speed == 0.0 || (speed.is_finite() && (0.001..=1e6).contains(&speed)),
-            "--speed {speed}: give 0 (as fast as the pipeline takes it) or a factor from 0.001 to 1e6"
-        );
+        if !(speed == 0.0 || (speed.is_finite() && (0.001..=1e6).contains(&speed))) {
+            return Err(Error::Usage(format!(
+                "--speed {speed}: give 0 (as fast as the pipeline takes it) or a factor from 0.001 to 1e6"
+            )));
+        }
         if let Some(c) = &self.calibration {
             calibration::Calibration::load(&c.file)?;
         }
         ingest_service::service::check(&self.ingest)?;
-        self.visualiser.rotation.check().map_err(|e| anyhow::anyhow!("[visualiser] rotation: {e}"))?;
-        binner_service::check(&self.binner).context("the [binner] settings")?;
+        self.visualiser.rotation.check().map_err(|e| Error::Usage(format!("[visualiser] rotation: {e}")))?;
+        binner_service::check(&self.binner)?;
         mapper_service::check_best_fit_margin(self.mapper.best_fit_margin)?;
         mapper_service::check_side_min_chi2(self.mapper.side_min_chi2)?;
         mapper_service::check_prior_trust_m(self.mapper.prior_trust_m)?;
-        self.mapper.heights.check().map_err(anyhow::Error::msg)?;
+        self.mapper.heights.check().map_err(|e| Error::Usage(format!("[mapper] heights: {e}")))?;
         if self.fleet == Some(true) {
             self.fleet_bridge.check()?;
         }

@@ -6,6 +6,7 @@ use std::path::Path;
 
 use ingest_service::source::RouteSpec;
 
+use crate::Error;
 use crate::pipeline::PipelineConfig;
 
 /// `run --sim route`'s drive unless `--duration-s` says otherwise: four hours.
@@ -19,12 +20,12 @@ pub const DEFAULT_ROUTE_S: f64 = 4.0 * 3600.0;
 pub const DEFAULT_LAYOUT: u64 = sim_feeder::sites::FINAL_TEST_LAYOUTS_FROM + 9;
 
 /// The drive of held-out layout `layout` (refused for a training layout).
-pub fn held_out_site(layout: u64) -> anyhow::Result<sim_feeder::sites::SiteDrive> {
+pub fn held_out_site(layout: u64) -> crate::Result<sim_feeder::sites::SiteDrive> {
     use sim_feeder::sites::{TEST_LAYOUTS_FROM, draw, is_test_layout};
     if !is_test_layout(layout) {
-        anyhow::bail!(
+        return Err(Error::Usage(format!(
             "--layout {layout} is a training layout: the demo drives held-out layouts (from {TEST_LAYOUTS_FROM})"
-        );
+        )));
     }
     Ok(draw(layout, &sim_feeder::preset::FieldPreset::builtin()?))
 }
@@ -37,9 +38,11 @@ pub fn drive_site(
     seed: u64,
     moved: Vec<(u32, [f64; 2])>,
     pass_speed_mps: Option<f64>,
-) -> anyhow::Result<()> {
-    if let Some(v) = pass_speed_mps {
-        anyhow::ensure!(v.is_finite() && (0.5..=45.0).contains(&v), "--pass-speed {v}: give 0.5 to 45 m/s");
+) -> crate::Result<()> {
+    if let Some(v) = pass_speed_mps
+        && !(v.is_finite() && (0.5..=45.0).contains(&v))
+    {
+        return Err(Error::Usage(format!("--pass-speed {v}: give 0.5 to 45 m/s")));
     }
     let site = held_out_site(layout)?;
     p.binner.lever_arm = site.lever_arm;
@@ -50,7 +53,7 @@ pub fn drive_site(
 }
 
 /// The route of `spec`, refused by name where it cannot be drawn.
-pub fn route(spec: &RouteSpec) -> anyhow::Result<sim_feeder::route::Route> {
+pub fn route(spec: &RouteSpec) -> crate::Result<sim_feeder::route::Route> {
     let config = sim_feeder::route::RouteConfig {
         zones: spec.zones,
         first_layout: spec.first_layout,
@@ -62,7 +65,7 @@ pub fn route(spec: &RouteSpec) -> anyhow::Result<sim_feeder::route::Route> {
 
 /// Drive the route of `spec` under `seed`: the source, and the simulated
 /// vehicle and every zone's cones as a user would configure theirs.
-pub fn drive_route(p: &mut PipelineConfig, spec: RouteSpec, seed: u64) -> anyhow::Result<()> {
+pub fn drive_route(p: &mut PipelineConfig, spec: RouteSpec, seed: u64) -> crate::Result<()> {
     let r = route(&spec)?;
     p.binner.lever_arm = r.lever_arm;
     p.mapper.heights.tag_m = r.tag_height_m;
@@ -82,9 +85,9 @@ pub fn drive_route(p: &mut PipelineConfig, spec: RouteSpec, seed: u64) -> anyhow
 /// the models installed beside the executable (see
 /// `denoiser_service::model_candidates`), resolved once so that the service
 /// and the summary name the same directory.
-pub fn resolve_model(p: &mut PipelineConfig, model: Option<&Path>) -> anyhow::Result<()> {
+pub fn resolve_model(p: &mut PipelineConfig, model: Option<&Path>) -> crate::Result<()> {
     if let Some(model) = model {
-        p.denoiser.model = Some(std::path::absolute(model)?);
+        p.denoiser.model = Some(std::path::absolute(model).map_err(formats::IoError::at("resolving", model))?);
     } else if p.denoiser.model.is_none() {
         p.denoiser.model = denoiser_service::default_dir(p.denoiser.method)?;
     }

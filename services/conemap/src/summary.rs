@@ -6,7 +6,6 @@ use std::collections::BTreeMap;
 use std::fmt::Write;
 use std::path::Path;
 
-use anyhow::Context;
 use formats::LocalFrame;
 use formats::eventlog::Event;
 use ingest_service::service::SourceConfig;
@@ -182,7 +181,7 @@ fn anchors(events: &[Event]) -> Vec<(u32, f64, f64)> {
 }
 
 /// True anchors `(id, lat, lon)` the source knows.
-fn truth(p: &PipelineConfig) -> anyhow::Result<Vec<(u32, f64, f64)>> {
+fn truth(p: &PipelineConfig) -> crate::Result<Vec<(u32, f64, f64)>> {
     Ok(match &p.ingest.source {
         SourceConfig::Sim { seed, .. } => {
             let preset = sim_feeder::preset::FieldPreset::builtin()?;
@@ -190,7 +189,7 @@ fn truth(p: &PipelineConfig) -> anyhow::Result<Vec<(u32, f64, f64)>> {
             anchors(&sim_feeder::field::simulate(&preset, *seed, 1.0))
         }
         SourceConfig::Site { layout, moved, .. } => {
-            crate::sources::held_out_site(*layout)?.with_moved(moved).map_err(anyhow::Error::msg)?.cones_geodetic()
+            crate::sources::held_out_site(*layout)?.with_moved(moved).map_err(crate::Error::Usage)?.cones_geodetic()
         }
         SourceConfig::Route { first_layout, zones, duration_s, moved_share, alone, .. } => {
             let spec = ingest_service::source::RouteSpec {
@@ -215,8 +214,8 @@ fn truth(p: &PipelineConfig) -> anyhow::Result<Vec<(u32, f64, f64)>> {
 }
 
 /// The true (or surveyed) anchors `(id, lat, lon)` in an event log's `anchor` records.
-pub fn anchors_in_log(path: &Path) -> anyhow::Result<Vec<(u32, f64, f64)>> {
-    let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+pub fn anchors_in_log(path: &Path) -> crate::Result<Vec<(u32, f64, f64)>> {
+    let text = std::fs::read_to_string(path).map_err(formats::IoError::at("reading", path))?;
     let events: Vec<Event> = text
         .lines()
         .filter(|l| l.starts_with("anchor,"))
@@ -265,7 +264,7 @@ impl Summary {
         wall_s: f64,
         restarts: BTreeMap<String, u32>,
         cpu_latency_limit: String,
-    ) -> anyhow::Result<Self> {
+    ) -> crate::Result<Self> {
         let map: Option<MapFile> = read_json(&files.map());
         let truth = truth(p)?;
         let mut cones = Vec::new();
@@ -489,8 +488,10 @@ impl Summary {
     }
 
     /// Write as JSON.
-    pub fn write(&self, path: &Path) -> anyhow::Result<()> {
-        std::fs::write(path, serde_json::to_vec_pretty(self)?).with_context(|| format!("writing {}", path.display()))
+    pub fn write(&self, path: &Path) -> crate::Result<()> {
+        let bytes = serde_json::to_vec_pretty(self)
+            .map_err(|source| crate::Error::Json { what: path.display().to_string(), source })?;
+        Ok(std::fs::write(path, bytes).map_err(formats::IoError::at("writing", path))?)
     }
 
     /// The one-screen text.

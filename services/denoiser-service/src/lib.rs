@@ -4,12 +4,11 @@
 
 use std::path::{Path, PathBuf};
 
-use anyhow::Context;
 use denoisers::MethodName;
 use ipc_types::{AlignedBin, DenoisedBin, MAX_SLOTS, Stage, topics};
 use range_filters::{Denoiser, StepInput, StreamingDenoiser};
 use runtime::config::CommonConfig;
-use runtime::{Flow, ServiceReport};
+use runtime::{Flow, RuntimeError, ServiceReport};
 use serde::{Deserialize, Serialize};
 
 /// The model `--method proposed` loads unless told otherwise, by directory
@@ -128,6 +127,40 @@ pub fn default_dir(method: MethodName) -> Result<Option<PathBuf>, NoModel> {
 /// flag away.
 pub const DEFAULT_METHOD: MethodName = MethodName::Proposed;
 
+/// What stops the denoiser service.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum DenoiserServiceError {
+    /// No directory was configured and no shipped one was found.
+    #[error(transparent)]
+    NoModel(#[from] NoModel),
+    /// The method's directory could not be loaded.
+    #[error(transparent)]
+    Method(#[from] denoisers::method::MethodError),
+    /// The method loads but gives a non-finite range for plain input.
+    #[error(
+        "refusing method {method} from {dir}: it gives a non-finite range ({value}) for plain input (slot {slot}, step {step}): are its weights finite?"
+    )]
+    NotFinite {
+        /// The method.
+        method: String,
+        /// Its directory, or "its shipped directory".
+        dir: String,
+        /// The range given.
+        value: f32,
+        /// Its slot.
+        slot: usize,
+        /// The step of the check.
+        step: u8,
+    },
+    /// The range calibration could not be read.
+    #[error(transparent)]
+    Calibration(#[from] calibration::CalibrationError),
+    /// The runtime failed (a topic, a node, a setting of every stage, the report).
+    #[error(transparent)]
+    Runtime(#[from] RuntimeError),
+}
+
 /// The denoiser service's settings.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -156,7 +189,7 @@ impl Default for DenoiserServiceConfig {
 /// `posekalman` with the parameters `eval` tuned (`MODELS/<method>/method.json`),
 /// the learned methods with their weights; without a directory, each
 /// takes its shipped one ([`default_dir`]).
-pub fn load_method(config: &DenoiserServiceConfig) -> anyhow::Result<Box<dyn Denoiser>> {
+pub fn load_method(config: &DenoiserServiceConfig) -> Result<Box<dyn Denoiser>, DenoiserServiceError> {
     let name = config.method;
     let dir = match &config.model {
         Some(dir) => Some(dir.clone()),
@@ -168,8 +201,9 @@ pub fn load_method(config: &DenoiserServiceConfig) -> anyhow::Result<Box<dyn Den
 /// `method` gives finite ranges for a few plain bins (four anchors 10-25 m
 /// away, the tag moving), or an error: a model whose weights are not
 /// finite loads, and would otherwise turn every range into NaN, which the
-/// mapper refuses one by one while the run reports success.
-pub fn check_finite(method: &dyn Denoiser) -> anyhow::Result<()> {
+/// mapper refuses one by one while the run reports success. `dir` names
+/// where it came from, for the error.
+pub fn check_finite(method: &dyn Denoiser, dir: Option<&Path>) -> Result<(), DenoiserServiceError> {
     let mut stream = method.streaming(MAX_SLOTS);
     let mut out = [0.0f32; MAX_SLOTS];
     for k in 0..10u8 {
@@ -182,11 +216,14 @@ pub fn check_finite(method: &dyn Denoiser) -> anyhow::Result<()> {
             calibrated: [0; MAX_SLOTS],
         };
         stream.step(&input, &mut out);
-        if let Some((slot, v)) = out[..4].iter().enumerate().find(|(_, v)| !v.is_finite()) {
-            anyhow::bail!(
-                "{} gives a non-finite range ({v}) for plain input (slot {slot}, step {k}): are its weights finite?",
-                method.name()
-            );
+        if let Some((slot, value)) = out[..4].iter().enumerate().find(|(_, v)| !v.is_finite()) {
+            return Err(DenoiserServiceError::NotFinite {
+                method: method.name().to_string(),
+                dir: dir.map_or("its shipped directory".into(), |d| d.display().to_string()),
+                value: *value,
+                slot,
+                step: k,
+            });
         }
     }
     Ok(())
@@ -253,12 +290,9 @@ fn set_variance(out: &mut DenoisedBin, log_variance: Option<&[f32]>) {
 }
 
 /// Run the denoiser service until its input ends or a signal arrives.
-pub fn run(config: &DenoiserServiceConfig) -> anyhow::Result<ServiceReport> {
+pub fn run(config: &DenoiserServiceConfig) -> Result<ServiceReport, DenoiserServiceError> {
     let method = load_method(config)?;
-    check_finite(method.as_ref()).with_context(|| {
-        let dir = config.model.as_ref().map_or("its shipped directory".into(), |d| d.display().to_string());
-        format!("refusing method {} from {dir}", config.method.as_str())
-    })?;
+    check_finite(method.as_ref(), config.model.as_deref())?;
     let mut stream = method.streaming(MAX_SLOTS);
     let service = config.common.service(Stage::Denoiser)?;
     // With the input's history: a denoiser started again mid-run denoises
@@ -302,7 +336,7 @@ pub fn run(config: &DenoiserServiceConfig) -> anyhow::Result<ServiceReport> {
             })
         })?;
         metrics.set("bins_resent", resent);
-        Ok(if bins.ended() { Flow::Stop } else { Flow::Continue })
+        Ok::<_, DenoiserServiceError>(if bins.ended() { Flow::Stop } else { Flow::Continue })
     })
 }
 
@@ -315,7 +349,7 @@ mod tests {
         let shipped = default_dir(MethodName::Proposed)?.expect("the shipped model");
         let config =
             DenoiserServiceConfig { method: MethodName::Proposed, model: Some(shipped.clone()), ..Default::default() };
-        check_finite(load_method(&config)?.as_ref())?;
+        check_finite(load_method(&config)?.as_ref(), config.model.as_deref())?;
         // The same model with every weight NaN: the tensors after the
         // safetensors header filled with 0xFF bytes (a NaN in f32).
         let dir = std::env::temp_dir().join(format!("conemap-nan-model-{}", std::process::id()));
@@ -328,8 +362,9 @@ mod tests {
         bytes[header..].fill(0xFF);
         std::fs::write(dir.join("model.safetensors"), bytes)?;
         let config = DenoiserServiceConfig { model: Some(dir.clone()), ..config };
-        let e = check_finite(load_method(&config)?.as_ref()).expect_err("NaN weights");
-        assert!(e.to_string().contains("non-finite"), "{e}");
+        let e = check_finite(load_method(&config)?.as_ref(), config.model.as_deref()).expect_err("NaN weights");
+        assert!(matches!(e, DenoiserServiceError::NotFinite { .. }), "{e:?}");
+        assert!(e.to_string().contains("non-finite") && e.to_string().contains(&dir.display().to_string()), "{e}");
         std::fs::remove_dir_all(&dir)?;
         Ok(())
     }

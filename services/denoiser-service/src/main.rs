@@ -24,7 +24,7 @@ struct Args {
 }
 
 fn main() -> anyhow::Result<()> {
-    runtime::config::run_service::<Args, _>("denoiser", denoiser_service::run)
+    Ok(runtime::config::run_service::<Args, _, _>("denoiser", denoiser_service::run)?)
 }
 
 #[cfg(test)]

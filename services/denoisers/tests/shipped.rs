@@ -71,7 +71,6 @@ fn each_sites_model_says_which_instant_its_outputs_are_the_range_at() {
     let dir = |name: &str| Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models").join(name);
     for (name, target) in [
         ("proposed-sites-h64", denoisers::proposed::RangeTarget::Close),
-        ("proposed-sites-measured-h64", denoisers::proposed::RangeTarget::Measured),
         ("proposed-sites-step-h64", denoisers::proposed::RangeTarget::Measured),
         ("proposed-radio-h64", denoisers::proposed::RangeTarget::Measured),
         ("proposed-h64", denoisers::proposed::RangeTarget::Close),

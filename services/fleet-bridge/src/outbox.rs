@@ -28,15 +28,8 @@ struct State {
 #[non_exhaustive]
 pub enum OutboxError {
     /// The file, or its folder, could not be read, made or written.
-    #[error("{what} {path}")]
-    Io {
-        /// What was being done.
-        what: &'static str,
-        /// The file or folder.
-        path: PathBuf,
-        /// What the OS said.
-        source: std::io::Error,
-    },
+    #[error(transparent)]
+    Io(#[from] formats::IoError),
     /// The file is not an outbox.
     #[error("{path} is not a fleet-bridge outbox")]
     NotAnOutbox {
@@ -91,7 +84,7 @@ impl Outbox {
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
                 State { vehicle: vehicle.to_string(), next_pass: 0, dropped: 0, unacked: Vec::new() }
             }
-            Err(source) => return Err(OutboxError::Io { what: "reading", path: path.to_owned(), source }),
+            Err(e) => return Err(formats::IoError::at("reading", path)(e).into()),
         };
         Ok(Self { path: path.to_path_buf(), state })
     }
@@ -139,11 +132,7 @@ impl Outbox {
     /// the old state or the new, never half of one.
     fn save(&self) -> Result<(), OutboxError> {
         if let Some(dir) = self.path.parent().filter(|d| !d.as_os_str().is_empty()) {
-            std::fs::create_dir_all(dir).map_err(|source| OutboxError::Io {
-                what: "creating",
-                path: dir.to_owned(),
-                source,
-            })?;
+            std::fs::create_dir_all(dir).map_err(formats::IoError::at("creating", dir))?;
         }
         let bytes = serde_json::to_vec(&self.state).map_err(OutboxError::Encode)?;
         Ok(formats::staged::write_atomically(&self.path, &bytes)?)

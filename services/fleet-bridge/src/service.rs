@@ -12,7 +12,7 @@
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
-use anyhow::Context;
+use fleet::error::ZenohError;
 use fleet::report::{PassReport, valid_vehicle_id};
 use fleet::service::{Ack, ZenohSettings, ack_key, now_unix_nanos, vehicle_key};
 use ipc_types::topics::{self, MAP, POSES};
@@ -93,14 +93,33 @@ impl Default for BridgeConfig {
     }
 }
 
+/// What stops the fleet bridge.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum BridgeError {
+    /// A setting is out of its range (named, with what it may be).
+    #[error("[fleet_bridge] {0}")]
+    Setting(String),
+    /// The outbox could not be opened or kept.
+    #[error(transparent)]
+    Outbox(#[from] crate::outbox::OutboxError),
+    /// Zenoh failed.
+    #[error(transparent)]
+    Zenoh(#[from] fleet::error::ZenohError),
+    /// The runtime failed (a topic, a node, the report).
+    #[error(transparent)]
+    Runtime(#[from] runtime::RuntimeError),
+}
+
 impl BridgeConfig {
     /// What is wrong with these settings, named.
-    pub fn check(&self) -> anyhow::Result<()> {
-        anyhow::ensure!(
-            valid_vehicle_id(&self.vehicle),
-            "[fleet_bridge] vehicle = {:?}: give a non-empty id without / * $ # or ?",
-            self.vehicle
-        );
+    pub fn check(&self) -> Result<(), BridgeError> {
+        if !valid_vehicle_id(&self.vehicle) {
+            return Err(BridgeError::Setting(format!(
+                "vehicle = {:?}: give a non-empty id without / * $ # or ?",
+                self.vehicle
+            )));
+        }
         for (name, value) in [
             ("send_every_s", self.send_every_s),
             ("resend_every_s", self.resend_every_s),
@@ -108,13 +127,13 @@ impl BridgeConfig {
             ("path_spacing_m", self.path_spacing_m),
             ("zone_exit_m", self.zone_exit_m),
         ] {
-            anyhow::ensure!(value.is_finite() && value > 0.0, "[fleet_bridge] {name} = {value}: must be above 0");
+            if !(value.is_finite() && value > 0.0) {
+                return Err(BridgeError::Setting(format!("{name} = {value}: must be above 0")));
+            }
         }
-        anyhow::ensure!(
-            self.linger_s.is_finite() && (0.0..=3600.0).contains(&self.linger_s),
-            "[fleet_bridge] linger_s = {}: must be 0 to 3600",
-            self.linger_s
-        );
+        if !(self.linger_s.is_finite() && (0.0..=3600.0).contains(&self.linger_s)) {
+            return Err(BridgeError::Setting(format!("linger_s = {}: must be 0 to 3600", self.linger_s)));
+        }
         Ok(())
     }
 }
@@ -164,7 +183,7 @@ impl BridgeTask {
         }
     }
 
-    fn take_acks(&mut self) -> anyhow::Result<()> {
+    fn take_acks(&mut self) -> Result<(), BridgeError> {
         while let Ok(Some(sample)) = self.acks.try_recv() {
             match serde_json::from_slice::<Ack>(&sample.payload().to_bytes()) {
                 Ok(ack) => {
@@ -184,20 +203,20 @@ impl BridgeTask {
     }
 
     /// The map ended: close the pass under way and linger for its acknowledgement.
-    fn close(&mut self) -> anyhow::Result<()> {
+    fn close(&mut self) -> Result<(), BridgeError> {
         self.closed_at = Some(Instant::now());
         self.builder.catch_up(u64::MAX);
         self.close_pass()
     }
 
     /// Close the pass under way (unless it holds nothing) and send it.
-    fn close_pass(&mut self) -> anyhow::Result<()> {
+    fn close_pass(&mut self) -> Result<(), BridgeError> {
         if self.builder.is_empty() {
             tracing::info!("the pass mapped nothing and drove nowhere: not sent");
             return Ok(());
         }
         let report = self.builder.report(self.outbox.next_pass(), true);
-        self.outbox.close_pass(report.clone()).context("keeping the closed pass in the outbox")?;
+        self.outbox.close_pass(report.clone())?;
         self.counters.passes_closed += 1;
         tracing::info!(pass = report.pass, cones = report.cones.len(), "pass closed");
         self.send(&report);
@@ -219,6 +238,7 @@ impl BridgeTask {
 impl Task for BridgeTask {
     type Inputs = (Subscriber<PoseEvent>, Subscriber<MapState>);
     type Outputs = ();
+    type Error = BridgeError;
 
     /// On every pose and map (cheap: a drain and a comparison; sends are
     /// paced by `send_every_s`), and every 100 ms for resends and the linger.
@@ -226,7 +246,7 @@ impl Task for BridgeTask {
         Wake::OnInput
     }
 
-    fn step(&mut self, inputs: &Self::Inputs, _: &mut (), _: &mut Metrics) -> anyhow::Result<Flow> {
+    fn step(&mut self, inputs: &Self::Inputs, _: &mut (), _: &mut Metrics) -> Result<Flow, BridgeError> {
         let now = now_unix_nanos();
         let builder = &mut self.builder;
         inputs.0.drain(|p| builder.take_pose(p.lat_deg, p.lon_deg, p.t_nanos, now));
@@ -254,14 +274,14 @@ impl Task for BridgeTask {
 
     /// Stopped before the map ended (a signal, upstream gone): the pass is
     /// over all the same.
-    fn flush(&mut self, _exit: Exit, _: &mut (), _: &mut Metrics) -> anyhow::Result<u64> {
+    fn flush(&mut self, _exit: Exit, _: &mut (), _: &mut Metrics) -> Result<u64, BridgeError> {
         if self.closed_at.is_none() {
             self.close()?;
         }
         Ok(0)
     }
 
-    fn finish(&mut self, metrics: &mut Metrics) -> anyhow::Result<()> {
+    fn finish(&mut self, metrics: &mut Metrics) -> Result<(), BridgeError> {
         let c = self.counters;
         for (name, value) in [
             ("open_sent", c.open_sent),
@@ -290,14 +310,14 @@ impl Task for BridgeTask {
 
 /// Run the bridge until the map ends (and its pass is acknowledged, or the
 /// linger passes) or a signal arrives.
-pub fn run(config: &BridgeConfig) -> anyhow::Result<ServiceReport> {
+pub fn run(config: &BridgeConfig) -> Result<ServiceReport, BridgeError> {
     config.check()?;
     let outbox = Outbox::open(&config.state, &config.vehicle)?;
-    let session = zenoh::open(config.zenoh.config()?).wait().map_err(|e| anyhow::anyhow!("opening zenoh: {e}"))?;
+    let session = zenoh::open(config.zenoh.config()?).wait().map_err(ZenohError::Open)?;
     let acks = session
         .declare_subscriber(ack_key(&config.vehicle))
         .wait()
-        .map_err(|e| anyhow::anyhow!("subscribing to {}: {e}", ack_key(&config.vehicle)))?;
+        .map_err(|source| ZenohError::Subscribe { key: ack_key(&config.vehicle), source })?;
     let mut service = Service::new("fleet-bridge", Stage::Mapper, &config.instance, config.report.as_deref())?;
     service.set_upstream_timeout(runtime::config::upstream_timeout(config.upstream_timeout_s)?);
     let inputs = if config.lossless {
@@ -337,7 +357,7 @@ pub fn run(config: &BridgeConfig) -> anyhow::Result<ServiceReport> {
         counters: Counters::default(),
     };
     let report = service.run(inputs, (), &mut task)?;
-    let closed = task.session.close().wait().map_err(|e| anyhow::anyhow!("closing zenoh: {e}"));
+    let closed = task.session.close().wait().map_err(ZenohError::Close);
     tracing::info!(exit = report.exit, unacked = task.outbox.unacked().len(), "fleet bridge stopped");
     closed?;
     Ok(report)

@@ -87,7 +87,7 @@ fn serve(spec: &str) -> anyhow::Result<()> {
             term.recv().await;
         })
         .await?;
-        running.task.await?
+        Ok(running.task.await??)
     })
 }
 

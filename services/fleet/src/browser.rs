@@ -4,11 +4,11 @@
 
 use std::path::{Path, PathBuf};
 
-use anyhow::Context;
+use crate::error::BrowserError;
 
 /// A browser on this machine: `CONEMAP_CHROMIUM`, else the first of the
 /// usual names on `PATH`.
-pub fn chromium() -> anyhow::Result<PathBuf> {
+pub fn chromium() -> Result<PathBuf, BrowserError> {
     if let Some(p) = std::env::var_os("CONEMAP_CHROMIUM") {
         return Ok(p.into());
     }
@@ -18,24 +18,25 @@ pub fn chromium() -> anyhow::Result<PathBuf> {
             return Ok(found);
         }
     }
-    anyhow::bail!("no Chromium on PATH (scripts/setup.sh installs the system package; or set CONEMAP_CHROMIUM)")
+    Err(BrowserError::NotFound)
 }
 
 /// Load `url` in headless `browser` (its profile in `profile`, made fresh
 /// if missing) and return the document as its scripts left it.
-pub fn dump_dom(browser: &Path, url: &str, profile: &Path) -> anyhow::Result<String> {
+pub fn dump_dom(browser: &Path, url: &str, profile: &Path) -> Result<String, BrowserError> {
     let out = std::process::Command::new(browser)
         .args(["--headless", "--no-sandbox", "--disable-gpu", "--no-first-run", "--disable-dev-shm-usage"])
         .arg(format!("--user-data-dir={}", profile.display()))
         .args(["--virtual-time-budget=3000", "--dump-dom"])
         .arg(url)
         .output()
-        .with_context(|| format!("running {}", browser.display()))?;
-    anyhow::ensure!(
-        out.status.success(),
-        "{} failed on {url}: {}",
-        browser.display(),
-        String::from_utf8_lossy(&out.stderr)
-    );
+        .map_err(|source| BrowserError::Start { browser: browser.into(), source })?;
+    if !out.status.success() {
+        return Err(BrowserError::Failed {
+            browser: browser.into(),
+            url: url.into(),
+            stderr: String::from_utf8_lossy(&out.stderr).into_owned(),
+        });
+    }
     Ok(String::from_utf8_lossy(&out.stdout).into_owned())
 }

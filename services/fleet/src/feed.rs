@@ -13,6 +13,7 @@ use std::sync::Arc;
 
 use serde::Serialize;
 
+use crate::error::FeedBuildError;
 use crate::fusion::{FleetMap, FleetZone, FusedCone};
 
 pub use crate::fusion::TRACK_ID_BIT;
@@ -147,7 +148,7 @@ pub struct FeedBuilder {
 impl FeedBuilder {
     /// A builder publishing as `settings`; with `validate`, every feed is
     /// checked against the bundled WZDx schemas before it is served.
-    pub fn new(settings: wzdx::FeedSettings, validate: bool) -> anyhow::Result<Self> {
+    pub fn new(settings: wzdx::FeedSettings, validate: bool) -> Result<Self, FeedBuildError> {
         let schemas = if validate {
             Some(Schemas { devices: wzdx::Validator::new()?, work_zones: wzdx::Validator::work_zone_feed()? })
         } else {
@@ -158,7 +159,7 @@ impl FeedBuilder {
 
     /// The feeds of `map` as of `now_unix_nanos`: the last ones if the
     /// cones and their zones did not change.
-    pub fn build(&mut self, map: &FleetMap, now_unix_nanos: u64) -> anyhow::Result<Arc<Feed>> {
+    pub fn build(&mut self, map: &FleetMap, now_unix_nanos: u64) -> Result<Arc<Feed>, FeedBuildError> {
         let cones = map.cones();
         let zones = map.zones(&cones);
         if let Some((last_cones, last_zones, feed)) = &self.last
@@ -172,7 +173,7 @@ impl FeedBuilder {
         Ok(feed)
     }
 
-    fn make(&self, cones: &[FusedCone], zones: &[FleetZone], version: u64, now: u64) -> anyhow::Result<Feed> {
+    fn make(&self, cones: &[FusedCone], zones: &[FleetZone], version: u64, now: u64) -> Result<Feed, FeedBuildError> {
         let source = &self.settings.data_source_id;
         let by_feed_id: BTreeMap<u32, &FusedCone> = cones.iter().map(|c| (c.feed_id(), c)).collect();
         let wzdx_zones: Vec<wzdx::Zone> = zones
@@ -213,10 +214,9 @@ impl FeedBuilder {
             for (what, validator, bytes) in
                 [("device feed", &schemas.devices, &devices), ("work zone feed", &schemas.work_zones, &work_zones)]
             {
-                let value: serde_json::Value = serde_json::from_slice(bytes)?;
-                validator
-                    .validate(&value)
-                    .map_err(|errors| anyhow::anyhow!("the fleet's {what} fails its WZDx schema: {errors:?}"))?;
+                let value: serde_json::Value =
+                    serde_json::from_slice(bytes).map_err(|source| FeedBuildError::Json { what, source })?;
+                validator.validate(&value).map_err(|errors| FeedBuildError::Schema { what, errors })?;
             }
         }
         let page_zones = zones

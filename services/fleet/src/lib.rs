@@ -10,6 +10,7 @@
 //! * [`service`]: reports from Zenoh into the map, the map served over HTTP.
 
 pub mod browser;
+pub mod error;
 pub mod feed;
 pub mod fusion;
 pub mod http;

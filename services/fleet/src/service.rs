@@ -18,9 +18,9 @@ use std::path::PathBuf;
 use std::sync::{Arc, RwLock};
 use std::time::{Instant, SystemTime, UNIX_EPOCH};
 
-use anyhow::Context;
 use serde::{Deserialize, Serialize};
 
+use crate::error::{FleetError, ZenohError};
 use crate::feed::FeedBuilder;
 use crate::fusion::{FleetMap, FleetOptions};
 use crate::http::{Health, LatencySummary, Served, Shared, router};
@@ -71,10 +71,14 @@ impl Default for ZenohSettings {
 
 impl ZenohSettings {
     /// The Zenoh configuration.
-    pub fn config(&self) -> anyhow::Result<zenoh::Config> {
+    pub fn config(&self) -> Result<zenoh::Config, ZenohError> {
         let mut c = zenoh::Config::default();
         let set = |c: &mut zenoh::Config, key: &str, value: serde_json::Value| {
-            c.insert_json5(key, &value.to_string()).map_err(|e| anyhow::anyhow!("zenoh setting {key} = {value}: {e}"))
+            c.insert_json5(key, &value.to_string()).map_err(|source| ZenohError::Setting {
+                key: key.into(),
+                value: value.to_string(),
+                source,
+            })
         };
         set(&mut c, "mode", serde_json::json!(self.mode))?;
         set(&mut c, "listen/endpoints", serde_json::json!(self.listen))?;
@@ -134,9 +138,9 @@ impl Default for FleetConfig {
 
 impl FleetConfig {
     /// Read a TOML file; an unknown key or a bad value is named with its place.
-    pub fn from_file(path: &std::path::Path) -> anyhow::Result<Self> {
-        let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-        toml::from_str(&text).with_context(|| format!("{} is not a fleet config", path.display()))
+    pub fn from_file(path: &std::path::Path) -> Result<Self, FleetError> {
+        let text = std::fs::read_to_string(path).map_err(formats::IoError::at("reading", path))?;
+        toml::from_str(&text).map_err(|source| FleetError::Config { path: path.into(), source })
     }
 }
 
@@ -169,7 +173,7 @@ struct Fleet {
 
 impl Fleet {
     /// What the HTTP side serves now.
-    fn served(&mut self) -> anyhow::Result<Arc<Served>> {
+    fn served(&mut self) -> Result<Arc<Served>, FleetError> {
         let feed = self.builder.build(&self.map, now_unix_nanos())?;
         self.health.cones = feed.page.cones.len();
         self.health.version = self.map.version();
@@ -177,7 +181,7 @@ impl Fleet {
         Ok(Arc::new(Served { feed, health: self.health.clone() }))
     }
 
-    fn publish(&mut self, shared: &Shared) -> anyhow::Result<()> {
+    fn publish(&mut self, shared: &Shared) -> Result<(), FleetError> {
         let now = now_unix_nanos();
         for (arrived, end) in self.batch.drain(..) {
             self.arrival_to_feed.saturating_record(arrived.elapsed().as_micros() as u64);
@@ -194,7 +198,7 @@ impl Fleet {
     }
 
     /// Take one message from `key` into the map (the feed is published per batch).
-    fn take(&mut self, key: &str, payload: &[u8], arrived: Instant) -> anyhow::Result<()> {
+    fn take(&mut self, key: &str, payload: &[u8], arrived: Instant) -> Result<(), FleetError> {
         let report = match serde_json::from_slice::<PassReport>(payload) {
             Ok(r) if key == vehicle_key(&r.vehicle) => r,
             Ok(r) => {
@@ -215,7 +219,7 @@ impl Fleet {
                 Ok(()) => {}
                 Err(e) => {
                     self.health.journal_failures += 1;
-                    tracing::error!(error = %format!("{e:#}"), "cannot journal a report: it is mapped but a restart would lose it");
+                    tracing::error!(error = %formats::Chain(&e), "cannot journal a report: it is mapped but a restart would lose it");
                 }
             }
         }
@@ -223,7 +227,7 @@ impl Fleet {
             tracing::warn!(vehicle = report.vehicle, pass = report.pass, error = %e, "report refused");
         }
         if self.store.wants_snapshot() {
-            self.store.snapshot(&self.map).context("writing the fleet snapshot")?;
+            self.store.snapshot(&self.map)?;
         }
         Ok(())
     }
@@ -239,7 +243,7 @@ async fn acknowledge(session: &zenoh::Session, fleet: &mut Fleet) {
     }
     if let Err(e) = fleet.store.sync() {
         fleet.health.journal_failures += 1;
-        tracing::error!(error = %format!("{e:#}"), "cannot sync the journal: no pass acknowledged");
+        tracing::error!(error = %formats::Chain(&e), "cannot sync the journal: no pass acknowledged");
         fleet.acks.clear();
         return;
     }
@@ -268,25 +272,26 @@ pub struct Running {
     /// What it serves.
     pub shared: Shared,
     /// Ends with the service.
-    pub task: tokio::task::JoinHandle<anyhow::Result<()>>,
+    pub task: tokio::task::JoinHandle<Result<(), FleetError>>,
 }
 
 /// Open the store, rebuild the map, and serve until `shutdown` resolves.
 pub async fn start(
     config: FleetConfig,
     shutdown: impl std::future::Future<Output = ()> + Send + 'static,
-) -> anyhow::Result<Running> {
+) -> Result<Running, FleetError> {
     let (mut store, map, recovered): (Store, FleetMap, Recovered) = Store::open(&config.store, config.options)?;
     store.compact_every = config.snapshot_every.max(1);
     tracing::info!(?recovered, cones = map.cones().len(), "fleet map rebuilt");
     let builder = FeedBuilder::new(config.feed.clone(), config.validate_feed)?;
-    let session = zenoh::open(config.zenoh.config()?).await.map_err(|e| anyhow::anyhow!("opening zenoh: {e}"))?;
-    let subscriber =
-        session.declare_subscriber(KEY_EXPR).await.map_err(|e| anyhow::anyhow!("subscribing to {KEY_EXPR}: {e}"))?;
-    let listener = tokio::net::TcpListener::bind(config.http)
+    let session = zenoh::open(config.zenoh.config()?).await.map_err(ZenohError::Open)?;
+    let subscriber = session
+        .declare_subscriber(KEY_EXPR)
         .await
-        .with_context(|| format!("binding the HTTP address {}", config.http))?;
-    let http = listener.local_addr()?;
+        .map_err(|source| ZenohError::Subscribe { key: KEY_EXPR.into(), source })?;
+    let bind = |source| FleetError::Bind { addr: config.http, source };
+    let listener = tokio::net::TcpListener::bind(config.http).await.map_err(bind)?;
+    let http = listener.local_addr().map_err(bind)?;
     // 1 us to an hour, 3 significant figures: a few tens of kilobytes, allocated once.
     let histogram = || hdrhistogram::Histogram::new_with_bounds(1, 3_600_000_000, 3);
     let mut fleet = Fleet {
@@ -296,8 +301,8 @@ pub async fn start(
         health: Health { recovered, ..Health::default() },
         acks: Vec::new(),
         batch: Vec::with_capacity(MAX_BATCH),
-        arrival_to_feed: histogram().context("a latency histogram")?,
-        age_at_feed: histogram().context("a latency histogram")?,
+        arrival_to_feed: histogram().map_err(FleetError::Histogram)?,
+        age_at_feed: histogram().map_err(FleetError::Histogram)?,
     };
     let shared: Shared = Arc::new(RwLock::new(fleet.served()?));
     let (stop_tx, mut stop_rx) = tokio::sync::watch::channel(false);
@@ -311,7 +316,7 @@ pub async fn start(
     });
     let published = shared.clone();
     let task = tokio::spawn(async move {
-        let taken: anyhow::Result<()> = async {
+        let taken: Result<(), FleetError> = async {
             tokio::pin!(shutdown);
             loop {
                 tokio::select! {
@@ -336,9 +341,9 @@ pub async fn start(
         .await;
         let _ = stop_tx.send(true);
         // Everything is journaled; a snapshot now makes the next start quick.
-        let saved = fleet.store.snapshot(&fleet.map).map_err(anyhow::Error::from);
-        let served = http_task.await.context("the HTTP server's task")?.context("serving HTTP");
-        let closed = session.close().await.map_err(|e| anyhow::anyhow!("closing zenoh: {e}"));
+        let saved = fleet.store.snapshot(&fleet.map).map_err(FleetError::from);
+        let served = http_task.await.map_err(FleetError::ServerTask)?.map_err(FleetError::Serve);
+        let closed = session.close().await.map_err(|e| FleetError::from(ZenohError::Close(e)));
         taken.and(saved).and(served).and(closed)
     });
     Ok(Running { http, shared, task })

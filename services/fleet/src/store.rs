@@ -43,15 +43,8 @@ struct Snapshot<M = FleetMap> {
 #[non_exhaustive]
 pub enum StoreError {
     /// A file or folder of the store could not be read, made or written.
-    #[error("{what} {path}")]
-    Io {
-        /// What was being done.
-        what: &'static str,
-        /// The file or folder.
-        path: PathBuf,
-        /// What the OS said.
-        source: std::io::Error,
-    },
+    #[error(transparent)]
+    Io(#[from] formats::IoError),
     /// The snapshot begins as one and does not decode.
     #[error("{path} is damaged: cannot decode it")]
     Damaged {
@@ -80,9 +73,8 @@ pub enum StoreError {
 }
 
 /// `what` of `path` failed with the OS's `source`.
-fn io(what: &'static str, path: &Path) -> impl FnOnce(std::io::Error) -> StoreError {
-    let path = path.to_owned();
-    move |source| StoreError::Io { what, path, source }
+fn io<'a>(what: &'static str, path: &'a Path) -> impl FnOnce(std::io::Error) -> StoreError + 'a {
+    move |source| StoreError::Io(formats::IoError::at(what, path)(source))
 }
 
 fn decode(bytes: &[u8], path: &Path) -> Result<(FleetMap, u64), StoreError> {

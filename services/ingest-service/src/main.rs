@@ -85,7 +85,7 @@ impl Serialize for SourceArgs {
 }
 
 fn main() -> anyhow::Result<()> {
-    runtime::config::run_service::<Args, _>("ingest", ingest_service::service::run)
+    Ok(runtime::config::run_service::<Args, _, _>("ingest", ingest_service::service::run)?)
 }
 
 #[cfg(test)]

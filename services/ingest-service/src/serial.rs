@@ -20,6 +20,8 @@ pub use device_parsers::decode::{
 };
 use device_parsers::decode::{nmea_decoder, uwb_decoder};
 
+use crate::service::IngestError;
+
 /// One serial port.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -102,13 +104,14 @@ pub struct SerialSource {
 impl SerialSource {
     /// Start a reader thread per port. A port that cannot be opened yet is
     /// retried every second (a device plugged in later still joins).
-    pub fn open(config: &SerialConfig) -> anyhow::Result<Self> {
+    pub fn open(config: &SerialConfig) -> Result<Self, IngestError> {
         config.gnss.check()?;
-        if let Some(s) = config.idle_timeout_s {
-            anyhow::ensure!(
-                s.is_finite() && (0.001..=86_400.0).contains(&s),
+        if let Some(s) = config.idle_timeout_s
+            && !(s.is_finite() && (0.001..=86_400.0).contains(&s))
+        {
+            return Err(IngestError::Setting(format!(
                 "serial idle_timeout_s = {s} must be a number of seconds from 0.001 to 86400"
-            );
+            )));
         }
         let (tx, events) = sync_channel(4096);
         let rejected: Shares = Arc::default();

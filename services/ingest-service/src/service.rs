@@ -5,7 +5,6 @@ use std::fmt::Write as _;
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
-use anyhow::Context;
 use formats::eventlog::{self, Event};
 use ipc_types::{AnchorTruth, PoseEvent, RangeEvent, Stage, labels, topics};
 use runtime::rotate::RotatingFile;
@@ -14,7 +13,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::event::{Gate, JUMP_CONFIRMATIONS, MAX_TIME_JUMP_NANOS};
 use crate::serial::{SerialConfig, SerialSource};
-use crate::source::{Replay, event_time};
+use crate::source::{Replay, SourceError, event_time};
 
 /// Where the events come from.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -342,7 +341,7 @@ impl IngestTask {
         tracing::warn!(skipped, "a restart: going on after the events the record holds");
     }
 
-    fn handle(&mut self, event: Event, out: &mut Outputs, metrics: &mut Metrics) -> anyhow::Result<()> {
+    fn handle(&mut self, event: Event, out: &mut Outputs, metrics: &mut Metrics) -> Result<(), IngestError> {
         self.read += 1;
         let event = crate::event::canonical(event);
         if let (Some(last), None, Some(t)) = (self.live_restart, self.live_gap_nanos, event_time(&event)) {
@@ -351,7 +350,8 @@ impl IngestTask {
         if let Some(w) = self.record.as_mut() {
             // One write per event: a kill leaves every event read before it in the record.
             self.line.clear();
-            writeln!(self.line, "{event}")?;
+            // Formatting into a String cannot fail.
+            let _ = writeln!(self.line, "{event}");
             if let Err(e) = w.write_record(self.line.as_bytes()) {
                 self.record_writes_failed += 1;
                 if runtime::worth_logging(self.record_writes_failed) {
@@ -380,6 +380,7 @@ impl IngestTask {
 impl Task for IngestTask {
     type Inputs = ();
     type Outputs = Outputs;
+    type Error = IngestError;
 
     fn wake(&self) -> Wake {
         Wake::Continuously
@@ -391,7 +392,7 @@ impl Task for IngestTask {
         }
     }
 
-    fn step(&mut self, _: &(), out: &mut Outputs, metrics: &mut Metrics) -> anyhow::Result<Flow> {
+    fn step(&mut self, _: &(), out: &mut Outputs, metrics: &mut Metrics) -> Result<Flow, IngestError> {
         let next = self.feed.next();
         if let Feed::Replay { events, .. } = &mut self.feed {
             for bad in events.take_malformed() {
@@ -409,11 +410,11 @@ impl Task for IngestTask {
         Ok(Flow::Continue)
     }
 
-    fn flush(&mut self, _: Exit, out: &mut Outputs, _: &mut Metrics) -> anyhow::Result<u64> {
+    fn flush(&mut self, _: Exit, out: &mut Outputs, _: &mut Metrics) -> Result<u64, IngestError> {
         Ok(out.last_t_nanos)
     }
 
-    fn finish(&mut self, metrics: &mut Metrics) -> anyhow::Result<()> {
+    fn finish(&mut self, metrics: &mut Metrics) -> Result<(), IngestError> {
         if self.malformed_lines > 0 {
             metrics.reject_n("malformed_log_line", self.malformed_lines);
         }
@@ -457,15 +458,14 @@ impl Task for IngestTask {
 
 /// How many events a record holds, across its segments, and the sensor
 /// time of its last timed one.
-fn recorded_events(path: &std::path::Path) -> anyhow::Result<(u64, Option<u64>)> {
+fn recorded_events(path: &std::path::Path) -> Result<(u64, Option<u64>), IngestError> {
     use std::io::BufRead;
     let mut count = 0;
     let mut last_t = None;
     for segment in runtime::rotate::segments_oldest_first(path) {
-        let file =
-            std::fs::File::open(&segment).with_context(|| format!("reading the record {}", segment.display()))?;
+        let file = std::fs::File::open(&segment).map_err(formats::IoError::at("reading the record", &segment))?;
         for line in std::io::BufReader::new(file).split(b'\n') {
-            let line = line.with_context(|| format!("reading the record {}", segment.display()))?;
+            let line = line.map_err(formats::IoError::at("reading the record", &segment))?;
             let text = String::from_utf8_lossy(&line);
             if let Ok(Some(event)) = eventlog::parse_line(0, &text) {
                 count += 1;
@@ -484,24 +484,50 @@ impl IngestConfig {
     }
 }
 
+/// What stops the ingest service.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum IngestError {
+    /// A setting is out of its range (named, with what it may be).
+    #[error("{0}")]
+    Setting(String),
+    /// The GNSS gates are unusable.
+    #[error(transparent)]
+    Gates(#[from] crate::parse::decode::GatesError),
+    /// The source (a log, the simulator) could not be opened.
+    #[error(transparent)]
+    Source(#[from] SourceError),
+    /// The range calibration could not be read.
+    #[error(transparent)]
+    Calibration(#[from] calibration::CalibrationError),
+    /// The record of the events read could not be opened or read back.
+    #[error(transparent)]
+    Record(#[from] formats::IoError),
+    /// The runtime failed (a topic, a node, the report).
+    #[error(transparent)]
+    Runtime(#[from] runtime::RuntimeError),
+}
+
 /// What is wrong with `config`'s own values, named (before anything opens).
-pub fn check(config: &IngestConfig) -> anyhow::Result<()> {
-    if let SourceConfig::Sim { duration_s, .. } = config.source {
-        anyhow::ensure!(
-            duration_s.is_finite() && (0.1..=MAX_SIM_DURATION_S).contains(&duration_s),
+pub fn check(config: &IngestConfig) -> Result<(), IngestError> {
+    if let SourceConfig::Sim { duration_s, .. } = config.source
+        && !(duration_s.is_finite() && (0.1..=MAX_SIM_DURATION_S).contains(&duration_s))
+    {
+        return Err(IngestError::Setting(format!(
             "--duration-s {duration_s}: give seconds of driving from 0.1 to {MAX_SIM_DURATION_S} (a week)"
-        );
+        )));
     }
     if let SourceConfig::Serial(serial) = &config.source {
         serial.gnss.check()?;
     }
-    anyhow::ensure!(
-        config.max_range_m.is_finite() && (1.0..=crate::event::MAX_RANGE_M).contains(&config.max_range_m),
-        "[ingest] max_range_m = {}: give metres from 1 to {}",
-        config.max_range_m,
-        crate::event::MAX_RANGE_M
-    );
-    config.record_rotation.check().map_err(|e| anyhow::anyhow!("[ingest] record_rotation: {e}"))?;
+    if !(config.max_range_m.is_finite() && (1.0..=crate::event::MAX_RANGE_M).contains(&config.max_range_m)) {
+        return Err(IngestError::Setting(format!(
+            "[ingest] max_range_m = {}: give metres from 1 to {}",
+            config.max_range_m,
+            crate::event::MAX_RANGE_M
+        )));
+    }
+    config.record_rotation.check().map_err(|e| IngestError::Setting(format!("[ingest] record_rotation: {e}")))?;
     if let Some(path) = &config.calibration {
         calibration::Calibration::load(path)?;
     }
@@ -514,7 +540,7 @@ pub fn check(config: &IngestConfig) -> anyhow::Result<()> {
 pub const MAX_SIM_DURATION_S: f64 = 7.0 * 86_400.0;
 
 /// Run the ingest service until its source ends or a signal arrives.
-pub fn run(config: &IngestConfig) -> anyhow::Result<ServiceReport> {
+pub fn run(config: &IngestConfig) -> Result<ServiceReport, IngestError> {
     let service = Service::new(Stage::Ingest.name(), Stage::Ingest, &config.instance, config.report.as_deref())?;
     let w = config.wait_for;
     let out = Outputs {
@@ -535,7 +561,7 @@ pub fn run(config: &IngestConfig) -> anyhow::Result<ServiceReport> {
                 header.push('\n');
             }
             let w = RotatingFile::open(path, config.record_rotation, header.as_bytes())
-                .with_context(|| format!("opening the record {}", path.display()))?;
+                .map_err(formats::IoError::at("opening the record", path))?;
             if w.held_records() {
                 tracing::warn!(path = %path.display(), "the record holds events already (a restart): appending");
             }
@@ -642,7 +668,7 @@ mod tests {
         let (done_tx, done_rx) = mpsc::channel();
         let service_config = config.clone();
         std::thread::spawn(move || {
-            let _ = done_tx.send(run(&service_config).map_err(|e| format!("{e:#}")));
+            let _ = done_tx.send(run(&service_config).map_err(|e| formats::Chain(&e).to_string()));
         });
         let mut got = [0usize; 3];
         let start = Instant::now();

@@ -16,9 +16,10 @@ use std::fs::{File, OpenOptions};
 use std::io::{BufReader, ErrorKind, Read, Write};
 use std::path::{Path, PathBuf};
 
-use anyhow::Context;
 use ipc_types::DenoisedBin;
 use serde::{Deserialize, Serialize};
+
+use crate::MapperServiceError;
 
 /// One journal record, as read back.
 #[derive(Debug, Clone, PartialEq, Deserialize)]
@@ -69,20 +70,20 @@ impl Journal {
     /// Open the journal at `path`, creating it if absent; every bin an
     /// existing one holds is handed to `replay` in order first, and a torn
     /// tail is cut off before anything is appended.
-    pub fn open(path: &Path, mut replay: impl FnMut(&DenoisedBin)) -> anyhow::Result<(Self, Recovered)> {
+    pub fn open(path: &Path, mut replay: impl FnMut(&DenoisedBin)) -> Result<(Self, Recovered), MapperServiceError> {
         if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-            std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+            std::fs::create_dir_all(dir).map_err(formats::IoError::at("creating", dir))?;
         }
         let mut recovered = Recovered::default();
         let mut good_bytes = 0u64;
         let total = match File::open(path) {
             Ok(f) => {
-                let total = f.metadata().with_context(|| format!("reading {}", path.display()))?.len();
+                let total = f.metadata().map_err(formats::IoError::at("reading", path))?.len();
                 let mut reader = BufReader::new(f);
                 let mut buf = Vec::new();
-                while let Some(record) = read_record(&mut reader, &mut buf)
-                    .with_context(|| format!("reading the journal {} at byte {good_bytes}", path.display()))?
-                {
+                while let Some(record) = read_record(&mut reader, &mut buf).map_err(|source| {
+                    MapperServiceError::JournalRead { path: path.to_path_buf(), byte: good_bytes, source }
+                })? {
                     good_bytes += 4 + buf.len() as u64;
                     match record {
                         Record::Bin(bin) => {
@@ -98,17 +99,17 @@ impl Journal {
                 total
             }
             Err(e) if e.kind() == ErrorKind::NotFound => 0,
-            Err(e) => return Err(e).with_context(|| format!("opening {}", path.display())),
+            Err(e) => return Err(formats::IoError::at("opening", path)(e).into()),
         };
         recovered.torn_bytes = total - good_bytes;
         let file = OpenOptions::new()
             .create(true)
             .append(true)
             .open(path)
-            .with_context(|| format!("opening {} to append", path.display()))?;
+            .map_err(formats::IoError::at("opening to append", path))?;
         if recovered.torn_bytes > 0 {
             tracing::warn!(path = %path.display(), bytes = recovered.torn_bytes, "the journal's torn tail was cut off");
-            file.set_len(good_bytes).with_context(|| format!("cutting the torn tail of {}", path.display()))?;
+            file.set_len(good_bytes).map_err(formats::IoError::at("cutting the torn tail of", path))?;
         }
         Ok((
             Self { path: path.to_path_buf(), file, buf: Vec::with_capacity(1024), failed: 0, bytes: good_bytes },

@@ -11,7 +11,6 @@ pub mod snapshot;
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Condvar, Mutex};
 
-use anyhow::Context;
 use ipc_types::{DenoisedBin, MapState, Stage, cone_status, topics};
 use runtime::config::CommonConfig;
 use runtime::{Flow, Metrics, Publisher, ServiceReport, Subscriber, Task};
@@ -150,6 +149,89 @@ pub fn check_prior_trust_m(v: f64) -> Result<(), SettingError> {
     } else {
         Err(SettingError { key: "prior_trust_m", value: v, must: "a finite distance in metres, at least 0" })
     }
+}
+
+/// What stops the mapper service, or one of its files.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum MapperServiceError {
+    /// A setting is out of its range.
+    #[error(transparent)]
+    Setting(#[from] SettingError),
+    /// The antenna heights are unusable.
+    #[error("[mapper] heights: {0}")]
+    Heights(String),
+    /// A file could not be created, read, written or cut.
+    #[error(transparent)]
+    Io(#[from] formats::IoError),
+    /// The journal could not be read back.
+    #[error("reading the journal {path} at byte {byte}")]
+    JournalRead {
+        /// The journal.
+        path: PathBuf,
+        /// Where the read failed.
+        byte: u64,
+        /// What the OS said.
+        #[source]
+        source: std::io::Error,
+    },
+    /// The mapper snapshot does not encode.
+    #[error("encoding the mapper snapshot")]
+    SnapshotEncode(#[source] postcard::Error),
+    /// The mapper snapshot could not be written whole.
+    #[error("writing the mapper snapshot")]
+    SnapshotWrite(#[from] formats::staged::AtomicWriteError),
+    /// The file is not a mapper snapshot of this format.
+    #[error("{path} is not a mapper snapshot (its first bytes are not {:?})", snapshot::MAGIC)]
+    NotASnapshot {
+        /// The file.
+        path: PathBuf,
+    },
+    /// The file starts as a mapper snapshot but does not decode as one.
+    #[error("{path} does not decode as a mapper snapshot")]
+    SnapshotDecode {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        #[source]
+        source: postcard::Error,
+    },
+    /// The snapshot does not fit this mapper.
+    #[error("restoring {path}: the mapper snapshot does not fit this mapper")]
+    Restore {
+        /// The snapshot.
+        path: PathBuf,
+        /// Why.
+        #[source]
+        source: online::RestoreError,
+    },
+    /// A row of a range record does not read.
+    #[error("{path}: not a range record")]
+    RangeRecord {
+        /// The file.
+        path: PathBuf,
+        /// What and where.
+        #[source]
+        source: csv::Error,
+    },
+    /// The bundled WZDx schemas do not load.
+    #[error(transparent)]
+    Schemas(#[from] wzdx::SchemaError),
+    /// The thread that writes the WZDx feeds failed.
+    #[error("the WZDx writer thread {0}")]
+    FeedWriter(&'static str),
+    /// A JSON output does not encode.
+    #[error("encoding {path}")]
+    Encode {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        #[source]
+        source: serde_json::Error,
+    },
+    /// The runtime failed (a topic, a node, a setting of every stage, the report).
+    #[error(transparent)]
+    Runtime(#[from] runtime::RuntimeError),
 }
 
 /// A feed that cannot be published as it is.
@@ -367,7 +449,7 @@ fn pace(last: &mut std::time::Instant) {
 
 struct FeedWriter {
     slot: FeedSlot,
-    thread: Option<std::thread::JoinHandle<anyhow::Result<FeedsWritten>>>,
+    thread: Option<std::thread::JoinHandle<Result<FeedsWritten, MapperServiceError>>>,
 }
 
 /// What the feed writer did.
@@ -390,7 +472,7 @@ struct FeedSchemas {
 }
 
 impl FeedSchemas {
-    fn load() -> anyhow::Result<Self> {
+    fn load() -> Result<Self, MapperServiceError> {
         Ok(Self { device: wzdx::Validator::new()?, work_zones: wzdx::Validator::work_zone_feed()? })
     }
 
@@ -413,7 +495,7 @@ impl FeedWriter {
     fn start(path: PathBuf, settings: wzdx::FeedSettings, validate: bool) -> Self {
         let slot: FeedSlot = Arc::new((Mutex::new((None, false)), Condvar::new()));
         let shared = Arc::clone(&slot);
-        let thread = std::thread::spawn(move || -> anyhow::Result<FeedsWritten> {
+        let thread = std::thread::spawn(move || -> Result<FeedsWritten, MapperServiceError> {
             let (lock, ready) = &*shared;
             let mut counts = FeedsWritten::default();
             let schemas = validate.then(FeedSchemas::load).transpose()?;
@@ -422,9 +504,11 @@ impl FeedWriter {
             let mut clock = ZoneClock::default();
             loop {
                 let (state, done) = {
-                    let mut guard = lock.lock().map_err(|_| anyhow::anyhow!("feed writer lock poisoned"))?;
+                    let mut guard =
+                        lock.lock().map_err(|_| MapperServiceError::FeedWriter("found its lock poisoned"))?;
                     while guard.0.is_none() && !guard.1 {
-                        guard = ready.wait(guard).map_err(|_| anyhow::anyhow!("feed writer lock poisoned"))?;
+                        guard =
+                            ready.wait(guard).map_err(|_| MapperServiceError::FeedWriter("found its lock poisoned"))?;
                     }
                     (guard.0.take(), guard.1)
                 };
@@ -490,7 +574,7 @@ impl FeedWriter {
         }
     }
 
-    fn finish(mut self) -> anyhow::Result<FeedsWritten> {
+    fn finish(mut self) -> Result<FeedsWritten, MapperServiceError> {
         let (lock, ready) = &*self.slot;
         if let Ok(mut guard) = lock.lock() {
             guard.1 = true;
@@ -498,7 +582,7 @@ impl FeedWriter {
         }
         match self.thread.take().map(|t| t.join()) {
             Some(Ok(result)) => result,
-            Some(Err(_)) => anyhow::bail!("the WZDx writer thread panicked"),
+            Some(Err(_)) => Err(MapperServiceError::FeedWriter("panicked")),
             None => Ok(FeedsWritten::default()),
         }
     }
@@ -574,9 +658,10 @@ impl DriveHours {
     }
 }
 
-fn write_json<T: Serialize>(path: &Path, value: &T) -> anyhow::Result<()> {
-    let bytes = serde_json::to_vec_pretty(value)?;
-    std::fs::write(path, bytes).with_context(|| format!("writing {}", path.display()))
+fn write_json<T: Serialize>(path: &Path, value: &T) -> Result<(), MapperServiceError> {
+    let bytes =
+        serde_json::to_vec_pretty(value).map_err(|source| MapperServiceError::Encode { path: path.into(), source })?;
+    Ok(std::fs::write(path, bytes).map_err(formats::IoError::at("writing", path))?)
 }
 
 /// The mapper's step: each bin into the online map, the map sent and offered to the feed writer.
@@ -702,7 +787,7 @@ impl MapperTask<'_> {
         bin: &DenoisedBin,
         out: &mut Publisher<MapState>,
         metrics: &mut Metrics,
-    ) -> anyhow::Result<()> {
+    ) -> Result<(), MapperServiceError> {
         // Bins close in sensor-time order: one that closes no later than the
         // last taken in was taken in already (sent again from a history: a
         // restarted mapper's, a restarted binner's re-binning).
@@ -761,8 +846,8 @@ impl MapperTask<'_> {
     }
 
     /// Set to `saved` (an empty task, before anything is taken in).
-    fn restore(&mut self, saved: &snapshot::TaskSnapshot) -> anyhow::Result<()> {
-        self.map.restore(&saved.map).context("the mapper snapshot does not fit this mapper")?;
+    fn restore(&mut self, saved: &snapshot::TaskSnapshot, path: &Path) -> Result<(), MapperServiceError> {
+        self.map.restore(&saved.map).map_err(|source| MapperServiceError::Restore { path: path.into(), source })?;
         self.digest = saved.digest;
         self.mapped = saved.mapped;
         self.last_index = saved.last_index;
@@ -786,7 +871,10 @@ impl MapperTask<'_> {
             return;
         }
         let result = snapshot::save(&snapshot::path_for(path), &self.snapshot()).and_then(|bytes| {
-            self.journal.as_mut().map_or(Ok(()), journal::Journal::clear).context("emptying the journal")?;
+            self.journal
+                .as_mut()
+                .map_or(Ok(()), journal::Journal::clear)
+                .map_err(formats::IoError::at("emptying the journal", path))?;
             Ok(bytes)
         });
         match result {
@@ -800,7 +888,7 @@ impl MapperTask<'_> {
                 let bytes = self.journal.as_ref().map_or(0, journal::Journal::bytes);
                 self.retry_compact_at = bytes + (limit / 8).max(1);
                 if runtime::worth_logging(self.snapshot_writes_failed) {
-                    tracing::error!(error = %format!("{e:#}"), "mapper snapshot not written: the journal grows on");
+                    tracing::error!(error = %formats::Chain(&e), "mapper snapshot not written: the journal grows on");
                 }
             }
         }
@@ -810,12 +898,18 @@ impl MapperTask<'_> {
 impl Task for MapperTask<'_> {
     type Inputs = Subscriber<DenoisedBin>;
     type Outputs = Publisher<MapState>;
+    type Error = MapperServiceError;
 
     fn latency(&self) -> &'static [&'static str] {
         &SPANS
     }
 
-    fn step(&mut self, bins: &Self::Inputs, out: &mut Self::Outputs, metrics: &mut Metrics) -> anyhow::Result<Flow> {
+    fn step(
+        &mut self,
+        bins: &Self::Inputs,
+        out: &mut Self::Outputs,
+        metrics: &mut Metrics,
+    ) -> Result<Flow, MapperServiceError> {
         if self.recovered.ended {
             // Started again after the input had ended: the journal held it all.
             return Ok(Flow::Stop);
@@ -830,11 +924,11 @@ impl Task for MapperTask<'_> {
         Ok(Flow::Continue)
     }
 
-    fn flush(&mut self, _: runtime::Exit, _: &mut Self::Outputs, _: &mut Metrics) -> anyhow::Result<u64> {
+    fn flush(&mut self, _: runtime::Exit, _: &mut Self::Outputs, _: &mut Metrics) -> Result<u64, MapperServiceError> {
         Ok(self.map.state().header.t_sensor_nanos)
     }
 
-    fn finish(&mut self, metrics: &mut Metrics) -> anyhow::Result<()> {
+    fn finish(&mut self, metrics: &mut Metrics) -> Result<(), MapperServiceError> {
         self.hours.report(metrics);
         // The map, latency and counters are written even if the feed writer failed.
         let feeds = match self.writer.take() {
@@ -856,7 +950,7 @@ impl Task for MapperTask<'_> {
                 }
                 // The record is incomplete; the map is still written.
                 Err(e) => {
-                    tracing::error!(error = %format!("{e:#}"), "the range record is incomplete");
+                    tracing::error!(error = %formats::Chain(&e), "the range record is incomplete");
                     metrics.set("range_record_flush_failed", 1);
                 }
             }
@@ -911,8 +1005,8 @@ impl Task for MapperTask<'_> {
 }
 
 /// Run the mapper service until its input ends or a signal arrives.
-pub fn run(config: &MapperServiceConfig) -> anyhow::Result<ServiceReport> {
-    config.heights.check().map_err(anyhow::Error::msg)?;
+pub fn run(config: &MapperServiceConfig) -> Result<ServiceReport, MapperServiceError> {
+    config.heights.check().map_err(MapperServiceError::Heights)?;
     check_best_fit_margin(config.best_fit_margin)?;
     check_side_min_chi2(config.side_min_chi2)?;
     check_prior_trust_m(config.prior_trust_m)?;
@@ -955,7 +1049,7 @@ pub fn run(config: &MapperServiceConfig) -> anyhow::Result<ServiceReport> {
         let snapshot_path = snapshot::path_for(path);
         let saved = snapshot::load(&snapshot_path)?;
         if let Some(saved) = &saved {
-            task.restore(saved).with_context(|| format!("restoring {}", snapshot_path.display()))?;
+            task.restore(saved, &snapshot_path)?;
         }
         let mut last_close = task.resumed_at_close;
         let in_snapshot = task.resumed_at_close;

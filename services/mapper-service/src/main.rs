@@ -23,7 +23,7 @@ struct Args {
 }
 
 fn main() -> anyhow::Result<()> {
-    runtime::config::run_service::<Args, _>("mapper", mapper_service::run)
+    Ok(runtime::config::run_service::<Args, _, _>("mapper", mapper_service::run)?)
 }
 
 #[cfg(test)]

@@ -12,9 +12,10 @@ use std::fs::File;
 use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 
-use anyhow::Context;
 use ipc_types::{DenoisedBin, MAX_SLOTS};
 use serde::{Deserialize, Serialize};
+
+use crate::MapperServiceError;
 
 /// One range of one bin.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -76,8 +77,8 @@ pub struct RangeLog {
 
 impl RangeLog {
     /// Create (or truncate) the file at `path`.
-    pub fn create(path: &Path) -> anyhow::Result<Self> {
-        let file = File::create(path).with_context(|| format!("creating {}", path.display()))?;
+    pub fn create(path: &Path) -> Result<Self, MapperServiceError> {
+        let file = File::create(path).map_err(formats::IoError::at("creating", path))?;
         Ok(Self {
             path: path.to_path_buf(),
             writer: Some(csv::Writer::from_writer(BufWriter::new(file))),
@@ -106,18 +107,19 @@ impl RangeLog {
     }
 
     /// Flush; `(records written, records lost)`.
-    pub fn finish(mut self) -> anyhow::Result<(u64, u64)> {
+    pub fn finish(mut self) -> Result<(u64, u64), MapperServiceError> {
         if let Some(w) = &mut self.writer {
-            w.flush().with_context(|| format!("flushing {}", self.path.display()))?;
+            w.flush().map_err(formats::IoError::at("flushing", &self.path))?;
         }
         Ok((self.written, self.lost))
     }
 }
 
 /// Read a record file back; a bad row is an error naming its line.
-pub fn read(path: &Path) -> anyhow::Result<Vec<RangeRecord>> {
-    let mut reader = csv::Reader::from_path(path).with_context(|| format!("opening {}", path.display()))?;
-    reader.deserialize().map(|row| row.with_context(|| format!("{}: not a range record", path.display()))).collect()
+pub fn read(path: &Path) -> Result<Vec<RangeRecord>, MapperServiceError> {
+    let not_a_record = |source| MapperServiceError::RangeRecord { path: path.into(), source };
+    let mut reader = csv::Reader::from_path(path).map_err(not_a_record)?;
+    reader.deserialize().map(|row| row.map_err(not_a_record)).collect()
 }
 
 #[cfg(test)]
@@ -170,7 +172,7 @@ mod tests {
         assert_eq!(back, [records(&bin()).collect::<Vec<_>>(), records(&bin()).collect()].concat());
         let text = std::fs::read_to_string(&path)?;
         std::fs::write(&path, text.replacen("17,", "x,", 1))?;
-        let e = format!("{:#}", read(&path).expect_err("a bad anchor id"));
+        let e = formats::Chain(&read(&path).expect_err("a bad anchor id")).to_string();
         assert!(e.contains("ranges.csv") && e.contains("line"), "{e}");
         std::fs::remove_dir_all(&dir)?;
         Ok(())

@@ -14,10 +14,10 @@
 
 use std::path::{Path, PathBuf};
 
-use anyhow::Context;
 use ipc_types::FrameOrigin;
 use serde::{Deserialize, Serialize};
 
+use crate::MapperServiceError;
 use crate::online::MapSnapshot;
 
 /// The first bytes of a snapshot file (format version 2: the passes let go kept as priors).
@@ -54,27 +54,26 @@ pub fn path_for(journal: &Path) -> PathBuf {
 }
 
 /// Write `snapshot` to `path` (whole or not at all); its size in bytes.
-pub fn save(path: &Path, snapshot: &TaskSnapshot) -> anyhow::Result<u64> {
+pub fn save(path: &Path, snapshot: &TaskSnapshot) -> Result<u64, MapperServiceError> {
     let mut bytes = MAGIC.to_vec();
-    bytes = postcard::to_extend(snapshot, bytes).context("encoding the mapper snapshot")?;
-    formats::staged::write_atomically(path, &bytes).context("writing the mapper snapshot")?;
+    bytes = postcard::to_extend(snapshot, bytes).map_err(MapperServiceError::SnapshotEncode)?;
+    formats::staged::write_atomically(path, &bytes)?;
     Ok(bytes.len() as u64)
 }
 
 /// The snapshot at `path`, `None` if there is none; one that cannot be read
 /// is an error naming the file (the journal alone no longer holds the map).
-pub fn load(path: &Path) -> anyhow::Result<Option<TaskSnapshot>> {
+pub fn load(path: &Path) -> Result<Option<TaskSnapshot>, MapperServiceError> {
     let bytes = match std::fs::read(path) {
         Ok(b) => b,
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
-        Err(e) => return Err(e).with_context(|| format!("reading the mapper snapshot {}", path.display())),
+        Err(e) => return Err(formats::IoError::at("reading the mapper snapshot", path)(e).into()),
     };
-    let body = bytes.strip_prefix(MAGIC.as_slice()).with_context(|| {
-        format!("{} is not a mapper snapshot (its first bytes are not {:?})", path.display(), MAGIC)
-    })?;
+    let body =
+        bytes.strip_prefix(MAGIC.as_slice()).ok_or_else(|| MapperServiceError::NotASnapshot { path: path.into() })?;
     postcard::from_bytes(body)
         .map(Some)
-        .with_context(|| format!("{} does not decode as a mapper snapshot", path.display()))
+        .map_err(|source| MapperServiceError::SnapshotDecode { path: path.into(), source })
 }
 
 #[cfg(test)]
@@ -103,13 +102,13 @@ mod tests {
         assert!(save(&path, &s).unwrap() > MAGIC.len() as u64);
         assert_eq!(load(&path).unwrap(), Some(s));
         std::fs::write(&path, [MAGIC.as_slice(), b"\xff\xff"].concat()).unwrap();
-        let e = format!("{:#}", load(&path).unwrap_err());
+        let e = formats::Chain(&load(&path).unwrap_err()).to_string();
         assert!(e.contains("does not decode") && e.contains("mapper.snapshot"), "{e}");
         std::fs::write(&path, b"hello").unwrap();
-        assert!(format!("{:#}", load(&path).unwrap_err()).contains("not a mapper snapshot"));
+        assert!(formats::Chain(&load(&path).unwrap_err()).to_string().contains("not a mapper snapshot"));
         // An older format's snapshot is refused by its first bytes, not misread.
         std::fs::write(&path, b"CMSNAP1\n\x00\x00").unwrap();
-        assert!(format!("{:#}", load(&path).unwrap_err()).contains("not a mapper snapshot"));
+        assert!(formats::Chain(&load(&path).unwrap_err()).to_string().contains("not a mapper snapshot"));
         std::fs::remove_dir_all(&dir).unwrap();
     }
 

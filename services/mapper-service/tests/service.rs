@@ -55,7 +55,7 @@ fn bins_are_mapped_ended_written_and_reported() {
     let (done_tx, done_rx) = mpsc::channel();
     let service_config = config.clone();
     std::thread::spawn(move || {
-        let _ = done_tx.send(mapper_service::run(&service_config).map_err(|e| format!("{e:#}")));
+        let _ = done_tx.send(mapper_service::run(&service_config).map_err(|e| formats::Chain(&e).to_string()));
     });
     let start = Instant::now();
     assert!(bins.wait_for_subscribers(1, WATCHDOG), "the mapper did not subscribe");
@@ -121,7 +121,7 @@ fn a_mapper_that_joins_late_counts_the_bins_it_never_had() {
     }
     let (done_tx, done_rx) = mpsc::channel();
     std::thread::spawn(move || {
-        let _ = done_tx.send(mapper_service::run(&config).map_err(|e| format!("{e:#}")));
+        let _ = done_tx.send(mapper_service::run(&config).map_err(|e| formats::Chain(&e).to_string()));
     });
     let start = Instant::now();
     assert!(bins.wait_for_subscribers(1, WATCHDOG), "the mapper did not subscribe");

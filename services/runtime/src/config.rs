@@ -174,15 +174,28 @@ pub fn from_args<'a, A: clap::Parser + Serialize, T: Serialize + DeserializeOwne
     from_flags(&flags)
 }
 
+/// What ends a service binary: its config, or the service's own error.
+#[derive(Debug, thiserror::Error)]
+pub enum MainError<E: std::error::Error + 'static> {
+    /// The flags or the config file.
+    #[error(transparent)]
+    Config(#[from] ConfigError),
+    /// The service ran and failed.
+    #[error(transparent)]
+    Service(E),
+}
+
 /// A service binary's `main`: parse the flags `A`, load the config
 /// ([`from_flags`]), start tracing, run the service.
-pub fn run_service<A: clap::Parser + Serialize, C: Serialize + DeserializeOwned + Default>(
-    service: &str,
-    run: impl FnOnce(&C) -> anyhow::Result<ServiceReport>,
-) -> anyhow::Result<()> {
+pub fn run_service<A, C, E>(service: &str, run: impl FnOnce(&C) -> Result<ServiceReport, E>) -> Result<(), MainError<E>>
+where
+    A: clap::Parser + Serialize,
+    C: Serialize + DeserializeOwned + Default,
+    E: std::error::Error + 'static,
+{
     let config = from_flags(&A::parse())?;
     init_tracing(service);
-    run(&config)?;
+    run(&config).map_err(MainError::Service)?;
     Ok(())
 }
 

@@ -173,4 +173,13 @@ pub enum RuntimeError {
         /// How long it waited, seconds.
         waited_s: u64,
     },
+    /// The service's report could not be written.
+    #[error("writing the report {path}")]
+    Report {
+        /// Where it was to go.
+        path: std::path::PathBuf,
+        /// What the OS said.
+        #[source]
+        source: std::io::Error,
+    },
 }

@@ -24,7 +24,6 @@ use std::marker::PhantomData;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
-use anyhow::Context;
 use iceoryx2::port::listener::Listener;
 use iceoryx2::prelude::ipc;
 use ipc_types::topics::Topic;
@@ -71,6 +70,10 @@ pub trait Task {
     type Inputs: Inputs;
     /// The topics written, as the inputs.
     type Outputs: Outputs;
+    /// What ends the task: the stage's own error, which the runtime's
+    /// failures ([`RuntimeError`]) convert into, so that a service's `run`
+    /// returns one typed error whatever failed.
+    type Error: std::error::Error + From<RuntimeError> + Send + Sync + 'static;
 
     /// The latency histograms the task records into, made before the
     /// first step so that recording allocates nothing.
@@ -95,18 +98,18 @@ pub trait Task {
         inputs: &Self::Inputs,
         outputs: &mut Self::Outputs,
         metrics: &mut Metrics,
-    ) -> anyhow::Result<Flow>;
+    ) -> Result<Flow, Self::Error>;
 
     /// After the last step (`exit` says why it was the last), before the
     /// end of stream: send what the task still holds. Returns the sensor
     /// time the end of stream carries.
-    fn flush(&mut self, _exit: Exit, _outputs: &mut Self::Outputs, _metrics: &mut Metrics) -> anyhow::Result<u64> {
+    fn flush(&mut self, _exit: Exit, _outputs: &mut Self::Outputs, _metrics: &mut Metrics) -> Result<u64, Self::Error> {
         Ok(0)
     }
 
     /// After the end of stream went out and the inputs were left: write
     /// what the task leaves behind and set its counters.
-    fn finish(&mut self, _metrics: &mut Metrics) -> anyhow::Result<()> {
+    fn finish(&mut self, _metrics: &mut Metrics) -> Result<(), Self::Error> {
         Ok(())
     }
 }
@@ -249,15 +252,22 @@ struct StepFn<I, O, F> {
     ports: PhantomData<fn(&I, &mut O)>,
 }
 
-impl<I: Inputs, O: Outputs, F: FnMut(&I, &mut O, &mut Metrics) -> anyhow::Result<Flow>> Task for StepFn<I, O, F> {
+impl<I, O, E, F> Task for StepFn<I, O, F>
+where
+    I: Inputs,
+    O: Outputs,
+    E: std::error::Error + From<RuntimeError> + Send + Sync + 'static,
+    F: FnMut(&I, &mut O, &mut Metrics) -> Result<Flow, E>,
+{
     type Inputs = I;
     type Outputs = O;
+    type Error = E;
 
     fn latency(&self) -> &'static [&'static str] {
         self.latency
     }
 
-    fn step(&mut self, inputs: &I, outputs: &mut O, metrics: &mut Metrics) -> anyhow::Result<Flow> {
+    fn step(&mut self, inputs: &I, outputs: &mut O, metrics: &mut Metrics) -> Result<Flow, E> {
         (self.step)(inputs, outputs, metrics)
     }
 }
@@ -326,7 +336,7 @@ impl Service {
         inputs: T::Inputs,
         mut outputs: T::Outputs,
         task: &mut T,
-    ) -> anyhow::Result<ServiceReport> {
+    ) -> Result<ServiceReport, T::Error> {
         for out in outputs.ports() {
             out.await_subscribers(SUBSCRIBER_WAIT)?;
         }
@@ -384,7 +394,7 @@ impl Service {
             rss_samples: rss.samples(),
         };
         if let Some(path) = &self.report {
-            report.write(path).with_context(|| format!("writing the report {}", path.display()))?;
+            report.write(path).map_err(|source| RuntimeError::Report { path: path.clone(), source })?;
         }
         Ok(report)
     }
@@ -392,13 +402,13 @@ impl Service {
     /// [`Self::run`] for a task that is only its step: woken on input,
     /// nothing to flush (the end of stream carries sensor time 0) or finish;
     /// `latency` names its histograms.
-    pub fn run_step<I: Inputs, O: Outputs>(
+    pub fn run_step<I: Inputs, O: Outputs, E: std::error::Error + From<RuntimeError> + Send + Sync + 'static>(
         self,
         inputs: I,
         outputs: O,
         latency: &'static [&'static str],
-        step: impl FnMut(&I, &mut O, &mut Metrics) -> anyhow::Result<Flow>,
-    ) -> anyhow::Result<ServiceReport> {
+        step: impl FnMut(&I, &mut O, &mut Metrics) -> Result<Flow, E>,
+    ) -> Result<ServiceReport, E> {
         self.run(inputs, outputs, &mut StepFn { latency, step, ports: PhantomData })
     }
 
@@ -410,7 +420,7 @@ impl Service {
         task: &mut T,
         metrics: &mut Metrics,
         rss: &mut RssSampler,
-    ) -> anyhow::Result<Exit> {
+    ) -> Result<Exit, T::Error> {
         let wake = task.wake();
         let ports = inputs.ports();
         let timeout = self.upstream_timeout.filter(|_| !ports.is_empty());

@@ -8,7 +8,7 @@ use std::sync::mpsc;
 use std::time::Duration;
 
 use ipc_types::{RangeEvent, Stage, topics};
-use runtime::{Exit, Flow, Metrics, Publisher, Service, ServiceReport, Task, Wake};
+use runtime::{Exit, Flow, Metrics, Publisher, RuntimeError, Service, ServiceReport, Task, Wake};
 
 /// Generous: the machine may be busy building; a hang fails instead of blocking the suite.
 const WATCHDOG: Duration = Duration::from_secs(120);
@@ -24,12 +24,13 @@ struct Source {
 impl Task for Source {
     type Inputs = ();
     type Outputs = Publisher<RangeEvent>;
+    type Error = RuntimeError;
 
     fn wake(&self) -> Wake {
         Wake::Continuously
     }
 
-    fn step(&mut self, _: &(), out: &mut Self::Outputs, metrics: &mut Metrics) -> anyhow::Result<Flow> {
+    fn step(&mut self, _: &(), out: &mut Self::Outputs, metrics: &mut Metrics) -> Result<Flow, RuntimeError> {
         if self.next == EVENTS {
             return Ok(Flow::Stop);
         }
@@ -43,19 +44,19 @@ impl Task for Source {
         Ok(Flow::Continue)
     }
 
-    fn flush(&mut self, exit: Exit, _: &mut Self::Outputs, _: &mut Metrics) -> anyhow::Result<u64> {
+    fn flush(&mut self, exit: Exit, _: &mut Self::Outputs, _: &mut Metrics) -> Result<u64, RuntimeError> {
         assert_eq!(exit, Exit::Finished);
         self.flushed = true;
         Ok(1234)
     }
 
-    fn finish(&mut self, metrics: &mut Metrics) -> anyhow::Result<()> {
+    fn finish(&mut self, metrics: &mut Metrics) -> Result<(), RuntimeError> {
         metrics.set("steps", u64::from(self.next));
         Ok(())
     }
 }
 
-fn sink(instance: &str, report: &std::path::Path) -> anyhow::Result<(ServiceReport, Vec<u32>)> {
+fn sink(instance: &str, report: &std::path::Path) -> Result<(ServiceReport, Vec<u32>), RuntimeError> {
     let service = Service::new("sink", Stage::Binner, instance, Some(report))?;
     let ranges = service.subscriber::<RangeEvent>(topics::RANGES)?;
     let mut got = Vec::new();
@@ -67,7 +68,7 @@ fn sink(instance: &str, report: &std::path::Path) -> anyhow::Result<(ServiceRepo
                 .histogram("hop")
                 .record_span(e.header.stamp(Stage::Ingest).sent_mono_nanos, stamp.received_mono_nanos);
         });
-        Ok(if ranges.ended() { Flow::Stop } else { Flow::Continue })
+        Ok::<_, RuntimeError>(if ranges.ended() { Flow::Stop } else { Flow::Continue })
     })?;
     Ok((report, got))
 }
@@ -82,7 +83,7 @@ fn a_source_and_a_sink_run_the_whole_lifecycle() {
     let (done_tx, done_rx) = mpsc::channel();
     let (sink_instance, sink_report) = (instance.clone(), sink_path.clone());
     std::thread::spawn(move || {
-        let _ = done_tx.send(sink(&sink_instance, &sink_report).map_err(|e| format!("{e:#}")));
+        let _ = done_tx.send(sink(&sink_instance, &sink_report).map_err(|e| formats::Chain(&e).to_string()));
     });
 
     let service = Service::new("source", Stage::Ingest, &instance, Some(&source_path)).unwrap();
@@ -127,7 +128,17 @@ fn a_failed_step_ends_the_service_with_its_error_and_no_report() {
     let instance = format!("rt-skeleton-fail-{}", std::process::id());
     let report = std::env::temp_dir().join(format!("{instance}.json"));
     let service = Service::new("failing", Stage::Binner, &instance, Some(&report)).unwrap();
-    let err = service.run_step((), (), &[], |_, _, _| anyhow::bail!("the device is gone")).unwrap_err();
+    let err = service.run_step((), (), &[], |_, _, _| Err(DeviceGone::Gone)).unwrap_err();
+    assert!(matches!(err, DeviceGone::Gone), "{err:?}");
     assert_eq!(err.to_string(), "the device is gone");
     assert!(!report.exists());
+}
+
+/// A stage's own error, as a service declares one: its failures and the runtime's.
+#[derive(Debug, thiserror::Error)]
+enum DeviceGone {
+    #[error("the device is gone")]
+    Gone,
+    #[error(transparent)]
+    Runtime(#[from] RuntimeError),
 }

@@ -1,7 +1,5 @@
 //! The errors of this crate, one enum per operation.
 
-use std::path::PathBuf;
-
 /// Why a feed could not be serialised or written ([`to_json_bytes`](crate::to_json_bytes),
 /// [`write_atomic`](crate::write_atomic)).
 #[derive(Debug, thiserror::Error)]
@@ -17,17 +15,10 @@ pub enum WzdxError {
     /// serde_json failed to serialise the feed.
     #[error("serialising the feed")]
     Serialize(#[source] serde_json::Error),
-    /// The destination path names no file (e.g. `/` or `..`).
-    #[error("{path} does not name a file")]
-    NoFileName { path: PathBuf },
-    /// Writing, syncing or renaming a file failed.
-    #[error("{operation} {path}")]
-    Io {
-        operation: &'static str,
-        path: PathBuf,
-        #[source]
-        source: std::io::Error,
-    },
+    /// The file could not be written whole: its path names no file (`/`,
+    /// `..`), or creating, writing, syncing or renaming it failed.
+    #[error(transparent)]
+    Write(#[from] formats::staged::AtomicWriteError),
 }
 
 /// Why [`Validator::new`](crate::Validator::new) could not compile the bundled schemas.

@@ -3,8 +3,6 @@
 use std::collections::HashMap;
 use std::path::Path;
 
-use formats::staged::AtomicWriteError;
-
 use crate::error::WzdxError;
 use crate::feed::{DeviceFeed, is_wgs84};
 use crate::work_zones::{Geometry, WorkZoneFeed};
@@ -70,9 +68,5 @@ fn check_publishable(feed: &impl Feed) -> Result<(), WzdxError> {
 /// (see [`formats::staged::write_atomically`]).
 pub fn write_atomic(path: &Path, feed: &impl Feed) -> Result<(), WzdxError> {
     let bytes = to_json_bytes(feed)?;
-    formats::staged::write_atomically(path, &bytes).map_err(|e| match e {
-        AtomicWriteError::NoFileName { path } => WzdxError::NoFileName { path },
-        AtomicWriteError::Io { operation, path, source } => WzdxError::Io { operation, path, source },
-        other => WzdxError::Io { operation: "writing", path: path.to_owned(), source: std::io::Error::other(other) },
-    })
+    Ok(formats::staged::write_atomically(path, &bytes)?)
 }

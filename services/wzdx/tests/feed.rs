@@ -238,11 +238,14 @@ fn failed_write_leaves_nothing_behind() {
     let dir = scratch_dir("failed-write");
     let feed = device_feed(&settings(), &cones(4), UPDATE_NANOS);
     let missing_dir = dir.join("no-such-dir").join("feed.json");
-    assert!(matches!(write_atomic(&missing_dir, &feed), Err(WzdxError::Io { .. })));
-    assert!(matches!(write_atomic(&dir.join(".."), &feed), Err(WzdxError::NoFileName { .. })));
+    assert!(matches!(write_atomic(&missing_dir, &feed), Err(WzdxError::Write(_))));
+    assert!(matches!(
+        write_atomic(&dir.join(".."), &feed),
+        Err(WzdxError::Write(formats::staged::AtomicWriteError::NoFileName { .. }))
+    ));
     // Renaming a file over a directory fails after the temporary file was written.
     std::fs::create_dir(dir.join("taken")).unwrap();
-    assert!(matches!(write_atomic(&dir.join("taken"), &feed), Err(WzdxError::Io { .. })));
+    assert!(matches!(write_atomic(&dir.join("taken"), &feed), Err(WzdxError::Write(_))));
     let entries: Vec<_> = std::fs::read_dir(&dir).unwrap().map(|e| e.unwrap().file_name()).collect();
     assert_eq!(entries, [std::ffi::OsString::from("taken")]);
     std::fs::remove_dir_all(&dir).unwrap();
