@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # The product's evaluation with real-radio errors, in three reports under OUT
-# (default docs/eval-radio):
+# (default reports/eval-radio):
 #   OUT/validation/  20 validation sites (layouts 1000000..1000020): where the
 #                    default is chosen, the candidate model against the
 #                    previous default and raw ranges;
@@ -15,10 +15,10 @@
 # Usage: scripts/eval-radio.sh [OUT] [CANDIDATE_MODEL]
 set -euo pipefail
 cd "$(dirname "$0")/.."
-out=${1:-docs/eval-radio}
+out=${1:-reports/eval-radio}
 candidate=${2:-models/proposed-radio-h64}
 previous=models/proposed-sites-step-h64
-lias=docs/eval-drives-lias
+lias=reports/eval-drives-lias
 cargo build --release --locked -p conemap-lab
 conemap() { "${CARGO_TARGET_DIR:-target}/release/conemap-lab" "$@"; }  # the lab runs the product's commands too
 [ -f "$lias/import/lias-fast-tag0.log" ] || scripts/lias-eval.sh "$lias"

@@ -3,11 +3,11 @@
 # import the six drives (2 runs x 3 tags) and check the import against the
 # authors' calibration (OUT/import-check.md), calibrate each tag on one run,
 # then replay every drive through the live pipeline uncalibrated and with the
-# OTHER run's calibration of its tag (docs/eval-drives-lias/report.md).
-# Usage: scripts/lias-eval.sh [OUT]   (default docs/eval-drives-lias)
+# OTHER run's calibration of its tag (reports/eval-drives-lias/report.md).
+# Usage: scripts/lias-eval.sh [OUT]   (default reports/eval-drives-lias)
 set -euo pipefail
 cd "$(dirname "$0")/.."
-out=${1:-docs/eval-drives-lias}
+out=${1:-reports/eval-drives-lias}
 cargo build --release --locked -p conemap-lab -p sim-feeder
 conemap() { "${CARGO_TARGET_DIR:-target}/release/conemap-lab" "$@"; }  # the lab runs the product's commands too
 sim_feeder() { "${CARGO_TARGET_DIR:-target}/release/sim-feeder" "$@"; }

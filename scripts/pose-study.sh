@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The pose-encoding study (docs/pose-encoding/report.md): one H = 64 model per
+# The pose-encoding study (reports/pose-encoding/report.md): one H = 64 model per
 # pose encoding, trained alike on the same 100 randomised training layouts,
 # each scored on the 60 held-out test layouts as simulated and with every
 # scene turned 90 degrees and moved 500 m. About 40 minutes on 2 cores.
@@ -25,12 +25,12 @@ for e in absolute start velocity motion; do
 done
 # The loss the shipped sites model uses: nearly L1, NLOS samples fully weighted.
 train motion-l1 motion --huber-delta-m 0.05 --alpha 1.0
-"$bin/pose-study" --data "$work/data" --out docs/pose-encoding \
+"$bin/pose-study" --data "$work/data" --out reports/pose-encoding \
     --seen "the study models: layouts 0..100; proposed-sites-h64: layouts 0..300; no test layout (from 1000000) by any" \
     --model "$work/absolute" --model "$work/start" --model "$work/velocity" --model "$work/motion" --model "$work/motion-l1" \
     --model models/proposed-sites-h64
 # The paper's trapezoid, which the sites model never saw and the field model was trained on.
 "$bin/sim-feeder" generate --regime field --seed 7 --episodes 200 --out "$work/trapezoid"
-"$bin/pose-study" --data "$work/trapezoid" --out docs/pose-encoding/trapezoid \
+"$bin/pose-study" --data "$work/trapezoid" --out reports/pose-encoding/trapezoid \
     --seen "proposed-field-h64: this site (the field drive, seed 11); proposed-sites-h64: never (layouts 0..300, no trapezoid within 20 % of the paper's)" \
     --model models/proposed-sites-h64 --model models/proposed-field-h64

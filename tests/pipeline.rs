@@ -159,7 +159,7 @@ fn the_default_run_drives_a_held_out_site_and_says_which() {
     const { assert!(conemap::cli::DEFAULT_LAYOUT >= sim_feeder::sites::FINAL_TEST_LAYOUTS_FROM, "a final-test layout") };
     let summary = json(&dir.join("summary.json"));
     // Eight cones, every one found within 0.5 m, a polygon that overlaps the truth's
-    // (docs/demo/summary.json: 0.02-0.39 m, IoU 0.74 on this site no choice was made on).
+    // (reports/demo/summary.json: 0.02-0.39 m, IoU 0.74 on this site no choice was made on).
     assert_eq!(summary["true_cones"].as_u64(), Some(8));
     let cones = summary["cones"].as_array().unwrap();
     assert_eq!(cones.len(), 8, "{cones:?}");

@@ -3,7 +3,7 @@
 //! A figure in README.md is followed by a marker naming where it comes from:
 //!
 //! ```text
-//! 0.185 m <!-- figure docs/eval-drives-lias/report.json "family=all" "variant=raw / huber" median_m -->
+//! 0.185 m <!-- figure reports/eval-drives-lias/report.json "family=all" "variant=raw / huber" median_m -->
 //! ```
 //!
 //! The marker's words walk the JSON: a key of an object (or of the one

@@ -377,9 +377,9 @@ pub fn markdown(r: &FieldReport, command: &str) -> String {
          Written by `{command}`. Every method without NLOS labels, as on field data; range error against the slant \
          reference {}; each 10 s episode mapped on its own by the shared solvers (least squares, the paper's; Huber \
          IRLS, the product's). Data: `{}` (held-out layouts) and `{}` (the paper's trapezoid, all episodes). \
-         **Seen in training:** {} Best of ours per column in bold. Full figures: `docs/eval/field/report.json`. \
+         **Seen in training:** {} Best of ours per column in bold. Full figures: `reports/eval/field/report.json`. \
          A 10 s episode sees a cone from a short stretch of road, so these per-episode maps are far worse than \
-         the live pipeline's, which integrates the whole drive: for those, see `docs/eval-drives/report.md`.\n\n",
+         the live pipeline's, which integrates the whole drive: for those, see `reports/eval-drives/report.md`.\n\n",
         match r.range_target {
             formats::RangeTarget::Close => "at the bin's close (every map solved against the tag at the close)",
             formats::RangeTarget::Measured => {

@@ -14,7 +14,7 @@ fn the_quick_reproduction_trains_evaluates_and_writes_every_table() {
     let reproduce = |extra: &[&str]| {
         let run = Command::new(env!("CARGO_BIN_EXE_reproduce"))
             .args(extra)
-            .args(["--quick", "--work", work.to_str().unwrap(), "--docs", docs.to_str().unwrap()])
+            .args(["--quick", "--work", work.to_str().unwrap(), "--reports", docs.to_str().unwrap()])
             .arg("--field-model")
             .arg(concat!(env!("CARGO_MANIFEST_DIR"), "/../models/proposed-sites-h64"))
             .output()

@@ -60,7 +60,7 @@ pub struct FaultsArgs {
     #[arg(long, default_value = "out/faults")]
     pub work: PathBuf,
     /// The report (Markdown; the JSON beside it).
-    #[arg(long, default_value = "docs/reliability.md")]
+    #[arg(long, default_value = "reports/reliability.md")]
     pub report: PathBuf,
     /// Only the faults whose name contains one of these (comma-separated).
     #[arg(long)]

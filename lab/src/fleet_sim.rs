@@ -23,7 +23,7 @@ use conemap::cli::{drive_site, held_out_site, resolve_model};
 
 /// The layout the fleet is simulated past unless `--layout` says otherwise:
 /// a validation layout (a lane shift of eleven cones, passed twice in 112 s),
-/// the one `docs/fleet/fleet-sim.md` reports.
+/// the one `reports/fleet/fleet-sim.md` reports.
 pub const FLEET_SIM_LAYOUT: u64 = sim_feeder::sites::TEST_LAYOUTS_FROM + 54;
 use conemap::launch::{self, RunPlan};
 use conemap::pipeline::PipelineConfig;
@@ -62,7 +62,7 @@ pub struct FleetSimArgs {
     /// Output directory (each pass's run under `OUT/passes/`, the fleet's store under `OUT/fleet`).
     #[arg(long, default_value = "out/fleet-sim")]
     pub out: PathBuf,
-    /// Also write fleet-sim.md and fleet-sim.json here (e.g. docs/fleet).
+    /// Also write fleet-sim.md and fleet-sim.json here (e.g. reports/fleet).
     #[arg(long)]
     pub docs: Option<PathBuf>,
     /// Where the fleet serves HTTP while the passes run.

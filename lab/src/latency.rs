@@ -53,8 +53,8 @@ pub struct LatencyArgs {
     /// Output directory.
     #[arg(long, default_value = "out/latency")]
     pub out: PathBuf,
-    /// Also write the table as Markdown here (e.g. docs/latency.md), and
-    /// its figures as JSON beside it (docs/latency.json).
+    /// Also write the table as Markdown here (e.g. reports/latency.md), and
+    /// its figures as JSON beside it (reports/latency.json).
     #[arg(long)]
     pub markdown: Option<PathBuf>,
 }

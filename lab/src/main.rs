@@ -41,11 +41,11 @@ enum Lab {
     EvalRoute(route_zones::EvalRouteArgs),
     /// Inject every fault into real runs (kill -9 and stop/continue of each
     /// service, hostile and broken input, unwritable output) and write the
-    /// reliability table (docs/reliability.md).
+    /// reliability table (reports/reliability.md).
     Faults(faults::FaultsArgs),
     /// Run the pipeline for hours on the built-in drive, sampling every
     /// process's memory, open files and CPU and every output's size, and
-    /// write the soak report (docs/soak.md).
+    /// write the soak report (reports/soak.md).
     Soak(soak::SoakArgs),
     /// Drive simulated vehicles (each a whole pipeline with its fleet
     /// bridge) past one held-out site pass after pass, cones moved between

@@ -6,7 +6,7 @@
 //! The samples are appended to `WORK/samples.jsonl` as they are taken, one
 //! JSON object per line, so a soak cut short still leaves what it measured
 //! (`--report-only` writes the report from them). The report
-//! (`docs/soak.md`, the JSON and a PNG beside it) says, per service, how
+//! (`reports/soak.md`, the JSON and a PNG beside it) says, per service, how
 //! much its memory grew over the last part of the run (the bar:
 //! under 5 % over the last three of four hours), how many files it held
 //! open, and how each output grew; the command fails when memory grew past
@@ -48,7 +48,7 @@ pub struct SoakArgs {
     #[arg(long, default_value = "out/soak")]
     pub work: PathBuf,
     /// The report (Markdown; the JSON and the PNG beside it).
-    #[arg(long, default_value = "docs/soak.md")]
+    #[arg(long, default_value = "reports/soak.md")]
     pub report: PathBuf,
     /// Write the report from the samples already in `--work` (a soak that
     /// was cut short), without running.

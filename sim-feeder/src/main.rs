@@ -74,7 +74,7 @@ enum Command {
         #[arg(long, default_value = "out/datasets")]
         data: PathBuf,
         /// Where the report goes.
-        #[arg(long, default_value = "docs/simulator")]
+        #[arg(long, default_value = "reports/simulator")]
         out: PathBuf,
         /// A recorded drive's event log and its survey (JSON) to compare
         /// (repeat for several drives: their ranges are pooled, as one

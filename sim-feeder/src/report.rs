@@ -134,7 +134,7 @@ pub fn report(seed: u64, data_dir: &Path, out_dir: &Path, bar: &ProgressBar) -> 
 /// The report as Markdown.
 pub fn markdown(r: &Report) -> String {
     let mut out = format!(
-        "# Simulator calibration\n\nWritten by `cargo run --release -p sim-feeder -- report --seed {} --out docs/simulator` \
+        "# Simulator calibration\n\nWritten by `cargo run --release -p sim-feeder -- report --seed {} --out reports/simulator` \
          ({}, {} build). Figures are over the observed samples of each regime's test split, raw input \
          (`d_obs - d_gt`), at the presets' full (paper) size, and the baselines' (tuned on the \
          validation split as `eval` tunes them) against the paper's figures for the same baseline: \

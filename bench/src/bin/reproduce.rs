@@ -5,8 +5,8 @@
 //! the component ablation, runs the paper's field evaluation (section 5.1)
 //! on held-out randomised sites and the paper's trapezoid (see
 //! `bench::field_table`; `--field-only` runs just that and rewrites its
-//! section), and writes docs/RESULTS.md with each regime's full report and
-//! plots under docs/eval/<regime>/.
+//! section), and writes reports/RESULTS.md with each regime's full report and
+//! plots under reports/eval/<regime>/.
 //!
 //! `--quick` runs the same chain on small data and a small model (minutes,
 //! for CI); its figures say nothing about the method.
@@ -33,7 +33,7 @@ use training::proposed::{Checkpoints, train_proposed};
 static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
 #[derive(Parser, Debug)]
-#[command(version, about = "Reproduce the paper's tables on both simulated regimes into docs/")]
+#[command(version, about = "Reproduce the paper's tables on both simulated regimes into reports/")]
 struct Args {
     /// Small data, small model, few epochs: the whole chain in minutes.
     #[arg(long)]
@@ -82,15 +82,18 @@ struct Args {
     /// on (`--resume`) in a later sitting on another machine.
     #[arg(long, default_value = "runs/reproduce")]
     work: PathBuf,
-    /// Documentation directory: writes RESULTS.md and eval/<regime>/.
-    #[arg(long, default_value = "docs")]
-    docs: PathBuf,
-    /// Rewrite only the prose section of DOCS/RESULTS.md from DOCS/results-notes.md,
+    /// Reports directory: writes RESULTS.md and eval/<regime>/.
+    #[arg(long, default_value = "reports")]
+    reports: PathBuf,
+    /// The engineers' notes that RESULTS.md carries (prose, in docs/).
+    #[arg(long, default_value = "docs/results-notes.md")]
+    notes: PathBuf,
+    /// Rewrite only the prose section of REPORTS/RESULTS.md from the notes,
     /// leaving every table as the last run wrote it; trains and evaluates nothing.
     #[arg(long)]
     refresh_notes: bool,
     /// Run only the field evaluation (paper section 5.1) and rewrite its
-    /// section of DOCS/RESULTS.md, leaving the rest of the page as it is.
+    /// section of REPORTS/RESULTS.md, leaving the rest of the page as it is.
     #[arg(long)]
     field_only: bool,
     /// The proposed model of the field evaluation (trained on randomised sites).
@@ -149,7 +152,7 @@ fn field_section(a: &Args, command: &str) -> anyhow::Result<String> {
     };
     let report = field_evaluation(&request, &bar)?;
     bar.finish_and_clear();
-    let dir = a.docs.join("eval").join("field");
+    let dir = a.reports.join("eval").join("field");
     std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
     let json = dir.join("report.json");
     std::fs::write(&json, serde_json::to_string_pretty(&report)? + "\n")
@@ -169,7 +172,7 @@ fn field_only(a: &Args) -> anyhow::Result<()> {
         if a.quick { " --quick" } else { "" }
     );
     let section = field_section(a, &command)?;
-    let path = a.docs.join("RESULTS.md");
+    let path = a.reports.join("RESULTS.md");
     let page = std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
     let page = with_field(&page, &section).with_context(|| format!("in {}", path.display()))?;
     std::fs::write(&path, page).with_context(|| format!("writing {}", path.display()))?;
@@ -177,11 +180,10 @@ fn field_only(a: &Args) -> anyhow::Result<()> {
     Ok(())
 }
 
-fn refresh_notes(docs: &Path) -> anyhow::Result<()> {
-    let path = docs.join("RESULTS.md");
+fn refresh_notes(reports: &Path, notes_path: &Path) -> anyhow::Result<()> {
+    let path = reports.join("RESULTS.md");
     let page = std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
-    let notes_path = docs.join("results-notes.md");
-    let notes = std::fs::read_to_string(&notes_path).with_context(|| format!("reading {}", notes_path.display()))?;
+    let notes = std::fs::read_to_string(notes_path).with_context(|| format!("reading {}", notes_path.display()))?;
     let page = with_notes(&page, &notes).with_context(|| format!("in {}", path.display()))?;
     std::fs::write(&path, page).with_context(|| format!("writing {}", path.display()))?;
     println!("rewrote the notes in {} from {}", path.display(), notes_path.display());
@@ -362,7 +364,7 @@ fn ablation(full: &Path, no_pretraining: &Path, test: &Dataset) -> anyhow::Resul
 fn main() -> anyhow::Result<()> {
     let a = Args::parse();
     if a.refresh_notes {
-        return refresh_notes(&a.docs);
+        return refresh_notes(&a.reports, &a.notes);
     }
     training::allocator::keep_freed_memory()?;
     if a.field_only {
@@ -447,7 +449,7 @@ fn main() -> anyhow::Result<()> {
         let args = EvalArgs {
             data: data.clone(),
             methods: methods.into(),
-            out: a.docs.join("eval").join(regime.name()),
+            out: a.reports.join("eval").join(regime.name()),
             seed: a.seed,
             no_oracle: false,
             models: a.work.join("baselines").join(regime.name()),
@@ -490,7 +492,7 @@ fn main() -> anyhow::Result<()> {
     if a.forecast_seeds > 0 {
         checks.push(orderings::forecast_check(&of(FULL, |r| r.mse_overall_m2), &of(FORECAST, |r| r.mse_overall_m2)));
     }
-    let notes = std::fs::read_to_string(a.docs.join("results-notes.md")).unwrap_or_default();
+    let notes = std::fs::read_to_string(&a.notes).unwrap_or_default();
     let command = if a.quick {
         "cargo run --release -p bench --bin reproduce -- --quick".to_string()
     } else {
@@ -511,7 +513,7 @@ fn main() -> anyhow::Result<()> {
     let mut page = format!(
         "# Results\n\nWritten by `{command}`{} in {:.0} min from freshly generated datasets ({}), with the paper's \
          model trained here at H = {hidden}. Each regime's full report, JSON and plots are under \
-         `docs/eval/<regime>/`; the paper's figures are in parentheses.\n\n## The paper's orderings on our data\n\n{}\n",
+         `reports/eval/<regime>/`; the paper's figures are in parentheses.\n\n## The paper's orderings on our data\n\n{}\n",
         if a.resume { " (its last sitting, going on from the checkpoints of earlier ones)" } else { "" },
         started.elapsed().as_secs_f64() / 60.0,
         episodes.map_or("paper size".into(), |n| format!("{n} episodes per regime: a smoke run, not a result")),
@@ -580,21 +582,21 @@ fn main() -> anyhow::Result<()> {
             r.variant, r.mse_overall_m2, r.paper[0], r.mse_nlos_m2, r.paper[1], r.iou, r.paper[2]
         ));
     }
-    let challenging_eval = a.docs.join("eval").join("challenging");
+    let challenging_eval = a.reports.join("eval").join("challenging");
     let geometry_bar = ProgressBar::new(0)
         .with_style(ProgressStyle::with_template("geometric yardsticks [{bar:40}] {pos}/{len} {eta}")?);
     let yardsticks = bench::bounds::report(&dirs[0], Some(&challenging_eval.join("report.json")), &geometry_bar)?;
     geometry_bar.finish_and_clear();
     bench::bounds::write(&yardsticks, &challenging_eval.join("bounds"))?;
     page.push_str(&format!(
-        "\n{}\nFull figures: `docs/eval/challenging/bounds/report.json`.\n",
+        "\n{}\nFull figures: `reports/eval/challenging/bounds/report.json`.\n",
         bench::bounds::markdown(&yardsticks).replacen(
             "# Geometric yardsticks: challenging regime",
             "### Geometric yardsticks (challenging test split, beyond the paper)",
             1
         )
     ));
-    let history = a.docs.join("eval").join("challenging").join("proposed-history.png");
+    let history = a.reports.join("eval").join("challenging").join("proposed-history.png");
     std::fs::copy(full_dir.join("history.png"), &history).with_context(|| format!("writing {}", history.display()))?;
     page.push_str("\n![training history](eval/challenging/proposed-history.png)\n");
     page.push_str(&format!("\n{}\n", field_section(&a, &command)?.trim_end()));
@@ -610,10 +612,10 @@ fn main() -> anyhow::Result<()> {
         ));
     }
     let json = serde_json::json!({ "decoder": decoder_rows.iter().map(|(v, m, i, t)| serde_json::json!({"variant": v, "val_mse_m2": m, "val_iou": i, "test_mse_m2": t})).collect::<Vec<_>>(), "protocol": protocol_rows, "seeds": seed_rows, "ablation": rows });
-    let path = a.docs.join("eval").join("proposed.json");
+    let path = a.reports.join("eval").join("proposed.json");
     std::fs::write(&path, serde_json::to_string_pretty(&json)? + "\n")
         .with_context(|| format!("writing {}", path.display()))?;
-    let path = a.docs.join("RESULTS.md");
+    let path = a.reports.join("RESULTS.md");
     std::fs::write(&path, &page).with_context(|| format!("writing {}", path.display()))?;
     print!("{}", orderings::markdown(&checks));
     println!("wrote {} in {:.1} min", path.display(), started.elapsed().as_secs_f64() / 60.0);

@@ -18,7 +18,7 @@ use serde::{Deserialize, Serialize};
 /// encoding that cannot tell one site from another, on the range where each
 /// was measured, seeing each range's step from its stream's last, and
 /// giving each range's variance for the mapper's weights (its README gives
-/// the commands; docs/eval-radio its figures on validation sites, test
+/// the commands; reports/eval-radio its figures on validation sites, test
 /// sites and real recordings). The previous default,
 /// `models/proposed-sites-step-h64`, was trained on radios without such
 /// errors and passes a radio's bias on; the field model
@@ -45,7 +45,7 @@ pub struct NoModel {
 /// The tuned filters the live `kalman` and `posekalman` load unless told
 /// otherwise: the parameters the field evaluation tuned on the validation
 /// layouts of the randomised sites, without NLOS labels
-/// (`reproduce --field-only`; `docs/RESULTS.md`, field section).
+/// (`reproduce --field-only`; `reports/RESULTS.md`, field section).
 pub const SHIPPED_KALMAN: &str = "kalman-field";
 /// See [`SHIPPED_KALMAN`].
 pub const SHIPPED_POSEKALMAN: &str = "posekalman-field";
@@ -123,7 +123,7 @@ pub fn default_dir(method: MethodName) -> Result<Option<PathBuf>, NoModel> {
 /// site none of our models had seen, the first field model mapped the cones
 /// to 0.631 m against raw ranges' 0.092 m (issue 13): the default is
 /// whatever is best on unseen sites, measured by `conemap-lab eval-drives` on
-/// held-out ones (`docs/eval-drives/report.md`). `--method raw` stays one
+/// held-out ones (`reports/eval-drives/report.md`). `--method raw` stays one
 /// flag away.
 pub const DEFAULT_METHOD: MethodName = MethodName::Proposed;
 

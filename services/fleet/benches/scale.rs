@@ -4,7 +4,7 @@
 //! and started again, and its map must come back unchanged. Prints a table
 //! and writes `OUT/scale.json` and `OUT/scale.md`.
 //!
-//! `cargo bench -p fleet --bench scale -- --vehicles 1000 --minutes 10 --out docs/fleet`
+//! `cargo bench -p fleet --bench scale -- --vehicles 1000 --minutes 10 --out reports/fleet`
 //!
 //! Under `cargo test` (no `--bench` flag) it runs a small fleet for 15 s
 //! instead, into a temporary directory, and fails unless the map came back

@@ -128,7 +128,7 @@ fn side_known(min_chi2: f64, kept: Option<&OnlineAnchor>) -> bool {
 /// published: below it the mirror image across the tag path fits nearly as
 /// well, and the cone is held back as [`cone_status::SIDE_UNKNOWN`].
 /// Chosen on validation layouts 1000000-1000019 cut to their first 15, 30
-/// and 45 s (`conemap-lab eval-drives --cut-s`, docs/eval-drives/side-gate):
+/// and 45 s (`conemap-lab eval-drives --cut-s`, reports/eval-drives/side-gate):
 /// at 25 the gate published no fewer good fits (within 0.5 m) than at 9-16
 /// and fewer than half the fits on the wrong side of the path; no whole
 /// drive's fit is held back below 1000 (docs/evaluation.md).

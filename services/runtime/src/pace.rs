@@ -6,7 +6,7 @@
 //! the kernel after 100 ms of sleep costs 35 to 60 us p50, the sender's
 //! notify and the receiver's return from `epoll_wait` on cold caches; a
 //! receiver already polling sees the sample 4 to 5 us after it is sent
-//! (`conemap-lab hop`, docs/latency.md). Polling all the time would burn a
+//! (`conemap-lab hop`, reports/latency.md). Polling all the time would burn a
 //! core per stage; polling only around the predicted arrival costs a
 //! bounded share of one.
 //!
