@@ -27,13 +27,11 @@ pub enum GenerateError {
     #[error(transparent)]
     Dataset(#[from] DatasetError),
     /// `meta.json` or `events.log` could not be written.
-    #[error("cannot write {path}")]
-    Write {
-        /// The file.
-        path: String,
-        /// What the OS said.
-        source: std::io::Error,
-    },
+    #[error(transparent)]
+    Write(#[from] formats::IoError),
+    /// `meta.json` does not encode.
+    #[error("encoding meta.json")]
+    Meta(#[source] serde_json::Error),
     /// The field log could not be binned.
     #[error(transparent)]
     Field(#[from] FieldError),
@@ -168,12 +166,8 @@ pub struct Generated {
 /// Write `meta` as `meta.json` into the staged output.
 fn write_meta(staged: &mut Staged, meta: &impl Serialize) -> Result<(), GenerateError> {
     let meta_path = staged.file("meta.json");
-    let json = serde_json::to_string_pretty(meta).map_err(|e| GenerateError::Write {
-        path: meta_path.display().to_string(),
-        source: std::io::Error::other(e),
-    })?;
-    std::fs::write(&meta_path, json + "\n")
-        .map_err(|source| GenerateError::Write { path: meta_path.display().to_string(), source })
+    let json = serde_json::to_string_pretty(meta).map_err(GenerateError::Meta)?;
+    Ok(std::fs::write(&meta_path, json + "\n").map_err(formats::IoError::at("writing", &meta_path))?)
 }
 
 /// Generate a dataset into `out`.
@@ -203,8 +197,7 @@ pub fn generate(request: &Request, out: &Path, bar: &ProgressBar) -> Result<Gene
             let text = eventlog::to_text(&field::simulate(p, request.seed, duration_s));
             bar.inc(1);
             let log_path = staged.file("events.log");
-            std::fs::write(&log_path, &text)
-                .map_err(|source| GenerateError::Write { path: log_path.display().to_string(), source })?;
+            std::fs::write(&log_path, &text).map_err(formats::IoError::at("writing", &log_path))?;
             bar.set_message("binning");
             // Bin what was written, not what was meant to be.
             let bins = field::bin_events(p, request.target, &eventlog::parse_text(&text)?)?;

@@ -33,13 +33,11 @@ pub enum ReportError {
         source: CalibrationError,
     },
     /// A report file could not be written.
-    #[error("cannot write {path}")]
-    Write {
-        /// The file.
-        path: String,
-        /// What the OS said.
-        source: std::io::Error,
-    },
+    #[error(transparent)]
+    Write(#[from] formats::IoError),
+    /// The report does not encode.
+    #[error("encoding calibration.json")]
+    Encode(#[source] serde_json::Error),
 }
 
 /// One regime's entry.
@@ -116,16 +114,12 @@ pub fn report(seed: u64, data_dir: &Path, out_dir: &Path, bar: &ProgressBar) -> 
         build: if cfg!(debug_assertions) { "debug" } else { "release" },
         regimes,
     };
-    std::fs::create_dir_all(out_dir)
-        .map_err(|source| ReportError::Write { path: out_dir.display().to_string(), source })?;
+    std::fs::create_dir_all(out_dir).map_err(formats::IoError::at("creating", out_dir))?;
     let write = |name: &str, text: String| {
         let path = out_dir.join(name);
-        std::fs::write(&path, text).map_err(|source| ReportError::Write { path: path.display().to_string(), source })
+        std::fs::write(&path, text).map_err(formats::IoError::at("writing", &path))
     };
-    let json = serde_json::to_string_pretty(&report).map_err(|e| ReportError::Write {
-        path: out_dir.join("calibration.json").display().to_string(),
-        source: std::io::Error::other(e),
-    })?;
+    let json = serde_json::to_string_pretty(&report).map_err(ReportError::Encode)?;
     write("calibration.json", json + "\n")?;
     write("calibration.md", markdown(&report))?;
     Ok(report)

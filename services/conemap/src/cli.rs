@@ -2,7 +2,6 @@
 //! NAME --config FILE` is how the launcher starts each service as its own
 //! process (and how a deployment can start one by hand).
 
-use denoisers::MethodName;
 use formats::eventlog::RunDescription;
 use ingest_service::source::RouteSpec;
 use std::path::{Path, PathBuf};
@@ -124,42 +123,12 @@ pub struct RunArgs {
     /// Output directory.
     #[arg(long, default_value = "out/run")]
     out: PathBuf,
-    /// Denoising method (proposed, raw, kalman, posekalman, mlp, posemlp;
-    /// default proposed, the shipped sites model: see docs/models.md for why).
-    #[arg(long)]
-    method: Option<MethodName>,
-    /// The cone solver's loss: squared (least squares), huber or cauchy
-    /// (robust, scale estimated from the residuals).
-    #[arg(long)]
-    loss: Option<mapper::Loss>,
-    /// Which ranges fix the cones: best-fit (each cone solved from the
-    /// denoised and from the raw ranges, the fit whose ranges lie closer
-    /// kept; with `--method raw` the two are one), best-fit-held (best-fit
-    /// that holds a kept raw fit until the denoised one is better by the
-    /// margin), or denoised. Default: the mapper's.
-    #[arg(long)]
-    ranges: Option<mapper_service::online::Ranges>,
-    /// best-fit: the raw ranges' fit is kept where their residual scale is at
-    /// most this times the denoised ranges' (default 0.9).
-    #[arg(long)]
-    best_fit_margin: Option<f64>,
-    /// A cone is published once its mirror image across the tag path fits
-    /// the ranges worse by at least this (a chi-square difference in units
-    /// of their noise); until then it is held back as `side_unknown` (a
-    /// single straight pass cannot tell the two sides of the road apart).
-    /// 0: publish every fit. Default: the mapper's (25).
-    #[arg(long)]
-    side_min_chi2: Option<f64>,
-    /// Height of the vehicle's UWB tag antenna above the ground, metres.
-    #[arg(long)]
-    tag_height_m: Option<f64>,
-    /// Height of the cones' UWB antennas above the ground, metres
-    /// (per-cone heights: `[mapper.heights.cones_m]` in the config).
-    #[arg(long)]
-    cone_height_m: Option<f64>,
-    /// Model directory of a learned method (default: the shipped model).
-    #[arg(long)]
-    model: Option<PathBuf>,
+    /// The denoiser's flags (`--method`, `--model`), as the denoiser service takes them.
+    #[command(flatten)]
+    denoiser: denoiser_service::DenoiserArgs,
+    /// The mapper's flags (`--loss`, `--ranges`, the heights ...), as the mapper service takes them.
+    #[command(flatten)]
+    mapper: mapper_service::MapperArgs,
     /// Range calibration to apply to every range (`conemap calibrate`'s
     /// TOML; overrides the config's `[calibration] file`).
     #[arg(long)]
@@ -493,27 +462,10 @@ fn plan(args: &RunArgs) -> crate::Result<RunPlan> {
     if let Some(speed) = args.speed {
         p.ingest.speed = speed;
     }
-    if let Some(method) = args.method {
+    if let Some(method) = args.denoiser.method {
         p.denoiser.method = method;
     }
-    if let Some(loss) = args.loss {
-        p.mapper.solver = p.mapper.solver.with_loss(loss);
-    }
-    if let Some(ranges) = args.ranges {
-        p.mapper.ranges = ranges;
-    }
-    if let Some(margin) = args.best_fit_margin {
-        p.mapper.best_fit_margin = margin;
-    }
-    if let Some(v) = args.side_min_chi2 {
-        p.mapper.side_min_chi2 = v;
-    }
-    if let Some(h) = args.tag_height_m {
-        p.mapper.heights.tag_m = h;
-    }
-    if let Some(h) = args.cone_height_m {
-        p.mapper.heights.cone_m = h;
-    }
+    args.mapper.apply(&mut p.mapper);
     if let Some(instance) = &args.instance {
         p.instance = Some(instance.clone());
     }
@@ -536,7 +488,7 @@ fn plan(args: &RunArgs) -> crate::Result<RunPlan> {
         p.fleet_bridge.state = state.clone();
     }
     p.check()?;
-    resolve_model(&mut p, args.model.as_deref())?;
+    resolve_model(&mut p, args.denoiser.model.as_deref())?;
     p.ingest.describe = Some(describe_run(&p, recorded.as_ref()));
     if let Some(url) = &args.connect {
         p.visualiser.connect = Some(url.clone());

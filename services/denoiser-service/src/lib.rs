@@ -161,6 +161,22 @@ pub enum DenoiserServiceError {
     Runtime(#[from] RuntimeError),
 }
 
+/// The denoiser's own flags: which method, from which directory. The
+/// denoiser binary and `conemap run` flatten this one struct in, so that
+/// both take the same flags, typed and documented once.
+#[derive(Debug, Clone, Default, PartialEq, clap::Args, Serialize)]
+pub struct DenoiserArgs {
+    /// Denoising method (proposed, raw, kalman, posekalman, mlp, posemlp;
+    /// default proposed, the shipped model: see docs/models.md for why).
+    #[arg(long)]
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub method: Option<MethodName>,
+    /// Model directory of a learned method (default: the shipped model).
+    #[arg(long)]
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub model: Option<PathBuf>,
+}
+
 /// The denoiser service's settings.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]

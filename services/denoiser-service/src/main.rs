@@ -1,7 +1,5 @@
 //! `denoiser-service`: aligned bins to denoised bins (see the library).
 
-use std::path::PathBuf;
-
 use clap::Parser;
 use serde::Serialize;
 
@@ -15,12 +13,9 @@ struct Args {
     #[command(flatten)]
     #[serde(flatten)]
     stage: runtime::config::StageArgs,
-    /// Method (proposed, raw, kalman, posekalman, mlp, posemlp).
-    #[arg(long)]
-    method: Option<denoisers::MethodName>,
-    /// Model directory of a learned method.
-    #[arg(long)]
-    model: Option<PathBuf>,
+    #[command(flatten)]
+    #[serde(flatten)]
+    denoiser: denoiser_service::DenoiserArgs,
 }
 
 fn main() -> anyhow::Result<()> {
@@ -33,6 +28,6 @@ fn the_flags_set_the_method_and_its_model() {
     let config: denoiser_service::DenoiserServiceConfig =
         runtime::config::from_args::<Args, _>(["--method", "raw", "--model", "m", "--instance", "i"])
             .unwrap_or_default();
-    assert_eq!((config.method, config.model), (denoisers::MethodName::Raw, Some(PathBuf::from("m"))));
+    assert_eq!((config.method, config.model), (denoisers::MethodName::Raw, Some(std::path::PathBuf::from("m"))));
     assert_eq!(config.common.instance, "i");
 }

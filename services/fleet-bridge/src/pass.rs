@@ -13,6 +13,14 @@
 //! everything driven since the last pass closed, so that a zone taken away
 //! whole (no cone heard) is still a place the next pass drove by, and the
 //! fleet counts its cones missed.
+//!
+//! A cone the vehicle comes back to in the same run (the way back past a
+//! zone) is solved by the mapper with the earlier pass as a prior
+//! ([`ipc_types::ConeEstimate::from_prior`]): its estimate holds both passes.
+//! The fleet fuses passes as independent, so the report carries what the
+//! later pass added to the estimate the earlier one closed with
+//! ([`ConeReport::information_since`]), and the fleet's fused estimate is
+//! the mapper's own instead of one that counts the first pass twice.
 
 use std::collections::{BTreeSet, HashMap, VecDeque};
 
@@ -68,6 +76,12 @@ pub struct PassBuilder {
     took_map: bool,
     /// Radio ids of the cones this pass heard.
     heard: BTreeSet<u32>,
+    /// The heard cones as the mapper estimates them (what a later pass of
+    /// this run builds on), by radio id.
+    cumulative: Vec<(u32, ConeReport)>,
+    /// Each cone as the mapper estimated it when the last closed pass of
+    /// this run that heard it closed, by radio id.
+    closed_before: HashMap<u32, ConeReport>,
     /// Where the cones this pass heard are (those with a fit), local m.
     heard_at_m: Vec<[f64; 2]>,
     start_unix_nanos: Option<u64>,
@@ -78,6 +92,13 @@ pub struct PassBuilder {
     /// Localised cones of the last map left out: not a position or a
     /// covariance the fleet can use.
     pub unusable_cones: u64,
+    /// Cones of closed passes reported as what the pass added to an
+    /// earlier pass's estimate.
+    pub cones_less_earlier: u64,
+    /// Cones resting on an earlier pass whose estimate could not be taken
+    /// off (no more certain than the earlier one): reported whole, so that
+    /// the fleet counts that pass twice for them.
+    pub cones_counted_twice: u64,
 }
 
 impl PassBuilder {
@@ -96,12 +117,16 @@ impl PassBuilder {
             estimates: HashMap::new(),
             took_map: false,
             heard: BTreeSet::new(),
+            cumulative: Vec::new(),
+            closed_before: HashMap::new(),
             heard_at_m: Vec::new(),
             start_unix_nanos: None,
             end_unix_nanos: 0,
             changed: false,
             bad_poses: 0,
             unusable_cones: 0,
+            cones_less_earlier: 0,
+            cones_counted_twice: 0,
         }
     }
 
@@ -131,6 +156,7 @@ impl PassBuilder {
         self.path.clear();
         self.last_path_m = None;
         self.cones.clear();
+        self.cumulative.clear();
         self.heard.clear();
         self.heard_at_m.clear();
         self.start_unix_nanos = None;
@@ -227,7 +253,7 @@ impl PassBuilder {
                 .collect();
         }
         let mut unusable = 0;
-        let cones: Vec<ConeReport> = heard
+        let cumulative: Vec<(u32, ConeReport, bool)> = heard
             .iter()
             .filter(|c| c.status == cone_status::LOCALISED)
             .filter_map(|c| {
@@ -243,21 +269,54 @@ impl PassBuilder {
                     unusable += 1;
                     None
                 } else {
-                    Some(cone)
+                    Some((c.anchor_id, cone, c.from_prior == 1))
                 }
             })
             .take(fleet::report::MAX_CONES_PER_REPORT)
             .collect();
         self.unusable_cones = unusable;
+        let cones: Vec<ConeReport> = cumulative
+            .iter()
+            .map(|(id, cone, from_prior)| {
+                let earlier = self.closed_before.get(id).filter(|_| *from_prior);
+                earlier.and_then(|e| cone.information_since(e)).unwrap_or(*cone)
+            })
+            .collect();
+        self.cumulative = cumulative.into_iter().map(|(id, cone, _)| (id, cone)).collect();
         if cones != self.cones {
             self.cones = cones;
             self.changed = true;
         }
     }
 
+    /// Count, for the pass closing, its cones that rest on an earlier pass:
+    /// taken off it or not; and keep its cones' estimates for the passes after.
+    fn close(&mut self) {
+        for ((id, whole), sent) in self.cumulative.iter().zip(&self.cones) {
+            if self.closed_before.contains_key(id) {
+                if sent == whole {
+                    self.cones_counted_twice += u64::from(self.rests_on_earlier(*id));
+                } else {
+                    self.cones_less_earlier += 1;
+                }
+            }
+        }
+        for (id, whole) in &self.cumulative {
+            self.closed_before.insert(*id, *whole);
+        }
+    }
+
+    /// Whether the newest map's estimate of cone `id` rests on an earlier pass.
+    fn rests_on_earlier(&self, id: u32) -> bool {
+        self.last_estimates.get(&id).is_some_and(|c| c.from_prior == 1)
+    }
+
     /// The report of the pass as it stands.
     pub fn report(&mut self, pass: u64, closed: bool) -> PassReport {
         self.changed = false;
+        if closed {
+            self.close();
+        }
         let start = self.start_unix_nanos.unwrap_or(self.end_unix_nanos);
         PassReport {
             vehicle: self.shape.vehicle.clone(),
@@ -390,5 +449,114 @@ mod tests {
         // The rest of the drive heard nothing: the cone it went by unchanged is no cone of its pass.
         let rest = b.report(2, true);
         assert!(rest.cones.is_empty() && !b.left_zone() && !rest.path.is_empty(), "{rest:?}");
+    }
+
+    /// The estimate of two independent passes fused: `(x, [ee, en, nn])` of
+    /// `(x1, C1)` and `(xa, Ca)` in information form.
+    fn fused(x1: [f64; 2], c1: [f64; 3], xa: [f64; 2], ca: [f64; 3]) -> ([f64; 2], [f64; 3]) {
+        let inv = |[ee, en, nn]: [f64; 3]| {
+            let d = ee * nn - en * en;
+            [nn / d, -en / d, ee / d]
+        };
+        let (l1, la) = (inv(c1), inv(ca));
+        let l = [l1[0] + la[0], l1[1] + la[1], l1[2] + la[2]];
+        let eta = |l: [f64; 3], x: [f64; 2]| [l[0] * x[0] + l[1] * x[1], l[1] * x[0] + l[2] * x[1]];
+        let (e1, ea) = (eta(l1, x1), eta(la, xa));
+        let c = inv(l);
+        let e = [e1[0] + ea[0], e1[1] + ea[1]];
+        ([c[0] * e[0] + c[1] * e[1], c[1] * e[0] + c[2] * e[1]], c)
+    }
+
+    #[test]
+    fn a_cone_passed_again_reports_what_the_second_pass_added_and_the_fleet_fuses_the_mappers_estimate() {
+        use fleet::fusion::{FleetMap, FleetOptions};
+        let frame = LocalFrame::new(48.0, 11.0);
+        // The way out: the cone from its ranges alone. The way back: the
+        // mapper solves the new ranges (their own estimate xa, Ca) with the
+        // first pass as a prior, and publishes the two together.
+        let (x1, c1) = ([100.0, 5.0], [0.09, 0.02, 0.25]);
+        let (xa, ca) = ([100.3, 4.8], [0.16, -0.03, 0.08]);
+        let (x2, c2) = fused(x1, c1, xa, ca);
+        let cone = |x: [f64; 2], c: [f64; 3], observations: u32, from_prior: u8| ConeEstimate {
+            anchor_id: 7,
+            status: cone_status::LOCALISED,
+            observations,
+            lat_lon_deg: frame.to_geodetic(x),
+            covariance_m2: [c[0], c[1], c[1], c[2]],
+            from_prior,
+            ..ConeEstimate::default()
+        };
+        let mut map = MapState { n_cones: 1, ..MapState::default() };
+        let mut b = PassBuilder::new(shape());
+        b.take_map(&map, 1);
+        map.cones[0] = cone(x1, c1, 40, 0);
+        b.take_map(&map, 2);
+        let out = b.report(0, true);
+        b.start_next();
+        map.cones[0] = cone(x2, c2, 90, 1);
+        b.take_map(&map, 3);
+        let back = b.report(1, true);
+        assert_eq!((b.cones_less_earlier, b.cones_counted_twice), (1, 0));
+        // The way back's report is the new ranges' own estimate.
+        let added = back.cones[0];
+        let at = LocalFrame::new(out.cones[0].lat_deg, out.cones[0].lon_deg);
+        let [e, n] = at.to_local(added.lat_deg, added.lon_deg);
+        let xa_local = at.to_local(frame.to_geodetic(xa)[0], frame.to_geodetic(xa)[1]);
+        assert!((e - xa_local[0]).abs() < 1e-6 && (n - xa_local[1]).abs() < 1e-6, "{e} {n} against {xa_local:?}");
+        for (got, want) in added.cov_m2.iter().zip(ca) {
+            assert!((got - want).abs() < 1e-9, "{:?} against {ca:?}", added.cov_m2);
+        }
+        assert_eq!(added.observations, 50);
+        // The fleet, fusing its passes as independent, has the mapper's estimate.
+        let options = FleetOptions { floor_sd_m: 0.0, ..FleetOptions::default() };
+        let fuse = |reports: &[&PassReport]| {
+            let mut fleet = FleetMap::new(options);
+            for r in reports {
+                fleet.apply(r).unwrap_or_default();
+            }
+            fleet.cones()[0].cov_m2
+        };
+        let fleet = fuse(&[&out, &back]);
+        for (got, want) in fleet.iter().zip(c2) {
+            assert!((got - want).abs() < 1e-9, "fleet {fleet:?} against the mapper's {c2:?}");
+        }
+        // The estimate reported whole would count the way out twice: more certain than the mapper is.
+        let mut whole = back.clone();
+        whole.cones[0].cov_m2 = c2;
+        whole.cones[0].lat_deg = frame.to_geodetic(x2)[0];
+        whole.cones[0].lon_deg = frame.to_geodetic(x2)[1];
+        let twice = fuse(&[&out, &whole]);
+        assert!(twice[0] < 0.9 * c2[0] && twice[2] < 0.9 * c2[2], "{twice:?} against {c2:?}");
+    }
+
+    #[test]
+    fn a_cone_that_does_not_rest_on_the_earlier_pass_is_reported_whole() {
+        let frame = LocalFrame::new(48.0, 11.0);
+        let cone = |c: f64, from_prior: u8| ConeEstimate {
+            anchor_id: 7,
+            status: cone_status::LOCALISED,
+            observations: 30,
+            lat_lon_deg: frame.to_geodetic([50.0, 3.0]),
+            covariance_m2: [c, 0.0, 0.0, c],
+            from_prior,
+            ..ConeEstimate::default()
+        };
+        let mut map = MapState { n_cones: 1, ..MapState::default() };
+        let mut b = PassBuilder::new(shape());
+        b.take_map(&map, 1);
+        map.cones[0] = cone(0.04, 0);
+        b.take_map(&map, 2);
+        b.report(0, true);
+        b.start_next();
+        // Solved afresh (the store forgot it): its own estimate, whole.
+        map.cones[0] = cone(0.03, 0);
+        b.take_map(&map, 3);
+        assert_eq!(b.report(1, true).cones[0].cov_m2, [0.03, 0.0, 0.03]);
+        b.start_next();
+        // On a prior, but less certain than before (the prior let go): nothing to take off.
+        map.cones[0] = cone(0.05, 1);
+        b.take_map(&map, 4);
+        assert_eq!(b.report(2, true).cones[0].cov_m2, [0.05, 0.0, 0.05]);
+        assert_eq!((b.cones_less_earlier, b.cones_counted_twice), (0, 1));
     }
 }

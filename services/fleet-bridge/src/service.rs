@@ -295,6 +295,8 @@ impl Task for BridgeTask {
             ("outbox_dropped", self.outbox.dropped()),
             ("bad_poses", self.builder.bad_poses),
             ("unusable_cones", self.builder.unusable_cones),
+            ("cones_less_earlier", self.builder.cones_less_earlier),
+            ("cones_counted_twice", self.builder.cones_counted_twice),
         ] {
             metrics.set(name, value);
         }

@@ -25,6 +25,43 @@ pub struct ConeReport {
 }
 
 impl ConeReport {
+    /// What this estimate adds to `earlier`, when it holds `earlier`'s
+    /// information as well as its own (the vehicle's mapper solved this
+    /// pass with the earlier pass as a prior): in information form
+    /// `Lambda = Lambda_this - Lambda_earlier`, `eta = eta_this - eta_earlier`,
+    /// as the report of an independent pass. Fused with `earlier`, it gives
+    /// this estimate back, where fusing this estimate itself would count
+    /// the earlier pass twice (the channel filter of decentralised fusion).
+    /// `None` where this estimate is not more certain than `earlier` in
+    /// every direction (the prior was let go, or weakened): nothing to take
+    /// off.
+    pub fn information_since(&self, earlier: &ConeReport) -> Option<ConeReport> {
+        use nalgebra::{Matrix2, Vector2};
+        let matrix = |[ee, en, nn]: [f64; 3]| Matrix2::new(ee, en, en, nn);
+        let frame = formats::LocalFrame::new(earlier.lat_deg, earlier.lon_deg);
+        let [e, n] = frame.to_local(self.lat_deg, self.lon_deg);
+        let (lambda_now, lambda_before) = (matrix(self.cov_m2).try_inverse()?, matrix(earlier.cov_m2).try_inverse()?);
+        let lambda = lambda_now - lambda_before;
+        // Positive definite with room to spare: a difference near singular
+        // is rounding, not information.
+        let (trace, det) = (lambda.trace(), lambda.determinant());
+        if !(trace > 0.0 && det > 1e-9 * lambda_now.determinant()) {
+            return None;
+        }
+        let cov = lambda.try_inverse()?;
+        // The earlier estimate is the frame's origin: its eta is zero there.
+        let x = cov * (lambda_now * Vector2::new(e, n));
+        let [lat_deg, lon_deg] = frame.to_geodetic([x[0], x[1]]);
+        let added = ConeReport {
+            anchor_id: self.anchor_id,
+            lat_deg,
+            lon_deg,
+            cov_m2: [cov[(0, 0)], 0.5 * (cov[(0, 1)] + cov[(1, 0)]), cov[(1, 1)]],
+            observations: self.observations.saturating_sub(earlier.observations).max(1),
+        };
+        added.problem().is_none().then_some(added)
+    }
+
     /// What makes this cone unusable, if anything: the field, its value
     /// and why (a position that is not WGS84, a covariance that is not
     /// finite and positive definite).

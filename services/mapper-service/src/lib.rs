@@ -124,6 +124,67 @@ pub struct SettingError {
     pub must: &'static str,
 }
 
+/// The mapper's own flags: how it solves the cones, over its config. The
+/// mapper binary and `conemap run` flatten this one struct in (as a viewer's
+/// flags come from rerun's `RerunArgs`), so that both take the same flags,
+/// named and documented once.
+#[derive(Debug, Clone, Default, PartialEq, clap::Args)]
+pub struct MapperArgs {
+    /// The cone solver's loss: squared (least squares), huber or cauchy
+    /// (robust, scale estimated from the residuals).
+    #[arg(long)]
+    pub loss: Option<mapper::Loss>,
+    /// Which ranges fix the cones: best-fit (each cone solved from the
+    /// denoised and from the raw ranges, the fit whose ranges lie closer
+    /// kept; with `--method raw` the two are one), best-fit-held (best-fit
+    /// that holds a kept raw fit until the denoised one is better by the
+    /// margin), or denoised. Default: the mapper's.
+    #[arg(long)]
+    pub ranges: Option<online::Ranges>,
+    /// best-fit: the raw ranges' fit is kept where their residual scale is at
+    /// most this times the denoised ranges' (default 0.9).
+    #[arg(long)]
+    pub best_fit_margin: Option<f64>,
+    /// A cone is published once its mirror image across the tag path fits
+    /// the ranges worse by at least this (a chi-square difference in units
+    /// of their noise); until then it is held back as `side_unknown` (a
+    /// single straight pass cannot tell the two sides of the road apart).
+    /// 0: publish every fit. Default: the mapper's (25).
+    #[arg(long)]
+    pub side_min_chi2: Option<f64>,
+    /// Height of the vehicle's UWB tag antenna above the ground, metres.
+    #[arg(long)]
+    pub tag_height_m: Option<f64>,
+    /// Height of the cones' UWB antennas above the ground, metres
+    /// (per-cone heights: `[mapper.heights.cones_m]` in the config).
+    #[arg(long)]
+    pub cone_height_m: Option<f64>,
+}
+
+impl MapperArgs {
+    /// Put the flags given over `config` (the checks come when it is used).
+    pub fn apply(&self, config: &mut MapperServiceConfig) {
+        if let Some(loss) = self.loss {
+            config.solver = config.solver.with_loss(loss);
+        }
+        if let Some(ranges) = self.ranges {
+            config.ranges = ranges;
+        }
+        if let Some(margin) = self.best_fit_margin {
+            config.best_fit_margin = margin;
+        }
+        if let Some(v) = self.side_min_chi2 {
+            config.side_min_chi2 = v;
+        }
+        if let Some(h) = self.tag_height_m {
+            config.heights.tag_m = h;
+        }
+        if let Some(h) = self.cone_height_m {
+            config.heights.cone_m = h;
+        }
+    }
+}
+
 /// `best_fit_margin` finite and within 0..=10, or why not.
 pub fn check_best_fit_margin(v: f64) -> Result<(), SettingError> {
     if v.is_finite() && (0.0..=10.0).contains(&v) {
@@ -964,42 +1025,50 @@ impl Task for MapperTask<'_> {
         }
         let c = self.map.counters();
         metrics.reject_n("observation_refused", c.refused);
-        metrics.set("bins_mapped", self.mapped);
-        metrics.set("bins_missing", self.bins_missing);
-        metrics.set("bins_before_join", self.bins_before_join);
-        metrics.set("bins_skipped", self.bins_skipped);
-        metrics.set("bins_reframed", self.bins_reframed);
-        metrics.set("bins_resent", self.bins_resent);
-        metrics.set("bins_recovered", self.recovered.bins + self.bins_from_snapshot);
-        metrics.set("bins_from_snapshot", self.bins_from_snapshot);
-        metrics.set("snapshots_written", self.snapshots_written);
-        if self.snapshot_writes_failed > 0 {
-            metrics.set("snapshot_writes_failed", self.snapshot_writes_failed);
-        }
         if self.recovered.torn_bytes > 0 {
             metrics.reject_n("journal_torn_bytes", self.recovered.torn_bytes);
         }
-        if let Some(j) = &self.journal {
-            metrics.set("journal_writes_failed", j.failed);
+        let mut counters = vec![
+            ("bins_mapped", self.mapped),
+            ("bins_missing", self.bins_missing),
+            ("bins_before_join", self.bins_before_join),
+            ("bins_skipped", self.bins_skipped),
+            ("bins_reframed", self.bins_reframed),
+            ("bins_resent", self.bins_resent),
+            ("bins_recovered", self.recovered.bins + self.bins_from_snapshot),
+            ("bins_from_snapshot", self.bins_from_snapshot),
+            ("snapshots_written", self.snapshots_written),
+            ("observations", c.observations),
+            ("bins_without_pose", c.bins_without_pose),
+            ("failed_updates", c.failed_updates),
+            ("cones_retired", c.cones_retired),
+            ("cones_resumed", c.cones_resumed),
+            ("cones_forgotten", c.cones_forgotten),
+            ("fits_let_go", c.fits_let_go),
+            ("fits_kept_whole", c.fits_kept_whole),
+            ("prior_reexpansions", c.prior_reexpansions),
+        ];
+        if self.snapshot_writes_failed > 0 {
+            counters.push(("snapshot_writes_failed", self.snapshot_writes_failed));
         }
-        metrics.set("observations", c.observations);
-        metrics.set("bins_without_pose", c.bins_without_pose);
-        metrics.set("failed_updates", c.failed_updates);
-        metrics.set("cones_retired", c.cones_retired);
-        metrics.set("cones_resumed", c.cones_resumed);
-        metrics.set("cones_forgotten", c.cones_forgotten);
-        metrics.set("fits_let_go", c.fits_let_go);
-        metrics.set("fits_kept_whole", c.fits_kept_whole);
-        metrics.set("prior_reexpansions", c.prior_reexpansions);
+        if let Some(j) = &self.journal {
+            counters.push(("journal_writes_failed", j.failed));
+        }
         if self.config.ranges.best_fit() {
-            metrics.set("raw_fits_chosen", c.raw_fits_chosen);
-            metrics.set("denoised_fits_chosen", c.denoised_fits_chosen);
+            counters.extend([("raw_fits_chosen", c.raw_fits_chosen), ("denoised_fits_chosen", c.denoised_fits_chosen)]);
+        }
+        for (name, value) in counters {
+            metrics.set(name, value);
         }
         let feeds = feeds?;
-        metrics.set("wzdx_feeds_written", feeds.written);
-        metrics.set("wzdx_feed_writes_failed", feeds.failed);
-        metrics.set("wzdx_feeds_validated", feeds.validated);
-        metrics.set("wzdx_feeds_invalid", feeds.invalid);
+        for (name, value) in [
+            ("wzdx_feeds_written", feeds.written),
+            ("wzdx_feed_writes_failed", feeds.failed),
+            ("wzdx_feeds_validated", feeds.validated),
+            ("wzdx_feeds_invalid", feeds.invalid),
+        ] {
+            metrics.set(name, value);
+        }
         Ok(())
     }
 }

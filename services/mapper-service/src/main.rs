@@ -20,10 +20,24 @@ struct Args {
     /// Latency summary (JSON).
     #[arg(long)]
     latency_out: Option<PathBuf>,
+    /// How the cones are solved: put over the config's keys.
+    #[command(flatten)]
+    #[serde(skip)]
+    solve: mapper_service::MapperArgs,
+}
+
+/// The config the flags ask for: the file's, the path flags over it, then the solver's.
+fn config(args: &Args) -> Result<mapper_service::MapperServiceConfig, runtime::config::ConfigError> {
+    let mut config = runtime::config::from_flags(args)?;
+    args.solve.apply(&mut config);
+    Ok(config)
 }
 
 fn main() -> anyhow::Result<()> {
-    Ok(runtime::config::run_service::<Args, _, _>("mapper", mapper_service::run)?)
+    let config = config(&Args::parse())?;
+    runtime::config::init_tracing("mapper");
+    mapper_service::run(&config)?;
+    Ok(())
 }
 
 #[cfg(test)]
@@ -35,4 +49,16 @@ fn the_flags_set_the_output_paths() {
     let paths = [config.wzdx, config.map_out, config.latency_out].map(Option::unwrap_or_default);
     assert_eq!(paths, ["f.geojson", "m.json", "l.json"].map(PathBuf::from));
     assert_eq!(config.common.wait_for_subscribers, 1);
+}
+
+#[cfg(test)]
+#[test]
+fn the_solver_flags_are_the_ones_conemap_run_takes_and_go_over_the_config() {
+    let args = Args::parse_from(["mapper", "--loss", "squared", "--side-min-chi2", "3", "--tag-height-m", "1.5"]);
+    let config = config(&args).unwrap_or_default();
+    assert_eq!(config.solver.loss(), mapper::Loss::Squared);
+    assert_eq!((config.side_min_chi2, config.heights.tag_m), (3.0, 1.5));
+    // Untouched: the defaults.
+    let default = mapper_service::MapperServiceConfig::default();
+    assert_eq!((config.best_fit_margin, config.ranges), (default.best_fit_margin, default.ranges));
 }

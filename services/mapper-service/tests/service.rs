@@ -32,31 +32,43 @@ fn bin(k: u64) -> DenoisedBin {
     d
 }
 
-#[test]
-fn bins_are_mapped_ended_written_and_reported() {
-    let instance = format!("mapper-test-{}", std::process::id());
+/// A fresh instance `prefix-<pid>`, its scratch folder, and a mapper
+/// config of that instance that waits for one subscriber and reports there.
+fn scratch(prefix: &str) -> (String, std::path::PathBuf, MapperServiceConfig) {
+    let instance = format!("{prefix}-{}", std::process::id());
     let dir = std::env::temp_dir().join(&instance);
     std::fs::create_dir_all(&dir).unwrap();
+    let common = CommonConfig {
+        instance: instance.clone(),
+        wait_for_subscribers: 1,
+        report: Some(dir.join("r.json")),
+        ..CommonConfig::default()
+    };
+    (instance, dir, MapperServiceConfig { common, ..MapperServiceConfig::default() })
+}
+
+/// The mapper service run on a thread of its own: its result, when it ends.
+fn start_mapper(config: MapperServiceConfig) -> mpsc::Receiver<Result<ServiceReport, String>> {
+    let (done_tx, done_rx) = mpsc::channel();
+    std::thread::spawn(move || {
+        let _ = done_tx.send(mapper_service::run(&config).map_err(|e| formats::Chain(&e).to_string()));
+    });
+    done_rx
+}
+
+#[test]
+fn bins_are_mapped_ended_written_and_reported() {
+    let (instance, dir, config) = scratch("mapper-test");
     let config = MapperServiceConfig {
-        common: CommonConfig {
-            instance: instance.clone(),
-            wait_for_subscribers: 1,
-            report: Some(dir.join("r.json")),
-            ..CommonConfig::default()
-        },
         wzdx: Some(dir.join("wzdx.geojson")),
         map_out: Some(dir.join("map.json")),
         latency_out: Some(dir.join("latency.json")),
-        ..MapperServiceConfig::default()
+        ..config
     };
     let rt = Runtime::new_named(&instance, "test", Stage::Denoiser).unwrap();
     let maps = rt.subscriber::<MapState>(topics::MAP).unwrap();
     let mut bins = rt.publisher::<DenoisedBin>(topics::DENOISED).unwrap();
-    let (done_tx, done_rx) = mpsc::channel();
-    let service_config = config.clone();
-    std::thread::spawn(move || {
-        let _ = done_tx.send(mapper_service::run(&service_config).map_err(|e| formats::Chain(&e).to_string()));
-    });
+    let done_rx = start_mapper(config);
     let start = Instant::now();
     assert!(bins.wait_for_subscribers(1, WATCHDOG), "the mapper did not subscribe");
     let mut got = 0;
@@ -100,18 +112,7 @@ fn bins_are_mapped_ended_written_and_reported() {
 #[test]
 fn a_mapper_that_joins_late_counts_the_bins_it_never_had() {
     const BEFORE: u64 = 12;
-    let instance = format!("mapper-late-{}", std::process::id());
-    let dir = std::env::temp_dir().join(&instance);
-    std::fs::create_dir_all(&dir).unwrap();
-    let config = MapperServiceConfig {
-        common: CommonConfig {
-            instance: instance.clone(),
-            wait_for_subscribers: 1,
-            report: Some(dir.join("r.json")),
-            ..CommonConfig::default()
-        },
-        ..MapperServiceConfig::default()
-    };
+    let (instance, dir, config) = scratch("mapper-late");
     let rt = Runtime::new_named(&instance, "test", Stage::Denoiser).unwrap();
     let maps = rt.subscriber::<MapState>(topics::MAP).unwrap();
     let mut bins = rt.publisher::<DenoisedBin>(topics::DENOISED).unwrap();
@@ -119,10 +120,7 @@ fn a_mapper_that_joins_late_counts_the_bins_it_never_had() {
     for k in 0..BEFORE {
         bins.send(&bin(k)).unwrap();
     }
-    let (done_tx, done_rx) = mpsc::channel();
-    std::thread::spawn(move || {
-        let _ = done_tx.send(mapper_service::run(&config).map_err(|e| formats::Chain(&e).to_string()));
-    });
+    let done_rx = start_mapper(config);
     let start = Instant::now();
     assert!(bins.wait_for_subscribers(1, WATCHDOG), "the mapper did not subscribe");
     for k in BEFORE..BINS {

@@ -21,13 +21,8 @@ pub enum SaveError {
     #[error(transparent)]
     Plot(#[from] PlotError),
     /// The finished training's checkpoint could not be removed.
-    #[error("removing the finished training's checkpoint {path}")]
-    Checkpoint {
-        /// The checkpoint directory.
-        path: std::path::PathBuf,
-        /// What the OS said.
-        source: std::io::Error,
-    },
+    #[error(transparent)]
+    Checkpoint(#[from] formats::IoError),
 }
 
 /// The folder of a model directory that holds its training's resumable
@@ -60,7 +55,7 @@ pub fn save_trained(
     let checkpoint = dir.join(CHECKPOINT_DIR);
     match std::fs::remove_dir_all(&checkpoint) {
         Err(e) if e.kind() != std::io::ErrorKind::NotFound => {
-            return Err(SaveError::Checkpoint { path: checkpoint, source: e });
+            return Err(formats::IoError::at("removing the finished training's checkpoint", &checkpoint)(e).into());
         }
         _ => {}
     }
