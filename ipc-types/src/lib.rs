@@ -363,14 +363,8 @@ pub struct ConeEstimate {
     pub anchor_id: u32,
     /// A [`cone_status`] value.
     pub status: u8,
-    /// 1 when the estimate rests on a prior, the summary of an earlier
-    /// pass of this run (a cone the vehicle left behind and came back to):
-    /// it holds that pass's information as well as this one's, and a
-    /// consumer that kept the earlier pass's estimate must not count it
-    /// twice. 0 otherwise. Left out of the map's digest.
-    pub from_prior: u8,
     /// Padding, always 0.
-    pub reserved: [u8; 2],
+    pub reserved: [u8; 3],
     /// Observations the estimate rests on.
     pub observations: u32,
     /// Gauss-Newton iterations of the last update.

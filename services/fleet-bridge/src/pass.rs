@@ -15,10 +15,12 @@
 //! fleet counts its cones missed.
 //!
 //! A cone the vehicle comes back to in the same run (the way back past a
-//! zone) is solved by the mapper with the earlier pass as a prior
-//! ([`ipc_types::ConeEstimate::from_prior`]): its estimate holds both passes.
-//! The fleet fuses passes as independent, so the report carries what the
-//! later pass added to the estimate the earlier one closed with
+//! zone) is solved by the mapper on everything it had of it: the earlier
+//! pass's ranges, or the prior they were let go into, and the new ones. Its
+//! estimate holds both passes, and rests on more observations than the
+//! earlier pass closed with (a cone the mapper forgot and met again starts
+//! from none). The fleet fuses passes as independent, so the report carries
+//! what the later pass added to the estimate the earlier one closed with
 //! ([`ConeReport::information_since`]), and the fleet's fused estimate is
 //! the mapper's own instead of one that counts the first pass twice.
 
@@ -27,6 +29,15 @@ use std::collections::{BTreeSet, HashMap, VecDeque};
 use fleet::report::{ConeReport, PassReport};
 use formats::LocalFrame;
 use ipc_types::{ConeEstimate, MapState, cone_status};
+
+/// Whether the mapper's estimate `now` of a cone builds on its estimate
+/// `earlier` (of an earlier pass of this run): it rests on more
+/// observations. The mapper keeps a cone's ranges, or the prior they were let
+/// go into, for as long as it keeps the cone; one it forgot and met again
+/// starts over from none.
+fn builds_on(now: &ConeReport, earlier: &ConeReport) -> bool {
+    now.observations > earlier.observations
+}
 
 /// How a pass's report is drawn up.
 #[derive(Debug, Clone, PartialEq)]
@@ -253,7 +264,7 @@ impl PassBuilder {
                 .collect();
         }
         let mut unusable = 0;
-        let cumulative: Vec<(u32, ConeReport, bool)> = heard
+        let cumulative: Vec<(u32, ConeReport)> = heard
             .iter()
             .filter(|c| c.status == cone_status::LOCALISED)
             .filter_map(|c| {
@@ -269,7 +280,7 @@ impl PassBuilder {
                     unusable += 1;
                     None
                 } else {
-                    Some((c.anchor_id, cone, c.from_prior == 1))
+                    Some((c.anchor_id, cone))
                 }
             })
             .take(fleet::report::MAX_CONES_PER_REPORT)
@@ -277,25 +288,25 @@ impl PassBuilder {
         self.unusable_cones = unusable;
         let cones: Vec<ConeReport> = cumulative
             .iter()
-            .map(|(id, cone, from_prior)| {
-                let earlier = self.closed_before.get(id).filter(|_| *from_prior);
+            .map(|(id, cone)| {
+                let earlier = self.closed_before.get(id).filter(|e| builds_on(cone, e));
                 earlier.and_then(|e| cone.information_since(e)).unwrap_or(*cone)
             })
             .collect();
-        self.cumulative = cumulative.into_iter().map(|(id, cone, _)| (id, cone)).collect();
+        self.cumulative = cumulative;
         if cones != self.cones {
             self.cones = cones;
             self.changed = true;
         }
     }
 
-    /// Count, for the pass closing, its cones that rest on an earlier pass:
+    /// Count, for the pass closing, its cones that build on an earlier pass:
     /// taken off it or not; and keep its cones' estimates for the passes after.
     fn close(&mut self) {
         for ((id, whole), sent) in self.cumulative.iter().zip(&self.cones) {
-            if self.closed_before.contains_key(id) {
+            if self.closed_before.get(id).is_some_and(|e| builds_on(whole, e)) {
                 if sent == whole {
-                    self.cones_counted_twice += u64::from(self.rests_on_earlier(*id));
+                    self.cones_counted_twice += 1;
                 } else {
                     self.cones_less_earlier += 1;
                 }
@@ -304,11 +315,6 @@ impl PassBuilder {
         for (id, whole) in &self.cumulative {
             self.closed_before.insert(*id, *whole);
         }
-    }
-
-    /// Whether the newest map's estimate of cone `id` rests on an earlier pass.
-    fn rests_on_earlier(&self, id: u32) -> bool {
-        self.last_estimates.get(&id).is_some_and(|c| c.from_prior == 1)
     }
 
     /// The report of the pass as it stands.
@@ -473,27 +479,26 @@ mod tests {
         let frame = LocalFrame::new(48.0, 11.0);
         // The way out: the cone from its ranges alone. The way back: the
         // mapper solves the new ranges (their own estimate xa, Ca) with the
-        // first pass as a prior, and publishes the two together.
+        // first pass's, and publishes the two together.
         let (x1, c1) = ([100.0, 5.0], [0.09, 0.02, 0.25]);
         let (xa, ca) = ([100.3, 4.8], [0.16, -0.03, 0.08]);
         let (x2, c2) = fused(x1, c1, xa, ca);
-        let cone = |x: [f64; 2], c: [f64; 3], observations: u32, from_prior: u8| ConeEstimate {
+        let cone = |x: [f64; 2], c: [f64; 3], observations: u32| ConeEstimate {
             anchor_id: 7,
             status: cone_status::LOCALISED,
             observations,
             lat_lon_deg: frame.to_geodetic(x),
             covariance_m2: [c[0], c[1], c[1], c[2]],
-            from_prior,
             ..ConeEstimate::default()
         };
         let mut map = MapState { n_cones: 1, ..MapState::default() };
         let mut b = PassBuilder::new(shape());
         b.take_map(&map, 1);
-        map.cones[0] = cone(x1, c1, 40, 0);
+        map.cones[0] = cone(x1, c1, 40);
         b.take_map(&map, 2);
         let out = b.report(0, true);
         b.start_next();
-        map.cones[0] = cone(x2, c2, 90, 1);
+        map.cones[0] = cone(x2, c2, 90);
         b.take_map(&map, 3);
         let back = b.report(1, true);
         assert_eq!((b.cones_less_earlier, b.cones_counted_twice), (1, 0));
@@ -530,31 +535,31 @@ mod tests {
     }
 
     #[test]
-    fn a_cone_that_does_not_rest_on_the_earlier_pass_is_reported_whole() {
+    fn a_cone_that_does_not_build_on_the_earlier_pass_is_reported_whole() {
         let frame = LocalFrame::new(48.0, 11.0);
-        let cone = |c: f64, from_prior: u8| ConeEstimate {
+        let cone = |c: f64, observations: u32| ConeEstimate {
             anchor_id: 7,
             status: cone_status::LOCALISED,
-            observations: 30,
+            observations,
             lat_lon_deg: frame.to_geodetic([50.0, 3.0]),
             covariance_m2: [c, 0.0, 0.0, c],
-            from_prior,
             ..ConeEstimate::default()
         };
         let mut map = MapState { n_cones: 1, ..MapState::default() };
         let mut b = PassBuilder::new(shape());
         b.take_map(&map, 1);
-        map.cones[0] = cone(0.04, 0);
+        map.cones[0] = cone(0.04, 30);
         b.take_map(&map, 2);
         b.report(0, true);
         b.start_next();
-        // Solved afresh (the store forgot it): its own estimate, whole.
-        map.cones[0] = cone(0.03, 0);
+        // Solved afresh from fewer observations (the mapper forgot it and met it again): whole.
+        map.cones[0] = cone(0.03, 10);
         b.take_map(&map, 3);
         assert_eq!(b.report(1, true).cones[0].cov_m2, [0.03, 0.0, 0.03]);
+        assert_eq!((b.cones_less_earlier, b.cones_counted_twice), (0, 0));
         b.start_next();
-        // On a prior, but less certain than before (the prior let go): nothing to take off.
-        map.cones[0] = cone(0.05, 1);
+        // Built on the last pass but less certain than it (its prior weakened): nothing to take off.
+        map.cones[0] = cone(0.05, 60);
         b.take_map(&map, 4);
         assert_eq!(b.report(2, true).cones[0].cov_m2, [0.05, 0.0, 0.05]);
         assert_eq!((b.cones_less_earlier, b.cones_counted_twice), (0, 1));

@@ -848,10 +848,8 @@ impl OnlineMap {
             // pass a test that the rest of the pass undoes.
             let kept = if raw_chosen { cone.raw.as_ref() } else { Some(&cone.solver) };
             let side_known = outcome.fit().is_some() && side_known(self.side_min_chi2, kept);
-            let from_prior = kept.is_some_and(|a| a.prior().is_some());
             let e = &mut cone.estimate;
             e.observations = cone.solver.observation_count() as u32;
-            e.from_prior = u8::from(from_prior);
             match outcome {
                 AnchorOutcome::Converged(fit) | AnchorOutcome::MaxIterations(fit) => {
                     e.status = if side_known { cone_status::LOCALISED } else { cone_status::SIDE_UNKNOWN };
