@@ -90,6 +90,9 @@ pub struct PassBuilder {
     /// The heard cones as the mapper estimates them (what a later pass of
     /// this run builds on), by radio id.
     cumulative: Vec<(u32, ConeReport)>,
+    /// For each of them, whether it is less certain than the earlier pass's
+    /// estimate along some direction ([`ConeReport::information_since`]).
+    less_certain: Vec<bool>,
     /// Each cone as the mapper estimated it when the last closed pass of
     /// this run that heard it closed, by radio id.
     closed_before: HashMap<u32, ConeReport>,
@@ -106,9 +109,12 @@ pub struct PassBuilder {
     /// Cones of closed passes reported as what the pass added to an
     /// earlier pass's estimate.
     pub cones_less_earlier: u64,
-    /// Cones resting on an earlier pass whose estimate could not be taken
-    /// off (no more certain than the earlier one): reported whole, so that
-    /// the fleet counts that pass twice for them.
+    /// Of those, cones less certain than the earlier pass's estimate along
+    /// some direction: the earlier pass's figure stands along it.
+    pub cones_less_certain: u64,
+    /// Cones building on an earlier pass that could not be taken off (a
+    /// covariance that is none): reported whole, so that the fleet counts
+    /// that pass twice for them.
     pub cones_counted_twice: u64,
 }
 
@@ -129,6 +135,7 @@ impl PassBuilder {
             took_map: false,
             heard: BTreeSet::new(),
             cumulative: Vec::new(),
+            less_certain: Vec::new(),
             closed_before: HashMap::new(),
             heard_at_m: Vec::new(),
             start_unix_nanos: None,
@@ -137,6 +144,7 @@ impl PassBuilder {
             bad_poses: 0,
             unusable_cones: 0,
             cones_less_earlier: 0,
+            cones_less_certain: 0,
             cones_counted_twice: 0,
         }
     }
@@ -168,6 +176,7 @@ impl PassBuilder {
         self.last_path_m = None;
         self.cones.clear();
         self.cumulative.clear();
+        self.less_certain.clear();
         self.heard.clear();
         self.heard_at_m.clear();
         self.start_unix_nanos = None;
@@ -286,14 +295,25 @@ impl PassBuilder {
             .take(fleet::report::MAX_CONES_PER_REPORT)
             .collect();
         self.unusable_cones = unusable;
+        let mut less_certain = Vec::new();
         let cones: Vec<ConeReport> = cumulative
             .iter()
             .map(|(id, cone)| {
                 let earlier = self.closed_before.get(id).filter(|e| builds_on(cone, e));
-                earlier.and_then(|e| cone.information_since(e)).unwrap_or(*cone)
+                match earlier.and_then(|e| cone.information_since(e)) {
+                    Some((added, less)) => {
+                        less_certain.push(less);
+                        added
+                    }
+                    None => {
+                        less_certain.push(false);
+                        *cone
+                    }
+                }
             })
             .collect();
         self.cumulative = cumulative;
+        self.less_certain = less_certain;
         if cones != self.cones {
             self.cones = cones;
             self.changed = true;
@@ -303,12 +323,13 @@ impl PassBuilder {
     /// Count, for the pass closing, its cones that build on an earlier pass:
     /// taken off it or not; and keep its cones' estimates for the passes after.
     fn close(&mut self) {
-        for ((id, whole), sent) in self.cumulative.iter().zip(&self.cones) {
+        for (((id, whole), sent), less) in self.cumulative.iter().zip(&self.cones).zip(&self.less_certain) {
             if self.closed_before.get(id).is_some_and(|e| builds_on(whole, e)) {
                 if sent == whole {
                     self.cones_counted_twice += 1;
                 } else {
                     self.cones_less_earlier += 1;
+                    self.cones_less_certain += u64::from(*less);
                 }
             }
         }
@@ -501,7 +522,7 @@ mod tests {
         map.cones[0] = cone(x2, c2, 90);
         b.take_map(&map, 3);
         let back = b.report(1, true);
-        assert_eq!((b.cones_less_earlier, b.cones_counted_twice), (1, 0));
+        assert_eq!((b.cones_less_earlier, b.cones_less_certain, b.cones_counted_twice), (1, 0, 0));
         // The way back's report is the new ranges' own estimate.
         let added = back.cones[0];
         let at = LocalFrame::new(out.cones[0].lat_deg, out.cones[0].lon_deg);
@@ -535,7 +556,7 @@ mod tests {
     }
 
     #[test]
-    fn a_cone_that_does_not_build_on_the_earlier_pass_is_reported_whole() {
+    fn a_cone_that_does_not_build_on_the_earlier_pass_is_reported_whole_and_one_less_certain_adds_nothing() {
         let frame = LocalFrame::new(48.0, 11.0);
         let cone = |c: f64, observations: u32| ConeEstimate {
             anchor_id: 7,
@@ -556,12 +577,17 @@ mod tests {
         map.cones[0] = cone(0.03, 10);
         b.take_map(&map, 3);
         assert_eq!(b.report(1, true).cones[0].cov_m2, [0.03, 0.0, 0.03]);
-        assert_eq!((b.cones_less_earlier, b.cones_counted_twice), (0, 0));
+        assert_eq!((b.cones_less_earlier, b.cones_less_certain, b.cones_counted_twice), (0, 0, 0));
         b.start_next();
-        // Built on the last pass but less certain than it (its prior weakened): nothing to take off.
+        // Built on the last pass but less certain than it (its prior weakened):
+        // nothing to add, so the report carries next to no information, at
+        // the last pass's position.
         map.cones[0] = cone(0.05, 60);
         b.take_map(&map, 4);
-        assert_eq!(b.report(2, true).cones[0].cov_m2, [0.05, 0.0, 0.05]);
-        assert_eq!((b.cones_less_earlier, b.cones_counted_twice), (0, 1));
+        let r = b.report(2, true).cones[0];
+        assert!(r.cov_m2[0] > 1e4 && r.cov_m2[2] > 1e4 && r.cov_m2[1].abs() < 1e-6 * r.cov_m2[0], "{:?}", r.cov_m2);
+        let at = LocalFrame::new(48.0, 11.0).to_local(r.lat_deg, r.lon_deg);
+        assert!((at[0] - 50.0).abs() < 1e-6 && (at[1] - 3.0).abs() < 1e-6, "{at:?}");
+        assert_eq!((b.cones_less_earlier, b.cones_less_certain, b.cones_counted_twice), (1, 1, 0));
     }
 }

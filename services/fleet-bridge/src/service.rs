@@ -296,6 +296,7 @@ impl Task for BridgeTask {
             ("bad_poses", self.builder.bad_poses),
             ("unusable_cones", self.builder.unusable_cones),
             ("cones_less_earlier", self.builder.cones_less_earlier),
+            ("cones_less_certain", self.builder.cones_less_certain),
             ("cones_counted_twice", self.builder.cones_counted_twice),
         ] {
             metrics.set(name, value);

@@ -8,6 +8,12 @@
 
 use serde::{Deserialize, Serialize};
 
+/// The information [`ConeReport::information_since`] reports along a
+/// direction with nothing to add, as a share of the later estimate's
+/// (mean over its two directions): enough to keep the covariance a
+/// covariance, too little to move a fused estimate.
+pub const LESS_CERTAIN_SHARE: f64 = 1e-6;
+
 /// One cone as one pass mapped it.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -27,30 +33,41 @@ pub struct ConeReport {
 impl ConeReport {
     /// What this estimate adds to `earlier`, when it holds `earlier`'s
     /// information as well as its own (the vehicle's mapper solved this
-    /// pass with the earlier pass as a prior): in information form
+    /// pass on the earlier pass's ranges too): in information form
     /// `Lambda = Lambda_this - Lambda_earlier`, `eta = eta_this - eta_earlier`,
     /// as the report of an independent pass. Fused with `earlier`, it gives
     /// this estimate back, where fusing this estimate itself would count
     /// the earlier pass twice (the channel filter of decentralised fusion).
-    /// `None` where this estimate is not more certain than `earlier` in
-    /// every direction (the prior was let go, or weakened): nothing to take
-    /// off.
-    pub fn information_since(&self, earlier: &ConeReport) -> Option<ConeReport> {
-        use nalgebra::{Matrix2, Vector2};
+    ///
+    /// Along a direction in which this estimate is no more certain than
+    /// `earlier` (the mapper let the earlier pass weigh less, or chose
+    /// another fit), there is nothing to add: the report carries a
+    /// vanishing information ([`LESS_CERTAIN_SHARE`] of this estimate's)
+    /// at the earlier position there, so that the fleet keeps the earlier
+    /// pass's figure along it instead of counting it twice; the flag says
+    /// so. `None` for a covariance that is not one.
+    pub fn information_since(&self, earlier: &ConeReport) -> Option<(ConeReport, bool)> {
+        use nalgebra::{Matrix2, SymmetricEigen, Vector2};
         let matrix = |[ee, en, nn]: [f64; 3]| Matrix2::new(ee, en, en, nn);
         let frame = formats::LocalFrame::new(earlier.lat_deg, earlier.lon_deg);
         let [e, n] = frame.to_local(self.lat_deg, self.lon_deg);
         let (lambda_now, lambda_before) = (matrix(self.cov_m2).try_inverse()?, matrix(earlier.cov_m2).try_inverse()?);
-        let lambda = lambda_now - lambda_before;
-        // Positive definite with room to spare: a difference near singular
-        // is rounding, not information.
-        let (trace, det) = (lambda.trace(), lambda.determinant());
-        if !(trace > 0.0 && det > 1e-9 * lambda_now.determinant()) {
-            return None;
-        }
-        let cov = lambda.try_inverse()?;
         // The earlier estimate is the frame's origin: its eta is zero there.
-        let x = cov * (lambda_now * Vector2::new(e, n));
+        let eta = lambda_now * Vector2::new(e, n);
+        let floor = LESS_CERTAIN_SHARE * lambda_now.trace() / 2.0;
+        let eigen = SymmetricEigen::new(lambda_now - lambda_before);
+        let (mut cov, mut x) = (Matrix2::zeros(), Vector2::zeros());
+        let mut less_certain = false;
+        for k in 0..2 {
+            let (value, v) = (eigen.eigenvalues[k], eigen.eigenvectors.column(k).into_owned());
+            if value > floor {
+                cov += v * v.transpose() / value;
+                x += v * (v.dot(&eta) / value);
+            } else {
+                less_certain = true;
+                cov += v * v.transpose() / floor;
+            }
+        }
         let [lat_deg, lon_deg] = frame.to_geodetic([x[0], x[1]]);
         let added = ConeReport {
             anchor_id: self.anchor_id,
@@ -59,7 +76,7 @@ impl ConeReport {
             cov_m2: [cov[(0, 0)], 0.5 * (cov[(0, 1)] + cov[(1, 0)]), cov[(1, 1)]],
             observations: self.observations.saturating_sub(earlier.observations).max(1),
         };
-        added.problem().is_none().then_some(added)
+        added.problem().is_none().then_some((added, less_certain))
     }
 
     /// What makes this cone unusable, if anything: the field, its value
