@@ -6,6 +6,8 @@
 
 use std::path::PathBuf;
 
+use denoisers::model_files::FileError;
+use denoisers::weights_file::WeightsError;
 use denoisers::{MlpConfig, MlpDenoiser, MlpError};
 use formats::dataset::{Dataset, split_episodes};
 use indicatif::ProgressBar;
@@ -274,7 +276,7 @@ fn loading_with_the_wrong_config_names_the_tensor() {
 
     let dir = with_config_key(&model, "hidden", "hidden", 48.into());
     match MlpDenoiser::load(&dir) {
-        Err(MlpError::TensorShape { tensor, expected, found, .. }) => {
+        Err(MlpError::Weights(WeightsError::TensorShape { tensor, expected, found, .. })) => {
             assert!(tensor.starts_with("hidden.0."), "{tensor}");
             assert_ne!(expected, found);
         }
@@ -284,7 +286,7 @@ fn loading_with_the_wrong_config_names_the_tensor() {
 
     let dir = with_config_key(&model, "pose", "with_pose", true.into());
     match MlpDenoiser::load(&dir) {
-        Err(e @ MlpError::TensorShape { .. }) => {
+        Err(e @ MlpError::Weights(WeightsError::TensorShape { .. })) => {
             let text = e.to_string();
             assert!(
                 text.contains("hidden.0.weight") && text.contains("[14, 64]") && text.contains("[12, 64]"),
@@ -297,14 +299,18 @@ fn loading_with_the_wrong_config_names_the_tensor() {
 
     let dir = with_config_key(&model, "layers", "layers", 3.into());
     match MlpDenoiser::load(&dir) {
-        Err(MlpError::MissingTensor { tensor, .. }) => assert!(tensor.starts_with("hidden.2."), "{tensor}"),
+        Err(MlpError::Weights(WeightsError::MissingTensor { tensor, .. })) => {
+            assert!(tensor.starts_with("hidden.2."), "{tensor}")
+        }
         other => panic!("expected a missing tensor, got {other:?}"),
     }
     std::fs::remove_dir_all(&dir).unwrap();
 
     let dir = with_config_key(&model, "fewer-layers", "layers", 1.into());
     match MlpDenoiser::load(&dir) {
-        Err(MlpError::UnexpectedTensor { tensor, .. } | MlpError::TensorShape { tensor, .. }) => {
+        Err(MlpError::Weights(
+            WeightsError::UnexpectedTensor { tensor, .. } | WeightsError::TensorShape { tensor, .. },
+        )) => {
             assert!(tensor.starts_with("hidden.1.") || tensor.starts_with("head."), "{tensor}")
         }
         other => panic!("expected an unexpected tensor, got {other:?}"),
@@ -313,7 +319,7 @@ fn loading_with_the_wrong_config_names_the_tensor() {
 
     let dir = with_config_key(&model, "unknown-key", "dropout", 0.1.into());
     match MlpDenoiser::load(&dir) {
-        Err(e @ MlpError::Json { .. }) => {
+        Err(e @ MlpError::File(FileError::Json { .. })) => {
             let text = format!("{e}: {}", std::error::Error::source(&e).map(|s| s.to_string()).unwrap_or_default());
             assert!(text.contains("dropout"), "{text}");
         }
@@ -326,11 +332,13 @@ fn loading_with_the_wrong_config_names_the_tensor() {
 fn loading_reports_missing_files() {
     let model = trained(false);
     let dir = scratch_dir("missing");
-    assert!(matches!(MlpDenoiser::load(&dir), Err(MlpError::MissingFile { path }) if path.ends_with("config.json")));
+    assert!(
+        matches!(MlpDenoiser::load(&dir), Err(MlpError::File(FileError::Missing { path })) if path.ends_with("config.json"))
+    );
     model.save(&dir).unwrap();
     std::fs::remove_file(dir.join("model.safetensors")).unwrap();
     assert!(
-        matches!(MlpDenoiser::load(&dir), Err(MlpError::MissingFile { path }) if path.ends_with("model.safetensors"))
+        matches!(MlpDenoiser::load(&dir), Err(MlpError::File(FileError::Missing { path })) if path.ends_with("model.safetensors"))
     );
     std::fs::remove_dir_all(&dir).unwrap();
 }

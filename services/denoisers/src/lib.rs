@@ -15,8 +15,9 @@
 
 pub mod method;
 pub mod mlp;
+pub mod model_files;
 pub mod proposed;
-mod weights_file;
+pub mod weights_file;
 
 pub use method::{MethodError, MethodFile, MethodName};
 pub use mlp::{EpochStats, MlpConfig, MlpDenoiser, MlpError, ModelSpec, TrainHistory};

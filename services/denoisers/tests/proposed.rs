@@ -256,7 +256,9 @@ fn the_denoiser_saves_loads_and_streams_like_its_batch_form() {
     let text = std::fs::read_to_string(dir.join("config.json")).unwrap().replace("\"hidden\": 16", "\"hidden\": 8");
     std::fs::write(dir.join("config.json"), text).unwrap();
     match ProposedDenoiser::load(&dir) {
-        Err(e @ ModelError::TensorShape { .. }) => assert!(e.to_string().contains("phi_in"), "{e}"),
+        Err(ModelError::Weights(e @ denoisers::weights_file::WeightsError::TensorShape { .. })) => {
+            assert!(e.to_string().contains("phi_in"), "{e}")
+        }
         other => panic!("expected a shape error, got {other:?}"),
     }
     std::fs::remove_dir_all(&dir).unwrap();

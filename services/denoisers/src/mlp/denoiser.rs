@@ -1,8 +1,8 @@
 //! A trained MLP as a [`Denoiser`], and its model directory.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
-use burn::store::{ApplyError, ModuleSnapshot, SafetensorsStore};
+use burn::store::ModuleSnapshot;
 use burn::tensor::Device;
 use formats::N_MAX_ANCHORS;
 use ndarray::Array2;
@@ -11,6 +11,8 @@ use range_filters::{Denoiser, EpisodeInput, StepInput, StreamingDenoiser};
 use super::net::MlpNet;
 use super::weights::{Scratch, Weights};
 use super::{MlpConfig, MlpError, ModelSpec, TrainHistory, decode_step, encode_step};
+use crate::model_files::{FileError, create_dir, read_json, write_json};
+use crate::weights_file::WeightsError;
 
 /// Weight file in a model directory.
 pub const WEIGHTS_FILE: &str = "model.safetensors";
@@ -55,7 +57,7 @@ impl MlpDenoiser {
     /// Write `dir/model.safetensors`, `dir/config.json` and (when known)
     /// `dir/history.json`, creating `dir` if needed and replacing old files.
     pub fn save(&self, dir: &Path) -> Result<(), MlpError> {
-        std::fs::create_dir_all(dir).map_err(|source| MlpError::Io { path: dir.into(), source })?;
+        create_dir(dir)?;
         write_json(&dir.join(CONFIG_FILE), &self.weights.spec)?;
         if let Some(history) = &self.history {
             write_json(&dir.join(HISTORY_FILE), history)?;
@@ -63,7 +65,7 @@ impl MlpDenoiser {
         let path = dir.join(WEIGHTS_FILE);
         let net = MlpNet::from_weights(&self.weights, &Device::flex());
         let mut store = crate::weights_file::safetensors_writer(&path, self.name());
-        net.save_into(&mut store).map_err(|source| MlpError::Safetensors { path, source })
+        Ok(net.save_into(&mut store).map_err(|source| WeightsError::Safetensors { path, source })?)
     }
 
     /// Read a model directory written by [`MlpDenoiser::save`].
@@ -82,53 +84,13 @@ impl MlpDenoiser {
 
         let path = dir.join(WEIGHTS_FILE);
         if !path.exists() {
-            return Err(MlpError::MissingFile { path });
+            return Err(FileError::Missing { path }.into());
         }
         let mut net = MlpNet::zeros(&spec, &Device::flex());
-        let mut store = SafetensorsStore::from_file(&path).allow_partial(true).validate(false);
-        let applied = match net.load_from(&mut store) {
-            Ok(applied) => applied,
-            Err(source) => return Err(MlpError::Safetensors { path, source }),
-        };
-        if let Some(error) = applied.errors.into_iter().next() {
-            return Err(match error {
-                ApplyError::ShapeMismatch { path: tensor, expected, found } => {
-                    MlpError::TensorShape { path, tensor, expected: expected.to_vec(), found: found.to_vec() }
-                }
-                other => MlpError::TensorLoad { path, tensor: applied_path(&other), source: Box::new(other) },
-            });
-        }
-        if let Some((tensor, _)) = applied.missing.into_iter().next() {
-            return Err(MlpError::MissingTensor { path, tensor });
-        }
-        if let Some(tensor) = applied.unused.into_iter().next() {
-            return Err(MlpError::UnexpectedTensor { path, tensor });
-        }
+        let mut store = crate::weights_file::safetensors_reader(&path);
+        crate::weights_file::check_applied(&path, net.load_from(&mut store))?;
         Ok(Self { weights: net.to_weights(&spec)?, history })
     }
-}
-
-fn applied_path(error: &ApplyError) -> String {
-    match error {
-        ApplyError::ShapeMismatch { path, .. }
-        | ApplyError::DTypeMismatch { path, .. }
-        | ApplyError::AdapterError { path, .. }
-        | ApplyError::LoadError { path, .. } => path.clone(),
-    }
-}
-
-fn write_json<T: serde::Serialize>(path: &Path, value: &T) -> Result<(), MlpError> {
-    let text = serde_json::to_string_pretty(value).map_err(|source| MlpError::Json { path: path.into(), source })?;
-    std::fs::write(path, text + "\n").map_err(|source| MlpError::Io { path: path.into(), source })
-}
-
-fn read_json<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T, MlpError> {
-    let text = match std::fs::read_to_string(path) {
-        Ok(text) => text,
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Err(MlpError::MissingFile { path: path.into() }),
-        Err(source) => return Err(MlpError::Io { path: PathBuf::from(path), source }),
-    };
-    serde_json::from_str(&text).map_err(|source| MlpError::Json { path: path.into(), source })
 }
 
 /// One step through the network: encode, forward, decode into `out`.

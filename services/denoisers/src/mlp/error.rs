@@ -1,5 +1,3 @@
-use std::path::PathBuf;
-
 /// Training, saving or loading an MLP failed.
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
@@ -52,72 +50,11 @@ pub enum MlpError {
         /// burn's error.
         source: burn::tensor::DataError,
     },
-    /// A model file is not there.
-    #[error("{path} does not exist")]
-    MissingFile {
-        /// The file.
-        path: PathBuf,
-    },
-    /// Reading or writing a file failed.
-    #[error("cannot access {path}")]
-    Io {
-        /// The file or directory.
-        path: PathBuf,
-        /// What the OS said.
-        source: std::io::Error,
-    },
-    /// `config.json` or `history.json` is not valid, or has unknown or missing keys.
-    #[error("{path}: invalid JSON")]
-    Json {
-        /// The file.
-        path: PathBuf,
-        /// serde's message names the key and line.
-        source: serde_json::Error,
-    },
-    /// The safetensors file could not be written or read.
-    #[error("{path}: safetensors error")]
-    Safetensors {
-        /// The file.
-        path: PathBuf,
-        /// burn-store's error.
-        source: burn::store::SafetensorsStoreError,
-    },
-    /// The weight file lacks a tensor that `config.json` implies.
-    #[error("{path}: no tensor `{tensor}`, which config.json implies")]
-    MissingTensor {
-        /// The file.
-        path: PathBuf,
-        /// The tensor.
-        tensor: String,
-    },
-    /// The weight file has a tensor that `config.json` does not imply.
-    #[error("{path}: tensor `{tensor}` is not part of the model config.json describes")]
-    UnexpectedTensor {
-        /// The file.
-        path: PathBuf,
-        /// The tensor.
-        tensor: String,
-    },
-    /// A tensor's shape disagrees with `config.json`.
-    #[error("{path}: tensor `{tensor}` has shape {found:?}, config.json implies {expected:?}")]
-    TensorShape {
-        /// The file.
-        path: PathBuf,
-        /// The tensor.
-        tensor: String,
-        /// Shape the config implies.
-        expected: Vec<usize>,
-        /// Shape in the file.
-        found: Vec<usize>,
-    },
-    /// A tensor could not be applied for another reason (dtype, adapter).
-    #[error("{path}: cannot load tensor `{tensor}`")]
-    TensorLoad {
-        /// The file.
-        path: PathBuf,
-        /// The tensor.
-        tensor: String,
-        /// burn-store's error.
-        source: Box<burn::store::ApplyError>,
-    },
+    /// A model file is not there, not readable, or not valid JSON
+    /// (`config.json` or `history.json` with unknown or missing keys).
+    #[error(transparent)]
+    File(#[from] crate::model_files::FileError),
+    /// The weight file could not be written or read, or does not fit `config.json`.
+    #[error(transparent)]
+    Weights(#[from] crate::weights_file::WeightsError),
 }

@@ -5,7 +5,7 @@
 use std::path::{Path, PathBuf};
 use std::sync::Mutex;
 
-use burn::store::{ApplyError, ModuleSnapshot, SafetensorsStore};
+use burn::store::ModuleSnapshot;
 use burn::tensor::Device;
 use formats::MAX_SLOTS;
 use ndarray::Array2;
@@ -13,6 +13,8 @@ use range_filters::{Denoiser, EpisodeInput, StepInput, StreamingDenoiser};
 use serde::{Deserialize, Serialize};
 
 use super::{EpochRecord, PoseEncoder, ProposedConfig, ProposedNet, StreamNet, StreamState, TrainConfig};
+use crate::model_files::{read_json, read_text, write_json};
+use crate::weights_file::WeightsError;
 
 /// A model directory's settings file ([`ModelFile`]): a directory holds a
 /// model when it holds this.
@@ -24,28 +26,10 @@ const HISTORY_FILE: &str = "history.json";
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum ModelError {
-    /// A file is missing.
-    #[error("{path} is missing")]
-    MissingFile {
-        /// The file.
-        path: PathBuf,
-    },
-    /// The OS refused.
-    #[error("cannot access {path}")]
-    Io {
-        /// The file.
-        path: PathBuf,
-        /// What the OS said.
-        source: std::io::Error,
-    },
-    /// A JSON file does not parse (unknown or missing key, wrong type).
-    #[error("{path} is not a valid model file")]
-    Json {
-        /// The file.
-        path: PathBuf,
-        /// The parser's message.
-        source: serde_json::Error,
-    },
+    /// A model file is not there, not readable, or not valid JSON (an
+    /// unknown or missing key, a wrong type).
+    #[error(transparent)]
+    File(#[from] crate::model_files::FileError),
     /// `config.json` parses but describes no network this build makes.
     #[error("{path}: {problem}")]
     Config {
@@ -54,52 +38,9 @@ pub enum ModelError {
         /// What is wrong.
         problem: String,
     },
-    /// The weight file could not be read or written.
-    #[error("{path}: weight file")]
-    Safetensors {
-        /// The file.
-        path: PathBuf,
-        /// The store's error.
-        source: burn::store::SafetensorsStoreError,
-    },
-    /// A tensor's shape disagrees with `config.json`.
-    #[error("{path}: tensor `{tensor}` has shape {found:?}, config.json implies {expected:?}")]
-    TensorShape {
-        /// The file.
-        path: PathBuf,
-        /// The tensor.
-        tensor: String,
-        /// From the config.
-        expected: Vec<usize>,
-        /// In the file.
-        found: Vec<usize>,
-    },
-    /// A tensor the config needs is not in the file.
-    #[error("{path}: tensor `{tensor}` is missing")]
-    MissingTensor {
-        /// The file.
-        path: PathBuf,
-        /// The tensor.
-        tensor: String,
-    },
-    /// The file holds a tensor the config does not know.
-    #[error("{path}: unexpected tensor `{tensor}`")]
-    UnexpectedTensor {
-        /// The file.
-        path: PathBuf,
-        /// The tensor.
-        tensor: String,
-    },
-    /// Another load failure of one tensor.
-    #[error("{path}: tensor `{tensor}` did not load: {problem}")]
-    TensorLoad {
-        /// The file.
-        path: PathBuf,
-        /// The tensor.
-        tensor: String,
-        /// What the store said.
-        problem: String,
-    },
+    /// The weight file could not be written or read, or does not fit `config.json`.
+    #[error(transparent)]
+    Weights(#[from] crate::weights_file::WeightsError),
 }
 
 /// What `config.json` holds.
@@ -127,7 +68,7 @@ impl ModelFile {
     /// this build can make: widths from 1 to [`MAX_WIDTH`]. `path` names
     /// the file in errors.
     pub fn parse(text: &str, path: &Path) -> Result<Self, ModelError> {
-        let file: Self = serde_json::from_str(text).map_err(|source| ModelError::Json { path: path.into(), source })?;
+        let file: Self = crate::model_files::parse_json(text, path)?;
         let widths = [("hidden", file.model.hidden), ("decoder_hidden", file.model.decoder_hidden)];
         for (key, width) in widths {
             if !(1..=MAX_WIDTH).contains(&width) {
@@ -262,13 +203,13 @@ impl ProposedDenoiser {
 
     /// Write the model directory.
     pub fn save(&self, dir: &Path) -> Result<(), ModelError> {
-        std::fs::create_dir_all(dir).map_err(|source| ModelError::Io { path: dir.into(), source })?;
+        crate::model_files::create_dir(dir)?;
         write_json(&dir.join(CONFIG_FILE), &self.file)?;
         write_json(&dir.join(HISTORY_FILE), &self.history)?;
         let path = dir.join(WEIGHTS_FILE);
         let mut store = crate::weights_file::safetensors_writer(&path, "proposed");
         let net = self.net.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
-        net.save_into(&mut store).map_err(|source| ModelError::Safetensors { path, source })
+        Ok(net.save_into(&mut store).map_err(|source| WeightsError::Safetensors { path, source })?)
     }
 
     /// Read a model directory written by [`Self::save`]; every tensor must be
@@ -280,46 +221,14 @@ impl ProposedDenoiser {
         let history = if history_path.exists() { read_json(&history_path)? } else { Vec::new() };
         let path = dir.join(WEIGHTS_FILE);
         if !path.exists() {
-            return Err(ModelError::MissingFile { path });
+            return Err(crate::model_files::FileError::Missing { path }.into());
         }
         let device = Device::flex();
         let mut net = ProposedNet::init(&file.model, &device);
-        let mut store = SafetensorsStore::from_file(&path).allow_partial(true).validate(false);
-        let applied =
-            net.load_from(&mut store).map_err(|source| ModelError::Safetensors { path: path.clone(), source })?;
-        if let Some(error) = applied.errors.into_iter().next() {
-            return Err(match error {
-                ApplyError::ShapeMismatch { path: tensor, expected, found } => {
-                    ModelError::TensorShape { path, tensor, expected: expected.to_vec(), found: found.to_vec() }
-                }
-                other => ModelError::TensorLoad { path, tensor: format!("{other:?}"), problem: other.to_string() },
-            });
-        }
-        if let Some((tensor, _)) = applied.missing.into_iter().next() {
-            return Err(ModelError::MissingTensor { path, tensor });
-        }
-        if let Some(tensor) = applied.unused.into_iter().next() {
-            return Err(ModelError::UnexpectedTensor { path, tensor });
-        }
+        let mut store = crate::weights_file::safetensors_reader(&path);
+        crate::weights_file::check_applied(&path, net.load_from(&mut store))?;
         Ok(Self { stream: StreamNet::from_net(&net), net: Mutex::new(net), file, history, device })
     }
-}
-
-fn write_json<T: Serialize>(path: &Path, value: &T) -> Result<(), ModelError> {
-    let text = serde_json::to_string_pretty(value).map_err(|source| ModelError::Json { path: path.into(), source })?;
-    std::fs::write(path, text + "\n").map_err(|source| ModelError::Io { path: path.into(), source })
-}
-
-fn read_text(path: &Path) -> Result<String, ModelError> {
-    match std::fs::read_to_string(path) {
-        Ok(text) => Ok(text),
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Err(ModelError::MissingFile { path: path.into() }),
-        Err(source) => Err(ModelError::Io { path: path.into(), source }),
-    }
-}
-
-fn read_json<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T, ModelError> {
-    serde_json::from_str(&read_text(path)?).map_err(|source| ModelError::Json { path: path.into(), source })
 }
 
 impl Denoiser for ProposedDenoiser {
