@@ -8,6 +8,7 @@
 use std::path::Path;
 
 use formats::dataset::Dataset;
+use formats::stats::SquaredError;
 use range_filters::Denoiser;
 use range_filters::split::denoise_split;
 use serde::{Deserialize, Serialize};
@@ -73,41 +74,27 @@ pub struct ModelScore {
     pub command: String,
 }
 
-/// Squared errors of the raw and the denoised ranges over the observed
-/// ranges of `data`, and their count.
-fn squared_errors(method: &dyn Denoiser, data: &Dataset) -> (f64, f64, u64) {
-    let d_hat = denoise_split(method, data, false);
-    let (mut raw, mut ours, mut n) = (0.0f64, 0.0f64, 0u64);
-    for (((m, o), g), h) in data.mask.iter().zip(&data.d_obs).zip(&data.d_gt).zip(&d_hat) {
-        if *m == 1 {
-            raw += f64::from(o - g).powi(2);
-            ours += f64::from(h - g).powi(2);
-            n += 1;
-        }
-    }
-    (raw, ours, n)
-}
-
 /// Score the model in `dir` (its name `model`) on `data`.
 pub fn score(dir: &Path, model: &str, data: &ScoreData) -> Result<ModelScore, BenchError> {
     let loaded = denoisers::proposed::ProposedDenoiser::load(dir)
         .map_err(|source| BenchError::Model { path: dir.into(), source })?;
-    let (mut raw, mut ours, mut n) = (0.0, 0.0, 0);
-    let mut add = |(r, o, k): (f64, f64, u64)| {
-        raw += r;
-        ours += o;
-        n += k;
+    // The raw and the denoised ranges' squared errors over the observed ranges.
+    let (mut raw, mut ours) = (SquaredError::default(), SquaredError::default());
+    let mut add = |data: &Dataset| {
+        let d_hat = denoise_split(&loaded, data, false);
+        raw.add_masked(&data.d_obs, &data.d_gt, &data.mask);
+        ours.add_masked(&d_hat, &data.d_gt, &data.mask);
     };
     match data {
         ScoreData::Regime { regime, seed, episodes } => {
-            add(squared_errors(&loaded, &sim_feeder::regime::builtin_sample(*regime, *seed, *episodes)?));
+            add(&sim_feeder::regime::builtin_sample(*regime, *seed, *episodes)?);
         }
         ScoreData::Field { seed, episodes } => {
             let preset = sim_feeder::preset::FieldPreset::builtin()?;
             let bins = &preset.binning;
             let duration_s = *episodes as f64 * bins.episode_bins as f64 * bins.bin_s + 1.0;
             let events = sim_feeder::field::simulate(&preset, *seed, duration_s);
-            add(squared_errors(&loaded, &sim_feeder::field::bin_events(&preset, loaded.target(), &events)?.dataset));
+            add(&sim_feeder::field::bin_events(&preset, loaded.target(), &events)?.dataset);
         }
         ScoreData::Sites { from, count, seed } => {
             let base = sim_feeder::preset::FieldPreset::builtin()?;
@@ -115,18 +102,17 @@ pub fn score(dir: &Path, model: &str, data: &ScoreData) -> Result<ModelScore, Be
                 let mut drive = sim_feeder::sites::draw(layout, &base);
                 drive.calibrated = false;
                 let (episodes, _) = sim_feeder::generate::site_episodes(&drive, &base, *seed, loaded.target())?;
-                add(squared_errors(&loaded, &episodes));
+                add(&episodes);
             }
         }
     }
-    if n == 0 {
+    let (Some(raw_mse_m2), Some(mse_m2)) = (raw.mean(), ours.mean()) else {
         return Err(BenchError::Shape(format!("{model}: its score data holds no observed range")));
-    }
-    let (raw_mse_m2, mse_m2) = (raw / n as f64, ours / n as f64);
+    };
     Ok(ModelScore {
         model: model.into(),
         data: data.clone(),
-        ranges: n,
+        ranges: raw.count,
         raw_mse_m2,
         mse_m2,
         ratio: mse_m2 / raw_mse_m2,

@@ -90,9 +90,6 @@ pub struct PassBuilder {
     /// The heard cones as the mapper estimates them (what a later pass of
     /// this run builds on), by radio id.
     cumulative: Vec<(u32, ConeReport)>,
-    /// For each of them, whether it is less certain than the earlier pass's
-    /// estimate along some direction ([`ConeReport::information_since`]).
-    less_certain: Vec<bool>,
     /// Each cone as the mapper estimated it when the last closed pass of
     /// this run that heard it closed, by radio id.
     closed_before: HashMap<u32, ConeReport>,
@@ -135,7 +132,6 @@ impl PassBuilder {
             took_map: false,
             heard: BTreeSet::new(),
             cumulative: Vec::new(),
-            less_certain: Vec::new(),
             closed_before: HashMap::new(),
             heard_at_m: Vec::new(),
             start_unix_nanos: None,
@@ -176,7 +172,6 @@ impl PassBuilder {
         self.last_path_m = None;
         self.cones.clear();
         self.cumulative.clear();
-        self.less_certain.clear();
         self.heard.clear();
         self.heard_at_m.clear();
         self.start_unix_nanos = None;
@@ -295,42 +290,37 @@ impl PassBuilder {
             .take(fleet::report::MAX_CONES_PER_REPORT)
             .collect();
         self.unusable_cones = unusable;
-        let mut less_certain = Vec::new();
         let cones: Vec<ConeReport> = cumulative
             .iter()
-            .map(|(id, cone)| {
-                let earlier = self.closed_before.get(id).filter(|e| builds_on(cone, e));
-                match earlier.and_then(|e| cone.information_since(e)) {
-                    Some((added, less)) => {
-                        less_certain.push(less);
-                        added
-                    }
-                    None => {
-                        less_certain.push(false);
-                        *cone
-                    }
-                }
-            })
+            .map(|(id, cone)| self.since_earlier(*id, cone).map_or(*cone, |(added, _)| added))
             .collect();
         self.cumulative = cumulative;
-        self.less_certain = less_certain;
         if cones != self.cones {
             self.cones = cones;
             self.changed = true;
         }
     }
 
+    /// What the mapper's estimate `cone` of cone `id` adds to the estimate
+    /// an earlier closed pass of this run reported, where it builds on that
+    /// one ([`ConeReport::information_since`]); `None` to report it whole.
+    fn since_earlier(&self, id: u32, cone: &ConeReport) -> Option<(ConeReport, bool)> {
+        self.closed_before.get(&id).filter(|e| builds_on(cone, e)).and_then(|e| cone.information_since(e))
+    }
+
     /// Count, for the pass closing, its cones that build on an earlier pass:
     /// taken off it or not; and keep its cones' estimates for the passes after.
     fn close(&mut self) {
-        for (((id, whole), sent), less) in self.cumulative.iter().zip(&self.cones).zip(&self.less_certain) {
-            if self.closed_before.get(id).is_some_and(|e| builds_on(whole, e)) {
-                if sent == whole {
-                    self.cones_counted_twice += 1;
-                } else {
+        for (id, whole) in &self.cumulative {
+            if !self.closed_before.get(id).is_some_and(|e| builds_on(whole, e)) {
+                continue;
+            }
+            match self.since_earlier(*id, whole) {
+                Some((_, less_certain)) => {
                     self.cones_less_earlier += 1;
-                    self.cones_less_certain += u64::from(*less);
+                    self.cones_less_certain += u64::from(less_certain);
                 }
+                None => self.cones_counted_twice += 1,
             }
         }
         for (id, whole) in &self.cumulative {
