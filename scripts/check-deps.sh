@@ -6,11 +6,12 @@
 # - the mapper (the pure solver) contains no iceoryx2;
 # - the range calibration and the recording importers are pure (no iceoryx2);
 # - the device parsers are pure: no IPC, no runtime, no simulator (the fuzz targets link them alone);
-# - the denoiser service links no training, plotting or progress-bar code.
+# - the denoisers (inference) and the denoiser service link no burn, training, plotting or progress-bar code;
 # - the fleet service (many vehicles over the network) links no iceoryx2, model or simulator;
 # - the vehicle's fleet bridge links no model, recording or simulator.
-# - the product (`conemap`) links no lab: no plotting, training, bench or `conemap-lab`
-#   (rand_distr and rand_chacha come in through burn, the denoiser's engine).
+# - the product (`conemap`) links no lab and no training engine: no plotting, burn, training, bench
+#   or `conemap-lab` (rand_distr comes in with the built-in simulator, `--sim`, alone:
+#   docs/architecture.md, "What the product links").
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -40,16 +41,16 @@ for p in "${ours[@]}"; do [ "$p" != formats ] && others+=("$p"); done
 forbid formats "${others[@]}"
 forbid mapper sim-feeder iceoryx2 ipc-types runtime
 forbid ingest-service sim-feeder
-forbid denoiser-service sim-feeder training plotters indicatif mapper
+forbid denoiser-service sim-feeder burn training plotters indicatif mapper
 forbid binner iceoryx2 sim-feeder
 forbid calibration iceoryx2 ipc-types runtime sim-feeder
 forbid recordings iceoryx2 ipc-types runtime sim-feeder
 forbid device-parsers iceoryx2 ipc-types runtime sim-feeder serialport
 forbid range-filters iceoryx2 burn sim-feeder
-forbid denoisers iceoryx2 sim-feeder plotters indicatif mapper
+forbid denoisers iceoryx2 sim-feeder burn training plotters indicatif mapper
 forbid fleet iceoryx2 burn rerun sim-feeder
 forbid fleet-bridge burn rerun sim-feeder training
-forbid conemap plotters training bench conemap-lab
+forbid conemap plotters burn training bench conemap-lab
 
 if [ "$failed" = 0 ]; then echo "crate graph: ok"; fi
 exit "$failed"

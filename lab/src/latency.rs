@@ -13,7 +13,7 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 use anyhow::Context;
-use denoisers::proposed::{ProposedConfig, ProposedDenoiser, ProposedNet};
+use denoisers::proposed::{ProposedConfig, ProposedDenoiser};
 use formats::LocalFrame;
 use formats::eventlog::{self, Event};
 use ipc_types::N_MAX_ANCHORS;
@@ -112,10 +112,8 @@ pub fn twelve_cone_drive(duration_s: f64, seed: u64) -> Vec<Event> {
 }
 
 fn default_model(dir: &Path, seed: u64) -> anyhow::Result<PathBuf> {
-    let config = ProposedConfig::paper();
-    let net = ProposedNet::seeded(&config, &burn::tensor::Device::flex(), seed);
     let model_dir = dir.join("model-h256-untrained");
-    ProposedDenoiser::new(net, config, None, Vec::new()).save(&model_dir)?;
+    ProposedDenoiser::seeded(ProposedConfig::paper(), seed).save(&model_dir)?;
     Ok(model_dir)
 }
 

@@ -1,6 +1,7 @@
-//! Training of conemap's learned denoisers (the models themselves, and their
-//! inference, are in the `denoisers` crate).
+//! Training of conemap's learned denoisers (the models' weights, files and
+//! inference are in the `denoisers` crate, which links no burn).
 //!
+//! * [`nets`]: the networks as burn modules, with their batch passes.
 //! * [`fit`]: the one epoch loop both train with.
 //! * [`mlp`]: the MLP and PoseMLP baselines, trained on every episode step.
 //! * [`proposed`]: the paper's two-stage training, with data-parallel
@@ -11,5 +12,6 @@
 pub mod allocator;
 pub mod fit;
 pub mod mlp;
+pub mod nets;
 pub mod plot;
 pub mod proposed;

@@ -8,7 +8,7 @@ use formats::dataset::Dataset;
 use indicatif::ProgressBar;
 
 use crate::fit::{Best, EpochAt, EpochEnd, Learner, Schedule, Scores, Start, StepAt, fit};
-use denoisers::mlp::net::MlpNet;
+use crate::nets::MlpNet;
 use denoisers::mlp::{EpochStats, MlpConfig, MlpDenoiser, MlpError, ModelSpec, TrainHistory, encode_step};
 
 /// Rows per validation forward pass (bounds memory, not results).

@@ -222,8 +222,9 @@ fn the_forecast_pretext_learns_in_stage_1_and_every_epoch_records_its_terms() {
 
 #[test]
 fn the_uncertainty_output_learns_the_scale_of_the_errors() {
-    use denoisers::proposed::{ProposedNet, TrainConfig};
+    use denoisers::proposed::TrainConfig;
     use indicatif::ProgressBar;
+    use training::nets::ProposedNet;
     use training::proposed::train_proposed;
     let (train, val) = challenging(80, 9, 64);
     let cfg = TrainConfig {

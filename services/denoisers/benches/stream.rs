@@ -7,9 +7,8 @@
 // A benchmark that cannot set up should stop.
 #![allow(clippy::expect_used, clippy::unwrap_used)]
 
-use burn::tensor::Device;
 use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
-use denoisers::proposed::{ProposedConfig, ProposedNet, StreamNet};
+use denoisers::proposed::{ProposedConfig, ProposedWeights, StreamNet};
 
 const N: usize = 12;
 
@@ -30,8 +29,7 @@ fn config(hidden: usize) -> ProposedConfig {
 fn step(c: &mut Criterion) {
     let mut group = c.benchmark_group("proposed_stream_step_12_anchors");
     for hidden in [64usize, 256] {
-        let net = ProposedNet::seeded(&config(hidden), &Device::flex(), 1);
-        let stream = StreamNet::from_net(&net);
+        let stream = StreamNet::new(&ProposedWeights::seeded(&config(hidden), 1), &config(hidden));
         let mut state = stream.state(N);
         let d: Vec<f32> = (0..N).map(|s| 5.0 + 3.0 * s as f32).collect();
         let mask = [1.0f32; N];
@@ -53,8 +51,7 @@ fn step(c: &mut Criterion) {
 /// long closure comes into reach.
 fn step_by_anchors(c: &mut Criterion) {
     let mut group = c.benchmark_group("proposed_stream_step_H64");
-    let net = ProposedNet::seeded(&config(64), &Device::flex(), 1);
-    let stream = StreamNet::from_net(&net);
+    let stream = StreamNet::new(&ProposedWeights::seeded(&config(64), 1), &config(64));
     for n in [12usize, 32, 64] {
         let mut state = stream.state(n);
         let d: Vec<f32> = (0..n).map(|s| 5.0 + 1.5 * s as f32).collect();

@@ -1,6 +1,6 @@
 //! The streaming step allocates nothing once its state exists (counted by
 //! a global allocator wrapper in this test binary, on the test's own thread
-//! only: burn's background threads may allocate at any time).
+//! only: the harness's other threads may allocate at any time).
 
 // A test helper that cannot go on should stop the test.
 #![allow(clippy::expect_used, clippy::unwrap_used)]
@@ -9,8 +9,7 @@ use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 use std::sync::atomic::{AtomicUsize, Ordering};
 
-use burn::tensor::Device;
-use denoisers::proposed::{ProposedConfig, ProposedNet, StreamNet};
+use denoisers::proposed::{ProposedConfig, ProposedWeights, StreamNet};
 
 struct Counting;
 
@@ -63,8 +62,7 @@ fn a_streaming_step_allocates_nothing_after_warm_up() {
             uncertainty: false,
             calibration_input: false,
         };
-        let net = ProposedNet::seeded(&config, &Device::flex(), 2);
-        let stream = StreamNet::from_net(&net);
+        let stream = StreamNet::new(&ProposedWeights::seeded(&config, 2), &config);
         let mut state = stream.state(12);
         let d: Vec<f32> = (0..12).map(|s| 4.0 + s as f32).collect();
         let mut mask = [1.0f32; 12];

@@ -10,7 +10,7 @@
 //! Implementations here are the classical baselines of paper section 4.3:
 //! [`Raw`] (identity), [`kalman::Kalman`] and [`posekalman::PoseKalman`]. The
 //! learned ones (MLP, PoseMLP and the paper's model) live in the `denoisers`
-//! crate, which alone of the inference crates depends on burn.
+//! crate, on plain arrays; they are trained on burn in the `training` crate.
 
 use formats::MAX_SLOTS;
 use formats::dataset::Dataset;

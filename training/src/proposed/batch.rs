@@ -1,7 +1,8 @@
 //! A batch of training episodes as anchor-stream rows, with anchor dropout.
 
+use crate::nets::Streams;
 use burn::tensor::{Device, Tensor};
-use denoisers::proposed::{Pretext, Streams, TrainConfig};
+use denoisers::proposed::{Pretext, TrainConfig};
 use formats::dataset::Dataset;
 use ndarray::Axis;
 

@@ -3,10 +3,11 @@
 //! point resumes from its last finished epoch.
 
 use burn::module::Module;
-use denoisers::proposed::{EpochRecord, ProposedNet, TrainConfig};
+use denoisers::proposed::{EpochRecord, TrainConfig};
 use serde::{Deserialize, Serialize};
 
 use super::TrainError;
+use crate::nets::ProposedNet;
 
 /// Where training keeps its checkpoints: after every epoch the network,
 /// the optimiser state and `progress.json` are written under `dir`, so a

@@ -2,9 +2,10 @@
 //! prediction term.
 
 use burn::tensor::Tensor;
-use denoisers::proposed::{Outputs, Pretext, ProposedNet, TrainConfig};
+use denoisers::proposed::{Pretext, TrainConfig};
 
 use super::batch::{Batch, Sums};
+use crate::nets::{Outputs, ProposedNet};
 
 /// Weighted Huber loss, summed and divided by `norm`.
 pub(super) fn huber(pred: Tensor<2>, target: Tensor<2>, weight: Tensor<2>, delta: f32, norm: f64) -> Tensor<1> {

@@ -2,10 +2,11 @@
 //! its own long-lived thread; the gradients are summed.
 
 use burn::optim::GradientsParams;
-use denoisers::proposed::{ProposedNet, TrainConfig};
+use denoisers::proposed::TrainConfig;
 
 use super::batch::{Batch, Sums};
 use super::loss::part_loss;
+use crate::nets::ProposedNet;
 
 /// One part's forward and backward pass.
 pub(super) struct Job {

@@ -45,7 +45,7 @@ pub fn save_trained(
         Criterion::Range => (trained.best_range, trained.best_iou, Criterion::Iou, "best-iou"),
     };
     for (net, criterion, path) in [(first, keep, dir.to_path_buf()), (second, other, dir.join(sub))] {
-        let mut model = ProposedDenoiser::new(net, cfg.model, Some(*cfg), trained.history.clone());
+        let mut model = ProposedDenoiser::new(net.export(), cfg.model, Some(*cfg), trained.history.clone());
         if let Some(k) = Kept::select(&trained.history, criterion) {
             model = model.with_kept(k);
         }

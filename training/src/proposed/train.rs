@@ -19,7 +19,7 @@
 
 use burn::module::Module;
 use burn::tensor::Device;
-use denoisers::proposed::{Diagnostics, EpochRecord, Pretext, ProposedNet, TrainConfig};
+use denoisers::proposed::{Diagnostics, EpochRecord, Pretext, TrainConfig};
 use formats::dataset::Dataset;
 use indicatif::ProgressBar;
 
@@ -29,6 +29,7 @@ use super::checkpoint::{
 };
 use super::{TrainError, Trainer, validate};
 use crate::fit::{Best, EpochAt, EpochEnd, Kept, Learner, Schedule, Scores, Start, StepAt, fit};
+use crate::nets::ProposedNet;
 
 /// What training returns: the two kept checkpoints and the record.
 #[derive(Debug)]

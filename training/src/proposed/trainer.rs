@@ -4,13 +4,14 @@
 use burn::module::Module;
 use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
 use burn::tensor::Device;
-use denoisers::proposed::{ProposedNet, TrainConfig};
+use denoisers::proposed::TrainConfig;
 use formats::dataset::Dataset;
 
 use super::TrainError;
 use super::batch::{Batch, Sums, batch};
 use super::checkpoint::{NET_FILE, OPTIM_FILE, checkpoint_error, checkpoint_file, save_net};
 use super::pool::{Job, Pool, merge};
+use crate::nets::ProposedNet;
 
 /// The network, its optimiser and the settings: one Adam step at a time.
 pub struct Trainer {

@@ -1,10 +1,11 @@
 //! Validation after every epoch: range MSE and polygon IoU.
 
 use burn::tensor::Device;
-use denoisers::proposed::{Diagnostics, PoseEncoding, Pretext, ProposedNet, TrainConfig};
+use denoisers::proposed::{Diagnostics, PoseEncoding, Pretext, TrainConfig};
 use formats::dataset::Dataset;
 
 use super::TrainError;
+use crate::nets::ProposedNet;
 
 /// Denoised ranges [E,T,N] of a whole split, 16 episodes at a time, the pose
 /// entering as `encoding` gives it.

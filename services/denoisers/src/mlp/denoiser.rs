@@ -2,17 +2,13 @@
 
 use std::path::Path;
 
-use burn::store::ModuleSnapshot;
-use burn::tensor::Device;
 use formats::N_MAX_ANCHORS;
 use ndarray::Array2;
 use range_filters::{Denoiser, EpisodeInput, StepInput, StreamingDenoiser};
 
-use super::net::MlpNet;
 use super::weights::{Scratch, Weights};
 use super::{MlpConfig, MlpError, ModelSpec, TrainHistory, decode_step, encode_step};
 use crate::model_files::{FileError, create_dir, read_json, write_json};
-use crate::weights_file::WeightsError;
 
 /// Weight file in a model directory.
 pub const WEIGHTS_FILE: &str = "model.safetensors";
@@ -62,10 +58,7 @@ impl MlpDenoiser {
         if let Some(history) = &self.history {
             write_json(&dir.join(HISTORY_FILE), history)?;
         }
-        let path = dir.join(WEIGHTS_FILE);
-        let net = MlpNet::from_weights(&self.weights, &Device::flex());
-        let mut store = crate::weights_file::safetensors_writer(&path, self.name());
-        Ok(net.save_into(&mut store).map_err(|source| WeightsError::Safetensors { path, source })?)
+        Ok(self.weights.save(&dir.join(WEIGHTS_FILE), self.name())?)
     }
 
     /// Read a model directory written by [`MlpDenoiser::save`].
@@ -86,10 +79,7 @@ impl MlpDenoiser {
         if !path.exists() {
             return Err(FileError::Missing { path }.into());
         }
-        let mut net = MlpNet::zeros(&spec, &Device::flex());
-        let mut store = crate::weights_file::safetensors_reader(&path);
-        crate::weights_file::check_applied(&path, net.load_from(&mut store))?;
-        Ok(Self { weights: net.to_weights(&spec)?, history })
+        Ok(Self { weights: Weights::load(&spec, &path)?, history })
     }
 }
 

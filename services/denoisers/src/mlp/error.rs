@@ -42,13 +42,13 @@ pub enum MlpError {
         /// The value.
         mse_m2: f64,
     },
-    /// A tensor could not be read back from burn.
-    #[error("cannot read tensor `{tensor}` back from burn")]
+    /// A tensor could not be read back from the training engine.
+    #[error("cannot read tensor `{tensor}` back from the training engine")]
     Readback {
         /// The tensor's name in the weight file.
         tensor: String,
-        /// burn's error.
-        source: burn::tensor::DataError,
+        /// The engine's error.
+        source: Box<dyn std::error::Error + Send + Sync>,
     },
     /// A model file is not there, not readable, or not valid JSON
     /// (`config.json` or `history.json` with unknown or missing keys).

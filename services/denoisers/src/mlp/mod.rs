@@ -25,7 +25,6 @@
 mod denoiser;
 mod error;
 mod history;
-pub mod net;
 mod weights;
 
 use serde::{Deserialize, Serialize};
@@ -33,7 +32,7 @@ use serde::{Deserialize, Serialize};
 pub use denoiser::MlpDenoiser;
 pub use error::MlpError;
 pub use history::{EpochStats, TrainHistory};
-pub use weights::Weights;
+pub use weights::{Dense, Scratch, Weights};
 
 /// Ranges and tag positions are divided by this before they enter the
 /// network, and the residual it predicts is in these units. 50 m is about
@@ -115,7 +114,7 @@ impl ModelSpec {
     }
 
     /// `(inputs, outputs)` of every linear layer, input side first.
-    pub(crate) fn layer_dims(&self) -> Vec<(usize, usize)> {
+    pub fn layer_dims(&self) -> Vec<(usize, usize)> {
         let hidden = self.config.hidden;
         let mut dims = Vec::with_capacity(self.config.layers + 1);
         dims.push((self.inputs(), hidden));
@@ -149,7 +148,7 @@ pub fn encode_step(spec: &ModelSpec, pose: [f32; 2], d_obs: &[f32], mask: &[u8],
 }
 
 /// Turn the network's output into gated ranges: `m * 50 m * r`.
-pub(crate) fn decode_step(output: &[f32], mask: &[u8], out: &mut [f32]) {
+pub fn decode_step(output: &[f32], mask: &[u8], out: &mut [f32]) {
     for (slot, o) in out.iter_mut().enumerate() {
         let observed = mask.get(slot) == Some(&1);
         *o = match (observed, output.get(slot)) {

@@ -1,19 +1,22 @@
-//! The trained network as plain `f32` arrays, for inference.
+//! The trained network as plain `f32` arrays: inference and the weight file.
 //!
-//! burn's module types are `Send` but not `Sync`, and a burn forward pass
-//! allocates tensors; the denoiser trait wants `Sync` and the live path wants
-//! no allocation per bin. So a trained network is copied out of burn into
-//! these arrays, and batch and streaming inference share one row kernel:
-//! the same arithmetic in the same order, hence the same bits.
+//! The denoiser trait wants `Sync` and the live path wants no allocation per
+//! bin, and the product links no training engine. So training copies its
+//! network (a burn module, `training::nets::MlpNet`) out into these arrays,
+//! and batch and streaming inference share one row kernel: the same
+//! arithmetic in the same order, hence the same bits.
+
+use std::path::Path;
 
 use super::ModelSpec;
+use crate::weights_file::{Tensor, WeightFile, WeightsError};
 
 /// One linear layer: `out = bias + x * weight`.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct Dense {
     pub inputs: usize,
     pub outputs: usize,
-    /// `[inputs, outputs]`, row-major (burn's `Linear` layout).
+    /// `[inputs, outputs]`, row-major (the weight file's layout, and burn's `Linear`'s).
     pub weight: Vec<f32>,
     /// `[outputs]`.
     pub bias: Vec<f32>,
@@ -80,6 +83,43 @@ impl Weights {
             width = layer.outputs;
         }
         last.apply(&ping[..width], residual);
+    }
+}
+
+impl Weights {
+    /// Each layer's name in the weight file: `hidden.{i}`, the last `head`
+    /// (the names burn gave the training module's fields).
+    fn names(layers: usize) -> impl Iterator<Item = String> {
+        (0..layers).map(move |i| if i + 1 == layers { "head".to_owned() } else { format!("hidden.{i}") })
+    }
+
+    /// Write the weight file: per layer `{name}.weight` `[in, out]` and `{name}.bias` `[out]`.
+    pub fn save(&self, path: &Path, method: &str) -> Result<(), WeightsError> {
+        let tensors: Vec<(String, Tensor)> = Self::names(self.layers.len())
+            .zip(&self.layers)
+            .flat_map(|(name, d)| {
+                [
+                    (format!("{name}.weight"), Tensor { shape: vec![d.inputs, d.outputs], values: d.weight.clone() }),
+                    (format!("{name}.bias"), Tensor { shape: vec![d.outputs], values: d.bias.clone() }),
+                ]
+            })
+            .collect();
+        crate::weights_file::write(path, method, tensors.iter().map(|(n, t)| (n.clone(), t)))
+    }
+
+    /// Read the weight file of a network of `spec`: every tensor must be
+    /// there with the shapes `spec` implies, and no other.
+    pub fn load(spec: &ModelSpec, path: &Path) -> Result<Self, WeightsError> {
+        let mut file = WeightFile::read(path)?;
+        let dims = spec.layer_dims();
+        let mut layers = Vec::with_capacity(dims.len());
+        for (name, (inputs, outputs)) in Self::names(dims.len()).zip(dims) {
+            let weight = file.take(&format!("{name}.weight"), &[inputs, outputs])?;
+            let bias = file.take(&format!("{name}.bias"), &[outputs])?;
+            layers.push(Dense { inputs, outputs, weight, bias });
+        }
+        file.finish()?;
+        Ok(Self { spec: *spec, layers })
     }
 }
 

@@ -1,6 +1,7 @@
 //! The paper's pose-conditioned permutation-equivariant predictive denoiser
-//! (section 3): the network, its batch forward pass and its one-bin-at-a-time
-//! streaming form. Its two-stage training is in the `training` crate.
+//! (section 3): the network's weights, its one-bin-at-a-time streaming form
+//! and its model directory. Its batch pass (a burn module) and its two-stage
+//! training are in the `training` crate.
 //!
 //! ```text
 //! h_t,i    = phi([d_obs m / 50 m, m, p_t / 50 m (, s_t,i) (, k_i)])  shared MLP per anchor stream
@@ -21,19 +22,19 @@
 //! both variants are built by the same code.
 
 mod model;
-mod net;
 mod pose;
 mod record;
 mod stream;
+mod weights;
 
 use serde::{Deserialize, Serialize};
 
 pub use formats::RangeTarget;
 pub use model::{CONFIG_FILE, Criterion, Kept, MAX_WIDTH, MethodTag, ModelError, ModelFile, ProposedDenoiser};
-pub use net::{Outputs, ProposedNet, Streams};
 pub use pose::{POSE_ENCODINGS, PoseEncoder, PoseEncoding};
 pub use record::{Diagnostics, EpochRecord, LrSchedule, Pretext, TrainConfig};
-pub use stream::{StreamNet, StreamState};
+pub use stream::{Layer, StreamNet, StreamState};
+pub use weights::{LAYER_NAMES, ProposedWeights};
 
 /// Ranges and positions are divided by this before entering the network.
 pub const SCALE_M: f32 = crate::mlp::SCALE_M;

@@ -3,18 +3,14 @@
 //! `model.safetensors`, `history.json`).
 
 use std::path::{Path, PathBuf};
-use std::sync::Mutex;
 
-use burn::store::ModuleSnapshot;
-use burn::tensor::Device;
 use formats::MAX_SLOTS;
 use ndarray::Array2;
 use range_filters::{Denoiser, EpisodeInput, StepInput, StreamingDenoiser};
 use serde::{Deserialize, Serialize};
 
-use super::{EpochRecord, PoseEncoder, ProposedConfig, ProposedNet, StreamNet, StreamState, TrainConfig};
+use super::{EpochRecord, PoseEncoder, ProposedConfig, ProposedWeights, StreamNet, StreamState, TrainConfig};
 use crate::model_files::{read_json, read_text, write_json};
-use crate::weights_file::WeightsError;
 
 /// A model directory's settings file ([`ModelFile`]): a directory holds a
 /// model when it holds this.
@@ -139,37 +135,37 @@ pub enum MethodTag {
     Proposed,
 }
 
-/// The paper's model as a denoiser.
+/// The paper's model as a denoiser. Batch and streaming inference both run
+/// the packed kernel ([`StreamNet`]), one step at a time, so the two give
+/// the same bits and a loaded model is `Send + Sync` without a lock.
 #[derive(Debug)]
 pub struct ProposedDenoiser {
-    net: Mutex<ProposedNet>,
+    weights: ProposedWeights,
     stream: StreamNet,
     file: ModelFile,
     history: Vec<EpochRecord>,
-    device: Device,
 }
 
 impl ProposedDenoiser {
-    /// Wrap a trained network.
+    /// Wrap a network's weights (trained: `training::nets::ProposedNet::export`).
     pub fn new(
-        net: ProposedNet,
+        weights: ProposedWeights,
         model: ProposedConfig,
         training: Option<TrainConfig>,
         history: Vec<EpochRecord>,
     ) -> Self {
         Self {
-            stream: StreamNet::from_net(&net),
-            net: Mutex::new(net),
+            stream: StreamNet::new(&weights, &model),
+            weights,
             file: ModelFile { method: MethodTag::Proposed, model, training, kept: None },
             history,
-            device: Device::flex(),
         }
     }
 
     /// An untrained network of `model` with weights drawn from `seed`
-    /// ([`ProposedNet::seeded`]): for tests and benchmarks.
+    /// ([`ProposedWeights::seeded`]): for tests and benchmarks.
     pub fn seeded(model: ProposedConfig, seed: u64) -> Self {
-        Self::new(ProposedNet::seeded(&model, &Device::flex(), seed), model, None, Vec::new())
+        Self::new(ProposedWeights::seeded(&model, seed), model, None, Vec::new())
     }
 
     /// Record which checkpoint this is.
@@ -181,13 +177,12 @@ impl ProposedDenoiser {
     /// A copy whose set context is switched off (rho's weights and bias
     /// zeroed, so c = relu(0) = 0): the paper's "w/o context (runtime)".
     pub fn without_context(&self) -> Self {
-        let net = self.net.lock().unwrap_or_else(std::sync::PoisonError::into_inner).clone().without_context();
+        let weights = self.weights.without_context();
         Self {
-            stream: StreamNet::from_net(&net),
-            net: Mutex::new(net),
+            stream: StreamNet::new(&weights, &self.file.model),
+            weights,
             file: self.file,
             history: self.history.clone(),
-            device: self.device.clone(),
         }
     }
 
@@ -201,15 +196,17 @@ impl ProposedDenoiser {
         &self.history
     }
 
+    /// The network's weights.
+    pub fn weights(&self) -> &ProposedWeights {
+        &self.weights
+    }
+
     /// Write the model directory.
     pub fn save(&self, dir: &Path) -> Result<(), ModelError> {
         crate::model_files::create_dir(dir)?;
         write_json(&dir.join(CONFIG_FILE), &self.file)?;
         write_json(&dir.join(HISTORY_FILE), &self.history)?;
-        let path = dir.join(WEIGHTS_FILE);
-        let mut store = crate::weights_file::safetensors_writer(&path, "proposed");
-        let net = self.net.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
-        Ok(net.save_into(&mut store).map_err(|source| WeightsError::Safetensors { path, source })?)
+        Ok(self.weights.save(&dir.join(WEIGHTS_FILE))?)
     }
 
     /// Read a model directory written by [`Self::save`]; every tensor must be
@@ -223,11 +220,8 @@ impl ProposedDenoiser {
         if !path.exists() {
             return Err(crate::model_files::FileError::Missing { path }.into());
         }
-        let device = Device::flex();
-        let mut net = ProposedNet::init(&file.model, &device);
-        let mut store = crate::weights_file::safetensors_reader(&path);
-        crate::weights_file::check_applied(&path, net.load_from(&mut store))?;
-        Ok(Self { stream: StreamNet::from_net(&net), net: Mutex::new(net), file, history, device })
+        let weights = ProposedWeights::load(&file.model, &path)?;
+        Ok(Self { stream: StreamNet::new(&weights, &file.model), weights, file, history })
     }
 }
 
@@ -241,47 +235,48 @@ impl Denoiser for ProposedDenoiser {
     }
 
     fn denoise(&self, input: &EpisodeInput) -> Array2<f32> {
-        self.batch_pass(input).0.unwrap_or_else(|| Array2::zeros((input.steps(), input.slots())))
+        self.episode(input, false).0
     }
 
     fn log_variance(&self, input: &EpisodeInput) -> Option<Array2<f32>> {
         if !self.file.model.uncertainty {
             return None;
         }
-        self.batch_pass(input).1
+        self.episode(input, true).1
     }
 
     fn streaming(&self, slots: usize) -> Box<dyn StreamingDenoiser + '_> {
-        Box::new(ProposedStream {
-            net: &self.stream,
-            state: self.stream.state(slots),
-            mask: [0.0; MAX_SLOTS],
-            pose: PoseEncoder::new(self.file.model.pose_encoding),
-        })
+        Box::new(self.stream_state(slots))
     }
 }
 
 impl ProposedDenoiser {
-    /// One episode through the batch network: its ranges and, with the
-    /// uncertainty output, their log-variances, each [T,N] (`None` when the
-    /// network's output does not have the episode's shape).
-    fn batch_pass(&self, input: &EpisodeInput) -> (Option<Array2<f32>>, Option<Array2<f32>>) {
-        let (t, n) = (input.steps(), input.slots());
-        let pose = self.file.model.pose_encoding.encode_episodes(input.pose.insert_axis(ndarray::Axis(0)));
-        let d_obs = input.d_obs.insert_axis(ndarray::Axis(0));
-        let mask = input.mask.mapv(f32::from).insert_axis(ndarray::Axis(0));
-        let calibrated = input.calibrated.map(|c| c.mapv(f32::from).insert_axis(ndarray::Axis(0)));
-        let net = self.net.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
-        let (d_hat, log_var) = net.denoise_with_log_var(
-            pose.view(),
-            d_obs,
-            mask.view(),
-            calibrated.as_ref().map(|c| c.view()),
-            &self.device,
-        );
-        let episode =
-            |a: ndarray::Array3<f32>| Some(a.index_axis_move(ndarray::Axis(0), 0)).filter(|a| a.dim() == (t, n));
-        (episode(d_hat), log_var.and_then(episode))
+    fn stream_state(&self, slots: usize) -> ProposedStream<'_> {
+        ProposedStream {
+            net: &self.stream,
+            state: self.stream.state(slots),
+            mask: [0.0; MAX_SLOTS],
+            pose: PoseEncoder::new(self.file.model.pose_encoding),
+        }
+    }
+
+    /// One episode step by step through the kernel: its ranges [T,N] and,
+    /// where `with_log_var` and the network has the uncertainty output,
+    /// their log-variances [T,N].
+    fn episode(&self, input: &EpisodeInput, with_log_var: bool) -> (Array2<f32>, Option<Array2<f32>>) {
+        let (t, n) = (input.steps(), input.slots().min(MAX_SLOTS));
+        let mut stream = self.stream_state(n);
+        let mut ranges = Array2::zeros((input.steps(), input.slots()));
+        let mut log_var = (with_log_var && self.file.model.uncertainty).then(|| ranges.clone());
+        let mut row = [0.0f32; MAX_SLOTS];
+        for k in 0..t {
+            stream.step(&input.step(k), &mut row[..n]);
+            ranges.row_mut(k).iter_mut().zip(&row[..n]).for_each(|(o, r)| *o = *r);
+            if let (Some(out), Some(v)) = (&mut log_var, stream.log_variance()) {
+                out.row_mut(k).iter_mut().zip(v).for_each(|(o, v)| *o = *v);
+            }
+        }
+        (ranges, log_var)
     }
 
     /// The plain-array streaming form (no allocation per step).

@@ -1,24 +1,28 @@
 //! The streaming form on plain `f32` arrays: one bin at a time, per-slot GRU
 //! state, no allocation per step after [`StreamNet::state`].
 //!
-//! The same arithmetic as the batch pass ([`super::ProposedNet::forward`]),
-//! so a stream equals the batch pass to rounding (tested to 1e-5). The
-//! weights are copied out of burn once and packed into column panels; the
+//! The same arithmetic as training's batch pass (`training::nets::ProposedNet`),
+//! so a stream equals the batch pass to rounding (tested there to 1e-5). The
+//! weights ([`ProposedWeights`]) are packed once into column panels; the
 //! small matrix products of a step (12 slots by H by 3H) are register-blocked
 //! plain loops that the compiler vectorises, built also for AVX-512 and
 //! AVX2+FMA and chosen at run time (`multiversion`). The decoder's first
 //! layer is split: its inputs every slot shares (context, pose) go through
 //! once per step, not once per slot.
 
-use super::{CONTEXT_EPS, ProposedNet, SCALE_M, range_step};
+use super::{CONTEXT_EPS, ProposedConfig, ProposedWeights, SCALE_M, range_step};
 
-/// One linear layer, `out = x W + b`, W row-major `[inputs, outputs]`, as
-/// exported from burn.
+/// One linear layer, `out = x W + b`, W row-major `[inputs, outputs]` (the
+/// layout of burn's `Linear` and of the weight file).
 #[derive(Debug, Clone, PartialEq)]
-pub(crate) struct Layer {
+pub struct Layer {
+    /// Inputs.
     pub inputs: usize,
+    /// Outputs.
     pub outputs: usize,
+    /// `[inputs, outputs]`, row-major.
     pub weight: Vec<f32>,
+    /// `[outputs]`, where the layer has a bias.
     pub bias: Option<Vec<f32>>,
 }
 
@@ -226,31 +230,28 @@ fn softplus(x: f32) -> f32 {
 }
 
 impl StreamNet {
-    /// Copy a trained network's weights.
-    pub fn from_net(net: &ProposedNet) -> Self {
-        let mut layers = net.export().into_iter();
-        let mut next = || layers.next().unwrap_or(Layer { inputs: 0, outputs: 0, weight: Vec::new(), bias: None });
-        let (phi_in, phi_out, gru_input, gru_state, rho, dec_in, dec_out) =
-            (next(), next(), next(), next(), next(), next(), next());
+    /// Pack the weights of a network of `config`.
+    pub fn new(weights: &ProposedWeights, config: &ProposedConfig) -> Self {
+        let [phi_in, phi_out, gru_input, gru_state, rho, dec_in, dec_out] = &weights.layers;
         let h = phi_in.outputs;
         // The decoder's inputs are [hh (H), c (H), p (2) (, h (H))].
-        let same_step_feature = net.same_step_feature();
+        let same_step_feature = config.same_step_feature;
         let local_rows = if same_step_feature { 2 * h + 2..3 * h + 2 } else { 0..0 };
         // Both halves carry the bias; only the shared row's is used.
-        let dec_shared = Packed::new(&dec_in, h..2 * h + 2);
+        let dec_shared = Packed::new(dec_in, h..2 * h + 2);
         Self {
             hidden: h,
             same_step_feature,
-            range_step: net.range_step(),
-            calibration_input: net.calibration_input(),
-            phi_in: Packed::all(&phi_in),
-            phi_out: Packed::all(&phi_out),
-            gru_input: Packed::all(&gru_input),
-            gru_state: Packed::all(&gru_state),
-            rho: Packed::all(&rho),
-            dec_slot: Packed::new(&dec_in, (0..h).chain(local_rows)),
+            range_step: config.range_step,
+            calibration_input: config.calibration_input,
+            phi_in: Packed::all(phi_in),
+            phi_out: Packed::all(phi_out),
+            gru_input: Packed::all(gru_input),
+            gru_state: Packed::all(gru_state),
+            rho: Packed::all(rho),
+            dec_slot: Packed::new(dec_in, (0..h).chain(local_rows)),
             dec_shared,
-            dec_out: Packed::all(&dec_out),
+            dec_out: Packed::all(dec_out),
         }
     }
 

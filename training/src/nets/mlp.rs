@@ -1,4 +1,5 @@
-//! The network as a burn module, for training and for the weight file.
+//! The MLP baselines as a burn module, for training; inference and the weight
+//! file run on the plain arrays ([`denoisers::mlp::Weights`]).
 
 use burn::module::{Module, Param};
 use burn::nn::Linear;
@@ -7,12 +8,10 @@ use burn::tensor::{Device, Tensor, TensorData};
 use rand::RngExt;
 use rand_chacha::ChaCha8Rng;
 
-use super::weights::{Dense, Weights};
-use super::{MlpError, ModelSpec};
+use denoisers::mlp::{Dense, MlpError, ModelSpec, SCALE_M, Weights};
 
-/// Hidden layers (each followed by ReLU) and the residual head. Tensor names
-/// in the weight file: `hidden.{i}.weight` `[in, out]`, `hidden.{i}.bias`,
-/// `head.weight`, `head.bias`.
+/// Hidden layers (each followed by ReLU) and the residual head; their names
+/// (`hidden.{i}`, `head`) are the weight file's.
 #[derive(Module, Debug)]
 pub struct MlpNet {
     pub hidden: Vec<Linear>,
@@ -56,21 +55,6 @@ impl MlpNet {
         Self { hidden: layers, head }
     }
 
-    /// Zero-filled module of `spec`'s shapes, to load a weight file into.
-    pub fn zeros(spec: &ModelSpec, device: &Device) -> Self {
-        let layers = spec
-            .layer_dims()
-            .into_iter()
-            .map(|(inputs, outputs)| Dense {
-                inputs,
-                outputs,
-                weight: vec![0.0; inputs * outputs],
-                bias: vec![0.0; outputs],
-            })
-            .collect();
-        Self::from_weights(&Weights { spec: *spec, layers }, device)
-    }
-
     /// Residuals `[B, N]` for encoded rows `[B, inputs]`.
     pub fn forward(&self, x: Tensor<2>) -> Tensor<2> {
         let x = self.hidden.iter().fold(x, |x, layer| relu(layer.forward(x)));
@@ -79,13 +63,16 @@ impl MlpNet {
 
     /// Gated ranges `m * 50 m * r`, metres.
     pub fn ranges(&self, x: Tensor<2>, mask: Tensor<2>) -> Tensor<2> {
-        self.forward(x).mul_scalar(super::SCALE_M) * mask
+        self.forward(x).mul_scalar(SCALE_M) * mask
     }
 
     /// Copy the parameters out into plain arrays.
     pub fn to_weights(&self, spec: &ModelSpec) -> Result<Weights, MlpError> {
         let read = |tensor: Tensor<1>, name: String| {
-            tensor.into_data().try_into_vec_as::<f32>().map_err(|source| MlpError::Readback { tensor: name, source })
+            tensor
+                .into_data()
+                .try_into_vec_as::<f32>()
+                .map_err(|source| MlpError::Readback { tensor: name, source: Box::new(source) })
         };
         let dense = |layer: &Linear, name: &str| -> Result<Dense, MlpError> {
             let weight = layer.weight.val();
@@ -110,8 +97,9 @@ impl MlpNet {
 mod tests {
     use rand::SeedableRng;
 
+    use denoisers::mlp::MlpConfig;
+
     use super::*;
-    use crate::mlp::MlpConfig;
 
     fn spec(with_pose: bool) -> ModelSpec {
         ModelSpec { slots: 5, config: MlpConfig { with_pose, hidden: 16, layers: 2, ..MlpConfig::default() } }
@@ -148,10 +136,10 @@ mod tests {
         let weights = net.to_weights(&spec).unwrap();
         let mut scratch = weights.scratch();
         let (d_obs, mask) = ([3.0, 0.0, 7.5, 1.0, 0.0], [1, 0, 1, 1, 0]);
-        crate::mlp::encode_step(&spec, [1.0, 2.0], &d_obs, &mask, &mut scratch.input);
+        denoisers::mlp::encode_step(&spec, [1.0, 2.0], &d_obs, &mask, &mut scratch.input);
         weights.forward_row(&mut scratch);
         let mut out = [9.0; 5];
-        crate::mlp::decode_step(&scratch.residual, &mask, &mut out);
+        denoisers::mlp::decode_step(&scratch.residual, &mask, &mut out);
         assert_eq!(out, [0.0; 5]);
     }
 
@@ -176,7 +164,7 @@ mod tests {
                     }
                 }
                 let pose = [rng.random_range(-30.0..30.0), rng.random_range(-30.0..30.0)];
-                crate::mlp::encode_step(
+                denoisers::mlp::encode_step(
                     &spec,
                     pose,
                     &d_obs[cells.clone()],
@@ -197,7 +185,7 @@ mod tests {
                 scratch.input.copy_from_slice(&x[r * spec.inputs()..(r + 1) * spec.inputs()]);
                 weights.forward_row(&mut scratch);
                 let mut out = vec![0.0f32; spec.slots];
-                crate::mlp::decode_step(&scratch.residual, &mask[cells.clone()], &mut out);
+                denoisers::mlp::decode_step(&scratch.residual, &mask[cells.clone()], &mut out);
                 for (a, b) in out.iter().zip(&burn_out[cells]) {
                     assert!((a - b).abs() < 1e-3, "plain {a} vs burn {b}");
                 }

@@ -1,13 +1,16 @@
 //! Structural guarantees of the paper's model (SPEC section 3): permutation
-//! equivariance, mask gating, non-negative output, streaming equals batch.
+//! equivariance, mask gating, non-negative output, and the inference kernel
+//! (`denoisers`' `StreamNet`, which the product runs) equal to the batch pass
+//! training runs on burn.
 
 // A test helper that cannot go on should stop the test.
 #![allow(clippy::expect_used, clippy::unwrap_used)]
 
 use burn::tensor::Device;
-use denoisers::proposed::{ProposedConfig, ProposedNet, StreamNet, StreamState};
+use denoisers::proposed::{ProposedConfig, StreamNet, StreamState};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use training::nets::ProposedNet;
 
 const T: usize = 30;
 const N: usize = 12;
@@ -34,8 +37,12 @@ fn episode(seed: u64) -> Episode {
 
 fn net(config: ProposedConfig) -> (ProposedNet, Device) {
     let device = Device::flex();
-    device.seed(3);
-    (ProposedNet::init(&config, &device), device)
+    (ProposedNet::seeded(&config, &device, 3), device)
+}
+
+/// The kernel of `net`'s weights.
+fn kernel(net: &ProposedNet, config: &ProposedConfig) -> StreamNet {
+    StreamNet::new(&net.export(), config)
 }
 
 /// (same-step feature, range step) variants of the network.
@@ -118,10 +125,11 @@ fn assert_stream_matches(stream: &StreamNet, state: &mut StreamState, ep: &Episo
 #[test]
 fn streaming_equals_the_batch_pass() {
     for (same_step_feature, range_step) in VARIANTS {
-        let (net, device) = net(ProposedConfig { same_step_feature, range_step, ..small() });
+        let config = ProposedConfig { same_step_feature, range_step, ..small() };
+        let (net, device) = net(config);
         let ep = episode(3);
         let base = batch(&net, &device, &ep);
-        let stream = StreamNet::from_net(&net);
+        let stream = kernel(&net, &config);
         let mut state = stream.state(N);
         assert_stream_matches(&stream, &mut state, &ep, &base);
     }
@@ -129,7 +137,8 @@ fn streaming_equals_the_batch_pass() {
 
 #[test]
 fn streaming_equals_the_batch_pass_with_the_calibrated_input_and_the_flag_matters() {
-    let (net, device) = net(ProposedConfig { range_step: true, calibration_input: true, ..small() });
+    let config = ProposedConfig { range_step: true, calibration_input: true, ..small() };
+    let (net, device) = net(config);
     let ep = episode(3);
     let a3 = |v: &Vec<f32>, last: usize| ndarray::Array3::from_shape_vec((1, T, last), v.clone()).unwrap();
     let flags: Vec<f32> = (0..N).map(|s| (s % 2) as f32).collect();
@@ -138,7 +147,7 @@ fn streaming_equals_the_batch_pass_with_the_calibrated_input_and_the_flag_matter
         .denoise(a3(&ep.0, 2).view(), a3(&ep.1, N).view(), a3(&ep.2, N).view(), Some(calibrated.view()), &device)
         .into_iter()
         .collect();
-    let stream = StreamNet::from_net(&net);
+    let stream = kernel(&net, &config);
     let mut state = stream.state(N);
     for (s, f) in flags.iter().enumerate() {
         stream.set_calibrated(&mut state, s, *f == 1.0);
@@ -152,7 +161,7 @@ fn streaming_equals_the_batch_pass_with_the_calibrated_input_and_the_flag_matter
 #[test]
 fn a_reset_slot_starts_from_a_fresh_state() {
     let (net, _) = net(small());
-    let stream = StreamNet::from_net(&net);
+    let stream = kernel(&net, &small());
     let ep = episode(4);
     let mut state = stream.state(N);
     let mut out = [0.0f32; N];
@@ -212,25 +221,43 @@ fn episode_input(data: &formats::dataset::Dataset, e: usize) -> range_filters::E
     }
 }
 
-/// `model`'s batch output on `input`, checked against its streaming form
-/// (the trait's, step by step) to 1e-5.
-fn streams_like_batch(
+/// `model`'s output on `input` (its ranges, and their log-variances where it
+/// has them), checked against the batch pass of `net` on burn (the network
+/// it was exported from) to 1e-5, and against its own streaming form (the
+/// trait's, step by step) bit for bit.
+fn matches_batch(
+    net: &ProposedNet,
     model: &denoisers::proposed::ProposedDenoiser,
     input: &range_filters::EpisodeInput,
     name: &str,
 ) -> ndarray::Array2<f32> {
+    use ndarray::Axis;
     use range_filters::Denoiser;
-    let batch = model.denoise(input);
+    let config = model.file().model;
+    let pose = config.pose_encoding.encode_episodes(input.pose.insert_axis(Axis(0)));
+    let mask = input.mask.mapv(f32::from).insert_axis(Axis(0));
+    let (burn, burn_log_var) =
+        net.denoise_with_log_var(pose.view(), input.d_obs.insert_axis(Axis(0)), mask.view(), None, &Device::flex());
+    let close = |a: &ndarray::Array2<f32>, b: ndarray::ArrayView2<f32>, what: &str| {
+        for ((t, s), v) in a.indexed_iter() {
+            let b = b[[t, s]];
+            assert!((v - b).abs() <= 1e-5 * b.abs().max(1.0), "{name} {what} step {t} slot {s}: {v} vs {b}");
+        }
+    };
+    let out = model.denoise(input);
+    close(&out, burn.index_axis(Axis(0), 0), "range");
+    match (model.log_variance(input), burn_log_var) {
+        (Some(a), Some(b)) => close(&a, b.index_axis(Axis(0), 0), "log-variance"),
+        (None, None) => {}
+        (a, b) => panic!("{name}: log-variance from the model {}, from burn {}", a.is_some(), b.is_some()),
+    }
     let mut stream = model.streaming(12);
     let mut row = [0.0f32; 12];
     for t in 0..input.steps() {
         stream.step(&input.step(t), &mut row);
-        for (s, v) in row.iter().enumerate() {
-            let b = batch[[t, s]];
-            assert!((v - b).abs() <= 1e-5 * b.abs().max(1.0), "{name} step {t} slot {s}: {v} vs {b}");
-        }
+        assert_eq!(&row[..input.slots()], out.row(t).as_slice().unwrap(), "{name}: streamed step {t}");
     }
-    batch
+    out
 }
 
 #[test]
@@ -239,10 +266,10 @@ fn the_denoiser_saves_loads_and_streams_like_its_batch_form() {
     use range_filters::Denoiser;
     let config = small();
     let (net, _) = net(config);
-    let model = ProposedDenoiser::new(net, config, None, Vec::new());
+    let model = ProposedDenoiser::new(net.export(), config, None, Vec::new());
     let data = sim_feeder::regime::builtin_sample(sim_feeder::preset::Regime::Challenging, 3, 2).unwrap();
     let input = episode_input(&data, 1);
-    let batch = streams_like_batch(&model, &input, "H = 16");
+    let batch = matches_batch(&net, &model, &input, "H = 16");
     let dir = std::env::temp_dir().join(format!("conemap-proposed-{}", std::process::id()));
     model.save(&dir).unwrap();
     let weights = std::fs::read(dir.join("model.safetensors")).unwrap();
@@ -284,8 +311,8 @@ fn every_pose_encoding_streams_like_its_batch_form_and_is_saved_with_the_model()
     for (encoding, name) in POSE_ENCODINGS {
         let config = ProposedConfig { pose_encoding: encoding, ..small() };
         let (net, _) = net(config);
-        let model = ProposedDenoiser::new(net, config, None, Vec::new());
-        let batch = streams_like_batch(&model, &input, name);
+        let model = ProposedDenoiser::new(net.export(), config, None, Vec::new());
+        let batch = matches_batch(&net, &model, &input, name);
         let dir = std::env::temp_dir().join(format!("conemap-pose-{name}-{}", std::process::id()));
         model.save(&dir).unwrap();
         let loaded = ProposedDenoiser::load(&dir).unwrap();
@@ -304,10 +331,10 @@ fn the_uncertainty_output_streams_like_its_batch_form_and_is_saved_with_the_mode
     use range_filters::Denoiser;
     let config = ProposedConfig { uncertainty: true, ..small() };
     let (with_head, _) = net(config);
-    let model = ProposedDenoiser::new(with_head, config, None, Vec::new());
+    let model = ProposedDenoiser::new(with_head.export(), config, None, Vec::new());
     let data = sim_feeder::regime::builtin_sample(sim_feeder::preset::Regime::Challenging, 3, 2).unwrap();
     let input = episode_input(&data, 1);
-    streams_like_batch(&model, &input, "with the uncertainty output");
+    matches_batch(&with_head, &model, &input, "with the uncertainty output");
     let batch = model.log_variance(&input).expect("a log-variance per range");
     let mut stream = model.streaming(12);
     let mut row = [0.0f32; 12];
@@ -329,6 +356,6 @@ fn the_uncertainty_output_streams_like_its_batch_form_and_is_saved_with_the_mode
     assert_eq!(loaded.log_variance(&input), Some(batch));
     // A model without the output has none.
     let (plain, _) = net(small());
-    assert!(ProposedDenoiser::new(plain, small(), None, Vec::new()).log_variance(&input).is_none());
+    assert!(ProposedDenoiser::new(plain.export(), small(), None, Vec::new()).log_variance(&input).is_none());
     std::fs::remove_dir_all(&dir).unwrap();
 }

@@ -1,13 +1,14 @@
-//! The network as a burn module, with its batch and streaming forms.
+//! The paper's network as a burn module: its batch forward pass, for
+//! training and validation. Inference runs the packed streaming kernel on the
+//! exported weights ([`denoisers::proposed::StreamNet`]).
 
 use burn::module::{Module, Param};
-use burn::nn::{Linear, LinearConfig};
+use burn::nn::Linear;
 use burn::tensor::activation::{relu, sigmoid, softplus, tanh};
 use burn::tensor::{Device, Tensor, TensorData};
 use ndarray::{Array2, Array3, ArrayView2, ArrayView3};
 
-use super::stream::Layer;
-use super::{CONTEXT_EPS, ProposedConfig, SCALE_M, range_step};
+use denoisers::proposed::{CONTEXT_EPS, Layer, ProposedConfig, ProposedWeights, SCALE_M, range_step};
 
 /// A batch of episodes as anchor streams, time-major. Only the (episode,
 /// slot) pairs with at least one observed bin become rows: a never-observed
@@ -41,7 +42,7 @@ pub struct Streams {
 
 impl Streams {
     /// Rows of pose [B,T,2], ranges and mask [B,T,N], with the range step
-    /// feature where `with_range_step` (see [`super::range_step`]) and the
+    /// feature where `with_range_step` (see [`denoisers::proposed::range_step`]) and the
     /// calibrated flag [B,N] where `calibrated` is given.
     pub fn new(
         pose: ArrayView3<f32>,
@@ -135,10 +136,7 @@ fn tensor<const D: usize>(values: Vec<f32>, shape: [usize; D], device: &Device) 
     Tensor::from_data(TensorData::new(values, shape), device)
 }
 
-/// The network. Tensor names: `phi_in`, `phi_out` (encoder), `gru_input`,
-/// `gru_state` (the GRU's input and state projections, gates z|r|n; the
-/// state projection has no bias, the input one carries every gate's),
-/// `rho`, `dec_in`, `dec_out`.
+/// The network; its layers are those of [`denoisers::proposed::LAYER_NAMES`], by the same names.
 #[derive(Module, Debug)]
 pub struct ProposedNet {
     phi_in: Linear,
@@ -170,19 +168,21 @@ pub struct Outputs {
 }
 
 impl ProposedNet {
-    /// A freshly initialised network (burn's default initialisers; seed the device first).
-    pub fn init(config: &ProposedConfig, device: &Device) -> Self {
-        let h = config.hidden;
-        let lin = |i, o| LinearConfig::new(i, o).init(device);
+    /// A network of `config` holding `weights`, on `device`.
+    pub fn from_weights(weights: &ProposedWeights, config: &ProposedConfig, device: &Device) -> Self {
+        let [phi_in, phi_out, gru_input, gru_state, rho, dec_in, dec_out] = weights.layers.each_ref().map(|l| Linear {
+            weight: Param::from_tensor(tensor(l.weight.clone(), [l.inputs, l.outputs], device)),
+            bias: l.bias.as_ref().map(|b| Param::from_tensor(tensor(b.clone(), [l.outputs], device))),
+        });
         Self {
-            phi_in: lin(config.encoder_inputs(), h),
-            phi_out: lin(h, h),
-            gru_input: lin(h, 3 * h),
-            gru_state: LinearConfig::new(h, 3 * h).with_bias(false).init(device),
-            rho: lin(h, h),
-            dec_in: lin(config.decoder_inputs(), config.decoder_hidden),
-            dec_out: lin(config.decoder_hidden, config.decoder_outputs()),
-            hidden: h,
+            phi_in,
+            phi_out,
+            gru_input,
+            gru_state,
+            rho,
+            dec_in,
+            dec_out,
+            hidden: config.hidden,
             same_step_feature: config.same_step_feature,
             range_step: config.range_step,
             uncertainty: config.uncertainty,
@@ -190,58 +190,23 @@ impl ProposedNet {
         }
     }
 
-    /// A network whose weights and biases are drawn from U(-1/sqrt(fan_in),
-    /// 1/sqrt(fan_in)) by ChaCha8 seeded with `seed`: the same bytes on every
-    /// run, whatever other threads do with the device's global generator.
+    /// A network whose weights are drawn from `seed` ([`ProposedWeights::seeded`]):
+    /// the same bytes on every run, whatever other threads do with the
+    /// device's global generator.
     pub fn seeded(config: &ProposedConfig, device: &Device, seed: u64) -> Self {
-        use rand::RngExt;
-        let mut rng = formats::rng_for(seed, 0);
-        let mut draw = |l: Linear| -> Linear {
+        Self::from_weights(&ProposedWeights::seeded(config, seed), config, device)
+    }
+
+    /// The weights as plain arrays, layer by layer ([`denoisers::proposed::LAYER_NAMES`]): what
+    /// the model directory and the streaming kernel hold.
+    pub fn export(&self) -> ProposedWeights {
+        let layers = self.layers().map(|l| {
             let [i, o] = l.weight.val().dims();
-            let bound = 1.0 / (i as f32).sqrt();
-            let mut uniform = |n: usize| -> Vec<f32> { (0..n).map(|_| rng.random_range(-bound..bound)).collect() };
-            let w = uniform(i * o);
-            let b = uniform(o);
-            Linear {
-                weight: Param::from_tensor(tensor(w, [i, o], device)),
-                bias: l.bias.map(|_| Param::from_tensor(tensor(b, [o], device))),
-            }
-        };
-        let net = Self::init(config, device);
-        Self {
-            phi_in: draw(net.phi_in),
-            phi_out: draw(net.phi_out),
-            gru_input: draw(net.gru_input),
-            gru_state: draw(net.gru_state),
-            rho: draw(net.rho),
-            dec_in: draw(net.dec_in),
-            dec_out: draw(net.dec_out),
-            ..net
-        }
-    }
-
-    /// The weights as plain arrays, layer by layer in the order of
-    /// [`super::stream::StreamNet`].
-    pub(crate) fn export(&self) -> Vec<Layer> {
-        self.layers()
-            .into_iter()
-            .map(|l| {
-                let [i, o] = l.weight.val().dims();
-                let w = l.weight.val().into_data().try_to_vec::<f32>().unwrap_or_default();
-                let b = l.bias.as_ref().map(|b| b.val().into_data().try_to_vec::<f32>().unwrap_or_default());
-                Layer { inputs: i, outputs: o, weight: w, bias: b }
-            })
-            .collect()
-    }
-
-    /// A copy with rho's weights and bias zeroed: the set context is then
-    /// exactly 0 at every step (the runtime "w/o context" ablation).
-    pub fn without_context(self) -> Self {
-        let zero = |l: Linear| Linear {
-            weight: l.weight.map(|w| w.zeros_like()),
-            bias: l.bias.map(|b| b.map(|b| b.zeros_like())),
-        };
-        Self { rho: zero(self.rho), ..self }
+            let w = l.weight.val().into_data().try_to_vec::<f32>().unwrap_or_default();
+            let b = l.bias.as_ref().map(|b| b.val().into_data().try_to_vec::<f32>().unwrap_or_default());
+            Layer { inputs: i, outputs: o, weight: w, bias: b }
+        });
+        ProposedWeights { layers }
     }
 
     /// Every layer, input side first.
@@ -358,7 +323,7 @@ impl ProposedNet {
     }
 
     /// The forecast pretext's ranges [T-k,R] for steps k.. (see
-    /// [`super::record::Pretext::Forecast`], `k = horizon`, at least 1):
+    /// [`denoisers::proposed::Pretext::Forecast`], `k = horizon`, at least 1):
     /// at step t the decoder sees the latent that has consumed the steps up
     /// to t-k, its set context, and the pose at t, and is residual on
     /// `d_base[t]` (the row's last range observed at or before t-k); the
