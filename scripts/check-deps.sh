@@ -3,7 +3,8 @@
 # on the normal and build dependencies (what a binary links):
 # - formats depends on nothing of conemap's;
 # - the mapper, ingest and denoiser services' builds contain no simulator;
-# - the mapper (the pure solver) contains no iceoryx2;
+# - the mapper (the pure solver and the online map) contains no iceoryx2 and no runtime (it reads the
+#   pipeline's payloads, ipc-types without its `shm` feature, as plain data);
 # - the range calibration and the recording importers are pure (no iceoryx2);
 # - the device parsers are pure: no IPC, no runtime, no simulator (the fuzz targets link them alone);
 # - the denoisers (inference) and the denoiser service link no burn, training, plotting or progress-bar code;
@@ -39,7 +40,7 @@ forbid() { # package, forbidden dependency...
 others=()
 for p in "${ours[@]}"; do [ "$p" != formats ] && others+=("$p"); done
 forbid formats "${others[@]}"
-forbid mapper sim-feeder iceoryx2 ipc-types runtime
+forbid mapper sim-feeder iceoryx2 runtime
 forbid ingest-service sim-feeder
 forbid denoiser-service sim-feeder burn training plotters indicatif mapper
 forbid binner iceoryx2 sim-feeder

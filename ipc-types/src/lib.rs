@@ -12,6 +12,7 @@
 //! measures its own latency. Keeping the capacities here means a dataset, a
 //! model and a service can never disagree on how many anchor slots a bin has.
 
+#[cfg(feature = "shm")]
 use iceoryx2::prelude::ZeroCopySend;
 
 pub mod topics;
@@ -51,8 +52,8 @@ impl Stage {
 /// of the host's monotonic clock (`CLOCK_MONOTONIC`, shared by all processes
 /// on one machine); 0 where the stage has not seen the payload.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend, serde::Serialize, serde::Deserialize)]
-#[type_name("conemap::StageStamp")]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[cfg_attr(feature = "shm", derive(ZeroCopySend), type_name("conemap::StageStamp"))]
 pub struct StageStamp {
     /// The input arrived (for the binner: the bin closed).
     pub received_mono_nanos: u64,
@@ -62,8 +63,8 @@ pub struct StageStamp {
 
 /// The header every payload carries.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend, serde::Serialize, serde::Deserialize)]
-#[type_name("conemap::Header")]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[cfg_attr(feature = "shm", derive(ZeroCopySend), type_name("conemap::Header"))]
 pub struct Header {
     /// Per-publisher sequence number, 0 for its first sample and one more for
     /// each after: a jump is a lost sample, a drop back to 0 a restarted publisher.
@@ -111,8 +112,8 @@ pub mod labels {
 
 /// One two-way-ranging result, as ingest read it.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
-#[type_name("conemap::RangeEvent")]
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[cfg_attr(feature = "shm", derive(ZeroCopySend), type_name("conemap::RangeEvent"))]
 pub struct RangeEvent {
     /// Sequence, sensor time (= `t_nanos`) and stamps.
     pub header: Header,
@@ -130,8 +131,8 @@ pub struct RangeEvent {
 
 /// One GNSS-antenna fix with heading, as ingest read it.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
-#[type_name("conemap::PoseEvent")]
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[cfg_attr(feature = "shm", derive(ZeroCopySend), type_name("conemap::PoseEvent"))]
 pub struct PoseEvent {
     /// Sequence, sensor time (= `t_nanos`) and stamps.
     pub header: Header,
@@ -151,8 +152,8 @@ pub struct PoseEvent {
 /// Where an anchor truly is (simulator only); the visualiser and the run
 /// summary score the map against it.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
-#[type_name("conemap::AnchorTruth")]
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[cfg_attr(feature = "shm", derive(ZeroCopySend), type_name("conemap::AnchorTruth"))]
 pub struct AnchorTruth {
     /// Sequence and stamps.
     pub header: Header,
@@ -168,8 +169,8 @@ pub struct AnchorTruth {
 
 /// The local planar frame of a bin: east/north metres from an origin.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend, serde::Serialize, serde::Deserialize)]
-#[type_name("conemap::FrameOrigin")]
+#[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize, serde::Deserialize)]
+#[cfg_attr(feature = "shm", derive(ZeroCopySend), type_name("conemap::FrameOrigin"))]
 pub struct FrameOrigin {
     /// Origin latitude, WGS84 degrees.
     pub lat_deg: f64,
@@ -181,8 +182,8 @@ pub struct FrameOrigin {
 /// the tag pose interpolated to the bin's close.
 #[repr(C)]
 #[serde_with::serde_as]
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, serde::Serialize, serde::Deserialize)]
-#[type_name("conemap::AlignedBin")]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[cfg_attr(feature = "shm", derive(ZeroCopySend), type_name("conemap::AlignedBin"))]
 pub struct AlignedBin {
     /// Sequence, sensor time of the bin's close and stamps.
     pub header: Header,
@@ -238,8 +239,8 @@ pub struct AlignedBin {
 /// An aligned bin with its ranges denoised.
 #[repr(C)]
 #[serde_with::serde_as]
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, serde::Serialize, serde::Deserialize)]
-#[type_name("conemap::DenoisedBin")]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[cfg_attr(feature = "shm", derive(ZeroCopySend), type_name("conemap::DenoisedBin"))]
 pub struct DenoisedBin {
     /// The bin as the binner sent it (its header's stamps extended).
     pub bin: AlignedBin,
@@ -356,8 +357,8 @@ impl AlignedBin {
 
 /// What the mapper knows of one cone.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend, serde::Serialize, serde::Deserialize)]
-#[type_name("conemap::ConeEstimate")]
+#[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize, serde::Deserialize)]
+#[cfg_attr(feature = "shm", derive(ZeroCopySend), type_name("conemap::ConeEstimate"))]
 pub struct ConeEstimate {
     /// The anchor's radio id.
     pub anchor_id: u32,
@@ -402,8 +403,8 @@ pub mod cone_status {
 
 /// The map after a bin: every cone seen so far and the work-zone polygon.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("conemap::MapState")]
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "shm", derive(ZeroCopySend), type_name("conemap::MapState"))]
 pub struct MapState {
     /// Sequence, sensor time of the bin's close and stamps.
     pub header: Header,
@@ -468,7 +469,9 @@ impl MapState {
     }
 }
 
-/// Payloads that start with a [`Header`], so generic code can stamp them.
+/// Payloads that start with a [`Header`], so generic code can stamp them
+/// (with the `shm` feature: what travels over iceoryx2).
+#[cfg(feature = "shm")]
 pub trait Payload: Copy + Default + core::fmt::Debug + ZeroCopySend + 'static {
     /// The header.
     fn header(&self) -> &Header;
@@ -476,6 +479,7 @@ pub trait Payload: Copy + Default + core::fmt::Debug + ZeroCopySend + 'static {
     fn header_mut(&mut self) -> &mut Header;
 }
 
+#[cfg(feature = "shm")]
 macro_rules! payload {
     ($($t:ty => $($field:ident).+;)*) => {$(
         impl Payload for $t {
@@ -489,6 +493,7 @@ macro_rules! payload {
     )*};
 }
 
+#[cfg(feature = "shm")]
 payload! {
     RangeEvent => header;
     PoseEvent => header;
@@ -573,6 +578,7 @@ mod tests {
     }
 
     #[test]
+    #[cfg(feature = "shm")]
     fn type_names_are_explicit_and_distinct() {
         #[allow(unsafe_code)] // `type_name` is an unsafe trait fn of iceoryx2; it only returns the attribute.
         let names = unsafe {
@@ -622,12 +628,17 @@ mod tests {
     }
 
     #[test]
-    fn header_helpers() {
+    #[cfg(feature = "shm")]
+    fn the_payload_header_is_the_bins() {
         let mut bin = DenoisedBin::default();
         bin.header_mut().stamp_mut(Stage::Denoiser).received_mono_nanos = 5;
         bin.header_mut().flags = Header::END_OF_STREAM;
         assert_eq!(bin.bin.header.stamps[2].received_mono_nanos, 5);
         assert!(bin.header().is_end_of_stream());
+    }
+
+    #[test]
+    fn map_state_counts_cannot_read_past_the_arrays() {
         let mut map = MapState { n_cones: 400, ..MapState::default() };
         assert_eq!(map.cones().len(), MAX_MAP_CONES, "a bad count cannot read past the array");
         map.n_cones = 3;

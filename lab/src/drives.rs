@@ -18,7 +18,7 @@ use std::process::Command;
 use anyhow::{Context, bail};
 use clap::Parser;
 use formats::eventlog::{Event, to_text};
-use mapper_service::online::Ranges;
+use mapper::map::Ranges;
 use serde::Serialize;
 use sim_feeder::sites::{self, FINAL_TEST_LAYOUTS_FROM, NEAR_CLEAN_SEVERITY, TEST_LAYOUTS_FROM};
 
@@ -572,11 +572,11 @@ fn replay(args: &EvalDrivesArgs, drive: &Drive, v: &Variant, dir: &Path) -> anyh
     let label: String = label.chars().map(|c| if c == '@' { '_' } else { c }).collect();
     let out = dir.join(&drive.name).join(&label);
     let heights = if height_error_m.is_some_and(f64::is_nan) {
-        mapper_service::online::Heights::default()
+        mapper::map::Heights::default()
     } else {
-        mapper_service::online::Heights {
+        mapper::map::Heights {
             tag_m: drive.tag_height_m + height_error_m.unwrap_or(0.0),
-            cone_m: mapper_service::online::DEFAULT_ANTENNA_HEIGHT_M,
+            cone_m: mapper::map::DEFAULT_ANTENNA_HEIGHT_M,
             cones_m: drive.cone_heights_m.clone(),
         }
     };
@@ -660,9 +660,9 @@ fn score(drive: &Drive, v: &Variant, out: &Path) -> anyhow::Result<Run> {
     let published = |c: &conemap::summary::ConeRow| conemap::summary::PUBLISHED_STATUSES.contains(&c.status.as_str());
     let cone_errors_m =
         drive.cone_heights_m.keys().map(|id| found.get(id).filter(|c| published(c)).and_then(|c| c.error_m)).collect();
-    let heights = mapper_service::online::Heights {
+    let heights = mapper::map::Heights {
         tag_m: drive.tag_height_m,
-        cone_m: mapper_service::online::DEFAULT_ANTENNA_HEIGHT_M,
+        cone_m: mapper::map::DEFAULT_ANTENNA_HEIGHT_M,
         cones_m: drive.cone_heights_m.clone(),
     };
     let records = mapper_service::range_log::read(&out.join("ranges.csv"))?;
@@ -730,9 +730,9 @@ fn zone_table(runs: &[Run]) -> String {
         s,
         "\n## Work zones\n\nEach whole drive's map made into work zones (`map.json` `zones`: published cones less than \
          {} m apart): a site is one zone, so more is a zone split and none a site with no cone published; and the \
-         vehicle impact judged of each zone from its cones against the vehicle's path (`wzdx::zones`).\n\n\
+         vehicle impact judged of each zone from its cones against the vehicle's path (`mapper::zones`).\n\n\
          | variant | family | drives | one zone | split | none | vehicle impacts |\n|---|---|---|---|---|---|---|",
-        wzdx::zones::ZONE_GAP_M
+        mapper::zones::ZONE_GAP_M
     );
     for ((variant, family), rs) in &families {
         let one = rs.iter().filter(|r| r.zone_impacts.len() == 1).count();

@@ -129,7 +129,7 @@ pub struct Zoning {
 
 /// How the zones of `map` cover `truth` (each true zone's layout and its
 /// cones' radio ids).
-pub fn zoning(map: &[wzdx::zones::MappedZone], truth: &[(u64, Vec<u32>)]) -> Zoning {
+pub fn zoning(map: &[mapper::zones::MappedZone], truth: &[(u64, Vec<u32>)]) -> Zoning {
     let zone_of = |id: u32| truth.iter().find(|(_, ids)| ids.contains(&id)).map(|(layout, _)| *layout);
     let merged: Vec<u32> = map
         .iter()
@@ -143,7 +143,7 @@ pub fn zoning(map: &[wzdx::zones::MappedZone], truth: &[(u64, Vec<u32>)]) -> Zon
         .collect();
     let mut out = Zoning { mapped_zones: map.len(), merged, ..Zoning::default() };
     for (layout, ids) in truth {
-        let holding: Vec<&wzdx::zones::MappedZone> =
+        let holding: Vec<&mapper::zones::MappedZone> =
             map.iter().filter(|z| z.anchor_ids.iter().any(|id| ids.contains(id))).collect();
         match holding.as_slice() {
             [] => continue,
@@ -437,7 +437,7 @@ fn markdown(r: &RouteZonesReport) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use wzdx::zones::MappedZone;
+    use mapper::zones::MappedZone;
 
     fn zone(key: u32, ids: &[u32]) -> MappedZone {
         MappedZone {

@@ -6,7 +6,7 @@
 use std::collections::BTreeMap;
 
 use formats::LocalFrame;
-use mapper_service::online::Heights;
+use mapper::map::Heights;
 use mapper_service::range_log::RangeRecord;
 use serde::{Deserialize, Serialize};
 

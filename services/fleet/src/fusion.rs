@@ -245,13 +245,13 @@ impl FusedCone {
 }
 
 /// One work zone of the fleet's map: current cones less than
-/// [`wzdx::zones::ZONE_GAP_M`] apart, judged against the paths of the
+/// [`mapper::zones::ZONE_GAP_M`] apart, judged against the paths of the
 /// passes that last reported them.
 #[derive(Debug, Clone, PartialEq)]
 pub struct FleetZone {
     /// Its key, cones (by [`FusedCone::feed_id`], in the direction of
     /// travel), direction and vehicle impact.
-    pub zone: wzdx::zones::MappedZone,
+    pub zone: mapper::zones::MappedZone,
     /// Its cones' track ids, in the same order.
     pub track_ids: Vec<u64>,
     /// The most closed passes any of its cones has fused.
@@ -323,9 +323,9 @@ impl FleetMap {
     pub fn zones(&self, cones: &[FusedCone]) -> Vec<FleetZone> {
         let by_id: BTreeMap<u64, &Track> = self.tracks.iter().map(|t| (t.id, t)).collect();
         let track = |id: u64| by_id.get(&id).copied();
-        let zone_cones: Vec<wzdx::zones::ZoneCone> = cones
+        let zone_cones: Vec<mapper::zones::ZoneCone> = cones
             .iter()
-            .map(|c| wzdx::zones::ZoneCone {
+            .map(|c| mapper::zones::ZoneCone {
                 anchor_id: c.feed_id(),
                 position_m: c.position_m,
                 lat_lon_deg: c.lat_lon_deg,
@@ -333,7 +333,7 @@ impl FleetMap {
             })
             .collect();
         let by_feed_id: BTreeMap<u32, &FusedCone> = cones.iter().map(|c| (c.feed_id(), c)).collect();
-        wzdx::zones::zones(&zone_cones)
+        mapper::zones::zones(&zone_cones)
             .into_iter()
             .map(|zone| {
                 let members: Vec<&FusedCone> =

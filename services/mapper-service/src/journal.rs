@@ -1,6 +1,6 @@
 //! The mapper's journal: every bin it took in, as it arrived, and a mark
 //! once its input ended. The map is a pure function of those bins
-//! ([`crate::online::OnlineMap`]), so a mapper killed mid-run and started
+//! ([`mapper::map::OnlineMap`]), so a mapper killed mid-run and started
 //! again replays its journal into the very map it had (the same timeline
 //! digest), then goes on where it stopped; one started again after its
 //! input had ended writes its outputs and stops.

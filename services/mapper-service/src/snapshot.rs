@@ -18,7 +18,7 @@ use ipc_types::FrameOrigin;
 use serde::{Deserialize, Serialize};
 
 use crate::MapperServiceError;
-use crate::online::MapSnapshot;
+use mapper::map::MapSnapshot;
 
 /// The first bytes of a snapshot file (format version 2: the passes let go kept as priors).
 pub const MAGIC: &[u8; 8] = b"CMSNAP2\n";
@@ -79,7 +79,7 @@ pub fn load(path: &Path) -> Result<Option<TaskSnapshot>, MapperServiceError> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::online::{Heights, OnlineMap};
+    use mapper::map::{Heights, OnlineMap};
 
     #[test]
     fn a_snapshot_reads_back_and_a_damaged_one_is_named() {

@@ -11,7 +11,13 @@
 //! - [`localise_episode`] and [`map_weights`] apply it to an episode in the
 //!   dataset's array layout;
 //! - [`evaluate_episode`] scores the result: Anchor Error_w, and IoU and
-//!   boundary Hausdorff distance of the convex-hull work zone.
+//!   boundary Hausdorff distance of the convex-hull work zone;
+//! - [`map::OnlineMap`] is the live mapper's whole map: every cone met on a
+//!   drive, from the pipeline's denoised bins (read as plain data) to its
+//!   map state, with the side gate, retired cones and the work zone;
+//! - [`zones`] makes work zones of the mapped cones (which cones are one
+//!   zone, its direction of travel, what it does to the lanes), for the
+//!   vehicle's map and the fleet's fused one.
 //!
 //! Pure algorithm: no I/O, no IPC, no randomness. Coordinates are a local
 //! planar frame in metres, [east, north].
@@ -19,6 +25,7 @@
 mod episode;
 mod hausdorff;
 mod init;
+pub mod map;
 mod metrics;
 mod online;
 mod options;
@@ -26,6 +33,7 @@ mod polygon;
 mod prior;
 mod solver;
 pub mod split;
+pub mod zones;
 
 pub use episode::{EpisodeError, SIM_NLOS_WEIGHT, localise_episode, map_weight, map_weights};
 pub use hausdorff::{boundary_hausdorff_m, directed_boundary_hausdorff_m};

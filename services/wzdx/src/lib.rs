@@ -20,7 +20,6 @@ mod schemas;
 mod time;
 mod validate;
 mod work_zones;
-pub mod zones;
 
 pub use error::{SchemaError, WzdxError};
 pub use feature_id::feature_id;

@@ -13,6 +13,8 @@ use serde::{Deserialize, Serialize};
 use crate::feature_id::feature_id;
 use crate::feed::{FeatureCollectionType, FeatureType, FeedInfo, FeedSettings};
 use crate::time::rfc3339_utc;
+/// What a zone's cones do to the lanes: judged by the mapper ([`mapper::zones`]).
+pub use mapper::zones::VehicleImpact;
 
 /// How long a zone stays in the feed after the vehicle last saw it: its `end_date`, a
 /// day later, not verified. A crew that cleared the zone is not seen clearing it; a zone
@@ -46,19 +48,6 @@ impl Direction {
             _ => Self::Northbound,
         }
     }
-}
-
-/// WZDx `VehicleImpact`: what the zone does to the lanes of its road in its direction.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum VehicleImpact {
-    AllLanesOpen,
-    SomeLanesClosed,
-    SomeLanesClosedMergeLeft,
-    SomeLanesClosedMergeRight,
-    AllLanesOpenShiftLeft,
-    AllLanesOpenShiftRight,
-    Unknown,
 }
 
 /// WZDx `LocationMethod`, reduced to the one conemap uses: the zone's ends are where its

@@ -1,11 +1,13 @@
 //! The online map: every cone's weighted Gauss-Newton estimate, updated as
-//! denoised bins arrive, and the convex-hull work zone. Pure: no IPC.
+//! denoised bins arrive, and the convex-hull work zone. Pure: it reads the
+//! pipeline's payloads ([`DenoisedBin`] in, [`MapState`] out) as plain data,
+//! with no IPC (the mapper service publishes the state it keeps).
 
+use crate::{AnchorOutcome, ConvexPolygon, OnlineAnchor, PassPrior, RangeObservation, SolverOptions};
 use formats::LocalFrame;
 use ipc_types::{
     ConeEstimate, DenoisedBin, FrameOrigin, MAX_MAP_CONES, MAX_POLYGON_VERTICES, MAX_SLOTS, MapState, cone_status,
 };
-use mapper::{AnchorOutcome, ConvexPolygon, OnlineAnchor, PassPrior, RangeObservation, SolverOptions};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 
@@ -144,7 +146,7 @@ pub const DEFAULT_SIDE_MIN_CHI2: f64 = 25.0;
 pub const SIDE_MIN_FLIP_M: f64 = 1.0;
 
 /// How far from where it was expanded a prior is trusted, metres
-/// ([`mapper::PassPrior::trust_m`]). Chosen on the validation route
+/// ([`crate::PassPrior::trust_m`]). Chosen on the validation route
 /// (`conemap run --sim route --layout 1000000 --speed 0 --no-visualiser`,
 /// 24 zones, 151 cones scored, `[mapper] prior_trust_m` through
 /// `--config`, 1e9 for "everywhere"): every pass's ranges solved together
@@ -251,7 +253,7 @@ pub struct MapCounters {
     /// Fits retired with their ranges (too few, or no fix to expand about).
     pub fits_kept_whole: u64,
     /// Updates of a resumed cone that left the prior's trust radius and
-    /// solved every pass's ranges together ([`mapper::PassPrior::trust_m`]).
+    /// solved every pass's ranges together ([`crate::PassPrior::trust_m`]).
     pub prior_reexpansions: u64,
 }
 
@@ -311,10 +313,10 @@ pub enum RestoreError {
     },
     /// A saved observation the solver refuses.
     #[error(transparent)]
-    Observation(#[from] mapper::LocaliseError),
+    Observation(#[from] crate::LocaliseError),
     /// A saved prior no pass leaves.
     #[error(transparent)]
-    Prior(#[from] mapper::PriorError),
+    Prior(#[from] crate::PriorError),
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -396,7 +398,7 @@ struct RetiredView {
     /// The published positions, group by group.
     points: Vec<[f64; 2]>,
     /// The published cones in groups that chains of gaps under
-    /// [`wzdx::zones::ZONE_GAP_M`] link (their zones, as far as the store
+    /// [`crate::zones::ZONE_GAP_M`] link (their zones, as far as the store
     /// goes): a zone in hand takes in a group whole or not at all.
     groups: Vec<RetiredGroup>,
     /// Scratch of the grouping: the published positions in the store's
@@ -429,13 +431,13 @@ impl RetiredView {
     }
 
     /// Made again from `retired`: the published cones grouped by
-    /// [`wzdx::zones::link_roots`], then laid out group by group.
+    /// [`crate::zones::link_roots`], then laid out group by group.
     fn rebuild(&mut self, retired: &[Cone]) {
         self.estimates.clear();
         self.estimates.extend(retired.iter().map(|r| r.estimate).filter(|e| e.status != cone_status::PENDING));
         self.published.clear();
         self.published.extend(self.estimates.iter().filter(|e| cone_status::published(e.status)).map(|e| e.position_m));
-        wzdx::zones::link_roots(&self.published, &mut self.order, &mut self.root);
+        crate::zones::link_roots(&self.published, &mut self.order, &mut self.root);
         let root = &self.root;
         self.order.sort_unstable_by_key(|&i| (root[i], i));
         self.points.clear();
@@ -459,7 +461,7 @@ impl RetiredView {
     /// point linked to a seed (a group is closed under the links among
     /// retired cones).
     fn linked_to<'a>(&'a self, seeds: &'a [[f64; 2]]) -> impl Iterator<Item = &'a [[f64; 2]]> + 'a {
-        let gap = wzdx::zones::ZONE_GAP_M;
+        let gap = crate::zones::ZONE_GAP_M;
         self.groups
             .iter()
             .filter(move |g| {
@@ -471,7 +473,7 @@ impl RetiredView {
                 })
             })
             .map(|g| &self.points[g.points.clone()])
-            .filter(move |points| points.iter().any(|p| seeds.iter().any(|s| wzdx::zones::linked(*s, *p))))
+            .filter(move |points| points.iter().any(|p| seeds.iter().any(|s| crate::zones::linked(*s, *p))))
     }
 }
 
@@ -552,7 +554,7 @@ fn push_windowed(
     solver: &mut OnlineAnchor,
     scratch: &mut Vec<RangeObservation>,
     observation: RangeObservation,
-) -> Result<(), mapper::LocaliseError> {
+) -> Result<(), crate::LocaliseError> {
     if solver.observations().len() >= 2 * WINDOW {
         scratch.clear();
         scratch.extend_from_slice(&solver.observations()[WINDOW..]);
@@ -613,7 +615,7 @@ impl OnlineMap {
     }
 
     /// This map, trusting a retired cone's prior within `trust_m` of where
-    /// it was expanded ([`mapper::PassPrior::trust_m`]): a resumed cone's
+    /// it was expanded ([`crate::PassPrior::trust_m`]): a resumed cone's
     /// update that ends further solves every pass's kept ranges together.
     /// The default is [`DEFAULT_PRIOR_TRUST_M`].
     pub fn with_prior_trust(mut self, trust_m: f64) -> Self {
@@ -691,8 +693,8 @@ impl OnlineMap {
 
     /// Every published cone (a fix, not held back) with a sample of the tag
     /// positions its kept fit was ranged from, in order: what
-    /// [`wzdx::zones::zones`] makes work zones of.
-    pub fn zone_cones(&self) -> Vec<wzdx::zones::ZoneCone> {
+    /// [`crate::zones::zones`] makes work zones of.
+    pub fn zone_cones(&self) -> Vec<crate::zones::ZoneCone> {
         const MAX_TAGS: usize = 200;
         self.cones
             .iter()
@@ -701,7 +703,7 @@ impl OnlineMap {
             .map(|c| {
                 let obs = c.kept().observations();
                 let step = obs.len().div_ceil(MAX_TAGS).max(1);
-                wzdx::zones::ZoneCone {
+                crate::zones::ZoneCone {
                     anchor_id: c.estimate.anchor_id,
                     position_m: c.estimate.position_m,
                     lat_lon_deg: c.estimate.lat_lon_deg,
@@ -907,8 +909,8 @@ impl OnlineMap {
 
     /// The map's cones and polygon from the cones as they stand. The
     /// polygon is the work zone's in hand: the hull of the published cones
-    /// that a chain of gaps under [`wzdx::zones::ZONE_GAP_M`] links to a
-    /// published cone in a slot (what [`wzdx::zones::zones`] would make one
+    /// that a chain of gaps under [`crate::zones::ZONE_GAP_M`] links to a
+    /// published cone in a slot (what [`crate::zones::zones`] would make one
     /// zone). With no such cone (the vehicle between zones) the last zone's
     /// polygon stays; zones far behind are never in it, so that its cost is
     /// the zone's, not the drive's.
@@ -991,6 +993,11 @@ impl OnlineMap {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The cones a feed would publish (localised or last fixed).
+    fn published(st: &MapState) -> Vec<&ConeEstimate> {
+        st.cones().iter().filter(|c| cone_status::published(c.status)).collect()
+    }
 
     /// A tag driving a straight line past four cones, with exact ranges.
     fn drive(map: &mut OnlineMap, cones: &[(u32, [f64; 2])], bins: u64) {
@@ -1084,10 +1091,10 @@ mod tests {
         drive(&mut ungated, 0..150, &straight);
         let st = gated.state();
         assert!(st.cones().iter().all(|c| c.status == cone_status::SIDE_UNKNOWN), "{:?}", st.cones());
-        assert!(st.polygon().is_empty() && crate::feed_cones(st).is_empty());
+        assert!(st.polygon().is_empty() && published(st).is_empty());
         assert!(gated.mirror_tests().values().all(|d| *d < DEFAULT_SIDE_MIN_CHI2), "{:?}", gated.mirror_tests());
         assert!(ungated.state().cones().iter().all(|c| c.status == cone_status::LOCALISED));
-        assert_eq!(crate::feed_cones(ungated.state()).len(), 3);
+        assert_eq!(published(ungated.state()).len(), 3);
         // A lane change: 3.5 m to the left over 20 m, then on.
         let bend = |k: u64| {
             let x = -40.0 + 0.4 * k as f64;
@@ -1097,7 +1104,7 @@ mod tests {
         let st = gated.state();
         assert!(st.cones().iter().all(|c| c.status == cone_status::LOCALISED), "{:?}", st.cones());
         assert!(worst_error_m(st, &cones) < 0.1, "{}", worst_error_m(st, &cones));
-        assert_eq!((st.polygon().len(), crate::feed_cones(st).len()), (3, 3));
+        assert_eq!((st.polygon().len(), published(st).len()), (3, 3));
     }
 
     /// Every third bin a burst adds 3 m to every range; the denoiser says so
@@ -1466,7 +1473,7 @@ mod tests {
         while next < zone.len() {
             let p = zone[next];
             next += 1;
-            let (near, far): (Vec<_>, Vec<_>) = left.into_iter().partition(|q| wzdx::zones::linked(p, *q));
+            let (near, far): (Vec<_>, Vec<_>) = left.into_iter().partition(|q| crate::zones::linked(p, *q));
             zone.extend(near);
             left = far;
         }

@@ -6,7 +6,7 @@
 //! retired into the store: what the cones mapped before cost a bin in range;
 //! and the first of those zones passed again on the way back, its cones
 //! resumed with their first pass's observations: what a second pass costs.
-//! `cargo bench -p mapper-service --bench online_map`.
+//! `cargo bench -p mapper --bench online_map`.
 
 #![allow(clippy::expect_used, clippy::unwrap_used)]
 
@@ -15,7 +15,7 @@ use std::hint::black_box;
 use criterion::{BatchSize, BenchmarkId, Criterion, criterion_group, criterion_main};
 use ipc_types::DenoisedBin;
 use mapper::SolverOptions;
-use mapper_service::online::{Heights, MapSnapshot, OnlineMap};
+use mapper::map::{Heights, MapSnapshot, OnlineMap};
 
 /// Bin `k` of a drive past `n` cones 3 m apart along a line 4 m to the side.
 fn bin(k: u64, n: usize) -> DenoisedBin {

@@ -16,8 +16,6 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::work_zones::VehicleImpact;
-
 /// Cones closer than this (to some cone of the zone) are one zone, metres:
 /// wider than any gap within a zone (tapers space cones up to 20 m, work
 /// areas spread tens of metres), far below the kilometres between zones.
@@ -26,6 +24,20 @@ pub const ZONE_GAP_M: f64 = 60.0;
 /// A change this large in the cones' distance from the path along the zone
 /// makes it a taper, metres (half a lane).
 pub const TAPER_M: f64 = 1.5;
+
+/// What a zone does to the lanes of its road in its direction, in the
+/// vocabulary of WZDx `VehicleImpact` (its values, as the feeds write them).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum VehicleImpact {
+    AllLanesOpen,
+    SomeLanesClosed,
+    SomeLanesClosedMergeLeft,
+    SomeLanesClosedMergeRight,
+    AllLanesOpenShiftLeft,
+    AllLanesOpenShiftRight,
+    Unknown,
+}
 
 /// One published cone, with where the tag was when it was ranged.
 #[derive(Debug, Clone, PartialEq)]
