@@ -11,19 +11,12 @@ use burn::tensor::Device;
 use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
 use denoisers::proposed::{ProposedConfig, ProposedDenoiser};
 use ndarray::Axis;
-use range_filters::{Denoiser, EpisodeInput};
+use range_filters::Denoiser;
 use training::nets::ProposedNet;
 
 fn episode(c: &mut Criterion) {
     let data = sim_feeder::regime::builtin_sample(sim_feeder::preset::Regime::Challenging, 3, 1).unwrap();
-    let input = EpisodeInput {
-        calibrated: None,
-        pose: data.pose.index_axis(Axis(0), 0),
-        d_obs: data.d_obs.index_axis(Axis(0), 0),
-        mask: data.mask.index_axis(Axis(0), 0),
-        slot_valid: data.slot_valid.index_axis(Axis(0), 0),
-        nlos: None,
-    };
+    let input = range_filters::split::episode(&data, 0, false);
     let mut group = c.benchmark_group(format!("proposed_episode_T{}", input.steps()));
     group.sample_size(20);
     for hidden in [64usize, 256] {
@@ -38,7 +31,7 @@ fn episode(c: &mut Criterion) {
         let mask = input.mask.mapv(f32::from).insert_axis(Axis(0));
         group.bench_function(BenchmarkId::new("burn_batch", format!("H={hidden}")), |b| {
             b.iter(|| {
-                std::hint::black_box(net.denoise(pose, input.d_obs.insert_axis(Axis(0)), mask.view(), None, &device))
+                std::hint::black_box(net.denoise(pose, input.d_obs.insert_axis(Axis(0)), mask.view(), None, &device).0)
             });
         });
     }

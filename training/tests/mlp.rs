@@ -57,14 +57,7 @@ fn small(with_pose: bool) -> MlpConfig {
 }
 
 fn episode(data: &Dataset, e: usize) -> EpisodeInput<'_> {
-    EpisodeInput {
-        calibrated: None,
-        pose: data.pose.index_axis(Axis(0), e),
-        d_obs: data.d_obs.index_axis(Axis(0), e),
-        mask: data.mask.index_axis(Axis(0), e),
-        slot_valid: data.slot_valid.index_axis(Axis(0), e),
-        nlos: None,
-    }
+    range_filters::split::episode(data, e, false)
 }
 
 /// A fresh directory for one test.

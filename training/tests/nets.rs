@@ -55,7 +55,7 @@ fn small() -> ProposedConfig {
 
 fn batch(net: &ProposedNet, device: &Device, (pose, d, m): &Episode) -> Vec<f32> {
     let a3 = |v: &Vec<f32>, last: usize| ndarray::Array3::from_shape_vec((1, T, last), v.clone()).unwrap();
-    let out = net.denoise(a3(pose, 2).view(), a3(d, N).view(), a3(m, N).view(), None, device);
+    let out = net.denoise(a3(pose, 2).view(), a3(d, N).view(), a3(m, N).view(), None, device).0;
     out.into_iter().collect()
 }
 
@@ -145,6 +145,7 @@ fn streaming_equals_the_batch_pass_with_the_calibrated_input_and_the_flag_matter
     let calibrated = ndarray::Array2::from_shape_vec((1, N), flags.clone()).unwrap();
     let base: Vec<f32> = net
         .denoise(a3(&ep.0, 2).view(), a3(&ep.1, N).view(), a3(&ep.2, N).view(), Some(calibrated.view()), &device)
+        .0
         .into_iter()
         .collect();
     let stream = kernel(&net, &config);
@@ -208,19 +209,6 @@ fn an_epoch_record_survives_json_bit_for_bit() {
     assert_eq!(back, record);
 }
 
-/// Episode `e` of `data` as a denoiser's input, without labels.
-fn episode_input(data: &formats::dataset::Dataset, e: usize) -> range_filters::EpisodeInput<'_> {
-    use ndarray::Axis;
-    range_filters::EpisodeInput {
-        calibrated: None,
-        pose: data.pose.index_axis(Axis(0), e),
-        d_obs: data.d_obs.index_axis(Axis(0), e),
-        mask: data.mask.index_axis(Axis(0), e),
-        slot_valid: data.slot_valid.index_axis(Axis(0), e),
-        nlos: None,
-    }
-}
-
 /// `model`'s output on `input` (its ranges, and their log-variances where it
 /// has them), checked against the batch pass of `net` on burn (the network
 /// it was exported from) to 1e-5, and against its own streaming form (the
@@ -237,7 +225,7 @@ fn matches_batch(
     let pose = config.pose_encoding.encode_episodes(input.pose.insert_axis(Axis(0)));
     let mask = input.mask.mapv(f32::from).insert_axis(Axis(0));
     let (burn, burn_log_var) =
-        net.denoise_with_log_var(pose.view(), input.d_obs.insert_axis(Axis(0)), mask.view(), None, &Device::flex());
+        net.denoise(pose.view(), input.d_obs.insert_axis(Axis(0)), mask.view(), None, &Device::flex());
     let close = |a: &ndarray::Array2<f32>, b: ndarray::ArrayView2<f32>, what: &str| {
         for ((t, s), v) in a.indexed_iter() {
             let b = b[[t, s]];
@@ -268,7 +256,7 @@ fn the_denoiser_saves_loads_and_streams_like_its_batch_form() {
     let (net, _) = net(config);
     let model = ProposedDenoiser::new(net.export(), config, None, Vec::new());
     let data = sim_feeder::regime::builtin_sample(sim_feeder::preset::Regime::Challenging, 3, 2).unwrap();
-    let input = episode_input(&data, 1);
+    let input = range_filters::split::episode(&data, 1, false);
     let batch = matches_batch(&net, &model, &input, "H = 16");
     let dir = std::env::temp_dir().join(format!("conemap-proposed-{}", std::process::id()));
     model.save(&dir).unwrap();
@@ -333,7 +321,7 @@ fn the_uncertainty_output_streams_like_its_batch_form_and_is_saved_with_the_mode
     let (with_head, _) = net(config);
     let model = ProposedDenoiser::new(with_head.export(), config, None, Vec::new());
     let data = sim_feeder::regime::builtin_sample(sim_feeder::preset::Regime::Challenging, 3, 2).unwrap();
-    let input = episode_input(&data, 1);
+    let input = range_filters::split::episode(&data, 1, false);
     matches_batch(&with_head, &model, &input, "with the uncertainty output");
     let batch = model.log_variance(&input).expect("a log-variance per range");
     let mut stream = model.streaming(12);

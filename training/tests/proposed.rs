@@ -239,8 +239,7 @@ fn the_uncertainty_output_learns_the_scale_of_the_errors() {
     let coverage = |net: &ProposedNet| -> (f64, f64) {
         let pose = PoseEncoding::Absolute.encode_episodes(val.pose.view());
         let mask = val.mask.mapv(f32::from);
-        let (d_hat, log_var) =
-            net.denoise_with_log_var(pose.view(), val.d_obs.view(), mask.view(), None, &Device::flex());
+        let (d_hat, log_var) = net.denoise(pose.view(), val.d_obs.view(), mask.view(), None, &Device::flex());
         let log_var = log_var.expect("the network has the output");
         let (mut n, mut one, mut two) = (0.0f64, 0.0f64, 0.0f64);
         for (((&m, &s), &d), &g) in val.mask.iter().zip(&log_var).zip(&d_hat).zip(&val.d_gt) {

@@ -26,23 +26,35 @@ fn config(hidden: usize) -> ProposedConfig {
     }
 }
 
+/// Steps of `stream` with `n` anchors in range, `spacing` metres apart in
+/// range, the tag moving along a line.
+fn bench_steps(
+    group: &mut criterion::BenchmarkGroup<'_, criterion::measurement::WallTime>,
+    id: String,
+    stream: &StreamNet,
+    n: usize,
+    spacing: f32,
+) {
+    let mut state = stream.state(n);
+    let d: Vec<f32> = (0..n).map(|s| 5.0 + spacing * s as f32).collect();
+    let mask = vec![1.0f32; n];
+    let mut out = vec![0.0f32; n];
+    let mut t = 0u32;
+    group.bench_function(BenchmarkId::from_parameter(id), |b| {
+        b.iter(|| {
+            t = t.wrapping_add(1);
+            let pose = [0.1 * (t % 500) as f32, 2.0];
+            stream.step(&mut state, pose, &d, &mask, &mut out);
+            std::hint::black_box(&out);
+        });
+    });
+}
+
 fn step(c: &mut Criterion) {
     let mut group = c.benchmark_group("proposed_stream_step_12_anchors");
     for hidden in [64usize, 256] {
         let stream = StreamNet::new(&ProposedWeights::seeded(&config(hidden), 1), &config(hidden));
-        let mut state = stream.state(N);
-        let d: Vec<f32> = (0..N).map(|s| 5.0 + 3.0 * s as f32).collect();
-        let mask = [1.0f32; N];
-        let mut out = [0.0f32; N];
-        let mut t = 0u32;
-        group.bench_function(BenchmarkId::from_parameter(format!("H={hidden}")), |b| {
-            b.iter(|| {
-                t = t.wrapping_add(1);
-                let pose = [0.1 * (t % 500) as f32, 2.0];
-                stream.step(&mut state, pose, &d, &mask, &mut out);
-                std::hint::black_box(&out);
-            });
-        });
+        bench_steps(&mut group, format!("H={hidden}"), &stream, N, 3.0);
     }
     group.finish();
 }
@@ -53,19 +65,7 @@ fn step_by_anchors(c: &mut Criterion) {
     let mut group = c.benchmark_group("proposed_stream_step_H64");
     let stream = StreamNet::new(&ProposedWeights::seeded(&config(64), 1), &config(64));
     for n in [12usize, 32, 64] {
-        let mut state = stream.state(n);
-        let d: Vec<f32> = (0..n).map(|s| 5.0 + 1.5 * s as f32).collect();
-        let mask = vec![1.0f32; n];
-        let mut out = vec![0.0f32; n];
-        let mut t = 0u32;
-        group.bench_function(BenchmarkId::from_parameter(format!("{n}_anchors")), |b| {
-            b.iter(|| {
-                t = t.wrapping_add(1);
-                let pose = [0.1 * (t % 500) as f32, 2.0];
-                stream.step(&mut state, pose, &d, &mask, &mut out);
-                std::hint::black_box(&out);
-            });
-        });
+        bench_steps(&mut group, format!("{n}_anchors"), &stream, n, 1.5);
     }
     group.finish();
 }

@@ -79,8 +79,14 @@ impl OnlineAnchor {
         } else {
             solver::Scratch::with_capacity(capacity)
         };
+        Self::holding(Vec::with_capacity(capacity), options, scratch)
+    }
+
+    /// An empty anchor with `observations`' storage (emptied) and `scratch`.
+    fn holding(mut observations: Vec<RangeObservation>, options: SolverOptions, scratch: solver::Scratch) -> Self {
+        observations.clear();
         Self {
-            observations: Vec::with_capacity(capacity),
+            observations,
             weighted_observations: 0,
             prior: None,
             record: 0,
@@ -455,17 +461,7 @@ impl OnlineAnchor {
         let empty = RangeObservation { tag_m: [0.0; 2], range_m: 0.0, height_m: 0.0, weight: 0.0 };
         let mut observations = vec![empty; capacity];
         std::hint::black_box(&mut observations);
-        observations.clear();
-        Self {
-            observations,
-            weighted_observations: 0,
-            prior: None,
-            record: 0,
-            reexpanded: 0,
-            warm_start_m: None,
-            options,
-            scratch: solver::Scratch::with_capacity(0),
-        }
+        Self::holding(observations, options, solver::Scratch::with_capacity(0))
     }
 
     /// Become `other` with at most `at_most` of its observations, taken

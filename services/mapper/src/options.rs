@@ -163,39 +163,33 @@ impl SolverOptions {
 
     /// Sets [`Self::step_tolerance_m`]; it must be finite and positive.
     pub fn with_step_tolerance_m(mut self, step_tolerance_m: f64) -> Result<Self, OptionsError> {
-        if !(step_tolerance_m.is_finite() && step_tolerance_m > 0.0) {
-            return Err(OptionsError::StepTolerance { value: step_tolerance_m });
-        }
-        self.step_tolerance_m = step_tolerance_m;
+        self.step_tolerance_m = finite(step_tolerance_m, |v| v > 0.0, |value| OptionsError::StepTolerance { value })?;
         Ok(self)
     }
 
     /// Sets [`Self::cost_tolerance`]; it must be finite and not negative.
     pub fn with_cost_tolerance(mut self, cost_tolerance: f64) -> Result<Self, OptionsError> {
-        if !(cost_tolerance.is_finite() && cost_tolerance >= 0.0) {
-            return Err(OptionsError::CostTolerance { value: cost_tolerance });
-        }
-        self.cost_tolerance = cost_tolerance;
+        self.cost_tolerance = finite(cost_tolerance, |v| v >= 0.0, |value| OptionsError::CostTolerance { value })?;
         Ok(self)
     }
 
     /// Sets [`Self::initial_damping`]; it must be finite and not negative.
     pub fn with_initial_damping(mut self, initial_damping: f64) -> Result<Self, OptionsError> {
-        if !(initial_damping.is_finite() && initial_damping >= 0.0) {
-            return Err(OptionsError::InitialDamping { value: initial_damping });
-        }
-        self.initial_damping = initial_damping;
+        self.initial_damping = finite(initial_damping, |v| v >= 0.0, |value| OptionsError::InitialDamping { value })?;
         Ok(self)
     }
 
     /// Sets [`Self::max_condition_number`]; it must be finite and above 1.
     pub fn with_max_condition_number(mut self, max_condition_number: f64) -> Result<Self, OptionsError> {
-        if !(max_condition_number.is_finite() && max_condition_number > 1.0) {
-            return Err(OptionsError::MaxConditionNumber { value: max_condition_number });
-        }
-        self.max_condition_number = max_condition_number;
+        self.max_condition_number =
+            finite(max_condition_number, |v| v > 1.0, |value| OptionsError::MaxConditionNumber { value })?;
         Ok(self)
     }
+}
+
+/// `value` where it is finite and `ok`, else the error `rejected` makes of it.
+fn finite(value: f64, ok: impl Fn(f64) -> bool, rejected: impl Fn(f64) -> OptionsError) -> Result<f64, OptionsError> {
+    if value.is_finite() && ok(value) { Ok(value) } else { Err(rejected(value)) }
 }
 
 /// A rejected solver setting.

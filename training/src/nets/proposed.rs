@@ -350,21 +350,10 @@ impl ProposedNet {
     }
 
     /// Denoised ranges [B,T,N] of a batch: pose [B,T,2], ranges and mask
-    /// [B,T,N], and each slot's calibrated flag [B,N] (`None`: as measured).
+    /// [B,T,N], and each slot's calibrated flag [B,N] (`None`: as measured);
+    /// with each range's log-variance [B,T,N] (log m^2, 0 where masked)
+    /// where the network has the uncertainty output.
     pub fn denoise(
-        &self,
-        pose: ArrayView3<f32>,
-        d_obs: ArrayView3<f32>,
-        mask: ArrayView3<f32>,
-        calibrated: Option<ArrayView2<f32>>,
-        device: &Device,
-    ) -> Array3<f32> {
-        self.denoise_with_log_var(pose, d_obs, mask, calibrated, device).0
-    }
-
-    /// As [`Self::denoise`], with each range's log-variance [B,T,N] (log
-    /// m^2, 0 where masked) where the network has the uncertainty output.
-    pub fn denoise_with_log_var(
         &self,
         pose: ArrayView3<f32>,
         d_obs: ArrayView3<f32>,

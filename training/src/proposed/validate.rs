@@ -23,13 +23,15 @@ pub fn denoise_split(
     for chunk in episodes.chunks(16) {
         let range = chunk[0]..chunk[0] + chunk.len();
         let pose = encoding.encode_episodes(data.pose.slice(ndarray::s![range.clone(), .., ..]));
-        let part = net.denoise(
-            pose.view(),
-            data.d_obs.slice(ndarray::s![range.clone(), .., ..]),
-            mask.slice(ndarray::s![range.clone(), .., ..]),
-            Some(calibrated.slice(ndarray::s![range.clone(), ..])),
-            device,
-        );
+        let part = net
+            .denoise(
+                pose.view(),
+                data.d_obs.slice(ndarray::s![range.clone(), .., ..]),
+                mask.slice(ndarray::s![range.clone(), .., ..]),
+                Some(calibrated.slice(ndarray::s![range.clone(), ..])),
+                device,
+            )
+            .0;
         out.slice_mut(ndarray::s![range, .., ..]).assign(&part);
     }
     out
