@@ -12,31 +12,38 @@ use std::time::Duration;
 use common::*;
 
 /// A 40 s field drive at 4x into `dir` whose `stage` is killed (SIGKILL)
-/// once bins flow; the killed process id and the run's output.
-fn kill_mid_run(stage: &str, name: &str, dir: &std::path::Path) -> (u64, std::process::Output) {
+/// once bins flow, and restarted once as a new process: the run's output
+/// and its summary.
+fn kill_mid_run(stage: &str, name: &str, dir: &std::path::Path) -> (std::process::Output, serde_json::Value) {
     kill_mid_run_with(stage, name, dir, &[])
 }
 
 /// [`kill_mid_run`] with `extra` flags.
-fn kill_mid_run_with(stage: &str, name: &str, dir: &std::path::Path, extra: &[&str]) -> (u64, std::process::Output) {
+fn kill_mid_run_with(
+    stage: &str,
+    name: &str,
+    dir: &std::path::Path,
+    extra: &[&str],
+) -> (std::process::Output, serde_json::Value) {
     let mut args = vec!["--sim", "field", "--duration-s", "40", "--speed", "4", "--no-visualiser"];
     args.extend_from_slice(extra);
     let child = start_run(&args, name, dir);
     std::thread::sleep(Duration::from_secs(2));
     let pid = json(&dir.join("pids.json"))[stage].as_u64().unwrap();
     signal(pid, "KILL");
-    (pid, wait_run(child, Duration::from_secs(300)))
+    let out = wait_run(child, Duration::from_secs(300));
+    let summary = json(&dir.join("summary.json"));
+    assert_eq!(summary["restarts"][stage].as_u64(), Some(1), "{summary}");
+    assert_ne!(json(&dir.join("pids.json"))[stage].as_u64(), Some(pid), "{stage} runs as a new process");
+    (out, summary)
 }
 
 #[test]
 fn a_killed_denoiser_is_restarted_and_the_run_completes() {
     let dir = out_dir("restart");
-    let (denoiser, out) = kill_mid_run("denoiser", "restart", &dir);
+    let (out, summary) = kill_mid_run("denoiser", "restart", &dir);
     let status = out.status;
     let stdout = String::from_utf8_lossy(&out.stdout);
-    let summary = json(&dir.join("summary.json"));
-    assert_eq!(summary["restarts"]["denoiser"].as_u64(), Some(1), "{summary}");
-    assert_ne!(json(&dir.join("pids.json"))["denoiser"].as_u64(), Some(denoiser));
     let stages = summary["stages"].as_array().unwrap();
     for s in stages {
         assert_eq!(s["exit"], "finished", "every service, the restarted one included, ran to the end: {s}");
@@ -60,9 +67,7 @@ fn a_killed_denoiser_is_restarted_and_the_run_completes() {
 #[test]
 fn a_restarted_binner_bins_again_what_it_missed_and_the_map_is_the_uninterrupted_one() {
     let dir = out_dir("restart-binner");
-    let (_, out) = kill_mid_run("binner", "restart-b", &dir);
-    let summary = json(&dir.join("summary.json"));
-    assert_eq!(summary["restarts"]["binner"].as_u64(), Some(1), "{summary}");
+    let (out, _) = kill_mid_run("binner", "restart-b", &dir);
     // Ingest's history handed it what was sent while it was down: nothing
     // missing; what the denoiser and the mapper had already was skipped.
     let mapper = json(&dir.join("reports/mapper.json"));
@@ -102,10 +107,7 @@ fn uninterrupted(dir: &std::path::Path, name: &str) -> serde_json::Value {
 #[test]
 fn a_killed_ingest_goes_on_after_what_it_recorded_and_nothing_is_lost_or_sent_twice() {
     let dir = out_dir("restart-ingest");
-    let (pid, out) = kill_mid_run("ingest", "restart-i", &dir);
-    let summary = json(&dir.join("summary.json"));
-    assert_eq!(summary["restarts"]["ingest"].as_u64(), Some(1), "{summary}");
-    assert_ne!(json(&dir.join("pids.json"))["ingest"].as_u64(), Some(pid));
+    let (out, summary) = kill_mid_run("ingest", "restart-i", &dir);
     assert!(out.status.success(), "{}\n{summary}", String::from_utf8_lossy(&out.stderr));
     let report = json(&dir.join("reports/ingest.json"));
     assert!(report["counters"]["events_resumed_after"].as_u64().unwrap() > 100, "{report}");
@@ -121,11 +123,8 @@ fn a_killed_ingest_goes_on_after_what_it_recorded_and_nothing_is_lost_or_sent_tw
 #[test]
 fn a_killed_mapper_rebuilds_its_map_from_its_journal_and_misses_nothing() {
     let dir = out_dir("restart-mapper");
-    let (mapper_pid, out) = kill_mid_run("mapper", "restart-m", &dir);
-    let summary = json(&dir.join("summary.json"));
+    let (out, _) = kill_mid_run("mapper", "restart-m", &dir);
     let stdout = String::from_utf8_lossy(&out.stdout);
-    assert_eq!(summary["restarts"]["mapper"].as_u64(), Some(1), "{summary}");
-    assert_ne!(json(&dir.join("pids.json"))["mapper"].as_u64(), Some(mapper_pid));
     // The restarted mapper rebuilt the map it had and took the bins sent
     // while it was down from the input's history: nothing lost, so success.
     assert!(out.status.success(), "{stdout}\n{}", String::from_utf8_lossy(&out.stderr));
@@ -153,7 +152,7 @@ fn a_mapper_whose_journal_was_compacted_into_snapshots_rebuilds_the_same_map() {
     // A journal cap of about 40 bins: a snapshot every few seconds of the drive.
     let config = dir.with_extension("toml");
     std::fs::write(&config, "[mapper]\njournal_compact_bytes = 20000\n").unwrap();
-    let (_, out) = kill_mid_run_with("mapper", "restart-s", &dir, &["--config", config.to_str().unwrap()]);
+    let (out, _) = kill_mid_run_with("mapper", "restart-s", &dir, &["--config", config.to_str().unwrap()]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let report = json(&dir.join("reports/mapper.json"));
     let counters = &report["counters"];

@@ -511,15 +511,10 @@ pub fn write(r: &Report, out: &Path) -> Result<(), BenchError> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use sim_feeder::preset::Regime;
-
-    fn sample() -> Dataset {
-        sim_feeder::regime::builtin_sample(Regime::Challenging, 5, 6).expect("preset")
-    }
 
     #[test]
     fn los_seen_counts_each_streams_observed_los_ranges_so_far() {
-        let data = sample();
+        let data = crate::testing::challenging(5, 6);
         let seen = los_seen(&data);
         let (_, steps, slots) = data.mask.dim();
         for n in 0..slots {
@@ -531,7 +526,7 @@ mod tests {
 
     #[test]
     fn exact_ranges_are_predicted_exactly() {
-        let mut data = sample();
+        let mut data = crate::testing::challenging(5, 6);
         data.d_obs = &data.d_gt * &data.mask.mapv(f32::from);
         for window in [Window::Episode, Window::Causal] {
             let g = geometric_ranges(&data, window, Labels::Oracle, || {}).expect("geometry");
@@ -544,7 +539,7 @@ mod tests {
 
     #[test]
     fn the_oracle_geometry_removes_most_of_the_nlos_error_and_the_causal_one_less() {
-        let data = sample();
+        let data = crate::testing::challenging(5, 6);
         let raw = range_metrics(&data, &data.d_obs);
         let mse = |window, labels| {
             let g = geometric_ranges(&data, window, labels, || {}).expect("geometry");

@@ -261,16 +261,11 @@ pub fn unpermute(d_hat: &Array3<f32>, perm: &[usize]) -> Array3<f32> {
 mod tests {
     use super::*;
     use range_filters::{Raw, kalman::Kalman};
-    use sim_feeder::preset::Regime;
-
-    fn small() -> Dataset {
-        sim_feeder::regime::builtin_sample(Regime::Challenging, 8, 16).expect("preset")
-    }
 
     #[test]
     fn a_model_with_variances_is_also_mapped_by_them_and_its_coverage_measured() {
         use denoisers::proposed::{ProposedConfig, ProposedDenoiser};
-        let test = small();
+        let test = crate::testing::challenging(8, 16);
         let settings = Settings { oracle: true, seed: 1 };
         let config = ProposedConfig { hidden: 8, decoder_hidden: 8, uncertainty: true, ..ProposedConfig::paper() };
         let model = ProposedDenoiser::seeded(config, 3);
@@ -298,7 +293,7 @@ mod tests {
 
     #[test]
     fn per_anchor_filters_are_blind_to_permutation() {
-        let test = small();
+        let test = crate::testing::challenging(8, 16);
         let settings = Settings { oracle: true, seed: 1 };
         let d_hat = denoise_all(&Kalman::default(), &test, &settings);
         let (report, _) = evaluate(&Kalman::default(), &test, &d_hat, &settings, || {}).expect("evaluate");
@@ -311,7 +306,7 @@ mod tests {
 
     #[test]
     fn raw_output_is_the_input_and_unpermute_inverts() {
-        let test = small();
+        let test = crate::testing::challenging(8, 16);
         let settings = Settings { oracle: false, seed: 1 };
         let d_hat = denoise_all(&Raw, &test, &settings);
         assert_eq!(d_hat, test.d_obs);

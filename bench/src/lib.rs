@@ -20,3 +20,13 @@ pub mod report;
 pub mod run;
 pub mod statistics;
 pub mod stress;
+
+#[cfg(test)]
+mod testing {
+    use formats::dataset::Dataset;
+
+    /// `episodes` episodes of the built-in challenging regime under `seed`.
+    pub fn challenging(seed: u64, episodes: usize) -> Dataset {
+        sim_feeder::regime::builtin_sample(sim_feeder::preset::Regime::Challenging, seed, episodes).expect("preset")
+    }
+}

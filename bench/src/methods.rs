@@ -9,7 +9,7 @@ use formats::dataset::Dataset;
 use indicatif::ProgressBar;
 use range_filters::kalman::{self, Labelled};
 use range_filters::{Denoiser, Raw, posekalman};
-use serde_json::Value;
+use serde_json::{Value, json};
 use training::mlp::train_mlp;
 
 use range_filters::split::labelled;
@@ -99,6 +99,14 @@ fn saved(file: MethodFile, src: &Sources) -> Result<String, MethodError> {
     Ok(dir.join(denoisers::method::METHOD_FILE).display().to_string())
 }
 
+/// A filter tuned on the validation split: its method file, the search,
+/// and the `tuning` (what it chose, its validation MSE, what it tried).
+fn tuned(denoiser: Box<dyn Denoiser>, method_file: String, search: &str, mut tuning: Value) -> Prepared {
+    tuning["method_file"] = method_file.into();
+    tuning["search"] = search.into();
+    Prepared { denoiser, preparation: tuning }
+}
+
 /// Prepare `name`: tune on the validation split, or train on the train split
 /// with the validation split choosing the checkpoint.
 pub fn prepare(name: &str, src: &Sources, bar: &ProgressBar) -> Result<Prepared, MethodError> {
@@ -106,32 +114,27 @@ pub fn prepare(name: &str, src: &Sources, bar: &ProgressBar) -> Result<Prepared,
     let prepared = match name {
         "raw" => Prepared { denoiser: Box::new(Raw), preparation: Value::Null },
         "kalman" => {
-            let tuning = kalman::tune(&val_episodes);
-            let file = saved(MethodFile::Kalman { params: tuning.chosen }, src)?;
-            Prepared {
-                denoiser: Box::new(tuning.chosen),
-                preparation: serde_json::json!({
-                    "method_file": file,
-                    "search": "q = Q/R on a log grid 1e-6..1e2 (step 10^0.5), then 10^0.125 steps around the best; R = 1 m^2",
-                    "chosen": tuning.chosen,
-                    "val_mse_m2": tuning.val_mse_m2,
-                    "tried": tuning.tried,
-                }),
-            }
+            let t = kalman::tune(&val_episodes);
+            let file = saved(MethodFile::Kalman { params: t.chosen }, src)?;
+            let search =
+                "q = Q/R on a log grid 1e-6..1e2 (step 10^0.5), then 10^0.125 steps around the best; R = 1 m^2";
+            tuned(
+                Box::new(t.chosen),
+                file,
+                search,
+                json!({ "chosen": t.chosen, "val_mse_m2": t.val_mse_m2, "tried": t.tried }),
+            )
         }
         "posekalman" => {
-            let tuning = posekalman::tune(&val_episodes);
-            let file = saved(MethodFile::PoseKalman { params: tuning.chosen }, src)?;
-            Prepared {
-                denoiser: Box::new(tuning.chosen),
-                preparation: serde_json::json!({
-                    "method_file": file,
-                    "search": "grid r x q_motion x q_base x nlos_inflation (oracle labels only in simulation)",
-                    "chosen": tuning.chosen,
-                    "val_mse_m2": tuning.val_mse_m2,
-                    "tried": tuning.tried,
-                }),
-            }
+            let t = posekalman::tune(&val_episodes);
+            let file = saved(MethodFile::PoseKalman { params: t.chosen }, src)?;
+            let search = "grid r x q_motion x q_base x nlos_inflation (oracle labels only in simulation)";
+            tuned(
+                Box::new(t.chosen),
+                file,
+                search,
+                json!({ "chosen": t.chosen, "val_mse_m2": t.val_mse_m2, "tried": t.tried }),
+            )
         }
         "mlp" => learned(name, MlpConfig::default(), src, bar)?,
         "posemlp" => learned(name, MlpConfig::pose(), src, bar)?,

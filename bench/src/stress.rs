@@ -100,16 +100,11 @@ pub fn moved(data: &Dataset, turn_deg: f64, shift_m: [f64; 2]) -> Dataset {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use sim_feeder::preset::Regime;
     use std::path::Path;
-
-    fn small() -> Dataset {
-        sim_feeder::regime::builtin_sample(Regime::Challenging, 2, 12).expect("preset")
-    }
 
     #[test]
     fn a_moved_scene_keeps_every_range() {
-        let data = small();
+        let data = crate::testing::challenging(2, 12);
         let m = moved(&data, 90.0, [300.0, 400.0]);
         m.validate(Path::new("moved")).expect("valid");
         assert_eq!((&m.d_obs, &m.d_gt, &m.mask), (&data.d_obs, &data.d_gt, &data.mask));
@@ -132,7 +127,7 @@ mod tests {
 
     #[test]
     fn dropout_removes_whole_anchors_and_stays_valid() {
-        let data = small();
+        let data = crate::testing::challenging(2, 12);
         let half = dropout(&data, 0.5, 1);
         half.validate(Path::new("dropout")).expect("valid");
         for e in 0..12 {
@@ -155,7 +150,7 @@ mod tests {
 
     #[test]
     fn pose_noise_touches_only_the_pose() {
-        let data = small();
+        let data = crate::testing::challenging(2, 12);
         let noisy = pose_noise(&data, 0.5, 4);
         assert_eq!(noisy.d_gt, data.d_gt);
         let diff: Vec<f32> = noisy.pose.iter().zip(data.pose.iter()).map(|(a, b)| a - b).collect();

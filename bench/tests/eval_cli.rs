@@ -17,6 +17,11 @@ fn scratch(name: &str) -> PathBuf {
     dir
 }
 
+/// A path as an argument.
+fn utf8(path: &Path) -> &str {
+    path.to_str().expect("utf-8")
+}
+
 fn dataset(dir: &Path, episodes: u64) {
     let preset = Preset::builtin(Regime::Challenging).expect("preset");
     let request = Request {
@@ -33,15 +38,21 @@ fn eval(args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_eval")).args(args).output().expect("run eval")
 }
 
+/// `eval` of `methods` on a fresh 40-episode dataset in the scratch folder
+/// `name`, which must succeed: the folder, the data and the output.
+fn evaluated(name: &str, methods: &str) -> (PathBuf, PathBuf, PathBuf) {
+    let dir = scratch(name);
+    let data = dir.join("data");
+    dataset(&data, 40);
+    let out = dir.join("out");
+    let run = eval(&["--data", utf8(&data), "--methods", methods, "--out", utf8(&out)]);
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    (dir, data, out)
+}
+
 #[test]
 fn evaluates_every_classical_method_and_writes_the_report() {
-    let dir = scratch("ok");
-    dataset(&dir.join("data"), 40);
-    let out = dir.join("out");
-    let data = dir.join("data");
-    let run =
-        eval(&["--data", data.to_str().unwrap(), "--methods", "raw,kalman,posekalman", "--out", out.to_str().unwrap()]);
-    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    let (dir, _, out) = evaluated("ok", "raw,kalman,posekalman");
     for f in [
         "report.json",
         "report.md",
@@ -89,7 +100,7 @@ fn a_broken_dataset_is_named() {
     test.d_gt[[0, 3, 0]] = f32::NAN;
     test.write_npz(&dir.join("test.npz")).unwrap();
     let out = dir.join("out");
-    let run = eval(&["--data", dir.to_str().unwrap(), "--methods", "raw,kalman", "--out", out.to_str().unwrap()]);
+    let run = eval(&["--data", utf8(&dir), "--methods", "raw,kalman", "--out", utf8(&out)]);
     assert!(!run.status.success());
     let err = String::from_utf8_lossy(&run.stderr);
     assert!(err.contains("test.npz") && err.contains("d_gt") && err.contains("[0, 3, 0]"), "{err}");
@@ -105,13 +116,13 @@ fn learned_baselines_are_trained_once_then_loaded() {
     let args = |out: &str| {
         vec![
             "--data".to_string(),
-            data.to_str().unwrap().to_string(),
+            utf8(&data).to_string(),
             "--methods".into(),
             "mlp,posemlp".into(),
             "--models".into(),
-            models.to_str().unwrap().to_string(),
+            utf8(&models).to_string(),
             "--out".into(),
-            dir.join(out).to_str().unwrap().to_string(),
+            utf8(&dir.join(out)).to_string(),
         ]
     };
     let run = |out: &str| {
@@ -145,13 +156,13 @@ fn a_missing_proposed_model_says_how_to_train_one() {
     dataset(&dir, 20);
     let run = eval(&[
         "--data",
-        dir.to_str().unwrap(),
+        utf8(&dir),
         "--methods",
         "proposed",
         "--model",
         "/nonexistent/proposed",
         "--out",
-        dir.join("out").to_str().unwrap(),
+        utf8(&dir.join("out")),
     ]);
     assert!(!run.status.success());
     let err = String::from_utf8_lossy(&run.stderr);
@@ -168,12 +179,7 @@ fn the_live_service_runs_the_kalman_filter_eval_tuned() {
     use ndarray::Array3;
     use ndarray_npy::NpzReader;
 
-    let dir = scratch("live");
-    let data = dir.join("data");
-    dataset(&data, 40);
-    let out = dir.join("out");
-    let run = eval(&["--data", data.to_str().unwrap(), "--methods", "kalman", "--out", out.to_str().unwrap()]);
-    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    let (dir, data, out) = evaluated("live", "kalman");
     let file: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("models/kalman/method.json")).unwrap()).unwrap();
     assert_eq!(file["method"], "kalman");
@@ -219,23 +225,11 @@ fn the_live_service_runs_the_kalman_filter_eval_tuned() {
 /// report of other data is refused by name.
 #[test]
 fn bounds_sets_the_geometric_yardsticks_beside_an_eval_report() {
-    let dir = scratch("bounds");
-    let data = dir.join("data");
-    dataset(&data, 40);
-    let out = dir.join("out");
-    let run = eval(&["--data", data.to_str().unwrap(), "--methods", "raw,posekalman", "--out", out.to_str().unwrap()]);
-    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    let (dir, data, out) = evaluated("bounds", "raw,posekalman");
     let bounds = |args: &[&str]| Command::new(env!("CARGO_BIN_EXE_bounds")).args(args).output().expect("run bounds");
     let report_path = out.join("report.json");
     let yard = dir.join("bounds");
-    let run = bounds(&[
-        "--data",
-        data.to_str().unwrap(),
-        "--eval",
-        report_path.to_str().unwrap(),
-        "--out",
-        yard.to_str().unwrap(),
-    ]);
+    let run = bounds(&["--data", utf8(&data), "--eval", utf8(&report_path), "--out", utf8(&yard)]);
     assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
     assert!(yard.join("report.md").exists());
     let report: serde_json::Value =
@@ -255,14 +249,7 @@ fn bounds_sets_the_geometric_yardsticks_beside_an_eval_report() {
 
     let other = dir.join("other");
     dataset(&other, 20);
-    let run = bounds(&[
-        "--data",
-        other.to_str().unwrap(),
-        "--eval",
-        report_path.to_str().unwrap(),
-        "--out",
-        yard.to_str().unwrap(),
-    ]);
+    let run = bounds(&["--data", utf8(&other), "--eval", utf8(&report_path), "--out", utf8(&yard)]);
     assert!(!run.status.success());
     let err = String::from_utf8_lossy(&run.stderr);
     assert!(err.contains("report.json") && err.contains("is not"), "{err}");

@@ -11,6 +11,11 @@ fn sim_feeder(args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_sim-feeder")).args(args).output().expect("run sim-feeder")
 }
 
+/// A path as an argument.
+fn utf8(path: &Path) -> &str {
+    path.to_str().expect("utf-8")
+}
+
 fn scratch(name: &str) -> PathBuf {
     let dir = std::env::temp_dir().join(format!("conemap-cli-{}-{name}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
@@ -33,17 +38,7 @@ fn failed(out: &Output) -> String {
 }
 
 fn generate(regime: &str, seed: &str, episodes: &str, dir: &Path) -> String {
-    ok(&sim_feeder(&[
-        "generate",
-        "--regime",
-        regime,
-        "--seed",
-        seed,
-        "--episodes",
-        episodes,
-        "--out",
-        dir.to_str().expect("utf-8"),
-    ]))
+    ok(&sim_feeder(&["generate", "--regime", regime, "--seed", seed, "--episodes", episodes, "--out", utf8(&dir)]))
 }
 
 fn files(dir: &Path) -> Vec<(String, Vec<u8>)> {
@@ -116,10 +111,8 @@ for d in sys.argv[1:]:
         assert (z["height"][valid] > 0).all() if meta["regime"] == "field" else (z["height"] == 0).all()
 print("numpy ok")
 "#;
-    let out = Command::new(&python)
-        .args(["-c", script, dir.to_str().expect("utf-8"), dir.join("field").to_str().expect("utf-8")])
-        .output()
-        .unwrap_or_else(|e| {
+    let out =
+        Command::new(&python).args(["-c", script, utf8(&dir), utf8(&dir.join("field"))]).output().unwrap_or_else(|e| {
             panic!("cannot run {python} ({e}); scripts/test.sh sets CONEMAP_PYTHON to a venv with numpy")
         });
     assert!(ok(&out).contains("numpy ok"));
@@ -132,15 +125,7 @@ fn stats_reports_the_calibration_figures() {
     let summary = generate("challenging", "7", "60", &dir);
     assert!(summary.contains("NLOS share of observed samples"), "{summary}");
     let json = dir.join("stats.json");
-    let text = ok(&sim_feeder(&[
-        "stats",
-        "--data",
-        dir.to_str().expect("utf-8"),
-        "--split",
-        "val",
-        "--json",
-        json.to_str().expect("utf-8"),
-    ]));
+    let text = ok(&sim_feeder(&["stats", "--data", utf8(&dir), "--split", "val", "--json", utf8(&json)]));
     assert!(text.contains("| overall |") && text.contains("| NLOS |") && text.contains("p99"), "{text}");
     let figures: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&json).expect("json")).expect("parse");
@@ -163,7 +148,7 @@ fn a_measured_range_target_outside_the_field_regime_is_refused() {
         &["generate", "--regime", "challenging", "--range-target", "measured", "--episodes", "4"]
             .iter()
             .copied()
-            .chain(["--out", dir.to_str().expect("utf-8")])
+            .chain(["--out", utf8(&dir)])
             .collect::<Vec<_>>(),
     );
     let err = failed(&out);
@@ -183,7 +168,7 @@ fn a_field_dataset_at_the_measured_target_says_where_each_range_was_measured() {
         "--episodes",
         "12",
         "--out",
-        dir.to_str().expect("utf-8"),
+        utf8(&dir),
     ]);
     ok(&out);
     let meta: serde_json::Value =
@@ -207,15 +192,7 @@ fn a_bad_preset_names_file_key_and_value_and_writes_nothing() {
     let preset = dir.join("negative.toml");
     std::fs::write(&preset, text).expect("preset");
     let out = dir.join("out");
-    let err = failed(&sim_feeder(&[
-        "generate",
-        "--regime",
-        "clean",
-        "--preset",
-        preset.to_str().expect("utf-8"),
-        "--out",
-        out.to_str().expect("utf-8"),
-    ]));
+    let err = failed(&sim_feeder(&["generate", "--regime", "clean", "--preset", utf8(&preset), "--out", utf8(&out)]));
     assert!(err.contains("negative.toml") && err.contains("noise.los.sigma_base_m") && err.contains("= -0."), "{err}");
     assert!(!out.exists(), "nothing written for a bad preset");
     std::fs::remove_dir_all(dir).expect("cleanup");
@@ -228,15 +205,7 @@ fn an_unwritable_output_is_refused_with_its_path() {
     let blocker = dir.join("a-file");
     std::fs::write(&blocker, "").expect("file");
     let out = blocker.join("dataset");
-    let err = failed(&sim_feeder(&[
-        "generate",
-        "--regime",
-        "clean",
-        "--episodes",
-        "5",
-        "--out",
-        out.to_str().expect("utf-8"),
-    ]));
+    let err = failed(&sim_feeder(&["generate", "--regime", "clean", "--episodes", "5", "--out", utf8(&out)]));
     assert!(err.contains("a-file"), "{err}");
     std::fs::remove_dir_all(dir).expect("cleanup");
 }

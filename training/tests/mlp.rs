@@ -196,15 +196,12 @@ fn fewer_slots_read_as_unobserved_and_extra_slots_are_zero() {
     let narrow = data.d_obs.index_axis(Axis(0), 0).slice_move(ndarray::s![.., ..5]).to_owned();
     let narrow_mask = data.mask.index_axis(Axis(0), 0).slice_move(ndarray::s![.., ..5]).to_owned();
     let valid = data.slot_valid.index_axis(Axis(0), 0).slice_move(ndarray::s![..5]).to_owned();
-    let input = EpisodeInput {
-        calibrated: None,
-        pose: data.pose.index_axis(Axis(0), 0),
-        d_obs: narrow.view(),
-        mask: narrow_mask.view(),
-        slot_valid: valid.view(),
-        nlos: None,
-    };
-    let out = model.denoise(&input);
+    let out = model.denoise(&EpisodeInput::new(
+        data.pose.index_axis(Axis(0), 0),
+        narrow.view(),
+        narrow_mask.view(),
+        valid.view(),
+    ));
     assert_eq!(out, full.slice(ndarray::s![.., ..5]).to_owned());
     // A wider episode than the model: the extra slot is not estimated.
     let mut wide_obs = Array2::<f32>::zeros((30, 7));
@@ -214,15 +211,12 @@ fn fewer_slots_read_as_unobserved_and_extra_slots_are_zero() {
     wide_obs.column_mut(6).fill(10.0);
     wide_mask.column_mut(6).fill(1);
     let valid = ndarray::Array1::<u8>::ones(7);
-    let input = EpisodeInput {
-        calibrated: None,
-        pose: data.pose.index_axis(Axis(0), 0),
-        d_obs: wide_obs.view(),
-        mask: wide_mask.view(),
-        slot_valid: valid.view(),
-        nlos: None,
-    };
-    let out = model.denoise(&input);
+    let out = model.denoise(&EpisodeInput::new(
+        data.pose.index_axis(Axis(0), 0),
+        wide_obs.view(),
+        wide_mask.view(),
+        valid.view(),
+    ));
     assert_eq!(out.slice(ndarray::s![.., ..6]), full);
     assert!(out.column(6).iter().all(|v| *v == 0.0));
 }

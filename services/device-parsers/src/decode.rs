@@ -320,10 +320,10 @@ struct FixOf {
 
 fn fix_of(sentence: &nmea::Sentence) -> Option<FixOf> {
     let (kind, time, quality, age) = match sentence {
-        nmea::Sentence::Gga(g) => (0, g.utc_time_of_day_secs, Some(g.quality), g.correction_age_s),
-        nmea::Sentence::Gns(g) => (1, g.utc_time_of_day_secs, Some(g.quality), g.correction_age_s),
-        nmea::Sentence::Rmc(r) => (2, r.utc_time_of_day_secs, None, None),
-        nmea::Sentence::Gll(g) => (3, g.utc_time_of_day_secs, None, None),
+        nmea::Sentence::Gga(g) => (0, g.fix.utc_time_of_day_secs, Some(g.quality), g.correction_age_s),
+        nmea::Sentence::Gns(g) => (1, g.fix.utc_time_of_day_secs, Some(g.quality), g.correction_age_s),
+        nmea::Sentence::Rmc(r) => (2, r.fix.utc_time_of_day_secs, None, None),
+        nmea::Sentence::Gll(fix) => (3, fix.utc_time_of_day_secs, None, None),
         _ => return None,
     };
     Some(FixOf { kind, time, quality, age })

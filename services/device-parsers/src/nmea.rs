@@ -78,9 +78,9 @@ pub enum FixQuality {
     Simulation,
 }
 
-/// A GGA fix.
+/// Where and when a fix was: the fields GGA, GNS, GLL and RMC share.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Gga {
+pub struct Fix {
     /// Who sent it.
     pub talker: Talker,
     /// UTC time of the fix, seconds since midnight (None if the field is empty).
@@ -89,16 +89,25 @@ pub struct Gga {
     pub lat_deg: f64,
     /// Longitude, decimal degrees, east positive.
     pub lon_deg: f64,
+}
+
+/// A GGA fix, or a GNS one (the multi-constellation GGA, whose best
+/// per-constellation mode is its quality and whose altitude is not read).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Gga {
+    /// Who, when and where.
+    pub fix: Fix,
     /// Fix quality.
     pub quality: FixQuality,
     /// Satellites used.
     pub satellites_used: Option<u8>,
     /// Horizontal dilution of precision.
     pub hdop: Option<f32>,
-    /// Antenna altitude above mean sea level, metres.
+    /// Antenna altitude above mean sea level, metres (GGA only).
     pub altitude_msl_m: Option<f64>,
     /// Age of the differential (RTK) corrections the fix used, seconds
-    /// (field 13; `None` when empty, as for a fix without corrections).
+    /// (GGA's field 13, GNS's 11; `None` when empty, as for a fix without
+    /// corrections).
     pub correction_age_s: Option<f64>,
 }
 
@@ -125,54 +134,14 @@ pub struct NmeaDate {
 /// An RMC fix with status `A` (valid).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Rmc {
-    /// Who sent it.
-    pub talker: Talker,
-    /// UTC time of the fix, seconds since midnight.
-    pub utc_time_of_day_secs: Option<f64>,
-    /// Latitude, decimal degrees, north positive.
-    pub lat_deg: f64,
-    /// Longitude, decimal degrees, east positive.
-    pub lon_deg: f64,
+    /// Who, when and where.
+    pub fix: Fix,
     /// Speed over ground, knots.
     pub speed_knots: Option<f64>,
     /// Course over ground, degrees true in `[0, 360)`; empty when the receiver has none (at rest).
     pub course_over_ground_deg: Option<f64>,
     /// UTC date.
     pub date: Option<NmeaDate>,
-}
-
-/// A GNS fix (the multi-constellation GGA).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Gns {
-    /// Who sent it.
-    pub talker: Talker,
-    /// UTC time of the fix, seconds since midnight.
-    pub utc_time_of_day_secs: Option<f64>,
-    /// Latitude, decimal degrees, north positive.
-    pub lat_deg: f64,
-    /// Longitude, decimal degrees, east positive.
-    pub lon_deg: f64,
-    /// The best of the per-constellation modes, as a GGA quality.
-    pub quality: FixQuality,
-    /// Satellites used.
-    pub satellites_used: Option<u8>,
-    /// Horizontal dilution of precision.
-    pub hdop: Option<f32>,
-    /// Age of the differential corrections, seconds.
-    pub correction_age_s: Option<f64>,
-}
-
-/// A GLL position with status `A` (valid).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Gll {
-    /// Who sent it.
-    pub talker: Talker,
-    /// UTC time of the fix, seconds since midnight.
-    pub utc_time_of_day_secs: Option<f64>,
-    /// Latitude, decimal degrees, north positive.
-    pub lat_deg: f64,
-    /// Longitude, decimal degrees, east positive.
-    pub lon_deg: f64,
 }
 
 /// A VTG course and speed over ground.
@@ -239,9 +208,9 @@ pub enum Sentence {
     /// Position fix.
     Gga(Gga),
     /// Position fix, multi-constellation.
-    Gns(Gns),
-    /// Position and time.
-    Gll(Gll),
+    Gns(Gga),
+    /// Position and time (a GLL with status `A`).
+    Gll(Fix),
     /// True heading.
     Hdt(Hdt),
     /// True heading with its mode.
@@ -261,11 +230,15 @@ pub enum Sentence {
 impl Sentence {
     /// Latitude and longitude in decimal degrees, if the sentence has a position.
     pub fn position_deg(&self) -> Option<(f64, f64)> {
+        self.fix().map(|f| (f.lat_deg, f.lon_deg))
+    }
+
+    /// Who, when and where, if the sentence is a position fix.
+    pub fn fix(&self) -> Option<&Fix> {
         match self {
-            Self::Gga(gga) => Some((gga.lat_deg, gga.lon_deg)),
-            Self::Gns(gns) => Some((gns.lat_deg, gns.lon_deg)),
-            Self::Gll(gll) => Some((gll.lat_deg, gll.lon_deg)),
-            Self::Rmc(rmc) => Some((rmc.lat_deg, rmc.lon_deg)),
+            Self::Gga(g) | Self::Gns(g) => Some(&g.fix),
+            Self::Gll(fix) => Some(fix),
+            Self::Rmc(r) => Some(&r.fix),
             Self::Hdt(_) | Self::Ths(_) | Self::Vtg(_) | Self::Gst(_) | Self::Ignored(_) => None,
         }
     }
@@ -285,12 +258,9 @@ impl Sentence {
     /// Who sent it (`None` for an ignored sentence, which is not read further).
     pub fn talker(&self) -> Option<Talker> {
         match self {
-            Self::Gga(g) => Some(g.talker),
-            Self::Gns(g) => Some(g.talker),
-            Self::Gll(g) => Some(g.talker),
+            Self::Gga(_) | Self::Gns(_) | Self::Gll(_) | Self::Rmc(_) => self.fix().map(|f| f.talker),
             Self::Hdt(h) => Some(h.talker),
             Self::Ths(h) => Some(h.talker),
-            Self::Rmc(r) => Some(r.talker),
             Self::Vtg(v) => Some(v.talker),
             Self::Gst(g) => Some(g.talker),
             Self::Ignored(_) => None,
@@ -507,8 +477,8 @@ fn parse(line: &str) -> Result<Sentence, Failure> {
     }
     let talker = Talker([bytes[0], bytes[1]]);
     match kind {
-        "GGA" => parse_gga(talker, &mut cursor).map(Sentence::Gga),
-        "GNS" => parse_gns(talker, &mut cursor).map(Sentence::Gns),
+        "GGA" => parse_gga_or_gns(talker, &mut cursor, false).map(Sentence::Gga),
+        "GNS" => parse_gga_or_gns(talker, &mut cursor, true).map(Sentence::Gns),
         "GLL" => parse_gll(talker, &mut cursor).map(Sentence::Gll),
         "HDT" => parse_hdt(talker, &mut cursor).map(Sentence::Hdt),
         "THS" => parse_ths(talker, &mut cursor).map(Sentence::Ths),
@@ -562,18 +532,58 @@ impl<'a, I: Iterator<Item = Field<'a>>> Cursor<'a, I> {
         self.taken += 1;
         Some(field)
     }
+
+    /// [`parse_optional_number`] of a field that may be absent.
+    fn optional_number(
+        &mut self,
+        what: &'static str,
+        range: std::ops::RangeInclusive<f64>,
+    ) -> Result<Option<f64>, Failure> {
+        self.optional().map_or(Ok(None), |field| parse_optional_number(&field, what, range))
+    }
+
+    /// [`parse_optional_int`] of a field that may be absent.
+    fn optional_int(&mut self, what: &'static str) -> Result<Option<u8>, Failure> {
+        self.optional().map_or(Ok(None), |field| parse_optional_int(&field, what))
+    }
+
+    /// Latitude and longitude, each with its hemisphere: the four fields,
+    /// taken now and parsed by [`Position::fix`] (after the fields that
+    /// say whether there is a fix at all).
+    fn position(&mut self) -> Result<Position<'a>, Failure> {
+        Ok(Position {
+            lat: self.expect("latitude")?,
+            lat_hemisphere: self.expect("latitude hemisphere")?,
+            lon: self.expect("longitude")?,
+            lon_hemisphere: self.expect("longitude hemisphere")?,
+        })
+    }
 }
 
-fn parse_gga<'a>(talker: Talker, c: &mut Cursor<'a, impl Iterator<Item = Field<'a>>>) -> Result<Gga, Failure> {
-    let time = c.expect("UTC time")?;
-    let lat = c.expect("latitude")?;
-    let lat_hemisphere = c.expect("latitude hemisphere")?;
-    let lon = c.expect("longitude")?;
-    let lon_hemisphere = c.expect("longitude hemisphere")?;
-    let quality_field = c.expect("fix quality")?;
-    // The quality comes first: a no-fix GGA has empty position fields, and "no fix" is the news.
-    let quality = match quality_field.text {
-        "0" => return Err((loc(&quality_field), NmeaErrorKind::NoFix)),
+/// The four position fields of a fix, not yet parsed.
+struct Position<'a> {
+    lat: Field<'a>,
+    lat_hemisphere: Field<'a>,
+    lon: Field<'a>,
+    lon_hemisphere: Field<'a>,
+}
+
+impl Position<'_> {
+    /// The fix at UTC time `time`.
+    fn fix(&self, talker: Talker, time: &Field<'_>) -> Result<Fix, Failure> {
+        Ok(Fix {
+            talker,
+            utc_time_of_day_secs: parse_time(time)?,
+            lat_deg: parse_angle(&self.lat, &self.lat_hemisphere, Axis::Latitude)?,
+            lon_deg: parse_angle(&self.lon, &self.lon_hemisphere, Axis::Longitude)?,
+        })
+    }
+}
+
+/// GGA's fix quality; "0", or empty as some receivers leave it while they
+/// have no fix (a MyGuide 3100), is [`NmeaErrorKind::NoFix`].
+fn gga_quality(field: &Field<'_>) -> Result<FixQuality, Failure> {
+    Ok(match field.text {
         "1" => FixQuality::Gps,
         "2" => FixQuality::Dgps,
         "3" => FixQuality::Pps,
@@ -582,59 +592,48 @@ fn parse_gga<'a>(talker: Talker, c: &mut Cursor<'a, impl Iterator<Item = Field<'
         "6" => FixQuality::DeadReckoning,
         "7" => FixQuality::Manual,
         "8" => FixQuality::Simulation,
-        // Some receivers leave the quality empty while they have no fix (a MyGuide 3100).
-        "" => return Err((loc(&quality_field), NmeaErrorKind::NoFix)),
+        "0" | "" => return Err((loc(field), NmeaErrorKind::NoFix)),
         other => {
             let kind = if other.bytes().all(|b| b.is_ascii_digit()) {
                 NmeaErrorKind::OutOfRange { what: "fix quality", text: other.to_owned() }
             } else {
                 NmeaErrorKind::Malformed { what: "fix quality", text: other.to_owned() }
             };
-            return Err((loc(&quality_field), kind));
+            return Err((loc(field), kind));
         }
-    };
-    let utc_time_of_day_secs = parse_time(&time)?;
-    let lat_deg = parse_angle(&lat, &lat_hemisphere, Axis::Latitude)?;
-    let lon_deg = parse_angle(&lon, &lon_hemisphere, Axis::Longitude)?;
-    let satellites_used = match c.optional() {
-        Some(field) => parse_optional_int(&field, "satellites used")?,
-        None => None,
-    };
-    let hdop = match c.optional() {
-        Some(field) => parse_optional_number(&field, "HDOP", 0.0..=f64::MAX)?.map(|v| v as f32),
-        None => None,
-    };
-    let altitude_msl_m = match c.optional() {
-        Some(field) => parse_optional_number(&field, "altitude", f64::MIN..=f64::MAX)?,
-        None => None,
-    };
+    })
+}
+
+/// GGA and GNS, which differ in their quality field and in GGA's altitude
+/// (read with its unit) where GNS's is skipped.
+fn parse_gga_or_gns<'a>(
+    talker: Talker,
+    c: &mut Cursor<'a, impl Iterator<Item = Field<'a>>>,
+    gns: bool,
+) -> Result<Gga, Failure> {
+    let time = c.expect("UTC time")?;
+    let position = c.position()?;
+    // The quality comes first: a no-fix sentence has empty position fields, and "no fix" is the news.
+    let quality = if gns { gns_quality(&c.expect("mode")?)? } else { gga_quality(&c.expect("fix quality")?)? };
+    let fix = position.fix(talker, &time)?;
+    let satellites_used = c.optional_int("satellites used")?;
+    let hdop = c.optional_number("HDOP", 0.0..=f64::MAX)?.map(|v| v as f32);
+    let altitude_msl_m = if gns { None } else { c.optional_number("altitude", f64::MIN..=f64::MAX)? };
     if altitude_msl_m.is_some() {
         let unit = c.expect("altitude unit")?;
         if unit.text != "M" {
             return Err((loc(&unit), NmeaErrorKind::Malformed { what: "altitude unit", text: unit.text.to_owned() }));
         }
-    } else {
+    } else if !gns {
         // Without an altitude its unit field, if any, is empty or `M`; not checked.
         let _ = c.optional();
     }
-    // Geoid separation and its unit are not used; their syntax is not checked.
+    // GGA's geoid separation and its unit, GNS's altitude and geoid
+    // separation: not used, their syntax not checked.
     let _ = (c.optional(), c.optional());
-    let correction_age_s = match c.optional() {
-        Some(field) => parse_optional_number(&field, "age of differential corrections", 0.0..=f64::MAX)?,
-        None => None,
-    };
-    // The reference station's id is not used.
-    Ok(Gga {
-        talker,
-        utc_time_of_day_secs,
-        lat_deg,
-        lon_deg,
-        quality,
-        satellites_used,
-        hdop,
-        altitude_msl_m,
-        correction_age_s,
-    })
+    let correction_age_s = c.optional_number("age of differential corrections", 0.0..=f64::MAX)?;
+    // The reference station's id (and GNS's navigational status) are not used.
+    Ok(Gga { fix, quality, satellites_used, hdop, altitude_msl_m, correction_age_s })
 }
 
 /// GNS's mode letters, one per constellation, to the best of them as a GGA quality.
@@ -660,58 +659,15 @@ fn gns_quality(field: &Field<'_>) -> Result<FixQuality, Failure> {
     RANK.iter().find(|(c, _)| text.as_bytes().contains(c)).map(|(_, q)| *q).ok_or((loc(field), NmeaErrorKind::NoFix))
 }
 
-fn parse_gns<'a>(talker: Talker, c: &mut Cursor<'a, impl Iterator<Item = Field<'a>>>) -> Result<Gns, Failure> {
+fn parse_gll<'a>(talker: Talker, c: &mut Cursor<'a, impl Iterator<Item = Field<'a>>>) -> Result<Fix, Failure> {
+    let position = c.position()?;
     let time = c.expect("UTC time")?;
-    let lat = c.expect("latitude")?;
-    let lat_hemisphere = c.expect("latitude hemisphere")?;
-    let lon = c.expect("longitude")?;
-    let lon_hemisphere = c.expect("longitude hemisphere")?;
-    // The mode comes first: a no-fix GNS has empty position fields.
-    let quality = gns_quality(&c.expect("mode")?)?;
-    let utc_time_of_day_secs = parse_time(&time)?;
-    let lat_deg = parse_angle(&lat, &lat_hemisphere, Axis::Latitude)?;
-    let lon_deg = parse_angle(&lon, &lon_hemisphere, Axis::Longitude)?;
-    let satellites_used = match c.optional() {
-        Some(field) => parse_optional_int(&field, "satellites used")?,
-        None => None,
-    };
-    let hdop = match c.optional() {
-        Some(field) => parse_optional_number(&field, "HDOP", 0.0..=f64::MAX)?.map(|v| v as f32),
-        None => None,
-    };
-    // Altitude and geoid separation are not used.
-    let _ = (c.optional(), c.optional());
-    let correction_age_s = match c.optional() {
-        Some(field) => parse_optional_number(&field, "age of differential corrections", 0.0..=f64::MAX)?,
-        None => None,
-    };
-    Ok(Gns { talker, utc_time_of_day_secs, lat_deg, lon_deg, quality, satellites_used, hdop, correction_age_s })
-}
-
-fn parse_gll<'a>(talker: Talker, c: &mut Cursor<'a, impl Iterator<Item = Field<'a>>>) -> Result<Gll, Failure> {
-    let lat = c.expect("latitude")?;
-    let lat_hemisphere = c.expect("latitude hemisphere")?;
-    let lon = c.expect("longitude")?;
-    let lon_hemisphere = c.expect("longitude hemisphere")?;
-    let time = c.expect("UTC time")?;
-    let status = c.expect("status")?;
-    match status.text {
-        "A" => {}
-        // SiRF units write `N` for not valid here.
-        "V" | "N" => {
-            let text = status.text.to_owned();
-            return Err((loc(&status), NmeaErrorKind::InvalidFix { field_name: "status", text }));
-        }
-        "" => return Err((loc(&status), NmeaErrorKind::EmptyField { what: "status" })),
-        other => return Err((loc(&status), NmeaErrorKind::Malformed { what: "status", text: other.to_owned() })),
-    }
+    // SiRF units write `N` for not valid here.
+    check_status(&c.expect("status")?, &["V", "N"])?;
     if let Some(mode) = c.optional() {
         check_mode(&mode)?;
     }
-    let utc_time_of_day_secs = parse_time(&time)?;
-    let lat_deg = parse_angle(&lat, &lat_hemisphere, Axis::Latitude)?;
-    let lon_deg = parse_angle(&lon, &lon_hemisphere, Axis::Longitude)?;
-    Ok(Gll { talker, utc_time_of_day_secs, lat_deg, lon_deg })
+    position.fix(talker, &time)
 }
 
 fn parse_ths<'a>(talker: Talker, c: &mut Cursor<'a, impl Iterator<Item = Field<'a>>>) -> Result<Ths, Failure> {
@@ -804,23 +760,12 @@ fn parse_hdt<'a>(talker: Talker, c: &mut Cursor<'a, impl Iterator<Item = Field<'
 
 fn parse_rmc<'a>(talker: Talker, c: &mut Cursor<'a, impl Iterator<Item = Field<'a>>>) -> Result<Rmc, Failure> {
     let time = c.expect("UTC time")?;
-    let status = c.expect("status")?;
-    match status.text {
-        "A" => {}
-        "V" => return Err((loc(&status), NmeaErrorKind::InvalidFix { field_name: "status", text: "V".to_owned() })),
-        "" => return Err((loc(&status), NmeaErrorKind::EmptyField { what: "status" })),
-        other => return Err((loc(&status), NmeaErrorKind::Malformed { what: "status", text: other.to_owned() })),
-    }
-    let lat = c.expect("latitude")?;
-    let lat_hemisphere = c.expect("latitude hemisphere")?;
-    let lon = c.expect("longitude")?;
-    let lon_hemisphere = c.expect("longitude hemisphere")?;
+    check_status(&c.expect("status")?, &["V"])?;
+    let position = c.position()?;
     let speed = c.expect("speed over ground")?;
     let course = c.expect("course over ground")?;
     let date = c.expect("date")?;
-    let utc_time_of_day_secs = parse_time(&time)?;
-    let lat_deg = parse_angle(&lat, &lat_hemisphere, Axis::Latitude)?;
-    let lon_deg = parse_angle(&lon, &lon_hemisphere, Axis::Longitude)?;
+    let fix = position.fix(talker, &time)?;
     let speed_knots = parse_optional_number(&speed, "speed over ground", 0.0..=f64::MAX)?;
     let course_over_ground_deg = parse_optional_number(&course, "course over ground", 0.0..=360.0)?.map(wrap_360);
     let date = parse_date(&date)?;
@@ -830,7 +775,20 @@ fn parse_rmc<'a>(talker: Talker, c: &mut Cursor<'a, impl Iterator<Item = Field<'
     if let Some(mode) = c.optional() {
         check_mode(&mode)?;
     }
-    Ok(Rmc { talker, utc_time_of_day_secs, lat_deg, lon_deg, speed_knots, course_over_ground_deg, date })
+    Ok(Rmc { fix, speed_knots, course_over_ground_deg, date })
+}
+
+/// RMC's and GLL's status: `A` passes, one of `invalid` is
+/// [`NmeaErrorKind::InvalidFix`].
+fn check_status(status: &Field<'_>, invalid: &[&str]) -> Result<(), Failure> {
+    match status.text {
+        "A" => Ok(()),
+        "" => Err((loc(status), NmeaErrorKind::EmptyField { what: "status" })),
+        text if invalid.contains(&text) => {
+            Err((loc(status), NmeaErrorKind::InvalidFix { field_name: "status", text: text.to_owned() }))
+        }
+        other => Err((loc(status), NmeaErrorKind::Malformed { what: "status", text: other.to_owned() })),
+    }
 }
 
 /// The NMEA 2.3 mode indicator of RMC, GLL and VTG: `N` (not valid) is
@@ -1113,10 +1071,10 @@ mod tests {
         else {
             panic!()
         };
-        assert_eq!(gga.talker, Talker(*b"GP"));
-        assert_eq!(gga.utc_time_of_day_secs, Some(12.0 * 3600.0 + 35.0 * 60.0 + 19.0));
-        assert_eq!(gga.lat_deg, 48.0 + 7.038 / 60.0);
-        assert_eq!(gga.lon_deg, 11.0 + 31.0 / 60.0);
+        assert_eq!(gga.fix.talker, Talker(*b"GP"));
+        assert_eq!(gga.fix.utc_time_of_day_secs, Some(12.0 * 3600.0 + 35.0 * 60.0 + 19.0));
+        assert_eq!(gga.fix.lat_deg, 48.0 + 7.038 / 60.0);
+        assert_eq!(gga.fix.lon_deg, 11.0 + 31.0 / 60.0);
         assert_eq!(gga.quality, FixQuality::Gps);
         assert_eq!(gga.satellites_used, Some(8));
         assert_eq!(gga.hdop, Some(0.9));
@@ -1127,10 +1085,10 @@ mod tests {
     fn south_and_west_are_negative_and_rtk_is_recognised() {
         let line = with_checksum("$GNGGA,092751.50,3351.3282,S,15112.4391,W,4,14,0.6,12.3,M,22.1,M,1.0,0001");
         let Sentence::Gga(gga) = parse_sentence(&line).unwrap() else { panic!() };
-        assert_eq!(gga.lat_deg, -(33.0 + 51.3282 / 60.0));
-        assert_eq!(gga.lon_deg, -(151.0 + 12.4391 / 60.0));
+        assert_eq!(gga.fix.lat_deg, -(33.0 + 51.3282 / 60.0));
+        assert_eq!(gga.fix.lon_deg, -(151.0 + 12.4391 / 60.0));
         assert_eq!(gga.quality, FixQuality::RtkFixed);
-        assert_eq!(gga.utc_time_of_day_secs, Some(9.0 * 3600.0 + 27.0 * 60.0 + 51.5));
+        assert_eq!(gga.fix.utc_time_of_day_secs, Some(9.0 * 3600.0 + 27.0 * 60.0 + 51.5));
         assert_eq!(gga.correction_age_s, Some(1.0));
     }
 
@@ -1152,8 +1110,8 @@ mod tests {
         let rmc =
             parse_sentence(&with_checksum("$GPRMC,225446,A,4916.45,N,12311.12,W,000.5,054.7,191194,020.3,E")).unwrap();
         let Sentence::Rmc(r) = rmc else { panic!() };
-        assert_eq!(r.lat_deg, 49.0 + 16.45 / 60.0);
-        assert_eq!(r.lon_deg, -(123.0 + 11.12 / 60.0));
+        assert_eq!(r.fix.lat_deg, 49.0 + 16.45 / 60.0);
+        assert_eq!(r.fix.lon_deg, -(123.0 + 11.12 / 60.0));
         assert_eq!(r.speed_knots, Some(0.5));
         assert_eq!(rmc.heading_deg(), Some(54.7));
         assert_eq!(r.date, Some(NmeaDate { year: 1994, month: 11, day: 19 }));
@@ -1335,9 +1293,9 @@ mod tests {
     fn parses_gns_vtg_and_ths() {
         let line = with_checksum("$GNGNS,014035.00,4332.69262,S,17235.48549,E,RR,13,0.9,25.63,11.24,,");
         let Sentence::Gns(g) = parse_sentence(&line).unwrap() else { panic!() };
-        assert_eq!((g.lat_deg, g.lon_deg), (-(43.0 + 32.69262 / 60.0), 172.0 + 35.48549 / 60.0));
+        assert_eq!((g.fix.lat_deg, g.fix.lon_deg), (-(43.0 + 32.69262 / 60.0), 172.0 + 35.48549 / 60.0));
         assert_eq!(
-            (g.quality, g.satellites_used, g.utc_time_of_day_secs),
+            (g.quality, g.satellites_used, g.fix.utc_time_of_day_secs),
             (FixQuality::RtkFixed, Some(13), Some(6035.0))
         );
         let line =

@@ -17,7 +17,7 @@ use std::path::PathBuf;
 
 use device_parsers::csv::parse_csv_line;
 use device_parsers::lec::parse_lec_line;
-use device_parsers::nmea::{Sentence, parse_sentence};
+use device_parsers::nmea::{Fix, Gga, Sentence, parse_sentence};
 use device_parsers::nodeframe::{NodeFrame2, NodeFrameDecoder};
 use device_parsers::{LineDecoder, Reading};
 
@@ -40,28 +40,42 @@ fn check_golden(name: &str, actual: &str) {
     });
 }
 
-/// Decodes `bytes` as text lines in chunks of `chunk` bytes and describes each line with `describe`.
-fn text_transcript(bytes: &[u8], chunk: usize, describe: &mut dyn FnMut(&str) -> String) -> String {
-    let mut decoder = LineDecoder::new();
+/// Feeds `bytes` to `decoder` in chunks of `chunk` bytes (`push`, then
+/// `finish`) and numbers what `next` takes out after each: an item
+/// described, or its error.
+fn transcript<D>(
+    bytes: &[u8],
+    chunk: usize,
+    mut decoder: D,
+    push: impl Fn(&mut D, &[u8]),
+    finish: impl Fn(&mut D),
+    mut next: impl FnMut(&mut D) -> Option<String>,
+) -> String {
     let mut out = String::new();
     let mut count = 0;
-    let mut drain = |decoder: &mut LineDecoder, out: &mut String| {
-        while let Some(item) = decoder.next_line() {
+    let mut drain = |decoder: &mut D, out: &mut String| {
+        while let Some(text) = next(decoder) {
             count += 1;
-            let text = match item {
-                Ok(line) => describe(line),
-                Err(error) => format!("err {error}"),
-            };
             writeln!(out, "#{count} {text}").unwrap();
         }
     };
     for piece in bytes.chunks(chunk.min(bytes.len()).max(1)) {
-        decoder.push(piece);
+        push(&mut decoder, piece);
         drain(&mut decoder, &mut out);
     }
-    decoder.finish();
+    finish(&mut decoder);
     drain(&mut decoder, &mut out);
     out
+}
+
+/// Decodes `bytes` as text lines in chunks of `chunk` bytes and describes each line with `describe`.
+fn text_transcript(bytes: &[u8], chunk: usize, describe: &mut dyn FnMut(&str) -> String) -> String {
+    transcript(bytes, chunk, LineDecoder::new(), LineDecoder::push, LineDecoder::finish, |decoder| {
+        decoder.next_line().map(|item| match item {
+            Ok(line) => describe(line),
+            Err(error) => format!("err {error}"),
+        })
+    })
 }
 
 /// The transcript must not depend on how the bytes were chunked; returns it.
@@ -115,33 +129,19 @@ fn dwm1001_lec_rejections() {
     check_golden("dwm1001_lec_bad.txt", &transcript);
 }
 
+fn describe_fix(fix: &Fix) -> String {
+    format!("{} t={:?} lat={:?} lon={:?}", fix.talker, fix.utc_time_of_day_secs, fix.lat_deg, fix.lon_deg)
+}
+
+fn describe_gga(g: &Gga) -> String {
+    format!("{} quality={:?} sats={:?} hdop={:?}", describe_fix(&g.fix), g.quality, g.satellites_used, g.hdop)
+}
+
 fn describe_sentence(sentence: &Sentence) -> String {
     match sentence {
-        Sentence::Gga(g) => format!(
-            "GGA {} t={:?} lat={:?} lon={:?} quality={:?} sats={:?} hdop={:?} alt_m={:?}",
-            g.talker,
-            g.utc_time_of_day_secs,
-            g.lat_deg,
-            g.lon_deg,
-            g.quality,
-            g.satellites_used,
-            g.hdop,
-            g.altitude_msl_m
-        ),
-        Sentence::Gns(g) => format!(
-            "GNS {} t={:?} lat={:?} lon={:?} quality={:?} sats={:?} hdop={:?} age_s={:?}",
-            g.talker,
-            g.utc_time_of_day_secs,
-            g.lat_deg,
-            g.lon_deg,
-            g.quality,
-            g.satellites_used,
-            g.hdop,
-            g.correction_age_s
-        ),
-        Sentence::Gll(g) => {
-            format!("GLL {} t={:?} lat={:?} lon={:?}", g.talker, g.utc_time_of_day_secs, g.lat_deg, g.lon_deg)
-        }
+        Sentence::Gga(g) => format!("GGA {} alt_m={:?}", describe_gga(g), g.altitude_msl_m),
+        Sentence::Gns(g) => format!("GNS {} age_s={:?}", describe_gga(g), g.correction_age_s),
+        Sentence::Gll(fix) => format!("GLL {}", describe_fix(fix)),
         Sentence::Hdt(h) => format!("HDT {} heading={:?}", h.talker, h.heading_deg),
         Sentence::Ths(h) => format!("THS {} heading={:?} mode={:?}", h.talker, h.heading_deg, h.mode),
         Sentence::Vtg(v) => {
@@ -153,8 +153,11 @@ fn describe_sentence(sentence: &Sentence) -> String {
         ),
         Sentence::Ignored(kind) => format!("ignored {kind}"),
         Sentence::Rmc(r) => format!(
-            "RMC {} t={:?} lat={:?} lon={:?} speed_kn={:?} course={:?} date={:?}",
-            r.talker, r.utc_time_of_day_secs, r.lat_deg, r.lon_deg, r.speed_knots, r.course_over_ground_deg, r.date
+            "RMC {} speed_kn={:?} course={:?} date={:?}",
+            describe_fix(&r.fix),
+            r.speed_knots,
+            r.course_over_ground_deg,
+            r.date
         ),
     }
 }
@@ -232,26 +235,12 @@ fn describe_frame(frame: &NodeFrame2) -> String {
 fn nodeframe2() {
     let bytes = parse_hex(&String::from_utf8(read_input("nodeframe2.hex")).unwrap());
     let transcript = chunking_invariant("nodeframe2.hex", |chunk| {
-        let mut decoder = NodeFrameDecoder::new();
-        let mut out = String::new();
-        let mut count = 0;
-        let mut drain = |decoder: &mut NodeFrameDecoder, out: &mut String| {
-            while let Some(item) = decoder.next_frame() {
-                count += 1;
-                let text = match item {
-                    Ok(frame) => describe_frame(&frame),
-                    Err(error) => format!("err {error}"),
-                };
-                writeln!(out, "#{count} {text}").unwrap();
-            }
-        };
-        for piece in bytes.chunks(chunk.min(bytes.len()).max(1)) {
-            decoder.push(piece);
-            drain(&mut decoder, &mut out);
-        }
-        decoder.finish();
-        drain(&mut decoder, &mut out);
-        out
+        transcript(&bytes, chunk, NodeFrameDecoder::new(), NodeFrameDecoder::push, NodeFrameDecoder::finish, |d| {
+            d.next_frame().map(|item| match item {
+                Ok(frame) => describe_frame(&frame),
+                Err(error) => format!("err {error}"),
+            })
+        })
     });
     check_golden("nodeframe2.hex", &transcript);
 }

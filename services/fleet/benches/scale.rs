@@ -163,14 +163,8 @@ impl Vehicle {
             .cones
             .iter()
             .map(|(id, p)| {
-                let [lat, lon] = site.frame.to_geodetic([p[0] + noise.sample(rng), p[1] + noise.sample(rng)]);
-                ConeReport {
-                    anchor_id: Some(*id),
-                    lat_deg: lat,
-                    lon_deg: lon,
-                    cov_m2: [0.01, 0.0, 0.01],
-                    observations: 100,
-                }
+                let noisy = [p[0] + noise.sample(rng), p[1] + noise.sample(rng)];
+                ConeReport::at_local(&site.frame, Some(*id), noisy, [0.01, 0.0, 0.01], 100)
             })
             .collect();
         self.path = [[-30.0, 0.0], [90.0, 0.0]].iter().map(|p| site.frame.to_geodetic(*p)).collect();

@@ -355,10 +355,7 @@ mod tests {
             cones: cones
                 .iter()
                 .zip(first_id..)
-                .map(|(c, id)| {
-                    let [lat_deg, lon_deg] = frame.to_geodetic(*c);
-                    ConeReport { anchor_id: Some(id), lat_deg, lon_deg, cov_m2: [0.02, 0.0, 0.02], observations: 10 }
-                })
+                .map(|(c, id)| ConeReport::at_local(&frame, Some(id), *c, [0.02, 0.0, 0.02], 10))
                 .collect(),
         }
     }

@@ -683,14 +683,8 @@ mod tests {
             cones: cones
                 .iter()
                 .map(|(id, p)| {
-                    let [lat, lon] = frame.to_geodetic([p[0] + noise.sample(rng), p[1] + noise.sample(rng)]);
-                    ConeReport {
-                        anchor_id: *id,
-                        lat_deg: lat,
-                        lon_deg: lon,
-                        cov_m2: [sd_m * sd_m, 0.0, sd_m * sd_m],
-                        observations: 40,
-                    }
+                    let noisy = [p[0] + noise.sample(rng), p[1] + noise.sample(rng)];
+                    ConeReport::at_local(&frame, *id, noisy, [sd_m * sd_m, 0.0, sd_m * sd_m], 40)
                 })
                 .collect(),
         }

@@ -31,6 +31,18 @@ pub struct ConeReport {
 }
 
 impl ConeReport {
+    /// A cone at `east_north_m` in `frame`, with its covariance there.
+    pub fn at_local(
+        frame: &formats::LocalFrame,
+        anchor_id: Option<u32>,
+        east_north_m: [f64; 2],
+        cov_m2: [f64; 3],
+        observations: u32,
+    ) -> Self {
+        let [lat_deg, lon_deg] = frame.to_geodetic(east_north_m);
+        Self { anchor_id, lat_deg, lon_deg, cov_m2, observations }
+    }
+
     /// What this estimate adds to `earlier`, when it holds `earlier`'s
     /// information as well as its own (the vehicle's mapper solved this
     /// pass on the earlier pass's ranges too): in information form

@@ -43,19 +43,7 @@ fn report(vehicle: &str, pass: u64, cones: &[(u32, [f64; 2])]) -> PassReport {
         end_unix_nanos: pass * 10 + 5,
         path: vec![frame.to_geodetic([-40.0, 0.0]), frame.to_geodetic([40.0, 0.0])],
         range_limit_m: 50.0,
-        cones: cones
-            .iter()
-            .map(|(id, p)| {
-                let [lat, lon] = frame.to_geodetic(*p);
-                ConeReport {
-                    anchor_id: Some(*id),
-                    lat_deg: lat,
-                    lon_deg: lon,
-                    cov_m2: [0.01, 0.0, 0.02],
-                    observations: 20,
-                }
-            })
-            .collect(),
+        cones: cones.iter().map(|(id, p)| ConeReport::at_local(&frame, Some(*id), *p, [0.01, 0.0, 0.02], 20)).collect(),
     }
 }
 

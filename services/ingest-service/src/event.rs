@@ -314,6 +314,11 @@ pub fn canonical(event: Event) -> Event {
 mod tests {
     use super::*;
 
+    /// A fix at 40 N 1 E, heading north, at `t_nanos`.
+    fn fix_at(t_nanos: u64) -> Event {
+        Event::Pose { t_nanos, lat_deg: 40.0, lon_deg: 1.0, heading_deg: 0.0, sigma_m: None }
+    }
+
     fn range(t_nanos: u64, range_m: f32) -> Event {
         Event::Range { t_nanos, anchor_id: 7, range_m, labels: None }
     }
@@ -353,16 +358,15 @@ mod tests {
     fn one_stamp_from_the_future_is_refused_and_the_stream_goes_on() {
         let mut g = Gate::default();
         let s = 1_000_000_000;
-        let pose = |t_nanos| Event::Pose { t_nanos, lat_deg: 40.0, lon_deg: 1.0, heading_deg: 0.0, sigma_m: None };
-        assert!(g.check(pose(s)).is_ok() && g.check(range(s, 3.0)).is_ok());
+        assert!(g.check(fix_at(s)).is_ok() && g.check(range(s, 3.0)).is_ok());
         assert_eq!(g.check(range(1_000_000_000 * s, 3.0)).map_err(|e| e.reason()), Err("range_time_jump"));
         // The ranges after it are in order: the glitch did not move the clock.
         assert!(g.check(range(2 * s, 3.0)).is_ok());
-        assert_eq!(g.check(pose(u64::MAX)).map_err(|e| e.reason()), Err("pose_time_jump"));
-        assert!(g.check(pose(2 * s)).is_ok());
+        assert_eq!(g.check(fix_at(u64::MAX)).map_err(|e| e.reason()), Err("pose_time_jump"));
+        assert!(g.check(fix_at(2 * s)).is_ok());
         // Ranges resuming after a 5-minute gap while the poses went on are in order.
         for k in 1..=30 {
-            assert!(g.check(pose((2 + 10 * k) * s)).is_ok());
+            assert!(g.check(fix_at((2 + 10 * k) * s)).is_ok());
         }
         assert!(g.check(range(301 * s, 3.0)).is_ok());
     }
@@ -391,11 +395,10 @@ mod tests {
         // The audit's repro: three ranges in a row stamped far ahead, the poses on time.
         let mut g = Gate::default();
         let ms = 1_000_000;
-        let pose = |t_nanos| Event::Pose { t_nanos, lat_deg: 40.0, lon_deg: 1.0, heading_deg: 0.0, sigma_m: None };
         let mut refused = 0;
         for k in 0..200u64 {
             let t = 1000 * ms + k * 100 * ms;
-            assert!(g.check(pose(t)).is_ok(), "poses stay continuous at {k}");
+            assert!(g.check(fix_at(t)).is_ok(), "poses stay continuous at {k}");
             for a in 0..8u64 {
                 let future = (50..53).contains(&k) && a < 3;
                 let stamp = if future { t + 3_600_000 * ms + a * ms } else { t + a * ms };
@@ -412,7 +415,7 @@ mod tests {
         assert_eq!(refused, 9, "every future range dropped, nothing else");
         // A burst within one bin is an outlier even with no pose in between.
         let mut g = Gate::default();
-        assert!(g.check(pose(1000 * ms)).is_ok() && g.check(range(1000 * ms, 3.0)).is_ok());
+        assert!(g.check(fix_at(1000 * ms)).is_ok() && g.check(range(1000 * ms, 3.0)).is_ok());
         for a in 0..5 {
             assert!(g.check(range(3_600_000 * ms + a, 3.0)).is_err());
         }
@@ -423,11 +426,10 @@ mod tests {
     fn a_jump_of_both_streams_is_taken_at_once() {
         let mut g = Gate::default();
         let s = 1_000_000_000;
-        let pose = |t_nanos| Event::Pose { t_nanos, lat_deg: 40.0, lon_deg: 1.0, heading_deg: 0.0, sigma_m: None };
-        assert!(g.check(pose(s)).is_ok() && g.check(range(s, 3.0)).is_ok());
+        assert!(g.check(fix_at(s)).is_ok() && g.check(range(s, 3.0)).is_ok());
         let later = 3600 * s;
         assert!(g.check(range(later, 3.0)).is_err(), "alone, a jump waits");
-        assert!(g.check(pose(later + 1)).is_ok(), "the poses jumped too: both taken");
+        assert!(g.check(fix_at(later + 1)).is_ok(), "the poses jumped too: both taken");
         assert!(g.check(range(later + 2, 3.0)).is_ok());
     }
 

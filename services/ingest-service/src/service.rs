@@ -166,35 +166,34 @@ impl runtime::Outputs for Outputs {
 impl Outputs {
     fn publish(&mut self, event: &Event) -> Result<(), runtime::RuntimeError> {
         let received = runtime::clock::mono_nanos();
+        if let Event::Range { t_nanos, .. } | Event::Pose { t_nanos, .. } = *event {
+            self.last_t_nanos = t_nanos;
+        }
+        let sensed = |header: &mut ipc_types::Header, t_nanos| {
+            header.t_sensor_nanos = t_nanos;
+            header.stamp_mut(Stage::Ingest).received_mono_nanos = received;
+        };
         match *event {
-            Event::Range { t_nanos, anchor_id, range_m, labels: l } => {
-                self.last_t_nanos = t_nanos;
-                self.ranges.send_with(|p| {
-                    p.header.t_sensor_nanos = t_nanos;
-                    p.header.stamp_mut(Stage::Ingest).received_mono_nanos = received;
-                    p.t_nanos = t_nanos;
-                    p.anchor_id = anchor_id;
-                    p.range_m = range_m;
-                    p.labels = match l {
-                        None => 0,
-                        Some((nlos, burst)) => {
-                            labels::KNOWN | if nlos { labels::NLOS } else { 0 } | if burst { labels::BURST } else { 0 }
-                        }
-                    };
-                })
-            }
-            Event::Pose { t_nanos, lat_deg, lon_deg, heading_deg, sigma_m } => {
-                self.last_t_nanos = t_nanos;
-                self.poses.send_with(|p| {
-                    p.header.t_sensor_nanos = t_nanos;
-                    p.header.stamp_mut(Stage::Ingest).received_mono_nanos = received;
-                    p.t_nanos = t_nanos;
-                    p.lat_deg = lat_deg;
-                    p.lon_deg = lon_deg;
-                    p.heading_rad = heading_deg.to_radians();
-                    p.sigma_m = sigma_m.unwrap_or(0.0);
-                })
-            }
+            Event::Range { t_nanos, anchor_id, range_m, labels: l } => self.ranges.send_with(|p| {
+                sensed(&mut p.header, t_nanos);
+                p.t_nanos = t_nanos;
+                p.anchor_id = anchor_id;
+                p.range_m = range_m;
+                p.labels = match l {
+                    None => 0,
+                    Some((nlos, burst)) => {
+                        labels::KNOWN | if nlos { labels::NLOS } else { 0 } | if burst { labels::BURST } else { 0 }
+                    }
+                };
+            }),
+            Event::Pose { t_nanos, lat_deg, lon_deg, heading_deg, sigma_m } => self.poses.send_with(|p| {
+                sensed(&mut p.header, t_nanos);
+                p.t_nanos = t_nanos;
+                p.lat_deg = lat_deg;
+                p.lon_deg = lon_deg;
+                p.heading_rad = heading_deg.to_radians();
+                p.sigma_m = sigma_m.unwrap_or(0.0);
+            }),
             Event::Anchor { anchor_id, lat_deg, lon_deg } => self.truth.send_with(|p| {
                 p.header.stamp_mut(Stage::Ingest).received_mono_nanos = received;
                 p.anchor_id = anchor_id;

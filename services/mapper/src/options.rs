@@ -9,9 +9,15 @@ use serde::{Deserialize, Serialize};
 /// one from [`SolverOptions::default`] and the `with_*` methods, or deserialise
 /// it (TOML/JSON) with the same checks. The defaults suit metre-scale work
 /// zones and need no tuning.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[serde(try_from = "Settings", into = "Settings")]
+pub struct SolverOptions(Settings);
+
+/// The settings, checked or not: [`SolverOptions`] holds them checked, and
+/// they are its on-disk form, where every field defaults.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(try_from = "SolverOptionsFile", into = "SolverOptionsFile")]
-pub struct SolverOptions {
+#[serde(default, deny_unknown_fields)]
+struct Settings {
     max_iterations: u32,
     step_tolerance_m: f64,
     cost_tolerance: f64,
@@ -98,7 +104,7 @@ pub const DEFAULT_INITIAL_DAMPING: f64 = 1e-3;
 /// lateral spread is under 1e-4 of its length.
 pub const DEFAULT_MAX_CONDITION_NUMBER: f64 = 1e8;
 
-impl Default for SolverOptions {
+impl Default for Settings {
     fn default() -> Self {
         Self {
             max_iterations: DEFAULT_MAX_ITERATIONS,
@@ -114,22 +120,22 @@ impl Default for SolverOptions {
 impl SolverOptions {
     /// Cap on Gauss-Newton iterations (accepted and rejected steps both count).
     pub fn max_iterations(&self) -> u32 {
-        self.max_iterations
+        self.0.max_iterations
     }
 
     /// Step length below which the solve has converged, metres.
     pub fn step_tolerance_m(&self) -> f64 {
-        self.step_tolerance_m
+        self.0.step_tolerance_m
     }
 
     /// Relative cost decrease below which the solve has converged.
     pub fn cost_tolerance(&self) -> f64 {
-        self.cost_tolerance
+        self.0.cost_tolerance
     }
 
     /// Initial damping, relative to the mean diagonal of the normal matrix.
     pub fn initial_damping(&self) -> f64 {
-        self.initial_damping
+        self.0.initial_damping
     }
 
     /// Condition-number limit. Above it, the linearised initialiser's 3x3
@@ -138,17 +144,17 @@ impl SolverOptions {
     /// above it means the anchor is not observable (e.g. it lies on the tag
     /// path), reported as [`crate::SolveStatus::IllConditioned`].
     pub fn max_condition_number(&self) -> f64 {
-        self.max_condition_number
+        self.0.max_condition_number
     }
 
     /// The loss on the residuals.
     pub fn loss(&self) -> Loss {
-        self.loss
+        self.0.loss
     }
 
     /// Sets [`Self::loss`].
     pub fn with_loss(mut self, loss: Loss) -> Self {
-        self.loss = loss;
+        self.0.loss = loss;
         self
     }
 
@@ -157,31 +163,31 @@ impl SolverOptions {
         if max_iterations == 0 {
             return Err(OptionsError::ZeroMaxIterations);
         }
-        self.max_iterations = max_iterations;
+        self.0.max_iterations = max_iterations;
         Ok(self)
     }
 
     /// Sets [`Self::step_tolerance_m`]; it must be finite and positive.
     pub fn with_step_tolerance_m(mut self, step_tolerance_m: f64) -> Result<Self, OptionsError> {
-        self.step_tolerance_m = finite(step_tolerance_m, |v| v > 0.0, |value| OptionsError::StepTolerance { value })?;
+        self.0.step_tolerance_m = finite(step_tolerance_m, |v| v > 0.0, |value| OptionsError::StepTolerance { value })?;
         Ok(self)
     }
 
     /// Sets [`Self::cost_tolerance`]; it must be finite and not negative.
     pub fn with_cost_tolerance(mut self, cost_tolerance: f64) -> Result<Self, OptionsError> {
-        self.cost_tolerance = finite(cost_tolerance, |v| v >= 0.0, |value| OptionsError::CostTolerance { value })?;
+        self.0.cost_tolerance = finite(cost_tolerance, |v| v >= 0.0, |value| OptionsError::CostTolerance { value })?;
         Ok(self)
     }
 
     /// Sets [`Self::initial_damping`]; it must be finite and not negative.
     pub fn with_initial_damping(mut self, initial_damping: f64) -> Result<Self, OptionsError> {
-        self.initial_damping = finite(initial_damping, |v| v >= 0.0, |value| OptionsError::InitialDamping { value })?;
+        self.0.initial_damping = finite(initial_damping, |v| v >= 0.0, |value| OptionsError::InitialDamping { value })?;
         Ok(self)
     }
 
     /// Sets [`Self::max_condition_number`]; it must be finite and above 1.
     pub fn with_max_condition_number(mut self, max_condition_number: f64) -> Result<Self, OptionsError> {
-        self.max_condition_number =
+        self.0.max_condition_number =
             finite(max_condition_number, |v| v > 1.0, |value| OptionsError::MaxConditionNumber { value })?;
         Ok(self)
     }
@@ -231,41 +237,16 @@ pub enum OptionsError {
     },
 }
 
-/// The on-disk form of [`SolverOptions`]; every field defaults.
-#[derive(Debug, Clone, Copy, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-struct SolverOptionsFile {
-    max_iterations: u32,
-    step_tolerance_m: f64,
-    cost_tolerance: f64,
-    initial_damping: f64,
-    max_condition_number: f64,
-    loss: Loss,
-}
-
-impl Default for SolverOptionsFile {
-    fn default() -> Self {
-        SolverOptions::default().into()
-    }
-}
-
-impl From<SolverOptions> for SolverOptionsFile {
+impl From<SolverOptions> for Settings {
     fn from(o: SolverOptions) -> Self {
-        Self {
-            max_iterations: o.max_iterations,
-            step_tolerance_m: o.step_tolerance_m,
-            cost_tolerance: o.cost_tolerance,
-            initial_damping: o.initial_damping,
-            max_condition_number: o.max_condition_number,
-            loss: o.loss,
-        }
+        o.0
     }
 }
 
-impl TryFrom<SolverOptionsFile> for SolverOptions {
+impl TryFrom<Settings> for SolverOptions {
     type Error = OptionsError;
 
-    fn try_from(f: SolverOptionsFile) -> Result<Self, Self::Error> {
+    fn try_from(f: Settings) -> Result<Self, Self::Error> {
         SolverOptions::default()
             .with_max_iterations(f.max_iterations)?
             .with_step_tolerance_m(f.step_tolerance_m)?

@@ -567,6 +567,15 @@ mod tests {
         (0..n).map(|_| (0..12).map(|_| uniform()).sum::<f64>() - 6.0).collect()
     }
 
+    /// Exact ranges from `tags_m` to `anchor_m` plus `sd_m` times [`noise`] of `seed`.
+    fn noisy(tags_m: &[[f64; 2]], anchor_m: [f64; 2], sd_m: f64, seed: u64) -> Vec<RangeObservation> {
+        let mut o = exact(tags_m, anchor_m);
+        for (ob, e) in o.iter_mut().zip(noise(seed, tags_m.len())) {
+            ob.range_m += sd_m * e;
+        }
+        o
+    }
+
     fn solve(o: &[RangeObservation]) -> AnchorOutcome {
         localise_anchor(o, &SolverOptions::default()).unwrap()
     }
@@ -587,10 +596,7 @@ mod tests {
         let anchor = [20.0, 5.0];
         let sigma_m = 0.3;
         let tags = arc();
-        let mut o = exact(&tags, anchor);
-        for (ob, e) in o.iter_mut().zip(noise(7, tags.len())) {
-            ob.range_m += sigma_m * e;
-        }
+        let o = noisy(&tags, anchor, sigma_m, 7);
         let fit = *solve(&o).fit().unwrap();
         let c = fit.covariance_m2;
         let (ex, ey) = (fit.position_m[0] - anchor[0], fit.position_m[1] - anchor[1]);
@@ -616,10 +622,7 @@ mod tests {
     #[test]
     fn weights_scale_out_of_the_estimate_and_covariance() {
         let anchor = [2.0, 7.0];
-        let mut o = exact(&circle([0.0, 0.0], 12.0, 40), anchor);
-        for (ob, e) in o.iter_mut().zip(noise(3, 40)) {
-            ob.range_m += 0.2 * e;
-        }
+        let o = noisy(&circle([0.0, 0.0], 12.0, 40), anchor, 0.2, 3);
         let base = *solve(&o).fit().unwrap();
         let scaled: Vec<_> = o.iter().map(|ob| RangeObservation { weight: 8.0, ..*ob }).collect();
         let fit = *solve(&scaled).fit().unwrap();
@@ -707,10 +710,7 @@ mod tests {
             assert!((p[0] - 25.0).abs() < 1e-6 && (p[1] - 4.0).abs() < 1e-6, "left of travel: {p:?}");
         }
         // Slightly noisy: still the same answer every time.
-        let mut o = exact(&tags, [25.0, -4.0]);
-        for (ob, e) in o.iter_mut().zip(noise(11, 50)) {
-            ob.range_m += 0.1 * e;
-        }
+        let o = noisy(&tags, [25.0, -4.0], 0.1, 11);
         assert_eq!(solve(&o), solve(&o));
     }
 
@@ -729,10 +729,7 @@ mod tests {
     #[test]
     fn an_iteration_cap_of_one_still_gives_a_usable_estimate() {
         let anchor = [2.0, 3.0];
-        let mut o = exact(&circle([0.0, 0.0], 8.0, 30), anchor);
-        for (ob, e) in o.iter_mut().zip(noise(5, 30)) {
-            ob.range_m += 0.5 * e;
-        }
+        let o = noisy(&circle([0.0, 0.0], 8.0, 30), anchor, 0.5, 5);
         let opts = SolverOptions::default().with_max_iterations(1).unwrap();
         let out = localise_anchor(&o, &opts).unwrap();
         assert_eq!(out.status(), SolveStatus::MaxIterations);
@@ -761,10 +758,7 @@ mod tests {
             ) {
                 let tags: Vec<[f64; 2]> =
                     (0..40).map(|t| { let t = f64::from(t); [t - 20.0, bend * t * t] }).collect();
-                let mut o = exact(&tags, anchor);
-                for (ob, e) in o.iter_mut().zip(noise(seed, 40)) {
-                    ob.range_m += 0.5 * e;
-                }
+                let o = noisy(&tags, anchor, 0.5, seed);
                 let start = Vector2::from(start);
                 let mut costs = vec![cost(&o, start)];
                 let refined = refine(&o, None, start, o.len(), &SolverOptions::default(), 50, |c| costs.push(c));

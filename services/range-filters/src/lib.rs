@@ -41,7 +41,17 @@ pub struct EpisodeInput<'a> {
     pub calibrated: Option<ArrayView1<'a, u8>>,
 }
 
-impl EpisodeInput<'_> {
+impl<'a> EpisodeInput<'a> {
+    /// An episode as measured: no NLOS labels, no slot calibrated.
+    pub fn new(
+        pose: ArrayView2<'a, f32>,
+        d_obs: ArrayView2<'a, f32>,
+        mask: ArrayView2<'a, u8>,
+        slot_valid: ArrayView1<'a, u8>,
+    ) -> Self {
+        Self { pose, d_obs, mask, slot_valid, nlos: None, calibrated: None }
+    }
+
     /// Steps in the episode.
     pub fn steps(&self) -> usize {
         self.d_obs.nrows()
