@@ -76,19 +76,28 @@ pub fn twelve_cone_drive(duration_s: f64, seed: u64) -> Vec<Event> {
         let [lat_deg, lon_deg] = frame.to_geodetic(*p);
         events.push(Event::Anchor { anchor_id: *id, lat_deg, lon_deg });
     }
+    // Back and forth past the cones along the road, so that the radios stay
+    // within their reach (the ingest gate's default longest range) however
+    // long the drive: east from 120 m west of the cones to 120 m east,
+    // then back.
     let speed_mps = 10.0;
-    let heading_rad = std::f64::consts::FRAC_PI_2; // east
-    let antenna_at = |t_s: f64| [-0.5 * duration_s * speed_mps + speed_mps * t_s, 0.0];
+    let half_m = 120.0;
+    let lap_s = 2.0 * half_m / speed_mps;
+    let east_rad = std::f64::consts::FRAC_PI_2;
+    let going_east = |t_s: f64| (t_s / lap_s).floor() as u64 % 2 == 0;
+    let heading_at = |t_s: f64| if going_east(t_s) { east_rad } else { -east_rad };
+    let antenna_at = |t_s: f64| {
+        let along = speed_mps * (t_s % lap_s);
+        [if going_east(t_s) { -half_m + along } else { half_m - along }, 0.0]
+    };
     let mut timed: Vec<(u64, Event)> = Vec::new();
     let pose_hz = 20.0;
     for k in 0..(duration_s * pose_hz) as u64 {
         let t_s = k as f64 / pose_hz;
         let [lat_deg, lon_deg] = frame.to_geodetic(antenna_at(t_s));
         let t_nanos = (t_s * 1e9).round() as u64;
-        timed.push((
-            t_nanos,
-            Event::Pose { t_nanos, lat_deg, lon_deg, heading_deg: heading_rad.to_degrees(), sigma_m: None },
-        ));
+        let heading_deg = heading_at(t_s).to_degrees().rem_euclid(360.0);
+        timed.push((t_nanos, Event::Pose { t_nanos, lat_deg, lon_deg, heading_deg, sigma_m: None }));
     }
     let range_hz = 10.0;
     for (i, (id, p)) in cones.iter().enumerate() {
@@ -98,7 +107,7 @@ pub fn twelve_cone_drive(duration_s: f64, seed: u64) -> Vec<Event> {
             if t_s >= duration_s {
                 break;
             }
-            let tag = lever.tag_from_antenna(antenna_at(t_s), heading_rad);
+            let tag = lever.tag_from_antenna(antenna_at(t_s), heading_at(t_s));
             let d = ((tag[0] - p[0]).powi(2) + (tag[1] - p[1]).powi(2)).sqrt();
             let noise: f64 = rng.sample(StandardNormal);
             let t_nanos = (t_s * 1e9).round() as u64;
@@ -318,5 +327,19 @@ mod tests {
         // Times never go backwards.
         let times: Vec<u64> = a.iter().filter_map(ingest_service::source::event_time).collect();
         assert!(times.windows(2).all(|w| w[0] <= w[1]));
+    }
+
+    #[test]
+    fn a_long_drive_keeps_every_range_within_the_radios_reach() {
+        let max_m = ingest_service::parse::gate::DEFAULT_MAX_RANGE_M;
+        let drive = twelve_cone_drive(600.0, 1);
+        let ranges: Vec<f32> = drive
+            .iter()
+            .filter_map(|e| if let Event::Range { range_m, .. } = e { Some(*range_m) } else { None })
+            .collect();
+        assert_eq!(ranges.len(), N_MAX_ANCHORS * 6000);
+        assert!(ranges.iter().all(|r| *r <= max_m), "longest {:?} m", ranges.iter().copied().reduce(f32::max));
+        // It passes the cones again and again: ranges near the shortest recur.
+        assert!(ranges.iter().filter(|r| **r < 10.0).count() > 1000);
     }
 }

@@ -38,7 +38,7 @@ fn failed(out: &Output) -> String {
 }
 
 fn generate(regime: &str, seed: &str, episodes: &str, dir: &Path) -> String {
-    ok(&sim_feeder(&["generate", "--regime", regime, "--seed", seed, "--episodes", episodes, "--out", utf8(&dir)]))
+    ok(&sim_feeder(&["generate", "--regime", regime, "--seed", seed, "--episodes", episodes, "--out", utf8(dir)]))
 }
 
 fn files(dir: &Path) -> Vec<(String, Vec<u8>)> {

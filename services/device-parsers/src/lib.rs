@@ -9,6 +9,8 @@
 //! - [`decode`]: a port's byte stream to events ([`decode::PortDecoder`]), as the ingest
 //!   service's reader threads run it: framing, parsing, the GNSS gates, counts of what
 //!   was refused or ignored.
+//! - [`gate`]: the checks every event passes before it is published (a range is a
+//!   distance, a fix on the globe, neither stream backwards or ahead unconfirmed).
 //!
 //! The text formats arrive through [`LineDecoder`], which turns chunks of any size into
 //! lines. Every parser rejects bad input with an error that carries the offending line or
@@ -17,6 +19,7 @@
 
 pub mod csv;
 pub mod decode;
+pub mod gate;
 pub mod lec;
 pub mod nmea;
 pub mod nodeframe;

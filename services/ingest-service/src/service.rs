@@ -11,9 +11,9 @@ use runtime::rotate::RotatingFile;
 use runtime::{Exit, Flow, Metrics, OutputPort, Publisher, Service, ServiceReport, Task, Wake};
 use serde::{Deserialize, Serialize};
 
-use crate::event::{Gate, JUMP_CONFIRMATIONS, MAX_TIME_JUMP_NANOS};
 use crate::serial::{SerialConfig, SerialSource};
 use crate::source::{Replay, SourceError, event_time};
+use device_parsers::gate::{self, Gate, JUMP_CONFIRMATIONS, MAX_TIME_JUMP_NANOS};
 
 /// Where the events come from.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -140,7 +140,7 @@ impl Default for IngestConfig {
             speed: 1.0,
             record: None,
             record_rotation: runtime::rotate::Rotation::default(),
-            max_range_m: crate::event::DEFAULT_MAX_RANGE_M,
+            max_range_m: gate::DEFAULT_MAX_RANGE_M,
             wait_for: WaitFor::default(),
             calibration: None,
             describe: None,
@@ -331,7 +331,7 @@ impl IngestTask {
         while skipped < recorded {
             let Some(event) = events.next() else { break };
             skipped += 1;
-            if let Err(refused) = self.gate.check(crate::event::canonical(event)) {
+            if let Err(refused) = self.gate.check(gate::canonical(event)) {
                 *self.resume_refused.entry(refused.reason()).or_default() += 1;
             }
         }
@@ -342,7 +342,7 @@ impl IngestTask {
 
     fn handle(&mut self, event: Event, out: &mut Outputs, metrics: &mut Metrics) -> Result<(), IngestError> {
         self.read += 1;
-        let event = crate::event::canonical(event);
+        let event = gate::canonical(event);
         if let (Some(last), None, Some(t)) = (self.live_restart, self.live_gap_nanos, event_time(&event)) {
             self.live_gap_nanos = Some(last.map_or(0, |last| t.saturating_sub(last)));
         }
@@ -519,11 +519,11 @@ pub fn check(config: &IngestConfig) -> Result<(), IngestError> {
     if let SourceConfig::Serial(serial) = &config.source {
         serial.gnss.check()?;
     }
-    if !(config.max_range_m.is_finite() && (1.0..=crate::event::MAX_RANGE_M).contains(&config.max_range_m)) {
+    if !(config.max_range_m.is_finite() && (1.0..=gate::MAX_RANGE_M).contains(&config.max_range_m)) {
         return Err(IngestError::Setting(format!(
             "[ingest] max_range_m = {}: give metres from 1 to {}",
             config.max_range_m,
-            crate::event::MAX_RANGE_M
+            gate::MAX_RANGE_M
         )));
     }
     config.record_rotation.check().map_err(|e| IngestError::Setting(format!("[ingest] record_rotation: {e}")))?;

@@ -1,5 +1,7 @@
-//! Events as the pipeline carries them, and the checks every source's
-//! events pass before they are published.
+//! The gate: the checks every source's events pass before the ingest
+//! service publishes them (a range is a distance, a fix is on the globe,
+//! neither stream runs backwards or jumps ahead unconfirmed), and the
+//! canonical form events are published in.
 //!
 //! Every event goes through its line in the raw event log
 //! ([`formats::eventlog`]) before it is published, recorded or not: what
@@ -109,7 +111,7 @@ pub const MAX_RANGE_M: f32 = 1000.0;
 /// a simulated tag may pass a cone's antenna closer than a real one.
 pub const MIN_RANGE_M: f32 = 0.05;
 
-/// The longest range taken by default ([`crate::service::IngestConfig`]'s
+/// The longest range taken by default (the ingest service's config's
 /// `max_range_m`), metres: UWB modules range up to about 200 m line of
 /// sight in the open; a longer value is a multipath artefact at best.
 pub const DEFAULT_MAX_RANGE_M: f32 = 200.0;
