@@ -14,15 +14,18 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 
 target=aarch64-unknown-linux-gnu
+# What the build needs and cannot get (no package mirror, no rustup
+# server) exits 3, so that CI can say so apart from a build that failed.
 if ! command -v aarch64-linux-gnu-gcc >/dev/null; then
     echo "== installing Debian's gcc-aarch64-linux-gnu and g++-aarch64-linux-gnu"
     sudo=""
     [ "$(id -u)" -eq 0 ] || sudo="sudo"
-    $sudo apt-get install -y -q gcc-aarch64-linux-gnu g++-aarch64-linux-gnu
+    $sudo apt-get install -y -q gcc-aarch64-linux-gnu g++-aarch64-linux-gnu \
+        || { echo "cross-build: the cross C compiler could not be installed" >&2; exit 3; }
 fi
 if ! rustup target list --installed | grep -qx "$target"; then
     echo "== rustup target add $target"
-    rustup target add "$target"
+    rustup target add "$target" || { echo "cross-build: the Rust target $target could not be added" >&2; exit 3; }
 fi
 
 export CARGO_TARGET_AARCH64_UNKNOWN_LINUX_GNU_LINKER=aarch64-linux-gnu-gcc
