@@ -84,7 +84,7 @@ pub fn twelve_cone_drive(duration_s: f64, seed: u64) -> Vec<Event> {
     let half_m = 120.0;
     let lap_s = 2.0 * half_m / speed_mps;
     let east_rad = std::f64::consts::FRAC_PI_2;
-    let going_east = |t_s: f64| (t_s / lap_s).floor() as u64 % 2 == 0;
+    let going_east = |t_s: f64| ((t_s / lap_s).floor() as u64).is_multiple_of(2);
     let heading_at = |t_s: f64| if going_east(t_s) { east_rad } else { -east_rad };
     let antenna_at = |t_s: f64| {
         let along = speed_mps * (t_s % lap_s);
