@@ -9,6 +9,7 @@ use formats::dataset::Dataset;
 use indicatif::ProgressBar;
 use range_filters::kalman::{self, Labelled};
 use range_filters::{Denoiser, Raw, posekalman};
+use serde::Serialize;
 use serde_json::{Value, json};
 use training::mlp::train_mlp;
 
@@ -99,12 +100,23 @@ fn saved(file: MethodFile, src: &Sources) -> Result<String, MethodError> {
     Ok(dir.join(denoisers::method::METHOD_FILE).display().to_string())
 }
 
-/// A filter tuned on the validation split: its method file, the search,
-/// and the `tuning` (what it chose, its validation MSE, what it tried).
-fn tuned(denoiser: Box<dyn Denoiser>, method_file: String, search: &str, mut tuning: Value) -> Prepared {
-    tuning["method_file"] = method_file.into();
-    tuning["search"] = search.into();
-    Prepared { denoiser, preparation: tuning }
+/// A filter tuned on the validation split: the `chosen` one, with its
+/// validation MSE, what the search tried, its method file and the search.
+fn tuned<F: Denoiser + Serialize + 'static>(
+    chosen: F,
+    val_mse_m2: f64,
+    tried: impl Serialize,
+    method_file: String,
+    search: &str,
+) -> Prepared {
+    let preparation = json!({
+        "method_file": method_file,
+        "search": search,
+        "chosen": &chosen,
+        "val_mse_m2": val_mse_m2,
+        "tried": tried,
+    });
+    Prepared { denoiser: Box::new(chosen), preparation }
 }
 
 /// Prepare `name`: tune on the validation split, or train on the train split
@@ -118,23 +130,13 @@ pub fn prepare(name: &str, src: &Sources, bar: &ProgressBar) -> Result<Prepared,
             let file = saved(MethodFile::Kalman { params: t.chosen }, src)?;
             let search =
                 "q = Q/R on a log grid 1e-6..1e2 (step 10^0.5), then 10^0.125 steps around the best; R = 1 m^2";
-            tuned(
-                Box::new(t.chosen),
-                file,
-                search,
-                json!({ "chosen": t.chosen, "val_mse_m2": t.val_mse_m2, "tried": t.tried }),
-            )
+            tuned(t.chosen, t.val_mse_m2, t.tried, file, search)
         }
         "posekalman" => {
             let t = posekalman::tune(&val_episodes);
             let file = saved(MethodFile::PoseKalman { params: t.chosen }, src)?;
             let search = "grid r x q_motion x q_base x nlos_inflation (oracle labels only in simulation)";
-            tuned(
-                Box::new(t.chosen),
-                file,
-                search,
-                json!({ "chosen": t.chosen, "val_mse_m2": t.val_mse_m2, "tried": t.tried }),
-            )
+            tuned(t.chosen, t.val_mse_m2, t.tried, file, search)
         }
         "mlp" => learned(name, MlpConfig::default(), src, bar)?,
         "posemlp" => learned(name, MlpConfig::pose(), src, bar)?,

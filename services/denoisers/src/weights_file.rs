@@ -102,12 +102,8 @@ impl safetensors::View for View {
 /// Write `tensors` (name, shape, values) to `path`, durably and in place of
 /// any earlier file ([`formats::staged::write_atomically`]), with the single
 /// metadata entry `method`.
-pub fn write<'a>(
-    path: &Path,
-    method: &str,
-    tensors: impl IntoIterator<Item = (String, &'a Tensor)>,
-) -> Result<(), WeightsError> {
-    let views = tensors.into_iter().map(|(name, t)| {
+pub fn write(path: &Path, method: &str, tensors: &[(String, Tensor)]) -> Result<(), WeightsError> {
+    let views = tensors.iter().map(|(name, t)| {
         (name, View { shape: t.shape.clone(), bytes: t.values.iter().flat_map(|v| v.to_le_bytes()).collect() })
     });
     let metadata = HashMap::from([("method".to_owned(), method.to_owned())]);
@@ -184,9 +180,9 @@ mod tests {
         let path = scratch("trip");
         let a = Tensor { shape: vec![2, 3], values: vec![1.0, -2.5, 3.0, f32::MIN_POSITIVE, 0.0, 7.0] };
         let b = Tensor { shape: vec![3], values: vec![0.5, 0.25, -0.125] };
-        write(&path, "test", [("b".to_owned(), &b), ("a".to_owned(), &a)]).unwrap();
+        write(&path, "test", &[("b".to_owned(), b.clone()), ("a".to_owned(), a.clone())]).unwrap();
         let first = std::fs::read(&path).unwrap();
-        write(&path, "test", [("a".to_owned(), &a), ("b".to_owned(), &b)]).unwrap();
+        write(&path, "test", &[("a".to_owned(), a.clone()), ("b".to_owned(), b)]).unwrap();
         assert_eq!(std::fs::read(&path).unwrap(), first, "the order given does not change the bytes");
         let mut file = WeightFile::read(&path).unwrap();
         assert_eq!(file.take("a", &[2, 3]).unwrap(), a.values);

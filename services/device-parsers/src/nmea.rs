@@ -618,22 +618,28 @@ fn parse_gga_or_gns<'a>(
     let fix = position.fix(talker, &time)?;
     let satellites_used = c.optional_int("satellites used")?;
     let hdop = c.optional_number("HDOP", 0.0..=f64::MAX)?.map(|v| v as f32);
-    let altitude_msl_m = if gns { None } else { c.optional_number("altitude", f64::MIN..=f64::MAX)? };
-    if altitude_msl_m.is_some() {
-        let unit = c.expect("altitude unit")?;
-        if unit.text != "M" {
-            return Err((loc(&unit), NmeaErrorKind::Malformed { what: "altitude unit", text: unit.text.to_owned() }));
-        }
-    } else if !gns {
-        // Without an altitude its unit field, if any, is empty or `M`; not checked.
-        let _ = c.optional();
-    }
+    let altitude_msl_m = if gns { None } else { gga_altitude(c)? };
     // GGA's geoid separation and its unit, GNS's altitude and geoid
     // separation: not used, their syntax not checked.
     let _ = (c.optional(), c.optional());
     let correction_age_s = c.optional_number("age of differential corrections", 0.0..=f64::MAX)?;
     // The reference station's id (and GNS's navigational status) are not used.
     Ok(Gga { fix, quality, satellites_used, hdop, altitude_msl_m, correction_age_s })
+}
+
+/// GGA's altitude and its unit, which must be `M` after an altitude
+/// (without one the unit field, if any, is empty or `M`; not checked).
+fn gga_altitude<'a>(c: &mut Cursor<'a, impl Iterator<Item = Field<'a>>>) -> Result<Option<f64>, Failure> {
+    let altitude_msl_m = c.optional_number("altitude", f64::MIN..=f64::MAX)?;
+    if altitude_msl_m.is_none() {
+        let _ = c.optional();
+        return Ok(None);
+    }
+    let unit = c.expect("altitude unit")?;
+    if unit.text != "M" {
+        return Err((loc(&unit), NmeaErrorKind::Malformed { what: "altitude unit", text: unit.text.to_owned() }));
+    }
+    Ok(altitude_msl_m)
 }
 
 /// GNS's mode letters, one per constellation, to the best of them as a GGA quality.

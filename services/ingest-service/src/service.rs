@@ -166,7 +166,7 @@ impl runtime::Outputs for Outputs {
 impl Outputs {
     fn publish(&mut self, event: &Event) -> Result<(), runtime::RuntimeError> {
         let received = runtime::clock::mono_nanos();
-        if let Event::Range { t_nanos, .. } | Event::Pose { t_nanos, .. } = *event {
+        if let Some(t_nanos) = event_time(event) {
             self.last_t_nanos = t_nanos;
         }
         let sensed = |header: &mut ipc_types::Header, t_nanos| {

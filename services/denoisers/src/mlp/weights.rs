@@ -104,7 +104,7 @@ impl Weights {
                 ]
             })
             .collect();
-        crate::weights_file::write(path, method, tensors.iter().map(|(n, t)| (n.clone(), t)))
+        crate::weights_file::write(path, method, &tensors)
     }
 
     /// Read the weight file of a network of `spec`: every tensor must be

@@ -266,7 +266,7 @@ impl ProposedDenoiser {
     fn episode(&self, input: &EpisodeInput, with_log_var: bool) -> (Array2<f32>, Option<Array2<f32>>) {
         let (t, n) = (input.steps(), input.slots().min(MAX_SLOTS));
         let mut stream = self.stream_state(n);
-        let mut ranges = Array2::zeros((input.steps(), input.slots()));
+        let mut ranges = Array2::zeros((t, input.slots()));
         let mut log_var = (with_log_var && self.file.model.uncertainty).then(|| ranges.clone());
         let mut row = [0.0f32; MAX_SLOTS];
         for k in 0..t {

@@ -81,7 +81,7 @@ impl ProposedWeights {
                 tensors.push((format!("{name}.bias"), Tensor { shape: vec![l.outputs], values: b.clone() }));
             }
         }
-        crate::weights_file::write(path, "proposed", tensors.iter().map(|(n, t)| (n.clone(), t)))
+        crate::weights_file::write(path, "proposed", &tensors)
     }
 
     /// Read the weight file of a network of `config`: every tensor must be
