@@ -10,9 +10,9 @@
 # - the denoisers (inference) and the denoiser service link no burn, training, plotting or progress-bar code;
 # - the fleet service (many vehicles over the network) links no iceoryx2, model or simulator;
 # - the vehicle's fleet bridge links no model, recording or simulator.
-# - the product (`conemap`) links no lab and no training engine: no plotting, burn, training, bench
-#   or `conemap-lab` (rand_distr comes in with the built-in simulator, `--sim`, alone:
-#   docs/architecture.md, "What the product links").
+# - the product (`conemap`, as `cargo build -p conemap` builds it for the vehicle) links no lab, no
+#   training engine and no simulator: no plotting, burn, training, bench, `conemap-lab`, sim-feeder
+#   or rand_distr (the simulator is the `sim` feature: docs/architecture.md, "What the product links").
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -51,7 +51,7 @@ forbid range-filters iceoryx2 burn sim-feeder
 forbid denoisers iceoryx2 sim-feeder burn training plotters indicatif mapper
 forbid fleet iceoryx2 burn rerun sim-feeder
 forbid fleet-bridge burn rerun sim-feeder training
-forbid conemap plotters burn training bench conemap-lab
+forbid conemap plotters burn training bench conemap-lab sim-feeder rand_distr
 
 if [ "$failed" = 0 ]; then echo "crate graph: ok"; fi
 exit "$failed"

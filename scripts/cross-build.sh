@@ -4,9 +4,11 @@
 # compiler: installs gcc-aarch64-linux-gnu and the Rust target if missing,
 # then builds `target/aarch64-unknown-linux-gnu/release/conemap` and prints
 # its size and what `file` says of it. The lab (`conemap-lab`) is not built:
-# it links the plotting (fontconfig) the vehicle does not need.
+# it links the plotting (fontconfig) the vehicle does not need; nor is the
+# built-in simulator, unless asked for (cargo's flags are passed on).
 #
-#   scripts/cross-build.sh            # into $CARGO_TARGET_DIR or target/
+#   scripts/cross-build.sh                  # into $CARGO_TARGET_DIR or target/
+#   scripts/cross-build.sh --features sim   # with the simulator (`run --sim` on the target)
 #
 # Deploy: copy the binary to the vehicle's PREFIX/bin/ and
 # models/proposed-radio-h64/ to PREFIX/share/conemap/models/ (README.md).
@@ -34,7 +36,7 @@ export CXX_aarch64_unknown_linux_gnu=aarch64-linux-gnu-g++
 export AR_aarch64_unknown_linux_gnu=aarch64-linux-gnu-ar
 
 start=$(date +%s)
-cargo build --release --locked --target "$target" -p conemap --bin conemap
+cargo build --release --locked --target "$target" -p conemap --bin conemap "$@"
 took=$(( $(date +%s) - start ))
 
 bin="${CARGO_TARGET_DIR:-target}/$target/release/conemap"

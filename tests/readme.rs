@@ -159,7 +159,7 @@ fn the_readme_is_a_front_door_with_the_two_commands() {
     let readme = std::fs::read_to_string(root().join("README.md")).unwrap();
     let lines = readme.lines().count();
     assert!(lines <= 150, "README.md has {lines} lines; the manual goes in docs/guide.md");
-    for command in ["cargo run --release -p conemap -- run", "scripts/test.sh"] {
+    for command in ["cargo run --release -p conemap --features sim -- run", "scripts/test.sh"] {
         assert!(readme.contains(&format!("```sh\n{command}")), "README.md gives no `{command}` block");
     }
     let ci = std::fs::read_to_string(root().join(".ci/run")).unwrap();

@@ -667,7 +667,7 @@ fn score(drive: &Drive, v: &Variant, out: &Path) -> anyhow::Result<Run> {
     };
     let records = mapper_service::range_log::read(&out.join("ranges.csv"))?;
     // Which side of the path each fit and its cone are on, in the map's frame.
-    let map: mapper_service::MapFile = serde_json::from_slice(&std::fs::read(out.join("map.json"))?)?;
+    let map: mapper::map_file::MapFile = serde_json::from_slice(&std::fs::read(out.join("map.json"))?)?;
     let [lat0, lon0] = map.origin_lat_lon_deg;
     let frame = formats::LocalFrame::new(lat0, lon0);
     let mut tags: BTreeMap<u32, Vec<[f64; 2]>> = BTreeMap::new();

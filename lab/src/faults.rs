@@ -20,7 +20,7 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, bail};
 use formats::LocalFrame;
 use formats::eventlog::{self, Event};
-use mapper_service::MapFile;
+use mapper::map_file::MapFile;
 use rand::{Rng as _, RngExt as _};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};

@@ -301,7 +301,7 @@ pub fn run_eval(args: &EvalRouteArgs) -> anyhow::Result<RouteZonesReport> {
     }
     bar.finish_and_clear();
     let map_file = args.out.join("route/map.json");
-    let map: mapper_service::MapFile =
+    let map: mapper::map_file::MapFile =
         serde_json::from_slice(&std::fs::read(&map_file).with_context(|| format!("reading {}", map_file.display()))?)
             .with_context(|| format!("{} is not a map file", map_file.display()))?;
     let published: Vec<u32> = on_route

@@ -3,7 +3,6 @@
 //! process (and how a deployment can start one by hand).
 
 use formats::eventlog::RunDescription;
-use ingest_service::source::RouteSpec;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
@@ -13,9 +12,9 @@ use crate::Error;
 pub use crate::launch::ServiceName;
 use crate::launch::{self, RunPlan};
 use crate::pipeline::PipelineConfig;
-pub use crate::sources::{
-    DEFAULT_LAYOUT, DEFAULT_ROUTE_S, drive_route, drive_site, held_out_site, resolve_model, route,
-};
+pub use crate::sources::resolve_model;
+#[cfg(feature = "sim")]
+pub use crate::sources::{DEFAULT_LAYOUT, DEFAULT_ROUTE_S, Sim, drive_route, drive_site, held_out_site, route};
 pub use crate::summary::EXIT_INCOMPLETE;
 
 /// conemap: map road work zones from UWB-equipped cones, live.
@@ -52,20 +51,6 @@ pub enum Command {
     },
 }
 
-/// A built-in simulation.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
-pub enum Sim {
-    /// A randomised work zone that no shipped model was trained on (the
-    /// held-out layout `--layout`): what a new site gets. The default.
-    Site,
-    /// The paper's four-cone field site, driven past at road speed.
-    Field,
-    /// A day on the road: one drive of hours down a road past many held-out
-    /// work zones kilometres apart, out and back (`--zones`, `--duration-s`,
-    /// the first zone's layout `--layout`).
-    Route,
-}
-
 /// How the visualiser takes the topics (`conemap run --recording`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub enum Recording {
@@ -80,41 +65,16 @@ pub enum Recording {
 /// `conemap run`.
 #[derive(Debug, Parser)]
 pub struct RunArgs {
-    /// Feed the built-in simulator (the default when neither --replay nor a
-    /// config with a serial source is given).
-    #[arg(long, value_enum)]
-    sim: Option<Sim>,
-    /// `--sim site`: which held-out layout (from 1000000; training layouts
-    /// are refused); `--sim route`: the first zone's (zone k is layout + k).
-    #[arg(long, default_value_t = DEFAULT_LAYOUT)]
-    layout: u64,
-    /// `--sim field`: seconds of driving (default 60); `--sim route`: out
-    /// and back (default 4 h). A site's drive is as long as its passes.
-    #[arg(long)]
-    duration_s: Option<f64>,
-    /// `--sim route`: work zones along the road.
-    #[arg(long, default_value_t = 24)]
-    zones: usize,
-    /// `--sim route`: share of the zones where the crew moves a cone while the vehicle turns.
-    #[arg(long, default_value_t = 0.25)]
-    moved_share: f64,
-    /// `--sim route`: the radios of this layout's zone only, every other
-    /// radio off: the zone alone, passed exactly as the route passes it.
-    #[arg(long, value_name = "LAYOUT")]
-    alone: Option<u64>,
-    /// `--sim site`: drive every pass at this speed, m/s, instead of the
-    /// site's own (its passes laid out as before): the same zone as a
-    /// vehicle at road speed passes it.
-    #[arg(long)]
-    pass_speed: Option<f64>,
-    /// Simulator seed.
-    #[arg(long, default_value_t = 7)]
-    seed: u64,
+    /// The built-in simulator's flags (`--sim`, `--layout`, `--seed` ...).
+    #[cfg(feature = "sim")]
+    #[command(flatten)]
+    sim: crate::sources::SimArgs,
     /// Feed speed against sensor time (1: real time; 0: as fast as the pipeline takes it).
     #[arg(long)]
     speed: Option<f64>,
     /// Replay a raw event log recorded by an earlier run.
-    #[arg(long, conflicts_with = "sim")]
+    #[arg(long)]
+    #[cfg_attr(feature = "sim", arg(conflicts_with = "sim"))]
     replay: Option<PathBuf>,
     /// Pipeline TOML (sections `[ingest]`, `[binner]`, `[denoiser]`, `[mapper]`, `[visualiser]`),
     /// e.g. real serial devices.
@@ -211,26 +171,9 @@ pub fn run_command(command: Command) -> crate::Result<ExitCode> {
         Command::Run(args) => {
             runtime::config::init_tracing("conemap");
             let plan = plan(&args)?;
-            if let Some((spec, seed)) = plan.pipeline.ingest.source.route_spec() {
-                let r = route(&spec)?;
-                let RouteSpec { first_layout, zones, duration_s, .. } = spec;
-                let alone = spec.alone.map(|l| format!(", the radios of layout {l}'s zone alone")).unwrap_or_default();
-                println!(
-                    "source: simulated route, {zones} held-out zones (layouts {first_layout}..{}), {} cones, {:.0} km out and back in {:.1} h, seed {seed}{alone}",
-                    first_layout + zones as u64 - 1,
-                    r.cones().count(),
-                    r.length_m / 1000.0,
-                    duration_s / 3600.0
-                );
-            }
-            if let ingest_service::service::SourceConfig::Site { layout, seed, .. } = plan.pipeline.ingest.source {
-                let site = held_out_site(layout)?;
-                println!(
-                    "source: simulated site, held-out layout {layout} (never trained on): {}, {} cones, {:.0} s of driving, seed {seed}",
-                    site.family.name(),
-                    site.cones.len(),
-                    site.duration_s
-                );
+            #[cfg(feature = "sim")]
+            if let Some(source) = crate::sources::describe(&plan.pipeline.ingest.source)? {
+                println!("source: {source}");
             }
             let model = plan.pipeline.denoiser.model.as_ref().map_or("none".into(), |d| d.display().to_string());
             println!("denoiser: {}, model {model}", plan.pipeline.denoiser.method.as_str());
@@ -418,13 +361,11 @@ fn plan(args: &RunArgs) -> crate::Result<RunPlan> {
         }
         _ => None,
     };
-    if args.pass_speed.is_some() && (args.replay.is_some() || args.sim.is_some_and(|s| s != Sim::Site)) {
-        return Err(Error::Usage(
-            "--pass-speed is for --sim site: a replay, a route and the field drive have speeds of their own".into(),
-        ));
-    }
-    if args.alone.is_some() && args.sim != Some(Sim::Route) {
-        return Err(Error::Usage("--alone is for --sim route: it keeps one zone's radios of the route".into()));
+    #[cfg(feature = "sim")]
+    args.sim.apply(&mut p, args.replay.is_some(), args.config.is_some())?;
+    #[cfg(not(feature = "sim"))]
+    if args.replay.is_none() && args.config.is_none() {
+        return Err(Error::NoSimulator);
     }
     if let Some(path) = &args.replay {
         p.ingest.source =
@@ -432,32 +373,6 @@ fn plan(args: &RunArgs) -> crate::Result<RunPlan> {
         if let (None, Some(d)) = (&args.config, &recorded) {
             apply_run_description(&mut p, path, d)?;
         }
-    } else if args.sim.is_some() || args.config.is_none() {
-        match args.sim.unwrap_or(Sim::Site) {
-            Sim::Field => {
-                p.ingest.source = SourceConfig::Sim { seed: args.seed, duration_s: args.duration_s.unwrap_or(60.0) };
-            }
-            Sim::Site => {
-                if args.duration_s.is_some() {
-                    return Err(Error::Usage(
-                        "--duration-s is for --sim field and route: a site's drive is as long as its passes".into(),
-                    ));
-                }
-                drive_site(&mut p, args.layout, args.seed, Vec::new(), args.pass_speed)?;
-            }
-            Sim::Route => {
-                let spec = RouteSpec {
-                    first_layout: args.layout,
-                    zones: args.zones,
-                    duration_s: args.duration_s.unwrap_or(DEFAULT_ROUTE_S),
-                    moved_share: args.moved_share,
-                    alone: args.alone,
-                };
-                drive_route(&mut p, spec, args.seed)?;
-            }
-        }
-    } else if args.duration_s.is_some() {
-        return Err(Error::Usage("--duration-s is for the built-in simulator (--sim field)".into()));
     }
     if let Some(speed) = args.speed {
         p.ingest.speed = speed;

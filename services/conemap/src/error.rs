@@ -120,11 +120,18 @@ pub enum Error {
     #[error(transparent)]
     Import(#[from] recordings::ImportError),
     /// The simulator's preset.
+    #[cfg(feature = "sim")]
     #[error(transparent)]
     Preset(#[from] sim_feeder::preset::PresetError),
     /// A route the simulator cannot draw.
+    #[cfg(feature = "sim")]
     #[error(transparent)]
     Route(#[from] sim_feeder::route::RouteError),
+    /// A simulated source, and this build has no simulator.
+    #[error(
+        "the source is the built-in simulator, and this conemap is built without it (the `sim` feature): build with `--features sim`, or give --replay or a --config with a serial source"
+    )]
+    NoSimulator,
     /// The in-process fleet's task ended abnormally.
     #[error("the fleet service's task")]
     FleetTask(#[source] tokio::task::JoinError),

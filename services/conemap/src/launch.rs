@@ -397,17 +397,19 @@ pub fn run(plan: &RunPlan) -> crate::Result<Outcome> {
             Error::Usage(format!("a drive of {drive_s} s at --speed {} has no time budget: {e}", p.ingest.speed))
         })
     };
-    let budget = match &p.ingest.source {
-        SourceConfig::Sim { duration_s, .. } if p.ingest.speed > 0.0 => Some(paced(*duration_s)?),
-        SourceConfig::Site { layout, .. } if p.ingest.speed > 0.0 => {
-            Some(paced(crate::sources::held_out_site(*layout)?.duration_s)?)
+    #[cfg(feature = "sim")]
+    let simulated_s = crate::sources::drive_s(&p.ingest.source)?;
+    #[cfg(not(feature = "sim"))]
+    let simulated_s: Option<f64> = match &p.ingest.source {
+        SourceConfig::Sim { .. } | SourceConfig::Site { .. } | SourceConfig::Route { .. } => {
+            return Err(Error::NoSimulator);
         }
-        SourceConfig::Route { duration_s, .. } if p.ingest.speed > 0.0 => Some(paced(*duration_s)?),
-        SourceConfig::Sim { .. }
-        | SourceConfig::Site { .. }
-        | SourceConfig::Route { .. }
-        | SourceConfig::Log { .. } => Some(Duration::from_secs(3600)),
-        SourceConfig::Serial(_) => None,
+        SourceConfig::Log { .. } | SourceConfig::Serial(_) => None,
+    };
+    let budget = match (&p.ingest.source, simulated_s) {
+        (_, Some(drive_s)) if p.ingest.speed > 0.0 => Some(paced(drive_s)?),
+        (SourceConfig::Serial(_), _) => None,
+        _ => Some(Duration::from_secs(3600)),
     };
     let exe =
         std::env::current_exe().map_err(|source| Error::Os { what: "locating the conemap executable", source })?;

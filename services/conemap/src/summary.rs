@@ -10,7 +10,7 @@ use formats::LocalFrame;
 use formats::eventlog::Event;
 use ingest_service::service::SourceConfig;
 use mapper::ConvexPolygon;
-use mapper_service::MapFile;
+use mapper::map_file::MapFile;
 use runtime::{LatencySummary, ServiceReport};
 use serde::{Deserialize, Serialize};
 
@@ -170,7 +170,7 @@ const WRITE_FAILURES: [&str; 5] = [
 ];
 
 /// The `(id, lat, lon)` of the anchor records among `events`.
-fn anchors(events: &[Event]) -> Vec<(u32, f64, f64)> {
+pub(crate) fn anchors(events: &[Event]) -> Vec<(u32, f64, f64)> {
     events
         .iter()
         .filter_map(|e| match *e {
@@ -182,31 +182,13 @@ fn anchors(events: &[Event]) -> Vec<(u32, f64, f64)> {
 
 /// True anchors `(id, lat, lon)` the source knows.
 fn truth(p: &PipelineConfig) -> crate::Result<Vec<(u32, f64, f64)>> {
+    #[cfg(feature = "sim")]
+    if let Some(cones) = crate::sources::truth(&p.ingest.source)? {
+        return Ok(cones);
+    }
     Ok(match &p.ingest.source {
-        SourceConfig::Sim { seed, .. } => {
-            let preset = sim_feeder::preset::FieldPreset::builtin()?;
-            // The header of a drive: origin and anchors only (a second of driving).
-            anchors(&sim_feeder::field::simulate(&preset, *seed, 1.0))
-        }
-        SourceConfig::Site { layout, moved, .. } => {
-            crate::sources::held_out_site(*layout)?.with_moved(moved).map_err(crate::Error::Usage)?.cones_geodetic()
-        }
-        SourceConfig::Route { first_layout, zones, duration_s, moved_share, alone, .. } => {
-            let spec = ingest_service::source::RouteSpec {
-                first_layout: *first_layout,
-                zones: *zones,
-                duration_s: *duration_s,
-                moved_share: *moved_share,
-                alone: *alone,
-            };
-            let r = crate::sources::route(&spec)?;
-            let frame = r.frame();
-            r.cones_ranging(*alone)
-                .map(|c| {
-                    let [lat, lon] = frame.to_geodetic(c.position_m);
-                    (c.anchor_id, lat, lon)
-                })
-                .collect()
+        SourceConfig::Sim { .. } | SourceConfig::Site { .. } | SourceConfig::Route { .. } => {
+            return Err(crate::Error::NoSimulator);
         }
         SourceConfig::Log { path } => anchors_in_log(path)?,
         SourceConfig::Serial(_) => Vec::new(),

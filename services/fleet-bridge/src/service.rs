@@ -22,7 +22,7 @@ use serde::{Deserialize, Serialize};
 use zenoh::Wait;
 
 use crate::outbox::Outbox;
-use crate::pass::{PassBuilder, PassShape};
+use fleet::pass::{PassBuilder, PassShape};
 
 /// The bridge's settings (`[fleet_bridge]` of a pipeline TOML).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

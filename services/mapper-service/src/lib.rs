@@ -8,14 +8,12 @@
 //!   ([`snapshot`]) so that a restart rebuilds the map to the bit, the range
 //!   record ([`range_log`]) and the latency spans;
 //! - `feeds`: both WZDx feeds, written and schema-checked off the real-time path;
-//! - `map_file`: `map.json` and the timeline digest it carries;
 //! - `error`: what stops it.
 
 mod config;
 mod error;
 mod feeds;
 pub mod journal;
-mod map_file;
 pub mod range_log;
 pub mod snapshot;
 mod task;
@@ -23,5 +21,4 @@ mod task;
 pub use config::*;
 pub use error::*;
 pub use feeds::*;
-pub use map_file::*;
 pub use task::*;

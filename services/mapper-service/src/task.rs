@@ -10,11 +10,11 @@ use runtime::{Flow, Metrics, Publisher, ServiceReport, Subscriber, Task};
 use serde::Serialize;
 
 use crate::feeds::{FeedWriter, FeedsWritten};
-use crate::map_file::chain_digest;
 use crate::{
     MapperServiceConfig, MapperServiceError, ZONES_EVERY_BINS, check_best_fit_margin, check_prior_trust_m,
-    check_side_min_chi2, journal, map_file, range_log, snapshot,
+    check_side_min_chi2, journal, range_log, snapshot,
 };
+use mapper::map_file::{chain_digest, map_file};
 
 /// Latency spans measured from each bin's stamps, by name.
 const SPANS: [&str; 6] = [

@@ -8,7 +8,8 @@ use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
 use ipc_types::{DenoisedBin, FrameOrigin, MapState, Stage, topics};
-use mapper_service::{MapFile, MapperServiceConfig};
+use mapper::map_file::MapFile;
+use mapper_service::MapperServiceConfig;
 use runtime::config::CommonConfig;
 use runtime::{LatencySummary, Runtime, ServiceReport};
 

@@ -15,6 +15,8 @@
 //! - [`map::OnlineMap`] is the live mapper's whole map: every cone met on a
 //!   drive, from the pipeline's denoised bins (read as plain data) to its
 //!   map state, with the side gate, retired cones and the work zone;
+//! - [`map_file`] is the final map file (`map.json`) and the timeline
+//!   digest it carries, which a replay must reproduce bit for bit;
 //! - [`zones`] makes work zones of the mapped cones (which cones are one
 //!   zone, its direction of travel, what it does to the lanes), for the
 //!   vehicle's map and the fleet's fused one.
@@ -26,6 +28,7 @@ mod episode;
 mod hausdorff;
 mod init;
 pub mod map;
+pub mod map_file;
 mod metrics;
 mod online;
 mod options;

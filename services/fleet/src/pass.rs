@@ -26,7 +26,7 @@
 
 use std::collections::{BTreeSet, HashMap, VecDeque};
 
-use fleet::report::{ConeReport, PassReport};
+use crate::report::{ConeReport, PassReport};
 use formats::LocalFrame;
 use ipc_types::{ConeEstimate, MapState, cone_status};
 
@@ -287,7 +287,7 @@ impl PassBuilder {
                     Some((c.anchor_id, cone))
                 }
             })
-            .take(fleet::report::MAX_CONES_PER_REPORT)
+            .take(crate::report::MAX_CONES_PER_REPORT)
             .collect();
         self.unusable_cones = unusable;
         let cones: Vec<ConeReport> = cumulative
@@ -486,7 +486,7 @@ mod tests {
 
     #[test]
     fn a_cone_passed_again_reports_what_the_second_pass_added_and_the_fleet_fuses_the_mappers_estimate() {
-        use fleet::fusion::{FleetMap, FleetOptions};
+        use crate::fusion::{FleetMap, FleetOptions};
         let frame = LocalFrame::new(48.0, 11.0);
         // The way out: the cone from its ranges alone. The way back: the
         // mapper solves the new ranges (their own estimate xa, Ca) with the

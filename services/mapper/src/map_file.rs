@@ -1,7 +1,7 @@
 //! The final map file (`map.json`) and the timeline digest it carries.
 
+use crate::map::{self, OnlineMap};
 use ipc_types::{MapState, cone_status};
-use mapper::map::{self, OnlineMap};
 use serde::{Deserialize, Serialize};
 
 /// One cone of the final map file.
@@ -45,9 +45,9 @@ pub struct MapFile {
     /// `best-fit` ranges: each cone's last choice between its raw and denoised fits.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub fits: Vec<map::FitChoice>,
-    /// The work zones of the published cones ([`mapper::zones::zones`]).
+    /// The work zones of the published cones ([`crate::zones::zones`]).
     #[serde(default)]
-    pub zones: Vec<mapper::zones::MappedZone>,
+    pub zones: Vec<crate::zones::MappedZone>,
 }
 
 fn status_name(s: u8) -> &'static str {
@@ -63,7 +63,7 @@ fn status_name(s: u8) -> &'static str {
 /// content digest is `content` ([`OnlineMap::content_digest`]), from the
 /// digest before it: XXH3-64 of the digest before, the bin index, the
 /// bin's sensor time and the content digest, each a little-endian u64.
-pub(crate) fn chain_digest(before: u64, state: &MapState, content: u64) -> u64 {
+pub fn chain_digest(before: u64, state: &MapState, content: u64) -> u64 {
     let mut b = [0u8; 32];
     for (k, v) in [before, state.bin_index, state.header.t_sensor_nanos, content].into_iter().enumerate() {
         b[8 * k..8 * k + 8].copy_from_slice(&v.to_le_bytes());
@@ -93,6 +93,6 @@ pub fn map_file(map: &OnlineMap, bins: u64, digest: u64) -> MapFile {
         polygon_m: state.polygon().to_vec(),
         timeline_digest: format!("{digest:016x}"),
         fits: map.fit_choices(),
-        zones: mapper::zones::zones(&map.zone_cones()),
+        zones: crate::zones::zones(&map.zone_cones()),
     }
 }
