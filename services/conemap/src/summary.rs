@@ -81,6 +81,11 @@ pub struct StageRow {
     /// through each hour, blind to one sample caught at a buffer's fullest.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub rss_median_first_last_hour_kib: Option<[u64; 2]>,
+    /// [`Self::rss_first_last_hour_kib`] of the private anonymous memory
+    /// alone (the heap and stacks; not the executable's pages or the shared
+    /// memory of iceoryx2's pools, which are mapped once), KiB.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rss_anon_first_last_hour_kib: Option<[u64; 2]>,
     /// What the stage's anticipated wake-up did (`runtime::pace`): the
     /// windows it polled for its main input, those the sample came in, and
     /// the time polled. None where it was off (a run that is not real time).
@@ -387,6 +392,7 @@ impl Summary {
                 rss_half_kib: r.rss_samples.get(r.rss_samples.len() / 2).map_or(r.rss_start_kib, |s| s.kib),
                 rss_first_last_hour_kib: runtime::rss_first_and_last_hour_kib(&r.rss_samples),
                 rss_median_first_last_hour_kib: runtime::rss_median_first_and_last_hour_kib(&r.rss_samples),
+                rss_anon_first_last_hour_kib: runtime::rss_anon_first_and_last_hour_kib(&r.rss_samples),
                 pace: r.counters.get("pace_windows").map(|&windows| runtime::PaceStats {
                     windows,
                     caught: r.counters.get("pace_caught").copied().unwrap_or(0),
@@ -555,9 +561,12 @@ impl Summary {
                 let median = st
                     .rss_median_first_last_hour_kib
                     .map_or(String::new(), |[f, l]| format!("; median {f} KiB and {l} KiB ({:+.1} %)", growth(f, l)));
+                let anon = st.rss_anon_first_last_hour_kib.map_or(String::new(), |[f, l]| {
+                    format!("; anonymous {f} KiB and {l} KiB ({:+.1} %)", growth(f, l))
+                });
                 let _ = writeln!(
                     s,
-                    "{}: RSS peak {first} KiB in the drive's first hour, {last} KiB in its last ({:+.1} %){median}",
+                    "{}: RSS peak {first} KiB in the drive's first hour, {last} KiB in its last ({:+.1} %){median}{anon}",
                     st.service,
                     growth(first, last)
                 );

@@ -44,8 +44,8 @@ pub use metrics::{Metrics, worth_logging};
 pub use node::{Exit, Flow, Paced, Runtime, sleep_unless_signalled};
 pub use pace::{PaceStats, Pacer};
 pub use report::{
-    RssSample, RssSampler, ServiceReport, TopicInStats, TopicOutStats, resident_kib, rss_first_and_last_hour_kib,
-    rss_median_first_and_last_hour_kib, vm_rss_kib,
+    RssSample, RssSampler, ServiceReport, TopicInStats, TopicOutStats, resident_kib, rss_anon_first_and_last_hour_kib,
+    rss_first_and_last_hour_kib, rss_median_first_and_last_hour_kib, vm_rss_kib,
 };
 pub use seq::{SeqEvent, SeqTracker};
 pub use service::{

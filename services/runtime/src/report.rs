@@ -124,6 +124,11 @@ pub struct RssSample {
     pub t_sensor_nanos: u64,
     /// Resident memory, KiB.
     pub kib: u64,
+    /// Of it, private anonymous memory (`RssAnon`: the heap, stacks), KiB;
+    /// the rest is the executable's pages and shared memory (iceoryx2's
+    /// pools), which a service maps once.
+    #[serde(default)]
+    pub anon_kib: u64,
 }
 
 impl Default for RssSampler {
@@ -173,7 +178,13 @@ impl RssSampler {
             }
             self.samples.truncate(kept);
         }
-        self.samples.push(RssSample { wall_s, t_sensor_nanos, kib: resident_kib() });
+        let status = std::fs::read_to_string("/proc/self/status").unwrap_or_default();
+        self.samples.push(RssSample {
+            wall_s,
+            t_sensor_nanos,
+            kib: status_kib(&status, "VmRSS"),
+            anon_kib: status_kib(&status, "RssAnon"),
+        });
     }
 
     /// The baseline, KiB.
@@ -191,23 +202,38 @@ impl RssSampler {
 /// of sensor time that `samples` span (from the first sample with data),
 /// KiB: `None` unless they span at least two hours.
 pub fn rss_first_and_last_hour_kib(samples: &[RssSample]) -> Option<[u64; 2]> {
-    first_and_last_hour(samples, |kib| kib.iter().copied().max())
+    first_and_last_hour(samples, |s| s.kib, |kib| kib.iter().copied().max())
+}
+
+/// [`rss_first_and_last_hour_kib`] of the private anonymous memory alone
+/// ([`RssSample::anon_kib`]): what the service allocated, without the pages
+/// of the executable and of shared memory it maps.
+pub fn rss_anon_first_and_last_hour_kib(samples: &[RssSample]) -> Option<[u64; 2]> {
+    first_and_last_hour(samples, |s| s.anon_kib, |kib| kib.iter().copied().max())
 }
 
 /// [`rss_first_and_last_hour_kib`] with the median (nearest rank) of each
 /// hour's samples instead of its peak: what the service holds through the
 /// hour, blind to one sample caught at a buffer's fullest.
 pub fn rss_median_first_and_last_hour_kib(samples: &[RssSample]) -> Option<[u64; 2]> {
-    first_and_last_hour(samples, |kib| {
-        let mut sorted = kib.to_vec();
-        sorted.sort_unstable();
-        formats::stats::percentile_sorted(&sorted, 0.5)
-    })
+    first_and_last_hour(
+        samples,
+        |s| s.kib,
+        |kib| {
+            let mut sorted = kib.to_vec();
+            sorted.sort_unstable();
+            formats::stats::percentile_sorted(&sorted, 0.5)
+        },
+    )
 }
 
 /// `of` the first and the last hour's samples (KiB), by sensor time from
 /// the first sample with data; `None` unless they span two hours.
-fn first_and_last_hour(samples: &[RssSample], of: impl Fn(&[u64]) -> Option<u64>) -> Option<[u64; 2]> {
+fn first_and_last_hour(
+    samples: &[RssSample],
+    value: impl Fn(&RssSample) -> u64,
+    of: impl Fn(&[u64]) -> Option<u64>,
+) -> Option<[u64; 2]> {
     const HOUR_NANOS: u64 = 3_600_000_000_000;
     let with_data: Vec<&RssSample> = samples.iter().filter(|s| s.t_sensor_nanos > 0).collect();
     let (first, last) = (with_data.first()?.t_sensor_nanos, with_data.last()?.t_sensor_nanos);
@@ -215,7 +241,7 @@ fn first_and_last_hour(samples: &[RssSample], of: impl Fn(&[u64]) -> Option<u64>
         return None;
     }
     let hour = |keep: &dyn Fn(u64) -> bool| {
-        of(&with_data.iter().filter(|s| keep(s.t_sensor_nanos)).map(|s| s.kib).collect::<Vec<_>>())
+        of(&with_data.iter().filter(|s| keep(s.t_sensor_nanos)).map(|s| value(s)).collect::<Vec<_>>())
     };
     Some([hour(&|t| t < first + HOUR_NANOS)?, hour(&|t| t + HOUR_NANOS > last)?])
 }
@@ -225,13 +251,18 @@ pub fn resident_kib() -> u64 {
     std::fs::read_to_string("/proc/self/status").map_or(0, |status| vm_rss_kib(&status))
 }
 
-/// The resident memory a `/proc/PID/status` text gives, KiB (0 without a `VmRSS` line).
-pub fn vm_rss_kib(status: &str) -> u64 {
+/// The `key:` line of a `/proc/PID/status` text, KiB (0 without one).
+fn status_kib(status: &str, key: &str) -> u64 {
     status
         .lines()
-        .find_map(|l| l.strip_prefix("VmRSS:"))
+        .find_map(|l| l.strip_prefix(key)?.strip_prefix(':'))
         .and_then(|v| v.trim().trim_end_matches("kB").trim().parse().ok())
         .unwrap_or(0)
+}
+
+/// The resident memory a `/proc/PID/status` text gives, KiB (0 without a `VmRSS` line).
+pub fn vm_rss_kib(status: &str) -> u64 {
+    status_kib(status, "VmRSS")
 }
 
 #[cfg(test)]
@@ -241,7 +272,7 @@ mod tests {
     #[test]
     fn memory_by_hour_of_the_drive_is_the_peak_of_its_first_and_last_hours() {
         let hour = 3_600_000_000_000u64;
-        let at = |t_sensor_nanos: u64, kib: u64| RssSample { wall_s: 0.0, t_sensor_nanos, kib };
+        let at = |t_sensor_nanos: u64, kib: u64| RssSample { wall_s: 0.0, t_sensor_nanos, kib, anon_kib: kib / 2 };
         // Before any data (0), and set-up's peak, are not the drive's.
         let mut samples = vec![at(0, 90_000), at(hour / 2, 100), at(hour / 2 + 1, 120), at(hour + hour / 2 + 1, 500)];
         assert_eq!(rss_first_and_last_hour_kib(&samples), None, "under two hours of drive");
@@ -252,6 +283,15 @@ mod tests {
         samples.push(at(3 * hour + hour / 2 + 1, 900));
         assert_eq!(rss_first_and_last_hour_kib(&samples), Some([120, 900]));
         assert_eq!(rss_median_first_and_last_hour_kib(&samples), Some([100, 140]));
+        assert_eq!(rss_anon_first_and_last_hour_kib(&samples), Some([60, 450]), "the anonymous share alone");
+    }
+
+    #[test]
+    fn a_status_text_gives_its_resident_and_anonymous_memory() {
+        let status = "Name:\tconemap\nVmRSS:\t   52400 kB\nRssAnon:\t   12416 kB\nRssFile:\t   14668 kB\nRssShmem:\t   15348 kB\n";
+        assert_eq!((status_kib(status, "VmRSS"), status_kib(status, "RssAnon")), (52400, 12416));
+        assert_eq!(status_kib(status, "Rss"), 0, "a key is matched whole");
+        assert_eq!(status_kib("VmPeak: 1 kB\n", "VmRSS"), 0);
     }
 
     #[test]
