@@ -53,6 +53,26 @@ fn the_drawn_crate_graph_is_the_workspace_s() {
 }
 
 #[test]
+fn no_crate_has_a_module_cycle_and_the_check_would_see_one() {
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("scripts/check-module-cycles.py");
+    let run = Command::new("python3").arg(&script).output().expect("run scripts/check-module-cycles.py");
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    // A crate whose `a` names `b` and `b` names `a` back (a doc comment naming
+    // `c` is no use of it).
+    let dir = std::env::temp_dir().join(format!("conemap-cycles-{}", std::process::id()));
+    std::fs::create_dir_all(dir.join("src")).unwrap();
+    std::fs::write(dir.join("Cargo.toml"), "[package]\nname = \"x\"\n").unwrap();
+    std::fs::write(dir.join("src/a.rs"), "use crate::b::B;\n/// see [`crate::c`]\npub struct A;\n").unwrap();
+    std::fs::write(dir.join("src/b.rs"), "pub struct B(crate::a::A);\n").unwrap();
+    std::fs::write(dir.join("src/c.rs"), "use crate::{a, b};\n").unwrap();
+    let run = Command::new("python3").arg(&script).arg("--root").arg(&dir).output().unwrap();
+    let stderr = String::from_utf8_lossy(&run.stderr).into_owned();
+    std::fs::remove_dir_all(&dir).unwrap();
+    assert!(!run.status.success(), "the cycle a <-> b went unseen");
+    assert!(stderr.contains("module cycle in .: a , b (a -> b, b -> a)"), "{stderr}");
+}
+
+#[test]
 fn no_library_names_anyhow_in_more_public_signatures_than_allowed() {
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("scripts/check-anyhow.py");
     let run = Command::new("python3").arg(&script).output().expect("run scripts/check-anyhow.py");

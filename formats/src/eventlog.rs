@@ -139,6 +139,16 @@ pub enum Event {
     },
 }
 
+impl Event {
+    /// A true anchor's `(anchor_id, lat_deg, lon_deg)`; `None` for any other event.
+    pub fn anchor(&self) -> Option<(u32, f64, f64)> {
+        match *self {
+            Event::Anchor { anchor_id, lat_deg, lon_deg } => Some((anchor_id, lat_deg, lon_deg)),
+            _ => None,
+        }
+    }
+}
+
 impl fmt::Display for Event {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         // Fixed precision: 1e-9 deg is 0.1 mm; 0.1 mm of range; reproducible text.

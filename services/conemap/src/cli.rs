@@ -9,9 +9,9 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand, ValueEnum};
 
 use crate::Error;
-pub use crate::launch::ServiceName;
 use crate::launch::{self, RunPlan};
 use crate::pipeline::PipelineConfig;
+pub use crate::pipeline::ServiceName;
 pub use crate::sources::resolve_model;
 #[cfg(feature = "sim")]
 pub use crate::sources::{DEFAULT_LAYOUT, DEFAULT_ROUTE_S, Sim, drive_route, drive_site, held_out_site, route};

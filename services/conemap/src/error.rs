@@ -82,7 +82,7 @@ pub enum Error {
     Launcher(#[from] runtime::parent::LauncherError),
     /// The ingest service.
     #[error(transparent)]
-    Ingest(#[from] ingest_service::service::IngestError),
+    Ingest(#[from] ingest_service::IngestError),
     /// The binner service.
     #[error(transparent)]
     Binner(#[from] binner_service::BinnerServiceError),

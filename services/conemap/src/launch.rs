@@ -17,38 +17,8 @@ use runtime::rotate::{RotatingFile, Rotation};
 use crate::Error;
 use crate::failure::Failure;
 use crate::pipeline::PipelineConfig;
+pub use crate::pipeline::{Files, ServiceName};
 use crate::summary::Summary;
-
-/// The services.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, ValueEnum)]
-pub enum ServiceName {
-    /// Devices, logs or simulator in.
-    Ingest,
-    /// Events to bins.
-    Binner,
-    /// Bins denoised.
-    Denoiser,
-    /// Cones and polygon.
-    Mapper,
-    /// `.rrd` recording.
-    Visualiser,
-    /// The map to the fleet over Zenoh.
-    FleetBridge,
-}
-
-impl ServiceName {
-    /// Lower-case name.
-    pub fn as_str(self) -> &'static str {
-        match self {
-            ServiceName::Ingest => "ingest",
-            ServiceName::Binner => "binner",
-            ServiceName::Denoiser => "denoiser",
-            ServiceName::Mapper => "mapper",
-            ServiceName::Visualiser => "visualiser",
-            ServiceName::FleetBridge => "fleet-bridge",
-        }
-    }
-}
 
 /// What one run does.
 #[derive(Debug, Clone)]
@@ -92,62 +62,6 @@ impl Outcome {
     /// The problems, said in one line.
     pub fn problems_text(&self) -> String {
         self.problems().iter().map(ToString::to_string).collect::<Vec<_>>().join("; ")
-    }
-}
-
-/// The files a run leaves in its output directory.
-#[derive(Debug, Clone)]
-pub struct Files {
-    /// Output directory.
-    pub out: PathBuf,
-}
-
-impl Files {
-    /// The recording.
-    pub fn rrd(&self) -> PathBuf {
-        self.out.join("run.rrd")
-    }
-
-    /// `OUT/state/mapper.journal`: the bins the mapper took in, for a mapper started again.
-    pub fn mapper_journal(&self) -> PathBuf {
-        self.out.join("state/mapper.journal")
-    }
-
-    /// The WZDx device feed.
-    pub fn wzdx(&self) -> PathBuf {
-        self.out.join("wzdx.geojson")
-    }
-    /// The pipeline latency.
-    pub fn latency(&self) -> PathBuf {
-        self.out.join("latency.json")
-    }
-    /// The final map.
-    pub fn map(&self) -> PathBuf {
-        self.out.join("map.json")
-    }
-    /// The ranges the mapper was given (`--record-ranges`).
-    pub fn ranges(&self) -> PathBuf {
-        self.out.join("ranges.csv")
-    }
-    /// The raw events read.
-    pub fn events(&self) -> PathBuf {
-        self.out.join("events.log")
-    }
-    /// The run summary.
-    pub fn summary(&self) -> PathBuf {
-        self.out.join("summary.json")
-    }
-    /// A service's report.
-    pub fn report(&self, service: ServiceName) -> PathBuf {
-        self.out.join("reports").join(format!("{}.json", service.as_str()))
-    }
-    /// A service's config as the launcher wrote it.
-    pub fn config(&self, service: ServiceName) -> PathBuf {
-        self.out.join("config").join(format!("{}.toml", service.as_str()))
-    }
-    /// A service's log.
-    pub fn log(&self, service: ServiceName) -> PathBuf {
-        self.out.join("logs").join(format!("{}.log", service.as_str()))
     }
 }
 

@@ -1,6 +1,10 @@
 //! The whole pipeline's settings: one section per service, as a deployment
-//! writes them in one TOML file (`conemap run --config FILE`).
+//! writes them in one TOML file (`conemap run --config FILE`); the services
+//! by name, and the files a run leaves.
 
+use std::path::PathBuf;
+
+use clap::ValueEnum;
 use denoiser_service::DenoiserServiceConfig;
 use ingest_service::service::IngestConfig;
 use mapper_service::MapperServiceConfig;
@@ -44,7 +48,7 @@ pub struct PipelineConfig {
 #[serde(deny_unknown_fields)]
 pub struct CalibrationSection {
     /// The calibration TOML (`conemap calibrate --out FILE`).
-    pub file: std::path::PathBuf,
+    pub file: PathBuf,
 }
 
 impl PipelineConfig {
@@ -83,5 +87,92 @@ impl PipelineConfig {
             self.fleet_bridge.check()?;
         }
         Ok(())
+    }
+}
+
+/// The services.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, ValueEnum)]
+pub enum ServiceName {
+    /// Devices, logs or simulator in.
+    Ingest,
+    /// Events to bins.
+    Binner,
+    /// Bins denoised.
+    Denoiser,
+    /// Cones and polygon.
+    Mapper,
+    /// `.rrd` recording.
+    Visualiser,
+    /// The map to the fleet over Zenoh.
+    FleetBridge,
+}
+
+impl ServiceName {
+    /// Lower-case name.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            ServiceName::Ingest => "ingest",
+            ServiceName::Binner => "binner",
+            ServiceName::Denoiser => "denoiser",
+            ServiceName::Mapper => "mapper",
+            ServiceName::Visualiser => "visualiser",
+            ServiceName::FleetBridge => "fleet-bridge",
+        }
+    }
+}
+
+/// The files a run leaves in its output directory.
+#[derive(Debug, Clone)]
+pub struct Files {
+    /// Output directory.
+    pub out: PathBuf,
+}
+
+impl Files {
+    /// The recording.
+    pub fn rrd(&self) -> PathBuf {
+        self.out.join("run.rrd")
+    }
+
+    /// `OUT/state/mapper.journal`: the bins the mapper took in, for a mapper started again.
+    pub fn mapper_journal(&self) -> PathBuf {
+        self.out.join("state/mapper.journal")
+    }
+
+    /// The WZDx device feed.
+    pub fn wzdx(&self) -> PathBuf {
+        self.out.join("wzdx.geojson")
+    }
+    /// The pipeline latency.
+    pub fn latency(&self) -> PathBuf {
+        self.out.join("latency.json")
+    }
+    /// The final map.
+    pub fn map(&self) -> PathBuf {
+        self.out.join("map.json")
+    }
+    /// The ranges the mapper was given (`--record-ranges`).
+    pub fn ranges(&self) -> PathBuf {
+        self.out.join("ranges.csv")
+    }
+    /// The raw events read.
+    pub fn events(&self) -> PathBuf {
+        self.out.join("events.log")
+    }
+    /// The run summary.
+    pub fn summary(&self) -> PathBuf {
+        self.out.join("summary.json")
+    }
+    /// A service's report.
+    pub fn report(&self, service: ServiceName) -> PathBuf {
+        self.out.join("reports").join(format!("{}.json", service.as_str()))
+    }
+    /// A service's config as the launcher wrote it.
+    pub fn config(&self, service: ServiceName) -> PathBuf {
+        self.out.join("config").join(format!("{}.toml", service.as_str()))
+    }
+    /// A service's log.
+    pub fn log(&self, service: ServiceName) -> PathBuf {
+        self.out.join("logs").join(format!("{}.log", service.as_str()))
     }
 }

@@ -169,7 +169,10 @@ mod simulated {
             SourceConfig::Sim { seed, .. } => {
                 let preset = sim_feeder::preset::FieldPreset::builtin()?;
                 // The header of a drive: origin and anchors only (a second of driving).
-                crate::summary::anchors(&sim_feeder::field::simulate(&preset, *seed, 1.0))
+                sim_feeder::field::simulate(&preset, *seed, 1.0)
+                    .iter()
+                    .filter_map(formats::eventlog::Event::anchor)
+                    .collect()
             }
             SourceConfig::Site { layout, moved, .. } => {
                 held_out_site(*layout)?.with_moved(moved).map_err(Error::Usage)?.cones_geodetic()

@@ -7,7 +7,6 @@ use std::fmt::Write;
 use std::path::Path;
 
 use formats::LocalFrame;
-use formats::eventlog::Event;
 use ingest_service::service::SourceConfig;
 use mapper::ConvexPolygon;
 use mapper::map_file::MapFile;
@@ -15,9 +14,8 @@ use runtime::{LatencySummary, ServiceReport};
 use serde::{Deserialize, Serialize};
 
 use crate::failure::Failure;
-use crate::launch::Files;
-use crate::launch::ServiceName;
 use crate::pipeline::PipelineConfig;
+use crate::pipeline::{Files, ServiceName};
 use crate::range_error::RangeError;
 
 /// The exit code of a run that reached its end incomplete: something was
@@ -174,17 +172,6 @@ const WRITE_FAILURES: [&str; 5] = [
     "record_writes_failed",
 ];
 
-/// The `(id, lat, lon)` of the anchor records among `events`.
-pub(crate) fn anchors(events: &[Event]) -> Vec<(u32, f64, f64)> {
-    events
-        .iter()
-        .filter_map(|e| match *e {
-            Event::Anchor { anchor_id, lat_deg, lon_deg } => Some((anchor_id, lat_deg, lon_deg)),
-            _ => None,
-        })
-        .collect()
-}
-
 /// True anchors `(id, lat, lon)` the source knows.
 fn truth(p: &PipelineConfig) -> crate::Result<Vec<(u32, f64, f64)>> {
     #[cfg(feature = "sim")]
@@ -203,12 +190,12 @@ fn truth(p: &PipelineConfig) -> crate::Result<Vec<(u32, f64, f64)>> {
 /// The true (or surveyed) anchors `(id, lat, lon)` in an event log's `anchor` records.
 pub fn anchors_in_log(path: &Path) -> crate::Result<Vec<(u32, f64, f64)>> {
     let text = std::fs::read_to_string(path).map_err(formats::IoError::at("reading", path))?;
-    let events: Vec<Event> = text
+    Ok(text
         .lines()
         .filter(|l| l.starts_with("anchor,"))
         .filter_map(|l| formats::eventlog::parse_line(0, l).ok().flatten())
-        .collect();
-    Ok(anchors(&events))
+        .filter_map(|e| e.anchor())
+        .collect())
 }
 
 fn read_json<T: serde::de::DeserializeOwned>(path: &Path) -> Option<T> {

@@ -3,8 +3,11 @@
 //! [`parse`]), events checked (`device_parsers::gate`), recorded and published
 //! ([`service`]).
 
+pub mod error;
 pub mod serial;
 pub mod service;
 pub mod source;
+
+pub use error::IngestError;
 
 pub use device_parsers as parse;

@@ -20,7 +20,7 @@ pub use device_parsers::decode::{
 };
 use device_parsers::decode::{nmea_decoder, uwb_decoder};
 
-use crate::service::IngestError;
+use crate::IngestError;
 
 /// One serial port.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

@@ -11,8 +11,9 @@ use runtime::rotate::RotatingFile;
 use runtime::{Exit, Flow, Metrics, OutputPort, Publisher, Service, ServiceReport, Task, Wake};
 use serde::{Deserialize, Serialize};
 
+use crate::IngestError;
 use crate::serial::{SerialConfig, SerialSource};
-use crate::source::{Replay, SourceError, event_time};
+use crate::source::{Replay, event_time};
 use device_parsers::gate::{self, Gate, JUMP_CONFIRMATIONS, MAX_TIME_JUMP_NANOS};
 
 /// Where the events come from.
@@ -481,30 +482,6 @@ impl IngestConfig {
     pub fn real_time(&self) -> bool {
         matches!(self.source, SourceConfig::Serial(_)) || self.speed == 1.0
     }
-}
-
-/// What stops the ingest service.
-#[derive(Debug, thiserror::Error)]
-#[non_exhaustive]
-pub enum IngestError {
-    /// A setting is out of its range (named, with what it may be).
-    #[error("{0}")]
-    Setting(String),
-    /// The GNSS gates are unusable.
-    #[error(transparent)]
-    Gates(#[from] crate::parse::decode::GatesError),
-    /// The source (a log, the simulator) could not be opened.
-    #[error(transparent)]
-    Source(#[from] SourceError),
-    /// The range calibration could not be read.
-    #[error(transparent)]
-    Calibration(#[from] calibration::CalibrationError),
-    /// The record of the events read could not be opened or read back.
-    #[error(transparent)]
-    Record(#[from] formats::IoError),
-    /// The runtime failed (a topic, a node, the report).
-    #[error(transparent)]
-    Runtime(#[from] runtime::RuntimeError),
 }
 
 /// What is wrong with `config`'s own values, named (before anything opens).

@@ -15,7 +15,7 @@
 use nalgebra::{Matrix2, Matrix3, Vector2, Vector3};
 use serde::{Deserialize, Serialize};
 
-use crate::solver::RangeObservation;
+use crate::observation::RangeObservation;
 
 /// What the initialisers found.
 #[derive(Debug, Clone, Copy, PartialEq)]

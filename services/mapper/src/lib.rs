@@ -30,6 +30,7 @@ mod init;
 pub mod map;
 pub mod map_file;
 mod metrics;
+mod observation;
 mod online;
 mod options;
 mod polygon;

@@ -27,7 +27,7 @@ use nalgebra::{Matrix2, Vector2};
 use serde::{Deserialize, Serialize};
 
 use crate::init::PathMoments;
-use crate::solver::NormalEquations;
+use crate::observation::NormalEquations;
 
 /// A let-go pass's cost about one point, as its Gauss-Newton model there:
 /// `c + 2 g^T d + d^T H d` with `d` the offset from the point (the sum of

@@ -20,24 +20,10 @@ use nalgebra::{Matrix2, Vector2};
 use serde::{Deserialize, Serialize};
 
 use crate::init::{self, Initial};
+pub(crate) use crate::observation::NormalEquations;
+pub use crate::observation::RangeObservation;
 use crate::options::{Loss, SolverOptions};
 use crate::prior::PassPrior;
-
-/// One range from the tag to the anchor being solved.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct RangeObservation {
-    /// Tag position [east, north], metres, in the same planar frame as the result.
-    pub tag_m: [f64; 2],
-    /// Denoised tag-anchor range, metres: the 3D slant range between the
-    /// antennas.
-    pub range_m: f64,
-    /// Height of the tag's antenna above the anchor's, metres (either sign;
-    /// 0 when both are at the same height or the ranges are planar).
-    #[serde(default)]
-    pub height_m: f64,
-    /// Weight, >= 0; 0 means "no observation" (see [`crate::map_weight`]).
-    pub weight: f64,
-}
 
 /// How a solve ended.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
@@ -362,14 +348,6 @@ pub(crate) fn residual(o: &RangeObservation, anchor_m: Vector2<f64>) -> (f64, Ve
     let slant = (dx * dx + dy * dy + o.height_m * o.height_m).sqrt();
     let gradient = if slant > 0.0 { Vector2::new(dx / slant, dy / slant) } else { Vector2::zeros() };
     (slant - o.range_m, gradient)
-}
-
-/// Cost, gradient `J^T W r` and Gauss-Newton matrix `J^T W J` at one point.
-#[derive(Debug, Clone, Copy)]
-pub(crate) struct NormalEquations {
-    pub(crate) jtwj: Matrix2<f64>,
-    pub(crate) jtwr: Vector2<f64>,
-    pub(crate) cost: f64,
 }
 
 /// One pass over the weighted observations (see [`residual`] for the point
