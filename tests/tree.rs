@@ -3,7 +3,7 @@
 //! `models/`, a checkpoint of more than one epoch, and the checkpoint of a
 //! finished training, each in a git tree made for the purpose. And
 //! `docs/crate-graph.md` is the graph `scripts/crate-graph.py` draws of the
-//! workspace as it is.
+//! workspace as it is, and no crate has a module cycle.
 
 #![allow(clippy::expect_used, clippy::unwrap_used)]
 
@@ -16,6 +16,20 @@ fn script() -> std::path::PathBuf {
 
 fn check(tree: &Path) -> Output {
     Command::new(script()).arg(tree).output().expect("run scripts/check-tree.sh")
+}
+
+/// `python3 scripts/NAME ARGS`.
+fn python_script(name: &str, args: &[&std::ffi::OsStr]) -> (std::path::PathBuf, Output) {
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("scripts").join(name);
+    let run = Command::new("python3").arg(&script).args(args).output().expect("run python3");
+    (script, run)
+}
+
+/// [`python_script`] with no arguments, which must pass on this tree.
+fn passes(name: &str) -> std::path::PathBuf {
+    let (script, run) = python_script(name, &[]);
+    assert!(run.status.success(), "{name}: {}", String::from_utf8_lossy(&run.stderr));
+    script
 }
 
 fn git(tree: &Path, args: &[&str]) {
@@ -47,16 +61,13 @@ fn this_tree_keeps_the_weight_rules() {
 
 #[test]
 fn the_drawn_crate_graph_is_the_workspace_s() {
-    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("scripts/crate-graph.py");
-    let run = Command::new("python3").arg(script).arg("--check").output().expect("run scripts/crate-graph.py");
+    let (_, run) = python_script("crate-graph.py", &["--check".as_ref()]);
     assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
 }
 
 #[test]
 fn no_crate_has_a_module_cycle_and_the_check_would_see_one() {
-    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("scripts/check-module-cycles.py");
-    let run = Command::new("python3").arg(&script).output().expect("run scripts/check-module-cycles.py");
-    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    passes("check-module-cycles.py");
     // A crate whose `a` names `b` and `b` names `a` back (a doc comment naming
     // `c` is no use of it).
     let dir = std::env::temp_dir().join(format!("conemap-cycles-{}", std::process::id()));
@@ -65,7 +76,7 @@ fn no_crate_has_a_module_cycle_and_the_check_would_see_one() {
     std::fs::write(dir.join("src/a.rs"), "use crate::b::B;\n/// see [`crate::c`]\npub struct A;\n").unwrap();
     std::fs::write(dir.join("src/b.rs"), "pub struct B(crate::a::A);\n").unwrap();
     std::fs::write(dir.join("src/c.rs"), "use crate::{a, b};\n").unwrap();
-    let run = Command::new("python3").arg(&script).arg("--root").arg(&dir).output().unwrap();
+    let (_, run) = python_script("check-module-cycles.py", &["--root".as_ref(), dir.as_os_str()]);
     let stderr = String::from_utf8_lossy(&run.stderr).into_owned();
     std::fs::remove_dir_all(&dir).unwrap();
     assert!(!run.status.success(), "the cycle a <-> b went unseen");
@@ -74,9 +85,7 @@ fn no_crate_has_a_module_cycle_and_the_check_would_see_one() {
 
 #[test]
 fn no_library_names_anyhow_in_more_public_signatures_than_allowed() {
-    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("scripts/check-anyhow.py");
-    let run = Command::new("python3").arg(&script).output().expect("run scripts/check-anyhow.py");
-    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    let script = passes("check-anyhow.py");
     // A tree whose `formats` gains one: refused, naming the function; a trait's method and
     // a public field count too, comments and test modules do not.
     let root = std::env::temp_dir().join(format!("conemap-anyhow-{}", std::process::id()));

@@ -151,10 +151,10 @@ fn crash_if_asked(path: &Path) {
 
 /// For a store's crash test: run this test executable's own test `test`
 /// (an ignored one that writes to the store) as a child process, with
-/// `vars` set and [`CRASH_BEFORE_RENAME_ENV`] naming `file`. `Ok(true)`
-/// when the child aborted there (killed by SIGABRT), `Ok(false)` when it
-/// ended otherwise: the write it was to crash in never came.
-pub fn crash_child(test: &str, file: &str, vars: &[(&str, &std::ffi::OsStr)]) -> std::io::Result<bool> {
+/// `vars` set and [`CRASH_BEFORE_RENAME_ENV`] naming `file`. `Ok` when the
+/// child aborted there (killed by SIGABRT); an error, naming the test and
+/// the file, when it ended otherwise: the write it was to crash in never came.
+pub fn crash_child(test: &str, file: &str, vars: &[(&str, &std::ffi::OsStr)]) -> std::io::Result<()> {
     use std::os::unix::process::ExitStatusExt;
     let mut child = std::process::Command::new(std::env::current_exe()?);
     child.args(["--ignored", "--exact", test, "--nocapture", "--test-threads", "1"]);
@@ -162,7 +162,12 @@ pub fn crash_child(test: &str, file: &str, vars: &[(&str, &std::ffi::OsStr)]) ->
     for (key, value) in vars {
         child.env(key, value);
     }
-    Ok(child.status()?.signal() == Some(6))
+    let status = child.status()?;
+    if status.signal() == Some(6) {
+        Ok(())
+    } else {
+        Err(std::io::Error::other(format!("{test} ended ({status}) without dying at the rename of {file}")))
+    }
 }
 
 /// Place the complete file `temp` (beside `path`) over `path` durably: the

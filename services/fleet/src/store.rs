@@ -347,12 +347,11 @@ mod tests {
         }
         store.sync()?;
         drop(store);
-        let crashed = formats::staged::crash_child(
+        formats::staged::crash_child(
             "store::tests::crashing_snapshot",
             "snapshot",
             &[(CRASH_DIR_ENV, dir.as_os_str())],
         )?;
-        assert!(crashed, "the child did not die at the snapshot's rename");
         // The old snapshot (two reports) and the whole journal (four more) hold all six.
         let (_, again, recovered) = Store::open(&dir, FleetOptions::default())?;
         assert!(recovered.from_snapshot);
