@@ -171,7 +171,6 @@ pub fn run_command(command: Command) -> crate::Result<ExitCode> {
         Command::Run(args) => {
             runtime::config::init_tracing("conemap");
             let plan = plan(&args)?;
-            #[cfg(feature = "sim")]
             if let Some(source) = crate::sources::describe(&plan.pipeline.ingest.source)? {
                 println!("source: {source}");
             }

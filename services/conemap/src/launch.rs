@@ -311,15 +311,7 @@ pub fn run(plan: &RunPlan) -> crate::Result<Outcome> {
             Error::Usage(format!("a drive of {drive_s} s at --speed {} has no time budget: {e}", p.ingest.speed))
         })
     };
-    #[cfg(feature = "sim")]
     let simulated_s = crate::sources::drive_s(&p.ingest.source)?;
-    #[cfg(not(feature = "sim"))]
-    let simulated_s: Option<f64> = match &p.ingest.source {
-        SourceConfig::Sim { .. } | SourceConfig::Site { .. } | SourceConfig::Route { .. } => {
-            return Err(Error::NoSimulator);
-        }
-        SourceConfig::Log { .. } | SourceConfig::Serial(_) => None,
-    };
     let budget = match (&p.ingest.source, simulated_s) {
         (_, Some(drive_s)) if p.ingest.speed > 0.0 => Some(paced(drive_s)?),
         (SourceConfig::Serial(_), _) => None,

@@ -10,6 +10,8 @@ use std::path::Path;
 
 use crate::pipeline::PipelineConfig;
 
+#[cfg(not(feature = "sim"))]
+pub use absent::*;
 #[cfg(feature = "sim")]
 pub use simulated::*;
 
@@ -24,6 +26,38 @@ pub fn resolve_model(p: &mut PipelineConfig, model: Option<&Path>) -> crate::Res
         p.denoiser.model = denoiser_service::default_dir(p.denoiser.method)?;
     }
     Ok(())
+}
+
+/// A build without the simulator: [`describe`], [`truth`] and [`drive_s`]
+/// as the simulated build has them, refusing a simulated source.
+#[cfg(not(feature = "sim"))]
+mod absent {
+    use ingest_service::service::SourceConfig;
+
+    /// [`crate::Error::NoSimulator`] for a simulated source.
+    fn refuse_simulated(source: &SourceConfig) -> crate::Result<()> {
+        match source {
+            SourceConfig::Sim { .. } | SourceConfig::Site { .. } | SourceConfig::Route { .. } => {
+                Err(crate::Error::NoSimulator)
+            }
+            SourceConfig::Log { .. } | SourceConfig::Serial(_) => Ok(()),
+        }
+    }
+
+    /// No simulated source to describe: `None`, or the refusal.
+    pub fn describe(source: &SourceConfig) -> crate::Result<Option<String>> {
+        refuse_simulated(source).map(|()| None)
+    }
+
+    /// No simulated cones: `None`, or the refusal.
+    pub fn truth(source: &SourceConfig) -> crate::Result<Option<Vec<(u32, f64, f64)>>> {
+        refuse_simulated(source).map(|()| None)
+    }
+
+    /// No simulated drive: `None`, or the refusal.
+    pub fn drive_s(source: &SourceConfig) -> crate::Result<Option<f64>> {
+        refuse_simulated(source).map(|()| None)
+    }
 }
 
 #[cfg(feature = "sim")]

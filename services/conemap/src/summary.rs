@@ -174,16 +174,15 @@ const WRITE_FAILURES: [&str; 5] = [
 
 /// True anchors `(id, lat, lon)` the source knows.
 fn truth(p: &PipelineConfig) -> crate::Result<Vec<(u32, f64, f64)>> {
-    #[cfg(feature = "sim")]
     if let Some(cones) = crate::sources::truth(&p.ingest.source)? {
         return Ok(cones);
     }
     Ok(match &p.ingest.source {
-        SourceConfig::Sim { .. } | SourceConfig::Site { .. } | SourceConfig::Route { .. } => {
-            return Err(crate::Error::NoSimulator);
-        }
         SourceConfig::Log { path } => anchors_in_log(path)?,
-        SourceConfig::Serial(_) => Vec::new(),
+        // A simulated source was answered (or refused) above.
+        SourceConfig::Serial(_) | SourceConfig::Sim { .. } | SourceConfig::Site { .. } | SourceConfig::Route { .. } => {
+            Vec::new()
+        }
     })
 }
 
