@@ -5,6 +5,7 @@
 //!
 //! * [`record`]: payloads to Rerun entities (pure: no iceoryx2), the
 //!   covariance ellipse included.
+//! * [`series`]: the scalar series, sent as columns.
 //! * [`service`]: the service loop over the topics.
 //! * [`progress`]: what the recording holds, kept beside it, so that a
 //!   visualiser restarted after a kill names what its recording misses.
@@ -16,6 +17,7 @@
 
 pub mod progress;
 pub mod record;
+pub mod series;
 pub mod service;
 pub mod viewer;
 

@@ -15,8 +15,8 @@
 //! | `world/antenna` | `Points3D` | [`PoseEvent`] lat/lon |
 //! | `world/cones` | `Points3D`, labelled with the anchor id, coloured by status | [`MapState::cones_in_slots`]: the zone in hand |
 //! | `world/cones/ellipses` | `LineStrips3D`, [`ELLIPSE_SIGMAS`]-sigma | [`ConeEstimate::covariance_m2`] |
-//! | `world/cones_mapped` | the same, logged only when they change ([`MapState::retired_digest`]) | [`MapState::cones_retired`]: the cones mapped before |
-//! | `world/cones_mapped/ellipses` | the same | the same |
+//! | `world/cones_mapped/<group>` | the same, in [`MAPPED_GROUPS`] groups by anchor id, each logged only when it changes | [`MapState::cones_retired`]: the cones mapped before |
+//! | `world/cones_mapped/<group>/ellipses` | the same | the same |
 //! | `world/polygon` | `LineStrips3D`, closed | [`MapState::polygon`] |
 //! | `world/truth` | `Points3D`, static | [`AnchorTruth`] lat/lon |
 //! | `ranges/events/<anchor_id>` | `Scalars` | [`RangeEvent::range_m`] |
@@ -55,6 +55,8 @@ use rerun::{
     Scalars, SeriesLines, SeriesPoints, TextLog, TimeCell, ViewCoordinates,
 };
 use runtime::rotate::Rotation;
+
+use crate::series::SeriesBuffer;
 
 /// Where anchors refused a slot are named (a text log, one line per anchor).
 pub const REFUSED_ANCHORS: &str = "diagnostics/refused_anchors";
@@ -98,10 +100,24 @@ pub fn blueprint() -> rerun::blueprint::Blueprint {
     .with_auto_views(false)
 }
 
-/// Send [`blueprint`] into `stream`, the layout to open with and to go back to.
-fn send_blueprint(stream: &RecordingStream) -> Result<(), RecordError> {
+/// [`blueprint`] as the messages that send it (its store, its entities and
+/// the command that makes it the layout to open with and to go back to),
+/// made once and sent again into every segment.
+///
+/// Rerun's `Blueprint::send` builds these in a memory recording that holds
+/// itself through its sink and so is never dropped: each call left two
+/// threads and their buffers behind (the visualiser's anonymous memory grew
+/// by 1.3 to 2 MiB at every rotation of a four-hour route). Here the
+/// recording it is sent into is taken apart again ([`RecordingStream::disconnect`]),
+/// so only Rerun's own one stays, once per process.
+fn blueprint_messages() -> Result<Vec<rerun::log::LogMsg>, RecordError> {
+    let (scratch, storage) = RecordingStreamBuilder::new(APPLICATION_ID).memory().map_err(RecordError::Open)?;
     let activation = rerun::blueprint::BlueprintActivation { make_active: true, make_default: true };
-    blueprint().send(stream, activation).map_err(logged("blueprint"))
+    blueprint().send(&scratch, activation).map_err(logged("blueprint"))?;
+    let own = scratch.store_info().map(|info| info.store_id);
+    let messages = storage.take().into_iter().filter(|m| Some(m.store_id()) != own.as_ref()).collect();
+    scratch.disconnect();
+    Ok(messages)
 }
 
 /// Bytes the recorder holds in flight between its threads at most, before
@@ -109,7 +125,11 @@ fn send_blueprint(stream: &RecordingStream) -> Result<(), RecordError> {
 /// logs faster than the file is written; with the default, what waited to
 /// be written rose and fell by 10 to 20 MiB from one hour of a route to
 /// the next.
-pub const RECORDER_BYTES_IN_FLIGHT: u64 = 8 << 20;
+pub const RECORDER_BYTES_IN_FLIGHT: u64 = 2 << 20;
+
+/// Bytes of rows the recorder gathers before it makes them chunks
+/// (Rerun's default for a file: 2 MiB; `RERUN_FLUSH_NUM_BYTES` overrides).
+pub const RECORDER_FLUSH_BYTES: u64 = 256 << 10;
 
 /// The recorder hands its batches on at least once per this many bins
 /// (10 s of drive), besides its own tick (every 200 ms of wall time).
@@ -135,6 +155,13 @@ pub const MAX_PATH_POINTS: usize = 2048;
 
 /// The whole tag path is re-logged once per this many bins with a pose.
 pub const PATH_LOG_EVERY_BINS: u64 = 10;
+
+/// The cones mapped before are logged in this many groups (by anchor id),
+/// each again only when it changes: a cone that retires costs its group,
+/// not every cone of the drive (at the end of a four-hour route each
+/// retirement re-logged some 170 cones, and the recorder's memory peaked
+/// with them).
+pub const MAPPED_GROUPS: usize = 16;
 
 /// Most distinct anchors with cached entity paths and kept truth.
 pub const MAX_TRACKED_ANCHORS: usize = 256;
@@ -355,6 +382,8 @@ struct AnchorEntities {
     denoised: EntityPath,
     sigma: EntityPath,
     residual: EntityPath,
+    /// The segment of the recording its series were last named in.
+    named_in: u64,
 }
 
 impl AnchorEntities {
@@ -365,6 +394,7 @@ impl AnchorEntities {
             denoised: EntityPath::from(format!("{RANGES}/denoised/{name}")),
             sigma: EntityPath::from(format!("{UNCERTAINTY}/{name}")),
             residual: EntityPath::from(format!("{RESIDUALS}/{name}")),
+            named_in: 0,
         }
     }
 }
@@ -378,6 +408,9 @@ pub struct Recorder {
     anchors: BTreeMap<u32, AnchorEntities>,
     /// The shared entities of anchors beyond [`MAX_TRACKED_ANCHORS`], once named.
     untracked: Option<AnchorEntities>,
+    /// The segment of the file being written: 1, then one more at each
+    /// [`Self::rotate_if_due`].
+    segment: u64,
     path: TagPath,
     path_bins: u64,
     /// Reused for every map: the cones shown and their ellipses.
@@ -392,11 +425,25 @@ pub struct Recorder {
     counters: RecorderCounters,
     /// The `.rrd` file recorded to, if any, and how it rotates.
     file: Option<FileOut>,
+    /// [`blueprint_messages`], sent on opening and into every segment
+    /// (none for a recorder made with [`Self::new`]).
+    blueprint: Vec<rerun::log::LogMsg>,
+    /// Every scalar series (ranges, uncertainty, residuals, heading),
+    /// sent as columns with each flush.
+    series: SeriesBuffer,
+    /// `vehicle/heading_deg`, made once.
+    heading: EntityPath,
     /// [`map_digest`] of the last map logged (`None`: log the next).
     last_map: Option<u64>,
     /// [`MapState::retired_digest`] of the cones mapped before as last
     /// logged (`None`: log them with the next map).
     last_retired: Option<u64>,
+    /// The cones mapped before, group by group ([`MAPPED_GROUPS`]): the
+    /// entities, the digest of what was last logged (`None`: log it with
+    /// the next map) and how many of them were localised.
+    mapped: Vec<MappedGroup>,
+    /// One group's cones, reused.
+    group_cones: Vec<ConeEstimate>,
     /// Of the cones mapped before as last logged, those localised.
     mapped_localised: u32,
     /// The antennas' heights, for the residuals' slant ranges.
@@ -406,6 +453,34 @@ pub struct Recorder {
     /// [`MAX_SLOTS`], reused for every map): what the residuals of
     /// the anchors in range are taken against.
     estimates_m: Vec<(u32, [f64; 2])>,
+}
+
+/// One group of the cones mapped before ([`MAPPED_GROUPS`]).
+#[derive(Debug)]
+struct MappedGroup {
+    points: EntityPath,
+    ellipses: EntityPath,
+    logged: Option<u64>,
+    localised: u32,
+}
+
+/// What a group of cones shows (every cone's id, status, position and
+/// covariance), hashed: equal digests draw the same.
+fn cones_digest(cones: &[ConeEstimate]) -> u64 {
+    let mut h = 0xcbf2_9ce4_8422_2325u64;
+    let mut eat = |v: u64| {
+        for b in v.to_le_bytes() {
+            h = (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3);
+        }
+    };
+    eat(cones.len() as u64);
+    for c in cones {
+        eat(u64::from(c.anchor_id) << 8 | u64::from(c.status));
+        for v in c.position_m.iter().chain(&c.covariance_m2) {
+            eat(v.to_bits());
+        }
+    }
+    h
 }
 
 /// The recording's file and its rotation: past `segment_bytes` it is
@@ -448,6 +523,12 @@ fn map_digest(map: &MapState) -> u64 {
     h
 }
 
+/// Sensor time as Rerun takes it: Rerun clamps what does not fit an i64 to
+/// its minimum; saturate instead.
+fn sensor_nanos(t_nanos: u64) -> i64 {
+    i64::try_from(t_nanos).unwrap_or(i64::MAX)
+}
+
 fn logged(entity: &'static str) -> impl FnOnce(RecordingStreamError) -> RecordError {
     move |source| RecordError::Log { entity, source }
 }
@@ -470,6 +551,7 @@ impl Recorder {
             truth_lat_lon_deg: BTreeMap::new(),
             anchors: BTreeMap::new(),
             untracked: None,
+            segment: 1,
             path: TagPath::new(MAX_PATH_POINTS),
             path_bins: 0,
             cone_points: Vec::with_capacity(ipc_types::MAX_MAP_CONES),
@@ -481,11 +563,23 @@ impl Recorder {
             refused: std::collections::BTreeSet::new(),
             last_map: None,
             last_retired: None,
+            mapped: (0..MAPPED_GROUPS)
+                .map(|g| MappedGroup {
+                    points: EntityPath::from(format!("world/cones_mapped/{g}")),
+                    ellipses: EntityPath::from(format!("world/cones_mapped/{g}/ellipses")),
+                    logged: None,
+                    localised: 0,
+                })
+                .collect(),
+            group_cones: Vec::with_capacity(ipc_types::MAX_MAP_CONES),
             mapped_localised: 0,
             heights: Heights::default(),
             estimates_m: Vec::with_capacity(MAX_SLOTS),
             counters: RecorderCounters::default(),
             file: None,
+            blueprint: Vec::new(),
+            series: SeriesBuffer::new(SENSOR_TIME, rerun::log::ChunkBatcherConfig::DEFAULT.flush_tick),
+            heading: EntityPath::from("vehicle/heading_deg"),
         }
     }
 
@@ -508,6 +602,7 @@ impl Recorder {
         } else {
             rerun::log::ChunkBatcherConfig::DEFAULT
         };
+        let base = rerun::log::ChunkBatcherConfig { flush_num_bytes: RECORDER_FLUSH_BYTES, ..base };
         let batching = rerun::log::ChunkBatcherConfig {
             max_bytes_in_flight: RECORDER_BYTES_IN_FLIGHT,
             ..base.apply_env().map_err(|e| RecordError::Open(RecordingStreamError::from(e)))?
@@ -528,8 +623,10 @@ impl Recorder {
             (Some(path), Some(uri)) => builder.set_sinks((file_sink(path)?, rerun::sink::GrpcSink::new(uri.clone()))),
         }
         .map_err(RecordError::Open)?;
-        send_blueprint(&stream)?;
         let mut recorder = Self::new(stream);
+        recorder.series = SeriesBuffer::new(SENSOR_TIME, batching.flush_tick);
+        recorder.blueprint = blueprint_messages()?;
+        recorder.send_blueprint();
         recorder.file = out.map(|path| FileOut { path: path.to_path_buf(), rotation: Rotation::LARGE, viewer, footer });
         Ok(recorder)
     }
@@ -561,6 +658,12 @@ impl Recorder {
         // what is pending there first, then opens the new segment.
         let closed =
             runtime::rotate::close_segment(&file.path, file.rotation.keep).map_err(|e| failed(e.to_string()))?;
+        // The old segment's writer thread ends before the new one starts,
+        // which then takes its memory over (glibc gives a thread the arena
+        // of one that has ended). Meanwhile what is logged waits in memory
+        // and goes to the new segment.
+        self.series.send(&self.stream).map_err(logged("series"))?;
+        self.stream.set_sink(Box::new(rerun::sink::BufferedSink::new()));
         let options = rerun::sink::FileSinkOptions { write_footer: file.footer };
         let sink = rerun::sink::FileSink::with_options(&file.path, options).map_err(|e| failed(e.to_string()))?;
         match &file.viewer {
@@ -573,27 +676,33 @@ impl Recorder {
         Ok(true)
     }
 
-    /// The static entities again, into a new segment: the view, the truth,
-    /// every series name.
+    /// The static entities again, into a new segment: the view and the
+    /// truth. The series are named again as each anchor is next logged
+    /// ([`Self::anchor`]): naming every anchor of the drive at once made
+    /// a burst of over a thousand rows that the recorder's memory kept
+    /// (1.2 MiB at the first rotation of a four-hour route), and a segment
+    /// now names only the anchors it holds.
     fn relog_static(&mut self) -> Result<(), RecordError> {
-        send_blueprint(&self.stream)?;
+        self.segment += 1;
+        self.send_blueprint();
         // The next map opens the new segment, changed or not.
         self.last_map = None;
         self.last_retired = None;
+        for group in &mut self.mapped {
+            group.logged = None;
+        }
         if self.frame.is_some() {
             self.stream.log_static(WORLD, &ViewCoordinates::RIGHT_HAND_Z_UP()).map_err(logged(WORLD))?;
             self.log_truth_points()?;
         }
-        let named: Vec<(AnchorEntities, String)> = self
-            .anchors
-            .iter()
-            .map(|(id, e)| (e.clone(), id.to_string()))
-            .chain(self.untracked.iter().map(|e| (e.clone(), "untracked".to_string())))
-            .collect();
-        for (entities, name) in named {
-            self.name_series(entities, &name)?;
-        }
         Ok(())
+    }
+
+    /// The layout, into the recording (a segment's first lines).
+    fn send_blueprint(&self) {
+        for message in &self.blueprint {
+            self.stream.record_msg(message.clone());
+        }
     }
 
     /// What has been logged so far.
@@ -607,41 +716,50 @@ impl Recorder {
     }
 
     /// Flush everything to the sinks (waiting at most [`FLUSH_TIMEOUT`]) and close the recording.
-    pub fn finish(self) -> Result<RecorderCounters, RecordError> {
-        self.stream.flush_with_timeout(FLUSH_TIMEOUT).map_err(RecordError::Flush)?;
+    pub fn finish(mut self) -> Result<RecorderCounters, RecordError> {
+        self.flush(FLUSH_TIMEOUT)?;
         Ok(self.counters)
     }
 
+    /// Everything logged so far into the sinks, waiting at most `timeout`.
+    pub fn flush(&mut self, timeout: Duration) -> Result<(), RecordError> {
+        self.series.send(&self.stream).map_err(logged("series"))?;
+        self.stream.flush_with_timeout(timeout).map_err(RecordError::Flush)
+    }
+
     fn set_sensor_time(&self, t_nanos: u64) {
-        // Rerun clamps what does not fit an i64 to its minimum; saturate instead.
-        let nanos = i64::try_from(t_nanos).unwrap_or(i64::MAX);
-        self.stream.set_time(SENSOR_TIME, TimeCell::from_duration_nanos(nanos));
+        self.stream.set_time(SENSOR_TIME, TimeCell::from_duration_nanos(sensor_nanos(t_nanos)));
+    }
+
+    /// `value` of `entity` at `t_nanos` of sensor time, into the series.
+    fn scalar(&mut self, entity: &EntityPath, t_nanos: u64, value: f64, name: &'static str) -> Result<(), RecordError> {
+        self.series.push(&self.stream, entity, sensor_nanos(t_nanos), value).map_err(logged(name))
     }
 
     /// The cached entity paths of `anchor_id`, with their series named on
-    /// first sight; the shared `untracked` ones once [`MAX_TRACKED_ANCHORS`]
-    /// anchors have their own.
+    /// first sight in each segment; the shared `untracked` ones once
+    /// [`MAX_TRACKED_ANCHORS`] anchors have their own.
     fn anchor(&mut self, anchor_id: u32) -> Result<AnchorEntities, RecordError> {
-        if let Some(entities) = self.anchors.get(&anchor_id) {
-            return Ok(entities.clone());
-        }
-        if self.anchors.len() >= MAX_TRACKED_ANCHORS {
+        let segment = self.segment;
+        let tracked = self.anchors.contains_key(&anchor_id) || self.anchors.len() < MAX_TRACKED_ANCHORS;
+        let entities = if tracked {
+            self.anchors.entry(anchor_id).or_insert_with(|| AnchorEntities::new(&anchor_id.to_string()))
+        } else {
             self.counters.ranges_untracked += 1;
-            if let Some(entities) = &self.untracked {
-                return Ok(entities.clone());
-            }
-            let entities = self.name_series(AnchorEntities::new("untracked"), "untracked")?;
-            self.untracked = Some(entities.clone());
-            return Ok(entities);
+            self.untracked.get_or_insert_with(|| AnchorEntities::new("untracked"))
+        };
+        let fresh = entities.named_in != segment;
+        entities.named_in = segment;
+        let entities = entities.clone();
+        if fresh {
+            let name = if tracked { anchor_id.to_string() } else { "untracked".to_string() };
+            self.name_series(&entities, &name)?;
         }
-        let name = anchor_id.to_string();
-        let entities = self.name_series(AnchorEntities::new(&name), &name)?;
-        self.anchors.insert(anchor_id, entities.clone());
         Ok(entities)
     }
 
     /// Name the series of `entities` after `name`.
-    fn name_series(&self, entities: AnchorEntities, name: &str) -> Result<AnchorEntities, RecordError> {
+    fn name_series(&self, entities: &AnchorEntities, name: &str) -> Result<(), RecordError> {
         self.stream
             .log_static(entities.events.clone(), &SeriesPoints::new().with_names([format!("event {name}")]))
             .map_err(logged("ranges/events"))?;
@@ -657,7 +775,7 @@ impl Recorder {
         self.stream
             .log_static(entities.residual.clone(), &SeriesLines::new().with_names([format!("residual {name}")]))
             .map_err(logged(RESIDUALS))?;
-        Ok(entities)
+        Ok(())
     }
 
     /// Adopt `origin` as the map's frame: a bin's only while no map has set
@@ -684,6 +802,9 @@ impl Recorder {
         self.counters.frame_changes += 1;
         // Everything placed in the old frame is placed again.
         self.last_retired = None;
+        for group in &mut self.mapped {
+            group.logged = None;
+        }
         tracing::debug!(lat_deg = origin.lat_deg, lon_deg = origin.lon_deg, from_map, "map frame set");
         self.log_truth_points()
     }
@@ -712,16 +833,14 @@ impl Recorder {
         self.counters.ranges += 1;
         let entities = self.anchor(range.anchor_id)?;
         self.set_sensor_time(range.t_nanos);
-        self.stream.log(entities.events, &Scalars::single(f64::from(range.range_m))).map_err(logged("ranges/events"))
+        self.scalar(&entities.events, range.t_nanos, f64::from(range.range_m), "ranges/events")
     }
 
     /// One GNSS fix: the heading always, the antenna position once a frame is known.
     pub fn log_pose(&mut self, pose: &PoseEvent) -> Result<(), RecordError> {
         self.counters.poses += 1;
         self.set_sensor_time(pose.t_nanos);
-        self.stream
-            .log("vehicle/heading_deg", &Scalars::single(pose.heading_rad.to_degrees()))
-            .map_err(logged("vehicle/heading_deg"))?;
+        self.scalar(&self.heading.clone(), pose.t_nanos, pose.heading_rad.to_degrees(), "vehicle/heading_deg")?;
         let Some(frame) = self.frame else {
             self.counters.poses_without_frame += 1;
             return Ok(());
@@ -770,8 +889,11 @@ impl Recorder {
         if self.counters.bins.is_multiple_of(FLUSH_EVERY_BINS) {
             // By the data's clock as well as Rerun's wall-clock tick: what
             // waits in the recorder is a few seconds of drive however fast
-            // the drive is replayed.
-            self.stream.flush_async().map_err(RecordError::Flush)?;
+            // the drive is replayed. The series first, which wait here.
+            self.series.send(&self.stream).map_err(logged("series"))?;
+            self.stream.flush_blocking().map_err(RecordError::Flush)?;
+        } else if self.series.due() {
+            self.series.send(&self.stream).map_err(logged("series"))?;
         }
         self.adopt_frame(bin.origin, false)?;
         self.set_sensor_time(bin.header.t_sensor_nanos);
@@ -799,9 +921,7 @@ impl Recorder {
                 continue;
             }
             let entities = self.anchor(bin.anchor_id[slot])?;
-            self.stream
-                .log(entities.raw, &Scalars::single(f64::from(bin.range_m[slot])))
-                .map_err(logged("ranges/raw"))?;
+            self.scalar(&entities.raw, bin.header.t_sensor_nanos, f64::from(bin.range_m[slot]), "ranges/raw")?;
         }
         // An anchor that found no slot, named once (at most as many as are tracked).
         let id = bin.refused_anchor_id;
@@ -827,13 +947,12 @@ impl Recorder {
                 continue;
             }
             let entities = self.anchor(bin.anchor_id[slot])?;
-            self.stream
-                .log(entities.denoised.clone(), &Scalars::single(f64::from(denoised.denoised_m[slot])))
-                .map_err(logged("ranges/denoised"))?;
+            let t = bin.header.t_sensor_nanos;
+            self.scalar(&entities.denoised, t, f64::from(denoised.denoised_m[slot]), "ranges/denoised")?;
             // The model's own 1-sigma, where it estimates one.
             let sigma_m = (0.5 * f64::from(denoised.log_variance[slot])).exp();
             if denoised.has_variance == 1 && sigma_m.is_finite() {
-                self.stream.log(entities.sigma, &Scalars::single(sigma_m)).map_err(logged("uncertainty"))?;
+                self.scalar(&entities.sigma, t, sigma_m, "uncertainty")?;
             }
             // Against the cone's current fix, once there is one.
             let id = bin.anchor_id[slot];
@@ -845,7 +964,7 @@ impl Recorder {
                 let residual_m = f64::from(denoised.denoised_m[slot]) - self.heights.slant_m(id, bin.tag_m, cone_m);
                 if residual_m.is_finite() {
                     self.counters.residuals += 1;
-                    self.stream.log(entities.residual, &Scalars::single(residual_m)).map_err(logged(RESIDUALS))?;
+                    self.scalar(&entities.residual, t, residual_m, RESIDUALS)?;
                 }
             }
         }
@@ -881,8 +1000,7 @@ impl Recorder {
         let localised = self.log_cones(map.cones_in_slots(), "world/cones", "world/cones/ellipses")?;
         if self.last_retired != Some(map.retired_digest) {
             self.last_retired = Some(map.retired_digest);
-            self.mapped_localised =
-                self.log_cones(map.cones_retired(), "world/cones_mapped", "world/cones_mapped/ellipses")?;
+            self.log_mapped(map.cones_retired())?;
         }
 
         self.polygon.clear();
@@ -900,13 +1018,42 @@ impl Recorder {
             .map_err(logged("map/localised_cones"))
     }
 
+    /// The groups of the cones mapped before that changed since they were
+    /// last logged.
+    fn log_mapped(&mut self, retired: &[ConeEstimate]) -> Result<(), RecordError> {
+        let mut cones = std::mem::take(&mut self.group_cones);
+        let mut result = Ok(());
+        for g in 0..MAPPED_GROUPS {
+            cones.clear();
+            cones.extend(retired.iter().filter(|c| c.anchor_id as usize % MAPPED_GROUPS == g));
+            let digest = cones_digest(&cones);
+            if self.mapped[g].logged == Some(digest) {
+                continue;
+            }
+            let (points, ellipses) = (self.mapped[g].points.clone(), self.mapped[g].ellipses.clone());
+            match self.log_cones(&cones, points, ellipses) {
+                Ok(localised) => {
+                    self.mapped[g].logged = Some(digest);
+                    self.mapped[g].localised = localised;
+                }
+                Err(e) => {
+                    result = Err(e);
+                    break;
+                }
+            }
+        }
+        self.group_cones = cones;
+        self.mapped_localised = self.mapped.iter().map(|g| g.localised).sum();
+        result
+    }
+
     /// `cones` with a fix as points at `points` and their ellipses at
     /// `ellipses`; how many of them are localised.
     fn log_cones(
         &mut self,
         cones: &[ConeEstimate],
-        points: &'static str,
-        ellipses: &'static str,
+        points: impl Into<EntityPath>,
+        ellipses: impl Into<EntityPath>,
     ) -> Result<u32, RecordError> {
         self.cone_points.clear();
         self.cone_colors.clear();
@@ -946,13 +1093,13 @@ impl Recorder {
                     .with_labels(self.cone_labels.iter().map(String::as_str))
                     .with_radii([Radius::new_ui_points(5.0)]),
             )
-            .map_err(logged(points))?;
+            .map_err(logged("world/cones"))?;
         self.stream
             .log(
                 ellipses,
                 &LineStrips3D::new(self.ellipses.iter().copied()).with_colors(self.ellipse_colors.iter().copied()),
             )
-            .map_err(logged(ellipses))?;
+            .map_err(logged("world/cones/ellipses"))?;
         Ok(localised)
     }
 }
@@ -1098,8 +1245,14 @@ mod tests {
             }
         }
         assert_eq!(rows.get("/world/cones"), Some(&20), "{rows:?}");
-        assert_eq!(rows.get("/world/cones_mapped"), Some(&2), "once, then once more when one retired: {rows:?}");
-        assert_eq!(rows.get("/world/cones_mapped/ellipses"), Some(&2), "{rows:?}");
+        // Every group once, then the group of the cone that retired once more.
+        let group = |g: usize| format!("/world/cones_mapped/{g}");
+        let retired_group = 300 % MAPPED_GROUPS;
+        for g in 0..MAPPED_GROUPS {
+            let again = usize::from(g == retired_group);
+            assert_eq!(rows.get(&group(g)), Some(&(1 + again)), "group {g}: {rows:?}");
+            assert_eq!(rows.get(&format!("{}/ellipses", group(g))), Some(&(1 + again)), "group {g}: {rows:?}");
+        }
         assert_eq!(recorder.mapped_localised, 101);
         Ok(())
     }

@@ -169,12 +169,12 @@ impl VisualiserTask {
     /// Flush the recording and write what it holds, at most every
     /// [`PROGRESS_EVERY`] unless `now`.
     fn write_progress(&mut self, now: bool) {
-        let (Some((path, last)), Some(recorder)) = (self.progress.as_mut(), self.recorder.as_ref()) else { return };
+        let (Some((path, last)), Some(recorder)) = (self.progress.as_mut(), self.recorder.as_mut()) else { return };
         if !now && last.elapsed() < PROGRESS_EVERY {
             return;
         }
         *last = std::time::Instant::now();
-        if recorder.stream().flush_with_timeout(PROGRESS_FLUSH_TIMEOUT).is_err() {
+        if recorder.flush(PROGRESS_FLUSH_TIMEOUT).is_err() {
             return;
         }
         if let Err(error) = self.tracker.progress().write(path) {

@@ -3,24 +3,8 @@
 
 mod common;
 
-use common::{ANCHORS, BINS, bin, denoised, events, map, rrd, scratch_dir, truths};
+use common::{ANCHORS, BINS, bin, drive_rotating, log_bin, map, rotating_recorder, rrd, scratch_dir, truths};
 use visualiser::{RecordError, Recorder};
-
-/// Bin `k` of the synthetic drive, everything in it, into `recorder`.
-fn log_bin(recorder: &mut Recorder, k: u64) {
-    let (pose, ranges) = events(k);
-    recorder.log_pose(&pose).unwrap();
-    for range in &ranges {
-        recorder.log_range(range).unwrap();
-    }
-    recorder.log_bin(&bin(k)).unwrap();
-    // A model that says its own uncertainty: 5 cm.
-    let mut d = denoised(k);
-    d.has_variance = 1;
-    d.log_variance.fill((0.05f32 * 0.05).ln());
-    recorder.log_denoised(&d).unwrap();
-    recorder.log_map(&map(k)).unwrap();
-}
 
 #[test]
 fn a_drive_is_recorded_as_a_valid_rrd_with_every_entity() {
@@ -119,35 +103,37 @@ fn a_recorder_needs_somewhere_to_record_to() {
 #[test]
 fn a_recording_rotates_into_segments_that_each_open_with_the_static_entities() {
     let dir = scratch_dir("rotate");
-    let file = dir.join("run.rrd");
-    let mut recorder = Recorder::open(Some(&file), None, false).unwrap();
-    // As the service records by default: no chunk manifest, so memory stays flat.
-    recorder.set_rotation(runtime::rotate::Rotation { segment_bytes: 16 << 10, keep: 50 });
-    for truth in truths() {
-        recorder.log_truth(&truth).unwrap();
-    }
-    let mut rotations = 0;
-    for k in 0..BINS {
-        log_bin(&mut recorder, k);
-        // The file's size shows what the sink has written.
-        recorder.stream().flush_blocking().unwrap();
-        rotations += u64::from(recorder.rotate_if_due().unwrap());
-    }
+    let (mut recorder, file) = rotating_recorder(&dir);
+    let rotations = drive_rotating(&mut recorder);
     let counters = recorder.finish().unwrap();
     assert!(rotations >= 2, "{rotations} rotations of a {BINS}-bin drive at 16 KiB a segment");
     assert_eq!(counters.rrd_rotations, rotations);
     let segments = runtime::rotate::segments_oldest_first(&file);
     assert_eq!(segments.len() as u64, rotations + 1);
+    let mut segments_ranged = 0;
     for segment in &segments {
         rrd(&["verify", "--check-footers", "false"], segment);
         let printed = rrd(&["print", "-vv"], segment);
-        for entity in ["world/truth", "ranges/raw/101", " - /viewport - "] {
+        for entity in ["world/truth", " - /viewport - "] {
             assert!(
                 printed.contains(entity),
                 "{}: no `{entity}` (every segment opens with the layout)",
                 segment.display()
             );
         }
+        // Every anchor ranged in the segment has its series named there.
+        let chunks: Vec<&str> = printed.split("\nChunk(").collect();
+        let of = |id: u32, component: &str| {
+            let entity = format!(" - /ranges/raw/{id} - ");
+            chunks.iter().any(|c| c.lines().next().is_some_and(|l| l.contains(&entity)) && c.contains(component))
+        };
+        let ranged: Vec<u32> = ANCHORS.into_iter().filter(|&id| of(id, "Scalars:scalars")).collect();
+        segments_ranged += u64::from(!ranged.is_empty());
+        for id in ranged {
+            assert!(of(id, "SeriesLines:names"), "{}: anchor {id} ranged, its series not named", segment.display());
+        }
     }
+    // The last may have begun after the last bin.
+    assert!(segments_ranged >= rotations, "{segments_ranged} of {} segments hold ranges", segments.len());
     let _ = std::fs::remove_dir_all(&dir);
 }

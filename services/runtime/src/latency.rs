@@ -38,10 +38,17 @@ impl LatencyHistogram {
     /// An empty histogram.
     pub fn new() -> Self {
         // The bounds are constants that hdrhistogram accepts (low >= 1, high >= 2 low, sigfig <= 5).
-        let histogram = match Histogram::new_with_bounds(1, 60_000_000_000, 3) {
+        let mut histogram = match Histogram::new_with_bounds(1, 60_000_000_000, 3) {
             Ok(h) => h,
             Err(_) => Histogram::new(3).unwrap_or_else(|_| unreachable!("3 significant digits are valid")),
         };
+        // Its counts (about 220 KiB) come zeroed from the OS and become
+        // resident only where written. Written whole now, a duration of a
+        // new magnitude later costs no page fault on the real-time path,
+        // and the service's resident memory does not creep up hour by hour
+        // as slower outliers come (the mapper's did, by about 0.5 MiB over
+        // a four-hour route).
+        histogram.reset();
         Self { histogram, out_of_range: 0 }
     }
 

@@ -155,7 +155,7 @@ impl RssSampler {
             next_s: 0.0,
             next_t_sensor_nanos: 0,
             start_kib: resident_kib(),
-            samples: Vec::with_capacity(Self::KEPT),
+            samples: resident_vec(Self::KEPT),
         }
     }
 
@@ -196,6 +196,16 @@ impl RssSampler {
     pub fn samples(&self) -> Vec<RssSample> {
         self.samples.clone()
     }
+}
+
+/// An empty vector with room for `capacity` samples, its storage written
+/// once so that it is resident from the start: filling it later does not
+/// show as the service's memory growing.
+fn resident_vec(capacity: usize) -> Vec<RssSample> {
+    let mut samples = vec![RssSample { wall_s: 0.0, t_sensor_nanos: 0, kib: 0, anon_kib: 0 }; capacity];
+    std::hint::black_box(&mut samples);
+    samples.clear();
+    samples
 }
 
 /// The largest resident memory sampled in the first and in the last hour

@@ -172,3 +172,43 @@ pub fn map(k: u64) -> MapState {
     map.n_polygon_vertices = hull.len() as u32;
     map
 }
+
+/// Bin `k` of the synthetic drive, everything in it, into `recorder`.
+pub fn log_bin(recorder: &mut visualiser::Recorder, k: u64) {
+    let (pose, ranges) = events(k);
+    recorder.log_pose(&pose).unwrap();
+    for range in &ranges {
+        recorder.log_range(range).unwrap();
+    }
+    recorder.log_bin(&bin(k)).unwrap();
+    // A model that says its own uncertainty: 5 cm.
+    let mut d = denoised(k);
+    d.has_variance = 1;
+    d.log_variance.fill((0.05f32 * 0.05).ln());
+    recorder.log_denoised(&d).unwrap();
+    recorder.log_map(&map(k)).unwrap();
+}
+
+/// A recorder to `dir/run.rrd`, as the service records by default (no
+/// chunk manifest) but rotating every 16 KiB, the truth logged: and the file.
+pub fn rotating_recorder(dir: &Path) -> (visualiser::Recorder, PathBuf) {
+    let file = dir.join("run.rrd");
+    let mut recorder = visualiser::Recorder::open(Some(&file), None, false).unwrap();
+    recorder.set_rotation(runtime::rotate::Rotation { segment_bytes: 16 << 10, keep: 50 });
+    for truth in truths() {
+        recorder.log_truth(&truth).unwrap();
+    }
+    (recorder, file)
+}
+
+/// The synthetic drive into `recorder`, flushed after every bin (the
+/// file's size then shows what was logged) and rotated where due: the rotations.
+pub fn drive_rotating(recorder: &mut visualiser::Recorder) -> u64 {
+    let mut rotations = 0;
+    for k in 0..BINS {
+        log_bin(recorder, k);
+        recorder.flush(std::time::Duration::from_secs(10)).unwrap();
+        rotations += u64::from(recorder.rotate_if_due().unwrap());
+    }
+    rotations
+}
