@@ -47,7 +47,11 @@ fn record_spans(metrics: &mut Metrics, bin: &DenoisedBin, map_sent_nanos: u64) {
 
 /// The mapper's update time in the drive's first hour and in its latest,
 /// by sensor time: a cost per bin that grows with hours driven shows as a
-/// last hour slower than the first.
+/// last hour slower than the first. Both as time taken (from the bin's
+/// receipt to its map sent) and as the CPU time the mapper's thread ran for
+/// it, the update's cost alone: on two cores shared by five stages at
+/// `--speed 0`, the time taken is also the waits for a core, whose p99 moved
+/// the hours' ratio from 0.74 to 1.75 over runs of one build.
 #[derive(Debug, Default)]
 struct DriveHours {
     /// Sensor time of the first bin, ns.
@@ -56,24 +60,30 @@ struct DriveHours {
     hour: u64,
     first: runtime::LatencyHistogram,
     last: runtime::LatencyHistogram,
+    cpu_first: runtime::LatencyHistogram,
+    cpu_last: runtime::LatencyHistogram,
 }
 
 impl DriveHours {
     const HOUR_NANOS: u64 = 3_600_000_000_000;
 
-    /// Record an update from `from_nanos` to `to_nanos` of the bin closed at `t_sensor_nanos`.
-    fn record(&mut self, t_sensor_nanos: u64, from_nanos: u64, to_nanos: u64) {
+    /// Record an update from `from_nanos` to `to_nanos` of the bin closed
+    /// at `t_sensor_nanos`, for which the thread ran `cpu` (from, to).
+    fn record(&mut self, t_sensor_nanos: u64, from_nanos: u64, to_nanos: u64, cpu: (u64, u64)) {
         let start = *self.start_nanos.get_or_insert(t_sensor_nanos);
         let hour = t_sensor_nanos.saturating_sub(start) / Self::HOUR_NANOS;
         if hour > self.hour {
-            // Once an hour: the only allocation here.
+            // Once an hour: the only allocations here.
             self.hour = hour;
             self.last = runtime::LatencyHistogram::new();
+            self.cpu_last = runtime::LatencyHistogram::new();
         }
         if hour == 0 {
             self.first.record_span(from_nanos, to_nanos);
+            self.cpu_first.record_span(cpu.0, cpu.1);
         }
         self.last.record_span(from_nanos, to_nanos);
+        self.cpu_last.record_span(cpu.0, cpu.1);
     }
 
     /// Into `metrics` as `mapper_update_first_hour` and `mapper_update_last_hour`,
@@ -82,6 +92,8 @@ impl DriveHours {
         if self.hour >= 1 {
             *metrics.histogram("mapper_update_first_hour") = self.first.clone();
             *metrics.histogram("mapper_update_last_hour") = self.last.clone();
+            *metrics.histogram("mapper_update_cpu_first_hour") = self.cpu_first.clone();
+            *metrics.histogram("mapper_update_cpu_last_hour") = self.cpu_last.clone();
         }
     }
 }
@@ -224,6 +236,7 @@ impl MapperTask<'_> {
             return Ok(());
         }
         self.resumed_at_close = Some(bin.bin.header.t_sensor_nanos);
+        let cpu_from = runtime::clock::thread_cpu_nanos();
         if let Some(j) = &mut self.journal {
             j.append(&journal::RecordRef::Bin(bin));
         }
@@ -238,8 +251,9 @@ impl MapperTask<'_> {
             p.header.stamps = header.stamps;
         })?;
         let sent = runtime::clock::mono_nanos();
+        let cpu_to = runtime::clock::thread_cpu_nanos();
         record_spans(metrics, bin, sent);
-        self.hours.record(bin.bin.header.t_sensor_nanos, received, sent);
+        self.hours.record(bin.bin.header.t_sensor_nanos, received, sent, (cpu_from, cpu_to));
         if let Some(w) = &self.writer {
             // Off the latency span: the zones are for the feeds, made once a second.
             // Only when the cones changed since: between zones, never.

@@ -9,9 +9,32 @@ pub fn mono_nanos() -> u64 {
     (t.tv_sec as u64).saturating_mul(1_000_000_000).saturating_add(t.tv_nsec as u64)
 }
 
+/// Nanoseconds of CPU time the calling thread has run
+/// (`CLOCK_THREAD_CPUTIME_ID`): a span of it is the work done, without the
+/// time the thread waited for a CPU, which on a host whose stages outnumber
+/// its cores is most of a slow span.
+pub fn thread_cpu_nanos() -> u64 {
+    let t = rustix::time::clock_gettime(rustix::time::ClockId::ThreadCPUTime);
+    (t.tv_sec as u64).saturating_mul(1_000_000_000).saturating_add(t.tv_nsec as u64)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn thread_cpu_time_counts_work_not_sleep() {
+        let a = thread_cpu_nanos();
+        std::thread::sleep(std::time::Duration::from_millis(50));
+        let slept = thread_cpu_nanos() - a;
+        let b = thread_cpu_nanos();
+        let mut x = 0u64;
+        while thread_cpu_nanos() - b < 20_000_000 {
+            x = std::hint::black_box(x.wrapping_add(1));
+        }
+        assert!(slept < 20_000_000, "a 50 ms sleep ran {slept} ns");
+        assert!(x > 0);
+    }
 
     #[test]
     fn monotonic_and_in_nanoseconds() {
