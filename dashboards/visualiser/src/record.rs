@@ -433,6 +433,9 @@ pub struct Recorder {
     series: SeriesBuffer,
     /// `vehicle/heading_deg`, made once.
     heading: EntityPath,
+    /// Whether the flush every [`FLUSH_EVERY_BINS`] waits for the sinks
+    /// ([`Self::set_flush_waits`]).
+    flush_waits: bool,
     /// [`map_digest`] of the last map logged (`None`: log the next).
     last_map: Option<u64>,
     /// [`MapState::retired_digest`] of the cones mapped before as last
@@ -580,6 +583,7 @@ impl Recorder {
             blueprint: Vec::new(),
             series: SeriesBuffer::new(SENSOR_TIME, rerun::log::ChunkBatcherConfig::DEFAULT.flush_tick),
             heading: EntityPath::from("vehicle/heading_deg"),
+            flush_waits: false,
         }
     }
 
@@ -635,6 +639,14 @@ impl Recorder {
     /// for the residuals; the default: tag and cones at one height.
     pub fn set_heights(&mut self, heights: Heights) {
         self.heights = heights;
+    }
+
+    /// Whether the flush every [`FLUSH_EVERY_BINS`] bins waits for the
+    /// sinks: lossless, it bounds what waits for the file (its writer's
+    /// queue holds 1024 messages, however large); an observer hands its
+    /// batches on and goes on (the default), never held up by a slow sink.
+    pub fn set_flush_waits(&mut self, waits: bool) {
+        self.flush_waits = waits;
     }
 
     /// How the recording's file rotates.
@@ -891,7 +903,11 @@ impl Recorder {
             // waits in the recorder is a few seconds of drive however fast
             // the drive is replayed. The series first, which wait here.
             self.series.send(&self.stream).map_err(logged("series"))?;
-            self.stream.flush_blocking().map_err(RecordError::Flush)?;
+            if self.flush_waits {
+                self.stream.flush_blocking().map_err(RecordError::Flush)?;
+            } else {
+                self.stream.flush_async().map_err(RecordError::Flush)?;
+            }
         } else if self.series.due() {
             self.series.send(&self.stream).map_err(logged("series"))?;
         }

@@ -326,6 +326,7 @@ pub fn run(config: &VisualiserConfig) -> Result<ServiceReport, VisualiserError> 
     let mut recorder = Recorder::open(config.out.as_deref(), config.connect.as_deref(), config.rrd_footer)
         .map_err(VisualiserError::Open)?;
     recorder.set_rotation(config.rotation);
+    recorder.set_flush_waits(config.lossless);
     config.heights.check().map_err(|e| VisualiserError::Setting(format!("[visualiser] {e}")))?;
     recorder.set_heights(config.heights.clone());
     if config.out.is_some() && !config.rrd_footer {
