@@ -447,8 +447,6 @@ pub struct Recorder {
     mapped: Vec<MappedGroup>,
     /// One group's cones, reused.
     group_cones: Vec<ConeEstimate>,
-    /// Of the cones mapped before as last logged, those localised.
-    mapped_localised: u32,
     /// The antennas' heights, for the residuals' slant ranges.
     heights: Heights,
     /// Every cone in a slot of the last map with a fix (published or held
@@ -467,23 +465,34 @@ struct MappedGroup {
     localised: u32,
 }
 
-/// What a group of cones shows (every cone's id, status, position and
-/// covariance), hashed: equal digests draw the same.
-fn cones_digest(cones: &[ConeEstimate]) -> u64 {
-    let mut h = 0xcbf2_9ce4_8422_2325u64;
-    let mut eat = |v: u64| {
+/// FNV-1a over 64-bit words, for the digests that say whether something
+/// logged has changed.
+struct Fnv(u64);
+
+impl Fnv {
+    fn new() -> Self {
+        Self(0xcbf2_9ce4_8422_2325)
+    }
+
+    fn eat(&mut self, v: u64) {
         for b in v.to_le_bytes() {
-            h = (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3);
-        }
-    };
-    eat(cones.len() as u64);
-    for c in cones {
-        eat(u64::from(c.anchor_id) << 8 | u64::from(c.status));
-        for v in c.position_m.iter().chain(&c.covariance_m2) {
-            eat(v.to_bits());
+            self.0 = (self.0 ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3);
         }
     }
-    h
+}
+
+/// What `cones` show (every cone's id, status, position and covariance),
+/// hashed: equal digests draw the same.
+fn cones_digest(cones: &[ConeEstimate]) -> u64 {
+    let mut h = Fnv::new();
+    h.eat(cones.len() as u64);
+    for c in cones {
+        h.eat(u64::from(c.anchor_id) << 8 | u64::from(c.status));
+        for v in c.position_m.iter().chain(&c.covariance_m2) {
+            h.eat(v.to_bits());
+        }
+    }
+    h.0
 }
 
 /// The recording's file and its rotation: past `segment_bytes` it is
@@ -502,28 +511,18 @@ struct FileOut {
 /// What a map shows (its frame, every cone's id, status, position and
 /// covariance, the polygon), hashed: equal digests draw the same.
 fn map_digest(map: &MapState) -> u64 {
-    let mut h = 0xcbf2_9ce4_8422_2325u64;
-    let mut eat = |v: u64| {
-        for b in v.to_le_bytes() {
-            h = (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3);
-        }
-    };
-    eat(map.origin.lat_deg.to_bits());
-    eat(map.origin.lon_deg.to_bits());
+    let mut h = Fnv::new();
+    h.eat(map.origin.lat_deg.to_bits());
+    h.eat(map.origin.lon_deg.to_bits());
     // The cones mapped before through their digest: a map costs the zone in hand.
-    eat(map.retired_digest);
-    eat(u64::from(map.n_cones));
-    for c in map.cones_in_slots() {
-        eat(u64::from(c.anchor_id) << 8 | u64::from(c.status));
-        for v in c.position_m.iter().chain(&c.covariance_m2) {
-            eat(v.to_bits());
-        }
-    }
+    h.eat(map.retired_digest);
+    h.eat(u64::from(map.n_cones));
+    h.eat(cones_digest(map.cones_in_slots()));
     for v in map.polygon() {
-        eat(v[0].to_bits());
-        eat(v[1].to_bits());
+        h.eat(v[0].to_bits());
+        h.eat(v[1].to_bits());
     }
-    h
+    h.0
 }
 
 /// Sensor time as Rerun takes it: Rerun clamps what does not fit an i64 to
@@ -575,7 +574,6 @@ impl Recorder {
                 })
                 .collect(),
             group_cones: Vec::with_capacity(ipc_types::MAX_MAP_CONES),
-            mapped_localised: 0,
             heights: Heights::default(),
             estimates_m: Vec::with_capacity(MAX_SLOTS),
             counters: RecorderCounters::default(),
@@ -628,7 +626,7 @@ impl Recorder {
         }
         .map_err(RecordError::Open)?;
         let mut recorder = Self::new(stream);
-        recorder.series = SeriesBuffer::new(SENSOR_TIME, batching.flush_tick);
+        recorder.series.set_tick(batching.flush_tick);
         recorder.blueprint = blueprint_messages()?;
         recorder.send_blueprint();
         recorder.file = out.map(|path| FileOut { path: path.to_path_buf(), rotation: Rotation::LARGE, viewer, footer });
@@ -670,12 +668,8 @@ impl Recorder {
         // what is pending there first, then opens the new segment.
         let closed =
             runtime::rotate::close_segment(&file.path, file.rotation.keep).map_err(|e| failed(e.to_string()))?;
-        // The old segment's writer thread ends before the new one starts,
-        // which then takes its memory over (glibc gives a thread the arena
-        // of one that has ended). Meanwhile what is logged waits in memory
-        // and goes to the new segment.
+        // The series that wait belong to the segment being closed.
         self.series.send(&self.stream).map_err(logged("series"))?;
-        self.stream.set_sink(Box::new(rerun::sink::BufferedSink::new()));
         let options = rerun::sink::FileSinkOptions { write_footer: file.footer };
         let sink = rerun::sink::FileSink::with_options(&file.path, options).map_err(|e| failed(e.to_string()))?;
         match &file.viewer {
@@ -699,10 +693,7 @@ impl Recorder {
         self.send_blueprint();
         // The next map opens the new segment, changed or not.
         self.last_map = None;
-        self.last_retired = None;
-        for group in &mut self.mapped {
-            group.logged = None;
-        }
+        self.forget_mapped();
         if self.frame.is_some() {
             self.stream.log_static(WORLD, &ViewCoordinates::RIGHT_HAND_Z_UP()).map_err(logged(WORLD))?;
             self.log_truth_points()?;
@@ -813,10 +804,7 @@ impl Recorder {
         self.frame = Some(MapFrame { origin, local: LocalFrame::new(origin.lat_deg, origin.lon_deg), from_map });
         self.counters.frame_changes += 1;
         // Everything placed in the old frame is placed again.
-        self.last_retired = None;
-        for group in &mut self.mapped {
-            group.logged = None;
-        }
+        self.forget_mapped();
         tracing::debug!(lat_deg = origin.lat_deg, lon_deg = origin.lon_deg, from_map, "map frame set");
         self.log_truth_points()
     }
@@ -852,7 +840,10 @@ impl Recorder {
     pub fn log_pose(&mut self, pose: &PoseEvent) -> Result<(), RecordError> {
         self.counters.poses += 1;
         self.set_sensor_time(pose.t_nanos);
-        self.scalar(&self.heading.clone(), pose.t_nanos, pose.heading_rad.to_degrees(), "vehicle/heading_deg")?;
+        let heading_deg = pose.heading_rad.to_degrees();
+        self.series
+            .push(&self.stream, &self.heading, sensor_nanos(pose.t_nanos), heading_deg)
+            .map_err(logged("vehicle/heading_deg"))?;
         let Some(frame) = self.frame else {
             self.counters.poses_without_frame += 1;
             return Ok(());
@@ -1030,7 +1021,7 @@ impl Recorder {
             .log("world/polygon", &LineStrips3D::new(strips).with_colors([color(POLYGON_RGB)]))
             .map_err(logged("world/polygon"))?;
         self.stream
-            .log("map/localised_cones", &Scalars::single(f64::from(localised + self.mapped_localised)))
+            .log("map/localised_cones", &Scalars::single(f64::from(localised + self.mapped_localised())))
             .map_err(logged("map/localised_cones"))
     }
 
@@ -1038,29 +1029,32 @@ impl Recorder {
     /// last logged.
     fn log_mapped(&mut self, retired: &[ConeEstimate]) -> Result<(), RecordError> {
         let mut cones = std::mem::take(&mut self.group_cones);
-        let mut result = Ok(());
-        for g in 0..MAPPED_GROUPS {
+        let result = (0..MAPPED_GROUPS).try_for_each(|g| {
             cones.clear();
             cones.extend(retired.iter().filter(|c| c.anchor_id as usize % MAPPED_GROUPS == g));
             let digest = cones_digest(&cones);
-            if self.mapped[g].logged == Some(digest) {
-                continue;
+            if self.mapped[g].logged != Some(digest) {
+                let (points, ellipses) = (self.mapped[g].points.clone(), self.mapped[g].ellipses.clone());
+                self.mapped[g].localised = self.log_cones(&cones, points, ellipses)?;
+                self.mapped[g].logged = Some(digest);
             }
-            let (points, ellipses) = (self.mapped[g].points.clone(), self.mapped[g].ellipses.clone());
-            match self.log_cones(&cones, points, ellipses) {
-                Ok(localised) => {
-                    self.mapped[g].logged = Some(digest);
-                    self.mapped[g].localised = localised;
-                }
-                Err(e) => {
-                    result = Err(e);
-                    break;
-                }
-            }
-        }
+            Ok(())
+        });
         self.group_cones = cones;
-        self.mapped_localised = self.mapped.iter().map(|g| g.localised).sum();
         result
+    }
+
+    /// Of the cones mapped before as last logged, those localised.
+    fn mapped_localised(&self) -> u32 {
+        self.mapped.iter().map(|g| g.localised).sum()
+    }
+
+    /// Log every group of the cones mapped before with the next map.
+    fn forget_mapped(&mut self) {
+        self.last_retired = None;
+        for group in &mut self.mapped {
+            group.logged = None;
+        }
     }
 
     /// `cones` with a fix as points at `points` and their ellipses at
@@ -1269,7 +1263,7 @@ mod tests {
             assert_eq!(rows.get(&group(g)), Some(&(1 + again)), "group {g}: {rows:?}");
             assert_eq!(rows.get(&format!("{}/ellipses", group(g))), Some(&(1 + again)), "group {g}: {rows:?}");
         }
-        assert_eq!(recorder.mapped_localised, 101);
+        assert_eq!(recorder.mapped_localised(), 101);
         Ok(())
     }
 

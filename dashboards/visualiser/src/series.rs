@@ -45,6 +45,11 @@ impl SeriesBuffer {
         Self { timeline, pending: Vec::with_capacity(SERIES_CAPACITY), tick, last_sent: Instant::now() }
     }
 
+    /// Sent at least every `tick` from now on.
+    pub fn set_tick(&mut self, tick: Duration) {
+        self.tick = tick;
+    }
+
     /// Values waiting.
     pub fn len(&self) -> usize {
         self.pending.len()

@@ -58,10 +58,30 @@ struct DriveHours {
     start_nanos: Option<u64>,
     /// The hour (from the first bin) of the latest bin.
     hour: u64,
+    taken: FirstAndLast,
+    cpu: FirstAndLast,
+}
+
+/// One measure's histograms: the drive's first hour, and its latest.
+#[derive(Debug, Default)]
+struct FirstAndLast {
     first: runtime::LatencyHistogram,
     last: runtime::LatencyHistogram,
-    cpu_first: runtime::LatencyHistogram,
-    cpu_last: runtime::LatencyHistogram,
+}
+
+impl FirstAndLast {
+    fn record(&mut self, first_hour: bool, from_nanos: u64, to_nanos: u64) {
+        if first_hour {
+            self.first.record_span(from_nanos, to_nanos);
+        }
+        self.last.record_span(from_nanos, to_nanos);
+    }
+
+    /// Into `metrics` as `NAME_first_hour` and `NAME_last_hour`.
+    fn report(&self, metrics: &mut Metrics, name: &str) {
+        *metrics.histogram(&format!("{name}_first_hour")) = self.first.clone();
+        *metrics.histogram(&format!("{name}_last_hour")) = self.last.clone();
+    }
 }
 
 impl DriveHours {
@@ -73,27 +93,21 @@ impl DriveHours {
         let start = *self.start_nanos.get_or_insert(t_sensor_nanos);
         let hour = t_sensor_nanos.saturating_sub(start) / Self::HOUR_NANOS;
         if hour > self.hour {
-            // Once an hour: the only allocations here.
+            // Once an hour, emptied in place: nothing allocated.
             self.hour = hour;
-            self.last = runtime::LatencyHistogram::new();
-            self.cpu_last = runtime::LatencyHistogram::new();
+            self.taken.last.reset();
+            self.cpu.last.reset();
         }
-        if hour == 0 {
-            self.first.record_span(from_nanos, to_nanos);
-            self.cpu_first.record_span(cpu.0, cpu.1);
-        }
-        self.last.record_span(from_nanos, to_nanos);
-        self.cpu_last.record_span(cpu.0, cpu.1);
+        self.taken.record(hour == 0, from_nanos, to_nanos);
+        self.cpu.record(hour == 0, cpu.0, cpu.1);
     }
 
-    /// Into `metrics` as `mapper_update_first_hour` and `mapper_update_last_hour`,
-    /// where the drive reached a second hour.
+    /// Into `metrics` as `mapper_update_first_hour` and `mapper_update_last_hour`
+    /// (and `mapper_update_cpu_...`), where the drive reached a second hour.
     fn report(&self, metrics: &mut Metrics) {
         if self.hour >= 1 {
-            *metrics.histogram("mapper_update_first_hour") = self.first.clone();
-            *metrics.histogram("mapper_update_last_hour") = self.last.clone();
-            *metrics.histogram("mapper_update_cpu_first_hour") = self.cpu_first.clone();
-            *metrics.histogram("mapper_update_cpu_last_hour") = self.cpu_last.clone();
+            self.taken.report(metrics, "mapper_update");
+            self.cpu.report(metrics, "mapper_update_cpu");
         }
     }
 }

@@ -4,9 +4,7 @@
 
 /// Nanoseconds of the host's monotonic clock.
 pub fn mono_nanos() -> u64 {
-    let t = rustix::time::clock_gettime(rustix::time::ClockId::Monotonic);
-    // The monotonic clock starts at boot: both fields are non-negative.
-    (t.tv_sec as u64).saturating_mul(1_000_000_000).saturating_add(t.tv_nsec as u64)
+    nanos(rustix::time::ClockId::Monotonic)
 }
 
 /// Nanoseconds of CPU time the calling thread has run
@@ -14,7 +12,13 @@ pub fn mono_nanos() -> u64 {
 /// time the thread waited for a CPU, which on a host whose stages outnumber
 /// its cores is most of a slow span.
 pub fn thread_cpu_nanos() -> u64 {
-    let t = rustix::time::clock_gettime(rustix::time::ClockId::ThreadCPUTime);
+    nanos(rustix::time::ClockId::ThreadCPUTime)
+}
+
+/// `clock` in nanoseconds; both start at zero or later (boot, the
+/// thread's start), so both fields are non-negative.
+fn nanos(clock: rustix::time::ClockId) -> u64 {
+    let t = rustix::time::clock_gettime(clock);
     (t.tv_sec as u64).saturating_mul(1_000_000_000).saturating_add(t.tv_nsec as u64)
 }
 

@@ -52,6 +52,12 @@ impl LatencyHistogram {
         Self { histogram, out_of_range: 0 }
     }
 
+    /// Empty again, in place (its counts stay resident).
+    pub fn reset(&mut self) {
+        self.histogram.reset();
+        self.out_of_range = 0;
+    }
+
     /// Record the time from `from_nanos` to `to_nanos` (both [`crate::clock::mono_nanos`]).
     /// Missing stamps (0) are skipped.
     pub fn record_span(&mut self, from_nanos: u64, to_nanos: u64) {
